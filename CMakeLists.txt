@@ -1,0 +1,36 @@
+cmake_minimum_required(VERSION 3.25)
+project(tiltbench VERSION 0.1.0 DESCRIPTION "MEMS accelerometer tilt-misalignment test station" LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(TILTBENCH_WERROR "Treat compiler warnings as errors (on in CI)" OFF)
+option(TILTBENCH_TESTS "Build the tests" ON)
+option(TILTBENCH_BENCH "Build the benchmarks" ON)
+
+add_compile_options(-Wall -Wextra -Wpedantic)
+if(TILTBENCH_WERROR)
+  add_compile_options(-Werror)
+endif()
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 2.1 REQUIRED)
+
+# One library per top-level folder; arrows point down DESIGN.md's table.
+add_subdirectory(estimators)   # tiltbench_estimators: pure math
+add_subdirectory(config)       # tiltbench_config: JSON -> types, validation
+add_subdirectory(daemon)       # tiltbench_daemon + the tiltbench CLI
+
+if(TILTBENCH_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(TILTBENCH_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,12 @@
+add_library(tiltbench_daemon STATIC
+  analysis/analysis.cpp
+  analysis/csv.cpp
+  cli/commands.cpp
+)
+target_include_directories(tiltbench_daemon PUBLIC include)
+target_link_libraries(tiltbench_daemon
+  PUBLIC tiltbench_estimators nlohmann_json::nlohmann_json
+  PRIVATE tiltbench_config)
+
+add_executable(tiltbench cli/main.cpp)
+target_link_libraries(tiltbench PRIVATE tiltbench_daemon CLI11::CLI11)

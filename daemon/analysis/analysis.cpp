@@ -1,0 +1,208 @@
+#include "tiltbench/daemon/analysis.hpp"
+
+#include <cstdio>
+#include <nlohmann/json.hpp>
+
+#include "tiltbench/daemon/csv.hpp"
+
+namespace tiltbench::daemon {
+namespace {
+
+bool ends_with(const std::string& s, std::string_view suffix) {
+    return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+}  // namespace
+
+AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
+    AnalyzeOutcome out;
+    const std::string& src = req.source;
+    auto parsed = parse_csv(text, src);
+    if (!parsed.table) {
+        out.error = parsed.error;
+        return out;
+    }
+    const CsvTable& t = *parsed.table;
+    const std::string at_header = src + ":" + std::to_string(t.header_line) + ": ";
+    const long angle_col = t.column(kAngleColumn);
+    if (angle_col < 0) {
+        out.error = at_header + "no column '" + std::string(kAngleColumn) + "' in the header";
+        return out;
+    }
+    std::vector<std::string> columns = req.columns;
+    if (columns.empty()) columns.push_back(kDefaultOutputColumn);
+    if (columns.size() == 1 && columns[0] == kAllColumns) {
+        columns.clear();
+        for (const auto& h : t.header)
+            if (ends_with(h, "_v") && h != kAngleColumn) columns.push_back(h);
+        if (columns.empty()) {
+            out.error = at_header + "--column all: no output column (a name ending in _v) in the header";
+            return out;
+        }
+    }
+    for (const auto& c : columns)
+        if (t.column(c) < 0) {
+            out.error = at_header + "no column '" + c + "' in the header";
+            return out;
+        }
+    const auto angles = numeric_column(t, static_cast<std::size_t>(angle_col), src);
+    if (!angles.error.empty()) {
+        out.error = angles.error;
+        return out;
+    }
+    FileReport rep;
+    rep.file = src;
+    rep.points = t.rows.size();
+    for (const auto& c : columns) {
+        est::Channel ch;
+        ch.angle_deg = angles.values;
+        ch.nominal_phase_deg = req.nominal_phase_deg;
+        const auto v = numeric_column(t, static_cast<std::size_t>(t.column(c)), src);
+        if (!v.error.empty()) {
+            out.error = v.error;
+            return out;
+        }
+        ch.output_v = v.values;
+        if (long sc = t.column(c + "_std"); sc >= 0) {
+            const auto sd = numeric_column(t, static_cast<std::size_t>(sc), src);
+            if (!sd.error.empty()) {
+                out.error = sd.error;
+                return out;
+            }
+            ch.output_std_v = sd.values;
+        }
+        if (long nc = t.column(c + "_n"); nc >= 0) {
+            const auto n = numeric_column(t, static_cast<std::size_t>(nc), src);
+            if (!n.error.empty()) {
+                out.error = n.error;
+                return out;
+            }
+            ch.sample_count = n.values;
+        }
+        auto prepared = est::prepare_sweep(ch);
+        auto fail = [&](const est::InputError& e) {
+            std::string loc = src;
+            if (e.point && *e.point < t.row_lines.size()) loc += ":" + std::to_string(t.row_lines[*e.point]);
+            out.error = loc + ": column " + c + ": " + e.message;
+        };
+        if (!prepared.sweep) {
+            fail(prepared.error);
+            return out;
+        }
+        ChannelReport cr;
+        cr.column = c;
+        cr.points = prepared.sweep->size();
+        cr.analysis = est::analyze_channel(*prepared.sweep, req.suite);
+        if (cr.analysis.input_error) {
+            fail(*cr.analysis.input_error);
+            return out;
+        }
+        rep.channels.push_back(std::move(cr));
+    }
+    out.report = std::move(rep);
+    return out;
+}
+
+nlohmann::json estimate_json(const est::Estimate& e) {
+    using nlohmann::json;
+    json j;
+    j["ok"] = e.ok;
+    if (!e.ok) j["error"] = e.error;
+    j["misalignment_deg"] = e.misalignment_deg;  // NaN is written as null
+    j["uncertainty_deg"] = e.uncertainty_deg;
+    if (e.offset_v) j["offset_v"] = *e.offset_v;
+    if (e.sensitivity_v_per_g) j["sensitivity_v_per_g"] = *e.sensitivity_v_per_g;
+    if (e.efficiency) j["efficiency"] = *e.efficiency;
+    j["points_used"] = e.points_used;
+    if (e.residual_rms_v) j["residual_rms_v"] = *e.residual_rms_v;
+    for (const auto& v : e.values) j[v.name] = v.value;
+    if (!e.positions.empty()) {
+        json ps = json::array();
+        for (const auto& p : e.positions) {
+            json pj{{"near_deg", p.near_deg}, {"feature", p.feature}, {"ok", p.ok}};
+            if (p.ok) {
+                pj["found_deg"] = p.found_deg;
+                pj["misalignment_deg"] = p.misalignment_deg;
+                pj["uncertainty_deg"] = p.uncertainty_deg;
+            } else {
+                pj["error"] = p.error;
+            }
+            for (const auto& v : p.values) pj[v.name] = v.value;
+            ps.push_back(std::move(pj));
+        }
+        j["positions"] = std::move(ps);
+    }
+    j["notes"] = e.notes;
+    return j;
+}
+
+nlohmann::json report_json(const FileReport& r) {
+    using nlohmann::json;
+    json channels = json::array();
+    for (const auto& c : r.channels) {
+        json est = json::object();
+        for (const auto& e : c.analysis.estimates) est[e.estimator] = estimate_json(e);
+        channels.push_back({{"column", c.column},
+                            {"points", c.points},
+                            {"noise_v", c.analysis.noise_v},
+                            {"crb_deg", c.analysis.crb.crb_deg},
+                            {"crb_known_sensitivity_deg", c.analysis.crb.crb_known_b_deg},
+                            {"notes", c.analysis.notes},
+                            {"estimators", std::move(est)}});
+    }
+    return {{"file", r.file}, {"points", r.points}, {"channels", std::move(channels)}};
+}
+
+std::string report_text(const FileReport& r) {
+    std::string out;
+    char buf[512];
+    auto num = [](double v, const char* f) {
+        char b[32];
+        if (!std::isfinite(v)) return std::string("-");
+        std::snprintf(b, sizeof b, f, v);
+        return std::string(b);
+    };
+    for (const auto& c : r.channels) {
+        const auto& a = c.analysis;
+        std::snprintf(buf, sizeof buf, "%s, column %s: %zu points\n", r.file.c_str(), c.column.c_str(), c.points);
+        out += buf;
+        for (const auto& n : a.notes) out += "  (" + n + ")\n";
+        std::snprintf(buf, sizeof buf, "noise %s mV   CRB u(E) %s deg (with B known %s deg)\n\n",
+                      num(a.noise_v * 1e3, "%.3f").c_str(), num(a.crb.crb_deg, "%.4f").c_str(),
+                      num(a.crb.crb_known_b_deg, "%.4f").c_str());
+        out += buf;
+        std::snprintf(buf, sizeof buf, "%-24s %9s %9s %9s %10s %6s  %s\n", "estimator", "E deg", "u(E) deg",
+                      "A V", "B V/g", "eff", "notes");
+        out += buf;
+        for (const auto& e : a.estimates) {
+            if (!e.ok) {
+                std::snprintf(buf, sizeof buf, "%-24s %9s  could not run: %s\n", e.estimator.c_str(), "-",
+                              e.error.c_str());
+                out += buf;
+                continue;
+            }
+            std::string notes;
+            for (const auto& n : e.notes) notes += (notes.empty() ? "" : "; ") + n;
+            std::snprintf(buf, sizeof buf, "%-24s %9s %9s %9s %10s %6s  %s\n", e.estimator.c_str(),
+                          num(e.misalignment_deg, "%+.4f").c_str(), num(e.uncertainty_deg, "%.4f").c_str(),
+                          num(e.offset_v.value_or(est::kNaN), "%.5f").c_str(),
+                          num(e.sensitivity_v_per_g.value_or(est::kNaN), "%.6f").c_str(),
+                          num(e.efficiency.value_or(est::kNaN), "%.3f").c_str(), notes.c_str());
+            out += buf;
+            for (const auto& p : e.positions) {
+                if (p.ok)
+                    std::snprintf(buf, sizeof buf, "%-24s   %s near %+.0f deg: found at %+.3f deg, E %+.4f +- %s deg\n",
+                                  "", p.feature.c_str(), p.near_deg, p.found_deg, p.misalignment_deg,
+                                  num(p.uncertainty_deg, "%.4f").c_str());
+                else
+                    std::snprintf(buf, sizeof buf, "%-24s   %s near %+.0f deg: %s\n", "", p.feature.c_str(),
+                                  p.near_deg, p.error.c_str());
+                out += buf;
+            }
+        }
+        out += "\n";
+    }
+    return out;
+}
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,113 @@
+#include "tiltbench/daemon/csv.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <set>
+
+namespace tiltbench::daemon {
+namespace {
+
+std::string_view trim(std::string_view s) {
+    while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+    while (!s.empty() && (s.back() == ' ' || s.back() == '\t' || s.back() == '\r')) s.remove_suffix(1);
+    return s;
+}
+
+std::vector<std::string> split(std::string_view line) {
+    std::vector<std::string> out;
+    std::size_t start = 0;
+    for (;;) {
+        const std::size_t comma = line.find(',', start);
+        out.emplace_back(trim(line.substr(start, comma == std::string_view::npos ? comma : comma - start)));
+        if (comma == std::string_view::npos) break;
+        start = comma + 1;
+    }
+    return out;
+}
+
+std::string where(const std::string& source, std::size_t line) { return source + ":" + std::to_string(line) + ": "; }
+
+}  // namespace
+
+long CsvTable::column(std::string_view name) const {
+    for (std::size_t i = 0; i < header.size(); ++i)
+        if (header[i] == name) return static_cast<long>(i);
+    return -1;
+}
+
+CsvParse parse_csv(std::string_view text, const std::string& source) {
+    CsvParse out;
+    CsvTable t;
+    bool have_header = false;
+    std::size_t line_no = 0;
+    std::size_t pos = 0;
+    if (text.find('\0') != std::string_view::npos) {
+        out.error = source + ": not a text file (contains NUL bytes)";
+        return out;
+    }
+    while (pos <= text.size()) {
+        const std::size_t nl = text.find('\n', pos);
+        std::string_view line = text.substr(pos, nl == std::string_view::npos ? std::string_view::npos : nl - pos);
+        pos = nl == std::string_view::npos ? text.size() + 1 : nl + 1;
+        ++line_no;
+        const std::string_view body = trim(line);
+        if (body.empty() || body.front() == '#') continue;
+        auto fields = split(body);
+        if (!have_header) {
+            std::set<std::string> seen;
+            for (std::size_t i = 0; i < fields.size(); ++i) {
+                if (fields[i].empty()) {
+                    out.error = where(source, line_no) + "header field " + std::to_string(i + 1) + " is empty";
+                    return out;
+                }
+                if (!seen.insert(fields[i]).second) {
+                    out.error = where(source, line_no) + "column '" + fields[i] + "' appears twice in the header";
+                    return out;
+                }
+            }
+            t.header = std::move(fields);
+            t.header_line = line_no;
+            have_header = true;
+            continue;
+        }
+        if (fields.size() != t.header.size()) {
+            out.error = where(source, line_no) + "ragged row: " + std::to_string(fields.size()) +
+                        " field(s), the header has " + std::to_string(t.header.size());
+            return out;
+        }
+        t.rows.push_back(std::move(fields));
+        t.row_lines.push_back(line_no);
+    }
+    if (!have_header) {
+        out.error = source + ": no header row (the file is empty or only comments)";
+        return out;
+    }
+    out.table = std::move(t);
+    return out;
+}
+
+NumericColumn numeric_column(const CsvTable& t, std::size_t col, const std::string& source) {
+    NumericColumn out;
+    out.values.reserve(t.rows.size());
+    for (std::size_t r = 0; r < t.rows.size(); ++r) {
+        const std::string& f = t.rows[r][col];
+        double v = 0.0;
+        const char* b = f.data();
+        const char* e = f.data() + f.size();
+        if (!f.empty() && *b == '+') ++b;  // from_chars takes no leading '+'
+        const auto [ptr, ec] = std::from_chars(b, e, v);
+        std::string problem;
+        if (f.empty()) problem = "is empty";
+        else if (ec != std::errc() || ptr != e) problem = "'" + f + "' is not a number";
+        else if (!std::isfinite(v)) problem = "'" + f + "' is not a finite number";
+        if (!problem.empty()) {
+            out.error = where(source, t.row_lines[r]) + "column " + t.header[col] + ": " + problem;
+            out.values.clear();
+            return out;
+        }
+        out.values.push_back(v);
+    }
+    return out;
+}
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,115 @@
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <ostream>
+#include <sstream>
+
+#include "tiltbench/config/stackup.hpp"
+#include "tiltbench/daemon/commands.hpp"
+
+namespace tiltbench::daemon {
+
+namespace {
+constexpr std::uintmax_t kMaxInputBytes = 256u << 20;
+}
+
+FileText read_text_file(const std::string& path) {
+    FileText f;
+    std::error_code ec;
+    if (std::filesystem::is_directory(path, ec)) {
+        f.error = "cannot read " + path + ": it is a directory";
+        return f;
+    }
+    const auto size = std::filesystem::file_size(path, ec);
+    if (!ec && size > kMaxInputBytes) {
+        f.error = "cannot read " + path + ": " + std::to_string(size) + " bytes is more than the " +
+                  std::to_string(kMaxInputBytes >> 20) + " MiB limit";
+        return f;
+    }
+    std::ifstream in(path, std::ios::binary);
+    if (!in) {
+        f.error = "cannot read " + path + ": " + std::strerror(errno);
+        return f;
+    }
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    if (in.bad()) {
+        f.error = "cannot read " + path + ": read error";
+        return f;
+    }
+    f.text = ss.str();
+    f.ok = true;
+    return f;
+}
+
+int cmd_analyze(AnalyzeArgs args, std::ostream& out, std::ostream& err) {
+    const auto file = read_text_file(args.file);
+    if (!file.ok) {
+        err << "tiltbench analyze: " << file.error << "\n";
+        return kExitBadInput;
+    }
+    args.request.source = args.file;
+    const auto outcome = analyze_csv(file.text, args.request);
+    if (!outcome.report) {
+        err << "tiltbench analyze: " << outcome.error << "\n";
+        return kExitBadInput;
+    }
+    if (args.json)
+        out << report_json(*outcome.report).dump(2) << "\n";
+    else
+        out << report_text(*outcome.report);
+    return kExitOk;
+}
+
+int cmd_stackup(const StackupArgs& args, std::ostream& out, std::ostream& err) {
+    const auto file = read_text_file(args.file);
+    if (!file.ok) {
+        err << "tiltbench stackup: " << file.error << "\n";
+        return kExitBadInput;
+    }
+    const auto parsed = config::parse_stackup(file.text);
+    if (!parsed.ok()) {
+        for (const auto& e : parsed.errors) err << "tiltbench stackup: " << args.file << ": " << e << "\n";
+        return kExitBadInput;
+    }
+    const auto s = est::stackup(parsed.layers);
+    if (args.json) {
+        nlohmann::json layers = nlohmann::json::array();
+        for (const auto& r : s.rows)
+            layers.push_back({{"name", r.name},
+                              {"thickness_difference_um", r.thickness_difference_um},
+                              {"tilt_deg", r.tilt_deg}});
+        out << nlohmann::json{{"file", args.file},
+                              {"layers", layers},
+                              {"worst_case_deg", s.worst_case_deg},
+                              {"rss_deg", s.rss_deg},
+                              {"most_likely_deg", s.most_likely_deg},
+                              {"largest_layer", s.largest_layer},
+                              {"largest_reversed_deg", s.largest_reversed_deg},
+                              {"smallest_layer", s.smallest_layer},
+                              {"smallest_reversed_deg", s.smallest_reversed_deg}}
+                   .dump(2)
+            << "\n";
+        return kExitOk;
+    }
+    char buf[256];
+    std::snprintf(buf, sizeof buf, "%-20s %14s %12s\n", "layer", "diff (um)", "angle (deg)");
+    out << buf;
+    for (const auto& r : s.rows) {
+        std::snprintf(buf, sizeof buf, "%-20s %14.4f %12.4f\n", r.name.c_str(), r.thickness_difference_um,
+                      r.tilt_deg);
+        out << buf;
+    }
+    std::snprintf(buf, sizeof buf,
+                  "%-20s %27.4f\n%-20s %27.4f\n%-20s %27.4f  (%s reversed %.4f, %s reversed %.4f)\n",
+                  "maximum total", s.worst_case_deg, "root sum square", s.rss_deg, "most likely",
+                  s.most_likely_deg, s.largest_layer.c_str(), s.largest_reversed_deg, s.smallest_layer.c_str(),
+                  s.smallest_reversed_deg);
+    out << buf;
+    return kExitOk;
+}
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,70 @@
+// tiltbench: the operator's command.
+#include <CLI/CLI.hpp>
+#include <iostream>
+
+#include "tiltbench/daemon/commands.hpp"
+
+using namespace tiltbench;
+
+int main(int argc, char** argv) {
+    CLI::App app{"tiltbench: input-axis misalignment of MEMS accelerometers from tilt sweeps"};
+    app.require_subcommand(1);
+
+    daemon::AnalyzeArgs an;
+    auto& rq = an.request;
+    auto* analyze = app.add_subcommand(
+        "analyze", "Run every misalignment estimator on a sweep CSV file (offline: no daemon, no hardware)");
+    analyze->footer(
+        "CSV: '#' comment lines, a header row, a column angle_deg (inclinometer, deg) and output columns in V\n"
+        "(default output_v); optional <column>_std (sample deviation, V) and <column>_n (samples averaged).\n"
+        "Exit 0 when analysed (estimators that cannot run say why), 1 for unreadable or invalid input, 2 for usage.");
+    analyze->add_option("file", an.file, "Sweep CSV file")->required();
+    analyze->add_option("--column", rq.columns, "Output column to analyse (repeatable), or 'all' for every *_v column")
+        ->default_str("output_v");
+    analyze
+        ->add_option_function<double>(
+            "--sensitivity", [&](double v) { rq.suite.analytical.sensitivity_v_per_g = v; },
+            "Known sensitivity for analytical_fit, V/g (default: from the +-1 g flip points)")
+        ->check(CLI::PositiveNumber);
+    analyze->add_option("--nominal-phase-deg", rq.nominal_phase_deg, "The channel's nominal phase phi0, deg")
+        ->check(CLI::Range(-360.0, 360.0));
+    analyze->add_flag("--json", an.json, "Print the results as JSON");
+    analyze->add_option("--bootstrap", rq.suite.bootstrap.replicates, "Bootstrap replicates for the derivative methods")
+        ->check(CLI::Range(0, 100000))
+        ->capture_default_str();
+    analyze->add_option("--seed", rq.suite.bootstrap.seed, "Bootstrap seed")->capture_default_str();
+    analyze->add_option("--window", rq.suite.derivative.window_points, "Savitzky-Golay window, odd number of points")
+        ->check(CLI::Range(3, 1001))
+        ->capture_default_str();
+    analyze->add_option("--poly-order", rq.suite.derivative.polynomial_order, "Savitzky-Golay polynomial order")
+        ->check(CLI::Range(1, 4))
+        ->capture_default_str();
+    analyze->add_option("--search-deg", rq.suite.derivative.search_half_width_deg,
+                        "Half-width of the zone searched around each extremum, deg")
+        ->check(CLI::Range(0.1, 45.0))
+        ->capture_default_str();
+    analyze->add_option("--harmonics", rq.suite.harmonic.highest_harmonic, "Highest harmonic of harmonic_fit (2 or 3)")
+        ->check(CLI::IsMember({2, 3}))
+        ->capture_default_str();
+
+    daemon::StackupArgs st;
+    auto* stackup = app.add_subcommand("stackup", "Tilt stack-up of an assembly's layers (the paper's Table 2)");
+    stackup->add_option("file", st.file, "Stack-up JSON file (see config/examples/stackup-paper.json)")->required();
+    stackup->add_flag("--json", st.json, "Print the results as JSON");
+
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        const int code = app.exit(e);
+        return code == 0 ? daemon::kExitOk : daemon::kExitUsage;
+    }
+    if (*analyze) {
+        if (const auto problem = tiltbench::est::check_options(rq.suite.derivative); !problem.empty()) {
+            std::cerr << "tiltbench analyze: " << problem << "\n";
+            return daemon::kExitUsage;
+        }
+        return daemon::cmd_analyze(an, std::cout, std::cerr);
+    }
+    if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
+    return daemon::kExitUsage;
+}

@@ -1,0 +1,49 @@
+// Offline analysis of a sweep file: every estimator on every chosen
+// channel. Used by `tiltbench analyze`; the same reports serve the daemon.
+#pragma once
+
+#include <nlohmann/json_fwd.hpp>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "tiltbench/estimators/suite.hpp"
+
+namespace tiltbench::daemon {
+
+inline constexpr const char* kAngleColumn = "angle_deg";
+inline constexpr const char* kDefaultOutputColumn = "output_v";
+inline constexpr const char* kAllColumns = "all";  // every column ending in _v
+
+struct AnalyzeRequest {
+    std::string source;                 // file name, for messages and the report
+    std::vector<std::string> columns;   // empty: output_v; {"all"}: every *_v column
+    double nominal_phase_deg = 0.0;
+    est::SuiteOptions suite;
+};
+
+struct ChannelReport {
+    std::string column;
+    std::size_t points = 0;
+    est::ChannelAnalysis analysis;
+};
+
+struct FileReport {
+    std::string file;
+    std::size_t points = 0;  // data rows
+    std::vector<ChannelReport> channels;
+};
+
+struct AnalyzeOutcome {
+    std::optional<FileReport> report;
+    std::string error;  // one line: source, line where known, the problem
+};
+
+AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& request);
+
+nlohmann::json estimate_json(const est::Estimate& e);
+nlohmann::json report_json(const FileReport& r);
+std::string report_text(const FileReport& r);
+
+}  // namespace tiltbench::daemon

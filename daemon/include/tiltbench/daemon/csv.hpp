@@ -1,0 +1,38 @@
+// Sweep CSV files: `#` comment lines, one header row, comma-separated
+// fields. Every error names the source, the line and the problem.
+#pragma once
+
+#include <cstddef>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace tiltbench::daemon {
+
+struct CsvTable {
+    std::vector<std::string> header;
+    std::size_t header_line = 0;
+    std::vector<std::vector<std::string>> rows;
+    std::vector<std::size_t> row_lines;  // 1-based line of each row in the file
+
+    // Index of a column, or -1.
+    long column(std::string_view name) const;
+};
+
+struct CsvParse {
+    std::optional<CsvTable> table;
+    std::string error;  // "source:line: problem"
+};
+
+CsvParse parse_csv(std::string_view text, const std::string& source);
+
+struct NumericColumn {
+    std::vector<double> values;
+    std::string error;
+};
+
+// The finite numbers of one column; text, empty fields, NaN or Inf are errors.
+NumericColumn numeric_column(const CsvTable& table, std::size_t column, const std::string& source);
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,16 @@
+add_library(tiltbench_estimators STATIC
+  src/analytical_fit.cpp
+  src/crb.cpp
+  src/differential.cpp
+  src/harmonic_fit.cpp
+  src/model.cpp
+  src/reciprocal_differential.cpp
+  src/reversal.cpp
+  src/sine_fit.cpp
+  src/stackup.cpp
+  src/suite.cpp
+  src/sweep.cpp
+)
+target_include_directories(tiltbench_estimators PUBLIC include)
+# Eigen stays private: estimator headers include only the standard library.
+target_link_libraries(tiltbench_estimators PRIVATE Eigen3::Eigen)

@@ -1,0 +1,43 @@
+// analytical_fit: the paper's conventional method. Fit
+//
+//     V = A + B · sin(θ + φ0 + E)
+//
+// with B known, for A and E by Gauss–Newton least squares (started from
+// sine_fit). u(E) from σ̂²(JᵀWJ)⁻¹, J = [1, B cos(θ+φ0+E)], plus the
+// propagated uncertainty of B when B came from the sweep's flip points:
+// dE/dB = −[(JᵀWJ)⁻¹ JᵀW s]_E with sᵢ = sin(θᵢ+φ0+E).
+//
+// B is given, or taken from the ±1 g flip points: half the difference of the
+// outputs nearest θ+φ0 = +90° and −90°, each within kFlipToleranceDeg.
+#pragma once
+
+#include <optional>
+
+#include "tiltbench/estimators/result.hpp"
+#include "tiltbench/estimators/sweep.hpp"
+
+namespace tiltbench::est {
+
+struct AnalyticalOptions {
+    std::optional<double> sensitivity_v_per_g;  // empty: from the flip points
+};
+
+inline constexpr double kFlipToleranceDeg = 2.0;
+inline constexpr double kAnalyticalMinArcDeg = 20.0;
+inline constexpr int kGaussNewtonMaxIterations = 50;
+
+struct FlipSensitivity {
+    bool ok = false;
+    std::string error;
+    double sensitivity_v_per_g = kNaN;
+    double plus_1g_angle_deg = kNaN;
+    double minus_1g_angle_deg = kNaN;
+    std::size_t plus_index = 0, minus_index = 0;  // into the sweep
+};
+FlipSensitivity flip_sensitivity(const Sweep& sweep);
+
+// values: sensitivity_source (0 given, 1 flip points), offset_uncertainty_v,
+// sine_fit_sensitivity_v_per_g (the data's own amplitude, for comparison).
+Estimate analytical_fit(const Sweep& sweep, const AnalyticalOptions& options = {});
+
+}  // namespace tiltbench::est

@@ -1,0 +1,37 @@
+// differential: the paper's dV/dθ method.
+//
+// dV/dθ = B cos(θ + φ0 + E) is zero at the extrema, θ = ±90° − φ0 − E, and
+// extreme at the slope peaks, θ = −φ0 − E and 180° − φ0 − E. Each feature
+// inside the sweep is located and E = (nominal angle) − (found angle).
+//
+// The derivative is a Savitzky–Golay one: at each sample a polynomial of
+// order p is fitted by least squares to the `window_points` samples centred
+// on it (in the actual angles, so non-uniform spacing is handled); its first
+// coefficient is dV/dθ and twice its second d²V/dθ². The zero of dV/dθ (for an
+// extremum) or of d²V/dθ² (for a slope peak) is interpolated between the
+// bracketing samples by the cubic through the four nearest ones. More than
+// one sign change within the search zone is reported, not resolved.
+//
+// Uncertainty per position from the residual bootstrap; the headline is the
+// position with the smallest uncertainty.
+#pragma once
+
+#include "tiltbench/estimators/bootstrap.hpp"
+#include "tiltbench/estimators/result.hpp"
+#include "tiltbench/estimators/sweep.hpp"
+
+namespace tiltbench::est {
+
+struct DerivativeOptions {
+    int window_points = 21;           // odd, Savitzky–Golay window
+    int polynomial_order = 2;
+    double search_half_width_deg = 10.0;  // the feature is looked for within ± this of nominal
+};
+
+// Empty when valid, else what is wrong with the options.
+std::string check_options(const DerivativeOptions& options);
+
+Estimate differential(const Sweep& sweep, const DerivativeOptions& options = {},
+                      const BootstrapOptions& bootstrap = {});
+
+}  // namespace tiltbench::est

@@ -1,0 +1,69 @@
+// One channel of a tilt sweep: the data every estimator works on.
+//
+// The model (DESIGN.md, the contract every part shares):
+//
+//     V(θ) = A + B · sin(θ + φ0 + E)
+//
+// θ the inclinometer angle (deg), A the zero-g offset (V), B the sensitivity
+// (V/g, > 0), φ0 the channel's nominal phase (deg), E the misalignment (deg).
+// Positive E moves the minimum from −90° − φ0 to −90° − φ0 − E.
+#pragma once
+
+#include <cstddef>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace tiltbench::est {
+
+// Raw input, in any order, as read from a file or a driver.
+struct Channel {
+    std::vector<double> angle_deg;
+    std::vector<double> output_v;
+    // Optional, empty or one per point: the standard deviation of the samples
+    // averaged into the point, and how many samples were averaged.
+    std::vector<double> output_std_v;
+    std::vector<double> sample_count;
+    double nominal_phase_deg = 0.0;
+};
+
+// A validated channel: sorted by angle, exact duplicate angles averaged,
+// every value finite. Only prepare_sweep() makes one.
+struct Sweep {
+    std::vector<double> angle_deg;
+    std::vector<double> output_v;
+    // Empty, or the standard deviation of each point's mean (std/sqrt(n)):
+    // the fits weight by 1/sigma^2 when it is present.
+    std::vector<double> sigma_v;
+    double nominal_phase_deg = 0.0;
+    std::size_t input_points = 0;
+    std::vector<std::string> notes;  // what preparation did (sorted, averaged)
+
+    std::size_t size() const { return angle_deg.size(); }
+    bool weighted() const { return !sigma_v.empty(); }
+    double arc_deg() const { return angle_deg.empty() ? 0.0 : angle_deg.back() - angle_deg.front(); }
+};
+
+// The reason a channel cannot be analysed; `point` is the index in the
+// caller's input order when one point is to blame.
+struct InputError {
+    std::string message;
+    std::optional<std::size_t> point;
+};
+
+struct PreparedSweep {
+    std::optional<Sweep> sweep;  // set when valid
+    InputError error;            // set when not
+};
+
+inline constexpr std::size_t kMinPoints = 5;
+
+// Validate and normalise: at least kMinPoints distinct angles, no NaN/Inf,
+// positive deviations and counts, a signal that is not flat. Unsorted input
+// is sorted; exact duplicate angles are averaged (their deviations combined).
+PreparedSweep prepare_sweep(const Channel& channel);
+
+// Wrap an angle to (−180, 180].
+double wrap180_deg(double angle_deg);
+
+}  // namespace tiltbench::est

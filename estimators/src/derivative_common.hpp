@@ -1,0 +1,160 @@
+// Internal: what the two derivative methods share: the features of the
+// curve they look for, and the residual bootstrap that gives them an
+// uncertainty.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdint>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "linear_model.hpp"
+#include "tiltbench/estimators/bootstrap.hpp"
+#include "tiltbench/estimators/result.hpp"
+#include "tiltbench/estimators/sweep.hpp"
+
+namespace tiltbench::est::detail {
+
+// A feature of V(θ) = A + B sin(θ + φ0 + E): an extremum (dV/dθ = 0) where
+// θ + φ0 = ±90°, a slope peak (d²V/dθ² = 0) where θ + φ0 = 0°, 180°.
+struct Feature {
+    double nominal_deg;  // where it is for E = 0
+    bool extremum;       // false: slope peak
+    const char* name() const { return extremum ? "extremum" : "slope_peak"; }
+};
+
+// The features whose nominal angle lies within the sweep's range, in order of
+// angle (each base angle repeated every 360° across a long tumble).
+inline std::vector<Feature> features_in(const Sweep& s, bool with_slope_peaks) {
+    std::vector<Feature> out;
+    const double lo = s.angle_deg.front(), hi = s.angle_deg.back();
+    const double bases[] = {-90.0, 0.0, 90.0, 180.0};
+    for (double base : bases) {
+        const bool extremum = base == -90.0 || base == 90.0;
+        if (!extremum && !with_slope_peaks) continue;
+        const double n0 = wrap180_deg(base - s.nominal_phase_deg);
+        for (double n = n0 - 360.0 * std::ceil((n0 - lo) / 360.0); n <= hi; n += 360.0)
+            if (n >= lo) out.push_back({n, extremum});
+    }
+    std::sort(out.begin(), out.end(), [](const Feature& a, const Feature& b) { return a.nominal_deg < b.nominal_deg; });
+    return out;
+}
+
+// Welford running mean and variance.
+struct RunningStats {
+    std::size_t n = 0;
+    double mean = 0.0, m2 = 0.0;
+    void add(double x) {
+        ++n;
+        const double d = x - mean;
+        mean += d / static_cast<double>(n);
+        m2 += d * (x - mean);
+    }
+    double stddev() const { return n > 1 ? std::sqrt(m2 / static_cast<double>(n - 1)) : kNaN; }
+};
+
+// Calls on_replicate(v*) `replicates` times with v* = fitted sine model +
+// resampled residuals. Returns false when the sine model cannot be fitted.
+template <class F>
+bool residual_bootstrap(const Sweep& s, const BootstrapOptions& opt, F&& on_replicate) {
+    const Trig t(s);
+    const auto fit = fit_harmonics<3>(s, t, s.output_v.data());
+    if (!fit.ok) return false;
+    const std::size_t n = s.size();
+    const double inflate = std::sqrt(static_cast<double>(n) / static_cast<double>(fit.dof));
+    std::vector<double> fitted(n), resid(n), v(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        fitted[i] = fit.fitted(t, i);
+        const double r = (s.output_v[i] - fitted[i]) * inflate;
+        resid[i] = s.weighted() ? r / s.sigma_v[i] : r;  // standardised on weighted sweeps
+    }
+    std::mt19937_64 rng(opt.seed);
+    for (int k = 0; k < opt.replicates; ++k) {
+        for (std::size_t i = 0; i < n; ++i) {
+            const double r = resid[static_cast<std::size_t>(rng() % n)];
+            v[i] = fitted[i] + (s.weighted() ? r * s.sigma_v[i] : r);
+        }
+        on_replicate(v);
+    }
+    return true;
+}
+
+// Fill each position's uncertainty from the bootstrap replicates, pick the
+// headline (smallest uncertainty among the positions most replicates could
+// measure) and fill the estimate. `locate(v, feature)` is the point estimator.
+template <class Locate>
+void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& feats,
+                      const BootstrapOptions& boot, Locate&& locate) {
+    // The fraction of replicates that must locate a position for its spread
+    // to be its uncertainty.
+    constexpr double kMinReplicateSuccess = 0.9;
+    std::vector<RunningStats> stats(feats.size());
+    if (boot.replicates > 0) {
+        residual_bootstrap(s, boot, [&](const std::vector<double>& v) {
+            for (std::size_t k = 0; k < feats.size(); ++k) {
+                if (!e.positions[k].ok) continue;
+                const Position p = locate(v.data(), feats[k]);
+                if (p.ok) stats[k].add(p.misalignment_deg);
+            }
+        });
+    }
+    int best = -1;
+    bool best_reliable = false;
+    for (std::size_t k = 0; k < feats.size(); ++k) {
+        Position& p = e.positions[k];
+        if (!p.ok) continue;
+        bool reliable = false;
+        if (boot.replicates > 0) {
+            const double success = static_cast<double>(stats[k].n) / boot.replicates;
+            p.uncertainty_deg = stats[k].stddev();
+            p.values.push_back({"bootstrap_success_fraction", success});
+            reliable = success >= kMinReplicateSuccess && std::isfinite(p.uncertainty_deg);
+            if (!reliable) {
+                char buf[200];
+                std::snprintf(buf, sizeof buf,
+                              "near %+.1f deg only %.0f%% of bootstrap replicates located the %s: "
+                              "its uncertainty is underestimated",
+                              p.near_deg, 100.0 * success, p.feature.c_str());
+                e.notes.push_back(buf);
+            }
+        }
+        const bool better =
+            best < 0 || (reliable && !best_reliable) ||
+            (reliable == best_reliable && std::isfinite(p.uncertainty_deg) &&
+             !(p.uncertainty_deg >= e.positions[static_cast<std::size_t>(best)].uncertainty_deg));
+        if (better) {
+            best = static_cast<int>(k);
+            best_reliable = reliable;
+        }
+    }
+    if (best < 0) {
+        e.failure = Failure::not_applicable;
+        std::string why;
+        for (const auto& p : e.positions) why += (why.empty() ? "" : "; ") + p.error;
+        e.error = why;
+        return;
+    }
+    const Position& h = e.positions[static_cast<std::size_t>(best)];
+    e.ok = true;
+    e.misalignment_deg = h.misalignment_deg;
+    e.uncertainty_deg = h.uncertainty_deg;
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "headline from the %s near %+.1f deg", h.feature.c_str(), h.near_deg);
+    e.notes.push_back(buf);
+    if (boot.replicates == 0) e.notes.push_back("no bootstrap replicates: uncertainty not estimated");
+}
+
+inline std::string deg_list(const std::vector<double>& xs) {
+    std::string out;
+    char buf[32];
+    for (double x : xs) {
+        std::snprintf(buf, sizeof buf, "%s%+.2f", out.empty() ? "" : ", ", x);
+        out += buf;
+    }
+    return out;
+}
+
+}  // namespace tiltbench::est::detail

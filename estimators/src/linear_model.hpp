@@ -1,0 +1,123 @@
+// Internal: weighted linear least squares on the harmonic basis
+// [1, sin θ, cos θ, sin 2θ, cos 2θ, sin 3θ, cos 3θ] (first K columns), shared
+// by sine_fit, harmonic_fit, analytical_fit (start) and the bootstrap.
+#pragma once
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <vector>
+
+#include "tiltbench/estimators/model.hpp"
+#include "tiltbench/estimators/sweep.hpp"
+
+namespace tiltbench::est::detail {
+
+struct Trig {
+    std::vector<double> s, c;  // sin θᵢ, cos θᵢ
+    explicit Trig(const Sweep& sweep) : s(sweep.size()), c(sweep.size()) {
+        for (std::size_t i = 0; i < sweep.size(); ++i) {
+            const double a = sweep.angle_deg[i] * kRadPerDeg;
+            s[i] = std::sin(a);
+            c[i] = std::cos(a);
+        }
+    }
+};
+
+template <int K>
+Eigen::Matrix<double, K, 1> basis_row(double s, double c) {
+    static_assert(K == 3 || K == 5 || K == 7);
+    Eigen::Matrix<double, K, 1> row;
+    row(0) = 1.0;
+    row(1) = s;
+    row(2) = c;
+    if constexpr (K >= 5) {
+        row(3) = 2.0 * s * c;        // sin 2θ
+        row(4) = c * c - s * s;      // cos 2θ
+    }
+    if constexpr (K >= 7) {
+        row(5) = s * (3.0 - 4.0 * s * s);  // sin 3θ
+        row(6) = c * (4.0 * c * c - 3.0);  // cos 3θ
+    }
+    return row;
+}
+
+template <int K>
+struct LinearFit {
+    bool ok = false;
+    double rcond = 0.0;
+    Eigen::Matrix<double, K, 1> coef = Eigen::Matrix<double, K, 1>::Zero();
+    Eigen::Matrix<double, K, K> cov = Eigen::Matrix<double, K, K>::Zero();  // σ̂²(DᵀWD)⁻¹
+    double rss_weighted = 0.0;   // rᵀWr
+    double rss_v2 = 0.0;         // rᵀr, V²
+    double sigma2 = 0.0;         // rᵀWr / (N − K): V² unweighted, a scale factor weighted
+    int dof = 0;
+    double fitted(const Trig& t, std::size_t i) const { return basis_row<K>(t.s[i], t.c[i]).dot(coef); }
+};
+
+// Condition below which the normal equations say nothing useful.
+inline constexpr double kMinRcond = 1e-12;
+
+// 1 / (‖A‖₁ ‖A⁻¹‖₁), exact for the small matrices here.
+template <class M>
+double reciprocal_condition(const M& a, const M& inv) {
+    const double na = a.cwiseAbs().colwise().sum().maxCoeff();
+    const double ni = inv.cwiseAbs().colwise().sum().maxCoeff();
+    return (na > 0.0 && ni > 0.0 && std::isfinite(ni)) ? 1.0 / (na * ni) : 0.0;
+}
+
+template <int K>
+LinearFit<K> fit_harmonics(const Sweep& sweep, const Trig& t, const double* v) {
+    using Vec = Eigen::Matrix<double, K, 1>;
+    using Mat = Eigen::Matrix<double, K, K>;
+    LinearFit<K> f;
+    const std::size_t n = sweep.size();
+    f.dof = static_cast<int>(n) - K;
+    if (f.dof <= 0) return f;
+    Mat ata = Mat::Zero();
+    Vec atb = Vec::Zero();
+    for (std::size_t i = 0; i < n; ++i) {
+        const Vec row = basis_row<K>(t.s[i], t.c[i]);
+        const double w = sweep.weighted() ? 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]) : 1.0;
+        ata.noalias() += w * row * row.transpose();
+        atb.noalias() += w * v[i] * row;
+    }
+    const Eigen::LLT<Mat> llt(ata);
+    if (llt.info() != Eigen::Success) return f;
+    const Mat inv = llt.solve(Mat::Identity());
+    f.rcond = reciprocal_condition(ata, inv);
+    if (!(f.rcond > kMinRcond)) return f;
+    f.coef = inv * atb;
+    for (std::size_t i = 0; i < n; ++i) {
+        const double r = v[i] - f.fitted(t, i);
+        const double w = sweep.weighted() ? 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]) : 1.0;
+        f.rss_weighted += w * r * r;
+        f.rss_v2 += r * r;
+    }
+    f.sigma2 = f.rss_weighted / f.dof;
+    f.cov = f.sigma2 * inv;
+    f.ok = true;
+    return f;
+}
+
+// The phase α = atan2(Q, P) of a fundamental and its standard uncertainty,
+// from the 2×2 covariance of (P, Q) at rows/cols 1, 2.
+struct Phase {
+    double amplitude;       // hypot(P, Q)
+    double amplitude_u;
+    double phase_rad;       // atan2(Q, P)
+    double phase_u_rad;
+};
+
+template <int K>
+Phase fundamental_phase(const LinearFit<K>& f) {
+    const double p = f.coef(1), q = f.coef(2);
+    const double b2 = p * p + q * q;
+    const double b = std::sqrt(b2);
+    const Eigen::Vector2d g_phase(-q / b2, p / b2);   // ∂α/∂(P, Q)
+    const Eigen::Vector2d g_amp(p / b, q / b);        // ∂B/∂(P, Q)
+    const Eigen::Matrix2d c = f.cov.template block<2, 2>(1, 1);
+    return {b, std::sqrt(std::max(0.0, g_amp.dot(c * g_amp))), std::atan2(q, p),
+            std::sqrt(std::max(0.0, g_phase.dot(c * g_phase)))};
+}
+
+}  // namespace tiltbench::est::detail

@@ -1,0 +1,108 @@
+#include "tiltbench/estimators/reciprocal_differential.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+#include "derivative_common.hpp"
+
+namespace tiltbench::est {
+namespace {
+
+using detail::Feature;
+
+Position locate(const Sweep& s, const double* v, const Feature& f, double half_width_deg) {
+    Position p;
+    p.near_deg = f.nominal_deg;
+    p.feature = f.name();
+    const std::size_t n = s.size();
+    const double lo = f.nominal_deg - half_width_deg, hi = f.nominal_deg + half_width_deg;
+    char buf[260];
+    if (s.angle_deg.front() > lo || s.angle_deg.back() < hi) {
+        std::snprintf(buf, sizeof buf,
+                      "the sweep does not reach the extremum near %+.0f deg: the search needs %+.1f to %+.1f deg, "
+                      "the sweep covers %+.1f to %+.1f deg",
+                      f.nominal_deg, lo, hi, s.angle_deg.front(), s.angle_deg.back());
+        p.error = buf;
+        return p;
+    }
+    // (dV/dθ)⁻¹ from raw differences at the midpoints; the largest positive
+    // and the most negative are the two sides of the asymptote.
+    double best_pos = 0.0, best_neg = 0.0, m_pos = kNaN, m_neg = kNaN;
+    for (std::size_t j = 0; j + 1 < n; ++j) {
+        const double m = 0.5 * (s.angle_deg[j] + s.angle_deg[j + 1]);
+        if (m < lo || m > hi) continue;
+        const double d = (v[j + 1] - v[j]) / (s.angle_deg[j + 1] - s.angle_deg[j]);
+        if (d == 0.0) {  // the asymptote itself
+            m_pos = m_neg = m;
+            best_pos = best_neg = 0.0;
+            break;
+        }
+        const double r = 1.0 / d;
+        if (r > best_pos) {
+            best_pos = r;
+            m_pos = m;
+        }
+        if (r < best_neg) {
+            best_neg = r;
+            m_neg = m;
+        }
+    }
+    if (std::isnan(m_pos) || std::isnan(m_neg)) {
+        std::snprintf(buf, sizeof buf,
+                      "(dV/dθ)⁻¹ has no asymptote within %+.1f..%+.1f deg: dV/dθ keeps one sign there "
+                      "(|E| beyond %.0f deg?)",
+                      lo, hi, half_width_deg);
+        p.error = buf;
+        return p;
+    }
+    p.ok = true;
+    p.found_deg = 0.5 * (m_pos + m_neg);
+    p.misalignment_deg = f.nominal_deg - p.found_deg;
+    p.values = {{"positive_peak_deg", m_pos}, {"negative_peak_deg", m_neg}};
+    return p;
+}
+
+}  // namespace
+
+Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, const BootstrapOptions& boot) {
+    if (!(o.search_half_width_deg > 0.0 && o.search_half_width_deg <= 45.0))
+        return Estimate::failed(kReciprocalDifferential, Failure::invalid_input,
+                                "the search half-width must be in (0, 45] deg");
+    if (boot.replicates < 0)
+        return Estimate::failed(kReciprocalDifferential, Failure::invalid_input,
+                                "bootstrap replicates must be >= 0");
+    const auto feats = detail::features_in(s, false);
+    if (feats.empty()) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf,
+                      "the sweep (%+.1f..%+.1f deg) does not reach an extremum of V (near %+.0f or %+.0f deg)",
+                      s.angle_deg.front(), s.angle_deg.back(), wrap180_deg(-90.0 - s.nominal_phase_deg),
+                      wrap180_deg(90.0 - s.nominal_phase_deg));
+        return Estimate::failed(kReciprocalDifferential, Failure::not_applicable, buf);
+    }
+    Estimate e;
+    e.estimator = kReciprocalDifferential;
+    e.points_used = s.size();
+    const double hw = o.search_half_width_deg;
+    auto loc = [&](const double* v, const Feature& f) { return locate(s, v, f, hw); };
+    for (const auto& f : feats) e.positions.push_back(loc(s.output_v.data(), f));
+    for (const auto& p : e.positions) {
+        if (!p.ok) continue;
+        // Left of a minimum dV/dθ < 0, so the negative peak comes first; the
+        // other way round at a maximum. Reversed, noise made the peaks.
+        const bool minimum = wrap180_deg(p.near_deg + s.nominal_phase_deg) < 0;
+        const double pos = p.values[0].value, neg = p.values[1].value;
+        if (pos != neg && ((neg < pos) != minimum)) {
+            char buf[200];
+            std::snprintf(buf, sizeof buf,
+                          "near %+.0f deg the reciprocal peaks are in reverse order (+ve at %+.1f, -ve at %+.1f "
+                          "deg): noise dominates this estimate",
+                          p.near_deg, pos, neg);
+            e.notes.push_back(buf);
+        }
+    }
+    detail::finish_positions(e, s, feats, boot, loc);
+    return e;
+}
+
+}  // namespace tiltbench::est

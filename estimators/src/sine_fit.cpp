@@ -1,0 +1,49 @@
+#include "tiltbench/estimators/sine_fit.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+#include "linear_model.hpp"
+
+namespace tiltbench::est {
+
+Estimate sine_fit(const Sweep& s) {
+    if (s.size() < kMinPoints)
+        return Estimate::failed(kSineFit, Failure::invalid_input, "fewer than 5 points");
+    if (s.arc_deg() < kSineFitMinArcDeg) {
+        char buf[160];
+        std::snprintf(buf, sizeof buf, "the sweep spans %.1f deg; sine_fit needs at least %.0f deg", s.arc_deg(),
+                      kSineFitMinArcDeg);
+        return Estimate::failed(kSineFit, Failure::not_applicable, buf);
+    }
+    const detail::Trig t(s);
+    const auto f = detail::fit_harmonics<3>(s, t, s.output_v.data());
+    if (!f.ok)
+        return Estimate::failed(kSineFit, Failure::numerical,
+                                "the normal equations are singular: the angles do not separate offset and sine");
+    const auto ph = detail::fundamental_phase(f);
+    if (!(ph.amplitude > kMinAmplitudeSnr * ph.amplitude_u)) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf,
+                      "no sensitivity: the fitted amplitude %.3g V is within %.0f standard uncertainties "
+                      "(%.3g V) of zero",
+                      ph.amplitude, kMinAmplitudeSnr, ph.amplitude_u);
+        return Estimate::failed(kSineFit, Failure::invalid_input, buf);
+    }
+    Estimate e;
+    e.estimator = kSineFit;
+    e.ok = true;
+    e.misalignment_deg = wrap180_deg(ph.phase_rad * kDegPerRad - s.nominal_phase_deg);
+    e.uncertainty_deg = ph.phase_u_rad * kDegPerRad;
+    e.offset_v = f.coef(0);
+    e.sensitivity_v_per_g = ph.amplitude;
+    e.points_used = s.size();
+    e.residual_rms_v = std::sqrt(f.rss_v2 / static_cast<double>(s.size()));
+    e.values.push_back({"residual_sigma_v", std::sqrt(f.rss_v2 / f.dof)});
+    if (s.weighted()) e.values.push_back({"chi2_per_dof", f.sigma2});
+    e.values.push_back({"offset_uncertainty_v", std::sqrt(f.cov(0, 0))});
+    e.values.push_back({"sensitivity_uncertainty_v_per_g", ph.amplitude_u});
+    return e;
+}
+
+}  // namespace tiltbench::est

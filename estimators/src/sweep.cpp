@@ -1,0 +1,117 @@
+#include "tiltbench/estimators/sweep.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numeric>
+
+namespace tiltbench::est {
+namespace {
+
+std::string fmt(const char* format, double a, double b = 0.0) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, format, a, b);
+    return buf;
+}
+
+InputError point_error(std::size_t i, const std::string& what) {
+    return {"point " + std::to_string(i + 1) + ": " + what, i};
+}
+
+}  // namespace
+
+double wrap180_deg(double angle_deg) {
+    double a = std::fmod(angle_deg, 360.0);
+    if (a <= -180.0) a += 360.0;
+    if (a > 180.0) a -= 360.0;
+    return a;
+}
+
+PreparedSweep prepare_sweep(const Channel& c) {
+    PreparedSweep out;
+    const std::size_t n = c.angle_deg.size();
+    auto fail = [&](InputError e) {
+        out.error = std::move(e);
+        return out;
+    };
+    if (c.output_v.size() != n)
+        return fail({"angle and output have different lengths (" + std::to_string(n) + " and " +
+                         std::to_string(c.output_v.size()) + ")",
+                     std::nullopt});
+    const bool has_std = !c.output_std_v.empty();
+    const bool has_count = !c.sample_count.empty();
+    if (has_std && c.output_std_v.size() != n)
+        return fail({"output deviations have " + std::to_string(c.output_std_v.size()) +
+                         " values for " + std::to_string(n) + " points",
+                     std::nullopt});
+    if (has_count && c.sample_count.size() != n)
+        return fail({"sample counts have " + std::to_string(c.sample_count.size()) +
+                         " values for " + std::to_string(n) + " points",
+                     std::nullopt});
+    if (!std::isfinite(c.nominal_phase_deg))
+        return fail({"nominal phase is not a finite number", std::nullopt});
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!std::isfinite(c.angle_deg[i])) return fail(point_error(i, "angle is not a finite number"));
+        if (!std::isfinite(c.output_v[i])) return fail(point_error(i, "output is not a finite number"));
+        if (has_std && !(std::isfinite(c.output_std_v[i]) && c.output_std_v[i] > 0.0))
+            return fail(point_error(i, fmt("output standard deviation %g V is not a positive number",
+                                           c.output_std_v[i])));
+        if (has_count && !(std::isfinite(c.sample_count[i]) && c.sample_count[i] >= 1.0 &&
+                           c.sample_count[i] == std::floor(c.sample_count[i])))
+            return fail(point_error(i, fmt("sample count %g is not a whole number >= 1", c.sample_count[i])));
+    }
+
+    std::vector<std::size_t> order(n);
+    std::iota(order.begin(), order.end(), std::size_t{0});
+    const bool sorted = std::is_sorted(c.angle_deg.begin(), c.angle_deg.end());
+    if (!sorted)
+        std::stable_sort(order.begin(), order.end(),
+                         [&](std::size_t a, std::size_t b) { return c.angle_deg[a] < c.angle_deg[b]; });
+
+    Sweep s;
+    s.nominal_phase_deg = c.nominal_phase_deg;
+    s.input_points = n;
+    s.angle_deg.reserve(n);
+    s.output_v.reserve(n);
+    if (has_std) s.sigma_v.reserve(n);
+    std::size_t duplicates = 0;
+    for (std::size_t k = 0; k < n;) {
+        // A run of exact duplicates [k, end): average outputs; the mean's
+        // variance is the sum of variances over m².
+        std::size_t end = k + 1;
+        while (end < n && c.angle_deg[order[end]] == c.angle_deg[order[k]]) ++end;
+        const double m = static_cast<double>(end - k);
+        double sum_v = 0.0, sum_var = 0.0;
+        for (std::size_t j = k; j < end; ++j) {
+            const std::size_t i = order[j];
+            sum_v += c.output_v[i];
+            if (has_std) {
+                const double count = has_count ? c.sample_count[i] : 1.0;
+                sum_var += c.output_std_v[i] * c.output_std_v[i] / count;
+            }
+        }
+        s.angle_deg.push_back(c.angle_deg[order[k]]);
+        s.output_v.push_back(sum_v / m);
+        if (has_std) s.sigma_v.push_back(std::sqrt(sum_var) / m);
+        duplicates += end - k - 1;
+        k = end;
+    }
+    if (!sorted) s.notes.push_back("input was not sorted by angle: sorted");
+    if (duplicates > 0)
+        s.notes.push_back(std::to_string(duplicates) + " point(s) at duplicate angles averaged");
+
+    if (s.size() < kMinPoints)
+        return fail({std::to_string(s.size()) + " distinct angle(s), at least " + std::to_string(kMinPoints) +
+                         " are needed",
+                     std::nullopt});
+    const auto [lo, hi] = std::minmax_element(s.output_v.begin(), s.output_v.end());
+    const double scale = std::max({1.0, std::fabs(*lo), std::fabs(*hi)});
+    constexpr double kFlatRelative = 1e-12;
+    if (*hi - *lo <= kFlatRelative * scale)
+        return fail({fmt("the signal is flat (every output is %.6g V): no sensitivity to fit", *lo),
+                     std::nullopt});
+    out.sweep = std::move(s);
+    return out;
+}
+
+}  // namespace tiltbench::est

@@ -1,0 +1,27 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_executable(test_estimators
+  estimators/test_sweep.cpp
+  estimators/test_noiseless.cpp
+  estimators/test_estimator_details.cpp
+  estimators/test_monte_carlo.cpp
+  estimators/test_crb_reversal_stackup.cpp
+)
+target_include_directories(test_estimators PRIVATE support)
+target_link_libraries(test_estimators PRIVATE tiltbench_estimators GTest::gtest_main)
+gtest_discover_tests(test_estimators DISCOVERY_TIMEOUT 60)
+
+add_executable(test_config config/test_stackup_file.cpp)
+target_link_libraries(test_config PRIVATE tiltbench_config GTest::gtest_main)
+target_compile_definitions(test_config PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+gtest_discover_tests(test_config DISCOVERY_TIMEOUT 60)
+
+add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp)
+target_include_directories(test_daemon PRIVATE support)
+target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json GTest::gtest_main)
+target_compile_definitions(test_daemon PRIVATE
+  TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")
+add_dependencies(test_daemon tiltbench)
+gtest_discover_tests(test_daemon DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,72 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "synth.hpp"
+#include "tiltbench/estimators/crb.hpp"
+#include "tiltbench/estimators/reversal.hpp"
+#include "tiltbench/estimators/stackup.hpp"
+
+using namespace tiltbench;
+using namespace tiltbench::testing;
+
+TEST(CramerRao, FullCircleMatchesTheClosedForm) {
+    // N points evenly round 360 deg: F = diag(N, N/2, B^2 N/2)/σ², so
+    // crb(E) = σ / (B sqrt(N/2)) rad, the same with B known.
+    const int n = 360;
+    auto s = prepared(synth_channel(paper_sensor(0.3), -180, 179, 1));
+    ASSERT_EQ(s.size(), static_cast<std::size_t>(n));
+    const double sigma = 0.002, b = 0.1;
+    auto c = est::cramer_rao(s, {b, 0.3, sigma});
+    const double expected_deg = sigma / (b * std::sqrt(n / 2.0)) * est::kDegPerRad;
+    EXPECT_NEAR(c.crb_deg, expected_deg, 1e-9);
+    EXPECT_NEAR(c.crb_known_b_deg, expected_deg, 1e-9);
+}
+
+TEST(CramerRao, PartialArcIsWorseAndKnownSensitivityHelps) {
+    auto full = prepared(synth_channel(paper_sensor(), -180, 179, 1));
+    auto paper = prepared(synth_channel(paper_sensor()));
+    auto a = est::cramer_rao(full, {0.1, 0.42, 0.002});
+    auto b = est::cramer_rao(paper, {0.1, 0.42, 0.002});
+    EXPECT_GT(b.crb_deg, a.crb_deg * std::sqrt(360.0 / 201.0));  // more than fewer points explain
+    EXPECT_LT(b.crb_known_b_deg, b.crb_deg);
+    // The figure of issue 2's example output for the paper's sweep.
+    EXPECT_NEAR(b.crb_deg, 0.218, 0.01);
+}
+
+TEST(CramerRao, ScalesWithNoiseAndZeroNoiseIsZero) {
+    auto s = prepared(synth_channel(paper_sensor()));
+    auto one = est::cramer_rao(s, {0.1, 0.42, 0.001});
+    auto two = est::cramer_rao(s, {0.1, 0.42, 0.002});
+    EXPECT_NEAR(two.crb_deg, 2 * one.crb_deg, 1e-12);
+    EXPECT_EQ(est::cramer_rao(s, {0.1, 0.42, 0.0}).crb_deg, 0.0);
+}
+
+TEST(Reversal, SeparatesDeviceFromFixture) {
+    // device +0.42, fixture/inclinometer zero +0.15: the sweeps read 0.57 and -0.27.
+    auto r = est::combine_reversal(0.57, 0.2, -0.27, 0.2);
+    EXPECT_NEAR(r.device_misalignment_deg, 0.42, 1e-12);
+    EXPECT_NEAR(r.fixture_offset_deg, 0.15, 1e-12);
+    EXPECT_NEAR(r.device_uncertainty_deg, std::hypot(0.2, 0.2) / 2, 1e-12);
+    EXPECT_NEAR(r.fixture_uncertainty_deg, r.device_uncertainty_deg, 1e-15);
+}
+
+TEST(Stackup, ReproducesThePapersTable2) {
+    const std::vector<est::StackupLayer> layers = {
+        {"Evaluation Board", 50200, 1575, 1725}, {"Socket", 40132, 5400, 5600},
+        {"Package base", 40132, 940, 1092},      {"Epoxy", 40000, 45, 55},
+        {"Glass substrate", 8400, 699, 701},     {"Silicon", 8400, 11, 12}};
+    auto s = est::stackup(layers);
+    const double table2[] = {0.1712, 0.2855, 0.2170, 0.0143, 0.0136, 0.0068};
+    ASSERT_EQ(s.rows.size(), 6u);
+    for (int i = 0; i < 6; ++i) EXPECT_NEAR(s.rows[i].tilt_deg, table2[i], 0.5e-4) << s.rows[i].name;
+    EXPECT_NEAR(s.rows[1].thickness_difference_um, 200.0, 1e-12);
+    EXPECT_NEAR(s.worst_case_deg, 0.7085, 0.5e-4);
+    EXPECT_NEAR(s.largest_reversed_deg, 0.1374, 1e-4);  // "reduces to 0.1374"
+    EXPECT_EQ(s.largest_layer, "Socket");
+    EXPECT_EQ(s.smallest_layer, "Silicon");
+    EXPECT_NEAR(s.most_likely_deg, 0.4161, 1e-4);        // "This in our case is 0.4161"
+    double sum_sq = 0;
+    for (double t : table2) sum_sq += t * t;
+    EXPECT_NEAR(s.rss_deg, std::sqrt(sum_sq), 1e-4);
+}
