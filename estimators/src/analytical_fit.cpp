@@ -150,16 +150,30 @@ Estimate analytical_fit(const Sweep& s, const AnalyticalOptions& opt) {
                                 "Gauss-Newton did not converge in " + std::to_string(kGaussNewtonMaxIterations) +
                                     " iterations");
 
-    const int dof = static_cast<int>(n) - 2;
-    const double sigma2 = rss / dof;
+    // The noise from the free sine fit's residuals: with B fixed, an error in
+    // B leaves a sine in the residuals that is not noise (and is reported as
+    // a mismatch below, not hidden in u(E)).
+    const double sigma2 = lin.sigma2;
     const Eigen::Matrix2d inv = jtj.inverse();
     double var_e = sigma2 * inv(1, 1);
     double u_b = 0.0;
     if (!opt.sensitivity_v_per_g) {
-        // Each flip point is one sample of variance σ̂²/w: u(B)² = (σ₊² + σ₋²)/4.
-        u_b = std::sqrt(sigma2 * (1.0 / weight(flip.plus_index) + 1.0 / weight(flip.minus_index))) / 2.0;
+        // B = (V₊ − V₋)/2 shares its two points with the fit, so propagate to
+        // first order through both: Ê depends on each Vᵢ by
+        //   gᵢ = wᵢ [(JᵀWJ)⁻¹ Jᵢ]_E + (dE/dB)(±½ at the flip points),
+        // and var(Ê) = σ̂² Σ gᵢ² / wᵢ.
         const double de_db = -(inv * jts_b)(1);
-        var_e += de_db * de_db * u_b * u_b;
+        const double sa = std::sin(alpha), ca = std::cos(alpha);
+        double var = 0.0;
+        for (std::size_t i = 0; i < n; ++i) {
+            const double cs = t.c[i] * ca - t.s[i] * sa;
+            double g = weight(i) * (inv(1, 0) + inv(1, 1) * b * cs);
+            if (i == flip.plus_index) g += 0.5 * de_db;
+            if (i == flip.minus_index) g -= 0.5 * de_db;
+            var += g * g / weight(i);
+        }
+        var_e = sigma2 * var;
+        u_b = std::sqrt(sigma2 * (1.0 / weight(flip.plus_index) + 1.0 / weight(flip.minus_index))) / 2.0;
     }
 
     Estimate e;

@@ -26,11 +26,12 @@ struct Feature {
     const char* name() const { return extremum ? "extremum" : "slope_peak"; }
 };
 
-// The features whose nominal angle lies within the sweep's range, in order of
-// angle (each base angle repeated every 360° across a long tumble).
-inline std::vector<Feature> features_in(const Sweep& s, bool with_slope_peaks) {
+// The features whose nominal angle lies within the sweep's range widened by
+// the search half-width, in order of angle (each base angle repeated every
+// 360° across a long tumble).
+inline std::vector<Feature> features_in(const Sweep& s, bool with_slope_peaks, double margin_deg) {
     std::vector<Feature> out;
-    const double lo = s.angle_deg.front(), hi = s.angle_deg.back();
+    const double lo = s.angle_deg.front() - margin_deg, hi = s.angle_deg.back() + margin_deg;
     const double bases[] = {-90.0, 0.0, 90.0, 180.0};
     for (double base : bases) {
         const bool extremum = base == -90.0 || base == 90.0;
@@ -41,6 +42,33 @@ inline std::vector<Feature> features_in(const Sweep& s, bool with_slope_peaks) {
     }
     std::sort(out.begin(), out.end(), [](const Feature& a, const Feature& b) { return a.nominal_deg < b.nominal_deg; });
     return out;
+}
+
+// The zone searched for a feature: nominal ± half-width, cut to where the
+// method has data [have_lo, have_hi]. It must still reach kMinZoneHalfWidthDeg
+// either side of nominal, or the sweep does not reach the feature.
+inline constexpr double kMinZoneHalfWidthDeg = 3.0;
+struct Zone {
+    bool covered;
+    double lo_deg, hi_deg;
+    double have_lo_deg, have_hi_deg;
+};
+inline Zone search_zone(const Feature& f, double half_width_deg, double have_lo, double have_hi) {
+    const double margin = std::min(kMinZoneHalfWidthDeg, half_width_deg);
+    const double lo = std::max(f.nominal_deg - half_width_deg, have_lo);
+    const double hi = std::min(f.nominal_deg + half_width_deg, have_hi);
+    return {lo <= f.nominal_deg - margin && hi >= f.nominal_deg + margin, lo, hi, have_lo, have_hi};
+}
+inline std::string zone_error(const Feature& f, double half_width_deg, const Zone& z, const char* have) {
+    char buf[300];
+    std::snprintf(buf, sizeof buf,
+                  "the sweep does not reach the %s near %+.0f deg: the search needs %+.1f to %+.1f deg (at least "
+                  "%+.1f to %+.1f), %s %+.1f to %+.1f deg",
+                  f.extremum ? "extremum" : "slope peak", f.nominal_deg, f.nominal_deg - half_width_deg,
+                  f.nominal_deg + half_width_deg, f.nominal_deg - std::min(kMinZoneHalfWidthDeg, half_width_deg),
+                  f.nominal_deg + std::min(kMinZoneHalfWidthDeg, half_width_deg), have, z.have_lo_deg,
+                  z.have_hi_deg);
+    return buf;
 }
 
 // Welford running mean and variance.

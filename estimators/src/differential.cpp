@@ -61,15 +61,6 @@ double cubic_root(const double* x, const double* y) {
     return 0.5 * (lo + hi);
 }
 
-std::string fmt_zone(const char* what, double near_deg, double lo, double hi, double have_lo, double have_hi) {
-    char buf[260];
-    std::snprintf(buf, sizeof buf,
-                  "the sweep does not reach the %s near %+.0f deg: the search needs dV/dθ from %+.1f to %+.1f deg, "
-                  "the window gives it from %+.1f to %+.1f deg",
-                  what, near_deg, lo, hi, have_lo, have_hi);
-    return buf;
-}
-
 Position locate(const Sweep& s, const double* v, const Feature& f, const DerivativeOptions& o) {
     Position p;
     p.near_deg = f.nominal_deg;
@@ -87,12 +78,15 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Derivat
                   "-point window";
         return p;
     }
-    const double lo = f.nominal_deg - o.search_half_width_deg, hi = f.nominal_deg + o.search_half_width_deg;
-    const double have_lo = s.angle_deg[half], have_hi = s.angle_deg[n - 1 - half];
-    if (have_lo > lo || have_hi < hi) {
-        p.error = fmt_zone(f.extremum ? "extremum" : "slope peak", f.nominal_deg, lo, hi, have_lo, have_hi);
+    // The zone searched: ± the half-width around nominal, where the window
+    // gives a derivative.
+    const auto z = detail::search_zone(f, o.search_half_width_deg, s.angle_deg[half], s.angle_deg[n - 1 - half]);
+    if (!z.covered) {
+        p.error = detail::zone_error(f, o.search_half_width_deg, z, "the window gives dV/dθ");
         return p;
     }
+    const double lo = z.lo_deg, hi = z.hi_deg;
+    p.values = {{"zone_from_deg", lo}, {"zone_to_deg", hi}};
     std::size_t i0 = half;
     while (s.angle_deg[i0] < lo) ++i0;
     std::size_t i1 = n - 1 - half;
@@ -131,8 +125,8 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Derivat
     char buf[320];
     if (roots.empty()) {
         std::snprintf(buf, sizeof buf,
-                      "%s does not change sign within %+.1f..%+.1f deg: |E| beyond %.0f deg, or no %s there",
-                      dname, lo, hi, o.search_half_width_deg, f.extremum ? "extremum" : "slope peak");
+                      "%s does not change sign within %+.1f..%+.1f deg: no %s there (|E| too large?)", dname, lo,
+                      hi, f.extremum ? "extremum" : "slope peak");
         p.error = buf;
         return p;
     }
@@ -183,7 +177,7 @@ Estimate differential(const Sweep& s, const DerivativeOptions& o, const Bootstra
         return Estimate::failed(kDifferential, Failure::invalid_input, err);
     if (boot.replicates < 0)
         return Estimate::failed(kDifferential, Failure::invalid_input, "bootstrap replicates must be >= 0");
-    const auto feats = detail::features_in(s, true);
+    const auto feats = detail::features_in(s, true, o.search_half_width_deg);
     if (feats.empty()) {
         char buf[200];
         std::snprintf(buf, sizeof buf,

@@ -15,16 +15,13 @@ Position locate(const Sweep& s, const double* v, const Feature& f, double half_w
     p.near_deg = f.nominal_deg;
     p.feature = f.name();
     const std::size_t n = s.size();
-    const double lo = f.nominal_deg - half_width_deg, hi = f.nominal_deg + half_width_deg;
     char buf[260];
-    if (s.angle_deg.front() > lo || s.angle_deg.back() < hi) {
-        std::snprintf(buf, sizeof buf,
-                      "the sweep does not reach the extremum near %+.0f deg: the search needs %+.1f to %+.1f deg, "
-                      "the sweep covers %+.1f to %+.1f deg",
-                      f.nominal_deg, lo, hi, s.angle_deg.front(), s.angle_deg.back());
-        p.error = buf;
+    const auto z = detail::search_zone(f, half_width_deg, s.angle_deg.front(), s.angle_deg.back());
+    if (!z.covered) {
+        p.error = detail::zone_error(f, half_width_deg, z, "the sweep covers");
         return p;
     }
+    const double lo = z.lo_deg, hi = z.hi_deg;
     // (dV/dθ)⁻¹ from raw differences at the midpoints; the largest positive
     // and the most negative are the two sides of the asymptote.
     double best_pos = 0.0, best_neg = 0.0, m_pos = kNaN, m_neg = kNaN;
@@ -50,15 +47,15 @@ Position locate(const Sweep& s, const double* v, const Feature& f, double half_w
     if (std::isnan(m_pos) || std::isnan(m_neg)) {
         std::snprintf(buf, sizeof buf,
                       "(dV/dθ)⁻¹ has no asymptote within %+.1f..%+.1f deg: dV/dθ keeps one sign there "
-                      "(|E| beyond %.0f deg?)",
-                      lo, hi, half_width_deg);
+                      "(|E| too large?)",
+                      lo, hi);
         p.error = buf;
         return p;
     }
     p.ok = true;
     p.found_deg = 0.5 * (m_pos + m_neg);
     p.misalignment_deg = f.nominal_deg - p.found_deg;
-    p.values = {{"positive_peak_deg", m_pos}, {"negative_peak_deg", m_neg}};
+    p.values = {{"positive_peak_deg", m_pos}, {"negative_peak_deg", m_neg}, {"zone_from_deg", lo}, {"zone_to_deg", hi}};
     return p;
 }
 
@@ -71,7 +68,7 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
     if (boot.replicates < 0)
         return Estimate::failed(kReciprocalDifferential, Failure::invalid_input,
                                 "bootstrap replicates must be >= 0");
-    const auto feats = detail::features_in(s, false);
+    const auto feats = detail::features_in(s, false, o.search_half_width_deg);
     if (feats.empty()) {
         char buf[200];
         std::snprintf(buf, sizeof buf,

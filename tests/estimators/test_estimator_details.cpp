@@ -1,1 +1,277 @@
+// Behaviour of each estimator beyond the noiseless recovery: harmonics,
+// sensitivity sources, ambiguity, coverage of the sweep, the bootstrap.
 #include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "synth.hpp"
+#include "tiltbench/estimators/analytical_fit.hpp"
+#include "tiltbench/estimators/differential.hpp"
+#include "tiltbench/estimators/harmonic_fit.hpp"
+#include "tiltbench/estimators/reciprocal_differential.hpp"
+#include "tiltbench/estimators/sine_fit.hpp"
+#include "tiltbench/estimators/suite.hpp"
+
+using namespace tiltbench;
+using namespace tiltbench::testing;
+
+namespace {
+const est::BootstrapOptions kNoBootstrap{0, 1};
+
+bool has_note(const est::Estimate& e, const std::string& text) {
+    for (const auto& n : e.notes)
+        if (n.find(text) != std::string::npos) return true;
+    return false;
+}
+}  // namespace
+
+TEST(HarmonicFit, OnePercentSecondHarmonicBiasesSineFitByAboutOneDegree) {
+    // A 2nd harmonic of 1 % of B: K2 = 0.02 /g puts B·K2/2 = 1 mV on cos 2(θ+E).
+    auto m = paper_sensor(0.42);
+    m.k2_per_g = 0.02;
+    const auto s = prepared(synth_channel(m));
+    const auto sine = est::sine_fit(s);
+    const auto harm = est::harmonic_fit(s);
+    ASSERT_TRUE(sine.ok && harm.ok);
+    EXPECT_GT(std::fabs(sine.misalignment_deg - 0.42), 0.8);
+    EXPECT_LT(std::fabs(sine.misalignment_deg - 0.42), 1.3);
+    EXPECT_NEAR(harm.misalignment_deg, 0.42, 1e-6);
+    EXPECT_NEAR(harm.value("k2_per_g")->value, 0.02, 1e-9);
+    EXPECT_NEAR(harm.value("second_harmonic_v")->value, 0.001, 1e-9);
+}
+
+TEST(HarmonicFit, ThirdHarmonicGivesK3) {
+    auto m = paper_sensor(-1.3, 90.0);
+    m.k2_per_g = 0.01;
+    m.k3_per_g2 = 0.03;
+    const auto e = est::harmonic_fit(prepared(synth_channel(m)), {3, 0.01});
+    ASSERT_TRUE(e.ok) << e.error;
+    EXPECT_NEAR(e.misalignment_deg, -1.3, 1e-6);
+    EXPECT_NEAR(e.value("k2_per_g")->value, 0.01 / (1 + 0.75 * 0.03), 1e-9);  // per fundamental amplitude
+    EXPECT_NEAR(e.value("k3_per_g2")->value, 0.03 / (1 + 0.75 * 0.03), 1e-9);
+}
+
+TEST(HarmonicFit, SignificanceTellsWhichFitToTrust) {
+    auto with = paper_sensor(0.42);
+    with.k2_per_g = 0.05;
+    const auto yes = est::harmonic_fit(prepared(synth_channel(with, -110, 90, 1, 0.002, 3)));
+    ASSERT_TRUE(yes.ok);
+    EXPECT_EQ(yes.value("second_harmonic_significant")->value, 1.0);
+    EXPECT_LT(yes.value("second_harmonic_p")->value, 1e-6);
+    EXPECT_TRUE(has_note(yes, "trust harmonic_fit"));
+
+    const auto no = est::harmonic_fit(prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 3)));
+    ASSERT_TRUE(no.ok);
+    EXPECT_EQ(no.value("second_harmonic_significant")->value, 0.0);
+    EXPECT_GT(no.value("uncertainty_inflation")->value, 2.0);
+    EXPECT_TRUE(has_note(no, "sine_fit is the better estimate"));
+}
+
+TEST(HarmonicFit, RejectsBadOptionsAndShortArcs) {
+    const auto s = prepared(synth_channel(paper_sensor()));
+    EXPECT_EQ(est::harmonic_fit(s, {4, 0.01}).failure, est::Failure::invalid_input);
+    EXPECT_EQ(est::harmonic_fit(s, {2, 0.0}).failure, est::Failure::invalid_input);
+    const auto short_arc = est::harmonic_fit(prepared(synth_channel(paper_sensor(), -100, -40, 1)));
+    EXPECT_EQ(short_arc.failure, est::Failure::not_applicable);
+    EXPECT_NE(short_arc.error.find("needs 90 deg"), std::string::npos) << short_arc.error;
+}
+
+TEST(AnalyticalFit, SensitivityFromTheFlipPoints) {
+    const auto s = prepared(synth_channel(paper_sensor(0.0)));
+    const auto flip = est::flip_sensitivity(s);
+    ASSERT_TRUE(flip.ok) << flip.error;
+    EXPECT_NEAR(flip.sensitivity_v_per_g, 0.1, 1e-12);
+    EXPECT_EQ(flip.plus_1g_angle_deg, 90.0);
+    EXPECT_EQ(flip.minus_1g_angle_deg, -90.0);
+    const auto e = est::analytical_fit(s);
+    ASSERT_TRUE(e.ok);
+    EXPECT_NEAR(e.misalignment_deg, 0.0, 1e-6);
+    EXPECT_EQ(e.value("sensitivity_source")->value, 1.0);
+}
+
+TEST(AnalyticalFit, FlipPointsFollowTheNominalPhase) {
+    // φ0 = 180: +1 g at θ = -90, -1 g at θ = +90.
+    const auto s = prepared(synth_channel(paper_sensor(0.0, 180.0)));
+    const auto flip = est::flip_sensitivity(s);
+    ASSERT_TRUE(flip.ok) << flip.error;
+    EXPECT_EQ(flip.plus_1g_angle_deg, -90.0);
+    EXPECT_NEAR(flip.sensitivity_v_per_g, 0.1, 1e-12);
+}
+
+TEST(AnalyticalFit, NoFlipPointsSaysToGiveTheSensitivity) {
+    const auto e = est::analytical_fit(prepared(synth_channel(paper_sensor(), -60, 60, 1)));
+    EXPECT_FALSE(e.ok);
+    EXPECT_EQ(e.failure, est::Failure::not_applicable);
+    EXPECT_NE(e.error.find("--sensitivity"), std::string::npos) << e.error;
+    EXPECT_TRUE(std::isnan(e.misalignment_deg));
+}
+
+TEST(AnalyticalFit, WrongPhaseGivesNegativeFlipSensitivity) {
+    auto c = synth_channel(paper_sensor(0.0, 180.0));
+    c.nominal_phase_deg = 0.0;  // the user forgot the channel is inverted
+    const auto e = est::analytical_fit(prepared(c));
+    EXPECT_FALSE(e.ok);
+    EXPECT_NE(e.error.find("nominal phase"), std::string::npos) << e.error;
+}
+
+TEST(AnalyticalFit, WrongGivenSensitivityIsFlagged) {
+    const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 9));
+    const auto e = est::analytical_fit(s, {0.09});
+    ASSERT_TRUE(e.ok);
+    EXPECT_TRUE(has_note(e, "differs from the data's own amplitude"));
+    const auto fine = est::analytical_fit(s, {0.1});
+    EXPECT_FALSE(has_note(fine, "differs"));
+    EXPECT_EQ(est::analytical_fit(s, {-0.1}).failure, est::Failure::invalid_input);
+}
+
+TEST(Differential, SeveralSignChangesAreReportedNotPicked) {
+    // A 5-point window on 2 mV noise: dV/dθ flips sign many times near -90.
+    const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 11));
+    est::DerivativeOptions o;
+    o.window_points = 5;
+    const auto e = est::differential(s, o, kNoBootstrap);
+    ASSERT_FALSE(e.positions.empty());
+    const auto& p = e.positions.front();
+    EXPECT_EQ(p.near_deg, -90.0);
+    EXPECT_FALSE(p.ok);
+    EXPECT_NE(p.error.find("sign changes of dV/dθ near -90 deg"), std::string::npos) << p.error;
+    EXPECT_NE(p.error.find("widen the window"), std::string::npos);
+    EXPECT_TRUE(std::isnan(p.misalignment_deg));
+}
+
+TEST(Differential, ExtremumOutsideTheSearchZone) {
+    const auto s = prepared(synth_channel(paper_sensor(15.0), -130, 90, 1));
+    const auto e = est::differential(s, {}, kNoBootstrap);
+    ASSERT_FALSE(e.positions.empty());
+    EXPECT_FALSE(e.positions.front().ok);
+    EXPECT_NE(e.positions.front().error.find("does not change sign"), std::string::npos) << e.positions.front().error;
+}
+
+TEST(Differential, SweepThatMissesEveryFeature) {
+    const auto e = est::differential(prepared(synth_channel(paper_sensor(), -60, -20, 1)), {}, kNoBootstrap);
+    EXPECT_FALSE(e.ok);
+    EXPECT_EQ(e.failure, est::Failure::not_applicable);
+    EXPECT_NE(e.error.find("contains no extremum or slope peak"), std::string::npos) << e.error;
+}
+
+TEST(Differential, EdgeOfTheSweepIsNotCovered) {
+    // -110..+90: the extremum near +90 has no room for the window.
+    const auto e = est::differential(prepared(synth_channel(paper_sensor())), {}, kNoBootstrap);
+    ASSERT_EQ(e.positions.size(), 3u);
+    EXPECT_EQ(e.positions.back().near_deg, 90.0);
+    EXPECT_FALSE(e.positions.back().ok);
+    EXPECT_NE(e.positions.back().error.find("does not reach the extremum near +90 deg"), std::string::npos);
+}
+
+TEST(Differential, NonUniformSpacingIsHandled) {
+    // A dense zone of 0.25 deg steps around -90 inside 2 deg steps.
+    est::Channel c;
+    const auto m = paper_sensor(0.42);
+    for (double a = -110; a < -100; a += 2) c.angle_deg.push_back(a);
+    for (double a = -100; a < -80; a += 0.25) c.angle_deg.push_back(a);
+    for (double a = -80; a <= 90; a += 2) c.angle_deg.push_back(a);
+    for (double a : c.angle_deg) c.output_v.push_back(est::model_output_v(m, a));
+    const auto e = est::differential(prepared(c), {}, kNoBootstrap);
+    ASSERT_TRUE(e.ok) << e.error;
+    for (const auto& p : e.positions)
+        if (p.ok) {
+            EXPECT_NEAR(p.misalignment_deg, 0.42, 1e-6) << p.feature << " near " << p.near_deg;
+        }
+}
+
+TEST(Differential, RejectsBadOptions) {
+    const auto s = prepared(synth_channel(paper_sensor()));
+    for (auto [w, p] : {std::pair{20, 2}, std::pair{1, 2}, std::pair{3, 2}, std::pair{21, 0}, std::pair{21, 5}}) {
+        est::DerivativeOptions o;
+        o.window_points = w;
+        o.polynomial_order = p;
+        const auto e = est::differential(s, o, kNoBootstrap);
+        EXPECT_EQ(e.failure, est::Failure::invalid_input) << w << "," << p;
+        EXPECT_FALSE(e.error.empty());
+    }
+}
+
+TEST(Bootstrap, SameSeedSameUncertaintyOtherSeedOther) {
+    const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 21));
+    const auto a = est::differential(s, {}, {100, 5});
+    const auto b = est::differential(s, {}, {100, 5});
+    const auto c = est::differential(s, {}, {100, 6});
+    ASSERT_TRUE(a.ok && b.ok && c.ok);
+    EXPECT_EQ(a.uncertainty_deg, b.uncertainty_deg);
+    EXPECT_NE(a.uncertainty_deg, c.uncertainty_deg);
+    EXPECT_GT(a.uncertainty_deg, 0.5);
+    EXPECT_EQ(a.misalignment_deg, c.misalignment_deg);  // the estimate itself is not resampled
+}
+
+TEST(Bootstrap, HeadlineIsThePositionWithTheSmallestUncertainty) {
+    const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 22));
+    const auto e = est::differential(s, {}, {200, 1});
+    ASSERT_TRUE(e.ok);
+    for (const auto& p : e.positions)
+        if (p.ok) {
+            EXPECT_GE(p.uncertainty_deg, e.uncertainty_deg);
+        }
+    EXPECT_TRUE(has_note(e, "headline from the"));
+}
+
+TEST(ReciprocalDifferential, PeaksFlankTheAsymptote) {
+    // Noiseless, E = 0.42: dV/dθ crosses zero at -90.42, between the
+    // midpoints -90.5 and -89.5: the -ve peak left, the +ve right.
+    const auto e = est::reciprocal_differential(prepared(synth_channel(paper_sensor(0.42))), {}, kNoBootstrap);
+    ASSERT_TRUE(e.ok);
+    const auto& p = e.positions.front();
+    ASSERT_TRUE(p.ok);
+    EXPECT_EQ(p.values[0].name, "positive_peak_deg");
+    EXPECT_DOUBLE_EQ(p.values[0].value, -89.5);
+    EXPECT_DOUBLE_EQ(p.values[1].value, -90.5);
+    EXPECT_DOUBLE_EQ(p.found_deg, -90.0);
+    EXPECT_DOUBLE_EQ(e.misalignment_deg, 0.0);
+}
+
+TEST(ReciprocalDifferential, SweepNotReachingTheExtremum) {
+    const auto e = est::reciprocal_differential(prepared(synth_channel(paper_sensor(), -88, 60, 1)), {}, kNoBootstrap);
+    EXPECT_FALSE(e.ok);
+    EXPECT_NE(e.error.find("does not reach the extremum near -90 deg"), std::string::npos) << e.error;
+    const auto none = est::reciprocal_differential(prepared(synth_channel(paper_sensor(), -60, 60, 1)), {}, kNoBootstrap);
+    EXPECT_FALSE(none.ok);
+    EXPECT_NE(none.error.find("does not reach an extremum"), std::string::npos) << none.error;
+}
+
+TEST(Suite, RunsEveryEstimatorAndReportsEfficiency) {
+    const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 31));
+    const auto a = est::analyze_channel(s);
+    ASSERT_FALSE(a.input_error);
+    ASSERT_EQ(a.estimates.size(), 5u);
+    const char* names[] = {est::kSineFit, est::kHarmonicFit, est::kAnalyticalFit, est::kDifferential,
+                           est::kReciprocalDifferential};
+    for (int i = 0; i < 5; ++i) {
+        EXPECT_EQ(a.estimates[i].estimator, names[i]);
+        EXPECT_TRUE(a.estimates[i].ok) << names[i] << ": " << a.estimates[i].error;
+        ASSERT_TRUE(a.estimates[i].efficiency) << names[i];
+        EXPECT_GT(*a.estimates[i].efficiency, 0.0);
+    }
+    EXPECT_NEAR(a.noise_v, 0.002, 0.0003);
+    EXPECT_NEAR(a.crb.crb_deg, 0.218, 0.03);
+    EXPECT_NEAR(*a.find(est::kSineFit)->efficiency, 1.0, 0.05);
+    EXPECT_LT(*a.find(est::kDifferential)->efficiency, 0.1);
+}
+
+TEST(Suite, WeightedSweepUsesTheDeviations) {
+    // Points near +90 ten times noisier, and said so: the weighted fit beats
+    // the same data unweighted.
+    auto c = synth_channel(paper_sensor(0.42));
+    std::mt19937_64 rng(5);
+    std::normal_distribution<double> z(0, 1);
+    for (std::size_t i = 0; i < c.angle_deg.size(); ++i) {
+        const double sd = c.angle_deg[i] > 0 ? 0.02 : 0.002;
+        c.output_v[i] += sd * z(rng);
+        c.output_std_v.push_back(sd);
+    }
+    const auto weighted = est::sine_fit(prepared(c));
+    c.output_std_v.clear();
+    const auto plain = est::sine_fit(prepared(c));
+    ASSERT_TRUE(weighted.ok && plain.ok);
+    EXPECT_LT(weighted.uncertainty_deg, 0.6 * plain.uncertainty_deg);
+    EXPECT_NEAR(weighted.value("chi2_per_dof")->value, 1.0, 0.3);
+    EXPECT_LT(std::fabs(weighted.misalignment_deg - 0.42), 4 * weighted.uncertainty_deg);
+}

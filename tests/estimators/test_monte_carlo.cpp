@@ -1,1 +1,161 @@
+// Monte Carlo under the paper's conditions (-110..+90 deg, 1 deg steps,
+// B = 0.1 V/g, σ = 2 mV), fixed seeds. The fits must be efficient and
+// honest; the paper's derivative methods are measured and pinned loosely.
 #include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include "synth.hpp"
+#include "tiltbench/estimators/analytical_fit.hpp"
+#include "tiltbench/estimators/crb.hpp"
+#include "tiltbench/estimators/differential.hpp"
+#include "tiltbench/estimators/harmonic_fit.hpp"
+#include "tiltbench/estimators/reciprocal_differential.hpp"
+#include "tiltbench/estimators/sine_fit.hpp"
+
+using namespace tiltbench;
+using namespace tiltbench::testing;
+
+namespace {
+
+constexpr double kTrueE = 0.42;
+constexpr std::uint64_t kSeedBase = 20150630;
+
+struct Stats {
+    int runs = 0, ok = 0, covered = 0;
+    double sum_err = 0, sum_sq = 0;
+    std::vector<double> reported;
+    void add(const est::Estimate& e) {
+        ++runs;
+        if (!e.ok) return;
+        ++ok;
+        const double err = e.misalignment_deg - kTrueE;
+        sum_err += err;
+        sum_sq += err * err;
+        if (std::fabs(err) <= e.uncertainty_deg) ++covered;
+        reported.push_back(e.uncertainty_deg);
+    }
+    double bias() const { return sum_err / ok; }
+    double rmse() const { return std::sqrt(sum_sq / ok); }
+    double coverage() const { return static_cast<double>(covered) / ok; }
+    double median_reported() {
+        std::nth_element(reported.begin(), reported.begin() + reported.size() / 2, reported.end());
+        return reported[reported.size() / 2];
+    }
+};
+
+est::Sweep paper_sweep(int k) {
+    return prepared(synth_channel(paper_sensor(kTrueE), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, kPaperNoiseV,
+                                  kSeedBase + static_cast<std::uint64_t>(k)));
+}
+
+double paper_crb_deg(bool known_b) {
+    const auto c = est::cramer_rao(paper_sweep(0), {0.1, kTrueE, kPaperNoiseV});
+    return known_b ? c.crb_known_b_deg : c.crb_deg;
+}
+
+}  // namespace
+
+TEST(MonteCarlo, SineFitIsUnbiasedEfficientAndHonest) {
+    const int sweeps = 2000;  // binomial σ of the coverage: 1 %
+    Stats st;
+    for (int k = 0; k < sweeps; ++k) st.add(est::sine_fit(paper_sweep(k)));
+    const double crb = paper_crb_deg(false);
+    std::printf("sine_fit: bias %+.4f deg, RMSE %.4f deg, CRB %.4f deg, coverage %.3f\n", st.bias(), st.rmse(), crb,
+                st.coverage());
+    ASSERT_EQ(st.ok, sweeps);
+    EXPECT_LT(std::fabs(st.bias()), 0.1 * crb);
+    EXPECT_NEAR(st.rmse() / crb, 1.0, 0.10);
+    EXPECT_NEAR(st.coverage(), 0.68, 0.05);
+}
+
+TEST(MonteCarlo, AnalyticalFitWithKnownSensitivityReachesItsBound) {
+    const int sweeps = 1000;
+    Stats st;
+    for (int k = 0; k < sweeps; ++k) st.add(est::analytical_fit(paper_sweep(k), {0.1}));
+    const double crb = paper_crb_deg(true);
+    std::printf("analytical_fit (B known): bias %+.4f, RMSE %.4f, CRB(B known) %.4f, coverage %.3f\n", st.bias(),
+                st.rmse(), crb, st.coverage());
+    ASSERT_EQ(st.ok, sweeps);
+    EXPECT_LT(std::fabs(st.bias()), 0.1 * crb);
+    EXPECT_NEAR(st.rmse() / crb, 1.0, 0.10);
+    EXPECT_NEAR(st.coverage(), 0.68, 0.05);
+}
+
+TEST(MonteCarlo, AnalyticalFitWithFlipPointSensitivityCarriesItsUncertainty) {
+    // B from two single noisy points: E is much worse, and the reported
+    // uncertainty, which propagates u(B), must say so.
+    const int sweeps = 1000;
+    Stats st;
+    for (int k = 0; k < sweeps; ++k) st.add(est::analytical_fit(paper_sweep(k)));
+    std::printf("analytical_fit (flip B): bias %+.4f, RMSE %.4f, median u %.4f, coverage %.3f\n", st.bias(),
+                st.rmse(), st.median_reported(), st.coverage());
+    ASSERT_EQ(st.ok, sweeps);
+    EXPECT_GT(st.rmse(), 1.5 * paper_crb_deg(false));
+    EXPECT_NEAR(st.coverage(), 0.68, 0.05);
+}
+
+TEST(MonteCarlo, HarmonicFitIsHonestAndCostsUncertaintyOnAPartialArc) {
+    const int sweeps = 1000;
+    Stats st;
+    int false_alarms = 0;
+    for (int k = 0; k < sweeps; ++k) {
+        const auto e = est::harmonic_fit(paper_sweep(k));
+        st.add(e);
+        if (e.ok && e.value("second_harmonic_significant")->value > 0.5) ++false_alarms;
+    }
+    const double inflation = st.rmse() / paper_crb_deg(false);
+    std::printf("harmonic_fit: RMSE %.4f deg (%.1fx the sine CRB), coverage %.3f, false alarms %d/%d\n", st.rmse(),
+                inflation, st.coverage(), false_alarms, sweeps);
+    EXPECT_LT(std::fabs(st.bias()), 0.1 * st.rmse());
+    EXPECT_NEAR(st.coverage(), 0.68, 0.05);
+    EXPECT_GT(inflation, 2.0);  // "inflates the uncertainty several-fold"
+    // The F-test at p < 0.01 raises about 1 % false alarms (binomial σ 0.3 %).
+    EXPECT_LT(false_alarms, sweeps * 0.025);
+}
+
+TEST(MonteCarlo, PapersDerivativeMethodsMeasured) {
+    // Point estimates only (no bootstrap), default options: window 21, order 2,
+    // search ±10 deg. Pinned loosely around the measured values (500 sweeps,
+    // seeds 20150630+k): differential RMSE 2.1 deg with ~12 % of sweeps
+    // ambiguous; reciprocal RMSE 4.1 deg — 10 to 20 times the CRB.
+    const int sweeps = 500;
+    Stats diff, recip;
+    for (int k = 0; k < sweeps; ++k) {
+        const auto s = paper_sweep(k);
+        diff.add(est::differential(s, {}, {0, 1}));
+        recip.add(est::reciprocal_differential(s, {}, {0, 1}));
+    }
+    std::printf("differential: %d/%d located, RMSE %.3f deg; reciprocal_differential: %d/%d, RMSE %.3f deg\n",
+                diff.ok, sweeps, diff.rmse(), recip.ok, sweeps, recip.rmse());
+    EXPECT_GT(diff.ok, sweeps * 0.75);
+    EXPECT_GT(diff.rmse(), 1.2);
+    EXPECT_LT(diff.rmse(), 3.2);
+    EXPECT_EQ(recip.ok, sweeps);
+    EXPECT_GT(recip.rmse(), 2.5);
+    EXPECT_LT(recip.rmse(), 5.8);  // a uniform guess over ±10 deg would score 5.8
+}
+
+TEST(MonteCarlo, BootstrapUncertaintyOfTheDerivativeMethodsIsRealistic) {
+    // The reported bootstrap uncertainty should match the real scatter
+    // within a factor of 1.5 (median over sweeps).
+    const int sweeps = 100;
+    Stats diff, recip;
+    for (int k = 0; k < sweeps; ++k) {
+        const auto s = paper_sweep(k);
+        const est::BootstrapOptions boot{200, 7u + static_cast<std::uint64_t>(k)};
+        diff.add(est::differential(s, {}, boot));
+        recip.add(est::reciprocal_differential(s, {}, boot));
+    }
+    const double d_ratio = diff.median_reported() / diff.rmse();
+    const double r_ratio = recip.median_reported() / recip.rmse();
+    std::printf("bootstrap u / RMSE: differential %.2f (coverage %.2f), reciprocal %.2f (coverage %.2f)\n", d_ratio,
+                diff.coverage(), r_ratio, recip.coverage());
+    EXPECT_GT(d_ratio, 1 / 1.5);
+    EXPECT_LT(d_ratio, 1.5);
+    EXPECT_GT(r_ratio, 1 / 1.5);
+    EXPECT_LT(r_ratio, 1.5);
+}

@@ -3,9 +3,10 @@
 //     V = A + B · sin(θ + φ0 + E)
 //
 // with B known, for A and E by Gauss–Newton least squares (started from
-// sine_fit). u(E) from σ̂²(JᵀWJ)⁻¹, J = [1, B cos(θ+φ0+E)], plus the
-// propagated uncertainty of B when B came from the sweep's flip points:
-// dE/dB = −[(JᵀWJ)⁻¹ JᵀW s]_E with sᵢ = sin(θᵢ+φ0+E).
+// sine_fit). u(E) from σ̂²(JᵀWJ)⁻¹, J = [1, B cos(θ+φ0+E)], σ̂² from the free
+// sine fit's residuals; when B came from the sweep's flip points, the first-
+// order propagation through both the fit and B, with
+// dE/dB = −[(JᵀWJ)⁻¹ JᵀW s]_E, sᵢ = sin(θᵢ+φ0+E).
 //
 // B is given, or taken from the ±1 g flip points: half the difference of the
 // outputs nearest θ+φ0 = +90° and −90°, each within kFlipToleranceDeg.
