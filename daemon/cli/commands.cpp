@@ -1,10 +1,13 @@
+#include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <ostream>
+#include <random>
 #include <sstream>
 
 #include "tiltbench/config/stackup.hpp"
@@ -109,6 +112,49 @@ int cmd_stackup(const StackupArgs& args, std::ostream& out, std::ostream& err) {
                   s.most_likely_deg, s.largest_layer.c_str(), s.largest_reversed_deg, s.smallest_layer.c_str(),
                   s.smallest_reversed_deg);
     out << buf;
+    return kExitOk;
+}
+
+int cmd_simulate(const SimulateArgs& a, std::ostream& out, std::ostream& err) {
+    constexpr double kMaxPoints = 1e6;
+    if (!(a.step_deg > 0.0) || !(a.to_deg >= a.from_deg) || (a.to_deg - a.from_deg) / a.step_deg > kMaxPoints) {
+        err << "tiltbench simulate: --from-deg, --to-deg and --step-deg must give 1 to 1000000 points\n";
+        return kExitUsage;
+    }
+    if (!(a.noise_v >= 0.0) || a.samples < 1) {
+        err << "tiltbench simulate: --noise-v must be >= 0 and --samples >= 1\n";
+        return kExitUsage;
+    }
+    std::mt19937_64 rng(a.seed);
+    std::normal_distribution<double> z(0.0, 1.0);
+    char buf[256];
+    const auto& m = a.model;
+    std::snprintf(buf, sizeof buf,
+                  "# tiltbench simulate: A %.6g V, B %.6g V/g, E %+.6g deg, phi0 %.6g deg, K2 %.6g /g, "
+                  "noise %.6g V per sample, %d sample(s) per point, seed %llu\n",
+                  m.offset_v, m.sensitivity_v_per_g, m.misalignment_deg, m.nominal_phase_deg, m.k2_per_g,
+                  a.noise_v, a.samples, static_cast<unsigned long long>(a.seed));
+    out << buf;
+    out << (a.samples > 1 ? "angle_deg,output_v,output_v_std,output_v_n\n" : "angle_deg,output_v\n");
+    const long n = std::lround((a.to_deg - a.from_deg) / a.step_deg) + 1;
+    for (long i = 0; i < n; ++i) {
+        const double angle = a.from_deg + static_cast<double>(i) * a.step_deg;
+        const double v = est::model_output_v(m, angle);
+        double sum = 0.0, sum_sq = 0.0;
+        for (int k = 0; k < a.samples; ++k) {
+            const double x = v + a.noise_v * z(rng);
+            sum += x;
+            sum_sq += x * x;
+        }
+        const double mean = sum / a.samples;
+        if (a.samples > 1) {
+            const double var = std::max(0.0, (sum_sq - a.samples * mean * mean) / (a.samples - 1));
+            std::snprintf(buf, sizeof buf, "%.4f,%.7f,%.7f,%d\n", angle, mean, std::sqrt(var), a.samples);
+        } else {
+            std::snprintf(buf, sizeof buf, "%.4f,%.7f\n", angle, mean);
+        }
+        out << buf;
+    }
     return kExitOk;
 }
 

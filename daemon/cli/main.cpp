@@ -52,6 +52,21 @@ int main(int argc, char** argv) {
     stackup->add_option("file", st.file, "Stack-up JSON file (see config/examples/stackup-paper.json)")->required();
     stackup->add_flag("--json", st.json, "Print the results as JSON");
 
+    daemon::SimulateArgs sim;
+    auto* simulate = app.add_subcommand("simulate", "Write a simulated sweep CSV of one channel from the sensor model");
+    simulate->add_option("--offset-v", sim.model.offset_v, "Zero-g offset A, V")->capture_default_str();
+    simulate->add_option("--sensitivity", sim.model.sensitivity_v_per_g, "Sensitivity B, V/g")->capture_default_str();
+    simulate->add_option("--misalignment-deg", sim.model.misalignment_deg, "Misalignment E, deg")->capture_default_str();
+    simulate->add_option("--nominal-phase-deg", sim.model.nominal_phase_deg, "Nominal phase phi0, deg")
+        ->capture_default_str();
+    simulate->add_option("--k2", sim.model.k2_per_g, "Second-order nonlinearity K2, 1/g")->capture_default_str();
+    simulate->add_option("--noise-v", sim.noise_v, "Noise of one sample, V")->capture_default_str();
+    simulate->add_option("--samples", sim.samples, "Samples averaged per point")->capture_default_str();
+    simulate->add_option("--from-deg", sim.from_deg, "First angle, deg")->capture_default_str();
+    simulate->add_option("--to-deg", sim.to_deg, "Last angle, deg")->capture_default_str();
+    simulate->add_option("--step-deg", sim.step_deg, "Angle step, deg")->capture_default_str();
+    simulate->add_option("--seed", sim.seed, "Noise seed")->capture_default_str();
+
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
@@ -66,5 +81,6 @@ int main(int argc, char** argv) {
         return daemon::cmd_analyze(an, std::cout, std::cerr);
     }
     if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
+    if (*simulate) return daemon::cmd_simulate(sim, std::cout, std::cerr);
     return daemon::kExitUsage;
 }

@@ -82,7 +82,9 @@ static Estimate harmonic_fit_k(const Sweep& s, const HarmonicOptions& opt) {
     e.values.push_back({"second_harmonic_significant", significant ? 1.0 : 0.0});
     e.values.push_back({"uncertainty_inflation", inflation});
     char buf[240];
-    if (significant)
+    if (full.rss_weighted <= floor)
+        e.notes.push_back("residuals at rounding level: no test of the harmonics");
+    else if (significant)
         std::snprintf(buf, sizeof buf,
                       "2nd harmonic significant (p = %.2g, K2 = %.3g /g): sine_fit is biased, trust harmonic_fit",
                       p2, k2);

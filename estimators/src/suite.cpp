@@ -36,6 +36,13 @@ ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
     const Estimate& model = (significant && significant->value > 0.5) ? hf : sf;
     if (!model.ok) return out;
     out.crb = cramer_rao(s, {*model.sensitivity_v_per_g, model.misalignment_deg, scale});
+    // Residuals at rounding level: every uncertainty is rounding noise and
+    // their ratios mean nothing.
+    constexpr double kNoiselessRelative = 1e-9;
+    if (out.noise_v <= kNoiselessRelative * *model.sensitivity_v_per_g) {
+        out.notes.push_back("noiseless data: uncertainties are at rounding level, efficiencies not computed");
+        return out;
+    }
     for (auto& e : out.estimates)
         if (e.ok && e.uncertainty_deg > 0.0 && std::isfinite(e.uncertainty_deg) && std::isfinite(out.crb.crb_deg))
             e.efficiency = std::pow(out.crb.crb_deg / e.uncertainty_deg, 2);

@@ -29,6 +29,7 @@ double wrap180_deg(double angle_deg) {
 
 PreparedSweep prepare_sweep(const Channel& c) {
     PreparedSweep out;
+    std::string out_notes_small_n;
     const std::size_t n = c.angle_deg.size();
     auto fail = [&](InputError e) {
         out.error = std::move(e);
@@ -61,6 +62,17 @@ PreparedSweep prepare_sweep(const Channel& c) {
             return fail(point_error(i, fmt("sample count %g is not a whole number >= 1", c.sample_count[i])));
     }
 
+    bool use_std = has_std;
+    if (has_std && has_count) {
+        const double fewest = *std::min_element(c.sample_count.begin(), c.sample_count.end());
+        if (fewest < kMinSamplesForWeights) {
+            use_std = false;
+            out_notes_small_n = fmt("per-point deviations not used as weights: a point averages only %g samples "
+                                    "(%g needed for a deviation to be trusted); unweighted fit",
+                                    fewest, kMinSamplesForWeights);
+        }
+    }
+
     std::vector<std::size_t> order(n);
     std::iota(order.begin(), order.end(), std::size_t{0});
     const bool sorted = std::is_sorted(c.angle_deg.begin(), c.angle_deg.end());
@@ -73,7 +85,7 @@ PreparedSweep prepare_sweep(const Channel& c) {
     s.input_points = n;
     s.angle_deg.reserve(n);
     s.output_v.reserve(n);
-    if (has_std) s.sigma_v.reserve(n);
+    if (use_std) s.sigma_v.reserve(n);
     std::size_t duplicates = 0;
     for (std::size_t k = 0; k < n;) {
         // A run of exact duplicates [k, end): average outputs; the mean's
@@ -85,18 +97,19 @@ PreparedSweep prepare_sweep(const Channel& c) {
         for (std::size_t j = k; j < end; ++j) {
             const std::size_t i = order[j];
             sum_v += c.output_v[i];
-            if (has_std) {
+            if (use_std) {
                 const double count = has_count ? c.sample_count[i] : 1.0;
                 sum_var += c.output_std_v[i] * c.output_std_v[i] / count;
             }
         }
         s.angle_deg.push_back(c.angle_deg[order[k]]);
         s.output_v.push_back(sum_v / m);
-        if (has_std) s.sigma_v.push_back(std::sqrt(sum_var) / m);
+        if (use_std) s.sigma_v.push_back(std::sqrt(sum_var) / m);
         duplicates += end - k - 1;
         k = end;
     }
     if (!sorted) s.notes.push_back("input was not sorted by angle: sorted");
+    if (!out_notes_small_n.empty()) s.notes.push_back(out_notes_small_n);
     if (duplicates > 0)
         s.notes.push_back(std::to_string(duplicates) + " point(s) at duplicate angles averaged");
 

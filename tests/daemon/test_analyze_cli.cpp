@@ -1,1 +1,202 @@
+// The real `tiltbench` binary: analyze, stackup, simulate; output, JSON
+// shape, exit codes (0 analysed, 1 bad input, 2 usage) and error lines.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <numbers>
+#include <sstream>
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct CliRun {
+    int code = -1;
+    std::string out, err;
+};
+
+std::string slurp(const fs::path& p) {
+    std::ifstream in(p);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+}
+
+class Cli : public ::testing::Test {
+protected:
+    void SetUp() override {
+        char tmpl[] = "/tmp/tiltbench-cli-XXXXXX";
+        ASSERT_NE(mkdtemp(tmpl), nullptr);
+        dir_ = tmpl;
+    }
+    void TearDown() override { fs::remove_all(dir_); }
+
+    CliRun run(const std::string& args) {
+        const auto out = dir_ / "stdout", err = dir_ / "stderr";
+        const std::string cmd = std::string(TILTBENCH_CLI) + " " + args + " >" + out.string() + " 2>" + err.string() +
+                                " </dev/null";
+        const int status = std::system(cmd.c_str());
+        CliRun r;
+        r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+        r.out = slurp(out);
+        r.err = slurp(err);
+        return r;
+    }
+    std::string write(const std::string& name, const std::string& text) {
+        const auto p = dir_ / name;
+        std::ofstream(p) << text;
+        return p.string();
+    }
+    static std::string example(const std::string& name) {
+        return std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/" + name;
+    }
+    // Exit 1 and exactly one line on stderr that contains `expected`.
+    void expect_bad_input(const std::string& args, const std::string& expected) {
+        const auto r = run(args);
+        EXPECT_EQ(r.code, 1) << args << "\n" << r.err;
+        EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
+        EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+        EXPECT_TRUE(r.out.empty()) << r.out;
+    }
+    fs::path dir_;
+};
+
+const char* kEstimators[] = {"sine_fit", "harmonic_fit", "analytical_fit", "differential", "reciprocal_differential"};
+
+}  // namespace
+
+TEST_F(Cli, AnalyzeExampleHumanTable) {
+    const auto r = run("analyze " + example("ma6-sweep.csv"));
+    ASSERT_EQ(r.code, 0) << r.err;
+    for (const char* name : kEstimators) EXPECT_NE(r.out.find(name), std::string::npos) << name;
+    EXPECT_NE(r.out.find("CRB u(E)"), std::string::npos);
+    EXPECT_NE(r.out.find("201 points"), std::string::npos);
+}
+
+TEST_F(Cli, AnalyzeJsonHasTheDocumentedShape) {
+    const auto r = run("analyze --json --bootstrap 50 " + example("ma6-sweep.csv"));
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j["points"], 201);
+    EXPECT_NE(j["file"].get<std::string>().find("ma6-sweep.csv"), std::string::npos);
+    ASSERT_EQ(j["channels"].size(), 1u);
+    const auto& ch = j["channels"][0];
+    EXPECT_EQ(ch["column"], "output_v");
+    EXPECT_NEAR(ch["noise_v"].get<double>(), 0.002, 0.0004);
+    EXPECT_NEAR(ch["crb_deg"].get<double>(), 0.218, 0.03);
+    for (const char* name : kEstimators) {
+        const auto& e = ch["estimators"][name];
+        ASSERT_TRUE(e.is_object()) << name;
+        EXPECT_TRUE(e["ok"].get<bool>()) << name << ": " << e.dump();
+        EXPECT_TRUE(e["misalignment_deg"].is_number()) << name;
+        EXPECT_GT(e["uncertainty_deg"].get<double>(), 0.0) << name;
+    }
+    const auto& sine = ch["estimators"]["sine_fit"];
+    EXPECT_NEAR(sine["offset_v"].get<double>(), 2.09, 0.01);
+    EXPECT_NEAR(sine["sensitivity_v_per_g"].get<double>(), 0.1, 0.002);
+    EXPECT_NEAR(sine["misalignment_deg"].get<double>(), 0.42, 4 * sine["uncertainty_deg"].get<double>());
+    const auto& diff = ch["estimators"]["differential"];
+    ASSERT_TRUE(diff["positions"].is_array());
+    EXPECT_EQ(diff["positions"][0]["near_deg"], -90.0);
+}
+
+TEST_F(Cli, EstimatorsThatCannotRunSayWhyAndTheExitIsStillZero) {
+    std::string csv = "angle_deg,output_v\n";
+    for (int a = 15; a <= 75; ++a) csv += std::to_string(a) + "," + std::to_string(2 + 0.1 * std::sin(a * std::numbers::pi / 180)) + "\n";
+    const auto r = run("analyze --json " + write("short.csv", csv));
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto j = nlohmann::json::parse(r.out);
+    const auto& est = j["channels"][0]["estimators"];
+    EXPECT_TRUE(est["sine_fit"]["ok"].get<bool>());
+    for (const char* name : {"analytical_fit", "differential", "reciprocal_differential"}) {
+        EXPECT_FALSE(est[name]["ok"].get<bool>()) << name;
+        EXPECT_FALSE(est[name]["error"].get<std::string>().empty()) << name;
+        EXPECT_TRUE(est[name]["misalignment_deg"].is_null()) << name;  // never a silent zero
+    }
+    EXPECT_NE(est["reciprocal_differential"]["error"].get<std::string>().find("does not reach"), std::string::npos);
+    EXPECT_NE(est["analytical_fit"]["error"].get<std::string>().find("--sensitivity"), std::string::npos);
+    // Given the sensitivity, the conventional fit runs.
+    const auto with_b = run("analyze --json --sensitivity 0.1 " + write("short.csv", csv));
+    EXPECT_TRUE(nlohmann::json::parse(with_b.out)["channels"][0]["estimators"]["analytical_fit"]["ok"].get<bool>());
+}
+
+TEST_F(Cli, BadInputExitsOneWithOneLineNamingFileLineAndProblem) {
+    const auto ragged = write("ragged.csv", "# x\nangle_deg,output_v\n1,2\n2\n");
+    expect_bad_input("analyze " + ragged, ragged + ":4: ragged row");
+    const auto text = write("text.csv", "angle_deg,output_v\n1,2\n2,two\n");
+    expect_bad_input("analyze " + text, text + ":3: column output_v: 'two' is not a number");
+    const auto nan = write("nan.csv", "angle_deg,output_v\n1,2\nNaN,2\n");
+    expect_bad_input("analyze " + nan, nan + ":3: column angle_deg: 'NaN' is not a finite number");
+    const auto missing = write("missing.csv", "angle_deg,volts\n1,2\n");
+    expect_bad_input("analyze " + missing, missing + ":1: no column 'output_v'");
+    expect_bad_input("analyze --column ch9_v " + example("ma6-sweep.csv"), "no column 'ch9_v'");
+    const auto few = write("few.csv", "angle_deg,output_v\n1,2\n2,2.1\n");
+    expect_bad_input("analyze " + few, few + ": column output_v: 2 distinct angle(s), at least 5 are needed");
+    const auto flat = write("flat.csv", "angle_deg,output_v\n-90,2\n-45,2\n0,2\n45,2\n90,2\n");
+    expect_bad_input("analyze " + flat, "the signal is flat");
+    expect_bad_input("analyze " + (dir_ / "nope.csv").string(), "cannot read " + (dir_ / "nope.csv").string() +
+                                                                    ": No such file or directory");
+    expect_bad_input("analyze " + dir_.string(), "it is a directory");
+    const auto empty = write("empty.csv", "");
+    expect_bad_input("analyze " + empty, "no header row");
+}
+
+TEST_F(Cli, UsageErrorsExitTwo) {
+    EXPECT_EQ(run("").code, 2);
+    EXPECT_EQ(run("analyze").code, 2);
+    EXPECT_EQ(run("frobnicate").code, 2);
+    EXPECT_EQ(run("analyze --bogus " + example("ma6-sweep.csv")).code, 2);
+    EXPECT_EQ(run("analyze --sensitivity -0.1 " + example("ma6-sweep.csv")).code, 2);
+    EXPECT_EQ(run("analyze --harmonics 4 " + example("ma6-sweep.csv")).code, 2);
+    const auto even = run("analyze --window 20 " + example("ma6-sweep.csv"));
+    EXPECT_EQ(even.code, 2);
+    EXPECT_NE(even.err.find("odd number"), std::string::npos) << even.err;
+    const auto help = run("analyze --help");
+    EXPECT_EQ(help.code, 0);
+    EXPECT_NE(help.out.find("--sensitivity"), std::string::npos);
+}
+
+TEST_F(Cli, SeedMakesTheBootstrapReproducible) {
+    const auto a = run("analyze --json --seed 3 --bootstrap 60 " + example("ma6-sweep.csv"));
+    const auto b = run("analyze --json --seed 3 --bootstrap 60 " + example("ma6-sweep.csv"));
+    const auto c = run("analyze --json --seed 4 --bootstrap 60 " + example("ma6-sweep.csv"));
+    ASSERT_EQ(a.code, 0);
+    EXPECT_EQ(a.out, b.out);
+    const auto u = [](const CliRun& r) {
+        return nlohmann::json::parse(r.out)["channels"][0]["estimators"]["differential"]["uncertainty_deg"].get<double>();
+    };
+    EXPECT_NE(u(a), u(c));
+}
+
+TEST_F(Cli, StackupReproducesTable2) {
+    const auto r = run("stackup " + example("stackup-paper.json"));
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("0.7085"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("0.2855"), std::string::npos);
+    const auto j = nlohmann::json::parse(run("stackup --json " + example("stackup-paper.json")).out);
+    EXPECT_NEAR(j["worst_case_deg"].get<double>(), 0.7085, 0.5e-4);
+    EXPECT_NEAR(j["most_likely_deg"].get<double>(), 0.4161, 1e-4);
+    EXPECT_EQ(j["layers"].size(), 6u);
+    const auto bad = write("bad.json", R"({"layers": [{"name": "x", "length_um": 0, "thickness_min_um": 1, "thickness_max_um": 2}]})");
+    const auto rb = run("stackup " + bad);
+    EXPECT_EQ(rb.code, 1);
+    EXPECT_NE(rb.err.find("layers[0].length_um: must be > 0"), std::string::npos) << rb.err;
+}
+
+TEST_F(Cli, SimulateThenAnalyzeRecoversTheMisalignment) {
+    const auto sim = run("simulate --misalignment-deg -1.5 --noise-v 0.004 --samples 16 --seed 9");
+    ASSERT_EQ(sim.code, 0) << sim.err;
+    EXPECT_NE(sim.out.find("angle_deg,output_v,output_v_std,output_v_n"), std::string::npos);
+    const auto r = run("analyze --json " + write("sim.csv", sim.out));
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto j = nlohmann::json::parse(r.out);
+    const auto& s = j["channels"][0]["estimators"]["sine_fit"];
+    EXPECT_NEAR(s["misalignment_deg"].get<double>(), -1.5, 4 * s["uncertainty_deg"].get<double>());
+    // The std and n columns were used: chi²/dof near E[σ²/s²] = 15/13.
+    EXPECT_NEAR(s["chi2_per_dof"].get<double>(), 15.0 / 13.0, 0.3);
+    EXPECT_EQ(run("simulate --step-deg 0").code, 2);
+}

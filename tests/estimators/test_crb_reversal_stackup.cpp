@@ -8,7 +8,7 @@
 #include "tiltbench/estimators/stackup.hpp"
 
 using namespace tiltbench;
-using namespace tiltbench::testing;
+using namespace tiltbench::synth;
 
 TEST(CramerRao, FullCircleMatchesTheClosedForm) {
     // N points evenly round 360 deg: F = diag(N, N/2, B^2 N/2)/σ², so

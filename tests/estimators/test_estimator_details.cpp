@@ -13,7 +13,7 @@
 #include "tiltbench/estimators/suite.hpp"
 
 using namespace tiltbench;
-using namespace tiltbench::testing;
+using namespace tiltbench::synth;
 
 namespace {
 const est::BootstrapOptions kNoBootstrap{0, 1};

@@ -17,7 +17,7 @@
 #include "tiltbench/estimators/sine_fit.hpp"
 
 using namespace tiltbench;
-using namespace tiltbench::testing;
+using namespace tiltbench::synth;
 
 namespace {
 

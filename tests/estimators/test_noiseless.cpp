@@ -13,7 +13,7 @@
 #include "tiltbench/estimators/sine_fit.hpp"
 
 using namespace tiltbench;
-using namespace tiltbench::testing;
+using namespace tiltbench::synth;
 
 namespace {
 constexpr double kExactDeg = 1e-6;

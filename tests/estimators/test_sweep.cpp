@@ -10,7 +10,7 @@
 #include "tiltbench/estimators/sweep.hpp"
 
 using namespace tiltbench;
-using namespace tiltbench::testing;
+using namespace tiltbench::synth;
 
 namespace {
 est::Channel five_points() {
@@ -111,16 +111,29 @@ TEST(PrepareSweep, DuplicateAnglesAreAveragedWithTheirDeviations) {
     auto c = five_points();
     c.angle_deg.push_back(0.0);
     c.output_v.push_back(c.output_v[2] + 0.01);
-    c.output_std_v.assign(6, 0.002);
-    c.sample_count.assign(6, 4.0);
+    c.output_std_v.assign(6, 0.004);
+    c.sample_count.assign(6, 16.0);
     auto p = est::prepare_sweep(c);
     ASSERT_TRUE(p.sweep);
     ASSERT_EQ(p.sweep->size(), 5u);
     EXPECT_NEAR(p.sweep->output_v[2], five_points().output_v[2] + 0.005, 1e-15);
-    // each point: 0.002/sqrt(4) = 0.001; the mean of two: 0.001/sqrt(2)
+    // each point: 0.004/sqrt(16) = 0.001; the mean of two: 0.001/sqrt(2)
     EXPECT_NEAR(p.sweep->sigma_v[2], 0.001 / std::sqrt(2.0), 1e-15);
     EXPECT_NEAR(p.sweep->sigma_v[0], 0.001, 1e-15);
     EXPECT_NE(p.sweep->notes.back().find("1 point(s) at duplicate angles averaged"), std::string::npos);
+}
+
+TEST(PrepareSweep, DeviationsOfFewSamplesAreNotWeights) {
+    auto c = five_points();
+    c.output_std_v.assign(5, 0.002);
+    c.sample_count = {16, 16, 4, 16, 16};
+    auto p = est::prepare_sweep(c);
+    ASSERT_TRUE(p.sweep);
+    EXPECT_FALSE(p.sweep->weighted());
+    ASSERT_EQ(p.sweep->notes.size(), 1u);
+    EXPECT_NE(p.sweep->notes[0].find("only 4 samples"), std::string::npos) << p.sweep->notes[0];
+    c.sample_count.clear();  // deviations of the means themselves: trusted
+    EXPECT_TRUE(est::prepare_sweep(c).sweep->weighted());
 }
 
 TEST(PrepareSweep, BadDeviationsAndCounts) {

@@ -8,7 +8,7 @@
 #include "tiltbench/estimators/model.hpp"
 #include "tiltbench/estimators/sweep.hpp"
 
-namespace tiltbench::testing {
+namespace tiltbench::synth {
 
 // The paper's conditions: −110…+90 deg in 1 deg steps, B = 0.1 V/g, σ = 2 mV.
 inline constexpr double kPaperFromDeg = -110.0;
@@ -43,4 +43,4 @@ inline est::Channel synth_channel(const est::SensorModel& m, double from_deg = k
 
 inline est::Sweep prepared(const est::Channel& c) { return *est::prepare_sweep(c).sweep; }
 
-}  // namespace tiltbench::testing
+}  // namespace tiltbench::synth

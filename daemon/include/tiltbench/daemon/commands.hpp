@@ -5,7 +5,10 @@
 #include <iosfwd>
 #include <string>
 
+#include <cstdint>
+
 #include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/estimators/model.hpp"
 
 namespace tiltbench::daemon {
 
@@ -25,6 +28,16 @@ struct StackupArgs {
     bool json = false;
 };
 int cmd_stackup(const StackupArgs& args, std::ostream& out, std::ostream& err);
+
+// A simulated sweep of one channel from the sensor model, as CSV.
+struct SimulateArgs {
+    est::SensorModel model{2.5, 0.1, 0.0, 0.0, 0.0, 0.0};  // mid-rail offset of a 5 V part
+    double from_deg = -110.0, to_deg = 90.0, step_deg = 1.0;
+    double noise_v = 0.002;   // per sample
+    int samples = 1;          // averaged per point; > 1 adds output_v_std and output_v_n
+    std::uint64_t seed = 1;
+};
+int cmd_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err);
 
 // The whole file as text, or an error naming it ("cannot read X: reason").
 struct FileText {

@@ -57,10 +57,15 @@ struct PreparedSweep {
 };
 
 inline constexpr std::size_t kMinPoints = 5;
+// A deviation from fewer samples is itself too noisy to weight by
+// (E[σ²/s²] = ν/(ν−2) with ν = n−1): such sweeps are fitted unweighted.
+inline constexpr double kMinSamplesForWeights = 10.0;
 
 // Validate and normalise: at least kMinPoints distinct angles, no NaN/Inf,
 // positive deviations and counts, a signal that is not flat. Unsorted input
 // is sorted; exact duplicate angles are averaged (their deviations combined).
+// Deviations weight the fits unless a point averages fewer than
+// kMinSamplesForWeights samples.
 PreparedSweep prepare_sweep(const Channel& channel);
 
 // Wrap an angle to (−180, 180].
