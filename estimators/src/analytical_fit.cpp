@@ -4,7 +4,7 @@
 #include <cmath>
 #include <cstdio>
 
-#include "linear_model.hpp"
+#include "internal.hpp"
 #include "tiltbench/estimators/sine_fit.hpp"
 
 namespace tiltbench::est {
@@ -25,9 +25,11 @@ long nearest_within(const Sweep& s, double target_deg, double tolerance_deg) {
     return best;
 }
 
-// Convergence of Gauss–Newton: a step in E below this (rad) is done.
+// Newton on the phase: a step below this (rad) is converged.
 constexpr double kStepToleranceRad = 1e-13;
-constexpr int kMaxStepHalvings = 30;
+constexpr int kNewtonMaxIterations = 50;
+// The scan for the global minimum of f(α) over the circle.
+constexpr int kScanSteps = 72;
 // A given sensitivity this many standard uncertainties off the data's own
 // amplitude is worth a note.
 constexpr double kSensitivityMismatchSigmas = 5.0;
@@ -67,7 +69,7 @@ FlipSensitivity flip_sensitivity(const Sweep& s) {
     return f;
 }
 
-Estimate analytical_fit(const Sweep& s, const AnalyticalOptions& opt) {
+Estimate detail::analytical_fit(const Sweep& s, const detail::Trig& t, const AnalyticalOptions& opt) {
     if (s.arc_deg() < kAnalyticalMinArcDeg) {
         char buf[160];
         std::snprintf(buf, sizeof buf, "the sweep spans %.1f deg; analytical_fit needs at least %.0f deg",
@@ -87,83 +89,84 @@ Estimate analytical_fit(const Sweep& s, const AnalyticalOptions& opt) {
         b = flip.sensitivity_v_per_g;
     }
 
-    // Start from the linear sine fit.
-    const detail::Trig t(s);
+    // Every sum the fit needs is in the sine fit's normal equations:
+    // DᵀWD = [[W, Ss, Sc], [Ss, Sss, Ssc], [Sc, Ssc, Scc]], DᵀWv = [Sv, Svs, Svc]
+    // (S.. = Σ wᵢ·, s = sin θ, c = cos θ).
     const auto lin = detail::fit_harmonics<3>(s, t, s.output_v.data());
     if (!lin.ok)
         return Estimate::failed(kAnalyticalFit, Failure::numerical, "the sweep's angles do not determine a sine");
     const auto ph = detail::fundamental_phase(lin);
-    double a = lin.coef(0);
-    double alpha = ph.phase_rad;  // φ0 + E, rad
+    const double W = lin.ata(0, 0), Ss = lin.ata(0, 1), Sc = lin.ata(0, 2);
+    const double Sss = lin.ata(1, 1), Ssc = lin.ata(1, 2), Scc = lin.ata(2, 2);
+    const double Sv = lin.atb(0), Svs = lin.atb(1), Svc = lin.atb(2);
 
-    const std::size_t n = s.size();
-    auto weight = [&](std::size_t i) { return s.weighted() ? 1.0 / (s.sigma_v[i] * s.sigma_v[i]) : 1.0; };
-    auto rss_at = [&](double a_, double alpha_) {
-        const double sa = std::sin(alpha_), ca = std::cos(alpha_);
-        double rss = 0.0;
-        for (std::size_t i = 0; i < n; ++i) {
-            const double r = s.output_v[i] - a_ - b * (t.s[i] * ca + t.c[i] * sa);
-            rss += weight(i) * r * r;
-        }
-        return rss;
+    // With u = B (cos α, sin α), α = φ0 + E, the model is A + u·(s, c); the
+    // best A for given u is (Sv − u·m)/W with m = (Ss, Sc), which leaves
+    //     f(α) = RSS − const = uᵀM'u − 2 uᵀr',
+    //     M' = [[Sss, Ssc], [Ssc, Scc]] − m mᵀ/W,   r' = (Svs, Svc) − m Sv/W,
+    // a trigonometric polynomial in α: minimised globally by a scan, then by
+    // Newton on f'(α) = 0. O(1) per step whatever the number of points.
+    const Eigen::Vector2d m(Ss, Sc);
+    const Eigen::Matrix2d Mp = (Eigen::Matrix2d() << Sss, Ssc, Ssc, Scc).finished() - m * m.transpose() / W;
+    const Eigen::Vector2d rp = Eigen::Vector2d(Svs, Svc) - m * (Sv / W);
+    auto f = [&](double al) {
+        const Eigen::Vector2d e(std::cos(al), std::sin(al));
+        return b * b * e.dot(Mp * e) - 2.0 * b * e.dot(rp);
     };
-    // Normal equations of the model linearised at (a, α): J = [1, B cos(θ+α)].
-    Eigen::Matrix2d jtj;
-    Eigen::Vector2d jts_b;  // Jᵀ W s, s = ∂model/∂B = sin(θ+α)
-    double rss = rss_at(a, alpha);
+    double alpha = ph.phase_rad;
+    {
+        double best = f(alpha);
+        for (int k = 1; k < kScanSteps; ++k) {
+            const double al = ph.phase_rad + 2.0 * kPi * k / kScanSteps;
+            const double v = f(al);
+            if (v < best) {
+                best = v;
+                alpha = al;
+            }
+        }
+    }
     bool converged = false;
-    for (int it = 0; it < kGaussNewtonMaxIterations; ++it) {
-        const double sa = std::sin(alpha), ca = std::cos(alpha);
-        jtj.setZero();
-        jts_b.setZero();
-        Eigen::Vector2d jtr = Eigen::Vector2d::Zero();
-        for (std::size_t i = 0; i < n; ++i) {
-            const double sn = t.s[i] * ca + t.c[i] * sa;  // sin(θ+α)
-            const double cs = t.c[i] * ca - t.s[i] * sa;  // cos(θ+α)
-            const Eigen::Vector2d j(1.0, b * cs);
-            const double w = weight(i);
-            jtj.noalias() += w * j * j.transpose();
-            jtr.noalias() += w * (s.output_v[i] - a - b * sn) * j;
-            jts_b.noalias() += w * sn * j;
-        }
-        const Eigen::Vector2d step = jtj.ldlt().solve(jtr);
-        double scale = 1.0;
-        double trial = rss_at(a + step(0), alpha + step(1));
-        for (int h = 0; h < kMaxStepHalvings && trial > rss; ++h) {
-            scale *= 0.5;
-            trial = rss_at(a + scale * step(0), alpha + scale * step(1));
-        }
-        const bool improved = trial <= rss;
-        if (improved) {
-            a += scale * step(0);
-            alpha += scale * step(1);
-            rss = trial;
-        }
-        // No descent left, or a step below the tolerance: at the minimum.
-        if (!improved || std::fabs(scale * step(1)) < kStepToleranceRad) {
+    int iterations = 0;
+    for (; iterations < kNewtonMaxIterations; ++iterations) {
+        const Eigen::Vector2d e(std::cos(alpha), std::sin(alpha)), de(-e(1), e(0));
+        const double d1 = 2.0 * b * b * de.dot(Mp * e) - 2.0 * b * de.dot(rp);
+        const double d2 = 2.0 * b * b * (de.dot(Mp * de) - e.dot(Mp * e)) + 2.0 * b * e.dot(rp);
+        if (!(d2 > 0.0)) break;  // not at a minimum: cannot happen after the scan
+        const double step = -d1 / d2;
+        alpha += step;
+        if (std::fabs(step) < kStepToleranceRad) {
             converged = true;
             break;
         }
     }
     if (!converged)
         return Estimate::failed(kAnalyticalFit, Failure::numerical,
-                                "Gauss-Newton did not converge in " + std::to_string(kGaussNewtonMaxIterations) +
+                                "Newton did not converge on the phase in " + std::to_string(kNewtonMaxIterations) +
                                     " iterations");
+    const double sa = std::sin(alpha), ca = std::cos(alpha);
+    const double a = (Sv - b * (ca * Ss + sa * Sc)) / W;
 
+    // Covariance of (A, α) from JᵀWJ, J = [1, B cos(θ+α)], cos(θ+α) = c cos α − s sin α.
+    Eigen::Matrix2d jtj;
+    jtj(0, 0) = W;
+    jtj(0, 1) = jtj(1, 0) = b * (Sc * ca - Ss * sa);
+    jtj(1, 1) = b * b * (Scc * ca * ca - 2.0 * Ssc * sa * ca + Sss * sa * sa);
+    const Eigen::Matrix2d inv = jtj.inverse();
     // The noise from the free sine fit's residuals: with B fixed, an error in
     // B leaves a sine in the residuals that is not noise (and is reported as
     // a mismatch below, not hidden in u(E)).
     const double sigma2 = lin.sigma2;
-    const Eigen::Matrix2d inv = jtj.inverse();
+    const std::size_t n = s.size();
+    auto weight = [&](std::size_t i) { return s.weighted() ? 1.0 / (s.sigma_v[i] * s.sigma_v[i]) : 1.0; };
     double var_e = sigma2 * inv(1, 1);
     double u_b = 0.0;
     if (!opt.sensitivity_v_per_g) {
         // B = (V₊ − V₋)/2 shares its two points with the fit, so propagate to
         // first order through both: Ê depends on each Vᵢ by
         //   gᵢ = wᵢ [(JᵀWJ)⁻¹ Jᵢ]_E + (dE/dB)(±½ at the flip points),
-        // and var(Ê) = σ̂² Σ gᵢ² / wᵢ.
+        // and var(Ê) = σ̂² Σ gᵢ² / wᵢ, with dE/dB = −[(JᵀWJ)⁻¹ JᵀW sin(θ+α)]_E.
+        const Eigen::Vector2d jts_b(Ss * ca + Sc * sa, b * (Ssc * (ca * ca - sa * sa) + (Scc - Sss) * sa * ca));
         const double de_db = -(inv * jts_b)(1);
-        const double sa = std::sin(alpha), ca = std::cos(alpha);
         double var = 0.0;
         for (std::size_t i = 0; i < n; ++i) {
             const double cs = t.c[i] * ca - t.s[i] * sa;
@@ -186,7 +189,6 @@ Estimate analytical_fit(const Sweep& s, const AnalyticalOptions& opt) {
     e.points_used = n;
     {
         double r2 = 0.0;
-        const double sa = std::sin(alpha), ca = std::cos(alpha);
         for (std::size_t i = 0; i < n; ++i) {
             const double r = s.output_v[i] - a - b * (t.s[i] * ca + t.c[i] * sa);
             r2 += r * r;
@@ -196,7 +198,8 @@ Estimate analytical_fit(const Sweep& s, const AnalyticalOptions& opt) {
     e.values = {{"sensitivity_source", opt.sensitivity_v_per_g ? 0.0 : 1.0},
                 {"sensitivity_uncertainty_v_per_g", u_b},
                 {"offset_uncertainty_v", std::sqrt(sigma2 * inv(0, 0))},
-                {"sine_fit_sensitivity_v_per_g", ph.amplitude}};
+                {"sine_fit_sensitivity_v_per_g", ph.amplitude},
+                {"newton_iterations", static_cast<double>(iterations + 1)}};
     char buf[240];
     if (opt.sensitivity_v_per_g) {
         std::snprintf(buf, sizeof buf, "sensitivity %.5g V/g as given", b);
@@ -213,6 +216,10 @@ Estimate analytical_fit(const Sweep& s, const AnalyticalOptions& opt) {
         e.notes.push_back(buf);
     }
     return e;
+}
+
+Estimate analytical_fit(const Sweep& s, const AnalyticalOptions& opt) {
+    return detail::analytical_fit(s, detail::Trig(s), opt);
 }
 
 }  // namespace tiltbench::est

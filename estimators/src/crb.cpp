@@ -4,17 +4,20 @@
 #include <cmath>
 #include <limits>
 
-#include "linear_model.hpp"
+#include "internal.hpp"
 #include "tiltbench/estimators/model.hpp"
 
 namespace tiltbench::est {
 
-Crb cramer_rao(const Sweep& s, const CrbInput& in) {
+Crb detail::cramer_rao(const Sweep& s, const detail::Trig& t, const CrbInput& in) {
     if (!(in.noise_v > 0.0)) return {0.0, 0.0};
     Eigen::Matrix3d f = Eigen::Matrix3d::Zero();
+    const double beta = (s.nominal_phase_deg + in.misalignment_deg) * kRadPerDeg;
+    const double sb = std::sin(beta), cb = std::cos(beta);
     for (std::size_t i = 0; i < s.size(); ++i) {
-        const double a = (s.angle_deg[i] + s.nominal_phase_deg + in.misalignment_deg) * kRadPerDeg;
-        const Eigen::Vector3d g(1.0, std::sin(a), in.sensitivity_v_per_g * std::cos(a));
+        // sin and cos of θᵢ + β by the angle sum
+        const double sn = t.s[i] * cb + t.c[i] * sb, cs = t.c[i] * cb - t.s[i] * sb;
+        const Eigen::Vector3d g(1.0, sn, in.sensitivity_v_per_g * cs);
         const double sigma = s.weighted() ? in.noise_v * s.sigma_v[i] : in.noise_v;
         f.noalias() += g * g.transpose() / (sigma * sigma);
     }
@@ -30,5 +33,7 @@ Crb cramer_rao(const Sweep& s, const CrbInput& in) {
     if (det > 0.0) out.crb_known_b_deg = std::sqrt(known(0, 0) / det) * kDegPerRad;
     return out;
 }
+
+Crb cramer_rao(const Sweep& s, const CrbInput& in) { return detail::cramer_rao(s, detail::Trig(s), in); }
 
 }  // namespace tiltbench::est

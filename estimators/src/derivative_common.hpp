@@ -112,7 +112,8 @@ bool residual_bootstrap(const Sweep& s, const BootstrapOptions& opt, F&& on_repl
 
 // Fill each position's uncertainty from the bootstrap replicates, pick the
 // headline (smallest uncertainty among the positions most replicates could
-// measure) and fill the estimate. `locate(v, feature)` is the point estimator.
+// measure) and fill the estimate. `locate(v, k)` is the point estimator of
+// feature k.
 template <class Locate>
 void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& feats,
                       const BootstrapOptions& boot, Locate&& locate) {
@@ -124,7 +125,7 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
         residual_bootstrap(s, boot, [&](const std::vector<double>& v) {
             for (std::size_t k = 0; k < feats.size(); ++k) {
                 if (!e.positions[k].ok) continue;
-                const Position p = locate(v.data(), feats[k]);
+                const Position p = locate(v.data(), k);
                 if (p.ok) stats[k].add(p.misalignment_deg);
             }
         });

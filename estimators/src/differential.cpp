@@ -15,27 +15,104 @@ using SmallMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxPo
                                kMaxPolynomialOrder + 1>;
 using SmallVec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxPolynomialOrder + 1, 1>;
 constexpr int kBisectionSteps = 64;
+// Windows whose offsets agree to this fraction of their span share weights.
+constexpr double kSameSpacingRelative = 1e-12;
 
-// Savitzky–Golay derivative of order `deriv` (1 or 2) at sample i: the
-// least-squares polynomial of order p in x = θ − θᵢ over the window centred
-// on i, differentiated at x = 0. Per degree (or degree²).
-double sg_derivative(const Sweep& s, const double* v, std::size_t i, std::size_t half, int p, int deriv) {
+// Savitzky–Golay weights at sample i: the least-squares polynomial of
+// order p in x = θ − θᵢ over the window centred on i, differentiated `deriv`
+// times (1 or 2) at x = 0, is Σⱼ wⱼ Vⱼ. Per degree (or degree²). They depend
+// on the angles only, so one set serves every bootstrap replicate.
+void sg_weights(const Sweep& s, std::size_t i, std::size_t half, int p, int deriv, double* w) {
     const double scale = std::max(s.angle_deg[i + half] - s.angle_deg[i], s.angle_deg[i] - s.angle_deg[i - half]);
     const int m = p + 1;
     SmallMat ata = SmallMat::Zero(m, m);
-    SmallVec atb = SmallVec::Zero(m);
     double pw[2 * kMaxPolynomialOrder + 1];
     for (std::size_t j = i - half; j <= i + half; ++j) {
         const double x = (s.angle_deg[j] - s.angle_deg[i]) / scale;
         pw[0] = 1.0;
         for (int k = 1; k <= 2 * p; ++k) pw[k] = pw[k - 1] * x;
-        for (int a = 0; a < m; ++a) {
-            atb(a) += pw[a] * v[j];
+        for (int a = 0; a < m; ++a)
             for (int b = 0; b < m; ++b) ata(a, b) += pw[a + b];
-        }
     }
-    const SmallVec c = ata.ldlt().solve(atb);
-    return deriv == 1 ? c(1) / scale : 2.0 * c(2) / (scale * scale);
+    SmallVec unit = SmallVec::Zero(m);
+    unit(deriv) = deriv == 1 ? 1.0 / scale : 2.0 / (scale * scale);
+    const SmallVec a = ata.ldlt().solve(unit);  // the row of (XᵀX)⁻¹ for the coefficient, scaled
+    for (std::size_t j = i - half; j <= i + half; ++j) {
+        const double x = (s.angle_deg[j] - s.angle_deg[i]) / scale;
+        double sum = 0.0, xk = 1.0;
+        for (int k = 0; k < m; ++k, xk *= x) sum += a(k) * xk;
+        w[j - (i - half)] = sum;
+    }
+}
+
+// What locating one feature needs that does not depend on the outputs: the
+// zone, and the derivative weights at each sample that may be used.
+struct Plan {
+    Position base;  // near_deg, feature; error set when the feature cannot be searched
+    std::size_t i0 = 0, i1 = 0, j0 = 0, j1 = 0, window = 0;
+    std::vector<double> weights;  // (j1 − j0 + 1) rows of `window`
+    double lo = 0.0, hi = 0.0;
+};
+
+Plan make_plan(const Sweep& s, const Feature& f, const DerivativeOptions& o) {
+    Plan plan;
+    Position& p = plan.base;
+    p.near_deg = f.nominal_deg;
+    p.feature = f.name();
+    const std::size_t n = s.size();
+    const std::size_t half = static_cast<std::size_t>(o.window_points / 2);
+    if (!f.extremum && o.polynomial_order < 2) {
+        p.error = "a polynomial of order 1 has no second derivative: no slope peak";
+        return plan;
+    }
+    if (n < 2 * half + 1) {
+        p.error = std::to_string(n) + " points are fewer than the " + std::to_string(o.window_points) +
+                  "-point window";
+        return plan;
+    }
+    // The zone searched: ± the half-width around nominal, where the window
+    // gives a derivative.
+    const auto z = detail::search_zone(f, o.search_half_width_deg, s.angle_deg[half], s.angle_deg[n - 1 - half]);
+    if (!z.covered) {
+        p.error = detail::zone_error(f, o.search_half_width_deg, z, "the window gives dV/dθ");
+        return plan;
+    }
+    plan.lo = z.lo_deg;
+    plan.hi = z.hi_deg;
+    std::size_t i0 = half;
+    while (s.angle_deg[i0] < plan.lo) ++i0;
+    std::size_t i1 = n - 1 - half;
+    while (s.angle_deg[i1] > plan.hi) --i1;
+    if (i1 <= i0) {
+        p.error = "fewer than two samples within the search zone";
+        return plan;
+    }
+    plan.i0 = i0;
+    plan.i1 = i1;
+    plan.j0 = std::max(half, i0 - 1);
+    plan.j1 = std::min(n - 1 - half, i1 + 1);
+    plan.window = 2 * half + 1;
+    plan.weights.resize((plan.j1 - plan.j0 + 1) * plan.window);
+    const int deriv = f.extremum ? 1 : 2;
+    for (std::size_t j = plan.j0; j <= plan.j1; ++j) {
+        double* w = &plan.weights[(j - plan.j0) * plan.window];
+        // Where the spacing repeats that of the sample before (uniform
+        // steps), so do the weights.
+        if (j > plan.j0) {
+            const double tol = kSameSpacingRelative * (s.angle_deg[j + half] - s.angle_deg[j - half]);
+            bool same = true;
+            for (std::size_t k = 0; same && k < plan.window; ++k)
+                same = std::fabs((s.angle_deg[j - half + k] - s.angle_deg[j]) -
+                                 (s.angle_deg[j - 1 - half + k] - s.angle_deg[j - 1])) <= tol;
+            if (same) {
+                std::copy(w - plan.window, w, w);
+                continue;
+            }
+        }
+        sg_weights(s, j, half, o.polynomial_order, deriv, w);
+    }
+    p.values = {{"zone_from_deg", plan.lo}, {"zone_to_deg", plan.hi}};
+    return plan;
 }
 
 // The root in [x[1], x[2]] of the cubic through four points (x[k], y[k]),
@@ -61,44 +138,28 @@ double cubic_root(const double* x, const double* y) {
     return 0.5 * (lo + hi);
 }
 
-Position locate(const Sweep& s, const double* v, const Feature& f, const DerivativeOptions& o) {
-    Position p;
-    p.near_deg = f.nominal_deg;
-    p.feature = f.name();
-    const std::size_t n = s.size();
-    const std::size_t half = static_cast<std::size_t>(o.window_points / 2);
-    const int deriv = f.extremum ? 1 : 2;
+Position locate(const Sweep& s, const double* v, const Feature& f, const Plan& plan, const DerivativeOptions& o) {
+    Position p = plan.base;
+    if (!p.error.empty()) return p;
     const char* dname = f.extremum ? "dV/dθ" : "d²V/dθ²";
-    if (!f.extremum && o.polynomial_order < 2) {
-        p.error = "a polynomial of order 1 has no second derivative: no slope peak";
-        return p;
+    const double lo = plan.lo, hi = plan.hi;
+    const std::size_t i0 = plan.i0, i1 = plan.i1, j0 = plan.j0, j1 = plan.j1;
+    const std::size_t half = plan.window / 2;
+    double d_stack[64];
+    std::vector<double> d_heap;
+    double* dd = d_stack;
+    if (j1 - j0 + 1 > std::size(d_stack)) {
+        d_heap.resize(j1 - j0 + 1);
+        dd = d_heap.data();
     }
-    if (n < 2 * half + 1) {
-        p.error = std::to_string(n) + " points are fewer than the " + std::to_string(o.window_points) +
-                  "-point window";
-        return p;
+    for (std::size_t j = j0; j <= j1; ++j) {
+        const double* w = &plan.weights[(j - j0) * plan.window];
+        const double* x = v + (j - half);
+        double sum = 0.0;
+        for (std::size_t k = 0; k < plan.window; ++k) sum += w[k] * x[k];
+        dd[j - j0] = sum;
     }
-    // The zone searched: ± the half-width around nominal, where the window
-    // gives a derivative.
-    const auto z = detail::search_zone(f, o.search_half_width_deg, s.angle_deg[half], s.angle_deg[n - 1 - half]);
-    if (!z.covered) {
-        p.error = detail::zone_error(f, o.search_half_width_deg, z, "the window gives dV/dθ");
-        return p;
-    }
-    const double lo = z.lo_deg, hi = z.hi_deg;
-    p.values = {{"zone_from_deg", lo}, {"zone_to_deg", hi}};
-    std::size_t i0 = half;
-    while (s.angle_deg[i0] < lo) ++i0;
-    std::size_t i1 = n - 1 - half;
-    while (s.angle_deg[i1] > hi) --i1;
-    if (i1 <= i0) {
-        p.error = "fewer than two samples within the search zone";
-        return p;
-    }
-    const std::size_t j0 = std::max(half, i0 - 1), j1 = std::min(n - 1 - half, i1 + 1);
-    std::vector<double> dd(j1 - j0 + 1);
-    auto D = [&](std::size_t j) -> double& { return dd[j - j0]; };
-    for (std::size_t j = j0; j <= j1; ++j) D(j) = sg_derivative(s, v, j, half, o.polynomial_order, deriv);
+    auto D = [&](std::size_t j) { return dd[j - j0]; };
 
     // Sign changes between consecutive samples of the zone.
     std::vector<double> roots;
@@ -188,8 +249,10 @@ Estimate differential(const Sweep& s, const DerivativeOptions& o, const Bootstra
     Estimate e;
     e.estimator = kDifferential;
     e.points_used = s.size();
-    auto loc = [&](const double* v, const Feature& f) { return locate(s, v, f, o); };
-    for (const auto& f : feats) e.positions.push_back(loc(s.output_v.data(), f));
+    std::vector<Plan> plans;
+    for (const auto& f : feats) plans.push_back(make_plan(s, f, o));
+    auto loc = [&](const double* v, std::size_t k) { return locate(s, v, feats[k], plans[k], o); };
+    for (std::size_t k = 0; k < feats.size(); ++k) e.positions.push_back(loc(s.output_v.data(), k));
     detail::finish_positions(e, s, feats, boot, loc);
     return e;
 }

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <cstdio>
 
-#include "linear_model.hpp"
+#include "internal.hpp"
 
 namespace tiltbench::est {
 namespace {
@@ -25,8 +25,7 @@ constexpr double kNoiselessRelative = 1e-10;
 }  // namespace
 
 template <int K>
-static Estimate harmonic_fit_k(const Sweep& s, const HarmonicOptions& opt) {
-    const detail::Trig t(s);
+static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const HarmonicOptions& opt) {
     const auto full = detail::fit_harmonics<K>(s, t, s.output_v.data());
     const auto sine = detail::fit_harmonics<3>(s, t, s.output_v.data());
     if (!full.ok || !sine.ok)
@@ -97,7 +96,7 @@ static Estimate harmonic_fit_k(const Sweep& s, const HarmonicOptions& opt) {
     return e;
 }
 
-Estimate harmonic_fit(const Sweep& s, const HarmonicOptions& opt) {
+Estimate detail::harmonic_fit(const Sweep& s, const detail::Trig& t, const HarmonicOptions& opt) {
     if (opt.highest_harmonic != 2 && opt.highest_harmonic != 3)
         return Estimate::failed(kHarmonicFit, Failure::invalid_input,
                                 "highest harmonic must be 2 or 3, not " + std::to_string(opt.highest_harmonic));
@@ -115,7 +114,11 @@ Estimate harmonic_fit(const Sweep& s, const HarmonicOptions& opt) {
         return Estimate::failed(kHarmonicFit, Failure::not_applicable,
                                 std::to_string(s.size()) + " points are too few for " + std::to_string(params) +
                                     " harmonic terms");
-    return opt.highest_harmonic == 3 ? harmonic_fit_k<7>(s, opt) : harmonic_fit_k<5>(s, opt);
+    return opt.highest_harmonic == 3 ? harmonic_fit_k<7>(s, t, opt) : harmonic_fit_k<5>(s, t, opt);
+}
+
+Estimate harmonic_fit(const Sweep& s, const HarmonicOptions& opt) {
+    return detail::harmonic_fit(s, detail::Trig(s), opt);
 }
 
 }  // namespace tiltbench::est

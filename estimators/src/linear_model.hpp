@@ -47,6 +47,8 @@ struct LinearFit {
     double rcond = 0.0;
     Eigen::Matrix<double, K, 1> coef = Eigen::Matrix<double, K, 1>::Zero();
     Eigen::Matrix<double, K, K> cov = Eigen::Matrix<double, K, K>::Zero();  // σ̂²(DᵀWD)⁻¹
+    Eigen::Matrix<double, K, K> ata = Eigen::Matrix<double, K, K>::Zero();  // DᵀWD
+    Eigen::Matrix<double, K, 1> atb = Eigen::Matrix<double, K, 1>::Zero();  // DᵀWv
     double rss_weighted = 0.0;   // rᵀWr
     double rss_v2 = 0.0;         // rᵀr, V²
     double sigma2 = 0.0;         // rᵀWr / (N − K): V² unweighted, a scale factor weighted
@@ -87,6 +89,8 @@ LinearFit<K> fit_harmonics(const Sweep& sweep, const Trig& t, const double* v) {
     f.rcond = reciprocal_condition(ata, inv);
     if (!(f.rcond > kMinRcond)) return f;
     f.coef = inv * atb;
+    f.ata = ata;
+    f.atb = atb;
     for (std::size_t i = 0; i < n; ++i) {
         const double r = v[i] - f.fitted(t, i);
         const double w = sweep.weighted() ? 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]) : 1.0;

@@ -81,8 +81,8 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
     e.estimator = kReciprocalDifferential;
     e.points_used = s.size();
     const double hw = o.search_half_width_deg;
-    auto loc = [&](const double* v, const Feature& f) { return locate(s, v, f, hw); };
-    for (const auto& f : feats) e.positions.push_back(loc(s.output_v.data(), f));
+    auto loc = [&](const double* v, std::size_t k) { return locate(s, v, feats[k], hw); };
+    for (std::size_t k = 0; k < feats.size(); ++k) e.positions.push_back(loc(s.output_v.data(), k));
     for (const auto& p : e.positions) {
         if (!p.ok) continue;
         // Left of a minimum dV/dθ < 0, so the negative peak comes first; the

@@ -3,11 +3,11 @@
 #include <cmath>
 #include <cstdio>
 
-#include "linear_model.hpp"
+#include "internal.hpp"
 
 namespace tiltbench::est {
 
-Estimate sine_fit(const Sweep& s) {
+Estimate detail::sine_fit(const Sweep& s, const detail::Trig& t) {
     if (s.size() < kMinPoints)
         return Estimate::failed(kSineFit, Failure::invalid_input, "fewer than 5 points");
     if (s.arc_deg() < kSineFitMinArcDeg) {
@@ -16,7 +16,6 @@ Estimate sine_fit(const Sweep& s) {
                       kSineFitMinArcDeg);
         return Estimate::failed(kSineFit, Failure::not_applicable, buf);
     }
-    const detail::Trig t(s);
     const auto f = detail::fit_harmonics<3>(s, t, s.output_v.data());
     if (!f.ok)
         return Estimate::failed(kSineFit, Failure::numerical,
@@ -45,5 +44,7 @@ Estimate sine_fit(const Sweep& s) {
     e.values.push_back({"sensitivity_uncertainty_v_per_g", ph.amplitude_u});
     return e;
 }
+
+Estimate sine_fit(const Sweep& s) { return detail::sine_fit(s, detail::Trig(s)); }
 
 }  // namespace tiltbench::est

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "internal.hpp"
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 #include "tiltbench/estimators/sine_fit.hpp"
 
@@ -10,15 +11,16 @@ namespace tiltbench::est {
 ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
     ChannelAnalysis out;
     out.notes = s.notes;
-    Estimate sine = sine_fit(s);
+    const detail::Trig trig(s);  // once for every fit and the bound
+    Estimate sine = detail::sine_fit(s, trig);
     if (!sine.ok && sine.failure == Failure::invalid_input) {
         out.input_error = InputError{sine.error, std::nullopt};
         out.estimates.push_back(std::move(sine));
         return out;
     }
     out.estimates.push_back(std::move(sine));
-    out.estimates.push_back(harmonic_fit(s, o.harmonic));
-    out.estimates.push_back(analytical_fit(s, o.analytical));
+    out.estimates.push_back(detail::harmonic_fit(s, trig, o.harmonic));
+    out.estimates.push_back(detail::analytical_fit(s, trig, o.analytical));
     out.estimates.push_back(differential(s, o.derivative, o.bootstrap));
     out.estimates.push_back(reciprocal_differential(s, o.derivative, o.bootstrap));
 
@@ -35,7 +37,7 @@ ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
     const Value* significant = hf.ok ? hf.value("second_harmonic_significant") : nullptr;
     const Estimate& model = (significant && significant->value > 0.5) ? hf : sf;
     if (!model.ok) return out;
-    out.crb = cramer_rao(s, {*model.sensitivity_v_per_g, model.misalignment_deg, scale});
+    out.crb = detail::cramer_rao(s, trig, {*model.sensitivity_v_per_g, model.misalignment_deg, scale});
     // Residuals at rounding level: every uncertainty is rounding noise and
     // their ratios mean nothing.
     constexpr double kNoiselessRelative = 1e-9;

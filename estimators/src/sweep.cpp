@@ -21,6 +21,7 @@ InputError point_error(std::size_t i, const std::string& what) {
 }  // namespace
 
 double wrap180_deg(double angle_deg) {
+    if (angle_deg > -180.0 && angle_deg <= 180.0) return angle_deg;
     double a = std::fmod(angle_deg, 360.0);
     if (a <= -180.0) a += 360.0;
     if (a > 180.0) a -= 360.0;

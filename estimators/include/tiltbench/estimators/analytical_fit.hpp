@@ -2,8 +2,9 @@
 //
 //     V = A + B · sin(θ + φ0 + E)
 //
-// with B known, for A and E by Gauss–Newton least squares (started from
-// sine_fit). u(E) from σ̂²(JᵀWJ)⁻¹, J = [1, B cos(θ+φ0+E)], σ̂² from the free
+// with B known, for A and E by least squares: A eliminated in closed form,
+// the phase by a scan and Newton on the sums of the sine fit's normal
+// equations (see analytical_fit.cpp). u(E) from σ̂²(JᵀWJ)⁻¹, J = [1, B cos(θ+φ0+E)], σ̂² from the free
 // sine fit's residuals; when B came from the sweep's flip points, the first-
 // order propagation through both the fit and B, with
 // dE/dB = −[(JᵀWJ)⁻¹ JᵀW s]_E, sᵢ = sin(θᵢ+φ0+E).
@@ -25,7 +26,6 @@ struct AnalyticalOptions {
 
 inline constexpr double kFlipToleranceDeg = 2.0;
 inline constexpr double kAnalyticalMinArcDeg = 20.0;
-inline constexpr int kGaussNewtonMaxIterations = 50;
 
 struct FlipSensitivity {
     bool ok = false;

@@ -1,0 +1,18 @@
+// Internal: the estimators on a sweep whose sines and cosines are already
+// computed, so that the suite computes them once for all.
+#pragma once
+
+#include "linear_model.hpp"
+#include "tiltbench/estimators/analytical_fit.hpp"
+#include "tiltbench/estimators/crb.hpp"
+#include "tiltbench/estimators/harmonic_fit.hpp"
+#include "tiltbench/estimators/sine_fit.hpp"
+
+namespace tiltbench::est::detail {
+
+Estimate sine_fit(const Sweep& sweep, const Trig& trig);
+Estimate harmonic_fit(const Sweep& sweep, const Trig& trig, const HarmonicOptions& options);
+Estimate analytical_fit(const Sweep& sweep, const Trig& trig, const AnalyticalOptions& options);
+Crb cramer_rao(const Sweep& sweep, const Trig& trig, const CrbInput& input);
+
+}  // namespace tiltbench::est::detail
