@@ -5,6 +5,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <nlohmann/json.hpp>
 #include <ostream>
 #include <random>
@@ -21,6 +22,13 @@ constexpr std::uintmax_t kMaxInputBytes = 256u << 20;
 
 FileText read_text_file(const std::string& path) {
     FileText f;
+    if (path == "-") {  // standard input
+        std::ostringstream ss;
+        ss << std::cin.rdbuf();
+        f.text = ss.str();
+        f.ok = true;
+        return f;
+    }
     std::error_code ec;
     if (std::filesystem::is_directory(path, ec)) {
         f.error = "cannot read " + path + ": it is a directory";

@@ -18,7 +18,7 @@ int main(int argc, char** argv) {
         "CSV: '#' comment lines, a header row, a column angle_deg (inclinometer, deg) and output columns in V\n"
         "(default output_v); optional <column>_std (sample deviation, V) and <column>_n (samples averaged).\n"
         "Exit 0 when analysed (estimators that cannot run say why), 1 for unreadable or invalid input, 2 for usage.");
-    analyze->add_option("file", an.file, "Sweep CSV file")->required();
+    analyze->add_option("file", an.file, "Sweep CSV file, or - for standard input")->required();
     analyze->add_option("--column", rq.columns, "Output column to analyse (repeatable), or 'all' for every *_v column")
         ->default_str("output_v");
     analyze

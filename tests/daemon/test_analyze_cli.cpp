@@ -199,4 +199,9 @@ TEST_F(Cli, SimulateThenAnalyzeRecoversTheMisalignment) {
     // The std and n columns were used: chi²/dof near E[σ²/s²] = 15/13.
     EXPECT_NEAR(s["chi2_per_dof"].get<double>(), 15.0 / 13.0, 0.3);
     EXPECT_EQ(run("simulate --step-deg 0").code, 2);
+    // The same through a pipe: `-` reads standard input.
+    const std::string piped = std::string(TILTBENCH_CLI) + " simulate --misalignment-deg -1.5 --seed 9 | " +
+                              TILTBENCH_CLI + " analyze - >" + (dir_ / "piped").string() + " 2>&1";
+    ASSERT_EQ(std::system(piped.c_str()), 0);
+    EXPECT_NE(slurp(dir_ / "piped").find("-, column output_v: 201 points"), std::string::npos) << slurp(dir_ / "piped");
 }

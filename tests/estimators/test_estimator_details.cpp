@@ -179,6 +179,19 @@ TEST(Differential, NonUniformSpacingIsHandled) {
         }
 }
 
+TEST(Differential, FullTumbleMeasuresBothExtremaAndTheSlopePeak) {
+    const auto e = est::differential(prepared(synth_channel(paper_sensor(-2.2), -180, 179, 1)), {}, kNoBootstrap);
+    ASSERT_TRUE(e.ok) << e.error;
+    int extrema = 0, peaks = 0;
+    for (const auto& p : e.positions) {
+        if (!p.ok) continue;
+        (p.feature == "extremum" ? extrema : peaks) += 1;
+        EXPECT_NEAR(p.misalignment_deg, -2.2, 1e-6) << p.feature << " near " << p.near_deg;
+    }
+    EXPECT_EQ(extrema, 2);  // -90 and +90
+    EXPECT_EQ(peaks, 1);    // 0; ±180 sit at the ends of the tumble
+}
+
 TEST(Differential, RejectsBadOptions) {
     const auto s = prepared(synth_channel(paper_sensor()));
     for (auto [w, p] : {std::pair{20, 2}, std::pair{1, 2}, std::pair{3, 2}, std::pair{21, 0}, std::pair{21, 5}}) {

@@ -39,7 +39,8 @@ struct SimulateArgs {
 };
 int cmd_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err);
 
-// The whole file as text, or an error naming it ("cannot read X: reason").
+// The whole file as text ("-": standard input), or an error naming it
+// ("cannot read X: reason").
 struct FileText {
     bool ok = false;
     std::string text;
