@@ -2,4 +2,4 @@ add_library(tiltbench_config STATIC
   src/stackup.cpp
 )
 target_include_directories(tiltbench_config PUBLIC include)
-target_link_libraries(tiltbench_config PUBLIC tiltbench_estimators PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(tiltbench_config PUBLIC tiltbench_estimators tiltbench_drivers nlohmann_json::nlohmann_json)

@@ -25,3 +25,7 @@ target_compile_definitions(test_daemon PRIVATE
   TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")
 add_dependencies(test_daemon tiltbench)
 gtest_discover_tests(test_daemon DISCOVERY_TIMEOUT 60)
+
+add_executable(test_drivers drivers/test_sim.cpp)
+target_link_libraries(test_drivers PRIVATE tiltbench_drivers tiltbench_estimators GTest::gtest_main)
+gtest_discover_tests(test_drivers DISCOVERY_TIMEOUT 60)

@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "json_reader.hpp"
+#include "tiltbench/drivers/json_reader.hpp"
 
 namespace tiltbench::config {
 
@@ -15,14 +15,14 @@ StackupFile parse_stackup(std::string_view text) {
         out.errors.push_back(std::string("not valid JSON: ") + e.what());
         return out;
     }
-    detail::ObjectReader top(j, "", out.errors);
+    json::ObjectReader top(j, "", out.errors);
     const nlohmann::json* layers = top.array("layers", true);
     top.reject_unknown();
     if (!layers) return out;
     if (layers->empty()) top.error("layers", "must have at least one layer");
     for (std::size_t i = 0; i < layers->size(); ++i) {
         const std::string path = "layers[" + std::to_string(i) + "]";
-        detail::ObjectReader r((*layers)[i], path, out.errors);
+        json::ObjectReader r((*layers)[i], path, out.errors);
         est::StackupLayer l;
         l.name = r.string("name", true);
         r.string("shape", false);

@@ -1,0 +1,13 @@
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+
+add_library(tiltbench_drivers STATIC
+  core/core.cpp
+  core/registry.cpp
+  sim/sim.cpp
+)
+target_include_directories(tiltbench_drivers PUBLIC include)
+# nlohmann-json: every driver validates its own config block (see registry.hpp).
+target_link_libraries(tiltbench_drivers
+  PUBLIC nlohmann_json::nlohmann_json
+  PRIVATE tiltbench_estimators PkgConfig::MODBUS)

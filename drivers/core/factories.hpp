@@ -1,0 +1,15 @@
+// Internal: the factory of every driver family, for the table in registry.cpp.
+#pragma once
+
+#include "tiltbench/drivers/registry.hpp"
+
+namespace tiltbench::drv {
+
+std::unique_ptr<Device> make_sim_accelerometer(const nlohmann::json&, const std::string&, BuildContext&,
+                                               std::vector<std::string>&);
+std::unique_ptr<Device> make_sim_inclinometer(const nlohmann::json&, const std::string&, BuildContext&,
+                                              std::vector<std::string>&);
+std::unique_ptr<Device> make_sim_fixture(const nlohmann::json&, const std::string&, BuildContext&,
+                                         std::vector<std::string>&);
+
+}  // namespace tiltbench::drv

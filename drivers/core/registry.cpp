@@ -1,0 +1,56 @@
+#include <nlohmann/json.hpp>
+
+#include "factories.hpp"
+#include "tiltbench/drivers/json_reader.hpp"
+
+namespace tiltbench::drv {
+
+namespace {
+// The table: one row per (role, type).
+const DriverEntry kDrivers[] = {
+    {Role::accelerometer, "sim", make_sim_accelerometer, "simulated DUT channels on the simulated fixture"},
+    {Role::inclinometer, "sim", make_sim_inclinometer, "simulated inclinometer on the simulated fixture"},
+    {Role::fixture, "sim", make_sim_fixture, "simulated tilt stage with slew rate and settling"},
+};
+}  // namespace
+
+const char* to_string(Role role) {
+    switch (role) {
+        case Role::accelerometer: return "accelerometer";
+        case Role::inclinometer: return "inclinometer";
+        case Role::fixture: return "fixture";
+    }
+    return "device";
+}
+
+std::span<const DriverEntry> driver_table() { return kDrivers; }
+
+std::unique_ptr<Device> build_device(Role role, const nlohmann::json& block, const std::string& path,
+                                     BuildContext& ctx, std::vector<std::string>& errors) {
+    if (!block.is_object()) {
+        errors.push_back(path + ": must be an object with a \"type\"");
+        return nullptr;
+    }
+    auto it = block.find("type");
+    if (it == block.end() || !it->is_string()) {
+        errors.push_back(path + ".type: is required (a string)");
+        return nullptr;
+    }
+    const std::string type = it->get<std::string>();
+    std::string known;
+    for (const auto& e : kDrivers) {
+        if (e.role != role) continue;
+        if (type == e.type) {
+            const std::size_t before = errors.size();
+            auto d = e.make(block, path, ctx, errors);
+            if (errors.size() != before) return nullptr;
+            if (d) d->set_name(std::string(to_string(role)) + " (" + d->describe().type + " " + d->describe().address + ")");
+            return d;
+        }
+        known += (known.empty() ? "" : ", ") + std::string(e.type);
+    }
+    errors.push_back(path + ".type: unknown " + to_string(role) + " type '" + type + "' (known: " + known + ")");
+    return nullptr;
+}
+
+}  // namespace tiltbench::drv

@@ -1,0 +1,78 @@
+// The three small interfaces every driver implements. The sweep engine sees
+// only these; it never knows whether a fixture is a motor, an operator or a
+// simulation.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tiltbench/drivers/io.hpp"
+
+namespace tiltbench::drv {
+
+struct DeviceInfo {
+    std::string type;      // registry type ("sim", "modbus_tcp", ...)
+    std::string make, model, firmware, serial;
+    std::string address;   // where it is (host:port unit, /dev/ttyUSB0 slave, ...)
+};
+
+class Device {
+public:
+    virtual ~Device() = default;
+    // open() connects (idempotent); close() never throws. Drivers re-open by
+    // themselves after a lost link, with backoff, on the next call.
+    virtual void open(const Io& io) = 0;
+    virtual void close() = 0;
+    virtual bool is_open() const = 0;
+    virtual DeviceInfo describe() const = 0;
+    // "role (type address)": the name every error message starts with.
+    const std::string& name() const { return name_; }
+    void set_name(std::string name) { name_ = std::move(name); }
+
+private:
+    std::string name_ = "device";
+};
+
+struct AccelSample {
+    std::vector<double> volts;  // one per channel
+    double time_s = 0.0;        // monotonic, from the driver's clock
+};
+
+class Accelerometer : public Device {
+public:
+    virtual std::size_t channel_count() const = 0;
+    virtual std::vector<std::string> channel_names() const = 0;
+    virtual AccelSample read(const Io& io) = 0;
+};
+
+struct TiltSample {
+    double angle_deg = 0.0;  // an axis covering ±180°
+    std::optional<double> temperature_c;
+    double time_s = 0.0;
+};
+
+class Inclinometer : public Device {
+public:
+    virtual TiltSample read(const Io& io) = 0;
+};
+
+struct FixtureStatus {
+    bool moving = false;
+    bool in_position = false;
+    bool alarm = false;
+    std::optional<double> position_deg;  // when the fixture knows it
+    std::string detail;
+};
+
+class Fixture : public Device {
+public:
+    // Start a move to the absolute angle; returns once it is commanded.
+    virtual void move_to(double angle_deg, const Io& io) = 0;
+    // Block until the last move is done, or throw (timeout, alarm, cancelled).
+    virtual void wait_in_position(const Io& io) = 0;
+    virtual void stop(const Io& io) = 0;
+    virtual FixtureStatus status(const Io& io) = 0;
+};
+
+}  // namespace tiltbench::drv
