@@ -4,6 +4,9 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 add_library(tiltbench_drivers STATIC
   core/core.cpp
   core/registry.cpp
+  modbus/devices.cpp
+  modbus/link.cpp
+  modbus/register_map.cpp
   sim/sim.cpp
 )
 target_include_directories(tiltbench_drivers PUBLIC include)
@@ -11,3 +14,7 @@ target_include_directories(tiltbench_drivers PUBLIC include)
 target_link_libraries(tiltbench_drivers
   PUBLIC nlohmann_json::nlohmann_json
   PRIVATE tiltbench_estimators PkgConfig::MODBUS)
+
+# The simulated bench served as real Modbus TCP / RTU devices.
+add_executable(tiltbench-sim sim/tiltbench_sim.cpp)
+target_link_libraries(tiltbench-sim PRIVATE tiltbench_drivers tiltbench_estimators PkgConfig::MODBUS CLI11::CLI11 util)

@@ -11,6 +11,12 @@ const DriverEntry kDrivers[] = {
     {Role::accelerometer, "sim", make_sim_accelerometer, "simulated DUT channels on the simulated fixture"},
     {Role::inclinometer, "sim", make_sim_inclinometer, "simulated inclinometer on the simulated fixture"},
     {Role::fixture, "sim", make_sim_fixture, "simulated tilt stage with slew rate and settling"},
+    {Role::accelerometer, "modbus_tcp", make_modbus_accelerometer, "analog inputs by register map, Modbus TCP"},
+    {Role::accelerometer, "modbus_rtu", make_modbus_accelerometer, "analog inputs by register map, Modbus RTU"},
+    {Role::inclinometer, "modbus_tcp", make_modbus_inclinometer, "inclinometer by register map, Modbus TCP"},
+    {Role::inclinometer, "modbus_rtu", make_modbus_inclinometer, "inclinometer by register map, Modbus RTU"},
+    {Role::fixture, "modbus_tcp", make_modbus_fixture, "tilt drive (direct data operation), Modbus TCP"},
+    {Role::fixture, "modbus_rtu", make_modbus_fixture, "tilt drive (direct data operation), Modbus RTU"},
 };
 }  // namespace
 

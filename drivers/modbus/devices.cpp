@@ -1,0 +1,399 @@
+// modbus_tcp / modbus_rtu: accelerometers, inclinometers and tilt drives
+// described by register maps (a config block, or a preset from
+// config/devices/ that the block may override).
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "../core/factories.hpp"
+#include "link.hpp"
+#include "tiltbench/drivers/error.hpp"
+#include "tiltbench/drivers/json_reader.hpp"
+
+namespace tiltbench::drv {
+
+using namespace modbus;
+using nlohmann::json;
+
+namespace {
+
+const char* const kSerialKeys[] = {"device", "baud", "parity", "data_bits", "stop_bits", "inter_request_gap_s"};
+
+// The block with its preset's keys filled in; for TCP the preset's serial
+// settings are dropped (a device behind a gateway keeps its map).
+json with_preset(const json& block, const std::string& path, BuildContext& ctx, std::vector<std::string>& errors) {
+    if (!block.is_object() || !block.contains("preset")) return block;
+    const auto& name = block["preset"];
+    if (!name.is_string()) {
+        errors.push_back(path + ".preset: must be a string");
+        return block;
+    }
+    const std::string file = ctx.presets_dir + "/" + name.get<std::string>() + ".json";
+    std::ifstream in(file);
+    if (ctx.presets_dir.empty() || !in) {
+        errors.push_back(path + ".preset: no preset '" + name.get<std::string>() + "' (" + file + " cannot be read)");
+        return block;
+    }
+    std::stringstream ss;
+    ss << in.rdbuf();
+    json preset;
+    try {
+        preset = json::parse(ss.str());
+    } catch (const json::parse_error& e) {
+        errors.push_back(file + ": not valid JSON: " + e.what());
+        return block;
+    }
+    if (!preset.is_object()) {
+        errors.push_back(file + ": must be an object");
+        return block;
+    }
+    preset.erase("description");
+    preset.erase("source");
+    const bool tcp = block.value("type", "") == "modbus_tcp";
+    if (tcp)
+        for (const char* k : kSerialKeys) preset.erase(k);
+    if (tcp && preset.contains("slave_id")) {
+        preset["unit_id"] = preset["slave_id"];
+        preset.erase("slave_id");
+    }
+    json merged = preset;
+    for (auto it = block.begin(); it != block.end(); ++it)
+        if (it.key() != "preset") merged[it.key()] = it.value();
+    return merged;
+}
+
+struct Common {
+    std::shared_ptr<Link> link;
+    int unit = 1;
+    std::string make, model;
+};
+
+Common parse_common(tiltbench::json::ObjectReader& r, BuildContext& ctx) {
+    Common c;
+    r.known("type");
+    LinkConfig lc;
+    lc.rtu = r.string("type", true) == "modbus_rtu";
+    c.make = r.string("make", false);
+    c.model = r.string("model", false);
+    lc.response_timeout_s = r.number_in("response_timeout_s", false, lc.response_timeout_s, 0.001, 60.0);
+    lc.byte_timeout_s = r.number_in("byte_timeout_s", false, lc.byte_timeout_s, 0.0001, 10.0);
+    lc.reconnect_max_s = r.number_in("reconnect_max_s", false, lc.reconnect_max_s, 0.01, 600.0);
+    if (lc.rtu) {
+        lc.device = r.string("device", true);
+        lc.baud = static_cast<int>(r.integer_in("baud", false, 9600, 300, 4000000));
+        lc.parity = r.choice("parity", false, "N", {"N", "E", "O"})[0];
+        lc.data_bits = static_cast<int>(r.integer_in("data_bits", false, 8, 7, 8));
+        lc.stop_bits = static_cast<int>(r.integer_in("stop_bits", false, 1, 1, 2));
+        lc.inter_request_gap_s = r.number_in("inter_request_gap_s", false, 0.005, 0.0, 10.0);
+        c.unit = static_cast<int>(r.integer_in("slave_id", true, 1, 1, 247));
+    } else {
+        lc.host = r.string("host", true);
+        lc.port = static_cast<int>(r.integer_in("port", false, 502, 1, 65535));
+        c.unit = static_cast<int>(r.integer_in("unit_id", false, 1, 0, 255));
+    }
+    auto& slot = ctx.shared[lc.key()];
+    if (slot) {
+        c.link = std::static_pointer_cast<Link>(slot);
+        if (!c.link->config().same_line_settings(lc))
+            r.error(r.path("type"), "another device on " + lc.key().substr(7) +
+                                        " uses other line settings (baud, parity, bits)");
+    } else {
+        c.link = std::make_shared<Link>(lc);
+        slot = c.link;
+    }
+    return c;
+}
+
+// Read every point of a device, adjacent ones in one request.
+std::vector<double> read_points(Link& link, const std::string& who, int unit, const std::vector<Point>& points,
+                                const std::vector<ReadBlock>& blocks, const Io& io) {
+    std::vector<double> values(points.size());
+    for (const auto& b : blocks) {
+        const auto regs = link.read(who, unit, b.table, b.address, b.count, io);
+        for (std::size_t i : b.points) values[i] = decode(points[i], &regs[static_cast<std::size_t>(points[i].address - b.address)]);
+    }
+    return values;
+}
+
+class ModbusDevice {
+protected:
+    Common c_;
+    DeviceInfo info(const char* kind) const {
+        return {c_.link->config().rtu ? "modbus_rtu" : "modbus_tcp", c_.make, c_.model.empty() ? kind : c_.model, "",
+                "", c_.link->config().address() + " unit " + std::to_string(c_.unit)};
+    }
+};
+
+// ---- accelerometer ----------------------------------------------------------
+
+class ModbusAccelerometer final : public Accelerometer, ModbusDevice {
+public:
+    ModbusAccelerometer(Common c, std::vector<Point> points, std::vector<double> to_volts)
+        : points_(std::move(points)), to_volts_(std::move(to_volts)), blocks_(plan_reads(points_)) {
+        c_ = std::move(c);
+    }
+    void open(const Io& io) override { c_.link->open(name(), io); }
+    void close() override { c_.link->close(); }
+    bool is_open() const override { return c_.link->is_open(); }
+    DeviceInfo describe() const override { return info("analog input"); }
+    std::size_t channel_count() const override { return points_.size(); }
+    std::vector<std::string> channel_names() const override {
+        std::vector<std::string> n;
+        for (const auto& p : points_) n.push_back(p.name);
+        return n;
+    }
+    AccelSample read(const Io& io) override {
+        AccelSample s;
+        s.volts = read_points(*c_.link, name(), c_.unit, points_, blocks_, io);
+        for (std::size_t i = 0; i < s.volts.size(); ++i) s.volts[i] *= to_volts_[i];
+        s.time_s = io.clock.now_s();
+        return s;
+    }
+
+private:
+    std::vector<Point> points_;
+    std::vector<double> to_volts_;
+    std::vector<ReadBlock> blocks_;
+};
+
+// ---- inclinometer -----------------------------------------------------------
+
+class ModbusInclinometer final : public Inclinometer, ModbusDevice {
+public:
+    ModbusInclinometer(Common c, std::vector<Point> points) : points_(std::move(points)), blocks_(plan_reads(points_)) {
+        c_ = std::move(c);
+    }
+    void open(const Io& io) override { c_.link->open(name(), io); }
+    void close() override { c_.link->close(); }
+    bool is_open() const override { return c_.link->is_open(); }
+    DeviceInfo describe() const override { return info("inclinometer"); }
+    TiltSample read(const Io& io) override {
+        const auto v = read_points(*c_.link, name(), c_.unit, points_, blocks_, io);
+        TiltSample s;
+        s.angle_deg = v[0];
+        if (v.size() > 1) s.temperature_c = v[1];
+        s.time_s = io.clock.now_s();
+        return s;
+    }
+
+private:
+    std::vector<Point> points_;  // angle, then temperature if any
+    std::vector<ReadBlock> blocks_;
+};
+
+// ---- tilt drive ---------------------------------------------------------------
+
+struct MoveWord {
+    Type type = Type::i32;
+    double value = 0.0;
+    bool target = false;  // the target position in steps goes here
+};
+
+struct DriveConfig {
+    double steps_per_deg = 100.0;
+    int move_address = 0;
+    std::vector<MoveWord> move_words;
+    WordOrder word_order = WordOrder::high_first;
+    Point status;
+    std::uint32_t busy_mask = 0, ready_mask = 0, alarm_mask = 0;
+    bool has_position = false;
+    Point position;  // feedback, steps
+    int stop_address = -1;
+    std::uint16_t stop_value = 0;
+    double busy_rise_timeout_s = 0.5, poll_interval_s = 0.02;
+    double min_deg = -180.0, max_deg = 180.0;
+};
+
+class ModbusFixture final : public Fixture, ModbusDevice {
+public:
+    ModbusFixture(Common c, DriveConfig d) : d_(std::move(d)) { c_ = std::move(c); }
+    void open(const Io& io) override { c_.link->open(name(), io); }
+    void close() override { c_.link->close(); }
+    bool is_open() const override { return c_.link->is_open(); }
+    DeviceInfo describe() const override { return info("tilt drive"); }
+
+    void move_to(double angle_deg, const Io& io) override {
+        if (angle_deg < d_.min_deg || angle_deg > d_.max_deg) {
+            char buf[160];
+            std::snprintf(buf, sizeof buf, "move to %+.3f deg is outside the travel %+.1f..%+.1f deg", angle_deg,
+                          d_.min_deg, d_.max_deg);
+            throw DriverError(ErrorKind::configuration, name(), buf);
+        }
+        const auto st = read_status(io);
+        if (st & d_.alarm_mask) throw alarm(st);
+        std::vector<std::uint16_t> regs;
+        for (const auto& w : d_.move_words) {
+            std::uint16_t r[2];
+            const double raw = w.target ? std::round(angle_deg * d_.steps_per_deg) : w.value;
+            encode(w.type, d_.word_order, raw, r);
+            regs.insert(regs.end(), r, r + register_count(w.type));
+        }
+        c_.link->write_registers(name(), c_.unit, d_.move_address, regs, io);
+        target_deg_ = angle_deg;
+        move_started_s_ = io.clock.now_s();
+    }
+
+    void wait_in_position(const Io& io) override {
+        // First busy must rise (the drive took the move), then fall with READY set.
+        bool seen_busy = false;
+        for (;;) {
+            const auto st = read_status(io);
+            if (st & d_.alarm_mask) throw alarm(st);
+            const bool busy = (st & d_.busy_mask) != 0;
+            const bool ready = d_.ready_mask == 0 || (st & d_.ready_mask) != 0;
+            if (busy) seen_busy = true;
+            if (!busy && ready && (seen_busy || io.clock.now_s() - move_started_s_ >= d_.busy_rise_timeout_s)) return;
+            const double next = io.clock.now_s() + d_.poll_interval_s;
+            if (next > io.deadline_s) {
+                char buf[200];
+                std::snprintf(buf, sizeof buf, "not in position at %+.3f deg before the deadline (status 0x%08X)",
+                              target_deg_, static_cast<unsigned>(st));
+                throw DriverError(ErrorKind::timeout, name(), buf);
+            }
+            if (!io.clock.sleep_until_s(next, io.cancel)) io.check(name(), "wait in position");
+        }
+    }
+
+    void stop(const Io& io) override {
+        if (d_.stop_address >= 0) c_.link->write_register(name(), c_.unit, d_.stop_address, d_.stop_value, io);
+    }
+
+    FixtureStatus status(const Io& io) override {
+        FixtureStatus s;
+        const auto st = read_status(io);
+        s.moving = (st & d_.busy_mask) != 0;
+        s.alarm = (st & d_.alarm_mask) != 0;
+        s.in_position = !s.moving && (d_.ready_mask == 0 || (st & d_.ready_mask) != 0);
+        if (d_.has_position) {
+            const auto r = c_.link->read(name(), c_.unit, d_.position.table, d_.position.address,
+                                         register_count(d_.position.type), io);
+            s.position_deg = decode(d_.position, r.data()) / d_.steps_per_deg;
+        }
+        char buf[32];
+        std::snprintf(buf, sizeof buf, "status 0x%08X", static_cast<unsigned>(st));
+        s.detail = buf;
+        return s;
+    }
+
+private:
+    std::uint32_t read_status(const Io& io) {
+        const auto r = c_.link->read(name(), c_.unit, d_.status.table, d_.status.address, register_count(d_.status.type), io);
+        return static_cast<std::uint32_t>(decode_raw(d_.status.type, d_.status.word_order, r.data()));
+    }
+    DriverError alarm(std::uint32_t st) const {
+        char buf[120];
+        std::snprintf(buf, sizeof buf, "the drive is in alarm (status 0x%08X)", static_cast<unsigned>(st));
+        return DriverError(ErrorKind::device_exception, name(), buf);
+    }
+    DriveConfig d_;
+    double target_deg_ = 0.0;
+    double move_started_s_ = 0.0;
+};
+
+std::vector<Point> points_of(const json* arr, const std::string& path, std::vector<std::string>& errors) {
+    std::vector<Point> out;
+    if (!arr) return out;
+    for (std::size_t i = 0; i < arr->size(); ++i)
+        out.push_back(parse_point((*arr)[i], path + "[" + std::to_string(i) + "]", errors));
+    return out;
+}
+
+}  // namespace
+
+std::unique_ptr<Device> make_modbus_accelerometer(const json& raw, const std::string& path, BuildContext& ctx,
+                                                  std::vector<std::string>& errors) {
+    const json j = with_preset(raw, path, ctx, errors);
+    tiltbench::json::ObjectReader r(j, path, errors);
+    Common c = parse_common(r, ctx);
+    const json* arr = r.array("channels", true);
+    r.reject_unknown();
+    auto points = points_of(arr, r.path("channels"), errors);
+    if (arr && (points.empty() || points.size() > 16)) r.error(r.path("channels"), "must list 1 to 16 channels");
+    std::vector<double> to_volts;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+        const auto& u = points[i].unit;
+        if (u == "V" || u.empty()) to_volts.push_back(1.0);
+        else if (u == "mV") to_volts.push_back(1e-3);
+        else r.error(r.path("channels") + "[" + std::to_string(i) + "].unit", "must be V or mV, not '" + u + "'");
+        if (points[i].name.empty()) points[i].name = "ch" + std::to_string(i);
+    }
+    return std::make_unique<ModbusAccelerometer>(std::move(c), std::move(points), std::move(to_volts));
+}
+
+std::unique_ptr<Device> make_modbus_inclinometer(const json& raw, const std::string& path, BuildContext& ctx,
+                                                 std::vector<std::string>& errors) {
+    const json j = with_preset(raw, path, ctx, errors);
+    tiltbench::json::ObjectReader r(j, path, errors);
+    Common c = parse_common(r, ctx);
+    std::vector<Point> points;
+    if (const json* a = r.object("angle", true)) {
+        points.push_back(parse_point(*a, r.path("angle"), errors));
+        if (points.back().unit != "deg") r.error(r.path("angle.unit"), "must be deg");
+    }
+    if (const json* t = r.object("temperature", false)) points.push_back(parse_point(*t, r.path("temperature"), errors));
+    r.reject_unknown();
+    if (points.empty()) return nullptr;
+    return std::make_unique<ModbusInclinometer>(std::move(c), std::move(points));
+}
+
+std::unique_ptr<Device> make_modbus_fixture(const json& raw, const std::string& path, BuildContext& ctx,
+                                            std::vector<std::string>& errors) {
+    const json j = with_preset(raw, path, ctx, errors);
+    tiltbench::json::ObjectReader r(j, path, errors);
+    Common c = parse_common(r, ctx);
+    DriveConfig d;
+    d.steps_per_deg = r.number_in("steps_per_deg", true, 100.0, 1e-3, 1e7);
+    d.busy_rise_timeout_s = r.number_in("busy_rise_timeout_s", false, d.busy_rise_timeout_s, 0.0, 60.0);
+    d.poll_interval_s = r.number_in("poll_interval_s", false, d.poll_interval_s, 0.001, 10.0);
+    d.min_deg = r.number_in("min_deg", false, d.min_deg, -360.0, 360.0);
+    d.max_deg = r.number_in("max_deg", false, d.max_deg, -360.0, 360.0);
+    d.word_order = r.choice("word_order", false, "high_first", {"high_first", "low_first"}) == "low_first"
+                       ? WordOrder::low_first
+                       : WordOrder::high_first;
+    if (const json* m = r.object("move", true)) {
+        tiltbench::json::ObjectReader mr(*m, r.path("move"), errors);
+        d.move_address = static_cast<int>(mr.integer_in("address", true, 0, 0, 65535));
+        const json* words = mr.array("words", true);
+        mr.reject_unknown();
+        int targets = 0;
+        for (std::size_t i = 0; words && i < words->size(); ++i) {
+            tiltbench::json::ObjectReader wr((*words)[i], mr.path("words") + "[" + std::to_string(i) + "]", errors);
+            MoveWord w;
+            const auto t = wr.choice("type", false, "i32", {"u16", "i16", "u32", "i32"});
+            w.type = t == "u16" ? Type::u16 : t == "i16" ? Type::i16 : t == "u32" ? Type::u32 : Type::i32;
+            w.target = wr.boolean("target", false);
+            w.value = wr.number("value", !w.target, 0.0);
+            wr.reject_unknown();
+            targets += w.target ? 1 : 0;
+            d.move_words.push_back(w);
+        }
+        if (words && targets != 1) mr.error(mr.path("words"), "exactly one word must be the target");
+    }
+    if (const json* st = r.object("status", true)) {
+        // A point (where the status word is) plus the meaning of its bits.
+        tiltbench::json::ObjectReader sr(*st, r.path("status"), errors);
+        d.busy_mask = static_cast<std::uint32_t>(sr.integer_in("busy_mask", true, 0, 1, 0xFFFFFFFFLL));
+        d.ready_mask = static_cast<std::uint32_t>(sr.integer_in("ready_mask", false, 0, 0, 0xFFFFFFFFLL));
+        d.alarm_mask = static_cast<std::uint32_t>(sr.integer_in("alarm_mask", false, 0, 0, 0xFFFFFFFFLL));
+        json point = st->is_object() ? *st : json::object();
+        for (const char* k : {"busy_mask", "ready_mask", "alarm_mask"}) point.erase(k);
+        d.status = parse_point(point, r.path("status"), errors);
+    }
+    if (const json* p = r.object("position", false)) {
+        d.position = parse_point(*p, r.path("position"), errors);
+        d.has_position = true;
+    }
+    if (const json* s = r.object("stop", false)) {
+        tiltbench::json::ObjectReader sr(*s, r.path("stop"), errors);
+        d.stop_address = static_cast<int>(sr.integer_in("address", true, 0, 0, 65535));
+        d.stop_value = static_cast<std::uint16_t>(sr.integer_in("value", true, 0, 0, 65535));
+        sr.reject_unknown();
+    }
+    r.reject_unknown();
+    if (d.max_deg <= d.min_deg) r.error(r.path("max_deg"), "must be above min_deg");
+    return std::make_unique<ModbusFixture>(std::move(c), std::move(d));
+}
+
+}  // namespace tiltbench::drv

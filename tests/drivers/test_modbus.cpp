@@ -1,0 +1,323 @@
+// The Modbus drivers against a real tiltbench-sim over loopback TCP and over
+// pseudo-terminals (RTU): reads, moves, every injected fault with its typed
+// error, and recovery once the fault clears — with no hang.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <nlohmann/json.hpp>
+
+#include "sim_process.hpp"
+#include "tiltbench/drivers/error.hpp"
+#include "tiltbench/drivers/modbus.hpp"
+#include "tiltbench/drivers/registry.hpp"
+
+using namespace tiltbench;
+using namespace tiltbench::drv;
+using nlohmann::json;
+using testing_support::SimProcess;
+
+namespace {
+
+const std::string kPresets = std::string(TILTBENCH_SOURCE_DIR) + "/config/devices";
+
+template <class T>
+struct Built {
+    SteadyClock clock;
+    BuildContext ctx{clock, kPresets, {}};
+    std::vector<std::string> errors;
+    std::unique_ptr<T> dev;
+    Built(Role role, const json& block) {
+        dev = build<T>(role, block, "drivers.x", ctx, errors);
+        if (!errors.empty()) throw std::runtime_error(errors.front());
+    }
+    Io io(double timeout_s = 2.0) { return Io::within(clock, timeout_s); }
+};
+
+json tcp(const SimProcess& sim, const std::string& preset, json extra = json::object()) {
+    json j = {{"type", "modbus_tcp"}, {"host", "127.0.0.1"}, {"port", sim.tcp_port}, {"preset", preset},
+              {"response_timeout_s", 0.3}};
+    j.update(extra);
+    return j;
+}
+
+json fast_stage(const SimProcess& sim) {
+    // The AZ preset with speed 20000 Hz = 200 deg/s at 100 steps/deg.
+    json words = json::array();
+    for (double v : {0.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
+    words.push_back({{"type", "i32"}, {"target", true}});
+    for (double v : {20000.0, 1500.0, 1500.0, 1000.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
+    return tcp(sim, "oriental-motor-az", {{"unit_id", 2}, {"steps_per_deg", 100}, {"move", {{"address", 88}, {"words", words}}}});
+}
+
+// Run f, expect a DriverError of `kind` whose text has `text`, within `max_s`.
+template <class F>
+void expect_error(F&& f, ErrorKind kind, const std::string& text, double max_s = 3.0) {
+    const auto t0 = std::chrono::steady_clock::now();
+    try {
+        f();
+        ADD_FAILURE() << "no error, expected " << to_string(kind);
+    } catch (const DriverError& e) {
+        EXPECT_EQ(e.kind(), kind) << e.what();
+        EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+    }
+    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), max_s);
+}
+
+}  // namespace
+
+TEST(RegisterMap, DecodesEveryTypeAndWordOrder) {
+    using namespace modbus;
+    const std::uint16_t neg[1] = {0xFFFE};
+    EXPECT_EQ(decode_raw(Type::u16, WordOrder::high_first, neg), 65534.0);
+    EXPECT_EQ(decode_raw(Type::i16, WordOrder::high_first, neg), -2.0);
+    const std::uint16_t hi_lo[2] = {0x0001, 0x0002};
+    EXPECT_EQ(decode_raw(Type::u32, WordOrder::high_first, hi_lo), 65538.0);
+    EXPECT_EQ(decode_raw(Type::u32, WordOrder::low_first, hi_lo), 131073.0);
+    const std::uint16_t minus_one[2] = {0xFFFF, 0xFFFF};
+    EXPECT_EQ(decode_raw(Type::i32, WordOrder::high_first, minus_one), -1.0);
+    const std::uint16_t f[2] = {0x3FC0, 0x0000};  // 1.5f
+    EXPECT_EQ(decode_raw(Type::f32, WordOrder::high_first, f), 1.5);
+    const std::uint16_t f_swapped[2] = {0x0000, 0x3FC0};
+    EXPECT_EQ(decode_raw(Type::f32, WordOrder::low_first, f_swapped), 1.5);
+    for (auto t : {Type::i16, Type::i32, Type::u32, Type::f32})
+        for (auto o : {WordOrder::high_first, WordOrder::low_first}) {
+            std::uint16_t r[2];
+            encode(t, o, t == Type::u32 ? 123456.0 : -1234.0, r);
+            EXPECT_EQ(decode_raw(t, o, r), t == Type::u32 ? 123456.0 : -1234.0);
+        }
+    Point roll{"roll", Table::holding, 61, Type::i16, WordOrder::high_first, 180.0 / 32768.0, 0.0, "deg"};
+    const std::uint16_t ninety[1] = {16384};
+    EXPECT_DOUBLE_EQ(decode(roll, ninety), 90.0);
+}
+
+TEST(RegisterMap, AdjacentPointsAreReadTogether) {
+    using namespace modbus;
+    std::vector<Point> pts = {
+        {"t", Table::holding, 64, Type::i16, WordOrder::high_first, 1, 0, ""},
+        {"roll", Table::holding, 61, Type::i16, WordOrder::high_first, 1, 0, ""},
+        {"far", Table::holding, 200, Type::u32, WordOrder::high_first, 1, 0, ""},
+        {"in", Table::input, 0, Type::u16, WordOrder::high_first, 1, 0, ""},
+        {"in2", Table::input, 1, Type::u16, WordOrder::high_first, 1, 0, ""},
+    };
+    const auto blocks = plan_reads(pts);
+    ASSERT_EQ(blocks.size(), 3u);
+    EXPECT_EQ(blocks[0].table, Table::holding);
+    EXPECT_EQ(blocks[0].address, 61);
+    EXPECT_EQ(blocks[0].count, 4);  // 0x3D..0x40 in one request
+    EXPECT_EQ(blocks[1].address, 200);
+    EXPECT_EQ(blocks[1].count, 2);
+    EXPECT_EQ(blocks[2].table, Table::input);
+    EXPECT_EQ(blocks[2].count, 2);
+    // Never more than 125 registers in one request.
+    std::vector<Point> many;
+    for (int a = 0; a < 300; ++a) many.push_back({"", Table::input, a, Type::u16, WordOrder::high_first, 1, 0, ""});
+    for (const auto& b : plan_reads(many)) EXPECT_LE(b.count, 125);
+}
+
+TEST(RegisterMap, PointErrorsNameTheirPath) {
+    std::vector<std::string> errors;
+    modbus::parse_point(json{{"table", "holdin"}, {"address", 70000}, {"type", "u64"}, {"scale", 0}, {"x", 1}}, "p",
+                        errors);
+    auto has = [&](const std::string& t) {
+        for (const auto& e : errors)
+            if (e.find(t) != std::string::npos) return true;
+        return false;
+    };
+    EXPECT_TRUE(has("p.table: must be one of coil, discrete_input, holding, input, not 'holdin'"));
+    EXPECT_TRUE(has("p.address: must be between 0 and 65535, not 70000"));
+    EXPECT_TRUE(has("p.type: must be one of"));
+    EXPECT_TRUE(has("p.scale: must be a non-zero number"));
+    EXPECT_TRUE(has("p.x: unknown key"));
+}
+
+TEST(ModbusConfig, PresetsAndBlocksAreValidated) {
+    SteadyClock clock;
+    BuildContext ctx{clock, kPresets, {}};
+    std::vector<std::string> errors;
+    EXPECT_EQ(build_device(Role::inclinometer, {{"type", "modbus_rtu"}, {"preset", "nonesuch"}, {"device", "/dev/null"}},
+                           "drivers.inclinometer", ctx, errors),
+              nullptr);
+    ASSERT_FALSE(errors.empty());
+    EXPECT_NE(errors[0].find("drivers.inclinometer.preset: no preset 'nonesuch'"), std::string::npos) << errors[0];
+    errors.clear();
+    // The AZ preset leaves steps_per_deg to the station.
+    EXPECT_EQ(build_device(Role::fixture, {{"type", "modbus_rtu"}, {"preset", "oriental-motor-az"}, {"device", "/dev/ttyUSB9"}},
+                           "drivers.fixture", ctx, errors),
+              nullptr);
+    ASSERT_FALSE(errors.empty());
+    EXPECT_NE(errors[0].find("drivers.fixture.steps_per_deg: is required"), std::string::npos) << errors[0];
+    errors.clear();
+    EXPECT_EQ(build_device(Role::accelerometer,
+                           {{"type", "modbus_rtu"}, {"device", "/dev/ttyUSB0"}, {"slave_id", 300}, {"parity", "X"},
+                            {"channels", {{{"table", "input"}, {"address", 0}, {"unit", "A"}}}}},
+                           "a", ctx, errors),
+              nullptr);
+    auto has = [&](const std::string& t) {
+        for (const auto& e : errors)
+            if (e.find(t) != std::string::npos) return true;
+        return false;
+    };
+    EXPECT_TRUE(has("a.slave_id: must be between 1 and 247, not 300"));
+    EXPECT_TRUE(has("a.parity: must be one of N, E, O, not 'X'"));
+    EXPECT_TRUE(has("a.channels[0].unit: must be V or mV, not 'A'"));
+    // Every shipped preset builds (with the station's own settings added).
+    errors.clear();
+    for (const char* p : {"witmotion-wt901c-485", "waveshare-modbus-rtu-analog-input-8ch"}) {
+        const Role role = std::string(p).find("wit") == 0 ? Role::inclinometer : Role::accelerometer;
+        EXPECT_NE(build_device(role, {{"type", "modbus_rtu"}, {"preset", p}, {"device", std::string("/dev/x") + p}}, p, ctx, errors), nullptr);
+    }
+    EXPECT_NE(build_device(Role::accelerometer, {{"type", "modbus_tcp"}, {"preset", "advantech-adam-6017"}, {"host", "10.0.0.9"}}, "adam", ctx, errors), nullptr);
+    EXPECT_TRUE(errors.empty()) << errors.front();
+}
+
+class ModbusTcp : public ::testing::Test {
+protected:
+    SimProcess sim{TILTBENCH_SIM, {"--tcp-port", "0"}};
+};
+
+TEST_F(ModbusTcp, ReadsTheInclinometerAndAllChannels) {
+    Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
+    Built<Accelerometer> accel(Role::accelerometer, tcp(sim, "waveshare-modbus-rtu-analog-input-8ch"));
+    incl.dev->open(incl.io());
+    const auto t = incl.dev->read(incl.io());
+    EXPECT_NEAR(t.angle_deg, 0.0, 0.1);
+    ASSERT_TRUE(t.temperature_c);
+    EXPECT_DOUBLE_EQ(*t.temperature_c, 25.0);
+    EXPECT_EQ(incl.dev->describe().make, "WitMotion");
+    EXPECT_NE(incl.dev->describe().address.find("unit 80"), std::string::npos);
+    const auto s = accel.dev->read(accel.io());
+    ASSERT_EQ(s.volts.size(), 8u);
+    EXPECT_NEAR(s.volts[0], 2.09 + 0.1 * std::sin(0.42 * 3.14159265 / 180), 0.01);  // MA6 at 0 deg
+    EXPECT_NEAR(s.volts[2], 2.25, 0.01);
+    EXPECT_EQ(s.volts[7], 0.0);
+}
+
+TEST_F(ModbusTcp, MovesTheStageAndWaitsInPosition) {
+    Built<Fixture> stage(Role::fixture, fast_stage(sim));
+    Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
+    for (double target : {-30.0, 12.5}) {
+        stage.dev->move_to(target, stage.io());
+        EXPECT_TRUE(stage.dev->status(stage.io()).moving);
+        stage.dev->wait_in_position(stage.io(10.0));
+        const auto st = stage.dev->status(stage.io());
+        EXPECT_TRUE(st.in_position);
+        ASSERT_TRUE(st.position_deg);
+        EXPECT_NEAR(*st.position_deg, target, 0.02);
+        EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, target, 0.1);
+    }
+    expect_error([&] { stage.dev->move_to(200.0, stage.io()); }, ErrorKind::configuration, "outside the travel");
+}
+
+TEST_F(ModbusTcp, NoReplyIsATimeoutThenItRecovers) {
+    Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
+    incl.dev->read(incl.io());
+    sim.send("fault 80:no_reply*1");
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::timeout,
+                 "inclinometer (modbus_tcp 127.0.0.1:" + std::to_string(sim.tcp_port) +
+                     " unit 80): read 4 holding registers at 0x003D (unit 80): Connection timed out");
+    EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, 0.0, 0.1);
+}
+
+TEST_F(ModbusTcp, SlowReplyTimesOutAndTheLateAnswerIsNotTakenForTheNext) {
+    Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
+    sim.send("fault 80:slow=0.6*1");
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::timeout, "Connection timed out");
+    // The late answer lands on the closed connection; the next read is clean.
+    const auto t = incl.dev->read(incl.io());
+    EXPECT_NEAR(t.angle_deg, 0.0, 0.1);
+    EXPECT_DOUBLE_EQ(*t.temperature_c, 25.0);
+}
+
+TEST_F(ModbusTcp, ExceptionIsADeviceException) {
+    Built<Accelerometer> accel(Role::accelerometer, tcp(sim, "waveshare-modbus-rtu-analog-input-8ch"));
+    sim.send("fault 1:exception=2*1");
+    expect_error([&] { accel.dev->read(accel.io()); }, ErrorKind::device_exception, "Illegal data address");
+    EXPECT_EQ(accel.dev->read(accel.io()).volts.size(), 8u);
+}
+
+TEST_F(ModbusTcp, DroppedConnectionIsDisconnectedThenReconnects) {
+    Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
+    sim.send("fault 80:drop_after=2");
+    incl.dev->read(incl.io());
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::disconnected, "read 4 holding registers");
+    EXPECT_FALSE(incl.dev->is_open());
+    EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, 0.0, 0.1);  // re-opened by itself
+    EXPECT_TRUE(incl.dev->is_open());
+}
+
+TEST_F(ModbusTcp, StuckStageTimesOutWithItsStatusThenMovesAgain) {
+    Built<Fixture> stage(Role::fixture, fast_stage(sim));
+    sim.send("fault 2:stuck");
+    stage.dev->move_to(20.0, stage.io());
+    expect_error([&] { stage.dev->wait_in_position(stage.io(1.0)); }, ErrorKind::timeout,
+                 "not in position at +20.000 deg before the deadline (status 0x00002100)");
+    sim.send("clear");
+    stage.dev->move_to(-5.0, stage.io());
+    stage.dev->wait_in_position(stage.io(10.0));
+    EXPECT_NEAR(*stage.dev->status(stage.io()).position_deg, -5.0, 0.02);
+}
+
+TEST_F(ModbusTcp, DeviceThatVanishesIsDisconnectedWithBackoffNotAHang) {
+    Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
+    incl.dev->read(incl.io());
+    sim.kill_now();
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::disconnected, "");
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::disconnected, "Connection refused");
+    // Within the backoff the next try is not made at all, and says when it will be.
+    expect_error([&] { incl.dev->read(Io::within(incl.clock, 0.01)); }, ErrorKind::disconnected, "next try in");
+}
+
+TEST(ModbusTcpUnreachable, ConnectFailsClearly) {
+    SteadyClock clock;
+    BuildContext ctx{clock, kPresets, {}};
+    std::vector<std::string> errors;
+    auto incl = build<Inclinometer>(Role::inclinometer,
+                                    {{"type", "modbus_tcp"}, {"host", "127.0.0.1"}, {"port", 1}, {"preset", "witmotion-wt901c-485"}},
+                                    "i", ctx, errors);
+    ASSERT_TRUE(incl);
+    expect_error([&] { incl->open(Io::within(clock, 1.0)); }, ErrorKind::disconnected,
+                 "connect to 127.0.0.1:1: Connection refused");
+}
+
+class ModbusRtu : public ::testing::Test {
+protected:
+    SimProcess sim{TILTBENCH_SIM, {"--tcp-port", "-1", "--rtu"}};
+    json rtu(const std::string& label, const std::string& preset, json extra = json::object()) {
+        json j = {{"type", "modbus_rtu"}, {"device", sim.rtu.at(label)}, {"preset", preset}, {"response_timeout_s", 0.3}};
+        j.update(extra);
+        return j;
+    }
+};
+
+TEST_F(ModbusRtu, ReadsAndMovesOverPseudoTerminals) {
+    ASSERT_EQ(sim.rtu.size(), 3u);
+    Built<Inclinometer> incl(Role::inclinometer, rtu("inclinometer", "witmotion-wt901c-485"));
+    Built<Accelerometer> accel(Role::accelerometer, rtu("analog", "waveshare-modbus-rtu-analog-input-8ch"));
+    EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, 0.0, 0.1);
+    EXPECT_NEAR(accel.dev->read(accel.io()).volts[1], 2.15, 0.01);
+    json words = json::array();
+    for (double v : {0.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
+    words.push_back({{"type", "i32"}, {"target", true}});
+    for (double v : {20000.0, 1500.0, 1500.0, 1000.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
+    Built<Fixture> stage(Role::fixture, rtu("stage", "oriental-motor-az",
+                                            {{"slave_id", 2}, {"steps_per_deg", 100}, {"move", {{"address", 88}, {"words", words}}}}));
+    stage.dev->move_to(-45.0, stage.io());
+    stage.dev->wait_in_position(stage.io(10.0));
+    EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, -45.0, 0.1);
+}
+
+TEST_F(ModbusRtu, BadCrcIsAProtocolErrorThenItRecovers) {
+    Built<Inclinometer> incl(Role::inclinometer, rtu("inclinometer", "witmotion-wt901c-485"));
+    incl.dev->read(incl.io());
+    sim.send("fault 80:bad_crc*1");
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::protocol, "Invalid CRC");
+    EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, 0.0, 0.1);
+}
+
+TEST_F(ModbusRtu, NoReplyOnTheLineIsATimeoutThenItRecovers) {
+    Built<Inclinometer> incl(Role::inclinometer, rtu("inclinometer", "witmotion-wt901c-485"));
+    sim.send("fault 80:no_reply*2");
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::timeout, "Connection timed out");
+    expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::timeout, "Connection timed out");
+    EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, 0.0, 0.1);
+}
