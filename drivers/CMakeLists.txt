@@ -7,6 +7,7 @@ add_library(tiltbench_drivers STATIC
   modbus/devices.cpp
   modbus/link.cpp
   modbus/register_map.cpp
+  prompt/prompt.cpp
   sim/sim.cpp
 )
 target_include_directories(tiltbench_drivers PUBLIC include)

@@ -19,4 +19,7 @@ std::unique_ptr<Device> make_modbus_inclinometer(const nlohmann::json&, const st
 std::unique_ptr<Device> make_modbus_fixture(const nlohmann::json&, const std::string&, BuildContext&,
                                             std::vector<std::string>&);
 
+std::unique_ptr<Device> make_prompt_fixture(const nlohmann::json&, const std::string&, BuildContext&,
+                                            std::vector<std::string>&);
+
 }  // namespace tiltbench::drv

@@ -17,6 +17,7 @@ const DriverEntry kDrivers[] = {
     {Role::inclinometer, "modbus_rtu", make_modbus_inclinometer, "inclinometer by register map, Modbus RTU"},
     {Role::fixture, "modbus_tcp", make_modbus_fixture, "tilt drive (direct data operation), Modbus TCP"},
     {Role::fixture, "modbus_rtu", make_modbus_fixture, "tilt drive (direct data operation), Modbus RTU"},
+    {Role::fixture, "prompt", make_prompt_fixture, "manual fixture: the operator tilts, the inclinometer confirms"},
 };
 }  // namespace
 

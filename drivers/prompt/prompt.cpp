@@ -1,0 +1,168 @@
+// prompt: the operator fixture.
+#include "tiltbench/drivers/prompt.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <nlohmann/json.hpp>
+
+#include "../core/factories.hpp"
+#include "tiltbench/drivers/error.hpp"
+#include "tiltbench/drivers/json_reader.hpp"
+
+namespace tiltbench::drv {
+
+void PromptFixture::attach(Inclinometer* inclinometer, PromptListener* listener) {
+    std::lock_guard<std::mutex> lock(mu_);
+    incl_ = inclinometer;
+    listener_ = listener;
+}
+
+// Close prompt `id` if it is still the open one, and tell the listener —
+// never with mu_ held: the listener may call confirm() or abort() back.
+void PromptFixture::finish(std::uint64_t id, const std::string& outcome) {
+    PromptListener* listener = nullptr;
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (!prompt_ || prompt_->id != id) return;
+        prompt_.reset();
+        listener = listener_;
+    }
+    if (listener) listener->prompt_closed(id, outcome);
+}
+
+void PromptFixture::move_to(double angle_deg, const Io& io) {
+    if (!open_) throw DriverError(ErrorKind::disconnected, name(), "not open");
+    io.check(name(), "prompt");
+    std::optional<std::uint64_t> superseded;
+    Prompt p;
+    PromptListener* listener = nullptr;
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (prompt_) superseded = prompt_->id;
+        p.id = next_id_++;
+        char text[96];
+        std::snprintf(text, sizeof text, "Tilt to %+.1f deg and hold", angle_deg);
+        p.text = text;
+        p.target_deg = angle_deg;
+        p.tolerance_deg = s_.tolerance_deg;
+        p.settle_s = s_.settle_s;
+        prompt_ = p;
+        answer_ = Answer::none;
+        listener = listener_;
+    }
+    if (listener && superseded) listener->prompt_closed(*superseded, "superseded");
+    if (listener) listener->prompt_opened(p);
+}
+
+void PromptFixture::wait_in_position(const Io& io) {
+    Prompt p;
+    Inclinometer* incl = nullptr;
+    PromptListener* listener = nullptr;
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (!prompt_) return;  // nothing asked
+        p = *prompt_;
+        incl = incl_;
+        listener = listener_;
+    }
+    auto fail = [&](ErrorKind kind, const std::string& outcome, const std::string& what) {
+        finish(p.id, outcome);
+        throw DriverError(kind, name(), what);
+    };
+    char missed[120];
+    std::snprintf(missed, sizeof missed, "the operator did not reach %+.1f deg before the deadline", p.target_deg);
+    std::deque<std::pair<double, double>> window;  // (time, angle) of the readings within tolerance
+    for (;;) {
+        Answer answer;
+        bool still_open;
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            answer = answer_;
+            still_open = prompt_ && prompt_->id == p.id;
+        }
+        if (answer == Answer::confirmed) return finish(p.id, "confirmed");
+        if (answer == Answer::aborted) fail(ErrorKind::cancelled, "aborted", "the operator aborted the prompt");
+        if (answer == Answer::stopped) fail(ErrorKind::cancelled, "stopped", "the fixture was stopped");
+        if (!still_open) throw DriverError(ErrorKind::cancelled, name(), "the prompt was superseded");
+        if (io.cancel.cancelled()) fail(ErrorKind::cancelled, "cancelled", "waiting for the operator: cancelled");
+        if (io.expired()) fail(ErrorKind::timeout, "timeout", missed);
+        if (!incl) {  // confirmation only
+            io.clock.sleep_until_s(std::min(io.clock.now_s() + s_.poll_interval_s, io.deadline_s), io.cancel);
+            continue;
+        }
+        TiltSample t;
+        try {
+            t = incl->read(io);
+        } catch (const DriverError& e) {
+            if (e.kind() == ErrorKind::cancelled) fail(ErrorKind::cancelled, "cancelled", "waiting for the operator: cancelled");
+            if (e.kind() == ErrorKind::timeout && io.remaining_s() < 1.0) fail(ErrorKind::timeout, "timeout", missed);
+            throw;  // the inclinometer failed: the engine sees its error
+        }
+        const bool within = std::fabs(t.angle_deg - p.target_deg) <= p.tolerance_deg;
+        if (listener) listener->prompt_reading(p.id, t.angle_deg, within);
+        if (!within) {
+            window.clear();
+            continue;
+        }
+        window.emplace_back(t.time_s, t.angle_deg);
+        while (!window.empty() && window.front().first < t.time_s - p.settle_s) window.pop_front();
+        const auto [lo, hi] = std::minmax_element(window.begin(), window.end(),
+                                                  [](const auto& a, const auto& b) { return a.second < b.second; });
+        if (hi->second - lo->second > s_.stability_deg) {  // still moving: settle from this reading on
+            window.erase(window.begin(), std::prev(window.end()));
+            continue;
+        }
+        if (t.time_s - window.front().first >= p.settle_s - 1e-9) return finish(p.id, "settled");
+    }
+}
+
+void PromptFixture::stop(const Io&) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (prompt_) answer_ = Answer::stopped;
+}
+
+FixtureStatus PromptFixture::status(const Io&) {
+    std::lock_guard<std::mutex> lock(mu_);
+    FixtureStatus s;
+    s.moving = prompt_.has_value();
+    s.in_position = !s.moving;
+    s.detail = prompt_ ? prompt_->text : "no prompt";
+    return s;
+}
+
+bool PromptFixture::confirm(std::uint64_t id) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!prompt_ || prompt_->id != id) return false;
+    answer_ = Answer::confirmed;
+    return true;
+}
+
+bool PromptFixture::abort(std::uint64_t id) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (!prompt_ || prompt_->id != id) return false;
+    answer_ = Answer::aborted;
+    return true;
+}
+
+std::optional<Prompt> PromptFixture::current() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return prompt_;
+}
+
+std::unique_ptr<Device> make_prompt_fixture(const nlohmann::json& j, const std::string& path, BuildContext&,
+                                            std::vector<std::string>& errors) {
+    json::ObjectReader r(j, path, errors);
+    r.known("type");
+    PromptSettings s;
+    s.tolerance_deg = r.number_in("tolerance_deg", false, s.tolerance_deg, 0.001, 45.0);
+    s.settle_s = r.number_in("settle_s", false, s.settle_s, 0.0, 600.0);
+    s.stability_deg = r.number_in("stability_deg", false, s.stability_deg, 0.0, 45.0);
+    s.poll_interval_s = r.number_in("poll_interval_s", false, s.poll_interval_s, 0.001, 10.0);
+    r.reject_unknown();
+    return std::make_unique<PromptFixture>(s);
+}
+
+}  // namespace tiltbench::drv
