@@ -29,7 +29,7 @@ gtest_discover_tests(test_daemon DISCOVERY_TIMEOUT 60)
 add_executable(test_drivers drivers/test_sim.cpp)
 target_link_libraries(test_drivers PRIVATE tiltbench_drivers tiltbench_estimators GTest::gtest_main)
 gtest_discover_tests(test_drivers DISCOVERY_TIMEOUT 60)
-target_sources(test_drivers PRIVATE drivers/test_modbus.cpp drivers/test_prompt.cpp)
+target_sources(test_drivers PRIVATE drivers/test_modbus.cpp drivers/test_prompt.cpp drivers/test_hid.cpp)
 target_include_directories(test_drivers PRIVATE support)
 target_compile_definitions(test_drivers PRIVATE
   TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

@@ -22,4 +22,7 @@ std::unique_ptr<Device> make_modbus_fixture(const nlohmann::json&, const std::st
 std::unique_ptr<Device> make_prompt_fixture(const nlohmann::json&, const std::string&, BuildContext&,
                                             std::vector<std::string>&);
 
+std::unique_ptr<Device> make_mcp2221_accelerometer(const nlohmann::json&, const std::string&, BuildContext&,
+                                                   std::vector<std::string>&);
+
 }  // namespace tiltbench::drv

@@ -17,6 +17,7 @@ const DriverEntry kDrivers[] = {
     {Role::inclinometer, "modbus_rtu", make_modbus_inclinometer, "inclinometer by register map, Modbus RTU"},
     {Role::fixture, "modbus_tcp", make_modbus_fixture, "tilt drive (direct data operation), Modbus TCP"},
     {Role::fixture, "modbus_rtu", make_modbus_fixture, "tilt drive (direct data operation), Modbus RTU"},
+    {Role::accelerometer, "mcp2221", make_mcp2221_accelerometer, "ADS1115 or bridge ADC behind an MCP2221A USB-I2C bridge"},
     {Role::fixture, "prompt", make_prompt_fixture, "manual fixture: the operator tilts, the inclinometer confirms"},
 };
 }  // namespace
