@@ -119,7 +119,19 @@ std::vector<double> read_points(Link& link, const std::string& who, int unit, co
 
 class ModbusDevice {
 protected:
+    ~ModbusDevice() { close_link(); }
+    // Devices on one bus share its link: it closes when the last one does.
+    void open_link(const std::string& who, const Io& io) {
+        c_.link->open(who, io);
+        if (!held_) c_.link->acquire();
+        held_ = true;
+    }
+    void close_link() {
+        if (held_ && c_.link) c_.link->release();
+        held_ = false;
+    }
     Common c_;
+    bool held_ = false;
     DeviceInfo info(const char* kind) const {
         return {c_.link->config().rtu ? "modbus_rtu" : "modbus_tcp", c_.make, c_.model.empty() ? kind : c_.model, "",
                 "", c_.link->config().address() + " unit " + std::to_string(c_.unit)};
@@ -134,8 +146,8 @@ public:
         : points_(std::move(points)), to_volts_(std::move(to_volts)), blocks_(plan_reads(points_)) {
         c_ = std::move(c);
     }
-    void open(const Io& io) override { c_.link->open(name(), io); }
-    void close() override { c_.link->close(); }
+    void open(const Io& io) override { open_link(name(), io); }
+    void close() override { close_link(); }
     bool is_open() const override { return c_.link->is_open(); }
     DeviceInfo describe() const override { return info("analog input"); }
     std::size_t channel_count() const override { return points_.size(); }
@@ -165,8 +177,8 @@ public:
     ModbusInclinometer(Common c, std::vector<Point> points) : points_(std::move(points)), blocks_(plan_reads(points_)) {
         c_ = std::move(c);
     }
-    void open(const Io& io) override { c_.link->open(name(), io); }
-    void close() override { c_.link->close(); }
+    void open(const Io& io) override { open_link(name(), io); }
+    void close() override { close_link(); }
     bool is_open() const override { return c_.link->is_open(); }
     DeviceInfo describe() const override { return info("inclinometer"); }
     TiltSample read(const Io& io) override {
@@ -209,8 +221,8 @@ struct DriveConfig {
 class ModbusFixture final : public Fixture, ModbusDevice {
 public:
     ModbusFixture(Common c, DriveConfig d) : d_(std::move(d)) { c_ = std::move(c); }
-    void open(const Io& io) override { c_.link->open(name(), io); }
-    void close() override { c_.link->close(); }
+    void open(const Io& io) override { open_link(name(), io); }
+    void close() override { close_link(); }
     bool is_open() const override { return c_.link->is_open(); }
     DeviceInfo describe() const override { return info("tilt drive"); }
 

@@ -52,6 +52,16 @@ bool Link::is_open() const {
     return connected_;
 }
 
+void Link::acquire() {
+    std::lock_guard<std::mutex> lock(mu_);
+    ++users_;
+}
+
+void Link::release() {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (users_ > 0 && --users_ == 0) close_locked();
+}
+
 void Link::close() {
     std::lock_guard<std::mutex> lock(mu_);
     close_locked();

@@ -48,6 +48,9 @@ public:
     void open(const std::string& who, const Io& io);
     void close();
     bool is_open() const;
+    // The devices holding the link open; release() by the last one closes it.
+    void acquire();
+    void release();
     // Registers as read; for coils and discrete inputs one 0/1 per bit.
     std::vector<std::uint16_t> read(const std::string& who, int unit, Table table, int address, int count, const Io& io);
     void write_registers(const std::string& who, int unit, int address, const std::vector<std::uint16_t>& values,
@@ -69,6 +72,7 @@ private:
     double backoff_s_ = 0.0;
     double last_request_end_s_ = -1e300;
     bool flush_before_next_ = false;
+    int users_ = 0;
     std::string last_connect_error_;
 };
 

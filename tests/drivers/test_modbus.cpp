@@ -192,6 +192,23 @@ TEST_F(ModbusTcp, ReadsTheInclinometerAndAllChannels) {
     EXPECT_EQ(s.volts[7], 0.0);
 }
 
+TEST_F(ModbusTcp, DevicesOnOneLinkShareItUntilTheLastCloses) {
+    SteadyClock clock;
+    BuildContext ctx{clock, kPresets, {}};
+    std::vector<std::string> errors;
+    auto incl = build<Inclinometer>(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"), "i", ctx, errors);
+    auto accel = build<Accelerometer>(Role::accelerometer, tcp(sim, "waveshare-modbus-rtu-analog-input-8ch"), "a", ctx, errors);
+    ASSERT_TRUE(errors.empty()) << errors.front();
+    incl->open(Io::within(clock, 2.0));
+    accel->open(Io::within(clock, 2.0));
+    incl->close();
+    EXPECT_TRUE(accel->is_open());
+    EXPECT_EQ(accel->read(Io::within(clock, 2.0)).volts.size(), 8u);
+    accel->close();
+    EXPECT_FALSE(accel->is_open());
+    EXPECT_FALSE(incl->is_open());
+}
+
 TEST_F(ModbusTcp, MovesTheStageAndWaitsInPosition) {
     Built<Fixture> stage(Role::fixture, fast_stage(sim));
     Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
