@@ -14,6 +14,7 @@ gtest_discover_tests(test_estimators DISCOVERY_TIMEOUT 60)
 
 add_executable(test_config config/test_stackup_file.cpp)
 target_link_libraries(test_config PRIVATE tiltbench_config GTest::gtest_main)
+target_include_directories(test_config PRIVATE support)
 target_compile_definitions(test_config PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(test_config DISCOVERY_TIMEOUT 60)
 
@@ -28,6 +29,7 @@ gtest_discover_tests(test_daemon DISCOVERY_TIMEOUT 60)
 
 add_executable(test_drivers drivers/test_sim.cpp)
 target_link_libraries(test_drivers PRIVATE tiltbench_drivers tiltbench_estimators GTest::gtest_main)
+target_include_directories(test_drivers PRIVATE support)
 gtest_discover_tests(test_drivers DISCOVERY_TIMEOUT 60)
 target_sources(test_drivers PRIVATE drivers/test_modbus.cpp drivers/test_prompt.cpp drivers/test_hid.cpp)
 target_include_directories(test_drivers PRIVATE support)

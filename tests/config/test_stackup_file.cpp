@@ -3,6 +3,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "errors.hpp"
 #include "tiltbench/config/stackup.hpp"
 
 using tiltbench::config::parse_stackup;
@@ -15,9 +16,7 @@ std::string read(const std::string& path) {
     return ss.str();
 }
 bool any_error(const tiltbench::config::StackupFile& f, const std::string& text) {
-    for (const auto& e : f.errors)
-        if (e.find(text) != std::string::npos) return true;
-    return false;
+    return tiltbench::testing_support::has_error(f.errors, text);
 }
 }  // namespace
 

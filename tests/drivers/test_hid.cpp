@@ -8,6 +8,7 @@
 #include <deque>
 #include <nlohmann/json.hpp>
 
+#include "errors.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/hid.hpp"
 #include "tiltbench/drivers/registry.hpp"
@@ -216,11 +217,7 @@ TEST(Mcp2221, ConfigIsValidated) {
     parse_mcp2221({{"type", "mcp2221"}, {"i2c_speed_hz", 1000000},
                    {"channels", {{{"source", "ads1115"}, {"input", 5}, {"full_scale_v", 3.0}}, {{"source", "spi"}}}}},
                   "a", errors);
-    auto has = [&](const std::string& s) {
-        for (const auto& e : errors)
-            if (e.find(s) != std::string::npos) return true;
-        return false;
-    };
+    auto has = [&](const std::string& s) { return tiltbench::testing_support::has_error(errors, s); };
     EXPECT_TRUE(has("a.i2c_speed_hz: must be between 47000 and 400000"));
     EXPECT_TRUE(has("a.channels[0].input: must be between 0 and 3, not 5"));
     EXPECT_TRUE(has("a.channels[0].full_scale_v: must be one of 6.144"));

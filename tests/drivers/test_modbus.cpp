@@ -6,6 +6,7 @@
 #include <chrono>
 #include <nlohmann/json.hpp>
 
+#include "errors.hpp"
 #include "sim_process.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/modbus.hpp"
@@ -118,11 +119,7 @@ TEST(RegisterMap, PointErrorsNameTheirPath) {
     std::vector<std::string> errors;
     modbus::parse_point(json{{"table", "holdin"}, {"address", 70000}, {"type", "u64"}, {"scale", 0}, {"x", 1}}, "p",
                         errors);
-    auto has = [&](const std::string& t) {
-        for (const auto& e : errors)
-            if (e.find(t) != std::string::npos) return true;
-        return false;
-    };
+    auto has = [&](const std::string& t) { return testing_support::has_error(errors, t); };
     EXPECT_TRUE(has("p.table: must be one of coil, discrete_input, holding, input, not 'holdin'"));
     EXPECT_TRUE(has("p.address: must be between 0 and 65535, not 70000"));
     EXPECT_TRUE(has("p.type: must be one of"));
@@ -152,11 +149,7 @@ TEST(ModbusConfig, PresetsAndBlocksAreValidated) {
                             {"channels", {{{"table", "input"}, {"address", 0}, {"unit", "A"}}}}},
                            "a", ctx, errors),
               nullptr);
-    auto has = [&](const std::string& t) {
-        for (const auto& e : errors)
-            if (e.find(t) != std::string::npos) return true;
-        return false;
-    };
+    auto has = [&](const std::string& t) { return testing_support::has_error(errors, t); };
     EXPECT_TRUE(has("a.slave_id: must be between 1 and 247, not 300"));
     EXPECT_TRUE(has("a.parity: must be one of N, E, O, not 'X'"));
     EXPECT_TRUE(has("a.channels[0].unit: must be V or mV, not 'A'"));

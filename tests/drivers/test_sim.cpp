@@ -4,6 +4,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
+#include "errors.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/registry.hpp"
 #include "tiltbench/drivers/sim.hpp"
@@ -41,11 +42,7 @@ struct SimBench {
     }
 };
 
-bool has_error(const std::vector<std::string>& errors, const std::string& text) {
-    for (const auto& e : errors)
-        if (e.find(text) != std::string::npos) return true;
-    return false;
-}
+using testing_support::has_error;
 
 }  // namespace
 

@@ -18,7 +18,6 @@ public:
         : j_(j), path_(std::move(path)), errors_(errors) {
         if (!j_.is_object()) error(path_, "must be an object");
     }
-    ~ObjectReader() = default;
     ObjectReader(const ObjectReader&) = delete;
     ObjectReader& operator=(const ObjectReader&) = delete;
 
@@ -27,115 +26,56 @@ public:
 
     // A number; a missing required key or one of the wrong type is an error.
     double number(const std::string& key, bool required, double fallback = 0.0) {
-        seen_.insert(key);
-        if (!valid()) return fallback;
-        auto it = j_.find(key);
-        if (it == j_.end()) {
-            if (required) error(path(key), "is required");
-            return fallback;
-        }
-        if (!it->is_number()) {
-            error(path(key), "must be a number, not " + std::string(it->type_name()));
-            return fallback;
-        }
-        return it->get<double>();
+        const auto* f = field(key, required, &nlohmann::json::is_number, "a number");
+        return f ? f->get<double>() : fallback;
     }
     // A number within [lo, hi].
     double number_in(const std::string& key, bool required, double fallback, double lo, double hi) {
-        const double v = number(key, required, fallback);
-        if (valid() && j_.contains(key) && j_[key].is_number() && !(v >= lo && v <= hi))
-            error(path(key), "must be between " + fmt(lo) + " and " + fmt(hi) + ", not " + fmt(v));
-        return v;
+        const auto* f = field(key, required, &nlohmann::json::is_number, "a number");
+        if (!f) return fallback;
+        const double v = f->get<double>();
+        if (v >= lo && v <= hi) return v;
+        error(path(key), "must be between " + fmt(lo) + " and " + fmt(hi) + ", not " + fmt(v));
+        return fallback;
     }
     // A whole number within [lo, hi].
     long long integer_in(const std::string& key, bool required, long long fallback, long long lo, long long hi) {
-        seen_.insert(key);
-        if (!valid()) return fallback;
-        auto it = j_.find(key);
-        if (it == j_.end()) {
-            if (required) error(path(key), "is required");
-            return fallback;
-        }
-        if (!it->is_number_integer()) {
-            error(path(key), "must be a whole number, not " + std::string(it->type_name()));
-            return fallback;
-        }
-        const long long v = it->get<long long>();
-        if (v < lo || v > hi) {
-            error(path(key), "must be between " + std::to_string(lo) + " and " + std::to_string(hi) + ", not " +
-                                 std::to_string(v));
-            return fallback;
-        }
-        return v;
+        const auto* f = field(key, required, &nlohmann::json::is_number_integer, "a whole number");
+        if (!f) return fallback;
+        const long long v = f->get<long long>();
+        if (v >= lo && v <= hi) return v;
+        error(path(key), "must be between " + std::to_string(lo) + " and " + std::to_string(hi) + ", not " +
+                             std::to_string(v));
+        return fallback;
     }
     bool boolean(const std::string& key, bool fallback) {
-        seen_.insert(key);
-        if (!valid()) return fallback;
-        auto it = j_.find(key);
-        if (it == j_.end()) return fallback;
-        if (!it->is_boolean()) {
-            error(path(key), "must be true or false, not " + std::string(it->type_name()));
-            return fallback;
-        }
-        return it->get<bool>();
+        const auto* f = field(key, false, &nlohmann::json::is_boolean, "true or false");
+        return f ? f->get<bool>() : fallback;
+    }
+    std::string string(const std::string& key, bool required, std::string fallback = {}) {
+        const auto* f = field(key, required, &nlohmann::json::is_string, "a string");
+        return f ? f->get<std::string>() : fallback;
     }
     // A string that must be one of `choices`.
     std::string choice(const std::string& key, bool required, std::string fallback,
                        const std::vector<std::string>& choices) {
-        const bool present = valid() && j_.contains(key);
-        std::string v = string(key, required, fallback);
-        if (present && j_[key].is_string() && std::find(choices.begin(), choices.end(), v) == choices.end()) {
-            std::string list;
-            for (const auto& c : choices) list += (list.empty() ? "" : ", ") + c;
-            error(path(key), "must be one of " + list + ", not '" + v + "'");
-            return fallback;
-        }
-        return v;
+        const auto* f = field(key, required, &nlohmann::json::is_string, "a string");
+        if (!f) return fallback;
+        std::string v = f->get<std::string>();
+        if (std::find(choices.begin(), choices.end(), v) != choices.end()) return v;
+        std::string list;
+        for (const auto& c : choices) list += (list.empty() ? "" : ", ") + c;
+        error(path(key), "must be one of " + list + ", not '" + v + "'");
+        return fallback;
+    }
+    const nlohmann::json* array(const std::string& key, bool required) {
+        return field(key, required, &nlohmann::json::is_array, "an array");
     }
     const nlohmann::json* object(const std::string& key, bool required) {
-        seen_.insert(key);
-        if (!valid()) return nullptr;
-        auto it = j_.find(key);
-        if (it == j_.end()) {
-            if (required) error(path(key), "is required");
-            return nullptr;
-        }
-        if (!it->is_object()) {
-            error(path(key), "must be an object, not " + std::string(it->type_name()));
-            return nullptr;
-        }
-        return &*it;
+        return field(key, required, &nlohmann::json::is_object, "an object");
     }
     // Mark a key as known without reading it (read elsewhere).
     void known(const std::string& key) { seen_.insert(key); }
-    std::string string(const std::string& key, bool required, std::string fallback = {}) {
-        seen_.insert(key);
-        if (!valid()) return fallback;
-        auto it = j_.find(key);
-        if (it == j_.end()) {
-            if (required) error(path(key), "is required");
-            return fallback;
-        }
-        if (!it->is_string()) {
-            error(path(key), "must be a string, not " + std::string(it->type_name()));
-            return fallback;
-        }
-        return it->get<std::string>();
-    }
-    const nlohmann::json* array(const std::string& key, bool required) {
-        seen_.insert(key);
-        if (!valid()) return nullptr;
-        auto it = j_.find(key);
-        if (it == j_.end()) {
-            if (required) error(path(key), "is required");
-            return nullptr;
-        }
-        if (!it->is_array()) {
-            error(path(key), "must be an array, not " + std::string(it->type_name()));
-            return nullptr;
-        }
-        return &*it;
-    }
     // Call last: every key not read is unknown.
     void reject_unknown() {
         if (!valid()) return;
@@ -147,6 +87,23 @@ public:
     }
 
 private:
+    // The value of `key` when present and of the right kind; nullptr (with an
+    // error if it was required or of the wrong kind) otherwise.
+    const nlohmann::json* field(const std::string& key, bool required, bool (nlohmann::json::*is_kind)() const noexcept,
+                                const char* kind) {
+        seen_.insert(key);
+        if (!valid()) return nullptr;
+        auto it = j_.find(key);
+        if (it == j_.end()) {
+            if (required) error(path(key), "is required");
+            return nullptr;
+        }
+        if (!((*it).*is_kind)()) {
+            error(path(key), std::string("must be ") + kind + ", not " + it->type_name());
+            return nullptr;
+        }
+        return &*it;
+    }
     static std::string fmt(double v) {
         char buf[32];
         std::snprintf(buf, sizeof buf, "%g", v);
