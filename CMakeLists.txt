@@ -25,6 +25,7 @@ find_package(CLI11 2.1 REQUIRED)
 # One library per top-level folder; arrows point down DESIGN.md's table.
 add_subdirectory(estimators)   # tiltbench_estimators: pure math
 add_subdirectory(drivers)      # tiltbench_drivers: sim, Modbus RTU/TCP, HID, operator prompt
+add_subdirectory(db)           # tiltbench_db: the SQLite store
 add_subdirectory(config)       # tiltbench_config: JSON -> types, validation
 add_subdirectory(daemon)       # tiltbench_daemon + the tiltbench CLI
 

@@ -37,3 +37,8 @@ target_compile_definitions(test_drivers PRIVATE
   TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>")
 add_dependencies(test_drivers tiltbench-sim)
+
+add_executable(test_db db/test_store.cpp db/test_crash.cpp)
+find_package(SQLite3 REQUIRED)
+target_link_libraries(test_db PRIVATE tiltbench_db SQLite::SQLite3 GTest::gtest_main)
+gtest_discover_tests(test_db DISCOVERY_TIMEOUT 60)

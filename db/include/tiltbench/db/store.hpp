@@ -1,0 +1,217 @@
+// The SQLite store for lot tracking: every raw point, every estimate, the
+// verdict, device history and lot statistics. Knows nothing of drivers or
+// HTTP; speaks plain types. Prepared statements only: inputs are data, never
+// SQL.
+//
+// Durability: WAL, foreign keys, a busy timeout. Each add_points() is one
+// transaction (a crash loses at most the point in progress); estimates and
+// verdict are committed together by complete_sweep(); on open, sweeps left
+// running become interrupted, resumable from their last committed point.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+struct sqlite3;
+struct sqlite3_stmt;
+
+namespace tiltbench::db {
+
+// Every failure names what was being done and SQLite's reason
+// ("insert points of sweep 42: database or disk is full").
+class StoreError : public std::runtime_error {
+public:
+    StoreError(const std::string& what, int sqlite_code = 0) : std::runtime_error(what), code_(sqlite_code) {}
+    int sqlite_code() const { return code_; }  // extended result code, 0 for input errors
+
+private:
+    int code_;
+};
+
+// An id, serial or lot name that is not in the database.
+class NotFound : public StoreError {
+public:
+    using StoreError::StoreError;
+};
+
+inline constexpr int kLatestSchema = 2;
+inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
+
+enum class SweepStatus { running, completed, aborted, failed, interrupted };
+const char* to_string(SweepStatus s);
+
+struct OpenOptions {
+    int schema_version = kLatestSchema;  // migrate up to this (tests make old databases)
+    bool read_only = false;
+    int busy_timeout_ms = 5000;
+};
+
+struct RunInfo {
+    std::int64_t station_id = 0;
+    std::optional<std::int64_t> fixture_id;
+    std::string operator_name, profile;
+    std::string config_json = "{}";
+    std::string software_version;
+    std::string started_utc;  // empty: now
+};
+
+struct SweepInfo {
+    std::int64_t run_id = 0;
+    std::int64_t device_id = 0;
+    std::string channel;
+    int orientation_deg = 0;  // 0, 90, 180, 270
+    std::optional<std::int64_t> partner_sweep_id;
+    std::string started_utc;  // empty: now
+};
+
+struct PointRow {
+    std::int64_t sweep_id = 0;
+    int seq = 0;
+    double target_deg = 0, angle_deg = 0, angle_std_deg = 0;
+    double output_v = 0, output_std_v = 0;
+    int samples = 0;
+    std::string time_utc;  // empty: now
+};
+
+struct EstimateRow {
+    std::string estimator;
+    bool ok = false;
+    std::optional<double> misalignment_deg, uncertainty_deg;
+    std::string result_json = "{}";
+};
+
+struct Verdict {
+    bool pass = false;
+    double limit_deg = 0;
+    std::string estimator;
+    std::optional<double> misalignment_deg;
+};
+
+struct SweepRow {
+    std::int64_t id = 0, run_id = 0, device_id = 0;
+    std::string serial, channel, status, reason, started_utc, finished_utc;
+    int orientation_deg = 0;
+    std::optional<std::int64_t> partner_sweep_id;
+    std::string station, operator_name, profile, config_hash, software_version;
+};
+
+struct HistoryEntry {
+    SweepRow sweep;
+    std::optional<std::string> lot;
+    std::vector<EstimateRow> estimates;
+    std::optional<Verdict> verdict;
+};
+
+struct Page {
+    int limit = 50;
+    int offset = 0;
+};
+
+struct DateRange {
+    std::string from_utc, to_utc;  // inclusive, ISO 8601; empty: open
+};
+
+struct LotStatistics {
+    std::string lot, estimator;
+    int devices = 0;        // devices of the lot with an ok estimate (latest completed sweep each)
+    double mean_deg = 0, stddev_deg = 0, mean_abs_deg = 0, median_deg = 0, min_deg = 0, max_deg = 0;
+    int judged = 0, passed = 0;  // against the verdict's stored limit
+    std::optional<double> yield;  // passed / judged
+    double outlier_k = 3.0;
+    std::vector<std::pair<std::string, double>> outliers;  // serial, E beyond k·σ of the mean
+};
+
+struct LotSummary {
+    std::string name, part_number, created_utc, last_activity_utc;
+    int devices = 0, sweeps = 0;
+};
+
+class Store {
+public:
+    static Store open(const std::string& path, const OpenOptions& options = {});
+    Store(Store&&) noexcept;
+    Store& operator=(Store&&) noexcept;
+    ~Store();
+
+    int schema_version() const;
+    // Sweeps found running at open (now interrupted).
+    const std::vector<std::int64_t>& interrupted_at_open() const { return interrupted_; }
+
+    std::int64_t ensure_station(const std::string& name);
+    std::int64_t ensure_fixture(std::int64_t station_id, const std::string& name);
+    std::int64_t ensure_lot(const std::string& name, const std::string& part_number);
+    std::int64_t ensure_device(const std::string& serial, std::optional<std::int64_t> lot_id,
+                               const std::string& part_number, const std::string& notes = "");
+
+    std::optional<std::int64_t> device_id(const std::string& serial);
+
+    std::int64_t begin_run(const RunInfo& run);
+    std::int64_t begin_sweep(const SweepInfo& sweep);
+    // One point of every device of a run, in one transaction.
+    void add_points(const std::vector<PointRow>& points);
+    int last_point_seq(std::int64_t sweep_id);  // -1: none yet
+    std::vector<PointRow> points(std::int64_t sweep_id);
+    // Estimates and verdict in one transaction, status completed. On failure
+    // nothing of it is kept, the sweep is marked failed (when the database
+    // still takes writes) and the error is thrown.
+    void complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>& estimates,
+                        const std::optional<Verdict>& verdict, const std::string& finished_utc = "");
+    void set_status(std::int64_t sweep_id, SweepStatus status, const std::string& reason = "",
+                    const std::string& when_utc = "");
+    // An interrupted sweep runs again from its last committed point.
+    void resume_sweep(std::int64_t sweep_id);
+    SweepRow sweep(std::int64_t sweep_id);
+
+    void record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
+                               std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& when_utc = "");
+
+    std::vector<HistoryEntry> device_history(const std::string& serial, const Page& page = {});
+    LotStatistics lot_statistics(const std::string& lot, const std::string& estimator, double outlier_k = 3.0,
+                                 const DateRange& range = {});
+    std::vector<LotSummary> lots(const Page& page = {});
+    std::vector<SweepRow> sweeps_by_station(const std::string& station, const DateRange& range = {},
+                                            const Page& page = {});
+
+    // Runs f inside one transaction (BEGIN IMMEDIATE ... COMMIT, ROLLBACK on throw).
+    template <class F>
+    void transaction(const std::string& what, F&& f) {
+        begin(what);
+        try {
+            f();
+        } catch (...) {
+            rollback();
+            throw;
+        }
+        commit(what);
+    }
+    // For tests and maintenance: "ok" when the file is sound.
+    std::string integrity_check();
+    void set_max_page_count(int pages);  // simulates a full disk
+
+private:
+    Store() = default;
+    sqlite3_stmt* prepare(const char* sql);  // cached for the Store's life
+    void exec(const char* sql, const std::string& what);
+    void begin(const std::string& what);
+    void commit(const std::string& what);
+    void rollback();
+    [[noreturn]] void fail(const std::string& what, int rc);
+    void migrate(int target);
+    std::vector<EstimateRow> estimates_of(std::int64_t sweep_id);
+
+    sqlite3* db_ = nullptr;
+    std::map<const char*, sqlite3_stmt*> cache_;
+    std::vector<std::int64_t> interrupted_;
+};
+
+// Current UTC time, ISO 8601 with milliseconds ("2026-12-14T23:21:47.123Z").
+std::string utc_now();
+// 64-bit FNV-1a of a text, as "fnv1a64:<16 hex>": what config_hash stores.
+std::string text_hash(const std::string& text);
+
+}  // namespace tiltbench::db

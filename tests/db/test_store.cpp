@@ -1,0 +1,326 @@
+// The SQLite store on real files: schema and migrations, the sweep
+// lifecycle, history and lot statistics, bad input, full disk, read-only.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include <sqlite3.h>
+
+#include "tiltbench/db/store.hpp"
+
+using namespace tiltbench::db;
+namespace fs = std::filesystem;
+
+namespace {
+
+class StoreTest : public ::testing::Test {
+protected:
+    void SetUp() override {
+        char tmpl[] = "/tmp/tiltbench-db-XXXXXX";
+        ASSERT_NE(mkdtemp(tmpl), nullptr);
+        dir_ = tmpl;
+        path_ = (dir_ / "tiltbench.db").string();
+    }
+    void TearDown() override { fs::remove_all(dir_); }
+
+    struct Bench {
+        std::int64_t station, fixture, lot, run;
+        std::vector<std::int64_t> devices, sweeps;
+    };
+    // A run of `n` devices of lot L1 on station S1, started at `when`.
+    Bench run_of(Store& s, int n, const std::string& when = "2026-12-01T10:00:00.000Z", const std::string& lot = "L1",
+                 int first_serial = 0) {
+        Bench b;
+        b.station = s.ensure_station("S1");
+        b.fixture = s.ensure_fixture(b.station, "plate A");
+        b.lot = s.ensure_lot(lot, "ACC-100");
+        b.run = s.begin_run({b.station, b.fixture, "alice", "paper", R"({"profile":"paper"})", "0.1.0", when});
+        for (int i = 0; i < n; ++i) {
+            const auto d = s.ensure_device("SN" + std::to_string(first_serial + i), b.lot, "ACC-100");
+            b.devices.push_back(d);
+            b.sweeps.push_back(s.begin_sweep({b.run, d, "ch" + std::to_string(i), 0, std::nullopt, when}));
+        }
+        return b;
+    }
+    void points(Store& s, const Bench& b, int count) {
+        for (int seq = 0; seq < count; ++seq) {
+            std::vector<PointRow> rows;
+            for (auto sw : b.sweeps) rows.push_back({sw, seq, -110.0 + seq, -110.0 + seq, 0.01, 2.0, 0.002, 16, ""});
+            s.add_points(rows);
+        }
+    }
+    static std::vector<EstimateRow> estimates(double e) {
+        return {{"sine_fit", true, e, 0.2, R"({"ok":true})"}, {"differential", true, e + 0.1, 2.0, "{}"},
+                {"reciprocal_differential", false, std::nullopt, std::nullopt, R"({"ok":false})"}};
+    }
+    fs::path dir_;
+    std::string path_;
+};
+
+template <class F>
+std::string error_of(F&& f) {
+    try {
+        f();
+    } catch (const StoreError& e) {
+        return e.what();
+    }
+    return "(no error)";
+}
+
+}  // namespace
+
+TEST_F(StoreTest, NewDatabaseIsAtTheLatestSchemaInWal) {
+    auto s = Store::open(path_);
+    EXPECT_EQ(s.schema_version(), kLatestSchema);
+    EXPECT_EQ(s.integrity_check(), "ok");
+    EXPECT_TRUE(fs::exists(path_ + "-wal"));
+}
+
+TEST_F(StoreTest, MigratesAVersion1DatabaseWithNothingLost) {
+    std::int64_t sweep = 0;
+    {
+        auto old = Store::open(path_, {1});
+        ASSERT_EQ(old.schema_version(), 1);
+        const auto b = run_of(old, 2);
+        points(old, b, 5);
+        old.complete_sweep(b.sweeps[0], estimates(0.42), Verdict{true, 1.0, "sine_fit", 0.42});
+        sweep = b.sweeps[0];
+        // Version 1 has no fixture offset history.
+        EXPECT_NE(error_of([&] { old.record_fixture_offset(b.fixture, 0.1, 0.05, b.sweeps[0], b.sweeps[1]); }).find("no such table"),
+                  std::string::npos);
+    }
+    auto s = Store::open(path_);
+    EXPECT_EQ(s.schema_version(), 2);
+    EXPECT_EQ(s.points(sweep).size(), 5u);
+    const auto h = s.device_history("SN0");
+    ASSERT_EQ(h.size(), 1u);
+    EXPECT_EQ(h[0].sweep.status, "completed");
+    EXPECT_EQ(h[0].estimates.size(), 3u);
+    ASSERT_TRUE(h[0].verdict);
+    EXPECT_TRUE(h[0].verdict->pass);
+    // The second sweep was left running: interrupted by the reopen.
+    EXPECT_EQ(s.interrupted_at_open().size(), 1u);
+    s.record_fixture_offset(1, 0.12, 0.05, sweep, sweep + 1);
+    EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+TEST_F(StoreTest, RefusesADatabaseFromNewerSoftware) {
+    { auto s = Store::open(path_); }
+    sqlite3* raw = nullptr;
+    ASSERT_EQ(sqlite3_open(path_.c_str(), &raw), SQLITE_OK);
+    ASSERT_EQ(sqlite3_exec(raw, "PRAGMA user_version = 99", nullptr, nullptr, nullptr), SQLITE_OK);
+    sqlite3_close(raw);
+    EXPECT_EQ(error_of([&] { Store::open(path_); }),
+              "database " + path_ + " has schema 99, newer than this software (2): upgrade tiltbench");
+}
+
+TEST_F(StoreTest, SweepLifecycleAndHistoryNewestFirst) {
+    auto s = Store::open(path_);
+    const auto first = run_of(s, 3, "2026-12-01T10:00:00.000Z");
+    points(s, first, 201);
+    EXPECT_EQ(s.last_point_seq(first.sweeps[1]), 200);
+    EXPECT_EQ(s.points(first.sweeps[2]).size(), 201u);
+    for (std::size_t i = 0; i < 3; ++i)
+        s.complete_sweep(first.sweeps[i], estimates(0.4 + 0.1 * i), Verdict{true, 1.0, "sine_fit", 0.4 + 0.1 * i});
+    // SN0 again, a day later, with a failing verdict.
+    const auto retest = s.begin_run({first.station, first.fixture, "bob", "paper", "{}", "0.1.0", "2026-12-02T09:00:00.000Z"});
+    const auto again = s.begin_sweep({retest, first.devices[0], "ch0", 180, first.sweeps[0], "2026-12-02T09:00:00.000Z"});
+    s.complete_sweep(again, estimates(1.7), Verdict{false, 1.0, "sine_fit", 1.7});
+
+    auto h = s.device_history("SN0");
+    ASSERT_EQ(h.size(), 2u);
+    EXPECT_EQ(h[0].sweep.id, again);
+    EXPECT_EQ(h[0].sweep.orientation_deg, 180);
+    EXPECT_EQ(h[0].sweep.partner_sweep_id, first.sweeps[0]);
+    EXPECT_EQ(h[0].sweep.operator_name, "bob");
+    EXPECT_FALSE(h[0].verdict->pass);
+    EXPECT_EQ(h[1].sweep.id, first.sweeps[0]);
+    EXPECT_EQ(*h[1].lot, "L1");
+    EXPECT_EQ(h[1].sweep.config_hash, text_hash(R"({"profile":"paper"})"));
+    // Estimates come in estimator order: differential, reciprocal_differential, sine_fit.
+    ASSERT_EQ(h[1].estimates.size(), 3u);
+    EXPECT_EQ(h[1].estimates[0].estimator, "differential");
+    EXPECT_TRUE(h[1].estimates[0].ok);
+    EXPECT_EQ(h[1].estimates[1].estimator, "reciprocal_differential");
+    EXPECT_FALSE(h[1].estimates[1].ok);  // could not run: kept as such, with no number
+    EXPECT_FALSE(h[1].estimates[1].misalignment_deg);
+    EXPECT_EQ(h[1].estimates[2].estimator, "sine_fit");
+    EXPECT_DOUBLE_EQ(*h[1].estimates[2].misalignment_deg, 0.4);
+    // Pagination.
+    EXPECT_EQ(s.device_history("SN0", {1, 0}).front().sweep.id, again);
+    EXPECT_EQ(s.device_history("SN0", {1, 1}).front().sweep.id, first.sweeps[0]);
+    EXPECT_TRUE(s.device_history("SN0", {10, 2}).empty());
+    EXPECT_THROW(s.device_history("SN-none"), NotFound);
+}
+
+TEST_F(StoreTest, RunningSweepsBecomeInterruptedAndResumeFromTheirLastPoint) {
+    std::int64_t sweep = 0;
+    {
+        auto s = Store::open(path_);
+        const auto b = run_of(s, 1);
+        points(s, b, 37);
+        sweep = b.sweeps[0];
+    }  // the service "stops" mid-sweep
+    auto s = Store::open(path_);
+    ASSERT_EQ(s.interrupted_at_open(), std::vector<std::int64_t>{sweep});
+    EXPECT_EQ(s.sweep(sweep).status, "interrupted");
+    EXPECT_EQ(s.last_point_seq(sweep), 36);
+    s.resume_sweep(sweep);
+    EXPECT_EQ(s.sweep(sweep).status, "running");
+    EXPECT_NE(error_of([&] { s.resume_sweep(sweep); }).find("only an interrupted sweep resumes"), std::string::npos);
+}
+
+TEST_F(StoreTest, InputsAreDataNeverSql) {
+    auto s = Store::open(path_);
+    const auto lot = s.ensure_lot("L'; DROP TABLE lots;--", "P\"1");
+    for (const std::string& serial : {std::string("O'Brien; DELETE FROM devices;"), std::string("Ünïcødé-ᚠ-加速度計-🧭"),
+                                     std::string("a\"b`c\\d%e_f")}) {
+        const auto id = s.ensure_device(serial, lot, "P\"1");
+        EXPECT_EQ(*s.device_id(serial), id);
+        const auto st = s.ensure_station("S1");
+        const auto run = s.begin_run({st, std::nullopt, "op", "p", "{}", "v", ""});
+        s.begin_sweep({run, id, "ch0", 0, std::nullopt, ""});
+        const auto h = s.device_history(serial);
+        ASSERT_EQ(h.size(), 1u);
+        EXPECT_EQ(h[0].sweep.serial, serial);  // stored exactly
+        EXPECT_EQ(*h[0].lot, "L'; DROP TABLE lots;--");
+    }
+    EXPECT_EQ(s.lots().size(), 1u);  // still there
+    EXPECT_EQ(error_of([&] { s.ensure_device(std::string(10240, 'x'), lot, "P\"1"); }),
+              "serial is 10240 bytes long; at most 256");
+    EXPECT_EQ(error_of([&] { s.ensure_device("bad\nserial", lot, "P\"1"); }), "serial contains a control character at byte 3");
+    EXPECT_EQ(error_of([&] { s.ensure_device("bad\xff", lot, "P\"1"); }), "serial is not valid UTF-8 (byte 3)");
+    EXPECT_EQ(error_of([&] { s.ensure_device("", lot, "P\"1"); }), "serial is empty");
+    EXPECT_EQ(error_of([&] { s.ensure_lot("L'; DROP TABLE lots;--", "OTHER"); }),
+              "lot 'L'; DROP TABLE lots;--' is of part number 'P\"1', not 'OTHER'");
+}
+
+TEST_F(StoreTest, BadPointsAndSweepsAreRefusedAndNothingIsLost) {
+    auto s = Store::open(path_);
+    const auto b = run_of(s, 1);
+    points(s, b, 3);
+    PointRow nan{b.sweeps[0], 3, 0, std::numeric_limits<double>::quiet_NaN(), 0, 2, 0, 1, ""};
+    EXPECT_EQ(error_of([&] { s.add_points({nan}); }), "point 3 of sweep 1: angle is not a finite number");
+    PointRow dup{b.sweeps[0], 1, 0, 0, 0, 2, 0, 1, ""};
+    EXPECT_NE(error_of([&] { s.add_points({dup}); }).find("insert point 1 of sweep 1: UNIQUE constraint failed"),
+              std::string::npos);
+    PointRow zero{b.sweeps[0], 5, 0, 0, 0, 2, 0, 0, ""};
+    EXPECT_EQ(error_of([&] { s.add_points({zero}); }), "point 5 of sweep 1: sample count 0 is below 1");
+    EXPECT_NE(error_of([&] { s.begin_sweep({b.run, b.devices[0], "ch0", 45, std::nullopt, ""}); }).find("CHECK constraint failed"),
+              std::string::npos);
+    EXPECT_NE(error_of([&] { s.begin_sweep({b.run, 999, "ch0", 0, std::nullopt, ""}); }).find("FOREIGN KEY constraint failed"),
+              std::string::npos);
+    EXPECT_THROW(s.set_status(12345, SweepStatus::aborted), NotFound);
+    EXPECT_EQ(s.points(b.sweeps[0]).size(), 3u);
+    EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+TEST_F(StoreTest, FullDiskIsAClearErrorAndTheDatabaseStaysConsistent) {
+    auto s = Store::open(path_);
+    const auto b = run_of(s, 1);
+    points(s, b, 10);
+    // Let the file grow no further.
+    s.set_max_page_count(1);
+    std::string err;
+    int seq = 10;
+    for (; seq < 100000 && err.empty(); ++seq) {
+        err = error_of([&] { s.add_points({{b.sweeps[0], seq, 0, 0, 0, 2, 0, 1, std::string(200, 'x')}}); });
+        if (err == "(no error)") err.clear();
+    }
+    EXPECT_NE(err.find("insert point"), std::string::npos) << err;
+    EXPECT_NE(err.find("database or disk is full"), std::string::npos) << err;
+    const int kept = s.last_point_seq(b.sweeps[0]);
+    EXPECT_EQ(kept, seq - 2);  // every point before the failing one
+    // A sweep whose estimates cannot be written is never completed.
+    std::vector<EstimateRow> big = {{"sine_fit", true, 0.4, 0.2, std::string(100000, 'j')}};
+    EXPECT_NE(error_of([&] { s.complete_sweep(b.sweeps[0], big, Verdict{true, 1, "sine_fit", 0.4}); }).find("full"),
+              std::string::npos);
+    EXPECT_NE(s.sweep(b.sweeps[0]).status, "completed");
+    EXPECT_TRUE(s.device_history("SN0")[0].estimates.empty());
+    EXPECT_EQ(s.integrity_check(), "ok");
+    s.set_max_page_count(1 << 30);
+    // Reopened, everything committed is there.
+    s = Store::open(path_);
+    EXPECT_EQ(s.last_point_seq(b.sweeps[0]), kept);
+    EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+TEST_F(StoreTest, ReadOnlyDatabaseRefusesWritesClearly) {
+    {
+        auto s = Store::open(path_);
+        points(s, run_of(s, 1), 4);
+    }
+    auto ro = Store::open(path_, {kLatestSchema, true});
+    EXPECT_EQ(ro.points(1).size(), 4u);
+    EXPECT_NE(error_of([&] { ro.add_points({{1, 9, 0, 0, 0, 2, 0, 1, ""}}); }).find("readonly database"), std::string::npos);
+    EXPECT_NE(error_of([&] { ro.ensure_station("S2"); }).find("readonly"), std::string::npos);
+    EXPECT_EQ(ro.points(1).size(), 4u);
+    EXPECT_NE(error_of([&] { Store::open((dir_ / "missing" / "x.db").string(), {kLatestSchema, true}); }).find("open database "),
+              std::string::npos);
+}
+
+TEST_F(StoreTest, LotStatisticsPerEstimator) {
+    auto s = Store::open(path_);
+    // 20 devices; E spread evenly around 0.5 deg, one outlier at 5 deg.
+    const auto b = run_of(s, 20);
+    std::vector<double> e;
+    for (int i = 0; i < 20; ++i) e.push_back(i == 7 ? 5.0 : 0.5 + 0.05 * (i - 10));
+    for (int i = 0; i < 20; ++i)
+        s.complete_sweep(b.sweeps[static_cast<std::size_t>(i)], estimates(e[static_cast<std::size_t>(i)]),
+                         Verdict{std::fabs(e[static_cast<std::size_t>(i)]) <= 0.9, 0.9, "sine_fit", e[static_cast<std::size_t>(i)]});
+    auto st = s.lot_statistics("L1", "sine_fit", 3.0);
+    ASSERT_EQ(st.devices, 20);
+    double mean = 0;
+    for (double x : e) mean += x / 20;
+    double ss = 0;
+    for (double x : e) ss += (x - mean) * (x - mean);
+    EXPECT_NEAR(st.mean_deg, mean, 1e-12);
+    EXPECT_NEAR(st.stddev_deg, std::sqrt(ss / 19), 1e-12);
+    auto sorted = e;
+    std::sort(sorted.begin(), sorted.end());
+    EXPECT_NEAR(st.median_deg, 0.5 * (sorted[9] + sorted[10]), 1e-12);
+    EXPECT_EQ(st.min_deg, sorted.front());
+    EXPECT_EQ(st.max_deg, 5.0);
+    EXPECT_EQ(st.judged, 20);
+    int pass = 0;
+    for (double x : e) pass += std::fabs(x) <= 0.9;
+    EXPECT_EQ(st.passed, pass);
+    EXPECT_NEAR(*st.yield, pass / 20.0, 1e-12);
+    ASSERT_EQ(st.outliers.size(), 1u);
+    EXPECT_EQ(st.outliers[0].first, "SN7");
+    // A retest of SN7 replaces its value: each device counts once, its latest.
+    const auto rerun = s.begin_run({b.station, b.fixture, "", "", "{}", "v", "2026-12-05T00:00:00.000Z"});
+    const auto again = s.begin_sweep({rerun, b.devices[7], "ch0", 0, std::nullopt, "2026-12-05T00:00:00.000Z"});
+    s.complete_sweep(again, estimates(0.5), Verdict{true, 0.9, "sine_fit", 0.5});
+    st = s.lot_statistics("L1", "sine_fit", 3.0);
+    EXPECT_EQ(st.devices, 20);
+    EXPECT_TRUE(st.outliers.empty());
+    EXPECT_EQ(st.max_deg, sorted[18]);
+    // The same restricted to a date range before the retest.
+    st = s.lot_statistics("L1", "sine_fit", 3.0, {"2026-12-01T00:00:00.000Z", "2026-12-02T00:00:00.000Z"});
+    EXPECT_EQ(st.max_deg, 5.0);
+    // Another estimator; one that never ran ok; an unknown lot.
+    EXPECT_NEAR(s.lot_statistics("L1", "differential").min_deg, sorted.front() + 0.1, 1e-12);
+    EXPECT_EQ(s.lot_statistics("L1", "reciprocal_differential").devices, 0);
+    EXPECT_THROW(s.lot_statistics("L9", "sine_fit"), NotFound);
+}
+
+TEST_F(StoreTest, LotsListAndSweepsByStation) {
+    auto s = Store::open(path_);
+    const auto a = run_of(s, 3, "2026-12-01T10:00:00.000Z", "L1", 0);
+    const auto b = run_of(s, 2, "2026-12-03T10:00:00.000Z", "L2", 100);
+    (void)a;
+    (void)b;
+    const auto lots = s.lots();
+    ASSERT_EQ(lots.size(), 2u);
+    EXPECT_EQ(lots[0].name, "L2");  // most recent activity first
+    EXPECT_EQ(lots[0].devices, 2);
+    EXPECT_EQ(lots[1].sweeps, 3);
+    EXPECT_EQ(lots[0].last_activity_utc, "2026-12-03T10:00:00.000Z");
+    EXPECT_EQ(s.sweeps_by_station("S1").size(), 5u);
+    EXPECT_EQ(s.sweeps_by_station("S1", {"2026-12-02T00:00:00.000Z", ""}).size(), 2u);
+    EXPECT_EQ(s.sweeps_by_station("S1", {"", "2026-12-02T00:00:00.000Z"}, {2, 0}).size(), 2u);
+    EXPECT_TRUE(s.sweeps_by_station("nowhere").empty());
+}
