@@ -125,7 +125,7 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
     if (!o.read_only) {
         s.exec("PRAGMA journal_mode = WAL", "switch " + path + " to WAL");
         // FULL: a commit is on disk when it returns (power loss included).
-        s.exec("PRAGMA synchronous = FULL", "set synchronous on " + path);
+        s.exec(o.durable ? "PRAGMA synchronous = FULL" : "PRAGMA synchronous = OFF", "set synchronous on " + path);
     }
     const int version = s.schema_version();
     if (version > kLatestSchema)
@@ -580,6 +580,21 @@ void Store::record_fixture_offset(std::int64_t fixture_id, double offset_deg, do
 }
 
 // ---- queries --------------------------------------------------------------------------------
+
+std::vector<FixtureOffset> Store::fixture_offsets(std::int64_t fixture_id) {
+    auto* st = prepare(
+        "SELECT offset_deg, uncertainty_deg, measured_utc, COALESCE(sweep_id, 0), COALESCE(partner_sweep_id, 0) "
+        "FROM fixture_offsets WHERE fixture_id = ?1 ORDER BY measured_utc, id");
+    Reset r{st};
+    bind(st, 1, fixture_id);
+    std::vector<FixtureOffset> out;
+    for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
+        if (rc != SQLITE_ROW) fail("read the offsets of fixture " + std::to_string(fixture_id), rc);
+        out.push_back({sqlite3_column_double(st, 0), sqlite3_column_double(st, 1), text(st, 2),
+                       sqlite3_column_int64(st, 3), sqlite3_column_int64(st, 4)});
+    }
+    return out;
+}
 
 std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id) {
     auto* st = prepare("SELECT estimator, ok, misalignment_deg, uncertainty_deg FROM estimates WHERE sweep_id = ?1 ORDER BY estimator");

@@ -102,7 +102,14 @@ TEST_F(StoreTest, MigratesAVersion1DatabaseWithNothingLost) {
     EXPECT_TRUE(h[0].verdict->pass);
     // The second sweep was left running: interrupted by the reopen.
     EXPECT_EQ(s.interrupted_at_open().size(), 1u);
-    s.record_fixture_offset(1, 0.12, 0.05, sweep, sweep + 1);
+    s.record_fixture_offset(1, 0.12, 0.05, sweep, sweep + 1, "2026-12-03T00:00:00.000Z");
+    s.record_fixture_offset(1, 0.15, 0.05, sweep, sweep + 1, "2026-12-04T00:00:00.000Z");
+    const auto drift = s.fixture_offsets(1);
+    ASSERT_EQ(drift.size(), 2u);
+    EXPECT_DOUBLE_EQ(drift[1].offset_deg, 0.15);
+    EXPECT_EQ(drift[0].sweep_id, sweep);
+    EXPECT_THROW(s.record_fixture_offset(77, 0.1, 0.05, sweep, sweep), NotFound);
+    EXPECT_EQ(s.fixture_offsets(1).size(), 2u);  // the failed one left nothing
     EXPECT_EQ(s.integrity_check(), "ok");
 }
 

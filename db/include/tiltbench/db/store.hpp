@@ -49,6 +49,9 @@ struct OpenOptions {
     int schema_version = kLatestSchema;  // migrate up to this (tests make old databases)
     bool read_only = false;
     int busy_timeout_ms = 5000;
+    // true: synchronous=FULL, a commit survives power loss. false: OFF, for
+    // bulk loads only (a crash of the machine may lose recent commits).
+    bool durable = true;
 };
 
 struct RunInfo {
@@ -126,6 +129,12 @@ struct LotStatistics {
     std::vector<std::pair<std::string, double>> outliers;  // serial, E beyond k·σ of the mean
 };
 
+struct FixtureOffset {
+    double offset_deg = 0, uncertainty_deg = 0;
+    std::string measured_utc;
+    std::int64_t sweep_id = 0, partner_sweep_id = 0;
+};
+
 struct LotSummary {
     std::string name, part_number, created_utc, last_activity_utc;
     int devices = 0, sweeps = 0;
@@ -169,6 +178,9 @@ public:
 
     void record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
                                std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& when_utc = "");
+
+    // Every zero offset measured on a fixture, oldest first: its drift.
+    std::vector<FixtureOffset> fixture_offsets(std::int64_t fixture_id);
 
     std::vector<HistoryEntry> device_history(const std::string& serial, const Page& page = {});
     LotStatistics lot_statistics(const std::string& lot, const std::string& estimator, double outlier_k = 3.0,

@@ -1,0 +1,105 @@
+// The store at lab scale: 100 lots, 100,000 devices, 200,000 sweeps with
+// 1,000,000 estimates, and 10,000 sweeps of 200 points each. Times device
+// history (target: median under 1 ms), lot statistics (under 50 ms) and point
+// inserts in the commit-per-point mode the sweep engine uses.
+//
+//   build/bench/bench_store --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <random>
+
+#include "tiltbench/db/store.hpp"
+
+using namespace tiltbench::db;
+
+namespace {
+
+constexpr int kLots = 100, kDevices = 100000, kSweepsPerDevice = 2, kPointSweeps = 10000, kPointsPerSweep = 200;
+const char* const kEstimators[] = {"sine_fit", "harmonic_fit", "analytical_fit", "differential", "reciprocal_differential"};
+const std::string kPath = "/tmp/tiltbench-bench-store.db";
+
+std::string day(int d) {
+    char buf[40];
+    std::snprintf(buf, sizeof buf, "2026-%02d-%02dT08:00:00.000Z", 1 + (d / 28) % 12, 1 + d % 28);
+    return buf;
+}
+
+Store& filled() {
+    static Store s = [] {
+        for (const char* ext : {"", "-wal", "-shm"}) std::filesystem::remove(kPath + ext);
+        const auto t0 = std::chrono::steady_clock::now();
+        auto st = Store::open(kPath, {kLatestSchema, false, 5000, false});
+        const auto station = st.ensure_station("bench");
+        std::mt19937 rng(1);
+        std::normal_distribution<double> e(0.4, 0.3);
+        std::vector<std::int64_t> lots;
+        for (int l = 0; l < kLots; ++l) lots.push_back(st.ensure_lot("LOT" + std::to_string(l), "ACC-100"));
+        int point_sweeps = 0;
+        for (int r = 0; r < kDevices * kSweepsPerDevice / 10; ++r) {  // runs of 10 devices
+            const int first = (r * 10) % kDevices;
+            const auto run = st.begin_run({station, std::nullopt, "bench", "paper", "{}", "bench", day(r % 300)});
+            for (int k = 0; k < 10; ++k) {
+                const int d = first + k;
+                const auto dev = st.ensure_device("SN" + std::to_string(d), lots[static_cast<std::size_t>(d % kLots)], "ACC-100");
+                const auto sweep = st.begin_sweep({run, dev, "ch" + std::to_string(k), 0, std::nullopt, day(r % 300)});
+                if (point_sweeps < kPointSweeps) {
+                    std::vector<PointRow> pts;
+                    for (int p = 0; p < kPointsPerSweep; ++p)
+                        pts.push_back({sweep, p, -110.0 + p, -110.0 + p, 0.01, 2.0, 0.002, 16, day(r % 300)});
+                    st.add_points(pts);
+                    ++point_sweeps;
+                }
+                std::vector<EstimateRow> est;
+                const double v = e(rng);
+                for (const char* name : kEstimators) est.push_back({name, true, v, 0.2, R"({"ok":true})"});
+                st.complete_sweep(sweep, est, Verdict{std::fabs(v) <= 1.0, 1.0, "sine_fit", v}, day(r % 300));
+            }
+        }
+        std::printf("filled %s in %.1f s\n", kPath.c_str(),
+                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        return Store::open(kPath);
+    }();
+    return s;
+}
+
+void device_history(benchmark::State& state) {
+    auto& s = filled();
+    std::mt19937 rng(2);
+    std::uniform_int_distribution<int> pick(0, kDevices - 1);
+    for (auto _ : state) benchmark::DoNotOptimize(s.device_history("SN" + std::to_string(pick(rng)), {20, 0}));
+}
+
+void lot_statistics(benchmark::State& state) {
+    auto& s = filled();
+    std::mt19937 rng(3);
+    std::uniform_int_distribution<int> pick(0, kLots - 1);
+    for (auto _ : state) benchmark::DoNotOptimize(s.lot_statistics("LOT" + std::to_string(pick(rng)), "sine_fit"));
+}
+
+void insert_point_committed(benchmark::State& state) {
+    auto& s = filled();
+    const auto station = s.ensure_station("bench");
+    const auto dev = *s.device_id("SN0");
+    const auto run = s.begin_run({station, std::nullopt, "", "", "{}", "bench", ""});
+    const int devices = static_cast<int>(state.range(0));
+    std::vector<std::int64_t> sweeps;
+    for (int k = 0; k < devices; ++k) sweeps.push_back(s.begin_sweep({run, dev, "ch" + std::to_string(k), 0, std::nullopt, ""}));
+    int seq = 0;
+    for (auto _ : state) {
+        std::vector<PointRow> pts;  // one point of every device of the run: one transaction
+        for (auto sw : sweeps) pts.push_back({sw, seq, 0, 0, 0, 2, 0, 16, ""});
+        s.add_points(pts);
+        ++seq;
+    }
+    state.SetItemsProcessed(state.iterations() * devices);
+}
+
+}  // namespace
+
+BENCHMARK(device_history)->Unit(benchmark::kMicrosecond);
+BENCHMARK(lot_statistics)->Unit(benchmark::kMillisecond);
+BENCHMARK(insert_point_committed)->Arg(1)->Arg(8)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_MAIN();
