@@ -554,28 +554,29 @@ void Store::record_fixture_offset(std::int64_t fixture_id, double offset_deg, do
     const std::string what = "record the zero offset of fixture " + std::to_string(fixture_id);
     transaction(what, [&] {
         const std::string now = when(when_utc);
+        // The latest on the fixture (which must exist), then the history.
+        auto* up = prepare(
+            "UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 WHERE id = ?1");
+        {
+            Reset r{up};
+            bind(up, 1, fixture_id);
+            bind(up, 2, offset_deg);
+            bind(up, 3, uncertainty_deg);
+            bind(up, 4, now);
+            if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
+            if (sqlite3_changes(db_) != 1) throw NotFound("no fixture " + std::to_string(fixture_id));
+        }
         auto* ins = prepare(
             "INSERT INTO fixture_offsets(fixture_id, offset_deg, uncertainty_deg, measured_utc, sweep_id, partner_sweep_id) "
             "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
-        {
-            Reset r{ins};
-            bind(ins, 1, fixture_id);
-            bind(ins, 2, offset_deg);
-            bind(ins, 3, uncertainty_deg);
-            bind(ins, 4, now);
-            bind(ins, 5, sweep_id);
-            bind(ins, 6, partner_sweep_id);
-            if (const int rc = sqlite3_step(ins); rc != SQLITE_DONE) fail(what, rc);
-        }
-        auto* up = prepare(
-            "UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 WHERE id = ?1");
-        Reset r{up};
-        bind(up, 1, fixture_id);
-        bind(up, 2, offset_deg);
-        bind(up, 3, uncertainty_deg);
-        bind(up, 4, now);
-        if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
-        if (sqlite3_changes(db_) != 1) throw NotFound("no fixture " + std::to_string(fixture_id));
+        Reset r{ins};
+        bind(ins, 1, fixture_id);
+        bind(ins, 2, offset_deg);
+        bind(ins, 3, uncertainty_deg);
+        bind(ins, 4, now);
+        bind(ins, 5, sweep_id);
+        bind(ins, 6, partner_sweep_id);
+        if (const int rc = sqlite3_step(ins); rc != SQLITE_DONE) fail(what, rc);
     });
 }
 
