@@ -1,0 +1,83 @@
+// The station config: one JSON file (/etc/tiltbench/tiltbench.json in
+// production); with none, the embedded default runs the simulated bench with
+// three DUTs like the paper's MA6/MA7/MA8.
+//
+// Loading validates everything and reports every error at once, each with its
+// JSON path; the effective config (every default filled in) is what a sweep
+// stores beside its points.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace tiltbench::config {
+
+// Which accelerometer channel is which DUT slot.
+struct DutSlot {
+    std::string slot;  // "A", "B", ...
+    std::size_t channel = 0;
+    double nominal_phase_deg = 0.0;
+};
+
+// Settling is measured: the inclinometer over a sliding window stays within a
+// deviation and drifts less than a rate.
+struct Settle {
+    double window_s = 1.0;
+    double max_deviation_deg = 0.02;
+    double max_drift_deg_per_s = 0.02;
+    double timeout_s = 30.0;
+};
+
+struct Profile {
+    std::string name;
+    std::vector<double> angles_deg;  // in sweep order, expanded from ranges and dense zones
+    Settle settle;
+    int samples_per_point = 16;
+    double point_timeout_s = 60.0;
+    double sweep_timeout_s = 4 * 3600.0;
+};
+
+struct SpecLimit {
+    std::string part_number;
+    double max_abs_misalignment_deg = 1.0;
+    std::string estimator = "sine_fit";  // whose E the verdict judges
+};
+
+struct Api {
+    std::string listen_address = "127.0.0.1";
+    int port = 8470;
+    std::string token_file = "/var/lib/tiltbench/token";
+    bool open_reads = true;  // reads need no token (on loopback)
+    std::size_t max_body_bytes = 64 * 1024;
+};
+
+struct Station {
+    std::string name = "station-1";
+    std::string fixture_name = "fixture-1";
+    nlohmann::json accelerometer, inclinometer, fixture;  // driver blocks (drivers/registry.hpp)
+    std::string presets_dir;
+    std::vector<DutSlot> duts;
+    std::vector<Profile> profiles;
+    std::string default_profile;
+    std::vector<SpecLimit> limits;
+    Api api;
+    std::string database_path = "/var/lib/tiltbench/tiltbench.db";
+    nlohmann::json effective;  // the whole config, defaults filled in
+
+    const Profile* profile(const std::string& name) const;
+    const SpecLimit* limit(const std::string& part_number) const;
+};
+
+struct Loaded {
+    std::optional<Station> station;
+    std::vector<std::string> errors;  // "source: path: problem", all of them
+};
+
+Loaded load_station(std::string_view json_text, const std::string& source);
+// The embedded default: the simulated bench, three DUTs, the paper's profile.
+const char* default_station_json();
+
+}  // namespace tiltbench::config

@@ -1,0 +1,281 @@
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "tiltbench/config/config.hpp"
+#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/drivers/registry.hpp"
+#include "tiltbench/estimators/result.hpp"
+
+namespace tiltbench::config {
+
+namespace {
+
+using nlohmann::json;
+using tiltbench::json::ObjectReader;
+
+constexpr std::size_t kMaxAngles = 100000;
+constexpr std::size_t kMinAngles = 5;
+constexpr std::size_t kMaxDuts = 8;
+constexpr double kSameAngleDeg = 1e-9;
+
+const std::vector<std::string> kEstimatorNames = {est::kSineFit, est::kHarmonicFit, est::kAnalyticalFit,
+                                                  est::kDifferential, est::kReciprocalDifferential};
+
+// Angles from:  "ranges": [{"from_deg", "to_deg", "step_deg"}], "dense": [...same],
+// "angles_deg": [..]. Sorted and de-duplicated; "direction": descending reverses.
+std::vector<double> expand_angles(ObjectReader& r, std::vector<std::string>& errors) {
+    std::vector<double> a;
+    for (const char* key : {"ranges", "dense"}) {
+        const json* list = r.array(key, false);
+        for (std::size_t i = 0; list && i < list->size(); ++i) {
+            ObjectReader z((*list)[i], r.path(key) + "[" + std::to_string(i) + "]", errors);
+            const double from = z.number_in("from_deg", true, 0, -360, 360);
+            const double to = z.number_in("to_deg", true, 0, -360, 360);
+            const double step = z.number_in("step_deg", true, 1, 1e-4, 360);
+            z.reject_unknown();
+            if (!z.valid()) continue;
+            if (to < from) {
+                z.error(z.path("to_deg"), "must not be below from_deg");
+                continue;
+            }
+            const double n = std::floor((to - from) / step + 1e-9) + 1;
+            if (n > static_cast<double>(kMaxAngles)) {
+                z.error(z.path("step_deg"), "gives more than 100000 angles");
+                continue;
+            }
+            for (long k = 0; k < static_cast<long>(n); ++k) a.push_back(from + static_cast<double>(k) * step);
+        }
+    }
+    if (const json* list = r.array("angles_deg", false)) {
+        for (std::size_t i = 0; i < list->size(); ++i) {
+            const auto& v = (*list)[i];
+            if (!v.is_number() || !(std::fabs(v.get<double>()) <= 360.0))
+                r.error(r.path("angles_deg") + "[" + std::to_string(i) + "]", "must be a number of degrees in [-360, 360]");
+            else
+                a.push_back(v.get<double>());
+        }
+    }
+    std::sort(a.begin(), a.end());
+    a.erase(std::unique(a.begin(), a.end(), [](double x, double y) { return std::fabs(x - y) < kSameAngleDeg; }), a.end());
+    if (r.choice("direction", false, "ascending", {"ascending", "descending"}) == "descending") std::reverse(a.begin(), a.end());
+    return a;
+}
+
+Profile parse_profile(const json& j, const std::string& path, std::vector<std::string>& errors) {
+    ObjectReader r(j, path, errors);
+    Profile p;
+    p.name = r.string("name", true);
+    p.angles_deg = expand_angles(r, errors);
+    if (const json* s = r.object("settle", false)) {
+        ObjectReader sr(*s, r.path("settle"), errors);
+        p.settle.window_s = sr.number_in("window_s", false, p.settle.window_s, 0.0, 600);
+        p.settle.max_deviation_deg = sr.number_in("max_deviation_deg", false, p.settle.max_deviation_deg, 0.0, 10);
+        p.settle.max_drift_deg_per_s = sr.number_in("max_drift_deg_per_s", false, p.settle.max_drift_deg_per_s, 0.0, 10);
+        p.settle.timeout_s = sr.number_in("timeout_s", false, p.settle.timeout_s, 0.001, 3600);
+        sr.reject_unknown();
+    }
+    p.samples_per_point = static_cast<int>(r.integer_in("samples_per_point", false, p.samples_per_point, 1, 100000));
+    p.point_timeout_s = r.number_in("point_timeout_s", false, p.point_timeout_s, 0.001, 86400);
+    p.sweep_timeout_s = r.number_in("sweep_timeout_s", false, p.sweep_timeout_s, 1.0, 7 * 86400.0);
+    r.reject_unknown();
+    if (r.valid() && p.angles_deg.size() < kMinAngles)
+        r.error(r.path("ranges"), "the profile has " + std::to_string(p.angles_deg.size()) + " angle(s); at least 5 are needed");
+    return p;
+}
+
+json profile_json(const Profile& p) {
+    return {{"name", p.name},
+            {"angles_deg", p.angles_deg},
+            {"settle",
+             {{"window_s", p.settle.window_s},
+              {"max_deviation_deg", p.settle.max_deviation_deg},
+              {"max_drift_deg_per_s", p.settle.max_drift_deg_per_s},
+              {"timeout_s", p.settle.timeout_s}}},
+            {"samples_per_point", p.samples_per_point},
+            {"point_timeout_s", p.point_timeout_s},
+            {"sweep_timeout_s", p.sweep_timeout_s}};
+}
+
+}  // namespace
+
+const Profile* Station::profile(const std::string& n) const {
+    for (const auto& p : profiles)
+        if (p.name == n) return &p;
+    return nullptr;
+}
+
+const SpecLimit* Station::limit(const std::string& part_number) const {
+    for (const auto& l : limits)
+        if (l.part_number == part_number) return &l;
+    return nullptr;
+}
+
+Loaded load_station(std::string_view text, const std::string& source) {
+    Loaded out;
+    std::vector<std::string> errors;
+    json j;
+    try {
+        j = json::parse(text);
+    } catch (const json::parse_error& e) {
+        out.errors.push_back(source + ": not valid JSON: " + e.what());
+        return out;
+    }
+    Station s;
+    ObjectReader r(j, "", errors);
+    s.name = r.string("station", false, s.name);
+    s.fixture_name = r.string("fixture_name", false, s.fixture_name);
+    s.database_path = r.string("database", false, s.database_path);
+    s.presets_dir = r.string("presets_dir", false, s.presets_dir);
+
+    // Drivers: built (not opened) to check their blocks and learn the channels.
+    std::size_t channels = 0;
+    if (const json* d = r.object("drivers", true)) {
+        ObjectReader dr(*d, "drivers", errors);
+        drv::VirtualClock clock;
+        drv::BuildContext ctx{clock, s.presets_dir, {}};
+        const std::pair<const char*, drv::Role> roles[] = {
+            {"fixture", drv::Role::fixture}, {"inclinometer", drv::Role::inclinometer}, {"accelerometer", drv::Role::accelerometer}};
+        for (const auto& [key, role] : roles) {
+            const json* block = dr.object(key, true);
+            if (!block) continue;
+            auto dev = drv::build_device(role, *block, dr.path(key), ctx, errors);
+            if (role == drv::Role::accelerometer && dev) channels = static_cast<drv::Accelerometer*>(dev.get())->channel_count();
+        }
+        dr.reject_unknown();
+        s.fixture = d->value("fixture", json::object());
+        s.inclinometer = d->value("inclinometer", json::object());
+        s.accelerometer = d->value("accelerometer", json::object());
+    }
+
+    if (const json* duts = r.array("duts", true)) {
+        std::set<std::string> slots;
+        std::set<std::size_t> used;
+        if (duts->empty() || duts->size() > kMaxDuts) r.error("duts", "must list 1 to 8 DUT slots, not " + std::to_string(duts->size()));
+        for (std::size_t i = 0; i < duts->size(); ++i) {
+            const std::string path = "duts[" + std::to_string(i) + "]";
+            ObjectReader dr((*duts)[i], path, errors);
+            DutSlot slot;
+            slot.slot = dr.string("slot", true);
+            slot.channel = static_cast<std::size_t>(dr.integer_in("channel", true, 0, 0, 63));
+            slot.nominal_phase_deg = dr.number_in("nominal_phase_deg", false, 0.0, -360, 360);
+            dr.reject_unknown();
+            if (!dr.valid()) continue;
+            if (!slots.insert(slot.slot).second) dr.error(dr.path("slot"), "slot '" + slot.slot + "' is listed twice");
+            if (!used.insert(slot.channel).second) dr.error(dr.path("channel"), "channel " + std::to_string(slot.channel) + " belongs to another slot");
+            if (channels > 0 && slot.channel >= channels)
+                dr.error(dr.path("channel"), "the accelerometer has " + std::to_string(channels) + " channel(s) (0 to " +
+                                                 std::to_string(channels - 1) + ")");
+            s.duts.push_back(slot);
+        }
+    }
+
+    if (const json* profiles = r.array("profiles", true)) {
+        std::set<std::string> names;
+        if (profiles->empty()) r.error("profiles", "must list at least one profile");
+        for (std::size_t i = 0; i < profiles->size(); ++i) {
+            const std::string path = "profiles[" + std::to_string(i) + "]";
+            auto p = parse_profile((*profiles)[i], path, errors);
+            if (!p.name.empty() && !names.insert(p.name).second) errors.push_back(path + ".name: profile '" + p.name + "' is listed twice");
+            s.profiles.push_back(std::move(p));
+        }
+    }
+    s.default_profile = r.string("default_profile", false, s.profiles.empty() ? "" : s.profiles.front().name);
+    if (!s.profiles.empty() && !s.profile(s.default_profile))
+        r.error("default_profile", "no profile named '" + s.default_profile + "'");
+
+    if (const json* limits = r.array("limits", false)) {
+        std::set<std::string> parts;
+        for (std::size_t i = 0; i < limits->size(); ++i) {
+            ObjectReader lr((*limits)[i], "limits[" + std::to_string(i) + "]", errors);
+            SpecLimit l;
+            l.part_number = lr.string("part_number", true);
+            l.max_abs_misalignment_deg = lr.number_in("max_abs_misalignment_deg", true, 1.0, 0.0, 45.0);
+            l.estimator = lr.choice("estimator", false, l.estimator, kEstimatorNames);
+            lr.reject_unknown();
+            if (lr.valid() && !parts.insert(l.part_number).second)
+                lr.error(lr.path("part_number"), "part number '" + l.part_number + "' has two limits");
+            s.limits.push_back(l);
+        }
+    }
+
+    if (const json* api = r.object("api", false)) {
+        ObjectReader ar(*api, "api", errors);
+        s.api.listen_address = ar.string("listen", false, s.api.listen_address);
+        s.api.port = static_cast<int>(ar.integer_in("port", false, s.api.port, 1, 65535));
+        s.api.token_file = ar.string("token_file", false, s.api.token_file);
+        s.api.open_reads = ar.boolean("open_reads", s.api.open_reads);
+        s.api.max_body_bytes = static_cast<std::size_t>(ar.integer_in("max_body_bytes", false, 64 * 1024, 1024, 16 << 20));
+        ar.reject_unknown();
+        if (s.api.listen_address.empty()) ar.error("api.listen", "must not be empty");
+    }
+    r.reject_unknown();
+
+    for (auto& e : errors) out.errors.push_back(source + ": " + e);
+    if (!out.errors.empty()) return out;
+
+    // The effective config: everything as it will be used.
+    json duts = json::array();
+    for (const auto& d : s.duts) duts.push_back({{"slot", d.slot}, {"channel", d.channel}, {"nominal_phase_deg", d.nominal_phase_deg}});
+    json profiles = json::array();
+    for (const auto& p : s.profiles) profiles.push_back(profile_json(p));
+    json limits = json::array();
+    for (const auto& l : s.limits)
+        limits.push_back({{"part_number", l.part_number}, {"max_abs_misalignment_deg", l.max_abs_misalignment_deg}, {"estimator", l.estimator}});
+    s.effective = {{"station", s.name},
+                   {"fixture_name", s.fixture_name},
+                   {"database", s.database_path},
+                   {"presets_dir", s.presets_dir},
+                   {"drivers", {{"fixture", s.fixture}, {"inclinometer", s.inclinometer}, {"accelerometer", s.accelerometer}}},
+                   {"duts", duts},
+                   {"profiles", profiles},
+                   {"default_profile", s.default_profile},
+                   {"limits", limits},
+                   {"api",
+                    {{"listen", s.api.listen_address},
+                     {"port", s.api.port},
+                     {"token_file", s.api.token_file},
+                     {"open_reads", s.api.open_reads},
+                     {"max_body_bytes", s.api.max_body_bytes}}}};
+    out.station = std::move(s);
+    return out;
+}
+
+const char* default_station_json() {
+    return R"json({
+  "station": "sim-station",
+  "fixture_name": "sim-plate",
+  "database": "/var/lib/tiltbench/tiltbench.db",
+  "drivers": {
+    "fixture": {"type": "sim", "slew_deg_per_s": 30, "ringing_deg": 0.05, "settle_time_constant_s": 0.2},
+    "inclinometer": {"type": "sim", "resolution_deg": 0.1, "noise_deg": 0.03, "sample_period_s": 0.02},
+    "accelerometer": {"type": "sim", "sample_period_s": 0.002, "duts": [
+      {"name": "MA6", "offset_v": 2.09, "sensitivity_v_per_g": 0.1, "misalignment_deg": 0.42, "noise_v": 0.002},
+      {"name": "MA7", "offset_v": 2.15, "sensitivity_v_per_g": 0.1, "misalignment_deg": 0.74, "noise_v": 0.002},
+      {"name": "MA8", "offset_v": 2.25, "sensitivity_v_per_g": 0.1, "misalignment_deg": 0.46, "noise_v": 0.002}
+    ]}
+  },
+  "duts": [
+    {"slot": "A", "channel": 0},
+    {"slot": "B", "channel": 1},
+    {"slot": "C", "channel": 2}
+  ],
+  "profiles": [
+    {"name": "paper", "ranges": [{"from_deg": -110, "to_deg": 90, "step_deg": 1}],
+     "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
+     "samples_per_point": 16},
+    {"name": "quick", "ranges": [{"from_deg": -110, "to_deg": 90, "step_deg": 5}],
+     "dense": [{"from_deg": -100, "to_deg": -80, "step_deg": 1}],
+     "settle": {"window_s": 0.3, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.2, "timeout_s": 20},
+     "samples_per_point": 8},
+    {"name": "tumble", "ranges": [{"from_deg": -180, "to_deg": 178, "step_deg": 2}],
+     "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
+     "samples_per_point": 16}
+  ],
+  "default_profile": "paper",
+  "limits": [{"part_number": "MA-100", "max_abs_misalignment_deg": 1.0, "estimator": "sine_fit"}],
+  "api": {"listen": "127.0.0.1", "port": 8470, "token_file": "/var/lib/tiltbench/token", "open_reads": true}
+})json";
+}
+
+}  // namespace tiltbench::config

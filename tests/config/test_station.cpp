@@ -1,0 +1,104 @@
+// Station config: the embedded default, the shipped examples, and every
+// error reported at once with its JSON path.
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <sstream>
+
+#include "errors.hpp"
+#include "tiltbench/config/config.hpp"
+
+using namespace tiltbench::config;
+using tiltbench::testing_support::has_error;
+
+namespace {
+std::string read(const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+}
+}  // namespace
+
+TEST(StationConfig, EmbeddedDefaultIsTheSimulatedBenchWithThreeDuts) {
+    const auto l = load_station(default_station_json(), "(embedded)");
+    ASSERT_TRUE(l.station) << l.errors.front();
+    const auto& s = *l.station;
+    EXPECT_EQ(s.accelerometer["type"], "sim");
+    ASSERT_EQ(s.duts.size(), 3u);
+    EXPECT_EQ(s.duts[2].channel, 2u);
+    const auto* paper = s.profile("paper");
+    ASSERT_TRUE(paper);
+    ASSERT_EQ(paper->angles_deg.size(), 201u);
+    EXPECT_EQ(paper->angles_deg.front(), -110.0);
+    EXPECT_EQ(paper->angles_deg.back(), 90.0);
+    EXPECT_EQ(s.default_profile, "paper");
+    EXPECT_EQ(s.api.port, 8470);
+    EXPECT_EQ(s.api.listen_address, "127.0.0.1");
+    ASSERT_TRUE(s.limit("MA-100"));
+    EXPECT_EQ(s.limit("MA-100")->estimator, "sine_fit");
+    // The effective config has every default filled in, and loads again to the same.
+    EXPECT_EQ(s.effective["profiles"][0]["samples_per_point"], 16);
+    EXPECT_EQ(s.effective["api"]["max_body_bytes"], 65536);
+    const auto again = load_station(s.effective.dump(), "(effective)");
+    ASSERT_TRUE(again.station) << again.errors.front();
+    EXPECT_EQ(again.station->effective, s.effective);
+}
+
+TEST(StationConfig, DenseZonesMergeIntoTheAngleList) {
+    const auto l = load_station(default_station_json(), "(embedded)");
+    const auto* quick = l.station->profile("quick");
+    ASSERT_TRUE(quick);
+    // -110..90 every 5 (41) plus -100..-80 every 1 (21), of which 5 coincide.
+    EXPECT_EQ(quick->angles_deg.size(), 41u + 21u - 5u);
+    EXPECT_TRUE(std::is_sorted(quick->angles_deg.begin(), quick->angles_deg.end()));
+}
+
+TEST(StationConfig, ModbusDemoExampleLoadsWithTheShippedPresets) {
+    auto text = read(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/station-modbus-demo.json");
+    auto j = nlohmann::json::parse(text);
+    j["presets_dir"] = std::string(TILTBENCH_SOURCE_DIR) + "/config/devices";
+    const auto l = load_station(j.dump(), "station-modbus-demo.json");
+    ASSERT_TRUE(l.station) << l.errors.front();
+    EXPECT_EQ(l.station->fixture["type"], "modbus_tcp");
+    EXPECT_EQ(l.station->default_profile, "quick");
+}
+
+TEST(StationConfig, EveryErrorAtOnceWithItsPath) {
+    auto j = nlohmann::json::parse(default_station_json());
+    j["drivers"]["fixture"]["slew_deg_per_s"] = -3;
+    j["drivers"]["inclinometer"]["type"] = "astrolabe";
+    j["duts"][1]["channel"] = 7;
+    j["duts"][2]["slot"] = "A";
+    j["profiles"][0]["ranges"][0]["step_deg"] = 0;
+    j["profiles"][1]["samples_per_point"] = "many";
+    j["default_profile"] = "fastest";
+    j["limits"][0]["estimator"] = "guess";
+    j["api"]["port"] = 70000;
+    j["colour"] = "blue";
+    const auto l = load_station(j.dump(), "tiltbench.json");
+    EXPECT_FALSE(l.station);
+    for (const char* e : {"tiltbench.json: drivers.fixture.slew_deg_per_s: must be between 0.01 and 1000, not -3",
+                          "tiltbench.json: drivers.inclinometer.type: unknown inclinometer type 'astrolabe'",
+                          "tiltbench.json: duts[1].channel: the accelerometer has 3 channel(s) (0 to 2)",
+                          "tiltbench.json: duts[2].slot: slot 'A' is listed twice",
+                          "tiltbench.json: profiles[0].ranges[0].step_deg: must be between",
+                          "tiltbench.json: profiles[1].samples_per_point: must be a whole number, not string",
+                          "tiltbench.json: default_profile: no profile named 'fastest'",
+                          "tiltbench.json: limits[0].estimator: must be one of sine_fit, harmonic_fit",
+                          "tiltbench.json: api.port: must be between 1 and 65535, not 70000",
+                          "tiltbench.json: colour: unknown key"})
+        EXPECT_TRUE(has_error(l.errors, e)) << "missing: " << e;
+    EXPECT_GE(l.errors.size(), 10u);
+}
+
+TEST(StationConfig, MalformedAndMissing) {
+    EXPECT_TRUE(has_error(load_station("{\"station\": ", "x.json").errors, "x.json: not valid JSON"));
+    const auto l = load_station("{}", "x.json");
+    EXPECT_TRUE(has_error(l.errors, "x.json: drivers: is required"));
+    EXPECT_TRUE(has_error(l.errors, "x.json: duts: is required"));
+    EXPECT_TRUE(has_error(l.errors, "x.json: profiles: is required"));
+    auto j = nlohmann::json::parse(default_station_json());
+    j["profiles"][0]["ranges"] = {{{"from_deg", 0}, {"to_deg", 3}, {"step_deg", 1}}};
+    EXPECT_TRUE(has_error(load_station(j.dump(), "x.json").errors, "x.json: profiles[0].ranges: the profile has 4 angle(s); at least 5"));
+}
