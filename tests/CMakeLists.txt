@@ -18,7 +18,7 @@ target_include_directories(test_config PRIVATE support)
 target_compile_definitions(test_config PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(test_config DISCOVERY_TIMEOUT 60)
 
-add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp)
+add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemon/test_engine.cpp)
 target_include_directories(test_daemon PRIVATE support)
 target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(test_daemon PRIVATE

@@ -510,7 +510,8 @@ void Store::resume_sweep(std::int64_t sweep_id) {
 namespace {
 constexpr const char* kSweepColumns =
     "s.id, s.run_id, s.device_id, d.serial, s.channel, s.status, s.reason, s.started_utc, COALESCE(s.finished_utc, ''), "
-    "s.orientation_deg, s.partner_sweep_id, st.name, r.operator, r.profile, r.config_hash, r.software_version";
+    "s.orientation_deg, s.partner_sweep_id, st.name, r.operator, r.profile, r.config_hash, r.software_version, "
+    "d.part_number";
 
 SweepRow sweep_row(sqlite3_stmt* s) {
     SweepRow w;
@@ -530,6 +531,7 @@ SweepRow sweep_row(sqlite3_stmt* s) {
     w.profile = text(s, 13);
     w.config_hash = text(s, 14);
     w.software_version = text(s, 15);
+    w.part_number = text(s, 16);
     return w;
 }
 }  // namespace
@@ -545,6 +547,22 @@ SweepRow Store::sweep(std::int64_t sweep_id) {
     if (rc == SQLITE_DONE) throw NotFound("no sweep " + std::to_string(sweep_id));
     if (rc != SQLITE_ROW) fail("read sweep " + std::to_string(sweep_id), rc);
     return sweep_row(st);
+}
+
+std::vector<SweepRow> Store::sweeps_of_run(std::int64_t run_id) {
+    static const std::string sql = std::string("SELECT ") + kSweepColumns +
+                                   " FROM sweeps s JOIN devices d ON d.id = s.device_id JOIN runs r ON r.id = s.run_id "
+                                   "JOIN stations st ON st.id = r.station_id WHERE s.run_id = ?1 ORDER BY s.id";
+    auto* st = prepare(sql.c_str());
+    Reset r{st};
+    bind(st, 1, run_id);
+    std::vector<SweepRow> out;
+    for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
+        if (rc != SQLITE_ROW) fail("read the sweeps of run " + std::to_string(run_id), rc);
+        out.push_back(sweep_row(st));
+    }
+    if (out.empty()) throw NotFound("no run " + std::to_string(run_id));
+    return out;
 }
 
 void Store::record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
@@ -597,13 +615,16 @@ std::vector<FixtureOffset> Store::fixture_offsets(std::int64_t fixture_id) {
     return out;
 }
 
-std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id) {
-    auto* st = prepare("SELECT estimator, ok, misalignment_deg, uncertainty_deg FROM estimates WHERE sweep_id = ?1 ORDER BY estimator");
+std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id, bool with_json) {
+    auto* st = with_json ? prepare("SELECT estimator, ok, misalignment_deg, uncertainty_deg, result_json FROM estimates "
+                                   "WHERE sweep_id = ?1 ORDER BY estimator")
+                         : prepare("SELECT estimator, ok, misalignment_deg, uncertainty_deg, '' FROM estimates "
+                                   "WHERE sweep_id = ?1 ORDER BY estimator");
     Reset r{st};
     bind(st, 1, sweep_id);
     std::vector<EstimateRow> out;
     while (sqlite3_step(st) == SQLITE_ROW)
-        out.push_back({text(st, 0), sqlite3_column_int(st, 1) != 0, opt_double(st, 2), opt_double(st, 3), ""});
+        out.push_back({text(st, 0), sqlite3_column_int(st, 1) != 0, opt_double(st, 2), opt_double(st, 3), text(st, 4)});
     return out;
 }
 
@@ -624,7 +645,7 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
             if (rc != SQLITE_ROW) fail("read the history of '" + serial + "'", rc);
             HistoryEntry h;
             h.sweep = sweep_row(st);
-            if (sqlite3_column_type(st, 16) != SQLITE_NULL) h.lot = text(st, 16);
+            if (sqlite3_column_type(st, 17) != SQLITE_NULL) h.lot = text(st, 17);
             out.push_back(std::move(h));
         }
     }

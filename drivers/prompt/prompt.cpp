@@ -108,14 +108,15 @@ void PromptFixture::wait_in_position(const Io& io) {
             continue;
         }
         window.emplace_back(t.time_s, t.angle_deg);
-        while (!window.empty() && window.front().first < t.time_s - p.settle_s) window.pop_front();
+        // Keep the shortest tail that still spans the settle time.
+        while (window.size() > 1 && window[1].first <= t.time_s - p.settle_s) window.pop_front();
         const auto [lo, hi] = std::minmax_element(window.begin(), window.end(),
                                                   [](const auto& a, const auto& b) { return a.second < b.second; });
         if (hi->second - lo->second > s_.stability_deg) {  // still moving: settle from this reading on
             window.erase(window.begin(), std::prev(window.end()));
             continue;
         }
-        if (t.time_s - window.front().first >= p.settle_s - 1e-9) return finish(p.id, "settled");
+        if (t.time_s - window.front().first >= p.settle_s) return finish(p.id, "settled");
     }
 }
 

@@ -101,6 +101,7 @@ struct SweepRow {
     int orientation_deg = 0;
     std::optional<std::int64_t> partner_sweep_id;
     std::string station, operator_name, profile, config_hash, software_version;
+    std::string part_number;  // the device's
 };
 
 struct HistoryEntry {
@@ -175,6 +176,9 @@ public:
     // An interrupted sweep runs again from its last committed point.
     void resume_sweep(std::int64_t sweep_id);
     SweepRow sweep(std::int64_t sweep_id);
+    std::vector<SweepRow> sweeps_of_run(std::int64_t run_id);
+    // With each estimator's full result JSON (history leaves it out).
+    std::vector<EstimateRow> estimates(std::int64_t sweep_id) { return estimates_of(sweep_id, true); }
 
     void record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
                                std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& when_utc = "");
@@ -214,7 +218,7 @@ private:
     void rollback();
     [[noreturn]] void fail(const std::string& what, int rc);
     void migrate(int target);
-    std::vector<EstimateRow> estimates_of(std::int64_t sweep_id);
+    std::vector<EstimateRow> estimates_of(std::int64_t sweep_id, bool with_json = false);
 
     sqlite3* db_ = nullptr;
     std::map<const char*, sqlite3_stmt*> cache_;

@@ -1,0 +1,125 @@
+// The sweep engine: an explicit state machine that drives the fixture,
+// waits for the inclinometer to settle, samples every channel, commits each
+// point, and at the end runs every estimator on every DUT and stores the
+// estimates and the verdict.
+//
+//   idle → preflight → (moving → settling → sampling)* → analysing → completed
+//   paused, failed, aborted, interrupted on the side.
+//
+// Pause completes the current point; resume continues from the last
+// committed point, also after a restart (interrupted runs). A driver fault is
+// retried with backoff; if it persists the run pauses with the reason.
+#pragma once
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "tiltbench/config/config.hpp"
+#include "tiltbench/db/store.hpp"
+#include "tiltbench/drivers/registry.hpp"
+
+namespace tiltbench::daemon {
+
+enum class State { idle, preflight, moving, settling, sampling, analysing, paused, completed, failed, aborted, interrupted };
+const char* to_string(State s);
+
+// The devices of a station, built from its config.
+struct Bench {
+    std::unique_ptr<drv::BuildContext> ctx;
+    std::unique_ptr<drv::Fixture> fixture;
+    std::unique_ptr<drv::Inclinometer> inclinometer;
+    std::unique_ptr<drv::Accelerometer> accelerometer;
+    static Bench build(const config::Station& station, drv::Clock& clock, std::vector<std::string>& errors);
+};
+
+struct SweepRequest {
+    std::vector<std::string> devices;  // serials, in DUT slot order
+    std::string lot, part_number, profile, operator_name;
+    int orientation_deg = 0;
+    std::optional<std::int64_t> partner_run;  // the run of the same devices turned 180°
+};
+
+class EngineError : public std::runtime_error {
+public:
+    enum class Code { busy, bad_request, not_found, not_paused };
+    EngineError(Code c, const std::string& what) : std::runtime_error(what), code_(c) {}
+    Code code() const { return code_; }
+
+private:
+    Code code_;
+};
+
+struct Progress {
+    State state = State::idle;
+    std::int64_t run_id = 0;
+    std::vector<std::int64_t> sweep_ids;
+    std::vector<std::string> devices;
+    std::string profile;
+    int point = 0;         // points committed
+    int points_total = 0;
+    double target_deg = 0, angle_deg = 0;
+    std::string reason;    // why paused / failed / aborted
+    double started_s = 0, now_s = 0;
+};
+
+class Engine {
+public:
+    Engine(const config::Station& station, Bench& bench, db::Store& store, drv::Clock& clock, std::string software_version);
+    ~Engine();
+    Engine(const Engine&) = delete;
+    Engine& operator=(const Engine&) = delete;
+
+    // Connect every driver and report all failures at once (empty: ready).
+    std::vector<std::string> preflight();
+    // Begin a run (returns its id); the engine thread sweeps it.
+    std::int64_t start(const SweepRequest& request);
+    // Continue a run left interrupted (the service stopped during it).
+    std::int64_t resume_interrupted(std::int64_t run_id);
+    void pause();
+    void resume();
+    void abort(const std::string& reason = "aborted by the operator");
+    // SIGTERM: drop the point in progress, mark the run interrupted, stop.
+    void shutdown();
+    Progress progress() const;
+    // Block until the run is no longer moving/settling/sampling/analysing (or timeout); true if so.
+    bool wait_idle(double timeout_s);
+    // Called on every state change and committed point (from the engine thread).
+    void on_progress(std::function<void(const Progress&)> f);
+
+private:
+    struct Run;
+    void thread_main();
+    void sweep_run();
+    enum class PointResult { committed, stop_requested, halted };
+    PointResult take_point(int seq);
+    void analyse();
+    void set_state(State s, const std::string& reason = "");
+    void publish();
+
+    const config::Station& station_;
+    Bench& bench_;
+    db::Store& store_;
+    drv::Clock& clock_;
+    std::string version_;
+
+    mutable std::mutex mu_;
+    std::condition_variable cv_;
+    Progress progress_;
+    std::unique_ptr<Run> run_;
+    bool pause_requested_ = false, abort_requested_ = false, shutdown_ = false, work_ = false;
+    std::string abort_reason_;
+    drv::CancelToken cancel_;
+    std::function<void(const Progress&)> listener_;
+    std::thread thread_;
+};
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,316 @@
+// The sweep engine on the simulated bench in virtual time, with a real
+// SQLite file: full sweeps, pause/resume, abort, restart and resume, driver
+// faults that pause the run, and bad requests.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <thread>
+
+#include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/drivers/error.hpp"
+
+using namespace tiltbench;
+using namespace tiltbench::daemon;
+namespace fs = std::filesystem;
+
+namespace {
+
+// A fixture that fails its next `failures` moves, then works.
+class FlakyFixture final : public drv::Fixture {
+public:
+    explicit FlakyFixture(std::unique_ptr<drv::Fixture> inner) : inner_(std::move(inner)) { set_name(inner_->name()); }
+    void open(const drv::Io& io) override { inner_->open(io); }
+    void close() override { inner_->close(); }
+    bool is_open() const override { return inner_->is_open(); }
+    drv::DeviceInfo describe() const override { return inner_->describe(); }
+    void move_to(double a, const drv::Io& io) override {
+        if (failures > 0) {
+            --failures;
+            throw drv::DriverError(drv::ErrorKind::disconnected, name(), "connect to 127.0.0.1:1502: Connection refused");
+        }
+        inner_->move_to(a, io);
+    }
+    void wait_in_position(const drv::Io& io) override { inner_->wait_in_position(io); }
+    void stop(const drv::Io& io) override {
+        ++stops;
+        inner_->stop(io);
+    }
+    drv::FixtureStatus status(const drv::Io& io) override { return inner_->status(io); }
+    std::atomic<int> failures{0};
+    std::atomic<int> stops{0};
+
+private:
+    std::unique_ptr<drv::Fixture> inner_;
+};
+
+class EngineTest : public ::testing::Test {
+protected:
+    void SetUp() override {
+        char tmpl[] = "/tmp/tiltbench-engine-XXXXXX";
+        ASSERT_NE(mkdtemp(tmpl), nullptr);
+        dir_ = tmpl;
+        auto loaded = config::load_station(config::default_station_json(), "(embedded)");
+        ASSERT_TRUE(loaded.station) << loaded.errors.front();
+        station_ = std::move(*loaded.station);
+        make();
+    }
+    void TearDown() override {
+        engine_.reset();
+        fs::remove_all(dir_);
+    }
+    void make() {
+        engine_.reset();
+        store_ = std::make_unique<db::Store>(db::Store::open((dir_ / "t.db").string()));
+        std::vector<std::string> errors;
+        bench_ = Bench::build(station_, clock_, errors);
+        ASSERT_TRUE(errors.empty()) << errors.front();
+        auto flaky = std::make_unique<FlakyFixture>(std::move(bench_.fixture));
+        flaky_ = flaky.get();
+        bench_.fixture = std::move(flaky);
+        engine_ = std::make_unique<Engine>(station_, bench_, *store_, clock_, "test");
+        ASSERT_TRUE(engine_->preflight().empty());
+    }
+    SweepRequest request(const std::string& profile = "quick") {
+        return {{"MA6-001", "MA7-001", "MA8-001"}, "L2015-06", "MA-100", profile, "alice", 0, std::nullopt};
+    }
+    void expect_points_once(std::int64_t run, std::size_t n) {
+        for (const auto& s : store_->sweeps_of_run(run)) {
+            const auto pts = store_->points(s.id);
+            ASSERT_EQ(pts.size(), n) << "sweep " << s.id;
+            for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(pts[i].seq, static_cast<int>(i));
+        }
+    }
+    double sine_e(std::int64_t sweep) {
+        for (const auto& e : store_->estimates(sweep))
+            if (e.estimator == "sine_fit") return *e.misalignment_deg;
+        return NAN;
+    }
+    fs::path dir_;
+    config::Station station_;
+    drv::VirtualClock clock_;
+    std::unique_ptr<db::Store> store_;
+    Bench bench_;
+    FlakyFixture* flaky_ = nullptr;
+    std::unique_ptr<Engine> engine_;
+};
+
+const double kTruth[] = {0.42, 0.74, 0.46};
+
+}  // namespace
+
+TEST_F(EngineTest, FullSweepOfThreeDutsStoresEstimatesAndVerdicts) {
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    const auto p = engine_->progress();
+    ASSERT_EQ(p.state, State::completed) << p.reason;
+    const std::size_t n = station_.profile("quick")->angles_deg.size();
+    EXPECT_EQ(p.point, static_cast<int>(n));
+    expect_points_once(run, n);
+    const auto sweeps = store_->sweeps_of_run(run);
+    ASSERT_EQ(sweeps.size(), 3u);
+    for (std::size_t i = 0; i < 3; ++i) {
+        EXPECT_EQ(sweeps[i].status, "completed");
+        const auto est = store_->estimates(sweeps[i].id);
+        EXPECT_EQ(est.size(), 5u);
+        for (const auto& e : est)
+            if (e.estimator == "sine_fit") {
+                ASSERT_TRUE(e.ok);
+                EXPECT_NEAR(*e.misalignment_deg, kTruth[i], 4 * *e.uncertainty_deg) << sweeps[i].serial;
+                EXPECT_NE(e.result_json.find("\"crb_deg\""), std::string::npos);
+            }
+        const auto h = store_->device_history(sweeps[i].serial);
+        ASSERT_TRUE(h[0].verdict);
+        EXPECT_TRUE(h[0].verdict->pass);
+        EXPECT_EQ(h[0].verdict->limit_deg, 1.0);
+    }
+    // The effective config is stored with the run.
+    EXPECT_EQ(sweeps[0].config_hash, db::text_hash(station_.effective.dump()));
+}
+
+TEST_F(EngineTest, PauseCompletesThePointAndResumeContinuesWithEveryPointOnce) {
+    std::atomic<bool> paused{false};
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 10 && !paused.exchange(true)) engine_->pause();
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    auto p = engine_->progress();
+    ASSERT_EQ(p.state, State::paused);
+    EXPECT_EQ(p.point, 10);
+    EXPECT_EQ(store_->points(p.sweep_ids[0]).size(), 10u);
+    EXPECT_THROW(engine_->start(request()), EngineError);  // busy while paused
+    engine_->resume();
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    EXPECT_EQ(engine_->progress().state, State::completed);
+    expect_points_once(run, station_.profile("quick")->angles_deg.size());
+}
+
+TEST_F(EngineTest, AbortStopsTheFixtureAndKeepsEveryPoint) {
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 5 && p.state == State::sampling) engine_->abort("operator pressed a");
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    const auto p = engine_->progress();
+    EXPECT_EQ(p.state, State::aborted);
+    EXPECT_EQ(p.reason, "operator pressed a");
+    EXPECT_GE(flaky_->stops.load(), 1);
+    for (const auto& s : store_->sweeps_of_run(run)) {
+        EXPECT_EQ(s.status, "aborted");
+        EXPECT_EQ(s.reason, "operator pressed a");
+        EXPECT_EQ(store_->points(s.id).size(), 5u);
+    }
+}
+
+TEST_F(EngineTest, ShutdownInterruptsAndAResumedRunMatchesAnUninterruptedOne) {
+    // Reference run.
+    const auto ref = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::completed);
+    // A second run stopped at point 20 as if the service was stopped: the
+    // engine thread holds at point 20 until shutdown() is under way.
+    std::atomic<bool> reached{false}, release{false};
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 20 && !reached.exchange(true))
+            while (!release) std::this_thread::yield();
+    });
+    auto rq = request();
+    rq.devices = {"MA6-002", "MA7-002", "MA8-002"};
+    const auto run = engine_->start(rq);
+    while (!reached) std::this_thread::yield();
+    std::thread stopper([&] { engine_->shutdown(); });
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    release = true;
+    stopper.join();
+    const auto committed = store_->points(store_->sweeps_of_run(run)[0].id).size();
+    EXPECT_GE(committed, 20u);
+    EXPECT_EQ(store_->sweeps_of_run(run)[0].status, "interrupted");
+    // "Restart": a new store connection, bench and engine on the same file.
+    make();
+    engine_->resume_interrupted(run);
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::completed) << engine_->progress().reason;
+    expect_points_once(run, station_.profile("quick")->angles_deg.size());
+    const auto a = store_->sweeps_of_run(ref), b = store_->sweeps_of_run(run);
+    for (std::size_t i = 0; i < 3; ++i) {
+        double ua = 0, ub = 0;
+        for (const auto& e : store_->estimates(a[i].id))
+            if (e.estimator == "sine_fit") ua = *e.uncertainty_deg;
+        for (const auto& e : store_->estimates(b[i].id))
+            if (e.estimator == "sine_fit") ub = *e.uncertainty_deg;
+        EXPECT_NEAR(sine_e(a[i].id), sine_e(b[i].id), 4 * std::hypot(ua, ub)) << "DUT " << i;
+    }
+    EXPECT_THROW(engine_->resume_interrupted(run), EngineError);  // not interrupted any more
+}
+
+TEST_F(EngineTest, PersistentDriverFaultPausesWithTheReasonAndResumeCompletes) {
+    std::atomic<bool> armed{false};
+    engine_->on_progress([&](const Progress& p) {
+        // Once 4 points are committed, the next point's move fails: its first try and 3 retries.
+        if (p.point == 4 && !armed.exchange(true)) flaky_->failures = 4;
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    auto p = engine_->progress();
+    ASSERT_EQ(p.state, State::paused);
+    EXPECT_NE(p.reason.find("failed 4 times"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("Connection refused"), std::string::npos) << p.reason;
+    EXPECT_EQ(store_->points(p.sweep_ids[0]).size(), 4u);
+    engine_->on_progress(nullptr);
+    engine_->resume();  // the fault has cleared
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    EXPECT_EQ(engine_->progress().state, State::completed);
+    expect_points_once(run, station_.profile("quick")->angles_deg.size());
+}
+
+TEST_F(EngineTest, TransientFaultIsRetriedWithoutPausing) {
+    std::atomic<bool> armed{false};
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 2 && !armed.exchange(true)) flaky_->failures = 2;
+    });
+    engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    EXPECT_EQ(engine_->progress().state, State::completed);
+}
+
+TEST_F(EngineTest, BadRequestsAreRefusedWithTheReason) {
+    auto code_of = [&](SweepRequest rq) {
+        try {
+            engine_->start(rq);
+        } catch (const EngineError& e) {
+            return std::make_pair(e.code(), std::string(e.what()));
+        }
+        return std::make_pair(EngineError::Code::busy, std::string("(started)"));
+    };
+    auto rq = request("sideways");
+    EXPECT_EQ(code_of(rq).second, "no profile 'sideways'");
+    rq = request();
+    rq.devices = {"a", "b", "c", "d"};
+    EXPECT_EQ(code_of(rq).second, "give 1 to 3 devices (one per DUT slot), not 4");
+    rq.devices = {"a", "a"};
+    EXPECT_EQ(code_of(rq).second, "device 'a' is listed twice");
+    rq = request();
+    rq.lot = "";
+    EXPECT_EQ(code_of(rq).first, EngineError::Code::bad_request);
+    rq = request();
+    rq.orientation_deg = 45;
+    EXPECT_EQ(code_of(rq).second, "orientation must be 0, 90, 180 or 270");
+    rq = request();
+    rq.devices = {std::string(300, 'x')};
+    EXPECT_NE(code_of(rq).second.find("serial is 300 bytes long"), std::string::npos);
+    rq = request();
+    rq.partner_run = 999;
+    EXPECT_EQ(code_of(rq).first, EngineError::Code::not_found);
+    EXPECT_THROW(engine_->resume(), EngineError);
+    EXPECT_THROW(engine_->pause(), EngineError);
+}
+
+TEST_F(EngineTest, ReversalPairGivesTheDeviceAndTheFixtureOffset) {
+    const auto first = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    auto rq = request();
+    rq.orientation_deg = 180;
+    rq.partner_run = first;
+    const auto second = engine_->start(rq);
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::completed);
+    const auto sweeps = store_->sweeps_of_run(second);
+    bool found = false;
+    for (const auto& e : store_->estimates(sweeps[0].id))
+        if (e.estimator == "reversal") {
+            found = true;
+            EXPECT_NE(e.result_json.find("fixture_offset_deg"), std::string::npos);
+        }
+    EXPECT_TRUE(found);
+    EXPECT_EQ(store_->fixture_offsets(1).size(), 3u);  // one per device pair
+}
+
+TEST(EnginePreflight, ReportsEveryUnreachableDeviceAtOnce) {
+    auto j = nlohmann::json::parse(config::default_station_json());
+    j["drivers"]["fixture"] = {{"type", "modbus_tcp"}, {"host", "127.0.0.1"}, {"port", 1}, {"unit_id", 2}, {"steps_per_deg", 100},
+                               {"move", {{"address", 88}, {"words", {{{"type", "i32"}, {"target", true}}}}}},
+                               {"status", {{"table", "holding"}, {"address", 126}, {"type", "u32"}, {"busy_mask", 256}}}};
+    j["drivers"]["inclinometer"] = {{"type", "modbus_tcp"}, {"host", "127.0.0.1"}, {"port", 1},
+                                    {"angle", {{"table", "holding"}, {"address", 61}, {"type", "i16"}, {"unit", "deg"}}}};
+    auto loaded = config::load_station(j.dump(), "t.json");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    char tmpl[] = "/tmp/tiltbench-pre-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    {
+        drv::SteadyClock clock;
+        auto store = db::Store::open(std::string(tmpl) + "/t.db");
+        std::vector<std::string> errors;
+        auto bench = Bench::build(*loaded.station, clock, errors);
+        ASSERT_TRUE(errors.empty());
+        Engine engine(*loaded.station, bench, store, clock, "test");
+        const auto problems = engine.preflight();
+        ASSERT_EQ(problems.size(), 2u);  // fixture and inclinometer; the sim accelerometer is fine
+        EXPECT_NE(problems[0].find("fixture (modbus_tcp 127.0.0.1:1 unit 2): connect to 127.0.0.1:1: Connection refused"),
+                  std::string::npos)
+            << problems[0];
+        EXPECT_NE(problems[1].find("inclinometer (modbus_tcp"), std::string::npos) << problems[1];
+    }
+    fs::remove_all(tmpl);
+}
