@@ -1,13 +1,22 @@
 find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+find_package(spdlog REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_library(tiltbench_daemon STATIC
   analysis/analysis.cpp
+  api/api.cpp
   analysis/csv.cpp
   cli/commands.cpp
   engine/engine.cpp
 )
 target_include_directories(tiltbench_daemon PUBLIC include)
 target_link_libraries(tiltbench_daemon
-  PUBLIC tiltbench_estimators tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads)
+  PUBLIC tiltbench_estimators tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE PkgConfig::HTTPLIB)
 
 add_executable(tiltbench cli/main.cpp)
 target_link_libraries(tiltbench PRIVATE tiltbench_daemon CLI11::CLI11)
+
+add_executable(tiltbenchd tiltbenchd.cpp)
+target_link_libraries(tiltbenchd PRIVATE tiltbench_daemon CLI11::CLI11 spdlog::spdlog PkgConfig::SYSTEMD)

@@ -1,0 +1,46 @@
+// The REST API (/api/v1, JSON) over cpp-httplib: station, sweeps, points,
+// prompts, device history, lots, a server-sent event stream, and the OpenAPI
+// document of all of it. Mutating requests need "Authorization: Bearer
+// <token>"; reads are open on loopback unless the config says otherwise.
+// Errors are {"error": code, "detail": text} with the right 4xx.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace tiltbench::config {
+struct Station;
+}
+
+namespace tiltbench::daemon {
+
+class Engine;
+struct Bench;
+
+class Api {
+public:
+    Api(const config::Station& station, Engine& engine, Bench& bench, std::string database_path, std::string token,
+        std::string version);
+    ~Api();
+    Api(const Api&) = delete;
+    Api& operator=(const Api&) = delete;
+
+    // Bind (port 0: any free port); returns the port, or -1 with `error` set.
+    int bind(const std::string& address, int port, std::string& error);
+    void serve();  // blocks until stop()
+    void stop();
+    // The routes that exist, as "METHOD /path" (checked against openapi.json in tests).
+    static std::vector<std::string> routes();
+
+private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+};
+
+// The API token: read from `path`, or made (32 random bytes, hex) and written
+// with mode 0600 when the file does not exist. Throws std::runtime_error
+// naming the file on failure.
+std::string load_or_create_token(const std::string& path);
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,151 @@
+// tiltbenchd: the station service. Config, store, drivers, engine, REST API,
+// sd_notify (READY, STATUS, WATCHDOG, STOPPING); SIGTERM interrupts the run in
+// progress (resumable) and exits 0.
+#include <signal.h>
+#include <spdlog/spdlog.h>
+#include <systemd/sd-daemon.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "tiltbench/config/config.hpp"
+#include "tiltbench/daemon/api.hpp"
+#include "tiltbench/daemon/commands.hpp"
+#include "tiltbench/daemon/engine.hpp"
+
+using namespace tiltbench;
+
+namespace {
+
+constexpr const char* kVersion = "0.1.0";
+constexpr const char* kDefaultConfig = "/etc/tiltbench/tiltbench.json";
+
+int check_config(const std::string& path) {
+    const auto file = daemon::read_text_file(path);
+    if (!file.ok) {
+        std::fprintf(stderr, "tiltbenchd: %s\n", file.error.c_str());
+        return 1;
+    }
+    const auto loaded = config::load_station(file.text, path);
+    for (const auto& e : loaded.errors) std::fprintf(stderr, "%s\n", e.c_str());
+    if (!loaded.station) return 1;
+    std::printf("%s: ok (%zu DUT slots, %zu profiles)\n", path.c_str(), loaded.station->duts.size(), loaded.station->profiles.size());
+    return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"tiltbenchd: the tiltbench test-station service"};
+    std::string config_path, check, database, listen, token_file, presets;
+    int port = -1;
+    bool virtual_time = false;
+    app.add_option("--config", config_path, "Station config (default /etc/tiltbench/tiltbench.json, else the embedded sim bench)");
+    app.add_option("--check-config", check, "Validate a config file, print every error, exit non-zero if any");
+    app.add_option("--database", database, "Override the config's database path");
+    app.add_option("--listen", listen, "Override the REST listen address");
+    app.add_option("--port", port, "Override the REST port (0: any free port, printed)");
+    app.add_option("--token-file", token_file, "Override the API token file");
+    app.add_option("--presets-dir", presets, "Override the device presets folder");
+    app.add_flag("--virtual-time", virtual_time, "Run the simulated bench in virtual time (tests, demos)");
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        return app.exit(e) == 0 ? 0 : 2;
+    }
+    if (!check.empty()) return check_config(check);
+
+    spdlog::set_pattern("%l: %v");  // journald adds time and unit
+    std::string text = config::default_station_json(), source = "(embedded default)";
+    if (config_path.empty() && std::filesystem::exists(kDefaultConfig)) config_path = kDefaultConfig;
+    if (!config_path.empty()) {
+        const auto file = daemon::read_text_file(config_path);
+        if (!file.ok) {
+            spdlog::critical("{}", file.error);
+            return 1;
+        }
+        text = file.text;
+        source = config_path;
+    }
+    auto j = nlohmann::json::parse(text, nullptr, false);
+    if (j.is_object()) {  // command-line overrides, validated with the rest
+        if (!database.empty()) j["database"] = database;
+        if (!presets.empty()) j["presets_dir"] = presets;
+        if (!listen.empty()) j["api"]["listen"] = listen;
+        if (port >= 0) j["api"]["port"] = port == 0 ? 1 : port;  // 0 is bound below
+        if (!token_file.empty()) j["api"]["token_file"] = token_file;
+        text = j.dump();
+    }
+    auto loaded = config::load_station(text, source);
+    if (!loaded.station) {
+        for (const auto& e : loaded.errors) spdlog::critical("{}", e);
+        return 1;
+    }
+    const config::Station& station = *loaded.station;
+    spdlog::info("config {}: station {}, {} DUT slots", source, station.name, station.duts.size());
+
+    // Signals are taken by this thread alone (sigtimedwait below).
+    sigset_t signals;
+    sigemptyset(&signals);
+    sigaddset(&signals, SIGTERM);
+    sigaddset(&signals, SIGINT);
+    pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+
+    try {
+        std::filesystem::path db_dir = std::filesystem::path(station.database_path).parent_path();
+        if (!db_dir.empty()) std::filesystem::create_directories(db_dir);
+        auto store = db::Store::open(station.database_path);
+        for (auto id : store.interrupted_at_open()) spdlog::warn("sweep {} was interrupted by the last stop: POST .../resume continues it", id);
+        const std::string token = daemon::load_or_create_token(station.api.token_file);
+
+        drv::SteadyClock steady;
+        drv::VirtualClock virt;
+        drv::Clock& clock = virtual_time ? static_cast<drv::Clock&>(virt) : steady;
+        std::vector<std::string> errors;
+        auto bench = daemon::Bench::build(station, clock, errors);
+        for (const auto& e : errors) spdlog::critical("{}", e);
+        if (!errors.empty()) return 1;
+        daemon::Engine engine(station, bench, store, clock, kVersion);
+        const auto problems = engine.preflight();
+        for (const auto& p : problems) spdlog::error("preflight: {}", p);
+
+        daemon::Api api(station, engine, bench, station.database_path, token, kVersion);
+        std::string err;
+        const int bound = api.bind(station.api.listen_address, port == 0 ? 0 : station.api.port, err);
+        if (bound < 0) {
+            spdlog::critical("{}", err);
+            return 1;
+        }
+        std::printf("tiltbenchd: listening on %s:%d\n", station.api.listen_address.c_str(), bound);
+        std::fflush(stdout);
+        std::thread server([&] { api.serve(); });
+
+        sd_notifyf(0, "READY=1\nSTATUS=idle, %zu preflight problem(s)", problems.size());
+        std::uint64_t watchdog_usec = 0;
+        const bool watchdog = sd_watchdog_enabled(0, &watchdog_usec) > 0;
+        const timespec tick{0, 500'000'000};
+        for (;;) {
+            const int sig = sigtimedwait(&signals, nullptr, &tick);
+            if (sig == SIGTERM || sig == SIGINT) {
+                spdlog::info("signal {}: stopping", sig);
+                break;
+            }
+            const auto p = engine.progress();
+            sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d", daemon::to_string(p.state), static_cast<long long>(p.run_id),
+                       p.point, p.points_total);
+            if (watchdog) sd_notify(0, "WATCHDOG=1");
+        }
+        sd_notify(0, "STOPPING=1");
+        engine.shutdown();  // the run in progress becomes interrupted
+        api.stop();
+        server.join();
+    } catch (const std::exception& e) {
+        spdlog::critical("{}", e.what());
+        return 1;
+    }
+    return 0;
+}
