@@ -1,0 +1,259 @@
+// The real tiltbenchd process over real HTTP on loopback: full sweeps, bad
+// requests of every kind, auth, SIGTERM and kill -9 with resume.
+#include <gtest/gtest.h>
+#include <httplib.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "daemon_process.hpp"
+#include "tiltbench/config/config.hpp"
+#include "tiltbench/daemon/api.hpp"
+
+using nlohmann::json;
+using tiltbench::testing_support::DaemonProcess;
+namespace fs = std::filesystem;
+
+namespace {
+
+class Daemon : public ::testing::Test {
+protected:
+    void SetUp() override {
+        char tmpl[] = "/tmp/tiltbench-http-XXXXXX";
+        ASSERT_NE(mkdtemp(tmpl), nullptr);
+        dir_ = tmpl;
+    }
+    void TearDown() override {
+        d_.reset();
+        fs::remove_all(dir_);
+    }
+    void start(std::vector<std::string> extra = {"--virtual-time"}) {
+        d_ = std::make_unique<DaemonProcess>(TILTBENCHD, dir_.string(), extra);
+        cli_ = std::make_unique<httplib::Client>("127.0.0.1", d_->port);
+        cli_->set_read_timeout(10, 0);
+    }
+    httplib::Headers auth() const { return {{"Authorization", "Bearer " + d_->token}}; }
+    json get(const std::string& path, int expect = 200) {
+        auto r = cli_->Get(path.c_str());
+        EXPECT_TRUE(r) << path;
+        if (!r) return {};
+        EXPECT_EQ(r->status, expect) << path << ": " << r->body;
+        return json::parse(r->body, nullptr, false);
+    }
+    std::pair<int, json> post(const std::string& path, const std::string& body, bool with_token = true) {
+        auto r = with_token ? cli_->Post(path.c_str(), auth(), body, "application/json")
+                            : cli_->Post(path.c_str(), body, "application/json");
+        if (!r) return {-1, {}};
+        return {r->status, json::parse(r->body, nullptr, false)};
+    }
+    json wait_state(std::int64_t id, const std::string& state, double timeout_s = 60) {
+        const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+        json j;
+        while (std::chrono::steady_clock::now() < until) {
+            j = get("/api/v1/sweeps/" + std::to_string(id));
+            if (j.value("state", "") == state) return j;
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+        ADD_FAILURE() << "run " << id << " never became " << state << ": " << j.dump();
+        return j;
+    }
+    static std::string sweep_body(const std::string& profile = "quick", const std::string& prefix = "MA") {
+        return json{{"devices", {prefix + "6", prefix + "7", prefix + "8"}}, {"lot", "L2015-06"}, {"part_number", "MA-100"},
+                    {"profile", profile}, {"operator", "alice"}}
+            .dump();
+    }
+    fs::path dir_;
+    std::unique_ptr<DaemonProcess> d_;
+    std::unique_ptr<httplib::Client> cli_;
+};
+
+}  // namespace
+
+TEST_F(Daemon, FullSweepThroughRestStoresEstimatesHistoryAndLotStatistics) {
+    start();
+    EXPECT_EQ(get("/api/v1/health")["status"], "ok");
+    const auto station = get("/api/v1/station");
+    EXPECT_EQ(station["drivers"].size(), 3u);
+    EXPECT_TRUE(station["drivers"][0]["connected"].get<bool>());
+    auto [status, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status, 202) << body.dump();
+    const auto id = body["id"].get<std::int64_t>();
+    const auto run = wait_state(id, "completed");
+    ASSERT_EQ(run["sweeps"].size(), 3u);
+    const double truth[] = {0.42, 0.74, 0.46};
+    for (int i = 0; i < 3; ++i) {
+        const auto& s = run["sweeps"][i];
+        EXPECT_EQ(s["points"], 57);
+        EXPECT_TRUE(s["verdict"]["pass"].get<bool>());
+        bool seen = false;
+        for (const auto& e : s["estimates"])
+            if (e["estimator"] == "sine_fit") {
+                seen = true;
+                EXPECT_NEAR(e["misalignment_deg"].get<double>(), truth[i], 4 * e["uncertainty_deg"].get<double>());
+            }
+        EXPECT_TRUE(seen);
+    }
+    const auto h = get("/api/v1/devices/MA7/history");
+    ASSERT_EQ(h["sweeps"].size(), 1u);
+    EXPECT_EQ(h["sweeps"][0]["lot"], "L2015-06");
+    const auto lot = get("/api/v1/lots/L2015-06?estimator=sine_fit");
+    EXPECT_EQ(lot["estimators"]["sine_fit"]["devices"], 3);
+    EXPECT_EQ(lot["estimators"]["sine_fit"]["yield"], 1.0);
+    EXPECT_EQ(get("/api/v1/lots")["lots"][0]["devices"], 3);
+    auto csv = cli_->Get(("/api/v1/sweeps/" + std::to_string(id) + "/points.csv").c_str());
+    ASSERT_TRUE(csv);
+    EXPECT_EQ(csv->get_header_value("Content-Type"), "text/csv");
+    EXPECT_NE(csv->body.find("seq,target_deg,angle_deg,angle_deg_std,A_v,A_v_std,A_v_n"), std::string::npos);
+    EXPECT_EQ(std::count(csv->body.begin(), csv->body.end(), '\n'), 2 + 57);
+}
+
+TEST_F(Daemon, MutatingRequestsNeedTheTokenAndChangeNothingWithout) {
+    start();
+    EXPECT_EQ(post("/api/v1/sweeps", sweep_body(), false).first, 401);
+    auto r = cli_->Post("/api/v1/sweeps", {{"Authorization", "Bearer not-the-token"}}, sweep_body(), "application/json");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 401);
+    EXPECT_EQ(json::parse(r->body)["detail"], "the token is wrong");
+    EXPECT_TRUE(get("/api/v1/lots")["lots"].empty());
+    EXPECT_EQ(post("/api/v1/sweeps/1/abort", "", false).first, 401);
+    EXPECT_EQ(post("/api/v1/prompts/1", R"({"action":"done"})", false).first, 401);
+    // The token file is the service's alone.
+    EXPECT_EQ(fs::status(dir_ / "token").permissions() & fs::perms::all, fs::perms::owner_read | fs::perms::owner_write);
+}
+
+TEST_F(Daemon, BadRequestsGetTheirFourHundredsAndTheServiceLives) {
+    start();
+    auto expect = [&](const std::string& path, const std::string& body, int code, const std::string& error) {
+        const auto [st, j] = post(path, body);
+        EXPECT_EQ(st, code) << path << " " << body << " -> " << j.dump();
+        EXPECT_EQ(j.value("error", ""), error) << j.dump();
+        EXPECT_FALSE(j.value("detail", "").empty());
+    };
+    expect("/api/v1/sweeps", "{not json", 400, "malformed_json");
+    expect("/api/v1/sweeps", "[1,2]", 400, "bad_request");
+    expect("/api/v1/sweeps", R"({"devices":"MA6","lot":"L","part_number":"P"})", 400, "bad_request");
+    expect("/api/v1/sweeps", R"({"devices":["MA6"],"lot":"L","part_number":"P","colour":"red"})", 400, "bad_request");
+    expect("/api/v1/sweeps", R"({"devices":["MA6"],"lot":"L","part_number":"P","profile":"sideways"})", 400, "bad_request");
+    expect("/api/v1/sweeps", R"({"devices":["MA6"],"lot":"L","part_number":"P","orientation":45})", 400, "bad_request");
+    expect("/api/v1/sweeps", R"({"devices":["MA6"],"lot":"L","part_number":"P","partner":77})", 404, "not_found");
+    expect("/api/v1/sweeps", std::string(70000, ' '), 413, "too_large");
+    expect("/api/v1/sweeps/99/pause", "", 409, "conflict");
+    expect("/api/v1/sweeps/99/resume", "", 404, "not_found");
+    expect("/api/v1/prompts/3", R"({"action":"maybe"})", 400, "bad_request");
+    expect("/api/v1/prompts/3", R"({"action":"done"})", 409, "conflict");  // the sim fixture takes no prompts
+    EXPECT_EQ(get("/api/v1/sweeps/99", 404)["error"], "not_found");
+    EXPECT_EQ(get("/api/v1/sweeps/x1", 400)["error"], "bad_request");
+    EXPECT_EQ(get("/api/v1/devices/nobody/history", 404)["error"], "not_found");
+    EXPECT_EQ(get("/api/v1/lots/none", 404)["error"], "not_found");
+    EXPECT_EQ(get("/api/v1/lots?limit=0", 400)["error"], "bad_request");
+    EXPECT_EQ(get("/api/v1/nothing/here", 404)["error"], "not_found");
+    EXPECT_EQ(get("/api/v1/prompts/current", 404)["error"], "no_prompt");
+    // Busy: a paused run holds the bench.
+    auto [st, j] = post("/api/v1/sweeps", sweep_body("paper"));
+    ASSERT_EQ(st, 202);
+    const auto id = j["id"].get<std::int64_t>();
+    post("/api/v1/sweeps/" + std::to_string(id) + "/pause", "");
+    wait_state(id, "paused");
+    expect("/api/v1/sweeps", sweep_body("quick", "X"), 409, "busy");
+    EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/abort", "").first, 200);
+    wait_state(id, "aborted");
+    EXPECT_EQ(get("/api/v1/health")["status"], "ok");
+}
+
+TEST_F(Daemon, OpenApiDocumentListsExactlyTheRoutesThatExist) {
+    start();
+    const auto doc = get("/api/v1/openapi.json");
+    EXPECT_EQ(doc["openapi"], "3.0.3");
+    std::vector<std::string> listed;
+    for (auto it = doc["paths"].begin(); it != doc["paths"].end(); ++it)
+        for (auto m = it.value().begin(); m != it.value().end(); ++m) {
+            std::string method = m.key();
+            std::transform(method.begin(), method.end(), method.begin(), ::toupper);
+            listed.push_back(method + " " + it.key());
+        }
+    auto routes = tiltbench::daemon::Api::routes();
+    std::sort(listed.begin(), listed.end());
+    std::sort(routes.begin(), routes.end());
+    EXPECT_EQ(listed, routes);
+    // And each documented GET path answers something other than "no such route".
+    for (const auto& r : routes) {
+        if (r.rfind("GET ", 0) != 0 || r.find("events") != std::string::npos) continue;
+        std::string path = r.substr(4);
+        for (const char* p : {"{id}", "{serial}", "{lot}"})
+            if (auto at = path.find(p); at != std::string::npos) path.replace(at, std::string(p).size(), "1");
+        auto res = cli_->Get(path.c_str());
+        ASSERT_TRUE(res);
+        EXPECT_NE(json::parse(res->body, nullptr, false).value("detail", ""), "no such route") << path;
+    }
+}
+
+TEST_F(Daemon, SigtermInterruptsTheRunAndExitsZeroKill9ThenResumeCompletesWithEveryPointOnce) {
+    // Real time, a fast profile: about 0.1 s a point.
+    auto j = json::parse(tiltbench::config::default_station_json());
+    j["profiles"][1]["settle"] = {{"window_s", 0.05}, {"max_deviation_deg", 0.2}, {"max_drift_deg_per_s", 5}, {"timeout_s", 10}};
+    j["profiles"][1]["samples_per_point"] = 2;
+    j["drivers"]["fixture"]["slew_deg_per_s"] = 500;
+    std::ofstream(dir_ / "fast.json") << j.dump();
+    start({"--config", (dir_ / "fast.json").string()});
+    auto [st, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(st, 202);
+    const auto id = body["id"].get<std::int64_t>();
+    // Let a few points land, then kill -9 in the middle of the sweep.
+    for (int i = 0; i < 200 && get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0]["points"].get<int>() < 5; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    d_->kill9();
+    // Restart: the run is interrupted; resume it.
+    start({"--config", (dir_ / "fast.json").string()});
+    auto run = get("/api/v1/sweeps/" + std::to_string(id));
+    EXPECT_EQ(run["state"], "interrupted");
+    const int kept = run["sweeps"][0]["points"];
+    EXPECT_GE(kept, 5);
+    EXPECT_LT(kept, 57);
+    EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/resume", "").first, 200);
+    // SIGTERM mid-run: interrupted again, exit 0.
+    for (int i = 0; i < 200 && get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0]["points"].get<int>() < kept + 3; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    EXPECT_EQ(d_->terminate(), 0);
+    start({"--config", (dir_ / "fast.json").string()});
+    EXPECT_EQ(get("/api/v1/sweeps/" + std::to_string(id))["state"], "interrupted");
+    EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/resume", "").first, 200);
+    run = wait_state(id, "completed", 60);
+    for (const auto& s : run["sweeps"]) {
+        EXPECT_EQ(s["points"], 57);
+        EXPECT_EQ(s["status"], "completed");
+    }
+    // Every point once: the CSV has 57 rows with seq 0..56.
+    auto csv = cli_->Get(("/api/v1/sweeps/" + std::to_string(id) + "/points.csv").c_str());
+    ASSERT_TRUE(csv);
+    std::istringstream in(csv->body);
+    std::string line;
+    int expect_seq = 0;
+    while (std::getline(in, line)) {
+        if (line.empty() || line[0] == '#' || line.rfind("seq", 0) == 0) continue;
+        EXPECT_EQ(std::stoi(line.substr(0, line.find(','))), expect_seq++);
+    }
+    EXPECT_EQ(expect_seq, 57);
+}
+
+TEST(DaemonCheckConfig, PrintsEveryErrorAndExitsNonZero) {
+    char tmpl[] = "/tmp/tiltbench-check-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    const std::string bad = std::string(tmpl) + "/bad.json", good = std::string(tmpl) + "/good.json";
+    auto j = json::parse(tiltbench::config::default_station_json());
+    std::ofstream(good) << j.dump();
+    j["duts"][0]["channel"] = 9;
+    j["api"]["port"] = 0;
+    std::ofstream(bad) << j.dump();
+    const std::string exe = TILTBENCHD;
+    EXPECT_EQ(WEXITSTATUS(std::system((exe + " --check-config " + good + " > /dev/null").c_str())), 0);
+    const std::string err = std::string(tmpl) + "/err";
+    EXPECT_EQ(WEXITSTATUS(std::system((exe + " --check-config " + bad + " 2> " + err).c_str())), 1);
+    std::ifstream in(err);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    EXPECT_NE(ss.str().find(bad + ": duts[0].channel: the accelerometer has 3 channel(s)"), std::string::npos) << ss.str();
+    EXPECT_NE(ss.str().find(bad + ": api.port: must be between 1 and 65535, not 0"), std::string::npos) << ss.str();
+    fs::remove_all(tmpl);
+}
