@@ -6,6 +6,8 @@
 #include <systemd/sd-daemon.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -128,6 +130,9 @@ int main(int argc, char** argv) {
         std::uint64_t watchdog_usec = 0;
         const bool watchdog = sd_watchdog_enabled(0, &watchdog_usec) > 0;
         const timespec tick{0, 500'000'000};
+        // A driver call blocks the engine loop at most a point's timeout (every call has a deadline).
+        double longest_block_s = 0;
+        for (const auto& p : station.profiles) longest_block_s = std::max(longest_block_s, p.point_timeout_s + 10.0);
         for (;;) {
             const int sig = sigtimedwait(&signals, nullptr, &tick);
             if (sig == SIGTERM || sig == SIGINT) {
@@ -137,7 +142,9 @@ int main(int argc, char** argv) {
             const auto p = engine.progress();
             sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d", daemon::to_string(p.state), static_cast<long long>(p.run_id),
                        p.point, p.points_total);
-            if (watchdog) sd_notify(0, "WATCHDOG=1");
+            // Only while the engine loop shows signs of life: a hung engine lets systemd restart us.
+            const double now = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+            if (watchdog && now - engine.heartbeat_s() < std::max(watchdog_usec / 2e6, longest_block_s)) sd_notify(0, "WATCHDOG=1");
         }
         sd_notify(0, "STOPPING=1");
         engine.shutdown();  // the run in progress becomes interrupted

@@ -51,3 +51,7 @@ target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>")
 add_dependencies(test_integration tiltbenchd)
 gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
+# The unit file passes systemd-analyze verify (with ExecStart at the built daemon).
+add_test(NAME systemd.unit_verifies
+  COMMAND bash -c "sed 's|/usr/bin/tiltbenchd|$<TARGET_FILE:tiltbenchd>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbenchd.service' > '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service' && systemd-analyze verify '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service'")

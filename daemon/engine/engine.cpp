@@ -1,6 +1,7 @@
 #include "tiltbench/daemon/engine.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <deque>
@@ -79,7 +80,12 @@ Progress Engine::progress() const {
     return p;
 }
 
+void Engine::beat() {
+    heartbeat_s_ = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
 void Engine::publish() {
+    beat();
     std::function<void(const Progress&)> f;
     Progress p;
     {
@@ -281,7 +287,10 @@ void Engine::thread_main() {
     for (;;) {
         {
             std::unique_lock<std::mutex> lock(mu_);
-            cv_.wait(lock, [&] { return work_ || shutdown_; });
+            while (!work_ && !shutdown_) {
+                beat();
+                cv_.wait_for(lock, std::chrono::milliseconds(500));
+            }
             if (shutdown_) break;
         }
         sweep_run();
@@ -378,6 +387,7 @@ Engine::PointResult Engine::take_point(int seq) {
                     throw drv::DriverError(drv::ErrorKind::timeout, bench_.inclinometer->name(), buf);
                 }
                 const auto t = bench_.inclinometer->read(settle_io);
+                beat();
                 {
                     std::lock_guard<std::mutex> lock(mu_);
                     progress_.angle_deg = t.angle_deg;
@@ -411,6 +421,7 @@ Engine::PointResult Engine::take_point(int seq) {
             double a_sum = 0, a_sq = 0;
             const int n = prof.samples_per_point;
             for (int k = 0; k < n; ++k) {
+                beat();
                 const auto s = bench_.accelerometer->read(io);
                 for (std::size_t c = 0; c < nch && c < s.volts.size(); ++c) {
                     sum[c] += s.volts[c];

@@ -92,6 +92,9 @@ public:
     Progress progress() const;
     // Block until the run is no longer moving/settling/sampling/analysing (or timeout); true if so.
     bool wait_idle(double timeout_s);
+    // Monotonic time (steady clock, s) of the engine loop's last sign of life:
+    // the service pings the systemd watchdog only while this is fresh.
+    double heartbeat_s() const { return heartbeat_s_.load(); }
     // Called on every state change and committed point (from the engine thread).
     void on_progress(std::function<void(const Progress&)> f);
 
@@ -119,6 +122,8 @@ private:
     std::string abort_reason_;
     drv::CancelToken cancel_;
     std::function<void(const Progress&)> listener_;
+    std::atomic<double> heartbeat_s_{0.0};
+    void beat();
     std::thread thread_;
 };
 
