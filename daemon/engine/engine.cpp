@@ -382,7 +382,7 @@ Engine::PointResult Engine::take_point(int seq) {
             for (;;) {
                 if (settle_io.expired()) {
                     char buf[200];
-                    std::snprintf(buf, sizeof buf, "did not settle at %+.2f deg within %.1f s (spread %.3f deg, drift %.3f deg/s)",
+                    std::snprintf(buf, sizeof buf, "did not settle at %+.2f deg within %.1f s (deviation %.3f deg, drift %.3f deg/s)",
                                   target, st.timeout_s, spread, drift);
                     throw drv::DriverError(drv::ErrorKind::timeout, bench_.inclinometer->name(), buf);
                 }
@@ -396,20 +396,20 @@ Engine::PointResult Engine::take_point(int seq) {
                 // Keep the shortest tail that still spans the window.
                 while (w.size() > 2 && w[1].first <= t.time_s - st.window_s) w.pop_front();
                 if (w.back().first - w.front().first < st.window_s || w.size() < 3) continue;
-                // spread and least-squares slope over the window
-                double lo = w.front().second, hi = lo, mt = 0, ma = 0;
+                // Standard deviation and least-squares slope over the window. (Not the
+                // range: the range of many readings grows with their number.)
+                double mt = 0, ma = 0;
                 for (const auto& [ti, ai] : w) {
-                    lo = std::min(lo, ai);
-                    hi = std::max(hi, ai);
                     mt += ti / static_cast<double>(w.size());
                     ma += ai / static_cast<double>(w.size());
                 }
-                double sxy = 0, sxx = 0;
+                double sxy = 0, sxx = 0, saa = 0;
                 for (const auto& [ti, ai] : w) {
                     sxy += (ti - mt) * (ai - ma);
                     sxx += (ti - mt) * (ti - mt);
+                    saa += (ai - ma) * (ai - ma);
                 }
-                spread = hi - lo;
+                spread = std::sqrt(saa / static_cast<double>(w.size() - 1));
                 drift = sxx > 0 ? std::fabs(sxy / sxx) : 0.0;
                 if (spread <= st.max_deviation_deg && drift <= st.max_drift_deg_per_s) break;
             }

@@ -174,7 +174,8 @@ private:
 
 class ModbusInclinometer final : public Inclinometer, ModbusDevice {
 public:
-    ModbusInclinometer(Common c, std::vector<Point> points) : points_(std::move(points)), blocks_(plan_reads(points_)) {
+    ModbusInclinometer(Common c, std::vector<Point> points, double min_interval_s)
+        : points_(std::move(points)), blocks_(plan_reads(points_)), min_interval_s_(min_interval_s) {
         c_ = std::move(c);
     }
     void open(const Io& io) override { open_link(name(), io); }
@@ -182,6 +183,13 @@ public:
     bool is_open() const override { return c_.link->is_open(); }
     DeviceInfo describe() const override { return info("inclinometer"); }
     TiltSample read(const Io& io) override {
+        // No faster than the instrument updates: a closer reading repeats the last.
+        const double next = last_s_ + min_interval_s_;
+        if (next > io.clock.now_s()) {
+            if (next > io.deadline_s) throw DriverError(ErrorKind::timeout, name(), "read: no new sample before the deadline");
+            if (!io.clock.sleep_until_s(next, io.cancel)) io.check(name(), "read");
+        }
+        last_s_ = io.clock.now_s();
         const auto v = read_points(*c_.link, name(), c_.unit, points_, blocks_, io);
         TiltSample s;
         s.angle_deg = v[0];
@@ -193,6 +201,8 @@ public:
 private:
     std::vector<Point> points_;  // angle, then temperature if any
     std::vector<ReadBlock> blocks_;
+    double min_interval_s_;
+    double last_s_ = -1e300;
 };
 
 // ---- tilt drive ---------------------------------------------------------------
@@ -345,9 +355,10 @@ std::unique_ptr<Device> make_modbus_inclinometer(const json& raw, const std::str
         if (points.back().unit != "deg") r.error(r.path("angle.unit"), "must be deg");
     }
     if (const json* t = r.object("temperature", false)) points.push_back(parse_point(*t, r.path("temperature"), errors));
+    const double interval = r.number_in("min_interval_s", false, 0.01, 0.0, 10.0);
     r.reject_unknown();
     if (points.empty()) return nullptr;
-    return std::make_unique<ModbusInclinometer>(std::move(c), std::move(points));
+    return std::make_unique<ModbusInclinometer>(std::move(c), std::move(points), interval);
 }
 
 std::unique_ptr<Device> make_modbus_fixture(const json& raw, const std::string& path, BuildContext& ctx,

@@ -9,11 +9,13 @@
 #include <thread>
 
 #include "daemon_process.hpp"
+#include "sim_process.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/api.hpp"
 
 using nlohmann::json;
 using tiltbench::testing_support::DaemonProcess;
+using tiltbench::testing_support::SimProcess;
 namespace fs = std::filesystem;
 
 namespace {
@@ -256,4 +258,76 @@ TEST(DaemonCheckConfig, PrintsEveryErrorAndExitsNonZero) {
     EXPECT_NE(ss.str().find(bad + ": duts[0].channel: the accelerometer has 3 channel(s)"), std::string::npos) << ss.str();
     EXPECT_NE(ss.str().find(bad + ": api.port: must be between 1 and 65535, not 0"), std::string::npos) << ss.str();
     fs::remove_all(tmpl);
+}
+
+TEST_F(Daemon, EventStreamCarriesProgressToTheEnd) {
+    start();
+    std::string stream;
+    std::atomic<bool> done{false};
+    std::thread listener([&] {
+        httplib::Client c("127.0.0.1", d_->port);
+        c.set_read_timeout(20, 0);
+        c.Get("/api/v1/events", [&](const char* data, std::size_t n) {
+            stream.append(data, n);
+            if (stream.find("\"state\":\"completed\"") != std::string::npos) done = true;
+            return !done.load();
+        });
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));  // subscribed before the start
+    auto [st, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(st, 202);
+    listener.join();
+    EXPECT_TRUE(done);
+    EXPECT_NE(stream.find("event: progress\ndata: "), std::string::npos);
+    EXPECT_NE(stream.find("\"state\":\"sampling\""), std::string::npos);
+}
+
+TEST_F(Daemon, OverModbusTcpAFaultPausesTheRunAndResumeAfterClearingCompletesIt) {
+    SimProcess sim(TILTBENCH_SIM, {"--tcp-port", "0"});
+    std::ifstream in(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/station-modbus-demo.json");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    auto j = json::parse(ss.str());
+    for (const char* role : {"fixture", "inclinometer", "accelerometer"}) {
+        j["drivers"][role]["port"] = sim.tcp_port;
+        j["drivers"][role]["response_timeout_s"] = 0.3;
+    }
+    // A faster stage than the preset's 2000 Hz: 20000 Hz = 200 deg/s.
+    json words = json::array();
+    for (double v : {0.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
+    words.push_back({{"type", "i32"}, {"target", true}});
+    for (double v : {20000.0, 1500.0, 1500.0, 1000.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
+    j["drivers"]["fixture"]["move"] = {{"address", 88}, {"words", words}};
+    std::ofstream(dir_ / "modbus.json") << j.dump();
+    start({"--config", (dir_ / "modbus.json").string(), "--presets-dir", std::string(TILTBENCH_SOURCE_DIR) + "/config/devices"});
+    const auto station = get("/api/v1/station");
+    EXPECT_EQ(station["drivers"][1]["type"], "modbus_tcp");
+    EXPECT_TRUE(station["drivers"][1]["connected"].get<bool>());
+    auto [st, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(st, 202) << body.dump();
+    const auto id = body["id"].get<std::int64_t>();
+    for (int i = 0; i < 400 && get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0]["points"].get<int>() < 5; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    sim.send("fault 80:no_reply");  // the inclinometer stops answering
+    auto run = wait_state(id, "paused", 60);
+    const std::string reason = run["progress"]["reason"];
+    EXPECT_NE(reason.find("failed 4 times"), std::string::npos) << reason;
+    EXPECT_NE(reason.find("inclinometer (modbus_tcp 127.0.0.1:" + std::to_string(sim.tcp_port) + " unit 80)"), std::string::npos) << reason;
+    EXPECT_NE(reason.find("Connection timed out"), std::string::npos) << reason;
+    const int kept = run["sweeps"][0]["points"];
+    sim.send("clear");
+    EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/resume", "").first, 200);
+    run = wait_state(id, "completed", 120);
+    const double truth[] = {0.42, 0.74, 0.46};
+    for (int i = 0; i < 3; ++i) {
+        const auto& s = run["sweeps"][i];
+        EXPECT_EQ(s["points"], 57);
+        EXPECT_GE(s["points"].get<int>(), kept);
+        for (const auto& e : s["estimates"]) {
+            if (e["estimator"] == "sine_fit") {
+                // 1 mV steps of the analog module add to the noise: within 4σ and its quantization.
+                EXPECT_NEAR(e["misalignment_deg"].get<double>(), truth[i], 4 * e["uncertainty_deg"].get<double>() + 0.1);
+            }
+        }
+    }
 }

@@ -22,8 +22,9 @@ struct DutSlot {
     double nominal_phase_deg = 0.0;
 };
 
-// Settling is measured: the inclinometer over a sliding window stays within a
-// deviation and drifts less than a rate.
+// Settling is measured: over a sliding window the inclinometer readings'
+// standard deviation stays below max_deviation_deg and their least-squares
+// slope below max_drift_deg_per_s.
 struct Settle {
     double window_s = 1.0;
     double max_deviation_deg = 0.02;
