@@ -11,3 +11,11 @@ add_dependencies(bench_modbus tiltbench-sim)
 
 add_executable(bench_store bench_store.cpp)
 target_link_libraries(bench_store PRIVATE tiltbench_db benchmark::benchmark)
+
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(BENCH_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+add_executable(bench_http bench_http.cpp)
+target_include_directories(bench_http PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(bench_http PRIVATE tiltbench_db PkgConfig::BENCH_HTTPLIB nlohmann_json::nlohmann_json Threads::Threads)
+target_compile_definitions(bench_http PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>")
+add_dependencies(bench_http tiltbenchd)

@@ -245,6 +245,7 @@ struct Api::Impl final : drv::PromptListener {
 
     void routes_setup() {
         svr.set_payload_max_length(station.api.max_body_bytes);
+        svr.set_tcp_nodelay(true);  // else small answers wait out the peer's delayed ACK (40 ms)
         svr.new_task_queue = [] { return new httplib::ThreadPool(kWorkerThreads); };
         svr.set_error_handler([](const httplib::Request&, httplib::Response& res) {
             if (!res.body.empty()) return;

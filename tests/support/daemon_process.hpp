@@ -78,6 +78,7 @@ public:
         waitpid(pid_, nullptr, 0);
         pid_ = -1;
     }
+    int pid() const { return pid_; }
     int port = -1;
     std::string token;
 
