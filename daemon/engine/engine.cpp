@@ -125,6 +125,29 @@ std::vector<std::string> Engine::preflight() {
     return errors;
 }
 
+// Give a prepared run to the engine thread.
+std::int64_t Engine::hand_over(std::unique_ptr<Run> run) {
+    const auto id = run->id;
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        progress_ = Progress{};
+        progress_.state = State::preflight;
+        progress_.run_id = id;
+        progress_.sweep_ids = run->sweeps;
+        progress_.devices = run->devices;
+        progress_.profile = run->profile->name;
+        progress_.points_total = static_cast<int>(run->profile->angles_deg.size());
+        progress_.point = run->next_seq;
+        progress_.started_s = clock_.now_s();
+        run_ = std::move(run);
+        pause_requested_ = abort_requested_ = false;
+        cancel_ = drv::CancelToken{};
+        work_ = true;
+    }
+    publish();
+    return id;
+}
+
 std::int64_t Engine::start(const SweepRequest& rq) {
     {
         std::lock_guard<std::mutex> lock(mu_);
@@ -167,24 +190,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
     } catch (const db::StoreError& e) {
         throw EngineError(EngineError::Code::bad_request, e.what());
     }
-    const auto id = run->id;
-    {
-        std::lock_guard<std::mutex> lock(mu_);
-        progress_ = Progress{};
-        progress_.state = State::preflight;
-        progress_.run_id = id;
-        progress_.sweep_ids = run->sweeps;
-        progress_.devices = run->devices;
-        progress_.profile = profile_name;
-        progress_.points_total = static_cast<int>(profile->angles_deg.size());
-        progress_.started_s = clock_.now_s();
-        run_ = std::move(run);
-        pause_requested_ = abort_requested_ = false;
-        cancel_ = drv::CancelToken{};
-        work_ = true;
-    }
-    publish();
-    return id;
+    return hand_over(std::move(run));
 }
 
 std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
@@ -216,24 +222,7 @@ std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
     for (const auto& r : rows) next = std::min(next, store_.last_point_seq(r.id) + 1);
     run->next_seq = next;
     for (const auto& r : rows) store_.resume_sweep(r.id);
-    {
-        std::lock_guard<std::mutex> lock(mu_);
-        progress_ = Progress{};
-        progress_.state = State::preflight;
-        progress_.run_id = run_id;
-        progress_.sweep_ids = run->sweeps;
-        progress_.devices = run->devices;
-        progress_.profile = run->profile->name;
-        progress_.points_total = static_cast<int>(run->profile->angles_deg.size());
-        progress_.point = next;
-        progress_.started_s = clock_.now_s();
-        run_ = std::move(run);
-        pause_requested_ = abort_requested_ = false;
-        cancel_ = drv::CancelToken{};
-        work_ = true;
-    }
-    publish();
-    return run_id;
+    return hand_over(std::move(run));
 }
 
 void Engine::pause() {

@@ -100,6 +100,7 @@ public:
 
 private:
     struct Run;
+    std::int64_t hand_over(std::unique_ptr<Run> run);
     void thread_main();
     void sweep_run();
     enum class PointResult { committed, stop_requested, halted };
