@@ -8,6 +8,7 @@ add_library(tiltbench_daemon STATIC
   api/api.cpp
   analysis/csv.cpp
   cli/commands.cpp
+  cli/remote.cpp
   engine/engine.cpp
 )
 target_include_directories(tiltbench_daemon PUBLIC include)

@@ -45,12 +45,13 @@ gtest_discover_tests(test_db DISCOVERY_TIMEOUT 60)
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-add_executable(test_integration integration/test_daemon_http.cpp)
+add_executable(test_integration integration/test_daemon_http.cpp integration/test_cli_remote.cpp)
 target_include_directories(test_integration PRIVATE support)
 target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB GTest::gtest_main)
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>"
-  TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>" TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(test_integration tiltbenchd tiltbench-sim)
+  TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>" TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")
+add_dependencies(test_integration tiltbenchd tiltbench-sim tiltbench)
 gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # The unit file passes systemd-analyze verify (with ExecStart at the built daemon).

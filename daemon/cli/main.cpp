@@ -2,7 +2,11 @@
 #include <CLI/CLI.hpp>
 #include <iostream>
 
+#include <unistd.h>
+
+#include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/commands.hpp"
+#include "tiltbench/daemon/remote.hpp"
 
 using namespace tiltbench;
 
@@ -67,6 +71,65 @@ int main(int argc, char** argv) {
     simulate->add_option("--step-deg", sim.step_deg, "Angle step, deg")->capture_default_str();
     simulate->add_option("--seed", sim.seed, "Noise seed")->capture_default_str();
 
+    // Commands that talk to tiltbenchd.
+    daemon::RemoteArgs rem;
+    std::string config_file;
+    {
+        // Defaults from the station config: /etc/tiltbench/tiltbench.json, else the embedded one.
+        auto text = daemon::read_text_file("/etc/tiltbench/tiltbench.json");
+        const auto loaded = config::load_station(text.ok ? text.text : config::default_station_json(), "config");
+        if (loaded.station) {
+            rem.url = "http://" + loaded.station->api.listen_address + ":" + std::to_string(loaded.station->api.port);
+            rem.token_file = loaded.station->api.token_file;
+        }
+    }
+    auto remote_options = [&](CLI::App* sc) {
+        sc->add_option("--url", rem.url, "Where tiltbenchd listens")->capture_default_str();
+        sc->add_option("--token-file", rem.token_file, "The service's API token file")->capture_default_str();
+        sc->add_flag("--json", rem.json, "Print the daemon's JSON");
+        sc->footer("Exit: 0 done, 1 refused, 2 usage, 3 daemon unreachable, 4 token refused, 5 busy, 6 version mismatch,\n"
+                   "7 the followed run ended other than completed.");
+    };
+    auto* station_cmd = app.add_subcommand("station", "The station's drivers and their state (tiltbenchd)");
+    remote_options(station_cmd);
+    auto* sweep = app.add_subcommand("sweep", "Start and steer sweeps on tiltbenchd");
+    sweep->require_subcommand(1);
+    auto* start = sweep->add_subcommand("start", "Start a sweep of up to 8 devices, one per DUT slot");
+    remote_options(start);
+    start->add_option("--device", rem.devices, "Device serial (repeat, in DUT slot order)")->required();
+    start->add_option("--lot", rem.lot, "Lot")->required();
+    start->add_option("--part", rem.part_number, "Part number (its spec limit gives the verdict)")->required();
+    start->add_option("--profile", rem.profile, "Sweep profile (default: the config's)");
+    start->add_option("--orientation", rem.orientation, "Orientation on the fixture, deg")->check(CLI::IsMember({0, 90, 180, 270}));
+    start->add_option("--partner", rem.partner, "The run of the same devices turned 180 deg (reversal pair)");
+    start->add_option("--operator", rem.operator_name, "Operator name");
+    bool no_follow = false;
+    start->add_flag("--follow", rem.follow, "Follow progress to the end and print the results (default on a terminal)");
+    start->add_flag("--no-follow", no_follow, "Return once started");
+    std::vector<std::pair<CLI::App*, std::string>> by_id;
+    bool csv_flag = false;  // points are CSV anyway
+    for (const char* name : {"status", "show", "pause", "resume", "abort", "points"}) {
+        auto* sc = sweep->add_subcommand(name, std::string(name) == "points" ? "Every raw point of a run as CSV"
+                                                                             : std::string("Run ") + name);
+        remote_options(sc);
+        auto* opt = sc->add_option("id", rem.id, "Run id");
+        if (std::string(name) != "status" && std::string(name) != "show") opt->required();
+        if (std::string(name) == "points") sc->add_flag("--csv", csv_flag, "CSV (the only format)");
+        by_id.emplace_back(sc, std::string("sweep ") + name);
+    }
+    auto* device = app.add_subcommand("device", "Devices");
+    device->require_subcommand(1);
+    auto* history = device->add_subcommand("history", "Every sweep of a device, newest first");
+    remote_options(history);
+    history->add_option("serial", rem.serial, "Serial")->required();
+    auto* lot = app.add_subcommand("lot", "Lots");
+    lot->require_subcommand(1);
+    auto* lot_list = lot->add_subcommand("list", "Lots with counts and last activity");
+    remote_options(lot_list);
+    auto* lot_show = lot->add_subcommand("show", "Statistics of a lot per estimator: yield, outliers");
+    remote_options(lot_show);
+    lot_show->add_option("lot", rem.lot, "Lot")->required();
+
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
@@ -82,5 +145,17 @@ int main(int argc, char** argv) {
     }
     if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
     if (*simulate) return daemon::cmd_simulate(sim, std::cout, std::cerr);
+    if (*station_cmd) rem.command = "station";
+    if (*start) {
+        rem.command = "sweep start";
+        if (!rem.follow && !no_follow) rem.follow = isatty(STDOUT_FILENO);
+        if (no_follow) rem.follow = false;
+    }
+    for (const auto& [sc, name] : by_id)
+        if (*sc) rem.command = name;
+    if (*history) rem.command = "device history";
+    if (*lot_list) rem.command = "lot list";
+    if (*lot_show) rem.command = "lot show";
+    if (!rem.command.empty()) return daemon::cmd_remote(rem, std::cout, std::cerr);
     return daemon::kExitUsage;
 }

@@ -1,0 +1,36 @@
+// The `tiltbench` commands that talk to tiltbenchd: station, sweep
+// start|status|show|pause|resume|abort|points, device history, lot list|show.
+// Exit codes scripts can trust: 0 done, 1 refused (the daemon's reason is
+// printed), 2 usage, 3 daemon unreachable, 4 token refused, 5 busy (another
+// sweep runs / not in that state), 6 version mismatch, 7 the followed run
+// ended other than completed.
+#pragma once
+
+#include <iosfwd>
+#include <string>
+#include <vector>
+
+namespace tiltbench::daemon {
+
+inline constexpr int kRemoteOk = 0, kRemoteRefused = 1, kRemoteUsage = 2, kRemoteUnreachable = 3, kRemoteAuth = 4,
+                     kRemoteBusy = 5, kRemoteVersion = 6, kRemoteRunEnded = 7;
+
+struct RemoteArgs {
+    std::string command;  // "station", "sweep start", "sweep status", ..., "lot show"
+    std::string url = "http://127.0.0.1:8470";
+    std::string token_file;
+    bool json = false;
+    // sweep start
+    std::vector<std::string> devices;
+    std::string lot, part_number, profile, operator_name;
+    int orientation = 0;
+    long long partner = 0;
+    bool follow = false;
+    // others
+    long long id = 0;
+    std::string serial;
+};
+
+int cmd_remote(const RemoteArgs& args, std::ostream& out, std::ostream& err);
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,119 @@
+// The real tiltbench CLI against the real tiltbenchd: sweep start --follow,
+// results, history, lot statistics, --json parsed, and every error path with
+// its exit code.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "daemon_process.hpp"
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Out {
+    int code;
+    std::string out, err;
+};
+
+class Cli : public ::testing::Test {
+protected:
+    void SetUp() override {
+        char tmpl[] = "/tmp/tiltbench-cli-remote-XXXXXX";
+        ASSERT_NE(mkdtemp(tmpl), nullptr);
+        dir_ = tmpl;
+        d_ = std::make_unique<tiltbench::testing_support::DaemonProcess>(TILTBENCHD, dir_.string(),
+                                                                          std::vector<std::string>{"--virtual-time"});
+        url_ = "http://127.0.0.1:" + std::to_string(d_->port);
+    }
+    void TearDown() override {
+        d_.reset();
+        fs::remove_all(dir_);
+    }
+    Out run(const std::string& args, bool token = true) {
+        const std::string cmd = std::string(TILTBENCH_CLI) + " " + args + " --url " + url_ +
+                                (token ? " --token-file " + (dir_ / "token").string() : " --token-file /nonexistent") + " >" +
+                                (dir_ / "o").string() + " 2>" + (dir_ / "e").string() + " </dev/null";
+        const int st = std::system(cmd.c_str());
+        auto slurp = [](const fs::path& p) {
+            std::ifstream in(p);
+            std::stringstream ss;
+            ss << in.rdbuf();
+            return ss.str();
+        };
+        return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, slurp(dir_ / "o"), slurp(dir_ / "e")};
+    }
+    fs::path dir_;
+    std::unique_ptr<tiltbench::testing_support::DaemonProcess> d_;
+    std::string url_;
+};
+
+const char* kStart = "sweep start --device MA6 --device MA7 --device MA8 --lot L2015-06 --part MA-100 --profile quick";
+
+}  // namespace
+
+TEST_F(Cli, StartFollowResultsHistoryAndLotStatistics) {
+    auto r = run(std::string(kStart) + " --follow");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("run 1 started"), std::string::npos);
+    EXPECT_NE(r.out.find("point 57 of 57"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("MA8: 57 points, completed, verdict PASS"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("sine_fit"), std::string::npos);
+
+    r = run("sweep show 1 --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto j = json::parse(r.out);
+    EXPECT_EQ(j["state"], "completed");
+    EXPECT_EQ(j["sweeps"].size(), 3u);
+
+    r = run("device history MA7");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("run 1  completed  lot L2015-06"), std::string::npos) << r.out;
+
+    r = run("lot show L2015-06 --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(json::parse(r.out)["estimators"]["sine_fit"]["devices"], 3);
+    r = run("lot list");
+    EXPECT_NE(r.out.find("L2015-06  MA-100  3 devices, 3 sweeps"), std::string::npos) << r.out;
+    r = run("sweep points 1 --csv");
+    EXPECT_EQ(r.code, 0);
+    EXPECT_NE(r.out.find("seq,target_deg,angle_deg"), std::string::npos);
+    r = run("station --json");
+    EXPECT_EQ(json::parse(r.out)["drivers"].size(), 3u);
+}
+
+TEST_F(Cli, ErrorPathsHaveTheirExitCodesAndSayWhatToDo) {
+    auto r = run(kStart, false);
+    EXPECT_EQ(r.code, 4);
+    EXPECT_NE(r.err.find("give the service's token with --token-file"), std::string::npos) << r.err;
+    r = run("lot show nowhere");
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("no lot 'nowhere'"), std::string::npos) << r.err;
+    r = run("device history nobody");
+    EXPECT_EQ(r.code, 1);
+    r = run("sweep start --device MA6 --lot L --part P --profile sideways");
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("no profile 'sideways'"), std::string::npos);
+    // Another sweep running: a paused one holds the bench.
+    r = run("sweep start --device A1 --lot L --part MA-100 --profile paper --no-follow");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(run("sweep pause 1").code, 0);
+    r = run("sweep start --device B1 --lot L --part MA-100 --no-follow");
+    EXPECT_EQ(r.code, 5);
+    EXPECT_NE(r.err.find("is paused"), std::string::npos) << r.err;
+    EXPECT_EQ(run("sweep abort 1").code, 0);
+    EXPECT_EQ(run("sweep").code, 2);  // usage
+    EXPECT_EQ(run("sweep start --device A --lot L").code, 2);
+    // Daemon gone.
+    EXPECT_EQ(d_->terminate(), 0);
+    r = run("station");
+    EXPECT_EQ(r.code, 3);
+    EXPECT_NE(r.err.find("cannot reach tiltbenchd at " + url_), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("systemctl start tiltbenchd"), std::string::npos);
+}
