@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <thread>
@@ -53,6 +54,14 @@ void VirtualClock::advance_s(double dt_s) {
 void Io::check(const std::string& device, const std::string& what) const {
     if (cancel.cancelled()) throw DriverError(ErrorKind::cancelled, device, what + ": cancelled");
     if (expired()) throw DriverError(ErrorKind::timeout, device, what + ": deadline passed");
+}
+
+double Io::next_sample(double& last_s, double period_s, const std::string& device) const {
+    const double next = std::max(clock.now_s(), last_s + period_s);
+    if (next > deadline_s) throw DriverError(ErrorKind::timeout, device, "read: no sample before the deadline");
+    if (!clock.sleep_until_s(next, cancel)) check(device, "read");
+    last_s = next;
+    return next;
 }
 
 }  // namespace tiltbench::drv

@@ -184,12 +184,7 @@ public:
     DeviceInfo describe() const override { return info("inclinometer"); }
     TiltSample read(const Io& io) override {
         // No faster than the instrument updates: a closer reading repeats the last.
-        const double next = last_s_ + min_interval_s_;
-        if (next > io.clock.now_s()) {
-            if (next > io.deadline_s) throw DriverError(ErrorKind::timeout, name(), "read: no new sample before the deadline");
-            if (!io.clock.sleep_until_s(next, io.cancel)) io.check(name(), "read");
-        }
-        last_s_ = io.clock.now_s();
+        io.next_sample(last_s_, min_interval_s_, name());
         const auto v = read_points(*c_.link, name(), c_.unit, points_, blocks_, io);
         TiltSample s;
         s.angle_deg = v[0];

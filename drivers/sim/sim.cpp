@@ -152,10 +152,7 @@ public:
     TiltSample read(const Io& io) override {
         if (!open_) throw DriverError(ErrorKind::disconnected, name(), "not open");
         // One reading per sample period: wait for the next one.
-        const double next = std::max(io.clock.now_s(), last_ + c_.sample_period_s);
-        if (next > io.deadline_s) throw DriverError(ErrorKind::timeout, name(), "read: no sample before the deadline");
-        if (!io.clock.sleep_until_s(next, io.cancel)) io.check(name(), "read");
-        last_ = next;
+        const double next = io.next_sample(last_, c_.sample_period_s, name());
         std::normal_distribution<double> z(0.0, 1.0);
         double a = w_->angle_at(next - c_.lag_s) + c_.zero_offset_deg + c_.noise_deg * z(rng_);
         if (c_.resolution_deg > 0.0) a = std::round(a / c_.resolution_deg) * c_.resolution_deg;
@@ -195,10 +192,7 @@ public:
     }
     AccelSample read(const Io& io) override {
         if (!open_) throw DriverError(ErrorKind::disconnected, name(), "not open");
-        const double next = std::max(io.clock.now_s(), last_ + period_);
-        if (next > io.deadline_s) throw DriverError(ErrorKind::timeout, name(), "read: no sample before the deadline");
-        if (!io.clock.sleep_until_s(next, io.cancel)) io.check(name(), "read");
-        last_ = next;
+        const double next = io.next_sample(last_, period_, name());
         const double angle = w_->angle_at(next);
         std::normal_distribution<double> z(0.0, 1.0);
         AccelSample s;

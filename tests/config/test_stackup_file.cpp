@@ -4,24 +4,20 @@
 #include <sstream>
 
 #include "errors.hpp"
+#include "files.hpp"
 #include "tiltbench/config/stackup.hpp"
 
 using tiltbench::config::parse_stackup;
 
 namespace {
-std::string read(const std::string& path) {
-    std::ifstream in(path);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-}
+using tiltbench::testing_support::read_file;
 bool any_error(const tiltbench::config::StackupFile& f, const std::string& text) {
     return tiltbench::testing_support::has_error(f.errors, text);
 }
 }  // namespace
 
 TEST(StackupFile, ShippedPaperExampleHasSixLayers) {
-    const auto f = parse_stackup(read(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/stackup-paper.json"));
+    const auto f = parse_stackup(read_file(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/stackup-paper.json"));
     ASSERT_TRUE(f.ok()) << f.errors.front();
     ASSERT_EQ(f.layers.size(), 6u);
     EXPECT_EQ(f.layers[1].name, "Socket");

@@ -6,18 +6,14 @@
 #include <sstream>
 
 #include "errors.hpp"
+#include "files.hpp"
 #include "tiltbench/config/config.hpp"
 
 using namespace tiltbench::config;
 using tiltbench::testing_support::has_error;
 
 namespace {
-std::string read(const std::string& path) {
-    std::ifstream in(path);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-}
+using tiltbench::testing_support::read_file;
 }  // namespace
 
 TEST(StationConfig, EmbeddedDefaultIsTheSimulatedBenchWithThreeDuts) {
@@ -55,7 +51,7 @@ TEST(StationConfig, DenseZonesMergeIntoTheAngleList) {
 }
 
 TEST(StationConfig, ModbusDemoExampleLoadsWithTheShippedPresets) {
-    auto text = read(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/station-modbus-demo.json");
+    auto text = read_file(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/station-modbus-demo.json");
     auto j = nlohmann::json::parse(text);
     j["presets_dir"] = std::string(TILTBENCH_SOURCE_DIR) + "/config/devices";
     const auto l = load_station(j.dump(), "station-modbus-demo.json");

@@ -62,6 +62,10 @@ struct Io {
     bool expired() const { return remaining_s() <= 0.0; }
     // Throws DriverError(cancelled) or (timeout) naming `device` and `what`.
     void check(const std::string& device, const std::string& what) const;
+    // Pace reads of an instrument that updates every `period_s`: wait for the
+    // next sample after `last_s` (updated), or throw timeout if it comes after
+    // the deadline. Returns the sample's time.
+    double next_sample(double& last_s, double period_s, const std::string& device) const;
 };
 
 }  // namespace tiltbench::drv
