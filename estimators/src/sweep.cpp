@@ -18,6 +18,69 @@ InputError point_error(std::size_t i, const std::string& what) {
     return {"point " + std::to_string(i + 1) + ": " + what, i};
 }
 
+// ln Γ(a), a > 0: shift up to a ≥ 10, then Stirling's series
+// ln Γ(a) = (a − ½) ln a − a + ½ ln 2π + 1/(12a) − 1/(360a³) + 1/(1260a⁵).
+double log_gamma(double a) {
+    double shift = 0.0;
+    while (a < 10.0) shift -= std::log(a++);
+    const double r = 1.0 / a, r2 = r * r;
+    return shift + (a - 0.5) * std::log(a) - a + 0.91893853320467274 + r * (1.0 / 12 - r2 * (1.0 / 360 - r2 / 1260));
+}
+
+// Regularised upper incomplete gamma Q(a, x) = Γ(a, x)/Γ(a): the series for
+// P when x < a + 1, else the continued fraction for Q (modified Lentz).
+double gamma_q(double a, double x) {
+    if (x <= 0.0) return 1.0;
+    const double front = std::exp(-x + a * std::log(x) - log_gamma(a));
+    if (x < a + 1.0) {
+        double term = 1.0 / a, sum = term;
+        for (int k = 1; k < 1000 && std::fabs(term) > 1e-15 * sum; ++k) sum += term *= x / (a + k);
+        return std::max(0.0, 1.0 - front * sum);
+    }
+    constexpr double tiny = 1e-300;
+    double b = x + 1.0 - a, c = 1.0 / tiny, d = 1.0 / b, h = d;
+    for (int k = 1; k < 1000; ++k) {
+        const double an = -k * (k - a);
+        b += 2.0;
+        d = an * d + b;
+        d = std::fabs(d) < tiny ? tiny : d;
+        c = b + an / c;
+        c = std::fabs(c) < tiny ? tiny : c;
+        d = 1.0 / d;
+        const double del = d * c;
+        h *= del;
+        if (std::fabs(del - 1.0) < 1e-15) break;
+    }
+    return front * h;
+}
+
+}  // namespace
+
+// Bartlett's test of one variance: with ν_i = n_i − 1, N = Σ ν_i and the pooled
+// s_p² = Σ ν_i s_i² / N,
+//   T = [N ln s_p² − Σ ν_i ln s_i²] / C,  C = 1 + (Σ 1/ν_i − 1/N) / (3(k − 1)),
+// which is χ²(k − 1) when every point has the same σ.
+double bartlett_p(const std::vector<double>& std_v, const std::vector<double>& count) {
+    const std::size_t k = std_v.size();
+    if (k < 2 || count.size() != k) return 1.0;
+    double big_n = 0, pooled = 0, sum_log = 0, sum_inv = 0;
+    for (std::size_t i = 0; i < k; ++i) {
+        const double nu = count[i] - 1.0;
+        if (!(nu > 0.0) || !(std_v[i] > 0.0)) return 1.0;
+        big_n += nu;
+        pooled += nu * std_v[i] * std_v[i];
+        sum_log += nu * 2.0 * std::log(std_v[i]);
+        sum_inv += 1.0 / nu;
+    }
+    pooled /= big_n;
+    const double df = static_cast<double>(k - 1);
+    const double c = 1.0 + (sum_inv - 1.0 / big_n) / (3.0 * df);
+    const double t = (big_n * std::log(pooled) - sum_log) / c;
+    return gamma_q(df / 2.0, std::max(0.0, t) / 2.0);
+}
+
+namespace {
+
 }  // namespace
 
 double wrap180_deg(double angle_deg) {
@@ -71,6 +134,13 @@ PreparedSweep prepare_sweep(const Channel& c) {
             out_notes_small_n = fmt("per-point deviations not used as weights: a point averages only %g samples "
                                     "(%g needed for a deviation to be trusted); unweighted fit",
                                     fewest, kMinSamplesForWeights);
+        } else if (const double p = bartlett_p(c.output_std_v, c.sample_count); p >= kHomogeneityLevel) {
+            use_std = false;
+            out_notes_small_n = fmt("per-point deviations agree with one noise level (Bartlett p = %.2g): "
+                                    "unweighted fit (weights estimated from %g samples would only add scatter)",
+                                    p, fewest);
+        } else {
+            out_notes_small_n = fmt("per-point deviations differ (Bartlett p = %.2g): weighted by 1/sigma^2", p);
         }
     }
 

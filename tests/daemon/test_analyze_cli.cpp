@@ -196,8 +196,10 @@ TEST_F(Cli, SimulateThenAnalyzeRecoversTheMisalignment) {
     const auto j = nlohmann::json::parse(r.out);
     const auto& s = j["channels"][0]["estimators"]["sine_fit"];
     EXPECT_NEAR(s["misalignment_deg"].get<double>(), -1.5, 4 * s["uncertainty_deg"].get<double>());
-    // The std and n columns were used: chi²/dof near E[σ²/s²] = 15/13.
-    EXPECT_NEAR(s["chi2_per_dof"].get<double>(), 15.0 / 13.0, 0.3);
+    // The std and n columns were read and judged: one noise level (the simulator's), so unweighted.
+    EXPECT_FALSE(s.contains("chi2_per_dof"));
+    ASSERT_EQ(j["channels"][0]["notes"].size(), 1u);
+    EXPECT_NE(j["channels"][0]["notes"][0].get<std::string>().find("agree with one noise level"), std::string::npos);
     EXPECT_EQ(run("simulate --step-deg 0").code, 2);
     // The same through a pipe: `-` reads standard input.
     const std::string piped = std::string(TILTBENCH_CLI) + " simulate --misalignment-deg -1.5 --seed 9 | " +

@@ -1,6 +1,7 @@
 // Sweep CSV parsing and analyze_csv: every bad input names file, line, problem.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "synth.hpp"
@@ -128,7 +129,11 @@ TEST(AnalyzeCsv, AllColumnsWithDeviationsAndExtraColumns) {
     EXPECT_EQ(out.report->channels[1].column, "ma7_v");
     const auto* s7 = out.report->channels[1].analysis.find("sine_fit");
     ASSERT_TRUE(s7->ok);
-    EXPECT_NE(s7->value("chi2_per_dof"), nullptr);  // weighted by 0.008/sqrt(16)
-    EXPECT_NEAR(s7->value("chi2_per_dof")->value, 1.0, 0.3);
+    // The std and n columns were read and judged: one noise level, so the fit is unweighted and says why.
+    EXPECT_EQ(s7->value("chi2_per_dof"), nullptr);
+    const auto& notes7 = out.report->channels[1].analysis.notes;
+    EXPECT_TRUE(std::any_of(notes7.begin(), notes7.end(), [](const std::string& n) {
+        return n.find("agree with one noise level") != std::string::npos;
+    }));
     EXPECT_NEAR(s7->misalignment_deg, 0.74, 4 * s7->uncertainty_deg);
 }

@@ -5,7 +5,10 @@
 
 #include <atomic>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <thread>
 
 #include "tiltbench/daemon/engine.hpp"
@@ -313,4 +316,71 @@ TEST(EnginePreflight, ReportsEveryUnreachableDeviceAtOnce) {
         EXPECT_NE(problems[1].find("inclinometer (modbus_tcp"), std::string::npos) << problems[1];
     }
     fs::remove_all(tmpl);
+}
+
+// The whole engine path (sim fixture with ringing, settling, the 0.1°-resolution
+// inclinometer, N-sample averaging, the store, the analysis) over many seeds:
+// sine_fit must be unbiased with honest 1σ uncertainties, and harmonic_fit's
+// 2nd-harmonic test (the sim has none) must not fire more than its level says.
+// 40 runs here guard against gross errors; for the statistics run it longer:
+// TILTBENCH_MC_RUNS=1000 (and TILTBENCH_MC_SAMPLES=N for N samples per point).
+// Measured that way: 16 samples per point with the fits weighted by the
+// points' own deviations gave sd(z) = 1.083 and 1.9 % alarms at p < 0.01; with
+// weights only when the deviations differ (Bartlett), sd(z) = 0.994, 1.07 %.
+TEST(EngineMonteCarlo, SineFitIsUnbiasedWithHonestUncertaintyOverSeeds) {
+    const int runs = std::getenv("TILTBENCH_MC_RUNS") ? std::atoi(std::getenv("TILTBENCH_MC_RUNS")) : 40;
+    char tmpl[] = "/tmp/tiltbench-mc-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    const fs::path dir = tmpl;
+    std::vector<double> z;
+    int harmonic_alarms = 0, harmonic_tests = 0;
+    for (int k = 0; k < runs; ++k) {
+        auto j = nlohmann::json::parse(config::default_station_json());
+        j["drivers"]["inclinometer"]["seed"] = 1000 + k;
+        j["drivers"]["accelerometer"]["seed"] = 5000 + k;
+        if (const char* n = std::getenv("TILTBENCH_MC_SAMPLES")) j["profiles"][0]["samples_per_point"] = std::atoi(n);
+        auto loaded = config::load_station(j.dump(), "(mc)");
+        ASSERT_TRUE(loaded.station) << loaded.errors.front();
+        drv::VirtualClock clock;
+        auto store = db::Store::open((dir / ("mc" + std::to_string(k) + ".db")).string(), {.durable = false});
+        std::vector<std::string> errors;
+        auto bench = Bench::build(*loaded.station, clock, errors);
+        ASSERT_TRUE(errors.empty()) << errors.front();
+        Engine engine(*loaded.station, bench, store, clock, "test");
+        ASSERT_TRUE(engine.preflight().empty());
+        const auto run = engine.start({{"MA6", "MA7", "MA8"}, "MC", "MA-100", "paper", "mc", 0, std::nullopt});
+        ASSERT_TRUE(engine.wait_idle(120.0));
+        ASSERT_EQ(engine.progress().state, State::completed) << engine.progress().reason;
+        const auto sweeps = store.sweeps_of_run(run);
+        for (std::size_t i = 0; i < sweeps.size(); ++i)
+            for (const auto& e : store.estimates(sweeps[i].id)) {
+                if (e.estimator == "sine_fit") z.push_back((*e.misalignment_deg - kTruth[i]) / *e.uncertainty_deg);
+                if (e.estimator == "harmonic_fit") {
+                    const auto r = nlohmann::json::parse(e.result_json);
+                    if (r.contains("second_harmonic_p")) {
+                        ++harmonic_tests;
+                        if (r["second_harmonic_p"].get<double>() < 0.01) ++harmonic_alarms;
+                    }
+                }
+            }
+    }
+    fs::remove_all(dir);
+    const double n = static_cast<double>(z.size());
+    double mean = 0, sq = 0;
+    int inside = 0;
+    for (double v : z) {
+        mean += v / n;
+        inside += std::fabs(v) <= 1.0;
+    }
+    for (double v : z) sq += (v - mean) * (v - mean) / (n - 1);
+    std::printf("engine path, %d runs x 3 DUTs: mean z %+.3f, sd z %.3f, 1-sigma coverage %.1f %%, "
+                "2nd-harmonic alarms at p<0.01: %d of %d\n",
+                runs, mean, std::sqrt(sq), 100.0 * inside / n, harmonic_alarms, harmonic_tests);
+    ASSERT_EQ(z.size(), static_cast<std::size_t>(3 * runs));
+    // Bounds wide enough for the sample size (mean z: 4/sqrt(n)), narrow enough to catch a
+    // 1σ bias or uncertainties off by 30 %.
+    EXPECT_LT(std::fabs(mean), 4.0 / std::sqrt(n));
+    EXPECT_GT(std::sqrt(sq), 0.7);
+    EXPECT_LT(std::sqrt(sq), 1.3);
+    EXPECT_LE(harmonic_alarms, 2 + harmonic_tests / 20);
 }

@@ -111,7 +111,7 @@ TEST(PrepareSweep, DuplicateAnglesAreAveragedWithTheirDeviations) {
     auto c = five_points();
     c.angle_deg.push_back(0.0);
     c.output_v.push_back(c.output_v[2] + 0.01);
-    c.output_std_v.assign(6, 0.004);
+    c.output_std_v = {0.04, 0.04, 0.004, 0.04, 0.04, 0.004};  // they differ: weighted
     c.sample_count.assign(6, 16.0);
     auto p = est::prepare_sweep(c);
     ASSERT_TRUE(p.sweep);
@@ -119,7 +119,7 @@ TEST(PrepareSweep, DuplicateAnglesAreAveragedWithTheirDeviations) {
     EXPECT_NEAR(p.sweep->output_v[2], five_points().output_v[2] + 0.005, 1e-15);
     // each point: 0.004/sqrt(16) = 0.001; the mean of two: 0.001/sqrt(2)
     EXPECT_NEAR(p.sweep->sigma_v[2], 0.001 / std::sqrt(2.0), 1e-15);
-    EXPECT_NEAR(p.sweep->sigma_v[0], 0.001, 1e-15);
+    EXPECT_NEAR(p.sweep->sigma_v[0], 0.01, 1e-15);
     EXPECT_NE(p.sweep->notes.back().find("1 point(s) at duplicate angles averaged"), std::string::npos);
 }
 
@@ -171,4 +171,36 @@ TEST(Wrap180, MapsIntoHalfOpenInterval) {
     EXPECT_DOUBLE_EQ(est::wrap180_deg(270.0), -90.0);
     EXPECT_DOUBLE_EQ(est::wrap180_deg(-270.0), 90.0);
     EXPECT_DOUBLE_EQ(est::wrap180_deg(725.0), 5.0);
+}
+
+// Reference values computed independently (Python, closed forms: χ²(1) tail =
+// erfc(√(T/2)); even df: Q(m, x) = e^−x Σ_{j<m} x^j/j!).
+TEST(Bartlett, MatchesReferenceValues) {
+    EXPECT_NEAR(est::bartlett_p({1, 2}, {10, 10}), 0.05109413826491855, 1e-9);
+    EXPECT_NEAR(est::bartlett_p({1, 1.5, 2, 0.7, 1.2}, {16, 16, 20, 12, 16}), 0.0026693719340686994, 1e-9);
+    for (const auto& [amp, p] : {std::pair{0.25, 0.7663521091638801}, {0.3, 0.0010375038492750621}}) {
+        std::vector<double> s;
+        for (int i = 0; i < 201; ++i) s.push_back(1 + amp * std::sin(i));
+        EXPECT_NEAR(est::bartlett_p(s, std::vector<double>(201, 16)), p, 1e-9 + 1e-7 * p) << amp;
+    }
+    EXPECT_DOUBLE_EQ(est::bartlett_p({0.3, 0.3, 0.3}, {16, 16, 16}), 1.0);
+    EXPECT_DOUBLE_EQ(est::bartlett_p({0.3}, {16}), 1.0);     // one point: nothing to compare
+    EXPECT_DOUBLE_EQ(est::bartlett_p({0.3, 0.4}, {1, 16}), 1.0);  // a count of 1 has no deviation
+}
+
+TEST(PrepareSweep, DeviationsWeightOnlyWhenTheyDiffer) {
+    auto c = five_points();
+    c.sample_count.assign(5, 16);
+    c.output_std_v = {0.0020, 0.0023, 0.0018, 0.0021, 0.0019};  // one noise level
+    auto p = est::prepare_sweep(c);
+    ASSERT_TRUE(p.sweep);
+    EXPECT_FALSE(p.sweep->weighted());
+    ASSERT_EQ(p.sweep->notes.size(), 1u);
+    EXPECT_NE(p.sweep->notes[0].find("agree with one noise level (Bartlett p = "), std::string::npos) << p.sweep->notes[0];
+    c.output_std_v = {0.002, 0.002, 0.002, 0.02, 0.02};  // ten times noisier near +90
+    p = est::prepare_sweep(c);
+    ASSERT_TRUE(p.sweep);
+    EXPECT_TRUE(p.sweep->weighted());
+    EXPECT_NE(p.sweep->notes[0].find("deviations differ (Bartlett p = "), std::string::npos) << p.sweep->notes[0];
+    EXPECT_NEAR(p.sweep->sigma_v[4], 0.02 / 4, 1e-15);
 }

@@ -60,13 +60,25 @@ inline constexpr std::size_t kMinPoints = 5;
 // A deviation from fewer samples is itself too noisy to weight by
 // (E[σ²/s²] = ν/(ν−2) with ν = n−1): such sweeps are fitted unweighted.
 inline constexpr double kMinSamplesForWeights = 10.0;
+// Estimated weights cost variance: with ν = 15 the weighted fit's scatter is
+// ~8 % above its stated u(E), and the F test of the harmonics fires twice as
+// often as its level (measured over the engine path). So deviations with
+// sample counts weight the fits only when Bartlett's test says the points'
+// noise levels differ, at this significance level.
+inline constexpr double kHomogeneityLevel = 0.01;
 
 // Validate and normalise: at least kMinPoints distinct angles, no NaN/Inf,
 // positive deviations and counts, a signal that is not flat. Unsorted input
 // is sorted; exact duplicate angles are averaged (their deviations combined).
-// Deviations weight the fits unless a point averages fewer than
-// kMinSamplesForWeights samples.
+// Deviations without counts (deviations of the means, taken as exact) weight
+// the fits; with counts, they weight only when every point averages at least
+// kMinSamplesForWeights samples and the deviations differ (bartlett_p below
+// kHomogeneityLevel). A note says which and why.
 PreparedSweep prepare_sweep(const Channel& channel);
+
+// Bartlett's test that standard deviations `std_v`, each of `count` samples,
+// share one σ: the p-value (1 when fewer than two points or a count below 2).
+double bartlett_p(const std::vector<double>& std_v, const std::vector<double>& count);
 
 // Wrap an angle to (−180, 180].
 double wrap180_deg(double angle_deg);
