@@ -2,13 +2,17 @@
 // sd_notify (READY, STATUS, WATCHDOG, STOPPING); SIGTERM interrupts the run in
 // progress (resumable) and exits 0.
 #include <signal.h>
+#include <spdlog/pattern_formatter.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <sys/stat.h>
 #include <systemd/sd-daemon.h>
 
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -25,6 +29,36 @@ namespace {
 
 constexpr const char* kVersion = "0.1.0";
 constexpr const char* kDefaultConfig = "/etc/tiltbench/tiltbench.json";
+
+// `%*` in a log pattern: the syslog priority of the level, for the "<N>"
+// prefix journald reads off each stderr line (sd-daemon(3)).
+class SyslogPriority final : public spdlog::custom_flag_formatter {
+public:
+    void format(const spdlog::details::log_msg& m, const std::tm&, spdlog::memory_buf_t& dest) override {
+        static constexpr char kPriority[] = {'7', '7', '6', '4', '3', '2', '6'};  // trace … critical, off
+        dest.push_back(kPriority[static_cast<int>(m.level)]);
+    }
+    std::unique_ptr<custom_flag_formatter> clone() const override { return std::make_unique<SyslogPriority>(); }
+};
+
+// stderr goes to the journal when systemd says so: JOURNAL_STREAM is the
+// "device:inode" of that stream, and it must still be our stderr.
+bool stderr_is_journal() {
+    const char* js = std::getenv("JOURNAL_STREAM");
+    unsigned long long dev = 0, ino = 0;
+    struct stat st {};
+    return js && std::sscanf(js, "%llu:%llu", &dev, &ino) == 2 && fstat(2, &st) == 0 &&
+           static_cast<unsigned long long>(st.st_dev) == dev && static_cast<unsigned long long>(st.st_ino) == ino;
+}
+
+// Under journald: "<6>message" (the journal adds time, unit and priority);
+// on a terminal or in a file: "2026-12-15 02:41:07.123 info: message".
+void setup_logging() {
+    spdlog::set_default_logger(spdlog::stderr_color_mt("tiltbenchd"));  // colours only on a terminal
+    auto f = std::make_unique<spdlog::pattern_formatter>();
+    f->add_flag<SyslogPriority>('*').set_pattern(stderr_is_journal() ? "<%*>%v" : "%Y-%m-%d %H:%M:%S.%e %l: %v");
+    spdlog::set_formatter(std::move(f));
+}
 
 int check_config(const std::string& path) {
     const auto file = daemon::read_text_file(path);
@@ -61,7 +95,7 @@ int main(int argc, char** argv) {
     }
     if (!check.empty()) return check_config(check);
 
-    spdlog::set_pattern("%l: %v");  // journald adds time and unit
+    setup_logging();
     std::string text = config::default_station_json(), source = "(embedded default)";
     if (config_path.empty() && std::filesystem::exists(kDefaultConfig)) config_path = kDefaultConfig;
     if (!config_path.empty()) {

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "daemon_process.hpp"
+#include "files.hpp"
 #include "sim_process.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/api.hpp"
@@ -257,6 +258,25 @@ TEST(DaemonCheckConfig, PrintsEveryErrorAndExitsNonZero) {
     ss << in.rdbuf();
     EXPECT_NE(ss.str().find(bad + ": duts[0].channel: the accelerometer has 3 channel(s)"), std::string::npos) << ss.str();
     EXPECT_NE(ss.str().find(bad + ": api.port: must be between 1 and 65535, not 0"), std::string::npos) << ss.str();
+    fs::remove_all(tmpl);
+}
+
+// Logs go to stderr; under journald (JOURNAL_STREAM names our stderr) each
+// line carries its syslog priority as "<N>", elsewhere a time and the level.
+TEST(DaemonLogs, JournalPrioritiesOnlyWhenStderrIsTheJournal) {
+    char tmpl[] = "/tmp/tiltbench-logs-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    const std::string err = std::string(tmpl) + "/err", exe = TILTBENCHD;
+    auto run = [&](const std::string& env) {
+        const std::string cmd = ": > " + err + "; " + env + " " + exe + " --config " + tmpl + "/absent.json 2>> " + err;
+        EXPECT_EQ(WEXITSTATUS(std::system(cmd.c_str())), 1);
+        return tiltbench::testing_support::read_file(err);
+    };
+    const std::string missing = std::string("cannot read ") + tmpl + "/absent.json: No such file or directory";
+    EXPECT_EQ(run("JOURNAL_STREAM=$(stat -c %d:%i " + err + ")"), "<2>" + missing + "\n");
+    const auto plain = run("JOURNAL_STREAM=1:2");  // some other stream: not the journal
+    EXPECT_EQ(plain.substr(0, 2), "20") << plain;    // the date
+    EXPECT_NE(plain.find(" critical: " + missing), std::string::npos) << plain;
     fs::remove_all(tmpl);
 }
 
