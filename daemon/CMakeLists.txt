@@ -9,6 +9,7 @@ add_library(tiltbench_daemon STATIC
   analysis/csv.cpp
   cli/commands.cpp
   cli/remote.cpp
+  cli/follow.cpp
   engine/engine.cpp
 )
 target_include_directories(tiltbench_daemon PUBLIC include)

@@ -45,7 +45,7 @@ gtest_discover_tests(test_db DISCOVERY_TIMEOUT 60)
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-add_executable(test_integration integration/test_daemon_http.cpp integration/test_cli_remote.cpp)
+add_executable(test_integration integration/test_daemon_http.cpp integration/test_cli_remote.cpp integration/test_cli_prompt.cpp)
 target_include_directories(test_integration PRIVATE support)
 target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB GTest::gtest_main)
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>"

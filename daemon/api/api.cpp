@@ -43,7 +43,7 @@ const Route kRoutes[] = {
     {"POST", "/api/v1/sweeps/{id}/resume", "Resume a paused or interrupted run"},
     {"POST", "/api/v1/sweeps/{id}/abort", "Abort: stop the fixture, keep every point"},
     {"GET", "/api/v1/prompts/current", "The operator prompt waiting, if any"},
-    {"POST", "/api/v1/prompts/{id}", "Answer a prompt: {\"action\": \"done\" | \"abort\"}"},
+    {"POST", "/api/v1/prompts/{id}", "Answer a prompt: {\"action\": \"done\" (take the point) | \"abort\" (stop the run)}"},
     {"GET", "/api/v1/devices/{serial}/history", "Every sweep of a device, newest first"},
     {"GET", "/api/v1/lots", "Lots with counts and last activity"},
     {"GET", "/api/v1/lots/{lot}", "Lot statistics per estimator"},
@@ -405,9 +405,19 @@ struct Api::Impl final : drv::PromptListener {
             if (!errors.empty()) return error(res, 400, "bad_request", errors.front());
             auto* fixture = dynamic_cast<drv::PromptFixture*>(bench.fixture.get());
             if (!fixture) return error(res, 409, "conflict", "this station's fixture is not operated by prompts");
-            const bool ok = action == "done" ? fixture->confirm(static_cast<std::uint64_t>(id))
-                                             : fixture->abort(static_cast<std::uint64_t>(id));
-            if (!ok) return error(res, 404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
+            const auto uid = static_cast<std::uint64_t>(id);
+            const auto open = fixture->current();
+            if (!open || open->id != uid) return error(res, 404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
+            if (action == "abort") {
+                // The operator gave up at the prompt: the run stops (every point kept), not a fault to retry.
+                try {
+                    engine.abort("aborted by the operator at prompt " + std::to_string(id) + " (" + open->text + ")");
+                } catch (const EngineError&) {
+                }
+                fixture->abort(uid);
+            } else if (!fixture->confirm(uid)) {
+                return error(res, 404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
+            }
             reply(res, 200, {{"id", id}, {"action", action}});
         });
 

@@ -88,7 +88,7 @@ int main(int argc, char** argv) {
         sc->add_option("--token-file", rem.token_file, "The service's API token file")->capture_default_str();
         sc->add_flag("--json", rem.json, "Print the daemon's JSON");
         sc->footer("Exit: 0 done, 1 refused, 2 usage, 3 daemon unreachable, 4 token refused, 5 busy, 6 version mismatch,\n"
-                   "7 the followed run ended other than completed.");
+                   "7 the followed run ended other than completed, 8 detached from a followed run that goes on.");
     };
     auto* station_cmd = app.add_subcommand("station", "The station's drivers and their state (tiltbenchd)");
     remote_options(station_cmd);
@@ -104,18 +104,33 @@ int main(int argc, char** argv) {
     start->add_option("--partner", rem.partner, "The run of the same devices turned 180 deg (reversal pair)");
     start->add_option("--operator", rem.operator_name, "Operator name");
     bool no_follow = false;
-    start->add_flag("--follow", rem.follow, "Follow progress to the end and print the results (default on a terminal)");
+    start->add_flag("--follow", rem.follow,
+                    "Follow progress to the end and print the results (default on a terminal): a progress bar, the\n"
+                    "operator prompts with the live reading; keys: Enter takes the point, a aborts, Ctrl-C asks");
     start->add_flag("--no-follow", no_follow, "Return once started");
     std::vector<std::pair<CLI::App*, std::string>> by_id;
     bool csv_flag = false;  // points are CSV anyway
-    for (const char* name : {"status", "show", "pause", "resume", "abort", "points"}) {
-        auto* sc = sweep->add_subcommand(name, std::string(name) == "points" ? "Every raw point of a run as CSV"
-                                                                             : std::string("Run ") + name);
+    for (const char* name : {"status", "show", "pause", "resume", "abort", "points", "follow"}) {
+        const std::string n = name;
+        auto* sc = sweep->add_subcommand(name, n == "points"   ? "Every raw point of a run as CSV"
+                                               : n == "follow" ? "Follow a running run again (after detaching), to its end"
+                                                               : "Run " + n);
         remote_options(sc);
         auto* opt = sc->add_option("id", rem.id, "Run id");
         if (std::string(name) != "status" && std::string(name) != "show") opt->required();
         if (std::string(name) == "points") sc->add_flag("--csv", csv_flag, "CSV (the only format)");
         by_id.emplace_back(sc, std::string("sweep ") + name);
+    }
+    auto* prompt = app.add_subcommand("prompt", "The operator prompt of a manual fixture");
+    prompt->require_subcommand(1);
+    std::vector<std::pair<CLI::App*, std::string>> prompt_cmds;
+    for (const auto& [name, help] : {std::pair{"show", "The prompt waiting, with the live reading"},
+                                     {"done", "Take the point now (default: the prompt waiting)"},
+                                     {"abort", "Give up at the prompt: the run stops, every point kept"}}) {
+        auto* sc = prompt->add_subcommand(name, help);
+        remote_options(sc);
+        if (std::string(name) != "show") sc->add_option("id", rem.id, "Prompt id");
+        prompt_cmds.emplace_back(sc, std::string("prompt ") + name);
     }
     auto* device = app.add_subcommand("device", "Devices");
     device->require_subcommand(1);
@@ -153,6 +168,10 @@ int main(int argc, char** argv) {
     }
     for (const auto& [sc, name] : by_id)
         if (*sc) rem.command = name;
+    for (const auto& [sc, name] : prompt_cmds)
+        if (*sc) rem.command = name;
+    rem.tty = isatty(STDOUT_FILENO);
+    rem.interactive = isatty(STDIN_FILENO);
     if (*history) rem.command = "device history";
     if (*lot_list) rem.command = "lot list";
     if (*lot_show) rem.command = "lot show";

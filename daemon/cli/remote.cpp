@@ -1,25 +1,17 @@
 // The `tiltbench` commands that talk to tiltbenchd over its REST API.
-// (httplib.h pulls in <resolv.h>: no Eigen in this file.)
-#include "tiltbench/daemon/remote.hpp"
-
-#include <httplib.h>
-
 #include <cctype>
-#include <chrono>
 #include <cstdio>
-#include <fstream>
-#include <nlohmann/json.hpp>
 #include <ostream>
-#include <thread>
+
+#include "client.hpp"
 
 namespace tiltbench::daemon {
 
 using nlohmann::json;
+using remote::Answer;
+using remote::Client;
 
 namespace {
-
-constexpr const char* kCliVersion = "0.1.0";
-constexpr double kFollowPollS = 0.25;
 
 // Percent-encode one path segment (serials and lots are arbitrary text).
 std::string path_segment(const std::string& s) {
@@ -36,85 +28,6 @@ std::string path_segment(const std::string& s) {
     return out;
 }
 
-std::string major_minor(const std::string& v) { return v.substr(0, v.rfind('.')); }
-
-struct Answer {
-    int exit = kRemoteOk;
-    int status = 0;
-    json body;
-    std::string text;
-};
-
-class Client {
-public:
-    Client(const RemoteArgs& a, std::ostream& err) : a_(a), err_(err), cli_(a.url) {
-        cli_.set_connection_timeout(3, 0);
-        cli_.set_read_timeout(30, 0);
-        cli_.set_tcp_nodelay(true);
-    }
-    // The daemon's version must match this CLI's major.minor.
-    int check_version() {
-        auto r = cli_.Get("/api/v1/health");
-        if (!r) return unreachable(r.error());
-        const auto j = json::parse(r->body, nullptr, false);
-        const std::string v = j.is_object() ? j.value("version", "") : "";
-        if (v.empty()) {
-            err_ << "tiltbench: " << a_.url << " does not answer like tiltbenchd (no version in /api/v1/health)\n";
-            return kRemoteVersion;
-        }
-        if (major_minor(v) != major_minor(kCliVersion)) {
-            err_ << "tiltbench: tiltbenchd " << v << " is " << (v > kCliVersion ? "newer" : "older") << " than this tiltbench "
-                 << kCliVersion << ": install matching versions\n";
-            return kRemoteVersion;
-        }
-        return kRemoteOk;
-    }
-    Answer call(const std::string& method, const std::string& path, const std::string& body = "") {
-        httplib::Headers h;
-        if (!token_.empty() || load_token()) h.emplace("Authorization", "Bearer " + token_);
-        auto r = method == "GET" ? cli_.Get(path.c_str(), h) : cli_.Post(path.c_str(), h, body, "application/json");
-        Answer a;
-        if (!r) {
-            a.exit = unreachable(r.error());
-            return a;
-        }
-        a.status = r->status;
-        a.text = r->body;
-        a.body = json::parse(r->body, nullptr, false);
-        if (r->status >= 200 && r->status < 300) return a;
-        const std::string detail = a.body.is_object() ? a.body.value("detail", r->body) : r->body;
-        if (r->status == 401) {
-            err_ << "tiltbench: tiltbenchd refused the request: " << detail << "\n"
-                 << "  give the service's token with --token-file (" << (a_.token_file.empty() ? "none given" : a_.token_file) << ")\n";
-            a.exit = kRemoteAuth;
-        } else if (r->status == 409) {
-            err_ << "tiltbench: " << detail << "\n";
-            a.exit = kRemoteBusy;
-        } else {
-            err_ << "tiltbench: " << detail << "\n";
-            a.exit = kRemoteRefused;
-        }
-        return a;
-    }
-
-private:
-    bool load_token() {
-        if (a_.token_file.empty()) return false;
-        std::ifstream in(a_.token_file);
-        std::getline(in, token_);
-        return !token_.empty();
-    }
-    int unreachable(httplib::Error e) {
-        err_ << "tiltbench: cannot reach tiltbenchd at " << a_.url << " (" << httplib::to_string(e) << ")\n"
-             << "  is it running? start it with `systemctl start tiltbenchd`, or `tiltbenchd` for the simulated bench\n";
-        return kRemoteUnreachable;
-    }
-    const RemoteArgs& a_;
-    std::ostream& err_;
-    httplib::Client cli_;
-    std::string token_;
-};
-
 std::string num(const json& v, const char* fmt) {
     if (!v.is_number()) return "-";
     char b[32];
@@ -122,7 +35,9 @@ std::string num(const json& v, const char* fmt) {
     return b;
 }
 
-void print_run(const json& run, std::ostream& out) {
+}  // namespace
+
+void remote::print_run(const json& run, std::ostream& out) {
     out << "run " << run["id"] << ": " << run.value("state", "?") << ", profile " << run.value("profile", "") << "\n";
     char buf[256];
     std::snprintf(buf, sizeof buf, "%-16s %-26s %10s %10s  %s\n", "device", "estimator", "E deg", "u(E) deg", "");
@@ -144,11 +59,6 @@ void print_run(const json& run, std::ostream& out) {
     }
 }
 
-bool terminal(const std::string& state) {
-    return state == "completed" || state == "failed" || state == "aborted" || state == "paused" || state == "interrupted";
-}
-
-}  // namespace
 
 int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
     Client c(a, err);
@@ -185,33 +95,31 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             return kRemoteOk;
         }
         if (!a.json) out << "run " << id << " started\n";
-        int last_point = -1;
-        std::string last_state;
-        for (;;) {
-            const auto r = c.call("GET", "/api/v1/sweeps/" + std::to_string(id));
-            if (r.exit != kRemoteOk) return r.exit;
-            const std::string state = r.body.value("state", "");
-            const auto& p = r.body.contains("progress") ? r.body["progress"] : json::object();
-            const int point = p.value("point", 0);
-            if (!a.json && (point != last_point || state != last_state)) {
-                char buf[200];
-                std::snprintf(buf, sizeof buf, "point %d of %d, target %+.2f deg, angle %+.3f deg, %s, %.1f s\n", point,
-                              p.value("points_total", 0), p.value("target_deg", 0.0), p.value("angle_deg", 0.0), state.c_str(),
-                              p.value("elapsed_s", 0.0));
-                out << buf;
-                last_point = point;
-                last_state = state;
-            }
-            if (terminal(state)) {
-                if (a.json) out << r.body.dump(2) << "\n";
+        return remote::follow_run(c, a, id, out, err);
+    }
+    if (cmd == "sweep follow") return remote::follow_run(c, a, a.id, out, err);
+    if (cmd == "prompt show" || (cmd == "prompt done" || cmd == "prompt abort")) {
+        long long pid = a.id;
+        if (pid <= 0 || cmd == "prompt show") {
+            const auto cur = c.call("GET", "/api/v1/prompts/current");
+            if (cur.exit != kRemoteOk) return cur.exit;
+            if (cmd == "prompt show") {
+                if (a.json) out << cur.body.dump(2) << "\n";
                 else {
-                    if (!p.value("reason", "").empty()) out << "reason: " << p.value("reason", "") << "\n";
-                    print_run(r.body, out);
+                    char buf[200];
+                    std::snprintf(buf, sizeof buf, "prompt %lld: %s (now %+.2f deg, within %.2f deg for %.1f s takes the point)\n",
+                                  cur.body.value("id", 0LL), cur.body.value("text", "").c_str(), cur.body.value("angle_deg", 0.0),
+                                  cur.body.value("tolerance_deg", 0.0), cur.body.value("settle_s", 0.0));
+                    out << buf;
                 }
-                return state == "completed" ? kRemoteOk : kRemoteRunEnded;
+                return kRemoteOk;
             }
-            std::this_thread::sleep_for(std::chrono::duration<double>(kFollowPollS));
+            pid = cur.body.value("id", 0LL);
         }
+        const std::string action = cmd == "prompt done" ? "done" : "abort";
+        return emit(c.call("POST", "/api/v1/prompts/" + std::to_string(pid), json{{"action", action}}.dump()), [&](const json&) {
+            out << "prompt " << pid << ": " << (action == "done" ? "point taken" : "aborted, the run stops") << "\n";
+        });
     }
     if (cmd == "sweep status" || cmd == "sweep show") {
         if (a.id <= 0) {
@@ -222,7 +130,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             });
         }
         return emit(c.call("GET", "/api/v1/sweeps/" + std::to_string(a.id)), [&](const json& j) {
-            if (cmd == "sweep show") return print_run(j, out);
+            if (cmd == "sweep show") return remote::print_run(j, out);
             out << "run " << a.id << ": " << j.value("state", "");
             for (const auto& s : j["sweeps"]) out << ", " << s.value("device", "") << " " << s.value("points", 0) << " points";
             out << "\n";

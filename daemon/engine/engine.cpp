@@ -1,3 +1,4 @@
+#include "tiltbench/drivers/prompt.hpp"
 #include "tiltbench/daemon/engine.hpp"
 
 #include <algorithm>
@@ -48,6 +49,8 @@ Bench Bench::build(const config::Station& s, drv::Clock& clock, std::vector<std:
     b.fixture = drv::build<drv::Fixture>(drv::Role::fixture, s.fixture, "drivers.fixture", *b.ctx, errors);
     b.inclinometer = drv::build<drv::Inclinometer>(drv::Role::inclinometer, s.inclinometer, "drivers.inclinometer", *b.ctx, errors);
     b.accelerometer = drv::build<drv::Accelerometer>(drv::Role::accelerometer, s.accelerometer, "drivers.accelerometer", *b.ctx, errors);
+    // A manual fixture settles on the inclinometer even before a listener (the REST API) is attached.
+    if (auto* f = dynamic_cast<drv::PromptFixture*>(b.fixture.get()); f && b.inclinometer) f->attach(b.inclinometer.get(), nullptr);
     return b;
 }
 

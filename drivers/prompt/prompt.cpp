@@ -11,6 +11,7 @@
 #include "../core/factories.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/drivers/sim.hpp"
 
 namespace tiltbench::drv {
 
@@ -55,6 +56,7 @@ void PromptFixture::move_to(double angle_deg, const Io& io) {
     }
     if (listener && superseded) listener->prompt_closed(*superseded, "superseded");
     if (listener) listener->prompt_opened(p);
+    if (hand_) hand_(angle_deg);
 }
 
 void PromptFixture::wait_in_position(const Io& io) {
@@ -110,19 +112,21 @@ void PromptFixture::wait_in_position(const Io& io) {
         window.emplace_back(t.time_s, t.angle_deg);
         // Keep the shortest tail that still spans the settle time.
         while (window.size() > 1 && window[1].first <= t.time_s - p.settle_s) window.pop_front();
-        const auto [lo, hi] = std::minmax_element(window.begin(), window.end(),
-                                                  [](const auto& a, const auto& b) { return a.second < b.second; });
-        if (hi->second - lo->second > s_.stability_deg) {  // still moving: settle from this reading on
-            window.erase(window.begin(), std::prev(window.end()));
-            continue;
-        }
-        if (t.time_s - window.front().first >= p.settle_s) return finish(p.id, "settled");
+        if (t.time_s - window.front().first < p.settle_s || window.size() < 2) continue;
+        // Held when the readings' standard deviation over the settle time is
+        // within stability_deg (not their range, which grows with their number).
+        double mean = 0, sq = 0;
+        for (const auto& w : window) mean += w.second / static_cast<double>(window.size());
+        for (const auto& w : window) sq += (w.second - mean) * (w.second - mean);
+        if (std::sqrt(sq / static_cast<double>(window.size() - 1)) > s_.stability_deg) continue;
+        return finish(p.id, "settled");
     }
 }
 
 void PromptFixture::stop(const Io&) {
     std::lock_guard<std::mutex> lock(mu_);
     if (prompt_) answer_ = Answer::stopped;
+    if (hand_stop_) hand_stop_();
 }
 
 FixtureStatus PromptFixture::status(const Io&) {
@@ -153,7 +157,7 @@ std::optional<Prompt> PromptFixture::current() const {
     return prompt_;
 }
 
-std::unique_ptr<Device> make_prompt_fixture(const nlohmann::json& j, const std::string& path, BuildContext&,
+std::unique_ptr<Device> make_prompt_fixture(const nlohmann::json& j, const std::string& path, BuildContext& ctx,
                                             std::vector<std::string>& errors) {
     json::ObjectReader r(j, path, errors);
     r.known("type");
@@ -162,8 +166,29 @@ std::unique_ptr<Device> make_prompt_fixture(const nlohmann::json& j, const std::
     s.settle_s = r.number_in("settle_s", false, s.settle_s, 0.0, 600.0);
     s.stability_deg = r.number_in("stability_deg", false, s.stability_deg, 0.0, 45.0);
     s.poll_interval_s = r.number_in("poll_interval_s", false, s.poll_interval_s, 0.001, 10.0);
+    // A simulated operator (demos, tests): tilts the simulated world to each
+    // prompt's target plus error_deg at slew_deg_per_s, as soon as asked.
+    std::optional<std::pair<double, double>> hand;  // slew, error
+    if (const auto* op = r.object("simulated_operator", false)) {
+        json::ObjectReader o(*op, r.path("simulated_operator"), errors);
+        const double slew = o.number_in("slew_deg_per_s", false, 60.0, 0.1, 10000.0);
+        const double error = o.number_in("error_deg", false, 0.0, -45.0, 45.0);
+        o.reject_unknown();
+        hand = {slew, error};
+    }
     r.reject_unknown();
-    return std::make_unique<PromptFixture>(s);
+    auto f = std::make_unique<PromptFixture>(s);
+    if (hand) {
+        auto world = sim_world(ctx);
+        auto m = world->motion();
+        m.slew_deg_per_s = hand->first;
+        m.ringing_deg = 0.0;
+        world->set_motion(m);
+        const double error = hand->second;
+        f->set_simulated_operator([world, error](double target_deg) { world->move_to(target_deg + error); },
+                                  [world] { world->stop(); });
+    }
+    return f;
 }
 
 }  // namespace tiltbench::drv

@@ -114,9 +114,15 @@ bool residual_bootstrap(const Sweep& s, const BootstrapOptions& opt, F&& on_repl
 // headline (smallest uncertainty among the positions most replicates could
 // measure) and fill the estimate. `locate(v, k)` is the point estimator of
 // feature k.
-template <class Locate>
+// `floor_deg(k)`: an uncertainty no noise level goes below for feature k (a
+// method that answers on the grid of the angles: replicates agreeing on one
+// grid position say nothing of where between the points the feature is);
+// added in quadrature to the bootstrap's spread.
+inline double no_floor(std::size_t) { return 0.0; }
+
+template <class Locate, class Floor = double (*)(std::size_t)>
 void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& feats,
-                      const BootstrapOptions& boot, Locate&& locate) {
+                      const BootstrapOptions& boot, Locate&& locate, Floor floor_deg = no_floor) {
     // The fraction of replicates that must locate a position for its spread
     // to be its uncertainty.
     constexpr double kMinReplicateSuccess = 0.9;
@@ -138,7 +144,7 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
         bool reliable = false;
         if (boot.replicates > 0) {
             const double success = static_cast<double>(stats[k].n) / boot.replicates;
-            p.uncertainty_deg = stats[k].stddev();
+            p.uncertainty_deg = std::hypot(stats[k].stddev(), floor_deg(k));
             p.values.push_back({"bootstrap_success_fraction", success});
             reliable = success >= kMinReplicateSuccess && std::isfinite(p.uncertainty_deg);
             if (!reliable) {

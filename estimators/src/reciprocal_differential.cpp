@@ -1,5 +1,6 @@
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -55,7 +56,12 @@ Position locate(const Sweep& s, const double* v, const Feature& f, double half_w
     p.ok = true;
     p.found_deg = 0.5 * (m_pos + m_neg);
     p.misalignment_deg = f.nominal_deg - p.found_deg;
-    p.values = {{"positive_peak_deg", m_pos}, {"negative_peak_deg", m_neg}, {"zone_from_deg", lo}, {"zone_to_deg", hi}};
+    // The widest step between the points of the zone: the grid the answer is on.
+    double step = 0.0;
+    for (std::size_t j = 0; j + 1 < n; ++j)
+        if (s.angle_deg[j + 1] >= lo && s.angle_deg[j] <= hi) step = std::max(step, s.angle_deg[j + 1] - s.angle_deg[j]);
+    p.values = {{"positive_peak_deg", m_pos}, {"negative_peak_deg", m_neg}, {"zone_from_deg", lo},
+                {"zone_to_deg", hi},        {"grid_step_deg", step}};
     return p;
 }
 
@@ -98,7 +104,19 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
             e.notes.push_back(buf);
         }
     }
-    detail::finish_positions(e, s, feats, boot, loc);
+    // The peaks are midpoints of the points: the answer moves in steps of the
+    // grid, and its uncertainty is at least that of a uniform error over one
+    // step, Δ/√12 (with a coarse grid every replicate may agree exactly).
+    auto grid_floor = [&](std::size_t k) { return e.positions[k].values[4].value / std::sqrt(12.0); };
+    detail::finish_positions(e, s, feats, boot, loc, grid_floor);
+    for (const auto& p : e.positions)
+        if (p.ok && std::isfinite(p.uncertainty_deg) && p.values[4].value / std::sqrt(12.0) > 0.5 * p.uncertainty_deg) {
+            char buf[200];
+            std::snprintf(buf, sizeof buf,
+                          "near %+.0f deg the %.2g deg grid of the points limits this estimate (u includes step/sqrt(12))",
+                          p.near_deg, p.values[4].value);
+            e.notes.push_back(buf);
+        }
     return e;
 }
 

@@ -11,11 +11,13 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "files.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/drivers/error.hpp"
 
 using namespace tiltbench;
 using namespace tiltbench::daemon;
+using tiltbench::testing_support::read_file;
 namespace fs = std::filesystem;
 
 namespace {
@@ -323,7 +325,8 @@ TEST(EnginePreflight, ReportsEveryUnreachableDeviceAtOnce) {
 // sine_fit must be unbiased with honest 1σ uncertainties, and harmonic_fit's
 // 2nd-harmonic test (the sim has none) must not fire more than its level says.
 // 40 runs here guard against gross errors; for the statistics run it longer:
-// TILTBENCH_MC_RUNS=1000 (and TILTBENCH_MC_SAMPLES=N for N samples per point).
+// TILTBENCH_MC_RUNS=1000 (and TILTBENCH_MC_SAMPLES=N for N samples per point,
+// TILTBENCH_MC_CONFIG=FILE for another station config with the same DUTs).
 // Measured that way: 16 samples per point with the fits weighted by the
 // points' own deviations gave sd(z) = 1.083 and 1.9 % alarms at p < 0.01; with
 // weights only when the deviations differ (Bartlett), sd(z) = 0.994, 1.07 %.
@@ -335,7 +338,8 @@ TEST(EngineMonteCarlo, SineFitIsUnbiasedWithHonestUncertaintyOverSeeds) {
     std::vector<double> z;
     int harmonic_alarms = 0, harmonic_tests = 0;
     for (int k = 0; k < runs; ++k) {
-        auto j = nlohmann::json::parse(config::default_station_json());
+        auto j = nlohmann::json::parse(std::getenv("TILTBENCH_MC_CONFIG") ? read_file(std::getenv("TILTBENCH_MC_CONFIG"))
+                                                                          : std::string(config::default_station_json()));
         j["drivers"]["inclinometer"]["seed"] = 1000 + k;
         j["drivers"]["accelerometer"]["seed"] = 5000 + k;
         if (const char* n = std::getenv("TILTBENCH_MC_SAMPLES")) j["profiles"][0]["samples_per_point"] = std::atoi(n);
@@ -348,7 +352,7 @@ TEST(EngineMonteCarlo, SineFitIsUnbiasedWithHonestUncertaintyOverSeeds) {
         ASSERT_TRUE(errors.empty()) << errors.front();
         Engine engine(*loaded.station, bench, store, clock, "test");
         ASSERT_TRUE(engine.preflight().empty());
-        const auto run = engine.start({{"MA6", "MA7", "MA8"}, "MC", "MA-100", "paper", "mc", 0, std::nullopt});
+        const auto run = engine.start({{"MA6", "MA7", "MA8"}, "MC", "MA-100", j["profiles"][0]["name"], "mc", 0, std::nullopt});
         ASSERT_TRUE(engine.wait_idle(120.0));
         ASSERT_EQ(engine.progress().state, State::completed) << engine.progress().reason;
         const auto sweeps = store.sweeps_of_run(run);

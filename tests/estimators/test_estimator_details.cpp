@@ -241,6 +241,21 @@ TEST(ReciprocalDifferential, PeaksFlankTheAsymptote) {
     EXPECT_DOUBLE_EQ(e.misalignment_deg, 0.0);
 }
 
+TEST(ReciprocalDifferential, ACoarseGridBoundsTheUncertaintyFromBelow) {
+    // 5 deg steps, no noise: every replicate picks the same pair of
+    // midpoints, so the bootstrap spread is 0; the grid says 5/sqrt(12).
+    const auto e = est::reciprocal_differential(prepared(synth_channel(paper_sensor(0.42), -110, 90, 5)), {}, {200, 1});
+    ASSERT_TRUE(e.ok) << e.error;
+    EXPECT_NEAR(e.uncertainty_deg, 5.0 / std::sqrt(12.0), 1e-9);
+    EXPECT_TRUE(has_note(e, "grid of the points limits this estimate")) << e.notes.front();
+    EXPECT_LE(std::fabs(e.misalignment_deg - 0.42), 2.5);  // within half a step of the truth
+    // On the paper's 1 deg grid with its noise the bootstrap spread dominates: no note.
+    const auto fine = est::reciprocal_differential(prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 3)), {},
+                                                   {200, 1});
+    ASSERT_TRUE(fine.ok);
+    EXPECT_FALSE(has_note(fine, "grid of the points"));
+}
+
 TEST(ReciprocalDifferential, SweepNotReachingTheExtremum) {
     const auto e = est::reciprocal_differential(prepared(synth_channel(paper_sensor(), -88, 60, 1)), {}, kNoBootstrap);
     EXPECT_FALSE(e.ok);

@@ -3,7 +3,7 @@
 // Exit codes scripts can trust: 0 done, 1 refused (the daemon's reason is
 // printed), 2 usage, 3 daemon unreachable, 4 token refused, 5 busy (another
 // sweep runs / not in that state), 6 version mismatch, 7 the followed run
-// ended other than completed.
+// ended other than completed, 8 detached from a followed run that goes on.
 #pragma once
 
 #include <iosfwd>
@@ -13,7 +13,7 @@
 namespace tiltbench::daemon {
 
 inline constexpr int kRemoteOk = 0, kRemoteRefused = 1, kRemoteUsage = 2, kRemoteUnreachable = 3, kRemoteAuth = 4,
-                     kRemoteBusy = 5, kRemoteVersion = 6, kRemoteRunEnded = 7;
+                     kRemoteBusy = 5, kRemoteVersion = 6, kRemoteRunEnded = 7, kRemoteDetached = 8;
 
 struct RemoteArgs {
     std::string command;  // "station", "sweep start", "sweep status", ..., "lot show"
@@ -26,7 +26,9 @@ struct RemoteArgs {
     int orientation = 0;
     long long partner = 0;
     bool follow = false;
-    // others
+    bool tty = false;          // stdout is a terminal: progress bar instead of lines
+    bool interactive = false;  // stdin is a terminal: keys answer prompts
+    // others (sweep show/follow/…, prompt done/abort)
     long long id = 0;
     std::string serial;
 };

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -36,7 +37,7 @@ public:
 struct PromptSettings {
     double tolerance_deg = 0.5;
     double settle_s = 2.0;
-    double stability_deg = 0.05;  // max spread of the readings over the settle time
+    double stability_deg = 0.05;  // max standard deviation of the readings over the settle time
     double poll_interval_s = 0.1; // between readings when there is no inclinometer rate to follow
 };
 
@@ -45,6 +46,12 @@ public:
     explicit PromptFixture(PromptSettings s) : s_(s) {}
     // The daemon wires these after building the bench.
     void attach(Inclinometer* inclinometer, PromptListener* listener);
+    // A simulated operator's hand: called with each prompt's target once it
+    // is published, and on stop (config "simulated_operator", sim bench only).
+    void set_simulated_operator(std::function<void(double)> tilt_to, std::function<void()> stop) {
+        hand_ = std::move(tilt_to);
+        hand_stop_ = std::move(stop);
+    }
 
     void open(const Io&) override { open_ = true; }
     void close() override { open_ = false; }
@@ -73,6 +80,8 @@ private:
     std::optional<Prompt> prompt_;
     Answer answer_ = Answer::none;
     std::uint64_t next_id_ = 1;
+    std::function<void(double)> hand_;
+    std::function<void()> hand_stop_;
 };
 
 }  // namespace tiltbench::drv

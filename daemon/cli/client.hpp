@@ -1,0 +1,119 @@
+// Internal to the `tiltbench` remote commands: the REST client that turns
+// every failure into the exit code and a message saying what to do, and the
+// follower of a run (progress bar, operator prompts) that uses it.
+// (httplib.h pulls in <resolv.h>: keep it out of the public headers.)
+#pragma once
+
+#include <httplib.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <ostream>
+#include <string>
+
+#include "tiltbench/daemon/remote.hpp"
+
+namespace tiltbench::daemon::remote {
+
+using nlohmann::json;
+
+inline constexpr const char* kCliVersion = "0.1.0";
+
+inline std::string major_minor(const std::string& v) { return v.substr(0, v.rfind('.')); }
+
+struct Answer {
+    int exit = kRemoteOk;
+    int status = 0;
+    json body;
+    std::string text;
+};
+
+class Client {
+public:
+    Client(const RemoteArgs& a, std::ostream& err) : a_(a), err_(err), cli_(a.url) {
+        cli_.set_connection_timeout(3, 0);
+        cli_.set_read_timeout(30, 0);
+        cli_.set_tcp_nodelay(true);
+    }
+    // The daemon's version must match this CLI's major.minor.
+    int check_version() {
+        auto r = cli_.Get("/api/v1/health");
+        if (!r) return unreachable(r.error());
+        const auto j = json::parse(r->body, nullptr, false);
+        const std::string v = j.is_object() ? j.value("version", "") : "";
+        if (v.empty()) {
+            err_ << "tiltbench: " << a_.url << " does not answer like tiltbenchd (no version in /api/v1/health)\n";
+            return kRemoteVersion;
+        }
+        if (major_minor(v) != major_minor(kCliVersion)) {
+            err_ << "tiltbench: tiltbenchd " << v << " is " << (v > kCliVersion ? "newer" : "older") << " than this tiltbench "
+                 << kCliVersion << ": install matching versions\n";
+            return kRemoteVersion;
+        }
+        return kRemoteOk;
+    }
+    // quiet: say nothing of a 4xx (the caller handles it, e.g. 404 "no prompt").
+    Answer call(const std::string& method, const std::string& path, const std::string& body = "", bool quiet = false) {
+        httplib::Headers h;
+        if (!token_.empty() || load_token()) h.emplace("Authorization", "Bearer " + token_);
+        auto r = method == "GET" ? cli_.Get(path.c_str(), h) : cli_.Post(path.c_str(), h, body, "application/json");
+        Answer a;
+        if (!r) {
+            a.exit = unreachable(r.error());
+            return a;
+        }
+        a.status = r->status;
+        a.text = r->body;
+        a.body = json::parse(r->body, nullptr, false);
+        if (r->status >= 200 && r->status < 300) return a;
+        const std::string detail = a.body.is_object() ? a.body.value("detail", r->body) : r->body;
+        if (quiet) {
+            a.exit = r->status == 401 ? kRemoteAuth : r->status == 409 ? kRemoteBusy : kRemoteRefused;
+        } else if (r->status == 401) {
+            err_ << "tiltbench: tiltbenchd refused the request: " << detail << "\n"
+                 << "  give the service's token with --token-file (" << (a_.token_file.empty() ? "none given" : a_.token_file) << ")\n";
+            a.exit = kRemoteAuth;
+        } else if (r->status == 409) {
+            err_ << "tiltbench: " << detail << "\n";
+            a.exit = kRemoteBusy;
+        } else {
+            err_ << "tiltbench: " << detail << "\n";
+            a.exit = kRemoteRefused;
+        }
+        return a;
+    }
+
+private:
+    bool load_token() {
+        if (a_.token_file.empty()) return false;
+        std::ifstream in(a_.token_file);
+        std::getline(in, token_);
+        return !token_.empty();
+    }
+    int unreachable(httplib::Error e) {
+        err_ << "tiltbench: cannot reach tiltbenchd at " << a_.url << " (" << httplib::to_string(e) << ")\n"
+             << "  is it running? start it with `systemctl start tiltbenchd`, or `tiltbenchd` for the simulated bench\n";
+        return kRemoteUnreachable;
+    }
+public:
+    const std::string& url() const { return a_.url; }
+
+private:
+    const RemoteArgs& a_;
+    std::ostream& err_;
+    httplib::Client cli_;
+    std::string token_;
+};
+
+// Follow run `id` to its end from the event stream: a progress bar on a
+// terminal (plain lines otherwise), operator prompts with the live reading,
+// keys when stdin is a terminal (Enter takes the point, `a` aborts, Ctrl-C
+// asks abort or detach). Prints the result table (or JSON) at the end.
+// Returns kRemoteOk (completed), kRemoteRunEnded, kRemoteDetached or a
+// client error's code.
+int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, std::ostream& err);
+
+// The result table of a run: every estimator per device, points, verdict.
+void print_run(const json& run, std::ostream& out);
+
+}  // namespace tiltbench::daemon::remote

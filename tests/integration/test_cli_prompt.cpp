@@ -1,0 +1,185 @@
+// The operator prompt flow of `tiltbench sweep start` on a real
+// pseudo-terminal against the real tiltbenchd with a manual (prompt) fixture
+// on the simulated bench: the prompt and the live reading appear, a point is
+// taken when the reading settles and on Enter, `a` aborts the run, Ctrl-C
+// asks and detaches.
+#include <gtest/gtest.h>
+#include <httplib.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "daemon_process.hpp"
+#include "files.hpp"
+#include "pty_process.hpp"
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+using tiltbench::testing_support::DaemonProcess;
+using tiltbench::testing_support::PtyProcess;
+
+namespace {
+
+// The shipped manual-fixture example with five points, a short hold and the
+// simulated operator ending `operator_error_deg` off target (beyond the
+// 0.5 deg tolerance: the reading never settles and only Enter takes a point).
+class Prompt : public ::testing::Test {
+protected:
+    void start(double operator_error_deg) {
+        char tmpl[] = "/tmp/tiltbench-cli-prompt-XXXXXX";
+        ASSERT_NE(mkdtemp(tmpl), nullptr);
+        dir_ = tmpl;
+        auto j = json::parse(tiltbench::testing_support::read_file(std::string(TILTBENCH_SOURCE_DIR) +
+                                                                   "/config/examples/station-prompt-sim.json"));
+        j["drivers"]["fixture"]["settle_s"] = 0.3;
+        j["drivers"]["fixture"]["simulated_operator"] = {{"slew_deg_per_s", 1000}, {"error_deg", operator_error_deg}};
+        j["profiles"][0]["ranges"] = json::array({{{"from_deg", -110}, {"to_deg", 90}, {"step_deg", 50}}});
+        j["profiles"][0].erase("dense");
+        std::ofstream((dir_ / "station.json").string()) << j.dump(2);
+        d_ = std::make_unique<DaemonProcess>(TILTBENCHD, dir_.string(), std::vector<std::string>{"--config", (dir_ / "station.json").string()});
+        url_ = "http://127.0.0.1:" + std::to_string(d_->port);
+    }
+    void TearDown() override {
+        d_.reset();
+        fs::remove_all(dir_);
+    }
+    std::unique_ptr<PtyProcess> cli() {
+        return std::make_unique<PtyProcess>(std::vector<std::string>{
+            TILTBENCH_CLI, "sweep", "start", "--device", "H1", "--device", "H2", "--device", "H3", "--lot", "LP", "--part",
+            "MA-100", "--url", url_, "--token-file", (dir_ / "token").string()});
+    }
+    json run_state(int id) {
+        httplib::Client c("127.0.0.1", d_->port);
+        auto r = c.Get(("/api/v1/sweeps/" + std::to_string(id)).c_str());
+        return r ? json::parse(r->body) : json();
+    }
+    fs::path dir_;
+    std::unique_ptr<DaemonProcess> d_;
+    std::string url_;
+};
+
+}  // namespace
+
+TEST_F(Prompt, PointsAreTakenWhenTheReadingSettlesWithTheProgressBar) {
+    start(0.2);
+    auto p = cli();
+    ASSERT_TRUE(p->wait_for("prompt 1: Tilt to -110.0 deg and hold")) << p->screen();
+    ASSERT_TRUE(p->wait_for("Tilt to -110.0° — now -109.80°, hold…")) << p->screen();  // the live reading
+    ASSERT_TRUE(p->wait_for("prompt 1: settled")) << p->screen();
+    ASSERT_TRUE(p->wait_for("] 1/5")) << p->screen();  // the progress bar, redrawn in place
+    EXPECT_EQ(p->wait_exit(60), 0) << p->screen();
+    for (int k = 1; k <= 5; ++k) EXPECT_NE(p->screen().find("prompt " + std::to_string(k) + ": settled"), std::string::npos) << k;
+    EXPECT_NE(p->screen().find("\r\x1b[K["), std::string::npos);  // drawn over itself, not scrolled
+    EXPECT_NE(p->screen().find("H3: 5 points, completed"), std::string::npos) << p->screen();
+    EXPECT_EQ(run_state(1)["state"], "completed");
+}
+
+TEST_F(Prompt, EnterTakesThePointWhenTheReadingCannotSettle) {
+    start(3.0);  // the operator stops 3 deg off: never within tolerance
+    auto p = cli();
+    for (int k = 1; k <= 5; ++k) {
+        const std::string id = std::to_string(k);
+        ASSERT_TRUE(p->wait_for("prompt " + id + ": Tilt to")) << p->screen();
+        const auto at = p->screen().size();
+        ASSERT_TRUE(p->wait_for(" — now ", 30, at)) << p->screen();  // a reading, not within tolerance: no "hold"
+        EXPECT_EQ(p->screen().find("hold…", at), std::string::npos);
+        p->type("\r");
+        ASSERT_TRUE(p->wait_for("prompt " + id + ": confirmed")) << p->screen();
+    }
+    EXPECT_EQ(p->wait_exit(60), 0) << p->screen();
+    const auto run = run_state(1);
+    ASSERT_EQ(run["state"], "completed") << run.dump();
+    for (const auto& s : run["sweeps"]) EXPECT_EQ(s["points"], 5);
+    // The points are where the operator really was: 3 deg past each target.
+    httplib::Client c("127.0.0.1", d_->port);
+    const auto csv = c.Get("/api/v1/sweeps/1/points.csv");
+    ASSERT_TRUE(csv);
+    const auto row = csv->body.find("\n0,-110,");
+    ASSERT_NE(row, std::string::npos) << csv->body.substr(0, 400);
+    EXPECT_NEAR(std::stod(csv->body.substr(row + 8)), -107.0, 0.05) << csv->body.substr(0, 400);
+}
+
+TEST_F(Prompt, AAbortsTheRunAndKeepsItsPoints) {
+    start(3.0);
+    auto p = cli();
+    ASSERT_TRUE(p->wait_for("prompt 1: Tilt to")) << p->screen();
+    p->type("\r");
+    ASSERT_TRUE(p->wait_for("prompt 2: Tilt to")) << p->screen();
+    p->type("a");
+    ASSERT_TRUE(p->wait_for("aborting run 1")) << p->screen();
+    EXPECT_EQ(p->wait_exit(30), 7) << p->screen();  // the run ended other than completed
+    EXPECT_NE(p->screen().find("run 1: aborted"), std::string::npos) << p->screen();
+    const auto run = run_state(1);
+    EXPECT_EQ(run["state"], "aborted");
+    for (const auto& s : run["sweeps"]) EXPECT_EQ(s["points"], 1);  // the point taken stays
+}
+
+TEST_F(Prompt, CtrlCAsksThenDetachesAndTheRunGoesOn) {
+    start(3.0);
+    auto p = cli();
+    ASSERT_TRUE(p->wait_for("prompt 1: Tilt to")) << p->screen();
+    EXPECT_FALSE(p->cooked());  // keys one at a time while following
+    p->type("\x03");
+    ASSERT_TRUE(p->wait_for("abort the run (a), detach and leave it running (d), or go on following (Enter)?")) << p->screen();
+    p->type("\r");  // go on following: the run is untouched
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    EXPECT_EQ(p->screen().find("prompt 1: confirmed"), std::string::npos);
+    p->type("\r");  // and Enter answers the prompt again
+    ASSERT_TRUE(p->wait_for("prompt 1: confirmed")) << p->screen();
+    ASSERT_TRUE(p->wait_for("prompt 2: Tilt to")) << p->screen();
+    p->type("\x03");
+    ASSERT_TRUE(p->wait_for("go on following (Enter)?", 30, p->screen().rfind("prompt 2: Tilt to"))) << p->screen();
+    p->type("d");
+    EXPECT_EQ(p->wait_exit(30), 8) << p->screen();
+    EXPECT_NE(p->screen().find("detached: run 1 goes on; `tiltbench sweep follow 1` shows it again"), std::string::npos);
+    EXPECT_TRUE(p->cooked());
+    // The run still waits at its prompt.
+    const auto run = run_state(1);
+    EXPECT_NE(run["state"], "aborted");
+    EXPECT_NE(run["state"], "completed");
+    httplib::Client c("127.0.0.1", d_->port);
+    const auto cur = c.Get("/api/v1/prompts/current");
+    ASSERT_TRUE(cur);
+    EXPECT_EQ(cur->status, 200);
+    EXPECT_EQ(json::parse(cur->body)["id"], 2);
+}
+
+// Without a terminal: `prompt show` / `prompt done` answer from another shell,
+// and `sweep follow` picks the run up again, in plain lines.
+TEST_F(Prompt, PromptCommandsAndFollowWithoutATerminal) {
+    start(3.0);
+    auto sh = [&](const std::string& args, const std::string& out) {
+        const int st = std::system((std::string(TILTBENCH_CLI) + " " + args + " --url " + url_ + " --token-file " +
+                                    (dir_ / "token").string() + " > " + (dir_ / out).string() + " 2>&1 < /dev/null")
+                                       .c_str());
+        return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+    };
+    auto text = [&](const std::string& out) { return tiltbench::testing_support::read_file((dir_ / out).string()); };
+    ASSERT_EQ(sh("sweep start --device H1 --lot LP --part MA-100 --no-follow", "start"), 0) << text("start");
+    for (int i = 0; i < 100 && sh("prompt show", "show") != 0; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    EXPECT_NE(text("show").find("prompt 1: Tilt to -110.0 deg and hold (now "), std::string::npos) << text("show");
+    ASSERT_EQ(sh("prompt done", "done"), 0) << text("done");
+    EXPECT_EQ(text("done"), "prompt 1: point taken\n");
+    EXPECT_EQ(sh("prompt done 1", "again"), 1);  // answered already
+    EXPECT_NE(text("again").find("prompt 1 is not the one waiting"), std::string::npos) << text("again");
+    // Follow in the background; answer the other four prompts from here.
+    const std::string follow = "(" + std::string(TILTBENCH_CLI) + " sweep follow 1 --url " + url_ + " > " + (dir_ / "follow").string() +
+                               " 2>&1 < /dev/null; echo $? > " + (dir_ / "follow.rc").string() + ") &";
+    ASSERT_EQ(std::system(follow.c_str()), 0);
+    for (int k = 2; k <= 5; ++k) {
+        int rc = 1;
+        for (int i = 0; i < 200 && (rc = sh("prompt done " + std::to_string(k), "d")) != 0; ++i)
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        ASSERT_EQ(rc, 0) << k << ": " << text("d");
+    }
+    for (int i = 0; i < 200 && text("follow.rc").empty(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    EXPECT_EQ(text("follow.rc"), "0\n") << text("follow");
+    const auto f = text("follow");
+    EXPECT_NE(f.find("prompt 3: Tilt to -10.0 deg and hold (`tiltbench prompt done 3` takes the point now)"), std::string::npos) << f;
+    EXPECT_NE(f.find("prompt 3: confirmed"), std::string::npos) << f;
+    EXPECT_NE(f.find("point 5 of 5: target +90.00 deg"), std::string::npos) << f;
+    EXPECT_EQ(f.find("\x1b["), std::string::npos);  // no terminal escapes in plain output
+    EXPECT_NE(f.find("H1: 5 points, completed"), std::string::npos) << f;
+}
