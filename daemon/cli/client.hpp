@@ -6,10 +6,12 @@
 
 #include <httplib.h>
 
+#include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <ostream>
 #include <string>
+#include <utility>
 
 #include "tiltbench/daemon/remote.hpp"
 
@@ -19,7 +21,11 @@ using nlohmann::json;
 
 inline constexpr const char* kCliVersion = "0.1.0";
 
-inline std::string major_minor(const std::string& v) { return v.substr(0, v.rfind('.')); }
+// "1.12.3" -> {1, 12}; {-1, -1} if it does not start with two numbers.
+inline std::pair<int, int> major_minor(const std::string& v) {
+    int major = -1, minor = -1;
+    return std::sscanf(v.c_str(), "%d.%d", &major, &minor) == 2 ? std::pair{major, minor} : std::pair{-1, -1};
+}
 
 struct Answer {
     int exit = kRemoteOk;
@@ -46,7 +52,7 @@ public:
             return kRemoteVersion;
         }
         if (major_minor(v) != major_minor(kCliVersion)) {
-            err_ << "tiltbench: tiltbenchd " << v << " is " << (v > kCliVersion ? "newer" : "older") << " than this tiltbench "
+            err_ << "tiltbench: tiltbenchd " << v << " is " << (major_minor(v) > major_minor(kCliVersion) ? "newer" : "older") << " than this tiltbench "
                  << kCliVersion << ": install matching versions\n";
             return kRemoteVersion;
         }

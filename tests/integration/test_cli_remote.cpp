@@ -2,6 +2,7 @@
 // results, history, lot statistics, --json parsed, and every error path with
 // its exit code.
 #include <gtest/gtest.h>
+#include <httplib.h>
 #include <sys/wait.h>
 
 #include <cstdlib>
@@ -9,6 +10,8 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <thread>
+#include <tuple>
 
 #include "daemon_process.hpp"
 
@@ -97,6 +100,7 @@ TEST_F(Cli, ErrorPathsHaveTheirExitCodesAndSayWhatToDo) {
     EXPECT_NE(r.err.find("no lot 'nowhere'"), std::string::npos) << r.err;
     r = run("device history nobody");
     EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("nobody"), std::string::npos) << r.err;
     r = run("sweep start --device MA6 --lot L --part P --profile sideways");
     EXPECT_EQ(r.code, 1);
     EXPECT_NE(r.err.find("no profile 'sideways'"), std::string::npos);
@@ -116,4 +120,44 @@ TEST_F(Cli, ErrorPathsHaveTheirExitCodesAndSayWhatToDo) {
     EXPECT_EQ(r.code, 3);
     EXPECT_NE(r.err.find("cannot reach tiltbenchd at " + url_), std::string::npos) << r.err;
     EXPECT_NE(r.err.find("systemctl start tiltbenchd"), std::string::npos);
+}
+
+// Something on the port that is not this CLI's tiltbenchd: a newer or older
+// daemon, or another HTTP service. (A stand-in HTTP server: no tiltbenchd of
+// another version exists to run.)
+TEST(CliVersion, ADaemonOfAnotherVersionIsRefusedWithWhatToDo) {
+    httplib::Server svr;
+    std::string version = "0.12.0";
+    svr.Get("/api/v1/health", [&](const httplib::Request&, httplib::Response& res) {
+        res.set_content(version.empty() ? "{}" : json{{"status", "ok"}, {"version", version}}.dump(), "application/json");
+    });
+    const int port = svr.bind_to_any_port("127.0.0.1");
+    std::thread t([&] { svr.listen_after_bind(); });
+    auto run = [&] {
+        const std::string err = "/tmp/tiltbench-cli-version.err";
+        const int st = std::system((std::string(TILTBENCH_CLI) + " station --url http://127.0.0.1:" + std::to_string(port) +
+                                    " > /dev/null 2> " + err)
+                                       .c_str());
+        std::ifstream in(err);
+        std::stringstream ss;
+        ss << in.rdbuf();
+        std::remove(err.c_str());
+        return std::pair{WIFEXITED(st) ? WEXITSTATUS(st) : -1, ss.str()};
+    };
+    auto [code, err] = run();
+    EXPECT_EQ(code, 6);
+    EXPECT_NE(err.find("tiltbenchd 0.12.0 is newer than this tiltbench 0.1.0: install matching versions"), std::string::npos) << err;
+    version = "0.0.9";
+    std::tie(code, err) = run();
+    EXPECT_EQ(code, 6);
+    EXPECT_NE(err.find("is older than this tiltbench"), std::string::npos) << err;
+    version = "0.1.7";  // same major.minor: accepted (then the station answer is missing: refused, not a version error)
+    std::tie(code, err) = run();
+    EXPECT_NE(code, 6) << err;
+    version = "";
+    std::tie(code, err) = run();
+    EXPECT_EQ(code, 6);
+    EXPECT_NE(err.find("does not answer like tiltbenchd"), std::string::npos) << err;
+    svr.stop();
+    t.join();
 }
