@@ -388,3 +388,63 @@ TEST(EngineMonteCarlo, SineFitIsUnbiasedWithHonestUncertaintyOverSeeds) {
     EXPECT_LT(std::sqrt(sq), 1.3);
     EXPECT_LE(harmonic_alarms, 2 + harmonic_tests / 20);
 }
+
+// Eight DUTs (the most a station takes) on one fixture sweep together, each
+// with its own misalignment; a ninth slot is refused by the config.
+TEST(EngineEightDuts, SweepTogetherWithResultsPerDevice) {
+    auto j = nlohmann::json::parse(config::default_station_json());
+    auto& duts = j["drivers"]["accelerometer"]["duts"];
+    duts = nlohmann::json::array();
+    j["duts"] = nlohmann::json::array();
+    std::vector<std::string> serials;
+    for (int i = 0; i < 8; ++i) {
+        duts.push_back({{"name", "D" + std::to_string(i)}, {"offset_v", 2.0 + 0.05 * i}, {"sensitivity_v_per_g", 0.1},
+                        {"misalignment_deg", -1.4 + 0.4 * i}, {"noise_v", 0.002}});
+        j["duts"].push_back({{"slot", std::string(1, static_cast<char>('A' + i))}, {"channel", i}});
+        serials.push_back("S8-" + std::to_string(i));
+    }
+    auto loaded = config::load_station(j.dump(), "(eight)");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    char tmpl[] = "/tmp/tiltbench-eight-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    drv::VirtualClock clock;
+    {
+        auto store = db::Store::open(std::string(tmpl) + "/t.db");
+        std::vector<std::string> errors;
+        auto bench = Bench::build(*loaded.station, clock, errors);
+        ASSERT_TRUE(errors.empty()) << errors.front();
+        Engine engine(*loaded.station, bench, store, clock, "test");
+        ASSERT_TRUE(engine.preflight().empty());
+        const auto run = engine.start({serials, "L8", "MA-100", "quick", "alice", 0, std::nullopt});
+        ASSERT_TRUE(engine.wait_idle(120.0));
+        ASSERT_EQ(engine.progress().state, State::completed) << engine.progress().reason;
+        const auto sweeps = store.sweeps_of_run(run);
+        ASSERT_EQ(sweeps.size(), 8u);
+        int passes = 0;
+        for (std::size_t i = 0; i < 8; ++i) {
+            EXPECT_EQ(sweeps[i].serial, serials[i]);
+            EXPECT_EQ(store.points(sweeps[i].id).size(), loaded.station->profile("quick")->angles_deg.size());
+            std::optional<double> e_deg;
+            for (const auto& e : store.estimates(sweeps[i].id))
+                if (e.estimator == "sine_fit") {
+                    e_deg = e.misalignment_deg;
+                    EXPECT_NEAR(*e.misalignment_deg, -1.4 + 0.4 * static_cast<double>(i), 4 * *e.uncertainty_deg) << i;
+                }
+            ASSERT_TRUE(e_deg) << i;
+            // The verdict per device: its own sine_fit |E| against the part's 1.0 deg limit.
+            const auto h = store.device_history(serials[i]);
+            ASSERT_TRUE(h[0].verdict);
+            EXPECT_EQ(h[0].verdict->pass, std::fabs(*e_deg) <= 1.0) << i << ": E = " << *e_deg;
+            passes += h[0].verdict->pass;
+        }
+        // |E| = 0.2 and 0.6 (four devices) are far inside the limit, 1.4 (two) far outside.
+        EXPECT_GE(passes, 4);
+        EXPECT_LE(passes, 6);
+    }
+    j["duts"].push_back({{"slot", "I"}, {"channel", 0}});
+    const auto nine = config::load_station(j.dump(), "(nine)");
+    EXPECT_FALSE(nine.station);
+    ASSERT_FALSE(nine.errors.empty());
+    EXPECT_NE(nine.errors.front().find("duts: must list 1 to 8 DUT slots, not 9"), std::string::npos) << nine.errors.front();
+    fs::remove_all(tmpl);
+}
