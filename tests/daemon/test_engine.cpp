@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <thread>
 
 #include "files.hpp"
@@ -102,6 +103,21 @@ protected:
 };
 
 const double kTruth[] = {0.42, 0.74, 0.46};
+
+// An engine of its own on `station`: the store file, the bench on `clock`
+// (building it must succeed), preflight not yet run.
+struct OwnEngine {
+    db::Store store;
+    Bench bench;
+    std::unique_ptr<Engine> engine;
+    OwnEngine(const config::Station& station, drv::Clock& clock, const std::string& db_path, db::OpenOptions o = {})
+        : store(db::Store::open(db_path, o)) {
+        std::vector<std::string> errors;
+        bench = Bench::build(station, clock, errors);
+        if (!errors.empty()) throw std::runtime_error(errors.front());
+        engine = std::make_unique<Engine>(station, bench, store, clock, "test");
+    }
+};
 
 }  // namespace
 
@@ -305,12 +321,8 @@ TEST(EnginePreflight, ReportsEveryUnreachableDeviceAtOnce) {
     ASSERT_NE(mkdtemp(tmpl), nullptr);
     {
         drv::SteadyClock clock;
-        auto store = db::Store::open(std::string(tmpl) + "/t.db");
-        std::vector<std::string> errors;
-        auto bench = Bench::build(*loaded.station, clock, errors);
-        ASSERT_TRUE(errors.empty());
-        Engine engine(*loaded.station, bench, store, clock, "test");
-        const auto problems = engine.preflight();
+        OwnEngine own(*loaded.station, clock, std::string(tmpl) + "/t.db");
+        const auto problems = own.engine->preflight();
         ASSERT_EQ(problems.size(), 2u);  // fixture and inclinometer; the sim accelerometer is fine
         EXPECT_NE(problems[0].find("fixture (modbus_tcp 127.0.0.1:1 unit 2): connect to 127.0.0.1:1: Connection refused"),
                   std::string::npos)
@@ -346,11 +358,10 @@ TEST(EngineMonteCarlo, SineFitIsUnbiasedWithHonestUncertaintyOverSeeds) {
         auto loaded = config::load_station(j.dump(), "(mc)");
         ASSERT_TRUE(loaded.station) << loaded.errors.front();
         drv::VirtualClock clock;
-        auto store = db::Store::open((dir / ("mc" + std::to_string(k) + ".db")).string(), {.durable = false});
-        std::vector<std::string> errors;
-        auto bench = Bench::build(*loaded.station, clock, errors);
-        ASSERT_TRUE(errors.empty()) << errors.front();
-        Engine engine(*loaded.station, bench, store, clock, "test");
+        OwnEngine own(*loaded.station, clock, (dir / ("mc" + std::to_string(k) + ".db")).string(),
+                      db::OpenOptions{.durable = false});
+        auto& engine = *own.engine;
+        auto& store = own.store;
         ASSERT_TRUE(engine.preflight().empty());
         const auto run = engine.start({{"MA6", "MA7", "MA8"}, "MC", "MA-100", j["profiles"][0]["name"], "mc", 0, std::nullopt});
         ASSERT_TRUE(engine.wait_idle(120.0));
@@ -409,11 +420,9 @@ TEST(EngineEightDuts, SweepTogetherWithResultsPerDevice) {
     ASSERT_NE(mkdtemp(tmpl), nullptr);
     drv::VirtualClock clock;
     {
-        auto store = db::Store::open(std::string(tmpl) + "/t.db");
-        std::vector<std::string> errors;
-        auto bench = Bench::build(*loaded.station, clock, errors);
-        ASSERT_TRUE(errors.empty()) << errors.front();
-        Engine engine(*loaded.station, bench, store, clock, "test");
+        OwnEngine own(*loaded.station, clock, std::string(tmpl) + "/t.db");
+        auto& engine = *own.engine;
+        auto& store = own.store;
         ASSERT_TRUE(engine.preflight().empty());
         const auto run = engine.start({serials, "L8", "MA-100", "quick", "alice", 0, std::nullopt});
         ASSERT_TRUE(engine.wait_idle(120.0));
