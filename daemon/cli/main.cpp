@@ -13,6 +13,12 @@ using namespace tiltbench;
 int main(int argc, char** argv) {
     CLI::App app{"tiltbench: input-axis misalignment of MEMS accelerometers from tilt sweeps"};
     app.require_subcommand(1);
+    app.footer("Examples:\n"
+               "  tiltbench sweep start --device MA6 --device MA7 --lot L2015-06 --part MA-100   start and follow a sweep\n"
+               "  tiltbench prompt done                       take the point now (manual fixture)\n"
+               "  tiltbench lot show L2015-06                 statistics per estimator, yield, outliers\n"
+               "  tiltbench analyze sweep.csv --column all    every estimator on a CSV file, offline\n"
+               "`tiltbench COMMAND --help` explains a command and its exit codes.");
 
     daemon::AnalyzeArgs an;
     auto& rq = an.request;
