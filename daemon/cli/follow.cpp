@@ -244,14 +244,15 @@ std::string bar_text(const View& v, bool keys) {
                       keys ? "   [Enter: take the point now · a: abort]" : "");
         return b;
     }
-    constexpr int kWidth = 24;
+    constexpr int kWidth = 16;
     const int filled = v.total > 0 ? v.point * kWidth / v.total : 0;
     const std::string bar = "[" + std::string(static_cast<std::size_t>(filled), '#') + std::string(static_cast<std::size_t>(kWidth - filled), '-') + "]";
     const double el = v.elapsed_now_s();
     std::string left = "";
-    if (v.point > 0 && v.total > v.point) left = ", ~" + clock_text(el / v.point * (v.total - v.point)) + " left";
-    std::snprintf(b, sizeof b, "%s %d/%d  %s → %s  %s  %s elapsed%s", bar.c_str(), v.point, v.total, deg(v.target_deg).c_str(),
-                  deg(v.angle_deg, "%+.2f°").c_str(), v.state.c_str(), clock_text(el).c_str(), left.c_str());
+    if (v.point > 0 && v.total > v.point) left = " (~" + clock_text(el / v.point * (v.total - v.point)) + " left)";
+    // "now → target": where the inclinometer is, and where the point is taken.
+    std::snprintf(b, sizeof b, "%s %d/%d %s → %s %s %s%s", bar.c_str(), v.point, v.total, deg(v.angle_deg, "%+.2f°").c_str(),
+                  deg(v.target_deg).c_str(), v.state.c_str(), clock_text(el).c_str(), left.c_str());
     return b;
 }
 

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <regex>
 #include <thread>
 
 #include "daemon_process.hpp"
@@ -71,7 +72,10 @@ TEST_F(Prompt, PointsAreTakenWhenTheReadingSettlesWithTheProgressBar) {
     ASSERT_TRUE(p->wait_for("] 1/5")) << p->screen();  // the progress bar, redrawn in place
     EXPECT_EQ(p->wait_exit(60), 0) << p->screen();
     for (int k = 1; k <= 5; ++k) EXPECT_NE(p->screen().find("prompt " + std::to_string(k) + ": settled"), std::string::npos) << k;
-    EXPECT_NE(p->screen().find("\r\x1b[K["), std::string::npos);  // drawn over itself, not scrolled
+    // The bar is drawn over itself (\r, erase line), not scrolled: point k of n, now → target, state, time.
+    EXPECT_TRUE(std::regex_search(p->screen(), std::regex("\r\x1b\\[K\\[#+-*\\] [1-5]/5 [-+][0-9.]+° → [-+][0-9.]+° "
+                                                          "(moving|settling|sampling|analysing) [0-9]{2}:[0-9]{2}")))
+        << p->screen();
     EXPECT_NE(p->screen().find("H3: 5 points, completed"), std::string::npos) << p->screen();
     EXPECT_EQ(run_state(1)["state"], "completed");
 }
