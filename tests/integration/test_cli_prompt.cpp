@@ -187,3 +187,17 @@ TEST_F(Prompt, PromptCommandsAndFollowWithoutATerminal) {
     EXPECT_EQ(f.find("\x1b["), std::string::npos);  // no terminal escapes in plain output
     EXPECT_NE(f.find("H1: 5 points, completed"), std::string::npos) << f;
 }
+
+// The daemon going away while a run is followed: the follower says so and
+// exits 3 (unreachable) at its next check of the run, and does not hang.
+TEST_F(Prompt, FollowEndsWhenTheDaemonGoes) {
+    start(3.0);  // waits at its first prompt
+    auto p = std::make_unique<PtyProcess>(std::vector<std::string>{
+        TILTBENCH_CLI, "sweep", "start", "--device", "H1", "--lot", "LP", "--part", "MA-100", "--url", url_, "--token-file",
+        (dir_ / "token").string()});
+    ASSERT_TRUE(p->wait_for("prompt 1: Tilt to")) << p->screen();
+    EXPECT_EQ(d_->terminate(), 0);
+    EXPECT_EQ(p->wait_exit(20), 3) << p->screen();  // -1 would be a hang
+    EXPECT_NE(p->screen().find("cannot reach tiltbenchd at " + url_), std::string::npos) << p->screen();
+    EXPECT_TRUE(p->cooked());
+}
