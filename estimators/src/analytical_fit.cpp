@@ -200,6 +200,7 @@ Estimate detail::analytical_fit(const Sweep& s, const detail::Trig& t, const Ana
                 {"offset_uncertainty_v", std::sqrt(sigma2 * inv(0, 0))},
                 {"sine_fit_sensitivity_v_per_g", ph.amplitude},
                 {"newton_iterations", static_cast<double>(iterations + 1)}};
+    detail::add_degrees_of_freedom(e, lin.dof);
     char buf[240];
     if (opt.sensitivity_v_per_g) {
         std::snprintf(buf, sizeof buf, "sensitivity %.5g V/g as given", b);

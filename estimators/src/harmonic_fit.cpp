@@ -45,6 +45,7 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     e.residual_rms_v = std::sqrt(full.rss_v2 / static_cast<double>(s.size()));
     e.values.push_back({"residual_sigma_v", std::sqrt(full.rss_v2 / full.dof)});
     if (s.weighted()) e.values.push_back({"chi2_per_dof", full.sigma2});
+    detail::add_degrees_of_freedom(e, full.dof);
 
     const double alpha = ph.phase_rad;  // θ + α is the argument of g
     const double b = ph.amplitude;

@@ -5,9 +5,11 @@
 
 #include <Eigen/Dense>
 #include <cmath>
+#include <cstdio>
 #include <vector>
 
 #include "tiltbench/estimators/model.hpp"
+#include "tiltbench/estimators/result.hpp"
 #include "tiltbench/estimators/sweep.hpp"
 
 namespace tiltbench::est::detail {
@@ -122,6 +124,67 @@ Phase fundamental_phase(const LinearFit<K>& f) {
     const Eigen::Matrix2d c = f.cov.template block<2, 2>(1, 1);
     return {b, std::sqrt(std::max(0.0, g_amp.dot(c * g_amp))), std::atan2(q, p),
             std::sqrt(std::max(0.0, g_phase.dot(c * g_phase)))};
+}
+
+// A u(E) from σ̂ on `dof` residual degrees of freedom: (Ê − E)/u follows
+// Student's t, not the normal law, so ±u covers less than 68 % when the
+// points are few.
+//
+// P(|T| ≤ t) for integer ν (Abramowitz & Stegun 26.7.3–4), θ = atan(t/√ν):
+//   ν odd:  (2/π)[θ + sin θ (cos θ + (2/3) cos³θ + … + (2·4⋯(ν−3))/(1·3⋯(ν−2)) cos^(ν−2) θ)]
+//   ν even: sin θ [1 + (1/2) cos²θ + … + (1·3⋯(ν−3))/(2·4⋯(ν−2)) cos^(ν−2) θ]
+inline double student_t_central(double t, int nu) {
+    const double th = std::atan(t / std::sqrt(static_cast<double>(nu))), c = std::cos(th), sn = std::sin(th);
+    double term = 1.0, sum = 0.0;
+    if (nu % 2 == 1) {
+        if (nu == 1) return 2.0 * th / kPi;
+        term = c;
+        sum = c;
+        for (int k = 3; k <= nu - 2; k += 2) sum += term *= c * c * (k - 1) / k;
+        return 2.0 / kPi * (th + sn * sum);
+    }
+    sum = 1.0;
+    for (int k = 2; k <= nu - 2; k += 2) sum += term *= c * c * (k - 1) / k;
+    return sn * sum;
+}
+
+// The two-sided 95 % factor t(0.975; ν): bisection on the exact law below 30
+// degrees of freedom; above, its Cornish–Fisher series in 1/ν (A&S 26.7.5,
+// within 1e-6 there): t ≈ z + (z³ + z)/(4ν) + (5z⁵ + 16z³ + 3z)/(96ν²)
+//                          + (3z⁷ + 19z⁵ + 17z³ − 15z)/(384ν³).
+inline double student_t_975(int dof) {
+    constexpr double z = 1.959963984540054;
+    if (dof >= 30) {
+        const double v = dof, z2 = z * z, z3 = z2 * z, z5 = z3 * z2, z7 = z5 * z2;
+        return z + (z3 + z) / (4 * v) + (5 * z5 + 16 * z3 + 3 * z) / (96 * v * v) +
+               (3 * z7 + 19 * z5 + 17 * z3 - 15 * z) / (384 * v * v * v);
+    }
+    double lo = z, hi = 20.0;  // t(0.975; 1) = 12.7
+    for (int i = 0; i < 60; ++i) {
+        const double mid = 0.5 * (lo + hi);
+        (student_t_central(mid, dof) < 0.95 ? lo : hi) = mid;
+    }
+    return 0.5 * (lo + hi);
+}
+
+// Below this many residual degrees of freedom the 95 % factor is noted.
+inline constexpr int kFewDof = 30;
+
+// The degrees of freedom and the 95 % coverage factor with the estimate, and
+// a note when they are few enough to matter.
+inline void add_degrees_of_freedom(Estimate& e, int dof) {
+    if (dof < 1) return;
+    const double k95 = student_t_975(dof);
+    e.values.push_back({"residual_dof", static_cast<double>(dof)});
+    e.values.push_back({"coverage_factor_95", k95});
+    if (dof < kFewDof) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf,
+                      "u(E) rests on %d residual degrees of freedom: a 95 %% interval is +/-%.2f u (Student t), "
+                      "not +/-1.96 u",
+                      dof, k95);
+        e.notes.push_back(buf);
+    }
 }
 
 }  // namespace tiltbench::est::detail

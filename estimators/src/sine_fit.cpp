@@ -42,6 +42,7 @@ Estimate detail::sine_fit(const Sweep& s, const detail::Trig& t) {
     if (s.weighted()) e.values.push_back({"chi2_per_dof", f.sigma2});
     e.values.push_back({"offset_uncertainty_v", std::sqrt(f.cov(0, 0))});
     e.values.push_back({"sensitivity_uncertainty_v_per_g", ph.amplitude_u});
+    detail::add_degrees_of_freedom(e, f.dof);
     return e;
 }
 

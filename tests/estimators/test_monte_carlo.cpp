@@ -159,3 +159,41 @@ TEST(MonteCarlo, BootstrapUncertaintyOfTheDerivativeMethodsIsRealistic) {
     EXPECT_GT(r_ratio, 1 / 1.5);
     EXPECT_LT(r_ratio, 1.5);
 }
+
+// A short sweep (13 points, 10 residual degrees of freedom): ±u covers less
+// than 68 % (Student t), and the coverage factor the fit reports makes a 95 %
+// interval that does cover 95 %. The factor itself against t tables.
+TEST(MonteCarlo, FewPointsCarryTheirStudentTCoverageFactor) {
+    auto factor = [](double from, double to, double step) {
+        const auto e = est::sine_fit(prepared(synth_channel(paper_sensor(kTrueE), from, to, step, kPaperNoiseV, 3)));
+        EXPECT_TRUE(e.ok);
+        const auto* k = e.value("coverage_factor_95");
+        return std::pair{k ? k->value : NAN, e.notes};
+    };
+    // t(0.975; ν) for ν = 3, 10, 30 and 198 (tables: 3.18245, 2.22814, 2.04227, 1.97202)
+    EXPECT_NEAR(factor(-110, 90, 40).first, 3.18245, 1e-5);     // 6 points
+    const auto [k10, notes10] = factor(-110, 70, 15);            // 13 points
+    EXPECT_NEAR(k10, 2.22814, 1e-5);
+    ASSERT_FALSE(notes10.empty());
+    EXPECT_NE(notes10.back().find("10 residual degrees of freedom: a 95 % interval is +/-2.23 u"), std::string::npos)
+        << notes10.back();
+    EXPECT_NEAR(factor(-110, 90, 200.0 / 32).first, 2.04227, 1e-5);  // 33 points
+    const auto [k198, notes198] = factor(-110, 90, 200.0 / 200);     // 201 points: no note
+    EXPECT_NEAR(k198, 1.97202, 1e-5);
+    for (const auto& n : notes198) EXPECT_EQ(n.find("degrees of freedom"), std::string::npos) << n;
+
+    int in1 = 0, in95 = 0;
+    constexpr int kRuns = 4000;
+    for (int k = 0; k < kRuns; ++k) {
+        const auto e = est::sine_fit(prepared(synth_channel(paper_sensor(kTrueE), -110, 70, 15, kPaperNoiseV,
+                                                            kSeedBase + 7000 + static_cast<std::uint64_t>(k))));
+        ASSERT_TRUE(e.ok);
+        const double z = std::fabs(e.misalignment_deg - kTrueE) / e.uncertainty_deg;
+        in1 += z <= 1.0;
+        in95 += z <= e.value("coverage_factor_95")->value;
+    }
+    std::printf("13-point sweeps: ±u covers %.1f %% (t(10): 65.9 %%), ±k95·u covers %.1f %%\n", 100.0 * in1 / kRuns,
+                100.0 * in95 / kRuns);
+    EXPECT_NEAR(static_cast<double>(in95) / kRuns, 0.95, 0.012);  // 3.5σ of a binomial at 4000
+    EXPECT_LT(static_cast<double>(in1) / kRuns, 0.683);
+}
