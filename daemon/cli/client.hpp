@@ -41,6 +41,7 @@ public:
         cli_.set_read_timeout(30, 0);
         cli_.set_tcp_nodelay(true);
     }
+    const std::string& url() const { return a_.url; }
     // The daemon's version must match this CLI's major.minor.
     int check_version() {
         auto r = cli_.Get("/api/v1/health");
@@ -101,10 +102,6 @@ private:
              << "  is it running? start it with `systemctl start tiltbenchd`, or `tiltbenchd` for the simulated bench\n";
         return kRemoteUnreachable;
     }
-public:
-    const std::string& url() const { return a_.url; }
-
-private:
     const RemoteArgs& a_;
     std::ostream& err_;
     httplib::Client cli_;
@@ -116,8 +113,8 @@ private:
 // keys when stdin is a terminal (Enter takes the point, `a` aborts, Ctrl-C
 // asks abort or detach). Prints the result table (or JSON) at the end.
 // Returns kRemoteOk (completed), kRemoteRunEnded, kRemoteDetached or a
-// client error's code.
-int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, std::ostream& err);
+// client error's code (the client has said why on its error stream).
+int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out);
 
 // The result table of a run: every estimator per device, points, verdict.
 void print_run(const json& run, std::ostream& out);

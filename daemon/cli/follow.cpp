@@ -142,6 +142,11 @@ struct OpenPrompt {
     bool within = false;
 };
 
+// From GET /prompts/current or a "prompt" event.
+OpenPrompt prompt_of(const json& j) {
+    return {j.value("id", 0LL), j.value("text", ""), j.value("target_deg", 0.0), j.value("tolerance_deg", 0.0), std::nullopt, false};
+}
+
 // What the follower knows of the run.
 struct View {
     std::string state;
@@ -258,7 +263,7 @@ std::string bar_text(const View& v, bool keys) {
 
 }  // namespace
 
-int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, [[maybe_unused]] std::ostream& err) {
+int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out) {
     const std::string run_path = "/api/v1/sweeps/" + std::to_string(id);
     EventStream events(c.url());  // subscribe first, then read the state: nothing falls between
     View v;
@@ -270,8 +275,7 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, 
     auto refresh_prompt = [&] {
         const auto p = c.call("GET", "/api/v1/prompts/current", "", true);
         if (p.exit == kRemoteOk && p.body.is_object())
-            v.prompt = OpenPrompt{p.body.value("id", 0LL), p.body.value("text", ""), p.body.value("target_deg", 0.0),
-                                  p.body.value("tolerance_deg", 0.0), std::nullopt, false};
+            v.prompt = prompt_of(p.body);
     };
     refresh_prompt();
 
@@ -309,8 +313,7 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, 
             if (e.type == "progress" && e.data.value("run_id", 0LL) == id) {
                 update(e.data);
             } else if (e.type == "prompt") {
-                v.prompt = OpenPrompt{e.data.value("id", 0LL), e.data.value("text", ""), e.data.value("target_deg", 0.0),
-                                      e.data.value("tolerance_deg", 0.0), std::nullopt, false};
+                v.prompt = prompt_of(e.data);
                 say("prompt " + std::to_string(v.prompt->id) + ": " + v.prompt->text +
                     (keys.active() ? "" : " (`tiltbench prompt done " + std::to_string(v.prompt->id) + "` takes the point now)"));
             } else if (e.type == "prompt_reading" && v.prompt && e.data.value("id", 0LL) == v.prompt->id) {

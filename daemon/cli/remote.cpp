@@ -95,10 +95,10 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             return kRemoteOk;
         }
         if (!a.json) out << "run " << id << " started\n";
-        return remote::follow_run(c, a, id, out, err);
+        return remote::follow_run(c, a, id, out);
     }
-    if (cmd == "sweep follow") return remote::follow_run(c, a, a.id, out, err);
-    if (cmd == "prompt show" || (cmd == "prompt done" || cmd == "prompt abort")) {
+    if (cmd == "sweep follow") return remote::follow_run(c, a, a.id, out);
+    if (cmd.rfind("prompt ", 0) == 0) {  // show, done, abort
         long long pid = a.id;
         if (pid <= 0 || cmd == "prompt show") {
             const auto cur = c.call("GET", "/api/v1/prompts/current");

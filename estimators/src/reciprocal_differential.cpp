@@ -107,16 +107,23 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
     // The peaks are midpoints of the points: the answer moves in steps of the
     // grid, and its uncertainty is at least that of a uniform error over one
     // step, Δ/√12 (with a coarse grid every replicate may agree exactly).
-    auto grid_floor = [&](std::size_t k) { return e.positions[k].values[4].value / std::sqrt(12.0); };
+    auto grid_step = [](const Position& p) {
+        for (const auto& v : p.values)
+            if (v.name == "grid_step_deg") return v.value;
+        return 0.0;
+    };
+    auto grid_floor = [&](std::size_t k) { return grid_step(e.positions[k]) / std::sqrt(12.0); };
     detail::finish_positions(e, s, feats, boot, loc, grid_floor);
-    for (const auto& p : e.positions)
-        if (p.ok && std::isfinite(p.uncertainty_deg) && p.values[4].value / std::sqrt(12.0) > 0.5 * p.uncertainty_deg) {
+    for (std::size_t k = 0; k < e.positions.size(); ++k) {
+        const auto& p = e.positions[k];
+        if (p.ok && std::isfinite(p.uncertainty_deg) && grid_floor(k) > 0.5 * p.uncertainty_deg) {
             char buf[200];
             std::snprintf(buf, sizeof buf,
                           "near %+.0f deg the %.2g deg grid of the points limits this estimate (u includes step/sqrt(12))",
-                          p.near_deg, p.values[4].value);
+                          p.near_deg, grid_step(p));
             e.notes.push_back(buf);
         }
+    }
     return e;
 }
 
