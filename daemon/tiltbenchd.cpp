@@ -18,6 +18,7 @@
 #include <sstream>
 #include <thread>
 
+#include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/api.hpp"
 #include "tiltbench/daemon/commands.hpp"
@@ -114,7 +115,7 @@ int main(int argc, char** argv) {
         if (!listen.empty()) j["api"]["listen"] = listen;
         if (port >= 0) j["api"]["port"] = port == 0 ? 1 : port;  // 0 is bound below
         if (!token_file.empty()) j["api"]["token_file"] = token_file;
-        text = j.dump();
+        text = daemon::json_text(j);
     }
     auto loaded = config::load_station(text, source);
     if (!loaded.station) {

@@ -2,6 +2,7 @@ add_library(tiltbench_estimators STATIC
   src/analytical_fit.cpp
   src/crb.cpp
   src/differential.cpp
+  src/format.cpp
   src/harmonic_fit.cpp
   src/model.cpp
   src/reciprocal_differential.cpp

@@ -7,6 +7,7 @@ add_executable(test_estimators
   estimators/test_estimator_details.cpp
   estimators/test_monte_carlo.cpp
   estimators/test_crb_reversal_stackup.cpp
+  estimators/test_hostile_input.cpp
 )
 target_include_directories(test_estimators PRIVATE support)
 target_link_libraries(test_estimators PRIVATE tiltbench_estimators GTest::gtest_main)

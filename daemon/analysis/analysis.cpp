@@ -103,6 +103,10 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
     return out;
 }
 
+std::string json_text(const nlohmann::json& j, int indent) {
+    return j.dump(indent, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
 nlohmann::json estimate_json(const est::Estimate& e) {
     using nlohmann::json;
     json j;

@@ -1,4 +1,5 @@
 // REST routes. (httplib.h pulls in <resolv.h>: no Eigen in this file.)
+#include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/daemon/api.hpp"
 
 #include <httplib.h>
@@ -53,7 +54,7 @@ const Route kRoutes[] = {
 
 void reply(httplib::Response& res, int status, const json& body) {
     res.status = status;
-    res.set_content(body.dump(), "application/json");
+    res.set_content(json_text(body), "application/json");
 }
 void error(httplib::Response& res, int status, const std::string& code, const std::string& detail) {
     reply(res, status, {{"error", code}, {"detail", detail}});
@@ -119,7 +120,7 @@ struct Api::Impl final : drv::PromptListener {
     void emit(const std::string& type, const json& data) {
         {
             std::lock_guard<std::mutex> lock(ev_mu);
-            events.emplace_back(next_event++, "event: " + type + "\ndata: " + data.dump() + "\n\n");
+            events.emplace_back(next_event++, "event: " + type + "\ndata: " + json_text(data) + "\n\n");
             while (events.size() > kEventBacklog) events.pop_front();
         }
         ev_cv.notify_all();

@@ -69,7 +69,7 @@ int cmd_analyze(AnalyzeArgs args, std::ostream& out, std::ostream& err) {
         return kExitBadInput;
     }
     if (args.json)
-        out << report_json(*outcome.report).dump(2) << "\n";
+        out << json_text(report_json(*outcome.report), 2) << "\n";
     else
         out << report_text(*outcome.report);
     return kExitOk;
@@ -93,7 +93,7 @@ int cmd_stackup(const StackupArgs& args, std::ostream& out, std::ostream& err) {
             layers.push_back({{"name", r.name},
                               {"thickness_difference_um", r.thickness_difference_um},
                               {"tilt_deg", r.tilt_deg}});
-        out << nlohmann::json{{"file", args.file},
+        out << json_text(nlohmann::json{{"file", args.file},
                               {"layers", layers},
                               {"worst_case_deg", s.worst_case_deg},
                               {"rss_deg", s.rss_deg},
@@ -101,8 +101,7 @@ int cmd_stackup(const StackupArgs& args, std::ostream& out, std::ostream& err) {
                               {"largest_layer", s.largest_layer},
                               {"largest_reversed_deg", s.largest_reversed_deg},
                               {"smallest_layer", s.smallest_layer},
-                              {"smallest_reversed_deg", s.smallest_reversed_deg}}
-                   .dump(2)
+                              {"smallest_reversed_deg", s.smallest_reversed_deg}}, 2)
             << "\n";
         return kExitOk;
     }

@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "client.hpp"
+#include "tiltbench/daemon/analysis.hpp"
 
 namespace tiltbench::daemon::remote {
 namespace {
@@ -284,7 +285,7 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out) 
     auto say = [&](const std::string& s) {
         if (!a.json) screen.line(s);
     };
-    auto post = [&](const std::string& path, const json& body) { return c.call("POST", path, body.dump()).exit; };
+    auto post = [&](const std::string& path, const json& body) { return c.call("POST", path, json_text(body)).exit; };
     if (v.prompt) say("prompt " + std::to_string(v.prompt->id) + ": " + v.prompt->text);
     if (keys.active()) say("keys: Enter takes the point at a prompt, a aborts the run, r resumes a paused one, Ctrl-C asks");
 
@@ -369,7 +370,7 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out) 
     const auto r = c.call("GET", run_path);
     if (r.exit != kRemoteOk) return r.exit;
     if (a.json) {
-        out << r.body.dump(2) << "\n";
+        out << json_text(r.body, 2) << "\n";
     } else {
         const auto& p = r.body.contains("progress") ? r.body["progress"] : json::object();
         if (!p.value("reason", "").empty()) out << "reason: " << p.value("reason", "") << "\n";

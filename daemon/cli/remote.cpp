@@ -4,6 +4,7 @@
 #include <ostream>
 
 #include "client.hpp"
+#include "tiltbench/daemon/analysis.hpp"
 
 namespace tiltbench::daemon {
 
@@ -66,7 +67,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
     const auto& cmd = a.command;
     auto emit = [&](const Answer& ans, auto&& human) {
         if (ans.exit != kRemoteOk) return ans.exit;
-        if (a.json) out << ans.body.dump(2) << "\n";
+        if (a.json) out << json_text(ans.body, 2) << "\n";
         else human(ans.body);
         return kRemoteOk;
     };
@@ -86,11 +87,11 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         if (!a.profile.empty()) body["profile"] = a.profile;
         if (!a.operator_name.empty()) body["operator"] = a.operator_name;
         if (a.partner > 0) body["partner"] = a.partner;
-        const auto started = c.call("POST", "/api/v1/sweeps", body.dump());
+        const auto started = c.call("POST", "/api/v1/sweeps", json_text(body));
         if (started.exit != kRemoteOk) return started.exit;
         const auto id = started.body["id"].get<long long>();
         if (!a.follow) {
-            if (a.json) out << started.body.dump(2) << "\n";
+            if (a.json) out << json_text(started.body, 2) << "\n";
             else out << "run " << id << " started\n";
             return kRemoteOk;
         }
@@ -104,7 +105,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             const auto cur = c.call("GET", "/api/v1/prompts/current");
             if (cur.exit != kRemoteOk) return cur.exit;
             if (cmd == "prompt show") {
-                if (a.json) out << cur.body.dump(2) << "\n";
+                if (a.json) out << json_text(cur.body, 2) << "\n";
                 else {
                     char buf[200];
                     std::snprintf(buf, sizeof buf, "prompt %lld: %s (now %+.2f deg, within %.2f deg for %.1f s takes the point)\n",
@@ -117,7 +118,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             pid = cur.body.value("id", 0LL);
         }
         const std::string action = cmd == "prompt done" ? "done" : "abort";
-        return emit(c.call("POST", "/api/v1/prompts/" + std::to_string(pid), json{{"action", action}}.dump()), [&](const json&) {
+        return emit(c.call("POST", "/api/v1/prompts/" + std::to_string(pid), json_text(json{{"action", action}})), [&](const json&) {
             out << "prompt " << pid << ": " << (action == "done" ? "point taken" : "aborted, the run stops") << "\n";
         });
     }

@@ -1,6 +1,7 @@
 #include "tiltbench/drivers/prompt.hpp"
 #include "tiltbench/daemon/engine.hpp"
 
+#include "tiltbench/estimators/format.hpp"
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -183,7 +184,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
         const auto lot = store_.ensure_lot(rq.lot, rq.part_number);
         std::vector<std::int64_t> device_ids;
         for (const auto& serial : rq.devices) device_ids.push_back(store_.ensure_device(serial, lot, rq.part_number));
-        db::RunInfo info{station, fixture, rq.operator_name, profile_name, station_.effective.dump(), version_, ""};
+        db::RunInfo info{station, fixture, rq.operator_name, profile_name, json_text(station_.effective), version_, ""};
         run->id = store_.begin_run(info);
         for (std::size_t i = 0; i < device_ids.size(); ++i)
             run->sweeps.push_back(store_.begin_sweep({run->id, device_ids[i], station_.duts[i].slot, rq.orientation_deg,
@@ -373,8 +374,8 @@ Engine::PointResult Engine::take_point(int seq) {
             double spread = 0, drift = 0;
             for (;;) {
                 if (settle_io.expired()) {
-                    char buf[200];
-                    std::snprintf(buf, sizeof buf, "did not settle at %+.2f deg within %.1f s (deviation %.3f deg, drift %.3f deg/s)",
+                    std::string buf;
+                    buf = strformat("did not settle at %+.2f deg within %.1f s (deviation %.3f deg, drift %.3f deg/s)",
                                   target, st.timeout_s, spread, drift);
                     throw drv::DriverError(drv::ErrorKind::timeout, bench_.inclinometer->name(), buf);
                 }
@@ -449,8 +450,8 @@ Engine::PointResult Engine::take_point(int seq) {
             if (stopping) return PointResult::stop_requested;  // the point in progress is dropped
             last_error = e.what();
             if (attempt < kRetries) {
-                char buf[64];
-                std::snprintf(buf, sizeof buf, " (retry %d of %d)", attempt + 1, kRetries);
+                std::string buf;
+                buf = strformat(" (retry %d of %d)", attempt + 1, kRetries);
                 {
                     std::lock_guard<std::mutex> lock(mu_);
                     progress_.reason = last_error + buf;
@@ -469,8 +470,8 @@ Engine::PointResult Engine::take_point(int seq) {
             return PointResult::halted;
         }
     }
-    char buf[96];
-    std::snprintf(buf, sizeof buf, "point %d at %+.2f deg failed %d times: ", seq, target, kRetries + 1);
+    std::string buf;
+    buf = strformat("point %d at %+.2f deg failed %d times: ", seq, target, kRetries + 1);
     set_state(State::paused, buf + last_error);
     return PointResult::halted;
 }
@@ -514,7 +515,7 @@ void Engine::analyse() {
                 auto j = estimate_json(e);
                 j["noise_v"] = a.noise_v;
                 j["crb_deg"] = a.crb.crb_deg;
-                r.result_json = j.dump();
+                r.result_json = json_text(j);
                 rows.push_back(std::move(r));
             }
             std::optional<db::Verdict> verdict;
@@ -550,7 +551,7 @@ void Engine::analyse() {
                                         {"device_uncertainty_deg", rv.device_uncertainty_deg},
                                         {"fixture_offset_deg", rv.fixture_offset_deg},
                                         {"fixture_uncertainty_deg", rv.fixture_uncertainty_deg}};
-                    rows.push_back({"reversal", true, rv.device_misalignment_deg, rv.device_uncertainty_deg, j.dump()});
+                    rows.push_back({"reversal", true, rv.device_misalignment_deg, rv.device_uncertainty_deg, json_text(j)});
                     const auto fixture = store_.ensure_fixture(store_.ensure_station(station_.name), station_.fixture_name);
                     store_.record_fixture_offset(fixture, rv.fixture_offset_deg, rv.fixture_uncertainty_deg, id, other.id);
                     break;

@@ -1,5 +1,6 @@
 #include "tiltbench/estimators/analytical_fit.hpp"
 
+#include "tiltbench/estimators/format.hpp"
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>
@@ -42,10 +43,9 @@ FlipSensitivity flip_sensitivity(const Sweep& s) {
     const double minus = wrap180_deg(-90.0 - s.nominal_phase_deg);
     const long ip = nearest_within(s, plus, kFlipToleranceDeg);
     const long im = nearest_within(s, minus, kFlipToleranceDeg);
-    char buf[240];
+    std::string buf;
     if (ip < 0 || im < 0) {
-        std::snprintf(buf, sizeof buf,
-                      "no sensitivity given and the sweep has no point within %.0f deg of the %s g flip point "
+        buf = strformat("no sensitivity given and the sweep has no point within %.0f deg of the %s g flip point "
                       "(%+.1f deg): give the sensitivity (--sensitivity V_PER_G)",
                       kFlipToleranceDeg, ip < 0 ? "+1" : "-1", ip < 0 ? plus : minus);
         f.error = buf;
@@ -58,8 +58,7 @@ FlipSensitivity flip_sensitivity(const Sweep& s) {
     f.sensitivity_v_per_g =
         (s.output_v[static_cast<std::size_t>(ip)] - s.output_v[static_cast<std::size_t>(im)]) / 2.0;
     if (!(f.sensitivity_v_per_g > 0.0)) {
-        std::snprintf(buf, sizeof buf,
-                      "the flip points give a sensitivity of %.4g V/g (output at +1 g not above -1 g): check the "
+        buf = strformat("the flip points give a sensitivity of %.4g V/g (output at +1 g not above -1 g): check the "
                       "nominal phase or give the sensitivity",
                       f.sensitivity_v_per_g);
         f.error = buf;
@@ -71,8 +70,8 @@ FlipSensitivity flip_sensitivity(const Sweep& s) {
 
 Estimate detail::analytical_fit(const Sweep& s, const detail::Trig& t, const AnalyticalOptions& opt) {
     if (s.arc_deg() < kAnalyticalMinArcDeg) {
-        char buf[160];
-        std::snprintf(buf, sizeof buf, "the sweep spans %.1f deg; analytical_fit needs at least %.0f deg",
+        std::string buf;
+        buf = strformat("the sweep spans %.1f deg; analytical_fit needs at least %.0f deg",
                       s.arc_deg(), kAnalyticalMinArcDeg);
         return Estimate::failed(kAnalyticalFit, Failure::not_applicable, buf);
     }
@@ -201,17 +200,16 @@ Estimate detail::analytical_fit(const Sweep& s, const detail::Trig& t, const Ana
                 {"sine_fit_sensitivity_v_per_g", ph.amplitude},
                 {"newton_iterations", static_cast<double>(iterations + 1)}};
     detail::add_degrees_of_freedom(e, lin.dof);
-    char buf[240];
+    std::string buf;
     if (opt.sensitivity_v_per_g) {
-        std::snprintf(buf, sizeof buf, "sensitivity %.5g V/g as given", b);
+        buf = strformat("sensitivity %.5g V/g as given", b);
     } else {
-        std::snprintf(buf, sizeof buf, "sensitivity %.5g V/g from the flip points at %+.1f and %+.1f deg", b,
+        buf = strformat("sensitivity %.5g V/g from the flip points at %+.1f and %+.1f deg", b,
                       flip.plus_1g_angle_deg, flip.minus_1g_angle_deg);
     }
     e.notes.push_back(buf);
     if (std::fabs(b - ph.amplitude) > kSensitivityMismatchSigmas * std::hypot(ph.amplitude_u, u_b)) {
-        std::snprintf(buf, sizeof buf,
-                      "the sensitivity used (%.5g V/g) differs from the data's own amplitude (%.5g +- %.2g V/g): "
+        buf = strformat("the sensitivity used (%.5g V/g) differs from the data's own amplitude (%.5g +- %.2g V/g): "
                       "E is biased accordingly",
                       b, ph.amplitude, ph.amplitude_u);
         e.notes.push_back(buf);

@@ -3,6 +3,7 @@
 // uncertainty.
 #pragma once
 
+#include "tiltbench/estimators/format.hpp"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -31,7 +32,11 @@ struct Feature {
 // 360° across a long tumble).
 inline std::vector<Feature> features_in(const Sweep& s, bool with_slope_peaks, double margin_deg) {
     std::vector<Feature> out;
-    const double lo = s.angle_deg.front() - margin_deg, hi = s.angle_deg.back() + margin_deg;
+    // Within the bounds prepare_sweep() holds angles to, so that the number of
+    // features (and of plans) stays a handful whatever the data say.
+    const double bound = kMaxAbsAngleDeg + std::min(std::fabs(margin_deg), kMaxAbsAngleDeg);
+    const double lo = std::max(s.angle_deg.front() - margin_deg, -bound);
+    const double hi = std::min(s.angle_deg.back() + margin_deg, bound);
     const double bases[] = {-90.0, 0.0, 90.0, 180.0};
     for (double base : bases) {
         const bool extremum = base == -90.0 || base == 90.0;
@@ -60,9 +65,8 @@ inline Zone search_zone(const Feature& f, double half_width_deg, double have_lo,
     return {lo <= f.nominal_deg - margin && hi >= f.nominal_deg + margin, lo, hi, have_lo, have_hi};
 }
 inline std::string zone_error(const Feature& f, double half_width_deg, const Zone& z, const char* have) {
-    char buf[300];
-    std::snprintf(buf, sizeof buf,
-                  "the sweep does not reach the %s near %+.0f deg: the search needs %+.1f to %+.1f deg (at least "
+    std::string buf;
+    buf = strformat("the sweep does not reach the %s near %+.0f deg: the search needs %+.1f to %+.1f deg (at least "
                   "%+.1f to %+.1f), %s %+.1f to %+.1f deg",
                   f.extremum ? "extremum" : "slope peak", f.nominal_deg, f.nominal_deg - half_width_deg,
                   f.nominal_deg + half_width_deg, f.nominal_deg - std::min(kMinZoneHalfWidthDeg, half_width_deg),
@@ -148,9 +152,8 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
             p.values.push_back({"bootstrap_success_fraction", success});
             reliable = success >= kMinReplicateSuccess && std::isfinite(p.uncertainty_deg);
             if (!reliable) {
-                char buf[200];
-                std::snprintf(buf, sizeof buf,
-                              "near %+.1f deg only %.0f%% of bootstrap replicates located the %s: "
+                std::string buf;
+                buf = strformat("near %+.1f deg only %.0f%% of bootstrap replicates located the %s: "
                               "its uncertainty is underestimated",
                               p.near_deg, 100.0 * success, p.feature.c_str());
                 e.notes.push_back(buf);
@@ -176,17 +179,17 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
     e.ok = true;
     e.misalignment_deg = h.misalignment_deg;
     e.uncertainty_deg = h.uncertainty_deg;
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "headline from the %s near %+.1f deg", h.feature.c_str(), h.near_deg);
+    std::string buf;
+    buf = strformat("headline from the %s near %+.1f deg", h.feature.c_str(), h.near_deg);
     e.notes.push_back(buf);
     if (boot.replicates == 0) e.notes.push_back("no bootstrap replicates: uncertainty not estimated");
 }
 
 inline std::string deg_list(const std::vector<double>& xs) {
     std::string out;
-    char buf[32];
+    std::string buf;
     for (double x : xs) {
-        std::snprintf(buf, sizeof buf, "%s%+.2f", out.empty() ? "" : ", ", x);
+        buf = strformat("%s%+.2f", out.empty() ? "" : ", ", x);
         out += buf;
     }
     return out;

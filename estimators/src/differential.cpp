@@ -1,5 +1,6 @@
 #include "tiltbench/estimators/differential.hpp"
 
+#include "tiltbench/estimators/format.hpp"
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>
@@ -183,17 +184,15 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Plan& p
         roots.push_back(root);
         directions.push_back(D(k + 1) > D(k) ? 1 : -1);
     }
-    char buf[320];
+    std::string buf;
     if (roots.empty()) {
-        std::snprintf(buf, sizeof buf,
-                      "%s does not change sign within %+.1f..%+.1f deg: no %s there (|E| too large?)", dname, lo,
+        buf = strformat("%s does not change sign within %+.1f..%+.1f deg: no %s there (|E| too large?)", dname, lo,
                       hi, f.extremum ? "extremum" : "slope peak");
         p.error = buf;
         return p;
     }
     if (roots.size() > 1) {
-        std::snprintf(buf, sizeof buf,
-                      "%zu sign changes of %s near %+.0f deg (at %s deg): noise; widen the window (now %d points)",
+        buf = strformat("%zu sign changes of %s near %+.0f deg (at %s deg): noise; widen the window (now %d points)",
                       roots.size(), dname, f.nominal_deg, detail::deg_list(roots).c_str(), o.window_points);
         p.error = buf;
         return p;
@@ -204,8 +203,7 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Plan& p
     const double base = wrap180_deg(f.nominal_deg + s.nominal_phase_deg);
     const int expected = (f.extremum ? (base < 0 ? 1 : -1) : (std::fabs(base) < 90.0 ? -1 : 1));
     if (directions.front() != expected) {
-        std::snprintf(buf, sizeof buf,
-                      "%s crosses zero the wrong way at %+.2f deg for the %s near %+.0f deg: "
+        buf = strformat("%s crosses zero the wrong way at %+.2f deg for the %s near %+.0f deg: "
                       "check the nominal phase",
                       dname, roots.front(), f.extremum ? "extremum" : "slope peak", f.nominal_deg);
         p.error = buf;
@@ -240,9 +238,8 @@ Estimate differential(const Sweep& s, const DerivativeOptions& o, const Bootstra
         return Estimate::failed(kDifferential, Failure::invalid_input, "bootstrap replicates must be >= 0");
     const auto feats = detail::features_in(s, true, o.search_half_width_deg);
     if (feats.empty()) {
-        char buf[200];
-        std::snprintf(buf, sizeof buf,
-                      "the sweep (%+.1f..%+.1f deg) contains no extremum or slope peak of V",
+        std::string buf;
+        buf = strformat("the sweep (%+.1f..%+.1f deg) contains no extremum or slope peak of V",
                       s.angle_deg.front(), s.angle_deg.back());
         return Estimate::failed(kDifferential, Failure::not_applicable, buf);
     }

@@ -1,5 +1,6 @@
 #include "tiltbench/estimators/harmonic_fit.hpp"
 
+#include "tiltbench/estimators/format.hpp"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -81,19 +82,15 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     e.values.push_back({"second_harmonic_p", p2});
     e.values.push_back({"second_harmonic_significant", significant ? 1.0 : 0.0});
     e.values.push_back({"uncertainty_inflation", inflation});
-    char buf[240];
     if (full.rss_weighted <= floor)
         e.notes.push_back("residuals at rounding level: no test of the harmonics");
     else if (significant)
-        std::snprintf(buf, sizeof buf,
-                      "2nd harmonic significant (p = %.2g, K2 = %.3g /g): sine_fit is biased, trust harmonic_fit",
-                      p2, k2);
+        e.notes.push_back(strformat("2nd harmonic significant (p = %.2g, K2 = %.3g /g): sine_fit is biased, trust harmonic_fit",
+                      p2, k2));
     else
-        std::snprintf(buf, sizeof buf,
-                      "2nd harmonic not significant (p = %.2g): sine_fit is the better estimate, "
+        e.notes.push_back(strformat("2nd harmonic not significant (p = %.2g): sine_fit is the better estimate, "
                       "fitting harmonics costs a factor %.1f in u(E)",
-                      p2, inflation);
-    e.notes.push_back(buf);
+                      p2, inflation));
     return e;
 }
 
@@ -106,8 +103,8 @@ Estimate detail::harmonic_fit(const Sweep& s, const detail::Trig& t, const Harmo
     const double min_arc = kHarmonicMinArcDeg * (opt.highest_harmonic == 3 ? 1.5 : 1.0);
     const std::size_t params = opt.highest_harmonic == 3 ? 7 : 5;
     if (s.arc_deg() < min_arc) {
-        char buf[160];
-        std::snprintf(buf, sizeof buf, "the sweep spans %.1f deg; harmonic_fit up to harmonic %d needs %.0f deg",
+        std::string buf;
+        buf = strformat("the sweep spans %.1f deg; harmonic_fit up to harmonic %d needs %.0f deg",
                       s.arc_deg(), opt.highest_harmonic, min_arc);
         return Estimate::failed(kHarmonicFit, Failure::not_applicable, buf);
     }

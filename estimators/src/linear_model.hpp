@@ -3,6 +3,7 @@
 // by sine_fit, harmonic_fit, analytical_fit (start) and the bootstrap.
 #pragma once
 
+#include "tiltbench/estimators/format.hpp"
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>
@@ -178,9 +179,8 @@ inline void add_degrees_of_freedom(Estimate& e, int dof) {
     e.values.push_back({"residual_dof", static_cast<double>(dof)});
     e.values.push_back({"coverage_factor_95", k95});
     if (dof < kFewDof) {
-        char buf[200];
-        std::snprintf(buf, sizeof buf,
-                      "u(E) rests on %d residual degrees of freedom: a 95 %% interval is +/-%.2f u (Student t), "
+        std::string buf;
+        buf = strformat("u(E) rests on %d residual degrees of freedom: a 95 %% interval is +/-%.2f u (Student t), "
                       "not +/-1.96 u",
                       dof, k95);
         e.notes.push_back(buf);

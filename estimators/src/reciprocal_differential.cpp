@@ -1,5 +1,6 @@
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 
+#include "tiltbench/estimators/format.hpp"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -16,7 +17,7 @@ Position locate(const Sweep& s, const double* v, const Feature& f, double half_w
     p.near_deg = f.nominal_deg;
     p.feature = f.name();
     const std::size_t n = s.size();
-    char buf[260];
+    std::string buf;
     const auto z = detail::search_zone(f, half_width_deg, s.angle_deg.front(), s.angle_deg.back());
     if (!z.covered) {
         p.error = detail::zone_error(f, half_width_deg, z, "the sweep covers");
@@ -46,8 +47,7 @@ Position locate(const Sweep& s, const double* v, const Feature& f, double half_w
         }
     }
     if (std::isnan(m_pos) || std::isnan(m_neg)) {
-        std::snprintf(buf, sizeof buf,
-                      "(dV/dθ)⁻¹ has no asymptote within %+.1f..%+.1f deg: dV/dθ keeps one sign there "
+        buf = strformat("(dV/dθ)⁻¹ has no asymptote within %+.1f..%+.1f deg: dV/dθ keeps one sign there "
                       "(|E| too large?)",
                       lo, hi);
         p.error = buf;
@@ -76,9 +76,8 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
                                 "bootstrap replicates must be >= 0");
     const auto feats = detail::features_in(s, false, o.search_half_width_deg);
     if (feats.empty()) {
-        char buf[200];
-        std::snprintf(buf, sizeof buf,
-                      "the sweep (%+.1f..%+.1f deg) does not reach an extremum of V (near %+.0f or %+.0f deg)",
+        std::string buf;
+        buf = strformat("the sweep (%+.1f..%+.1f deg) does not reach an extremum of V (near %+.0f or %+.0f deg)",
                       s.angle_deg.front(), s.angle_deg.back(), wrap180_deg(-90.0 - s.nominal_phase_deg),
                       wrap180_deg(90.0 - s.nominal_phase_deg));
         return Estimate::failed(kReciprocalDifferential, Failure::not_applicable, buf);
@@ -96,9 +95,8 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
         const bool minimum = wrap180_deg(p.near_deg + s.nominal_phase_deg) < 0;
         const double pos = p.values[0].value, neg = p.values[1].value;
         if (pos != neg && ((neg < pos) != minimum)) {
-            char buf[200];
-            std::snprintf(buf, sizeof buf,
-                          "near %+.0f deg the reciprocal peaks are in reverse order (+ve at %+.1f, -ve at %+.1f "
+            std::string buf;
+            buf = strformat("near %+.0f deg the reciprocal peaks are in reverse order (+ve at %+.1f, -ve at %+.1f "
                           "deg): noise dominates this estimate",
                           p.near_deg, pos, neg);
             e.notes.push_back(buf);
@@ -117,9 +115,8 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
     for (std::size_t k = 0; k < e.positions.size(); ++k) {
         const auto& p = e.positions[k];
         if (p.ok && std::isfinite(p.uncertainty_deg) && grid_floor(k) > 0.5 * p.uncertainty_deg) {
-            char buf[200];
-            std::snprintf(buf, sizeof buf,
-                          "near %+.0f deg the %.2g deg grid of the points limits this estimate (u includes step/sqrt(12))",
+            std::string buf;
+            buf = strformat("near %+.0f deg the %.2g deg grid of the points limits this estimate (u includes step/sqrt(12))",
                           p.near_deg, grid_step(p));
             e.notes.push_back(buf);
         }

@@ -1,5 +1,6 @@
 #include "tiltbench/estimators/sine_fit.hpp"
 
+#include "tiltbench/estimators/format.hpp"
 #include <cmath>
 #include <cstdio>
 
@@ -11,8 +12,8 @@ Estimate detail::sine_fit(const Sweep& s, const detail::Trig& t) {
     if (s.size() < kMinPoints)
         return Estimate::failed(kSineFit, Failure::invalid_input, "fewer than 5 points");
     if (s.arc_deg() < kSineFitMinArcDeg) {
-        char buf[160];
-        std::snprintf(buf, sizeof buf, "the sweep spans %.1f deg; sine_fit needs at least %.0f deg", s.arc_deg(),
+        std::string buf;
+        buf = strformat("the sweep spans %.1f deg; sine_fit needs at least %.0f deg", s.arc_deg(),
                       kSineFitMinArcDeg);
         return Estimate::failed(kSineFit, Failure::not_applicable, buf);
     }
@@ -22,9 +23,8 @@ Estimate detail::sine_fit(const Sweep& s, const detail::Trig& t) {
                                 "the normal equations are singular: the angles do not separate offset and sine");
     const auto ph = detail::fundamental_phase(f);
     if (!(ph.amplitude > kMinAmplitudeSnr * ph.amplitude_u)) {
-        char buf[200];
-        std::snprintf(buf, sizeof buf,
-                      "no sensitivity: the fitted amplitude %.3g V is within %.0f standard uncertainties "
+        std::string buf;
+        buf = strformat("no sensitivity: the fitted amplitude %.3g V is within %.0f standard uncertainties "
                       "(%.3g V) of zero",
                       ph.amplitude, kMinAmplitudeSnr, ph.amplitude_u);
         return Estimate::failed(kSineFit, Failure::invalid_input, buf);

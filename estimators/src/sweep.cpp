@@ -1,5 +1,6 @@
 #include "tiltbench/estimators/sweep.hpp"
 
+#include "tiltbench/estimators/format.hpp"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -7,12 +8,6 @@
 
 namespace tiltbench::est {
 namespace {
-
-std::string fmt(const char* format, double a, double b = 0.0) {
-    char buf[160];
-    std::snprintf(buf, sizeof buf, format, a, b);
-    return buf;
-}
 
 InputError point_error(std::size_t i, const std::string& what) {
     return {"point " + std::to_string(i + 1) + ": " + what, i};
@@ -117,13 +112,19 @@ PreparedSweep prepare_sweep(const Channel& c) {
         return fail({"nominal phase is not a finite number", std::nullopt});
     for (std::size_t i = 0; i < n; ++i) {
         if (!std::isfinite(c.angle_deg[i])) return fail(point_error(i, "angle is not a finite number"));
+        if (std::fabs(c.angle_deg[i]) > kMaxAbsAngleDeg)
+            return fail(point_error(i, strformat("angle %g deg is outside -%g..+%g deg (not an inclinometer reading)",
+                                                 c.angle_deg[i], kMaxAbsAngleDeg, kMaxAbsAngleDeg)));
         if (!std::isfinite(c.output_v[i])) return fail(point_error(i, "output is not a finite number"));
-        if (has_std && !(std::isfinite(c.output_std_v[i]) && c.output_std_v[i] > 0.0))
-            return fail(point_error(i, fmt("output standard deviation %g V is not a positive number",
+        if (std::fabs(c.output_v[i]) > kMaxAbsOutputV)
+            return fail(point_error(i, strformat("output %g V is outside -%g..+%g V (a wrong unit, or a glitch)",
+                                                 c.output_v[i], kMaxAbsOutputV, kMaxAbsOutputV)));
+        if (has_std && !(std::isfinite(c.output_std_v[i]) && c.output_std_v[i] > 0.0 && c.output_std_v[i] <= kMaxAbsOutputV))
+            return fail(point_error(i, strformat("output standard deviation %g V is not a positive number up to the output bound",
                                            c.output_std_v[i])));
-        if (has_count && !(std::isfinite(c.sample_count[i]) && c.sample_count[i] >= 1.0 &&
+        if (has_count && !(std::isfinite(c.sample_count[i]) && c.sample_count[i] >= 1.0 && c.sample_count[i] <= kMaxSampleCount &&
                            c.sample_count[i] == std::floor(c.sample_count[i])))
-            return fail(point_error(i, fmt("sample count %g is not a whole number >= 1", c.sample_count[i])));
+            return fail(point_error(i, strformat("sample count %g is not a whole number from 1 to 1e9", c.sample_count[i])));
     }
 
     bool use_std = has_std;
@@ -131,16 +132,16 @@ PreparedSweep prepare_sweep(const Channel& c) {
         const double fewest = *std::min_element(c.sample_count.begin(), c.sample_count.end());
         if (fewest < kMinSamplesForWeights) {
             use_std = false;
-            out_notes_small_n = fmt("per-point deviations not used as weights: a point averages only %g samples "
+            out_notes_small_n = strformat("per-point deviations not used as weights: a point averages only %g samples "
                                     "(%g needed for a deviation to be trusted); unweighted fit",
                                     fewest, kMinSamplesForWeights);
         } else if (const double p = bartlett_p(c.output_std_v, c.sample_count); p >= kHomogeneityLevel) {
             use_std = false;
-            out_notes_small_n = fmt("per-point deviations agree with one noise level (Bartlett p = %.2g): "
+            out_notes_small_n = strformat("per-point deviations agree with one noise level (Bartlett p = %.2g): "
                                     "unweighted fit (weights estimated from %g samples would only add scatter)",
                                     p, fewest);
         } else {
-            out_notes_small_n = fmt("per-point deviations differ (Bartlett p = %.2g): weighted by 1/sigma^2", p);
+            out_notes_small_n = strformat("per-point deviations differ (Bartlett p = %.2g): weighted by 1/sigma^2", p);
         }
     }
 
@@ -192,7 +193,7 @@ PreparedSweep prepare_sweep(const Channel& c) {
     const double scale = std::max({1.0, std::fabs(*lo), std::fabs(*hi)});
     constexpr double kFlatRelative = 1e-12;
     if (*hi - *lo <= kFlatRelative * scale)
-        return fail({fmt("the signal is flat (every output is %.6g V): no sensitivity to fit", *lo),
+        return fail({strformat("the signal is flat (every output is %.6g V): no sensitivity to fit", *lo),
                      std::nullopt});
     out.sweep = std::move(s);
     return out;

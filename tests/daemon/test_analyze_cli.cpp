@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -206,4 +207,36 @@ TEST_F(Cli, SimulateThenAnalyzeRecoversTheMisalignment) {
                               TILTBENCH_CLI + " analyze - >" + (dir_ / "piped").string() + " 2>&1";
     ASSERT_EQ(std::system(piped.c_str()), 0);
     EXPECT_NE(slurp(dir_ / "piped").find("-, column output_v: 201 points"), std::string::npos) << slurp(dir_ / "piped");
+}
+
+// Regression (crash on clean data): a noiseless sweep written to the last
+// digit aborted `analyze --json` (exit 134) through an unwritten note buffer.
+TEST_F(Cli, NoiselessSweepAnalysesToJsonEveryTime) {
+    std::string csv = "angle_deg,output_v\n";
+    char line[96];
+    for (int a = -110; a <= 90; ++a) {
+        std::snprintf(line, sizeof line, "%d,%.17g\n", a, 2.5 + 0.1 * std::sin(a * std::numbers::pi / 180));
+        csv += line;
+    }
+    const auto file = write("clean.csv", csv);
+    for (int i = 0; i < 3; ++i) {
+        const auto r = run("analyze --json --bootstrap 20 " + file);
+        ASSERT_EQ(r.code, 0) << r.err;
+        const auto j = nlohmann::json::parse(r.out);
+        const auto& h = j["channels"][0]["estimators"]["harmonic_fit"];
+        EXPECT_NEAR(h["misalignment_deg"].get<double>(), 0.0, 1e-6);
+        ASSERT_EQ(h["notes"].size(), 1u) << h.dump();
+    }
+}
+
+// Regression (unbounded time and memory): one row at 1e9 deg took 20 s and
+// 1.7 GB; 1e20 grew without bound. Now: exit 1, the file's line named.
+TEST_F(Cli, AnAngleOutsideOneTurnIsBadInputWithItsLine) {
+    for (const char* bad : {"1e9", "1e20", "1e308", "-400"}) {
+        std::string csv = "angle_deg,output_v\n";
+        for (int a = -110; a <= 90; ++a) csv += std::to_string(a) + "," + std::to_string(2 + 0.1 * std::sin(a * std::numbers::pi / 180)) + "\n";
+        csv += std::string(bad) + ",2.0\n";  // line 203
+        expect_bad_input("analyze " + write("bad.csv", csv), "bad.csv:203:");
+        expect_bad_input("analyze " + write("bad.csv", csv), "outside -360..+360 deg");
+    }
 }

@@ -43,6 +43,9 @@ struct AnalyzeOutcome {
 AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& request);
 
 nlohmann::json estimate_json(const est::Estimate& e);
+// JSON as text, the one way the daemon and the CLI write it: bytes that are
+// not UTF-8 (a driver's message, a note) become U+FFFD instead of throwing.
+std::string json_text(const nlohmann::json& j, int indent = -1);
 nlohmann::json report_json(const FileReport& r);
 std::string report_text(const FileReport& r);
 

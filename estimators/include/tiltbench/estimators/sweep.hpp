@@ -57,6 +57,14 @@ struct PreparedSweep {
 };
 
 inline constexpr std::size_t kMinPoints = 5;
+// Bounds on what a sweep may hold, so that nothing in analysis grows with a
+// value rather than with the number of points (a feature every 360 deg, a
+// grid over the arc): an inclinometer reads within one turn either way, an
+// analog output within a kilovolt-scale range (anything beyond is a wrong
+// unit or a glitch), and no point averages more than a billion samples.
+inline constexpr double kMaxAbsAngleDeg = 360.0;
+inline constexpr double kMaxAbsOutputV = 1e6;
+inline constexpr double kMaxSampleCount = 1e9;
 // A deviation from fewer samples is itself too noisy to weight by
 // (E[σ²/s²] = ν/(ν−2) with ν = n−1): such sweeps are fitted unweighted.
 inline constexpr double kMinSamplesForWeights = 10.0;
