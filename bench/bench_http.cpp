@@ -55,7 +55,7 @@ int main(int argc, char** argv) {
         std::mt19937 rng(1);
         std::normal_distribution<double> e(0.4, 0.3);
         for (int r = 0; r < kDevices / 10; ++r) {
-            const auto run = s.begin_run({st, std::nullopt, "bench", "paper", "{}", "bench", ""});
+            const auto run = s.begin_run({st, std::nullopt, "bench", "paper", "{}", "bench", "", std::nullopt});
             for (int k = 0; k < 10; ++k) {
                 const auto dev = s.ensure_device("SN" + std::to_string(r * 10 + k), lot, "MA-100");
                 const auto sw = s.begin_sweep({run, dev, "A", 0, std::nullopt, ""});

@@ -40,7 +40,7 @@ Store& filled() {
         int point_sweeps = 0;
         for (int r = 0; r < kDevices * kSweepsPerDevice / 10; ++r) {  // runs of 10 devices
             const int first = (r * 10) % kDevices;
-            const auto run = st.begin_run({station, std::nullopt, "bench", "paper", "{}", "bench", day(r % 300)});
+            const auto run = st.begin_run({station, std::nullopt, "bench", "paper", "{}", "bench", day(r % 300), std::nullopt});
             for (int k = 0; k < 10; ++k) {
                 const int d = first + k;
                 const auto dev = st.ensure_device("SN" + std::to_string(d), lots[static_cast<std::size_t>(d % kLots)], "ACC-100");
@@ -83,7 +83,7 @@ void insert_point_committed(benchmark::State& state) {
     auto& s = filled();
     const auto station = s.ensure_station("bench");
     const auto dev = *s.device_id("SN0");
-    const auto run = s.begin_run({station, std::nullopt, "", "", "{}", "bench", ""});
+    const auto run = s.begin_run({station, std::nullopt, "", "", "{}", "bench", "", std::nullopt});
     const int devices = static_cast<int>(state.range(0));
     std::vector<std::int64_t> sweeps;
     for (int k = 0; k < devices; ++k) sweeps.push_back(s.begin_sweep({run, dev, "ch" + std::to_string(k), 0, std::nullopt, ""}));

@@ -6,6 +6,7 @@ pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_library(tiltbench_daemon STATIC
   analysis/analysis.cpp
   api/api.cpp
+  api/requests.cpp
   analysis/csv.cpp
   cli/commands.cpp
   cli/remote.cpp
@@ -15,7 +16,7 @@ add_library(tiltbench_daemon STATIC
 target_include_directories(tiltbench_daemon PUBLIC include)
 target_link_libraries(tiltbench_daemon
   PUBLIC tiltbench_estimators tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE PkgConfig::HTTPLIB)
+  PRIVATE PkgConfig::HTTPLIB spdlog::spdlog)
 
 add_executable(tiltbench cli/main.cpp)
 target_link_libraries(tiltbench PRIVATE tiltbench_daemon CLI11::CLI11)

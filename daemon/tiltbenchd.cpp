@@ -15,6 +15,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <thread>
 
@@ -30,6 +31,7 @@ namespace {
 
 constexpr const char* kVersion = "0.1.0";
 constexpr const char* kDefaultConfig = "/etc/tiltbench/tiltbench.json";
+constexpr double kStartupAnalysisTimeoutS = 600.0;
 
 // `%*` in a log pattern: the syslog priority of the level, for the "<N>"
 // prefix journald reads off each stderr line (sd-daemon(3)).
@@ -61,6 +63,58 @@ void setup_logging() {
     spdlog::set_formatter(std::move(f));
 }
 
+// `--check-db`: the full integrity check, opened read-only (nothing written).
+int check_database(const std::string& path) {
+    if (!std::filesystem::exists(path)) {
+        std::fprintf(stderr, "tiltbenchd: database %s does not exist\n", path.c_str());
+        return 1;
+    }
+    try {
+        db::OpenOptions o;
+        o.read_only = true;
+        o.check = false;  // the full check below
+        auto store = db::Store::open(path, o);
+        const auto found = store.integrity_check(true);
+        if (found == "ok") {
+            std::printf("%s: ok (schema %d, full integrity check)\n", path.c_str(), store.schema_version());
+            return 0;
+        }
+        std::fprintf(stderr, "%s is damaged: %s\n", path.c_str(), found.c_str());
+    } catch (const db::StoreError& e) {
+        std::fprintf(stderr, "%s cannot be checked: %s\n", path.c_str(), e.what());
+    }
+    std::fprintf(stderr, "keep a copy of the file, then restore the last backup, or recover what it holds with: "
+                         "sqlite3 %s .recover | sqlite3 %s.recovered\n", path.c_str(), path.c_str());
+    return 1;
+}
+
+// Start-up: the analyses a stop cut off are finished (their points are all
+// in), then every run still interrupted is named with what continues it.
+void finish_cut_off_analyses(daemon::Engine& engine, db::Store& store) {
+    for (const auto run : engine.runs_awaiting_analysis()) {
+        spdlog::info("run {}: every point is in but its analysis was cut off by the last stop: analysing it now", run);
+        try {
+            engine.analyse_run(run);
+            engine.wait_idle(kStartupAnalysisTimeoutS);
+            const auto p = engine.progress();
+            spdlog::info("run {}: {}{}", run, daemon::to_string(p.state), p.reason.empty() ? "" : " (" + p.reason + ")");
+        } catch (const daemon::EngineError& e) {
+            spdlog::error("run {}: cannot analyse it again: {}", run, e.what());
+        }
+    }
+    std::vector<std::int64_t> runs;
+    std::map<std::int64_t, std::pair<int, int>> points;  // run: fewest points, planned
+    for (const auto& s : store.sweeps_with_status(db::SweepStatus::interrupted)) {
+        if (!points.count(s.run_id)) runs.push_back(s.run_id);
+        auto& [have, planned] = points.try_emplace(s.run_id, s.points, s.points_planned.value_or(0)).first->second;
+        have = std::min(have, s.points);
+    }
+    for (const auto run : runs)
+        spdlog::warn("run {} was interrupted by the last stop at point {} of {}: `tiltbench sweep resume {}` (POST "
+                     "/api/v1/sweeps/{}/resume) continues it",
+                     run, points[run].first, points[run].second, run, run);
+}
+
 int check_config(const std::string& path) {
     const auto file = daemon::read_text_file(path);
     if (!file.ok) {
@@ -69,6 +123,7 @@ int check_config(const std::string& path) {
     }
     const auto loaded = config::load_station(file.text, path);
     for (const auto& e : loaded.errors) std::fprintf(stderr, "%s\n", e.c_str());
+    for (const auto& w : loaded.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
     if (!loaded.station) return 1;
     std::printf("%s: ok (%zu DUT slots, %zu profiles)\n", path.c_str(), loaded.station->duts.size(), loaded.station->profiles.size());
     return 0;
@@ -80,7 +135,7 @@ int main(int argc, char** argv) {
     CLI::App app{"tiltbenchd: the tiltbench test-station service"};
     std::string config_path, check, database, listen, token_file, presets;
     int port = -1;
-    bool virtual_time = false;
+    bool virtual_time = false, check_db = false;
     app.add_option("--config", config_path, "Station config (default /etc/tiltbench/tiltbench.json, else the embedded sim bench)");
     app.add_option("--check-config", check, "Validate a config file, print every error, exit non-zero if any");
     app.add_option("--database", database, "Override the config's database path");
@@ -89,6 +144,9 @@ int main(int argc, char** argv) {
     app.add_option("--token-file", token_file, "Override the API token file");
     app.add_option("--presets-dir", presets, "Override the device presets folder");
     app.add_flag("--virtual-time", virtual_time, "Run the simulated bench in virtual time (tests, demos)");
+    app.add_flag("--check-db", check_db,
+                 "Run SQLite's full integrity check on the database (--database, or the config's), read-only; "
+                 "print what it finds, exit 1 if it is damaged");
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
@@ -123,7 +181,9 @@ int main(int argc, char** argv) {
         return 1;
     }
     const config::Station& station = *loaded.station;
+    if (check_db) return check_database(station.database_path);
     spdlog::info("config {}: station {}, {} DUT slots", source, station.name, station.duts.size());
+    for (const auto& w : loaded.warnings) spdlog::warn("{}", w);
 
     // Signals are taken by this thread alone (sigtimedwait below).
     sigset_t signals;
@@ -136,7 +196,6 @@ int main(int argc, char** argv) {
         std::filesystem::path db_dir = std::filesystem::path(station.database_path).parent_path();
         if (!db_dir.empty()) std::filesystem::create_directories(db_dir);
         auto store = db::Store::open(station.database_path);
-        for (auto id : store.interrupted_at_open()) spdlog::warn("sweep {} was interrupted by the last stop: POST .../resume continues it", id);
         const std::string token = daemon::load_or_create_token(station.api.token_file);
 
         drv::SteadyClock steady;
@@ -149,6 +208,7 @@ int main(int argc, char** argv) {
         daemon::Engine engine(station, bench, store, clock, kVersion);
         const auto problems = engine.preflight();
         for (const auto& p : problems) spdlog::error("preflight: {}", p);
+        finish_cut_off_analyses(engine, store);
 
         daemon::Api api(station, engine, bench, station.database_path, token, kVersion);
         std::string err;

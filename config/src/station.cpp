@@ -19,8 +19,7 @@ constexpr std::size_t kMinAngles = 5;
 constexpr std::size_t kMaxDuts = 8;
 constexpr double kSameAngleDeg = 1e-9;
 
-const std::vector<std::string> kEstimatorNames = {est::kSineFit, est::kHarmonicFit, est::kAnalyticalFit,
-                                                  est::kDifferential, est::kReciprocalDifferential};
+const std::vector<std::string> kEstimatorNames(std::begin(est::kEstimatorNames), std::end(est::kEstimatorNames));
 
 // Angles from:  "ranges": [{"from_deg", "to_deg", "step_deg"}], "dense": [...same],
 // "angles_deg": [..]. Sorted and de-duplicated; "direction": descending reverses.
@@ -121,6 +120,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
         out.errors.push_back(source + ": not valid JSON: " + e.what());
         return out;
     }
+    for (const auto& d : tiltbench::json::duplicate_keys(text)) errors.push_back(d);
     Station s;
     ObjectReader r(j, "", errors);
     s.name = r.string("station", false, s.name);
@@ -209,6 +209,12 @@ Loaded load_station(std::string_view text, const std::string& source) {
         ar.reject_unknown();
         if (s.api.listen_address.empty()) ar.error("api.listen", "must not be empty");
     }
+    const auto& listen = s.api.listen_address;
+    const bool loopback = listen.rfind("127.", 0) == 0 || listen == "::1" || listen == "localhost";
+    if (!loopback && s.api.open_reads)
+        out.warnings.push_back(source + ": api: listening on " + listen +
+                               " with open_reads: anyone who reaches this machine can read every result without "
+                               "the token (set \"open_reads\": false, or listen on 127.0.0.1)");
     r.reject_unknown();
 
     for (auto& e : errors) out.errors.push_back(source + ": " + e);

@@ -5,7 +5,10 @@
 #include <httplib.h>
 #include <sys/stat.h>
 
+#include <cctype>
 #include <condition_variable>
+#include <cstdio>
+#include <cstring>
 #include <deque>
 #include <fstream>
 #include <mutex>
@@ -15,6 +18,7 @@
 
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/drivers/json_reader.hpp"
 #include "tiltbench/drivers/prompt.hpp"
@@ -25,7 +29,8 @@ using nlohmann::json;
 
 namespace {
 
-constexpr int kDefaultPageLimit = 50, kMaxPageLimit = 1000;
+using requests::kDefaultPageLimit;
+using requests::kMaxPageLimit;
 constexpr std::size_t kEventBacklog = 256;
 constexpr int kWorkerThreads = 8;
 
@@ -43,12 +48,13 @@ const Route kRoutes[] = {
     {"POST", "/api/v1/sweeps/{id}/pause", "Pause after the current point"},
     {"POST", "/api/v1/sweeps/{id}/resume", "Resume a paused or interrupted run"},
     {"POST", "/api/v1/sweeps/{id}/abort", "Abort: stop the fixture, keep every point"},
+    {"POST", "/api/v1/sweeps/{id}/analyse", "Analyse again the sweeps whose points are all in but whose estimates are not"},
     {"GET", "/api/v1/prompts/current", "The operator prompt waiting, if any"},
     {"POST", "/api/v1/prompts/{id}", "Answer a prompt: {\"action\": \"done\" (take the point) | \"abort\" (stop the run)}"},
     {"GET", "/api/v1/devices/{serial}/history", "Every sweep of a device, newest first"},
     {"GET", "/api/v1/lots", "Lots with counts and last activity"},
     {"GET", "/api/v1/lots/{lot}", "Lot statistics per estimator"},
-    {"GET", "/api/v1/events", "Server-sent events: state, progress, prompts"},
+    {"GET", "/api/v1/events", "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog after it"},
     {"GET", "/api/v1/openapi.json", "This document"},
 };
 
@@ -120,7 +126,8 @@ struct Api::Impl final : drv::PromptListener {
     void emit(const std::string& type, const json& data) {
         {
             std::lock_guard<std::mutex> lock(ev_mu);
-            events.emplace_back(next_event++, "event: " + type + "\ndata: " + json_text(data) + "\n\n");
+            const auto n = next_event++;
+            events.emplace_back(n, "id: " + std::to_string(n) + "\nevent: " + type + "\ndata: " + json_text(data) + "\n\n");
             while (events.size() > kEventBacklog) events.pop_front();
         }
         ev_cv.notify_all();
@@ -165,38 +172,26 @@ struct Api::Impl final : drv::PromptListener {
         return false;
     }
 
-    // Parse a JSON object body; false (with the 400 sent) when it is not one.
-    bool body(const httplib::Request& req, httplib::Response& res, json& out) {
-        out = json::parse(req.body, nullptr, false);
-        if (out.is_discarded()) {
-            error(res, 400, "malformed_json", "the request body is not valid JSON");
-            return false;
-        }
-        if (!out.is_object()) {
-            error(res, 400, "bad_request", "the request body must be a JSON object");
-            return false;
-        }
-        return true;
+    static bool id_of(const std::string& s, std::int64_t& id) {
+        const auto v = requests::id_of(s);
+        if (v) id = *v;
+        return v.has_value();
     }
 
-    static bool id_of(const std::string& s, std::int64_t& id) {
-        if (s.empty() || s.size() > 18 || s.find_first_not_of("0123456789") != std::string::npos) return false;
-        id = std::stoll(s);
-        return true;
+    static requests::Query query_of(const httplib::Request& req) {
+        return [&req](const std::string& key) -> std::optional<std::string> {
+            if (!req.has_param(key.c_str())) return std::nullopt;
+            return req.get_param_value(key.c_str());
+        };
     }
 
     static bool page_of(const httplib::Request& req, httplib::Response& res, db::Page& page) {
-        for (const char* key : {"limit", "offset"}) {
-            if (!req.has_param(key)) continue;
-            const auto v = req.get_param_value(key);
-            std::int64_t n = 0;
-            if (!id_of(v, n) || (std::string(key) == "limit" && (n < 1 || n > kMaxPageLimit))) {
-                error(res, 400, "bad_request", std::string(key) + " must be a whole number" +
-                                                   (std::string(key) == "limit" ? " from 1 to 1000" : " >= 0"));
-                return false;
-            }
-            (std::string(key) == "limit" ? page.limit : page.offset) = static_cast<int>(n);
+        const auto p = requests::page(query_of(req));
+        if (!p.value) {
+            error(res, 400, p.code, p.error);
+            return false;
         }
+        page = *p.value;
         return true;
     }
 
@@ -206,6 +201,7 @@ struct Api::Impl final : drv::PromptListener {
             case EngineError::Code::not_found: return error(res, 404, "not_found", e.what());
             case EngineError::Code::not_paused: return error(res, 409, "conflict", e.what());
             case EngineError::Code::bad_request: return error(res, 400, "bad_request", e.what());
+            case EngineError::Code::unavailable: return error(res, 503, "storage_unavailable", e.what());
         }
     }
 
@@ -214,7 +210,7 @@ struct Api::Impl final : drv::PromptListener {
         const auto sweeps = store->sweeps_of_run(run_id);
         json out = {{"id", run_id}, {"sweeps", json::array()}};
         const auto p = engine.progress();
-        std::string state = sweeps.front().status;
+        std::string state = stored_run_state(sweeps);
         if (p.run_id == run_id) {
             state = to_string(p.state);
             out["progress"] = progress_json(p);
@@ -237,7 +233,8 @@ struct Api::Impl final : drv::PromptListener {
                                      {"reason", s.reason},
                                      {"started_utc", s.started_utc},
                                      {"finished_utc", s.finished_utc},
-                                     {"points", store->last_point_seq(s.id) + 1},
+                                     {"points", s.points},
+                                     {"points_planned", s.points_planned ? json(*s.points_planned) : json(nullptr)},
                                      {"estimates", e},
                                      {"verdict", verdict_json(verdict)}});
         }
@@ -258,6 +255,9 @@ struct Api::Impl final : drv::PromptListener {
             std::string what = "internal error";
             try {
                 std::rethrow_exception(ep);
+            } catch (const db::StoreError& e) {
+                if (e.is_storage_fault()) return error(res, 503, "storage_unavailable", e.what());
+                what = e.what();
             } catch (const std::exception& e) {
                 what = e.what();
             } catch (...) {
@@ -266,7 +266,13 @@ struct Api::Impl final : drv::PromptListener {
         });
 
         svr.Get("/api/v1/health", [this](const httplib::Request&, httplib::Response& res) {
-            reply(res, 200, {{"status", "ok"}, {"version", version}, {"state", to_string(engine.progress().state)}});
+            std::uint64_t last_event;
+            {
+                std::lock_guard<std::mutex> lock(ev_mu);
+                last_event = next_event - 1;
+            }
+            reply(res, 200, {{"status", "ok"}, {"version", version}, {"state", to_string(engine.progress().state)},
+                             {"last_event_id", last_event}});
         });
 
         svr.Get("/api/v1/station", [this](const httplib::Request& req, httplib::Response& res) {
@@ -287,28 +293,9 @@ struct Api::Impl final : drv::PromptListener {
 
         svr.Post("/api/v1/sweeps", [this](const httplib::Request& req, httplib::Response& res) {
             if (!authorised(req, res, true)) return;
-            json j;
-            if (!body(req, res, j)) return;
-            std::vector<std::string> errors;
-            tiltbench::json::ObjectReader r(j, "", errors);
-            SweepRequest rq;
-            if (const auto* devices = r.array("devices", true))
-                for (std::size_t i = 0; i < devices->size(); ++i) {
-                    if (!(*devices)[i].is_string()) errors.push_back("devices[" + std::to_string(i) + "]: must be a string");
-                    else rq.devices.push_back((*devices)[i].get<std::string>());
-                }
-            rq.lot = r.string("lot", true);
-            rq.part_number = r.string("part_number", true);
-            rq.profile = r.string("profile", false);
-            rq.operator_name = r.string("operator", false);
-            rq.orientation_deg = static_cast<int>(r.integer_in("orientation", false, 0, 0, 270));
-            if (j.contains("partner")) rq.partner_run = r.integer_in("partner", false, 0, 1, 1LL << 53);
-            r.reject_unknown();
-            if (!errors.empty()) {
-                std::string all;
-                for (const auto& e : errors) all += (all.empty() ? "" : "; ") + e;
-                return error(res, 400, "bad_request", all);
-            }
+            const auto parsed = requests::sweep_request(req.body);
+            if (!parsed.value) return error(res, 400, parsed.code, parsed.error);
+            const SweepRequest& rq = *parsed.value;
             try {
                 std::lock_guard<std::mutex> lock(store_mu);  // start() writes through the engine's store
                 const auto id = engine.start(rq);
@@ -362,21 +349,26 @@ struct Api::Impl final : drv::PromptListener {
             }
         });
 
-        svr.Post(R"(/api/v1/sweeps/([^/]+)/(pause|resume|abort))", [this](const httplib::Request& req, httplib::Response& res) {
+        svr.Post(R"(/api/v1/sweeps/([^/]+)/(pause|resume|abort|analyse))", [this](const httplib::Request& req, httplib::Response& res) {
             if (!authorised(req, res, true)) return;
             std::int64_t id = 0;
             if (!id_of(req.matches[1], id)) return error(res, 400, "bad_request", "a sweep id is a whole number");
             const std::string action = req.matches[2];
             try {
                 const auto p = engine.progress();
-                if (p.run_id != id) {
-                    if (action != "resume") return error(res, 409, "conflict", "run " + std::to_string(id) + " is not in progress");
+                const bool live = p.run_id == id && p.state != State::completed && p.state != State::failed &&
+                                  p.state != State::aborted && p.state != State::interrupted;
+                if (action == "resume" && live) {
+                    engine.resume();
+                } else if (action == "resume" || action == "analyse") {
+                    if (live) return error(res, 409, "conflict", "run " + std::to_string(id) + " is " + to_string(p.state));
                     std::lock_guard<std::mutex> lock(store_mu);
-                    engine.resume_interrupted(id);
+                    if (action == "resume") engine.resume_interrupted(id);
+                    else engine.analyse_run(id);
+                } else if (!live) {
+                    return error(res, 409, "conflict", "run " + std::to_string(id) + " is not in progress");
                 } else if (action == "pause") {
                     engine.pause();
-                } else if (action == "resume") {
-                    engine.resume();
                 } else {
                     engine.abort();
                 }
@@ -397,13 +389,9 @@ struct Api::Impl final : drv::PromptListener {
             if (!authorised(req, res, true)) return;
             std::int64_t id = 0;
             if (!id_of(req.matches[1], id)) return error(res, 400, "bad_request", "a prompt id is a whole number");
-            json j;
-            if (!body(req, res, j)) return;
-            std::vector<std::string> errors;
-            tiltbench::json::ObjectReader r(j, "", errors);
-            const auto action = r.choice("action", true, "", {"done", "abort"});
-            r.reject_unknown();
-            if (!errors.empty()) return error(res, 400, "bad_request", errors.front());
+            const auto parsed = requests::prompt_action(req.body);
+            if (!parsed.value) return error(res, 400, parsed.code, parsed.error);
+            const std::string& action = *parsed.value;
             auto* fixture = dynamic_cast<drv::PromptFixture*>(bench.fixture.get());
             if (!fixture) return error(res, 409, "conflict", "this station's fixture is not operated by prompts");
             const auto uid = static_cast<std::uint64_t>(id);
@@ -462,24 +450,11 @@ struct Api::Impl final : drv::PromptListener {
 
         svr.Get(R"(/api/v1/lots/([^/]+))", [this](const httplib::Request& req, httplib::Response& res) {
             if (!authorised(req, res, false)) return;
-            const std::vector<std::string> all = {"sine_fit", "harmonic_fit", "analytical_fit", "differential", "reciprocal_differential"};
-            std::vector<std::string> names = all;
-            if (req.has_param("estimator")) {
-                const auto e = req.get_param_value("estimator");
-                if (std::find(all.begin(), all.end(), e) == all.end())
-                    return error(res, 400, "bad_request", "unknown estimator '" + e + "'");
-                names = {e};
-            }
-            double k = 3.0;
-            if (req.has_param("k")) {
-                try {
-                    k = std::stod(req.get_param_value("k"));
-                } catch (...) {
-                    k = -1;
-                }
-                if (!(k > 0 && k < 100)) return error(res, 400, "bad_request", "k must be a number in (0, 100)");
-            }
-            db::DateRange range{req.get_param_value("from"), req.get_param_value("to")};
+            const auto q = requests::lot_query(query_of(req));
+            if (!q.value) return error(res, 400, q.code, q.error);
+            const auto& names = q.value->estimators;
+            const double k = q.value->outlier_k;
+            const db::DateRange& range = q.value->range;
             try {
                 std::lock_guard<std::mutex> lock(store_mu);
                 json stats = json::object();
@@ -502,10 +477,21 @@ struct Api::Impl final : drv::PromptListener {
 
         svr.Get("/api/v1/events", [this](const httplib::Request& req, httplib::Response& res) {
             if (!authorised(req, res, false)) return;
+            // From the next event, or replayed from the backlog after the one a
+            // client saw last (Last-Event-ID on a reconnect, ?after=N from a
+            // GET /health taken before it started a run): nothing falls between.
+            std::optional<std::int64_t> after;
+            const std::string seen = req.has_header("Last-Event-ID") ? req.get_header_value("Last-Event-ID")
+                                     : req.has_param("after")      ? req.get_param_value("after")
+                                                                   : "";
+            if (!seen.empty()) {
+                after = requests::id_of(seen);
+                if (!after) return error(res, 400, "bad_request", "Last-Event-ID (or after) must be an event id, a whole number");
+            }
             std::uint64_t from;
             {
                 std::lock_guard<std::mutex> lock(ev_mu);
-                from = next_event;
+                from = after ? std::min<std::uint64_t>(static_cast<std::uint64_t>(*after) + 1, next_event) : next_event;
             }
             res.set_header("Cache-Control", "no-cache");
             res.set_chunked_content_provider("text/event-stream", [this, from](std::size_t, httplib::DataSink& sink) mutable {
@@ -576,12 +562,36 @@ std::vector<std::string> Api::routes() {
 }
 
 std::string load_or_create_token(const std::string& path) {
-    std::ifstream in(path);
-    if (in) {
+    constexpr std::size_t kMinTokenChars = 16, kMaxTokenChars = 4096;
+    struct stat st {};
+    if (::stat(path.c_str(), &st) == 0) {
+        if (!S_ISREG(st.st_mode))
+            throw std::runtime_error("token file " + path + " is not a regular file (a directory, a device, ...): "
+                                     "give the path of a file, or remove it and one is made");
+        // Like ssh with its keys: a token others can read is no secret.
+        if (st.st_mode & (S_IROTH | S_IWOTH | S_IWGRP)) {
+            char mode[8];
+            std::snprintf(mode, sizeof mode, "%04o", static_cast<unsigned>(st.st_mode & 07777));
+            throw std::runtime_error("token file " + path + " has mode " + mode +
+                                     ": others can read or change it; chmod 600 " + path + " (or 640 for a group)");
+        }
+        std::ifstream in(path);
         std::string t;
-        std::getline(in, t);
-        while (!t.empty() && (t.back() == '\r' || t.back() == ' ')) t.pop_back();
-        if (t.size() < 16) throw std::runtime_error("token file " + path + " holds fewer than 16 characters");
+        if (!in || !std::getline(in, t)) throw std::runtime_error("token file " + path + " cannot be read or is empty");
+        while (!t.empty() && std::isspace(static_cast<unsigned char>(t.back()))) t.pop_back();
+        std::size_t lead = 0;
+        while (lead < t.size() && std::isspace(static_cast<unsigned char>(t[lead]))) ++lead;
+        t.erase(0, lead);
+        for (std::size_t i = 0; i < t.size(); ++i) {
+            const auto c = static_cast<unsigned char>(t[i]);
+            if (c < 0x21 || c > 0x7E)
+                throw std::runtime_error("token file " + path + ": character " + std::to_string(i + 1) +
+                                         " of the token is not printable ASCII (a token is one word of 16 to 4096 "
+                                         "visible characters)");
+        }
+        if (t.size() < kMinTokenChars || t.size() > kMaxTokenChars)
+            throw std::runtime_error("token file " + path + " holds a token of " + std::to_string(t.size()) +
+                                     " characters; it needs 16 to 4096 visible characters");
         return t;
     }
     std::random_device rd;

@@ -1,7 +1,7 @@
-#include "tiltbench/drivers/prompt.hpp"
 #include "tiltbench/daemon/engine.hpp"
 
-#include "tiltbench/estimators/format.hpp"
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -11,6 +11,8 @@
 
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/drivers/error.hpp"
+#include "tiltbench/drivers/prompt.hpp"
+#include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 #include "tiltbench/estimators/suite.hpp"
 
@@ -25,7 +27,49 @@ bool active(State s) {
     return s == State::preflight || s == State::moving || s == State::settling || s == State::sampling ||
            s == State::analysing || s == State::paused;
 }
+
+// What one failed attempt says, whatever was thrown.
+std::string fault_text(const std::exception_ptr& ep) {
+    try {
+        std::rethrow_exception(ep);
+    } catch (const drv::DriverError& e) {
+        return e.what();
+    } catch (const db::StoreError& e) {
+        return std::string("the database refused: ") + e.what();
+    } catch (const std::exception& e) {
+        return std::string("unexpected error: ") + e.what();
+    } catch (...) {
+        return "unexpected error of an unknown type";
+    }
+}
+
+// A driver call: whatever it throws that is not a DriverError (a bug in the
+// driver, std::bad_alloc, ...) becomes one that names the device, so that it
+// is a fault like any other (device.hpp states the rule).
+template <class F>
+auto on(drv::Device& d, F&& f) -> decltype(f()) {
+    try {
+        return f();
+    } catch (const drv::DriverError&) {
+        throw;
+    } catch (const std::exception& e) {
+        throw drv::DriverError(drv::ErrorKind::unexpected, d.name(), std::string("unexpected error in the driver: ") + e.what());
+    } catch (...) {
+        throw drv::DriverError(drv::ErrorKind::unexpected, d.name(), "unexpected error of an unknown type in the driver");
+    }
+}
 }  // namespace
+
+std::string stored_run_state(const std::vector<db::SweepRow>& sweeps) {
+    bool failed = false, aborted = false;
+    for (const auto& s : sweeps) {
+        // "running" with no engine on it: the service stopped (it becomes interrupted at the next open).
+        if (s.status == "interrupted" || s.status == "running") return "interrupted";
+        failed = failed || s.status == "failed";
+        aborted = aborted || s.status == "aborted";
+    }
+    return failed ? "failed" : aborted ? "aborted" : "completed";
+}
 
 const char* to_string(State s) {
     switch (s) {
@@ -55,14 +99,28 @@ Bench Bench::build(const config::Station& s, drv::Clock& clock, std::vector<std:
     return b;
 }
 
+// One DUT of a run: its sweep, and the slot of the station it sits in.
 struct Engine::Run {
+    struct Member {
+        std::int64_t sweep = 0;
+        std::string serial;
+        std::size_t dut = 0;  // index in station_.duts
+        bool analysed = false;
+        bool failed = false;
+    };
     std::int64_t id = 0;
-    const config::Profile* profile = nullptr;
-    std::vector<std::int64_t> sweeps;  // one per DUT slot used
-    std::vector<std::string> devices;
+    std::string profile_name;
+    std::vector<double> angles_deg;  // the plan; empty when only the analysis remains
+    int points_total = 0;
+    std::vector<Member> members;
     std::string part_number;
     std::optional<std::int64_t> partner_run;
     int next_seq = 0;
+    std::vector<std::int64_t> sweep_ids() const {
+        std::vector<std::int64_t> v;
+        for (const auto& m : members) v.push_back(m.sweep);
+        return v;
+    }
 };
 
 Engine::Engine(const config::Station& station, Bench& bench, db::Store& store, drv::Clock& clock, std::string version)
@@ -103,17 +161,25 @@ void Engine::publish() {
 }
 
 void Engine::set_state(State s, const std::string& reason) {
+    std::int64_t run = 0;
     {
         std::lock_guard<std::mutex> lock(mu_);
         progress_.state = s;
         if (!reason.empty() || !active(s)) progress_.reason = reason;
+        run = progress_.run_id;
+    }
+    switch (s) {
+        case State::paused: spdlog::warn("run {} paused: {}", run, reason); break;
+        case State::failed: spdlog::error("run {} failed: {}", run, reason); break;
+        case State::aborted: spdlog::info("run {} aborted: {}", run, reason); break;
+        case State::completed: spdlog::info("run {} completed", run); break;
+        default: break;
     }
     publish();
 }
 
 std::vector<std::string> Engine::preflight() {
     std::vector<std::string> errors;
-    const auto io = [&] { return drv::Io::within(clock_, kOpenTimeoutS); };
     drv::Device* devices[] = {bench_.fixture.get(), bench_.inclinometer.get(), bench_.accelerometer.get()};
     for (drv::Device* d : devices) {
         if (!d) {
@@ -121,7 +187,7 @@ std::vector<std::string> Engine::preflight() {
             continue;
         }
         try {
-            d->open(io());
+            on(*d, [&] { d->open(drv::Io::within(clock_, kOpenTimeoutS)); });
         } catch (const drv::DriverError& e) {
             errors.push_back(e.what());
         }
@@ -137,10 +203,10 @@ std::int64_t Engine::hand_over(std::unique_ptr<Run> run) {
         progress_ = Progress{};
         progress_.state = State::preflight;
         progress_.run_id = id;
-        progress_.sweep_ids = run->sweeps;
-        progress_.devices = run->devices;
-        progress_.profile = run->profile->name;
-        progress_.points_total = static_cast<int>(run->profile->angles_deg.size());
+        progress_.sweep_ids = run->sweep_ids();
+        for (const auto& m : run->members) progress_.devices.push_back(m.serial);
+        progress_.profile = run->profile_name;
+        progress_.points_total = run->points_total;
         progress_.point = run->next_seq;
         progress_.started_s = clock_.now_s();
         run_ = std::move(run);
@@ -173,8 +239,9 @@ std::int64_t Engine::start(const SweepRequest& rq) {
     if (rq.orientation_deg != 0 && rq.orientation_deg != 90 && rq.orientation_deg != 180 && rq.orientation_deg != 270)
         throw EngineError(EngineError::Code::bad_request, "orientation must be 0, 90, 180 or 270");
     auto run = std::make_unique<Run>();
-    run->profile = profile;
-    run->devices = rq.devices;
+    run->profile_name = profile_name;
+    run->angles_deg = profile->angles_deg;
+    run->points_total = static_cast<int>(profile->angles_deg.size());
     run->part_number = rq.part_number;
     run->partner_run = rq.partner_run;
     try {
@@ -184,49 +251,122 @@ std::int64_t Engine::start(const SweepRequest& rq) {
         const auto lot = store_.ensure_lot(rq.lot, rq.part_number);
         std::vector<std::int64_t> device_ids;
         for (const auto& serial : rq.devices) device_ids.push_back(store_.ensure_device(serial, lot, rq.part_number));
-        db::RunInfo info{station, fixture, rq.operator_name, profile_name, json_text(station_.effective), version_, ""};
+        db::RunInfo info{station, fixture, rq.operator_name, profile_name, json_text(station_.effective), version_, "",
+                         run->points_total};
         run->id = store_.begin_run(info);
         for (std::size_t i = 0; i < device_ids.size(); ++i)
-            run->sweeps.push_back(store_.begin_sweep({run->id, device_ids[i], station_.duts[i].slot, rq.orientation_deg,
-                                                      std::nullopt, ""}));
+            run->members.push_back({store_.begin_sweep({run->id, device_ids[i], station_.duts[i].slot, rq.orientation_deg,
+                                                        std::nullopt, ""}),
+                                    rq.devices[i], i});
     } catch (const db::NotFound& e) {
         throw EngineError(EngineError::Code::not_found, e.what());
     } catch (const db::StoreError& e) {
+        if (e.is_storage_fault())
+            throw EngineError(EngineError::Code::unavailable, std::string("the database refused the new run: ") + e.what());
         throw EngineError(EngineError::Code::bad_request, e.what());
     }
+    spdlog::info("run {} started: {} device(s), profile {}, {} points", run->id, run->members.size(), profile_name,
+                 run->points_total);
     return hand_over(std::move(run));
 }
 
-std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
+// The part of a stored run still to do: its interrupted sweeps (and, to
+// analyse, those failed before their estimates were stored), from the point
+// they all have.
+std::unique_ptr<Engine::Run> Engine::continuation(std::int64_t run_id, bool analyse_only) {
     {
         std::lock_guard<std::mutex> lock(mu_);
         if (active(progress_.state) || work_) throw EngineError(EngineError::Code::busy, "another run is in progress");
     }
-    auto run = std::make_unique<Run>();
-    run->id = run_id;
+    const std::string run_name = "run " + std::to_string(run_id);
+    auto refuse = [](const std::string& why) { return EngineError(EngineError::Code::bad_request, why); };
     std::vector<db::SweepRow> rows;
     try {
         rows = store_.sweeps_of_run(run_id);
     } catch (const db::NotFound& e) {
         throw EngineError(EngineError::Code::not_found, e.what());
+    } catch (const db::StoreError& e) {
+        throw EngineError(EngineError::Code::unavailable, e.what());
     }
-    for (const auto& r : rows) {
-        if (r.status != "interrupted")
-            throw EngineError(EngineError::Code::bad_request, "sweep " + std::to_string(r.id) + " of run " + std::to_string(run_id) +
-                                                                  " is " + r.status + ", not interrupted");
-        run->sweeps.push_back(r.id);
-        run->devices.push_back(r.serial);
-    }
-    run->profile = station_.profile(rows.front().profile);
-    if (!run->profile)
-        throw EngineError(EngineError::Code::bad_request, "run " + std::to_string(run_id) + " used profile '" +
-                                                              rows.front().profile + "', which this config does not have");
+    auto run = std::make_unique<Run>();
+    run->id = run_id;
+    run->profile_name = rows.front().profile;
     run->part_number = rows.front().part_number;
-    int next = static_cast<int>(run->profile->angles_deg.size());
-    for (const auto& r : rows) next = std::min(next, store_.last_point_seq(r.id) + 1);
+    const auto* profile = station_.profile(run->profile_name);
+    const std::optional<int> planned =
+        rows.front().points_planned ? rows.front().points_planned
+                                    : profile ? std::optional<int>(static_cast<int>(profile->angles_deg.size())) : std::nullopt;
+    if (!planned)
+        throw refuse(run_name + " used profile '" + run->profile_name +
+                     "', which this config does not have, and does not record how many points it planned");
+    run->points_total = *planned;
+    int next = *planned;
+    for (const auto& r : rows) {
+        const bool waiting = r.status == "interrupted" ||
+                             (analyse_only && r.status == "failed" && !r.analysed && r.points >= *planned);
+        if (!waiting) {
+            if (r.status == "completed") continue;  // done: left as it is
+            throw refuse("sweep " + std::to_string(r.id) + " of " + run_name + " (" + r.serial + ") is " + r.status +
+                         (r.reason.empty() ? "" : " (" + r.reason + ")") + ": it cannot be " +
+                         (analyse_only ? "analysed again" : "resumed"));
+        }
+        std::size_t dut = station_.duts.size();
+        for (std::size_t i = 0; i < station_.duts.size(); ++i)
+            if (station_.duts[i].slot == r.channel) dut = i;
+        if (dut == station_.duts.size())
+            throw refuse("sweep " + std::to_string(r.id) + " was on DUT slot '" + r.channel + "', which this config does not have");
+        run->members.push_back({r.id, r.serial, dut});
+        next = std::min(next, r.points);
+    }
+    if (run->members.empty())
+        throw EngineError(EngineError::Code::not_paused,
+                          run_name + " has nothing to " + (analyse_only ? "analyse" : "resume") + ": it is completed");
     run->next_seq = next;
-    for (const auto& r : rows) store_.resume_sweep(r.id);
+    if (next < *planned) {
+        if (analyse_only)
+            throw EngineError(EngineError::Code::not_paused,
+                              run_name + " has " + std::to_string(next) + " of its " + std::to_string(*planned) +
+                                  " points: resume it (tiltbench sweep resume " + std::to_string(run_id) + ")");
+        if (!profile)
+            throw refuse(run_name + " used profile '" + run->profile_name + "', which this config does not have");
+        if (static_cast<int>(profile->angles_deg.size()) != *planned)
+            throw refuse(run_name + " planned " + std::to_string(*planned) + " points, profile '" + run->profile_name +
+                         "' now has " + std::to_string(profile->angles_deg.size()) + ": resuming would mix two plans");
+        run->angles_deg = profile->angles_deg;
+    }
+    try {
+        for (const auto& m : run->members)
+            store_.set_status(m.sweep, db::SweepStatus::running,
+                              (next < *planned ? "resumed after point " + std::to_string(next - 1) : std::string("analysing again")));
+    } catch (const db::StoreError& e) {
+        throw EngineError(EngineError::Code::unavailable, e.what());
+    }
+    return run;
+}
+
+std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
+    auto run = continuation(run_id, false);
+    spdlog::info("run {} resumed at point {} of {}", run_id, run->next_seq, run->points_total);
     return hand_over(std::move(run));
+}
+
+std::int64_t Engine::analyse_run(std::int64_t run_id) {
+    auto run = continuation(run_id, true);
+    spdlog::info("run {}: analysing {} sweep(s) again", run_id, run->members.size());
+    return hand_over(std::move(run));
+}
+
+std::vector<std::int64_t> Engine::runs_awaiting_analysis() {
+    std::vector<std::int64_t> runs, incomplete;
+    for (const auto& s : store_.sweeps_with_status(db::SweepStatus::interrupted)) {
+        const auto* profile = station_.profile(s.profile);
+        const auto planned = s.points_planned ? s.points_planned
+                                              : profile ? std::optional<int>(static_cast<int>(profile->angles_deg.size())) : std::nullopt;
+        if (!planned || s.points < *planned) incomplete.push_back(s.run_id);
+        else if (std::find(runs.begin(), runs.end(), s.run_id) == runs.end()) runs.push_back(s.run_id);
+    }
+    std::erase_if(runs, [&](std::int64_t r) { return std::find(incomplete.begin(), incomplete.end(), r) != incomplete.end(); });
+    return runs;
 }
 
 void Engine::pause() {
@@ -286,7 +426,12 @@ void Engine::thread_main() {
             }
             if (shutdown_) break;
         }
-        sweep_run();
+        // The last line of defence: whatever escapes a run fails that run, not the service.
+        try {
+            sweep_run();
+        } catch (...) {
+            fail_run("internal error: " + fault_text(std::current_exception()));
+        }
         {
             std::lock_guard<std::mutex> lock(mu_);
             work_ = false;
@@ -297,22 +442,58 @@ void Engine::thread_main() {
     std::vector<std::int64_t> sweeps;
     {
         std::lock_guard<std::mutex> lock(mu_);
-        if (run_ && active(progress_.state)) sweeps = run_->sweeps;
-        if (!sweeps.empty()) progress_.state = State::interrupted;
+        if (run_ && active(progress_.state)) {
+            for (const auto& m : run_->members)
+                if (!m.analysed && !m.failed) sweeps.push_back(m.sweep);
+            progress_.state = State::interrupted;
+        }
     }
     for (auto id : sweeps) {
         try {
             store_.set_status(id, db::SweepStatus::interrupted, "the service stopped during the sweep");
-        } catch (const db::StoreError&) {
+        } catch (const db::StoreError& e) {
+            // Still "running" in the file: the next open marks it interrupted.
+            spdlog::warn("sweep {}: could not mark it interrupted ({}); the next start will", id, e.what());
         }
     }
     cv_.notify_all();
 }
 
+void Engine::fail_run(const std::string& reason) {
+    if (run_)
+        for (auto& m : run_->members) {
+            if (m.analysed || m.failed) continue;
+            try {
+                store_.set_status(m.sweep, db::SweepStatus::failed, reason);
+                m.failed = true;
+            } catch (const db::StoreError& e) {
+                spdlog::error("sweep {}: could not mark it failed: {}", m.sweep, e.what());
+            }
+        }
+    set_state(State::failed, reason);
+}
+
+void Engine::finish_aborted(const std::string& reason) {
+    try {
+        on(*bench_.fixture, [&] { bench_.fixture->stop(drv::Io::within(clock_, kOpenTimeoutS)); });
+    } catch (const drv::DriverError& e) {
+        spdlog::warn("run {}: stopping the fixture on abort: {}", run_->id, e.what());
+    }
+    std::string stored;
+    for (auto& m : run_->members) {
+        if (m.analysed || m.failed) continue;
+        try {
+            store_.set_status(m.sweep, db::SweepStatus::aborted, reason);
+        } catch (const db::StoreError& e) {
+            stored = "; the database did not record it (" + std::string(e.what()) + "): the run shows as interrupted after a restart";
+        }
+    }
+    set_state(State::aborted, reason + stored);
+}
+
 void Engine::sweep_run() {
     Run& run = *run_;
-    const auto& angles = run.profile->angles_deg;
-    for (int seq = run.next_seq; seq < static_cast<int>(angles.size()); ++seq) {
+    for (int seq = run.next_seq; seq < run.points_total; ++seq) {
         bool pause = false, abort = false, stop = false;
         std::string reason;
         {
@@ -323,246 +504,262 @@ void Engine::sweep_run() {
             reason = abort_reason_;
         }
         if (stop) return;
-        if (abort) {
-            try {
-                bench_.fixture->stop(drv::Io::within(clock_, kOpenTimeoutS));
-            } catch (const drv::DriverError&) {
-            }
-            for (auto id : run.sweeps) store_.set_status(id, db::SweepStatus::aborted, reason);
-            set_state(State::aborted, reason);
-            return;
-        }
-        if (pause) {
-            run.next_seq = seq;
-            set_state(State::paused, "paused by the operator");
-            return;  // resume() sets work_ again
-        }
+        if (abort) return finish_aborted(reason);
         run.next_seq = seq;
-        const auto result = take_point(seq);
-        if (result == PointResult::stop_requested) {
+        if (pause) return set_state(State::paused, "paused by the operator");  // resume() sets work_ again
+        const auto step = take_point(seq);
+        if (step == Step::stop_requested) {
             --seq;  // back to the top: abort or shutdown is handled there, this point again otherwise
             continue;
         }
-        if (result == PointResult::halted) return;  // paused on a fault, or failed
+        if (step == Step::halted) return;  // paused on a fault
         run.next_seq = seq + 1;
     }
+    bool abort = false, stop = false;
+    std::string reason;
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        stop = shutdown_;
+        abort = abort_requested_;
+        reason = abort_reason_;
+    }
+    if (stop) return;
+    if (abort) return finish_aborted(reason);  // before its analysis: the points stay, unanalysed
     analyse();
 }
 
-Engine::PointResult Engine::take_point(int seq) {
-    Run& run = *run_;
-    const auto& prof = *run.profile;
-    const double target = prof.angles_deg[static_cast<std::size_t>(seq)];
+// Runs `attempt` up to 1 + kRetries times. Any exception is a fault of that
+// attempt (a device, the storage, a driver's bug): retried after a doubling
+// backoff, then the run pauses with the reason, and resume starts again here.
+Engine::Step Engine::with_retries(const std::string& what, const std::function<void()>& attempt) {
+    std::string last_error;
+    double backoff = kFirstBackoffS;
+    for (int k = 0; k <= kRetries; ++k) {
+        try {
+            attempt();
+            return Step::done;
+        } catch (...) {
+            last_error = fault_text(std::current_exception());
+        }
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            if (abort_requested_ || shutdown_) return Step::stop_requested;  // the attempt in progress is dropped
+            if (k < kRetries) progress_.reason = last_error + strformat(" (retry %d of %d)", k + 1, kRetries);
+        }
+        if (k < kRetries) {
+            spdlog::warn("run {}: {}: {} (retry {} of {} in {:.1f} s)", run_->id, what, last_error, k + 1, kRetries, backoff);
+            clock_.sleep_until_s(clock_.now_s() + backoff, cancel_);
+            backoff *= 2;
+        }
+    }
+    set_state(State::paused, what + strformat(" failed %d times: ", kRetries + 1) + last_error);
+    return Step::halted;
+}
+
+Engine::Step Engine::take_point(int seq) {
+    const Run& run = *run_;
+    const double target = run.angles_deg[static_cast<std::size_t>(seq)];
+    const double timeout_s = station_.profile(run.profile_name)->point_timeout_s;
     {
         std::lock_guard<std::mutex> lock(mu_);
         progress_.target_deg = target;
     }
-    std::string last_error;
-    double backoff = kFirstBackoffS;
-    for (int attempt = 0; attempt <= kRetries; ++attempt) {
-        drv::Io io{clock_, clock_.now_s() + prof.point_timeout_s, cancel_};
-        try {
-            set_state(State::moving);
-            bench_.fixture->move_to(target, io);
-            bench_.fixture->wait_in_position(io);
-
-            // Settle: a window of readings within the deviation, drifting less than the rate.
-            set_state(State::settling);
-            const auto& st = prof.settle;
-            drv::Io settle_io{clock_, std::min(io.deadline_s, clock_.now_s() + st.timeout_s), cancel_};
-            std::deque<std::pair<double, double>> w;
-            double spread = 0, drift = 0;
-            for (;;) {
-                if (settle_io.expired()) {
-                    std::string buf;
-                    buf = strformat("did not settle at %+.2f deg within %.1f s (deviation %.3f deg, drift %.3f deg/s)",
-                                  target, st.timeout_s, spread, drift);
-                    throw drv::DriverError(drv::ErrorKind::timeout, bench_.inclinometer->name(), buf);
-                }
-                const auto t = bench_.inclinometer->read(settle_io);
-                beat();
-                {
-                    std::lock_guard<std::mutex> lock(mu_);
-                    progress_.angle_deg = t.angle_deg;
-                }
-                w.emplace_back(t.time_s, t.angle_deg);
-                // Keep the shortest tail that still spans the window.
-                while (w.size() > 2 && w[1].first <= t.time_s - st.window_s) w.pop_front();
-                if (w.back().first - w.front().first < st.window_s || w.size() < 3) continue;
-                // Standard deviation and least-squares slope over the window. (Not the
-                // range: the range of many readings grows with their number.)
-                double mt = 0, ma = 0;
-                for (const auto& [ti, ai] : w) {
-                    mt += ti / static_cast<double>(w.size());
-                    ma += ai / static_cast<double>(w.size());
-                }
-                double sxy = 0, sxx = 0, saa = 0;
-                for (const auto& [ti, ai] : w) {
-                    sxy += (ti - mt) * (ai - ma);
-                    sxx += (ti - mt) * (ti - mt);
-                    saa += (ai - ma) * (ai - ma);
-                }
-                spread = std::sqrt(saa / static_cast<double>(w.size() - 1));
-                drift = sxx > 0 ? std::fabs(sxy / sxx) : 0.0;
-                if (spread <= st.max_deviation_deg && drift <= st.max_drift_deg_per_s) break;
-            }
-
-            // Sample every channel and the inclinometer, N times each.
-            set_state(State::sampling);
-            const std::size_t nch = bench_.accelerometer->channel_count();
-            std::vector<double> sum(nch, 0), sum_sq(nch, 0);
-            double a_sum = 0, a_sq = 0;
-            const int n = prof.samples_per_point;
-            for (int k = 0; k < n; ++k) {
-                beat();
-                const auto s = bench_.accelerometer->read(io);
-                for (std::size_t c = 0; c < nch && c < s.volts.size(); ++c) {
-                    sum[c] += s.volts[c];
-                    sum_sq[c] += s.volts[c] * s.volts[c];
-                }
-                const double a = bench_.inclinometer->read(io).angle_deg;
-                a_sum += a;
-                a_sq += a * a;
-            }
-            auto stddev = [n](double s1, double s2) {
-                return n > 1 ? std::sqrt(std::max(0.0, (s2 - s1 * s1 / n) / (n - 1))) : 0.0;
-            };
-            std::vector<db::PointRow> rows;
-            for (std::size_t i = 0; i < run.sweeps.size(); ++i) {
-                const std::size_t c = station_.duts[i].channel;
-                rows.push_back({run.sweeps[i], seq, target, a_sum / n, stddev(a_sum, a_sq), sum[c] / n,
-                                stddev(sum[c], sum_sq[c]), n, ""});
-            }
-            store_.add_points(rows);  // the checkpoint
-            {
-                std::lock_guard<std::mutex> lock(mu_);
-                progress_.point = seq + 1;
-                progress_.angle_deg = a_sum / n;
-            }
-            publish();
-            return PointResult::committed;
-        } catch (const drv::DriverError& e) {
-            bool stopping;
-            {
-                std::lock_guard<std::mutex> lock(mu_);
-                stopping = abort_requested_ || shutdown_;
-            }
-            if (stopping) return PointResult::stop_requested;  // the point in progress is dropped
-            last_error = e.what();
-            if (attempt < kRetries) {
-                std::string buf;
-                buf = strformat(" (retry %d of %d)", attempt + 1, kRetries);
-                {
-                    std::lock_guard<std::mutex> lock(mu_);
-                    progress_.reason = last_error + buf;
-                }
-                clock_.sleep_until_s(clock_.now_s() + backoff, cancel_);
-                backoff *= 2;
-            }
-        } catch (const db::StoreError& e) {
-            for (auto id : run.sweeps) {
-                try {
-                    store_.set_status(id, db::SweepStatus::failed, e.what());
-                } catch (const db::StoreError&) {
-                }
-            }
-            set_state(State::failed, std::string("the database refused point ") + std::to_string(seq) + ": " + e.what());
-            return PointResult::halted;
+    return with_retries(strformat("point %d at %+.2f deg", seq, target), [&] {
+        const drv::Io io{clock_, clock_.now_s() + timeout_s, cancel_};
+        set_state(State::moving);
+        move_to_target(target, io);
+        set_state(State::settling);
+        settle(target, io);
+        set_state(State::sampling);
+        const auto rows = sample_point(seq, target, io);
+        store_.add_points(rows);  // the checkpoint
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            progress_.point = seq + 1;
+            progress_.angle_deg = rows.front().angle_deg;
         }
-    }
-    std::string buf;
-    buf = strformat("point %d at %+.2f deg failed %d times: ", seq, target, kRetries + 1);
-    set_state(State::paused, buf + last_error);
-    return PointResult::halted;
+        publish();
+    });
 }
 
-void Engine::analyse() {
-    Run& run = *run_;
+void Engine::move_to_target(double target_deg, const drv::Io& io) {
+    auto& f = *bench_.fixture;
+    on(f, [&] { f.move_to(target_deg, io); });
+    on(f, [&] { f.wait_in_position(io); });
+}
+
+// Settled: a window of readings whose standard deviation is within the
+// profile's deviation and whose least-squares drift is within its rate. (Not
+// the range: the range of many readings grows with their number.)
+void Engine::settle(double target_deg, const drv::Io& io) {
+    const auto& st = station_.profile(run_->profile_name)->settle;
+    auto& incl = *bench_.inclinometer;
+    const drv::Io settle_io{clock_, std::min(io.deadline_s, clock_.now_s() + st.timeout_s), io.cancel};
+    std::deque<std::pair<double, double>> w;
+    double spread = 0, drift = 0;
+    for (;;) {
+        if (settle_io.expired())
+            throw drv::DriverError(drv::ErrorKind::timeout, incl.name(),
+                                   strformat("did not settle at %+.2f deg within %.1f s (deviation %.3f deg, drift %.3f deg/s)",
+                                             target_deg, st.timeout_s, spread, drift));
+        const auto t = on(incl, [&] { return incl.read(settle_io); });
+        beat();
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            progress_.angle_deg = t.angle_deg;
+        }
+        w.emplace_back(t.time_s, t.angle_deg);
+        // Keep the shortest tail that still spans the window.
+        while (w.size() > 2 && w[1].first <= t.time_s - st.window_s) w.pop_front();
+        if (w.back().first - w.front().first < st.window_s || w.size() < 3) continue;
+        double mt = 0, ma = 0;
+        for (const auto& [ti, ai] : w) {
+            mt += ti / static_cast<double>(w.size());
+            ma += ai / static_cast<double>(w.size());
+        }
+        double sxy = 0, sxx = 0, saa = 0;
+        for (const auto& [ti, ai] : w) {
+            sxy += (ti - mt) * (ai - ma);
+            sxx += (ti - mt) * (ti - mt);
+            saa += (ai - ma) * (ai - ma);
+        }
+        spread = std::sqrt(saa / static_cast<double>(w.size() - 1));
+        drift = sxx > 0 ? std::fabs(sxy / sxx) : 0.0;
+        if (spread <= st.max_deviation_deg && drift <= st.max_drift_deg_per_s) return;
+    }
+}
+
+// Every channel and the inclinometer, N times each: one row per DUT.
+std::vector<db::PointRow> Engine::sample_point(int seq, double target_deg, const drv::Io& io) {
+    auto& acc = *bench_.accelerometer;
+    auto& incl = *bench_.inclinometer;
+    const std::size_t nch = acc.channel_count();
+    std::vector<double> sum(nch, 0), sum_sq(nch, 0);
+    double a_sum = 0, a_sq = 0;
+    const int n = station_.profile(run_->profile_name)->samples_per_point;
+    for (int k = 0; k < n; ++k) {
+        beat();
+        const auto s = on(acc, [&] { return acc.read(io); });
+        if (s.volts.size() < nch)
+            throw drv::DriverError(drv::ErrorKind::protocol, acc.name(),
+                                   strformat("read %zu channel(s), %zu expected", s.volts.size(), nch));
+        for (std::size_t c = 0; c < nch; ++c) {
+            sum[c] += s.volts[c];
+            sum_sq[c] += s.volts[c] * s.volts[c];
+        }
+        const double a = on(incl, [&] { return incl.read(io).angle_deg; });
+        a_sum += a;
+        a_sq += a * a;
+    }
+    auto stddev = [n](double s1, double s2) { return n > 1 ? std::sqrt(std::max(0.0, (s2 - s1 * s1 / n) / (n - 1))) : 0.0; };
+    std::vector<db::PointRow> rows;
+    for (const auto& m : run_->members) {
+        const std::size_t c = station_.duts[m.dut].channel;
+        if (c >= nch)
+            throw drv::DriverError(drv::ErrorKind::configuration, acc.name(),
+                                   strformat("DUT slot %s reads channel %zu of %zu", station_.duts[m.dut].slot.c_str(), c, nch));
+        rows.push_back({m.sweep, seq, target_deg, a_sum / n, stddev(a_sum, a_sq), sum[c] / n, stddev(sum[c], sum_sq[c]), n, ""});
+    }
+    return rows;
+}
+
+Engine::Step Engine::analyse() {
     set_state(State::analysing);
-    const auto* limit = station_.limit(run.part_number);
+    Run& run = *run_;
+    for (std::size_t i = 0; i < run.members.size(); ++i) {
+        if (run.members[i].analysed || run.members[i].failed) continue;
+        const auto step = with_retries("the analysis of sweep " + std::to_string(run.members[i].sweep),
+                                       [&] { analyse_sweep(i); });
+        if (step != Step::done) return step;  // paused: resume analyses what is left
+    }
     bool any_failed = false;
-    for (std::size_t i = 0; i < run.sweeps.size(); ++i) {
-        const auto id = run.sweeps[i];
-        try {
-            const auto pts = store_.points(id);
-            est::Channel ch;
-            ch.nominal_phase_deg = station_.duts[i].nominal_phase_deg;
-            for (const auto& p : pts) {
-                ch.angle_deg.push_back(p.angle_deg);
-                ch.output_v.push_back(p.output_v);
-                ch.output_std_v.push_back(std::max(p.output_std_v, 1e-12));
-                ch.sample_count.push_back(p.samples);
-            }
-            const auto prepared = est::prepare_sweep(ch);
-            if (!prepared.sweep) {
-                store_.set_status(id, db::SweepStatus::failed, "the data cannot be analysed: " + prepared.error.message);
-                any_failed = true;
-                continue;
-            }
-            const auto a = est::analyze_channel(*prepared.sweep);
-            if (a.input_error) {
-                store_.set_status(id, db::SweepStatus::failed, "the data cannot be analysed: " + a.input_error->message);
-                any_failed = true;
-                continue;
-            }
-            std::vector<db::EstimateRow> rows;
-            for (const auto& e : a.estimates) {
-                db::EstimateRow r;
-                r.estimator = e.estimator;
-                r.ok = e.ok;
-                if (e.ok) r.misalignment_deg = e.misalignment_deg;
-                if (e.ok && std::isfinite(e.uncertainty_deg)) r.uncertainty_deg = e.uncertainty_deg;
-                auto j = estimate_json(e);
-                j["noise_v"] = a.noise_v;
-                j["crb_deg"] = a.crb.crb_deg;
-                r.result_json = json_text(j);
-                rows.push_back(std::move(r));
-            }
-            std::optional<db::Verdict> verdict;
-            if (limit) {
-                const auto* judged = a.find(limit->estimator);
-                db::Verdict v{false, limit->max_abs_misalignment_deg, limit->estimator, std::nullopt};
-                if (judged && judged->ok) {
-                    v.misalignment_deg = judged->misalignment_deg;
-                    v.pass = std::fabs(judged->misalignment_deg) <= limit->max_abs_misalignment_deg;
-                }
-                verdict = v;
-            }
-            // Reversal: the same device in the partner run, turned 180°.
-            if (run.partner_run) {
-                const auto here = store_.sweep(id);
-                for (const auto& other : store_.sweeps_of_run(*run.partner_run)) {
-                    if (other.device_id != here.device_id || other.status != "completed") continue;
-                    if (std::abs(other.orientation_deg - here.orientation_deg) != 180) continue;
-                    const auto* mine = a.find(est::kSineFit);
-                    std::optional<db::EstimateRow> theirs;
-                    for (const auto& r : store_.estimates(other.id))
-                        if (r.estimator == est::kSineFit && r.ok && r.misalignment_deg && r.uncertainty_deg) theirs = r;
-                    if (!mine || !mine->ok || !theirs) break;
-                    // E₁ is the 0° (or 90°) orientation.
-                    const bool first = here.orientation_deg < other.orientation_deg;
-                    const double e1 = first ? mine->misalignment_deg : *theirs->misalignment_deg;
-                    const double u1 = first ? mine->uncertainty_deg : *theirs->uncertainty_deg;
-                    const double e2 = first ? *theirs->misalignment_deg : mine->misalignment_deg;
-                    const double u2 = first ? *theirs->uncertainty_deg : mine->uncertainty_deg;
-                    const auto rv = est::combine_reversal(e1, u1, e2, u2);
-                    nlohmann::json j = {{"partner_sweep_id", other.id},
-                                        {"device_misalignment_deg", rv.device_misalignment_deg},
-                                        {"device_uncertainty_deg", rv.device_uncertainty_deg},
-                                        {"fixture_offset_deg", rv.fixture_offset_deg},
-                                        {"fixture_uncertainty_deg", rv.fixture_uncertainty_deg}};
-                    rows.push_back({"reversal", true, rv.device_misalignment_deg, rv.device_uncertainty_deg, json_text(j)});
-                    const auto fixture = store_.ensure_fixture(store_.ensure_station(station_.name), station_.fixture_name);
-                    store_.record_fixture_offset(fixture, rv.fixture_offset_deg, rv.fixture_uncertainty_deg, id, other.id);
-                    break;
-                }
-            }
-            store_.complete_sweep(id, rows, verdict);
-        } catch (const db::StoreError& e) {
-            any_failed = true;  // complete_sweep marked it failed
+    for (const auto& m : run.members) any_failed = any_failed || m.failed;
+    set_state(any_failed ? State::failed : State::completed, any_failed ? "a sweep could not be analysed" : "");
+    return Step::done;
+}
+
+// The estimates and verdict of one sweep from its stored points, stored in
+// one transaction. Idempotent: a repeat after a fault stores the same.
+void Engine::analyse_sweep(std::size_t member) {
+    Run& run = *run_;
+    auto& m = run.members[member];
+    const auto pts = store_.points(m.sweep);
+    est::Channel ch;
+    ch.nominal_phase_deg = station_.duts[m.dut].nominal_phase_deg;
+    for (const auto& p : pts) {
+        ch.angle_deg.push_back(p.angle_deg);
+        ch.output_v.push_back(p.output_v);
+        ch.output_std_v.push_back(std::max(p.output_std_v, 1e-12));
+        ch.sample_count.push_back(p.samples);
+    }
+    const auto fail_data = [&](const std::string& why) {
+        store_.set_status(m.sweep, db::SweepStatus::failed, "the data cannot be analysed: " + why);
+        m.failed = true;
+    };
+    const auto prepared = est::prepare_sweep(ch);
+    if (!prepared.sweep) return fail_data(prepared.error.message);
+    est::ChannelAnalysis a;
+    try {
+        a = est::analyze_channel(*prepared.sweep);
+    } catch (const std::exception& e) {  // pure and deterministic: a retry would fail the same
+        return fail_data(std::string("the analysis threw: ") + e.what());
+    }
+    if (a.input_error) return fail_data(a.input_error->message);
+    std::vector<db::EstimateRow> rows;
+    for (const auto& e : a.estimates) {
+        db::EstimateRow r;
+        r.estimator = e.estimator;
+        r.ok = e.ok;
+        if (e.ok) r.misalignment_deg = e.misalignment_deg;
+        if (e.ok && std::isfinite(e.uncertainty_deg)) r.uncertainty_deg = e.uncertainty_deg;
+        auto j = estimate_json(e);
+        j["noise_v"] = a.noise_v;
+        j["crb_deg"] = a.crb.crb_deg;
+        r.result_json = json_text(j);
+        rows.push_back(std::move(r));
+    }
+    std::optional<db::Verdict> verdict;
+    if (const auto* limit = station_.limit(run.part_number)) {
+        const auto* judged = a.find(limit->estimator);
+        db::Verdict v{false, limit->max_abs_misalignment_deg, limit->estimator, std::nullopt};
+        if (judged && judged->ok) {
+            v.misalignment_deg = judged->misalignment_deg;
+            v.pass = std::fabs(judged->misalignment_deg) <= limit->max_abs_misalignment_deg;
+        }
+        verdict = v;
+    }
+    // Reversal: the same device in the partner run, turned 180°.
+    std::optional<db::Store::OffsetRecord> offset;
+    if (run.partner_run) {
+        const auto here = store_.sweep(m.sweep);
+        for (const auto& other : store_.sweeps_of_run(*run.partner_run)) {
+            if (other.device_id != here.device_id || other.status != "completed") continue;
+            if (std::abs(other.orientation_deg - here.orientation_deg) != 180) continue;
+            const auto* mine = a.find(est::kSineFit);
+            std::optional<db::EstimateRow> theirs;
+            for (const auto& r : store_.estimates(other.id))
+                if (r.estimator == est::kSineFit && r.ok && r.misalignment_deg && r.uncertainty_deg) theirs = r;
+            if (!mine || !mine->ok || !theirs) break;
+            // E₁ is the 0° (or 90°) orientation.
+            const bool first = here.orientation_deg < other.orientation_deg;
+            const double e1 = first ? mine->misalignment_deg : *theirs->misalignment_deg;
+            const double u1 = first ? mine->uncertainty_deg : *theirs->uncertainty_deg;
+            const double e2 = first ? *theirs->misalignment_deg : mine->misalignment_deg;
+            const double u2 = first ? *theirs->uncertainty_deg : mine->uncertainty_deg;
+            const auto rv = est::combine_reversal(e1, u1, e2, u2);
+            nlohmann::json j = {{"partner_sweep_id", other.id},
+                                {"device_misalignment_deg", rv.device_misalignment_deg},
+                                {"device_uncertainty_deg", rv.device_uncertainty_deg},
+                                {"fixture_offset_deg", rv.fixture_offset_deg},
+                                {"fixture_uncertainty_deg", rv.fixture_uncertainty_deg}};
+            rows.push_back({"reversal", true, rv.device_misalignment_deg, rv.device_uncertainty_deg, json_text(j)});
+            const auto fixture = store_.ensure_fixture(store_.ensure_station(station_.name), station_.fixture_name);
+            offset = db::Store::OffsetRecord{fixture, rv.fixture_offset_deg, rv.fixture_uncertainty_deg, other.id};
+            break;
         }
     }
-    set_state(any_failed ? State::failed : State::completed, any_failed ? "a sweep could not be analysed or stored" : "");
+    store_.complete_sweep(m.sweep, rows, verdict, "", offset);
+    m.analysed = true;
 }
 
 }  // namespace tiltbench::daemon

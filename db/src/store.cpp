@@ -48,22 +48,47 @@ std::optional<std::int64_t> opt_int(sqlite3_stmt* s, int col) {
     return sqlite3_column_int64(s, col);
 }
 
-// Names, serials: valid UTF-8, printable, 1 to kMaxTextBytes bytes. Quotes,
-// semicolons and any script are fine: they are bound, never spliced.
+// Characters that make one text look like another or reorder what is shown
+// around it: C0/C1 controls, DEL, the bidirectional controls (U+061C, U+200E,
+// U+200F, U+202A..U+202E, U+2066..U+2069), zero-width characters, line and
+// paragraph separators, the byte order mark. A serial on a certificate must
+// read as what it is.
+const char* invisible_kind(std::uint32_t cp) {
+    if (cp < 0x20 || cp == 0x7F || (cp >= 0x80 && cp <= 0x9F)) return "a control character";
+    if (cp == 0x061C || cp == 0x200E || cp == 0x200F || (cp >= 0x202A && cp <= 0x202E) || (cp >= 0x2066 && cp <= 0x2069))
+        return "a bidirectional control";
+    if ((cp >= 0x200B && cp <= 0x200D) || cp == 0x2060 || cp == 0xFEFF) return "an invisible character";
+    if (cp == 0x2028 || cp == 0x2029) return "a line separator";
+    return nullptr;
+}
+
+// Names, serials: valid UTF-8 (no overlong forms, no surrogates), printable,
+// 1 to kMaxTextBytes bytes. Quotes, semicolons and any script are fine: they
+// are bound, never spliced.
 void check_text(const std::string& what, const std::string& v, bool allow_empty = false) {
     if (v.empty() && !allow_empty) throw StoreError(what + " is empty");
     if (v.size() > kMaxTextBytes)
         throw StoreError(what + " is " + std::to_string(v.size()) + " bytes long; at most " + std::to_string(kMaxTextBytes));
     for (std::size_t i = 0; i < v.size();) {
         const auto c = static_cast<unsigned char>(v[i]);
-        if (c < 0x20 || c == 0x7F) throw StoreError(what + " contains a control character at byte " + std::to_string(i));
-        const int len = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xE ? 3 : (c >> 3) == 0x1E ? 4 : 0;
-        if (len == 0 || i + static_cast<std::size_t>(len) > v.size())
-            throw StoreError(what + " is not valid UTF-8 (byte " + std::to_string(i) + ")");
-        for (int k = 1; k < len; ++k)
-            if ((static_cast<unsigned char>(v[i + static_cast<std::size_t>(k)]) >> 6) != 0x2)
-                throw StoreError(what + " is not valid UTF-8 (byte " + std::to_string(i) + ")");
-        i += static_cast<std::size_t>(len);
+        const std::size_t len = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xE ? 3 : (c >> 3) == 0x1E ? 4 : 0;
+        const auto bad = [&] { return StoreError(what + " is not valid UTF-8 (byte " + std::to_string(i) + ")"); };
+        if (len == 0 || i + len > v.size()) throw bad();
+        std::uint32_t cp = len == 1 ? c : len == 2 ? (c & 0x1Fu) : len == 3 ? (c & 0x0Fu) : (c & 0x07u);
+        for (std::size_t k = 1; k < len; ++k) {
+            const auto cc = static_cast<unsigned char>(v[i + k]);
+            if ((cc >> 6) != 0x2) throw bad();
+            cp = (cp << 6) | (cc & 0x3Fu);
+        }
+        static constexpr std::uint32_t kLeast[] = {0, 0, 0x80, 0x800, 0x10000};
+        if (cp < kLeast[len] || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) throw bad();
+        if (const char* kind = invisible_kind(cp))
+            throw StoreError(what + " contains " + kind + " (U+" + [&] {
+                char hex[12];
+                std::snprintf(hex, sizeof hex, "%04X", static_cast<unsigned>(cp));
+                return std::string(hex);
+            }() + ") at byte " + std::to_string(i));
+        i += len;
     }
 }
 
@@ -74,6 +99,16 @@ void check_finite(const std::string& what, double v) {
 std::string when(const std::string& utc) { return utc.empty() ? utc_now() : utc; }
 
 }  // namespace
+
+bool StoreError::is_storage_fault() const {
+    switch (code_ & 0xFF) {  // the primary result code
+        case SQLITE_BUSY: case SQLITE_LOCKED: case SQLITE_NOMEM: case SQLITE_READONLY: case SQLITE_IOERR:
+        case SQLITE_CORRUPT: case SQLITE_FULL: case SQLITE_CANTOPEN: case SQLITE_PROTOCOL: case SQLITE_NOTADB:
+            return true;
+        default:
+            return false;
+    }
+}
 
 const char* to_string(SweepStatus s) {
     switch (s) {
@@ -121,6 +156,22 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
     }
     sqlite3_extended_result_codes(s.db_, 1);
     sqlite3_busy_timeout(s.db_, o.busy_timeout_ms);
+    if (o.check) {
+        // Before anything is written: a damaged file is left as it was.
+        std::string found;
+        try {
+            found = s.integrity_check(false);
+        } catch (const StoreError& e) {
+            if ((e.sqlite_code() & 0xFF) != SQLITE_CORRUPT && (e.sqlite_code() & 0xFF) != SQLITE_NOTADB) throw;
+            found = e.what();
+        }
+        if (found != "ok")
+            throw Damaged("database " + path + " is damaged (" + found.substr(0, 600) +
+                              "); nothing was written to it. Keep a copy of the file, then restore the last backup, "
+                              "or recover what it holds with: sqlite3 " + path + " .recover | sqlite3 " + path +
+                              ".recovered; tiltbenchd --check-db runs the full check",
+                          SQLITE_CORRUPT);
+    }
     s.exec("PRAGMA foreign_keys = ON", "enable foreign keys on " + path);
     if (!o.read_only) {
         s.exec("PRAGMA journal_mode = WAL", "switch " + path + " to WAL");
@@ -220,11 +271,18 @@ void Store::migrate(int target) {
     }
 }
 
-std::string Store::integrity_check() {
-    auto* st = prepare("PRAGMA integrity_check");
-    Reset r{st};
+std::string Store::integrity_check(bool full) {
+    const char* sql = full ? "PRAGMA integrity_check" : "PRAGMA quick_check";
+    sqlite3_stmt* st = nullptr;
+    if (const int rc = sqlite3_prepare_v2(db_, sql, -1, &st, nullptr); rc != SQLITE_OK) {
+        sqlite3_finalize(st);
+        fail(std::string("check the database (") + sql + ")", rc);
+    }
     std::string out;
-    while (sqlite3_step(st) == SQLITE_ROW) out += (out.empty() ? "" : "; ") + text(st, 0);
+    int rc;
+    while ((rc = sqlite3_step(st)) == SQLITE_ROW) out += (out.empty() ? "" : "; ") + text(st, 0);
+    sqlite3_finalize(st);
+    if (rc != SQLITE_DONE) fail(std::string("check the database (") + sql + ")", rc);
     return out;
 }
 
@@ -335,7 +393,7 @@ std::int64_t Store::begin_run(const RunInfo& run) {
     check_text("profile", run.profile, true);
     auto* st = prepare(
         "INSERT INTO runs(station_id, fixture_id, operator, profile, config_json, config_hash, software_version, "
-        "started_utc) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+        "started_utc, points_planned) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
     Reset r{st};
     bind(st, 1, run.station_id);
     bind(st, 2, run.fixture_id);
@@ -345,6 +403,7 @@ std::int64_t Store::begin_run(const RunInfo& run) {
     bind(st, 6, text_hash(run.config_json));
     bind(st, 7, run.software_version);
     bind(st, 8, when(run.started_utc));
+    bind(st, 9, run.points_planned);
     if (const int rc = sqlite3_step(st); rc != SQLITE_DONE) fail("begin a run on station " + std::to_string(run.station_id), rc);
     return sqlite3_last_insert_rowid(db_);
 }
@@ -426,12 +485,18 @@ std::vector<PointRow> Store::points(std::int64_t sweep_id) {
 }
 
 void Store::complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>& estimates,
-                           const std::optional<Verdict>& verdict, const std::string& finished_utc) {
+                           const std::optional<Verdict>& verdict, const std::string& finished_utc,
+                           const std::optional<OffsetRecord>& offset) {
     const std::string what = "store the estimates of sweep " + std::to_string(sweep_id);
-    try {
-        for (const auto& e : estimates) check_text("estimator name", e.estimator);
-        if (verdict) check_text("verdict estimator", verdict->estimator);
-        transaction(what, [&] {
+    for (const auto& e : estimates) check_text("estimator name", e.estimator);
+    if (verdict) check_text("verdict estimator", verdict->estimator);
+    if (offset) {
+        check_finite("fixture offset", offset->offset_deg);
+        check_finite("fixture offset uncertainty", offset->uncertainty_deg);
+    }
+    transaction(what, [&] {
+            if (offset) insert_fixture_offset(offset->fixture_id, offset->offset_deg, offset->uncertainty_deg, sweep_id,
+                                              offset->partner_sweep_id, when(finished_utc));
             auto* del = prepare("DELETE FROM estimates WHERE sweep_id = ?1");
             {
                 Reset r{del};
@@ -471,17 +536,7 @@ void Store::complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>
             bind(up, 2, now);
             if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
             if (sqlite3_changes(db_) != 1) throw NotFound("no sweep " + std::to_string(sweep_id));
-        });
-    } catch (const NotFound&) {
-        throw;
-    } catch (const StoreError& e) {
-        // Never completed: failed, with the reason, if the database still takes it.
-        try {
-            set_status(sweep_id, SweepStatus::failed, e.what());
-        } catch (const StoreError&) {
-        }
-        throw;
-    }
+    });
 }
 
 void Store::set_status(std::int64_t sweep_id, SweepStatus status, const std::string& reason, const std::string& when_utc) {
@@ -511,7 +566,9 @@ namespace {
 constexpr const char* kSweepColumns =
     "s.id, s.run_id, s.device_id, d.serial, s.channel, s.status, s.reason, s.started_utc, COALESCE(s.finished_utc, ''), "
     "s.orientation_deg, s.partner_sweep_id, st.name, r.operator, r.profile, r.config_hash, r.software_version, "
-    "d.part_number";
+    "d.part_number, r.points_planned, (SELECT COUNT(*) FROM points p WHERE p.sweep_id = s.id), "
+    "EXISTS (SELECT 1 FROM estimates e WHERE e.sweep_id = s.id)";
+constexpr int kSweepColumnCount = 20;
 
 SweepRow sweep_row(sqlite3_stmt* s) {
     SweepRow w;
@@ -532,6 +589,9 @@ SweepRow sweep_row(sqlite3_stmt* s) {
     w.config_hash = text(s, 14);
     w.software_version = text(s, 15);
     w.part_number = text(s, 16);
+    if (const auto planned = opt_int(s, 17)) w.points_planned = static_cast<int>(*planned);
+    w.points = sqlite3_column_int(s, 18);
+    w.analysed = sqlite3_column_int(s, 19) != 0;
     return w;
 }
 }  // namespace
@@ -565,37 +625,56 @@ std::vector<SweepRow> Store::sweeps_of_run(std::int64_t run_id) {
     return out;
 }
 
+std::vector<SweepRow> Store::sweeps_with_status(SweepStatus status) {
+    static const std::string sql = std::string("SELECT ") + kSweepColumns +
+                                   " FROM sweeps s JOIN devices d ON d.id = s.device_id JOIN runs r ON r.id = s.run_id "
+                                   "JOIN stations st ON st.id = r.station_id WHERE s.status = ?1 ORDER BY s.id";
+    auto* st = prepare(sql.c_str());
+    Reset r{st};
+    bind(st, 1, std::string(to_string(status)));
+    std::vector<SweepRow> out;
+    for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
+        if (rc != SQLITE_ROW) fail(std::string("list the ") + to_string(status) + " sweeps", rc);
+        out.push_back(sweep_row(st));
+    }
+    return out;
+}
+
 void Store::record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
                                   std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& when_utc) {
     check_finite("fixture offset", offset_deg);
     check_finite("fixture offset uncertainty", uncertainty_deg);
-    const std::string what = "record the zero offset of fixture " + std::to_string(fixture_id);
-    transaction(what, [&] {
-        const std::string now = when(when_utc);
-        // The latest on the fixture (which must exist), then the history.
-        auto* up = prepare(
-            "UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 WHERE id = ?1");
-        {
-            Reset r{up};
-            bind(up, 1, fixture_id);
-            bind(up, 2, offset_deg);
-            bind(up, 3, uncertainty_deg);
-            bind(up, 4, now);
-            if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
-            if (sqlite3_changes(db_) != 1) throw NotFound("no fixture " + std::to_string(fixture_id));
-        }
-        auto* ins = prepare(
-            "INSERT INTO fixture_offsets(fixture_id, offset_deg, uncertainty_deg, measured_utc, sweep_id, partner_sweep_id) "
-            "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
-        Reset r{ins};
-        bind(ins, 1, fixture_id);
-        bind(ins, 2, offset_deg);
-        bind(ins, 3, uncertainty_deg);
-        bind(ins, 4, now);
-        bind(ins, 5, sweep_id);
-        bind(ins, 6, partner_sweep_id);
-        if (const int rc = sqlite3_step(ins); rc != SQLITE_DONE) fail(what, rc);
+    transaction("record the zero offset of fixture " + std::to_string(fixture_id), [&] {
+        insert_fixture_offset(fixture_id, offset_deg, uncertainty_deg, sweep_id, partner_sweep_id, when(when_utc));
     });
+}
+
+// Inside a transaction: the latest on the fixture (which must exist), then the history.
+void Store::insert_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
+                                  std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& now) {
+    const std::string what = "record the zero offset of fixture " + std::to_string(fixture_id);
+    auto* up = prepare(
+        "UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 WHERE id = ?1");
+    {
+        Reset r{up};
+        bind(up, 1, fixture_id);
+        bind(up, 2, offset_deg);
+        bind(up, 3, uncertainty_deg);
+        bind(up, 4, now);
+        if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
+        if (sqlite3_changes(db_) != 1) throw NotFound("no fixture " + std::to_string(fixture_id));
+    }
+    auto* ins = prepare(
+        "INSERT INTO fixture_offsets(fixture_id, offset_deg, uncertainty_deg, measured_utc, sweep_id, partner_sweep_id) "
+        "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
+    Reset r{ins};
+    bind(ins, 1, fixture_id);
+    bind(ins, 2, offset_deg);
+    bind(ins, 3, uncertainty_deg);
+    bind(ins, 4, now);
+    bind(ins, 5, sweep_id);
+    bind(ins, 6, partner_sweep_id);
+    if (const int rc = sqlite3_step(ins); rc != SQLITE_DONE) fail(what, rc);
 }
 
 // ---- queries --------------------------------------------------------------------------------
@@ -639,13 +718,13 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
     {
         Reset r{st};
         bind(st, 1, serial);
-        bind(st, 2, std::max(0, page.limit));
-        bind(st, 3, std::max(0, page.offset));
+        bind(st, 2, std::max<std::int64_t>(0, page.limit));
+        bind(st, 3, std::max<std::int64_t>(0, page.offset));
         for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
             if (rc != SQLITE_ROW) fail("read the history of '" + serial + "'", rc);
             HistoryEntry h;
             h.sweep = sweep_row(st);
-            if (sqlite3_column_type(st, 17) != SQLITE_NULL) h.lot = text(st, 17);
+            if (sqlite3_column_type(st, kSweepColumnCount) != SQLITE_NULL) h.lot = text(st, kSweepColumnCount);
             out.push_back(std::move(h));
         }
     }
@@ -729,8 +808,8 @@ std::vector<LotSummary> Store::lots(const Page& page) {
         "COALESCE(MAX(s.started_utc), l.created_utc) AS last FROM lots l LEFT JOIN devices d ON d.lot_id = l.id "
         "LEFT JOIN sweeps s ON s.device_id = d.id GROUP BY l.id ORDER BY last DESC, l.name LIMIT ?1 OFFSET ?2");
     Reset r{st};
-    bind(st, 1, std::max(0, page.limit));
-    bind(st, 2, std::max(0, page.offset));
+    bind(st, 1, std::max<std::int64_t>(0, page.limit));
+    bind(st, 2, std::max<std::int64_t>(0, page.offset));
     std::vector<LotSummary> out;
     for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
         if (rc != SQLITE_ROW) fail("list the lots", rc);
@@ -750,8 +829,8 @@ std::vector<SweepRow> Store::sweeps_by_station(const std::string& station, const
     bind(st, 1, station);
     bind(st, 2, range.from_utc);
     bind(st, 3, range.to_utc);
-    bind(st, 4, std::max(0, page.limit));
-    bind(st, 5, std::max(0, page.offset));
+    bind(st, 4, std::max<std::int64_t>(0, page.limit));
+    bind(st, 5, std::max<std::int64_t>(0, page.offset));
     std::vector<SweepRow> out;
     for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
         if (rc != SQLITE_ROW) fail("list the sweeps of station '" + station + "'", rc);

@@ -16,6 +16,7 @@ const char* to_string(ErrorKind kind) {
         case ErrorKind::device_exception: return "device_exception";
         case ErrorKind::configuration: return "configuration";
         case ErrorKind::cancelled: return "cancelled";
+        case ErrorKind::unexpected: return "unexpected";
     }
     return "unknown";
 }

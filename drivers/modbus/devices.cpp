@@ -30,7 +30,17 @@ json with_preset(const json& block, const std::string& path, BuildContext& ctx, 
         errors.push_back(path + ".preset: must be a string");
         return block;
     }
-    const std::string file = ctx.presets_dir + "/" + name.get<std::string>() + ".json";
+    // A preset is a file name in presets_dir, never a path out of it.
+    const std::string preset_name = name.get<std::string>();
+    const bool plain = !preset_name.empty() && preset_name.size() <= 128 && preset_name.front() != '.' &&
+                       preset_name.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-") ==
+                           std::string::npos;
+    if (!plain) {
+        errors.push_back(path + ".preset: '" + preset_name.substr(0, 128) +
+                         "' is not a preset name (letters, digits, '.', '_', '-'; no '/', not starting with '.')");
+        return block;
+    }
+    const std::string file = ctx.presets_dir + "/" + preset_name + ".json";
     std::ifstream in(file);
     if (ctx.presets_dir.empty() || !in) {
         errors.push_back(path + ".preset: no preset '" + name.get<std::string>() + "' (" + file + " cannot be read)");
@@ -49,6 +59,7 @@ json with_preset(const json& block, const std::string& path, BuildContext& ctx, 
         errors.push_back(file + ": must be an object");
         return block;
     }
+    for (const auto& d : tiltbench::json::duplicate_keys(ss.str())) errors.push_back(file + ": " + d);
     preset.erase("description");
     preset.erase("source");
     const bool tcp = block.value("type", "") == "modbus_tcp";

@@ -119,9 +119,12 @@ PreparedSweep prepare_sweep(const Channel& c) {
         if (std::fabs(c.output_v[i]) > kMaxAbsOutputV)
             return fail(point_error(i, strformat("output %g V is outside -%g..+%g V (a wrong unit, or a glitch)",
                                                  c.output_v[i], kMaxAbsOutputV, kMaxAbsOutputV)));
-        if (has_std && !(std::isfinite(c.output_std_v[i]) && c.output_std_v[i] > 0.0 && c.output_std_v[i] <= kMaxAbsOutputV))
-            return fail(point_error(i, strformat("output standard deviation %g V is not a positive number up to the output bound",
+        if (has_std && !(std::isfinite(c.output_std_v[i]) && c.output_std_v[i] > 0.0))
+            return fail(point_error(i, strformat("output standard deviation %g V is not a positive number",
                                            c.output_std_v[i])));
+        if (has_std && c.output_std_v[i] > kMaxAbsOutputV)
+            return fail(point_error(i, strformat("output standard deviation %g V is above %g V", c.output_std_v[i],
+                                                 kMaxAbsOutputV)));
         if (has_count && !(std::isfinite(c.sample_count[i]) && c.sample_count[i] >= 1.0 && c.sample_count[i] <= kMaxSampleCount &&
                            c.sample_count[i] == std::floor(c.sample_count[i])))
             return fail(point_error(i, strformat("sample count %g is not a whole number from 1 to 1e9", c.sample_count[i])));

@@ -23,7 +23,7 @@ namespace {
         const auto station = s.ensure_station("crash-station");
         const auto lot = s.ensure_lot("CRASH", "P1");
         const auto dev = s.ensure_device("CRASH-" + std::to_string(iteration), lot, "P1");
-        const auto run = s.begin_run({station, std::nullopt, "", "", "{}", "test", ""});
+        const auto run = s.begin_run({station, std::nullopt, "", "", "{}", "test", "", std::nullopt});
         const std::int64_t sweep = s.begin_sweep({run, dev, "ch0", 0, std::nullopt, ""});
         if (write(out_fd, &sweep, sizeof sweep) != sizeof sweep) _exit(3);
         for (std::int32_t seq = 0;; ++seq) {

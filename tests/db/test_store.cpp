@@ -36,7 +36,7 @@ protected:
         b.station = s.ensure_station("S1");
         b.fixture = s.ensure_fixture(b.station, "plate A");
         b.lot = s.ensure_lot(lot, "ACC-100");
-        b.run = s.begin_run({b.station, b.fixture, "alice", "paper", R"({"profile":"paper"})", "0.1.0", when});
+        b.run = s.begin_run({b.station, b.fixture, "alice", "paper", R"({"profile":"paper"})", "0.1.0", when, std::nullopt});
         for (int i = 0; i < n; ++i) {
             const auto d = s.ensure_device("SN" + std::to_string(first_serial + i), b.lot, "ACC-100");
             b.devices.push_back(d);
@@ -79,21 +79,48 @@ TEST_F(StoreTest, NewDatabaseIsAtTheLatestSchemaInWal) {
 }
 
 TEST_F(StoreTest, MigratesAVersion1DatabaseWithNothingLost) {
-    std::int64_t sweep = 0;
+    std::int64_t sweep = 1;
     {
         auto old = Store::open(path_, {1});
         ASSERT_EQ(old.schema_version(), 1);
-        const auto b = run_of(old, 2);
-        points(old, b, 5);
-        old.complete_sweep(b.sweeps[0], estimates(0.42), Verdict{true, 1.0, "sine_fit", 0.42});
-        sweep = b.sweeps[0];
-        // Version 1 has no fixture offset history.
-        EXPECT_NE(error_of([&] { old.record_fixture_offset(b.fixture, 0.1, 0.05, b.sweeps[0], b.sweeps[1]); }).find("no such table"),
-                  std::string::npos);
     }
+    // What a version-1 station wrote, in version 1's own columns (today's
+    // Store writes today's): a run of two sweeps, one completed with its
+    // estimates and verdict, one still running; five points each.
+    sqlite3* raw = nullptr;
+    ASSERT_EQ(sqlite3_open(path_.c_str(), &raw), SQLITE_OK);
+    std::string sql =
+        "INSERT INTO stations VALUES (1, 'S1', '2026-12-01T00:00:00.000Z');"
+        "INSERT INTO fixtures(id, station_id, name) VALUES (1, 1, 'plate A');"
+        "INSERT INTO lots VALUES (1, 'L1', 'ACC-100', '2026-12-01T00:00:00.000Z');"
+        "INSERT INTO devices VALUES (1, 'SN0', 1, 'ACC-100', '', '2026-12-01T00:00:00.000Z'),"
+        "                           (2, 'SN1', 1, 'ACC-100', '', '2026-12-01T00:00:00.000Z');"
+        "INSERT INTO runs VALUES (1, 1, 1, 'alice', 'paper', '{}', 'fnv1a64:0', '0.1.0', '2026-12-01T10:00:00.000Z');"
+        "INSERT INTO sweeps(id, run_id, device_id, channel, status, started_utc) VALUES"
+        "  (1, 1, 1, 'ch0', 'completed', '2026-12-01T10:00:00.000Z'), (2, 1, 2, 'ch1', 'running', '2026-12-01T10:00:00.000Z');"
+        "INSERT INTO estimates VALUES (1, 'sine_fit', 1, 0.42, 0.2, '{}'), (1, 'differential', 1, 0.52, 2.0, '{}'),"
+        "  (1, 'reciprocal_differential', 0, NULL, NULL, '{}');"
+        "INSERT INTO verdicts VALUES (1, 1, 1.0, 'sine_fit', 0.42, '2026-12-01T10:30:00.000Z');";
+    for (int sw = 1; sw <= 2; ++sw)
+        for (int seq = 0; seq < 5; ++seq)
+            sql += "INSERT INTO points VALUES (" + std::to_string(sw) + ", " + std::to_string(seq) +
+                   ", -110, -110, 0.01, 2.0, 0.002, 16, '2026-12-01T10:00:00.000Z');";
+    ASSERT_EQ(sqlite3_exec(raw, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(raw);
+    sqlite3_close(raw);
+    {
+        // Version 1 has no fixture offset history.
+        auto old = Store::open(path_, {1});
+        EXPECT_NE(error_of([&] { old.record_fixture_offset(1, 0.1, 0.05, 1, 2); }).find("no such table"), std::string::npos);
+    }
+    // That open marked sweep 2 interrupted; it was running when version 1 stopped.
+    ASSERT_EQ(sqlite3_open(path_.c_str(), &raw), SQLITE_OK);
+    ASSERT_EQ(sqlite3_exec(raw, "UPDATE sweeps SET status = 'running' WHERE id = 2", nullptr, nullptr, nullptr), SQLITE_OK);
+    sqlite3_close(raw);
     auto s = Store::open(path_);
-    EXPECT_EQ(s.schema_version(), 2);
+    EXPECT_EQ(s.schema_version(), kLatestSchema);
     EXPECT_EQ(s.points(sweep).size(), 5u);
+    EXPECT_FALSE(s.sweep(sweep).points_planned);  // not recorded before version 3
+    EXPECT_EQ(s.sweep(sweep).points, 5);
     const auto h = s.device_history("SN0");
     ASSERT_EQ(h.size(), 1u);
     EXPECT_EQ(h[0].sweep.status, "completed");
@@ -120,7 +147,8 @@ TEST_F(StoreTest, RefusesADatabaseFromNewerSoftware) {
     ASSERT_EQ(sqlite3_exec(raw, "PRAGMA user_version = 99", nullptr, nullptr, nullptr), SQLITE_OK);
     sqlite3_close(raw);
     EXPECT_EQ(error_of([&] { Store::open(path_); }),
-              "database " + path_ + " has schema 99, newer than this software (2): upgrade tiltbench");
+              "database " + path_ + " has schema 99, newer than this software (" + std::to_string(kLatestSchema) +
+                  "): upgrade tiltbench");
 }
 
 TEST_F(StoreTest, SweepLifecycleAndHistoryNewestFirst) {
@@ -132,7 +160,7 @@ TEST_F(StoreTest, SweepLifecycleAndHistoryNewestFirst) {
     for (std::size_t i = 0; i < 3; ++i)
         s.complete_sweep(first.sweeps[i], estimates(0.4 + 0.1 * i), Verdict{true, 1.0, "sine_fit", 0.4 + 0.1 * i});
     // SN0 again, a day later, with a failing verdict.
-    const auto retest = s.begin_run({first.station, first.fixture, "bob", "paper", "{}", "0.1.0", "2026-12-02T09:00:00.000Z"});
+    const auto retest = s.begin_run({first.station, first.fixture, "bob", "paper", "{}", "0.1.0", "2026-12-02T09:00:00.000Z", std::nullopt});
     const auto again = s.begin_sweep({retest, first.devices[0], "ch0", 180, first.sweeps[0], "2026-12-02T09:00:00.000Z"});
     s.complete_sweep(again, estimates(1.7), Verdict{false, 1.0, "sine_fit", 1.7});
 
@@ -187,7 +215,7 @@ TEST_F(StoreTest, InputsAreDataNeverSql) {
         const auto id = s.ensure_device(serial, lot, "P\"1");
         EXPECT_EQ(*s.device_id(serial), id);
         const auto st = s.ensure_station("S1");
-        const auto run = s.begin_run({st, std::nullopt, "op", "p", "{}", "v", ""});
+        const auto run = s.begin_run({st, std::nullopt, "op", "p", "{}", "v", "", std::nullopt});
         s.begin_sweep({run, id, "ch0", 0, std::nullopt, ""});
         const auto h = s.device_history(serial);
         ASSERT_EQ(h.size(), 1u);
@@ -197,7 +225,7 @@ TEST_F(StoreTest, InputsAreDataNeverSql) {
     EXPECT_EQ(s.lots().size(), 1u);  // still there
     EXPECT_EQ(error_of([&] { s.ensure_device(std::string(10240, 'x'), lot, "P\"1"); }),
               "serial is 10240 bytes long; at most 256");
-    EXPECT_EQ(error_of([&] { s.ensure_device("bad\nserial", lot, "P\"1"); }), "serial contains a control character at byte 3");
+    EXPECT_EQ(error_of([&] { s.ensure_device("bad\nserial", lot, "P\"1"); }), "serial contains a control character (U+000A) at byte 3");
     EXPECT_EQ(error_of([&] { s.ensure_device("bad\xff", lot, "P\"1"); }), "serial is not valid UTF-8 (byte 3)");
     EXPECT_EQ(error_of([&] { s.ensure_device("", lot, "P\"1"); }), "serial is empty");
     EXPECT_EQ(error_of([&] { s.ensure_lot("L'; DROP TABLE lots;--", "OTHER"); }),
@@ -298,7 +326,7 @@ TEST_F(StoreTest, LotStatisticsPerEstimator) {
     ASSERT_EQ(st.outliers.size(), 1u);
     EXPECT_EQ(st.outliers[0].first, "SN7");
     // A retest of SN7 replaces its value: each device counts once, its latest.
-    const auto rerun = s.begin_run({b.station, b.fixture, "", "", "{}", "v", "2026-12-05T00:00:00.000Z"});
+    const auto rerun = s.begin_run({b.station, b.fixture, "", "", "{}", "v", "2026-12-05T00:00:00.000Z", std::nullopt});
     const auto again = s.begin_sweep({rerun, b.devices[7], "ch0", 0, std::nullopt, "2026-12-05T00:00:00.000Z"});
     s.complete_sweep(again, estimates(0.5), Verdict{true, 0.9, "sine_fit", 0.5});
     st = s.lot_statistics("L1", "sine_fit", 3.0);

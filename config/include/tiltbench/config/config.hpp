@@ -74,7 +74,8 @@ struct Station {
 
 struct Loaded {
     std::optional<Station> station;
-    std::vector<std::string> errors;  // "source: path: problem", all of them
+    std::vector<std::string> errors;    // "source: path: problem", all of them
+    std::vector<std::string> warnings;  // accepted, but a person should know (an open API on the network)
 };
 
 Loaded load_station(std::string_view json_text, const std::string& source);

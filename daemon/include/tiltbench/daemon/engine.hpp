@@ -7,8 +7,16 @@
 //   paused, failed, aborted, interrupted on the side.
 //
 // Pause completes the current point; resume continues from the last
-// committed point, also after a restart (interrupted runs). A driver fault is
-// retried with backoff; if it persists the run pauses with the reason.
+// committed point, also after a restart (interrupted runs).
+//
+// A run can always be finished. Every fault — anything a driver throws, any
+// refusal of the storage (busy, locked, full, I/O, read-only) — is retried
+// with backoff; if it persists the run pauses with the reason (logged), and
+// resume tries again once it is cleared. Analysis is idempotent: a sweep
+// whose points are all in but whose estimates are not (a crash, a full disk
+// while analysing) is analysed again by resume, by analyse_run(), and at
+// start-up. Only a fault the engine cannot attribute (a bug) fails the run,
+// caught at the top of the engine thread: the service keeps answering.
 #pragma once
 
 #include <atomic>
@@ -50,7 +58,7 @@ struct SweepRequest {
 
 class EngineError : public std::runtime_error {
 public:
-    enum class Code { busy, bad_request, not_found, not_paused };
+    enum class Code { busy, bad_request, not_found, not_paused, unavailable /* the storage refused */ };
     EngineError(Code c, const std::string& what) : std::runtime_error(what), code_(c) {}
     Code code() const { return code_; }
 
@@ -71,6 +79,12 @@ struct Progress {
     double started_s = 0, now_s = 0;
 };
 
+// The state of a stored run that no engine is running, from its sweeps'
+// states: the one place it is derived (the live engine's state wins while it
+// runs the run). "interrupted" while any sweep is interrupted (resume or
+// analyse continues it), else failed / aborted if any is, else completed.
+std::string stored_run_state(const std::vector<db::SweepRow>& sweeps);
+
 class Engine {
 public:
     Engine(const config::Station& station, Bench& bench, db::Store& store, drv::Clock& clock, std::string software_version);
@@ -82,8 +96,17 @@ public:
     std::vector<std::string> preflight();
     // Begin a run (returns its id); the engine thread sweeps it.
     std::int64_t start(const SweepRequest& request);
-    // Continue a run left interrupted (the service stopped during it).
+    // Continue a run left interrupted (the service stopped during it): its
+    // interrupted sweeps from their last committed point (its completed ones
+    // stay as they are), then their analysis.
     std::int64_t resume_interrupted(std::int64_t run_id);
+    // Analyse again the sweeps of a run whose points are all in but whose
+    // estimates are not (interrupted, or failed before its estimates were
+    // stored). No fixture moves. EngineError when there is none such.
+    std::int64_t analyse_run(std::int64_t run_id);
+    // Runs whose points are all in and whose analysis a stop cut off: what
+    // start-up finishes.
+    std::vector<std::int64_t> runs_awaiting_analysis();
     void pause();
     void resume();
     void abort(const std::string& reason = "aborted by the operator");
@@ -100,12 +123,20 @@ public:
 
 private:
     struct Run;
+    enum class Step { done, stop_requested, halted };
+    std::unique_ptr<Run> continuation(std::int64_t run_id, bool analyse_only);
     std::int64_t hand_over(std::unique_ptr<Run> run);
     void thread_main();
     void sweep_run();
-    enum class PointResult { committed, stop_requested, halted };
-    PointResult take_point(int seq);
-    void analyse();
+    void finish_aborted(const std::string& reason);
+    void fail_run(const std::string& reason);
+    Step with_retries(const std::string& what, const std::function<void()>& attempt);
+    Step take_point(int seq);
+    void move_to_target(double target_deg, const drv::Io& io);
+    void settle(double target_deg, const drv::Io& io);
+    std::vector<db::PointRow> sample_point(int seq, double target_deg, const drv::Io& io);
+    Step analyse();
+    void analyse_sweep(std::size_t member);
     void set_state(State s, const std::string& reason = "");
     void publish();
 

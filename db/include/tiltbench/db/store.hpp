@@ -28,6 +28,9 @@ class StoreError : public std::runtime_error {
 public:
     StoreError(const std::string& what, int sqlite_code = 0) : std::runtime_error(what), code_(sqlite_code) {}
     int sqlite_code() const { return code_; }  // extended result code, 0 for input errors
+    // A fault of the storage (busy or locked, full, I/O, read-only, damaged),
+    // not of the data: the same write may succeed later.
+    bool is_storage_fault() const;
 
 private:
     int code_;
@@ -39,7 +42,13 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 2;
+// The file fails SQLite's integrity check: refused at open, nothing written.
+class Damaged : public StoreError {
+public:
+    using StoreError::StoreError;
+};
+
+inline constexpr int kLatestSchema = 3;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
@@ -52,6 +61,9 @@ struct OpenOptions {
     // true: synchronous=FULL, a commit survives power loss. false: OFF, for
     // bulk loads only (a crash of the machine may lose recent commits).
     bool durable = true;
+    // PRAGMA quick_check before anything is written: a damaged file is
+    // refused (Damaged) and left as it was. O(size of the file).
+    bool check = true;
 };
 
 struct RunInfo {
@@ -61,6 +73,7 @@ struct RunInfo {
     std::string config_json = "{}";
     std::string software_version;
     std::string started_utc;  // empty: now
+    std::optional<int> points_planned;  // the profile's number of angles
 };
 
 struct SweepInfo {
@@ -102,6 +115,9 @@ struct SweepRow {
     std::optional<std::int64_t> partner_sweep_id;
     std::string station, operator_name, profile, config_hash, software_version;
     std::string part_number;  // the device's
+    std::optional<int> points_planned;  // the run's (NULL before schema 3)
+    int points = 0;                     // committed points
+    bool analysed = false;              // has estimates
 };
 
 struct HistoryEntry {
@@ -112,8 +128,8 @@ struct HistoryEntry {
 };
 
 struct Page {
-    int limit = 50;
-    int offset = 0;
+    std::int64_t limit = 50;
+    std::int64_t offset = 0;
 };
 
 struct DateRange {
@@ -166,17 +182,26 @@ public:
     void add_points(const std::vector<PointRow>& points);
     int last_point_seq(std::int64_t sweep_id);  // -1: none yet
     std::vector<PointRow> points(std::int64_t sweep_id);
-    // Estimates and verdict in one transaction, status completed. On failure
-    // nothing of it is kept, the sweep is marked failed (when the database
-    // still takes writes) and the error is thrown.
+    // Estimates, verdict and (for a reversal pair) the fixture offset in one
+    // transaction, status completed. On failure nothing of it is kept, the
+    // sweep's status is left as it was and the error is thrown: the same
+    // call may be repeated (analysis is idempotent).
+    struct OffsetRecord {
+        std::int64_t fixture_id = 0;
+        double offset_deg = 0, uncertainty_deg = 0;
+        std::int64_t partner_sweep_id = 0;
+    };
     void complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>& estimates,
-                        const std::optional<Verdict>& verdict, const std::string& finished_utc = "");
+                        const std::optional<Verdict>& verdict, const std::string& finished_utc = "",
+                        const std::optional<OffsetRecord>& fixture_offset = std::nullopt);
     void set_status(std::int64_t sweep_id, SweepStatus status, const std::string& reason = "",
                     const std::string& when_utc = "");
     // An interrupted sweep runs again from its last committed point.
     void resume_sweep(std::int64_t sweep_id);
     SweepRow sweep(std::int64_t sweep_id);
     std::vector<SweepRow> sweeps_of_run(std::int64_t run_id);
+    // Every sweep in that status, oldest first (start-up finds the runs to finish).
+    std::vector<SweepRow> sweeps_with_status(SweepStatus status);
     // With each estimator's full result JSON (history leaves it out).
     std::vector<EstimateRow> estimates(std::int64_t sweep_id) { return estimates_of(sweep_id, true); }
 
@@ -205,8 +230,9 @@ public:
         }
         commit(what);
     }
-    // For tests and maintenance: "ok" when the file is sound.
-    std::string integrity_check();
+    // "ok" when the file is sound, else SQLite's findings joined by "; ".
+    // Full: PRAGMA integrity_check (tiltbenchd --check-db); else quick_check.
+    std::string integrity_check(bool full = true);
     void set_max_page_count(int pages);  // simulates a full disk
 
 private:
@@ -219,6 +245,8 @@ private:
     [[noreturn]] void fail(const std::string& what, int rc);
     void migrate(int target);
     std::vector<EstimateRow> estimates_of(std::int64_t sweep_id, bool with_json = false);
+    void insert_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg, std::int64_t sweep_id,
+                               std::int64_t partner_sweep_id, const std::string& now);
 
     sqlite3* db_ = nullptr;
     std::map<const char*, sqlite3_stmt*> cache_;

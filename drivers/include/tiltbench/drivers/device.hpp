@@ -1,6 +1,15 @@
 // The three small interfaces every driver implements. The sweep engine sees
 // only these; it never knows whether a fixture is a motor, an operator or a
 // simulation.
+//
+// The error rule: a driver reports every failure by throwing DriverError
+// (error.hpp), naming itself and what failed. Whatever else escapes a driver
+// call (std::bad_alloc, a std::out_of_range from a bug, anything at all) is
+// still a fault of that device to the engine, never a crash: it is wrapped
+// into DriverError(ErrorKind::unexpected, name(), ...), retried with backoff
+// like any fault, and if it persists the run pauses with the reason. Every
+// call takes an Io (deadline, cancel token, clock) and returns or throws by
+// its deadline.
 #pragma once
 
 #include <optional>

@@ -15,6 +15,7 @@ enum class ErrorKind {
     device_exception,  // the device answered with an error (Modbus exception, alarm, NACK)
     configuration,     // the driver cannot work as configured
     cancelled,         // the caller cancelled the operation
+    unexpected,        // the driver threw something else (a bug): the engine wraps it, naming the device
 };
 
 const char* to_string(ErrorKind kind);

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace tiltbench::json {
@@ -114,5 +115,58 @@ private:
     std::vector<std::string>& errors_;
     std::set<std::string> seen_;
 };
+
+// Keys that appear twice in one object of a JSON text ("drivers.fixture: key
+// 'type' appears twice"): nlohmann keeps the last silently, a person meant
+// one of them. Empty when there are none (or the text is not JSON: the
+// parser says so).
+inline std::vector<std::string> duplicate_keys(std::string_view text) {
+    struct Sax : nlohmann::json_sax<nlohmann::json> {
+        struct Level {
+            bool object;
+            std::set<std::string> keys;
+            std::string key;
+            std::size_t index = 0;
+        };
+        std::vector<Level> stack;
+        std::vector<std::string> found;
+        std::string path() const {
+            std::string p;
+            for (std::size_t i = 0; i + 1 < stack.size(); ++i) {
+                const auto& l = stack[i];
+                if (l.object) p += (p.empty() ? "" : ".") + l.key;
+                else p += "[" + std::to_string(l.index) + "]";
+            }
+            return p;
+        }
+        void value() {  // a value ends: the next array element
+            if (!stack.empty() && !stack.back().object) ++stack.back().index;
+        }
+        bool null() override { return value(), true; }
+        bool boolean(bool) override { return value(), true; }
+        bool number_integer(number_integer_t) override { return value(), true; }
+        bool number_unsigned(number_unsigned_t) override { return value(), true; }
+        bool number_float(number_float_t, const string_t&) override { return value(), true; }
+        bool string(string_t&) override { return value(), true; }
+        bool binary(binary_t&) override { return value(), true; }
+        bool start_object(std::size_t) override { return stack.push_back({true, {}, {}}), true; }
+        bool end_object() override { return stack.pop_back(), value(), true; }
+        bool start_array(std::size_t) override { return stack.push_back({false, {}, {}}), true; }
+        bool end_array() override { return stack.pop_back(), value(), true; }
+        bool key(string_t& k) override {
+            auto& l = stack.back();
+            l.key = k;
+            if (!l.keys.insert(k).second) {
+                const std::string at = path();
+                found.push_back((at.empty() ? std::string("(top level)") : at) + ": key '" + k + "' appears twice");
+            }
+            return true;
+        }
+        bool parse_error(std::size_t, const std::string&, const nlohmann::detail::exception&) override { return false; }
+    } sax;
+    // path() names the levels above the innermost; a key's own object is the innermost.
+    nlohmann::json::sax_parse(text, &sax);
+    return sax.found;
+}
 
 }  // namespace tiltbench::json

@@ -18,6 +18,9 @@ inline constexpr const char* kHarmonicFit = "harmonic_fit";
 inline constexpr const char* kAnalyticalFit = "analytical_fit";
 inline constexpr const char* kDifferential = "differential";
 inline constexpr const char* kReciprocalDifferential = "reciprocal_differential";
+// The one list of them, in the order results are shown.
+inline constexpr const char* kEstimatorNames[] = {kSineFit, kHarmonicFit, kAnalyticalFit, kDifferential,
+                                                  kReciprocalDifferential};
 
 enum class Failure {
     none,
