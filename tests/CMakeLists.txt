@@ -19,9 +19,11 @@ target_include_directories(test_config PRIVATE support)
 target_compile_definitions(test_config PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(test_config DISCOVERY_TIMEOUT 60)
 
-add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemon/test_engine.cpp)
+find_package(SQLite3 REQUIRED)
+add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemon/test_engine.cpp daemon/test_engine_faults.cpp
+  daemon/test_requests.cpp)
 target_include_directories(test_daemon PRIVATE support)
-target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json GTest::gtest_main)
+target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json SQLite::SQLite3 GTest::gtest_main)
 target_compile_definitions(test_daemon PRIVATE
   TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")
@@ -40,15 +42,15 @@ target_compile_definitions(test_drivers PRIVATE
 add_dependencies(test_drivers tiltbench-sim)
 
 add_executable(test_db db/test_store.cpp db/test_crash.cpp)
-find_package(SQLite3 REQUIRED)
 target_link_libraries(test_db PRIVATE tiltbench_db SQLite::SQLite3 GTest::gtest_main)
 gtest_discover_tests(test_db DISCOVERY_TIMEOUT 60)
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-add_executable(test_integration integration/test_daemon_http.cpp integration/test_cli_remote.cpp integration/test_cli_prompt.cpp)
+add_executable(test_integration integration/test_daemon_http.cpp integration/test_daemon_faults.cpp
+  integration/test_cli_remote.cpp integration/test_cli_prompt.cpp)
 target_include_directories(test_integration PRIVATE support)
-target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB GTest::gtest_main)
+target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB SQLite::SQLite3 GTest::gtest_main)
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>"
   TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>" TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")

@@ -31,7 +31,7 @@ namespace {
 
 using requests::kDefaultPageLimit;
 using requests::kMaxPageLimit;
-constexpr std::size_t kEventBacklog = 256;
+constexpr std::size_t kEventBacklog = 4096;  // a whole paper-profile run (~5 events a point) replays
 constexpr int kWorkerThreads = 8;
 
 struct Route {

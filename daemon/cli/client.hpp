@@ -74,13 +74,16 @@ public:
         a.body = json::parse(r->body, nullptr, false);
         if (r->status >= 200 && r->status < 300) return a;
         const std::string detail = a.body.is_object() ? a.body.value("detail", r->body) : r->body;
+        // 409 "busy": another run holds the bench (exit 5); any other refusal,
+        // a 409 "conflict" (nothing to resume, ...) included, exits 1.
+        const bool busy = r->status == 409 && a.body.is_object() && a.body.value("error", "") == "busy";
         if (quiet) {
-            a.exit = r->status == 401 ? kRemoteAuth : r->status == 409 ? kRemoteBusy : kRemoteRefused;
+            a.exit = r->status == 401 ? kRemoteAuth : busy ? kRemoteBusy : kRemoteRefused;
         } else if (r->status == 401) {
             err_ << "tiltbench: tiltbenchd refused the request: " << detail << "\n"
                  << "  give the service's token with --token-file (" << (a_.token_file.empty() ? "none given" : a_.token_file) << ")\n";
             a.exit = kRemoteAuth;
-        } else if (r->status == 409) {
+        } else if (busy) {
             err_ << "tiltbench: " << detail << "\n";
             a.exit = kRemoteBusy;
         } else {
@@ -114,7 +117,9 @@ private:
 // asks abort or detach). Prints the result table (or JSON) at the end.
 // Returns kRemoteOk (completed), kRemoteRunEnded, kRemoteDetached or a
 // client error's code (the client has said why on its error stream).
-int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out);
+// `events_after`: the daemon's last event id read before the run was started,
+// so that the stream replays everything of the run (its first prompt too).
+int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, long long events_after = -1);
 
 // The result table of a run: every estimator per device, points, verdict.
 void print_run(const json& run, std::ostream& out);

@@ -11,6 +11,7 @@
 #include <condition_variable>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <deque>
 #include <mutex>
 #include <optional>
@@ -82,7 +83,8 @@ struct Event {
 // for the follower. Reconnects when the stream drops.
 class EventStream {
 public:
-    explicit EventStream(const std::string& url) : cli_(url) {
+    // `after`: replay the daemon's backlog after that event id (-1: from now on).
+    EventStream(const std::string& url, long long after) : cli_(url), last_id_(after) {
         cli_.set_connection_timeout(3, 0);
         cli_.set_read_timeout(5, 0);  // the daemon sends a keep-alive every second
         thread_ = std::thread([this] { run(); });
@@ -104,7 +106,10 @@ private:
     void run() {
         while (!stop_) {
             std::string buf;
-            cli_.Get("/api/v1/events", [&](const char* data, std::size_t n) {
+            // On a reconnect too: from the last event seen, so that none falls between.
+            httplib::Headers headers;
+            if (last_id_ >= 0) headers.emplace("Last-Event-ID", std::to_string(last_id_));
+            cli_.Get("/api/v1/events", headers, [&](const char* data, std::size_t n) {
                 buf.append(data, n);
                 for (std::size_t end; (end = buf.find("\n\n")) != std::string::npos; buf.erase(0, end + 2)) parse(buf.substr(0, end));
                 return !stop_.load();
@@ -121,6 +126,7 @@ private:
             const std::string line = block.substr(at, eol - at);
             if (line.rfind("event: ", 0) == 0) e.type = line.substr(7);
             if (line.rfind("data: ", 0) == 0) e.data = json::parse(line.substr(6), nullptr, false);
+            if (line.rfind("id: ", 0) == 0) last_id_ = std::atoll(line.c_str() + 4);
             at = eol + 1;
         }
         if (e.type.empty() || e.data.is_discarded()) return;  // keep-alive comments
@@ -128,6 +134,7 @@ private:
         queue_.push_back(std::move(e));
     }
     httplib::Client cli_;
+    long long last_id_;  // the stream thread's own
     std::atomic<bool> stop_{false};
     std::mutex mu_;
     std::condition_variable cv_;
@@ -264,9 +271,9 @@ std::string bar_text(const View& v, bool keys) {
 
 }  // namespace
 
-int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out) {
+int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, long long events_after) {
     const std::string run_path = "/api/v1/sweeps/" + std::to_string(id);
-    EventStream events(c.url());  // subscribe first, then read the state: nothing falls between
+    EventStream events(c.url(), events_after);  // from before the run started, or from now; then read the state
     View v;
     {
         const auto r = c.call("GET", run_path);

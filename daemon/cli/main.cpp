@@ -116,11 +116,13 @@ int main(int argc, char** argv) {
     start->add_flag("--no-follow", no_follow, "Return once started");
     std::vector<std::pair<CLI::App*, std::string>> by_id;
     bool csv_flag = false;  // points are CSV anyway
-    for (const char* name : {"status", "show", "pause", "resume", "abort", "points", "follow"}) {
+    for (const char* name : {"status", "show", "pause", "resume", "abort", "analyse", "points", "follow"}) {
         const std::string n = name;
-        auto* sc = sweep->add_subcommand(name, n == "points"   ? "Every raw point of a run as CSV"
-                                               : n == "follow" ? "Follow a running run again (after detaching), to its end"
-                                                               : "Run " + n);
+        auto* sc = sweep->add_subcommand(name, n == "points"    ? "Every raw point of a run as CSV"
+                                               : n == "follow"  ? "Follow a running run again (after detaching), to its end"
+                                               : n == "analyse" ? "Analyse again the sweeps of a run whose points are all in "
+                                                                  "but whose estimates are not (a crash, a full disk)"
+                                                                : "Run " + n);
         remote_options(sc);
         auto* opt = sc->add_option("id", rem.id, "Run id");
         if (std::string(name) != "status" && std::string(name) != "show") opt->required();

@@ -87,6 +87,12 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         if (!a.profile.empty()) body["profile"] = a.profile;
         if (!a.operator_name.empty()) body["operator"] = a.operator_name;
         if (a.partner > 0) body["partner"] = a.partner;
+        // Where the event stream stands before the run exists: following replays from there.
+        long long events_after = -1;
+        if (a.follow) {
+            const auto h = c.call("GET", "/api/v1/health");
+            if (h.exit == kRemoteOk && h.body.is_object()) events_after = h.body.value("last_event_id", -1LL);
+        }
         const auto started = c.call("POST", "/api/v1/sweeps", json_text(body));
         if (started.exit != kRemoteOk) return started.exit;
         const auto id = started.body["id"].get<long long>();
@@ -96,7 +102,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             return kRemoteOk;
         }
         if (!a.json) out << "run " << id << " started\n";
-        return remote::follow_run(c, a, id, out);
+        return remote::follow_run(c, a, id, out, events_after);
     }
     if (cmd == "sweep follow") return remote::follow_run(c, a, a.id, out);
     if (cmd.rfind("prompt ", 0) == 0) {  // show, done, abort
@@ -137,7 +143,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             out << "\n";
         });
     }
-    if (cmd == "sweep pause" || cmd == "sweep resume" || cmd == "sweep abort") {
+    if (cmd == "sweep pause" || cmd == "sweep resume" || cmd == "sweep abort" || cmd == "sweep analyse") {
         const std::string action = cmd.substr(6);
         return emit(c.call("POST", "/api/v1/sweeps/" + std::to_string(a.id) + "/" + action),
                     [&](const json& j) { out << "run " << a.id << ": " << j.value("state", "") << "\n"; });

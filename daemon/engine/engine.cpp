@@ -6,12 +6,12 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <deque>
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/prompt.hpp"
+#include "tiltbench/drivers/settle.hpp"
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 #include "tiltbench/estimators/suite.hpp"
@@ -156,7 +156,16 @@ void Engine::publish() {
         p = progress_;
         p.now_s = clock_.now_s();
     }
-    if (f) f(p);
+    // A listener that throws (the REST layer's event queue) does not stop the run.
+    if (f) {
+        try {
+            f(p);
+        } catch (const std::exception& e) {
+            spdlog::error("run {}: a progress listener failed: {}", p.run_id, e.what());
+        } catch (...) {
+            spdlog::error("run {}: a progress listener failed", p.run_id);
+        }
+    }
     cv_.notify_all();
 }
 
@@ -246,6 +255,8 @@ std::int64_t Engine::start(const SweepRequest& rq) {
     run->partner_run = rq.partner_run;
     try {
         if (rq.partner_run) store_.sweeps_of_run(*rq.partner_run);  // must exist
+        // All of it or nothing: a serial refused leaves no lot or run behind.
+        store_.transaction("start a run", [&] {
         const auto station = store_.ensure_station(station_.name);
         const auto fixture = store_.ensure_fixture(station, station_.fixture_name);
         const auto lot = store_.ensure_lot(rq.lot, rq.part_number);
@@ -258,6 +269,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
             run->members.push_back({store_.begin_sweep({run->id, device_ids[i], station_.duts[i].slot, rq.orientation_deg,
                                                         std::nullopt, ""}),
                                     rq.devices[i], i});
+        });
     } catch (const db::NotFound& e) {
         throw EngineError(EngineError::Code::not_found, e.what());
     } catch (const db::StoreError& e) {
@@ -568,8 +580,10 @@ Engine::Step Engine::take_point(int seq) {
         const drv::Io io{clock_, clock_.now_s() + timeout_s, cancel_};
         set_state(State::moving);
         move_to_target(target, io);
-        set_state(State::settling);
-        settle(target, io);
+        if (!bench_.fixture->holds_when_in_position()) {
+            set_state(State::settling);
+            settle(target, io);
+        }
         set_state(State::sampling);
         const auto rows = sample_point(seq, target, io);
         store_.add_points(rows);  // the checkpoint
@@ -589,13 +603,13 @@ void Engine::move_to_target(double target_deg, const drv::Io& io) {
 }
 
 // Settled: a window of readings whose standard deviation is within the
-// profile's deviation and whose least-squares drift is within its rate. (Not
-// the range: the range of many readings grows with their number.)
+// profile's deviation and whose least-squares drift is within its rate
+// (drivers/settle.hpp).
 void Engine::settle(double target_deg, const drv::Io& io) {
     const auto& st = station_.profile(run_->profile_name)->settle;
     auto& incl = *bench_.inclinometer;
     const drv::Io settle_io{clock_, std::min(io.deadline_s, clock_.now_s() + st.timeout_s), io.cancel};
-    std::deque<std::pair<double, double>> w;
+    drv::SettleWindow w(st.window_s);
     double spread = 0, drift = 0;
     for (;;) {
         if (settle_io.expired())
@@ -608,23 +622,10 @@ void Engine::settle(double target_deg, const drv::Io& io) {
             std::lock_guard<std::mutex> lock(mu_);
             progress_.angle_deg = t.angle_deg;
         }
-        w.emplace_back(t.time_s, t.angle_deg);
-        // Keep the shortest tail that still spans the window.
-        while (w.size() > 2 && w[1].first <= t.time_s - st.window_s) w.pop_front();
-        if (w.back().first - w.front().first < st.window_s || w.size() < 3) continue;
-        double mt = 0, ma = 0;
-        for (const auto& [ti, ai] : w) {
-            mt += ti / static_cast<double>(w.size());
-            ma += ai / static_cast<double>(w.size());
-        }
-        double sxy = 0, sxx = 0, saa = 0;
-        for (const auto& [ti, ai] : w) {
-            sxy += (ti - mt) * (ai - ma);
-            sxx += (ti - mt) * (ti - mt);
-            saa += (ai - ma) * (ai - ma);
-        }
-        spread = std::sqrt(saa / static_cast<double>(w.size() - 1));
-        drift = sxx > 0 ? std::fabs(sxy / sxx) : 0.0;
+        w.add(t.time_s, t.angle_deg);
+        if (!w.spans() || w.size() < 3) continue;
+        spread = w.deviation();
+        drift = w.drift_per_s();
         if (spread <= st.max_deviation_deg && drift <= st.max_drift_deg_per_s) return;
     }
 }

@@ -158,13 +158,7 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
     sqlite3_busy_timeout(s.db_, o.busy_timeout_ms);
     if (o.check) {
         // Before anything is written: a damaged file is left as it was.
-        std::string found;
-        try {
-            found = s.integrity_check(false);
-        } catch (const StoreError& e) {
-            if ((e.sqlite_code() & 0xFF) != SQLITE_CORRUPT && (e.sqlite_code() & 0xFF) != SQLITE_NOTADB) throw;
-            found = e.what();
-        }
+        const std::string found = s.integrity_check(false);
         if (found != "ok")
             throw Damaged("database " + path + " is damaged (" + found.substr(0, 600) +
                               "); nothing was written to it. Keep a copy of the file, then restore the last backup, "
@@ -276,13 +270,20 @@ std::string Store::integrity_check(bool full) {
     sqlite3_stmt* st = nullptr;
     if (const int rc = sqlite3_prepare_v2(db_, sql, -1, &st, nullptr); rc != SQLITE_OK) {
         sqlite3_finalize(st);
+        const int primary = sqlite3_extended_errcode(db_) & 0xFF;
+        if (primary == SQLITE_CORRUPT || primary == SQLITE_NOTADB) return sqlite3_errmsg(db_);
         fail(std::string("check the database (") + sql + ")", rc);
     }
     std::string out;
     int rc;
     while ((rc = sqlite3_step(st)) == SQLITE_ROW) out += (out.empty() ? "" : "; ") + text(st, 0);
     sqlite3_finalize(st);
-    if (rc != SQLITE_DONE) fail(std::string("check the database (") + sql + ")", rc);
+    if (rc != SQLITE_DONE) {
+        // So damaged that the check itself stops: that is its finding.
+        const int primary = sqlite3_extended_errcode(db_) & 0xFF;
+        if (primary == SQLITE_CORRUPT || primary == SQLITE_NOTADB) return (out.empty() ? "" : out + "; ") + sqlite3_errmsg(db_);
+        fail(std::string("check the database (") + sql + ")", rc);
+    }
     return out;
 }
 

@@ -11,6 +11,7 @@
 #include "../core/factories.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/drivers/settle.hpp"
 #include "tiltbench/drivers/sim.hpp"
 
 namespace tiltbench::drv {
@@ -76,7 +77,7 @@ void PromptFixture::wait_in_position(const Io& io) {
     };
     char missed[120];
     std::snprintf(missed, sizeof missed, "the operator did not reach %+.1f deg before the deadline", p.target_deg);
-    std::deque<std::pair<double, double>> window;  // (time, angle) of the readings within tolerance
+    SettleWindow window(p.settle_s);  // the readings within tolerance
     for (;;) {
         Answer answer;
         bool still_open;
@@ -109,16 +110,9 @@ void PromptFixture::wait_in_position(const Io& io) {
             window.clear();
             continue;
         }
-        window.emplace_back(t.time_s, t.angle_deg);
-        // Keep the shortest tail that still spans the settle time.
-        while (window.size() > 1 && window[1].first <= t.time_s - p.settle_s) window.pop_front();
-        if (t.time_s - window.front().first < p.settle_s || window.size() < 2) continue;
-        // Held when the readings' standard deviation over the settle time is
-        // within stability_deg (not their range, which grows with their number).
-        double mean = 0, sq = 0;
-        for (const auto& w : window) mean += w.second / static_cast<double>(window.size());
-        for (const auto& w : window) sq += (w.second - mean) * (w.second - mean);
-        if (std::sqrt(sq / static_cast<double>(window.size() - 1)) > s_.stability_deg) continue;
+        window.add(t.time_s, t.angle_deg);
+        // Held when the readings' standard deviation over the settle time is within stability_deg.
+        if (!window.spans() || window.size() < 2 || window.deviation() > s_.stability_deg) continue;
         return finish(p.id, "settled");
     }
 }

@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "engine_fixture.hpp"
 #include "files.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/drivers/error.hpp"
@@ -19,107 +20,9 @@
 using namespace tiltbench;
 using namespace tiltbench::daemon;
 using tiltbench::testing_support::read_file;
+using namespace tiltbench::testing_support;
 namespace fs = std::filesystem;
 
-namespace {
-
-// A fixture that fails its next `failures` moves, then works.
-class FlakyFixture final : public drv::Fixture {
-public:
-    explicit FlakyFixture(std::unique_ptr<drv::Fixture> inner) : inner_(std::move(inner)) { set_name(inner_->name()); }
-    void open(const drv::Io& io) override { inner_->open(io); }
-    void close() override { inner_->close(); }
-    bool is_open() const override { return inner_->is_open(); }
-    drv::DeviceInfo describe() const override { return inner_->describe(); }
-    void move_to(double a, const drv::Io& io) override {
-        if (failures > 0) {
-            --failures;
-            throw drv::DriverError(drv::ErrorKind::disconnected, name(), "connect to 127.0.0.1:1502: Connection refused");
-        }
-        inner_->move_to(a, io);
-    }
-    void wait_in_position(const drv::Io& io) override { inner_->wait_in_position(io); }
-    void stop(const drv::Io& io) override {
-        ++stops;
-        inner_->stop(io);
-    }
-    drv::FixtureStatus status(const drv::Io& io) override { return inner_->status(io); }
-    std::atomic<int> failures{0};
-    std::atomic<int> stops{0};
-
-private:
-    std::unique_ptr<drv::Fixture> inner_;
-};
-
-class EngineTest : public ::testing::Test {
-protected:
-    void SetUp() override {
-        char tmpl[] = "/tmp/tiltbench-engine-XXXXXX";
-        ASSERT_NE(mkdtemp(tmpl), nullptr);
-        dir_ = tmpl;
-        auto loaded = config::load_station(config::default_station_json(), "(embedded)");
-        ASSERT_TRUE(loaded.station) << loaded.errors.front();
-        station_ = std::move(*loaded.station);
-        make();
-    }
-    void TearDown() override {
-        engine_.reset();
-        fs::remove_all(dir_);
-    }
-    void make() {
-        engine_.reset();
-        store_ = std::make_unique<db::Store>(db::Store::open((dir_ / "t.db").string()));
-        std::vector<std::string> errors;
-        bench_ = Bench::build(station_, clock_, errors);
-        ASSERT_TRUE(errors.empty()) << errors.front();
-        auto flaky = std::make_unique<FlakyFixture>(std::move(bench_.fixture));
-        flaky_ = flaky.get();
-        bench_.fixture = std::move(flaky);
-        engine_ = std::make_unique<Engine>(station_, bench_, *store_, clock_, "test");
-        ASSERT_TRUE(engine_->preflight().empty());
-    }
-    SweepRequest request(const std::string& profile = "quick") {
-        return {{"MA6-001", "MA7-001", "MA8-001"}, "L2015-06", "MA-100", profile, "alice", 0, std::nullopt};
-    }
-    void expect_points_once(std::int64_t run, std::size_t n) {
-        for (const auto& s : store_->sweeps_of_run(run)) {
-            const auto pts = store_->points(s.id);
-            ASSERT_EQ(pts.size(), n) << "sweep " << s.id;
-            for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(pts[i].seq, static_cast<int>(i));
-        }
-    }
-    double sine_e(std::int64_t sweep) {
-        for (const auto& e : store_->estimates(sweep))
-            if (e.estimator == "sine_fit") return *e.misalignment_deg;
-        return NAN;
-    }
-    fs::path dir_;
-    config::Station station_;
-    drv::VirtualClock clock_;
-    std::unique_ptr<db::Store> store_;
-    Bench bench_;
-    FlakyFixture* flaky_ = nullptr;
-    std::unique_ptr<Engine> engine_;
-};
-
-const double kTruth[] = {0.42, 0.74, 0.46};
-
-// An engine of its own on `station`: the store file, the bench on `clock`
-// (building it must succeed), preflight not yet run.
-struct OwnEngine {
-    db::Store store;
-    Bench bench;
-    std::unique_ptr<Engine> engine;
-    OwnEngine(const config::Station& station, drv::Clock& clock, const std::string& db_path, db::OpenOptions o = {})
-        : store(db::Store::open(db_path, o)) {
-        std::vector<std::string> errors;
-        bench = Bench::build(station, clock, errors);
-        if (!errors.empty()) throw std::runtime_error(errors.front());
-        engine = std::make_unique<Engine>(station, bench, store, clock, "test");
-    }
-};
-
-}  // namespace
 
 TEST_F(EngineTest, FullSweepOfThreeDutsStoresEstimatesAndVerdicts) {
     const auto run = engine_->start(request());

@@ -2,11 +2,13 @@
 // confirmation, abort, cancellation, one prompt at a time.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <thread>
 
 #include "tiltbench/drivers/error.hpp"
+#include "tiltbench/drivers/settle.hpp"
 #include "tiltbench/drivers/prompt.hpp"
 #include "tiltbench/drivers/registry.hpp"
 #include "tiltbench/drivers/sim.hpp"
@@ -149,4 +151,37 @@ TEST(PromptFixture, OnePromptAtATime) {
     EXPECT_EQ(m.op.closed[0].second, "superseded");
     EXPECT_EQ(m.fixture->current()->target_deg, 2.0);
     EXPECT_NE(m.op.opened[0].id, m.op.opened[1].id);
+}
+
+// Regression: readings on an exact grid (every 0.02 s, a 0.2 s window) span
+// 0.19999999999 s after rounding at some clock origins: the window never
+// covered its length, and a run sat in `settling` until its timeout, then
+// prompted the same target again. Every origin must settle on the 11th reading.
+TEST(SettleWindow, ReadingsOnAnExactGridSpanTheWindowAtEveryClockOrigin) {
+    int never = 0;
+    for (int k = 0; k < 2000; ++k) {
+        const double origin = 1000.0 + 997.0 * k + 0.0791;  // steady-clock seconds since boot, any
+        tiltbench::drv::SettleWindow w(0.2);
+        double last = origin;
+        int readings = 0;
+        for (int i = 0; i < 40 && !(w.spans() && w.size() >= 3); ++i) {
+            w.add(last, 0.0);
+            last += 0.02;  // as Io::next_sample paces them: last + period
+            ++readings;
+        }
+        if (readings != 11) ++never;
+    }
+    EXPECT_EQ(never, 0);
+}
+
+TEST(SettleWindow, DeviationAndDriftOfTheWindow) {
+    tiltbench::drv::SettleWindow w(1.0);
+    for (int i = 0; i <= 10; ++i) w.add(0.1 * i, 2.0 + 0.5 * 0.1 * i);  // 0.5 deg/s, no noise
+    ASSERT_TRUE(w.spans());
+    EXPECT_NEAR(w.drift_per_s(), 0.5, 1e-12);
+    EXPECT_NEAR(w.deviation(), 0.05 * std::sqrt(11.0), 1e-12);  // sample deviation of 0..10 is sqrt(11)
+    w.clear();
+    for (int i = 0; i <= 20; ++i) w.add(0.1 * i, (i % 2) ? 1.0 : -1.0);
+    EXPECT_EQ(w.size(), 11u);  // the shortest tail that spans 1 s
+    EXPECT_NEAR(w.deviation(), std::sqrt((11.0 - 1.0 / 11.0) / 10.0), 1e-12);  // six -1, five +1
 }

@@ -20,6 +20,13 @@ namespace fs = std::filesystem;
 
 namespace {
 
+std::string slurp(const fs::path& p) {
+    std::ifstream in(p);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+}
+
 struct Out {
     int code;
     std::string out, err;
@@ -44,12 +51,6 @@ protected:
                                 (token ? " --token-file " + (dir_ / "token").string() : " --token-file /nonexistent") + " >" +
                                 (dir_ / "o").string() + " 2>" + (dir_ / "e").string() + " </dev/null";
         const int st = std::system(cmd.c_str());
-        auto slurp = [](const fs::path& p) {
-            std::ifstream in(p);
-            std::stringstream ss;
-            ss << in.rdbuf();
-            return ss.str();
-        };
         return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, slurp(dir_ / "o"), slurp(dir_ / "e")};
     }
     fs::path dir_;
@@ -104,14 +105,35 @@ TEST_F(Cli, ErrorPathsHaveTheirExitCodesAndSayWhatToDo) {
     r = run("sweep start --device MA6 --lot L --part P --profile sideways");
     EXPECT_EQ(r.code, 1);
     EXPECT_NE(r.err.find("no profile 'sideways'"), std::string::npos);
-    // Another sweep running: a paused one holds the bench.
-    r = run("sweep start --device A1 --lot L --part MA-100 --profile paper --no-follow");
+    // Another sweep running: a paused one holds the bench. (A manual fixture
+    // with nobody at it: the run waits at its first prompt until answered, so
+    // the pause lands whatever the machine's load; in virtual time a run
+    // could end before `sweep pause` arrived.)
+    d_.reset();
+    auto manual = json::parse(slurp(fs::path(TILTBENCH_SOURCE_DIR) / "config/examples/station-prompt-sim.json"));
+    manual["drivers"]["fixture"].erase("simulated_operator");
+    std::ofstream(dir_ / "manual.json") << manual.dump();
+    d_ = std::make_unique<tiltbench::testing_support::DaemonProcess>(
+        TILTBENCHD, dir_.string(), std::vector<std::string>{"--config", (dir_ / "manual.json").string()});
+    url_ = "http://127.0.0.1:" + std::to_string(d_->port);
+    r = run("sweep start --device A1 --lot L --part MA-100 --no-follow");
     ASSERT_EQ(r.code, 0) << r.err;
-    EXPECT_EQ(run("sweep pause 1").code, 0);
+    const std::string run_id = r.out.substr(4, r.out.find(' ', 4) - 4);  // "run N started"
+    EXPECT_EQ(run("sweep pause " + run_id).code, 0);
+    r = run("sweep start --device B1 --lot L --part MA-100 --no-follow");
+    EXPECT_EQ(r.code, 5);  // busy: run N is moving (at its prompt)
+    EXPECT_NE(r.err.find("run " + run_id + " is "), std::string::npos) << r.err;
+    EXPECT_EQ(run("prompt done").code, 0);  // the point is taken, then the pause holds
+    for (int i = 0; i < 500 && json::parse(run("sweep show " + run_id + " --json").out).value("state", "") != "paused"; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
     r = run("sweep start --device B1 --lot L --part MA-100 --no-follow");
     EXPECT_EQ(r.code, 5);
     EXPECT_NE(r.err.find("is paused"), std::string::npos) << r.err;
-    EXPECT_EQ(run("sweep abort 1").code, 0);
+    // Refused (1), not busy: the run in progress cannot be analysed again.
+    r = run("sweep analyse " + run_id);
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("run " + run_id + " is paused"), std::string::npos) << r.err;
+    EXPECT_EQ(run("sweep abort " + run_id).code, 0);
     EXPECT_EQ(run("sweep").code, 2);  // usage
     EXPECT_EQ(run("sweep start --device A --lot L").code, 2);
     // Daemon gone.

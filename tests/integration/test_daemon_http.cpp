@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "daemon_fixture.hpp"
 #include "daemon_process.hpp"
 #include "files.hpp"
 #include "sim_process.hpp"
@@ -15,64 +16,11 @@
 #include "tiltbench/daemon/api.hpp"
 
 using nlohmann::json;
+using tiltbench::testing_support::Daemon;
 using tiltbench::testing_support::DaemonProcess;
 using tiltbench::testing_support::SimProcess;
 namespace fs = std::filesystem;
 
-namespace {
-
-class Daemon : public ::testing::Test {
-protected:
-    void SetUp() override {
-        char tmpl[] = "/tmp/tiltbench-http-XXXXXX";
-        ASSERT_NE(mkdtemp(tmpl), nullptr);
-        dir_ = tmpl;
-    }
-    void TearDown() override {
-        d_.reset();
-        fs::remove_all(dir_);
-    }
-    void start(std::vector<std::string> extra = {"--virtual-time"}) {
-        d_ = std::make_unique<DaemonProcess>(TILTBENCHD, dir_.string(), extra);
-        cli_ = std::make_unique<httplib::Client>("127.0.0.1", d_->port);
-        cli_->set_read_timeout(10, 0);
-    }
-    httplib::Headers auth() const { return {{"Authorization", "Bearer " + d_->token}}; }
-    json get(const std::string& path, int expect = 200) {
-        auto r = cli_->Get(path.c_str());
-        EXPECT_TRUE(r) << path;
-        if (!r) return {};
-        EXPECT_EQ(r->status, expect) << path << ": " << r->body;
-        return json::parse(r->body, nullptr, false);
-    }
-    std::pair<int, json> post(const std::string& path, const std::string& body, bool with_token = true) {
-        auto r = with_token ? cli_->Post(path.c_str(), auth(), body, "application/json")
-                            : cli_->Post(path.c_str(), body, "application/json");
-        if (!r) return {-1, {}};
-        return {r->status, json::parse(r->body, nullptr, false)};
-    }
-    json wait_state(std::int64_t id, const std::string& state, double timeout_s = 60) {
-        const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-        json j;
-        while (std::chrono::steady_clock::now() < until) {
-            j = get("/api/v1/sweeps/" + std::to_string(id));
-            if (j.value("state", "") == state) return j;
-            std::this_thread::sleep_for(std::chrono::milliseconds(20));
-        }
-        ADD_FAILURE() << "run " << id << " never became " << state << ": " << j.dump();
-        return j;
-    }
-    static std::string sweep_body(const std::string& profile = "quick", const std::string& prefix = "MA") {
-        return json{{"devices", {prefix + "6", prefix + "7", prefix + "8"}}, {"lot", "L2015-06"}, {"part_number", "MA-100"},
-                    {"profile", profile}, {"operator", "alice"}}
-            .dump();
-    }
-    fs::path dir_;
-    std::unique_ptr<DaemonProcess> d_;
-    std::unique_ptr<httplib::Client> cli_;
-};
-
-}  // namespace
 
 TEST_F(Daemon, FullSweepThroughRestStoresEstimatesHistoryAndLotStatistics) {
     start();
@@ -284,16 +232,17 @@ TEST_F(Daemon, EventStreamCarriesProgressToTheEnd) {
     start();
     std::string stream;
     std::atomic<bool> done{false};
+    // From the event id before the start: nothing is missed however late the listener connects.
+    const auto after = get("/api/v1/health")["last_event_id"].get<std::int64_t>();
     std::thread listener([&] {
         httplib::Client c("127.0.0.1", d_->port);
         c.set_read_timeout(20, 0);
-        c.Get("/api/v1/events", [&](const char* data, std::size_t n) {
+        c.Get(("/api/v1/events?after=" + std::to_string(after)).c_str(), [&](const char* data, std::size_t n) {
             stream.append(data, n);
             if (stream.find("\"state\":\"completed\"") != std::string::npos) done = true;
             return !done.load();
         });
     });
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));  // subscribed before the start
     auto [st, body] = post("/api/v1/sweeps", sweep_body());
     ASSERT_EQ(st, 202);
     listener.join();

@@ -1,0 +1,295 @@
+// Every failure path of a run ends in a run that can be finished: noiseless
+// data, a driver that throws what it should not, the database locked or full
+// while sweeping and while analysing, a stop that cut the analysis off. Real
+// SQLite files; a second real connection holds the locks.
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+
+#include <atomic>
+#include <nlohmann/json.hpp>
+
+#include "engine_fixture.hpp"
+
+using namespace tiltbench;
+using namespace tiltbench::daemon;
+using namespace tiltbench::testing_support;
+
+namespace {
+
+// A second connection to the file, as another process would hold it.
+struct RawDb {
+    sqlite3* db = nullptr;
+    explicit RawDb(const std::string& path) { sqlite3_open(path.c_str(), &db); }
+    ~RawDb() { sqlite3_close(db); }
+    int exec(const std::string& sql) { return sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr); }
+};
+
+std::size_t quick_points(const config::Station& s) { return s.profile("quick")->angles_deg.size(); }
+
+std::string estimates_text(db::Store& s, std::int64_t sweep) {
+    std::string out;
+    for (const auto& e : s.estimates(sweep)) out += e.estimator + "=" + e.result_json + ";";
+    return out;
+}
+
+}  // namespace
+
+// Regression: the simulated bench with no noise at all aborted tiltbenchd at
+// the end of every sweep (an unwritten note of harmonic_fit), and again on resume.
+TEST(EngineNoiseless, ASweepWithoutNoiseCompletesWithItsEstimates) {
+    auto j = nlohmann::json::parse(config::default_station_json());
+    j["drivers"]["fixture"]["ringing_deg"] = 0.0;  // at rest when sampled: V is the model to the last bit
+    j["drivers"]["inclinometer"]["noise_deg"] = 0.0;
+    j["drivers"]["inclinometer"]["resolution_deg"] = 0.0;
+    for (auto& d : j["drivers"]["accelerometer"]["duts"]) d["noise_v"] = 0.0;
+    auto loaded = config::load_station(j.dump(), "(noiseless)");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    char tmpl[] = "/tmp/tiltbench-noiseless-XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    drv::VirtualClock clock;
+    {
+        OwnEngine own(*loaded.station, clock, std::string(tmpl) + "/t.db");
+        ASSERT_TRUE(own.engine->preflight().empty());
+        const auto run = own.engine->start({{"N1", "N2", "N3"}, "LN", "MA-100", "quick", "", 0, std::nullopt});
+        ASSERT_TRUE(own.engine->wait_idle(60.0));
+        ASSERT_EQ(own.engine->progress().state, State::completed) << own.engine->progress().reason;
+        for (const auto& s : own.store.sweeps_of_run(run)) {
+            EXPECT_EQ(s.status, "completed");
+            bool harmonic = false;
+            for (const auto& e : own.store.estimates(s.id))
+                if (e.estimator == "harmonic_fit") {
+                    harmonic = true;
+                    ASSERT_TRUE(e.ok);
+                    EXPECT_NE(e.result_json.find("residuals at rounding level"), std::string::npos) << e.result_json;
+                }
+            EXPECT_TRUE(harmonic);
+        }
+    }
+    fs::remove_all(tmpl);
+}
+
+TEST_F(EngineTest, ADriverThrowingAnythingButDriverErrorIsAFaultNamingTheDevice) {
+    for (int kind : {1, 2}) {
+        std::atomic<bool> armed{false};
+        engine_->on_progress([&](const Progress& p) {
+            if (p.point == 3 && !armed.exchange(true)) {
+                flaky_->throw_kind = kind;
+                flaky_->failures = 4;  // the first try and its 3 retries
+            }
+        });
+        const auto run = engine_->start(request());
+        ASSERT_TRUE(engine_->wait_idle(60.0));
+        const auto p = engine_->progress();
+        ASSERT_EQ(p.state, State::paused) << p.reason;
+        EXPECT_NE(p.reason.find(flaky_->name() + ": unexpected error"), std::string::npos) << p.reason;
+        if (kind == 1) {
+            EXPECT_NE(p.reason.find("_M_range_check"), std::string::npos) << p.reason;
+        }
+        EXPECT_EQ(store_->points(p.sweep_ids[0]).size(), 3u);
+        engine_->on_progress(nullptr);
+        engine_->resume();
+        ASSERT_TRUE(engine_->wait_idle(60.0));
+        ASSERT_EQ(engine_->progress().state, State::completed) << engine_->progress().reason;
+        expect_points_once(run, quick_points(station_));
+    }
+}
+
+// Regression: another process holding the database for longer than the busy
+// timeout failed the run for good (one sweep left running, resume refused).
+TEST_F(EngineTest, ALockedDatabasePausesTheRunAndResumeCompletesItWithoutARestart) {
+    engine_.reset();
+    drv::VirtualClock clock;
+    db::OpenOptions o;
+    o.busy_timeout_ms = 20;
+    OwnEngine own(station_, clock, (dir_ / "locked.db").string(), o);
+    ASSERT_TRUE(own.engine->preflight().empty());
+    RawDb other((dir_ / "locked.db").string());
+    std::atomic<int> locked{-1};
+    own.engine->on_progress([&](const Progress& p) {
+        if (p.point == 3 && p.state == State::sampling && locked < 0) locked = other.exec("BEGIN EXCLUSIVE");
+    });
+    const auto run = own.engine->start(request());
+    ASSERT_TRUE(own.engine->wait_idle(60.0));
+    auto p = own.engine->progress();
+    ASSERT_EQ(locked, SQLITE_OK);
+    ASSERT_EQ(p.state, State::paused) << p.reason;
+    EXPECT_NE(p.reason.find("point 3"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("database is locked"), std::string::npos) << p.reason;
+    own.engine->on_progress(nullptr);
+    ASSERT_EQ(other.exec("ROLLBACK"), SQLITE_OK);
+    for (const auto& s : own.store.sweeps_of_run(run)) EXPECT_EQ(s.status, "running");  // not failed
+    own.engine->resume();
+    ASSERT_TRUE(own.engine->wait_idle(60.0));
+    ASSERT_EQ(own.engine->progress().state, State::completed) << own.engine->progress().reason;
+    for (const auto& s : own.store.sweeps_of_run(run)) {
+        EXPECT_EQ(s.status, "completed");
+        EXPECT_EQ(s.points, static_cast<int>(quick_points(station_)));
+    }
+}
+
+TEST_F(EngineTest, ALockedDatabaseRefusesANewRunAsUnavailable) {
+    engine_.reset();
+    drv::VirtualClock clock;
+    db::OpenOptions o;
+    o.busy_timeout_ms = 20;
+    OwnEngine own(station_, clock, (dir_ / "locked.db").string(), o);
+    RawDb other((dir_ / "locked.db").string());
+    ASSERT_EQ(other.exec("BEGIN EXCLUSIVE"), SQLITE_OK);
+    try {
+        own.engine->start(request());
+        FAIL() << "started on a locked database";
+    } catch (const EngineError& e) {
+        EXPECT_EQ(e.code(), EngineError::Code::unavailable);
+        EXPECT_NE(std::string(e.what()).find("database is locked"), std::string::npos) << e.what();
+    }
+    EXPECT_EQ(own.engine->progress().state, State::idle);
+}
+
+// Regression: a full disk left the sweeps running while resume answered
+// "the run is not paused"; only a restart made the run resumable.
+TEST_F(EngineTest, AFullDiskPausesTheRunAndResumeCompletesItOnceThereIsRoom) {
+    // The file may grow no further from point 5 on (what free room its pages have fills first).
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 5 && p.state == State::sampling) store_->set_max_page_count(1);
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    const auto p = engine_->progress();
+    ASSERT_EQ(p.state, State::paused) << p.reason;
+    EXPECT_NE(p.reason.find("database or disk is full"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("point " + std::to_string(p.point)), std::string::npos) << p.reason;
+    EXPECT_GE(p.point, 5);
+    EXPECT_LT(p.point, static_cast<int>(quick_points(station_)));
+    for (const auto& s : store_->sweeps_of_run(run)) {
+        EXPECT_EQ(s.points, p.point);  // every point before the refused one, each once
+        EXPECT_EQ(s.status, "running");
+    }
+    engine_->on_progress(nullptr);
+    store_->set_max_page_count(1 << 30);
+    engine_->resume();
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::completed) << engine_->progress().reason;
+    expect_points_once(run, quick_points(station_));
+}
+
+TEST_F(EngineTest, AFullDiskWhileAnalysingPausesAndResumeStoresTheEstimates) {
+    engine_->on_progress([&](const Progress& p) {
+        if (p.state == State::analysing) store_->set_max_page_count(1);
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    const auto p = engine_->progress();
+    ASSERT_EQ(p.state, State::paused) << p.reason;
+    EXPECT_NE(p.reason.find("analysis of sweep"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("full"), std::string::npos) << p.reason;
+    int waiting = 0;
+    for (const auto& s : store_->sweeps_of_run(run)) {
+        if (s.status == "completed") continue;  // its estimates fitted in the pages' free room
+        ++waiting;
+        EXPECT_EQ(s.status, "running");
+        EXPECT_FALSE(s.analysed);  // nothing half-stored
+    }
+    EXPECT_GE(waiting, 1);
+    engine_->on_progress(nullptr);
+    store_->set_max_page_count(1 << 30);
+    engine_->resume();
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::completed) << engine_->progress().reason;
+    for (const auto& s : store_->sweeps_of_run(run)) {
+        EXPECT_EQ(s.status, "completed");
+        EXPECT_EQ(store_->estimates(s.id).size(), 5u);
+    }
+}
+
+// Regression: kill -9 while analysing left "completed, interrupted,
+// interrupted" (those without estimates) and resume answered 400. The same
+// state, made by hand: the run is found at start-up, and resume (or analyse)
+// finishes it without touching the sweep already completed.
+TEST_F(EngineTest, ARunCutOffWhileAnalysingIsFinishedAndItsCompletedSweepKept) {
+    for (const bool by_resume : {false, true}) {
+        make();
+        const auto run = engine_->start(request());
+        ASSERT_TRUE(engine_->wait_idle(60.0));
+        ASSERT_EQ(engine_->progress().state, State::completed);
+        const auto sweeps = store_->sweeps_of_run(run);
+        const std::string first = estimates_text(*store_, sweeps[0].id);
+        engine_.reset();
+        {
+            RawDb raw((dir_ / "t.db").string());
+            for (std::size_t i = 1; i < 3; ++i) {
+                const auto id = std::to_string(sweeps[i].id);
+                ASSERT_EQ(raw.exec("DELETE FROM estimates WHERE sweep_id = " + id + "; DELETE FROM verdicts WHERE sweep_id = " +
+                                   id + "; UPDATE sweeps SET status = 'running', finished_utc = NULL WHERE id = " + id),
+                          SQLITE_OK);
+            }
+        }
+        make();  // the restart: the two become interrupted
+        const auto states = store_->sweeps_of_run(run);
+        EXPECT_EQ(states[0].status, "completed");
+        EXPECT_EQ(states[1].status, "interrupted");
+        EXPECT_EQ(stored_run_state(states), "interrupted");
+        EXPECT_EQ(engine_->runs_awaiting_analysis(), std::vector<std::int64_t>{run});
+        if (by_resume) engine_->resume_interrupted(run);
+        else engine_->analyse_run(run);
+        ASSERT_TRUE(engine_->wait_idle(60.0));
+        ASSERT_EQ(engine_->progress().state, State::completed) << engine_->progress().reason;
+        const auto after = store_->sweeps_of_run(run);
+        for (const auto& s : after) {
+            EXPECT_EQ(s.status, "completed");
+            EXPECT_EQ(store_->estimates(s.id).size(), 5u);
+            EXPECT_TRUE(store_->device_history(s.serial)[0].verdict);
+        }
+        EXPECT_EQ(estimates_text(*store_, after[0].id), first);  // untouched
+        EXPECT_EQ(stored_run_state(after), "completed");
+        EXPECT_TRUE(engine_->runs_awaiting_analysis().empty());
+        EXPECT_EQ(flaky_->stops.load(), 0);
+    }
+}
+
+TEST_F(EngineTest, AnalyseRefusesARunWithPointsMissingOrNothingToDo) {
+    std::atomic<bool> stopped{false};
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 7 && !stopped.exchange(true)) engine_->pause();
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::paused);
+    engine_->on_progress(nullptr);
+    make();  // a restart while paused: interrupted at point 7
+    EXPECT_TRUE(engine_->runs_awaiting_analysis().empty());
+    try {
+        engine_->analyse_run(run);
+        FAIL() << "analysed a run with points missing";
+    } catch (const EngineError& e) {
+        EXPECT_NE(std::string(e.what()).find("has 7 of its " + std::to_string(quick_points(station_)) + " points: resume it"),
+                  std::string::npos)
+            << e.what();
+    }
+    engine_->resume_interrupted(run);
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::completed);
+    try {
+        engine_->analyse_run(run);
+        FAIL() << "analysed a completed run again";
+    } catch (const EngineError& e) {
+        EXPECT_NE(std::string(e.what()).find("nothing to analyse"), std::string::npos) << e.what();
+    }
+}
+
+TEST(StoredRunState, DerivedFromTheSweepsInOnePlace) {
+    auto rows = [](std::vector<std::string> statuses) {
+        std::vector<db::SweepRow> v;
+        for (auto& s : statuses) {
+            db::SweepRow r;
+            r.status = s;
+            v.push_back(r);
+        }
+        return v;
+    };
+    EXPECT_EQ(stored_run_state(rows({"completed", "completed"})), "completed");
+    EXPECT_EQ(stored_run_state(rows({"completed", "interrupted", "interrupted"})), "interrupted");
+    EXPECT_EQ(stored_run_state(rows({"running", "running"})), "interrupted");
+    EXPECT_EQ(stored_run_state(rows({"completed", "failed"})), "failed");
+    EXPECT_EQ(stored_run_state(rows({"aborted", "aborted"})), "aborted");
+    EXPECT_EQ(stored_run_state(rows({"failed", "interrupted"})), "interrupted");
+}
