@@ -23,7 +23,9 @@ find_package(SQLite3 REQUIRED)
 add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemon/test_engine.cpp daemon/test_engine_faults.cpp
   daemon/test_requests.cpp)
 target_include_directories(test_daemon PRIVATE support)
-target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json SQLite::SQLite3 GTest::gtest_main)
+find_package(spdlog REQUIRED)
+target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json SQLite::SQLite3 spdlog::spdlog
+  GTest::gtest_main)
 target_compile_definitions(test_daemon PRIVATE
   TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")

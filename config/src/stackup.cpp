@@ -11,7 +11,7 @@ StackupFile parse_stackup(std::string_view text) {
     nlohmann::json j;
     try {
         j = nlohmann::json::parse(text);
-    } catch (const nlohmann::json::parse_error& e) {
+    } catch (const nlohmann::json::exception& e) {  // parse_error, and out_of_range for a number too large
         out.errors.push_back(std::string("not valid JSON: ") + e.what());
         return out;
     }

@@ -116,7 +116,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
     json j;
     try {
         j = json::parse(text);
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {  // parse_error, and out_of_range for a number too large
         out.errors.push_back(source + ": not valid JSON: " + e.what());
         return out;
     }

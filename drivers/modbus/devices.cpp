@@ -51,7 +51,7 @@ json with_preset(const json& block, const std::string& path, BuildContext& ctx, 
     json preset;
     try {
         preset = json::parse(ss.str());
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {  // parse_error, and out_of_range for a number too large
         errors.push_back(file + ": not valid JSON: " + e.what());
         return block;
     }

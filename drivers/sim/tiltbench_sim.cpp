@@ -58,7 +58,8 @@ void on_signal(int) { g_stop = 1; }
 constexpr int kInclinometerUnit = 80, kAnalogUnit = 1, kStageUnit = 2;
 // Register maps (the presets' addresses).
 constexpr int kWitBlock = 0x34, kWitRoll = 0x3D, kWitTemp = 0x40;
-constexpr int kAzMove = 0x58, kAzOpType = 0x5A, kAzPosition = 0x5C, kAzSpeed = 0x5E, kAzTrigger = 0x66;
+// Direct data operation: the block starts at 0x58 (operation number, unused here).
+constexpr int kAzOpType = 0x5A, kAzPosition = 0x5C, kAzSpeed = 0x5E, kAzTrigger = 0x66;
 constexpr int kAzStatus = 0x7E, kAzFeedback = 0xCC;
 constexpr std::uint32_t kAzReady = 1u << 5, kAzAlarm = 1u << 7, kAzBusy = 1u << 8, kAzMoveBit = 1u << 13;
 constexpr int kRegisters = 256, kAnalogChannels = 8;

@@ -8,6 +8,7 @@
 #include "errors.hpp"
 #include "files.hpp"
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/drivers/json_reader.hpp"
 
 using namespace tiltbench::config;
 using tiltbench::testing_support::has_error;
@@ -97,4 +98,24 @@ TEST(StationConfig, MalformedAndMissing) {
     auto j = nlohmann::json::parse(default_station_json());
     j["profiles"][0]["ranges"] = {{{"from_deg", 0}, {"to_deg", 3}, {"step_deg", 1}}};
     EXPECT_TRUE(has_error(load_station(j.dump(), "x.json").errors, "x.json: profiles[0].ranges: the profile has 4 angle(s); at least 5"));
+}
+
+// Found by fuzz_config: a number too large for a double threw out_of_range
+// (not parse_error) out of the loader: tiltbenchd --check-config aborted.
+TEST(StationConfig, ANumberTooLargeIsAnErrorNotACrash) {
+    const auto l = load_station("{\"station\": \"s\", \"drivers\": {\"x\": 5555555E5555555555}}", "big.json");
+    EXPECT_FALSE(l.station);
+    EXPECT_TRUE(has_error(l.errors, "big.json: not valid JSON")) << l.errors.front();
+    EXPECT_TRUE(has_error(l.errors, "number overflow")) << l.errors.front();
+}
+
+TEST(StationConfig, AKeyTwiceInOneObjectIsAnErrorWithItsPath) {
+    std::string text = default_station_json();
+    text.replace(text.rfind("\"duts\": ["), 0, "\"duts\": 7, ");  // the top-level one (the sim accelerometer has its own)
+    const auto l = load_station(text, "dup.json");
+    EXPECT_FALSE(l.station);
+    EXPECT_TRUE(has_error(l.errors, "dup.json: (top level): key 'duts' appears twice"));
+    const auto nested = tiltbench::json::duplicate_keys(R"({"a": [{"b": 1}, {"c": {"d": 1, "d": 2}}], "e": {"f": 1}, "e2": {"f": 2}})");
+    ASSERT_EQ(nested.size(), 1u);
+    EXPECT_EQ(nested[0], "a[1].c: key 'd' appears twice");
 }

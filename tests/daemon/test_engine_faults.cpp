@@ -3,6 +3,8 @@
 // while sweeping and while analysing, a stop that cut the analysis off. Real
 // SQLite files; a second real connection holds the locks.
 #include <gtest/gtest.h>
+#include <spdlog/sinks/ringbuffer_sink.h>
+#include <spdlog/spdlog.h>
 #include <sqlite3.h>
 
 #include <atomic>
@@ -22,6 +24,19 @@ struct RawDb {
     explicit RawDb(const std::string& path) { sqlite3_open(path.c_str(), &db); }
     ~RawDb() { sqlite3_close(db); }
     int exec(const std::string& sql) { return sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr); }
+};
+
+// The service's log, as the tests read it: spdlog's default logger into a ring.
+struct CapturedLog {
+    std::shared_ptr<spdlog::sinks::ringbuffer_sink_mt> ring = std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(256);
+    std::shared_ptr<spdlog::logger> before = spdlog::default_logger();
+    CapturedLog() { spdlog::set_default_logger(std::make_shared<spdlog::logger>("test", ring)); }
+    ~CapturedLog() { spdlog::set_default_logger(before); }
+    std::string text() const {
+        std::string all;
+        for (const auto& line : ring->last_formatted()) all += line;
+        return all;
+    }
 };
 
 std::size_t quick_points(const config::Station& s) { return s.profile("quick")->angles_deg.size(); }
@@ -103,6 +118,7 @@ TEST_F(EngineTest, ALockedDatabasePausesTheRunAndResumeCompletesItWithoutARestar
     o.busy_timeout_ms = 20;
     OwnEngine own(station_, clock, (dir_ / "locked.db").string(), o);
     ASSERT_TRUE(own.engine->preflight().empty());
+    CapturedLog log;
     RawDb other((dir_ / "locked.db").string());
     std::atomic<int> locked{-1};
     own.engine->on_progress([&](const Progress& p) {
@@ -115,6 +131,9 @@ TEST_F(EngineTest, ALockedDatabasePausesTheRunAndResumeCompletesItWithoutARestar
     ASSERT_EQ(p.state, State::paused) << p.reason;
     EXPECT_NE(p.reason.find("point 3"), std::string::npos) << p.reason;
     EXPECT_NE(p.reason.find("database is locked"), std::string::npos) << p.reason;
+    // Regression: neither a locked nor a full database reached the log.
+    EXPECT_NE(log.text().find("database is locked (retry 1 of 3"), std::string::npos) << log.text();
+    EXPECT_NE(log.text().find("run " + std::to_string(run) + " paused: point 3"), std::string::npos) << log.text();
     own.engine->on_progress(nullptr);
     ASSERT_EQ(other.exec("ROLLBACK"), SQLITE_OK);
     for (const auto& s : own.store.sweeps_of_run(run)) EXPECT_EQ(s.status, "running");  // not failed
@@ -148,6 +167,7 @@ TEST_F(EngineTest, ALockedDatabaseRefusesANewRunAsUnavailable) {
 // Regression: a full disk left the sweeps running while resume answered
 // "the run is not paused"; only a restart made the run resumable.
 TEST_F(EngineTest, AFullDiskPausesTheRunAndResumeCompletesItOnceThereIsRoom) {
+    CapturedLog log;
     // The file may grow no further from point 5 on (what free room its pages have fills first).
     engine_->on_progress([&](const Progress& p) {
         if (p.point == 5 && p.state == State::sampling) store_->set_max_page_count(1);
@@ -159,6 +179,7 @@ TEST_F(EngineTest, AFullDiskPausesTheRunAndResumeCompletesItOnceThereIsRoom) {
     EXPECT_NE(p.reason.find("database or disk is full"), std::string::npos) << p.reason;
     EXPECT_NE(p.reason.find("point " + std::to_string(p.point)), std::string::npos) << p.reason;
     EXPECT_GE(p.point, 5);
+    EXPECT_NE(log.text().find("database or disk is full"), std::string::npos) << log.text();
     EXPECT_LT(p.point, static_cast<int>(quick_points(station_)));
     for (const auto& s : store_->sweeps_of_run(run)) {
         EXPECT_EQ(s.points, p.point);  // every point before the refused one, each once
