@@ -597,6 +597,16 @@ SweepRow sweep_row(sqlite3_stmt* s) {
 }
 }  // namespace
 
+// Every row of a bound sweep query (kSweepColumns).
+std::vector<SweepRow> Store::sweep_rows(sqlite3_stmt* st, const std::string& what) {
+    std::vector<SweepRow> out;
+    for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
+        if (rc != SQLITE_ROW) fail(what, rc);
+        out.push_back(sweep_row(st));
+    }
+    return out;
+}
+
 SweepRow Store::sweep(std::int64_t sweep_id) {
     static const std::string sql = std::string("SELECT ") + kSweepColumns +
                                    " FROM sweeps s JOIN devices d ON d.id = s.device_id JOIN runs r ON r.id = s.run_id "
@@ -617,11 +627,7 @@ std::vector<SweepRow> Store::sweeps_of_run(std::int64_t run_id) {
     auto* st = prepare(sql.c_str());
     Reset r{st};
     bind(st, 1, run_id);
-    std::vector<SweepRow> out;
-    for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
-        if (rc != SQLITE_ROW) fail("read the sweeps of run " + std::to_string(run_id), rc);
-        out.push_back(sweep_row(st));
-    }
+    auto out = sweep_rows(st, "read the sweeps of run " + std::to_string(run_id));
     if (out.empty()) throw NotFound("no run " + std::to_string(run_id));
     return out;
 }
@@ -633,12 +639,7 @@ std::vector<SweepRow> Store::sweeps_with_status(SweepStatus status) {
     auto* st = prepare(sql.c_str());
     Reset r{st};
     bind(st, 1, std::string(to_string(status)));
-    std::vector<SweepRow> out;
-    for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
-        if (rc != SQLITE_ROW) fail(std::string("list the ") + to_string(status) + " sweeps", rc);
-        out.push_back(sweep_row(st));
-    }
-    return out;
+    return sweep_rows(st, std::string("list the ") + to_string(status) + " sweeps");
 }
 
 void Store::record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
@@ -832,12 +833,7 @@ std::vector<SweepRow> Store::sweeps_by_station(const std::string& station, const
     bind(st, 3, range.to_utc);
     bind(st, 4, std::max<std::int64_t>(0, page.limit));
     bind(st, 5, std::max<std::int64_t>(0, page.offset));
-    std::vector<SweepRow> out;
-    for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
-        if (rc != SQLITE_ROW) fail("list the sweeps of station '" + station + "'", rc);
-        out.push_back(sweep_row(st));
-    }
-    return out;
+    return sweep_rows(st, "list the sweeps of station '" + station + "'");
 }
 
 }  // namespace tiltbench::db

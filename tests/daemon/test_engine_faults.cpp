@@ -59,11 +59,10 @@ TEST(EngineNoiseless, ASweepWithoutNoiseCompletesWithItsEstimates) {
     for (auto& d : j["drivers"]["accelerometer"]["duts"]) d["noise_v"] = 0.0;
     auto loaded = config::load_station(j.dump(), "(noiseless)");
     ASSERT_TRUE(loaded.station) << loaded.errors.front();
-    char tmpl[] = "/tmp/tiltbench-noiseless-XXXXXX";
-    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    const TempDir tmp("tiltbench-noiseless");
     drv::VirtualClock clock;
     {
-        OwnEngine own(*loaded.station, clock, std::string(tmpl) + "/t.db");
+        OwnEngine own(*loaded.station, clock, (tmp / "t.db").string());
         ASSERT_TRUE(own.engine->preflight().empty());
         const auto run = own.engine->start({{"N1", "N2", "N3"}, "LN", "MA-100", "quick", "", 0, std::nullopt});
         ASSERT_TRUE(own.engine->wait_idle(60.0));
@@ -80,7 +79,6 @@ TEST(EngineNoiseless, ASweepWithoutNoiseCompletesWithItsEstimates) {
             EXPECT_TRUE(harmonic);
         }
     }
-    fs::remove_all(tmpl);
 }
 
 TEST_F(EngineTest, ADriverThrowingAnythingButDriverErrorIsAFaultNamingTheDevice) {

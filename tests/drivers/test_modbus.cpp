@@ -230,7 +230,12 @@ TEST_F(ModbusTcp, NoReplyIsATimeoutThenItRecovers) {
 
 TEST_F(ModbusTcp, SlowReplyTimesOutAndTheLateAnswerIsNotTakenForTheNext) {
     Built<Inclinometer> incl(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"));
-    sim.send("fault 80:slow=0.6*1");
+    // tcp() waits 0.3 s for an answer; this one comes at 0.45 s. The sim
+    // answers one request at a time, so the late answer also holds the next
+    // request until 0.45 s: half way through that read's own 0.3 s, not at
+    // its very end (0.6 s here was exactly two timeouts: under load the next
+    // answer came a millisecond after its timeout, 1 run in 4).
+    sim.send("fault 80:slow=0.45*1");
     expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::timeout, "Connection timed out");
     // The late answer lands on the closed connection; the next read is clean.
     const auto t = incl.dev->read(incl.io());

@@ -141,9 +141,8 @@ TEST_F(Daemon, ADamagedDatabaseIsRefusedAtStartAndLeftAsItWas) {
 // Regression: a world-readable token was accepted silently, 18 tabs were a
 // token, and a directory "held fewer than 16 characters".
 TEST(DaemonToken, BadTokenFilesAreRefusedSayingWhy) {
-    char tmpl[] = "/tmp/tiltbench-token-XXXXXX";
-    ASSERT_NE(mkdtemp(tmpl), nullptr);
-    const fs::path dir = tmpl;
+    const tiltbench::testing_support::TempDir tmp("tiltbench-token");
+    const fs::path& dir = tmp.path();
     const std::string token = (dir / "token").string();
     auto start_with = [&](const std::string& path) {
         return refused_start(dir, {"--virtual-time", "--database", (dir / "t.db").string(), "--token-file", path});
@@ -178,23 +177,19 @@ TEST(DaemonToken, BadTokenFilesAreRefusedSayingWhy) {
         ASSERT_TRUE(res);
         EXPECT_EQ(res->status, 409) << res->body;  // past the token: no such run in progress
     }
-    fs::remove_all(dir);
 }
 
 // Regression: the restart warning named sweep ids while resume takes a run id.
 TEST_F(Daemon, TheRestartWarningNamesTheRunAndTheCommandThatContinuesIt) {
-    auto j = json::parse(tiltbench::config::default_station_json());
-    j["profiles"][1]["samples_per_point"] = 2;
-    j["drivers"]["fixture"]["slew_deg_per_s"] = 500;
-    std::ofstream(dir_ / "fast.json") << j.dump();
-    start({"--config", (dir_ / "fast.json").string()});
+    const auto fast = fast_config();
+    start({"--config", fast});
     auto [st, body] = post("/api/v1/sweeps", sweep_body());
     ASSERT_EQ(st, 202);
     const auto id = std::to_string(body["id"].get<std::int64_t>());
     for (int i = 0; i < 400 && get("/api/v1/sweeps/" + id)["sweeps"][0]["points"].get<int>() < 2; ++i)
         std::this_thread::sleep_for(std::chrono::milliseconds(25));
     ASSERT_EQ(d_->terminate(), 0);
-    start({"--config", (dir_ / "fast.json").string()});
+    start({"--config", fast});
     const auto err = read_file((dir_ / "daemon.err").string());
     EXPECT_NE(err.find("run " + id + " was interrupted by the last stop at point "), std::string::npos) << err;
     EXPECT_NE(err.find("`tiltbench sweep resume " + id + "` (POST /api/v1/sweeps/" + id + "/resume) continues it"),
@@ -261,9 +256,8 @@ TEST_F(Daemon, EventsAreNumberedAndReplayedFromTheIdAClientSawLast) {
 }
 
 TEST(DaemonCheckConfig, DuplicateKeysPresetPathsAndAnOpenApiOnTheNetworkAreReported) {
-    char tmpl[] = "/tmp/tiltbench-check2-XXXXXX";
-    ASSERT_NE(mkdtemp(tmpl), nullptr);
-    const fs::path dir = tmpl;
+    const tiltbench::testing_support::TempDir tmp("tiltbench-check");
+    const fs::path& dir = tmp.path();
     std::string text = tiltbench::config::default_station_json();
     // "station" twice at the top, "type" twice in the fixture.
     text.replace(text.find("\"fixture_name\""), 0, "\"station\": \"other\", ");
@@ -289,5 +283,4 @@ TEST(DaemonCheckConfig, DuplicateKeysPresetPathsAndAnOpenApiOnTheNetworkAreRepor
     EXPECT_NE(r.err.find("warning: " + (dir / "open.json").string() + ": api: listening on 0.0.0.0 with open_reads"),
               std::string::npos)
         << r.err;
-    fs::remove_all(dir);
 }

@@ -142,12 +142,8 @@ TEST_F(Daemon, OpenApiDocumentListsExactlyTheRoutesThatExist) {
 
 TEST_F(Daemon, SigtermInterruptsTheRunAndExitsZeroKill9ThenResumeCompletesWithEveryPointOnce) {
     // Real time, a fast profile: about 0.1 s a point.
-    auto j = json::parse(tiltbench::config::default_station_json());
-    j["profiles"][1]["settle"] = {{"window_s", 0.05}, {"max_deviation_deg", 0.2}, {"max_drift_deg_per_s", 5}, {"timeout_s", 10}};
-    j["profiles"][1]["samples_per_point"] = 2;
-    j["drivers"]["fixture"]["slew_deg_per_s"] = 500;
-    std::ofstream(dir_ / "fast.json") << j.dump();
-    start({"--config", (dir_ / "fast.json").string()});
+    const auto fast = fast_config();
+    start({"--config", fast});
     auto [st, body] = post("/api/v1/sweeps", sweep_body());
     ASSERT_EQ(st, 202);
     const auto id = body["id"].get<std::int64_t>();
@@ -156,7 +152,7 @@ TEST_F(Daemon, SigtermInterruptsTheRunAndExitsZeroKill9ThenResumeCompletesWithEv
         std::this_thread::sleep_for(std::chrono::milliseconds(50));
     d_->kill9();
     // Restart: the run is interrupted; resume it.
-    start({"--config", (dir_ / "fast.json").string()});
+    start({"--config", fast});
     auto run = get("/api/v1/sweeps/" + std::to_string(id));
     EXPECT_EQ(run["state"], "interrupted");
     const int kept = run["sweeps"][0]["points"];
@@ -167,7 +163,7 @@ TEST_F(Daemon, SigtermInterruptsTheRunAndExitsZeroKill9ThenResumeCompletesWithEv
     for (int i = 0; i < 200 && get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0]["points"].get<int>() < kept + 3; ++i)
         std::this_thread::sleep_for(std::chrono::milliseconds(50));
     EXPECT_EQ(d_->terminate(), 0);
-    start({"--config", (dir_ / "fast.json").string()});
+    start({"--config", fast});
     EXPECT_EQ(get("/api/v1/sweeps/" + std::to_string(id))["state"], "interrupted");
     EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/resume", "").first, 200);
     run = wait_state(id, "completed", 60);

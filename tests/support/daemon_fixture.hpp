@@ -7,11 +7,14 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <thread>
 
 #include "daemon_process.hpp"
+#include "temp_dir.hpp"
+#include "tiltbench/config/config.hpp"
 
 namespace tiltbench::testing_support {
 
@@ -20,15 +23,7 @@ namespace fs = std::filesystem;
 
 class Daemon : public ::testing::Test {
 protected:
-    void SetUp() override {
-        char tmpl[] = "/tmp/tiltbench-http-XXXXXX";
-        ASSERT_NE(mkdtemp(tmpl), nullptr);
-        dir_ = tmpl;
-    }
-    void TearDown() override {
-        d_.reset();
-        fs::remove_all(dir_);
-    }
+    void TearDown() override { d_.reset(); }  // before the folder goes
     void start(std::vector<std::string> extra = {"--virtual-time"}) {
         d_ = std::make_unique<DaemonProcess>(TILTBENCHD, dir_.string(), extra);
         cli_ = std::make_unique<httplib::Client>("127.0.0.1", d_->port);
@@ -64,7 +59,18 @@ protected:
                     {"profile", profile}, {"operator", "alice"}}
             .dump();
     }
-    fs::path dir_;
+    // The embedded default with its quick profile fast in real time: about 0.1 s a point.
+    std::string fast_config() {
+        auto j = json::parse(tiltbench::config::default_station_json());
+        j["profiles"][1]["settle"] = {{"window_s", 0.05}, {"max_deviation_deg", 0.2}, {"max_drift_deg_per_s", 5}, {"timeout_s", 10}};
+        j["profiles"][1]["samples_per_point"] = 2;
+        j["drivers"]["fixture"]["slew_deg_per_s"] = 500;
+        const auto path = (dir_ / "fast.json").string();
+        std::ofstream(path) << j.dump();
+        return path;
+    }
+    TempDir tmp_{"tiltbench-http"};
+    fs::path dir_ = tmp_.path();
     std::unique_ptr<DaemonProcess> d_;
     std::unique_ptr<httplib::Client> cli_;
 };

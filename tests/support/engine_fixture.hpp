@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <stdexcept>
 
+#include "temp_dir.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/drivers/error.hpp"
 
@@ -55,18 +56,12 @@ private:
 class EngineTest : public ::testing::Test {
 protected:
     void SetUp() override {
-        char tmpl[] = "/tmp/tiltbench-engine-XXXXXX";
-        ASSERT_NE(mkdtemp(tmpl), nullptr);
-        dir_ = tmpl;
         auto loaded = config::load_station(config::default_station_json(), "(embedded)");
         ASSERT_TRUE(loaded.station) << loaded.errors.front();
         station_ = std::move(*loaded.station);
         make();
     }
-    void TearDown() override {
-        engine_.reset();
-        fs::remove_all(dir_);
-    }
+    void TearDown() override { engine_.reset(); }  // before the folder goes
     void make() {
         engine_.reset();
         store_ = std::make_unique<db::Store>(db::Store::open((dir_ / "t.db").string()));
@@ -94,7 +89,8 @@ protected:
             if (e.estimator == "sine_fit") return *e.misalignment_deg;
         return NAN;
     }
-    fs::path dir_;
+    TempDir tmp_{"tiltbench-engine"};
+    fs::path dir_ = tmp_.path();
     config::Station station_;
     drv::VirtualClock clock_;
     std::unique_ptr<db::Store> store_;

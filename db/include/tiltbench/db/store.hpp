@@ -245,6 +245,7 @@ private:
     [[noreturn]] void fail(const std::string& what, int rc);
     void migrate(int target);
     std::vector<EstimateRow> estimates_of(std::int64_t sweep_id, bool with_json = false);
+    std::vector<SweepRow> sweep_rows(sqlite3_stmt* st, const std::string& what);
     void insert_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg, std::int64_t sweep_id,
                                std::int64_t partner_sweep_id, const std::string& now);
 
