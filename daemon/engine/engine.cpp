@@ -580,10 +580,10 @@ Engine::Step Engine::take_point(int seq) {
         const drv::Io io{clock_, clock_.now_s() + timeout_s, cancel_};
         set_state(State::moving);
         move_to_target(target, io);
-        if (!bench_.fixture->holds_when_in_position()) {
-            set_state(State::settling);
-            settle(target, io);
-        }
+        // Also after an operator's Enter at a prompt: the point is taken
+        // where the hand came to rest, not while it still moves.
+        set_state(State::settling);
+        settle(target, io);
         set_state(State::sampling);
         const auto rows = sample_point(seq, target, io);
         store_.add_points(rows);  // the checkpoint

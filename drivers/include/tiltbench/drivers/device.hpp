@@ -82,10 +82,6 @@ public:
     virtual void wait_in_position(const Io& io) = 0;
     virtual void stop(const Io& io) = 0;
     virtual FixtureStatus status(const Io& io) = 0;
-    // true: wait_in_position() returns only once the position is held as this
-    // fixture judges it (an operator's Enter, the prompt's own settling), and
-    // the engine takes the point at once instead of settling again.
-    virtual bool holds_when_in_position() const { return false; }
 };
 
 }  // namespace tiltbench::drv

@@ -62,9 +62,6 @@ public:
     void wait_in_position(const Io& io) override;
     void stop(const Io& io) override;
     FixtureStatus status(const Io& io) override;
-    // A prompt closes when the reading has settled in tolerance or on the
-    // operator's word ("take the point now"): no second settling after it.
-    bool holds_when_in_position() const override { return true; }
 
     // From the operator (any thread). False when `id` is not the open prompt.
     bool confirm(std::uint64_t id);
