@@ -257,18 +257,18 @@ std::int64_t Engine::start(const SweepRequest& rq) {
         if (rq.partner_run) store_.sweeps_of_run(*rq.partner_run);  // must exist
         // All of it or nothing: a serial refused leaves no lot or run behind.
         store_.transaction("start a run", [&] {
-        const auto station = store_.ensure_station(station_.name);
-        const auto fixture = store_.ensure_fixture(station, station_.fixture_name);
-        const auto lot = store_.ensure_lot(rq.lot, rq.part_number);
-        std::vector<std::int64_t> device_ids;
-        for (const auto& serial : rq.devices) device_ids.push_back(store_.ensure_device(serial, lot, rq.part_number));
-        db::RunInfo info{station, fixture, rq.operator_name, profile_name, json_text(station_.effective), version_, "",
-                         run->points_total};
-        run->id = store_.begin_run(info);
-        for (std::size_t i = 0; i < device_ids.size(); ++i)
-            run->members.push_back({store_.begin_sweep({run->id, device_ids[i], station_.duts[i].slot, rq.orientation_deg,
-                                                        std::nullopt, ""}),
-                                    rq.devices[i], i});
+            const auto station = store_.ensure_station(station_.name);
+            const auto fixture = store_.ensure_fixture(station, station_.fixture_name);
+            const auto lot = store_.ensure_lot(rq.lot, rq.part_number);
+            std::vector<std::int64_t> device_ids;
+            for (const auto& serial : rq.devices) device_ids.push_back(store_.ensure_device(serial, lot, rq.part_number));
+            db::RunInfo info{station, fixture, rq.operator_name, profile_name, json_text(station_.effective), version_, "",
+                             run->points_total};
+            run->id = store_.begin_run(info);
+            for (std::size_t i = 0; i < device_ids.size(); ++i)
+                run->members.push_back({store_.begin_sweep({run->id, device_ids[i], station_.duts[i].slot, rq.orientation_deg,
+                                                            std::nullopt, ""}),
+                                        rq.devices[i], i});
         });
     } catch (const db::NotFound& e) {
         throw EngineError(EngineError::Code::not_found, e.what());

@@ -496,47 +496,47 @@ void Store::complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>
         check_finite("fixture offset uncertainty", offset->uncertainty_deg);
     }
     transaction(what, [&] {
-            if (offset) insert_fixture_offset(offset->fixture_id, offset->offset_deg, offset->uncertainty_deg, sweep_id,
-                                              offset->partner_sweep_id, when(finished_utc));
-            auto* del = prepare("DELETE FROM estimates WHERE sweep_id = ?1");
-            {
-                Reset r{del};
-                bind(del, 1, sweep_id);
-                if (const int rc = sqlite3_step(del); rc != SQLITE_DONE) fail(what, rc);
-            }
-            auto* ins = prepare(
-                "INSERT INTO estimates(sweep_id, estimator, ok, misalignment_deg, uncertainty_deg, result_json) "
+        if (offset) insert_fixture_offset(offset->fixture_id, offset->offset_deg, offset->uncertainty_deg, sweep_id,
+                                          offset->partner_sweep_id, when(finished_utc));
+        auto* del = prepare("DELETE FROM estimates WHERE sweep_id = ?1");
+        {
+            Reset r{del};
+            bind(del, 1, sweep_id);
+            if (const int rc = sqlite3_step(del); rc != SQLITE_DONE) fail(what, rc);
+        }
+        auto* ins = prepare(
+            "INSERT INTO estimates(sweep_id, estimator, ok, misalignment_deg, uncertainty_deg, result_json) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
+        for (const auto& e : estimates) {
+            Reset r{ins};
+            bind(ins, 1, sweep_id);
+            bind(ins, 2, e.estimator);
+            bind(ins, 3, e.ok ? 1 : 0);
+            bind(ins, 4, e.misalignment_deg);
+            bind(ins, 5, e.uncertainty_deg);
+            bind(ins, 6, e.result_json);
+            if (const int rc = sqlite3_step(ins); rc != SQLITE_DONE) fail(what + ": " + e.estimator, rc);
+        }
+        const std::string now = when(finished_utc);
+        if (verdict) {
+            auto* v = prepare(
+                "INSERT OR REPLACE INTO verdicts(sweep_id, pass, limit_deg, estimator, misalignment_deg, decided_utc) "
                 "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
-            for (const auto& e : estimates) {
-                Reset r{ins};
-                bind(ins, 1, sweep_id);
-                bind(ins, 2, e.estimator);
-                bind(ins, 3, e.ok ? 1 : 0);
-                bind(ins, 4, e.misalignment_deg);
-                bind(ins, 5, e.uncertainty_deg);
-                bind(ins, 6, e.result_json);
-                if (const int rc = sqlite3_step(ins); rc != SQLITE_DONE) fail(what + ": " + e.estimator, rc);
-            }
-            const std::string now = when(finished_utc);
-            if (verdict) {
-                auto* v = prepare(
-                    "INSERT OR REPLACE INTO verdicts(sweep_id, pass, limit_deg, estimator, misalignment_deg, decided_utc) "
-                    "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
-                Reset r{v};
-                bind(v, 1, sweep_id);
-                bind(v, 2, verdict->pass ? 1 : 0);
-                bind(v, 3, verdict->limit_deg);
-                bind(v, 4, verdict->estimator);
-                bind(v, 5, verdict->misalignment_deg);
-                bind(v, 6, now);
-                if (const int rc = sqlite3_step(v); rc != SQLITE_DONE) fail(what + ": verdict", rc);
-            }
-            auto* up = prepare("UPDATE sweeps SET status = 'completed', reason = '', finished_utc = ?2 WHERE id = ?1");
-            Reset r{up};
-            bind(up, 1, sweep_id);
-            bind(up, 2, now);
-            if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
-            if (sqlite3_changes(db_) != 1) throw NotFound("no sweep " + std::to_string(sweep_id));
+            Reset r{v};
+            bind(v, 1, sweep_id);
+            bind(v, 2, verdict->pass ? 1 : 0);
+            bind(v, 3, verdict->limit_deg);
+            bind(v, 4, verdict->estimator);
+            bind(v, 5, verdict->misalignment_deg);
+            bind(v, 6, now);
+            if (const int rc = sqlite3_step(v); rc != SQLITE_DONE) fail(what + ": verdict", rc);
+        }
+        auto* up = prepare("UPDATE sweeps SET status = 'completed', reason = '', finished_utc = ?2 WHERE id = ?1");
+        Reset r{up};
+        bind(up, 1, sweep_id);
+        bind(up, 2, now);
+        if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
+        if (sqlite3_changes(db_) != 1) throw NotFound("no sweep " + std::to_string(sweep_id));
     });
 }
 
