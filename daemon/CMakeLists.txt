@@ -7,6 +7,7 @@ add_library(tiltbench_daemon STATIC
   analysis/analysis.cpp
   api/api.cpp
   api/requests.cpp
+  api/mappers.cpp
   analysis/csv.cpp
   cli/commands.cpp
   cli/remote.cpp

@@ -1,5 +1,8 @@
-// REST routes. (httplib.h pulls in <resolv.h>: no Eigen in this file.)
-#include "tiltbench/daemon/analysis.hpp"
+// REST routes: one table (method, path pattern, access, handler, OpenAPI
+// text) drives dispatch and /openapi.json; the handlers are named member
+// functions that see http::Request / http::Response only, never the server
+// library. The adapter to cpp-httplib is at the end of this file.
+// (httplib.h pulls in <resolv.h>: no Eigen in this file.)
 #include "tiltbench/daemon/api.hpp"
 
 #include <httplib.h>
@@ -16,83 +19,81 @@
 #include <random>
 #include <sstream>
 
+#include "http.hpp"
+#include "mappers.hpp"
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/db/store.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
 #include "tiltbench/drivers/prompt.hpp"
 
 namespace tiltbench::daemon {
 
 using nlohmann::json;
+using http::Access;
+using http::error;
+using http::json_reply;
+
+namespace http {
+Response json_reply(int status, const json& body) {
+    Response r;
+    r.status = status;
+    r.body = json_text(body);
+    return r;
+}
+Response error(int status, const std::string& code, const std::string& detail) {
+    return json_reply(status, {{"error", code}, {"detail", detail}});
+}
+}  // namespace http
 
 namespace {
 
-using requests::kDefaultPageLimit;
-using requests::kMaxPageLimit;
 constexpr std::size_t kEventBacklog = 4096;  // a whole paper-profile run (~5 events a point) replays
 constexpr int kWorkerThreads = 8;
-
-struct Route {
-    const char* method;
-    const char* path;  // OpenAPI form
-    const char* summary;
-};
-const Route kRoutes[] = {
-    {"GET", "/api/v1/health", "Liveness and version"},
-    {"GET", "/api/v1/station", "Drivers, their state, the engine state"},
-    {"POST", "/api/v1/sweeps", "Start a sweep of up to 8 devices (202; 409 while another runs)"},
-    {"GET", "/api/v1/sweeps/{id}", "A run: state, progress, points so far, estimates, verdicts"},
-    {"GET", "/api/v1/sweeps/{id}/points.csv", "Every raw point of a run as CSV"},
-    {"POST", "/api/v1/sweeps/{id}/pause", "Pause after the current point"},
-    {"POST", "/api/v1/sweeps/{id}/resume", "Resume a paused or interrupted run"},
-    {"POST", "/api/v1/sweeps/{id}/abort", "Abort: stop the fixture, keep every point"},
-    {"POST", "/api/v1/sweeps/{id}/analyse", "Analyse again the sweeps whose points are all in but whose estimates are not"},
-    {"GET", "/api/v1/prompts/current", "The operator prompt waiting, if any"},
-    {"POST", "/api/v1/prompts/{id}", "Answer a prompt: {\"action\": \"done\" (take the point) | \"abort\" (stop the run)}"},
-    {"GET", "/api/v1/devices/{serial}/history", "Every sweep of a device, newest first"},
-    {"GET", "/api/v1/lots", "Lots with counts and last activity"},
-    {"GET", "/api/v1/lots/{lot}", "Lot statistics per estimator"},
-    {"GET", "/api/v1/events", "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog after it"},
-    {"GET", "/api/v1/openapi.json", "This document"},
-};
-
-void reply(httplib::Response& res, int status, const json& body) {
-    res.status = status;
-    res.set_content(json_text(body), "application/json");
-}
-void error(httplib::Response& res, int status, const std::string& code, const std::string& detail) {
-    reply(res, status, {{"error", code}, {"detail", detail}});
-}
-
-json opt(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
-
-json estimate_row_json(const db::EstimateRow& e) {
-    json j = {{"estimator", e.estimator}, {"ok", e.ok}, {"misalignment_deg", opt(e.misalignment_deg)},
-              {"uncertainty_deg", opt(e.uncertainty_deg)}};
-    if (!e.result_json.empty()) j["result"] = json::parse(e.result_json, nullptr, false);
-    return j;
-}
-
-json verdict_json(const std::optional<db::Verdict>& v) {
-    if (!v) return nullptr;
-    return {{"pass", v->pass}, {"limit_deg", v->limit_deg}, {"estimator", v->estimator},
-            {"misalignment_deg", opt(v->misalignment_deg)}};
-}
-
-json progress_json(const Progress& p) {
-    return {{"state", to_string(p.state)}, {"run_id", p.run_id},       {"sweep_ids", p.sweep_ids},
-            {"devices", p.devices},        {"profile", p.profile},     {"point", p.point},
-            {"points_total", p.points_total}, {"target_deg", p.target_deg}, {"angle_deg", p.angle_deg},
-            {"reason", p.reason},          {"elapsed_s", p.now_s - p.started_s}};
-}
 
 bool constant_time_equal(const std::string& a, const std::string& b) {
     if (a.size() != b.size()) return false;
     unsigned char d = 0;
     for (std::size_t i = 0; i < a.size(); ++i) d |= static_cast<unsigned char>(a[i] ^ b[i]);
     return d == 0;
+}
+
+http::Response engine_error(const EngineError& e) {
+    switch (e.code()) {
+        case EngineError::Code::busy: return error(409, "busy", e.what());
+        case EngineError::Code::not_found: return error(404, "not_found", e.what());
+        case EngineError::Code::not_paused: return error(409, "conflict", e.what());
+        case EngineError::Code::bad_request: return error(400, "bad_request", e.what());
+        case EngineError::Code::unavailable: return error(503, "storage_unavailable", e.what());
+    }
+    return error(500, "internal", e.what());
+}
+
+// What any handler may throw, as the answer it means.
+http::Response answer_for(const std::exception_ptr& ep) {
+    try {
+        std::rethrow_exception(ep);
+    } catch (const EngineError& e) {
+        return engine_error(e);
+    } catch (const db::NotFound& e) {
+        return error(404, "not_found", e.what());
+    } catch (const db::StoreError& e) {
+        if (e.is_storage_fault()) return error(503, "storage_unavailable", e.what());
+        return error(400, "bad_request", e.what());
+    } catch (const std::exception& e) {
+        return error(500, "internal", e.what());
+    } catch (...) {
+        return error(500, "internal", "internal error");
+    }
+}
+
+// A path id from the route's first capture, or the 400 that says what it must be.
+std::optional<http::Response> bad_id(const http::Request& rq, std::int64_t& id, const char* what) {
+    const auto v = requests::id_of(rq.captures.at(0));
+    if (!v) return error(400, "bad_request", std::string("a ") + what + " id is a whole number");
+    id = *v;
+    return std::nullopt;
 }
 
 }  // namespace
@@ -118,6 +119,17 @@ struct Api::Impl final : drv::PromptListener {
     std::optional<drv::Prompt> prompt;
     double prompt_angle = 0;
 
+    using Handler = http::Response (Impl::*)(const http::Request&);
+    struct Route {
+        const char* method;
+        const char* pattern;  // the server's regex; groups are the captures
+        const char* path;     // OpenAPI form
+        Access access;
+        Handler handle;
+        const char* summary;
+    };
+    static const Route kRoutes[];
+
     Impl(const config::Station& s, Engine& e, Bench& b, std::string path, std::string tok, std::string ver)
         : station(s), engine(e), bench(b), db_path(std::move(path)), token(std::move(tok)), version(std::move(ver)) {
         store = std::make_unique<db::Store>(db::Store::open(db_path));
@@ -138,7 +150,7 @@ struct Api::Impl final : drv::PromptListener {
             std::lock_guard<std::mutex> lock(prompt_mu);
             prompt = p;
         }
-        emit("prompt", prompt_json(p, std::nullopt));
+        emit("prompt", mappers::prompt(p, std::nullopt));
     }
     void prompt_reading(std::uint64_t id, double angle_deg, bool within) override {
         {
@@ -154,383 +166,345 @@ struct Api::Impl final : drv::PromptListener {
         }
         emit("prompt_closed", {{"id", id}, {"outcome", outcome}});
     }
-    static json prompt_json(const drv::Prompt& p, std::optional<double> angle) {
-        json j = {{"id", p.id}, {"text", p.text}, {"target_deg", p.target_deg}, {"tolerance_deg", p.tolerance_deg},
-                  {"settle_s", p.settle_s}};
-        if (angle) j["angle_deg"] = *angle;
-        return j;
-    }
 
-    bool authorised(const httplib::Request& req, httplib::Response& res, bool mutating) {
-        if (!mutating && station.api.open_reads) return true;
-        const auto h = req.get_header_value("Authorization");
+    // The 401 a request gets, or nothing when it may pass.
+    std::optional<http::Response> refused(const http::Request& rq, Access access) const {
+        if (access == Access::open || (access == Access::read && station.api.open_reads)) return std::nullopt;
+        const auto h = rq.header("Authorization").value_or("");
         const std::string prefix = "Bearer ";
-        if (h.rfind(prefix, 0) == 0 && constant_time_equal(h.substr(prefix.size()), token)) return true;
-        error(res, 401, "unauthorized",
-              h.empty() ? "this request needs Authorization: Bearer <token> (the token file of the service)"
-                        : "the token is wrong");
-        return false;
+        if (h.rfind(prefix, 0) == 0 && constant_time_equal(h.substr(prefix.size()), token)) return std::nullopt;
+        return error(401, "unauthorized",
+                     h.empty() ? "this request needs Authorization: Bearer <token> (the token file of the service)"
+                               : "the token is wrong");
     }
 
-    static bool id_of(const std::string& s, std::int64_t& id) {
-        const auto v = requests::id_of(s);
-        if (v) id = *v;
-        return v.has_value();
-    }
+    // ---- the handlers, one a route ----------------------------------------------------
 
-    static requests::Query query_of(const httplib::Request& req) {
-        return [&req](const std::string& key) -> std::optional<std::string> {
-            if (!req.has_param(key.c_str())) return std::nullopt;
-            return req.get_param_value(key.c_str());
-        };
-    }
-
-    static bool page_of(const httplib::Request& req, httplib::Response& res, db::Page& page) {
-        const auto p = requests::page(query_of(req));
-        if (!p.value) {
-            error(res, 400, p.code, p.error);
-            return false;
+    http::Response health(const http::Request&) {
+        std::uint64_t last_event;
+        {
+            std::lock_guard<std::mutex> lock(ev_mu);
+            last_event = next_event - 1;
         }
-        page = *p.value;
-        return true;
+        return json_reply(200, {{"status", "ok"}, {"version", version}, {"state", to_string(engine.progress().state)},
+                                {"last_event_id", last_event}});
     }
 
-    void engine_error(httplib::Response& res, const EngineError& e) {
-        switch (e.code()) {
-            case EngineError::Code::busy: return error(res, 409, "busy", e.what());
-            case EngineError::Code::not_found: return error(res, 404, "not_found", e.what());
-            case EngineError::Code::not_paused: return error(res, 409, "conflict", e.what());
-            case EngineError::Code::bad_request: return error(res, 400, "bad_request", e.what());
-            case EngineError::Code::unavailable: return error(res, 503, "storage_unavailable", e.what());
+    http::Response station_info(const http::Request&) {
+        json drivers = json::array();
+        const std::pair<const char*, drv::Device*> devs[] = {
+            {"fixture", bench.fixture.get()}, {"inclinometer", bench.inclinometer.get()}, {"accelerometer", bench.accelerometer.get()}};
+        for (const auto& [role, d] : devs) {
+            const auto info = d->describe();
+            drivers.push_back({{"role", role}, {"type", info.type}, {"make", info.make}, {"model", info.model},
+                               {"address", info.address}, {"connected", d->is_open()}});
         }
+        const auto p = engine.progress();
+        return json_reply(200, {{"name", station.name}, {"fixture", station.fixture_name}, {"drivers", drivers},
+                                {"duts", station.duts.size()}, {"state", to_string(p.state)}, {"last_error", p.reason},
+                                {"progress", mappers::progress(p)}});
     }
 
-    json run_json(std::int64_t run_id) {
+    http::Response start_sweep(const http::Request& rq) {
+        const auto parsed = requests::sweep_request(rq.body);
+        if (!parsed.value) return error(400, parsed.code, parsed.error);
+        std::lock_guard<std::mutex> lock(store_mu);  // start() writes through the engine's store
+        const auto id = engine.start(*parsed.value);
+        auto res = json_reply(202, {{"id", id}, {"state", to_string(engine.progress().state)}});
+        res.headers.emplace_back("Location", "/api/v1/sweeps/" + std::to_string(id));
+        return res;
+    }
+
+    http::Response run(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "sweep")) return *bad;
         std::lock_guard<std::mutex> lock(store_mu);
-        const auto sweeps = store->sweeps_of_run(run_id);
-        json out = {{"id", run_id}, {"sweeps", json::array()}};
+        const auto sweeps = store->sweeps_of_run(id);
+        json out = {{"id", id}, {"sweeps", json::array()}};
         const auto p = engine.progress();
         std::string state = stored_run_state(sweeps);
-        if (p.run_id == run_id) {
+        if (p.run_id == id) {
             state = to_string(p.state);
-            out["progress"] = progress_json(p);
+            out["progress"] = mappers::progress(p);
         }
         out["state"] = state;
         out["profile"] = sweeps.front().profile;
         out["operator"] = sweeps.front().operator_name;
         out["config_hash"] = sweeps.front().config_hash;
         for (const auto& s : sweeps) {
-            json e = json::array();
-            for (const auto& r : store->estimates(s.id)) e.push_back(estimate_row_json(r));
             std::optional<db::Verdict> verdict;
-            for (const auto& h : store->device_history(s.serial, {kMaxPageLimit, 0}))
+            for (const auto& h : store->device_history(s.serial, {requests::kMaxPageLimit, 0}))
                 if (h.sweep.id == s.id) verdict = h.verdict;
-            out["sweeps"].push_back({{"id", s.id},
-                                     {"device", s.serial},
-                                     {"channel", s.channel},
-                                     {"orientation_deg", s.orientation_deg},
-                                     {"status", s.status},
-                                     {"reason", s.reason},
-                                     {"started_utc", s.started_utc},
-                                     {"finished_utc", s.finished_utc},
-                                     {"points", s.points},
-                                     {"points_planned", s.points_planned ? json(*s.points_planned) : json(nullptr)},
-                                     {"estimates", e},
-                                     {"verdict", verdict_json(verdict)}});
+            out["sweeps"].push_back(mappers::sweep(s, store->estimates(s.id), verdict));
         }
-        return out;
+        return json_reply(200, out);
     }
 
-    void routes_setup() {
-        svr.set_payload_max_length(station.api.max_body_bytes);
-        svr.set_tcp_nodelay(true);  // else small answers wait out the peer's delayed ACK (40 ms)
-        svr.new_task_queue = [] { return new httplib::ThreadPool(kWorkerThreads); };
-        svr.set_error_handler([](const httplib::Request&, httplib::Response& res) {
-            if (!res.body.empty()) return;
-            if (res.status == 413) return error(res, 413, "too_large", "the request body is larger than the limit");
-            if (res.status == 404) return error(res, 404, "not_found", "no such route");
-            error(res, res.status, "error", "request refused");
-        });
-        svr.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
-            std::string what = "internal error";
-            try {
-                std::rethrow_exception(ep);
-            } catch (const db::StoreError& e) {
-                if (e.is_storage_fault()) return error(res, 503, "storage_unavailable", e.what());
-                what = e.what();
-            } catch (const std::exception& e) {
-                what = e.what();
-            } catch (...) {
+    http::Response points_csv(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+        std::lock_guard<std::mutex> lock(store_mu);
+        const auto sweeps = store->sweeps_of_run(id);
+        std::vector<std::vector<db::PointRow>> pts;
+        std::ostringstream csv;
+        csv << "# tiltbench run " << id << ", profile " << sweeps.front().profile << "\n";
+        csv << "seq,target_deg,angle_deg,angle_deg_std";
+        for (const auto& s : sweeps) {
+            pts.push_back(store->points(s.id));
+            csv << "," << s.channel << "_v," << s.channel << "_v_std," << s.channel << "_v_n";
+        }
+        csv << "\n";
+        csv.precision(9);
+        for (std::size_t k = 0; !pts.empty() && k < pts[0].size(); ++k) {
+            const auto& p0 = pts[0][k];
+            csv << p0.seq << "," << p0.target_deg << "," << p0.angle_deg << "," << p0.angle_std_deg;
+            for (const auto& col : pts) {
+                if (k < col.size()) csv << "," << col[k].output_v << "," << col[k].output_std_v << "," << col[k].samples;
+                else csv << ",,,";
             }
-            error(res, 500, "internal", what);
-        });
+            csv << "\n";
+        }
+        http::Response res;
+        res.content_type = "text/csv";
+        res.body = csv.str();
+        return res;
+    }
 
-        svr.Get("/api/v1/health", [this](const httplib::Request&, httplib::Response& res) {
-            std::uint64_t last_event;
-            {
-                std::lock_guard<std::mutex> lock(ev_mu);
-                last_event = next_event - 1;
-            }
-            reply(res, 200, {{"status", "ok"}, {"version", version}, {"state", to_string(engine.progress().state)},
-                             {"last_event_id", last_event}});
-        });
-
-        svr.Get("/api/v1/station", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            json drivers = json::array();
-            const std::pair<const char*, drv::Device*> devs[] = {
-                {"fixture", bench.fixture.get()}, {"inclinometer", bench.inclinometer.get()}, {"accelerometer", bench.accelerometer.get()}};
-            for (const auto& [role, d] : devs) {
-                const auto info = d->describe();
-                drivers.push_back({{"role", role}, {"type", info.type}, {"make", info.make}, {"model", info.model},
-                                   {"address", info.address}, {"connected", d->is_open()}});
-            }
-            const auto p = engine.progress();
-            reply(res, 200, {{"name", station.name}, {"fixture", station.fixture_name}, {"drivers", drivers},
-                             {"duts", station.duts.size()}, {"state", to_string(p.state)}, {"last_error", p.reason},
-                             {"progress", progress_json(p)}});
-        });
-
-        svr.Post("/api/v1/sweeps", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, true)) return;
-            const auto parsed = requests::sweep_request(req.body);
-            if (!parsed.value) return error(res, 400, parsed.code, parsed.error);
-            const SweepRequest& rq = *parsed.value;
-            try {
-                std::lock_guard<std::mutex> lock(store_mu);  // start() writes through the engine's store
-                const auto id = engine.start(rq);
-                res.set_header("Location", "/api/v1/sweeps/" + std::to_string(id));
-                reply(res, 202, {{"id", id}, {"state", to_string(engine.progress().state)}});
-            } catch (const EngineError& e) {
-                engine_error(res, e);
-            }
-        });
-
-        svr.Get(R"(/api/v1/sweeps/([^/]+))", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            std::int64_t id = 0;
-            if (!id_of(req.matches[1], id)) return error(res, 400, "bad_request", "a sweep id is a whole number");
-            try {
-                reply(res, 200, run_json(id));
-            } catch (const db::NotFound& e) {
-                error(res, 404, "not_found", e.what());
-            }
-        });
-
-        svr.Get(R"(/api/v1/sweeps/([^/]+)/points\.csv)", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            std::int64_t id = 0;
-            if (!id_of(req.matches[1], id)) return error(res, 400, "bad_request", "a sweep id is a whole number");
-            try {
-                std::lock_guard<std::mutex> lock(store_mu);
-                const auto sweeps = store->sweeps_of_run(id);
-                std::vector<std::vector<db::PointRow>> pts;
-                std::ostringstream csv;
-                csv << "# tiltbench run " << id << ", profile " << sweeps.front().profile << "\n";
-                csv << "seq,target_deg,angle_deg,angle_deg_std";
-                for (const auto& s : sweeps) {
-                    pts.push_back(store->points(s.id));
-                    csv << "," << s.channel << "_v," << s.channel << "_v_std," << s.channel << "_v_n";
-                }
-                csv << "\n";
-                csv.precision(9);
-                for (std::size_t k = 0; !pts.empty() && k < pts[0].size(); ++k) {
-                    const auto& p0 = pts[0][k];
-                    csv << p0.seq << "," << p0.target_deg << "," << p0.angle_deg << "," << p0.angle_std_deg;
-                    for (const auto& col : pts) {
-                        if (k < col.size()) csv << "," << col[k].output_v << "," << col[k].output_std_v << "," << col[k].samples;
-                        else csv << ",,,";
-                    }
-                    csv << "\n";
-                }
-                res.set_content(csv.str(), "text/csv");
-            } catch (const db::NotFound& e) {
-                error(res, 404, "not_found", e.what());
-            }
-        });
-
-        svr.Post(R"(/api/v1/sweeps/([^/]+)/(pause|resume|abort|analyse))", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, true)) return;
-            std::int64_t id = 0;
-            if (!id_of(req.matches[1], id)) return error(res, 400, "bad_request", "a sweep id is a whole number");
-            const std::string action = req.matches[2];
-            try {
-                const auto p = engine.progress();
-                const bool live = p.run_id == id && p.state != State::completed && p.state != State::failed &&
-                                  p.state != State::aborted && p.state != State::interrupted;
-                if (action == "resume" && live) {
-                    engine.resume();
-                } else if (action == "resume" || action == "analyse") {
-                    if (live) return error(res, 409, "conflict", "run " + std::to_string(id) + " is " + to_string(p.state));
-                    std::lock_guard<std::mutex> lock(store_mu);
-                    if (action == "resume") engine.resume_interrupted(id);
-                    else engine.analyse_run(id);
-                } else if (!live) {
-                    return error(res, 409, "conflict", "run " + std::to_string(id) + " is not in progress");
-                } else if (action == "pause") {
-                    engine.pause();
-                } else {
-                    engine.abort();
-                }
-                reply(res, 200, {{"id", id}, {"state", to_string(engine.progress().state)}});
-            } catch (const EngineError& e) {
-                engine_error(res, e);
-            }
-        });
-
-        svr.Get("/api/v1/prompts/current", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            std::lock_guard<std::mutex> lock(prompt_mu);
-            if (!prompt) return error(res, 404, "no_prompt", "no prompt is waiting");
-            reply(res, 200, prompt_json(*prompt, prompt_angle));
-        });
-
-        svr.Post(R"(/api/v1/prompts/([^/]+))", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, true)) return;
-            std::int64_t id = 0;
-            if (!id_of(req.matches[1], id)) return error(res, 400, "bad_request", "a prompt id is a whole number");
-            const auto parsed = requests::prompt_action(req.body);
-            if (!parsed.value) return error(res, 400, parsed.code, parsed.error);
-            const std::string& action = *parsed.value;
-            auto* fixture = dynamic_cast<drv::PromptFixture*>(bench.fixture.get());
-            if (!fixture) return error(res, 409, "conflict", "this station's fixture is not operated by prompts");
-            const auto uid = static_cast<std::uint64_t>(id);
-            const auto open = fixture->current();
-            if (!open || open->id != uid) return error(res, 404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
-            if (action == "abort") {
-                // The operator gave up at the prompt: the run stops (every point kept), not a fault to retry.
-                try {
-                    engine.abort("aborted by the operator at prompt " + std::to_string(id) + " (" + open->text + ")");
-                } catch (const EngineError&) {
-                }
-                fixture->abort(uid);
-            } else if (!fixture->confirm(uid)) {
-                return error(res, 404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
-            }
-            reply(res, 200, {{"id", id}, {"action", action}});
-        });
-
-        svr.Get(R"(/api/v1/devices/([^/]+)/history)", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            db::Page page{kDefaultPageLimit, 0};
-            if (!page_of(req, res, page)) return;
-            try {
-                std::lock_guard<std::mutex> lock(store_mu);
-                json list = json::array();
-                for (const auto& h : store->device_history(req.matches[1], page)) {
-                    json e = json::array();
-                    for (const auto& r : h.estimates) e.push_back(estimate_row_json(r));
-                    list.push_back({{"sweep_id", h.sweep.id},
-                                    {"run_id", h.sweep.run_id},
-                                    {"status", h.sweep.status},
-                                    {"started_utc", h.sweep.started_utc},
-                                    {"station", h.sweep.station},
-                                    {"orientation_deg", h.sweep.orientation_deg},
-                                    {"lot", h.lot ? json(*h.lot) : json(nullptr)},
-                                    {"estimates", e},
-                                    {"verdict", verdict_json(h.verdict)}});
-                }
-                reply(res, 200, {{"serial", std::string(req.matches[1])}, {"limit", page.limit}, {"offset", page.offset}, {"sweeps", list}});
-            } catch (const db::NotFound& e) {
-                error(res, 404, "not_found", e.what());
-            }
-        });
-
-        svr.Get("/api/v1/lots", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            db::Page page{kDefaultPageLimit, 0};
-            if (!page_of(req, res, page)) return;
+    // pause | resume | abort | analyse (the route's second capture).
+    http::Response control(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+        const std::string& action = rq.captures.at(1);
+        const auto p = engine.progress();
+        const bool live = p.run_id == id && p.state != State::completed && p.state != State::failed &&
+                          p.state != State::aborted && p.state != State::interrupted;
+        if (action == "resume" && live) {
+            engine.resume();
+        } else if (action == "resume" || action == "analyse") {
+            if (live) return error(409, "conflict", "run " + std::to_string(id) + " is " + to_string(p.state));
             std::lock_guard<std::mutex> lock(store_mu);
-            json list = json::array();
-            for (const auto& l : store->lots(page))
-                list.push_back({{"lot", l.name}, {"part_number", l.part_number}, {"devices", l.devices}, {"sweeps", l.sweeps},
-                                {"created_utc", l.created_utc}, {"last_activity_utc", l.last_activity_utc}});
-            reply(res, 200, {{"lots", list}, {"limit", page.limit}, {"offset", page.offset}});
-        });
-
-        svr.Get(R"(/api/v1/lots/([^/]+))", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            const auto q = requests::lot_query(query_of(req));
-            if (!q.value) return error(res, 400, q.code, q.error);
-            const auto& names = q.value->estimators;
-            const double k = q.value->outlier_k;
-            const db::DateRange& range = q.value->range;
-            try {
-                std::lock_guard<std::mutex> lock(store_mu);
-                json stats = json::object();
-                for (const auto& n : names) {
-                    const auto s = store->lot_statistics(req.matches[1], n, k, range);
-                    json outliers = json::array();
-                    for (const auto& [serial, e] : s.outliers) outliers.push_back({{"serial", serial}, {"misalignment_deg", e}});
-                    stats[n] = {{"devices", s.devices}, {"mean_deg", s.mean_deg}, {"stddev_deg", s.stddev_deg},
-                                {"mean_abs_deg", s.mean_abs_deg}, {"median_deg", s.median_deg}, {"min_deg", s.min_deg},
-                                {"max_deg", s.max_deg}, {"judged", s.judged}, {"passed", s.passed},
-                                {"yield", s.yield ? json(*s.yield) : json(nullptr)}, {"outlier_k", s.outlier_k},
-                                {"outliers", outliers}};
-                }
-                reply(res, 200, {{"lot", std::string(req.matches[1])}, {"from_utc", range.from_utc}, {"to_utc", range.to_utc},
-                                 {"estimators", stats}});
-            } catch (const db::NotFound& e) {
-                error(res, 404, "not_found", e.what());
-            }
-        });
-
-        svr.Get("/api/v1/events", [this](const httplib::Request& req, httplib::Response& res) {
-            if (!authorised(req, res, false)) return;
-            // From the next event, or replayed from the backlog after the one a
-            // client saw last (Last-Event-ID on a reconnect, ?after=N from a
-            // GET /health taken before it started a run): nothing falls between.
-            std::optional<std::int64_t> after;
-            const std::string seen = req.has_header("Last-Event-ID") ? req.get_header_value("Last-Event-ID")
-                                     : req.has_param("after")      ? req.get_param_value("after")
-                                                                   : "";
-            if (!seen.empty()) {
-                after = requests::id_of(seen);
-                if (!after) return error(res, 400, "bad_request", "Last-Event-ID (or after) must be an event id, a whole number");
-            }
-            std::uint64_t from;
-            {
-                std::lock_guard<std::mutex> lock(ev_mu);
-                from = after ? std::min<std::uint64_t>(static_cast<std::uint64_t>(*after) + 1, next_event) : next_event;
-            }
-            res.set_header("Cache-Control", "no-cache");
-            res.set_chunked_content_provider("text/event-stream", [this, from](std::size_t, httplib::DataSink& sink) mutable {
-                std::unique_lock<std::mutex> lock(ev_mu);
-                ev_cv.wait_for(lock, std::chrono::seconds(1), [&] { return stopping || next_event > from; });
-                if (stopping) return false;
-                std::string out;
-                for (const auto& [n, text] : events)
-                    if (n >= from) out += text;
-                from = next_event;
-                lock.unlock();
-                if (out.empty()) out = ": keep-alive\n\n";
-                return sink.write(out.data(), out.size());
-            });
-        });
-
-        svr.Get("/api/v1/openapi.json", [](const httplib::Request&, httplib::Response& res) {
-            json paths = json::object();
-            for (const auto& r : kRoutes) {
-                std::string method = r.method;
-                std::transform(method.begin(), method.end(), method.begin(), ::tolower);
-                json op = {{"summary", r.summary}, {"responses", {{"200", {{"description", "OK"}}}, {"4XX", {{"description", "{\"error\", \"detail\"}"}}}}}};
-                if (std::string(r.method) == "POST") op["security"] = json::array({{{"bearer", json::array()}}});
-                paths[r.path][method] = op;
-            }
-            reply(res, 200, {{"openapi", "3.0.3"},
-                             {"info", {{"title", "tiltbench"}, {"version", "1"}}},
-                             {"components", {{"securitySchemes", {{"bearer", {{"type", "http"}, {"scheme", "bearer"}}}}}}},
-                             {"paths", paths}});
-        });
+            if (action == "resume") engine.resume_interrupted(id);
+            else engine.analyse_run(id);
+        } else if (!live) {
+            return error(409, "conflict", "run " + std::to_string(id) + " is not in progress");
+        } else if (action == "pause") {
+            engine.pause();
+        } else {
+            engine.abort();
+        }
+        return json_reply(200, {{"id", id}, {"state", to_string(engine.progress().state)}});
     }
+
+    http::Response current_prompt(const http::Request&) {
+        std::lock_guard<std::mutex> lock(prompt_mu);
+        if (!prompt) return error(404, "no_prompt", "no prompt is waiting");
+        return json_reply(200, mappers::prompt(*prompt, prompt_angle));
+    }
+
+    http::Response answer_prompt(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "prompt")) return *bad;
+        const auto parsed = requests::prompt_action(rq.body);
+        if (!parsed.value) return error(400, parsed.code, parsed.error);
+        const std::string& action = *parsed.value;
+        auto* fixture = dynamic_cast<drv::PromptFixture*>(bench.fixture.get());
+        if (!fixture) return error(409, "conflict", "this station's fixture is not operated by prompts");
+        const auto uid = static_cast<std::uint64_t>(id);
+        const auto open = fixture->current();
+        const auto not_waiting = error(404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
+        if (!open || open->id != uid) return not_waiting;
+        if (action == "abort") {
+            // The operator gave up at the prompt: the run stops (every point kept), not a fault to retry.
+            try {
+                engine.abort("aborted by the operator at prompt " + std::to_string(id) + " (" + open->text + ")");
+            } catch (const EngineError&) {
+            }
+            fixture->abort(uid);
+        } else if (!fixture->confirm(uid)) {
+            return not_waiting;
+        }
+        return json_reply(200, {{"id", id}, {"action", action}});
+    }
+
+    http::Response device_history(const http::Request& rq) {
+        const auto page = requests::page(rq.param);
+        if (!page.value) return error(400, page.code, page.error);
+        const std::string& serial = rq.captures.at(0);
+        std::lock_guard<std::mutex> lock(store_mu);
+        json list = json::array();
+        for (const auto& h : store->device_history(serial, *page.value)) list.push_back(mappers::history_entry(h));
+        return json_reply(200, {{"serial", serial}, {"limit", page.value->limit}, {"offset", page.value->offset}, {"sweeps", list}});
+    }
+
+    http::Response lots(const http::Request& rq) {
+        const auto page = requests::page(rq.param);
+        if (!page.value) return error(400, page.code, page.error);
+        std::lock_guard<std::mutex> lock(store_mu);
+        json list = json::array();
+        for (const auto& l : store->lots(*page.value)) list.push_back(mappers::lot_summary(l));
+        return json_reply(200, {{"lots", list}, {"limit", page.value->limit}, {"offset", page.value->offset}});
+    }
+
+    http::Response lot(const http::Request& rq) {
+        const auto q = requests::lot_query(rq.param);
+        if (!q.value) return error(400, q.code, q.error);
+        const std::string& name = rq.captures.at(0);
+        std::lock_guard<std::mutex> lock(store_mu);
+        json stats = json::object();
+        for (const auto& n : q.value->estimators)
+            stats[n] = mappers::lot_statistics(store->lot_statistics(name, n, q.value->outlier_k, q.value->range));
+        return json_reply(200, {{"lot", name}, {"from_utc", q.value->range.from_utc}, {"to_utc", q.value->range.to_utc},
+                                {"estimators", stats}});
+    }
+
+    // From the next event, or replayed from the backlog after the one a client
+    // saw last (Last-Event-ID on a reconnect, ?after=N from a GET /health taken
+    // before it started a run): nothing falls between.
+    http::Response event_stream(const http::Request& rq) {
+        const std::string seen = rq.header("Last-Event-ID").value_or(rq.param("after").value_or(""));
+        std::optional<std::int64_t> after;
+        if (!seen.empty()) {
+            after = requests::id_of(seen);
+            if (!after) return error(400, "bad_request", "Last-Event-ID (or after) must be an event id, a whole number");
+        }
+        std::uint64_t from;
+        {
+            std::lock_guard<std::mutex> lock(ev_mu);
+            from = after ? std::min<std::uint64_t>(static_cast<std::uint64_t>(*after) + 1, next_event) : next_event;
+        }
+        http::Response res;
+        res.content_type = "text/event-stream";
+        res.headers.emplace_back("Cache-Control", "no-cache");
+        res.stream = [this, from](const std::function<bool(const std::string&)>& write) mutable {
+            std::unique_lock<std::mutex> lock(ev_mu);
+            ev_cv.wait_for(lock, std::chrono::seconds(1), [&] { return stopping || next_event > from; });
+            if (stopping) return false;
+            std::string out;
+            for (const auto& [n, text] : events)
+                if (n >= from) out += text;
+            from = next_event;
+            lock.unlock();
+            if (out.empty()) out = ": keep-alive\n\n";
+            return write(out);
+        };
+        return res;
+    }
+
+    http::Response openapi(const http::Request&);
+
+    // ---- the adapter to cpp-httplib ------------------------------------------------------
+
+    http::Response dispatch(const Route& route, const http::Request& rq) {
+        if (auto no = refused(rq, route.access)) return *no;
+        try {
+            return (this->*route.handle)(rq);
+        } catch (...) {
+            return answer_for(std::current_exception());
+        }
+    }
+
+    static void write(const http::Response& r, httplib::Response& res) {
+        res.status = r.status;
+        for (const auto& [k, v] : r.headers) res.set_header(k.c_str(), v);
+        if (r.stream) {
+            auto stream = r.stream;
+            res.set_chunked_content_provider(r.content_type, [stream](std::size_t, httplib::DataSink& sink) {
+                return stream([&](const std::string& s) { return sink.write(s.data(), s.size()); });
+            });
+        } else {
+            res.set_content(r.body, r.content_type.c_str());
+        }
+    }
+
+    void serve_routes();
 };
+
+// The API: every route, once. Dispatch (serve_routes) and /openapi.json both read this list.
+const Api::Impl::Route Api::Impl::kRoutes[] = {
+    {"GET", "/api/v1/health", "/api/v1/health", Access::open, &Impl::health, "Liveness, version and the last event id"},
+    {"GET", "/api/v1/station", "/api/v1/station", Access::read, &Impl::station_info, "Drivers, their state, the engine state"},
+    {"POST", "/api/v1/sweeps", "/api/v1/sweeps", Access::write, &Impl::start_sweep,
+     "Start a sweep of up to 8 devices (202; 409 while another runs)"},
+    {"GET", R"(/api/v1/sweeps/([^/]+))", "/api/v1/sweeps/{id}", Access::read, &Impl::run,
+     "A run: state, progress, points so far, estimates, verdicts"},
+    {"GET", R"(/api/v1/sweeps/([^/]+)/points\.csv)", "/api/v1/sweeps/{id}/points.csv", Access::read, &Impl::points_csv,
+     "Every raw point of a run as CSV"},
+    {"POST", R"(/api/v1/sweeps/([^/]+)/(pause))", "/api/v1/sweeps/{id}/pause", Access::write, &Impl::control,
+     "Pause after the current point"},
+    {"POST", R"(/api/v1/sweeps/([^/]+)/(resume))", "/api/v1/sweeps/{id}/resume", Access::write, &Impl::control,
+     "Resume a paused or interrupted run"},
+    {"POST", R"(/api/v1/sweeps/([^/]+)/(abort))", "/api/v1/sweeps/{id}/abort", Access::write, &Impl::control,
+     "Abort: stop the fixture, keep every point"},
+    {"POST", R"(/api/v1/sweeps/([^/]+)/(analyse))", "/api/v1/sweeps/{id}/analyse", Access::write, &Impl::control,
+     "Analyse again the sweeps whose points are all in but whose estimates are not"},
+    {"GET", "/api/v1/prompts/current", "/api/v1/prompts/current", Access::read, &Impl::current_prompt,
+     "The operator prompt waiting, if any"},
+    {"POST", R"(/api/v1/prompts/([^/]+))", "/api/v1/prompts/{id}", Access::write, &Impl::answer_prompt,
+     "Answer a prompt: {\"action\": \"done\" (take the point) | \"abort\" (stop the run)}"},
+    {"GET", R"(/api/v1/devices/([^/]+)/history)", "/api/v1/devices/{serial}/history", Access::read, &Impl::device_history,
+     "Every sweep of a device, newest first"},
+    {"GET", "/api/v1/lots", "/api/v1/lots", Access::read, &Impl::lots, "Lots with counts and last activity"},
+    {"GET", R"(/api/v1/lots/([^/]+))", "/api/v1/lots/{lot}", Access::read, &Impl::lot, "Lot statistics per estimator"},
+    {"GET", "/api/v1/events", "/api/v1/events", Access::read, &Impl::event_stream,
+     "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog after it"},
+    {"GET", "/api/v1/openapi.json", "/api/v1/openapi.json", Access::open, &Impl::openapi, "This document"},
+};
+
+http::Response Api::Impl::openapi(const http::Request&) {
+    json paths = json::object();
+    for (const auto& r : kRoutes) {
+        std::string method = r.method;
+        std::transform(method.begin(), method.end(), method.begin(), ::tolower);
+        json op = {{"summary", r.summary},
+                   {"responses", {{"200", {{"description", "OK"}}}, {"4XX", {{"description", "{\"error\", \"detail\"}"}}}}}};
+        if (r.access == Access::write) op["security"] = json::array({{{"bearer", json::array()}}});
+        paths[r.path][method] = op;
+    }
+    return json_reply(200, {{"openapi", "3.0.3"},
+                            {"info", {{"title", "tiltbench"}, {"version", "1"}}},
+                            {"components", {{"securitySchemes", {{"bearer", {{"type", "http"}, {"scheme", "bearer"}}}}}}},
+                            {"paths", paths}});
+}
+
+void Api::Impl::serve_routes() {
+    svr.set_payload_max_length(station.api.max_body_bytes);
+    svr.set_tcp_nodelay(true);  // else small answers wait out the peer's delayed ACK (40 ms)
+    svr.new_task_queue = [] { return new httplib::ThreadPool(kWorkerThreads); };
+    svr.set_error_handler([](const httplib::Request&, httplib::Response& res) {
+        if (!res.body.empty()) return;
+        if (res.status == 413) return write(error(413, "too_large", "the request body is larger than the limit"), res);
+        if (res.status == 404) return write(error(404, "not_found", "no such route"), res);
+        write(error(res.status, "error", "request refused"), res);
+    });
+    svr.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
+        write(answer_for(ep), res);
+    });
+    for (const auto& route : kRoutes) {
+        auto handler = [this, &route](const httplib::Request& req, httplib::Response& res) {
+            http::Request rq;
+            for (std::size_t i = 1; i < req.matches.size(); ++i) rq.captures.push_back(req.matches[i]);
+            rq.body = req.body;
+            rq.header = [&req](const std::string& k) -> std::optional<std::string> {
+                if (!req.has_header(k.c_str())) return std::nullopt;
+                return req.get_header_value(k.c_str());
+            };
+            rq.param = [&req](const std::string& k) -> std::optional<std::string> {
+                if (!req.has_param(k.c_str())) return std::nullopt;
+                return req.get_param_value(k.c_str());
+            };
+            write(dispatch(route, rq), res);
+        };
+        if (std::strcmp(route.method, "GET") == 0) svr.Get(route.pattern, handler);
+        else svr.Post(route.pattern, handler);
+    }
+}
 
 Api::Api(const config::Station& station, Engine& engine, Bench& bench, std::string database_path, std::string token,
          std::string version)
     : impl_(std::make_unique<Impl>(station, engine, bench, std::move(database_path), std::move(token), std::move(version))) {
-    impl_->routes_setup();
+    impl_->serve_routes();
     if (auto* f = dynamic_cast<drv::PromptFixture*>(bench.fixture.get())) f->attach(bench.inclinometer.get(), impl_.get());
-    engine.on_progress([impl = impl_.get()](const Progress& p) { impl->emit("progress", progress_json(p)); });
+    engine.on_progress([impl = impl_.get()](const Progress& p) { impl->emit("progress", mappers::progress(p)); });
 }
 
 Api::~Api() {
@@ -557,7 +531,7 @@ void Api::stop() {
 
 std::vector<std::string> Api::routes() {
     std::vector<std::string> out;
-    for (const auto& r : kRoutes) out.push_back(std::string(r.method) + " " + r.path);
+    for (const auto& r : Impl::kRoutes) out.push_back(std::string(r.method) + " " + r.path);
     return out;
 }
 

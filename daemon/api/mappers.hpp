@@ -1,0 +1,23 @@
+// The REST API's JSON shapes of stored and live things: one function each,
+// so that every route that shows an estimate or a verdict shows the same.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <optional>
+
+#include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/db/store.hpp"
+#include "tiltbench/drivers/prompt.hpp"
+
+namespace tiltbench::daemon::mappers {
+
+nlohmann::json estimate(const db::EstimateRow& e);
+nlohmann::json verdict(const std::optional<db::Verdict>& v);
+nlohmann::json progress(const Progress& p);
+nlohmann::json prompt(const drv::Prompt& p, std::optional<double> angle_deg);
+nlohmann::json sweep(const db::SweepRow& s, const std::vector<db::EstimateRow>& estimates, const std::optional<db::Verdict>& v);
+nlohmann::json history_entry(const db::HistoryEntry& h);
+nlohmann::json lot_summary(const db::LotSummary& l);
+nlohmann::json lot_statistics(const db::LotStatistics& s);
+
+}  // namespace tiltbench::daemon::mappers
