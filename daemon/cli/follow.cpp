@@ -321,9 +321,12 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, 
             if (e.type == "progress" && e.data.value("run_id", 0LL) == id) {
                 update(e.data);
             } else if (e.type == "prompt") {
+                // Already shown: the prompt waiting when following began, replayed by the stream.
+                const bool shown = v.prompt && v.prompt->id == e.data.value("id", 0LL);
                 v.prompt = prompt_of(e.data);
-                say("prompt " + std::to_string(v.prompt->id) + ": " + v.prompt->text +
-                    (keys.active() ? "" : " (`tiltbench prompt done " + std::to_string(v.prompt->id) + "` takes the point now)"));
+                if (!shown)
+                    say("prompt " + std::to_string(v.prompt->id) + ": " + v.prompt->text +
+                        (keys.active() ? "" : " (`tiltbench prompt done " + std::to_string(v.prompt->id) + "` takes the point now)"));
             } else if (e.type == "prompt_reading" && v.prompt && e.data.value("id", 0LL) == v.prompt->id) {
                 v.prompt->angle_deg = e.data.value("angle_deg", 0.0);
                 v.prompt->within = e.data.value("within_tolerance", false);
