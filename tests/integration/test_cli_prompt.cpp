@@ -79,6 +79,12 @@ TEST_F(Prompt, PointsAreTakenWhenTheReadingSettlesWithTheProgressBar) {
         << p->screen();
     EXPECT_NE(p->screen().find("H3: 5 points, completed"), std::string::npos) << p->screen();
     EXPECT_EQ(run_state(1)["state"], "completed");
+    // Each prompt once: the one waiting when following began is not shown again when the stream replays it.
+    for (int k = 1; k <= 5; ++k) {
+        const std::string line = "prompt " + std::to_string(k) + ": Tilt to";
+        const auto first = p->screen().find(line);
+        EXPECT_EQ(p->screen().find(line, first + 1), std::string::npos) << k << "\n" << p->screen();
+    }
 }
 
 TEST_F(Prompt, EnterTakesThePointWhenTheReadingCannotSettle) {
