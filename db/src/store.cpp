@@ -597,6 +597,18 @@ SweepRow sweep_row(sqlite3_stmt* s) {
 }
 }  // namespace
 
+// The statement helper: binds `args` to ?1, ?2, ... in order, steps to the
+// end, and returns how many rows it changed; any failure names `what`.
+template <class... A>
+int Store::execute(const char* sql, const std::string& what, const A&... args) {
+    auto* st = prepare(sql);
+    Reset r{st};
+    int i = 1;
+    (bind(st, i++, args), ...);
+    if (const int rc = sqlite3_step(st); rc != SQLITE_DONE) fail(what, rc);
+    return sqlite3_changes(db_);
+}
+
 // Every row of a bound sweep query (kSweepColumns).
 std::vector<SweepRow> Store::sweep_rows(sqlite3_stmt* st, const std::string& what) {
     std::vector<SweepRow> out;
@@ -655,28 +667,13 @@ void Store::record_fixture_offset(std::int64_t fixture_id, double offset_deg, do
 void Store::insert_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
                                   std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& now) {
     const std::string what = "record the zero offset of fixture " + std::to_string(fixture_id);
-    auto* up = prepare(
-        "UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 WHERE id = ?1");
-    {
-        Reset r{up};
-        bind(up, 1, fixture_id);
-        bind(up, 2, offset_deg);
-        bind(up, 3, uncertainty_deg);
-        bind(up, 4, now);
-        if (const int rc = sqlite3_step(up); rc != SQLITE_DONE) fail(what, rc);
-        if (sqlite3_changes(db_) != 1) throw NotFound("no fixture " + std::to_string(fixture_id));
-    }
-    auto* ins = prepare(
-        "INSERT INTO fixture_offsets(fixture_id, offset_deg, uncertainty_deg, measured_utc, sweep_id, partner_sweep_id) "
-        "VALUES (?1, ?2, ?3, ?4, ?5, ?6)");
-    Reset r{ins};
-    bind(ins, 1, fixture_id);
-    bind(ins, 2, offset_deg);
-    bind(ins, 3, uncertainty_deg);
-    bind(ins, 4, now);
-    bind(ins, 5, sweep_id);
-    bind(ins, 6, partner_sweep_id);
-    if (const int rc = sqlite3_step(ins); rc != SQLITE_DONE) fail(what, rc);
+    if (execute("UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 "
+                "WHERE id = ?1",
+                what, fixture_id, offset_deg, uncertainty_deg, now) != 1)
+        throw NotFound("no fixture " + std::to_string(fixture_id));
+    execute("INSERT INTO fixture_offsets(fixture_id, offset_deg, uncertainty_deg, measured_utc, sweep_id, partner_sweep_id) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+            what, fixture_id, offset_deg, uncertainty_deg, now, sweep_id, partner_sweep_id);
 }
 
 // ---- queries --------------------------------------------------------------------------------

@@ -246,6 +246,8 @@ private:
     void migrate(int target);
     std::vector<EstimateRow> estimates_of(std::int64_t sweep_id, bool with_json = false);
     std::vector<SweepRow> sweep_rows(sqlite3_stmt* st, const std::string& what);
+    template <class... A>
+    int execute(const char* sql, const std::string& what, const A&... args);  // defined and used in store.cpp
     void insert_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg, std::int64_t sweep_id,
                                std::int64_t partner_sweep_id, const std::string& now);
 
