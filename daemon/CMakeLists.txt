@@ -1,13 +1,15 @@
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 find_package(spdlog REQUIRED)
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)  # the CLI's client
+find_package(Boost 1.74 REQUIRED)  # Beast and Asio, header-only: the REST server
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_library(tiltbench_daemon STATIC
   analysis/analysis.cpp
   api/api.cpp
   api/requests.cpp
   api/mappers.cpp
+  api/server.cpp
   analysis/csv.cpp
   cli/commands.cpp
   cli/remote.cpp
@@ -17,7 +19,7 @@ add_library(tiltbench_daemon STATIC
 target_include_directories(tiltbench_daemon PUBLIC include)
 target_link_libraries(tiltbench_daemon
   PUBLIC tiltbench_estimators tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE PkgConfig::HTTPLIB spdlog::spdlog)
+  PRIVATE PkgConfig::HTTPLIB Boost::headers spdlog::spdlog)
 
 add_executable(tiltbench cli/main.cpp)
 target_link_libraries(tiltbench PRIVATE tiltbench_daemon CLI11::CLI11)

@@ -206,6 +206,12 @@ Loaded load_station(std::string_view text, const std::string& source) {
         s.api.token_file = ar.string("token_file", false, s.api.token_file);
         s.api.open_reads = ar.boolean("open_reads", s.api.open_reads);
         s.api.max_body_bytes = static_cast<std::size_t>(ar.integer_in("max_body_bytes", false, 64 * 1024, 1024, 16 << 20));
+        s.api.header_timeout_s = ar.number_in("header_timeout_s", false, s.api.header_timeout_s, 0.1, 600);
+        s.api.idle_timeout_s = ar.number_in("idle_timeout_s", false, s.api.idle_timeout_s, 0.1, 3600);
+        s.api.max_connections = static_cast<int>(ar.integer_in("max_connections", false, s.api.max_connections, 8, 100000));
+        s.api.max_connections_per_address = static_cast<int>(
+            ar.integer_in("max_connections_per_address", false, s.api.max_connections_per_address, 1, 100000));
+        s.api.max_event_clients = static_cast<int>(ar.integer_in("max_event_clients", false, s.api.max_event_clients, 1, 100000));
         ar.reject_unknown();
         if (s.api.listen_address.empty()) ar.error("api.listen", "must not be empty");
     }
@@ -242,7 +248,12 @@ Loaded load_station(std::string_view text, const std::string& source) {
                      {"port", s.api.port},
                      {"token_file", s.api.token_file},
                      {"open_reads", s.api.open_reads},
-                     {"max_body_bytes", s.api.max_body_bytes}}}};
+                     {"max_body_bytes", s.api.max_body_bytes},
+                     {"header_timeout_s", s.api.header_timeout_s},
+                     {"idle_timeout_s", s.api.idle_timeout_s},
+                     {"max_connections", s.api.max_connections},
+                     {"max_connections_per_address", s.api.max_connections_per_address},
+                     {"max_event_clients", s.api.max_event_clients}}}};
     out.station = std::move(s);
     return out;
 }

@@ -1,15 +1,12 @@
-// REST routes: one table (method, path pattern, access, handler, OpenAPI
-// text) drives dispatch and /openapi.json; the handlers are named member
-// functions that see http::Request / http::Response only, never the server
-// library. The adapter to cpp-httplib is at the end of this file.
-// (httplib.h pulls in <resolv.h>: no Eigen in this file.)
+// REST routes: one table (method, path, access, handler, OpenAPI text)
+// drives dispatch and /openapi.json; the handlers are named member functions
+// that see http::Request / http::Response only, never the server (server.hpp).
 #include "tiltbench/daemon/api.hpp"
 
-#include <httplib.h>
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cctype>
-#include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <deque>
@@ -21,6 +18,7 @@
 
 #include "http.hpp"
 #include "mappers.hpp"
+#include "server.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/daemon/engine.hpp"
@@ -50,7 +48,38 @@ Response error(int status, const std::string& code, const std::string& detail) {
 namespace {
 
 constexpr std::size_t kEventBacklog = 4096;  // a whole paper-profile run (~5 events a point) replays
-constexpr int kWorkerThreads = 8;
+
+// A route's path ("/api/v1/sweeps/{id}/pause") against a request's: equal
+// segment by segment, each {name} taking one non-empty segment as a capture.
+bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures) {
+    captures.clear();
+    while (!pattern.empty() || !path.empty()) {
+        if (pattern.empty() || path.empty() || pattern[0] != '/' || path[0] != '/') return false;
+        pattern.remove_prefix(1);
+        path.remove_prefix(1);
+        const auto pe = std::min(pattern.find('/'), pattern.size()), qe = std::min(path.find('/'), path.size());
+        const auto p = pattern.substr(0, pe), q = path.substr(0, qe);
+        if (!p.empty() && p.front() == '{') {
+            if (q.empty()) return false;
+            captures.emplace_back(q);
+        } else if (p != q) {
+            return false;
+        }
+        pattern.remove_prefix(pe);
+        path.remove_prefix(qe);
+    }
+    return true;
+}
+
+http::Limits server_limits(const config::Api& a) {
+    http::Limits l;
+    l.max_body_bytes = a.max_body_bytes;
+    l.header_timeout_s = a.header_timeout_s;
+    l.idle_timeout_s = a.idle_timeout_s;
+    l.max_connections = a.max_connections;
+    l.max_per_address = a.max_connections_per_address;
+    return l;
+}
 
 bool constant_time_equal(const std::string& a, const std::string& b) {
     if (a.size() != b.size()) return false;
@@ -103,47 +132,61 @@ struct Api::Impl final : drv::PromptListener {
     Engine& engine;
     Bench& bench;
     std::string db_path, token, version;
-    httplib::Server svr;
 
     std::mutex store_mu;
     std::unique_ptr<db::Store> store;  // the API's own connection (WAL: readers beside the engine)
 
-    // Events for /events: a numbered backlog and a condition variable.
+    // Events for /events: a numbered backlog and the clients' sinks.
     std::mutex ev_mu;
-    std::condition_variable ev_cv;
     std::deque<std::pair<std::uint64_t, std::string>> events;
     std::uint64_t next_event = 1;
-    bool stopping = false;
+    std::vector<std::shared_ptr<http::Sink>> listeners;
 
     std::mutex prompt_mu;
     std::optional<drv::Prompt> prompt;
     double prompt_angle = 0;
 
     using Handler = http::Response (Impl::*)(const http::Request&);
+    // Blocking: may wait on the database or the engine, so it runs on the
+    // server's worker pool; the others answer on the event loop at once.
+    enum class Run { loop, pool };
     struct Route {
         const char* method;
-        const char* pattern;  // the server's regex; groups are the captures
-        const char* path;     // OpenAPI form
+        const char* path;  // OpenAPI form; each {name} segment is a capture
         Access access;
+        Run run;
         Handler handle;
         const char* summary;
     };
     static const Route kRoutes[];
 
+    http::Server server;  // last: stopped and gone before the rest
+
     Impl(const config::Station& s, Engine& e, Bench& b, std::string path, std::string tok, std::string ver)
-        : station(s), engine(e), bench(b), db_path(std::move(path)), token(std::move(tok)), version(std::move(ver)) {
+        : station(s),
+          engine(e),
+          bench(b),
+          db_path(std::move(path)),
+          token(std::move(tok)),
+          version(std::move(ver)),
+          server(server_limits(s.api), [this](http::Request& rq) { return admit(rq); }) {
         store = std::make_unique<db::Store>(db::Store::open(db_path));
     }
 
+    // Numbered into the backlog and pushed to every client; a client whose
+    // sink refuses (gone, or too far behind) is let go.
     void emit(const std::string& type, const json& data) {
-        {
-            std::lock_guard<std::mutex> lock(ev_mu);
-            const auto n = next_event++;
-            events.emplace_back(n, "id: " + std::to_string(n) + "\nevent: " + type + "\ndata: " + json_text(data) + "\n\n");
-            while (events.size() > kEventBacklog) events.pop_front();
-        }
-        ev_cv.notify_all();
+        std::lock_guard<std::mutex> lock(ev_mu);
+        const auto n = next_event++;
+        events.emplace_back(n, "id: " + std::to_string(n) + "\nevent: " + type + "\ndata: " + json_text(data) + "\n\n");
+        while (events.size() > kEventBacklog) events.pop_front();
+        const auto& text = events.back().second;
+        listeners.erase(std::remove_if(listeners.begin(), listeners.end(), [&](const auto& l) { return !l->push(text); }),
+                        listeners.end());
     }
+
+    // The route for a request's head, or the answer that refuses it before its body is read.
+    http::Admission admit(http::Request& rq);
 
     void prompt_opened(const drv::Prompt& p) override {
         {
@@ -270,11 +313,14 @@ struct Api::Impl final : drv::PromptListener {
         return res;
     }
 
-    // pause | resume | abort | analyse (the route's second capture).
-    http::Response control(const http::Request& rq) {
+    http::Response pause(const http::Request& rq) { return control(rq, "pause"); }
+    http::Response resume(const http::Request& rq) { return control(rq, "resume"); }
+    http::Response abort(const http::Request& rq) { return control(rq, "abort"); }
+    http::Response analyse(const http::Request& rq) { return control(rq, "analyse"); }
+
+    http::Response control(const http::Request& rq, const std::string& action) {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "sweep")) return *bad;
-        const std::string& action = rq.captures.at(1);
         const auto p = engine.progress();
         const bool live = p.run_id == id && p.state != State::completed && p.state != State::failed &&
                           p.state != State::aborted && p.state != State::interrupted;
@@ -370,85 +416,84 @@ struct Api::Impl final : drv::PromptListener {
         std::uint64_t from;
         {
             std::lock_guard<std::mutex> lock(ev_mu);
+            if (listeners.size() >= static_cast<std::size_t>(station.api.max_event_clients))
+                return error(503, "too_many_clients",
+                             "the event stream has " + std::to_string(listeners.size()) +
+                                 " clients, the most it takes (api.max_event_clients); close one and retry");
             from = after ? std::min<std::uint64_t>(static_cast<std::uint64_t>(*after) + 1, next_event) : next_event;
         }
         http::Response res;
         res.content_type = "text/event-stream";
         res.headers.emplace_back("Cache-Control", "no-cache");
-        res.stream = [this, from](const std::function<bool(const std::string&)>& write) mutable {
-            std::unique_lock<std::mutex> lock(ev_mu);
-            ev_cv.wait_for(lock, std::chrono::seconds(1), [&] { return stopping || next_event > from; });
-            if (stopping) return false;
-            std::string out;
+        res.heartbeat = ": keep-alive\n\n";
+        // The backlog after `from`, then every new event: under one lock, so none falls between.
+        res.open = [this, from](std::shared_ptr<http::Sink> sink) {
+            std::lock_guard<std::mutex> lock(ev_mu);
             for (const auto& [n, text] : events)
-                if (n >= from) out += text;
-            from = next_event;
-            lock.unlock();
-            if (out.empty()) out = ": keep-alive\n\n";
-            return write(out);
+                if (n >= from && !sink->push(text)) return;
+            listeners.push_back(std::move(sink));
         };
         return res;
     }
 
     http::Response openapi(const http::Request&);
 
-    // ---- the adapter to cpp-httplib ------------------------------------------------------
-
     http::Response dispatch(const Route& route, const http::Request& rq) {
-        if (auto no = refused(rq, route.access)) return *no;
         try {
             return (this->*route.handle)(rq);
         } catch (...) {
             return answer_for(std::current_exception());
         }
     }
-
-    static void write(const http::Response& r, httplib::Response& res) {
-        res.status = r.status;
-        for (const auto& [k, v] : r.headers) res.set_header(k.c_str(), v);
-        if (r.stream) {
-            auto stream = r.stream;
-            res.set_chunked_content_provider(r.content_type, [stream](std::size_t, httplib::DataSink& sink) {
-                return stream([&](const std::string& s) { return sink.write(s.data(), s.size()); });
-            });
-        } else {
-            res.set_content(r.body, r.content_type.c_str());
-        }
-    }
-
-    void serve_routes();
 };
 
-// The API: every route, once. Dispatch (serve_routes) and /openapi.json both read this list.
+// The API: every route, once. Dispatch (admit) and /openapi.json both read this list.
+
 const Api::Impl::Route Api::Impl::kRoutes[] = {
-    {"GET", "/api/v1/health", "/api/v1/health", Access::open, &Impl::health, "Liveness, version and the last event id"},
-    {"GET", "/api/v1/station", "/api/v1/station", Access::read, &Impl::station_info, "Drivers, their state, the engine state"},
-    {"POST", "/api/v1/sweeps", "/api/v1/sweeps", Access::write, &Impl::start_sweep,
+    {"GET", "/api/v1/health", Access::open, Run::loop, &Impl::health, "Liveness, version and the last event id"},
+    {"GET", "/api/v1/station", Access::read, Run::loop, &Impl::station_info, "Drivers, their state, the engine state"},
+    {"POST", "/api/v1/sweeps", Access::write, Run::pool, &Impl::start_sweep,
      "Start a sweep of up to 8 devices (202; 409 while another runs)"},
-    {"GET", R"(/api/v1/sweeps/([^/]+))", "/api/v1/sweeps/{id}", Access::read, &Impl::run,
-     "A run: state, progress, points so far, estimates, verdicts"},
-    {"GET", R"(/api/v1/sweeps/([^/]+)/points\.csv)", "/api/v1/sweeps/{id}/points.csv", Access::read, &Impl::points_csv,
-     "Every raw point of a run as CSV"},
-    {"POST", R"(/api/v1/sweeps/([^/]+)/(pause))", "/api/v1/sweeps/{id}/pause", Access::write, &Impl::control,
-     "Pause after the current point"},
-    {"POST", R"(/api/v1/sweeps/([^/]+)/(resume))", "/api/v1/sweeps/{id}/resume", Access::write, &Impl::control,
-     "Resume a paused or interrupted run"},
-    {"POST", R"(/api/v1/sweeps/([^/]+)/(abort))", "/api/v1/sweeps/{id}/abort", Access::write, &Impl::control,
-     "Abort: stop the fixture, keep every point"},
-    {"POST", R"(/api/v1/sweeps/([^/]+)/(analyse))", "/api/v1/sweeps/{id}/analyse", Access::write, &Impl::control,
+    {"GET", "/api/v1/sweeps/{id}", Access::read, Run::pool, &Impl::run, "A run: state, progress, points so far, estimates, verdicts"},
+    {"GET", "/api/v1/sweeps/{id}/points.csv", Access::read, Run::pool, &Impl::points_csv, "Every raw point of a run as CSV"},
+    {"POST", "/api/v1/sweeps/{id}/pause", Access::write, Run::pool, &Impl::pause, "Pause after the current point"},
+    {"POST", "/api/v1/sweeps/{id}/resume", Access::write, Run::pool, &Impl::resume, "Resume a paused or interrupted run"},
+    {"POST", "/api/v1/sweeps/{id}/abort", Access::write, Run::pool, &Impl::abort, "Abort: stop the fixture, keep every point"},
+    {"POST", "/api/v1/sweeps/{id}/analyse", Access::write, Run::pool, &Impl::analyse,
      "Analyse again the sweeps whose points are all in but whose estimates are not"},
-    {"GET", "/api/v1/prompts/current", "/api/v1/prompts/current", Access::read, &Impl::current_prompt,
-     "The operator prompt waiting, if any"},
-    {"POST", R"(/api/v1/prompts/([^/]+))", "/api/v1/prompts/{id}", Access::write, &Impl::answer_prompt,
+    {"GET", "/api/v1/prompts/current", Access::read, Run::loop, &Impl::current_prompt, "The operator prompt waiting, if any"},
+    {"POST", "/api/v1/prompts/{id}", Access::write, Run::pool, &Impl::answer_prompt,
      "Answer a prompt: {\"action\": \"done\" (take the point) | \"abort\" (stop the run)}"},
-    {"GET", R"(/api/v1/devices/([^/]+)/history)", "/api/v1/devices/{serial}/history", Access::read, &Impl::device_history,
+    {"GET", "/api/v1/devices/{serial}/history", Access::read, Run::pool, &Impl::device_history,
      "Every sweep of a device, newest first"},
-    {"GET", "/api/v1/lots", "/api/v1/lots", Access::read, &Impl::lots, "Lots with counts and last activity"},
-    {"GET", R"(/api/v1/lots/([^/]+))", "/api/v1/lots/{lot}", Access::read, &Impl::lot, "Lot statistics per estimator"},
-    {"GET", "/api/v1/events", "/api/v1/events", Access::read, &Impl::event_stream,
-     "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog after it"},
-    {"GET", "/api/v1/openapi.json", "/api/v1/openapi.json", Access::open, &Impl::openapi, "This document"},
+    {"GET", "/api/v1/lots", Access::read, Run::pool, &Impl::lots, "Lots with counts and last activity"},
+    {"GET", "/api/v1/lots/{lot}", Access::read, Run::pool, &Impl::lot, "Lot statistics per estimator"},
+    {"GET", "/api/v1/events", Access::read, Run::loop, &Impl::event_stream,
+     "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog "
+     "after it (503 beyond api.max_event_clients)"},
+    {"GET", "/api/v1/openapi.json", Access::open, Run::loop, &Impl::openapi, "This document"},
 };
+
+http::Admission Api::Impl::admit(http::Request& rq) {
+    bool path_known = false;
+    for (const auto& r : kRoutes) {
+        if (!path_matches(r.path, rq.path, rq.captures)) continue;
+        path_known = true;
+        if (rq.method != r.method) continue;
+        if (auto no = refused(rq, r.access)) return {std::move(*no), {}, false};
+        return {std::nullopt, [this, &r](const http::Request& q) { return dispatch(r, q); }, r.run == Run::pool};
+    }
+    if (path_known) {
+        auto res = error(405, "method_not_allowed", rq.method + " is not a method of " + rq.path);
+        std::string allow;
+        std::vector<std::string> caps;
+        for (const auto& r : kRoutes)
+            if (path_matches(r.path, rq.path, caps)) allow += (allow.empty() ? "" : ", ") + std::string(r.method);
+        res.headers.emplace_back("Allow", allow);
+        return {std::move(res), {}, false};
+    }
+    return {error(404, "not_found", "no such route: " + rq.path), {}, false};
+}
 
 http::Response Api::Impl::openapi(const http::Request&) {
     json paths = json::object();
@@ -466,68 +511,27 @@ http::Response Api::Impl::openapi(const http::Request&) {
                             {"paths", paths}});
 }
 
-void Api::Impl::serve_routes() {
-    svr.set_payload_max_length(station.api.max_body_bytes);
-    svr.set_tcp_nodelay(true);  // else small answers wait out the peer's delayed ACK (40 ms)
-    svr.new_task_queue = [] { return new httplib::ThreadPool(kWorkerThreads); };
-    svr.set_error_handler([](const httplib::Request&, httplib::Response& res) {
-        if (!res.body.empty()) return;
-        if (res.status == 413) return write(error(413, "too_large", "the request body is larger than the limit"), res);
-        if (res.status == 404) return write(error(404, "not_found", "no such route"), res);
-        write(error(res.status, "error", "request refused"), res);
-    });
-    svr.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
-        write(answer_for(ep), res);
-    });
-    for (const auto& route : kRoutes) {
-        auto handler = [this, &route](const httplib::Request& req, httplib::Response& res) {
-            http::Request rq;
-            for (std::size_t i = 1; i < req.matches.size(); ++i) rq.captures.push_back(req.matches[i]);
-            rq.body = req.body;
-            rq.header = [&req](const std::string& k) -> std::optional<std::string> {
-                if (!req.has_header(k.c_str())) return std::nullopt;
-                return req.get_header_value(k.c_str());
-            };
-            rq.param = [&req](const std::string& k) -> std::optional<std::string> {
-                if (!req.has_param(k.c_str())) return std::nullopt;
-                return req.get_param_value(k.c_str());
-            };
-            write(dispatch(route, rq), res);
-        };
-        if (std::strcmp(route.method, "GET") == 0) svr.Get(route.pattern, handler);
-        else svr.Post(route.pattern, handler);
-    }
-}
-
 Api::Api(const config::Station& station, Engine& engine, Bench& bench, std::string database_path, std::string token,
          std::string version)
     : impl_(std::make_unique<Impl>(station, engine, bench, std::move(database_path), std::move(token), std::move(version))) {
-    impl_->serve_routes();
     if (auto* f = dynamic_cast<drv::PromptFixture*>(bench.fixture.get())) f->attach(bench.inclinometer.get(), impl_.get());
     engine.on_progress([impl = impl_.get()](const Progress& p) { impl->emit("progress", mappers::progress(p)); });
 }
 
 Api::~Api() {
+    impl_->engine.on_progress(nullptr);  // no more events into sinks the server is about to drop
     stop();
-    impl_->engine.on_progress(nullptr);
 }
 
-int Api::bind(const std::string& address, int port, std::string& err) {
-    const int bound = port == 0 ? impl_->svr.bind_to_any_port(address) : (impl_->svr.bind_to_port(address, port) ? port : -1);
-    if (bound < 0) err = "cannot listen on " + address + ":" + std::to_string(port) + " (in use, or not an address of this machine)";
-    return bound;
-}
+int Api::bind(const std::string& address, int port, std::string& err) { return impl_->server.bind(address, port, err); }
 
-void Api::serve() { impl_->svr.listen_after_bind(); }
+void Api::serve() { impl_->server.serve(); }
 
-void Api::stop() {
-    {
-        std::lock_guard<std::mutex> lock(impl_->ev_mu);
-        impl_->stopping = true;
-    }
-    impl_->ev_cv.notify_all();
-    impl_->svr.stop();
-}
+void Api::stop() { impl_->server.stop(); }
+
+double Api::heartbeat_s() const { return impl_->server.heartbeat_s(); }
+
+void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }
 
 std::vector<std::string> Api::routes() {
     std::vector<std::string> out;

@@ -1,9 +1,10 @@
 // What a REST handler sees and returns, apart from any HTTP server library:
-// the server adapter in api.cpp fills an HttpRequest and writes the
-// HttpResponse (or streams it). The route table pairs these with paths.
+// the server (server.hpp) fills a Request from the wire and writes the
+// Response (or keeps it open as a stream). The route table pairs these with paths.
 #pragma once
 
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <utility>
@@ -14,9 +15,20 @@
 namespace tiltbench::daemon::http {
 
 struct Request {
-    std::vector<std::string> captures;  // the path pattern's groups, in order
+    std::string method;                 // "GET", "POST", ...
+    std::string path;                   // percent-decoded, without the query
+    std::vector<std::string> captures;  // the route's {name} segments, in order
     std::string body;
     std::function<std::optional<std::string>(const std::string&)> header, param;
+};
+
+// Where a stream's text goes. push() may be called from any thread, never
+// blocks, and returns false once the client is gone or has fallen so far
+// behind that it was dropped (a stalled client costs the others nothing).
+class Sink {
+public:
+    virtual ~Sink() = default;
+    virtual bool push(std::string text) = 0;
 };
 
 struct Response {
@@ -24,9 +36,11 @@ struct Response {
     std::string content_type = "application/json";
     std::string body;
     std::vector<std::pair<std::string, std::string>> headers;
-    // A stream (server-sent events): called again and again, each call
-    // writing what it has through `write`; false ends the stream.
-    std::function<bool(const std::function<bool(const std::string&)>& write)> stream;
+    // A stream (server-sent events): after the head is written the server
+    // calls `open` once with the client's sink and keeps the connection; it
+    // writes `heartbeat` whenever a second passes with nothing pushed.
+    std::function<void(std::shared_ptr<Sink>)> open;
+    std::string heartbeat;
 };
 
 // open: never asks for the token (health, OpenAPI); read: unless the config
@@ -36,5 +50,16 @@ enum class Access { open, read, write };
 Response json_reply(int status, const nlohmann::json& body);
 // {"error": code, "detail": text}
 Response error(int status, const std::string& code, const std::string& detail);
+
+// What the server asks of the application once a request's head is in.
+struct Admission {
+    // Refused at the head (404, 405, 401): sent at once, the body never read.
+    std::optional<Response> answer;
+    // Else called with the body read (up to the limit).
+    std::function<Response(const Request&)> run;
+    // Runs on the worker pool (it may wait on the database or the engine),
+    // not on the event loop.
+    bool may_block = true;
+};
 
 }  // namespace tiltbench::daemon::http

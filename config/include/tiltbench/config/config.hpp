@@ -53,6 +53,11 @@ struct Api {
     std::string token_file = "/var/lib/tiltbench/token";
     bool open_reads = true;  // reads need no token (on loopback)
     std::size_t max_body_bytes = 64 * 1024;
+    // The server's guards (daemon/api/server.hpp): a new connection's head
+    // within header_timeout_s, the next request on a kept-alive one within
+    // idle_timeout_s; connections in all and from one address; event-stream clients.
+    double header_timeout_s = 10, idle_timeout_s = 30;
+    int max_connections = 512, max_connections_per_address = 64, max_event_clients = 256;
 };
 
 struct Station {

@@ -1,10 +1,12 @@
-// The REST API (/api/v1, JSON) over cpp-httplib: station, sweeps, points,
+// The REST API (/api/v1, JSON) on an event-driven HTTP server (Boost.Beast,
+// daemon/api/server.hpp): station, sweeps, points,
 // prompts, device history, lots, a server-sent event stream, and the OpenAPI
 // document of all of it. Mutating requests need "Authorization: Bearer
 // <token>"; reads are open on loopback unless the config says otherwise.
 // Errors are {"error": code, "detail": text} with the right 4xx.
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -30,6 +32,11 @@ public:
     int bind(const std::string& address, int port, std::string& error);
     void serve();  // blocks until stop()
     void stop();
+    // Steady-clock seconds of the HTTP loop's and worker pool's last sign of
+    // life (a tick a second): the service watchdog reads it beside the engine's.
+    double heartbeat_s() const;
+    // Runs `f` on the HTTP loop (tests of the watchdog block it so).
+    void post_to_loop(std::function<void()> f);
     // The routes that exist, as "METHOD /path" (checked against openapi.json in tests).
     static std::vector<std::string> routes();
 
