@@ -228,6 +228,8 @@ int main(int argc, char** argv) {
         // A driver call blocks the engine loop at most a point's timeout (every call has a deadline).
         double longest_block_s = 0;
         for (const auto& p : station.profiles) longest_block_s = std::max(longest_block_s, p.point_timeout_s + 10.0);
+        constexpr double kHttpGraceS = 15;
+        bool http_stuck_logged = false;
         for (;;) {
             const int sig = sigtimedwait(&signals, nullptr, &tick);
             if (sig == SIGTERM || sig == SIGINT) {
@@ -239,7 +241,16 @@ int main(int argc, char** argv) {
                        p.point, p.points_total);
             // Only while the engine loop shows signs of life: a hung engine lets systemd restart us.
             const double now = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-            if (watchdog && now - engine.heartbeat_s() < std::max(watchdog_usec / 2e6, longest_block_s)) sd_notify(0, "WATCHDOG=1");
+            // And the HTTP loop and its workers (a tick a second; a handler waits on the database 5 s at most).
+            const double half_interval_s = watchdog_usec / 2e6;
+            if (watchdog && daemon::service_alive(now, engine.heartbeat_s(), std::max(half_interval_s, longest_block_s),
+                                                  api.heartbeat_s(), std::max(half_interval_s, kHttpGraceS)))
+                sd_notify(0, "WATCHDOG=1");
+            else if (watchdog && !http_stuck_logged && now - api.heartbeat_s() > kHttpGraceS) {
+                spdlog::critical("the HTTP loop has not ticked for {:.0f} s: no watchdog ping, systemd restarts the service",
+                                 now - api.heartbeat_s());
+                http_stuck_logged = true;
+            }
         }
         sd_notify(0, "STOPPING=1");
         engine.shutdown();  // the run in progress becomes interrupted

@@ -21,8 +21,8 @@ gtest_discover_tests(test_config DISCOVERY_TIMEOUT 60)
 
 find_package(SQLite3 REQUIRED)
 add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemon/test_engine.cpp daemon/test_engine_faults.cpp
-  daemon/test_requests.cpp)
-target_include_directories(test_daemon PRIVATE support)
+  daemon/test_requests.cpp daemon/test_http_server.cpp)
+target_include_directories(test_daemon PRIVATE support ${PROJECT_SOURCE_DIR}/daemon/api)
 find_package(spdlog REQUIRED)
 target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json SQLite::SQLite3 spdlog::spdlog
   GTest::gtest_main)
@@ -49,7 +49,7 @@ gtest_discover_tests(test_db DISCOVERY_TIMEOUT 60)
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
-add_executable(test_integration integration/test_daemon_http.cpp integration/test_daemon_faults.cpp
+add_executable(test_integration integration/test_daemon_http.cpp integration/test_daemon_http_limits.cpp integration/test_daemon_faults.cpp
   integration/test_cli_remote.cpp integration/test_cli_prompt.cpp)
 target_include_directories(test_integration PRIVATE support)
 target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB SQLite::SQLite3 GTest::gtest_main)

@@ -117,6 +117,18 @@ http::Response answer_for(const std::exception_ptr& ep) {
     }
 }
 
+// The 415 for a body that is not JSON by its Content-Type (none given: taken as JSON).
+std::optional<http::Response> not_json(const http::Request& rq) {
+    const auto type = rq.header("Content-Type");
+    if (!type || rq.body.empty()) return std::nullopt;
+    std::string t = type->substr(0, type->find(';'));
+    while (!t.empty() && t.back() == ' ') t.pop_back();
+    std::transform(t.begin(), t.end(), t.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    if (t == "application/json") return std::nullopt;
+    return error(415, "unsupported_media_type",
+                 rq.method + " " + rq.path + " takes a JSON body (Content-Type: application/json), not " + t);
+}
+
 // A path id from the route's first capture, or the 400 that says what it must be.
 std::optional<http::Response> bad_id(const http::Request& rq, std::int64_t& id, const char* what) {
     const auto v = requests::id_of(rq.captures.at(0));
@@ -249,6 +261,7 @@ struct Api::Impl final : drv::PromptListener {
     }
 
     http::Response start_sweep(const http::Request& rq) {
+        if (auto no = not_json(rq)) return *no;
         const auto parsed = requests::sweep_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         std::lock_guard<std::mutex> lock(store_mu);  // start() writes through the engine's store
@@ -350,6 +363,7 @@ struct Api::Impl final : drv::PromptListener {
     http::Response answer_prompt(const http::Request& rq) {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "prompt")) return *bad;
+        if (auto no = not_json(rq)) return *no;
         const auto parsed = requests::prompt_action(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         const std::string& action = *parsed.value;
@@ -416,6 +430,8 @@ struct Api::Impl final : drv::PromptListener {
         std::uint64_t from;
         {
             std::lock_guard<std::mutex> lock(ev_mu);
+            listeners.erase(std::remove_if(listeners.begin(), listeners.end(), [](const auto& l) { return !l->alive(); }),
+                            listeners.end());
             if (listeners.size() >= static_cast<std::size_t>(station.api.max_event_clients))
                 return error(503, "too_many_clients",
                              "the event stream has " + std::to_string(listeners.size()) +

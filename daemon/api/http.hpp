@@ -29,6 +29,7 @@ class Sink {
 public:
     virtual ~Sink() = default;
     virtual bool push(std::string text) = 0;
+    virtual bool alive() const = 0;  // false once the client is gone or dropped
 };
 
 struct Response {

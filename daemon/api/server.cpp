@@ -159,6 +159,7 @@ class SessionSink final : public Sink {
 public:
     explicit SessionSink(std::weak_ptr<Session> s) : session_(std::move(s)) {}
     bool push(std::string text) override;
+    bool alive() const override;
 
 private:
     std::weak_ptr<Session> session_;
@@ -185,6 +186,11 @@ public:
         }
         stream_.expires_after(seconds(srv_.limits.header_timeout_s));
         read_head();
+    }
+
+    bool open() {
+        std::lock_guard<std::mutex> lock(qmu_);
+        return !closed_;
     }
 
     // From any thread (SessionSink), never blocking.
@@ -471,6 +477,11 @@ private:
 bool SessionSink::push(std::string text) {
     const auto s = session_.lock();
     return s && s->push(std::move(text));
+}
+
+bool SessionSink::alive() const {
+    const auto s = session_.lock();
+    return s && s->open();
 }
 
 }  // namespace

@@ -45,6 +45,12 @@ private:
     std::unique_ptr<Impl> impl_;
 };
 
+// Whether the service may ping the systemd watchdog: the engine loop beat
+// within engine_grace_s and the HTTP loop (with its workers) within http_grace_s.
+inline bool service_alive(double now_s, double engine_beat_s, double engine_grace_s, double http_beat_s, double http_grace_s) {
+    return now_s - engine_beat_s < engine_grace_s && now_s - http_beat_s < http_grace_s;
+}
+
 // The API token: read from `path`, or made (32 random bytes, hex) and written
 // with mode 0600 when the file does not exist. Throws std::runtime_error
 // naming the file on failure.

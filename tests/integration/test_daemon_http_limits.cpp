@@ -1,0 +1,186 @@
+// The real tiltbenchd over real sockets against what a lab network and a web
+// page do to it: bodies refused before they are read, every POST shape, the
+// event stream's client cap, connection limits and timeouts, and the
+// systemd watchdog fed only while the HTTP loop lives.
+#include <gtest/gtest.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "daemon_fixture.hpp"
+#include "raw_http.hpp"
+#include "tiltbench/config/config.hpp"
+
+using nlohmann::json;
+using tiltbench::testing_support::Daemon;
+using tiltbench::testing_support::RawHttp;
+
+namespace {
+
+class DaemonLimits : public Daemon {
+protected:
+    // The embedded default with these api settings.
+    void start_with(const json& api) {
+        auto j = json::parse(tiltbench::config::default_station_json());
+        for (const auto& [k, v] : api.items()) j["api"][k] = v;
+        const auto path = (dir_ / "limits.json").string();
+        std::ofstream(path) << j.dump();
+        start({"--virtual-time", "--config", path});
+    }
+    std::string auth_line() const { return "Authorization: Bearer " + d_->token + "\r\n"; }
+};
+
+}  // namespace
+
+TEST_F(DaemonLimits, WithoutTheTokenA401ComesBeforeAnyOfTheBody) {
+    start();
+    {
+        RawHttp c(d_->port);  // a head announcing 300 MB, then nothing
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: 300000000\r\n\r\n"));
+        const auto r = c.response();
+        ASSERT_TRUE(r);
+        EXPECT_EQ(r->status, 401);
+        EXPECT_NE(r->body.find("Authorization: Bearer"), std::string::npos) << r->body;
+    }
+    {
+        RawHttp c(d_->port);  // chunked, the first chunk only
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n10\r\n0123456789abcdef\r\n"));
+        const auto r = c.response();
+        ASSERT_TRUE(r);
+        EXPECT_EQ(r->status, 401);
+    }
+    EXPECT_TRUE(get("/api/v1/lots")["lots"].empty());
+}
+
+TEST_F(DaemonLimits, OverTheLimitIs413WhateverTheEncoding) {
+    start();
+    {
+        RawHttp c(d_->port);
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\n" + auth_line() + "Content-Length: 70000\r\n\r\n"));
+        const auto r = c.response();
+        ASSERT_TRUE(r);
+        EXPECT_EQ(r->status, 413);
+    }
+    RawHttp c(d_->port);
+    ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\n" + auth_line() + "Transfer-Encoding: chunked\r\n\r\n"));
+    const std::string chunk = "1000\r\n" + std::string(4096, ' ') + "\r\n";
+    std::optional<RawHttp::Reply> r;
+    for (int i = 0; i < 300 && !r; ++i) {  // up to 1.2 MB, the limit is 64 KB
+        if (!c.send(chunk)) break;
+        c.pending() += c.receive_some(0.001);
+        if (c.pending().find("\r\n\r\n") != std::string::npos) r = c.response(1);
+    }
+    if (!r) r = c.response();
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 413);
+    EXPECT_NE(r->body.find("too_large"), std::string::npos);
+    EXPECT_EQ(get("/api/v1/health")["status"], "ok");
+}
+
+TEST_F(DaemonLimits, EveryShapeOfPostIsJudgedByTheSameRules) {
+    start();
+    {
+        RawHttp c(d_->port);  // no Content-Length, no body: the route answers, not the server
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps/99/pause HTTP/1.1\r\n" + auth_line() + "\r\n"));
+        const auto r = c.response();
+        ASSERT_TRUE(r);
+        EXPECT_EQ(r->status, 409) << r->body;
+        EXPECT_NE(r->body.find("not in progress"), std::string::npos) << r->body;
+    }
+    // A form body of 20 KB: a clear 415, not a 413 at 8 KB.
+    const std::string form = "devices=MA6&lot=L&x=" + std::string(20000, 'x');
+    auto res = cli_->Post("/api/v1/sweeps", auth(), form, "application/x-www-form-urlencoded");
+    ASSERT_TRUE(res);
+    EXPECT_EQ(res->status, 415) << res->body;
+    EXPECT_NE(res->body.find("takes a JSON body"), std::string::npos) << res->body;
+    res = cli_->Post("/api/v1/prompts/1", auth(), "action=done", "application/x-www-form-urlencoded");
+    ASSERT_TRUE(res);
+    EXPECT_EQ(res->status, 415) << res->body;
+    // JSON with a charset is JSON.
+    res = cli_->Post("/api/v1/sweeps", auth(), sweep_body(), "application/json; charset=utf-8");
+    ASSERT_TRUE(res);
+    EXPECT_EQ(res->status, 202) << res->body;
+    // A method a path does not have: 405 with the ones it has.
+    res = cli_->Delete("/api/v1/sweeps/1");
+    ASSERT_TRUE(res);
+    EXPECT_EQ(res->status, 405);
+    EXPECT_EQ(res->get_header_value("Allow"), "GET");
+    wait_state(1, "completed");
+}
+
+TEST_F(DaemonLimits, TheEventStreamTakesAtMostItsClientsAndSaysSoBeyond) {
+    start_with({{"max_event_clients", 2}});
+    auto open_stream = [&] {
+        auto c = std::make_unique<RawHttp>(d_->port);
+        EXPECT_TRUE(c->send("GET /api/v1/events HTTP/1.1\r\n\r\n"));
+        std::string got;
+        for (int i = 0; i < 100 && got.find("\r\n\r\n") == std::string::npos; ++i) got += c->receive_some(0.1);
+        return std::pair{std::move(c), got};
+    };
+    auto [a, ha] = open_stream();
+    auto [b, hb] = open_stream();
+    EXPECT_EQ(ha.substr(0, 12), "HTTP/1.1 200");
+    EXPECT_EQ(hb.substr(0, 12), "HTTP/1.1 200");
+    auto [c, hc] = open_stream();
+    EXPECT_EQ(hc.substr(0, 12), "HTTP/1.1 503") << hc;
+    EXPECT_NE(hc.find("max_event_clients"), std::string::npos) << hc;
+    EXPECT_EQ(get("/api/v1/health")["status"], "ok");  // the API itself goes on
+    a.reset();  // one leaves: its place is free once the server sees it go
+    std::string hd;
+    for (int i = 0; i < 50; ++i) {
+        auto [d, h] = open_stream();
+        hd = h;
+        if (hd.substr(0, 12) == "HTTP/1.1 200") break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    EXPECT_EQ(hd.substr(0, 12), "HTTP/1.1 200") << hd;
+}
+
+TEST_F(DaemonLimits, IdleAndCrowdingConnectionsAreCutTheApiGoesOn) {
+    start_with({{"header_timeout_s", 0.5}, {"max_connections_per_address", 4}});
+    std::vector<std::unique_ptr<RawHttp>> idle;
+    for (int i = 0; i < 4; ++i) idle.push_back(std::make_unique<RawHttp>(d_->port, "127.0.0.9"));
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    RawHttp fifth(d_->port, "127.0.0.9");
+    const auto r = fifth.response();
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 503);
+    EXPECT_EQ(get("/api/v1/health")["status"], "ok");  // from 127.0.0.1
+    for (auto& c : idle) EXPECT_TRUE(c->wait_closed(20)) << "an idle connection was kept past the header timeout";
+}
+
+// systemd's side of the watchdog, played by the test: a datagram socket at
+// NOTIFY_SOCKET that collects what the daemon sends.
+TEST_F(DaemonLimits, TheWatchdogIsFedWhileTheEngineAndTheHttpLoopLive) {
+    const auto path = (dir_ / "notify").string();
+    const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+    ASSERT_GE(fd, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::snprintf(a.sun_path, sizeof a.sun_path, "%s", path.c_str());
+    ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    ::setenv("NOTIFY_SOCKET", path.c_str(), 1);
+    ::setenv("WATCHDOG_USEC", "2000000", 1);
+    start();
+    ::unsetenv("NOTIFY_SOCKET");
+    ::unsetenv("WATCHDOG_USEC");
+    std::string all;
+    int pings = 0;
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    while (pings < 2 && std::chrono::steady_clock::now() < until) {
+        pollfd p{fd, POLLIN, 0};
+        if (::poll(&p, 1, 200) <= 0) continue;
+        char buf[4096];
+        const auto n = ::recv(fd, buf, sizeof buf, 0);
+        if (n <= 0) continue;
+        const std::string msg(buf, static_cast<std::size_t>(n));
+        all += msg + "|";
+        if (msg.find("WATCHDOG=1") != std::string::npos) ++pings;
+    }
+    ::close(fd);
+    EXPECT_NE(all.find("READY=1"), std::string::npos) << all;
+    EXPECT_EQ(pings, 2) << all;
+}
