@@ -10,6 +10,7 @@ add_library(tiltbench_daemon STATIC
   api/requests.cpp
   api/mappers.cpp
   api/server.cpp
+  api/json_writer.cpp
   analysis/csv.cpp
   cli/commands.cpp
   cli/remote.cpp

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <deque>
@@ -14,6 +15,7 @@
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <random>
+#include <unordered_map>
 #include <sstream>
 
 #include "http.hpp"
@@ -71,8 +73,92 @@ bool path_matches(std::string_view pattern, std::string_view path, std::vector<s
     return true;
 }
 
+constexpr int kWorkers = 2;  // the server's pool, and as many read connections
+
+// Read-only connections to the database, one per worker: reads run side by
+// side (WAL), never behind one another nor behind the engine's writes. Each
+// keeps the answers it wrote (JSON text, by request) until anything is
+// committed to the database: PRAGMA data_version moves on every commit of
+// another connection, and these connections commit nothing. So a cached
+// answer is always the one a query would give now.
+class Readers {
+    struct Reader {
+        std::unique_ptr<db::Store> store;
+        std::int64_t version = -1;
+        std::unordered_map<std::string, std::string> answers;
+        std::size_t bytes = 0;
+    };
+
+public:
+    static constexpr std::size_t kMaxCachedBytes = 4 << 20;  // a reader's answers, at most
+
+    Readers(const std::string& path, int n) {
+        db::OpenOptions o;
+        o.read_only = true;
+        o.check = false;      // the service checked the file when it opened it
+        o.one_thread = true;  // a lease is one thread's at a time
+        for (int i = 0; i < n; ++i) {
+            Reader r;
+            r.store = std::make_unique<db::Store>(db::Store::open(path, o));
+            free_.push_back(std::move(r));
+        }
+    }
+    class Lease {
+    public:
+        Lease(Readers& r, Reader s) : r_(r), s_(std::move(s)) {}
+        ~Lease() { r_.give_back(std::move(s_)); }
+        Lease(const Lease&) = delete;
+        Lease& operator=(const Lease&) = delete;
+        db::Store* operator->() const { return s_.store.get(); }
+        // The answer for `key` as written since the last commit, or made now.
+        template <class F>
+        std::string cached(const std::string& key, F&& make) {
+            // The version first: an answer made after it is as new as it, or newer.
+            const auto v = s_.store->data_version();
+            if (v != s_.version) {
+                s_.answers.clear();
+                s_.bytes = 0;
+                s_.version = v;
+            }
+            if (const auto it = s_.answers.find(key); it != s_.answers.end()) return it->second;
+            std::string text = make();
+            if (s_.bytes + text.size() > kMaxCachedBytes) {
+                s_.answers.clear();
+                s_.bytes = 0;
+            }
+            s_.bytes += text.size();
+            s_.answers.emplace(key, text);
+            return text;
+        }
+
+    private:
+        Readers& r_;
+        Reader s_;
+    };
+    Lease lease() {
+        std::unique_lock<std::mutex> lock(mu_);
+        cv_.wait(lock, [&] { return !free_.empty(); });
+        auto s = std::move(free_.back());
+        free_.pop_back();
+        return Lease(*this, std::move(s));
+    }
+
+private:
+    void give_back(Reader s) {
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            free_.push_back(std::move(s));
+        }
+        cv_.notify_one();
+    }
+    std::mutex mu_;
+    std::condition_variable cv_;
+    std::vector<Reader> free_;
+};
+
 http::Limits server_limits(const config::Api& a) {
     http::Limits l;
+    l.worker_threads = kWorkers;
     l.max_body_bytes = a.max_body_bytes;
     l.header_timeout_s = a.header_timeout_s;
     l.idle_timeout_s = a.idle_timeout_s;
@@ -145,8 +231,8 @@ struct Api::Impl final : drv::PromptListener {
     Bench& bench;
     std::string db_path, token, version;
 
-    std::mutex store_mu;
-    std::unique_ptr<db::Store> store;  // the API's own connection (WAL: readers beside the engine)
+    std::mutex store_mu;  // one engine call that writes (start, resume, analyse) at a time
+    Readers readers;
 
     // Events for /events: a numbered backlog and the clients' sinks.
     std::mutex ev_mu;
@@ -181,8 +267,8 @@ struct Api::Impl final : drv::PromptListener {
           db_path(std::move(path)),
           token(std::move(tok)),
           version(std::move(ver)),
+          readers(db_path, kWorkers),
           server(server_limits(s.api), [this](http::Request& rq) { return admit(rq); }) {
-        store = std::make_unique<db::Store>(db::Store::open(db_path));
     }
 
     // Numbered into the backlog and pushed to every client; a client whose
@@ -274,7 +360,7 @@ struct Api::Impl final : drv::PromptListener {
     http::Response run(const http::Request& rq) {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "sweep")) return *bad;
-        std::lock_guard<std::mutex> lock(store_mu);
+        auto store = readers.lease();
         const auto sweeps = store->sweeps_of_run(id);
         json out = {{"id", id}, {"sweeps", json::array()}};
         const auto p = engine.progress();
@@ -299,7 +385,7 @@ struct Api::Impl final : drv::PromptListener {
     http::Response points_csv(const http::Request& rq) {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "sweep")) return *bad;
-        std::lock_guard<std::mutex> lock(store_mu);
+        auto store = readers.lease();
         const auto sweeps = store->sweeps_of_run(id);
         std::vector<std::vector<db::PointRow>> pts;
         std::ostringstream csv;
@@ -390,16 +476,17 @@ struct Api::Impl final : drv::PromptListener {
         const auto page = requests::page(rq.param);
         if (!page.value) return error(400, page.code, page.error);
         const std::string& serial = rq.captures.at(0);
-        std::lock_guard<std::mutex> lock(store_mu);
-        json list = json::array();
-        for (const auto& h : store->device_history(serial, *page.value)) list.push_back(mappers::history_entry(h));
-        return json_reply(200, {{"serial", serial}, {"limit", page.value->limit}, {"offset", page.value->offset}, {"sweeps", list}});
+        http::Response res;
+        auto db = readers.lease();
+        const auto key = "history " + std::to_string(page.value->limit) + " " + std::to_string(page.value->offset) + " " + serial;
+        res.body = db.cached(key, [&] { return mappers::device_history(serial, *page.value, db->device_history(serial, *page.value)); });
+        return res;
     }
 
     http::Response lots(const http::Request& rq) {
         const auto page = requests::page(rq.param);
         if (!page.value) return error(400, page.code, page.error);
-        std::lock_guard<std::mutex> lock(store_mu);
+        auto store = readers.lease();
         json list = json::array();
         for (const auto& l : store->lots(*page.value)) list.push_back(mappers::lot_summary(l));
         return json_reply(200, {{"lots", list}, {"limit", page.value->limit}, {"offset", page.value->offset}});
@@ -409,7 +496,7 @@ struct Api::Impl final : drv::PromptListener {
         const auto q = requests::lot_query(rq.param);
         if (!q.value) return error(400, q.code, q.error);
         const std::string& name = rq.captures.at(0);
-        std::lock_guard<std::mutex> lock(store_mu);
+        auto store = readers.lease();
         json stats = json::object();
         for (const auto& n : q.value->estimators)
             stats[n] = mappers::lot_statistics(store->lot_statistics(name, n, q.value->outlier_k, q.value->range));

@@ -1,5 +1,7 @@
 #include "mappers.hpp"
 
+#include "json_writer.hpp"
+
 namespace tiltbench::daemon::mappers {
 
 using nlohmann::json;
@@ -52,18 +54,41 @@ json sweep(const db::SweepRow& s, const std::vector<db::EstimateRow>& estimates,
             {"verdict", verdict(v)}};
 }
 
-json history_entry(const db::HistoryEntry& h) {
-    json e = json::array();
-    for (const auto& r : h.estimates) e.push_back(estimate(r));
-    return {{"sweep_id", h.sweep.id},
-            {"run_id", h.sweep.run_id},
-            {"status", h.sweep.status},
-            {"started_utc", h.sweep.started_utc},
-            {"station", h.sweep.station},
-            {"orientation_deg", h.sweep.orientation_deg},
-            {"lot", h.lot ? json(*h.lot) : json(nullptr)},
-            {"estimates", e},
-            {"verdict", verdict(h.verdict)}};
+std::string device_history(const std::string& serial, const db::Page& page, const std::vector<db::HistoryEntry>& entries) {
+    JsonWriter w(256 + 800 * entries.size());
+    w.begin_object().field("serial", serial).field("limit", page.limit).field("offset", page.offset).key("sweeps").begin_array();
+    for (const auto& h : entries) {
+        w.begin_object()
+            .field("sweep_id", h.sweep.id)
+            .field("run_id", h.sweep.run_id)
+            .field("status", h.sweep.status)
+            .field("started_utc", h.sweep.started_utc)
+            .field("station", h.sweep.station)
+            .field("orientation_deg", h.sweep.orientation_deg)
+            .field("lot", h.lot)
+            .key("estimates")
+            .begin_array();
+        for (const auto& e : h.estimates)  // as estimate() shows one (no result: history lists, a run shows)
+            w.begin_object()
+                .field("estimator", e.estimator)
+                .field("ok", e.ok)
+                .field("misalignment_deg", e.misalignment_deg)
+                .field("uncertainty_deg", e.uncertainty_deg)
+                .end_object();
+        w.end_array().key("verdict");
+        if (const auto& v = h.verdict)  // as verdict() shows one
+            w.begin_object()
+                .field("pass", v->pass)
+                .field("limit_deg", v->limit_deg)
+                .field("estimator", v->estimator)
+                .field("misalignment_deg", v->misalignment_deg)
+                .end_object();
+        else
+            w.null();
+        w.end_object();
+    }
+    w.end_array().end_object();
+    return w.take();
 }
 
 json lot_summary(const db::LotSummary& l) {

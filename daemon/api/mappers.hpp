@@ -9,6 +9,10 @@
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/drivers/prompt.hpp"
 
+namespace tiltbench::daemon {
+class JsonWriter;
+}
+
 namespace tiltbench::daemon::mappers {
 
 nlohmann::json estimate(const db::EstimateRow& e);
@@ -16,7 +20,8 @@ nlohmann::json verdict(const std::optional<db::Verdict>& v);
 nlohmann::json progress(const Progress& p);
 nlohmann::json prompt(const drv::Prompt& p, std::optional<double> angle_deg);
 nlohmann::json sweep(const db::SweepRow& s, const std::vector<db::EstimateRow>& estimates, const std::optional<db::Verdict>& v);
-nlohmann::json history_entry(const db::HistoryEntry& h);
+// GET /devices/{serial}/history, written straight out (json_writer.hpp): it is asked for often.
+std::string device_history(const std::string& serial, const db::Page& page, const std::vector<db::HistoryEntry>& entries);
 nlohmann::json lot_summary(const db::LotSummary& l);
 nlohmann::json lot_statistics(const db::LotStatistics& s);
 

@@ -487,7 +487,8 @@ bool SessionSink::alive() const {
 }  // namespace
 
 void Server::Impl::accept() {
-    acceptor.async_accept(net::make_strand(ioc), [this](beast::error_code ec, tcp::socket socket) {
+    // One loop thread: every handler of a connection already runs in order, no strand needed.
+    const auto on_accept = [this](beast::error_code ec, tcp::socket socket) {
         if (ec == net::error::operation_aborted || !acceptor.is_open()) return;
         if (ec) {  // out of descriptors, most likely: wait a moment rather than spin
             accept_retry.expires_after(std::chrono::milliseconds(100));
@@ -502,7 +503,9 @@ void Server::Impl::accept() {
         const bool counted = enter(address);
         std::make_shared<Session>(*this, std::move(socket), std::move(address), counted)->start();
         accept();
-    });
+    };
+    if (limits.loop_threads <= 1) acceptor.async_accept(ioc, on_accept);
+    else acceptor.async_accept(net::make_strand(ioc), on_accept);
 }
 
 Server::Server(Limits limits, Admit admit) : impl_(std::make_unique<Impl>(limits, std::move(admit))) {}

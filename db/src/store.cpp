@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
+#include <unordered_map>
 
 namespace tiltbench::db {
 
@@ -147,8 +148,13 @@ std::string text_hash(const std::string& text) {
 // ---- connection ----------------------------------------------------------------
 
 Store Store::open(const std::string& path, const OpenOptions& o) {
+    // No count of SQLite's memory in use: it takes one lock for the whole
+    // process on every allocation, which readers on several threads fight over.
+    static const bool unconfigured = sqlite3_config(SQLITE_CONFIG_MEMSTATUS, 0) == SQLITE_OK || true;
+    (void)unconfigured;
     Store s;
-    const int flags = o.read_only ? SQLITE_OPEN_READONLY : (SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE);
+    int flags = o.read_only ? SQLITE_OPEN_READONLY : (SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE);
+    if (o.one_thread) flags |= SQLITE_OPEN_NOMUTEX;
     const int rc = sqlite3_open_v2(path.c_str(), &s.db_, flags, nullptr);
     if (rc != SQLITE_OK) {
         const std::string msg = s.db_ ? sqlite3_errmsg(s.db_) : sqlite3_errstr(rc);
@@ -240,9 +246,18 @@ void Store::exec(const char* sql, const std::string& what) {
 }
 
 void Store::begin(const std::string& what) { exec("BEGIN IMMEDIATE", what + " (begin)"); }
+void Store::begin_read(const std::string& what) { exec("BEGIN", what + " (begin)"); }
+bool Store::in_transaction() const { return sqlite3_get_autocommit(db_) == 0; }
 void Store::commit(const std::string& what) { exec("COMMIT", what + " (commit)"); }
 void Store::rollback() {
     if (!sqlite3_get_autocommit(db_)) sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+}
+
+std::int64_t Store::data_version() {
+    auto* st = prepare("PRAGMA data_version");
+    Reset r{st};
+    if (const int rc = sqlite3_step(st); rc != SQLITE_ROW) fail("read the data version", rc);
+    return sqlite3_column_int64(st, 0);
 }
 
 int Store::schema_version() const {
@@ -706,35 +721,51 @@ std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id, bool with_js
     return out;
 }
 
+// One read transaction (one snapshot, one lock): the device, its sweeps with
+// their verdicts in one statement, and the estimates of each.
 std::vector<HistoryEntry> Store::device_history(const std::string& serial, const Page& page) {
-    if (!device_id(serial)) throw NotFound("no device with serial '" + serial + "'");
-    static const std::string sql = std::string("SELECT ") + kSweepColumns +
-                                   ", l.name FROM devices d JOIN sweeps s ON s.device_id = d.id JOIN runs r ON r.id = s.run_id "
-                                   "JOIN stations st ON st.id = r.station_id LEFT JOIN lots l ON l.id = d.lot_id "
-                                   "WHERE d.serial = ?1 ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3";
-    auto* st = prepare(sql.c_str());
     std::vector<HistoryEntry> out;
-    {
-        Reset r{st};
-        bind(st, 1, serial);
-        bind(st, 2, std::max<std::int64_t>(0, page.limit));
-        bind(st, 3, std::max<std::int64_t>(0, page.offset));
-        for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
-            if (rc != SQLITE_ROW) fail("read the history of '" + serial + "'", rc);
-            HistoryEntry h;
-            h.sweep = sweep_row(st);
-            if (sqlite3_column_type(st, kSweepColumnCount) != SQLITE_NULL) h.lot = text(st, kSweepColumnCount);
-            out.push_back(std::move(h));
+    const std::string what = "read the history of '" + serial + "'";
+    read_transaction(what, [&] {
+        if (!device_id(serial)) throw NotFound("no device with serial '" + serial + "'");
+        static const std::string sql =
+            std::string("SELECT ") + kSweepColumns +
+            ", l.name, v.pass, v.limit_deg, v.estimator, v.misalignment_deg FROM devices d "
+            "JOIN sweeps s ON s.device_id = d.id JOIN runs r ON r.id = s.run_id "
+            "JOIN stations st ON st.id = r.station_id LEFT JOIN lots l ON l.id = d.lot_id "
+            "LEFT JOIN verdicts v ON v.sweep_id = s.id "
+            "WHERE d.serial = ?1 ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3";
+        const std::int64_t limit = std::max<std::int64_t>(0, page.limit), offset = std::max<std::int64_t>(0, page.offset);
+        {
+            auto* st = prepare(sql.c_str());
+            Reset r{st};
+            bind(st, 1, serial);
+            bind(st, 2, limit);
+            bind(st, 3, offset);
+            for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
+                if (rc != SQLITE_ROW) fail(what, rc);
+                HistoryEntry h;
+                h.sweep = sweep_row(st);
+                constexpr int c = kSweepColumnCount;
+                if (sqlite3_column_type(st, c) != SQLITE_NULL) h.lot = text(st, c);
+                if (sqlite3_column_type(st, c + 1) != SQLITE_NULL)
+                    h.verdict = Verdict{sqlite3_column_int(st, c + 1) != 0, sqlite3_column_double(st, c + 2), text(st, c + 3),
+                                        opt_double(st, c + 4)};
+                out.push_back(std::move(h));
+            }
         }
-    }
-    auto* v = prepare("SELECT pass, limit_deg, estimator, misalignment_deg FROM verdicts WHERE sweep_id = ?1");
-    for (auto& h : out) {
-        h.estimates = estimates_of(h.sweep.id);
-        Reset r{v};
-        bind(v, 1, h.sweep.id);
-        if (sqlite3_step(v) == SQLITE_ROW)
-            h.verdict = Verdict{sqlite3_column_int(v, 0) != 0, sqlite3_column_double(v, 1), text(v, 2), opt_double(v, 3)};
-    }
+        // The page's estimates: one prepared statement stepped per sweep (a
+        // primary-key range each), inside the same transaction.
+        auto* e = prepare("SELECT estimator, ok, misalignment_deg, uncertainty_deg FROM estimates WHERE sweep_id = ?1 ORDER BY estimator");
+        for (auto& h : out) {
+            Reset r{e};
+            bind(e, 1, h.sweep.id);
+            for (int rc; (rc = sqlite3_step(e)) != SQLITE_DONE;) {
+                if (rc != SQLITE_ROW) fail(what, rc);
+                h.estimates.push_back({text(e, 0), sqlite3_column_int(e, 1) != 0, opt_double(e, 2), opt_double(e, 3), std::string()});
+            }
+        }
+    });
     return out;
 }
 

@@ -359,3 +359,35 @@ TEST_F(StoreTest, LotsListAndSweepsByStation) {
     EXPECT_EQ(s.sweeps_by_station("S1", {"", "2026-12-02T00:00:00.000Z"}, {2, 0}).size(), 2u);
     EXPECT_TRUE(s.sweeps_by_station("nowhere").empty());
 }
+
+// What the REST readers' answer cache rests on: a read-only connection's
+// data_version moves when another connection commits, and only then; a read
+// transaction sees one snapshot whatever is committed during it.
+TEST_F(StoreTest, DataVersionMovesOnAnotherConnectionsCommitOnly) {
+    auto w = Store::open(path_);
+    const auto b = run_of(w, 1);
+    OpenOptions o;
+    o.read_only = true;
+    o.check = false;
+    o.one_thread = true;
+    auto r = Store::open(path_, o);
+    const auto v0 = r.data_version();
+    EXPECT_EQ(r.data_version(), v0);
+    EXPECT_EQ(r.device_history("SN0").size(), 1u);
+    EXPECT_EQ(r.data_version(), v0);  // its own reads move nothing
+    points(w, b, 1);
+    const auto v1 = r.data_version();
+    EXPECT_NE(v1, v0);
+    std::size_t seen = 0;
+    r.read_transaction("a snapshot", [&] {
+        seen = r.device_history("SN0")[0].estimates.size();
+        w.complete_sweep(b.sweeps[0], estimates(0.3), Verdict{true, 1.0, "sine_fit", 0.3});  // committed meanwhile
+        EXPECT_EQ(r.device_history("SN0")[0].estimates.size(), seen);
+    });
+    EXPECT_EQ(seen, 0u);
+    EXPECT_NE(r.data_version(), v1);
+    const auto h = r.device_history("SN0");
+    ASSERT_EQ(h[0].estimates.size(), 3u);
+    ASSERT_TRUE(h[0].verdict);
+    EXPECT_TRUE(h[0].verdict->pass);
+}

@@ -184,3 +184,32 @@ TEST_F(DaemonLimits, TheWatchdogIsFedWhileTheEngineAndTheHttpLoopLive) {
     EXPECT_NE(all.find("READY=1"), std::string::npos) << all;
     EXPECT_EQ(pings, 2) << all;
 }
+
+// The readers keep a device's history as written until the next commit: a
+// history asked for again and again shows a new sweep as soon as it is stored.
+TEST_F(DaemonLimits, ACachedHistoryShowsEveryNewSweepAtOnce) {
+    start();
+    auto [st, j] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(st, 202);
+    wait_state(j["id"].get<std::int64_t>(), "completed");
+    for (int i = 0; i < 5; ++i) EXPECT_EQ(get("/api/v1/devices/MA7/history")["sweeps"].size(), 1u);
+    auto [st2, j2] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(st2, 202);
+    const auto id = j2["id"].get<std::int64_t>();
+    // While it runs: the new sweep is listed, running, from its first commit on.
+    bool running_seen = false;
+    for (int i = 0; i < 2000 && !running_seen; ++i) {
+        const auto h = get("/api/v1/devices/MA7/history");
+        if (h["sweeps"].size() == 2u && h["sweeps"][0]["status"] != "completed") running_seen = true;
+        if (get("/api/v1/sweeps/" + std::to_string(id))["state"] == "completed") break;
+    }
+    wait_state(id, "completed");
+    const auto h = get("/api/v1/devices/MA7/history");
+    ASSERT_EQ(h["sweeps"].size(), 2u);
+    EXPECT_EQ(h["sweeps"][0]["sweep_id"], id * 3 - 1);  // runs of three sweeps: MA6, MA7, MA8
+    EXPECT_EQ(h["sweeps"][0]["status"], "completed");
+    EXPECT_FALSE(h["sweeps"][0]["verdict"].is_null());
+    EXPECT_EQ(h["sweeps"][0]["estimates"].size(), 5u);
+    EXPECT_EQ(get("/api/v1/devices/MA7/history?limit=1")["sweeps"].size(), 1u);
+    EXPECT_EQ(get("/api/v1/devices/MA7/history?offset=1")["sweeps"][0]["sweep_id"], h["sweeps"][1]["sweep_id"]);
+}

@@ -64,6 +64,9 @@ struct OpenOptions {
     // PRAGMA quick_check before anything is written: a damaged file is
     // refused (Damaged) and left as it was. O(size of the file).
     bool check = true;
+    // Used by one thread at a time (a pooled reader): SQLite's own locking of
+    // the connection is left out (SQLITE_OPEN_NOMUTEX).
+    bool one_thread = false;
 };
 
 struct RunInfo {
@@ -230,6 +233,23 @@ public:
         }
         commit(what);
     }
+    // Runs f inside one read transaction (BEGIN ... COMMIT): every statement
+    // in it sees one snapshot, and the file is locked once, not per statement.
+    // Inside a transaction already, f joins it.
+    template <class F>
+    void read_transaction(const std::string& what, F&& f) {
+        if (in_transaction()) return f();
+        begin_read(what);
+        try {
+            f();
+        } catch (...) {
+            rollback();
+            throw;
+        }
+        commit(what);
+    }
+    // PRAGMA data_version: moves whenever another connection commits to the file.
+    std::int64_t data_version();
     // "ok" when the file is sound, else SQLite's findings joined by "; ".
     // Full: PRAGMA integrity_check (tiltbenchd --check-db); else quick_check.
     std::string integrity_check(bool full = true);
@@ -240,6 +260,8 @@ private:
     sqlite3_stmt* prepare(const char* sql);  // cached for the Store's life
     void exec(const char* sql, const std::string& what);
     void begin(const std::string& what);
+    void begin_read(const std::string& what);
+    bool in_transaction() const;
     void commit(const std::string& what);
     void rollback();
     [[noreturn]] void fail(const std::string& what, int rc);
