@@ -361,7 +361,13 @@ struct Api::Impl final : drv::PromptListener {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "sweep")) return *bad;
         auto store = readers.lease();
-        const auto sweeps = store->sweeps_of_run(id);
+        // One snapshot: the sweeps, their estimates and verdicts as of one moment.
+        std::vector<db::SweepRow> sweeps;
+        std::vector<std::pair<std::vector<db::EstimateRow>, std::optional<db::Verdict>>> judged;
+        store->read_transaction("read run " + std::to_string(id), [&] {
+            sweeps = store->sweeps_of_run(id);
+            for (const auto& s : sweeps) judged.emplace_back(store->estimates(s.id), store->verdict(s.id));
+        });
         json out = {{"id", id}, {"sweeps", json::array()}};
         const auto p = engine.progress();
         std::string state = stored_run_state(sweeps);
@@ -373,12 +379,8 @@ struct Api::Impl final : drv::PromptListener {
         out["profile"] = sweeps.front().profile;
         out["operator"] = sweeps.front().operator_name;
         out["config_hash"] = sweeps.front().config_hash;
-        for (const auto& s : sweeps) {
-            std::optional<db::Verdict> verdict;
-            for (const auto& h : store->device_history(s.serial, {requests::kMaxPageLimit, 0}))
-                if (h.sweep.id == s.id) verdict = h.verdict;
-            out["sweeps"].push_back(mappers::sweep(s, store->estimates(s.id), verdict));
-        }
+        for (std::size_t i = 0; i < sweeps.size(); ++i)
+            out["sweeps"].push_back(mappers::sweep(sweeps[i], judged[i].first, judged[i].second));
         return json_reply(200, out);
     }
 
@@ -386,15 +388,17 @@ struct Api::Impl final : drv::PromptListener {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "sweep")) return *bad;
         auto store = readers.lease();
-        const auto sweeps = store->sweeps_of_run(id);
+        // One snapshot: every column's points as of one moment, even while the run goes on.
+        std::vector<db::SweepRow> sweeps;
         std::vector<std::vector<db::PointRow>> pts;
+        store->read_transaction("read the points of run " + std::to_string(id), [&] {
+            sweeps = store->sweeps_of_run(id);
+            for (const auto& s : sweeps) pts.push_back(store->points(s.id));
+        });
         std::ostringstream csv;
         csv << "# tiltbench run " << id << ", profile " << sweeps.front().profile << "\n";
         csv << "seq,target_deg,angle_deg,angle_deg_std";
-        for (const auto& s : sweeps) {
-            pts.push_back(store->points(s.id));
-            csv << "," << s.channel << "_v," << s.channel << "_v_std," << s.channel << "_v_n";
-        }
+        for (const auto& s : sweeps) csv << "," << s.channel << "_v," << s.channel << "_v_std," << s.channel << "_v_n";
         csv << "\n";
         csv.precision(9);
         for (std::size_t k = 0; !pts.empty() && k < pts[0].size(); ++k) {

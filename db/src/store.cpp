@@ -708,6 +708,16 @@ std::vector<FixtureOffset> Store::fixture_offsets(std::int64_t fixture_id) {
     return out;
 }
 
+std::optional<Verdict> Store::verdict(std::int64_t sweep_id) {
+    auto* st = prepare("SELECT pass, limit_deg, estimator, misalignment_deg FROM verdicts WHERE sweep_id = ?1");
+    Reset r{st};
+    bind(st, 1, sweep_id);
+    const int rc = sqlite3_step(st);
+    if (rc == SQLITE_DONE) return std::nullopt;
+    if (rc != SQLITE_ROW) fail("read the verdict of sweep " + std::to_string(sweep_id), rc);
+    return Verdict{sqlite3_column_int(st, 0) != 0, sqlite3_column_double(st, 1), text(st, 2), opt_double(st, 3)};
+}
+
 std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id, bool with_json) {
     auto* st = with_json ? prepare("SELECT estimator, ok, misalignment_deg, uncertainty_deg, result_json FROM estimates "
                                    "WHERE sweep_id = ?1 ORDER BY estimator")

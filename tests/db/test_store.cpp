@@ -386,6 +386,12 @@ TEST_F(StoreTest, DataVersionMovesOnAnotherConnectionsCommitOnly) {
     });
     EXPECT_EQ(seen, 0u);
     EXPECT_NE(r.data_version(), v1);
+    const auto v = r.verdict(b.sweeps[0]);
+    ASSERT_TRUE(v);
+    EXPECT_TRUE(v->pass);
+    EXPECT_EQ(v->estimator, "sine_fit");
+    EXPECT_DOUBLE_EQ(*v->misalignment_deg, 0.3);
+    EXPECT_FALSE(r.verdict(b.sweeps[0] + 999));  // no such sweep: no verdict
     const auto h = r.device_history("SN0");
     ASSERT_EQ(h[0].estimates.size(), 3u);
     ASSERT_TRUE(h[0].verdict);

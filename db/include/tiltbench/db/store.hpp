@@ -207,6 +207,8 @@ public:
     std::vector<SweepRow> sweeps_with_status(SweepStatus status);
     // With each estimator's full result JSON (history leaves it out).
     std::vector<EstimateRow> estimates(std::int64_t sweep_id) { return estimates_of(sweep_id, true); }
+    // The sweep's verdict, if it was judged.
+    std::optional<Verdict> verdict(std::int64_t sweep_id);
 
     void record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
                                std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& when_utc = "");
