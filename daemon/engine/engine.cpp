@@ -116,6 +116,7 @@ struct Engine::Run {
     std::string part_number;
     std::optional<std::int64_t> partner_run;
     int next_seq = 0;
+    double ran_s = 0;  // time spent running since it began (or was continued after a restart) or last timed out; pauses not counted
     std::vector<std::int64_t> sweep_ids() const {
         std::vector<std::int64_t> v;
         for (const auto& m : members) v.push_back(m.sweep);
@@ -505,6 +506,17 @@ void Engine::finish_aborted(const std::string& reason) {
 
 void Engine::sweep_run() {
     Run& run = *run_;
+    // The run's time, its pauses not counted, against the profile's
+    // sweep_timeout_s; checked between points (a point has point_timeout_s).
+    const double limit_s = station_.profile(run.profile_name)->sweep_timeout_s;
+    const double began_s = clock_.now_s(), ran_before_s = run.ran_s;
+    const auto ran_s = [&] { return ran_before_s + (clock_.now_s() - began_s); };
+    struct Count {  // however this returns, the time run so far is kept
+        Run& run;
+        const std::function<double()> ran;
+        bool reset = false;
+        ~Count() { run.ran_s = reset ? 0 : ran(); }
+    } count{run, ran_s};
     for (int seq = run.next_seq; seq < run.points_total; ++seq) {
         bool pause = false, abort = false, stop = false;
         std::string reason;
@@ -519,6 +531,14 @@ void Engine::sweep_run() {
         if (abort) return finish_aborted(reason);
         run.next_seq = seq;
         if (pause) return set_state(State::paused, "paused by the operator");  // resume() sets work_ again
+        if (const double t = ran_s(); t > limit_s) {
+            count.reset = true;  // a resume gives it another sweep_timeout_s
+            spdlog::warn("run {}: ran {:.0f} s, over sweep_timeout_s ({:.0f} s): paused", run.id, t, limit_s);
+            return set_state(State::paused,
+                             strformat("the sweep ran %.0f s, longer than its profile's sweep_timeout_s (%.0f s), with %d of %d "
+                                       "points taken; resume gives it another %.0f s",
+                                       t, limit_s, seq, run.points_total, limit_s));
+        }
         const auto step = take_point(seq);
         if (step == Step::stop_requested) {
             --seq;  // back to the top: abort or shutdown is handled there, this point again otherwise

@@ -360,3 +360,34 @@ TEST(EngineEightDuts, SweepTogetherWithResultsPerDevice) {
     EXPECT_NE(nine.errors.front().find("duts: must list 1 to 8 DUT slots, not 9"), std::string::npos) << nine.errors.front();
     fs::remove_all(tmpl);
 }
+
+// sweep_timeout_s: a run that takes longer than its profile allows pauses
+// between points with the reason; each resume gives it the time again; every
+// point is kept once and the run completes.
+TEST_F(EngineTest, ASweepOverItsTimeoutPausesWithTheReasonAndResumeGoesOn) {
+    const auto first = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::completed);
+    const double took_s = engine_->progress().now_s - engine_->progress().started_s;  // virtual seconds
+    ASSERT_GT(took_s, 10.0);
+    (void)first;
+    for (auto& p : station_.profiles)
+        if (p.name == "quick") p.sweep_timeout_s = took_s * 0.4;  // about 2.5 timeouts' worth of sweep
+    const auto run = engine_->start(request());
+    int pauses = 0;
+    for (int i = 0; i < 10; ++i) {
+        ASSERT_TRUE(engine_->wait_idle(60.0));
+        const auto p = engine_->progress();
+        if (p.state == State::completed) break;
+        ASSERT_EQ(p.state, State::paused) << p.reason;
+        ++pauses;
+        EXPECT_NE(p.reason.find("longer than its profile's sweep_timeout_s"), std::string::npos) << p.reason;
+        EXPECT_NE(p.reason.find("resume gives it another"), std::string::npos) << p.reason;
+        EXPECT_GT(p.point, 0);
+        EXPECT_LT(p.point, static_cast<int>(station_.profile("quick")->angles_deg.size()));
+        engine_->resume();
+    }
+    EXPECT_EQ(engine_->progress().state, State::completed);
+    EXPECT_EQ(pauses, 2);  // at 40 % and 80 % of the sweep's time
+    expect_points_once(run, station_.profile("quick")->angles_deg.size());
+}
