@@ -341,9 +341,19 @@ struct Api::Impl final : drv::PromptListener {
                                {"address", info.address}, {"connected", d->is_open()}});
         }
         const auto p = engine.progress();
-        return json_reply(200, {{"name", station.name}, {"fixture", station.fixture_name}, {"drivers", drivers},
-                                {"duts", station.duts.size()}, {"state", to_string(p.state)}, {"last_error", p.reason},
-                                {"progress", mappers::progress(p)}});
+        json out = {{"name", station.name}, {"fixture", station.fixture_name}, {"drivers", drivers},
+                    {"duts", station.duts.size()}, {"state", to_string(p.state)}, {"last_error", p.reason},
+                    {"progress", mappers::progress(p)}};
+        // What a sweep here runs against, as the effective config has it.
+        const auto& eff = station.effective;
+        out["dut_slots"] = eff.value("duts", json::array());
+        out["profiles"] = eff.value("profiles", json::array());
+        out["default_profile"] = station.default_profile;
+        out["parts"] = eff.value("limits", json::array());  // part number, spec limit, judging estimator
+        // A simulated bench: the DUTs' true parameters, the truth its results are checked against.
+        if (station.accelerometer.is_object() && station.accelerometer.value("type", "") == "sim")
+            out["simulated_duts"] = station.accelerometer.value("duts", json::array());
+        return json_reply(200, out);
     }
 
     http::Response start_sweep(const http::Request& rq) {
@@ -558,7 +568,9 @@ struct Api::Impl final : drv::PromptListener {
 
 const Api::Impl::Route Api::Impl::kRoutes[] = {
     {"GET", "/api/v1/health", Access::open, Run::loop, &Impl::health, "Liveness, version and the last event id"},
-    {"GET", "/api/v1/station", Access::read, Run::loop, &Impl::station_info, "Drivers, their state, the engine state"},
+    {"GET", "/api/v1/station", Access::read, Run::pool, &Impl::station_info,
+     "Drivers and their state, the engine state, DUT slots, profiles, parts with their spec limits (and a simulated "
+     "bench's true DUT parameters)"},
     {"POST", "/api/v1/sweeps", Access::write, Run::pool, &Impl::start_sweep,
      "Start a sweep of up to 8 devices (202; 409 while another runs)"},
     {"GET", "/api/v1/sweeps/{id}", Access::read, Run::pool, &Impl::run, "A run: state, progress, points so far, estimates, verdicts"},

@@ -60,6 +60,39 @@ TEST_F(Daemon, FullSweepThroughRestStoresEstimatesHistoryAndLotStatistics) {
     EXPECT_EQ(std::count(csv->body.begin(), csv->body.end(), '\n'), 2 + 57);
 }
 
+// What a sweep on this station runs against: its profiles, its parts with
+// their spec limits and judging estimator, and on a simulated bench the DUTs'
+// true parameters that results are checked against.
+TEST_F(Daemon, StationShowsProfilesPartsAndASimulatedBenchsTruth) {
+    start();
+    const auto st = get("/api/v1/station");
+    std::vector<std::string> profiles;
+    for (const auto& p : st["profiles"]) profiles.push_back(p["name"]);
+    const auto embedded = tiltbench::config::load_station(tiltbench::config::default_station_json(), "(embedded)");
+    ASSERT_TRUE(embedded.station);
+    std::vector<std::string> expected;
+    for (const auto& p : embedded.station->profiles) expected.push_back(p.name);
+    EXPECT_EQ(profiles, expected);
+    EXPECT_EQ(st["profiles"][1]["name"], "quick");
+    EXPECT_EQ(st["profiles"][1]["angles_deg"].size(), 57u);
+    EXPECT_TRUE(st["profiles"][0].contains("sweep_timeout_s"));
+    EXPECT_FALSE(st["default_profile"].get<std::string>().empty());
+    ASSERT_FALSE(st["parts"].empty());
+    bool ma100 = false;
+    for (const auto& p : st["parts"])
+        if (p["part_number"] == "MA-100") {
+            ma100 = true;
+            EXPECT_GT(p["max_abs_misalignment_deg"].get<double>(), 0);
+            EXPECT_EQ(p["estimator"], "sine_fit");
+        }
+    EXPECT_TRUE(ma100) << st["parts"].dump();
+    EXPECT_EQ(st["dut_slots"].size(), 3u);
+    ASSERT_EQ(st["simulated_duts"].size(), 3u);
+    EXPECT_EQ(st["simulated_duts"][1]["name"], "MA7");
+    EXPECT_DOUBLE_EQ(st["simulated_duts"][1]["misalignment_deg"].get<double>(), 0.74);
+    EXPECT_DOUBLE_EQ(st["simulated_duts"][1]["sensitivity_v_per_g"].get<double>(), 0.1);
+}
+
 TEST_F(Daemon, MutatingRequestsNeedTheTokenAndChangeNothingWithout) {
     start();
     EXPECT_EQ(post("/api/v1/sweeps", sweep_body(), false).first, 401);
