@@ -289,13 +289,8 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
     {
         RawHttp c(d.port);
         c.send("POST /api/v1/sweeps HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n");
-        const std::string chunk = "100000\r\n" + std::string(1 << 20, 'x') + "\r\n";  // 1 MB
         const auto a = Clock::now();
-        int sent = 0;
-        for (; sent < 300; ++sent) {
-            c.pending() += c.receive_some(0);
-            if (c.pending().find("\r\n\r\n") != std::string::npos || !c.send(chunk)) break;
-        }
+        const int sent = c.send_chunks_until_answer(1 << 20, 300, 0);  // 1 MB chunks
         const auto r = c.response(5);
         // (What the client got into the socket before the answer: the kernel's buffers, not the daemon, took it.)
         std::printf("300 MB chunked without a token: %d in %.1f ms, %d MB offered into the socket\n", r ? r->status : -1,
@@ -305,12 +300,7 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
     {
         RawHttp c(d.port);
         c.send("POST /api/v1/sweeps HTTP/1.1\r\nAuthorization: Bearer " + d.token + "\r\nTransfer-Encoding: chunked\r\n\r\n");
-        const std::string chunk = "10000\r\n" + std::string(1 << 16, ' ') + "\r\n";  // 64 kB
-        int sent = 0;
-        for (; sent < 4800; ++sent) {  // up to 300 MB
-            c.pending() += c.receive_some(0);
-            if (c.pending().find("\r\n\r\n") != std::string::npos || !c.send(chunk)) break;
-        }
+        const int sent = c.send_chunks_until_answer(1 << 16, 4800, 0);  // 64 kB chunks, up to 300 MB
         const auto r = c.response(5);
         std::printf("chunked over the 64 kB limit with the token: %d, %.1f MB offered into the socket\n", r ? r->status : -1,
                     sent * 64 / 1024.0);

@@ -1,6 +1,6 @@
 // The event-driven HTTP/1.1 server (server.hpp): Boost.Beast parses and
-// writes, Boost.Asio runs one loop; each connection is a Session on its own
-// strand. Nothing here knows a route: the application's Admit decides.
+// writes, Boost.Asio runs one loop on one thread, so a connection's handlers
+// run in order without a strand. Nothing here knows a route: the application's Admit decides.
 #include "server.hpp"
 
 #include <atomic>
@@ -8,7 +8,6 @@
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
-#include <boost/asio/strand.hpp>
 #include <boost/asio/thread_pool.hpp>
 #include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
@@ -114,7 +113,7 @@ struct Server::Impl {
     Impl(Limits l, Admit a)
         : limits(l),
           admit(std::move(a)),
-          ioc(std::max(1, l.loop_threads)),
+          ioc(1),  // one thread runs it
           pool(static_cast<std::size_t>(std::max(1, l.worker_threads))),
           acceptor(ioc),
           tick_timer(ioc),
@@ -487,7 +486,6 @@ bool SessionSink::alive() const {
 }  // namespace
 
 void Server::Impl::accept() {
-    // One loop thread: every handler of a connection already runs in order, no strand needed.
     const auto on_accept = [this](beast::error_code ec, tcp::socket socket) {
         if (ec == net::error::operation_aborted || !acceptor.is_open()) return;
         if (ec) {  // out of descriptors, most likely: wait a moment rather than spin
@@ -504,8 +502,7 @@ void Server::Impl::accept() {
         std::make_shared<Session>(*this, std::move(socket), std::move(address), counted)->start();
         accept();
     };
-    if (limits.loop_threads <= 1) acceptor.async_accept(ioc, on_accept);
-    else acceptor.async_accept(net::make_strand(ioc), on_accept);
+    acceptor.async_accept(ioc, on_accept);
 }
 
 Server::Server(Limits limits, Admit admit) : impl_(std::make_unique<Impl>(limits, std::move(admit))) {}
@@ -539,10 +536,7 @@ void Server::serve() {
     auto& s = *impl_;
     s.accept();
     s.tick();
-    std::vector<std::thread> more;
-    for (int i = 1; i < s.limits.loop_threads; ++i) more.emplace_back([&s] { s.ioc.run(); });
     s.ioc.run();
-    for (auto& t : more) t.join();
 }
 
 void Server::stop() { impl_->ioc.stop(); }

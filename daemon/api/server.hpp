@@ -28,7 +28,7 @@ struct Limits {
     double header_timeout_s = 10, idle_timeout_s = 30, write_timeout_s = 10;
     int max_connections = 512, max_per_address = 64;
     std::size_t stream_queue_bytes = 1 << 20;
-    int loop_threads = 1, worker_threads = 4;
+    int worker_threads = 4;  // the loop is one thread: two measured slower on /health (0.7-0.8x of one)
 };
 
 class Server {
@@ -41,7 +41,7 @@ public:
 
     // Bind and listen (port 0: any free port); returns the port, or -1 with `error` set.
     int bind(const std::string& address, int port, std::string& error);
-    void serve();  // runs the loop on this thread (and loop_threads - 1 more) until stop()
+    void serve();  // runs the loop on this thread until stop()
     void stop();
 
     // Steady-clock seconds when the loop and the worker pool last both ran a

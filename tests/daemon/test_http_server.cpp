@@ -230,15 +230,8 @@ TEST_F(ServerTest, AChunkedBodyOverTheLimitIs413AndNeverReachesTheHandler) {
     start(l);
     RawHttp c(port_);
     ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n"));
-    const std::string chunk = "400\r\n" + std::string(1024, 'x') + "\r\n";  // 1 KB a chunk
-    std::optional<RawHttp::Reply> r;
-    int chunks = 0;
-    for (; chunks < 10000 && !r; ++chunks) {
-        if (!c.send(chunk)) break;
-        c.pending() += c.receive_some(0.001);
-        if (c.pending().find("\r\n\r\n") != std::string::npos) r = c.response(1);
-    }
-    if (!r) r = c.response();
+    const int chunks = c.send_chunks_until_answer(1024, 10000, 0.001);  // up to 10 MB, 1 KB a chunk
+    const auto r = c.response();
     ASSERT_TRUE(r);
     EXPECT_EQ(r->status, 413);
     EXPECT_LT(chunks, 10000);  // it did not read 10 MB first

@@ -66,14 +66,8 @@ TEST_F(DaemonLimits, OverTheLimitIs413WhateverTheEncoding) {
     }
     RawHttp c(d_->port);
     ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\n" + auth_line() + "Transfer-Encoding: chunked\r\n\r\n"));
-    const std::string chunk = "1000\r\n" + std::string(4096, ' ') + "\r\n";
-    std::optional<RawHttp::Reply> r;
-    for (int i = 0; i < 300 && !r; ++i) {  // up to 1.2 MB, the limit is 64 KB
-        if (!c.send(chunk)) break;
-        c.pending() += c.receive_some(0.001);
-        if (c.pending().find("\r\n\r\n") != std::string::npos) r = c.response(1);
-    }
-    if (!r) r = c.response();
+    c.send_chunks_until_answer(4096, 300, 0.001);  // up to 1.2 MB, the limit is 64 KB
+    const auto r = c.response();
     ASSERT_TRUE(r);
     EXPECT_EQ(r->status, 413);
     EXPECT_NE(r->body.find("too_large"), std::string::npos);

@@ -12,6 +12,7 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <optional>
 #include <stdexcept>
@@ -104,6 +105,21 @@ public:
             if (closed_ || std::chrono::steady_clock::now() > until) return std::nullopt;
             pending_ += receive_some(0.05);
         }
+    }
+    // A chunked body, after a head the caller sent: up to `chunks` chunks of
+    // `chunk_bytes`, looking `poll_s` for an answer before each, until an
+    // answer's head arrives or the peer closes. Returns the chunks sent; the
+    // answer is then response().
+    int send_chunks_until_answer(std::size_t chunk_bytes, int chunks, double poll_s) {
+        char size[24];
+        std::snprintf(size, sizeof size, "%zx\r\n", chunk_bytes);
+        const std::string chunk = size + std::string(chunk_bytes, 'x') + "\r\n";
+        int sent = 0;
+        for (; sent < chunks; ++sent) {
+            pending_ += receive_some(poll_s);
+            if (closed_ || pending_.find("\r\n\r\n") != std::string::npos || !send(chunk)) break;
+        }
+        return sent;
     }
     std::string& pending() { return pending_; }
     bool closed() const { return closed_; }

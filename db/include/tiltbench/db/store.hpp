@@ -227,13 +227,7 @@ public:
     template <class F>
     void transaction(const std::string& what, F&& f) {
         begin(what);
-        try {
-            f();
-        } catch (...) {
-            rollback();
-            throw;
-        }
-        commit(what);
+        finish(what, f);
     }
     // Runs f inside one read transaction (BEGIN ... COMMIT): every statement
     // in it sees one snapshot, and the file is locked once, not per statement.
@@ -242,13 +236,7 @@ public:
     void read_transaction(const std::string& what, F&& f) {
         if (in_transaction()) return f();
         begin_read(what);
-        try {
-            f();
-        } catch (...) {
-            rollback();
-            throw;
-        }
-        commit(what);
+        finish(what, f);
     }
     // PRAGMA data_version: moves whenever another connection commits to the file.
     std::int64_t data_version();
@@ -263,6 +251,17 @@ private:
     void exec(const char* sql, const std::string& what);
     void begin(const std::string& what);
     void begin_read(const std::string& what);
+    // The rest of a transaction begun: f, then COMMIT, or ROLLBACK if f throws.
+    template <class F>
+    void finish(const std::string& what, F& f) {
+        try {
+            f();
+        } catch (...) {
+            rollback();
+            throw;
+        }
+        commit(what);
+    }
     bool in_transaction() const;
     void commit(const std::string& what);
     void rollback();
