@@ -24,6 +24,8 @@ add_library(tiltbench_daemon STATIC
   cli/remote.cpp
   cli/follow.cpp
   engine/engine.cpp
+  engine/analyse.cpp
+  engine/results.cpp
 )
 add_dependencies(tiltbench_daemon tiltbench_build_info)
 target_include_directories(tiltbench_daemon PUBLIC include)

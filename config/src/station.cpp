@@ -145,6 +145,12 @@ Loaded load_station(std::string_view text, const std::string& source) {
     s.fixture_name = r.string("fixture_name", false, s.fixture_name);
     s.database_path = r.string("database", false, s.database_path);
     s.presets_dir = r.string("presets_dir", false, s.presets_dir);
+    if (const json* fo = r.object("fixture_offset", false)) {
+        ObjectReader fr(*fo, "fixture_offset", errors);
+        s.fixture_offset.apply = fr.boolean("apply", s.fixture_offset.apply);
+        s.fixture_offset.max_age_days = fr.number_in("max_age_days", false, s.fixture_offset.max_age_days, 0.0, 3650.0);
+        fr.reject_unknown();
+    }
 
     // Drivers: built (not opened) to check their blocks and learn the channels.
     std::size_t channels = 0;
@@ -302,6 +308,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
         limits.push_back({{"part_number", l.part_number}, {"max_abs_misalignment_deg", l.max_abs_misalignment_deg}, {"estimator", l.estimator}});
     s.effective = {{"station", s.name},
                    {"fixture_name", s.fixture_name},
+                   {"fixture_offset", {{"apply", s.fixture_offset.apply}, {"max_age_days", s.fixture_offset.max_age_days}}},
                    {"database", s.database_path},
                    {"presets_dir", s.presets_dir},
                    {"instruments", {{"inclinometer", identity_json(s.inclinometer_identity)}, {"fixture", identity_json(s.fixture_identity)}}},
@@ -350,9 +357,12 @@ const char* default_station_json() {
      "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
      "samples_per_point": 16},
     {"name": "quick", "ranges": [{"from_deg": -110, "to_deg": 90, "step_deg": 5}],
-     "dense": [{"from_deg": -100, "to_deg": -80, "step_deg": 1}],
+     "dense": [{"from_deg": -110, "to_deg": -70, "step_deg": 1}],
      "settle": {"window_s": 0.3, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.2, "timeout_s": 20},
      "samples_per_point": 8},
+    {"name": "derivative", "ranges": [{"from_deg": -110, "to_deg": 110, "step_deg": 1}],
+     "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
+     "samples_per_point": 16},
     {"name": "tumble", "ranges": [{"from_deg": -180, "to_deg": 178, "step_deg": 2}],
      "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
      "samples_per_point": 16}

@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/daemon/csv.hpp"
+#include "tiltbench/estimators/format.hpp"
 
 namespace tiltbench::daemon {
 namespace {
@@ -117,6 +118,9 @@ nlohmann::json estimate_json(const est::Estimate& e) {
     if (e.offset_v) j["offset_v"] = *e.offset_v;
     if (e.sensitivity_v_per_g) j["sensitivity_v_per_g"] = *e.sensitivity_v_per_g;
     if (e.efficiency) j["efficiency"] = *e.efficiency;
+    if (e.ok) j["informative"] = e.informative();
+    j["zone_half_width_deg"] = e.zone_half_width_deg;
+    j["uninformed_u_deg"] = e.uninformed_u_deg;
     j["points_used"] = e.points_used;
     if (e.residual_rms_v) j["residual_rms_v"] = *e.residual_rms_v;
     for (const auto& v : e.values) j[v.name] = v.value;
@@ -185,7 +189,11 @@ std::string report_text(const FileReport& r) {
                 out += buf;
                 continue;
             }
-            std::string notes;
+            std::string notes = e.informative()
+                                    ? ""
+                                    : strformat("UNINFORMATIVE: u(E) is no better than a guess over its +/-%.1f deg "
+                                                "zone (%.2f deg)",
+                                                e.zone_half_width_deg, e.uninformed_u_deg);
             for (const auto& n : e.notes) notes += (notes.empty() ? "" : "; ") + n;
             std::snprintf(buf, sizeof buf, "%-24s %9s %9s %9s %10s %6s  %s\n", e.estimator.c_str(),
                           num(e.misalignment_deg, "%+.4f").c_str(), num(e.uncertainty_deg, "%.4f").c_str(),

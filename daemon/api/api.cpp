@@ -367,8 +367,35 @@ struct Api::Impl final : drv::PromptListener {
         // A simulated bench: the DUTs' true parameters, the truth its results are checked against.
         if (station.accelerometer.is_object() && station.accelerometer.value("type", "") == "sim")
             out["simulated_duts"] = station.accelerometer.value("duts", json::array());
+        out["fixture_offset"] = fixture_json(false);
         return json_reply(200, out);
     }
+
+    // The fixture's zero offset as reversal pairs measured it: the current one
+    // (the latest from a pair not found inconsistent), whether later sweeps
+    // apply it, and every one measured (the inconsistent ones flagged).
+    json fixture_json(bool with_history) {
+        auto db = readers.lease();
+        json out = {{"name", station.fixture_name},
+                    {"apply", station.fixture_offset.apply},
+                    {"max_age_days", station.fixture_offset.max_age_days},
+                    {"current", nullptr}};
+        const auto id = db->find_fixture(station.name, station.fixture_name);
+        if (id)
+            if (const auto cur = db->current_fixture_offset(*id)) {
+                out["current"] = mappers::fixture_offset(*cur);
+                out["current"]["stale"] = cur->age_days > station.fixture_offset.max_age_days;
+            }
+        if (with_history) {
+            json h = json::array();
+            if (id)
+                for (const auto& o : db->fixture_offsets(*id)) h.push_back(mappers::fixture_offset(o));
+            out["history"] = std::move(h);
+        }
+        return out;
+    }
+
+    http::Response fixture(const http::Request&) { return json_reply(200, fixture_json(true)); }
 
     http::Response start_sweep(const http::Request& rq) {
         if (auto no = not_json(rq)) return *no;
@@ -752,6 +779,9 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
     {"GET", "/api/v1/station", Access::read, Run::pool, &Impl::station_info,
      "Drivers and their state with the checks of their last open (a preset's checks: name, ok, configured, detail), the engine state, DUT slots, profiles, parts with their spec limits (and a simulated "
      "bench's true DUT parameters)"},
+    {"GET", "/api/v1/fixture", Access::read, Run::pool, &Impl::fixture,
+     "The fixture's zero offset: the current one (latest consistent reversal pair), its age, whether sweeps apply it, "
+     "and every one measured"},
     {"GET", "/api/v1/sweeps", Access::read, Run::pool, &Impl::runs,
      "Runs, newest first: ?lot, device, part, station, state, since, until (UTC), limit, before=RUN_ID (the cursor: "
      "next_before of the last page)"},

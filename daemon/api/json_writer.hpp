@@ -30,6 +30,8 @@ public:
     JsonWriter& value(bool v);
     JsonWriter& value(const std::optional<double>& v) { return v ? value(*v) : null(); }
     JsonWriter& value(const std::optional<std::string>& v) { return v ? value(*v) : null(); }
+    JsonWriter& value(const std::optional<bool>& v) { return v ? value(*v) : null(); }
+    JsonWriter& value(const std::optional<std::int64_t>& v) { return v ? value(*v) : null(); }
     JsonWriter& null();
     // key(k).value(v)
     template <class T>

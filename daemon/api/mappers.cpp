@@ -37,10 +37,29 @@ std::vector<db::EstimateRow> in_paper_order(std::vector<db::EstimateRow> rows) {
     return rows;
 }
 
+namespace {
+json opt_bool(const std::optional<bool>& v) { return v ? json(*v) : json(nullptr); }
+
+// Space-separated flags as a list.
+json flag_list(const std::string& flags) {
+    json out = json::array();
+    std::size_t i = 0;
+    while (i < flags.size()) {
+        const std::size_t j = std::min(flags.find(' ', i), flags.size());
+        if (j > i) out.push_back(flags.substr(i, j - i));
+        i = j + 1;
+    }
+    return out;
+}
+}  // namespace
+
 json estimate(const db::EstimateRow& e) {
     json j = {{"estimator", e.estimator},          {"ok", e.ok},
               {"misalignment_deg", opt(e.misalignment_deg)}, {"uncertainty_deg", opt(e.uncertainty_deg)},
-              {"offset_v", opt(e.offset_v)},        {"sensitivity_v_per_g", opt(e.sensitivity_v_per_g)}};
+              {"offset_v", opt(e.offset_v)},        {"sensitivity_v_per_g", opt(e.sensitivity_v_per_g)},
+              {"informative", opt_bool(e.informative)}, {"flags", flag_list(e.flags)},
+              {"fixture_offset_applied_deg", opt(e.fixture_offset_deg)},
+              {"fixture_offset_id", opt_id(e.fixture_offset_id)}};
     if (!e.result_json.empty()) j["result"] = json::parse(e.result_json, nullptr, false);
     return j;
 }
@@ -48,7 +67,22 @@ json estimate(const db::EstimateRow& e) {
 json verdict(const std::optional<db::Verdict>& v) {
     if (!v) return nullptr;
     return {{"pass", v->pass}, {"limit_deg", v->limit_deg}, {"estimator", v->estimator},
-            {"misalignment_deg", opt(v->misalignment_deg)}};
+            {"misalignment_deg", opt(v->misalignment_deg)}, {"reason", v->reason}};
+}
+
+json fixture_offset(const db::FixtureOffset& o) {
+    return {{"id", o.id},
+            {"offset_deg", o.offset_deg},
+            {"uncertainty_deg", o.uncertainty_deg},
+            {"measured_utc", o.measured_utc},
+            {"age_days", o.age_days},
+            {"run_id", opt_id(o.run_id)},
+            {"partner_run_id", opt_id(o.partner_run_id)},
+            {"devices", o.devices},
+            {"chi2", opt(o.chi2)},
+            {"dof", o.dof ? json(*o.dof) : json(nullptr)},
+            {"p_value", opt(o.p_value)},
+            {"consistent", opt_bool(o.consistent)}};
 }
 
 json progress(const Progress& p) {
@@ -138,7 +172,7 @@ std::string device_history(const std::string& serial, const db::Page& page, cons
             .field("judged", h.sweep.judged)
             .key("estimates")
             .begin_array();
-        for (const auto& e : in_paper_order(h.estimates))  // as estimate() shows one (no result: history lists, a run shows)
+        for (const auto& e : in_paper_order(h.estimates)) {  // as estimate() shows one (no result: history lists, a run shows)
             w.begin_object()
                 .field("estimator", e.estimator)
                 .field("ok", e.ok)
@@ -146,7 +180,15 @@ std::string device_history(const std::string& serial, const db::Page& page, cons
                 .field("uncertainty_deg", e.uncertainty_deg)
                 .field("offset_v", e.offset_v)
                 .field("sensitivity_v_per_g", e.sensitivity_v_per_g)
+                .field("informative", e.informative)
+                .key("flags")
+                .begin_array();
+            for (const auto& f : flag_list(e.flags)) w.value(f.get<std::string>());
+            w.end_array()
+                .field("fixture_offset_applied_deg", e.fixture_offset_deg)
+                .field("fixture_offset_id", e.fixture_offset_id)
                 .end_object();
+        }
         w.end_array().key("verdict");
         if (const auto& v = h.verdict)  // as verdict() shows one
             w.begin_object()
@@ -154,6 +196,7 @@ std::string device_history(const std::string& serial, const db::Page& page, cons
                 .field("limit_deg", v->limit_deg)
                 .field("estimator", v->estimator)
                 .field("misalignment_deg", v->misalignment_deg)
+                .field("reason", v->reason)
                 .end_object();
         else
             w.null();

@@ -19,6 +19,7 @@ namespace tiltbench::daemon::mappers {
 std::vector<db::EstimateRow> in_paper_order(std::vector<db::EstimateRow> rows);
 nlohmann::json estimate(const db::EstimateRow& e);
 nlohmann::json verdict(const std::optional<db::Verdict>& v);
+nlohmann::json fixture_offset(const db::FixtureOffset& o);
 nlohmann::json progress(const Progress& p);
 nlohmann::json prompt(const drv::Prompt& p, std::optional<double> angle_deg);
 nlohmann::json sweep(const db::SweepRow& s, const std::vector<db::EstimateRow>& estimates, const std::optional<db::Verdict>& v);

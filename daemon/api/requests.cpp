@@ -193,10 +193,10 @@ bool id_param(const Query& query, const char* key, std::int64_t& id, std::string
 
 Parsed<LotQuery> lot_query(const Query& query) {
     LotQuery q;
-    q.estimators.assign(std::begin(est::kEstimatorNames), std::end(est::kEstimatorNames));
+    q.estimators.assign(std::begin(est::kResultNames), std::end(est::kResultNames));
     if (const auto e = query("estimator")) {
         bool known = false;
-        for (const char* name : est::kEstimatorNames) known = known || *e == name;
+        for (const char* name : est::kResultNames) known = known || *e == name;
         if (!known)
             return refuse<LotQuery>("unknown estimator '" + e->substr(0, kMaxQueryValueBytes) + "' (one of " +
                                     joined(q.estimators) + ")");

@@ -44,8 +44,9 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0, 100000))
         ->capture_default_str();
     analyze->add_option("--seed", rq.suite.bootstrap.seed, "Bootstrap seed")->capture_default_str();
-    analyze->add_option("--window", rq.suite.derivative.window_points, "Savitzky-Golay window, odd number of points")
-        ->check(CLI::Range(3, 1001))
+    analyze->add_option("--window-deg", rq.suite.derivative.window_deg,
+                        "Savitzky-Golay window of the derivative methods, its full span in deg")
+        ->check(CLI::Range(0.01, 90.0))
         ->capture_default_str();
     analyze->add_option("--poly-order", rq.suite.derivative.polynomial_order, "Savitzky-Golay polynomial order")
         ->check(CLI::Range(1, 4))
@@ -99,6 +100,8 @@ int main(int argc, char** argv) {
     };
     auto* station_cmd = app.add_subcommand("station", "The station's drivers and their state (tiltbenchd)");
     remote_options(station_cmd);
+    auto* fixture_cmd = app.add_subcommand("fixture", "The fixture's zero offset from reversal pairs: current, age, history");
+    remote_options(fixture_cmd);
     auto* sweep = app.add_subcommand("sweep", "Start and steer sweeps on tiltbenchd");
     sweep->require_subcommand(1);
     auto* start = sweep->add_subcommand("start", "Start a sweep of up to 8 devices, one per DUT slot");
@@ -219,6 +222,7 @@ int main(int argc, char** argv) {
     if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
     if (*simulate) return daemon::cmd_simulate(sim, std::cout, std::cerr);
     if (*station_cmd) rem.command = "station";
+    if (*fixture_cmd) rem.command = "fixture";
     if (*start) {
         rem.command = "sweep start";
         if (!rem.follow && !no_follow) rem.follow = isatty(STDOUT_FILENO);

@@ -60,11 +60,27 @@ std::string text_of(const json& j, const char* key) {
 
 std::string verdict_text(const json& v) {
     if (!v.is_object()) return "no verdict";
+    if (!v["misalignment_deg"].is_number())  // nothing to judge: not passed, and why
+        return "FAIL (" + v.value("estimator", "") + " has no value: " +
+               (text_of(v, "reason").empty() ? std::string("it could not run") : text_of(v, "reason")) + "; limit " +
+               num(v["limit_deg"], "%.3f") + " deg)";
     char buf[160];
     std::snprintf(buf, sizeof buf, "%s (%s |E| %s %s limit %s deg)", v.value("pass", false) ? "PASS" : "FAIL",
                   v.value("estimator", "").c_str(), num(v["misalignment_deg"].is_number() ? json(std::fabs(v["misalignment_deg"].get<double>())) : json(nullptr), "%.4f").c_str(),
                   v.value("pass", false) ? "<=" : ">", num(v["limit_deg"], "%.3f").c_str());
     return buf;
+}
+
+// The fixture's current zero offset, its age and whether sweeps apply it.
+std::string fixture_offset_line(const json& f) {
+    const auto& cur = f.value("current", json(nullptr));
+    const std::string use = f.value("apply", false) ? "applied to single-orientation sweeps" : "not applied (fixture_offset.apply is off)";
+    if (!cur.is_object()) return "fixture offset: never measured by a consistent reversal pair; " + use;
+    return "fixture offset " + num(cur["offset_deg"], "%+.4f") + " +/- " + num(cur["uncertainty_deg"], "%.4f") + " deg, measured " +
+           text_of(cur, "measured_utc") + " (" + num(cur["age_days"], "%.1f") + " days ago" +
+           (cur.value("stale", false) ? ", older than the " + num(f["max_age_days"], "%.0f") + " days allowed: not applied" : "") +
+           ") by runs " + (cur["partner_run_id"].is_number() ? std::to_string(cur["partner_run_id"].get<long long>()) : "?") + "+" +
+           (cur["run_id"].is_number() ? std::to_string(cur["run_id"].get<long long>()) : "?") + "; " + use;
 }
 
 std::string query(std::initializer_list<std::pair<const char*, std::string>> params) {
@@ -101,13 +117,19 @@ void remote::print_run(const json& run, std::ostream& out) {
         const std::string judge = s["verdict"].is_object() ? s["verdict"].value("estimator", "") : "";
         for (const auto& e : judging_first(s)) {
             const auto& r = e.value("result", json::object());
-            const std::string name = e.value("estimator", "") + (e.value("estimator", "") == judge ? " (judged)" : "");
+            std::string name = e.value("estimator", "") + (e.value("estimator", "") == judge ? " (judged)" : "");
+            std::string tail = e.value("ok", false) ? "" : "could not run: " + text_of(r, "error");
+            if (e["informative"].is_boolean() && !e["informative"].get<bool>()) tail = "uninformative (u(E) no better than a guess over its zone)";
+            for (const auto& f : e.value("flags", json::array()))
+                if (f.is_string() && f.get<std::string>() != "uninformative") tail += (tail.empty() ? "" : "; ") + f.get<std::string>();
+            if (e["fixture_offset_applied_deg"].is_number())
+                tail += (tail.empty() ? "" : "; ") + std::string("fixture offset ") + num(e["fixture_offset_applied_deg"], "%+.4f") +
+                        " deg applied";
             std::snprintf(buf, sizeof buf, row, s.value("device", "").c_str(), name.c_str(),
                           num(e["misalignment_deg"], "%+.4f").c_str(), num(e["uncertainty_deg"], "%.4f").c_str(),
                           num(e.value("offset_v", json(nullptr)), "%.5f").c_str(),
                           num(e.value("sensitivity_v_per_g", json(nullptr)), "%.5f").c_str(),
-                          num(r.is_object() ? r.value("crb_deg", json(nullptr)) : json(nullptr), "%.4f").c_str(),
-                          e.value("ok", false) ? "" : ("could not run: " + text_of(r, "error")).c_str());
+                          num(r.is_object() ? r.value("crb_deg", json(nullptr)) : json(nullptr), "%.4f").c_str(), tail.c_str());
             out << buf;
             if (r.is_object() && r.contains("notes") && r["notes"].is_array())
                 for (const auto& n : r["notes"])
@@ -143,7 +165,29 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
                     out << "    " << (c.value("ok", false) ? "ok  " : "FAIL") << " " << c.value("name", "") << ": "
                         << c.value("detail", "") << "\n";
             }
+            out << "  " << fixture_offset_line(j.value("fixture_offset", json::object())) << "\n";
             if (!j.value("last_error", "").empty()) out << "  last error: " << j.value("last_error", "") << "\n";
+        });
+    }
+    if (cmd == "fixture") {
+        return emit(c.call("GET", "/api/v1/fixture"), [&](const json& j) {
+            out << "fixture " << text_of(j, "name") << ": " << fixture_offset_line(j) << "\n";
+            char buf[400];
+            const char* row = "%-24s %10s %9s %8s %5s %8s %7s %9s  %s\n";
+            std::snprintf(buf, sizeof buf, row, "measured", "f deg", "u(f) deg", "age d", "runs", "devices", "chi2", "p", "pair");
+            out << buf;
+            for (const auto& o : j.value("history", json::array())) {
+                const std::string runs = o["run_id"].is_number() ? std::to_string(o["partner_run_id"].is_number() ? o["partner_run_id"].get<long long>() : 0) + "+" +
+                                                                       std::to_string(o["run_id"].get<long long>())
+                                                                 : "-";
+                const auto& ok = o["consistent"];
+                std::snprintf(buf, sizeof buf, row, text_of(o, "measured_utc").c_str(), num(o["offset_deg"], "%+.4f").c_str(),
+                              num(o["uncertainty_deg"], "%.4f").c_str(), num(o["age_days"], "%.1f").c_str(), runs.c_str(),
+                              std::to_string(o.value("devices", 1)).c_str(), num(o["chi2"], "%.2f").c_str(),
+                              num(o["p_value"], "%.3g").c_str(),
+                              ok.is_boolean() ? (ok.get<bool>() ? "consistent" : "INCONSISTENT: not used") : "untested");
+                out << buf;
+            }
         });
     }
     if (cmd == "sweep start") {
@@ -340,13 +384,16 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             }
             char buf[400];
             const char* row = "%-26s %7s %9s %9s %9s %9s %9s %9s  %s\n";
+            if (text_of(sp, "estimator") == est::kReversal)
+                out << "(reversal: each device's pair; the methods' rows: its latest sweep as measured, at that sweep's "
+                       "orientation)\n";
             std::snprintf(buf, sizeof buf, row, "estimator", "devices", "mean", "stddev", "median", "MAD", "min", "max",
                           "outliers (modified z > 3.5, lots of 5+)");
             out << buf;
             // The judging estimator first, then the paper's order.
             std::vector<std::string> order;
             if (!text_of(sp, "estimator").empty()) order.push_back(text_of(sp, "estimator"));
-            for (const char* name : est::kEstimatorNames)
+            for (const char* name : est::kResultNames)
                 if (name != text_of(sp, "estimator")) order.push_back(name);
             for (const auto& name : order) {
                 if (!j["estimators"].contains(name)) continue;

@@ -11,6 +11,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
+#include "run.hpp"
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/prompt.hpp"
@@ -101,33 +102,6 @@ Bench Bench::build(const config::Station& s, drv::Clock& clock, std::vector<std:
     if (auto* f = dynamic_cast<drv::PromptFixture*>(b.fixture.get()); f && b.inclinometer) f->attach(b.inclinometer.get(), nullptr);
     return b;
 }
-
-// One DUT of a run: its sweep, and the slot of the station it sits in.
-struct Engine::Run {
-    struct Member {
-        std::int64_t sweep = 0;
-        std::string serial;
-        std::size_t dut = 0;  // index in station_.duts
-        bool analysed = false;
-        bool failed = false;
-    };
-    std::int64_t id = 0;
-    std::string profile_name;
-    std::vector<double> angles_deg;  // the plan; empty when only the analysis remains
-    int points_total = 0;
-    std::vector<Member> members;
-    std::string part_number;
-    bool judged = true;  // false: started with "verdict": false
-    std::optional<std::int64_t> partner_run;
-    int orientation_deg = 0;  // how the devices are mounted on the plate
-    int next_seq = 0;
-    double ran_s = 0;  // time spent running since it began (or was continued after a restart) or last timed out; pauses not counted
-    std::vector<std::int64_t> sweep_ids() const {
-        std::vector<std::int64_t> v;
-        for (const auto& m : members) v.push_back(m.sweep);
-        return v;
-    }
-};
 
 Engine::Engine(const config::Station& station, Bench& bench, db::Store& store, drv::Clock& clock, std::string version)
     : station_(station), bench_(bench), store_(store), clock_(clock), version_(std::move(version)) {
@@ -819,106 +793,6 @@ std::vector<db::PointRow> Engine::sample_point(int seq, double target_deg, const
         rows.push_back({m.sweep, seq, target_deg, a_sum / n, stddev(a_sum, a_sq), sum[c] / n, stddev(sum[c], sum_sq[c]), n, ""});
     }
     return rows;
-}
-
-Engine::Step Engine::analyse() {
-    set_state(State::analysing);
-    Run& run = *run_;
-    for (std::size_t i = 0; i < run.members.size(); ++i) {
-        if (run.members[i].analysed || run.members[i].failed) continue;
-        const auto step = with_retries("the analysis of sweep " + std::to_string(run.members[i].sweep),
-                                       [&] { analyse_sweep(i); });
-        if (step != Step::done) return step;  // paused: resume analyses what is left
-    }
-    bool any_failed = false;
-    for (const auto& m : run.members) any_failed = any_failed || m.failed;
-    set_state(any_failed ? State::failed : State::completed, any_failed ? "a sweep could not be analysed" : "");
-    return Step::done;
-}
-
-// The estimates and verdict of one sweep from its stored points, stored in
-// one transaction. Idempotent: a repeat after a fault stores the same.
-void Engine::analyse_sweep(std::size_t member) {
-    Run& run = *run_;
-    auto& m = run.members[member];
-    const auto pts = store_.points(m.sweep);
-    est::Channel ch;
-    ch.nominal_phase_deg = station_.duts[m.dut].nominal_phase_deg;
-    for (const auto& p : pts) {
-        ch.angle_deg.push_back(p.angle_deg);
-        ch.output_v.push_back(p.output_v);
-        ch.output_std_v.push_back(std::max(p.output_std_v, 1e-12));
-        ch.sample_count.push_back(p.samples);
-    }
-    const auto fail_data = [&](const std::string& why) {
-        store_.set_status(m.sweep, db::SweepStatus::failed, "the data cannot be analysed: " + why);
-        m.failed = true;
-    };
-    const auto prepared = est::prepare_sweep(ch);
-    if (!prepared.sweep) return fail_data(prepared.error.message);
-    est::ChannelAnalysis a;
-    try {
-        a = est::analyze_channel(*prepared.sweep);
-    } catch (const std::exception& e) {  // pure and deterministic: a retry would fail the same
-        return fail_data(std::string("the analysis threw: ") + e.what());
-    }
-    if (a.input_error) return fail_data(a.input_error->message);
-    std::vector<db::EstimateRow> rows;
-    for (const auto& e : a.estimates) {
-        db::EstimateRow r;
-        r.estimator = e.estimator;
-        r.ok = e.ok;
-        if (e.ok) r.misalignment_deg = e.misalignment_deg;
-        if (e.ok && std::isfinite(e.uncertainty_deg)) r.uncertainty_deg = e.uncertainty_deg;
-        if (e.ok && e.offset_v && std::isfinite(*e.offset_v)) r.offset_v = e.offset_v;
-        if (e.ok && e.sensitivity_v_per_g && std::isfinite(*e.sensitivity_v_per_g)) r.sensitivity_v_per_g = e.sensitivity_v_per_g;
-        auto j = estimate_json(e);
-        j["noise_v"] = a.noise_v;
-        j["crb_deg"] = a.crb.crb_deg;
-        r.result_json = json_text(j);
-        rows.push_back(std::move(r));
-    }
-    std::optional<db::Verdict> verdict;
-    if (const auto* limit = run.judged ? station_.limit(run.part_number) : nullptr) {
-        const auto* judged = a.find(limit->estimator);
-        db::Verdict v{false, limit->max_abs_misalignment_deg, limit->estimator, std::nullopt};
-        if (judged && judged->ok) {
-            v.misalignment_deg = judged->misalignment_deg;
-            v.pass = std::fabs(judged->misalignment_deg) <= limit->max_abs_misalignment_deg;
-        }
-        verdict = v;
-    }
-    // Reversal: the same device in the partner run, turned 180°.
-    std::optional<db::Store::OffsetRecord> offset;
-    if (run.partner_run) {
-        const auto here = store_.sweep(m.sweep);
-        for (const auto& other : store_.sweeps_of_run(*run.partner_run)) {
-            if (!here.partner_sweep_id || other.id != *here.partner_sweep_id) continue;
-            const auto* mine = a.find(est::kSineFit);
-            std::optional<db::EstimateRow> theirs;
-            for (const auto& r : store_.estimates(other.id))
-                if (r.estimator == est::kSineFit && r.ok && r.misalignment_deg && r.uncertainty_deg) theirs = r;
-            if (!mine || !mine->ok || !theirs) break;
-            // E₁ is the 0° (or 90°) orientation.
-            const bool first = here.orientation_deg < other.orientation_deg;
-            const double e1 = first ? mine->misalignment_deg : *theirs->misalignment_deg;
-            const double u1 = first ? mine->uncertainty_deg : *theirs->uncertainty_deg;
-            const double e2 = first ? *theirs->misalignment_deg : mine->misalignment_deg;
-            const double u2 = first ? *theirs->uncertainty_deg : mine->uncertainty_deg;
-            const auto rv = est::combine_reversal(e1, u1, e2, u2);
-            nlohmann::json j = {{"partner_sweep_id", other.id},
-                                {"device_misalignment_deg", rv.device_misalignment_deg},
-                                {"device_uncertainty_deg", rv.device_uncertainty_deg},
-                                {"fixture_offset_deg", rv.fixture_offset_deg},
-                                {"fixture_uncertainty_deg", rv.fixture_uncertainty_deg}};
-            rows.push_back({"reversal", true, rv.device_misalignment_deg, rv.device_uncertainty_deg, json_text(j), std::nullopt, std::nullopt});
-            const auto fixture = store_.ensure_fixture(store_.ensure_station(station_.name), station_.fixture_name);
-            offset = db::Store::OffsetRecord{fixture, rv.fixture_offset_deg, rv.fixture_uncertainty_deg, other.id};
-            break;
-        }
-    }
-    store_.complete_sweep(m.sweep, rows, verdict, "", offset);
-    m.analysed = true;
 }
 
 }  // namespace tiltbench::daemon

@@ -275,6 +275,8 @@ void Store::lot_members(const std::string& lot, const DateRange& range, LotMembe
     static const char* kEarlierTail =
         "SELECT d.serial, s.id FROM members m JOIN devices d ON d.id = m.device_id "
         "CROSS JOIN sweeps s ON s.device_id = m.device_id AND s.status = 'completed' AND s.id <> m.sweep_id "
+        // The other half of its reversal pair is part of the result, not a retest.
+        "AND s.id IS NOT (SELECT p.partner_sweep_id FROM sweeps p WHERE p.id = m.sweep_id) "
         "JOIN runs r ON r.id = s.run_id WHERE r.lot_id = ?1 AND (?2 = '' OR s.started_utc >= ?2) "
         "AND (?3 = '' OR s.started_utc <= ?3) ORDER BY d.serial, s.started_utc DESC, s.id DESC";
     // The statements are cached by their text's address: one string each, made once.
@@ -341,12 +343,13 @@ Judging judging_of(const std::vector<Member>& members) {
     return j;
 }
 
-// The judged members' E by the judging estimator (ok estimates only).
-std::vector<double> judged_values(const std::vector<Member>& members, const std::string& estimator) {
+// The judged members' E: the value each verdict judged (a device judged by
+// its reversal pair beside one judged by a single sweep); none from a
+// verdict that had no value to judge.
+std::vector<double> judged_values(const std::vector<Member>& members) {
     std::vector<double> e;
     for (const auto& m : members)
-        if (m.verdict)
-            if (const auto* x = m.estimate(estimator); x && x->ok && x->misalignment_deg) e.push_back(*x->misalignment_deg);
+        if (m.verdict && m.verdict->misalignment_deg) e.push_back(*m.verdict->misalignment_deg);
     return e;
 }
 
@@ -414,7 +417,7 @@ LotStatistics Store::lot_statistics(const std::string& lot, const std::vector<st
     out.judged = j.judged;
     out.passed = j.passed;
     if (j.judged > 0) out.yield = static_cast<double>(j.passed) / j.judged;
-    out.cpk = cpk_of(judged_values(data.members, j.estimator), j.limit_deg);
+    out.cpk = cpk_of(judged_values(data.members), j.limit_deg);
     for (const auto& m : data.members) {
         if (!m.verdict) out.unjudged.push_back(m.serial);
         else if (!m.verdict->pass) out.failures.push_back({m.serial, m.sweep_id, m.verdict->misalignment_deg});
@@ -465,7 +468,7 @@ std::vector<LotTrend> Store::part_trend(const std::string& part_number, const Da
             t.passed = j.passed;
             t.limit_deg = j.limit_deg;
             if (j.judged > 0) t.yield = static_cast<double>(j.passed) / j.judged;
-            const auto e = judged_values(members, j.estimator);
+            const auto e = judged_values(members);
             if (!e.empty()) {
                 const auto m = moments(e);
                 t.mean_deg = m.mean;
@@ -513,38 +516,94 @@ std::vector<LotDeviceRow> Store::lot_devices(const std::string& lot, const std::
 
 // ---- fixtures, verdicts, estimates ------------------------------------------------------------
 
+namespace {
+constexpr const char* kFixtureOffsetColumns =
+    "SELECT id, fixture_id, offset_deg, uncertainty_deg, measured_utc, COALESCE(sweep_id, 0), COALESCE(partner_sweep_id, 0), "
+    "run_id, partner_run_id, COALESCE(devices, 1), chi2, dof, p_value, consistent, "
+    "COALESCE(julianday('now') - julianday(measured_utc), 0) FROM fixture_offsets ";
+FixtureOffset fixture_offset_row(const sql::Row& c) {
+    FixtureOffset o;
+    o.id = c.i64(0);
+    o.fixture_id = c.i64(1);
+    o.offset_deg = c.real(2);
+    o.uncertainty_deg = c.real(3);
+    o.measured_utc = c.text(4);
+    o.sweep_id = c.i64(5);
+    o.partner_sweep_id = c.i64(6);
+    o.run_id = c.opt_i64(7);
+    o.partner_run_id = c.opt_i64(8);
+    o.devices = c.i32(9);
+    o.chi2 = c.opt_real(10);
+    o.dof = c.opt_i32(11);
+    o.p_value = c.opt_real(12);
+    if (!c.null(13)) o.consistent = c.flag(13);
+    o.age_days = c.real(14);
+    return o;
+}
+}  // namespace
+
 std::vector<FixtureOffset> Store::fixture_offsets(std::int64_t fixture_id) {
+    static const std::string q = std::string(kFixtureOffsetColumns) + "WHERE fixture_id = ?1 ORDER BY measured_utc, id";
     std::vector<FixtureOffset> out;
-    each("SELECT offset_deg, uncertainty_deg, measured_utc, COALESCE(sweep_id, 0), COALESCE(partner_sweep_id, 0) "
-         "FROM fixture_offsets WHERE fixture_id = ?1 ORDER BY measured_utc, id",
-         "read the offsets of fixture " + std::to_string(fixture_id),
-         [&](const sql::Row& c) { out.push_back({c.real(0), c.real(1), c.text(2), c.i64(3), c.i64(4)}); }, fixture_id);
+    each(q.c_str(), "read the offsets of fixture " + std::to_string(fixture_id),
+         [&](const sql::Row& c) { out.push_back(fixture_offset_row(c)); }, fixture_id);
+    return out;
+}
+
+std::optional<FixtureOffset> Store::current_fixture_offset(std::int64_t fixture_id) {
+    static const std::string q = std::string(kFixtureOffsetColumns) +
+                                 "WHERE fixture_id = ?1 AND COALESCE(consistent, 1) = 1 ORDER BY measured_utc DESC, id DESC LIMIT 1";
+    std::optional<FixtureOffset> out;
+    first(q.c_str(), "read the offset of fixture " + std::to_string(fixture_id),
+          [&](const sql::Row& c) { out = fixture_offset_row(c); }, fixture_id);
+    return out;
+}
+
+std::optional<std::int64_t> Store::find_fixture(const std::string& station, const std::string& name) {
+    std::optional<std::int64_t> out;
+    first("SELECT f.id FROM fixtures f JOIN stations s ON s.id = f.station_id WHERE s.name = ?1 AND f.name = ?2",
+          "find fixture " + name, [&](const sql::Row& c) { out = c.i64(0); }, station, name);
     return out;
 }
 
 std::optional<Verdict> Store::verdict(std::int64_t sweep_id) {
     std::optional<Verdict> out;
-    first("SELECT pass, limit_deg, estimator, misalignment_deg FROM verdicts WHERE sweep_id = ?1",
+    first("SELECT pass, limit_deg, estimator, misalignment_deg, reason FROM verdicts WHERE sweep_id = ?1",
           "read the verdict of sweep " + std::to_string(sweep_id),
-          [&](const sql::Row& c) { out = Verdict{c.flag(0), c.real(1), c.text(2), c.opt_real(3)}; }, sweep_id);
+          [&](const sql::Row& c) { out = Verdict{c.flag(0), c.real(1), c.text(2), c.opt_real(3), c.text(4)}; }, sweep_id);
     return out;
 }
 
 std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id, bool with_json) {
     std::vector<EstimateRow> out;
     const auto row = [&](const sql::Row& c) {
-        out.push_back({c.text(0), c.flag(1), c.opt_real(2), c.opt_real(3), c.text(4), c.opt_real(5), c.opt_real(6)});
+        EstimateRow e{c.text(0), c.flag(1), c.opt_real(2), c.opt_real(3), c.text(4), c.opt_real(5), c.opt_real(6)};
+        if (!c.null(7)) e.informative = c.flag(7);
+        e.flags = c.text(8);
+        e.fixture_offset_id = c.opt_i64(9);
+        e.fixture_offset_deg = c.opt_real(10);
+        out.push_back(std::move(e));
     };
     const std::string what = "read the estimates of sweep " + std::to_string(sweep_id);
     if (with_json)
-        each("SELECT estimator, ok, misalignment_deg, uncertainty_deg, result_json, offset_v, sensitivity_v_per_g "
-             "FROM estimates WHERE sweep_id = ?1 ORDER BY estimator",
+        each("SELECT estimator, ok, misalignment_deg, uncertainty_deg, result_json, offset_v, sensitivity_v_per_g, "
+             "informative, flags, fixture_offset_id, fixture_offset_deg FROM estimates WHERE sweep_id = ?1 ORDER BY estimator",
              what, row, sweep_id);
     else
-        each("SELECT estimator, ok, misalignment_deg, uncertainty_deg, '', offset_v, sensitivity_v_per_g "
-             "FROM estimates WHERE sweep_id = ?1 ORDER BY estimator",
+        each("SELECT estimator, ok, misalignment_deg, uncertainty_deg, '', offset_v, sensitivity_v_per_g, "
+             "informative, flags, fixture_offset_id, fixture_offset_deg FROM estimates WHERE sweep_id = ?1 ORDER BY estimator",
              what, row, sweep_id);
     return out;
+}
+
+bool EstimateRow::has_flag(const std::string& f) const {
+    std::size_t i = 0;
+    while (i < flags.size()) {
+        const std::size_t j = std::min(flags.find(' ', i), flags.size());
+        if (flags.compare(i, j - i, f) == 0 && j - i == f.size()) return true;
+        i = j + 1;
+    }
+    return false;
 }
 
 // ---- the audit log ------------------------------------------------------------------------------

@@ -448,35 +448,56 @@ std::vector<PointRow> Store::points(std::int64_t sweep_id) {
 }
 
 void Store::complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>& estimates,
-                           const std::optional<Verdict>& verdict, const std::string& finished_utc,
-                           const std::optional<OffsetRecord>& offset) {
-    const std::string what = "store the estimates of sweep " + std::to_string(sweep_id);
-    for (const auto& e : estimates) check_text("estimator name", e.estimator);
-    if (verdict) check_text("verdict estimator", verdict->estimator);
-    if (offset) {
-        check_finite("fixture offset", offset->offset_deg);
-        check_finite("fixture offset uncertainty", offset->uncertainty_deg);
+                           const std::optional<Verdict>& verdict, const std::string& finished_utc) {
+    complete_sweeps({{sweep_id, estimates, verdict}}, std::nullopt, finished_utc);
+}
+
+void Store::complete_sweeps(const std::vector<SweepCompletion>& sweeps, const std::optional<FixtureOffset>& pair_offset,
+                            const std::string& finished_utc) {
+    std::string ids;
+    for (const auto& c : sweeps) {
+        ids += (ids.empty() ? "" : ", ") + std::to_string(c.sweep_id);
+        for (const auto& e : c.estimates) {
+            check_text("estimator name", e.estimator);
+            check_text("estimate flags", e.flags, true);
+        }
+        if (c.verdict) {
+            check_text("verdict estimator", c.verdict->estimator);
+        }
     }
-    transaction(what, [&] {
-        // Append-only: a sweep is analysed once (a failed attempt rolled back left nothing).
-        if (first("SELECT 1 FROM estimates WHERE sweep_id = ?1 LIMIT 1", what, [](const sql::Row&) {}, sweep_id))
-            throw StoreError("sweep " + std::to_string(sweep_id) + " is analysed already; its estimates are kept as stored");
+    if (pair_offset) {
+        check_finite("fixture offset", pair_offset->offset_deg);
+        check_finite("fixture offset uncertainty", pair_offset->uncertainty_deg);
+    }
+    transaction(std::string(sweeps.size() == 1 ? "store the estimates of sweep " : "store the estimates of sweeps ") + ids, [&] {
         const std::string now = when(finished_utc);
-        if (offset) insert_fixture_offset(offset->fixture_id, offset->offset_deg, offset->uncertainty_deg, sweep_id,
-                                          offset->partner_sweep_id, now);
-        for (const auto& e : estimates)
-            execute("INSERT INTO estimates(sweep_id, estimator, ok, misalignment_deg, uncertainty_deg, result_json, offset_v, "
-                    "sensitivity_v_per_g) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
-                    what + ": " + e.estimator, sweep_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg,
-                    e.result_json, e.offset_v, e.sensitivity_v_per_g);
-        if (verdict)
-            execute("INSERT INTO verdicts(sweep_id, pass, limit_deg, estimator, misalignment_deg, decided_utc) "
-                    "VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-                    what + ": verdict", sweep_id, verdict->pass, verdict->limit_deg, verdict->estimator,
-                    verdict->misalignment_deg, now);
-        if (execute("UPDATE sweeps SET status = 'completed', reason = '', finished_utc = ?2 WHERE id = ?1", what, sweep_id, now) != 1)
-            throw NotFound("no sweep " + std::to_string(sweep_id));
+        std::optional<std::int64_t> offset_id;
+        if (pair_offset) offset_id = insert_fixture_offset(*pair_offset, now);
+        for (const auto& c : sweeps) insert_completion(c, now);
     });
+}
+
+// Inside a transaction: one sweep's estimates and verdict, and its status.
+void Store::insert_completion(const SweepCompletion& c, const std::string& now) {
+    const std::string what = "store the estimates of sweep " + std::to_string(c.sweep_id);
+    // Append-only: a sweep is analysed once (a failed attempt rolled back left nothing).
+    if (first("SELECT 1 FROM estimates WHERE sweep_id = ?1 LIMIT 1", what, [](const sql::Row&) {}, c.sweep_id))
+        throw StoreError("sweep " + std::to_string(c.sweep_id) + " is analysed already; its estimates are kept as stored");
+    for (const auto& e : c.estimates)
+        execute("INSERT INTO estimates(sweep_id, estimator, ok, misalignment_deg, uncertainty_deg, result_json, offset_v, "
+                "sensitivity_v_per_g, informative, flags, fixture_offset_id, fixture_offset_deg) "
+                "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
+                what + ": " + e.estimator, c.sweep_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg,
+                e.result_json, e.offset_v, e.sensitivity_v_per_g, e.informative, e.flags, e.fixture_offset_id,
+                e.fixture_offset_deg);
+    if (c.verdict)
+        execute("INSERT INTO verdicts(sweep_id, pass, limit_deg, estimator, misalignment_deg, decided_utc, reason) "
+                "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                what + ": verdict", c.sweep_id, c.verdict->pass, c.verdict->limit_deg, c.verdict->estimator,
+                c.verdict->misalignment_deg, now, c.verdict->reason.substr(0, 4 * kMaxTextBytes));
+    if (execute("UPDATE sweeps SET status = 'completed', reason = '', finished_utc = ?2 WHERE id = ?1", what, c.sweep_id,
+                now) != 1)
+        throw NotFound("no sweep " + std::to_string(c.sweep_id));
 }
 
 void Store::set_status(std::int64_t sweep_id, SweepStatus status, const std::string& reason, const std::string& when_utc) {
@@ -520,26 +541,33 @@ std::vector<SweepRow> Store::sweeps_with_status(SweepStatus status) {
     return out;
 }
 
-void Store::record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
-                                  std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& when_utc) {
-    check_finite("fixture offset", offset_deg);
-    check_finite("fixture offset uncertainty", uncertainty_deg);
-    transaction("record the zero offset of fixture " + std::to_string(fixture_id), [&] {
-        insert_fixture_offset(fixture_id, offset_deg, uncertainty_deg, sweep_id, partner_sweep_id, when(when_utc));
-    });
+std::int64_t Store::record_fixture_offset(const FixtureOffset& o) {
+    check_finite("fixture offset", o.offset_deg);
+    check_finite("fixture offset uncertainty", o.uncertainty_deg);
+    std::int64_t id = 0;
+    transaction("record the zero offset of fixture " + std::to_string(o.fixture_id),
+                [&] { id = insert_fixture_offset(o, when(o.measured_utc)); });
+    return id;
 }
 
-// Inside a transaction: the latest on the fixture (which must exist), then the history.
-void Store::insert_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
-                                  std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& now) {
-    const std::string what = "record the zero offset of fixture " + std::to_string(fixture_id);
-    if (execute("UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 "
+// Inside a transaction: the history, then (unless the pair was found
+// inconsistent) the fixture's current offset. The fixture must exist.
+std::int64_t Store::insert_fixture_offset(const FixtureOffset& o, const std::string& now) {
+    const std::string what = "record the zero offset of fixture " + std::to_string(o.fixture_id);
+    const auto zero_null = [](std::int64_t id) { return id ? std::optional<std::int64_t>(id) : std::nullopt; };
+    if (!first("SELECT 1 FROM fixtures WHERE id = ?1", what, [](const sql::Row&) {}, o.fixture_id))
+        throw NotFound("no fixture " + std::to_string(o.fixture_id));
+    execute("INSERT INTO fixture_offsets(fixture_id, offset_deg, uncertainty_deg, measured_utc, sweep_id, partner_sweep_id, "
+            "run_id, partner_run_id, devices, chi2, dof, p_value, consistent) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+            what, o.fixture_id, o.offset_deg, o.uncertainty_deg, now, zero_null(o.sweep_id), zero_null(o.partner_sweep_id),
+            o.run_id, o.partner_run_id, o.devices, o.chi2, o.dof, o.p_value, o.consistent);
+    const std::int64_t id = sqlite3_last_insert_rowid(db_);
+    if (o.consistent.value_or(true))
+        execute("UPDATE fixtures SET zero_offset_deg = ?2, zero_offset_uncertainty_deg = ?3, zero_offset_utc = ?4 "
                 "WHERE id = ?1",
-                what, fixture_id, offset_deg, uncertainty_deg, now) != 1)
-        throw NotFound("no fixture " + std::to_string(fixture_id));
-    execute("INSERT INTO fixture_offsets(fixture_id, offset_deg, uncertainty_deg, measured_utc, sweep_id, partner_sweep_id) "
-            "VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-            what, fixture_id, offset_deg, uncertainty_deg, now, sweep_id, partner_sweep_id);
+                what, o.fixture_id, o.offset_deg, o.uncertainty_deg, now);
+    return id;
 }
 
 // ---- the audit log ----------------------------------------------------------------------------

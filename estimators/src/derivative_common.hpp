@@ -179,6 +179,16 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
     e.ok = true;
     e.misalignment_deg = h.misalignment_deg;
     e.uncertainty_deg = h.uncertainty_deg;
+    // The zone E was looked for in: E = nominal − found, found within it.
+    double from = kNaN, to = kNaN;
+    for (const auto& v : h.values) {
+        if (v.name == "zone_from_deg") from = v.value;
+        if (v.name == "zone_to_deg") to = v.value;
+    }
+    if (std::isfinite(from) && std::isfinite(to)) {
+        e.zone_half_width_deg = 0.5 * (to - from);
+        e.uninformed_u_deg = e.zone_half_width_deg / kSqrt3;  // one feature anywhere in the zone
+    }
     std::string buf;
     buf = strformat("headline from the %s near %+.1f deg", h.feature.c_str(), h.near_deg);
     e.notes.push_back(buf);

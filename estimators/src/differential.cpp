@@ -19,16 +19,16 @@ constexpr int kBisectionSteps = 64;
 // Windows whose offsets agree to this fraction of their span share weights.
 constexpr double kSameSpacingRelative = 1e-12;
 
-// Savitzky–Golay weights at sample i: the least-squares polynomial of
-// order p in x = θ − θᵢ over the window centred on i, differentiated `deriv`
+// Savitzky–Golay weights at sample i over the window [lo, hi]: the
+// least-squares polynomial of order p in x = θ − θᵢ, differentiated `deriv`
 // times (1 or 2) at x = 0, is Σⱼ wⱼ Vⱼ. Per degree (or degree²). They depend
 // on the angles only, so one set serves every bootstrap replicate.
-void sg_weights(const Sweep& s, std::size_t i, std::size_t half, int p, int deriv, double* w) {
-    const double scale = std::max(s.angle_deg[i + half] - s.angle_deg[i], s.angle_deg[i] - s.angle_deg[i - half]);
+void sg_weights(const Sweep& s, std::size_t i, std::size_t lo, std::size_t hi, int p, int deriv, double* w) {
+    const double scale = std::max(s.angle_deg[hi] - s.angle_deg[i], s.angle_deg[i] - s.angle_deg[lo]);
     const int m = p + 1;
     SmallMat ata = SmallMat::Zero(m, m);
     double pw[2 * kMaxPolynomialOrder + 1];
-    for (std::size_t j = i - half; j <= i + half; ++j) {
+    for (std::size_t j = lo; j <= hi; ++j) {
         const double x = (s.angle_deg[j] - s.angle_deg[i]) / scale;
         pw[0] = 1.0;
         for (int k = 1; k <= 2 * p; ++k) pw[k] = pw[k - 1] * x;
@@ -38,22 +38,28 @@ void sg_weights(const Sweep& s, std::size_t i, std::size_t half, int p, int deri
     SmallVec unit = SmallVec::Zero(m);
     unit(deriv) = deriv == 1 ? 1.0 / scale : 2.0 / (scale * scale);
     const SmallVec a = ata.ldlt().solve(unit);  // the row of (XᵀX)⁻¹ for the coefficient, scaled
-    for (std::size_t j = i - half; j <= i + half; ++j) {
+    for (std::size_t j = lo; j <= hi; ++j) {
         const double x = (s.angle_deg[j] - s.angle_deg[i]) / scale;
         double sum = 0.0, xk = 1.0;
         for (int k = 0; k < m; ++k, xk *= x) sum += a(k) * xk;
-        w[j - (i - half)] = sum;
+        w[j - lo] = sum;
     }
 }
 
 // What locating one feature needs that does not depend on the outputs: the
-// zone, and the derivative weights at each sample that may be used.
+// zone, and the derivative weights at each sample that may be used (sample j
+// of the rows i0 − 1 .. i1 + 1: its window from[j] .. from[j] + len[j] − 1).
 struct Plan {
     Position base;  // near_deg, feature; error set when the feature cannot be searched
-    std::size_t i0 = 0, i1 = 0, j0 = 0, j1 = 0, window = 0;
-    std::vector<double> weights;  // (j1 − j0 + 1) rows of `window`
+    std::size_t i0 = 0, i1 = 0, j0 = 0, j1 = 0;
+    std::vector<std::size_t> from, len, at;  // per row: the window's first sample, its length, its weights' offset
+    std::vector<double> weights;
     double lo = 0.0, hi = 0.0;
+    int min_points = 0, max_points = 0;  // the windows' sizes in samples
 };
+
+// A whole window (±half_deg) fits around θ_i within the data.
+constexpr double kWindowEdgeTolDeg = 1e-9;
 
 Plan make_plan(const Sweep& s, const Feature& f, const DerivativeOptions& o) {
     Plan plan;
@@ -61,58 +67,84 @@ Plan make_plan(const Sweep& s, const Feature& f, const DerivativeOptions& o) {
     p.near_deg = f.nominal_deg;
     p.feature = f.name();
     const std::size_t n = s.size();
-    const std::size_t half = static_cast<std::size_t>(o.window_points / 2);
+    const double half = 0.5 * o.window_deg;
     if (!f.extremum && o.polynomial_order < 2) {
         p.error = "a polynomial of order 1 has no second derivative: no slope peak";
         return plan;
     }
-    if (n < 2 * half + 1) {
-        p.error = std::to_string(n) + " points are fewer than the " + std::to_string(o.window_points) +
-                  "-point window";
+    // The zone searched: ± the half-width around nominal, where a whole window gives a derivative.
+    const double have_lo = s.angle_deg.front() + half, have_hi = s.angle_deg.back() - half;
+    if (have_lo >= have_hi) {
+        p.error = strformat("the %.1f deg window is wider than the sweep (%+.1f..%+.1f deg)", o.window_deg,
+                            s.angle_deg.front(), s.angle_deg.back());
         return plan;
     }
-    // The zone searched: ± the half-width around nominal, where the window
-    // gives a derivative.
-    const auto z = detail::search_zone(f, o.search_half_width_deg, s.angle_deg[half], s.angle_deg[n - 1 - half]);
+    const auto z = detail::search_zone(f, o.search_half_width_deg, have_lo, have_hi);
     if (!z.covered) {
         p.error = detail::zone_error(f, o.search_half_width_deg, z, "the window gives dV/dθ");
         return plan;
     }
     plan.lo = z.lo_deg;
     plan.hi = z.hi_deg;
-    std::size_t i0 = half;
-    while (s.angle_deg[i0] < plan.lo) ++i0;
-    std::size_t i1 = n - 1 - half;
-    while (s.angle_deg[i1] > plan.hi) --i1;
-    if (i1 <= i0) {
+    std::size_t i0 = 0;
+    while (i0 < n && s.angle_deg[i0] < plan.lo) ++i0;
+    std::size_t i1 = n - 1;
+    while (i1 > 0 && s.angle_deg[i1] > plan.hi) --i1;
+    if (i0 >= n || i1 <= i0) {
         p.error = "fewer than two samples within the search zone";
         return plan;
     }
     plan.i0 = i0;
     plan.i1 = i1;
-    plan.j0 = std::max(half, i0 - 1);
-    plan.j1 = std::min(n - 1 - half, i1 + 1);
-    plan.window = 2 * half + 1;
-    plan.weights.resize((plan.j1 - plan.j0 + 1) * plan.window);
+    // One row either side for the cubic interpolation, where a whole window still fits.
+    const auto fits = [&](std::size_t j) {
+        return s.angle_deg[j] - half >= s.angle_deg.front() - kWindowEdgeTolDeg &&
+               s.angle_deg[j] + half <= s.angle_deg.back() + kWindowEdgeTolDeg;
+    };
+    plan.j0 = i0 > 0 && fits(i0 - 1) ? i0 - 1 : i0;
+    plan.j1 = i1 + 1 < n && fits(i1 + 1) ? i1 + 1 : i1;
     const int deriv = f.extremum ? 1 : 2;
+    std::size_t lo = 0, hi = 0;
+    plan.min_points = static_cast<int>(n);
     for (std::size_t j = plan.j0; j <= plan.j1; ++j) {
-        double* w = &plan.weights[(j - plan.j0) * plan.window];
-        // Where the spacing repeats that of the sample before (uniform
+        while (s.angle_deg[lo] < s.angle_deg[j] - half - kWindowEdgeTolDeg) ++lo;
+        if (hi < j) hi = j;
+        while (hi + 1 < n && s.angle_deg[hi + 1] <= s.angle_deg[j] + half + kWindowEdgeTolDeg) ++hi;
+        const std::size_t len = hi - lo + 1;
+        plan.min_points = std::min(plan.min_points, static_cast<int>(len));
+        plan.max_points = std::max(plan.max_points, static_cast<int>(len));
+        if (static_cast<int>(len) < std::max(o.min_window_points, o.polynomial_order + 2)) {
+            p.error = strformat("the %.1f deg window around %+.2f deg holds %zu samples, fewer than %d: widen the window "
+                                "or sweep denser there",
+                                o.window_deg, s.angle_deg[j], len, std::max(o.min_window_points, o.polynomial_order + 2));
+            return plan;
+        }
+        plan.from.push_back(lo);
+        plan.len.push_back(len);
+        plan.at.push_back(plan.weights.size());
+        plan.weights.resize(plan.weights.size() + len);
+        double* w = &plan.weights[plan.at.back()];
+        // Where the window's spacing repeats that of the row before (uniform
         // steps), so do the weights.
-        if (j > plan.j0) {
-            const double tol = kSameSpacingRelative * (s.angle_deg[j + half] - s.angle_deg[j - half]);
+        if (j > plan.j0 && plan.len[j - plan.j0 - 1] == len) {
+            const std::size_t plo = plan.from[j - plan.j0 - 1];
+            const double tol = kSameSpacingRelative * (s.angle_deg[hi] - s.angle_deg[lo]);
             bool same = true;
-            for (std::size_t k = 0; same && k < plan.window; ++k)
-                same = std::fabs((s.angle_deg[j - half + k] - s.angle_deg[j]) -
-                                 (s.angle_deg[j - 1 - half + k] - s.angle_deg[j - 1])) <= tol;
+            for (std::size_t k = 0; same && k < len; ++k)
+                same = std::fabs((s.angle_deg[lo + k] - s.angle_deg[j]) - (s.angle_deg[plo + k] - s.angle_deg[j - 1])) <= tol;
             if (same) {
-                std::copy(w - plan.window, w, w);
+                const double* prev = &plan.weights[plan.at[j - plan.j0 - 1]];
+                std::copy(prev, prev + len, w);
                 continue;
             }
         }
-        sg_weights(s, j, half, o.polynomial_order, deriv, w);
+        sg_weights(s, j, lo, hi, o.polynomial_order, deriv, w);
     }
-    p.values = {{"zone_from_deg", plan.lo}, {"zone_to_deg", plan.hi}};
+    p.values = {{"zone_from_deg", plan.lo},
+                {"zone_to_deg", plan.hi},
+                {"window_deg", o.window_deg},
+                {"window_min_points", static_cast<double>(plan.min_points)},
+                {"window_max_points", static_cast<double>(plan.max_points)}};
     return plan;
 }
 
@@ -145,7 +177,6 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Plan& p
     const char* dname = f.extremum ? "dV/dθ" : "d²V/dθ²";
     const double lo = plan.lo, hi = plan.hi;
     const std::size_t i0 = plan.i0, i1 = plan.i1, j0 = plan.j0, j1 = plan.j1;
-    const std::size_t half = plan.window / 2;
     double d_stack[64];
     std::vector<double> d_heap;
     double* dd = d_stack;
@@ -154,10 +185,10 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Plan& p
         dd = d_heap.data();
     }
     for (std::size_t j = j0; j <= j1; ++j) {
-        const double* w = &plan.weights[(j - j0) * plan.window];
-        const double* x = v + (j - half);
+        const double* w = &plan.weights[plan.at[j - j0]];
+        const double* x = v + plan.from[j - j0];
         double sum = 0.0;
-        for (std::size_t k = 0; k < plan.window; ++k) sum += w[k] * x[k];
+        for (std::size_t k = 0; k < plan.len[j - j0]; ++k) sum += w[k] * x[k];
         dd[j - j0] = sum;
     }
     auto D = [&](std::size_t j) { return dd[j - j0]; };
@@ -192,8 +223,8 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Plan& p
         return p;
     }
     if (roots.size() > 1) {
-        buf = strformat("%zu sign changes of %s near %+.0f deg (at %s deg): noise; widen the window (now %d points)",
-                      roots.size(), dname, f.nominal_deg, detail::deg_list(roots).c_str(), o.window_points);
+        buf = strformat("%zu sign changes of %s near %+.0f deg (at %s deg): noise; widen the window (now %.1f deg)",
+                      roots.size(), dname, f.nominal_deg, detail::deg_list(roots).c_str(), o.window_deg);
         p.error = buf;
         return p;
     }
@@ -218,14 +249,15 @@ Position locate(const Sweep& s, const double* v, const Feature& f, const Plan& p
 }  // namespace
 
 std::string check_options(const DerivativeOptions& o) {
-    if (o.window_points < 3 || o.window_points % 2 == 0)
-        return "the window must be an odd number of points >= 3, not " + std::to_string(o.window_points);
+    if (!(o.window_deg > 0.0 && o.window_deg <= 90.0))
+        return strformat("the window must span more than 0 and at most 90 deg, not %g", o.window_deg);
     if (o.polynomial_order < 1 || o.polynomial_order > kMaxPolynomialOrder)
         return "the polynomial order must be 1 to " + std::to_string(kMaxPolynomialOrder) + ", not " +
                std::to_string(o.polynomial_order);
-    if (o.window_points < o.polynomial_order + 2)
-        return "a " + std::to_string(o.window_points) + "-point window cannot smooth with a polynomial of order " +
-               std::to_string(o.polynomial_order);
+    if (o.min_window_points < o.polynomial_order + 2 || o.min_window_points > 10000)
+        return "a window of at least " + std::to_string(o.min_window_points) +
+               " samples cannot smooth with a polynomial of order " + std::to_string(o.polynomial_order) +
+               " (it needs at least " + std::to_string(o.polynomial_order + 2) + ")";
     if (!(o.search_half_width_deg > 0.0 && o.search_half_width_deg <= 45.0))
         return "the search half-width must be in (0, 45] deg";
     return {};

@@ -50,9 +50,13 @@ TEST(StationConfig, DenseZonesMergeIntoTheAngleList) {
     const auto l = load_station(default_station_json(), "(embedded)");
     const auto* quick = l.station->profile("quick");
     ASSERT_TRUE(quick);
-    // -110..90 every 5 (41) plus -100..-80 every 1 (21), of which 5 coincide.
-    EXPECT_EQ(quick->angles_deg.size(), 41u + 21u - 5u);
+    // -110..90 every 5 (41) plus -110..-70 every 1 (41), of which 9 coincide:
+    // a whole 20 deg derivative window about every angle of the -90 deg zone.
+    EXPECT_EQ(quick->angles_deg.size(), 41u + 41u - 9u);
     EXPECT_TRUE(std::is_sorted(quick->angles_deg.begin(), quick->angles_deg.end()));
+    const auto* derivative = l.station->profile("derivative");
+    ASSERT_TRUE(derivative);
+    EXPECT_EQ(derivative->angles_deg.size(), 221u);  // -110..+110: both extrema with a whole window
 }
 
 TEST(StationConfig, ModbusDemoExampleLoadsWithTheShippedPresets) {

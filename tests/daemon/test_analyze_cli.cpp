@@ -153,9 +153,9 @@ TEST_F(Cli, UsageErrorsExitTwo) {
     EXPECT_EQ(run("analyze --bogus " + example("ma6-sweep.csv")).code, 2);
     EXPECT_EQ(run("analyze --sensitivity -0.1 " + example("ma6-sweep.csv")).code, 2);
     EXPECT_EQ(run("analyze --harmonics 4 " + example("ma6-sweep.csv")).code, 2);
-    const auto even = run("analyze --window 20 " + example("ma6-sweep.csv"));
-    EXPECT_EQ(even.code, 2);
-    EXPECT_NE(even.err.find("odd number"), std::string::npos) << even.err;
+    const auto wide = run("analyze --window-deg 120 " + example("ma6-sweep.csv"));
+    EXPECT_EQ(wide.code, 2);
+    EXPECT_NE(wide.err.find("--window-deg"), std::string::npos) << wide.err;
     const auto help = run("analyze --help");
     EXPECT_EQ(help.code, 0);
     EXPECT_NE(help.out.find("--sensitivity"), std::string::npos);

@@ -200,15 +200,27 @@ TEST_F(EngineTest, ReversalPairGivesTheDeviceAndTheFixtureOffset) {
     const auto second = engine_->start(rq);
     ASSERT_TRUE(engine_->wait_idle(60.0));
     ASSERT_EQ(engine_->progress().state, State::completed);
-    const auto sweeps = store_->sweeps_of_run(second);
-    bool found = false;
-    for (const auto& e : store_->estimates(sweeps[0].id))
-        if (e.estimator == "reversal") {
-            found = true;
-            EXPECT_NE(e.result_json.find("fixture_offset_deg"), std::string::npos);
-        }
-    EXPECT_TRUE(found);
-    EXPECT_EQ(store_->fixture_offsets(1).size(), 3u);  // one per device pair
+    for (const auto& s : store_->sweeps_of_run(second)) {
+        bool found = false;
+        for (const auto& e : store_->estimates(s.id))
+            if (e.estimator == "reversal") {
+                found = true;
+                EXPECT_TRUE(e.ok);
+                EXPECT_NE(e.result_json.find("device_fixture_offset_deg"), std::string::npos);
+                EXPECT_NE(e.result_json.find("\"consistent\":true"), std::string::npos) << e.result_json;
+            }
+        EXPECT_TRUE(found) << s.serial;
+        ASSERT_TRUE(store_->verdict(s.id));
+        EXPECT_EQ(store_->verdict(s.id)->estimator, "reversal");
+    }
+    // One offset for the pair, the weighted mean of its three devices', tested.
+    const auto offsets = store_->fixture_offsets(1);
+    ASSERT_EQ(offsets.size(), 1u);
+    EXPECT_EQ(offsets[0].devices, 3);
+    EXPECT_EQ(offsets[0].run_id, std::optional<std::int64_t>(second));
+    EXPECT_EQ(offsets[0].partner_run_id, std::optional<std::int64_t>(first));
+    EXPECT_TRUE(offsets[0].chi2);
+    EXPECT_EQ(offsets[0].consistent, std::optional<bool>(true));
 }
 
 TEST(EnginePreflight, ReportsEveryUnreachableDeviceAtOnce) {

@@ -192,7 +192,7 @@ TEST_F(EngineTest, AFullDiskWhileAnalysingPausesAndResumeStoresTheEstimates) {
     ASSERT_TRUE(engine_->wait_idle(60.0));
     const auto p = engine_->progress();
     ASSERT_EQ(p.state, State::paused) << p.reason;
-    EXPECT_NE(p.reason.find("analysis of sweep"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("the analysis of run"), std::string::npos) << p.reason;
     EXPECT_NE(p.reason.find("full"), std::string::npos) << p.reason;
     int waiting = 0;
     for (const auto& s : store_->sweeps_of_run(run)) {

@@ -72,6 +72,10 @@ TEST(JsonWriter, ADeviceHistoryHoldsWhatTheStoreGave) {
     a.sweep.operator_name = "alice";
     a.estimates = {{"differential", false, std::nullopt, std::nullopt, "", std::nullopt, std::nullopt},
                    {"sine_fit", true, 0.42, 0.01, "", 2.09, 0.1}};  // shown in the paper's order: sine_fit first
+    a.estimates[1].informative = true;
+    a.estimates[1].flags = "uninformative pair_inconsistent";  // not a real pair: the writer's list of them
+    a.estimates[1].fixture_offset_id = 3;
+    a.estimates[1].fixture_offset_deg = -0.15;
     a.verdict = tiltbench::db::Verdict{true, 1.0, "sine_fit", 0.42};
     b.sweep.id = 7;
     b.sweep.status = tiltbench::db::SweepStatus::interrupted;
@@ -89,9 +93,17 @@ TEST(JsonWriter, ADeviceHistoryHoldsWhatTheStoreGave) {
     EXPECT_EQ(s["profile"], "paper");
     EXPECT_EQ(s["operator"], "alice");
     EXPECT_EQ(s["estimates"][0], (json{{"estimator", "sine_fit"}, {"ok", true}, {"misalignment_deg", 0.42}, {"uncertainty_deg", 0.01},
-                                       {"offset_v", 2.09}, {"sensitivity_v_per_g", 0.1}}));
+                                       {"offset_v", 2.09}, {"sensitivity_v_per_g", 0.1}, {"informative", true},
+                                       {"flags", {"uninformative", "pair_inconsistent"}}, {"fixture_offset_applied_deg", -0.15},
+                                       {"fixture_offset_id", 3}}));
+    // As a run shows one (mappers::estimate), less its result.
+    auto shown = tiltbench::daemon::mappers::estimate(a.estimates[1]);
+    shown.erase("result");
+    EXPECT_EQ(s["estimates"][0], shown);
     EXPECT_TRUE(s["estimates"][1]["misalignment_deg"].is_null());
-    EXPECT_EQ(s["verdict"], (json{{"pass", true}, {"limit_deg", 1.0}, {"estimator", "sine_fit"}, {"misalignment_deg", 0.42}}));
+    EXPECT_TRUE(s["estimates"][1]["informative"].is_null());
+    EXPECT_EQ(s["verdict"], (json{{"pass", true}, {"limit_deg", 1.0}, {"estimator", "sine_fit"}, {"misalignment_deg", 0.42},
+                                  {"reason", ""}}));
     EXPECT_EQ(j["sweeps"][1]["lot"], "");
     EXPECT_TRUE(j["sweeps"][1]["verdict"].is_null());
     EXPECT_TRUE(j["sweeps"][1]["estimates"].empty());

@@ -83,7 +83,8 @@ TEST(Requests, PromptActionIsDoneOrAbort) {
 TEST(Requests, LotQueryNamesTheBadParameter) {
     auto q = requests::lot_query(query({}));
     ASSERT_TRUE(q.value);
-    EXPECT_EQ(q.value->estimators.size(), 5u);
+    EXPECT_EQ(q.value->estimators.size(), 6u);  // the five methods and reversal
+    EXPECT_EQ(q.value->estimators.back(), "reversal");
     EXPECT_EQ(q.value->outlier_z, 3.5);
     q = requests::lot_query(query({{"estimator", "sine_fit"}, {"z", "2.5"}, {"from", "2026-12-01"}, {"to", "2026-12-15T03:04:05.000Z"}}));
     ASSERT_TRUE(q.value) << q.error;

@@ -4,6 +4,7 @@
 // and the orientation each run mounts the devices at.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
@@ -40,13 +41,15 @@ config::Station mounted_station(unsigned seed) {
 
 daemon::SweepRequest at(int orientation_deg, std::optional<std::int64_t> partner = std::nullopt,
                         std::vector<std::string> devices = {"MA6-001", "MA7-001", "MA8-001"}) {
-    daemon::SweepRequest rq{devices, "L-REV", "MA-100", "quick", "alice", orientation_deg, partner, true, ""};
+    daemon::SweepRequest rq{std::move(devices), "L-REV", "MA-100", "quick", "alice", orientation_deg, partner, true, ""};
     return rq;
 }
 
 struct Pair {
-    // per device: reversal E, u, fixture offset, u; the second run's own sine_fit E, u
+    // per device: reversal E, u, the device's own fixture offset, u; the second run's own sine_fit E, u; its verdict's estimator
     std::vector<double> e_deg, u_deg, f_deg, fu_deg, sine_deg, sine_u_deg;
+    std::vector<std::string> verdict_by, flags;
+    db::FixtureOffset offset;  // the pair's one
 };
 
 std::int64_t run_to_end(daemon::Engine& engine, const daemon::SweepRequest& rq) {
@@ -57,24 +60,36 @@ std::int64_t run_to_end(daemon::Engine& engine, const daemon::SweepRequest& rq) 
     return id;
 }
 
-Pair pair(OwnEngine& own, int first_deg) {
-    const auto first = run_to_end(*own.engine, at(first_deg));
-    const auto second = run_to_end(*own.engine, at(first_deg + 180, first));
+// What the store holds of the pair whose second run is `second`.
+Pair read_pair(db::Store& store, std::int64_t second) {
     Pair p;
-    for (const auto& s : own.store.sweeps_of_run(second))
-        for (const auto& e : own.store.estimates(s.id)) {
+    for (const auto& s : store.sweeps_of_run(second)) {
+        for (const auto& e : store.estimates(s.id)) {
             if (e.estimator == "sine_fit") {
                 p.sine_deg.push_back(*e.misalignment_deg);
                 p.sine_u_deg.push_back(*e.uncertainty_deg);
             }
             if (e.estimator != "reversal") continue;
             const auto j = json::parse(e.result_json);
-            p.e_deg.push_back(j["device_misalignment_deg"]);
-            p.u_deg.push_back(j["device_uncertainty_deg"]);
-            p.f_deg.push_back(j["fixture_offset_deg"]);
-            p.fu_deg.push_back(j["fixture_uncertainty_deg"]);
+            p.e_deg.push_back(*e.misalignment_deg);
+            p.u_deg.push_back(*e.uncertainty_deg);
+            p.f_deg.push_back(j["device_fixture_offset_deg"]);
+            p.fu_deg.push_back(j["device_fixture_uncertainty_deg"]);
+            p.flags.push_back(e.flags);
         }
+        const auto v = store.verdict(s.id);
+        p.verdict_by.push_back(v ? v->estimator : "");
+    }
+    const auto fixture = store.find_fixture("sim-station", "sim-plate");
+    if (!fixture) throw std::runtime_error("no fixture sim-plate");
+    for (const auto& o : store.fixture_offsets(*fixture))
+        if (o.run_id == second) p.offset = o;
     return p;
+}
+
+Pair pair(OwnEngine& own, int first_deg) {
+    const auto first = run_to_end(*own.engine, at(first_deg));
+    return read_pair(own.store, run_to_end(*own.engine, at(first_deg + 180, first)));
 }
 
 }  // namespace
@@ -103,7 +118,16 @@ TEST(Reversal, APairRecoversEachDeviceAndTheFixtureOffsetAgainstTheTruth) {
         EXPECT_NEAR(x.sine_deg[i], -kDuts[i].ex_deg + kFixtureOffsetDeg, 3 * x.sine_u_deg[i]) << kDuts[i].serial << " at 180 deg";
         EXPECT_NEAR(x.e_deg[i], kDuts[i].ex_deg, 3 * x.u_deg[i]) << kDuts[i].serial;
         EXPECT_NEAR(x.f_deg[i], kFixtureOffsetDeg, 3 * x.fu_deg[i]) << kDuts[i].serial;
+        EXPECT_EQ(x.verdict_by[i], "reversal") << kDuts[i].serial;  // not the 180 deg sweep's own sine_fit
+        EXPECT_EQ(x.flags[i], "") << kDuts[i].serial;
     }
+    // One offset for the pair: the weighted mean of the three, tested, the fixture's now.
+    EXPECT_EQ(x.offset.devices, 3);
+    EXPECT_EQ(x.offset.dof, std::optional<int>(2));
+    EXPECT_EQ(x.offset.consistent, std::optional<bool>(true));
+    EXPECT_NEAR(x.offset.offset_deg, kFixtureOffsetDeg, 3 * x.offset.uncertainty_deg);
+    EXPECT_LT(x.offset.uncertainty_deg, *std::min_element(x.fu_deg.begin(), x.fu_deg.end()));
+    EXPECT_EQ(own.store.current_fixture_offset(x.offset.fixture_id)->id, x.offset.id);
     const auto y = pair(own, 90);
     ASSERT_EQ(y.e_deg.size(), 3u);
     for (int i = 0; i < 3; ++i) {
@@ -153,9 +177,12 @@ TEST(Reversal, APartnerMustHoldTheSameDevicesCompletedAndTurned180Degrees) {
 }
 
 // 200 pairs (400 runs, 600 device results) in virtual time: reversal E
-// within 3u of its truth and each fixture offset within 3u of −δ (beyond 3u
-// at most 1 % of results: a normal error puts 0.27 % there, a u 30 % too
-// small 2 %), and the stated u covers the error 68 % of the time (±3 %).
+// within 3u of its truth and each pair's fixture offset within 3u of −δ
+// (beyond 3u at most 1 % of results: a normal error puts 0.27 % there, a u
+// 30 % too small 2 %), and the stated u covers the error 68 % of the time
+// (±3 % for E; the 200 pair offsets ±7 %, 2 binomial sigmas). The chi-squared
+// test flags a correctly mounted pair at its false-alarm rate, 1 %: at most 7
+// of 200 (binomial P(> 7) = 0.1 %).
 TEST(ReversalMonteCarlo, Over200PairsTheErrorsAreWithinTheirStatedUncertainty) {
     TempDir dir("tiltbench-reversal");
     const auto station = mounted_station(21);
@@ -163,27 +190,176 @@ TEST(ReversalMonteCarlo, Over200PairsTheErrorsAreWithinTheirStatedUncertainty) {
     OwnEngine own(station, clock, (dir.path() / "mc.db").string());
     ASSERT_TRUE(own.engine->preflight().empty());
     constexpr int kPairs = 200;
-    int within_1u = 0, f_within_1u = 0, beyond_3u = 0, f_beyond_3u = 0, n = 0;
+    int within_1u = 0, f_within_1u = 0, beyond_3u = 0, f_beyond_3u = 0, n = 0, flagged = 0;
     double worst_z = 0, worst_fz = 0;
     for (int k = 0; k < kPairs; ++k) {
         const auto p = pair(own, 0);
         ASSERT_EQ(p.e_deg.size(), 3u) << "pair " << k;
         for (int i = 0; i < 3; ++i, ++n) {
             const double z = std::fabs(p.e_deg[i] - kDuts[i].ex_deg) / p.u_deg[i];
-            const double fz = std::fabs(p.f_deg[i] - kFixtureOffsetDeg) / p.fu_deg[i];
             within_1u += z <= 1.0;
-            f_within_1u += fz <= 1.0;
             beyond_3u += z > 3.0;
-            f_beyond_3u += fz > 3.0;
             worst_z = std::max(worst_z, z);
-            worst_fz = std::max(worst_fz, fz);
         }
+        const double fz = std::fabs(p.offset.offset_deg - kFixtureOffsetDeg) / p.offset.uncertainty_deg;
+        f_within_1u += fz <= 1.0;
+        f_beyond_3u += fz > 3.0;
+        worst_fz = std::max(worst_fz, fz);
+        flagged += p.offset.consistent == std::optional<bool>(false);
     }
-    const double coverage = 100.0 * within_1u / n, f_coverage = 100.0 * f_within_1u / n;
-    std::printf("reversal over %d device results: 1-sigma coverage E %.1f %%, fixture offset %.1f %%; worst |error|/u %.2f, %.2f\n", n,
-                coverage, f_coverage, worst_z, worst_fz);
+    const double coverage = 100.0 * within_1u / n, f_coverage = 100.0 * f_within_1u / kPairs;
+    std::printf("reversal over %d device results: 1-sigma coverage E %.1f %%, over %d pair offsets %.1f %%; worst |error|/u "
+                "%.2f, %.2f; %d of %d pairs flagged inconsistent\n",
+                n, coverage, kPairs, f_coverage, worst_z, worst_fz, flagged, kPairs);
     EXPECT_LE(beyond_3u, n / 100);
-    EXPECT_LE(f_beyond_3u, n / 100);
+    EXPECT_LE(f_beyond_3u, kPairs / 100 + 1);
     EXPECT_NEAR(coverage, 68.3, 3.0);
-    EXPECT_NEAR(f_coverage, 68.3, 3.0);
+    EXPECT_NEAR(f_coverage, 68.3, 7.0);
+    EXPECT_LE(flagged, 7);
+}
+
+namespace {
+
+// Eight DUTs (slots A..H), each E_x = 0.1 k deg; `shim` mounts device
+// `shimmed` tilted that much more in the tilt plane (the exposed component
+// gains it) — a device knocked or seated on a burr when it was remounted.
+config::Station eight_dut_station(unsigned seed, int shimmed = -1, double shim_deg = 0.0) {
+    auto j = json::parse(config::default_station_json());
+    j["drivers"]["inclinometer"]["zero_offset_deg"] = kInclinometerMountDeg;
+    j["drivers"]["inclinometer"]["seed"] = seed;
+    j["drivers"]["accelerometer"]["seed"] = seed + 1000;
+    json duts = json::array(), slots = json::array();
+    for (int k = 0; k < 8; ++k) {
+        // At 180 deg the exposed component is −E_x: E_x − shim exposes −E_x + shim.
+        const double ex = 0.1 * k - (k == shimmed ? shim_deg : 0.0);
+        duts.push_back({{"name", "D" + std::to_string(k)}, {"offset_v", 2.0 + 0.05 * k}, {"sensitivity_v_per_g", 0.1},
+                        {"misalignment_deg", ex}, {"noise_v", 0.002}});
+        slots.push_back({{"slot", std::string(1, static_cast<char>('A' + k))}, {"channel", k}});
+    }
+    j["drivers"]["accelerometer"]["duts"] = duts;
+    j["duts"] = slots;
+    auto loaded = config::load_station(j.dump(), "eight");
+    if (!loaded.station) throw std::runtime_error(loaded.errors.front());
+    return std::move(*loaded.station);
+}
+
+const std::vector<std::string> kEight = {"S0", "S1", "S2", "S3", "S4", "S5", "S6", "S7"};
+
+}  // namespace
+
+// 100 pairs (200 runs) of eight devices, each with one device remounted
+// 1.5 deg off for its 180 deg run: its offset then sits 0.75 deg (7 u) from
+// the others', chi-squared is non-central with lambda = (0.75/0.104)^2 7/8 =
+// 45 on 7 dof, and the test at p < 0.01 (chi2 > 18.5) has the power 0.99: it
+// must flag at least 95 of them. (At 1 deg off the power is about 0.8, and 82 of
+// 100 were flagged: the test is as sharp as the noise allows, no sharper.) A flagged pair
+// is recorded in the fixture's history, flagged, but does not become its
+// offset; its devices' reversal results carry the flag and judge no verdict.
+TEST(ReversalMonteCarlo, AnEightDevicePairWithOneDeviceMisMountedIsFlagged) {
+    TempDir dir("tiltbench-reversal8");
+    const std::string path = (dir.path() / "mc8.db").string();
+    drv::VirtualClock clock;
+    constexpr int kPairs = 100;
+    int flagged = 0;
+    std::optional<std::int64_t> good_offset;
+    for (int k = 0; k < kPairs; ++k) {
+        std::int64_t first = 0, second = 0;
+        {
+            const auto station = eight_dut_station(100 + 2 * k);
+            OwnEngine own(station, clock, path);
+            first = run_to_end(*own.engine, at(0, std::nullopt, kEight));
+            if (k == 0) {  // one correctly mounted pair first: the fixture's offset
+                second = run_to_end(*own.engine, at(180, first, kEight));
+                const auto p = read_pair(own.store, second);
+                ASSERT_EQ(p.offset.consistent, std::optional<bool>(true)) << "p = " << p.offset.p_value.value_or(-1);
+                good_offset = p.offset.id;
+                first = run_to_end(*own.engine, at(0, std::nullopt, kEight));
+            }
+        }
+        const auto station = eight_dut_station(101 + 2 * k, k % 8, 1.5);
+        OwnEngine own(station, clock, path);
+        second = run_to_end(*own.engine, at(180, first, kEight));
+        const auto p = read_pair(own.store, second);
+        ASSERT_EQ(p.e_deg.size(), 8u);
+        EXPECT_EQ(p.offset.devices, 8);
+        EXPECT_EQ(p.offset.dof, std::optional<int>(7));
+        if (p.offset.consistent != std::optional<bool>(false)) {  // missed: it is the fixture's offset now
+            good_offset = p.offset.id;
+            continue;
+        }
+        ++flagged;
+        for (std::size_t i = 0; i < 8; ++i) EXPECT_EQ(p.flags[i], "pair_inconsistent") << "pair " << k << " device " << i;
+        for (const auto& s : own.store.sweeps_of_run(second)) {
+            const auto v = own.store.verdict(s.id);
+            ASSERT_TRUE(v);
+            EXPECT_EQ(v->estimator, "reversal");
+            EXPECT_FALSE(v->pass);
+            EXPECT_FALSE(v->misalignment_deg);
+            EXPECT_NE(v->reason.find("inconsistent"), std::string::npos) << v->reason;
+        }
+        EXPECT_EQ(own.store.current_fixture_offset(p.offset.fixture_id)->id, *good_offset) << "pair " << k;
+    }
+    std::printf("%d of %d eight-device pairs with one device 1.5 deg off flagged inconsistent\n", flagged, kPairs);
+    EXPECT_GE(flagged, 95);
+}
+
+// With "fixture_offset": {"apply": true}, a single-orientation sweep subtracts
+// the fixture's current offset (from the latest consistent pair) from every
+// estimate and adds its u in quadrature; each estimate records which offset it
+// applied, and keeps the value before. Without a measured offset, or with one
+// older than max_age_days, nothing is applied and the estimate says why.
+TEST(FixtureOffset, ALaterSingleOrientationSweepAppliesTheCurrentOffset) {
+    TempDir dir("tiltbench-apply");
+    const std::string path = (dir.path() / "a.db").string();
+    drv::VirtualClock clock;
+    auto applying = [](unsigned seed, double max_age_days) {
+        auto st = mounted_station(seed);
+        st.fixture_offset.apply = true;
+        st.fixture_offset.max_age_days = max_age_days;
+        return st;
+    };
+    const auto sine_of = [](db::Store& store, std::int64_t sweep) {
+        for (const auto& e : store.estimates(sweep))
+            if (e.estimator == "sine_fit") return e;
+        throw std::runtime_error("no sine_fit");
+    };
+    {
+        // No offset measured yet: not applied, and the estimate says why.
+        const auto station = applying(31, 90);
+        OwnEngine own(station, clock, path);
+        const auto run = run_to_end(*own.engine, at(0));
+        const auto e = sine_of(own.store, own.store.sweeps_of_run(run)[0].id);
+        EXPECT_FALSE(e.fixture_offset_id);
+        EXPECT_NE(e.result_json.find("has no offset measured by a consistent reversal pair"), std::string::npos) << e.result_json;
+        // The pair measures it (a pair itself applies nothing: it measures f).
+        const auto p = read_pair(own.store, run_to_end(*own.engine, at(180, run)));
+        ASSERT_EQ(p.offset.consistent, std::optional<bool>(true));
+    }
+    const auto station = applying(32, 90);
+    OwnEngine own(station, clock, path);
+    const auto f = own.store.current_fixture_offset(*own.store.find_fixture("sim-station", "sim-plate"));
+    ASSERT_TRUE(f);
+    const auto run = run_to_end(*own.engine, at(0));
+    for (const auto& s : own.store.sweeps_of_run(run)) {
+        const auto e = sine_of(own.store, s.id);
+        ASSERT_TRUE(e.fixture_offset_id) << s.serial;
+        EXPECT_EQ(*e.fixture_offset_id, f->id);
+        EXPECT_DOUBLE_EQ(*e.fixture_offset_deg, f->offset_deg);
+        const auto j = json::parse(e.result_json);
+        const double raw = j["unapplied_misalignment_deg"], raw_u = j["unapplied_uncertainty_deg"];
+        EXPECT_DOUBLE_EQ(*e.misalignment_deg, raw - f->offset_deg);
+        EXPECT_DOUBLE_EQ(*e.uncertainty_deg, std::hypot(raw_u, f->uncertainty_deg));
+        // Raw: E_x + f; applied: E_x, within 3u of the truth.
+        const auto* truth = std::find_if(std::begin(kDuts), std::end(kDuts), [&](const Truth& t) { return s.serial == t.serial; });
+        EXPECT_NEAR(*e.misalignment_deg, truth->ex_deg, 3 * *e.uncertainty_deg) << s.serial;
+        // The verdict judges the corrected value.
+        EXPECT_DOUBLE_EQ(*own.store.verdict(s.id)->misalignment_deg, *e.misalignment_deg);
+    }
+    // An offset older than allowed is not applied.
+    auto strict = applying(33, 0.0);
+    OwnEngine own2(strict, clock, path);
+    const auto late = run_to_end(*own2.engine, at(0));
+    const auto e = sine_of(own2.store, own2.store.sweeps_of_run(late)[0].id);
+    EXPECT_FALSE(e.fixture_offset_id);
+    EXPECT_NE(e.result_json.find("days allowed (fixture_offset.max_age_days)"), std::string::npos) << e.result_json;
 }

@@ -10,9 +10,11 @@
 
 #include "raw_db.hpp"
 #include "temp_dir.hpp"
+#include "store_rows.hpp"
 #include "tiltbench/db/store.hpp"
 
 using namespace tiltbench::db;
+using tiltbench::testing_support::offset_of;
 using tiltbench::testing_support::RawDb;
 using tiltbench::testing_support::TempDir;
 
@@ -148,7 +150,7 @@ TEST(Records, MigratesASchema3DatabaseMadeByThePreviousCode) {
         EXPECT_EQ(counts_before, "342 30 6 6");
     }
     auto s = Store::open(path);
-    EXPECT_EQ(s.schema_version(), 4);
+    EXPECT_EQ(s.schema_version(), kLatestSchema);
     EXPECT_EQ(s.integrity_check(), "ok");
     {
         RawDb raw(path);
@@ -186,13 +188,67 @@ TEST(Records, MigratesASchema3DatabaseMadeByThePreviousCode) {
     EXPECT_NE(raw.error().find("append-only"), std::string::npos) << raw.error();
 }
 
+// A version-4 database made by the code before schema 5 (tests/db/data): a
+// reversal pair stored one fixture offset per device. The migration keeps
+// them all, with their runs filled in and their pair test NULL (never made);
+// the latest stays the fixture's current one; estimates and verdicts are kept,
+// not assessed (informative NULL, no flags, no offset applied).
+TEST(Records, MigratesASchema4PairMadeByThePreviousCode) {
+    TempDir dir{"tiltbench-migrate4"};
+    const std::string path = (dir / "v4.db").string();
+    const std::string counts = "SELECT (SELECT COUNT(*) FROM points) || ' ' || (SELECT COUNT(*) FROM estimates) || ' ' || "
+                               "(SELECT COUNT(*) FROM verdicts) || ' ' || (SELECT COUNT(*) FROM fixture_offsets)";
+    {
+        RawDb raw(path);
+        ASSERT_EQ(raw.exec(read_file(std::string(TILTBENCH_SOURCE_DIR) + "/tests/db/data/schema4-pair.sql")), SQLITE_OK)
+            << raw.error();
+        ASSERT_EQ(raw.value("PRAGMA user_version"), "4");
+        EXPECT_EQ(raw.value(counts), "228 22 4 2");
+    }
+    auto s = Store::open(path);
+    EXPECT_EQ(s.schema_version(), kLatestSchema);
+    EXPECT_EQ(s.integrity_check(), "ok");
+    {
+        RawDb raw(path);
+        EXPECT_EQ(raw.value(counts), "228 22 4 2");
+    }
+    const auto offsets = s.fixture_offsets(1);
+    ASSERT_EQ(offsets.size(), 2u);
+    for (const auto& o : offsets) {
+        EXPECT_EQ(o.run_id, std::optional<std::int64_t>(2));
+        EXPECT_EQ(o.partner_run_id, std::optional<std::int64_t>(1));
+        EXPECT_EQ(o.devices, 1);
+        EXPECT_FALSE(o.consistent);
+        EXPECT_FALSE(o.chi2);
+    }
+    EXPECT_NEAR(offsets[0].offset_deg, 0.0778755, 1e-6);
+    const auto current = s.current_fixture_offset(1);
+    ASSERT_TRUE(current);
+    EXPECT_EQ(current->id, offsets[1].id);
+    const auto h = s.device_history("A001");
+    ASSERT_EQ(h.size(), 2u);
+    ASSERT_EQ(h[0].estimates.size(), 6u);  // the five methods and reversal
+    for (const auto& e : h[0].estimates) {
+        EXPECT_FALSE(e.informative) << e.estimator;
+        EXPECT_EQ(e.flags, "");
+        EXPECT_FALSE(e.fixture_offset_id);
+    }
+    ASSERT_TRUE(h[0].verdict);
+    EXPECT_EQ(h[0].verdict->estimator, "sine_fit");  // as schema 4 judged it: kept
+    EXPECT_EQ(h[0].verdict->reason, "");
+    // Still append-only, the fixture offsets' trigger put back.
+    RawDb raw(path);
+    EXPECT_NE(raw.exec("UPDATE fixture_offsets SET offset_deg = 0"), SQLITE_OK);
+    EXPECT_NE(raw.error().find("append-only"), std::string::npos) << raw.error();
+}
+
 // Points, estimates, verdicts, fixture offsets, the audit log and runs refuse
 // UPDATE and DELETE from any connection; a sweep's identity never changes and
 // a completed sweep is final; a sweep is analysed once.
 TEST(Records, HistoryIsAppendOnlyForEveryConnection) {
     Lab lab;
     const auto r = lab.run({"A001", "A002"}, "L-A", {0.3, 0.4}, "2026-12-01T10:00:00.000Z");
-    lab.s.record_fixture_offset(lab.fixture, 0.1, 0.01, r.sweeps[0], r.sweeps[1]);
+    lab.s.record_fixture_offset(offset_of(lab.fixture, 0.1, 0.01, r.sweeps[0], r.sweeps[1]));
     AuditEntry a;
     a.client = "127.0.0.1:5000";
     a.action = "POST /api/v1/sweeps";
@@ -224,7 +280,8 @@ TEST(Records, HistoryIsAppendOnlyForEveryConnection) {
         {"UPDATE sweeps SET orientation_deg = 180 WHERE id = 3", "sweep's run, device, slot"},
         {"UPDATE sweeps SET status = 'failed' WHERE id = 1", "a completed sweep is final"},
         {"DELETE FROM sweeps", "a sweep is never deleted"},
-        {"INSERT OR REPLACE INTO verdicts VALUES (1, 1, 5.0, 'sine_fit', 0.3, 'x')", "verdicts are append-only"},
+        {"INSERT OR REPLACE INTO verdicts(sweep_id, pass, limit_deg, estimator, misalignment_deg, decided_utc) "
+         "VALUES (1, 1, 5.0, 'sine_fit', 0.3, 'x')", "verdicts are append-only"},
         {"INSERT OR REPLACE INTO estimates(sweep_id, estimator, ok, result_json) VALUES (1, 'sine_fit', 0, '{}')",
          "estimates are append-only"},
         {"REPLACE INTO points VALUES (1, 0, 0, 0, 0, 9.9, 0, 1, 'x')", "points are append-only"},

@@ -8,9 +8,11 @@
 
 #include <sqlite3.h>
 
+#include "store_rows.hpp"
 #include "tiltbench/db/store.hpp"
 
 using namespace tiltbench::db;
+using tiltbench::testing_support::offset_of;
 namespace fs = std::filesystem;
 
 namespace {
@@ -126,7 +128,7 @@ TEST_F(StoreTest, MigratesAVersion1DatabaseWithNothingLost) {
     {
         // Version 1 has no fixture offset history.
         auto old = Store::open(path_, {1});
-        EXPECT_NE(error_of([&] { old.record_fixture_offset(1, 0.1, 0.05, 1, 2); }).find("no such table"), std::string::npos);
+        EXPECT_NE(error_of([&] { old.record_fixture_offset(offset_of(1, 0.1, 0.05, 1, 2)); }).find("no such table"), std::string::npos);
     }
     // That open marked sweep 2 interrupted; it was running when version 1 stopped.
     ASSERT_EQ(sqlite3_open(path_.c_str(), &raw), SQLITE_OK);
@@ -145,13 +147,13 @@ TEST_F(StoreTest, MigratesAVersion1DatabaseWithNothingLost) {
     EXPECT_TRUE(h[0].verdict->pass);
     // The second sweep was left running: interrupted by the reopen.
     EXPECT_EQ(s.interrupted_at_open().size(), 1u);
-    s.record_fixture_offset(1, 0.12, 0.05, sweep, sweep + 1, "2026-12-03T00:00:00.000Z");
-    s.record_fixture_offset(1, 0.15, 0.05, sweep, sweep + 1, "2026-12-04T00:00:00.000Z");
+    s.record_fixture_offset(offset_of(1, 0.12, 0.05, sweep, sweep + 1, "2026-12-03T00:00:00.000Z"));
+    s.record_fixture_offset(offset_of(1, 0.15, 0.05, sweep, sweep + 1, "2026-12-04T00:00:00.000Z"));
     const auto drift = s.fixture_offsets(1);
     ASSERT_EQ(drift.size(), 2u);
     EXPECT_DOUBLE_EQ(drift[1].offset_deg, 0.15);
     EXPECT_EQ(drift[0].sweep_id, sweep);
-    EXPECT_THROW(s.record_fixture_offset(77, 0.1, 0.05, sweep, sweep), NotFound);
+    EXPECT_THROW(s.record_fixture_offset(offset_of(77, 0.1, 0.05, sweep, sweep)), NotFound);
     EXPECT_EQ(s.fixture_offsets(1).size(), 2u);  // the failed one left nothing
     EXPECT_EQ(s.integrity_check(), "ok");
 }

@@ -125,10 +125,10 @@ TEST(AnalyticalFit, WrongGivenSensitivityIsFlagged) {
 }
 
 TEST(Differential, SeveralSignChangesAreReportedNotPicked) {
-    // A 5-point window on 2 mV noise: dV/dθ flips sign many times near -90.
+    // A 4 deg (5-point) window on 2 mV noise: dV/dθ flips sign many times near -90.
     const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 11));
     est::DerivativeOptions o;
-    o.window_points = 5;
+    o.window_deg = 4;
     const auto e = est::differential(s, o, kNoBootstrap);
     ASSERT_FALSE(e.positions.empty());
     const auto& p = e.positions.front();
@@ -171,12 +171,22 @@ TEST(Differential, NonUniformSpacingIsHandled) {
     for (double a = -100; a < -80; a += 0.25) c.angle_deg.push_back(a);
     for (double a = -80; a <= 90; a += 2) c.angle_deg.push_back(a);
     for (double a : c.angle_deg) c.output_v.push_back(est::model_output_v(m, a));
-    const auto e = est::differential(prepared(c), {}, kNoBootstrap);
+    // A 5 deg window: 21 points in the dense zone, 3 or 4 in the coarse one
+    // (too few there: the slope peak near 0 is not measured).
+    est::DerivativeOptions o;
+    o.window_deg = 5;
+    const auto e = est::differential(prepared(c), o, kNoBootstrap);
     ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.positions.front().ok);
     for (const auto& p : e.positions)
         if (p.ok) {
             EXPECT_NEAR(p.misalignment_deg, 0.42, 1e-6) << p.feature << " near " << p.near_deg;
         }
+    // The default 20 deg window spans dense and coarse samples alike; its
+    // unequal weights cost a bias far below the noise (2e-4 deg here).
+    const auto wide = est::differential(prepared(c), {}, kNoBootstrap);
+    ASSERT_TRUE(wide.ok) << wide.error;
+    EXPECT_NEAR(wide.misalignment_deg, 0.42, 1e-3);
 }
 
 TEST(Differential, FullTumbleMeasuresBothExtremaAndTheSlopePeak) {
@@ -194,9 +204,9 @@ TEST(Differential, FullTumbleMeasuresBothExtremaAndTheSlopePeak) {
 
 TEST(Differential, RejectsBadOptions) {
     const auto s = prepared(synth_channel(paper_sensor()));
-    for (auto [w, p] : {std::pair{20, 2}, std::pair{1, 2}, std::pair{3, 2}, std::pair{21, 0}, std::pair{21, 5}}) {
+    for (auto [w, p] : {std::pair{0.0, 2}, std::pair{-5.0, 2}, std::pair{91.0, 2}, std::pair{20.0, 0}, std::pair{20.0, 5}}) {
         est::DerivativeOptions o;
-        o.window_points = w;
+        o.window_deg = w;
         o.polynomial_order = p;
         const auto e = est::differential(s, o, kNoBootstrap);
         EXPECT_EQ(e.failure, est::Failure::invalid_input) << w << "," << p;

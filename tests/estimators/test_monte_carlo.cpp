@@ -118,7 +118,7 @@ TEST(MonteCarlo, HarmonicFitIsHonestAndCostsUncertaintyOnAPartialArc) {
 }
 
 TEST(MonteCarlo, PapersDerivativeMethodsMeasured) {
-    // Point estimates only (no bootstrap), default options: window 21, order 2,
+    // Point estimates only (no bootstrap), default options: window 20 deg, order 2,
     // search ±10 deg. Pinned loosely around the measured values (500 sweeps,
     // seeds 20150630+k): differential RMSE 2.1 deg with ~12 % of sweeps
     // ambiguous; reciprocal RMSE 4.1 deg — 10 to 20 times the CRB.
@@ -158,6 +158,42 @@ TEST(MonteCarlo, BootstrapUncertaintyOfTheDerivativeMethodsIsRealistic) {
     EXPECT_LT(d_ratio, 1.5);
     EXPECT_GT(r_ratio, 1 / 1.5);
     EXPECT_LT(r_ratio, 1.5);
+}
+
+// Method quality, honestly: over 200 paper sweeps the reciprocal method's
+// error scatters as widely as an answer drawn with no information at all
+// (the midpoint of two peaks anywhere in its ±10 deg zone: h/√6 = 4.08 deg),
+// and its estimate is flagged uninformative in at least 95 % of them; the
+// sine fit (u 0.2 deg) and the differential (RMSE ~2 deg, well inside its
+// h/√3 = 5.8 deg) in at most 5 %.
+TEST(MonteCarlo, UninformativeEstimatesAreFlagged) {
+    const int sweeps = 200;
+    Stats recip;
+    int recip_flagged = 0, diff_flagged = 0, diff_ok = 0, sine_flagged = 0;
+    double uninformed = 0;
+    for (int k = 0; k < sweeps; ++k) {
+        const auto s = paper_sweep(k);
+        const est::BootstrapOptions boot{200, 11u + static_cast<std::uint64_t>(k)};
+        const auto r = est::reciprocal_differential(s, {}, boot);
+        ASSERT_TRUE(r.ok) << r.error;
+        recip.add(r);
+        recip_flagged += !r.informative();
+        uninformed = r.uninformed_u_deg;
+        const auto d = est::differential(s, {}, boot);
+        if (d.ok) {
+            ++diff_ok;
+            diff_flagged += !d.informative();
+        }
+        sine_flagged += !est::sine_fit(s).informative();
+    }
+    std::printf("reciprocal_differential: RMSE %.2f deg against %.2f uninformed, flagged in %d of %d; differential flagged "
+                "in %d of %d; sine_fit in %d\n",
+                recip.rmse(), uninformed, recip_flagged, sweeps, diff_flagged, diff_ok, sine_flagged);
+    EXPECT_NEAR(uninformed, 10.0 / std::sqrt(6.0), 1e-9);
+    EXPECT_GT(recip.rmse(), est::Estimate::kInformativeFraction * uninformed);  // it should be flagged
+    EXPECT_GE(recip_flagged, sweeps * 95 / 100);
+    EXPECT_LE(diff_flagged, diff_ok * 5 / 100);
+    EXPECT_EQ(sine_flagged, 0);
 }
 
 // A short sweep (13 points, 10 residual degrees of freedom): ±u covers less

@@ -68,8 +68,8 @@ TEST_F(Cli, StartFollowResultsHistoryAndLotStatistics) {
     auto r = run(std::string(kStart) + " --follow");
     ASSERT_EQ(r.code, 0) << r.err;
     EXPECT_NE(r.out.find("run 1 started"), std::string::npos);
-    EXPECT_NE(r.out.find("point 57 of 57"), std::string::npos) << r.out;
-    EXPECT_NE(r.out.find("MA8: 57 points, completed, verdict PASS"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("point 73 of 73"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("MA8: 73 points, completed, verdict PASS"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("sine_fit"), std::string::npos);
 
     r = run("sweep show 1 --json");
@@ -267,4 +267,51 @@ TEST(CliVersion, ADaemonOfAnotherVersionIsRefusedWithWhatToDo) {
     EXPECT_NE(err.find("does not answer like tiltbenchd"), std::string::npos) << err;
     svr.stop();
     t.join();
+}
+
+// A reversal pair over the real daemon and CLI: the second run's devices are
+// judged by their reversal result, `tiltbench fixture` and `GET
+// /api/v1/fixture` show the pair's one offset (tested, current, its age),
+// `tiltbench station` its line, and the lot statistics accept `reversal`.
+TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
+    auto r = run("fixture");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("fixture sim-plate: fixture offset: never measured by a consistent reversal pair; not applied"),
+              std::string::npos)
+        << r.out;
+    r = run("sweep start --device MA6 --device MA7 --lot L-P --part MA-100 --profile quick --no-follow");
+    ASSERT_EQ(r.code, 0) << r.err;
+    r = run("sweep follow 1");
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+    r = run("sweep start --device MA6 --device MA7 --lot L-P --part MA-100 --profile quick --orientation 180 --partner 1 "
+            "--follow");
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+    EXPECT_NE(r.out.find("MA6: 73 points, completed, verdict PASS (reversal |E|"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("pair consistent (chi2 = "), std::string::npos) << r.out;
+
+    r = run("fixture --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto f = json::parse(r.out);
+    ASSERT_TRUE(f["current"].is_object()) << r.out;
+    EXPECT_EQ(f["current"]["run_id"], 2);
+    EXPECT_EQ(f["current"]["partner_run_id"], 1);
+    EXPECT_EQ(f["current"]["devices"], 2);
+    EXPECT_EQ(f["current"]["dof"], 1);
+    EXPECT_TRUE(f["current"]["consistent"].get<bool>());
+    EXPECT_FALSE(f["current"]["stale"].get<bool>());
+    EXPECT_LT(f["current"]["age_days"].get<double>(), 1.0);
+    ASSERT_EQ(f["history"].size(), 1u);
+    r = run("fixture");
+    EXPECT_NE(r.out.find("by runs 1+2; not applied (fixture_offset.apply is off)"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("consistent"), std::string::npos) << r.out;
+    r = run("station");
+    EXPECT_NE(r.out.find("  fixture offset "), std::string::npos) << r.out;
+
+    r = run("lot show L-P --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto lot = json::parse(r.out);
+    EXPECT_EQ(lot["spec"]["estimator"], "reversal");
+    EXPECT_EQ(lot["estimators"]["reversal"]["devices"], 2);
+    r = run("lot show L-P");
+    EXPECT_NE(r.out.find("by reversal"), std::string::npos) << r.out;
 }

@@ -184,7 +184,9 @@ TEST_F(Records, ListsFilterAndPageAndExportsReadBack) {
     EXPECT_EQ(la["retests"][0]["serial"], "MA7");
     EXPECT_TRUE(la["spec"]["cpk"].is_number());
     EXPECT_EQ(la["outlier_rule"]["threshold"], 3.5);
-    EXPECT_EQ(get("/api/v1/lots/L-A?estimator=reversal", 400)["error"], "bad_request");
+    // reversal is a result name like the methods' (no pair in this lot: no device has one).
+    EXPECT_EQ(get("/api/v1/lots/L-A?estimator=reversal")["estimators"]["reversal"]["devices"], 0);
+    EXPECT_EQ(get("/api/v1/lots/L-A?estimator=median", 400)["error"], "bad_request");
 
     // Exports: the lot as CSV (parsed as the offline tools parse it) and JSON, a device's history as CSV.
     const auto csv = tiltbench::daemon::parse_csv(text("/api/v1/lots/L-A/devices.csv"), "L-A.csv");

@@ -66,9 +66,18 @@ struct Identity {
     std::string calibration_due;  // YYYY-MM-DD, '' when it has none
 };
 
+// "fixture_offset": whether single-orientation sweeps subtract the fixture's
+// zero offset as its latest consistent reversal pair measured it (its
+// uncertainty added in quadrature), and how old that may be.
+struct FixtureOffsetUse {
+    bool apply = false;
+    double max_age_days = 90.0;
+};
+
 struct Station {
     std::string name = "station-1";
     std::string fixture_name = "fixture-1";
+    FixtureOffsetUse fixture_offset;
     nlohmann::json accelerometer, inclinometer, fixture;  // driver blocks (drivers/registry.hpp)
     std::string presets_dir;
     // "instruments": {"inclinometer": {...}, "fixture": {...}}: recorded on every run;

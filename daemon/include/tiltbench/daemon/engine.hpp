@@ -38,6 +38,10 @@
 
 namespace tiltbench::daemon {
 
+namespace results {
+struct Partner;  // engine/results.hpp
+}
+
 enum class State { idle, preflight, moving, settling, sampling, analysing, paused, completed, failed, aborted, interrupted };
 const char* to_string(State s);
 
@@ -145,7 +149,8 @@ private:
     void settle(double target_deg, const drv::Io& io);
     std::vector<db::PointRow> sample_point(int seq, double target_deg, const drv::Io& io);
     Step analyse();
-    void analyse_sweep(std::size_t member);
+    void analyse_members();
+    results::Partner partner_estimate(std::int64_t partner_sweep, const std::string& method);
     void set_state(State s, const std::string& reason = "");
     void publish();
 

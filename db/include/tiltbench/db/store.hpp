@@ -49,7 +49,7 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 4;
+inline constexpr int kLatestSchema = 5;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
@@ -116,6 +116,12 @@ struct EstimateRow {
     std::optional<double> misalignment_deg, uncertainty_deg;
     std::string result_json = "{}";
     std::optional<double> offset_v, sensitivity_v_per_g;  // A and B, for the estimators that fit them
+    std::optional<bool> informative{};  // false: no better than a uniform guess over its zone; unset: not assessed
+    std::string flags{};                // space-separated ("pair_inconsistent")
+    // The fixture offset subtracted from misalignment_deg (unset: none applied).
+    std::optional<std::int64_t> fixture_offset_id{};
+    std::optional<double> fixture_offset_deg{};
+    bool has_flag(const std::string& f) const;
 };
 
 struct Verdict {
@@ -123,6 +129,7 @@ struct Verdict {
     double limit_deg = 0;
     std::string estimator;
     std::optional<double> misalignment_deg;
+    std::string reason{};  // why it has no value to judge, when it has none
 };
 
 // A sweep with what its run says of it.
@@ -279,10 +286,20 @@ struct LotDeviceRow {
     std::string finished_utc, operator_name, station;
 };
 
+// A fixture's zero offset as a reversal pair measured it: since schema 5 one
+// per pair, the weighted mean of its devices' offsets with the chi-squared
+// test of their agreement (before, one per device, untested).
 struct FixtureOffset {
+    std::int64_t id = 0, fixture_id = 0;
     double offset_deg = 0, uncertainty_deg = 0;
     std::string measured_utc;
-    std::int64_t sweep_id = 0, partner_sweep_id = 0;
+    std::int64_t sweep_id = 0, partner_sweep_id = 0;  // before schema 5: the device's two sweeps (0: none)
+    std::optional<std::int64_t> run_id, partner_run_id;
+    int devices = 1;
+    std::optional<double> chi2, p_value;
+    std::optional<int> dof;
+    std::optional<bool> consistent;  // unset: not tested (one device, or before schema 5)
+    double age_days = 0;             // read: since measured_utc
 };
 
 // One state-changing request and what came of it.
@@ -332,18 +349,22 @@ public:
     void add_points(const std::vector<PointRow>& points);
     int last_point_seq(std::int64_t sweep_id);  // -1: none yet
     std::vector<PointRow> points(std::int64_t sweep_id);
-    // Estimates, verdict and (for a reversal pair) the fixture offset in one
-    // transaction, status completed. On failure nothing of it is kept, the
-    // sweep's status is left as it was and the error is thrown: the same
-    // call may be repeated (analysis is idempotent).
-    struct OffsetRecord {
-        std::int64_t fixture_id = 0;
-        double offset_deg = 0, uncertainty_deg = 0;
-        std::int64_t partner_sweep_id = 0;
-    };
+    // Estimates and verdict of one sweep in one transaction, status
+    // completed. On failure nothing of it is kept, the sweep's status is left
+    // as it was and the error is thrown: the same call may be repeated
+    // (analysis is idempotent).
     void complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>& estimates,
-                        const std::optional<Verdict>& verdict, const std::string& finished_utc = "",
-                        const std::optional<OffsetRecord>& fixture_offset = std::nullopt);
+                        const std::optional<Verdict>& verdict, const std::string& finished_utc = "");
+    // The sweeps of one run and (for a reversal pair) its one fixture offset,
+    // all in one transaction, the same way. The offset becomes the fixture's
+    // current one only when the pair is consistent (or untested).
+    struct SweepCompletion {
+        std::int64_t sweep_id = 0;
+        std::vector<EstimateRow> estimates;
+        std::optional<Verdict> verdict;
+    };
+    void complete_sweeps(const std::vector<SweepCompletion>& sweeps, const std::optional<FixtureOffset>& pair_offset,
+                         const std::string& finished_utc = "");
     void set_status(std::int64_t sweep_id, SweepStatus status, const std::string& reason = "",
                     const std::string& when_utc = "");
     // An interrupted sweep runs again from its last committed point.
@@ -357,11 +378,16 @@ public:
     // The sweep's verdict, if it was judged.
     std::optional<Verdict> verdict(std::int64_t sweep_id);
 
-    void record_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg,
-                               std::int64_t sweep_id, std::int64_t partner_sweep_id, const std::string& when_utc = "");
+    // One measured offset (its fixture_id; measured_utc empty: now); its id.
+    std::int64_t record_fixture_offset(const FixtureOffset& offset);
 
     // Every zero offset measured on a fixture, oldest first: its drift.
     std::vector<FixtureOffset> fixture_offsets(std::int64_t fixture_id);
+    // The fixture's current offset: the latest from a pair that was not
+    // found inconsistent. None: never measured.
+    std::optional<FixtureOffset> current_fixture_offset(std::int64_t fixture_id);
+    // The fixture of that name at that station, if it was ever used.
+    std::optional<std::int64_t> find_fixture(const std::string& station, const std::string& name);
 
     // ---- queries (db/src/queries.cpp) ----
     RunRow run(std::int64_t run_id);
@@ -435,8 +461,8 @@ private:
     bool first(const char* sql, const std::string& what, F&& row, const A&... args);  // false: no row
     struct LotMembers;  // queries.cpp
     void lot_members(const std::string& lot, const DateRange& range, LotMembers& out);
-    void insert_fixture_offset(std::int64_t fixture_id, double offset_deg, double uncertainty_deg, std::int64_t sweep_id,
-                               std::int64_t partner_sweep_id, const std::string& now);
+    std::int64_t insert_fixture_offset(const FixtureOffset& offset, const std::string& now);
+    void insert_completion(const SweepCompletion& c, const std::string& now);
 
     sqlite3* db_ = nullptr;
     std::map<const char*, sqlite3_stmt*> cache_;

@@ -5,8 +5,9 @@
 // inside the sweep is located and E = (nominal angle) − (found angle).
 //
 // The derivative is a Savitzky–Golay one: at each sample a polynomial of
-// order p is fitted by least squares to the `window_points` samples centred
-// on it (in the actual angles, so non-uniform spacing is handled); its first
+// order p is fitted by least squares to the samples within ±window_deg/2 of
+// it (in the actual angles: a window in degrees spans the same arc whatever
+// the step, dense zones and coarse ones alike, 0.01 deg steps or 5); its first
 // coefficient is dV/dθ and twice its second d²V/dθ². The zero of dV/dθ (for an
 // extremum) or of d²V/dθ² (for a slope peak) is interpolated between the
 // bracketing samples by the cubic through the four nearest ones. More than
@@ -23,7 +24,8 @@
 namespace tiltbench::est {
 
 struct DerivativeOptions {
-    int window_points = 21;           // odd, Savitzky–Golay window
+    double window_deg = 20.0;         // the Savitzky–Golay window's full span
+    int min_window_points = 5;        // fewer samples in a window: no derivative there
     int polynomial_order = 2;
     double search_half_width_deg = 10.0;  // the feature is looked for within ± this of nominal
 };

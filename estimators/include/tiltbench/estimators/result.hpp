@@ -11,6 +11,7 @@
 namespace tiltbench::est {
 
 inline constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+inline constexpr double kSqrt3 = 1.7320508075688772;
 
 // The estimator names of DESIGN.md: JSON keys, DB values, CLI flags.
 inline constexpr const char* kSineFit = "sine_fit";
@@ -18,9 +19,17 @@ inline constexpr const char* kHarmonicFit = "harmonic_fit";
 inline constexpr const char* kAnalyticalFit = "analytical_fit";
 inline constexpr const char* kDifferential = "differential";
 inline constexpr const char* kReciprocalDifferential = "reciprocal_differential";
-// The one list of them, in the order results are shown.
+// The one list of them, in the order results are shown: the methods that
+// each analyse one sweep.
 inline constexpr const char* kEstimatorNames[] = {kSineFit, kHarmonicFit, kAnalyticalFit, kDifferential,
                                                   kReciprocalDifferential};
+// A device's result from a reversal pair (two sweeps 180 deg apart), made
+// from the judging method's estimates of both sweeps.
+inline constexpr const char* kReversal = "reversal";
+// Every name a stored result can have: the methods, then reversal. What
+// lot statistics, history, exports and spec limits accept.
+inline constexpr const char* kResultNames[] = {kSineFit, kHarmonicFit, kAnalyticalFit, kDifferential,
+                                               kReciprocalDifferential, kReversal};
 
 enum class Failure {
     none,
@@ -59,6 +68,13 @@ struct Estimate {
     std::optional<double> offset_v;
     std::optional<double> sensitivity_v_per_g;
     std::optional<double> efficiency;  // (crb / uncertainty)^2, set by the suite
+    // The half-width h of the zone E could be found in: a derivative
+    // method's search zone about its feature (as cut by the data), a fit's
+    // ±90 deg; and the u of an answer the data did not inform at all: one
+    // feature found anywhere in the zone, h/√3 (uniform); the reciprocal
+    // method's midpoint of two such peaks, h/√6 (triangular); a fit, 90/√3.
+    double zone_half_width_deg = 90.0;
+    double uninformed_u_deg = 90.0 / kSqrt3;
 
     std::size_t points_used = 0;
     std::optional<double> residual_rms_v;
@@ -73,6 +89,13 @@ struct Estimate {
         e.error = std::move(message);
         return e;
     }
+    // Whether u(E) says more than a guess over the zone: an estimate whose u
+    // is within 20 % of the uninformed one's (kInformativeFraction; a
+    // 200-replicate bootstrap's u scatters by ~5 %) narrowed the zone by less
+    // than a fifth. It is "uninformative": shown as such, it never judges a
+    // verdict.
+    bool informative() const { return ok && uncertainty_deg < kInformativeFraction * uninformed_u_deg; }
+    static constexpr double kInformativeFraction = 0.8;
     const Value* value(const std::string& key) const {
         for (const auto& v : values)
             if (v.name == key) return &v;

@@ -1,0 +1,208 @@
+#include "results.hpp"
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/estimators/reversal.hpp"
+
+namespace tiltbench::daemon::results {
+
+namespace {
+
+
+
+// The reversal of one device, or why there is none.
+struct DeviceReversal {
+    std::optional<est::Reversal> reversal;
+    std::string error;
+    int lo_deg = 0, hi_deg = 0;
+};
+
+DeviceReversal reversal_of(const Member& m, const std::string& method) {
+    DeviceReversal out;
+    const Partner& p = *m.partner;
+    const bool here_lo = m.orientation_deg < p.orientation_deg;
+    out.lo_deg = here_lo ? m.orientation_deg : p.orientation_deg;
+    out.hi_deg = here_lo ? p.orientation_deg : m.orientation_deg;
+    const auto* mine = m.analysis.find(method);
+    if (!mine || !mine->ok) {
+        out.error = "no reversal: this sweep's " + method + " failed" + (mine ? ": " + mine->error : std::string());
+        return out;
+    }
+    if (!p.misalignment_deg || !p.uncertainty_deg) {
+        out.error = strformat("no reversal: the partner sweep %lld's %s failed", static_cast<long long>(p.sweep_id),
+                              method.c_str()) +
+                    (p.error.empty() ? "" : ": " + p.error);
+        return out;
+    }
+    const double e_lo = here_lo ? mine->misalignment_deg : *p.misalignment_deg;
+    const double u_lo = here_lo ? mine->uncertainty_deg : *p.uncertainty_deg;
+    const double e_hi = here_lo ? *p.misalignment_deg : mine->misalignment_deg;
+    const double u_hi = here_lo ? *p.uncertainty_deg : mine->uncertainty_deg;
+    out.reversal = est::combine_reversal(e_lo, u_lo, e_hi, u_hi);
+    return out;
+}
+
+std::string pair_text(const est::PairOffset& p, std::size_t devices) {
+    if (p.dof == 0) return "one device: its offset is untested";
+    return strformat("chi2 = %.2f on %d dof, p = %.3g over %zu devices", p.chi2, p.dof, p.p_value, devices);
+}
+
+// Subtract the fixture's offset f from an estimate: E' = E − f, u' = √(u² + u_f²).
+void apply_offset(db::EstimateRow& r, const db::FixtureOffset& f) {
+    if (!r.ok || !r.misalignment_deg) return;
+    auto j = nlohmann::json::parse(r.result_json);
+    j["unapplied_misalignment_deg"] = *r.misalignment_deg;
+    if (r.uncertainty_deg) j["unapplied_uncertainty_deg"] = *r.uncertainty_deg;
+    r.misalignment_deg = *r.misalignment_deg - f.offset_deg;
+    if (r.uncertainty_deg) r.uncertainty_deg = std::hypot(*r.uncertainty_deg, f.uncertainty_deg);
+    r.fixture_offset_id = f.id;
+    r.fixture_offset_deg = f.offset_deg;
+    r.result_json = json_text(j);
+}
+
+db::Verdict judge_value(const config::SpecLimit& limit, const std::string& estimator, const db::EstimateRow* row,
+                        const std::string& missing) {
+    db::Verdict v{false, limit.max_abs_misalignment_deg, estimator, std::nullopt, ""};
+    if (!row || !row->ok || !row->misalignment_deg) {
+        v.reason = missing;
+        return v;
+    }
+    if (row->informative && !*row->informative) {
+        v.reason = estimator + " is uninformative on this sweep (its u(E) is no better than a guess over its zone)";
+        return v;
+    }
+    if (row->has_flag("pair_inconsistent")) {
+        v.reason = "the reversal pair is inconsistent: sweep the pair again";
+        return v;
+    }
+    v.misalignment_deg = row->misalignment_deg;
+    v.pass = std::fabs(*row->misalignment_deg) <= limit.max_abs_misalignment_deg;
+    return v;
+}
+
+}  // namespace
+
+db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a) {
+    db::EstimateRow r;
+    r.estimator = e.estimator;
+    r.ok = e.ok;
+    if (e.ok) r.misalignment_deg = e.misalignment_deg;
+    if (e.ok && std::isfinite(e.uncertainty_deg)) r.uncertainty_deg = e.uncertainty_deg;
+    if (e.ok && e.offset_v && std::isfinite(*e.offset_v)) r.offset_v = e.offset_v;
+    if (e.ok && e.sensitivity_v_per_g && std::isfinite(*e.sensitivity_v_per_g)) r.sensitivity_v_per_g = e.sensitivity_v_per_g;
+    if (e.ok) r.informative = e.informative();
+    if (e.ok && !e.informative()) r.flags = "uninformative";
+    auto j = estimate_json(e);
+    j["noise_v"] = a.noise_v;
+    j["crb_deg"] = a.crb.crb_deg;
+    r.result_json = json_text(j);
+    return r;
+}
+
+Outputs judge(const Inputs& in) {
+    Outputs out;
+    // Every device's reversal first: the pair's offset judges them all.
+    std::vector<DeviceReversal> revs(in.members.size());
+    std::vector<est::Reversal> offsets;
+    for (std::size_t i = 0; i < in.members.size(); ++i) {
+        if (!in.members[i].partner) continue;
+        revs[i] = reversal_of(in.members[i], in.method);
+        if (revs[i].reversal) offsets.push_back(*revs[i].reversal);
+    }
+    std::optional<est::PairOffset> pair;
+    if (!offsets.empty()) {
+        pair = est::pair_fixture_offset(offsets);
+        db::FixtureOffset f;
+        f.fixture_id = in.fixture_id;
+        f.offset_deg = pair->fixture_offset_deg;
+        f.uncertainty_deg = pair->fixture_uncertainty_deg;
+        f.run_id = in.run_id;
+        f.partner_run_id = in.partner_run_id;
+        f.devices = static_cast<int>(offsets.size());
+        if (pair->dof > 0) {
+            f.chi2 = pair->chi2;
+            f.dof = pair->dof;
+            f.p_value = pair->p_value;
+            f.consistent = pair->consistent;  // one device: untested (NULL)
+        }
+        out.pair_offset = f;
+    }
+    const bool paired = in.partner_run_id.has_value();
+    for (std::size_t i = 0; i < in.members.size(); ++i) {
+        const Member& m = in.members[i];
+        db::Store::SweepCompletion c;
+        c.sweep_id = m.sweep_id;
+        for (const auto& e : m.analysis.estimates) {
+            c.estimates.push_back(estimate_row(e, m.analysis));
+            if (!paired && in.applied_offset) apply_offset(c.estimates.back(), *in.applied_offset);
+            if (!paired && !in.applied_offset && !in.offset_not_applied.empty()) {
+                auto j = nlohmann::json::parse(c.estimates.back().result_json);
+                j["fixture_offset_not_applied"] = in.offset_not_applied;
+                c.estimates.back().result_json = json_text(j);
+            }
+        }
+        std::optional<db::EstimateRow> reversal_row;
+        if (m.partner) {
+            const auto& r = revs[i];
+            db::EstimateRow row;
+            row.estimator = est::kReversal;
+            nlohmann::json j = {{"of", in.method},
+                                {"partner_sweep_id", m.partner->sweep_id},
+                                {"orientations_deg", {r.lo_deg, r.hi_deg}}};
+            if (r.reversal) {
+                row.ok = true;
+                row.misalignment_deg = r.reversal->device_misalignment_deg;
+                row.uncertainty_deg = r.reversal->device_uncertainty_deg;
+                row.informative = true;
+                j["ok"] = true;
+                j["misalignment_deg"] = r.reversal->device_misalignment_deg;
+                j["uncertainty_deg"] = r.reversal->device_uncertainty_deg;
+                j["device_fixture_offset_deg"] = r.reversal->fixture_offset_deg;
+                j["device_fixture_uncertainty_deg"] = r.reversal->fixture_uncertainty_deg;
+                j["pair"] = {{"fixture_offset_deg", pair->fixture_offset_deg},
+                             {"fixture_uncertainty_deg", pair->fixture_uncertainty_deg},
+                             {"devices", offsets.size()},
+                             {"chi2", pair->chi2},
+                             {"dof", pair->dof},
+                             {"p_value", pair->p_value},
+                             {"consistent", pair->consistent}};
+                std::vector<std::string> notes;
+                if (!pair->consistent) {
+                    row.flags = "pair_inconsistent";
+                    notes.push_back("the pair's devices disagree on the fixture offset (" + pair_text(*pair, offsets.size()) +
+                                    "): a device was mis-mounted or moved between the runs; this result judges no "
+                                    "verdict and the offset is not the fixture's");
+                } else {
+                    notes.push_back("pair consistent (" + pair_text(*pair, offsets.size()) + ")");
+                }
+                j["notes"] = notes;
+            } else {
+                row.ok = false;
+                j["ok"] = false;
+                j["error"] = r.error;
+            }
+            row.result_json = json_text(j);
+            reversal_row = row;
+            c.estimates.push_back(row);
+        }
+        if (in.limit) {
+            if (m.partner) {
+                c.verdict = judge_value(*in.limit, est::kReversal, &*reversal_row, revs[i].error);
+            } else {
+                const db::EstimateRow* judged = nullptr;
+                for (const auto& r : c.estimates)
+                    if (r.estimator == in.method) judged = &r;
+                const auto* e = m.analysis.find(in.method);
+                c.verdict = judge_value(*in.limit, in.method, judged,
+                                        in.method + (e ? " failed: " + e->error : std::string(" did not run")));
+            }
+        }
+        out.sweeps.push_back(std::move(c));
+    }
+    return out;
+}
+
+}  // namespace tiltbench::daemon::results

@@ -1,0 +1,64 @@
+// Internal to the engine: what a run's analysis stores, from its estimates.
+// A pure function of its inputs (no I/O, no clock): the engine reads the
+// points and the partner's estimates, this decides, the store commits it all
+// in one transaction.
+//
+// Per device: every method's estimate, then for a reversal pair the device's
+// E = (E_lo − E_hi)/2 from the judging method of both sweeps (lo: the 0 or
+// 90 deg sweep), and its verdict. Per pair: one fixture offset, the weighted
+// mean of the devices' offsets (E_lo + E_hi)/2, with the chi-squared test of
+// their agreement (est::pair_fixture_offset). An inconsistent pair is stored
+// flagged, never becomes the fixture's offset, and its devices' reversal
+// results are flagged "pair_inconsistent" and judge no verdict.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tiltbench/config/config.hpp"
+#include "tiltbench/db/store.hpp"
+#include "tiltbench/estimators/suite.hpp"
+
+namespace tiltbench::daemon::results {
+
+// The same device in the partner run: its judging-method estimate.
+struct Partner {
+    std::int64_t sweep_id = 0;
+    int orientation_deg = 0;
+    std::optional<double> misalignment_deg, uncertainty_deg;  // unset: that estimate failed
+    std::string error;                                        // why, when it failed
+};
+
+struct Member {
+    std::int64_t sweep_id = 0;
+    std::string serial;
+    int orientation_deg = 0;
+    est::ChannelAnalysis analysis;
+    std::optional<Partner> partner;
+};
+
+struct Inputs {
+    std::vector<Member> members;
+    const config::SpecLimit* limit = nullptr;  // null: the run is not judged
+    std::string method = "sine_fit";           // whose estimates the verdict (and a reversal) use
+    std::int64_t run_id = 0, fixture_id = 0;
+    std::optional<std::int64_t> partner_run_id;
+    // A single-orientation run on a station that applies the fixture offset:
+    // the offset subtracted from every estimate, or why none was.
+    std::optional<db::FixtureOffset> applied_offset;
+    std::string offset_not_applied;
+};
+
+struct Outputs {
+    std::vector<db::Store::SweepCompletion> sweeps;
+    std::optional<db::FixtureOffset> pair_offset;
+};
+
+Outputs judge(const Inputs& in);
+
+// The stored row of one estimate (the fixture offset not applied).
+db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a);
+
+}  // namespace tiltbench::daemon::results
