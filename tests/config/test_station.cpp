@@ -197,6 +197,7 @@ TEST(StationConfig, EveryErrorAtOnceWithItsPath) {
     j["limits"][0]["estimator"] = "guess";
     j["api"]["port"] = 70000;
     j["colour"] = "blue";
+    j["fixture_offset"] = {{"apply", "yes"}, {"max_age_days", -1}, {"use", true}};
     const auto l = load_station(j.dump(), "tiltbench.json");
     EXPECT_FALSE(l.station);
     for (const char* e : {"tiltbench.json: drivers.fixture.slew_deg_per_s: must be between 0.01 and 1000, not -3",
@@ -208,9 +209,12 @@ TEST(StationConfig, EveryErrorAtOnceWithItsPath) {
                           "tiltbench.json: default_profile: no profile named 'fastest'",
                           "tiltbench.json: limits[0].estimator: must be one of sine_fit, harmonic_fit",
                           "tiltbench.json: api.port: must be between 1 and 65535, not 70000",
-                          "tiltbench.json: colour: unknown key"})
+                          "tiltbench.json: colour: unknown key",
+                          "tiltbench.json: fixture_offset.apply: must be",
+                          "tiltbench.json: fixture_offset.max_age_days: must be between 0 and 3650, not -1",
+                          "tiltbench.json: fixture_offset.use: unknown key"})
         EXPECT_TRUE(has_error(l.errors, e)) << "missing: " << e;
-    EXPECT_GE(l.errors.size(), 10u);
+    EXPECT_GE(l.errors.size(), 13u);
 }
 
 TEST(StationConfig, MalformedAndMissing) {

@@ -363,3 +363,35 @@ TEST(FixtureOffset, ALaterSingleOrientationSweepAppliesTheCurrentOffset) {
     EXPECT_FALSE(e.fixture_offset_id);
     EXPECT_NE(e.result_json.find("days allowed (fixture_offset.max_age_days)"), std::string::npos) << e.result_json;
 }
+
+// An uninformative estimate never judges a verdict: a part judged by
+// reciprocal_differential (whose u under these conditions is a guess's over
+// its zone) gets verdicts with no value that say why, and the estimate is
+// stored flagged.
+TEST(MethodQuality, AnUninformativeEstimateJudgesNoVerdict) {
+    TempDir dir("tiltbench-uninformative");
+    auto station = mounted_station(41);
+    station.limits.push_back({"MA-RECIP", 1.0, "reciprocal_differential"});
+    drv::VirtualClock clock;
+    OwnEngine own(station, clock, (dir.path() / "u.db").string());
+    auto rq = at(0);
+    rq.part_number = "MA-RECIP";
+    const auto run = run_to_end(*own.engine, rq);
+    for (const auto& s : own.store.sweeps_of_run(run)) {
+        for (const auto& e : own.store.estimates(s.id)) {
+            if (e.estimator == "reciprocal_differential") {
+                EXPECT_EQ(e.informative, std::optional<bool>(false)) << s.serial << ": u " << e.uncertainty_deg.value_or(-1);
+                EXPECT_TRUE(e.has_flag("uninformative"));
+            }
+            if (e.estimator == "sine_fit") {
+                EXPECT_EQ(e.informative, std::optional<bool>(true)) << s.serial;
+            }
+        }
+        const auto v = own.store.verdict(s.id);
+        ASSERT_TRUE(v);
+        EXPECT_EQ(v->estimator, "reciprocal_differential");
+        EXPECT_FALSE(v->pass);
+        EXPECT_FALSE(v->misalignment_deg);
+        EXPECT_NE(v->reason.find("uninformative"), std::string::npos) << v->reason;
+    }
+}
