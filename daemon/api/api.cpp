@@ -21,6 +21,7 @@
 
 #include "http.hpp"
 #include "mappers.hpp"
+#include "tiltbench/estimators/reversal.hpp"
 #include "server.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/analysis.hpp"
@@ -621,6 +622,37 @@ struct Api::Impl final : drv::PromptListener {
         return res;
     }
 
+    // The misalignment vector from the device's latest consistent reversal
+    // of each axis: 0/180 gives E_x, 90/270 gives E_y (docs/metrology.md).
+    http::Response device_vector(const http::Request& rq) {
+        const std::string& serial = rq.captures.at(0);
+        auto store = readers.lease();
+        std::optional<db::Store::ReversalResult> x, y;
+        for (const auto& r : store->device_reversals(serial)) {
+            if (r.flags.find("pair_inconsistent") != std::string::npos) continue;
+            auto& axis = r.orientation_deg % 180 == 0 ? x : y;
+            if (!axis) axis = r;
+        }
+        const auto axis_json = [](const std::optional<db::Store::ReversalResult>& r) -> json {
+            if (!r) return nullptr;
+            return {{"misalignment_deg", r->misalignment_deg}, {"uncertainty_deg", r->uncertainty_deg},
+                    {"sweep_id", r->sweep_id}, {"run_id", r->run_id}, {"started_utc", r->started_utc}};
+        };
+        json out = {{"serial", serial}, {"x", axis_json(x)}, {"y", axis_json(y)}, {"vector", nullptr}};
+        if (x && y) {
+            const auto v = est::misalignment_vector(x->misalignment_deg, x->uncertainty_deg, y->misalignment_deg,
+                                                    y->uncertainty_deg);
+            out["vector"] = {{"ex_deg", v.ex_deg}, {"ex_u_deg", v.ex_u_deg}, {"ey_deg", v.ey_deg}, {"ey_u_deg", v.ey_u_deg},
+                             {"magnitude_deg", v.magnitude_deg}, {"magnitude_u_deg", v.magnitude_u_deg},
+                             {"direction_deg", v.direction_deg}, {"direction_u_deg", v.direction_u_deg},
+                             {"cov_magnitude_direction_deg2", v.cov_magnitude_direction_deg2}, {"resolved", v.resolved}};
+        } else {
+            out["reason"] = std::string("needs a consistent reversal pair at ") + (x ? "" : "0/180 deg") +
+                            (!x && !y ? " and at " : "") + (y ? "" : "90/270 deg");
+        }
+        return json_reply(200, out);
+    }
+
     http::Response lots(const http::Request& rq) {
         const auto f = requests::lot_filter(rq.param);
         if (!f.value) return error(400, f.code, f.error);
@@ -806,6 +838,9 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
      "Devices by serial: ?prefix, after=SERIAL (the cursor: next_after), limit"},
     {"GET", "/api/v1/devices/{serial}/history", Access::read, Run::pool, &Impl::device_history,
      "Every sweep of a device, newest first"},
+    {"GET", "/api/v1/devices/{serial}/vector", Access::read, Run::pool, &Impl::device_vector,
+     "The misalignment vector (E_x, E_y), its magnitude and direction with their covariance, from the device's latest "
+     "consistent reversal pairs at 0/180 and 90/270 deg"},
     {"GET", "/api/v1/devices/{serial}/history.csv", Access::read, Run::pool, &Impl::device_history_csv,
      "A device's history as CSV: E, u(E), A, B, verdict per sweep"},
     {"GET", "/api/v1/lots", Access::read, Run::pool, &Impl::lots,

@@ -176,6 +176,10 @@ int main(int argc, char** argv) {
     remote_options(history);
     history->add_option("serial", rem.serial, "Serial")->required();
     history->add_flag("--csv", rem.csv, "The history as CSV (an export)");
+    auto* vector = device->add_subcommand(
+        "vector", "The misalignment vector (E_x, E_y), magnitude and direction, from the device's reversal pairs at 0/180 and 90/270 deg");
+    remote_options(vector);
+    vector->add_option("serial", rem.serial, "Serial")->required();
     auto* lot = app.add_subcommand("lot", "Lots");
     lot->require_subcommand(1);
     auto* lot_list = lot->add_subcommand("list", "Lots, latest activity first: part, time span, devices, yield");
@@ -235,6 +239,7 @@ int main(int argc, char** argv) {
     rem.tty = isatty(STDOUT_FILENO);
     rem.interactive = isatty(STDIN_FILENO);
     if (*history) rem.command = "device history";
+    if (*vector) rem.command = "device vector";
     if (*sweep_list) rem.command = "sweep list";
     if (*device_list) rem.command = "device list";
     if (*lot_list) rem.command = "lot list";

@@ -338,6 +338,30 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             }
         });
     }
+    if (cmd == "device vector") {
+        return emit(c.call("GET", "/api/v1/devices/" + path_segment(a.serial) + "/vector"), [&](const json& j) {
+            const auto axis = [&](const char* name, const char* pair) {
+                const auto& x = j[name];
+                out << "  " << name << " (" << pair << " deg): "
+                    << (x.is_object() ? num(x["misalignment_deg"], "%+.4f") + " +/- " + num(x["uncertainty_deg"], "%.4f") +
+                                            " deg, run " + std::to_string(x.value("run_id", 0LL)) + ", " + text_of(x, "started_utc")
+                                      : std::string("no consistent reversal pair"))
+                    << "\n";
+            };
+            out << "device " << a.serial << "\n";
+            axis("x", "0/180");
+            axis("y", "90/270");
+            const auto& v = j["vector"];
+            if (!v.is_object()) {
+                out << "  no vector: " << text_of(j, "reason") << "\n";
+                return;
+            }
+            out << "  |E| " << num(v["magnitude_deg"], "%.4f") << " +/- " << num(v["magnitude_u_deg"], "%.4f") << " deg, direction "
+                << num(v["direction_deg"], "%+.1f") << " +/- " << num(v["direction_u_deg"], "%.1f") << " deg from x towards y"
+                << (v.value("resolved", false) ? "" : " (|E| within 3 u of zero: the direction is not resolved)") << "\n";
+            out << "  cov(|E|, direction) " << num(v["cov_magnitude_direction_deg2"], "%+.3g") << " deg^2\n";
+        });
+    }
     if (cmd == "lot list") {
         const auto path = "/api/v1/lots" + query({{"part", a.part_number}, {"since", a.since}, {"until", a.until},
                                                   {"limit", count(a.limit)}, {"offset", count(a.offset)}});

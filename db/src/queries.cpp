@@ -159,6 +159,25 @@ std::vector<DeviceSummary> Store::devices(const std::string& prefix, const std::
     return out;
 }
 
+std::vector<Store::ReversalResult> Store::device_reversals(const std::string& serial) {
+    std::vector<ReversalResult> out;
+    const std::string what = "read the reversal results of device '" + serial + "'";
+    read_transaction(what, [&] {
+        if (!device_id(serial)) throw NotFound("no device with serial '" + serial + "'");
+        each("SELECT s.id, s.run_id, s.orientation_deg, e.misalignment_deg, e.uncertainty_deg, e.flags, s.started_utc "
+             "FROM sweeps s JOIN devices d ON d.id = s.device_id JOIN estimates e ON e.sweep_id = s.id "
+             "WHERE d.serial = ?1 AND s.status = 'completed' AND e.estimator = 'reversal' AND e.ok = 1 "
+             "AND e.misalignment_deg IS NOT NULL AND e.uncertainty_deg IS NOT NULL "
+             "ORDER BY s.started_utc DESC, s.id DESC",
+             what,
+             [&](const sql::Row& c) {
+                 out.push_back({c.i64(0), c.i64(1), c.i32(2), c.real(3), c.real(4), c.text(5), c.text(6)});
+             },
+             serial);
+    });
+    return out;
+}
+
 std::vector<HistoryEntry> Store::device_history(const std::string& serial, const Page& page) {
     std::vector<HistoryEntry> out;
     const std::string what = "read the history of '" + serial + "'";

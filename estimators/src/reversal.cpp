@@ -32,4 +32,23 @@ PairOffset pair_fixture_offset(const std::vector<Reversal>& devices) {
     return out;
 }
 
+MisalignmentVector misalignment_vector(double ex, double ux, double ey, double uy) {
+    constexpr double kDegPerRad = 57.29577951308232;
+    MisalignmentVector v{ex, ux, ey, uy};
+    const double m2 = ex * ex + ey * ey;
+    v.magnitude_deg = std::sqrt(m2);
+    v.direction_deg = std::atan2(ey, ex) * kDegPerRad;
+    if (m2 > 0.0) {
+        v.magnitude_u_deg = std::sqrt((ex * ex * ux * ux + ey * ey * uy * uy) / m2);
+        // dα = (E_x dE_y − E_y dE_x)/|E|², in rad (E and dE both in deg); shown in deg.
+        v.direction_u_deg = std::sqrt(ey * ey * ux * ux + ex * ex * uy * uy) / m2 * kDegPerRad;
+        v.cov_magnitude_direction_deg2 = ex * ey * (uy * uy - ux * ux) / (m2 * v.magnitude_deg) * kDegPerRad;
+    } else {
+        v.magnitude_u_deg = std::hypot(ux, uy) / std::sqrt(2.0);
+        v.direction_u_deg = 180.0 / std::sqrt(3.0);  // any direction: uniform over ±180°
+    }
+    v.resolved = v.magnitude_deg > 3.0 * v.magnitude_u_deg;
+    return v;
+}
+
 }  // namespace tiltbench::est

@@ -10,6 +10,7 @@
 
 #include "engine_fixture.hpp"
 #include "tiltbench/estimators/model.hpp"
+#include "tiltbench/estimators/reversal.hpp"
 
 using namespace tiltbench;
 using namespace tiltbench::testing_support;
@@ -394,4 +395,49 @@ TEST(MethodQuality, AnUninformativeEstimateJudgesNoVerdict) {
         EXPECT_FALSE(v->misalignment_deg);
         EXPECT_NE(v->reason.find("uninformative"), std::string::npos) << v->reason;
     }
+}
+
+// Four orientations, 60 campaigns (240 runs in virtual time, 180 device
+// results per axis): the 0/180 pair recovers E_x and the 90/270 pair E_y
+// within 3u with 1-sigma coverage 68 % (±7 %, 2 binomial sigmas at n = 180),
+// and the vector's magnitude, from the device's stored reversals, within 3u
+// of the truth's.
+TEST(ReversalMonteCarlo, FourOrientationsRecoverTheMisalignmentVector) {
+    TempDir dir("tiltbench-vector");
+    const auto station = mounted_station(51);
+    drv::VirtualClock clock;
+    OwnEngine own(station, clock, (dir.path() / "v.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    constexpr int kCampaigns = 60;
+    int n = 0, x_in = 0, y_in = 0, beyond = 0, mag_beyond = 0;
+    for (int k = 0; k < kCampaigns; ++k) {
+        const auto x = pair(own, 0);
+        const auto y = pair(own, 90);
+        ASSERT_EQ(x.e_deg.size(), 3u);
+        ASSERT_EQ(y.e_deg.size(), 3u);
+        for (int i = 0; i < 3; ++i, ++n) {
+            const double zx = std::fabs(x.e_deg[i] - kDuts[i].ex_deg) / x.u_deg[i];
+            const double zy = std::fabs(y.e_deg[i] - kDuts[i].ey_deg) / y.u_deg[i];
+            x_in += zx <= 1;
+            y_in += zy <= 1;
+            beyond += (zx > 3) + (zy > 3);
+            // What GET /devices/{serial}/vector makes of the stored results: the latest per axis.
+            const auto rs = own.store.device_reversals(kDuts[i].serial);
+            ASSERT_GE(rs.size(), 2u);
+            ASSERT_EQ(rs[0].orientation_deg % 180, 90);  // the 90/270 pair is the latest
+            ASSERT_EQ(rs[1].orientation_deg % 180, 0);
+            const auto v = est::misalignment_vector(rs[1].misalignment_deg, rs[1].uncertainty_deg, rs[0].misalignment_deg,
+                                                    rs[0].uncertainty_deg);
+            const double truth = std::hypot(kDuts[i].ex_deg, kDuts[i].ey_deg);
+            mag_beyond += std::fabs(v.magnitude_deg - truth) > 3 * v.magnitude_u_deg;
+        }
+    }
+    const double cx = 100.0 * x_in / n, cy = 100.0 * y_in / n;
+    std::printf("four orientations over %d device campaigns: 1-sigma coverage E_x %.1f %%, E_y %.1f %%; %d of %d beyond 3u; "
+                "|E| beyond 3u in %d\n",
+                n, cx, cy, beyond, 2 * n, mag_beyond);
+    EXPECT_NEAR(cx, 68.3, 7.0);
+    EXPECT_NEAR(cy, 68.3, 7.0);
+    EXPECT_LE(beyond, 2 * n / 100 + 1);
+    EXPECT_LE(mag_beyond, n / 100 + 1);
 }

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include <cmath>
 
 #include "synth.hpp"
@@ -73,6 +75,31 @@ TEST(Reversal, APairsDevicesAgreeAboutTheFixtureOrThePairIsInconsistent) {
     EXPECT_EQ(one.p_value, 1.0);
     EXPECT_TRUE(one.consistent);
     EXPECT_NEAR(est::chi2_upper_p(3.841458820694124, 1), 0.05, 1e-9);  // the tabled 95 % point of χ²₁
+}
+
+// The vector's propagated uncertainties against 200 000 draws of (E_x, E_y).
+TEST(Reversal, FourOrientationsGiveTheVectorWithItsCovariance) {
+    const double ex = 0.42, ux = 0.05, ey = -0.30, uy = 0.08;
+    const auto v = est::misalignment_vector(ex, ux, ey, uy);
+    EXPECT_NEAR(v.magnitude_deg, std::hypot(0.42, 0.30), 1e-12);
+    EXPECT_NEAR(v.direction_deg, std::atan2(-0.30, 0.42) * 180 / M_PI, 1e-12);
+    EXPECT_TRUE(v.resolved);
+    std::mt19937_64 rng(5);
+    std::normal_distribution<double> z(0, 1);
+    const int n = 200000;
+    double sm = 0, sm2 = 0, sa = 0, sa2 = 0, sma = 0;
+    for (int i = 0; i < n; ++i) {
+        const double x = ex + ux * z(rng), y = ey + uy * z(rng);
+        const double m = std::hypot(x, y), a = std::atan2(y, x) * 180 / M_PI;
+        sm += m, sm2 += m * m, sa += a, sa2 += a * a, sma += m * a;
+    }
+    const double mm = sm / n, ma = sa / n;
+    const double sd_m = std::sqrt(sm2 / n - mm * mm), sd_a = std::sqrt(sa2 / n - ma * ma), cov = sma / n - mm * ma;
+    EXPECT_NEAR(v.magnitude_u_deg / sd_m, 1.0, 0.03);
+    EXPECT_NEAR(v.direction_u_deg / sd_a, 1.0, 0.05);
+    EXPECT_NEAR(v.cov_magnitude_direction_deg2 / cov, 1.0, 0.1);
+    // Near zero the direction is not resolved.
+    EXPECT_FALSE(est::misalignment_vector(0.01, 0.05, 0.0, 0.05).resolved);
 }
 
 TEST(Stackup, ReproducesThePapersTable2) {

@@ -314,4 +314,26 @@ TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
     EXPECT_EQ(lot["estimators"]["reversal"]["devices"], 2);
     r = run("lot show L-P");
     EXPECT_NE(r.out.find("by reversal"), std::string::npos) << r.out;
+
+    // The vector needs the other axis too; with the 90/270 pair it has it.
+    r = run("device vector MA6");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("  y (90/270 deg): no consistent reversal pair"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("no vector: needs a consistent reversal pair at 90/270 deg"), std::string::npos) << r.out;
+    ASSERT_EQ(run("sweep start --device MA6 --device MA7 --lot L-P --part MA-100 --profile quick --orientation 90 --follow").code, 0);
+    ASSERT_EQ(run("sweep start --device MA6 --device MA7 --lot L-P --part MA-100 --profile quick --orientation 270 --partner 3 "
+                  "--follow")
+                  .code,
+              0);
+    r = run("device vector MA6 --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto v = json::parse(r.out);
+    EXPECT_EQ(v["x"]["run_id"], 2);
+    EXPECT_EQ(v["y"]["run_id"], 4);
+    ASSERT_TRUE(v["vector"].is_object()) << r.out;
+    EXPECT_NEAR(v["vector"]["magnitude_deg"].get<double>(),
+                std::hypot(v["x"]["misalignment_deg"].get<double>(), v["y"]["misalignment_deg"].get<double>()), 1e-12);
+    r = run("device vector MA6");
+    EXPECT_NE(r.out.find("  |E| "), std::string::npos) << r.out;
+    EXPECT_EQ(run("device vector NOPE").code, 1);
 }

@@ -395,6 +395,15 @@ public:
     // Serials from `prefix` on, after `after` (the cursor), in order.
     std::vector<DeviceSummary> devices(const std::string& prefix = "", const std::string& after = "", std::int64_t limit = 50);
     std::vector<HistoryEntry> device_history(const std::string& serial, const Page& page = {});
+    // A device's reversal results (ok ones, of completed sweeps), newest
+    // first: what its misalignment vector is made of. NotFound: no device.
+    struct ReversalResult {
+        std::int64_t sweep_id = 0, run_id = 0;
+        int orientation_deg = 0;  // of the sweep holding it (the pair's second)
+        double misalignment_deg = 0, uncertainty_deg = 0;
+        std::string flags, started_utc;
+    };
+    std::vector<ReversalResult> device_reversals(const std::string& serial);
     std::vector<LotSummary> lots(const LotFilter& filter = {});
     LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
                                  const DateRange& range = {}, double outlier_z = kOutlierZ);

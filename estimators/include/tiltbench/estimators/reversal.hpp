@@ -38,4 +38,23 @@ struct PairOffset {
 
 PairOffset pair_fixture_offset(const std::vector<Reversal>& devices);
 
+// Four orientations: E_x from the 0/180 pair, E_y from the 90/270 pair
+// (docs/metrology.md). Independent sweeps, so cov(E_x, E_y) = 0, and to first
+// order, with |E| = √(E_x² + E_y²) and α = atan2(E_y, E_x):
+//     u²(|E|) = (E_x² u_x² + E_y² u_y²) / |E|²
+//     u²(α)   = (E_y² u_x² + E_x² u_y²) / |E|⁴            (rad²)
+//     cov(|E|, α) = E_x E_y (u_y² − u_x²) / |E|³           (deg · rad)
+// Linearisation holds for |E| ≫ u; near |E| ≈ u the magnitude is
+// Rice-distributed (biased up by about u²/2|E|) and the direction is barely
+// defined: `resolved` says |E| > 3 u(|E|).
+struct MisalignmentVector {
+    double ex_deg = 0, ex_u_deg = 0, ey_deg = 0, ey_u_deg = 0;
+    double magnitude_deg = 0, magnitude_u_deg = 0;
+    double direction_deg = 0, direction_u_deg = 0;  // from the device's x axis towards y
+    double cov_magnitude_direction_deg2 = 0;        // cov(|E|, α), deg²
+    bool resolved = false;
+};
+
+MisalignmentVector misalignment_vector(double ex_deg, double ex_u_deg, double ey_deg, double ey_u_deg);
+
 }  // namespace tiltbench::est
