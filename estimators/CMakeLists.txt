@@ -7,6 +7,7 @@ add_library(tiltbench_estimators STATIC
   src/model.cpp
   src/reciprocal_differential.cpp
   src/reversal.cpp
+  src/budget.cpp
   src/sine_fit.cpp
   src/stackup.cpp
   src/suite.cpp

@@ -4,6 +4,7 @@
 #include <set>
 
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/config/stackup.hpp"
 #include "tiltbench/drivers/json_reader.hpp"
 #include "tiltbench/drivers/registry.hpp"
 #include "tiltbench/estimators/result.hpp"
@@ -97,7 +98,9 @@ bool calendar_date(const std::string& v) {
 }
 
 json identity_json(const Identity& id) {
-    return {{"model", id.model}, {"serial", id.serial}, {"calibration_due", id.calibration_due}};
+    return {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
+            {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
+            {"resolution_deg", id.resolution_deg}};
 }
 
 json profile_json(const Profile& p) {
@@ -199,6 +202,9 @@ Loaded load_station(std::string_view text, const std::string& source) {
             id->calibration_due = r2.string("calibration_due", false);
             if (!id->calibration_due.empty() && !calendar_date(id->calibration_due))
                 r2.error(r2.path("calibration_due"), "'" + id->calibration_due.substr(0, 40) + "' is not a date YYYY-MM-DD");
+            id->calibration_u_deg = r2.number_in("calibration_u_deg", false, 0.0, 0.0, 10.0);
+            id->calibration_k = r2.number_in("calibration_k", false, 2.0, 1.0, 10.0);
+            id->resolution_deg = r2.number_in("resolution_deg", false, 0.0, 0.0, 10.0);
             r2.reject_unknown();
         }
         ir.reject_unknown();
@@ -264,6 +270,12 @@ Loaded load_station(std::string_view text, const std::string& source) {
             l.part_number = lr.string("part_number", true);
             l.max_abs_misalignment_deg = lr.number_in("max_abs_misalignment_deg", true, 1.0, 0.0, 45.0);
             l.estimator = lr.choice("estimator", false, l.estimator, kEstimatorNames);
+            l.verdict_rule = lr.choice("verdict_rule", false, l.verdict_rule, {"simple", "guard_band"});
+            if (const json* st = lr.object("stackup", false)) {
+                auto parsed = parse_stackup(st->dump());
+                for (const auto& e : parsed.errors) errors.push_back(lr.path("stackup") + ": " + e);
+                if (parsed.ok() && !parsed.layers.empty()) l.stackup_rss_deg = est::stackup(parsed.layers).rss_deg;
+            }
             lr.reject_unknown();
             if (lr.valid() && !parts.insert(l.part_number).second)
                 lr.error(lr.path("part_number"), "part number '" + l.part_number + "' has two limits");
@@ -305,7 +317,11 @@ Loaded load_station(std::string_view text, const std::string& source) {
     for (const auto& p : s.profiles) profiles.push_back(profile_json(p));
     json limits = json::array();
     for (const auto& l : s.limits)
-        limits.push_back({{"part_number", l.part_number}, {"max_abs_misalignment_deg", l.max_abs_misalignment_deg}, {"estimator", l.estimator}});
+        limits.push_back({{"part_number", l.part_number},
+                          {"max_abs_misalignment_deg", l.max_abs_misalignment_deg},
+                          {"estimator", l.estimator},
+                          {"verdict_rule", l.verdict_rule},
+                          {"stackup_rss_deg", l.stackup_rss_deg ? json(*l.stackup_rss_deg) : json(nullptr)}});
     s.effective = {{"station", s.name},
                    {"fixture_name", s.fixture_name},
                    {"fixture_offset", {{"apply", s.fixture_offset.apply}, {"max_age_days", s.fixture_offset.max_age_days}}},

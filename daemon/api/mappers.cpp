@@ -67,7 +67,8 @@ json estimate(const db::EstimateRow& e) {
 json verdict(const std::optional<db::Verdict>& v) {
     if (!v) return nullptr;
     return {{"pass", v->pass}, {"limit_deg", v->limit_deg}, {"estimator", v->estimator},
-            {"misalignment_deg", opt(v->misalignment_deg)}, {"reason", v->reason}};
+            {"misalignment_deg", opt(v->misalignment_deg)}, {"reason", v->reason}, {"rule", v->rule},
+            {"expanded_uncertainty_deg", opt(v->expanded_uncertainty_deg)}};
 }
 
 json fixture_offset(const db::FixtureOffset& o) {
@@ -197,6 +198,8 @@ std::string device_history(const std::string& serial, const db::Page& page, cons
                 .field("estimator", v->estimator)
                 .field("misalignment_deg", v->misalignment_deg)
                 .field("reason", v->reason)
+                .field("rule", v->rule)
+                .field("expanded_uncertainty_deg", v->expanded_uncertainty_deg)
                 .end_object();
         else
             w.null();

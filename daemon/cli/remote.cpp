@@ -6,6 +6,7 @@
 
 #include "client.hpp"
 #include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/result.hpp"
 
 namespace tiltbench::daemon {
@@ -64,11 +65,15 @@ std::string verdict_text(const json& v) {
         return "FAIL (" + v.value("estimator", "") + " has no value: " +
                (text_of(v, "reason").empty() ? std::string("it could not run") : text_of(v, "reason")) + "; limit " +
                num(v["limit_deg"], "%.3f") + " deg)";
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "%s (%s |E| %s %s limit %s deg)", v.value("pass", false) ? "PASS" : "FAIL",
-                  v.value("estimator", "").c_str(), num(v["misalignment_deg"].is_number() ? json(std::fabs(v["misalignment_deg"].get<double>())) : json(nullptr), "%.4f").c_str(),
-                  v.value("pass", false) ? "<=" : ">", num(v["limit_deg"], "%.3f").c_str());
-    return buf;
+    const bool pass = v.value("pass", false);
+    const std::string e = num(json(std::fabs(v["misalignment_deg"].get<double>())), "%.4f");
+    if (text_of(v, "rule") == "guard_band" && v["expanded_uncertainty_deg"].is_number())
+        return strformat("%s (%s |E| %s + U %s %s limit %s deg, guard band)%s", pass ? "PASS" : "FAIL",
+                         v.value("estimator", "").c_str(), e.c_str(), num(v["expanded_uncertainty_deg"], "%.4f").c_str(),
+                         pass ? "<=" : ">", num(v["limit_deg"], "%.3f").c_str(),
+                         text_of(v, "reason").empty() ? "" : (": " + text_of(v, "reason")).c_str());
+    return strformat("%s (%s |E| %s %s limit %s deg)", pass ? "PASS" : "FAIL", v.value("estimator", "").c_str(), e.c_str(),
+                     pass ? "<=" : ">", num(v["limit_deg"], "%.3f").c_str());
 }
 
 // The fixture's current zero offset, its age and whether sweeps apply it.
@@ -90,6 +95,25 @@ std::string query(std::initializer_list<std::pair<const char*, std::string>> par
     return q;
 }
 std::string count(long long v) { return v > 0 ? std::to_string(v) : ""; }
+
+}  // namespace
+
+namespace {
+
+// The GUM budget of a judged result, as a certificate prints it.
+void print_budget(const json& b, std::ostream& out) {
+    out << "               uncertainty budget (GUM):\n";
+    const char* row = "                 %-30s %4s %9s %6s %9s %6s  %s\n";
+    out << strformat(row, "term", "type", "u deg", "c", "|c u| deg", "dof", "basis");
+    for (const auto& t : b.value("terms", json::array()))
+        out << strformat(row, text_of(t, "name").c_str(), text_of(t, "type").c_str(), num(t["u_deg"], "%.4f").c_str(),
+                         num(t["sensitivity"], "%g").c_str(), num(t["contribution_deg"], "%.4f").c_str(),
+                         t["dof"].is_number() ? num(t["dof"], "%.0f").c_str() : "inf", text_of(t, "basis").c_str());
+    out << strformat("                 combined u_c %s deg, effective dof %s, k %s: expanded U %s deg (about 95 %%)\n",
+                     num(b["combined_u_deg"], "%.4f").c_str(),
+                     b["effective_dof"].is_number() ? num(b["effective_dof"], "%.0f").c_str() : "inf",
+                     num(b["coverage_factor"], "%.3f").c_str(), num(b["expanded_u_deg"], "%.4f").c_str());
+}
 
 }  // namespace
 
@@ -134,6 +158,7 @@ void remote::print_run(const json& run, std::ostream& out) {
             if (r.is_object() && r.contains("notes") && r["notes"].is_array())
                 for (const auto& n : r["notes"])
                     if (n.is_string()) out << "               note: " << n.get<std::string>() << "\n";
+            if (r.is_object() && r.contains("budget") && r["budget"].is_object()) print_budget(r["budget"], out);
         }
         out << s.value("device", "") << ": " << s.value("points", 0) << " points, " << s.value("status", "") << ", verdict "
             << verdict_text(s["verdict"]);

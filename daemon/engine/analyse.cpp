@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 
 #include "results.hpp"
 #include "run.hpp"
@@ -35,6 +36,9 @@ results::Partner Engine::partner_estimate(std::int64_t partner_sweep, const std:
         if (r.ok && r.misalignment_deg && r.uncertainty_deg) {
             p.misalignment_deg = r.misalignment_deg;
             p.uncertainty_deg = r.uncertainty_deg;
+            const auto j = nlohmann::json::parse(r.result_json, nullptr, false);
+            if (j.is_object() && j.contains("residual_dof") && j["residual_dof"].is_number())
+                p.dof = j["residual_dof"].get<double>();
         }
     }
     return p;
@@ -48,6 +52,7 @@ void Engine::analyse_members() {
     in.run_id = run.id;
     in.partner_run_id = run.partner_run;
     in.limit = run.judged ? station_.limit(run.part_number) : nullptr;
+    in.inclinometer = station_.inclinometer_identity;
     if (in.limit) in.method = in.limit->estimator;
     std::vector<std::size_t> index;  // members[index[k]] is in.members[k]
     for (std::size_t i = 0; i < run.members.size(); ++i) {

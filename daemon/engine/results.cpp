@@ -5,6 +5,7 @@
 
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/estimators/format.hpp"
+#include "tiltbench/estimators/budget.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 
 namespace tiltbench::daemon::results {
@@ -16,9 +17,15 @@ namespace {
 // The reversal of one device, or why there is none.
 struct DeviceReversal {
     std::optional<est::Reversal> reversal;
+    std::optional<double> dof;  // Welch–Satterthwaite of the two sweeps' (u/2 each)
     std::string error;
     int lo_deg = 0, hi_deg = 0;
 };
+
+std::optional<double> residual_dof(const est::Estimate& e) {
+    if (const auto* v = e.value("residual_dof")) return v->value;
+    return std::nullopt;
+}
 
 DeviceReversal reversal_of(const Member& m, const std::string& method) {
     DeviceReversal out;
@@ -42,6 +49,8 @@ DeviceReversal reversal_of(const Member& m, const std::string& method) {
     const double e_hi = here_lo ? *p.misalignment_deg : mine->misalignment_deg;
     const double u_hi = here_lo ? *p.uncertainty_deg : mine->uncertainty_deg;
     out.reversal = est::combine_reversal(e_lo, u_lo, e_hi, u_hi);
+    const auto mine_dof = residual_dof(*mine);
+    if (mine_dof && p.dof) out.dof = est::welch_satterthwaite({{u_lo / 2, here_lo ? mine_dof : p.dof}, {u_hi / 2, here_lo ? p.dof : mine_dof}});
     return out;
 }
 
@@ -64,8 +73,8 @@ void apply_offset(db::EstimateRow& r, const db::FixtureOffset& f) {
 }
 
 db::Verdict judge_value(const config::SpecLimit& limit, const std::string& estimator, const db::EstimateRow* row,
-                        const std::string& missing) {
-    db::Verdict v{false, limit.max_abs_misalignment_deg, estimator, std::nullopt, ""};
+                        const std::string& missing, std::optional<double> expanded_u_deg) {
+    db::Verdict v{false, limit.max_abs_misalignment_deg, estimator, std::nullopt, "", limit.verdict_rule, expanded_u_deg};
     if (!row || !row->ok || !row->misalignment_deg) {
         v.reason = missing;
         return v;
@@ -79,11 +88,60 @@ db::Verdict judge_value(const config::SpecLimit& limit, const std::string& estim
         return v;
     }
     v.misalignment_deg = row->misalignment_deg;
-    v.pass = std::fabs(*row->misalignment_deg) <= limit.max_abs_misalignment_deg;
+    const double e = std::fabs(*row->misalignment_deg);
+    if (limit.verdict_rule == "guard_band") {
+        // Pass only when the whole 95 % interval is inside the limit (ISO 14253-1's conformance zone).
+        const double u = expanded_u_deg.value_or(0.0);
+        v.pass = e + u <= limit.max_abs_misalignment_deg;
+        if (!v.pass && e <= limit.max_abs_misalignment_deg)
+            v.reason = strformat("|E| is inside the limit, |E| + U (U = %.4f deg) is not", u);
+    } else {
+        v.pass = e <= limit.max_abs_misalignment_deg;
+    }
     return v;
 }
 
 }  // namespace
+
+nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expanded_u_deg) {
+    std::vector<est::BudgetTerm> terms;
+    terms.push_back({b.reversal ? "reversal of two fits (type A)" : "fit (type A)", 'A', b.type_a_u_deg, 1.0, b.type_a_dof,
+                     b.type_a_dof ? strformat("residuals, %.0f degrees of freedom", *b.type_a_dof)
+                                  : std::string("bootstrap (degrees of freedom taken as infinite)")});
+    const auto& inc = in.inclinometer;
+    if (inc.calibration_u_deg > 0)
+        terms.push_back({"inclinometer calibration", 'B', inc.calibration_u_deg / inc.calibration_k, b.reversal ? 0.0 : 1.0,
+                         std::nullopt,
+                         strformat("certificate U = %g deg, k = %g%s", inc.calibration_u_deg, inc.calibration_k,
+                                   b.reversal ? "; a zero error, the same at both orientations: it cancels in a reversal" : "")});
+    if (inc.resolution_deg > 0)
+        terms.push_back({"inclinometer resolution", 'B', inc.resolution_deg / std::sqrt(12.0), 1.0, std::nullopt,
+                         strformat("resolution %g deg / sqrt(12), rectangular", inc.resolution_deg)});
+    if (b.applied_offset)
+        terms.push_back({"fixture offset (applied)", 'B', b.applied_offset->uncertainty_deg, 1.0, std::nullopt,
+                         strformat("reversal pair, runs %lld+%lld", static_cast<long long>(b.applied_offset->partner_run_id.value_or(0)),
+                                   static_cast<long long>(b.applied_offset->run_id.value_or(0)))});
+    if (in.limit && in.limit->stackup_rss_deg)
+        terms.push_back({"mounting stack-up", 'B', *in.limit->stackup_rss_deg / std::sqrt(3.0), 1.0, std::nullopt,
+                         strformat("the part's layers, RSS %.4f deg / sqrt(3), rectangular", *in.limit->stackup_rss_deg)});
+    const auto budget = est::combine_budget(std::move(terms));
+    nlohmann::json rows = nlohmann::json::array();
+    for (const auto& t : budget.terms)
+        rows.push_back({{"name", t.name},
+                        {"type", std::string(1, t.type)},
+                        {"u_deg", t.u_deg},
+                        {"sensitivity", t.sensitivity},
+                        {"contribution_deg", std::fabs(t.sensitivity * t.u_deg)},
+                        {"dof", t.dof ? nlohmann::json(*t.dof) : nlohmann::json(nullptr)},
+                        {"basis", t.basis}});
+    if (expanded_u_deg) *expanded_u_deg = budget.expanded_u_deg;
+    return {{"terms", rows},
+            {"combined_u_deg", budget.combined_u_deg},
+            {"effective_dof", budget.effective_dof ? nlohmann::json(*budget.effective_dof) : nlohmann::json(nullptr)},
+            {"coverage_factor", budget.coverage_factor},
+            {"expanded_u_deg", budget.expanded_u_deg},
+            {"coverage", "about 95 % (Student t on the effective degrees of freedom)"}};
+}
 
 db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a) {
     db::EstimateRow r;
@@ -188,16 +246,36 @@ Outputs judge(const Inputs& in) {
             reversal_row = row;
             c.estimates.push_back(row);
         }
+        // The judged result: its budget goes with it, and a guard band uses its U.
+        db::EstimateRow* judged = nullptr;
+        for (auto& r : c.estimates)
+            if (r.estimator == (m.partner ? std::string(est::kReversal) : in.method)) judged = &r;
+        std::optional<double> expanded;
+        if (judged && judged->ok && judged->uncertainty_deg) {
+            BudgetInputs b;
+            b.reversal = m.partner.has_value();
+            if (b.reversal) {
+                b.type_a_u_deg = *judged->uncertainty_deg;
+                b.type_a_dof = revs[i].dof;
+            } else {
+                const auto* e = m.analysis.find(in.method);
+                b.type_a_u_deg = e ? e->uncertainty_deg : *judged->uncertainty_deg;
+                b.type_a_dof = e ? residual_dof(*e) : std::nullopt;
+                if (judged->fixture_offset_id) b.applied_offset = in.applied_offset;
+            }
+            double u = 0;
+            auto j = nlohmann::json::parse(judged->result_json);
+            j["budget"] = budget_json(b, in, &u);
+            judged->result_json = json_text(j);
+            expanded = u;
+        }
         if (in.limit) {
             if (m.partner) {
-                c.verdict = judge_value(*in.limit, est::kReversal, &*reversal_row, revs[i].error);
+                c.verdict = judge_value(*in.limit, est::kReversal, judged, revs[i].error, expanded);
             } else {
-                const db::EstimateRow* judged = nullptr;
-                for (const auto& r : c.estimates)
-                    if (r.estimator == in.method) judged = &r;
                 const auto* e = m.analysis.find(in.method);
                 c.verdict = judge_value(*in.limit, in.method, judged,
-                                        in.method + (e ? " failed: " + e->error : std::string(" did not run")));
+                                        in.method + (e ? " failed: " + e->error : std::string(" did not run")), expanded);
             }
         }
         out.sweeps.push_back(std::move(c));

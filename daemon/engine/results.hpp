@@ -17,6 +17,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json_fwd.hpp>
+
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/estimators/suite.hpp"
@@ -28,6 +30,7 @@ struct Partner {
     std::int64_t sweep_id = 0;
     int orientation_deg = 0;
     std::optional<double> misalignment_deg, uncertainty_deg;  // unset: that estimate failed
+    std::optional<double> dof;                                // its residual degrees of freedom, when it has them
     std::string error;                                        // why, when it failed
 };
 
@@ -42,6 +45,7 @@ struct Member {
 struct Inputs {
     std::vector<Member> members;
     const config::SpecLimit* limit = nullptr;  // null: the run is not judged
+    config::Identity inclinometer;             // its certificate's U, k and resolution: type-B terms
     std::string method = "sine_fit";           // whose estimates the verdict (and a reversal) use
     std::int64_t run_id = 0, fixture_id = 0;
     std::optional<std::int64_t> partner_run_id;
@@ -57,6 +61,18 @@ struct Outputs {
 };
 
 Outputs judge(const Inputs& in);
+
+// The GUM budget of a device's judged result (docs/metrology.md): the fit's
+// type-A u, the inclinometer's calibration (a zero error: it cancels in a
+// reversal) and resolution, the fixture offset when applied, the part's
+// mounting stack-up.
+struct BudgetInputs {
+    double type_a_u_deg = 0;
+    std::optional<double> type_a_dof;
+    bool reversal = false;
+    std::optional<db::FixtureOffset> applied_offset;
+};
+nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expanded_u_deg);
 
 // The stored row of one estimate (the fixture offset not applied).
 db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a);

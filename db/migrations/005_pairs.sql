@@ -37,3 +37,7 @@ ALTER TABLE estimates ADD COLUMN fixture_offset_deg REAL;
 
 -- Why a verdict is what it is when it has no value to judge ("the pair is inconsistent ...").
 ALTER TABLE verdicts ADD COLUMN reason TEXT NOT NULL DEFAULT '';
+-- The part's verdict rule: 'simple' (|E| <= limit) or 'guard_band' (|E| + U <= limit), and the expanded
+-- uncertainty U of the result's budget (NULL: no budget, before version 5).
+ALTER TABLE verdicts ADD COLUMN rule TEXT NOT NULL DEFAULT 'simple' CHECK (rule IN ('simple', 'guard_band'));
+ALTER TABLE verdicts ADD COLUMN expanded_uncertainty_deg REAL;

@@ -587,9 +587,13 @@ std::optional<std::int64_t> Store::find_fixture(const std::string& station, cons
 
 std::optional<Verdict> Store::verdict(std::int64_t sweep_id) {
     std::optional<Verdict> out;
-    first("SELECT pass, limit_deg, estimator, misalignment_deg, reason FROM verdicts WHERE sweep_id = ?1",
+    first("SELECT pass, limit_deg, estimator, misalignment_deg, reason, rule, expanded_uncertainty_deg FROM verdicts "
+          "WHERE sweep_id = ?1",
           "read the verdict of sweep " + std::to_string(sweep_id),
-          [&](const sql::Row& c) { out = Verdict{c.flag(0), c.real(1), c.text(2), c.opt_real(3), c.text(4)}; }, sweep_id);
+          [&](const sql::Row& c) {
+              out = Verdict{c.flag(0), c.real(1), c.text(2), c.opt_real(3), c.text(4), c.text(5), c.opt_real(6)};
+          },
+          sweep_id);
     return out;
 }
 

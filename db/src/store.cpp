@@ -491,10 +491,11 @@ void Store::insert_completion(const SweepCompletion& c, const std::string& now) 
                 e.result_json, e.offset_v, e.sensitivity_v_per_g, e.informative, e.flags, e.fixture_offset_id,
                 e.fixture_offset_deg);
     if (c.verdict)
-        execute("INSERT INTO verdicts(sweep_id, pass, limit_deg, estimator, misalignment_deg, decided_utc, reason) "
-                "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+        execute("INSERT INTO verdicts(sweep_id, pass, limit_deg, estimator, misalignment_deg, decided_utc, reason, rule, "
+                "expanded_uncertainty_deg) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
                 what + ": verdict", c.sweep_id, c.verdict->pass, c.verdict->limit_deg, c.verdict->estimator,
-                c.verdict->misalignment_deg, now, c.verdict->reason.substr(0, 4 * kMaxTextBytes));
+                c.verdict->misalignment_deg, now, c.verdict->reason.substr(0, 4 * kMaxTextBytes), c.verdict->rule,
+                c.verdict->expanded_uncertainty_deg);
     if (execute("UPDATE sweeps SET status = 'completed', reason = '', finished_utc = ?2 WHERE id = ?1", what, c.sweep_id,
                 now) != 1)
         throw NotFound("no sweep " + std::to_string(c.sweep_id));

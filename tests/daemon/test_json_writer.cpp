@@ -103,7 +103,8 @@ TEST(JsonWriter, ADeviceHistoryHoldsWhatTheStoreGave) {
     EXPECT_TRUE(s["estimates"][1]["misalignment_deg"].is_null());
     EXPECT_TRUE(s["estimates"][1]["informative"].is_null());
     EXPECT_EQ(s["verdict"], (json{{"pass", true}, {"limit_deg", 1.0}, {"estimator", "sine_fit"}, {"misalignment_deg", 0.42},
-                                  {"reason", ""}}));
+                                  {"reason", ""}, {"rule", "simple"}, {"expanded_uncertainty_deg", nullptr}}));
+    EXPECT_EQ(s["verdict"], tiltbench::daemon::mappers::verdict(a.verdict));  // as a run shows it
     EXPECT_EQ(j["sweeps"][1]["lot"], "");
     EXPECT_TRUE(j["sweeps"][1]["verdict"].is_null());
     EXPECT_TRUE(j["sweeps"][1]["estimates"].empty());

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine_fixture.hpp"
+#include "files.hpp"
 #include "tiltbench/estimators/model.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 
@@ -440,4 +441,69 @@ TEST(ReversalMonteCarlo, FourOrientationsRecoverTheMisalignmentVector) {
     EXPECT_NEAR(cy, 68.3, 7.0);
     EXPECT_LE(beyond, 2 * n / 100 + 1);
     EXPECT_LE(mag_beyond, n / 100 + 1);
+}
+
+// The GUM budget of each judged result: the fit's type-A u with its degrees
+// of freedom, the inclinometer's certificate (U/k) and resolution (/√12),
+// the part's mounting stack-up (RSS/√3); combined by root sum square, ν_eff
+// by Welch–Satterthwaite, U = t(0.975; ν_eff) u_c. A guard-band part passes
+// only when |E| + U is inside the limit, and says so when that alone fails it.
+TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
+    TempDir dir("tiltbench-budget");
+    auto j = json::parse(config::default_station_json());
+    j["instruments"] = {{"inclinometer", {{"model", "WT901C"}, {"calibration_u_deg", 0.02}, {"calibration_k", 2}, {"resolution_deg", 0.01}}}};
+    j["limits"].push_back({{"part_number", "MA-GB"}, {"max_abs_misalignment_deg", 0.8}, {"verdict_rule", "guard_band"}});
+    const auto layers = json::parse(read_file(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/stackup-paper.json"));
+    j["limits"].push_back({{"part_number", "MA-ST"}, {"max_abs_misalignment_deg", 2.0}, {"stackup", layers}});
+    auto loaded = config::load_station(j.dump(), "budget");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    const auto& station = *loaded.station;
+    ASSERT_TRUE(station.limit("MA-ST")->stackup_rss_deg);
+    drv::VirtualClock clock;
+    OwnEngine own(station, clock, (dir.path() / "b.db").string());
+    auto rq = at(0);
+    rq.part_number = "MA-GB";
+    int guard_band_failures = 0;
+    for (const auto& s : own.store.sweeps_of_run(run_to_end(*own.engine, rq))) {
+        db::EstimateRow e;
+        for (const auto& x : own.store.estimates(s.id))
+            if (x.estimator == "sine_fit") e = x;
+        const auto b = json::parse(e.result_json)["budget"];
+        ASSERT_EQ(b["terms"].size(), 3u) << b.dump();
+        EXPECT_EQ(b["terms"][0]["type"], "A");
+        EXPECT_DOUBLE_EQ(b["terms"][0]["u_deg"].get<double>(), *e.uncertainty_deg);
+        EXPECT_DOUBLE_EQ(b["terms"][1]["u_deg"].get<double>(), 0.01);                  // U/k
+        EXPECT_DOUBLE_EQ(b["terms"][2]["u_deg"].get<double>(), 0.01 / std::sqrt(12.0));  // resolution
+        const double uc = std::sqrt(std::pow(*e.uncertainty_deg, 2) + 1e-4 + 1e-4 / 12);
+        EXPECT_NEAR(b["combined_u_deg"].get<double>(), uc, 1e-12);
+        // ν_eff = u_c⁴ / (u_A⁴ / ν_A): the type-B terms are exact.
+        const double nu_a = json::parse(e.result_json)["residual_dof"];
+        EXPECT_NEAR(b["effective_dof"].get<double>(), std::pow(uc, 4) / (std::pow(*e.uncertainty_deg, 4) / nu_a), 1e-6);
+        EXPECT_GT(b["coverage_factor"].get<double>(), 1.96);
+        EXPECT_LT(b["coverage_factor"].get<double>(), 2.0);
+        const double U = b["expanded_u_deg"];
+        EXPECT_NEAR(U, b["coverage_factor"].get<double>() * uc, 1e-12);
+        const auto v = own.store.verdict(s.id);
+        ASSERT_TRUE(v);
+        EXPECT_EQ(v->rule, "guard_band");
+        EXPECT_DOUBLE_EQ(*v->expanded_uncertainty_deg, U);
+        const double E = std::fabs(*e.misalignment_deg);
+        EXPECT_EQ(v->pass, E + U <= 0.8) << s.serial << ": |E| " << E << ", U " << U;
+        if (E <= 0.8 && E + U > 0.8) {
+            ++guard_band_failures;
+            EXPECT_NE(v->reason.find("guard band"), std::string::npos) << v->reason;
+        }
+    }
+    EXPECT_GE(guard_band_failures, 1);  // MA7 (E 0.74): inside 0.8, not by U
+    // A part with a stack-up: its term, u = RSS/√3.
+    rq.part_number = "MA-ST";
+    rq.lot = "L-ST";
+    const auto run = run_to_end(*own.engine, rq);
+    for (const auto& x : own.store.estimates(own.store.sweeps_of_run(run)[0].id))
+        if (x.estimator == "sine_fit") {
+            const auto terms = json::parse(x.result_json)["budget"]["terms"];
+            ASSERT_EQ(terms.size(), 4u);
+            EXPECT_EQ(terms[3]["name"], "mounting stack-up");
+            EXPECT_NEAR(terms[3]["u_deg"].get<double>(), *station.limit("MA-ST")->stackup_rss_deg / std::sqrt(3.0), 1e-12);
+        }
 }

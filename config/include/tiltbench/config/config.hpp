@@ -45,6 +45,13 @@ struct SpecLimit {
     std::string part_number;
     double max_abs_misalignment_deg = 1.0;
     std::string estimator = "sine_fit";  // whose E the verdict judges
+    // "simple": pass when |E| <= limit; "guard_band": when |E| + U <= limit,
+    // U the expanded uncertainty of the device's budget.
+    std::string verdict_rule = "simple";
+    // The mounting stack-up of the assembly (the paper's Table 2 layers), as
+    // a type-B term of the budget: each layer's tilt a rectangular bound,
+    // u = RSS/√3. Unset: none.
+    std::optional<double> stackup_rss_deg{};
 };
 
 struct Api {
@@ -64,6 +71,10 @@ struct Api {
 struct Identity {
     std::string model, serial;
     std::string calibration_due;  // YYYY-MM-DD, '' when it has none
+    // As its certificate states them (the inclinometer's): the expanded
+    // calibration uncertainty U with its coverage factor k, and the
+    // resolution; type-B terms of every result's budget. 0: not stated.
+    double calibration_u_deg = 0.0, calibration_k = 2.0, resolution_deg = 0.0;
 };
 
 // "fixture_offset": whether single-orientation sweeps subtract the fixture's

@@ -130,6 +130,8 @@ struct Verdict {
     std::string estimator;
     std::optional<double> misalignment_deg;
     std::string reason{};  // why it has no value to judge, when it has none
+    std::string rule{"simple"};                        // "simple" or "guard_band"
+    std::optional<double> expanded_uncertainty_deg{};  // U of the result's budget
 };
 
 // A sweep with what its run says of it.
