@@ -274,7 +274,10 @@ Loaded load_station(std::string_view text, const std::string& source) {
             if (const json* st = lr.object("stackup", false)) {
                 auto parsed = parse_stackup(st->dump());
                 for (const auto& e : parsed.errors) errors.push_back(lr.path("stackup") + ": " + e);
-                if (parsed.ok() && !parsed.layers.empty()) l.stackup_rss_deg = est::stackup(parsed.layers).rss_deg;
+                if (parsed.ok() && !parsed.layers.empty()) {
+                    l.stackup_rss_deg = est::stackup(parsed.layers).rss_deg;
+                    l.stackup = *st;
+                }
             }
             lr.reject_unknown();
             if (lr.valid() && !parts.insert(l.part_number).second)
@@ -316,12 +319,14 @@ Loaded load_station(std::string_view text, const std::string& source) {
     json profiles = json::array();
     for (const auto& p : s.profiles) profiles.push_back(profile_json(p));
     json limits = json::array();
-    for (const auto& l : s.limits)
-        limits.push_back({{"part_number", l.part_number},
-                          {"max_abs_misalignment_deg", l.max_abs_misalignment_deg},
-                          {"estimator", l.estimator},
-                          {"verdict_rule", l.verdict_rule},
-                          {"stackup_rss_deg", l.stackup_rss_deg ? json(*l.stackup_rss_deg) : json(nullptr)}});
+    for (const auto& l : s.limits) {
+        json lj = {{"part_number", l.part_number},
+                   {"max_abs_misalignment_deg", l.max_abs_misalignment_deg},
+                   {"estimator", l.estimator},
+                   {"verdict_rule", l.verdict_rule}};
+        if (!l.stackup.is_null()) lj["stackup"] = l.stackup;
+        limits.push_back(std::move(lj));
+    }
     s.effective = {{"station", s.name},
                    {"fixture_name", s.fixture_name},
                    {"fixture_offset", {{"apply", s.fixture_offset.apply}, {"max_age_days", s.fixture_offset.max_age_days}}},

@@ -51,12 +51,23 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
         out.error = angles.error;
         return out;
     }
+    // The angle readings' deviation per point (points.csv has it): errors in variables.
+    std::vector<double> angle_std;
+    if (long ac = t.column(std::string(kAngleColumn) + "_std"); ac >= 0) {
+        const auto sd = numeric_column(t, static_cast<std::size_t>(ac), src);
+        if (!sd.error.empty()) {
+            out.error = sd.error;
+            return out;
+        }
+        angle_std = sd.values;
+    }
     FileReport rep;
     rep.file = src;
     rep.points = t.rows.size();
     for (const auto& c : columns) {
         est::Channel ch;
         ch.angle_deg = angles.values;
+        ch.angle_std_deg = angle_std;
         ch.nominal_phase_deg = req.nominal_phase_deg;
         const auto v = numeric_column(t, static_cast<std::size_t>(t.column(c)), src);
         if (!v.error.empty()) {

@@ -66,6 +66,7 @@ void Engine::analyse_members() {
             ch.output_v.push_back(p.output_v);
             ch.output_std_v.push_back(std::max(p.output_std_v, 1e-12));
             ch.sample_count.push_back(p.samples);
+            ch.angle_std_deg.push_back(p.angle_std_deg);  // errors in variables, when they matter
         }
         const auto fail_data = [&](const std::string& why) {
             store_.set_status(m.sweep, db::SweepStatus::failed, "the data cannot be analysed: " + why);

@@ -1,14 +1,68 @@
 #include "tiltbench/estimators/suite.hpp"
 
 #include <cmath>
+#include <optional>
 
 #include "internal.hpp"
+#include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 #include "tiltbench/estimators/sine_fit.hpp"
 
 namespace tiltbench::est {
 
+namespace {
+
+ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o);
+
+// The errors-in-variables sweep (suite.hpp), or none when the angle part is
+// negligible or there is no fit to take B and E from.
+std::optional<Sweep> errors_in_variables(const Sweep& s, const ChannelAnalysis& a, std::string& note) {
+    const Estimate* sf = a.find(kSineFit);
+    if (s.sigma_angle_deg.empty() || !sf || !sf->ok || !sf->sensitivity_v_per_g) return std::nullopt;
+    constexpr double kRadPerDeg = 0.017453292519943295;
+    const std::size_t n = s.size();
+    std::vector<double> angle_var(n);
+    double mean_angle_var = 0.0;
+    for (std::size_t i = 0; i < n; ++i) {
+        const double slope = *sf->sensitivity_v_per_g * std::cos((s.angle_deg[i] + s.nominal_phase_deg + sf->misalignment_deg) * kRadPerDeg);
+        angle_var[i] = std::pow(slope * s.sigma_angle_deg[i] * kRadPerDeg, 2);
+        mean_angle_var += angle_var[i] / static_cast<double>(n);
+    }
+    // The output's own variance: as weighted, or the unweighted residuals' less the angle part they hold.
+    const Value* rs = sf->value("residual_sigma_v");
+    const double resid_var = rs ? rs->value * rs->value : 0.0;
+    const double own_var = std::max(resid_var - mean_angle_var, 0.01 * resid_var);
+    double most = 0.0;
+    Sweep w = s;
+    w.sigma_angle_deg.clear();
+    w.sigma_v.assign(n, 0.0);
+    for (std::size_t i = 0; i < n; ++i) {
+        const double v_var = s.weighted() ? s.sigma_v[i] * s.sigma_v[i] : own_var;
+        if (v_var > 0.0) most = std::max(most, angle_var[i] / v_var);
+        w.sigma_v[i] = std::sqrt(v_var + angle_var[i]);
+        if (!(w.sigma_v[i] > 0.0)) return std::nullopt;
+    }
+    if (most < kEivMinShare) return std::nullopt;
+    note = strformat("errors in variables: the angle readings' deviations add up to %.0f %% to a point's variance "
+                     "(B cos(theta+E) sigma_theta)^2; every method weighted by them",
+                     100.0 * most);
+    w.notes.push_back(note);
+    return w;
+}
+
+}  // namespace
+
 ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
+    auto first = analyze_exact_angles(s, o);
+    if (first.input_error) return first;
+    std::string note;
+    if (const auto w = errors_in_variables(s, first, note)) return analyze_exact_angles(*w, o);
+    return first;
+}
+
+namespace {
+
+ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
     ChannelAnalysis out;
     out.notes = s.notes;
     const detail::Trig trig(s);  // once for every fit and the bound
@@ -50,5 +104,7 @@ ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
             e.efficiency = std::pow(out.crb.crb_deg / e.uncertainty_deg, 2);
     return out;
 }
+
+}  // namespace
 
 }  // namespace tiltbench::est

@@ -109,6 +109,11 @@ PreparedSweep prepare_sweep(const Channel& c) {
         return fail({"output deviations have " + std::to_string(c.output_std_v.size()) +
                          " values for " + std::to_string(n) + " points",
                      std::nullopt});
+    const bool has_angle_std = !c.angle_std_deg.empty();
+    if (has_angle_std && c.angle_std_deg.size() != n)
+        return fail({"angle deviations have " + std::to_string(c.angle_std_deg.size()) + " values for " +
+                         std::to_string(n) + " points",
+                     std::nullopt});
     if (has_count && c.sample_count.size() != n)
         return fail({"sample counts have " + std::to_string(c.sample_count.size()) +
                          " values for " + std::to_string(n) + " points",
@@ -130,6 +135,10 @@ PreparedSweep prepare_sweep(const Channel& c) {
         if (has_std && c.output_std_v[i] > kMaxAbsOutputV)
             return fail(point_error(i, strformat("output standard deviation %g V is above %g V", c.output_std_v[i],
                                                  kMaxAbsOutputV)));
+        if (has_angle_std && !(std::isfinite(c.angle_std_deg[i]) && c.angle_std_deg[i] >= 0.0 &&
+                               c.angle_std_deg[i] <= kMaxAbsAngleDeg))
+            return fail(point_error(i, strformat("angle standard deviation %g deg is not a number from 0 to %g",
+                                                 c.angle_std_deg[i], kMaxAbsAngleDeg)));
         if (has_count && !(std::isfinite(c.sample_count[i]) && c.sample_count[i] >= 1.0 && c.sample_count[i] <= kMaxSampleCount &&
                            c.sample_count[i] == std::floor(c.sample_count[i])))
             return fail(point_error(i, strformat("sample count %g is not a whole number from 1 to 1e9", c.sample_count[i])));
@@ -166,6 +175,7 @@ PreparedSweep prepare_sweep(const Channel& c) {
     s.angle_deg.reserve(n);
     s.output_v.reserve(n);
     if (use_std) s.sigma_v.reserve(n);
+    if (has_angle_std) s.sigma_angle_deg.reserve(n);
     std::size_t duplicates = 0;
     for (std::size_t k = 0; k < n;) {
         // A run of exact duplicates [k, end): average outputs; the mean's
@@ -173,10 +183,12 @@ PreparedSweep prepare_sweep(const Channel& c) {
         std::size_t end = k + 1;
         while (end < n && c.angle_deg[order[end]] == c.angle_deg[order[k]]) ++end;
         const double m = static_cast<double>(end - k);
-        double sum_v = 0.0, sum_var = 0.0;
+        double sum_v = 0.0, sum_var = 0.0, sum_angle_var = 0.0;
         for (std::size_t j = k; j < end; ++j) {
             const std::size_t i = order[j];
             sum_v += c.output_v[i];
+            if (has_angle_std)
+                sum_angle_var += c.angle_std_deg[i] * c.angle_std_deg[i] / (has_count ? c.sample_count[i] : 1.0);
             if (use_std) {
                 const double count = has_count ? c.sample_count[i] : 1.0;
                 sum_var += c.output_std_v[i] * c.output_std_v[i] / count;
@@ -185,6 +197,7 @@ PreparedSweep prepare_sweep(const Channel& c) {
         s.angle_deg.push_back(c.angle_deg[order[k]]);
         s.output_v.push_back(sum_v / m);
         if (use_std) s.sigma_v.push_back(std::sqrt(sum_var) / m);
+        if (has_angle_std) s.sigma_angle_deg.push_back(std::sqrt(sum_angle_var) / m);
         duplicates += end - k - 1;
         k = end;
     }

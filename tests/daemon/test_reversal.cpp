@@ -459,6 +459,10 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
     ASSERT_TRUE(loaded.station) << loaded.errors.front();
     const auto& station = *loaded.station;
     ASSERT_TRUE(station.limit("MA-ST")->stackup_rss_deg);
+    // The effective config keeps the layers, and loads again to the same.
+    const auto again = config::load_station(station.effective.dump(), "effective");
+    ASSERT_TRUE(again.station) << again.errors.front();
+    EXPECT_EQ(again.station->limit("MA-ST")->stackup_rss_deg, station.limit("MA-ST")->stackup_rss_deg);
     drv::VirtualClock clock;
     OwnEngine own(station, clock, (dir.path() / "b.db").string());
     auto rq = at(0);
@@ -491,7 +495,7 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
         EXPECT_EQ(v->pass, E + U <= 0.8) << s.serial << ": |E| " << E << ", U " << U;
         if (E <= 0.8 && E + U > 0.8) {
             ++guard_band_failures;
-            EXPECT_NE(v->reason.find("guard band"), std::string::npos) << v->reason;
+            EXPECT_NE(v->reason.find("|E| is inside the limit, |E| + U"), std::string::npos) << v->reason;
         }
     }
     EXPECT_GE(guard_band_failures, 1);  // MA7 (E 0.74): inside 0.8, not by U

@@ -3,12 +3,15 @@
 // honest; the paper's derivative methods are measured and pinned loosely.
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <vector>
 
 #include "synth.hpp"
+#include "tiltbench/estimators/suite.hpp"
 #include "tiltbench/estimators/analytical_fit.hpp"
 #include "tiltbench/estimators/crb.hpp"
 #include "tiltbench/estimators/differential.hpp"
@@ -194,6 +197,44 @@ TEST(MonteCarlo, UninformativeEstimatesAreFlagged) {
     EXPECT_GE(recip_flagged, sweeps * 95 / 100);
     EXPECT_LE(diff_flagged, diff_ok * 5 / 100);
     EXPECT_EQ(sine_flagged, 0);
+}
+
+// Errors in variables: a hand-read inclinometer whose point angles scatter by
+// 0.5 deg (stored with each point), a quiet output (0.2 mV): near 0 deg the
+// angle error moves V by up to B·0.5° = 0.87 mV, near ±90 deg not at all.
+// Over 200 sweeps, weighting every point by 1/(σ_V² + (B cos(θ+E) σθ)²) keeps
+// E unbiased with an honest u (68 % ± 5 %) and scatters less than the fit
+// that takes the angles as exact.
+TEST(MonteCarlo, ErrorsInVariablesWeightTheFitsByTheAngleDeviation) {
+    const int sweeps = 200;
+    constexpr double kAngleSigmaDeg = 0.5, kNoiseV = 0.0002;
+    Stats eiv, exact;
+    int noted = 0;
+    for (int k = 0; k < sweeps; ++k) {
+        std::mt19937_64 rng(kSeedBase + 7000 + static_cast<std::uint64_t>(k));
+        std::normal_distribution<double> z(0.0, 1.0);
+        est::Channel c;
+        const auto m = paper_sensor(kTrueE);
+        for (double a = kPaperFromDeg; a <= kPaperToDeg; a += kPaperStepDeg) {
+            c.angle_deg.push_back(a + kAngleSigmaDeg * z(rng));  // what the inclinometer said
+            c.output_v.push_back(est::model_output_v(m, a) + kNoiseV * z(rng));
+        }
+        est::Channel with = c;
+        with.angle_std_deg.assign(c.angle_deg.size(), kAngleSigmaDeg);
+        const auto a = est::analyze_channel(prepared(with), {});
+        const auto b = est::analyze_channel(prepared(c), {});
+        eiv.add(*a.find(est::kSineFit));
+        exact.add(*b.find(est::kSineFit));
+        for (const auto& n : a.find(est::kSineFit)->notes) noted += n.find("errors in variables") != std::string::npos;
+        for (const auto& n : a.notes) noted += n.find("errors in variables") != std::string::npos;
+    }
+    std::printf("errors in variables: sine_fit RMSE %.4f deg (coverage %.2f, bias %+.4f) against %.4f (coverage %.2f) with "
+                "the angles taken as exact\n",
+                eiv.rmse(), eiv.coverage(), eiv.bias(), exact.rmse(), exact.coverage());
+    EXPECT_EQ(noted, sweeps);
+    EXPECT_LT(std::fabs(eiv.bias()), 3 * eiv.rmse() / std::sqrt(static_cast<double>(sweeps)));
+    EXPECT_NEAR(eiv.coverage(), 0.683, 0.05);
+    EXPECT_LT(eiv.rmse(), 0.9 * exact.rmse());
 }
 
 // A short sweep (13 points, 10 residual degrees of freedom): ±u covers less

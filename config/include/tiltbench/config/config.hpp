@@ -52,6 +52,7 @@ struct SpecLimit {
     // a type-B term of the budget: each layer's tilt a rectangular bound,
     // u = RSS/√3. Unset: none.
     std::optional<double> stackup_rss_deg{};
+    nlohmann::json stackup{};  // the layers as configured (null: none), for the effective config
 };
 
 struct Api {

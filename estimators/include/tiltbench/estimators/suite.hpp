@@ -38,6 +38,17 @@ struct ChannelAnalysis {
     }
 };
 
+// Errors in variables: when the sweep carries the deviation σθᵢ of each
+// point's mean angle, an angle error moves the output by the slope,
+// dV = B cos(θ + φ0 + E) dθ, so each point's variance is
+//     σᵢ² = σ_V,ᵢ² + (B cos(θᵢ + φ0 + E) σθᵢ)²       (σθ in rad)
+// with B and E from a first sine fit, σ_V,ᵢ the output's own (its deviation
+// when weighted, else the residual variance less the angle part's mean).
+// When the angle part adds at least kEivMinShare to some point's variance,
+// every estimator runs again weighted by 1/σᵢ² (and a note says so);
+// below it, the angles are as good as exact and nothing changes.
+inline constexpr double kEivMinShare = 0.05;
+
 ChannelAnalysis analyze_channel(const Sweep& sweep, const SuiteOptions& options = {});
 
 }  // namespace tiltbench::est

@@ -24,6 +24,10 @@ struct Channel {
     // averaged into the point, and how many samples were averaged.
     std::vector<double> output_std_v;
     std::vector<double> sample_count;
+    // Optional, empty or one per point: the standard deviation of the angle
+    // readings averaged into the point (deg; over sample_count readings when
+    // given). Errors in the variable θ: see analyze_channel.
+    std::vector<double> angle_std_deg;
     double nominal_phase_deg = 0.0;
 };
 
@@ -35,6 +39,8 @@ struct Sweep {
     // Empty, or the standard deviation of each point's mean (std/sqrt(n)):
     // the fits weight by 1/sigma^2 when it is present.
     std::vector<double> sigma_v;
+    // Empty, or the standard deviation of each point's mean angle (deg).
+    std::vector<double> sigma_angle_deg;
     double nominal_phase_deg = 0.0;
     std::size_t input_points = 0;
     std::vector<std::string> notes;  // what preparation did (sorted, averaged)
