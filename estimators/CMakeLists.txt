@@ -8,6 +8,7 @@ add_library(tiltbench_estimators STATIC
   src/reciprocal_differential.cpp
   src/reversal.cpp
   src/budget.cpp
+  src/plan.cpp
   src/sine_fit.cpp
   src/stackup.cpp
   src/suite.cpp

@@ -13,6 +13,9 @@
 
 #include "tiltbench/config/stackup.hpp"
 #include "tiltbench/daemon/commands.hpp"
+#include <cstdlib>
+#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/estimators/plan.hpp"
 
 namespace tiltbench::daemon {
 
@@ -119,6 +122,77 @@ int cmd_stackup(const StackupArgs& args, std::ostream& out, std::ostream& err) {
                   s.most_likely_deg, s.largest_layer.c_str(), s.largest_reversed_deg, s.smallest_layer.c_str(),
                   s.smallest_reversed_deg);
     out << buf;
+    return kExitOk;
+}
+
+int cmd_plan(const PlanArgs& a, std::ostream& out, std::ostream& err) {
+    est::PlanRequest r;
+    r.target_u_deg = a.target_u_deg;
+    r.noise_v = a.noise_v;
+    r.sensitivity_v_per_g = a.sensitivity_v_per_g;
+    r.point_fixed_s = a.point_s;
+    r.sample_s = a.sample_s;
+    r.max_samples = a.max_samples;
+    const auto dots = a.range.find("..");
+    char* end = nullptr;
+    bool ok = dots != std::string::npos;
+    if (ok) {
+        const std::string lo = a.range.substr(0, dots), hi = a.range.substr(dots + 2);
+        r.from_deg = std::strtod(lo.c_str(), &end);
+        ok = !lo.empty() && *end == '\0';
+        r.to_deg = std::strtod(hi.c_str(), &end);
+        ok = ok && !hi.empty() && *end == '\0';
+    }
+    if (!ok) {
+        err << "tiltbench plan: --range '" << a.range << "' is not FROM..TO in degrees (e.g. -110..90)\n";
+        return kExitUsage;
+    }
+    const auto plan = est::plan_sweep(r);
+    if (!plan.error.empty()) {
+        err << "tiltbench plan: " << plan.error << "\n";
+        return kExitUsage;
+    }
+    if (!plan.best) {
+        err << "tiltbench plan: no sweep over " << a.range << " deg with up to " << a.max_samples
+            << " samples a point reaches u(E) <= " << a.target_u_deg << " deg at " << a.noise_v
+            << " V noise: raise --max-samples, widen --range, or relax --target-u\n";
+        return kExitBadInput;
+    }
+    const auto& b = *plan.best;
+    nlohmann::json profile = {{"name", a.name},
+                              {"ranges", {{{"from_deg", r.from_deg}, {"to_deg", r.to_deg}, {"step_deg", b.step_deg}}}},
+                              {"samples_per_point", b.samples_per_point}};
+    if (!a.write_profile.empty()) {
+        std::ofstream f(a.write_profile);
+        f << json_text(profile, 2) << "\n";
+        if (!f) {
+            err << "tiltbench plan: cannot write " << a.write_profile << "\n";
+            return kExitBadInput;
+        }
+    }
+    if (a.json) {
+        nlohmann::json cands = nlohmann::json::array();
+        for (const auto& c : plan.fastest_per_step)
+            cands.push_back({{"step_deg", c.step_deg}, {"points", c.points}, {"samples_per_point", c.samples_per_point},
+                             {"predicted_u_deg", c.predicted_u_deg}, {"duration_s", c.duration_s}});
+        out << json_text(nlohmann::json{{"profile", profile},
+                                        {"predicted_u_deg", b.predicted_u_deg},
+                                        {"duration_s", b.duration_s},
+                                        {"points", b.points},
+                                        {"candidates", cands}},
+                         2)
+            << "\n";
+        return kExitOk;
+    }
+    out << strformat("plan: %s deg in %g deg steps (%d points), %d samples a point: sine_fit u(E) %.4f deg (the "
+                     "Cramer-Rao bound), about %.0f s (%.1f min) at %g s a point + %g s a sample\n",
+                     a.range.c_str(), b.step_deg, b.points, b.samples_per_point, b.predicted_u_deg, b.duration_s,
+                     b.duration_s / 60, a.point_s, a.sample_s);
+    out << strformat("%10s %7s %8s %12s %12s\n", "step deg", "points", "samples", "u(E) deg", "duration s");
+    for (const auto& c : plan.fastest_per_step)
+        out << strformat("%10g %7d %8d %12.4f %12.0f%s\n", c.step_deg, c.points, c.samples_per_point, c.predicted_u_deg,
+                         c.duration_s, c.step_deg == b.step_deg ? "  <- fastest" : "");
+    if (!a.write_profile.empty()) out << "profile \"" << a.name << "\" written to " << a.write_profile << "\n";
     return kExitOk;
 }
 

@@ -64,6 +64,22 @@ int main(int argc, char** argv) {
     stackup->add_option("file", st.file, "Stack-up JSON file (see config/examples/stackup-paper.json)")->required();
     stackup->add_flag("--json", st.json, "Print the results as JSON");
 
+    daemon::PlanArgs plan;
+    auto* plan_cmd = app.add_subcommand("plan", "The shortest sweep whose sine_fit u(E) meets a target, from the Cramer-Rao bound "
+                                                "and the station's timing");
+    plan_cmd->add_option("--target-u", plan.target_u_deg, "Target u(E), deg")->required()->check(CLI::PositiveNumber);
+    plan_cmd->add_option("--noise-v", plan.noise_v, "Output noise of one sample, V")->required()->check(CLI::PositiveNumber);
+    plan_cmd->add_option("--sensitivity", plan.sensitivity_v_per_g, "Sensitivity B, V/g")->required()->check(CLI::PositiveNumber);
+    plan_cmd->add_option("--range", plan.range, "Tilt range FROM..TO, deg")->capture_default_str();
+    plan_cmd->add_option("--point-s", plan.point_s, "Time to move one step and settle, s (measure it: the gap between "
+                                                    "points of a run, less its sampling)")
+        ->capture_default_str();
+    plan_cmd->add_option("--sample-s", plan.sample_s, "Time of one sample, s")->capture_default_str();
+    plan_cmd->add_option("--max-samples", plan.max_samples, "At most this many samples a point")->capture_default_str();
+    plan_cmd->add_option("--write-profile", plan.write_profile, "Write the plan as a profile (JSON) to this file");
+    plan_cmd->add_option("--name", plan.name, "The profile's name")->capture_default_str();
+    plan_cmd->add_flag("--json", plan.json, "Print the plan as JSON");
+
     daemon::SimulateArgs sim;
     auto* simulate = app.add_subcommand("simulate", "Write a simulated sweep CSV of one channel from the sensor model");
     simulate->add_option("--offset-v", sim.model.offset_v, "Zero-g offset A, V")->capture_default_str();
@@ -224,6 +240,7 @@ int main(int argc, char** argv) {
         return daemon::cmd_analyze(an, std::cout, std::cerr);
     }
     if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
+    if (*plan_cmd) return daemon::cmd_plan(plan, std::cout, std::cerr);
     if (*simulate) return daemon::cmd_simulate(sim, std::cout, std::cerr);
     if (*station_cmd) rem.command = "station";
     if (*fixture_cmd) rem.command = "fixture";

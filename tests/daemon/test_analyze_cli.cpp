@@ -11,6 +11,8 @@
 #include <numbers>
 #include <sstream>
 
+#include "tiltbench/config/config.hpp"
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -239,4 +241,39 @@ TEST_F(Cli, AnAngleOutsideOneTurnIsBadInputWithItsLine) {
         expect_bad_input("analyze " + write("bad.csv", csv), "bad.csv:203:");
         expect_bad_input("analyze " + write("bad.csv", csv), "outside -360..+360 deg");
     }
+}
+
+// tiltbench plan: the fastest sweep meeting the target, its candidates, the
+// profile it writes (which a station config takes as it is), and the errors.
+TEST_F(Cli, PlanPicksTheFastestSweepAndWritesItsProfile) {
+    const std::string profile = (dir_ / "planned.json").string();
+    auto r = run("plan --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --point-s 3 --sample-s 0.02 --write-profile " + profile +
+                 " --name fast");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("plan: -110..90 deg in 10 deg steps (21 points), 64 samples a point: sine_fit u(E) 0.0790 deg"),
+              std::string::npos)
+        << r.out;
+    EXPECT_NE(r.out.find("<- fastest"), std::string::npos) << r.out;
+    auto j = nlohmann::json::parse(tiltbench::config::default_station_json());
+    j["profiles"].push_back(nlohmann::json::parse(slurp(profile)));
+    const auto loaded = tiltbench::config::load_station(j.dump(), "with the plan");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    ASSERT_TRUE(loaded.station->profile("fast"));
+    EXPECT_EQ(loaded.station->profile("fast")->angles_deg.size(), 21u);
+    EXPECT_EQ(loaded.station->profile("fast")->samples_per_point, 64);
+    // Slower samples make more, shorter points the better plan.
+    r = run("plan --json --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --point-s 0.1 --sample-s 0.5");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto p = nlohmann::json::parse(r.out);
+    EXPECT_LT(p["profile"]["samples_per_point"].get<int>(), 64);
+    EXPECT_LE(p["predicted_u_deg"].get<double>(), 0.1);
+    // Unreachable, and malformed.
+    r = run("plan --target-u 0.001 --noise-v 0.002 --sensitivity 0.1 --max-samples 4");
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("no sweep over -110..90 deg with up to 4 samples"), std::string::npos) << r.err;
+    r = run("plan --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --range 90..-110");
+    EXPECT_EQ(r.code, 2);
+    EXPECT_NE(r.err.find("the range must run upwards"), std::string::npos) << r.err;
+    EXPECT_EQ(run("plan --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --range abc").code, 2);
+    EXPECT_EQ(run("plan --target-u -1 --noise-v 0.002 --sensitivity 0.1").code, 2);
 }

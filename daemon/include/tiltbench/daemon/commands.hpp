@@ -39,6 +39,19 @@ struct SimulateArgs {
 };
 int cmd_simulate(const SimulateArgs& args, std::ostream& out, std::ostream& err);
 
+// The shortest sweep whose sine_fit u(E) meets a target (est::plan_sweep),
+// printed, or written as a station-config profile.
+struct PlanArgs {
+    double target_u_deg = 0.1, noise_v = 0.002, sensitivity_v_per_g = 0.1;
+    std::string range = "-110..90";
+    double point_s = 3.0, sample_s = 0.02;
+    int max_samples = 1024;
+    std::string write_profile;  // file to write the profile JSON to ('' none)
+    std::string name = "planned";
+    bool json = false;
+};
+int cmd_plan(const PlanArgs& args, std::ostream& out, std::ostream& err);
+
 // The whole file as text ("-": standard input), or an error naming it
 // ("cannot read X: reason").
 struct FileText {
