@@ -134,6 +134,26 @@ nlohmann::json estimate_json(const est::Estimate& e) {
     j["uninformed_u_deg"] = e.uninformed_u_deg;
     j["points_used"] = e.points_used;
     if (e.residual_rms_v) j["residual_rms_v"] = *e.residual_rms_v;
+    if (const auto& f = e.fit) {  // the same keys the string-keyed values had
+        j["residual_sigma_v"] = f->residual_sigma_v;
+        if (f->chi2_per_dof) j["chi2_per_dof"] = *f->chi2_per_dof;
+        if (f->residual_dof > 0) {
+            j["residual_dof"] = f->residual_dof;
+            j["coverage_factor_95"] = f->coverage_factor_95;
+        }
+        if (f->offset_uncertainty_v) j["offset_uncertainty_v"] = *f->offset_uncertainty_v;
+        if (f->sensitivity_uncertainty_v_per_g) j["sensitivity_uncertainty_v_per_g"] = *f->sensitivity_uncertainty_v_per_g;
+    }
+    if (const auto& h = e.harmonic) {
+        j["k2_per_g"] = h->k2_per_g;
+        j["second_harmonic_v"] = h->second_harmonic_v;
+        j["second_harmonic_p"] = h->second_harmonic_p;
+        j["second_harmonic_significant"] = h->second_harmonic_significant ? 1.0 : 0.0;
+        j["uncertainty_inflation"] = h->uncertainty_inflation;
+        if (h->k3_per_g2) j["k3_per_g2"] = *h->k3_per_g2;
+        if (h->third_harmonic_v) j["third_harmonic_v"] = *h->third_harmonic_v;
+        if (h->third_harmonic_p) j["third_harmonic_p"] = *h->third_harmonic_p;
+    }
     for (const auto& v : e.values) j[v.name] = v.value;
     if (!e.positions.empty()) {
         json ps = json::array();

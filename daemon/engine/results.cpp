@@ -23,7 +23,7 @@ struct DeviceReversal {
 };
 
 std::optional<double> residual_dof(const est::Estimate& e) {
-    if (const auto* v = e.value("residual_dof")) return v->value;
+    if (e.fit && e.fit->residual_dof > 0) return static_cast<double>(e.fit->residual_dof);
     return std::nullopt;
 }
 

@@ -44,8 +44,10 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     e.sensitivity_v_per_g = ph.amplitude;
     e.points_used = s.size();
     e.residual_rms_v = std::sqrt(full.rss_v2 / static_cast<double>(s.size()));
-    e.values.push_back({"residual_sigma_v", std::sqrt(full.rss_v2 / full.dof)});
-    if (s.weighted()) e.values.push_back({"chi2_per_dof", full.sigma2});
+    e.fit = FitDiagnostics{};
+    e.fit->residual_sigma_v = std::sqrt(full.rss_v2 / full.dof);
+    if (s.weighted()) e.fit->chi2_per_dof = full.sigma2;
+    HarmonicDiagnostics h;
     detail::add_degrees_of_freedom(e, full.dof);
 
     const double alpha = ph.phase_rad;  // θ + α is the argument of g
@@ -61,8 +63,8 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     };
 
     const double k2 = -2.0 * (full.coef(4) * std::cos(2 * alpha) - full.coef(3) * std::sin(2 * alpha)) / b;
-    e.values.push_back({"k2_per_g", k2});
-    e.values.push_back({"second_harmonic_v", std::hypot(full.coef(3), full.coef(4))});
+    h.k2_per_g = k2;
+    h.second_harmonic_v = std::hypot(full.coef(3), full.coef(4));
     double p2;
     if constexpr (K == 5) {
         p2 = p_of(sine.rss_weighted, full.rss_weighted, full.dof);
@@ -72,16 +74,17 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
         const double k3 =
             -4.0 * (full.coef(5) * std::cos(3 * alpha) + full.coef(6) * std::sin(3 * alpha)) / b;
         const double p3 = second.ok ? p_of(second.rss_weighted, full.rss_weighted, full.dof) : 1.0;
-        e.values.push_back({"k3_per_g2", k3});
-        e.values.push_back({"third_harmonic_v", std::hypot(full.coef(5), full.coef(6))});
-        e.values.push_back({"third_harmonic_p", p3});
+        h.k3_per_g2 = k3;
+        h.third_harmonic_v = std::hypot(full.coef(5), full.coef(6));
+        h.third_harmonic_p = p3;
         if (p3 < opt.significance_level) e.notes.push_back("3rd harmonic significant");
     }
     const bool significant = p2 < opt.significance_level;
     const double inflation = e.uncertainty_deg / (ph_sine.phase_u_rad * kDegPerRad);
-    e.values.push_back({"second_harmonic_p", p2});
-    e.values.push_back({"second_harmonic_significant", significant ? 1.0 : 0.0});
-    e.values.push_back({"uncertainty_inflation", inflation});
+    h.second_harmonic_p = p2;
+    h.second_harmonic_significant = significant;
+    h.uncertainty_inflation = inflation;
+    e.harmonic = h;
     if (full.rss_weighted <= floor)
         e.notes.push_back("residuals at rounding level: no test of the harmonics");
     else if (significant)

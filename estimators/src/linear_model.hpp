@@ -176,8 +176,9 @@ inline constexpr int kFewDof = 30;
 inline void add_degrees_of_freedom(Estimate& e, int dof) {
     if (dof < 1) return;
     const double k95 = student_t_975(dof);
-    e.values.push_back({"residual_dof", static_cast<double>(dof)});
-    e.values.push_back({"coverage_factor_95", k95});
+    if (!e.fit) e.fit = FitDiagnostics{};
+    e.fit->residual_dof = dof;
+    e.fit->coverage_factor_95 = k95;
     if (dof < kFewDof) {
         std::string buf;
         buf = strformat("u(E) rests on %d residual degrees of freedom: a 95 %% interval is +/-%.2f u (Student t), "

@@ -38,10 +38,11 @@ Estimate detail::sine_fit(const Sweep& s, const detail::Trig& t) {
     e.sensitivity_v_per_g = ph.amplitude;
     e.points_used = s.size();
     e.residual_rms_v = std::sqrt(f.rss_v2 / static_cast<double>(s.size()));
-    e.values.push_back({"residual_sigma_v", std::sqrt(f.rss_v2 / f.dof)});
-    if (s.weighted()) e.values.push_back({"chi2_per_dof", f.sigma2});
-    e.values.push_back({"offset_uncertainty_v", std::sqrt(f.cov(0, 0))});
-    e.values.push_back({"sensitivity_uncertainty_v_per_g", ph.amplitude_u});
+    e.fit = FitDiagnostics{};
+    e.fit->residual_sigma_v = std::sqrt(f.rss_v2 / f.dof);
+    if (s.weighted()) e.fit->chi2_per_dof = f.sigma2;
+    e.fit->offset_uncertainty_v = std::sqrt(f.cov(0, 0));
+    e.fit->sensitivity_uncertainty_v_per_g = ph.amplitude_u;
     detail::add_degrees_of_freedom(e, f.dof);
     return e;
 }

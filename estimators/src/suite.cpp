@@ -29,8 +29,7 @@ std::optional<Sweep> errors_in_variables(const Sweep& s, const ChannelAnalysis& 
         mean_angle_var += angle_var[i] / static_cast<double>(n);
     }
     // The output's own variance: as weighted, or the unweighted residuals' less the angle part they hold.
-    const Value* rs = sf->value("residual_sigma_v");
-    const double resid_var = rs ? rs->value * rs->value : 0.0;
+    const double resid_var = sf->fit ? sf->fit->residual_sigma_v * sf->fit->residual_sigma_v : 0.0;
     const double own_var = std::max(resid_var - mean_angle_var, 0.01 * resid_var);
     double most = 0.0;
     Sweep w = s;
@@ -84,12 +83,12 @@ ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
     const Estimate& sf = out.estimates[0];
     const Estimate& hf = out.estimates[1];
     const Estimate& noise_from = hf.ok ? hf : sf;
-    if (!noise_from.ok) return out;
-    const Value* sig = noise_from.value(s.weighted() ? "chi2_per_dof" : "residual_sigma_v");
-    const double scale = s.weighted() ? std::sqrt(sig->value) : sig->value;
-    out.noise_v = noise_from.value("residual_sigma_v")->value;
-    const Value* significant = hf.ok ? hf.value("second_harmonic_significant") : nullptr;
-    const Estimate& model = (significant && significant->value > 0.5) ? hf : sf;
+    if (!noise_from.ok || !noise_from.fit) return out;
+    const FitDiagnostics& fd = *noise_from.fit;
+    const double scale = s.weighted() ? std::sqrt(fd.chi2_per_dof.value_or(1.0)) : fd.residual_sigma_v;
+    out.noise_v = fd.residual_sigma_v;
+    const bool significant = hf.ok && hf.harmonic && hf.harmonic->second_harmonic_significant;
+    const Estimate& model = significant ? hf : sf;
     if (!model.ok) return out;
     out.crb = detail::cramer_rao(s, trig, {*model.sensitivity_v_per_g, model.misalignment_deg, scale});
     // Residuals at rounding level: every uncertainty is rounding noise and

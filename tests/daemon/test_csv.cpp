@@ -130,7 +130,7 @@ TEST(AnalyzeCsv, AllColumnsWithDeviationsAndExtraColumns) {
     const auto* s7 = out.report->channels[1].analysis.find("sine_fit");
     ASSERT_TRUE(s7->ok);
     // The std and n columns were read and judged: one noise level, so the fit is unweighted and says why.
-    EXPECT_EQ(s7->value("chi2_per_dof"), nullptr);
+    EXPECT_FALSE(s7->fit->chi2_per_dof);
     const auto& notes7 = out.report->channels[1].analysis.notes;
     EXPECT_TRUE(std::any_of(notes7.begin(), notes7.end(), [](const std::string& n) {
         return n.find("agree with one noise level") != std::string::npos;

@@ -36,8 +36,8 @@ TEST(HarmonicFit, OnePercentSecondHarmonicBiasesSineFitByAboutOneDegree) {
     EXPECT_GT(std::fabs(sine.misalignment_deg - 0.42), 0.8);
     EXPECT_LT(std::fabs(sine.misalignment_deg - 0.42), 1.3);
     EXPECT_NEAR(harm.misalignment_deg, 0.42, 1e-6);
-    EXPECT_NEAR(harm.value("k2_per_g")->value, 0.02, 1e-9);
-    EXPECT_NEAR(harm.value("second_harmonic_v")->value, 0.001, 1e-9);
+    EXPECT_NEAR(harm.harmonic->k2_per_g, 0.02, 1e-9);
+    EXPECT_NEAR(harm.harmonic->second_harmonic_v, 0.001, 1e-9);
 }
 
 TEST(HarmonicFit, ThirdHarmonicGivesK3) {
@@ -47,8 +47,8 @@ TEST(HarmonicFit, ThirdHarmonicGivesK3) {
     const auto e = est::harmonic_fit(prepared(synth_channel(m)), {3, 0.01});
     ASSERT_TRUE(e.ok) << e.error;
     EXPECT_NEAR(e.misalignment_deg, -1.3, 1e-6);
-    EXPECT_NEAR(e.value("k2_per_g")->value, 0.01 / (1 + 0.75 * 0.03), 1e-9);  // per fundamental amplitude
-    EXPECT_NEAR(e.value("k3_per_g2")->value, 0.03 / (1 + 0.75 * 0.03), 1e-9);
+    EXPECT_NEAR(e.harmonic->k2_per_g, 0.01 / (1 + 0.75 * 0.03), 1e-9);  // per fundamental amplitude
+    EXPECT_NEAR(*e.harmonic->k3_per_g2, 0.03 / (1 + 0.75 * 0.03), 1e-9);
 }
 
 TEST(HarmonicFit, SignificanceTellsWhichFitToTrust) {
@@ -56,14 +56,14 @@ TEST(HarmonicFit, SignificanceTellsWhichFitToTrust) {
     with.k2_per_g = 0.05;
     const auto yes = est::harmonic_fit(prepared(synth_channel(with, -110, 90, 1, 0.002, 3)));
     ASSERT_TRUE(yes.ok);
-    EXPECT_EQ(yes.value("second_harmonic_significant")->value, 1.0);
-    EXPECT_LT(yes.value("second_harmonic_p")->value, 1e-6);
+    EXPECT_TRUE(yes.harmonic->second_harmonic_significant);
+    EXPECT_LT(yes.harmonic->second_harmonic_p, 1e-6);
     EXPECT_TRUE(has_note(yes, "trust harmonic_fit"));
 
     const auto no = est::harmonic_fit(prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 3)));
     ASSERT_TRUE(no.ok);
-    EXPECT_EQ(no.value("second_harmonic_significant")->value, 0.0);
-    EXPECT_GT(no.value("uncertainty_inflation")->value, 2.0);
+    EXPECT_FALSE(no.harmonic->second_harmonic_significant);
+    EXPECT_GT(no.harmonic->uncertainty_inflation, 2.0);
     EXPECT_TRUE(has_note(no, "sine_fit is the better estimate"));
 }
 
@@ -310,6 +310,6 @@ TEST(Suite, WeightedSweepUsesTheDeviations) {
     const auto plain = est::sine_fit(prepared(c));
     ASSERT_TRUE(weighted.ok && plain.ok);
     EXPECT_LT(weighted.uncertainty_deg, 0.6 * plain.uncertainty_deg);
-    EXPECT_NEAR(weighted.value("chi2_per_dof")->value, 1.0, 0.3);
+    EXPECT_NEAR(*weighted.fit->chi2_per_dof, 1.0, 0.3);
     EXPECT_LT(std::fabs(weighted.misalignment_deg - 0.42), 4 * weighted.uncertainty_deg);
 }

@@ -108,7 +108,7 @@ TEST(MonteCarlo, HarmonicFitIsHonestAndCostsUncertaintyOnAPartialArc) {
     for (int k = 0; k < sweeps; ++k) {
         const auto e = est::harmonic_fit(paper_sweep(k));
         st.add(e);
-        if (e.ok && e.value("second_harmonic_significant")->value > 0.5) ++false_alarms;
+        if (e.ok && e.harmonic->second_harmonic_significant) ++false_alarms;
     }
     const double inflation = st.rmse() / paper_crb_deg(false);
     std::printf("harmonic_fit: RMSE %.4f deg (%.1fx the sine CRB), coverage %.3f, false alarms %d/%d\n", st.rmse(),
@@ -244,8 +244,7 @@ TEST(MonteCarlo, FewPointsCarryTheirStudentTCoverageFactor) {
     auto factor = [](double from, double to, double step) {
         const auto e = est::sine_fit(prepared(synth_channel(paper_sensor(kTrueE), from, to, step, kPaperNoiseV, 3)));
         EXPECT_TRUE(e.ok);
-        const auto* k = e.value("coverage_factor_95");
-        return std::pair{k ? k->value : NAN, e.notes};
+        return std::pair{e.fit ? e.fit->coverage_factor_95 : NAN, e.notes};
     };
     // t(0.975; ν) for ν = 3, 10, 30 and 198 (tables: 3.18245, 2.22814, 2.04227, 1.97202)
     EXPECT_NEAR(factor(-110, 90, 40).first, 3.18245, 1e-5);     // 6 points
@@ -267,7 +266,7 @@ TEST(MonteCarlo, FewPointsCarryTheirStudentTCoverageFactor) {
         ASSERT_TRUE(e.ok);
         const double z = std::fabs(e.misalignment_deg - kTrueE) / e.uncertainty_deg;
         in1 += z <= 1.0;
-        in95 += z <= e.value("coverage_factor_95")->value;
+        in95 += z <= e.fit->coverage_factor_95;
     }
     std::printf("13-point sweeps: ±u covers %.1f %% (t(10): 65.9 %%), ±k95·u covers %.1f %%\n", 100.0 * in1 / kRuns,
                 100.0 * in95 / kRuns);

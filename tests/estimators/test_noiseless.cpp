@@ -41,7 +41,7 @@ TEST_P(Noiseless, HarmonicFitSecondAndThird) {
         auto e = est::harmonic_fit(sweep(), {h, 0.01});
         ASSERT_TRUE(e.ok) << e.error;
         EXPECT_NEAR(e.misalignment_deg, e_deg(), kExactDeg) << "harmonic " << h;
-        EXPECT_NEAR(e.value("k2_per_g")->value, 0.0, 1e-9);
+        EXPECT_NEAR(e.harmonic->k2_per_g, 0.0, 1e-9);
     }
 }
 

@@ -57,6 +57,25 @@ struct Position {
     std::vector<Value> values;   // method-specific (peak positions, ...)
 };
 
+// What a least-squares fit says of its residuals (sine_fit, harmonic_fit).
+struct FitDiagnostics {
+    double residual_sigma_v = kNaN;       // √(RSS / dof), V
+    std::optional<double> chi2_per_dof;   // weighted fits: Σ wᵢrᵢ² / dof
+    int residual_dof = 0;
+    double coverage_factor_95 = kNaN;     // t(0.975; dof): ±k·u is a 95 % interval
+    std::optional<double> offset_uncertainty_v, sensitivity_uncertainty_v_per_g;  // sine_fit's u(A), u(B)
+};
+
+// harmonic_fit's test of the harmonics (IEEE 1293 style).
+struct HarmonicDiagnostics {
+    double k2_per_g = kNaN;            // second-order nonlinearity, per the fundamental's amplitude
+    double second_harmonic_v = kNaN;   // its amplitude
+    double second_harmonic_p = 1.0;    // F test against the sine model
+    bool second_harmonic_significant = false;
+    double uncertainty_inflation = kNaN;  // u(E) / sine_fit's u(E) on the same sweep
+    std::optional<double> k3_per_g2, third_harmonic_v, third_harmonic_p;  // with the 3rd harmonic fitted
+};
+
 struct Estimate {
     std::string estimator;
     bool ok = false;
@@ -79,7 +98,9 @@ struct Estimate {
     std::size_t points_used = 0;
     std::optional<double> residual_rms_v;
     std::vector<Position> positions;
-    std::vector<Value> values;
+    std::optional<FitDiagnostics> fit;
+    std::optional<HarmonicDiagnostics> harmonic;
+    std::vector<Value> values;  // method-specific extras (analytical_fit's sensitivity source, ...)
     std::vector<std::string> notes;
 
     static Estimate failed(std::string name, Failure why, std::string message) {
