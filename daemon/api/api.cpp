@@ -369,6 +369,11 @@ struct Api::Impl final : drv::PromptListener {
         if (station.accelerometer.is_object() && station.accelerometer.value("type", "") == "sim")
             out["simulated_duts"] = station.accelerometer.value("duts", json::array());
         out["fixture_offset"] = fixture_json(false);
+        // The measured pace (what `tiltbench plan --station` plans with).
+        out["timing"] = nullptr;
+        if (const auto t = readers.lease()->latest_timing())
+            out["timing"] = {{"run_id", t->run_id}, {"sweep_id", t->sweep_id}, {"points", t->points},
+                             {"seconds_per_point", t->seconds_per_point}, {"samples_per_point", t->samples_per_point}};
         return json_reply(200, out);
     }
 

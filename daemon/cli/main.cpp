@@ -64,22 +64,6 @@ int main(int argc, char** argv) {
     stackup->add_option("file", st.file, "Stack-up JSON file (see config/examples/stackup-paper.json)")->required();
     stackup->add_flag("--json", st.json, "Print the results as JSON");
 
-    daemon::PlanArgs plan;
-    auto* plan_cmd = app.add_subcommand("plan", "The shortest sweep whose sine_fit u(E) meets a target, from the Cramer-Rao bound "
-                                                "and the station's timing");
-    plan_cmd->add_option("--target-u", plan.target_u_deg, "Target u(E), deg")->required()->check(CLI::PositiveNumber);
-    plan_cmd->add_option("--noise-v", plan.noise_v, "Output noise of one sample, V")->required()->check(CLI::PositiveNumber);
-    plan_cmd->add_option("--sensitivity", plan.sensitivity_v_per_g, "Sensitivity B, V/g")->required()->check(CLI::PositiveNumber);
-    plan_cmd->add_option("--range", plan.range, "Tilt range FROM..TO, deg")->capture_default_str();
-    plan_cmd->add_option("--point-s", plan.point_s, "Time to move one step and settle, s (measure it: the gap between "
-                                                    "points of a run, less its sampling)")
-        ->capture_default_str();
-    plan_cmd->add_option("--sample-s", plan.sample_s, "Time of one sample, s")->capture_default_str();
-    plan_cmd->add_option("--max-samples", plan.max_samples, "At most this many samples a point")->capture_default_str();
-    plan_cmd->add_option("--write-profile", plan.write_profile, "Write the plan as a profile (JSON) to this file");
-    plan_cmd->add_option("--name", plan.name, "The profile's name")->capture_default_str();
-    plan_cmd->add_flag("--json", plan.json, "Print the plan as JSON");
-
     daemon::SimulateArgs sim;
     auto* simulate = app.add_subcommand("simulate", "Write a simulated sweep CSV of one channel from the sensor model");
     simulate->add_option("--offset-v", sim.model.offset_v, "Zero-g offset A, V")->capture_default_str();
@@ -107,6 +91,27 @@ int main(int argc, char** argv) {
             rem.token_file = loaded.station->api.token_file;
         }
     }
+    daemon::PlanArgs plan;
+    auto* plan_cmd = app.add_subcommand("plan", "The shortest sweep whose sine_fit u(E) meets a target, from the Cramer-Rao bound "
+                                                "and the station's timing");
+    plan_cmd->add_option("--target-u", plan.target_u_deg, "Target u(E), deg")->required()->check(CLI::PositiveNumber);
+    plan_cmd->add_option("--noise-v", plan.noise_v, "Output noise of one sample, V")->required()->check(CLI::PositiveNumber);
+    plan_cmd->add_option("--sensitivity", plan.sensitivity_v_per_g, "Sensitivity B, V/g")->required()->check(CLI::PositiveNumber);
+    plan_cmd->add_option("--range", plan.range, "Tilt range FROM..TO, deg")->capture_default_str();
+    plan_cmd->add_option("--point-s", plan.point_s, "Time to move one step and settle, s (measure it: the gap between "
+                                                    "points of a run, less its sampling)")
+        ->capture_default_str();
+    plan_cmd->add_option("--sample-s", plan.sample_s, "Time of one sample, s")->capture_default_str();
+    plan_cmd->add_option("--max-samples", plan.max_samples, "At most this many samples a point")->capture_default_str();
+    plan_cmd->add_option("--write-profile", plan.write_profile, "Write the plan as a profile (JSON) to this file");
+    plan_cmd->add_option("--name", plan.name, "The profile's name")->capture_default_str();
+    plan_cmd->add_flag("--json", plan.json, "Print the plan as JSON");
+    bool plan_from_station = false;
+    plan_cmd->add_flag("--station", plan_from_station,
+                       "Take the time a point from tiltbenchd's latest completed sweep (its median gap less its sampling)");
+    plan_cmd->add_option("--url", rem.url, "Where tiltbenchd listens (with --station)")->capture_default_str();
+    plan_cmd->add_option("--token-file", rem.token_file, "The service's API token file (with --station)");
+
     auto remote_options = [&](CLI::App* sc) {
         sc->add_option("--url", rem.url, "Where tiltbenchd listens")->capture_default_str();
         sc->add_option("--token-file", rem.token_file, "The service's API token file")->capture_default_str();
@@ -240,7 +245,9 @@ int main(int argc, char** argv) {
         return daemon::cmd_analyze(an, std::cout, std::cerr);
     }
     if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
-    if (*plan_cmd) return daemon::cmd_plan(plan, std::cout, std::cerr);
+    if (*plan_cmd)
+        return plan_from_station ? daemon::cmd_plan_from_station(plan, rem, std::cout, std::cerr)
+                                 : daemon::cmd_plan(plan, std::cout, std::cerr);
     if (*simulate) return daemon::cmd_simulate(sim, std::cout, std::cerr);
     if (*station_cmd) rem.command = "station";
     if (*fixture_cmd) rem.command = "fixture";

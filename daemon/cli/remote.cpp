@@ -167,6 +167,25 @@ void remote::print_run(const json& run, std::ostream& out) {
     }
 }
 
+int cmd_plan_from_station(PlanArgs plan, const RemoteArgs& a, std::ostream& out, std::ostream& err) {
+    Client c(a, err);
+    if (const int v = c.check_version(); v != kRemoteOk) return v;
+    const auto st = c.call("GET", "/api/v1/station");
+    if (st.exit != kRemoteOk) return st.exit;
+    const auto& t = st.body["timing"];
+    if (!t.is_object()) {
+        err << "tiltbench plan: the station has no completed sweep to measure its pace from: give --point-s\n";
+        return kExitBadInput;
+    }
+    const double per_point = t.value("seconds_per_point", 0.0);
+    const int m = t.value("samples_per_point", 0);
+    plan.point_s = std::max(0.0, per_point - m * plan.sample_s);
+    out << strformat("timing from run %lld: %.3f s a point at %d samples (median gap), so %.3f s to move a step and "
+                     "settle at %g s a sample\n",
+                     t.value("run_id", 0LL), per_point, m, plan.point_s, plan.sample_s);
+    return cmd_plan(plan, out, err);
+}
+
 int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
     Client c(a, err);
     if (const int v = c.check_version(); v != kRemoteOk) return v;

@@ -178,6 +178,34 @@ std::vector<Store::ReversalResult> Store::device_reversals(const std::string& se
     return out;
 }
 
+std::optional<Store::Timing> Store::latest_timing() {
+    std::optional<Timing> out;
+    read_transaction("read the station's timing", [&] {
+        Timing t;
+        if (!first("SELECT id, run_id FROM sweeps WHERE status = 'completed' ORDER BY finished_utc DESC, id DESC LIMIT 1",
+                   "find the latest completed sweep", [&](const sql::Row& c) {
+                       t.sweep_id = c.i64(0);
+                       t.run_id = c.i64(1);
+                   }))
+            return;
+        std::vector<double> at_s;
+        each("SELECT julianday(time_utc) * 86400.0, samples FROM points WHERE sweep_id = ?1 ORDER BY seq",
+             "read the times of sweep " + std::to_string(t.sweep_id),
+             [&](const sql::Row& c) {
+                 at_s.push_back(c.real(0));
+                 t.samples_per_point = std::max(t.samples_per_point, c.i32(1));
+             },
+             t.sweep_id);
+        if (at_s.size() < 2) return;
+        std::vector<double> gaps;
+        for (std::size_t i = 1; i < at_s.size(); ++i) gaps.push_back(at_s[i] - at_s[i - 1]);
+        t.points = static_cast<int>(at_s.size());
+        t.seconds_per_point = median_of(gaps);
+        out = t;
+    });
+    return out;
+}
+
 std::vector<HistoryEntry> Store::device_history(const std::string& serial, const Page& page) {
     std::vector<HistoryEntry> out;
     const std::string what = "read the history of '" + serial + "'";

@@ -16,6 +16,7 @@
 #include <tuple>
 
 #include "daemon_process.hpp"
+#include "tiltbench/estimators/format.hpp"
 
 using nlohmann::json;
 namespace fs = std::filesystem;
@@ -336,4 +337,31 @@ TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
     r = run("device vector MA6");
     EXPECT_NE(r.out.find("  |E| "), std::string::npos) << r.out;
     EXPECT_EQ(run("device vector NOPE").code, 1);
+}
+
+// tiltbench plan --station plans with the pace tiltbenchd measured on its
+// latest completed sweep (the median gap between points), and says so.
+TEST_F(Cli, PlanTakesTheStationsMeasuredPace) {
+    auto r = run("plan --station --target-u 0.1 --noise-v 0.002 --sensitivity 0.1");
+    EXPECT_EQ(r.code, 1) << r.out << r.err;
+    EXPECT_NE(r.err.find("the station has no completed sweep to measure its pace from"), std::string::npos) << r.err;
+    ASSERT_EQ(run("sweep start --device MA6 --lot L-T --part MA-100 --profile quick --follow").code, 0);
+    r = run("station --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto t = json::parse(r.out)["timing"];
+    ASSERT_TRUE(t.is_object()) << r.out;
+    EXPECT_EQ(t["run_id"], 1);
+    EXPECT_EQ(t["points"], 73);
+    EXPECT_EQ(t["samples_per_point"], 8);
+    // Points are stamped with the wall clock: in virtual time a run's 73 points pass in milliseconds.
+    const double pace = t["seconds_per_point"].get<double>();
+    EXPECT_GE(pace, 0.0);
+    EXPECT_LT(pace, 1.0);
+    r = run("plan --station --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --sample-s 0");
+    EXPECT_EQ(r.code, 2) << r.err;  // a sample takes time
+    r = run("plan --station --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --sample-s 0.00001");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find(tiltbench::strformat("timing from run 1: %.3f s a point", pace)), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("at 8 samples (median gap)"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("plan: -110..90 deg in"), std::string::npos) << r.out;
 }

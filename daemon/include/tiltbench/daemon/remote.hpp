@@ -9,6 +9,8 @@
 
 #include <iosfwd>
 #include <string>
+
+#include "tiltbench/daemon/commands.hpp"
 #include <vector>
 
 namespace tiltbench::daemon {
@@ -41,5 +43,10 @@ struct RemoteArgs {
 };
 
 int cmd_remote(const RemoteArgs& args, std::ostream& out, std::ostream& err);
+
+// tiltbench plan --station: the station's measured time a point (GET
+// /api/v1/station's "timing", less its sampling at plan.sample_s a sample)
+// as plan.point_s, then the plan.
+int cmd_plan_from_station(PlanArgs plan, const RemoteArgs& args, std::ostream& out, std::ostream& err);
 
 }  // namespace tiltbench::daemon

@@ -406,6 +406,15 @@ public:
         std::string flags, started_utc;
     };
     std::vector<ReversalResult> device_reversals(const std::string& serial);
+    // The station's measured pace: the median time between the points of the
+    // latest completed sweep (a pause in it does not move the median), and
+    // how many samples each averaged. None: no completed sweep of 2+ points.
+    struct Timing {
+        std::int64_t run_id = 0, sweep_id = 0;
+        int points = 0, samples_per_point = 0;
+        double seconds_per_point = 0;
+    };
+    std::optional<Timing> latest_timing();
     std::vector<LotSummary> lots(const LotFilter& filter = {});
     LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
                                  const DateRange& range = {}, double outlier_z = kOutlierZ);
