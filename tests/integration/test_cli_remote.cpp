@@ -313,6 +313,7 @@ TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
     const auto lot = json::parse(r.out);
     EXPECT_EQ(lot["spec"]["estimator"], "reversal");
     EXPECT_EQ(lot["estimators"]["reversal"]["devices"], 2);
+    EXPECT_TRUE(lot["retests"].empty()) << lot["retests"].dump();  // the pair's 0 deg sweep is half the result, not a retest
     r = run("lot show L-P");
     EXPECT_NE(r.out.find("by reversal"), std::string::npos) << r.out;
 
