@@ -40,24 +40,13 @@ std::vector<db::EstimateRow> in_paper_order(std::vector<db::EstimateRow> rows) {
 namespace {
 json opt_bool(const std::optional<bool>& v) { return v ? json(*v) : json(nullptr); }
 
-// Space-separated flags as a list.
-json flag_list(const std::string& flags) {
-    json out = json::array();
-    std::size_t i = 0;
-    while (i < flags.size()) {
-        const std::size_t j = std::min(flags.find(' ', i), flags.size());
-        if (j > i) out.push_back(flags.substr(i, j - i));
-        i = j + 1;
-    }
-    return out;
-}
 }  // namespace
 
 json estimate(const db::EstimateRow& e) {
     json j = {{"estimator", e.estimator},          {"ok", e.ok},
               {"misalignment_deg", opt(e.misalignment_deg)}, {"uncertainty_deg", opt(e.uncertainty_deg)},
               {"offset_v", opt(e.offset_v)},        {"sensitivity_v_per_g", opt(e.sensitivity_v_per_g)},
-              {"informative", opt_bool(e.informative)}, {"flags", flag_list(e.flags)},
+              {"informative", opt_bool(e.informative)}, {"flags", e.flag_list()},
               {"fixture_offset_applied_deg", opt(e.fixture_offset_deg)},
               {"fixture_offset_id", opt_id(e.fixture_offset_id)}};
     if (!e.result_json.empty()) j["result"] = json::parse(e.result_json, nullptr, false);
@@ -184,7 +173,7 @@ std::string device_history(const std::string& serial, const db::Page& page, cons
                 .field("informative", e.informative)
                 .key("flags")
                 .begin_array();
-            for (const auto& f : flag_list(e.flags)) w.value(f.get<std::string>());
+            for (const auto& f : e.flag_list()) w.value(f);
             w.end_array()
                 .field("fixture_offset_applied_deg", e.fixture_offset_deg)
                 .field("fixture_offset_id", e.fixture_offset_id)

@@ -97,8 +97,9 @@ void Engine::analyse_members() {
         index.push_back(i);
     }
     if (in.members.empty()) return;
-    const auto station_id = store_.ensure_station(station_.name);
-    in.fixture_id = store_.ensure_fixture(station_id, station_.fixture_name);
+    // The fixture matters only to a pair (it measures its offset) or when its offset is applied.
+    if (run.partner_run || station_.fixture_offset.apply)
+        in.fixture_id = store_.ensure_fixture(store_.ensure_station(station_.name), station_.fixture_name);
     if (!run.partner_run && station_.fixture_offset.apply) {
         const auto f = store_.current_fixture_offset(in.fixture_id);
         if (!f)

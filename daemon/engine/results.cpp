@@ -12,8 +12,6 @@ namespace tiltbench::daemon::results {
 
 namespace {
 
-
-
 // The reversal of one device, or why there is none.
 struct DeviceReversal {
     std::optional<est::Reversal> reversal;

@@ -647,14 +647,20 @@ std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id, bool with_js
     return out;
 }
 
-bool EstimateRow::has_flag(const std::string& f) const {
+std::vector<std::string> EstimateRow::flag_list() const {
+    std::vector<std::string> out;
     std::size_t i = 0;
     while (i < flags.size()) {
         const std::size_t j = std::min(flags.find(' ', i), flags.size());
-        if (flags.compare(i, j - i, f) == 0 && j - i == f.size()) return true;
+        if (j > i) out.push_back(flags.substr(i, j - i));
         i = j + 1;
     }
-    return false;
+    return out;
+}
+
+bool EstimateRow::has_flag(const std::string& f) const {
+    const auto all = flag_list();
+    return std::find(all.begin(), all.end(), f) != all.end();
 }
 
 // ---- the audit log ------------------------------------------------------------------------------

@@ -121,6 +121,7 @@ struct EstimateRow {
     // The fixture offset subtracted from misalignment_deg (unset: none applied).
     std::optional<std::int64_t> fixture_offset_id{};
     std::optional<double> fixture_offset_deg{};
+    std::vector<std::string> flag_list() const;  // flags, split
     bool has_flag(const std::string& f) const;
 };
 
