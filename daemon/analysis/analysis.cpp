@@ -143,6 +143,7 @@ nlohmann::json estimate_json(const est::Estimate& e) {
         }
         if (f->offset_uncertainty_v) j["offset_uncertainty_v"] = *f->offset_uncertainty_v;
         if (f->sensitivity_uncertainty_v_per_g) j["sensitivity_uncertainty_v_per_g"] = *f->sensitivity_uncertainty_v_per_g;
+        if (f->angle_uncertainty_deg) j["angle_uncertainty_deg"] = *f->angle_uncertainty_deg;
     }
     if (const auto& h = e.harmonic) {
         j["k2_per_g"] = h->k2_per_g;

@@ -39,6 +39,8 @@ results::Partner Engine::partner_estimate(std::int64_t partner_sweep, const std:
             const auto j = nlohmann::json::parse(r.result_json, nullptr, false);
             if (j.is_object() && j.contains("residual_dof") && j["residual_dof"].is_number())
                 p.dof = j["residual_dof"].get<double>();
+            if (j.is_object() && j.contains("angle_uncertainty_deg") && j["angle_uncertainty_deg"].is_number())
+                p.angle_uncertainty_deg = j["angle_uncertainty_deg"].get<double>();
         }
     }
     return p;

@@ -46,7 +46,9 @@ DeviceReversal reversal_of(const Member& m, const std::string& method) {
     const double u_lo = here_lo ? mine->uncertainty_deg : *p.uncertainty_deg;
     const double e_hi = here_lo ? *p.misalignment_deg : mine->misalignment_deg;
     const double u_hi = here_lo ? *p.uncertainty_deg : mine->uncertainty_deg;
-    out.reversal = est::combine_reversal(e_lo, u_lo, e_hi, u_hi);
+    const double a_mine = mine->fit ? mine->fit->angle_uncertainty_deg.value_or(0.0) : 0.0;
+    const double a_partner = p.angle_uncertainty_deg.value_or(0.0);
+    out.reversal = est::combine_reversal(e_lo, u_lo, e_hi, u_hi, here_lo ? a_mine : a_partner, here_lo ? a_partner : a_mine);
     const auto mine_dof = residual_dof(*mine);
     if (mine_dof && p.dof) out.dof = est::welch_satterthwaite({{u_lo / 2, here_lo ? mine_dof : p.dof}, {u_hi / 2, here_lo ? p.dof : mine_dof}});
     return out;
@@ -218,8 +220,10 @@ Outputs judge(const Inputs& in) {
                 j["uncertainty_deg"] = r.reversal->device_uncertainty_deg;
                 j["device_fixture_offset_deg"] = r.reversal->fixture_offset_deg;
                 j["device_fixture_uncertainty_deg"] = r.reversal->fixture_uncertainty_deg;
+                j["device_fixture_shared_u_deg"] = r.reversal->fixture_shared_u_deg;
                 j["pair"] = {{"fixture_offset_deg", pair->fixture_offset_deg},
                              {"fixture_uncertainty_deg", pair->fixture_uncertainty_deg},
+                             {"shared_u_deg", pair->shared_u_deg},
                              {"devices", offsets.size()},
                              {"chi2", pair->chi2},
                              {"dof", pair->dof},

@@ -5,8 +5,9 @@
 //
 // Per device: every method's estimate, then for a reversal pair the device's
 // E = (E_lo − E_hi)/2 from the judging method of both sweeps (lo: the 0 or
-// 90 deg sweep), and its verdict. Per pair: one fixture offset, the weighted
-// mean of the devices' offsets (E_lo + E_hi)/2, with the chi-squared test of
+// 90 deg sweep), and its verdict. Per pair: one fixture offset, the
+// generalised least-squares mean of the devices' offsets (E_lo + E_hi)/2
+// (their errors share the angle readings' part), with the chi-squared test of
 // their agreement (est::pair_fixture_offset). An inconsistent pair is stored
 // flagged, never becomes the fixture's offset, and its devices' reversal
 // results are flagged "pair_inconsistent" and judge no verdict.
@@ -31,6 +32,7 @@ struct Partner {
     int orientation_deg = 0;
     std::optional<double> misalignment_deg, uncertainty_deg;  // unset: that estimate failed
     std::optional<double> dof;                                // its residual degrees of freedom, when it has them
+    std::optional<double> angle_uncertainty_deg;              // the part of u from the angle readings, when known
     std::string error;                                        // why, when it failed
 };
 

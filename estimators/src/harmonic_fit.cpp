@@ -47,6 +47,7 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     e.fit = FitDiagnostics{};
     e.fit->residual_sigma_v = std::sqrt(full.rss_v2 / full.dof);
     if (s.weighted()) e.fit->chi2_per_dof = full.sigma2;
+    e.fit->angle_uncertainty_deg = detail::angle_part_u_deg(s, t, full);
     HarmonicDiagnostics h;
     detail::add_degrees_of_freedom(e, full.dof);
 

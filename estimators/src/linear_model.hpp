@@ -7,6 +7,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 #include <vector>
 
 #include "tiltbench/estimators/model.hpp"
@@ -125,6 +126,46 @@ Phase fundamental_phase(const LinearFit<K>& f) {
     const Eigen::Matrix2d c = f.cov.template block<2, 2>(1, 1);
     return {b, std::sqrt(std::max(0.0, g_amp.dot(c * g_amp))), std::atan2(q, p),
             std::sqrt(std::max(0.0, g_phase.dot(c * g_phase)))};
+}
+
+// The part of u(α) the angle readings alone put there. An error δθᵢ in the
+// angle of point i moves its output by g'(θᵢ) δθᵢ (the fitted model's slope),
+// which the fit turns into δα = Σ hᵢ δθᵢ, with
+//     hᵢ = wᵢ (∂α/∂c)ᵀ (DᵀWD)⁻¹ dᵢ · g'(θᵢ),   Σ hᵢ = 1
+// (a shift of every angle by δ is a shift of α by δ: the shifted model is in
+// the basis). With independent angle errors of deviation σθᵢ,
+//     u_θ(α)² = Σ hᵢ² σθᵢ².
+// Every device swept with the same readings shares these δθᵢ: u_θ is the part
+// of their errors that is common. None without the angles' deviations.
+template <int K>
+std::optional<double> angle_part_u_deg(const Sweep& sweep, const Trig& t, const LinearFit<K>& f) {
+    using Vec = Eigen::Matrix<double, K, 1>;
+    if (!f.ok || sweep.sigma_angle_deg.size() != sweep.size()) return std::nullopt;
+    const double p = f.coef(1), q = f.coef(2), b2 = p * p + q * q;
+    if (!(b2 > 0.0)) return std::nullopt;
+    Vec d_alpha = Vec::Zero();  // ∂α/∂c
+    d_alpha(1) = -q / b2;
+    d_alpha(2) = p / b2;
+    const Vec k = f.ata.inverse() * d_alpha;
+    double sum = 0.0;
+    for (std::size_t i = 0; i < sweep.size(); ++i) {
+        const double si = t.s[i], ci = t.c[i];
+        Vec slope_row = Vec::Zero();  // d/dθ of the basis row
+        slope_row(1) = ci;
+        slope_row(2) = -si;
+        if constexpr (K >= 5) {
+            slope_row(3) = 2.0 * (ci * ci - si * si);
+            slope_row(4) = -4.0 * si * ci;
+        }
+        if constexpr (K >= 7) {
+            slope_row(5) = 3.0 * ci * (4.0 * ci * ci - 3.0);
+            slope_row(6) = -3.0 * si * (3.0 - 4.0 * si * si);
+        }
+        const double w = sweep.weighted() ? 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]) : 1.0;
+        const double h = w * basis_row<K>(si, ci).dot(k) * slope_row.dot(f.coef);
+        sum += h * h * sweep.sigma_angle_deg[i] * sweep.sigma_angle_deg[i];
+    }
+    return std::sqrt(sum);
 }
 
 // A u(E) from σ̂ on `dof` residual degrees of freedom: (Ê − E)/u follows

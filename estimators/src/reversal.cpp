@@ -1,31 +1,45 @@
 #include "tiltbench/estimators/reversal.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "tiltbench/estimators/sweep.hpp"
 
 namespace tiltbench::est {
 
-Reversal combine_reversal(double e1_deg, double u1_deg, double e2_deg, double u2_deg) {
+Reversal combine_reversal(double e1_deg, double u1_deg, double e2_deg, double u2_deg, double angle_u1_deg,
+                          double angle_u2_deg) {
     const double u = std::hypot(u1_deg, u2_deg) / 2.0;
-    return {(e1_deg - e2_deg) / 2.0, u, (e1_deg + e2_deg) / 2.0, u};
+    const double c = std::min(std::hypot(angle_u1_deg, angle_u2_deg) / 2.0, u);
+    return {(e1_deg - e2_deg) / 2.0, u, (e1_deg + e2_deg) / 2.0, u, std::isfinite(c) ? c : 0.0};
 }
 
 PairOffset pair_fixture_offset(const std::vector<Reversal>& devices) {
     PairOffset out;
-    double sw = 0.0, swf = 0.0;
-    for (const auto& d : devices) {
-        const double w = 1.0 / (d.fixture_uncertainty_deg * d.fixture_uncertainty_deg);
-        sw += w;
-        swf += w * d.fixture_offset_deg;
+    // The sums of Σ⁻¹'s two parts: D⁻¹ and the rank-one correction.
+    double s1 = 0.0, sc = 0.0, scc = 0.0, sf = 0.0, scf = 0.0;
+    std::vector<double> d(devices.size());
+    for (std::size_t i = 0; i < devices.size(); ++i) {
+        const double u = devices[i].fixture_uncertainty_deg, c = devices[i].fixture_shared_u_deg;
+        d[i] = std::max(u * u - c * c, 1e-6 * u * u);  // a device all shared still has a variance of its own
+        s1 += 1.0 / d[i];
+        sc += c / d[i];
+        scc += c * c / d[i];
+        sf += devices[i].fixture_offset_deg / d[i];
+        scf += c * devices[i].fixture_offset_deg / d[i];
+        out.shared_u_deg = std::max(out.shared_u_deg, c);
     }
-    if (!(sw > 0.0) || !std::isfinite(sw)) return out;
-    out.fixture_offset_deg = swf / sw;
-    out.fixture_uncertainty_deg = 1.0 / std::sqrt(sw);
-    for (const auto& d : devices) {
-        const double r = (d.fixture_offset_deg - out.fixture_offset_deg) / d.fixture_uncertainty_deg;
-        out.chi2 += r * r;
+    const double one_inv_one = s1 - sc * sc / (1.0 + scc);
+    if (!(one_inv_one > 0.0) || !std::isfinite(one_inv_one)) return out;
+    out.fixture_offset_deg = (sf - sc * scf / (1.0 + scc)) / one_inv_one;
+    out.fixture_uncertainty_deg = 1.0 / std::sqrt(one_inv_one);
+    double srr = 0.0, scr = 0.0;
+    for (std::size_t i = 0; i < devices.size(); ++i) {
+        const double r = devices[i].fixture_offset_deg - out.fixture_offset_deg;
+        srr += r * r / d[i];
+        scr += devices[i].fixture_shared_u_deg * r / d[i];
     }
+    out.chi2 = std::max(0.0, srr - scr * scr / (1.0 + scc));
     out.dof = static_cast<int>(devices.size()) - 1;
     out.p_value = chi2_upper_p(out.chi2, out.dof);
     out.consistent = out.p_value >= kPairConsistencyP;

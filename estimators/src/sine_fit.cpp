@@ -43,6 +43,7 @@ Estimate detail::sine_fit(const Sweep& s, const detail::Trig& t) {
     if (s.weighted()) e.fit->chi2_per_dof = f.sigma2;
     e.fit->offset_uncertainty_v = std::sqrt(f.cov(0, 0));
     e.fit->sensitivity_uncertainty_v_per_g = ph.amplitude_u;
+    e.fit->angle_uncertainty_deg = detail::angle_part_u_deg(s, t, f);
     detail::add_degrees_of_freedom(e, f.dof);
     return e;
 }

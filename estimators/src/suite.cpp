@@ -32,8 +32,7 @@ std::optional<Sweep> errors_in_variables(const Sweep& s, const ChannelAnalysis& 
     const double resid_var = sf->fit ? sf->fit->residual_sigma_v * sf->fit->residual_sigma_v : 0.0;
     const double own_var = std::max(resid_var - mean_angle_var, 0.01 * resid_var);
     double most = 0.0;
-    Sweep w = s;
-    w.sigma_angle_deg.clear();
+    Sweep w = s;  // keeps sigma_angle_deg: the fits' shared angle part (angle_part_u_deg)
     w.sigma_v.assign(n, 0.0);
     for (std::size_t i = 0; i < n; ++i) {
         const double v_var = s.weighted() ? s.sigma_v[i] * s.sigma_v[i] : own_var;

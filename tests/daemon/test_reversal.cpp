@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <nlohmann/json.hpp>
 
 #include "engine_fixture.hpp"
@@ -27,7 +28,7 @@ const Truth kDuts[] = {{"MA6-001", 0.42, 0.30}, {"MA7-001", 0.74, -0.20}, {"MA8-
 constexpr double kInclinometerMountDeg = 0.15;                  // δ
 constexpr double kFixtureOffsetDeg = -kInclinometerMountDeg;    // f = −δ
 
-config::Station mounted_station(unsigned seed) {
+config::Station mounted_station(unsigned seed, const std::function<void(json&)>& edit = {}) {
     auto j = json::parse(config::default_station_json());
     j["drivers"]["inclinometer"]["zero_offset_deg"] = kInclinometerMountDeg;
     j["drivers"]["inclinometer"]["seed"] = seed;
@@ -36,6 +37,7 @@ config::Station mounted_station(unsigned seed) {
         j["drivers"]["accelerometer"]["duts"][i]["misalignment_deg"] = kDuts[i].ex_deg;
         j["drivers"]["accelerometer"]["duts"][i]["misalignment_y_deg"] = kDuts[i].ey_deg;
     }
+    if (edit) edit(j);
     auto loaded = config::load_station(j.dump(), "mounted");
     if (!loaded.station) throw std::runtime_error(loaded.errors.front());
     return std::move(*loaded.station);
@@ -52,6 +54,7 @@ struct Pair {
     std::vector<double> e_deg, u_deg, f_deg, fu_deg, sine_deg, sine_u_deg;
     std::vector<std::string> verdict_by, flags;
     db::FixtureOffset offset;  // the pair's one
+    double shared_u_deg = 0;   // the part of its u the devices share (the angle readings')
 };
 
 std::int64_t run_to_end(daemon::Engine& engine, const daemon::SweepRequest& rq) {
@@ -77,6 +80,7 @@ Pair read_pair(db::Store& store, std::int64_t second) {
             p.u_deg.push_back(*e.uncertainty_deg);
             p.f_deg.push_back(j["device_fixture_offset_deg"]);
             p.fu_deg.push_back(j["device_fixture_uncertainty_deg"]);
+            if (j.contains("pair")) p.shared_u_deg = j["pair"].value("shared_u_deg", 0.0);
             p.flags.push_back(e.flags);
         }
         const auto v = store.verdict(s.id);
@@ -218,6 +222,47 @@ TEST(ReversalMonteCarlo, Over200PairsTheErrorsAreWithinTheirStatedUncertainty) {
     EXPECT_NEAR(coverage, 68.3, 3.0);
     EXPECT_NEAR(f_coverage, 68.3, 7.0);
     EXPECT_LE(flagged, 7);
+}
+
+// Quiet devices (0.2 mV) on a noisy inclinometer (0.1 deg per reading): the
+// angle readings' errors, shared by the three devices of a sweep, are a large
+// part of each offset's error (correlation ≈ 0.2–0.3 between devices). The
+// pair's offset takes that shared part as common (est::pair_fixture_offset):
+// over 200 pairs its u covers 68 % ± 7 % and is above the shared part. Taken
+// as independent, the same pairs' u came out 22 % too small (rms error/u 1.28,
+// coverage ≈ 57 %).
+TEST(ReversalMonteCarlo, DevicesSharingTheInclinometersErrorsDoNotAverageItAway) {
+    TempDir dir("tiltbench-reversal");
+    const auto station = mounted_station(31, [](json& j) {
+        j["drivers"]["inclinometer"]["noise_deg"] = 0.1;
+        j["drivers"]["inclinometer"]["resolution_deg"] = 0.001;
+        for (auto& d : j["drivers"]["accelerometer"]["duts"]) d["noise_v"] = 0.0002;
+        for (auto& p : j["profiles"]) {
+            p["settle"]["max_deviation_deg"] = 0.6;  // 6 sigma of a reading
+            p["settle"]["max_drift_deg_per_s"] = 2.0;
+        }
+    });
+    drv::VirtualClock clock;
+    OwnEngine own(station, clock, (dir.path() / "shared.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    constexpr int kPairs = 200;
+    int within_1u = 0, beyond_3u = 0, above_shared = 0;
+    double sum_z2 = 0;
+    for (int k = 0; k < kPairs; ++k) {
+        const auto p = pair(own, 0);
+        ASSERT_EQ(p.f_deg.size(), 3u) << "pair " << k;
+        const double z = (p.offset.offset_deg - kFixtureOffsetDeg) / p.offset.uncertainty_deg;
+        within_1u += std::fabs(z) <= 1.0;
+        beyond_3u += std::fabs(z) > 3.0;
+        sum_z2 += z * z;
+        above_shared += p.offset.uncertainty_deg > p.shared_u_deg && p.shared_u_deg > 0.0;
+    }
+    const double coverage = 100.0 * within_1u / kPairs;
+    std::printf("quiet devices, noisy inclinometer: pair offsets' 1-sigma coverage %.1f %% over %d pairs, rms error/u %.3f\n",
+                coverage, kPairs, std::sqrt(sum_z2 / kPairs));
+    EXPECT_NEAR(coverage, 68.3, 7.0);
+    EXPECT_LE(beyond_3u, kPairs / 100 + 1);
+    EXPECT_EQ(above_shared, kPairs);
 }
 
 namespace {
@@ -511,3 +556,4 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
             EXPECT_NEAR(terms[3]["u_deg"].get<double>(), *station.limit("MA-ST")->stackup_rss_deg / std::sqrt(3.0), 1e-12);
         }
 }
+

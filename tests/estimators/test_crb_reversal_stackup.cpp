@@ -77,6 +77,42 @@ TEST(Reversal, APairsDevicesAgreeAboutTheFixtureOrThePairIsInconsistent) {
     EXPECT_NEAR(est::chi2_upper_p(3.841458820694124, 1), 0.05, 1e-9);  // the tabled 95 % point of χ²₁
 }
 
+// Devices swept with the same angle readings share a part c of their
+// offsets' errors. n devices alike (u, c): the generalised mean's variance is
+// c² + (u² − c²)/n, which no number of devices brings below c²; the shared
+// part shifts every offset alike, so the chi-squared does not see it; the
+// combined reversal takes c = √(a₁² + a₂²)/2 from the two sweeps' angle parts.
+TEST(Reversal, ASharedAngleErrorIsNotAveragedAwayOverThePairsDevices) {
+    const double u = 0.1, c = 0.06;
+    std::vector<est::Reversal> alike;
+    for (double f : {-0.16, -0.14, -0.15, -0.13}) alike.push_back({0.4, u, f, u, c});
+    const auto p = est::pair_fixture_offset(alike);
+    EXPECT_NEAR(p.fixture_offset_deg, -0.145, 1e-12);  // alike: the plain mean
+    EXPECT_NEAR(p.fixture_uncertainty_deg, std::sqrt(c * c + (u * u - c * c) / 4), 1e-12);
+    EXPECT_NEAR(p.shared_u_deg, c, 1e-15);
+    // χ² over the differences alone: Σ (fᵢ − f̄)² / (u² − c²).
+    EXPECT_NEAR(p.chi2, (0.015 * 0.015 * 2 + 0.005 * 0.005 * 2) / (u * u - c * c), 1e-12);
+    auto shifted = alike;
+    for (auto& d : shifted) d.fixture_offset_deg += 0.3;
+    EXPECT_NEAR(est::pair_fixture_offset(shifted).chi2, p.chi2, 1e-12);
+    EXPECT_NEAR(est::pair_fixture_offset(shifted).fixture_offset_deg, p.fixture_offset_deg + 0.3, 1e-12);
+    std::vector<est::Reversal> many(100, {0.4, u, -0.15, u, c});
+    EXPECT_GT(est::pair_fixture_offset(many).fixture_uncertainty_deg, c);
+    // Unequal devices: against Σ⁻¹ written out for two, Σ = [[u₁², c₁c₂], [c₁c₂, u₂²]].
+    const std::vector<est::Reversal> two = {{0.4, 0.1, -0.10, 0.1, 0.05}, {0.7, 0.2, -0.20, 0.2, 0.08}};
+    const double s11 = 0.01, s22 = 0.04, s12 = 0.05 * 0.08, det = s11 * s22 - s12 * s12;
+    const double i11 = s22 / det, i22 = s11 / det, i12 = -s12 / det;
+    const double one = i11 + i22 + 2 * i12;
+    const double mean = ((i11 + i12) * -0.10 + (i22 + i12) * -0.20) / one;
+    const auto q = est::pair_fixture_offset(two);
+    EXPECT_NEAR(q.fixture_offset_deg, mean, 1e-12);
+    EXPECT_NEAR(q.fixture_uncertainty_deg, 1 / std::sqrt(one), 1e-12);
+    const double r1 = -0.10 - mean, r2 = -0.20 - mean;
+    EXPECT_NEAR(q.chi2, i11 * r1 * r1 + i22 * r2 * r2 + 2 * i12 * r1 * r2, 1e-9);
+    const auto r = est::combine_reversal(0.57, 0.2, -0.27, 0.2, 0.03, 0.04);
+    EXPECT_NEAR(r.fixture_shared_u_deg, 0.025, 1e-15);
+}
+
 // The vector's propagated uncertainties against 200 000 draws of (E_x, E_y).
 TEST(Reversal, FourOrientationsGiveTheVectorWithItsCovariance) {
     const double ex = 0.42, ux = 0.05, ey = -0.30, uy = 0.08;

@@ -237,6 +237,61 @@ TEST(MonteCarlo, ErrorsInVariablesWeightTheFitsByTheAngleDeviation) {
     EXPECT_LT(eiv.rmse(), 0.9 * exact.rmse());
 }
 
+// Two devices swept together read the same angles: the inclinometer's
+// errors (0.2 deg per point) enter both fits alike. Over 600 sweeps the
+// covariance of their E errors is what their fits' angle parts a₁·a₂ predict
+// (within 25 %: 3 standard errors of a covariance at ρ ≈ 0.5 over 600), for
+// sine_fit and harmonic_fit. a₁·a₂ is the covariance's upper bound (Cauchy–
+// Schwarz; the pair offset takes it): it is reached when both fits weight the
+// points alike, and these two devices (B 0.10 and 0.12 V/g) come within 15 %
+// of it. The part is less than u, and without the angles' deviations the
+// fits claim none.
+TEST(MonteCarlo, DevicesSweptTogetherShareTheAnglePartTheirFitsReport) {
+    const int sweeps = 600;
+    constexpr double kAngleSigmaDeg = 0.2, kNoiseV = 0.0001;
+    const auto m1 = paper_sensor(kTrueE);
+    auto m2 = paper_sensor(-0.3);
+    m2.offset_v = 2.3;
+    m2.sensitivity_v_per_g = 0.12;
+    for (const char* method : {est::kSineFit, est::kHarmonicFit}) {
+        double cov = 0, predicted = 0, s1 = 0, s2 = 0;
+        int below_u = 0, without = 0;
+        for (int k = 0; k < sweeps; ++k) {
+            std::mt19937_64 rng(kSeedBase + 9000 + static_cast<std::uint64_t>(k));
+            std::normal_distribution<double> z(0.0, 1.0);
+            est::Channel c1, c2;
+            for (double a = kPaperFromDeg; a <= kPaperToDeg; a += kPaperStepDeg) {
+                const double read = a + kAngleSigmaDeg * z(rng);  // one inclinometer for both
+                c1.angle_deg.push_back(read);
+                c2.angle_deg.push_back(read);
+                c1.output_v.push_back(est::model_output_v(m1, a) + kNoiseV * z(rng));
+                c2.output_v.push_back(est::model_output_v(m2, a) + kNoiseV * z(rng));
+            }
+            const auto bare = est::analyze_channel(prepared(c1), {}).find(method);
+            without += bare->ok && bare->fit && !bare->fit->angle_uncertainty_deg;
+            c1.angle_std_deg.assign(c1.angle_deg.size(), kAngleSigmaDeg);
+            c2.angle_std_deg.assign(c2.angle_deg.size(), kAngleSigmaDeg);
+            const auto a1 = est::analyze_channel(prepared(c1), {});
+            const auto a2 = est::analyze_channel(prepared(c2), {});
+            const auto* e1 = a1.find(method);
+            const auto* e2 = a2.find(method);
+            ASSERT_TRUE(e1->ok && e2->ok && e1->fit && e2->fit) << method;
+            ASSERT_TRUE(e1->fit->angle_uncertainty_deg && e2->fit->angle_uncertainty_deg) << method;
+            const double d1 = e1->misalignment_deg - kTrueE, d2 = e2->misalignment_deg + 0.3;
+            cov += d1 * d2 / sweeps;
+            s1 += d1 * d1 / sweeps;
+            s2 += d2 * d2 / sweeps;
+            predicted += *e1->fit->angle_uncertainty_deg * *e2->fit->angle_uncertainty_deg / sweeps;
+            below_u += *e1->fit->angle_uncertainty_deg < e1->uncertainty_deg;
+        }
+        std::printf("%s, two devices on one inclinometer: cov(E1, E2) %.3g deg^2 (correlation %.2f), predicted a1*a2 %.3g\n",
+                    method, cov, cov / std::sqrt(s1 * s2), predicted);
+        EXPECT_NEAR(cov / predicted, 1.0, 0.25) << method;
+        EXPECT_EQ(below_u, sweeps) << method;
+        EXPECT_EQ(without, sweeps) << method;
+    }
+}
+
 // A short sweep (13 points, 10 residual degrees of freedom): ±u covers less
 // than 68 % (Student t), and the coverage factor the fit reports makes a 95 %
 // interval that does cover 95 %. The factor itself against t tables.

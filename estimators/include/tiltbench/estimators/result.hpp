@@ -64,6 +64,9 @@ struct FitDiagnostics {
     int residual_dof = 0;
     double coverage_factor_95 = kNaN;     // t(0.975; dof): ±k·u is a 95 % interval
     std::optional<double> offset_uncertainty_v, sensitivity_uncertainty_v_per_g;  // sine_fit's u(A), u(B)
+    // The part of u(E) from the angle readings' own deviations, shared by every
+    // device swept with the same readings (linear fits, when the sweep has them).
+    std::optional<double> angle_uncertainty_deg;
 };
 
 // harmonic_fit's test of the harmonics (IEEE 1293 style).
