@@ -226,11 +226,11 @@ TEST(ReversalMonteCarlo, Over200PairsTheErrorsAreWithinTheirStatedUncertainty) {
 
 // Quiet devices (0.2 mV) on a noisy inclinometer (0.1 deg per reading): the
 // angle readings' errors, shared by the three devices of a sweep, are a large
-// part of each offset's error (correlation ≈ 0.2–0.3 between devices). The
-// pair's offset takes that shared part as common (est::pair_fixture_offset):
-// over 200 pairs its u covers 68 % ± 7 % and is above the shared part. Taken
-// as independent, the same pairs' u came out 22 % too small (rms error/u 1.28,
-// coverage ≈ 57 %).
+// part of each offset's error. The pair's offset takes that shared part as
+// common (est::pair_fixture_offset): over 200 pairs its u covers 68 % ± 7 %,
+// the rms of error/u is 1 within 0.12 (its standard error at 200 is 0.05), and
+// u is above the shared part. Taken as independent (c = 0), the same 200
+// pairs gave an rms of 1.14 and a coverage of 64 %: u 13 % too small.
 TEST(ReversalMonteCarlo, DevicesSharingTheInclinometersErrorsDoNotAverageItAway) {
     TempDir dir("tiltbench-reversal");
     const auto station = mounted_station(31, [](json& j) {
@@ -261,6 +261,7 @@ TEST(ReversalMonteCarlo, DevicesSharingTheInclinometersErrorsDoNotAverageItAway)
     std::printf("quiet devices, noisy inclinometer: pair offsets' 1-sigma coverage %.1f %% over %d pairs, rms error/u %.3f\n",
                 coverage, kPairs, std::sqrt(sum_z2 / kPairs));
     EXPECT_NEAR(coverage, 68.3, 7.0);
+    EXPECT_NEAR(std::sqrt(sum_z2 / kPairs), 1.0, 0.12);
     EXPECT_LE(beyond_3u, kPairs / 100 + 1);
     EXPECT_EQ(above_shared, kPairs);
 }
