@@ -25,6 +25,7 @@ add_library(tiltbench_daemon STATIC
   cli/follow.cpp
   engine/engine.cpp
   engine/analyse.cpp
+  engine/campaign.cpp
   engine/results.cpp
 )
 add_dependencies(tiltbench_daemon tiltbench_build_info)

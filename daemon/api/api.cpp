@@ -12,6 +12,7 @@
 #include <cstring>
 #include <deque>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -25,6 +26,7 @@
 #include "server.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/daemon/campaign.hpp"
 #include "tiltbench/daemon/csv.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/requests.hpp"
@@ -228,6 +230,13 @@ std::optional<http::Response> bad_id(const http::Request& rq, std::int64_t& id, 
 
 }  // namespace
 
+// A connection to the file the service has already checked.
+db::OpenOptions checked_already() {
+    db::OpenOptions o;
+    o.check = false;
+    return o;
+}
+
 struct Api::Impl final : drv::PromptListener {
     const config::Station& station;
     Engine& engine;
@@ -240,6 +249,9 @@ struct Api::Impl final : drv::PromptListener {
     // recorded after its answer is made, by the worker that made it.
     std::mutex audit_mu;
     db::Store audit_log;
+    // Campaigns: their runner's own connection; remount prompts come here (this is its listener).
+    db::Store campaign_store;
+    Campaigns campaigns;
 
     // Events for /events: a numbered backlog and the clients' sinks.
     std::mutex ev_mu;
@@ -275,11 +287,9 @@ struct Api::Impl final : drv::PromptListener {
           token(std::move(tok)),
           version(std::move(ver)),
           readers(db_path, kWorkers),
-          audit_log(db::Store::open(db_path, [] {
-              db::OpenOptions o;
-              o.check = false;  // the service checked the file when it opened it
-              return o;
-          }())),
+          audit_log(db::Store::open(db_path, checked_already())),
+          campaign_store(db::Store::open(db_path, checked_already())),
+          campaigns(engine, campaign_store, store_mu, this),
           server(server_limits(s.api), [this](http::Request& rq) { return admit(rq); }) {
     }
 
@@ -407,6 +417,9 @@ struct Api::Impl final : drv::PromptListener {
         if (auto no = not_json(rq)) return *no;
         const auto parsed = requests::sweep_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
+        if (const auto c = campaigns.active())
+            return error(409, "busy", "campaign " + std::to_string(*c) + " is in progress and starts its own runs (POST /api/v1/campaigns/" +
+                                          std::to_string(*c) + "/abort ends it)");
         std::lock_guard<std::mutex> lock(store_mu);  // start() writes through the engine's store
         const auto id = engine.start(*parsed.value);
         auto res = json_reply(202, {{"id", id}, {"state", to_string(engine.progress().state)}});
@@ -536,6 +549,7 @@ struct Api::Impl final : drv::PromptListener {
     }
 
     http::Response current_prompt(const http::Request&) {
+        if (const auto p = campaigns.prompt()) return json_reply(200, mappers::prompt(*p, std::nullopt));
         std::lock_guard<std::mutex> lock(prompt_mu);
         if (!prompt) return error(404, "no_prompt", "no prompt is waiting");
         return json_reply(200, mappers::prompt(*prompt, prompt_angle));
@@ -548,11 +562,15 @@ struct Api::Impl final : drv::PromptListener {
         const auto parsed = requests::prompt_action(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         const std::string& action = *parsed.value;
+        const auto uid = static_cast<std::uint64_t>(id);
+        const auto not_waiting = error(404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
+        if (const auto remount = campaigns.prompt(); remount && remount->id == uid) {  // a campaign's, between runs
+            if (!campaigns.answer(uid, action == "done")) return not_waiting;
+            return json_reply(200, {{"id", id}, {"action", action}});
+        }
         auto* fixture = dynamic_cast<drv::PromptFixture*>(bench.fixture.get());
         if (!fixture) return error(409, "conflict", "this station's fixture is not operated by prompts");
-        const auto uid = static_cast<std::uint64_t>(id);
         const auto open = fixture->current();
-        const auto not_waiting = error(404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
         if (!open || open->id != uid) return not_waiting;
         if (action == "abort") {
             // The operator gave up at the prompt: the run stops (every point kept), not a fault to retry.
@@ -629,21 +647,14 @@ struct Api::Impl final : drv::PromptListener {
 
     // The misalignment vector from the device's latest consistent reversal
     // of each axis: 0/180 gives E_x, 90/270 gives E_y (docs/metrology.md).
-    http::Response device_vector(const http::Request& rq) {
-        const std::string& serial = rq.captures.at(0);
-        auto store = readers.lease();
-        std::optional<db::Store::ReversalResult> x, y;
-        for (const auto& r : store->device_reversals(serial)) {
-            if (r.flags.find("pair_inconsistent") != std::string::npos) continue;
-            auto& axis = r.orientation_deg % 180 == 0 ? x : y;
-            if (!axis) axis = r;
-        }
+    // The x and y reversals of a device, and its vector when it has both.
+    static json vector_json(const std::optional<db::Store::ReversalResult>& x, const std::optional<db::Store::ReversalResult>& y) {
         const auto axis_json = [](const std::optional<db::Store::ReversalResult>& r) -> json {
             if (!r) return nullptr;
             return {{"misalignment_deg", r->misalignment_deg}, {"uncertainty_deg", r->uncertainty_deg},
                     {"sweep_id", r->sweep_id}, {"run_id", r->run_id}, {"started_utc", r->started_utc}};
         };
-        json out = {{"serial", serial}, {"x", axis_json(x)}, {"y", axis_json(y)}, {"vector", nullptr}};
+        json out = {{"x", axis_json(x)}, {"y", axis_json(y)}, {"vector", nullptr}};
         if (x && y) {
             const auto v = est::misalignment_vector(x->misalignment_deg, x->uncertainty_deg, y->misalignment_deg,
                                                     y->uncertainty_deg);
@@ -655,6 +666,111 @@ struct Api::Impl final : drv::PromptListener {
             out["reason"] = std::string("needs a consistent reversal pair at ") + (x ? "" : "0/180 deg") +
                             (!x && !y ? " and at " : "") + (y ? "" : "90/270 deg");
         }
+        return out;
+    }
+
+    // A campaign: its record, state, runs, the remount prompt waiting, and per
+    // device what its pairs gave (the reversal at 0/180 and 90/270, the vector).
+    json campaign_json(const CampaignStatus& st) {
+        const auto& c = st.record;
+        const auto asked = json::parse(c.request_json, nullptr, false);
+        json out = {{"id", c.id}, {"state", st.state}, {"step", st.step}, {"steps", c.orientations_deg.size()},
+                    {"orientations_deg", c.orientations_deg}, {"station", c.station}, {"created_utc", c.created_utc},
+                    {"ended_utc", c.end_state ? json(c.ended_utc) : json(nullptr)}, {"reason", c.end_reason},
+                    {"prompt", st.prompt ? mappers::prompt(*st.prompt, std::nullopt) : json(nullptr)}};
+        for (const char* k : {"devices", "lot", "part_number", "profile", "operator"})
+            if (asked.is_object() && asked.contains(k)) out[k] = asked[k];
+        const auto p = engine.progress();
+        auto store = readers.lease();
+        json runs = json::array();
+        std::map<std::string, std::pair<std::optional<db::Store::ReversalResult>, std::optional<db::Store::ReversalResult>>> axes;
+        for (std::size_t i = 0; i < c.run_ids.size(); ++i) {
+            const auto sweeps = store->sweeps_of_run(c.run_ids[i]);
+            std::string state = stored_run_state(sweeps);
+            if (p.run_id == c.run_ids[i] && state == "running") state = to_string(p.state);
+            runs.push_back({{"step", i}, {"orientation_deg", c.orientations_deg[i]}, {"run_id", c.run_ids[i]}, {"state", state}});
+            for (const auto& sw : sweeps)
+                for (const auto& e : store->estimates(sw.id)) {
+                    if (e.estimator != est::kReversal || !e.ok || !e.misalignment_deg || !e.uncertainty_deg ||
+                        e.has_flag("pair_inconsistent"))
+                        continue;
+                    auto& axis = sw.orientation_deg % 180 == 0 ? axes[sw.serial].first : axes[sw.serial].second;
+                    axis = db::Store::ReversalResult{sw.id, c.run_ids[i], sw.orientation_deg, *e.misalignment_deg,
+                                                     *e.uncertainty_deg, e.flags, sw.started_utc};
+                }
+        }
+        out["runs"] = runs;
+        json results = json::array();
+        if (out.contains("devices"))
+            for (const auto& d : out["devices"]) {
+                const auto serial = d.get<std::string>();
+                json r = {{"serial", serial}};
+                r.update(vector_json(axes[serial].first, axes[serial].second));
+                results.push_back(std::move(r));
+            }
+        out["results"] = results;
+        return out;
+    }
+
+    http::Response start_campaign(const http::Request& rq) {
+        if (auto no = not_json(rq)) return *no;
+        const auto parsed = requests::campaign_request(rq.body);
+        if (!parsed.value) return error(400, parsed.code, parsed.error);
+        const auto id = campaigns.start(*parsed.value);  // takes store_mu around the engine's calls
+        auto res = json_reply(202, campaign_json(campaigns.status(id)));
+        res.headers.emplace_back("Location", "/api/v1/campaigns/" + std::to_string(id));
+        return res;
+    }
+
+    http::Response campaign(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "campaign")) return *bad;
+        return json_reply(200, campaign_json(campaigns.status(id)));
+    }
+
+    http::Response campaign_list(const http::Request& rq) {
+        const auto page = requests::page(rq.param);
+        if (!page.value) return error(400, page.code, page.error);
+        std::vector<db::CampaignRow> rows;
+        {
+            auto store = readers.lease();
+            rows = store->campaigns(page.value->limit);
+        }
+        json list = json::array();
+        for (const auto& r : rows) {
+            auto j = campaign_json(campaigns.status(r.id));
+            j.erase("results");
+            list.push_back(std::move(j));
+        }
+        return json_reply(200, {{"campaigns", list}});
+    }
+
+    http::Response resume_campaign(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "campaign")) return *bad;
+        campaigns.resume(id);
+        return json_reply(202, campaign_json(campaigns.status(id)));
+    }
+
+    http::Response abort_campaign(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "campaign")) return *bad;
+        campaigns.abort(id, "campaign aborted by the operator");
+        campaigns.wait_idle(30.0);  // the run in progress stops at once: its point is dropped, every committed one kept
+        return json_reply(200, campaign_json(campaigns.status(id)));
+    }
+
+    http::Response device_vector(const http::Request& rq) {
+        const std::string& serial = rq.captures.at(0);
+        auto store = readers.lease();
+        std::optional<db::Store::ReversalResult> x, y;
+        for (const auto& r : store->device_reversals(serial)) {
+            if (r.flags.find("pair_inconsistent") != std::string::npos) continue;
+            auto& axis = r.orientation_deg % 180 == 0 ? x : y;
+            if (!axis) axis = r;
+        }
+        json out = {{"serial", serial}};
+        out.update(vector_json(x, y));
         return json_reply(200, out);
     }
 
@@ -836,6 +952,18 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
     {"POST", "/api/v1/sweeps/{id}/abort", Access::write, Run::pool, &Impl::abort, "Abort: stop the fixture, keep every point"},
     {"POST", "/api/v1/sweeps/{id}/analyse", Access::write, Run::pool, &Impl::analyse,
      "Analyse again the sweeps whose points are all in but whose estimates are not"},
+    {"GET", "/api/v1/campaigns", Access::read, Run::pool, &Impl::campaign_list,
+     "Campaigns, newest first: the devices swept at several orientations, their runs and state; ?limit"},
+    {"POST", "/api/v1/campaigns", Access::write, Run::pool, &Impl::start_campaign,
+     "Start a campaign (202): a sweep's fields and \"orientations\": [0, 90, 180, 270] (the order; reversal pairs); "
+     "between runs the operator is prompted to remount (kind \"remount\")"},
+    {"GET", "/api/v1/campaigns/{id}", Access::read, Run::pool, &Impl::campaign,
+     "A campaign: state (running, remount, interrupted, completed, aborted, failed), its runs, the prompt waiting, and per "
+     "device the reversals and the misalignment vector"},
+    {"POST", "/api/v1/campaigns/{id}/resume", Access::write, Run::pool, &Impl::resume_campaign,
+     "Continue a campaign a stop cut off: the run it was in, then the rest"},
+    {"POST", "/api/v1/campaigns/{id}/abort", Access::write, Run::pool, &Impl::abort_campaign,
+     "End a campaign: its run in progress aborted (every point kept)"},
     {"GET", "/api/v1/prompts/current", Access::read, Run::loop, &Impl::current_prompt, "The operator prompt waiting, if any"},
     {"POST", "/api/v1/prompts/{id}", Access::write, Run::pool, &Impl::answer_prompt,
      "Answer a prompt: {\"action\": \"done\" (take the point) | \"abort\" (stop the run)}"},

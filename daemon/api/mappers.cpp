@@ -86,8 +86,9 @@ json progress(const Progress& p) {
 
 json prompt(const drv::Prompt& p, std::optional<double> angle_deg) {
     json j = {{"id", p.id}, {"text", p.text}, {"target_deg", p.target_deg}, {"tolerance_deg", p.tolerance_deg},
-              {"settle_s", p.settle_s}};
-    if (angle_deg) j["angle_deg"] = *angle_deg;
+              {"settle_s", p.settle_s}, {"kind", p.kind}};
+    if (p.orientation_deg) j["orientation_deg"] = *p.orientation_deg;
+    if (angle_deg && p.kind == "tilt") j["angle_deg"] = *angle_deg;
     return j;
 }
 

@@ -64,13 +64,9 @@ std::optional<std::int64_t> id_of(std::string_view s) {
     return v;
 }
 
-Parsed<SweepRequest> sweep_request(std::string_view body) {
-    std::string error, code = "bad_request";
-    const auto j = object_body(body, error, code);
-    if (!j) return refuse<SweepRequest>(error, code);
-    std::vector<std::string> errors;
-    tiltbench::json::ObjectReader r(*j, "", errors);
-    SweepRequest rq;
+namespace {
+// The fields a sweep and a campaign share: devices, lot, part, profile, operator, verdict, calibration override.
+void read_sweep_fields(tiltbench::json::ObjectReader& r, SweepRequest& rq, std::vector<std::string>& errors) {
     if (const auto* devices = r.array("devices", true))
         for (std::size_t i = 0; i < devices->size(); ++i) {
             if (!(*devices)[i].is_string()) errors.push_back("devices[" + std::to_string(i) + "]: must be a string");
@@ -80,13 +76,45 @@ Parsed<SweepRequest> sweep_request(std::string_view body) {
     rq.part_number = r.string("part_number", true);
     rq.profile = r.string("profile", false);
     rq.operator_name = r.string("operator", false);
-    rq.orientation_deg = static_cast<int>(r.integer_in("orientation", false, 0, 0, 270));
-    if (j->contains("partner")) rq.partner_run = r.integer_in("partner", false, 0, 1, kMaxPageOffset);
     rq.verdict = r.boolean("verdict", true);
     rq.calibration_override = r.string("calibration_override", false);
     if (rq.calibration_override.size() > 1024) errors.push_back("calibration_override: at most 1024 bytes");
+}
+}  // namespace
+
+Parsed<SweepRequest> sweep_request(std::string_view body) {
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<SweepRequest>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    SweepRequest rq;
+    read_sweep_fields(r, rq, errors);
+    rq.orientation_deg = static_cast<int>(r.integer_in("orientation", false, 0, 0, 270));
+    if (j->contains("partner")) rq.partner_run = r.integer_in("partner", false, 0, 1, kMaxPageOffset);
     r.reject_unknown();
     if (!errors.empty()) return refuse<SweepRequest>(joined(errors));
+    return {rq, "", ""};
+}
+
+Parsed<CampaignRequest> campaign_request(std::string_view body) {
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<CampaignRequest>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    CampaignRequest rq;
+    read_sweep_fields(r, rq.sweep, errors);
+    if (const auto* o = r.array("orientations", true))
+        for (std::size_t i = 0; i < o->size(); ++i) {
+            if (!(*o)[i].is_number_integer()) errors.push_back("orientations[" + std::to_string(i) + "]: must be a whole number of degrees");
+            else rq.orientations_deg.push_back((*o)[i].get<int>());
+        }
+    r.reject_unknown();
+    if (errors.empty())
+        if (const auto problem = campaign_orientations_problem(rq.orientations_deg); !problem.empty())
+            errors.push_back("orientations: " + problem);
+    if (!errors.empty()) return refuse<CampaignRequest>(joined(errors));
     return {rq, "", ""};
 }
 

@@ -280,12 +280,7 @@ std::string Engine::overdue_calibrations(const std::string& today) const {
     return out;
 }
 
-std::int64_t Engine::start(const SweepRequest& rq) {
-    {
-        std::lock_guard<std::mutex> lock(mu_);
-        if (active(progress_.state) || work_)
-            throw EngineError(EngineError::Code::busy, "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state));
-    }
+const config::Profile* Engine::check_request(const SweepRequest& rq) const {
     const std::string profile_name = rq.profile.empty() ? station_.default_profile : rq.profile;
     const auto* profile = station_.profile(profile_name);
     if (!profile) throw EngineError(EngineError::Code::bad_request, "no profile '" + profile_name + "'");
@@ -307,6 +302,18 @@ std::int64_t Engine::start(const SweepRequest& rq) {
                           overdue + ": recalibrate it and update \"instruments\" in the station config, or start with "
                                     "\"calibration_override\": \"<reason>\" (tiltbench sweep start --calibration-override "
                                     "REASON), which the run and the audit trail record");
+    return profile;
+}
+
+std::int64_t Engine::start(const SweepRequest& rq) {
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (active(progress_.state) || work_)
+            throw EngineError(EngineError::Code::busy, "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state));
+    }
+    const std::string profile_name = rq.profile.empty() ? station_.default_profile : rq.profile;
+    const auto* profile = check_request(rq);
+    const auto overdue = overdue_calibrations(db::utc_now().substr(0, 10));
     auto run = std::make_unique<Run>();
     run->profile_name = profile_name;
     run->angles_deg = profile->angles_deg;
@@ -506,6 +513,17 @@ void Engine::shutdown() {
     }
     cv_.notify_all();
     if (thread_.joinable()) thread_.join();
+}
+
+std::optional<State> Engine::wait_run_end(std::int64_t run_id, double timeout_s) {
+    std::unique_lock<std::mutex> lock(mu_);
+    const auto ended = [&] {
+        const State s = progress_.state;
+        return !work_ && progress_.run_id == run_id &&
+               (s == State::completed || s == State::failed || s == State::aborted || s == State::interrupted);
+    };
+    if (!cv_.wait_for(lock, std::chrono::duration<double>(timeout_s), ended)) return std::nullopt;
+    return progress_.state;
 }
 
 bool Engine::wait_idle(double timeout_s) {

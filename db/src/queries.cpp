@@ -1,6 +1,7 @@
 // The store's reads: a run's record, the lists (runs, devices, lots), a
 // device's history, lot statistics and a part's trend, exports, the audit
 // log. Every multi-statement read runs in one read transaction: one snapshot.
+#include <sstream>
 #include <algorithm>
 #include <cmath>
 #include <map>
@@ -603,6 +604,52 @@ std::optional<FixtureOffset> Store::current_fixture_offset(std::int64_t fixture_
     std::optional<FixtureOffset> out;
     first(q.c_str(), "read the offset of fixture " + std::to_string(fixture_id),
           [&](const sql::Row& c) { out = fixture_offset_row(c); }, fixture_id);
+    return out;
+}
+
+namespace {
+constexpr const char* kCampaignColumns =
+    "SELECT c.id, s.name, c.orientations, c.request_json, c.created_utc, e.state, e.reason, e.time_utc "
+    "FROM campaigns c JOIN stations s ON s.id = c.station_id LEFT JOIN campaign_ends e ON e.campaign_id = c.id ";
+}  // namespace
+
+CampaignRow Store::campaign(std::int64_t campaign_id) {
+    std::optional<CampaignRow> out;
+    const std::string what = "read campaign " + std::to_string(campaign_id);
+    first((std::string(kCampaignColumns) + "WHERE c.id = ?1").c_str(), what,
+          [&](const sql::Row& c) {
+              CampaignRow r;
+              r.id = c.i64(0);
+              r.station = c.text(1);
+              std::istringstream list(c.text(2));
+              for (int o; list >> o;) r.orientations_deg.push_back(o);
+              r.request_json = c.text(3);
+              r.created_utc = c.text(4);
+              if (!c.null(5)) r.end_state = c.text(5);
+              r.end_reason = c.text(6);
+              r.ended_utc = c.text(7);
+              out = std::move(r);
+          },
+          campaign_id);
+    if (!out) throw NotFound("no campaign " + std::to_string(campaign_id));
+    each("SELECT run_id FROM campaign_runs WHERE campaign_id = ?1 ORDER BY step", what,
+         [&](const sql::Row& c) { out->run_ids.push_back(c.i64(0)); }, campaign_id);
+    return std::move(*out);
+}
+
+std::vector<CampaignRow> Store::campaigns(std::int64_t limit) {
+    std::vector<std::int64_t> ids;
+    each("SELECT id FROM campaigns ORDER BY id DESC LIMIT ?1", "list the campaigns",
+         [&](const sql::Row& c) { ids.push_back(c.i64(0)); }, limit);
+    std::vector<CampaignRow> out;
+    for (auto id : ids) out.push_back(campaign(id));
+    return out;
+}
+
+std::optional<std::int64_t> Store::campaign_of_run(std::int64_t run_id) {
+    std::optional<std::int64_t> out;
+    first("SELECT campaign_id FROM campaign_runs WHERE run_id = ?1", "find the campaign of run " + std::to_string(run_id),
+          [&](const sql::Row& c) { out = c.i64(0); }, run_id);
     return out;
 }
 

@@ -571,6 +571,32 @@ std::int64_t Store::insert_fixture_offset(const FixtureOffset& o, const std::str
     return id;
 }
 
+// ---- campaigns ------------------------------------------------------------------------------
+
+std::int64_t Store::create_campaign(std::int64_t station_id, const std::vector<int>& orientations_deg,
+                                    const std::string& request_json) {
+    if (orientations_deg.empty()) throw StoreError("a campaign needs at least one orientation");
+    std::string list;
+    for (int o : orientations_deg) list += (list.empty() ? "" : " ") + std::to_string(o);
+    execute("INSERT INTO campaigns(station_id, orientations, request_json, created_utc) VALUES (?1, ?2, ?3, ?4)",
+            "record a campaign", station_id, list, request_json, utc_now());
+    return sqlite3_last_insert_rowid(db_);
+}
+
+void Store::add_campaign_run(std::int64_t campaign_id, int step, std::int64_t run_id) {
+    execute("INSERT INTO campaign_runs(campaign_id, step, run_id) VALUES (?1, ?2, ?3)",
+            "record run " + std::to_string(run_id) + " as step " + std::to_string(step) + " of campaign " +
+                std::to_string(campaign_id),
+            campaign_id, step, run_id);
+}
+
+void Store::end_campaign(std::int64_t campaign_id, const std::string& state, const std::string& reason) {
+    if (state != "completed" && state != "aborted" && state != "failed")
+        throw StoreError("campaign end '" + state.substr(0, 40) + "' is not completed, aborted or failed");
+    execute("INSERT INTO campaign_ends(campaign_id, state, reason, time_utc) VALUES (?1, ?2, ?3, ?4)",
+            "end campaign " + std::to_string(campaign_id), campaign_id, state, reason.substr(0, 4 * kMaxTextBytes), utc_now());
+}
+
 // ---- the audit log ----------------------------------------------------------------------------
 
 std::int64_t Store::add_audit(const AuditEntry& a) {

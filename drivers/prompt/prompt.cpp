@@ -2,6 +2,7 @@
 #include "tiltbench/drivers/prompt.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -35,6 +36,11 @@ void PromptFixture::finish(std::uint64_t id, const std::string& outcome) {
     if (listener) listener->prompt_closed(id, outcome);
 }
 
+std::uint64_t next_prompt_id() {
+    static std::atomic<std::uint64_t> next{1};
+    return next++;
+}
+
 void PromptFixture::move_to(double angle_deg, const Io& io) {
     if (!open_) throw DriverError(ErrorKind::disconnected, name(), "not open");
     io.check(name(), "prompt");
@@ -44,7 +50,7 @@ void PromptFixture::move_to(double angle_deg, const Io& io) {
     {
         std::lock_guard<std::mutex> lock(mu_);
         if (prompt_) superseded = prompt_->id;
-        p.id = next_id_++;
+        p.id = next_prompt_id();
         char text[96];
         std::snprintf(text, sizeof text, "Tilt to %+.1f deg and hold", angle_deg);
         p.text = text;

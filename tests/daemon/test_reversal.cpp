@@ -6,11 +6,11 @@
 
 #include <algorithm>
 #include <cmath>
-#include <functional>
 #include <nlohmann/json.hpp>
 
 #include "engine_fixture.hpp"
 #include "files.hpp"
+#include "mounted_station.hpp"
 #include "tiltbench/estimators/model.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 
@@ -20,28 +20,7 @@ using nlohmann::json;
 
 namespace {
 
-struct Truth {
-    const char* serial;
-    double ex_deg, ey_deg;
-};
-const Truth kDuts[] = {{"MA6-001", 0.42, 0.30}, {"MA7-001", 0.74, -0.20}, {"MA8-001", 0.46, 0.00}};
-constexpr double kInclinometerMountDeg = 0.15;                  // δ
-constexpr double kFixtureOffsetDeg = -kInclinometerMountDeg;    // f = −δ
-
-config::Station mounted_station(unsigned seed, const std::function<void(json&)>& edit = {}) {
-    auto j = json::parse(config::default_station_json());
-    j["drivers"]["inclinometer"]["zero_offset_deg"] = kInclinometerMountDeg;
-    j["drivers"]["inclinometer"]["seed"] = seed;
-    j["drivers"]["accelerometer"]["seed"] = seed + 1000;
-    for (int i = 0; i < 3; ++i) {
-        j["drivers"]["accelerometer"]["duts"][i]["misalignment_deg"] = kDuts[i].ex_deg;
-        j["drivers"]["accelerometer"]["duts"][i]["misalignment_y_deg"] = kDuts[i].ey_deg;
-    }
-    if (edit) edit(j);
-    auto loaded = config::load_station(j.dump(), "mounted");
-    if (!loaded.station) throw std::runtime_error(loaded.errors.front());
-    return std::move(*loaded.station);
-}
+const auto& kDuts = kMountedDuts;
 
 daemon::SweepRequest at(int orientation_deg, std::optional<std::int64_t> partner = std::nullopt,
                         std::vector<std::string> devices = {"MA6-001", "MA7-001", "MA8-001"}) {
@@ -398,7 +377,7 @@ TEST(FixtureOffset, ALaterSingleOrientationSweepAppliesTheCurrentOffset) {
         EXPECT_DOUBLE_EQ(*e.misalignment_deg, raw - f->offset_deg);
         EXPECT_DOUBLE_EQ(*e.uncertainty_deg, std::hypot(raw_u, f->uncertainty_deg));
         // Raw: E_x + f; applied: E_x, within 3u of the truth.
-        const auto* truth = std::find_if(std::begin(kDuts), std::end(kDuts), [&](const Truth& t) { return s.serial == t.serial; });
+        const auto* truth = std::find_if(std::begin(kDuts), std::end(kDuts), [&](const MountedTruth& t) { return s.serial == t.serial; });
         EXPECT_NEAR(*e.misalignment_deg, truth->ex_deg, 3 * *e.uncertainty_deg) << s.serial;
         // The verdict judges the corrected value.
         EXPECT_DOUBLE_EQ(*own.store.verdict(s.id)->misalignment_deg, *e.misalignment_deg);

@@ -105,6 +105,10 @@ public:
     std::vector<std::string> preflight();
     // Begin a run (returns its id); the engine thread sweeps it.
     std::int64_t start(const SweepRequest& request);
+    // What start() checks of a request before it stores anything (profile,
+    // devices, lot and part, orientation, spec limit, calibrations due);
+    // EngineError (bad_request) naming the problem. Its profile.
+    const config::Profile* check_request(const SweepRequest& request) const;
     // Continue a run left interrupted (the service stopped during it): its
     // interrupted sweeps from their last committed point (its completed ones
     // stay as they are), then their analysis.
@@ -124,6 +128,9 @@ public:
     Progress progress() const;
     // Block until the run is no longer moving/settling/sampling/analysing (or timeout); true if so.
     bool wait_idle(double timeout_s);
+    // Block until run `run_id` has ended (completed, failed, aborted or
+    // interrupted; a paused run has not) or timeout: its state, or none.
+    std::optional<State> wait_run_end(std::int64_t run_id, double timeout_s);
     // Monotonic time (steady clock, s) of the engine loop's last sign of life:
     // the service pings the systemd watchdog only while this is fresh.
     double heartbeat_s() const { return heartbeat_s_.load(); }

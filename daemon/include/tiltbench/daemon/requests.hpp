@@ -11,6 +11,7 @@
 #include <string_view>
 #include <vector>
 
+#include "tiltbench/daemon/campaign.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/db/store.hpp"
 
@@ -37,6 +38,8 @@ std::optional<std::int64_t> id_of(std::string_view text);
 
 // POST /api/v1/sweeps: {"devices": [..], "lot", "part_number", "profile"?, "operator"?, "orientation"?, "partner"?}
 Parsed<SweepRequest> sweep_request(std::string_view body);
+// POST /api/v1/campaigns: a sweep's fields and "orientations" (the sweep order).
+Parsed<CampaignRequest> campaign_request(std::string_view body);
 // POST /api/v1/prompts/{id}: {"action": "done" | "abort"}
 Parsed<std::string> prompt_action(std::string_view body);
 // ?limit=1..1000&offset=0..2^53

@@ -49,7 +49,7 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 5;
+inline constexpr int kLatestSchema = 6;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
@@ -289,6 +289,21 @@ struct LotDeviceRow {
     std::string finished_utc, operator_name, station;
 };
 
+// A campaign (schema 6): one set of devices swept at several orientations,
+// the operator remounting them between runs. Append-only: its runs in step
+// order and at most one end; whether it is running or interrupted is the
+// service's to say (no end, and a runner or none).
+struct CampaignRow {
+    std::int64_t id = 0;
+    std::string station;
+    std::vector<int> orientations_deg;  // the sweep order
+    std::string request_json;           // what every run is started with
+    std::string created_utc;
+    std::vector<std::int64_t> run_ids;  // run_ids[i]: the run of step i (as far as it went)
+    std::optional<std::string> end_state;  // completed, aborted, failed
+    std::string end_reason, ended_utc;
+};
+
 // A fixture's zero offset as a reversal pair measured it: since schema 5 one
 // per pair, the weighted mean of its devices' offsets with the chi-squared
 // test of their agreement (before, one per device, untested).
@@ -391,6 +406,17 @@ public:
     std::optional<FixtureOffset> current_fixture_offset(std::int64_t fixture_id);
     // The fixture of that name at that station, if it was ever used.
     std::optional<std::int64_t> find_fixture(const std::string& station, const std::string& name);
+
+    // Campaigns: the record of one, each run it begins, its one end (state
+    // completed, aborted or failed). A second end, or a step already taken,
+    // is refused (StoreError).
+    std::int64_t create_campaign(std::int64_t station_id, const std::vector<int>& orientations_deg,
+                                 const std::string& request_json);
+    void add_campaign_run(std::int64_t campaign_id, int step, std::int64_t run_id);
+    void end_campaign(std::int64_t campaign_id, const std::string& state, const std::string& reason);
+    CampaignRow campaign(std::int64_t campaign_id);  // NotFound
+    std::vector<CampaignRow> campaigns(std::int64_t limit = 50);  // newest first
+    std::optional<std::int64_t> campaign_of_run(std::int64_t run_id);
 
     // ---- queries (db/src/queries.cpp) ----
     RunRow run(std::int64_t run_id);

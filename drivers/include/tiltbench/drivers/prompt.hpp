@@ -16,13 +16,21 @@
 
 namespace tiltbench::drv {
 
+// What the operator is asked: "tilt" (a manual fixture's point: tilt to
+// target_deg and hold) or "remount" (a campaign between runs: turn the
+// devices to orientation_deg on the plate, then answer done).
 struct Prompt {
     std::uint64_t id = 0;
     std::string text;
     double target_deg = 0.0;
     double tolerance_deg = 0.5;
     double settle_s = 2.0;
+    std::string kind = "tilt";
+    std::optional<int> orientation_deg;  // remount: where the devices go
 };
+
+// Prompt ids are unique in the process, whoever asks (fixture or campaign).
+std::uint64_t next_prompt_id();
 
 class PromptListener {
 public:
@@ -79,7 +87,6 @@ private:
     mutable std::mutex mu_;
     std::optional<Prompt> prompt_;
     Answer answer_ = Answer::none;
-    std::uint64_t next_id_ = 1;
     std::function<void(double)> hand_;
     std::function<void()> hand_stop_;
 };
