@@ -23,6 +23,7 @@ add_library(tiltbench_daemon STATIC
   cli/commands.cpp
   cli/remote.cpp
   cli/follow.cpp
+  cli/campaign.cpp
   engine/engine.cpp
   engine/analyse.cpp
   engine/campaign.cpp

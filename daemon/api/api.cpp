@@ -566,7 +566,7 @@ struct Api::Impl final : drv::PromptListener {
         const auto not_waiting = error(404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
         if (const auto remount = campaigns.prompt(); remount && remount->id == uid) {  // a campaign's, between runs
             if (!campaigns.answer(uid, action == "done")) return not_waiting;
-            return json_reply(200, {{"id", id}, {"action", action}});
+            return json_reply(200, {{"id", id}, {"action", action}, {"kind", "remount"}});
         }
         auto* fixture = dynamic_cast<drv::PromptFixture*>(bench.fixture.get());
         if (!fixture) return error(409, "conflict", "this station's fixture is not operated by prompts");
@@ -582,7 +582,7 @@ struct Api::Impl final : drv::PromptListener {
         } else if (!fixture->confirm(uid)) {
             return not_waiting;
         }
-        return json_reply(200, {{"id", id}, {"action", action}});
+        return json_reply(200, {{"id", id}, {"action", action}, {"kind", "tilt"}});
     }
 
     http::Response device_history(const http::Request& rq) {
@@ -687,7 +687,9 @@ struct Api::Impl final : drv::PromptListener {
         for (std::size_t i = 0; i < c.run_ids.size(); ++i) {
             const auto sweeps = store->sweeps_of_run(c.run_ids[i]);
             std::string state = stored_run_state(sweeps);
-            if (p.run_id == c.run_ids[i] && state == "running") state = to_string(p.state);
+            const bool live = p.state != State::idle && p.state != State::completed && p.state != State::failed &&
+                              p.state != State::aborted && p.state != State::interrupted;
+            if (p.run_id == c.run_ids[i] && live) state = to_string(p.state);  // the engine's word while it runs it
             runs.push_back({{"step", i}, {"orientation_deg", c.orientations_deg[i]}, {"run_id", c.run_ids[i]}, {"state", state}});
             for (const auto& sw : sweeps)
                 for (const auto& e : store->estimates(sw.id)) {

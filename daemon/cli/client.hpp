@@ -122,6 +122,9 @@ private:
 // so that the stream replays everything of the run (its first prompt too).
 int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, long long events_after = -1);
 
+// tiltbench campaign start|list|show|follow|resume|abort (daemon/cli/campaign.cpp).
+int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out);
+
 // The result table of a run: every estimator per device, points, verdict.
 void print_run(const json& run, std::ostream& out);
 

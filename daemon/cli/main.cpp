@@ -224,6 +224,41 @@ int main(int argc, char** argv) {
     remote_options(part_trend);
     part_trend->add_option("part", rem.part_number, "Part number")->required();
     since_until(part_trend);
+    auto* campaign = app.add_subcommand("campaign", "Campaigns: the same devices swept at several orientations in turn, "
+                                                    "remounted between runs (reversal pairs, the misalignment vector)");
+    campaign->require_subcommand(1);
+    auto* campaign_start = campaign->add_subcommand("start", "Start a campaign; the operator is prompted to remount the "
+                                                             "devices between its runs");
+    remote_options(campaign_start);
+    campaign_start->add_option("--device", rem.devices, "Device serial (repeat, in DUT slot order)")->required();
+    campaign_start->add_option("--lot", rem.lot, "Lot")->required();
+    campaign_start->add_option("--part", rem.part_number, "Part number (its spec limit gives the verdicts)")->required();
+    campaign_start->add_option("--orientations", rem.orientations, "Orientations in sweep order, deg: 0,90,180,270 "
+                                                                   "(reversal pairs: each with the one 180 away)")
+        ->delimiter(',')
+        ->required();
+    campaign_start->add_option("--profile", rem.profile, "Sweep profile (default: the config's)");
+    campaign_start->add_option("--operator", rem.operator_name, "Operator name");
+    campaign_start->add_flag("--no-verdict", rem.no_verdict, "A part with no spec limit, without verdicts");
+    campaign_start->add_option("--calibration-override", rem.calibration_override,
+                               "Go ahead although an instrument's calibration is overdue (recorded)");
+    bool campaign_no_follow = false;
+    campaign_start->add_flag("--follow", rem.follow, "Follow it to the end (default on a terminal): each run, the remount "
+                                                     "prompts (Enter answers done), then each device's result");
+    campaign_start->add_flag("--no-follow", campaign_no_follow, "Return once started");
+    std::vector<std::pair<CLI::App*, std::string>> campaign_cmds;
+    for (const auto& [name, help] : {std::pair{"show", "A campaign: its runs, the prompt waiting, each device's reversals and vector"},
+                                     {"follow", "Follow a campaign to its end"},
+                                     {"resume", "Continue a campaign a stop cut off"},
+                                     {"abort", "End a campaign (its run in progress aborted, every point kept)"}}) {
+        auto* sc = campaign->add_subcommand(name, help);
+        remote_options(sc);
+        sc->add_option("id", rem.id, "Campaign id")->required();
+        campaign_cmds.emplace_back(sc, std::string("campaign ") + name);
+    }
+    auto* campaign_list = campaign->add_subcommand("list", "Campaigns, newest first");
+    remote_options(campaign_list);
+    campaign_list->add_option("--limit", rem.limit, "At most this many (1-1000, default 50)")->check(CLI::Range(1, 1000));
     auto* audit = app.add_subcommand("audit", "The audit trail: every state-changing request, newest first");
     remote_options(audit);
     since_until(audit);
@@ -260,6 +295,13 @@ int main(int argc, char** argv) {
         if (*sc) rem.command = name;
     for (const auto& [sc, name] : prompt_cmds)
         if (*sc) rem.command = name;
+    for (const auto& [sc, name] : campaign_cmds)
+        if (*sc) rem.command = name;
+    if (*campaign_list) rem.command = "campaign list";
+    if (*campaign_start) {
+        rem.command = "campaign start";
+        rem.follow = !campaign_no_follow && (rem.follow || isatty(STDOUT_FILENO));
+    }
     rem.tty = isatty(STDOUT_FILENO);
     rem.interactive = isatty(STDIN_FILENO);
     if (*history) rem.command = "device history";

@@ -259,6 +259,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         return remote::follow_run(c, a, id, out, events_after);
     }
     if (cmd == "sweep follow") return remote::follow_run(c, a, a.id, out);
+    if (cmd.rfind("campaign ", 0) == 0) return remote::campaign_command(c, a, out);
     if (cmd.rfind("prompt ", 0) == 0) {  // show, done, abort
         long long pid = a.id;
         if (pid <= 0 || cmd == "prompt show") {
@@ -266,6 +267,8 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             if (cur.exit != kRemoteOk) return cur.exit;
             if (cmd == "prompt show") {
                 if (a.json) out << json_text(cur.body, 2) << "\n";
+                else if (cur.body.value("kind", "tilt") == "remount")
+                    out << "prompt " << cur.body.value("id", 0LL) << ": " << cur.body.value("text", "") << "\n";
                 else {
                     char buf[200];
                     std::snprintf(buf, sizeof buf, "prompt %lld: %s (now %+.2f deg, within %.2f deg for %.1f s takes the point)\n",
@@ -278,8 +281,12 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             pid = cur.body.value("id", 0LL);
         }
         const std::string action = cmd == "prompt done" ? "done" : "abort";
-        return emit(c.call("POST", "/api/v1/prompts/" + std::to_string(pid), json_text(json{{"action", action}})), [&](const json&) {
-            out << "prompt " << pid << ": " << (action == "done" ? "point taken" : "aborted, the run stops") << "\n";
+        return emit(c.call("POST", "/api/v1/prompts/" + std::to_string(pid), json_text(json{{"action", action}})), [&](const json& j) {
+            const bool remount = j.value("kind", "tilt") == "remount";
+            out << "prompt " << pid << ": "
+                << (action == "done" ? (remount ? "remounted, the next run starts" : "point taken")
+                                     : (remount ? "aborted, the campaign ends" : "aborted, the run stops"))
+                << "\n";
         });
     }
     if (cmd == "sweep status" || cmd == "sweep show") {

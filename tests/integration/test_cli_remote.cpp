@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <thread>
@@ -365,4 +366,88 @@ TEST_F(Cli, PlanTakesTheStationsMeasuredPace) {
     EXPECT_NE(r.out.find(tiltbench::strformat("timing from run 1: %.3f s a point", pace)), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("at 8 samples (median gap)"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("plan: -110..90 deg in"), std::string::npos) << r.out;
+}
+
+namespace {
+
+// The campaign's remount prompt, once it is open (the CLI's `prompt show`).
+std::string wait_for_remount(const std::function<Out()>& show) {
+    for (int i = 0; i < 500; ++i) {
+        const auto r = show();
+        if (r.code == 0 && r.out.find("Remount") != std::string::npos) return r.out;
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return "";
+}
+
+}  // namespace
+
+// A campaign through the CLI against the real daemon: started, a sweep
+// refused while it waits for the operator, the remount prompt answered with
+// `prompt done`, followed to its end with each device's E_x; a bad list of
+// orientations refused with its reason.
+TEST_F(Cli, ACampaignRunsItsPairWithTheOperatorRemountingBetweenRuns) {
+    auto r = run("campaign start --device MA6 --device MA7 --lot L-C --part MA-100 --profile quick --orientations 0,90 --no-follow");
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("orientations: orientation 0 has no partner: a campaign sweeps reversal pairs, so 180 must be in it too"),
+              std::string::npos)
+        << r.err;
+    r = run("campaign start --device MA6 --device MA7 --lot L-C --part MA-100 --profile quick --orientations 0,180 --no-follow");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(r.out, "campaign 1 started\n");
+    const auto prompt = wait_for_remount([&] { return run("prompt show"); });
+    ASSERT_NE(prompt, "") << run("campaign show 1").out;
+    EXPECT_NE(prompt.find("Remount MA6, MA7 at 180 deg on the plate (campaign 1, step 2 of 2), then answer done"), std::string::npos)
+        << prompt;
+    // While it waits for the operator, the bench is the campaign's.
+    r = run(std::string(kStart) + " --no-follow");
+    EXPECT_EQ(r.code, 5);
+    EXPECT_NE(r.err.find("campaign 1 is in progress and starts its own runs"), std::string::npos) << r.err;
+    r = run("campaign show 1");
+    EXPECT_NE(r.out.find("campaign 1: remount, lot L-C, part MA-100, at 0, 180 deg"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("step 1:   0 deg  run 1  completed"), std::string::npos) << r.out;
+    r = run("prompt done");
+    EXPECT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find(": remounted, the next run starts"), std::string::npos) << r.out;
+    r = run("campaign follow 1");
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+    EXPECT_NE(r.out.find("campaign 1: completed"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("step 2: 180 deg  run 2  completed"), std::string::npos) << r.out;
+    const auto j = json::parse(run("campaign show 1 --json").out);
+    ASSERT_EQ(j["results"].size(), 2u);
+    for (const auto& d : j["results"]) {
+        ASSERT_TRUE(d["x"].is_object()) << d.dump();
+        EXPECT_EQ(d["x"]["run_id"], 2);
+        EXPECT_TRUE(d["y"].is_null());
+        EXPECT_NE(r.out.find(d["serial"].get<std::string>() + " "), std::string::npos) << r.out;
+    }
+    EXPECT_NE(run("campaign list").out.find("campaign 1  completed"), std::string::npos);
+    // The run's own record says it is the pair's second, its partner found by the campaign.
+    const auto run2 = json::parse(run("sweep show 2 --json").out);
+    EXPECT_EQ(run2["sweeps"][0]["partner_sweep_id"], json::parse(run("sweep show 1 --json").out)["sweeps"][0]["id"]);
+}
+
+// A stop while the operator remounts: after the restart the campaign is
+// interrupted; `campaign resume` asks for the remount again and finishes.
+TEST_F(Cli, ACampaignCutOffByAStopIsResumedAfterTheRestart) {
+    ASSERT_EQ(run("campaign start --device MA6 --lot L-C --part MA-100 --profile quick --orientations 90,270 --no-follow").code, 0);
+    ASSERT_NE(wait_for_remount([&] { return run("prompt show"); }), "");
+    ASSERT_EQ(d_->terminate(), 0);
+    d_ = std::make_unique<tiltbench::testing_support::DaemonProcess>(TILTBENCHD, dir_.string(),
+                                                                      std::vector<std::string>{"--virtual-time"});
+    url_ = "http://127.0.0.1:" + std::to_string(d_->port);
+    auto r = run("campaign show 1");
+    EXPECT_NE(r.out.find("campaign 1: interrupted"), std::string::npos) << r.out;
+    r = run("campaign resume 1");
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto prompt = wait_for_remount([&] { return run("prompt show"); });
+    EXPECT_NE(prompt.find("at 270 deg"), std::string::npos) << prompt;
+    ASSERT_EQ(run("prompt done").code, 0);
+    r = run("campaign follow 1");
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+    EXPECT_NE(r.out.find("campaign 1: completed"), std::string::npos) << r.out;
+    const auto j = json::parse(run("campaign show 1 --json").out);
+    EXPECT_TRUE(j["results"][0]["y"].is_object()) << j.dump();
+    // The audit trail has the campaign's requests.
+    EXPECT_NE(run("audit").out.find("POST /api/v1/campaigns/1/resume"), std::string::npos);
 }

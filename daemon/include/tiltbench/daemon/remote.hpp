@@ -1,6 +1,7 @@
 // The `tiltbench` commands that talk to tiltbenchd: station, sweep
-// start|list|status|show|pause|resume|abort|points, device list|history,
-// lot list|show|export, part trend, audit.
+// start|list|status|show|pause|resume|abort|points, campaign
+// start|list|show|follow|resume|abort, device list|history, lot
+// list|show|export, part trend, audit.
 // Exit codes scripts can trust: 0 done, 1 refused (the daemon's reason is
 // printed), 2 usage, 3 daemon unreachable, 4 token refused, 5 busy (another
 // sweep runs / not in that state), 6 version mismatch, 7 the followed run
@@ -28,6 +29,7 @@ struct RemoteArgs {
     std::string lot, part_number, profile, operator_name;
     int orientation = 0;
     long long partner = 0;
+    std::vector<int> orientations;  // campaign start
     bool follow = false;
     bool tty = false;          // stdout is a terminal: progress bar instead of lines
     bool interactive = false;  // stdin is a terminal: keys answer prompts
