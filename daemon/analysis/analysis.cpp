@@ -122,14 +122,14 @@ std::string json_text(const nlohmann::json& j, int indent) {
 nlohmann::json estimate_json(const est::Estimate& e) {
     using nlohmann::json;
     json j;
-    j["ok"] = e.ok;
-    if (!e.ok) j["error"] = e.error;
+    j["ok"] = e.ok();
+    if (!e.ok()) j["error"] = e.error;
     j["misalignment_deg"] = e.misalignment_deg;  // NaN is written as null
     j["uncertainty_deg"] = e.uncertainty_deg;
     if (e.offset_v) j["offset_v"] = *e.offset_v;
     if (e.sensitivity_v_per_g) j["sensitivity_v_per_g"] = *e.sensitivity_v_per_g;
     if (e.efficiency) j["efficiency"] = *e.efficiency;
-    if (e.ok) j["informative"] = e.informative();
+    if (e.ok()) j["informative"] = e.informative();
     j["zone_half_width_deg"] = e.zone_half_width_deg;
     j["uninformed_u_deg"] = e.uninformed_u_deg;
     j["points_used"] = e.points_used;
@@ -215,7 +215,7 @@ std::string report_text(const FileReport& r) {
                       "A V", "B V/g", "eff", "notes");
         out += buf;
         for (const auto& e : a.estimates) {
-            if (!e.ok) {
+            if (!e.ok()) {
                 std::snprintf(buf, sizeof buf, "%-24s %9s  could not run: %s\n", e.estimator.c_str(), "-",
                               e.error.c_str());
                 out += buf;

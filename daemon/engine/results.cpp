@@ -32,7 +32,7 @@ DeviceReversal reversal_of(const Member& m, const std::string& method) {
     out.lo_deg = here_lo ? m.orientation_deg : p.orientation_deg;
     out.hi_deg = here_lo ? p.orientation_deg : m.orientation_deg;
     const auto* mine = m.analysis.find(method);
-    if (!mine || !mine->ok) {
+    if (!mine || !mine->ok()) {
         out.error = "no reversal: this sweep's " + method + " failed" + (mine ? ": " + mine->error : std::string());
         return out;
     }
@@ -146,13 +146,13 @@ nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expa
 db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a) {
     db::EstimateRow r;
     r.estimator = e.estimator;
-    r.ok = e.ok;
-    if (e.ok) r.misalignment_deg = e.misalignment_deg;
-    if (e.ok && std::isfinite(e.uncertainty_deg)) r.uncertainty_deg = e.uncertainty_deg;
-    if (e.ok && e.offset_v && std::isfinite(*e.offset_v)) r.offset_v = e.offset_v;
-    if (e.ok && e.sensitivity_v_per_g && std::isfinite(*e.sensitivity_v_per_g)) r.sensitivity_v_per_g = e.sensitivity_v_per_g;
-    if (e.ok) r.informative = e.informative();
-    if (e.ok && !e.informative()) r.flags = "uninformative";
+    r.ok = e.ok();
+    if (e.ok()) r.misalignment_deg = e.misalignment_deg;
+    if (e.ok() && std::isfinite(e.uncertainty_deg)) r.uncertainty_deg = e.uncertainty_deg;
+    if (e.ok() && e.offset_v && std::isfinite(*e.offset_v)) r.offset_v = e.offset_v;
+    if (e.ok() && e.sensitivity_v_per_g && std::isfinite(*e.sensitivity_v_per_g)) r.sensitivity_v_per_g = e.sensitivity_v_per_g;
+    if (e.ok()) r.informative = e.informative();
+    if (e.ok() && !e.informative()) r.flags = "uninformative";
     auto j = estimate_json(e);
     j["noise_v"] = a.noise_v;
     j["crb_deg"] = a.crb.crb_deg;

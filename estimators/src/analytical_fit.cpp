@@ -180,7 +180,7 @@ Estimate detail::analytical_fit(const Sweep& s, const detail::Trig& t, const Ana
 
     Estimate e;
     e.estimator = kAnalyticalFit;
-    e.ok = true;
+    e.failure = Failure::none;
     e.misalignment_deg = wrap180_deg(alpha * kDegPerRad - s.nominal_phase_deg);
     e.uncertainty_deg = std::sqrt(var_e) * kDegPerRad;
     e.offset_v = a;

@@ -176,7 +176,7 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
         return;
     }
     const Position& h = e.positions[static_cast<std::size_t>(best)];
-    e.ok = true;
+    e.failure = Failure::none;
     e.misalignment_deg = h.misalignment_deg;
     e.uncertainty_deg = h.uncertainty_deg;
     // The zone E was looked for in: E = nominal − found, found within it.

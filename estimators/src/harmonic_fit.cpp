@@ -37,7 +37,7 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     const auto ph_sine = detail::fundamental_phase(sine);
     Estimate e;
     e.estimator = kHarmonicFit;
-    e.ok = true;
+    e.failure = Failure::none;
     e.misalignment_deg = wrap180_deg(ph.phase_rad * kDegPerRad - s.nominal_phase_deg);
     e.uncertainty_deg = ph.phase_u_rad * kDegPerRad;
     e.offset_v = full.coef(0);

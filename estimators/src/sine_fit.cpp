@@ -31,7 +31,7 @@ Estimate detail::sine_fit(const Sweep& s, const detail::Trig& t) {
     }
     Estimate e;
     e.estimator = kSineFit;
-    e.ok = true;
+    e.failure = Failure::none;
     e.misalignment_deg = wrap180_deg(ph.phase_rad * kDegPerRad - s.nominal_phase_deg);
     e.uncertainty_deg = ph.phase_u_rad * kDegPerRad;
     e.offset_v = f.coef(0);

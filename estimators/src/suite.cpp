@@ -18,7 +18,7 @@ ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o);
 // negligible or there is no fit to take B and E from.
 std::optional<Sweep> errors_in_variables(const Sweep& s, const ChannelAnalysis& a, std::string& note) {
     const Estimate* sf = a.find(kSineFit);
-    if (s.sigma_angle_deg.empty() || !sf || !sf->ok || !sf->sensitivity_v_per_g) return std::nullopt;
+    if (s.sigma_angle_deg.empty() || !sf || !sf->ok() || !sf->sensitivity_v_per_g) return std::nullopt;
     constexpr double kRadPerDeg = 0.017453292519943295;
     const std::size_t n = s.size();
     std::vector<double> angle_var(n);
@@ -65,7 +65,7 @@ ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
     out.notes = s.notes;
     const detail::Trig trig(s);  // once for every fit and the bound
     Estimate sine = detail::sine_fit(s, trig);
-    if (!sine.ok && sine.failure == Failure::invalid_input) {
+    if (!sine.ok() && sine.failure == Failure::invalid_input) {
         out.input_error = InputError{sine.error, std::nullopt};
         out.estimates.push_back(std::move(sine));
         return out;
@@ -81,14 +81,14 @@ ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
     // the harmonic test says to trust.
     const Estimate& sf = out.estimates[0];
     const Estimate& hf = out.estimates[1];
-    const Estimate& noise_from = hf.ok ? hf : sf;
-    if (!noise_from.ok || !noise_from.fit) return out;
+    const Estimate& noise_from = hf.ok() ? hf : sf;
+    if (!noise_from.ok() || !noise_from.fit) return out;
     const FitDiagnostics& fd = *noise_from.fit;
     const double scale = s.weighted() ? std::sqrt(fd.chi2_per_dof.value_or(1.0)) : fd.residual_sigma_v;
     out.noise_v = fd.residual_sigma_v;
-    const bool significant = hf.ok && hf.harmonic && hf.harmonic->second_harmonic_significant;
+    const bool significant = hf.ok() && hf.harmonic && hf.harmonic->second_harmonic_significant;
     const Estimate& model = significant ? hf : sf;
-    if (!model.ok) return out;
+    if (!model.ok()) return out;
     out.crb = detail::cramer_rao(s, trig, {*model.sensitivity_v_per_g, model.misalignment_deg, scale});
     // Residuals at rounding level: every uncertainty is rounding noise and
     // their ratios mean nothing.
@@ -98,7 +98,7 @@ ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
         return out;
     }
     for (auto& e : out.estimates)
-        if (e.ok && e.uncertainty_deg > 0.0 && std::isfinite(e.uncertainty_deg) && std::isfinite(out.crb.crb_deg))
+        if (e.ok() && e.uncertainty_deg > 0.0 && std::isfinite(e.uncertainty_deg) && std::isfinite(out.crb.crb_deg))
             e.efficiency = std::pow(out.crb.crb_deg / e.uncertainty_deg, 2);
     return out;
 }

@@ -82,7 +82,7 @@ TEST(AnalyzeCsv, AnalysesTheDefaultColumn) {
     EXPECT_EQ(out.report->channels[0].column, "output_v");
     EXPECT_EQ(out.report->points, 201u);
     const auto* sine = out.report->channels[0].analysis.find("sine_fit");
-    ASSERT_TRUE(sine && sine->ok);
+    ASSERT_TRUE(sine && sine->ok());
     EXPECT_NEAR(sine->misalignment_deg, 0.42, 4 * sine->uncertainty_deg);
 }
 
@@ -128,7 +128,7 @@ TEST(AnalyzeCsv, AllColumnsWithDeviationsAndExtraColumns) {
     ASSERT_EQ(out.report->channels.size(), 2u);
     EXPECT_EQ(out.report->channels[1].column, "ma7_v");
     const auto* s7 = out.report->channels[1].analysis.find("sine_fit");
-    ASSERT_TRUE(s7->ok);
+    ASSERT_TRUE(s7->ok());
     // The std and n columns were read and judged: one noise level, so the fit is unweighted and says why.
     EXPECT_FALSE(s7->fit->chi2_per_dof);
     const auto& notes7 = out.report->channels[1].analysis.notes;

@@ -112,7 +112,7 @@ TEST(SimBench, VirtualTimeSweepRecoversEachDutsMisalignment) {
     const double truth[] = {0.42, 0.74, -0.46};
     for (int c = 0; c < 3; ++c) {
         const auto e = est::sine_fit(*est::prepare_sweep(ch[c]).sweep);
-        ASSERT_TRUE(e.ok) << e.error;
+        ASSERT_TRUE(e.ok()) << e.error;
         EXPECT_NEAR(e.misalignment_deg, truth[c], 4 * e.uncertainty_deg) << "DUT " << c;
         EXPECT_LT(e.uncertainty_deg, 0.2);
     }

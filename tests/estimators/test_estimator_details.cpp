@@ -32,7 +32,7 @@ TEST(HarmonicFit, OnePercentSecondHarmonicBiasesSineFitByAboutOneDegree) {
     const auto s = prepared(synth_channel(m));
     const auto sine = est::sine_fit(s);
     const auto harm = est::harmonic_fit(s);
-    ASSERT_TRUE(sine.ok && harm.ok);
+    ASSERT_TRUE(sine.ok() && harm.ok());
     EXPECT_GT(std::fabs(sine.misalignment_deg - 0.42), 0.8);
     EXPECT_LT(std::fabs(sine.misalignment_deg - 0.42), 1.3);
     EXPECT_NEAR(harm.misalignment_deg, 0.42, 1e-6);
@@ -45,7 +45,7 @@ TEST(HarmonicFit, ThirdHarmonicGivesK3) {
     m.k2_per_g = 0.01;
     m.k3_per_g2 = 0.03;
     const auto e = est::harmonic_fit(prepared(synth_channel(m)), {3, 0.01});
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     EXPECT_NEAR(e.misalignment_deg, -1.3, 1e-6);
     EXPECT_NEAR(e.harmonic->k2_per_g, 0.01 / (1 + 0.75 * 0.03), 1e-9);  // per fundamental amplitude
     EXPECT_NEAR(*e.harmonic->k3_per_g2, 0.03 / (1 + 0.75 * 0.03), 1e-9);
@@ -55,13 +55,13 @@ TEST(HarmonicFit, SignificanceTellsWhichFitToTrust) {
     auto with = paper_sensor(0.42);
     with.k2_per_g = 0.05;
     const auto yes = est::harmonic_fit(prepared(synth_channel(with, -110, 90, 1, 0.002, 3)));
-    ASSERT_TRUE(yes.ok);
+    ASSERT_TRUE(yes.ok());
     EXPECT_TRUE(yes.harmonic->second_harmonic_significant);
     EXPECT_LT(yes.harmonic->second_harmonic_p, 1e-6);
     EXPECT_TRUE(has_note(yes, "trust harmonic_fit"));
 
     const auto no = est::harmonic_fit(prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 3)));
-    ASSERT_TRUE(no.ok);
+    ASSERT_TRUE(no.ok());
     EXPECT_FALSE(no.harmonic->second_harmonic_significant);
     EXPECT_GT(no.harmonic->uncertainty_inflation, 2.0);
     EXPECT_TRUE(has_note(no, "sine_fit is the better estimate"));
@@ -84,7 +84,7 @@ TEST(AnalyticalFit, SensitivityFromTheFlipPoints) {
     EXPECT_EQ(flip.plus_1g_angle_deg, 90.0);
     EXPECT_EQ(flip.minus_1g_angle_deg, -90.0);
     const auto e = est::analytical_fit(s);
-    ASSERT_TRUE(e.ok);
+    ASSERT_TRUE(e.ok());
     EXPECT_NEAR(e.misalignment_deg, 0.0, 1e-6);
     EXPECT_EQ(e.value("sensitivity_source")->value, 1.0);
 }
@@ -100,7 +100,7 @@ TEST(AnalyticalFit, FlipPointsFollowTheNominalPhase) {
 
 TEST(AnalyticalFit, NoFlipPointsSaysToGiveTheSensitivity) {
     const auto e = est::analytical_fit(prepared(synth_channel(paper_sensor(), -60, 60, 1)));
-    EXPECT_FALSE(e.ok);
+    EXPECT_FALSE(e.ok());
     EXPECT_EQ(e.failure, est::Failure::not_applicable);
     EXPECT_NE(e.error.find("--sensitivity"), std::string::npos) << e.error;
     EXPECT_TRUE(std::isnan(e.misalignment_deg));
@@ -110,14 +110,14 @@ TEST(AnalyticalFit, WrongPhaseGivesNegativeFlipSensitivity) {
     auto c = synth_channel(paper_sensor(0.0, 180.0));
     c.nominal_phase_deg = 0.0;  // the user forgot the channel is inverted
     const auto e = est::analytical_fit(prepared(c));
-    EXPECT_FALSE(e.ok);
+    EXPECT_FALSE(e.ok());
     EXPECT_NE(e.error.find("nominal phase"), std::string::npos) << e.error;
 }
 
 TEST(AnalyticalFit, WrongGivenSensitivityIsFlagged) {
     const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 9));
     const auto e = est::analytical_fit(s, {0.09});
-    ASSERT_TRUE(e.ok);
+    ASSERT_TRUE(e.ok());
     EXPECT_TRUE(has_note(e, "differs from the data's own amplitude"));
     const auto fine = est::analytical_fit(s, {0.1});
     EXPECT_FALSE(has_note(fine, "differs"));
@@ -149,7 +149,7 @@ TEST(Differential, ExtremumOutsideTheSearchZone) {
 
 TEST(Differential, SweepThatMissesEveryFeature) {
     const auto e = est::differential(prepared(synth_channel(paper_sensor(), -60, -20, 1)), {}, kNoBootstrap);
-    EXPECT_FALSE(e.ok);
+    EXPECT_FALSE(e.ok());
     EXPECT_EQ(e.failure, est::Failure::not_applicable);
     EXPECT_NE(e.error.find("contains no extremum or slope peak"), std::string::npos) << e.error;
 }
@@ -176,7 +176,7 @@ TEST(Differential, NonUniformSpacingIsHandled) {
     est::DerivativeOptions o;
     o.window_deg = 5;
     const auto e = est::differential(prepared(c), o, kNoBootstrap);
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     ASSERT_TRUE(e.positions.front().ok);
     for (const auto& p : e.positions)
         if (p.ok) {
@@ -185,13 +185,13 @@ TEST(Differential, NonUniformSpacingIsHandled) {
     // The default 20 deg window spans dense and coarse samples alike; its
     // unequal weights cost a bias far below the noise (2e-4 deg here).
     const auto wide = est::differential(prepared(c), {}, kNoBootstrap);
-    ASSERT_TRUE(wide.ok) << wide.error;
+    ASSERT_TRUE(wide.ok()) << wide.error;
     EXPECT_NEAR(wide.misalignment_deg, 0.42, 1e-3);
 }
 
 TEST(Differential, FullTumbleMeasuresBothExtremaAndTheSlopePeak) {
     const auto e = est::differential(prepared(synth_channel(paper_sensor(-2.2), -180, 179, 1)), {}, kNoBootstrap);
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     int extrema = 0, peaks = 0;
     for (const auto& p : e.positions) {
         if (!p.ok) continue;
@@ -219,7 +219,7 @@ TEST(Bootstrap, SameSeedSameUncertaintyOtherSeedOther) {
     const auto a = est::differential(s, {}, {100, 5});
     const auto b = est::differential(s, {}, {100, 5});
     const auto c = est::differential(s, {}, {100, 6});
-    ASSERT_TRUE(a.ok && b.ok && c.ok);
+    ASSERT_TRUE(a.ok() && b.ok() && c.ok());
     EXPECT_EQ(a.uncertainty_deg, b.uncertainty_deg);
     EXPECT_NE(a.uncertainty_deg, c.uncertainty_deg);
     EXPECT_GT(a.uncertainty_deg, 0.5);
@@ -229,7 +229,7 @@ TEST(Bootstrap, SameSeedSameUncertaintyOtherSeedOther) {
 TEST(Bootstrap, HeadlineIsThePositionWithTheSmallestUncertainty) {
     const auto s = prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 22));
     const auto e = est::differential(s, {}, {200, 1});
-    ASSERT_TRUE(e.ok);
+    ASSERT_TRUE(e.ok());
     for (const auto& p : e.positions)
         if (p.ok) {
             EXPECT_GE(p.uncertainty_deg, e.uncertainty_deg);
@@ -241,7 +241,7 @@ TEST(ReciprocalDifferential, PeaksFlankTheAsymptote) {
     // Noiseless, E = 0.42: dV/dθ crosses zero at -90.42, between the
     // midpoints -90.5 and -89.5: the -ve peak left, the +ve right.
     const auto e = est::reciprocal_differential(prepared(synth_channel(paper_sensor(0.42))), {}, kNoBootstrap);
-    ASSERT_TRUE(e.ok);
+    ASSERT_TRUE(e.ok());
     const auto& p = e.positions.front();
     ASSERT_TRUE(p.ok);
     EXPECT_EQ(p.values[0].name, "positive_peak_deg");
@@ -255,23 +255,23 @@ TEST(ReciprocalDifferential, ACoarseGridBoundsTheUncertaintyFromBelow) {
     // 5 deg steps, no noise: every replicate picks the same pair of
     // midpoints, so the bootstrap spread is 0; the grid says 5/sqrt(12).
     const auto e = est::reciprocal_differential(prepared(synth_channel(paper_sensor(0.42), -110, 90, 5)), {}, {200, 1});
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     EXPECT_NEAR(e.uncertainty_deg, 5.0 / std::sqrt(12.0), 1e-9);
     EXPECT_TRUE(has_note(e, "grid of the points limits this estimate")) << e.notes.front();
     EXPECT_LE(std::fabs(e.misalignment_deg - 0.42), 2.5);  // within half a step of the truth
     // On the paper's 1 deg grid with its noise the bootstrap spread dominates: no note.
     const auto fine = est::reciprocal_differential(prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 3)), {},
                                                    {200, 1});
-    ASSERT_TRUE(fine.ok);
+    ASSERT_TRUE(fine.ok());
     EXPECT_FALSE(has_note(fine, "grid of the points"));
 }
 
 TEST(ReciprocalDifferential, SweepNotReachingTheExtremum) {
     const auto e = est::reciprocal_differential(prepared(synth_channel(paper_sensor(), -88, 60, 1)), {}, kNoBootstrap);
-    EXPECT_FALSE(e.ok);
+    EXPECT_FALSE(e.ok());
     EXPECT_NE(e.error.find("does not reach the extremum near -90 deg"), std::string::npos) << e.error;
     const auto none = est::reciprocal_differential(prepared(synth_channel(paper_sensor(), -60, 60, 1)), {}, kNoBootstrap);
-    EXPECT_FALSE(none.ok);
+    EXPECT_FALSE(none.ok());
     EXPECT_NE(none.error.find("does not reach an extremum"), std::string::npos) << none.error;
 }
 
@@ -284,7 +284,7 @@ TEST(Suite, RunsEveryEstimatorAndReportsEfficiency) {
                            est::kReciprocalDifferential};
     for (int i = 0; i < 5; ++i) {
         EXPECT_EQ(a.estimates[i].estimator, names[i]);
-        EXPECT_TRUE(a.estimates[i].ok) << names[i] << ": " << a.estimates[i].error;
+        EXPECT_TRUE(a.estimates[i].ok()) << names[i] << ": " << a.estimates[i].error;
         ASSERT_TRUE(a.estimates[i].efficiency) << names[i];
         EXPECT_GT(*a.estimates[i].efficiency, 0.0);
     }
@@ -308,7 +308,7 @@ TEST(Suite, WeightedSweepUsesTheDeviations) {
     const auto weighted = est::sine_fit(prepared(c));
     c.output_std_v.clear();
     const auto plain = est::sine_fit(prepared(c));
-    ASSERT_TRUE(weighted.ok && plain.ok);
+    ASSERT_TRUE(weighted.ok() && plain.ok());
     EXPECT_LT(weighted.uncertainty_deg, 0.6 * plain.uncertainty_deg);
     EXPECT_NEAR(*weighted.fit->chi2_per_dof, 1.0, 0.3);
     EXPECT_LT(std::fabs(weighted.misalignment_deg - 0.42), 4 * weighted.uncertainty_deg);

@@ -44,7 +44,7 @@ TEST(HostileInput, NoiselessSweepGivesHarmonicFitExactlyItsRoundingNote) {
     const auto s = prepared(clean_channel());
     for (int h : {2, 3}) {
         const auto e = est::harmonic_fit(s, {h, 0.01});
-        ASSERT_TRUE(e.ok) << e.error;
+        ASSERT_TRUE(e.ok()) << e.error;
         ASSERT_EQ(e.notes.size(), 1u) << "harmonic " << h;
         EXPECT_EQ(e.notes[0], "residuals at rounding level: no test of the harmonics");
     }

@@ -33,7 +33,7 @@ struct Stats {
     std::vector<double> reported;
     void add(const est::Estimate& e) {
         ++runs;
-        if (!e.ok) return;
+        if (!e.ok()) return;
         ++ok;
         const double err = e.misalignment_deg - kTrueE;
         sum_err += err;
@@ -108,7 +108,7 @@ TEST(MonteCarlo, HarmonicFitIsHonestAndCostsUncertaintyOnAPartialArc) {
     for (int k = 0; k < sweeps; ++k) {
         const auto e = est::harmonic_fit(paper_sweep(k));
         st.add(e);
-        if (e.ok && e.harmonic->second_harmonic_significant) ++false_alarms;
+        if (e.ok() && e.harmonic->second_harmonic_significant) ++false_alarms;
     }
     const double inflation = st.rmse() / paper_crb_deg(false);
     std::printf("harmonic_fit: RMSE %.4f deg (%.1fx the sine CRB), coverage %.3f, false alarms %d/%d\n", st.rmse(),
@@ -178,12 +178,12 @@ TEST(MonteCarlo, UninformativeEstimatesAreFlagged) {
         const auto s = paper_sweep(k);
         const est::BootstrapOptions boot{200, 11u + static_cast<std::uint64_t>(k)};
         const auto r = est::reciprocal_differential(s, {}, boot);
-        ASSERT_TRUE(r.ok) << r.error;
+        ASSERT_TRUE(r.ok()) << r.error;
         recip.add(r);
         recip_flagged += !r.informative();
         uninformed = r.uninformed_u_deg;
         const auto d = est::differential(s, {}, boot);
-        if (d.ok) {
+        if (d.ok()) {
             ++diff_ok;
             diff_flagged += !d.informative();
         }
@@ -268,14 +268,14 @@ TEST(MonteCarlo, DevicesSweptTogetherShareTheAnglePartTheirFitsReport) {
                 c2.output_v.push_back(est::model_output_v(m2, a) + kNoiseV * z(rng));
             }
             const auto bare = est::analyze_channel(prepared(c1), {}).find(method);
-            without += bare->ok && bare->fit && !bare->fit->angle_uncertainty_deg;
+            without += bare->ok() && bare->fit && !bare->fit->angle_uncertainty_deg;
             c1.angle_std_deg.assign(c1.angle_deg.size(), kAngleSigmaDeg);
             c2.angle_std_deg.assign(c2.angle_deg.size(), kAngleSigmaDeg);
             const auto a1 = est::analyze_channel(prepared(c1), {});
             const auto a2 = est::analyze_channel(prepared(c2), {});
             const auto* e1 = a1.find(method);
             const auto* e2 = a2.find(method);
-            ASSERT_TRUE(e1->ok && e2->ok && e1->fit && e2->fit) << method;
+            ASSERT_TRUE(e1->ok() && e2->ok() && e1->fit && e2->fit) << method;
             ASSERT_TRUE(e1->fit->angle_uncertainty_deg && e2->fit->angle_uncertainty_deg) << method;
             const double d1 = e1->misalignment_deg - kTrueE, d2 = e2->misalignment_deg + 0.3;
             cov += d1 * d2 / sweeps;
@@ -298,7 +298,7 @@ TEST(MonteCarlo, DevicesSweptTogetherShareTheAnglePartTheirFitsReport) {
 TEST(MonteCarlo, FewPointsCarryTheirStudentTCoverageFactor) {
     auto factor = [](double from, double to, double step) {
         const auto e = est::sine_fit(prepared(synth_channel(paper_sensor(kTrueE), from, to, step, kPaperNoiseV, 3)));
-        EXPECT_TRUE(e.ok);
+        EXPECT_TRUE(e.ok());
         return std::pair{e.fit ? e.fit->coverage_factor_95 : NAN, e.notes};
     };
     // t(0.975; ν) for ν = 3, 10, 30 and 198 (tables: 3.18245, 2.22814, 2.04227, 1.97202)
@@ -318,7 +318,7 @@ TEST(MonteCarlo, FewPointsCarryTheirStudentTCoverageFactor) {
     for (int k = 0; k < kRuns; ++k) {
         const auto e = est::sine_fit(prepared(synth_channel(paper_sensor(kTrueE), -110, 70, 15, kPaperNoiseV,
                                                             kSeedBase + 7000 + static_cast<std::uint64_t>(k))));
-        ASSERT_TRUE(e.ok);
+        ASSERT_TRUE(e.ok());
         const double z = std::fabs(e.misalignment_deg - kTrueE) / e.uncertainty_deg;
         in1 += z <= 1.0;
         in95 += z <= e.fit->coverage_factor_95;

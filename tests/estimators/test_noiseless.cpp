@@ -29,7 +29,7 @@ protected:
 
 TEST_P(Noiseless, SineFit) {
     auto e = est::sine_fit(sweep());
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     EXPECT_NEAR(e.misalignment_deg, e_deg(), kExactDeg);
     EXPECT_NEAR(*e.offset_v, 2.09, 1e-12);
     EXPECT_NEAR(*e.sensitivity_v_per_g, 0.1, 1e-12);
@@ -39,7 +39,7 @@ TEST_P(Noiseless, SineFit) {
 TEST_P(Noiseless, HarmonicFitSecondAndThird) {
     for (int h : {2, 3}) {
         auto e = est::harmonic_fit(sweep(), {h, 0.01});
-        ASSERT_TRUE(e.ok) << e.error;
+        ASSERT_TRUE(e.ok()) << e.error;
         EXPECT_NEAR(e.misalignment_deg, e_deg(), kExactDeg) << "harmonic " << h;
         EXPECT_NEAR(e.harmonic->k2_per_g, 0.0, 1e-9);
     }
@@ -47,14 +47,14 @@ TEST_P(Noiseless, HarmonicFitSecondAndThird) {
 
 TEST_P(Noiseless, AnalyticalFitWithKnownSensitivity) {
     auto e = est::analytical_fit(sweep(), {0.1});
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     EXPECT_NEAR(e.misalignment_deg, e_deg(), kExactDeg);
     EXPECT_NEAR(*e.offset_v, 2.09, 1e-12);
 }
 
 TEST_P(Noiseless, Differential) {
     auto e = est::differential(sweep(), {}, kNoBootstrap);
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     EXPECT_NEAR(e.misalignment_deg, e_deg(), kExactDeg);
     int ok_positions = 0;
     for (const auto& p : e.positions) {
@@ -68,7 +68,7 @@ TEST_P(Noiseless, Differential) {
 
 TEST_P(Noiseless, ReciprocalDifferentialToHalfAStep) {
     auto e = est::reciprocal_differential(sweep(), {}, kNoBootstrap);
-    ASSERT_TRUE(e.ok) << e.error;
+    ASSERT_TRUE(e.ok()) << e.error;
     EXPECT_LE(std::fabs(e.misalignment_deg - e_deg()), kPaperStepDeg / 2 + 1e-12);
 }
 
@@ -79,7 +79,7 @@ INSTANTIATE_TEST_SUITE_P(EAndPhase, Noiseless,
 TEST(NoiselessPaperMa6, DifferentialFindsTheZeroCrossingAtMinus90_42) {
     // The paper's MA6: zero crossing of dV/dθ at -90.42 deg, E = +0.42 deg.
     auto e = est::differential(prepared(synth_channel(paper_sensor(0.42))), {}, kNoBootstrap);
-    ASSERT_TRUE(e.ok);
+    ASSERT_TRUE(e.ok());
     ASSERT_FALSE(e.positions.empty());
     EXPECT_EQ(e.positions.front().near_deg, -90.0);
     EXPECT_NEAR(e.positions.front().found_deg, -90.42, kExactDeg);

@@ -86,7 +86,7 @@ TEST(PrepareSweep, SignalBuriedInNoiseIsNoSensitivity) {
     m.sensitivity_v_per_g = 0.0;
     auto s = prepared(synth_channel(m, -110, 90, 1, 0.002, 7));
     auto e = est::sine_fit(s);
-    EXPECT_FALSE(e.ok);
+    EXPECT_FALSE(e.ok());
     EXPECT_EQ(e.failure, est::Failure::invalid_input);
     EXPECT_NE(e.error.find("no sensitivity"), std::string::npos) << e.error;
     EXPECT_TRUE(std::isnan(e.misalignment_deg));
@@ -160,7 +160,7 @@ TEST(PrepareSweep, BadDeviationsAndCounts) {
 TEST(PrepareSweep, ShortArcIsNotApplicableForTheFits) {
     auto s = prepared(synth_channel(paper_sensor(), -100, -80, 1));
     auto e = est::sine_fit(s);
-    EXPECT_FALSE(e.ok);
+    EXPECT_FALSE(e.ok());
     EXPECT_EQ(e.failure, est::Failure::not_applicable);
     EXPECT_NE(e.error.find("spans 20.0 deg"), std::string::npos) << e.error;
 }

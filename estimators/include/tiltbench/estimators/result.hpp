@@ -32,7 +32,8 @@ inline constexpr const char* kResultNames[] = {kSineFit, kHarmonicFit, kAnalytic
                                                kReciprocalDifferential, kReversal};
 
 enum class Failure {
-    none,
+    none,            // it ran: E and u are its answer
+    not_run,         // nothing has filled it in yet (a default Estimate)
     invalid_input,   // the data itself is unusable (flat signal, ...)
     not_applicable,  // the method cannot run on this sweep (arc, extremum not reached, no B)
     numerical,       // ill-conditioned or did not converge
@@ -81,9 +82,9 @@ struct HarmonicDiagnostics {
 
 struct Estimate {
     std::string estimator;
-    bool ok = false;
-    Failure failure = Failure::none;
+    Failure failure = Failure::not_run;  // an estimator sets none when it has an answer
     std::string error;  // why it could not run, naming the input and the problem
+    bool ok() const { return failure == Failure::none; }
 
     double misalignment_deg = kNaN;
     double uncertainty_deg = kNaN;  // 1σ standard uncertainty
@@ -118,7 +119,7 @@ struct Estimate {
     // 200-replicate bootstrap's u scatters by ~5 %) narrowed the zone by less
     // than a fifth. It is "uninformative": shown as such, it never judges a
     // verdict.
-    bool informative() const { return ok && uncertainty_deg < kInformativeFraction * uninformed_u_deg; }
+    bool informative() const { return ok() && uncertainty_deg < kInformativeFraction * uninformed_u_deg; }
     static constexpr double kInformativeFraction = 0.8;
     const Value* value(const std::string& key) const {
         for (const auto& v : values)
