@@ -19,3 +19,7 @@ target_include_directories(bench_http PRIVATE ${PROJECT_SOURCE_DIR}/tests/suppor
 target_link_libraries(bench_http PRIVATE tiltbench_db PkgConfig::BENCH_HTTPLIB nlohmann_json::nlohmann_json Threads::Threads)
 target_compile_definitions(bench_http PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>")
 add_dependencies(bench_http tiltbenchd)
+
+add_executable(bench_plots bench_plots.cpp)
+target_include_directories(bench_plots PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(bench_plots PRIVATE tiltbench_plots benchmark::benchmark)

@@ -1,4 +1,5 @@
 #include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/db/store.hpp"
 
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -105,6 +106,7 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
         cr.column = c;
         cr.points = prepared.sweep->size();
         cr.analysis = est::analyze_channel(*prepared.sweep, req.suite);
+        cr.sweep = std::move(*prepared.sweep);
         if (cr.analysis.input_error) {
             fail(*cr.analysis.input_error);
             return out;
@@ -117,6 +119,19 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
 
 std::string json_text(const nlohmann::json& j, int indent) {
     return j.dump(indent, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
+est::Channel channel_from_points(const std::vector<db::PointRow>& pts, double nominal_phase_deg) {
+    est::Channel ch;
+    ch.nominal_phase_deg = nominal_phase_deg;
+    for (const auto& p : pts) {
+        ch.angle_deg.push_back(p.angle_deg);
+        ch.output_v.push_back(p.output_v);
+        ch.output_std_v.push_back(std::max(p.output_std_v, 1e-12));
+        ch.sample_count.push_back(p.samples);
+        ch.angle_std_deg.push_back(p.angle_std_deg);  // errors in variables, when they matter
+    }
+    return ch;
 }
 
 nlohmann::json estimate_json(const est::Estimate& e) {

@@ -32,6 +32,7 @@
 #include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/drivers/prompt.hpp"
+#include "tiltbench/plots/plot.hpp"
 
 namespace tiltbench::daemon {
 
@@ -762,6 +763,49 @@ struct Api::Impl final : drv::PromptListener {
         return json_reply(200, campaign_json(campaigns.status(id)));
     }
 
+    // One of the paper's figures of a run's sweep (?device=SERIAL, default the
+    // first), drawn from its stored points by the same analysis the engine ran.
+    http::Response sweep_plot(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+        const std::string& name = rq.captures.at(1);
+        const auto kind = name.size() > 4 && name.compare(name.size() - 4, 4, ".svg") == 0
+                              ? plot::kind_from(std::string_view(name).substr(0, name.size() - 4))
+                              : std::nullopt;
+        if (!kind) return error(404, "not_found", "no plot '" + name + "': fit.svg, residuals.svg, derivative.svg or reciprocal.svg");
+        const auto device = rq.param("device");
+        std::vector<db::SweepRow> sweeps;
+        std::vector<db::PointRow> pts;
+        std::optional<db::SweepRow> chosen;
+        {
+            auto store = readers.lease();
+            store->read_transaction("read the points of run " + std::to_string(id), [&] {
+                sweeps = store->sweeps_of_run(id);
+                for (const auto& s : sweeps)
+                    if (!chosen && (!device || s.serial == *device)) chosen = s;
+                if (chosen) pts = store->points(chosen->id);
+            });
+        }
+        if (!chosen) {
+            std::string have;
+            for (const auto& s : sweeps) have += (have.empty() ? "" : ", ") + s.serial;
+            return error(404, "not_found", "run " + std::to_string(id) + " has no device '" + *device + "'; it has " + have);
+        }
+        double phase = 0.0;
+        for (const auto& d : station.duts)
+            if (d.slot == chosen->channel) phase = d.nominal_phase_deg;
+        const auto prepared = est::prepare_sweep(channel_from_points(pts, phase));
+        if (!prepared.sweep)
+            return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " cannot be drawn yet: " + prepared.error.message);
+        const auto analysis = est::analyze_channel(*prepared.sweep);
+        http::Response res;
+        res.content_type = "image/svg+xml";
+        res.body = plot::render_svg(plot::sweep_figure(*kind, *prepared.sweep, analysis,
+                                                       chosen->serial + ", run " + std::to_string(id) + " at " +
+                                                           std::to_string(chosen->orientation_deg) + " deg"));
+        return res;
+    }
+
     http::Response device_vector(const http::Request& rq) {
         const std::string& serial = rq.captures.at(0);
         auto store = readers.lease();
@@ -949,6 +993,9 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
      "The effective config a run stored (presets expanded), whose hash is its config_hash"},
     {"GET", "/api/v1/sweeps/{id}/points.csv", Access::read, Run::pool, &Impl::points_csv,
      "Every raw point of a run as CSV: # metadata lines, then columns <serial>_v, _v_std, _v_n per device"},
+    {"GET", "/api/v1/sweeps/{id}/plots/{plot}", Access::read, Run::pool, &Impl::sweep_plot,
+     "A figure of one device's sweep as SVG: fit.svg (points, +-1 sigma, the sine fit), residuals.svg, derivative.svg "
+     "(dV/dtheta, its zero crossings), reciprocal.svg; ?device=SERIAL (default the first)"},
     {"POST", "/api/v1/sweeps/{id}/pause", Access::write, Run::pool, &Impl::pause, "Pause after the current point"},
     {"POST", "/api/v1/sweeps/{id}/resume", Access::write, Run::pool, &Impl::resume, "Resume a paused or interrupted run"},
     {"POST", "/api/v1/sweeps/{id}/abort", Access::write, Run::pool, &Impl::abort, "Abort: stop the fixture, keep every point"},

@@ -1,3 +1,6 @@
+#include <spawn.h>
+#include <sys/wait.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
@@ -16,6 +19,9 @@
 #include <cstdlib>
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/plan.hpp"
+#include "tiltbench/plots/plot.hpp"
+
+extern char** environ;
 
 namespace tiltbench::daemon {
 
@@ -75,6 +81,63 @@ int cmd_analyze(AnalyzeArgs args, std::ostream& out, std::ostream& err) {
         out << json_text(report_json(*outcome.report), 2) << "\n";
     else
         out << report_text(*outcome.report);
+    return kExitOk;
+}
+
+int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err) {
+    const auto kind = plot::kind_from(args.kind);
+    if (!kind) {
+        err << "tiltbench plot: --kind " << args.kind << " is not one of fit, residuals, derivative, reciprocal\n";
+        return kExitUsage;
+    }
+    const auto file = read_text_file(args.file);
+    if (!file.ok) {
+        err << "tiltbench plot: " << file.error << "\n";
+        return kExitBadInput;
+    }
+    args.request.source = args.file;
+    args.request.columns = {args.column};
+    const auto outcome = analyze_csv(file.text, args.request);
+    if (!outcome.report) {
+        err << "tiltbench plot: " << outcome.error << "\n";
+        return kExitBadInput;
+    }
+    const auto& ch = outcome.report->channels.front();
+    const auto svg = plot::render_svg(plot::sweep_figure(*kind, ch.sweep, ch.analysis, args.file + " " + ch.column,
+                                                         args.request.suite.derivative));
+    const std::string svg_path = args.png ? args.output + ".svg" : args.output;
+    if (!args.png && (args.output.empty() || args.output == "-")) {
+        out << svg;
+        return kExitOk;
+    }
+    {
+        std::ofstream f(svg_path, std::ios::binary);
+        f << svg;
+        if (!f.flush()) {
+            err << "tiltbench plot: cannot write " << svg_path << ": " << std::strerror(errno) << "\n";
+            return kExitBadInput;
+        }
+    }
+    if (!args.png) {
+        out << "wrote " << svg_path << " (" << svg.size() << " bytes)\n";
+        return kExitOk;
+    }
+    // PNG: librsvg's rsvg-convert (Debian librsvg2-bin), where it is installed; no shell between.
+    std::string a0 = "rsvg-convert", a1 = "--format=png", a2 = "--output", a3 = args.output, a4 = svg_path;
+    char* argv[] = {a0.data(), a1.data(), a2.data(), a3.data(), a4.data(), nullptr};
+    pid_t pid = 0;
+    if (const int e = posix_spawnp(&pid, "rsvg-convert", nullptr, nullptr, argv, environ); e != 0) {
+        err << "tiltbench plot: --png needs rsvg-convert (apt-get install librsvg2-bin): " << std::strerror(e) << "; the SVG is in "
+            << svg_path << "\n";
+        return kExitBadInput;
+    }
+    int status = 0;
+    if (waitpid(pid, &status, 0) != pid || !WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+        err << "tiltbench plot: rsvg-convert could not render " << svg_path << " to " << args.output << "\n";
+        return kExitBadInput;
+    }
+    std::remove(svg_path.c_str());
+    out << "wrote " << args.output << " (PNG by rsvg-convert)\n";
     return kExitOk;
 }
 

@@ -59,6 +59,25 @@ int main(int argc, char** argv) {
         ->check(CLI::IsMember({2, 3}))
         ->capture_default_str();
 
+    daemon::PlotArgs pl;
+    auto* plot_cmd = app.add_subcommand("plot", "One of the paper's figures of a sweep CSV file as SVG (offline)");
+    plot_cmd->footer("Kinds: fit (points with +-1 sigma bars and the sine fit; E and u(E) in the title), residuals (of the\n"
+                     "sine fit, mV), derivative (dV/dtheta with its zero crossings and slope peaks), reciprocal\n"
+                     "((dV/dtheta)^-1 with its asymptotes). --png renders through rsvg-convert (Debian librsvg2-bin).");
+    plot_cmd->add_option("file", pl.file, "Sweep CSV file (as for analyze), or - for standard input")->required();
+    plot_cmd->add_option("--kind", pl.kind, "fit, residuals, derivative or reciprocal")
+        ->check(CLI::IsMember({"fit", "residuals", "derivative", "reciprocal"}))
+        ->capture_default_str();
+    plot_cmd->add_option("--column", pl.column, "Output column")->capture_default_str();
+    plot_cmd->add_option("-o,--output", pl.output, "Output file (default: standard output)");
+    plot_cmd->add_flag("--png", pl.png, "Write PNG instead of SVG (needs -o)");
+    plot_cmd->add_option("--nominal-phase-deg", pl.request.nominal_phase_deg, "The channel's nominal phase phi0, deg")
+        ->check(CLI::Range(-360.0, 360.0));
+    plot_cmd->add_option("--window-deg", pl.request.suite.derivative.window_deg,
+                         "Savitzky-Golay window of the derivative, its full span in deg")
+        ->check(CLI::Range(0.01, 90.0))
+        ->capture_default_str();
+
     daemon::StackupArgs st;
     auto* stackup = app.add_subcommand("stackup", "Tilt stack-up of an assembly's layers (the paper's Table 2)");
     stackup->add_option("file", st.file, "Stack-up JSON file (see config/examples/stackup-paper.json)")->required();
@@ -280,6 +299,13 @@ int main(int argc, char** argv) {
         return daemon::cmd_analyze(an, std::cout, std::cerr);
     }
     if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
+    if (*plot_cmd) {
+        if (pl.png && (pl.output.empty() || pl.output == "-")) {
+            std::cerr << "tiltbench plot: --png needs -o FILE.png\n";
+            return daemon::kExitUsage;
+        }
+        return daemon::cmd_plot(pl, std::cout, std::cerr);
+    }
     if (*plan_cmd)
         return plan_from_station ? daemon::cmd_plan_from_station(plan, rem, std::cout, std::cerr)
                                  : daemon::cmd_plan(plan, std::cout, std::cerr);

@@ -1,6 +1,7 @@
 // The engine's last step: a run's estimates, verdicts and (for a reversal
 // pair) its fixture offset, from the stored points, committed in one
 // transaction (results.hpp decides what; this reads and stores).
+#include "tiltbench/daemon/analysis.hpp"
 #include <spdlog/spdlog.h>
 
 #include <cmath>
@@ -61,15 +62,7 @@ void Engine::analyse_members() {
         auto& m = run.members[i];
         if (m.analysed || m.failed) continue;
         const auto pts = store_.points(m.sweep);
-        est::Channel ch;
-        ch.nominal_phase_deg = station_.duts[m.dut].nominal_phase_deg;
-        for (const auto& p : pts) {
-            ch.angle_deg.push_back(p.angle_deg);
-            ch.output_v.push_back(p.output_v);
-            ch.output_std_v.push_back(std::max(p.output_std_v, 1e-12));
-            ch.sample_count.push_back(p.samples);
-            ch.angle_std_deg.push_back(p.angle_std_deg);  // errors in variables, when they matter
-        }
+        const est::Channel ch = channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg);
         const auto fail_data = [&](const std::string& why) {
             store_.set_status(m.sweep, db::SweepStatus::failed, "the data cannot be analysed: " + why);
             m.failed = true;

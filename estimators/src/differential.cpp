@@ -263,6 +263,31 @@ std::string check_options(const DerivativeOptions& o) {
     return {};
 }
 
+DerivativeSeries derivative_series(const Sweep& s, const DerivativeOptions& o) {
+    DerivativeSeries out;
+    if (!check_options(o).empty() || s.size() < 2) return out;
+    const double half = 0.5 * o.window_deg;
+    const std::size_t n = s.size();
+    std::vector<double> w(n);
+    std::size_t lo = 0, hi = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        if (s.angle_deg[i] - half < s.angle_deg.front() - kWindowEdgeTolDeg ||
+            s.angle_deg[i] + half > s.angle_deg.back() + kWindowEdgeTolDeg)
+            continue;
+        while (s.angle_deg[lo] < s.angle_deg[i] - half - kWindowEdgeTolDeg) ++lo;
+        if (hi < i) hi = i;
+        while (hi + 1 < n && s.angle_deg[hi + 1] <= s.angle_deg[i] + half + kWindowEdgeTolDeg) ++hi;
+        const std::size_t len = hi - lo + 1;
+        if (static_cast<int>(len) < std::max(o.min_window_points, o.polynomial_order + 2)) continue;
+        sg_weights(s, i, lo, hi, o.polynomial_order, 1, w.data());
+        double d = 0.0;
+        for (std::size_t j = lo; j <= hi; ++j) d += w[j - lo] * s.output_v[j];
+        out.angle_deg.push_back(s.angle_deg[i]);
+        out.dv_v_per_deg.push_back(d);
+    }
+    return out;
+}
+
 Estimate differential(const Sweep& s, const DerivativeOptions& o, const BootstrapOptions& boot) {
     if (auto err = check_options(o); !err.empty())
         return Estimate::failed(kDifferential, Failure::invalid_input, err);

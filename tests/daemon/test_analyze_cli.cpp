@@ -277,3 +277,40 @@ TEST_F(Cli, PlanPicksTheFastestSweepAndWritesItsProfile) {
     EXPECT_EQ(run("plan --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --range abc").code, 2);
     EXPECT_EQ(run("plan --target-u -1 --noise-v 0.002 --sensitivity 0.1").code, 2);
 }
+
+// tiltbench plot: each kind of a simulated sweep as SVG that xmllint
+// accepts, with one mark per point; --png through rsvg-convert gives a PNG;
+// a bad kind is a usage error, a bad file a one-line error.
+TEST_F(Cli, PlotWritesEachFigureOfASweepFile) {
+    const auto sim = run("simulate --misalignment-deg 0.42 --samples 16 --seed 4");
+    ASSERT_EQ(sim.code, 0) << sim.err;
+    const auto csv = write("sim.csv", sim.out);
+    for (const char* kind : {"fit", "residuals", "derivative", "reciprocal"}) {
+        const auto svg = (dir_ / (std::string(kind) + ".svg")).string();
+        const auto r = run("plot " + csv + " --kind " + kind + " -o " + svg);
+        ASSERT_EQ(r.code, 0) << kind << ": " << r.err;
+        EXPECT_EQ(r.out.rfind("wrote " + svg, 0), 0u) << r.out;
+        EXPECT_EQ(std::system(("xmllint --noout " + svg + " 2>" + (dir_ / "xml").string()).c_str()), 0)
+            << kind << ": " << slurp(dir_ / "xml");
+        const auto text = slurp(svg);
+        EXPECT_NE(text.find("sim.csv output_v"), std::string::npos) << kind;
+        if (std::string(kind) == "fit") {
+            std::size_t circles = 0;
+            for (auto p = text.find("<circle"); p != std::string::npos; p = text.find("<circle", p + 1)) ++circles;
+            EXPECT_EQ(circles, 201u + 1u);  // the points and the legend's mark
+        }
+    }
+    const auto png = (dir_ / "fit.png").string();
+    auto r = run("plot " + csv + " --png -o " + png);
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(slurp(png).substr(1, 3), "PNG");
+    EXPECT_FALSE(fs::exists(png + ".svg"));  // the intermediate is gone
+    // Standard output by default.
+    r = run("plot " + csv + " --kind derivative");
+    EXPECT_EQ(r.code, 0);
+    EXPECT_EQ(r.out.rfind("<svg", 0), 0u);
+    EXPECT_EQ(run("plot " + csv + " --kind pie").code, 2);
+    EXPECT_EQ(run("plot " + csv + " --png").code, 2);
+    expect_bad_input("plot " + write("bad.csv", "angle_deg,output_v\n1,2\n"), "bad.csv");
+    expect_bad_input("plot " + csv + " --column volts", "no column 'volts'");
+}

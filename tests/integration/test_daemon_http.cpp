@@ -475,3 +475,39 @@ TEST_F(Daemon, TheRs485ExampleSweepsOverRtuWithTheSensorsOnOneBusAndTheDriveOnIt
                 EXPECT_NEAR(e["offset_v"].get<double>(), offsets_v[i], 0.01);
             }
 }
+
+// A run's figures over HTTP: SVG with one mark per stored point, drawn from
+// the same analysis the engine stored (its sine_fit E in the subtitle); a
+// device or a plot that does not exist is a 404 that names what does.
+TEST_F(Daemon, ARunsPlotsAreSvgOfItsStoredPoints) {
+    start();
+    auto [status, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status, 202) << body.dump();
+    const auto id = body["id"].get<std::int64_t>();
+    const auto run = wait_state(id, "completed");
+    const auto& ma7 = run["sweeps"][1];
+    ASSERT_EQ(ma7["device"], "MA7");
+    double stored_e = NAN;
+    for (const auto& e : ma7["estimates"])
+        if (e["estimator"] == "sine_fit") stored_e = e["misalignment_deg"].get<double>();
+    const std::string base = "/api/v1/sweeps/" + std::to_string(id) + "/plots/";
+    for (const char* kind : {"fit", "residuals", "derivative", "reciprocal"}) {
+        auto r = cli_->Get((base + kind + ".svg?device=MA7").c_str());
+        ASSERT_TRUE(r);
+        ASSERT_EQ(r->status, 200) << kind << ": " << r->body;
+        EXPECT_EQ(r->get_header_value("Content-Type"), "image/svg+xml") << kind;
+        EXPECT_EQ(r->body.rfind("<svg", 0), 0u) << kind;
+        EXPECT_NE(r->body.find("MA7, run " + std::to_string(id) + " at 0 deg"), std::string::npos) << kind;
+        if (std::string(kind) == "fit") {
+            std::size_t circles = 0;
+            for (auto p = r->body.find("<circle"); p != std::string::npos; p = r->body.find("<circle", p + 1)) ++circles;
+            EXPECT_EQ(circles, ma7["points"].get<std::size_t>() + 1);
+            char e[32];
+            std::snprintf(e, sizeof e, "E = %+.4f deg", stored_e);
+            EXPECT_NE(r->body.find(e), std::string::npos) << e;
+        }
+    }
+    EXPECT_EQ(get(base + "fit.svg?device=ZZ9", 404)["detail"], "run " + std::to_string(id) + " has no device 'ZZ9'; it has MA6, MA7, MA8");
+    EXPECT_EQ(get(base + "pie.svg", 404)["detail"], "no plot 'pie.svg': fit.svg, residuals.svg, derivative.svg or reciprocal.svg");
+    EXPECT_EQ(get("/api/v1/sweeps/999/plots/fit.svg", 404)["error"], "not_found");
+}

@@ -10,6 +10,10 @@
 
 #include "tiltbench/estimators/suite.hpp"
 
+namespace tiltbench::db {
+struct PointRow;
+}
+
 namespace tiltbench::daemon {
 
 inline constexpr const char* kAngleColumn = "angle_deg";
@@ -26,6 +30,7 @@ struct AnalyzeRequest {
 struct ChannelReport {
     std::string column;
     std::size_t points = 0;
+    est::Sweep sweep;  // as the estimators saw it (sorted, repeats averaged): what a plot draws
     est::ChannelAnalysis analysis;
 };
 
@@ -41,6 +46,10 @@ struct AnalyzeOutcome {
 };
 
 AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& request);
+
+// A stored sweep's points as the estimators take them (the engine's analysis
+// and the plots both): angles with their deviations, outputs with theirs.
+est::Channel channel_from_points(const std::vector<db::PointRow>& points, double nominal_phase_deg);
 
 nlohmann::json estimate_json(const est::Estimate& e);
 // JSON as text, the one way the daemon and the CLI write it: bytes that are

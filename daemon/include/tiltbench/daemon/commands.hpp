@@ -23,6 +23,15 @@ struct AnalyzeArgs {
 };
 int cmd_analyze(AnalyzeArgs args, std::ostream& out, std::ostream& err);
 
+// tiltbench plot: one of the paper's figures of a sweep CSV file, as SVG (or
+// PNG through rsvg-convert, Debian's librsvg2-bin, when it is installed).
+struct PlotArgs {
+    std::string file, kind = "fit", column = "output_v", output;
+    bool png = false;
+    AnalyzeRequest request;  // nominal phase, derivative window
+};
+int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err);
+
 struct StackupArgs {
     std::string file;
     bool json = false;

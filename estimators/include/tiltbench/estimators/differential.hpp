@@ -33,6 +33,13 @@ struct DerivativeOptions {
 // Empty when valid, else what is wrong with the options.
 std::string check_options(const DerivativeOptions& options);
 
+// dV/dθ (V/deg) as the method computes it, at every sample with a whole
+// window of at least min_window_points around it: the paper's figure.
+struct DerivativeSeries {
+    std::vector<double> angle_deg, dv_v_per_deg;
+};
+DerivativeSeries derivative_series(const Sweep& sweep, const DerivativeOptions& options = {});
+
 Estimate differential(const Sweep& sweep, const DerivativeOptions& options = {},
                       const BootstrapOptions& bootstrap = {});
 

@@ -1,0 +1,231 @@
+// The SVG of a Figure: a plot area with a frame, 1-2-5 ticks and a grid,
+// the series, the markers, the title and a legend. Numbers are written with
+// one decimal of a pixel: a 2001-point sweep stays well under 200 KB.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+#include "tiltbench/plots/plot.hpp"
+
+namespace tiltbench::plot {
+
+namespace {
+
+std::string escape(std::string_view s) {
+    std::string out;
+    for (char c : s) {
+        switch (c) {
+            case '&': out += "&amp;"; break;
+            case '<': out += "&lt;"; break;
+            case '>': out += "&gt;"; break;
+            case '"': out += "&quot;"; break;
+            default: out += c;
+        }
+    }
+    return out;
+}
+
+// Ticks at 1, 2 or 5 × 10^k, about `target` of them over [lo, hi].
+std::vector<double> nice_ticks(double lo, double hi, int target) {
+    const double span = hi - lo;
+    if (!(span > 0) || !std::isfinite(span)) return {lo};
+    const double raw = span / target, mag = std::pow(10.0, std::floor(std::log10(raw)));
+    const double r = raw / mag;
+    const double step = (r < 1.5 ? 1 : r < 3.5 ? 2 : r < 7.5 ? 5 : 10) * mag;
+    std::vector<double> t;
+    for (double v = std::ceil(lo / step - 1e-9) * step; v <= hi + step * 1e-9; v += step)
+        t.push_back(std::fabs(v) < step * 1e-9 ? 0.0 : v);
+    return t;
+}
+
+std::string tick_text(double v, double step) {
+    const int decimals = step >= 1 ? 0 : static_cast<int>(std::ceil(-std::log10(step) - 1e-9));
+    char b[32];
+    std::snprintf(b, sizeof b, "%.*f", std::min(decimals, 6), v);
+    return b;
+}
+
+struct Range {
+    double lo = std::numeric_limits<double>::infinity(), hi = -std::numeric_limits<double>::infinity();
+    void add(double v) {
+        if (!std::isfinite(v)) return;
+        lo = std::min(lo, v);
+        hi = std::max(hi, v);
+    }
+    void settle() {
+        if (!(lo <= hi)) lo = 0, hi = 1;
+        if (hi - lo < 1e-12 * std::max(1.0, std::fabs(hi))) {
+            const double pad = std::max(std::fabs(hi) * 0.05, 1e-9);
+            lo -= pad;
+            hi += pad;
+        }
+    }
+};
+
+}  // namespace
+
+std::string render_svg(const Figure& f) {
+    const double W = f.width_px, H = f.height_px;
+    const double left = 92, right = 24, top = f.subtitle.empty() ? 48 : 72, bottom = 64;
+    const double pw = W - left - right, ph = H - top - bottom;
+    Range xr, yr;
+    for (const auto& s : f.series)
+        for (std::size_t i = 0; i < s.x.size(); ++i) {
+            xr.add(s.x[i]);
+            const double e = i < s.y_err.size() && std::isfinite(s.y_err[i]) ? s.y_err[i] : 0.0;
+            yr.add(s.y[i] - e);
+            yr.add(s.y[i] + e);
+        }
+    for (const auto& m : f.markers) xr.add(m.x);
+    if (f.y_zero_line) yr.add(*f.y_zero_line);
+    xr.settle();
+    if (f.y_min) yr.lo = std::max(yr.lo, *f.y_min);
+    if (f.y_max) yr.hi = std::min(yr.hi, *f.y_max);
+    yr.settle();
+    const double ypad = 0.05 * (yr.hi - yr.lo);
+    yr.lo -= ypad;
+    yr.hi += ypad;
+    const auto X = [&](double x) { return left + (x - xr.lo) / (xr.hi - xr.lo) * pw; };
+    const auto Y = [&](double y) { return top + (yr.hi - y) / (yr.hi - yr.lo) * ph; };
+    std::string o;
+    o.reserve(4096 + 64 * [&] {
+        std::size_t n = 0;
+        for (const auto& s : f.series) n += s.x.size();
+        return n;
+    }());
+    char b[256];
+    const auto add = [&](const char* fmt, auto... args) {
+        std::snprintf(b, sizeof b, fmt, args...);
+        o += b;
+    };
+    add("<svg xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 %d %d\" width=\"%d\" height=\"%d\" "
+        "font-family=\"DejaVu Sans, Helvetica, Arial, sans-serif\" role=\"img\">\n",
+        f.width_px, f.height_px, f.width_px, f.height_px);
+    o += "<title>" + escape(f.title) + "</title>\n";
+    add("<rect width=\"%d\" height=\"%d\" fill=\"#ffffff\"/>\n", f.width_px, f.height_px);
+    // A long title gets a smaller font, never less than 11 px: a DejaVu Sans glyph is about 0.6 em wide.
+    const auto fitted_size = [&](const std::string& text, double size) {
+        return std::max(11.0, std::min(size, (W - 24) / (0.6 * std::max<std::size_t>(1, text.size()))));
+    };
+    add("<text x=\"%.1f\" y=\"28\" text-anchor=\"middle\" font-size=\"%.1f\" font-weight=\"bold\">", W / 2, fitted_size(f.title, 20));
+    o += escape(f.title) + "</text>\n";
+    if (!f.subtitle.empty()) {
+        add("<text x=\"%.1f\" y=\"54\" text-anchor=\"middle\" font-size=\"%.1f\">", W / 2, fitted_size(f.subtitle, 16));
+        o += escape(f.subtitle) + "</text>\n";
+    }
+    // Grid and ticks.
+    const auto xt = nice_ticks(xr.lo, xr.hi, 8), yt = nice_ticks(yr.lo, yr.hi, 6);
+    const double xstep = xt.size() > 1 ? xt[1] - xt[0] : 1, ystep = yt.size() > 1 ? yt[1] - yt[0] : 1;
+    o += "<g stroke=\"#e3e3e3\" stroke-width=\"1\">\n";
+    for (double v : xt) add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>\n", X(v), top, X(v), top + ph);
+    for (double v : yt) add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>\n", left, Y(v), left + pw, Y(v));
+    o += "</g>\n<g font-size=\"14\" fill=\"#222\">\n";
+    for (double v : xt)
+        add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">%s</text>\n", X(v), top + ph + 20, tick_text(v, xstep).c_str());
+    for (double v : yt)
+        add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"end\" dominant-baseline=\"middle\">%s</text>\n", left - 8, Y(v),
+            tick_text(v, ystep).c_str());
+    o += "</g>\n";
+    add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\" font-size=\"16\">", left + pw / 2, H - 16);
+    o += escape(f.x_label) + "</text>\n";
+    add("<text transform=\"translate(22 %.1f) rotate(-90)\" text-anchor=\"middle\" font-size=\"16\">", top + ph / 2);
+    o += escape(f.y_label) + "</text>\n";
+    // The data, clipped to the plot area.
+    add("<clipPath id=\"area\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/></clipPath>\n", left, top, pw, ph);
+    o += "<g clip-path=\"url(#area)\">\n";
+    if (f.y_zero_line)
+        add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#888\" stroke-width=\"1\"/>\n", left, Y(*f.y_zero_line),
+            left + pw, Y(*f.y_zero_line));
+    for (const auto& s : f.series) {
+        if (s.line) {  // a polyline per run of finite points: a NaN breaks the line (a pole)
+            bool open = false;
+            for (std::size_t i = 0; i < s.x.size(); ++i) {
+                const bool finite = std::isfinite(s.x[i]) && std::isfinite(s.y[i]);
+                if (!finite) {
+                    if (open) o += "\"/>\n";
+                    open = false;
+                    continue;
+                }
+                if (!open) o += "<polyline fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"2\" points=\"";
+                add("%s%.1f,%.1f", open ? " " : "", X(s.x[i]), Y(s.y[i]));
+                open = true;
+            }
+            if (open) o += "\"/>\n";
+            continue;
+        }
+        // The error bars as one path (M x,y0 V y1 each: a 2001-point sweep stays small), then the points.
+        std::string bars;
+        for (std::size_t i = 0; i < s.x.size() && i < s.y_err.size(); ++i) {
+            if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || !std::isfinite(s.y_err[i]) || !(s.y_err[i] > 0)) continue;
+            const double y0 = Y(s.y[i] - s.y_err[i]), y1 = Y(s.y[i] + s.y_err[i]);
+            if (y0 - y1 <= 2.0) continue;  // shorter than the mark: not drawn
+            std::snprintf(b, sizeof b, "M%.1f,%.1fV%.1f", X(s.x[i]), y0, y1);
+            bars += b;
+        }
+        if (!bars.empty()) o += "<path class=\"bars\" fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"1\" d=\"" + bars + "\"/>\n";
+        o += "<g class=\"points\" fill=\"" + s.color + "\">\n";
+        for (std::size_t i = 0; i < s.x.size(); ++i) {
+            if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
+            add("<circle cx=\"%.1f\" cy=\"%.1f\" r=\"2.6\"/>\n", X(s.x[i]), Y(s.y[i]));
+        }
+        o += "</g>\n";
+    }
+    o += "</g>\n";
+    for (const auto& m : f.markers) {
+        add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\" stroke-width=\"1.5\"%s/>\n", X(m.x), top, X(m.x),
+            top + ph, m.color.c_str(), m.dashed ? " stroke-dasharray=\"6 4\"" : "");
+        add("<text x=\"%.1f\" y=\"%.1f\" font-size=\"13\" fill=\"%s\" text-anchor=\"%s\">", X(m.x) + (X(m.x) > left + pw / 2 ? -4 : 4),
+            top + 16, m.color.c_str(), X(m.x) > left + pw / 2 ? "end" : "start");
+        o += escape(m.label) + "</text>\n";
+    }
+    add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\" fill=\"none\" stroke=\"#222\" stroke-width=\"1\"/>\n", left, top,
+        pw, ph);
+    // Legend, top right inside the frame, on a white card.
+    double ly = top + 36;
+    int labelled = 0;
+    std::size_t longest = 0;
+    for (const auto& s : f.series) {
+        labelled += !s.label.empty();
+        longest = std::max(longest, s.label.size());
+    }
+    const double card_w = 44 + 0.6 * 14 * static_cast<double>(longest), card_h = 22.0 * labelled + 6;
+    // The corner whose card would hide the fewest points.
+    double lx = left + pw - card_w - 4;
+    {
+        const double xs[2] = {left + 12, left + pw - card_w - 4}, ys[2] = {top + 36, top + ph - card_h - 4};
+        std::size_t best = std::numeric_limits<std::size_t>::max();
+        for (double cy : ys)
+            for (double cx : xs) {
+                std::size_t hidden = 0;
+                for (const auto& s : f.series)
+                    for (std::size_t i = 0; i < s.x.size(); ++i) {
+                        const double px = X(s.x[i]), py = Y(s.y[i]);
+                        hidden += px >= cx - 8 && px <= cx - 8 + card_w && py >= cy - 14 && py <= cy - 14 + card_h;
+                    }
+                if (hidden < best) {
+                    best = hidden;
+                    lx = cx;
+                    ly = cy;
+                }
+            }
+    }
+    if (labelled)
+        add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%d\" fill=\"#ffffff\" fill-opacity=\"0.9\" stroke=\"#bbb\"/>\n",
+            lx - 8, ly - 14, card_w, 22 * labelled + 6);
+    for (const auto& s : f.series) {
+        if (s.label.empty()) continue;
+        if (s.line)
+            add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\" stroke-width=\"2\"/>", lx, ly, lx + 24, ly,
+                s.color.c_str());
+        else
+            add("<circle cx=\"%.1f\" cy=\"%.1f\" r=\"3.5\" fill=\"%s\"/>", lx + 12, ly, s.color.c_str());
+        add("<text x=\"%.1f\" y=\"%.1f\" font-size=\"14\" dominant-baseline=\"middle\">", lx + 32, ly);
+        o += escape(s.label) + "</text>\n";
+        ly += 22;
+    }
+    o += "</svg>\n";
+    return o;
+}
+
+}  // namespace tiltbench::plot

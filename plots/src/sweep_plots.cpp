@@ -1,0 +1,166 @@
+// The paper's figures of one sweep: the output against the tilt angle with
+// the sine fit, the fit's residuals, dV/dθ with its zero crossings and slope
+// peaks, and (dV/dθ)⁻¹ with its asymptotes.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include "tiltbench/estimators/differential.hpp"
+#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/estimators/model.hpp"
+#include "tiltbench/plots/plot.hpp"
+
+namespace tiltbench::plot {
+
+namespace {
+
+const est::Estimate* ok_estimate(const est::ChannelAnalysis& a, const char* name) {
+    const auto* e = a.find(name);
+    return e && e->ok() ? e : nullptr;
+}
+
+std::string e_text(const est::Estimate* e, const char* name) {
+    if (!e) return std::string(name) + ": no estimate";
+    return strformat("%s: E = %+.4f deg, u(E) = %.4f deg (1 sigma)%s", name, e->misalignment_deg, e->uncertainty_deg,
+                     e->informative() ? "" : ", uninformative");
+}
+
+// V = A + B sin(θ + φ0 + E) with sine_fit's A, B, E.
+est::SensorModel fitted(const est::Sweep& s, const est::Estimate& e) {
+    est::SensorModel m;
+    m.offset_v = e.offset_v.value_or(0.0);
+    m.sensitivity_v_per_g = e.sensitivity_v_per_g.value_or(0.0);
+    m.misalignment_deg = e.misalignment_deg;
+    m.nominal_phase_deg = s.nominal_phase_deg;
+    return m;
+}
+
+// The features a derivative method found, as markers.
+void mark_positions(Figure& f, const est::Estimate* e, const char* what_extremum) {
+    if (!e) return;
+    for (const auto& p : e->positions) {
+        if (!p.ok || !std::isfinite(p.found_deg)) continue;
+        const bool extremum = p.feature == "extremum";
+        Marker m;
+        m.x = p.found_deg;
+        m.label = strformat("%s %+.2f deg", extremum ? what_extremum : "slope peak", p.found_deg);
+        m.color = extremum ? "#c0392b" : "#7d3c98";
+        f.markers.push_back(std::move(m));
+    }
+}
+
+// Each point's ±1σ: its measured deviation when the sweep is weighted by
+// them, else the sine fit's residual scatter (the σ the fit took for all).
+std::vector<double> point_sigma_v(const est::Sweep& s, const est::Estimate* sine, std::string& basis) {
+    if (s.weighted()) {
+        basis = "+-1 sigma measured";
+        return s.sigma_v;
+    }
+    if (sine && sine->fit && std::isfinite(sine->fit->residual_sigma_v)) {
+        basis = "+-1 sigma from the residuals";
+        return std::vector<double>(s.size(), sine->fit->residual_sigma_v);
+    }
+    basis = "no sigma";
+    return {};
+}
+
+}  // namespace
+
+std::optional<Kind> kind_from(std::string_view name) {
+    for (int k = 0; k < 4; ++k)
+        if (name == kKindNames[k]) return static_cast<Kind>(k);
+    return std::nullopt;
+}
+
+Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& a, const std::string& device,
+                    const est::DerivativeOptions& derivative) {
+    Figure f;
+    f.x_label = "tilt angle theta (deg)";
+    const auto* sine = ok_estimate(a, est::kSineFit);
+    switch (kind) {
+        case Kind::fit: {
+            f.title = device + ": output against tilt angle";
+            f.subtitle = e_text(sine, "sine_fit");
+            f.y_label = "output (V)";
+            std::string basis;
+            auto sigma = point_sigma_v(s, sine, basis);
+            Series pts{"points (" + basis + ")", s.angle_deg, s.output_v, std::move(sigma), false, "#1f5fa8"};
+            f.series.push_back(std::move(pts));
+            if (sine) {
+                const auto m = fitted(s, *sine);
+                Series curve{"V = A + B sin(theta + E)", {}, {}, {}, true, "#e67e22"};
+                const int n = 400;
+                for (int i = 0; i <= n; ++i) {
+                    const double x = s.angle_deg.front() + (s.angle_deg.back() - s.angle_deg.front()) * i / n;
+                    curve.x.push_back(x);
+                    curve.y.push_back(est::model_output_v(m, x));
+                }
+                f.series.push_back(std::move(curve));
+            }
+            break;
+        }
+        case Kind::residuals: {
+            f.title = device + ": residuals of the sine fit";
+            f.y_label = "residual (mV)";
+            f.y_zero_line = 0.0;
+            if (!sine) {
+                f.subtitle = "sine_fit: no estimate, no residuals";
+                break;
+            }
+            const auto m = fitted(s, *sine);
+            std::string basis;
+            const auto sigma = point_sigma_v(s, sine, basis);
+            Series r{"V - fit (" + basis + ")", {}, {}, {}, false, "#1f5fa8"};
+            double ss = 0;
+            for (std::size_t i = 0; i < s.size(); ++i) {
+                const double d = (s.output_v[i] - est::model_output_v(m, s.angle_deg[i])) * 1e3;
+                r.x.push_back(s.angle_deg[i]);
+                r.y.push_back(d);
+                if (i < sigma.size()) r.y_err.push_back(sigma[i] * 1e3);
+                ss += d * d;
+            }
+            f.subtitle = strformat("rms %.3f mV over %zu points; %s", std::sqrt(ss / std::max<std::size_t>(1, s.size())), s.size(),
+                                   e_text(sine, "sine_fit").c_str());
+            f.series.push_back(std::move(r));
+            break;
+        }
+        case Kind::derivative:
+        case Kind::reciprocal: {
+            const auto d = est::derivative_series(s, derivative);
+            const bool recip = kind == Kind::reciprocal;
+            const auto* method = ok_estimate(a, recip ? est::kReciprocalDifferential : est::kDifferential);
+            f.title = device + (recip ? ": reciprocal of the derivative, (dV/dtheta)^-1" : ": derivative dV/dtheta");
+            f.subtitle = e_text(method, recip ? est::kReciprocalDifferential : est::kDifferential) +
+                         strformat("; Savitzky-Golay window %.1f deg", derivative.window_deg);
+            f.y_label = recip ? "(dV/dtheta)^-1 (deg/mV)" : "dV/dtheta (mV/deg)";
+            f.y_zero_line = 0.0;
+            Series line{recip ? "(dV/dtheta)^-1" : "dV/dtheta", d.angle_deg, {}, {}, true, "#1f5fa8"};
+            std::vector<double> mags;
+            line.x.clear();
+            for (std::size_t i = 0; i < d.angle_deg.size(); ++i) {
+                const double mv = d.dv_v_per_deg[i] * 1e3;
+                // The reciprocal's pole: dV/dtheta changes sign, the line breaks there.
+                if (recip && i > 0 && (mv > 0) != (d.dv_v_per_deg[i - 1] > 0)) {
+                    line.x.push_back(NAN);
+                    line.y.push_back(NAN);
+                }
+                line.x.push_back(d.angle_deg[i]);
+                line.y.push_back(recip ? 1.0 / mv : mv);
+                if (recip && std::isfinite(1.0 / mv)) mags.push_back(std::fabs(1.0 / mv));
+            }
+            if (recip && !mags.empty()) {
+                // The poles go to infinity: clip at 10x the median magnitude.
+                std::nth_element(mags.begin(), mags.begin() + mags.size() / 2, mags.end());
+                const double lim = 10.0 * mags[mags.size() / 2];
+                f.y_min = -lim;
+                f.y_max = lim;
+            }
+            f.series.push_back(std::move(line));
+            mark_positions(f, method, recip ? "asymptote" : "zero crossing");
+            break;
+        }
+    }
+    return f;
+}
+
+}  // namespace tiltbench::plot

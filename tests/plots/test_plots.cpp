@@ -1,0 +1,168 @@
+// The SVG figures: well-formed (checked by xmllint, a real XML parser), one
+// mark per point, the sine fit's own curve, the derivative method's own
+// zero crossing, the reciprocal's pole left open; a 2001-point sweep under
+// 200 KB.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <string>
+
+#include "synth.hpp"
+#include "temp_dir.hpp"
+#include "tiltbench/estimators/differential.hpp"
+#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/plots/plot.hpp"
+
+using namespace tiltbench;
+
+namespace {
+
+std::size_t count(const std::string& s, const std::string& what) {
+    std::size_t n = 0;
+    for (auto p = s.find(what); p != std::string::npos; p = s.find(what, p + 1)) ++n;
+    return n;
+}
+
+// xmllint's verdict on the text, or the reason it could not be asked.
+std::string xml_problems(const std::string& svg) {
+    testing_support::TempDir dir("tiltbench-plot");
+    const auto path = (dir.path() / "p.svg").string();
+    std::ofstream(path) << svg;
+    if (std::system("command -v xmllint >/dev/null 2>&1") != 0) return "xmllint is not installed (apt-get install libxml2-utils)";
+    const std::string cmd = "xmllint --noout '" + path + "' 2>&1";
+    std::string out;
+    if (FILE* p = popen(cmd.c_str(), "r")) {
+        char buf[512];
+        while (std::fgets(buf, sizeof buf, p)) out += buf;
+        if (pclose(p) != 0 && out.empty()) out = "xmllint failed";
+    }
+    return out;
+}
+
+est::Sweep paper(double e_deg, double step_deg = 1.0, std::uint64_t seed = 3) {
+    return synth::prepared(synth::synth_channel(synth::paper_sensor(e_deg), -110, 90, step_deg, 0.002, seed));
+}
+
+// A paper sweep, its analysis and sine_fit's model V = A + B sin(θ + E).
+struct Analysed {
+    est::Sweep sweep = paper(0.42);
+    est::ChannelAnalysis analysis = est::analyze_channel(sweep);
+    const est::Estimate* sine = analysis.find(est::kSineFit);
+    est::SensorModel model() const {
+        return {*sine->offset_v, *sine->sensitivity_v_per_g, sine->misalignment_deg, 0.0, 0.0, 0.0};
+    }
+};
+
+}  // namespace
+
+TEST(Svg, EveryPointIsOneMarkAndTextIsEscaped) {
+    plot::Figure f;
+    f.title = "MA<7> & \"co\"";
+    f.x_label = "tilt angle (deg)";
+    f.y_label = "output (V)";
+    plot::Series s{"", {0, 1, 2, 3, NAN, 5}, {1, 2, 3, 4, 5, NAN}, {}, false, "#000"};
+    f.series.push_back(s);
+    const auto svg = plot::render_svg(f);
+    EXPECT_EQ(count(svg, "<circle"), 4u);  // the two non-finite points are left out; no legend without labels
+    EXPECT_NE(svg.find("MA&lt;7&gt; &amp; &quot;co&quot;"), std::string::npos);
+    EXPECT_EQ(svg.find("MA<7>"), std::string::npos);
+    EXPECT_EQ(xml_problems(svg), "");
+}
+
+TEST(Svg, ANonFiniteValueBreaksALine) {
+    plot::Figure f;
+    f.series.push_back({"line", {0, 1, 2, NAN, 4, 5}, {0, 1, 2, NAN, 1, 0}, {}, true, "#000"});
+    const auto svg = plot::render_svg(f);
+    EXPECT_EQ(count(svg, "<polyline"), 2u);
+    EXPECT_EQ(xml_problems(svg), "");
+}
+
+// The fit: every point with its ±1σ, and a curve that is sine_fit's
+// V = A + B sin(θ + E); the title names the device and the subtitle its E.
+TEST(SweepFigures, TheFitDrawsThePointsAndTheSineFitsOwnCurve) {
+    const Analysed x;
+    const auto& s = x.sweep;
+    const auto* sine = x.sine;
+    ASSERT_TRUE(sine && sine->ok());
+    const auto f = plot::sweep_figure(plot::Kind::fit, s, x.analysis, "MA6-001");
+    ASSERT_EQ(f.series.size(), 2u);
+    EXPECT_EQ(f.series[0].x.size(), s.size());
+    EXPECT_EQ(f.series[0].y_err.size(), s.size());
+    const auto m = x.model();
+    const auto& curve = f.series[1];
+    ASSERT_TRUE(curve.line);
+    for (std::size_t i = 0; i < curve.x.size(); i += 37) EXPECT_NEAR(curve.y[i], est::model_output_v(m, curve.x[i]), 1e-12);
+    EXPECT_NE(f.title.find("MA6-001"), std::string::npos);
+    EXPECT_NE(f.subtitle.find(strformat("E = %+.4f deg, u(E) = %.4f deg", sine->misalignment_deg, sine->uncertainty_deg)),
+              std::string::npos)
+        << f.subtitle;
+    const auto svg = plot::render_svg(f);
+    EXPECT_EQ(count(svg, "<circle"), s.size() + 1);  // the points and the legend's mark
+    EXPECT_EQ(xml_problems(svg), "");
+}
+
+// The derivative: the line is the method's own dV/dθ, and the marker sits
+// where the method found the extremum, on the line's zero crossing.
+TEST(SweepFigures, TheDerivativeMarksTheZeroCrossingTheMethodFound) {
+    const auto s = paper(0.42);
+    const auto a = est::analyze_channel(s);
+    const auto* d = a.find(est::kDifferential);
+    ASSERT_TRUE(d && d->ok());
+    const auto f = plot::sweep_figure(plot::Kind::derivative, s, a, "MA6-001");
+    ASSERT_FALSE(f.markers.empty());
+    double found = NAN;
+    for (const auto& p : d->positions)
+        if (p.ok && p.feature == "extremum") found = p.found_deg;
+    EXPECT_EQ(f.markers[0].x, found);
+    const auto& line = f.series.at(0);
+    bool crossed = false;
+    for (std::size_t i = 1; i < line.x.size(); ++i)
+        if ((line.y[i - 1] < 0) != (line.y[i] < 0)) crossed = crossed || std::fabs(line.x[i] - found) <= 1.0;
+    EXPECT_TRUE(crossed) << "no zero crossing of dV/dtheta within 1 deg of " << found;
+    EXPECT_EQ(xml_problems(plot::render_svg(f)), "");
+}
+
+// The reciprocal goes through a pole where dV/dθ changes sign: the line is
+// broken there, the range clipped, and the method's result is in the subtitle.
+TEST(SweepFigures, TheReciprocalIsBrokenAtItsPole) {
+    const auto s = paper(0.42);
+    const auto a = est::analyze_channel(s);
+    const auto f = plot::sweep_figure(plot::Kind::reciprocal, s, a, "MA6-001");
+    const auto& y = f.series.at(0).y;
+    EXPECT_GE(std::count_if(y.begin(), y.end(), [](double v) { return std::isnan(v); }), 1);
+    ASSERT_TRUE(f.y_max && f.y_min);
+    EXPECT_NE(f.subtitle.find("reciprocal_differential"), std::string::npos);
+    const auto svg = plot::render_svg(f);
+    EXPECT_GE(count(svg, "<polyline"), 2u);
+    EXPECT_EQ(xml_problems(svg), "");
+}
+
+// Residuals: V − fit of every point, with the residual scatter as ±1σ when
+// the sweep is not weighted; the names of the kinds round-trip.
+TEST(SweepFigures, ResidualsAreThePointsLessTheFit) {
+    const Analysed x;
+    const auto& s = x.sweep;
+    const auto f = plot::sweep_figure(plot::Kind::residuals, s, x.analysis, "MA6-001");
+    const auto m = x.model();
+    ASSERT_EQ(f.series.at(0).y.size(), s.size());
+    for (std::size_t i = 0; i < s.size(); i += 17)
+        EXPECT_NEAR(f.series[0].y[i], (s.output_v[i] - est::model_output_v(m, s.angle_deg[i])) * 1e3, 1e-9);
+    EXPECT_NEAR(f.series[0].y_err.at(0), x.sine->fit->residual_sigma_v * 1e3, 1e-12);
+    for (const char* k : plot::kKindNames) EXPECT_EQ(plot::kKindNames[static_cast<int>(*plot::kind_from(k))], std::string(k));
+    EXPECT_FALSE(plot::kind_from("pie"));
+}
+
+// A 2001-point sweep (0.1 deg steps): every figure under 200 KB.
+TEST(SweepFigures, A2001PointSweepStaysUnder200KB) {
+    const auto s = paper(0.42, 0.1);
+    ASSERT_EQ(s.size(), 2001u);
+    const auto a = est::analyze_channel(s);
+    for (const char* k : plot::kKindNames) {
+        const auto svg = plot::render_svg(plot::sweep_figure(*plot::kind_from(k), s, a, "MA6-001"));
+        std::printf("%s of 2001 points: %zu bytes\n", k, svg.size());
+        EXPECT_LT(svg.size(), 200u * 1024u) << k;
+    }
+}
