@@ -269,7 +269,7 @@ DerivativeSeries derivative_series(const Sweep& s, const DerivativeOptions& o) {
     const double half = 0.5 * o.window_deg;
     const std::size_t n = s.size();
     std::vector<double> w(n);
-    std::size_t lo = 0, hi = 0;
+    std::size_t lo = 0, hi = 0, prev_i = 0, prev_lo = 0, prev_len = 0;  // the window whose weights w holds
     for (std::size_t i = 0; i < n; ++i) {
         if (s.angle_deg[i] - half < s.angle_deg.front() - kWindowEdgeTolDeg ||
             s.angle_deg[i] + half > s.angle_deg.back() + kWindowEdgeTolDeg)
@@ -279,7 +279,15 @@ DerivativeSeries derivative_series(const Sweep& s, const DerivativeOptions& o) {
         while (hi + 1 < n && s.angle_deg[hi + 1] <= s.angle_deg[i] + half + kWindowEdgeTolDeg) ++hi;
         const std::size_t len = hi - lo + 1;
         if (static_cast<int>(len) < std::max(o.min_window_points, o.polynomial_order + 2)) continue;
-        sg_weights(s, i, lo, hi, o.polynomial_order, 1, w.data());
+        // Where the window's spacing repeats the last one's (uniform steps), so do its weights.
+        bool same = prev_len == len;
+        const double tol = kSameSpacingRelative * (s.angle_deg[hi] - s.angle_deg[lo]);
+        for (std::size_t k = 0; same && k < len; ++k)
+            same = std::fabs((s.angle_deg[lo + k] - s.angle_deg[i]) - (s.angle_deg[prev_lo + k] - s.angle_deg[prev_i])) <= tol;
+        if (!same) sg_weights(s, i, lo, hi, o.polynomial_order, 1, w.data());
+        prev_i = i;
+        prev_lo = lo;
+        prev_len = len;
         double d = 0.0;
         for (std::size_t j = lo; j <= hi; ++j) d += w[j - lo] * s.output_v[j];
         out.angle_deg.push_back(s.angle_deg[i]);

@@ -166,3 +166,29 @@ TEST(SweepFigures, A2001PointSweepStaysUnder200KB) {
         EXPECT_LT(svg.size(), 200u * 1024u) << k;
     }
 }
+
+// The derivative series is the method's own Savitzky–Golay derivative: on a
+// noiseless sine, B cos(θ + E) in V/deg, to the window's polynomial error,
+// on uniform steps (weights shared) and on uneven ones (each its own).
+TEST(DerivativeSeries, IsTheSlopeOfTheSineOnUniformAndUnevenSteps) {
+    for (const bool uneven : {false, true}) {
+        auto c = synth::synth_channel(synth::paper_sensor(0.42), -110, 90, 0.5, 0.0);
+        if (uneven)
+            for (std::size_t i = 1; i + 1 < c.angle_deg.size(); i += 3) {
+                c.angle_deg[i] += 0.17;
+                c.output_v[i] = est::model_output_v(synth::paper_sensor(0.42), c.angle_deg[i]);
+            }
+        const auto s = synth::prepared(c);
+        const auto d = est::derivative_series(s, {});
+        ASSERT_GT(d.angle_deg.size(), 300u);
+        EXPECT_GE(d.angle_deg.front(), -100.0 - 1e-9);  // a whole 20 deg window around every sample
+        EXPECT_LE(d.angle_deg.back(), 80.0 + 1e-9);
+        double worst = 0;
+        for (std::size_t i = 0; i < d.angle_deg.size(); ++i) {
+            const double truth = 0.1 * std::cos((d.angle_deg[i] + 0.42) * M_PI / 180.0) * M_PI / 180.0;  // B = 0.1 V/g
+            worst = std::max(worst, std::fabs(d.dv_v_per_deg[i] - truth));
+        }
+        // A quadratic over ±10 deg of a sine: relative error ~ (10 deg)²/10 in rad² ≈ 0.3 %.
+        EXPECT_LT(worst, 0.005 * 0.1 * M_PI / 180.0) << (uneven ? "uneven" : "uniform");
+    }
+}
