@@ -306,6 +306,10 @@ struct Api::Impl final : drv::PromptListener {
                         listeners.end());
     }
 
+    // The campaign runner first, while everything it reaches (the event
+    // backlog its prompts go to, the server's clients) is still alive.
+    ~Impl() override { campaigns.stop(); }
+
     // The route for a request's head, or the answer that refuses it before its body is read.
     http::Admission admit(http::Request& rq);
 
