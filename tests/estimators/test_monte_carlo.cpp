@@ -267,7 +267,8 @@ TEST(MonteCarlo, DevicesSweptTogetherShareTheAnglePartTheirFitsReport) {
                 c1.output_v.push_back(est::model_output_v(m1, a) + kNoiseV * z(rng));
                 c2.output_v.push_back(est::model_output_v(m2, a) + kNoiseV * z(rng));
             }
-            const auto bare = est::analyze_channel(prepared(c1), {}).find(method);
+            const auto bare_analysis = est::analyze_channel(prepared(c1), {});  // alive while `bare` points into it
+            const auto* bare = bare_analysis.find(method);
             without += bare->ok() && bare->fit && !bare->fit->angle_uncertainty_deg;
             c1.angle_std_deg.assign(c1.angle_deg.size(), kAngleSigmaDeg);
             c2.angle_std_deg.assign(c2.angle_deg.size(), kAngleSigmaDeg);
