@@ -38,6 +38,7 @@ add_subdirectory(drivers)      # tiltbench_drivers: sim, Modbus RTU/TCP, HID, op
 add_subdirectory(db)           # tiltbench_db: the SQLite store
 add_subdirectory(config)       # tiltbench_config: JSON -> types, validation
 add_subdirectory(plots)        # tiltbench_plots: SVG figures of sweeps, lots, devices
+add_subdirectory(web)          # tiltbench_web: the station web page, compiled in
 add_subdirectory(daemon)       # tiltbench_daemon + the tiltbench CLI
 
 if(TILTBENCH_TESTS)

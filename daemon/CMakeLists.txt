@@ -17,6 +17,7 @@ add_library(tiltbench_daemon STATIC
   api/api.cpp
   api/requests.cpp
   api/mappers.cpp
+  api/certificate.cpp
   api/server.cpp
   api/json_writer.cpp
   analysis/csv.cpp
@@ -24,6 +25,7 @@ add_library(tiltbench_daemon STATIC
   cli/remote.cpp
   cli/follow.cpp
   cli/campaign.cpp
+  cli/spawn.cpp
   engine/engine.cpp
   engine/analyse.cpp
   engine/campaign.cpp
@@ -32,7 +34,7 @@ add_library(tiltbench_daemon STATIC
 add_dependencies(tiltbench_daemon tiltbench_build_info)
 target_include_directories(tiltbench_daemon PUBLIC include)
 target_link_libraries(tiltbench_daemon
-  PUBLIC tiltbench_estimators tiltbench_plots tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads
+  PUBLIC tiltbench_estimators tiltbench_plots tiltbench_web tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE PkgConfig::HTTPLIB Boost::headers spdlog::spdlog)
 
 add_executable(tiltbench cli/main.cpp)

@@ -33,6 +33,9 @@
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/drivers/prompt.hpp"
 #include "tiltbench/plots/plot.hpp"
+#include "tiltbench/web/assets.hpp"
+#include "certificate.hpp"
+#include "tiltbench/daemon/build_info.hpp"
 
 namespace tiltbench::daemon {
 
@@ -795,18 +798,201 @@ struct Api::Impl final : drv::PromptListener {
             for (const auto& s : sweeps) have += (have.empty() ? "" : ", ") + s.serial;
             return error(404, "not_found", "run " + std::to_string(id) + " has no device '" + *device + "'; it has " + have);
         }
-        double phase = 0.0;
-        for (const auto& d : station.duts)
-            if (d.slot == chosen->channel) phase = d.nominal_phase_deg;
-        const auto prepared = est::prepare_sweep(channel_from_points(pts, phase));
-        if (!prepared.sweep)
-            return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " cannot be drawn yet: " + prepared.error.message);
-        const auto analysis = est::analyze_channel(*prepared.sweep);
+        std::string why;
+        auto svg = sweep_svg(*kind, *chosen, pts, why);
+        if (!svg) return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " cannot be drawn yet: " + why);
         http::Response res;
         res.content_type = "image/svg+xml";
-        res.body = plot::render_svg(plot::sweep_figure(*kind, *prepared.sweep, analysis,
-                                                       chosen->serial + ", run " + std::to_string(id) + " at " +
-                                                           std::to_string(chosen->orientation_deg) + " deg"));
+        res.body = std::move(*svg);
+        return res;
+    }
+
+    // A figure of a stored sweep: its points analysed again as the engine analysed them.
+    std::optional<std::string> sweep_svg(plot::Kind kind, const db::SweepRow& sweep, const std::vector<db::PointRow>& pts,
+                                         std::string& why) const {
+        double phase = 0.0;
+        for (const auto& d : station.duts)
+            if (d.slot == sweep.channel) phase = d.nominal_phase_deg;
+        const auto prepared = est::prepare_sweep(channel_from_points(pts, phase));
+        if (!prepared.sweep) {
+            why = prepared.error.message;
+            return std::nullopt;
+        }
+        const auto analysis = est::analyze_channel(*prepared.sweep);
+        return plot::render_svg(plot::sweep_figure(kind, *prepared.sweep, analysis,
+                                                   sweep.serial + ", run " + std::to_string(sweep.run_id) + " at " +
+                                                       std::to_string(sweep.orientation_deg) + " deg"));
+    }
+
+    // GET /devices/{serial}/certificate[?sweep=ID]: the sweep asked for, else the
+    // device's latest completed one.
+    http::Response certificate(const http::Request& rq) {
+        const std::string& serial = rq.captures.at(0);
+        std::optional<std::int64_t> asked;
+        if (const auto v = rq.param("sweep")) {
+            const auto n = requests::id_of(*v);
+            if (!n || *n < 1) return error(400, "bad_request", "sweep must be a sweep id, a whole number from 1");
+            asked = *n;
+        }
+        CertificateInput in;
+        std::vector<db::PointRow> pts;
+        bool found = false;
+        {
+            auto store = readers.lease();
+            store->read_transaction("read the certificate of " + serial, [&] {
+                for (const auto& h : store->device_history(serial, {requests::kMaxPageOffset, 0})) {  // newest first
+                    if (asked ? h.sweep.id != *asked : h.sweep.status != db::SweepStatus::completed) continue;
+                    in.sweep = h.sweep;
+                    found = true;
+                    break;
+                }
+                if (!found) return;
+                in.estimates = mappers::in_paper_order(store->estimates(in.sweep.id));  // with their results (budgets, dof)
+                in.verdict = store->verdict(in.sweep.id);
+                in.run = store->run(in.sweep.run_id);
+                if (in.sweep.partner_sweep_id) in.partner = store->sweep(*in.sweep.partner_sweep_id);
+                pts = store->points(in.sweep.id);
+            });
+        }
+        if (!found)
+            return error(404, "not_found",
+                         asked ? "device '" + serial + "' has no sweep " + std::to_string(*asked)
+                               : "device '" + serial + "' has no completed sweep to certify");
+        std::string why;
+        in.fit_svg = sweep_svg(plot::Kind::fit, in.sweep, pts, why).value_or("");
+        in.issued_utc = db::utc_now();
+        in.software_version = version;
+        in.git_commit = tiltbench::git_commit();
+        http::Response res;
+        res.content_type = "text/html; charset=utf-8";
+        res.body = certificate_html(in);
+        res.headers.emplace_back("Content-Security-Policy", kCertificatePolicy);
+        res.headers.emplace_back("X-Content-Type-Options", "nosniff");
+        return res;
+    }
+
+    static http::Response svg_reply(const plot::Figure& figure) {
+        http::Response res;
+        res.content_type = "image/svg+xml";
+        res.body = plot::render_svg(figure);
+        return res;
+    }
+
+    // The estimator a records figure draws: ?estimator (checked as the lot
+    // statistics check it), else `fallback`.
+    static std::optional<http::Response> figure_estimator(const http::Request& rq, std::string& estimator, std::string fallback) {
+        const auto q = requests::lot_query(rq.param);
+        if (!q.value) return error(400, q.code, q.error);
+        estimator = rq.param("estimator") ? q.value->estimators.front() : std::move(fallback);
+        return std::nullopt;
+    }
+
+    http::Response lot_histogram(const http::Request& rq) {
+        const std::string& name = rq.captures.at(0);
+        std::string estimator;
+        if (auto bad = figure_estimator(rq, estimator, "")) return *bad;
+        db::LotStatistics stats;
+        std::vector<db::LotDeviceRow> rows;
+        {
+            auto store = readers.lease();
+            store->read_transaction("read lot " + name, [&] {
+                std::vector<std::string> all(std::begin(est::kResultNames), std::end(est::kResultNames));
+                stats = store->lot_statistics(name, all);
+                if (estimator.empty()) estimator = stats.judging_estimator.empty() ? est::kSineFit : stats.judging_estimator;
+                rows = store->lot_devices(name, estimator);
+            });
+        }
+        const db::EstimatorStatistics* es = nullptr;
+        for (const auto& e : stats.estimators)
+            if (e.estimator == estimator) es = &e;
+        const bool judging = estimator == stats.judging_estimator;
+        std::vector<plot::LotValue> values;
+        for (const auto& r : rows) {
+            if (!r.misalignment_deg) continue;
+            plot::LotValue v{r.serial, *r.misalignment_deg, false, false};
+            if (es)
+                for (const auto& o : es->outliers) v.outlier = v.outlier || o.serial == r.serial;
+            if (judging)
+                for (const auto& f : stats.failures) v.fails = v.fails || f.serial == r.serial;
+            values.push_back(std::move(v));
+        }
+        return svg_reply(plot::lot_histogram(name, estimator, values, judging ? stats.limit_deg : std::nullopt));
+    }
+
+    http::Response device_history_plot(const http::Request& rq) {
+        const std::string& serial = rq.captures.at(0);
+        std::vector<db::HistoryEntry> rows;
+        {
+            auto store = readers.lease();
+            rows = store->device_history(serial, {requests::kMaxPageOffset, 0});
+        }
+        if (rows.empty()) return error(404, "not_found", "no device '" + serial + "' has been swept");
+        // The judging estimator of its latest judged sweep, sine_fit if none.
+        std::string fallback = est::kSineFit;
+        std::optional<double> limit;
+        for (const auto& h : rows)  // newest first
+            if (h.verdict) {
+                fallback = h.verdict->estimator;
+                limit = h.verdict->limit_deg;
+                break;
+            }
+        std::string estimator;
+        if (auto bad = figure_estimator(rq, estimator, fallback)) return *bad;
+        std::vector<plot::HistoryValue> values;
+        for (auto it = rows.rbegin(); it != rows.rend(); ++it)
+            for (const auto& e : it->estimates)
+                if (e.estimator == estimator && e.ok && e.misalignment_deg && e.uncertainty_deg) {
+                    std::optional<bool> pass;
+                    if (it->verdict && it->verdict->estimator == estimator) pass = it->verdict->pass;
+                    values.push_back({it->sweep.started_utc, it->sweep.lot, it->sweep.run_id, it->sweep.orientation_deg,
+                                      *e.misalignment_deg, *e.uncertainty_deg, pass});
+                }
+        return svg_reply(plot::device_history_figure(serial, estimator, values, estimator == fallback ? limit : std::nullopt));
+    }
+
+    http::Response part_trend_plot(const http::Request& rq) {
+        const auto f = requests::lot_filter(rq.param);  // since/until
+        if (!f.value) return error(400, f.code, f.error);
+        const std::string& part = rq.captures.at(0);
+        std::vector<db::LotTrend> trend;
+        {
+            auto store = readers.lease();
+            trend = store->part_trend(part, f.value->range);
+        }
+        std::vector<plot::TrendValue> values;
+        std::string estimator = est::kSineFit;
+        for (const auto& t : trend) {
+            values.push_back({t.lot, t.first_utc, t.mean_deg, t.stddev_deg, t.yield, t.devices});
+            if (!t.estimator.empty()) estimator = t.estimator;
+        }
+        const auto* limit = station.limit(part);
+        return svg_reply(plot::part_trend_figure(part, estimator, values,
+                                                 limit ? std::optional<double>(limit->max_abs_misalignment_deg) : std::nullopt));
+    }
+
+    // ---- the web page: one document for every page path, its assets ----------
+
+    static void page_headers(http::Response& res) {
+        res.headers.emplace_back("Content-Security-Policy", std::string(web::kContentSecurityPolicy));
+        res.headers.emplace_back("X-Content-Type-Options", "nosniff");
+        res.headers.emplace_back("Referrer-Policy", "no-referrer");
+        res.headers.emplace_back("Cache-Control", "no-cache");
+    }
+    http::Response web_page(const http::Request&) {
+        const auto& doc = web::page();
+        http::Response res;
+        res.content_type = std::string(doc.content_type);
+        res.body = std::string(doc.body);
+        page_headers(res);
+        return res;
+    }
+    http::Response web_asset(const http::Request& rq) {
+        const auto* a = rq.captures.at(0) == "index.html" ? nullptr : web::find_asset(rq.captures.at(0));
+        if (!a) return error(404, "not_found", "no asset '" + rq.captures.at(0) + "'");
+        http::Response res;
+        res.content_type = std::string(a->content_type);
+        res.body = std::string(a->body);
+        page_headers(res);
         return res;
     }
 
@@ -1027,6 +1213,13 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
     {"GET", "/api/v1/devices/{serial}/vector", Access::read, Run::pool, &Impl::device_vector,
      "The misalignment vector (E_x, E_y), its magnitude and direction with their covariance, from the device's latest "
      "consistent reversal pairs at 0/180 and 90/270 deg"},
+    {"GET", "/api/v1/devices/{serial}/plots/history.svg", Access::read, Run::pool, &Impl::device_history_plot,
+     "A device's E with +-1 u over its sweeps in time order, coloured by verdict, the spec limits; ?estimator (default "
+     "the one its latest verdict judged by)"},
+    {"GET", "/api/v1/devices/{serial}/certificate", Access::read, Run::pool, &Impl::certificate,
+     "A device's certificate as HTML that prints on A4: record, instruments and their calibration, every estimate with "
+     "U = k u (GUM), reversal and fixture offset, the verdict and its rule, the fit; ?sweep=ID (default its latest "
+     "completed sweep)"},
     {"GET", "/api/v1/devices/{serial}/history.csv", Access::read, Run::pool, &Impl::device_history_csv,
      "A device's history as CSV: E, u(E), A, B, verdict per sweep"},
     {"GET", "/api/v1/lots", Access::read, Run::pool, &Impl::lots,
@@ -1036,9 +1229,15 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
      "?estimator, z, since, until"},
     {"GET", "/api/v1/lots/{lot}/devices.csv", Access::read, Run::pool, &Impl::lot_devices_csv,
      "A lot's export: one row per device (its latest completed sweep): E, u(E), A, B, verdict, time, operator, station"},
+    {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", Access::read, Run::pool, &Impl::lot_histogram,
+     "A histogram of the lot's E (each device's latest completed sweep), the spec limits, the outliers named; "
+     "?estimator (default the judging one)"},
     {"GET", "/api/v1/lots/{lot}/devices.json", Access::read, Run::pool, &Impl::lot_devices_json, "The same as JSON"},
     {"GET", "/api/v1/parts/{part}/lots", Access::read, Run::pool, &Impl::part_lots,
      "A part's lots in time order with mean, sd, yield and Cpk of the judging estimator: a control chart"},
+    {"GET", "/api/v1/parts/{part}/plots/trend.svg", Access::read, Run::pool, &Impl::part_trend_plot,
+     "A control chart of a part: each lot's mean E +- sd in time order, its yield above, the centre line and spec limits; "
+     "?since, until"},
     {"GET", "/api/v1/audit", Access::read, Run::pool, &Impl::audit,
      "The audit log, newest first: every state-changing request, its client, outcome and reason; ?since, until, run, "
      "before, limit"},
@@ -1046,6 +1245,13 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
      "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog "
      "after it (503 beyond api.max_event_clients)"},
     {"GET", "/api/v1/openapi.json", Access::open, Run::loop, &Impl::openapi, "This document"},
+    // The station web page (not JSON): its data comes from the routes above, with the token when they need it.
+    {"GET", "/", Access::open, Run::loop, &Impl::web_page, "The station web page: state, drivers, start a sweep, prompts, results"},
+    {"GET", "/runs/{id}", Access::open, Run::loop, &Impl::web_page, "The web page of a run"},
+    {"GET", "/devices/{serial}", Access::open, Run::loop, &Impl::web_page, "The web page of a device"},
+    {"GET", "/lots/{lot}", Access::open, Run::loop, &Impl::web_page, "The web page of a lot"},
+    {"GET", "/parts/{part}", Access::open, Run::loop, &Impl::web_page, "The web page of a part"},
+    {"GET", "/assets/{name}", Access::open, Run::loop, &Impl::web_asset, "The web page's script and style"},
 };
 
 http::Admission Api::Impl::admit(http::Request& rq) {

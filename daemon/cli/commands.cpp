@@ -1,5 +1,3 @@
-#include <spawn.h>
-#include <sys/wait.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -16,12 +14,12 @@
 
 #include "tiltbench/config/stackup.hpp"
 #include "tiltbench/daemon/commands.hpp"
+#include "spawn.hpp"
 #include <cstdlib>
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/plan.hpp"
 #include "tiltbench/plots/plot.hpp"
 
-extern char** environ;
 
 namespace tiltbench::daemon {
 
@@ -104,7 +102,7 @@ int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err) {
     }
     const auto& ch = outcome.report->channels.front();
     const auto svg = plot::render_svg(plot::sweep_figure(*kind, ch.sweep, ch.analysis, args.file + " " + ch.column,
-                                                         args.request.suite.derivative));
+                                                         args.request.suite));
     const std::string svg_path = args.png ? args.output + ".svg" : args.output;
     if (!args.png && (args.output.empty() || args.output == "-")) {
         out << svg;
@@ -123,17 +121,10 @@ int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err) {
         return kExitOk;
     }
     // PNG: librsvg's rsvg-convert (Debian librsvg2-bin), where it is installed; no shell between.
-    std::string a0 = "rsvg-convert", a1 = "--format=png", a2 = "--output", a3 = args.output, a4 = svg_path;
-    char* argv[] = {a0.data(), a1.data(), a2.data(), a3.data(), a4.data(), nullptr};
-    pid_t pid = 0;
-    if (const int e = posix_spawnp(&pid, "rsvg-convert", nullptr, nullptr, argv, environ); e != 0) {
-        err << "tiltbench plot: --png needs rsvg-convert (apt-get install librsvg2-bin): " << std::strerror(e) << "; the SVG is in "
-            << svg_path << "\n";
-        return kExitBadInput;
-    }
-    int status = 0;
-    if (waitpid(pid, &status, 0) != pid || !WIFEXITED(status) || WEXITSTATUS(status) != 0) {
-        err << "tiltbench plot: rsvg-convert could not render " << svg_path << " to " << args.output << "\n";
+    std::string why;
+    if (run_program({"rsvg-convert", "--format=png", "--output", args.output, svg_path}, why) != 0) {
+        err << "tiltbench plot: --png renders through rsvg-convert (apt-get install librsvg2-bin), which failed: " << why
+            << "; the SVG is in " << svg_path << "\n";
         return kExitBadInput;
     }
     std::remove(svg_path.c_str());

@@ -220,6 +220,13 @@ int main(int argc, char** argv) {
         "vector", "The misalignment vector (E_x, E_y), magnitude and direction, from the device's reversal pairs at 0/180 and 90/270 deg");
     remote_options(vector);
     vector->add_option("serial", rem.serial, "Serial")->required();
+    auto* cert = app.add_subcommand("certificate", "A device's certificate (HTML that prints on A4, or PDF): record, "
+                                                   "instruments, every estimate with U = k u, verdict and rule, the fit");
+    remote_options(cert);
+    cert->add_option("serial", rem.serial, "Serial")->required();
+    cert->add_option("-o,--output", rem.output, "Output file")->required();
+    cert->add_option("--sweep", rem.id, "This sweep of the device (default its latest completed one)")->check(CLI::PositiveNumber);
+    cert->add_flag("--pdf", rem.pdf, "Print it to PDF through headless Chromium (Debian chromium)");
     auto* lot = app.add_subcommand("lot", "Lots");
     lot->require_subcommand(1);
     auto* lot_list = lot->add_subcommand("list", "Lots, latest activity first: part, time span, devices, yield");
@@ -332,6 +339,7 @@ int main(int argc, char** argv) {
     rem.interactive = isatty(STDIN_FILENO);
     if (*history) rem.command = "device history";
     if (*vector) rem.command = "device vector";
+    if (*cert) rem.command = "certificate";
     if (*sweep_list) rem.command = "sweep list";
     if (*device_list) rem.command = "device list";
     if (*lot_list) rem.command = "lot list";

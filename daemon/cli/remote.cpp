@@ -1,10 +1,15 @@
 // The `tiltbench` commands that talk to tiltbenchd over its REST API.
 #include <cctype>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <cmath>
 #include <cstdio>
 #include <ostream>
 
 #include "client.hpp"
+#include "spawn.hpp"
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/result.hpp"
@@ -186,6 +191,41 @@ int cmd_plan_from_station(PlanArgs plan, const RemoteArgs& a, std::ostream& out,
     return cmd_plan(plan, out, err);
 }
 
+// tiltbench certificate SERIAL -o FILE [--sweep ID] [--pdf]: the service's
+// HTML as it is, or printed to PDF by headless Chromium (Debian chromium).
+int certificate(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err) {
+    const auto path = "/api/v1/devices/" + path_segment(a.serial) + "/certificate" + query({{"sweep", count(a.id)}});
+    const auto r = c.call("GET", path);
+    if (r.exit != kRemoteOk) return r.exit;
+    const std::string html_path = a.pdf ? a.output + ".html" : a.output;
+    {
+        std::ofstream f(html_path, std::ios::binary);
+        f << r.text;
+        if (!f.flush()) {
+            err << "tiltbench certificate: cannot write " << html_path << ": " << std::strerror(errno) << "\n";
+            return kRemoteUsage;
+        }
+    }
+    if (!a.pdf) {
+        out << "wrote " << a.output << " (HTML, " << r.text.size() << " bytes)\n";
+        return kRemoteOk;
+    }
+    std::string why;
+    const auto absolute = std::filesystem::absolute(html_path).string();
+    if (run_program({"chromium", "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
+                     "--disable-component-update", "--disable-sync", "--no-pdf-header-footer", "--print-to-pdf=" + a.output,
+                     "file://" + absolute},
+                    why) != 0 ||
+        !std::filesystem::exists(a.output)) {
+        err << "tiltbench certificate: --pdf prints through headless Chromium (apt-get install chromium), which failed: "
+            << (why.empty() ? "no PDF written" : why) << "; the HTML is in " << html_path << "\n";
+        return kRemoteUsage;
+    }
+    std::remove(html_path.c_str());
+    out << "wrote " << a.output << " (PDF by headless Chromium)\n";
+    return kRemoteOk;
+}
+
 int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
     Client c(a, err);
     if (const int v = c.check_version(); v != kRemoteOk) return v;
@@ -309,6 +349,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         return emit(c.call("POST", "/api/v1/sweeps/" + std::to_string(a.id) + "/" + action),
                     [&](const json& j) { out << "run " << a.id << ": " << j.value("state", "") << "\n"; });
     }
+    if (cmd == "certificate") return certificate(c, a, out, err);
     if (cmd == "sweep points") {
         const auto r = c.call("GET", "/api/v1/sweeps/" + std::to_string(a.id) + "/points.csv");
         if (r.exit != kRemoteOk) return r.exit;

@@ -123,4 +123,20 @@ Estimate harmonic_fit(const Sweep& s, const HarmonicOptions& opt) {
     return detail::harmonic_fit(s, detail::Trig(s), opt);
 }
 
+template <int K>
+static std::vector<double> curve_k(const Sweep& s, const detail::Trig& t) {
+    const auto fit = detail::fit_harmonics<K>(s, t, s.output_v.data());
+    std::vector<double> v;
+    if (!fit.ok) return v;
+    v.reserve(s.size());
+    for (std::size_t i = 0; i < s.size(); ++i) v.push_back(fit.fitted(t, i));
+    return v;
+}
+
+std::vector<double> harmonic_fit_curve_v(const Sweep& s, const HarmonicOptions& opt) {
+    const detail::Trig t(s);
+    if (!detail::harmonic_fit(s, t, opt).ok()) return {};
+    return opt.highest_harmonic == 3 ? curve_k<7>(s, t) : curve_k<5>(s, t);
+}
+
 }  // namespace tiltbench::est

@@ -12,20 +12,6 @@ namespace tiltbench::plot {
 
 namespace {
 
-std::string escape(std::string_view s) {
-    std::string out;
-    for (char c : s) {
-        switch (c) {
-            case '&': out += "&amp;"; break;
-            case '<': out += "&lt;"; break;
-            case '>': out += "&gt;"; break;
-            case '"': out += "&quot;"; break;
-            default: out += c;
-        }
-    }
-    return out;
-}
-
 // Ticks at 1, 2 or 5 × 10^k, about `target` of them over [lo, hi].
 std::vector<double> nice_ticks(double lo, double hi, int target) {
     const double span = hi - lo;
@@ -65,6 +51,21 @@ struct Range {
 
 }  // namespace
 
+std::string xml_escape(std::string_view s) {
+    std::string out;
+    out.reserve(s.size());
+    for (char c : s) {
+        switch (c) {
+            case '&': out += "&amp;"; break;
+            case '<': out += "&lt;"; break;
+            case '>': out += "&gt;"; break;
+            case '"': out += "&quot;"; break;
+            default: out += c;
+        }
+    }
+    return out;
+}
+
 std::string render_svg(const Figure& f) {
     const double W = f.width_px, H = f.height_px;
     const double left = 92, right = 24, top = f.subtitle.empty() ? 48 : 72, bottom = 64;
@@ -76,8 +77,18 @@ std::string render_svg(const Figure& f) {
             const double e = i < s.y_err.size() && std::isfinite(s.y_err[i]) ? s.y_err[i] : 0.0;
             yr.add(s.y[i] - e);
             yr.add(s.y[i] + e);
+            if (s.bar_width > 0) {  // a bar stands on 0 and is as wide as it says
+                yr.add(0.0);
+                xr.add(s.x[i] - s.bar_width / 2);
+                xr.add(s.x[i] + s.bar_width / 2);
+            }
         }
     for (const auto& m : f.markers) xr.add(m.x);
+    for (const auto& h : f.hlines) yr.add(h.y);
+    for (const auto& c : f.x_categories) {  // half a step of room either side of the first and last
+        xr.add(c.first - 0.5);
+        xr.add(c.first + 0.5);
+    }
     if (f.y_zero_line) yr.add(*f.y_zero_line);
     xr.settle();
     if (f.y_min) yr.lo = std::max(yr.lo, *f.y_min);
@@ -102,42 +113,87 @@ std::string render_svg(const Figure& f) {
     add("<svg xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 %d %d\" width=\"%d\" height=\"%d\" "
         "font-family=\"DejaVu Sans, Helvetica, Arial, sans-serif\" role=\"img\">\n",
         f.width_px, f.height_px, f.width_px, f.height_px);
-    o += "<title>" + escape(f.title) + "</title>\n";
+    o += "<title>" + xml_escape(f.title) + "</title>\n";
     add("<rect width=\"%d\" height=\"%d\" fill=\"#ffffff\"/>\n", f.width_px, f.height_px);
     // A long title gets a smaller font, never less than 11 px: a DejaVu Sans glyph is about 0.6 em wide.
     const auto fitted_size = [&](const std::string& text, double size) {
         return std::max(11.0, std::min(size, (W - 24) / (0.6 * std::max<std::size_t>(1, text.size()))));
     };
     add("<text x=\"%.1f\" y=\"28\" text-anchor=\"middle\" font-size=\"%.1f\" font-weight=\"bold\">", W / 2, fitted_size(f.title, 20));
-    o += escape(f.title) + "</text>\n";
+    o += xml_escape(f.title) + "</text>\n";
     if (!f.subtitle.empty()) {
         add("<text x=\"%.1f\" y=\"54\" text-anchor=\"middle\" font-size=\"%.1f\">", W / 2, fitted_size(f.subtitle, 16));
-        o += escape(f.subtitle) + "</text>\n";
+        o += xml_escape(f.subtitle) + "</text>\n";
     }
     // Grid and ticks.
-    const auto xt = nice_ticks(xr.lo, xr.hi, 8), yt = nice_ticks(yr.lo, yr.hi, 6);
+    const auto xt = nice_ticks(xr.lo, xr.hi, 8);
+    auto yt = nice_ticks(yr.lo, yr.hi, 6);
+    if (f.y_counts && yt.size() > 1 && yt[1] - yt[0] < 1) {  // no 0.2 of a device
+        yt.clear();
+        for (double v = std::ceil(yr.lo); v <= yr.hi; v += 1) yt.push_back(v);
+    }
     const double xstep = xt.size() > 1 ? xt[1] - xt[0] : 1, ystep = yt.size() > 1 ? yt[1] - yt[0] : 1;
     o += "<g stroke=\"#e3e3e3\" stroke-width=\"1\">\n";
-    for (double v : xt) add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>\n", X(v), top, X(v), top + ph);
+    if (f.x_categories.empty())
+        for (double v : xt) add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>\n", X(v), top, X(v), top + ph);
     for (double v : yt) add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\"/>\n", left, Y(v), left + pw, Y(v));
     o += "</g>\n<g font-size=\"14\" fill=\"#222\">\n";
-    for (double v : xt)
-        add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">%s</text>\n", X(v), top + ph + 20, tick_text(v, xstep).c_str());
+    if (f.x_categories.empty()) {
+        for (double v : xt)
+            add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">%s</text>\n", X(v), top + ph + 20, tick_text(v, xstep).c_str());
+    } else {
+        // Every k-th category labelled so that labels do not overlap (a 14 px glyph is ~8.4 px wide), slanted when long.
+        std::size_t longest = 1;
+        for (const auto& c : f.x_categories) longest = std::max(longest, c.second.size());
+        const double slot_px = pw / static_cast<double>(f.x_categories.size());
+        const bool slant = 8.4 * static_cast<double>(longest) > slot_px;
+        const double needed_px = slant ? 18.0 : 8.4 * static_cast<double>(longest) + 8;
+        const std::size_t every = std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(needed_px / slot_px)));
+        for (std::size_t i = 0; i < f.x_categories.size(); i += every) {
+            const auto& [x, label] = f.x_categories[i];
+            if (slant)
+                add("<text transform=\"translate(%.1f %.1f) rotate(-25)\" text-anchor=\"end\" font-size=\"12\">", X(x) + 4,
+                    top + ph + 16);
+            else
+                add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">", X(x), top + ph + 20);
+            o += xml_escape(label) + "</text>\n";
+        }
+    }
     for (double v : yt)
         add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"end\" dominant-baseline=\"middle\">%s</text>\n", left - 8, Y(v),
             tick_text(v, ystep).c_str());
     o += "</g>\n";
     add("<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\" font-size=\"16\">", left + pw / 2, H - 16);
-    o += escape(f.x_label) + "</text>\n";
+    o += xml_escape(f.x_label) + "</text>\n";
     add("<text transform=\"translate(22 %.1f) rotate(-90)\" text-anchor=\"middle\" font-size=\"16\">", top + ph / 2);
-    o += escape(f.y_label) + "</text>\n";
+    o += xml_escape(f.y_label) + "</text>\n";
     // The data, clipped to the plot area.
     add("<clipPath id=\"area\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/></clipPath>\n", left, top, pw, ph);
     o += "<g clip-path=\"url(#area)\">\n";
     if (f.y_zero_line)
         add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#888\" stroke-width=\"1\"/>\n", left, Y(*f.y_zero_line),
             left + pw, Y(*f.y_zero_line));
+    for (const auto& h : f.hlines) {
+        add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\" stroke-width=\"1.5\"%s/>\n", left, Y(h.y),
+            left + pw, Y(h.y), h.color.c_str(), h.dashed ? " stroke-dasharray=\"6 4\"" : "");
+        if (!h.label.empty()) {
+            add("<text x=\"%.1f\" y=\"%.1f\" font-size=\"13\" fill=\"%s\" text-anchor=\"end\">", left + pw - 6, Y(h.y) - 5,
+                h.color.c_str());
+            o += xml_escape(h.label) + "</text>\n";
+        }
+    }
     for (const auto& s : f.series) {
+        if (s.bar_width > 0) {
+            o += "<g class=\"bars\" fill=\"" + s.color + "\" stroke=\"#ffffff\" stroke-width=\"1\">\n";
+            for (std::size_t i = 0; i < s.x.size(); ++i) {
+                if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || s.y[i] == 0) continue;
+                const double x0 = X(s.x[i] - s.bar_width / 2), x1 = X(s.x[i] + s.bar_width / 2);
+                const double y0 = Y(std::max(0.0, s.y[i])), y1 = Y(std::min(0.0, s.y[i]));
+                add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>\n", x0, y0, x1 - x0, y1 - y0);
+            }
+            o += "</g>\n";
+            continue;
+        }
         if (s.line) {  // a polyline per run of finite points: a NaN breaks the line (a pole)
             bool open = false;
             for (std::size_t i = 0; i < s.x.size(); ++i) {
@@ -167,9 +223,19 @@ std::string render_svg(const Figure& f) {
         o += "<g class=\"points\" fill=\"" + s.color + "\">\n";
         for (std::size_t i = 0; i < s.x.size(); ++i) {
             if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
-            add("<circle cx=\"%.1f\" cy=\"%.1f\" r=\"2.6\"/>\n", X(s.x[i]), Y(s.y[i]));
+            add("<circle cx=\"%.1f\" cy=\"%.1f\" r=\"%.1f\"/>\n", X(s.x[i]), Y(s.y[i]), s.point_labels.empty() ? 2.6 : 4.0);
         }
         o += "</g>\n";
+        if (!s.point_labels.empty()) {
+            o += "<g font-size=\"12\" fill=\"" + s.color + "\" text-anchor=\"middle\">\n";
+            for (std::size_t i = 0; i < s.x.size() && i < s.point_labels.size(); ++i) {
+                if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || s.point_labels[i].empty()) continue;
+                const double e = i < s.y_err.size() && std::isfinite(s.y_err[i]) ? s.y_err[i] : 0.0;
+                add("<text x=\"%.1f\" y=\"%.1f\">", X(s.x[i]), Y(s.y[i] + e) - 7);
+                o += xml_escape(s.point_labels[i]) + "</text>\n";
+            }
+            o += "</g>\n";
+        }
     }
     o += "</g>\n";
     for (const auto& m : f.markers) {
@@ -177,7 +243,7 @@ std::string render_svg(const Figure& f) {
             top + ph, m.color.c_str(), m.dashed ? " stroke-dasharray=\"6 4\"" : "");
         add("<text x=\"%.1f\" y=\"%.1f\" font-size=\"13\" fill=\"%s\" text-anchor=\"%s\">", X(m.x) + (X(m.x) > left + pw / 2 ? -4 : 4),
             top + 16, m.color.c_str(), X(m.x) > left + pw / 2 ? "end" : "start");
-        o += escape(m.label) + "</text>\n";
+        o += xml_escape(m.label) + "</text>\n";
     }
     add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\" fill=\"none\" stroke=\"#222\" stroke-width=\"1\"/>\n", left, top,
         pw, ph);
@@ -215,13 +281,15 @@ std::string render_svg(const Figure& f) {
             lx - 8, ly - 14, card_w, 22 * labelled + 6);
     for (const auto& s : f.series) {
         if (s.label.empty()) continue;
-        if (s.line)
+        if (s.bar_width > 0)
+            add("<rect x=\"%.1f\" y=\"%.1f\" width=\"16\" height=\"12\" fill=\"%s\"/>", lx + 4, ly - 6, s.color.c_str());
+        else if (s.line)
             add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\" stroke-width=\"2\"/>", lx, ly, lx + 24, ly,
                 s.color.c_str());
         else
             add("<circle cx=\"%.1f\" cy=\"%.1f\" r=\"3.5\" fill=\"%s\"/>", lx + 12, ly, s.color.c_str());
         add("<text x=\"%.1f\" y=\"%.1f\" font-size=\"14\" dominant-baseline=\"middle\">", lx + 32, ly);
-        o += escape(s.label) + "</text>\n";
+        o += xml_escape(s.label) + "</text>\n";
         ly += 22;
     }
     o += "</svg>\n";

@@ -7,6 +7,7 @@
 
 #include "tiltbench/estimators/differential.hpp"
 #include "tiltbench/estimators/format.hpp"
+#include "tiltbench/estimators/harmonic_fit.hpp"
 #include "tiltbench/estimators/model.hpp"
 #include "tiltbench/plots/plot.hpp"
 
@@ -73,7 +74,8 @@ std::optional<Kind> kind_from(std::string_view name) {
 }
 
 Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& a, const std::string& device,
-                    const est::DerivativeOptions& derivative) {
+                    const est::SuiteOptions& options) {
+    const auto& derivative = options.derivative;
     Figure f;
     f.x_label = "tilt angle theta (deg)";
     const auto* sine = ok_estimate(a, est::kSineFit);
@@ -119,9 +121,26 @@ Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& 
                 if (i < sigma.size()) r.y_err.push_back(sigma[i] * 1e3);
                 ss += d * d;
             }
-            f.subtitle = strformat("rms %.3f mV over %zu points; %s", std::sqrt(ss / std::max<std::size_t>(1, s.size())), s.size(),
-                                   e_text(sine, "sine_fit").c_str());
+            f.subtitle = strformat("sine fit rms %.3f mV over %zu points", std::sqrt(ss / std::max<std::size_t>(1, s.size())), s.size());
             f.series.push_back(std::move(r));
+            // Beside them, the harmonic model's residuals: where the sine's show a
+            // curve that the harmonics take away, the sensor is nonlinear (K2, K3).
+            const auto curve = est::harmonic_fit_curve_v(s, options.harmonic);
+            if (!curve.empty()) {
+                Series h{strformat("V - harmonic fit (up to %d)", options.harmonic.highest_harmonic), {}, {}, {}, false, "#e67e22"};
+                double hs = 0;
+                for (std::size_t i = 0; i < s.size(); ++i) {
+                    const double d = (s.output_v[i] - curve[i]) * 1e3;
+                    h.x.push_back(s.angle_deg[i]);
+                    h.y.push_back(d);
+                    hs += d * d;
+                }
+                const auto* harm = ok_estimate(a, est::kHarmonicFit);
+                f.subtitle += strformat(", harmonic fit rms %.3f mV", std::sqrt(hs / static_cast<double>(s.size())));
+                if (harm && harm->harmonic)
+                    f.subtitle += strformat(" (2nd harmonic p = %.2g)", harm->harmonic->second_harmonic_p);
+                f.series.push_back(std::move(h));
+            }
             break;
         }
         case Kind::derivative:

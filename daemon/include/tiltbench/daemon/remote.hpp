@@ -42,6 +42,9 @@ struct RemoteArgs {
     std::string device, station, state, since, until, prefix, after, estimator;
     long long limit = 0, before = 0, offset = 0, run = 0;
     bool csv = false;  // device history, lot export: CSV instead of the table
+    // certificate
+    std::string output;
+    bool pdf = false;
 };
 
 int cmd_remote(const RemoteArgs& args, std::ostream& out, std::ostream& err);

@@ -14,6 +14,8 @@
 // sine_fit and harmonic_fit to trust.
 #pragma once
 
+#include <vector>
+
 #include "tiltbench/estimators/result.hpp"
 #include "tiltbench/estimators/sweep.hpp"
 
@@ -30,5 +32,10 @@ inline constexpr double kHarmonicMinArcDeg = 90.0;
 // second_harmonic_significant (0/1), uncertainty_inflation (u(E)/u_sine(E)),
 // and with 3rd: k3_per_g2, third_harmonic_v, third_harmonic_p.
 Estimate harmonic_fit(const Sweep& sweep, const HarmonicOptions& options = {});
+
+// The curve harmonic_fit fits, at the sweep's own angles: the least-squares
+// V̂(θᵢ) = c₀ + Σₖ (aₖ sin kθᵢ + bₖ cos kθᵢ), k up to the highest harmonic.
+// Empty when harmonic_fit cannot run on the sweep (its error says why).
+std::vector<double> harmonic_fit_curve_v(const Sweep& sweep, const HarmonicOptions& options = {});
 
 }  // namespace tiltbench::est

@@ -1,0 +1,41 @@
+// A device's certificate: one sweep's record as an HTML document that prints
+// on A4, self-contained (its style and the fit figure inline, no script), so
+// that a saved file or its PDF shows the same as the browser.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tiltbench/db/store.hpp"
+
+namespace tiltbench::daemon {
+
+struct CertificateInput {
+    db::RunRow run;
+    db::SweepRow sweep;
+    std::vector<db::EstimateRow> estimates;  // the sweep's, reversal included
+    std::optional<db::Verdict> verdict;
+    std::optional<db::SweepRow> partner;     // the reversal partner, when the sweep has one
+    std::string fit_svg;                     // the fit figure ('' when it cannot be drawn)
+    std::string issued_utc;                  // when the certificate was made
+    std::string software_version, git_commit;  // of the service that made it
+};
+
+// The expanded uncertainty U = k u of an estimate with how k was chosen (GUM):
+// the result's budget when it has one (k from the effective degrees of
+// freedom, Welch–Satterthwaite), else Student's t(0.975) on the fit's residual
+// degrees of freedom, else k = 2 (a normal distribution: the derivative
+// methods' bootstrap u has no degrees of freedom to speak of).
+struct Expanded {
+    double k = 2.0, expanded_u_deg = 0.0;
+    std::string basis;
+};
+std::optional<Expanded> expanded_uncertainty(const db::EstimateRow& e);
+
+std::string certificate_html(const CertificateInput& in);
+
+// What a certificate is served with: its own inline style, no script at all.
+inline constexpr const char* kCertificatePolicy = "default-src 'none'; style-src 'unsafe-inline'; img-src data:";
+
+}  // namespace tiltbench::daemon

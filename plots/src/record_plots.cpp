@@ -1,0 +1,172 @@
+// The records' figures: a lot's histogram of E, a device's E over time, a
+// part's lot means over time (a control chart).
+#include <algorithm>
+#include <cmath>
+
+#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/plots/plot.hpp"
+
+namespace tiltbench::plot {
+
+namespace {
+
+const char* kBlue = "#1f5fa8";
+const char* kRed = "#c0392b";
+const char* kOrange = "#e67e22";
+const char* kGreen = "#1e8449";
+
+// A 1-2-5 step near `raw`.
+double nice_step(double raw) {
+    if (!(raw > 0) || !std::isfinite(raw)) return 1.0;
+    const double mag = std::pow(10.0, std::floor(std::log10(raw)));
+    const double r = raw / mag;
+    return (r < 1.5 ? 1 : r < 3.5 ? 2 : r < 7.5 ? 5 : 10) * mag;
+}
+
+void add_limits(Figure& f, std::optional<double> limit_deg, bool vertical) {
+    if (!limit_deg) return;
+    for (double sign : {-1.0, 1.0}) {
+        const double at = sign * *limit_deg;
+        const auto label = strformat("spec %+.3g deg", at);
+        if (vertical)
+            f.markers.push_back({at, label, kRed, true});
+        else
+            f.hlines.push_back({at, label, kRed, true});
+    }
+}
+
+// "2026-12-15T10:04:05Z" -> "2026-12-15"
+std::string day_of(const std::string& utc) { return utc.substr(0, std::min<std::size_t>(10, utc.size())); }
+
+}  // namespace
+
+// Bins of a 1-2-5 width near (max - min) / √n (at least 5, at most 30 bins),
+// aligned on multiples of the width; the limits widen the range so that they
+// show.
+Figure lot_histogram(const std::string& lot, const std::string& estimator, const std::vector<LotValue>& values,
+                     std::optional<double> limit_deg) {
+    Figure f;
+    f.title = "lot " + lot + ": misalignment E of its devices";
+    f.x_label = "E by " + estimator + " (deg)";
+    f.y_label = "devices";
+    int fails = 0, outliers = 0;
+    for (const auto& v : values) {
+        fails += v.fails;
+        outliers += v.outlier;
+    }
+    f.subtitle = strformat("%zu devices (latest completed sweep each)", values.size());
+    if (limit_deg) f.subtitle += strformat(", spec |E| <= %.3g deg: %d outside", *limit_deg, fails);
+    f.subtitle += strformat(", %d outliers (modified z)", outliers);
+    if (values.empty()) {
+        f.subtitle = "no device has a completed sweep in this lot";
+        add_limits(f, limit_deg, true);
+        return f;
+    }
+    double lo = values.front().misalignment_deg, hi = lo;
+    for (const auto& v : values) {
+        lo = std::min(lo, v.misalignment_deg);
+        hi = std::max(hi, v.misalignment_deg);
+    }
+    const double n = static_cast<double>(values.size());
+    const double span = std::max(hi - lo, 1e-6);
+    double width = nice_step(span / std::clamp(std::sqrt(n), 5.0, 30.0));
+    while (span / width > 30) width = nice_step(width * 2.1);
+    const double first = std::floor(lo / width) * width;
+    const int bins = std::max(1, static_cast<int>(std::floor((hi - first) / width)) + 1);
+    std::vector<double> all(static_cast<std::size_t>(bins), 0.0), bad(static_cast<std::size_t>(bins), 0.0);
+    for (const auto& v : values) {
+        const int b = std::clamp(static_cast<int>(std::floor((v.misalignment_deg - first) / width)), 0, bins - 1);
+        all[static_cast<std::size_t>(b)] += 1;
+        if (v.fails) bad[static_cast<std::size_t>(b)] += 1;
+    }
+    Series in{strformat("devices per %.3g deg", width), {}, {}, {}, false, kBlue};
+    Series out{"outside the spec", {}, {}, {}, false, kRed};
+    in.bar_width = out.bar_width = width;
+    for (int b = 0; b < bins; ++b) {
+        const double centre = first + (b + 0.5) * width;
+        in.x.push_back(centre);
+        in.y.push_back(all[static_cast<std::size_t>(b)]);
+        out.x.push_back(centre);
+        out.y.push_back(bad[static_cast<std::size_t>(b)]);
+    }
+    f.series.push_back(std::move(in));
+    if (fails) f.series.push_back(std::move(out));
+    // Outliers: a labelled mark under their bar's top.
+    Series marks{"outlier (|z| > 3.5)", {}, {}, {}, false, kOrange};
+    for (const auto& v : values)
+        if (v.outlier) {
+            const int b = std::clamp(static_cast<int>(std::floor((v.misalignment_deg - first) / width)), 0, bins - 1);
+            marks.x.push_back(v.misalignment_deg);
+            marks.y.push_back(all[static_cast<std::size_t>(b)] * 0.5);
+            marks.point_labels.push_back(v.serial);
+        }
+    if (!marks.x.empty()) f.series.push_back(std::move(marks));
+    add_limits(f, limit_deg, true);
+    f.y_zero_line = 0.0;
+    f.y_counts = true;
+    return f;
+}
+
+Figure device_history_figure(const std::string& serial, const std::string& estimator,
+                             const std::vector<HistoryValue>& rows, std::optional<double> limit_deg) {
+    Figure f;
+    f.title = serial + ": misalignment E over its sweeps";
+    f.x_label = "sweep (oldest first): run, date";
+    f.y_label = "E by " + estimator + " (deg), +-1 u";
+    f.subtitle = strformat("%zu sweeps", rows.size());
+    if (limit_deg) f.subtitle += strformat(", spec |E| <= %.3g deg", *limit_deg);
+    Series pass{"pass", {}, {}, {}, false, kGreen}, fail{"fail", {}, {}, {}, false, kRed},
+        none{"no verdict", {}, {}, {}, false, kBlue};
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+        const auto& r = rows[i];
+        auto& s = !r.pass ? none : *r.pass ? pass : fail;
+        s.x.push_back(static_cast<double>(i));
+        s.y.push_back(r.misalignment_deg);
+        s.y_err.push_back(r.uncertainty_deg);
+        f.x_categories.emplace_back(static_cast<double>(i),
+                                    strformat("%lld %s", static_cast<long long>(r.run_id), day_of(r.time_utc).c_str()));
+    }
+    for (auto* s : {&pass, &fail, &none})
+        if (!s->x.empty()) f.series.push_back(std::move(*s));
+    if (rows.empty()) f.subtitle = "no sweep with an estimate by " + estimator;
+    add_limits(f, limit_deg, false);
+    f.y_zero_line = 0.0;
+    return f;
+}
+
+// The centre line is the mean of the lot means; the bars are each lot's ±1 sd
+// of its devices (the spread a control chart's reader compares with the spec).
+Figure part_trend_figure(const std::string& part, const std::string& estimator, const std::vector<TrendValue>& lots,
+                         std::optional<double> limit_deg) {
+    Figure f;
+    f.title = "part " + part + ": lot means of E over time";
+    f.x_label = "lot (oldest first)";
+    f.y_label = "mean E by " + estimator + " (deg), +-1 sd";
+    Series means{"lot mean +- sd (yield above)", {}, {}, {}, false, kBlue};
+    double sum = 0;
+    int with_mean = 0;
+    for (std::size_t i = 0; i < lots.size(); ++i) {
+        const auto& l = lots[i];
+        f.x_categories.emplace_back(static_cast<double>(i), l.lot);
+        if (!l.mean_deg) continue;
+        means.x.push_back(static_cast<double>(i));
+        means.y.push_back(*l.mean_deg);
+        means.y_err.push_back(l.stddev_deg.value_or(0.0));
+        means.point_labels.push_back(l.yield ? strformat("%.0f %%", *l.yield * 100.0) : std::string("n/a"));
+        sum += *l.mean_deg;
+        ++with_mean;
+    }
+    f.subtitle = strformat("%zu lots", lots.size());
+    if (limit_deg) f.subtitle += strformat(", spec |E| <= %.3g deg", *limit_deg);
+    if (with_mean) {
+        const double centre = sum / with_mean;
+        f.hlines.push_back({centre, strformat("centre %+.4f deg", centre), "#555555", false});
+        f.subtitle += strformat(", centre line %+.4f deg", centre);
+    }
+    if (!means.x.empty()) f.series.push_back(std::move(means));
+    if (lots.empty()) f.subtitle = "no lot of this part has a completed sweep";
+    add_limits(f, limit_deg, false);
+    return f;
+}
+
+}  // namespace tiltbench::plot

@@ -1,0 +1,256 @@
+// The station web page in a real browser: Debian's Chromium driven by
+// playwright-core against a real tiltbenchd on loopback, the page checked by
+// axe-core. Screenshots go to $TILTBENCH_SCREENSHOTS (default build/screenshots).
+//   node --test tests/web/station.test.mjs   (TILTBENCHD=path/to/tiltbenchd)
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn } from 'node:child_process';
+import { mkdtempSync, readFileSync, writeFileSync, mkdirSync, rmSync, existsSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join, dirname } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { createRequire } from 'node:module';
+import { chromium } from 'playwright-core';
+
+const here = dirname(fileURLToPath(import.meta.url));
+const root = join(here, '..', '..');
+const daemonExe = process.env.TILTBENCHD || join(root, 'build', 'daemon', 'tiltbenchd');
+const shots = process.env.TILTBENCH_SCREENSHOTS || join(root, 'build', 'screenshots');
+const chromiumExe = process.env.CHROMIUM || '/usr/bin/chromium';
+const axeSource = readFileSync(createRequire(import.meta.url).resolve('axe-core/axe.min.js'), 'utf8');
+mkdirSync(shots, { recursive: true });
+
+// A tiltbenchd of its own in a temp dir; resolves when it says where it listens.
+function startDaemon(extra = [], config = null) {
+  const dir = mkdtempSync(join(tmpdir(), 'tiltbench-web-'));
+  const args = ['--database', join(dir, 't.db'), '--token-file', join(dir, 'token'), '--port', '0', ...extra];
+  if (config) {
+    writeFileSync(join(dir, 'station.json'), JSON.stringify(config));
+    args.push('--config', join(dir, 'station.json'), '--presets-dir', join(root, 'config', 'devices'));
+  }
+  const child = spawn(daemonExe, args, { stdio: ['ignore', 'pipe', 'pipe'] });
+  let err = '';
+  child.stderr.on('data', (d) => { err += d; });
+  return new Promise((resolve, reject) => {
+    let out = '';
+    const timer = setTimeout(() => reject(new Error(`tiltbenchd did not start: ${err}`)), 15000);
+    child.on('exit', (code) => reject(new Error(`tiltbenchd exited ${code}: ${err}`)));
+    child.stdout.on('data', (d) => {
+      out += d;
+      const m = out.match(/listening on [^\n]*:(\d+)\n/);
+      if (m) {
+        clearTimeout(timer);
+        const token = readFileSync(join(dir, 'token'), 'utf8').trim();
+        resolve({ url: `http://127.0.0.1:${m[1]}`, token, dir, stop: () => { child.kill('SIGKILL'); rmSync(dir, { recursive: true, force: true }); } });
+      }
+    });
+  });
+}
+
+let browser;
+before(async () => {
+  assert.ok(existsSync(daemonExe), `no tiltbenchd at ${daemonExe} (set TILTBENCHD)`);
+  browser = await chromium.launch({
+    executablePath: chromiumExe,
+    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+      '--disable-component-update', '--disable-sync', '--font-render-hinting=none'],
+  });
+});
+after(async () => { await browser?.close(); });
+
+// A page that fails the test on any script error or CSP violation.
+async function openPage(url, viewport = { width: 1280, height: 900 }) {
+  const context = await browser.newContext({ viewport });
+  const page = await context.newPage();
+  const problems = [];
+  page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+  // The answers a working page gets that are not 2xx: the 401 that asks for the
+  // token, no prompt waiting (404), a figure of a run with too few points yet (409).
+  const expected = [/^401 /, /^404 GET \/api\/v1\/prompts\/current$/, /^409 GET \/api\/v1\/sweeps\/\d+\/plots\/fit\.svg$/];
+  page.on('response', (r) => {
+    const what = `${r.status()} ${r.request().method()} ${new URL(r.url()).pathname}`;
+    if (r.status() >= 400 && !expected.some((e) => e.test(what))) problems.push(`HTTP ${what}`);
+  });
+  page.on('console', (m) => {  // a failed load is reported above, with its address
+    if (m.type() === 'error' && !/^Failed to load resource/.test(m.text())) problems.push(`console: ${m.text()}`);
+  });
+  await page.goto(url);
+  return { context, page, problems };
+}
+
+async function axeViolations(page) {
+  await page.evaluate(axeSource);  // through the DevTools protocol: the page's CSP rightly forbids injected script
+  const r = await page.evaluate(() => window.axe.run(document, { runOnly: ['wcag2a', 'wcag2aa'] }));
+  return r.violations.map((v) => `${v.id}: ${v.help} (${v.nodes.map((n) => n.target.join(' ')).join('; ')})`);
+}
+
+async function api(d, method, path, body) {
+  const res = await fetch(d.url + path, {
+    method, headers: { Authorization: `Bearer ${d.token}`, 'Content-Type': 'application/json' }, body: body ? JSON.stringify(body) : undefined,
+  });
+  assert.ok(res.ok, `${method} ${path}: ${res.status} ${await res.clone().text()}`);
+  return res.json();
+}
+
+async function waitRunEnd(d, run) {
+  for (let i = 0; i < 600; ++i) {
+    const r = await api(d, 'GET', `/api/v1/sweeps/${run}`);
+    if (!['running', 'moving', 'settling', 'sampling', 'prompting', 'paused', 'starting'].includes(r.state)) return r;
+    await new Promise((x) => setTimeout(x, 100));
+  }
+  throw new Error(`run ${run} did not end`);
+}
+
+test('the page is served with a CSP and no inline script, its assets compiled in', async () => {
+  const d = await startDaemon(['--virtual-time']);
+  try {
+    const res = await fetch(d.url + '/');
+    assert.equal(res.status, 200);
+    const csp = res.headers.get('content-security-policy');
+    assert.match(csp, /script-src 'self'/);
+    assert.doesNotMatch(csp, /unsafe-inline|unsafe-eval/);
+    const html = await res.text();
+    assert.doesNotMatch(html, /<script>(?!<)/, 'an inline script');
+    assert.doesNotMatch(html, /https?:\/\/(?!127\.)/, 'an outside address (a CDN)');
+    for (const p of ['/runs/1', '/devices/A001', '/lots/L-A', '/parts/MA-100']) assert.equal((await fetch(d.url + p)).status, 200, p);
+    assert.equal((await fetch(d.url + '/assets/app.js')).headers.get('content-type'), 'text/javascript; charset=utf-8');
+    assert.equal((await fetch(d.url + '/assets/nothing.js')).status, 404);
+    assert.equal((await fetch(d.url + '/nowhere')).status, 404);
+  } finally { d.stop(); }
+});
+
+test('an operator starts a sweep from the form: the token is asked once, the run ends with PASS per device', async () => {
+  const d = await startDaemon(['--virtual-time']);
+  const { context, page, problems } = await openPage(d.url);
+  try {
+    await page.getByRole('heading', { name: 'Start a sweep' }).waitFor();
+    assert.equal(await page.locator('#engine-state').textContent(), 'idle');
+    await page.fill('#dev-A', 'A001');
+    await page.fill('#dev-B', 'A002');
+    await page.fill('#dev-C', 'A003');
+    await page.fill('#start-lot', 'L-WEB');
+    await page.selectOption('#start-profile', 'quick');
+    await page.fill('#start-operator', 'ann');
+    await page.getByRole('button', { name: 'Start sweep' }).click();
+    // 401 without a token: the page asks for it, keeps it in sessionStorage and sends the request again.
+    await page.locator('#token-dialog').waitFor({ state: 'visible' });
+    await page.screenshot({ path: join(shots, 'token-dialog.png') });
+    await page.fill('#token-input', d.token);
+    await page.getByRole('button', { name: 'Save' }).click();
+    await page.getByText(/Run 1 started/).waitFor();
+    assert.equal(await page.evaluate(() => sessionStorage.getItem('tiltbench.token')), d.token);
+    assert.deepEqual(await context.cookies(), [], 'the page sets no cookie');
+    const run = await waitRunEnd(d, 1);
+    assert.equal(run.state, 'completed');
+    // The result: a big PASS (or FAIL) per device, as the verdicts say.
+    await page.locator('.verdict .word').first().waitFor({ timeout: 15000 });
+    const words = await page.locator('.verdict .word').allTextContents();
+    assert.deepEqual(words, run.sweeps.map((s) => (s.verdict.pass ? 'PASS' : 'FAIL')));
+    assert.deepEqual(await page.locator('.verdict .serial').allTextContents(), ['A001', 'A002', 'A003']);
+    // The live figure has been drawn (an SVG from the API, as a blob: image).
+    await page.locator('.live figure[data-state="drawn"] img').waitFor();
+    assert.match(await page.locator('.live img').getAttribute('src'), /^blob:/);
+    await page.screenshot({ path: join(shots, 'station.png'), fullPage: true });
+    // It stays after a reload until the next start.
+    await page.reload();
+    await page.locator('.verdict .word').first().waitFor();
+    assert.deepEqual(await page.locator('.verdict .word').allTextContents(), words);
+    assert.deepEqual(await axeViolations(page), []);
+    assert.deepEqual(problems, []);
+  } finally { await context.close(); d.stop(); }
+});
+
+test('run, device, lot and part pages show their tables, figures and downloads', async () => {
+  const d = await startDaemon(['--virtual-time']);
+  const { context, page, problems } = await openPage(d.url);
+  try {
+    for (const [lot, serials] of [['L-1', ['B001', 'B002', 'B003']], ['L-2', ['B004', 'B005', 'B006']]]) {
+      const r = await api(d, 'POST', '/api/v1/sweeps', { devices: serials, lot, part_number: 'MA-100', profile: 'quick', operator: 'bo' });
+      await waitRunEnd(d, r.id);
+    }
+    await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), d.token);
+    const pages = [
+      ['/runs/1', 'Run 1', 'run.png'], ['/devices/B002', 'Device B002', 'device.png'],
+      ['/lots/L-1', 'Lot L-1', 'lot.png'], ['/parts/MA-100', 'Part MA-100', 'part.png'],
+    ];
+    for (const [path, heading, shot] of pages) {
+      await page.goto(d.url + path);
+      await page.getByRole('heading', { level: 1, name: heading }).waitFor();
+      await page.locator('figure[data-state="drawn"]').first().waitFor();
+      await page.screenshot({ path: join(shots, shot), fullPage: true });
+      assert.deepEqual(await axeViolations(page), [], path);
+    }
+    // The run page: every estimator per device, the four figures, the downloads.
+    await page.goto(d.url + '/runs/1');
+    await page.getByRole('heading', { level: 1, name: 'Run 1' }).waitFor();
+    const rows = await page.locator('section:has(h2:text("B001")) tbody tr td:first-child').allTextContents();
+    assert.deepEqual(rows, ['sine_fit', 'harmonic_fit', 'analytical_fit', 'differential', 'reciprocal_differential']);
+    const section = page.locator('section:has(h2:text("B001"))');
+    for (const kind of ['residuals', 'derivative', 'reciprocal']) {
+      await section.getByRole('button', { name: kind, exact: true }).click();
+      await section.locator(`figure[data-state="drawn"] img[alt^="${kind} of B001"]`).waitFor();
+    }
+    const [dl] = await Promise.all([page.waitForEvent('download'), page.getByRole('button', { name: 'Points (CSV)' }).click()]);
+    const csv = readFileSync(await dl.path(), 'utf8');
+    assert.match(csv, /^# tiltbench points of run 1\n/);
+    assert.match(csv, /\nseq,target_deg,angle_deg,angle_deg_std,B001_v,/);
+    assert.equal(csv.trim().split('\n').filter((l) => /^\d/.test(l)).length, 73, 'every point of the quick profile');
+    // The lot page names its numbers against the spec.
+    await page.goto(d.url + '/lots/L-2');
+    await page.getByRole('heading', { level: 1, name: 'Lot L-2' }).waitFor();
+    const stats = await api(d, 'GET', '/api/v1/lots/L-2');
+    const spec = await page.locator('section:has(h2:text("Against the spec")) dd').allTextContents();
+    assert.equal(spec[0], stats.spec.estimator);
+    assert.equal(spec[1], `|E| ≤ ${stats.spec.limit_deg}°`);
+    assert.equal(spec[3], `${(stats.spec.yield * 100).toFixed(1)} %`);
+    // Navigation inside the page keeps it one document.
+    await page.getByRole('link', { name: 'B005' }).first().click();
+    await page.getByRole('heading', { level: 1, name: 'Device B005' }).waitFor();
+    assert.equal(new URL(page.url()).pathname, '/devices/B005');
+    await page.goBack();
+    await page.getByRole('heading', { level: 1, name: 'Lot L-2' }).waitFor();
+    assert.deepEqual(problems, []);
+  } finally { await context.close(); d.stop(); }
+});
+
+test('a manual fixture: the prompt shows target and live angle in large type, Take point takes it, Abort ends the run', async () => {
+  const config = JSON.parse(readFileSync(join(root, 'config', 'examples', 'station-prompt-sim.json'), 'utf8'));
+  // The simulated operator stops 2 deg off: outside the 0.5 deg tolerance, so only the button takes a point.
+  config.drivers.fixture.simulated_operator = { slew_deg_per_s: 200, error_deg: 2.0 };
+  delete config.database;
+  const d = await startDaemon([], config);
+  const { context, page, problems } = await openPage(d.url, { width: 1280, height: 800 });
+  try {
+    await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), d.token);
+    await page.reload();
+    await page.fill('#dev-A', 'MA6');
+    await page.fill('#start-lot', 'L-HAND');
+    await page.fill('#start-part', 'MA-100');
+    await page.getByRole('button', { name: 'Start sweep' }).click();
+    const prompt = page.locator('section.prompt');
+    await prompt.waitFor({ state: 'visible' });
+    await prompt.locator('.angle.target .value').filter({ hasText: '−110.0°' }).waitFor();
+    // The live angle arrives from the inclinometer while the operator tilts; it ends 2 deg off.
+    await prompt.locator('.direction.off').filter({ hasText: /tilt 2\.\d° (up|down)/ }).waitFor({ timeout: 15000 });
+    const now = Number((await prompt.locator('.angle.now .value').textContent()).replace('−', '-').replace('°', ''));
+    assert.ok(Math.abs(now - -110) > 1.5 && Math.abs(now - -110) < 2.5, `live angle ${now}`);
+    const size = await prompt.locator('.angle.now .value').evaluate((e) => parseFloat(getComputedStyle(e).fontSize));
+    assert.ok(size >= 48, `the live angle in ${size} px type`);
+    await page.screenshot({ path: join(shots, 'prompt.png') });
+    await prompt.getByRole('button', { name: 'Take point' }).click();
+    // The next point of the manual profile (-110, then the dense -95, -90, -85 about the extremum).
+    await prompt.locator('.angle.target .value').filter({ hasText: '−95.0°' }).waitFor({ timeout: 15000 });
+    let run = await api(d, 'GET', '/api/v1/sweeps/1');
+    assert.equal(run.sweeps[0].points, 1);
+    assert.deepEqual(await axeViolations(page), []);
+    await prompt.getByRole('button', { name: 'Abort' }).click();
+    await prompt.waitFor({ state: 'hidden' });
+    run = await waitRunEnd(d, 1);
+    assert.equal(run.state, 'aborted');
+    assert.equal(run.sweeps[0].points, 1, 'the point taken is kept');
+    await page.locator('.verdict .word').filter({ hasText: 'ABORTED' }).waitFor();
+    const audit = await api(d, 'GET', '/api/v1/audit');
+    assert.equal(audit.entries.filter((e) => /^POST \/api\/v1\/prompts\/\d+$/.test(e.action)).length, 2, 'both prompt answers are audited');
+    assert.deepEqual(problems, []);
+  } finally { await context.close(); d.stop(); }
+});
