@@ -60,7 +60,8 @@ gtest_discover_tests(test_db DISCOVERY_TIMEOUT 60)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(test_integration integration/test_daemon_http.cpp integration/test_daemon_http_limits.cpp integration/test_daemon_faults.cpp
-  integration/test_cli_remote.cpp integration/test_cli_prompt.cpp integration/test_daemon_records.cpp)
+  integration/test_cli_remote.cpp integration/test_cli_prompt.cpp integration/test_daemon_records.cpp
+  integration/test_daemon_pages.cpp)
 target_include_directories(test_integration PRIVATE support)
 target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB SQLite::SQLite3 GTest::gtest_main)
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>"
@@ -72,3 +73,15 @@ gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 12
 # The unit file passes systemd-analyze verify (with ExecStart at the built daemon).
 add_test(NAME systemd.unit_verifies
   COMMAND bash -c "sed 's|/usr/bin/tiltbenchd|$<TARGET_FILE:tiltbenchd>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbenchd.service' > '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service' && systemd-analyze verify '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service'")
+
+# The station web page in Debian's Chromium, driven by playwright-core against
+# the real tiltbenchd, checked by axe-core (tests/web; .ci/setup installs its
+# packages from package-lock.json). Screenshots in build/screenshots.
+find_program(NODE node)
+if(NODE)
+  add_test(NAME web.station_page COMMAND ${NODE} --test --test-reporter=spec ${PROJECT_SOURCE_DIR}/tests/web/station.test.mjs)
+  set_tests_properties(web.station_page PROPERTIES TIMEOUT 600
+    ENVIRONMENT "TILTBENCHD=$<TARGET_FILE:tiltbenchd>;TILTBENCH_SCREENSHOTS=${PROJECT_BINARY_DIR}/screenshots")
+else()
+  add_test(NAME web.station_page COMMAND sh -c "echo 'node is not installed (.ci/setup installs nodejs)'; exit 1")
+endif()

@@ -40,9 +40,9 @@ std::string day_of(const std::string& utc) { return utc.substr(0, std::min<std::
 
 }  // namespace
 
-// Bins of a 1-2-5 width near (max - min) / √n (at least 5, at most 30 bins),
-// aligned on multiples of the width; the limits widen the range so that they
-// show.
+// Bins of a 1-2-5 width near Freedman and Diaconis's 2 IQR / n^(1/3) (robust:
+// an outlier far out does not widen the bins of the rest), at most 60 over
+// the whole range, aligned on multiples of the width.
 Figure lot_histogram(const std::string& lot, const std::string& estimator, const std::vector<LotValue>& values,
                      std::optional<double> limit_deg) {
     Figure f;
@@ -56,7 +56,7 @@ Figure lot_histogram(const std::string& lot, const std::string& estimator, const
     }
     f.subtitle = strformat("%zu devices (latest completed sweep each)", values.size());
     if (limit_deg) f.subtitle += strformat(", spec |E| <= %.3g deg: %d outside", *limit_deg, fails);
-    f.subtitle += strformat(", %d outliers (modified z)", outliers);
+    f.subtitle += strformat(", outliers (modified z): %d", outliers);
     if (values.empty()) {
         f.subtitle = "no device has a completed sweep in this lot";
         add_limits(f, limit_deg, true);
@@ -69,8 +69,17 @@ Figure lot_histogram(const std::string& lot, const std::string& estimator, const
     }
     const double n = static_cast<double>(values.size());
     const double span = std::max(hi - lo, 1e-6);
-    double width = nice_step(span / std::clamp(std::sqrt(n), 5.0, 30.0));
-    while (span / width > 30) width = nice_step(width * 2.1);
+    std::vector<double> sorted;
+    for (const auto& v : values) sorted.push_back(v.misalignment_deg);
+    std::sort(sorted.begin(), sorted.end());
+    const auto quantile = [&](double q) {
+        const double at = q * (n - 1);
+        const auto i = static_cast<std::size_t>(std::floor(at));
+        return i + 1 < sorted.size() ? sorted[i] + (at - i) * (sorted[i + 1] - sorted[i]) : sorted.back();
+    };
+    const double iqr = quantile(0.75) - quantile(0.25);
+    double width = nice_step(iqr > 0 ? 2 * iqr / std::cbrt(n) : span / std::clamp(std::sqrt(n), 5.0, 30.0));
+    while (span / width > 60) width = nice_step(width * 2.1);
     const double first = std::floor(lo / width) * width;
     const int bins = std::max(1, static_cast<int>(std::floor((hi - first) / width)) + 1);
     std::vector<double> all(static_cast<std::size_t>(bins), 0.0), bad(static_cast<std::size_t>(bins), 0.0);
@@ -102,6 +111,9 @@ Figure lot_histogram(const std::string& lot, const std::string& estimator, const
         }
     if (!marks.x.empty()) f.series.push_back(std::move(marks));
     add_limits(f, limit_deg, true);
+    const double margin = std::max(2 * width, 0.04 * (std::max(hi, limit_deg.value_or(hi)) - std::min(lo, -limit_deg.value_or(-lo))));
+    f.x_from = std::min(lo, limit_deg ? -*limit_deg : lo) - margin;
+    f.x_to = std::max(hi, limit_deg.value_or(hi)) + margin;
     f.y_zero_line = 0.0;
     f.y_counts = true;
     return f;

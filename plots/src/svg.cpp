@@ -90,6 +90,8 @@ std::string render_svg(const Figure& f) {
         xr.add(c.first + 0.5);
     }
     if (f.y_zero_line) yr.add(*f.y_zero_line);
+    if (f.x_from) xr.add(*f.x_from);
+    if (f.x_to) xr.add(*f.x_to);
     xr.settle();
     if (f.y_min) yr.lo = std::max(yr.lo, *f.y_min);
     if (f.y_max) yr.hi = std::min(yr.hi, *f.y_max);

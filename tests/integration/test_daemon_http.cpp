@@ -192,7 +192,8 @@ TEST_F(Daemon, OpenApiDocumentListsExactlyTheRoutesThatExist) {
             if (auto at = path.find(p); at != std::string::npos) path.replace(at, std::string(p).size(), "1");
         auto res = cli_->Get(path.c_str());
         ASSERT_TRUE(res);
-        EXPECT_NE(json::parse(res->body, nullptr, false).value("detail", ""), "no such route") << path;
+        const auto j = json::parse(res->body, nullptr, false);  // a page or a figure is not JSON, and is not "no such route"
+        if (!j.is_discarded()) EXPECT_NE(j.value("detail", ""), "no such route") << path;
     }
 }
 

@@ -14,6 +14,7 @@
 #include "temp_dir.hpp"
 #include "tiltbench/estimators/differential.hpp"
 #include "tiltbench/estimators/format.hpp"
+#include "tiltbench/estimators/harmonic_fit.hpp"
 #include "tiltbench/plots/plot.hpp"
 
 using namespace tiltbench;
@@ -191,4 +192,116 @@ TEST(DerivativeSeries, IsTheSlopeOfTheSineOnUniformAndUnevenSteps) {
         // A quadratic over ±10 deg of a sine: relative error ~ (10 deg)²/10 in rad² ≈ 0.3 %.
         EXPECT_LT(worst, 0.005 * 0.1 * M_PI / 180.0) << (uneven ? "uneven" : "uniform");
     }
+}
+
+// Beside the sine fit's residuals, the harmonic model's: on a sensor with a
+// 2nd-order nonlinearity the sine's residuals keep the curve B K2 g² less its
+// projection, the harmonic model's are down at the noise; the harmonic
+// residuals' rms is harmonic_fit's own.
+TEST(SweepFigures, ResidualsShowTheHarmonicFitsBesideTheSineFits) {
+    auto sensor = synth::paper_sensor(0.42);
+    sensor.k2_per_g = 0.1;  // B K2 g²: 10 mV at |g| = 1 with B = 0.1 V/g
+    const auto s = synth::prepared(synth::synth_channel(sensor, -110, 90, 1.0, 0.0002, 5));
+    const auto a = est::analyze_channel(s);
+    const auto f = plot::sweep_figure(plot::Kind::residuals, s, a, "K2");
+    ASSERT_EQ(f.series.size(), 2u);
+    EXPECT_NE(f.series[1].label.find("harmonic fit"), std::string::npos);
+    const auto rms = [](const std::vector<double>& v) {
+        double ss = 0;
+        for (double x : v) ss += x * x;
+        return std::sqrt(ss / static_cast<double>(v.size()));
+    };
+    const double sine_rms_mv = rms(f.series[0].y), harmonic_rms_mv = rms(f.series[1].y);
+    const auto* h = a.find(est::kHarmonicFit);
+    ASSERT_TRUE(h && h->ok());
+    EXPECT_NEAR(harmonic_rms_mv, *h->residual_rms_v * 1e3, 1e-9);
+    EXPECT_LT(harmonic_rms_mv, 0.3);             // the 0.2 mV noise
+    EXPECT_GT(sine_rms_mv, 5.0 * harmonic_rms_mv);  // the curve the harmonics take away
+    EXPECT_NE(f.subtitle.find("2nd harmonic p ="), std::string::npos) << f.subtitle;
+    EXPECT_EQ(xml_problems(plot::render_svg(f)), "");
+    // Where harmonic_fit cannot run (a 60 deg arc), the residuals are the sine fit's alone.
+    const auto short_arc = synth::prepared(synth::synth_channel(synth::paper_sensor(0.42), -30, 30, 1.0, 0.002, 5));
+    EXPECT_TRUE(est::harmonic_fit_curve_v(short_arc).empty());
+    EXPECT_EQ(plot::sweep_figure(plot::Kind::residuals, short_arc, est::analyze_channel(short_arc), "short").series.size(), 1u);
+}
+
+// A lot's histogram: every device counted once in 1-2-5 wide bins, the
+// failures in their own bars, the outliers named, the limits at ±L, counts
+// on whole-number ticks.
+TEST(RecordFigures, ALotsHistogramCountsEveryDeviceOnceAndMarksLimitsAndOutliers) {
+    std::vector<plot::LotValue> v;
+    for (int i = 0; i < 30; ++i) v.push_back({strformat("A%03d", i), 0.3 + 0.01 * (i % 7), false, false});
+    v.push_back({"A100", 1.8, true, true});
+    v.push_back({"A101", -1.2, false, true});
+    const auto f = plot::lot_histogram("L-A", "sine_fit", v, 1.0);
+    ASSERT_GE(f.series.size(), 3u);
+    const auto& all = f.series[0];
+    double total = 0;
+    for (double c : all.y) total += c;
+    EXPECT_EQ(total, 32.0);
+    ASSERT_GT(all.bar_width, 0);
+    const double m = all.bar_width / std::pow(10.0, std::floor(std::log10(all.bar_width)));
+    EXPECT_TRUE(std::fabs(m - 1) < 1e-9 || std::fabs(m - 2) < 1e-9 || std::fabs(m - 5) < 1e-9) << all.bar_width;
+    double failed = 0;
+    for (double c : f.series[1].y) failed += c;
+    EXPECT_EQ(f.series[1].label, "outside the spec");
+    EXPECT_EQ(failed, 2.0);
+    EXPECT_EQ(f.series[2].point_labels, std::vector<std::string>{"A100"});
+    ASSERT_EQ(f.markers.size(), 2u);
+    EXPECT_EQ(f.markers[0].x, -1.0);
+    EXPECT_EQ(f.markers[1].x, 1.0);
+    EXPECT_NE(f.subtitle.find("32 devices"), std::string::npos);
+    EXPECT_NE(f.subtitle.find("2 outside"), std::string::npos);
+    const auto svg = plot::render_svg(f);
+    EXPECT_EQ(xml_problems(svg), "");
+    EXPECT_NE(svg.find(">A100</text>"), std::string::npos);
+    // The y axis counts devices: whole-number ticks, no half a device.
+    const std::string ytick = "text-anchor=\"end\" dominant-baseline=\"middle\">";
+    int yticks = 0;
+    for (auto p = svg.find(ytick); p != std::string::npos; p = svg.find(ytick, p + 1), ++yticks) {
+        const auto text = svg.substr(p + ytick.size(), svg.find('<', p) - p - ytick.size());
+        EXPECT_EQ(text.find('.'), std::string::npos) << text;
+    }
+    EXPECT_GE(yticks, 3);
+    // Robust bins: the cluster at 0.30-0.36 deg is not swallowed by one wide bin because of the far ones.
+    EXPECT_LE(all.bar_width, 0.05);
+    // An empty lot says so, and still draws.
+    const auto empty = plot::lot_histogram("L-0", "sine_fit", {}, std::nullopt);
+    EXPECT_EQ(empty.subtitle, "no device has a completed sweep in this lot");
+    EXPECT_EQ(xml_problems(plot::render_svg(empty)), "");
+}
+
+// A device's history and a part's trend: one category per sweep or lot in
+// time order, verdicts by colour, the centre line the mean of the lot means,
+// the yield above each lot.
+TEST(RecordFigures, HistoryAndTrendKeepTimeOrderVerdictsAndTheCentreLine) {
+    const std::vector<plot::HistoryValue> h = {{"2026-12-01T10:00:00Z", "L-1", 3, 0, 0.40, 0.12, true},
+                                               {"2026-12-02T10:00:00Z", "L-1", 7, 180, -0.38, 0.12, true},
+                                               {"2026-12-03T10:00:00Z", "L-2", 9, 0, 1.30, 0.13, false},
+                                               {"2026-12-04T10:00:00Z", "L-2", 11, 0, 0.41, 0.12, std::nullopt}};
+    const auto f = plot::device_history_figure("A001", "sine_fit", h, 1.0);
+    ASSERT_EQ(f.x_categories.size(), 4u);
+    EXPECT_EQ(f.x_categories[2].second, "9 2026-12-03");
+    ASSERT_EQ(f.series.size(), 3u);  // pass, fail, no verdict
+    EXPECT_EQ(f.series[0].x, (std::vector<double>{0, 1}));
+    EXPECT_EQ(f.series[1].label, "fail");
+    EXPECT_EQ(f.series[1].y, std::vector<double>{1.30});
+    EXPECT_EQ(f.series[1].y_err, std::vector<double>{0.13});
+    EXPECT_EQ(f.hlines.size(), 2u);
+    EXPECT_EQ(xml_problems(plot::render_svg(f)), "");
+
+    const std::vector<plot::TrendValue> t = {{"L-1", "2026-12-01T10:00:00Z", 0.5, 0.1, 1.0, 8},
+                                             {"L-2", "2026-12-02T10:00:00Z", 0.7, 0.2, 0.875, 8},
+                                             {"L-3", "2026-12-03T10:00:00Z", std::nullopt, std::nullopt, std::nullopt, 0}};
+    const auto g = plot::part_trend_figure("MA-100", "sine_fit", t, 1.0);
+    ASSERT_EQ(g.x_categories.size(), 3u);
+    EXPECT_EQ(g.x_categories[1].second, "L-2");
+    ASSERT_EQ(g.series.size(), 1u);
+    EXPECT_EQ(g.series[0].y, (std::vector<double>{0.5, 0.7}));
+    EXPECT_EQ(g.series[0].point_labels, (std::vector<std::string>{"100 %", "88 %"}));
+    ASSERT_EQ(g.hlines.size(), 3u);  // the centre line, then ±L
+    EXPECT_NEAR(g.hlines[0].y, 0.6, 1e-12);
+    const auto svg = plot::render_svg(g);
+    EXPECT_EQ(xml_problems(svg), "");
+    for (const char* lot : {">L-1</text>", ">L-2</text>", ">L-3</text>"}) EXPECT_NE(svg.find(lot), std::string::npos) << lot;
 }

@@ -53,6 +53,7 @@ struct Figure {
     std::vector<std::pair<double, std::string>> x_categories;
     std::optional<double> y_min, y_max;  // clip the y range (the reciprocal's poles)
     bool y_counts = false;               // y counts things: whole-number ticks
+    std::optional<double> x_from, x_to;  // widen the x range to at least these (room for labels at the edges)
     int width_px = 900, height_px = 560;
 };
 
