@@ -44,7 +44,7 @@ h2 { font-size: 12pt; margin: 5mm 0 2mm; border-bottom: 1px solid #999; }
 table { border-collapse: collapse; width: 100%; }
 th, td { text-align: left; padding: 1.2mm 2mm; border-bottom: 1px solid #ccc; vertical-align: top; }
 th[scope="row"] { width: 48mm; color: #333; font-weight: normal; }
-thead th { background: #eee; }
+thead th { background: #eee; white-space: nowrap; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 .verdict { font-size: 20pt; font-weight: bold; padding: 2mm 4mm; display: inline-block; border: 2px solid; margin: 1mm 0; }
 .pass { color: #17703c; } .fail { color: #b02a1f; } .none { color: #555; }
@@ -149,8 +149,10 @@ std::string certificate_html(const CertificateInput& in) {
              "</td><td class=\"num\">" + (x ? strformat("%.2f", x->k) : "&mdash;") + "</td><td class=\"num\">" +
              (x ? strformat("%.4f&deg;", x->expanded_u_deg) : "&mdash;") + "</td><td>" + xml_escape(notes) + "</td></tr>\n";
     }
-    o += "</tbody>\n</table>\n<p class=\"note\">E: the angle of the sensing axis from the mounting surface in the tilt plane "
-         "(DESIGN.md's sign). u: 1&sigma; standard uncertainty; U = k u, about 95 % coverage (GUM).</p>\n";
+    o += "</tbody>\n</table>\n<p class=\"note\">E: the tilt of the sensing axis from the mounting surface in the tilt plane, "
+         "as the device was mounted: the phase in V = A + B sin(&theta; + &phi;0 + E); a reversal's E is the device's own, "
+         "the fixture's offset taken out by the 180&deg; pair. u: 1&sigma; standard uncertainty; U = k u, about 95 % "
+         "coverage (GUM).</p>\n";
 
     o += "<h2>Reversal and fixture offset</h2>\n<table>\n";
     if (in.partner)
@@ -158,6 +160,23 @@ std::string certificate_html(const CertificateInput& in) {
                                                static_cast<long long>(in.partner->run_id), in.partner->orientation_deg));
     else
         o += row("reversal partner", "none: the sweep was not paired 180&deg; away");
+    for (const auto& e : in.estimates) {  // the pair's own measurement of the fixture's zero offset
+        if (e.estimator != est::kReversal) continue;
+        const auto result = json::parse(e.result_json, nullptr, false);
+        const auto pair = result.is_object() ? result.find("pair") : result.end();
+        if (pair == result.end() || !pair->is_object()) continue;
+        const auto* f = number_at(*pair, "fixture_offset_deg");
+        const auto* u = number_at(*pair, "fixture_uncertainty_deg");
+        const auto* chi2 = number_at(*pair, "chi2");
+        const auto* p = number_at(*pair, "p_value");
+        if (!f || !u) continue;
+        std::string text = deg(f->get<double>()) + strformat(" &plusmn; %.4f&deg; (1&sigma;), over %d devices", u->get<double>(),
+                                                           pair->value("devices", 0));
+        if (chi2 && p)
+            text += strformat("; chi2 = %.2f on %d dof, p = %.3g: %s", chi2->get<double>(), pair->value("dof", 0), p->get<double>(),
+                              pair->value("consistent", false) ? "consistent" : "inconsistent (sweep the pair again)");
+        o += row("fixture offset measured", text);
+    }
     o += row("fixture offset subtracted", offset_applied ? deg(offset_applied) : std::string("none"));
     o += "</table>\n";
 

@@ -159,6 +159,37 @@ TEST_F(Pages, TheCertificateCarriesTheRecordTheEstimatesWithUAndTheVerdict) {
     EXPECT_EQ(get("/api/v1/devices/P2-7/certificate?sweep=x", 400)["error"], "bad_request");
 }
 
+// The second sweep of a reversal pair: its certificate names the partner,
+// judges by the reversal, and shows the fixture offset the pair measured.
+TEST_F(Pages, AReversalPairsCertificateShowsItsPartnerAndTheOffsetThePairMeasured) {
+    start();
+    auto [s0, r0] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(s0, 202) << r0.dump();
+    wait_state(r0["id"].get<std::int64_t>(), "completed");
+    auto second = json::parse(sweep_body());
+    second["orientation"] = 180;
+    second["partner"] = r0["id"];
+    auto [s1, r1] = post("/api/v1/sweeps", second.dump());
+    ASSERT_EQ(s1, 202) << r1.dump();
+    const auto run = wait_state(r1["id"].get<std::int64_t>(), "completed");
+    const auto fixture = get("/api/v1/fixture");
+    ASSERT_TRUE(fixture["current"].is_object()) << fixture.dump();
+    auto c = fetch("/api/v1/devices/MA7/certificate");
+    ASSERT_EQ(c->status, 200);
+    const auto& html = c->body;
+    EXPECT_NE(html.find("sweep " + std::to_string(run["sweeps"][1]["id"].get<int>()) + " of run"), std::string::npos);
+    EXPECT_NE(html.find("estimator judged</th><td>reversal"), std::string::npos);
+    EXPECT_NE(html.find("<tr><td>reversal</td>"), std::string::npos);
+    EXPECT_NE(html.find(tiltbench::strformat("reversal partner</th><td>sweep %d (run %d) at 0&deg;",
+                                             run["sweeps"][1]["partner_sweep_id"].get<int>(), r0["id"].get<int>())),
+              std::string::npos);
+    EXPECT_NE(html.find(tiltbench::strformat("fixture offset measured</th><td>%+.4f&deg; &plusmn; %.4f&deg;",
+                                             fixture["current"]["offset_deg"].get<double>(),
+                                             fixture["current"]["uncertainty_deg"].get<double>())),
+              std::string::npos);
+    EXPECT_NE(html.find("over 3 devices"), std::string::npos);
+}
+
 // tiltbench certificate writes the HTML the service serves, and with --pdf an
 // A4 PDF through headless Chromium; a missing Chromium is said, the HTML kept.
 TEST_F(Pages, TheCliWritesTheCertificateAsHtmlAndAsPdf) {

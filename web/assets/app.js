@@ -682,6 +682,8 @@ async function partPage(part, main) {
   put(main, 
     h('h1', {}, `Part ${part}`),
     h('p', {}, trend.limit_deg === null ? 'No spec limit for this part on this station.' : `Spec: |E| ≤ ${trend.limit_deg}°`),
+    h('div', { class: 'buttons' }, download(`/api/v1/parts/${enc(part)}/lots`, `part-${part}-lots.json`, 'Lots (JSON)'),
+      download(`/api/v1/parts/${enc(part)}/plots/trend.svg`, `part-${part}-trend.svg`, 'Trend (SVG)')),
     section('Lot means over time', figure(`/api/v1/parts/${enc(part)}/plots/trend.svg`, `trend of part ${part}`)),
     section('Lots', table(['lot', 'first sweep', 'estimator', 'devices', { label: 'mean', num: true }, { label: 'sd', num: true }, { label: 'yield', num: true }, { label: 'Cpk', num: true }],
       trend.lots.map((l) => ({ cells: [link(`/lots/${enc(l.lot)}`, l.lot), fmt.time(l.first_utc), l.estimator, String(l.devices), fmt.deg(l.mean_deg), fmt.num(l.stddev_deg), fmt.pct(l.yield), fmt.num(l.cpk, 2)] })))),
