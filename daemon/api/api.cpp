@@ -782,28 +782,31 @@ struct Api::Impl final : drv::PromptListener {
         if (!kind) return error(404, "not_found", "no plot '" + name + "': fit.svg, residuals.svg, derivative.svg or reciprocal.svg");
         const auto device = rq.param("device");
         std::vector<db::SweepRow> sweeps;
-        std::vector<db::PointRow> pts;
         std::optional<db::SweepRow> chosen;
-        {
-            auto store = readers.lease();
-            store->read_transaction("read the points of run " + std::to_string(id), [&] {
-                sweeps = store->sweeps_of_run(id);
-                for (const auto& s : sweeps)
-                    if (!chosen && (!device || s.serial == *device)) chosen = s;
-                if (chosen) pts = store->points(chosen->id);
-            });
-        }
+        auto store = readers.lease();
+        store->read_transaction("read the sweeps of run " + std::to_string(id), [&] {
+            sweeps = store->sweeps_of_run(id);
+            for (const auto& s : sweeps)
+                if (!chosen && (!device || s.serial == *device)) chosen = s;
+        });
         if (!chosen) {
             std::string have;
             for (const auto& s : sweeps) have += (have.empty() ? "" : ", ") + s.serial;
             return error(404, "not_found", "run " + std::to_string(id) + " has no device '" + *device + "'; it has " + have);
         }
-        std::string why;
-        auto svg = sweep_svg(*kind, *chosen, pts, why);
-        if (!svg) return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " cannot be drawn yet: " + why);
+        // The analysis is most of the cost (~25 ms for 2001 points, the figure itself < 1 ms): the
+        // answer is kept until the next commit (a live run's next point), as the JSON answers are.
+        // It is the SVG, or why there is none (an SVG starts "<svg").
+        const auto text = store.cached("plot " + name + " " + std::to_string(chosen->id), [&] {
+            const auto pts = store->points(chosen->id);
+            std::string why;
+            return sweep_svg(*kind, *chosen, pts, why).value_or(why);
+        });
+        if (text.rfind("<svg", 0) != 0)
+            return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " cannot be drawn yet: " + text);
         http::Response res;
         res.content_type = "image/svg+xml";
-        res.body = std::move(*svg);
+        res.body = text;
         return res;
     }
 

@@ -88,8 +88,8 @@ Figure lot_histogram(const std::string& lot, const std::string& estimator, const
         all[static_cast<std::size_t>(b)] += 1;
         if (v.fails) bad[static_cast<std::size_t>(b)] += 1;
     }
-    Series in{strformat("devices per %.3g deg", width), {}, {}, {}, false, kBlue};
-    Series out{"outside the spec", {}, {}, {}, false, kRed};
+    Series in{strformat("devices per %.3g deg", width), {}, {}, {}, false, kBlue, 0, {}};
+    Series out{"outside the spec", {}, {}, {}, false, kRed, 0, {}};
     in.bar_width = out.bar_width = width;
     for (int b = 0; b < bins; ++b) {
         const double centre = first + (b + 0.5) * width;
@@ -101,7 +101,7 @@ Figure lot_histogram(const std::string& lot, const std::string& estimator, const
     f.series.push_back(std::move(in));
     if (fails) f.series.push_back(std::move(out));
     // Outliers: a labelled mark under their bar's top.
-    Series marks{"outlier (|z| > 3.5)", {}, {}, {}, false, kOrange};
+    Series marks{"outlier (|z| > 3.5)", {}, {}, {}, false, kOrange, 0, {}};
     for (const auto& v : values)
         if (v.outlier) {
             const int b = std::clamp(static_cast<int>(std::floor((v.misalignment_deg - first) / width)), 0, bins - 1);
@@ -127,8 +127,8 @@ Figure device_history_figure(const std::string& serial, const std::string& estim
     f.y_label = "E by " + estimator + " (deg), +-1 u";
     f.subtitle = strformat("%zu sweeps", rows.size());
     if (limit_deg) f.subtitle += strformat(", spec |E| <= %.3g deg", *limit_deg);
-    Series pass{"pass", {}, {}, {}, false, kGreen}, fail{"fail", {}, {}, {}, false, kRed},
-        none{"no verdict", {}, {}, {}, false, kBlue};
+    Series pass{"pass", {}, {}, {}, false, kGreen, 0, {}}, fail{"fail", {}, {}, {}, false, kRed, 0, {}},
+        none{"no verdict", {}, {}, {}, false, kBlue, 0, {}};
     for (std::size_t i = 0; i < rows.size(); ++i) {
         const auto& r = rows[i];
         auto& s = !r.pass ? none : *r.pass ? pass : fail;
@@ -154,7 +154,7 @@ Figure part_trend_figure(const std::string& part, const std::string& estimator, 
     f.title = "part " + part + ": lot means of E over time";
     f.x_label = "lot (oldest first)";
     f.y_label = "mean E by " + estimator + " (deg), +-1 sd";
-    Series means{"lot mean +- sd (yield above)", {}, {}, {}, false, kBlue};
+    Series means{"lot mean +- sd (yield above)", {}, {}, {}, false, kBlue, 0, {}};
     double sum = 0;
     int with_mean = 0;
     for (std::size_t i = 0; i < lots.size(); ++i) {

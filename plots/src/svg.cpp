@@ -2,6 +2,7 @@
 // the series, the markers, the title and a legend. Numbers are written with
 // one decimal of a pixel: a 2001-point sweep stays well under 200 KB.
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -48,6 +49,28 @@ struct Range {
         }
     }
 };
+
+}  // namespace
+
+namespace {
+
+// v with one decimal, as "%.1f" writes it for pixel coordinates (|v| < 1e15),
+// without printf's arbitrary-precision path: most of a big figure's time.
+void put1(std::string& o, double v) {
+    long long t = std::llround(v * 10.0);
+    if (t < 0) {
+        o += '-';
+        t = -t;
+    }
+    char buf[24];
+    auto r = std::to_chars(buf, buf + sizeof buf, t / 10);
+    *r.ptr++ = '.';
+    *r.ptr++ = static_cast<char>('0' + t % 10);
+    o.append(buf, r.ptr);
+}
+
+// Above this many points a series is drawn as one path of dots, not circles.
+constexpr std::size_t kDotPathPoints = 500;
 
 }  // namespace
 
@@ -206,7 +229,10 @@ std::string render_svg(const Figure& f) {
                     continue;
                 }
                 if (!open) o += "<polyline fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"2\" points=\"";
-                add("%s%.1f,%.1f", open ? " " : "", X(s.x[i]), Y(s.y[i]));
+                if (open) o += ' ';
+                put1(o, X(s.x[i]));
+                o += ',';
+                put1(o, Y(s.y[i]));
                 open = true;
             }
             if (open) o += "\"/>\n";
@@ -218,16 +244,39 @@ std::string render_svg(const Figure& f) {
             if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || !std::isfinite(s.y_err[i]) || !(s.y_err[i] > 0)) continue;
             const double y0 = Y(s.y[i] - s.y_err[i]), y1 = Y(s.y[i] + s.y_err[i]);
             if (y0 - y1 <= 2.0) continue;  // shorter than the mark: not drawn
-            std::snprintf(b, sizeof b, "M%.1f,%.1fV%.1f", X(s.x[i]), y0, y1);
-            bars += b;
+            bars += 'M';
+            put1(bars, X(s.x[i]));
+            bars += ',';
+            put1(bars, y0);
+            bars += 'V';
+            put1(bars, y1);
         }
         if (!bars.empty()) o += "<path class=\"bars\" fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"1\" d=\"" + bars + "\"/>\n";
-        o += "<g class=\"points\" fill=\"" + s.color + "\">\n";
-        for (std::size_t i = 0; i < s.x.size(); ++i) {
-            if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
-            add("<circle cx=\"%.1f\" cy=\"%.1f\" r=\"%.1f\"/>\n", X(s.x[i]), Y(s.y[i]), s.point_labels.empty() ? 2.6 : 4.0);
+        if (s.x.size() > kDotPathPoints && s.point_labels.empty()) {
+            // Many points: one path of zero-length round-capped strokes (a dot each), a third of the bytes of circles.
+            o += "<path class=\"points\" fill=\"none\" stroke=\"" + s.color +
+                 "\" stroke-width=\"5.2\" stroke-linecap=\"round\" d=\"";
+            for (std::size_t i = 0; i < s.x.size(); ++i)
+                if (std::isfinite(s.x[i]) && std::isfinite(s.y[i])) {
+                    o += 'M';
+                    put1(o, X(s.x[i]));
+                    o += ' ';
+                    put1(o, Y(s.y[i]));
+                    o += "h0";
+                }
+            o += "\"/>\n";
+        } else {
+            o += "<g class=\"points\" fill=\"" + s.color + "\">\n";
+            for (std::size_t i = 0; i < s.x.size(); ++i) {
+                if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
+                o += "<circle cx=\"";
+                put1(o, X(s.x[i]));
+                o += "\" cy=\"";
+                put1(o, Y(s.y[i]));
+                o += s.point_labels.empty() ? "\" r=\"2.6\"/>\n" : "\" r=\"4.0\"/>\n";
+            }
+            o += "</g>\n";
         }
-        o += "</g>\n";
         if (!s.point_labels.empty()) {
             o += "<g font-size=\"12\" fill=\"" + s.color + "\" text-anchor=\"middle\">\n";
             for (std::size_t i = 0; i < s.x.size() && i < s.point_labels.size(); ++i) {

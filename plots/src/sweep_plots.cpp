@@ -86,11 +86,11 @@ Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& 
             f.y_label = "output (V)";
             std::string basis;
             auto sigma = point_sigma_v(s, sine, basis);
-            Series pts{"points (" + basis + ")", s.angle_deg, s.output_v, std::move(sigma), false, "#1f5fa8"};
+            Series pts{"points (" + basis + ")", s.angle_deg, s.output_v, std::move(sigma), false, "#1f5fa8", 0, {}};
             f.series.push_back(std::move(pts));
             if (sine) {
                 const auto m = fitted(s, *sine);
-                Series curve{"V = A + B sin(theta + E)", {}, {}, {}, true, "#e67e22"};
+                Series curve{"V = A + B sin(theta + E)", {}, {}, {}, true, "#e67e22", 0, {}};
                 const int n = 400;
                 for (int i = 0; i <= n; ++i) {
                     const double x = s.angle_deg.front() + (s.angle_deg.back() - s.angle_deg.front()) * i / n;
@@ -112,7 +112,7 @@ Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& 
             const auto m = fitted(s, *sine);
             std::string basis;
             const auto sigma = point_sigma_v(s, sine, basis);
-            Series r{"V - fit (" + basis + ")", {}, {}, {}, false, "#1f5fa8"};
+            Series r{"V - fit (" + basis + ")", {}, {}, {}, false, "#1f5fa8", 0, {}};
             double ss = 0;
             for (std::size_t i = 0; i < s.size(); ++i) {
                 const double d = (s.output_v[i] - est::model_output_v(m, s.angle_deg[i])) * 1e3;
@@ -127,7 +127,7 @@ Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& 
             // curve that the harmonics take away, the sensor is nonlinear (K2, K3).
             const auto curve = est::harmonic_fit_curve_v(s, options.harmonic);
             if (!curve.empty()) {
-                Series h{strformat("V - harmonic fit (up to %d)", options.harmonic.highest_harmonic), {}, {}, {}, false, "#e67e22"};
+                Series h{strformat("V - harmonic fit (up to %d)", options.harmonic.highest_harmonic), {}, {}, {}, false, "#e67e22", 0, {}};
                 double hs = 0;
                 for (std::size_t i = 0; i < s.size(); ++i) {
                     const double d = (s.output_v[i] - curve[i]) * 1e3;
@@ -153,7 +153,7 @@ Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& 
                          strformat("; Savitzky-Golay window %.1f deg", derivative.window_deg);
             f.y_label = recip ? "(dV/dtheta)^-1 (deg/mV)" : "dV/dtheta (mV/deg)";
             f.y_zero_line = 0.0;
-            Series line{recip ? "(dV/dtheta)^-1" : "dV/dtheta", d.angle_deg, {}, {}, true, "#1f5fa8"};
+            Series line{recip ? "(dV/dtheta)^-1" : "dV/dtheta", d.angle_deg, {}, {}, true, "#1f5fa8", 0, {}};
             std::vector<double> mags;
             line.x.clear();
             for (std::size_t i = 0; i < d.angle_deg.size(); ++i) {

@@ -193,7 +193,9 @@ TEST_F(Daemon, OpenApiDocumentListsExactlyTheRoutesThatExist) {
         auto res = cli_->Get(path.c_str());
         ASSERT_TRUE(res);
         const auto j = json::parse(res->body, nullptr, false);  // a page or a figure is not JSON, and is not "no such route"
-        if (!j.is_discarded()) EXPECT_NE(j.value("detail", ""), "no such route") << path;
+        if (!j.is_discarded()) {
+            EXPECT_NE(j.value("detail", ""), "no such route") << path;
+        }
     }
 }
 

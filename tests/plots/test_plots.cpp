@@ -64,7 +64,7 @@ TEST(Svg, EveryPointIsOneMarkAndTextIsEscaped) {
     f.title = "MA<7> & \"co\"";
     f.x_label = "tilt angle (deg)";
     f.y_label = "output (V)";
-    plot::Series s{"", {0, 1, 2, 3, NAN, 5}, {1, 2, 3, 4, 5, NAN}, {}, false, "#000"};
+    plot::Series s{"", {0, 1, 2, 3, NAN, 5}, {1, 2, 3, 4, 5, NAN}, {}, false, "#000", 0, {}};
     f.series.push_back(s);
     const auto svg = plot::render_svg(f);
     EXPECT_EQ(count(svg, "<circle"), 4u);  // the two non-finite points are left out; no legend without labels
@@ -75,7 +75,7 @@ TEST(Svg, EveryPointIsOneMarkAndTextIsEscaped) {
 
 TEST(Svg, ANonFiniteValueBreaksALine) {
     plot::Figure f;
-    f.series.push_back({"line", {0, 1, 2, NAN, 4, 5}, {0, 1, 2, NAN, 1, 0}, {}, true, "#000"});
+    f.series.push_back({"line", {0, 1, 2, NAN, 4, 5}, {0, 1, 2, NAN, 1, 0}, {}, true, "#000", 0, {}});
     const auto svg = plot::render_svg(f);
     EXPECT_EQ(count(svg, "<polyline"), 2u);
     EXPECT_EQ(xml_problems(svg), "");
@@ -165,6 +165,13 @@ TEST(SweepFigures, A2001PointSweepStaysUnder200KB) {
         const auto svg = plot::render_svg(plot::sweep_figure(*plot::kind_from(k), s, a, "MA6-001"));
         std::printf("%s of 2001 points: %zu bytes\n", k, svg.size());
         EXPECT_LT(svg.size(), 200u * 1024u) << k;
+        EXPECT_EQ(xml_problems(svg), "") << k;
+        // So many points are dots on one path (a zero-length stroke each), every one of them drawn.
+        if (std::string(k) == "fit") {
+            EXPECT_EQ(count(svg, "h0"), 2001u);
+        } else if (std::string(k) == "residuals") {
+            EXPECT_EQ(count(svg, "h0"), 2u * 2001u);  // the sine fit's and the harmonic fit's
+        }
     }
 }
 

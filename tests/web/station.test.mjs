@@ -237,6 +237,16 @@ test('a manual fixture: the prompt shows target and live angle in large type, Ta
     const size = await prompt.locator('.angle.now .value').evaluate((e) => parseFloat(getComputedStyle(e).fontSize));
     assert.ok(size >= 48, `the live angle in ${size} px type`);
     await page.screenshot({ path: join(shots, 'prompt.png') });
+    // A page opened while the prompt waits shows it at once (GET /api/v1/prompts/current), on a 10" screen too.
+    await page.setViewportSize({ width: 1024, height: 600 });
+    await page.reload();
+    await prompt.locator('.angle.target .value').filter({ hasText: '−110.0°' }).waitFor();
+    await prompt.locator('.direction.off').filter({ hasText: /tilt 2\.\d° (up|down)/ }).waitFor({ timeout: 15000 });
+    for (const name of ['Take point', 'Pause', 'Abort']) {
+      const box = await prompt.getByRole('button', { name, exact: true }).boundingBox();
+      assert.ok(box && box.y + box.height <= 600 && box.height >= 44, `${name} on screen and big enough to touch: ${JSON.stringify(box)}`);
+    }
+    await page.screenshot({ path: join(shots, 'prompt-10inch.png') });
     await prompt.getByRole('button', { name: 'Take point' }).click();
     // The next point of the manual profile (-110, then the dense -95, -90, -85 about the extremum).
     await prompt.locator('.angle.target .value').filter({ hasText: '−95.0°' }).waitFor({ timeout: 15000 });

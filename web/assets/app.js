@@ -44,7 +44,8 @@ function table(headers, rows, opts = {}) {
   const head = h('tr', {}, headers.map((c) => h('th', { scope: 'col', class: c.num ? 'num' : null }, c.label || c)));
   const body = rows.map((r) => h('tr', { class: r.class || null }, r.cells.map((c, i) =>
     h('td', { class: headers[i] && headers[i].num ? 'num' : null }, c))));
-  return h('table', { class: opts.class || null }, opts.caption ? h('caption', {}, opts.caption) : null, h('thead', {}, head), h('tbody', {}, body));
+  return h('div', { class: 'table-wrap', tabindex: '0' },  // focusable: a table wider than the screen scrolls by keyboard too
+    h('table', { class: opts.class || null }, opts.caption ? h('caption', {}, opts.caption) : null, h('thead', {}, head), h('tbody', {}, body)));
 }
 
 function section(title, ...children) {
@@ -104,7 +105,7 @@ function figure(path, alt) {
         let detail = `HTTP ${res.status}`;
         try { detail = (await res.json()).detail || detail; } catch { /* not JSON */ }
         box.dataset.state = 'empty';
-        put(box, img, h('figcaption', {}, `${alt}: ${detail}`));
+        put(box, h('figcaption', {}, `${alt}: ${detail}`));
         return;
       }
       const blob = new Blob([await res.text()], { type: 'image/svg+xml' });
@@ -115,7 +116,7 @@ function figure(path, alt) {
       box.dataset.state = 'drawn';
       put(box, img);
     } catch (e) {
-      put(box, img, h('figcaption', {}, `${alt}: ${e.message}`));
+      put(box, h('figcaption', {}, `${alt}: ${e.message}`));
     }
   };
   box.reload();
@@ -442,7 +443,7 @@ async function stationPage(_m, main) {
     if (ok && settled < 1) settleTimer = setInterval(updatePrompt, 200);
   };
   const current = await get('/api/v1/prompts/current').catch(() => null);
-  if (current && current.prompt) { prompt = current.prompt; angle = current.prompt.angle_deg ?? null; }
+  if (current && current.id) { prompt = current; angle = current.angle_deg ?? null; }  // GET /prompts/current is the prompt itself
   buildPrompt();
 
   const off = events.on((type, data) => {
