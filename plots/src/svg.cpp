@@ -289,11 +289,22 @@ std::string render_svg(const Figure& f) {
         }
     }
     o += "</g>\n";
+    std::vector<std::pair<double, double>> placed;  // labels drawn: (x, y); a label near one goes below it
     for (const auto& m : f.markers) {
+        double label_y = top + 16;
+        for (bool moved = true; moved;) {
+            moved = false;
+            for (const auto& [px, py] : placed)
+                if (std::fabs(px - X(m.x)) < 7.8 * static_cast<double>(m.label.size() + 2) && std::fabs(py - label_y) < 1) {
+                    label_y += 16;
+                    moved = true;
+                }
+        }
+        placed.emplace_back(X(m.x), label_y);
         add("<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\" stroke-width=\"1.5\"%s/>\n", X(m.x), top, X(m.x),
             top + ph, m.color.c_str(), m.dashed ? " stroke-dasharray=\"6 4\"" : "");
         add("<text x=\"%.1f\" y=\"%.1f\" font-size=\"13\" fill=\"%s\" text-anchor=\"%s\">", X(m.x) + (X(m.x) > left + pw / 2 ? -4 : 4),
-            top + 16, m.color.c_str(), X(m.x) > left + pw / 2 ? "end" : "start");
+            label_y, m.color.c_str(), X(m.x) > left + pw / 2 ? "end" : "start");
         o += xml_escape(m.label) + "</text>\n";
     }
     add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\" fill=\"none\" stroke=\"#222\" stroke-width=\"1\"/>\n", left, top,
@@ -320,6 +331,8 @@ std::string render_svg(const Figure& f) {
                         const double px = X(s.x[i]), py = Y(s.y[i]);
                         hidden += px >= cx - 8 && px <= cx - 8 + card_w && py >= cy - 14 && py <= cy - 14 + card_h;
                     }
+                for (const auto& [px, py] : placed)  // a marker's label must not go under the card at all
+                    hidden += 100000 * (px >= cx - 8 - 120 && px <= cx - 8 + card_w + 120 && py >= cy - 14 && py <= cy - 14 + card_h);
                 if (hidden < best) {
                     best = hidden;
                     lx = cx;

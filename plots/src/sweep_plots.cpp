@@ -47,6 +47,11 @@ void mark_positions(Figure& f, const est::Estimate* e, const char* what_extremum
         m.label = strformat("%s %+.2f deg", extremum ? what_extremum : "slope peak", p.found_deg);
         m.color = extremum ? "#c0392b" : "#7d3c98";
         f.markers.push_back(std::move(m));
+        // The reciprocal method's two peaks, either side of its asymptote (their midpoint).
+        for (const char* peak : {"negative_peak_deg", "positive_peak_deg"})
+            for (const auto& v : p.values)
+                if (v.name == peak && std::isfinite(v.value))
+                    f.markers.push_back({v.value, strformat("%s peak %+.2f deg", peak[0] == 'n' ? "negative" : "positive", v.value), "#2e86c1", true});
     }
 }
 

@@ -136,6 +136,24 @@ TEST(SweepFigures, TheReciprocalIsBrokenAtItsPole) {
     EXPECT_GE(std::count_if(y.begin(), y.end(), [](double v) { return std::isnan(v); }), 1);
     ASSERT_TRUE(f.y_max && f.y_min);
     EXPECT_NE(f.subtitle.find("reciprocal_differential"), std::string::npos);
+    // Its asymptote and, either side, the two peaks whose midpoint it is, where the method found them.
+    const auto* r = a.find(est::kReciprocalDifferential);
+    ASSERT_TRUE(r && r->ok());
+    const est::Position* found = nullptr;
+    for (const auto& p : r->positions)
+        if (p.ok && p.feature == "extremum" && !found) found = &p;
+    ASSERT_TRUE(found);
+    double neg = NAN, pos = NAN;
+    for (const auto& v : found->values) {
+        if (v.name == "negative_peak_deg") neg = v.value;
+        if (v.name == "positive_peak_deg") pos = v.value;
+    }
+    ASSERT_GE(f.markers.size(), 3u);
+    EXPECT_EQ(f.markers[0].x, found->found_deg);
+    EXPECT_EQ(f.markers[1].x, neg);
+    EXPECT_EQ(f.markers[2].x, pos);
+    EXPECT_NEAR((neg + pos) / 2, found->found_deg, 1e-9);
+    EXPECT_EQ(f.markers[1].label.rfind("negative peak", 0), 0u);
     const auto svg = plot::render_svg(f);
     EXPECT_GE(count(svg, "<polyline"), 2u);
     EXPECT_EQ(xml_problems(svg), "");

@@ -169,6 +169,11 @@ test('run, device, lot and part pages show their tables, figures and downloads',
       await waitRunEnd(d, r.id);
     }
     await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), d.token);
+    // Every figure the pages fetch, by path, to count its points.
+    const svgs = new Map();
+    page.on('response', async (r) => {
+      if (r.ok() && /\/plots\//.test(r.url())) svgs.set(new URL(r.url()).pathname + new URL(r.url()).search, await r.text());
+    });
     const pages = [
       ['/runs/1', 'Run 1', 'run.png'], ['/devices/B002', 'Device B002', 'device.png'],
       ['/lots/L-1', 'Lot L-1', 'lot.png'], ['/parts/MA-100', 'Part MA-100', 'part.png'],
@@ -180,6 +185,22 @@ test('run, device, lot and part pages show their tables, figures and downloads',
       await page.screenshot({ path: join(shots, shot), fullPage: true });
       assert.deepEqual(await axeViolations(page), [], path);
     }
+    // Each figure has its points: a run's fit one mark a point (and the legend's), a device's history
+    // one a sweep, a lot's histogram one bar per filled bin adding up to its devices.
+    const run1 = await api(d, 'GET', '/api/v1/sweeps/1');
+    const circles = (t) => (t.match(/<circle/g) || []).length;
+    assert.equal(circles(svgs.get('/api/v1/sweeps/1/plots/fit.svg?device=B001')), run1.sweeps[0].points + 1);
+    assert.equal(circles(svgs.get('/api/v1/devices/B002/plots/history.svg')), 1 + 1, 'one sweep, one legend mark');
+    const bars = [...svgs.get('/api/v1/lots/L-1/plots/histogram.svg').matchAll(/<g class="bars"[^>]*>([\s\S]*?)<\/g>/g)][0][1];
+    assert.ok((bars.match(/<rect/g) || []).length >= 1 && (bars.match(/<rect/g) || []).length <= 3);
+    assert.match(svgs.get('/api/v1/parts/MA-100/plots/trend.svg'), />L-1<\/text>[\s\S]*>L-2<\/text>/);
+    // The certificate opens in the browser as it prints: the fit inline with every point.
+    await page.goto(d.url + '/api/v1/devices/B001/certificate');
+    await page.getByRole('heading', { level: 1, name: 'Input-axis misalignment certificate' }).waitFor();
+    assert.equal(await page.locator('.figure svg circle').count(), run1.sweeps[0].points + 1);
+    assert.equal(await page.locator('.verdict').textContent(), run1.sweeps[0].verdict.pass ? 'PASS' : 'FAIL');
+    await page.screenshot({ path: join(shots, 'certificate.png'), fullPage: true });
+    assert.deepEqual(await axeViolations(page), [], 'certificate');
     // The run page: every estimator per device, the four figures, the downloads.
     await page.goto(d.url + '/runs/1');
     await page.getByRole('heading', { level: 1, name: 'Run 1' }).waitFor();
