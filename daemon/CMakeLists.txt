@@ -26,6 +26,7 @@ add_library(tiltbench_daemon STATIC
   cli/follow.cpp
   cli/campaign.cpp
   cli/spawn.cpp
+  cli/db.cpp
   engine/engine.cpp
   engine/analyse.cpp
   engine/campaign.cpp

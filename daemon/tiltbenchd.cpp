@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <iostream>
 #include <fstream>
 #include <map>
 #include <sstream>
@@ -64,29 +65,11 @@ void setup_logging() {
     spdlog::set_formatter(std::move(f));
 }
 
-// `--check-db`: the full integrity check, opened read-only (nothing written).
+// `--check-db`: the full integrity check, opened read-only (nothing written); as `tiltbench db check`.
 int check_database(const std::string& path) {
-    if (!std::filesystem::exists(path)) {
-        std::fprintf(stderr, "tiltbenchd: database %s does not exist\n", path.c_str());
-        return 1;
-    }
-    try {
-        db::OpenOptions o;
-        o.read_only = true;
-        o.check = false;  // the full check below
-        auto store = db::Store::open(path, o);
-        const auto found = store.integrity_check(true);
-        if (found == "ok") {
-            std::printf("%s: ok (schema %d, full integrity check)\n", path.c_str(), store.schema_version());
-            return 0;
-        }
-        std::fprintf(stderr, "%s is damaged: %s\n", path.c_str(), found.c_str());
-    } catch (const db::StoreError& e) {
-        std::fprintf(stderr, "%s cannot be checked: %s\n", path.c_str(), e.what());
-    }
-    std::fprintf(stderr, "keep a copy of the file, then restore the last backup, or recover what it holds with: "
-                         "sqlite3 %s .recover | sqlite3 %s.recovered\n", path.c_str(), path.c_str());
-    return 1;
+    daemon::DbArgs a;
+    a.database = path;
+    return daemon::cmd_db_check(a, std::cout, std::cerr);
 }
 
 // Start-up: the analyses a stop cut off are finished (their points are all

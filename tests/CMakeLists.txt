@@ -61,7 +61,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(test_integration integration/test_daemon_http.cpp integration/test_daemon_http_limits.cpp integration/test_daemon_faults.cpp
   integration/test_cli_remote.cpp integration/test_cli_prompt.cpp integration/test_daemon_records.cpp
-  integration/test_daemon_pages.cpp)
+  integration/test_daemon_pages.cpp integration/test_db_backup.cpp)
 target_include_directories(test_integration PRIVATE support)
 target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB SQLite::SQLite3 GTest::gtest_main)
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>"
@@ -69,6 +69,10 @@ target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:ti
   TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")
 add_dependencies(test_integration tiltbenchd tiltbench-sim tiltbench)
 gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
+# The backup timer and its service pass systemd-analyze verify (with the built CLI).
+add_test(NAME systemd.backup_units_verify
+  COMMAND bash -c "d='${CMAKE_CURRENT_BINARY_DIR}/backup-units' && mkdir -p \"$d\" && sed 's|/usr/bin/tiltbench|$<TARGET_FILE:tiltbench>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.service' > \"$d/tiltbench-backup.service\" && cp '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.timer' \"$d/\" && systemd-analyze verify \"$d/tiltbench-backup.timer\" \"$d/tiltbench-backup.service\"")
 
 # The unit file passes systemd-analyze verify (with ExecStart at the built daemon).
 add_test(NAME systemd.unit_verifies

@@ -227,6 +227,16 @@ int main(int argc, char** argv) {
     cert->add_option("-o,--output", rem.output, "Output file")->required();
     cert->add_option("--sweep", rem.id, "This sweep of the device (default its latest completed one)")->check(CLI::PositiveNumber);
     cert->add_flag("--pdf", rem.pdf, "Print it to PDF through headless Chromium (Debian chromium)");
+    daemon::DbArgs dba;
+    auto* db_cmd = app.add_subcommand("db", "The station's SQLite database, on this machine: backup and integrity check");
+    db_cmd->require_subcommand(1);
+    auto* db_backup = db_cmd->add_subcommand(
+        "backup", "A consistent copy while tiltbenchd runs (SQLite's online backup), checked, then renamed into place");
+    db_backup->add_option("file", dba.output, "The copy")->required();
+    db_backup->add_option("--database", dba.database, "The database")->capture_default_str();
+    db_backup->add_flag("--force", dba.force, "Replace FILE if it exists");
+    auto* db_check = db_cmd->add_subcommand("check", "SQLite's full integrity check, read-only; exit 1 if damaged, with what to do");
+    db_check->add_option("--database", dba.database, "The database")->capture_default_str();
     auto* lot = app.add_subcommand("lot", "Lots");
     lot->require_subcommand(1);
     auto* lot_list = lot->add_subcommand("list", "Lots, latest activity first: part, time span, devices, yield");
@@ -306,6 +316,8 @@ int main(int argc, char** argv) {
         return daemon::cmd_analyze(an, std::cout, std::cerr);
     }
     if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
+    if (*db_backup) return daemon::cmd_db_backup(dba, std::cout, std::cerr);
+    if (*db_check) return daemon::cmd_db_check(dba, std::cout, std::cerr);
     if (*plot_cmd) {
         if (pl.png && (pl.output.empty() || pl.output == "-")) {
             std::cerr << "tiltbench plot: --png needs -o FILE.png\n";

@@ -63,6 +63,17 @@ int cmd_plan(const PlanArgs& args, std::ostream& out, std::ostream& err);
 
 // The whole file as text ("-": standard input), or an error naming it
 // ("cannot read X: reason").
+// tiltbench db backup FILE / db check: on the station's SQLite file itself
+// (no daemon; it may be running: the backup is SQLite's online one).
+struct DbArgs {
+    std::string database = "/var/lib/tiltbench/tiltbench.db";
+    std::string output;  // backup: the copy
+    bool force = false;  // backup: replace an existing file
+};
+int cmd_db_backup(const DbArgs& args, std::ostream& out, std::ostream& err);
+// The full integrity check, read-only; what to do when it fails (tiltbenchd --check-db too).
+int cmd_db_check(const DbArgs& args, std::ostream& out, std::ostream& err);
+
 struct FileText {
     bool ok = false;
     std::string text;

@@ -473,6 +473,17 @@ public:
     // "ok" when the file is sound, else SQLite's findings joined by "; ".
     // Full: PRAGMA integrity_check (tiltbenchd --check-db); else quick_check.
     std::string integrity_check(bool full = true);
+    // A consistent copy of the whole database at `path` while others write to
+    // it (SQLite's online backup API, every page in one read transaction: the
+    // copy is the database as of one commit). Written to `path`.part, checked
+    // (integrity_check), flushed to disk, then renamed over `path`: a backup
+    // cut off leaves no half file under the name. Throws StoreError naming the
+    // file and the problem.
+    struct Backup {
+        std::int64_t pages = 0, bytes = 0;
+        int schema_version = 0;
+    };
+    Backup backup_to(const std::string& path);
     void set_max_page_count(int pages);  // simulates a full disk
 
 private:

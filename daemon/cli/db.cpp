@@ -1,0 +1,69 @@
+// tiltbench db backup / db check: the station's SQLite file, directly.
+#include <filesystem>
+#include <ostream>
+
+#include "tiltbench/daemon/commands.hpp"
+#include "tiltbench/db/store.hpp"
+
+namespace tiltbench::daemon {
+
+namespace {
+
+db::Store open_read_only(const std::string& path) {
+    db::OpenOptions o;
+    o.read_only = true;
+    o.check = false;  // the full check is the caller's
+    return db::Store::open(path, o);
+}
+
+}  // namespace
+
+int cmd_db_backup(const DbArgs& a, std::ostream& out, std::ostream& err) {
+    namespace fs = std::filesystem;
+    if (!fs::exists(a.database)) {
+        err << "tiltbench db backup: database " << a.database << " does not exist (--database names another)\n";
+        return kExitBadInput;
+    }
+    if (fs::exists(a.output) && !a.force) {
+        err << "tiltbench db backup: " << a.output << " exists; give another name or --force to replace it\n";
+        return kExitBadInput;
+    }
+    std::error_code ec;
+    if (fs::equivalent(a.database, a.output, ec)) {
+        err << "tiltbench db backup: " << a.output << " is the database itself\n";
+        return kExitBadInput;
+    }
+    try {
+        auto store = open_read_only(a.database);
+        const auto b = store.backup_to(a.output);
+        out << "backed up " << a.database << " to " << a.output << ": " << b.pages << " pages, " << b.bytes << " bytes, schema "
+            << b.schema_version << ", integrity ok\n";
+        return kExitOk;
+    } catch (const db::StoreError& e) {
+        err << "tiltbench db backup: " << e.what() << "\n";
+        return kExitBadInput;
+    }
+}
+
+int cmd_db_check(const DbArgs& a, std::ostream& out, std::ostream& err) {
+    if (!std::filesystem::exists(a.database)) {
+        err << "database " << a.database << " does not exist\n";
+        return kExitBadInput;
+    }
+    try {
+        auto store = open_read_only(a.database);
+        const auto found = store.integrity_check(true);
+        if (found == "ok") {
+            out << a.database << ": ok (schema " << store.schema_version() << ", full integrity check)\n";
+            return kExitOk;
+        }
+        err << a.database << " is damaged: " << found << "\n";
+    } catch (const db::StoreError& e) {
+        err << a.database << " cannot be checked: " << e.what() << "\n";
+    }
+    err << "keep a copy of the file, then restore the last backup (README: Backups), or recover what it holds with: sqlite3 "
+        << a.database << " .recover | sqlite3 " << a.database << ".recovered\n";
+    return kExitBadInput;
+}
+
+}  // namespace tiltbench::daemon
