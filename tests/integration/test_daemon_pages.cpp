@@ -13,23 +13,19 @@
 #include <sstream>
 
 #include "daemon_fixture.hpp"
+#include "files.hpp"
 #include "tiltbench/estimators/format.hpp"
 
 using namespace tiltbench::testing_support;
 
 namespace {
 
+std::string read(const fs::path& p) { return read_file(p.string()); }
+
 std::size_t count(const std::string& s, const std::string& what) {
     std::size_t n = 0;
     for (auto p = s.find(what); p != std::string::npos; p = s.find(what, p + 1)) ++n;
     return n;
-}
-
-std::string slurp(const fs::path& p) {
-    std::ifstream in(p, std::ios::binary);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
 }
 
 class Pages : public Daemon {
@@ -205,24 +201,24 @@ TEST_F(Pages, TheCliWritesTheCertificateAsHtmlAndAsPdf) {
         return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
     };
     const auto html_path = dir_ / "MA7.html";
-    ASSERT_EQ(cli("MA7 -o " + html_path.string()), 0) << slurp(dir_ / "e");
-    const auto html = slurp(html_path);
+    ASSERT_EQ(cli("MA7 -o " + html_path.string()), 0) << read(dir_ / "e");
+    const auto html = read(html_path);
     EXPECT_NE(html.find("Device <strong>MA7</strong>"), std::string::npos);
-    EXPECT_EQ(slurp(dir_ / "o"), "wrote " + html_path.string() + " (HTML, " + std::to_string(html.size()) + " bytes)\n");
+    EXPECT_EQ(read(dir_ / "o"), "wrote " + html_path.string() + " (HTML, " + std::to_string(html.size()) + " bytes)\n");
     EXPECT_EQ(cli("ZZ9 -o " + (dir_ / "x.html").string()), 1);
-    EXPECT_NE(slurp(dir_ / "e").find("ZZ9"), std::string::npos);
+    EXPECT_NE(read(dir_ / "e").find("ZZ9"), std::string::npos);
     EXPECT_FALSE(fs::exists(dir_ / "x.html"));
 
     if (std::system("command -v chromium >/dev/null 2>&1") != 0) GTEST_SKIP() << "chromium is not installed (.ci/setup installs it)";
     const auto pdf_path = dir_ / "MA7.pdf";
-    ASSERT_EQ(cli("MA7 --pdf -o " + pdf_path.string()), 0) << slurp(dir_ / "e");
-    const auto pdf = slurp(pdf_path);
+    ASSERT_EQ(cli("MA7 --pdf -o " + pdf_path.string()), 0) << read(dir_ / "e");
+    const auto pdf = read(pdf_path);
     EXPECT_EQ(pdf.rfind("%PDF-", 0), 0u);
     EXPECT_GT(pdf.size(), 20000u);
     EXPECT_NE(pdf.find("/MediaBox [0 0 594.95996 841.91998]"), std::string::npos) << "not A4 (210 x 297 mm = 595 x 842 pt)";
     EXPECT_FALSE(fs::exists(dir_ / "MA7.pdf.html"));  // the intermediate HTML is gone
     EXPECT_EQ(cli("MA7 --pdf -o " + (dir_ / "n.pdf").string(), "PATH=/nonexistent "), 2);
-    EXPECT_NE(slurp(dir_ / "e").find("--pdf prints through headless Chromium (apt-get install chromium)"), std::string::npos);
+    EXPECT_NE(read(dir_ / "e").find("--pdf prints through headless Chromium (apt-get install chromium)"), std::string::npos);
     EXPECT_TRUE(fs::exists(dir_ / "n.pdf.html"));
 }
 

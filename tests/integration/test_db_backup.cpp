@@ -12,18 +12,14 @@
 #include <sstream>
 
 #include "daemon_fixture.hpp"
+#include "files.hpp"
 #include "raw_db.hpp"
 
 using namespace tiltbench::testing_support;
 
 namespace {
 
-std::string slurp(const fs::path& p) {
-    std::ifstream in(p, std::ios::binary);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-}
+std::string read(const fs::path& p) { return read_file(p.string()); }
 
 class DbCommands : public Daemon {
 protected:
@@ -63,8 +59,8 @@ TEST_F(DbCommands, BackupsWhileASweepCommitsAreEachOneCommitsState) {
     };
     for (int i = 0; i < 100 && distinct() < 3; ++i) {
         const auto copy = (dir_ / ("copy-" + std::to_string(i) + ".db")).string();
-        ASSERT_EQ(db("backup " + copy + " --database " + database()), 0) << slurp(dir_ / "e");
-        EXPECT_NE(slurp(dir_ / "o").find("integrity ok"), std::string::npos) << slurp(dir_ / "o");
+        ASSERT_EQ(db("backup " + copy + " --database " + database()), 0) << read(dir_ / "e");
+        EXPECT_NE(read(dir_ / "o").find("integrity ok"), std::string::npos) << read(dir_ / "o");
         EXPECT_FALSE(fs::exists(copy + "-wal"));
         EXPECT_FALSE(fs::exists(copy + ".part"));
         long long n = 0;
@@ -79,7 +75,7 @@ TEST_F(DbCommands, BackupsWhileASweepCommitsAreEachOneCommitsState) {
     EXPECT_TRUE(std::is_sorted(counts.begin(), counts.end()));
     // After the run, a copy holds every point and record the database holds.
     const auto last = (dir_ / "last.db").string();
-    ASSERT_EQ(db("backup " + last + " --database " + database()), 0) << slurp(dir_ / "e");
+    ASSERT_EQ(db("backup " + last + " --database " + database()), 0) << read(dir_ / "e");
     long long n = 0;
     expect_consistent(last, n);
     RawDb live(database()), copy(last);
@@ -87,8 +83,8 @@ TEST_F(DbCommands, BackupsWhileASweepCommitsAreEachOneCommitsState) {
                           "SELECT sum(output_v) FROM points", "PRAGMA user_version"})
         EXPECT_EQ(copy.value(q), live.value(q)) << q;
     EXPECT_EQ(n, 3 * run["sweeps"][0]["points"].get<long long>());
-    ASSERT_EQ(db("check --database " + last), 0) << slurp(dir_ / "e");
-    EXPECT_EQ(slurp(dir_ / "o"), last + ": ok (schema " + live.value("PRAGMA user_version") + ", full integrity check)\n");
+    ASSERT_EQ(db("check --database " + last), 0) << read(dir_ / "e");
+    EXPECT_EQ(read(dir_ / "o"), last + ": ok (schema " + live.value("PRAGMA user_version") + ", full integrity check)\n");
 }
 
 TEST_F(DbCommands, RefusalsChangeNothingAndADamagedFileIsFound) {
@@ -99,15 +95,15 @@ TEST_F(DbCommands, RefusalsChangeNothingAndADamagedFileIsFound) {
     const auto copy = (dir_ / "copy.db").string();
     std::ofstream(copy) << "an older backup";
     EXPECT_EQ(db("backup " + copy + " --database " + database()), 1);
-    EXPECT_EQ(slurp(dir_ / "e"), "tiltbench db backup: " + copy + " exists; give another name or --force to replace it\n");
-    EXPECT_EQ(slurp(copy), "an older backup");
-    ASSERT_EQ(db("backup " + copy + " --force --database " + database()), 0) << slurp(dir_ / "e");
+    EXPECT_EQ(read(dir_ / "e"), "tiltbench db backup: " + copy + " exists; give another name or --force to replace it\n");
+    EXPECT_EQ(read(copy), "an older backup");
+    ASSERT_EQ(db("backup " + copy + " --force --database " + database()), 0) << read(dir_ / "e");
     EXPECT_EQ(db("backup " + database() + " --force --database " + database()), 1);
-    EXPECT_NE(slurp(dir_ / "e").find("is the database itself"), std::string::npos);
+    EXPECT_NE(read(dir_ / "e").find("is the database itself"), std::string::npos);
     EXPECT_EQ(db("backup " + (dir_ / "x.db").string() + " --database " + (dir_ / "none.db").string()), 1);
-    EXPECT_NE(slurp(dir_ / "e").find("does not exist"), std::string::npos);
+    EXPECT_NE(read(dir_ / "e").find("does not exist"), std::string::npos);
     EXPECT_EQ(db("backup " + (dir_ / "no-such-dir" / "x.db").string() + " --database " + database()), 1);
-    EXPECT_NE(slurp(dir_ / "e").find("no-such-dir/x.db"), std::string::npos) << slurp(dir_ / "e");
+    EXPECT_NE(read(dir_ / "e").find("no-such-dir/x.db"), std::string::npos) << read(dir_ / "e");
 
     // Damage the copy's pages past the header: the check finds it and says what to do.
     {
@@ -117,7 +113,7 @@ TEST_F(DbCommands, RefusalsChangeNothingAndADamagedFileIsFound) {
         f.write(junk.data(), static_cast<std::streamsize>(junk.size()));
     }
     EXPECT_EQ(db("check --database " + copy), 1);
-    const auto e = slurp(dir_ / "e");
+    const auto e = read(dir_ / "e");
     // SQLite either lists what the check found or stops at the damage: both are a finding.
     const bool named = e.find(copy + " is damaged: ") != std::string::npos || e.find(copy + " cannot be checked: ") != std::string::npos;
     EXPECT_TRUE(named) << e;
