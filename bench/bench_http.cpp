@@ -155,6 +155,7 @@ void speed(const testing_support::DaemonProcess& d, const std::string& dir, doub
     // nginx serves each answer as a file, fetched from tiltbenchd first.
     fs::create_directories(dir + "/www/api/v1");
     std::ofstream(dir + "/www" + health) << get_body(d.port, health);
+    std::ofstream(dir + "/www/metrics") << get_body(d.port, "/metrics");
     std::size_t bytes = 0;
     for (int k = 0; k < kHistoryDevices; ++k) {
         fs::create_directories(dir + "/www/api/v1/devices/H20-" + std::to_string(k));
@@ -182,6 +183,7 @@ void speed(const testing_support::DaemonProcess& d, const std::string& dir, doub
     };
     const Case cases[] = {
         {"/health", ours + health, theirs + health},
+        {"/metrics", ours + "/metrics", theirs + "/metrics"},
         {"one 20-sweep history, again and again", ours + history(0) + "?limit=20", theirs + history(0)},
         {"a 20-sweep history of 1000 devices at random", random + ours, random + theirs},
     };

@@ -18,6 +18,7 @@ add_library(tiltbench_daemon STATIC
   api/requests.cpp
   api/mappers.cpp
   api/certificate.cpp
+  api/metrics.cpp
   api/server.cpp
   api/json_writer.cpp
   analysis/csv.cpp

@@ -7,10 +7,12 @@
 
 #include <algorithm>
 #include <cctype>
+#include <chrono>
 #include <condition_variable>
 #include <cstdio>
 #include <cstring>
 #include <deque>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <mutex>
@@ -35,6 +37,7 @@
 #include "tiltbench/plots/plot.hpp"
 #include "tiltbench/web/assets.hpp"
 #include "certificate.hpp"
+#include "metrics.hpp"
 #include "tiltbench/daemon/build_info.hpp"
 
 namespace tiltbench::daemon {
@@ -1160,6 +1163,46 @@ struct Api::Impl final : drv::PromptListener {
             res = answer_for(std::current_exception());
         }
         if (route.access == Access::write) record(route, rq, res);
+        count_request(std::string(route.method) + " " + route.path, res.status);
+        return res;
+    }
+
+    // ---- GET /metrics --------------------------------------------------------
+
+    std::mutex http_mu;
+    std::map<std::pair<std::string, int>, std::uint64_t> http_requests;  // under http_mu
+    const std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
+
+    void count_request(const std::string& route, int status) {
+        std::lock_guard<std::mutex> lock(http_mu);
+        ++http_requests[{route, status}];
+    }
+
+    http::Response metrics(const http::Request&) {
+        ServiceMetrics m;
+        m.version = version;
+        m.git_commit = tiltbench::git_commit();
+        m.station = station.name;
+        m.state = engine.progress().state;
+        m.engine = engine.metrics();
+        {
+            std::lock_guard<std::mutex> lock(http_mu);
+            m.http_requests = http_requests;
+        }
+        {
+            std::lock_guard<std::mutex> lock(ev_mu);
+            m.event_clients = static_cast<std::size_t>(
+                std::count_if(listeners.begin(), listeners.end(), [](const auto& l) { return l->alive(); }));
+        }
+        std::error_code ec;
+        for (const auto& f : {db_path, db_path + "-wal"}) {
+            const auto n = std::filesystem::file_size(f, ec);
+            if (!ec) m.database_bytes += static_cast<std::int64_t>(n);
+        }
+        m.uptime_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+        http::Response res;
+        res.content_type = "text/plain; version=0.0.4; charset=utf-8";
+        res.body = prometheus_text(m);
         return res;
     }
 };
@@ -1248,6 +1291,9 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
      "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog "
      "after it (503 beyond api.max_event_clients)"},
     {"GET", "/api/v1/openapi.json", Access::open, Run::loop, &Impl::openapi, "This document"},
+    {"GET", "/metrics", Access::read, Run::loop, &Impl::metrics,
+     "Prometheus metrics (text format 0.0.4): engine state, runs ended by state, points taken, faults by device and kind, "
+     "settle times, HTTP requests by route and status, event clients, database size"},
     // The station web page (not JSON): its data comes from the routes above, with the token when they need it.
     {"GET", "/", Access::open, Run::loop, &Impl::web_page, "The station web page: state, drivers, start a sweep, prompts, results"},
     {"GET", "/runs/{id}", Access::open, Run::loop, &Impl::web_page, "The web page of a run"},
@@ -1263,7 +1309,10 @@ http::Admission Api::Impl::admit(http::Request& rq) {
         if (!path_matches(r.path, rq.path, rq.captures)) continue;
         path_known = true;
         if (rq.method != r.method) continue;
-        if (auto no = refused(rq, r.access)) return {std::move(*no), {}, false};
+        if (auto no = refused(rq, r.access)) {
+            count_request(std::string(r.method) + " " + r.path, no->status);
+            return {std::move(*no), {}, false};
+        }
         return {std::nullopt, [this, &r](const http::Request& q) { return dispatch(r, q); }, r.run == Run::pool};
     }
     if (path_known) {
@@ -1273,8 +1322,10 @@ http::Admission Api::Impl::admit(http::Request& rq) {
         for (const auto& r : kRoutes)
             if (path_matches(r.path, rq.path, caps)) allow += (allow.empty() ? "" : ", ") + std::string(r.method);
         res.headers.emplace_back("Allow", allow);
+        count_request("unmatched", 405);
         return {std::move(res), {}, false};
     }
+    count_request("unmatched", 404);  // not the path: a scanner's paths would make a metric of each
     return {error(404, "not_found", "no such route: " + rq.path), {}, false};
 }
 

@@ -47,6 +47,19 @@ std::string fault_text(const std::exception_ptr& ep) {
     }
 }
 
+// Who failed and how, for the fault counters: (device, kind).
+std::pair<std::string, std::string> fault_source(const std::exception_ptr& ep) {
+    try {
+        std::rethrow_exception(ep);
+    } catch (const drv::DriverError& e) {
+        return {e.device(), drv::to_string(e.kind())};
+    } catch (const db::StoreError&) {
+        return {"database", "storage"};
+    } catch (...) {
+        return {"engine", "unexpected"};
+    }
+}
+
 // A driver call: whatever it throws that is not a DriverError (a bug in the
 // driver, std::bad_alloc, ...) becomes one that names the device, so that it
 // is a fault like any other (device.hpp states the rule).
@@ -115,6 +128,11 @@ void Engine::on_progress(std::function<void(const Progress&)> f) {
     listener_ = std::move(f);
 }
 
+EngineMetrics Engine::metrics() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return metrics_;
+}
+
 Progress Engine::progress() const {
     std::lock_guard<std::mutex> lock(mu_);
     Progress p = progress_;
@@ -153,6 +171,8 @@ void Engine::set_state(State s, const std::string& reason) {
     std::int64_t run = 0;
     {
         std::lock_guard<std::mutex> lock(mu_);
+        if ((s == State::completed || s == State::failed || s == State::aborted || s == State::interrupted) && progress_.state != s)
+            ++metrics_.runs_ended[to_string(s)];
         progress_.state = s;
         if (!reason.empty() || !active(s)) progress_.reason = reason;
         run = progress_.run_id;
@@ -701,6 +721,8 @@ Engine::Step Engine::with_retries(const std::string& what, const std::function<v
             return Step::done;
         } catch (...) {
             last_error = fault_text(std::current_exception());
+            std::lock_guard<std::mutex> lock(mu_);
+            ++metrics_.faults[fault_source(std::current_exception())];
         }
         {
             std::lock_guard<std::mutex> lock(mu_);
@@ -732,7 +754,16 @@ Engine::Step Engine::take_point(int seq) {
         // Also after an operator's Enter at a prompt: the point is taken
         // where the hand came to rest, not while it still moves.
         set_state(State::settling);
+        const double settle_from_s = clock_.now_s();
         settle(target, io);
+        {
+            const double took_s = clock_.now_s() - settle_from_s;
+            std::lock_guard<std::mutex> lock(mu_);
+            ++metrics_.settle_count;
+            metrics_.settle_sum_s += took_s;
+            for (std::size_t b = 0; b < std::size(EngineMetrics::kSettleBucketsS); ++b)
+                metrics_.settle_buckets[b] += took_s <= EngineMetrics::kSettleBucketsS[b];
+        }
         set_state(State::sampling);
         const auto rows = sample_point(seq, target, io);
         store_.add_points(rows);  // the checkpoint
@@ -740,6 +771,7 @@ Engine::Step Engine::take_point(int seq) {
             std::lock_guard<std::mutex> lock(mu_);
             progress_.point = seq + 1;
             progress_.angle_deg = rows.front().angle_deg;
+            ++metrics_.points_taken;
         }
         publish();
     });

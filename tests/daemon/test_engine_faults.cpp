@@ -98,6 +98,15 @@ TEST_F(EngineTest, ADriverThrowingAnythingButDriverErrorIsAFaultNamingTheDevice)
         ASSERT_EQ(engine_->progress().state, State::completed) << engine_->progress().reason;
         expect_points_once(run, quick_points(station_));
     }
+    // GET /metrics counts them: each failed attempt by its device and kind, each point once, each run's end.
+    const auto m = engine_->metrics();
+    EXPECT_EQ(m.faults.at({flaky_->name(), "unexpected"}), 8u);  // 4 attempts in each of the 2 runs
+    EXPECT_EQ(m.faults.size(), 1u);
+    EXPECT_EQ(m.points_taken, 2 * quick_points(station_));
+    EXPECT_EQ(m.runs_ended.at("completed"), 2u);
+    EXPECT_EQ(m.runs_ended.count("failed"), 0u);
+    EXPECT_GE(m.settle_count, m.points_taken);
+    EXPECT_LE(m.settle_buckets[std::size(EngineMetrics::kSettleBucketsS) - 1], m.settle_count);  // cumulative: the last bucket holds most
 }
 
 // Regression: another process holding the database for longer than the busy
@@ -125,6 +134,7 @@ TEST_F(EngineTest, ALockedDatabasePausesTheRunAndResumeCompletesItWithoutARestar
     // Regression: neither a locked nor a full database reached the log.
     EXPECT_NE(log.text().find("database is locked (retry 1 of 3"), std::string::npos) << log.text();
     EXPECT_NE(log.text().find("run " + std::to_string(run) + " paused: point 3"), std::string::npos) << log.text();
+    EXPECT_EQ(own.engine->metrics().faults.at({"database", "storage"}), 4u);  // the first try and its 3 retries
     own.engine->on_progress(nullptr);
     ASSERT_EQ(other.exec("ROLLBACK"), SQLITE_OK);
     for (const auto& s : own.store.sweeps_of_run(run)) EXPECT_EQ(s.status, tiltbench::db::SweepStatus::running);  // not failed

@@ -23,6 +23,7 @@
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
+#include <iterator>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -30,6 +31,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "tiltbench/config/config.hpp"
@@ -88,6 +90,21 @@ struct Progress {
     double started_s = 0, now_s = 0;
 };
 
+// What the engine has done since the service started, for GET /metrics:
+// counters only grow (Prometheus counters), the settle times are a histogram
+// (seconds on the engine's clock from in position to settled).
+struct EngineMetrics {
+    std::uint64_t points_taken = 0;
+    std::map<std::string, std::uint64_t> runs_ended;  // by final state: completed, failed, aborted, interrupted
+    // Faults of an attempt (each retried one counts): (device, kind) -> count; the
+    // database is device "database", kind "storage"; a non-driver error "engine", "unexpected".
+    std::map<std::pair<std::string, std::string>, std::uint64_t> faults;
+    static constexpr double kSettleBucketsS[] = {0.1, 0.25, 0.5, 1, 2, 5, 10, 20, 60};
+    std::uint64_t settle_buckets[std::size(kSettleBucketsS)] = {};  // cumulative counts: settled within le
+    std::uint64_t settle_count = 0;
+    double settle_sum_s = 0;
+};
+
 // The state of a stored run that no engine is running, from its sweeps'
 // states: the one place it is derived (the live engine's state wins while it
 // runs the run). "interrupted" while any sweep is interrupted (resume or
@@ -126,6 +143,7 @@ public:
     // SIGTERM: drop the point in progress, mark the run interrupted, stop.
     void shutdown();
     Progress progress() const;
+    EngineMetrics metrics() const;
     // Block until the run is no longer moving/settling/sampling/analysing (or timeout); true if so.
     bool wait_idle(double timeout_s);
     // Block until run `run_id` has ended (completed, failed, aborted or
@@ -170,6 +188,7 @@ private:
     mutable std::mutex mu_;
     std::condition_variable cv_;
     Progress progress_;
+    EngineMetrics metrics_;  // under mu_
     std::unique_ptr<Run> run_;
     bool pause_requested_ = false, abort_requested_ = false, shutdown_ = false, work_ = false;
     std::string abort_reason_;

@@ -1,0 +1,77 @@
+#include "metrics.hpp"
+
+#include <cstdio>
+
+namespace tiltbench::daemon {
+
+namespace {
+
+// A label value: backslash, double quote and newline escaped.
+std::string label(const std::string& v) {
+    std::string o;
+    for (char c : v) {
+        if (c == '\\' || c == '"') o += '\\';
+        if (c == '\n') {
+            o += "\\n";
+            continue;
+        }
+        o += c;
+    }
+    return o;
+}
+
+void family(std::string& o, const char* name, const char* type, const char* help) {
+    o += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " " + type + "\n";
+}
+
+std::string number(double v) {
+    char b[40];
+    std::snprintf(b, sizeof b, "%.12g", v);
+    return b;
+}
+
+}  // namespace
+
+std::string prometheus_text(const ServiceMetrics& m) {
+    std::string o;
+    o.reserve(4096);
+    family(o, "tiltbench_build_info", "gauge", "The running build: version and git commit (always 1).");
+    o += "tiltbench_build_info{version=\"" + label(m.version) + "\",commit=\"" + label(m.git_commit) + "\",station=\"" +
+         label(m.station) + "\"} 1\n";
+    family(o, "tiltbench_uptime_seconds", "gauge", "Seconds since the service started.");
+    o += "tiltbench_uptime_seconds " + number(m.uptime_s) + "\n";
+    family(o, "tiltbench_engine_state", "gauge", "The sweep engine's state: 1 for the current one, 0 for the others.");
+    for (auto s : {State::idle, State::preflight, State::moving, State::settling, State::sampling, State::analysing, State::paused,
+                   State::completed, State::failed, State::aborted, State::interrupted})
+        o += std::string("tiltbench_engine_state{state=\"") + to_string(s) + "\"} " + (s == m.state ? "1" : "0") + "\n";
+    family(o, "tiltbench_runs_ended_total", "counter", "Runs that reached a final state since the service started, by that state.");
+    for (const char* s : {"completed", "failed", "aborted", "interrupted"}) {
+        const auto it = m.engine.runs_ended.find(s);
+        o += std::string("tiltbench_runs_ended_total{state=\"") + s + "\"} " +
+             std::to_string(it == m.engine.runs_ended.end() ? 0 : it->second) + "\n";
+    }
+    family(o, "tiltbench_points_taken_total", "counter", "Points taken since the service started: one per angle, whatever the number of devices.");
+    o += "tiltbench_points_taken_total " + std::to_string(m.engine.points_taken) + "\n";
+    family(o, "tiltbench_faults_total", "counter",
+           "Failed attempts of a point (each is retried, then the run pauses), by device and kind.");
+    for (const auto& [key, n] : m.engine.faults)
+        o += "tiltbench_faults_total{device=\"" + label(key.first) + "\",kind=\"" + label(key.second) + "\"} " + std::to_string(n) + "\n";
+    family(o, "tiltbench_settle_seconds", "histogram", "Time from in position to settled at each point, on the engine's clock.");
+    for (std::size_t b = 0; b < std::size(EngineMetrics::kSettleBucketsS); ++b)
+        o += "tiltbench_settle_seconds_bucket{le=\"" + number(EngineMetrics::kSettleBucketsS[b]) + "\"} " +
+             std::to_string(m.engine.settle_buckets[b]) + "\n";
+    o += "tiltbench_settle_seconds_bucket{le=\"+Inf\"} " + std::to_string(m.engine.settle_count) + "\n";
+    o += "tiltbench_settle_seconds_sum " + number(m.engine.settle_sum_s) + "\n";
+    o += "tiltbench_settle_seconds_count " + std::to_string(m.engine.settle_count) + "\n";
+    family(o, "tiltbench_http_requests_total", "counter", "HTTP requests answered, by route (its pattern) and status.");
+    for (const auto& [key, n] : m.http_requests)
+        o += "tiltbench_http_requests_total{route=\"" + label(key.first) + "\",status=\"" + std::to_string(key.second) + "\"} " +
+             std::to_string(n) + "\n";
+    family(o, "tiltbench_event_clients", "gauge", "Clients of /api/v1/events now.");
+    o += "tiltbench_event_clients " + std::to_string(m.event_clients) + "\n";
+    family(o, "tiltbench_database_bytes", "gauge", "Size of the SQLite database file and its write-ahead log.");
+    o += "tiltbench_database_bytes " + std::to_string(m.database_bytes) + "\n";
+    return o;
+}
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,27 @@
+// GET /metrics: the service in the Prometheus text exposition format
+// (version 0.0.4): # HELP and # TYPE before each family, counters ending in
+// _total, histograms as cumulative _bucket{le=...}, _sum and _count.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <utility>
+
+#include "tiltbench/daemon/engine.hpp"
+
+namespace tiltbench::daemon {
+
+struct ServiceMetrics {
+    std::string version, git_commit, station;
+    State state = State::idle;
+    EngineMetrics engine;
+    std::map<std::pair<std::string, int>, std::uint64_t> http_requests;  // (route pattern, status)
+    std::int64_t database_bytes = 0;  // the file and its WAL
+    std::size_t event_clients = 0;
+    double uptime_s = 0;
+};
+
+std::string prometheus_text(const ServiceMetrics& m);
+
+}  // namespace tiltbench::daemon

@@ -1,0 +1,84 @@
+// GET /metrics from the real daemon: the Prometheus text format as promtool
+// (Debian prometheus) checks it, and the numbers of what happened: a run's
+// points and end, its settle times, the requests by route and status.
+#include <gtest/gtest.h>
+#include <httplib.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "daemon_fixture.hpp"
+
+using namespace tiltbench::testing_support;
+
+namespace {
+
+// name{labels} -> value of every sample line.
+std::map<std::string, double> samples(const std::string& text) {
+    std::map<std::string, double> out;
+    std::istringstream in(text);
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.empty() || line[0] == '#') continue;
+        const auto sp = line.rfind(' ');
+        out[line.substr(0, sp)] = std::stod(line.substr(sp + 1));
+    }
+    return out;
+}
+
+std::string promtool_check(const std::string& text, const fs::path& dir) {
+    if (std::system("command -v promtool >/dev/null 2>&1") != 0) return "promtool is not installed (apt-get install prometheus)";
+    const auto path = (dir / "metrics.txt").string();
+    std::ofstream(path) << text;
+    std::string out;
+    if (FILE* p = popen(("promtool check metrics < '" + path + "' 2>&1").c_str(), "r")) {
+        char buf[512];
+        while (std::fgets(buf, sizeof buf, p)) out += buf;
+        if (pclose(p) != 0 && out.empty()) out = "promtool failed";
+    }
+    return out;
+}
+
+}  // namespace
+
+TEST_F(Daemon, MetricsArePrometheusTextOfWhatHappened) {
+    start();
+    auto before = cli_->Get("/metrics");
+    ASSERT_TRUE(before);
+    ASSERT_EQ(before->status, 200);
+    EXPECT_EQ(before->get_header_value("Content-Type"), "text/plain; version=0.0.4; charset=utf-8");
+    EXPECT_EQ(promtool_check(before->body, dir_), "");
+    auto s0 = samples(before->body);
+    EXPECT_EQ(s0["tiltbench_engine_state{state=\"idle\"}"], 1);
+    EXPECT_EQ(s0["tiltbench_points_taken_total"], 0);
+
+    auto [status, r] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status, 202);
+    const auto run = wait_state(r["id"].get<std::int64_t>(), "completed");
+    get("/api/v1/nope", 404);
+    post("/api/v1/sweeps", sweep_body(), false);  // 401
+
+    auto after = cli_->Get("/metrics");
+    ASSERT_TRUE(after);
+    EXPECT_EQ(promtool_check(after->body, dir_), "");
+    auto s = samples(after->body);
+    const double points = run["sweeps"][0]["points"].get<double>();
+    EXPECT_EQ(s["tiltbench_points_taken_total"], points);
+    EXPECT_EQ(s["tiltbench_runs_ended_total{state=\"completed\"}"], 1);
+    EXPECT_EQ(s["tiltbench_engine_state{state=\"completed\"}"], 1);
+    EXPECT_EQ(s["tiltbench_engine_state{state=\"idle\"}"], 0);
+    EXPECT_EQ(s["tiltbench_settle_seconds_count"], points);
+    EXPECT_EQ(s["tiltbench_settle_seconds_bucket{le=\"+Inf\"}"], points);
+    EXPECT_GT(s["tiltbench_settle_seconds_sum"], 0);
+    EXPECT_EQ(s["tiltbench_http_requests_total{route=\"POST /api/v1/sweeps\",status=\"202\"}"], 1);
+    EXPECT_EQ(s["tiltbench_http_requests_total{route=\"POST /api/v1/sweeps\",status=\"401\"}"], 1);
+    EXPECT_EQ(s["tiltbench_http_requests_total{route=\"unmatched\",status=\"404\"}"], 1);
+    EXPECT_GE(s["tiltbench_http_requests_total{route=\"GET /api/v1/sweeps/{id}\",status=\"200\"}"], 1);
+    EXPECT_EQ(s["tiltbench_http_requests_total{route=\"GET /metrics\",status=\"200\"}"], 1);  // the first, counted once answered
+    EXPECT_EQ(s["tiltbench_database_bytes"], static_cast<double>(fs::file_size(dir_ / "t.db") +
+                                                                 (fs::exists(dir_ / "t.db-wal") ? fs::file_size(dir_ / "t.db-wal") : 0)));
+    EXPECT_EQ(s.count("tiltbench_faults_total{device=\"sim\",kind=\"timeout\"}"), 0u);  // none happened
+}
