@@ -117,6 +117,7 @@ int check_config(const std::string& path) {
 
 int main(int argc, char** argv) {
     CLI::App app{"tiltbenchd: the tiltbench test-station service"};
+    app.set_version_flag("--version", std::string("tiltbenchd ") + software_version() + " (" + git_commit() + ")");
     std::string config_path, check, database, listen, token_file, presets;
     int port = -1;
     bool virtual_time = false, check_db = false;

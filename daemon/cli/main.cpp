@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/daemon/build_info.hpp"
 #include "tiltbench/daemon/commands.hpp"
 #include "tiltbench/daemon/remote.hpp"
 
@@ -12,6 +13,7 @@ using namespace tiltbench;
 
 int main(int argc, char** argv) {
     CLI::App app{"tiltbench: input-axis misalignment of MEMS accelerometers from tilt sweeps"};
+    app.set_version_flag("--version", std::string("tiltbench ") + software_version() + " (" + git_commit() + ")");
     app.require_subcommand(1);
     app.footer("Examples:\n"
                "  tiltbench sweep start --device MA6 --device MA7 --lot L2015-06 --part MA-100   start and follow a sweep\n"

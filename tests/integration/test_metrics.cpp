@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "daemon_fixture.hpp"
+#include "tiltbench/daemon/build_info.hpp"
 
 using namespace tiltbench::testing_support;
 
@@ -81,4 +82,18 @@ TEST_F(Daemon, MetricsArePrometheusTextOfWhatHappened) {
     EXPECT_EQ(s["tiltbench_database_bytes"], static_cast<double>(fs::file_size(dir_ / "t.db") +
                                                                  (fs::exists(dir_ / "t.db-wal") ? fs::file_size(dir_ / "t.db-wal") : 0)));
     EXPECT_EQ(s.count("tiltbench_faults_total{device=\"sim\",kind=\"timeout\"}"), 0u);  // none happened
+}
+
+// Both commands say their version (CMake's project(VERSION)) and commit, as
+// the service's records and /metrics do.
+TEST(Version, BothCommandsPrintTheProjectVersionAndCommit) {
+    for (const auto& [exe, name] : {std::pair{TILTBENCH_CLI, "tiltbench"}, {TILTBENCHD, "tiltbenchd"}}) {
+        std::string out;
+        if (FILE* p = popen((std::string(exe) + " --version").c_str(), "r")) {
+            char buf[256];
+            while (std::fgets(buf, sizeof buf, p)) out += buf;
+            EXPECT_EQ(pclose(p), 0) << name;
+        }
+        EXPECT_EQ(out, std::string(name) + " " + tiltbench::software_version() + " (" + tiltbench::git_commit() + ")\n");
+    }
 }
