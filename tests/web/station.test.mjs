@@ -92,10 +92,12 @@ async function api(d, method, path, body) {
   return res.json();
 }
 
+// Until the run is in a final state (not merely out of one list of busy ones:
+// a run just started is in preflight, one being analysed in analysing).
 async function waitRunEnd(d, run) {
   for (let i = 0; i < 600; ++i) {
     const r = await api(d, 'GET', `/api/v1/sweeps/${run}`);
-    if (!['running', 'moving', 'settling', 'sampling', 'prompting', 'paused', 'starting'].includes(r.state)) return r;
+    if (['completed', 'failed', 'aborted', 'interrupted'].includes(r.state)) return r;
     await new Promise((x) => setTimeout(x, 100));
   }
   throw new Error(`run ${run} did not end`);

@@ -338,7 +338,8 @@ async function stationPage(_m, main) {
     put(liveBox, h('h3', {}, 'Fit so far ', link(`/runs/${liveRun}`, `(run ${liveRun})`)), tabs, liveFigure);
   };
 
-  const active = (s) => ['moving', 'settling', 'sampling', 'prompting', 'paused', 'starting'].includes(s);
+  // Every engine state between a start and a run's end (engine.hpp's State), and the runs list's "running".
+  const active = (s) => ['preflight', 'moving', 'settling', 'sampling', 'analysing', 'paused', 'running'].includes(s);
 
   const drawProgress = () => {
     showState(progress.state || 'idle');
