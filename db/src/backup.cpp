@@ -30,7 +30,12 @@ class Destination {
 public:
     explicit Destination(const std::string& path) {
         const int rc = sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
-        if (rc != SQLITE_OK) throw StoreError("back up the database to " + path + ": " + sqlite3_errstr(rc), rc);
+        if (rc != SQLITE_OK) {
+            // A failed open still holds a handle (SQLite's rule): closed here, as no destructor runs.
+            const std::string why = db_ ? sqlite3_errmsg(db_) : sqlite3_errstr(rc);
+            close();
+            throw StoreError("back up the database to " + path + ": " + why, rc);
+        }
     }
     ~Destination() { close(); }
     Destination(const Destination&) = delete;
