@@ -80,10 +80,9 @@ try {
   await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), token);
   await page.reload();
   const figures = [];
-  page.on('response', async (r) => {
+  page.on('response', (r) => {
     if (!/\/plots\/fit\.svg/.test(r.url()) || r.status() !== 200) return;
-    const text = await r.text();
-    figures.push({ at: Date.now(), points: (text.match(/<circle/g) || []).length - 1 });
+    r.text().then((text) => figures.push({ at: Date.now(), points: (text.match(/<circle/g) || []).length - 1 }), () => {});
   });
   await page.fill('#dev-A', 'LIVE1');
   await page.fill('#start-lot', 'L-LIVE');

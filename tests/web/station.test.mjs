@@ -173,8 +173,10 @@ test('run, device, lot and part pages show their tables, figures and downloads',
     await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), d.token);
     // Every figure the pages fetch, by path, to count its points.
     const svgs = new Map();
-    page.on('response', async (r) => {
-      if (r.ok() && /\/plots\//.test(r.url())) svgs.set(new URL(r.url()).pathname + new URL(r.url()).search, await r.text());
+    // (A body still arriving when the test closes its context is not wanted: its rejection is dropped, not left unhandled.)
+    page.on('response', (r) => {
+      if (!r.ok() || !/\/plots\//.test(r.url())) return;
+      r.text().then((t) => svgs.set(new URL(r.url()).pathname + new URL(r.url()).search, t), () => {});
     });
     const pages = [
       ['/runs/1', 'Run 1', 'run.png'], ['/devices/B002', 'Device B002', 'device.png'],
