@@ -32,12 +32,13 @@ add_library(tiltbench_daemon STATIC
   engine/analyse.cpp
   engine/campaign.cpp
   engine/results.cpp
+  engine/log.cpp
 )
 add_dependencies(tiltbench_daemon tiltbench_build_info)
 target_include_directories(tiltbench_daemon PUBLIC include)
 target_link_libraries(tiltbench_daemon
   PUBLIC tiltbench_estimators tiltbench_plots tiltbench_web tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE PkgConfig::HTTPLIB Boost::headers spdlog::spdlog)
+  PRIVATE PkgConfig::HTTPLIB Boost::headers spdlog::spdlog PkgConfig::SYSTEMD)
 
 add_executable(tiltbench cli/main.cpp)
 target_link_libraries(tiltbench PRIVATE tiltbench_daemon CLI11::CLI11)

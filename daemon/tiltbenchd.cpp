@@ -18,6 +18,7 @@
 #include <fstream>
 #include <map>
 #include <sstream>
+#include <string_view>
 #include <thread>
 
 #include "tiltbench/daemon/analysis.hpp"
@@ -26,6 +27,7 @@
 #include "tiltbench/daemon/build_info.hpp"
 #include "tiltbench/daemon/commands.hpp"
 #include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/daemon/log.hpp"
 
 using namespace tiltbench;
 
@@ -56,12 +58,20 @@ bool stderr_is_journal() {
            static_cast<unsigned long long>(st.st_dev) == dev && static_cast<unsigned long long>(st.st_ino) == ino;
 }
 
-// Under journald: "<6>message" (the journal adds time, unit and priority);
-// on a terminal or in a file: "2026-12-15 02:41:07.123 info: message".
+// Under journald: straight to the journal, each record with its priority
+// and the structured fields of daemon/log.hpp (RUN_ID, DEVICE, STATE);
+// TILTBENCH_LOG=stderr keeps the "<6>message" lines on stderr instead.
+// On a terminal or in a file: "2026-12-15 02:41:07.123 info: message".
 void setup_logging() {
+    const char* mode = std::getenv("TILTBENCH_LOG");
+    const bool journal = stderr_is_journal();
+    if (journal && !(mode && std::string_view(mode) == "stderr")) {
+        daemon::log::to_journal("tiltbenchd");
+        return;
+    }
     spdlog::set_default_logger(spdlog::stderr_color_mt("tiltbenchd"));  // colours only on a terminal
     auto f = std::make_unique<spdlog::pattern_formatter>();
-    f->add_flag<SyslogPriority>('*').set_pattern(stderr_is_journal() ? "<%*>%v" : "%Y-%m-%d %H:%M:%S.%e %l: %v");
+    f->add_flag<SyslogPriority>('*').set_pattern(journal ? "<%*>%v" : "%Y-%m-%d %H:%M:%S.%e %l: %v");
     spdlog::set_formatter(std::move(f));
 }
 
@@ -99,18 +109,161 @@ void finish_cut_off_analyses(daemon::Engine& engine, db::Store& store) {
                      run, points[run].first, points[run].second, run, run);
 }
 
-int check_config(const std::string& path) {
-    const auto file = daemon::read_text_file(path);
-    if (!file.ok) {
-        std::fprintf(stderr, "tiltbenchd: %s\n", file.error.c_str());
-        return 1;
+// The command line.
+struct Options {
+    std::string config_path, database, listen, token_file, presets;
+    int port = -1;
+    bool virtual_time = false;
+};
+
+// The station config tiltbenchd runs on: the file (--config, else
+// /etc/tiltbench/tiltbench.json when it exists, else the embedded simulated
+// bench) with the command line's overrides, validated with the rest.
+// `source` names where it came from; a file that cannot be read is an error.
+config::Loaded load_config(const Options& o, std::string& source) {
+    std::string text = config::default_station_json();
+    source = "(embedded default)";
+    const std::string path = !o.config_path.empty() ? o.config_path : std::filesystem::exists(kDefaultConfig) ? kDefaultConfig : "";
+    if (!path.empty()) {
+        const auto file = daemon::read_text_file(path);
+        if (!file.ok) {
+            config::Loaded l;
+            l.errors.push_back(file.error);
+            return l;
+        }
+        text = file.text;
+        source = path;
     }
-    const auto loaded = config::load_station(file.text, path);
+    auto j = nlohmann::json::parse(text, nullptr, false);
+    if (j.is_object()) {  // command-line overrides, validated with the rest
+        if (!o.database.empty()) j["database"] = o.database;
+        if (!o.presets.empty()) j["presets_dir"] = o.presets;
+        if (!o.listen.empty()) j["api"]["listen"] = o.listen;
+        if (o.port >= 0) j["api"]["port"] = o.port == 0 ? 1 : o.port;  // 0 is bound in serve()
+        if (!o.token_file.empty()) j["api"]["token_file"] = o.token_file;
+        text = daemon::json_text(j);
+    }
+    return config::load_station(text, source);
+}
+
+// `--check-config [FILE]`: FILE, or the config the service would start on
+// (ExecStartPre). Every error on stderr; exit 1 if there is any.
+int check_config(const Options& o) {
+    std::string source;
+    const auto loaded = load_config(o, source);
     for (const auto& e : loaded.errors) std::fprintf(stderr, "%s\n", e.c_str());
     for (const auto& w : loaded.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
     if (!loaded.station) return 1;
-    std::printf("%s: ok (%zu DUT slots, %zu profiles)\n", path.c_str(), loaded.station->duts.size(), loaded.station->profiles.size());
+    std::printf("%s: ok (%zu DUT slots, %zu profiles)\n", source.c_str(), loaded.station->duts.size(),
+                loaded.station->profiles.size());
     return 0;
+}
+
+enum class Outcome { stopped, reload, failed };
+
+// SIGHUP (systemctl reload): the config read again and checked. Only when no
+// run or campaign is in progress, and only a valid one: otherwise the journal
+// and the unit's status say why, and the service goes on with the old one.
+bool reload_requested(const daemon::Api& api, const Options& o, std::optional<config::Loaded>& next, std::string& next_source) {
+    if (const std::string busy = api.busy_reason(); !busy.empty()) {
+        spdlog::warn("reload: not now, {}: the config is read again by a reload once it has ended", busy);
+        sd_notifyf(0, "STATUS=reload refused: %s", busy.c_str());
+        return false;
+    }
+    std::string source;
+    auto loaded = load_config(o, source);
+    if (!loaded.station) {
+        for (const auto& e : loaded.errors) spdlog::error("reload: {}", e);
+        spdlog::warn("reload refused: {} has {} error(s); still running on the config it started with", source,
+                     loaded.errors.size());
+        sd_notifyf(0, "STATUS=reload refused: %zu config error(s), see the journal", loaded.errors.size());
+        return false;
+    }
+    next = std::move(loaded);
+    next_source = source;
+    return true;
+}
+
+// One life of the service on one config: store, drivers, engine, REST; the
+// signal loop with the watchdog. Returns when a signal stops it, or when a
+// reload has a valid config for the next life (in `next`, from `next_source`). `port` is the
+// port bound by the first life, kept by the next.
+Outcome serve(const config::Station& station, const Options& o, const sigset_t& signals, int& port,
+              std::optional<config::Loaded>& next, std::string& next_source) {
+    std::filesystem::path db_dir = std::filesystem::path(station.database_path).parent_path();
+    if (!db_dir.empty()) std::filesystem::create_directories(db_dir);
+    auto store = db::Store::open(station.database_path);
+    const std::string token = daemon::load_or_create_token(station.api.token_file);
+
+    drv::SteadyClock steady;
+    drv::VirtualClock virt;
+    drv::Clock& clock = o.virtual_time ? static_cast<drv::Clock&>(virt) : steady;
+    std::vector<std::string> errors;
+    auto bench = daemon::Bench::build(station, clock, errors);
+    for (const auto& e : errors) spdlog::critical("{}", e);
+    if (!errors.empty()) return Outcome::failed;
+    daemon::Engine engine(station, bench, store, clock, kVersion);
+    const auto problems = engine.preflight();
+    for (const auto& p : problems) spdlog::error("preflight: {}", p);
+    finish_cut_off_analyses(engine, store);
+
+    daemon::Api api(station, engine, bench, station.database_path, token, kVersion);
+    std::string err;
+    const int bound = api.bind(station.api.listen_address, port >= 0 ? port : station.api.port, err);
+    if (bound < 0) {
+        spdlog::critical("{}", err);
+        return Outcome::failed;
+    }
+    if (port < 0 || port != bound) {
+        std::printf("tiltbenchd: listening on %s:%d\n", station.api.listen_address.c_str(), bound);
+        std::fflush(stdout);
+    }
+    port = o.port == 0 ? bound : -1;  // a free port once found is kept across reloads
+    std::thread server([&] { api.serve(); });
+
+    sd_notifyf(0, "READY=1\nSTATUS=idle, %zu preflight problem(s)", problems.size());
+    std::uint64_t watchdog_usec = 0;
+    const bool watchdog = sd_watchdog_enabled(0, &watchdog_usec) > 0;
+    const timespec tick{0, 500'000'000};
+    // A driver call blocks the engine loop at most a point's timeout (every call has a deadline).
+    double longest_block_s = 0;
+    for (const auto& p : station.profiles) longest_block_s = std::max(longest_block_s, p.point_timeout_s + 10.0);
+    constexpr double kHttpGraceS = 15;
+    bool http_stuck_logged = false;
+    Outcome outcome = Outcome::stopped;
+    for (;;) {
+        const int sig = sigtimedwait(&signals, nullptr, &tick);
+        if (sig == SIGTERM || sig == SIGINT) {
+            spdlog::info("signal {}: stopping", sig);
+            break;
+        }
+        if (sig == SIGHUP && reload_requested(api, o, next, next_source)) {
+            spdlog::info("reload: the config is valid; restarting the engine and the API on it");
+            sd_notify(0, "RELOADING=1\nSTATUS=reloading the config");
+            outcome = Outcome::reload;
+            break;
+        }
+        const auto p = engine.progress();
+        sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d", daemon::to_string(p.state), static_cast<long long>(p.run_id),
+                   p.point, p.points_total);
+        // Only while the engine loop shows signs of life: a hung engine lets systemd restart us.
+        const double now = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+        // And the HTTP loop and its workers (a tick a second; a handler waits on the database 5 s at most).
+        const double half_interval_s = watchdog_usec / 2e6;
+        if (watchdog && daemon::service_alive(now, engine.heartbeat_s(), std::max(half_interval_s, longest_block_s),
+                                              api.heartbeat_s(), std::max(half_interval_s, kHttpGraceS)))
+            sd_notify(0, "WATCHDOG=1");
+        else if (watchdog && !http_stuck_logged && now - api.heartbeat_s() > kHttpGraceS) {
+            spdlog::critical("the HTTP loop has not ticked for {:.0f} s: no watchdog ping, systemd restarts the service",
+                             now - api.heartbeat_s());
+            http_stuck_logged = true;
+        }
+    }
+    if (outcome == Outcome::stopped) sd_notify(0, "STOPPING=1");
+    engine.shutdown();  // the run in progress becomes interrupted (a reload waits for none)
+    api.stop();
+    server.join();
+    return outcome;
 }
 
 }  // namespace
@@ -118,132 +271,66 @@ int check_config(const std::string& path) {
 int main(int argc, char** argv) {
     CLI::App app{"tiltbenchd: the tiltbench test-station service"};
     app.set_version_flag("--version", std::string("tiltbenchd ") + software_version() + " (" + git_commit() + ")");
-    std::string config_path, check, database, listen, token_file, presets;
-    int port = -1;
-    bool virtual_time = false, check_db = false;
-    app.add_option("--config", config_path, "Station config (default /etc/tiltbench/tiltbench.json, else the embedded sim bench)");
-    app.add_option("--check-config", check, "Validate a config file, print every error, exit non-zero if any");
-    app.add_option("--database", database, "Override the config's database path");
-    app.add_option("--listen", listen, "Override the REST listen address");
-    app.add_option("--port", port, "Override the REST port (0: any free port, printed)");
-    app.add_option("--token-file", token_file, "Override the API token file");
-    app.add_option("--presets-dir", presets, "Override the device presets folder");
-    app.add_flag("--virtual-time", virtual_time, "Run the simulated bench in virtual time (tests, demos)");
+    Options o;
+    std::string check, database_for_check;
+    bool check_db = false;
+    app.add_option("--config", o.config_path, "Station config (default /etc/tiltbench/tiltbench.json, else the embedded sim bench)");
+    app.add_option("--check-config", check,
+                   "Validate a config file (default: the one the service would start on), print every error, exit 1 if any")
+        ->expected(0, 1);
+    app.add_option("--database", o.database, "Override the config's database path");
+    app.add_option("--listen", o.listen, "Override the REST listen address");
+    app.add_option("--port", o.port, "Override the REST port (0: any free port, printed)");
+    app.add_option("--token-file", o.token_file, "Override the API token file");
+    app.add_option("--presets-dir", o.presets, "Override the device presets folder");
+    app.add_flag("--virtual-time", o.virtual_time, "Run the simulated bench in virtual time (tests, demos)");
     app.add_flag("--check-db", check_db,
                  "Run SQLite's full integrity check on the database (--database, or the config's), read-only; "
                  "print what it finds, exit 1 if it is damaged");
+    app.footer(
+        "Signals: SIGTERM stops it (a run in progress becomes interrupted: `tiltbench sweep resume` continues it); "
+        "SIGHUP (systemctl reload) reads the config again when no run is in progress.\n"
+        "Under systemd: Type=notify (READY, STATUS, WATCHDOG); log records in the journal carry RUN_ID, DEVICE, STATE.");
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         return app.exit(e) == 0 ? 0 : 2;
     }
-    if (!check.empty()) return check_config(check);
+    if (app.count("--check-config")) {
+        if (!check.empty()) o.config_path = check;
+        return check_config(o);
+    }
 
     setup_logging();
-    std::string text = config::default_station_json(), source = "(embedded default)";
-    if (config_path.empty() && std::filesystem::exists(kDefaultConfig)) config_path = kDefaultConfig;
-    if (!config_path.empty()) {
-        const auto file = daemon::read_text_file(config_path);
-        if (!file.ok) {
-            spdlog::critical("{}", file.error);
-            return 1;
-        }
-        text = file.text;
-        source = config_path;
-    }
-    auto j = nlohmann::json::parse(text, nullptr, false);
-    if (j.is_object()) {  // command-line overrides, validated with the rest
-        if (!database.empty()) j["database"] = database;
-        if (!presets.empty()) j["presets_dir"] = presets;
-        if (!listen.empty()) j["api"]["listen"] = listen;
-        if (port >= 0) j["api"]["port"] = port == 0 ? 1 : port;  // 0 is bound below
-        if (!token_file.empty()) j["api"]["token_file"] = token_file;
-        text = daemon::json_text(j);
-    }
-    auto loaded = config::load_station(text, source);
-    if (!loaded.station) {
-        for (const auto& e : loaded.errors) spdlog::critical("{}", e);
+    std::string source;
+    std::optional<config::Loaded> current = load_config(o, source);
+    if (!current->station) {
+        for (const auto& e : current->errors) spdlog::critical("{}", e);
         return 1;
     }
-    const config::Station& station = *loaded.station;
-    if (check_db) return check_database(station.database_path);
-    spdlog::info("config {}: station {}, {} DUT slots", source, station.name, station.duts.size());
-    for (const auto& w : loaded.warnings) spdlog::warn("{}", w);
+    if (check_db) return check_database(current->station->database_path);
 
-    // Signals are taken by this thread alone (sigtimedwait below).
+    // Signals are taken by this thread alone (sigtimedwait in serve()).
     sigset_t signals;
     sigemptyset(&signals);
     sigaddset(&signals, SIGTERM);
     sigaddset(&signals, SIGINT);
+    sigaddset(&signals, SIGHUP);
     pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
+    int port = o.port == 0 ? 0 : -1;
     try {
-        std::filesystem::path db_dir = std::filesystem::path(station.database_path).parent_path();
-        if (!db_dir.empty()) std::filesystem::create_directories(db_dir);
-        auto store = db::Store::open(station.database_path);
-        const std::string token = daemon::load_or_create_token(station.api.token_file);
-
-        drv::SteadyClock steady;
-        drv::VirtualClock virt;
-        drv::Clock& clock = virtual_time ? static_cast<drv::Clock&>(virt) : steady;
-        std::vector<std::string> errors;
-        auto bench = daemon::Bench::build(station, clock, errors);
-        for (const auto& e : errors) spdlog::critical("{}", e);
-        if (!errors.empty()) return 1;
-        daemon::Engine engine(station, bench, store, clock, kVersion);
-        const auto problems = engine.preflight();
-        for (const auto& p : problems) spdlog::error("preflight: {}", p);
-        finish_cut_off_analyses(engine, store);
-
-        daemon::Api api(station, engine, bench, station.database_path, token, kVersion);
-        std::string err;
-        const int bound = api.bind(station.api.listen_address, port == 0 ? 0 : station.api.port, err);
-        if (bound < 0) {
-            spdlog::critical("{}", err);
-            return 1;
-        }
-        std::printf("tiltbenchd: listening on %s:%d\n", station.api.listen_address.c_str(), bound);
-        std::fflush(stdout);
-        std::thread server([&] { api.serve(); });
-
-        sd_notifyf(0, "READY=1\nSTATUS=idle, %zu preflight problem(s)", problems.size());
-        std::uint64_t watchdog_usec = 0;
-        const bool watchdog = sd_watchdog_enabled(0, &watchdog_usec) > 0;
-        const timespec tick{0, 500'000'000};
-        // A driver call blocks the engine loop at most a point's timeout (every call has a deadline).
-        double longest_block_s = 0;
-        for (const auto& p : station.profiles) longest_block_s = std::max(longest_block_s, p.point_timeout_s + 10.0);
-        constexpr double kHttpGraceS = 15;
-        bool http_stuck_logged = false;
         for (;;) {
-            const int sig = sigtimedwait(&signals, nullptr, &tick);
-            if (sig == SIGTERM || sig == SIGINT) {
-                spdlog::info("signal {}: stopping", sig);
-                break;
-            }
-            const auto p = engine.progress();
-            sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d", daemon::to_string(p.state), static_cast<long long>(p.run_id),
-                       p.point, p.points_total);
-            // Only while the engine loop shows signs of life: a hung engine lets systemd restart us.
-            const double now = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-            // And the HTTP loop and its workers (a tick a second; a handler waits on the database 5 s at most).
-            const double half_interval_s = watchdog_usec / 2e6;
-            if (watchdog && daemon::service_alive(now, engine.heartbeat_s(), std::max(half_interval_s, longest_block_s),
-                                                  api.heartbeat_s(), std::max(half_interval_s, kHttpGraceS)))
-                sd_notify(0, "WATCHDOG=1");
-            else if (watchdog && !http_stuck_logged && now - api.heartbeat_s() > kHttpGraceS) {
-                spdlog::critical("the HTTP loop has not ticked for {:.0f} s: no watchdog ping, systemd restarts the service",
-                                 now - api.heartbeat_s());
-                http_stuck_logged = true;
-            }
+            const config::Station& station = *current->station;
+            spdlog::info("config {}: station {}, {} DUT slots", source, station.name, station.duts.size());
+            for (const auto& w : current->warnings) spdlog::warn("{}", w);
+            std::optional<config::Loaded> next;
+            const Outcome outcome = serve(station, o, signals, port, next, source);
+            if (outcome != Outcome::reload) return outcome == Outcome::stopped ? 0 : 1;
+            current = std::move(next);
         }
-        sd_notify(0, "STOPPING=1");
-        engine.shutdown();  // the run in progress becomes interrupted
-        api.stop();
-        server.join();
     } catch (const std::exception& e) {
         spdlog::critical("{}", e.what());
         return 1;
     }
-    return 0;
 }

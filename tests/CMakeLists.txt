@@ -29,7 +29,7 @@ add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemo
   daemon/test_reversal.cpp daemon/test_campaign.cpp
   daemon/test_tumble.cpp
   daemon/test_plan.cpp
-  daemon/test_requests.cpp daemon/test_http_server.cpp daemon/test_json_writer.cpp)
+  daemon/test_requests.cpp daemon/test_http_server.cpp daemon/test_json_writer.cpp daemon/test_log.cpp)
 target_include_directories(test_daemon PRIVATE support ${PROJECT_SOURCE_DIR}/daemon/api)
 find_package(spdlog REQUIRED)
 target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json SQLite::SQLite3 spdlog::spdlog
@@ -61,7 +61,8 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(test_integration integration/test_daemon_http.cpp integration/test_daemon_http_limits.cpp integration/test_daemon_faults.cpp
   integration/test_cli_remote.cpp integration/test_cli_prompt.cpp integration/test_daemon_records.cpp
-  integration/test_daemon_pages.cpp integration/test_db_backup.cpp integration/test_metrics.cpp)
+  integration/test_daemon_pages.cpp integration/test_db_backup.cpp integration/test_metrics.cpp
+  integration/test_daemon_service.cpp)
 target_include_directories(test_integration PRIVATE support)
 target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB SQLite::SQLite3 GTest::gtest_main)
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>"
@@ -74,9 +75,16 @@ gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 12
 add_test(NAME systemd.backup_units_verify
   COMMAND bash -c "d='${CMAKE_CURRENT_BINARY_DIR}/backup-units' && mkdir -p \"$d\" && sed 's|/usr/bin/tiltbench|$<TARGET_FILE:tiltbench>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.service' > \"$d/tiltbench-backup.service\" && cp '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.timer' \"$d/\" && systemd-analyze verify \"$d/tiltbench-backup.timer\" \"$d/tiltbench-backup.service\"")
 
-# The unit file passes systemd-analyze verify (with ExecStart at the built daemon).
+# The unit file passes systemd-analyze verify (with ExecStart at the built daemon; its
+# man page is checked where it is installed, by tools/systemd-check).
 add_test(NAME systemd.unit_verifies
-  COMMAND bash -c "sed 's|/usr/bin/tiltbenchd|$<TARGET_FILE:tiltbenchd>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbenchd.service' > '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service' && systemd-analyze verify '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service'")
+  COMMAND bash -c "sed 's|/usr/bin/tiltbenchd|$<TARGET_FILE:tiltbenchd>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbenchd.service' > '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service' && systemd-analyze verify --man=no '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service'")
+
+# The unit's hardening: systemd's own exposure score at most 2.0 ("OK"); it
+# was 8.3 before issue 16. Each line is checked not to break serial, the
+# database or the API by tools/systemd-check under a booted systemd (.ci/package).
+add_test(NAME systemd.unit_exposure_at_most_2
+  COMMAND systemd-analyze security --offline=yes --threshold=20 ${PROJECT_SOURCE_DIR}/systemd/tiltbenchd.service)
 
 # The station web page in Debian's Chromium, driven by playwright-core against
 # the real tiltbenchd, checked by axe-core (tests/web; .ci/setup installs its

@@ -183,6 +183,8 @@ Loaded load_station(std::string_view text, const std::string& source) {
             block = json::parse(it->second.block_json);
             expanded_presets[it->first] = it->second.preset;
         }
+        // Comments are for people: a changed comment is not a changed config (config_hash).
+        for (json* block : {&s.fixture, &s.inclinometer, &s.accelerometer}) tiltbench::json::strip_comments(*block);
     }
     // Informational: which preset each expanded block came from (as stored in
     // an effective config; loading one again accepts it).

@@ -1365,6 +1365,11 @@ void Api::stop() { impl_->server.stop(); }
 
 double Api::heartbeat_s() const { return impl_->server.heartbeat_s(); }
 
+std::string Api::busy_reason() const {
+    if (const auto c = impl_->campaigns.active()) return "campaign " + std::to_string(*c) + " is running";
+    return impl_->engine.busy_reason();
+}
+
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }
 
 std::vector<std::string> Api::routes() {

@@ -1,4 +1,5 @@
 #include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/daemon/log.hpp"
 
 #include "tiltbench/daemon/build_info.hpp"
 
@@ -133,6 +134,13 @@ EngineMetrics Engine::metrics() const {
     return metrics_;
 }
 
+std::string Engine::busy_reason() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (active(progress_.state)) return "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state);
+    if (work_) return "a run is starting";
+    return {};
+}
+
 Progress Engine::progress() const {
     std::lock_guard<std::mutex> lock(mu_);
     Progress p = progress_;
@@ -177,6 +185,7 @@ void Engine::set_state(State s, const std::string& reason) {
         if (!reason.empty() || !active(s)) progress_.reason = reason;
         run = progress_.run_id;
     }
+    const log::Scope scope({run, "", to_string(s)});
     switch (s) {
         case State::paused: spdlog::warn("run {} paused: {}", run, reason); break;
         case State::failed: spdlog::error("run {} failed: {}", run, reason); break;
@@ -381,6 +390,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
             throw EngineError(EngineError::Code::unavailable, std::string("the database refused the new run: ") + e.what());
         throw EngineError(EngineError::Code::bad_request, e.what());
     }
+    const log::Scope scope({run->id, "", ""});
     if (!rq.verdict) spdlog::warn("run {}: part {} swept without a verdict (\"verdict\": false)", run->id, rq.part_number);
     if (!overdue.empty()) spdlog::warn("run {}: {}; overridden: {}", run->id, overdue, rq.calibration_override);
     spdlog::info("run {} started: {} device(s), profile {}, {} points", run->id, run->members.size(), profile_name,
@@ -473,12 +483,14 @@ std::unique_ptr<Engine::Run> Engine::continuation(std::int64_t run_id, bool anal
 
 std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
     auto run = continuation(run_id, false);
+    const log::Scope scope({run_id, "", ""});
     spdlog::info("run {} resumed at point {} of {}", run_id, run->next_seq, run->points_total);
     return hand_over(std::move(run));
 }
 
 std::int64_t Engine::analyse_run(std::int64_t run_id) {
     auto run = continuation(run_id, true);
+    const log::Scope scope({run_id, "", ""});
     spdlog::info("run {}: analysing {} sweep(s) again", run_id, run->members.size());
     return hand_over(std::move(run));
 }
@@ -556,6 +568,7 @@ bool Engine::wait_idle(double timeout_s) {
 
 void Engine::thread_main() {
     for (;;) {
+        std::int64_t run_id = 0;
         {
             std::unique_lock<std::mutex> lock(mu_);
             while (!work_ && !shutdown_) {
@@ -563,8 +576,10 @@ void Engine::thread_main() {
                 cv_.wait_for(lock, std::chrono::milliseconds(500));
             }
             if (shutdown_) break;
+            run_id = run_ ? run_->id : 0;
         }
         // The last line of defence: whatever escapes a run fails that run, not the service.
+        const log::Scope scope({run_id, "", ""});  // journald: RUN_ID on every record of the run
         try {
             sweep_run();
         } catch (...) {
@@ -714,6 +729,7 @@ void Engine::sweep_run() {
 // backoff, then the run pauses with the reason, and resume starts again here.
 Engine::Step Engine::with_retries(const std::string& what, const std::function<void()>& attempt) {
     std::string last_error;
+    std::pair<std::string, std::string> source;  // device, kind of the last fault
     double backoff = kFirstBackoffS;
     for (int k = 0; k <= kRetries; ++k) {
         try {
@@ -721,8 +737,9 @@ Engine::Step Engine::with_retries(const std::string& what, const std::function<v
             return Step::done;
         } catch (...) {
             last_error = fault_text(std::current_exception());
+            source = fault_source(std::current_exception());
             std::lock_guard<std::mutex> lock(mu_);
-            ++metrics_.faults[fault_source(std::current_exception())];
+            ++metrics_.faults[source];
         }
         {
             std::lock_guard<std::mutex> lock(mu_);
@@ -730,6 +747,7 @@ Engine::Step Engine::with_retries(const std::string& what, const std::function<v
             if (k < kRetries) progress_.reason = last_error + strformat(" (retry %d of %d)", k + 1, kRetries);
         }
         if (k < kRetries) {
+            const log::Scope scope({run_->id, source.first, ""});  // journald: DEVICE of the fault
             spdlog::warn("run {}: {}: {} (retry {} of {} in {:.1f} s)", run_->id, what, last_error, k + 1, kRetries, backoff);
             clock_.sleep_until_s(clock_.now_s() + backoff, cancel_);
             backoff *= 2;

@@ -46,6 +46,33 @@ TEST(StationConfig, EmbeddedDefaultIsTheSimulatedBenchWithThreeDuts) {
     EXPECT_EQ(again.station->effective, s.effective);
 }
 
+// The package's /etc/tiltbench/tiltbench.json: the embedded default with
+// comments for people, which change nothing (the same effective config, so
+// the same config_hash), at any depth.
+TEST(StationConfig, TheShippedTemplateIsTheEmbeddedDefaultWithComments) {
+    const auto text = read_file(std::string(TILTBENCH_SOURCE_DIR) + "/config/tiltbench.json");
+    EXPECT_NE(text.find("\"//\""), std::string::npos);
+    const auto tmpl = load_station(text, "tiltbench.json");
+    ASSERT_TRUE(tmpl.station) << tmpl.errors.front();
+    const auto def = load_station(default_station_json(), "(embedded)");
+    ASSERT_TRUE(def.station);
+    EXPECT_EQ(tmpl.station->effective, def.station->effective);
+    EXPECT_TRUE(tmpl.warnings.empty());
+
+    // A comment inside a driver block and a sim DUT is accepted and not stored;
+    // a key that only looks like one is still unknown, with its path.
+    auto j = nlohmann::json::parse(default_station_json());
+    j["drivers"]["fixture"]["// why"] = "the plate of bench 2";
+    j["drivers"]["accelerometer"]["duts"][0]["//"] = {"a list", "of lines"};
+    const auto commented = load_station(j.dump(), "commented.json");
+    ASSERT_TRUE(commented.station) << commented.errors.front();
+    EXPECT_EQ(commented.station->effective, def.station->effective);
+    j["drivers"]["fixture"]["/ why"] = "one slash";
+    const auto bad = load_station(j.dump(), "bad.json");
+    EXPECT_FALSE(bad.station);
+    EXPECT_TRUE(has_error(bad.errors, "drivers.fixture./ why: unknown key")) << ::testing::PrintToString(bad.errors);
+}
+
 TEST(StationConfig, DenseZonesMergeIntoTheAngleList) {
     const auto l = load_station(default_station_json(), "(embedded)");
     const auto* quick = l.station->profile("quick");

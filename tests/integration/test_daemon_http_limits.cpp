@@ -11,11 +11,13 @@
 #include <nlohmann/json.hpp>
 
 #include "daemon_fixture.hpp"
+#include "notify_socket.hpp"
 #include "raw_http.hpp"
 #include "tiltbench/config/config.hpp"
 
 using nlohmann::json;
 using tiltbench::testing_support::Daemon;
+using tiltbench::testing_support::NotifySocket;
 using tiltbench::testing_support::RawHttp;
 
 namespace {
@@ -149,34 +151,15 @@ TEST_F(DaemonLimits, IdleAndCrowdingConnectionsAreCutTheApiGoesOn) {
 // systemd's side of the watchdog, played by the test: a datagram socket at
 // NOTIFY_SOCKET that collects what the daemon sends.
 TEST_F(DaemonLimits, TheWatchdogIsFedWhileTheEngineAndTheHttpLoopLive) {
-    const auto path = (dir_ / "notify").string();
-    const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-    ASSERT_GE(fd, 0);
-    sockaddr_un a{};
-    a.sun_family = AF_UNIX;
-    std::snprintf(a.sun_path, sizeof a.sun_path, "%s", path.c_str());
-    ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
-    ::setenv("NOTIFY_SOCKET", path.c_str(), 1);
+    NotifySocket notify((dir_ / "notify").string());
+    ::setenv("NOTIFY_SOCKET", (dir_ / "notify").c_str(), 1);
     ::setenv("WATCHDOG_USEC", "2000000", 1);
     start();
     ::unsetenv("NOTIFY_SOCKET");
     ::unsetenv("WATCHDOG_USEC");
-    std::string all;
-    int pings = 0;
-    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(10);
-    while (pings < 2 && std::chrono::steady_clock::now() < until) {
-        pollfd p{fd, POLLIN, 0};
-        if (::poll(&p, 1, 200) <= 0) continue;
-        char buf[4096];
-        const auto n = ::recv(fd, buf, sizeof buf, 0);
-        if (n <= 0) continue;
-        const std::string msg(buf, static_cast<std::size_t>(n));
-        all += msg + "|";
-        if (msg.find("WATCHDOG=1") != std::string::npos) ++pings;
-    }
-    ::close(fd);
-    EXPECT_NE(all.find("READY=1"), std::string::npos) << all;
-    EXPECT_EQ(pings, 2) << all;
+    EXPECT_TRUE(notify.wait_for("READY=1", 10)) << notify.seen;
+    EXPECT_TRUE(notify.wait_for("WATCHDOG=1", 10)) << notify.seen;
+    EXPECT_TRUE(notify.wait_for("WATCHDOG=1", 10)) << notify.seen;  // and again
 }
 
 // The readers keep a device's history as written until the next commit: a

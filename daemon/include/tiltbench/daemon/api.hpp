@@ -35,6 +35,8 @@ public:
     // Steady-clock seconds of the HTTP loop's and worker pool's last sign of
     // life (a tick a second): the service watchdog reads it beside the engine's.
     double heartbeat_s() const;
+    // Why the station is not idle (a campaign, or the engine's run), or "" (systemctl reload waits for "").
+    std::string busy_reason() const;
     // Runs `f` on the HTTP loop (tests of the watchdog block it so).
     void post_to_loop(std::function<void()> f);
     // The routes that exist, as "METHOD /path" (checked against openapi.json in tests).

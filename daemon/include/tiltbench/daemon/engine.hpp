@@ -143,6 +143,8 @@ public:
     // SIGTERM: drop the point in progress, mark the run interrupted, stop.
     void shutdown();
     Progress progress() const;
+    // Why the station is not idle ("run 12 is sampling", a paused run too), or "" when no run is in progress.
+    std::string busy_reason() const;
     EngineMetrics metrics() const;
     // Block until the run is no longer moving/settling/sampling/analysing (or timeout); true if so.
     bool wait_idle(double timeout_s);

@@ -13,6 +13,27 @@
 
 namespace tiltbench::json {
 
+// A key that starts with "//" is a comment for people, in any object of a
+// config or preset ("//": "what this block is", "// port": "why 502"): never
+// read, never unknown, and dropped from what is stored (strip_comments).
+inline bool is_comment_key(std::string_view key) { return key.substr(0, 2) == "//"; }
+
+// `j` without its comment keys, at every depth.
+inline void strip_comments(nlohmann::json& j) {
+    if (j.is_object()) {
+        for (auto it = j.begin(); it != j.end();) {
+            if (is_comment_key(it.key())) {
+                it = j.erase(it);
+            } else {
+                strip_comments(*it);
+                ++it;
+            }
+        }
+    } else if (j.is_array()) {
+        for (auto& e : j) strip_comments(e);
+    }
+}
+
 class ObjectReader {
 public:
     ObjectReader(const nlohmann::json& j, std::string path, std::vector<std::string>& errors)
@@ -77,11 +98,11 @@ public:
     }
     // Mark a key as known without reading it (read elsewhere).
     void known(const std::string& key) { seen_.insert(key); }
-    // Call last: every key not read is unknown.
+    // Call last: every key not read is unknown, but for comments.
     void reject_unknown() {
         if (!valid()) return;
         for (auto it = j_.begin(); it != j_.end(); ++it)
-            if (!seen_.count(it.key())) error(path(it.key()), "unknown key");
+            if (!seen_.count(it.key()) && !is_comment_key(it.key())) error(path(it.key()), "unknown key");
     }
     void error(const std::string& where, const std::string& what) {
         errors_.push_back((where.empty() ? std::string("(top level)") : where) + ": " + what);
