@@ -20,6 +20,12 @@ if(TILTBENCH_WERROR)
   add_compile_options(-Werror)
 endif()
 
+# Debian's hardening flags (dpkg-buildflags), but for the sanitizer builds.
+if(NOT TILTBENCH_SANITIZE AND NOT TILTBENCH_FUZZ)
+  add_compile_options(-D_FORTIFY_SOURCE=2 -fstack-protector-strong)
+  add_link_options(-Wl,-z,relro -Wl,-z,now)
+endif()
+
 if(TILTBENCH_SANITIZE OR TILTBENCH_FUZZ)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
@@ -51,3 +57,6 @@ endif()
 if(TILTBENCH_FUZZ)
   add_subdirectory(tests/fuzz)
 endif()
+
+# cmake --install, and the Debian package (cpack).
+include(cmake/package.cmake)

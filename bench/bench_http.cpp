@@ -132,7 +132,7 @@ struct Nginx {
         ok = std::system(("nginx -c " + conf).c_str()) == 0;
     }
     ~Nginx() {
-        if (ok) (void)std::system(("nginx -c " + conf + " -s stop").c_str());
+        if (ok && std::system(("nginx -c " + conf + " -s stop").c_str()) != 0) std::fprintf(stderr, "bench_http: nginx -s stop failed\n");
     }
     std::string conf;
     bool ok = false;

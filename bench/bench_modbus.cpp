@@ -30,7 +30,7 @@ json block(int count) {
 
 void read_registers(benchmark::State& state) {
     SteadyClock clock;
-    BuildContext ctx{clock, "", {}, {}};
+    BuildContext ctx{clock, "", {}, {}, {}};
     std::vector<std::string> errors;
     auto dev = build<Accelerometer>(Role::accelerometer, block(static_cast<int>(state.range(0))), "bench", ctx, errors);
     if (!dev) {

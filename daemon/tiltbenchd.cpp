@@ -28,6 +28,7 @@
 #include "tiltbench/daemon/commands.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/log.hpp"
+#include "tiltbench/drivers/json_reader.hpp"
 
 using namespace tiltbench;
 
@@ -134,8 +135,17 @@ config::Loaded load_config(const Options& o, std::string& source) {
         text = file.text;
         source = path;
     }
-    auto j = nlohmann::json::parse(text, nullptr, false);
-    if (j.is_object()) {  // command-line overrides, validated with the rest
+    // Command-line overrides, validated with the rest. Only then is the text
+    // parsed and written again: that would hide a key given twice.
+    const bool overrides = !o.database.empty() || !o.presets.empty() || !o.listen.empty() || o.port >= 0 || !o.token_file.empty();
+    if (overrides)
+        if (const auto twice = tiltbench::json::duplicate_keys(text); !twice.empty()) {
+            config::Loaded l;
+            for (const auto& d : twice) l.errors.push_back(source + ": " + d);
+            return l;
+        }
+    auto j = overrides ? nlohmann::json::parse(text, nullptr, false) : nlohmann::json();
+    if (j.is_object()) {
         if (!o.database.empty()) j["database"] = o.database;
         if (!o.presets.empty()) j["presets_dir"] = o.presets;
         if (!o.listen.empty()) j["api"]["listen"] = o.listen;

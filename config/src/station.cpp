@@ -161,7 +161,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
     if (const json* d = r.object("drivers", true)) {
         ObjectReader dr(*d, "drivers", errors);
         drv::VirtualClock clock;
-        drv::BuildContext ctx{clock, s.presets_dir, {}, {}};
+        drv::BuildContext ctx{clock, s.presets_dir, {}, {}, {}};
         const std::pair<const char*, drv::Role> roles[] = {
             {"fixture", drv::Role::fixture}, {"inclinometer", drv::Role::inclinometer}, {"accelerometer", drv::Role::accelerometer}};
         for (const auto& [key, role] : roles) {

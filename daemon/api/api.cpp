@@ -1189,6 +1189,7 @@ struct Api::Impl final : drv::PromptListener {
             std::lock_guard<std::mutex> lock(http_mu);
             m.http_requests = http_requests;
         }
+        for (const auto& [bus, h] : bench.ctx->request_latency) m.modbus_latency[bus] = h->snapshot();
         {
             std::lock_guard<std::mutex> lock(ev_mu);
             m.event_clients = static_cast<std::size_t>(

@@ -63,6 +63,20 @@ std::string prometheus_text(const ServiceMetrics& m) {
     o += "tiltbench_settle_seconds_bucket{le=\"+Inf\"} " + std::to_string(m.engine.settle_count) + "\n";
     o += "tiltbench_settle_seconds_sum " + number(m.engine.settle_sum_s) + "\n";
     o += "tiltbench_settle_seconds_count " + std::to_string(m.engine.settle_count) + "\n";
+    family(o, "tiltbench_modbus_request_seconds", "histogram",
+           "Time of each Modbus transaction (send to answer or error), by bus, on the drivers' clock.");
+    for (const auto& [bus, h] : m.modbus_latency) {
+        const std::string l = "bus=\"" + label(bus) + "\"";
+        for (std::size_t b = 0; b < drv::LatencyHistogram::kBuckets; ++b)
+            o += "tiltbench_modbus_request_seconds_bucket{" + l + ",le=\"" + number(drv::LatencyHistogram::kBucketsS[b]) +
+                 "\"} " + std::to_string(h.le[b]) + "\n";
+        o += "tiltbench_modbus_request_seconds_bucket{" + l + ",le=\"+Inf\"} " + std::to_string(h.count) + "\n";
+        o += "tiltbench_modbus_request_seconds_sum{" + l + "} " + number(h.sum_s) + "\n";
+        o += "tiltbench_modbus_request_seconds_count{" + l + "} " + std::to_string(h.count) + "\n";
+    }
+    family(o, "tiltbench_modbus_request_failures_total", "counter", "Modbus transactions that failed (timeout, exception, link), by bus.");
+    for (const auto& [bus, h] : m.modbus_latency)
+        o += "tiltbench_modbus_request_failures_total{bus=\"" + label(bus) + "\"} " + std::to_string(h.failed) + "\n";
     family(o, "tiltbench_http_requests_total", "counter", "HTTP requests answered, by route (its pattern) and status.");
     for (const auto& [key, n] : m.http_requests)
         o += "tiltbench_http_requests_total{route=\"" + label(key.first) + "\",status=\"" + std::to_string(key.second) + "\"} " +

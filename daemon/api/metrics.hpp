@@ -9,6 +9,7 @@
 #include <utility>
 
 #include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/drivers/io.hpp"
 
 namespace tiltbench::daemon {
 
@@ -20,6 +21,8 @@ struct ServiceMetrics {
     std::int64_t database_bytes = 0;  // the file and its WAL
     std::size_t event_clients = 0;
     double uptime_s = 0;
+    // Each Modbus bus's request latency (a snapshot of the link's histogram), by its address.
+    std::map<std::string, drv::LatencyHistogram::Counts> modbus_latency;
 };
 
 std::string prometheus_text(const ServiceMetrics& m);

@@ -108,7 +108,7 @@ const char* to_string(State s) {
 
 Bench Bench::build(const config::Station& s, drv::Clock& clock, std::vector<std::string>& errors) {
     Bench b;
-    b.ctx = std::make_unique<drv::BuildContext>(drv::BuildContext{clock, s.presets_dir, {}, {}});
+    b.ctx = std::make_unique<drv::BuildContext>(drv::BuildContext{clock, s.presets_dir, {}, {}, {}});
     b.fixture = drv::build<drv::Fixture>(drv::Role::fixture, s.fixture, "drivers.fixture", *b.ctx, errors);
     b.inclinometer = drv::build<drv::Inclinometer>(drv::Role::inclinometer, s.inclinometer, "drivers.inclinometer", *b.ctx, errors);
     b.accelerometer = drv::build<drv::Accelerometer>(drv::Role::accelerometer, s.accelerometer, "drivers.accelerometer", *b.ctx, errors);

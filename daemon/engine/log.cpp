@@ -5,6 +5,7 @@
 #include <sys/uio.h>
 #include <systemd/sd-journal.h>
 
+#include <cstdio>
 #include <mutex>
 
 namespace tiltbench::daemon::log {
@@ -35,7 +36,9 @@ protected:
         std::vector<iovec> iov;
         iov.reserve(fields.size());
         for (const auto& f : fields) iov.push_back({const_cast<char*>(f.data()), f.size()});
-        sd_journal_sendv(iov.data(), static_cast<int>(iov.size()));  // a journal that is gone loses the record, no more
+        // No journal to take it (journald stopped, a bare container): stderr, as journald's stream reads it.
+        if (sd_journal_sendv(iov.data(), static_cast<int>(iov.size())) < 0)
+            std::fprintf(stderr, "<%d>%.*s\n", syslog_priority(m.level), static_cast<int>(m.payload.size()), m.payload.data());
     }
     void flush_() override {}
 

@@ -153,7 +153,9 @@ Common parse_common(tiltbench::json::ObjectReader& r, BuildContext& ctx, std::ve
             r.error(r.path("type"), "another device on " + lc.key().substr(7) +
                                         " uses other line settings (baud, parity, bits)");
     } else {
-        c.link = std::make_shared<Link>(lc);
+        auto& latency = ctx.request_latency[lc.address()];
+        if (!latency) latency = std::make_shared<LatencyHistogram>();
+        c.link = std::make_shared<Link>(lc, latency);
         slot = c.link;
     }
     return c;

@@ -155,6 +155,10 @@ void Link::fail(const std::string& who, const std::string& what, int err) {
     throw DriverError(kind, who, text);
 }
 
+void Link::timed(const Io& io, double began_s, bool ok) {
+    if (latency_) latency_->observe(io.clock.now_s() - began_s, ok);
+}
+
 std::vector<std::uint16_t> Link::read(const std::string& who, int unit, Table table, int address, int count,
                                       const Io& io) {
     std::lock_guard<std::mutex> lock(mu_);
@@ -162,6 +166,7 @@ std::vector<std::uint16_t> Link::read(const std::string& who, int unit, Table ta
                              " at " + hex(address) + " (unit " + std::to_string(unit) + ")";
     prepare(who, unit, what, io);
     std::vector<std::uint16_t> out(static_cast<std::size_t>(count));
+    const double began_s = io.clock.now_s();
     int rc = -1;
     if (table == Table::holding) rc = modbus_read_registers(ctx_, address, count, out.data());
     else if (table == Table::input) rc = modbus_read_input_registers(ctx_, address, count, out.data());
@@ -172,6 +177,7 @@ std::vector<std::uint16_t> Link::read(const std::string& who, int unit, Table ta
         for (int i = 0; i < count && rc != -1; ++i) out[static_cast<std::size_t>(i)] = bits[static_cast<std::size_t>(i)];
     }
     const int err = errno;
+    timed(io, began_s, rc != -1);
     gap_after(io);
     if (rc == -1) fail(who, what, err);
     if (rc != count) throw DriverError(ErrorKind::protocol, who, what + ": " + std::to_string(rc) + " values in the answer");
@@ -184,8 +190,10 @@ void Link::write_registers(const std::string& who, int unit, int address, const 
     const std::string what = "write " + std::to_string(values.size()) + " holding registers at " + hex(address) +
                              " (unit " + std::to_string(unit) + ")";
     prepare(who, unit, what, io);
+    const double began_s = io.clock.now_s();
     const int rc = modbus_write_registers(ctx_, address, static_cast<int>(values.size()), values.data());
     const int err = errno;
+    timed(io, began_s, rc != -1);
     gap_after(io);
     if (rc == -1) fail(who, what, err);
 }
@@ -194,8 +202,10 @@ void Link::write_register(const std::string& who, int unit, int address, std::ui
     std::lock_guard<std::mutex> lock(mu_);
     const std::string what = "write holding register " + hex(address) + " (unit " + std::to_string(unit) + ")";
     prepare(who, unit, what, io);
+    const double began_s = io.clock.now_s();
     const int rc = modbus_write_register(ctx_, address, value);
     const int err = errno;
+    timed(io, began_s, rc != -1);
     gap_after(io);
     if (rc == -1) fail(who, what, err);
 }

@@ -9,6 +9,7 @@
 #include <modbus/modbus.h>
 
 #include <cstdint>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -38,7 +39,8 @@ struct LinkConfig {
 
 class Link {
 public:
-    explicit Link(LinkConfig c) : c_(std::move(c)) {}
+    // `latency` receives every transaction's time (BuildContext::request_latency).
+    Link(LinkConfig c, std::shared_ptr<LatencyHistogram> latency) : c_(std::move(c)), latency_(std::move(latency)) {}
     ~Link();
     Link(const Link&) = delete;
     Link& operator=(const Link&) = delete;
@@ -63,8 +65,10 @@ private:
     void prepare(const std::string& who, int unit, const std::string& what, const Io& io);
     [[noreturn]] void fail(const std::string& who, const std::string& what, int err);
     void gap_after(const Io& io);
+    void timed(const Io& io, double began_s, bool ok);  // errno untouched
 
     LinkConfig c_;
+    std::shared_ptr<LatencyHistogram> latency_;
     mutable std::mutex mu_;
     modbus_t* ctx_ = nullptr;
     bool connected_ = false;

@@ -561,6 +561,7 @@ Endpoint open_rtu(const std::vector<std::pair<int, const char*>>& devices) {
 
 int main(int argc, char** argv) {
     CLI::App app{"tiltbench-sim: the simulated bench as Modbus TCP and RTU devices"};
+    app.set_version_flag("--version", std::string("tiltbench-sim ") + TILTBENCH_VERSION);  // project(VERSION)
     std::string host = "127.0.0.1", config, stage_preset = "oriental-motor-az";
 #ifdef TILTBENCH_PRESETS_SOURCE_DIR
     std::string presets = std::filesystem::exists("/usr/share/tiltbench/devices") ? "/usr/share/tiltbench/devices"

@@ -269,7 +269,7 @@ TEST(HidapiTransport, EnumeratesAndSaysClearlyWhenNoBridgeIsThere) {
     // This machine has no MCP2221A: the real hidapi path must say so, not hang.
     const auto found = enumerate(kMcp2221Vid, kMcp2221Pid);
     SteadyClock clock;
-    BuildContext ctx{clock, "", {}, {}};
+    BuildContext ctx{clock, "", {}, {}, {}};
     std::vector<std::string> errors;
     auto a = build<Accelerometer>(Role::accelerometer,
                                   {{"type", "mcp2221"}, {"channels", {{{"source", "bridge_adc"}, {"input", 0}}}}},

@@ -27,7 +27,7 @@ const std::string kPresets = std::string(TILTBENCH_SOURCE_DIR) + "/config/device
 template <class T>
 struct Built {
     SteadyClock clock;
-    BuildContext ctx{clock, kPresets, {}, {}};
+    BuildContext ctx{clock, kPresets, {}, {}, {}};
     std::vector<std::string> errors;
     std::unique_ptr<T> dev;
     Built(Role role, const json& block) {
@@ -132,7 +132,7 @@ TEST(RegisterMap, PointErrorsNameTheirPath) {
 
 TEST(ModbusConfig, PresetsAndBlocksAreValidated) {
     SteadyClock clock;
-    BuildContext ctx{clock, kPresets, {}, {}};
+    BuildContext ctx{clock, kPresets, {}, {}, {}};
     std::vector<std::string> errors;
     EXPECT_EQ(build_device(Role::inclinometer, {{"type", "modbus_rtu"}, {"preset", "nonesuch"}, {"device", "/dev/null"}},
                            "drivers.inclinometer", ctx, errors),
@@ -181,7 +181,7 @@ TEST(ModbusConfig, PresetsAndBlocksAreValidated) {
     // A preset that names itself under it is refused, not followed forever.
     testing_support::TempDir dir;
     std::ofstream(dir.path() / "loop.json") << R"({"preset": "loop"})";
-    BuildContext loop_ctx{clock, dir.path().string(), {}, {}};
+    BuildContext loop_ctx{clock, dir.path().string(), {}, {}, {}};
     errors.clear();
     build_device(Role::inclinometer, {{"type", "modbus_tcp"}, {"preset", "loop"}, {"host", "h"}}, "i", loop_ctx, errors);
     EXPECT_TRUE(testing_support::has_error(errors, "presets nest more than 4 deep")) << errors.front();
@@ -211,7 +211,7 @@ TEST_F(ModbusTcp, ReadsTheInclinometerAndAllChannels) {
 
 TEST_F(ModbusTcp, DevicesOnOneLinkShareItUntilTheLastCloses) {
     SteadyClock clock;
-    BuildContext ctx{clock, kPresets, {}, {}};
+    BuildContext ctx{clock, kPresets, {}, {}, {}};
     std::vector<std::string> errors;
     auto incl = build<Inclinometer>(Role::inclinometer, tcp(sim, "witmotion-wt901c-485"), "i", ctx, errors);
     auto accel = build<Accelerometer>(Role::accelerometer, tcp(sim, "waveshare-modbus-rtu-analog-input-8ch", {{"configure", true}}),
@@ -473,7 +473,7 @@ TEST_F(ModbusTcp, DeviceThatVanishesIsDisconnectedWithBackoffNotAHang) {
 
 TEST(ModbusTcpUnreachable, ConnectFailsClearly) {
     SteadyClock clock;
-    BuildContext ctx{clock, kPresets, {}, {}};
+    BuildContext ctx{clock, kPresets, {}, {}, {}};
     std::vector<std::string> errors;
     auto incl = build<Inclinometer>(Role::inclinometer,
                                     {{"type", "modbus_tcp"}, {"host", "127.0.0.1"}, {"port", 1}, {"preset", "witmotion-wt901c-485"}},

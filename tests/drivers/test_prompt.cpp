@@ -43,7 +43,7 @@ struct Operator : PromptListener {
 template <class ClockT>
 struct Manual {
     ClockT clock;
-    BuildContext ctx{clock, "", {}, {}};
+    BuildContext ctx{clock, "", {}, {}, {}};
     std::vector<std::string> errors;
     std::unique_ptr<PromptFixture> fixture;
     std::unique_ptr<Inclinometer> incl;

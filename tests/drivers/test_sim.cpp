@@ -18,7 +18,7 @@ namespace {
 
 struct SimBench {
     VirtualClock clock;
-    BuildContext ctx{clock, "", {}, {}};
+    BuildContext ctx{clock, "", {}, {}, {}};
     std::vector<std::string> errors;
     std::unique_ptr<Fixture> fixture;
     std::unique_ptr<Inclinometer> incl;
@@ -48,7 +48,7 @@ using testing_support::has_error;
 
 TEST(Registry, UnknownTypeNamesThePathAndTheKnownTypes) {
     VirtualClock clock;
-    BuildContext ctx{clock, "", {}, {}};
+    BuildContext ctx{clock, "", {}, {}, {}};
     std::vector<std::string> errors;
     EXPECT_EQ(build_device(Role::fixture, {{"type", "warp_drive"}}, "drivers.fixture", ctx, errors), nullptr);
     ASSERT_EQ(errors.size(), 1u);
@@ -64,7 +64,7 @@ TEST(Registry, UnknownTypeNamesThePathAndTheKnownTypes) {
 
 TEST(Registry, EveryProblemOfABlockIsReported) {
     VirtualClock clock;
-    BuildContext ctx{clock, "", {}, {}};
+    BuildContext ctx{clock, "", {}, {}, {}};
     std::vector<std::string> errors;
     const json block = {{"type", "sim"},
                         {"slew_deg_per_s", -1},

@@ -272,6 +272,12 @@ TEST(DaemonCheckConfig, DuplicateKeysPresetPathsAndAnOpenApiOnTheNetworkAreRepor
     EXPECT_EQ(r.code, 1);
     EXPECT_NE(r.err.find("(top level): key 'station' appears twice"), std::string::npos) << r.err;
     EXPECT_NE(r.err.find("drivers.fixture: key 'type' appears twice"), std::string::npos) << r.err;
+    // Starting on it is refused the same way, with command-line overrides too.
+    r = shell(std::string(TILTBENCHD) + " --config " + (dir / "dup.json").string() + " --port 0 --database " +
+                  (dir / "t.db").string(), dir);
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("drivers.fixture: key 'type' appears twice"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir / "t.db"));  // nothing opened
 
     auto j = json::parse(tiltbench::config::default_station_json());
     j["drivers"]["inclinometer"] = {{"type", "modbus_tcp"}, {"host", "127.0.0.1"}, {"port", 1502},

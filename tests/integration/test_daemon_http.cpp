@@ -264,8 +264,10 @@ TEST(DaemonCheckConfig, PrintsEveryErrorAndExitsNonZero) {
     fs::remove_all(tmpl);
 }
 
-// Logs go to stderr; under journald (JOURNAL_STREAM names our stderr) each
-// line carries its syslog priority as "<N>", elsewhere a time and the level.
+// Under journald (JOURNAL_STREAM names our stderr) the records go to the
+// journal itself (sd-journal, with their fields; tools/systemd-check reads
+// them there); TILTBENCH_LOG=stderr keeps them on stderr, each line with its
+// syslog priority as "<N>". Elsewhere: a time and the level.
 TEST(DaemonLogs, JournalPrioritiesOnlyWhenStderrIsTheJournal) {
     char tmpl[] = "/tmp/tiltbench-logs-XXXXXX";
     ASSERT_NE(mkdtemp(tmpl), nullptr);
@@ -276,7 +278,7 @@ TEST(DaemonLogs, JournalPrioritiesOnlyWhenStderrIsTheJournal) {
         return tiltbench::testing_support::read_file(err);
     };
     const std::string missing = std::string("cannot read ") + tmpl + "/absent.json: No such file or directory";
-    EXPECT_EQ(run("JOURNAL_STREAM=$(stat -c %d:%i " + err + ")"), "<2>" + missing + "\n");
+    EXPECT_EQ(run("TILTBENCH_LOG=stderr JOURNAL_STREAM=$(stat -c %d:%i " + err + ")"), "<2>" + missing + "\n");
     const auto plain = run("JOURNAL_STREAM=1:2");  // some other stream: not the journal
     EXPECT_EQ(plain.substr(0, 2), "20") << plain;    // the date
     EXPECT_NE(plain.find(" critical: " + missing), std::string::npos) << plain;
@@ -404,7 +406,7 @@ TEST_F(Daemon, OverModbusAUnitAsShippedStopsTheRunBeforeAnyMoveWithEveryCheckThe
     {  // the lab sets the data types
         using namespace tiltbench::drv;
         SteadyClock clock;
-        BuildContext ctx{clock, std::string(TILTBENCH_SOURCE_DIR) + "/config/devices", {}, {}};
+        BuildContext ctx{clock, std::string(TILTBENCH_SOURCE_DIR) + "/config/devices", {}, {}, {}};
         std::vector<std::string> errors;
         auto block = j["drivers"]["accelerometer"];
         block["configure"] = true;

@@ -11,6 +11,8 @@
 #include <sstream>
 
 #include "daemon_fixture.hpp"
+#include "files.hpp"
+#include "sim_process.hpp"
 #include "tiltbench/daemon/build_info.hpp"
 
 using namespace tiltbench::testing_support;
@@ -82,6 +84,39 @@ TEST_F(Daemon, MetricsArePrometheusTextOfWhatHappened) {
     EXPECT_EQ(s["tiltbench_database_bytes"], static_cast<double>(fs::file_size(dir_ / "t.db") +
                                                                  (fs::exists(dir_ / "t.db-wal") ? fs::file_size(dir_ / "t.db-wal") : 0)));
     EXPECT_EQ(s.count("tiltbench_faults_total{device=\"sim\",kind=\"timeout\"}"), 0u);  // none happened
+    EXPECT_EQ(after->body.find("tiltbench_modbus_request_seconds_count"), std::string::npos);  // no Modbus bus here
+}
+
+// Over Modbus TCP (config/examples/station-modbus-demo.json against
+// tiltbench-sim): every transaction of the bus is in its latency histogram,
+// from the checks at start on; the buckets are cumulative and the +Inf one is
+// the count.
+TEST_F(Daemon, MetricsHaveEachModbusBussRequestLatency) {
+    SimProcess sim(TILTBENCH_SIM, {"--tcp-port", "0"});
+    auto j = json::parse(read_file(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/station-modbus-demo.json"));
+    for (const char* role : {"fixture", "inclinometer", "accelerometer"}) j["drivers"][role]["port"] = sim.tcp_port;
+    std::ofstream(dir_ / "demo.json") << j.dump();
+    start({"--config", (dir_ / "demo.json").string(), "--presets-dir", std::string(TILTBENCH_SOURCE_DIR) + "/config/devices"});
+    get("/api/v1/station");  // reads every device's state: more transactions
+
+    auto r = cli_->Get("/metrics");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(promtool_check(r->body, dir_), "");
+    const auto s = samples(r->body);
+    const std::string bus = "bus=\"127.0.0.1:" + std::to_string(sim.tcp_port) + "\"";
+    const double n = s.at("tiltbench_modbus_request_seconds_count{" + bus + "}");
+    EXPECT_GE(n, 8);  // at least the analog unit's 8 data-type checks
+    EXPECT_EQ(s.at("tiltbench_modbus_request_seconds_bucket{" + bus + ",le=\"+Inf\"}"), n);
+    double below = 0;
+    for (const char* le : {"0.001", "0.0025", "0.005", "0.01", "0.025", "0.05", "0.1", "0.25", "0.5", "1", "2.5"}) {
+        const double v = s.at("tiltbench_modbus_request_seconds_bucket{" + bus + ",le=\"" + le + "\"}");
+        EXPECT_GE(v, below) << le;
+        EXPECT_LE(v, n) << le;
+        below = v;
+    }
+    EXPECT_GT(below, 0);  // on loopback they take well under 2.5 s
+    EXPECT_GT(s.at("tiltbench_modbus_request_seconds_sum{" + bus + "}"), 0);
+    EXPECT_EQ(s.at("tiltbench_modbus_request_failures_total{" + bus + "}"), 0);
 }
 
 // Both commands say their version (CMake's project(VERSION)) and commit, as

@@ -91,7 +91,7 @@ struct Station {
     std::string fixture_name = "fixture-1";
     FixtureOffsetUse fixture_offset;
     nlohmann::json accelerometer, inclinometer, fixture;  // driver blocks (drivers/registry.hpp)
-    std::string presets_dir;
+    std::string presets_dir = "/usr/share/tiltbench/devices";  // where the package puts them
     // "instruments": {"inclinometer": {...}, "fixture": {...}}: recorded on every run;
     // a sweep with a calibration overdue is refused unless overridden.
     Identity inclinometer_identity, fixture_identity;

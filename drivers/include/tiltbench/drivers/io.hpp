@@ -4,6 +4,8 @@
 #pragma once
 
 #include <atomic>
+#include <cstddef>
+#include <cstdint>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -50,6 +52,36 @@ private:
 };
 
 // What every I/O call takes: the clock, an absolute deadline, a cancel token.
+// A request-latency histogram (Prometheus buckets, cumulative), filled by a
+// link's every transaction and read by GET /metrics: one per Modbus bus.
+// The clock is the Io's (virtual in virtual time).
+class LatencyHistogram {
+public:
+    static constexpr double kBucketsS[] = {0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5};
+    static constexpr std::size_t kBuckets = sizeof(kBucketsS) / sizeof(kBucketsS[0]);
+    struct Counts {
+        std::uint64_t le[kBuckets] = {};  // requests that took at most kBucketsS[i]
+        std::uint64_t count = 0, failed = 0;
+        double sum_s = 0;
+    };
+    void observe(double seconds, bool ok) {
+        std::lock_guard<std::mutex> lock(mu_);
+        for (std::size_t i = 0; i < kBuckets; ++i)
+            if (seconds <= kBucketsS[i]) ++c_.le[i];
+        ++c_.count;
+        if (!ok) ++c_.failed;
+        c_.sum_s += seconds;
+    }
+    Counts snapshot() const {  // consistent: no bucket above the count
+        std::lock_guard<std::mutex> lock(mu_);
+        return c_;
+    }
+
+private:
+    mutable std::mutex mu_;
+    Counts c_;
+};
+
 struct Io {
     Clock& clock;
     double deadline_s;

@@ -36,6 +36,9 @@ struct BuildContext {
         std::string preset, block_json;
     };
     std::map<std::string, Expanded> expanded;
+    // Each Modbus bus's request latency, by its address ("127.0.0.1:1502",
+    // "/dev/ttyUSB0 9600 8N1"): the links fill them, GET /metrics reads them.
+    std::map<std::string, std::shared_ptr<LatencyHistogram>> request_latency;
 };
 
 using Factory = std::unique_ptr<Device> (*)(const nlohmann::json& block, const std::string& path, BuildContext& ctx,
