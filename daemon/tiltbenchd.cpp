@@ -172,13 +172,13 @@ int check_config(const Options& o) {
 enum class Outcome { stopped, reload, failed };
 
 // SIGHUP (systemctl reload): the config read again and checked. Only when no
-// run or campaign is in progress, and only a valid one: otherwise the journal
-// and the unit's status say why, and the service goes on with the old one.
-bool reload_requested(const daemon::Api& api, const Options& o, std::optional<config::Loaded>& next, std::string& next_source) {
+// run or campaign is in progress, and only a valid one: "" with the new
+// config in `next`; otherwise why not (logged; the service goes on with the
+// config it has, and its status line says so until a reload succeeds).
+std::string try_reload(const daemon::Api& api, const Options& o, std::optional<config::Loaded>& next, std::string& next_source) {
     if (const std::string busy = api.busy_reason(); !busy.empty()) {
         spdlog::warn("reload: not now, {}: the config is read again by a reload once it has ended", busy);
-        sd_notifyf(0, "STATUS=reload refused: %s", busy.c_str());
-        return false;
+        return "reload refused: " + busy;
     }
     std::string source;
     auto loaded = load_config(o, source);
@@ -186,12 +186,11 @@ bool reload_requested(const daemon::Api& api, const Options& o, std::optional<co
         for (const auto& e : loaded.errors) spdlog::error("reload: {}", e);
         spdlog::warn("reload refused: {} has {} error(s); still running on the config it started with", source,
                      loaded.errors.size());
-        sd_notifyf(0, "STATUS=reload refused: %zu config error(s), see the journal", loaded.errors.size());
-        return false;
+        return "reload refused: " + std::to_string(loaded.errors.size()) + " config error(s), see the journal";
     }
     next = std::move(loaded);
     next_source = source;
-    return true;
+    return {};
 }
 
 // One life of the service on one config: store, drivers, engine, REST; the
@@ -241,21 +240,25 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     constexpr double kHttpGraceS = 15;
     bool http_stuck_logged = false;
     Outcome outcome = Outcome::stopped;
+    std::string reload_refused;  // the last reload's refusal, shown in the status line
     for (;;) {
         const int sig = sigtimedwait(&signals, nullptr, &tick);
         if (sig == SIGTERM || sig == SIGINT) {
             spdlog::info("signal {}: stopping", sig);
             break;
         }
-        if (sig == SIGHUP && reload_requested(api, o, next, next_source)) {
-            spdlog::info("reload: the config is valid; restarting the engine and the API on it");
-            sd_notify(0, "RELOADING=1\nSTATUS=reloading the config");
-            outcome = Outcome::reload;
-            break;
+        if (sig == SIGHUP) {
+            reload_refused = try_reload(api, o, next, next_source);
+            if (reload_refused.empty()) {
+                spdlog::info("reload: the config is valid; restarting the engine and the API on it");
+                sd_notify(0, "RELOADING=1\nSTATUS=reloading the config");
+                outcome = Outcome::reload;
+                break;
+            }
         }
         const auto p = engine.progress();
-        sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d", daemon::to_string(p.state), static_cast<long long>(p.run_id),
-                   p.point, p.points_total);
+        sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d%s%s", daemon::to_string(p.state), static_cast<long long>(p.run_id),
+                   p.point, p.points_total, reload_refused.empty() ? "" : "; ", reload_refused.c_str());
         // Only while the engine loop shows signs of life: a hung engine lets systemd restart us.
         const double now = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
         // And the HTTP loop and its workers (a tick a second; a handler waits on the database 5 s at most).

@@ -99,7 +99,7 @@ TEST_F(Service, ReloadReadsTheConfigAgainOnlyWhenIdleAndOnlyAValidOne) {
     // A broken config: every error in the log, the old config kept, the status says so.
     write_config("bench-3", true);
     ASSERT_EQ(::kill(d_->pid(), SIGHUP), 0);
-    ASSERT_TRUE(notify.wait_for("STATUS=reload refused: 2 config error(s)", 10)) << notify.seen;
+    ASSERT_TRUE(notify.wait_for("; reload refused: 2 config error(s)", 10)) << notify.seen;  // in the status line
     EXPECT_TRUE(log_has("api.nonsense: unknown key")) << log();
     EXPECT_TRUE(log_has("profiles[0].samples_per_point")) << log();
     EXPECT_EQ(station_name(), "bench-2");
@@ -113,7 +113,8 @@ TEST_F(Service, ReloadReadsTheConfigAgainOnlyWhenIdleAndOnlyAValidOne) {
     wait_state(id, "paused");
     ASSERT_EQ(::kill(d_->pid(), SIGHUP), 0);
     const std::string why = "run " + std::to_string(id) + " is paused";
-    ASSERT_TRUE(notify.wait_for("STATUS=reload refused: " + why, 10)) << notify.seen;
+    ASSERT_TRUE(notify.wait_for("STATUS=paused, run " + std::to_string(id) + ", point", 10)) << notify.seen;
+    ASSERT_TRUE(notify.wait_for("; reload refused: " + why, 10)) << notify.seen;
     EXPECT_TRUE(log_has("reload: not now, " + why)) << log();
     EXPECT_EQ(station_name(), "bench-2");
     ASSERT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/abort", "{}").first, 200);
