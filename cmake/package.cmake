@@ -46,7 +46,7 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/changelog.Debian.gz DESTINATION ${tilt
 
 # Man pages, from each program's --help (help2man, when installed).
 find_program(HELP2MAN help2man)
-if(HELP2MAN)
+if(HELP2MAN AND NOT TILTBENCH_SANITIZE AND NOT TILTBENCH_FUZZ)  # not from the sanitizer builds' programs
   set(man_dir ${CMAKE_CURRENT_BINARY_DIR}/man)
   set(man_pages ${man_dir}/tiltbenchd.1.gz ${man_dir}/tiltbench.1.gz ${man_dir}/tiltbench-sim.1.gz)
   add_custom_command(OUTPUT ${man_pages}

@@ -16,7 +16,7 @@ namespace tiltbench::testing_support {
 
 class NotifySocket {
 public:
-    explicit NotifySocket(const std::string& path) : path_(path) {
+    explicit NotifySocket(const std::string& path) {
         fd_ = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
         sockaddr_un a{};
         a.sun_family = AF_UNIX;
@@ -42,7 +42,6 @@ public:
     std::string seen;
 
 private:
-    std::string path_;
     int fd_ = -1;
 };
 
