@@ -43,8 +43,7 @@ constexpr double kStartupAnalysisTimeoutS = 600.0;
 class SyslogPriority final : public spdlog::custom_flag_formatter {
 public:
     void format(const spdlog::details::log_msg& m, const std::tm&, spdlog::memory_buf_t& dest) override {
-        static constexpr char kPriority[] = {'7', '7', '6', '4', '3', '2', '6'};  // trace … critical, off
-        dest.push_back(kPriority[static_cast<int>(m.level)]);
+        dest.push_back(static_cast<char>('0' + daemon::log::syslog_priority(static_cast<int>(m.level))));
     }
     std::unique_ptr<custom_flag_formatter> clone() const override { return std::make_unique<SyslogPriority>(); }
 };

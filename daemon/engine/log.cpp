@@ -13,32 +13,20 @@ namespace {
 
 thread_local Fields g_fields;
 
-int syslog_priority(spdlog::level::level_enum l) {
-    switch (l) {
-        case spdlog::level::trace:
-        case spdlog::level::debug: return 7;
-        case spdlog::level::info: return 6;
-        case spdlog::level::warn: return 4;
-        case spdlog::level::err: return 3;
-        case spdlog::level::critical: return 2;
-        default: return 6;
-    }
-}
-
 class JournalSink final : public spdlog::sinks::base_sink<std::mutex> {
 public:
     explicit JournalSink(std::string identifier) : identifier_(std::move(identifier)) {}
 
 protected:
     void sink_it_(const spdlog::details::log_msg& m) override {
-        const auto fields = journal_fields(syslog_priority(m.level), std::string_view(m.payload.data(), m.payload.size()),
+        const auto fields = journal_fields(syslog_priority(static_cast<int>(m.level)), std::string_view(m.payload.data(), m.payload.size()),
                                            g_fields, identifier_);
         std::vector<iovec> iov;
         iov.reserve(fields.size());
         for (const auto& f : fields) iov.push_back({const_cast<char*>(f.data()), f.size()});
         // No journal to take it (journald stopped, a bare container): stderr, as journald's stream reads it.
         if (sd_journal_sendv(iov.data(), static_cast<int>(iov.size())) < 0)
-            std::fprintf(stderr, "<%d>%.*s\n", syslog_priority(m.level), static_cast<int>(m.payload.size()), m.payload.data());
+            std::fprintf(stderr, "<%d>%.*s\n", syslog_priority(static_cast<int>(m.level)), static_cast<int>(m.payload.size()), m.payload.data());
     }
     void flush_() override {}
 
@@ -47,6 +35,17 @@ private:
 };
 
 }  // namespace
+
+int syslog_priority(int spdlog_level) {
+    switch (static_cast<spdlog::level::level_enum>(spdlog_level)) {
+        case spdlog::level::trace:
+        case spdlog::level::debug: return 7;
+        case spdlog::level::warn: return 4;
+        case spdlog::level::err: return 3;
+        case spdlog::level::critical: return 2;
+        default: return 6;  // info, off
+    }
+}
 
 Scope::Scope(const Fields& f) : saved_(g_fields) {
     if (f.run_id) g_fields.run_id = f.run_id;

@@ -32,6 +32,9 @@ private:
 
 const Fields& current();
 
+// The syslog priority (0 emerg … 7 debug) of an spdlog level (spdlog::level::level_enum as int).
+int syslog_priority(int spdlog_level);
+
 // The journal fields of one record ("MESSAGE=...", "PRIORITY=4", ...,
 // "RUN_ID=12"): what the journal sink sends, one string per field.
 std::vector<std::string> journal_fields(int syslog_priority, std::string_view message, const Fields& f,
