@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -94,8 +95,23 @@ TEST_F(Prompt, EnterTakesThePointWhenTheReadingCannotSettle) {
         const std::string id = std::to_string(k);
         ASSERT_TRUE(p->wait_for("prompt " + id + ": Tilt to")) << p->screen();
         const auto at = p->screen().size();
-        ASSERT_TRUE(p->wait_for(" — now ", 30, at)) << p->screen();  // a reading, not within tolerance: no "hold"
-        EXPECT_EQ(p->screen().find("hold…", at), std::string::npos);
+        // The reading where the operator came to rest, 3 deg past the target, is shown as not within tolerance (no
+        // "hold"). On the way there the operator passes through the target, and a reading taken in that moment is
+        // rightly shown as within: so only the readings at rest are judged.
+        const double rest_deg = -110.0 + 50.0 * (k - 1) + 3.0;
+        const std::regex reading("now ([-+][0-9]+\\.[0-9]+)°(, hold…)?");
+        int at_rest = 0, held = 0;
+        const auto count = [&](const std::string& s) {
+            at_rest = held = 0;
+            for (std::sregex_iterator it(s.begin() + static_cast<std::ptrdiff_t>(at), s.end(), reading), end; it != end; ++it) {
+                if (std::fabs(std::stod((*it)[1].str()) - rest_deg) > 0.3) continue;
+                ++at_rest;
+                if ((*it)[2].matched) ++held;
+            }
+            return at_rest >= 1;
+        };
+        ASSERT_TRUE(p->wait_until(count, 30)) << p->screen().substr(at);
+        EXPECT_EQ(held, 0) << p->screen().substr(at);
         p->type("\r");
         ASSERT_TRUE(p->wait_for("prompt " + id + ": confirmed")) << p->screen();
     }

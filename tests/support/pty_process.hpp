@@ -52,6 +52,16 @@ public:
         }
         return true;
     }
+    // Read until `done(screen)` holds (true), or timeout.
+    template <class Done>
+    bool wait_until(Done done, double timeout_s = 30.0) {
+        const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+        while (!done(screen_)) {
+            const double left = std::chrono::duration<double>(until - std::chrono::steady_clock::now()).count();
+            if (left <= 0 || !pump(left)) return done(screen_);
+        }
+        return true;
+    }
     void type(const std::string& keys) {
         if (write(master_, keys.data(), keys.size()) != static_cast<ssize_t>(keys.size())) throw std::runtime_error("pty write failed");
     }
