@@ -71,6 +71,12 @@ target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:ti
 add_dependencies(test_integration tiltbenchd tiltbench-sim tiltbench)
 gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
+# The lab database on a real PostgreSQL server of each test's own (Debian postgresql-15).
+add_executable(test_central central/test_pg.cpp)
+target_include_directories(test_central PRIVATE support)
+target_link_libraries(test_central PRIVATE tiltbench_central GTest::gtest_main)
+gtest_discover_tests(test_central DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
 # The backup timer and its service pass systemd-analyze verify (with the built CLI).
 add_test(NAME systemd.backup_units_verify
   COMMAND bash -c "d='${CMAKE_CURRENT_BINARY_DIR}/backup-units' && mkdir -p \"$d\" && sed 's|/usr/bin/tiltbench|$<TARGET_FILE:tiltbench>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.service' > \"$d/tiltbench-backup.service\" && cp '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.timer' \"$d/\" && systemd-analyze verify \"$d/tiltbench-backup.timer\" \"$d/tiltbench-backup.service\"")

@@ -1,0 +1,60 @@
+// A PostgreSQL connection through libpq, as plain as libmodbus: every call
+// either does what it says or throws PgError naming the server, what was
+// being done, PostgreSQL's own message and its SQLSTATE. Parameters are
+// always bound ($1, $2, ...), never spliced into the SQL text.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace tiltbench::central {
+
+class PgError : public std::runtime_error {
+public:
+    PgError(const std::string& what, std::string sqlstate) : std::runtime_error(what), sqlstate_(std::move(sqlstate)) {}
+    // "42601" syntax error, "23505" unique violation, "08006" connection failure,
+    // "" when libpq failed before the server said anything.
+    const std::string& sqlstate() const { return sqlstate_; }
+    // The connection is gone (the server stopped, the network cut): reconnect and retry.
+    bool connection_lost() const { return sqlstate_.rfind("08", 0) == 0 || sqlstate_.rfind("57P", 0) == 0; }
+
+private:
+    std::string sqlstate_;
+};
+
+// The rows of a query, as text (NULL is nullopt).
+struct Rows {
+    std::vector<std::string> columns;
+    std::vector<std::vector<std::optional<std::string>>> rows;
+};
+
+using Params = std::vector<std::optional<std::string>>;
+
+class Connection {
+public:
+    // `conninfo` as libpq takes it ("host=/run/postgresql dbname=lab user=tiltbench");
+    // a password comes from the libpq environment or ~/.pgpass, never from the config.
+    // Gives up after `timeout_s` (libpq's connect_timeout, whole seconds, at least 1).
+    static Connection open(const std::string& conninfo, double timeout_s);
+    Connection(Connection&&) noexcept;
+    Connection& operator=(Connection&&) noexcept;
+    ~Connection();
+
+    // The server as a person names it ("/tmp/pg-x:5433 db lab"), for errors and logs.
+    const std::string& server() const { return server_; }
+    bool ok() const;
+    // A statement with no rows wanted; `what` names it in errors ("create the schema").
+    void exec(const std::string& what, const std::string& sql, const Params& params = {});
+    Rows query(const std::string& what, const std::string& sql, const Params& params = {});
+
+private:
+    struct Handle;
+    explicit Connection(std::unique_ptr<Handle> h, std::string server);
+    std::unique_ptr<Handle> h_;
+    std::string server_;
+};
+
+}  // namespace tiltbench::central

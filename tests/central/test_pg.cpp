@@ -1,0 +1,80 @@
+// The PostgreSQL connection against a real server of the test's own
+// (PgServer: initdb, pg_ctl): statements with bound parameters, NULLs, and
+// errors that name the server, what was being done, PostgreSQL's message
+// and SQLSTATE; a server that stops under a connection is "connection lost",
+// and a new connection works once it is back.
+#include <gtest/gtest.h>
+
+#include "pg_server.hpp"
+#include "tiltbench/central/pg.hpp"
+
+using namespace tiltbench::central;
+using tiltbench::testing_support::PgServer;
+
+TEST(Pg, StatementsBindTheirParametersAndKeepNulls) {
+    PgServer pg;
+    auto c = Connection::open(pg.conninfo(), 10);
+    EXPECT_TRUE(c.ok());
+    EXPECT_NE(c.server().find("db lab"), std::string::npos) << c.server();
+    c.exec("make a table", "CREATE TABLE t (id bigint PRIMARY KEY, name text, e_deg double precision)");
+    // A value that would break spliced SQL goes in as data.
+    c.exec("insert", "INSERT INTO t VALUES ($1, $2, $3)", {"1", "A001'); DROP TABLE t; --", "0.42"});
+    c.exec("insert", "INSERT INTO t VALUES ($1, $2, $3)", {"2", std::nullopt, std::nullopt});
+    // Idempotent inserts, as replication sends them.
+    c.exec("insert again", "INSERT INTO t VALUES ($1, $2, $3) ON CONFLICT DO NOTHING", {"1", "other", "9"});
+    const auto r = c.query("read back", "SELECT id, name, e_deg FROM t ORDER BY id");
+    ASSERT_EQ(r.rows.size(), 2u);
+    EXPECT_EQ(r.columns, (std::vector<std::string>{"id", "name", "e_deg"}));
+    EXPECT_EQ(r.rows[0][1], "A001'); DROP TABLE t; --");
+    EXPECT_EQ(r.rows[0][2], "0.42");
+    EXPECT_FALSE(r.rows[1][1].has_value());
+}
+
+TEST(Pg, ErrorsNameTheServerWhatFailedAndTheSqlstate) {
+    PgServer pg;
+    auto c = Connection::open(pg.conninfo(), 10);
+    try {
+        c.exec("make the runs table", "CREATE TABEL runs (id bigint)");
+        FAIL() << "a syntax error was accepted";
+    } catch (const PgError& e) {
+        EXPECT_EQ(e.sqlstate(), "42601");
+        EXPECT_FALSE(e.connection_lost());
+        const std::string w = e.what();
+        EXPECT_NE(w.find("PostgreSQL at " + c.server() + ": make the runs table: "), std::string::npos) << w;
+        EXPECT_NE(w.find("syntax error"), std::string::npos) << w;
+    }
+    c.exec("t", "CREATE TABLE u (id bigint PRIMARY KEY)");
+    c.exec("t", "INSERT INTO u VALUES (1)");
+    try {
+        c.exec("insert run 1 again", "INSERT INTO u VALUES ($1)", {"1"});
+        FAIL() << "a duplicate key was accepted";
+    } catch (const PgError& e) {
+        EXPECT_EQ(e.sqlstate(), "23505");
+    }
+    // Nobody listening: the error says where it tried.
+    try {
+        Connection::open("host=127.0.0.1 port=1 dbname=lab user=postgres", 2);
+        FAIL() << "connected to port 1";
+    } catch (const PgError& e) {
+        EXPECT_TRUE(e.connection_lost());
+        EXPECT_NE(std::string(e.what()).find("PostgreSQL at 127.0.0.1:1 db lab: cannot connect:"), std::string::npos) << e.what();
+    }
+}
+
+TEST(Pg, AServerThatStopsIsAConnectionLostAndANewConnectionWorksOnceItIsBack) {
+    PgServer pg;
+    auto c = Connection::open(pg.tcp_conninfo(), 10);
+    c.exec("t", "CREATE TABLE t (id bigint)");
+    pg.stop("immediate");
+    try {
+        c.exec("insert while it is down", "INSERT INTO t VALUES (1)");
+        FAIL() << "a statement went through to a stopped server";
+    } catch (const PgError& e) {
+        EXPECT_TRUE(e.connection_lost()) << e.sqlstate() << ": " << e.what();
+    }
+    EXPECT_FALSE(c.ok());
+    pg.start();
+    auto again = Connection::open(pg.tcp_conninfo(), 10);
+    again.exec("insert after the restart", "INSERT INTO t VALUES (1)");
+    EXPECT_EQ(again.query("count", "SELECT count(*) FROM t").rows[0][0], "1");
+}
