@@ -45,8 +45,8 @@ add_subdirectory(db)           # tiltbench_db: the SQLite store
 add_subdirectory(config)       # tiltbench_config: JSON -> types, validation
 add_subdirectory(plots)        # tiltbench_plots: SVG figures of sweeps, lots, devices
 add_subdirectory(web)          # tiltbench_web: the station web page, compiled in
+add_subdirectory(central)      # tiltbench_central: the lab database on PostgreSQL, the replicator
 add_subdirectory(daemon)       # tiltbench_daemon + the tiltbench CLI
-add_subdirectory(central)      # tiltbench_central: the lab database on PostgreSQL (issue 17, started)
 
 if(TILTBENCH_TESTS)
   enable_testing()

@@ -14,6 +14,6 @@ list(LENGTH TILTBENCH_MIGRATIONS count)
 string(APPEND generated "};\nconst int kMigrationCount = ${count};\n}  // namespace tiltbench::db\n")
 file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp CONTENT "${generated}")
 
-add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
+add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp src/outbox.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
 target_include_directories(tiltbench_db PUBLIC include)
 target_link_libraries(tiltbench_db PRIVATE SQLite::SQLite3)

@@ -2,8 +2,13 @@
 
 #include <libpq-fe.h>
 
+#include <poll.h>
+
 #include <algorithm>
+#include <cerrno>
+#include <chrono>
 #include <cmath>
+#include <cstring>
 
 namespace tiltbench::central {
 
@@ -33,6 +38,9 @@ std::string describe(PGconn* c) {
 
 struct Result {
     PGresult* r;
+    explicit Result(PGresult* p) : r(p) {}
+    Result(const Result&) = delete;
+    Result& operator=(const Result&) = delete;
     ~Result() { PQclear(r); }
 };
 
@@ -43,7 +51,7 @@ Connection::Connection(Connection&&) noexcept = default;
 Connection& Connection::operator=(Connection&&) noexcept = default;
 Connection::~Connection() = default;
 
-Connection Connection::open(const std::string& conninfo, double timeout_s) {
+Connection Connection::open(const std::string& conninfo, double timeout_s, const std::atomic<bool>* stop) {
     const std::string timeout = std::to_string(std::max(1, static_cast<int>(std::ceil(timeout_s))));
     const char* keys[] = {"dbname", "connect_timeout", "application_name", nullptr};
     const char* values[] = {conninfo.c_str(), timeout.c_str(), "tiltbench", nullptr};
@@ -53,35 +61,92 @@ Connection Connection::open(const std::string& conninfo, double timeout_s) {
     if (PQstatus(h->conn) != CONNECTION_OK)
         throw PgError("PostgreSQL at " + describe(h->conn) + ": cannot connect: " + trimmed(PQerrorMessage(h->conn)), "08001");
     PQsetNoticeProcessor(h->conn, [](void*, const char*) {}, nullptr);  // the server's notices are not errors: the log has them
+    // Non-blocking: a send never waits on a full socket, so every wait is the poll below, with its deadline.
+    if (PQsetnonblocking(h->conn, 1) != 0)
+        throw PgError("PostgreSQL at " + describe(h->conn) + ": cannot make the connection non-blocking", "08001");
     auto server = describe(h->conn);
-    return Connection(std::move(h), std::move(server));
+    Connection c(std::move(h), std::move(server));
+    c.timeout_s_ = timeout_s;
+    c.stop_ = stop;
+    return c;
 }
 
 bool Connection::ok() const { return h_ && h_->conn && PQstatus(h_->conn) == CONNECTION_OK; }
 
+void Connection::lost(const std::string& what, const std::string& why) {
+    h_.reset();  // in an unknown state: never used again
+    throw PgError("PostgreSQL at " + server_ + ": " + what + ": " + why, "08006");
+}
+
 Rows Connection::query(const std::string& what, const std::string& sql, const Params& params) {
+    if (!ok()) throw PgError("PostgreSQL at " + server_ + ": " + what + ": the connection is closed", "08003");
+    PGconn* c = h_->conn;
     std::vector<const char*> values;
     values.reserve(params.size());
     for (const auto& p : params) values.push_back(p ? p->c_str() : nullptr);
-    Result r{PQexecParams(h_->conn, sql.c_str(), static_cast<int>(values.size()), nullptr, values.data(), nullptr, nullptr, 0)};
-    const auto status = r.r ? PQresultStatus(r.r) : PGRES_FATAL_ERROR;
-    if (status != PGRES_COMMAND_OK && status != PGRES_TUPLES_OK) {
-        const char* state = r.r ? PQresultErrorField(r.r, PG_DIAG_SQLSTATE) : nullptr;
-        std::string sqlstate = state ? state : "";
-        if (sqlstate.empty() && PQstatus(h_->conn) != CONNECTION_OK) sqlstate = "08006";  // the connection went
-        throw PgError("PostgreSQL at " + server_ + ": " + what + ": " + trimmed(PQerrorMessage(h_->conn)), sqlstate);
+    const int sent = params.empty() ? PQsendQuery(c, sql.c_str())
+                                    : PQsendQueryParams(c, sql.c_str(), static_cast<int>(values.size()), nullptr,
+                                                        values.data(), nullptr, nullptr, 0);
+    if (!sent) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+    // Send, then read until the results are in: each wait a poll of the
+    // socket in 50 ms slices up to the deadline.
+    using clock = std::chrono::steady_clock;
+    const auto deadline = clock::now() + std::chrono::duration<double>(timeout_s_);
+    const auto wait = [&](short events) {
+        for (;;) {
+            if (stop_ && stop_->load()) lost(what, "stopped while waiting for the server");
+            const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - clock::now()).count();
+            if (left <= 0) lost(what, "no answer within " + std::to_string(timeout_s_) + " s");
+            pollfd p{PQsocket(c), events, 0};
+            const int n = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 50)));
+            if (n > 0) return;
+            if (n < 0 && errno != EINTR) lost(what, std::string("poll: ") + std::strerror(errno));
+        }
+    };
+    for (int f; (f = PQflush(c)) != 0;) {
+        if (f < 0) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+        wait(POLLIN | POLLOUT);
+        if (!PQconsumeInput(c)) lost(what, trimmed(PQerrorMessage(c)));
     }
+    // Every result in turn (a text of several statements has one each): the
+    // first error is the answer; else the last result's rows.
+    std::optional<Result> last, error;
+    for (;;) {
+        while (PQisBusy(c)) {
+            wait(POLLIN);
+            if (!PQconsumeInput(c)) lost(what, trimmed(PQerrorMessage(c)));
+        }
+        PGresult* r = PQgetResult(c);
+        if (!r) break;
+        const auto status = PQresultStatus(r);
+        if (status != PGRES_COMMAND_OK && status != PGRES_TUPLES_OK) {
+            if (!error) error.emplace(r);
+            else PQclear(r);
+        } else {
+            last.reset();
+            last.emplace(r);
+        }
+    }
+    if (error) {
+        const char* state = PQresultErrorField(error->r, PG_DIAG_SQLSTATE);
+        std::string sqlstate = state ? state : "";
+        if (sqlstate.empty() && PQstatus(c) != CONNECTION_OK) sqlstate = "08006";  // the connection went
+        throw PgError("PostgreSQL at " + server_ + ": " + what + ": " + trimmed(PQresultErrorMessage(error->r)), sqlstate);
+    }
+    if (PQstatus(c) != CONNECTION_OK) lost(what, trimmed(PQerrorMessage(c)));
     Rows out;
-    const int nf = PQnfields(r.r), nt = PQntuples(r.r);
-    for (int f = 0; f < nf; ++f) out.columns.emplace_back(PQfname(r.r, f));
+    if (!last) return out;
+    const PGresult* r = last->r;
+    const int nf = PQnfields(r), nt = PQntuples(r);
+    for (int f = 0; f < nf; ++f) out.columns.emplace_back(PQfname(r, f));
     out.rows.reserve(static_cast<std::size_t>(nt));
     for (int t = 0; t < nt; ++t) {
         std::vector<std::optional<std::string>> row;
         row.reserve(static_cast<std::size_t>(nf));
         for (int f = 0; f < nf; ++f)
-            row.push_back(PQgetisnull(r.r, t, f) ? std::nullopt
-                                                  : std::optional<std::string>(std::string(PQgetvalue(r.r, t, f),
-                                                                                           static_cast<std::size_t>(PQgetlength(r.r, t, f)))));
+            row.push_back(PQgetisnull(r, t, f) ? std::nullopt
+                                               : std::optional<std::string>(std::string(PQgetvalue(r, t, f),
+                                                                                        static_cast<std::size_t>(PQgetlength(r, t, f)))));
         out.rows.push_back(std::move(row));
     }
     return out;

@@ -169,6 +169,7 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
         return s;
     }
     s.migrate(std::min(o.schema_version, kLatestSchema));
+    if (!o.mark_interrupted) return s;
     // Sweeps the service was running when it stopped.
     auto* st = s.prepare(
         "UPDATE sweeps SET status = 'interrupted', reason = 'the service stopped during the sweep' "

@@ -4,6 +4,7 @@
 // always bound ($1, $2, ...), never spliced into the SQL text.
 #pragma once
 
+#include <atomic>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -37,8 +38,12 @@ class Connection {
 public:
     // `conninfo` as libpq takes it ("host=/run/postgresql dbname=lab user=tiltbench");
     // a password comes from the libpq environment or ~/.pgpass, never from the config.
-    // Gives up after `timeout_s` (libpq's connect_timeout, whole seconds, at least 1).
-    static Connection open(const std::string& conninfo, double timeout_s);
+    // Gives up after `timeout_s` (libpq's connect_timeout, whole seconds, at
+    // least 1), and so does every statement after it: a server that stops
+    // answering (a cut network) ends the statement with connection_lost()
+    // and the connection (reconnect). `stop`, when given, is looked at
+    // every 50 ms while waiting: set, the wait ends the same way.
+    static Connection open(const std::string& conninfo, double timeout_s, const std::atomic<bool>* stop = nullptr);
     Connection(Connection&&) noexcept;
     Connection& operator=(Connection&&) noexcept;
     ~Connection();
@@ -47,14 +52,18 @@ public:
     const std::string& server() const { return server_; }
     bool ok() const;
     // A statement with no rows wanted; `what` names it in errors ("create the schema").
+    // Without parameters the text may hold several statements (a migration).
     void exec(const std::string& what, const std::string& sql, const Params& params = {});
     Rows query(const std::string& what, const std::string& sql, const Params& params = {});
 
 private:
     struct Handle;
     explicit Connection(std::unique_ptr<Handle> h, std::string server);
+    [[noreturn]] void lost(const std::string& what, const std::string& why);
     std::unique_ptr<Handle> h_;
     std::string server_;
+    double timeout_s_ = 10;
+    const std::atomic<bool>* stop_ = nullptr;
 };
 
 }  // namespace tiltbench::central

@@ -49,7 +49,7 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 6;
+inline constexpr int kLatestSchema = 7;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
@@ -69,6 +69,43 @@ struct OpenOptions {
     // Used by one thread at a time (a pooled reader): SQLite's own locking of
     // the connection is left out (SQLITE_OPEN_NOMUTEX).
     bool one_thread = false;
+    // Another connection beside the service's (the replicator): sweeps found
+    // running are the service's own, left as they are.
+    bool mark_interrupted = true;
+};
+
+// ---- replication (schema 7; the outbox is in db/migrations/007_outbox.sql) ----
+// A table the stations send to the lab database: the columns that make a
+// row's key and the ones that may change (a sweep's status); the lab
+// database keeps one row per station and key, with the station's columns.
+struct ReplicatedTable {
+    std::string name;
+    std::vector<std::string> key, changing;
+};
+// Every replicated table, parents before children (each row's key is in
+// the outbox; lot_latest is an index, rebuilt from the sweeps, not sent).
+const std::vector<ReplicatedTable>& replicated_tables();
+// The outbox's oldest entries, with their rows as they are now, all read
+// in one snapshot. Values as text: integers in decimal, reals with 17
+// significant digits (exact), NULL as nullopt.
+struct OutboxBatch {
+    std::int64_t last_seq = 0;  // send, then outbox_sent(last_seq)
+    std::int64_t entries = 0;   // outbox entries it covers (an entry of a row changed twice shares its row)
+    struct Table {
+        const ReplicatedTable* spec = nullptr;
+        std::vector<std::string> columns;  // as the station's schema has them (PRAGMA table_info)
+        std::vector<std::vector<std::optional<std::string>>> rows;  // in columns order
+    };
+    std::vector<Table> tables;  // in replicated_tables() order, only those with rows
+    std::size_t rows() const {
+        std::size_t n = 0;
+        for (const auto& t : tables) n += t.rows.size();
+        return n;
+    }
+};
+struct OutboxLag {
+    std::int64_t rows = 0;                  // entries not yet sent
+    std::optional<double> oldest_queued_s;  // Unix time of the oldest; none when empty
 };
 
 // An instrument a run depends on: the inclinometer, the fixture.
@@ -449,6 +486,17 @@ public:
     std::vector<LotTrend> part_trend(const std::string& part_number, const DateRange& range = {});
     // `estimator` empty: the one the lot's verdicts judged by (sine_fit if none).
     std::vector<LotDeviceRow> lot_devices(const std::string& lot, const std::string& estimator = "");
+
+    // Replication: turn it on for `target` (the lab database, as the config
+    // names it) or off (""). On for a target it was not on for: every row
+    // committed so far is queued (parents first), in one transaction. Off:
+    // the outbox is emptied. The same target again changes nothing.
+    void set_replication(const std::string& target);
+    std::string replication_target();  // "" when off
+    std::string database_id();         // this file's name in the lab database (made by migration 7)
+    OutboxBatch outbox_batch(std::int64_t max_entries);
+    void outbox_sent(std::int64_t last_seq);  // deletes the entries up to it
+    OutboxLag outbox_lag();
 
     std::int64_t add_audit(const AuditEntry& entry);
     std::vector<AuditEntry> audit(const AuditFilter& filter = {});

@@ -1,0 +1,150 @@
+#include "tiltbench/central/replicator.hpp"
+
+#include <tiltbench/db/store.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <mutex>
+#include <thread>
+
+#include "tiltbench/central/central.hpp"
+
+namespace tiltbench::central {
+
+struct Replicator::State {
+    ReplicatorSettings settings;
+    std::thread thread;
+    std::atomic<bool> stop{false};
+    mutable std::mutex mu;
+    std::condition_variable cv;
+    bool woken = false;
+    ReplicationStatus status;
+
+    void say(int level, const std::string& m) const {
+        if (settings.log) settings.log(level, m);
+    }
+    // Waits up to `seconds`, or until woken or stopped; false when stopped.
+    bool rest(double seconds) {
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait_for(lock, std::chrono::duration<double>(seconds), [&] { return woken || stop.load(); });
+        woken = false;
+        return !stop.load();
+    }
+    void note_lag(db::Store& store) {
+        const auto lag = store.outbox_lag();
+        const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+        std::lock_guard<std::mutex> lock(mu);
+        status.backlog_rows = lag.rows;
+        status.oldest_age_s = lag.oldest_queued_s ? std::optional<double>(std::max(0.0, now - *lag.oldest_queued_s)) : std::nullopt;
+    }
+    void failed(const std::string& why) {
+        std::lock_guard<std::mutex> lock(mu);
+        ++status.failures;
+        status.connected = false;
+        status.last_error = why;
+    }
+    void run();
+};
+
+void Replicator::State::run() {
+    std::optional<db::Store> store;
+    std::optional<Connection> pg;
+    std::string database_id, said;  // said: the last failure logged, so a retry loop logs it once
+    double retry_s = settings.retry_min_s;
+    const auto fail = [&](const std::string& why) {
+        failed(why);
+        if (why != said) say(3, "replication to the lab database: " + why + " (trying again, backlog kept on the station)");
+        said = why;
+        pg.reset();
+        rest(retry_s);
+        retry_s = std::min(settings.retry_max_s, retry_s * 2);
+    };
+    while (!stop.load()) {
+        try {
+            if (!store) {
+                db::OpenOptions o;
+                o.check = false;              // the service checked the file when it opened it
+                o.mark_interrupted = false;   // the service's running sweeps are its own
+                store.emplace(db::Store::open(settings.database_path, o));
+                database_id = store->database_id();
+            }
+            note_lag(*store);
+            auto batch = store->outbox_batch(settings.batch_entries);
+            if (batch.entries == 0) {
+                rest(settings.idle_s);
+                continue;
+            }
+            if (!pg) {
+                pg.emplace(Connection::open(settings.conninfo, settings.timeout_s, &stop));
+                migrate(*pg);
+                claim_station(*pg, settings.station, database_id);
+                {
+                    std::lock_guard<std::mutex> lock(mu);
+                    status.connected = true;
+                    status.server = pg->server();
+                }
+                say(6, "replication: connected to the lab database at " + pg->server() + " as station " + settings.station);
+            }
+            apply(*pg, settings.station, batch);
+            // PostgreSQL committed the batch: only now are its entries gone from the outbox.
+            store->outbox_sent(batch.last_seq);
+            const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+            {
+                std::lock_guard<std::mutex> lock(mu);
+                status.sent_rows += static_cast<std::int64_t>(batch.rows());
+                ++status.sent_batches;
+                status.last_error.clear();
+                status.last_sent_unix_s = now;
+            }
+            if (!said.empty()) say(6, "replication: sending again to " + pg->server());
+            said.clear();
+            retry_s = settings.retry_min_s;
+        } catch (const PgError& e) {
+            if (stop.load()) break;
+            fail(e.what());
+        } catch (const db::StoreError& e) {
+            if (stop.load()) break;
+            store.reset();
+            fail(std::string("the station's database: ") + e.what());
+        }
+    }
+    std::lock_guard<std::mutex> lock(mu);
+    status.running = false;
+    status.connected = false;
+}
+
+Replicator::Replicator(ReplicatorSettings settings) : s_(std::make_unique<State>()) { s_->settings = std::move(settings); }
+
+Replicator::~Replicator() { stop(); }
+
+void Replicator::start() {
+    if (s_->thread.joinable()) return;
+    s_->stop = false;
+    {
+        std::lock_guard<std::mutex> lock(s_->mu);
+        s_->status.running = true;
+    }
+    s_->thread = std::thread([this] { s_->run(); });
+}
+
+void Replicator::stop() {
+    s_->stop = true;
+    s_->cv.notify_all();
+    if (s_->thread.joinable()) s_->thread.join();
+}
+
+void Replicator::wake() {
+    {
+        std::lock_guard<std::mutex> lock(s_->mu);
+        s_->woken = true;
+    }
+    s_->cv.notify_all();
+}
+
+ReplicationStatus Replicator::status() const {
+    std::lock_guard<std::mutex> lock(s_->mu);
+    return s_->status;
+}
+
+}  // namespace tiltbench::central
