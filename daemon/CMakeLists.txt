@@ -37,7 +37,7 @@ add_library(tiltbench_daemon STATIC
 add_dependencies(tiltbench_daemon tiltbench_build_info)
 target_include_directories(tiltbench_daemon PUBLIC include)
 target_link_libraries(tiltbench_daemon
-  PUBLIC tiltbench_estimators tiltbench_plots tiltbench_web tiltbench_config tiltbench_drivers tiltbench_db nlohmann_json::nlohmann_json Threads::Threads
+  PUBLIC tiltbench_estimators tiltbench_plots tiltbench_web tiltbench_config tiltbench_drivers tiltbench_db tiltbench_central nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE PkgConfig::HTTPLIB Boost::headers spdlog::spdlog PkgConfig::SYSTEMD)
 
 add_executable(tiltbench cli/main.cpp)

@@ -21,6 +21,7 @@
 #include <string_view>
 #include <thread>
 
+#include "tiltbench/central/replicator.hpp"
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/api.hpp"
@@ -170,6 +171,36 @@ int check_config(const Options& o) {
 
 enum class Outcome { stopped, reload, failed };
 
+// Replication to the lab database as the config has it: the outbox turned
+// on for it (the history queued the first time) or off, and the replicator
+// started when there is one. It sends on its own thread; nothing here
+// waits on the lab database.
+std::unique_ptr<central::Replicator> start_replication(const config::Station& station, db::Store& store) {
+    const auto& rep = station.replication;
+    const std::string was = store.replication_target();
+    const auto queued = store.set_replication(rep.postgresql);
+    if (rep.postgresql.empty()) {
+        if (!was.empty()) spdlog::warn("replication is off: the config names no lab database (it was {}); the outbox is emptied", was);
+        return nullptr;
+    }
+    if (was != rep.postgresql)
+        spdlog::info("replication on to {}: {} row(s) committed before queued for it", rep.postgresql, queued);
+    central::ReplicatorSettings s;
+    s.conninfo = rep.postgresql;
+    s.station = station.name;
+    s.database_path = station.database_path;
+    s.timeout_s = rep.timeout_s;
+    s.batch_entries = rep.batch_rows;
+    s.log = [](int level, const std::string& m) {
+        if (level <= 3) spdlog::error("{}", m);
+        else if (level == 4) spdlog::warn("{}", m);
+        else spdlog::info("{}", m);
+    };
+    auto r = std::make_unique<central::Replicator>(std::move(s));
+    r->start();
+    return r;
+}
+
 // SIGHUP (systemctl reload): the config read again and checked. Only when no
 // run or campaign is in progress, and only a valid one: "" with the new
 // config in `next`; otherwise why not (logged; the service goes on with the
@@ -201,6 +232,7 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     std::filesystem::path db_dir = std::filesystem::path(station.database_path).parent_path();
     if (!db_dir.empty()) std::filesystem::create_directories(db_dir);
     auto store = db::Store::open(station.database_path);
+    auto replicator = start_replication(station, store);
     const std::string token = daemon::load_or_create_token(station.api.token_file);
 
     drv::SteadyClock steady;
@@ -227,6 +259,7 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
         std::fflush(stdout);
     }
     port = o.port == 0 ? bound : -1;  // a free port once found is kept across reloads
+    api.replicating(replicator.get());
     std::thread server([&] { api.serve(); });
 
     sd_notifyf(0, "READY=1\nSTATUS=idle, %zu preflight problem(s)", problems.size());

@@ -25,11 +25,27 @@ struct Replicator::State {
         if (settings.log) settings.log(level, m);
     }
     // Waits up to `seconds`, or until woken or stopped; false when stopped.
-    bool rest(double seconds) {
+    // With the store, the lag is noted again every second of it (a long
+    // wait for the lab database does not leave /health's backlog behind).
+    bool rest(double seconds, db::Store* store = nullptr) {
+        const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+        for (;;) {
+            const double left = std::chrono::duration<double>(until - std::chrono::steady_clock::now()).count();
+            if (left <= 0 || !rest_once(std::min(left, store ? 1.0 : left))) return !stop.load();
+            if (!store) return true;
+            if (std::chrono::steady_clock::now() >= until) return true;
+            try {
+                note_lag(*store);
+            } catch (const db::StoreError&) {
+            }
+        }
+    }
+    // One wait: false when woken or stopped.
+    bool rest_once(double seconds) {
         std::unique_lock<std::mutex> lock(mu);
-        cv.wait_for(lock, std::chrono::duration<double>(seconds), [&] { return woken || stop.load(); });
+        const bool ended = cv.wait_for(lock, std::chrono::duration<double>(seconds), [&] { return woken || stop.load(); });
         woken = false;
-        return !stop.load();
+        return !ended;
     }
     void note_lag(db::Store& store) {
         const auto lag = store.outbox_lag();
@@ -57,7 +73,7 @@ void Replicator::State::run() {
         if (why != said) say(3, "replication to the lab database: " + why + " (trying again, backlog kept on the station)");
         said = why;
         pg.reset();
-        rest(retry_s);
+        rest(retry_s, store ? &*store : nullptr);
         retry_s = std::min(settings.retry_max_s, retry_s * 2);
     };
     while (!stop.load()) {

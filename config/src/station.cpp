@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <regex>
 #include <set>
 
 #include "tiltbench/config/config.hpp"
@@ -97,6 +98,20 @@ bool calendar_date(const std::string& v) {
     return d <= kDays[m - 1] + (m == 2 && leap ? 1 : 0);
 }
 
+// Why a libpq connection string may not be in a config: it holds a
+// password (keyword form `password=...`, or a URI's `user:secret@` or
+// `?password=`); "" when it holds none. An empty one names no database.
+std::string password_in(const std::string& conninfo) {
+    if (conninfo.find_first_not_of(" \t") == std::string::npos) return "must name the lab database, not be empty";
+    static const std::regex keyword(R"((^|\s)password\s*=)"), uri_user(R"(^postgres(ql)?://[^/@?]*:[^/@?]*@)"),
+        uri_query(R"([?&]password=)");
+    const bool uri = conninfo.rfind("postgres", 0) == 0 && conninfo.find("://") != std::string::npos;
+    if ((!uri && std::regex_search(conninfo, keyword)) || (uri && (std::regex_search(conninfo, uri_user) || std::regex_search(conninfo, uri_query))))
+        return "holds a password; a config is no place for one: put it in the service user's ~/.pgpass or in the file "
+               "PGPASSFILE names (systemd: Environment=PGPASSFILE=...), and leave it out of the connection string";
+    return "";
+}
+
 json identity_json(const Identity& id) {
     return {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
             {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
@@ -148,6 +163,15 @@ Loaded load_station(std::string_view text, const std::string& source) {
     s.fixture_name = r.string("fixture_name", false, s.fixture_name);
     s.database_path = r.string("database", false, s.database_path);
     s.presets_dir = r.string("presets_dir", false, s.presets_dir);
+    if (const json* rep = r.object("replication", false)) {
+        ObjectReader rr(*rep, "replication", errors);
+        s.replication.postgresql = rr.string("postgresql", true);
+        s.replication.timeout_s = rr.number_in("timeout_s", false, s.replication.timeout_s, 1.0, 300.0);
+        s.replication.batch_rows = rr.integer_in("batch_rows", false, s.replication.batch_rows, 1, 1000000);
+        rr.reject_unknown();
+        if (const auto why = rep->contains("postgresql") ? password_in(s.replication.postgresql) : ""; !why.empty())
+            errors.push_back(rr.path("postgresql") + ": " + why);
+    }
     if (const json* fo = r.object("fixture_offset", false)) {
         ObjectReader fr(*fo, "fixture_offset", errors);
         s.fixture_offset.apply = fr.boolean("apply", s.fixture_offset.apply);

@@ -38,6 +38,7 @@
 #include "tiltbench/web/assets.hpp"
 #include "certificate.hpp"
 #include "metrics.hpp"
+#include "tiltbench/central/replicator.hpp"
 #include "tiltbench/daemon/build_info.hpp"
 
 namespace tiltbench::daemon {
@@ -250,6 +251,7 @@ struct Api::Impl final : drv::PromptListener {
     Bench& bench;
     std::string db_path, token, version;
 
+    const central::Replicator* replicator = nullptr;  // to the lab database, if any
     std::mutex store_mu;  // one engine call that writes (start, resume, analyse) at a time
     Readers readers;
     // The audit log's own connection: every state-changing request is
@@ -361,7 +363,24 @@ struct Api::Impl final : drv::PromptListener {
             last_event = next_event - 1;
         }
         return json_reply(200, {{"status", "ok"}, {"version", version}, {"state", to_string(engine.progress().state)},
-                                {"last_event_id", last_event}});
+                                {"last_event_id", last_event}, {"replication", replication_json()}});
+    }
+
+    // Where the station's records stand in the lab database: null when the
+    // station replicates to none.
+    json replication_json() const {
+        if (!replicator) return nullptr;
+        const auto r = replicator->status();
+        json out = {{"server", r.server},
+                    {"connected", r.connected},
+                    {"backlog_rows", r.backlog_rows},
+                    {"oldest_age_s", r.oldest_age_s ? json(*r.oldest_age_s) : json(nullptr)},
+                    {"sent_rows", r.sent_rows},
+                    {"sent_batches", r.sent_batches},
+                    {"failures", r.failures},
+                    {"last_error", r.last_error}};
+        out["last_sent_utc"] = r.last_sent_unix_s ? json(db::utc_at(*r.last_sent_unix_s)) : json(nullptr);
+        return out;
     }
 
     http::Response station_info(const http::Request&) {
@@ -390,6 +409,7 @@ struct Api::Impl final : drv::PromptListener {
         if (station.accelerometer.is_object() && station.accelerometer.value("type", "") == "sim")
             out["simulated_duts"] = station.accelerometer.value("duts", json::array());
         out["fixture_offset"] = fixture_json(false);
+        out["replication"] = replication_json();
         // The measured pace (what `tiltbench plan --station` plans with).
         out["timing"] = nullptr;
         if (const auto t = readers.lease()->latest_timing())
@@ -1201,6 +1221,10 @@ struct Api::Impl final : drv::PromptListener {
             if (!ec) m.database_bytes += static_cast<std::int64_t>(n);
         }
         m.uptime_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+        if (replicator) {
+            const auto r = replicator->status();
+            m.replication = ServiceMetrics::Replication{r.connected, r.backlog_rows, r.sent_rows, r.failures, r.oldest_age_s.value_or(0.0)};
+        }
         http::Response res;
         res.content_type = "text/plain; version=0.0.4; charset=utf-8";
         res.body = prometheus_text(m);
@@ -1372,6 +1396,7 @@ std::string Api::busy_reason() const {
 }
 
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }
+void Api::replicating(const central::Replicator* replicator) { impl_->replicator = replicator; }
 
 std::vector<std::string> Api::routes() {
     std::vector<std::string> out;

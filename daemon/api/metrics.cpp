@@ -85,6 +85,18 @@ std::string prometheus_text(const ServiceMetrics& m) {
     o += "tiltbench_event_clients " + std::to_string(m.event_clients) + "\n";
     family(o, "tiltbench_database_bytes", "gauge", "Size of the SQLite database file and its write-ahead log.");
     o += "tiltbench_database_bytes " + std::to_string(m.database_bytes) + "\n";
+    if (const auto& r = m.replication) {
+        family(o, "tiltbench_replication_connected", "gauge", "1 while the replicator has a connection to the lab database.");
+        o += "tiltbench_replication_connected " + std::string(r->connected ? "1" : "0") + "\n";
+        family(o, "tiltbench_replication_backlog_rows", "gauge", "Outbox entries committed here and not yet in the lab database.");
+        o += "tiltbench_replication_backlog_rows " + std::to_string(r->backlog_rows) + "\n";
+        family(o, "tiltbench_replication_oldest_age_seconds", "gauge", "Age of the oldest entry not yet sent (0: none waits).");
+        o += "tiltbench_replication_oldest_age_seconds " + number(r->oldest_age_s) + "\n";
+        family(o, "tiltbench_replication_sent_rows_total", "counter", "Rows sent to the lab database and committed there.");
+        o += "tiltbench_replication_sent_rows_total " + std::to_string(r->sent_rows) + "\n";
+        family(o, "tiltbench_replication_failures_total", "counter", "Batches that failed (lab database down, network, refused).");
+        o += "tiltbench_replication_failures_total " + std::to_string(r->failures) + "\n";
+    }
     return o;
 }
 

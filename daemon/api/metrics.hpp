@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <map>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -23,6 +24,13 @@ struct ServiceMetrics {
     double uptime_s = 0;
     // Each Modbus bus's request latency (a snapshot of the link's histogram), by its address.
     std::map<std::string, drv::LatencyHistogram::Counts> modbus_latency;
+    // Replication to the lab database, when configured.
+    struct Replication {
+        bool connected = false;
+        std::int64_t backlog_rows = 0, sent_rows = 0, failures = 0;
+        double oldest_age_s = 0;  // 0 when nothing waits
+    };
+    std::optional<Replication> replication;
 };
 
 std::string prometheus_text(const ServiceMetrics& m);

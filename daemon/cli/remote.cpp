@@ -82,6 +82,18 @@ std::string verdict_text(const json& v) {
 }
 
 // The fixture's current zero offset, its age and whether sweeps apply it.
+// "replication: to /run/postgresql:5432 db lab, connected; 0 rows waiting, 1,204 sent", or why not.
+std::string replication_line(const json& r) {
+    if (!r.is_object()) return "replication: none (the records stay on this station)";
+    const auto backlog = r.value("backlog_rows", 0LL);
+    std::string line = "replication: to " + (r.value("server", "").empty() ? std::string("the lab database (not reached yet)") : r.value("server", "")) +
+                       (r.value("connected", false) ? ", connected; " : ", NOT connected; ") + std::to_string(backlog) + " row(s) waiting";
+    if (backlog > 0 && r["oldest_age_s"].is_number()) line += " (oldest " + num(r["oldest_age_s"], "%.0f") + " s)";
+    line += ", " + std::to_string(r.value("sent_rows", 0LL)) + " sent";
+    if (!r.value("last_error", "").empty()) line += "; last error: " + r.value("last_error", "");
+    return line;
+}
+
 std::string fixture_offset_line(const json& f) {
     const auto& cur = f.value("current", json(nullptr));
     const std::string use = f.value("apply", false) ? "applied to single-orientation sweeps" : "not applied (fixture_offset.apply is off)";
@@ -250,6 +262,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
                         << c.value("detail", "") << "\n";
             }
             out << "  " << fixture_offset_line(j.value("fixture_offset", json::object())) << "\n";
+            out << "  " << replication_line(j.value("replication", json())) << "\n";
             if (!j.value("last_error", "").empty()) out << "  last error: " << j.value("last_error", "") << "\n";
         });
     }

@@ -91,7 +91,8 @@ std::string Store::database_id() {
     return id;
 }
 
-void Store::set_replication(const std::string& target) {
+std::int64_t Store::set_replication(const std::string& target) {
+    std::int64_t queued = 0;
     transaction("turn replication " + std::string(target.empty() ? "off" : "on"), [&] {
         std::string now;
         const bool on = first("SELECT target FROM replication WHERE enabled = 1", "read the replication target",
@@ -104,9 +105,10 @@ void Store::set_replication(const std::string& target) {
         }
         if (on && now == target) return;
         execute("DELETE FROM outbox", "empty the outbox");
-        for (const auto& q : table_sql()) execute(q.backfill.c_str(), "queue the rows committed before replication");
+        for (const auto& q : table_sql()) queued += execute(q.backfill.c_str(), "queue the rows committed before replication");
         execute("UPDATE replication SET enabled = 1, target = ?1", "turn replication on", target);
     });
+    return queued;
 }
 
 OutboxBatch Store::outbox_batch(std::int64_t max_entries) {

@@ -103,16 +103,21 @@ std::optional<SweepStatus> sweep_status(std::string_view t) {
     return std::nullopt;
 }
 
-std::string utc_now() {
-    const auto now = std::chrono::system_clock::now();
-    const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
-    const std::time_t t = std::chrono::system_clock::to_time_t(now);
+std::string utc_at(double unix_s) {
+    const long long us = std::llround(unix_s * 1e6);  // to the microsecond, then truncated to the millisecond
+    const auto whole = static_cast<std::time_t>(us / 1000000);
+    const int ms = static_cast<int>((us % 1000000) / 1000);
     std::tm tm{};
-    gmtime_r(&t, &tm);
+    gmtime_r(&whole, &tm);
     char buf[80];
     std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
-                  tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms));
+                  tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
     return buf;
+}
+
+std::string utc_now() {
+    const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+    return utc_at(static_cast<double>(ms) / 1000.0);
 }
 
 std::string text_hash(const std::string& text) {

@@ -274,3 +274,43 @@ TEST(StationConfig, AKeyTwiceInOneObjectIsAnErrorWithItsPath) {
     ASSERT_EQ(nested.size(), 1u);
     EXPECT_EQ(nested[0], "a[1].c: key 'd' appears twice");
 }
+
+// "replication" names the lab database by a libpq connection string with
+// no password in it (keyword or URI form), and is not part of the
+// effective config a run stores (where records are copied to does not
+// change them, nor their config_hash).
+TEST(StationConfig, ReplicationNamesTheLabDatabaseWithoutAPassword) {
+    auto j = nlohmann::json::parse(default_station_json());
+    const auto plain = load_station(j.dump(), "c");
+    ASSERT_TRUE(plain.station);
+    EXPECT_EQ(plain.station->replication.postgresql, "");
+    j["replication"] = {{"postgresql", "host=lab-db dbname=tiltbench user=bench-a"}, {"timeout_s", 5}};
+    const auto ok = load_station(j.dump(), "c");
+    ASSERT_TRUE(ok.station) << ok.errors.front();
+    EXPECT_EQ(ok.station->replication.postgresql, "host=lab-db dbname=tiltbench user=bench-a");
+    EXPECT_EQ(ok.station->replication.timeout_s, 5);
+    EXPECT_EQ(ok.station->replication.batch_rows, 5000);
+    EXPECT_EQ(ok.station->effective, plain.station->effective);
+    for (const char* with_password : {"host=lab-db password=s3cret dbname=tiltbench", "password = x", "postgresql://bench:s3cret@lab-db/tiltbench",
+                                      "postgres://lab-db/tiltbench?user=a&password=x"}) {
+        j["replication"] = {{"postgresql", with_password}};
+        const auto bad = load_station(j.dump(), "tiltbench.json");
+        ASSERT_FALSE(bad.station) << with_password;
+        EXPECT_TRUE(has_error(bad.errors, "tiltbench.json: replication.postgresql: holds a password; a config is no place for one"))
+            << with_password << ": " << bad.errors.front();
+    }
+    // A URI with a user but no password, and a key that only ends in "password", are fine.
+    for (const char* fine : {"postgresql://bench@lab-db/tiltbench", "host=lab-db passfile=/etc/tiltbench/pgpass"}) {
+        j["replication"] = {{"postgresql", fine}};
+        const auto l = load_station(j.dump(), "c");
+        EXPECT_TRUE(l.station) << fine << ": " << (l.errors.empty() ? "" : l.errors.front());
+    }
+    j["replication"] = {{"postgresql", ""}, {"timeout_s", 0}, {"batch", 3}};
+    const auto bad = load_station(j.dump(), "tiltbench.json");
+    for (const char* e : {"tiltbench.json: replication.postgresql: must name the lab database, not be empty",
+                          "tiltbench.json: replication.timeout_s: must be between 1 and 300, not 0",
+                          "tiltbench.json: replication.batch: unknown key"})
+        EXPECT_TRUE(has_error(bad.errors, e)) << "missing: " << e;
+    j["replication"] = {{"timeout_s", 3}};
+    EXPECT_TRUE(has_error(load_station(j.dump(), "c").errors, "c: replication.postgresql: is required"));
+}

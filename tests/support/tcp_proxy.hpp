@@ -22,7 +22,7 @@ namespace tiltbench::testing_support {
 class TcpProxy {
 public:
     explicit TcpProxy(int target_port) : target_(target_port) {
-        listen_ = ::socket(AF_INET, SOCK_STREAM, 0);
+        listen_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
         const int one = 1;
         ::setsockopt(listen_, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
         sockaddr_in a{};
@@ -65,7 +65,7 @@ private:
         p.client = p.server = -1;
     }
     int dial() const {
-        const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+        const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
         sockaddr_in a{};
         a.sin_family = AF_INET;
         a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
@@ -90,7 +90,7 @@ private:
             if (::poll(fds.data(), fds.size(), 20) <= 0) continue;
             if (fds[0].revents & POLLIN) {
                 Pair p;
-                p.client = ::accept(listen_, nullptr, nullptr);
+                p.client = ::accept4(listen_, nullptr, nullptr, SOCK_CLOEXEC);
                 ++accepted_;
                 if (!cut) p.server = dial();
                 if (p.client >= 0 && (cut || p.server >= 0)) pairs_.push_back(p);

@@ -86,6 +86,16 @@ struct FixtureOffsetUse {
     double max_age_days = 90.0;
 };
 
+// "replication": the lab database this station sends its records to
+// (central/replicator.hpp). Empty postgresql: none, the station alone.
+// Not part of a run's effective config: where records are copied to does
+// not change what they are.
+struct Replication {
+    std::string postgresql;  // libpq connection string, no password in it (the libpq environment, ~/.pgpass)
+    double timeout_s = 10;   // to connect, and for each statement
+    long long batch_rows = 5000;
+};
+
 struct Station {
     std::string name = "station-1";
     std::string fixture_name = "fixture-1";
@@ -101,6 +111,7 @@ struct Station {
     std::vector<SpecLimit> limits;
     Api api;
     std::string database_path = "/var/lib/tiltbench/tiltbench.db";
+    Replication replication;
     // The whole config, defaults filled in and presets expanded (the driver
     // blocks as built; "expanded_presets" names the preset of each): what a
     // run stores and hashes.

@@ -15,6 +15,10 @@ namespace tiltbench::config {
 struct Station;
 }
 
+namespace tiltbench::central {
+class Replicator;
+}
+
 namespace tiltbench::daemon {
 
 class Engine;
@@ -37,6 +41,9 @@ public:
     double heartbeat_s() const;
     // Why the station is not idle (a campaign, or the engine's run), or "" (systemctl reload waits for "").
     std::string busy_reason() const;
+    // The station's replicator to the lab database (nullptr: none): its lag
+    // in /health, /api/v1/station and /metrics. Set before serve().
+    void replicating(const central::Replicator* replicator);
     // Runs `f` on the HTTP loop (tests of the watchdog block it so).
     void post_to_loop(std::function<void()> f);
     // The routes that exist, as "METHOD /path" (checked against openapi.json in tests).

@@ -491,7 +491,8 @@ public:
     // names it) or off (""). On for a target it was not on for: every row
     // committed so far is queued (parents first), in one transaction. Off:
     // the outbox is emptied. The same target again changes nothing.
-    void set_replication(const std::string& target);
+    // How many entries it queued.
+    std::int64_t set_replication(const std::string& target);
     std::string replication_target();  // "" when off
     std::string database_id();         // this file's name in the lab database (made by migration 7)
     OutboxBatch outbox_batch(std::int64_t max_entries);
@@ -577,6 +578,7 @@ private:
 
 // Current UTC time, ISO 8601 with milliseconds ("2026-12-14T23:21:47.123Z").
 std::string utc_now();
+std::string utc_at(double unix_s);  // the same form, of a Unix time
 // 64-bit FNV-1a of a text, as "fnv1a64:<16 hex>": what config_hash stores.
 std::string text_hash(const std::string& text);
 
