@@ -23,3 +23,9 @@ add_dependencies(bench_http tiltbenchd)
 add_executable(bench_plots bench_plots.cpp)
 target_include_directories(bench_plots PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(bench_plots PRIVATE tiltbench_plots benchmark::benchmark)
+
+# Replication to a PostgreSQL of its own (initdb, pg_ctl): drain rate and point commits beside it.
+pkg_check_modules(BENCH_PQ REQUIRED IMPORTED_TARGET libpq)
+add_executable(bench_replication bench_replication.cpp)
+target_include_directories(bench_replication PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(bench_replication PRIVATE tiltbench_central tiltbench_db PkgConfig::BENCH_PQ Threads::Threads)

@@ -23,7 +23,8 @@ namespace tiltbench::testing_support {
 
 class PgServer {
 public:
-    PgServer() : dir_("tiltbench-pg") {
+    // fsync off for tests (a crash of the machine is not what they test); on for benchmarks.
+    explicit PgServer(bool fsync = false) : dir_("tiltbench-pg"), fsync_(fsync) {
         bin_ = find_bin();
         data_ = (dir_.path() / "data").string();
         port_ = free_port();
@@ -47,7 +48,7 @@ public:
 
     void start() {
         run(as_ + bin_ + "/pg_ctl -D " + data_ + " -w -t 60 -l " + log() + " -o \"-p " + std::to_string(port_) + " -k " +
-            dir_.path().string() + " -c listen_addresses=127.0.0.1 -c fsync=off\" start > /dev/null");
+            dir_.path().string() + " -c listen_addresses=127.0.0.1 -c fsync=" + (fsync_ ? "on" : "off") + "\" start > /dev/null");
         running_ = true;
     }
     // "fast": as an admin stops it; "immediate": as a crash (no checkpoint).
@@ -93,6 +94,7 @@ private:
     TempDir dir_;
     std::string bin_, data_, as_;
     int port_ = 0;
+    bool fsync_ = false;
     bool running_ = false;
 };
 
