@@ -21,9 +21,16 @@ struct Connection::Handle {
 
 namespace {
 
+// libpq's message on one line: its lines ("...failed: No such file\n\tIs the
+// server running...") joined by a space, the ends trimmed.
 std::string trimmed(const char* s) {
-    std::string t = s ? s : "";
-    while (!t.empty() && (t.back() == '\n' || t.back() == ' ')) t.pop_back();
+    std::string t;
+    for (const char* p = s ? s : ""; *p; ++p) {
+        const bool space = *p == '\n' || *p == '\t' || *p == ' ' || *p == '\r';
+        if (space && (t.empty() || t.back() == ' ')) continue;
+        t += space ? ' ' : *p;
+    }
+    while (!t.empty() && t.back() == ' ') t.pop_back();
     return t;
 }
 

@@ -108,7 +108,7 @@ void Replicator::State::run() {
             const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
             {
                 std::lock_guard<std::mutex> lock(mu);
-                status.sent_rows += static_cast<std::int64_t>(batch.rows());
+                status.sent_rows += batch.entries;  // outbox entries, as the backlog counts them
                 ++status.sent_batches;
                 status.last_error.clear();
                 status.last_sent_unix_s = now;
@@ -130,7 +130,10 @@ void Replicator::State::run() {
     status.connected = false;
 }
 
-Replicator::Replicator(ReplicatorSettings settings) : s_(std::make_unique<State>()) { s_->settings = std::move(settings); }
+Replicator::Replicator(ReplicatorSettings settings) : s_(std::make_unique<State>()) {
+    s_->settings = std::move(settings);
+    s_->status.server = s_->settings.conninfo;  // until libpq has resolved it (the config allows no password in it)
+}
 
 Replicator::~Replicator() { stop(); }
 

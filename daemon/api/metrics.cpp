@@ -92,7 +92,7 @@ std::string prometheus_text(const ServiceMetrics& m) {
         o += "tiltbench_replication_backlog_rows " + std::to_string(r->backlog_rows) + "\n";
         family(o, "tiltbench_replication_oldest_age_seconds", "gauge", "Age of the oldest entry not yet sent (0: none waits).");
         o += "tiltbench_replication_oldest_age_seconds " + number(r->oldest_age_s) + "\n";
-        family(o, "tiltbench_replication_sent_rows_total", "counter", "Rows sent to the lab database and committed there.");
+        family(o, "tiltbench_replication_sent_rows_total", "counter", "Outbox entries (a row committed or changed here) sent to the lab database and committed there.");
         o += "tiltbench_replication_sent_rows_total " + std::to_string(r->sent_rows) + "\n";
         family(o, "tiltbench_replication_failures_total", "counter", "Batches that failed (lab database down, network, refused).");
         o += "tiltbench_replication_failures_total " + std::to_string(r->failures) + "\n";

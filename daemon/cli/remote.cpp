@@ -82,15 +82,15 @@ std::string verdict_text(const json& v) {
 }
 
 // The fixture's current zero offset, its age and whether sweeps apply it.
-// "replication: to /run/postgresql:5432 db lab, connected; 0 rows waiting, 1,204 sent", or why not.
+// "replication: to lab-db:5432 db tiltbench, connected; 0 row(s) waiting, 1204 sent", and the last error on a line of its own.
 std::string replication_line(const json& r) {
     if (!r.is_object()) return "replication: none (the records stay on this station)";
     const auto backlog = r.value("backlog_rows", 0LL);
-    std::string line = "replication: to " + (r.value("server", "").empty() ? std::string("the lab database (not reached yet)") : r.value("server", "")) +
+    std::string line = "replication: to " + r.value("server", "") +
                        (r.value("connected", false) ? ", connected; " : ", NOT connected; ") + std::to_string(backlog) + " row(s) waiting";
     if (backlog > 0 && r["oldest_age_s"].is_number()) line += " (oldest " + num(r["oldest_age_s"], "%.0f") + " s)";
     line += ", " + std::to_string(r.value("sent_rows", 0LL)) + " sent";
-    if (!r.value("last_error", "").empty()) line += "; last error: " + r.value("last_error", "");
+    if (!r.value("last_error", "").empty()) line += "\n    last error: " + r.value("last_error", "");
     return line;
 }
 

@@ -59,6 +59,16 @@ TEST(Pg, ErrorsNameTheServerWhatFailedAndTheSqlstate) {
         EXPECT_TRUE(e.connection_lost());
         EXPECT_NE(std::string(e.what()).find("PostgreSQL at 127.0.0.1:1 db lab: cannot connect:"), std::string::npos) << e.what();
     }
+    // libpq's message of several lines ("... failed: No such file or directory\n\tIs the server running ...")
+    // on one, for a log line and a status line.
+    try {
+        Connection::open("host=/nonexistent-dir port=5432 dbname=lab user=postgres", 2);
+        FAIL() << "connected to a socket that is not there";
+    } catch (const PgError& e) {
+        const std::string w = e.what();
+        EXPECT_EQ(w.find_first_of("\n\t"), std::string::npos) << w;
+        EXPECT_NE(w.find("No such file or directory Is the server running locally"), std::string::npos) << w;
+    }
 }
 
 TEST(Pg, AServerThatStopsIsAConnectionLostAndANewConnectionWorksOnceItIsBack) {

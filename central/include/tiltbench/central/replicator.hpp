@@ -33,10 +33,10 @@ struct ReplicatorSettings {
 
 struct ReplicationStatus {
     bool running = false, connected = false;
-    std::string server;                // as libpq resolved it; "" before the first connection
+    std::string server;                // as libpq resolved it; the connection string before the first connection
     std::int64_t backlog_rows = 0;     // outbox entries not yet sent
     std::optional<double> oldest_age_s;  // of the oldest of them
-    std::int64_t sent_rows = 0, sent_batches = 0, failures = 0;
+    std::int64_t sent_rows = 0, sent_batches = 0, failures = 0;  // sent_rows: outbox entries, as backlog_rows
     std::string last_error;            // the latest failure ("" since the last batch went)
     std::optional<double> last_sent_unix_s;
 };
