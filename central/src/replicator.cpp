@@ -12,6 +12,23 @@
 
 namespace tiltbench::central {
 
+namespace {
+
+// The server's own limits on this session. A connection the network cut can
+// live on at the server long after the client gave up on it (until TCP
+// keepalive, hours), idle in its transaction and holding the row locks of
+// the batch it was writing: every later batch of this station would wait on
+// them. Idle in a transaction longer than a few statement deadlines, the
+// server ends such a session itself; a statement (a lock wait) ends at the
+// deadline the client keeps too.
+void limit_session(Connection& pg, double timeout_s) {
+    const auto ms = [](double s) { return std::to_string(static_cast<long long>(s * 1000.0)); };
+    pg.exec("limit the session's statements", "SET statement_timeout = " + ms(timeout_s));
+    pg.exec("limit the session's idle transactions", "SET idle_in_transaction_session_timeout = " + ms(3.0 * timeout_s));
+}
+
+}  // namespace
+
 struct Replicator::State {
     ReplicatorSettings settings;
     std::thread thread;
@@ -93,6 +110,7 @@ void Replicator::State::run() {
             }
             if (!pg) {
                 pg.emplace(Connection::open(settings.conninfo, settings.timeout_s, &stop));
+                limit_session(*pg, settings.timeout_s);  // before the migrations too: a cut one would hold their lock
                 migrate(*pg);
                 claim_station(*pg, settings.station, database_id);
                 {

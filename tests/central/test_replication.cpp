@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <fstream>
 #include <set>
 #include <thread>
 
@@ -51,6 +52,11 @@ bool drained(const Replicator& r) {
 
 std::int64_t count(Connection& pg, const std::string& table) {
     return std::stoll(*pg.query("count " + table, "SELECT COUNT(*) FROM " + table).rows.at(0).at(0));
+}
+
+std::string read_text(const std::string& path) {
+    std::ifstream in(path);
+    return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
 std::int64_t outbox_rows(const std::string& db_path) { return std::stoll(RawDb(db_path).value("SELECT COUNT(*) FROM outbox")); }
@@ -251,6 +257,49 @@ TEST(Replication, ANetworkCutEndsAtTheDeadlineAndTheRowsFollowOnceItIsBack) {
     expect_replicated(path, pg, "bench-a");
     EXPECT_EQ(count(pg, "points"), 6 * 3 * 20);
     EXPECT_GT(proxy.connections(), 1);  // it connected again
+}
+
+// The worst cut: the session that was writing a batch lives on at the
+// server (it never learns that the client went), idle in its transaction,
+// holding the locks of the rows it wrote, so the next connection's batch
+// waits on them. The replicator's session limits make the server end it,
+// and the batch goes through.
+TEST(Replication, ABatchLeftOpenAtTheServerByACutDoesNotHoldTheNextOneUp) {
+    PgServer server;
+    TcpProxy proxy(server.port());
+    TempDir dir;
+    const auto path = (dir / "station.db").string();
+    const auto via = "host=127.0.0.1 port=" + std::to_string(proxy.port()) + " dbname=lab user=postgres";
+    auto s = db::Store::open(path);
+    s.set_replication(via);
+    add_history(s, "bench-a", {4, 3, 2500, 1});  // 30,000 points: one batch takes a while
+    auto pg = Connection::open(server.conninfo(), 10);
+    auto sets = settings(via, "bench-a", path);
+    sets.batch_entries = 1000000;  // all of it in one transaction
+    Replicator r(sets);
+    r.start();
+    // A transaction of the replicator's is open at the server (a migration's or a batch's): cut the line
+    // then, and let the server keep that session.
+    const std::string open_tx =
+        "SELECT COUNT(*) FROM pg_stat_activity WHERE pid <> pg_backend_pid() AND datname = 'lab' AND xact_start IS NOT NULL";
+    bool in_batch = false;
+    for (int i = 0; i < 4000 && !in_batch; ++i) {
+        in_batch = *pg.query("the replicator's transaction", open_tx).rows.at(0).at(0) == "1";
+        if (!in_batch) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    ASSERT_TRUE(in_batch);
+    proxy.cut();
+    proxy.restore(/*close_held=*/false);
+    ASSERT_TRUE(drained(r)) << r.status().last_error;
+    EXPECT_GT(r.status().failures, 0);  // the cut was felt
+    expect_replicated(path, pg, "bench-a");
+    EXPECT_EQ(count(pg, "points"), 4 * 3 * 2500);
+    // The session the cut left was ended by the server, not by the proxy.
+    EXPECT_EQ(*pg.query("sessions idle in transaction",
+                        "SELECT COUNT(*) FROM pg_stat_activity WHERE datname = 'lab' AND state = 'idle in transaction'")
+                   .rows.at(0).at(0),
+              "0");
+    EXPECT_NE(read_text(server.log()).find("terminating connection due to idle-in-transaction timeout"), std::string::npos);
 }
 
 // Two stations' databases under one station name: the second is refused

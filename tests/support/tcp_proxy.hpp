@@ -39,15 +39,22 @@ public:
         stop_ = true;
         thread_.join();
         for (auto& p : pairs_) close_pair(p);
+        for (auto& p : orphans_) close_pair(p);
         ::close(listen_);
     }
     TcpProxy(const TcpProxy&) = delete;
     TcpProxy& operator=(const TcpProxy&) = delete;
     int port() const { return port_; }
     void cut() { cut_ = true; }
-    void restore() {
+    // `close_held` false: the connections held through the cut stay open on
+    // the server's side for as long as the proxy lives (as when the server
+    // never learns that the client went), only new ones are forwarded.
+    void restore(bool close_held = true) {
         std::lock_guard<std::mutex> lock(mu_);
-        for (auto& p : pairs_) close_pair(p);
+        for (auto& p : pairs_) {
+            if (close_held) close_pair(p);
+            else orphans_.push_back(p);
+        }
         pairs_.clear();
         cut_ = false;
     }
@@ -124,7 +131,7 @@ private:
     std::atomic<bool> stop_{false}, cut_{false};
     std::atomic<int> accepted_{0};
     std::mutex mu_;
-    std::vector<Pair> pairs_;
+    std::vector<Pair> pairs_, orphans_;
     std::thread thread_;
 };
 
