@@ -1,8 +1,9 @@
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
-#include <regex>
 #include <set>
+#include <string_view>
 
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/config/stackup.hpp"
@@ -101,12 +102,34 @@ bool calendar_date(const std::string& v) {
 // Why a libpq connection string may not be in a config: it holds a
 // password (keyword form `password=...`, or a URI's `user:secret@` or
 // `?password=`); "" when it holds none. An empty one names no database.
+// Scanned by hand, in one pass: std::regex recurses per character and a
+// long string would overflow the stack.
 std::string password_in(const std::string& conninfo) {
     if (conninfo.find_first_not_of(" \t") == std::string::npos) return "must name the lab database, not be empty";
-    static const std::regex keyword(R"((^|\s)password\s*=)"), uri_user(R"(^postgres(ql)?://[^/@?]*:[^/@?]*@)"),
-        uri_query(R"([?&]password=)");
-    const bool uri = conninfo.rfind("postgres", 0) == 0 && conninfo.find("://") != std::string::npos;
-    if ((!uri && std::regex_search(conninfo, keyword)) || (uri && (std::regex_search(conninfo, uri_user) || std::regex_search(conninfo, uri_query))))
+    const std::string_view c(conninfo);
+    const auto scheme = c.find("://");
+    const bool uri = scheme != std::string_view::npos && (c.rfind("postgresql://", 0) == 0 || c.rfind("postgres://", 0) == 0);
+    bool holds = false;
+    if (uri) {
+        // The authority (up to the path or the query); its user info is what comes before the last '@'.
+        const auto from = scheme + 3;
+        const auto end = c.find_first_of("/?", from);
+        const auto authority = c.substr(from, end == std::string_view::npos ? std::string_view::npos : end - from);
+        const auto at = authority.rfind('@');
+        holds = at != std::string_view::npos && authority.substr(0, at).find(':') != std::string_view::npos;
+        if (const auto q = c.find('?'); q != std::string_view::npos)
+            for (auto p = c.find("password=", q); p != std::string_view::npos; p = c.find("password=", p + 1))
+                holds = holds || c[p - 1] == '?' || c[p - 1] == '&';
+    } else {
+        // A keyword "password" at the start or after white space, then optional spaces and '='.
+        for (auto p = c.find("password"); p != std::string_view::npos && !holds; p = c.find("password", p + 1)) {
+            if (p > 0 && !std::isspace(static_cast<unsigned char>(c[p - 1]))) continue;
+            auto q = p + 8;
+            while (q < c.size() && std::isspace(static_cast<unsigned char>(c[q]))) ++q;
+            holds = q < c.size() && c[q] == '=';
+        }
+    }
+    if (holds)
         return "holds a password; a config is no place for one: put it in the service user's ~/.pgpass or in the file "
                "PGPASSFILE names (systemd: Environment=PGPASSFILE=...), and leave it out of the connection string";
     return "";

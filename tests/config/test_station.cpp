@@ -292,7 +292,8 @@ TEST(StationConfig, ReplicationNamesTheLabDatabaseWithoutAPassword) {
     EXPECT_EQ(ok.station->replication.batch_rows, 5000);
     EXPECT_EQ(ok.station->effective, plain.station->effective);
     for (const char* with_password : {"host=lab-db password=s3cret dbname=tiltbench", "password = x", "postgresql://bench:s3cret@lab-db/tiltbench",
-                                      "postgres://lab-db/tiltbench?user=a&password=x"}) {
+                                      "postgres://lab-db/tiltbench?user=a&password=x", "postgresql://b:s@lab-db:5432",
+                                      "host=h\tpassword\t=x"}) {
         j["replication"] = {{"postgresql", with_password}};
         const auto bad = load_station(j.dump(), "tiltbench.json");
         ASSERT_FALSE(bad.station) << with_password;
@@ -300,10 +301,20 @@ TEST(StationConfig, ReplicationNamesTheLabDatabaseWithoutAPassword) {
             << with_password << ": " << bad.errors.front();
     }
     // A URI with a user but no password, and a key that only ends in "password", are fine.
-    for (const char* fine : {"postgresql://bench@lab-db/tiltbench", "host=lab-db passfile=/etc/tiltbench/pgpass"}) {
+    for (const char* fine : {"postgresql://bench@lab-db/tiltbench", "host=lab-db passfile=/etc/tiltbench/pgpass",
+                             "postgresql://lab-db:5432/tiltbench", "postgresql://bench@lab-db:5432/tiltbench?sslmode=require",
+                             "host=lab-db options=-csearch_path=x_password=y"}) {
         j["replication"] = {{"postgresql", fine}};
         const auto l = load_station(j.dump(), "c");
         EXPECT_TRUE(l.station) << fine << ": " << (l.errors.empty() ? "" : l.errors.front());
+    }
+    // Long ones are checked, not a crash (std::regex recursed per character and overflowed the stack on these).
+    for (const std::string& long_one : {"postgres://" + std::string(300000, 'a'), "postgresql://u:" + std::string(300000, 'p') + "@h/db",
+                                        std::string(300000, ' ') + "password=x", "host=h " + std::string(300000, 'a')}) {
+        j["replication"] = {{"postgresql", long_one}};
+        const auto l = load_station(j.dump(), "c");
+        EXPECT_EQ(l.station.has_value(), long_one.find("password") == std::string::npos && long_one.find(":p") == std::string::npos)
+            << long_one.substr(0, 40);
     }
     j["replication"] = {{"postgresql", ""}, {"timeout_s", 0}, {"batch", 3}};
     const auto bad = load_station(j.dump(), "tiltbench.json");
