@@ -123,6 +123,7 @@ void Replicator::State::run() {
             apply(*pg, settings.station, batch);
             // PostgreSQL committed the batch: only now are its entries gone from the outbox.
             store->outbox_sent(batch.last_seq);
+            note_lag(*store);
             const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
             {
                 std::lock_guard<std::mutex> lock(mu);

@@ -40,16 +40,6 @@ central::ReplicatorSettings settings(const std::string& conninfo, const std::str
     return s;
 }
 
-// Until the station's outbox is empty (true), or 60 s.
-bool drained(const Replicator& r) {
-    for (int i = 0; i < 6000; ++i) {
-        const auto st = r.status();
-        if (st.backlog_rows == 0 && st.sent_batches > 0 && st.last_error.empty()) return true;
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return false;
-}
-
 std::int64_t count(Connection& pg, const std::string& table) {
     return std::stoll(*pg.query("count " + table, "SELECT COUNT(*) FROM " + table).rows.at(0).at(0));
 }
@@ -60,6 +50,18 @@ std::string read_text(const std::string& path) {
 }
 
 std::int64_t outbox_rows(const std::string& db_path) { return std::stoll(RawDb(db_path).value("SELECT COUNT(*) FROM outbox")); }
+
+// Until the station's outbox is empty (read in its SQLite: the status's
+// backlog is as of the replicator's last look) and the last batch went
+// without an error (true), or 60 s.
+bool drained(const Replicator& r, const std::string& db_path) {
+    for (int i = 0; i < 6000; ++i) {
+        const auto st = r.status();
+        if (st.sent_batches > 0 && st.last_error.empty() && outbox_rows(db_path) == 0) return true;
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return false;
+}
 
 }  // namespace
 
@@ -148,7 +150,7 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
     {
         Replicator r(settings(server.conninfo(), "bench-a", path));
         r.start();
-        ASSERT_TRUE(drained(r)) << r.status().last_error;
+        ASSERT_TRUE(drained(r, path)) << r.status().last_error;
         EXPECT_EQ(outbox_rows(path), 0);
         EXPECT_TRUE(r.status().connected);
         EXPECT_EQ(r.status().failures, 0);
@@ -168,7 +170,7 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
     {
         Replicator r(settings(server.conninfo(), "bench-a", path));
         r.start();
-        ASSERT_TRUE(drained(r)) << r.status().last_error;
+        ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     }
     expect_replicated(path, pg, "bench-a");
     EXPECT_EQ(count(pg, "points"), 9 * 3 * 7);
@@ -180,7 +182,7 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
     {
         Replicator r(settings(server.conninfo(), "bench-a", path));
         r.start();
-        ASSERT_TRUE(drained(r)) << r.status().last_error;
+        ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     }
     EXPECT_EQ(count(pg, "sweeps"), sweeps_before + 1);
     EXPECT_EQ(pg.query("status", "SELECT status, reason FROM sweeps WHERE station = 'bench-a' AND id = $1", {std::to_string(open_sweep)})
@@ -220,7 +222,7 @@ TEST(Replication, APostgresqlKilledMidStreamLosesNothingAndHoldsNoCommitUp) {
     EXPECT_GT(down.failures, 0);
     EXPECT_NE(down.last_error.find("PostgreSQL at"), std::string::npos) << down.last_error;
     server.start();
-    ASSERT_TRUE(drained(r)) << r.status().last_error;
+    ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     auto pg = Connection::open(server.conninfo(), 10);
     expect_replicated(path, pg, "bench-a");
     EXPECT_EQ(count(pg, "points"), 6 * 3 * 20);
@@ -240,7 +242,7 @@ TEST(Replication, ANetworkCutEndsAtTheDeadlineAndTheRowsFollowOnceItIsBack) {
     Replicator r(settings(via, "bench-a", path));
     r.start();
     add_history(s, "bench-a", {2, 3, 20, 1});
-    ASSERT_TRUE(drained(r)) << r.status().last_error;
+    ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     proxy.cut();
     add_history(s, "bench-a", {4, 3, 20, 2});
     // Each statement and each new connection gives up after timeout_s (2 s): within 6 s a failure shows.
@@ -252,7 +254,7 @@ TEST(Replication, ANetworkCutEndsAtTheDeadlineAndTheRowsFollowOnceItIsBack) {
     EXPECT_FALSE(error.empty());
     EXPECT_GT(r.status().backlog_rows, 0);
     proxy.restore();
-    ASSERT_TRUE(drained(r)) << r.status().last_error;
+    ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     auto pg = Connection::open(server.conninfo(), 10);
     expect_replicated(path, pg, "bench-a");
     EXPECT_EQ(count(pg, "points"), 6 * 3 * 20);
@@ -290,7 +292,7 @@ TEST(Replication, ABatchLeftOpenAtTheServerByACutDoesNotHoldTheNextOneUp) {
     ASSERT_TRUE(in_batch);
     proxy.cut();
     proxy.restore(/*close_held=*/false);
-    ASSERT_TRUE(drained(r)) << r.status().last_error;
+    ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     EXPECT_GT(r.status().failures, 0);  // the cut was felt
     expect_replicated(path, pg, "bench-a");
     EXPECT_EQ(count(pg, "points"), 4 * 3 * 2500);
@@ -318,7 +320,7 @@ TEST(Replication, ASecondStationUnderATakenNameIsRefusedAndNothingOfItMixesIn) {
     {
         Replicator ra(settings(server.conninfo(), "station-1", a));
         ra.start();
-        ASSERT_TRUE(drained(ra)) << ra.status().last_error;
+        ASSERT_TRUE(drained(ra, a)) << ra.status().last_error;
     }
     {
         Replicator rb(settings(server.conninfo(), "station-1", b));
@@ -338,7 +340,7 @@ TEST(Replication, ASecondStationUnderATakenNameIsRefusedAndNothingOfItMixesIn) {
     {
         Replicator rb(settings(server.conninfo(), "station-2", b));
         rb.start();
-        ASSERT_TRUE(drained(rb)) << rb.status().last_error;
+        ASSERT_TRUE(drained(rb, b)) << rb.status().last_error;
     }
     expect_replicated(b, pg, "station-2");
     expect_replicated(a, pg, "station-1");

@@ -17,6 +17,7 @@
 #include "daemon_process.hpp"
 #include "pg_server.hpp"
 #include "prometheus.hpp"
+#include "raw_db.hpp"
 #include "station_history.hpp"
 #include "tcp_proxy.hpp"
 #include "temp_dir.hpp"
@@ -84,11 +85,14 @@ public:
         return id;
     }
     json replication() { return get("/api/v1/health")["replication"]; }
-    // Until the outbox is empty and the last batch went (true), or 60 s.
+    // Until the station's outbox is empty (read in its SQLite: /health's
+    // backlog is as of the replicator's last look, up to its idle interval
+    // old) and the last batch went without an error (true), or 60 s.
     bool drained() {
         for (int i = 0; i < 3000; ++i) {
             const auto r = replication();
-            if (r.is_object() && r.value("backlog_rows", -1) == 0 && r.value("last_error", "x").empty() && r.value("sent_rows", 0) > 0)
+            if (r.is_object() && r.value("last_error", "x").empty() && r.value("sent_rows", 0) > 0 &&
+                RawDb(db_path()).value("SELECT COUNT(*) FROM outbox") == "0" && replication().value("backlog_rows", -1) == 0)
                 return true;
             std::this_thread::sleep_for(std::chrono::milliseconds(20));
         }

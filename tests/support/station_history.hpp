@@ -9,6 +9,7 @@
 #include <sqlite3.h>
 
 #include <cstdint>
+#include <memory>
 #include <random>
 #include <string>
 
@@ -121,6 +122,7 @@ inline void expect_replicated(const std::string& db_path, central::Connection& p
         for (const auto& k : t.key) order += (order.empty() ? "" : ", ") + k;
         sqlite3_stmt* st = nullptr;
         ASSERT_EQ(sqlite3_prepare_v2(raw.db, ("SELECT * FROM " + t.name + " ORDER BY " + order).c_str(), -1, &st, nullptr), SQLITE_OK);
+        const std::unique_ptr<sqlite3_stmt, int (*)(sqlite3_stmt*)> finalize(st, sqlite3_finalize);  // an ASSERT returns early
         const int n = sqlite3_column_count(st);
         std::string cols;
         for (int c = 0; c < n; ++c) cols += std::string(c ? ", " : "") + "\"" + sqlite3_column_name(st, c) + "\"";
@@ -148,7 +150,6 @@ inline void expect_replicated(const std::string& db_path, central::Connection& p
                 }
             }
         }
-        sqlite3_finalize(st);
         EXPECT_EQ(i, rows.rows.size()) << t.name << ": the lab database has rows of station " << station << " the station has not";
     }
 }

@@ -34,7 +34,9 @@ struct ReplicatorSettings {
 struct ReplicationStatus {
     bool running = false, connected = false;
     std::string server;                // as libpq resolved it; the connection string before the first connection
-    std::int64_t backlog_rows = 0;     // outbox entries not yet sent
+    // Outbox entries not yet sent, as of the replicator's last look: after
+    // each batch, and at most idle_s (1 s while it waits to retry) old.
+    std::int64_t backlog_rows = 0;
     std::optional<double> oldest_age_s;  // of the oldest of them
     std::int64_t sent_rows = 0, sent_batches = 0, failures = 0;  // sent_rows: outbox entries, as backlog_rows
     std::string last_error;            // the latest failure ("" since the last batch went)
