@@ -94,9 +94,8 @@ std::string Store::database_id() {
 std::int64_t Store::set_replication(const std::string& target) {
     std::int64_t queued = 0;
     transaction("turn replication " + std::string(target.empty() ? "off" : "on"), [&] {
-        std::string now;
-        const bool on = first("SELECT target FROM replication WHERE enabled = 1", "read the replication target",
-                              [&](const sql::Row& r) { now = r.text(0); });
+        const std::string now = replication_target();  // "" when off
+        const bool on = !now.empty();
         if (target.empty()) {
             if (!on) return;
             execute("DELETE FROM outbox", "empty the outbox");
