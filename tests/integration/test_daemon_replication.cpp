@@ -156,7 +156,10 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
     server.stop("immediate");
     down = true;
     // The stations go on completing runs: nothing waits on the lab database.
-    wait_until([&] { return completed_while_down >= 4; });
+    // Runs complete faster than the replicator's next look (idle_s), so the
+    // wait is also for station b to have found the server gone, which it must
+    // within its deadline.
+    wait_until([&] { return completed_while_down >= 4 && !b.replication().value("connected", true); });
     EXPECT_GE(completed_while_down.load(), 4);
     const auto lag = b.replication();
     EXPECT_FALSE(lag.value("connected", true)) << lag.dump();
