@@ -9,11 +9,13 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <unordered_map>
 
 namespace tiltbench::central {
 
 struct Connection::Handle {
     PGconn* conn = nullptr;
+    std::unordered_map<std::string, std::string> prepared;  // SQL text: its statement's name
     ~Handle() {
         if (conn) PQfinish(conn);
     }
@@ -95,6 +97,29 @@ Rows Connection::query(const std::string& what, const std::string& sql, const Pa
                                     : PQsendQueryParams(c, sql.c_str(), static_cast<int>(values.size()), nullptr,
                                                         values.data(), nullptr, nullptr, 0);
     if (!sent) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+    return results(what);
+}
+
+Rows Connection::prepared(const std::string& what, const std::string& sql, const Params& params) {
+    if (!ok()) throw PgError("PostgreSQL at " + server_ + ": " + what + ": the connection is closed", "08003");
+    PGconn* c = h_->conn;
+    auto it = h_->prepared.find(sql);
+    if (it == h_->prepared.end()) {
+        const std::string name = "tb" + std::to_string(h_->prepared.size() + 1);
+        if (!PQsendPrepare(c, name.c_str(), sql.c_str(), 0, nullptr)) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+        results(what + " (preparing it)");
+        it = h_->prepared.emplace(sql, name).first;
+    }
+    std::vector<const char*> values;
+    values.reserve(params.size());
+    for (const auto& p : params) values.push_back(p ? p->c_str() : nullptr);
+    if (!PQsendQueryPrepared(c, it->second.c_str(), static_cast<int>(values.size()), values.data(), nullptr, nullptr, 0))
+        lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+    return results(what);
+}
+
+Rows Connection::results(const std::string& what) {
+    PGconn* c = h_->conn;
     // Send, then read until the results are in: each wait a poll of the
     // socket in 50 ms slices up to the deadline.
     using clock = std::chrono::steady_clock;

@@ -55,10 +55,15 @@ public:
     // Without parameters the text may hold several statements (a migration).
     void exec(const std::string& what, const std::string& sql, const Params& params = {});
     Rows query(const std::string& what, const std::string& sql, const Params& params = {});
+    // The same for a statement asked again and again (the read API's): made
+    // a prepared statement on its first use, planned once per connection.
+    // One statement, no several.
+    Rows prepared(const std::string& what, const std::string& sql, const Params& params = {});
 
 private:
     struct Handle;
     explicit Connection(std::unique_ptr<Handle> h, std::string server);
+    Rows results(const std::string& what);  // the sent statement's, up to the deadline
     [[noreturn]] void lost(const std::string& what, const std::string& why);
     std::unique_ptr<Handle> h_;
     std::string server_;

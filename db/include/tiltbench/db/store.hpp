@@ -377,6 +377,8 @@ struct AuditFilter {
     std::int64_t limit = 100;
 };
 
+struct LotMembers;  // lot_statistics.hpp
+
 class Store {
 public:
     static Store open(const std::string& path, const OpenOptions& options = {});
@@ -566,7 +568,6 @@ private:
     void each(const char* sql, const std::string& what, F&& row, const A&... args);  // row(const Row&) per row
     template <class F, class... A>
     bool first(const char* sql, const std::string& what, F&& row, const A&... args);  // false: no row
-    struct LotMembers;  // queries.cpp
     void lot_members(const std::string& lot, const DateRange& range, LotMembers& out);
     std::int64_t insert_fixture_offset(const FixtureOffset& offset, const std::string& now);
     void insert_completion(const SweepCompletion& c, const std::string& now);

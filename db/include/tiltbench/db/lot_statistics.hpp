@@ -1,0 +1,48 @@
+// A lot's numbers from its members: pure functions of the rows, shared by the
+// station's store (db/src/queries.cpp reads the members from SQLite) and the
+// lab database (central/ reads them from PostgreSQL across the stations), so
+// both give the same statistics for the same members. No I/O.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "tiltbench/db/store.hpp"
+
+namespace tiltbench::db {
+
+// The median (of an even count, the mean of the middle two).
+double median_of(std::vector<double> v);
+
+// One member of a lot: a device's latest completed sweep in the lot.
+struct LotMember {
+    std::string serial;
+    std::int64_t sweep_id = 0, run_id = 0;
+    std::string finished_utc, operator_name, station;
+    std::optional<Verdict> verdict;
+    std::vector<EstimateRow> estimates;
+    const EstimateRow* estimate(const std::string& name) const;
+};
+
+// Everything a lot's statistics read: its members in serial order, and the
+// earlier completed sweeps in the lot of each retested one (newest first).
+struct LotMembers {
+    std::string part_number;
+    std::vector<LotMember> members;
+    std::map<std::string, std::vector<std::int64_t>> earlier;
+};
+
+// The statistics of each estimator asked for, the yield and Cpk of the
+// judging one against its spec limit, failures, retests and unjudged members.
+LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, const std::vector<std::string>& estimators,
+                                double outlier_z = kOutlierZ);
+// A lot's line of a part's trend: fills t's estimator, counts, yield, mean,
+// sd, Cpk and limit from its members' verdicts (and judged estimates).
+void trend_of(LotTrend& t, const std::vector<LotMember>& members);
+// A lot's export rows, by `estimator` ('' : the judging one, else sine_fit).
+std::vector<LotDeviceRow> lot_devices_of(const LotMembers& data, const std::string& estimator);
+
+}  // namespace tiltbench::db

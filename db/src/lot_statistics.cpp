@@ -1,0 +1,208 @@
+// A lot's numbers from its members (lot_statistics.hpp): the moments, the
+// robust outliers, the judging estimator, yield and Cpk.
+#include "tiltbench/db/lot_statistics.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace tiltbench::db {
+
+double median_of(std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    const auto n = v.size();
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+const EstimateRow* LotMember::estimate(const std::string& name) const {
+    for (const auto& e : estimates)
+        if (e.estimator == name) return &e;
+    return nullptr;
+}
+
+namespace {
+
+struct Moments {
+    double mean = 0, stddev = 0;
+};
+// Mean and sample standard deviation (n - 1); stddev 0 for one value.
+Moments moments(const std::vector<double>& v) {
+    Moments m;
+    for (double x : v) m.mean += x;
+    m.mean /= static_cast<double>(v.size());
+    double ss = 0;
+    for (double x : v) ss += (x - m.mean) * (x - m.mean);
+    m.stddev = v.size() > 1 ? std::sqrt(ss / static_cast<double>(v.size() - 1)) : 0.0;
+    return m;
+}
+
+// Process capability against a two-sided spec |E| <= L (LSL = -L, USL = +L):
+//   Cpk = min(USL - mean, mean - LSL) / (3 sd) = (L - |mean|) / (3 sd).
+// None below two values or with no spread.
+std::optional<double> cpk_of(const std::vector<double>& e, std::optional<double> limit_deg) {
+    if (!limit_deg || e.size() < 2) return std::nullopt;
+    const auto m = moments(e);
+    if (!(m.stddev > 0)) return std::nullopt;
+    return (*limit_deg - std::fabs(m.mean)) / (3 * m.stddev);
+}
+
+// The estimator the verdicts judged by (the most common, normally the only
+// one), every limit they used, and the E values the judging estimator gave.
+struct Judging {
+    std::string estimator;
+    std::vector<double> limits_deg;
+    std::optional<double> limit_deg;
+    int judged = 0, passed = 0;
+};
+Judging judging_of(const std::vector<LotMember>& members) {
+    Judging j;
+    std::map<std::string, int> votes;
+    for (const auto& m : members) {
+        if (!m.verdict) continue;
+        ++j.judged;
+        if (m.verdict->pass) ++j.passed;
+        ++votes[m.verdict->estimator];
+        if (std::find(j.limits_deg.begin(), j.limits_deg.end(), m.verdict->limit_deg) == j.limits_deg.end())
+            j.limits_deg.push_back(m.verdict->limit_deg);
+    }
+    int best = 0;
+    for (const auto& [name, n] : votes)
+        if (n > best) {
+            best = n;
+            j.estimator = name;
+        }
+    std::sort(j.limits_deg.begin(), j.limits_deg.end());
+    if (j.limits_deg.size() == 1) j.limit_deg = j.limits_deg.front();
+    return j;
+}
+
+// The judged members' E: the value each verdict judged (a device judged by
+// its reversal pair beside one judged by a single sweep); none from a
+// verdict that had no value to judge.
+std::vector<double> judged_values(const std::vector<LotMember>& members) {
+    std::vector<double> e;
+    for (const auto& m : members)
+        if (m.verdict && m.verdict->misalignment_deg) e.push_back(*m.verdict->misalignment_deg);
+    return e;
+}
+
+// Robust outliers by the modified z-score (Iglewicz and Hoaglin 1993):
+//   z_i = 0.6745 (x_i - median) / MAD,  MAD = median |x_i - median|,
+// flagged at |z| > threshold (3.5). 0.6745 is the 0.75 quantile of the
+// normal distribution, so z is in standard deviations for normal data; the
+// median and MAD are not moved by the outliers themselves, as the mean and
+// sd are. With MAD = 0 (more than half the values equal) the mean absolute
+// deviation stands in: z = (x - median) / (1.253314 MeanAD).
+EstimatorStatistics statistics_of(const std::string& estimator, const std::vector<LotMember>& members, double threshold) {
+    EstimatorStatistics s;
+    s.estimator = estimator;
+    std::vector<std::pair<const LotMember*, double>> rows;
+    for (const auto& m : members)
+        if (const auto* e = m.estimate(estimator); e && e->ok && e->misalignment_deg) rows.emplace_back(&m, *e->misalignment_deg);
+    s.devices = static_cast<int>(rows.size());
+    if (rows.empty()) return s;
+    std::vector<double> v, dev;
+    double sum_abs = 0;
+    for (const auto& [m, e] : rows) {
+        v.push_back(e);
+        sum_abs += std::fabs(e);
+    }
+    const auto mom = moments(v);
+    s.mean_deg = mom.mean;
+    if (v.size() > 1) s.stddev_deg = mom.stddev;  // none from one value
+    s.mean_abs_deg = sum_abs / static_cast<double>(v.size());
+    s.min_deg = *std::min_element(v.begin(), v.end());
+    s.max_deg = *std::max_element(v.begin(), v.end());
+    const double med = median_of(v);
+    s.median_deg = med;
+    double mean_ad = 0;
+    for (double x : v) {
+        dev.push_back(std::fabs(x - med));
+        mean_ad += std::fabs(x - med);
+    }
+    mean_ad /= static_cast<double>(v.size());
+    const double mad = median_of(dev);
+    s.mad_deg = mad;
+    const double scale = mad > 0 ? mad / 0.6745 : 1.253314 * mean_ad;
+    if (scale > 0 && static_cast<int>(v.size()) >= kMinOutlierDevices)
+        for (const auto& [m, e] : rows)
+            if (const double z = (e - med) / scale; std::fabs(z) > threshold)
+                s.outliers.push_back({m->serial, m->sweep_id, e, z});
+    return s;
+}
+
+}  // namespace
+
+LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, const std::vector<std::string>& estimators,
+                                double outlier_z) {
+    LotStatistics out;
+    out.lot = lot;
+    out.part_number = data.part_number;
+    out.outlier_z = outlier_z;
+    out.devices = static_cast<int>(data.members.size());
+    for (const auto& name : estimators) out.estimators.push_back(statistics_of(name, data.members, outlier_z));
+    const auto j = judging_of(data.members);
+    out.judging_estimator = j.estimator;
+    out.limits_deg = j.limits_deg;
+    out.limit_deg = j.limit_deg;
+    out.judged = j.judged;
+    out.passed = j.passed;
+    if (j.judged > 0) out.yield = static_cast<double>(j.passed) / j.judged;
+    out.cpk = cpk_of(judged_values(data.members), j.limit_deg);
+    for (const auto& m : data.members) {
+        if (!m.verdict) out.unjudged.push_back(m.serial);
+        else if (!m.verdict->pass) out.failures.push_back({m.serial, m.sweep_id, m.verdict->misalignment_deg});
+        if (const auto it = data.earlier.find(m.serial); it != data.earlier.end())
+            out.retests.push_back({m.serial, m.sweep_id, it->second});
+    }
+    return out;
+}
+
+void trend_of(LotTrend& t, const std::vector<LotMember>& members) {
+    const auto j = judging_of(members);
+    t.estimator = j.estimator;
+    t.devices = static_cast<int>(members.size());
+    t.judged = j.judged;
+    t.passed = j.passed;
+    t.limit_deg = j.limit_deg;
+    if (j.judged > 0) t.yield = static_cast<double>(j.passed) / j.judged;
+    const auto e = judged_values(members);
+    if (!e.empty()) {
+        const auto m = moments(e);
+        t.mean_deg = m.mean;
+        if (e.size() > 1) t.stddev_deg = m.stddev;
+    }
+    t.cpk = cpk_of(e, j.limit_deg);
+}
+
+std::vector<LotDeviceRow> lot_devices_of(const LotMembers& data, const std::string& estimator) {
+    std::string name = estimator;
+    if (name.empty()) name = judging_of(data.members).estimator;
+    if (name.empty()) name = "sine_fit";
+    std::vector<LotDeviceRow> out;
+    for (const auto& m : data.members) {
+        LotDeviceRow r;
+        r.serial = m.serial;
+        r.sweep_id = m.sweep_id;
+        r.run_id = m.run_id;
+        r.estimator = name;
+        r.verdict = m.verdict;
+        r.finished_utc = m.finished_utc;
+        r.operator_name = m.operator_name;
+        r.station = m.station;
+        if (const auto* e = m.estimate(name); e && e->ok) {
+            r.misalignment_deg = e->misalignment_deg;
+            r.uncertainty_deg = e->uncertainty_deg;
+            r.offset_v = e->offset_v;
+            r.sensitivity_v_per_g = e->sensitivity_v_per_g;
+        }
+        // A and B of the sine fit when the estimator asked for has none.
+        if (const auto* sf = m.estimate("sine_fit"); sf && sf->ok && !r.offset_v) {
+            r.offset_v = sf->offset_v;
+            r.sensitivity_v_per_g = sf->sensitivity_v_per_g;
+        }
+        out.push_back(std::move(r));
+    }
+    return out;
+}
+
+}  // namespace tiltbench::db
