@@ -15,6 +15,7 @@ add_library(tiltbench_daemon STATIC
   ${build_info}
   analysis/analysis.cpp
   api/api.cpp
+  api/central_api.cpp
   api/requests.cpp
   api/mappers.cpp
   api/certificate.cpp

@@ -26,6 +26,7 @@
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/api.hpp"
 #include "tiltbench/daemon/build_info.hpp"
+#include "tiltbench/daemon/central_api.hpp"
 #include "tiltbench/daemon/commands.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/log.hpp"
@@ -115,6 +116,9 @@ struct Options {
     std::string config_path, database, listen, token_file, presets;
     int port = -1;
     bool virtual_time = false;
+    bool central = false;
+    std::string postgresql;  // --central's lab database
+    double timeout_s = 10;
 };
 
 // The station config tiltbenchd runs on: the file (--config, else
@@ -311,6 +315,56 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     return outcome;
 }
 
+
+// `--central`: the lab's read API over the lab database, no station. Stops
+// on SIGTERM or SIGINT; READY=1 once it listens (the database may still be
+// away: it answers 503 until it is there).
+int serve_central(const Options& o, const sigset_t& signals) {
+    if (o.postgresql.empty()) {
+        spdlog::critical("--central needs --postgresql \"<libpq connection string>\" (the lab database; its password "
+                         "from ~/.pgpass or PGPASSFILE)");
+        return 2;
+    }
+    if (const auto why = config::password_in(o.postgresql); !why.empty()) {
+        spdlog::critical("--postgresql: {}", why);
+        return 2;
+    }
+    daemon::CentralSettings s;
+    s.conninfo = o.postgresql;
+    s.timeout_s = o.timeout_s;
+    s.version = kVersion;
+    if (!o.token_file.empty()) s.token = daemon::load_or_create_token(o.token_file);
+    daemon::CentralApi api(s);
+    if (const auto why = api.check_database(); !why.empty())
+        spdlog::error("the lab database is not there yet ({}); answering 503 until it is", why);
+    else
+        spdlog::info("central: serving the lab database");
+    const std::string address = o.listen.empty() ? "127.0.0.1" : o.listen;
+    std::string err;
+    const int bound = api.bind(address, o.port >= 0 ? o.port : 8090, err);
+    if (bound < 0) {
+        spdlog::critical("{}", err);
+        return 1;
+    }
+    std::printf("tiltbenchd: central, listening on %s:%d\n", address.c_str(), bound);
+    std::fflush(stdout);
+    std::thread server([&] { api.serve(); });
+    sd_notify(0, "READY=1\nSTATUS=central: serving the lab database");
+    std::uint64_t watchdog_usec = 0;
+    const bool watchdog = sd_watchdog_enabled(0, &watchdog_usec) > 0;
+    const timespec tick{0, 500'000'000};
+    for (;;) {
+        const int sig = sigtimedwait(&signals, nullptr, &tick);
+        if (sig == SIGTERM || sig == SIGINT) break;
+        const double now = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+        if (watchdog && now - api.heartbeat_s() < std::max(watchdog_usec / 2e6, 15.0)) sd_notify(0, "WATCHDOG=1");
+    }
+    sd_notify(0, "STOPPING=1");
+    api.stop();
+    server.join();
+    return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -329,6 +383,12 @@ int main(int argc, char** argv) {
     app.add_option("--token-file", o.token_file, "Override the API token file");
     app.add_option("--presets-dir", o.presets, "Override the device presets folder");
     app.add_flag("--virtual-time", o.virtual_time, "Run the simulated bench in virtual time (tests, demos)");
+    app.add_flag("--central", o.central,
+                 "Serve the lab's read API (runs, device history, lots, statistics, exports) from the lab database "
+                 "across every station, instead of a station; no bench, writes refused (default port 8090)");
+    app.add_option("--postgresql", o.postgresql, "With --central: the lab database, as a libpq connection string (no password)");
+    app.add_option("--timeout", o.timeout_s, "With --central: seconds to connect and for each statement (default 10)")
+        ->check(CLI::Range(1.0, 300.0));
     app.add_flag("--check-db", check_db,
                  "Run SQLite's full integrity check on the database (--database, or the config's), read-only; "
                  "print what it finds, exit 1 if it is damaged");
@@ -347,6 +407,19 @@ int main(int argc, char** argv) {
     }
 
     setup_logging();
+    if (o.central) {
+        sigset_t signals;
+        sigemptyset(&signals);
+        sigaddset(&signals, SIGTERM);
+        sigaddset(&signals, SIGINT);
+        pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+        try {
+            return serve_central(o, signals);
+        } catch (const std::exception& e) {
+            spdlog::critical("{}", e.what());
+            return 1;
+        }
+    }
     std::string source;
     std::optional<config::Loaded> current = load_config(o, source);
     if (!current->station) {

@@ -99,6 +99,28 @@ bool calendar_date(const std::string& v) {
     return d <= kDays[m - 1] + (m == 2 && leap ? 1 : 0);
 }
 
+
+json identity_json(const Identity& id) {
+    return {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
+            {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
+            {"resolution_deg", id.resolution_deg}};
+}
+
+json profile_json(const Profile& p) {
+    return {{"name", p.name},
+            {"angles_deg", p.angles_deg},
+            {"settle",
+             {{"window_s", p.settle.window_s},
+              {"max_deviation_deg", p.settle.max_deviation_deg},
+              {"max_drift_deg_per_s", p.settle.max_drift_deg_per_s},
+              {"timeout_s", p.settle.timeout_s}}},
+            {"samples_per_point", p.samples_per_point},
+            {"point_timeout_s", p.point_timeout_s},
+            {"sweep_timeout_s", p.sweep_timeout_s}};
+}
+
+}  // namespace
+
 // Why a libpq connection string may not be in a config: it holds a
 // password (keyword form `password=...`, or a URI's `user:secret@` or
 // `?password=`); "" when it holds none. An empty one names no database.
@@ -134,27 +156,6 @@ std::string password_in(const std::string& conninfo) {
                "PGPASSFILE names (systemd: Environment=PGPASSFILE=...), and leave it out of the connection string";
     return "";
 }
-
-json identity_json(const Identity& id) {
-    return {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
-            {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
-            {"resolution_deg", id.resolution_deg}};
-}
-
-json profile_json(const Profile& p) {
-    return {{"name", p.name},
-            {"angles_deg", p.angles_deg},
-            {"settle",
-             {{"window_s", p.settle.window_s},
-              {"max_deviation_deg", p.settle.max_deviation_deg},
-              {"max_drift_deg_per_s", p.settle.max_drift_deg_per_s},
-              {"timeout_s", p.settle.timeout_s}}},
-            {"samples_per_point", p.samples_per_point},
-            {"point_timeout_s", p.point_timeout_s},
-            {"sweep_timeout_s", p.sweep_timeout_s}};
-}
-
-}  // namespace
 
 const Profile* Station::profile(const std::string& n) const {
     for (const auto& p : profiles)

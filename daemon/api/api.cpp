@@ -58,12 +58,6 @@ Response json_reply(int status, const json& body) {
 Response error(int status, const std::string& code, const std::string& detail) {
     return json_reply(status, {{"error", code}, {"detail", detail}});
 }
-}  // namespace http
-
-namespace {
-
-constexpr std::size_t kEventBacklog = 4096;  // a whole paper-profile run (~5 events a point) replays
-
 // A route's path ("/api/v1/sweeps/{id}/pause") against a request's: equal
 // segment by segment, each {name} taking one non-empty segment as a capture.
 bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures) {
@@ -85,6 +79,12 @@ bool path_matches(std::string_view pattern, std::string_view path, std::vector<s
     }
     return true;
 }
+}  // namespace http
+
+namespace {
+
+constexpr std::size_t kEventBacklog = 4096;  // a whole paper-profile run (~5 events a point) replays
+
 
 constexpr int kWorkers = 2;  // the server's pool, and as many read connections
 
@@ -1331,7 +1331,7 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
 http::Admission Api::Impl::admit(http::Request& rq) {
     bool path_known = false;
     for (const auto& r : kRoutes) {
-        if (!path_matches(r.path, rq.path, rq.captures)) continue;
+        if (!http::path_matches(r.path, rq.path, rq.captures)) continue;
         path_known = true;
         if (rq.method != r.method) continue;
         if (auto no = refused(rq, r.access)) {
@@ -1345,7 +1345,7 @@ http::Admission Api::Impl::admit(http::Request& rq) {
         std::string allow;
         std::vector<std::string> caps;
         for (const auto& r : kRoutes)
-            if (path_matches(r.path, rq.path, caps)) allow += (allow.empty() ? "" : ", ") + std::string(r.method);
+            if (http::path_matches(r.path, rq.path, caps)) allow += (allow.empty() ? "" : ", ") + std::string(r.method);
         res.headers.emplace_back("Allow", allow);
         count_request("unmatched", 405);
         return {std::move(res), {}, false};

@@ -7,6 +7,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -52,6 +53,9 @@ enum class Access { open, read, write };
 Response json_reply(int status, const nlohmann::json& body);
 // {"error": code, "detail": text}
 Response error(int status, const std::string& code, const std::string& detail);
+// A route's path ("/api/v1/sweeps/{id}/pause") against a request's: equal
+// segment by segment, each {name} taking one non-empty segment as a capture.
+bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures);
 
 // What the server asks of the application once a request's head is in.
 struct Admission {

@@ -107,7 +107,7 @@ TEST(Replication, TheCentralSchemaHasEveryStationColumnAndEveryTableQueuesItsRow
         std::string lab;
         for (const auto& row : pg.query("columns of " + t.name,
                                         "SELECT column_name, data_type FROM information_schema.columns WHERE table_name = $1 "
-                                        "AND column_name <> 'station' ORDER BY ordinal_position",
+                                        "AND column_name NOT IN ('station', 'lab_id') ORDER BY ordinal_position",
                                         {t.name})
                                    .rows)
             lab += *row[0] + ":" + *row[1] + " ";
@@ -278,19 +278,27 @@ TEST(Replication, ABatchLeftOpenAtTheServerByACutDoesNotHoldTheNextOneUp) {
     auto pg = Connection::open(server.conninfo(), 10);
     auto sets = settings(via, "bench-a", path);
     sets.batch_entries = 1000000;  // all of it in one transaction
+    // The batch's transaction is held at its audit rows (after every point)
+    // by a lock of the test's, so the cut lands inside it, not after its
+    // COMMIT: waiting for "a transaction is open" raced with the short ones
+    // (the migration's, the claim's), and a cut after them left no session
+    // in a transaction for the server to end.
+    ASSERT_EQ(tiltbench::central::migrate(pg), tiltbench::central::kLatestCentralSchema);
+    auto locker = Connection::open(server.conninfo(), 10);
+    locker.exec("hold the audit table", "BEGIN");
+    locker.exec("hold the audit table", "LOCK TABLE audit IN SHARE MODE");
     Replicator r(sets);
     r.start();
-    // A transaction of the replicator's is open at the server (a migration's or a batch's): cut the line
-    // then, and let the server keep that session.
-    const std::string open_tx =
-        "SELECT COUNT(*) FROM pg_stat_activity WHERE pid <> pg_backend_pid() AND datname = 'lab' AND xact_start IS NOT NULL";
+    const std::string waiting =
+        "SELECT COUNT(*) FROM pg_stat_activity WHERE datname = 'lab' AND wait_event_type = 'Lock' AND query LIKE 'INSERT INTO \"audit\"%'";
     bool in_batch = false;
     for (int i = 0; i < 4000 && !in_batch; ++i) {
-        in_batch = *pg.query("the replicator's transaction", open_tx).rows.at(0).at(0) == "1";
+        in_batch = *pg.query("the replicator's batch waiting", waiting).rows.at(0).at(0) == "1";
         if (!in_batch) std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }
     ASSERT_TRUE(in_batch);
     proxy.cut();
+    locker.exec("let the batch go on, its client gone", "COMMIT");
     proxy.restore(/*close_held=*/false);
     ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     EXPECT_GT(r.status().failures, 0);  // the cut was felt

@@ -131,4 +131,9 @@ Loaded load_station(std::string_view json_text, const std::string& source);
 // The embedded default: the simulated bench, three DUTs, the paper's profile.
 const char* default_station_json();
 
+// Why a libpq connection string (replication.postgresql, tiltbenchd
+// --central --postgresql) may not be given: it holds a password, or is
+// empty; "" when it is fine.
+std::string password_in(const std::string& conninfo);
+
 }  // namespace tiltbench::config

@@ -1,0 +1,443 @@
+// Lab-wide reads (lab.hpp): the station's queries (db/src/queries.cpp) over
+// the lab database, every join on (station, id), each device by serial and
+// each lot by name across the stations. The numbers of a lot come from the
+// same functions as a station's (db/lot_statistics.hpp).
+#include "tiltbench/central/lab.hpp"
+
+#include <charconv>
+#include <cstdlib>
+#include <map>
+
+#include "tiltbench/db/lot_statistics.hpp"
+
+namespace tiltbench::central {
+
+namespace {
+
+// One row of a result, read by column as the station's sql::Row reads SQLite's.
+struct Row {
+    const std::vector<std::optional<std::string>>& v;
+    bool null(std::size_t k) const { return !v.at(k); }
+    std::string text(std::size_t k) const { return v.at(k).value_or(""); }
+    std::int64_t i64(std::size_t k) const {
+        std::int64_t x = 0;
+        if (const auto& s = v.at(k)) std::from_chars(s->data(), s->data() + s->size(), x);
+        return x;
+    }
+    int i32(std::size_t k) const { return static_cast<int>(i64(k)); }
+    bool flag(std::size_t k) const { return i64(k) != 0 || text(k) == "t"; }
+    double real(std::size_t k) const { return v.at(k) ? std::strtod(v.at(k)->c_str(), nullptr) : 0.0; }
+    std::optional<double> opt_real(std::size_t k) const { return null(k) ? std::nullopt : std::optional<double>(real(k)); }
+    std::optional<std::int64_t> opt_i64(std::size_t k) const { return null(k) ? std::nullopt : std::optional<std::int64_t>(i64(k)); }
+    std::optional<int> opt_i32(std::size_t k) const { return null(k) ? std::nullopt : std::optional<int>(i32(k)); }
+};
+
+std::string num(std::int64_t x) { return std::to_string(x); }
+
+// A sweep as the station's sweep_row reads it, its ids the lab's.
+constexpr const char* kSweepColumns =
+    "s.lab_id, r.lab_id, s.device_id, d.serial, s.channel, s.status, s.reason, s.started_utc, COALESCE(s.finished_utc, ''), "
+    "s.orientation_deg, p.lab_id, s.station, r.operator, r.profile, r.config_hash, r.software_version, "
+    "r.git_commit, COALESCE(l.name, ''), r.part_number, r.judged, r.points_planned, "
+    "(SELECT COUNT(*) FROM points pt WHERE pt.station = s.station AND pt.sweep_id = s.id), "
+    "EXISTS (SELECT 1 FROM estimates e WHERE e.station = s.station AND e.sweep_id = s.id)";
+constexpr std::size_t kSweepColumnCount = 23;
+constexpr const char* kSweepJoins =
+    " FROM sweeps s JOIN devices d ON d.station = s.station AND d.id = s.device_id "
+    "JOIN runs r ON r.station = s.station AND r.id = s.run_id "
+    "LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id "
+    "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id ";
+
+db::SweepRow sweep_row(const Row& c) {
+    db::SweepRow w;
+    w.id = c.i64(0);
+    w.run_id = c.i64(1);
+    w.device_id = c.i64(2);
+    w.serial = c.text(3);
+    w.channel = c.text(4);
+    w.status = db::sweep_status(c.text(5)).value_or(db::SweepStatus::failed);
+    w.reason = c.text(6);
+    w.started_utc = c.text(7);
+    w.finished_utc = c.text(8);
+    w.orientation_deg = c.i32(9);
+    w.partner_sweep_id = c.opt_i64(10);
+    w.station = c.text(11);
+    w.operator_name = c.text(12);
+    w.profile = c.text(13);
+    w.config_hash = c.text(14);
+    w.software_version = c.text(15);
+    w.git_commit = c.text(16);
+    w.lot = c.text(17);
+    w.part_number = c.text(18);
+    w.judged = c.flag(19);
+    w.points_planned = c.opt_i32(20);
+    w.points = c.i32(21);
+    w.analysed = c.flag(22);
+    return w;
+}
+
+db::Verdict short_verdict(const Row& c, std::size_t k) { return db::Verdict{c.flag(k), c.real(k + 1), c.text(k + 2), c.opt_real(k + 3)}; }
+
+// Several statements as of one moment (a read-only repeatable-read transaction).
+template <class F>
+void snapshot(Connection& pg, const std::string& what, F&& f) {
+    pg.exec(what, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY");
+    try {
+        f();
+    } catch (...) {
+        if (pg.ok()) {
+            try {
+                pg.exec(what + " (rolling back)", "ROLLBACK");
+            } catch (const PgError&) {
+            }
+        }
+        throw;
+    }
+    pg.exec(what, "COMMIT");
+}
+
+// "{1,2,3}": an array parameter ($n::bigint[]).
+std::string array_of(const std::vector<std::int64_t>& ids) {
+    std::string s = "{";
+    for (std::size_t i = 0; i < ids.size(); ++i) s += (i ? "," : "") + num(ids[i]);
+    return s + "}";
+}
+
+// Each sweep's estimates (by lab id), estimators in name order, without result_json.
+std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg, const std::vector<std::int64_t>& lab_ids,
+                                                                  bool with_json) {
+    std::map<std::int64_t, std::vector<db::EstimateRow>> out;
+    if (lab_ids.empty()) return out;
+    static const std::string q[2] = {
+        "SELECT s.lab_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, '', e.offset_v, e.sensitivity_v_per_g, "
+        "e.informative, e.flags, e.fixture_offset_id, e.fixture_offset_deg FROM sweeps s "
+        "JOIN estimates e ON e.station = s.station AND e.sweep_id = s.id WHERE s.lab_id = ANY($1::bigint[]) "
+        "ORDER BY s.lab_id, e.estimator",
+        "SELECT s.lab_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, e.result_json, e.offset_v, "
+        "e.sensitivity_v_per_g, e.informative, e.flags, e.fixture_offset_id, e.fixture_offset_deg FROM sweeps s "
+        "JOIN estimates e ON e.station = s.station AND e.sweep_id = s.id WHERE s.lab_id = ANY($1::bigint[]) "
+        "ORDER BY s.lab_id, e.estimator"};
+    for (const auto& r : pg.prepared("read the estimates", q[with_json ? 1 : 0], {array_of(lab_ids)}).rows) {
+        const Row c{r};
+        db::EstimateRow e{c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), c.text(5), c.opt_real(6), c.opt_real(7)};
+        if (!c.null(8)) e.informative = c.flag(8);
+        e.flags = c.text(9);
+        e.fixture_offset_id = c.opt_i64(10);
+        e.fixture_offset_deg = c.opt_real(11);
+        out[c.i64(0)].push_back(std::move(e));
+    }
+    return out;
+}
+
+}  // namespace
+
+// ---- runs ---------------------------------------------------------------------------------------
+
+std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
+    static const std::string q =
+        "SELECT r.lab_id, r.started_utc, r.station, COALESCE(l.name, ''), r.part_number, r.profile, r.operator, r.judged, "
+        "x.state, x.orientation FROM runs r LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id "
+        "CROSS JOIN LATERAL (SELECT CASE WHEN bool_or(s.status = 'running') THEN 'running' "
+        "  WHEN bool_or(s.status = 'interrupted') THEN 'interrupted' WHEN bool_or(s.status = 'failed') THEN 'failed' "
+        "  WHEN bool_or(s.status = 'aborted') THEN 'aborted' ELSE 'completed' END AS state, MIN(s.orientation_deg) AS orientation "
+        "  FROM sweeps s WHERE s.station = r.station AND s.run_id = r.id) x "
+        "WHERE ($1::bigint = 0 OR r.lab_id < $1::bigint) AND ($2 = '' OR l.name = $2) AND ($3 = '' OR r.part_number = $3) "
+        "AND ($4 = '' OR r.station = $4) "
+        "AND ($5 = '' OR EXISTS (SELECT 1 FROM devices d JOIN sweeps s ON s.station = d.station AND s.device_id = d.id "
+        "  WHERE d.serial = $5 AND s.station = r.station AND s.run_id = r.id)) "
+        "AND ($6 = '' OR r.started_utc >= $6) AND ($7 = '' OR r.started_utc <= $7) AND ($8 = '' OR x.state = $8) "
+        "ORDER BY r.lab_id DESC LIMIT $9::bigint";
+    std::vector<db::RunSummary> out;
+    snapshot(pg_, "list the runs", [&] {
+        for (const auto& row : pg_.prepared("list the runs", q,
+                                            {num(f.before_id), f.lot, f.part_number, f.station, f.device, f.range.from_utc,
+                                             f.range.to_utc, f.state, num(std::max<std::int64_t>(0, f.limit))})
+                                   .rows) {
+            const Row c{row};
+            db::RunSummary r;
+            r.id = c.i64(0);
+            r.started_utc = c.text(1);
+            r.station = c.text(2);
+            r.lot = c.text(3);
+            r.part_number = c.text(4);
+            r.profile = c.text(5);
+            r.operator_name = c.text(6);
+            r.judged = c.flag(7);
+            r.state = c.text(8);
+            r.orientation_deg = c.i32(9);
+            out.push_back(std::move(r));
+        }
+        std::vector<std::int64_t> ids;
+        std::map<std::int64_t, std::size_t> at;
+        for (std::size_t i = 0; i < out.size(); ++i) {
+            ids.push_back(out[i].id);
+            at[out[i].id] = i;
+        }
+        if (ids.empty()) return;
+        for (const auto& row : pg_.prepared("list the runs' sweeps",
+                                            "SELECT r.lab_id, s.lab_id, d.serial, s.channel, s.status, v.pass, v.limit_deg, "
+                                            "v.estimator, v.misalignment_deg FROM runs r "
+                                            "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
+                                            "JOIN devices d ON d.station = s.station AND d.id = s.device_id "
+                                            "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
+                                            "WHERE r.lab_id = ANY($1::bigint[]) ORDER BY s.lab_id",
+                                            {array_of(ids)})
+                                   .rows) {
+            const Row c{row};
+            db::RunSummary::Member m{c.i64(1), c.text(2), c.text(3),
+                                     db::sweep_status(c.text(4)).value_or(db::SweepStatus::failed), std::nullopt};
+            if (!c.null(5)) m.verdict = short_verdict(c, 5);
+            out[at.at(c.i64(0))].sweeps.push_back(std::move(m));
+        }
+    });
+    return out;
+}
+
+db::RunRow Lab::run(std::int64_t id) {
+    const auto rows = pg_.prepared(
+        "read run " + num(id),
+        "SELECT r.lab_id, r.station, COALESCE(f.name, ''), COALESCE(l.name, ''), r.part_number, r.operator, r.profile, "
+        "r.config_json, r.config_hash, r.software_version, r.git_commit, r.started_utc, r.points_planned, r.judged, "
+        "r.inclinometer_model, r.inclinometer_serial, r.inclinometer_calibration_due, r.fixture_model, r.fixture_serial, "
+        "r.fixture_calibration_due, r.calibration_override FROM runs r "
+        "LEFT JOIN fixtures f ON f.station = r.station AND f.id = r.fixture_id "
+        "LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id WHERE r.lab_id = $1::bigint",
+        {num(id)});
+    if (rows.rows.empty()) throw db::NotFound("no run " + num(id) + " in the lab database");
+    const Row c{rows.rows.front()};
+    return db::RunRow{c.i64(0),  c.text(1),  c.text(2),  c.text(3),  c.text(4),  c.text(5),
+                      c.text(6), c.text(7),  c.text(8),  c.text(9),  c.text(10), c.text(11),
+                      c.opt_i32(12), c.flag(13), db::Instrument{c.text(14), c.text(15), c.text(16)},
+                      db::Instrument{c.text(17), c.text(18), c.text(19)}, c.text(20)};
+}
+
+std::vector<Lab::SweepRecord> Lab::sweeps_of_run(std::int64_t id) {
+    std::vector<SweepRecord> out;
+    snapshot(pg_, "read run " + num(id), [&] {
+        static const std::string q = std::string("SELECT ") + kSweepColumns +
+                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, v.reason, v.rule, "
+                                     "v.expanded_uncertainty_deg" + kSweepJoins +
+                                     "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
+                                     "WHERE r.lab_id = $1::bigint ORDER BY s.lab_id";
+        std::vector<std::int64_t> ids;
+        for (const auto& row : pg_.prepared("read the sweeps of run " + num(id), q, {num(id)}).rows) {
+            const Row c{row};
+            SweepRecord s;
+            s.sweep = sweep_row(c);
+            constexpr auto v = kSweepColumnCount;
+            if (!c.null(v))
+                s.verdict = db::Verdict{c.flag(v), c.real(v + 1), c.text(v + 2), c.opt_real(v + 3), c.text(v + 4), c.text(v + 5),
+                                        c.opt_real(v + 6)};
+            ids.push_back(s.sweep.id);
+            out.push_back(std::move(s));
+        }
+        if (out.empty()) throw db::NotFound("no run " + num(id) + " in the lab database");
+        auto est = estimates_of(pg_, ids, true);
+        for (auto& s : out) s.estimates = std::move(est[s.sweep.id]);
+    });
+    return out;
+}
+
+// ---- devices --------------------------------------------------------------------------------------
+
+std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, const db::Page& page) {
+    std::vector<db::HistoryEntry> out;
+    const std::string what = "read the history of '" + serial + "'";
+    snapshot(pg_, what, [&] {
+        if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
+            throw db::NotFound("no device with serial '" + serial + "' in the lab database");
+        static const std::string q = std::string("SELECT ") + kSweepColumns +
+                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg" + kSweepJoins +
+                                     "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
+                                     "WHERE d.serial = $1 ORDER BY s.started_utc DESC, s.lab_id DESC "
+                                     "LIMIT $2::bigint OFFSET $3::bigint";
+        std::vector<std::int64_t> ids;
+        for (const auto& row : pg_.prepared(what, q,
+                                            {serial, num(std::max<std::int64_t>(0, page.limit)),
+                                             num(std::max<std::int64_t>(0, page.offset))})
+                                   .rows) {
+            const Row c{row};
+            db::HistoryEntry h;
+            h.sweep = sweep_row(c);
+            if (!c.null(kSweepColumnCount)) h.verdict = short_verdict(c, kSweepColumnCount);
+            ids.push_back(h.sweep.id);
+            out.push_back(std::move(h));
+        }
+        auto est = estimates_of(pg_, ids, false);
+        for (auto& h : out) h.estimates = std::move(est[h.sweep.id]);
+    });
+    return out;
+}
+
+// ---- lots -------------------------------------------------------------------------------------------
+
+// A lot's members lab-wide: for each serial, its latest completed sweep in a
+// lot of this name on any station (started_utc, then arrival: lab_id).
+// $1 lot, $2 from, $3 to ('' : open).
+static const char* kMembers =
+    "WITH lot_sweeps AS (SELECT s.station, s.id, s.lab_id, s.device_id, s.started_utc, s.partner_sweep_id, d.serial "
+    "  FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
+    "  JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
+    "  JOIN devices d ON d.station = s.station AND d.id = s.device_id "
+    "  WHERE l.name = $1 AND s.status = 'completed' AND ($2 = '' OR s.started_utc >= $2) AND ($3 = '' OR s.started_utc <= $3)), "
+    "members AS (SELECT DISTINCT ON (serial) * FROM lot_sweeps ORDER BY serial, started_utc DESC, lab_id DESC) ";
+
+struct Lab::Members : db::LotMembers {};
+
+void Lab::lot_members(const std::string& lot, const db::DateRange& range, Members& out) {
+    const std::string what = "read the members of lot '" + lot + "'";
+    const auto part = pg_.prepared(what, "SELECT part_number FROM lots WHERE name = $1 ORDER BY station LIMIT 1", {lot});
+    if (part.rows.empty()) throw db::NotFound("no lot '" + lot + "' in the lab database");
+    out.part_number = part.rows.front().front().value_or("");
+    const Params p{lot, range.from_utc, range.to_utc};
+    static const std::string members = std::string(kMembers) +
+        "SELECT m.serial, m.lab_id, r.lab_id, COALESCE(s.finished_utc, ''), r.operator, m.station, "
+        "v.pass, v.limit_deg, v.estimator, v.misalignment_deg FROM members m "
+        "JOIN sweeps s ON s.station = m.station AND s.id = m.id JOIN runs r ON r.station = s.station AND r.id = s.run_id "
+        "LEFT JOIN verdicts v ON v.station = m.station AND v.sweep_id = m.id ORDER BY m.serial";
+    std::map<std::int64_t, std::size_t> by_sweep;
+    for (const auto& row : pg_.prepared(what, members, p).rows) {
+        const Row c{row};
+        db::LotMember m;
+        m.serial = c.text(0);
+        m.sweep_id = c.i64(1);
+        m.run_id = c.i64(2);
+        m.finished_utc = c.text(3);
+        m.operator_name = c.text(4);
+        m.station = c.text(5);
+        if (!c.null(6)) m.verdict = short_verdict(c, 6);
+        by_sweep[m.sweep_id] = out.members.size();
+        out.members.push_back(std::move(m));
+    }
+    static const std::string estimates = std::string(kMembers) +
+        "SELECT m.lab_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, e.offset_v, e.sensitivity_v_per_g "
+        "FROM members m JOIN estimates e ON e.station = m.station AND e.sweep_id = m.id";
+    for (const auto& row : pg_.prepared(what, estimates, p).rows) {
+        const Row c{row};
+        const auto it = by_sweep.find(c.i64(0));
+        if (it == by_sweep.end()) continue;
+        out.members[it->second].estimates.push_back(
+            {c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), std::string(), c.opt_real(5), c.opt_real(6)});
+    }
+    // Every other completed sweep of a member in the lot (and range): its
+    // retests, but not the other half of its reversal pair.
+    static const std::string earlier = std::string(kMembers) +
+        "SELECT m.serial, o.lab_id FROM members m JOIN lot_sweeps o ON o.serial = m.serial AND o.lab_id <> m.lab_id "
+        "AND NOT (o.station = m.station AND o.id IS NOT DISTINCT FROM m.partner_sweep_id) "
+        "ORDER BY m.serial, o.started_utc DESC, o.lab_id DESC";
+    for (const auto& row : pg_.prepared(what, earlier, p).rows) {
+        const Row c{row};
+        out.earlier[c.text(0)].push_back(c.i64(1));
+    }
+}
+
+db::LotStatistics Lab::lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
+                                      const db::DateRange& range, double outlier_z) {
+    Members data;
+    snapshot(pg_, "statistics of lot '" + lot + "'", [&] { lot_members(lot, range, data); });
+    return db::lot_statistics_of(lot, data, estimators, outlier_z);
+}
+
+std::vector<db::LotDeviceRow> Lab::lot_devices(const std::string& lot, const std::string& estimator) {
+    Members data;
+    snapshot(pg_, "export lot '" + lot + "'", [&] { lot_members(lot, {}, data); });
+    return db::lot_devices_of(data, estimator);
+}
+
+std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
+    std::vector<db::LotSummary> out;
+    snapshot(pg_, "list the lots", [&] {
+        static const std::string q =
+            "SELECT l.name, MIN(l.part_number), MIN(l.created_utc), COALESCE(MIN(r.started_utc), ''), "
+            "COALESCE(MAX(r.started_utc), '') FROM lots l LEFT JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
+            "WHERE ($1 = '' OR l.part_number = $1) GROUP BY l.name "
+            "HAVING ($2 = '' OR COALESCE(MAX(r.started_utc), '') >= $2) AND ($3 = '' OR MIN(r.started_utc) <= $3) "
+            "ORDER BY COALESCE(MAX(r.started_utc), MIN(l.created_utc)) DESC, l.name LIMIT $4::bigint OFFSET $5::bigint";
+        for (const auto& row : pg_.prepared("list the lots", q,
+                                            {f.part_number, f.range.from_utc, f.range.to_utc,
+                                             num(std::max<std::int64_t>(0, f.page.limit)),
+                                             num(std::max<std::int64_t>(0, f.page.offset))})
+                                   .rows) {
+            const Row c{row};
+            db::LotSummary l;
+            l.name = c.text(0);
+            l.part_number = c.text(1);
+            l.created_utc = c.text(2);
+            l.first_utc = c.text(3);
+            l.last_utc = c.text(4);
+            out.push_back(std::move(l));
+        }
+        static const std::string counts = std::string(kMembers) +
+            "SELECT (SELECT COUNT(*) FROM members), (SELECT COUNT(*) FROM members m JOIN verdicts v ON v.station = m.station "
+            "AND v.sweep_id = m.id), (SELECT COALESCE(SUM(v.pass), 0) FROM members m JOIN verdicts v ON v.station = m.station "
+            "AND v.sweep_id = m.id), (SELECT COUNT(*) FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
+            "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id WHERE l.name = $1)";
+        for (auto& l : out) {
+            const auto rows = pg_.prepared("count the lot '" + l.name + "'", counts, {l.name, "", ""});
+            const Row c{rows.rows.at(0)};
+            l.devices = c.i32(0);
+            l.judged = c.i32(1);
+            l.passed = c.i32(2);
+            l.sweeps = c.i32(3);
+            if (l.judged > 0) l.yield = static_cast<double>(l.passed) / l.judged;
+        }
+    });
+    return out;
+}
+
+std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const db::DateRange& range) {
+    std::vector<db::LotTrend> out;
+    snapshot(pg_, "the trend of part '" + part_number + "'", [&] {
+        for (const auto& row : pg_.prepared("list the lots of part '" + part_number + "'",
+                                            "SELECT l.name, MIN(s.started_utc), MAX(s.started_utc) FROM lots l "
+                                            "JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
+                                            "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
+                                            "WHERE l.part_number = $1 GROUP BY l.name "
+                                            "HAVING ($2 = '' OR MAX(s.started_utc) >= $2) AND ($3 = '' OR MIN(s.started_utc) <= $3) "
+                                            "ORDER BY MIN(s.started_utc), l.name",
+                                            {part_number, range.from_utc, range.to_utc})
+                                   .rows) {
+            const Row c{row};
+            db::LotTrend t;
+            t.lot = c.text(0);
+            t.first_utc = c.text(1);
+            t.last_utc = c.text(2);
+            out.push_back(std::move(t));
+        }
+        static const std::string q = std::string(kMembers) +
+            "SELECT v.pass, v.limit_deg, v.estimator, v.misalignment_deg, e.ok, e.misalignment_deg FROM members m "
+            "LEFT JOIN verdicts v ON v.station = m.station AND v.sweep_id = m.id "
+            "LEFT JOIN estimates e ON e.station = m.station AND e.sweep_id = m.id AND e.estimator = v.estimator";
+        for (auto& t : out) {
+            std::vector<db::LotMember> members;
+            for (const auto& row : pg_.prepared("the trend of lot '" + t.lot + "'", q, {t.lot, "", ""}).rows) {
+                const Row c{row};
+                db::LotMember m;
+                if (!c.null(0)) {
+                    m.verdict = short_verdict(c, 0);
+                    if (!c.null(4))
+                        m.estimates.push_back({m.verdict->estimator, c.flag(4), c.opt_real(5), std::nullopt, std::string(),
+                                               std::nullopt, std::nullopt});
+                }
+                members.push_back(std::move(m));
+            }
+            db::trend_of(t, members);
+        }
+    });
+    return out;
+}
+
+std::vector<Lab::StationSeen> Lab::stations() {
+    std::vector<StationSeen> out;
+    for (const auto& row : pg_.prepared("list the stations",
+                                        "SELECT sd.station, sd.first_seen_utc, COALESCE(MAX(r.started_utc), ''), COUNT(r.id) "
+                                        "FROM station_databases sd LEFT JOIN runs r ON r.station = sd.station "
+                                        "GROUP BY sd.station, sd.first_seen_utc ORDER BY sd.station")
+                               .rows) {
+        const Row c{row};
+        out.push_back({c.text(0), c.text(1), c.text(2), c.i64(3)});
+    }
+    return out;
+}
+
+}  // namespace tiltbench::central

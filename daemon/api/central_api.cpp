@@ -1,0 +1,342 @@
+// The lab's read API (central_api.hpp): one route table, the station's read
+// routes answered from PostgreSQL through central::Lab, with the station's
+// JSON shapes (mappers.hpp). A connection per worker, opened when first
+// needed and again after the database went away.
+#include "tiltbench/daemon/central_api.hpp"
+
+#include <algorithm>
+#include <condition_variable>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <optional>
+
+#include "http.hpp"
+#include "mappers.hpp"
+#include "server.hpp"
+#include "tiltbench/central/central.hpp"
+#include "tiltbench/central/lab.hpp"
+#include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/daemon/requests.hpp"
+
+namespace tiltbench::daemon {
+
+using nlohmann::json;
+using http::error;
+using http::json_reply;
+
+namespace {
+
+constexpr int kWorkers = 2;  // the server's pool, and as many lab database connections
+
+// The connections, one a worker: a lease is one thread's while it answers.
+class Pool {
+public:
+    Pool(const CentralSettings& s, int n) : s_(s), free_(static_cast<std::size_t>(n)) {}
+    class Lease {
+    public:
+        Lease(Pool& p, std::optional<central::Connection> c) : p_(p), c_(std::move(c)) {}
+        ~Lease() { p_.give_back(std::move(c_)); }
+        Lease(const Lease&) = delete;
+        Lease& operator=(const Lease&) = delete;
+        central::Connection& get() {
+            if (!c_ || !c_->ok()) {
+                c_.reset();
+                c_.emplace(central::Connection::open(p_.s_.conninfo, p_.s_.timeout_s));
+                central::migrate(*c_);  // a lab database no station has sent to yet is made, not refused
+            }
+            return *c_;
+        }
+        void drop() { c_.reset(); }
+
+    private:
+        Pool& p_;
+        std::optional<central::Connection> c_;
+    };
+    Lease lease() {
+        std::unique_lock<std::mutex> lock(mu_);
+        cv_.wait(lock, [&] { return !free_.empty(); });
+        auto c = std::move(free_.back());
+        free_.pop_back();
+        return Lease(*this, std::move(c));
+    }
+
+private:
+    void give_back(std::optional<central::Connection> c) {
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            free_.push_back(std::move(c));
+        }
+        cv_.notify_one();
+    }
+    const CentralSettings& s_;
+    std::mutex mu_;
+    std::condition_variable cv_;
+    std::vector<std::optional<central::Connection>> free_;
+};
+
+bool constant_time_equal(const std::string& a, const std::string& b) {
+    if (a.size() != b.size()) return false;
+    unsigned char d = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) d |= static_cast<unsigned char>(a[i] ^ b[i]);
+    return d == 0;
+}
+
+// The station routes that change something or need the bench: refused here
+// with what to do instead (the path as the station's route table has it).
+constexpr const char* kStationOnly[] = {
+    "/api/v1/sweeps", "/api/v1/sweeps/{id}/pause", "/api/v1/sweeps/{id}/resume", "/api/v1/sweeps/{id}/abort",
+    "/api/v1/sweeps/{id}/analyse", "/api/v1/campaigns", "/api/v1/campaigns/{id}", "/api/v1/campaigns/{id}/resume",
+    "/api/v1/campaigns/{id}/abort", "/api/v1/prompts/current", "/api/v1/prompts/{id}", "/api/v1/fixture", "/api/v1/events"};
+
+}  // namespace
+
+struct CentralApi::Impl {
+    CentralSettings settings;
+    Pool pool;
+
+    using Handler = http::Response (Impl::*)(central::Lab&, const http::Request&);
+    struct Route {
+        const char* method;
+        const char* path;
+        Handler handle;  // nullptr: answered without the database
+        const char* summary;
+    };
+    static const Route kRoutes[];
+
+    http::Server server;  // last: stopped and gone before the rest
+
+    explicit Impl(CentralSettings s)
+        : settings(std::move(s)), pool(settings, kWorkers), server(limits(), [this](http::Request& rq) { return admit(rq); }) {}
+
+    static http::Limits limits() {
+        http::Limits l;
+        l.worker_threads = kWorkers;
+        return l;
+    }
+
+    std::optional<http::Response> refused(const http::Request& rq) const {
+        if (settings.token.empty()) return std::nullopt;
+        const auto h = rq.header("Authorization").value_or("");
+        const std::string prefix = "Bearer ";
+        if (h.rfind(prefix, 0) == 0 && constant_time_equal(h.substr(prefix.size()), settings.token)) return std::nullopt;
+        return error(401, "unauthorized",
+                     h.empty() ? "this request needs Authorization: Bearer <token> (the central service's token file)"
+                               : "the token is wrong");
+    }
+
+    http::Admission admit(http::Request& rq);
+
+    http::Response dispatch(const Route& r, const http::Request& rq) {
+        if (!r.handle) return (r.path == std::string("/api/v1/openapi.json")) ? openapi() : health();
+        auto lease = pool.lease();
+        try {
+            central::Lab lab(lease.get());
+            return (this->*r.handle)(lab, rq);
+        } catch (const db::NotFound& e) {
+            return error(404, "not_found", e.what());
+        } catch (const central::PgError& e) {
+            lease.drop();  // a connection in doubt is not used again
+            return error(503, "lab_database_unavailable", e.what());
+        } catch (const std::exception& e) {
+            return error(500, "internal", e.what());
+        }
+    }
+
+    // ---- the handlers, one a route ----------------------------------------------------
+
+    http::Response health() {
+        return json_reply(200, {{"status", "ok"}, {"version", settings.version}, {"role", "central"}, {"state", "central"}});
+    }
+
+    http::Response station_info(central::Lab& lab, const http::Request&) {
+        json stations = json::array();
+        for (const auto& s : lab.stations())
+            stations.push_back({{"station", s.station}, {"first_seen_utc", s.first_seen_utc}, {"runs", s.runs},
+                                {"last_run_utc", s.last_run_utc.empty() ? json(nullptr) : json(s.last_run_utc)}});
+        return json_reply(200, {{"role", "central"}, {"name", "lab database"}, {"version", settings.version},
+                                {"database", lab.server()}, {"schema_version", central::kLatestCentralSchema},
+                                {"stations", stations}});
+    }
+
+    http::Response runs(central::Lab& lab, const http::Request& rq) {
+        const auto f = requests::run_filter(rq.param);
+        if (!f.value) return error(400, f.code, f.error);
+        const auto rows = lab.runs(*f.value);
+        json list = json::array();
+        for (const auto& r : rows) list.push_back(mappers::run_summary(r));
+        const bool more = static_cast<std::int64_t>(rows.size()) == f.value->limit && !rows.empty();
+        return json_reply(200, {{"runs", list}, {"limit", f.value->limit},
+                                {"next_before", more ? json(rows.back().id) : json(nullptr)}});
+    }
+
+    http::Response run(central::Lab& lab, const http::Request& rq) {
+        const auto id = requests::id_of(rq.captures.at(0));
+        if (!id) return error(400, "bad_request", "a sweep id is a whole number");
+        const auto sweeps = lab.sweeps_of_run(*id);
+        const auto record = lab.run(*id);
+        json out = mappers::run_record(record);
+        out["id"] = *id;
+        std::vector<db::SweepRow> rows;
+        for (const auto& s : sweeps) rows.push_back(s.sweep);
+        out["state"] = stored_run_state(rows);
+        out["profile"] = rows.front().profile;
+        out["operator"] = rows.front().operator_name;
+        out["config_hash"] = rows.front().config_hash;
+        out["sweeps"] = json::array();
+        for (const auto& s : sweeps) out["sweeps"].push_back(mappers::sweep(s.sweep, s.estimates, s.verdict));
+        return json_reply(200, out);
+    }
+
+    http::Response run_config(central::Lab& lab, const http::Request& rq) {
+        const auto id = requests::id_of(rq.captures.at(0));
+        if (!id) return error(400, "bad_request", "a sweep id is a whole number");
+        const auto record = lab.run(*id);
+        http::Response res;
+        res.body = record.config_json;
+        res.headers.emplace_back("X-Config-Hash", record.config_hash);
+        return res;
+    }
+
+    http::Response device_history(central::Lab& lab, const http::Request& rq) {
+        const auto page = requests::page(rq.param);
+        if (!page.value) return error(400, page.code, page.error);
+        const std::string& serial = rq.captures.at(0);
+        http::Response res;
+        res.body = mappers::device_history(serial, *page.value, lab.device_history(serial, *page.value));
+        return res;
+    }
+
+    http::Response device_history_csv(central::Lab& lab, const http::Request& rq) {
+        const std::string& serial = rq.captures.at(0);
+        http::Response res;
+        res.content_type = "text/csv";
+        res.body = mappers::device_history_csv(serial, lab.device_history(serial, {requests::kMaxPageOffset, 0}));
+        return res;
+    }
+
+    http::Response lots(central::Lab& lab, const http::Request& rq) {
+        const auto f = requests::lot_filter(rq.param);
+        if (!f.value) return error(400, f.code, f.error);
+        json list = json::array();
+        for (const auto& l : lab.lots(*f.value)) list.push_back(mappers::lot_summary(l));
+        return json_reply(200, {{"lots", list}, {"limit", f.value->page.limit}, {"offset", f.value->page.offset}});
+    }
+
+    http::Response lot(central::Lab& lab, const http::Request& rq) {
+        const auto q = requests::lot_query(rq.param);
+        if (!q.value) return error(400, q.code, q.error);
+        auto out = mappers::lot_statistics(lab.lot_statistics(rq.captures.at(0), q.value->estimators, q.value->range, q.value->outlier_z));
+        out["since_utc"] = q.value->range.from_utc;
+        out["until_utc"] = q.value->range.to_utc;
+        return json_reply(200, out);
+    }
+
+    http::Response lot_export(central::Lab& lab, const http::Request& rq, bool csv) {
+        const std::string& name = rq.captures.at(0);
+        std::string estimator;
+        if (const auto e = rq.param("estimator")) {
+            const auto q = requests::lot_query(rq.param);
+            if (!q.value) return error(400, q.code, q.error);
+            estimator = *e;
+        }
+        const auto rows = lab.lot_devices(name, estimator);
+        if (csv) {
+            http::Response res;
+            res.content_type = "text/csv";
+            res.body = mappers::lot_devices_csv(name, rows);
+            return res;
+        }
+        json list = json::array();
+        for (const auto& r : rows) list.push_back(mappers::lot_device(r));
+        return json_reply(200, {{"lot", name}, {"devices", list}});
+    }
+    http::Response lot_devices_csv(central::Lab& lab, const http::Request& rq) { return lot_export(lab, rq, true); }
+    http::Response lot_devices_json(central::Lab& lab, const http::Request& rq) { return lot_export(lab, rq, false); }
+
+    http::Response part_lots(central::Lab& lab, const http::Request& rq) {
+        const auto f = requests::lot_filter(rq.param);
+        if (!f.value) return error(400, f.code, f.error);
+        const std::string& part = rq.captures.at(0);
+        json list = json::array();
+        std::optional<double> limit;
+        for (const auto& t : lab.part_trend(part, f.value->range)) {
+            list.push_back(mappers::lot_trend(t));
+            if (t.limit_deg) limit = t.limit_deg;  // the stations' configs are theirs: the limit their verdicts used
+        }
+        return json_reply(200, {{"part_number", part}, {"limit_deg", limit ? json(*limit) : json(nullptr)}, {"lots", list}});
+    }
+
+    http::Response openapi();
+};
+
+// The lab's API: every route, once. Dispatch and /openapi.json both read this list.
+const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
+    {"GET", "/api/v1/health", nullptr, "Liveness and version (role: central)"},
+    {"GET", "/api/v1/station", &Impl::station_info, "The lab database and the stations that send to it"},
+    {"GET", "/api/v1/sweeps", &Impl::runs, "Runs across the stations, newest first (lab ids); filters as a station's"},
+    {"GET", "/api/v1/sweeps/{id}", &Impl::run, "A run by its lab id: its record, sweeps, estimates and verdicts"},
+    {"GET", "/api/v1/sweeps/{id}/config", &Impl::run_config, "The run's effective config as stored"},
+    {"GET", "/api/v1/devices/{serial}/history", &Impl::device_history, "A device's sweeps on every station, newest first"},
+    {"GET", "/api/v1/devices/{serial}/history.csv", &Impl::device_history_csv, "The same as CSV"},
+    {"GET", "/api/v1/lots", &Impl::lots, "Lots by name across the stations"},
+    {"GET", "/api/v1/lots/{lot}", &Impl::lot, "Lot statistics over every station's latest completed sweep of each device"},
+    {"GET", "/api/v1/lots/{lot}/devices.csv", &Impl::lot_devices_csv, "The lot's export, one row per device"},
+    {"GET", "/api/v1/lots/{lot}/devices.json", &Impl::lot_devices_json, "The same as JSON"},
+    {"GET", "/api/v1/parts/{part}/lots", &Impl::part_lots, "A part's trend: each lot's mean, sd, yield and Cpk in time order"},
+    {"GET", "/api/v1/openapi.json", nullptr, "This document"},
+};
+
+http::Admission CentralApi::Impl::admit(http::Request& rq) {
+    std::vector<std::string> caps;
+    for (const auto& r : kRoutes) {
+        if (!http::path_matches(r.path, rq.path, rq.captures) || rq.method != r.method) continue;
+        if (r.handle) {
+            if (auto no = refused(rq)) return {std::move(*no), {}, false};
+        }
+        return {std::nullopt, [this, &r](const http::Request& q) { return dispatch(r, q); }, r.handle != nullptr};
+    }
+    bool known = false;
+    for (const auto& r : kRoutes) known = known || http::path_matches(r.path, rq.path, caps);
+    for (const char* p : kStationOnly) known = known || http::path_matches(p, rq.path, caps);
+    if (known || rq.method != "GET")
+        return {error(405, "method_not_allowed",
+                      rq.method + " " + rq.path +
+                          ": this is the lab's central service, read-only across the stations (GET of runs, devices, "
+                          "lots, parts); start, answer and change runs on the station that ran them"),
+                {}, false};
+    return {error(404, "not_found", "no such route: " + rq.path), {}, false};
+}
+
+http::Response CentralApi::Impl::openapi() {
+    json paths = json::object();
+    for (const auto& r : kRoutes) paths[r.path]["get"] = {{"summary", r.summary},
+                                                          {"responses", {{"200", {{"description", "OK"}}},
+                                                                         {"4XX", {{"description", "{\"error\", \"detail\"}"}}},
+                                                                         {"503", {{"description", "the lab database is unavailable"}}}}}};
+    return json_reply(200, {{"openapi", "3.0.3"}, {"info", {{"title", "tiltbench lab database"}, {"version", "1"}}}, {"paths", paths}});
+}
+
+CentralApi::CentralApi(CentralSettings settings) : impl_(std::make_unique<Impl>(std::move(settings))) {}
+CentralApi::~CentralApi() { stop(); }
+
+std::string CentralApi::check_database() {
+    try {
+        auto l = impl_->pool.lease();
+        l.get();
+        return "";
+    } catch (const std::exception& e) {
+        return e.what();
+    }
+}
+int CentralApi::bind(const std::string& address, int port, std::string& err) { return impl_->server.bind(address, port, err); }
+void CentralApi::serve() { impl_->server.serve(); }
+void CentralApi::stop() { impl_->server.stop(); }
+double CentralApi::heartbeat_s() const { return impl_->server.heartbeat_s(); }
+
+std::vector<std::string> CentralApi::routes() {
+    std::vector<std::string> out;
+    for (const auto& r : Impl::kRoutes) out.push_back(std::string(r.method) + " " + r.path);
+    return out;
+}
+
+}  // namespace tiltbench::daemon
