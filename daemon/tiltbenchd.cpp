@@ -334,6 +334,8 @@ int serve_central(const Options& o, const sigset_t& signals) {
     s.timeout_s = o.timeout_s;
     s.version = kVersion;
     if (!o.token_file.empty()) s.token = daemon::load_or_create_token(o.token_file);
+    if (!o.database.empty() || !o.config_path.empty())
+        spdlog::warn("--central serves the lab database: --database and --config are not used");
     daemon::CentralApi api(s);
     if (const auto why = api.check_database(); !why.empty())
         spdlog::error("the lab database is not there yet ({}); answering 503 until it is", why);
@@ -346,7 +348,8 @@ int serve_central(const Options& o, const sigset_t& signals) {
         spdlog::critical("{}", err);
         return 1;
     }
-    std::printf("tiltbenchd: central, listening on %s:%d\n", address.c_str(), bound);
+    spdlog::info("central: the lab's read API on {}:{}", address, bound);
+    std::printf("tiltbenchd: listening on %s:%d\n", address.c_str(), bound);
     std::fflush(stdout);
     std::thread server([&] { api.serve(); });
     sd_notify(0, "READY=1\nSTATUS=central: serving the lab database");

@@ -295,14 +295,19 @@ http::Admission CentralApi::Impl::admit(http::Request& rq) {
         }
         return {std::nullopt, [this, &r](const http::Request& q) { return dispatch(r, q); }, r.handle != nullptr};
     }
-    bool known = false;
-    for (const auto& r : kRoutes) known = known || http::path_matches(r.path, rq.path, caps);
-    for (const char* p : kStationOnly) known = known || http::path_matches(p, rq.path, caps);
-    if (known || rq.method != "GET")
+    bool read_route = false, station_route = false;
+    for (const auto& r : kRoutes) read_route = read_route || http::path_matches(r.path, rq.path, caps);
+    for (const char* p : kStationOnly) station_route = station_route || http::path_matches(p, rq.path, caps);
+    if (rq.method != "GET" && (read_route || station_route || rq.path.rfind("/api/", 0) == 0))
         return {error(405, "method_not_allowed",
                       rq.method + " " + rq.path +
                           ": this is the lab's central service, read-only across the stations (GET of runs, devices, "
                           "lots, parts); start, answer and change runs on the station that ran them"),
+                {}, false};
+    if (station_route)
+        return {error(404, "not_found",
+                      rq.path + " is a station's (its fixture, prompts, live events): the lab's central service has no "
+                                "bench; ask the station"),
                 {}, false};
     return {error(404, "not_found", "no such route: " + rq.path), {}, false};
 }

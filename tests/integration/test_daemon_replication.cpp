@@ -12,6 +12,8 @@
 #include <atomic>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <map>
+#include <set>
 #include <thread>
 
 #include "daemon_process.hpp"
@@ -21,7 +23,10 @@
 #include "station_history.hpp"
 #include "tcp_proxy.hpp"
 #include "temp_dir.hpp"
+#include "mappers.hpp"
+#include "tiltbench/central/pg.hpp"
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/db/lot_statistics.hpp"
 
 using namespace tiltbench::testing_support;
 using nlohmann::json;
@@ -217,4 +222,198 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
         EXPECT_EQ(runs.rows.at(0).at(0), std::to_string(kRuns)) << s;
         EXPECT_EQ(runs.rows.at(0).at(1), std::to_string(kRuns)) << s << ": every run's sweeps completed in the lab database";
     }
+}
+
+namespace {
+
+// GET on a central service, with or without its token.
+struct Answer {
+    int status = 0;
+    std::string body;
+    json j() const { return json::parse(body, nullptr, false); }
+};
+Answer central_get(int port, const std::string& path, const std::string& token, const std::string& method = "GET") {
+    httplib::Client c("127.0.0.1", port);
+    c.set_read_timeout(20, 0);
+    httplib::Headers h;
+    if (!token.empty()) h.emplace("Authorization", "Bearer " + token);
+    auto r = method == "GET" ? c.Get(path.c_str(), h) : c.Post(path.c_str(), h, "{}", "application/json");
+    return r ? Answer{r->status, r->body} : Answer{};
+}
+
+// The lot's members as the union of the stations' SQLite files gives them:
+// each serial's latest completed sweep in the lot on either station by
+// started_utc (a tie by arrival in the lab database, its lab id), the
+// others its retests, all named by their lab ids (read from PostgreSQL).
+tiltbench::db::LotMembers union_members(const std::vector<std::pair<std::string, std::string>>& stations, const std::string& lot,
+                                        tiltbench::central::Connection& pg) {
+    namespace db = tiltbench::db;
+    std::map<std::pair<std::string, std::int64_t>, std::int64_t> sweep_lab, run_lab;
+    for (const auto& r : pg.query("lab ids", "SELECT station, id, lab_id FROM sweeps").rows) sweep_lab[{*r[0], std::stoll(*r[1])}] = std::stoll(*r[2]);
+    for (const auto& r : pg.query("lab ids", "SELECT station, id, lab_id FROM runs").rows) run_lab[{*r[0], std::stoll(*r[1])}] = std::stoll(*r[2]);
+    struct Candidate {
+        db::HistoryEntry h;
+        std::int64_t lab_id = 0;
+    };
+    std::map<std::string, std::vector<Candidate>> by_serial;
+    db::OpenOptions ro;
+    ro.read_only = true;
+    for (const auto& [station, path] : stations) {
+        auto s = db::Store::open(path, ro);
+        for (const auto& d : s.devices("", "", 1000))
+            for (auto& h : s.device_history(d.serial, {1000, 0}))
+                if (h.sweep.lot == lot && h.sweep.status == db::SweepStatus::completed)
+                    by_serial[d.serial].push_back({h, sweep_lab.at({station, h.sweep.id})});
+    }
+    db::LotMembers out;
+    out.part_number = "MA-100";
+    for (auto& [serial, cs] : by_serial) {
+        std::sort(cs.begin(), cs.end(), [](const Candidate& x, const Candidate& y) {
+            return x.h.sweep.started_utc != y.h.sweep.started_utc ? x.h.sweep.started_utc > y.h.sweep.started_utc : x.lab_id > y.lab_id;
+        });
+        const auto& m = cs.front();
+        db::LotMember lm;
+        lm.serial = serial;
+        lm.sweep_id = m.lab_id;
+        lm.run_id = run_lab.at({m.h.sweep.station, m.h.sweep.run_id});
+        lm.finished_utc = m.h.sweep.finished_utc;
+        lm.operator_name = m.h.sweep.operator_name;
+        lm.station = m.h.sweep.station;
+        lm.verdict = m.h.verdict;
+        lm.estimates = m.h.estimates;
+        out.members.push_back(std::move(lm));
+        for (std::size_t i = 1; i < cs.size(); ++i)
+            if (!(cs[i].h.sweep.station == m.h.sweep.station && m.h.sweep.partner_sweep_id == cs[i].h.sweep.id))
+                out.earlier[serial].push_back(cs[i].lab_id);
+    }
+    return out;
+}
+
+}  // namespace
+
+// The lab's read API (tiltbenchd --central) over what two stations sent:
+// the lot statistics are those of the union of the stations' SQLite files
+// (each device's latest completed sweep on either station), a device's
+// history has its sweeps from both, the runs list has every run once under
+// its lab id, and `tiltbench --url` reads it as it reads a station. Writes
+// are refused, reads need the token, and the lab database stopped is a 503
+// until it is back.
+TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
+    PgServer server;
+    Station a("bench-a", server.conninfo());
+    Station b("bench-b", server.conninfo());
+    constexpr int kRuns = 6;
+    for (int k = 0; k < kRuns; ++k) {  // in turn: the SHARED devices are retested on one station, then the other
+        a.run(k);
+        b.run(k);
+    }
+    ASSERT_TRUE(a.drained()) << a.replication().dump();
+    ASSERT_TRUE(b.drained()) << b.replication().dump();
+    const auto station_a_lot = a.get("/api/v1/lots/L-LAB");
+    EXPECT_EQ(a.terminate(), 0);
+    EXPECT_EQ(b.terminate(), 0);
+
+    TempDir dir("tiltbench-central");
+    DaemonProcess c(TILTBENCHD, dir.str(), {"--central", "--postgresql", server.conninfo()});
+    const auto health = central_get(c.port, "/api/v1/health", "");
+    EXPECT_EQ(health.status, 200) << health.body;  // liveness needs no token
+    EXPECT_EQ(health.j().value("role", ""), "central");
+    EXPECT_EQ(central_get(c.port, "/api/v1/lots", "").status, 401);
+
+    // Lot statistics: the union's.
+    auto pg = tiltbench::central::Connection::open(server.conninfo(), 10);
+    const auto members = union_members({{"bench-a", a.db_path()}, {"bench-b", b.db_path()}}, "L-LAB", pg);
+    const auto lot = central_get(c.port, "/api/v1/lots/L-LAB", c.token);
+    ASSERT_EQ(lot.status, 200) << lot.body;
+    auto got = lot.j();
+    std::vector<std::string> estimators;
+    for (const auto& [name, e] : got["estimators"].items()) estimators.push_back(name);
+    ASSERT_FALSE(estimators.empty());
+    auto want = tiltbench::daemon::mappers::lot_statistics(tiltbench::db::lot_statistics_of("L-LAB", members, estimators));
+    got.erase("since_utc");
+    got.erase("until_utc");
+    EXPECT_EQ(got.dump(1), want.dump(1));
+    // The same, by hand where it is simple: 6 run prefixes x 2 devices on each station and 3 shared ones, each once.
+    EXPECT_EQ(got.value("devices", 0), 27);
+    EXPECT_EQ(members.members.size(), 27u);
+    EXPECT_EQ(station_a_lot.value("devices", 0), 15);  // one station alone sees its own 12 and the 3 shared
+    double sum = 0;
+    int n = 0;
+    for (const auto& m : members.members)
+        if (const auto* e = m.estimate("sine_fit"); e && e->ok && e->misalignment_deg) {
+            sum += *e->misalignment_deg;
+            ++n;
+        }
+    ASSERT_GT(n, 0);
+    bool found = false;
+    for (const auto& [name, e] : got["estimators"].items()) {
+        if (name != "sine_fit") continue;
+        found = true;
+        EXPECT_NEAR(e["mean_deg"].get<double>(), sum / n, 1e-12);
+    }
+    EXPECT_TRUE(found) << got.dump();
+    ASSERT_EQ(members.earlier.count("SHARED-0"), 1u);
+    EXPECT_EQ(members.earlier.at("SHARED-0").size(), 3u);  // swept 4 times across the two: the latest and 3 retests
+
+    // A shared device's history: its sweeps from both stations, newest first.
+    const auto hist = central_get(c.port, "/api/v1/devices/SHARED-0/history", c.token).j();
+    ASSERT_TRUE(hist.contains("sweeps")) << hist.dump();
+    std::set<std::string> seen_on;
+    std::string last = "~";
+    for (const auto& s : hist["sweeps"]) {
+        seen_on.insert(s.value("station", ""));
+        EXPECT_LE(s.value("started_utc", ""), last);
+        last = s.value("started_utc", "");
+    }
+    EXPECT_EQ(hist["sweeps"].size(), 4u);
+    EXPECT_EQ(seen_on, (std::set<std::string>{"bench-a", "bench-b"}));
+
+    // Every run once, under its lab id; a run's record by it.
+    const auto runs = central_get(c.port, "/api/v1/sweeps?limit=100", c.token).j();
+    ASSERT_EQ(runs["runs"].size(), 2u * kRuns) << runs.dump();
+    std::set<std::int64_t> ids;
+    for (const auto& r : runs["runs"]) ids.insert(r.value("id", std::int64_t{0}));
+    EXPECT_EQ(ids.size(), 2u * kRuns);
+    const auto first = runs["runs"].back();
+    const auto rec = central_get(c.port, "/api/v1/sweeps/" + std::to_string(first.value("id", 0)), c.token).j();
+    EXPECT_EQ(rec.value("station", ""), first.value("station", "")) << rec.dump();
+    EXPECT_EQ(rec.value("state", ""), "completed");
+    EXPECT_EQ(rec["sweeps"].size(), 3u);
+
+    // The CLI against it, unchanged.
+    std::string shown;
+    const std::string cli = std::string(TILTBENCH_CLI) + " lot show L-LAB --url http://127.0.0.1:" + std::to_string(c.port) +
+                            " --token-file " + dir.str() + "/token 2>&1; echo exit=$?";
+    if (FILE* p = popen(cli.c_str(), "r")) {
+        char buf[512];
+        while (std::fgets(buf, sizeof buf, p)) shown += buf;
+        pclose(p);
+    }
+    EXPECT_NE(shown.find("L-LAB"), std::string::npos) << shown;
+    EXPECT_NE(shown.find("exit=0"), std::string::npos) << shown;
+
+    // Writes refused, station-only routes named as such, unknown ones 404.
+    const auto start = central_get(c.port, "/api/v1/sweeps", c.token, "POST");
+    EXPECT_EQ(start.status, 405) << start.body;
+    EXPECT_NE(start.body.find("read-only"), std::string::npos) << start.body;
+    EXPECT_EQ(central_get(c.port, "/api/v1/sweeps/1/abort", c.token, "POST").status, 405);
+    const auto prompt = central_get(c.port, "/api/v1/prompts/current", c.token);
+    EXPECT_EQ(prompt.status, 404);
+    EXPECT_NE(prompt.body.find("station"), std::string::npos) << prompt.body;
+    EXPECT_EQ(central_get(c.port, "/api/v1/nothing", c.token).status, 404);
+    EXPECT_EQ(central_get(c.port, "/api/v1/lots/NO-SUCH-LOT", c.token).status, 404);
+
+    // The lab database away: 503 naming it; back: answers again.
+    server.stop("fast");
+    const auto away = central_get(c.port, "/api/v1/lots", c.token);
+    EXPECT_EQ(away.status, 503) << away.body;
+    EXPECT_NE(away.body.find("lab_database_unavailable"), std::string::npos) << away.body;
+    server.start();
+    Answer back;
+    for (int i = 0; i < 100 && back.status != 200; ++i) {
+        back = central_get(c.port, "/api/v1/lots", c.token);
+        if (back.status != 200) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    EXPECT_EQ(back.status, 200) << back.body;
+    EXPECT_EQ(c.terminate(), 0);
 }
