@@ -29,3 +29,8 @@ pkg_check_modules(BENCH_PQ REQUIRED IMPORTED_TARGET libpq)
 add_executable(bench_replication bench_replication.cpp)
 target_include_directories(bench_replication PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(bench_replication PRIVATE tiltbench_central tiltbench_db PkgConfig::BENCH_PQ Threads::Threads)
+
+# The lab's read API at lab scale (20 stations x 5,000 runs) on a PostgreSQL of its own.
+add_executable(bench_central bench_central.cpp)
+target_include_directories(bench_central PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(bench_central PRIVATE tiltbench_central tiltbench_db PkgConfig::BENCH_PQ)

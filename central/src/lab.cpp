@@ -78,10 +78,18 @@ db::SweepRow sweep_row(const Row& c) {
 
 db::Verdict short_verdict(const Row& c, std::size_t k) { return db::Verdict{c.flag(k), c.real(k + 1), c.text(k + 2), c.opt_real(k + 3)}; }
 
-// Several statements as of one moment (a read-only repeatable-read transaction).
+enum class Plans { custom, generic };
+
+// Several statements as of one moment (a read-only repeatable-read
+// transaction). Plans::generic: each prepared statement is planned once for
+// any parameters, not again on every call; for the reads whose plan does
+// not depend on them (a serial's or a lot's index lookups): planning took
+// 2.6 ms of a 4.5 ms device history at 20 stations x 5,000 runs. The runs
+// list keeps custom plans: whether a filter is given changes its best plan.
 template <class F>
-void snapshot(Connection& pg, const std::string& what, F&& f) {
+void snapshot(Connection& pg, const std::string& what, F&& f, Plans plans = Plans::generic) {
     pg.exec(what, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY");
+    if (plans == Plans::generic) pg.exec(what, "SET LOCAL plan_cache_mode = force_generic_plan");
     try {
         f();
     } catch (...) {
@@ -189,7 +197,7 @@ std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
             if (!c.null(5)) m.verdict = short_verdict(c, 5);
             out[at.at(c.i64(0))].sweeps.push_back(std::move(m));
         }
-    });
+    }, Plans::custom);
     return out;
 }
 
@@ -271,16 +279,11 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
 
 // ---- lots -------------------------------------------------------------------------------------------
 
-// A lot's members lab-wide: for each serial, its latest completed sweep in a
-// lot of this name on any station (started_utc, then arrival: lab_id).
-// $1 lot, $2 from, $3 to ('' : open).
+// A lot's members lab-wide, $1 the lot: each serial's latest completed
+// sweep in a lot of that name on any station (lab_lot_latest, kept by a
+// trigger: central/migrations/002_lab_ids.sql).
 static const char* kMembers =
-    "WITH lot_sweeps AS (SELECT s.station, s.id, s.lab_id, s.device_id, s.started_utc, s.partner_sweep_id, d.serial "
-    "  FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
-    "  JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
-    "  JOIN devices d ON d.station = s.station AND d.id = s.device_id "
-    "  WHERE l.name = $1 AND s.status = 'completed' AND ($2 = '' OR s.started_utc >= $2) AND ($3 = '' OR s.started_utc <= $3)), "
-    "members AS (SELECT DISTINCT ON (serial) * FROM lot_sweeps ORDER BY serial, started_utc DESC, lab_id DESC) ";
+    "WITH members AS (SELECT station, sweep_id AS id FROM lab_lot_latest WHERE lot = $1) ";
 
 struct Lab::Members : db::LotMembers {};
 
@@ -289,46 +292,52 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
     const auto part = pg_.prepared(what, "SELECT part_number FROM lots WHERE name = $1 ORDER BY station LIMIT 1", {lot});
     if (part.rows.empty()) throw db::NotFound("no lot '" + lot + "' in the lab database");
     out.part_number = part.rows.front().front().value_or("");
-    const Params p{lot, range.from_utc, range.to_utc};
-    static const std::string members = std::string(kMembers) +
-        "SELECT m.serial, m.lab_id, r.lab_id, COALESCE(s.finished_utc, ''), r.operator, m.station, "
-        "v.pass, v.limit_deg, v.estimator, v.misalignment_deg FROM members m "
-        "JOIN sweeps s ON s.station = m.station AND s.id = m.id JOIN runs r ON r.station = s.station AND r.id = s.run_id "
-        "LEFT JOIN verdicts v ON v.station = m.station AND v.sweep_id = m.id ORDER BY m.serial";
+    // The lot's completed sweeps (in the range) once, newest first by serial:
+    // each serial's first is its member, the rest its retests (but not the
+    // other half of its reversal pair). Then the members' verdicts and
+    // estimates by lab id. One pass over the lot's sweeps: three (members,
+    // estimates, retests, each with the lot's sweeps in a CTE as the
+    // station's SQLite has them) took 93 ms at 20 stations x 5,000 runs.
+    static const std::string sweeps =
+        "SELECT d.serial, s.lab_id, s.station, s.id, s.partner_sweep_id, r.lab_id, COALESCE(s.finished_utc, ''), r.operator "
+        "FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
+        "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
+        "JOIN devices d ON d.station = s.station AND d.id = s.device_id "
+        "WHERE l.name = $1 AND s.status = 'completed' AND ($2 = '' OR s.started_utc >= $2) AND ($3 = '' OR s.started_utc <= $3) "
+        "ORDER BY d.serial, s.started_utc DESC, s.lab_id DESC";
     std::map<std::int64_t, std::size_t> by_sweep;
-    for (const auto& row : pg_.prepared(what, members, p).rows) {
+    std::vector<std::int64_t> ids;
+    std::optional<std::int64_t> partner;  // the member's, at its station
+    std::string member_station;
+    for (const auto& row : pg_.prepared(what, sweeps, {lot, range.from_utc, range.to_utc}).rows) {
         const Row c{row};
-        db::LotMember m;
-        m.serial = c.text(0);
-        m.sweep_id = c.i64(1);
-        m.run_id = c.i64(2);
-        m.finished_utc = c.text(3);
-        m.operator_name = c.text(4);
-        m.station = c.text(5);
-        if (!c.null(6)) m.verdict = short_verdict(c, 6);
-        by_sweep[m.sweep_id] = out.members.size();
-        out.members.push_back(std::move(m));
+        if (out.members.empty() || out.members.back().serial != c.text(0)) {
+            db::LotMember m;
+            m.serial = c.text(0);
+            m.sweep_id = c.i64(1);
+            m.station = c.text(2);
+            m.run_id = c.i64(5);
+            m.finished_utc = c.text(6);
+            m.operator_name = c.text(7);
+            partner = c.opt_i64(4);
+            member_station = m.station;
+            by_sweep[m.sweep_id] = out.members.size();
+            ids.push_back(m.sweep_id);
+            out.members.push_back(std::move(m));
+        } else if (!(c.text(2) == member_station && partner == c.i64(3))) {
+            out.earlier[c.text(0)].push_back(c.i64(1));
+        }
     }
-    static const std::string estimates = std::string(kMembers) +
-        "SELECT m.lab_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, e.offset_v, e.sensitivity_v_per_g "
-        "FROM members m JOIN estimates e ON e.station = m.station AND e.sweep_id = m.id";
-    for (const auto& row : pg_.prepared(what, estimates, p).rows) {
+    if (ids.empty()) return;
+    for (const auto& row : pg_.prepared(what,
+                                        "SELECT s.lab_id, v.pass, v.limit_deg, v.estimator, v.misalignment_deg FROM sweeps s "
+                                        "JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id WHERE s.lab_id = ANY($1::bigint[])",
+                                        {array_of(ids)})
+                               .rows) {
         const Row c{row};
-        const auto it = by_sweep.find(c.i64(0));
-        if (it == by_sweep.end()) continue;
-        out.members[it->second].estimates.push_back(
-            {c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), std::string(), c.opt_real(5), c.opt_real(6)});
+        out.members[by_sweep.at(c.i64(0))].verdict = short_verdict(c, 1);
     }
-    // Every other completed sweep of a member in the lot (and range): its
-    // retests, but not the other half of its reversal pair.
-    static const std::string earlier = std::string(kMembers) +
-        "SELECT m.serial, o.lab_id FROM members m JOIN lot_sweeps o ON o.serial = m.serial AND o.lab_id <> m.lab_id "
-        "AND NOT (o.station = m.station AND o.id IS NOT DISTINCT FROM m.partner_sweep_id) "
-        "ORDER BY m.serial, o.started_utc DESC, o.lab_id DESC";
-    for (const auto& row : pg_.prepared(what, earlier, p).rows) {
-        const Row c{row};
-        out.earlier[c.text(0)].push_back(c.i64(1));
-    }
+    for (auto& [id, rows] : estimates_of(pg_, ids, false)) out.members[by_sweep.at(id)].estimates = std::move(rows);
 }
 
 db::LotStatistics Lab::lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
@@ -373,7 +382,7 @@ std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
             "AND v.sweep_id = m.id), (SELECT COUNT(*) FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
             "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id WHERE l.name = $1)";
         for (auto& l : out) {
-            const auto rows = pg_.prepared("count the lot '" + l.name + "'", counts, {l.name, "", ""});
+            const auto rows = pg_.prepared("count the lot '" + l.name + "'", counts, {l.name});
             const Row c{rows.rows.at(0)};
             l.devices = c.i32(0);
             l.judged = c.i32(1);
@@ -410,7 +419,7 @@ std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const 
             "LEFT JOIN estimates e ON e.station = m.station AND e.sweep_id = m.id AND e.estimator = v.estimator";
         for (auto& t : out) {
             std::vector<db::LotMember> members;
-            for (const auto& row : pg_.prepared("the trend of lot '" + t.lot + "'", q, {t.lot, "", ""}).rows) {
+            for (const auto& row : pg_.prepared("the trend of lot '" + t.lot + "'", q, {t.lot}).rows) {
                 const Row c{row};
                 db::LotMember m;
                 if (!c.null(0)) {

@@ -355,6 +355,18 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     ASSERT_EQ(members.earlier.count("SHARED-0"), 1u);
     EXPECT_EQ(members.earlier.at("SHARED-0").size(), 3u);  // swept 4 times across the two: the latest and 3 retests
 
+    // The lots list and the part's trend count the same members (lab_lot_latest, kept by a trigger).
+    const auto lots = central_get(c.port, "/api/v1/lots", c.token).j();
+    ASSERT_EQ(lots["lots"].size(), 1u) << lots.dump();
+    EXPECT_EQ(lots["lots"][0].value("devices", 0), 27);
+    EXPECT_EQ(lots["lots"][0].value("sweeps", 0), 2 * kRuns * 3);
+    EXPECT_EQ(lots["lots"][0].value("judged", -1), got["spec"].value("judged", -2));
+    EXPECT_EQ(lots["lots"][0].value("passed", -1), got["spec"].value("passed", -2));
+    const auto trend = central_get(c.port, "/api/v1/parts/MA-100/lots", c.token).j();
+    ASSERT_EQ(trend["lots"].size(), 1u) << trend.dump();
+    EXPECT_EQ(trend["lots"][0].value("devices", 0), 27);
+    EXPECT_EQ(trend["lots"][0]["cpk"], got["spec"]["cpk"]);
+
     // A shared device's history: its sweeps from both stations, newest first.
     const auto hist = central_get(c.port, "/api/v1/devices/SHARED-0/history", c.token).j();
     ASSERT_TRUE(hist.contains("sweeps")) << hist.dump();
