@@ -14,7 +14,7 @@ install(TARGETS tiltbenchd tiltbench tiltbench-sim RUNTIME DESTINATION ${CMAKE_I
 
 # systemd, udev and modprobe files go under /usr/lib, where Debian's packages put them.
 set(tiltbench_libdir "lib")
-install(FILES systemd/tiltbenchd.service systemd/tiltbench-backup.service systemd/tiltbench-backup.timer
+install(FILES systemd/tiltbenchd.service systemd/tiltbench-central.service systemd/tiltbench-backup.service systemd/tiltbench-backup.timer
         DESTINATION ${tiltbench_libdir}/systemd/system)
 install(FILES systemd/tiltbench.sysusers DESTINATION ${tiltbench_libdir}/sysusers.d RENAME tiltbench.conf)
 install(FILES systemd/tiltbench.tmpfiles DESTINATION ${tiltbench_libdir}/tmpfiles.d RENAME tiltbench.conf)

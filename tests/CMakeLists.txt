@@ -86,6 +86,12 @@ add_test(NAME systemd.backup_units_verify
 add_test(NAME systemd.unit_verifies
   COMMAND bash -c "sed 's|/usr/bin/tiltbenchd|$<TARGET_FILE:tiltbenchd>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbenchd.service' > '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service' && systemd-analyze verify --man=no '${CMAKE_CURRENT_BINARY_DIR}/tiltbenchd.service'")
 
+# The lab database's read API unit: it verifies and is as hardened as the station's.
+add_test(NAME systemd.central_unit_verifies
+  COMMAND bash -c "sed 's|/usr/bin/tiltbenchd|$<TARGET_FILE:tiltbenchd>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbench-central.service' > '${CMAKE_CURRENT_BINARY_DIR}/tiltbench-central.service' && systemd-analyze verify --man=no '${CMAKE_CURRENT_BINARY_DIR}/tiltbench-central.service'")
+add_test(NAME systemd.central_unit_exposure_at_most_2
+  COMMAND systemd-analyze security --offline=yes --threshold=20 ${PROJECT_SOURCE_DIR}/systemd/tiltbench-central.service)
+
 # The unit's hardening: systemd's own exposure score at most 2.0 ("OK"); it
 # was 8.3 before issue 16. Each line is checked not to break serial, the
 # database or the API by tools/systemd-check under a booted systemd (.ci/package).

@@ -42,7 +42,8 @@ public:
             if (!c_ || !c_->ok()) {
                 c_.reset();
                 c_.emplace(central::Connection::open(p_.s_.conninfo, p_.s_.timeout_s));
-                central::migrate(*c_);  // a lab database no station has sent to yet is made, not refused
+                // A lab database no station has sent to yet is made, not refused; one newer than this software is.
+                if (central::schema_version(*c_) != central::kLatestCentralSchema) central::migrate(*c_);
             }
             return *c_;
         }

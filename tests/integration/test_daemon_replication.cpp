@@ -10,6 +10,7 @@
 #include <httplib.h>
 
 #include <atomic>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <map>
@@ -403,6 +404,8 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     }
     EXPECT_NE(shown.find("L-LAB"), std::string::npos) << shown;
     EXPECT_NE(shown.find("exit=0"), std::string::npos) << shown;
+    std::filesystem::create_directories("screenshots");  // in the build folder: what a person reads, looked at
+    std::ofstream("screenshots/central-lot-show.txt") << "$ tiltbench lot show L-LAB --url <central>\n" << shown;
 
     // Writes refused, station-only routes named as such, unknown ones 404.
     const auto start = central_get(c.port, "/api/v1/sweeps", c.token, "POST");
