@@ -16,6 +16,7 @@ add_library(tiltbench_daemon STATIC
   analysis/analysis.cpp
   api/api.cpp
   api/central_api.cpp
+  api/figures.cpp
   api/requests.cpp
   api/mappers.cpp
   api/certificate.cpp

@@ -23,6 +23,7 @@
 #include <sstream>
 
 #include "http.hpp"
+#include "figures.hpp"
 #include "mappers.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 #include "server.hpp"
@@ -897,26 +898,11 @@ struct Api::Impl final : drv::PromptListener {
         return res;
     }
 
-    static http::Response svg_reply(const plot::Figure& figure) {
-        http::Response res;
-        res.content_type = "image/svg+xml";
-        res.body = plot::render_svg(figure);
-        return res;
-    }
-
-    // The estimator a records figure draws: ?estimator (checked as the lot
-    // statistics check it), else `fallback`.
-    static std::optional<http::Response> figure_estimator(const http::Request& rq, std::string& estimator, std::string fallback) {
-        const auto q = requests::lot_query(rq.param);
-        if (!q.value) return error(400, q.code, q.error);
-        estimator = rq.param("estimator") ? q.value->estimators.front() : std::move(fallback);
-        return std::nullopt;
-    }
 
     http::Response lot_histogram(const http::Request& rq) {
         const std::string& name = rq.captures.at(0);
         std::string estimator;
-        if (auto bad = figure_estimator(rq, estimator, "")) return *bad;
+        if (auto bad = figures::estimator_of(rq, estimator, "")) return *bad;
         db::LotStatistics stats;
         std::vector<db::LotDeviceRow> rows;
         {
@@ -928,21 +914,7 @@ struct Api::Impl final : drv::PromptListener {
                 rows = store->lot_devices(name, estimator);
             });
         }
-        const db::EstimatorStatistics* es = nullptr;
-        for (const auto& e : stats.estimators)
-            if (e.estimator == estimator) es = &e;
-        const bool judging = estimator == stats.judging_estimator;
-        std::vector<plot::LotValue> values;
-        for (const auto& r : rows) {
-            if (!r.misalignment_deg) continue;
-            plot::LotValue v{r.serial, *r.misalignment_deg, false, false};
-            if (es)
-                for (const auto& o : es->outliers) v.outlier = v.outlier || o.serial == r.serial;
-            if (judging)
-                for (const auto& f : stats.failures) v.fails = v.fails || f.serial == r.serial;
-            values.push_back(std::move(v));
-        }
-        return svg_reply(plot::lot_histogram(name, estimator, values, judging ? stats.limit_deg : std::nullopt));
+        return figures::lot_histogram(name, estimator, stats, rows);
     }
 
     http::Response device_history_plot(const http::Request& rq) {
@@ -952,28 +924,7 @@ struct Api::Impl final : drv::PromptListener {
             auto store = readers.lease();
             rows = store->device_history(serial, {requests::kMaxPageOffset, 0});
         }
-        if (rows.empty()) return error(404, "not_found", "no device '" + serial + "' has been swept");
-        // The judging estimator of its latest judged sweep, sine_fit if none.
-        std::string fallback = est::kSineFit;
-        std::optional<double> limit;
-        for (const auto& h : rows)  // newest first
-            if (h.verdict) {
-                fallback = h.verdict->estimator;
-                limit = h.verdict->limit_deg;
-                break;
-            }
-        std::string estimator;
-        if (auto bad = figure_estimator(rq, estimator, fallback)) return *bad;
-        std::vector<plot::HistoryValue> values;
-        for (auto it = rows.rbegin(); it != rows.rend(); ++it)
-            for (const auto& e : it->estimates)
-                if (e.estimator == estimator && e.ok && e.misalignment_deg && e.uncertainty_deg) {
-                    std::optional<bool> pass;
-                    if (it->verdict && it->verdict->estimator == estimator) pass = it->verdict->pass;
-                    values.push_back({it->sweep.started_utc, it->sweep.lot, it->sweep.run_id, it->sweep.orientation_deg,
-                                      *e.misalignment_deg, *e.uncertainty_deg, pass});
-                }
-        return svg_reply(plot::device_history_figure(serial, estimator, values, estimator == fallback ? limit : std::nullopt));
+        return figures::device_history(rq, serial, rows);
     }
 
     http::Response part_trend_plot(const http::Request& rq) {
@@ -985,15 +936,8 @@ struct Api::Impl final : drv::PromptListener {
             auto store = readers.lease();
             trend = store->part_trend(part, f.value->range);
         }
-        std::vector<plot::TrendValue> values;
-        std::string estimator = est::kSineFit;
-        for (const auto& t : trend) {
-            values.push_back({t.lot, t.first_utc, t.mean_deg, t.stddev_deg, t.yield, t.devices});
-            if (!t.estimator.empty()) estimator = t.estimator;
-        }
         const auto* limit = station.limit(part);
-        return svg_reply(plot::part_trend_figure(part, estimator, values,
-                                                 limit ? std::optional<double>(limit->max_abs_misalignment_deg) : std::nullopt));
+        return figures::part_trend(part, trend, limit ? std::optional<double>(limit->max_abs_misalignment_deg) : std::nullopt);
     }
 
     // ---- the web page: one document for every page path, its assets ----------

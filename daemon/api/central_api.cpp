@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 
+#include "figures.hpp"
 #include "http.hpp"
 #include "mappers.hpp"
 #include "server.hpp"
@@ -17,6 +18,7 @@
 #include "tiltbench/central/lab.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/requests.hpp"
+#include "tiltbench/estimators/result.hpp"
 
 namespace tiltbench::daemon {
 
@@ -267,6 +269,30 @@ struct CentralApi::Impl {
         return json_reply(200, {{"part_number", part}, {"limit_deg", limit ? json(*limit) : json(nullptr)}, {"lots", list}});
     }
 
+    // The records' figures, drawn as a station draws them (figures.hpp).
+    http::Response lot_histogram(central::Lab& lab, const http::Request& rq) {
+        const std::string& name = rq.captures.at(0);
+        std::string estimator;
+        if (auto bad = figures::estimator_of(rq, estimator, "")) return *bad;
+        const auto stats = lab.lot_statistics(name, {std::begin(est::kResultNames), std::end(est::kResultNames)});
+        if (estimator.empty()) estimator = stats.judging_estimator.empty() ? est::kSineFit : stats.judging_estimator;
+        return figures::lot_histogram(name, estimator, stats, lab.lot_devices(name, estimator));
+    }
+    http::Response device_history_plot(central::Lab& lab, const http::Request& rq) {
+        const std::string& serial = rq.captures.at(0);
+        return figures::device_history(rq, serial, lab.device_history(serial, {requests::kMaxPageOffset, 0}));
+    }
+    http::Response part_trend_plot(central::Lab& lab, const http::Request& rq) {
+        const auto f = requests::lot_filter(rq.param);
+        if (!f.value) return error(400, f.code, f.error);
+        const std::string& part = rq.captures.at(0);
+        const auto trend = lab.part_trend(part, f.value->range);
+        std::optional<double> limit;
+        for (const auto& t : trend)
+            if (t.limit_deg) limit = t.limit_deg;
+        return figures::part_trend(part, trend, limit);
+    }
+
     http::Response openapi();
 };
 
@@ -284,6 +310,9 @@ const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
     {"GET", "/api/v1/lots/{lot}/devices.csv", &Impl::lot_devices_csv, "The lot's export, one row per device"},
     {"GET", "/api/v1/lots/{lot}/devices.json", &Impl::lot_devices_json, "The same as JSON"},
     {"GET", "/api/v1/parts/{part}/lots", &Impl::part_lots, "A part's trend: each lot's mean, sd, yield and Cpk in time order"},
+    {"GET", "/api/v1/devices/{serial}/plots/history.svg", &Impl::device_history_plot, "The device's E with u(E) over time (SVG)"},
+    {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", &Impl::lot_histogram, "The lot's E histogram, outliers and failures marked (SVG)"},
+    {"GET", "/api/v1/parts/{part}/plots/trend.svg", &Impl::part_trend_plot, "The part's control chart (SVG)"},
     {"GET", "/api/v1/openapi.json", nullptr, "This document"},
 };
 

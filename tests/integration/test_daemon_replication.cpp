@@ -368,6 +368,20 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     EXPECT_EQ(trend["lots"][0].value("devices", 0), 27);
     EXPECT_EQ(trend["lots"][0]["cpk"], got["spec"]["cpk"]);
 
+    // The figures, drawn from the lab's rows as a station draws its own.
+    for (const auto& [path, name] : std::vector<std::pair<std::string, std::string>>{
+             {"/api/v1/lots/L-LAB/plots/histogram.svg", "lot"},
+             {"/api/v1/devices/SHARED-0/plots/history.svg", "device"},
+             {"/api/v1/parts/MA-100/plots/trend.svg", "part"}}) {
+        const auto svg = central_get(c.port, path, c.token);
+        EXPECT_EQ(svg.status, 200) << path << ": " << svg.body;
+        EXPECT_EQ(svg.body.rfind("<svg", 0), 0u) << path << ": " << svg.body.substr(0, 200);
+        std::ofstream("screenshots/central-" + name + ".svg") << svg.body;
+    }
+    // The histogram draws every member of the union: its subtitle counts them.
+    const auto histogram = central_get(c.port, "/api/v1/lots/L-LAB/plots/histogram.svg", c.token).body;
+    EXPECT_NE(histogram.find(">27 devices (latest completed sweep each)"), std::string::npos) << histogram.substr(0, 600);
+
     // A shared device's history: its sweeps from both stations, newest first.
     const auto hist = central_get(c.port, "/api/v1/devices/SHARED-0/history", c.token).j();
     ASSERT_TRUE(hist.contains("sweeps")) << hist.dump();
