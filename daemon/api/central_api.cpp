@@ -19,6 +19,7 @@
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/estimators/result.hpp"
+#include "tiltbench/web/assets.hpp"
 
 namespace tiltbench::daemon {
 
@@ -98,11 +99,13 @@ struct CentralApi::Impl {
     Pool pool;
 
     using Handler = http::Response (Impl::*)(central::Lab&, const http::Request&);
+    using Plain = http::Response (Impl::*)(const http::Request&);  // answered without the database, open
     struct Route {
         const char* method;
         const char* path;
-        Handler handle;  // nullptr: answered without the database
+        Handler handle;  // nullptr: `plain` answers
         const char* summary;
+        Plain plain = nullptr;
     };
     static const Route kRoutes[];
 
@@ -130,7 +133,7 @@ struct CentralApi::Impl {
     http::Admission admit(http::Request& rq);
 
     http::Response dispatch(const Route& r, const http::Request& rq) {
-        if (!r.handle) return (r.path == std::string("/api/v1/openapi.json")) ? openapi() : health();
+        if (!r.handle) return (this->*r.plain)(rq);
         auto lease = pool.lease();
         try {
             central::Lab lab(lease.get());
@@ -147,7 +150,7 @@ struct CentralApi::Impl {
 
     // ---- the handlers, one a route ----------------------------------------------------
 
-    http::Response health() {
+    http::Response health(const http::Request&) {
         return json_reply(200, {{"status", "ok"}, {"version", settings.version}, {"role", "central"}, {"state", "central"}});
     }
 
@@ -156,7 +159,7 @@ struct CentralApi::Impl {
         for (const auto& s : lab.stations())
             stations.push_back({{"station", s.station}, {"first_seen_utc", s.first_seen_utc}, {"runs", s.runs},
                                 {"last_run_utc", s.last_run_utc.empty() ? json(nullptr) : json(s.last_run_utc)}});
-        return json_reply(200, {{"role", "central"}, {"name", "lab database"}, {"version", settings.version},
+        return json_reply(200, {{"role", "central"}, {"name", "lab database"}, {"state", "central"}, {"version", settings.version},
                                 {"database", lab.server()}, {"schema_version", central::kLatestCentralSchema},
                                 {"stations", stations}});
     }
@@ -293,12 +296,38 @@ struct CentralApi::Impl {
         return figures::part_trend(part, trend, limit);
     }
 
-    http::Response openapi();
+    http::Response openapi(const http::Request&);
+
+    // The station's web page, the same document: its script asks
+    // /api/v1/station, sees role "central" and shows the lab's pages.
+    static void page_headers(http::Response& res) {
+        res.headers.emplace_back("Content-Security-Policy", std::string(web::kContentSecurityPolicy));
+        res.headers.emplace_back("X-Content-Type-Options", "nosniff");
+        res.headers.emplace_back("Referrer-Policy", "no-referrer");
+        res.headers.emplace_back("Cache-Control", "no-cache");
+    }
+    http::Response web_page(const http::Request&) {
+        const auto& doc = web::page();
+        http::Response res;
+        res.content_type = std::string(doc.content_type);
+        res.body = std::string(doc.body);
+        page_headers(res);
+        return res;
+    }
+    http::Response web_asset(const http::Request& rq) {
+        const auto* a = rq.captures.at(0) == "index.html" ? nullptr : web::find_asset(rq.captures.at(0));
+        if (!a) return error(404, "not_found", "no asset '" + rq.captures.at(0) + "'");
+        http::Response res;
+        res.content_type = std::string(a->content_type);
+        res.body = std::string(a->body);
+        page_headers(res);
+        return res;
+    }
 };
 
 // The lab's API: every route, once. Dispatch and /openapi.json both read this list.
 const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
-    {"GET", "/api/v1/health", nullptr, "Liveness and version (role: central)"},
+    {"GET", "/api/v1/health", nullptr, "Liveness and version (role: central)", &Impl::health},
     {"GET", "/api/v1/station", &Impl::station_info, "The lab database and the stations that send to it"},
     {"GET", "/api/v1/sweeps", &Impl::runs, "Runs across the stations, newest first (lab ids); filters as a station's"},
     {"GET", "/api/v1/sweeps/{id}", &Impl::run, "A run by its lab id: its record, sweeps, estimates and verdicts"},
@@ -313,7 +342,13 @@ const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
     {"GET", "/api/v1/devices/{serial}/plots/history.svg", &Impl::device_history_plot, "The device's E with u(E) over time (SVG)"},
     {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", &Impl::lot_histogram, "The lot's E histogram, outliers and failures marked (SVG)"},
     {"GET", "/api/v1/parts/{part}/plots/trend.svg", &Impl::part_trend_plot, "The part's control chart (SVG)"},
-    {"GET", "/api/v1/openapi.json", nullptr, "This document"},
+    {"GET", "/api/v1/openapi.json", nullptr, "This document", &Impl::openapi},
+    {"GET", "/", nullptr, "The lab's web page: recent runs and lots across the stations", &Impl::web_page},
+    {"GET", "/runs/{id}", nullptr, "The web page of a run (by lab id)", &Impl::web_page},
+    {"GET", "/devices/{serial}", nullptr, "The web page of a device", &Impl::web_page},
+    {"GET", "/lots/{lot}", nullptr, "The web page of a lot", &Impl::web_page},
+    {"GET", "/parts/{part}", nullptr, "The web page of a part", &Impl::web_page},
+    {"GET", "/assets/{name}", nullptr, "The web page's script and style", &Impl::web_asset},
 };
 
 http::Admission CentralApi::Impl::admit(http::Request& rq) {
@@ -342,7 +377,7 @@ http::Admission CentralApi::Impl::admit(http::Request& rq) {
     return {error(404, "not_found", "no such route: " + rq.path), {}, false};
 }
 
-http::Response CentralApi::Impl::openapi() {
+http::Response CentralApi::Impl::openapi(const http::Request&) {
     json paths = json::object();
     for (const auto& r : kRoutes) paths[r.path]["get"] = {{"summary", r.summary},
                                                           {"responses", {{"200", {{"description", "OK"}}},

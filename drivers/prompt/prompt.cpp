@@ -140,7 +140,9 @@ FixtureStatus PromptFixture::status(const Io&) {
 
 bool PromptFixture::confirm(std::uint64_t id) {
     std::lock_guard<std::mutex> lock(mu_);
-    if (!prompt_ || prompt_->id != id) return false;
+    // Answered already (the engine has not taken the point yet): a second
+    // "done" is refused, not taken for a second point.
+    if (!prompt_ || prompt_->id != id || answer_ != Answer::none) return false;
     answer_ = Answer::confirmed;
     return true;
 }

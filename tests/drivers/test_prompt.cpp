@@ -100,6 +100,18 @@ TEST(PromptFixture, OutOfToleranceNeverSettlesButConfirmationCompletes) {
     m.fixture->wait_in_position(m.io());
     EXPECT_EQ(m.op.closed.back().second, "confirmed");
     EXPECT_FALSE(m.fixture->confirm(12345));  // no such prompt
+    // Pressed twice before the point is taken: the second is refused (the
+    // CLI's `prompt done 1` a second time said "point taken" again).
+    bool first = false, second = true;
+    m.op.also = [&](const Prompt& p) {
+        first = m.fixture->confirm(p.id);
+        second = m.fixture->confirm(p.id);
+    };
+    m.fixture->move_to(30.0, m.io());
+    m.fixture->wait_in_position(m.io());
+    EXPECT_TRUE(first);
+    EXPECT_FALSE(second);
+    EXPECT_EQ(m.op.closed.back().second, "confirmed");
 }
 
 TEST(PromptFixture, ConfirmationFromAnotherThreadWithoutInclinometer) {

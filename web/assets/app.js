@@ -237,8 +237,14 @@ function showState(state) {
 
 // ---- routing -----------------------------------------------------------------
 
+// The lab's central service (tiltbenchd --central) serves this page too:
+// /api/v1/station says role "central"; then the home page is the lab's, the
+// records have a station column, and what needs a bench or the points
+// (live events, prompts, sweep figures, certificates) is not offered.
+let lab = false;
+
 const routes = [
-  [/^\/$/, stationPage],
+  [/^\/$/, (m, main) => (lab ? labPage(m, main) : stationPage(m, main))],
   [/^\/runs\/(\d+)$/, (m, main) => runPage(Number(m[1]), main)],
   [/^\/devices\/([^/]+)$/, (m, main) => devicePage(decodeURIComponent(m[1]), main)],
   [/^\/lots\/([^/]+)$/, (m, main) => lotPage(decodeURIComponent(m[1]), main)],
@@ -544,8 +550,8 @@ function driversCard(station) {
 }
 
 function recentRuns(runs) {
-  return section('Recent runs', runs.length ? table(['run', 'started', 'lot', 'part', 'state', 'devices'], runs.map((r) => ({
-    cells: [link(`/runs/${r.id}`, String(r.id)), fmt.time(r.started_utc), r.lot ? link(`/lots/${enc(r.lot)}`, r.lot) : '—',
+  return section('Recent runs', runs.length ? table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'part', 'state', 'devices'], runs.map((r) => ({
+    cells: [link(`/runs/${r.id}`, String(r.id)), ...(lab ? [r.station] : []), fmt.time(r.started_utc), r.lot ? link(`/lots/${enc(r.lot)}`, r.lot) : '—',
       r.part_number ? link(`/parts/${enc(r.part_number)}`, r.part_number) : '—', r.state,
       h('span', {}, r.sweeps.map((s, i) => [i ? ', ' : '', link(`/devices/${enc(s.device)}`, s.device), s.verdict ? (s.verdict.pass ? ' ✓' : ' ✗') : '']))],
   }))) : h('p', { class: 'muted' }, 'No run yet.'));
@@ -582,7 +588,7 @@ async function runPage(id, main) {
   if (run.calibration_override) rec.push(['calibration override', run.calibration_override]);
   put(main, 
     h('h1', {}, `Run ${id}`),
-    h('div', { class: 'buttons' }, download(`/api/v1/sweeps/${id}/points.csv`, `run-${id}-points.csv`, 'Points (CSV)'),
+    h('div', { class: 'buttons' }, lab ? null : download(`/api/v1/sweeps/${id}/points.csv`, `run-${id}-points.csv`, 'Points (CSV)'),
       download(`/api/v1/sweeps/${id}`, `run-${id}.json`, 'Run (JSON)'), download(`/api/v1/sweeps/${id}/config`, `run-${id}-config.json`, 'Config (JSON)')),
     section('Record', h('dl', { class: 'record' }, rec.map(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]))),
     ...run.sweeps.map((s) => deviceOfRun(id, s)),
@@ -602,14 +608,15 @@ function deviceOfRun(runId, s) {
       show();
     },
   }, k)));
-  if (s.points > 0) show();
+  const figures = s.points > 0 && !lab;
+  if (figures) show();
   return section(`${s.device} (slot ${s.channel}, ${s.orientation_deg}°)`,
     h('p', {}, link(`/devices/${enc(s.device)}`, 'device history'), ` · ${s.status} · ${s.points} of ${s.points_planned ?? '?'} points`, s.reason ? ` · ${s.reason}` : '',
       s.partner_sweep_id ? ` · reversal partner sweep ${s.partner_sweep_id}` : ''),
     v ? h('p', { class: `verdict-line ${v.pass ? 'pass' : 'fail'}` }, `${v.pass ? 'PASS' : 'FAIL'}: |E| = ${fmt.num(v.misalignment_deg === null ? null : Math.abs(v.misalignment_deg))}° against ${v.limit_deg}° by ${v.estimator} (${v.rule}${v.expanded_uncertainty_deg ? `, U = ${fmt.num(v.expanded_uncertainty_deg)}°` : ''})${v.reason ? ' · ' + v.reason : ''}`) : null,
     s.estimates.length ? estimatesTable(s.estimates) : h('p', { class: 'muted' }, 'No estimates yet.'),
-    s.points > 0 ? [tabs, holder] : null,
-    h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(s.device)}/certificate?sweep=${s.id}`, `certificate-${s.device}-sweep-${s.id}.html`, 'Certificate (HTML)')));
+    figures ? [tabs, holder] : null,
+    lab ? null : h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(s.device)}/certificate?sweep=${s.id}`, `certificate-${s.device}-sweep-${s.id}.html`, 'Certificate (HTML)')));
 }
 
 // ---- a device ----------------------------------------------------------------
@@ -622,7 +629,7 @@ async function devicePage(serial, main) {
     const e = s.estimates.find((x) => x.estimator === judge) || {};
     return {
       class: s.verdict ? (s.verdict.pass ? 'pass' : 'fail') : null,
-      cells: [link(`/runs/${s.run_id}`, String(s.run_id)), fmt.time(s.started_utc), s.lot ? link(`/lots/${enc(s.lot)}`, s.lot) : '—', `${s.orientation_deg}°`, s.status,
+      cells: [link(`/runs/${s.run_id}`, String(s.run_id)), ...(lab ? [s.station] : []), fmt.time(s.started_utc), s.lot ? link(`/lots/${enc(s.lot)}`, s.lot) : '—', `${s.orientation_deg}°`, s.status,
         judge, fmt.deg(e.misalignment_deg), fmt.num(e.uncertainty_deg), fmt.num(e.offset_v), fmt.num(e.sensitivity_v_per_g), s.verdict ? (s.verdict.pass ? 'PASS' : 'FAIL') : '—', s.operator || '—'],
     };
   });
@@ -630,10 +637,10 @@ async function devicePage(serial, main) {
     h('h1', {}, `Device ${serial}`),
     h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(serial)}/history.csv`, `${serial}-history.csv`, 'History (CSV)'),
       download(`/api/v1/devices/${enc(serial)}/history`, `${serial}-history.json`, 'History (JSON)'),
-      download(`/api/v1/devices/${enc(serial)}/certificate`, `certificate-${serial}.html`, 'Certificate (HTML)')),
+      lab ? null : download(`/api/v1/devices/${enc(serial)}/certificate`, `certificate-${serial}.html`, 'Certificate (HTML)')),
     section('E over time', figure(`/api/v1/devices/${enc(serial)}/plots/history.svg`, `history of ${serial}`)),
     vector && vector.vector ? section('Misalignment vector', h('p', {}, `E_x ${fmt.deg(vector.x && vector.x.misalignment_deg)}, E_y ${fmt.deg(vector.y && vector.y.misalignment_deg)}, |E| ${fmt.num(vector.vector.magnitude_deg)}° at ${fmt.num(vector.vector.direction_deg, 1)}°`)) : null,
-    section('Sweeps', table(['run', 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'verdict', 'operator'], rows)),
+    section('Sweeps', table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'verdict', 'operator'], rows)),
   );
 }
 
@@ -692,6 +699,20 @@ async function partPage(part, main) {
   );
 }
 
+// ---- the lab's home page (tiltbenchd --central) -------------------------------------
+
+async function labPage(_m, main) {
+  document.title = 'tiltbench lab';
+  const [info, runs, lots] = await Promise.all([get('/api/v1/station'), get('/api/v1/sweeps?limit=12'), get('/api/v1/lots?limit=12')]);
+  put(main,
+    h('h1', {}, 'Lab database'),
+    h('p', {}, `Every station's records, read from ${info.database}. Runs are numbered by the lab.`),
+    section('Stations', info.stations.length ? table(['station', { label: 'runs', num: true }, 'last run', 'sending since'],
+      info.stations.map((st) => ({ cells: [st.station, String(st.runs), fmt.time(st.last_run_utc), fmt.time(st.first_seen_utc)] })))
+      : h('p', { class: 'muted' }, 'No station has sent anything yet.')),
+    h('div', { class: 'grid' }, recentRuns(runs.runs), lotsCard(lots.lots)));
+}
+
 // ---- start -------------------------------------------------------------------
 
 function start() {
@@ -709,10 +730,17 @@ function start() {
     if (v) go(`/${document.getElementById('find-kind').value}/${enc(v)}`);
   });
   window.addEventListener('popstate', render);
-  events.on((type, data) => { if (type === 'progress') showState(data.state); });
-  events.start();
-  get('/api/v1/station').then((s) => { document.getElementById('station-name').textContent = s.name; showState(s.state); }).catch(() => {});
-  render();
+  get('/api/v1/station').then((s) => {
+    lab = s.role === 'central';
+    document.getElementById('station-name').textContent = s.name;
+    showState(s.state);
+  }).catch(() => {}).finally(() => {
+    if (!lab) {
+      events.on((type, data) => { if (type === 'progress') showState(data.state); });
+      events.start();
+    }
+    render();
+  });
 }
 
 start();

@@ -71,7 +71,8 @@ public:
     void stop(const Io& io) override;
     FixtureStatus status(const Io& io) override;
 
-    // From the operator (any thread). False when `id` is not the open prompt.
+    // From the operator (any thread). False when `id` is not the open prompt;
+    // confirm also when it is answered already (a second "done" is no second point).
     bool confirm(std::uint64_t id);
     bool abort(std::uint64_t id);
     std::optional<Prompt> current() const;
