@@ -421,6 +421,18 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     std::filesystem::create_directories("screenshots");  // in the build folder: what a person reads, looked at
     std::ofstream("screenshots/central-lot-show.txt") << "$ tiltbench lot show L-LAB --url <central>\n" << shown;
 
+    // The web page: the station's document and script, open (the script asks for the token);
+    // /api/v1/station tells it this is the lab's, with the stations that sent.
+    const auto page = central_get(c.port, "/lots/L-LAB", "");
+    EXPECT_EQ(page.status, 200);
+    EXPECT_NE(page.body.find("/assets/app.js"), std::string::npos) << page.body.substr(0, 400);
+    EXPECT_EQ(central_get(c.port, "/assets/app.js", "").status, 200);
+    const auto info = central_get(c.port, "/api/v1/station", c.token).j();
+    EXPECT_EQ(info.value("role", ""), "central") << info.dump();
+    ASSERT_EQ(info["stations"].size(), 2u) << info.dump();
+    EXPECT_EQ(info["stations"][0].value("station", ""), "bench-a");
+    EXPECT_EQ(info["stations"][0].value("runs", 0), kRuns);
+
     // Writes refused, station-only routes named as such, unknown ones 404.
     const auto start = central_get(c.port, "/api/v1/sweeps", c.token, "POST");
     EXPECT_EQ(start.status, 405) << start.body;

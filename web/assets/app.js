@@ -674,9 +674,9 @@ async function lotPage(lot, main) {
       section(`Histogram of E (${judging})`, figure(`/api/v1/lots/${enc(lot)}/plots/histogram.svg`, `histogram of lot ${lot}`))),
     section('Estimators', table(['estimator', 'devices', { label: 'mean', num: true }, { label: 'sd', num: true }, { label: 'median', num: true }, { label: 'MAD', num: true }, { label: 'min', num: true }, { label: 'max', num: true }, 'outliers'],
       paperOrder(Object.entries(stats.estimators)).map(([name, e]) => ({ cells: [name, String(e.devices), fmt.deg(e.mean_deg), fmt.num(e.stddev_deg), fmt.deg(e.median_deg), fmt.num(e.mad_deg), fmt.deg(e.min_deg), fmt.deg(e.max_deg), e.outliers.map((o) => `${o.serial} (z ${o.z.toFixed(1)})`).join(', ') || '—'] })))),
-    section('Devices', table(['device', 'run', 'finished', { label: 'E', num: true }, { label: 'u(E) °', num: true }, 'verdict', 'operator', 'notes'], devices.devices.map((d) => ({
+    section('Devices', table(['device', 'run', ...(lab ? ['station'] : []), 'finished', { label: 'E', num: true }, { label: 'u(E) °', num: true }, 'verdict', 'operator', 'notes'], devices.devices.map((d) => ({
       class: d.verdict ? (d.verdict.pass ? 'pass' : 'fail') : null,
-      cells: [link(`/devices/${enc(d.serial)}`, d.serial), link(`/runs/${d.run_id}`, String(d.run_id)), fmt.time(d.finished_utc), fmt.deg(d.misalignment_deg), fmt.num(d.uncertainty_deg),
+      cells: [link(`/devices/${enc(d.serial)}`, d.serial), link(`/runs/${d.run_id}`, String(d.run_id)), ...(lab ? [d.station] : []), fmt.time(d.finished_utc), fmt.deg(d.misalignment_deg), fmt.num(d.uncertainty_deg),
         d.verdict ? (d.verdict.pass ? 'PASS' : 'FAIL') : '—', d.operator || '—', [outliers.has(d.serial) ? 'outlier' : '', failures.has(d.serial) ? 'out of spec' : ''].filter(Boolean).join(', ')],
     })))),
     stats.retests.length ? section('Retests', table(['device', 'sweep used', 'earlier sweeps'], stats.retests.map((r) => ({ cells: [r.serial, String(r.used_sweep_id), r.earlier_sweep_ids.join(', ')] })))) : null,
@@ -710,7 +710,7 @@ async function labPage(_m, main) {
     section('Stations', info.stations.length ? table(['station', { label: 'runs', num: true }, 'last run', 'sending since'],
       info.stations.map((st) => ({ cells: [st.station, String(st.runs), fmt.time(st.last_run_utc), fmt.time(st.first_seen_utc)] })))
       : h('p', { class: 'muted' }, 'No station has sent anything yet.')),
-    h('div', { class: 'grid' }, recentRuns(runs.runs), lotsCard(lots.lots)));
+    lotsCard(lots.lots), recentRuns(runs.runs));
 }
 
 // ---- start -------------------------------------------------------------------
