@@ -69,6 +69,11 @@ public:
         }
         return json::parse(r->body).value("id", std::int64_t{0});
     }
+    // A POST whose refusal is an answer, not a failure: its status (0: no answer).
+    int post_status(const std::string& path) {
+        auto r = http_->Post(path.c_str(), {{"Authorization", "Bearer " + d_->token}}, "{}", "application/json");
+        return r ? r->status : 0;
+    }
     std::string state(std::int64_t run) { return get("/api/v1/sweeps/" + std::to_string(run)).value("state", ""); }
     bool wait_for(std::int64_t run, const std::string& want, double timeout_s = 60) {
         const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
@@ -138,23 +143,38 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
         }
     });
     std::thread tb([&] {
+        bool killed = false;
         for (int k = 0; k < kRuns; ++k) {
-            if (k != 25) {
+            if (k < 25 || killed) {
                 b.run(k);
                 if (down) ++completed_while_down;
                 continue;
             }
-            // kill -9 in the middle of a run, then the run resumed and completed.
+            // kill -9 in the middle of a run, then the run resumed and
+            // completed. The run is paused first, so the kill cannot come
+            // after its end (under load a run's last points were taken
+            // between "2 points" being seen and the kill); a run that ended
+            // before the pause took is run k, and the next one is tried.
             const auto id = b.post("/api/v1/sweeps", {{"devices", {"K1", "K2"}}, {"lot", "L-LAB"}, {"part_number", "MA-100"},
                                                       {"profile", "quick"}, {"operator", "bob"}});
-            wait_until([&] { return b.get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0].value("points", 0) >= 2; }, 60);
+            const bool pausing = b.post_status("/api/v1/sweeps/" + std::to_string(id) + "/pause") == 200;
+            std::string st;
+            wait_until([&] { return (st = b.state(id)) == "paused" || st == "completed"; }, 60);
+            if (!pausing || st != "paused") {
+                EXPECT_TRUE(b.wait_for(id, "completed")) << b.state(id);
+                ++b.completed;
+                continue;
+            }
+            EXPECT_GE(b.get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0].value("points", 0), 1);
             b.kill9();
+            killed = true;
             b.start();
             EXPECT_EQ(b.state(id), "interrupted");
             b.post("/api/v1/sweeps/" + std::to_string(id) + "/resume", json::object());
             EXPECT_TRUE(b.wait_for(id, "completed")) << b.state(id);
             ++b.completed;
         }
+        EXPECT_TRUE(killed) << "no run of station b could be paused in its course to be killed";
     });
 
     // PostgreSQL killed as a crash with both stations sweeping.
