@@ -17,6 +17,7 @@ add_library(tiltbench_daemon STATIC
   api/api.cpp
   api/central_api.cpp
   api/figures.cpp
+  api/web_page.cpp
   api/requests.cpp
   api/mappers.cpp
   api/certificate.cpp

@@ -23,6 +23,7 @@
 #include <sstream>
 
 #include "http.hpp"
+#include "web_page.hpp"
 #include "figures.hpp"
 #include "mappers.hpp"
 #include "tiltbench/estimators/reversal.hpp"
@@ -942,29 +943,8 @@ struct Api::Impl final : drv::PromptListener {
 
     // ---- the web page: one document for every page path, its assets ----------
 
-    static void page_headers(http::Response& res) {
-        res.headers.emplace_back("Content-Security-Policy", std::string(web::kContentSecurityPolicy));
-        res.headers.emplace_back("X-Content-Type-Options", "nosniff");
-        res.headers.emplace_back("Referrer-Policy", "no-referrer");
-        res.headers.emplace_back("Cache-Control", "no-cache");
-    }
-    http::Response web_page(const http::Request&) {
-        const auto& doc = web::page();
-        http::Response res;
-        res.content_type = std::string(doc.content_type);
-        res.body = std::string(doc.body);
-        page_headers(res);
-        return res;
-    }
-    http::Response web_asset(const http::Request& rq) {
-        const auto* a = rq.captures.at(0) == "index.html" ? nullptr : web::find_asset(rq.captures.at(0));
-        if (!a) return error(404, "not_found", "no asset '" + rq.captures.at(0) + "'");
-        http::Response res;
-        res.content_type = std::string(a->content_type);
-        res.body = std::string(a->body);
-        page_headers(res);
-        return res;
-    }
+    http::Response web_page(const http::Request&) { return pages::document(); }
+    http::Response web_asset(const http::Request& rq) { return pages::asset(rq.captures.at(0)); }
 
     http::Response device_vector(const http::Request& rq) {
         const std::string& serial = rq.captures.at(0);

@@ -12,6 +12,7 @@
 
 #include "figures.hpp"
 #include "http.hpp"
+#include "web_page.hpp"
 #include "mappers.hpp"
 #include "server.hpp"
 #include "tiltbench/central/central.hpp"
@@ -300,29 +301,8 @@ struct CentralApi::Impl {
 
     // The station's web page, the same document: its script asks
     // /api/v1/station, sees role "central" and shows the lab's pages.
-    static void page_headers(http::Response& res) {
-        res.headers.emplace_back("Content-Security-Policy", std::string(web::kContentSecurityPolicy));
-        res.headers.emplace_back("X-Content-Type-Options", "nosniff");
-        res.headers.emplace_back("Referrer-Policy", "no-referrer");
-        res.headers.emplace_back("Cache-Control", "no-cache");
-    }
-    http::Response web_page(const http::Request&) {
-        const auto& doc = web::page();
-        http::Response res;
-        res.content_type = std::string(doc.content_type);
-        res.body = std::string(doc.body);
-        page_headers(res);
-        return res;
-    }
-    http::Response web_asset(const http::Request& rq) {
-        const auto* a = rq.captures.at(0) == "index.html" ? nullptr : web::find_asset(rq.captures.at(0));
-        if (!a) return error(404, "not_found", "no asset '" + rq.captures.at(0) + "'");
-        http::Response res;
-        res.content_type = std::string(a->content_type);
-        res.body = std::string(a->body);
-        page_headers(res);
-        return res;
-    }
+    http::Response web_page(const http::Request&) { return pages::document(); }
+    http::Response web_asset(const http::Request& rq) { return pages::asset(rq.captures.at(0)); }
 };
 
 // The lab's API: every route, once. Dispatch and /openapi.json both read this list.
