@@ -78,6 +78,10 @@ db::SweepRow sweep_row(const Row& c) {
 
 db::Verdict short_verdict(const Row& c, std::size_t k) { return db::Verdict{c.flag(k), c.real(k + 1), c.text(k + 2), c.opt_real(k + 3)}; }
 
+db::Verdict full_verdict(const Row& c, std::size_t v) {
+    return db::Verdict{c.flag(v), c.real(v + 1), c.text(v + 2), c.opt_real(v + 3), c.text(v + 4), c.text(v + 5), c.opt_real(v + 6)};
+}
+
 enum class Plans { custom, generic };
 
 // Several statements as of one moment (a read-only repeatable-read
@@ -233,15 +237,75 @@ std::vector<Lab::SweepRecord> Lab::sweeps_of_run(std::int64_t id) {
             SweepRecord s;
             s.sweep = sweep_row(c);
             constexpr auto v = kSweepColumnCount;
-            if (!c.null(v))
-                s.verdict = db::Verdict{c.flag(v), c.real(v + 1), c.text(v + 2), c.opt_real(v + 3), c.text(v + 4), c.text(v + 5),
-                                        c.opt_real(v + 6)};
+            if (!c.null(v)) s.verdict = full_verdict(c, v);
             ids.push_back(s.sweep.id);
             out.push_back(std::move(s));
         }
         if (out.empty()) throw db::NotFound("no run " + num(id) + " in the lab database");
         auto est = estimates_of(pg_, ids, true);
         for (auto& s : out) s.estimates = std::move(est[s.sweep.id]);
+    });
+    return out;
+}
+
+namespace {
+
+// A sweep's points (by its lab id), in seq order; PointRow::sweep_id the lab id.
+std::vector<db::PointRow> points_of(Connection& pg, std::int64_t lab_sweep_id) {
+    std::vector<db::PointRow> out;
+    for (const auto& row : pg.prepared("read the points of sweep " + num(lab_sweep_id),
+                                       "SELECT pt.seq, pt.target_deg, pt.angle_deg, pt.angle_std_deg, pt.output_v, pt.output_std_v, "
+                                       "pt.samples, pt.time_utc FROM sweeps s JOIN points pt ON pt.station = s.station "
+                                       "AND pt.sweep_id = s.id WHERE s.lab_id = $1::bigint ORDER BY pt.seq",
+                                       {num(lab_sweep_id)})
+                              .rows) {
+        const Row c{row};
+        out.push_back({lab_sweep_id, c.i32(0), c.real(1), c.real(2), c.real(3), c.real(4), c.real(5), c.i32(6), c.text(7)});
+    }
+    return out;
+}
+
+}  // namespace
+
+Lab::RunPoints Lab::run_points(std::int64_t id) {
+    RunPoints out;
+    snapshot(pg_, "read the points of run " + num(id), [&] {
+        static const std::string q = std::string("SELECT ") + kSweepColumns + kSweepJoins + "WHERE r.lab_id = $1::bigint ORDER BY s.lab_id";
+        for (const auto& row : pg_.prepared("read the sweeps of run " + num(id), q, {num(id)}).rows)
+            out.sweeps.push_back(sweep_row(Row{row}));
+        if (out.sweeps.empty()) throw db::NotFound("no run " + num(id) + " in the lab database");
+        out.run = run(id);
+        for (const auto& s : out.sweeps) out.points.push_back(points_of(pg_, s.id));
+    });
+    return out;
+}
+
+Lab::DeviceSweep Lab::device_sweep(const std::string& serial, std::int64_t lab_sweep_id) {
+    DeviceSweep out;
+    const std::string what = "read the certificate of '" + serial + "'";
+    snapshot(pg_, what, [&] {
+        // The device's newest sweep that is the one asked for, or completed.
+        static const std::string q = std::string("SELECT ") + kSweepColumns +
+                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, v.reason, v.rule, "
+                                     "v.expanded_uncertainty_deg" + kSweepJoins +
+                                     "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
+                                     "WHERE d.serial = $1 AND (CASE WHEN $2::bigint = 0 THEN s.status = 'completed' "
+                                     "ELSE s.lab_id = $2::bigint END) ORDER BY s.started_utc DESC, s.lab_id DESC LIMIT 1";
+        const auto rows = pg_.prepared(what, q, {serial, num(lab_sweep_id)});
+        if (rows.rows.empty())
+            throw db::NotFound(lab_sweep_id ? "device '" + serial + "' has no sweep " + num(lab_sweep_id) + " in the lab database"
+                                            : "device '" + serial + "' has no completed sweep to certify in the lab database");
+        const Row c{rows.rows.front()};
+        out.sweep = sweep_row(c);
+        if (!c.null(kSweepColumnCount)) out.verdict = full_verdict(c, kSweepColumnCount);
+        out.estimates = std::move(estimates_of(pg_, {out.sweep.id}, true)[out.sweep.id]);
+        out.run = run(out.sweep.run_id);
+        if (out.sweep.partner_sweep_id) {
+            static const std::string p = std::string("SELECT ") + kSweepColumns + kSweepJoins + "WHERE s.lab_id = $1::bigint";
+            const auto partner = pg_.prepared(what, p, {num(*out.sweep.partner_sweep_id)});
+            if (!partner.rows.empty()) out.partner = sweep_row(Row{partner.rows.front()});
+        }
+        out.points = points_of(pg_, out.sweep.id);
     });
     return out;
 }
@@ -273,6 +337,59 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
         }
         auto est = estimates_of(pg_, ids, false);
         for (auto& h : out) h.estimates = std::move(est[h.sweep.id]);
+    });
+    return out;
+}
+
+std::vector<db::DeviceSummary> Lab::devices(const std::string& prefix, const std::string& after, std::int64_t limit) {
+    // COLLATE "C": the order and cursor a station's SQLite gives (bytes), whatever the lab database's locale.
+    static const std::string q =
+        "WITH ser AS (SELECT serial, MIN(created_utc) AS created, "
+        "  (array_agg(part_number ORDER BY created_utc DESC, station))[1] AS part FROM devices "
+        "  WHERE starts_with(serial, $1) AND serial COLLATE \"C\" > $2 COLLATE \"C\" GROUP BY serial "
+        "  ORDER BY serial COLLATE \"C\" LIMIT $3::bigint) "
+        "SELECT ser.serial, ser.part, ser.created, "
+        "(SELECT COUNT(*) FROM devices d JOIN sweeps s ON s.station = d.station AND s.device_id = d.id WHERE d.serial = ser.serial), "
+        "COALESCE(last.started_utc, ''), COALESCE(last.lot, ''), "
+        "(SELECT v.pass FROM devices d JOIN sweeps s ON s.station = d.station AND s.device_id = d.id "
+        "  JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id WHERE d.serial = ser.serial "
+        "  ORDER BY s.started_utc DESC, s.lab_id DESC LIMIT 1) "
+        "FROM ser LEFT JOIN LATERAL (SELECT s.started_utc, l.name AS lot FROM devices d "
+        "  JOIN sweeps s ON s.station = d.station AND s.device_id = d.id JOIN runs r ON r.station = s.station AND r.id = s.run_id "
+        "  LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id WHERE d.serial = ser.serial "
+        "  ORDER BY s.started_utc DESC, s.lab_id DESC LIMIT 1) last ON true ORDER BY ser.serial COLLATE \"C\"";
+    std::vector<db::DeviceSummary> out;
+    snapshot(pg_, "list the devices", [&] {
+        for (const auto& row : pg_.prepared("list the devices", q, {prefix, after, num(std::max<std::int64_t>(0, limit))}).rows) {
+            const Row c{row};
+            db::DeviceSummary d{c.text(0), c.text(1), c.text(2), c.i32(3), c.text(4), c.text(5), std::nullopt};
+            if (!c.null(6)) d.last_pass = c.flag(6);
+            out.push_back(std::move(d));
+        }
+    });
+    return out;
+}
+
+std::vector<db::Store::ReversalResult> Lab::device_reversals(const std::string& serial) {
+    std::vector<db::Store::ReversalResult> out;
+    const std::string what = "read the reversal results of '" + serial + "'";
+    snapshot(pg_, what, [&] {
+        if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
+            throw db::NotFound("no device with serial '" + serial + "' in the lab database");
+        for (const auto& row : pg_.prepared(what,
+                                            "SELECT s.lab_id, r.lab_id, s.orientation_deg, e.misalignment_deg, e.uncertainty_deg, "
+                                            "e.flags, s.started_utc FROM devices d "
+                                            "JOIN sweeps s ON s.station = d.station AND s.device_id = d.id "
+                                            "JOIN runs r ON r.station = s.station AND r.id = s.run_id "
+                                            "JOIN estimates e ON e.station = s.station AND e.sweep_id = s.id "
+                                            "WHERE d.serial = $1 AND s.status = 'completed' AND e.estimator = 'reversal' AND e.ok = 1 "
+                                            "AND e.misalignment_deg IS NOT NULL AND e.uncertainty_deg IS NOT NULL "
+                                            "ORDER BY s.started_utc DESC, s.lab_id DESC",
+                                            {serial})
+                                   .rows) {
+            const Row c{row};
+            out.push_back({c.i64(0), c.i64(1), c.i32(2), c.real(3), c.real(4), c.text(5), c.text(6)});
+        }
     });
     return out;
 }

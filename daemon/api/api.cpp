@@ -20,23 +20,21 @@
 #include <random>
 #include <spdlog/spdlog.h>
 #include <unordered_map>
-#include <sstream>
 
 #include "http.hpp"
 #include "web_page.hpp"
 #include "figures.hpp"
 #include "mappers.hpp"
-#include "tiltbench/estimators/reversal.hpp"
 #include "server.hpp"
 #include "tiltbench/config/config.hpp"
-#include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/daemon/analysis.hpp"  // json_text
 #include "tiltbench/daemon/campaign.hpp"
 #include "tiltbench/daemon/csv.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/db/store.hpp"
+#include "tiltbench/estimators/result.hpp"
 #include "tiltbench/drivers/prompt.hpp"
-#include "tiltbench/plots/plot.hpp"
 #include "tiltbench/web/assets.hpp"
 #include "certificate.hpp"
 #include "metrics.hpp"
@@ -506,50 +504,9 @@ struct Api::Impl final : drv::PromptListener {
             record = store->run(id);
             for (const auto& s : sweeps) pts.push_back(store->points(s.id));
         });
-        // The metadata as `#` lines (a CSV reader skips them), then one
-        // column triple per device, named by its serial.
-        const auto line = [](std::string v) {
-            for (auto& c : v)
-                if (static_cast<unsigned char>(c) < 0x20) c = ' ';
-            return v;
-        };
-        std::ostringstream csv;
-        csv << "# tiltbench points of run " << id << "\n";
-        const std::pair<const char*, std::string> meta[] = {
-            {"station", record.station},
-            {"fixture", record.fixture},
-            {"lot", record.lot},
-            {"part_number", record.part_number},
-            {"operator", record.operator_name},
-            {"profile", record.profile},
-            {"orientation_deg", std::to_string(sweeps.front().orientation_deg)},
-            {"started_utc", record.started_utc},
-            {"software_version", record.software_version},
-            {"git_commit", record.git_commit},
-            {"config_hash", record.config_hash},
-            {"inclinometer", record.inclinometer.model + (record.inclinometer.serial.empty() ? "" : ", serial " + record.inclinometer.serial)},
-        };
-        for (const auto& [k, v] : meta) csv << "# " << k << ": " << line(v) << "\n";
-        for (const auto& s : sweeps)
-            csv << "# column " << line(s.serial) << "_v: device " << line(s.serial) << ", slot " << line(s.channel) << ", sweep "
-                << s.id << ", " << db::to_string(s.status) << "\n";
-        csv << "seq,target_deg,angle_deg,angle_deg_std";
-        for (const auto& s : sweeps)
-            csv << "," << csv_field(s.serial + "_v") << "," << csv_field(s.serial + "_v_std") << "," << csv_field(s.serial + "_v_n");
-        csv << "\n";
-        csv.precision(9);
-        for (std::size_t k = 0; !pts.empty() && k < pts[0].size(); ++k) {
-            const auto& p0 = pts[0][k];
-            csv << p0.seq << "," << p0.target_deg << "," << p0.angle_deg << "," << p0.angle_std_deg;
-            for (const auto& col : pts) {
-                if (k < col.size()) csv << "," << col[k].output_v << "," << col[k].output_std_v << "," << col[k].samples;
-                else csv << ",,,";
-            }
-            csv << "\n";
-        }
         http::Response res;
         res.content_type = "text/csv";
-        res.body = csv.str();
+        res.body = mappers::points_csv(id, record, sweeps, pts);
         return res;
     }
 
@@ -678,30 +635,6 @@ struct Api::Impl final : drv::PromptListener {
         return res;
     }
 
-    // The misalignment vector from the device's latest consistent reversal
-    // of each axis: 0/180 gives E_x, 90/270 gives E_y (docs/metrology.md).
-    // The x and y reversals of a device, and its vector when it has both.
-    static json vector_json(const std::optional<db::Store::ReversalResult>& x, const std::optional<db::Store::ReversalResult>& y) {
-        const auto axis_json = [](const std::optional<db::Store::ReversalResult>& r) -> json {
-            if (!r) return nullptr;
-            return {{"misalignment_deg", r->misalignment_deg}, {"uncertainty_deg", r->uncertainty_deg},
-                    {"sweep_id", r->sweep_id}, {"run_id", r->run_id}, {"started_utc", r->started_utc}};
-        };
-        json out = {{"x", axis_json(x)}, {"y", axis_json(y)}, {"vector", nullptr}};
-        if (x && y) {
-            const auto v = est::misalignment_vector(x->misalignment_deg, x->uncertainty_deg, y->misalignment_deg,
-                                                    y->uncertainty_deg);
-            out["vector"] = {{"ex_deg", v.ex_deg}, {"ex_u_deg", v.ex_u_deg}, {"ey_deg", v.ey_deg}, {"ey_u_deg", v.ey_u_deg},
-                             {"magnitude_deg", v.magnitude_deg}, {"magnitude_u_deg", v.magnitude_u_deg},
-                             {"direction_deg", v.direction_deg}, {"direction_u_deg", v.direction_u_deg},
-                             {"cov_magnitude_direction_deg2", v.cov_magnitude_direction_deg2}, {"resolved", v.resolved}};
-        } else {
-            out["reason"] = std::string("needs a consistent reversal pair at ") + (x ? "" : "0/180 deg") +
-                            (!x && !y ? " and at " : "") + (y ? "" : "90/270 deg");
-        }
-        return out;
-    }
-
     // A campaign: its record, state, runs, the remount prompt waiting, and per
     // device what its pairs gave (the reversal at 0/180 and 90/270, the vector).
     json campaign_json(const CampaignStatus& st) {
@@ -740,7 +673,7 @@ struct Api::Impl final : drv::PromptListener {
             for (const auto& d : out["devices"]) {
                 const auto serial = d.get<std::string>();
                 json r = {{"serial", serial}};
-                r.update(vector_json(axes[serial].first, axes[serial].second));
+                r.update(mappers::misalignment_vector(axes[serial].first, axes[serial].second));
                 results.push_back(std::move(r));
             }
         out["results"] = results;
@@ -800,68 +733,34 @@ struct Api::Impl final : drv::PromptListener {
     http::Response sweep_plot(const http::Request& rq) {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "sweep")) return *bad;
-        const std::string& name = rq.captures.at(1);
-        const auto kind = name.size() > 4 && name.compare(name.size() - 4, 4, ".svg") == 0
-                              ? plot::kind_from(std::string_view(name).substr(0, name.size() - 4))
-                              : std::nullopt;
-        if (!kind) return error(404, "not_found", "no plot '" + name + "': fit.svg, residuals.svg, derivative.svg or reciprocal.svg");
-        const auto device = rq.param("device");
+        const std::string& file = rq.captures.at(1);
+        if (auto bad = figures::unknown_sweep_figure(file)) return *bad;
         std::vector<db::SweepRow> sweeps;
-        std::optional<db::SweepRow> chosen;
         auto store = readers.lease();
-        store->read_transaction("read the sweeps of run " + std::to_string(id), [&] {
-            sweeps = store->sweeps_of_run(id);
-            for (const auto& s : sweeps)
-                if (!chosen && (!device || s.serial == *device)) chosen = s;
-        });
-        if (!chosen) {
-            std::string have;
-            for (const auto& s : sweeps) have += (have.empty() ? "" : ", ") + s.serial;
-            return error(404, "not_found", "run " + std::to_string(id) + " has no device '" + *device + "'; it has " + have);
-        }
+        store->read_transaction("read the sweeps of run " + std::to_string(id), [&] { sweeps = store->sweeps_of_run(id); });
+        http::Response missing;
+        const db::SweepRow* chosen = figures::sweep_of(rq, id, sweeps, missing);
+        if (!chosen) return missing;
         // The analysis is most of the cost (~25 ms for 2001 points, the figure itself < 1 ms): the
         // answer is kept until the next commit (a live run's next point), as the JSON answers are.
-        // It is the SVG, or why there is none (an SVG starts "<svg").
-        const auto text = store.cached("plot " + name + " " + std::to_string(chosen->id), [&] {
-            const auto pts = store->points(chosen->id);
-            std::string why;
-            return sweep_svg(*kind, *chosen, pts, why).value_or(why);
+        const auto text = store.cached("plot " + file + " " + std::to_string(chosen->id), [&] {
+            std::vector<db::PointRow> pts;
+            std::string config_json;
+            store->read_transaction("read the points of sweep " + std::to_string(chosen->id), [&] {
+                pts = store->points(chosen->id);
+                config_json = store->run(id).config_json;
+            });
+            return figures::sweep_svg_or_why(file, *chosen, pts, config_json);
         });
-        if (text.rfind("<svg", 0) != 0)
-            return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " cannot be drawn yet: " + text);
-        http::Response res;
-        res.content_type = "image/svg+xml";
-        res.body = text;
-        return res;
-    }
-
-    // A figure of a stored sweep: its points analysed again as the engine analysed them.
-    std::optional<std::string> sweep_svg(plot::Kind kind, const db::SweepRow& sweep, const std::vector<db::PointRow>& pts,
-                                         std::string& why) const {
-        double phase = 0.0;
-        for (const auto& d : station.duts)
-            if (d.slot == sweep.channel) phase = d.nominal_phase_deg;
-        const auto prepared = est::prepare_sweep(channel_from_points(pts, phase));
-        if (!prepared.sweep) {
-            why = prepared.error.message;
-            return std::nullopt;
-        }
-        const auto analysis = est::analyze_channel(*prepared.sweep);
-        return plot::render_svg(plot::sweep_figure(kind, *prepared.sweep, analysis,
-                                                   sweep.serial + ", run " + std::to_string(sweep.run_id) + " at " +
-                                                       std::to_string(sweep.orientation_deg) + " deg"));
+        return figures::sweep_figure_reply(chosen->id, text);
     }
 
     // GET /devices/{serial}/certificate[?sweep=ID]: the sweep asked for, else the
     // device's latest completed one.
     http::Response certificate(const http::Request& rq) {
         const std::string& serial = rq.captures.at(0);
-        std::optional<std::int64_t> asked;
-        if (const auto v = rq.param("sweep")) {
-            const auto n = requests::id_of(*v);
-            if (!n || *n < 1) return error(400, "bad_request", "sweep must be a sweep id, a whole number from 1");
-            asked = *n;
-        }
+        std::int64_t asked = 0;
+        if (auto bad = asked_sweep(rq, asked)) return *bad;
         CertificateInput in;
         std::vector<db::PointRow> pts;
         bool found = false;
@@ -869,7 +768,7 @@ struct Api::Impl final : drv::PromptListener {
             auto store = readers.lease();
             store->read_transaction("read the certificate of " + serial, [&] {
                 for (const auto& h : store->device_history(serial, {requests::kMaxPageOffset, 0})) {  // newest first
-                    if (asked ? h.sweep.id != *asked : h.sweep.status != db::SweepStatus::completed) continue;
+                    if (asked ? h.sweep.id != asked : h.sweep.status != db::SweepStatus::completed) continue;
                     in.sweep = h.sweep;
                     found = true;
                     break;
@@ -884,19 +783,10 @@ struct Api::Impl final : drv::PromptListener {
         }
         if (!found)
             return error(404, "not_found",
-                         asked ? "device '" + serial + "' has no sweep " + std::to_string(*asked)
+                         asked ? "device '" + serial + "' has no sweep " + std::to_string(asked)
                                : "device '" + serial + "' has no completed sweep to certify");
-        std::string why;
-        in.fit_svg = sweep_svg(plot::Kind::fit, in.sweep, pts, why).value_or("");
-        in.issued_utc = db::utc_now();
         in.software_version = version;
-        in.git_commit = tiltbench::git_commit();
-        http::Response res;
-        res.content_type = "text/html; charset=utf-8";
-        res.body = certificate_html(in);
-        res.headers.emplace_back("Content-Security-Policy", kCertificatePolicy);
-        res.headers.emplace_back("X-Content-Type-Options", "nosniff");
-        return res;
+        return certificate_reply(std::move(in), pts);
     }
 
 
@@ -949,15 +839,7 @@ struct Api::Impl final : drv::PromptListener {
     http::Response device_vector(const http::Request& rq) {
         const std::string& serial = rq.captures.at(0);
         auto store = readers.lease();
-        std::optional<db::Store::ReversalResult> x, y;
-        for (const auto& r : store->device_reversals(serial)) {
-            if (r.flags.find("pair_inconsistent") != std::string::npos) continue;
-            auto& axis = r.orientation_deg % 180 == 0 ? x : y;
-            if (!axis) axis = r;
-        }
-        json out = {{"serial", serial}};
-        out.update(vector_json(x, y));
-        return json_reply(200, out);
+        return json_reply(200, mappers::device_vector(serial, store->device_reversals(serial)));
     }
 
     http::Response lots(const http::Request& rq) {

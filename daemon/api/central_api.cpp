@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 
+#include "certificate.hpp"
 #include "figures.hpp"
 #include "http.hpp"
 #include "web_page.hpp"
@@ -204,6 +205,61 @@ struct CentralApi::Impl {
         return res;
     }
 
+    // A run's points and a sweep's figures, made as a station makes them
+    // (mappers::points_csv, figures::sweep_svg_or_why) from the lab's copy.
+    http::Response points_csv(central::Lab& lab, const http::Request& rq) {
+        const auto id = requests::id_of(rq.captures.at(0));
+        if (!id) return error(400, "bad_request", "a sweep id is a whole number");
+        const auto r = lab.run_points(*id);
+        http::Response res;
+        res.content_type = "text/csv";
+        res.body = mappers::points_csv(*id, r.run, r.sweeps, r.points);
+        return res;
+    }
+
+    http::Response sweep_plot(central::Lab& lab, const http::Request& rq) {
+        const auto id = requests::id_of(rq.captures.at(0));
+        if (!id) return error(400, "bad_request", "a sweep id is a whole number");
+        const std::string& file = rq.captures.at(1);
+        if (auto bad = figures::unknown_sweep_figure(file)) return *bad;
+        const auto r = lab.run_points(*id);
+        http::Response missing;
+        const db::SweepRow* chosen = figures::sweep_of(rq, *id, r.sweeps, missing);
+        if (!chosen) return missing;
+        const auto& pts = r.points.at(static_cast<std::size_t>(chosen - r.sweeps.data()));
+        return figures::sweep_figure_reply(chosen->id, figures::sweep_svg_or_why(file, *chosen, pts, r.run.config_json));
+    }
+
+    http::Response certificate(central::Lab& lab, const http::Request& rq) {
+        std::int64_t asked = 0;
+        if (auto bad = asked_sweep(rq, asked)) return *bad;
+        auto d = lab.device_sweep(rq.captures.at(0), asked);
+        CertificateInput in;
+        in.run = std::move(d.run);
+        in.sweep = std::move(d.sweep);
+        in.estimates = mappers::in_paper_order(std::move(d.estimates));
+        in.verdict = std::move(d.verdict);
+        in.partner = std::move(d.partner);
+        in.software_version = settings.version;
+        return certificate_reply(std::move(in), d.points);
+    }
+
+    http::Response devices(central::Lab& lab, const http::Request& rq) {
+        const auto q = requests::device_query(rq.param);
+        if (!q.value) return error(400, q.code, q.error);
+        const auto rows = lab.devices(q.value->prefix, q.value->after, q.value->limit);
+        json list = json::array();
+        for (const auto& d : rows) list.push_back(mappers::device_summary(d));
+        const bool more = static_cast<std::int64_t>(rows.size()) == q.value->limit && !rows.empty();
+        return json_reply(200, {{"devices", list}, {"prefix", q.value->prefix}, {"limit", q.value->limit},
+                                {"next_after", more ? json(rows.back().serial) : json(nullptr)}});
+    }
+
+    http::Response device_vector(central::Lab& lab, const http::Request& rq) {
+        const std::string& serial = rq.captures.at(0);
+        return json_reply(200, mappers::device_vector(serial, lab.device_reversals(serial)));
+    }
+
     http::Response device_history(central::Lab& lab, const http::Request& rq) {
         const auto page = requests::page(rq.param);
         if (!page.value) return error(400, page.code, page.error);
@@ -312,6 +368,12 @@ const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
     {"GET", "/api/v1/sweeps", &Impl::runs, "Runs across the stations, newest first (lab ids); filters as a station's"},
     {"GET", "/api/v1/sweeps/{id}", &Impl::run, "A run by its lab id: its record, sweeps, estimates and verdicts"},
     {"GET", "/api/v1/sweeps/{id}/config", &Impl::run_config, "The run's effective config as stored"},
+    {"GET", "/api/v1/sweeps/{id}/points.csv", &Impl::points_csv, "The run's points as CSV, one column triple per device"},
+    {"GET", "/api/v1/sweeps/{id}/plots/{plot}", &Impl::sweep_plot,
+     "One of the paper's figures of a run's sweep (fit.svg, residuals.svg, derivative.svg, reciprocal.svg; ?device=SERIAL)"},
+    {"GET", "/api/v1/devices", &Impl::devices, "Devices by serial across the stations: ?prefix, after=SERIAL (next_after), limit"},
+    {"GET", "/api/v1/devices/{serial}/vector", &Impl::device_vector,
+     "The misalignment vector from the device's latest consistent reversal pairs at 0/180 and 90/270 deg on any station"},
     {"GET", "/api/v1/devices/{serial}/history", &Impl::device_history, "A device's sweeps on every station, newest first"},
     {"GET", "/api/v1/devices/{serial}/history.csv", &Impl::device_history_csv, "The same as CSV"},
     {"GET", "/api/v1/lots", &Impl::lots, "Lots by name across the stations"},
@@ -319,6 +381,8 @@ const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
     {"GET", "/api/v1/lots/{lot}/devices.csv", &Impl::lot_devices_csv, "The lot's export, one row per device"},
     {"GET", "/api/v1/lots/{lot}/devices.json", &Impl::lot_devices_json, "The same as JSON"},
     {"GET", "/api/v1/parts/{part}/lots", &Impl::part_lots, "A part's trend: each lot's mean, sd, yield and Cpk in time order"},
+    {"GET", "/api/v1/devices/{serial}/certificate", &Impl::certificate,
+     "A device's certificate (HTML, A4) of its latest completed sweep lab-wide, or ?sweep=LAB_ID"},
     {"GET", "/api/v1/devices/{serial}/plots/history.svg", &Impl::device_history_plot, "The device's E with u(E) over time (SVG)"},
     {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", &Impl::lot_histogram, "The lot's E histogram, outliers and failures marked (SVG)"},
     {"GET", "/api/v1/parts/{part}/plots/trend.svg", &Impl::part_trend_plot, "The part's control chart (SVG)"},

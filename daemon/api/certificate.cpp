@@ -4,6 +4,9 @@
 
 #include <cmath>
 
+#include "figures.hpp"
+#include "tiltbench/daemon/build_info.hpp"
+#include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/result.hpp"
 #include "tiltbench/plots/plot.hpp"
@@ -190,6 +193,29 @@ std::string certificate_html(const CertificateInput& in) {
          "; every raw point is at /api/v1/sweeps/" + std::to_string(r.id) + "/points.csv.</footer>\n";
     o += "</body>\n</html>\n";
     return o;
+}
+
+std::optional<http::Response> asked_sweep(const http::Request& rq, std::int64_t& sweep_id) {
+    sweep_id = 0;
+    const auto v = rq.param("sweep");
+    if (!v) return std::nullopt;
+    const auto n = requests::id_of(*v);
+    if (!n || *n < 1) return http::error(400, "bad_request", "sweep must be a sweep id, a whole number from 1");
+    sweep_id = *n;
+    return std::nullopt;
+}
+
+http::Response certificate_reply(CertificateInput in, const std::vector<db::PointRow>& points) {
+    const auto fit = figures::sweep_svg_or_why("fit.svg", in.sweep, points, in.run.config_json);
+    in.fit_svg = fit.rfind("<svg", 0) == 0 ? fit : std::string();
+    in.issued_utc = db::utc_now();
+    in.git_commit = tiltbench::git_commit();
+    http::Response res;
+    res.content_type = "text/html; charset=utf-8";
+    res.body = certificate_html(in);
+    res.headers.emplace_back("Content-Security-Policy", kCertificatePolicy);
+    res.headers.emplace_back("X-Content-Type-Options", "nosniff");
+    return res;
 }
 
 }  // namespace tiltbench::daemon

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "http.hpp"
 #include "tiltbench/db/store.hpp"
 
 namespace tiltbench::daemon {
@@ -34,6 +35,14 @@ struct Expanded {
 std::optional<Expanded> expanded_uncertainty(const db::EstimateRow& e);
 
 std::string certificate_html(const CertificateInput& in);
+
+// GET /devices/{serial}/certificate[?sweep=ID]: the sweep asked for (0 when
+// none: the device's latest completed one), or the 400 for a bad ?sweep.
+std::optional<http::Response> asked_sweep(const http::Request& rq, std::int64_t& sweep_id);
+// The certificate served: `in` with its fit figure drawn from `points`
+// (by the run's config), issued now, as HTML with kCertificatePolicy.
+// in.software_version is the caller's; the git commit this build's.
+http::Response certificate_reply(CertificateInput in, const std::vector<db::PointRow>& points);
 
 // What a certificate is served with: its own inline style, no script at all.
 inline constexpr const char* kCertificatePolicy = "default-src 'none'; style-src 'unsafe-inline'; img-src data:";

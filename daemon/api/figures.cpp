@@ -1,6 +1,10 @@
 #include "figures.hpp"
 
+#include <nlohmann/json.hpp>
+
+#include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/daemon/requests.hpp"
+#include "tiltbench/estimators/suite.hpp"
 #include "tiltbench/estimators/result.hpp"
 #include "tiltbench/plots/plot.hpp"
 
@@ -15,7 +19,60 @@ http::Response svg_reply(const plot::Figure& figure) {
     return res;
 }
 
+std::optional<plot::Kind> kind_of(const std::string& file) {
+    constexpr std::string_view svg = ".svg";
+    if (file.size() <= svg.size() || file.compare(file.size() - svg.size(), svg.size(), svg) != 0) return std::nullopt;
+    return plot::kind_from(std::string_view(file).substr(0, file.size() - svg.size()));
+}
+
 }  // namespace
+
+std::optional<http::Response> unknown_sweep_figure(const std::string& file) {
+    if (kind_of(file)) return std::nullopt;
+    return http::error(404, "not_found", "no plot '" + file + "': fit.svg, residuals.svg, derivative.svg or reciprocal.svg");
+}
+
+const db::SweepRow* sweep_of(const http::Request& rq, std::int64_t run_id, const std::vector<db::SweepRow>& sweeps,
+                             http::Response& missing) {
+    const auto device = rq.param("device");
+    for (const auto& s : sweeps)
+        if (!device || s.serial == *device) return &s;
+    std::string have;
+    for (const auto& s : sweeps) have += (have.empty() ? "" : ", ") + s.serial;
+    missing = http::error(404, "not_found",
+                          "run " + std::to_string(run_id) + " has no device '" + device.value_or("") + "'; it has " + have);
+    return nullptr;
+}
+
+double nominal_phase_deg(const std::string& config_json, const std::string& slot) {
+    const auto cfg = nlohmann::json::parse(config_json, nullptr, false);
+    if (!cfg.is_object() || !cfg.contains("duts") || !cfg["duts"].is_array()) return 0.0;
+    for (const auto& d : cfg["duts"])
+        if (d.is_object() && d.value("slot", "") == slot && d.contains("nominal_phase_deg") && d["nominal_phase_deg"].is_number())
+            return d["nominal_phase_deg"].get<double>();
+    return 0.0;
+}
+
+std::string sweep_svg_or_why(const std::string& file, const db::SweepRow& sweep, const std::vector<db::PointRow>& points,
+                             const std::string& config_json) {
+    const auto kind = kind_of(file);
+    if (!kind) return "no plot '" + file + "'";
+    const auto prepared = est::prepare_sweep(channel_from_points(points, nominal_phase_deg(config_json, sweep.channel)));
+    if (!prepared.sweep) return prepared.error.message;
+    const auto analysis = est::analyze_channel(*prepared.sweep);
+    return plot::render_svg(plot::sweep_figure(*kind, *prepared.sweep, analysis,
+                                               sweep.serial + ", run " + std::to_string(sweep.run_id) + " at " +
+                                                   std::to_string(sweep.orientation_deg) + " deg"));
+}
+
+http::Response sweep_figure_reply(std::int64_t sweep_id, const std::string& svg_or_why) {
+    if (svg_or_why.rfind("<svg", 0) != 0)
+        return http::error(409, "conflict", "sweep " + std::to_string(sweep_id) + " cannot be drawn yet: " + svg_or_why);
+    http::Response res;
+    res.content_type = "image/svg+xml";
+    res.body = svg_or_why;
+    return res;
+}
 
 std::optional<http::Response> estimator_of(const http::Request& rq, std::string& estimator, std::string fallback) {
     const auto q = requests::lot_query(rq.param);

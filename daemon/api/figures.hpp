@@ -1,7 +1,8 @@
-// The records' figures as the REST API answers them (SVG, tiltbench_plots):
-// a lot's histogram, a device's history, a part's trend, made from the
-// rows a station's store or the lab database gave. One function each, so a
-// station and the lab's central service draw the same figure of the same rows.
+// The figures as the REST API answers them (SVG, tiltbench_plots): a
+// sweep's (the paper's fit, residuals, derivative, reciprocal), a lot's
+// histogram, a device's history, a part's trend, made from the rows a
+// station's store or the lab database gave. One function each, so a station
+// and the lab's central service draw the same figure of the same rows.
 #pragma once
 
 #include <optional>
@@ -12,6 +13,28 @@
 #include "tiltbench/db/store.hpp"
 
 namespace tiltbench::daemon::figures {
+
+// ---- a sweep's figures: GET /api/v1/sweeps/{id}/plots/{file} -----------------------------------
+
+// The 404 for a file that is none of a sweep's figures (fit.svg,
+// residuals.svg, derivative.svg, reciprocal.svg); nullopt for one that is.
+std::optional<http::Response> unknown_sweep_figure(const std::string& file);
+// The sweep of run `run_id` a figure draws: ?device=SERIAL, else the run's
+// first; nullptr with the 404 in `missing` when the run has no such device.
+const db::SweepRow* sweep_of(const http::Request& rq, std::int64_t run_id, const std::vector<db::SweepRow>& sweeps,
+                             http::Response& missing);
+// The nominal phase the run analysed `slot` with: its stored effective
+// config's "duts" (the config of the run, not today's); 0 when not there.
+double nominal_phase_deg(const std::string& config_json, const std::string& slot);
+// The figure `file` of a stored sweep, its points analysed again as the
+// engine analysed them (the run's config_json for the nominal phase): the
+// SVG text, or why it cannot be drawn yet (an SVG starts "<svg").
+std::string sweep_svg_or_why(const std::string& file, const db::SweepRow& sweep, const std::vector<db::PointRow>& points,
+                             const std::string& config_json);
+// The answer for sweep_svg_or_why's text: 200 with the SVG, else 409 with why.
+http::Response sweep_figure_reply(std::int64_t sweep_id, const std::string& svg_or_why);
+
+// ---- the records' figures -----------------------------------------------------------------------
 
 // The estimator a records figure draws: ?estimator (checked as the lot
 // statistics check it), else `fallback`; the 400 when it is not one.

@@ -1,10 +1,12 @@
 #include "mappers.hpp"
 
 #include <algorithm>
+#include <sstream>
 
 #include "json_writer.hpp"
 #include "tiltbench/daemon/csv.hpp"
 #include "tiltbench/estimators/result.hpp"
+#include "tiltbench/estimators/reversal.hpp"
 
 namespace tiltbench::daemon::mappers {
 
@@ -326,6 +328,84 @@ json audit_entry(const db::AuditEntry& a) {
             {"status", a.status},  {"reason", a.reason},
             {"detail", json::parse(a.detail_json, nullptr, false).is_discarded() ? json(a.detail_json)
                                                                                   : json::parse(a.detail_json, nullptr, false)}};
+}
+
+json misalignment_vector(const std::optional<db::Store::ReversalResult>& x, const std::optional<db::Store::ReversalResult>& y) {
+    const auto axis_json = [](const std::optional<db::Store::ReversalResult>& r) -> json {
+        if (!r) return nullptr;
+        return {{"misalignment_deg", r->misalignment_deg}, {"uncertainty_deg", r->uncertainty_deg},
+                {"sweep_id", r->sweep_id}, {"run_id", r->run_id}, {"started_utc", r->started_utc}};
+    };
+    json out = {{"x", axis_json(x)}, {"y", axis_json(y)}, {"vector", nullptr}};
+    if (x && y) {
+        const auto v = est::misalignment_vector(x->misalignment_deg, x->uncertainty_deg, y->misalignment_deg, y->uncertainty_deg);
+        out["vector"] = {{"ex_deg", v.ex_deg}, {"ex_u_deg", v.ex_u_deg}, {"ey_deg", v.ey_deg}, {"ey_u_deg", v.ey_u_deg},
+                         {"magnitude_deg", v.magnitude_deg}, {"magnitude_u_deg", v.magnitude_u_deg},
+                         {"direction_deg", v.direction_deg}, {"direction_u_deg", v.direction_u_deg},
+                         {"cov_magnitude_direction_deg2", v.cov_magnitude_direction_deg2}, {"resolved", v.resolved}};
+    } else {
+        out["reason"] = std::string("needs a consistent reversal pair at ") + (x ? "" : "0/180 deg") +
+                        (!x && !y ? " and at " : "") + (y ? "" : "90/270 deg");
+    }
+    return out;
+}
+
+json device_vector(const std::string& serial, const std::vector<db::Store::ReversalResult>& reversals) {
+    std::optional<db::Store::ReversalResult> x, y;
+    for (const auto& r : reversals) {
+        if (r.flags.find("pair_inconsistent") != std::string::npos) continue;
+        auto& axis = r.orientation_deg % 180 == 0 ? x : y;
+        if (!axis) axis = r;
+    }
+    json out = {{"serial", serial}};
+    out.update(misalignment_vector(x, y));
+    return out;
+}
+
+std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std::vector<db::SweepRow>& sweeps,
+                       const std::vector<std::vector<db::PointRow>>& points) {
+    // The metadata as `#` lines (a CSV reader skips them), then one
+    // column triple per device, named by its serial.
+    const auto line = [](std::string v) {
+        for (auto& c : v)
+            if (static_cast<unsigned char>(c) < 0x20) c = ' ';
+        return v;
+    };
+    std::ostringstream csv;
+    csv << "# tiltbench points of run " << run_id << "\n";
+    const std::pair<const char*, std::string> meta[] = {
+        {"station", record.station},
+        {"fixture", record.fixture},
+        {"lot", record.lot},
+        {"part_number", record.part_number},
+        {"operator", record.operator_name},
+        {"profile", record.profile},
+        {"orientation_deg", std::to_string(sweeps.front().orientation_deg)},
+        {"started_utc", record.started_utc},
+        {"software_version", record.software_version},
+        {"git_commit", record.git_commit},
+        {"config_hash", record.config_hash},
+        {"inclinometer", record.inclinometer.model + (record.inclinometer.serial.empty() ? "" : ", serial " + record.inclinometer.serial)},
+    };
+    for (const auto& [k, v] : meta) csv << "# " << k << ": " << line(v) << "\n";
+    for (const auto& s : sweeps)
+        csv << "# column " << line(s.serial) << "_v: device " << line(s.serial) << ", slot " << line(s.channel) << ", sweep "
+            << s.id << ", " << db::to_string(s.status) << "\n";
+    csv << "seq,target_deg,angle_deg,angle_deg_std";
+    for (const auto& s : sweeps)
+        csv << "," << csv_field(s.serial + "_v") << "," << csv_field(s.serial + "_v_std") << "," << csv_field(s.serial + "_v_n");
+    csv << "\n";
+    csv.precision(9);
+    for (std::size_t k = 0; !points.empty() && k < points[0].size(); ++k) {
+        const auto& p0 = points[0][k];
+        csv << p0.seq << "," << p0.target_deg << "," << p0.angle_deg << "," << p0.angle_std_deg;
+        for (const auto& col : points) {
+            if (k < col.size()) csv << "," << col[k].output_v << "," << col[k].output_std_v << "," << col[k].samples;
+            else csv << ",,,";
+        }
+        csv << "\n";
+    }
+    return csv.str();
 }
 
 }  // namespace tiltbench::daemon::mappers

@@ -27,6 +27,13 @@ nlohmann::json sweep(const db::SweepRow& s, const std::vector<db::EstimateRow>& 
 nlohmann::json run_record(const db::RunRow& r);
 nlohmann::json run_summary(const db::RunSummary& r);
 nlohmann::json device_summary(const db::DeviceSummary& d);
+// The x and y reversals of a device and its misalignment vector when it has
+// both: 0/180 deg gives E_x, 90/270 deg gives E_y (docs/metrology.md).
+nlohmann::json misalignment_vector(const std::optional<db::Store::ReversalResult>& x,
+                                   const std::optional<db::Store::ReversalResult>& y);
+// GET /devices/{serial}/vector: from the latest consistent reversal of each
+// axis among `reversals` (newest first, as device_reversals gives them).
+nlohmann::json device_vector(const std::string& serial, const std::vector<db::Store::ReversalResult>& reversals);
 // GET /devices/{serial}/history, written straight out (json_writer.hpp): it is asked for often.
 std::string device_history(const std::string& serial, const db::Page& page, const std::vector<db::HistoryEntry>& entries);
 std::string device_history_csv(const std::string& serial, const std::vector<db::HistoryEntry>& entries);
@@ -35,6 +42,11 @@ nlohmann::json lot_statistics(const db::LotStatistics& s);
 nlohmann::json lot_trend(const db::LotTrend& t);
 nlohmann::json lot_device(const db::LotDeviceRow& r);
 std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows);
+// A run's points as CSV (GET /sweeps/{id}/points.csv): its record as `#`
+// lines, then seq, angles and one column triple per device named by its
+// serial. `points` one vector per sweep, in the order of `sweeps`.
+std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std::vector<db::SweepRow>& sweeps,
+                       const std::vector<std::vector<db::PointRow>>& points);
 nlohmann::json audit_entry(const db::AuditEntry& a);
 
 }  // namespace tiltbench::daemon::mappers

@@ -484,6 +484,37 @@ TEST_F(Daemon, TheRs485ExampleSweepsOverRtuWithTheSensorsOnOneBusAndTheDriveOnIt
 // A run's figures over HTTP: SVG with one mark per stored point, drawn from
 // the same analysis the engine stored (its sine_fit E in the subtitle); a
 // device or a plot that does not exist is a 404 that names what does.
+// A sweep's figures are drawn with the config its run was made with (stored
+// with the run), not today's: a slot's nominal phase changed after the run
+// leaves the run's figure as it was, its E the stored one.
+TEST_F(Daemon, ASweepsFigureIsDrawnWithItsRunsConfigNotTodays) {
+    auto j = json::parse(tiltbench::config::default_station_json());
+    const auto config = (dir_ / "station.json").string();
+    j["duts"][1]["nominal_phase_deg"] = 0;
+    std::ofstream(config) << j.dump();
+    start({"--virtual-time", "--config", config});
+    auto [status, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status, 202) << body.dump();
+    const auto id = body["id"].get<std::int64_t>();
+    const auto run = wait_state(id, "completed");
+    double stored_e = NAN;
+    for (const auto& e : run["sweeps"][1]["estimates"])
+        if (e["estimator"] == "sine_fit") stored_e = e["misalignment_deg"].get<double>();
+    const std::string path = "/api/v1/sweeps/" + std::to_string(id) + "/plots/fit.svg?device=MA7";
+    const auto before = cli_->Get(path.c_str());
+    ASSERT_TRUE(before && before->status == 200);
+    d_.reset();
+    j["duts"][1]["nominal_phase_deg"] = 40;  // slot B (MA7) re-mounted 40 deg round, after the run
+    std::ofstream(config) << j.dump();
+    start({"--virtual-time", "--config", config});
+    const auto after = cli_->Get(path.c_str());
+    ASSERT_TRUE(after && after->status == 200);
+    EXPECT_TRUE(after->body == before->body);
+    char e[32];
+    std::snprintf(e, sizeof e, "E = %+.4f deg", stored_e);
+    EXPECT_NE(after->body.find(e), std::string::npos) << e;
+}
+
 TEST_F(Daemon, ARunsPlotsAreSvgOfItsStoredPoints) {
     start();
     auto [status, body] = post("/api/v1/sweeps", sweep_body());

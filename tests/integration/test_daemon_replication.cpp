@@ -478,3 +478,171 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     EXPECT_EQ(back.status, 200) << back.body;
     EXPECT_EQ(c.terminate(), 0);
 }
+
+namespace {
+
+// `text` with each of `ids` (from -> to) put for its word: "run 3" -> "run 12".
+std::string with_ids(std::string text, const std::vector<std::pair<std::string, std::string>>& ids) {
+    for (const auto& [from, to] : ids)
+        for (std::size_t at = text.find(from); at != std::string::npos; at = text.find(from, at + to.size()))
+            text.replace(at, from.size(), to);
+    return text;
+}
+
+// Where two texts part: the line of each (for a failure message that is not two whole documents).
+std::string first_difference(const std::string& got, const std::string& want) {
+    std::size_t at = 0;
+    while (at < got.size() && at < want.size() && got[at] == want[at]) ++at;
+    const auto line = [&](const std::string& t) {
+        const auto b = t.rfind('\n', at == 0 ? 0 : at - 1);
+        const auto from = b == std::string::npos ? 0 : b + 1;
+        return t.substr(from, t.find('\n', at) - from);
+    };
+    return "at byte " + std::to_string(at) + ":\n got: " + line(got) + "\nwant: " + line(want);
+}
+
+std::string lab_id_of(tiltbench::central::Connection& pg, const char* table, const std::string& station, std::int64_t id) {
+    const auto r = pg.query("lab id", std::string("SELECT lab_id FROM ") + table + " WHERE station = $1 AND id = $2::bigint",
+                            {station, std::to_string(id)});
+    return r.rows.empty() ? "?" : r.rows.at(0).at(0).value_or("?");
+}
+
+}  // namespace
+
+// A sweep's record as the lab serves it is the station's own, under lab ids:
+// the points CSV, the paper's four figures and the certificate of a
+// reversal pair's second sweep are the station's answers, byte for byte,
+// once its run and sweep ids are put as the lab numbers them; the device's
+// misalignment vector and its entry in the devices list are the station's.
+// Station b runs first, so that no lab id is station a's own number.
+TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) {
+    PgServer server;
+    Station a("bench-a", server.conninfo());
+    Station b("bench-b", server.conninfo());
+    b.run(0);
+    ASSERT_TRUE(b.drained()) << b.replication().dump();
+    const json body = {{"devices", {"RV-1", "RV-2", "RV-3"}}, {"lot", "L-REV"}, {"part_number", "MA-100"},
+                       {"profile", "quick"}, {"operator", "alice"}};
+    const auto r0 = a.post("/api/v1/sweeps", body);
+    ASSERT_TRUE(a.wait_for(r0, "completed")) << a.state(r0);
+    auto second = body;
+    second["orientation"] = 180;
+    second["partner"] = r0;
+    const auto r1 = a.post("/api/v1/sweeps", second);
+    ASSERT_TRUE(a.wait_for(r1, "completed")) << a.state(r1);
+    const auto run = a.get("/api/v1/sweeps/" + std::to_string(r1));
+    ASSERT_EQ(run["sweeps"].size(), 3u) << run.dump();
+    const auto sweep = run["sweeps"][1];  // RV-2's at 180 deg, its partner the one at 0
+    ASSERT_EQ(sweep.value("device", ""), "RV-2");
+    const auto sid = sweep.value("id", std::int64_t{0});
+    const auto partner = sweep.value("partner_sweep_id", std::int64_t{0});
+    ASSERT_GT(partner, 0) << sweep.dump();
+
+    const std::string run_path = "/api/v1/sweeps/" + std::to_string(r1);
+    const std::string csv_a = a.text(run_path + "/points.csv");
+    std::map<std::string, std::string> figures_a;
+    for (const char* k : {"fit", "residuals", "derivative", "reciprocal"})
+        figures_a[k] = a.text(run_path + "/plots/" + k + ".svg?device=RV-2");
+    const std::string cert_a = a.text("/api/v1/devices/RV-2/certificate");
+    const auto vector_a = a.get("/api/v1/devices/RV-2/vector");
+    const auto devices_a = a.get("/api/v1/devices?prefix=RV-");
+    ASSERT_EQ(figures_a["fit"].rfind("<svg", 0), 0u) << figures_a["fit"].substr(0, 200);
+    ASSERT_NE(cert_a.find("reversal partner"), std::string::npos) << cert_a.substr(0, 400);
+    ASSERT_TRUE(vector_a["x"].is_object()) << vector_a.dump();
+    ASSERT_TRUE(a.drained()) << a.replication().dump();
+    EXPECT_EQ(a.terminate(), 0);
+    EXPECT_EQ(b.terminate(), 0);
+
+    auto pg = tiltbench::central::Connection::open(server.conninfo(), 10);
+    const std::string lab_r0 = lab_id_of(pg, "runs", "bench-a", r0), lab_r1 = lab_id_of(pg, "runs", "bench-a", r1);
+    const std::string lab_sid = lab_id_of(pg, "sweeps", "bench-a", sid), lab_partner = lab_id_of(pg, "sweeps", "bench-a", partner);
+    ASSERT_NE(lab_r1, std::to_string(r1)) << "station b ran first: the lab numbers station a's runs after its own";
+    std::vector<std::pair<std::string, std::string>> csv_ids = {
+        {"# tiltbench points of run " + std::to_string(r1) + "\n", "# tiltbench points of run " + lab_r1 + "\n"}};
+    for (const auto& s : run["sweeps"])
+        csv_ids.push_back({", sweep " + std::to_string(s.value("id", 0)) + ",",
+                           ", sweep " + lab_id_of(pg, "sweeps", "bench-a", s.value("id", 0)) + ","});
+
+    TempDir dir("tiltbench-central");
+    DaemonProcess c(TILTBENCHD, dir.str(), {"--central", "--postgresql", server.conninfo()});
+    const std::string lab_run = "/api/v1/sweeps/" + lab_r1;
+
+    // The points: the station's CSV under the lab's ids.
+    const auto csv = central_get(c.port, lab_run + "/points.csv", c.token);
+    ASSERT_EQ(csv.status, 200) << csv.body;
+    EXPECT_TRUE(csv.body == with_ids(csv_a, csv_ids)) << first_difference(csv.body, with_ids(csv_a, csv_ids));
+    EXPECT_NE(csv.body.find("# station: bench-a\n"), std::string::npos) << csv.body.substr(0, 400);
+
+    // The four figures: the station's, the run named by its lab id in the title.
+    for (const auto& [kind, svg_a] : figures_a) {
+        const auto svg = central_get(c.port, lab_run + "/plots/" + kind + ".svg?device=RV-2", c.token);
+        ASSERT_EQ(svg.status, 200) << kind << ": " << svg.body;
+        const auto want = with_ids(svg_a, {{"RV-2, run " + std::to_string(r1) + " at", "RV-2, run " + lab_r1 + " at"}});
+        EXPECT_TRUE(svg.body == want) << kind << " " << first_difference(svg.body, want);
+        std::ofstream("screenshots/central-sweep-" + kind + ".svg") << svg.body;
+    }
+
+    // The certificate: the station's, but for when it was issued, and the lab's numbers.
+    const auto cert = central_get(c.port, "/api/v1/devices/RV-2/certificate", c.token);
+    ASSERT_EQ(cert.status, 200) << cert.body;
+    const auto unissued = [](std::string html) {  // "Made <time> by": when the certificate was made
+        const auto at = html.find("<footer>Made ");
+        if (at != std::string::npos) html.erase(at + 13, html.find(" by ", at) - at - 13);
+        return html;
+    };
+    const auto want_cert = unissued(with_ids(cert_a, {{"sweep " + std::to_string(sid) + " of run " + std::to_string(r1),
+                                                       "sweep " + lab_sid + " of run " + lab_r1},
+                                                      {"certificate RV-2, sweep " + std::to_string(sid) + "<",
+                                                       "certificate RV-2, sweep " + lab_sid + "<"},
+                                                      {"sweep " + std::to_string(partner) + " (run " + std::to_string(r0) + ")",
+                                                       "sweep " + lab_partner + " (run " + lab_r0 + ")"},
+                                                      {"RV-2, run " + std::to_string(r1) + " at", "RV-2, run " + lab_r1 + " at"},
+                                                      {"/api/v1/sweeps/" + std::to_string(r1) + "/points.csv",
+                                                       "/api/v1/sweeps/" + lab_r1 + "/points.csv"}}));
+    EXPECT_TRUE(unissued(cert.body) == want_cert) << first_difference(unissued(cert.body), want_cert);
+    std::ofstream("screenshots/central-certificate.html") << cert.body;
+    // tiltbench certificate --url <lab>: the same document, to a file.
+    const std::string cert_file = dir.str() + "/RV-2.html";
+    const std::string cli = std::string(TILTBENCH_CLI) + " certificate RV-2 -o " + cert_file + " --url http://127.0.0.1:" +
+                            std::to_string(c.port) + " --token-file " + dir.str() + "/token > /dev/null 2>&1";
+    EXPECT_EQ(std::system(cli.c_str()), 0) << cli;
+    std::ifstream written(cert_file);
+    const std::string from_cli((std::istreambuf_iterator<char>(written)), std::istreambuf_iterator<char>());
+    EXPECT_TRUE(unissued(from_cli) == want_cert) << first_difference(unissued(from_cli), want_cert);
+    const auto by_id = central_get(c.port, "/api/v1/devices/RV-2/certificate?sweep=" + lab_partner, c.token);
+    EXPECT_EQ(by_id.status, 200);
+    EXPECT_NE(by_id.body.find("sweep " + lab_partner + " of run " + lab_r0), std::string::npos);
+
+    // The vector: the station's reversal, under lab ids.
+    const auto vec = central_get(c.port, "/api/v1/devices/RV-2/vector", c.token).j();
+    ASSERT_TRUE(vec["x"].is_object()) << vec.dump();
+    EXPECT_EQ(vec["x"]["misalignment_deg"], vector_a["x"]["misalignment_deg"]);
+    EXPECT_EQ(vec["x"]["uncertainty_deg"], vector_a["x"]["uncertainty_deg"]);
+    EXPECT_EQ(std::to_string(vec["x"].value("sweep_id", 0)), lab_sid);
+    EXPECT_EQ(std::to_string(vec["x"].value("run_id", 0)), lab_r1);
+    EXPECT_EQ(vec["reason"], vector_a["reason"]) << vec.dump();  // no pair at 90/270 on either
+
+    // The devices list: the station's entries; station b's devices beside them; the cursor.
+    const auto devs = central_get(c.port, "/api/v1/devices?prefix=RV-", c.token).j();
+    EXPECT_EQ(devs["devices"], devices_a["devices"]) << devs.dump();
+    const auto all = central_get(c.port, "/api/v1/devices?limit=100", c.token).j();
+    EXPECT_EQ(all["devices"].size(), 6u) << all.dump();  // RV-1..3 of a, bench-b-0-1, -2 and SHARED-0 of b
+    const auto page1 = central_get(c.port, "/api/v1/devices?prefix=RV-&limit=2", c.token).j();
+    ASSERT_EQ(page1["devices"].size(), 2u);
+    EXPECT_EQ(page1.value("next_after", ""), "RV-2");
+    const auto page2 = central_get(c.port, "/api/v1/devices?prefix=RV-&limit=2&after=RV-2", c.token).j();
+    ASSERT_EQ(page2["devices"].size(), 1u) << page2.dump();
+    EXPECT_EQ(page2["devices"][0].value("serial", ""), "RV-3");
+
+    // What is not there is said.
+    const auto no_device = central_get(c.port, lab_run + "/plots/fit.svg?device=NOPE", c.token);
+    EXPECT_EQ(no_device.status, 404);
+    EXPECT_NE(no_device.body.find("RV-1, RV-2, RV-3"), std::string::npos) << no_device.body;
+    EXPECT_EQ(central_get(c.port, lab_run + "/plots/nope.svg", c.token).status, 404);
+    EXPECT_EQ(central_get(c.port, "/api/v1/sweeps/9999/points.csv", c.token).status, 404);
+    EXPECT_EQ(central_get(c.port, "/api/v1/devices/NOPE/certificate", c.token).status, 404);
+    EXPECT_EQ(central_get(c.port, "/api/v1/devices/RV-2/certificate?sweep=x", c.token).status, 400);
+    EXPECT_EQ(central_get(c.port, "/api/v1/devices/NOPE/vector", c.token).status, 404);
+    EXPECT_EQ(central_get(c.port, lab_run + "/points.csv", "").status, 401);
+    EXPECT_EQ(c.terminate(), 0);
+}

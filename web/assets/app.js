@@ -239,8 +239,9 @@ function showState(state) {
 
 // The lab's central service (tiltbenchd --central) serves this page too:
 // /api/v1/station says role "central"; then the home page is the lab's, the
-// records have a station column, and what needs a bench or the points
-// (live events, prompts, sweep figures, certificates) is not offered.
+// records have a station column, and what needs a bench (live events,
+// prompts, starting runs) is not offered. Figures, points and certificates
+// are the lab's copy of the station's.
 let lab = false;
 
 const routes = [
@@ -588,7 +589,7 @@ async function runPage(id, main) {
   if (run.calibration_override) rec.push(['calibration override', run.calibration_override]);
   put(main, 
     h('h1', {}, `Run ${id}`),
-    h('div', { class: 'buttons' }, lab ? null : download(`/api/v1/sweeps/${id}/points.csv`, `run-${id}-points.csv`, 'Points (CSV)'),
+    h('div', { class: 'buttons' }, download(`/api/v1/sweeps/${id}/points.csv`, `run-${id}-points.csv`, 'Points (CSV)'),
       download(`/api/v1/sweeps/${id}`, `run-${id}.json`, 'Run (JSON)'), download(`/api/v1/sweeps/${id}/config`, `run-${id}-config.json`, 'Config (JSON)')),
     section('Record', h('dl', { class: 'record' }, rec.map(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]))),
     ...run.sweeps.map((s) => deviceOfRun(id, s)),
@@ -608,7 +609,7 @@ function deviceOfRun(runId, s) {
       show();
     },
   }, k)));
-  const figures = s.points > 0 && !lab;
+  const figures = s.points > 0;
   if (figures) show();
   return section(`${s.device} (slot ${s.channel}, ${s.orientation_deg}°)`,
     h('p', {}, link(`/devices/${enc(s.device)}`, 'device history'), ` · ${s.status} · ${s.points} of ${s.points_planned ?? '?'} points`, s.reason ? ` · ${s.reason}` : '',
@@ -616,7 +617,7 @@ function deviceOfRun(runId, s) {
     v ? h('p', { class: `verdict-line ${v.pass ? 'pass' : 'fail'}` }, `${v.pass ? 'PASS' : 'FAIL'}: |E| = ${fmt.num(v.misalignment_deg === null ? null : Math.abs(v.misalignment_deg))}° against ${v.limit_deg}° by ${v.estimator} (${v.rule}${v.expanded_uncertainty_deg ? `, U = ${fmt.num(v.expanded_uncertainty_deg)}°` : ''})${v.reason ? ' · ' + v.reason : ''}`) : null,
     s.estimates.length ? estimatesTable(s.estimates) : h('p', { class: 'muted' }, 'No estimates yet.'),
     figures ? [tabs, holder] : null,
-    lab ? null : h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(s.device)}/certificate?sweep=${s.id}`, `certificate-${s.device}-sweep-${s.id}.html`, 'Certificate (HTML)')));
+    h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(s.device)}/certificate?sweep=${s.id}`, `certificate-${s.device}-sweep-${s.id}.html`, 'Certificate (HTML)')));
 }
 
 // ---- a device ----------------------------------------------------------------
@@ -637,7 +638,7 @@ async function devicePage(serial, main) {
     h('h1', {}, `Device ${serial}`),
     h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(serial)}/history.csv`, `${serial}-history.csv`, 'History (CSV)'),
       download(`/api/v1/devices/${enc(serial)}/history`, `${serial}-history.json`, 'History (JSON)'),
-      lab ? null : download(`/api/v1/devices/${enc(serial)}/certificate`, `certificate-${serial}.html`, 'Certificate (HTML)')),
+      download(`/api/v1/devices/${enc(serial)}/certificate`, `certificate-${serial}.html`, 'Certificate (HTML)')),
     section('E over time', figure(`/api/v1/devices/${enc(serial)}/plots/history.svg`, `history of ${serial}`)),
     vector && vector.vector ? section('Misalignment vector', h('p', {}, `E_x ${fmt.deg(vector.x && vector.x.misalignment_deg)}, E_y ${fmt.deg(vector.y && vector.y.misalignment_deg)}, |E| ${fmt.num(vector.vector.magnitude_deg)}° at ${fmt.num(vector.vector.direction_deg, 1)}°`)) : null,
     section('Sweeps', table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'verdict', 'operator'], rows)),

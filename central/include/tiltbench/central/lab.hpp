@@ -31,6 +31,32 @@ public:
         std::optional<db::Verdict> verdict;
     };
     std::vector<SweepRecord> sweeps_of_run(std::int64_t lab_run_id);
+    // A run's record, its sweeps (by lab id) and each sweep's points in seq
+    // order, as of one moment: what its points.csv and figures are made of.
+    struct RunPoints {
+        db::RunRow run;
+        std::vector<db::SweepRow> sweeps;
+        std::vector<std::vector<db::PointRow>> points;  // one per sweep, in the same order
+    };
+    RunPoints run_points(std::int64_t lab_run_id);
+    // One sweep of a device with all its certificate shows: the sweep
+    // `lab_sweep_id` (0: the device's latest completed one), its run, its
+    // estimates with their results, verdict, reversal partner and points.
+    // NotFound naming the device when there is none.
+    struct DeviceSweep {
+        db::RunRow run;
+        db::SweepRow sweep;
+        std::vector<db::EstimateRow> estimates;
+        std::optional<db::Verdict> verdict;
+        std::optional<db::SweepRow> partner;
+        std::vector<db::PointRow> points;
+    };
+    DeviceSweep device_sweep(const std::string& serial, std::int64_t lab_sweep_id = 0);
+    // Devices by serial lab-wide (a serial on several stations is one):
+    // `prefix`, after `after` (the cursor), in byte order as a station lists them.
+    std::vector<db::DeviceSummary> devices(const std::string& prefix, const std::string& after, std::int64_t limit);
+    // The device's ok reversal results on every station, newest first.
+    std::vector<db::Store::ReversalResult> device_reversals(const std::string& serial);
     std::vector<db::HistoryEntry> device_history(const std::string& serial, const db::Page& page = {});
     std::vector<db::LotSummary> lots(const db::LotFilter& filter = {});
     db::LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
