@@ -645,4 +645,19 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
     EXPECT_EQ(central_get(c.port, "/api/v1/devices/NOPE/vector", c.token).status, 404);
     EXPECT_EQ(central_get(c.port, lab_run + "/points.csv", "").status, 401);
     EXPECT_EQ(c.terminate(), 0);
+
+    // A role that may only read serves it all, once the stations have made the schema.
+    pg.exec("a reading role", "CREATE ROLE lab_reader LOGIN");
+    pg.exec("a reading role", "GRANT SELECT ON ALL TABLES IN SCHEMA public TO lab_reader");
+    TempDir reader_dir("tiltbench-central-reader");
+    DaemonProcess reader(TILTBENCHD, reader_dir.str(),
+                         {"--central", "--postgresql", "host=127.0.0.1 port=" + std::to_string(server.port()) + " dbname=lab user=lab_reader"});
+    for (const std::string& path : {lab_run + "/points.csv", std::string("/api/v1/devices/RV-2/certificate"), std::string("/api/v1/lots/L-REV"),
+                                   std::string("/api/v1/sweeps"), std::string("/api/v1/station")})
+        EXPECT_EQ(central_get(reader.port, path, reader.token).status, 200) << path;
+    // ... and cannot write, whatever is asked of the service.
+    auto as_reader = tiltbench::central::Connection::open(
+        "host=127.0.0.1 port=" + std::to_string(server.port()) + " dbname=lab user=lab_reader", 10);
+    EXPECT_THROW(as_reader.exec("try a write", "DELETE FROM points"), tiltbench::central::PgError);
+    EXPECT_EQ(reader.terminate(), 0);
 }
