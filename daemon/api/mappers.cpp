@@ -380,7 +380,7 @@ std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std:
         {"part_number", record.part_number},
         {"operator", record.operator_name},
         {"profile", record.profile},
-        {"orientation_deg", std::to_string(sweeps.front().orientation_deg)},
+        {"orientation_deg", sweeps.empty() ? std::string() : std::to_string(sweeps.front().orientation_deg)},
         {"started_utc", record.started_utc},
         {"software_version", record.software_version},
         {"git_commit", record.git_commit},
