@@ -786,6 +786,7 @@ struct Api::Impl final : drv::PromptListener {
                          asked ? "device '" + serial + "' has no sweep " + std::to_string(asked)
                                : "device '" + serial + "' has no completed sweep to certify");
         in.software_version = version;
+        in.issued_by = "station " + station.name;
         return certificate_reply(std::move(in), pts);
     }
 

@@ -241,6 +241,7 @@ struct CentralApi::Impl {
         in.verdict = std::move(d.verdict);
         in.partner = std::move(d.partner);
         in.software_version = settings.version;
+        in.issued_by = "the lab's central service (lab database " + lab.server() + ")";
         return certificate_reply(std::move(in), d.points);
     }
 

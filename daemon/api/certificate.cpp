@@ -188,9 +188,10 @@ std::string certificate_html(const CertificateInput& in) {
                             : "<div class=\"figure\">" + in.fit_svg + "</div>\n";
 
     o += "<footer>Made " + xml_escape(in.issued_utc) + " by tiltbenchd " + xml_escape(in.software_version) + " (" +
-         xml_escape(in.git_commit) + "). The run was recorded by tiltbench " + xml_escape(r.software_version) + " (" +
+         xml_escape(in.git_commit) + ")" + (in.issued_by.empty() ? "" : ", " + xml_escape(in.issued_by)) + ". The run was recorded by tiltbench " + xml_escape(r.software_version) + " (" +
          xml_escape(r.git_commit) + ") with config " + xml_escape(r.config_hash) +
-         "; every raw point is at /api/v1/sweeps/" + std::to_string(r.id) + "/points.csv.</footer>\n";
+         "; every raw point is at /api/v1/sweeps/" + std::to_string(r.id) + "/points.csv" +
+         (in.issued_by.empty() ? "" : " there") + ".</footer>\n";
     o += "</body>\n</html>\n";
     return o;
 }

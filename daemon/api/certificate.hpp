@@ -21,6 +21,7 @@ struct CertificateInput {
     std::string fit_svg;                     // the fit figure ('' when it cannot be drawn)
     std::string issued_utc;                  // when the certificate was made
     std::string software_version, git_commit;  // of the service that made it
+    std::string issued_by;                     // which service: "station bench-a", "the lab's central service (...)"
 };
 
 // The expanded uncertainty U = k u of an estimate with how k was chosen (GUM):

@@ -585,6 +585,11 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
     // The certificate: the station's, but for when it was issued, and the lab's numbers.
     const auto cert = central_get(c.port, "/api/v1/devices/RV-2/certificate", c.token);
     ASSERT_EQ(cert.status, 200) << cert.body;
+    // Its footer says which service made it, and where "there" is.
+    const std::string central_issuer = "the lab's central service (lab database " +
+                                       central_get(c.port, "/api/v1/station", c.token).j().value("database", "?") + ")";
+    EXPECT_NE(cert_a.find("), station bench-a. The run"), std::string::npos) << cert_a.substr(cert_a.find("<footer>"));
+    EXPECT_NE(cert.body.find("), " + central_issuer + ". The run"), std::string::npos);
     const auto unissued = [](std::string html) {  // "Made <time> by": when the certificate was made
         const auto at = html.find("<footer>Made ");
         if (at != std::string::npos) html.erase(at + 13, html.find(" by ", at) - at - 13);
@@ -598,7 +603,8 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
                                                        "sweep " + lab_partner + " (run " + lab_r0 + ")"},
                                                       {"RV-2, run " + std::to_string(r1) + " at", "RV-2, run " + lab_r1 + " at"},
                                                       {"/api/v1/sweeps/" + std::to_string(r1) + "/points.csv",
-                                                       "/api/v1/sweeps/" + lab_r1 + "/points.csv"}}));
+                                                       "/api/v1/sweeps/" + lab_r1 + "/points.csv"},
+                                                      {"), station bench-a. The run", "), " + central_issuer + ". The run"}}));
     EXPECT_TRUE(unissued(cert.body) == want_cert) << first_difference(unissued(cert.body), want_cert);
     std::ofstream("screenshots/central-certificate.html") << cert.body;
     // tiltbench certificate --url <lab>: the same document, to a file.
