@@ -100,10 +100,32 @@ bool calendar_date(const std::string& v) {
 }
 
 
+}  // namespace
+
+const char* to_string(Quantity q) {
+    switch (q) {
+        case Quantity::E: return "E";
+        case Quantity::magnitude: return "magnitude";
+        case Quantity::max_component: return "max_component";
+    }
+    return "?";
+}
+
+const char* to_string(Plan p) {
+    switch (p) {
+        case Plan::single: return "single";
+        case Plan::reversal: return "reversal";
+        case Plan::two_axis: return "two_axis";
+    }
+    return "?";
+}
+
+namespace {
+
 json identity_json(const Identity& id) {
     return {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
             {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
-            {"resolution_deg", id.resolution_deg}};
+            {"resolution_deg", id.resolution_deg}, {"zero_tolerance_deg", id.zero_tolerance_deg}};
 }
 
 json profile_json(const Profile& p) {
@@ -196,10 +218,12 @@ Loaded load_station(std::string_view text, const std::string& source) {
         if (const auto why = rep->contains("postgresql") ? password_in(s.replication.postgresql) : ""; !why.empty())
             errors.push_back(rr.path("postgresql") + ": " + why);
     }
+    std::optional<double> fixture_bound;  // fixture_offset.bound_deg, when given
     if (const json* fo = r.object("fixture_offset", false)) {
         ObjectReader fr(*fo, "fixture_offset", errors);
         s.fixture_offset.apply = fr.boolean("apply", s.fixture_offset.apply);
         s.fixture_offset.max_age_days = fr.number_in("max_age_days", false, s.fixture_offset.max_age_days, 0.0, 3650.0);
+        if (fo->contains("bound_deg")) fixture_bound = fr.number_in("bound_deg", false, kDefaultFixtureOffsetBoundDeg, 0.0, 10.0);
         fr.reject_unknown();
     }
 
@@ -255,6 +279,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
             id->calibration_u_deg = r2.number_in("calibration_u_deg", false, 0.0, 0.0, 10.0);
             id->calibration_k = r2.number_in("calibration_k", false, 2.0, 1.0, 10.0);
             id->resolution_deg = r2.number_in("resolution_deg", false, 0.0, 0.0, 10.0);
+            id->zero_tolerance_deg = r2.number_in("zero_tolerance_deg", false, 0.0, 0.0, 10.0);
             r2.reject_unknown();
         }
         ir.reject_unknown();
@@ -321,6 +346,14 @@ Loaded load_station(std::string_view text, const std::string& source) {
             l.max_abs_misalignment_deg = lr.number_in("max_abs_misalignment_deg", true, 1.0, 0.0, 45.0);
             l.estimator = lr.choice("estimator", false, l.estimator, kEstimatorNames);
             l.verdict_rule = lr.choice("verdict_rule", false, l.verdict_rule, {"simple", "guard_band"});
+            const auto q = lr.choice("quantity", false, "E", {"E", "magnitude", "max_component"});
+            l.quantity = q == "magnitude" ? Quantity::magnitude : q == "max_component" ? Quantity::max_component : Quantity::E;
+            const auto plan = lr.choice("plan", false, l.quantity == Quantity::E ? "single" : "two_axis",
+                                        {"single", "reversal", "two_axis"});
+            l.plan = plan == "reversal" ? Plan::reversal : plan == "two_axis" ? Plan::two_axis : Plan::single;
+            if (l.quantity != Quantity::E && l.plan != Plan::two_axis)
+                lr.error(lr.path("plan"), std::string("a part judged by its ") + to_string(l.quantity) +
+                                              " needs both axes: its plan is two_axis (a 0/90/180/270 campaign), not " + plan);
             if (const json* st = lr.object("stackup", false)) {
                 auto parsed = parse_stackup(st->dump());
                 for (const auto& e : parsed.errors) errors.push_back(lr.path("stackup") + ": " + e);
@@ -362,6 +395,8 @@ Loaded load_station(std::string_view text, const std::string& source) {
 
     for (auto& e : errors) out.errors.push_back(source + ": " + e);
     if (!out.errors.empty()) return out;
+    s.fixture_offset.bound_deg = fixture_bound.value_or(
+        s.inclinometer_identity.zero_tolerance_deg > 0 ? s.inclinometer_identity.zero_tolerance_deg : kDefaultFixtureOffsetBoundDeg);
 
     // The effective config: everything as it will be used.
     json duts = json::array();
@@ -373,13 +408,18 @@ Loaded load_station(std::string_view text, const std::string& source) {
         json lj = {{"part_number", l.part_number},
                    {"max_abs_misalignment_deg", l.max_abs_misalignment_deg},
                    {"estimator", l.estimator},
-                   {"verdict_rule", l.verdict_rule}};
+                   {"verdict_rule", l.verdict_rule},
+                   {"quantity", to_string(l.quantity)},
+                   {"plan", to_string(l.plan)}};
         if (!l.stackup.is_null()) lj["stackup"] = l.stackup;
         limits.push_back(std::move(lj));
     }
     s.effective = {{"station", s.name},
                    {"fixture_name", s.fixture_name},
-                   {"fixture_offset", {{"apply", s.fixture_offset.apply}, {"max_age_days", s.fixture_offset.max_age_days}}},
+                   {"fixture_offset",
+                    {{"apply", s.fixture_offset.apply},
+                     {"max_age_days", s.fixture_offset.max_age_days},
+                     {"bound_deg", s.fixture_offset.bound_deg}}},
                    {"database", s.database_path},
                    {"presets_dir", s.presets_dir},
                    {"instruments", {{"inclinometer", identity_json(s.inclinometer_identity)}, {"fixture", identity_json(s.fixture_identity)}}},

@@ -2,6 +2,7 @@
 // drives dispatch and /openapi.json; the handlers are named member functions
 // that see http::Request / http::Response only, never the server (server.hpp).
 #include "tiltbench/daemon/api.hpp"
+#include "tiltbench/daemon/determination.hpp"
 
 #include <sys/stat.h>
 
@@ -426,12 +427,15 @@ struct Api::Impl final : drv::PromptListener {
         json out = {{"name", station.fixture_name},
                     {"apply", station.fixture_offset.apply},
                     {"max_age_days", station.fixture_offset.max_age_days},
-                    {"current", nullptr}};
+                    {"bound_deg", station.fixture_offset.bound_deg},
+                    {"current", nullptr},
+                    {"unmeasured", true}};
         const auto id = db->find_fixture(station.name, station.fixture_name);
         if (id)
             if (const auto cur = db->current_fixture_offset(*id)) {
                 out["current"] = mappers::fixture_offset(*cur);
                 out["current"]["stale"] = cur->age_days > station.fixture_offset.max_age_days;
+                out["unmeasured"] = cur->age_days > station.fixture_offset.max_age_days || !station.fixture_offset.apply;
             }
         if (with_history) {
             json h = json::array();
@@ -468,11 +472,13 @@ struct Api::Impl final : drv::PromptListener {
         // One snapshot: the sweeps, their estimates and verdicts as of one moment.
         std::vector<db::SweepRow> sweeps;
         std::vector<std::pair<std::vector<db::EstimateRow>, std::optional<db::Verdict>>> judged;
+        std::vector<db::Determination> determinations;
         db::RunRow record;
         store->read_transaction("read run " + std::to_string(id), [&] {
             sweeps = store->sweeps_of_run(id);
             record = store->run(id);
             for (const auto& s : sweeps) judged.emplace_back(store->estimates(s.id), store->verdict(s.id));
+            determinations = store->run_determinations(id);
         });
         json out = mappers::run_record(record);
         out["id"] = id;
@@ -488,7 +494,54 @@ struct Api::Impl final : drv::PromptListener {
         out["config_hash"] = sweeps.front().config_hash;
         for (std::size_t i = 0; i < sweeps.size(); ++i)
             out["sweeps"].push_back(mappers::sweep(sweeps[i], judged[i].first, judged[i].second));
+        out["determinations"] = json::array();
+        for (const auto& d : determinations) out["determinations"].push_back(mappers::determination(d));
         return json_reply(200, out);
+    }
+
+    // GET /devices/{serial}/determinations: newest first.
+    http::Response device_determinations(const http::Request& rq) {
+        const auto page = requests::page(rq.param);
+        if (!page.value) return error(400, page.code, page.error);
+        auto store = readers.lease();
+        json list = json::array();
+        for (const auto& d : store->device_determinations(rq.captures.at(0), page.value->limit)) list.push_back(mappers::determination(d));
+        return json_reply(200, {{"serial", rq.captures.at(0)}, {"determinations", list}});
+    }
+
+    http::Response determination(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "determination")) return *bad;
+        auto store = readers.lease();
+        auto out = mappers::determination(store->determination(id));
+        const auto by = store->superseded_by(id);
+        out["superseded_by"] = by ? json(*by) : json(nullptr);
+        return json_reply(200, out);
+    }
+
+    // POST /determinations/{id}/review {"decision": "accept" | "reject", "note"}: an engineer's answer to a
+    // determination in review, a new determination that supersedes it (audited as every write is).
+    http::Response review_determination(const http::Request& rq) {
+        std::int64_t id = 0;
+        if (auto bad = bad_id(rq, id, "determination")) return *bad;
+        if (auto no = not_json(rq)) return *no;
+        const auto parsed = requests::review_request(rq.body);
+        if (!parsed.value) return error(400, parsed.code, parsed.error);
+        // The audit log's connection writes it (the engine's is the engine's own).
+        std::lock_guard<std::mutex> lock(audit_mu);
+        auto& store = audit_log;
+        const auto d = store.determination(id);  // NotFound: 404
+        if (d.state != db::DeterminationState::review)
+            return error(409, "conflict", "determination " + std::to_string(id) + " is " + db::to_string(d.state) +
+                                              ", not in review: only a determination in review takes an answer");
+        if (const auto by = store.superseded_by(id))
+            return error(409, "conflict", "determination " + std::to_string(id) + " is superseded by " + std::to_string(*by) +
+                                              ": answer the latest");
+        const auto answer = determination::reviewed(d, parsed.value->accept, parsed.value->note, rq.client);
+        const auto made = store.add_determination(answer);
+        auto res = json_reply(201, mappers::determination(store.determination(made)));
+        res.headers.emplace_back("Location", "/api/v1/determinations/" + std::to_string(made));
+        return res;
     }
 
     http::Response points_csv(const http::Request& rq) {
@@ -1088,6 +1141,15 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
      "Devices by serial: ?prefix, after=SERIAL (the cursor: next_after), limit"},
     {"GET", "/api/v1/devices/{serial}/history", Access::read, Run::pool, &Impl::device_history,
      "Every sweep of a device, newest first"},
+    {"GET", "/api/v1/devices/{serial}/determinations", Access::read, Run::pool, &Impl::device_determinations,
+     "A device's determinations, newest first: each plan's (single, reversal, two_axis) state, quantity with u, U and k, "
+     "rule and sweeps; ?limit"},
+    {"GET", "/api/v1/determinations/{id}", Access::read, Run::pool, &Impl::determination,
+     "A determination: kind, state (pass, fail, no_verdict, pending, review) with its reason, the quantity judged with "
+     "u, U, k, the rule and false-accept probability, its sweeps, what it supersedes and what supersedes it"},
+    {"POST", "/api/v1/determinations/{id}/review", Access::write, Run::pool, &Impl::review_determination,
+     "An engineer's answer to a determination in review: {\"decision\": \"accept\" | \"reject\", \"note\"}; a new "
+     "determination supersedes it (201)"},
     {"GET", "/api/v1/devices/{serial}/vector", Access::read, Run::pool, &Impl::device_vector,
      "The misalignment vector (E_x, E_y), its magnitude and direction with their covariance, from the device's latest "
      "consistent reversal pairs at 0/180 and 90/270 deg"},

@@ -270,7 +270,8 @@ json lot_statistics(const db::LotStatistics& s) {
     return {{"lot", s.lot},
             {"part_number", s.part_number},
             {"devices", s.devices},
-            {"policy", "each device's latest completed sweep in the lot counts; its earlier ones are listed as retests"},
+            {"policy", "each device's latest determination in the lot counts (its plan: a single sweep, a reversal pair or a "
+                       "two-axis campaign; only pass and fail are judged); its earlier decided ones are listed as retests"},
             {"spec",
              {{"estimator", s.judging_estimator.empty() ? json(nullptr) : json(s.judging_estimator)},
               {"limit_deg", opt(s.limit_deg)},
@@ -280,7 +281,14 @@ json lot_statistics(const db::LotStatistics& s) {
               {"yield", opt(s.yield)},
               {"cpk", opt(s.cpk)},
               {"failures", failures},
-              {"unjudged", s.unjudged}}},
+              {"unjudged", s.unjudged},
+              {"undecided", [&] {
+                   json u = json::array();
+                   for (const auto& d : s.undecided)
+                       u.push_back({{"serial", d.serial}, {"determination_id", d.determination_id},
+                                    {"state", db::to_string(d.state)}, {"reason", d.reason}});
+                   return u;
+               }()}}},
             {"outlier_rule",
              {{"method", "modified z-score, 0.6745 (E - median) / MAD"}, {"threshold", s.outlier_z},
               {"min_devices", db::kMinOutlierDevices}}},
@@ -295,8 +303,21 @@ json lot_trend(const db::LotTrend& t) {
             {"yield", opt(t.yield)},  {"cpk", opt(t.cpk)},         {"limit_deg", opt(t.limit_deg)}};
 }
 
+// A lot member's word for its result: its determination's state (PASS, FAIL, NO_VERDICT, PENDING, REVIEW),
+// or before determinations its sweep's verdict.
+static std::string state_word(const db::LotDeviceRow& r) {
+    if (!r.determination) return pass_word(r.verdict);
+    std::string w = db::to_string(r.determination->state);
+    for (auto& c : w) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+    return w;
+}
+
 json lot_device(const db::LotDeviceRow& r) {
+    json d = nullptr;
+    if (r.determination) d = determination(*r.determination);
     return {{"serial", r.serial},
+            {"determination", d},
+            {"result", state_word(r)},
             {"sweep_id", r.sweep_id},
             {"run_id", r.run_id},
             {"estimator", r.estimator},
@@ -311,14 +332,21 @@ json lot_device(const db::LotDeviceRow& r) {
 }
 
 std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows) {
-    std::string out = "# tiltbench lot " + lot + ": one row per device, its latest completed sweep in the lot\n";
+    std::string out = "# tiltbench lot " + lot + ": one row per device, its latest determination in the lot "
+                      "(verdict: PASS, FAIL, NO_VERDICT, PENDING, REVIEW) and the estimates of the sweep it judged\n";
     out += csv_line({"serial", "sweep_id", "run_id", "estimator", "misalignment_deg", "uncertainty_deg", "offset_v",
-                     "sensitivity_v_per_g", "verdict", "limit_deg", "finished_utc", "operator", "station"});
-    for (const auto& r : rows)
+                     "sensitivity_v_per_g", "verdict", "limit_deg", "finished_utc", "operator", "station", "determination_id",
+                     "plan", "quantity", "value_deg", "u_deg", "U_deg", "rule", "reason"});
+    for (const auto& r : rows) {
+        const auto* d = r.determination ? &*r.determination : nullptr;
+        const auto limit = d ? d->limit_deg : r.verdict ? std::optional<double>(r.verdict->limit_deg) : std::nullopt;
         out += csv_line({r.serial, std::to_string(r.sweep_id), std::to_string(r.run_id), r.estimator, number(r.misalignment_deg),
-                         number(r.uncertainty_deg), number(r.offset_v), number(r.sensitivity_v_per_g), pass_word(r.verdict),
-                         number(r.verdict ? std::optional<double>(r.verdict->limit_deg) : std::nullopt), r.finished_utc,
-                         r.operator_name, r.station});
+                         number(r.uncertainty_deg), number(r.offset_v), number(r.sensitivity_v_per_g), state_word(r),
+                         number(limit), r.finished_utc, r.operator_name, r.station, d ? std::to_string(d->id) : "",
+                         d ? db::to_string(d->kind) : "", d ? db::to_string(d->quantity) : "", number(d ? d->value_deg : std::nullopt),
+                         number(d ? d->u_deg : std::nullopt), number(d ? d->expanded_u_deg : std::nullopt), d ? d->rule : "",
+                         d ? d->reason : ""});
+    }
     return out;
 }
 
@@ -406,6 +434,34 @@ std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std:
         csv << "\n";
     }
     return csv.str();
+}
+
+json determination(const db::Determination& d) {
+    const auto opt = [](const std::optional<double>& v) { return v ? json(*v) : json(nullptr); };
+    auto detail = json::parse(d.detail_json, nullptr, false);
+    if (detail.is_discarded()) detail = json::object();
+    return {{"id", d.id},
+            {"serial", d.serial},
+            {"lot", d.lot},
+            {"part_number", d.part_number},
+            {"kind", db::to_string(d.kind)},
+            {"state", db::to_string(d.state)},
+            {"reason", d.reason},
+            {"quantity", db::to_string(d.quantity)},
+            {"value_deg", opt(d.value_deg)},
+            {"u_deg", opt(d.u_deg)},
+            {"U_deg", opt(d.expanded_u_deg)},
+            {"k", opt(d.k)},
+            {"limit_deg", opt(d.limit_deg)},
+            {"rule", d.rule},
+            {"false_accept_probability", opt(d.false_accept_probability)},
+            {"estimator", d.estimator},
+            {"sweeps", d.sweep_ids},
+            {"sweep_id", d.sweep_id},
+            {"run_id", d.run_id},
+            {"supersedes", d.supersedes ? json(*d.supersedes) : json(nullptr)},
+            {"decided_utc", d.decided_utc},
+            {"detail", detail}};
 }
 
 }  // namespace tiltbench::daemon::mappers

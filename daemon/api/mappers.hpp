@@ -48,5 +48,8 @@ std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDev
 std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std::vector<db::SweepRow>& sweeps,
                        const std::vector<std::vector<db::PointRow>>& points);
 nlohmann::json audit_entry(const db::AuditEntry& a);
+// A device's determination (GET /determinations/{id}): its plan, state, quantity with u, U and k, the rule,
+// its sweeps and what it supersedes.
+nlohmann::json determination(const db::Determination& d);
 
 }  // namespace tiltbench::daemon::mappers

@@ -67,11 +67,33 @@ std::optional<std::int64_t> id_of(std::string_view s) {
 namespace {
 // The fields a sweep and a campaign share: devices, lot, part, profile, operator, verdict, calibration override.
 void read_sweep_fields(tiltbench::json::ObjectReader& r, SweepRequest& rq, std::vector<std::string>& errors) {
-    if (const auto* devices = r.array("devices", true))
-        for (std::size_t i = 0; i < devices->size(); ++i) {
-            if (!(*devices)[i].is_string()) errors.push_back("devices[" + std::to_string(i) + "]: must be a string");
-            else rq.devices.push_back((*devices)[i].get<std::string>());
+    // {"A": "SN1", "G": "SN7"}: each serial in the slot named; ["SN1", null, "SN3"]: in slot order, null leaving one empty.
+    r.known("devices");
+    const auto it = r.json().find("devices");
+    if (it == r.json().end()) {
+        errors.push_back("devices: is required");
+    } else if (it->is_object()) {
+        for (const auto& [slot, serial] : it->items()) {
+            if (!serial.is_string() || serial.get<std::string>().empty()) {
+                errors.push_back("devices." + slot + ": must be a serial (a non-empty string), not " +
+                                 (serial.is_string() ? std::string("an empty one") : std::string(serial.type_name())));
+                continue;
+            }
+            rq.slots.push_back(slot);
+            rq.devices.push_back(serial.get<std::string>());
         }
+    } else if (it->is_array()) {
+        for (std::size_t i = 0; i < it->size(); ++i) {
+            const auto& d = (*it)[i];
+            if (d.is_null()) rq.devices.emplace_back();  // this slot stays empty
+            else if (!d.is_string() || d.get<std::string>().empty())
+                errors.push_back("devices[" + std::to_string(i) + "]: must be a serial (a non-empty string) or null (an empty slot)");
+            else rq.devices.push_back(d.get<std::string>());
+        }
+    } else {
+        errors.push_back(std::string("devices: must be an object of slot: serial ({\"A\": \"SN1\"}) or an array in slot order, not ") +
+                         it->type_name());
+    }
     rq.lot = r.string("lot", true);
     rq.part_number = r.string("part_number", true);
     rq.profile = r.string("profile", false);
@@ -128,6 +150,22 @@ Parsed<std::string> prompt_action(std::string_view body) {
     r.reject_unknown();
     if (!errors.empty()) return refuse<std::string>(joined(errors));
     return {action, "", ""};
+}
+
+Parsed<Review> review_request(std::string_view body) {
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<Review>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    Review rv;
+    rv.accept = r.choice("decision", true, "", {"accept", "reject"}) == "accept";
+    rv.note = r.string("note", false);
+    r.reject_unknown();
+    if (rv.note.size() > 1024) errors.push_back("note: at most 1024 bytes");
+    if (errors.empty() && !rv.accept && rv.note.empty()) errors.push_back("note: say why the result is rejected");
+    if (!errors.empty()) return refuse<Review>(joined(errors));
+    return {rv, "", ""};
 }
 
 Parsed<db::Page> page(const Query& query) {

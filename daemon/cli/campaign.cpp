@@ -122,7 +122,13 @@ int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out) {
         return kRemoteOk;
     };
     if (cmd == "campaign start") {
-        json body = {{"devices", a.devices}, {"lot", a.lot}, {"part_number", a.part_number}, {"orientations", a.orientations}};
+        std::string why;
+        const auto devices = devices_field(a.devices, why);
+        if (!devices) {
+            c.error() << "tiltbench campaign start: " << why << "\n";
+            return kRemoteUsage;
+        }
+        json body = {{"devices", *devices}, {"lot", a.lot}, {"part_number", a.part_number}, {"orientations", a.orientations}};
         if (!a.profile.empty()) body["profile"] = a.profile;
         if (!a.operator_name.empty()) body["operator"] = a.operator_name;
         if (a.no_verdict) body["verdict"] = false;

@@ -9,9 +9,11 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <ostream>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "tiltbench/daemon/build_info.hpp"
 #include "tiltbench/daemon/remote.hpp"
@@ -37,6 +39,7 @@ struct Answer {
 
 class Client {
 public:
+    std::ostream& error() { return err_; }  // where a command says why it refused before asking
     Client(const RemoteArgs& a, std::ostream& err) : a_(a), err_(err), cli_(a.url) {
         cli_.set_connection_timeout(3, 0);
         cli_.set_read_timeout(30, 0);
@@ -121,6 +124,33 @@ private:
 // `events_after`: the daemon's last event id read before the run was started,
 // so that the stream replays everything of the run (its first prompt too).
 int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, long long events_after = -1);
+
+// The request's "devices" from --device options: all SLOT=SERIAL ({"G": "SN7"}, each in its slot) or all
+// plain serials (an array, in slot order). None when they mix the two or a side is empty: `error` says why.
+inline std::optional<json> devices_field(const std::vector<std::string>& given, std::string& error) {
+    json slotted = json::object(), ordered = json::array();
+    for (const auto& d : given) {
+        const auto eq = d.find('=');
+        if (eq == std::string::npos) {
+            ordered.push_back(d);
+            continue;
+        }
+        if (eq == 0 || eq + 1 == d.size()) {
+            error = "--device " + d + ": give SLOT=SERIAL (G=SN7) or a serial alone";
+            return std::nullopt;
+        }
+        if (slotted.contains(d.substr(0, eq))) {
+            error = "--device " + d + ": slot " + d.substr(0, eq) + " is given twice";
+            return std::nullopt;
+        }
+        slotted[d.substr(0, eq)] = d.substr(eq + 1);
+    }
+    if (!slotted.empty() && !ordered.empty()) {
+        error = "--device: give every device as SLOT=SERIAL, or every one as a serial alone (in slot order), not both";
+        return std::nullopt;
+    }
+    return slotted.empty() ? ordered : slotted;
+}
 
 // tiltbench campaign start|list|show|follow|resume|abort (daemon/cli/campaign.cpp).
 int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out);

@@ -148,7 +148,7 @@ int main(int argc, char** argv) {
     sweep->require_subcommand(1);
     auto* start = sweep->add_subcommand("start", "Start a sweep of up to 8 devices, one per DUT slot");
     remote_options(start);
-    start->add_option("--device", rem.devices, "Device serial (repeat, in DUT slot order)")->required();
+    start->add_option("--device", rem.devices, "Device: SLOT=SERIAL (G=SN7, repeat), or serials alone in DUT slot order")->required();
     start->add_option("--lot", rem.lot, "Lot")->required();
     start->add_option("--part", rem.part_number, "Part number (its spec limit gives the verdict)")->required();
     start->add_option("--profile", rem.profile, "Sweep profile (default: the config's)");
@@ -268,7 +268,7 @@ int main(int argc, char** argv) {
     auto* campaign_start = campaign->add_subcommand("start", "Start a campaign; the operator is prompted to remount the "
                                                              "devices between its runs");
     remote_options(campaign_start);
-    campaign_start->add_option("--device", rem.devices, "Device serial (repeat, in DUT slot order)")->required();
+    campaign_start->add_option("--device", rem.devices, "Device: SLOT=SERIAL (G=SN7, repeat), or serials alone in DUT slot order")->required();
     campaign_start->add_option("--lot", rem.lot, "Lot")->required();
     campaign_start->add_option("--part", rem.part_number, "Part number (its spec limit gives the verdicts)")->required();
     campaign_start->add_option("--orientations", rem.orientations, "Orientations in sweep order, deg: 0,90,180,270 "

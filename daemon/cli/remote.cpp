@@ -96,7 +96,10 @@ std::string replication_line(const json& r) {
 
 std::string fixture_offset_line(const json& f) {
     const auto& cur = f.value("current", json(nullptr));
-    const std::string use = f.value("apply", false) ? "applied to single-orientation sweeps" : "not applied (fixture_offset.apply is off)";
+    std::string use = f.value("apply", false) ? "applied to single-orientation sweeps" : "not applied (fixture_offset.apply is off)";
+    if (f.value("unmeasured", false))
+        use += "; every single sweep's budget carries an unmeasured fixture offset of up to +/-" + num(f["bound_deg"], "%.3f") +
+               " deg (fixture_offset.bound_deg)";
     if (!cur.is_object()) return "fixture offset: never measured by a consistent reversal pair; " + use;
     return "fixture offset " + num(cur["offset_deg"], "%+.4f") + " +/- " + num(cur["uncertainty_deg"], "%.4f") + " deg, measured " +
            text_of(cur, "measured_utc") + " (" + num(cur["age_days"], "%.1f") + " days ago" +
@@ -288,7 +291,13 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         });
     }
     if (cmd == "sweep start") {
-        json body = {{"devices", a.devices}, {"lot", a.lot}, {"part_number", a.part_number}, {"orientation", a.orientation}};
+        std::string why;
+        const auto devices = remote::devices_field(a.devices, why);
+        if (!devices) {
+            c.error() << "tiltbench sweep start: " << why << "\n";
+            return kRemoteUsage;
+        }
+        json body = {{"devices", *devices}, {"lot", a.lot}, {"part_number", a.part_number}, {"orientation", a.orientation}};
         if (!a.profile.empty()) body["profile"] = a.profile;
         if (!a.operator_name.empty()) body["operator"] = a.operator_name;
         if (a.partner > 0) body["partner"] = a.partner;

@@ -8,11 +8,122 @@
 #include <nlohmann/json.hpp>
 
 #include "results.hpp"
+#include "tiltbench/daemon/determination.hpp"
 #include "run.hpp"
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/suite.hpp"
 
 namespace tiltbench::daemon {
+
+namespace {
+
+// A stored judged estimate (a sweep's judging method, or a pair's reversal) as evidence: its value, the
+// budget's combined u, U and k, and for a pair where it stands (results::judge's "pair_standing").
+determination::Evidence evidence_of(const db::EstimateRow* r, const std::string& name, const db::SweepRow& sweep) {
+    determination::Evidence e;
+    e.sweep_id = sweep.id;
+    e.sweeps = {sweep.id};
+    if (sweep.partner_sweep_id) e.sweeps = {*sweep.partner_sweep_id, sweep.id};
+    e.orientation_deg = sweep.orientation_deg;
+    e.estimator = name;
+    if (!r) {
+        e.error = name + " did not run";
+        return e;
+    }
+    const auto j = nlohmann::json::parse(r->result_json, nullptr, false);
+    const auto num = [](const nlohmann::json& o, const char* k) -> std::optional<double> {
+        if (o.is_object() && o.contains(k) && o[k].is_number()) return o[k].get<double>();
+        return std::nullopt;
+    };
+    if (r->ok && r->misalignment_deg) e.value_deg = r->misalignment_deg;
+    else e.error = name + " failed" + (j.is_object() && j.contains("error") && j["error"].is_string() ? ": " + j["error"].get<std::string>() : "");
+    e.informative = r->informative.value_or(true);
+    e.pair_inconsistent = r->has_flag("pair_inconsistent");
+    if (j.is_object() && j.contains("orientations_deg") && j["orientations_deg"].is_array() && !j["orientations_deg"].empty())
+        e.orientation_deg = j["orientations_deg"][0].get<int>();
+    const nlohmann::json budget = j.is_object() && j.contains("budget") ? j["budget"] : nlohmann::json();
+    e.u_deg = num(budget, "combined_u_deg").value_or(r->uncertainty_deg.value_or(0.0));
+    e.k = num(budget, "coverage_factor").value_or(2.0);
+    e.expanded_u_deg = num(budget, "expanded_u_deg").value_or(e.k * e.u_deg);
+    if (j.is_object() && j.contains("pair_standing")) {
+        const auto& p = j["pair_standing"];
+        e.z = num(p, "z");
+        e.suspect = p.value("suspect", false);
+        e.rest_consistent = p.value("rest_consistent", false);
+        e.pair_text = p.value("test", "");
+        for (const auto& s : p.value("suspects", nlohmann::json::array()))
+            if (s.is_string()) e.suspects.push_back(s.get<std::string>());
+    }
+    return e;
+}
+
+const db::EstimateRow* find_row(const std::vector<db::EstimateRow>& rows, const std::string& name) {
+    for (const auto& r : rows)
+        if (r.estimator == name) return &r;
+    return nullptr;
+}
+
+}  // namespace
+
+// Each analysed device's determination (determination.hpp): this run's evidence, and what its plan
+// needs from before (a campaign's other pair, the lot's other-axis pair, the previous decided value).
+std::vector<db::Determination> Engine::determinations_of(const std::vector<db::Store::SweepCompletion>& done,
+                                                         const std::string& method) {
+    const Run& run = *run_;
+    std::vector<db::Determination> out;
+    const auto* limit = run.judged ? station_.limit(run.part_number) : nullptr;
+    const auto& camp = run.campaign;
+    std::vector<int> waiting;
+    if (camp)
+        for (std::size_t k = static_cast<std::size_t>(camp->step) + 1; k < camp->orientations_deg.size(); ++k)
+            waiting.push_back(camp->orientations_deg[k]);
+    const auto campaign_id = camp ? (camp->campaign_id ? camp->campaign_id : store_.campaign_of_run(run.id)) : std::nullopt;
+    for (const auto& c : done) {
+        const auto sweep = store_.sweep(c.sweep_id);
+        if (sweep.lot.empty()) continue;  // a run of schema 3 without a lot: no lot to judge it in
+        determination::Inputs in;
+        in.device_id = sweep.device_id;
+        in.lot_id = store_.lot_id(sweep.lot);
+        in.run_id = run.id;
+        in.part_number = run.part_number;
+        in.limit = limit;
+        in.waiting_deg = waiting;
+        in.campaign_id = campaign_id;
+        const bool paired = sweep.partner_sweep_id.has_value();
+        const auto here = evidence_of(find_row(c.estimates, paired ? std::string(est::kReversal) : method),
+                                      paired ? std::string(est::kReversal) : method, sweep);
+        (paired ? in.pair : in.single) = here;
+        // The other axis's pair: a campaign's own (its earlier runs), else, for a two-axis part, the lot's latest.
+        const auto other_axis = [&](const db::SweepRow& s) {
+            return s.partner_sweep_id && s.status == db::SweepStatus::completed && s.orientation_deg % 180 != sweep.orientation_deg % 180;
+        };
+        if (camp) {
+            for (auto r : camp->earlier_runs)
+                for (const auto& s : store_.sweeps_of_run(r)) {
+                    if (s.device_id != sweep.device_id) continue;
+                    in.campaign_sweeps.push_back(s.id);
+                    if (paired && other_axis(s)) in.other_pair = evidence_of(find_row(store_.estimates(s.id), est::kReversal), est::kReversal, s);
+                }
+            in.campaign_sweeps.push_back(sweep.id);
+        } else if (paired && limit && limit->plan == config::Plan::two_axis) {
+            for (const auto& r : store_.device_reversals(sweep.serial)) {
+                const auto s = store_.sweep(r.sweep_id);
+                if (s.lot != sweep.lot || !other_axis(s)) continue;
+                in.other_pair = evidence_of(find_row(store_.estimates(s.id), est::kReversal), est::kReversal, s);
+                break;  // newest first
+            }
+        }
+        auto d = determination::determine(in);
+        if (db::decided(d.state) && d.value_deg) {  // a retest far from the device's history is put to review
+            if (const auto prev = store_.latest_decided(sweep.device_id, d.quantity)) {
+                in.previous = prev;
+                d = determination::determine(in);
+            }
+        }
+        out.push_back(std::move(d));
+    }
+    return out;
+}
 
 Engine::Step Engine::analyse() {
     set_state(State::analysing);
@@ -38,6 +149,13 @@ results::Partner Engine::partner_estimate(std::int64_t partner_sweep, const std:
             p.misalignment_deg = r.misalignment_deg;
             p.uncertainty_deg = r.uncertainty_deg;
             const auto j = nlohmann::json::parse(r.result_json, nullptr, false);
+            // A pair measures the offset: its first run's estimate as measured, before any fixture offset was
+            // subtracted from it (that run did not know it would be paired).
+            if (j.is_object() && j.contains("unapplied_misalignment_deg") && j["unapplied_misalignment_deg"].is_number()) {
+                p.misalignment_deg = j["unapplied_misalignment_deg"].get<double>();
+                if (j.contains("unapplied_uncertainty_deg") && j["unapplied_uncertainty_deg"].is_number())
+                    p.uncertainty_deg = j["unapplied_uncertainty_deg"].get<double>();
+            }
             if (j.is_object() && j.contains("residual_dof") && j["residual_dof"].is_number())
                 p.dof = j["residual_dof"].get<double>();
             if (j.is_object() && j.contains("angle_uncertainty_deg") && j["angle_uncertainty_deg"].is_number())
@@ -108,8 +226,10 @@ void Engine::analyse_members() {
             in.applied_offset = f;
         if (!in.offset_not_applied.empty()) spdlog::warn("run {}: fixture offset not applied: {}", run.id, in.offset_not_applied);
     }
+    if (!run.partner_run && !station_.fixture_offset.apply) in.offset_not_applied = "fixture_offset.apply is off";
+    if (!run.partner_run && !in.applied_offset) in.unmeasured_offset_bound_deg = station_.fixture_offset.bound_deg;
     const auto out = results::judge(in);
-    store_.complete_sweeps(out.sweeps, out.pair_offset);
+    store_.complete_sweeps(out.sweeps, out.pair_offset, "", determinations_of(out.sweeps, in.method));
     if (out.pair_offset && out.pair_offset->consistent == false)
         spdlog::warn("run {}: the reversal pair with run {} is inconsistent (chi2 {:.2f} on {} dof, p {:.3g}): its fixture "
                      "offset is recorded, flagged, and not used",

@@ -29,14 +29,15 @@ namespace {
 
 json request_json(const CampaignRequest& rq) {
     const auto& s = rq.sweep;
-    return {{"devices", s.devices},      {"lot", s.lot},         {"part_number", s.part_number},
+    return {{"devices", s.devices},      {"slots", s.slots},     {"lot", s.lot},  {"part_number", s.part_number},
             {"profile", s.profile},      {"operator", s.operator_name}, {"verdict", s.verdict},
             {"calibration_override", s.calibration_override}};
 }
 
 std::string devices_text(const std::vector<std::string>& devices) {
     std::string out;
-    for (const auto& d : devices) out += (out.empty() ? "" : ", ") + d;
+    for (const auto& d : devices)
+        if (!d.empty()) out += (out.empty() ? "" : ", ") + d;
     return out;
 }
 
@@ -52,6 +53,7 @@ CampaignRequest Campaigns::request_of(const db::CampaignRow& c) const {
     rq.orientations_deg = c.orientations_deg;
     const auto j = json::parse(c.request_json);
     rq.sweep.devices = j.at("devices").get<std::vector<std::string>>();
+    rq.sweep.slots = j.value("slots", std::vector<std::string>{});  // none before slots were explicit: slot order
     rq.sweep.lot = j.at("lot").get<std::string>();
     rq.sweep.part_number = j.at("part_number").get<std::string>();
     rq.sweep.profile = j.value("profile", "");
@@ -71,6 +73,7 @@ std::int64_t Campaigns::start(const CampaignRequest& rq) {
     auto first = rq.sweep;
     first.orientation_deg = rq.orientations_deg.front();
     first.partner_run.reset();
+    first.campaign = SweepRequest::CampaignStep{std::nullopt, rq.orientations_deg, 0, {}};
     std::int64_t id = 0;
     {
         std::lock_guard<std::mutex> calls(engine_calls_);
@@ -196,6 +199,9 @@ void Campaigns::run_steps(std::int64_t id, int step, std::optional<std::int64_t>
             sweep.orientation_deg = c.orientations_deg[step];
             for (int j = 0; j < step && j < static_cast<int>(c.run_ids.size()); ++j)
                 if (c.orientations_deg[j] == (sweep.orientation_deg + 180) % 360) sweep.partner_run = c.run_ids[j];
+            sweep.campaign = SweepRequest::CampaignStep{id, c.orientations_deg, step,
+                                                        std::vector<std::int64_t>(c.run_ids.begin(),
+                                                                  c.run_ids.begin() + std::min<std::ptrdiff_t>(step, static_cast<std::ptrdiff_t>(c.run_ids.size())))};
             try {
                 std::lock_guard<std::mutex> calls(engine_calls_);
                 run = engine_.start(sweep);

@@ -254,7 +254,11 @@ db::Instrument instrument(const config::Identity& id, const drv::Device* d) {
 // A reversal partner: a run of the same devices (matched by serial), each
 // sweep completed, at an orientation 180 deg away. Its sweeps by serial; a
 // partner that is not one is refused with the reason.
-std::map<std::string, std::int64_t> Engine::reversal_partners(std::int64_t partner_run, const SweepRequest& rq) {
+std::map<std::string, std::int64_t> Engine::reversal_partners(std::int64_t partner_run, const SweepRequest& rq,
+                                                              const std::vector<Placed>& devices) {
+    const auto has = [&](const std::string& serial) {
+        return std::any_of(devices.begin(), devices.end(), [&](const Placed& p) { return p.serial == serial; });
+    };
     const auto rows = store_.sweeps_of_run(partner_run);  // NotFound: no such run
     const std::string name = "run " + std::to_string(partner_run);
     auto refuse = [&](const std::string& why) {
@@ -272,11 +276,10 @@ std::map<std::string, std::int64_t> Engine::reversal_partners(std::int64_t partn
                          ": complete it first");
         by_serial[r.serial] = r.id;
         theirs += (theirs.empty() ? "" : " ") + r.serial;
-        if (std::find(rq.devices.begin(), rq.devices.end(), r.serial) == rq.devices.end())
-            missing += (missing.empty() ? "" : ", ") + r.serial;
+        if (!has(r.serial)) missing += (missing.empty() ? "" : ", ") + r.serial;
     }
-    for (const auto& d : rq.devices)
-        if (!by_serial.count(d)) extra += (extra.empty() ? "" : ", ") + d;
+    for (const auto& d : devices)
+        if (!by_serial.count(d.serial)) extra += (extra.empty() ? "" : ", ") + d.serial;
     if (!missing.empty() || !extra.empty())
         throw refuse("it holds " + theirs + ", and a pair holds the same devices turned 180 deg" +
                      (extra.empty() ? "" : "; not in it: " + extra) + (missing.empty() ? "" : "; not in this run: " + missing));
@@ -309,17 +312,51 @@ std::string Engine::overdue_calibrations(const std::string& today) const {
     return out;
 }
 
+std::vector<Engine::Placed> Engine::placed(const SweepRequest& rq) const {
+    const auto refuse = [](const std::string& why) { return EngineError(EngineError::Code::bad_request, why); };
+    std::string known;
+    for (const auto& d : station_.duts) known += (known.empty() ? "" : ", ") + d.slot;
+    if (!rq.slots.empty() && rq.slots.size() != rq.devices.size())
+        throw refuse("devices: every serial needs its slot");
+    std::vector<Placed> out;
+    std::string unknown;
+    for (std::size_t i = 0; i < rq.devices.size(); ++i) {
+        if (rq.devices[i].empty()) continue;  // an empty slot
+        std::size_t dut = station_.duts.size();
+        if (rq.slots.empty()) {
+            dut = i;
+        } else {
+            for (std::size_t k = 0; k < station_.duts.size(); ++k)
+                if (station_.duts[k].slot == rq.slots[i]) dut = k;
+            if (dut == station_.duts.size()) {
+                unknown += (unknown.empty() ? "'" : ", '") + rq.slots[i] + "'";
+                continue;
+            }
+        }
+        if (dut >= station_.duts.size())
+            throw refuse("devices: " + std::to_string(rq.devices.size()) + " given in slot order, and this station has " +
+                         std::to_string(station_.duts.size()) + " DUT slots (" + known + ")");
+        out.push_back({dut, rq.devices[i]});
+    }
+    if (!unknown.empty())
+        throw refuse("devices: no DUT slot " + unknown + " on this station (its slots: " + known + ")");
+    if (out.empty()) throw refuse("devices: give at least one device serial (this station's slots: " + known + ")");
+    std::sort(out.begin(), out.end(), [](const Placed& a, const Placed& b) { return a.dut < b.dut; });
+    for (std::size_t i = 1; i < out.size(); ++i) {
+        if (out[i].dut == out[i - 1].dut)
+            throw refuse("devices: slot " + station_.duts[out[i].dut].slot + " is given twice");
+    }
+    for (std::size_t i = 0; i < out.size(); ++i)
+        for (std::size_t j = 0; j < i; ++j)
+            if (out[i].serial == out[j].serial) throw refuse("device '" + out[i].serial + "' is listed twice");
+    return out;
+}
+
 const config::Profile* Engine::check_request(const SweepRequest& rq) const {
     const std::string profile_name = rq.profile.empty() ? station_.default_profile : rq.profile;
     const auto* profile = station_.profile(profile_name);
     if (!profile) throw EngineError(EngineError::Code::bad_request, "no profile '" + profile_name + "'");
-    if (rq.devices.empty() || rq.devices.size() > station_.duts.size())
-        throw EngineError(EngineError::Code::bad_request, "give 1 to " + std::to_string(station_.duts.size()) +
-                                                              " devices (one per DUT slot), not " + std::to_string(rq.devices.size()));
-    for (std::size_t i = 0; i < rq.devices.size(); ++i)
-        for (std::size_t j = 0; j < i; ++j)
-            if (rq.devices[i] == rq.devices[j])
-                throw EngineError(EngineError::Code::bad_request, "device '" + rq.devices[i] + "' is listed twice");
+    placed(rq);
     if (rq.lot.empty() || rq.part_number.empty())
         throw EngineError(EngineError::Code::bad_request, "a sweep needs a lot and a part number");
     if (rq.orientation_deg != 0 && rq.orientation_deg != 90 && rq.orientation_deg != 180 && rq.orientation_deg != 270)
@@ -351,14 +388,17 @@ std::int64_t Engine::start(const SweepRequest& rq) {
     run->judged = rq.verdict;
     run->partner_run = rq.partner_run;
     run->orientation_deg = rq.orientation_deg;
+    run->campaign = rq.campaign;
     try {
-        const auto partners = rq.partner_run ? reversal_partners(*rq.partner_run, rq) : std::map<std::string, std::int64_t>{};
+        const auto devices = placed(rq);
+        const auto partners =
+            rq.partner_run ? reversal_partners(*rq.partner_run, rq, devices) : std::map<std::string, std::int64_t>{};
         // All of it or nothing: a serial refused leaves no lot or run behind.
         store_.transaction("start a run", [&] {
             const auto station = store_.ensure_station(station_.name);
             const auto fixture = store_.ensure_fixture(station, station_.fixture_name);
             std::vector<std::int64_t> device_ids;
-            for (const auto& serial : rq.devices) device_ids.push_back(store_.ensure_device(serial, rq.part_number));
+            for (const auto& d : devices) device_ids.push_back(store_.ensure_device(d.serial, rq.part_number));
             db::RunInfo info;
             info.station_id = station;
             info.fixture_id = fixture;
@@ -377,10 +417,11 @@ std::int64_t Engine::start(const SweepRequest& rq) {
             run->id = store_.begin_run(info);
             for (std::size_t i = 0; i < device_ids.size(); ++i) {
                 std::optional<std::int64_t> partner;
-                if (const auto it = partners.find(rq.devices[i]); it != partners.end()) partner = it->second;
-                run->members.push_back({store_.begin_sweep({run->id, device_ids[i], station_.duts[i].slot, rq.orientation_deg,
-                                                            partner, ""}),
-                                        rq.devices[i], i});
+                const auto& d = devices[i];
+                if (const auto it = partners.find(d.serial); it != partners.end()) partner = it->second;
+                run->members.push_back(
+                    {store_.begin_sweep({run->id, device_ids[i], station_.duts[d.dut].slot, rq.orientation_deg, partner, ""}),
+                     d.serial, d.dut});
             }
         });
     } catch (const db::NotFound& e) {
@@ -428,6 +469,17 @@ std::unique_ptr<Engine::Run> Engine::continuation(std::int64_t run_id, bool anal
         } catch (const db::StoreError& e) {
             throw EngineError(EngineError::Code::unavailable, e.what());
         }
+    }
+    try {  // a campaign's run: where in it (its determinations wait for the campaign's last run)
+        if (const auto cid = store_.campaign_of_run(run_id)) {
+            const auto c = store_.campaign(*cid);
+            SweepRequest::CampaignStep step{cid, c.orientations_deg, 0, {}};
+            for (std::size_t k = 0; k < c.run_ids.size() && c.run_ids[k] != run_id; ++k) step.earlier_runs.push_back(c.run_ids[k]);
+            step.step = static_cast<int>(step.earlier_runs.size());
+            run->campaign = step;
+        }
+    } catch (const db::StoreError& e) {
+        throw EngineError(EngineError::Code::unavailable, e.what());
     }
     const auto* profile = station_.profile(run->profile_name);
     const std::optional<int> planned =

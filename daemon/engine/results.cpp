@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/daemon/determination.hpp"
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/budget.hpp"
 #include "tiltbench/estimators/reversal.hpp"
@@ -121,6 +122,12 @@ nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expa
         terms.push_back({"fixture offset (applied)", 'B', b.applied_offset->uncertainty_deg, 1.0, std::nullopt,
                          strformat("reversal pair, runs %lld+%lld", static_cast<long long>(b.applied_offset->partner_run_id.value_or(0)),
                                    static_cast<long long>(b.applied_offset->run_id.value_or(0)))});
+    if (b.unmeasured_offset_bound_deg && *b.unmeasured_offset_bound_deg > 0)
+        terms.push_back({"fixture offset (unmeasured)", 'B', *b.unmeasured_offset_bound_deg / std::sqrt(3.0), 1.0, std::nullopt,
+                         strformat("not subtracted (%s): bound %g deg (fixture_offset.bound_deg) / sqrt(3), rectangular; "
+                                   "a consistent reversal pair measures it",
+                                   in.offset_not_applied.empty() ? "none measured" : in.offset_not_applied.c_str(),
+                                   *b.unmeasured_offset_bound_deg)});
     if (in.limit && in.limit->stackup_rss_deg)
         terms.push_back({"mounting stack-up", 'B', *in.limit->stackup_rss_deg / std::sqrt(3.0), 1.0, std::nullopt,
                          strformat("the part's layers, RSS %.4f deg / sqrt(3), rectangular", *in.limit->stackup_rss_deg)});
@@ -171,8 +178,13 @@ Outputs judge(const Inputs& in) {
         if (revs[i].reversal) offsets.push_back(*revs[i].reversal);
     }
     std::optional<est::PairOffset> pair;
+    determination::PairStanding standing;
+    std::vector<std::size_t> offset_of(in.members.size(), 0);  // members[i]'s index in offsets
+    for (std::size_t i = 0, k = 0; i < in.members.size(); ++i)
+        if (revs[i].reversal) offset_of[i] = k++;
     if (!offsets.empty()) {
         pair = est::pair_fixture_offset(offsets);
+        standing = determination::pair_standing(offsets);
         db::FixtureOffset f;
         f.fixture_id = in.fixture_id;
         f.offset_deg = pair->fixture_offset_deg;
@@ -231,6 +243,21 @@ Outputs judge(const Inputs& in) {
                              {"consistent", pair->consistent}};
                 std::vector<std::string> notes;
                 if (!pair->consistent) {
+                    // Where this device stands in the pair (determination::pair_standing): its z, whether it is a suspect.
+                    const std::size_t k = offset_of[i];
+                    nlohmann::json suspects = nlohmann::json::array();
+                    for (std::size_t o = 0; o < in.members.size(); ++o)
+                        if (revs[o].reversal && standing.suspect[offset_of[o]]) suspects.push_back(in.members[o].serial);
+                    j["pair_standing"] = {{"z", standing.z[k]},
+                                          {"suspect", static_cast<bool>(standing.suspect[k])},
+                                          {"rest_consistent", standing.rest_consistent},
+                                          {"suspects", suspects},
+                                          {"test", pair_text(*pair, offsets.size())}};
+                    if (standing.rest)
+                        j["pair_standing"]["without_suspects"] = {{"fixture_offset_deg", standing.rest->fixture_offset_deg},
+                                                                  {"chi2", standing.rest->chi2},
+                                                                  {"dof", standing.rest->dof},
+                                                                  {"p_value", standing.rest->p_value}};
                     row.flags = "pair_inconsistent";
                     notes.push_back("the pair's devices disagree on the fixture offset (" + pair_text(*pair, offsets.size()) +
                                     "): a device was mis-mounted or moved between the runs; this result judges no "
@@ -264,6 +291,7 @@ Outputs judge(const Inputs& in) {
                 b.type_a_u_deg = e ? e->uncertainty_deg : *judged->uncertainty_deg;
                 b.type_a_dof = e ? residual_dof(*e) : std::nullopt;
                 if (judged->fixture_offset_id) b.applied_offset = in.applied_offset;
+                else b.unmeasured_offset_bound_deg = in.unmeasured_offset_bound_deg;
             }
             double u = 0;
             auto j = nlohmann::json::parse(judged->result_json);

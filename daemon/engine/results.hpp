@@ -55,6 +55,9 @@ struct Inputs {
     // the offset subtracted from every estimate, or why none was.
     std::optional<db::FixtureOffset> applied_offset;
     std::string offset_not_applied;
+    // None applied to a single sweep: the offset it still holds, bounded by this (fixture_offset.bound_deg),
+    // a rectangular type-B term of its budget.
+    std::optional<double> unmeasured_offset_bound_deg;
 };
 
 struct Outputs {
@@ -73,6 +76,7 @@ struct BudgetInputs {
     std::optional<double> type_a_dof;
     bool reversal = false;
     std::optional<db::FixtureOffset> applied_offset;
+    std::optional<double> unmeasured_offset_bound_deg;  // a single sweep with no offset applied
 };
 nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expanded_u_deg);
 

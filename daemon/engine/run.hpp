@@ -28,6 +28,7 @@ struct Engine::Run {
     bool judged = true;  // false: started with "verdict": false
     std::optional<std::int64_t> partner_run;
     int orientation_deg = 0;  // how the devices are mounted on the plate
+    std::optional<SweepRequest::CampaignStep> campaign;  // a campaign's run: where in it
     int next_seq = 0;
     double ran_s = 0;  // time spent running since it began (or was continued after a restart) or last timed out; pauses not counted
     std::vector<std::int64_t> sweep_ids() const {

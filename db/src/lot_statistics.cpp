@@ -150,6 +150,8 @@ LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, 
     out.cpk = cpk_of(judged_values(data.members), j.limit_deg);
     for (const auto& m : data.members) {
         if (!m.verdict) out.unjudged.push_back(m.serial);
+        if (!m.verdict && m.determination)
+            out.undecided.push_back({m.serial, m.determination->id, m.determination->state, m.determination->reason});
         else if (!m.verdict->pass) out.failures.push_back({m.serial, m.sweep_id, m.verdict->misalignment_deg});
         if (const auto it = data.earlier.find(m.serial); it != data.earlier.end())
             out.retests.push_back({m.serial, m.sweep_id, it->second});
@@ -189,6 +191,7 @@ std::vector<LotDeviceRow> lot_devices_of(const LotMembers& data, const std::stri
         r.finished_utc = m.finished_utc;
         r.operator_name = m.operator_name;
         r.station = m.station;
+        r.determination = m.determination;
         if (const auto* e = m.estimate(name); e && e->ok) {
             r.misalignment_deg = e->misalignment_deg;
             r.uncertainty_deg = e->uncertainty_deg;

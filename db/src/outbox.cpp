@@ -22,6 +22,7 @@ const std::vector<ReplicatedTable>& replicated_tables() {
         {"campaigns", {"id"}, {}},
         {"campaign_runs", {"campaign_id", "step"}, {}},
         {"campaign_ends", {"campaign_id"}, {}},
+        {"determinations", {"id"}, {}},
     };
     return tables;
 }

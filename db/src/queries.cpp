@@ -194,7 +194,7 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
 std::vector<LotSummary> Store::lots(const LotFilter& f) {
     // The page by last activity (its runs' start times, index runs_lot_started),
     // then each lot's counts: members, yield and sweeps as lot_statistics
-    // counts them (each device's latest completed sweep in the lot: lot_latest).
+    // counts them (each device's latest determination in the lot).
     std::vector<LotSummary> out;
     std::vector<std::int64_t> ids;
     read_transaction("list the lots", [&] {
@@ -219,8 +219,10 @@ std::vector<LotSummary> Store::lots(const LotFilter& f) {
              f.part_number, f.range.from_utc, f.range.to_utc, clamp_limit(f.page.limit), std::max<std::int64_t>(0, f.page.offset));
         for (std::size_t i = 0; i < out.size(); ++i) {
             auto& l = out[i];
-            first("SELECT COUNT(*), COUNT(v.sweep_id), COALESCE(SUM(v.pass), 0) FROM lot_latest ll "
-                  "LEFT JOIN verdicts v ON v.sweep_id = ll.sweep_id WHERE ll.lot_id = ?1",
+            // Its members are its devices' latest determinations; judged: decided (pass or fail).
+            first("SELECT COUNT(*), COALESCE(SUM(t.state IN ('pass', 'fail')), 0), COALESCE(SUM(t.state = 'pass'), 0) "
+                  "FROM (SELECT MAX(id) AS id FROM determinations WHERE lot_id = ?1 GROUP BY device_id) m "
+                  "JOIN determinations t ON t.id = m.id",
                   "count the lot '" + l.name + "'",
                   [&](const sql::Row& c) {
                       l.devices = c.i32(0);
@@ -236,6 +238,16 @@ std::vector<LotSummary> Store::lots(const LotFilter& f) {
     return out;
 }
 
+namespace {
+// A decided determination's verdict (pass or fail); none for the others.
+std::optional<Verdict> verdict_of(const Determination& d) {
+    if (!decided(d.state)) return std::nullopt;
+    Verdict v{d.state == DeterminationState::pass, d.limit_deg.value_or(0.0), d.estimator, d.value_deg, d.reason,
+              d.rule == "none" ? std::string("simple") : d.rule, d.expanded_u_deg};
+    return v;
+}
+}  // namespace
+
 void Store::lot_members(const std::string& lot, const DateRange& range, LotMembers& out) {
     const std::string what = "read the members of lot '" + lot + "'";
     std::int64_t id = 0;
@@ -246,64 +258,62 @@ void Store::lot_members(const std::string& lot, const DateRange& range, LotMembe
                },
                lot))
         throw NotFound("no lot '" + lot + "'");
-    // Without a range the members are lot_latest's (a primary-key range);
-    // within one, each device's newest completed sweep in it, by a window
-    // over the lot's sweeps. CROSS JOIN keeps the lot's runs the outer loop:
-    // without statistics the planner would rather walk every completed sweep.
-    const bool whole = range.from_utc.empty() && range.to_utc.empty();
-    static const char* kInRange =
-        "WITH done AS (SELECT s.id, s.device_id, ROW_NUMBER() OVER (PARTITION BY s.device_id "
-        "  ORDER BY s.started_utc DESC, s.id DESC) AS k FROM runs r CROSS JOIN sweeps s ON s.run_id = r.id "
-        "  WHERE r.lot_id = ?1 AND s.status = 'completed' AND (?2 = '' OR s.started_utc >= ?2) "
-        "  AND (?3 = '' OR s.started_utc <= ?3)), "
-        "members AS (SELECT id AS sweep_id, device_id FROM done WHERE k = 1) ";
-    static const char* kWhole = "WITH members AS (SELECT sweep_id, device_id FROM lot_latest WHERE lot_id = ?1 AND ?2 = ?3) ";
-    static const char* kMembersTail =
-        "SELECT d.serial, s.id, s.run_id, COALESCE(s.finished_utc, ''), r.operator, st.name, "
-        "v.pass, v.limit_deg, v.estimator, v.misalignment_deg "
-        "FROM members m JOIN sweeps s ON s.id = m.sweep_id JOIN devices d ON d.id = m.device_id "
-        "JOIN runs r ON r.id = s.run_id JOIN stations st ON st.id = r.station_id "
-        "LEFT JOIN verdicts v ON v.sweep_id = s.id ORDER BY d.serial";
-    static const char* kEstimatesTail =
-        "SELECT e.sweep_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, e.offset_v, e.sensitivity_v_per_g "
-        "FROM members m CROSS JOIN estimates e ON e.sweep_id = m.sweep_id";
-    // Every other completed sweep of a member in the lot (and range): its retests.
-    static const char* kEarlierTail =
-        "SELECT d.serial, s.id FROM members m JOIN devices d ON d.id = m.device_id "
-        "CROSS JOIN sweeps s ON s.device_id = m.device_id AND s.status = 'completed' AND s.id <> m.sweep_id "
-        // The other half of its reversal pair is part of the result, not a retest.
-        "AND s.id IS NOT (SELECT p.partner_sweep_id FROM sweeps p WHERE p.id = m.sweep_id) "
-        "JOIN runs r ON r.id = s.run_id WHERE r.lot_id = ?1 AND (?2 = '' OR s.started_utc >= ?2) "
-        "AND (?3 = '' OR s.started_utc <= ?3) ORDER BY d.serial, s.started_utc DESC, s.id DESC";
-    // The statements are cached by their text's address: one string each, made once.
-    static const std::string texts[2][3] = {
-        {std::string(kInRange) + kMembersTail, std::string(kInRange) + kEstimatesTail, std::string(kInRange) + kEarlierTail},
-        {std::string(kWhole) + kMembersTail, std::string(kWhole) + kEstimatesTail, std::string(kWhole) + kEarlierTail}};
-    const auto& t = texts[whole ? 1 : 0];  // whole: ?2 and ?3 are both '', so kWhole's ?2 = ?3 holds
-    std::map<std::int64_t, std::size_t> by_sweep;
-    each(t[0].c_str(), what,
+    // Each device's latest determination in the lot (its judged sweep started
+    // within the range, when one is given): the highest id, by the index
+    // determinations_lot. Then the estimates of its judged sweep, and its
+    // earlier decided ones: the retests (a pending or review one is a step of
+    // the same plan, and one whose sweep a later one uses again, a pair's first half or a review's
+    // answer, is part of that one).
+    static const std::string kLatest =
+        "WITH latest AS (SELECT t.device_id, MAX(t.id) AS id FROM determinations t JOIN sweeps s ON s.id = t.sweep_id "
+        "  WHERE t.lot_id = ?1 AND (?2 = '' OR s.started_utc >= ?2) AND (?3 = '' OR s.started_utc <= ?3) GROUP BY t.device_id) ";
+    static const std::string kMembers =
+        kLatest + kDeterminationColumns + "JOIN latest m ON m.id = t.id ORDER BY d.serial";
+    static const std::string kWhere =
+        kLatest + "SELECT t.id, s.run_id, COALESCE(s.finished_utc, ''), r.operator, st.name FROM latest m "
+                  "JOIN determinations t ON t.id = m.id JOIN sweeps s ON s.id = t.sweep_id JOIN runs r ON r.id = s.run_id "
+                  "JOIN stations st ON st.id = r.station_id";
+    static const std::string kEstimates =
+        kLatest + "SELECT t.id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, e.offset_v, e.sensitivity_v_per_g "
+                  "FROM latest m JOIN determinations t ON t.id = m.id CROSS JOIN estimates e ON e.sweep_id = t.sweep_id";
+    static const std::string kEarlier =
+        kLatest + "SELECT d.serial, t.sweep_id FROM latest m JOIN devices d ON d.id = m.device_id "
+                  "CROSS JOIN determinations t ON t.lot_id = ?1 AND t.device_id = m.device_id AND t.id < m.id "
+                  "JOIN sweeps s ON s.id = t.sweep_id "
+                  "WHERE t.state NOT IN ('pending', 'review') AND (?2 = '' OR s.started_utc >= ?2) AND (?3 = '' OR s.started_utc <= ?3) "
+                  "AND NOT EXISTS (SELECT 1 FROM determinations l WHERE l.lot_id = ?1 AND l.device_id = t.device_id "
+                  "  AND l.id > t.id AND (' ' || l.sweep_ids || ' ') LIKE ('% ' || t.sweep_id || ' %')) "
+                  "ORDER BY d.serial, t.id DESC";
+    std::map<std::int64_t, std::size_t> by_id;
+    each(kMembers.c_str(), what,
          [&](const sql::Row& c) {
              LotMember m;
-             m.serial = c.text(0);
-             m.sweep_id = c.i64(1);
-             m.run_id = c.i64(2);
-             m.finished_utc = c.text(3);
-             m.operator_name = c.text(4);
-             m.station = c.text(5);
-             if (!c.null(6)) m.verdict = Verdict{c.flag(6), c.real(7), c.text(8), c.opt_real(9)};
-             by_sweep[m.sweep_id] = out.members.size();
+             m.determination = determination_row(c);
+             m.serial = m.determination->serial;
+             m.sweep_id = m.determination->sweep_id;
+             m.verdict = verdict_of(*m.determination);
+             by_id[m.determination->id] = out.members.size();
              out.members.push_back(std::move(m));
          },
          id, range.from_utc, range.to_utc);
-    each(t[1].c_str(), what,
+    each(kWhere.c_str(), what,
          [&](const sql::Row& c) {
-             const auto it = by_sweep.find(c.i64(0));
-             if (it == by_sweep.end()) return;
+             auto& m = out.members[by_id.at(c.i64(0))];
+             m.run_id = c.i64(1);
+             m.finished_utc = c.text(2);
+             m.operator_name = c.text(3);
+             m.station = c.text(4);
+         },
+         id, range.from_utc, range.to_utc);
+    each(kEstimates.c_str(), what,
+         [&](const sql::Row& c) {
+             const auto it = by_id.find(c.i64(0));
+             if (it == by_id.end()) return;
              out.members[it->second].estimates.push_back(
                  {c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), std::string(), c.opt_real(5), c.opt_real(6)});
          },
          id, range.from_utc, range.to_utc);
-    each(t[2].c_str(), what, [&](const sql::Row& c) { out.earlier[c.text(0)].push_back(c.i64(1)); }, id, range.from_utc,
+    each(kEarlier.c_str(), what, [&](const sql::Row& c) { out.earlier[c.text(0)].push_back(c.i64(1)); }, id, range.from_utc,
          range.to_utc);
 }
 
@@ -332,19 +342,16 @@ std::vector<LotTrend> Store::part_trend(const std::string& part_number, const Da
              },
              part_number, range.from_utc, range.to_utc);
         for (auto& t : lots) {
-            // Only what the trend shows: each member's verdict and the judged estimate (lot_latest's sweeps).
+            // Only what the trend shows: each member's determination (its devices' latest in the lot).
+            static const std::string q = std::string(kDeterminationColumns) +
+                                         "JOIN (SELECT MAX(x.id) AS id FROM determinations x JOIN lots xl ON xl.id = x.lot_id "
+                                         "WHERE xl.name = ?1 GROUP BY x.device_id) m ON m.id = t.id";
             std::vector<LotMember> members;
-            each("SELECT v.pass, v.limit_deg, v.estimator, v.misalignment_deg, e.ok, e.misalignment_deg "
-                 "FROM lots l JOIN lot_latest ll ON ll.lot_id = l.id LEFT JOIN verdicts v ON v.sweep_id = ll.sweep_id "
-                 "LEFT JOIN estimates e ON e.sweep_id = ll.sweep_id AND e.estimator = v.estimator WHERE l.name = ?1",
-                 "the trend of lot '" + t.lot + "'",
+            each(q.c_str(), "the trend of lot '" + t.lot + "'",
                  [&](const sql::Row& c) {
                      LotMember m;
-                     if (!c.null(0)) {
-                         m.verdict = Verdict{c.flag(0), c.real(1), c.text(2), c.opt_real(3)};
-                         if (!c.null(4)) m.estimates.push_back({m.verdict->estimator, c.flag(4), c.opt_real(5), std::nullopt,
-                                                                std::string(), std::nullopt, std::nullopt});
-                     }
+                     m.determination = determination_row(c);
+                     m.verdict = verdict_of(*m.determination);
                      members.push_back(std::move(m));
                  },
                  t.lot);

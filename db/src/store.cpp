@@ -459,7 +459,7 @@ void Store::complete_sweep(std::int64_t sweep_id, const std::vector<EstimateRow>
 }
 
 void Store::complete_sweeps(const std::vector<SweepCompletion>& sweeps, const std::optional<FixtureOffset>& pair_offset,
-                            const std::string& finished_utc) {
+                            const std::string& finished_utc, const std::vector<Determination>& determinations) {
     std::string ids;
     for (const auto& c : sweeps) {
         ids += (ids.empty() ? "" : ", ") + std::to_string(c.sweep_id);
@@ -480,6 +480,10 @@ void Store::complete_sweeps(const std::vector<SweepCompletion>& sweeps, const st
         std::optional<std::int64_t> offset_id;
         if (pair_offset) offset_id = insert_fixture_offset(*pair_offset, now);
         for (const auto& c : sweeps) insert_completion(c, now);
+        for (auto d : determinations) {
+            if (d.decided_utc.empty()) d.decided_utc = now;
+            insert_determination(d);
+        }
     });
 }
 

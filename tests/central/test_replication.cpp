@@ -134,8 +134,8 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
         auto s = db::Store::open(path, o);
         add_history(s, "bench-a", {4, 3, 7, 1});
     }
-    auto s = db::Store::open(path);  // migrates to 7
-    EXPECT_EQ(s.schema_version(), 7);
+    auto s = db::Store::open(path);  // migrates to 7 (the outbox) and on
+    EXPECT_EQ(s.schema_version(), db::kLatestSchema);
     EXPECT_EQ(outbox_rows(path), 0);  // off until a config names a lab database
     add_history(s, "bench-a", {1, 3, 7, 2});
     EXPECT_EQ(outbox_rows(path), 0);

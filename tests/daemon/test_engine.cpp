@@ -172,9 +172,21 @@ TEST_F(EngineTest, BadRequestsAreRefusedWithTheReason) {
     EXPECT_EQ(code_of(rq).second, "no profile 'sideways'");
     rq = request();
     rq.devices = {"a", "b", "c", "d"};
-    EXPECT_EQ(code_of(rq).second, "give 1 to 3 devices (one per DUT slot), not 4");
+    EXPECT_EQ(code_of(rq).second, "devices: 4 given in slot order, and this station has 3 DUT slots (A, B, C)");
     rq.devices = {"a", "a"};
     EXPECT_EQ(code_of(rq).second, "device 'a' is listed twice");
+    rq.devices = {"", "", ""};  // every slot left empty
+    EXPECT_EQ(code_of(rq).second, "devices: give at least one device serial (this station's slots: A, B, C)");
+    // Slots by name: every unknown one named, with the station's.
+    rq.devices = {"a", "b", "c"};
+    rq.slots = {"G", "A", "Z"};
+    EXPECT_EQ(code_of(rq).second, "devices: no DUT slot 'G', 'Z' on this station (its slots: A, B, C)");
+    rq.devices = {"a", "b"};
+    rq.slots = {"B"};
+    EXPECT_EQ(code_of(rq).second, "devices: every serial needs its slot");
+    rq.slots = {"B", "B"};
+    EXPECT_EQ(code_of(rq).second, "devices: slot B is given twice");
+    rq.slots.clear();
     rq = request();
     rq.lot = "";
     EXPECT_EQ(code_of(rq).first, EngineError::Code::bad_request);

@@ -52,7 +52,8 @@ TEST(Requests, PagingKeepsSixtyFourBitOffsetsOrRefusesThem) {
 TEST(Requests, SweepBodyEveryErrorAtOnceWithItsField) {
     auto r = requests::sweep_request(R"({"devices": ["A", 3], "lot": 5, "colour": "red"})");
     ASSERT_FALSE(r.value);
-    EXPECT_NE(r.error.find("devices[1]: must be a string"), std::string::npos) << r.error;
+    EXPECT_NE(r.error.find("devices[1]: must be a serial (a non-empty string) or null (an empty slot)"), std::string::npos)
+        << r.error;
     EXPECT_NE(r.error.find("lot"), std::string::npos) << r.error;
     EXPECT_NE(r.error.find("part_number"), std::string::npos) << r.error;
     EXPECT_NE(r.error.find("colour"), std::string::npos) << r.error;

@@ -498,12 +498,15 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
         for (const auto& x : own.store.estimates(s.id))
             if (x.estimator == "sine_fit") e = x;
         const auto b = json::parse(e.result_json)["budget"];
-        ASSERT_EQ(b["terms"].size(), 3u) << b.dump();
+        ASSERT_EQ(b["terms"].size(), 4u) << b.dump();
         EXPECT_EQ(b["terms"][0]["type"], "A");
         EXPECT_DOUBLE_EQ(b["terms"][0]["u_deg"].get<double>(), *e.uncertainty_deg);
         EXPECT_DOUBLE_EQ(b["terms"][1]["u_deg"].get<double>(), 0.01);                  // U/k
         EXPECT_DOUBLE_EQ(b["terms"][2]["u_deg"].get<double>(), 0.01 / std::sqrt(12.0));  // resolution
-        const double uc = std::sqrt(std::pow(*e.uncertainty_deg, 2) + 1e-4 + 1e-4 / 12);
+        // No fixture offset measured yet: the bound it may hold (fixture_offset.bound_deg 0.2), rectangular.
+        EXPECT_EQ(b["terms"][3]["name"], "fixture offset (unmeasured)");
+        EXPECT_DOUBLE_EQ(b["terms"][3]["u_deg"].get<double>(), 0.2 / std::sqrt(3.0));
+        const double uc = std::sqrt(std::pow(*e.uncertainty_deg, 2) + 1e-4 + 1e-4 / 12 + 0.04 / 3);
         EXPECT_NEAR(b["combined_u_deg"].get<double>(), uc, 1e-12);
         // ν_eff = u_c⁴ / (u_A⁴ / ν_A): the type-B terms are exact.
         const double nu_a = json::parse(e.result_json)["residual_dof"];
@@ -524,6 +527,30 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
         }
     }
     EXPECT_GE(guard_band_failures, 1);  // MA7 (E 0.74): inside 0.8, not by U
+    // The determinations have the guard band's third outcome: inside the limit by less than U is no verdict, never a
+    // pass; fail only beyond the limit by more than U. A pass states its false-accept probability.
+    int undecided = 0;
+    for (const auto& s : own.store.sweeps_of_run(1)) {
+        const auto ds = own.store.device_determinations(s.serial);
+        ASSERT_EQ(ds.size(), 1u) << s.serial;
+        const auto& d = ds[0];
+        EXPECT_EQ(d.rule, "guard_band");
+        ASSERT_TRUE(d.value_deg && d.expanded_u_deg && d.u_deg);
+        const double a = std::fabs(*d.value_deg), U = *d.expanded_u_deg;
+        const auto want = a + U <= 0.8 ? db::DeterminationState::pass
+                          : a - U > 0.8 ? db::DeterminationState::fail
+                                        : db::DeterminationState::no_verdict;
+        EXPECT_EQ(d.state, want) << s.serial << ": |E| " << a << ", U " << U << ": " << d.reason;
+        if (d.state == db::DeterminationState::no_verdict) {
+            ++undecided;
+            EXPECT_NE(d.reason.find("within U"), std::string::npos) << d.reason;
+        }
+        EXPECT_EQ(d.false_accept_probability.has_value(), d.state == db::DeterminationState::pass);
+        if (d.false_accept_probability) {
+            EXPECT_LT(*d.false_accept_probability, 0.05);  // |E| + U <= L: a few % at most
+        }
+    }
+    EXPECT_EQ(undecided, guard_band_failures);
     // A part with a stack-up: its term, u = RSS/√3.
     rq.part_number = "MA-ST";
     rq.lot = "L-ST";
@@ -531,9 +558,9 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
     for (const auto& x : own.store.estimates(own.store.sweeps_of_run(run)[0].id))
         if (x.estimator == "sine_fit") {
             const auto terms = json::parse(x.result_json)["budget"]["terms"];
-            ASSERT_EQ(terms.size(), 4u);
-            EXPECT_EQ(terms[3]["name"], "mounting stack-up");
-            EXPECT_NEAR(terms[3]["u_deg"].get<double>(), *station.limit("MA-ST")->stackup_rss_deg / std::sqrt(3.0), 1e-12);
+            ASSERT_EQ(terms.size(), 5u);
+            EXPECT_EQ(terms[4]["name"], "mounting stack-up");
+            EXPECT_NEAR(terms[4]["u_deg"].get<double>(), *station.limit("MA-ST")->stackup_rss_deg / std::sqrt(3.0), 1e-12);
         }
 }
 

@@ -67,7 +67,24 @@ struct Lab {
                 {"differential", true, e[i] + 0.05, 0.5, "{}", std::nullopt, std::nullopt}};
             std::optional<Verdict> v;
             if (limit) v = Verdict{std::fabs(e[i]) <= *limit, *limit, "sine_fit", e[i]};
-            s.complete_sweep(sw, est, v, when);
+            // The device's determination, as the engine makes one of a single sweep (schema 8).
+            Determination d;
+            d.device_id = dev;
+            d.lot_id = info.lot_id;
+            d.run_id = r.id;
+            d.part_number = part;
+            d.kind = DeterminationKind::single;
+            d.state = !limit ? DeterminationState::no_verdict : v->pass ? DeterminationState::pass : DeterminationState::fail;
+            if (!limit) d.reason = "swept without a verdict";
+            d.value_deg = e[i];
+            d.u_deg = 0.01;
+            d.expanded_u_deg = 0.02;
+            d.limit_deg = limit;
+            d.rule = limit ? "simple" : "none";
+            d.estimator = "sine_fit";
+            d.sweep_ids = {sw};
+            d.sweep_id = sw;
+            s.complete_sweeps({{sw, est, v}}, std::nullopt, when, {d});
             r.sweeps.push_back(sw);
         }
         return r;
@@ -602,14 +619,30 @@ TEST(Records, EachDevicesLatestSweepInALotIsKeptRightWhateverOrderSweepsComplete
     const auto dev = lab.s.ensure_device("A001", "MA-100");
     const auto early_sweep = lab.s.begin_sweep({early, dev, "ch0", 0, std::nullopt, info.started_utc});
     const auto later = lab.run({"A001", "A002"}, "L-A", {0.5, 0.6}, "2026-12-02T10:00:00.000Z");
-    lab.s.complete_sweep(early_sweep, {{"sine_fit", true, 0.1, 0.01, "{}", 2.0, 0.1}}, Verdict{true, 1.0, "sine_fit", 0.1});
+    Determination d;
+    d.device_id = dev;
+    d.lot_id = info.lot_id;
+    d.run_id = early;
+    d.part_number = "MA-100";
+    d.state = DeterminationState::pass;
+    d.value_deg = 0.1;
+    d.u_deg = 0.01;
+    d.limit_deg = 1.0;
+    d.estimator = "sine_fit";
+    d.sweep_ids = {early_sweep};
+    d.sweep_id = early_sweep;
+    lab.s.complete_sweeps({{early_sweep, {{"sine_fit", true, 0.1, 0.01, "{}", 2.0, 0.1}}, Verdict{true, 1.0, "sine_fit", 0.1}}},
+                          std::nullopt, "", {d});
+    // A lot's member is the device's latest determination, the one decided last: here the early-started sweep's,
+    // completed after the later one (a run resumed after the other); it supersedes the other.
     auto st = lab.s.lot_statistics("L-A", {"sine_fit"});
     EXPECT_EQ(st.devices, 2);
     ASSERT_EQ(st.retests.size(), 1u);
-    EXPECT_EQ(st.retests[0].used_sweep_id, later.sweeps[0]);  // the later-started one counts
-    EXPECT_EQ(st.retests[0].earlier_sweep_ids, std::vector<std::int64_t>{early_sweep});
+    EXPECT_EQ(st.retests[0].used_sweep_id, early_sweep);
+    EXPECT_EQ(st.retests[0].earlier_sweep_ids, std::vector<std::int64_t>{later.sweeps[0]});
+    EXPECT_EQ(lab.s.device_determinations("A001").front().supersedes, lab.s.device_determinations("A001").back().id);
     const auto ranged = lab.s.lot_statistics("L-A", {"sine_fit"}, {"2026-01-01", "2027-01-01"});
-    EXPECT_EQ(ranged.retests[0].used_sweep_id, later.sweeps[0]);
+    EXPECT_EQ(ranged.retests[0].used_sweep_id, early_sweep);
     EXPECT_NEAR(*stats_of(ranged, "sine_fit").mean_deg, *stats_of(st, "sine_fit").mean_deg, 1e-15);
     lab.run({"A002"}, "L-B", {0.2}, "2026-12-03T10:00:00.000Z");
     RawDb raw(lab.path);

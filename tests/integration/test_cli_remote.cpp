@@ -278,7 +278,10 @@ TEST(CliVersion, ADaemonOfAnotherVersionIsRefusedWithWhatToDo) {
 TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
     auto r = run("fixture");
     ASSERT_EQ(r.code, 0) << r.err;
-    EXPECT_NE(r.out.find("fixture sim-plate: fixture offset: never measured by a consistent reversal pair; not applied"),
+    // Applied by default; never measured, every single sweep's budget carries the bound.
+    EXPECT_NE(r.out.find("fixture sim-plate: fixture offset: never measured by a consistent reversal pair; applied to "
+                         "single-orientation sweeps; every single sweep's budget carries an unmeasured fixture offset of up "
+                         "to +/-0.200 deg"),
               std::string::npos)
         << r.out;
     r = run("sweep start --device MA6 --device MA7 --lot L-P --part MA-100 --profile quick --no-follow");
@@ -304,7 +307,8 @@ TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
     EXPECT_LT(f["current"]["age_days"].get<double>(), 1.0);
     ASSERT_EQ(f["history"].size(), 1u);
     r = run("fixture");
-    EXPECT_NE(r.out.find("by runs 1+2; not applied (fixture_offset.apply is off)"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("by runs 1+2; applied to single-orientation sweeps"), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("unmeasured fixture offset"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("consistent"), std::string::npos) << r.out;
     r = run("station");
     EXPECT_NE(r.out.find("  fixture offset "), std::string::npos) << r.out;

@@ -91,7 +91,30 @@ inline std::vector<std::int64_t> add_history(db::Store& s, const std::string& st
             done.push_back(c);
             made.push_back(sw);
         }
-        s.complete_sweeps(done, std::nullopt);
+        std::vector<db::Determination> judged;  // schema 8 on: each device's determination, with the sweeps
+        if (s.schema_version() >= 8)
+            for (std::size_t d = 0; d < done.size(); ++d) {
+                db::Determination j;
+                j.device_id = s.sweep(done[d].sweep_id).device_id;
+                j.lot_id = lot;
+                j.run_id = run;
+                j.part_number = shape.part;
+                j.kind = db::DeterminationKind::single;
+                j.state = d % 2 ? db::DeterminationState::no_verdict : db::DeterminationState::pass;
+                j.reason = d % 2 ? "within U of the limit" : "";
+                j.value_deg = done[d].estimates[0].misalignment_deg;
+                j.u_deg = done[d].estimates[0].uncertainty_deg;
+                j.expanded_u_deg = 2.01 * *j.u_deg;
+                j.k = 2.01;
+                j.limit_deg = 0.5;
+                j.rule = "guard_band";
+                if (d % 2 == 0) j.false_accept_probability = 1e-7 * (1.5 + u(rng));
+                j.estimator = "sine_fit";
+                j.sweep_ids = {done[d].sweep_id};
+                j.sweep_id = done[d].sweep_id;
+                judged.push_back(j);
+            }
+        s.complete_sweeps(done, std::nullopt, "", judged);
         if (r % 2 == 1) {  // a reversal pair with the run before: the fixture's offset (the fixture row changes)
             db::FixtureOffset o;
             o.fixture_id = fx;

@@ -524,8 +524,9 @@ function startForm(station) {
   const form = h('form', {
     class: 'start', onsubmit: async (ev) => {
       ev.preventDefault();
-      const devices = deviceInputs.map((d) => d.value.trim()).filter(Boolean);
-      if (!devices.length) { put(out, message('Give at least one device serial.')); return; }
+      // Each serial in the slot it was typed in: {"G": "SN7"}, never shifted up into an empty slot.
+      const devices = Object.fromEntries(deviceInputs.map((d) => [d.dataset.slot, d.value.trim()]).filter(([, serial]) => serial));
+      if (!Object.keys(devices).length) { put(out, message('Give at least one device serial.')); return; }
       const body = { devices, lot: lot.value.trim(), part_number: part.value.trim(), profile: profile.value, orientation: Number(orientation.value), operator: operator.value.trim() };
       if (!judge.checked) body.verdict = false;
       sessionStorage.setItem('tiltbench.operator', body.operator);

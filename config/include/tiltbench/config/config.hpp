@@ -41,6 +41,16 @@ struct Profile {
     double sweep_timeout_s = 4 * 3600.0;
 };
 
+// What a part's limit judges (a device's determination): E, the misalignment
+// in the tilt plane at 0 deg; the magnitude √(E_x² + E_y²) of the vector; or
+// its larger component max(|E_x|, |E_y|). The last two need both axes.
+enum class Quantity { E, magnitude, max_component };
+// The measurement plan a part's verdict needs: one sweep, a 0/180 reversal
+// pair, or a two-axis campaign (0/90/180/270). Less than the plan is pending.
+enum class Plan { single, reversal, two_axis };
+const char* to_string(Quantity q);
+const char* to_string(Plan p);
+
 struct SpecLimit {
     std::string part_number;
     double max_abs_misalignment_deg = 1.0;
@@ -53,6 +63,8 @@ struct SpecLimit {
     // u = RSS/√3. Unset: none.
     std::optional<double> stackup_rss_deg{};
     nlohmann::json stackup{};  // the layers as configured (null: none), for the effective config
+    Quantity quantity{Quantity::E};
+    Plan plan{Plan::single};  // default: single for E, two_axis for magnitude and max_component
 };
 
 struct Api {
@@ -76,15 +88,23 @@ struct Identity {
     // calibration uncertainty U with its coverage factor k, and the
     // resolution; type-B terms of every result's budget. 0: not stated.
     double calibration_u_deg = 0.0, calibration_k = 2.0, resolution_deg = 0.0;
+    // The inclinometer's stated zero tolerance (± deg, a bound): the default
+    // bound of an unmeasured fixture offset. 0: not stated.
+    double zero_tolerance_deg = 0.0;
 };
 
 // "fixture_offset": whether single-orientation sweeps subtract the fixture's
 // zero offset as its latest consistent reversal pair measured it (its
 // uncertainty added in quadrature), and how old that may be.
+// Never measured, or older than max_age_days: every single sweep's budget
+// carries an "unmeasured fixture offset" term, a rectangular bound of
+// bound_deg (default: the inclinometer's zero tolerance, else 0.2 deg).
 struct FixtureOffsetUse {
-    bool apply = false;
+    bool apply = true;
     double max_age_days = 90.0;
+    double bound_deg = 0.2;
 };
+inline constexpr double kDefaultFixtureOffsetBoundDeg = 0.2;
 
 // "replication": the lab database this station sends its records to
 // (central/replicator.hpp). Empty postgresql: none, the station alone.

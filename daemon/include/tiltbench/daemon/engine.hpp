@@ -57,7 +57,9 @@ struct Bench {
 };
 
 struct SweepRequest {
-    std::vector<std::string> devices;  // serials, in DUT slot order
+    // The serials. With `slots` empty, in the station's DUT slot order, "" leaving a slot empty
+    // (the REST array form); else devices[i] sits in the slot named slots[i] (the object form).
+    std::vector<std::string> devices;
     std::string lot, part_number, profile, operator_name;
     int orientation_deg = 0;
     std::optional<std::int64_t> partner_run;  // the run of the same devices turned 180°
@@ -65,6 +67,16 @@ struct SweepRequest {
     bool verdict = true;
     // Why the run may go ahead with an instrument's calibration overdue ('' refuses it).
     std::string calibration_override;
+    // A campaign's run (Campaigns sets it): the campaign's orientations in sweep order, this run's step
+    // and the runs of the steps before. Its devices' determinations wait for the campaign's last run.
+    struct CampaignStep {
+        std::optional<std::int64_t> campaign_id;  // none for the first step (recorded just after it starts)
+        std::vector<int> orientations_deg;
+        int step = 0;
+        std::vector<std::int64_t> earlier_runs;
+    };
+    std::optional<CampaignStep> campaign{};
+    std::vector<std::string> slots{};  // see devices
 };
 
 class EngineError : public std::runtime_error {
@@ -163,7 +175,15 @@ private:
     std::unique_ptr<Run> continuation(std::int64_t run_id, bool analyse_only);
     std::int64_t hand_over(std::unique_ptr<Run> run);
     std::string unknown_part(const std::string& part) const;
-    std::map<std::string, std::int64_t> reversal_partners(std::int64_t partner_run, const SweepRequest& rq);
+    // Each device of a request with its DUT slot (an index into station_.duts), in slot order; EngineError
+    // (bad_request) naming every unknown slot, a slot given twice, a serial given twice or none at all.
+    struct Placed {
+        std::size_t dut = 0;
+        std::string serial;
+    };
+    std::vector<Placed> placed(const SweepRequest& rq) const;
+    std::map<std::string, std::int64_t> reversal_partners(std::int64_t partner_run, const SweepRequest& rq,
+                                                          const std::vector<Placed>& devices);
     std::string overdue_calibrations(const std::string& today) const;
     void thread_main();
     void sweep_run();
@@ -178,6 +198,8 @@ private:
     Step analyse();
     void analyse_members();
     results::Partner partner_estimate(std::int64_t partner_sweep, const std::string& method);
+    std::vector<db::Determination> determinations_of(const std::vector<db::Store::SweepCompletion>& done,
+                                                     const std::string& method);
     void set_state(State s, const std::string& reason = "");
     void publish();
 

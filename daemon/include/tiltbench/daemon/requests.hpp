@@ -42,6 +42,13 @@ Parsed<SweepRequest> sweep_request(std::string_view body);
 Parsed<CampaignRequest> campaign_request(std::string_view body);
 // POST /api/v1/prompts/{id}: {"action": "done" | "abort"}
 Parsed<std::string> prompt_action(std::string_view body);
+// POST /api/v1/determinations/{id}/review: {"decision": "accept" | "reject", "note": "..."} (a note is required
+// with reject, at most 1024 bytes).
+struct Review {
+    bool accept = false;
+    std::string note;
+};
+Parsed<Review> review_request(std::string_view body);
 // ?limit=1..1000&offset=0..2^53
 Parsed<db::Page> page(const Query& query);
 

@@ -17,12 +17,16 @@ namespace tiltbench::db {
 // The median (of an even count, the mean of the middle two).
 double median_of(std::vector<double> v);
 
-// One member of a lot: a device's latest completed sweep in the lot.
+// One member of a lot: a device's latest determination in the lot, with the
+// sweep holding its judged estimate (before schema 8, and in the lab database
+// until it reads determinations: the device's latest completed sweep).
 struct LotMember {
     std::string serial;
     std::int64_t sweep_id = 0, run_id = 0;
     std::string finished_utc, operator_name, station;
+    // Its determination's verdict: only a decided one (pass, fail) has one.
     std::optional<Verdict> verdict;
+    std::optional<Determination> determination;
     std::vector<EstimateRow> estimates;
     const EstimateRow* estimate(const std::string& name) const;
 };

@@ -49,7 +49,7 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 7;
+inline constexpr int kLatestSchema = 8;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
@@ -170,6 +170,42 @@ struct Verdict {
     std::string reason{};  // why it has no value to judge, when it has none
     std::string rule{"simple"};                        // "simple" or "guard_band"
     std::optional<double> expanded_uncertainty_deg{};  // U of the result's budget
+};
+
+// ---- determinations (schema 8): the unit of judgement --------------------------
+// A device's result from a measurement plan: the sweeps it used, the quantity
+// judged with u, U and k, the decision rule and a state (008_determinations.sql).
+enum class DeterminationKind { single, reversal, two_axis };
+enum class DeterminationState { pass, fail, no_verdict, pending, review };
+// E: in the tilt plane at 0 deg (E_x); E_y: across it; magnitude √(E_x² + E_y²); max_component max(|E_x|, |E_y|).
+enum class Quantity { E, E_y, magnitude, max_component };
+const char* to_string(DeterminationKind k);
+const char* to_string(DeterminationState s);
+const char* to_string(Quantity q);
+std::optional<DeterminationKind> determination_kind(std::string_view text);
+std::optional<DeterminationState> determination_state(std::string_view text);
+std::optional<Quantity> quantity(std::string_view text);
+// pass and fail are decided; the other three are not (a lot counts them unjudged).
+inline bool decided(DeterminationState s) { return s == DeterminationState::pass || s == DeterminationState::fail; }
+
+struct Determination {
+    std::int64_t id = 0;  // given by the store
+    std::int64_t device_id = 0, lot_id = 0;
+    std::string serial, lot, part_number;  // read back (serial, lot: the device's and lot's names)
+    DeterminationKind kind = DeterminationKind::single;
+    DeterminationState state = DeterminationState::no_verdict;
+    std::string reason;
+    Quantity quantity = Quantity::E;
+    std::optional<double> value_deg, u_deg, expanded_u_deg, k, limit_deg;
+    std::string rule = "simple";  // simple, guard_band; none: not judged against a limit
+    std::optional<double> false_accept_probability;
+    std::string estimator;
+    std::vector<std::int64_t> sweep_ids;  // in the order swept
+    std::int64_t sweep_id = 0;            // the sweep holding the judged estimate
+    std::int64_t run_id = 0;
+    std::optional<std::int64_t> supersedes;  // given by the store: the device's latest in the lot before it
+    std::string detail_json = "{}";
+    std::string decided_utc;  // empty: now
 };
 
 // A sweep with what its run says of it.
@@ -306,7 +342,14 @@ struct LotStatistics {
         std::vector<std::int64_t> earlier_sweep_ids;  // newest first
     };
     std::vector<Retest> retests;
-    std::vector<std::string> unjudged;  // members whose latest sweep has no verdict
+    std::vector<std::string> unjudged;  // members without a decided determination (no_verdict, pending, review)
+    struct Undecided {
+        std::string serial;
+        std::int64_t determination_id = 0;
+        DeterminationState state = DeterminationState::no_verdict;
+        std::string reason;
+    };
+    std::vector<Undecided> undecided;  // the same, with their determinations' state and reason
 };
 
 // One lot's line of a part's trend (a control chart), lots in time order.
@@ -324,6 +367,7 @@ struct LotDeviceRow {
     std::optional<double> misalignment_deg, uncertainty_deg, offset_v, sensitivity_v_per_g;
     std::optional<Verdict> verdict;
     std::string finished_utc, operator_name, station;
+    std::optional<Determination> determination;  // the member's (none before schema 8)
 };
 
 // A campaign (schema 6): one set of devices swept at several orientations,
@@ -420,8 +464,22 @@ public:
         std::vector<EstimateRow> estimates;
         std::optional<Verdict> verdict;
     };
+    // The determinations the run's analysis made go in the same transaction.
     void complete_sweeps(const std::vector<SweepCompletion>& sweeps, const std::optional<FixtureOffset>& pair_offset,
-                         const std::string& finished_utc = "");
+                         const std::string& finished_utc = "", const std::vector<Determination>& determinations = {});
+    // One determination (its device, lot, run and sweeps must exist); it
+    // supersedes the device's latest one in the lot. Its id.
+    std::int64_t add_determination(const Determination& d);
+    Determination determination(std::int64_t id);  // NotFound
+    // A device's determinations, newest first (NotFound: no device).
+    std::vector<Determination> device_determinations(const std::string& serial, std::int64_t limit = 200);
+    std::vector<Determination> run_determinations(std::int64_t run_id);  // made by that run's analysis, in id order
+    // The device's latest in the lot, if any; the latest decided (pass or
+    // fail) one anywhere, the retest check's reference.
+    std::optional<Determination> latest_determination(std::int64_t device_id, std::int64_t lot_id);
+    std::optional<Determination> latest_decided(std::int64_t device_id, Quantity q);
+    // The determination that supersedes `id`, if one does.
+    std::optional<std::int64_t> superseded_by(std::int64_t id);
     void set_status(std::int64_t sweep_id, SweepStatus status, const std::string& reason = "",
                     const std::string& when_utc = "");
     // An interrupted sweep runs again from its last committed point.
@@ -571,6 +629,7 @@ private:
     void lot_members(const std::string& lot, const DateRange& range, LotMembers& out);
     std::int64_t insert_fixture_offset(const FixtureOffset& offset, const std::string& now);
     void insert_completion(const SweepCompletion& c, const std::string& now);
+    std::int64_t insert_determination(const Determination& d);
 
     sqlite3* db_ = nullptr;
     std::map<const char*, sqlite3_stmt*> cache_;

@@ -44,6 +44,7 @@ public:
     ObjectReader& operator=(const ObjectReader&) = delete;
 
     bool valid() const { return j_.is_object(); }
+    const nlohmann::json& json() const { return j_; }
     std::string path(const std::string& key) const { return path_.empty() ? key : path_ + "." + key; }
 
     // A number; a missing required key or one of the wrong type is an error.
