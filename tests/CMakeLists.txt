@@ -61,6 +61,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(TEST_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 add_executable(test_integration integration/test_daemon_http.cpp integration/test_daemon_http_limits.cpp integration/test_daemon_faults.cpp
   integration/test_cli_remote.cpp integration/test_cli_prompt.cpp integration/test_daemon_records.cpp
+  integration/test_daemon_determinations.cpp
   integration/test_daemon_pages.cpp integration/test_db_backup.cpp integration/test_metrics.cpp
   integration/test_daemon_service.cpp integration/test_daemon_replication.cpp)
 target_include_directories(test_integration PRIVATE support ${PROJECT_SOURCE_DIR}/daemon/api)

@@ -820,8 +820,17 @@ struct Api::Impl final : drv::PromptListener {
         {
             auto store = readers.lease();
             store->read_transaction("read the certificate of " + serial, [&] {
+                // The device's judgement: its latest determination (of the sweep asked for, when one is),
+                // whose judged sweep the certificate shows.
+                const auto dets = store->device_determinations(serial);  // NotFound: no device
+                for (const auto& d : dets)
+                    if (!asked || std::find(d.sweep_ids.begin(), d.sweep_ids.end(), asked) != d.sweep_ids.end()) {
+                        in.determination = d;
+                        break;
+                    }
+                const auto shown = asked ? asked : in.determination ? in.determination->sweep_id : 0;
                 for (const auto& h : store->device_history(serial, {requests::kMaxPageOffset, 0})) {  // newest first
-                    if (asked ? h.sweep.id != asked : h.sweep.status != db::SweepStatus::completed) continue;
+                    if (shown ? h.sweep.id != shown : h.sweep.status != db::SweepStatus::completed) continue;
                     in.sweep = h.sweep;
                     found = true;
                     break;

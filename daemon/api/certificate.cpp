@@ -90,6 +90,49 @@ std::optional<Expanded> expanded_uncertainty(const db::EstimateRow& e) {
     return x;
 }
 
+namespace {
+
+// The device's determination: its state, what it judged (plan, quantity with u, U, k), the decision rule
+// (ISO/IEC 17025 7.8.6) with the probability of a false accept, and the sweeps it used.
+std::string determination_section(const db::Determination& d, const std::string& part) {
+    static const std::pair<db::DeterminationState, const char*> kWords[] = {
+        {db::DeterminationState::pass, "pass\">PASS"},
+        {db::DeterminationState::fail, "fail\">FAIL"},
+        {db::DeterminationState::no_verdict, "none\">NO VERDICT"},
+        {db::DeterminationState::pending, "none\">PENDING"},
+        {db::DeterminationState::review, "none\">IN REVIEW"}};
+    std::string word = "none\">?";
+    for (const auto& [st, w] : kWords)
+        if (st == d.state) word = w;
+    std::string o = "<p><span class=\"verdict " + word + "</span></p>\n";
+    if (!d.reason.empty()) o += "<p class=\"note\">" + xml_escape(d.reason) + "</p>\n";
+    const double limit = d.limit_deg.value_or(0.0);
+    const std::string q = db::to_string(d.quantity);
+    std::string rule = d.rule == "guard_band"
+                           ? strformat("guard band (ILAC-G8): pass when |%s| + U &le; %.4g&deg;, fail when |%s| &minus; U &gt; %.4g&deg;, "
+                                       "else no verdict",
+                                       q.c_str(), limit, q.c_str(), limit)
+                       : d.rule == "simple"
+                           ? strformat("simple acceptance: pass when |%s| &le; %.4g&deg; (U stated, not subtracted)", q.c_str(), limit)
+                           : std::string("none: not judged against a limit");
+    std::string sweeps;
+    for (auto id : d.sweep_ids) sweeps += (sweeps.empty() ? "" : ", ") + std::to_string(id);
+    o += "<table>\n" + row("determination", strformat("%lld: %s plan", static_cast<long long>(d.id), db::to_string(d.kind))) +
+         row("quantity judged", xml_escape(q) + (d.estimator.empty() ? "" : " (from " + xml_escape(d.estimator) + ")")) +
+         row("value", d.value_deg ? strformat("%+.4f&deg;", *d.value_deg) : std::string("&mdash;")) +
+         row("u (1&sigma;)", d.u_deg ? strformat("%.4f&deg;", *d.u_deg) : std::string("&mdash;")) +
+         row("U = k u", d.expanded_u_deg ? strformat("%.4f&deg; (k = %.2f)", *d.expanded_u_deg, d.k.value_or(2.0)) : std::string("&mdash;")) +
+         (d.limit_deg ? row("limit", strformat("|%s| &le; %.4g&deg; (part %s)", q.c_str(), limit, xml_escape(part).c_str())) : "") +
+         row("decision rule", rule) +
+         (d.false_accept_probability
+              ? row("probability of a false accept", strformat("%.2g (normal model: P(|true value| &gt; limit))", *d.false_accept_probability))
+              : "") +
+         row("sweeps used", xml_escape(sweeps)) + "</table>\n";
+    return o;
+}
+
+}  // namespace
+
 std::string certificate_html(const CertificateInput& in) {
     const auto& r = in.run;
     const auto& s = in.sweep;
@@ -105,7 +148,9 @@ std::string certificate_html(const CertificateInput& in) {
 
     // The verdict first: what the reader came for.
     o += "<h2>Verdict</h2>\n";
-    if (in.verdict) {
+    if (in.determination) {
+        o += determination_section(*in.determination, r.part_number);
+    } else if (in.verdict) {
         const auto& v = *in.verdict;
         o += std::string("<p><span class=\"verdict ") + (v.pass ? "pass\">PASS" : "fail\">FAIL") + "</span></p>\n";
         std::string rule = v.rule == "guard_band"

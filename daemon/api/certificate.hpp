@@ -16,7 +16,8 @@ struct CertificateInput {
     db::RunRow run;
     db::SweepRow sweep;
     std::vector<db::EstimateRow> estimates;  // the sweep's, reversal included
-    std::optional<db::Verdict> verdict;
+    std::optional<db::Verdict> verdict;        // the sweep's own (evidence), shown when it has no determination
+    std::optional<db::Determination> determination;  // the device's judgement this sweep is evidence of
     std::optional<db::SweepRow> partner;     // the reversal partner, when the sweep has one
     std::string fit_svg;                     // the fit figure ('' when it cannot be drawn)
     std::string issued_utc;                  // when the certificate was made
