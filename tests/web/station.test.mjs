@@ -147,8 +147,9 @@ test('an operator starts a sweep from the form: the token is asked once, the run
     // The result: a big PASS (or FAIL) per device, as the verdicts say.
     await page.locator('.verdict .word').first().waitFor({ timeout: 15000 });
     const words = await page.locator('.verdict .word').allTextContents();
-    assert.deepEqual(words, run.sweeps.map((s) => (s.verdict.pass ? 'PASS' : 'FAIL')));
-    assert.deepEqual(await page.locator('.verdict .serial').allTextContents(), ['A001', 'A002', 'A003']);
+    const word = { pass: 'PASS', fail: 'FAIL', no_verdict: 'NO VERDICT', pending: 'PENDING', review: 'REVIEW' };
+    assert.deepEqual(words, run.sweeps.map((s) => word[run.determinations.find((d) => d.serial === s.device).state]));
+    assert.deepEqual(await page.locator('.verdict .serial').allTextContents(), ['A001 · slot A', 'A002 · slot B', 'A003 · slot C']);
     // The live figure has been drawn (an SVG from the API, as a blob: image).
     await page.locator('.live figure[data-state="drawn"] img').waitFor();
     assert.match(await page.locator('.live img').getAttribute('src'), /^blob:/);
@@ -286,6 +287,56 @@ test('a manual fixture: the prompt shows target and live angle in large type, Ta
     await page.locator('.verdict .word').filter({ hasText: 'ABORTED' }).waitFor();
     const audit = await api(d, 'GET', '/api/v1/audit');
     assert.equal(audit.entries.filter((e) => /^POST \/api\/v1\/prompts\/\d+$/.test(e.action)).length, 2, 'both prompt answers are audited');
+    assert.deepEqual(problems, []);
+  } finally { await context.close(); d.stop(); }
+});
+
+// An eight-slot bench whose slot G holds a 2.0 deg reject (the others good); the inclinometer 0.15 deg off the plate.
+function eightSlotConfig() {
+  const ex = [0.30, -0.20, 0.45, 0.10, -0.35, 0.25, 2.00, 0.05];
+  return {
+    station: 'web-eight', fixture_name: 'plate',
+    drivers: {
+      fixture: { type: 'sim', slew_deg_per_s: 30, ringing_deg: 0.05, settle_time_constant_s: 0.2 },
+      inclinometer: { type: 'sim', resolution_deg: 0.1, noise_deg: 0.03, sample_period_s: 0.02, zero_offset_deg: 0.15 },
+      accelerometer: { type: 'sim', sample_period_s: 0.002, duts: ex.map((e, k) => ({ name: `D${k}`, offset_v: 2.0 + 0.05 * k, sensitivity_v_per_g: 0.1, misalignment_deg: e, noise_v: 0.002 })) },
+    },
+    duts: ex.map((_, k) => ({ slot: String.fromCharCode(65 + k), channel: k })),
+    profiles: [{ name: 'quick', ranges: [{ from_deg: -110, to_deg: 90, step_deg: 5 }], dense: [{ from_deg: -110, to_deg: -70, step_deg: 1 }],
+      settle: { window_s: 0.3, max_deviation_deg: 0.1, max_drift_deg_per_s: 0.2, timeout_s: 20 }, samples_per_point: 8 }],
+    limits: [{ part_number: 'MA-100', max_abs_misalignment_deg: 1.0 }],
+  };
+}
+
+test('a serial typed only in slot G is swept on slot G: its 2 deg reject shows FAIL, never slot A\'s PASS', async () => {
+  const d = await startDaemon(['--virtual-time'], eightSlotConfig());
+  const { context, page, problems } = await openPage(d.url);
+  try {
+    await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), d.token);
+    await page.reload();
+    await page.getByRole('heading', { name: 'Start a sweep' }).waitFor();
+    await page.fill('#dev-G', 'SN7');
+    await page.fill('#start-lot', 'L-SLOT');
+    await page.fill('#start-part', 'MA-100');
+    await page.selectOption('#start-profile', 'quick');
+    await page.getByRole('button', { name: 'Start sweep' }).click();
+    await page.getByText(/Run 1 started/).waitFor();
+    const run = await waitRunEnd(d, 1);
+    assert.equal(run.state, 'completed');
+    assert.equal(run.sweeps.length, 1);
+    assert.equal(run.sweeps[0].channel, 'G', 'the serial is swept in the slot it was typed in');
+    assert.equal(run.determinations[0].state, 'fail');
+    await page.locator('.verdict .word').first().waitFor({ timeout: 15000 });
+    assert.deepEqual(await page.locator('.verdict .word').allTextContents(), ['FAIL']);
+    assert.match(await page.locator('.verdict .serial').first().textContent(), /SN7 · slot G/);
+    await page.screenshot({ path: join(shots, 'slot-g.png'), fullPage: true });
+    // The run page says the same, with the determination's plan, value and rule.
+    await page.goto(d.url + '/runs/1');
+    await page.getByRole('heading', { level: 1, name: 'Run 1' }).waitFor();
+    const line = await page.locator('.verdict-line').first().textContent();
+    assert.match(line, /^FAIL: single plan · E \+[12]\.\d+° ± 0\.\d+ \(U 0\.\d+\) · \|E\| ≤ 1°, simple/);
+    assert.deepEqual(await axeViolations(page), []);
+    await page.screenshot({ path: join(shots, 'slot-g-run.png'), fullPage: true });
     assert.deepEqual(problems, []);
   } finally { await context.close(); d.stop(); }
 });

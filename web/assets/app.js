@@ -378,13 +378,14 @@ async function stationPage(_m, main) {
     put(resultBox, 
       h('p', {}, link(`/runs/${runId}`, `Run ${runId}`), ` · lot ${run.lot || '—'} · ${run.state} · ${fmt.time(run.started_utc)}`),
       h('div', { class: 'verdicts' }, run.sweeps.map((s) => {
-        const v = s.verdict;
-        const word = v ? (v.pass ? 'PASS' : 'FAIL') : (s.status === 'completed' ? 'NO VERDICT' : s.status.toUpperCase());
-        const cls = v ? (v.pass ? 'pass' : 'fail') : 'none';
+        // The device's determination is its verdict (a pair's, a campaign's); a sweep without one says its status.
+        const d = (run.determinations || []).find((x) => x.serial === s.device);
+        const word = d ? STATE_WORD[d.state] : (s.status === 'completed' ? 'NO VERDICT' : s.status.toUpperCase());
+        const cls = d ? STATE_CLASS[d.state] : 'none';
         return h('div', { class: `verdict ${cls}` },
-          h('div', { class: 'serial' }, link(`/devices/${enc(s.device)}`, s.device)),
+          h('div', { class: 'serial' }, link(`/devices/${enc(s.device)}`, s.device), ` · slot ${s.channel}`),
           h('div', { class: 'word' }, word),
-          v ? h('div', { class: 'detail' }, `E ${fmt.deg(v.misalignment_deg)} · |E| ≤ ${v.limit_deg}° by ${v.estimator}`) : h('div', { class: 'detail' }, s.reason || ''));
+          h('div', { class: 'detail' }, d ? determinationText(d) : (s.reason || '')));
       })),
     );
   };
@@ -593,11 +594,24 @@ async function runPage(id, main) {
     h('div', { class: 'buttons' }, download(`/api/v1/sweeps/${id}/points.csv`, `run-${id}-points.csv`, 'Points (CSV)'),
       download(`/api/v1/sweeps/${id}`, `run-${id}.json`, 'Run (JSON)'), download(`/api/v1/sweeps/${id}/config`, `run-${id}-config.json`, 'Config (JSON)')),
     section('Record', h('dl', { class: 'record' }, rec.map(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]))),
-    ...run.sweeps.map((s) => deviceOfRun(id, s)),
+    ...run.sweeps.map((s) => deviceOfRun(id, s, (run.determinations || []).find((x) => x.serial === s.device))),
   );
 }
 
-function deviceOfRun(runId, s) {
+// A determination's state as a person reads it, and its colour.
+const STATE_WORD = { pass: 'PASS', fail: 'FAIL', no_verdict: 'NO VERDICT', pending: 'PENDING', review: 'REVIEW' };
+const STATE_CLASS = { pass: 'pass', fail: 'fail', no_verdict: 'none', pending: 'none', review: 'review' };
+function determinationText(d) {
+  const value = d.value_deg === null ? '' : `${d.quantity} ${fmt.deg(d.value_deg)} ± ${fmt.num(d.u_deg)} (U ${fmt.num(d.U_deg)})`;
+  const limit = d.limit_deg === null ? '' : `|${d.quantity}| ≤ ${d.limit_deg}°, ${d.rule.replace('_', ' ')}`;
+  return [`${d.kind.replace('_', '-')} plan`, value, limit, d.reason].filter(Boolean).join(' · ');
+}
+function determinationLine(d) {
+  return h('p', { class: `verdict-line ${STATE_CLASS[d.state]}` }, `${STATE_WORD[d.state]}: ${determinationText(d)}`,
+    d.false_accept_probability !== null ? ` · false-accept probability ${d.false_accept_probability.toExponential(1)}` : '');
+}
+
+function deviceOfRun(runId, s, d) {
   const v = s.verdict;
   const kinds = ['fit', 'residuals', 'derivative', 'reciprocal'];
   let kind = 'fit';
@@ -615,17 +629,35 @@ function deviceOfRun(runId, s) {
   return section(`${s.device} (slot ${s.channel}, ${s.orientation_deg}°)`,
     h('p', {}, link(`/devices/${enc(s.device)}`, 'device history'), ` · ${s.status} · ${s.points} of ${s.points_planned ?? '?'} points`, s.reason ? ` · ${s.reason}` : '',
       s.partner_sweep_id ? ` · reversal partner sweep ${s.partner_sweep_id}` : ''),
-    v ? h('p', { class: `verdict-line ${v.pass ? 'pass' : 'fail'}` }, `${v.pass ? 'PASS' : 'FAIL'}: |E| = ${fmt.num(v.misalignment_deg === null ? null : Math.abs(v.misalignment_deg))}° against ${v.limit_deg}° by ${v.estimator} (${v.rule}${v.expanded_uncertainty_deg ? `, U = ${fmt.num(v.expanded_uncertainty_deg)}°` : ''})${v.reason ? ' · ' + v.reason : ''}`) : null,
+    d ? determinationLine(d) : null,
+    v ? h('p', { class: 'muted' }, `This sweep alone: ${v.pass ? 'within' : 'outside'} ${v.limit_deg}° by ${v.estimator}${v.reason ? ' · ' + v.reason : ''}${d ? ' (evidence; the determination above is the verdict)' : ''}`) : null,
+    fixtureNote(s),
     s.estimates.length ? estimatesTable(s.estimates) : h('p', { class: 'muted' }, 'No estimates yet.'),
     figures ? [tabs, holder] : null,
     h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(s.device)}/certificate?sweep=${s.id}`, `certificate-${s.device}-sweep-${s.id}.html`, 'Certificate (HTML)')));
+}
+
+// A single sweep's word on the fixture offset: subtracted, or its bound carried in the budget.
+function fixtureNote(s) {
+  for (const e of s.estimates) {
+    const terms = (e.result && e.result.budget && e.result.budget.terms) || [];
+    const t = terms.find((x) => x.name === 'fixture offset (unmeasured)');
+    if (t) return h('p', { class: 'muted' }, `Fixture offset not subtracted (${e.result.fixture_offset_not_applied || 'none measured'}): its bound is in the budget, u ${fmt.num(t.u_deg)}°.`);
+  }
+  return null;
 }
 
 // ---- a device ----------------------------------------------------------------
 
 async function devicePage(serial, main) {
   document.title = `${serial} · tiltbench`;
-  const [hist, vector] = await Promise.all([get(`/api/v1/devices/${enc(serial)}/history?limit=200`), get(`/api/v1/devices/${enc(serial)}/vector`).catch(() => null)]);
+  const [hist, vector, dets] = await Promise.all([get(`/api/v1/devices/${enc(serial)}/history?limit=200`), get(`/api/v1/devices/${enc(serial)}/vector`).catch(() => null),
+    lab ? Promise.resolve(null) : get(`/api/v1/devices/${enc(serial)}/determinations`).catch(() => null)]);
+  const detRows = ((dets && dets.determinations) || []).map((d) => ({
+    class: STATE_CLASS[d.state],
+    cells: [String(d.id), d.lot ? link(`/lots/${enc(d.lot)}`, d.lot) : '—', fmt.time(d.decided_utc), d.kind, d.quantity, fmt.deg(d.value_deg), fmt.num(d.u_deg), fmt.num(d.U_deg),
+      STATE_WORD[d.state], d.sweeps.join(', '), [d.supersedes ? `supersedes ${d.supersedes}` : '', d.reason].filter(Boolean).join(' · ')],
+  }));
   const rows = hist.sweeps.map((s) => {
     const judge = s.verdict ? s.verdict.estimator : 'sine_fit';
     const e = s.estimates.find((x) => x.estimator === judge) || {};
@@ -640,6 +672,7 @@ async function devicePage(serial, main) {
     h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(serial)}/history.csv`, `${serial}-history.csv`, 'History (CSV)'),
       download(`/api/v1/devices/${enc(serial)}/history`, `${serial}-history.json`, 'History (JSON)'),
       download(`/api/v1/devices/${enc(serial)}/certificate`, `certificate-${serial}.html`, 'Certificate (HTML)')),
+    detRows.length ? section('Determinations', table(['id', 'lot', 'decided', 'plan', 'quantity', { label: 'value', num: true }, { label: 'u °', num: true }, { label: 'U °', num: true }, 'result', 'sweeps', 'notes'], detRows)) : null,
     section('E over time', figure(`/api/v1/devices/${enc(serial)}/plots/history.svg`, `history of ${serial}`)),
     vector && vector.vector ? section('Misalignment vector', h('p', {}, `E_x ${fmt.deg(vector.x && vector.x.misalignment_deg)}, E_y ${fmt.deg(vector.y && vector.y.misalignment_deg)}, |E| ${fmt.num(vector.vector.magnitude_deg)}° at ${fmt.num(vector.vector.direction_deg, 1)}°`)) : null,
     section('Sweeps', table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'verdict', 'operator'], rows)),
@@ -672,15 +705,23 @@ async function lotPage(lot, main) {
       section('Against the spec', h('dl', { class: 'record' },
         [['judged by', judging], ['limit', spec.limit_deg === null ? '—' : `|E| ≤ ${spec.limit_deg}°`], ['judged', `${spec.judged} (${spec.passed} passed)`],
           ['yield', fmt.pct(spec.yield)], ['Cpk', fmt.num(spec.cpk, 2)], ['failures', spec.failures.map((f) => f.serial).join(', ') || 'none'],
-          ['unjudged', spec.unjudged.join(', ') || 'none'], ['outliers', [...outliers].join(', ') || 'none']].map(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]))),
+          ['unjudged', (spec.undecided || []).length ? spec.undecided.map((u) => `${u.serial} (${STATE_WORD[u.state].toLowerCase()})`).join(', ') : (spec.unjudged.join(', ') || 'none')],
+          ['outliers', [...outliers].join(', ') || 'none']].map(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]))),
       section(`Histogram of E (${judging})`, figure(`/api/v1/lots/${enc(lot)}/plots/histogram.svg`, `histogram of lot ${lot}`))),
     section('Estimators', table(['estimator', 'devices', { label: 'mean', num: true }, { label: 'sd', num: true }, { label: 'median', num: true }, { label: 'MAD', num: true }, { label: 'min', num: true }, { label: 'max', num: true }, 'outliers'],
       paperOrder(Object.entries(stats.estimators)).map(([name, e]) => ({ cells: [name, String(e.devices), fmt.deg(e.mean_deg), fmt.num(e.stddev_deg), fmt.deg(e.median_deg), fmt.num(e.mad_deg), fmt.deg(e.min_deg), fmt.deg(e.max_deg), e.outliers.map((o) => `${o.serial} (z ${o.z.toFixed(1)})`).join(', ') || '—'] })))),
-    section('Devices', table(['device', 'run', ...(lab ? ['station'] : []), 'finished', { label: 'E', num: true }, { label: 'u(E) °', num: true }, 'verdict', 'operator', 'notes'], devices.devices.map((d) => ({
-      class: d.verdict ? (d.verdict.pass ? 'pass' : 'fail') : null,
-      cells: [link(`/devices/${enc(d.serial)}`, d.serial), link(`/runs/${d.run_id}`, String(d.run_id)), ...(lab ? [d.station] : []), fmt.time(d.finished_utc), fmt.deg(d.misalignment_deg), fmt.num(d.uncertainty_deg),
-        d.verdict ? (d.verdict.pass ? 'PASS' : 'FAIL') : '—', d.operator || '—', [outliers.has(d.serial) ? 'outlier' : '', failures.has(d.serial) ? 'out of spec' : ''].filter(Boolean).join(', ')],
-    })))),
+    section('Devices', table(['device', 'run', ...(lab ? ['station'] : []), 'finished', 'plan', { label: 'value', num: true }, { label: 'u °', num: true }, 'result', 'operator', 'notes'], devices.devices.map((d) => {
+      const det = d.determination;
+      const value = det ? det.value_deg : d.misalignment_deg;
+      const u = det ? det.u_deg : d.uncertainty_deg;
+      const word = det ? STATE_WORD[det.state] : (d.verdict ? (d.verdict.pass ? 'PASS' : 'FAIL') : '—');
+      return {
+        class: det ? STATE_CLASS[det.state] : (d.verdict ? (d.verdict.pass ? 'pass' : 'fail') : null),
+        cells: [link(`/devices/${enc(d.serial)}`, d.serial), link(`/runs/${d.run_id}`, String(d.run_id)), ...(lab ? [d.station] : []), fmt.time(d.finished_utc),
+          det ? `${det.kind.replace('_', '-')} (${det.quantity})` : '—', fmt.deg(value), fmt.num(u), word, d.operator || '—',
+          [outliers.has(d.serial) ? 'outlier' : '', failures.has(d.serial) ? 'out of spec' : '', det && !['pass', 'fail'].includes(det.state) ? det.reason : ''].filter(Boolean).join(', ')],
+      };
+    }))),
     stats.retests.length ? section('Retests', table(['device', 'sweep used', 'earlier sweeps'], stats.retests.map((r) => ({ cells: [r.serial, String(r.used_sweep_id), r.earlier_sweep_ids.join(', ')] })))) : null,
   );
 }
