@@ -26,7 +26,7 @@ gtest_discover_tests(test_config DISCOVERY_TIMEOUT 60)
 
 find_package(SQLite3 REQUIRED)
 add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemon/test_engine.cpp daemon/test_engine_faults.cpp
-  daemon/test_reversal.cpp daemon/test_campaign.cpp
+  daemon/test_reversal.cpp daemon/test_campaign.cpp daemon/test_determinations.cpp
   daemon/test_tumble.cpp
   daemon/test_plan.cpp
   daemon/test_requests.cpp daemon/test_http_server.cpp daemon/test_json_writer.cpp daemon/test_log.cpp)

@@ -185,6 +185,20 @@ void remote::print_run(const json& run, std::ostream& out) {
         if (!s.value("reason", "").empty()) out << " — " << s.value("reason", "");
         out << "\n";
     }
+    // Each device's determination: the verdict of its plan (this sweep alone is its evidence).
+    for (const auto& d : run.value("determinations", json::array())) {
+        std::string state = text_of(d, "state");
+        for (auto& ch : state) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+        out << "determination " << d.value("id", 0LL) << " of " << text_of(d, "serial") << ": " << state << ", "
+            << text_of(d, "kind") << " plan";
+        if (d["value_deg"].is_number())
+            out << ", " << text_of(d, "quantity") << " " << num(d["value_deg"], "%+.4f") << " +/- " << num(d["u_deg"], "%.4f")
+                << " deg (U " << num(d["U_deg"], "%.4f") << ", k " << num(d["k"], "%.2f") << ")";
+        if (d["limit_deg"].is_number()) out << ", limit " << num(d["limit_deg"], "%g") << " deg by " << text_of(d, "rule");
+        if (d["false_accept_probability"].is_number()) out << ", false-accept probability " << num(d["false_accept_probability"], "%.2g");
+        if (!text_of(d, "reason").empty()) out << " — " << text_of(d, "reason");
+        out << "\n";
+    }
 }
 
 int cmd_plan_from_station(PlanArgs plan, const RemoteArgs& a, std::ostream& out, std::ostream& err) {

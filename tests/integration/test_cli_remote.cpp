@@ -293,6 +293,9 @@ TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
     ASSERT_EQ(r.code, 0) << r.out << r.err;
     EXPECT_NE(r.out.find("MA6: 73 points, completed, verdict PASS (reversal |E|"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("pair consistent (chi2 = "), std::string::npos) << r.out;
+    // The devices' determinations: the pair's verdict, with its plan, value, u, U and rule.
+    EXPECT_NE(r.out.find("determination 3 of MA6: PASS, reversal plan, E +"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("limit 1 deg by simple, false-accept probability "), std::string::npos) << r.out;
 
     r = run("fixture --json");
     ASSERT_EQ(r.code, 0) << r.err;
