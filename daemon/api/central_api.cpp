@@ -233,8 +233,17 @@ struct CentralApi::Impl {
     http::Response certificate(central::Lab& lab, const http::Request& rq) {
         std::int64_t asked = 0;
         if (auto bad = asked_sweep(rq, asked)) return *bad;
-        auto d = lab.device_sweep(rq.captures.at(0), asked);
+        // The device's judgement, as a station's certificate has it: its latest determination (of the sweep asked
+        // for, when one is), whose judged sweep it shows.
+        std::optional<db::Determination> judged;
+        for (auto& x : lab.device_determinations(rq.captures.at(0)))
+            if (!asked || std::find(x.sweep_ids.begin(), x.sweep_ids.end(), asked) != x.sweep_ids.end()) {
+                judged = std::move(x);
+                break;
+            }
+        auto d = lab.device_sweep(rq.captures.at(0), asked ? asked : judged ? judged->sweep_id : 0);
         CertificateInput in;
+        in.determination = std::move(judged);
         in.run = std::move(d.run);
         in.sweep = std::move(d.sweep);
         in.estimates = mappers::in_paper_order(std::move(d.estimates));
@@ -254,6 +263,14 @@ struct CentralApi::Impl {
         const bool more = static_cast<std::int64_t>(rows.size()) == q.value->limit && !rows.empty();
         return json_reply(200, {{"devices", list}, {"prefix", q.value->prefix}, {"limit", q.value->limit},
                                 {"next_after", more ? json(rows.back().serial) : json(nullptr)}});
+    }
+
+    http::Response device_determinations(central::Lab& lab, const http::Request& rq) {
+        const auto page = requests::page(rq.param);
+        if (!page.value) return error(400, page.code, page.error);
+        json list = json::array();
+        for (const auto& d : lab.device_determinations(rq.captures.at(0), page.value->limit)) list.push_back(mappers::determination(d));
+        return json_reply(200, {{"serial", rq.captures.at(0)}, {"determinations", list}});
     }
 
     http::Response device_vector(central::Lab& lab, const http::Request& rq) {
@@ -376,6 +393,8 @@ const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
     {"GET", "/api/v1/devices/{serial}/vector", &Impl::device_vector,
      "The misalignment vector from the device's latest consistent reversal pairs at 0/180 and 90/270 deg on any station"},
     {"GET", "/api/v1/devices/{serial}/history", &Impl::device_history, "A device's sweeps on every station, newest first"},
+    {"GET", "/api/v1/devices/{serial}/determinations", &Impl::device_determinations,
+     "A device's determinations on every station, newest first, under lab ids"},
     {"GET", "/api/v1/devices/{serial}/history.csv", &Impl::device_history_csv, "The same as CSV"},
     {"GET", "/api/v1/lots", &Impl::lots, "Lots by name across the stations"},
     {"GET", "/api/v1/lots/{lot}", &Impl::lot, "Lot statistics over every station's latest completed sweep of each device"},

@@ -120,12 +120,16 @@ TEST_F(Pages, TheCertificateCarriesTheRecordTheEstimatesWithUAndTheVerdict) {
         EXPECT_NE(html.find(std::string("<th scope=\"row\">") + field + "</th>"), std::string::npos) << field;
     EXPECT_NE(html.find(run["config_hash"].get<std::string>()), std::string::npos);
     EXPECT_NE(html.find(run["software_version"].get<std::string>()), std::string::npos);
-    // sine_fit judged: U and k from its budget, as the verdict's U.
-    const auto& v = sweep["verdict"];
-    ASSERT_TRUE(v.is_object());
-    EXPECT_NE(html.find(v["pass"].get<bool>() ? "verdict pass\">PASS" : "verdict fail\">FAIL"), std::string::npos);
-    EXPECT_NE(html.find(tiltbench::strformat("U (k from the budget)</th><td>%.4f&deg;", v["expanded_uncertainty_deg"].get<double>())),
+    // The device's determination is the verdict: its state, plan, value with u, U and k (sine_fit's budget), the rule.
+    const auto& d = run["determinations"][0];
+    ASSERT_EQ(d["serial"], "P2-7");
+    EXPECT_NE(html.find(d["state"] == "pass" ? "verdict pass\">PASS" : "verdict fail\">FAIL"), std::string::npos);
+    EXPECT_NE(html.find(tiltbench::strformat("determination</th><td>%lld: single plan", d["id"].get<long long>())), std::string::npos);
+    EXPECT_NE(html.find(tiltbench::strformat("U = k u</th><td>%.4f&deg; (k = %.2f)", d["U_deg"].get<double>(), d["k"].get<double>())),
               std::string::npos);
+    EXPECT_EQ(d["U_deg"], sweep["verdict"]["expanded_uncertainty_deg"]);  // the budget of the sweep's judged estimate
+    EXPECT_NE(html.find("decision rule</th><td>simple acceptance: pass when |E| &le; 1&deg;"), std::string::npos);
+    EXPECT_EQ(html.find("probability of a false accept</th><td>") != std::string::npos, d["state"] == "pass");
     for (const auto& e : sweep["estimates"]) {
         const auto name = e["estimator"].get<std::string>();
         const auto at = html.find("<tr><td>" + name + "</td>");
@@ -174,7 +178,10 @@ TEST_F(Pages, AReversalPairsCertificateShowsItsPartnerAndTheOffsetThePairMeasure
     ASSERT_EQ(c->status, 200);
     const auto& html = c->body;
     EXPECT_NE(html.find("sweep " + std::to_string(run["sweeps"][1]["id"].get<int>()) + " of run"), std::string::npos);
-    EXPECT_NE(html.find("estimator judged</th><td>reversal"), std::string::npos);
+    EXPECT_NE(html.find("quantity judged</th><td>E (from reversal)"), std::string::npos);
+    EXPECT_NE(html.find(tiltbench::strformat("sweeps used</th><td>%d, %d", run["sweeps"][1]["partner_sweep_id"].get<int>(),
+                                             run["sweeps"][1]["id"].get<int>())),
+              std::string::npos);
     EXPECT_NE(html.find("<tr><td>reversal</td>"), std::string::npos);
     EXPECT_NE(html.find(tiltbench::strformat("reversal partner</th><td>sweep %d (run %d) at 0&deg;",
                                              run["sweeps"][1]["partner_sweep_id"].get<int>(), r0["id"].get<int>())),

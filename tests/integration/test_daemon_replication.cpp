@@ -546,6 +546,7 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
     const std::string cert_a = a.text("/api/v1/devices/RV-2/certificate");
     const auto vector_a = a.get("/api/v1/devices/RV-2/vector");
     const auto devices_a = a.get("/api/v1/devices?prefix=RV-");
+    const auto det_a = a.get("/api/v1/devices/RV-2/determinations")["determinations"][0];  // the pair's: what the certificate shows
     ASSERT_EQ(figures_a["fit"].rfind("<svg", 0), 0u) << figures_a["fit"].substr(0, 200);
     ASSERT_NE(cert_a.find("reversal partner"), std::string::npos) << cert_a.substr(0, 400);
     ASSERT_TRUE(vector_a["x"].is_object()) << vector_a.dump();
@@ -604,7 +605,19 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
                                                       {"RV-2, run " + std::to_string(r1) + " at", "RV-2, run " + lab_r1 + " at"},
                                                       {"/api/v1/sweeps/" + std::to_string(r1) + "/points.csv",
                                                        "/api/v1/sweeps/" + lab_r1 + "/points.csv"},
-                                                      {"), station bench-a. The run", "), " + central_issuer + ". The run"}}));
+                                                      {"), station bench-a. The run", "), " + central_issuer + ". The run"},
+                                                      {"<td>" + std::to_string(det_a["id"].get<long long>()) + ": reversal plan",
+                                                       "<td>" + lab_id_of(pg, "determinations", "bench-a", det_a["id"]) + ": reversal plan"},
+                                                      {"sweeps used</th><td>" + std::to_string(partner) + ", " + std::to_string(sid),
+                                                       "sweeps used</th><td>" + lab_partner + ", " + lab_sid}}));
+    // The device's determinations under lab ids: the station's, with its sweeps and run renumbered.
+    const auto det_lab = central_get(c.port, "/api/v1/devices/RV-2/determinations", c.token).j()["determinations"];
+    ASSERT_FALSE(det_lab.empty());
+    EXPECT_EQ(std::to_string(det_lab[0]["id"].get<long long>()), lab_id_of(pg, "determinations", "bench-a", det_a["id"]));
+    EXPECT_EQ(det_lab[0]["sweeps"], (json{std::stoll(lab_partner), std::stoll(lab_sid)}));
+    EXPECT_EQ(std::to_string(det_lab[0]["run_id"].get<long long>()), lab_r1);
+    for (const char* k : {"state", "kind", "quantity", "value_deg", "u_deg", "U_deg", "k", "rule", "reason", "false_accept_probability"})
+        EXPECT_EQ(det_lab[0][k], det_a[k]) << k;
     EXPECT_TRUE(unissued(cert.body) == want_cert) << first_difference(unissued(cert.body), want_cert);
     std::ofstream("screenshots/central-certificate.html") << cert.body;
     // tiltbench certificate --url <lab>: the same document, to a file.

@@ -57,6 +57,9 @@ public:
     std::vector<db::DeviceSummary> devices(const std::string& prefix, const std::string& after, std::int64_t limit);
     // The device's ok reversal results on every station, newest first.
     std::vector<db::Store::ReversalResult> device_reversals(const std::string& serial);
+    // A device's determinations on every station, newest first (decided_utc, then lab id), under lab ids
+    // (the determination's, its sweeps', run's and what it supersedes). NotFound: no such device.
+    std::vector<db::Determination> device_determinations(const std::string& serial, std::int64_t limit = 200);
     std::vector<db::HistoryEntry> device_history(const std::string& serial, const db::Page& page = {});
     std::vector<db::LotSummary> lots(const db::LotFilter& filter = {});
     db::LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
