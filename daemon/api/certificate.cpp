@@ -226,6 +226,15 @@ std::string certificate_html(const CertificateInput& in) {
         o += row("fixture offset measured", text);
     }
     o += row("fixture offset subtracted", offset_applied ? deg(offset_applied) : std::string("none"));
+    for (const auto& e : in.estimates) {  // none subtracted from a single sweep: its bound is in the judged result's budget
+        const auto result = json::parse(e.result_json, nullptr, false);
+        if (!result.is_object() || !result.contains("budget") || !result["budget"].is_object()) continue;
+        for (const auto& t : result["budget"].value("terms", json::array()))
+            if (t.is_object() && t.value("name", "") == "fixture offset (unmeasured)")
+                o += row("fixture offset unmeasured",
+                         strformat("u %.4f&deg; in the budget of %s: ", t.value("u_deg", 0.0), xml_escape(e.estimator).c_str()) +
+                             xml_escape(t.value("basis", "")));
+    }
     o += "</table>\n";
 
     o += "<h2>Fit</h2>\n";

@@ -130,6 +130,8 @@ TEST_F(Pages, TheCertificateCarriesTheRecordTheEstimatesWithUAndTheVerdict) {
     EXPECT_EQ(d["U_deg"], sweep["verdict"]["expanded_uncertainty_deg"]);  // the budget of the sweep's judged estimate
     EXPECT_NE(html.find("decision rule</th><td>simple acceptance: pass when |E| &le; 1&deg;"), std::string::npos);
     EXPECT_EQ(html.find("probability of a false accept</th><td>") != std::string::npos, d["state"] == "pass");
+    // No pair has measured the fixture's offset: the certificate says its bound is in the budget.
+    EXPECT_NE(html.find("fixture offset unmeasured</th><td>u 0.1155&deg; in the budget of sine_fit: not subtracted"), std::string::npos);
     for (const auto& e : sweep["estimates"]) {
         const auto name = e["estimator"].get<std::string>();
         const auto at = html.find("<tr><td>" + name + "</td>");
