@@ -3,6 +3,7 @@
 // each lot by name across the stations. The numbers of a lot come from the
 // same functions as a station's (db/lot_statistics.hpp).
 #include "tiltbench/central/lab.hpp"
+#include "tiltbench/db/determination_row.hpp"
 
 #include <charconv>
 #include <cstdlib>
@@ -403,8 +404,8 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
         static const std::string q =
             "SELECT t.lab_id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, "
             "t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, t.estimator, "
-            "(SELECT string_agg(s2.lab_id::text, ' ' ORDER BY s2.id) FROM sweeps s2 WHERE s2.station = t.station "
-            "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), "
+            "COALESCE((SELECT string_agg(s2.lab_id::text, ' ' ORDER BY s2.id) FROM sweeps s2 WHERE s2.station = t.station "
+            "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), ''), "
             "s.lab_id, r.lab_id, sup.lab_id, t.detail_json, t.decided_utc "
             "FROM determinations t JOIN devices d ON d.station = t.station AND d.id = t.device_id "
             "JOIN lots l ON l.station = t.station AND l.id = t.lot_id "
@@ -413,37 +414,7 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
             "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes "
             "WHERE d.serial = $1 ORDER BY t.decided_utc DESC, t.lab_id DESC LIMIT $2::bigint";
         for (const auto& row : pg_.prepared(what, q, {serial, num(limit)}).rows) {
-            const Row c{row};
-            db::Determination d;
-            d.id = c.i64(0);
-            d.device_id = c.i64(1);
-            d.lot_id = c.i64(2);
-            d.serial = c.text(3);
-            d.lot = c.text(4);
-            d.part_number = c.text(5);
-            d.kind = db::determination_kind(c.text(6)).value_or(db::DeterminationKind::single);
-            d.state = db::determination_state(c.text(7)).value_or(db::DeterminationState::no_verdict);
-            d.reason = c.text(8);
-            d.quantity = db::quantity(c.text(9)).value_or(db::Quantity::E);
-            d.value_deg = c.opt_real(10);
-            d.u_deg = c.opt_real(11);
-            d.expanded_u_deg = c.opt_real(12);
-            d.k = c.opt_real(13);
-            d.limit_deg = c.opt_real(14);
-            d.rule = c.text(15);
-            d.false_accept_probability = c.opt_real(16);
-            d.estimator = c.text(17);
-            for (std::size_t at = 0, next; at < c.text(18).size(); at = next + 1) {
-                const auto ids = c.text(18);
-                next = ids.find(' ', at);
-                if (next == std::string::npos) next = ids.size();
-                d.sweep_ids.push_back(std::stoll(ids.substr(at, next - at)));
-            }
-            d.sweep_id = c.i64(19);
-            d.run_id = c.i64(20);
-            d.supersedes = c.opt_i64(21);
-            d.detail_json = c.text(22);
-            d.decided_utc = c.text(23);
+            auto d = db::determination_from(Row{row});
             out.push_back(std::move(d));
         }
     });

@@ -48,6 +48,13 @@ void check_number(const char* what, const std::optional<double>& v) {
 
 }  // namespace
 
+std::vector<std::int64_t> ids_of(const std::string& text) {
+    std::vector<std::int64_t> out;
+    std::istringstream in(text);
+    for (long long v; in >> v;) out.push_back(v);
+    return out;
+}
+
 const char* to_string(DeterminationKind k) { return name_of(k, kKinds); }
 const char* to_string(DeterminationState s) { return name_of(s, kStates); }
 const char* to_string(Quantity q) { return name_of(q, kQuantities); }

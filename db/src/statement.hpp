@@ -8,9 +8,9 @@
 
 #include <cstdint>
 #include <optional>
-#include <sstream>
 #include <string>
 
+#include "tiltbench/db/determination_row.hpp"
 #include "tiltbench/db/store.hpp"
 
 namespace tiltbench::db::sql {
@@ -138,49 +138,12 @@ inline SweepRow sweep_row(const sql::Row& c) {
     return w;
 }
 
-// "12 13 14" back to its ids.
-inline std::vector<std::int64_t> ids_of(const std::string& text) {
-    std::vector<std::int64_t> out;
-    std::istringstream in(text);
-    for (long long v; in >> v;) out.push_back(v);
-    return out;
-}
-
-// The columns every determination query reads (determination_row), and their joins.
 inline constexpr const char* kDeterminationColumns =
     "SELECT t.id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, "
     "t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, t.estimator, "
     "t.sweep_ids, t.sweep_id, t.run_id, t.supersedes, t.detail_json, t.decided_utc "
     "FROM determinations t JOIN devices d ON d.id = t.device_id JOIN lots l ON l.id = t.lot_id ";
 
-inline Determination determination_row(const sql::Row& c) {
-    Determination d;
-    d.id = c.i64(0);
-    d.device_id = c.i64(1);
-    d.lot_id = c.i64(2);
-    d.serial = c.text(3);
-    d.lot = c.text(4);
-    d.part_number = c.text(5);
-    // The CHECK constraints allow no other words.
-    d.kind = determination_kind(c.text(6)).value_or(DeterminationKind::single);
-    d.state = determination_state(c.text(7)).value_or(DeterminationState::no_verdict);
-    d.reason = c.text(8);
-    d.quantity = quantity(c.text(9)).value_or(Quantity::E);
-    d.value_deg = c.opt_real(10);
-    d.u_deg = c.opt_real(11);
-    d.expanded_u_deg = c.opt_real(12);
-    d.k = c.opt_real(13);
-    d.limit_deg = c.opt_real(14);
-    d.rule = c.text(15);
-    d.false_accept_probability = c.opt_real(16);
-    d.estimator = c.text(17);
-    d.sweep_ids = ids_of(c.text(18));
-    d.sweep_id = c.i64(19);
-    d.run_id = c.i64(20);
-    d.supersedes = c.opt_i64(21);
-    d.detail_json = c.text(22);
-    d.decided_utc = c.text(23);
-    return d;
-}
+inline Determination determination_row(const sql::Row& c) { return determination_from(c); }
 
 }  // namespace tiltbench::db

@@ -40,25 +40,11 @@ std::map<std::string, db::Determination> made(db::Store& store, std::int64_t run
     return out;
 }
 
-// An eight-DUT station: E_x of each slot, slot `shimmed` remounted `shim_deg` off (it exposes E_x − shim at 0 deg,
-// −E_x + shim at 180), the inclinometer 0.15 deg off the plate.
+// Eight DUTs of E_x `ex`, one perhaps remounted (mounted_station.hpp), and a guard-banded part MA-GB.
 config::Station eight(unsigned seed, const std::vector<double>& ex, int shimmed = -1, double shim_deg = 0.0) {
-    auto j = json::parse(config::default_station_json());
-    j["drivers"]["inclinometer"]["zero_offset_deg"] = kInclinometerMountDeg;
-    j["drivers"]["inclinometer"]["seed"] = seed;
-    j["drivers"]["accelerometer"]["seed"] = seed + 1000;
-    json duts = json::array(), slots = json::array();
-    for (int k = 0; k < 8; ++k) {
-        duts.push_back({{"name", "D" + std::to_string(k)}, {"offset_v", 2.0 + 0.05 * k}, {"sensitivity_v_per_g", 0.1},
-                        {"misalignment_deg", ex[k] - (k == shimmed ? shim_deg : 0.0)}, {"noise_v", 0.002}});
-        slots.push_back({{"slot", std::string(1, static_cast<char>('A' + k))}, {"channel", k}});
-    }
-    j["drivers"]["accelerometer"]["duts"] = duts;
-    j["duts"] = slots;
-    j["limits"].push_back({{"part_number", "MA-GB"}, {"max_abs_misalignment_deg", 1.0}, {"verdict_rule", "guard_band"}});
-    auto loaded = config::load_station(j.dump(), "eight");
-    if (!loaded.station) throw std::runtime_error(loaded.errors.front());
-    return std::move(*loaded.station);
+    return eight_dut_station(seed, ex, shimmed, shim_deg, [](json& j) {
+        j["limits"].push_back({{"part_number", "MA-GB"}, {"max_abs_misalignment_deg", 1.0}, {"verdict_rule", "guard_band"}});
+    });
 }
 
 }  // namespace

@@ -250,24 +250,9 @@ namespace {
 // Eight DUTs (slots A..H), each E_x = 0.1 k deg; `shim` mounts device
 // `shimmed` tilted that much more in the tilt plane (the exposed component
 // gains it) — a device knocked or seated on a burr when it was remounted.
+// E_x 0.1 k in slot k (at 180 deg the exposed component is −E_x: E_x − shim exposes −E_x + shim).
 config::Station eight_dut_station(unsigned seed, int shimmed = -1, double shim_deg = 0.0) {
-    auto j = json::parse(config::default_station_json());
-    j["drivers"]["inclinometer"]["zero_offset_deg"] = kInclinometerMountDeg;
-    j["drivers"]["inclinometer"]["seed"] = seed;
-    j["drivers"]["accelerometer"]["seed"] = seed + 1000;
-    json duts = json::array(), slots = json::array();
-    for (int k = 0; k < 8; ++k) {
-        // At 180 deg the exposed component is −E_x: E_x − shim exposes −E_x + shim.
-        const double ex = 0.1 * k - (k == shimmed ? shim_deg : 0.0);
-        duts.push_back({{"name", "D" + std::to_string(k)}, {"offset_v", 2.0 + 0.05 * k}, {"sensitivity_v_per_g", 0.1},
-                        {"misalignment_deg", ex}, {"noise_v", 0.002}});
-        slots.push_back({{"slot", std::string(1, static_cast<char>('A' + k))}, {"channel", k}});
-    }
-    j["drivers"]["accelerometer"]["duts"] = duts;
-    j["duts"] = slots;
-    auto loaded = config::load_station(j.dump(), "eight");
-    if (!loaded.station) throw std::runtime_error(loaded.errors.front());
-    return std::move(*loaded.station);
+    return testing_support::eight_dut_station(seed, {0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7}, shimmed, shim_deg);
 }
 
 const std::vector<std::string> kEight = {"S0", "S1", "S2", "S3", "S4", "S5", "S6", "S7"};

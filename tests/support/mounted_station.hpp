@@ -6,6 +6,8 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
+#include <string>
+#include <vector>
 
 #include "tiltbench/config/config.hpp"
 
@@ -32,6 +34,28 @@ inline config::Station mounted_station(unsigned seed, const std::function<void(n
     }
     if (edit) edit(j);
     auto loaded = config::load_station(j.dump(), "mounted");
+    if (!loaded.station) throw std::runtime_error(loaded.errors.front());
+    return std::move(*loaded.station);
+}
+
+// Eight DUTs (slot A..H on channels 0..7) of E_x `ex[k]`, the one in slot `shimmed` remounted `shim_deg` off (it
+// exposes E_x − shim at 0 deg, −E_x + shim at 180), the inclinometer mounted δ off the plate; `edit` as above.
+inline config::Station eight_dut_station(unsigned seed, const std::vector<double>& ex, int shimmed = -1, double shim_deg = 0.0,
+                                         const std::function<void(nlohmann::json&)>& edit = {}) {
+    auto j = nlohmann::json::parse(config::default_station_json());
+    j["drivers"]["inclinometer"]["zero_offset_deg"] = kInclinometerMountDeg;
+    j["drivers"]["inclinometer"]["seed"] = seed;
+    j["drivers"]["accelerometer"]["seed"] = seed + 1000;
+    nlohmann::json duts = nlohmann::json::array(), slots = nlohmann::json::array();
+    for (int k = 0; k < 8; ++k) {
+        duts.push_back({{"name", "D" + std::to_string(k)}, {"offset_v", 2.0 + 0.05 * k}, {"sensitivity_v_per_g", 0.1},
+                        {"misalignment_deg", ex.at(k) - (k == shimmed ? shim_deg : 0.0)}, {"noise_v", 0.002}});
+        slots.push_back({{"slot", std::string(1, static_cast<char>('A' + k))}, {"channel", k}});
+    }
+    j["drivers"]["accelerometer"]["duts"] = duts;
+    j["duts"] = slots;
+    if (edit) edit(j);
+    auto loaded = config::load_station(j.dump(), "eight");
     if (!loaded.station) throw std::runtime_error(loaded.errors.front());
     return std::move(*loaded.station);
 }
