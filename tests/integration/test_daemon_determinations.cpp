@@ -293,6 +293,12 @@ TEST_F(Determinations, ARetestFarFromTheDevicesHistoryGoesToReviewAndAnEngineerD
     EXPECT_EQ(j["detail"]["reviewed"]["decision"], "accept");
     std::tie(status, j) = post(path, R"({"decision": "reject", "note": "again"})");
     EXPECT_EQ(status, 409) << j.dump();  // answered already: superseded
+    // The run lists both, in the order decided: the page shows a device's latest (the answer).
+    const auto after = get("/api/v1/sweeps/" + std::to_string(run["id"].get<long long>()))["determinations"];
+    ASSERT_EQ(after.size(), 2u);
+    EXPECT_EQ(after[0]["state"], "review");
+    EXPECT_EQ(after[1]["state"], "fail");
+    EXPECT_GT(after[1]["id"].get<long long>(), after[0]["id"].get<long long>());
     lot = get("/api/v1/lots/L-RT");
     EXPECT_EQ(lot["spec"]["judged"], 1);
     EXPECT_EQ(lot["spec"]["passed"], 0);

@@ -379,7 +379,7 @@ async function stationPage(_m, main) {
       h('p', {}, link(`/runs/${runId}`, `Run ${runId}`), ` · lot ${run.lot || '—'} · ${run.state} · ${fmt.time(run.started_utc)}`),
       h('div', { class: 'verdicts' }, run.sweeps.map((s) => {
         // The device's determination is its verdict (a pair's, a campaign's); a sweep without one says its status.
-        const d = (run.determinations || []).find((x) => x.serial === s.device);
+        const d = latestOf(run, s.device);
         const word = d ? STATE_WORD[d.state] : (s.status === 'completed' ? 'NO VERDICT' : s.status.toUpperCase());
         const cls = d ? STATE_CLASS[d.state] : 'none';
         return h('div', { class: `verdict ${cls}` },
@@ -594,8 +594,13 @@ async function runPage(id, main) {
     h('div', { class: 'buttons' }, download(`/api/v1/sweeps/${id}/points.csv`, `run-${id}-points.csv`, 'Points (CSV)'),
       download(`/api/v1/sweeps/${id}`, `run-${id}.json`, 'Run (JSON)'), download(`/api/v1/sweeps/${id}/config`, `run-${id}-config.json`, 'Config (JSON)')),
     section('Record', h('dl', { class: 'record' }, rec.map(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]))),
-    ...run.sweeps.map((s) => deviceOfRun(id, s, (run.determinations || []).find((x) => x.serial === s.device))),
+    ...run.sweeps.map((s) => deviceOfRun(id, s, latestOf(run, s.device))),
   );
+}
+
+// The run's latest determination of a device (an engineer's review answer comes after the one it answers).
+function latestOf(run, serial) {
+  return (run.determinations || []).filter((x) => x.serial === serial).reduce((a, b) => (!a || b.id > a.id ? b : a), null);
 }
 
 // A determination's state as a person reads it, and its colour.
