@@ -260,7 +260,8 @@ TEST(DeterminationMonteCarlo, TwoAxisCampaignsJudgeEWholeAndNeverPassTheReject) 
                 }
                 EXPECT_EQ(d.kind, db::DeterminationKind::two_axis);
                 EXPECT_EQ(d.sweep_ids.size(), 4u);
-                const double e = std::find_if(truth.begin(), truth.end(), [&](const auto& t) { return t.first == serial; })->second;
+                const std::string who = serial;  // a structured binding is not captured by clang 14
+                const double e = std::find_if(truth.begin(), truth.end(), [&](const auto& t) { return t.first == who; })->second;
                 if (d.state == DeterminationState::pass && std::fabs(e) > 1.0) ++false_passes;
                 if (std::fabs(e) > 1.0) reject_failed += d.state == DeterminationState::fail;
                 if (!d.value_deg) continue;  // every result with a value: a filter on the state would select on the error
