@@ -73,7 +73,7 @@ add_dependencies(test_integration tiltbenchd tiltbench-sim tiltbench)
 gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # The lab database on a real PostgreSQL server of each test's own (Debian postgresql-15).
-add_executable(test_central central/test_pg.cpp central/test_replication.cpp)
+add_executable(test_central central/test_pg.cpp central/test_replication.cpp central/test_lab.cpp)
 target_include_directories(test_central PRIVATE support)
 target_link_libraries(test_central PRIVATE tiltbench_central tiltbench_db SQLite::SQLite3 GTest::gtest_main)
 gtest_discover_tests(test_central DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

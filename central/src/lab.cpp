@@ -8,6 +8,7 @@
 #include <charconv>
 #include <cstdlib>
 #include <map>
+#include <set>
 
 #include "tiltbench/db/lot_statistics.hpp"
 
@@ -141,6 +142,22 @@ std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg
     }
     return out;
 }
+
+// A determination as db::determination_from reads it, its ids (its own,
+// its sweeps', its run's and the one it supersedes) the lab's; then its
+// station, its judged sweep's station id and start, and its sweeps'
+// station ids (columns 24-27).
+constexpr const char* kDeterminationColumns =
+    "SELECT t.lab_id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, "
+    "t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, t.estimator, "
+    "COALESCE((SELECT string_agg(s2.lab_id::text, ' ' ORDER BY s2.id) FROM sweeps s2 WHERE s2.station = t.station "
+    "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), ''), "
+    "s.lab_id, r.lab_id, sup.lab_id, t.detail_json, t.decided_utc, t.station, s.id, s.started_utc, t.sweep_ids "
+    "FROM determinations t JOIN devices d ON d.station = t.station AND d.id = t.device_id "
+    "JOIN lots l ON l.station = t.station AND l.id = t.lot_id "
+    "JOIN sweeps s ON s.station = t.station AND s.id = t.sweep_id "
+    "JOIN runs r ON r.station = t.station AND r.id = t.run_id "
+    "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes ";
 
 }  // namespace
 
@@ -401,17 +418,7 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
     snapshot(pg_, what, [&] {
         if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
             throw db::NotFound("no device with serial '" + serial + "' in the lab database");
-        static const std::string q =
-            "SELECT t.lab_id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, "
-            "t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, t.estimator, "
-            "COALESCE((SELECT string_agg(s2.lab_id::text, ' ' ORDER BY s2.id) FROM sweeps s2 WHERE s2.station = t.station "
-            "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), ''), "
-            "s.lab_id, r.lab_id, sup.lab_id, t.detail_json, t.decided_utc "
-            "FROM determinations t JOIN devices d ON d.station = t.station AND d.id = t.device_id "
-            "JOIN lots l ON l.station = t.station AND l.id = t.lot_id "
-            "JOIN sweeps s ON s.station = t.station AND s.id = t.sweep_id "
-            "JOIN runs r ON r.station = t.station AND r.id = t.run_id "
-            "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes "
+        static const std::string q = std::string(kDeterminationColumns) +
             "WHERE d.serial = $1 ORDER BY t.decided_utc DESC, t.lab_id DESC LIMIT $2::bigint";
         for (const auto& row : pg_.prepared(what, q, {serial, num(limit)}).rows) {
             auto d = db::determination_from(Row{row});
@@ -423,11 +430,11 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
 
 // ---- lots -------------------------------------------------------------------------------------------
 
-// A lot's members lab-wide, $1 the lot: each serial's latest completed
-// sweep in a lot of that name on any station (lab_lot_latest, kept by a
-// trigger: central/migrations/002_lab_ids.sql).
+// A lot's members lab-wide, $1 the lot: each serial's latest
+// determination in a lot of that name on any station (lab_lot_determination,
+// kept by a trigger: central/migrations/004_lot_determinations.sql).
 static const char* kMembers =
-    "WITH members AS (SELECT station, sweep_id AS id FROM lab_lot_latest WHERE lot = $1) ";
+    "WITH members AS (SELECT m.station, m.determination_id AS id FROM lab_lot_determination m WHERE m.lot = $1) ";
 
 struct Lab::Members : db::LotMembers {};
 
@@ -436,50 +443,51 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
     const auto part = pg_.prepared(what, "SELECT part_number FROM lots WHERE name = $1 ORDER BY station LIMIT 1", {lot});
     if (part.rows.empty()) throw db::NotFound("no lot '" + lot + "' in the lab database");
     out.part_number = part.rows.front().front().value_or("");
-    // The lot's completed sweeps (in the range) once, newest first by serial:
-    // each serial's first is its member, the rest its retests (but not the
-    // other half of its reversal pair). Then the members' verdicts and
-    // estimates by lab id. One pass over the lot's sweeps: three (members,
-    // estimates, retests, each with the lot's sweeps in a CTE as the
-    // station's SQLite has them) took 93 ms at 20 stations x 5,000 runs.
-    static const std::string sweeps =
-        "SELECT d.serial, s.lab_id, s.station, s.id, s.partner_sweep_id, r.lab_id, COALESCE(s.finished_utc, ''), r.operator "
-        "FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
-        "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
-        "JOIN devices d ON d.station = s.station AND d.id = s.device_id "
-        "WHERE l.name = $1 AND s.status = 'completed' AND ($2 = '' OR s.started_utc >= $2) AND ($3 = '' OR s.started_utc <= $3) "
-        "ORDER BY d.serial, s.started_utc DESC, s.lab_id DESC";
-    std::map<std::int64_t, std::size_t> by_sweep;
+    // The lot's determinations (their judged sweeps started in the range)
+    // once, newest first by serial (decided_utc, then arrival): each
+    // serial's first is its member; of the rest, a decided one is a retest
+    // unless a later one of its station uses its sweep again (a pair's
+    // first half, a review's answer): as the station's lot_members reads it.
+    static const std::string q = std::string(kDeterminationColumns) +
+        "WHERE l.name = $1 AND ($2 = '' OR s.started_utc >= $2) AND ($3 = '' OR s.started_utc <= $3) "
+        "ORDER BY d.serial, t.decided_utc DESC, t.lab_id DESC";
+    std::map<std::int64_t, std::size_t> by_sweep;  // a sweep is one device's: one member at most
     std::vector<std::int64_t> ids;
-    std::optional<std::int64_t> partner;  // the member's, at its station
-    std::string member_station;
-    for (const auto& row : pg_.prepared(what, sweeps, {lot, range.from_utc, range.to_utc}).rows) {
+    std::set<std::pair<std::string, std::int64_t>> used;  // (station, sweep id) of the serial's later ones
+    for (const auto& row : pg_.prepared(what, q, {lot, range.from_utc, range.to_utc}).rows) {
         const Row c{row};
-        if (out.members.empty() || out.members.back().serial != c.text(0)) {
+        auto d = db::determination_from(c);
+        const std::string station = c.text(24);
+        const std::int64_t station_sweep = c.i64(25);
+        if (out.members.empty() || out.members.back().serial != d.serial) {
+            used.clear();
             db::LotMember m;
-            m.serial = c.text(0);
-            m.sweep_id = c.i64(1);
-            m.station = c.text(2);
-            m.run_id = c.i64(5);
-            m.finished_utc = c.text(6);
-            m.operator_name = c.text(7);
-            partner = c.opt_i64(4);
-            member_station = m.station;
-            by_sweep[m.sweep_id] = out.members.size();
+            m.serial = d.serial;
+            m.sweep_id = d.sweep_id;
+            m.run_id = d.run_id;
+            m.station = station;
+            m.verdict = db::verdict_of(d);
+            m.determination = std::move(d);
+            by_sweep.emplace(m.sweep_id, out.members.size());
             ids.push_back(m.sweep_id);
             out.members.push_back(std::move(m));
-        } else if (!(c.text(2) == member_station && partner == c.i64(3))) {
-            out.earlier[c.text(0)].push_back(c.i64(1));
+        } else if (d.state != db::DeterminationState::pending && d.state != db::DeterminationState::review &&
+                   !used.count({station, station_sweep})) {
+            out.earlier[d.serial].push_back(d.sweep_id);
         }
+        for (const auto id : db::ids_of(c.text(27))) used.insert({station, id});
     }
     if (ids.empty()) return;
+    // The judged sweeps' finish time and operator, and their estimates.
     for (const auto& row : pg_.prepared(what,
-                                        "SELECT s.lab_id, v.pass, v.limit_deg, v.estimator, v.misalignment_deg FROM sweeps s "
-                                        "JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id WHERE s.lab_id = ANY($1::bigint[])",
+                                        "SELECT s.lab_id, COALESCE(s.finished_utc, ''), r.operator FROM sweeps s "
+                                        "JOIN runs r ON r.station = s.station AND r.id = s.run_id WHERE s.lab_id = ANY($1::bigint[])",
                                         {array_of(ids)})
                                .rows) {
         const Row c{row};
-        out.members[by_sweep.at(c.i64(0))].verdict = short_verdict(c, 1);
+        auto& m = out.members[by_sweep.at(c.i64(0))];
+        m.finished_utc = c.text(1);
+        m.operator_name = c.text(2);
     }
     for (auto& [id, rows] : estimates_of(pg_, ids, false)) out.members[by_sweep.at(id)].estimates = std::move(rows);
 }
@@ -520,10 +528,14 @@ std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
             l.last_utc = c.text(4);
             out.push_back(std::move(l));
         }
+        // Judged: decided (pass or fail), as the station counts its lots.
         static const std::string counts = std::string(kMembers) +
-            "SELECT (SELECT COUNT(*) FROM members), (SELECT COUNT(*) FROM members m JOIN verdicts v ON v.station = m.station "
-            "AND v.sweep_id = m.id), (SELECT COALESCE(SUM(v.pass), 0) FROM members m JOIN verdicts v ON v.station = m.station "
-            "AND v.sweep_id = m.id), (SELECT COUNT(*) FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
+            "SELECT (SELECT COUNT(*) FROM members), "
+            "(SELECT COUNT(*) FILTER (WHERE t.state IN ('pass', 'fail')) FROM members m JOIN determinations t "
+            "  ON t.station = m.station AND t.id = m.id), "
+            "(SELECT COUNT(*) FILTER (WHERE t.state = 'pass') FROM members m JOIN determinations t "
+            "  ON t.station = m.station AND t.id = m.id), "
+            "(SELECT COUNT(*) FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
             "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id WHERE l.name = $1)";
         for (auto& l : out) {
             const auto rows = pg_.prepared("count the lot '" + l.name + "'", counts, {l.name});
@@ -557,21 +569,15 @@ std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const 
             t.last_utc = c.text(2);
             out.push_back(std::move(t));
         }
-        static const std::string q = std::string(kMembers) +
-            "SELECT v.pass, v.limit_deg, v.estimator, v.misalignment_deg, e.ok, e.misalignment_deg FROM members m "
-            "LEFT JOIN verdicts v ON v.station = m.station AND v.sweep_id = m.id "
-            "LEFT JOIN estimates e ON e.station = m.station AND e.sweep_id = m.id AND e.estimator = v.estimator";
+        // Only what the trend shows: each member's determination.
+        static const std::string q = std::string(kDeterminationColumns) +
+            "JOIN lab_lot_determination m ON m.station = t.station AND m.determination_id = t.id WHERE m.lot = $1";
         for (auto& t : out) {
             std::vector<db::LotMember> members;
             for (const auto& row : pg_.prepared("the trend of lot '" + t.lot + "'", q, {t.lot}).rows) {
-                const Row c{row};
                 db::LotMember m;
-                if (!c.null(0)) {
-                    m.verdict = short_verdict(c, 0);
-                    if (!c.null(4))
-                        m.estimates.push_back({m.verdict->estimator, c.flag(4), c.opt_real(5), std::nullopt, std::string(),
-                                               std::nullopt, std::nullopt});
-                }
+                m.determination = db::determination_from(Row{row});
+                m.verdict = db::verdict_of(*m.determination);
                 members.push_back(std::move(m));
             }
             db::trend_of(t, members);

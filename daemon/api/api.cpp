@@ -1177,9 +1177,9 @@ const Api::Impl::Route Api::Impl::kRoutes[] = {
      "Lot statistics: per estimator (robust outliers by modified z-score), the spec (yield, Cpk, failures), retests; "
      "?estimator, z, since, until"},
     {"GET", "/api/v1/lots/{lot}/devices.csv", Access::read, Run::pool, &Impl::lot_devices_csv,
-     "A lot's export: one row per device (its latest completed sweep): E, u(E), A, B, verdict, time, operator, station"},
+     "A lot's export: one row per device (its latest determination): its state, value, u, U, rule, the judged sweep's E, u(E), A, B, time, operator, station"},
     {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", Access::read, Run::pool, &Impl::lot_histogram,
-     "A histogram of the lot's E (each device's latest completed sweep), the spec limits, the outliers named; "
+     "A histogram of the lot's judged values (each device's latest determination), the spec limits, the outliers named; "
      "?estimator (default the judging one)"},
     {"GET", "/api/v1/lots/{lot}/devices.json", Access::read, Run::pool, &Impl::lot_devices_json, "The same as JSON"},
     {"GET", "/api/v1/parts/{part}/lots", Access::read, Run::pool, &Impl::part_lots,

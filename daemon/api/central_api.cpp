@@ -397,7 +397,7 @@ const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
      "A device's determinations on every station, newest first, under lab ids"},
     {"GET", "/api/v1/devices/{serial}/history.csv", &Impl::device_history_csv, "The same as CSV"},
     {"GET", "/api/v1/lots", &Impl::lots, "Lots by name across the stations"},
-    {"GET", "/api/v1/lots/{lot}", &Impl::lot, "Lot statistics over every station's latest completed sweep of each device"},
+    {"GET", "/api/v1/lots/{lot}", &Impl::lot, "Lot statistics over each device's latest determination on any station"},
     {"GET", "/api/v1/lots/{lot}/devices.csv", &Impl::lot_devices_csv, "The lot's export, one row per device"},
     {"GET", "/api/v1/lots/{lot}/devices.json", &Impl::lot_devices_json, "The same as JSON"},
     {"GET", "/api/v1/parts/{part}/lots", &Impl::part_lots, "A part's trend: each lot's mean, sd, yield and Cpk in time order"},

@@ -1,5 +1,7 @@
 #include "figures.hpp"
 
+#include <map>
+
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/daemon/analysis.hpp"
@@ -81,23 +83,55 @@ std::optional<http::Response> estimator_of(const http::Request& rq, std::string&
     return std::nullopt;
 }
 
+namespace {
+// How a histogram names a quantity judged.
+std::string quantity_label(db::Quantity q) {
+    switch (q) {
+    case db::Quantity::E: return "E";
+    case db::Quantity::E_y: return "E_y";
+    case db::Quantity::magnitude: return "|E| (magnitude)";
+    case db::Quantity::max_component: return "max(|E_x|, |E_y|)";
+    }
+    return "E";
+}
+}  // namespace
+
+// The judging estimator's histogram draws what the lot judged: each member's
+// decided determination value (a pair's reversal E, a campaign's magnitude),
+// the undecided left out and counted; any other estimator, its estimate of
+// each member's judged sweep.
 http::Response lot_histogram(const std::string& name, const std::string& estimator, const db::LotStatistics& stats,
                              const std::vector<db::LotDeviceRow>& rows) {
     const db::EstimatorStatistics* es = nullptr;
     for (const auto& e : stats.estimators)
         if (e.estimator == estimator) es = &e;
     const bool judging = estimator == stats.judging_estimator;
+    plot::LotHistogramOf of{estimator, "E", judging ? stats.limit_deg : std::nullopt, 0};
+    std::map<db::Quantity, int> quantities;
     std::vector<plot::LotValue> values;
     for (const auto& r : rows) {
-        if (!r.misalignment_deg) continue;
-        plot::LotValue v{r.serial, *r.misalignment_deg, false, false};
+        const bool by_determination = judging && r.determination;
+        if (by_determination && !db::decided(r.determination->state)) {
+            ++of.undecided;
+            continue;
+        }
+        if (by_determination) ++quantities[r.determination->quantity];
+        const auto& value = by_determination ? r.determination->value_deg : r.misalignment_deg;
+        if (!value) continue;
+        plot::LotValue v{r.serial, *value, false, false};
         if (es)
             for (const auto& o : es->outliers) v.outlier = v.outlier || o.serial == r.serial;
         if (judging)
             for (const auto& f : stats.failures) v.fails = v.fails || f.serial == r.serial;
         values.push_back(std::move(v));
     }
-    return svg_reply(plot::lot_histogram(name, estimator, values, judging ? stats.limit_deg : std::nullopt));
+    int most = 0;
+    for (const auto& [q, n] : quantities)
+        if (n > most) {
+            most = n;
+            of.quantity = quantity_label(q);
+        }
+    return svg_reply(plot::lot_histogram(name, of, values));
 }
 
 http::Response device_history(const http::Request& rq, const std::string& serial, const std::vector<db::HistoryEntry>& rows) {

@@ -515,7 +515,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         const auto path = "/api/v1/lots/" + path_segment(a.lot) + query({{"since", a.since}, {"until", a.until}});
         return emit(c.call("GET", path), [&](const json& j) {
             out << "lot " << a.lot << ", part " << text_of(j, "part_number") << ": " << j.value("devices", 0)
-                << " devices (each device's latest completed sweep in the lot)\n";
+                << " devices (each device's latest determination in the lot)\n";
             const auto& sp = j["spec"];
             if (sp.value("judged", 0) > 0) {
                 out << "spec: |E| <= " << num(sp["limit_deg"], "%.3f") << " deg by " << text_of(sp, "estimator") << ": "

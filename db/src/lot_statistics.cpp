@@ -152,7 +152,7 @@ LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, 
         if (!m.verdict) out.unjudged.push_back(m.serial);
         if (!m.verdict && m.determination)
             out.undecided.push_back({m.serial, m.determination->id, m.determination->state, m.determination->reason});
-        else if (!m.verdict->pass) out.failures.push_back({m.serial, m.sweep_id, m.verdict->misalignment_deg});
+        else if (m.verdict && !m.verdict->pass) out.failures.push_back({m.serial, m.sweep_id, m.verdict->misalignment_deg});
         if (const auto it = data.earlier.find(m.serial); it != data.earlier.end())
             out.retests.push_back({m.serial, m.sweep_id, it->second});
     }

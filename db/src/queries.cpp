@@ -238,16 +238,6 @@ std::vector<LotSummary> Store::lots(const LotFilter& f) {
     return out;
 }
 
-namespace {
-// A decided determination's verdict (pass or fail); none for the others.
-std::optional<Verdict> verdict_of(const Determination& d) {
-    if (!decided(d.state)) return std::nullopt;
-    Verdict v{d.state == DeterminationState::pass, d.limit_deg.value_or(0.0), d.estimator, d.value_deg, d.reason,
-              d.rule == "none" ? std::string("simple") : d.rule, d.expanded_u_deg};
-    return v;
-}
-}  // namespace
-
 void Store::lot_members(const std::string& lot, const DateRange& range, LotMembers& out) {
     const std::string what = "read the members of lot '" + lot + "'";
     std::int64_t id = 0;

@@ -43,22 +43,27 @@ std::string day_of(const std::string& utc) { return utc.substr(0, std::min<std::
 // Bins of a 1-2-5 width near Freedman and Diaconis's 2 IQR / n^(1/3) (robust:
 // an outlier far out does not widen the bins of the rest), at most 60 over
 // the whole range, aligned on multiples of the width.
-Figure lot_histogram(const std::string& lot, const std::string& estimator, const std::vector<LotValue>& values,
-                     std::optional<double> limit_deg) {
+Figure lot_histogram(const std::string& lot, const LotHistogramOf& of, const std::vector<LotValue>& values) {
+    const auto& limit_deg = of.limit_deg;
     Figure f;
-    f.title = "lot " + lot + ": misalignment E of its devices";
-    f.x_label = "E by " + estimator + " (deg)";
+    f.title = "lot " + lot + ": misalignment " + of.quantity + " of its devices";
+    f.x_label = of.quantity + " by " + of.estimator + " (deg)";
     f.y_label = "devices";
     int fails = 0, outliers = 0;
     for (const auto& v : values) {
         fails += v.fails;
         outliers += v.outlier;
     }
-    f.subtitle = strformat("%zu devices (latest completed sweep each)", values.size());
-    if (limit_deg) f.subtitle += strformat(", spec |E| <= %.3g deg: %d outside", *limit_deg, fails);
+    f.subtitle = strformat("%zu devices (latest determination each)", values.size());
+    if (of.undecided > 0) f.subtitle += strformat(", %d undecided left out", of.undecided);
+    // |E| for a signed quantity; a magnitude or a largest component is already one.
+    const bool signed_quantity = of.quantity.empty() || (of.quantity.front() != '|' && of.quantity.rfind("max", 0) != 0);
+    const std::string judged = signed_quantity ? "|" + of.quantity + "|" : of.quantity;
+    if (limit_deg) f.subtitle += strformat(", spec %s <= %.3g deg: %d outside", judged.c_str(), *limit_deg, fails);
     f.subtitle += strformat(", outliers (modified z): %d", outliers);
     if (values.empty()) {
-        f.subtitle = "no device has a completed sweep in this lot";
+        f.subtitle = of.undecided > 0 ? strformat("no decided value yet: %d undecided", of.undecided)
+                                     : std::string("no device has a determination in this lot");
         add_limits(f, limit_deg, true);
         return f;
     }

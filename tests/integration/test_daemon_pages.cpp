@@ -65,7 +65,7 @@ TEST_F(Pages, RecordFiguresDrawTheStoredNumbers) {
     ASSERT_EQ(h->status, 200) << h->body;
     EXPECT_EQ(h->get_header_value("Content-Type"), "image/svg+xml");
     EXPECT_NE(h->body.find("lot L-2: misalignment E of its devices"), std::string::npos);
-    EXPECT_NE(h->body.find("3 devices (latest completed sweep each), spec |E| &lt;= 1 deg: 0 outside"), std::string::npos);
+    EXPECT_NE(h->body.find("3 devices (latest determination each), spec |E| &lt;= 1 deg: 0 outside"), std::string::npos);
     EXPECT_NE(h->body.find("spec +1 deg"), std::string::npos);
     // Another estimator by name; a wrong one is refused as the statistics refuse it.
     auto hh = fetch("/api/v1/lots/L-2/plots/histogram.svg?estimator=harmonic_fit");

@@ -27,6 +27,7 @@
 #include "mappers.hpp"
 #include "tiltbench/central/pg.hpp"
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/db/determination_row.hpp"
 #include "tiltbench/db/lot_statistics.hpp"
 
 using namespace tiltbench::testing_support;
@@ -263,49 +264,76 @@ Answer central_get(int port, const std::string& path, const std::string& token, 
 }
 
 // The lot's members as the union of the stations' SQLite files gives them:
-// each serial's latest completed sweep in the lot on either station by
-// started_utc (a tie by arrival in the lab database, its lab id), the
-// others its retests, all named by their lab ids (read from PostgreSQL).
+// each serial's latest determination in the lot on either station by
+// decided_utc (a tie by arrival in the lab database, its lab id); of the
+// others, each decided one whose sweep no later one of its station uses
+// again is a retest; all named by their lab ids (read from PostgreSQL).
 tiltbench::db::LotMembers union_members(const std::vector<std::pair<std::string, std::string>>& stations, const std::string& lot,
                                         tiltbench::central::Connection& pg) {
     namespace db = tiltbench::db;
-    std::map<std::pair<std::string, std::int64_t>, std::int64_t> sweep_lab, run_lab;
+    using Key = std::pair<std::string, std::int64_t>;
+    std::map<Key, std::int64_t> sweep_lab, run_lab, determination_lab;
     for (const auto& r : pg.query("lab ids", "SELECT station, id, lab_id FROM sweeps").rows) sweep_lab[{*r[0], std::stoll(*r[1])}] = std::stoll(*r[2]);
     for (const auto& r : pg.query("lab ids", "SELECT station, id, lab_id FROM runs").rows) run_lab[{*r[0], std::stoll(*r[1])}] = std::stoll(*r[2]);
+    for (const auto& r : pg.query("lab ids", "SELECT station, id, lab_id FROM determinations").rows)
+        determination_lab[{*r[0], std::stoll(*r[1])}] = std::stoll(*r[2]);
     struct Candidate {
-        db::HistoryEntry h;
-        std::int64_t lab_id = 0;
+        db::Determination d;  // its ids the lab's
+        std::string station;
+        std::vector<std::int64_t> station_sweeps;  // its sweeps' ids at the station
+        std::int64_t station_sweep = 0;
+        db::HistoryEntry judged;  // its judged sweep
     };
     std::map<std::string, std::vector<Candidate>> by_serial;
     db::OpenOptions ro;
     ro.read_only = true;
     for (const auto& [station, path] : stations) {
         auto s = db::Store::open(path, ro);
-        for (const auto& d : s.devices("", "", 1000))
-            for (auto& h : s.device_history(d.serial, {1000, 0}))
-                if (h.sweep.lot == lot && h.sweep.status == db::SweepStatus::completed)
-                    by_serial[d.serial].push_back({h, sweep_lab.at({station, h.sweep.id})});
+        for (const auto& dev : s.devices("", "", 1000)) {
+            std::map<std::int64_t, db::HistoryEntry> sweeps;
+            for (auto& h : s.device_history(dev.serial, {1000, 0})) sweeps[h.sweep.id] = h;
+            for (auto d : s.device_determinations(dev.serial, 1000)) {
+                if (d.lot != lot) continue;
+                Candidate c;
+                c.station = station;
+                c.station_sweeps = d.sweep_ids;
+                c.station_sweep = d.sweep_id;
+                c.judged = sweeps.at(d.sweep_id);
+                d.id = determination_lab.at({station, d.id});
+                d.sweep_id = sweep_lab.at({station, d.sweep_id});
+                d.run_id = run_lab.at({station, d.run_id});
+                for (auto& id : d.sweep_ids) id = sweep_lab.at({station, id});
+                if (d.supersedes) d.supersedes = determination_lab.at({station, *d.supersedes});
+                c.d = std::move(d);
+                by_serial[dev.serial].push_back(std::move(c));
+            }
+        }
     }
     db::LotMembers out;
     out.part_number = "MA-100";
     for (auto& [serial, cs] : by_serial) {
         std::sort(cs.begin(), cs.end(), [](const Candidate& x, const Candidate& y) {
-            return x.h.sweep.started_utc != y.h.sweep.started_utc ? x.h.sweep.started_utc > y.h.sweep.started_utc : x.lab_id > y.lab_id;
+            return x.d.decided_utc != y.d.decided_utc ? x.d.decided_utc > y.d.decided_utc : x.d.id > y.d.id;
         });
         const auto& m = cs.front();
         db::LotMember lm;
         lm.serial = serial;
-        lm.sweep_id = m.lab_id;
-        lm.run_id = run_lab.at({m.h.sweep.station, m.h.sweep.run_id});
-        lm.finished_utc = m.h.sweep.finished_utc;
-        lm.operator_name = m.h.sweep.operator_name;
-        lm.station = m.h.sweep.station;
-        lm.verdict = m.h.verdict;
-        lm.estimates = m.h.estimates;
+        lm.sweep_id = m.d.sweep_id;
+        lm.run_id = m.d.run_id;
+        lm.finished_utc = m.judged.sweep.finished_utc;
+        lm.operator_name = m.judged.sweep.operator_name;
+        lm.station = m.station;
+        lm.verdict = db::verdict_of(m.d);
+        lm.determination = m.d;
+        lm.estimates = m.judged.estimates;
         out.members.push_back(std::move(lm));
-        for (std::size_t i = 1; i < cs.size(); ++i)
-            if (!(cs[i].h.sweep.station == m.h.sweep.station && m.h.sweep.partner_sweep_id == cs[i].h.sweep.id))
-                out.earlier[serial].push_back(cs[i].lab_id);
+        std::set<std::pair<std::string, std::int64_t>> used;
+        for (std::size_t i = 0; i < cs.size(); ++i) {
+            const auto& c = cs[i];
+            if (i > 0 && c.d.state != db::DeterminationState::pending && c.d.state != db::DeterminationState::review &&
+                !used.count({c.station, c.station_sweep})) out.earlier[serial].push_back(c.d.sweep_id);
+            for (const auto id : c.station_sweeps) used.insert({c.station, id});
+        }
     }
     return out;
 }
@@ -314,7 +342,7 @@ tiltbench::db::LotMembers union_members(const std::vector<std::pair<std::string,
 
 // The lab's read API (tiltbenchd --central) over what two stations sent:
 // the lot statistics are those of the union of the stations' SQLite files
-// (each device's latest completed sweep on either station), a device's
+// (each device's latest determination on either station), a device's
 // history has its sweeps from both, the runs list has every run once under
 // its lab id, and `tiltbench --url` reads it as it reads a station. Writes
 // are refused, reads need the token, and the lab database stopped is a 503
@@ -376,7 +404,7 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     ASSERT_EQ(members.earlier.count("SHARED-0"), 1u);
     EXPECT_EQ(members.earlier.at("SHARED-0").size(), 3u);  // swept 4 times across the two: the latest and 3 retests
 
-    // The lots list and the part's trend count the same members (lab_lot_latest, kept by a trigger).
+    // The lots list and the part's trend count the same members (lab_lot_determination, kept by a trigger).
     const auto lots = central_get(c.port, "/api/v1/lots", c.token).j();
     ASSERT_EQ(lots["lots"].size(), 1u) << lots.dump();
     EXPECT_EQ(lots["lots"][0].value("devices", 0), 27);
@@ -400,7 +428,7 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     }
     // The histogram draws every member of the union: its subtitle counts them.
     const auto histogram = central_get(c.port, "/api/v1/lots/L-LAB/plots/histogram.svg", c.token).body;
-    EXPECT_NE(histogram.find(">27 devices (latest completed sweep each)"), std::string::npos) << histogram.substr(0, 600);
+    EXPECT_NE(histogram.find(">27 devices (latest determination each)"), std::string::npos) << histogram.substr(0, 600);
 
     // A shared device's history: its sweeps from both stations, newest first.
     const auto hist = central_get(c.port, "/api/v1/devices/SHARED-0/history", c.token).j();

@@ -258,7 +258,7 @@ TEST(RecordFigures, ALotsHistogramCountsEveryDeviceOnceAndMarksLimitsAndOutliers
     for (int i = 0; i < 30; ++i) v.push_back({strformat("A%03d", i), 0.3 + 0.01 * (i % 7), false, false});
     v.push_back({"A100", 1.8, true, true});
     v.push_back({"A101", -1.2, false, true});
-    const auto f = plot::lot_histogram("L-A", "sine_fit", v, 1.0);
+    const auto f = plot::lot_histogram("L-A", {"sine_fit", "E", 1.0, 0}, v);
     ASSERT_GE(f.series.size(), 3u);
     const auto& all = f.series[0];
     double total = 0;
@@ -291,9 +291,16 @@ TEST(RecordFigures, ALotsHistogramCountsEveryDeviceOnceAndMarksLimitsAndOutliers
     // Robust bins: the cluster at 0.30-0.36 deg is not swallowed by one wide bin because of the far ones.
     EXPECT_LE(all.bar_width, 0.05);
     // An empty lot says so, and still draws.
-    const auto empty = plot::lot_histogram("L-0", "sine_fit", {}, std::nullopt);
-    EXPECT_EQ(empty.subtitle, "no device has a completed sweep in this lot");
+    const auto empty = plot::lot_histogram("L-0", {"sine_fit", "E", std::nullopt, 0}, {});
+    EXPECT_EQ(empty.subtitle, "no device has a determination in this lot");
     EXPECT_EQ(xml_problems(plot::render_svg(empty)), "");
+    // Undecided members (no verdict, pending, review) are left out and counted; a two-axis part's quantity is named.
+    const auto part = plot::lot_histogram("L-M", {"reversal", "|E| (magnitude)", 1.0, 3}, v);
+    EXPECT_NE(part.subtitle.find("32 devices (latest determination each), 3 undecided left out, spec |E| (magnitude) <= 1 deg"),
+              std::string::npos)
+        << part.subtitle;
+    EXPECT_EQ(part.x_label, "|E| (magnitude) by reversal (deg)");
+    EXPECT_EQ(plot::lot_histogram("L-P", {"reversal", "E", 1.0, 2}, {}).subtitle, "no decided value yet: 2 undecided");
 }
 
 // A device's history and a part's trend: one category per sweep or lot in

@@ -2,7 +2,7 @@
 // gives of its own records (the same db:: types, so the read API shows them
 // the same), for all the stations that replicate to it. Lab-wide, a device
 // is its serial and a lot its name; a lot's member is the device's latest
-// completed sweep in a lot of that name on any station (started_utc, then
+// determination in a lot of that name on any station (decided_utc, then
 // arrival). Runs and sweeps are named by their lab ids (schema 2: lab_id),
 // one number per run and sweep across the lab. Throws PgError, and
 // db::NotFound for a serial, lot or id that is not there.

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -47,6 +48,14 @@ Determination determination_from(const Row& c) {
     d.detail_json = c.text(22);
     d.decided_utc = c.text(23);
     return d;
+}
+
+// A decided determination's verdict (pass or fail), as the lot reads give
+// it to the statistics; none for the others.
+inline std::optional<Verdict> verdict_of(const Determination& d) {
+    if (!decided(d.state)) return std::nullopt;
+    return Verdict{d.state == DeterminationState::pass, d.limit_deg.value_or(0.0), d.estimator, d.value_deg, d.reason,
+                   d.rule == "none" ? std::string("simple") : d.rule, d.expanded_u_deg};
 }
 
 }  // namespace tiltbench::db

@@ -83,8 +83,15 @@ struct LotValue {
     bool outlier = false;  // by the lot's modified z-score
     bool fails = false;    // outside the spec
 };
-Figure lot_histogram(const std::string& lot, const std::string& estimator, const std::vector<LotValue>& values,
-                     std::optional<double> limit_deg);
+// `quantity`: what the values are ("E", or a two-axis part's "|E| magnitude"
+// ...); `undecided`: members left out for having no decided value (no
+// verdict, pending, review).
+struct LotHistogramOf {
+    std::string estimator, quantity = "E";
+    std::optional<double> limit_deg;
+    int undecided = 0;
+};
+Figure lot_histogram(const std::string& lot, const LotHistogramOf& of, const std::vector<LotValue>& values);
 
 // A device: E with its ±u over its sweeps in time order.
 struct HistoryValue {
