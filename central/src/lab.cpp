@@ -206,7 +206,9 @@ std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
         if (ids.empty()) return;
         for (const auto& row : pg_.prepared("list the runs' sweeps",
                                             "SELECT r.lab_id, s.lab_id, d.serial, s.channel, s.status, v.pass, v.limit_deg, "
-                                            "v.estimator, v.misalignment_deg FROM runs r "
+                                            "v.estimator, v.misalignment_deg, (SELECT t.lab_id || ' ' || t.state FROM determinations t "
+                                            "  WHERE t.station = s.station AND t.device_id = s.device_id "
+                                            "  AND s.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[]) ORDER BY t.lab_id DESC LIMIT 1) FROM runs r "
                                             "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
                                             "JOIN devices d ON d.station = s.station AND d.id = s.device_id "
                                             "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
@@ -215,8 +217,9 @@ std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
                                    .rows) {
             const Row c{row};
             db::RunSummary::Member m{c.i64(1), c.text(2), c.text(3),
-                                     db::sweep_status(c.text(4)).value_or(db::SweepStatus::failed), std::nullopt};
+                                     db::sweep_status(c.text(4)).value_or(db::SweepStatus::failed), std::nullopt, std::nullopt};
             if (!c.null(5)) m.verdict = short_verdict(c, 5);
+            m.determination = db::determination_ref(c.text(9));
             out[at.at(c.i64(0))].sweeps.push_back(std::move(m));
         }
     }, Plans::custom);
@@ -337,8 +340,11 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
         if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
             throw db::NotFound("no device with serial '" + serial + "' in the lab database");
         static const std::string q = std::string("SELECT ") + kSweepColumns +
-                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg" + kSweepJoins +
-                                     "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
+                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, "
+                                     "(SELECT t.lab_id || ' ' || t.state FROM determinations t WHERE t.station = s.station "
+                                     "  AND t.device_id = s.device_id AND s.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[]) "
+                                     "  ORDER BY t.lab_id DESC LIMIT 1)" +
+                                     kSweepJoins + "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
                                      "WHERE d.serial = $1 ORDER BY s.started_utc DESC, s.lab_id DESC "
                                      "LIMIT $2::bigint OFFSET $3::bigint";
         std::vector<std::int64_t> ids;
@@ -350,6 +356,7 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
             db::HistoryEntry h;
             h.sweep = sweep_row(c);
             if (!c.null(kSweepColumnCount)) h.verdict = short_verdict(c, kSweepColumnCount);
+            h.determination = db::determination_ref(c.text(kSweepColumnCount + 4));
             ids.push_back(h.sweep.id);
             out.push_back(std::move(h));
         }
@@ -369,9 +376,8 @@ std::vector<db::DeviceSummary> Lab::devices(const std::string& prefix, const std
         "SELECT ser.serial, ser.part, ser.created, "
         "(SELECT COUNT(*) FROM devices d JOIN sweeps s ON s.station = d.station AND s.device_id = d.id WHERE d.serial = ser.serial), "
         "COALESCE(last.started_utc, ''), COALESCE(last.lot, ''), "
-        "(SELECT v.pass FROM devices d JOIN sweeps s ON s.station = d.station AND s.device_id = d.id "
-        "  JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id WHERE d.serial = ser.serial "
-        "  ORDER BY s.started_utc DESC, s.lab_id DESC LIMIT 1) "
+        "(SELECT t.state FROM devices d JOIN determinations t ON t.station = d.station AND t.device_id = d.id "
+        "  WHERE d.serial = ser.serial ORDER BY t.decided_utc DESC, t.lab_id DESC LIMIT 1) "
         "FROM ser LEFT JOIN LATERAL (SELECT s.started_utc, l.name AS lot FROM devices d "
         "  JOIN sweeps s ON s.station = d.station AND s.device_id = d.id JOIN runs r ON r.station = s.station AND r.id = s.run_id "
         "  LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id WHERE d.serial = ser.serial "
@@ -380,8 +386,8 @@ std::vector<db::DeviceSummary> Lab::devices(const std::string& prefix, const std
     snapshot(pg_, "list the devices", [&] {
         for (const auto& row : pg_.prepared("list the devices", q, {prefix, after, num(std::max<std::int64_t>(0, limit))}).rows) {
             const Row c{row};
-            db::DeviceSummary d{c.text(0), c.text(1), c.text(2), c.i32(3), c.text(4), c.text(5), std::nullopt};
-            if (!c.null(6)) d.last_pass = c.flag(6);
+            db::DeviceSummary d{c.text(0), c.text(1), c.text(2), c.i32(3), c.text(4), c.text(5), std::nullopt, std::nullopt};
+            if (!c.null(6)) d.set_last(db::determination_state(c.text(6)));
             out.push_back(std::move(d));
         }
     });

@@ -151,8 +151,10 @@ http::Response device_history(const http::Request& rq, const std::string& serial
     for (auto it = rows.rbegin(); it != rows.rend(); ++it)
         for (const auto& e : it->estimates)
             if (e.estimator == estimator && e.ok && e.misalignment_deg && e.uncertainty_deg) {
+                // Coloured by the determination that used the sweep, when it is decided by this estimator.
                 std::optional<bool> pass;
-                if (it->verdict && it->verdict->estimator == estimator) pass = it->verdict->pass;
+                if (it->verdict && it->verdict->estimator == estimator && it->determination && db::decided(it->determination->state))
+                    pass = it->determination->state == db::DeterminationState::pass;
                 values.push_back({it->sweep.started_utc, it->sweep.lot, it->sweep.run_id, it->sweep.orientation_deg,
                                   *e.misalignment_deg, *e.uncertainty_deg, pass});
             }

@@ -130,11 +130,25 @@ json run_record(const db::RunRow& r) {
             {"points_planned", r.points_planned ? json(*r.points_planned) : json(nullptr)}};
 }
 
+// {"id": 12, "state": "pass"}, or null: a sweep's latest determination in a list of sweeps.
+static json determination_ref(const std::optional<db::DeterminationRef>& d) {
+    if (!d) return nullptr;
+    return {{"id", d->id}, {"state", db::to_string(d->state)}};
+}
+
+// PASS, FAIL, NO_VERDICT, PENDING, REVIEW: a determination's state as a word of an export.
+static std::string upper_word(db::DeterminationState s) {
+    std::string w = db::to_string(s);
+    for (auto& c : w) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+    return w;
+}
+
 json run_summary(const db::RunSummary& r) {
     json sweeps = json::array();
     for (const auto& m : r.sweeps)
         sweeps.push_back({{"sweep_id", m.sweep_id}, {"device", m.serial}, {"channel", m.channel},
-                          {"status", db::to_string(m.status)}, {"verdict", verdict(m.verdict)}});
+                          {"status", db::to_string(m.status)}, {"verdict", verdict(m.verdict)},
+                          {"determination", determination_ref(m.determination)}});
     return {{"id", r.id},           {"started_utc", r.started_utc}, {"station", r.station},
             {"lot", r.lot},         {"part_number", r.part_number}, {"profile", r.profile},
             {"operator", r.operator_name}, {"state", r.state},      {"orientation_deg", r.orientation_deg},
@@ -144,6 +158,7 @@ json run_summary(const db::RunSummary& r) {
 json device_summary(const db::DeviceSummary& d) {
     return {{"serial", d.serial},     {"part_number", d.part_number}, {"created_utc", d.created_utc},
             {"sweeps", d.sweeps},     {"last_utc", d.last_utc},       {"last_lot", d.last_lot},
+            {"last_state", d.last_state ? json(db::to_string(*d.last_state)) : json(nullptr)},
             {"last_pass", d.last_pass ? json(*d.last_pass) : json(nullptr)}};
 }
 
@@ -195,6 +210,11 @@ std::string device_history(const std::string& serial, const db::Page& page, cons
                 .end_object();
         else
             w.null();
+        w.key("determination");
+        if (const auto& d = h.determination)
+            w.begin_object().field("id", d->id).field("state", db::to_string(d->state)).end_object();
+        else
+            w.null();
         w.end_object();
     }
     w.end_array().end_object();
@@ -223,10 +243,11 @@ std::string pass_word(const std::optional<db::Verdict>& v) { return v ? (v->pass
 
 std::string device_history_csv(const std::string& serial, const std::vector<db::HistoryEntry>& entries) {
     std::string out = "# tiltbench device history: " + serial + " (newest first; E, u(E), A, B of the judging estimator, "
-                      "sine_fit when the sweep was not judged)\n";
+                      "sine_fit when the sweep was not judged; verdict: the state of the latest determination that used the "
+                      "sweep, PASS, FAIL, NO_VERDICT, PENDING or REVIEW)\n";
     out += csv_line({"sweep_id", "run_id", "started_utc", "finished_utc", "status", "station", "lot", "part_number", "profile",
                      "operator", "orientation_deg", "estimator", "misalignment_deg", "uncertainty_deg", "offset_v",
-                     "sensitivity_v_per_g", "verdict", "limit_deg"});
+                     "sensitivity_v_per_g", "verdict", "limit_deg", "determination_id"});
     for (const auto& h : entries) {
         const std::string name = h.verdict ? h.verdict->estimator : est::kSineFit;
         const auto* e = find(h.estimates, name);
@@ -236,8 +257,10 @@ std::string device_history_csv(const std::string& serial, const std::vector<db::
                          s.station, s.lot, s.part_number, s.profile, s.operator_name, std::to_string(s.orientation_deg), name,
                          number(e && e->ok ? e->misalignment_deg : std::nullopt),
                          number(e && e->ok ? e->uncertainty_deg : std::nullopt), number(a && a->ok ? a->offset_v : std::nullopt),
-                         number(a && a->ok ? a->sensitivity_v_per_g : std::nullopt), pass_word(h.verdict),
-                         number(h.verdict ? std::optional<double>(h.verdict->limit_deg) : std::nullopt)});
+                         number(a && a->ok ? a->sensitivity_v_per_g : std::nullopt),
+                         h.determination ? upper_word(h.determination->state) : std::string(),
+                         number(h.verdict ? std::optional<double>(h.verdict->limit_deg) : std::nullopt),
+                         h.determination ? std::to_string(h.determination->id) : std::string()});
     }
     return out;
 }
@@ -306,10 +329,7 @@ json lot_trend(const db::LotTrend& t) {
 // A lot member's word for its result: its determination's state (PASS, FAIL, NO_VERDICT, PENDING, REVIEW),
 // or before determinations its sweep's verdict.
 static std::string state_word(const db::LotDeviceRow& r) {
-    if (!r.determination) return pass_word(r.verdict);
-    std::string w = db::to_string(r.determination->state);
-    for (auto& c : w) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-    return w;
+    return r.determination ? upper_word(r.determination->state) : pass_word(r.verdict);
 }
 
 json lot_device(const db::LotDeviceRow& r) {

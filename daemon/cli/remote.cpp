@@ -64,6 +64,19 @@ std::string text_of(const json& j, const char* key) {
     return j.is_object() && j.contains(key) && j[key].is_string() ? j[key].get<std::string>() : "";
 }
 
+// A determination's state as a word (PASS, FAIL, NO_VERDICT, PENDING, REVIEW): of a state,
+// or of a reference {"id", "state"}; '' for none.
+std::string state_word(const json& d) {
+    std::string w = d.is_string() ? d.get<std::string>() : text_of(d, "state");
+    for (auto& ch : w) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+    return w;
+}
+
+// "12 PASS": the determination that used a sweep, "-" for none.
+std::string determination_text(const json& ref) {
+    return ref.is_object() ? std::to_string(ref.value("id", 0LL)) + " " + state_word(ref) : "-";
+}
+
 std::string verdict_text(const json& v) {
     if (!v.is_object()) return "no verdict";
     if (!v["misalignment_deg"].is_number())  // nothing to judge: not passed, and why
@@ -187,8 +200,7 @@ void remote::print_run(const json& run, std::ostream& out) {
     }
     // Each device's determination: the verdict of its plan (this sweep alone is its evidence).
     for (const auto& d : run.value("determinations", json::array())) {
-        std::string state = text_of(d, "state");
-        for (auto& ch : state) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
+        const std::string state = state_word(d);
         out << "determination " << d.value("id", 0LL) << " of " << text_of(d, "serial") << ": " << state << ", "
             << text_of(d, "kind") << " plan";
         if (d["value_deg"].is_number())
@@ -403,10 +415,9 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             out << buf;
             for (const auto& r : j["runs"]) {
                 std::string devs;
-                for (const auto& m : r["sweeps"]) {
-                    const auto& v = m["verdict"];
-                    devs += (devs.empty() ? "" : " ") + m.value("device", "") + ":" +
-                            (v.is_object() ? (v.value("pass", false) ? "PASS" : "FAIL") : m.value("status", ""));
+                for (const auto& m : r["sweeps"]) {  // the state of the determination that used the sweep, else its status
+                    const auto word = state_word(m.value("determination", json(nullptr)));
+                    devs += (devs.empty() ? "" : " ") + m.value("device", "") + ":" + (word.empty() ? m.value("status", "") : word);
                 }
                 std::snprintf(buf, sizeof buf, row, std::to_string(r.value("id", 0LL)).c_str(), r.value("started_utc", "").c_str(),
                               r.value("lot", "").c_str(), r.value("part_number", "").c_str(), r.value("profile", "").c_str(),
@@ -421,13 +432,13 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         return emit(c.call("GET", path), [&](const json& j) {
             char buf[400];
             const char* row = "%-20s %-12s %6s  %-24s %-12s %s\n";
-            std::snprintf(buf, sizeof buf, row, "serial", "part", "sweeps", "last sweep", "last lot", "last verdict");
+            std::snprintf(buf, sizeof buf, row, "serial", "part", "sweeps", "last sweep", "last lot", "last determination");
             out << buf;
             for (const auto& d : j["devices"]) {
-                const auto& p = d["last_pass"];
+                const auto last = state_word(d.value("last_state", json(nullptr)));
                 std::snprintf(buf, sizeof buf, row, d.value("serial", "").c_str(), d.value("part_number", "").c_str(),
                               std::to_string(d.value("sweeps", 0)).c_str(), d.value("last_utc", "").c_str(),
-                              d.value("last_lot", "").c_str(), p.is_boolean() ? (p.get<bool>() ? "PASS" : "FAIL") : "-");
+                              d.value("last_lot", "").c_str(), last.empty() ? "-" : last.c_str());
                 out << buf;
             }
             if (j["next_after"].is_string()) out << "(more: --after " << j["next_after"].get<std::string>() << ")\n";
@@ -446,7 +457,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
             char buf[400];
             const char* row = "%-24s %5s %-11s %-10s %-8s %-10s %-16s %9s %7s %8s %8s  %s\n";
             std::snprintf(buf, sizeof buf, row, "started", "run", "status", "lot", "profile", "operator", "estimator", "E deg",
-                          "u(E)", "A V", "B V/g", "verdict");
+                          "u(E)", "A V", "B V/g", "determination");
             out << buf;
             for (const auto& s : j["sweeps"]) {
                 const auto& v = s["verdict"];
@@ -461,7 +472,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
                               num(e.value("uncertainty_deg", json(nullptr)), "%.4f").c_str(),
                               num(e.value("offset_v", json(nullptr)), "%.4f").c_str(),
                               num(e.value("sensitivity_v_per_g", json(nullptr)), "%.4f").c_str(),
-                              v.is_object() ? (v.value("pass", false) ? "PASS" : "FAIL") : "no verdict");
+                              determination_text(s.value("determination", json(nullptr))).c_str());
                 out << buf;
             }
         });

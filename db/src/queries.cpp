@@ -79,13 +79,16 @@ std::vector<RunSummary> Store::runs(const RunFilter& f) {
              f.before_id, f.lot, f.part_number, f.station, f.device, f.range.from_utc, f.range.to_utc, f.state,
              clamp_limit(f.limit));
         for (auto& r : out)
-            each("SELECT s.id, d.serial, s.channel, s.status, v.pass, v.limit_deg, v.estimator, v.misalignment_deg FROM sweeps s "
+            each("SELECT s.id, d.serial, s.channel, s.status, v.pass, v.limit_deg, v.estimator, v.misalignment_deg, "
+                 "(SELECT t.id || ' ' || t.state FROM determinations t WHERE t.device_id = s.device_id "
+                 "  AND (' ' || t.sweep_ids || ' ') LIKE ('% ' || s.id || ' %') ORDER BY t.id DESC LIMIT 1) FROM sweeps s "
                  "JOIN devices d ON d.id = s.device_id LEFT JOIN verdicts v ON v.sweep_id = s.id WHERE s.run_id = ?1 ORDER BY s.id",
                  "list the sweeps of run " + std::to_string(r.id),
                  [&](const sql::Row& c) {
                      RunSummary::Member m{c.i64(0), c.text(1), c.text(2), sweep_status(c.text(3)).value_or(SweepStatus::failed),
-                                          std::nullopt};
+                                          std::nullopt, std::nullopt};
                      if (!c.null(4)) m.verdict = Verdict{c.flag(4), c.real(5), c.text(6), c.opt_real(7)};
+                     m.determination = determination_ref(c.text(8));
                      r.sweeps.push_back(std::move(m));
                  },
                  r.id);
@@ -103,13 +106,12 @@ std::vector<DeviceSummary> Store::devices(const std::string& prefix, const std::
              "COALESCE((SELECT MAX(s.started_utc) FROM sweeps s WHERE s.device_id = d.id), ''), "
              "COALESCE((SELECT l.name FROM sweeps s JOIN runs r ON r.id = s.run_id JOIN lots l ON l.id = r.lot_id "
              "  WHERE s.device_id = d.id ORDER BY s.started_utc DESC, s.id DESC LIMIT 1), ''), "
-             "(SELECT v.pass FROM sweeps s JOIN verdicts v ON v.sweep_id = s.id WHERE s.device_id = d.id "
-             "  ORDER BY s.started_utc DESC, s.id DESC LIMIT 1) "
+             "(SELECT t.state FROM determinations t WHERE t.device_id = d.id ORDER BY t.id DESC LIMIT 1) "
              "FROM devices d WHERE d.serial >= ?1 AND d.serial < ?2 AND d.serial > ?3 ORDER BY d.serial LIMIT ?4",
              "list the devices",
              [&](const sql::Row& c) {
-                 DeviceSummary d{c.text(0), c.text(1), c.text(2), c.i32(3), c.text(4), c.text(5), std::nullopt};
-                 if (!c.null(6)) d.last_pass = c.flag(6);
+                 DeviceSummary d{c.text(0), c.text(1), c.text(2), c.i32(3), c.text(4), c.text(5), std::nullopt, std::nullopt};
+                 if (!c.null(6)) d.set_last(determination_state(c.text(6)));
                  out.push_back(std::move(d));
              },
              prefix, prefix + kAfterEverything, after, clamp_limit(limit));
@@ -172,8 +174,10 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
         // The sweeps with their verdicts in one statement, then each one's
         // estimates (one prepared statement, a primary-key range each).
         static const std::string q = std::string("SELECT ") + kSweepColumns +
-                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg" + kSweepJoins +
-                                     "LEFT JOIN verdicts v ON v.sweep_id = s.id "
+                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, "
+                                     "(SELECT t.id || ' ' || t.state FROM determinations t WHERE t.device_id = s.device_id "
+                                     "  AND (' ' || t.sweep_ids || ' ') LIKE ('% ' || s.id || ' %') ORDER BY t.id DESC LIMIT 1)" +
+                                     kSweepJoins + "LEFT JOIN verdicts v ON v.sweep_id = s.id "
                                      "WHERE d.serial = ?1 ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3";
         each(q.c_str(), what,
              [&](const sql::Row& c) {
@@ -181,6 +185,7 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
                  h.sweep = sweep_row(c);
                  constexpr int v = kSweepColumnCount;
                  if (!c.null(v)) h.verdict = Verdict{c.flag(v), c.real(v + 1), c.text(v + 2), c.opt_real(v + 3)};
+                 h.determination = determination_ref(c.text(v + 4));
                  out.push_back(std::move(h));
              },
              serial, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));

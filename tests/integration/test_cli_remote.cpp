@@ -125,7 +125,7 @@ TEST_F(Cli, ListsLotShowExportsAndTheAuditTrail) {
     EXPECT_NE(r.out.find("L-A          MA-100       quick      alice        completed A001:PASS A002:PASS A003:PASS"),
               std::string::npos)
         << r.out;
-    EXPECT_NE(r.out.find("X1:completed"), std::string::npos);  // no verdict
+    EXPECT_NE(r.out.find("X1:NO_VERDICT"), std::string::npos) << r.out;  // swept without a limit: its determination has no verdict
     r = run("sweep list --lot L-TYPO");
     EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 2) << r.out;
     r = run("sweep list --device A001 --limit 1");

@@ -258,6 +258,32 @@ TEST_F(Determinations, ATwoAxisCampaignIsJudgedWholeAndItsEx2DegDeviceFailsOnLot
         EXPECT_NE(cert.find("FAIL"), std::string::npos);
         EXPECT_EQ(cert.find("PASS"), std::string::npos) << "the certificate of a failed device shows PASS";
         EXPECT_NE(cert.find("two_axis"), std::string::npos);
+        // Every list of sweeps shows each step by the campaign's determination (the 0 deg sweep passes on its own:
+        // E_y of C-G is small), the device list by the device's latest.
+        const auto runs = get("/api/v1/sweeps?limit=4&lot=" + lot)["runs"];
+        ASSERT_EQ(runs.size(), 4u);
+        for (const auto& r : runs)
+            for (const auto& s : r["sweeps"])
+                if (s["device"] == "C-G") {
+                    ASSERT_TRUE(s["determination"].is_object()) << s.dump();
+                    EXPECT_EQ(s["determination"]["id"], d["id"]) << s.dump();
+                    EXPECT_EQ(s["determination"]["state"], "fail") << s.dump();
+                }
+        const auto history = get("/api/v1/devices/C-G/history?limit=4")["sweeps"];
+        ASSERT_EQ(history.size(), 4u);
+        for (const auto& s : history) EXPECT_EQ(s["determination"]["state"], "fail") << s.dump();
+        const auto hcsv = text("/api/v1/devices/C-G/history.csv");
+        const auto line = hcsv.substr(hcsv.find('\n', hcsv.find("sweep_id,")) + 1);
+        EXPECT_NE(line.substr(0, line.find('\n')).find(",FAIL,"), std::string::npos) << hcsv;
+        const auto listed = get("/api/v1/devices?prefix=C-G")["devices"];
+        ASSERT_EQ(listed.size(), 1u);
+        EXPECT_EQ(listed[0]["last_state"], "fail");
+        EXPECT_EQ(listed[0]["last_pass"], false);
+        // The histogram draws what was judged: for the magnitude part, |E|.
+        const auto svg = text("/api/v1/lots/" + lot + "/plots/histogram.svg");
+        EXPECT_NE(svg.find(std::string(part) == "MA-MAG" ? "spec |E| (magnitude) &lt;= 1 deg: 1 outside" : "spec |E| &lt;= 1 deg: 1 outside"),
+                  std::string::npos)
+            << svg.substr(0, 1500);
     }
 }
 

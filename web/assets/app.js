@@ -552,11 +552,17 @@ function driversCard(station) {
   }))), station.last_error ? message(station.last_error) : null);
 }
 
+// A sweep's mark in a list: the state of the determination that used it (✓ pass, ✗ fail, else its word).
+function stateMark(d) {
+  if (!d) return '';
+  return d.state === 'pass' ? ' ✓' : d.state === 'fail' ? ' ✗' : ` (${STATE_WORD[d.state].toLowerCase()})`;
+}
+
 function recentRuns(runs) {
   return section('Recent runs', runs.length ? table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'part', 'state', 'devices'], runs.map((r) => ({
     cells: [link(`/runs/${r.id}`, String(r.id)), ...(lab ? [r.station] : []), fmt.time(r.started_utc), r.lot ? link(`/lots/${enc(r.lot)}`, r.lot) : '—',
       r.part_number ? link(`/parts/${enc(r.part_number)}`, r.part_number) : '—', r.state,
-      h('span', {}, r.sweeps.map((s, i) => [i ? ', ' : '', link(`/devices/${enc(s.device)}`, s.device), s.verdict ? (s.verdict.pass ? ' ✓' : ' ✗') : '']))],
+      h('span', {}, r.sweeps.map((s, i) => [i ? ', ' : '', link(`/devices/${enc(s.device)}`, s.device), stateMark(s.determination)]))],
   }))) : h('p', { class: 'muted' }, 'No run yet.'));
 }
 
@@ -657,7 +663,7 @@ function fixtureNote(s) {
 async function devicePage(serial, main) {
   document.title = `${serial} · tiltbench`;
   const [hist, vector, dets] = await Promise.all([get(`/api/v1/devices/${enc(serial)}/history?limit=200`), get(`/api/v1/devices/${enc(serial)}/vector`).catch(() => null),
-    lab ? Promise.resolve(null) : get(`/api/v1/devices/${enc(serial)}/determinations`).catch(() => null)]);
+    get(`/api/v1/devices/${enc(serial)}/determinations`).catch(() => null)]);
   const detRows = ((dets && dets.determinations) || []).map((d) => ({
     class: STATE_CLASS[d.state],
     cells: [String(d.id), d.lot ? link(`/lots/${enc(d.lot)}`, d.lot) : '—', fmt.time(d.decided_utc), d.kind, d.quantity, fmt.deg(d.value_deg), fmt.num(d.u_deg), fmt.num(d.U_deg),
@@ -667,9 +673,9 @@ async function devicePage(serial, main) {
     const judge = s.verdict ? s.verdict.estimator : 'sine_fit';
     const e = s.estimates.find((x) => x.estimator === judge) || {};
     return {
-      class: s.verdict ? (s.verdict.pass ? 'pass' : 'fail') : null,
+      class: s.determination ? STATE_CLASS[s.determination.state] : null,
       cells: [link(`/runs/${s.run_id}`, String(s.run_id)), ...(lab ? [s.station] : []), fmt.time(s.started_utc), s.lot ? link(`/lots/${enc(s.lot)}`, s.lot) : '—', `${s.orientation_deg}°`, s.status,
-        judge, fmt.deg(e.misalignment_deg), fmt.num(e.uncertainty_deg), fmt.num(e.offset_v), fmt.num(e.sensitivity_v_per_g), s.verdict ? (s.verdict.pass ? 'PASS' : 'FAIL') : '—', s.operator || '—'],
+        judge, fmt.deg(e.misalignment_deg), fmt.num(e.uncertainty_deg), fmt.num(e.offset_v), fmt.num(e.sensitivity_v_per_g), s.determination ? `${STATE_WORD[s.determination.state]} (${s.determination.id})` : '—', s.operator || '—'],
     };
   });
   put(main, 
@@ -680,7 +686,7 @@ async function devicePage(serial, main) {
     detRows.length ? section('Determinations', table(['id', 'lot', 'decided', 'plan', 'quantity', { label: 'value', num: true }, { label: 'u °', num: true }, { label: 'U °', num: true }, 'result', 'sweeps', 'notes'], detRows)) : null,
     section('E over time', figure(`/api/v1/devices/${enc(serial)}/plots/history.svg`, `history of ${serial}`)),
     vector && vector.vector ? section('Misalignment vector', h('p', {}, `E_x ${fmt.deg(vector.x && vector.x.misalignment_deg)}, E_y ${fmt.deg(vector.y && vector.y.misalignment_deg)}, |E| ${fmt.num(vector.vector.magnitude_deg)}° at ${fmt.num(vector.vector.direction_deg, 1)}°`)) : null,
-    section('Sweeps', table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'verdict', 'operator'], rows)),
+    section('Sweeps', table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'determination', 'operator'], rows)),
   );
 }
 

@@ -50,6 +50,16 @@ Determination determination_from(const Row& c) {
     return d;
 }
 
+// "12 pass" (a determination's id and state, as the lists of sweeps read
+// them in one column) back to its reference; none from ''.
+inline std::optional<DeterminationRef> determination_ref(const std::string& text) {
+    const auto space = text.find(' ');
+    if (space == std::string::npos) return std::nullopt;
+    const auto state = determination_state(std::string_view(text).substr(space + 1));
+    if (!state) return std::nullopt;
+    return DeterminationRef{std::stoll(text.substr(0, space)), *state};
+}
+
 // A decided determination's verdict (pass or fail), as the lot reads give
 // it to the statistics; none for the others.
 inline std::optional<Verdict> verdict_of(const Determination& d) {

@@ -235,10 +235,18 @@ struct RunRow {
     std::string calibration_override;
 };
 
+// The device's latest determination that uses a sweep (none: the sweep is
+// not judged yet, or never will be): what a list of sweeps shows for it.
+struct DeterminationRef {
+    std::int64_t id = 0;
+    DeterminationState state = DeterminationState::no_verdict;
+};
+
 struct HistoryEntry {
     SweepRow sweep;
     std::vector<EstimateRow> estimates;
     std::optional<Verdict> verdict;
+    std::optional<DeterminationRef> determination;
 };
 
 struct Page {
@@ -270,6 +278,7 @@ struct RunSummary {
         std::string serial, channel;
         SweepStatus status = SweepStatus::running;
         std::optional<Verdict> verdict;
+        std::optional<DeterminationRef> determination;
     };
     std::vector<Member> sweeps;
 };
@@ -278,7 +287,13 @@ struct DeviceSummary {
     std::string serial, part_number, created_utc;
     int sweeps = 0;
     std::string last_utc, last_lot;  // of its newest sweep
-    std::optional<bool> last_pass;   // of its newest judged sweep
+    // Of its newest determination (any lot): its state, and pass or fail when it is decided.
+    std::optional<DeterminationState> last_state;
+    std::optional<bool> last_pass;
+    void set_last(std::optional<DeterminationState> state) {
+        last_state = state;
+        if (state && decided(*state)) last_pass = *state == DeterminationState::pass;
+    }
 };
 
 struct LotFilter {
