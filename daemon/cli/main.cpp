@@ -297,6 +297,23 @@ int main(int argc, char** argv) {
     auto* campaign_list = campaign->add_subcommand("list", "Campaigns, newest first");
     remote_options(campaign_list);
     campaign_list->add_option("--limit", rem.limit, "At most this many (1-1000, default 50)")->check(CLI::Range(1, 1000));
+    auto* determination = app.add_subcommand("determination", "Determinations: each judgement of a device (its plan, sweeps, "
+                                                               "quantity with u and U, rule and state), and an engineer's review");
+    determination->require_subcommand(1);
+    auto* det_list = determination->add_subcommand("list", "A device's determinations, newest first");
+    remote_options(det_list);
+    det_list->add_option("serial", rem.serial, "Device serial")->required();
+    auto* det_show = determination->add_subcommand("show", "One determination, and the one that supersedes it");
+    remote_options(det_show);
+    det_show->add_option("id", rem.id, "Determination id")->required()->check(CLI::PositiveNumber);
+    auto* det_review = determination->add_subcommand("review", "Answer a determination in review: --accept or --reject "
+                                                               "(with --note, why), audited; a new determination decides it");
+    remote_options(det_review);
+    det_review->add_option("id", rem.id, "Determination id (its state is review)")->required()->check(CLI::PositiveNumber);
+    auto* accept_flag = det_review->add_flag_callback("--accept", [&] { rem.decision = "accept"; }, "Accept the result as measured");
+    auto* reject_flag = det_review->add_flag_callback("--reject", [&] { rem.decision = "reject"; }, "Reject it: the device fails");
+    accept_flag->excludes(reject_flag);
+    det_review->add_option("--note", rem.note, "What the engineer found (needed to reject)");
     auto* audit = app.add_subcommand("audit", "The audit trail: every state-changing request, newest first");
     remote_options(audit);
     since_until(audit);
@@ -361,6 +378,15 @@ int main(int argc, char** argv) {
     if (*lot_export) rem.command = "lot export";
     if (*part_trend) rem.command = "part trend";
     if (*audit) rem.command = "audit";
+    if (*det_list) rem.command = "determination list";
+    if (*det_show) rem.command = "determination show";
+    if (*det_review) {
+        if (rem.decision.empty()) {
+            std::cerr << "tiltbench determination review: give --accept or --reject\n";
+            return daemon::kExitUsage;
+        }
+        rem.command = "determination review";
+    }
     if (!rem.command.empty()) return daemon::cmd_remote(rem, std::cout, std::cerr);
     return daemon::kExitUsage;
 }

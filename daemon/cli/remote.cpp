@@ -72,6 +72,19 @@ std::string state_word(const json& d) {
     return w;
 }
 
+// "determination 12 of SN7: FAIL, two_axis plan, magnitude +1.9812 +/- 0.0210 deg (U ...), limit 1 deg by simple — why"
+std::string determination_line(const json& d) {
+    std::string out = "determination " + std::to_string(d.value("id", 0LL)) + " of " + text_of(d, "serial") + ": " +
+                      state_word(d) + ", " + text_of(d, "kind") + " plan";
+    if (d["value_deg"].is_number())
+        out += ", " + text_of(d, "quantity") + " " + num(d["value_deg"], "%+.4f") + " +/- " + num(d["u_deg"], "%.4f") + " deg (U " +
+               num(d["U_deg"], "%.4f") + ", k " + num(d["k"], "%.2f") + ")";
+    if (d["limit_deg"].is_number()) out += ", limit " + num(d["limit_deg"], "%g") + " deg by " + text_of(d, "rule");
+    if (d["false_accept_probability"].is_number()) out += ", false-accept probability " + num(d["false_accept_probability"], "%.2g");
+    if (!text_of(d, "reason").empty()) out += " — " + text_of(d, "reason");
+    return out;
+}
+
 // "12 PASS": the determination that used a sweep, "-" for none.
 std::string determination_text(const json& ref) {
     return ref.is_object() ? std::to_string(ref.value("id", 0LL)) + " " + state_word(ref) : "-";
@@ -200,16 +213,7 @@ void remote::print_run(const json& run, std::ostream& out) {
     }
     // Each device's determination: the verdict of its plan (this sweep alone is its evidence).
     for (const auto& d : run.value("determinations", json::array())) {
-        const std::string state = state_word(d);
-        out << "determination " << d.value("id", 0LL) << " of " << text_of(d, "serial") << ": " << state << ", "
-            << text_of(d, "kind") << " plan";
-        if (d["value_deg"].is_number())
-            out << ", " << text_of(d, "quantity") << " " << num(d["value_deg"], "%+.4f") << " +/- " << num(d["u_deg"], "%.4f")
-                << " deg (U " << num(d["U_deg"], "%.4f") << ", k " << num(d["k"], "%.2f") << ")";
-        if (d["limit_deg"].is_number()) out << ", limit " << num(d["limit_deg"], "%g") << " deg by " << text_of(d, "rule");
-        if (d["false_accept_probability"].is_number()) out << ", false-accept probability " << num(d["false_accept_probability"], "%.2g");
-        if (!text_of(d, "reason").empty()) out << " — " << text_of(d, "reason");
-        out << "\n";
+        out << determination_line(d) << "\n";
     }
 }
 
@@ -603,6 +607,35 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
                 out << buf;
             }
         });
+    }
+    if (cmd == "determination list")
+        return emit(c.call("GET", "/api/v1/devices/" + path_segment(a.serial) + "/determinations"), [&](const json& j) {
+            out << "device " << a.serial << ", newest first\n";
+            for (const auto& d : j["determinations"]) {
+                out << determination_line(d) << "\n    lot " << text_of(d, "lot") << ", decided " << text_of(d, "decided_utc")
+                    << ", sweeps";
+                for (const auto& s : d["sweeps"]) out << " " << s.get<long long>();
+                if (d["supersedes"].is_number()) out << ", supersedes " << d["supersedes"].get<long long>();
+                out << "\n";
+            }
+            if (j["determinations"].empty()) out << "(none yet)\n";
+        });
+    if (cmd == "determination show")
+        return emit(c.call("GET", "/api/v1/determinations/" + std::to_string(a.id)), [&](const json& d) {
+            out << determination_line(d) << "\n  lot " << text_of(d, "lot") << ", part " << text_of(d, "part_number")
+                << ", decided " << text_of(d, "decided_utc") << ", estimator " << text_of(d, "estimator") << "\n  sweeps";
+            for (const auto& s : d["sweeps"]) out << " " << s.get<long long>();
+            out << " (judged: " << d.value("sweep_id", 0LL) << ", run " << d.value("run_id", 0LL) << ")\n";
+            if (d["supersedes"].is_number()) out << "  supersedes " << d["supersedes"].get<long long>() << "\n";
+            if (d["superseded_by"].is_number()) out << "  superseded by " << d["superseded_by"].get<long long>() << "\n";
+            if (text_of(d, "state") == "review")
+                out << "  an engineer decides it: tiltbench determination review " << a.id << " --accept | --reject --note TEXT\n";
+        });
+    if (cmd == "determination review") {
+        json body{{"decision", a.decision}};
+        if (!a.note.empty()) body["note"] = a.note;
+        return emit(c.call("POST", "/api/v1/determinations/" + std::to_string(a.id) + "/review", json_text(body)),
+                    [&](const json& d) { out << determination_line(d) << "\n"; });
     }
     if (cmd == "audit") {
         const auto path = "/api/v1/audit" + query({{"since", a.since}, {"until", a.until}, {"run", count(a.run)},

@@ -6,8 +6,11 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 
+#include <sys/wait.h>
+
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -80,6 +83,22 @@ protected:
             if (d["serial"] == serial) return d;
         ADD_FAILURE() << serial << " is not in the lot: " << lot_devices.dump();
         return {};
+    }
+    // The tiltbench CLI against this daemon: exit code, stdout and stderr.
+    struct Out {
+        int code = -1;
+        std::string out, err;
+    };
+    Out tiltbench(const std::string& args) {
+        const auto o = (dir_ / "cli.out").string(), e = (dir_ / "cli.err").string();
+        const std::string cmd = std::string(TILTBENCH_CLI) + " " + args + " --url http://127.0.0.1:" + std::to_string(d_->port) +
+                                " --token-file " + (dir_ / "token").string() + " >" + o + " 2>" + e + " </dev/null";
+        const int st = std::system(cmd.c_str());
+        const auto slurp = [](const std::string& path) {
+            std::ifstream in(path);
+            return std::string(std::istreambuf_iterator<char>(in), {});
+        };
+        return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, slurp(o), slurp(e)};
     }
     std::string text(const std::string& path) {
         auto r = cli_->Get(path.c_str());
@@ -307,18 +326,38 @@ TEST_F(Determinations, ARetestFarFromTheDevicesHistoryGoesToReviewAndAnEngineerD
     auto lot = get("/api/v1/lots/L-RT");
     EXPECT_EQ(lot["spec"]["judged"], 0);
     EXPECT_EQ(lot["spec"]["undecided"][0]["state"], "review");
-    const auto path = "/api/v1/determinations/" + std::to_string(d["id"].get<long long>()) + "/review";
+    const std::string id = std::to_string(d["id"].get<long long>());
+    const auto path = "/api/v1/determinations/" + id + "/review";
+    // The CLI shows it and says how to answer.
+    auto shown = tiltbench("determination show " + id);
+    EXPECT_EQ(shown.code, 0) << shown.err;
+    EXPECT_NE(shown.out.find("determination " + id + " of R-A: REVIEW, single plan, E +"), std::string::npos) << shown.out;
+    EXPECT_NE(shown.out.find("tiltbench determination review " + id + " --accept | --reject --note TEXT"), std::string::npos)
+        << shown.out;
     auto [status, j] = post(path, R"({"decision": "reject"})");
     EXPECT_EQ(status, 400) << j.dump();  // a rejection says why
+    shown = tiltbench("determination review " + id + " --reject");
+    EXPECT_EQ(shown.code, 1) << shown.out;
+    EXPECT_NE(shown.err.find("note: say why the result is rejected"), std::string::npos) << shown.err;
+    EXPECT_EQ(tiltbench("determination review " + id).code, 2);  // neither --accept nor --reject
+    EXPECT_EQ(tiltbench("determination review " + id + " --accept --reject").code, 2);
     std::tie(status, j) = post(path, R"({"decision": "accept", "note": "remounted and measured by hand: it is tilted"})", false);
     EXPECT_EQ(status, 401);
-    std::tie(status, j) = post(path, R"({"decision": "accept", "note": "remounted and measured by hand: it is tilted"})");
-    ASSERT_EQ(status, 201) << j.dump();
+    shown = tiltbench("determination review " + id + " --accept --note 'remounted and measured by hand: it is tilted' --json");
+    ASSERT_EQ(shown.code, 0) << shown.err;
+    j = json::parse(shown.out, nullptr, false);
     EXPECT_EQ(j["state"], "fail");
     EXPECT_EQ(j["supersedes"], d["id"]);
     EXPECT_EQ(j["detail"]["reviewed"]["decision"], "accept");
+    EXPECT_EQ(j["detail"]["reviewed"]["note"], "remounted and measured by hand: it is tilted");
     std::tie(status, j) = post(path, R"({"decision": "reject", "note": "again"})");
     EXPECT_EQ(status, 409) << j.dump();  // answered already: superseded
+    shown = tiltbench("determination list R-A");
+    EXPECT_EQ(shown.code, 0) << shown.err;
+    const auto answer_at = shown.out.find(": FAIL, single plan"), review_at = shown.out.find(": REVIEW, single plan"),
+               pass_at = shown.out.find(": PASS, single plan");
+    EXPECT_TRUE(answer_at < review_at && review_at < pass_at) << shown.out;  // newest first
+    EXPECT_NE(shown.out.find("supersedes " + id), std::string::npos) << shown.out;
     // The run lists both, in the order decided: the page shows a device's latest (the answer).
     const auto after = get("/api/v1/sweeps/" + std::to_string(run["id"].get<long long>()))["determinations"];
     ASSERT_EQ(after.size(), 2u);
@@ -332,5 +371,5 @@ TEST_F(Determinations, ARetestFarFromTheDevicesHistoryGoesToReviewAndAnEngineerD
     int reviews = 0;
     for (const auto& a : audit)
         if (a["action"] == "POST " + path) ++reviews;
-    EXPECT_EQ(reviews, 3);  // every answer with the token, refused or not (the 401 is the server's, before any)
+    EXPECT_EQ(reviews, 4);  // every answer with the token, refused or not (the 401 is the server's, before any), the CLI's too
 }

@@ -42,6 +42,8 @@ struct RemoteArgs {
     std::string device, station, state, since, until, prefix, after, estimator;
     long long limit = 0, before = 0, offset = 0, run = 0;
     bool csv = false;  // device history, lot export: CSV instead of the table
+    // determination review: "accept" or "reject", and the engineer's note
+    std::string decision, note;
     // certificate
     std::string output;
     bool pdf = false;
