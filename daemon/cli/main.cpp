@@ -310,8 +310,10 @@ int main(int argc, char** argv) {
                                                                "(with --note, why), audited; a new determination decides it");
     remote_options(det_review);
     det_review->add_option("id", rem.id, "Determination id (its state is review)")->required()->check(CLI::PositiveNumber);
-    auto* accept_flag = det_review->add_flag_callback("--accept", [&] { rem.decision = "accept"; }, "Accept the result as measured");
-    auto* reject_flag = det_review->add_flag_callback("--reject", [&] { rem.decision = "reject"; }, "Reject it: the device fails");
+    auto* accept_flag = det_review->add_flag_callback("--accept", [&] { rem.decision = "accept"; },
+                                                      "Accept the value as measured: the part's rule judges it");
+    auto* reject_flag = det_review->add_flag_callback("--reject", [&] { rem.decision = "reject"; },
+                                                      "Reject the measurement (a mis-mount): no verdict, measure the device again");
     accept_flag->excludes(reject_flag);
     det_review->add_option("--note", rem.note, "What the engineer found (needed to reject)");
     auto* audit = app.add_subcommand("audit", "The audit trail: every state-changing request, newest first");

@@ -340,3 +340,37 @@ test('a serial typed only in slot G is swept on slot G: its 2 deg reject shows F
     assert.deepEqual(problems, []);
   } finally { await context.close(); d.stop(); }
 });
+
+test('an engineer answers a retest in review on the device page: rejecting the measurement needs a note, the answer replaces the form', async () => {
+  const d = await startDaemon(['--virtual-time'], eightSlotConfig());
+  const { context, page, problems } = await openPage(d.url);
+  try {
+    // RV1 first in slot A (E 0.30, PASS), then retested in slot G (E 2.00): 1.7 deg away, far beyond 3 combined u.
+    for (const [slot, run] of [['A', 1], ['G', 2]]) {
+      await api(d, 'POST', '/api/v1/sweeps', { devices: { [slot]: 'RV1' }, lot: 'L-RV', part_number: 'MA-100', profile: 'quick' });
+      assert.equal((await waitRunEnd(d, run)).state, 'completed');
+    }
+    const dets = (await api(d, 'GET', '/api/v1/devices/RV1/determinations')).determinations;
+    assert.deepEqual(dets.map((x) => x.state), ['review', 'pass']);
+    await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), d.token);
+    await page.goto(d.url + '/devices/RV1');
+    await page.getByRole('heading', { name: 'Waiting for review' }).waitFor();
+    assert.match(await page.locator('form.review p').first().textContent(), new RegExp(`^Determination ${dets[0].id} \\(lot L-RV\\): single plan`));
+    assert.deepEqual(await axeViolations(page), []);
+    await page.screenshot({ path: join(shots, 'review.png'), fullPage: true });
+    // A rejection without a note is refused, and says why.
+    await page.getByRole('button', { name: 'Reject the measurement' }).click();
+    await page.getByText(/note: say why the result is rejected/).waitFor();
+    await page.fill(`#review-note-${dets[0].id}`, 'slot G was not seated: remount and measure again');
+    await page.getByRole('button', { name: 'Reject the measurement' }).click();
+    await page.getByRole('heading', { name: 'Determinations' }).waitFor();
+    await page.waitForFunction(() => !document.querySelector('form.review'));
+    const after = (await api(d, 'GET', '/api/v1/devices/RV1/determinations')).determinations;
+    assert.deepEqual(after.map((x) => x.state), ['no_verdict', 'review', 'pass']);  // rejected: measure it again
+    assert.equal(after[0].supersedes, dets[0].id);
+    assert.match(after[0].reason, /^rejected on review: slot G was not seated/);
+    const rows = await page.locator('section[aria-labelledby="h-determinations"] tbody tr').allTextContents();
+    assert.match(rows[0], /NO VERDICT/);
+    assert.deepEqual(problems.filter((p) => !/^HTTP 400 POST \/api\/v1\/determinations\/\d+\/review$/.test(p)), []);
+  } finally { await context.close(); d.stop(); }
+});

@@ -684,10 +684,42 @@ async function devicePage(serial, main) {
       download(`/api/v1/devices/${enc(serial)}/history`, `${serial}-history.json`, 'History (JSON)'),
       download(`/api/v1/devices/${enc(serial)}/certificate`, `certificate-${serial}.html`, 'Certificate (HTML)')),
     detRows.length ? section('Determinations', table(['id', 'lot', 'decided', 'plan', 'quantity', { label: 'value', num: true }, { label: 'u °', num: true }, { label: 'U °', num: true }, 'result', 'sweeps', 'notes'], detRows)) : null,
+    lab ? null : reviewCards((dets && dets.determinations) || [], () => devicePage(serial, main)),
     section('E over time', figure(`/api/v1/devices/${enc(serial)}/plots/history.svg`, `history of ${serial}`)),
     vector && vector.vector ? section('Misalignment vector', h('p', {}, `E_x ${fmt.deg(vector.x && vector.x.misalignment_deg)}, E_y ${fmt.deg(vector.y && vector.y.misalignment_deg)}, |E| ${fmt.num(vector.vector.magnitude_deg)}° at ${fmt.num(vector.vector.direction_deg, 1)}°`)) : null,
     section('Sweeps', table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'determination', 'operator'], rows)),
   );
+}
+
+// An engineer's answer to each determination in review that nothing has superseded yet: accept the
+// result as measured (the part's rule then judges it), or reject the measurement (no verdict: measure
+// the device again) with a note saying why; audited by the service.
+function reviewCards(dets, reload) {
+  const superseded = new Set(dets.map((d) => d.supersedes).filter((x) => x != null));
+  const open = dets.filter((d) => d.state === 'review' && !superseded.has(d.id));
+  if (!open.length) return null;
+  return section('Waiting for review', open.map((d) => {
+    const note = h('textarea', { id: `review-note-${d.id}`, name: 'note', rows: '2', maxlength: '1024', placeholder: 'What you found (needed to reject)' });
+    const hint = h('p', { class: 'muted' }, 'Accept: the value is right, the part’s rule judges it. Reject: the measurement is wrong (a mis-mount), no verdict until the device is measured again.');
+    const out = h('div', { class: 'form-out', 'aria-live': 'polite' });
+    const answer = (decision) => async (ev) => {
+      ev.preventDefault();
+      const body = { decision };
+      if (note.value.trim()) body.note = note.value.trim();
+      try {
+        const r = await api('POST', `/api/v1/determinations/${d.id}/review`, body);
+        put(out, message(`Determination ${r.id}: ${STATE_WORD[r.state]}.`, 'info'));
+        await reload();
+      } catch (e) {
+        put(out, message(e.message));
+      }
+    };
+    return h('form', { class: 'review', onsubmit: (ev) => ev.preventDefault() },
+      h('p', {}, `Determination ${d.id} (lot ${d.lot}): ${determinationText(d)}`),
+      hint, h('div', { class: 'field' }, h('label', { for: note.id }, 'Note'), note),
+      h('div', { class: 'buttons' }, h('button', { type: 'button', onclick: answer('accept') }, 'Accept the result'),
+        h('button', { type: 'button', class: 'danger', onclick: answer('reject') }, 'Reject the measurement')), out);
+  }));
 }
 
 // ---- a lot -------------------------------------------------------------------
