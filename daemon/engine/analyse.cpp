@@ -125,6 +125,27 @@ std::vector<db::Determination> Engine::determinations_of(const std::vector<db::S
     return out;
 }
 
+// The no-verdict determination of a sweep whose data cannot be analysed (none for a run of schema 3 without a lot).
+std::optional<db::Determination> Engine::unanalysable_determination(std::int64_t sweep_id, const results::Inputs& run_in,
+                                                                    const std::string& why) {
+    const auto sweep = store_.sweep(sweep_id);
+    if (sweep.lot.empty()) return std::nullopt;
+    determination::Inputs in;
+    in.device_id = sweep.device_id;
+    in.lot_id = store_.lot_id(sweep.lot);
+    in.run_id = run_->id;
+    in.part_number = run_->part_number;
+    in.limit = run_in.limit;
+    determination::Evidence e;
+    e.sweep_id = sweep_id;
+    e.sweeps = {sweep_id};
+    e.orientation_deg = sweep.orientation_deg;
+    e.estimator = run_in.method.empty() ? std::string(est::kSineFit) : run_in.method;
+    e.error = why;
+    in.single = e;
+    return determination::unanalysable(in, why);
+}
+
 Engine::Step Engine::analyse() {
     set_state(State::analysing);
     Run& run = *run_;
@@ -183,6 +204,7 @@ void Engine::analyse_members() {
         const est::Channel ch = channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg);
         const auto fail_data = [&](const std::string& why) {
             store_.set_status(m.sweep, db::SweepStatus::failed, "the data cannot be analysed: " + why);
+            if (auto d = unanalysable_determination(m.sweep, in, why)) store_.add_determination(*d);
             m.failed = true;
         };
         const auto prepared = est::prepare_sweep(ch);

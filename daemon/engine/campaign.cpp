@@ -1,4 +1,5 @@
 #include "tiltbench/daemon/campaign.hpp"
+#include "tiltbench/daemon/determination.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -265,6 +266,17 @@ void Campaigns::finish(std::int64_t id, const std::string& state, const std::str
     {
         std::lock_guard<std::mutex> lock(store_mu_);
         store_.end_campaign(id, state, reason);
+        // A campaign that will not be finished leaves no device waiting: each one's pending step (its
+        // latest in the lot) becomes no verdict, saying why.
+        if (state != "completed") {
+            const auto why = strformat("campaign %lld %s (%s)", static_cast<long long>(id), state.c_str(), reason.c_str());
+            for (const auto run : store_.campaign(id).run_ids)
+                for (const auto& d : store_.run_determinations(run)) {
+                    if (d.state != db::DeterminationState::pending) continue;
+                    const auto latest = store_.latest_determination(d.device_id, d.lot_id);
+                    if (latest && latest->id == d.id) store_.add_determination(determination::abandoned(d, why));
+                }
+        }
     }
     if (state == "completed")
         spdlog::info("campaign {} completed", id);

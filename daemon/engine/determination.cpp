@@ -389,4 +389,31 @@ db::Determination reviewed(const db::Determination& d, bool accept, const std::s
     return out;
 }
 
+db::Determination unanalysable(const Inputs& in, const std::string& why) {
+    auto d = base(in, DeterminationKind::single, in.limit ? stored_quantity(in.limit->quantity) : db::Quantity::E);
+    if (in.single) {
+        d.sweep_ids = in.single->sweeps;
+        d.sweep_id = in.single->sweep_id;
+        d.estimator = in.single->estimator;
+    }
+    return no_verdict(std::move(d), strformat("sweep %lld could not be analysed (%s): check the device's output and its "
+                                              "mounting, then measure it again",
+                                              static_cast<long long>(d.sweep_id), why.c_str()));
+}
+
+db::Determination abandoned(const db::Determination& pending, const std::string& why) {
+    auto out = pending;
+    out.id = 0;
+    out.supersedes.reset();
+    out.decided_utc.clear();
+    out.state = DeterminationState::no_verdict;
+    out.false_accept_probability.reset();
+    out.reason = why + ": its " + std::string(db::to_string(pending.kind)) + " plan is incomplete; start it again";
+    auto detail = json::parse(pending.detail_json, nullptr, false);
+    if (!detail.is_object()) detail = json::object();
+    detail["abandoned"] = {{"determination", pending.id}, {"why", why}};
+    out.detail_json = detail.dump();
+    return out;
+}
+
 }  // namespace tiltbench::daemon::determination

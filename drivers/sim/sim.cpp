@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 
 #include "../core/factories.hpp"
@@ -180,6 +181,7 @@ struct SimDut {
     double misalignment_y_deg = 0.0;  // E_y
     double noise_v = 0.002;
     double drift_v_per_s = 0.0;
+    std::optional<double> stuck_v;  // a dead device: its output stuck at this voltage, whatever the tilt
 };
 
 class SimAccelerometer final : public Accelerometer {
@@ -207,7 +209,8 @@ public:
         for (const auto& d : duts_) {
             est::SensorModel m = d.model;  // the component this mounting exposes
             m.misalignment_deg = est::exposed_misalignment_deg(d.model.misalignment_deg, d.misalignment_y_deg, orientation_deg_);
-            s.volts.push_back(est::model_output_v(m, angle) + d.drift_v_per_s * (next - t_open_) + d.noise_v * z(rng_));
+            s.volts.push_back(d.stuck_v ? *d.stuck_v
+                                        : est::model_output_v(m, angle) + d.drift_v_per_s * (next - t_open_) + d.noise_v * z(rng_));
         }
         return s;
     }
@@ -289,6 +292,7 @@ std::unique_ptr<Device> make_sim_accelerometer(const nlohmann::json& j, const st
             s.model.k3_per_g2 = d.number_in("k3_per_g2", false, 0.0, -1.0, 1.0);
             s.noise_v = d.number_in("noise_v", false, s.noise_v, 0.0, 10.0);
             s.drift_v_per_s = d.number_in("drift_v_per_s", false, 0.0, -1.0, 1.0);
+            if (d.json().is_object() && d.json().contains("stuck_v")) s.stuck_v = d.number_in("stuck_v", true, 0.0, -100.0, 100.0);
             d.reject_unknown();
             out.push_back(s);
         }

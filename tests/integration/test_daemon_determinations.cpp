@@ -373,3 +373,76 @@ TEST_F(Determinations, ARetestFarFromTheDevicesHistoryGoesToReviewAndAnEngineerD
         if (a["action"] == "POST " + path) ++reviews;
     EXPECT_EQ(reviews, 4);  // every answer with the token, refused or not (the 401 is the server's, before any), the CLI's too
 }
+
+// A DUT whose output is dead (stuck at 4.98 V, its rail) cannot be
+// analysed: before, its sweep failed and it had no determination, so the lot
+// left it out (a 100 % yield without it). Now it has no verdict, with the
+// reason, and the lot lists it unjudged; the good device beside it is judged.
+TEST_F(Determinations, ADeadOutputIsListedWithoutAVerdictNeverLeftOutOfTheLot) {
+    start_with(eight_slot_config(51, [](json& j) { j["drivers"]["accelerometer"]["duts"][3]["stuck_v"] = 4.98; }));
+    json body = {{"devices", {{"A", "DEAD-A"}, {"D", "DEAD-D"}}}, {"lot", "L-DEAD"}, {"part_number", "MA-100"}, {"profile", "quick"}};
+    const auto [status, j] = post("/api/v1/sweeps", body.dump());
+    ASSERT_EQ(status, 202) << j.dump();
+    const auto run = wait_state(j["id"].get<long long>(), "failed", 120);
+    ASSERT_EQ(run["state"], "failed") << run.dump();
+    EXPECT_EQ(made_for(run, "DEAD-A")["state"], "pass");
+    const auto dead = get("/api/v1/devices/DEAD-D/determinations")["determinations"];
+    ASSERT_EQ(dead.size(), 1u);
+    EXPECT_EQ(dead[0]["state"], "no_verdict") << dead[0].dump();
+    const std::string why = dead[0]["reason"];
+    EXPECT_NE(why.find("could not be analysed"), std::string::npos) << why;
+    EXPECT_NE(why.find("measure it again"), std::string::npos) << why;
+    const auto lot = get("/api/v1/lots/L-DEAD");
+    EXPECT_EQ(lot["devices"], 2);
+    EXPECT_EQ(lot["spec"]["judged"], 1);
+    ASSERT_EQ(lot["spec"]["undecided"].size(), 1u) << lot.dump();
+    EXPECT_EQ(lot["spec"]["undecided"][0]["serial"], "DEAD-D");
+    EXPECT_EQ(member(get("/api/v1/lots/L-DEAD/devices.json"), "DEAD-D")["result"], "NO_VERDICT");
+}
+
+// A campaign aborted between its steps: before, each device's first step
+// stayed pending for ever. Now each becomes no verdict, naming the campaign
+// and why; the lot counts none of them as judged.
+TEST_F(Determinations, AnAbortedCampaignLeavesNoDeviceWaiting) {
+    start_with(eight_slot_config(61));
+    const json devices = {{"A", "AB-A"}, {"B", "AB-B"}};
+    const auto [status, started] = post("/api/v1/campaigns", json{{"devices", devices}, {"lot", "L-ABORT"}, {"part_number", "MA-100"},
+                                                                  {"profile", "quick"}, {"orientations", {0, 180}}}
+                                                                 .dump());
+    ASSERT_EQ(status, 202) << started.dump();
+    const auto id = std::to_string(started["id"].get<long long>());
+    // Until the first step is done and the remount prompt waits.
+    bool prompted = false;
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (!prompted && std::chrono::steady_clock::now() < until) {
+        if (const auto r = cli_->Get("/api/v1/prompts/current"); r && r->status == 200)
+            prompted = json::parse(r->body, nullptr, false).value("kind", "") == "remount";
+        if (!prompted) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ASSERT_TRUE(prompted);
+    for (const char* serial : {"AB-A", "AB-B"})
+        EXPECT_EQ(get(std::string("/api/v1/devices/") + serial + "/determinations")["determinations"][0]["state"], "pending");
+    const auto [aborted, answer] = post("/api/v1/campaigns/" + id + "/abort", "{}");
+    ASSERT_LT(aborted, 300) << answer.dump();
+    json c;
+    for (int i = 0; i < 500; ++i) {
+        c = get("/api/v1/campaigns/" + id);
+        if (c.value("state", "") == "aborted") break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ASSERT_EQ(c["state"], "aborted") << c.dump();
+    for (const char* serial : {"AB-A", "AB-B"}) {
+        const auto dets = get(std::string("/api/v1/devices/") + serial + "/determinations")["determinations"];
+        ASSERT_EQ(dets.size(), 2u) << serial;
+        EXPECT_EQ(dets[0]["state"], "no_verdict") << dets[0].dump();
+        EXPECT_EQ(dets[0]["supersedes"], dets[1]["id"]);
+        const std::string why = dets[0]["reason"];
+        EXPECT_NE(why.find("campaign " + id + " aborted"), std::string::npos) << why;
+        EXPECT_NE(why.find("(campaign aborted by the operator)"), std::string::npos) << why;
+        EXPECT_NE(why.find("plan is incomplete; start it again"), std::string::npos) << why;
+    }
+    const auto lot = get("/api/v1/lots/L-ABORT");
+    EXPECT_EQ(lot["devices"], 2);
+    EXPECT_EQ(lot["spec"]["judged"], 0);
+    EXPECT_EQ(lot["spec"]["undecided"].size(), 2u);
+}

@@ -106,4 +106,14 @@ db::Quantity stored_quantity(config::Quantity q);
 // Both supersede it; the note and who answered go in its detail.
 db::Determination reviewed(const db::Determination& d, bool accept, const std::string& note, const std::string& who);
 
+// A sweep whose data cannot be analysed (a dead or saturated output, too
+// few points): no verdict for its device, never silence: the lot lists it
+// unjudged, `why` in its reason. in.single's sweep is the one.
+db::Determination unanalysable(const Inputs& in, const std::string& why);
+
+// A pending determination whose plan will not be finished (its campaign
+// aborted or failed): no verdict, `why` and "start the plan again" as its
+// reason; it supersedes the pending one.
+db::Determination abandoned(const db::Determination& pending, const std::string& why);
+
 }  // namespace tiltbench::daemon::determination
