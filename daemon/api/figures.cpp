@@ -130,6 +130,7 @@ http::Response lot_histogram(const std::string& name, const std::string& estimat
         if (n > most) {
             most = n;
             of.quantity = quantity_label(q);
+            of.one_sided = q == db::Quantity::magnitude || q == db::Quantity::max_component;
         }
     return svg_reply(plot::lot_histogram(name, of, values));
 }

@@ -23,9 +23,10 @@ double nice_step(double raw) {
     return (r < 1.5 ? 1 : r < 3.5 ? 2 : r < 7.5 ? 5 : 10) * mag;
 }
 
-void add_limits(Figure& f, std::optional<double> limit_deg, bool vertical) {
+void add_limits(Figure& f, std::optional<double> limit_deg, bool vertical, bool one_sided = false) {
     if (!limit_deg) return;
     for (double sign : {-1.0, 1.0}) {
+        if (one_sided && sign < 0) continue;
         const double at = sign * *limit_deg;
         const auto label = strformat("spec %+.3g deg", at);
         if (vertical)
@@ -64,7 +65,7 @@ Figure lot_histogram(const std::string& lot, const LotHistogramOf& of, const std
     if (values.empty()) {
         f.subtitle = of.undecided > 0 ? strformat("no decided value yet: %d undecided", of.undecided)
                                      : std::string("no device has a determination in this lot");
-        add_limits(f, limit_deg, true);
+        add_limits(f, limit_deg, true, of.one_sided);
         return f;
     }
     double lo = values.front().misalignment_deg, hi = lo;
@@ -115,7 +116,7 @@ Figure lot_histogram(const std::string& lot, const LotHistogramOf& of, const std
             marks.point_labels.push_back(v.serial);
         }
     if (!marks.x.empty()) f.series.push_back(std::move(marks));
-    add_limits(f, limit_deg, true);
+    add_limits(f, limit_deg, true, of.one_sided);
     const double margin = std::max(2 * width, 0.04 * (std::max(hi, limit_deg.value_or(hi)) - std::min(lo, -limit_deg.value_or(-lo))));
     f.x_from = std::min(lo, limit_deg ? -*limit_deg : lo) - margin;
     f.x_to = std::max(hi, limit_deg.value_or(hi)) + margin;

@@ -295,11 +295,13 @@ TEST(RecordFigures, ALotsHistogramCountsEveryDeviceOnceAndMarksLimitsAndOutliers
     EXPECT_EQ(empty.subtitle, "no device has a determination in this lot");
     EXPECT_EQ(xml_problems(plot::render_svg(empty)), "");
     // Undecided members (no verdict, pending, review) are left out and counted; a two-axis part's quantity is named.
-    const auto part = plot::lot_histogram("L-M", {"reversal", "|E| (magnitude)", 1.0, 3}, v);
+    const auto part = plot::lot_histogram("L-M", {"reversal", "|E| (magnitude)", 1.0, 3, true}, v);
     EXPECT_NE(part.subtitle.find("32 devices (latest determination each), 3 undecided left out, spec |E| (magnitude) <= 1 deg"),
               std::string::npos)
         << part.subtitle;
     EXPECT_EQ(part.x_label, "|E| (magnitude) by reversal (deg)");
+    ASSERT_EQ(part.markers.size(), 1u);  // a magnitude is one-sided: its limit at +L only
+    EXPECT_EQ(part.markers[0].x, 1.0);
     EXPECT_EQ(plot::lot_histogram("L-P", {"reversal", "E", 1.0, 2}, {}).subtitle, "no decided value yet: 2 undecided");
 }
 

@@ -374,3 +374,44 @@ test('an engineer answers a retest in review on the device page: rejecting the m
     assert.deepEqual(problems.filter((p) => !/^HTTP 400 POST \/api\/v1\/determinations\/\d+\/review$/.test(p)), []);
   } finally { await context.close(); d.stop(); }
 });
+
+test('a two-axis campaign of a magnitude part: the lot page shows its 2 deg E_x device FAIL on the campaign, none of its steps as retests', async () => {
+  const config = eightSlotConfig();
+  config.limits.push({ part_number: 'MA-MAG', max_abs_misalignment_deg: 1.0, quantity: 'magnitude', plan: 'two_axis' });
+  const d = await startDaemon(['--virtual-time'], config);
+  const { context, page, problems } = await openPage(d.url);
+  try {
+    const started = await api(d, 'POST', '/api/v1/campaigns', { devices: { A: 'CM-A', C: 'CM-C', G: 'CM-G' }, lot: 'L-CM', part_number: 'MA-MAG', profile: 'quick', orientations: [0, 90, 180, 270] });
+    // Answer each remount prompt until the campaign ends.
+    let c;
+    for (let i = 0; i < 3000; ++i) {
+      c = await api(d, 'GET', `/api/v1/campaigns/${started.id}`);
+      if (['completed', 'failed', 'aborted'].includes(c.state)) break;
+      const p = await fetch(d.url + '/api/v1/prompts/current', { headers: { Authorization: `Bearer ${d.token}` } });
+      if (p.status === 200) {
+        const prompt = await p.json();
+        if (prompt.kind === 'remount') await api(d, 'POST', `/api/v1/prompts/${prompt.id}`, { action: 'done' });
+      }
+      await new Promise((x) => setTimeout(x, 20));
+    }
+    assert.equal(c.state, 'completed');
+    await page.goto(d.url + '/lots/L-CM');
+    await page.getByRole('heading', { level: 1, name: 'Lot L-CM' }).waitFor();
+    await page.locator('section[aria-labelledby="h-devices"] tbody tr').first().waitFor();
+    const rows = await page.locator('section[aria-labelledby="h-devices"] tbody tr').allTextContents();
+    assert.equal(rows.length, 3);
+    const g = rows.find((r) => r.startsWith('CM-G'));
+    assert.match(g, /two-axis \(magnitude\)/);
+    assert.match(g, /FAIL/);
+    assert.doesNotMatch(g, /PASS/);
+    for (const r of rows.filter((x) => !x.startsWith('CM-G'))) assert.match(r, /PASS/);
+    const spec = await page.locator('section[aria-labelledby="h-against-the-spec"]').textContent();
+    assert.match(spec, /limit\|E\| \(magnitude\) ≤ 1°/);
+    assert.match(spec, /judged3 \(2 passed\)/);
+    assert.match(spec, /failuresCM-G/);
+    assert.equal(await page.locator('section[aria-labelledby="h-retests"]').count(), 0, 'a campaign\'s steps are not retests');
+    assert.deepEqual(await axeViolations(page), []);
+    await page.screenshot({ path: join(shots, 'lot-campaign.png'), fullPage: true });
+    assert.deepEqual(problems, []);
+  } finally { await context.close(); d.stop(); }
+});

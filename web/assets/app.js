@@ -739,6 +739,11 @@ async function lotPage(lot, main) {
   const est = stats.estimators[judging] || {};
   const outliers = new Set((est.outliers || []).map((o) => o.serial));
   const failures = new Set(spec.failures.map((f) => f.serial));
+  // What the lot judges: its members' quantity (a two-axis part's magnitude or largest component), E by default.
+  const counts = {};
+  for (const d of devices.devices) if (d.determination) counts[d.determination.quantity] = (counts[d.determination.quantity] || 0) + 1;
+  const quantity = Object.keys(counts).sort((a, b) => counts[b] - counts[a])[0] || 'E';
+  const judged = { magnitude: '|E| (magnitude)', max_component: 'max(|E_x|, |E_y|)' }[quantity] || `|${quantity}|`;
   put(main, 
     h('h1', {}, `Lot ${lot}`),
     h('p', {}, stats.part_number ? ['part ', link(`/parts/${enc(stats.part_number)}`, stats.part_number), ' · '] : '', `${stats.devices} devices · ${stats.policy}`),
@@ -746,11 +751,11 @@ async function lotPage(lot, main) {
       download(`/api/v1/lots/${enc(lot)}/devices.json`, `lot-${lot}-devices.json`, 'Devices (JSON)'), download(`/api/v1/lots/${enc(lot)}`, `lot-${lot}-statistics.json`, 'Statistics (JSON)')),
     h('div', { class: 'grid' },
       section('Against the spec', h('dl', { class: 'record' },
-        [['judged by', judging], ['limit', spec.limit_deg === null ? '—' : `|E| ≤ ${spec.limit_deg}°`], ['judged', `${spec.judged} (${spec.passed} passed)`],
+        [['judged by', judging], ['limit', spec.limit_deg === null ? '—' : `${judged} ≤ ${spec.limit_deg}°`], ['judged', `${spec.judged} (${spec.passed} passed)`],
           ['yield', fmt.pct(spec.yield)], ['Cpk', fmt.num(spec.cpk, 2)], ['failures', spec.failures.map((f) => f.serial).join(', ') || 'none'],
           ['unjudged', (spec.undecided || []).length ? spec.undecided.map((u) => `${u.serial} (${STATE_WORD[u.state].toLowerCase()})`).join(', ') : (spec.unjudged.join(', ') || 'none')],
           ['outliers', [...outliers].join(', ') || 'none']].map(([k, v]) => [h('dt', {}, k), h('dd', {}, v)]))),
-      section(`Histogram of E (${judging})`, figure(`/api/v1/lots/${enc(lot)}/plots/histogram.svg`, `histogram of lot ${lot}`))),
+      section(`Histogram of ${quantity === 'E' ? 'E' : judged}, by ${judging}`, figure(`/api/v1/lots/${enc(lot)}/plots/histogram.svg`, `histogram of lot ${lot}`))),
     section('Estimators', table(['estimator', 'devices', { label: 'mean', num: true }, { label: 'sd', num: true }, { label: 'median', num: true }, { label: 'MAD', num: true }, { label: 'min', num: true }, { label: 'max', num: true }, 'outliers'],
       paperOrder(Object.entries(stats.estimators)).map(([name, e]) => ({ cells: [name, String(e.devices), fmt.deg(e.mean_deg), fmt.num(e.stddev_deg), fmt.deg(e.median_deg), fmt.num(e.mad_deg), fmt.deg(e.min_deg), fmt.deg(e.max_deg), e.outliers.map((o) => `${o.serial} (z ${o.z.toFixed(1)})`).join(', ') || '—'] })))),
     section('Devices', table(['device', 'run', ...(lab ? ['station'] : []), 'finished', 'plan', { label: 'value', num: true }, { label: 'u °', num: true }, 'result', 'operator', 'notes'], devices.devices.map((d) => {

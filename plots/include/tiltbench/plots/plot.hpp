@@ -90,6 +90,7 @@ struct LotHistogramOf {
     std::string estimator, quantity = "E";
     std::optional<double> limit_deg;
     int undecided = 0;
+    bool one_sided = false;  // a magnitude or largest component (>= 0): its limit at +L only
 };
 Figure lot_histogram(const std::string& lot, const LotHistogramOf& of, const std::vector<LotValue>& values);
 
