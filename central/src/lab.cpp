@@ -147,17 +147,26 @@ std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg
 // its sweeps', its run's and the one it supersedes) the lab's; then its
 // station, its judged sweep's station id and start, and its sweeps'
 // station ids (columns 24-27).
-constexpr const char* kDeterminationColumns =
-    "SELECT t.lab_id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, "
-    "t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, t.estimator, "
-    "COALESCE((SELECT string_agg(s2.lab_id::text, ' ' ORDER BY s2.id) FROM sweeps s2 WHERE s2.station = t.station "
-    "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), ''), "
+#define TILTBENCH_DETERMINATION_SELECT                                                                               \
+    "SELECT t.lab_id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, " \
+    "t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, t.estimator, "      \
+    "COALESCE((SELECT string_agg(s2.lab_id::text, ' ' ORDER BY s2.id) FROM sweeps s2 WHERE s2.station = t.station "    \
+    "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), ''), "                                           \
     "s.lab_id, r.lab_id, sup.lab_id, t.detail_json, t.decided_utc, t.station, s.id, s.started_utc, t.sweep_ids "
-    "FROM determinations t JOIN devices d ON d.station = t.station AND d.id = t.device_id "
-    "JOIN lots l ON l.station = t.station AND l.id = t.lot_id "
-    "JOIN sweeps s ON s.station = t.station AND s.id = t.sweep_id "
-    "JOIN runs r ON r.station = t.station AND r.id = t.run_id "
-    "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes ";
+#define TILTBENCH_DETERMINATION_FROM                                                                                 \
+    "FROM determinations t JOIN devices d ON d.station = t.station AND d.id = t.device_id "                          \
+    "JOIN lots l ON l.station = t.station AND l.id = t.lot_id "                                                      \
+    "JOIN sweeps s ON s.station = t.station AND s.id = t.sweep_id "                                                  \
+    "JOIN runs r ON r.station = t.station AND r.id = t.run_id "                                                      \
+    "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes "
+constexpr const char* kDeterminationColumns = TILTBENCH_DETERMINATION_SELECT TILTBENCH_DETERMINATION_FROM;
+// The same, and the lab id of the determination that supersedes it (column 28).
+constexpr const char* kDeterminationWithSuccessor =
+    TILTBENCH_DETERMINATION_SELECT ", nx.by " TILTBENCH_DETERMINATION_FROM
+    "LEFT JOIN LATERAL (SELECT MIN(x.lab_id) AS by FROM determinations x WHERE x.station = t.station AND x.supersedes = t.id) nx "
+    "ON true ";
+#undef TILTBENCH_DETERMINATION_SELECT
+#undef TILTBENCH_DETERMINATION_FROM
 
 }  // namespace
 
@@ -430,6 +439,20 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
             auto d = db::determination_from(Row{row});
             out.push_back(std::move(d));
         }
+    });
+    return out;
+}
+
+Lab::DeterminationRecord Lab::determination(std::int64_t lab_id) {
+    DeterminationRecord out;
+    const std::string what = "read determination " + num(lab_id);
+    snapshot(pg_, what, [&] {
+        static const std::string q = std::string(kDeterminationWithSuccessor) + "WHERE t.lab_id = $1::bigint";
+        const auto rows = pg_.prepared(what, q, {num(lab_id)});
+        if (rows.rows.empty()) throw db::NotFound("no determination " + num(lab_id) + " in the lab database");
+        const Row c{rows.rows.front()};
+        out.determination = db::determination_from(c);
+        out.superseded_by = c.opt_i64(28);
     });
     return out;
 }

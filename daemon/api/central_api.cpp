@@ -273,6 +273,15 @@ struct CentralApi::Impl {
         return json_reply(200, {{"serial", rq.captures.at(0)}, {"determinations", list}});
     }
 
+    http::Response determination(central::Lab& lab, const http::Request& rq) {
+        const auto id = requests::id_of(rq.captures.at(0));
+        if (!id) return error(400, "bad_request", "a determination id is a whole number");
+        const auto r = lab.determination(*id);
+        auto out = mappers::determination(r.determination);
+        out["superseded_by"] = r.superseded_by ? json(*r.superseded_by) : json(nullptr);
+        return json_reply(200, out);
+    }
+
     http::Response device_vector(central::Lab& lab, const http::Request& rq) {
         const std::string& serial = rq.captures.at(0);
         return json_reply(200, mappers::device_vector(serial, lab.device_reversals(serial)));
@@ -395,6 +404,7 @@ const CentralApi::Impl::Route CentralApi::Impl::kRoutes[] = {
     {"GET", "/api/v1/devices/{serial}/history", &Impl::device_history, "A device's sweeps on every station, newest first"},
     {"GET", "/api/v1/devices/{serial}/determinations", &Impl::device_determinations,
      "A device's determinations on every station, newest first, under lab ids"},
+    {"GET", "/api/v1/determinations/{id}", &Impl::determination, "One determination by its lab id, with superseded_by"},
     {"GET", "/api/v1/devices/{serial}/history.csv", &Impl::device_history_csv, "The same as CSV"},
     {"GET", "/api/v1/lots", &Impl::lots, "Lots by name across the stations"},
     {"GET", "/api/v1/lots/{lot}", &Impl::lot, "Lot statistics over each device's latest determination on any station"},

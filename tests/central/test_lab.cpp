@@ -142,6 +142,19 @@ void expect_lot(central::Lab& lab) {
     EXPECT_EQ(rows[0].station, "bench-b");
     EXPECT_EQ(rows[0].determination->state, db::DeterminationState::pending);
     EXPECT_EQ(rows[1].determination->state, db::DeterminationState::fail);
+
+    // One determination by its lab id: the review of bench-a-D1, superseded by the engineer's answer.
+    const auto d1 = lab.device_determinations("bench-a-D1");
+    ASSERT_GE(d1.size(), 2u);
+    ASSERT_EQ(d1[1].state, db::DeterminationState::review);
+    const auto review = lab.determination(d1[1].id);
+    EXPECT_EQ(review.determination.serial, "bench-a-D1");
+    EXPECT_EQ(review.determination.state, db::DeterminationState::review);
+    EXPECT_EQ(review.determination.sweep_ids, d1[1].sweep_ids);
+    EXPECT_EQ(review.superseded_by, d1[0].id);
+    EXPECT_EQ(d1[0].supersedes, d1[1].id);
+    EXPECT_FALSE(lab.determination(d1[0].id).superseded_by);
+    EXPECT_THROW(lab.determination(999999), db::NotFound);
 }
 
 }  // namespace

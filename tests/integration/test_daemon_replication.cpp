@@ -430,6 +430,18 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     const auto histogram = central_get(c.port, "/api/v1/lots/L-LAB/plots/histogram.svg", c.token).body;
     EXPECT_NE(histogram.find(">27 devices (latest determination each)"), std::string::npos) << histogram.substr(0, 600);
 
+    // A shared device's determinations from both stations, newest first, and one by its lab id.
+    const auto dets = central_get(c.port, "/api/v1/devices/SHARED-0/determinations", c.token).j();
+    ASSERT_EQ(dets["determinations"].size(), 4u) << dets.dump();
+    const auto newest = dets["determinations"][0];
+    const auto one = central_get(c.port, "/api/v1/determinations/" + std::to_string(newest["id"].get<long long>()), c.token);
+    ASSERT_EQ(one.status, 200) << one.body;
+    EXPECT_EQ(one.j()["serial"], "SHARED-0");
+    EXPECT_EQ(one.j()["sweeps"], newest["sweeps"]);
+    EXPECT_TRUE(one.j()["superseded_by"].is_null());
+    EXPECT_EQ(central_get(c.port, "/api/v1/determinations/99999999", c.token).status, 404);
+    EXPECT_EQ(central_get(c.port, "/api/v1/determinations/x", c.token).status, 400);
+
     // A shared device's history: its sweeps from both stations, newest first.
     const auto hist = central_get(c.port, "/api/v1/devices/SHARED-0/history", c.token).j();
     ASSERT_TRUE(hist.contains("sweeps")) << hist.dump();

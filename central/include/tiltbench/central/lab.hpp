@@ -60,6 +60,12 @@ public:
     // A device's determinations on every station, newest first (decided_utc, then lab id), under lab ids
     // (the determination's, its sweeps', run's and what it supersedes). NotFound: no such device.
     std::vector<db::Determination> device_determinations(const std::string& serial, std::int64_t limit = 200);
+    // One determination by its lab id, and the lab id of the one that supersedes it (NotFound: none).
+    struct DeterminationRecord {
+        db::Determination determination;
+        std::optional<std::int64_t> superseded_by;
+    };
+    DeterminationRecord determination(std::int64_t lab_id);
     std::vector<db::HistoryEntry> device_history(const std::string& serial, const db::Page& page = {});
     std::vector<db::LotSummary> lots(const db::LotFilter& filter = {});
     db::LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
