@@ -11,6 +11,7 @@
 
 #include "pg_server.hpp"
 #include "raw_db.hpp"
+#include "replicate.hpp"
 #include "station_history.hpp"
 #include "temp_dir.hpp"
 #include "tiltbench/central/central.hpp"
@@ -25,22 +26,9 @@ using namespace tiltbench::testing_support;
 namespace {
 
 void replicate(const std::string& conninfo, const std::string& station, const std::string& path) {
-    central::ReplicatorSettings s;
-    s.conninfo = conninfo;
-    s.station = station;
-    s.database_path = path;
-    s.timeout_s = 5;
-    s.idle_s = 0.02;
-    s.retry_min_s = 0.05;
-    s.retry_max_s = 0.5;
-    central::Replicator r(s);
+    central::Replicator r(replicator_settings(conninfo, station, path));
     r.start();
-    for (int i = 0; i < 6000; ++i) {
-        const auto st = r.status();
-        if (st.sent_batches > 0 && st.last_error.empty() && RawDb(path).value("SELECT COUNT(*) FROM outbox") == "0") return;
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    FAIL() << station << " did not drain: " << r.status().last_error;
+    EXPECT_TRUE(drained(r, path)) << station << " did not drain: " << r.status().last_error;
 }
 
 // A determination of `serial`'s latest sweep in lot L-1, by the store's rules (it supersedes the latest).

@@ -13,6 +13,7 @@
 
 #include "pg_server.hpp"
 #include "raw_db.hpp"
+#include "replicate.hpp"
 #include "station_history.hpp"
 #include "tcp_proxy.hpp"
 #include "temp_dir.hpp"
@@ -27,19 +28,6 @@ using central::Replicator;
 
 namespace {
 
-central::ReplicatorSettings settings(const std::string& conninfo, const std::string& station, const std::string& db_path) {
-    central::ReplicatorSettings s;
-    s.conninfo = conninfo;
-    s.station = station;
-    s.database_path = db_path;
-    s.timeout_s = 2;
-    s.idle_s = 0.02;
-    s.retry_min_s = 0.05;
-    s.retry_max_s = 0.5;
-    s.batch_entries = 500;  // several batches for every test's history
-    return s;
-}
-
 std::int64_t count(Connection& pg, const std::string& table) {
     return std::stoll(*pg.query("count " + table, "SELECT COUNT(*) FROM " + table).rows.at(0).at(0));
 }
@@ -47,20 +35,6 @@ std::int64_t count(Connection& pg, const std::string& table) {
 std::string read_text(const std::string& path) {
     std::ifstream in(path);
     return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-std::int64_t outbox_rows(const std::string& db_path) { return std::stoll(RawDb(db_path).value("SELECT COUNT(*) FROM outbox")); }
-
-// Until the station's outbox is empty (read in its SQLite: the status's
-// backlog is as of the replicator's last look) and the last batch went
-// without an error (true), or 60 s.
-bool drained(const Replicator& r, const std::string& db_path) {
-    for (int i = 0; i < 6000; ++i) {
-        const auto st = r.status();
-        if (st.sent_batches > 0 && st.last_error.empty() && outbox_rows(db_path) == 0) return true;
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    return false;
 }
 
 }  // namespace
@@ -148,7 +122,7 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
     EXPECT_GT(outbox_rows(path), queued);
 
     {
-        Replicator r(settings(server.conninfo(), "bench-a", path));
+        Replicator r(replicator_settings(server.conninfo(), "bench-a", path));
         r.start();
         ASSERT_TRUE(drained(r, path)) << r.status().last_error;
         EXPECT_EQ(outbox_rows(path), 0);
@@ -168,7 +142,7 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
     EXPECT_EQ(count(pg, "points"), 9 * 3 * 7);
     EXPECT_GT(outbox_rows(path), 0);
     {
-        Replicator r(settings(server.conninfo(), "bench-a", path));
+        Replicator r(replicator_settings(server.conninfo(), "bench-a", path));
         r.start();
         ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     }
@@ -180,7 +154,7 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
     const auto open_sweep = s.begin_sweep({1, 1, "ch9", 0, std::nullopt, ""});
     s.set_status(open_sweep, db::SweepStatus::aborted, "the operator aborted the run");
     {
-        Replicator r(settings(server.conninfo(), "bench-a", path));
+        Replicator r(replicator_settings(server.conninfo(), "bench-a", path));
         r.start();
         ASSERT_TRUE(drained(r, path)) << r.status().last_error;
     }
@@ -208,7 +182,7 @@ TEST(Replication, APostgresqlKilledMidStreamLosesNothingAndHoldsNoCommitUp) {
     const auto path = (dir / "station.db").string();
     auto s = db::Store::open(path);
     s.set_replication(server.conninfo());
-    Replicator r(settings(server.conninfo(), "bench-a", path));
+    Replicator r(replicator_settings(server.conninfo(), "bench-a", path));
     r.start();
     add_history(s, "bench-a", {3, 3, 20, 1});
     server.stop("immediate");
@@ -239,7 +213,7 @@ TEST(Replication, ANetworkCutEndsAtTheDeadlineAndTheRowsFollowOnceItIsBack) {
     const auto via = "host=127.0.0.1 port=" + std::to_string(proxy.port()) + " dbname=lab user=postgres";
     auto s = db::Store::open(path);
     s.set_replication(via);
-    Replicator r(settings(via, "bench-a", path));
+    Replicator r(replicator_settings(via, "bench-a", path));
     r.start();
     add_history(s, "bench-a", {2, 3, 20, 1});
     ASSERT_TRUE(drained(r, path)) << r.status().last_error;
@@ -276,7 +250,7 @@ TEST(Replication, ABatchLeftOpenAtTheServerByACutDoesNotHoldTheNextOneUp) {
     s.set_replication(via);
     add_history(s, "bench-a", {4, 3, 2500, 1});  // 30,000 points: one batch takes a while
     auto pg = Connection::open(server.conninfo(), 10);
-    auto sets = settings(via, "bench-a", path);
+    auto sets = replicator_settings(via, "bench-a", path);
     sets.batch_entries = 1000000;  // all of it in one transaction
     // The batch's transaction is held at its audit rows (after every point)
     // by a lock of the test's, so the cut lands inside it, not after its
@@ -326,12 +300,12 @@ TEST(Replication, ASecondStationUnderATakenNameIsRefusedAndNothingOfItMixesIn) {
     add_history(sa, "station-1", {2, 2, 5, 1});
     add_history(sb, "station-1", {3, 2, 5, 2});
     {
-        Replicator ra(settings(server.conninfo(), "station-1", a));
+        Replicator ra(replicator_settings(server.conninfo(), "station-1", a));
         ra.start();
         ASSERT_TRUE(drained(ra, a)) << ra.status().last_error;
     }
     {
-        Replicator rb(settings(server.conninfo(), "station-1", b));
+        Replicator rb(replicator_settings(server.conninfo(), "station-1", b));
         rb.start();
         std::string error;
         for (int i = 0; i < 1000 && error.empty(); ++i) {
@@ -346,7 +320,7 @@ TEST(Replication, ASecondStationUnderATakenNameIsRefusedAndNothingOfItMixesIn) {
     auto pg = Connection::open(server.conninfo(), 10);
     expect_replicated(a, pg, "station-1");
     {
-        Replicator rb(settings(server.conninfo(), "station-2", b));
+        Replicator rb(replicator_settings(server.conninfo(), "station-2", b));
         rb.start();
         ASSERT_TRUE(drained(rb, b)) << rb.status().last_error;
     }
