@@ -607,7 +607,7 @@ struct Api::Impl final : drv::PromptListener {
         const std::string& action = *parsed.value;
         const auto uid = static_cast<std::uint64_t>(id);
         const auto not_waiting = error(404, "not_found", "prompt " + std::to_string(id) + " is not the one waiting");
-        if (const auto remount = campaigns.prompt(); remount && remount->id == uid) {  // a campaign's, between runs
+        if (campaigns.holds_prompt(uid)) {  // a campaign's, between runs (answered twice: not waiting)
             if (!campaigns.answer(uid, action == "done")) return not_waiting;
             return json_reply(200, {{"id", id}, {"action", action}, {"kind", "remount"}});
         }

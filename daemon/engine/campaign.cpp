@@ -342,7 +342,15 @@ std::optional<std::int64_t> Campaigns::active() const {
 
 std::optional<drv::Prompt> Campaigns::prompt() const {
     std::lock_guard<std::mutex> lock(mu_);
+    // Answered, it waits no more, though the runner has not closed it yet: a page or a script that looks
+    // again in between must not be shown it (and answer it twice).
+    if (answer_) return std::nullopt;
     return prompt_;
+}
+
+bool Campaigns::holds_prompt(std::uint64_t prompt_id) const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return prompt_ && prompt_->id == prompt_id;
 }
 
 bool Campaigns::answer(std::uint64_t prompt_id, bool done) {

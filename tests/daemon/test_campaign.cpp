@@ -115,6 +115,11 @@ TEST(Campaign, FourOrientationsRunInTurnWithRemountPromptsBetweenThem) {
             << p->text;
         EXPECT_FALSE(st.campaigns.answer(p->id + 1000, true));  // not the one waiting
         EXPECT_TRUE(st.campaigns.answer(p->id, true));
+        // Answered, it waits no more, though the runner may not have closed it yet: a page polling
+        // GET /prompts/current in between was shown it again and answered it twice (found under load).
+        const auto again = st.campaigns.prompt();
+        EXPECT_FALSE(again && again->id == p->id);
+        EXPECT_FALSE(st.campaigns.answer(p->id, true));  // a second answer is refused
     }
     EXPECT_EQ(asked, (std::vector<int>{90, 180, 270}));
     const auto s = st.campaigns.status(id);

@@ -70,8 +70,11 @@ public:
     std::optional<std::int64_t> active() const;
     // The remount prompt waiting, if any, and the operator's answer to it;
     // false when `prompt_id` is not the one waiting.
-    std::optional<drv::Prompt> prompt() const;
+    std::optional<drv::Prompt> prompt() const;  // none once answered, while the runner closes it
     bool answer(std::uint64_t prompt_id, bool done);
+    // Whether `prompt_id` is this runner's remount prompt (answered or not): an answer to it is the
+    // campaign's to take or refuse.
+    bool holds_prompt(std::uint64_t prompt_id) const;
     // Block until no campaign is being run (or timeout); true if so.
     bool wait_idle(double timeout_s);
     // The service stops: the runner lets go (the campaign stays interrupted).
