@@ -165,6 +165,10 @@ constexpr const char* kDeterminationWithSuccessor =
     TILTBENCH_DETERMINATION_SELECT ", nx.by " TILTBENCH_DETERMINATION_FROM
     "LEFT JOIN LATERAL (SELECT MIN(x.lab_id) AS by FROM determinations x WHERE x.station = t.station AND x.supersedes = t.id) nx "
     "ON true ";
+// Sweep s's latest determination that uses it, "lab_id state" (db::determination_ref reads it), NULL for none.
+constexpr const char* kSweepDetermination =
+    "(SELECT t.lab_id || ' ' || t.state FROM determinations t WHERE t.station = s.station AND t.device_id = s.device_id "
+    "  AND s.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[]) ORDER BY t.lab_id DESC LIMIT 1)";
 #undef TILTBENCH_DETERMINATION_SELECT
 #undef TILTBENCH_DETERMINATION_FROM
 
@@ -213,17 +217,14 @@ std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
             at[out[i].id] = i;
         }
         if (ids.empty()) return;
-        for (const auto& row : pg_.prepared("list the runs' sweeps",
-                                            "SELECT r.lab_id, s.lab_id, d.serial, s.channel, s.status, v.pass, v.limit_deg, "
-                                            "v.estimator, v.misalignment_deg, (SELECT t.lab_id || ' ' || t.state FROM determinations t "
-                                            "  WHERE t.station = s.station AND t.device_id = s.device_id "
-                                            "  AND s.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[]) ORDER BY t.lab_id DESC LIMIT 1) FROM runs r "
-                                            "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
-                                            "JOIN devices d ON d.station = s.station AND d.id = s.device_id "
-                                            "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
-                                            "WHERE r.lab_id = ANY($1::bigint[]) ORDER BY s.lab_id",
-                                            {array_of(ids)})
-                                   .rows) {
+        static const std::string members =
+            "SELECT r.lab_id, s.lab_id, d.serial, s.channel, s.status, v.pass, v.limit_deg, v.estimator, v.misalignment_deg, " +
+            std::string(kSweepDetermination) +
+            " FROM runs r JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
+            "JOIN devices d ON d.station = s.station AND d.id = s.device_id "
+            "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
+            "WHERE r.lab_id = ANY($1::bigint[]) ORDER BY s.lab_id";
+        for (const auto& row : pg_.prepared("list the runs' sweeps", members, {array_of(ids)}).rows) {
             const Row c{row};
             db::RunSummary::Member m{c.i64(1), c.text(2), c.text(3),
                                      db::sweep_status(c.text(4)).value_or(db::SweepStatus::failed), std::nullopt, std::nullopt};
@@ -349,10 +350,7 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
         if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
             throw db::NotFound("no device with serial '" + serial + "' in the lab database");
         static const std::string q = std::string("SELECT ") + kSweepColumns +
-                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, "
-                                     "(SELECT t.lab_id || ' ' || t.state FROM determinations t WHERE t.station = s.station "
-                                     "  AND t.device_id = s.device_id AND s.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[]) "
-                                     "  ORDER BY t.lab_id DESC LIMIT 1)" +
+                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, " + kSweepDetermination +
                                      kSweepJoins + "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
                                      "WHERE d.serial = $1 ORDER BY s.started_utc DESC, s.lab_id DESC "
                                      "LIMIT $2::bigint OFFSET $3::bigint";

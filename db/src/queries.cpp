@@ -13,6 +13,13 @@
 namespace tiltbench::db {
 
 namespace {
+// Sweep s's latest determination that uses it, "id state" (db::determination_ref reads it), NULL for none.
+constexpr const char* kSweepDetermination =
+    "(SELECT t.id || ' ' || t.state FROM determinations t WHERE t.device_id = s.device_id "
+    "  AND (' ' || t.sweep_ids || ' ') LIKE ('% ' || s.id || ' %') ORDER BY t.id DESC LIMIT 1)";
+}  // namespace
+
+namespace {
 
 std::int64_t clamp_limit(std::int64_t limit) { return std::max<std::int64_t>(0, limit); }
 
@@ -78,11 +85,13 @@ std::vector<RunSummary> Store::runs(const RunFilter& f) {
              },
              f.before_id, f.lot, f.part_number, f.station, f.device, f.range.from_utc, f.range.to_utc, f.state,
              clamp_limit(f.limit));
+        static const std::string kRunMembers =
+            std::string("SELECT s.id, d.serial, s.channel, s.status, v.pass, v.limit_deg, v.estimator, v.misalignment_deg, ") +
+            kSweepDetermination +
+            " FROM sweeps s JOIN devices d ON d.id = s.device_id LEFT JOIN verdicts v ON v.sweep_id = s.id "
+            "WHERE s.run_id = ?1 ORDER BY s.id";
         for (auto& r : out)
-            each("SELECT s.id, d.serial, s.channel, s.status, v.pass, v.limit_deg, v.estimator, v.misalignment_deg, "
-                 "(SELECT t.id || ' ' || t.state FROM determinations t WHERE t.device_id = s.device_id "
-                 "  AND (' ' || t.sweep_ids || ' ') LIKE ('% ' || s.id || ' %') ORDER BY t.id DESC LIMIT 1) FROM sweeps s "
-                 "JOIN devices d ON d.id = s.device_id LEFT JOIN verdicts v ON v.sweep_id = s.id WHERE s.run_id = ?1 ORDER BY s.id",
+            each(kRunMembers.c_str(),
                  "list the sweeps of run " + std::to_string(r.id),
                  [&](const sql::Row& c) {
                      RunSummary::Member m{c.i64(0), c.text(1), c.text(2), sweep_status(c.text(3)).value_or(SweepStatus::failed),
@@ -174,9 +183,7 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
         // The sweeps with their verdicts in one statement, then each one's
         // estimates (one prepared statement, a primary-key range each).
         static const std::string q = std::string("SELECT ") + kSweepColumns +
-                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, "
-                                     "(SELECT t.id || ' ' || t.state FROM determinations t WHERE t.device_id = s.device_id "
-                                     "  AND (' ' || t.sweep_ids || ' ') LIKE ('% ' || s.id || ' %') ORDER BY t.id DESC LIMIT 1)" +
+                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, " + kSweepDetermination +
                                      kSweepJoins + "LEFT JOIN verdicts v ON v.sweep_id = s.id "
                                      "WHERE d.serial = ?1 ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3";
         each(q.c_str(), what,
