@@ -5,6 +5,7 @@ add_library(tiltbench_estimators STATIC
   src/format.cpp
   src/harmonic_fit.cpp
   src/model.cpp
+  src/nonlinearity.cpp
   src/reciprocal_differential.cpp
   src/reversal.cpp
   src/budget.cpp

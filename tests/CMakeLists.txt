@@ -6,6 +6,7 @@ add_executable(test_estimators
   estimators/test_noiseless.cpp
   estimators/test_estimator_details.cpp
   estimators/test_monte_carlo.cpp
+  estimators/test_metrology_gates.cpp
   estimators/test_crb_reversal_stackup.cpp
   estimators/test_hostile_input.cpp
 )

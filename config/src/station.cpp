@@ -125,7 +125,8 @@ namespace {
 json identity_json(const Identity& id) {
     return {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
             {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
-            {"resolution_deg", id.resolution_deg}, {"zero_tolerance_deg", id.zero_tolerance_deg}};
+            {"resolution_deg", id.resolution_deg}, {"zero_tolerance_deg", id.zero_tolerance_deg},
+            {"noise_deg", id.noise_deg}};
 }
 
 json profile_json(const Profile& p) {
@@ -280,6 +281,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
             id->calibration_k = r2.number_in("calibration_k", false, 2.0, 1.0, 10.0);
             id->resolution_deg = r2.number_in("resolution_deg", false, 0.0, 0.0, 10.0);
             id->zero_tolerance_deg = r2.number_in("zero_tolerance_deg", false, 0.0, 0.0, 10.0);
+            id->noise_deg = r2.number_in("noise_deg", false, 0.0, 0.0, 10.0);
             r2.reject_unknown();
         }
         ir.reject_unknown();
@@ -467,7 +469,13 @@ const char* default_station_json() {
     {"name": "paper", "ranges": [{"from_deg": -110, "to_deg": 90, "step_deg": 1}],
      "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
      "samples_per_point": 16},
-    {"name": "quick", "ranges": [{"from_deg": -110, "to_deg": 90, "step_deg": 5}],
+    {"name": "symmetric", "ranges": [{"from_deg": -180, "to_deg": 0, "step_deg": 1}],
+     "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
+     "samples_per_point": 16},
+    {"name": "full_circle", "ranges": [{"from_deg": -180, "to_deg": 179, "step_deg": 1}],
+     "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
+     "samples_per_point": 16},
+    {"name": "quick", "ranges": [{"from_deg": -180, "to_deg": 0, "step_deg": 5}],
      "dense": [{"from_deg": -110, "to_deg": -70, "step_deg": 1}],
      "settle": {"window_s": 0.3, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.2, "timeout_s": 20},
      "samples_per_point": 8},
@@ -478,7 +486,7 @@ const char* default_station_json() {
      "settle": {"window_s": 0.5, "max_deviation_deg": 0.1, "max_drift_deg_per_s": 0.1, "timeout_s": 20},
      "samples_per_point": 16}
   ],
-  "default_profile": "paper",
+  "default_profile": "symmetric",
   "limits": [{"part_number": "MA-100", "max_abs_misalignment_deg": 1.0, "estimator": "sine_fit"}],
   "api": {"listen": "127.0.0.1", "port": 8470, "token_file": "/var/lib/tiltbench/token", "open_reads": true}
 })json";

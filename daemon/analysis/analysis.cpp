@@ -1,4 +1,6 @@
 #include "tiltbench/daemon/analysis.hpp"
+
+#include "tiltbench/estimators/budget.hpp"
 #include "tiltbench/db/store.hpp"
 
 #include <cstdio>
@@ -170,6 +172,11 @@ nlohmann::json estimate_json(const est::Estimate& e) {
         if (h->third_harmonic_v) j["third_harmonic_v"] = *h->third_harmonic_v;
         if (h->third_harmonic_p) j["third_harmonic_p"] = *h->third_harmonic_p;
     }
+    if (const auto& n = e.nonlinearity)
+        j["nonlinearity"] = {{"k2_per_g", n->k2_per_g},           {"k2_u_per_g", n->k2_u_per_g},
+                             {"sensitivity_deg_per_k2", n->sensitivity_deg_per_k2},
+                             {"bias_deg", n->bias_deg},           {"bias_u_deg", n->bias_u_deg},
+                             {"term_deg", n->term_deg}};
     for (const auto& v : e.values) j[v.name] = v.value;
     if (!e.positions.empty()) {
         json ps = json::array();
@@ -191,18 +198,53 @@ nlohmann::json estimate_json(const est::Estimate& e) {
     return j;
 }
 
+namespace {
+
+// An estimate's budget offline: its type-A u and, for a linear fit, its nonlinearity term (the station adds the
+// instruments' terms, engine/results.cpp).
+nlohmann::json offline_budget_json(const est::Estimate& e) {
+    std::vector<est::BudgetTerm> terms;
+    std::optional<double> dof;
+    if (e.fit && e.fit->residual_dof > 0) dof = e.fit->residual_dof;
+    terms.push_back({"fit (type A)", 'A', e.uncertainty_deg, 1.0, dof,
+                     dof ? strformat("residuals, %.0f degrees of freedom", *dof) : std::string("bootstrap")});
+    if (e.nonlinearity && e.nonlinearity->term_deg > 0)
+        terms.push_back({"nonlinearity (2nd harmonic)", 'B', e.nonlinearity->term_deg, 1.0, std::nullopt,
+                         strformat("K2 = %.3g +/- %.2g /g, bias %+.4f +/- %.4f deg on this arc", e.nonlinearity->k2_per_g,
+                                   e.nonlinearity->k2_u_per_g, e.nonlinearity->bias_deg, e.nonlinearity->bias_u_deg)});
+    const auto b = est::combine_budget(std::move(terms));
+    nlohmann::json rows = nlohmann::json::array();
+    for (const auto& t : b.terms)
+        rows.push_back({{"name", t.name}, {"type", std::string(1, t.type)}, {"u_deg", t.u_deg}, {"sensitivity", t.sensitivity},
+                        {"dof", t.dof ? nlohmann::json(*t.dof) : nlohmann::json(nullptr)}, {"basis", t.basis}});
+    return {{"terms", rows},
+            {"combined_u_deg", b.combined_u_deg},
+            {"effective_dof", b.effective_dof ? nlohmann::json(*b.effective_dof) : nlohmann::json(nullptr)},
+            {"coverage_factor", b.coverage_factor},
+            {"expanded_u_deg", b.expanded_u_deg}};
+}
+
+}  // namespace
+
 nlohmann::json report_json(const FileReport& r) {
     using nlohmann::json;
     json channels = json::array();
     for (const auto& c : r.channels) {
         json est = json::object();
-        for (const auto& e : c.analysis.estimates) est[e.estimator] = estimate_json(e);
+        for (const auto& e : c.analysis.estimates) {
+            est[e.estimator] = estimate_json(e);
+            if (e.ok() && std::isfinite(e.uncertainty_deg)) est[e.estimator]["budget"] = offline_budget_json(e);
+        }
+        const auto judging = est::judging_estimate(c.analysis, est::kSineFit);
         channels.push_back({{"column", c.column},
                             {"points", c.points},
                             {"noise_v", c.analysis.noise_v},
                             {"crb_deg", c.analysis.crb.crb_deg},
                             {"crb_known_sensitivity_deg", c.analysis.crb.crb_known_b_deg},
                             {"notes", c.analysis.notes},
+                            {"judging", {{"method", est::kSineFit},
+                                         {"estimator", judging.estimate ? json(judging.estimate->estimator) : json(nullptr)},
+                                         {"note", judging.note}}},
                             {"estimators", std::move(est)}});
     }
     return {{"file", r.file}, {"points", r.points}, {"channels", std::move(channels)}};
@@ -222,6 +264,8 @@ std::string report_text(const FileReport& r) {
         std::snprintf(buf, sizeof buf, "%s, column %s: %zu points\n", r.file.c_str(), c.column.c_str(), c.points);
         out += buf;
         for (const auto& n : a.notes) out += "  (" + n + ")\n";
+        if (const auto judging = est::judging_estimate(a, est::kSineFit); !judging.note.empty())
+            out += "  a part judged by sine_fit: " + judging.note + "\n";
         std::snprintf(buf, sizeof buf, "noise %s mV   CRB u(E) %s deg (with B known %s deg)\n\n",
                       num(a.noise_v * 1e3, "%.3f").c_str(), num(a.crb.crb_deg, "%.4f").c_str(),
                       num(a.crb.crb_known_b_deg, "%.4f").c_str());

@@ -229,19 +229,39 @@ int cmd_plan(const PlanArgs& a, std::ostream& out, std::ostream& err) {
         for (const auto& c : plan.fastest_per_step)
             cands.push_back({{"step_deg", c.step_deg}, {"points", c.points}, {"samples_per_point", c.samples_per_point},
                              {"predicted_u_deg", c.predicted_u_deg}, {"duration_s", c.duration_s}});
-        out << json_text(nlohmann::json{{"profile", profile},
-                                        {"predicted_u_deg", b.predicted_u_deg},
-                                        {"duration_s", b.duration_s},
-                                        {"points", b.points},
-                                        {"candidates", cands}},
-                         2)
-            << "\n";
+        nlohmann::json j{{"profile", profile},
+                         {"predicted_u_deg", b.predicted_u_deg},
+                         {"judged_by", b.judged_by},
+                         {"duration_s", b.duration_s},
+                         {"points", b.points},
+                         {"k2_sensitivity_deg_per_k2", plan.design.k2_sensitivity_deg_per_k2},
+                         {"nonlinearity_ratio", plan.design.nonlinearity_ratio},
+                         {"candidates", cands}};
+        if (plan.symmetric)
+            j["symmetric"] = {{"profile", {{"name", a.name + "-symmetric"},
+                                           {"ranges", {{{"from_deg", -180}, {"to_deg", 0}, {"step_deg", plan.symmetric->step_deg}}}},
+                                           {"samples_per_point", plan.symmetric->samples_per_point}}},
+                              {"predicted_u_deg", plan.symmetric->predicted_u_deg},
+                              {"duration_s", plan.symmetric->duration_s},
+                              {"points", plan.symmetric->points}};
+        out << json_text(j, 2) << "\n";
         return kExitOk;
     }
-    out << strformat("plan: %s deg in %g deg steps (%d points), %d samples a point: sine_fit u(E) %.4f deg (the "
-                     "Cramer-Rao bound), about %.0f s (%.1f min) at %g s a point + %g s a sample\n",
-                     a.range.c_str(), b.step_deg, b.points, b.samples_per_point, b.predicted_u_deg, b.duration_s,
+    out << strformat("plan: %s deg in %g deg steps (%d points), %d samples a point: %s u(E) %.4f deg (%s), about "
+                     "%.0f s (%.1f min) at %g s a point + %g s a sample\n",
+                     a.range.c_str(), b.step_deg, b.points, b.samples_per_point, b.judged_by.c_str(), b.predicted_u_deg,
+                     b.judged_by == "sine_fit" ? "the Cramer-Rao bound" : "its covariance", b.duration_s,
                      b.duration_s / 60, a.point_s, a.sample_s);
+    if (b.judged_by != "sine_fit")
+        out << strformat("  on this arc a 2nd-order nonlinearity biases sine_fit by %.1f deg per unit K2, and the bound on that "
+                         "bias is %.1f times its u(E): a part judged by sine_fit is judged by harmonic_fit (docs/metrology.md, "
+                         "Nonlinearity)\n",
+                         plan.design.k2_sensitivity_deg_per_k2, plan.design.nonlinearity_ratio);
+    if (plan.symmetric)
+        out << strformat("  symmetric instead: -180..0 deg in %g deg steps (%d points), %d samples a point: sine_fit u(E) %.4f "
+                         "deg, about %.0f s (%.1f min)\n",
+                         plan.symmetric->step_deg, plan.symmetric->points, plan.symmetric->samples_per_point,
+                         plan.symmetric->predicted_u_deg, plan.symmetric->duration_s, plan.symmetric->duration_s / 60);
     out << strformat("%10s %7s %8s %12s %12s\n", "step deg", "points", "samples", "u(E) deg", "duration s");
     for (const auto& c : plan.fastest_per_step)
         out << strformat("%10g %7d %8d %12.4f %12.0f%s\n", c.step_deg, c.points, c.samples_per_point, c.predicted_u_deg,

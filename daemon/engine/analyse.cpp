@@ -67,8 +67,7 @@ const db::EstimateRow* find_row(const std::vector<db::EstimateRow>& rows, const 
 
 // Each analysed device's determination (determination.hpp): this run's evidence, and what its plan
 // needs from before (a campaign's other pair, the lot's other-axis pair, the previous decided value).
-std::vector<db::Determination> Engine::determinations_of(const std::vector<db::Store::SweepCompletion>& done,
-                                                         const std::string& method) {
+std::vector<db::Determination> Engine::determinations_of(const results::Outputs& judged) {
     const Run& run = *run_;
     std::vector<db::Determination> out;
     const auto* limit = run.judged ? station_.limit(run.part_number) : nullptr;
@@ -78,7 +77,8 @@ std::vector<db::Determination> Engine::determinations_of(const std::vector<db::S
         for (std::size_t k = static_cast<std::size_t>(camp->step) + 1; k < camp->orientations_deg.size(); ++k)
             waiting.push_back(camp->orientations_deg[k]);
     const auto campaign_id = camp ? (camp->campaign_id ? camp->campaign_id : store_.campaign_of_run(run.id)) : std::nullopt;
-    for (const auto& c : done) {
+    for (std::size_t k = 0; k < judged.sweeps.size(); ++k) {
+        const auto& c = judged.sweeps[k];
         const auto sweep = store_.sweep(c.sweep_id);
         if (sweep.lot.empty()) continue;  // a run of schema 3 without a lot: no lot to judge it in
         determination::Inputs in;
@@ -90,8 +90,9 @@ std::vector<db::Determination> Engine::determinations_of(const std::vector<db::S
         in.waiting_deg = waiting;
         in.campaign_id = campaign_id;
         const bool paired = sweep.partner_sweep_id.has_value();
-        const auto here = evidence_of(find_row(c.estimates, paired ? std::string(est::kReversal) : method),
-                                      paired ? std::string(est::kReversal) : method, sweep);
+        const std::string& by = judged.judged_by[k];
+        auto here = evidence_of(find_row(c.estimates, by), by, sweep);
+        if (!here.value_deg && !judged.judging_notes[k].empty()) here.error = judged.judging_notes[k];
         (paired ? in.pair : in.single) = here;
         // The other axis's pair: a campaign's own (its earlier runs), else, for a two-axis part, the lot's latest.
         const auto other_axis = [&](const db::SweepRow& s) {
@@ -251,7 +252,7 @@ void Engine::analyse_members() {
     if (!run.partner_run && !station_.fixture_offset.apply) in.offset_not_applied = "fixture_offset.apply is off";
     if (!run.partner_run && !in.applied_offset) in.unmeasured_offset_bound_deg = station_.fixture_offset.bound_deg;
     const auto out = results::judge(in);
-    store_.complete_sweeps(out.sweeps, out.pair_offset, "", determinations_of(out.sweeps, in.method));
+    store_.complete_sweeps(out.sweeps, out.pair_offset, "", determinations_of(out));
     if (out.pair_offset && out.pair_offset->consistent == false)
         spdlog::warn("run {}: the reversal pair with run {} is inconsistent (chi2 {:.2f} on {} dof, p {:.3g}): its fixture "
                      "offset is recorded, flagged, and not used",

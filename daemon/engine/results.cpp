@@ -115,9 +115,20 @@ nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expa
                          std::nullopt,
                          strformat("certificate U = %g deg, k = %g%s", inc.calibration_u_deg, inc.calibration_k,
                                    b.reversal ? "; a zero error, the same at both orientations: it cancels in a reversal" : "")});
-    if (inc.resolution_deg > 0)
-        terms.push_back({"inclinometer resolution", 'B', inc.resolution_deg / std::sqrt(12.0), 1.0, std::nullopt,
-                         strformat("resolution %g deg / sqrt(12), rectangular", inc.resolution_deg)});
+    // Resolution: a reading's rounding. Where the readings' noise dithers it (a stated noise of at least half a
+    // step) the rounding is random from reading to reading and its scatter is in the type-A term; in a reversal
+    // what is not random is a shift common to both orientations, and cancels. Else it is a term of its own.
+    if (inc.resolution_deg > 0) {
+        const bool dithered = inc.noise_deg >= inc.resolution_deg / 2;
+        const double c = b.reversal || dithered ? 0.0 : 1.0;
+        terms.push_back({"inclinometer resolution", 'B', inc.resolution_deg / std::sqrt(12.0), c, std::nullopt,
+                         strformat("resolution %g deg / sqrt(12), rectangular%s", inc.resolution_deg,
+                                   dithered ? strformat("; the stated reading noise %g deg dithers it: its scatter is in "
+                                                        "the type-A term", inc.noise_deg).c_str()
+                                   : b.reversal ? "; in a reversal its random part is in the type-A term and a common "
+                                                  "shift cancels"
+                                                : "")});
+    }
     if (b.applied_offset)
         terms.push_back({"fixture offset (applied)", 'B', b.applied_offset->uncertainty_deg, 1.0, std::nullopt,
                          strformat("reversal pair, runs %lld+%lld", static_cast<long long>(b.applied_offset->partner_run_id.value_or(0)),
@@ -128,6 +139,12 @@ nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expa
                                    "a consistent reversal pair measures it",
                                    in.offset_not_applied.empty() ? "none measured" : in.offset_not_applied.c_str(),
                                    *b.unmeasured_offset_bound_deg)});
+    if (b.nonlinearity && b.nonlinearity->term_deg > 0)
+        terms.push_back({"nonlinearity (2nd harmonic)", 'B', b.nonlinearity->term_deg, 1.0, std::nullopt,
+                         strformat("the harmonic fit's K2 = %.3g +/- %.2g /g biases this fit by %+.4f +/- %.4f deg on the "
+                                   "sweep's arc: sqrt(b^2 + u(b)^2)",
+                                   b.nonlinearity->k2_per_g, b.nonlinearity->k2_u_per_g, b.nonlinearity->bias_deg,
+                                   b.nonlinearity->bias_u_deg)});
     if (in.limit && in.limit->stackup_rss_deg)
         terms.push_back({"mounting stack-up", 'B', *in.limit->stackup_rss_deg / std::sqrt(3.0), 1.0, std::nullopt,
                          strformat("the part's layers, RSS %.4f deg / sqrt(3), rectangular", *in.limit->stackup_rss_deg)});
@@ -276,9 +293,13 @@ Outputs judge(const Inputs& in) {
             c.estimates.push_back(row);
         }
         // The judged result: its budget goes with it, and a guard band uses its U.
+        const auto judging = m.partner ? est::Judging{} : est::judging_estimate(m.analysis, in.method);
+        const std::string judged_name = m.partner ? std::string(est::kReversal)
+                                        : judging.estimate ? judging.estimate->estimator : in.method;
         db::EstimateRow* judged = nullptr;
-        for (auto& r : c.estimates)
-            if (r.estimator == (m.partner ? std::string(est::kReversal) : in.method)) judged = &r;
+        if (m.partner || judging.estimate)
+            for (auto& r : c.estimates)
+                if (r.estimator == judged_name) judged = &r;
         std::optional<double> expanded;
         if (judged && judged->ok && judged->uncertainty_deg) {
             BudgetInputs b;
@@ -287,27 +308,34 @@ Outputs judge(const Inputs& in) {
                 b.type_a_u_deg = *judged->uncertainty_deg;
                 b.type_a_dof = revs[i].dof;
             } else {
-                const auto* e = m.analysis.find(in.method);
-                b.type_a_u_deg = e ? e->uncertainty_deg : *judged->uncertainty_deg;
-                b.type_a_dof = e ? residual_dof(*e) : std::nullopt;
+                const auto* e = judging.estimate;
+                b.type_a_u_deg = e->uncertainty_deg;
+                b.type_a_dof = residual_dof(*e);
+                b.nonlinearity = e->nonlinearity;
                 if (judged->fixture_offset_id) b.applied_offset = in.applied_offset;
                 else b.unmeasured_offset_bound_deg = in.unmeasured_offset_bound_deg;
             }
             double u = 0;
             auto j = nlohmann::json::parse(judged->result_json);
             j["budget"] = budget_json(b, in, &u);
+            if (!judging.note.empty()) j["judged_in_place_of"] = {{"estimator", in.method}, {"why", judging.note}};
             judged->result_json = json_text(j);
             expanded = u;
         }
         if (in.limit) {
             if (m.partner) {
                 c.verdict = judge_value(*in.limit, est::kReversal, judged, revs[i].error, expanded);
+            } else if (!judging.estimate) {
+                c.verdict = judge_value(*in.limit, in.method, nullptr,
+                                        judging.note.empty() ? in.method + " did not run" : judging.note, expanded);
             } else {
-                const auto* e = m.analysis.find(in.method);
-                c.verdict = judge_value(*in.limit, in.method, judged,
-                                        in.method + (e ? " failed: " + e->error : std::string(" did not run")), expanded);
+                const auto* e = m.analysis.find(judged_name);
+                c.verdict = judge_value(*in.limit, judged_name, judged,
+                                        judged_name + (e ? " failed: " + e->error : std::string(" did not run")), expanded);
             }
         }
+        out.judged_by.push_back(judged_name);
+        out.judging_notes.push_back(judging.note);
         out.sweeps.push_back(std::move(c));
     }
     return out;

@@ -62,6 +62,9 @@ struct Inputs {
 
 struct Outputs {
     std::vector<db::Store::SweepCompletion> sweeps;
+    // Per sweep: the estimate its verdict used (est::judging_estimate: the method, harmonic_fit in its place,
+    // or the reversal), and why another than the method, or why none (empty when the method judged as it is).
+    std::vector<std::string> judged_by, judging_notes;
     std::optional<db::FixtureOffset> pair_offset;
 };
 
@@ -70,13 +73,14 @@ Outputs judge(const Inputs& in);
 // The GUM budget of a device's judged result (docs/metrology.md): the fit's
 // type-A u, the inclinometer's calibration (a zero error: it cancels in a
 // reversal) and resolution, the fixture offset when applied, the part's
-// mounting stack-up.
+// mounting stack-up, a linear fit's nonlinearity term.
 struct BudgetInputs {
     double type_a_u_deg = 0;
     std::optional<double> type_a_dof;
     bool reversal = false;
     std::optional<db::FixtureOffset> applied_offset;
     std::optional<double> unmeasured_offset_bound_deg;  // a single sweep with no offset applied
+    std::optional<est::Nonlinearity> nonlinearity;      // a linear fit's bias from the 2nd harmonic on this arc
 };
 nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expanded_u_deg);
 

@@ -7,6 +7,7 @@
 #include "tiltbench/estimators/crb.hpp"
 #include "tiltbench/estimators/harmonic_fit.hpp"
 #include "tiltbench/estimators/sine_fit.hpp"
+#include "tiltbench/estimators/suite.hpp"
 
 namespace tiltbench::est::detail {
 
@@ -14,5 +15,7 @@ Estimate sine_fit(const Sweep& sweep, const Trig& trig);
 Estimate harmonic_fit(const Sweep& sweep, const Trig& trig, const HarmonicOptions& options);
 Estimate analytical_fit(const Sweep& sweep, const Trig& trig, const AnalyticalOptions& options);
 Crb cramer_rao(const Sweep& sweep, const Trig& trig, const CrbInput& input);
+// Each ok estimate but harmonic_fit's gets its Nonlinearity (result.hpp) and a note; nonlinearity.cpp.
+void add_nonlinearity(const Sweep& sweep, const Trig& trig, std::vector<Estimate>& estimates, const SuiteOptions& options);
 
 }  // namespace tiltbench::est::detail

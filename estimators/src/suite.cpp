@@ -75,6 +75,7 @@ ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
     out.estimates.push_back(detail::analytical_fit(s, trig, o.analytical));
     out.estimates.push_back(differential(s, o.derivative, o.bootstrap));
     out.estimates.push_back(reciprocal_differential(s, o.derivative, o.bootstrap));
+    detail::add_nonlinearity(s, trig, out.estimates, o);
 
     // Noise from the richest linear model that fitted (its residuals are
     // free of an unmodelled harmonic); B and E for the bound from the model
@@ -104,5 +105,28 @@ ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
 }
 
 }  // namespace
+
+Judging judging_estimate(const ChannelAnalysis& a, const std::string& method) {
+    Judging j;
+    const Estimate* e = a.find(method);
+    if (!e || !e->ok() || !e->nonlinearity || !(e->nonlinearity->term_deg > e->uncertainty_deg)) {
+        j.estimate = e;
+        return j;
+    }
+    const Estimate* h = a.find(kHarmonicFit);
+    if (h && h->ok() && h->informative()) {
+        j.estimate = h;
+        j.note = strformat("judged by harmonic_fit: %s's nonlinearity term (%.3f deg, from K2 = %.3g /g) exceeds its u(E) "
+                           "%.3f deg on this arc; a full_circle or symmetric profile would let %s judge",
+                           method.c_str(), e->nonlinearity->term_deg, e->nonlinearity->k2_per_g, e->uncertainty_deg,
+                           method.c_str());
+        return j;
+    }
+    j.note = strformat("%s's nonlinearity term (%.3f deg) exceeds its u(E) %.3f deg on this arc and harmonic_fit %s: "
+                       "a full_circle or symmetric profile is needed",
+                       method.c_str(), e->nonlinearity->term_deg, e->uncertainty_deg,
+                       !h || !h->ok() ? "failed" : "is uninformative");
+    return j;
+}
 
 }  // namespace tiltbench::est

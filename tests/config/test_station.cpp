@@ -33,7 +33,7 @@ TEST(StationConfig, EmbeddedDefaultIsTheSimulatedBenchWithThreeDuts) {
     ASSERT_EQ(paper->angles_deg.size(), 201u);
     EXPECT_EQ(paper->angles_deg.front(), -110.0);
     EXPECT_EQ(paper->angles_deg.back(), 90.0);
-    EXPECT_EQ(s.default_profile, "paper");
+    EXPECT_EQ(s.default_profile, "symmetric");  // unbiased by a 2nd harmonic (issue 28)
     EXPECT_EQ(s.api.port, 8470);
     EXPECT_EQ(s.api.listen_address, "127.0.0.1");
     ASSERT_TRUE(s.limit("MA-100"));
@@ -77,9 +77,9 @@ TEST(StationConfig, DenseZonesMergeIntoTheAngleList) {
     const auto l = load_station(default_station_json(), "(embedded)");
     const auto* quick = l.station->profile("quick");
     ASSERT_TRUE(quick);
-    // -110..90 every 5 (41) plus -110..-70 every 1 (41), of which 9 coincide:
+    // -180..0 every 5 (37) plus -110..-70 every 1 (41), of which 9 coincide:
     // a whole 20 deg derivative window about every angle of the -90 deg zone.
-    EXPECT_EQ(quick->angles_deg.size(), 41u + 41u - 9u);
+    EXPECT_EQ(quick->angles_deg.size(), 37u + 41u - 9u);
     EXPECT_TRUE(std::is_sorted(quick->angles_deg.begin(), quick->angles_deg.end()));
     const auto* derivative = l.station->profile("derivative");
     ASSERT_TRUE(derivative);

@@ -250,9 +250,14 @@ TEST_F(Cli, PlanPicksTheFastestSweepAndWritesItsProfile) {
     auto r = run("plan --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --point-s 3 --sample-s 0.02 --write-profile " + profile +
                  " --name fast");
     ASSERT_EQ(r.code, 0) << r.err;
-    EXPECT_NE(r.out.find("plan: -110..90 deg in 10 deg steps (21 points), 64 samples a point: sine_fit u(E) 0.0790 deg"),
+    // On the paper's arc a part judged by sine_fit is judged by harmonic_fit (issue 28): the plan is for its u, says
+    // why, and offers the symmetric sweep, which meets the target with sine_fit in under a quarter of the time.
+    EXPECT_NE(r.out.find("plan: -110..90 deg in 10 deg steps (21 points), 512 samples a point: harmonic_fit u(E) 0.0833 deg"),
               std::string::npos)
         << r.out;
+    EXPECT_NE(r.out.find("biases sine_fit by -48.0 deg per unit K2"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("symmetric instead: -180..0 deg in 10 deg steps (19 points), 16 samples a point: sine_fit u(E) 0.0906"),
+              std::string::npos) << r.out;
     EXPECT_NE(r.out.find("<- fastest"), std::string::npos) << r.out;
     auto j = nlohmann::json::parse(tiltbench::config::default_station_json());
     j["profiles"].push_back(nlohmann::json::parse(slurp(profile)));
@@ -260,13 +265,22 @@ TEST_F(Cli, PlanPicksTheFastestSweepAndWritesItsProfile) {
     ASSERT_TRUE(loaded.station) << loaded.errors.front();
     ASSERT_TRUE(loaded.station->profile("fast"));
     EXPECT_EQ(loaded.station->profile("fast")->angles_deg.size(), 21u);
-    EXPECT_EQ(loaded.station->profile("fast")->samples_per_point, 64);
+    EXPECT_EQ(loaded.station->profile("fast")->samples_per_point, 512);
     // Slower samples make more, shorter points the better plan.
     r = run("plan --json --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --point-s 0.1 --sample-s 0.5");
     ASSERT_EQ(r.code, 0) << r.err;
     const auto p = nlohmann::json::parse(r.out);
-    EXPECT_LT(p["profile"]["samples_per_point"].get<int>(), 64);
+    EXPECT_LT(p["profile"]["samples_per_point"].get<int>(), 512);
     EXPECT_LE(p["predicted_u_deg"].get<double>(), 0.1);
+    EXPECT_EQ(p["judged_by"], "harmonic_fit");
+    ASSERT_TRUE(p.contains("symmetric")) << r.out;
+    EXPECT_EQ(p["symmetric"]["profile"]["ranges"][0]["from_deg"], -180);
+    EXPECT_LE(p["symmetric"]["predicted_u_deg"].get<double>(), 0.1);
+    // Planned on the symmetric arc itself: sine_fit, nothing else to offer.
+    const auto sym = nlohmann::json::parse(run("plan --json --target-u 0.1 --noise-v 0.002 --sensitivity 0.1 --range=-180..0").out);
+    EXPECT_EQ(sym["judged_by"], "sine_fit");
+    EXPECT_FALSE(sym.contains("symmetric"));
+    EXPECT_LT(sym["nonlinearity_ratio"].get<double>(), 0.05);
     // Unreachable, and malformed.
     r = run("plan --target-u 0.001 --noise-v 0.002 --sensitivity 0.1 --max-samples 4");
     EXPECT_EQ(r.code, 1);
@@ -313,4 +327,40 @@ TEST_F(Cli, PlotWritesEachFigureOfASweepFile) {
     EXPECT_EQ(run("plot " + csv + " --png").code, 2);
     expect_bad_input("plot " + write("bad.csv", "angle_deg,output_v\n1,2\n"), "bad.csv");
     expect_bad_input("plot " + csv + " --column volts", "no column 'volts'");
+}
+
+// A 2nd-order nonlinearity, offline (issue 28): on the paper's arc sine_fit carries a nonlinearity term larger
+// than its u, `analyze` says a part judged by sine_fit is judged by harmonic_fit, and --json prints each estimate's
+// budget rows (type A, the term) and the judging. On a symmetric arc sine_fit judges, its term small.
+TEST_F(Cli, AnalyzeNamesTheNonlinearityTermAndWhichEstimateJudges) {
+    const auto paper = write("k2.csv", run("simulate --k2 0.01 --noise-v 0.001 --seed 4").out);
+    const auto text = run("analyze --bootstrap 20 " + paper);
+    ASSERT_EQ(text.code, 0) << text.err;
+    EXPECT_NE(text.out.find("a part judged by sine_fit: judged by harmonic_fit: sine_fit's nonlinearity term"),
+              std::string::npos) << text.out;
+    EXPECT_NE(text.out.find("nonlinearity: the 2nd harmonic (K2 = "), std::string::npos) << text.out;
+    const auto r = run("analyze --json --bootstrap 20 " + paper);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto ch = nlohmann::json::parse(r.out)["channels"][0];
+    EXPECT_EQ(ch["judging"]["estimator"], "harmonic_fit");
+    const auto& sf = ch["estimators"]["sine_fit"];
+    const auto& nl = sf["nonlinearity"];
+    EXPECT_NEAR(nl["k2_per_g"].get<double>(), 0.01, 3 * nl["k2_u_per_g"].get<double>());
+    EXPECT_LT(nl["bias_deg"].get<double>(), -0.3);  // about -52 deg per unit K2
+    const auto& terms = sf["budget"]["terms"];
+    ASSERT_EQ(terms.size(), 2u) << sf["budget"].dump();
+    EXPECT_EQ(terms[0]["type"], "A");
+    EXPECT_DOUBLE_EQ(terms[0]["u_deg"].get<double>(), sf["uncertainty_deg"].get<double>());
+    EXPECT_EQ(terms[1]["name"], "nonlinearity (2nd harmonic)");
+    EXPECT_DOUBLE_EQ(terms[1]["u_deg"].get<double>(), nl["term_deg"].get<double>());
+    EXPECT_NEAR(sf["budget"]["combined_u_deg"].get<double>(), std::hypot(terms[0]["u_deg"].get<double>(), terms[1]["u_deg"].get<double>()), 1e-12);
+    EXPECT_FALSE(ch["estimators"]["harmonic_fit"].contains("nonlinearity"));
+    EXPECT_EQ(ch["estimators"]["harmonic_fit"]["budget"]["terms"].size(), 1u);
+
+    const auto sym = write("k2-sym.csv", run("simulate --k2 0.01 --noise-v 0.001 --seed 4 --from-deg -180 --to-deg 0").out);
+    const auto s = nlohmann::json::parse(run("analyze --json --bootstrap 20 " + sym).out)["channels"][0];
+    EXPECT_EQ(s["judging"]["estimator"], "sine_fit");
+    EXPECT_EQ(s["judging"]["note"], "");
+    EXPECT_LT(s["estimators"]["sine_fit"]["nonlinearity"]["term_deg"].get<double>(),
+              0.2 * s["estimators"]["sine_fit"]["uncertainty_deg"].get<double>());
 }

@@ -230,6 +230,7 @@ TEST(DeterminationMonteCarlo, PairsNeverPassARejectAndValuePlusMinusUCoversTheTr
 TEST(DeterminationMonteCarlo, TwoAxisCampaignsJudgeEWholeAndNeverPassTheReject) {
     TempDir dir("tiltbench-det-campaigns");
     const auto station = mounted_station(51, [](json& j) {
+        quick_on_the_papers_arc(j);
         j["drivers"]["accelerometer"]["duts"].push_back(
             {{"name", "MA9"}, {"offset_v", 2.3}, {"sensitivity_v_per_g", 0.1}, {"misalignment_deg", 1.98}, {"misalignment_y_deg", 0.06},
              {"noise_v", 0.002}});
@@ -366,4 +367,64 @@ TEST(DeterminationMonteCarlo, TheFixtureOffsetsBoundCoversTheTruthAndOnceMeasure
     EXPECT_NEAR(before_covered, predicted, 3 * std::sqrt(predicted_var) + 1);
     EXPECT_GE(c_before, 85.0);
     EXPECT_NEAR(c_after, 68.3, 5.0);
+}
+
+// A device with a 2nd-order nonlinearity on the station (issue 28): the sim's per-DUT k2_per_g. On the paper's arc
+// the part's sine_fit gives way to harmonic_fit: the verdict, the determination and the stored estimate say so, and
+// harmonic_fit's budget has no nonlinearity row (it fits the harmonic). On the symmetric quick arc sine_fit judges,
+// and its budget carries the nonlinearity term. A 1.0 deg limit and E 0.74 with K2 = 0.02: sine_fit alone on the
+// paper's arc reads about 0.74 - 52 * 0.02 = -0.30 deg.
+TEST(Nonlinearity, OnThePapersArcAK2DeviceIsJudgedByHarmonicFitAndOnASymmetricOneBySineFit) {
+    TempDir dir("tiltbench-k2");
+    const auto station = mounted_station(77, [](json& j) {
+        for (auto& d : j["drivers"]["accelerometer"]["duts"]) d["k2_per_g"] = 0.02;
+    });
+    drv::VirtualClock clock;
+    OwnEngine own(station, clock, (dir.path() / "k2.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    const std::vector<std::string> serials = {"MA6-001", "MA7-001", "MA8-001"};
+    auto paper = request(0, serials, std::nullopt, "L-K2P");
+    paper.profile = "paper";
+    const auto on_paper = run_to_end(*own.engine, paper);
+    for (const auto& s : own.store.sweeps_of_run(on_paper)) {
+        const auto v = own.store.verdict(s.id);
+        ASSERT_TRUE(v) << s.serial;
+        EXPECT_EQ(v->estimator, "harmonic_fit") << s.serial;
+        const auto d = made(own.store, on_paper).at(s.serial);
+        EXPECT_EQ(d.estimator, "harmonic_fit") << s.serial;
+        for (const auto& e : own.store.estimates(s.id)) {
+            const auto j = json::parse(e.result_json);
+            if (e.estimator == "harmonic_fit") {
+                ASSERT_TRUE(j.contains("judged_in_place_of")) << e.result_json;
+                EXPECT_EQ(j["judged_in_place_of"]["estimator"], "sine_fit");
+                EXPECT_NE(j["judged_in_place_of"]["why"].get<std::string>().find("a full_circle or symmetric profile"), std::string::npos);
+                for (const auto& t : j["budget"]["terms"]) EXPECT_NE(t["name"], "nonlinearity (2nd harmonic)");
+                EXPECT_NEAR(*e.misalignment_deg, *v->misalignment_deg + 0.0, 1e-12);
+            }
+            if (e.estimator == "sine_fit") {
+                EXPECT_FALSE(j.contains("budget"));  // it did not judge
+                EXPECT_LT(j["nonlinearity"]["bias_deg"].get<double>(), -0.5) << s.serial;  // about -52 * 0.02
+            }
+        }
+    }
+    const auto on_symmetric = run_to_end(*own.engine, request(0, serials, std::nullopt, "L-K2S"));
+    for (const auto& s : own.store.sweeps_of_run(on_symmetric)) {
+        const auto v = own.store.verdict(s.id);
+        ASSERT_TRUE(v) << s.serial;
+        EXPECT_EQ(v->estimator, "sine_fit") << s.serial;
+        for (const auto& e : own.store.estimates(s.id))
+            if (e.estimator == "sine_fit") {
+                const auto j = json::parse(e.result_json);
+                ASSERT_TRUE(j.contains("budget"));
+                bool has_term = false;
+                for (const auto& t : j["budget"]["terms"])
+                    if (t["name"] == "nonlinearity (2nd harmonic)") {
+                        has_term = true;
+                        EXPECT_DOUBLE_EQ(t["u_deg"].get<double>(), j["nonlinearity"]["term_deg"].get<double>());
+                        EXPECT_LT(t["u_deg"].get<double>(), 0.5 * *e.uncertainty_deg);
+                    }
+                EXPECT_TRUE(has_term);
+                EXPECT_NEAR(*e.misalignment_deg, *v->misalignment_deg, 1e-12);
+            }
+    }
 }

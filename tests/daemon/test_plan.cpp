@@ -1,7 +1,10 @@
 // The planner against the simulated bench: the sweep `tiltbench plan` picks
-// for a target u(E) is run 200 times in virtual time, and the scatter of
-// sine_fit's E about the truth is within 10 % of the u the plan predicted
-// (the scatter's own relative standard error over 600 results is 3 %).
+// for a target u(E) is run 200 times in virtual time, and the scatter of the
+// judging estimator's E about the truth is within 10 % of the u the plan
+// predicted (the scatter's own relative standard error over 600 results is
+// 3 %). On the paper's arc that estimator is harmonic_fit (a 2nd harmonic
+// would bias sine_fit by more than its u): the plan says so and offers the
+// symmetric sweep, whose sine_fit bound is below harmonic_fit's.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -24,6 +27,21 @@ TEST(PlanMonteCarlo, ThePlannedSweepsScatterIsThePredictedU) {
     ASSERT_TRUE(plan.best) << plan.error;
     const auto& b = *plan.best;
     EXPECT_LE(b.predicted_u_deg, 0.1);
+    EXPECT_EQ(b.judged_by, "harmonic_fit");
+    ASSERT_TRUE(plan.design.ok);
+    EXPECT_NEAR(plan.design.k2_sensitivity_deg_per_k2, -48.0, 2.0);  // on the 10 deg grid; -52 at 1 deg
+    EXPECT_NEAR(est::arc_design(est::plan_angles(-110, 90, 1), 0.1, 0.42).k2_sensitivity_deg_per_k2, -52.0, 2.0);
+    EXPECT_GT(plan.design.nonlinearity_ratio, 1.0);
+    EXPECT_GT(plan.design.harmonic_u_deg, 2.5 * plan.design.sine_u_deg);
+    ASSERT_TRUE(plan.symmetric);
+    EXPECT_EQ(plan.symmetric->judged_by, "sine_fit");
+    EXPECT_LE(plan.symmetric->predicted_u_deg, 0.1);
+    EXPECT_LT(plan.symmetric->duration_s, b.duration_s);
+    // Symmetric about -90 deg the design gives a 2nd harmonic no hold on sine_fit.
+    const auto sym = est::arc_design(est::plan_angles(-180, 0, 1), 0.1, 0.42);
+    ASSERT_TRUE(sym.ok);
+    EXPECT_LT(std::fabs(sym.k2_sensitivity_deg_per_k2), 0.5);
+    EXPECT_LT(sym.nonlinearity_ratio, 0.05);
 
     auto j = json::parse(config::default_station_json());
     j["profiles"].push_back({{"name", "planned"},
@@ -47,7 +65,7 @@ TEST(PlanMonteCarlo, ThePlannedSweepsScatterIsThePredictedU) {
         const auto sweeps = own.store.sweeps_of_run(id);
         for (std::size_t i = 0; i < 3; ++i)
             for (const auto& e : own.store.estimates(sweeps[i].id))
-                if (e.estimator == "sine_fit") {
+                if (e.estimator == b.judged_by) {
                     ASSERT_TRUE(e.ok);
                     sum_sq += std::pow(*e.misalignment_deg - truth[i], 2);
                     ++n;

@@ -213,6 +213,7 @@ TEST(ReversalMonteCarlo, Over200PairsTheErrorsAreWithinTheirStatedUncertainty) {
 TEST(ReversalMonteCarlo, DevicesSharingTheInclinometersErrorsDoNotAverageItAway) {
     TempDir dir("tiltbench-reversal");
     const auto station = mounted_station(31, [](json& j) {
+        quick_on_the_papers_arc(j);
         j["drivers"]["inclinometer"]["noise_deg"] = 0.1;
         j["drivers"]["inclinometer"]["resolution_deg"] = 0.001;
         for (auto& d : j["drivers"]["accelerometer"]["duts"]) d["noise_v"] = 0.0002;
@@ -483,7 +484,7 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
         for (const auto& x : own.store.estimates(s.id))
             if (x.estimator == "sine_fit") e = x;
         const auto b = json::parse(e.result_json)["budget"];
-        ASSERT_EQ(b["terms"].size(), 4u) << b.dump();
+        ASSERT_EQ(b["terms"].size(), 5u) << b.dump();
         EXPECT_EQ(b["terms"][0]["type"], "A");
         EXPECT_DOUBLE_EQ(b["terms"][0]["u_deg"].get<double>(), *e.uncertainty_deg);
         EXPECT_DOUBLE_EQ(b["terms"][1]["u_deg"].get<double>(), 0.01);                  // U/k
@@ -491,7 +492,18 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
         // No fixture offset measured yet: the bound it may hold (fixture_offset.bound_deg 0.2), rectangular.
         EXPECT_EQ(b["terms"][3]["name"], "fixture offset (unmeasured)");
         EXPECT_DOUBLE_EQ(b["terms"][3]["u_deg"].get<double>(), 0.2 / std::sqrt(3.0));
-        const double uc = std::sqrt(std::pow(*e.uncertainty_deg, 2) + 1e-4 + 1e-4 / 12 + 0.04 / 3);
+        // The nonlinearity term (issue 28): the bias the harmonic fit's K2 gives sine_fit on this arc, by hand from
+        // the K2, its u and the arc's sensitivity stored with the estimate. The symmetric quick profile makes it small.
+        const auto nl = json::parse(e.result_json)["nonlinearity"];
+        ASSERT_TRUE(nl.is_object()) << e.result_json;
+        EXPECT_EQ(b["terms"][4]["name"], "nonlinearity (2nd harmonic)");
+        EXPECT_EQ(b["terms"][4]["type"], "B");
+        const double bias_u = std::fabs(nl["sensitivity_deg_per_k2"].get<double>()) * nl["k2_u_per_g"].get<double>();
+        EXPECT_NEAR(nl["bias_u_deg"].get<double>(), bias_u, 1e-12);
+        const double nl_u = std::hypot(nl["bias_deg"].get<double>(), bias_u);
+        EXPECT_NEAR(b["terms"][4]["u_deg"].get<double>(), nl_u, 1e-12);
+        EXPECT_LT(nl_u, 0.2 * *e.uncertainty_deg) << "an arc symmetric about -90 deg";
+        const double uc = std::sqrt(std::pow(*e.uncertainty_deg, 2) + 1e-4 + 1e-4 / 12 + 0.04 / 3 + nl_u * nl_u);
         EXPECT_NEAR(b["combined_u_deg"].get<double>(), uc, 1e-12);
         // ν_eff = u_c⁴ / (u_A⁴ / ν_A): the type-B terms are exact.
         const double nu_a = json::parse(e.result_json)["residual_dof"];
@@ -543,9 +555,10 @@ TEST(Budget, EachResultCarriesItsGumBudgetAndAGuardBandUsesIt) {
     for (const auto& x : own.store.estimates(own.store.sweeps_of_run(run)[0].id))
         if (x.estimator == "sine_fit") {
             const auto terms = json::parse(x.result_json)["budget"]["terms"];
-            ASSERT_EQ(terms.size(), 5u);
-            EXPECT_EQ(terms[4]["name"], "mounting stack-up");
-            EXPECT_NEAR(terms[4]["u_deg"].get<double>(), *station.limit("MA-ST")->stackup_rss_deg / std::sqrt(3.0), 1e-12);
+            ASSERT_EQ(terms.size(), 6u);
+            EXPECT_EQ(terms[4]["name"], "nonlinearity (2nd harmonic)");
+            EXPECT_EQ(terms[5]["name"], "mounting stack-up");
+            EXPECT_NEAR(terms[5]["u_deg"].get<double>(), *station.limit("MA-ST")->stackup_rss_deg / std::sqrt(3.0), 1e-12);
         }
 }
 

@@ -64,7 +64,7 @@ TEST(HarmonicFit, SignificanceTellsWhichFitToTrust) {
     ASSERT_TRUE(no.ok());
     EXPECT_FALSE(no.harmonic->second_harmonic_significant);
     EXPECT_GT(no.harmonic->uncertainty_inflation, 2.0);
-    EXPECT_TRUE(has_note(no, "sine_fit is the better estimate"));
+    EXPECT_TRUE(has_note(no, "nonlinearity term's to say"));
 }
 
 TEST(HarmonicFit, RejectsBadOptionsAndShortArcs) {

@@ -70,8 +70,8 @@ TEST_F(Cli, StartFollowResultsHistoryAndLotStatistics) {
     auto r = run(std::string(kStart) + " --follow");
     ASSERT_EQ(r.code, 0) << r.err;
     EXPECT_NE(r.out.find("run 1 started"), std::string::npos);
-    EXPECT_NE(r.out.find("point 73 of 73"), std::string::npos) << r.out;
-    EXPECT_NE(r.out.find("MA8: 73 points, completed, verdict PASS"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("point 69 of 69"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("MA8: 69 points, completed, verdict PASS"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("sine_fit"), std::string::npos);
 
     r = run("sweep show 1 --json");
@@ -291,7 +291,7 @@ TEST_F(Cli, AReversalPairIsJudgedByItsReversalAndTheFixtureShowsItsOffset) {
     r = run("sweep start --device MA6 --device MA7 --lot L-P --part MA-100 --profile quick --orientation 180 --partner 1 "
             "--follow");
     ASSERT_EQ(r.code, 0) << r.out << r.err;
-    EXPECT_NE(r.out.find("MA6: 73 points, completed, verdict PASS (reversal |E|"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("MA6: 69 points, completed, verdict PASS (reversal |E|"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("pair consistent (chi2 = "), std::string::npos) << r.out;
     // The devices' determinations: the pair's verdict, with its plan, value, u, U and rule.
     EXPECT_NE(r.out.find("determination 3 of MA6: PASS, reversal plan, E +"), std::string::npos) << r.out;
@@ -360,9 +360,9 @@ TEST_F(Cli, PlanTakesTheStationsMeasuredPace) {
     const auto t = json::parse(r.out)["timing"];
     ASSERT_TRUE(t.is_object()) << r.out;
     EXPECT_EQ(t["run_id"], 1);
-    EXPECT_EQ(t["points"], 73);
+    EXPECT_EQ(t["points"], 69);
     EXPECT_EQ(t["samples_per_point"], 8);
-    // Points are stamped with the wall clock: in virtual time a run's 73 points pass in milliseconds.
+    // Points are stamped with the wall clock: in virtual time a run's 69 points pass in milliseconds.
     const double pace = t["seconds_per_point"].get<double>();
     EXPECT_GE(pace, 0.0);
     EXPECT_LT(pace, 1.0);

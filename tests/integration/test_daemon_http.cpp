@@ -37,7 +37,7 @@ TEST_F(Daemon, FullSweepThroughRestStoresEstimatesHistoryAndLotStatistics) {
     const double truth[] = {0.42, 0.74, 0.46};
     for (int i = 0; i < 3; ++i) {
         const auto& s = run["sweeps"][i];
-        EXPECT_EQ(s["points"], 73);
+        EXPECT_EQ(s["points"], 69);
         EXPECT_TRUE(s["verdict"]["pass"].get<bool>());
         bool seen = false;
         for (const auto& e : s["estimates"])
@@ -72,7 +72,7 @@ TEST_F(Daemon, FullSweepThroughRestStoresEstimatesHistoryAndLotStatistics) {
         if (csv->body[at] != '#') ++rows;
         at = nl == std::string::npos ? csv->body.size() : nl + 1;
     }
-    EXPECT_EQ(rows, 1u + 73u);  // the header and a row a point
+    EXPECT_EQ(rows, 1u + 69u);  // the header and a row a point
 }
 
 // What a sweep on this station runs against: its profiles, its parts with
@@ -88,8 +88,8 @@ TEST_F(Daemon, StationShowsProfilesPartsAndASimulatedBenchsTruth) {
     std::vector<std::string> expected;
     for (const auto& p : embedded.station->profiles) expected.push_back(p.name);
     EXPECT_EQ(profiles, expected);
-    EXPECT_EQ(st["profiles"][1]["name"], "quick");
-    EXPECT_EQ(st["profiles"][1]["angles_deg"].size(), 73u);
+    EXPECT_EQ(st["profiles"][3]["name"], "quick");
+    EXPECT_EQ(st["profiles"][3]["angles_deg"].size(), 69u);
     EXPECT_TRUE(st["profiles"][0].contains("sweep_timeout_s"));
     EXPECT_FALSE(st["default_profile"].get<std::string>().empty());
     ASSERT_FALSE(st["parts"].empty());
@@ -216,7 +216,7 @@ TEST_F(Daemon, SigtermInterruptsTheRunAndExitsZeroKill9ThenResumeCompletesWithEv
     EXPECT_EQ(run["state"], "interrupted");
     const int kept = run["sweeps"][0]["points"];
     EXPECT_GE(kept, 5);
-    EXPECT_LT(kept, 73);
+    EXPECT_LT(kept, 69);
     EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/resume", "").first, 200);
     // SIGTERM mid-run: interrupted again, exit 0.
     for (int i = 0; i < 200 && get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0]["points"].get<int>() < kept + 3; ++i)
@@ -227,10 +227,10 @@ TEST_F(Daemon, SigtermInterruptsTheRunAndExitsZeroKill9ThenResumeCompletesWithEv
     EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/resume", "").first, 200);
     run = wait_state(id, "completed", 60);
     for (const auto& s : run["sweeps"]) {
-        EXPECT_EQ(s["points"], 73);
+        EXPECT_EQ(s["points"], 69);
         EXPECT_EQ(s["status"], "completed");
     }
-    // Every point once: the CSV has 73 rows with seq 0..72.
+    // Every point once: the CSV has 69 rows with seq 0..68.
     auto csv = cli_->Get(("/api/v1/sweeps/" + std::to_string(id) + "/points.csv").c_str());
     ASSERT_TRUE(csv);
     std::istringstream in(csv->body);
@@ -240,7 +240,7 @@ TEST_F(Daemon, SigtermInterruptsTheRunAndExitsZeroKill9ThenResumeCompletesWithEv
         if (line.empty() || line[0] == '#' || line.rfind("seq", 0) == 0) continue;
         EXPECT_EQ(std::stoi(line.substr(0, line.find(','))), expect_seq++);
     }
-    EXPECT_EQ(expect_seq, 73);
+    EXPECT_EQ(expect_seq, 69);
 }
 
 TEST(DaemonCheckConfig, PrintsEveryErrorAndExitsNonZero) {
@@ -357,7 +357,7 @@ TEST_F(Daemon, OverModbusTcpAFaultPausesTheRunAndResumeAfterClearingCompletesIt)
     const double truth[] = {0.42, 0.74, 0.46};
     for (int i = 0; i < 3; ++i) {
         const auto& s = run["sweeps"][i];
-        EXPECT_EQ(s["points"], 73);
+        EXPECT_EQ(s["points"], 73);  // the Modbus demo config's own quick profile
         EXPECT_GE(s["points"].get<int>(), kept);
         for (const auto& e : s["estimates"]) {
             if (e["estimator"] == "sine_fit") {

@@ -137,6 +137,11 @@ TEST_F(Pages, TheCertificateCarriesTheRecordTheEstimatesWithUAndTheVerdict) {
         const auto at = html.find("<tr><td>" + name + "</td>");
         ASSERT_NE(at, std::string::npos) << name;
         const auto line = html.substr(at, html.find("</tr>", at) - at);
+        if (!e["ok"].get<bool>()) {  // analytical_fit on the symmetric quick arc: no +1 g flip point
+            EXPECT_NE(line.find("&mdash;"), std::string::npos) << line;
+            EXPECT_NE(line.find("failed"), std::string::npos) << line;
+            continue;
+        }
         EXPECT_NE(line.find(tiltbench::strformat("%+.4f&deg;", e["misalignment_deg"].get<double>())), std::string::npos) << line;
         const auto& r = e["result"];
         if (r.contains("budget")) {

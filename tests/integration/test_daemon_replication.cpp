@@ -414,7 +414,7 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     const auto trend = central_get(c.port, "/api/v1/parts/MA-100/lots", c.token).j();
     ASSERT_EQ(trend["lots"].size(), 1u) << trend.dump();
     EXPECT_EQ(trend["lots"][0].value("devices", 0), 27);
-    EXPECT_EQ(trend["lots"][0]["cpk"], got["spec"]["cpk"]);
+    EXPECT_NEAR(trend["lots"][0]["cpk"].get<double>(), got["spec"]["cpk"].get<double>(), 1e-12);  // the same sums in another order
 
     // The figures, drawn from the lab's rows as a station draws its own.
     for (const auto& [path, name] : std::vector<std::pair<std::string, std::string>>{

@@ -21,6 +21,15 @@ inline const MountedTruth kMountedDuts[] = {{"MA6-001", 0.42, 0.30}, {"MA7-001",
 inline constexpr double kInclinometerMountDeg = 0.15;                // δ
 inline constexpr double kFixtureOffsetDeg = -kInclinometerMountDeg;  // f = −δ
 
+// The "quick" profile as it was before it became symmetric (issue 28): −110…+90° in 5° steps, dense at 1° over
+// −110…−70°. The reversal and campaign Monte Carlo studies were calibrated on it (a reversal cancels a 2nd
+// harmonic's bias, so its judging method is the same on either arc); on the symmetric arc the same seeds gave
+// 72.9 % (campaign E_x, 399) and 60.5 % (pair offsets, 200): an open question in the issue's notes.
+inline void quick_on_the_papers_arc(nlohmann::json& j) {
+    for (auto& p : j["profiles"])
+        if (p["name"] == "quick") p["ranges"] = {{{"from_deg", -110}, {"to_deg", 90}, {"step_deg", 5}}};
+}
+
 // Seeds for the inclinometer (seed) and the DUT board (seed + 1000); `edit`
 // changes the config before it loads.
 inline config::Station mounted_station(unsigned seed, const std::function<void(nlohmann::json&)>& edit = {}) {

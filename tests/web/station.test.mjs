@@ -220,7 +220,7 @@ test('run, device, lot and part pages show their tables, figures and downloads',
     const csv = readFileSync(await dl.path(), 'utf8');
     assert.match(csv, /^# tiltbench points of run 1\n/);
     assert.match(csv, /\nseq,target_deg,angle_deg,angle_deg_std,B001_v,/);
-    assert.equal(csv.trim().split('\n').filter((l) => /^\d/.test(l)).length, 73, 'every point of the quick profile');
+    assert.equal(csv.trim().split('\n').filter((l) => /^\d/.test(l)).length, 69, 'every point of the quick profile');
     // The lot page names its numbers against the spec.
     await page.goto(d.url + '/lots/L-2');
     await page.getByRole('heading', { level: 1, name: 'Lot L-2' }).waitFor();
@@ -302,7 +302,7 @@ function eightSlotConfig() {
       accelerometer: { type: 'sim', sample_period_s: 0.002, duts: ex.map((e, k) => ({ name: `D${k}`, offset_v: 2.0 + 0.05 * k, sensitivity_v_per_g: 0.1, misalignment_deg: e, noise_v: 0.002 })) },
     },
     duts: ex.map((_, k) => ({ slot: String.fromCharCode(65 + k), channel: k })),
-    profiles: [{ name: 'quick', ranges: [{ from_deg: -110, to_deg: 90, step_deg: 5 }], dense: [{ from_deg: -110, to_deg: -70, step_deg: 1 }],
+    profiles: [{ name: 'quick', ranges: [{ from_deg: -180, to_deg: 0, step_deg: 5 }], dense: [{ from_deg: -110, to_deg: -70, step_deg: 1 }],
       settle: { window_s: 0.3, max_deviation_deg: 0.1, max_drift_deg_per_s: 0.2, timeout_s: 20 }, samples_per_point: 8 }],
     limits: [{ part_number: 'MA-100', max_abs_misalignment_deg: 1.0 }],
   };

@@ -91,6 +91,9 @@ struct Identity {
     // The inclinometer's stated zero tolerance (± deg, a bound): the default
     // bound of an unmeasured fixture offset. 0: not stated.
     double zero_tolerance_deg = 0.0;
+    // The stated noise of one reading (1 sigma, deg; 0: not stated). At least
+    // half the resolution, it dithers the rounding (docs/metrology.md, budget).
+    double noise_deg = 0.0;
 };
 
 // "fixture_offset": whether single-orientation sweeps subtract the fixture's

@@ -42,6 +42,7 @@ namespace tiltbench::daemon {
 
 namespace results {
 struct Partner;  // engine/results.hpp
+struct Outputs;
 struct Inputs;
 }
 
@@ -199,8 +200,7 @@ private:
     Step analyse();
     void analyse_members();
     results::Partner partner_estimate(std::int64_t partner_sweep, const std::string& method);
-    std::vector<db::Determination> determinations_of(const std::vector<db::Store::SweepCompletion>& done,
-                                                     const std::string& method);
+    std::vector<db::Determination> determinations_of(const results::Outputs& judged);
     std::optional<db::Determination> unanalysable_determination(std::int64_t sweep_id, const results::Inputs& run_in,
                                                                 const std::string& why);
     void set_state(State s, const std::string& reason = "");

@@ -80,6 +80,23 @@ struct HarmonicDiagnostics {
     std::optional<double> k3_per_g2, third_harmonic_v, third_harmonic_p;  // with the 3rd harmonic fitted
 };
 
+// The bias an unmodelled 2nd-order nonlinearity gives an estimate that takes
+// the sensor as linear (docs/metrology.md, "Nonlinearity"). A sensor with
+// V = A + B(a + K2 a²), a = sin(θ + φ0 + E), has a 2nd harmonic
+// −(K2 B/2) cos 2(θ + φ0 + E); fitted without it, E moves by b = gᵀβ₂, β₂ the
+// harmonic's (sin 2θ, cos 2θ) coefficients and g = ∂Ê/∂β₂ what the sweep's
+// design makes of them: zero on a full circle or an arc symmetric about a
+// flip point (±90°), about −52° per unit K2 on the paper's −110…+90°.
+// b̂ = Ê(harmonic fit's curve) − Ê(its fundamental alone), u(b̂)² = gᵀΣ₂g with
+// Σ₂ the harmonic fit's covariance of β₂; the term is √(b̂² + u(b̂)²).
+struct Nonlinearity {
+    double k2_per_g = kNaN, k2_u_per_g = kNaN;  // the harmonic fit's K2 and its u
+    double sensitivity_deg_per_k2 = kNaN;       // g
+    double bias_deg = kNaN;                     // b̂
+    double bias_u_deg = kNaN;                   // u(b̂)
+    double term_deg = kNaN;                     // √(b̂² + u(b̂)²): a type-B term of the budget
+};
+
 struct Estimate {
     std::string estimator;
     Failure failure = Failure::not_run;  // an estimator sets none when it has an answer
@@ -104,6 +121,7 @@ struct Estimate {
     std::vector<Position> positions;
     std::optional<FitDiagnostics> fit;
     std::optional<HarmonicDiagnostics> harmonic;
+    std::optional<Nonlinearity> nonlinearity;  // set by the suite on every estimate but harmonic_fit's
     std::vector<Value> values;  // method-specific extras (analytical_fit's sensitivity source, ...)
     std::vector<std::string> notes;
 

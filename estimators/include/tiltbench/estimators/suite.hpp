@@ -3,6 +3,7 @@
 #pragma once
 
 #include <optional>
+#include <string>
 #include <vector>
 
 #include "tiltbench/estimators/analytical_fit.hpp"
@@ -50,5 +51,17 @@ struct ChannelAnalysis {
 inline constexpr double kEivMinShare = 0.05;
 
 ChannelAnalysis analyze_channel(const Sweep& sweep, const SuiteOptions& options = {});
+
+// The one rule for which estimate judges when a part names `method`
+// (docs/metrology.md, "Nonlinearity"): that method's, unless its
+// nonlinearity term exceeds its u(E) (the sweep's arc lets an unmodelled 2nd
+// harmonic bias it by more than its noise): then harmonic_fit's, which fits
+// the harmonic, and `note` says so; with no usable harmonic_fit, none, and
+// `note` says a full-circle or symmetric profile is needed.
+struct Judging {
+    const Estimate* estimate = nullptr;
+    std::string note;  // empty: the named method judges as it is
+};
+Judging judging_estimate(const ChannelAnalysis& analysis, const std::string& method);
 
 }  // namespace tiltbench::est

@@ -1,0 +1,144 @@
+// The nonlinearity term of every estimate that takes the sensor as linear
+// (result.hpp, Nonlinearity; docs/metrology.md, "Nonlinearity").
+//
+// The harmonic fit to the 2nd harmonic gives the data's fundamental
+// f(θ) = c₀ + c₁ sin θ + c₂ cos θ = A + B sin(θ + α) and K2 with its u (the
+// 2nd harmonic's component in phase with −cos 2(θ + α); its quadrature part
+// is no nonlinearity of the sensor). An estimator run on the noiseless
+//     f(θ) + K2 · B sin²(θ + α)
+// at the sweep's own angles (and weights) answers Ê(K2); its bias from the
+// fitted K2 is b̂ = Ê(K̂2) − Ê(0), its sensitivity g = ∂Ê/∂K2 by a step of
+// 10⁻³ /g, and u(b̂) = |g| u(K̂2). For sine_fit, by Frisch–Waugh, b̂ is
+// sine_fit − harmonic_fit less the part the harmonic's quadrature moves.
+#include <cmath>
+#include <optional>
+
+#include "internal.hpp"
+#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/estimators/plan.hpp"
+#include "tiltbench/estimators/reciprocal_differential.hpp"
+#include "tiltbench/estimators/suite.hpp"
+
+namespace tiltbench::est::detail {
+
+namespace {
+
+// The headline position of a derivative method's estimate (the one its E is from).
+const Position* headline(const Estimate& e) {
+    for (const auto& p : e.positions)
+        if (p.ok && p.misalignment_deg == e.misalignment_deg) return &p;
+    return nullptr;
+}
+
+// `like`'s estimator on outputs v at the sweep's angles: its E, at the same feature for a derivative method.
+std::optional<double> rerun(const Estimate& like, const Sweep& s, const Trig& t, const SuiteOptions& o,
+                            std::vector<double> v) {
+    Sweep c = s;
+    c.output_v = std::move(v);
+    const BootstrapOptions none{0, 1};
+    Estimate e;
+    if (like.estimator == kSineFit) e = sine_fit(c, t);
+    else if (like.estimator == kAnalyticalFit) e = analytical_fit(c, t, o.analytical);
+    else if (like.estimator == kDifferential) e = differential(c, o.derivative, none);
+    else if (like.estimator == kReciprocalDifferential) e = reciprocal_differential(c, o.derivative, none);
+    else return std::nullopt;
+    if (like.positions.empty()) return e.ok() ? std::optional<double>(e.misalignment_deg) : std::nullopt;
+    const Position* head = headline(like);
+    if (!head) return std::nullopt;
+    for (const auto& p : e.positions)
+        if (p.ok && p.feature == head->feature && p.near_deg == head->near_deg) return p.misalignment_deg;
+    return std::nullopt;
+}
+
+std::string term_note(const Estimate& e, const Nonlinearity& n) {
+    const std::string what = strformat("the 2nd harmonic (K2 = %.3g +/- %.2g /g) biases %s by %+.3f +/- %.3f deg on this arc",
+                                       n.k2_per_g, n.k2_u_per_g, e.estimator.c_str(), n.bias_deg, n.bias_u_deg);
+    if (n.term_deg > e.uncertainty_deg)
+        return "nonlinearity: " + what + strformat(", a term of %.3f deg, more than its u(E) %.3f: judge by harmonic_fit, "
+                                                   "or sweep a full circle or an arc symmetric about -90 deg",
+                                                   n.term_deg, e.uncertainty_deg);
+    return "nonlinearity: " + what + strformat("; a type-B term of %.3f deg in its budget", n.term_deg);
+}
+
+}  // namespace
+
+void add_nonlinearity(const Sweep& s, const Trig& t, std::vector<Estimate>& estimates, const SuiteOptions& o) {
+    const auto f = fit_harmonics<5>(s, t, s.output_v.data());
+    const bool fits = f.ok && s.arc_deg() >= kHarmonicMinArcDeg;
+    const auto ph = fundamental_phase(f);
+    const double b = ph.amplitude, alpha = ph.phase_rad;
+    // K2 = −2(β₄ cos 2α − β₃ sin 2α)/B (harmonic_fit.cpp), its gradient in β and its u.
+    const Eigen::Vector2d k2_grad(2.0 * std::sin(2 * alpha) / b, -2.0 * std::cos(2 * alpha) / b);
+    const double k2 = fits ? k2_grad.dot(f.coef.segment<2>(3)) : kNaN;
+    const double k2_u = fits ? std::sqrt(std::max(0.0, k2_grad.dot(f.cov.block<2, 2>(3, 3) * k2_grad))) : kNaN;
+    // The fundamental, and it with a K2 nonlinearity: + K2 B sin²(θ + α) (its constant part goes to A).
+    std::vector<double> base(s.size()), with_k2(s.size()), stepped(s.size());
+    const double delta = 1e-3;  // a step in K2, /g
+    for (std::size_t i = 0; i < s.size() && fits; ++i) {
+        base[i] = f.coef(0) + f.coef(1) * t.s[i] + f.coef(2) * t.c[i];
+        const double a = t.s[i] * std::cos(alpha) + t.c[i] * std::sin(alpha);  // sin(θ + α)
+        with_k2[i] = base[i] + k2 * b * a * a;
+        stepped[i] = base[i] + delta * b * a * a;
+    }
+    for (auto& e : estimates) {
+        if (!e.ok() || e.estimator == kHarmonicFit) continue;
+        if (!fits) {
+            e.notes.push_back("nonlinearity not bounded: the sweep does not separate a 2nd harmonic (an arc of at least " +
+                              strformat("%.0f", kHarmonicMinArcDeg) + " deg is needed)");
+            continue;
+        }
+        const auto e0 = rerun(e, s, t, o, base), e_k2 = rerun(e, s, t, o, with_k2), e_step = rerun(e, s, t, o, stepped);
+        if (!e0 || !e_k2 || !e_step) {
+            e.notes.push_back("nonlinearity not bounded: " + e.estimator + " does not run on the harmonic fit's curve");
+            continue;
+        }
+        Nonlinearity n;
+        n.k2_per_g = k2;
+        n.k2_u_per_g = k2_u;
+        n.sensitivity_deg_per_k2 = wrap180_deg(*e_step - *e0) / delta;
+        n.bias_deg = wrap180_deg(*e_k2 - *e0);
+        n.bias_u_deg = std::fabs(n.sensitivity_deg_per_k2) * k2_u;
+        n.term_deg = std::hypot(n.bias_deg, n.bias_u_deg);
+        e.nonlinearity = n;
+        if (n.term_deg > 0.01 * e.uncertainty_deg || !std::isfinite(e.uncertainty_deg)) e.notes.push_back(term_note(e, n));
+    }
+}
+
+}  // namespace tiltbench::est::detail
+
+namespace tiltbench::est {
+
+// The design matrices D₃ = [1, sin θ, cos θ] and D₅ (with sin 2θ, cos 2θ), unit noise:
+//   u_s² = ∇ᵀ(D₃ᵀD₃)⁻¹∇, u_h² = ∇ᵀ(D₅ᵀD₅)⁻¹∇ (∇ = ∂α/∂(c₁, c₂) = (−Q, P)/B²),
+//   g = ∇ᵀ[(D₃ᵀD₃)⁻¹D₃ᵀ h]₁,₂ with hᵢ = B sin²(θᵢ + α) (a unit of K2),
+//   u(K2)² = kᵀ[(D₅ᵀD₅)⁻¹]₃₄ k, k = ∂K2/∂(β₃, β₄).
+ArcDesign arc_design(const std::vector<double>& angles_deg, double sensitivity_v_per_g, double misalignment_deg) {
+    ArcDesign d;
+    const double b = sensitivity_v_per_g, alpha = misalignment_deg * kRadPerDeg;
+    Eigen::Matrix<double, 5, 5> ata = Eigen::Matrix<double, 5, 5>::Zero();
+    Eigen::Vector3d d3h = Eigen::Vector3d::Zero();
+    for (double a_deg : angles_deg) {
+        const double th = a_deg * kRadPerDeg;
+        const auto row = detail::basis_row<5>(std::sin(th), std::cos(th));
+        ata.noalias() += row * row.transpose();
+        d3h += row.head<3>() * b * std::pow(std::sin(th + alpha), 2);
+    }
+    if (angles_deg.empty() || angles_deg.back() - angles_deg.front() < kHarmonicMinArcDeg) return d;
+    const Eigen::Matrix3d ata3 = ata.topLeftCorner<3, 3>();
+    const Eigen::Matrix3d inv3 = ata3.inverse();
+    const Eigen::Matrix<double, 5, 5> inv5 = ata.inverse();
+    if (!(detail::reciprocal_condition(ata, inv5) > detail::kMinRcond)) return d;
+    const double p = b * std::cos(alpha), q = b * std::sin(alpha);
+    const Eigen::Vector2d grad(-q / (b * b), p / (b * b));
+    d.sine_u_deg = std::sqrt(grad.dot(inv3.block<2, 2>(1, 1) * grad)) * kDegPerRad;
+    d.harmonic_u_deg = std::sqrt(grad.dot(inv5.block<2, 2>(1, 1) * grad)) * kDegPerRad;
+    const Eigen::Vector3d shift = inv3 * d3h;
+    d.k2_sensitivity_deg_per_k2 = grad.dot(shift.segment<2>(1)) * kDegPerRad;
+    const Eigen::Vector2d k(2.0 * std::sin(2 * alpha) / b, -2.0 * std::cos(2 * alpha) / b);
+    d.k2_u_per_g = std::sqrt(k.dot(inv5.block<2, 2>(3, 3) * k));
+    d.nonlinearity_ratio = std::fabs(d.k2_sensitivity_deg_per_k2) * d.k2_u_per_g / d.sine_u_deg;
+    d.ok = std::isfinite(d.nonlinearity_ratio);
+    return d;
+}
+
+}  // namespace tiltbench::est

@@ -1,0 +1,160 @@
+// Numbers that catch their own errors (issue 28): Monte Carlo against a known
+// truth, each case under the conditions of the study that found it (the
+// paper's arc −110…+90° at 1°, B = 0.1 V/g, E = 0.42°, σ = 1 mV unless named).
+//
+// Coverage tolerance: value ± u covers the truth with p = 0.683 for an honest
+// u; over n replicates the count is binomial, sd √(p(1−p)/n) = 2.1 % at
+// n = 500, so the issue's 68 ± 4 % is a 1.9 sd band (fixed seeds: the test is
+// deterministic; a correct estimator lands outside it with odds ~6 %, a biased
+// one — 48 % or 0 % before — never inside).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <string>
+
+#include "synth.hpp"
+#include "tiltbench/estimators/sine_fit.hpp"
+#include "tiltbench/estimators/harmonic_fit.hpp"
+#include "tiltbench/estimators/suite.hpp"
+
+using namespace tiltbench;
+using namespace tiltbench::synth;
+
+namespace {
+
+constexpr double kTrueE = 0.42;
+constexpr double kNoiseV = 0.001;
+constexpr std::uint64_t kSeedBase = 20261222;
+constexpr int kReplicates = 500;
+constexpr double kCoverage = 0.683, kCoverageTolerance = 0.04;
+
+est::SensorModel sensor_with_k2(double k2) {
+    auto m = paper_sensor(kTrueE);
+    m.k2_per_g = k2;
+    return m;
+}
+
+// The suite with a short bootstrap: these cases judge the fits, and the
+// derivative methods' u is not what they test.
+est::SuiteOptions quick_suite(std::uint64_t seed) {
+    est::SuiteOptions o;
+    o.bootstrap = {40, seed};
+    return o;
+}
+
+// The judged estimate's standard uncertainty as the budget combines it: its u
+// and, when the method judges as it is, its nonlinearity term.
+double judged_u(const est::Judging& j) {
+    const auto& e = *j.estimate;
+    return e.nonlinearity ? std::hypot(e.uncertainty_deg, e.nonlinearity->term_deg) : e.uncertainty_deg;
+}
+
+struct Coverage {
+    int n = 0, covered = 0;
+    double sum_err = 0;
+    void add(double e, double u) {
+        ++n;
+        sum_err += e - kTrueE;
+        covered += std::fabs(e - kTrueE) <= u;
+    }
+    double fraction() const { return static_cast<double>(covered) / n; }
+    double bias() const { return sum_err / n; }
+};
+
+}  // namespace
+
+// On the paper's arc sine_fit is biased about −52° per unit K2. Every linear
+// fit now carries the bias the sweep's design gives the harmonic fit's K2;
+// where that exceeds its u the part's sine_fit gives way to harmonic_fit.
+// What judges covers 68 ± 4 % at K2 = 0, 0.002 and 0.01 /g (before: 68, 48, 0 %).
+TEST(Nonlinearity, TheJudgedEstimateCoversOnThePapersArcWhateverK2) {
+    for (double k2 : {0.0, 0.002, 0.01}) {
+        Coverage judged, sine;
+        int fell_back = 0;
+        for (int k = 0; k < kReplicates; ++k) {
+            const auto seed = kSeedBase + static_cast<std::uint64_t>(k);
+            const auto s = prepared(synth_channel(sensor_with_k2(k2), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, kNoiseV, seed));
+            const auto a = est::analyze_channel(s, quick_suite(seed));
+            const auto j = est::judging_estimate(a, est::kSineFit);
+            ASSERT_NE(j.estimate, nullptr) << j.note;
+            judged.add(j.estimate->misalignment_deg, judged_u(j));
+            const auto* sf = a.find(est::kSineFit);
+            sine.add(sf->misalignment_deg, sf->uncertainty_deg);
+            fell_back += j.estimate->estimator == est::kHarmonicFit;
+            if (j.estimate->estimator == est::kHarmonicFit) {
+                EXPECT_NE(j.note.find("judged by harmonic_fit"), std::string::npos);
+            }
+        }
+        std::printf("K2 = %.3f: judged coverage %.1f %% (bias %+.3f), fell back %d of %d; sine_fit alone %.1f %% (bias %+.3f)\n",
+                    k2, 100 * judged.fraction(), judged.bias(), fell_back, kReplicates, 100 * sine.fraction(), sine.bias());
+        EXPECT_NEAR(judged.fraction(), kCoverage, kCoverageTolerance) << "K2 = " << k2;
+        if (k2 >= 0.002) {
+            EXPECT_LT(sine.fraction(), kCoverage - kCoverageTolerance) << "the case must be one that fails without the rule";
+        }
+    }
+}
+
+// The term is the sweep's design, not a guess. On a noiseless sensor with
+// K2 = 0.004 harmonic_fit is exact and, by Frisch–Waugh, sine_fit on the data
+// is sine_fit on the harmonic fit's curve: b̂ is exactly sine_fit − truth.
+// With noise, over 500 sweeps at K2 = 0 the b̂ scatter as their u(b̂) says.
+TEST(Nonlinearity, SineFitsTermIsTheBiasOfTheFittedK2AndItsUIsHonest) {
+    const auto exact = est::analyze_channel(prepared(synth_channel(sensor_with_k2(0.004))), quick_suite(7));
+    const auto* sf = exact.find(est::kSineFit);
+    const auto* hf = exact.find(est::kHarmonicFit);
+    ASSERT_TRUE(sf->nonlinearity);
+    EXPECT_FALSE(hf->nonlinearity);
+    EXPECT_NEAR(hf->misalignment_deg, kTrueE, 1e-9);
+    EXPECT_NEAR(sf->nonlinearity->bias_deg, sf->misalignment_deg - kTrueE, 1e-9);
+    EXPECT_NEAR(sf->nonlinearity->k2_per_g, 0.004, 1e-9);
+    // On this arc about −52° per unit K2.
+    EXPECT_NEAR(sf->nonlinearity->sensitivity_deg_per_k2, -52.0, 2.0);
+
+    double sum_sq = 0, sum_u2 = 0;
+    for (int k = 0; k < kReplicates; ++k) {
+        const auto seed = kSeedBase + 3000 + static_cast<std::uint64_t>(k);
+        const auto a = est::analyze_channel(
+            prepared(synth_channel(sensor_with_k2(0.0), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, kNoiseV, seed)), quick_suite(seed));
+        const auto& n = *a.find(est::kSineFit)->nonlinearity;
+        EXPECT_NEAR(n.term_deg, std::hypot(n.bias_deg, n.bias_u_deg), 1e-12);
+        sum_sq += n.bias_deg * n.bias_deg;
+        sum_u2 += n.bias_u_deg * n.bias_u_deg;
+    }
+    // The rms of b̂ over its rms u: a χ² on 500 dof, sd of the ratio √(1/1000) = 3 %; ±10 % is 3 sd.
+    const double ratio = std::sqrt(sum_sq / sum_u2);
+    std::printf("K2 = 0: rms b = %.4f deg, rms u(b) = %.4f deg, ratio %.3f\n", std::sqrt(sum_sq / kReplicates),
+                std::sqrt(sum_u2 / kReplicates), ratio);
+    EXPECT_NEAR(ratio, 1.0, 0.10);
+}
+
+// A full circle and an arc symmetric about −90° leave a linear fit unbiased by
+// K2 (the harmonic is even about the flip point, ∂V/∂E odd): the term is
+// negligible and sine_fit judges, at K2 = 0.01 too, and covers.
+TEST(Nonlinearity, AFullCircleOrASymmetricArcLetsSineFitJudge) {
+    struct Arc {
+        const char* name;
+        double from_deg, to_deg, step_deg;
+    };
+    for (const Arc arc : {Arc{"full_circle", -180, 178, 2}, Arc{"symmetric", -180, 0, 1}}) {
+        Coverage judged;
+        int sine_judged = 0;
+        for (int k = 0; k < 300; ++k) {
+            const auto seed = kSeedBase + 7000 + static_cast<std::uint64_t>(k);
+            const auto s = prepared(synth_channel(sensor_with_k2(0.01), arc.from_deg, arc.to_deg, arc.step_deg, kNoiseV, seed));
+            const auto a = est::analyze_channel(s, quick_suite(seed));
+            const auto j = est::judging_estimate(a, est::kSineFit);
+            ASSERT_NE(j.estimate, nullptr);
+            sine_judged += j.estimate->estimator == est::kSineFit;
+            judged.add(j.estimate->misalignment_deg, judged_u(j));
+            const auto* sf = a.find(est::kSineFit);
+            ASSERT_TRUE(sf->nonlinearity);
+            EXPECT_LT(sf->nonlinearity->term_deg, 0.5 * sf->uncertainty_deg) << arc.name;
+        }
+        std::printf("%s at K2 = 0.01: sine_fit judged %d of 300, coverage %.1f %% (bias %+.4f)\n", arc.name, sine_judged,
+                    100 * judged.fraction(), judged.bias());
+        EXPECT_EQ(sine_judged, 300) << arc.name;
+        // 300 replicates: sd 2.7 %, ±6 % is 2.2 sd.
+        EXPECT_NEAR(judged.fraction(), kCoverage, 0.06) << arc.name;
+    }
+}
