@@ -6,6 +6,7 @@ add_library(tiltbench_estimators STATIC
   src/harmonic_fit.cpp
   src/model.cpp
   src/nonlinearity.cpp
+  src/outliers.cpp
   src/reciprocal_differential.cpp
   src/reversal.cpp
   src/budget.cpp

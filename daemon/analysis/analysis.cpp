@@ -4,6 +4,7 @@
 #include "tiltbench/db/store.hpp"
 
 #include <cstdio>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/daemon/csv.hpp"
@@ -123,10 +124,26 @@ std::string json_text(const nlohmann::json& j, int indent) {
     return j.dump(indent, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
+std::vector<Retaken> retaken_points(const std::vector<db::PointRow>& pts) {
+    std::map<double, std::size_t> last;  // target -> its latest point
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+        auto [it, fresh] = last.emplace(pts[i].target_deg, i);
+        if (!fresh && pts[i].seq > pts[it->second].seq) it->second = i;
+    }
+    std::vector<Retaken> out;
+    for (std::size_t i = 0; i < pts.size(); ++i)
+        if (const std::size_t j = last.at(pts[i].target_deg); j != i) out.push_back({i, j});
+    return out;
+}
+
 est::Channel channel_from_points(const std::vector<db::PointRow>& pts, double nominal_phase_deg) {
     est::Channel ch;
     ch.nominal_phase_deg = nominal_phase_deg;
-    for (const auto& p : pts) {
+    std::vector<bool> superseded(pts.size(), false);
+    for (const auto& r : retaken_points(pts)) superseded[r.first] = true;
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+        if (superseded[i]) continue;
+        const auto& p = pts[i];
         ch.angle_deg.push_back(p.angle_deg);
         ch.output_v.push_back(p.output_v);
         ch.output_std_v.push_back(std::max(p.output_std_v, 1e-12));
@@ -226,6 +243,13 @@ nlohmann::json offline_budget_json(const est::Estimate& e) {
 
 }  // namespace
 
+nlohmann::json outliers_json(const std::vector<est::Outlier>& outliers) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const auto& o : outliers)
+        out.push_back({{"index", o.index}, {"angle_deg", o.angle_deg}, {"residual_v", o.residual_v}, {"studentised", o.studentised}});
+    return out;
+}
+
 nlohmann::json report_json(const FileReport& r) {
     using nlohmann::json;
     json channels = json::array();
@@ -242,6 +266,7 @@ nlohmann::json report_json(const FileReport& r) {
                             {"crb_deg", c.analysis.crb.crb_deg},
                             {"crb_known_sensitivity_deg", c.analysis.crb.crb_known_b_deg},
                             {"notes", c.analysis.notes},
+                            {"outliers", outliers_json(c.analysis.outliers)},
                             {"judging", {{"method", est::kSineFit},
                                          {"estimator", judging.estimate ? json(judging.estimate->estimator) : json(nullptr)},
                                          {"note", judging.note}}},

@@ -214,6 +214,10 @@ void Engine::analyse_members() {
             continue;
         }
         results::Member rm;
+        for (const auto& r : retaken_points(pts)) {
+            const auto &a = pts[r.first], &b = pts[r.second];
+            rm.retaken.push_back({a.target_deg, a.seq, b.seq, a.angle_deg, a.output_v, b.angle_deg, b.output_v});
+        }
         try {
             rm.analysis = est::analyze_channel(*prepared.sweep);
         } catch (const std::exception& e) {  // pure and deterministic: a retry would fail the same

@@ -719,8 +719,9 @@ bool Engine::run_preflight() {
 
 void Engine::sweep_run() {
     Run& run = *run_;
-    // A run with only its analysis left moves nothing: it needs no device.
-    if (run.next_seq < run.points_total && !run_preflight()) return;
+    // A run with only its analysis left moves nothing: it needs no device (unless a point is to be taken again).
+    const bool preflighted = run.next_seq < run.points_total;
+    if (preflighted && !run_preflight()) return;
     bench_.accelerometer->mounted_at(run.orientation_deg);  // a simulated board turns its DUTs; a real one ignores it
     // The run's time, its pauses not counted, against the profile's
     // sweep_timeout_s; checked between points (a point has point_timeout_s).
@@ -755,7 +756,7 @@ void Engine::sweep_run() {
                                        "points taken; resume gives it another %.0f s",
                                        t, limit_s, seq, run.points_total, limit_s));
         }
-        const auto step = take_point(seq);
+        const auto step = take_point(seq, run.angles_deg[static_cast<std::size_t>(seq)]);
         if (step == Step::stop_requested) {
             --seq;  // back to the top: abort or shutdown is handled there, this point again otherwise
             continue;
@@ -763,6 +764,7 @@ void Engine::sweep_run() {
         if (step == Step::halted) return;  // paused on a fault
         run.next_seq = seq + 1;
     }
+    if (retake_outliers(preflighted) == Step::halted) return;  // paused: resume takes them again
     bool abort = false, stop = false;
     std::string reason;
     {
@@ -809,9 +811,8 @@ Engine::Step Engine::with_retries(const std::string& what, const std::function<v
     return Step::halted;
 }
 
-Engine::Step Engine::take_point(int seq) {
+Engine::Step Engine::take_point(int seq, double target) {
     const Run& run = *run_;
-    const double target = run.angles_deg[static_cast<std::size_t>(seq)];
     const double timeout_s = station_.profile(run.profile_name)->point_timeout_s;
     {
         std::lock_guard<std::mutex> lock(mu_);
@@ -839,12 +840,52 @@ Engine::Step Engine::take_point(int seq) {
         store_.add_points(rows);  // the checkpoint
         {
             std::lock_guard<std::mutex> lock(mu_);
-            progress_.point = seq + 1;
+            progress_.point = std::min(seq + 1, run.points_total);  // a point taken again is not one more of the plan
             progress_.angle_deg = rows.front().angle_deg;
             ++metrics_.points_taken;
         }
         publish();
     });
+}
+
+// After the last point, before the analysis: a point that is an outlier of
+// its sweep (est::find_outliers on the stored points, as the analysis sees
+// them) is taken again, once, settled afresh, for every device of the run.
+// Both readings stay in the record; the analysis uses the later one of a
+// target and says why (channel_from_points, analyse.cpp). Idempotent: what
+// to take again comes from the stored points, so a resume after a fault here
+// takes only what is still missing.
+Engine::Step Engine::retake_outliers(bool devices_ready) {
+    Run& run = *run_;
+    std::vector<double> targets;
+    int next_seq = run.points_total;
+    for (const auto& m : run.members) {
+        const auto pts = store_.points(m.sweep);
+        std::map<double, int> taken;  // times each target was taken
+        for (const auto& p : pts) {
+            next_seq = std::max(next_seq, p.seq + 1);
+            ++taken[p.target_deg];
+        }
+        const auto prepared = est::prepare_sweep(channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg));
+        if (!prepared.sweep) continue;  // the analysis says why
+        for (const auto& o : est::find_outliers(*prepared.sweep, est::SuiteOptions{}.outlier_threshold))
+            for (const auto& p : pts)
+                if (p.angle_deg == o.angle_deg && taken[p.target_deg] == 1 &&
+                    std::find(targets.begin(), targets.end(), p.target_deg) == targets.end()) {
+                    spdlog::info("run {}: {}'s point at {:+.2f} deg is an outlier (studentised residual {:+.1f}): taking it again",
+                                 run.id, m.serial, p.target_deg, o.studentised);
+                    targets.push_back(p.target_deg);
+                }
+    }
+    if (targets.empty()) return Step::done;
+    if (!devices_ready && !run_preflight()) return Step::halted;
+    for (double t : targets) {
+        const auto step = take_point(next_seq++, t);
+        if (step != Step::done) return step;
+        std::lock_guard<std::mutex> lock(mu_);
+        ++metrics_.points_retaken_outlier;
+    }
+    return Step::done;
 }
 
 void Engine::move_to_target(double target_deg, const drv::Io& io) {

@@ -167,7 +167,7 @@ nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expa
             {"coverage", "about 95 % (Student t on the effective degrees of freedom)"}};
 }
 
-db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a) {
+db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a, const std::vector<RetakenPoint>& retaken) {
     db::EstimateRow r;
     r.estimator = e.estimator;
     r.ok = e.ok();
@@ -180,6 +180,21 @@ db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis&
     auto j = estimate_json(e);
     j["noise_v"] = a.noise_v;
     j["crb_deg"] = a.crb.crb_deg;
+    if (!a.outliers.empty()) j["outliers"] = outliers_json(a.outliers);
+    if (!retaken.empty()) {
+        nlohmann::json rows = nlohmann::json::array();
+        for (const auto& p : retaken) {
+            rows.push_back({{"target_deg", p.target_deg},
+                            {"first", {{"seq", p.first_seq}, {"angle_deg", p.first_angle_deg}, {"output_v", p.first_output_v}}},
+                            {"second", {{"seq", p.second_seq}, {"angle_deg", p.second_angle_deg}, {"output_v", p.second_output_v}}},
+                            {"reason", "an outlier of its sweep (studentised residual beyond the threshold): taken again once, "
+                                       "settled afresh; the second reading is used"}});
+            j["notes"].push_back(strformat("the point at %+.2f deg was taken again (an outlier: %.5f V, then %.5f V); the "
+                                           "second reading is used, both are in the record",
+                                           p.target_deg, p.first_output_v, p.second_output_v));
+        }
+        j["retaken"] = rows;
+    }
     r.result_json = json_text(j);
     return r;
 }
@@ -223,7 +238,7 @@ Outputs judge(const Inputs& in) {
         db::Store::SweepCompletion c;
         c.sweep_id = m.sweep_id;
         for (const auto& e : m.analysis.estimates) {
-            c.estimates.push_back(estimate_row(e, m.analysis));
+            c.estimates.push_back(estimate_row(e, m.analysis, m.retaken));
             if (!paired && in.applied_offset) apply_offset(c.estimates.back(), *in.applied_offset);
             if (!paired && !in.applied_offset && !in.offset_not_applied.empty()) {
                 auto j = nlohmann::json::parse(c.estimates.back().result_json);

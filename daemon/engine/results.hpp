@@ -36,12 +36,20 @@ struct Partner {
     std::string error;                                        // why, when it failed
 };
 
+// A point the engine took again (an outlier of its sweep): both readings, of which the analysis used the second.
+struct RetakenPoint {
+    double target_deg = 0;
+    int first_seq = 0, second_seq = 0;
+    double first_angle_deg = 0, first_output_v = 0, second_angle_deg = 0, second_output_v = 0;
+};
+
 struct Member {
     std::int64_t sweep_id = 0;
     std::string serial;
     int orientation_deg = 0;
     est::ChannelAnalysis analysis;
     std::optional<Partner> partner;
+    std::vector<RetakenPoint> retaken;
 };
 
 struct Inputs {
@@ -85,6 +93,7 @@ struct BudgetInputs {
 nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expanded_u_deg);
 
 // The stored row of one estimate (the fixture offset not applied).
-db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a);
+// With the points taken again, when there were any (each estimate records them and why).
+db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a, const std::vector<RetakenPoint>& retaken = {});
 
 }  // namespace tiltbench::daemon::results

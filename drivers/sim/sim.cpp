@@ -182,6 +182,12 @@ struct SimDut {
     double noise_v = 0.002;
     double drift_v_per_s = 0.0;
     std::optional<double> stuck_v;  // a dead device: its output stuck at this voltage, whatever the tilt
+    // A glitch: the first `samples` samples read within 0.5 deg of at_deg carry v more (a knock, a contact bounce).
+    struct Glitch {
+        double at_deg = 0, v = 0;
+        int samples = 0;
+    };
+    std::optional<Glitch> glitch;
 };
 
 class SimAccelerometer final : public Accelerometer {
@@ -206,11 +212,17 @@ public:
         std::normal_distribution<double> z(0.0, 1.0);
         AccelSample s;
         s.time_s = next;
-        for (const auto& d : duts_) {
+        for (auto& d : duts_) {
             est::SensorModel m = d.model;  // the component this mounting exposes
             m.misalignment_deg = est::exposed_misalignment_deg(d.model.misalignment_deg, d.misalignment_y_deg, orientation_deg_);
+            double glitch_v = 0;
+            if (d.glitch && d.glitch->samples > 0 && std::fabs(angle - d.glitch->at_deg) < 0.5) {
+                glitch_v = d.glitch->v;
+                --d.glitch->samples;
+            }
             s.volts.push_back(d.stuck_v ? *d.stuck_v
-                                        : est::model_output_v(m, angle) + d.drift_v_per_s * (next - t_open_) + d.noise_v * z(rng_));
+                                        : est::model_output_v(m, angle) + d.drift_v_per_s * (next - t_open_) + d.noise_v * z(rng_) +
+                                              glitch_v);
         }
         return s;
     }
@@ -293,6 +305,15 @@ std::unique_ptr<Device> make_sim_accelerometer(const nlohmann::json& j, const st
             s.noise_v = d.number_in("noise_v", false, s.noise_v, 0.0, 10.0);
             s.drift_v_per_s = d.number_in("drift_v_per_s", false, 0.0, -1.0, 1.0);
             if (d.json().is_object() && d.json().contains("stuck_v")) s.stuck_v = d.number_in("stuck_v", true, 0.0, -100.0, 100.0);
+            if (const nlohmann::json* g = d.object("glitch", false)) {
+                json::ObjectReader gr(*g, d.path("glitch"), errors);
+                SimDut::Glitch gl;
+                gl.at_deg = gr.number_in("at_deg", true, 0.0, -360.0, 360.0);
+                gl.v = gr.number_in("v", true, 0.0, -100.0, 100.0);
+                gl.samples = static_cast<int>(gr.number_in("samples", false, 1.0, 1.0, 1e6));
+                gr.reject_unknown();
+                s.glitch = gl;
+            }
             d.reject_unknown();
             out.push_back(s);
         }

@@ -204,6 +204,15 @@ std::uint16_t crc16(const std::uint8_t* p, std::size_t n) {
 struct SimDut {
     est::SensorModel model;
     double noise_v = 0.002;
+    // A glitch: the first `glitch_samples` reads within 0.5 deg of glitch_at_deg carry glitch_v more.
+    double glitch_at_deg = 0, glitch_v = 0;
+    int glitch_samples = 0;
+};
+
+// A read request's registers: a glitch counts its samples only in reads of its DUT's input.
+struct RegisterRead {
+    int first = -1, count = 0;
+    bool covers(int reg) const { return reg >= first && reg < first + count; }
 };
 
 std::uint16_t as_u16(long v) { return static_cast<std::uint16_t>(static_cast<std::int16_t>(v)); }
@@ -247,12 +256,18 @@ public:
             adam->tab_registers[L.adam_ranges[i]] = static_cast<std::uint16_t>(i < adam_codes.size() ? adam_codes[i] : 0x0143);
     }
 
-    double dut_v(std::size_t i, double angle, std::normal_distribution<double>& z) {
+    double dut_v(std::size_t i, double angle, std::normal_distribution<double>& z, bool read) {
         if (i >= duts.size()) return 0.0;
-        return est::model_output_v(duts[i].model, angle) + duts[i].noise_v * z(rng);
+        auto& d = duts[i];
+        double glitch = 0;
+        if (read && d.glitch_samples > 0 && std::fabs(angle - d.glitch_at_deg) < 0.5) {
+            glitch = d.glitch_v;
+            --d.glitch_samples;
+        }
+        return est::model_output_v(d.model, angle) + d.noise_v * z(rng) + glitch;
     }
 
-    void refresh(int unit, modbus_mapping_t* m) {
+    void refresh(int unit, modbus_mapping_t* m, RegisterRead read = {}) {
         std::normal_distribution<double> z(0.0, 1.0);
         const double angle = world_.angle_deg();
         if (unit == kInclinometerUnit) {
@@ -266,7 +281,7 @@ public:
             // What each data type makes of a voltage on the input (the current
             // types see it across the 249 ohm shunt).
             for (std::size_t i = 0; i < L.analog_inputs.size(); ++i) {
-                const double v = dut_v(i, angle, z);
+                const double v = dut_v(i, angle, z, read.covers(L.analog_inputs[i]));
                 long raw = 0;
                 switch (m->tab_registers[L.analog_types[i]]) {
                     case 0: raw = std::clamp(std::lround(v * 1e3), 0L, 5000L); break;
@@ -282,7 +297,7 @@ public:
                 const auto code = m->tab_registers[L.adam_ranges[i]];
                 const auto it = std::find_if(L.adam_codes.begin(), L.adam_codes.end(),
                                              [&](const modbus::RangeCode& c) { return c.code == code; });
-                double x = dut_v(i, angle, z);  // in the range's unit
+                double x = dut_v(i, angle, z, read.covers(L.adam_inputs[i]));  // in the range's unit
                 if (it == L.adam_codes.end()) x = 0.0;
                 else if (it->unit == "mV") x *= 1e3;
                 else if (it->unit == "mA") x = 0.0;  // no current flows from a voltage output into an open input
@@ -474,7 +489,9 @@ bool serve(Endpoint& ep, Bench& bench, Maps& maps) {
             break;
         default: break;
     }
-    bench.refresh(unit, m);
+    RegisterRead read;
+    if (fc == 3 || fc == 4) read = {(query[header + 1] << 8) | query[header + 2], (query[header + 3] << 8) | query[header + 4]};
+    bench.refresh(unit, m, read);
     modbus_reply(ep.ctx, query, rc, m);
     if (fc == 6 || fc == 16) bench.after_write(unit, m);
     return true;
@@ -509,6 +526,13 @@ void load_config(const std::string& path, Bench& bench, Settings& settings) {
             s.model.nominal_phase_deg = d.number_in("nominal_phase_deg", false, 0.0, -360.0, 360.0);
             s.model.k2_per_g = d.number_in("k2_per_g", false, 0.0, -1.0, 1.0);
             s.noise_v = d.number_in("noise_v", false, s.noise_v, 0.0, 1.0);
+            if (const nlohmann::json* g = d.object("glitch", false)) {
+                json::ObjectReader gr(*g, "duts[" + std::to_string(i) + "].glitch", errors);
+                s.glitch_at_deg = gr.number_in("at_deg", true, 0.0, -360.0, 360.0);
+                s.glitch_v = gr.number_in("v", true, 0.0, -5.0, 5.0);
+                s.glitch_samples = static_cast<int>(gr.number_in("samples", false, 1.0, 1.0, 1e6));
+                gr.reject_unknown();
+            }
             d.reject_unknown();
             bench.duts.push_back(s);
         }

@@ -50,12 +50,52 @@ std::optional<Sweep> errors_in_variables(const Sweep& s, const ChannelAnalysis& 
 
 }  // namespace
 
-ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
+namespace {
+
+ChannelAnalysis analyze_clean(const Sweep& s, const SuiteOptions& o) {
     auto first = analyze_exact_angles(s, o);
     if (first.input_error) return first;
     std::string note;
     if (const auto w = errors_in_variables(s, first, note)) return analyze_exact_angles(*w, o);
     return first;
+}
+
+// The sweep without the points `drop` (indices into it).
+Sweep without(const Sweep& s, const std::vector<Outlier>& drop) {
+    std::vector<bool> out(s.size(), false);
+    for (const auto& d : drop) out[d.index] = true;
+    Sweep c = s;
+    c.angle_deg.clear();
+    c.output_v.clear();
+    c.sigma_v.clear();
+    c.sigma_angle_deg.clear();
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        if (out[i]) continue;
+        c.angle_deg.push_back(s.angle_deg[i]);
+        c.output_v.push_back(s.output_v[i]);
+        if (s.weighted()) c.sigma_v.push_back(s.sigma_v[i]);
+        if (!s.sigma_angle_deg.empty()) c.sigma_angle_deg.push_back(s.sigma_angle_deg[i]);
+    }
+    return c;
+}
+
+}  // namespace
+
+ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
+    const auto outliers = o.outlier_threshold > 0 ? find_outliers(s, o.outlier_threshold) : std::vector<Outlier>{};
+    if (outliers.empty()) return analyze_clean(s, o);
+    auto a = analyze_clean(without(s, outliers), o);
+    std::string which;
+    for (const auto& p : outliers)
+        which += strformat("%s%+.2f deg (residual %+.4g V, t = %+.1f)", which.empty() ? "" : "; ", p.angle_deg, p.residual_v,
+                           p.studentised);
+    const std::string note = strformat("%zu outlier%s left out of every estimate, its studentised residual beyond +/-%g: ",
+                                       outliers.size(), outliers.size() == 1 ? "" : "s", o.outlier_threshold) +
+                             which;
+    a.notes.push_back(note);
+    for (auto& e : a.estimates) e.notes.push_back(note);
+    a.outliers = outliers;
+    return a;
 }
 
 namespace {

@@ -428,3 +428,54 @@ TEST(Nonlinearity, OnThePapersArcAK2DeviceIsJudgedByHarmonicFitAndOnASymmetricOn
             }
     }
 }
+
+// A glitch on the bench (issue 28): the sim DUT MA6 reads +20 mV (about 28 of its point's sigma) for the 8 samples of
+// its first point at -90 deg. After the last point the engine finds it an outlier of its sweep, takes -90 again once,
+// settled afresh, for every device; both readings stay in the record, the analysis uses the second and says so, and
+// /metrics counts it. A clean run takes nothing again.
+TEST(Outliers, AGlitchedPointIsTakenAgainOnceAndBothReadingsAreKept) {
+    TempDir dir("tiltbench-glitch");
+    const auto station = mounted_station(91, [](json& j) {
+        j["drivers"]["accelerometer"]["duts"][0]["glitch"] = {{"at_deg", -90}, {"v", 0.02}, {"samples", 8}};
+    });
+    drv::VirtualClock clock;
+    OwnEngine own(station, clock, (dir.path() / "g.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    const std::size_t planned = station.profile("quick")->angles_deg.size();
+    const auto run = run_to_end(*own.engine, request(0, {"MA6-001", "MA7-001", "MA8-001"}, std::nullopt, "L-G"));
+    EXPECT_EQ(own.engine->metrics().points_retaken_outlier, 1u);
+    const auto sweeps = own.store.sweeps_of_run(run);
+    ASSERT_EQ(sweeps.size(), 3u);
+    for (const auto& s : sweeps) {
+        const auto pts = own.store.points(s.id);
+        ASSERT_EQ(pts.size(), planned + 1) << s.serial << ": every device is sampled at the point taken again";
+        EXPECT_EQ(pts.back().target_deg, -90.0);
+        EXPECT_EQ(pts.back().seq, static_cast<int>(planned));
+        for (const auto& e : own.store.estimates(s.id)) {
+            const auto j = json::parse(e.result_json);
+            ASSERT_TRUE(j.contains("retaken")) << s.serial << " " << e.estimator;
+            ASSERT_EQ(j["retaken"].size(), 1u);
+            const auto& r = j["retaken"][0];
+            EXPECT_EQ(r["target_deg"], -90.0);
+            EXPECT_EQ(r["second"]["seq"], static_cast<int>(planned));
+            const double jump = r["first"]["output_v"].get<double>() - r["second"]["output_v"].get<double>();
+            if (s.serial == "MA6-001") EXPECT_NEAR(jump, 0.02, 0.003) << "the glitch is in the first reading";
+            else EXPECT_NEAR(jump, 0.0, 0.003) << s.serial << ": a clean device's two readings agree";
+            EXPECT_FALSE(j.contains("outliers")) << "the second reading is no outlier";
+            if (e.estimator == "sine_fit") {
+                EXPECT_EQ(j["points_used"], static_cast<int>(planned));
+                bool noted = false;
+                for (const auto& n : j["notes"]) noted = noted || n.get<std::string>().find("was taken again") != std::string::npos;
+                EXPECT_TRUE(noted) << e.result_json;
+            }
+        }
+    }
+    for (const auto& e : own.store.estimates(sweeps[0].id))
+        if (e.estimator == "sine_fit") {
+            EXPECT_NEAR(*e.misalignment_deg, kMountedDuts[0].ex_deg + kFixtureOffsetDeg, 4 * *e.uncertainty_deg);
+        }
+    // A clean run: nothing taken again.
+    const auto clean = run_to_end(*own.engine, request(0, {"MA6-001", "MA7-001", "MA8-001"}, std::nullopt, "L-G2"));
+    EXPECT_EQ(own.engine->metrics().points_retaken_outlier, 1u);
+    for (const auto& s : own.store.sweeps_of_run(clean)) EXPECT_EQ(own.store.points(s.id).size(), planned);
+}

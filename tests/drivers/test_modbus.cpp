@@ -525,3 +525,30 @@ TEST_F(ModbusRtu, NoReplyOnTheLineIsATimeoutThenItRecovers) {
     expect_error([&] { incl.dev->read(incl.io()); }, ErrorKind::timeout, "Connection timed out");
     EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, 0.0, 0.1);
 }
+
+// tiltbench-sim injects a glitch (issue 28): the first `samples` reads of a DUT within 0.5 deg of at_deg carry v
+// more, then it reads true again; the other channels never do.
+TEST(ModbusSimGlitch, TheFirstReadsAtTheAngleCarryTheGlitchThenItIsGone) {
+    testing_support::TempDir dir;
+    const auto cfg = dir.path() / "sim.json";
+    std::ofstream(cfg) << R"({"duts": [{"offset_v": 2.0, "sensitivity_v_per_g": 0.1, "noise_v": 0,
+                                         "glitch": {"at_deg": 0, "v": 0.5, "samples": 2}},
+                                        {"offset_v": 2.5, "sensitivity_v_per_g": 0.1, "noise_v": 0}]})";
+    SimProcess sim{TILTBENCH_SIM, {"--tcp-port", "0", "--config", cfg.string()}};
+    json first2 = json::array();
+    for (int i = 0; i < 2; ++i)
+        first2.push_back({{"name", "ai" + std::to_string(i)}, {"table", "holding"}, {"address", i}, {"unit", "V"}, {"range_register", 200 + i}});
+    Built<Accelerometer> adam(Role::accelerometer, tcp(sim, "advantech-adam-6017", {{"unit_id", 3}, {"channels", first2}}));
+    std::vector<double> ch0, ch1;
+    for (int k = 0; k < 4; ++k) {
+        const auto s = adam.dev->read(adam.io());
+        ASSERT_EQ(s.volts.size(), 2u);
+        ch0.push_back(s.volts[0]);
+        ch1.push_back(s.volts[1]);
+    }
+    EXPECT_NEAR(ch0[0], 2.5, 0.01);  // 2.0 + 0.5 at 0 deg
+    EXPECT_NEAR(ch0[1], 2.5, 0.01);
+    EXPECT_NEAR(ch0[2], 2.0, 0.01);
+    EXPECT_NEAR(ch0[3], 2.0, 0.01);
+    for (double v : ch1) EXPECT_NEAR(v, 2.5, 0.01);
+}

@@ -3,10 +3,11 @@
 // paper's arc −110…+90° at 1°, B = 0.1 V/g, E = 0.42°, σ = 1 mV unless named).
 //
 // Coverage tolerance: value ± u covers the truth with p = 0.683 for an honest
-// u; over n replicates the count is binomial, sd √(p(1−p)/n) = 2.1 % at
-// n = 500, so the 68 ± 4 % is a 1.9 sd band (fixed seeds: the test is
-// deterministic; a correct estimator lands outside it with odds ~6 %, a biased
-// one — 48 % or 0 % before — never inside).
+// u; over n replicates the count is binomial, sd √(p(1−p)/n) = 1.04 % at
+// n = 2000, so the 68 ± 4 % is a 3.8 sd band (fixed seeds: the test is
+// deterministic; a correct estimator lands outside it with odds ~10⁻⁴, a
+// biased one — 48 % or 0 % before — never inside). At n = 500 (2.1 %, 1.9 sd)
+// the first seeds of this file gave 72.6 % for an honest sine_fit.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -16,6 +17,7 @@
 #include "synth.hpp"
 #include "tiltbench/estimators/sine_fit.hpp"
 #include "tiltbench/estimators/harmonic_fit.hpp"
+#include "tiltbench/estimators/crb.hpp"
 #include "tiltbench/estimators/suite.hpp"
 
 using namespace tiltbench;
@@ -26,7 +28,7 @@ namespace {
 constexpr double kTrueE = 0.42;
 constexpr double kNoiseV = 0.001;
 constexpr std::uint64_t kSeedBase = 20261222;
-constexpr int kReplicates = 500;
+constexpr int kReplicates = 2000;
 constexpr double kCoverage = 0.683, kCoverageTolerance = 0.04;
 
 est::SensorModel sensor_with_k2(double k2) {
@@ -52,12 +54,14 @@ double judged_u(const est::Judging& j) {
 
 struct Coverage {
     int n = 0, covered = 0;
-    double sum_err = 0;
+    double sum_err = 0, sum_z2 = 0;
     void add(double e, double u) {
         ++n;
         sum_err += e - kTrueE;
+        sum_z2 += std::pow((e - kTrueE) / u, 2);
         covered += std::fabs(e - kTrueE) <= u;
     }
+    double rms_z() const { return std::sqrt(sum_z2 / n); }
     double fraction() const { return static_cast<double>(covered) / n; }
     double bias() const { return sum_err / n; }
 };
@@ -67,7 +71,7 @@ struct Coverage {
 // On the paper's arc sine_fit is biased about −52° per unit K2. Every linear
 // fit now carries the bias the sweep's design gives the harmonic fit's K2;
 // where that exceeds its u the part's sine_fit gives way to harmonic_fit.
-// What judges covers 68 ± 4 % at K2 = 0, 0.002 and 0.01 /g (before: 68, 48, 0 %).
+// What judges covers 68 ± 4 % at K2 = 0, 0.002 and 0.01 /g (before: 68, 48, 0 %), over 2000 sweeps each.
 TEST(Nonlinearity, TheJudgedEstimateCoversOnThePapersArcWhateverK2) {
     for (double k2 : {0.0, 0.002, 0.01}) {
         Coverage judged, sine;
@@ -98,7 +102,7 @@ TEST(Nonlinearity, TheJudgedEstimateCoversOnThePapersArcWhateverK2) {
 // The term is the sweep's design, not a guess. On a noiseless sensor with
 // K2 = 0.004 harmonic_fit is exact and, by Frisch–Waugh, sine_fit on the data
 // is sine_fit on the harmonic fit's curve: b̂ is exactly sine_fit − truth.
-// With noise, over 500 sweeps at K2 = 0 the b̂ scatter as their u(b̂) says.
+// With noise, over 2000 sweeps at K2 = 0 the b̂ scatter as their u(b̂) says.
 TEST(Nonlinearity, SineFitsTermIsTheBiasOfTheFittedK2AndItsUIsHonest) {
     const auto exact = est::analyze_channel(prepared(synth_channel(sensor_with_k2(0.004))), quick_suite(7));
     const auto* sf = exact.find(est::kSineFit);
@@ -121,11 +125,11 @@ TEST(Nonlinearity, SineFitsTermIsTheBiasOfTheFittedK2AndItsUIsHonest) {
         sum_sq += n.bias_deg * n.bias_deg;
         sum_u2 += n.bias_u_deg * n.bias_u_deg;
     }
-    // The rms of b̂ over its rms u: a χ² on 500 dof, sd of the ratio √(1/1000) = 3 %; ±10 % is 3 sd.
+    // The rms of b̂ over its rms u: a χ² on 2000 dof, sd of the ratio √(1/4000) = 1.6 %; ±5 % is 3 sd.
     const double ratio = std::sqrt(sum_sq / sum_u2);
     std::printf("K2 = 0: rms b = %.4f deg, rms u(b) = %.4f deg, ratio %.3f\n", std::sqrt(sum_sq / kReplicates),
                 std::sqrt(sum_u2 / kReplicates), ratio);
-    EXPECT_NEAR(ratio, 1.0, 0.10);
+    EXPECT_NEAR(ratio, 1.0, 0.05);
 }
 
 // A full circle and an arc symmetric about −90° leave a linear fit unbiased by
@@ -157,4 +161,56 @@ TEST(Nonlinearity, AFullCircleOrASymmetricArcLetsSineFitJudge) {
         // 300 replicates: sd 2.7 %, ±6 % is 2.2 sd.
         EXPECT_NEAR(judged.fraction(), kCoverage, 0.06) << arc.name;
     }
+}
+
+// One glitch: +20 mV (20 σ) at 0° on the paper's arc. Before, sine_fit moved +0.19° with 52 % coverage and its
+// reported bound inflated to 0.189° (true 0.109° at 2 mV). Now the point is found by its studentised residual and
+// left out with a note, in every sweep; sine_fit covers 68 ± 4 % (binomial, 2000: ±3.8 sd) and the reported CRB is
+// the clean one (within 3 % of the bound from the true σ). On clean sweeps no point is taken for one (|t| > 5 has odds
+// ~1.2·10⁻⁶ a point on 195 dof: 0.5 expected in 2000 × 201 points, and more than 3 has odds of 0.2 %).
+TEST(Outliers, AGlitchIsFoundLeftOutAndTheEstimateCoversAgain) {
+    Coverage sine;
+    int found = 0, clean_flagged = 0;
+    double crb_sum = 0;
+    const double true_crb = est::cramer_rao(prepared(synth_channel(paper_sensor(kTrueE))), {0.1, kTrueE, kNoiseV}).crb_deg;
+    for (int k = 0; k < kReplicates; ++k) {
+        const auto seed = kSeedBase + 9000 + static_cast<std::uint64_t>(k);
+        auto c = synth_channel(sensor_with_k2(0.0), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, kNoiseV, seed);
+        clean_flagged += !est::analyze_channel(prepared(c), quick_suite(seed)).outliers.empty();
+        const std::size_t at = 110;  // 0 deg
+        ASSERT_EQ(c.angle_deg[at], 0.0);
+        c.output_v[at] += 20 * kNoiseV;
+        const auto a = est::analyze_channel(prepared(c), quick_suite(seed));
+        ASSERT_FALSE(a.outliers.empty()) << k;
+        EXPECT_EQ(a.outliers[0].index, at) << k;  // the worst first
+        if (a.outliers[0].index == at && a.outliers[0].angle_deg == 0.0) {
+            ++found;
+            EXPECT_NEAR(a.outliers[0].residual_v, 20 * kNoiseV, 5 * kNoiseV);
+            EXPECT_GT(a.outliers[0].studentised, 5.0);
+        }
+        const auto* sf = a.find(est::kSineFit);
+        ASSERT_TRUE(sf->ok());
+        EXPECT_EQ(sf->points_used, 201u - a.outliers.size());
+        sine.add(sf->misalignment_deg, sf->uncertainty_deg);
+        crb_sum += a.crb.crb_deg;
+        if (k == 0) {
+            bool noted = false;
+            for (const auto& n : sf->notes) noted = noted || n.find("1 outlier left out of every estimate") != std::string::npos;
+            EXPECT_TRUE(noted);
+        }
+    }
+    std::printf("rms error/u %.3f\n", sine.rms_z());
+    std::printf("one 20-sigma glitch: found in %d of %d, sine_fit coverage %.1f %% (bias %+.4f), mean CRB %.4f (true %.4f); "
+                "clean sweeps flagged %d\n",
+                found, kReplicates, 100 * sine.fraction(), sine.bias(), crb_sum / kReplicates, true_crb, clean_flagged);
+    EXPECT_EQ(found, kReplicates);
+    EXPECT_LE(clean_flagged, 3);
+    EXPECT_NEAR(sine.fraction(), kCoverage, kCoverageTolerance);
+    EXPECT_NEAR(crb_sum / kReplicates / true_crb, 1.0, 0.03);
+    // Off, the glitch is kept (the study's case).
+    auto c = synth_channel(sensor_with_k2(0.0), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, kNoiseV, 1);
+    c.output_v[110] += 20 * kNoiseV;
+    auto o = quick_suite(1);
+    o.outlier_threshold = 0;
+    EXPECT_TRUE(est::analyze_channel(prepared(c), o).outliers.empty());
 }

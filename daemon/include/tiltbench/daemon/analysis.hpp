@@ -49,9 +49,18 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& request)
 
 // A stored sweep's points as the estimators take them (the engine's analysis
 // and the plots both): angles with their deviations, outputs with theirs.
+// A point taken again (a later point of the same target: the engine retakes
+// an outlier once) replaces the earlier, which stays in the record.
 est::Channel channel_from_points(const std::vector<db::PointRow>& points, double nominal_phase_deg);
+// The points taken again: the earlier reading's index into `points` and the later's.
+struct Retaken {
+    std::size_t first = 0, second = 0;
+};
+std::vector<Retaken> retaken_points(const std::vector<db::PointRow>& points);
 
 nlohmann::json estimate_json(const est::Estimate& e);
+// The points left out as outliers: index (in the sweep as sorted by angle), angle, residual, studentised residual.
+nlohmann::json outliers_json(const std::vector<est::Outlier>& outliers);
 // JSON as text, the one way the daemon and the CLI write it: bytes that are
 // not UTF-8 (a driver's message, a note) become U+FFFD instead of throwing.
 std::string json_text(const nlohmann::json& j, int indent = -1);

@@ -109,6 +109,7 @@ struct Progress {
 // (seconds on the engine's clock from in position to settled).
 struct EngineMetrics {
     std::uint64_t points_taken = 0;
+    std::uint64_t points_retaken_outlier = 0;  // taken again: an outlier of its sweep (Engine::retake_outliers)
     std::map<std::string, std::uint64_t> runs_ended;  // by final state: completed, failed, aborted, interrupted
     // Faults of an attempt (each retried one counts): (device, kind) -> count; the
     // database is device "database", kind "storage"; a non-driver error "engine", "unexpected".
@@ -193,7 +194,8 @@ private:
     void finish_aborted(const std::string& reason);
     void fail_run(const std::string& reason);
     Step with_retries(const std::string& what, const std::function<void()>& attempt);
-    Step take_point(int seq);
+    Step take_point(int seq, double target_deg);
+    Step retake_outliers(bool devices_ready);
     void move_to_target(double target_deg, const drv::Io& io);
     void settle(double target_deg, const drv::Io& io);
     std::vector<db::PointRow> sample_point(int seq, double target_deg, const drv::Io& io);

@@ -21,7 +21,31 @@ struct SuiteOptions {
     HarmonicOptions harmonic;
     DerivativeOptions derivative;
     BootstrapOptions bootstrap;
+    // A point whose externally studentised residual is beyond ± this is an
+    // outlier (find_outliers): every estimate is made without it. 0: never.
+    double outlier_threshold = 5.0;
 };
+
+// A point left out of every estimate: where it is in the sweep as prepared
+// (sorted by angle), its residual from the richest linear model fitted
+// without it, and that residual studentised.
+struct Outlier {
+    std::size_t index = 0;
+    double angle_deg = 0, residual_v = 0, studentised = 0;
+};
+
+// The outliers of a sweep, worst first. The model is the richest linear one
+// the arc separates (the harmonic fit to the 2nd harmonic, else the sine
+// fit), so a nonlinearity is not taken for outliers. With hᵢᵢ the leverage
+// of point i and s₍ᵢ₎ the residual σ of the fit without it,
+//     tᵢ = rᵢ √wᵢ / (s₍ᵢ₎ √(1 − hᵢᵢ)),
+//     s₍ᵢ₎² = (rᵀWr − wᵢrᵢ²/(1 − hᵢᵢ)) / (N − K − 1),
+// Student's t on N − K − 1 degrees of freedom for a clean point: |t| > 5
+// has odds of about 10⁻⁶ a point at N = 200, so a clean sweep of 200 points
+// loses one in ~5,000 sweeps. The worst point beyond the threshold is taken
+// out and the fit made again, up to a tenth of the points (masking: one
+// glitch inflates σ̂ and hides a second).
+std::vector<Outlier> find_outliers(const Sweep& sweep, double threshold);
 
 struct ChannelAnalysis {
     // Set when the channel as a whole is unusable (e.g. a flat signal):
@@ -31,6 +55,7 @@ struct ChannelAnalysis {
     Crb crb{kNaN, kNaN};
     std::vector<Estimate> estimates;  // in DESIGN.md order
     std::vector<std::string> notes;
+    std::vector<Outlier> outliers;    // left out of every estimate (SuiteOptions::outlier_threshold)
 
     const Estimate* find(const std::string& name) const {
         for (const auto& e : estimates)
