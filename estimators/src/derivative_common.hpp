@@ -150,6 +150,8 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
             const double success = static_cast<double>(stats[k].n) / boot.replicates;
             p.uncertainty_deg = std::hypot(stats[k].stddev(), floor_deg(k));
             p.values.push_back({"bootstrap_success_fraction", success});
+            p.values.push_back({"bootstrap_spread_deg", stats[k].stddev()});
+            if (floor_deg(k) > 0) p.values.push_back({"grid_floor_deg", floor_deg(k)});
             reliable = success >= kMinReplicateSuccess && std::isfinite(p.uncertainty_deg);
             if (!reliable) {
                 std::string buf;
@@ -179,6 +181,13 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
     e.failure = Failure::none;
     e.misalignment_deg = h.misalignment_deg;
     e.uncertainty_deg = h.uncertainty_deg;
+    // On the grid: the replicates move the answer less than one step does (result.hpp, grid_limited).
+    e.grid_limited = boot.replicates > 0 && floor_deg(static_cast<std::size_t>(best)) > stats[static_cast<std::size_t>(best)].stddev();
+    if (e.grid_limited)
+        e.notes.push_back(strformat("grid-limited: the noise moves this answer less than one step of the %.2g deg grid (spread %.3g, "
+                                    "step/sqrt(12) %.3g deg): the data cannot place it within the step, so it is uninformative",
+                                    floor_deg(static_cast<std::size_t>(best)) * std::sqrt(12.0),
+                                    stats[static_cast<std::size_t>(best)].stddev(), floor_deg(static_cast<std::size_t>(best))));
     // The zone E was looked for in: E = nominal − found, found within it.
     double from = kNaN, to = kNaN;
     for (const auto& v : h.values) {

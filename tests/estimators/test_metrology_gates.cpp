@@ -10,6 +10,7 @@
 // the first seeds of this file gave 72.6 % for an honest sine_fit.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -18,6 +19,7 @@
 #include "tiltbench/estimators/sine_fit.hpp"
 #include "tiltbench/estimators/harmonic_fit.hpp"
 #include "tiltbench/estimators/crb.hpp"
+#include "tiltbench/estimators/reciprocal_differential.hpp"
 #include "tiltbench/estimators/suite.hpp"
 
 using namespace tiltbench;
@@ -213,4 +215,49 @@ TEST(Outliers, AGlitchIsFoundLeftOutAndTheEstimateCoversAgain) {
     auto o = quick_suite(1);
     o.outlier_threshold = 0;
     EXPECT_TRUE(est::analyze_channel(prepared(c), o).outliers.empty());
+}
+
+// "Informative" means informative (issue 28). On the planner's 10° grid reciprocal_differential answered exactly
+// 0.000 ± 2.887° for every E (the midpoint of two points of the zone) and said informative. Now such an answer is
+// grid-limited: the bootstrap does not move it off its grid step, so it is flagged, for E = 0.42, 3 and −4° (or the
+// method says it cannot run: the grid has no point where the asymptote is). Every estimate that still says
+// informative, over these cases, covers at least 64 % (of 200 each).
+TEST(Informative, AnAnswerTheDataCannotMoveIsNeverInformative) {
+    for (double e_true : {0.42, 3.0, -4.0}) {
+        int flagged = 0, informative = 0, covered = 0;
+        std::vector<double> answers;
+        for (int k = 0; k < 200; ++k) {
+            const auto seed = kSeedBase + 20000 + static_cast<std::uint64_t>(k);
+            const auto s = prepared(synth_channel(paper_sensor(e_true), kPaperFromDeg, kPaperToDeg, 10.0, 0.002 / 8, seed));
+            const auto r = est::reciprocal_differential(s, {}, {100, seed});
+            if (!r.ok()) {  // no answer claimed
+                ++flagged;
+                EXPECT_FALSE(r.informative());
+                continue;
+            }
+            answers.push_back(r.misalignment_deg);
+            if (!r.informative()) {
+                ++flagged;
+                continue;
+            }
+            ++informative;
+            covered += std::fabs(r.misalignment_deg - e_true) <= r.uncertainty_deg;
+        }
+        const bool all_same = std::all_of(answers.begin(), answers.end(), [&](double a) { return a == answers.front(); });
+        std::printf("10 deg grid, E = %+.2f: %zu answers, %s (first %+.3f), flagged or failed %d of 200, informative %d covering %d\n",
+                    e_true, answers.size(), all_same ? "all the same" : "varying", answers.empty() ? 0.0 : answers.front(), flagged,
+                    informative, covered);
+        if (all_same) {
+            EXPECT_EQ(flagged, 200) << "E = " << e_true << ": an answer that does not move is never informative";
+        }
+        if (informative > 0) {
+            EXPECT_GE(static_cast<double>(covered) / informative, 0.64) << "E = " << e_true;
+        }
+    }
+    // On the 1° grid of the paper's conditions the answer moves with E.
+    const auto fine = [](double e) {
+        return est::reciprocal_differential(prepared(synth_channel(paper_sensor(e), kPaperFromDeg, kPaperToDeg, 1.0, 0.0002, 3)),
+                                            {}, {100, 3});
+    };
+    EXPECT_NEAR(fine(3.0).misalignment_deg - fine(-4.0).misalignment_deg, 7.0, 0.6);
 }

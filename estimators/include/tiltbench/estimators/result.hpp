@@ -132,12 +132,20 @@ struct Estimate {
         e.error = std::move(message);
         return e;
     }
-    // Whether u(E) says more than a guess over the zone: an estimate whose u
-    // is within 20 % of the uninformed one's (kInformativeFraction; a
-    // 200-replicate bootstrap's u scatters by ~5 %) narrowed the zone by less
-    // than a fifth. It is "uninformative": shown as such, it never judges a
-    // verdict.
-    bool informative() const { return ok() && uncertainty_deg < kInformativeFraction * uninformed_u_deg; }
+    // A method that answers on the grid of the angles (reciprocal_differential:
+    // a midpoint of two points) whose bootstrap replicates move the answer
+    // less than the grid's own floor step/√12: the answer is where the grid
+    // puts it, whatever E is within a step (on a 10° grid, the zone's centre
+    // for every E). Its u is the floor's, which covers 58 %, not 68 %.
+    bool grid_limited = false;
+    // The one rule of docs/metrology.md ("Informative or not"): u(E) says
+    // more than a guess over the zone — within 80 % of the uninformed u
+    // (kInformativeFraction: narrowed by more than a fifth; a 200-replicate
+    // bootstrap's u scatters by ~5 %) — and the data move the answer (not
+    // grid_limited). Uninformative: shown as such, it never judges a verdict.
+    bool informative() const {
+        return ok() && !grid_limited && uncertainty_deg < kInformativeFraction * uninformed_u_deg;
+    }
     static constexpr double kInformativeFraction = 0.8;
     const Value* value(const std::string& key) const {
         for (const auto& v : values)
