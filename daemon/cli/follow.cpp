@@ -44,6 +44,9 @@ public:
         struct sigaction sa {};
         sa.sa_handler = on_sigint;
         sigemptyset(&sa.sa_mask);
+        // A Ctrl-C that lands in an HTTP call must not fail it (EINTR): the call goes on, and the flag is seen after it.
+        // poll() still returns early, which is what asks the question at once.
+        sa.sa_flags = SA_RESTART;
         sigaction(SIGINT, &sa, &old_int_);
         g_interrupted = 0;
         active_ = true;

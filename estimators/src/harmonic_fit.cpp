@@ -89,7 +89,8 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     if (full.rss_weighted <= floor)
         e.notes.push_back("residuals at rounding level: no test of the harmonics");
     else if (significant)
-        e.notes.push_back(strformat("2nd harmonic significant (p = %.2g, K2 = %.3g /g): a linear fit is biased, trust harmonic_fit",
+        e.notes.push_back(strformat("2nd harmonic significant (p = %.2g, K2 = %.3g /g): the sensor is nonlinear; what that does to a linear fit on "
+                      "this arc is its nonlinearity term",
                       p2, k2));
     else
         e.notes.push_back(strformat("2nd harmonic not significant (p = %.2g); fitting harmonics costs a factor %.1f in u(E) "

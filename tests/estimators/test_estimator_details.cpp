@@ -58,7 +58,7 @@ TEST(HarmonicFit, SignificanceTellsWhichFitToTrust) {
     ASSERT_TRUE(yes.ok());
     EXPECT_TRUE(yes.harmonic->second_harmonic_significant);
     EXPECT_LT(yes.harmonic->second_harmonic_p, 1e-6);
-    EXPECT_TRUE(has_note(yes, "trust harmonic_fit"));
+    EXPECT_TRUE(has_note(yes, "the sensor is nonlinear"));
 
     const auto no = est::harmonic_fit(prepared(synth_channel(paper_sensor(0.42), -110, 90, 1, 0.002, 3)));
     ASSERT_TRUE(no.ok());

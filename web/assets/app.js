@@ -638,14 +638,32 @@ function deviceOfRun(runId, s, d) {
   const figures = s.points > 0;
   if (figures) show();
   return section(`${s.device} (slot ${s.channel}, ${s.orientation_deg}°)`,
-    h('p', {}, link(`/devices/${enc(s.device)}`, 'device history'), ` · ${s.status} · ${s.points} of ${s.points_planned ?? '?'} points`, s.reason ? ` · ${s.reason}` : '',
+    h('p', {}, link(`/devices/${enc(s.device)}`, 'device history'), ` · ${s.status} · ${pointsText(s)}`, s.reason ? ` · ${s.reason}` : '',
       s.partner_sweep_id ? ` · reversal partner sweep ${s.partner_sweep_id}` : ''),
     d ? determinationLine(d) : null,
     v ? h('p', { class: 'muted' }, `This sweep alone: ${v.pass ? 'within' : 'outside'} ${v.limit_deg}° by ${v.estimator}${v.reason ? ' · ' + v.reason : ''}${d ? ' (evidence; the determination above is the verdict)' : ''}`) : null,
     fixtureNote(s),
+    judgedInPlaceNote(s),
     s.estimates.length ? estimatesTable(s.estimates) : h('p', { class: 'muted' }, 'No estimates yet.'),
     figures ? [tabs, holder] : null,
     h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(s.device)}/certificate?sweep=${s.id}`, `certificate-${s.device}-sweep-${s.id}.html`, 'Certificate (HTML)')));
+}
+
+// "69 of 69 points", and how many were taken again (an outlier re-taken once: both readings are in the CSV).
+function pointsText(s) {
+  const planned = s.points_planned;
+  if (planned == null) return `${s.points} of ? points`;
+  if (s.points > planned) return `${planned} of ${planned} points, ${s.points - planned} taken again (an outlier; both readings kept)`;
+  return `${s.points} of ${planned} points`;
+}
+
+// A sweep judged by another estimator than its part names (a nonlinearity term larger than u: docs/metrology.md).
+function judgedInPlaceNote(s) {
+  for (const e of s.estimates) {
+    const j = e.result && e.result.judged_in_place_of;
+    if (j) return h('p', { class: 'muted' }, `${j.why.charAt(0).toUpperCase()}${j.why.slice(1)} (in place of ${j.estimator}).`);
+  }
+  return null;
 }
 
 // A single sweep's word on the fixture offset: subtracted, or its bound carried in the budget.
