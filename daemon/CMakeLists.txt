@@ -35,6 +35,7 @@ add_library(tiltbench_daemon STATIC
   engine/analyse.cpp
   engine/campaign.cpp
   engine/results.cpp
+  engine/gravity.cpp
   engine/determination.cpp
   engine/log.cpp
 )

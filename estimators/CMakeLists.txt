@@ -12,6 +12,7 @@ add_library(tiltbench_estimators STATIC
   src/budget.cpp
   src/plan.cpp
   src/sine_fit.cpp
+  src/scale.cpp
   src/stackup.cpp
   src/suite.cpp
   src/sweep.cpp

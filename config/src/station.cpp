@@ -76,6 +76,8 @@ Profile parse_profile(const json& j, const std::string& path, std::vector<std::s
         p.settle.max_deviation_deg = sr.number_in("max_deviation_deg", false, p.settle.max_deviation_deg, 0.0, 10);
         p.settle.max_drift_deg_per_s = sr.number_in("max_drift_deg_per_s", false, p.settle.max_drift_deg_per_s, 0.0, 10);
         p.settle.timeout_s = sr.number_in("timeout_s", false, p.settle.timeout_s, 0.001, 3600);
+        p.settle.vibration_limit_deg =
+            sr.number_in("vibration_limit_deg", false, 3.0 * p.settle.max_deviation_deg, 0.0, 10);
         sr.reject_unknown();
     }
     p.samples_per_point = static_cast<int>(r.integer_in("samples_per_point", false, p.samples_per_point, 1, 100000));
@@ -136,7 +138,8 @@ json profile_json(const Profile& p) {
              {{"window_s", p.settle.window_s},
               {"max_deviation_deg", p.settle.max_deviation_deg},
               {"max_drift_deg_per_s", p.settle.max_drift_deg_per_s},
-              {"timeout_s", p.settle.timeout_s}}},
+              {"timeout_s", p.settle.timeout_s},
+              {"vibration_limit_deg", p.settle.vibration_limit_deg}}},
             {"samples_per_point", p.samples_per_point},
             {"point_timeout_s", p.point_timeout_s},
             {"sweep_timeout_s", p.sweep_timeout_s}};
@@ -226,6 +229,15 @@ Loaded load_station(std::string_view text, const std::string& source) {
         s.fixture_offset.max_age_days = fr.number_in("max_age_days", false, s.fixture_offset.max_age_days, 0.0, 3650.0);
         if (fo->contains("bound_deg")) fixture_bound = fr.number_in("bound_deg", false, kDefaultFixtureOffsetBoundDeg, 0.0, 10.0);
         fr.reject_unknown();
+    }
+
+    if (const json* g = r.object("gravity_check", false)) {
+        ObjectReader gr(*g, "gravity_check", errors);
+        s.gravity_check.sensitivity_tolerance =
+            gr.number_in("sensitivity_tolerance", false, s.gravity_check.sensitivity_tolerance, 0.0, 1.0);
+        s.gravity_check.sigmas = gr.number_in("sigmas", false, s.gravity_check.sigmas, 1.0, 100.0);
+        s.gravity_check.flips = gr.boolean("flips", s.gravity_check.flips);
+        gr.reject_unknown();
     }
 
     // Drivers: built (not opened) to check their blocks and learn the channels.
@@ -422,6 +434,10 @@ Loaded load_station(std::string_view text, const std::string& source) {
                     {{"apply", s.fixture_offset.apply},
                      {"max_age_days", s.fixture_offset.max_age_days},
                      {"bound_deg", s.fixture_offset.bound_deg}}},
+                   {"gravity_check",
+                    {{"sensitivity_tolerance", s.gravity_check.sensitivity_tolerance},
+                     {"sigmas", s.gravity_check.sigmas},
+                     {"flips", s.gravity_check.flips}}},
                    {"database", s.database_path},
                    {"presets_dir", s.presets_dir},
                    {"instruments", {{"inclinometer", identity_json(s.inclinometer_identity)}, {"fixture", identity_json(s.fixture_identity)}}},

@@ -72,6 +72,7 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
         est::Channel ch;
         ch.angle_deg = angles.values;
         ch.angle_std_deg = angle_std;
+        ch.stated_angle_noise_deg = req.stated_angle_noise_deg;
         ch.nominal_phase_deg = req.nominal_phase_deg;
         const auto v = numeric_column(t, static_cast<std::size_t>(t.column(c)), src);
         if (!v.error.empty()) {
@@ -136,9 +137,11 @@ std::vector<Retaken> retaken_points(const std::vector<db::PointRow>& pts) {
     return out;
 }
 
-est::Channel channel_from_points(const std::vector<db::PointRow>& pts, double nominal_phase_deg) {
+est::Channel channel_from_points(const std::vector<db::PointRow>& pts, double nominal_phase_deg,
+                                 double stated_angle_noise_deg) {
     est::Channel ch;
     ch.nominal_phase_deg = nominal_phase_deg;
+    ch.stated_angle_noise_deg = stated_angle_noise_deg;
     std::vector<bool> superseded(pts.size(), false);
     for (const auto& r : retaken_points(pts)) superseded[r.first] = true;
     for (std::size_t i = 0; i < pts.size(); ++i) {

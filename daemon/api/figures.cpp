@@ -46,6 +46,17 @@ const db::SweepRow* sweep_of(const http::Request& rq, std::int64_t run_id, const
     return nullptr;
 }
 
+// The stated reading noise of the run's inclinometer (instruments.inclinometer.noise_deg), 0 when none.
+double stated_angle_noise_deg(const std::string& config_json) {
+    const auto cfg = nlohmann::json::parse(config_json, nullptr, false);
+    const auto* n = cfg.is_object() ? &cfg : nullptr;
+    for (const char* key : {"instruments", "inclinometer", "noise_deg"}) {
+        if (!n || !n->is_object() || !n->contains(key)) return 0.0;
+        n = &(*n)[key];
+    }
+    return n->is_number() ? n->get<double>() : 0.0;
+}
+
 double nominal_phase_deg(const std::string& config_json, const std::string& slot) {
     const auto cfg = nlohmann::json::parse(config_json, nullptr, false);
     if (!cfg.is_object() || !cfg.contains("duts") || !cfg["duts"].is_array()) return 0.0;
@@ -59,7 +70,8 @@ std::string sweep_svg_or_why(const std::string& file, const db::SweepRow& sweep,
                              const std::string& config_json) {
     const auto kind = kind_of(file);
     if (!kind) return "no plot '" + file + "'";
-    const auto prepared = est::prepare_sweep(channel_from_points(points, nominal_phase_deg(config_json, sweep.channel)));
+    const auto prepared = est::prepare_sweep(channel_from_points(points, nominal_phase_deg(config_json, sweep.channel),
+                                                                 stated_angle_noise_deg(config_json)));
     if (!prepared.sweep) return prepared.error.message;
     const auto analysis = est::analyze_channel(*prepared.sweep);
     return plot::render_svg(plot::sweep_figure(*kind, *prepared.sweep, analysis,

@@ -53,8 +53,10 @@ std::string prometheus_text(const ServiceMetrics& m) {
     family(o, "tiltbench_points_taken_total", "counter", "Points taken since the service started: one per angle, whatever the number of devices.");
     o += "tiltbench_points_taken_total " + std::to_string(m.engine.points_taken) + "\n";
     family(o, "tiltbench_points_retaken_total", "counter",
-           "Points taken again before the analysis, by reason (outlier: its studentised residual beyond the threshold).");
+           "Points taken again before the analysis, by reason (outlier: its studentised residual beyond the threshold; "
+           "vibration: its angle readings scattered beyond the profile's vibration_limit_deg while it was sampled).");
     o += "tiltbench_points_retaken_total{reason=\"outlier\"} " + std::to_string(m.engine.points_retaken_outlier) + "\n";
+    o += "tiltbench_points_retaken_total{reason=\"vibration\"} " + std::to_string(m.engine.points_retaken_vibration) + "\n";
     family(o, "tiltbench_faults_total", "counter",
            "Failed attempts of a point (each is retried, then the run pauses), by device and kind.");
     for (const auto& [key, n] : m.engine.faults)

@@ -29,7 +29,8 @@ int main(int argc, char** argv) {
         "analyze", "Run every misalignment estimator on a sweep CSV file (offline: no daemon, no hardware)");
     analyze->footer(
         "CSV: '#' comment lines, a header row, a column angle_deg (inclinometer, deg) and output columns in V\n"
-        "(default output_v); optional <column>_std (sample deviation, V) and <column>_n (samples averaged).\n"
+        "(default output_v); optional <column>_std (sample deviation, V), <column>_n (samples averaged) and\n"
+        "angle_deg_std (the angle readings' deviation, deg; else --angle-noise-deg where stated).\n"
         "Exit 0 when analysed (estimators that cannot run say why), 1 for unreadable or invalid input, 2 for usage.");
     analyze->add_option("file", an.file, "Sweep CSV file, or - for standard input")->required();
     analyze->add_option("--column", rq.columns, "Output column to analyse (repeatable), or 'all' for every *_v column")
@@ -41,6 +42,10 @@ int main(int argc, char** argv) {
         ->check(CLI::PositiveNumber);
     analyze->add_option("--nominal-phase-deg", rq.nominal_phase_deg, "The channel's nominal phase phi0, deg")
         ->check(CLI::Range(-360.0, 360.0));
+    analyze->add_option("--angle-noise-deg", rq.stated_angle_noise_deg,
+                        "The inclinometer's stated reading noise, deg: weights the points (errors in variables) "
+                        "where the file has no angle_deg_std")
+        ->check(CLI::Range(0.0, 10.0));
     analyze->add_flag("--json", an.json, "Print the results as JSON");
     analyze->add_option("--bootstrap", rq.suite.bootstrap.replicates, "Bootstrap replicates for the derivative methods")
         ->check(CLI::Range(0, 100000))

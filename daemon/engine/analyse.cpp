@@ -9,6 +9,7 @@
 
 #include "results.hpp"
 #include "tiltbench/daemon/determination.hpp"
+#include "gravity.hpp"
 #include "run.hpp"
 #include "tiltbench/estimators/format.hpp"
 #include "tiltbench/estimators/suite.hpp"
@@ -150,8 +151,17 @@ std::optional<db::Determination> Engine::unanalysable_determination(std::int64_t
 Engine::Step Engine::analyse() {
     set_state(State::analysing);
     Run& run = *run_;
-    const auto step = with_retries("the analysis of run " + std::to_string(run.id), [&] { analyse_members(); });
+    std::string inconsistent;
+    const auto step =
+        with_retries("the analysis of run " + std::to_string(run.id), [&] { inconsistent = analyse_members(); });
     if (step != Step::done) return step;  // paused: resume analyses what is left
+    if (!inconsistent.empty()) {
+        run.gravity_resumed = true;  // the operator has the numbers: a resume stores the analysis as measured
+        spdlog::warn("run {}: gravity consistency: {}", run.id, inconsistent);
+        set_state(State::paused, "gravity consistency: " + inconsistent +
+                                     "; resume stores the analysis as measured, abort discards the run");
+        return Step::halted;
+    }
     bool any_failed = false;
     for (const auto& m : run.members) any_failed = any_failed || m.failed;
     set_state(any_failed ? State::failed : State::completed, any_failed ? "a sweep could not be analysed" : "");
@@ -187,9 +197,15 @@ results::Partner Engine::partner_estimate(std::int64_t partner_sweep, const std:
     return p;
 }
 
+// The run's profile's vibration limit; 0 (never) for a profile no longer in the config.
+double Engine::vibration_limit_deg(const std::string& profile_name) const {
+    const auto* p = station_.profile(profile_name);
+    return p ? p->settle.vibration_limit_deg : 0.0;
+}
+
 // Idempotent: a repeat after a fault stores the same (the analysis is a pure
 // function of the stored points and the partner's stored estimates).
-void Engine::analyse_members() {
+std::string Engine::analyse_members() {
     Run& run = *run_;
     results::Inputs in;
     in.run_id = run.id;
@@ -202,7 +218,7 @@ void Engine::analyse_members() {
         auto& m = run.members[i];
         if (m.analysed || m.failed) continue;
         const auto pts = store_.points(m.sweep);
-        const est::Channel ch = channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg);
+        const est::Channel ch = channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg, station_.inclinometer_identity.noise_deg);
         const auto fail_data = [&](const std::string& why) {
             store_.set_status(m.sweep, db::SweepStatus::failed, "the data cannot be analysed: " + why);
             if (auto d = unanalysable_determination(m.sweep, in, why)) store_.add_determination(*d);
@@ -216,7 +232,8 @@ void Engine::analyse_members() {
         results::Member rm;
         for (const auto& r : retaken_points(pts)) {
             const auto &a = pts[r.first], &b = pts[r.second];
-            rm.retaken.push_back({a.target_deg, a.seq, b.seq, a.angle_deg, a.output_v, b.angle_deg, b.output_v});
+            rm.retaken.push_back({results::retake_reason(a, vibration_limit_deg(run.profile_name)), a.angle_std_deg, a.target_deg, a.seq, b.seq,
+                                  a.angle_deg, a.output_v, b.angle_deg, b.output_v});
         }
         try {
             rm.analysis = est::analyze_channel(*prepared.sweep);
@@ -236,7 +253,9 @@ void Engine::analyse_members() {
         in.members.push_back(std::move(rm));
         index.push_back(i);
     }
-    if (in.members.empty()) return;
+    if (in.members.empty()) return "";
+    if (!run.gravity_resumed)
+        if (auto why = gravity_inconsistency(in, index); !why.empty()) return why;
     // The fixture matters only to a pair (it measures its offset) or when its offset is applied.
     if (run.partner_run || station_.fixture_offset.apply)
         in.fixture_id = store_.ensure_fixture(store_.ensure_station(station_.name), station_.fixture_name);
@@ -263,6 +282,34 @@ void Engine::analyse_members() {
                      run.id, *run.partner_run, out.pair_offset->chi2.value_or(0), out.pair_offset->dof.value_or(0),
                      out.pair_offset->p_value.value_or(1));
     for (std::size_t i : index) run.members[i].analysed = true;
+    return "";
+}
+
+// Each member's sweep against gravity (gravity.hpp): its B against its latest
+// previous determination's, and the inclinometer at its two flips. "" when all
+// are consistent; else every inconsistency, joined.
+std::string Engine::gravity_inconsistency(const results::Inputs& in, const std::vector<std::size_t>& index) {
+    const Run& run = *run_;
+    std::string all;
+    const auto add = [&](const std::string& why) {
+        if (!why.empty()) all += (all.empty() ? "" : "; ") + why;
+    };
+    for (std::size_t k = 0; k < in.members.size(); ++k) {
+        const auto& m = in.members[k];
+        for (const auto& d : store_.device_determinations(m.serial, 20)) {
+            if (d.run_id == run.id || d.run_id == 0 || d.sweep_id == 0) continue;
+            const auto ref = gravity::reference_from(store_.estimates(d.sweep_id), d.run_id);
+            if (!ref.sine && !ref.harmonic) continue;  // it measured no B (a dead output, say)
+            add(gravity::sensitivity_check(m.serial, m.analysis, ref, station_.gravity_check));
+            break;  // the latest previous one that measured B
+        }
+        const auto& rm = run.members[index[k]];
+        const auto prepared = est::prepare_sweep(channel_from_points(
+            store_.points(rm.sweep), station_.duts[rm.dut].nominal_phase_deg, station_.inclinometer_identity.noise_deg));
+        if (prepared.sweep)
+            add(gravity::flip_check(m.serial, *prepared.sweep, station_.inclinometer_identity, station_.gravity_check));
+    }
+    return all;
 }
 
 }  // namespace tiltbench::daemon

@@ -12,6 +12,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
+#include "results.hpp"
 #include "run.hpp"
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/drivers/error.hpp"
@@ -764,7 +765,7 @@ void Engine::sweep_run() {
         if (step == Step::halted) return;  // paused on a fault
         run.next_seq = seq + 1;
     }
-    if (retake_outliers(preflighted) == Step::halted) return;  // paused: resume takes them again
+    if (retake_points(preflighted) == Step::halted) return;  // paused: resume takes them again
     bool abort = false, stop = false;
     std::string reason;
     {
@@ -848,16 +849,25 @@ Engine::Step Engine::take_point(int seq, double target) {
     });
 }
 
-// After the last point, before the analysis: a point that is an outlier of
-// its sweep (est::find_outliers on the stored points, as the analysis sees
-// them) is taken again, once, settled afresh, for every device of the run.
-// Both readings stay in the record; the analysis uses the later one of a
-// target and says why (channel_from_points, analyse.cpp). Idempotent: what
-// to take again comes from the stored points, so a resume after a fault here
-// takes only what is still missing.
-Engine::Step Engine::retake_outliers(bool devices_ready) {
+// After the last point, before the analysis: a point that was knocked while
+// it was sampled (its angle readings scattered beyond the profile's
+// vibration_limit_deg) or is an outlier of its sweep (est::find_outliers on
+// the stored points, as the analysis sees them) is taken again, once, settled
+// afresh, for every device of the run. Both readings stay in the record; the
+// analysis uses the later one of a target and says why (channel_from_points,
+// analyse.cpp; results::retake_reason). Idempotent: what to take again comes
+// from the stored points, so a resume after a fault here takes only what is
+// still missing.
+Engine::Step Engine::retake_points(bool devices_ready) {
     Run& run = *run_;
-    std::vector<double> targets;
+    const double limit = vibration_limit_deg(run.profile_name);
+    std::vector<std::pair<double, results::RetakeReason>> targets;
+    auto add = [&](double target, results::RetakeReason why) {
+        for (const auto& t : targets)
+            if (t.first == target) return false;
+        targets.emplace_back(target, why);
+        return true;
+    };
     int next_seq = run.points_total;
     for (const auto& m : run.members) {
         const auto pts = store_.points(m.sweep);
@@ -866,24 +876,27 @@ Engine::Step Engine::retake_outliers(bool devices_ready) {
             next_seq = std::max(next_seq, p.seq + 1);
             ++taken[p.target_deg];
         }
-        const auto prepared = est::prepare_sweep(channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg));
+        for (const auto& p : pts)
+            if (taken[p.target_deg] == 1 && results::knocked(p, limit) && add(p.target_deg, results::RetakeReason::vibration))
+                spdlog::info("run {}: the point at {:+.2f} deg was knocked (angle readings scattered by {:.3f} deg, limit "
+                             "{:.3f}): taking it again",
+                             run.id, p.target_deg, p.angle_std_deg, limit);
+        const auto prepared = est::prepare_sweep(channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg,
+                                                                 station_.inclinometer_identity.noise_deg));
         if (!prepared.sweep) continue;  // the analysis says why
         for (const auto& o : est::find_outliers(*prepared.sweep, est::SuiteOptions{}.outlier_threshold))
             for (const auto& p : pts)
-                if (p.angle_deg == o.angle_deg && taken[p.target_deg] == 1 &&
-                    std::find(targets.begin(), targets.end(), p.target_deg) == targets.end()) {
+                if (p.angle_deg == o.angle_deg && taken[p.target_deg] == 1 && add(p.target_deg, results::RetakeReason::outlier))
                     spdlog::info("run {}: {}'s point at {:+.2f} deg is an outlier (studentised residual {:+.1f}): taking it again",
                                  run.id, m.serial, p.target_deg, o.studentised);
-                    targets.push_back(p.target_deg);
-                }
     }
     if (targets.empty()) return Step::done;
     if (!devices_ready && !run_preflight()) return Step::halted;
-    for (double t : targets) {
-        const auto step = take_point(next_seq++, t);
+    for (const auto& [target, why] : targets) {
+        const auto step = take_point(next_seq++, target);
         if (step != Step::done) return step;
         std::lock_guard<std::mutex> lock(mu_);
-        ++metrics_.points_retaken_outlier;
+        ++(why == results::RetakeReason::vibration ? metrics_.points_retaken_vibration : metrics_.points_retaken_outlier);
     }
     return Step::done;
 }

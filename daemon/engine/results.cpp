@@ -167,6 +167,16 @@ nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expa
             {"coverage", "about 95 % (Student t on the effective degrees of freedom)"}};
 }
 
+bool knocked(const db::PointRow& point, double vibration_limit_deg) {
+    return vibration_limit_deg > 0 && point.angle_std_deg > vibration_limit_deg;
+}
+
+RetakeReason retake_reason(const db::PointRow& first, double vibration_limit_deg) {
+    return knocked(first, vibration_limit_deg) ? RetakeReason::vibration : RetakeReason::outlier;
+}
+
+const char* retake_reason_name(RetakeReason r) { return r == RetakeReason::vibration ? "vibration" : "outlier"; }
+
 db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis& a, const std::vector<RetakenPoint>& retaken) {
     db::EstimateRow r;
     r.estimator = e.estimator;
@@ -184,14 +194,25 @@ db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis&
     if (!retaken.empty()) {
         nlohmann::json rows = nlohmann::json::array();
         for (const auto& p : retaken) {
-            rows.push_back({{"target_deg", p.target_deg},
-                            {"first", {{"seq", p.first_seq}, {"angle_deg", p.first_angle_deg}, {"output_v", p.first_output_v}}},
-                            {"second", {{"seq", p.second_seq}, {"angle_deg", p.second_angle_deg}, {"output_v", p.second_output_v}}},
-                            {"reason", "an outlier of its sweep (studentised residual beyond the threshold): taken again once, "
-                                       "settled afresh; the second reading is used"}});
-            j["notes"].push_back(strformat("the point at %+.2f deg was taken again (an outlier: %.5f V, then %.5f V); the "
-                                           "second reading is used, both are in the record",
-                                           p.target_deg, p.first_output_v, p.second_output_v));
+            const bool knock = p.reason == RetakeReason::vibration;
+            rows.push_back(
+                {{"target_deg", p.target_deg},
+                 {"first", {{"seq", p.first_seq}, {"angle_deg", p.first_angle_deg}, {"output_v", p.first_output_v}}},
+                 {"second", {{"seq", p.second_seq}, {"angle_deg", p.second_angle_deg}, {"output_v", p.second_output_v}}},
+                 {"cause", retake_reason_name(p.reason)},
+                 {"reason", knock ? strformat("vibration: its angle readings scattered by %.3f deg while it was sampled, "
+                                              "beyond the profile's vibration_limit_deg: taken again once, settled afresh; "
+                                              "the second reading is used",
+                                              p.first_angle_std_deg)
+                                  : std::string("an outlier of its sweep (studentised residual beyond the threshold): taken "
+                                                "again once, settled afresh; the second reading is used")}});
+            j["notes"].push_back(
+                knock ? strformat("the point at %+.2f deg was taken again (vibration: its angle readings scattered by %.3f "
+                                  "deg); the second reading is used, both are in the record",
+                                  p.target_deg, p.first_angle_std_deg)
+                      : strformat("the point at %+.2f deg was taken again (an outlier: %.5f V, then %.5f V); the second "
+                                  "reading is used, both are in the record",
+                                  p.target_deg, p.first_output_v, p.second_output_v));
         }
         j["retaken"] = rows;
     }

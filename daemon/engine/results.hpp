@@ -37,7 +37,17 @@ struct Partner {
 };
 
 // A point the engine took again (an outlier of its sweep): both readings, of which the analysis used the second.
+// Why a point was taken again (Engine::retake_points): its angle readings
+// while it was sampled scattered beyond the profile's vibration_limit_deg (a
+// knock), else it was an outlier of its sweep. One rule, from the first reading.
+enum class RetakeReason { outlier, vibration };
+bool knocked(const db::PointRow& point, double vibration_limit_deg);  // 0: never
+RetakeReason retake_reason(const db::PointRow& first, double vibration_limit_deg);
+const char* retake_reason_name(RetakeReason r);  // "outlier", "vibration": /metrics labels, the record
+
 struct RetakenPoint {
+    RetakeReason reason = RetakeReason::outlier;
+    double first_angle_std_deg = 0;
     double target_deg = 0;
     int first_seq = 0, second_seq = 0;
     double first_angle_deg = 0, first_output_v = 0, second_angle_deg = 0, second_output_v = 0;

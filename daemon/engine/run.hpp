@@ -30,6 +30,8 @@ struct Engine::Run {
     int orientation_deg = 0;  // how the devices are mounted on the plate
     std::optional<SweepRequest::CampaignStep> campaign;  // a campaign's run: where in it
     int next_seq = 0;
+    // The operator resumed past a failed gravity-consistency check: the analysis is stored as measured.
+    bool gravity_resumed = false;
     double ran_s = 0;  // time spent running since it began (or was continued after a restart) or last timed out; pauses not counted
     std::vector<std::int64_t> sweep_ids() const {
         std::vector<std::int64_t> v;

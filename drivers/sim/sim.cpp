@@ -26,10 +26,18 @@ SimMotion SimWorld::motion() const {
 }
 
 double SimWorld::angle_locked(double t) const {
-    if (t <= t0_) return from_;
-    if (t < arrive_) return from_ + (to_ - from_) * (t - t0_) / (arrive_ - t0_);
+    double knock = 0.0;
+    if (knock_start_s_ && m_.knock && t >= *knock_start_s_ && t < *knock_start_s_ + m_.knock->duration_s)
+        knock = m_.knock->deg * std::sin(2.0 * est::kPi * m_.knock->hz * (t - *knock_start_s_));
+    if (t <= t0_) return from_ + knock;
+    if (t < arrive_) return from_ + (to_ - from_) * (t - t0_) / (arrive_ - t0_) + knock;
     const double dt = t - arrive_;
-    return to_ + ring_ * std::exp(-dt / m_.settle_time_constant_s) * std::cos(2.0 * est::kPi * m_.ringing_hz * dt);
+    return to_ + ring_ * std::exp(-dt / m_.settle_time_constant_s) * std::cos(2.0 * est::kPi * m_.ringing_hz * dt) + knock;
+}
+
+void SimWorld::sampled_at(double angle_deg, double t_s) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (m_.knock && !knock_start_s_ && std::fabs(angle_deg - m_.knock->at_deg) < 0.5) knock_start_s_ = t_s;
 }
 
 double SimWorld::angle_at(double t_s) const {
@@ -144,6 +152,7 @@ private:
 
 struct SimInclinometerConfig {
     double resolution_deg = 0.1, zero_offset_deg = 0.0, noise_deg = 0.0, lag_s = 0.0;
+    double scale_error = 0.0;  // reads θ(1 + scale_error): a miscalibrated inclinometer
     double temperature_c = 25.0, sample_period_s = 0.02;
     unsigned long long seed = 1;
 };
@@ -160,7 +169,7 @@ public:
         // One reading per sample period: wait for the next one.
         const double next = io.next_sample(last_, c_.sample_period_s, name());
         std::normal_distribution<double> z(0.0, 1.0);
-        double a = w_->angle_at(next - c_.lag_s) + c_.zero_offset_deg + c_.noise_deg * z(rng_);
+        double a = w_->angle_at(next - c_.lag_s) * (1.0 + c_.scale_error) + c_.zero_offset_deg + c_.noise_deg * z(rng_);
         if (c_.resolution_deg > 0.0) a = std::round(a / c_.resolution_deg) * c_.resolution_deg;
         return {a, c_.temperature_c, next};
     }
@@ -208,6 +217,7 @@ public:
     AccelSample read(const Io& io) override {
         if (!open_) throw DriverError(ErrorKind::disconnected, name(), "not open");
         const double next = io.next_sample(last_, period_, name());
+        w_->sampled_at(w_->angle_at(next), next);
         const double angle = w_->angle_at(next);
         std::normal_distribution<double> z(0.0, 1.0);
         AccelSample s;
@@ -255,6 +265,16 @@ std::unique_ptr<Device> make_sim_fixture(const nlohmann::json& j, const std::str
     m.min_deg = r.number_in("min_deg", false, m.min_deg, -360.0, 360.0);
     m.max_deg = r.number_in("max_deg", false, m.max_deg, -360.0, 360.0);
     const double start = r.number_in("start_deg", false, 0.0, -360.0, 360.0);
+    if (const nlohmann::json* k = r.object("knock", false)) {
+        json::ObjectReader kr(*k, r.path("knock"), errors);
+        SimKnock kn;
+        kn.at_deg = kr.number_in("at_deg", true, 0.0, -360.0, 360.0);
+        kn.deg = kr.number_in("deg", false, kn.deg, 0.0, 90.0);
+        kn.hz = kr.number_in("hz", false, kn.hz, 0.01, 1000.0);
+        kn.duration_s = kr.number_in("duration_s", false, kn.duration_s, 0.0, 60.0);
+        kr.reject_unknown();
+        m.knock = kn;
+    }
     r.reject_unknown();
     if (m.max_deg <= m.min_deg) r.error(r.path("max_deg"), "must be above min_deg");
     auto w = sim_world(ctx);
@@ -272,6 +292,7 @@ std::unique_ptr<Device> make_sim_inclinometer(const nlohmann::json& j, const std
     c.zero_offset_deg = r.number_in("zero_offset_deg", false, c.zero_offset_deg, -45.0, 45.0);
     c.noise_deg = r.number_in("noise_deg", false, c.noise_deg, 0.0, 10.0);
     c.lag_s = r.number_in("lag_s", false, c.lag_s, 0.0, 10.0);
+    c.scale_error = r.number_in("scale_error", false, c.scale_error, -0.5, 0.5);
     c.temperature_c = r.number_in("temperature_c", false, c.temperature_c, -60.0, 150.0);
     c.sample_period_s = r.number_in("sample_period_s", false, c.sample_period_s, 1e-5, 10.0);
     c.seed = static_cast<unsigned long long>(r.integer_in("seed", false, 1, 0, 1LL << 53));

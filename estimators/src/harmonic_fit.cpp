@@ -46,6 +46,7 @@ static Estimate harmonic_fit_k(const Sweep& s, const detail::Trig& t, const Harm
     e.residual_rms_v = std::sqrt(full.rss_v2 / static_cast<double>(s.size()));
     e.fit = FitDiagnostics{};
     e.fit->residual_sigma_v = std::sqrt(full.rss_v2 / full.dof);
+    e.fit->sensitivity_uncertainty_v_per_g = ph.amplitude_u;  // the fundamental's: B, whatever K2 is
     if (s.weighted()) e.fit->chi2_per_dof = full.sigma2;
     e.fit->angle_uncertainty_deg = detail::angle_part_u_deg(s, t, full);
     HarmonicDiagnostics h;

@@ -81,6 +81,35 @@ double chi2_upper_p(double chi2, double dof) {
 
 namespace {
 
+// The first point of `c` whose values are unusable, or none.
+std::optional<InputError> bad_point(const Channel& c, bool has_std, bool own_angle_std, bool has_count) {
+    const std::size_t n = c.angle_deg.size();
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!std::isfinite(c.angle_deg[i])) return point_error(i, "angle is not a finite number");
+        if (std::fabs(c.angle_deg[i]) > kMaxAbsAngleDeg)
+            return point_error(i, strformat("angle %g deg is outside -%g..+%g deg (not an inclinometer reading)",
+                                                 c.angle_deg[i], kMaxAbsAngleDeg, kMaxAbsAngleDeg));
+        if (!std::isfinite(c.output_v[i])) return point_error(i, "output is not a finite number");
+        if (std::fabs(c.output_v[i]) > kMaxAbsOutputV)
+            return point_error(i, strformat("output %g V is outside -%g..+%g V (a wrong unit, or a glitch)",
+                                                 c.output_v[i], kMaxAbsOutputV, kMaxAbsOutputV));
+        if (has_std && !(std::isfinite(c.output_std_v[i]) && c.output_std_v[i] > 0.0))
+            return point_error(i, strformat("output standard deviation %g V is not a positive number",
+                                           c.output_std_v[i]));
+        if (has_std && c.output_std_v[i] > kMaxAbsOutputV)
+            return point_error(i, strformat("output standard deviation %g V is above %g V", c.output_std_v[i],
+                                                 kMaxAbsOutputV));
+        if (own_angle_std && !(std::isfinite(c.angle_std_deg[i]) && c.angle_std_deg[i] >= 0.0 &&
+                               c.angle_std_deg[i] <= kMaxAbsAngleDeg))
+            return point_error(i, strformat("angle standard deviation %g deg is not a number from 0 to %g",
+                                                 c.angle_std_deg[i], kMaxAbsAngleDeg));
+        if (has_count && !(std::isfinite(c.sample_count[i]) && c.sample_count[i] >= 1.0 && c.sample_count[i] <= kMaxSampleCount &&
+                           c.sample_count[i] == std::floor(c.sample_count[i])))
+            return point_error(i, strformat("sample count %g is not a whole number from 1 to 1e9", c.sample_count[i]));
+    }
+    return std::nullopt;
+}
+
 }  // namespace
 
 double wrap180_deg(double angle_deg) {
@@ -109,8 +138,20 @@ PreparedSweep prepare_sweep(const Channel& c) {
         return fail({"output deviations have " + std::to_string(c.output_std_v.size()) +
                          " values for " + std::to_string(n) + " points",
                      std::nullopt});
-    const bool has_angle_std = !c.angle_std_deg.empty();
-    if (has_angle_std && c.angle_std_deg.size() != n)
+    // The angles' deviations: measured per point, else the instrument's stated noise for every point.
+    if (!(std::isfinite(c.stated_angle_noise_deg) && c.stated_angle_noise_deg >= 0.0 &&
+          c.stated_angle_noise_deg <= kMaxAbsAngleDeg))
+        return fail({strformat("the stated angle noise %g deg is not a number from 0 to %g", c.stated_angle_noise_deg,
+                               kMaxAbsAngleDeg),
+                     std::nullopt});
+    // One rule: a point's own deviation when it has one (given and above 0), else the stated noise.
+    const bool own_angle_std = !c.angle_std_deg.empty();
+    const bool has_angle_std = own_angle_std || c.stated_angle_noise_deg > 0.0;
+    std::size_t stated_points = 0;
+    auto angle_std = [&](std::size_t i) {
+        return own_angle_std && c.angle_std_deg[i] > 0.0 ? c.angle_std_deg[i] : c.stated_angle_noise_deg;
+    };
+    if (own_angle_std && c.angle_std_deg.size() != n)
         return fail({"angle deviations have " + std::to_string(c.angle_std_deg.size()) + " values for " +
                          std::to_string(n) + " points",
                      std::nullopt});
@@ -120,29 +161,7 @@ PreparedSweep prepare_sweep(const Channel& c) {
                      std::nullopt});
     if (!std::isfinite(c.nominal_phase_deg))
         return fail({"nominal phase is not a finite number", std::nullopt});
-    for (std::size_t i = 0; i < n; ++i) {
-        if (!std::isfinite(c.angle_deg[i])) return fail(point_error(i, "angle is not a finite number"));
-        if (std::fabs(c.angle_deg[i]) > kMaxAbsAngleDeg)
-            return fail(point_error(i, strformat("angle %g deg is outside -%g..+%g deg (not an inclinometer reading)",
-                                                 c.angle_deg[i], kMaxAbsAngleDeg, kMaxAbsAngleDeg)));
-        if (!std::isfinite(c.output_v[i])) return fail(point_error(i, "output is not a finite number"));
-        if (std::fabs(c.output_v[i]) > kMaxAbsOutputV)
-            return fail(point_error(i, strformat("output %g V is outside -%g..+%g V (a wrong unit, or a glitch)",
-                                                 c.output_v[i], kMaxAbsOutputV, kMaxAbsOutputV)));
-        if (has_std && !(std::isfinite(c.output_std_v[i]) && c.output_std_v[i] > 0.0))
-            return fail(point_error(i, strformat("output standard deviation %g V is not a positive number",
-                                           c.output_std_v[i])));
-        if (has_std && c.output_std_v[i] > kMaxAbsOutputV)
-            return fail(point_error(i, strformat("output standard deviation %g V is above %g V", c.output_std_v[i],
-                                                 kMaxAbsOutputV)));
-        if (has_angle_std && !(std::isfinite(c.angle_std_deg[i]) && c.angle_std_deg[i] >= 0.0 &&
-                               c.angle_std_deg[i] <= kMaxAbsAngleDeg))
-            return fail(point_error(i, strformat("angle standard deviation %g deg is not a number from 0 to %g",
-                                                 c.angle_std_deg[i], kMaxAbsAngleDeg)));
-        if (has_count && !(std::isfinite(c.sample_count[i]) && c.sample_count[i] >= 1.0 && c.sample_count[i] <= kMaxSampleCount &&
-                           c.sample_count[i] == std::floor(c.sample_count[i])))
-            return fail(point_error(i, strformat("sample count %g is not a whole number from 1 to 1e9", c.sample_count[i])));
-    }
+    if (auto bad = bad_point(c, has_std, own_angle_std, has_count)) return fail(*bad);
 
     bool use_std = has_std;
     if (has_std && has_count) {
@@ -187,8 +206,10 @@ PreparedSweep prepare_sweep(const Channel& c) {
         for (std::size_t j = k; j < end; ++j) {
             const std::size_t i = order[j];
             sum_v += c.output_v[i];
-            if (has_angle_std)
-                sum_angle_var += c.angle_std_deg[i] * c.angle_std_deg[i] / (has_count ? c.sample_count[i] : 1.0);
+            if (has_angle_std) {
+                sum_angle_var += angle_std(i) * angle_std(i) / (has_count ? c.sample_count[i] : 1.0);
+                stated_points += !(own_angle_std && c.angle_std_deg[i] > 0.0);
+            }
             if (use_std) {
                 const double count = has_count ? c.sample_count[i] : 1.0;
                 sum_var += c.output_std_v[i] * c.output_std_v[i] / count;
@@ -202,6 +223,10 @@ PreparedSweep prepare_sweep(const Channel& c) {
         k = end;
     }
     if (!sorted) s.notes.push_back("input was not sorted by angle: sorted");
+    if (stated_points > 0 && c.stated_angle_noise_deg > 0.0)
+        s.notes.push_back(strformat("angle deviations: the inclinometer's stated noise, %.3g deg a reading, for %zu "
+                                    "of %zu points (the data have none of their own there)",
+                                    c.stated_angle_noise_deg, stated_points, n));
     if (!out_notes_small_n.empty()) s.notes.push_back(out_notes_small_n);
     if (duplicates > 0)
         s.notes.push_back(std::to_string(duplicates) + " point(s) at duplicate angles averaged");

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <numbers>
+#include <random>
 #include <sstream>
 
 #include "tiltbench/config/config.hpp"
@@ -363,4 +364,34 @@ TEST_F(Cli, AnalyzeNamesTheNonlinearityTermAndWhichEstimateJudges) {
     EXPECT_EQ(s["judging"]["note"], "");
     EXPECT_LT(s["estimators"]["sine_fit"]["nonlinearity"]["term_deg"].get<double>(),
               0.2 * s["estimators"]["sine_fit"]["uncertainty_deg"].get<double>());
+}
+
+// The inclinometer's stated noise, offline (issue 28): a file whose angles are noisy (0.3 deg a reading against
+// 0.2 mV outputs) and has no angle_deg_std is weighted by --angle-noise-deg, and says so; the differential method's
+// u (at the extremum, where the slope and so the angle noise's effect vanish) is then smaller, as it should be.
+TEST_F(Cli, AnalyzeWeightsByTheStatedAngleNoiseWhereTheFileHasNone) {
+    std::mt19937_64 rng(7);
+    std::normal_distribution<double> unit(0.0, 1.0);
+    std::string csv = "angle_deg,output_v\n";
+    for (int i = 0; i <= 200; ++i) {
+        const double at = -110.0 + i, truth = at + 0.3 * unit(rng);
+        csv += std::to_string(at) + "," +
+               std::to_string(2.09 + 0.1 * std::sin((truth + 0.42) * std::numbers::pi / 180) + 0.0002 * unit(rng)) + "\n";
+    }
+    const auto file = write("angle-noise.csv", csv);
+    const auto plain = run("analyze --json --bootstrap 100 --seed 3 " + file);
+    const auto stated = run("analyze --json --bootstrap 100 --seed 3 --angle-noise-deg 0.3 " + file);
+    ASSERT_EQ(plain.code, 0) << plain.err;
+    ASSERT_EQ(stated.code, 0) << stated.err;
+    const auto p = nlohmann::json::parse(plain.out)["channels"][0], s = nlohmann::json::parse(stated.out)["channels"][0];
+    const auto notes = s["notes"].dump();
+    EXPECT_NE(notes.find("the inclinometer's stated noise, 0.3 deg a reading, for 201 of 201 points"), std::string::npos)
+        << notes;
+    EXPECT_EQ(p["notes"].dump().find("stated noise"), std::string::npos);
+    EXPECT_NE(notes.find("errors in variables"), std::string::npos) << notes;
+    EXPECT_LT(s["estimators"]["differential"]["uncertainty_deg"].get<double>(),
+              0.8 * p["estimators"]["differential"]["uncertainty_deg"].get<double>());
+    const auto bad = run("analyze --angle-noise-deg -1 " + file);
+    EXPECT_EQ(bad.code, 2) << bad.err;
+    EXPECT_NE(bad.err.find("--angle-noise-deg"), std::string::npos) << bad.err;
 }

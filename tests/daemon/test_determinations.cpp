@@ -479,3 +479,146 @@ TEST(Outliers, AGlitchedPointIsTakenAgainOnceAndBothReadingsAreKept) {
     EXPECT_EQ(own.engine->metrics().points_retaken_outlier, 1u);
     for (const auto& s : own.store.sweeps_of_run(clean)) EXPECT_EQ(own.store.points(s.id).size(), planned);
 }
+
+// A knock on the bench (issue 28): the sim plate vibrates by 1 deg at 7 Hz for 0.2 s from the moment the DUTs are
+// first sampled at -90 deg, after it settled there. The point's angle readings scatter far beyond the profile's
+// vibration_limit_deg (3 x its settle deviation by default), so after the last point the engine takes -90 again once,
+// settled afresh, for every device; the record keeps both readings with the cause, the analysis uses the second, and
+// /metrics counts it under reason="vibration". A limit of 0 turns the check off.
+TEST(Vibration, AKnockedPointIsTakenAgainOnceWithItsCause) {
+    TempDir dir("tiltbench-knock");
+    const auto station = mounted_station(92, [](json& j) {
+        j["drivers"]["fixture"]["knock"] = {{"at_deg", -90}, {"deg", 1.0}, {"hz", 7}, {"duration_s", 0.2}};
+    });
+    const auto* quick = station.profile("quick");
+    ASSERT_GT(quick->settle.vibration_limit_deg, 0.0);
+    EXPECT_DOUBLE_EQ(quick->settle.vibration_limit_deg, 3 * quick->settle.max_deviation_deg);
+    drv::VirtualClock clock;
+    OwnEngine own(station, clock, (dir.path() / "k.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    const std::size_t planned = quick->angles_deg.size();
+    const auto run = run_to_end(*own.engine, request(0, {"MA6-001", "MA7-001", "MA8-001"}, std::nullopt, "L-K"));
+    EXPECT_EQ(own.engine->metrics().points_retaken_vibration, 1u);
+    EXPECT_EQ(own.engine->metrics().points_retaken_outlier, 0u);
+    for (const auto& s : own.store.sweeps_of_run(run)) {
+        const auto pts = own.store.points(s.id);
+        ASSERT_EQ(pts.size(), planned + 1) << s.serial;
+        EXPECT_EQ(pts.back().target_deg, -90.0);
+        EXPECT_LE(pts.back().angle_std_deg, quick->settle.vibration_limit_deg) << "the second reading is quiet";
+        for (const auto& p : pts) {
+            if (p.target_deg == -90.0 && p.seq < static_cast<int>(planned)) {
+                EXPECT_GT(p.angle_std_deg, quick->settle.vibration_limit_deg) << "the first reading was knocked";
+                if (s.serial == "MA6-001")
+                    std::printf("knocked point: angle readings' deviation %.3f deg (limit %.3f); taken again: %.3f\n",
+                                p.angle_std_deg, quick->settle.vibration_limit_deg, pts.back().angle_std_deg);
+            }
+        }
+        for (const auto& e : own.store.estimates(s.id)) {
+            const auto j = json::parse(e.result_json);
+            ASSERT_TRUE(j.contains("retaken")) << s.serial << " " << e.estimator;
+            ASSERT_EQ(j["retaken"].size(), 1u);
+            EXPECT_EQ(j["retaken"][0]["cause"], "vibration");
+            EXPECT_NE(j["retaken"][0]["reason"].get<std::string>().find("vibration_limit_deg"), std::string::npos);
+            if (e.estimator == "sine_fit") {
+                bool noted = false;
+                for (const auto& n : j["notes"])
+                    noted = noted || n.get<std::string>().find("taken again (vibration") != std::string::npos;
+                EXPECT_TRUE(noted) << e.result_json;
+            }
+        }
+    }
+    // Off: the same knock is kept.
+    const auto off_station = mounted_station(93, [](json& j) {
+        j["drivers"]["fixture"]["knock"] = {{"at_deg", -90}, {"deg", 1.0}, {"hz", 7}, {"duration_s", 0.2}};
+        for (auto& p : j["profiles"]) p["settle"]["vibration_limit_deg"] = 0;
+    });
+    drv::VirtualClock clock2;
+    OwnEngine off(off_station, clock2, (dir.path() / "k0.db").string());
+    ASSERT_TRUE(off.engine->preflight().empty());
+    const auto kept = run_to_end(*off.engine, request(0, {"MA6-001"}, std::nullopt, "L-K0"));
+    EXPECT_EQ(off.engine->metrics().points_retaken_vibration, 0u);
+    for (const auto& s : off.store.sweeps_of_run(kept)) EXPECT_EQ(off.store.points(s.id).size(), planned);
+}
+
+// The two numbers `format` reads in `text` just after `head` (NaN when it is not there).
+static std::pair<double, double> two_numbers_after(const std::string& text, const std::string& head, const char* format) {
+    double a = std::nan(""), b = std::nan("");
+    const auto at = text.find(head);
+    if (at != std::string::npos && std::sscanf(text.c_str() + at + head.size(), format, &a, &b) != 2) a = b = std::nan("");
+    return {a, b};
+}
+
+// Gravity consistency (issue 28): the station watches its own physics. MA6-001 is swept (B = 0.1 V/g); then slot A
+// holds a device of 0.09 V/g typed in as MA6-001 (the wrong device in the slot). Its B is 10 % off its
+// previous determination's, far beyond 5 u and the 2 % tolerance: the run pauses before anything is stored, the
+// reason giving both sensitivities, the run they come from and what to check. Resume stores the analysis as
+// measured. The other two devices, and a device swept again unchanged, pass the check.
+TEST(GravityCheck, ASensitivityUnlikeTheDevicesLastPausesWithTheNumbersAndResumeStoresIt) {
+    TempDir dir("tiltbench-gravity");
+    const auto db_path = (dir.path() / "g.db").string();
+    const std::vector<std::string> serials = {"MA6-001", "MA7-001", "MA8-001"};
+    std::int64_t first = 0;
+    {
+        const auto station = mounted_station(94);  // the engine keeps a reference to it
+        drv::VirtualClock clock;
+        OwnEngine own(station, clock, db_path);
+        ASSERT_TRUE(own.engine->preflight().empty());
+        first = run_to_end(*own.engine, request(0, serials, std::nullopt, "L-GC"));
+        run_to_end(*own.engine, request(0, serials, std::nullopt, "L-GC"));  // unchanged: consistent
+    }
+    const auto swapped = mounted_station(95, [](json& j) { j["drivers"]["accelerometer"]["duts"][0]["sensitivity_v_per_g"] = 0.09; });
+    drv::VirtualClock clock;
+    OwnEngine own(swapped, clock, db_path);
+    ASSERT_TRUE(own.engine->preflight().empty());
+    const auto run = own.engine->start(request(0, serials, std::nullopt, "L-GC"));
+    ASSERT_TRUE(own.engine->wait_idle(600.0));
+    const auto p = own.engine->progress();
+    ASSERT_EQ(p.state, daemon::State::paused) << p.reason;
+    std::printf("paused: %s\n", p.reason.c_str());
+    const auto [b, b_ref] = two_numbers_after(p.reason, "gravity consistency: MA6-001's sensitivity (sine_fit) ",
+                                              "%lf +- %*f V/g differs from the %lf");
+    EXPECT_NEAR(b, 0.09, 0.001);
+    EXPECT_NEAR(b_ref, 0.1, 0.001);
+    EXPECT_NE(p.reason.find("V/g of its previous determination (run " + std::to_string(first + 1) + ")"), std::string::npos)
+        << p.reason;
+    EXPECT_NE(p.reason.find("by -10"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("beyond gravity_check.sensitivity_tolerance (2.0 %) and 5 u"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("check that the device in its slot is MA6-001"), std::string::npos) << p.reason;
+    EXPECT_EQ(p.reason.find("MA7-001"), std::string::npos) << "the others are consistent: " << p.reason;
+    EXPECT_TRUE(own.store.run_determinations(run).empty()) << "nothing is stored while it waits";
+    for (const auto& s : own.store.sweeps_of_run(run)) EXPECT_TRUE(own.store.estimates(s.id).empty());
+    own.engine->resume();
+    ASSERT_TRUE(own.engine->wait_idle(600.0));
+    ASSERT_EQ(own.engine->progress().state, daemon::State::completed) << own.engine->progress().reason;
+    EXPECT_EQ(own.store.run_determinations(run).size(), 3u);
+}
+
+// The inclinometer against gravity (issue 28): the DUT turns 180 deg between its +1 g and -1 g flips whatever its E.
+// An inclinometer reading 0.5 % long misreads the flip points by 0.45 deg; on a full circle the scale fit finds
+// s = 0.5 % within about 0.08 %, and the run pauses with the numbers. A sound inclinometer passes.
+TEST(GravityCheck, AnInclinometerThatReadsLongPutsTheFlipsOffHalfATurnAndPauses) {
+    for (const double scale : {0.005, 0.0}) {
+        TempDir dir("tiltbench-flips");
+        const auto station = mounted_station(96, [&](json& j) { j["drivers"]["inclinometer"]["scale_error"] = scale; });
+        drv::VirtualClock clock;
+        OwnEngine own(station, clock, (dir.path() / "f.db").string());
+        ASSERT_TRUE(own.engine->preflight().empty());
+        auto rq = request(0, {"MA6-001"}, std::nullopt, "L-F");
+        rq.profile = "full_circle";
+        own.engine->start(rq);
+        ASSERT_TRUE(own.engine->wait_idle(600.0));
+        const auto p = own.engine->progress();
+        if (scale > 0) {
+            ASSERT_EQ(p.state, daemon::State::paused) << p.reason;
+            std::printf("paused: %s\n", p.reason.c_str());
+            const auto [s_pct, u_pct] =
+                two_numbers_after(p.reason, "gravity consistency: the inclinometer reads MA6-001's turn ", "%lf %% +- %lf");
+            EXPECT_NEAR(s_pct, 0.5, 3 * u_pct);
+            EXPECT_LT(u_pct, 0.15);
+            EXPECT_NE(p.reason.find("at the +-90 deg flip points (+-1 g) it is 0.4"), std::string::npos) << p.reason;
+            EXPECT_NE(p.reason.find("check the inclinometer against its certificate"), std::string::npos) << p.reason;
+        } else {
+            EXPECT_EQ(p.state, daemon::State::completed) << p.reason;
+        }
+    }
+}

@@ -13,11 +13,14 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
+#include <random>
 #include <string>
 
 #include "synth.hpp"
 #include "tiltbench/estimators/sine_fit.hpp"
 #include "tiltbench/estimators/harmonic_fit.hpp"
+#include "tiltbench/estimators/analytical_fit.hpp"
 #include "tiltbench/estimators/crb.hpp"
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 #include "tiltbench/estimators/suite.hpp"
@@ -56,47 +59,60 @@ double judged_u(const est::Judging& j) {
 
 struct Coverage {
     int n = 0, covered = 0;
-    double sum_err = 0, sum_z2 = 0;
+    double sum_err = 0, sum_err2 = 0, sum_z2 = 0;
     void add(double e, double u) {
         ++n;
         sum_err += e - kTrueE;
+        sum_err2 += (e - kTrueE) * (e - kTrueE);
         sum_z2 += std::pow((e - kTrueE) / u, 2);
         covered += std::fabs(e - kTrueE) <= u;
     }
     double rms_z() const { return std::sqrt(sum_z2 / n); }
     double fraction() const { return static_cast<double>(covered) / n; }
     double bias() const { return sum_err / n; }
+    // The standard deviation of bias(): the errors' sd over √n.
+    double bias_sd() const { return std::sqrt((sum_err2 / n - bias() * bias()) / (n - 1)); }
 };
 
 }  // namespace
 
 // On the paper's arc sine_fit is biased about −52° per unit K2. Every linear
 // fit now carries the bias the sweep's design gives the harmonic fit's K2;
-// where that exceeds its u the part's sine_fit gives way to harmonic_fit.
-// What judges covers 68 ± 4 % at K2 = 0, 0.002 and 0.01 /g (before: 68, 48, 0 %), over 2000 sweeps each.
+// where that exceeds its u the part's method gives way to harmonic_fit.
+// What judges a part of sine_fit or of analytical_fit covers 68 ± 4 % at K2 = 0, 0.002 and 0.01 /g (before:
+// sine_fit 68, 48, 0 %; analytical_fit at 0.01: 11 % in the study), over 2000 sweeps each.
 TEST(Nonlinearity, TheJudgedEstimateCoversOnThePapersArcWhateverK2) {
+    const char* parts[] = {est::kSineFit, est::kAnalyticalFit};
     for (double k2 : {0.0, 0.002, 0.01}) {
-        Coverage judged, sine;
-        int fell_back = 0;
+        Coverage judged[2], alone[2];
+        int fell_back[2] = {0, 0};
         for (int k = 0; k < kReplicates; ++k) {
             const auto seed = kSeedBase + static_cast<std::uint64_t>(k);
             const auto s = prepared(synth_channel(sensor_with_k2(k2), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, kNoiseV, seed));
             const auto a = est::analyze_channel(s, quick_suite(seed));
-            const auto j = est::judging_estimate(a, est::kSineFit);
-            ASSERT_NE(j.estimate, nullptr) << j.note;
-            judged.add(j.estimate->misalignment_deg, judged_u(j));
-            const auto* sf = a.find(est::kSineFit);
-            sine.add(sf->misalignment_deg, sf->uncertainty_deg);
-            fell_back += j.estimate->estimator == est::kHarmonicFit;
-            if (j.estimate->estimator == est::kHarmonicFit) {
-                EXPECT_NE(j.note.find("judged by harmonic_fit"), std::string::npos);
+            for (int m = 0; m < 2; ++m) {
+                const auto j = est::judging_estimate(a, parts[m]);
+                ASSERT_NE(j.estimate, nullptr) << j.note;
+                judged[m].add(j.estimate->misalignment_deg, judged_u(j));
+                const auto* own = a.find(parts[m]);
+                ASSERT_TRUE(own->ok()) << own->error;
+                alone[m].add(own->misalignment_deg, own->uncertainty_deg);
+                fell_back[m] += j.estimate->estimator == est::kHarmonicFit;
+                if (j.estimate->estimator == est::kHarmonicFit) {
+                    EXPECT_NE(j.note.find("judged by harmonic_fit"), std::string::npos);
+                }
             }
         }
-        std::printf("K2 = %.3f: judged coverage %.1f %% (bias %+.3f), fell back %d of %d; sine_fit alone %.1f %% (bias %+.3f)\n",
-                    k2, 100 * judged.fraction(), judged.bias(), fell_back, kReplicates, 100 * sine.fraction(), sine.bias());
-        EXPECT_NEAR(judged.fraction(), kCoverage, kCoverageTolerance) << "K2 = " << k2;
-        if (k2 >= 0.002) {
-            EXPECT_LT(sine.fraction(), kCoverage - kCoverageTolerance) << "the case must be one that fails without the rule";
+        for (int m = 0; m < 2; ++m) {
+            std::printf("K2 = %.3f, a part of %s: judged coverage %.1f %% (bias %+.3f), fell back %d of %d; alone %.1f %% "
+                        "(bias %+.3f)\n",
+                        k2, parts[m], 100 * judged[m].fraction(), judged[m].bias(), fell_back[m], kReplicates,
+                        100 * alone[m].fraction(), alone[m].bias());
+            EXPECT_NEAR(judged[m].fraction(), kCoverage, kCoverageTolerance) << "K2 = " << k2 << ", " << parts[m];
+            if (k2 >= 0.01 || (k2 >= 0.002 && m == 0)) {
+                EXPECT_LT(alone[m].fraction(), kCoverage - kCoverageTolerance)
+                    << parts[m] << ": the case must be one that fails without the rule";
+            }
         }
     }
 }
@@ -260,4 +276,116 @@ TEST(Informative, AnAnswerTheDataCannotMoveIsNeverInformative) {
                                             {}, {100, 3});
     };
     EXPECT_NEAR(fine(3.0).misalignment_deg - fine(-4.0).misalignment_deg, 7.0, 0.6);
+}
+
+// analytical_fit at high noise (issue 28). With B = (V₊ − V₋)/2 from two points, Ê is curved in their noise and
+// biased at second order, −35° (σ/B)² on the paper's arc: −0.35 ± 0.05° at 10 mV over 2000 sweeps (before). It is
+// now corrected by ½ Σ σ²/wᵢ ∂²Ê/∂Vᵢ² (docs/metrology.md): the mean error is within 3.5 sd of zero and ±u covers
+// 68 ± 4 % (binomial, 2000: ±3.8 sd), and the correction (mean −0.30°) accounts for the uncorrected bias within
+// 3.5 sd. Past σ/B ≈ 0.24 the expansion's own bias exceeds u/3 on the design: at 30 mV every sweep is
+// uninformative, with a note; at 20 mV none is and ±u still covers 68 ± 4 %.
+TEST(AnalyticalFit, TheFlipPointsNoiseBiasIsCorrectedAndPastAThirdOfUTheFitIsUninformative) {
+    const auto run = [](double noise_v, int replicates, auto&& each) {
+        for (int k = 0; k < replicates; ++k) {
+            const auto seed = kSeedBase + 30000 + static_cast<std::uint64_t>(k);
+            const auto e = est::analytical_fit(
+                prepared(synth_channel(paper_sensor(kTrueE), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, noise_v, seed)));
+            ASSERT_TRUE(e.ok()) << e.error;
+            each(e);
+        }
+    };
+    Coverage corrected, uncorrected;
+    double correction_sum = 0;
+    int limited = 0;
+    run(0.010, kReplicates, [&](const est::Estimate& e) {
+        const auto* c = e.value("noise_bias_correction_deg");
+        ASSERT_NE(c, nullptr);
+        corrected.add(e.misalignment_deg, e.uncertainty_deg);
+        uncorrected.add(e.misalignment_deg + c->value, e.uncertainty_deg);
+        correction_sum += c->value;
+        limited += e.noise_limited;
+    });
+    const double sd = corrected.bias_sd();
+    std::printf("10 mV: corrected bias %+.3f (sd %.3f), coverage %.1f %%; uncorrected bias %+.3f; mean correction %+.3f; "
+                "noise-limited %d\n",
+                corrected.bias(), sd, 100 * corrected.fraction(), uncorrected.bias(), correction_sum / kReplicates, limited);
+    EXPECT_LT(std::fabs(corrected.bias()), 3.5 * sd);
+    EXPECT_NEAR(corrected.fraction(), kCoverage, kCoverageTolerance);
+    EXPECT_LT(uncorrected.bias(), -3.5 * sd) << "the bias the correction removes is there";
+    EXPECT_NEAR(correction_sum / kReplicates, uncorrected.bias(), 3.5 * sd);
+    EXPECT_EQ(limited, 0);
+
+    Coverage at20;
+    int informative20 = 0;
+    run(0.020, kReplicates, [&](const est::Estimate& e) {
+        informative20 += e.informative();
+        at20.add(e.misalignment_deg, e.uncertainty_deg);
+    });
+    std::printf("20 mV: informative %d of %d, coverage %.1f %%\n", informative20, kReplicates, 100 * at20.fraction());
+    EXPECT_EQ(informative20, kReplicates);
+    EXPECT_NEAR(at20.fraction(), kCoverage, kCoverageTolerance);
+
+    int informative30 = 0, noted = 0;
+    run(0.030, 300, [&](const est::Estimate& e) {
+        informative30 += e.informative();
+        EXPECT_TRUE(e.noise_limited);
+        for (const auto& n : e.notes) noted += n.find("too noisy for this fit") != std::string::npos;
+    });
+    EXPECT_EQ(informative30, 0);
+    EXPECT_EQ(noted, 300);
+    // A given B has no noise of its own: nothing to correct.
+    const auto given = est::analytical_fit(
+        prepared(synth_channel(paper_sensor(kTrueE), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, 0.03, 5)),
+        est::AnalyticalOptions{0.1});
+    EXPECT_EQ(given.value("noise_bias_correction_deg"), nullptr);
+    EXPECT_FALSE(given.noise_limited);
+}
+
+// The angle-noise part of the type-A term (issue 28). With the inclinometer's noise dominant (0.3° a reading against
+// 0.2 mV outputs) and no angle_deg_std in the data, the fits weighted every point alike: their u holds the mean
+// scatter, too much where the slope is small (the derivative methods' extremum, analytical_fit's flip points) and
+// too little where it is large. Measured: differential covers 94 %, analytical_fit 89 %, harmonic_fit 78 %
+// (the study: 72–78 %). With the instrument's stated noise every point is weighted by
+// σᵢ² = σ_V² + (B cos(θᵢ+φ0+E) σθ)² (errors in variables) and each covers 68 ± 4 % of 2000 (±3.8 sd).
+// reciprocal_differential is left out: on the 1° grid it answers on a half-step grid and covers 61–63 % with or
+// without angle noise (an open finding of issue 28), and here is informative in about one sweep in eight.
+TEST(AngleNoise, TheInstrumentsStatedNoiseWeightsThePointsAndEveryFitCovers) {
+    constexpr double kAngleNoiseDeg = 0.3, kOutputNoiseV = 0.0002;
+    const char* judged[] = {est::kSineFit, est::kHarmonicFit, est::kAnalyticalFit, est::kDifferential};
+    for (const bool stated : {false, true}) {
+        std::map<std::string, Coverage> cover;
+        int noted = 0;
+        for (int k = 0; k < kReplicates; ++k) {
+            const auto seed = kSeedBase + 40000 + static_cast<std::uint64_t>(k);
+            std::mt19937_64 rng(seed);
+            std::normal_distribution<double> unit(0.0, 1.0);
+            est::Channel c;
+            for (int i = 0; i <= 200; ++i) {
+                const double at = kPaperFromDeg + i;  // what the inclinometer read; the truth is off by its noise
+                c.angle_deg.push_back(at);
+                c.output_v.push_back(est::model_output_v(paper_sensor(kTrueE), at + kAngleNoiseDeg * unit(rng)) +
+                                     kOutputNoiseV * unit(rng));
+            }
+            if (stated) c.stated_angle_noise_deg = kAngleNoiseDeg;
+            const auto s = prepared(c);
+            for (const auto& n : s.notes) noted += n.find("the inclinometer's stated noise") != std::string::npos;
+            est::SuiteOptions o;
+            o.bootstrap = {100, seed};
+            const auto a = est::analyze_channel(s, o);
+            for (const char* name : judged) {
+                const auto* e = a.find(name);
+                ASSERT_TRUE(e && e->ok()) << name;
+                cover[name].add(e->misalignment_deg, e->uncertainty_deg);
+            }
+        }
+        for (const char* name : judged)
+            std::printf("%s stated noise: %-15s coverage %.1f %%, rms error/u %.2f\n", stated ? "with" : "no  ", name,
+                        100 * cover[name].fraction(), cover[name].rms_z());
+        EXPECT_EQ(noted, stated ? kReplicates : 0);
+        if (stated) {
+            for (const char* name : judged) EXPECT_NEAR(cover[name].fraction(), kCoverage, kCoverageTolerance) << name;
+        } else {
+            EXPECT_GT(cover[est::kDifferential].fraction(), kCoverage + kCoverageTolerance) << "the case is the study's";
+        }
+    }
 }

@@ -368,6 +368,36 @@ TEST_F(Daemon, OverModbusTcpAFaultPausesTheRunAndResumeAfterClearingCompletesIt)
     }
 }
 
+// A glitch on the real bench over Modbus (issue 28): tiltbench-sim's first DUT reads +20 mV for the 8 reads of its
+// first point at -90 deg (about 40 of that point's sigma). The daemon finds it an outlier after the last point, takes
+// -90 again once for every device over Modbus, stores both readings and analyses with the second; the run's estimate
+// says so, and /metrics counts it.
+TEST_F(Daemon, OverModbusTcpAGlitchedPointIsTakenAgainOnceAndCounted) {
+    const auto sim_cfg = dir_ / "sim.json";
+    std::ofstream(sim_cfg) << json{{"duts",
+                                    {{{"offset_v", 2.09}, {"sensitivity_v_per_g", 0.1}, {"misalignment_deg", 0.42}, {"noise_v", 0.002},
+                                      {"glitch", {{"at_deg", -90}, {"v", 0.02}, {"samples", 8}}}},
+                                     {{"offset_v", 2.15}, {"sensitivity_v_per_g", 0.1}, {"misalignment_deg", 0.74}, {"noise_v", 0.002}},
+                                     {{"offset_v", 2.25}, {"sensitivity_v_per_g", 0.1}, {"misalignment_deg", 0.46}, {"noise_v", 0.002}}}}}
+                                  .dump();
+    SimProcess sim(TILTBENCH_SIM, {"--tcp-port", "0", "--config", sim_cfg.string()});
+    std::ofstream(dir_ / "modbus.json") << modbus_demo(sim).dump();
+    start({"--config", (dir_ / "modbus.json").string(), "--presets-dir", std::string(TILTBENCH_SOURCE_DIR) + "/config/devices"});
+    auto [st, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(st, 202) << body.dump();
+    const auto id = body["id"].get<std::int64_t>();
+    const auto run = wait_state(id, "completed", 180);
+    for (int i = 0; i < 3; ++i) EXPECT_EQ(run["sweeps"][i]["points"], 74) << "73 planned and -90 again, for every device";
+    const auto text = run.dump();
+    EXPECT_NE(text.find("\"retaken\""), std::string::npos) << text.substr(0, 2000);
+    EXPECT_NE(text.find("was taken again (an outlier"), std::string::npos);
+    httplib::Client c("127.0.0.1", d_->port);
+    const auto m = c.Get("/metrics");
+    ASSERT_TRUE(m);
+    EXPECT_NE(m->body.find("tiltbench_points_retaken_total{reason=\"outlier\"} 1\n"), std::string::npos) << m->body;
+    EXPECT_NE(m->body.find("tiltbench_points_retaken_total{reason=\"vibration\"} 0\n"), std::string::npos);
+}
+
 // The Waveshare unit as shipped (data type 2, 0-20 mA) and a station that
 // does not opt in to "configure": the run stops in its preflight, before the
 // stage moves, with every failed check in the reason; GET /station shows

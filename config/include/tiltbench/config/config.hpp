@@ -30,6 +30,11 @@ struct Settle {
     double max_deviation_deg = 0.02;
     double max_drift_deg_per_s = 0.02;
     double timeout_s = 30.0;
+    // Vibration: a point whose inclinometer readings, while its outputs were
+    // sampled (after settling), scatter by more than this (their standard
+    // deviation, deg) was knocked: it is taken again once before the
+    // analysis (Engine::retake_points). Default 3 × max_deviation_deg; 0: never.
+    double vibration_limit_deg = 0.06;
 };
 
 struct Profile {
@@ -109,6 +114,19 @@ struct FixtureOffsetUse {
 };
 inline constexpr double kDefaultFixtureOffsetBoundDeg = 0.2;
 
+// "gravity_check": the station watches its own physics, per sweep, before the
+// analysis is stored (docs/metrology.md, "Gravity consistency"). A device's
+// sine-fit sensitivity B against its latest previous determination's: apart
+// by more than sigmas·u_c and by more than sensitivity_tolerance·B (relative;
+// 0: off). And on a full circle the inclinometer's scale against gravity, at
+// the ±90° flip points beyond sigmas·u and its certificate's U. A sweep that fails pauses with the
+// numbers; resume stores it as measured.
+struct GravityCheck {
+    double sensitivity_tolerance = 0.02;
+    double sigmas = 5.0;
+    bool flips = true;
+};
+
 // "replication": the lab database this station sends its records to
 // (central/replicator.hpp). Empty postgresql: none, the station alone.
 // Not part of a run's effective config: where records are copied to does
@@ -123,6 +141,7 @@ struct Station {
     std::string name = "station-1";
     std::string fixture_name = "fixture-1";
     FixtureOffsetUse fixture_offset;
+    GravityCheck gravity_check;
     nlohmann::json accelerometer, inclinometer, fixture;  // driver blocks (drivers/registry.hpp)
     std::string presets_dir = "/usr/share/tiltbench/devices";  // where the package puts them
     // "instruments": {"inclinometer": {...}, "fixture": {...}}: recorded on every run;

@@ -24,6 +24,7 @@ struct AnalyzeRequest {
     std::string source;                 // file name, for messages and the report
     std::vector<std::string> columns;   // empty: output_v; {"all"}: every *_v column
     double nominal_phase_deg = 0.0;
+    double stated_angle_noise_deg = 0.0;  // the inclinometer's, for points without angle_deg_std
     est::SuiteOptions suite;
 };
 
@@ -51,7 +52,8 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& request)
 // and the plots both): angles with their deviations, outputs with theirs.
 // A point taken again (a later point of the same target: the engine retakes
 // an outlier once) replaces the earlier, which stays in the record.
-est::Channel channel_from_points(const std::vector<db::PointRow>& points, double nominal_phase_deg);
+est::Channel channel_from_points(const std::vector<db::PointRow>& points, double nominal_phase_deg,
+                                 double stated_angle_noise_deg);
 // The points taken again: the earlier reading's index into `points` and the later's.
 struct Retaken {
     std::size_t first = 0, second = 0;

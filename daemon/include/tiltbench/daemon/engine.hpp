@@ -109,7 +109,8 @@ struct Progress {
 // (seconds on the engine's clock from in position to settled).
 struct EngineMetrics {
     std::uint64_t points_taken = 0;
-    std::uint64_t points_retaken_outlier = 0;  // taken again: an outlier of its sweep (Engine::retake_outliers)
+    std::uint64_t points_retaken_outlier = 0;    // taken again: an outlier of its sweep (Engine::retake_points)
+    std::uint64_t points_retaken_vibration = 0;  // taken again: knocked while sampled (Engine::retake_points)
     std::map<std::string, std::uint64_t> runs_ended;  // by final state: completed, failed, aborted, interrupted
     // Faults of an attempt (each retried one counts): (device, kind) -> count; the
     // database is device "database", kind "storage"; a non-driver error "engine", "unexpected".
@@ -195,12 +196,14 @@ private:
     void fail_run(const std::string& reason);
     Step with_retries(const std::string& what, const std::function<void()>& attempt);
     Step take_point(int seq, double target_deg);
-    Step retake_outliers(bool devices_ready);
+    Step retake_points(bool devices_ready);
+    double vibration_limit_deg(const std::string& profile_name) const;
     void move_to_target(double target_deg, const drv::Io& io);
     void settle(double target_deg, const drv::Io& io);
     std::vector<db::PointRow> sample_point(int seq, double target_deg, const drv::Io& io);
     Step analyse();
-    void analyse_members();
+    std::string analyse_members();  // "": stored; else why it paused (gravity_inconsistency) and nothing was
+    std::string gravity_inconsistency(const results::Inputs& in, const std::vector<std::size_t>& index);
     results::Partner partner_estimate(std::int64_t partner_sweep, const std::string& method);
     std::vector<db::Determination> determinations_of(const results::Outputs& judged);
     std::optional<db::Determination> unanalysable_determination(std::int64_t sweep_id, const results::Inputs& run_in,

@@ -11,12 +11,20 @@
 
 #include <memory>
 #include <mutex>
+#include <optional>
 
 #include "tiltbench/drivers/io.hpp"
 
 namespace tiltbench::drv {
 
 struct BuildContext;
+
+// A knock on the bench: the plate vibrates by deg·sin(2π hz t) for
+// duration_s from the first time the DUTs are sampled within 0.5 deg of at_deg
+// (after settling: what the station's vibration check must catch). Once.
+struct SimKnock {
+    double at_deg = 0.0, deg = 1.0, hz = 7.0, duration_s = 0.2;
+};
 
 struct SimMotion {
     double slew_deg_per_s = 20.0;
@@ -25,6 +33,7 @@ struct SimMotion {
     double settle_time_constant_s = 0.2;
     double in_position_deg = 0.005;
     double min_deg = -180.0, max_deg = 180.0;
+    std::optional<SimKnock> knock;
 };
 
 class SimWorld {
@@ -37,6 +46,8 @@ public:
     // The true angle of the tilt plate now / at time t.
     double angle_deg() const { return angle_at(clock_.now_s()); }
     double angle_at(double t_s) const;
+    // The DUTs were sampled at t_s, the plate at angle_deg: a knock due there starts.
+    void sampled_at(double angle_deg, double t_s);
     // Command a move from wherever the plate is now.
     void move_to(double target_deg);
     void stop();
@@ -54,6 +65,7 @@ private:
     SimMotion m_;
     double from_ = 0.0, to_ = 0.0, t0_ = 0.0, arrive_ = 0.0, ring_ = 0.0;
     double angle_locked(double t) const;
+    std::optional<double> knock_start_s_;  // when the knock began; the plate rings with it from then
 };
 
 // The world of a BuildContext (made on first use).

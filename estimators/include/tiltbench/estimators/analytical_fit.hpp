@@ -26,6 +26,10 @@ struct AnalyticalOptions {
 
 inline constexpr double kFlipToleranceDeg = 2.0;
 inline constexpr double kAnalyticalMinArcDeg = 20.0;
+// B from the flip points: its noise's second-order bias of E is corrected
+// while it is at most this fraction of u, and the estimate is uninformative
+// (Estimate::noise_limited) beyond.
+inline constexpr double kNoiseBiasLimit = 1.0 / 3.0;
 
 struct FlipSensitivity {
     bool ok = false;

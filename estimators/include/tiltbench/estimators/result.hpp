@@ -64,7 +64,8 @@ struct FitDiagnostics {
     std::optional<double> chi2_per_dof;   // weighted fits: Σ wᵢrᵢ² / dof
     int residual_dof = 0;
     double coverage_factor_95 = kNaN;     // t(0.975; dof): ±k·u is a 95 % interval
-    std::optional<double> offset_uncertainty_v, sensitivity_uncertainty_v_per_g;  // sine_fit's u(A), u(B)
+    std::optional<double> offset_uncertainty_v;             // sine_fit's u(A)
+    std::optional<double> sensitivity_uncertainty_v_per_g;  // u(B): sine_fit's; harmonic_fit's of its fundamental
     // The part of u(E) from the angle readings' own deviations, shared by every
     // device swept with the same readings (linear fits, when the sweep has them).
     std::optional<double> angle_uncertainty_deg;
@@ -138,13 +139,18 @@ struct Estimate {
     // puts it, whatever E is within a step (on a 10° grid, the zone's centre
     // for every E). Its u is the floor's, which covers 58 %, not 68 %.
     bool grid_limited = false;
+    // analytical_fit with B from its two flip points, where that B's noise
+    // biases E (second order) by more than a third of u: the expansion that
+    // corrects it no longer holds (docs/metrology.md, "analytical_fit at high
+    // noise").
+    bool noise_limited = false;
     // The one rule of docs/metrology.md ("Informative or not"): u(E) says
     // more than a guess over the zone — within 80 % of the uninformed u
     // (kInformativeFraction: narrowed by more than a fifth; a 200-replicate
     // bootstrap's u scatters by ~5 %) — and the data move the answer (not
-    // grid_limited). Uninformative: shown as such, it never judges a verdict.
+    // grid_limited, not noise_limited). Uninformative: shown as such, it never judges a verdict.
     bool informative() const {
-        return ok() && !grid_limited && uncertainty_deg < kInformativeFraction * uninformed_u_deg;
+        return ok() && !grid_limited && !noise_limited && uncertainty_deg < kInformativeFraction * uninformed_u_deg;
     }
     static constexpr double kInformativeFraction = 0.8;
     const Value* value(const std::string& key) const {

@@ -28,6 +28,10 @@ struct Channel {
     // readings averaged into the point (deg; over sample_count readings when
     // given). Errors in the variable θ: see analyze_channel.
     std::vector<double> angle_std_deg;
+    // The inclinometer's stated reading noise σθ (deg, one reading), used for
+    // every point with no deviation of its own (angle_std_deg absent, or 0:
+    // one reading, or all alike); 0: none stated.
+    double stated_angle_noise_deg = 0.0;
     double nominal_phase_deg = 0.0;
 };
 
