@@ -228,23 +228,36 @@ nlohmann::json offline_budget_json(const est::Estimate& e) {
     if (e.fit && e.fit->residual_dof > 0) dof = e.fit->residual_dof;
     terms.push_back({"fit (type A)", 'A', e.uncertainty_deg, 1.0, dof,
                      dof ? strformat("residuals, %.0f degrees of freedom", *dof) : std::string("bootstrap")});
-    if (e.nonlinearity && e.nonlinearity->term_deg > 0)
-        terms.push_back({"nonlinearity (2nd harmonic)", 'B', e.nonlinearity->term_deg, 1.0, std::nullopt,
-                         strformat("K2 = %.3g +/- %.2g /g, bias %+.4f +/- %.4f deg on this arc", e.nonlinearity->k2_per_g,
-                                   e.nonlinearity->k2_u_per_g, e.nonlinearity->bias_deg, e.nonlinearity->bias_u_deg)});
-    const auto b = est::combine_budget(std::move(terms));
-    nlohmann::json rows = nlohmann::json::array();
-    for (const auto& t : b.terms)
-        rows.push_back({{"name", t.name}, {"type", std::string(1, t.type)}, {"u_deg", t.u_deg}, {"sensitivity", t.sensitivity},
-                        {"dof", t.dof ? nlohmann::json(*t.dof) : nlohmann::json(nullptr)}, {"basis", t.basis}});
-    return {{"terms", rows},
-            {"combined_u_deg", b.combined_u_deg},
-            {"effective_dof", b.effective_dof ? nlohmann::json(*b.effective_dof) : nlohmann::json(nullptr)},
-            {"coverage_factor", b.coverage_factor},
-            {"expanded_u_deg", b.expanded_u_deg}};
+    if (e.nonlinearity && e.nonlinearity->term_deg > 0) terms.push_back(nonlinearity_term(*e.nonlinearity));
+    return budget_json(est::combine_budget(std::move(terms)));
 }
 
 }  // namespace
+
+nlohmann::json budget_json(const est::Budget& budget) {
+    nlohmann::json rows = nlohmann::json::array();
+    for (const auto& t : budget.terms)
+        rows.push_back({{"name", t.name},
+                        {"type", std::string(1, t.type)},
+                        {"u_deg", t.u_deg},
+                        {"sensitivity", t.sensitivity},
+                        {"contribution_deg", std::fabs(t.sensitivity * t.u_deg)},
+                        {"dof", t.dof ? nlohmann::json(*t.dof) : nlohmann::json(nullptr)},
+                        {"basis", t.basis}});
+    return {{"terms", rows},
+            {"combined_u_deg", budget.combined_u_deg},
+            {"effective_dof", budget.effective_dof ? nlohmann::json(*budget.effective_dof) : nlohmann::json(nullptr)},
+            {"coverage_factor", budget.coverage_factor},
+            {"expanded_u_deg", budget.expanded_u_deg},
+            {"coverage", "about 95 % (Student t on the effective degrees of freedom)"}};
+}
+
+est::BudgetTerm nonlinearity_term(const est::Nonlinearity& n) {
+    return {"nonlinearity (2nd harmonic)", 'B', n.term_deg, 1.0, std::nullopt,
+            strformat("the harmonic fit's K2 = %.3g +/- %.2g /g biases this fit by %+.4f +/- %.4f deg on the sweep's "
+                      "arc: sqrt(b^2 + u(b)^2)",
+                      n.k2_per_g, n.k2_u_per_g, n.bias_deg, n.bias_u_deg)};
+}
 
 nlohmann::json outliers_json(const std::vector<est::Outlier>& outliers) {
     nlohmann::json out = nlohmann::json::array();

@@ -139,32 +139,13 @@ nlohmann::json budget_json(const BudgetInputs& b, const Inputs& in, double* expa
                                    "a consistent reversal pair measures it",
                                    in.offset_not_applied.empty() ? "none measured" : in.offset_not_applied.c_str(),
                                    *b.unmeasured_offset_bound_deg)});
-    if (b.nonlinearity && b.nonlinearity->term_deg > 0)
-        terms.push_back({"nonlinearity (2nd harmonic)", 'B', b.nonlinearity->term_deg, 1.0, std::nullopt,
-                         strformat("the harmonic fit's K2 = %.3g +/- %.2g /g biases this fit by %+.4f +/- %.4f deg on the "
-                                   "sweep's arc: sqrt(b^2 + u(b)^2)",
-                                   b.nonlinearity->k2_per_g, b.nonlinearity->k2_u_per_g, b.nonlinearity->bias_deg,
-                                   b.nonlinearity->bias_u_deg)});
+    if (b.nonlinearity && b.nonlinearity->term_deg > 0) terms.push_back(nonlinearity_term(*b.nonlinearity));
     if (in.limit && in.limit->stackup_rss_deg)
         terms.push_back({"mounting stack-up", 'B', *in.limit->stackup_rss_deg / std::sqrt(3.0), 1.0, std::nullopt,
                          strformat("the part's layers, RSS %.4f deg / sqrt(3), rectangular", *in.limit->stackup_rss_deg)});
     const auto budget = est::combine_budget(std::move(terms));
-    nlohmann::json rows = nlohmann::json::array();
-    for (const auto& t : budget.terms)
-        rows.push_back({{"name", t.name},
-                        {"type", std::string(1, t.type)},
-                        {"u_deg", t.u_deg},
-                        {"sensitivity", t.sensitivity},
-                        {"contribution_deg", std::fabs(t.sensitivity * t.u_deg)},
-                        {"dof", t.dof ? nlohmann::json(*t.dof) : nlohmann::json(nullptr)},
-                        {"basis", t.basis}});
     if (expanded_u_deg) *expanded_u_deg = budget.expanded_u_deg;
-    return {{"terms", rows},
-            {"combined_u_deg", budget.combined_u_deg},
-            {"effective_dof", budget.effective_dof ? nlohmann::json(*budget.effective_dof) : nlohmann::json(nullptr)},
-            {"coverage_factor", budget.coverage_factor},
-            {"expanded_u_deg", budget.expanded_u_deg},
-            {"coverage", "about 95 % (Student t on the effective degrees of freedom)"}};
+    return daemon::budget_json(budget);
 }
 
 bool knocked(const db::PointRow& point, double vibration_limit_deg) {

@@ -649,11 +649,17 @@ function deviceOfRun(runId, s, d) {
     h('div', { class: 'buttons' }, download(`/api/v1/devices/${enc(s.device)}/certificate?sweep=${s.id}`, `certificate-${s.device}-sweep-${s.id}.html`, 'Certificate (HTML)')));
 }
 
-// "69 of 69 points", and how many were taken again (an outlier re-taken once: both readings are in the CSV).
+// "69 of 69 points", and how many were taken again and why (an outlier, or a knock while it was sampled: re-taken
+// once, both readings are in the CSV; the causes from the estimates' "retaken").
 function pointsText(s) {
   const planned = s.points_planned;
   if (planned == null) return `${s.points} of ? points`;
-  if (s.points > planned) return `${planned} of ${planned} points, ${s.points - planned} taken again (an outlier; both readings kept)`;
+  if (s.points > planned) {
+    const again = (s.estimates.find((e) => Array.isArray(e.retaken)) || {}).retaken || [];
+    const causes = [...new Set(again.map((r) => (r.cause === 'vibration' ? 'a knock' : 'an outlier')))];
+    const why = causes.length ? causes.join(', ') : 'an outlier or a knock';
+    return `${planned} of ${planned} points, ${s.points - planned} taken again (${why}; both readings kept)`;
+  }
   return `${s.points} of ${planned} points`;
 }
 

@@ -8,6 +8,7 @@
 #include <string_view>
 #include <vector>
 
+#include "tiltbench/estimators/budget.hpp"
 #include "tiltbench/estimators/suite.hpp"
 
 namespace tiltbench::db {
@@ -61,6 +62,11 @@ struct Retaken {
 std::vector<Retaken> retaken_points(const std::vector<db::PointRow>& points);
 
 nlohmann::json estimate_json(const est::Estimate& e);
+// The budget's rows and totals as every record and reply shows them (offline
+// analyze --json, the station's judged estimates).
+nlohmann::json budget_json(const est::Budget& budget);
+// A linear fit's nonlinearity as a type-B row (docs/metrology.md, "Nonlinearity").
+est::BudgetTerm nonlinearity_term(const est::Nonlinearity& n);
 // The points left out as outliers: index (in the sweep as sorted by angle), angle, residual, studentised residual.
 nlohmann::json outliers_json(const std::vector<est::Outlier>& outliers);
 // JSON as text, the one way the daemon and the CLI write it: bytes that are
