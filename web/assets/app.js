@@ -655,7 +655,8 @@ function pointsText(s) {
   const planned = s.points_planned;
   if (planned == null) return `${s.points} of ? points`;
   if (s.points > planned) {
-    const again = (s.estimates.find((e) => Array.isArray(e.retaken)) || {}).retaken || [];
+    const withRetaken = s.estimates.find((e) => e.result && Array.isArray(e.result.retaken));
+    const again = withRetaken ? withRetaken.result.retaken : [];
     const causes = [...new Set(again.map((r) => (r.cause === 'vibration' ? 'a knock' : 'an outlier')))];
     const why = causes.length ? causes.join(', ') : 'an outlier or a knock';
     return `${planned} of ${planned} points, ${s.points - planned} taken again (${why}; both readings kept)`;
