@@ -156,8 +156,15 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
             // after its end (under load a run's last points were taken
             // between "2 points" being seen and the kill); a run that ended
             // before the pause took is run k, and the next one is tried.
+            // The pause waits for the first point: a pause that arrives
+            // during the preflight is honoured before any point is taken
+            // (under load it did), and the kill is to come mid-run.
             const auto id = b.post("/api/v1/sweeps", {{"devices", {"K1", "K2"}}, {"lot", "L-LAB"}, {"part_number", "MA-100"},
                                                       {"profile", "quick"}, {"operator", "bob"}});
+            wait_until([&] {
+                return b.get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0].value("points", 0) >= 1 ||
+                       b.state(id) == "completed";
+            }, 60);
             const bool pausing = b.post_status("/api/v1/sweeps/" + std::to_string(id) + "/pause") == 200;
             std::string st;
             wait_until([&] { return (st = b.state(id)) == "paused" || st == "completed"; }, 60);
