@@ -214,6 +214,7 @@ std::string Engine::analyse_members() {
     in.inclinometer = station_.inclinometer_identity;
     if (in.limit) in.method = in.limit->estimator;
     std::vector<std::size_t> index;  // members[index[k]] is in.members[k]
+    std::vector<est::Sweep> swept;   // in.members[k]'s sweep, as analysed
     for (std::size_t i = 0; i < run.members.size(); ++i) {
         auto& m = run.members[i];
         if (m.analysed || m.failed) continue;
@@ -252,10 +253,11 @@ std::string Engine::analyse_members() {
         if (run.partner_run && here.partner_sweep_id) rm.partner = partner_estimate(*here.partner_sweep_id, in.method);
         in.members.push_back(std::move(rm));
         index.push_back(i);
+        swept.push_back(*prepared.sweep);
     }
     if (in.members.empty()) return "";
     if (!run.gravity_resumed)
-        if (auto why = gravity_inconsistency(in, index); !why.empty()) return why;
+        if (auto why = gravity_inconsistency(in, swept); !why.empty()) return why;
     // The fixture matters only to a pair (it measures its offset) or when its offset is applied.
     if (run.partner_run || station_.fixture_offset.apply)
         in.fixture_id = store_.ensure_fixture(store_.ensure_station(station_.name), station_.fixture_name);
@@ -288,7 +290,7 @@ std::string Engine::analyse_members() {
 // Each member's sweep against gravity (gravity.hpp): its B against its latest
 // previous determination's, and the inclinometer at its two flips. "" when all
 // are consistent; else every inconsistency, joined.
-std::string Engine::gravity_inconsistency(const results::Inputs& in, const std::vector<std::size_t>& index) {
+std::string Engine::gravity_inconsistency(const results::Inputs& in, const std::vector<est::Sweep>& swept) {
     const Run& run = *run_;
     std::string all;
     const auto add = [&](const std::string& why) {
@@ -303,11 +305,7 @@ std::string Engine::gravity_inconsistency(const results::Inputs& in, const std::
             add(gravity::sensitivity_check(m.serial, m.analysis, ref, station_.gravity_check));
             break;  // the latest previous one that measured B
         }
-        const auto& rm = run.members[index[k]];
-        const auto prepared = est::prepare_sweep(channel_from_points(
-            store_.points(rm.sweep), station_.duts[rm.dut].nominal_phase_deg, station_.inclinometer_identity.noise_deg));
-        if (prepared.sweep)
-            add(gravity::flip_check(m.serial, *prepared.sweep, station_.inclinometer_identity, station_.gravity_check));
+        add(gravity::flip_check(m.serial, swept[k], station_.inclinometer_identity, station_.gravity_check));
     }
     return all;
 }

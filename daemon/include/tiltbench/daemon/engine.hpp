@@ -38,6 +38,10 @@
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/drivers/registry.hpp"
 
+namespace tiltbench::est {
+struct Sweep;  // estimators/sweep.hpp
+}
+
 namespace tiltbench::daemon {
 
 namespace results {
@@ -203,7 +207,7 @@ private:
     std::vector<db::PointRow> sample_point(int seq, double target_deg, const drv::Io& io);
     Step analyse();
     std::string analyse_members();  // "": stored; else why it paused (gravity_inconsistency) and nothing was
-    std::string gravity_inconsistency(const results::Inputs& in, const std::vector<std::size_t>& index);
+    std::string gravity_inconsistency(const results::Inputs& in, const std::vector<est::Sweep>& swept);
     results::Partner partner_estimate(std::int64_t partner_sweep, const std::string& method);
     std::vector<db::Determination> determinations_of(const results::Outputs& judged);
     std::optional<db::Determination> unanalysable_determination(std::int64_t sweep_id, const results::Inputs& run_in,
