@@ -111,6 +111,7 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
         cr.points = prepared.sweep->size();
         cr.analysis = est::analyze_channel(*prepared.sweep, req.suite);
         cr.sweep = std::move(*prepared.sweep);
+        cr.scale = est::inclinometer_scale(cr.sweep);
         if (cr.analysis.input_error) {
             fail(*cr.analysis.input_error);
             return out;
@@ -167,6 +168,7 @@ nlohmann::json estimate_json(const est::Estimate& e) {
     if (e.sensitivity_v_per_g) j["sensitivity_v_per_g"] = *e.sensitivity_v_per_g;
     if (e.efficiency) j["efficiency"] = *e.efficiency;
     if (e.ok()) j["informative"] = e.informative();
+    if (e.uncertainty_rel_sd > 0.0) j["uncertainty_rel_sd"] = e.uncertainty_rel_sd;
     j["zone_half_width_deg"] = e.zone_half_width_deg;
     j["uninformed_u_deg"] = e.uninformed_u_deg;
     j["points_used"] = e.points_used;
@@ -266,6 +268,31 @@ nlohmann::json outliers_json(const std::vector<est::Outlier>& outliers) {
     return out;
 }
 
+namespace {
+
+// The scale fit, or why it could not run (an arc short of a full circle).
+nlohmann::json scale_json(const est::ScaleFit& f) {
+    if (!f.ok) return {{"ok", false}, {"error", f.error}};
+    const bool off = std::fabs(f.inclinometer_scale_error) > kScaleSigmas * f.inclinometer_scale_error_u;
+    return {{"ok", true},
+            {"scale_error", f.inclinometer_scale_error},
+            {"scale_error_u", f.inclinometer_scale_error_u},
+            {"at_flip_deg", 90.0 * f.inclinometer_scale_error},
+            {"consistent", !off}};
+}
+
+// One line for the text report: what the full circle says of the inclinometer.
+std::string scale_text(const est::ScaleFit& f) {
+    if (!f.ok) return "";
+    const bool off = std::fabs(f.inclinometer_scale_error) > kScaleSigmas * f.inclinometer_scale_error_u;
+    return strformat("inclinometer against gravity: reads %+.3f %% (u %.3f %%) long, %+.2f deg at the 90 deg flips: %s\n",
+                     100 * f.inclinometer_scale_error, 100 * f.inclinometer_scale_error_u, 90.0 * f.inclinometer_scale_error,
+                     off ? "NOT consistent with gravity (beyond 5 u): check the inclinometer's calibration"
+                         : "consistent with gravity (within 5 u)");
+}
+
+}  // namespace
+
 nlohmann::json report_json(const FileReport& r) {
     using nlohmann::json;
     json channels = json::array();
@@ -283,6 +310,7 @@ nlohmann::json report_json(const FileReport& r) {
                             {"crb_known_sensitivity_deg", c.analysis.crb.crb_known_b_deg},
                             {"notes", c.analysis.notes},
                             {"outliers", outliers_json(c.analysis.outliers)},
+                            {"inclinometer_scale", scale_json(c.scale)},
                             {"judging", {{"method", est::kSineFit},
                                          {"estimator", judging.estimate ? json(judging.estimate->estimator) : json(nullptr)},
                                          {"note", judging.note}}},
@@ -311,6 +339,7 @@ std::string report_text(const FileReport& r) {
                       num(a.noise_v * 1e3, "%.3f").c_str(), num(a.crb.crb_deg, "%.4f").c_str(),
                       num(a.crb.crb_known_b_deg, "%.4f").c_str());
         out += buf;
+        if (const auto line = scale_text(c.scale); !line.empty()) out += line + "\n";
         std::snprintf(buf, sizeof buf, "%-24s %9s %9s %9s %10s %6s  %s\n", "estimator", "E deg", "u(E) deg",
                       "A V", "B V/g", "eff", "notes");
         out += buf;

@@ -75,17 +75,38 @@ inline std::string zone_error(const Feature& f, double half_width_deg, const Zon
     return buf;
 }
 
-// Welford running mean and variance.
-struct RunningStats {
-    std::size_t n = 0;
-    double mean = 0.0, m2 = 0.0;
-    void add(double x) {
-        ++n;
-        const double d = x - mean;
-        mean += d / static_cast<double>(n);
-        m2 += d * (x - mean);
+// The replicates of one position: their spread, and how well a finite
+// number of them knows it. For R replicates with kurtosis κ = m₄/s⁴,
+// var(s²) ≈ s⁴(κ − 1)/R, so the relative sd of s is ½√((κ − 1)/R)
+// (1/√(2R) for a normal, κ = 3; a uniform's κ = 1.8 gives less).
+struct ReplicateStats {
+    std::vector<double> xs;
+    void add(double x) { xs.push_back(x); }
+    std::size_t n() const { return xs.size(); }
+    double mean() const {
+        double m = 0.0;
+        for (double x : xs) m += x;
+        return m / static_cast<double>(xs.size());
     }
-    double stddev() const { return n > 1 ? std::sqrt(m2 / static_cast<double>(n - 1)) : kNaN; }
+    double stddev() const {
+        if (xs.size() < 2) return kNaN;
+        const double m = mean();
+        double m2 = 0.0;
+        for (double x : xs) m2 += (x - m) * (x - m);
+        return std::sqrt(m2 / static_cast<double>(xs.size() - 1));
+    }
+    double stddev_rel_sd() const {
+        if (xs.size() < 2) return kNaN;
+        const double m = mean(), r = static_cast<double>(xs.size());
+        double m2 = 0.0, m4 = 0.0;
+        for (double x : xs) {
+            const double d2 = (x - m) * (x - m);
+            m2 += d2 / r;
+            m4 += d2 * d2 / r;
+        }
+        if (!(m2 > 0.0)) return 0.0;
+        return 0.5 * std::sqrt(std::max(m4 / (m2 * m2) - 1.0, 0.0) / r);
+    }
 };
 
 // Calls on_replicate(v*) `replicates` times with v* = fitted sine model +
@@ -124,13 +145,25 @@ bool residual_bootstrap(const Sweep& s, const BootstrapOptions& opt, F&& on_repl
 // added in quadrature to the bootstrap's spread.
 inline double no_floor(std::size_t) { return 0.0; }
 
+// The relative sd of a bootstrap u = √(spread² + floor²): the spread's, from
+// its finite replicates and from the noise level the replicates resampled
+// (the sweep's estimate of it, or the residuals' 1/√(2 dof) with the seven
+// terms of fit_harmonics<3>), scaled by the spread's share of u².
+inline double spread_rel_sd(const Sweep& s, const ReplicateStats& r, double u_deg) {
+    const double spread = r.stddev();
+    if (!(spread > 0.0) || !(u_deg > 0.0)) return 0.0;
+    const double dof = std::max(static_cast<double>(s.size()) - 7.0, 1.0);
+    const double noise = s.sigma_v_rel_sd > 0.0 ? s.sigma_v_rel_sd : 1.0 / std::sqrt(2.0 * dof);
+    return std::hypot(r.stddev_rel_sd(), noise) * (spread * spread) / (u_deg * u_deg);
+}
+
 template <class Locate, class Floor = double (*)(std::size_t)>
 void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& feats,
                       const BootstrapOptions& boot, Locate&& locate, Floor floor_deg = no_floor) {
     // The fraction of replicates that must locate a position for its spread
     // to be its uncertainty.
     constexpr double kMinReplicateSuccess = 0.9;
-    std::vector<RunningStats> stats(feats.size());
+    std::vector<ReplicateStats> stats(feats.size());
     if (boot.replicates > 0) {
         residual_bootstrap(s, boot, [&](const std::vector<double>& v) {
             for (std::size_t k = 0; k < feats.size(); ++k) {
@@ -147,7 +180,7 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
         if (!p.ok) continue;
         bool reliable = false;
         if (boot.replicates > 0) {
-            const double success = static_cast<double>(stats[k].n) / boot.replicates;
+            const double success = static_cast<double>(stats[k].n()) / boot.replicates;
             p.uncertainty_deg = std::hypot(stats[k].stddev(), floor_deg(k));
             p.values.push_back({"bootstrap_success_fraction", success});
             p.values.push_back({"bootstrap_spread_deg", stats[k].stddev()});
@@ -181,6 +214,7 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
     e.failure = Failure::none;
     e.misalignment_deg = h.misalignment_deg;
     e.uncertainty_deg = h.uncertainty_deg;
+    if (boot.replicates > 0) e.uncertainty_rel_sd = spread_rel_sd(s, stats[static_cast<std::size_t>(best)], e.uncertainty_deg);
     // On the grid: the replicates move the answer less than one step does (result.hpp, grid_limited).
     e.grid_limited = boot.replicates > 0 && floor_deg(static_cast<std::size_t>(best)) > stats[static_cast<std::size_t>(best)].stddev();
     if (e.grid_limited)
@@ -202,6 +236,19 @@ void finish_positions(Estimate& e, const Sweep& s, const std::vector<Feature>& f
     buf = strformat("headline from the %s near %+.1f deg", h.feature.c_str(), h.near_deg);
     e.notes.push_back(buf);
     if (boot.replicates == 0) e.notes.push_back("no bootstrap replicates: uncertainty not estimated");
+}
+
+// Call once the estimate's uninformed u is final: when u alone is within the
+// bound but u raised by twice its own relative sd is not, say so (the reason
+// informative() says no; docs/metrology.md, "Informative or not").
+inline void note_informative_margin(Estimate& e) {
+    if (!e.ok() || e.grid_limited || e.informative()) return;
+    const double bound = Estimate::kInformativeFraction * e.uninformed_u_deg;
+    if (!(e.uncertainty_deg < bound)) return;
+    e.notes.push_back(strformat("uninformative: u %.3g deg is below the bound %.3g deg (0.8 of a guess over the zone), "
+                                "but not by twice its own uncertainty (%.0f %%: the bootstrap's replicates and the "
+                                "noise level it resampled)",
+                                e.uncertainty_deg, bound, 100.0 * e.uncertainty_rel_sd));
 }
 
 inline std::string deg_list(const std::vector<double>& xs) {

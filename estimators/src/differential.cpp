@@ -316,6 +316,7 @@ Estimate differential(const Sweep& s, const DerivativeOptions& o, const Bootstra
     auto loc = [&](const double* v, std::size_t k) { return locate(s, v, feats[k], plans[k], o); };
     for (std::size_t k = 0; k < feats.size(); ++k) e.positions.push_back(loc(s.output_v.data(), k));
     detail::finish_positions(e, s, feats, boot, loc);
+    detail::note_informative_margin(e);
     return e;
 }
 

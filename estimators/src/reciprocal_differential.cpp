@@ -115,6 +115,7 @@ Estimate reciprocal_differential(const Sweep& s, const DerivativeOptions& o, con
     // The answer is the midpoint of two peaks: with no information, each
     // anywhere in the zone, their mean is triangular, sd h/√6.
     if (e.ok()) e.uninformed_u_deg = e.zone_half_width_deg / std::sqrt(6.0);
+    detail::note_informative_margin(e);
     for (std::size_t k = 0; k < e.positions.size(); ++k) {
         const auto& p = e.positions[k];
         if (p.ok && std::isfinite(p.uncertainty_deg) && grid_floor(k) > 0.5 * p.uncertainty_deg) {

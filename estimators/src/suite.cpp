@@ -41,6 +41,10 @@ std::optional<Sweep> errors_in_variables(const Sweep& s, const ChannelAnalysis& 
         if (!(w.sigma_v[i] > 0.0)) return std::nullopt;
     }
     if (most < kEivMinShare) return std::nullopt;
+    // var(σ̂²) ≈ 2σ⁴/dof for the residuals' variance; the own part is what is
+    // left of it, so its relative sd is √(2/dof)·resid/own, and σ's half that.
+    if (!s.weighted() && sf->fit && resid_var > 0.0)
+        w.sigma_v_rel_sd = 0.5 * std::sqrt(2.0 / std::max(sf->fit->residual_dof, 1)) * resid_var / own_var;
     note = strformat("errors in variables: the angle readings' deviations add up to %.0f %% to a point's variance "
                      "(B cos(theta+E) sigma_theta)^2; every method weighted by them",
                      100.0 * most);

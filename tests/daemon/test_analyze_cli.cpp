@@ -395,3 +395,42 @@ TEST_F(Cli, AnalyzeWeightsByTheStatedAngleNoiseWhereTheFileHasNone) {
     EXPECT_EQ(bad.code, 2) << bad.err;
     EXPECT_NE(bad.err.find("--angle-noise-deg"), std::string::npos) << bad.err;
 }
+
+// The offline half of the station's gravity check (issue 28): on a full circle `analyze` fits the inclinometer's
+// scale against the DUT's sine (est::inclinometer_scale) and says whether it reads long. A sound one is consistent;
+// one that reads 1 % long (0.9 deg at the flips) is not, and the text says so; a partial arc says why there is none.
+TEST_F(Cli, AnalyzeOnAFullCircleChecksTheInclinometerAgainstGravity) {
+    const auto circle = [&](const std::string& name, double reads_long) {
+        std::mt19937_64 rng(11);
+        std::normal_distribution<double> unit(0.0, 1.0);
+        std::string csv = "angle_deg,output_v\n";
+        for (int i = 0; i < 360; ++i) {
+            const double truth = -180.0 + i + 0.5;
+            csv += std::to_string(truth * (1 + reads_long)) + "," +
+                   std::to_string(2.09 + 0.1 * std::sin((truth + 0.42) * std::numbers::pi / 180) + 0.0002 * unit(rng)) +
+                   "\n";
+        }
+        return write(name, csv);
+    };
+    const auto sound = run("analyze --json --bootstrap 20 " + circle("sound.csv", 0.0));
+    const auto long_one = run("analyze --json --bootstrap 20 " + circle("long.csv", 0.01));
+    const auto long_text = run("analyze --bootstrap 20 " + circle("long2.csv", 0.01));
+    ASSERT_EQ(sound.code, 0) << sound.err;
+    ASSERT_EQ(long_one.code, 0) << long_one.err;
+    const auto s = nlohmann::json::parse(sound.out)["channels"][0]["inclinometer_scale"];
+    const auto l = nlohmann::json::parse(long_one.out)["channels"][0]["inclinometer_scale"];
+    ASSERT_TRUE(s["ok"].get<bool>()) << s.dump();
+    ASSERT_TRUE(l["ok"].get<bool>()) << l.dump();
+    EXPECT_TRUE(s["consistent"].get<bool>()) << s.dump();
+    EXPECT_LT(std::fabs(s["scale_error"].get<double>()), 5 * s["scale_error_u"].get<double>()) << s.dump();
+    EXPECT_FALSE(l["consistent"].get<bool>()) << l.dump();
+    EXPECT_NEAR(l["scale_error"].get<double>(), 0.01, 5 * l["scale_error_u"].get<double>()) << l.dump();
+    EXPECT_LT(l["scale_error_u"].get<double>(), 0.001) << "the check resolves a tenth of the error";
+    EXPECT_NE(long_text.out.find("inclinometer against gravity: reads +1.0"), std::string::npos) << long_text.out;
+    EXPECT_NE(long_text.out.find("NOT consistent with gravity"), std::string::npos) << long_text.out;
+    const auto arc = run("analyze --json --bootstrap 20 " + example("ma6-sweep.csv"));
+    ASSERT_EQ(arc.code, 0) << arc.err;
+    const auto a = nlohmann::json::parse(arc.out)["channels"][0]["inclinometer_scale"];
+    EXPECT_FALSE(a["ok"].get<bool>());
+    EXPECT_NE(a["error"].get<std::string>().find("needs at least 300"), std::string::npos) << a.dump();
+}

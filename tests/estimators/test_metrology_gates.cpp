@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <map>
 #include <random>
 #include <string>
@@ -347,8 +348,8 @@ TEST(AnalyticalFit, TheFlipPointsNoiseBiasIsCorrectedAndPastAThirdOfUTheFitIsUni
 // too little where it is large. Measured: differential covers 94 %, analytical_fit 89 %, harmonic_fit 78 %
 // (the study: 72–78 %). With the instrument's stated noise every point is weighted by
 // σᵢ² = σ_V² + (B cos(θᵢ+φ0+E) σθ)² (errors in variables) and each covers 68 ± 4 % of 2000 (±3.8 sd).
-// reciprocal_differential is left out: on the 1° grid it answers on a half-step grid and covers 61–63 % with or
-// without angle noise (an open finding of issue 28), and here is informative in about one sweep in eight.
+// reciprocal_differential is left out: here its u is at the uninformed bound (its answer is nearly a guess over the
+// zone, whose ±sd covers 61–66 %) and it is never informative; Informative.EveryEstimateThatSaysSo... checks it.
 TEST(AngleNoise, TheInstrumentsStatedNoiseWeightsThePointsAndEveryFitCovers) {
     constexpr double kAngleNoiseDeg = 0.3, kOutputNoiseV = 0.0002;
     const char* judged[] = {est::kSineFit, est::kHarmonicFit, est::kAnalyticalFit, est::kDifferential};
@@ -386,6 +387,97 @@ TEST(AngleNoise, TheInstrumentsStatedNoiseWeightsThePointsAndEveryFitCovers) {
             for (const char* name : judged) EXPECT_NEAR(cover[name].fraction(), kCoverage, kCoverageTolerance) << name;
         } else {
             EXPECT_GT(cover[est::kDifferential].fraction(), kCoverage + kCoverageTolerance) << "the case is the study's";
+        }
+    }
+}
+
+// "No estimate that says it is informative covers less than 64 % in any case of the table" (issue 28). Every case of
+// the study, 500 sweeps each, the suite as the station runs it (a 200-replicate bootstrap); for every estimator, the
+// sweeps where it says informative, and whether value ± u (with its nonlinearity term, as the budget combines it)
+// covers the truth. Tolerance: for an honest u the count is binomial, so a fraction below 68.3 % − 3 sd (sd
+// √(p(1−p)/n) for the n informative ones: 62.1 % at n = 500, 65.5 % at 2500) fails with odds 1.3·10⁻³ per row
+// (harmonic_fit on the 10° grid has 14 dof, so ±u covers P(|t₁₄| < 1) = 66.7 %: measured 66.4 % of 6000).
+// Before, reciprocal_differential decided on a u the same noise had lowered: with the angle noise stated its u sits
+// at the bound (the output's own noise, which sets it at the extremum, is the residuals' variance less the angle
+// part, ±22 %), and the sweeps whose estimate came out low passed: 184 of 2500, covering 54.3 % (floor 58.0 %).
+// Now u must pass the bound raised by twice its own relative sd: none of them does, and at 0.1 mV, where its u is
+// near the bound without angle noise, 440 of 1000 pass and cover 67.0 %.
+TEST(Informative, EveryEstimateThatSaysSoCoversInEveryCaseOfTheStudy) {
+    struct Case {
+        const char* name;
+        double e_true;
+        std::function<est::Channel(std::uint64_t)> make;
+        int sweeps = 500;
+    };
+    const auto plain = [](double k2, double noise_v, double step_deg, double e) {
+        return [=](std::uint64_t seed) {
+            auto m = sensor_with_k2(k2);
+            m.misalignment_deg = e;
+            return synth_channel(m, kPaperFromDeg, kPaperToDeg, step_deg, noise_v, seed);
+        };
+    };
+    const auto angle_noise = [](bool stated) {
+        return [=](std::uint64_t seed) {
+            std::mt19937_64 rng(seed);
+            std::normal_distribution<double> unit(0.0, 1.0);
+            est::Channel c;
+            for (int i = 0; i <= 200; ++i) {
+                c.angle_deg.push_back(kPaperFromDeg + i);
+                c.output_v.push_back(est::model_output_v(paper_sensor(kTrueE), kPaperFromDeg + i + 0.3 * unit(rng)) +
+                                     0.0002 * unit(rng));
+            }
+            if (stated) c.stated_angle_noise_deg = 0.3;
+            return c;
+        };
+    };
+    const Case cases[] = {
+        {"the study's base, 1 mV", kTrueE, plain(0.0, kNoiseV, 1.0, kTrueE)},
+        {"K2 = 0.002 /g", kTrueE, plain(0.002, kNoiseV, 1.0, kTrueE)},
+        {"K2 = 0.01 /g", kTrueE, plain(0.01, kNoiseV, 1.0, kTrueE)},
+        {"one 20-sigma point at 0 deg", kTrueE,
+         [&](std::uint64_t seed) {
+             auto c = plain(0.0, kNoiseV, 1.0, kTrueE)(seed);
+             c.output_v[110] += 20 * kNoiseV;
+             return c;
+         }},
+        {"10 mV", kTrueE, plain(0.0, 0.010, 1.0, kTrueE)},
+        {"10 deg grid, E = 0.42", 0.42, plain(0.0, kNoiseV, 10.0, 0.42)},
+        {"10 deg grid, E = 3", 3.0, plain(0.0, kNoiseV, 10.0, 3.0)},
+        {"10 deg grid, E = -4", -4.0, plain(0.0, kNoiseV, 10.0, -4.0)},
+        {"angle noise, none stated", kTrueE, angle_noise(false)},
+        {"angle noise, stated", kTrueE, angle_noise(true), 2500},
+        // Not the study's: 0.1 mV, where reciprocal_differential's u is at its bound (u ≈ 0.7 u₀), so the rule
+        // decides sweep by sweep and lets some through.
+        {"0.1 mV", kTrueE, plain(0.0, 0.0001, 1.0, kTrueE), 1000},
+    };
+    for (const auto& c : cases) {
+        const int kSweeps = c.sweeps;
+        std::map<std::string, std::pair<int, int>> rows;  // informative, covered
+        for (int k = 0; k < kSweeps; ++k) {
+            const auto seed = kSeedBase + 50000 + static_cast<std::uint64_t>(k);
+            est::SuiteOptions o;
+            o.bootstrap.seed = seed;
+            const auto a = est::analyze_channel(prepared(c.make(seed)), o);
+            for (const auto& e : a.estimates) {
+                auto& row = rows[e.estimator];
+                if (!e.informative()) continue;
+                const double u = e.nonlinearity ? std::hypot(e.uncertainty_deg, e.nonlinearity->term_deg) : e.uncertainty_deg;
+                ++row.first;
+                row.second += std::fabs(e.misalignment_deg - c.e_true) <= u;
+            }
+        }
+        for (const auto& [name, row] : rows) {
+            const auto [n, covered] = row;
+            const double fraction = n > 0 ? static_cast<double>(covered) / n : 0.0;
+            const double floor = kCoverage - 3.0 * std::sqrt(kCoverage * (1 - kCoverage) / std::max(n, 1));
+            std::printf("%-28s %-24s informative %3d of %d, covering %5.1f %% (floor %5.1f %%)\n", c.name, name.c_str(), n,
+                        kSweeps, 100 * fraction, 100 * floor);
+            if (n > 0) {
+                EXPECT_GE(fraction, floor) << c.name << ": " << name << " says informative and covers too little";
+            }
+        }
+        if (std::string(c.name) == "0.1 mV") {
+            EXPECT_GE(rows[est::kReciprocalDifferential].first, 100) << "the rule still lets an informed answer through";
         }
     }
 }

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "tiltbench/estimators/budget.hpp"
+#include "tiltbench/estimators/scale.hpp"
 #include "tiltbench/estimators/suite.hpp"
 
 namespace tiltbench::db {
@@ -34,7 +35,14 @@ struct ChannelReport {
     std::size_t points = 0;
     est::Sweep sweep;  // as the estimators saw it (sorted, repeats averaged): what a plot draws
     est::ChannelAnalysis analysis;
+    // The inclinometer against gravity (est::inclinometer_scale): the offline
+    // half of the station's gravity check, on a full circle only (the other
+    // half, B against earlier determinations, needs the station's records).
+    est::ScaleFit scale;
 };
+// How many of its own u the scale error may be before `analyze` says the
+// inclinometer reads long or short (the station's gravity_check.sigmas).
+inline constexpr double kScaleSigmas = 5.0;
 
 struct FileReport {
     std::string file;

@@ -144,15 +144,22 @@ struct Estimate {
     // corrects it no longer holds (docs/metrology.md, "analytical_fit at high
     // noise").
     bool noise_limited = false;
+    // The relative standard deviation of u itself: 0 for a fit's analytic u;
+    // for a bootstrap's, from its finite replicates and from the estimated
+    // noise level it resampled (docs/metrology.md, "Informative or not").
+    double uncertainty_rel_sd = 0.0;
     // The one rule of docs/metrology.md ("Informative or not"): u(E) says
-    // more than a guess over the zone — within 80 % of the uninformed u
-    // (kInformativeFraction: narrowed by more than a fifth; a 200-replicate
-    // bootstrap's u scatters by ~5 %) — and the data move the answer (not
-    // grid_limited, not noise_limited). Uninformative: shown as such, it never judges a verdict.
+    // more than a guess over the zone — u raised by twice its own relative
+    // uncertainty stays within 80 % of the uninformed u (kInformativeFraction:
+    // narrowed by more than a fifth, and not by a u that happened low) — and
+    // the data move the answer (not grid_limited, not noise_limited).
+    // Uninformative: shown as such, it never judges a verdict.
     bool informative() const {
-        return ok() && !grid_limited && !noise_limited && uncertainty_deg < kInformativeFraction * uninformed_u_deg;
+        return ok() && !grid_limited && !noise_limited &&
+               uncertainty_deg * (1.0 + kInformativeSigmas * uncertainty_rel_sd) < kInformativeFraction * uninformed_u_deg;
     }
     static constexpr double kInformativeFraction = 0.8;
+    static constexpr double kInformativeSigmas = 2.0;
     const Value* value(const std::string& key) const {
         for (const auto& v : values)
             if (v.name == key) return &v;

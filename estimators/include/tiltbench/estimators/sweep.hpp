@@ -46,6 +46,10 @@ struct Sweep {
     // Empty, or the standard deviation of each point's mean angle (deg).
     std::vector<double> sigma_angle_deg;
     double nominal_phase_deg = 0.0;
+    // The relative standard deviation of sigma_v's common scale where the
+    // suite estimated it (errors in variables: the output's own variance is
+    // the residuals' less the angle part); 0: the residuals' own, 1/√(2 dof).
+    double sigma_v_rel_sd = 0.0;
     std::size_t input_points = 0;
     std::vector<std::string> notes;  // what preparation did (sorted, averaged)
 
