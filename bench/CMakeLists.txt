@@ -34,3 +34,8 @@ target_link_libraries(bench_replication PRIVATE tiltbench_central tiltbench_db P
 add_executable(bench_central bench_central.cpp)
 target_include_directories(bench_central PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
 target_link_libraries(bench_central PRIVATE tiltbench_central tiltbench_db PkgConfig::BENCH_PQ)
+
+# `tiltbench analyze` on 10^2..10^6 rows beside a bare fit of the same file (issue 29: linear in the points).
+add_executable(bench_analyze bench_analyze.cpp)
+target_compile_definitions(bench_analyze PRIVATE TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")
+add_dependencies(bench_analyze tiltbench)

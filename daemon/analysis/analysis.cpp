@@ -67,7 +67,7 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
     }
     FileReport rep;
     rep.file = src;
-    rep.points = t.rows.size();
+    rep.points = t.row_count();
     for (const auto& c : columns) {
         est::Channel ch;
         ch.angle_deg = angles.values;

@@ -74,6 +74,14 @@ std::string csv_field(std::string_view v) {
     return out + "\"";
 }
 
+void CsvTable::add_row(const std::vector<std::string>& fields, std::size_t line) {
+    for (const auto& f : fields) {
+        cells_ += f;
+        ends_.push_back(static_cast<std::uint32_t>(cells_.size()));
+    }
+    row_lines.push_back(line);
+}
+
 long CsvTable::column(std::string_view name) const {
     for (std::size_t i = 0; i < header.size(); ++i)
         if (header[i] == name) return static_cast<long>(i);
@@ -86,6 +94,10 @@ CsvParse parse_csv(std::string_view text, const std::string& source) {
     bool have_header = false;
     std::size_t line_no = 0;
     std::size_t pos = 0;
+    if (text.size() >= std::size_t{1} << 32) {
+        out.error = source + ": " + std::to_string(text.size()) + " bytes: larger than the 4 GiB a sweep file may be";
+        return out;
+    }
     if (text.find('\0') != std::string_view::npos) {
         out.error = source + ": not a text file (contains NUL bytes)";
         return out;
@@ -126,8 +138,7 @@ CsvParse parse_csv(std::string_view text, const std::string& source) {
                         " field(s), the header has " + std::to_string(t.header.size());
             return out;
         }
-        t.rows.push_back(std::move(fields));
-        t.row_lines.push_back(line_no);
+        t.add_row(fields, line_no);
     }
     if (!have_header) {
         out.error = source + ": no header row (the file is empty or only comments)";
@@ -139,9 +150,9 @@ CsvParse parse_csv(std::string_view text, const std::string& source) {
 
 NumericColumn numeric_column(const CsvTable& t, std::size_t col, const std::string& source) {
     NumericColumn out;
-    out.values.reserve(t.rows.size());
-    for (std::size_t r = 0; r < t.rows.size(); ++r) {
-        const std::string& f = t.rows[r][col];
+    out.values.reserve(t.row_count());
+    for (std::size_t r = 0; r < t.row_count(); ++r) {
+        const std::string_view f = t.cell(r, col);
         double v = 0.0;
         const char* b = f.data();
         const char* e = f.data() + f.size();
@@ -149,8 +160,8 @@ NumericColumn numeric_column(const CsvTable& t, std::size_t col, const std::stri
         const auto [ptr, ec] = std::from_chars(b, e, v);
         std::string problem;
         if (f.empty()) problem = "is empty";
-        else if (ec != std::errc() || ptr != e) problem = "'" + f + "' is not a number";
-        else if (!std::isfinite(v)) problem = "'" + f + "' is not a finite number";
+        else if (ec != std::errc() || ptr != e) problem = "'" + std::string(f) + "' is not a number";
+        else if (!std::isfinite(v)) problem = "'" + std::string(f) + "' is not a finite number";
         if (!problem.empty()) {
             out.error = where(source, t.row_lines[r]) + "column " + t.header[col] + ": " + problem;
             out.values.clear();

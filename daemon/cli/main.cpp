@@ -328,72 +328,85 @@ int main(int argc, char** argv) {
     audit->add_option("--limit", rem.limit, "At most this many (1-1000, default 100)")->check(CLI::Range(1, 1000));
     audit->add_option("--before", rem.before, "Entries older than this id (the next page)");
 
+    auto dispatch = [&]() -> int {
+        if (*analyze) {
+            if (const auto problem = tiltbench::est::check_options(rq.suite.derivative); !problem.empty()) {
+                std::cerr << "tiltbench analyze: " << problem << "\n";
+                return daemon::kExitUsage;
+            }
+            return daemon::cmd_analyze(an, std::cout, std::cerr);
+        }
+        if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
+        if (*db_backup) return daemon::cmd_db_backup(dba, std::cout, std::cerr);
+        if (*db_check) return daemon::cmd_db_check(dba, std::cout, std::cerr);
+        if (*plot_cmd) {
+            if (pl.png && (pl.output.empty() || pl.output == "-")) {
+                std::cerr << "tiltbench plot: --png needs -o FILE.png\n";
+                return daemon::kExitUsage;
+            }
+            return daemon::cmd_plot(pl, std::cout, std::cerr);
+        }
+        if (*plan_cmd)
+            return plan_from_station ? daemon::cmd_plan_from_station(plan, rem, std::cout, std::cerr)
+                                     : daemon::cmd_plan(plan, std::cout, std::cerr);
+        if (*simulate) return daemon::cmd_simulate(sim, std::cout, std::cerr);
+        if (*station_cmd) rem.command = "station";
+        if (*fixture_cmd) rem.command = "fixture";
+        if (*start) {
+            rem.command = "sweep start";
+            if (!rem.follow && !no_follow) rem.follow = isatty(STDOUT_FILENO);
+            if (no_follow) rem.follow = false;
+        }
+        for (const auto& [sc, name] : by_id)
+            if (*sc) rem.command = name;
+        for (const auto& [sc, name] : prompt_cmds)
+            if (*sc) rem.command = name;
+        for (const auto& [sc, name] : campaign_cmds)
+            if (*sc) rem.command = name;
+        if (*campaign_list) rem.command = "campaign list";
+        if (*campaign_start) {
+            rem.command = "campaign start";
+            rem.follow = !campaign_no_follow && (rem.follow || isatty(STDOUT_FILENO));
+        }
+        rem.tty = isatty(STDOUT_FILENO);
+        rem.interactive = isatty(STDIN_FILENO);
+        if (*history) rem.command = "device history";
+        if (*vector) rem.command = "device vector";
+        if (*cert) rem.command = "certificate";
+        if (*sweep_list) rem.command = "sweep list";
+        if (*device_list) rem.command = "device list";
+        if (*lot_list) rem.command = "lot list";
+        if (*lot_show) rem.command = "lot show";
+        if (*lot_export) rem.command = "lot export";
+        if (*part_trend) rem.command = "part trend";
+        if (*audit) rem.command = "audit";
+        if (*det_list) rem.command = "determination list";
+        if (*det_show) rem.command = "determination show";
+        if (*det_review) {
+            if (rem.decision.empty()) {
+                std::cerr << "tiltbench determination review: give --accept or --reject\n";
+                return daemon::kExitUsage;
+            }
+            rem.command = "determination review";
+        }
+        if (!rem.command.empty()) return daemon::cmd_remote(rem, std::cout, std::cerr);
+        return daemon::kExitUsage;
+    };
+
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         const int code = app.exit(e);
         return code == 0 ? daemon::kExitOk : daemon::kExitUsage;
     }
-    if (*analyze) {
-        if (const auto problem = tiltbench::est::check_options(rq.suite.derivative); !problem.empty()) {
-            std::cerr << "tiltbench analyze: " << problem << "\n";
-            return daemon::kExitUsage;
-        }
-        return daemon::cmd_analyze(an, std::cout, std::cerr);
+    // Whatever a command throws ends it with exit 1 and one line, never an
+    // abort (exit 134): out of memory on a file too large, or a bug.
+    try {
+        return dispatch();
+    } catch (const std::bad_alloc&) {
+        std::cerr << "tiltbench: out of memory (the input is too large for this machine's memory)\n";
+    } catch (const std::exception& e) {
+        std::cerr << "tiltbench: " << e.what() << "\n";
     }
-    if (*stackup) return daemon::cmd_stackup(st, std::cout, std::cerr);
-    if (*db_backup) return daemon::cmd_db_backup(dba, std::cout, std::cerr);
-    if (*db_check) return daemon::cmd_db_check(dba, std::cout, std::cerr);
-    if (*plot_cmd) {
-        if (pl.png && (pl.output.empty() || pl.output == "-")) {
-            std::cerr << "tiltbench plot: --png needs -o FILE.png\n";
-            return daemon::kExitUsage;
-        }
-        return daemon::cmd_plot(pl, std::cout, std::cerr);
-    }
-    if (*plan_cmd)
-        return plan_from_station ? daemon::cmd_plan_from_station(plan, rem, std::cout, std::cerr)
-                                 : daemon::cmd_plan(plan, std::cout, std::cerr);
-    if (*simulate) return daemon::cmd_simulate(sim, std::cout, std::cerr);
-    if (*station_cmd) rem.command = "station";
-    if (*fixture_cmd) rem.command = "fixture";
-    if (*start) {
-        rem.command = "sweep start";
-        if (!rem.follow && !no_follow) rem.follow = isatty(STDOUT_FILENO);
-        if (no_follow) rem.follow = false;
-    }
-    for (const auto& [sc, name] : by_id)
-        if (*sc) rem.command = name;
-    for (const auto& [sc, name] : prompt_cmds)
-        if (*sc) rem.command = name;
-    for (const auto& [sc, name] : campaign_cmds)
-        if (*sc) rem.command = name;
-    if (*campaign_list) rem.command = "campaign list";
-    if (*campaign_start) {
-        rem.command = "campaign start";
-        rem.follow = !campaign_no_follow && (rem.follow || isatty(STDOUT_FILENO));
-    }
-    rem.tty = isatty(STDOUT_FILENO);
-    rem.interactive = isatty(STDIN_FILENO);
-    if (*history) rem.command = "device history";
-    if (*vector) rem.command = "device vector";
-    if (*cert) rem.command = "certificate";
-    if (*sweep_list) rem.command = "sweep list";
-    if (*device_list) rem.command = "device list";
-    if (*lot_list) rem.command = "lot list";
-    if (*lot_show) rem.command = "lot show";
-    if (*lot_export) rem.command = "lot export";
-    if (*part_trend) rem.command = "part trend";
-    if (*audit) rem.command = "audit";
-    if (*det_list) rem.command = "determination list";
-    if (*det_show) rem.command = "determination show";
-    if (*det_review) {
-        if (rem.decision.empty()) {
-            std::cerr << "tiltbench determination review: give --accept or --reject\n";
-            return daemon::kExitUsage;
-        }
-        rem.command = "determination review";
-    }
-    if (!rem.command.empty()) return daemon::cmd_remote(rem, std::cout, std::cerr);
-    return daemon::kExitUsage;
+    return daemon::kExitBadInput;
 }

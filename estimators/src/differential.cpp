@@ -4,6 +4,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 
 #include "derivative_common.hpp"
 
@@ -260,12 +261,29 @@ std::string check_options(const DerivativeOptions& o) {
                " (it needs at least " + std::to_string(o.polynomial_order + 2) + ")";
     if (!(o.search_half_width_deg > 0.0 && o.search_half_width_deg <= 45.0))
         return "the search half-width must be in (0, 45] deg";
+    if (o.max_window_points < 2 * o.min_window_points || o.max_window_points > 100000)
+        return "the most samples a window holds must be from twice the least (" + std::to_string(2 * o.min_window_points) +
+               ") to 100000, not " + std::to_string(o.max_window_points);
     return {};
 }
 
-DerivativeSeries derivative_series(const Sweep& s, const DerivativeOptions& o) {
+namespace {
+
+// Data denser than the window needs, binned so that a window of window_deg
+// holds at most max_window_points bins: m = ⌈most / max⌉ points a bin.
+std::optional<Sweep> dense_binned(const Sweep& s, const DerivativeOptions& o) {
+    const std::size_t most = most_points_within(s, o.window_deg), cap = static_cast<std::size_t>(o.max_window_points);
+    if (most <= cap) return std::nullopt;
+    return binned(s, (most + cap - 1) / cap);
+}
+
+}  // namespace
+
+DerivativeSeries derivative_series(const Sweep& raw, const DerivativeOptions& o) {
     DerivativeSeries out;
-    if (!check_options(o).empty() || s.size() < 2) return out;
+    if (!check_options(o).empty() || raw.size() < 2) return out;
+    const auto dense = dense_binned(raw, o);
+    const Sweep& s = dense ? *dense : raw;
     const double half = 0.5 * o.window_deg;
     const std::size_t n = s.size();
     std::vector<double> w(n);
@@ -296,9 +314,11 @@ DerivativeSeries derivative_series(const Sweep& s, const DerivativeOptions& o) {
     return out;
 }
 
-Estimate differential(const Sweep& s, const DerivativeOptions& o, const BootstrapOptions& boot) {
+Estimate differential(const Sweep& raw, const DerivativeOptions& o, const BootstrapOptions& boot) {
     if (auto err = check_options(o); !err.empty())
         return Estimate::failed(kDifferential, Failure::invalid_input, err);
+    const auto dense = dense_binned(raw, o);
+    const Sweep& s = dense ? *dense : raw;
     if (boot.replicates < 0)
         return Estimate::failed(kDifferential, Failure::invalid_input, "bootstrap replicates must be >= 0");
     const auto feats = detail::features_in(s, true, o.search_half_width_deg);
@@ -310,7 +330,11 @@ Estimate differential(const Sweep& s, const DerivativeOptions& o, const Bootstra
     }
     Estimate e;
     e.estimator = kDifferential;
-    e.points_used = s.size();
+    e.points_used = raw.size();
+    if (dense)
+        e.notes.push_back(strformat("dense data: %zu points averaged %zu a bin, so that the %.1f deg window holds at most "
+                                    "%d bins (docs/metrology.md, \"Dense data\")",
+                                    raw.size(), (raw.size() + s.size() - 1) / s.size(), o.window_deg, o.max_window_points));
     std::vector<Plan> plans;
     for (const auto& f : feats) plans.push_back(make_plan(s, f, o));
     auto loc = [&](const double* v, std::size_t k) { return locate(s, v, feats[k], plans[k], o); };

@@ -112,6 +112,42 @@ std::optional<InputError> bad_point(const Channel& c, bool has_std, bool own_ang
 
 }  // namespace
 
+std::size_t most_points_within(const Sweep& s, double span_deg) {
+    std::size_t most = 0, lo = 0;
+    for (std::size_t hi = 0; hi < s.size(); ++hi) {
+        while (s.angle_deg[hi] - s.angle_deg[lo] > span_deg) ++lo;
+        most = std::max(most, hi - lo + 1);
+    }
+    return most;
+}
+
+Sweep binned(const Sweep& s, std::size_t per_bin) {
+    Sweep out;
+    out.nominal_phase_deg = s.nominal_phase_deg;
+    out.sigma_v_rel_sd = s.sigma_v_rel_sd;
+    out.input_points = s.input_points;
+    out.notes = s.notes;
+    const bool weighted = s.weighted(), angle_sd = !s.sigma_angle_deg.empty();
+    per_bin = std::max<std::size_t>(per_bin, 1);
+    for (std::size_t i = 0; i < s.size(); i += per_bin) {
+        const std::size_t end = std::min(i + per_bin, s.size());
+        double sw = 0.0, sa = 0.0, sv = 0.0, sa2 = 0.0;
+        for (std::size_t j = i; j < end; ++j) {
+            const double w = weighted ? 1.0 / (s.sigma_v[j] * s.sigma_v[j]) : 1.0;
+            sw += w;
+            sa += w * s.angle_deg[j];
+            sv += w * s.output_v[j];
+            if (angle_sd) sa2 += s.sigma_angle_deg[j] * s.sigma_angle_deg[j];
+        }
+        const double m = static_cast<double>(end - i);
+        out.angle_deg.push_back(sa / sw);
+        out.output_v.push_back(sv / sw);
+        if (weighted) out.sigma_v.push_back(1.0 / std::sqrt(sw));
+        if (angle_sd) out.sigma_angle_deg.push_back(std::sqrt(sa2 / m) / std::sqrt(m));
+    }
+    return out;
+}
+
 double wrap180_deg(double angle_deg) {
     if (angle_deg > -180.0 && angle_deg <= 180.0) return angle_deg;
     double a = std::fmod(angle_deg, 360.0);

@@ -39,9 +39,10 @@ protected:
     }
     void TearDown() override { fs::remove_all(dir_); }
 
-    CliRun run(const std::string& args) {
+    // `shell_prefix`: what the shell runs first (a ulimit).
+    CliRun run(const std::string& args, const std::string& shell_prefix = "") {
         const auto out = dir_ / "stdout", err = dir_ / "stderr";
-        const std::string cmd = std::string(TILTBENCH_CLI) + " " + args + " >" + out.string() + " 2>" + err.string() +
+        const std::string cmd = shell_prefix + std::string(TILTBENCH_CLI) + " " + args + " >" + out.string() + " 2>" + err.string() +
                                 " </dev/null";
         const int status = std::system(cmd.c_str());
         CliRun r;
@@ -433,4 +434,40 @@ TEST_F(Cli, AnalyzeOnAFullCircleChecksTheInclinometerAgainstGravity) {
     const auto a = nlohmann::json::parse(arc.out)["channels"][0]["inclinometer_scale"];
     EXPECT_FALSE(a["ok"].get<bool>());
     EXPECT_NE(a["error"].get<std::string>().find("needs at least 300"), std::string::npos) << a.dump();
+}
+
+// Dense data (issue 29): a million rows analyse (the time and memory are bench/bench_analyze's), and a file that does
+// not fit the memory given is exit 1 with one line, not an abort (exit 134). Under AddressSanitizer a limit on the
+// address space cannot be set (its shadow maps terabytes), so that half runs in the plain build only.
+TEST_F(Cli, AMillionRowsAnalyseAndOutOfMemoryIsExitOneWithOneLine) {
+    const auto file = dir_ / "million.csv";
+    {
+        std::ofstream out(file);
+        out << "angle_deg,output_v\n";
+        std::mt19937_64 rng(5);
+        std::normal_distribution<double> noise(0.0, 0.002);
+        char line[64];
+        for (int i = 0; i < 1'000'000; ++i) {
+            const double a = -110.0 + 200.0 * i / 999'999.0;
+            std::snprintf(line, sizeof line, "%.6f,%.7f\n", a, 2.09 + 0.1 * std::sin((a + 0.42) * std::numbers::pi / 180) + noise(rng));
+            out << line;
+        }
+    }
+    const auto ok = run("analyze --json --bootstrap 20 " + file.string());
+    ASSERT_EQ(ok.code, 0) << ok.err;
+    const auto j = nlohmann::json::parse(ok.out)["channels"][0];
+    EXPECT_EQ(j["points"].get<int>(), 1'000'000);
+    EXPECT_NEAR(j["estimators"]["sine_fit"]["misalignment_deg"].get<double>(), 0.42, 0.02);
+    EXPECT_NE(j["estimators"]["differential"]["notes"].dump().find("1000000 points averaged"), std::string::npos);
+#if defined(__SANITIZE_ADDRESS__)
+    GTEST_SKIP() << "no address-space limit under AddressSanitizer";
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+    GTEST_SKIP() << "no address-space limit under AddressSanitizer";
+#endif
+#endif
+    const auto starved = run("analyze " + file.string(), "ulimit -v 100000; ");
+    EXPECT_EQ(starved.code, 1) << starved.err;
+    EXPECT_NE(starved.err.find("tiltbench: out of memory"), std::string::npos) << starved.err;
+    EXPECT_EQ(std::count(starved.err.begin(), starved.err.end(), '\n'), 1) << starved.err;
 }

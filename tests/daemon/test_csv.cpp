@@ -32,7 +32,7 @@ TEST(Csv, CommentsBlankLinesCrlfAndSpaces) {
     ASSERT_TRUE(p.table) << p.error;
     EXPECT_EQ(p.table->header[1], "output_v");
     EXPECT_EQ(p.table->header_line, 3u);
-    ASSERT_EQ(p.table->rows.size(), 2u);
+    ASSERT_EQ(p.table->row_count(), 2u);
     EXPECT_EQ(p.table->row_lines[1], 6u);
     auto col = numeric_column(*p.table, 1, "f.csv");
     ASSERT_TRUE(col.error.empty());
@@ -152,7 +152,7 @@ TEST(Csv, QuotedFieldsRoundTripAndAnOpenQuoteIsAnError) {
     const auto p = parse_csv(text, "q.csv");
     ASSERT_TRUE(p.table) << p.error;
     EXPECT_EQ(p.table->header, (std::vector<std::string>{"angle_deg", "SN,1_v", "SN\"2_v", " padded_v", "plain_v"}));
-    EXPECT_EQ(p.table->rows[0][1], "2");
+    EXPECT_EQ(p.table->cell(0, 1), "2");
     EXPECT_EQ(p.table->column("SN\"2_v"), 2);
     for (const auto& [bad, said] : std::vector<std::pair<std::string, std::string>>{
              {"a,\"b\nc,d\n", "q.csv:1: the quote opened at character 3 is not closed on its line"},

@@ -313,3 +313,48 @@ TEST(Suite, WeightedSweepUsesTheDeviations) {
     EXPECT_NEAR(*weighted.fit->chi2_per_dof, 1.0, 0.3);
     EXPECT_LT(std::fabs(weighted.misalignment_deg - 0.42), 4 * weighted.uncertainty_deg);
 }
+
+// Dense data (issue 29). The differential's window is a span in degrees, so on dense data it held more samples as the
+// points got denser, and its weights grew as n². Past max_window_points a window's worth, the points are averaged in
+// bins of equal counts first. Paired on the same 60 sweeps of 5001 points (3 a bin), the binned u is the raw one's
+// within 3 % (measured +0.5 ± 0.6 % over 122) and the answers differ by under a fifth of u rms (measured 0.05 u).
+TEST(DenseData, BinnedForTheWindowTheDifferentialGivesTheRawAnswerAndItsU) {
+    double ratio = 0, moved2 = 0;
+    int n = 0;
+    for (int k = 0; k < 60; ++k) {
+        const auto s = prepared(synth_channel(paper_sensor(0.42), kPaperFromDeg, kPaperToDeg, 0.04, 0.002, 900 + k));
+        ASSERT_EQ(s.size(), 5001u);
+        est::DerivativeOptions raw_o;
+        raw_o.max_window_points = 100000;
+        const auto binned = est::differential(s, {}, {200, 900ull + k});
+        const auto raw = est::differential(s, raw_o, {200, 900ull + k});
+        if (!binned.ok() || !raw.ok()) continue;
+        ++n;
+        ratio += binned.uncertainty_deg / raw.uncertainty_deg;
+        moved2 += std::pow((binned.misalignment_deg - raw.misalignment_deg) / raw.uncertainty_deg, 2);
+        EXPECT_EQ(binned.points_used, 5001u);
+        bool noted = false;
+        for (const auto& note : binned.notes) noted = noted || note.find("5001 points averaged 3 a bin") != std::string::npos;
+        EXPECT_TRUE(noted) << k;
+        for (const auto& note : raw.notes) EXPECT_EQ(note.find("dense data"), std::string::npos);
+    }
+    ASSERT_GE(n, 30);
+    std::printf("%d sweeps: binned u / raw u %.4f, rms(binned - raw) / u %.3f\n", n, ratio / n, std::sqrt(moved2 / n));
+    EXPECT_NEAR(ratio / n, 1.0, 0.03);
+    EXPECT_LT(std::sqrt(moved2 / n), 0.2);
+    // The figure's derivative series is binned alike: a point a bin, not a point a sample.
+    const auto dense = prepared(synth_channel(paper_sensor(0.42), kPaperFromDeg, kPaperToDeg, 0.001, 0.002, 1));
+    const auto series = est::derivative_series(dense, {});
+    EXPECT_GT(series.angle_deg.size(), 1000u);
+    EXPECT_LT(series.angle_deg.size(), 3000u);
+    // Bins of equal counts: the mean of each, and the last what is left.
+    const auto b = est::binned(prepared(synth_channel(paper_sensor(0.42), 0, 10, 1, 0.0, 1)), 4);
+    ASSERT_EQ(b.size(), 3u);
+    EXPECT_DOUBLE_EQ(b.angle_deg[0], 1.5);
+    EXPECT_DOUBLE_EQ(b.angle_deg[1], 5.5);
+    EXPECT_DOUBLE_EQ(b.angle_deg[2], 9.0);
+    EXPECT_EQ(est::most_points_within(dense, 20.0), 20001u);
+    est::DerivativeOptions bad;
+    bad.max_window_points = 3;
+    EXPECT_NE(est::check_options(bad).find("the most samples a window holds"), std::string::npos);
+}

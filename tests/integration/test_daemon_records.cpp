@@ -191,21 +191,21 @@ TEST_F(Records, ListsFilterAndPageAndExportsReadBack) {
     // Exports: the lot as CSV (parsed as the offline tools parse it) and JSON, a device's history as CSV.
     const auto csv = tiltbench::daemon::parse_csv(text("/api/v1/lots/L-A/devices.csv"), "L-A.csv");
     ASSERT_TRUE(csv.table) << csv.error;
-    ASSERT_EQ(csv.table->rows.size(), 4u);
+    ASSERT_EQ(csv.table->row_count(), 4u);
     const auto col = [&](const char* name) { return static_cast<std::size_t>(csv.table->column(name)); };
-    EXPECT_EQ(csv.table->rows[1][col("serial")], "MA7");
-    EXPECT_EQ(csv.table->rows[1][col("sweep_id")], std::to_string(runs[0]["sweeps"][1]["sweep_id"].get<std::int64_t>()));
-    EXPECT_EQ(csv.table->rows[1][col("verdict")], "PASS");
-    EXPECT_NEAR(std::stod(csv.table->rows[1][col("offset_v")]), 2.15, 0.01);
-    EXPECT_EQ(csv.table->rows[1][col("operator")], "alice");
+    EXPECT_EQ(csv.table->cell(1, col("serial")), "MA7");
+    EXPECT_EQ(csv.table->cell(1, col("sweep_id")), std::to_string(runs[0]["sweeps"][1]["sweep_id"].get<std::int64_t>()));
+    EXPECT_EQ(csv.table->cell(1, col("verdict")), "PASS");
+    EXPECT_NEAR(std::stod(std::string(csv.table->cell(1, col("offset_v")))), 2.15, 0.01);
+    EXPECT_EQ(csv.table->cell(1, col("operator")), "alice");
     const auto js = get("/api/v1/lots/L-A/devices.json")["devices"];
     ASSERT_EQ(js.size(), 4u);
-    EXPECT_NEAR(js[1]["misalignment_deg"].get<double>(), std::stod(csv.table->rows[1][col("misalignment_deg")]), 1e-6);
+    EXPECT_NEAR(js[1]["misalignment_deg"].get<double>(), std::stod(std::string(csv.table->cell(1, col("misalignment_deg")))), 1e-6);
     const auto hist = tiltbench::daemon::parse_csv(text("/api/v1/devices/MA7/history.csv"), "MA7.csv");
     ASSERT_TRUE(hist.table) << hist.error;
-    ASSERT_EQ(hist.table->rows.size(), 3u);
-    EXPECT_EQ(hist.table->rows[1][static_cast<std::size_t>(hist.table->column("lot"))], "L-B");
-    EXPECT_EQ(hist.table->rows[0][static_cast<std::size_t>(hist.table->column("lot"))], "L-A");
+    ASSERT_EQ(hist.table->row_count(), 3u);
+    EXPECT_EQ(hist.table->cell(1, static_cast<std::size_t>(hist.table->column("lot"))), "L-B");
+    EXPECT_EQ(hist.table->cell(0, static_cast<std::size_t>(hist.table->column("lot"))), "L-A");
 
     const auto trend = get("/api/v1/parts/MA-100/lots");
     EXPECT_EQ(trend["limit_deg"], 1.0);

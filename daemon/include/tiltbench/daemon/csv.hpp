@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -14,11 +15,24 @@ namespace tiltbench::daemon {
 struct CsvTable {
     std::vector<std::string> header;
     std::size_t header_line = 0;
-    std::vector<std::vector<std::string>> rows;
     std::vector<std::size_t> row_lines;  // 1-based line of each row in the file
 
+    std::size_t row_count() const { return row_lines.size(); }
+    // The field of a row, unquoted (valid while the table lives).
+    std::string_view cell(std::size_t row, std::size_t column) const {
+        const std::size_t k = row * header.size() + column;
+        const std::size_t from = k == 0 ? 0 : ends_[k - 1];
+        return std::string_view(cells_).substr(from, ends_[k] - from);
+    }
+    void add_row(const std::vector<std::string>& fields, std::size_t line);
     // Index of a column, or -1.
     long column(std::string_view name) const;
+
+private:
+    // Every field of every row, one after another, and where each ends: a few
+    // bytes a field beyond its text, so a million-row file stays small.
+    std::string cells_;
+    std::vector<std::uint32_t> ends_;  // parse_csv refuses a text of 4 GiB or more
 };
 
 struct CsvParse {

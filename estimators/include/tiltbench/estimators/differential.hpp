@@ -28,6 +28,10 @@ struct DerivativeOptions {
     int min_window_points = 5;        // fewer samples in a window: no derivative there
     int polynomial_order = 2;
     double search_half_width_deg = 10.0;  // the feature is looked for within ± this of nominal
+    // Denser data are binned first so that a window holds at most this many
+    // (est::binned; docs/metrology.md, "Dense data"): the cost stays linear
+    // in the points, u moves by less than 1 %.
+    int max_window_points = 200;
 };
 
 // Empty when valid, else what is wrong with the options.

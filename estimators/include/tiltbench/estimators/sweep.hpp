@@ -105,6 +105,18 @@ double bartlett_p(const std::vector<double>& std_v, const std::vector<double>& c
 // P(χ² ≥ chi2) on `dof` degrees of freedom: the upper tail, Q(dof/2, chi2/2).
 double chi2_upper_p(double chi2, double dof);
 
+// The sweep averaged in bins of `per_bin` consecutive points (the last bin
+// what is left): each bin the mean angle and mean output of its points
+// (weighted by 1/σ² on a weighted sweep, σ of the mean 1/√Σσ⁻²; the angle
+// deviation the rms over √m). Bins of equal counts keep every bin's noise
+// alike, so an unweighted smoother stays efficient. Linear in the points.
+// What the derivative methods see of data denser than their window needs
+// (docs/metrology.md, "Dense data").
+Sweep binned(const Sweep& sweep, std::size_t per_bin);
+
+// The most points any span of `span_deg` holds (two pointers, linear).
+std::size_t most_points_within(const Sweep& sweep, double span_deg);
+
 // Wrap an angle to (−180, 180].
 double wrap180_deg(double angle_deg);
 
