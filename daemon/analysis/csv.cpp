@@ -62,7 +62,46 @@ std::string where(const std::string& source, std::size_t line) { return source +
 
 }  // namespace
 
-std::string csv_field(std::string_view v) {
+namespace {
+
+// A cell a spreadsheet would run as a formula (OWASP's CSV injection rule):
+// one that begins with =, +, -, @, a tab or a CR, and is not a number.
+bool formula_like(std::string_view v) {
+    if (v.empty() || std::string_view("=+-@\t\r").find(v.front()) == std::string_view::npos) return false;
+    std::string_view digits = v;
+    if (digits.front() == '+' || digits.front() == '-') digits.remove_prefix(1);
+    if (digits.empty() || digits.front() == '+' || digits.front() == '-') return true;
+    double x = 0.0;
+    const auto [ptr, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), x);
+    return ec != std::errc() || ptr != digits.data() + digits.size();  // a number stays a number
+}
+
+}  // namespace
+
+std::string spreadsheet_safe(std::string_view v) {
+    return formula_like(v) ? "'" + std::string(v) : std::string(v);
+}
+
+std::string spreadsheet_safe_text(std::string_view v) {
+    std::string out;
+    std::size_t from = 0;
+    for (;;) {
+        const std::size_t comma = std::min(v.find(',', from), v.size());
+        std::string_view piece = v.substr(from, comma - from);
+        std::size_t lead = 0;
+        while (lead < piece.size() && piece[lead] == ' ') ++lead;
+        out += piece.substr(0, lead);
+        out += spreadsheet_safe(piece.substr(lead));
+        if (comma >= v.size()) break;
+        out += ',';
+        from = comma + 1;
+    }
+    return out;
+}
+
+std::string csv_field(std::string_view raw) {
+    const std::string safe = spreadsheet_safe(raw);
+    const std::string_view v = safe;
     const bool plain = v.find_first_of(",\"\r\n") == std::string_view::npos &&
                        (v.empty() || (v.front() != ' ' && v.back() != ' ' && v.front() != '\t' && v.back() != '\t'));
     if (plain) return std::string(v);

@@ -59,8 +59,9 @@ Response json_reply(int status, const json& body) {
 Response error(int status, const std::string& code, const std::string& detail) {
     return json_reply(status, {{"error", code}, {"detail", detail}});
 }
-// A route's path ("/api/v1/sweeps/{id}/pause") against a request's: equal
-// segment by segment, each {name} taking one non-empty segment as a capture.
+// A route's path ("/api/v1/sweeps/{id}/pause") against a request's as sent:
+// equal segment by segment, each {name} taking one non-empty segment as a
+// capture, percent-decoded only then (so an escaped "/" stays in it).
 bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures) {
     captures.clear();
     while (!pattern.empty() || !path.empty()) {
@@ -70,8 +71,9 @@ bool path_matches(std::string_view pattern, std::string_view path, std::vector<s
         const auto pe = std::min(pattern.find('/'), pattern.size()), qe = std::min(path.find('/'), path.size());
         const auto p = pattern.substr(0, pe), q = path.substr(0, qe);
         if (!p.empty() && p.front() == '{') {
-            if (q.empty()) return false;
-            captures.emplace_back(q);
+            auto decoded = q.empty() ? std::nullopt : percent_decode(q, false);
+            if (!decoded) return false;
+            captures.push_back(std::move(*decoded));
         } else if (p != q) {
             return false;
         }

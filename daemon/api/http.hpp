@@ -17,7 +17,7 @@ namespace tiltbench::daemon::http {
 
 struct Request {
     std::string method;                 // "GET", "POST", ...
-    std::string path;                   // percent-decoded, without the query
+    std::string path;                   // as sent (percent escapes kept), without the query; captures are decoded
     std::vector<std::string> captures;  // the route's {name} segments, in order
     std::string body;
     std::string client;                 // the peer, "address:port" ("[v6]:port")

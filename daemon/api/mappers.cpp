@@ -417,7 +417,7 @@ std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std:
     const auto line = [](std::string v) {
         for (auto& c : v)
             if (static_cast<unsigned char>(c) < 0x20) c = ' ';
-        return v;
+        return spreadsheet_safe_text(v);
     };
     std::ostringstream csv;
     csv << "# tiltbench points of run " << run_id << "\n";

@@ -279,11 +279,15 @@ private:
         rq_.method = std::string(msg.method_string());
         const std::string_view target(msg.target().data(), msg.target().size());
         const auto qpos = target.find('?');
-        auto path = percent_decode(target.substr(0, qpos), false);
+        // The path stays as sent: routes match segment by segment and decode
+        // each capture after (http::path_matches), so "%2F" in a serial is
+        // part of the serial, not a separator. Checked here that it decodes.
+        const auto raw_path = target.substr(0, qpos);
         auto params = std::make_shared<Pairs>();
-        if (!path || (qpos != std::string_view::npos && !parse_query(target.substr(qpos + 1), *params)))
+        if (!percent_decode(raw_path, false) ||
+            (qpos != std::string_view::npos && !parse_query(target.substr(qpos + 1), *params)))
             return send(plain_error(400, "bad_request", "the request target has a malformed percent escape"), false);
-        rq_.path = std::move(*path);
+        rq_.path = std::string(raw_path);
         auto headers = std::make_shared<Pairs>();
         for (const auto& f : msg) headers->emplace_back(std::string(f.name_string()), std::string(f.value()));
         rq_.header = [headers](const std::string& k) -> std::optional<std::string> {

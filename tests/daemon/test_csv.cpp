@@ -163,3 +163,23 @@ TEST(Csv, QuotedFieldsRoundTripAndAnOpenQuoteIsAnError) {
         EXPECT_EQ(e.error, said) << bad;
     }
 }
+
+// CSV injection (issue 29, OWASP): a cell beginning with =, +, -, @, a tab or a CR is prefixed with ' unless it is a
+// number; quoting for RFC 4180 comes after.
+TEST(Csv, AFormulaIsWrittenAsTextAndANumberStaysANumber) {
+    using tiltbench::daemon::csv_field;
+    using tiltbench::daemon::spreadsheet_safe_text;
+    EXPECT_EQ(csv_field("=1+1"), "'=1+1");
+    EXPECT_EQ(csv_field("+cmd|' /C calc'!A0"), "'+cmd|' /C calc'!A0");
+    EXPECT_EQ(csv_field("-2+3"), "'-2+3");
+    EXPECT_EQ(csv_field("@SUM(A1:A9)"), "'@SUM(A1:A9)");
+    EXPECT_EQ(csv_field("\t=1"), "'\t=1");  // the tab is no longer at an end: no quotes needed
+    EXPECT_EQ(csv_field("\r=1"), "\"'\r=1\"");
+    EXPECT_EQ(csv_field("=HYPERLINK(\"http://x\",\"y\")_v"), "\"'=HYPERLINK(\"\"http://x\"\",\"\"y\"\")_v\"");
+    EXPECT_EQ(csv_field("--1"), "'--1");
+    EXPECT_EQ(csv_field("-"), "'-");
+    for (const char* number : {"-0.42", "+1", "-1e-05", "-12345", "0", "2.09"}) EXPECT_EQ(csv_field(number), number);
+    EXPECT_EQ(csv_field("MA6"), "MA6");
+    EXPECT_EQ(csv_field("a=b"), "a=b");  // only the first character counts
+    EXPECT_EQ(spreadsheet_safe_text("lot x, =1+1,@a,-3"), "lot x, '=1+1,'@a,-3");
+}

@@ -244,3 +244,71 @@ TEST_F(Records, PointsCsvNamesItsColumnsBySerialAndAnalyzeReadsItBack) {
         EXPECT_NEAR(offline->misalignment_deg, stored, 1e-5) << out.report->channels[i].column;
     }
 }
+
+// Names with a "/" (issue 29): the server percent-decoded the whole path before matching, so "%2F" split a serial
+// or a lot into two segments and its record could never be opened (404 "no such route"), on the web page too. Now
+// routes match the path as sent and decode each capture after: "A/B" and "L/1" open by their escaped names.
+TEST_F(Records, ARecordWhoseNameHoldsASlashOpensByItsEscapedRoute) {
+    start_with_instruments("2099-12-31");
+    const auto id = start_run(body({"A/B"}, "L/1"));
+    wait_state(id, "completed");
+    const auto history = get("/api/v1/devices/A%2FB/history");
+    ASSERT_TRUE(history.contains("sweeps")) << history.dump();
+    ASSERT_EQ(history["sweeps"].size(), 1u);
+    EXPECT_EQ(history["serial"], "A/B");
+    const auto lot = get("/api/v1/lots/L%2F1");
+    EXPECT_EQ(lot["lot"], "L/1") << lot.dump();
+    EXPECT_NE(text("/api/v1/lots/L%2F1/devices.csv").find("A/B"), std::string::npos);
+    EXPECT_NE(text("/devices/A%2FB").find("<html"), std::string::npos);
+    // Unescaped, the slash is a separator: no such route.
+    auto r = cli_->Get("/api/v1/devices/A/B/history");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 404);
+    // A malformed escape is still refused before any route.
+    r = cli_->Get("/api/v1/devices/A%2/history");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 400);
+}
+
+// CSV injection (issue 29): names that a spreadsheet would run as formulas come out of every export as text (a
+// leading '), headers included, while the numbers stay numbers (the negative angles of points.csv).
+TEST_F(Records, EveryExportWritesAFormulaAsTextAndKeepsNumbers) {
+    start_with_instruments("2099-12-31");
+    auto b = body({"=1+1"}, "@L");
+    b["operator"] = "-2+3";
+    const auto id = start_run(b);
+    wait_state(id, "completed");
+    const auto check = [](const std::string& csv_text, const std::string& what, bool has_negative) {
+        const auto t = tiltbench::daemon::parse_csv(csv_text, what);
+        ASSERT_TRUE(t.table) << t.error;
+        const auto formula = [](std::string_view c) {
+            if (c.empty() || std::string_view("=+-@\t\r").find(c.front()) == std::string_view::npos) return false;
+            char* end = nullptr;
+            const std::string s(c);
+            std::strtod(s.c_str(), &end);
+            return *end != '\0';  // not a number
+        };
+        for (const auto& h : t.table->header) EXPECT_FALSE(formula(h)) << what << " header " << h;
+        int negative = 0;
+        for (std::size_t r = 0; r < t.table->row_count(); ++r)
+            for (std::size_t c = 0; c < t.table->header.size(); ++c) {
+                EXPECT_FALSE(formula(t.table->cell(r, c))) << what << " row " << r << ": " << t.table->cell(r, c);
+                negative += t.table->cell(r, c).starts_with("-");
+            }
+        if (has_negative) {
+            EXPECT_GT(negative, 0) << what << ": a negative number is written as it is";
+        }
+    };
+    const auto devices = text("/api/v1/lots/@L/devices.csv");
+    check(devices, "devices.csv", false);
+    EXPECT_NE(devices.find("'=1+1"), std::string::npos) << devices;
+    EXPECT_NE(devices.find("'-2+3"), std::string::npos) << devices;
+    const auto history = text("/api/v1/devices/%3D1%2B1/history.csv");
+    check(history, "history.csv", false);
+    EXPECT_NE(history.find("'@L"), std::string::npos) << history;
+    EXPECT_NE(history.find("'-2+3"), std::string::npos) << history;
+    const auto points = text("/api/v1/sweeps/" + std::to_string(id) + "/points.csv");
+    check(points, "points.csv", true);  // its angles from -110 deg
+    EXPECT_NE(points.find("'=1+1_v"), std::string::npos) << points.substr(0, 600);
+    EXPECT_NE(points.find("# lot: '@L"), std::string::npos) << points.substr(0, 600);
+}

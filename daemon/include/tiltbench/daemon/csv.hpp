@@ -42,7 +42,16 @@ struct CsvParse {
 
 // A field as RFC 4180 writes it: in double quotes (its quotes doubled) when
 // it holds a comma, a quote, a line break or spaces at its ends; else as is.
+// Spreadsheet-safe first (spreadsheet_safe): every CSV we write is.
 std::string csv_field(std::string_view value);
+
+// OWASP's rule against CSV injection: a value beginning with =, +, -, @, a
+// tab or a CR that is not a number gets a leading ' (a spreadsheet shows
+// it as text); numbers, "-0.42" too, stay numbers.
+std::string spreadsheet_safe(std::string_view value);
+// The same for each comma-separated piece of free text (a "# key: value"
+// comment line, which a spreadsheet splits at its commas).
+std::string spreadsheet_safe_text(std::string_view value);
 
 CsvParse parse_csv(std::string_view text, const std::string& source);
 
