@@ -217,7 +217,7 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
     std::vector<std::unique_ptr<RawHttp>> streams;
     for (int i = 0; i < 200; ++i) {
         streams.push_back(std::make_unique<RawHttp>(d.port, "127.0.1." + std::to_string(1 + i / 50)));
-        streams.back()->send("GET /api/v1/events HTTP/1.1\r\nAccept: text/event-stream\r\n\r\n");
+        streams.back()->send("GET /api/v1/events HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: text/event-stream\r\n\r\n");
     }
     std::atomic<long> stream_bytes{0}, streams_open{200}, streams_refused{0};
     std::thread reader([&] {
@@ -243,7 +243,7 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
     // 20 slowloris clients: a header byte a second each, a new connection when cut.
     std::atomic<long> loris_cut{0};
     std::thread loris([&] {
-        const std::string head = "GET /api/v1/health HTTP/1.1\r\nHost: x\r\nX-Slow: " + std::string(4000, 'z') + "\r\n\r\n";
+        const std::string head = "GET /api/v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: " + std::string(4000, 'z') + "\r\n\r\n";
         std::vector<std::unique_ptr<RawHttp>> c;
         std::vector<std::size_t> sent(20, 0);
         for (int i = 0; i < 20; ++i) c.push_back(std::make_unique<RawHttp>(d.port, "127.0.3.1"));
@@ -271,14 +271,14 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
         const auto until = Clock::now() + std::chrono::duration<double>(seconds);
         for (int i = 0; Clock::now() < until; ++i) {
             const auto a = Clock::now();
-            const bool ok = c.send("GET /api/v1/health HTTP/1.1\r\nHost: x\r\n\r\n") && c.response(5).has_value();
+            const bool ok = c.send("GET /api/v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n") && c.response(5).has_value();
             const double ms = std::chrono::duration<double, std::milli>(Clock::now() - a).count();
             if (!ok) ++failures;
             lat.push_back(ms);
             if (i % 100 == 0) {
                 const auto b = Clock::now();
                 RawHttp f(d.port, "127.0.0.2");
-                if (!f.send("GET /api/v1/health HTTP/1.1\r\nHost: x\r\n\r\n") || !f.response(5)) ++failures;
+                if (!f.send("GET /api/v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n") || !f.response(5)) ++failures;
                 fresh.push_back(std::chrono::duration<double, std::milli>(Clock::now() - b).count());
             }
             std::this_thread::sleep_for(std::chrono::milliseconds(10));
@@ -297,7 +297,7 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
     // 300 MB chunked, no token: the 401 comes before the body is read.
     {
         RawHttp c(d.port);
-        c.send("POST /api/v1/sweeps HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n");
+        c.send("POST /api/v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n");
         const auto a = Clock::now();
         const int sent = c.send_chunks_until_answer(1 << 20, 300, 0);  // 1 MB chunks
         const auto r = c.response(5);
@@ -308,7 +308,7 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
     // With the token, over the limit: 413.
     {
         RawHttp c(d.port);
-        c.send("POST /api/v1/sweeps HTTP/1.1\r\nAuthorization: Bearer " + d.token + "\r\nTransfer-Encoding: chunked\r\n\r\n");
+        c.send("POST /api/v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer " + d.token + "\r\nTransfer-Encoding: chunked\r\n\r\n");
         const int sent = c.send_chunks_until_answer(1 << 16, 4800, 0);  // 64 kB chunks, up to 300 MB
         const auto r = c.response(5);
         std::printf("chunked over the 64 kB limit with the token: %d, %.1f MB offered into the socket\n", r ? r->status : -1,
@@ -319,7 +319,7 @@ void abuse(testing_support::DaemonProcess& d, std::int64_t run, double seconds) 
         RawHttp c(d.port);
         int ok = 0;
         for (int i = 0; i < 1000; ++i)
-            if (c.send("GET /api/v1/health HTTP/1.1\r\nHost: x\r\n\r\n") && c.response(5)) ++ok;
+            if (c.send("GET /api/v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n") && c.response(5)) ++ok;
         std::printf("1000 requests on one keep-alive connection: %d answered, connection %s\n", ok,
                     c.closed() ? "closed" : "still open");
     }

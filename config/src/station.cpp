@@ -396,6 +396,17 @@ Loaded load_station(std::string_view text, const std::string& source) {
         s.api.max_connections_per_address = static_cast<int>(
             ar.integer_in("max_connections_per_address", false, s.api.max_connections_per_address, 1, 100000));
         s.api.max_event_clients = static_cast<int>(ar.integer_in("max_event_clients", false, s.api.max_event_clients, 1, 100000));
+        if (const json* hosts = ar.array("allowed_hosts", false)) {
+            for (std::size_t i = 0; i < hosts->size(); ++i) {
+                const auto& h = (*hosts)[i];
+                const std::string at = ar.path("allowed_hosts") + "[" + std::to_string(i) + "]";
+                if (!h.is_string() || h.get<std::string>().empty() ||
+                    h.get<std::string>().find_first_of(" /\t\r\n,:@") != std::string::npos)
+                    ar.error(at, "must be a host name or address without a port (like \"bench-7.lab.example\")");
+                else
+                    s.api.allowed_hosts.push_back(h.get<std::string>());
+            }
+        }
         ar.reject_unknown();
         if (s.api.listen_address.empty()) ar.error("api.listen", "must not be empty");
     }
@@ -457,7 +468,8 @@ Loaded load_station(std::string_view text, const std::string& source) {
                      {"idle_timeout_s", s.api.idle_timeout_s},
                      {"max_connections", s.api.max_connections},
                      {"max_connections_per_address", s.api.max_connections_per_address},
-                     {"max_event_clients", s.api.max_event_clients}}}};
+                     {"max_event_clients", s.api.max_event_clients},
+                     {"allowed_hosts", s.api.allowed_hosts}}}};
     out.station = std::move(s);
     return out;
 }

@@ -180,6 +180,7 @@ http::Limits server_limits(const config::Api& a) {
     l.idle_timeout_s = a.idle_timeout_s;
     l.max_connections = a.max_connections;
     l.max_per_address = a.max_connections_per_address;
+    l.allowed_hosts = a.allowed_hosts;
     return l;
 }
 

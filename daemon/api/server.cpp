@@ -3,6 +3,12 @@
 // run in order without a strand. Nothing here knows a route: the application's Admit decides.
 #include "server.hpp"
 
+#include <arpa/inet.h>
+#include <ifaddrs.h>
+#include <netinet/in.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <atomic>
 #include <boost/asio/bind_executor.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -12,6 +18,7 @@
 #include <boost/asio/write.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
+#include <cctype>
 #include <chrono>
 #include <deque>
 #include <limits>
@@ -68,6 +75,45 @@ Response plain_error(int status, const char* code, const char* detail) {
     return r;
 }
 
+// A file name for an answer saved to disk, from the path as sent: its
+// segments after /api/v1/, decoded, joined by '-', every character but
+// letters, digits, '.', '_' and '-' made '_' ("/api/v1/lots/L%2F1/devices.csv"
+// is "lots-L_1-devices.csv"): nothing a shell, a path or a header can misread.
+std::string download_name(std::string_view raw_path) {
+    constexpr std::string_view kApi = "/api/v1/";
+    if (raw_path.rfind(kApi, 0) == 0) raw_path.remove_prefix(kApi.size());
+    std::string out;
+    std::size_t from = 0;
+    while (from <= raw_path.size()) {
+        const std::size_t slash = std::min(raw_path.find('/', from), raw_path.size());
+        const auto segment = percent_decode(raw_path.substr(from, slash - from), false).value_or("_");
+        if (!segment.empty()) {
+            if (!out.empty()) out += '-';
+            for (unsigned char c : segment) out += std::isalnum(c) || c == '.' || c == '_' || c == '-' ? static_cast<char>(c) : '_';
+        }
+        from = slash + 1;
+    }
+    if (out.empty() || out.front() == '.') out.insert(0, "tiltbench");
+    return out.substr(0, 200);
+}
+
+// What every answer carries (issue 29): nosniff; an SVG its own CSP (no
+// script, its inline styles only); SVG and CSV a Content-Disposition. What a
+// handler set itself stays.
+template <class Message>
+void safe_headers(Message& m, const Response& r, std::string_view raw_path) {
+    const auto has = [&](const char* k) {
+        for (const auto& [name, v] : r.headers)
+            if (iequal(name, k)) return true;
+        return false;
+    };
+    m.set("X-Content-Type-Options", "nosniff");
+    const bool svg = r.content_type.rfind("image/svg+xml", 0) == 0, csv = r.content_type.rfind("text/csv", 0) == 0;
+    if (svg && !has("Content-Security-Policy")) m.set("Content-Security-Policy", "default-src 'none'; style-src 'unsafe-inline'");
+    if ((svg || csv) && !has("Content-Disposition"))
+        m.set("Content-Disposition", std::string(svg ? "inline" : "attachment") + "; filename=\"" + download_name(raw_path) + "\"");
+}
+
 }  // namespace
 
 std::optional<std::string> percent_decode(std::string_view text, bool query) {
@@ -110,6 +156,29 @@ struct Server::Impl {
     tcp::acceptor acceptor;
     net::steady_timer tick_timer, accept_retry;
 
+    // The Host names a request may give (lower case): Limits::allowed_hosts,
+    // loopback's, and what bind() adds. Written before serve(), read after.
+    std::vector<std::string> hosts;
+    void allow_host(std::string h) {
+        for (auto& c : h) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+        if (std::find(hosts.begin(), hosts.end(), h) == hosts.end()) hosts.push_back(std::move(h));
+    }
+    // Host: "name", "name:port", "1.2.3.4:port", "[v6]:port"; a trailing dot
+    // of a fully qualified name is the same name.
+    bool host_allowed(std::string_view host) const {
+        if (!host.empty() && host.front() == '[') {
+            const auto close = host.find(']');
+            if (close == std::string_view::npos) return false;
+            host = host.substr(1, close - 1);
+        } else if (const auto colon = host.find(':'); colon != std::string_view::npos && host.find(':', colon + 1) == std::string_view::npos) {
+            host = host.substr(0, colon);
+        }
+        if (!host.empty() && host.back() == '.') host.remove_suffix(1);
+        for (const auto& h : hosts)
+            if (iequal(h, host)) return true;
+        return false;
+    }
+
     Impl(Limits l, Admit a)
         : limits(l),
           admit(std::move(a)),
@@ -117,7 +186,10 @@ struct Server::Impl {
           pool(static_cast<std::size_t>(std::max(1, l.worker_threads))),
           acceptor(ioc),
           tick_timer(ioc),
-          accept_retry(ioc) {}
+          accept_retry(ioc) {
+        for (const char* h : {"localhost", "127.0.0.1", "::1"}) allow_host(h);
+        for (const auto& h : limits.allowed_hosts) allow_host(h);
+    }
 
     // A place for one more connection from `address`, or false (then no count is taken).
     bool enter(const std::string& address) {
@@ -274,6 +346,16 @@ private:
 
         const auto& msg = parser_->get();
         keep_alive_ = msg.keep_alive();
+        // DNS rebinding: a page of another site that resolves its name to us
+        // names its own Host. HTTP/1.1 must name one (RFC 9112 3.2).
+        const auto host = msg.find(bhttp::field::host);
+        if (host == msg.end() && msg.version() >= 11)
+            return send(plain_error(400, "bad_request", "an HTTP/1.1 request must name its Host"), false);
+        if (host != msg.end() && !srv_.host_allowed(std::string_view(host->value().data(), host->value().size())))
+            return send(plain_error(421, "misdirected_request",
+                                    "the Host is not this station's: name it by an address it listens on, or add the "
+                                    "name to api.allowed_hosts"),
+                        false);
         rq_ = Request{};
         rq_.client = peer_;
         rq_.method = std::string(msg.method_string());
@@ -360,6 +442,7 @@ private:
         res_.result(static_cast<unsigned>(r.status));
         res_.set(bhttp::field::server, "tiltbench");
         res_.set(bhttp::field::content_type, r.content_type);
+        safe_headers(res_, r, rq_.path);
         for (const auto& [k, v] : r.headers) res_.set(k, v);
         res_.body() = std::move(r.body);
         res_.keep_alive(keep);
@@ -407,6 +490,7 @@ private:
         stream_head_.emplace(static_cast<bhttp::status>(r.status), 11);
         stream_head_->set(bhttp::field::server, "tiltbench");
         stream_head_->set(bhttp::field::content_type, r.content_type);
+        safe_headers(*stream_head_, r, rq_.path);
         for (const auto& [k, v] : r.headers) stream_head_->set(k, v);
         stream_head_->chunked(true);
         stream_head_->keep_alive(false);
@@ -538,6 +622,23 @@ int Server::bind(const std::string& address, int port, std::string& error) {
     if (ec) return fail(ec == net::error::address_in_use ? "in use" : ec.message() + ": not an address of this machine?");
     a.listen(net::socket_base::max_listen_connections, ec);
     if (ec) return fail(ec.message());
+    impl_->allow_host(addr.to_string());
+    if (addr.is_unspecified()) {  // every interface: each one's address, and the machine's name
+        ifaddrs* list = nullptr;
+        if (getifaddrs(&list) == 0) {
+            for (const ifaddrs* i = list; i; i = i->ifa_next) {
+                if (!i->ifa_addr || (i->ifa_addr->sa_family != AF_INET && i->ifa_addr->sa_family != AF_INET6)) continue;
+                char text[INET6_ADDRSTRLEN] = {};
+                const void* raw = i->ifa_addr->sa_family == AF_INET
+                                      ? static_cast<const void*>(&reinterpret_cast<const sockaddr_in*>(i->ifa_addr)->sin_addr)
+                                      : static_cast<const void*>(&reinterpret_cast<const sockaddr_in6*>(i->ifa_addr)->sin6_addr);
+                if (inet_ntop(i->ifa_addr->sa_family, raw, text, sizeof text)) impl_->allow_host(text);
+            }
+            freeifaddrs(list);
+        }
+        char name[256] = {};
+        if (gethostname(name, sizeof name - 1) == 0 && name[0]) impl_->allow_host(name);
+    }
     return a.local_endpoint().port();
 }
 

@@ -17,6 +17,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "http.hpp"
 
@@ -29,6 +30,10 @@ struct Limits {
     int max_connections = 512, max_per_address = 64;
     std::size_t stream_queue_bytes = 1 << 20;
     int worker_threads = 4;  // the loop is one thread: two measured slower on /health (0.7-0.8x of one)
+    // The Host a request may name (its port aside): localhost, 127.0.0.1,
+    // ::1, the address bound (every local interface's when it is 0.0.0.0 or
+    // ::) and these. Another is 421 (DNS rebinding); none on HTTP/1.1, 400.
+    std::vector<std::string> allowed_hosts;
 };
 
 class Server {

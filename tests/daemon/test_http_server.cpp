@@ -26,6 +26,7 @@ double now_s() { return std::chrono::duration<double>(std::chrono::steady_clock:
 class ServerTest : public ::testing::Test {
 protected:
     void start(http::Limits limits = {}) {
+        limits.allowed_hosts.push_back("t");  // the Host the raw requests name
         server_ = std::make_unique<http::Server>(limits, [this](http::Request& rq) { return admit(rq); });
         std::string err;
         port_ = server_->bind("127.0.0.1", 0, err);
@@ -75,6 +76,15 @@ protected:
                         return r;
                     },
                     false};
+        if (rq.path.ends_with(".svg") || rq.path.ends_with(".csv"))
+            return {std::nullopt,
+                    [](const http::Request& q) {
+                        http::Response r;
+                        r.content_type = q.path.ends_with(".svg") ? "image/svg+xml" : "text/csv; charset=utf-8";
+                        r.body = "x";
+                        return r;
+                    },
+                    false};
         return {http::error(404, "not_found", rq.path), {}, false};
     }
     std::size_t sinks() {
@@ -121,7 +131,7 @@ TEST_F(ServerTest, AThousandRequestsOnOneKeepAliveConnection) {
 TEST_F(ServerTest, PipelinedRequestsAreAnsweredInOrder) {
     start();
     RawHttp c(port_);
-    ASSERT_TRUE(c.send("POST /echo?q=1 HTTP/1.1\r\nContent-Length: 1\r\n\r\naPOST /echo?q=2 HTTP/1.1\r\nContent-Length: 1\r\n\r\nb"));
+    ASSERT_TRUE(c.send("POST /echo?q=1 HTTP/1.1\r\nHost: t\r\nContent-Length: 1\r\n\r\naPOST /echo?q=2 HTTP/1.1\r\nHost: t\r\nContent-Length: 1\r\n\r\nb"));
     const auto a = c.response(), b = c.response();
     ASSERT_TRUE(a && b);
     EXPECT_EQ(a->body, "a|1");
@@ -203,7 +213,7 @@ TEST_F(ServerTest, ARefusalAtTheHeadComesBeforeTheBodyIsSent) {
     start();
     RawHttp c(port_);
     // A head that announces 100 MB; not a byte of it is sent.
-    ASSERT_TRUE(c.send("POST /secret HTTP/1.1\r\nContent-Length: 100000000\r\n\r\n"));
+    ASSERT_TRUE(c.send("POST /secret HTTP/1.1\r\nHost: t\r\nContent-Length: 100000000\r\n\r\n"));
     const auto r = c.response();
     ASSERT_TRUE(r);
     EXPECT_EQ(r->status, 401);
@@ -216,7 +226,7 @@ TEST_F(ServerTest, ABodyOverTheLimitIs413ByContentLengthBeforeItIsSent) {
     l.max_body_bytes = 4096;
     start(l);
     RawHttp c(port_);
-    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nContent-Length: 4097\r\n\r\n"));
+    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nHost: t\r\nContent-Length: 4097\r\n\r\n"));
     const auto r = c.response();
     ASSERT_TRUE(r);
     EXPECT_EQ(r->status, 413);
@@ -229,7 +239,7 @@ TEST_F(ServerTest, AChunkedBodyOverTheLimitIs413AndNeverReachesTheHandler) {
     l.max_body_bytes = 4096;
     start(l);
     RawHttp c(port_);
-    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n"));
+    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: chunked\r\n\r\n"));
     const int chunks = c.send_chunks_until_answer(1024, 10000, 0.001);  // up to 10 MB, 1 KB a chunk
     const auto r = c.response();
     ASSERT_TRUE(r);
@@ -239,7 +249,7 @@ TEST_F(ServerTest, AChunkedBodyOverTheLimitIs413AndNeverReachesTheHandler) {
 
     // A chunked body within the limit is read whole.
     RawHttp ok(port_);
-    ASSERT_TRUE(ok.send("POST /echo HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n3\r\nabc\r\n2\r\nde\r\n0\r\n\r\n"));
+    ASSERT_TRUE(ok.send("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: chunked\r\n\r\n3\r\nabc\r\n2\r\nde\r\n0\r\n\r\n"));
     const auto o = ok.response();
     ASSERT_TRUE(o);
     EXPECT_EQ(o->status, 200);
@@ -255,7 +265,7 @@ TEST_F(ServerTest, APostWithoutABodyAndAFormBodyReachTheHandler) {
     EXPECT_EQ(r->status, 200);
     EXPECT_EQ(r->body, "|-");
     const std::string form = "a=" + std::string(20000, 'x');  // over 8 KB, under the 64 KB limit
-    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nContent-Type: application/x-www-form-urlencoded\r\nContent-Length: " +
+    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nHost: t\r\nContent-Type: application/x-www-form-urlencoded\r\nContent-Length: " +
                        std::to_string(form.size()) + "\r\n\r\n" + form));
     r = c.response();
     ASSERT_TRUE(r);
@@ -266,7 +276,7 @@ TEST_F(ServerTest, APostWithoutABodyAndAFormBodyReachTheHandler) {
 TEST_F(ServerTest, ExpectContinueGetsA100ThenTheAnswer) {
     start();
     RawHttp c(port_);
-    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nContent-Length: 5\r\nExpect: 100-continue\r\n\r\n"));
+    ASSERT_TRUE(c.send("POST /echo HTTP/1.1\r\nHost: t\r\nContent-Length: 5\r\nExpect: 100-continue\r\n\r\n"));
     const auto cont = c.response();
     ASSERT_TRUE(cont);
     EXPECT_EQ(cont->status, 100);
@@ -278,8 +288,8 @@ TEST_F(ServerTest, ExpectContinueGetsA100ThenTheAnswer) {
 
 TEST_F(ServerTest, MalformedRequestsGetA400AndTheServerGoesOn) {
     start();
-    for (const std::string bad : {"NOT HTTP AT ALL\r\n\r\n", "GET /ok%zz HTTP/1.1\r\n\r\n", "GET /echo?q=%4 HTTP/1.1\r\n\r\n",
-                                  "GET /ok HTTP/1.1\r\nContent-Length: x\r\n\r\n"}) {
+    for (const std::string bad : {"NOT HTTP AT ALL\r\n\r\n", "GET /ok%zz HTTP/1.1\r\nHost: t\r\n\r\n", "GET /echo?q=%4 HTTP/1.1\r\nHost: t\r\n\r\n",
+                                  "GET /ok HTTP/1.1\r\nHost: t\r\nContent-Length: x\r\n\r\n"}) {
         RawHttp c(port_);
         ASSERT_TRUE(c.send(bad));
         const auto r = c.response();
@@ -287,12 +297,12 @@ TEST_F(ServerTest, MalformedRequestsGetA400AndTheServerGoesOn) {
         EXPECT_EQ(r->status, 400) << bad;
     }
     RawHttp big(port_);
-    ASSERT_TRUE(big.send("GET /ok HTTP/1.1\r\nX-Big: " + std::string(20000, 'h') + "\r\n\r\n"));
+    ASSERT_TRUE(big.send("GET /ok HTTP/1.1\r\nHost: t\r\nX-Big: " + std::string(20000, 'h') + "\r\n\r\n"));
     const auto r = big.response();
     ASSERT_TRUE(r);
     EXPECT_EQ(r->status, 431);
     RawHttp c(port_);
-    ASSERT_TRUE(c.send("GET /echo?q=a%20b+c HTTP/1.1\r\n\r\n"));
+    ASSERT_TRUE(c.send("GET /echo?q=a%20b+c HTTP/1.1\r\nHost: t\r\n\r\n"));
     const auto ok = c.response();
     ASSERT_TRUE(ok);
     EXPECT_EQ(ok->body, "|a b c");
@@ -301,7 +311,7 @@ TEST_F(ServerTest, MalformedRequestsGetA400AndTheServerGoesOn) {
 TEST_F(ServerTest, ABlockingHandlerDoesNotHoldTheLoop) {
     start();
     RawHttp slow(port_);
-    ASSERT_TRUE(slow.send("GET /slow HTTP/1.1\r\n\r\n"));
+    ASSERT_TRUE(slow.send("GET /slow HTTP/1.1\r\nHost: t\r\n\r\n"));
     for (int i = 0; i < 200 && admitted_ < 1; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(5));
     RawHttp fast(port_);
     ASSERT_TRUE(fast.send(kGet));
@@ -319,7 +329,7 @@ TEST_F(ServerTest, ABlockingHandlerDoesNotHoldTheLoop) {
 TEST_F(ServerTest, AStreamGetsWhatIsPushedAndHeartbeatsWhenIdle) {
     start();
     RawHttp c(port_);
-    ASSERT_TRUE(c.send("GET /stream HTTP/1.1\r\n\r\n"));
+    ASSERT_TRUE(c.send("GET /stream HTTP/1.1\r\nHost: t\r\n\r\n"));
     ASSERT_TRUE(wait_sinks(1));
     EXPECT_TRUE(sink(0)->push("data: one\n\n"));
     std::string got;
@@ -336,9 +346,9 @@ TEST_F(ServerTest, AStalledStreamClientIsDroppedTheOthersGetEverything) {
     l.stream_queue_bytes = 256 * 1024;
     start(l);
     RawHttp reader(port_), stalled(port_, "127.0.0.1", 4096);  // stalled never reads, with a small window
-    ASSERT_TRUE(reader.send("GET /stream HTTP/1.1\r\n\r\n"));
+    ASSERT_TRUE(reader.send("GET /stream HTTP/1.1\r\nHost: t\r\n\r\n"));
     ASSERT_TRUE(wait_sinks(1));
-    ASSERT_TRUE(stalled.send("GET /stream HTTP/1.1\r\n\r\n"));
+    ASSERT_TRUE(stalled.send("GET /stream HTTP/1.1\r\nHost: t\r\n\r\n"));
     ASSERT_TRUE(wait_sinks(2));
     const std::string event = "data: " + std::string(4090, 'Q') + "\n\n";  // Q: in no head, no chunk size
     constexpr int kEvents = 4096;  // 16 MB: far beyond the kernel's buffers and the queue
@@ -399,4 +409,48 @@ TEST(PercentDecode, PathsAndQueries) {
     EXPECT_FALSE(http::percent_decode("%4", true));
     EXPECT_FALSE(http::percent_decode("%zz", true));
     EXPECT_FALSE(http::percent_decode("a%00b", false));  // no NUL into a serial or a lot name
+}
+
+// Headers on every answer (issue 29): nosniff on all, JSON and refusals too; an SVG contained by its own CSP and
+// shown inline, a CSV an attachment, each with a file name made of the path's segments and nothing a shell or a
+// header could misread.
+TEST_F(ServerTest, EveryAnswerIsNosniffAndAnSvgOrCsvIsContainedAndNamed) {
+    start();
+    RawHttp c(port_);
+    const auto get = [&](const std::string& path) {
+        EXPECT_TRUE(c.send("GET " + path + " HTTP/1.1\r\nHost: t\r\n\r\n"));
+        auto r = c.response();
+        EXPECT_TRUE(r) << path;
+        return r ? r->head : std::string();
+    };
+    for (const char* path : {"/ok", "/nothing-here", "/secret"})
+        EXPECT_NE(get(path).find("X-Content-Type-Options: nosniff"), std::string::npos) << path;
+    const auto svg = get("/api/v1/lots/L%2F1%22%3B%20x/plots/histogram.svg");
+    EXPECT_NE(svg.find("X-Content-Type-Options: nosniff"), std::string::npos) << svg;
+    EXPECT_NE(svg.find("Content-Security-Policy: default-src 'none'; style-src 'unsafe-inline'"), std::string::npos) << svg;
+    EXPECT_NE(svg.find("Content-Disposition: inline; filename=\"lots-L_1___x-plots-histogram.svg\""), std::string::npos) << svg;
+    const auto csv = get("/api/v1/devices/MA6/history.csv");
+    EXPECT_NE(csv.find("Content-Disposition: attachment; filename=\"devices-MA6-history.csv\""), std::string::npos) << csv;
+    EXPECT_EQ(csv.find("Content-Security-Policy"), std::string::npos) << csv;
+    EXPECT_EQ(get("/ok").find("Content-Disposition"), std::string::npos);
+}
+
+// DNS rebinding (issue 29): a page of another site whose name resolves to the station names its own Host; it gets
+// 421 and no record. Loopback's names, the bound address and the configured names pass, with or without a port;
+// HTTP/1.1 without a Host is 400; HTTP/1.0 may omit it.
+TEST_F(ServerTest, AHostNotTheStationsIsMisdirectedAndNoneIsABadRequest) {
+    start();
+    const auto status = [&](const std::string& head) {
+        RawHttp c(port_);
+        EXPECT_TRUE(c.send(head));
+        const auto r = c.response();
+        return r ? r->status : -1;
+    };
+    for (const char* host : {"127.0.0.1", "127.0.0.1:8470", "localhost", "LOCALHOST:1", "localhost.", "[::1]:8470", "::1", "t"})
+        EXPECT_EQ(status(std::string("GET /ok HTTP/1.1\r\nHost: ") + host + "\r\n\r\n"), 200) << host;
+    for (const char* host : {"evil.example", "evil.example:8470", "127.0.0.2", "[::2]:80", "localhost.evil.example", ""})
+        EXPECT_EQ(status(std::string("GET /ok HTTP/1.1\r\nHost: ") + host + "\r\n\r\n"), 421) << host;
+    EXPECT_EQ(status("GET /ok HTTP/1.1\r\n\r\n"), 400);
+    EXPECT_EQ(status("GET /ok HTTP/1.0\r\n\r\n"), 200);
+    EXPECT_EQ(admitted_.load(), 9) << "a misdirected request reaches no route";
 }

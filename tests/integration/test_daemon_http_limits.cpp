@@ -41,7 +41,7 @@ TEST_F(DaemonLimits, WithoutTheTokenA401ComesBeforeAnyOfTheBody) {
     start();
     {
         RawHttp c(d_->port);  // a head announcing 300 MB, then nothing
-        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nContent-Type: application/json\r\nContent-Length: 300000000\r\n\r\n"));
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\nContent-Length: 300000000\r\n\r\n"));
         const auto r = c.response();
         ASSERT_TRUE(r);
         EXPECT_EQ(r->status, 401);
@@ -49,7 +49,7 @@ TEST_F(DaemonLimits, WithoutTheTokenA401ComesBeforeAnyOfTheBody) {
     }
     {
         RawHttp c(d_->port);  // chunked, the first chunk only
-        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n10\r\n0123456789abcdef\r\n"));
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n10\r\n0123456789abcdef\r\n"));
         const auto r = c.response();
         ASSERT_TRUE(r);
         EXPECT_EQ(r->status, 401);
@@ -61,13 +61,13 @@ TEST_F(DaemonLimits, OverTheLimitIs413WhateverTheEncoding) {
     start();
     {
         RawHttp c(d_->port);
-        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\n" + auth_line() + "Content-Length: 70000\r\n\r\n"));
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1\r\n" + auth_line() + "Content-Length: 70000\r\n\r\n"));
         const auto r = c.response();
         ASSERT_TRUE(r);
         EXPECT_EQ(r->status, 413);
     }
     RawHttp c(d_->port);
-    ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\n" + auth_line() + "Transfer-Encoding: chunked\r\n\r\n"));
+    ASSERT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1\r\n" + auth_line() + "Transfer-Encoding: chunked\r\n\r\n"));
     c.send_chunks_until_answer(4096, 300, 0.001);  // up to 1.2 MB, the limit is 64 KB
     const auto r = c.response();
     ASSERT_TRUE(r);
@@ -80,7 +80,7 @@ TEST_F(DaemonLimits, EveryShapeOfPostIsJudgedByTheSameRules) {
     start();
     {
         RawHttp c(d_->port);  // no Content-Length, no body: the route answers, not the server
-        ASSERT_TRUE(c.send("POST /api/v1/sweeps/99/pause HTTP/1.1\r\n" + auth_line() + "\r\n"));
+        ASSERT_TRUE(c.send("POST /api/v1/sweeps/99/pause HTTP/1.1\r\nHost: 127.0.0.1\r\n" + auth_line() + "\r\n"));
         const auto r = c.response();
         ASSERT_TRUE(r);
         EXPECT_EQ(r->status, 409) << r->body;
@@ -111,7 +111,7 @@ TEST_F(DaemonLimits, TheEventStreamTakesAtMostItsClientsAndSaysSoBeyond) {
     start_with({{"max_event_clients", 2}});
     auto open_stream = [&] {
         auto c = std::make_unique<RawHttp>(d_->port);
-        EXPECT_TRUE(c->send("GET /api/v1/events HTTP/1.1\r\n\r\n"));
+        EXPECT_TRUE(c->send("GET /api/v1/events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"));
         std::string got;
         for (int i = 0; i < 100 && got.find("\r\n\r\n") == std::string::npos; ++i) got += c->receive_some(0.1);
         return std::pair{std::move(c), got};
@@ -189,4 +189,27 @@ TEST_F(DaemonLimits, ACachedHistoryShowsEveryNewSweepAtOnce) {
     EXPECT_EQ(h["sweeps"][0]["estimates"].size(), 5u);
     EXPECT_EQ(get("/api/v1/devices/MA7/history?limit=1")["sweeps"].size(), 1u);
     EXPECT_EQ(get("/api/v1/devices/MA7/history?offset=1")["sweeps"][0]["sweep_id"], h["sweeps"][1]["sweep_id"]);
+}
+
+// DNS rebinding on the real daemon (issue 29): with open reads, a page of another site whose name resolves to the
+// station could read every record; now its Host gets 421. A name in api.allowed_hosts passes; a bad entry is a
+// config error with its path.
+TEST_F(DaemonLimits, AHostNotTheStationsGets421AndTheConfiguredNamesPass) {
+    start_with({{"allowed_hosts", {"bench-7.lab.example"}}});
+    const auto status = [&](const std::string& host) {
+        RawHttp c(d_->port);
+        EXPECT_TRUE(c.send("GET /api/v1/lots HTTP/1.1\r\nHost: " + host + "\r\n\r\n"));
+        const auto r = c.response();
+        return r ? r->status : -1;
+    };
+    EXPECT_EQ(status("127.0.0.1:" + std::to_string(d_->port)), 200);
+    EXPECT_EQ(status("bench-7.lab.example:" + std::to_string(d_->port)), 200);
+    EXPECT_EQ(status("evil.example:" + std::to_string(d_->port)), 421);
+    auto bad = json::parse(tiltbench::config::default_station_json());
+    bad["api"]["allowed_hosts"] = {"ok.example", "with space", 7};
+    const auto loaded = tiltbench::config::load_station(bad.dump(), "bad.json");
+    std::string all;
+    for (const auto& e : loaded.errors) all += e + "\n";
+    EXPECT_NE(all.find("api.allowed_hosts[1]: must be a host name"), std::string::npos) << all;
+    EXPECT_NE(all.find("api.allowed_hosts[2]: must be a host name"), std::string::npos) << all;
 }

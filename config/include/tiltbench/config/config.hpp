@@ -83,6 +83,9 @@ struct Api {
     // idle_timeout_s; connections in all and from one address; event-stream clients.
     double header_timeout_s = 10, idle_timeout_s = 30;
     int max_connections = 512, max_connections_per_address = 64, max_event_clients = 256;
+    // Host names a request may name besides loopback and the addresses the
+    // server listens on (a DNS-rebinding page names its own: 421).
+    std::vector<std::string> allowed_hosts;
 };
 
 // An instrument a result depends on, as the lab's records name it.
