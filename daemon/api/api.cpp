@@ -62,6 +62,19 @@ Response error(int status, const std::string& code, const std::string& detail) {
 // A route's path ("/api/v1/sweeps/{id}/pause") against a request's as sent:
 // equal segment by segment, each {name} taking one non-empty segment as a
 // capture, percent-decoded only then (so an escaped "/" stays in it).
+bool bearer_matches(std::string_view h, const std::string& token) {
+    constexpr std::string_view kScheme = "bearer";
+    if (h.size() <= kScheme.size() || h[kScheme.size()] != ' ') return false;
+    for (std::size_t i = 0; i < kScheme.size(); ++i)
+        if (std::tolower(static_cast<unsigned char>(h[i])) != kScheme[i]) return false;
+    h.remove_prefix(kScheme.size());
+    while (!h.empty() && h.front() == ' ') h.remove_prefix(1);
+    if (h.size() != token.size()) return false;
+    unsigned char d = 0;
+    for (std::size_t i = 0; i < h.size(); ++i) d |= static_cast<unsigned char>(h[i] ^ token[i]);
+    return d == 0;
+}
+
 bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures) {
     captures.clear();
     while (!pattern.empty() || !path.empty()) {
@@ -184,13 +197,6 @@ http::Limits server_limits(const config::Api& a) {
     return l;
 }
 
-bool constant_time_equal(const std::string& a, const std::string& b) {
-    if (a.size() != b.size()) return false;
-    unsigned char d = 0;
-    for (std::size_t i = 0; i < a.size(); ++i) d |= static_cast<unsigned char>(a[i] ^ b[i]);
-    return d == 0;
-}
-
 http::Response engine_error(const EngineError& e) {
     switch (e.code()) {
         case EngineError::Code::busy: return error(409, "busy", e.what());
@@ -220,10 +226,14 @@ http::Response answer_for(const std::exception_ptr& ep) {
     }
 }
 
-// The 415 for a body that is not JSON by its Content-Type (none given: taken as JSON).
+// The 415 for a body that is not JSON by its Content-Type (none given: not
+// JSON either; a client says what it sends).
 std::optional<http::Response> not_json(const http::Request& rq) {
+    if (rq.body.empty()) return std::nullopt;
     const auto type = rq.header("Content-Type");
-    if (!type || rq.body.empty()) return std::nullopt;
+    if (!type)
+        return error(415, "unsupported_media_type",
+                     rq.method + " " + rq.path + " takes a JSON body: say so with Content-Type: application/json");
     std::string t = type->substr(0, type->find(';'));
     while (!t.empty() && t.back() == ' ') t.pop_back();
     std::transform(t.begin(), t.end(), t.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
@@ -351,8 +361,7 @@ struct Api::Impl final : drv::PromptListener {
     std::optional<http::Response> refused(const http::Request& rq, Access access) const {
         if (access == Access::open || (access == Access::read && station.api.open_reads)) return std::nullopt;
         const auto h = rq.header("Authorization").value_or("");
-        const std::string prefix = "Bearer ";
-        if (h.rfind(prefix, 0) == 0 && constant_time_equal(h.substr(prefix.size()), token)) return std::nullopt;
+        if (http::bearer_matches(h, token)) return std::nullopt;
         return error(401, "unauthorized",
                      h.empty() ? "this request needs Authorization: Bearer <token> (the token file of the service)"
                                : "the token is wrong");
@@ -452,7 +461,6 @@ struct Api::Impl final : drv::PromptListener {
     http::Response fixture(const http::Request&) { return json_reply(200, fixture_json(true)); }
 
     http::Response start_sweep(const http::Request& rq) {
-        if (auto no = not_json(rq)) return *no;
         const auto parsed = requests::sweep_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         if (const auto c = campaigns.active())
@@ -527,7 +535,6 @@ struct Api::Impl final : drv::PromptListener {
     http::Response review_determination(const http::Request& rq) {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "determination")) return *bad;
-        if (auto no = not_json(rq)) return *no;
         const auto parsed = requests::review_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         // The audit log's connection writes it (the engine's is the engine's own).
@@ -604,7 +611,6 @@ struct Api::Impl final : drv::PromptListener {
     http::Response answer_prompt(const http::Request& rq) {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "prompt")) return *bad;
-        if (auto no = not_json(rq)) return *no;
         const auto parsed = requests::prompt_action(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         const std::string& action = *parsed.value;
@@ -737,7 +743,6 @@ struct Api::Impl final : drv::PromptListener {
     }
 
     http::Response start_campaign(const http::Request& rq) {
-        if (auto no = not_json(rq)) return *no;
         const auto parsed = requests::campaign_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         const auto id = campaigns.start(*parsed.value);  // takes store_mu around the engine's calls
@@ -1050,7 +1055,8 @@ struct Api::Impl final : drv::PromptListener {
     http::Response dispatch(const Route& route, const http::Request& rq) {
         http::Response res;
         try {
-            res = (this->*route.handle)(rq);
+            if (auto no = not_json(rq)) res = std::move(*no);  // one rule for every body
+            else res = (this->*route.handle)(rq);
         } catch (...) {
             res = answer_for(std::current_exception());
         }

@@ -80,13 +80,6 @@ private:
     std::vector<std::optional<central::Connection>> free_;
 };
 
-bool constant_time_equal(const std::string& a, const std::string& b) {
-    if (a.size() != b.size()) return false;
-    unsigned char d = 0;
-    for (std::size_t i = 0; i < a.size(); ++i) d |= static_cast<unsigned char>(a[i] ^ b[i]);
-    return d == 0;
-}
-
 // The station routes that change something or need the bench: refused here
 // with what to do instead (the path as the station's route table has it).
 constexpr const char* kStationOnly[] = {
@@ -125,8 +118,7 @@ struct CentralApi::Impl {
     std::optional<http::Response> refused(const http::Request& rq) const {
         if (settings.token.empty()) return std::nullopt;
         const auto h = rq.header("Authorization").value_or("");
-        const std::string prefix = "Bearer ";
-        if (h.rfind(prefix, 0) == 0 && constant_time_equal(h.substr(prefix.size()), settings.token)) return std::nullopt;
+        if (http::bearer_matches(h, settings.token)) return std::nullopt;
         return error(401, "unauthorized",
                      h.empty() ? "this request needs Authorization: Bearer <token> (the central service's token file)"
                                : "the token is wrong");

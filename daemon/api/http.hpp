@@ -57,6 +57,11 @@ Response error(int status, const std::string& code, const std::string& detail);
 // segment by segment, each {name} taking one non-empty segment as a capture.
 bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures);
 
+// Whether an Authorization header carries `token` as its Bearer credential:
+// the scheme matched without regard to case (RFC 9110 11.1), the token in
+// constant time.
+bool bearer_matches(std::string_view authorization, const std::string& token);
+
 // What the server asks of the application once a request's head is in.
 struct Admission {
     // Refused at the head (404, 405, 401): sent at once, the body never read.

@@ -35,6 +35,12 @@ std::optional<nlohmann::json> object_body(std::string_view body, std::string& er
         code = "malformed_json";
         return std::nullopt;
     }
+    // A key given twice: nlohmann keeps the last silently, the client meant one of them.
+    if (const auto twice = tiltbench::json::duplicate_keys(body); !twice.empty()) {
+        error = "the request body gives a key twice: " + twice.front();
+        code = "bad_request";
+        return std::nullopt;
+    }
     if (!j.is_object()) {
         error = "the request body must be a JSON object";
         return std::nullopt;

@@ -316,6 +316,40 @@ private:
         // No limit on the head's Content-Length yet: the route and the token
         // are judged first (401 before 413), then the limit is set.
         parser_->body_limit(std::numeric_limits<std::uint64_t>::max());
+        check_head();
+    }
+
+    // The head as sent, before Beast parses it: Beast unfolds obsolete line
+    // folding (a header continued on a line that begins with a space or a
+    // tab) silently, so a Transfer-Encoding on a continuation line was taken
+    // as chunked. RFC 9112 5.2 lets a server refuse it: refused here, on the
+    // raw bytes, once the head's end is in (or the limit, or a bare LF line:
+    // then Beast answers as before).
+    void check_head() {
+        const auto d = buffer_.data();
+        const std::string_view view(static_cast<const char*>(d.data()), d.size());
+        const auto end = view.find("\r\n\r\n");
+        if (end == std::string_view::npos && view.find("\n\n") == std::string_view::npos &&
+            view.size() < srv_.limits.max_header_bytes) {
+            stream_.async_read_some(buffer_.prepare(4096), [self = shared_from_this()](beast::error_code ec, std::size_t n) {
+                if (ec) return self->on_head(ec);
+                self->buffer_.commit(n);
+                self->check_head();
+            });
+            return;
+        }
+        if (end != std::string_view::npos && folded(view.substr(0, end + 2)))
+            return send(plain_error(400, "bad_request", "obsolete line folding: a header line begins with a space or a tab"), false);
+        parse_head();
+    }
+    static bool folded(std::string_view head) {
+        while (head.starts_with("\r\n")) head.remove_prefix(2);  // empty lines before the request line
+        for (auto i = head.find("\r\n"); i != std::string_view::npos && i + 2 < head.size(); i = head.find("\r\n", i + 2))
+            if (head[i + 2] == ' ' || head[i + 2] == '\t') return true;
+        return false;
+    }
+
+    void parse_head() {
         bhttp::async_read_header(stream_, buffer_, *parser_,
                                  [self = shared_from_this()](beast::error_code ec, std::size_t) { self->on_head(ec); });
     }
@@ -351,6 +385,7 @@ private:
         const auto host = msg.find(bhttp::field::host);
         if (host == msg.end() && msg.version() >= 11)
             return send(plain_error(400, "bad_request", "an HTTP/1.1 request must name its Host"), false);
+        if (auto no = bad_framing(msg)) return send(std::move(*no), false);
         if (host != msg.end() && !srv_.host_allowed(std::string_view(host->value().data(), host->value().size())))
             return send(plain_error(421, "misdirected_request",
                                     "the Host is not this station's: name it by an address it listens on, or add the "
@@ -401,6 +436,23 @@ private:
             return;
         }
         read_body();
+    }
+
+    // How a body is framed, strictly (RFC 9112 6.1, 6.3): a Transfer-Encoding
+    // in a request must be exactly "chunked", once, and never beside a
+    // Content-Length (what smuggling plays on).
+    template <class Message>
+    static std::optional<Response> bad_framing(const Message& msg) {
+        const auto te = msg.count(bhttp::field::transfer_encoding);
+        if (te == 0) return std::nullopt;
+        if (te > 1) return plain_error(400, "bad_request", "Transfer-Encoding is given twice");
+        std::string_view v(msg[bhttp::field::transfer_encoding].data(), msg[bhttp::field::transfer_encoding].size());
+        while (!v.empty() && (v.front() == ' ' || v.front() == '\t')) v.remove_prefix(1);
+        while (!v.empty() && (v.back() == ' ' || v.back() == '\t')) v.remove_suffix(1);
+        if (!iequal(v, "chunked")) return plain_error(400, "bad_request", "a request's Transfer-Encoding must be chunked");
+        if (msg.count(bhttp::field::content_length) > 0)
+            return plain_error(400, "bad_request", "a request gives both Transfer-Encoding and Content-Length");
+        return std::nullopt;
     }
 
     void read_body() {

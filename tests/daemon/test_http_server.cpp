@@ -454,3 +454,27 @@ TEST_F(ServerTest, AHostNotTheStationsIsMisdirectedAndNoneIsABadRequest) {
     EXPECT_EQ(status("GET /ok HTTP/1.0\r\n\r\n"), 200);
     EXPECT_EQ(admitted_.load(), 9) << "a misdirected request reaches no route";
 }
+
+// Strict framing (issue 29): a header continued on a line that begins with a space or a tab (obsolete line folding:
+// Beast unfolds it silently, so a folded Transfer-Encoding was taken as chunked) is 400; a request's
+// Transfer-Encoding is exactly chunked, once, never beside a Content-Length. The server goes on.
+TEST_F(ServerTest, ObsoleteLineFoldingAndEveryTransferEncodingButChunkedAre400) {
+    start();
+    const auto status = [&](const std::string& head) {
+        RawHttp c(port_);
+        EXPECT_TRUE(c.send(head));
+        const auto r = c.response();
+        return r ? r->status : -1;
+    };
+    EXPECT_EQ(status("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding:\r\n chunked\r\n\r\n1\r\na\r\n0\r\n\r\n"), 400);
+    EXPECT_EQ(status("GET /ok HTTP/1.1\r\nHost: t\r\nX-A: one\r\n\ttwo\r\n\r\n"), 400);
+    EXPECT_EQ(status("GET /ok HTTP/1.1\r\n Host: t\r\n\r\n"), 400);
+    EXPECT_EQ(status("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: identity\r\nContent-Length: 1\r\n\r\na"), 400);
+    EXPECT_EQ(status("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: gzip, chunked\r\n\r\n1\r\na\r\n0\r\n\r\n"), 400);
+    EXPECT_EQ(status("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: chunked\r\nContent-Length: 1\r\n\r\n1\r\na\r\n0\r\n\r\n"), 400);
+    EXPECT_EQ(status("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: chunked\r\nTransfer-Encoding: chunked\r\n\r\n1\r\na\r\n0\r\n\r\n"), 400);
+    EXPECT_EQ(handled_.load(), 0) << "none reached the handler";
+    EXPECT_EQ(status("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding: Chunked\r\n\r\n1\r\na\r\n0\r\n\r\n"), 200);
+    EXPECT_EQ(status("GET /ok HTTP/1.1\r\nHost: t\r\nX-A: a b\r\n\r\n"), 200) << "spaces inside a value are fine";
+    EXPECT_EQ(handled_.load(), 1);
+}

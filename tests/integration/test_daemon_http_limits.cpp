@@ -213,3 +213,35 @@ TEST_F(DaemonLimits, AHostNotTheStationsGets421AndTheConfiguredNamesPass) {
     EXPECT_NE(all.find("api.allowed_hosts[1]: must be a host name"), std::string::npos) << all;
     EXPECT_NE(all.find("api.allowed_hosts[2]: must be a host name"), std::string::npos) << all;
 }
+
+// Strict bodies and credentials on the real daemon (issue 29): a body without Content-Type is 415 (it was parsed as
+// JSON), a key given twice is 400 naming the key and its path (nlohmann kept the last), and the Bearer scheme is
+// matched without regard to case (RFC 9110 11.1).
+TEST_F(DaemonLimits, ABodyMustSayItIsJsonNoKeyTwiceAndBearerInAnyCase) {
+    start_with(json::object());
+    const auto post = [&](const std::string& extra, const std::string& body) {
+        RawHttp c(d_->port);
+        EXPECT_TRUE(c.send("POST /api/v1/sweeps HTTP/1.1\r\nHost: 127.0.0.1\r\n" + extra + "Content-Length: " +
+                           std::to_string(body.size()) + "\r\n\r\n" + body));
+        auto r = c.response();
+        return r ? std::make_pair(r->status, r->body) : std::make_pair(-1, std::string());
+    };
+    const std::string ok_body = R"({"devices":["MA6"],"lot":"L-1","part_number":"MA-100","profile":"quick","operator":"a"})";
+    const auto untyped = post(auth_line(), ok_body);
+    EXPECT_EQ(untyped.first, 415) << untyped.second;
+    EXPECT_NE(untyped.second.find("Content-Type: application/json"), std::string::npos) << untyped.second;
+    const auto twice = post(auth_line() + "Content-Type: application/json\r\n",
+                            R"({"devices":["MA6"],"lot":"L-1","lot":"L-2","part_number":"MA-100","profile":"quick","operator":"a"})");
+    EXPECT_EQ(twice.first, 400) << twice.second;
+    EXPECT_NE(twice.second.find("key 'lot' appears twice"), std::string::npos) << twice.second;
+    const auto nested = post(auth_line() + "Content-Type: application/json\r\n",
+                             R"({"devices":["MA6"],"lot":"L-1","part_number":"MA-100","profile":"quick","operator":"a","spec":{"a":1,"a":2}})");
+    EXPECT_EQ(nested.first, 400) << nested.second;
+    EXPECT_NE(nested.second.find("spec: key 'a' appears twice"), std::string::npos) << nested.second;
+    for (const char* scheme : {"bearer", "BEARER", "Bearer"}) {
+        const auto r = post(std::string("Authorization: ") + scheme + " " + d_->token + "\r\nContent-Type: application/json\r\n", "{}");
+        EXPECT_EQ(r.first, 400) << scheme << ": past the token, refused for the body only: " << r.second;
+    }
+    EXPECT_EQ(post("Authorization: Basic " + d_->token + "\r\nContent-Type: application/json\r\n", "{}").first, 401);
+    EXPECT_EQ(post("Authorization: Bearer" + d_->token + "\r\nContent-Type: application/json\r\n", "{}").first, 401);
+}
