@@ -4,6 +4,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
+#include "tiltbench/db/text.hpp"
 #include "tiltbench/drivers/json_reader.hpp"
 #include "tiltbench/estimators/result.hpp"
 
@@ -71,6 +72,10 @@ std::optional<std::int64_t> id_of(std::string_view s) {
 }
 
 namespace {
+bool j_has(const tiltbench::json::ObjectReader& r, const char* key) {
+    const auto it = r.json().find(key);
+    return it != r.json().end() && it->is_string();
+}
 // The fields a sweep and a campaign share: devices, lot, part, profile, operator, verdict, calibration override.
 void read_sweep_fields(tiltbench::json::ObjectReader& r, SweepRequest& rq, std::vector<std::string>& errors) {
     // {"A": "SN1", "G": "SN7"}: each serial in the slot named; ["SN1", null, "SN3"]: in slot order, null leaving one empty.
@@ -86,7 +91,7 @@ void read_sweep_fields(tiltbench::json::ObjectReader& r, SweepRequest& rq, std::
                 continue;
             }
             rq.slots.push_back(slot);
-            rq.devices.push_back(serial.get<std::string>());
+            rq.devices.push_back(db::normalised_text(serial.get<std::string>()));
         }
     } else if (it->is_array()) {
         for (std::size_t i = 0; i < it->size(); ++i) {
@@ -94,19 +99,31 @@ void read_sweep_fields(tiltbench::json::ObjectReader& r, SweepRequest& rq, std::
             if (d.is_null()) rq.devices.emplace_back();  // this slot stays empty
             else if (!d.is_string() || d.get<std::string>().empty())
                 errors.push_back("devices[" + std::to_string(i) + "]: must be a serial (a non-empty string) or null (an empty slot)");
-            else rq.devices.push_back(d.get<std::string>());
+            else rq.devices.push_back(db::normalised_text(d.get<std::string>()));
         }
     } else {
         errors.push_back(std::string("devices: must be an object of slot: serial ({\"A\": \"SN1\"}) or an array in slot order, not ") +
                          it->type_name());
     }
-    rq.lot = r.string("lot", true);
-    rq.part_number = r.string("part_number", true);
+    // What a person typed, trimmed and in NFC (db/text.hpp); the store refuses what breaks the rule, naming it.
+    rq.lot = db::normalised_text(r.string("lot", true));
+    rq.part_number = db::normalised_text(r.string("part_number", true));
     rq.profile = r.string("profile", false);
-    rq.operator_name = r.string("operator", false);
+    rq.operator_name = db::normalised_text(r.string("operator", false));
     rq.verdict = r.boolean("verdict", true);
-    rq.calibration_override = r.string("calibration_override", false);
+    rq.calibration_override = db::normalised_text(r.string("calibration_override", false));
     if (rq.calibration_override.size() > 1024) errors.push_back("calibration_override: at most 1024 bytes");
+    const auto rule = [&](const std::string& path, const std::string& v, db::TextKind kind) {
+        if (const auto problem = db::text_problem(v, kind)) errors.push_back(path + ": " + *problem);
+    };
+    for (std::size_t i = 0; i < rq.devices.size(); ++i)
+        rule(rq.slots.empty() ? "devices[" + std::to_string(i) + "]" : "devices." + rq.slots[i], rq.devices[i], db::TextKind::name);
+    if (j_has(r, "lot") && rq.lot.empty()) errors.push_back("lot: is empty (or only spaces)");
+    if (j_has(r, "part_number") && rq.part_number.empty()) errors.push_back("part_number: is empty (or only spaces)");
+    rule("lot", rq.lot, db::TextKind::name);
+    rule("part_number", rq.part_number, db::TextKind::name);
+    rule("operator", rq.operator_name, db::TextKind::text);
+    rule("calibration_override", rq.calibration_override, db::TextKind::text);
 }
 }  // namespace
 

@@ -55,6 +55,11 @@ int cmd_db_check(const DbArgs& a, std::ostream& out, std::ostream& err) {
         const auto found = store.integrity_check(true);
         if (found == "ok") {
             out << a.database << ": ok (schema " << store.schema_version() << ", full integrity check)\n";
+            // Names stored before the text rule: readable, listed to fix by hand (not damage: the exit stays 0).
+            const auto names = store.text_rule_findings();
+            if (!names.empty())
+                out << names.size() << " stored name(s) break the text rule (docs: README, \"Names\"); readable as they are:\n";
+            for (const auto& n : names) out << "  " << n << "\n";
             return kExitOk;
         }
         err << a.database << " is damaged: " << found << "\n";

@@ -60,8 +60,37 @@ std::vector<json> judging_first(const json& sweep) {
     return out;
 }
 
+// A stored text as a terminal may show it: controls (ESC, which would drive
+// the terminal, NUL, CR...), C1 controls and the bidirectional controls
+// become visible \uXXXX, so an older record that holds them (db check lists
+// them) can neither recolour the screen nor reorder what is printed.
+std::string terminal_safe(std::string_view v) {
+    std::string out;
+    char buf[12];
+    for (std::size_t i = 0; i < v.size(); ++i) {
+        const auto c = static_cast<unsigned char>(v[i]);
+        const auto b1 = i + 1 < v.size() ? static_cast<unsigned char>(v[i + 1]) : 0u;
+        const auto b2 = i + 2 < v.size() ? static_cast<unsigned char>(v[i + 2]) : 0u;
+        unsigned cp = 0, len = 0;
+        if (c < 0x20 || c == 0x7F) cp = c, len = 1;
+        else if (c == 0xC2 && b1 >= 0x80 && b1 <= 0x9F) cp = b1, len = 2;                     // C1
+        else if (c == 0xD8 && b1 == 0x9C) cp = 0x061C, len = 2;                                // ALM
+        else if (c == 0xE2 && b1 == 0x80 && ((b2 >= 0x8E && b2 <= 0x8F) || (b2 >= 0xAA && b2 <= 0xAE)))
+            cp = 0x2000u + (b2 - 0x80u), len = 3;                                               // LRM, RLM, LRE..RLO
+        else if (c == 0xE2 && b1 == 0x81 && b2 >= 0xA6 && b2 <= 0xA9) cp = 0x2040u + (b2 - 0x80u), len = 3;  // LRI..PDI
+        if (len == 0) {
+            out += static_cast<char>(c);
+            continue;
+        }
+        std::snprintf(buf, sizeof buf, "\\u%04X", cp);
+        out += buf;
+        i += len - 1;
+    }
+    return out;
+}
+
 std::string text_of(const json& j, const char* key) {
-    return j.is_object() && j.contains(key) && j[key].is_string() ? j[key].get<std::string>() : "";
+    return j.is_object() && j.contains(key) && j[key].is_string() ? terminal_safe(j[key].get<std::string>()) : "";
 }
 
 // A determination's state as a word (PASS, FAIL, NO_VERDICT, PENDING, REVIEW): of a state,
@@ -191,7 +220,7 @@ void remote::print_run(const json& run, std::ostream& out) {
             std::string tail = e.value("ok", false) ? "" : "could not run: " + text_of(r, "error");
             if (e["informative"].is_boolean() && !e["informative"].get<bool>()) tail = "uninformative (u(E) no better than a guess over its zone)";
             for (const auto& f : e.value("flags", json::array()))
-                if (f.is_string() && f.get<std::string>() != "uninformative") tail += (tail.empty() ? "" : "; ") + f.get<std::string>();
+                if (f.is_string() && f.get<std::string>() != "uninformative") tail += (tail.empty() ? "" : "; ") + terminal_safe(f.get<std::string>());
             if (e["fixture_offset_applied_deg"].is_number())
                 tail += (tail.empty() ? "" : "; ") + std::string("fixture offset ") + num(e["fixture_offset_applied_deg"], "%+.4f") +
                         " deg applied";
@@ -203,7 +232,7 @@ void remote::print_run(const json& run, std::ostream& out) {
             out << buf;
             if (r.is_object() && r.contains("notes") && r["notes"].is_array())
                 for (const auto& n : r["notes"])
-                    if (n.is_string()) out << "               note: " << n.get<std::string>() << "\n";
+                    if (n.is_string()) out << "               note: " << terminal_safe(n.get<std::string>()) << "\n";
             if (r.is_object() && r.contains("budget") && r["budget"].is_object()) print_budget(r["budget"], out);
         }
         out << s.value("device", "") << ": " << s.value("points", 0) << " points, " << s.value("status", "") << ", verdict "
@@ -642,8 +671,8 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
                                                    {"limit", count(a.limit)}, {"before", count(a.before)}});
         return emit(c.call("GET", path), [&](const json& j) {
             for (const auto& e : j["entries"]) {
-                out << e.value("time_utc", "") << "  " << e.value("client", "") << "  " << e.value("action", "") << "  "
-                    << e.value("outcome", "") << " " << e.value("status", 0);
+                out << text_of(e, "time_utc") << "  " << text_of(e, "client") << "  " << text_of(e, "action") << "  "
+                    << text_of(e, "outcome") << " " << e.value("status", 0);
                 if (e["run_id"].is_number()) out << "  run " << e["run_id"].get<long long>();
                 if (!text_of(e, "reason").empty()) out << "  — " << text_of(e, "reason");
                 out << "\n";

@@ -1,6 +1,7 @@
 // The store: the connection, migrations, and the run lifecycle (stations
 // to verdicts). The reads are in queries.cpp; both use statement.hpp.
 #include "tiltbench/db/store.hpp"
+#include "tiltbench/db/text.hpp"
 
 #include <sqlite3.h>
 
@@ -24,48 +25,15 @@ namespace {
 using sql::Reset;
 using sql::bind;
 
-// Characters that make one text look like another or reorder what is shown
-// around it: C0/C1 controls, DEL, the bidirectional controls (U+061C, U+200E,
-// U+200F, U+202A..U+202E, U+2066..U+2069), zero-width characters, line and
-// paragraph separators, the byte order mark. A serial on a certificate must
-// read as what it is.
-const char* invisible_kind(std::uint32_t cp) {
-    if (cp < 0x20 || cp == 0x7F || (cp >= 0x80 && cp <= 0x9F)) return "a control character";
-    if (cp == 0x061C || cp == 0x200E || cp == 0x200F || (cp >= 0x202A && cp <= 0x202E) || (cp >= 0x2066 && cp <= 0x2069))
-        return "a bidirectional control";
-    if ((cp >= 0x200B && cp <= 0x200D) || cp == 0x2060 || cp == 0xFEFF) return "an invisible character";
-    if (cp == 0x2028 || cp == 0x2029) return "a line separator";
-    return nullptr;
-}
-
-// Names, serials: valid UTF-8 (no overlong forms, no surrogates), printable,
-// 1 to kMaxTextBytes bytes. Quotes, semicolons and any script are fine: they
-// are bound, never spliced.
-void check_text(const std::string& what, const std::string& v, bool allow_empty = false) {
+// Names, serials, notes: the one text rule (db/text.hpp), 1 to kMaxTextBytes
+// bytes. Quotes, semicolons and any script are fine: they are bound, never
+// spliced. A name (TextKind::name) is also part of its record's address.
+void check_text(const std::string& what, const std::string& v, bool allow_empty = false, TextKind kind = TextKind::text,
+                std::size_t max_bytes = kMaxTextBytes) {
     if (v.empty() && !allow_empty) throw StoreError(what + " is empty");
-    if (v.size() > kMaxTextBytes)
-        throw StoreError(what + " is " + std::to_string(v.size()) + " bytes long; at most " + std::to_string(kMaxTextBytes));
-    for (std::size_t i = 0; i < v.size();) {
-        const auto c = static_cast<unsigned char>(v[i]);
-        const std::size_t len = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xE ? 3 : (c >> 3) == 0x1E ? 4 : 0;
-        const auto bad = [&] { return StoreError(what + " is not valid UTF-8 (byte " + std::to_string(i) + ")"); };
-        if (len == 0 || i + len > v.size()) throw bad();
-        std::uint32_t cp = len == 1 ? c : len == 2 ? (c & 0x1Fu) : len == 3 ? (c & 0x0Fu) : (c & 0x07u);
-        for (std::size_t k = 1; k < len; ++k) {
-            const auto cc = static_cast<unsigned char>(v[i + k]);
-            if ((cc >> 6) != 0x2) throw bad();
-            cp = (cp << 6) | (cc & 0x3Fu);
-        }
-        static constexpr std::uint32_t kLeast[] = {0, 0, 0x80, 0x800, 0x10000};
-        if (cp < kLeast[len] || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) throw bad();
-        if (const char* kind = invisible_kind(cp))
-            throw StoreError(what + " contains " + kind + " (U+" + [&] {
-                char hex[12];
-                std::snprintf(hex, sizeof hex, "%04X", static_cast<unsigned>(cp));
-                return std::string(hex);
-            }() + ") at byte " + std::to_string(i));
-        i += len;
-    }
+    if (v.size() > max_bytes)
+        throw StoreError(what + " is " + std::to_string(v.size()) + " bytes long; at most " + std::to_string(max_bytes));
+    if (const auto problem = text_problem(v, kind)) throw StoreError(what + " " + *problem);
 }
 
 void check_finite(const std::string& what, double v) {
@@ -267,6 +235,51 @@ void Store::migrate(int target) {
     }
 }
 
+std::vector<std::string> Store::text_rule_findings() {
+    // The statements are cached by their text's address (prepare): literals, one a column.
+    struct Column {
+        const char* name;
+        const char* sql;
+        TextKind kind;
+    };
+    static constexpr Column kColumns[] = {
+        {"stations.name", "SELECT id, name FROM stations ORDER BY id", TextKind::name},
+        {"fixtures.name", "SELECT id, name FROM fixtures ORDER BY id", TextKind::name},
+        {"lots.name", "SELECT id, name FROM lots ORDER BY id", TextKind::name},
+        {"lots.part_number", "SELECT id, part_number FROM lots ORDER BY id", TextKind::name},
+        {"devices.serial", "SELECT id, serial FROM devices ORDER BY id", TextKind::name},
+        {"devices.part_number", "SELECT id, part_number FROM devices ORDER BY id", TextKind::name},
+        {"devices.notes", "SELECT id, notes FROM devices ORDER BY id", TextKind::text},
+        {"runs.operator", "SELECT id, operator FROM runs ORDER BY id", TextKind::text},
+        {"runs.part_number", "SELECT id, part_number FROM runs ORDER BY id", TextKind::name},
+        {"runs.calibration_override", "SELECT id, calibration_override FROM runs ORDER BY id", TextKind::text},
+        {"sweeps.channel", "SELECT id, channel FROM sweeps ORDER BY id", TextKind::name},
+    };
+    // A value as a JSON string would show it: every character the rule refuses is visible as \uXXXX.
+    const auto shown = [](const std::string& v) {
+        std::string out = "\"";
+        for (unsigned char c : v) {
+            char buf[8];
+            if (c < 0x20 || c == 0x7F || c == '"' || c == '\\') {
+                std::snprintf(buf, sizeof buf, "\\u%04X", c);
+                out += buf;
+            } else {
+                out += static_cast<char>(c);
+            }
+        }
+        return out + "\"";
+    };
+    std::vector<std::string> found;
+    for (const auto& c : kColumns) {
+        each(c.sql, std::string("check the text of ") + c.name, [&](const sql::Row& r) {
+            const std::string v = r.text(1);
+            if (const auto problem = text_problem(v, c.kind))
+                found.push_back(std::string(c.name) + " of row " + std::to_string(r.i64(0)) + " (" + shown(v) + "): " + *problem);
+        });
+    }
+    return found;
+}
+
 std::string Store::integrity_check(bool full) {
     const char* sql = full ? "PRAGMA integrity_check" : "PRAGMA quick_check";
     sqlite3_stmt* st = nullptr;
@@ -310,7 +323,7 @@ void check_date(const std::string& what, const std::string& v) {
 
 // INSERT ... ON CONFLICT DO NOTHING, then the id by its key.
 std::int64_t Store::ensure_station(const std::string& name) {
-    check_text("station name", name);
+    check_text("station name", name, false, TextKind::name);
     const std::string what = "add station '" + name + "'";
     execute("INSERT INTO stations(name, created_utc) VALUES (?1, ?2) ON CONFLICT(name) DO NOTHING", what, name, utc_now());
     std::int64_t id = 0;
@@ -320,7 +333,7 @@ std::int64_t Store::ensure_station(const std::string& name) {
 }
 
 std::int64_t Store::ensure_fixture(std::int64_t station_id, const std::string& name) {
-    check_text("fixture name", name);
+    check_text("fixture name", name, false, TextKind::name);
     const std::string what = "add fixture '" + name + "'";
     execute("INSERT INTO fixtures(station_id, name) VALUES (?1, ?2) ON CONFLICT DO NOTHING", what, station_id, name);
     std::int64_t id = 0;
@@ -331,8 +344,8 @@ std::int64_t Store::ensure_fixture(std::int64_t station_id, const std::string& n
 }
 
 std::int64_t Store::ensure_lot(const std::string& name, const std::string& part_number) {
-    check_text("lot name", name);
-    check_text("part number", part_number);
+    check_text("lot name", name, false, TextKind::name);
+    check_text("part number", part_number, false, TextKind::name);
     const std::string what = "add lot '" + name + "'";
     execute("INSERT INTO lots(name, part_number, created_utc) VALUES (?1, ?2, ?3) ON CONFLICT(name) DO NOTHING", what, name,
             part_number, utc_now());
@@ -357,9 +370,9 @@ std::int64_t Store::lot_id(const std::string& lot) {
 }
 
 std::int64_t Store::ensure_device(const std::string& serial, const std::string& part_number, const std::string& notes) {
-    check_text("serial", serial);
-    check_text("part number", part_number);
-    if (notes.size() > 16 * kMaxTextBytes) throw StoreError("notes of " + serial + " are longer than 4096 bytes");
+    check_text("serial", serial, false, TextKind::name);
+    check_text("part number", part_number, false, TextKind::name);
+    check_text("the notes of " + serial, notes, true, TextKind::text, 16 * kMaxTextBytes);
     execute("INSERT INTO devices(serial, part_number, notes, created_utc) VALUES (?1, ?2, ?3, ?4) ON CONFLICT(serial) DO NOTHING",
             "add device '" + serial + "'", serial, part_number, notes, utc_now());
     const auto id = device_id(serial);
@@ -379,7 +392,7 @@ std::optional<std::int64_t> Store::device_id(const std::string& serial) {
 std::int64_t Store::begin_run(const RunInfo& run) {
     check_text("operator", run.operator_name, true);
     check_text("profile", run.profile, true);
-    check_text("part number", run.part_number);
+    check_text("part number", run.part_number, false, TextKind::name);
     check_text("git commit", run.git_commit, true);
     for (const auto& [what, ins] : {std::pair<const char*, const Instrument*>{"inclinometer", &run.inclinometer},
                                     std::pair<const char*, const Instrument*>{"fixture", &run.fixture}}) {
@@ -387,8 +400,7 @@ std::int64_t Store::begin_run(const RunInfo& run) {
         check_text(std::string(what) + " serial", ins->serial, true);
         check_date(std::string(what) + " calibration due date", ins->calibration_due);
     }
-    if (run.calibration_override.size() > 4 * kMaxTextBytes)
-        throw StoreError("the calibration override's reason is longer than 1024 bytes");
+    check_text("the calibration override's reason", run.calibration_override, true, TextKind::text, 4 * kMaxTextBytes);
     const std::string what = "begin a run on station " + std::to_string(run.station_id);
     execute("INSERT INTO runs(station_id, fixture_id, operator, profile, config_json, config_hash, software_version, "
             "started_utc, points_planned, lot_id, part_number, judged, git_commit, inclinometer_model, inclinometer_serial, "
@@ -402,7 +414,7 @@ std::int64_t Store::begin_run(const RunInfo& run) {
 }
 
 std::int64_t Store::begin_sweep(const SweepInfo& s) {
-    check_text("channel", s.channel);
+    check_text("channel", s.channel, false, TextKind::name);
     execute("INSERT INTO sweeps(run_id, device_id, channel, orientation_deg, status, started_utc, partner_sweep_id) "
             "VALUES (?1, ?2, ?3, ?4, 'running', ?5, ?6)",
             "begin the sweep of device " + std::to_string(s.device_id) + " in run " + std::to_string(s.run_id), s.run_id,

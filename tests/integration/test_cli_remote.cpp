@@ -17,6 +17,7 @@
 #include <tuple>
 
 #include "daemon_process.hpp"
+#include "raw_db.hpp"
 #include "tiltbench/estimators/format.hpp"
 
 using nlohmann::json;
@@ -457,4 +458,29 @@ TEST_F(Cli, ACampaignCutOffByAStopIsResumedAfterTheRestart) {
     EXPECT_TRUE(j["results"][0]["y"].is_object()) << j.dump();
     // The audit trail has the campaign's requests.
     EXPECT_NE(run("audit").out.find("POST /api/v1/campaigns/1/resume"), std::string::npos);
+}
+
+// A record stored before the text rule (issue 29) may hold an ESC or a bidirectional control: `sweep show` and
+// `audit` print it as a visible \uXXXX, so it can neither drive the operator's terminal nor reorder the line.
+TEST_F(Cli, AnOlderRecordsControlCharactersNeverReachTheTerminal) {
+    ASSERT_EQ(run("sweep start --device A001 --lot L-A --part MA-100 --profile quick --operator alice --no-follow").code, 0);
+    for (int i = 0; i < 200 && json::parse(run("sweep show 1 --json").out)["state"] != "completed"; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    {
+        tiltbench::testing_support::RawDb raw((dir_ / "t.db").string());
+        raw.bypass_triggers();
+        ASSERT_EQ(raw.exec("UPDATE runs SET calibration_override = 'due' || char(27) || '[2J', operator = 'al' || char(0x202E) || 'ice'"), 0);
+        ASSERT_EQ(raw.exec("UPDATE audit SET reason = 'x' || char(27) || ']0;owned' || char(7)"), 0);
+    }
+    const auto show = run("sweep show 1");
+    ASSERT_EQ(show.code, 0) << show.err;
+    EXPECT_EQ(show.out.find('\x1b'), std::string::npos) << show.out;
+    EXPECT_EQ(show.out.find("\u202E"), std::string::npos) << show.out;
+    EXPECT_NE(show.out.find("overridden: due\\u001B[2J"), std::string::npos) << show.out;
+    EXPECT_NE(show.out.find("al\\u202Eice"), std::string::npos) << show.out;
+    const auto audit = run("audit");
+    ASSERT_EQ(audit.code, 0) << audit.err;
+    EXPECT_EQ(audit.out.find('\x1b'), std::string::npos) << audit.out;
+    EXPECT_EQ(audit.out.find('\x07'), std::string::npos) << audit.out;
+    EXPECT_NE(audit.out.find("x\\u001B]0;owned\\u0007"), std::string::npos) << audit.out;
 }

@@ -215,7 +215,7 @@ TEST_F(Daemon, QueryStringsAndSerialsThatWouldMisleadAreRefusedOrKeptExactly) {
     EXPECT_NE(r.value("detail", "").find("from must be a UTC time"), std::string::npos) << r;
     // A serial that reads backwards on screen (U+202E), or hides a character.
     for (const auto& [serial, said] : std::vector<std::pair<std::string, std::string>>{
-             {"MA\u202E6", "a bidirectional control (U+202E)"}, {"MA\u200B6", "an invisible character (U+200B)"},
+             {"MA\u202E6", "a bidirectional control (U+202E)"}, {"MA\u200B6", "an invisible format character (U+200B)"},
              {"MA\xC2\x85" "6", "a control character (U+0085)"}, {"MA\xC0\xB6", "not valid UTF-8"}}) {
         if (serial == "MA\xC0\xB6") {
             // Raw bytes that are not UTF-8: the JSON parser refuses them itself.
@@ -294,4 +294,50 @@ TEST(DaemonCheckConfig, DuplicateKeysPresetPathsAndAnOpenApiOnTheNetworkAreRepor
     EXPECT_NE(r.err.find("warning: " + (dir / "open.json").string() + ": api: listening on 0.0.0.0 with open_reads"),
               std::string::npos)
         << r.err;
+}
+
+// One text rule for every name (issue 29). The invisible list missed these, and NFC/NFD forms and spaces at the ends
+// made three devices of one lot that printed the same. Now each is refused naming the character and its byte, or
+// normalised (trimmed, composed) into the one name it looks like; a '/' is refused in a name, fine in free text; a
+// calibration override with ESC, NUL or a newline is refused (it reached the terminal and the certificate).
+TEST_F(Daemon, EveryNameKeepsOneTextRuleAndLooksLikeWhatItIs) {
+    start();
+    const auto sweep = [&](const json& extra) {
+        json b = {{"devices", {"MA6"}}, {"lot", "L"}, {"part_number", "MA-100"}, {"profile", "quick"}};
+        for (const auto& [k, v] : extra.items()) b[k] = v;
+        return post("/api/v1/sweeps", b.dump());
+    };
+    for (const auto& [serial, said] : std::vector<std::pair<std::string, std::string>>{
+             {"MA6\u2064", "an invisible format character (U+2064) at byte 3"},
+             {"MA\u00AD6", "an invisible format character (U+00AD)"},
+             {"MA\u034F6", "a character that prints as nothing (U+034F)"},
+             {"MA\u180E6", "an invisible format character (U+180E)"},
+             {"MA\u31646", "a character that prints as nothing (U+3164)"},
+             {"MA6\uFE0F", "a character that prints as nothing (U+FE0F)"},
+             {"MA6\U000E0041", "an invisible format character (U+E0041)"},
+             {"MA\uE0006", "a private-use character (U+E000)"},
+             {"MA\u00A06", "a space other than U+0020 (U+00A0)"},
+             {"MA/6", "a '/'"},
+             {"MA\t6", "a control character (U+0009)"}}) {
+        const auto [st, body] = sweep({{"devices", {serial}}});
+        EXPECT_EQ(st, 400) << serial << ": " << body.dump();
+        EXPECT_NE(body.value("detail", "").find("devices[0]: contains " + said), std::string::npos) << body.dump();
+    }
+    for (const auto& [field, value] : std::vector<std::pair<std::string, std::string>>{
+             {"calibration_override", "ok\x1b[31m"}, {"calibration_override", "line\nbreak"}, {"operator", "al\u202Eice"},
+             {"lot", "   "}, {"lot", "L/1"}}) {
+        const auto [st, body] = sweep({{field, value}});
+        EXPECT_EQ(st, 400) << field << ": " << body.dump();
+        EXPECT_NE(body.value("detail", "").find(field + ": "), std::string::npos) << body.dump();
+    }
+    EXPECT_EQ(get("/api/v1/lots")["lots"].size(), 0u);  // nothing was stored on the way
+    // "MA6 " and " MA6" are MA6; a decomposed É (E + U+0301) is the composed one.
+    for (const char* serial : {"MA6", "MA6 ", " MA6", "\u00C9X", "E\u0301X"}) {
+        const auto [st, body] = sweep({{"devices", {serial}}, {"operator", "a/b ok"}});
+        ASSERT_EQ(st, 202) << serial << ": " << body.dump();
+        wait_state(body["id"].get<std::int64_t>(), "completed");
+    }
+    const auto devices = get("/api/v1/lots/L");
+    EXPECT_EQ(devices["devices"].get<int>(), 2) << devices.dump() << ": MA6 and \u00C9X, each once";
+    EXPECT_EQ(get("/api/v1/devices/%C3%89X/history")["sweeps"].size(), 2u);
 }

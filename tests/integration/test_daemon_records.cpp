@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "daemon_fixture.hpp"
+#include "raw_db.hpp"
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/daemon/csv.hpp"
 #include "tiltbench/db/store.hpp"
@@ -247,11 +248,19 @@ TEST_F(Records, PointsCsvNamesItsColumnsBySerialAndAnalyzeReadsItBack) {
 
 // Names with a "/" (issue 29): the server percent-decoded the whole path before matching, so "%2F" split a serial
 // or a lot into two segments and its record could never be opened (404 "no such route"), on the web page too. Now
-// routes match the path as sent and decode each capture after: "A/B" and "L/1" open by their escaped names.
+// routes match the path as sent and decode each capture after: "A/B" and "L/1", stored before the text rule
+// refused a '/' in a name (here written past the store, as an older version did), open by their escaped names.
 TEST_F(Records, ARecordWhoseNameHoldsASlashOpensByItsEscapedRoute) {
     start_with_instruments("2099-12-31");
-    const auto id = start_run(body({"A/B"}, "L/1"));
+    EXPECT_EQ(post("/api/v1/sweeps", body({"A/B"}, "L-1").dump()).first, 400) << "a new name may not hold a '/'";
+    const auto id = start_run(body({"AB"}, "L1"));
     wait_state(id, "completed");
+    {
+        tiltbench::testing_support::RawDb raw((dir_ / "t.db").string());
+        raw.bypass_triggers();
+        ASSERT_EQ(raw.exec("UPDATE devices SET serial = 'A/B' WHERE serial = 'AB'"), 0);
+        ASSERT_EQ(raw.exec("UPDATE lots SET name = 'L/1' WHERE name = 'L1'"), 0);
+    }
     const auto history = get("/api/v1/devices/A%2FB/history");
     ASSERT_TRUE(history.contains("sweeps")) << history.dump();
     ASSERT_EQ(history["sweeps"].size(), 1u);

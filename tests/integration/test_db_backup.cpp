@@ -119,3 +119,31 @@ TEST_F(DbCommands, RefusalsChangeNothingAndADamagedFileIsFound) {
     EXPECT_TRUE(named) << e;
     EXPECT_NE(e.find("restore the last backup"), std::string::npos) << e;
 }
+
+// Names stored before the text rule (issue 29) stay readable, and `db check` lists each by table, column and row,
+// with the refused character shown, while the file itself is sound (exit 0).
+TEST_F(DbCommands, CheckListsStoredNamesThatBreakTheTextRule) {
+    start();
+    auto [status, r] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status, 202);
+    const auto id = r["id"].get<std::int64_t>();
+    wait_state(id, "completed");
+    ASSERT_EQ(db("check --database " + database()), 0) << read(dir_ / "e");
+    EXPECT_EQ(read(dir_ / "o").find("break the text rule"), std::string::npos) << read(dir_ / "o");
+    {
+        RawDb raw(database());  // as an older version could have stored them (past the records' guards)
+        raw.bypass_triggers();
+        ASSERT_EQ(raw.exec("UPDATE devices SET serial = serial || char(0x2064) WHERE id = (SELECT min(id) FROM devices)"), 0);
+        ASSERT_EQ(raw.exec("UPDATE runs SET calibration_override = 'ok' || char(27) || '[31m' WHERE id = " + std::to_string(id)), 0);
+    }
+    ASSERT_EQ(db("check --database " + database()), 0) << read(dir_ / "e");
+    const auto out = read(dir_ / "o");
+    EXPECT_NE(out.find("2 stored name(s) break the text rule"), std::string::npos) << out << read(dir_ / "e");
+    EXPECT_NE(out.find("devices.serial of row 1"), std::string::npos) << out;
+    EXPECT_NE(out.find("contains an invisible format character (U+2064)"), std::string::npos) << out;
+    EXPECT_NE(out.find("runs.calibration_override of row " + std::to_string(id) + " (\"ok\\u001B[31m\"): contains a control character (U+001B)"),
+              std::string::npos)
+        << out;
+    EXPECT_EQ(out.find('\x1b'), std::string::npos) << "the terminal never gets the ESC";
+    EXPECT_EQ(get("/api/v1/sweeps/" + std::to_string(id))["id"], id) << "the record stays readable";
+}

@@ -597,6 +597,10 @@ public:
     // "ok" when the file is sound, else SQLite's findings joined by "; ".
     // Full: PRAGMA integrity_check (tiltbenchd --check-db); else quick_check.
     std::string integrity_check(bool full = true);
+    // The stored names and notes that break the text rule (db/text.hpp), one
+    // line each: "devices.serial of row 7 ("MA6\u2064"): contains ...". Rows
+    // from before the rule stay readable; `tiltbench db check` lists them.
+    std::vector<std::string> text_rule_findings();
     // A consistent copy of the whole database at `path` while others write to
     // it (SQLite's online backup API, every page in one read transaction: the
     // copy is the database as of one commit). Written to `path`.part, checked
