@@ -87,6 +87,13 @@ protected:
                     false};
         return {http::error(404, "not_found", rq.path), {}, false};
     }
+    // The status of one request on a connection of its own (-1: no answer).
+    int status_of(const std::string& head) {
+        RawHttp c(port_);
+        EXPECT_TRUE(c.send(head));
+        const auto r = c.response();
+        return r ? r->status : -1;
+    }
     std::size_t sinks() {
         std::lock_guard<std::mutex> lock(mu_);
         return sinks_.size();
@@ -440,12 +447,7 @@ TEST_F(ServerTest, EveryAnswerIsNosniffAndAnSvgOrCsvIsContainedAndNamed) {
 // HTTP/1.1 without a Host is 400; HTTP/1.0 may omit it.
 TEST_F(ServerTest, AHostNotTheStationsIsMisdirectedAndNoneIsABadRequest) {
     start();
-    const auto status = [&](const std::string& head) {
-        RawHttp c(port_);
-        EXPECT_TRUE(c.send(head));
-        const auto r = c.response();
-        return r ? r->status : -1;
-    };
+    const auto status = [&](const std::string& head) { return status_of(head); };
     for (const char* host : {"127.0.0.1", "127.0.0.1:8470", "localhost", "LOCALHOST:1", "localhost.", "[::1]:8470", "::1", "t"})
         EXPECT_EQ(status(std::string("GET /ok HTTP/1.1\r\nHost: ") + host + "\r\n\r\n"), 200) << host;
     for (const char* host : {"evil.example", "evil.example:8470", "127.0.0.2", "[::2]:80", "localhost.evil.example", ""})
@@ -460,12 +462,7 @@ TEST_F(ServerTest, AHostNotTheStationsIsMisdirectedAndNoneIsABadRequest) {
 // Transfer-Encoding is exactly chunked, once, never beside a Content-Length. The server goes on.
 TEST_F(ServerTest, ObsoleteLineFoldingAndEveryTransferEncodingButChunkedAre400) {
     start();
-    const auto status = [&](const std::string& head) {
-        RawHttp c(port_);
-        EXPECT_TRUE(c.send(head));
-        const auto r = c.response();
-        return r ? r->status : -1;
-    };
+    const auto status = [&](const std::string& head) { return status_of(head); };
     EXPECT_EQ(status("POST /echo HTTP/1.1\r\nHost: t\r\nTransfer-Encoding:\r\n chunked\r\n\r\n1\r\na\r\n0\r\n\r\n"), 400);
     EXPECT_EQ(status("GET /ok HTTP/1.1\r\nHost: t\r\nX-A: one\r\n\ttwo\r\n\r\n"), 400);
     EXPECT_EQ(status("GET /ok HTTP/1.1\r\n Host: t\r\n\r\n"), 400);
