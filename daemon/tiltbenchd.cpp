@@ -292,6 +292,7 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
                 break;
             }
         }
+        api.write_kept_audit();  // what a full disk refused, once it takes it
         const auto p = engine.progress();
         sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d%s%s", daemon::to_string(p.state), static_cast<long long>(p.run_id),
                    p.point, p.points_total, reload_refused.empty() ? "" : "; ", reload_refused.c_str());
@@ -312,6 +313,9 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     engine.shutdown();  // the run in progress becomes interrupted (a reload waits for none)
     api.stop();
     server.join();
+    if (const auto kept = api.write_kept_audit())
+        spdlog::error("the database never took {} audit entr{} (see above): they are lost with this stop", kept,
+                      kept == 1 ? "y" : "ies");
     return outcome;
 }
 

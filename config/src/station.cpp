@@ -83,6 +83,8 @@ Profile parse_profile(const json& j, const std::string& path, std::vector<std::s
     p.samples_per_point = static_cast<int>(r.integer_in("samples_per_point", false, p.samples_per_point, 1, 100000));
     p.point_timeout_s = r.number_in("point_timeout_s", false, p.point_timeout_s, 0.001, 86400);
     p.sweep_timeout_s = r.number_in("sweep_timeout_s", false, p.sweep_timeout_s, 1.0, 7 * 86400.0);
+    if (j.is_object() && j.contains("move_speed_deg_per_s"))
+        p.move_speed_deg_per_s = r.number_in("move_speed_deg_per_s", true, 1.0, 0.001, 10000.0);
     r.reject_unknown();
     if (r.valid() && p.angles_deg.size() < kMinAngles)
         r.error(r.path("ranges"), "the profile has " + std::to_string(p.angles_deg.size()) + " angle(s); at least 5 are needed");
@@ -132,7 +134,7 @@ json identity_json(const Identity& id) {
 }
 
 json profile_json(const Profile& p) {
-    return {{"name", p.name},
+    json j = {{"name", p.name},
             {"angles_deg", p.angles_deg},
             {"settle",
              {{"window_s", p.settle.window_s},
@@ -143,6 +145,8 @@ json profile_json(const Profile& p) {
             {"samples_per_point", p.samples_per_point},
             {"point_timeout_s", p.point_timeout_s},
             {"sweep_timeout_s", p.sweep_timeout_s}};
+    if (p.move_speed_deg_per_s) j["move_speed_deg_per_s"] = *p.move_speed_deg_per_s;
+    return j;
 }
 
 }  // namespace

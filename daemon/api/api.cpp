@@ -22,6 +22,7 @@
 #include <spdlog/spdlog.h>
 #include <unordered_map>
 
+#include "audit_log.hpp"
 #include "http.hpp"
 #include "web_page.hpp"
 #include "figures.hpp"
@@ -268,10 +269,9 @@ struct Api::Impl final : drv::PromptListener {
     const central::Replicator* replicator = nullptr;  // to the lab database, if any
     std::mutex store_mu;  // one engine call that writes (start, resume, analyse) at a time
     Readers readers;
-    // The audit log's own connection: every state-changing request is
+    // The audit log (its own connection): every state-changing request is
     // recorded after its answer is made, by the worker that made it.
-    std::mutex audit_mu;
-    db::Store audit_log;
+    AuditLog audit_log;
     // Campaigns: their runner's own connection; remount prompts come here (this is its listener).
     db::Store campaign_store;
     Campaigns campaigns;
@@ -538,8 +538,10 @@ struct Api::Impl final : drv::PromptListener {
         const auto parsed = requests::review_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         // The audit log's connection writes it (the engine's is the engine's own).
-        std::lock_guard<std::mutex> lock(audit_mu);
-        auto& store = audit_log;
+        return audit_log.with_store([&](db::Store& store) { return review(store, id, *parsed.value, rq.client); });
+    }
+
+    http::Response review(db::Store& store, std::int64_t id, const requests::Review& asked, const std::string& client) {
         const auto d = store.determination(id);  // NotFound: 404
         if (d.state != db::DeterminationState::review)
             return error(409, "conflict", "determination " + std::to_string(id) + " is " + db::to_string(d.state) +
@@ -547,7 +549,7 @@ struct Api::Impl final : drv::PromptListener {
         if (const auto by = store.superseded_by(id))
             return error(409, "conflict", "determination " + std::to_string(id) + " is superseded by " + std::to_string(*by) +
                                               ": answer the latest");
-        const auto answer = determination::reviewed(d, parsed.value->accept, parsed.value->note, rq.client);
+        const auto answer = determination::reviewed(d, asked.accept, asked.note, client);
         const auto made = store.add_determination(answer);
         auto res = json_reply(201, mappers::determination(store.determination(made)));
         res.headers.emplace_back("Location", "/api/v1/determinations/" + std::to_string(made));
@@ -582,8 +584,7 @@ struct Api::Impl final : drv::PromptListener {
         std::int64_t id = 0;
         if (auto bad = bad_id(rq, id, "sweep")) return *bad;
         const auto p = engine.progress();
-        const bool live = p.run_id == id && p.state != State::completed && p.state != State::failed &&
-                          p.state != State::aborted && p.state != State::interrupted;
+        const bool live = p.run_id == id && !ended(p.state);
         if (action == "resume" && live) {
             engine.resume();
         } else if (action == "resume" || action == "analyse") {
@@ -715,8 +716,7 @@ struct Api::Impl final : drv::PromptListener {
         for (std::size_t i = 0; i < c.run_ids.size(); ++i) {
             const auto sweeps = store->sweeps_of_run(c.run_ids[i]);
             std::string state = stored_run_state(sweeps);
-            const bool live = p.state != State::idle && p.state != State::completed && p.state != State::failed &&
-                              p.state != State::aborted && p.state != State::interrupted;
+            const bool live = p.state != State::idle && !ended(p.state);
             if (p.run_id == c.run_ids[i] && live) state = to_string(p.state);  // the engine's word while it runs it
             runs.push_back({{"step", i}, {"orientation_deg", c.orientations_deg[i]}, {"run_id", c.run_ids[i]}, {"state", state}});
             for (const auto& sw : sweeps)
@@ -1001,18 +1001,17 @@ struct Api::Impl final : drv::PromptListener {
         } else if (path.rfind("/api/v1/prompts/", 0) == 0) {
             if (const auto id = engine.progress().run_id) a.run_id = id;
         }
-        std::lock_guard<std::mutex> lock(audit_mu);
-        try {
-            if (path == "/api/v1/sweeps" && a.run_id) {
-                // What the run went ahead on that a reviewer should see.
-                const auto run = audit_log.run(*a.run_id);
+        a.time_utc = db::utc_now();
+        if (path == "/api/v1/sweeps" && a.run_id) {
+            try {  // what the run went ahead on that a reviewer should see
+                const auto run = readers.lease()->run(*a.run_id);
                 if (!run.calibration_override.empty()) a.reason = "calibration overdue, overridden: " + run.calibration_override;
                 if (!run.judged) a.reason += std::string(a.reason.empty() ? "" : "; ") + "started without a verdict (\"verdict\": false)";
+            } catch (const std::exception& e) {
+                spdlog::warn("the audit entry of run {}: its record could not be read: {}", *a.run_id, e.what());
             }
-            audit_log.add_audit(a);
-        } catch (const std::exception& e) {
-            spdlog::error("the audit log did not take '{}' from {} ({}): {}", a.action, a.client, a.status, e.what());
         }
+        audit_log.add(std::move(a));
     }
 
     // From the next event, or replayed from the backlog after the one a client
@@ -1276,6 +1275,8 @@ void Api::serve() { impl_->server.serve(); }
 void Api::stop() { impl_->server.stop(); }
 
 double Api::heartbeat_s() const { return impl_->server.heartbeat_s(); }
+
+std::size_t Api::write_kept_audit() { return impl_->audit_log.write_kept(); }
 
 std::string Api::busy_reason() const {
     if (const auto c = impl_->campaigns.active()) return "campaign " + std::to_string(*c) + " is running";

@@ -41,8 +41,7 @@ std::string prometheus_text(const ServiceMetrics& m) {
     family(o, "tiltbench_uptime_seconds", "gauge", "Seconds since the service started.");
     o += "tiltbench_uptime_seconds " + number(m.uptime_s) + "\n";
     family(o, "tiltbench_engine_state", "gauge", "The sweep engine's state: 1 for the current one, 0 for the others.");
-    for (auto s : {State::idle, State::preflight, State::moving, State::settling, State::sampling, State::analysing, State::paused,
-                   State::completed, State::failed, State::aborted, State::interrupted})
+    for (const auto s : kStates)
         o += std::string("tiltbench_engine_state{state=\"") + to_string(s) + "\"} " + (s == m.state ? "1" : "0") + "\n";
     family(o, "tiltbench_runs_ended_total", "counter", "Runs that reached a final state since the service started, by that state.");
     for (const char* s : {"completed", "failed", "aborted", "interrupted"}) {

@@ -314,6 +314,7 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, 
         }
         if (v.state == was) return;
         if (v.state == "paused") say("paused: " + v.reason + (keys.active() ? "  (r resumes, a aborts)" : ""));
+        else if (v.state == "aborting") say("aborting (" + v.reason + ")");
         else if (was == "paused" || v.state == "analysing" || ended(v.state)) say(v.state);
     };
     // Replaying from before the start: a run may have ended before the first

@@ -190,10 +190,19 @@ void print_budget(const json& b, std::ostream& out) {
                      num(b["coverage_factor"], "%.3f").c_str(), num(b["expanded_u_deg"], "%.4f").c_str());
 }
 
+// A run's state, with why while the engine holds it: "paused (...)", "aborting (storage full: ...)".
+std::string run_state_text(const json& run) {
+    std::string s = run.value("state", "?");
+    const std::string state = s;
+    if ((state == "paused" || state == "aborting") && run.contains("progress") && !text_of(run["progress"], "reason").empty())
+        s += " (" + text_of(run["progress"], "reason") + ")";
+    return s;
+}
+
 }  // namespace
 
 void remote::print_run(const json& run, std::ostream& out) {
-    out << "run " << run["id"] << ": " << run.value("state", "?") << ", lot " << text_of(run, "lot") << ", part "
+    out << "run " << run["id"] << ": " << run_state_text(run) << ", lot " << text_of(run, "lot") << ", part "
         << text_of(run, "part_number") << ", profile " << text_of(run, "profile") << ", operator "
         << (text_of(run, "operator").empty() ? "-" : text_of(run, "operator")) << ", station " << text_of(run, "station") << "\n";
     out << "  started " << text_of(run, "started_utc") << ", tiltbench " << text_of(run, "software_version") << " (git "
@@ -420,7 +429,7 @@ int cmd_remote(const RemoteArgs& a, std::ostream& out, std::ostream& err) {
         }
         return emit(c.call("GET", "/api/v1/sweeps/" + std::to_string(a.id)), [&](const json& j) {
             if (cmd == "sweep show") return remote::print_run(j, out);
-            out << "run " << a.id << ": " << j.value("state", "");
+            out << "run " << a.id << ": " << run_state_text(j);
             for (const auto& s : j["sweeps"]) out << ", " << s.value("device", "") << " " << s.value("points", 0) << " points";
             out << "\n";
         });

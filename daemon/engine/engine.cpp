@@ -27,11 +27,17 @@ namespace tiltbench::daemon {
 namespace {
 constexpr int kRetries = 3;                 // attempts of a point after the first
 constexpr double kFirstBackoffS = 0.5;      // doubled each retry
+constexpr int kStallRetries = 1;            // a stalled fixture is tried once more, then the run pauses
+// A move of d deg at v deg/s must be in position within its motion timeout
+// kMotionMargin·d/v + kMotionAllowanceS (the ramps, the drive's in-position
+// check, a status poll), however long point_timeout_s is.
+constexpr double kMotionMargin = 1.5;
+constexpr double kMotionAllowanceS = 5.0;
 constexpr double kOpenTimeoutS = 5.0;
 
 bool active(State s) {
     return s == State::preflight || s == State::moving || s == State::settling || s == State::sampling ||
-           s == State::analysing || s == State::paused;
+           s == State::analysing || s == State::paused || s == State::aborting;
 }
 
 // What one failed attempt says, whatever was thrown.
@@ -60,6 +66,12 @@ std::pair<std::string, std::string> fault_source(const std::exception_ptr& ep) {
     } catch (...) {
         return {"engine", "unexpected"};
     }
+}
+
+// What a driver said, without the "device: " its message begins with.
+std::string without_device(const drv::DriverError& e) {
+    const std::string what = e.what(), prefix = e.device() + ": ";
+    return what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what;
 }
 
 // A driver call: whatever it throws that is not a DriverError (a bug in the
@@ -99,6 +111,7 @@ const char* to_string(State s) {
         case State::sampling: return "sampling";
         case State::analysing: return "analysing";
         case State::paused: return "paused";
+        case State::aborting: return "aborting";
         case State::completed: return "completed";
         case State::failed: return "failed";
         case State::aborted: return "aborted";
@@ -180,7 +193,7 @@ void Engine::set_state(State s, const std::string& reason) {
     std::int64_t run = 0;
     {
         std::lock_guard<std::mutex> lock(mu_);
-        if ((s == State::completed || s == State::failed || s == State::aborted || s == State::interrupted) && progress_.state != s)
+        if (ended(s) && progress_.state != s)
             ++metrics_.runs_ended[to_string(s)];
         progress_.state = s;
         if (!reason.empty() || !active(s)) progress_.reason = reason;
@@ -191,6 +204,7 @@ void Engine::set_state(State s, const std::string& reason) {
         case State::paused: spdlog::warn("run {} paused: {}", run, reason); break;
         case State::failed: spdlog::error("run {} failed: {}", run, reason); break;
         case State::aborted: spdlog::info("run {} aborted: {}", run, reason); break;
+        case State::aborting: spdlog::error("run {} aborting: {}", run, reason); break;
         case State::completed: spdlog::info("run {} completed", run); break;
         default: break;
     }
@@ -564,6 +578,8 @@ std::vector<std::int64_t> Engine::runs_awaiting_analysis() {
 void Engine::pause() {
     std::lock_guard<std::mutex> lock(mu_);
     if (!active(progress_.state)) throw EngineError(EngineError::Code::not_paused, "no run in progress");
+    if (progress_.state == State::aborting)
+        throw EngineError(EngineError::Code::not_paused, "run " + std::to_string(progress_.run_id) + " is aborting");
     pause_requested_ = true;
 }
 
@@ -581,6 +597,7 @@ void Engine::abort(const std::string& reason) {
     {
         std::lock_guard<std::mutex> lock(mu_);
         if (!active(progress_.state) && !work_) throw EngineError(EngineError::Code::not_paused, "no run in progress");
+        if (abort_pending_) return;  // aborting already: the abort is kept until it is written
         abort_requested_ = true;
         abort_reason_ = reason;
         work_ = true;
@@ -602,12 +619,8 @@ void Engine::shutdown() {
 
 std::optional<State> Engine::wait_run_end(std::int64_t run_id, double timeout_s) {
     std::unique_lock<std::mutex> lock(mu_);
-    const auto ended = [&] {
-        const State s = progress_.state;
-        return !work_ && progress_.run_id == run_id &&
-               (s == State::completed || s == State::failed || s == State::aborted || s == State::interrupted);
-    };
-    if (!cv_.wait_for(lock, std::chrono::duration<double>(timeout_s), ended)) return std::nullopt;
+    const auto over = [&] { return !work_ && progress_.run_id == run_id && ended(progress_.state); };
+    if (!cv_.wait_for(lock, std::chrono::duration<double>(timeout_s), over)) return std::nullopt;
     return progress_.state;
 }
 
@@ -627,6 +640,11 @@ void Engine::thread_main() {
             while (!work_ && !shutdown_) {
                 beat();
                 cv_.wait_for(lock, std::chrono::milliseconds(500));
+                if (abort_pending_ && !work_ && !shutdown_) {
+                    lock.unlock();
+                    write_abort();  // the database may take it now
+                    lock.lock();
+                }
             }
             if (shutdown_) break;
             run_id = run_ ? run_->id : 0;
@@ -644,13 +662,20 @@ void Engine::thread_main() {
         }
         cv_.notify_all();
     }
-    // Stopping with a run in progress: it is interrupted, resumable later.
+    // Stopping with a run in progress: it is interrupted, resumable later;
+    // an abort still kept is tried once more.
+    if (!write_abort()) {
+        std::lock_guard<std::mutex> lock(mu_);
+        spdlog::error("run {}: the database never took its abort ({}): after the restart it shows as interrupted; "
+                      "abort it again then",
+                      progress_.run_id, progress_.reason);
+    }
     std::vector<std::int64_t> sweeps;
     {
         std::lock_guard<std::mutex> lock(mu_);
         if (run_ && active(progress_.state)) {
             for (const auto& m : run_->members)
-                if (!m.analysed && !m.failed) sweeps.push_back(m.sweep);
+                if (!m.analysed && !m.failed && !m.aborted) sweeps.push_back(m.sweep);
             progress_.state = State::interrupted;
         }
     }
@@ -685,16 +710,48 @@ void Engine::finish_aborted(const std::string& reason) {
     } catch (const drv::DriverError& e) {
         spdlog::warn("run {}: stopping the fixture on abort: {}", run_->id, e.what());
     }
-    std::string stored;
-    for (auto& m : run_->members) {
-        if (m.analysed || m.failed) continue;
-        try {
-            store_.set_status(m.sweep, db::SweepStatus::aborted, reason);
-        } catch (const db::StoreError& e) {
-            stored = "; the database did not record it (" + std::string(e.what()) + "): the run shows as interrupted after a restart";
-        }
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        abort_pending_ = reason;
+        abort_utc_ = db::utc_now();  // when it was asked, whenever it is written
     }
-    set_state(State::aborted, reason + stored);
+    write_abort();
+}
+
+// The abort into the store, each sweep of the run once. Refused (a full
+// disk, a lock): the run is `aborting` with why, and the engine thread's idle
+// loop tries again every half second; nothing else starts meanwhile.
+bool Engine::write_abort() {
+    std::string reason, utc;
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        if (!abort_pending_) return true;
+        reason = *abort_pending_;
+        utc = abort_utc_;
+    }
+    try {
+        for (auto& m : run_->members) {
+            if (m.analysed || m.failed || m.aborted) continue;
+            store_.set_status(m.sweep, db::SweepStatus::aborted, reason, utc);
+            m.aborted = true;
+        }
+    } catch (const db::StoreError& e) {
+        bool first = false;
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            first = progress_.state != State::aborting;
+        }
+        if (first)
+            set_state(State::aborting, std::string(e.disk_full() ? "storage full" : "storage refused") +
+                                           ": the abort is kept and written once the database takes it (" + e.what() + ")");
+        return false;
+    }
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        abort_pending_.reset();
+    }
+    set_state(State::aborted, reason);
+    return true;
 }
 
 // Before the first move of a start and of every resume: each device opened
@@ -779,14 +836,17 @@ void Engine::sweep_run() {
     analyse();
 }
 
-// Runs `attempt` up to 1 + kRetries times. Any exception is a fault of that
-// attempt (a device, the storage, a driver's bug): retried after a doubling
-// backoff, then the run pauses with the reason, and resume starts again here.
+// Runs `attempt` up to 1 + kRetries times (1 + kStallRetries once the
+// fixture stalled). Any exception is a fault of that attempt (a device, the
+// storage, a driver's bug): retried after a doubling backoff, then the run
+// pauses with the reason, and resume starts again here.
 Engine::Step Engine::with_retries(const std::string& what, const std::function<void()>& attempt) {
     std::string last_error;
     std::pair<std::string, std::string> source;  // device, kind of the last fault
     double backoff = kFirstBackoffS;
-    for (int k = 0; k <= kRetries; ++k) {
+    int retries = kRetries;
+    int k = 0;
+    for (; k <= retries; ++k) {
         try {
             attempt();
             return Step::done;
@@ -796,19 +856,20 @@ Engine::Step Engine::with_retries(const std::string& what, const std::function<v
             std::lock_guard<std::mutex> lock(mu_);
             ++metrics_.faults[source];
         }
+        if (source.second == drv::to_string(drv::ErrorKind::stalled)) retries = std::min(retries, kStallRetries);
         {
             std::lock_guard<std::mutex> lock(mu_);
             if (abort_requested_ || shutdown_) return Step::stop_requested;  // the attempt in progress is dropped
-            if (k < kRetries) progress_.reason = last_error + strformat(" (retry %d of %d)", k + 1, kRetries);
+            if (k < retries) progress_.reason = last_error + strformat(" (retry %d of %d)", k + 1, retries);
         }
-        if (k < kRetries) {
+        if (k < retries) {
             const log::Scope scope({run_->id, source.first, ""});  // journald: DEVICE of the fault
-            spdlog::warn("run {}: {}: {} (retry {} of {} in {:.1f} s)", run_->id, what, last_error, k + 1, kRetries, backoff);
+            spdlog::warn("run {}: {}: {} (retry {} of {} in {:.1f} s)", run_->id, what, last_error, k + 1, retries, backoff);
             clock_.sleep_until_s(clock_.now_s() + backoff, cancel_);
             backoff *= 2;
         }
     }
-    set_state(State::paused, what + strformat(" failed %d times: ", kRetries + 1) + last_error);
+    set_state(State::paused, what + strformat(" failed %d times: ", k) + last_error);
     return Step::halted;
 }
 
@@ -901,10 +962,58 @@ Engine::Step Engine::retake_points(bool devices_ready) {
     return Step::done;
 }
 
+// How long a move to the target may take: from where the fixture says it is
+// (else its last target, else the farthest of the profile's angles and 0),
+// at the profile's move speed or else the fixture's own. None: a fixture
+// moved by hand, or a speed nobody states.
+std::optional<Engine::MotionLimit> Engine::motion_limit(double target_deg) {
+    auto& f = *bench_.fixture;
+    const auto& profile = *station_.profile(run_->profile_name);
+    const auto own = f.speed_deg_per_s();
+    if (own && *own <= 0.0) return std::nullopt;
+    MotionLimit m;
+    m.speed_from = profile.move_speed_deg_per_s ? "the profile's move_speed_deg_per_s" : "the fixture's speed";
+    m.speed_deg_per_s = profile.move_speed_deg_per_s ? *profile.move_speed_deg_per_s : own.value_or(0.0);
+    if (!(m.speed_deg_per_s > 0.0)) return std::nullopt;
+    std::optional<double> from = last_target_deg_;
+    try {
+        if (const auto at = on(f, [&] { return f.status(drv::Io::within(clock_, kOpenTimeoutS, cancel_)); }).position_deg)
+            from = *at;
+    } catch (const drv::DriverError&) {
+        // The move itself says what is wrong with the fixture; the distance is bounded below.
+    }
+    if (from) {
+        m.distance_deg = std::fabs(target_deg - *from);
+    } else {
+        m.distance_deg = std::fabs(target_deg);
+        for (const double a : profile.angles_deg) m.distance_deg = std::max(m.distance_deg, std::fabs(target_deg - a));
+    }
+    m.timeout_s = kMotionMargin * m.distance_deg / m.speed_deg_per_s + kMotionAllowanceS;
+    return m;
+}
+
+// A move, in position within its motion timeout (motion_limit) or the
+// fixture stalled (ErrorKind::stalled): a stuck stage pauses the run within
+// two motion timeouts, not four point timeouts.
 void Engine::move_to_target(double target_deg, const drv::Io& io) {
     auto& f = *bench_.fixture;
+    const auto limit = motion_limit(target_deg);
     on(f, [&] { f.move_to(target_deg, io); });
-    on(f, [&] { f.wait_in_position(io); });
+    last_target_deg_ = target_deg;
+    if (!limit) return on(f, [&] { f.wait_in_position(io); });
+    const drv::Io motion_io{clock_, std::min(io.deadline_s, clock_.now_s() + limit->timeout_s), io.cancel};
+    try {
+        on(f, [&] { f.wait_in_position(motion_io); });
+    } catch (const drv::DriverError& e) {
+        if (e.kind() != drv::ErrorKind::timeout || motion_io.deadline_s >= io.deadline_s || io.cancel.cancelled()) throw;
+        last_target_deg_.reset();  // where it stopped is not known
+        throw drv::DriverError(drv::ErrorKind::stalled, f.name(),
+                               strformat("stalled: not in position at %+.2f deg within its motion timeout of %.1f s "
+                                         "(%.1f deg at %.1f deg/s, %s: %.1f x %.1f s + %.0f s) [%s]",
+                                         target_deg, limit->timeout_s, limit->distance_deg, limit->speed_deg_per_s,
+                                         limit->speed_from, kMotionMargin, limit->distance_deg / limit->speed_deg_per_s,
+                                         kMotionAllowanceS, without_device(e).c_str()));
+    }
 }
 
 // Settled: a window of readings whose standard deviation is within the

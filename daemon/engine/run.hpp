@@ -18,6 +18,7 @@ struct Engine::Run {
         std::size_t dut = 0;  // index in station_.duts
         bool analysed = false;
         bool failed = false;
+        bool aborted = false;  // its abort is in the store
     };
     std::int64_t id = 0;
     std::string profile_name;

@@ -4,11 +4,14 @@
 #include "tiltbench/db/text.hpp"
 
 #include <sqlite3.h>
+#include <sys/statvfs.h>
 
 #include "statement.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
+#include <filesystem>
 #include <cmath>
 #include <cstdio>
 #include <ctime>
@@ -41,6 +44,30 @@ void check_finite(const std::string& what, double v) {
 }
 
 std::string when(const std::string& utc) { return utc.empty() ? utc_now() : utc; }
+
+// Under this much room beside the file an I/O error is taken for a full disk
+// (SQLite writes its -shm, 32 KiB, and -wal there before it reads a page).
+constexpr unsigned long long kLowRoomBytes = 1 << 20;
+
+// A refusal of the storage, with the disk's room when that is the cause:
+// "...: disk I/O error; disk full: 0 bytes free on /var/lib/tiltbench ...".
+StoreError refusal(sqlite3* db, const std::string& what, const std::string& msg, int code, const std::string& path) {
+    const int primary = code & 0xFF;
+    if (primary != SQLITE_FULL && primary != SQLITE_IOERR && primary != SQLITE_CANTOPEN) return StoreError(what + ": " + msg, code);
+    const char* file = db ? sqlite3_db_filename(db, "main") : nullptr;
+    const std::filesystem::path where = std::filesystem::path(file && *file ? file : path).parent_path();
+    const std::string dir = where.empty() ? "." : where.string();
+    struct statvfs fs {};
+    const bool known = ::statvfs(dir.c_str(), &fs) == 0;
+    const unsigned long long room = known ? static_cast<unsigned long long>(fs.f_bavail) * fs.f_frsize : 0;
+    const int sys = db ? sqlite3_system_errno(db) : 0;
+    const bool low = known && (room < kLowRoomBytes || sys == ENOSPC || sys == EDQUOT);
+    const bool full = primary == SQLITE_FULL || low;  // a full max_page_count too, with room on the disk
+    if (!low) return StoreError(what + ": " + msg, code, full);
+    return StoreError(what + ": " + msg + "; disk full: " + std::to_string(room) + " bytes free on " + dir +
+                          " (SQLite needs room beside the file for its write-ahead log): free some space there",
+                      code, true);
+}
 
 }  // namespace
 
@@ -112,7 +139,7 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
     const int rc = sqlite3_open_v2(path.c_str(), &s.db_, flags, nullptr);
     if (rc != SQLITE_OK) {
         const std::string msg = s.db_ ? sqlite3_errmsg(s.db_) : sqlite3_errstr(rc);
-        throw StoreError("open database " + path + ": " + msg, rc);
+        throw refusal(s.db_, "open database " + path, msg, s.db_ ? sqlite3_extended_errcode(s.db_) : rc, path);
     }
     sqlite3_extended_result_codes(s.db_, 1);
     sqlite3_busy_timeout(s.db_, o.busy_timeout_ms);
@@ -177,7 +204,7 @@ Store::~Store() {
 void Store::fail(const std::string& what, int rc) {
     const int code = db_ ? sqlite3_extended_errcode(db_) : rc;
     const std::string msg = db_ ? sqlite3_errmsg(db_) : sqlite3_errstr(rc);
-    throw StoreError(what + ": " + msg, code);
+    throw refusal(db_, what, msg, code, "");
 }
 
 sqlite3_stmt* Store::prepare(const char* sql) {
@@ -196,7 +223,7 @@ void Store::exec(const char* sql, const std::string& what) {
     if (rc != SQLITE_OK) {
         const std::string msg = err ? err : sqlite3_errstr(rc);
         sqlite3_free(err);
-        throw StoreError(what + ": " + msg, sqlite3_extended_errcode(db_));
+        throw refusal(db_, what, msg, sqlite3_extended_errcode(db_), "");
     }
 }
 

@@ -17,6 +17,7 @@ const char* to_string(ErrorKind kind) {
         case ErrorKind::configuration: return "configuration";
         case ErrorKind::cancelled: return "cancelled";
         case ErrorKind::unexpected: return "unexpected";
+        case ErrorKind::stalled: return "stalled";
     }
     return "unknown";
 }

@@ -349,6 +349,7 @@ struct DriveConfig {
     double steps_per_deg = 100.0;
     int move_address = 0;
     std::vector<MoveWord> move_words;
+    std::optional<double> speed_steps_per_s;  // the move word named "speed" (the AZ's operating speed, Hz)
     WordOrder word_order = WordOrder::high_first;
     Point status;
     std::uint32_t busy_mask = 0, ready_mask = 0, alarm_mask = 0, in_position_mask = 0;
@@ -424,6 +425,10 @@ public:
     }
 
     void stop(const Io& io) override { run_writes(*c_.link, name(), c_.unit, d_.on_stop, io); }
+    std::optional<double> speed_deg_per_s() const override {
+        if (!d_.speed_steps_per_s) return std::nullopt;
+        return *d_.speed_steps_per_s / d_.steps_per_deg;
+    }
 
     void reset_alarm(const Io& io) override {
         checked_open(io);
@@ -580,9 +585,12 @@ std::unique_ptr<Device> make_modbus_fixture(const json& raw, const std::string& 
             MoveWord w;
             const auto t = wr.choice("type", false, "i32", {"u16", "i16", "u32", "i32"});
             w.type = t == "u16" ? Type::u16 : t == "i16" ? Type::i16 : t == "u32" ? Type::u32 : Type::i32;
-            wr.string("name", false);  // what the word is (the simulator finds its slots by name)
+            // What the word is (the simulator finds its slots by name); "speed" is
+            // the move's speed in steps per second, whence the engine's motion timeout.
+            const auto name = wr.string("name", false);
             w.target = wr.boolean("target", false);
             w.value = wr.number("value", !w.target, 0.0);
+            if (name == "speed" && !w.target && w.value > 0) d.speed_steps_per_s = w.value;
             wr.reject_unknown();
             targets += w.target ? 1 : 0;
             d.move_words.push_back(w);

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
+#include <limits>
 #include <optional>
 #include <random>
 
@@ -50,6 +51,17 @@ void SimWorld::move_to(double target_deg) {
     const double now = clock_.now_s();
     from_ = angle_locked(now);
     to_ = target_deg;
+    jammed_ = false;
+    if (m_.jam_at_deg) {  // a move that reaches or crosses the jam stops there; from it, only back the way it came
+        const double a = from_ - *m_.jam_at_deg, b = to_ - *m_.jam_at_deg;
+        if (std::fabs(a) > 1e-9) {
+            jammed_ = a * b <= 0;
+            jam_side_ = a > 0 ? 1 : -1;
+        } else {
+            jammed_ = b * jam_side_ <= 0;
+        }
+        if (jammed_) to_ = *m_.jam_at_deg;
+    }
     t0_ = now;
     const double distance = std::fabs(to_ - from_);
     arrive_ = now + distance / m_.slew_deg_per_s;
@@ -63,6 +75,7 @@ void SimWorld::stop() {
     from_ = to_ = angle_locked(now);
     t0_ = arrive_ = now;
     ring_ = 0.0;
+    jammed_ = false;
 }
 
 void SimWorld::place(double angle_deg) {
@@ -70,6 +83,7 @@ void SimWorld::place(double angle_deg) {
     from_ = to_ = angle_deg;
     t0_ = arrive_ = clock_.now_s();
     ring_ = 0.0;
+    jammed_ = false;
 }
 
 double SimWorld::target_deg() const {
@@ -84,6 +98,7 @@ double SimWorld::arrives_at_s() const {
 
 double SimWorld::in_position_at_s() const {
     std::lock_guard<std::mutex> lock(mu_);
+    if (jammed_) return std::numeric_limits<double>::infinity();
     if (ring_ <= m_.in_position_deg) return arrive_;
     return arrive_ + m_.settle_time_constant_s * std::log(ring_ / m_.in_position_deg);
 }
@@ -132,6 +147,7 @@ public:
         if (!io.clock.sleep_until_s(at, io.cancel)) io.check(name(), "wait in position");
     }
     void stop(const Io&) override { w_->stop(); }
+    std::optional<double> speed_deg_per_s() const override { return w_->motion().slew_deg_per_s; }
     FixtureStatus status(const Io&) override {
         FixtureStatus s;
         s.moving = w_->moving();
@@ -265,6 +281,7 @@ std::unique_ptr<Device> make_sim_fixture(const nlohmann::json& j, const std::str
     m.min_deg = r.number_in("min_deg", false, m.min_deg, -360.0, 360.0);
     m.max_deg = r.number_in("max_deg", false, m.max_deg, -360.0, 360.0);
     const double start = r.number_in("start_deg", false, 0.0, -360.0, 360.0);
+    if (j.is_object() && j.contains("jam_at_deg")) m.jam_at_deg = r.number_in("jam_at_deg", true, 0.0, -360.0, 360.0);
     if (const nlohmann::json* k = r.object("knock", false)) {
         json::ObjectReader kr(*k, r.path("knock"), errors);
         SimKnock kn;

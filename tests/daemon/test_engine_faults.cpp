@@ -8,10 +8,14 @@
 #include <sqlite3.h>
 
 #include <atomic>
+#include <chrono>
+#include <thread>
 #include <nlohmann/json.hpp>
 
 #include "engine_fixture.hpp"
 #include "raw_db.hpp"
+#include "small_disk.hpp"
+#include "tiltbench/drivers/sim.hpp"
 
 using namespace tiltbench;
 using namespace tiltbench::daemon;
@@ -323,4 +327,140 @@ TEST(StoredRunState, DerivedFromTheSweepsInOnePlace) {
     EXPECT_EQ(stored_run_state(rows({"completed", "failed"})), "failed");
     EXPECT_EQ(stored_run_state(rows({"aborted", "aborted"})), "aborted");
     EXPECT_EQ(stored_run_state(rows({"failed", "interrupted"})), "interrupted");
+}
+
+// Issue 29: a stuck stage waited out point_timeout_s (60 s) four times before
+// the run paused, about 5 minutes. Now each move has its own motion timeout,
+// 1.5·distance/speed + 5 s at the fixture's speed (the sim's slew here, 30
+// deg/s): the stage jammed at -62 deg pauses the run after two of them,
+// well within a minute, with "stalled" in the reason and the fault counted
+// as the fixture's. Cleared, resume completes the run.
+TEST(EngineMotion, AJammedStagePausesWithinAMinuteByItsMotionTimeoutAndResumeCompletesTheRun) {
+    auto j = nlohmann::json::parse(config::default_station_json());
+    j["drivers"]["fixture"]["start_deg"] = -180;
+    j["drivers"]["fixture"]["jam_at_deg"] = -62;  // on the way from -65 to -60
+    auto loaded = config::load_station(j.dump(), "(jammed)");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    ASSERT_GE(loaded.station->profile("quick")->point_timeout_s, 60.0);
+    const TempDir tmp("tiltbench-jam");
+    drv::VirtualClock clock;
+    OwnEngine own(*loaded.station, clock, (tmp / "t.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    std::atomic<double> first_move_s{-1};
+    own.engine->on_progress([&](const Progress& p) {
+        if (p.state == State::moving && p.target_deg == -60.0 && first_move_s.load() < 0) first_move_s = clock.now_s();
+    });
+    const auto run = own.engine->start({{"J1", "J2", "J3"}, "LJ", "MA-100", "quick", "", 0, std::nullopt, true, ""});
+    ASSERT_TRUE(own.engine->wait_idle(60.0));
+    const auto p = own.engine->progress();
+    ASSERT_EQ(p.state, State::paused) << p.reason;
+    ASSERT_GE(first_move_s.load(), 0.0);
+    const double waited_s = clock.now_s() - first_move_s.load();
+    EXPECT_LT(waited_s, 60.0) << p.reason;
+    // The motion timeouts of the 5 deg move (1.5 x 5/30 + 5 s) and of the 2 deg left from where it
+    // stopped (1.5 x 2/30 + 5 s), the backoff between them.
+    EXPECT_NEAR(waited_s, (1.5 * 5.0 / 30.0 + 5.0) + 0.5 + (1.5 * 2.0 / 30.0 + 5.0), 0.5) << p.reason;
+    EXPECT_NE(p.reason.find("point 56 at -60.00 deg failed 2 times"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("stalled: not in position at -60.00 deg within its motion timeout of 5.1 s (2.0 deg at "
+                            "30.0 deg/s, the fixture's speed"),
+              std::string::npos)
+        << p.reason;
+    std::uint64_t stalls = 0;
+    for (const auto& [source, n] : own.engine->metrics().faults) {
+        EXPECT_EQ(source.first.rfind("fixture", 0), 0u) << source.first;
+        EXPECT_EQ(source.second, "stalled");
+        stalls += n;
+    }
+    EXPECT_EQ(stalls, 2u);
+    for (const auto& s : own.store.sweeps_of_run(run)) EXPECT_EQ(own.store.points(s.id).size(), 56u) << "every point before -60";
+    own.engine->on_progress(nullptr);
+    auto m = drv::sim_world(*own.bench.ctx)->motion();
+    m.jam_at_deg.reset();  // the operator freed the stage
+    drv::sim_world(*own.bench.ctx)->set_motion(m);
+    own.engine->resume();
+    ASSERT_TRUE(own.engine->wait_idle(60.0));
+    ASSERT_EQ(own.engine->progress().state, State::completed) << own.engine->progress().reason;
+}
+
+// A profile that states a speed the stage cannot make (ten times its slew)
+// is believed: the move's motion timeout is then too short and says where
+// its speed came from.
+TEST(EngineMotion, AProfilesMoveSpeedIsTheOneTimedAndSaysSo) {
+    auto j = nlohmann::json::parse(config::default_station_json());
+    j["drivers"]["fixture"]["slew_deg_per_s"] = 1.0;
+    for (auto& pr : j["profiles"])
+        if (pr["name"] == "quick") pr["move_speed_deg_per_s"] = 10.0;
+    auto loaded = config::load_station(j.dump(), "(slow)");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    const TempDir tmp("tiltbench-speed");
+    drv::VirtualClock clock;
+    OwnEngine own(*loaded.station, clock, (tmp / "t.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    own.engine->start({{"S1"}, "LS", "MA-100", "quick", "", 0, std::nullopt, true, ""});
+    ASSERT_TRUE(own.engine->wait_idle(60.0));
+    const auto p = own.engine->progress();
+    ASSERT_EQ(p.state, State::paused) << p.reason;
+    // From 0 to -180 deg: 1.5 x 180/10 + 5 = 32 s, where the stage needs 180 s; it has come 32.5 deg
+    // (32 s and the 0.5 s backoff at 1 deg/s) when it is tried again: 1.5 x 147.5/10 + 5 = 27.1 s.
+    EXPECT_NE(p.reason.find("point 0 at -180.00 deg failed 2 times"), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find("within its motion timeout of 27.1 s (147.5 deg at 10.0 deg/s, the profile's "
+                            "move_speed_deg_per_s"),
+              std::string::npos)
+        << p.reason;
+}
+
+// Issue 29: on a full disk an abort answered but was not written, so after a
+// restart the run showed as interrupted. Now the abort is kept: the run is
+// `aborting` with "storage full" and the disk's free bytes, nothing else
+// starts or pauses it meanwhile, and once there is room the engine writes it
+// by itself, with the time it was asked. A real full disk (tmpfs).
+TEST(EngineFullDisk, AnAbortTheDiskRefusesIsKeptAsAbortingAndWrittenOnceThereIsRoom) {
+    SmallDisk disk(8 << 20);
+    if (!disk) GTEST_SKIP() << disk.why_not();
+    auto loaded = config::load_station(config::default_station_json(), "(embedded)");
+    ASSERT_TRUE(loaded.station) << loaded.errors.front();
+    drv::VirtualClock clock;
+    OwnEngine own(*loaded.station, clock, (disk / "t.db").string());
+    ASSERT_TRUE(own.engine->preflight().empty());
+    std::atomic<bool> filled{false};
+    std::string asked_utc;
+    own.engine->on_progress([&](const Progress& p) {
+        if (p.point == 5 && p.state == State::sampling && !filled.exchange(true)) {
+            disk.fill();
+            asked_utc = db::utc_now();
+            own.engine->abort();
+        }
+    });
+    const auto run = own.engine->start({{"F1", "F2", "F3"}, "LF", "MA-100", "quick", "", 0, std::nullopt, true, ""});
+    Progress p;
+    for (int i = 0; i < 500 && (p = own.engine->progress()).state != State::aborting; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_EQ(p.state, State::aborting) << p.reason;
+    EXPECT_EQ(p.reason.rfind("storage full: the abort is kept and written once the database takes it", 0), 0u) << p.reason;
+    EXPECT_NE(p.reason.find("disk full: "), std::string::npos) << p.reason;
+    EXPECT_NE(p.reason.find(" bytes free on " + disk.path().string()), std::string::npos) << p.reason;
+    EXPECT_FALSE(own.engine->wait_run_end(run, 1.5));  // tried again every half second, still refused
+    EXPECT_EQ(own.engine->progress().state, State::aborting);
+    try {
+        own.engine->start({{"G1"}, "LG", "MA-100", "quick", "", 0, std::nullopt, true, ""});
+        FAIL() << "started a run while one is aborting";
+    } catch (const EngineError& e) {
+        EXPECT_EQ(e.code(), EngineError::Code::busy);
+        EXPECT_NE(std::string(e.what()).find("is aborting"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(own.engine->pause(), EngineError);
+    EXPECT_NO_THROW(own.engine->abort());  // asked again: the same abort, still kept
+    for (const auto& s : own.store.sweeps_of_run(run)) EXPECT_EQ(s.status, db::SweepStatus::running);
+    const std::string freed_utc = db::utc_now();  // 1.5 s and more after the abort was asked
+    disk.free_up();
+    ASSERT_EQ(own.engine->wait_run_end(run, 10.0), State::aborted) << own.engine->progress().reason;
+    for (const auto& s : own.store.sweeps_of_run(run)) {
+        EXPECT_EQ(s.status, db::SweepStatus::aborted);
+        EXPECT_EQ(s.reason, "aborted by the operator");
+        EXPECT_GE(s.finished_utc, asked_utc);
+        EXPECT_LT(s.finished_utc, freed_utc) << "written with the time it was asked, not when there was room";
+        EXPECT_GE(s.points, 5);
+    }
+    EXPECT_EQ(own.engine->metrics().runs_ended.at("aborted"), 1u);
+    own.engine->on_progress(nullptr);
 }

@@ -8,6 +8,7 @@
 
 #include <sqlite3.h>
 
+#include "small_disk.hpp"
 #include "store_rows.hpp"
 #include "tiltbench/db/store.hpp"
 
@@ -299,6 +300,56 @@ TEST_F(StoreTest, FullDiskIsAClearErrorAndTheDatabaseStaysConsistent) {
     s = Store::open(path_);
     EXPECT_EQ(s.last_point_seq(b.sweeps[0]), kept);
     EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+// Issue 29: a start on a disk that is full to the last byte said "check the
+// database (PRAGMA quick_check): disk I/O error", which reads as a damaged
+// file (SQLite cannot make its 32 KiB -shm before it reads a page). Now it
+// says "disk full" with the bytes free where the file is, is not Damaged,
+// and once there is room the file opens with everything in it. A real full
+// disk: a 2 MiB tmpfs of the test's own.
+TEST_F(StoreTest, OpeningOnAFullDiskSaysDiskFullWithTheBytesFreeNotDamaged) {
+    tiltbench::testing_support::SmallDisk disk(2 << 20);
+    if (!disk) GTEST_SKIP() << disk.why_not();
+    const std::string path = (disk / "t.db").string();
+    {
+        auto s = Store::open(path);
+        points(s, run_of(s, 1), 40);
+    }  // closed: checkpointed, no -wal or -shm left
+    ASSERT_FALSE(fs::exists(path + "-shm"));
+    disk.fill();
+    ASSERT_EQ(disk.free_bytes(), 0u);
+    try {
+        Store::open(path);
+        FAIL() << "opened on a full disk";
+    } catch (const Damaged& e) {
+        FAIL() << "a full disk taken for damage: " << e.what();
+    } catch (const StoreError& e) {
+        const std::string what = e.what();
+        EXPECT_TRUE(e.disk_full()) << what;
+        EXPECT_TRUE(e.is_storage_fault()) << what;
+        EXPECT_NE(what.find("disk full: 0 bytes free on " + disk.path().string()), std::string::npos) << what;
+        EXPECT_EQ(what.find("damaged"), std::string::npos) << what;
+    }
+    disk.free_up();
+    auto s = Store::open(path);
+    EXPECT_EQ(s.points(1).size(), 40u);
+    EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+// A write refused by the file's own limit (max_page_count) with room on the
+// disk is "full" for the engine (kept, tried again), but no "disk full" is said.
+TEST_F(StoreTest, AFullMaxPageCountIsFullButNotADiskFull) {
+    auto s = Store::open(path_);
+    const auto b = run_of(s, 1);
+    s.set_max_page_count(1);
+    try {
+        for (int seq = 0; seq < 100000; ++seq) s.add_points({{b.sweeps[0], seq, 0, 0, 0, 2, 0, 1, std::string(200, 'x')}});
+        FAIL() << "no limit";
+    } catch (const StoreError& e) {
+        EXPECT_TRUE(e.disk_full()) << e.what();
+        EXPECT_EQ(std::string(e.what()).find("bytes free"), std::string::npos) << e.what();
+    }
 }
 
 TEST_F(StoreTest, ReadOnlyDatabaseRefusesWritesClearly) {

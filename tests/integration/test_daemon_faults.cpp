@@ -14,7 +14,9 @@
 #include "daemon_fixture.hpp"
 #include "raw_db.hpp"
 #include "files.hpp"
+#include "small_disk.hpp"
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/db/store.hpp"
 
 using nlohmann::json;
 using tiltbench::testing_support::Daemon;
@@ -340,4 +342,95 @@ TEST_F(Daemon, EveryNameKeepsOneTextRuleAndLooksLikeWhatItIs) {
     const auto devices = get("/api/v1/lots/L");
     EXPECT_EQ(devices["devices"].get<int>(), 2) << devices.dump() << ": MA6 and \u00C9X, each once";
     EXPECT_EQ(get("/api/v1/devices/%C3%89X/history")["sweeps"].size(), 2u);
+}
+
+// Issue 29, on the real daemon and a real full disk (a tmpfs of the test's
+// own; the daemon's log and token stay on a disk with room). An abort while
+// the disk is full answers 200 and the run says `aborting (storage full: ...)`
+// (the API and `tiltbench sweep show`) with the disk's free bytes; its audit
+// entry is kept, not dropped. Once there is room both are written by
+// themselves, the entry with the time it was asked, and a restart finds the
+// run aborted, not interrupted. A start on the full disk says "disk full"
+// with the bytes free and exits 1, not "damaged".
+TEST(DaemonFullDisk, AnAbortAndItsAuditEntryWaitForRoomAndAStartOnAFullDiskSaysSo) {
+    tiltbench::testing_support::SmallDisk disk(8 << 20);
+    if (!disk) GTEST_SKIP() << disk.why_not();
+    const tiltbench::testing_support::TempDir home("tiltbench-full-home");
+    const std::string db = (disk / "t.db").string();
+    auto d = std::make_unique<DaemonProcess>(TILTBENCHD, home.str(), std::vector<std::string>{}, db);
+    httplib::Client c("127.0.0.1", d->port);
+    c.set_read_timeout(10, 0);
+    const httplib::Headers auth = {{"Authorization", "Bearer " + d->token}};
+    auto run_json = [&] {
+        const auto r = c.Get("/api/v1/sweeps/1");
+        return r ? json::parse(r->body, nullptr, false) : json();
+    };
+    auto wait_for = [&](const std::string& state, double timeout_s) {
+        json j;
+        for (const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+             std::chrono::steady_clock::now() < until; std::this_thread::sleep_for(std::chrono::milliseconds(50)))
+            if ((j = run_json()).value("state", "") == state) break;
+        return j;
+    };
+    auto audit_actions = [&] {
+        std::string all;
+        const auto r = c.Get("/api/v1/audit?run=1");
+        EXPECT_TRUE(r && r->status == 200) << (r ? r->body : "no answer");
+        const auto page = r && r->status == 200 ? json::parse(r->body) : json::object();
+        if (page.contains("entries"))
+            for (const auto& e : page["entries"]) all += e["action"].get<std::string>() + "@" + e["time_utc"].get<std::string>() + "\n";
+        return all;
+    };
+    const std::string body = json{{"devices", {"MA6", "MA7", "MA8"}}, {"lot", "L2015-06"}, {"part_number", "MA-100"},
+                                  {"profile", "quick"}, {"operator", "alice"}}
+                                 .dump();
+    const auto started = c.Post("/api/v1/sweeps", auth, body, "application/json");
+    ASSERT_TRUE(started);
+    ASSERT_EQ(started->status, 202) << started->body;
+    for (int i = 0; i < 400 && run_json()["sweeps"][0].value("points", 0) < 3; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    disk.fill();
+    const std::string asked_utc = tiltbench::db::utc_now();
+    const auto aborted = c.Post("/api/v1/sweeps/1/abort", auth, "", "application/json");
+    ASSERT_TRUE(aborted);
+    EXPECT_EQ(aborted->status, 200) << aborted->body;
+    auto j = wait_for("aborting", 30);
+    ASSERT_EQ(j.value("state", ""), "aborting") << j.dump().substr(0, 800);
+    const std::string reason = j["progress"]["reason"];
+    EXPECT_EQ(reason.rfind("storage full: the abort is kept", 0), 0u) << reason;
+    EXPECT_NE(reason.find("disk full: "), std::string::npos) << reason;
+    const auto shown = shell(std::string(TILTBENCH_CLI) + " sweep show 1 --url http://127.0.0.1:" + std::to_string(d->port), home.path());
+    EXPECT_NE(shown.out.find("run 1: aborting (storage full: the abort is kept"), std::string::npos) << shown.out << shown.err;
+    std::this_thread::sleep_for(std::chrono::seconds(1));  // the audit log tries again each tick: still refused
+    const std::string kept = audit_actions();
+    EXPECT_NE(kept.find("POST /api/v1/sweeps@"), std::string::npos) << kept;  // the start, written before the disk filled
+    EXPECT_EQ(kept.find("/abort"), std::string::npos) << kept;
+    EXPECT_EQ(run_json().value("state", ""), "aborting");
+    const std::string freed_utc = tiltbench::db::utc_now();
+    disk.free_up();
+    j = wait_for("aborted", 20);
+    ASSERT_EQ(j.value("state", ""), "aborted") << j.dump().substr(0, 800);
+    std::string audit;
+    for (int i = 0; i < 100 && (audit = audit_actions()).find("/abort") == std::string::npos; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const auto at = audit.find("POST /api/v1/sweeps/1/abort@");
+    ASSERT_NE(at, std::string::npos) << audit << read_file((home / "daemon.err").string());
+    const std::string when = audit.substr(at + 28, 24);
+    EXPECT_GE(when, asked_utc) << audit;
+    EXPECT_LT(when, freed_utc) << "the entry keeps the time it was asked: " << audit;
+    ASSERT_EQ(d->terminate(), 0);
+    d = std::make_unique<DaemonProcess>(TILTBENCHD, home.str(), std::vector<std::string>{}, db);
+    httplib::Client again("127.0.0.1", d->port);
+    const auto after = again.Get("/api/v1/sweeps/1");
+    ASSERT_TRUE(after);
+    EXPECT_EQ(json::parse(after->body).value("state", ""), "aborted") << after->body.substr(0, 400);
+    ASSERT_EQ(d->terminate(), 0);
+    d.reset();
+    ASSERT_FALSE(fs::exists(db + "-wal")) << "a clean stop leaves no write-ahead log";
+    disk.fill();
+    const auto r = refused_start(home.path(), {"--database", db, "--token-file", (home / "token").string()});
+    EXPECT_EQ(r.code, 1) << r.out << r.err;
+    EXPECT_NE(r.err.find("disk full: 0 bytes free on " + disk.path().string()), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("damaged"), std::string::npos) << r.err;
+    EXPECT_EQ(r.out.find("listening"), std::string::npos) << r.out;
 }

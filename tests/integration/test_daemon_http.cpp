@@ -311,7 +311,8 @@ TEST_F(Daemon, EventStreamCarriesProgressToTheEnd) {
 namespace {
 
 // config/examples/station-modbus-demo.json pointed at a tiltbench-sim, with a
-// faster stage than the preset's 2000 Hz: 20000 Hz = 200 deg/s.
+// faster stage than the preset's 2000 Hz: 20000 Hz = 200 deg/s (the word
+// named "speed", as in the preset, whence the daemon's motion timeout).
 json modbus_demo(const SimProcess& sim) {
     std::ifstream in(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/station-modbus-demo.json");
     std::stringstream ss;
@@ -324,7 +325,8 @@ json modbus_demo(const SimProcess& sim) {
     json words = json::array();
     for (double v : {0.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
     words.push_back({{"type", "i32"}, {"target", true}});
-    for (double v : {20000.0, 1500.0, 1500.0, 1000.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
+    words.push_back({{"name", "speed"}, {"type", "i32"}, {"value", 20000.0}});
+    for (double v : {1500.0, 1500.0, 1000.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
     j["drivers"]["fixture"]["move"] = {{"address", 88}, {"words", words}};
     return j;
 }
@@ -366,6 +368,44 @@ TEST_F(Daemon, OverModbusTcpAFaultPausesTheRunAndResumeAfterClearingCompletesIt)
             }
         }
     }
+}
+
+// Issue 29: the drive stops moving (tiltbench-sim's "stuck": busy forever,
+// never in position). The move's own motion timeout, from the drive's speed
+// word (200 deg/s) and the distance, ends each try after about 5 s, not
+// point_timeout_s (60 s): the run pauses after two tries, well within a
+// minute, naming the drive's status; cleared, resume completes it.
+TEST_F(Daemon, OverModbusTcpAStuckStagePausesTheRunWithinAMinuteByItsMotionTimeout) {
+    SimProcess sim(TILTBENCH_SIM, {"--tcp-port", "0"});
+    auto j = modbus_demo(sim);
+    auto coarse = j["profiles"][0];  // 21 points, 10 deg apart
+    coarse["name"] = "coarse";
+    coarse["ranges"][0]["step_deg"] = 10;
+    j["profiles"].push_back(coarse);
+    std::ofstream(dir_ / "modbus.json") << j.dump();
+    start({"--config", (dir_ / "modbus.json").string(), "--presets-dir", std::string(TILTBENCH_SOURCE_DIR) + "/config/devices"});
+    auto [st, body] = post("/api/v1/sweeps", sweep_body("coarse"));
+    ASSERT_EQ(st, 202) << body.dump();
+    const auto id = body["id"].get<std::int64_t>();
+    for (int i = 0; i < 400 && get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0]["points"].get<int>() < 5; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    sim.send("fault 2:stuck");
+    const auto stuck_at = std::chrono::steady_clock::now();
+    auto run = wait_state(id, "paused", 60);
+    const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - stuck_at).count();
+    std::printf("paused %.1f s after the stage stuck: %s\n", took_s, run["progress"]["reason"].get<std::string>().c_str());
+    EXPECT_LT(took_s, 30.0);  // two motion timeouts of 5 s and a little, a backoff, under load
+    const std::string reason = run["progress"]["reason"];
+    EXPECT_NE(reason.find("failed 2 times: fixture (modbus_tcp 127.0.0.1:" + std::to_string(sim.tcp_port) + " unit 2): stalled"),
+              std::string::npos)
+        << reason;
+    EXPECT_NE(reason.find("deg/s, the fixture's speed"), std::string::npos) << reason;
+    EXPECT_NE(reason.find("200.0 deg/s"), std::string::npos) << reason;
+    EXPECT_NE(reason.find("SYS-BSY MOVE"), std::string::npos) << reason;  // what the drive said
+    sim.send("clear");
+    EXPECT_EQ(post("/api/v1/sweeps/" + std::to_string(id) + "/resume", "").first, 200);
+    run = wait_state(id, "completed", 120);
+    for (const auto& s : run["sweeps"]) EXPECT_EQ(s["points"], 21);
 }
 
 // A glitch on the real bench over Modbus (issue 28): tiltbench-sim's first DUT reads +20 mV for the 8 reads of its

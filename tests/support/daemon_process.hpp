@@ -20,9 +20,13 @@ namespace tiltbench::testing_support {
 
 class DaemonProcess {
 public:
-    DaemonProcess(const std::string& exe, const std::string& dir, std::vector<std::string> extra = {}) : dir_(dir) {
+    // `database`: the file, when not DIR/t.db (a disk of its own, say).
+    DaemonProcess(const std::string& exe, const std::string& dir, std::vector<std::string> extra = {},
+                  const std::string& database = "")
+        : dir_(dir) {
         const std::string out = dir + "/daemon.out";
-        std::vector<std::string> args = {exe, "--database", dir + "/t.db", "--token-file", dir + "/token", "--port", "0"};
+        std::vector<std::string> args = {exe, "--database", database.empty() ? dir + "/t.db" : database, "--token-file",
+                                         dir + "/token", "--port", "0"};
         args.insert(args.end(), extra.begin(), extra.end());
         std::vector<char*> argv;
         for (auto& a : args) argv.push_back(a.data());

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <optional>
 #include <stdexcept>
 
 #include "temp_dir.hpp"
@@ -48,6 +49,7 @@ public:
         inner_->stop(io);
     }
     drv::FixtureStatus status(const drv::Io& io) override { return inner_->status(io); }
+    std::optional<double> speed_deg_per_s() const override { return inner_->speed_deg_per_s(); }
     std::atomic<int> failures{0};
     std::atomic<int> throw_kind{0};
     std::atomic<int> stops{0};

@@ -359,7 +359,7 @@ async function stationPage(_m, main) {
       total ? h('div', { class: 'bar', role: 'progressbar', 'aria-label': 'points taken', 'aria-valuemin': '0', 'aria-valuemax': String(total), 'aria-valuenow': String(point) },
         h('div', { class: 'fill', style: null })) : null,
       total ? h('p', { class: 'figures' }, `point ${point} of ${total} · target ${fmt.deg(progress.target_deg, 1)} · angle ${fmt.deg(progress.angle_deg, 2)} · ${Math.round(progress.elapsed_s || 0)} s`) : null,
-      progress.reason ? message(progress.reason, progress.state === 'failed' ? 'error' : 'info') : null,
+      progress.reason ? message(progress.reason, ['failed', 'aborting'].includes(progress.state) ? 'error' : 'info') : null,
     );
     const fill = progressBox.querySelector('.fill');
     if (fill) fill.style.width = `${total ? (100 * point) / total : 0}%`;

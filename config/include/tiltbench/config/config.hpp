@@ -44,6 +44,11 @@ struct Profile {
     int samples_per_point = 16;
     double point_timeout_s = 60.0;
     double sweep_timeout_s = 4 * 3600.0;
+    // The fixture's move speed, deg/s, where its driver does not know it (or
+    // to say otherwise): a move of d deg must be in position within
+    // 1.5·d/v + 5 s, its motion timeout, or the fixture stalled. Unset: the
+    // driver's own speed (a sim's slew, an AZ drive's "speed" word).
+    std::optional<double> move_speed_deg_per_s{};
 };
 
 // What a part's limit judges (a device's determination): E, the misalignment

@@ -6,6 +6,7 @@
 // Errors are {"error": code, "detail": text} with the right 4xx.
 #pragma once
 
+#include <cstddef>
 #include <functional>
 #include <memory>
 #include <string>
@@ -39,6 +40,9 @@ public:
     // Steady-clock seconds of the HTTP loop's and worker pool's last sign of
     // life (a tick a second): the service watchdog reads it beside the engine's.
     double heartbeat_s() const;
+    // Writes the audit entries the database refused (a full disk), in order;
+    // how many are still kept. The service loop calls it on every tick.
+    std::size_t write_kept_audit();
     // Why the station is not idle (a campaign, or the engine's run), or "" (systemctl reload waits for "").
     std::string busy_reason() const;
     // The station's replicator to the lab database (nullptr: none): its lag

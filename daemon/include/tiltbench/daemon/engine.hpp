@@ -4,7 +4,8 @@
 // estimates and the verdict.
 //
 //   idle → preflight → (moving → settling → sampling)* → analysing → completed
-//   paused, failed, aborted, interrupted on the side.
+//   paused, failed, aborted, interrupted on the side; aborting while the
+//   database refuses an abort (a full disk): kept, written once it takes it.
 //
 // Pause completes the current point; resume continues from the last
 // committed point, also after a restart (interrupted runs).
@@ -50,8 +51,15 @@ struct Outputs;
 struct Inputs;
 }
 
-enum class State { idle, preflight, moving, settling, sampling, analysing, paused, completed, failed, aborted, interrupted };
+enum class State { idle, preflight, moving, settling, sampling, analysing, paused, aborting, completed, failed, aborted, interrupted };
+inline constexpr State kStates[] = {State::idle,    State::preflight, State::moving,    State::settling,
+                                    State::sampling, State::analysing, State::paused,    State::aborting,
+                                    State::completed, State::failed,   State::aborted,   State::interrupted};
 const char* to_string(State s);
+// A run in this state has ended: completed, failed, aborted or interrupted.
+constexpr bool ended(State s) {
+    return s == State::completed || s == State::failed || s == State::aborted || s == State::interrupted;
+}
 
 // The devices of a station, built from its config.
 struct Bench {
@@ -197,12 +205,18 @@ private:
     void sweep_run();
     bool run_preflight();
     void finish_aborted(const std::string& reason);
+    bool write_abort();  // the abort kept in abort_pending_, into the store: true once it is there
     void fail_run(const std::string& reason);
     Step with_retries(const std::string& what, const std::function<void()>& attempt);
     Step take_point(int seq, double target_deg);
     Step retake_points(bool devices_ready);
     double vibration_limit_deg(const std::string& profile_name) const;
     void move_to_target(double target_deg, const drv::Io& io);
+    struct MotionLimit {
+        double timeout_s = 0, distance_deg = 0, speed_deg_per_s = 0;
+        const char* speed_from = "";  // "the profile" or "the fixture"
+    };
+    std::optional<MotionLimit> motion_limit(double target_deg);
     void settle(double target_deg, const drv::Io& io);
     std::vector<db::PointRow> sample_point(int seq, double target_deg, const drv::Io& io);
     Step analyse();
@@ -228,6 +242,11 @@ private:
     std::unique_ptr<Run> run_;
     bool pause_requested_ = false, abort_requested_ = false, shutdown_ = false, work_ = false;
     std::string abort_reason_;
+    // An abort the database refused (a full disk): its reason and time, written
+    // by write_abort() from the engine thread's idle loop until it takes it.
+    std::optional<std::string> abort_pending_;
+    std::string abort_utc_;
+    std::optional<double> last_target_deg_;  // the fixture's last commanded target (engine thread)
     drv::CancelToken cancel_;
     std::function<void(const Progress&)> listener_;
     std::atomic<double> heartbeat_s_{0.0};

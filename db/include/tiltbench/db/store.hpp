@@ -27,14 +27,20 @@ namespace tiltbench::db {
 // ("insert points of sweep 42: database or disk is full").
 class StoreError : public std::runtime_error {
 public:
-    StoreError(const std::string& what, int sqlite_code = 0) : std::runtime_error(what), code_(sqlite_code) {}
+    StoreError(const std::string& what, int sqlite_code = 0, bool disk_full = false)
+        : std::runtime_error(what), code_(sqlite_code), disk_full_(disk_full) {}
     int sqlite_code() const { return code_; }  // extended result code, 0 for input errors
     // A fault of the storage (busy or locked, full, I/O, read-only, damaged),
     // not of the data: the same write may succeed later.
     bool is_storage_fault() const;
+    // The file's disk (or its quota, or max_page_count) is full: SQLITE_FULL,
+    // or an I/O error with ENOSPC/EDQUOT or under 1 MiB free beside the
+    // file. The message then says "disk full" and the bytes free.
+    bool disk_full() const { return disk_full_; }
 
 private:
     int code_;
+    bool disk_full_;
 };
 
 // An id, serial or lot name that is not in the database.

@@ -110,6 +110,11 @@ public:
     // Before a run starts or resumes: clear a latched alarm if the drive has
     // a reset (and throw, naming it, if the alarm stays).
     virtual void reset_alarm(const Io&) {}
+    // The speed its moves are made at, deg/s, where the fixture knows it (a
+    // drive's commanded speed): the engine's motion timeout comes from it.
+    // None: not known (a profile's move_speed_deg_per_s may say); 0: moved
+    // by hand, never timed.
+    virtual std::optional<double> speed_deg_per_s() const { return std::nullopt; }
 };
 
 }  // namespace tiltbench::drv

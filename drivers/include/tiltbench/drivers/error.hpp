@@ -16,6 +16,7 @@ enum class ErrorKind {
     configuration,     // the driver cannot work as configured
     cancelled,         // the caller cancelled the operation
     unexpected,        // the driver threw something else (a bug): the engine wraps it, naming the device
+    stalled,           // a fixture did not reach its target within its motion timeout (the engine's, from speed and distance)
 };
 
 const char* to_string(ErrorKind kind);

@@ -70,6 +70,7 @@ public:
     void wait_in_position(const Io& io) override;
     void stop(const Io& io) override;
     FixtureStatus status(const Io& io) override;
+    std::optional<double> speed_deg_per_s() const override { return 0.0; }  // the operator's hand: no motion timeout
 
     // From the operator (any thread). False when `id` is not the open prompt;
     // confirm also when it is answered already (a second "done" is no second point).

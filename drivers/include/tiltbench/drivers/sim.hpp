@@ -34,6 +34,9 @@ struct SimMotion {
     double in_position_deg = 0.005;
     double min_deg = -180.0, max_deg = 180.0;
     std::optional<SimKnock> knock;
+    // A jammed stage: a move across this angle stops there and never comes
+    // into position (the drive still says it moves); a move back is free.
+    std::optional<double> jam_at_deg;
 };
 
 class SimWorld {
@@ -65,6 +68,8 @@ private:
     SimMotion m_;
     double from_ = 0.0, to_ = 0.0, t0_ = 0.0, arrive_ = 0.0, ring_ = 0.0;
     double angle_locked(double t) const;
+    bool jammed_ = false;  // the last move stopped at jam_at_deg
+    int jam_side_ = 0;     // which side of the jam the plate came from
     std::optional<double> knock_start_s_;  // when the knock began; the plate rings with it from then
 };
 
