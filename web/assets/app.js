@@ -587,7 +587,8 @@ async function runPage(id, main) {
   document.title = `run ${id} · tiltbench`;
   const run = await get(`/api/v1/sweeps/${id}`);
   const rec = [
-    ['state', run.state], ['started', fmt.time(run.started_utc)], ['station', run.station], ['fixture', run.fixture],
+    ['state', ['paused', 'aborting'].includes(run.state) && run.progress?.reason ? `${run.state} (${run.progress.reason})` : run.state],
+    ['started', fmt.time(run.started_utc)], ['station', run.station], ['fixture', run.fixture],
     ['lot', run.lot ? link(`/lots/${enc(run.lot)}`, run.lot) : '—'], ['part', run.part_number ? link(`/parts/${enc(run.part_number)}`, run.part_number) : '—'],
     ['judged', run.judged ? 'yes' : 'no (verdict: false)'], ['operator', run.operator || '—'], ['profile', `${run.profile} (${run.points_planned ?? '?'} points)`],
     ['inclinometer', `${run.inclinometer.model} ${run.inclinometer.serial || ''} (calibration due ${run.inclinometer.calibration_due || '—'})`],
