@@ -3,4 +3,5 @@ add_library(tiltbench_config STATIC
   src/station.cpp
 )
 target_include_directories(tiltbench_config PUBLIC include)
-target_link_libraries(tiltbench_config PUBLIC tiltbench_estimators tiltbench_drivers nlohmann_json::nlohmann_json)
+target_link_libraries(tiltbench_config PUBLIC tiltbench_estimators tiltbench_drivers nlohmann_json::nlohmann_json
+  PRIVATE tiltbench_text)

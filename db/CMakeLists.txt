@@ -5,8 +5,13 @@ find_package(SQLite3 REQUIRED)
 include(${PROJECT_SOURCE_DIR}/cmake/embed_sql.cmake)
 tiltbench_embed_sql(${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp tiltbench::db kMigrations kMigrationCount ${CMAKE_CURRENT_SOURCE_DIR}/migrations)
 
-add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp src/lot_statistics.cpp src/outbox.cpp src/determinations.cpp src/text.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
-target_include_directories(tiltbench_db PUBLIC include)
-# ICU: the Unicode character classes and NFC of the text rule (db/text.hpp).
+# The records' one text rule (db/text.hpp), on its own: the config checks
+# its names with it too. ICU: the Unicode character classes and NFC.
 find_package(ICU REQUIRED COMPONENTS uc)
-target_link_libraries(tiltbench_db PRIVATE SQLite::SQLite3 ICU::uc)
+add_library(tiltbench_text STATIC src/text.cpp)
+target_include_directories(tiltbench_text PUBLIC include)
+target_link_libraries(tiltbench_text PRIVATE ICU::uc)
+
+add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp src/lot_statistics.cpp src/outbox.cpp src/determinations.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
+target_include_directories(tiltbench_db PUBLIC include)
+target_link_libraries(tiltbench_db PUBLIC tiltbench_text PRIVATE SQLite::SQLite3)

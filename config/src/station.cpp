@@ -7,6 +7,7 @@
 
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/config/stackup.hpp"
+#include "tiltbench/db/text.hpp"
 #include "tiltbench/drivers/json_reader.hpp"
 #include "tiltbench/drivers/registry.hpp"
 #include "tiltbench/estimators/result.hpp"
@@ -24,6 +25,15 @@ constexpr std::size_t kMaxDuts = 8;
 constexpr double kSameAngleDeg = 1e-9;
 
 const std::vector<std::string> kEstimatorNames(std::begin(est::kEstimatorNames), std::end(est::kEstimatorNames));
+
+// A name the records keep (station, fixture, slot, part number, profile)
+// under their one text rule (db/text.hpp), refused here with its JSON path
+// rather than at the first write of a run.
+void check_name(ObjectReader& r, const std::string& key, const std::string& value) {
+    if (!r.valid() || !r.json().contains(key) || !r.json()[key].is_string()) return;  // missing or mistyped: said already
+    if (value.empty()) return r.error(r.path(key), "must not be empty");
+    if (const auto problem = db::text_problem(value, db::TextKind::name)) r.error(r.path(key), *problem);
+}
 
 // Angles from:  "ranges": [{"from_deg", "to_deg", "step_deg"}], "dense": [...same],
 // "angles_deg": [..]. Sorted and de-duplicated; "direction": descending reverses.
@@ -69,6 +79,7 @@ Profile parse_profile(const json& j, const std::string& path, std::vector<std::s
     ObjectReader r(j, path, errors);
     Profile p;
     p.name = r.string("name", true);
+    check_name(r, "name", p.name);
     p.angles_deg = expand_angles(r, errors);
     if (const json* s = r.object("settle", false)) {
         ObjectReader sr(*s, r.path("settle"), errors);
@@ -214,7 +225,9 @@ Loaded load_station(std::string_view text, const std::string& source) {
     json expanded_presets = json::object();
     ObjectReader r(j, "", errors);
     s.name = r.string("station", false, s.name);
+    check_name(r, "station", s.name);
     s.fixture_name = r.string("fixture_name", false, s.fixture_name);
+    check_name(r, "fixture_name", s.fixture_name);
     s.database_path = r.string("database", false, s.database_path);
     s.presets_dir = r.string("presets_dir", false, s.presets_dir);
     if (const json* rep = r.object("replication", false)) {
@@ -312,6 +325,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
             ObjectReader dr((*duts)[i], path, errors);
             DutSlot slot;
             slot.slot = dr.string("slot", true);
+            check_name(dr, "slot", slot.slot);
             slot.channel = static_cast<std::size_t>(dr.integer_in("channel", true, 0, 0, 63));
             slot.nominal_phase_deg = dr.number_in("nominal_phase_deg", false, 0.0, -360, 360);
             dr.reject_unknown();
@@ -361,6 +375,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
             ObjectReader lr((*limits)[i], "limits[" + std::to_string(i) + "]", errors);
             SpecLimit l;
             l.part_number = lr.string("part_number", true);
+            check_name(lr, "part_number", l.part_number);
             l.max_abs_misalignment_deg = lr.number_in("max_abs_misalignment_deg", true, 1.0, 0.0, 45.0);
             l.estimator = lr.choice("estimator", false, l.estimator, kEstimatorNames);
             l.verdict_rule = lr.choice("verdict_rule", false, l.verdict_rule, {"simple", "guard_band"});

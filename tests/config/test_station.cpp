@@ -244,6 +244,30 @@ TEST(StationConfig, EveryErrorAtOnceWithItsPath) {
     EXPECT_GE(l.errors.size(), 13u);
 }
 
+// Issue 29: the names a config gives the records (station, fixture, slot,
+// part number, profile) keep the records' one text rule, refused at load with
+// their paths (a bidi control, a space at an end, a '/', NFD, empty), not at
+// the first write of a run; the values are not echoed (they may not print as
+// what they are).
+TEST(StationConfig, TheNamesItGivesTheRecordsKeepTheirTextRule) {
+    auto j = nlohmann::json::parse(default_station_json());
+    j["station"] = "sim\u202estation";
+    j["fixture_name"] = " plate";
+    j["duts"][0]["slot"] = "A/1";
+    j["limits"][0]["part_number"] = "MA-100\u2064";
+    j["profiles"][1]["name"] = "";
+    j["profiles"][2]["name"] = "E\u0301";  // decomposed: not NFC
+    const auto l = load_station(j.dump(), "t.json");
+    EXPECT_FALSE(l.station);
+    for (const char* e : {"t.json: station: contains a bidirectional control (U+202E) at byte 3",
+                          "t.json: fixture_name: begins or ends with a space", "t.json: duts[0].slot: ",
+                          "t.json: limits[0].part_number: ", "t.json: profiles[1].name: must not be empty",
+                          "t.json: profiles[2].name: "})
+        EXPECT_TRUE(has_error(l.errors, e)) << "missing: " << e << "\n" << ::testing::PrintToString(l.errors);
+    for (const auto& e : l.errors) EXPECT_EQ(e.find("\u202e"), std::string::npos) << e;
+    EXPECT_TRUE(load_station(default_station_json(), "ok.json").station);
+}
+
 TEST(StationConfig, MalformedAndMissing) {
     EXPECT_TRUE(has_error(load_station("{\"station\": ", "x.json").errors, "x.json: not valid JSON"));
     const auto l = load_station("{}", "x.json");
