@@ -4,6 +4,7 @@
 // same functions as a station's (db/lot_statistics.hpp).
 #include "tiltbench/central/lab.hpp"
 #include "tiltbench/db/determination_row.hpp"
+#include "tiltbench/db/run_state.hpp"
 
 #include <charconv>
 #include <cstdlib>
@@ -180,9 +181,8 @@ std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
     static const std::string q =
         "SELECT r.lab_id, r.started_utc, r.station, COALESCE(l.name, ''), r.part_number, r.profile, r.operator, r.judged, "
         "x.state, x.orientation FROM runs r LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id "
-        "CROSS JOIN LATERAL (SELECT CASE WHEN bool_or(s.status = 'running') THEN 'running' "
-        "  WHEN bool_or(s.status = 'interrupted') THEN 'interrupted' WHEN bool_or(s.status = 'failed') THEN 'failed' "
-        "  WHEN bool_or(s.status = 'aborted') THEN 'aborted' ELSE 'completed' END AS state, MIN(s.orientation_deg) AS orientation "
+        "CROSS JOIN LATERAL (SELECT " + db::run_state_sql("bool_or(s.status = '%s')") +
+        " AS state, MIN(s.orientation_deg) AS orientation "
         "  FROM sweeps s WHERE s.station = r.station AND s.run_id = r.id) x "
         "WHERE ($1::bigint = 0 OR r.lab_id < $1::bigint) AND ($2 = '' OR l.name = $2) AND ($3 = '' OR r.part_number = $3) "
         "AND ($4 = '' OR r.station = $4) "

@@ -658,7 +658,8 @@ struct Api::Impl final : drv::PromptListener {
         json list = json::array();
         for (const auto& r : rows) {
             auto j = mappers::run_summary(r);
-            if (r.id == p.run_id && r.state == "running") j["state"] = to_string(p.state);  // the engine's word while it runs it
+            if (r.state == db::to_string(db::RunState::running))  // the engine's word while it runs it, as /sweeps/{id} says
+                j["state"] = r.id == p.run_id ? to_string(p.state) : station_run_state(db::RunState::running);
             list.push_back(std::move(j));
         }
         const bool more = static_cast<std::int64_t>(rows.size()) == f.value->limit && !rows.empty();

@@ -178,7 +178,7 @@ struct CentralApi::Impl {
         out["id"] = *id;
         std::vector<db::SweepRow> rows;
         for (const auto& s : sweeps) rows.push_back(s.sweep);
-        out["state"] = stored_run_state(rows);
+        out["state"] = db::to_string(db::run_state_of(rows));  // the records' rule, as the list says it
         out["profile"] = rows.front().profile;
         out["operator"] = rows.front().operator_name;
         out["config_hash"] = rows.front().config_hash;

@@ -1,4 +1,5 @@
 #include "tiltbench/daemon/engine.hpp"
+#include "tiltbench/db/run_state.hpp"
 #include "tiltbench/daemon/log.hpp"
 
 #include "tiltbench/daemon/build_info.hpp"
@@ -91,15 +92,11 @@ auto on(drv::Device& d, F&& f) -> decltype(f()) {
 }
 }  // namespace
 
-std::string stored_run_state(const std::vector<db::SweepRow>& sweeps) {
-    bool failed = false, aborted = false;
-    for (const auto& s : sweeps) {
-        // "running" with no engine on it: the service stopped (it becomes interrupted at the next open).
-        if (s.status == db::SweepStatus::interrupted || s.status == db::SweepStatus::running) return "interrupted";
-        failed = failed || s.status == db::SweepStatus::failed;
-        aborted = aborted || s.status == db::SweepStatus::aborted;
-    }
-    return failed ? "failed" : aborted ? "aborted" : "completed";
+std::string stored_run_state(const std::vector<db::SweepRow>& sweeps) { return station_run_state(db::run_state_of(sweeps)); }
+
+std::string station_run_state(db::RunState stored) {
+    // "running" with no engine on it: the service stopped (it becomes interrupted at the next open).
+    return db::to_string(stored == db::RunState::running ? db::RunState::interrupted : stored);
 }
 
 const char* to_string(State s) {

@@ -8,6 +8,7 @@
 
 #include "statement.hpp"
 #include "tiltbench/db/lot_statistics.hpp"
+#include "tiltbench/db/run_state.hpp"
 #include "tiltbench/db/store.hpp"
 
 namespace tiltbench::db {
@@ -52,13 +53,10 @@ RunRow Store::run(std::int64_t run_id) {
 }
 
 std::vector<RunSummary> Store::runs(const RunFilter& f) {
-    // The state from the sweeps' statuses (the words of stored_run_state,
-    // with "running" for a run the engine has now).
-    static const char* q =
+    // The state from the sweeps' statuses: the one rule (run_state.hpp).
+    static const std::string q =
         "SELECT r.id, r.started_utc, st.name, COALESCE(l.name, ''), r.part_number, r.profile, r.operator, r.judged, "
-        "(SELECT CASE WHEN SUM(s.status = 'running') > 0 THEN 'running' WHEN SUM(s.status = 'interrupted') > 0 THEN 'interrupted' "
-        "  WHEN SUM(s.status = 'failed') > 0 THEN 'failed' WHEN SUM(s.status = 'aborted') > 0 THEN 'aborted' ELSE 'completed' END "
-        "  FROM sweeps s WHERE s.run_id = r.id) AS state, "
+        "(SELECT " + run_state_sql("SUM(s.status = '%s') > 0") + " FROM sweeps s WHERE s.run_id = r.id) AS state, "
         "(SELECT MIN(s.orientation_deg) FROM sweeps s WHERE s.run_id = r.id) "
         "FROM runs r JOIN stations st ON st.id = r.station_id LEFT JOIN lots l ON l.id = r.lot_id "
         "WHERE (?1 = 0 OR r.id < ?1) AND (?2 = '' OR l.name = ?2) AND (?3 = '' OR r.part_number = ?3) "
@@ -68,7 +66,7 @@ std::vector<RunSummary> Store::runs(const RunFilter& f) {
         "ORDER BY r.id DESC LIMIT ?9";
     std::vector<RunSummary> out;
     read_transaction("list the runs", [&] {
-        each(q, "list the runs",
+        each(q.c_str(), "list the runs",
              [&](const sql::Row& c) {
                  RunSummary r;
                  r.id = c.i64(0);

@@ -38,8 +38,10 @@ namespace {
 // One station: its folder, config and daemon, and the runs it made.
 class Station {
 public:
-    Station(const std::string& name, const std::string& conninfo) : name_(name), dir_("tiltbench-station") {
+    Station(const std::string& name, const std::string& conninfo, const std::function<void(json&)>& edit = {})
+        : name_(name), dir_("tiltbench-station") {
         auto j = json::parse(tiltbench::config::default_station_json());
+        if (edit) edit(j);
         j["station"] = name;
         j["replication"] = {{"postgresql", conninfo}, {"timeout_s", 2}, {"batch_rows", 400}};
         std::ofstream(config_path()) << j.dump(2);
@@ -726,4 +728,42 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
         "host=127.0.0.1 port=" + std::to_string(server.port()) + " dbname=lab user=lab_reader", 10);
     EXPECT_THROW(as_reader.exec("try a write", "DELETE FROM points"), tiltbench::central::PgError);
     EXPECT_EQ(reader.terminate(), 0);
+}
+
+// Issue 30: the run state was derived in three places that disagreed: the
+// lab service showed a live run as "running" in /sweeps and "interrupted" in
+// /sweeps/{id}. One rule now (db/run_state.hpp): a run waiting at the
+// station (paused: nobody tilts its manual fixture) reads the same in the
+// list and in its record on the station (the engine's word) and on the lab
+// service (the record's, "running"), and so does its end once aborted.
+TEST(CentralService, ALiveRunReadsTheSameInTheListAndItsRecordOnBothServices) {
+    PgServer server;
+    Station a("bench-a", server.conninfo(), [](json& j) { j["drivers"]["fixture"] = {{"type", "prompt"}}; });
+    const auto id = a.post("/api/v1/sweeps", {{"devices", {"LIVE-1"}}, {"lot", "L-LIVE"}, {"part_number", "MA-100"}, {"profile", "quick"}});
+    ASSERT_TRUE(a.wait_for(id, "paused")) << a.state(id);  // no operator: the prompt's point times out, four times
+    auto listed = [](const json& list, std::int64_t run) {
+        for (const auto& r : list["runs"])
+            if (r.value("id", std::int64_t{0}) == run) return r.value("state", "");
+        return std::string("(not listed)");
+    };
+    EXPECT_EQ(listed(a.get("/api/v1/sweeps"), id), "paused");
+    EXPECT_EQ(a.state(id), "paused");
+    ASSERT_TRUE(a.drained()) << a.replication().dump();
+
+    TempDir dir("tiltbench-central");
+    DaemonProcess c(TILTBENCHD, dir.str(), {"--central", "--postgresql", server.conninfo()});
+    const auto list = central_get(c.port, "/api/v1/sweeps", c.token);
+    ASSERT_EQ(list.status, 200) << list.body;
+    ASSERT_EQ(list.j()["runs"].size(), 1u) << list.body;
+    const auto lab_id = list.j()["runs"][0].value("id", std::int64_t{0});
+    EXPECT_EQ(list.j()["runs"][0].value("state", ""), "running");
+    EXPECT_EQ(central_get(c.port, "/api/v1/sweeps/" + std::to_string(lab_id), c.token).j().value("state", ""), "running");
+    EXPECT_EQ(central_get(c.port, "/api/v1/sweeps?state=running", c.token).j()["runs"].size(), 1u);
+
+    EXPECT_EQ(a.post_status("/api/v1/sweeps/" + std::to_string(id) + "/abort"), 200);
+    ASSERT_TRUE(a.wait_for(id, "aborted"));
+    EXPECT_EQ(listed(a.get("/api/v1/sweeps"), id), "aborted");
+    ASSERT_TRUE(a.drained()) << a.replication().dump();
+    EXPECT_EQ(central_get(c.port, "/api/v1/sweeps", c.token).j()["runs"][0].value("state", ""), "aborted");
+    EXPECT_EQ(central_get(c.port, "/api/v1/sweeps/" + std::to_string(lab_id), c.token).j().value("state", ""), "aborted");
 }

@@ -36,6 +36,7 @@
 #include <vector>
 
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/db/run_state.hpp"
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/drivers/registry.hpp"
 
@@ -133,11 +134,13 @@ struct EngineMetrics {
     double settle_sum_s = 0;
 };
 
-// The state of a stored run that no engine is running, from its sweeps'
-// states: the one place it is derived (the live engine's state wins while it
-// runs the run). "interrupted" while any sweep is interrupted (resume or
-// analyse continues it), else failed / aborted if any is, else completed.
+// The state of a stored run that this station's engine is not running: the
+// records' one rule (db/run_state.hpp), where "running" means no engine holds
+// it any more, so interrupted (the next open marks its sweeps so). The live
+// engine's state wins while it runs the run. The lab's service, which has no
+// engine, says the rule's word as it is.
 std::string stored_run_state(const std::vector<db::SweepRow>& sweeps);
+std::string station_run_state(db::RunState stored);
 
 class Engine {
 public:
