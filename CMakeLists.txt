@@ -39,6 +39,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 2.1 REQUIRED)
 
 # One library per top-level folder; arrows point down DESIGN.md's table.
+add_subdirectory(core)         # tiltbench_core: strformat and the JSON object reader, below everything
 add_subdirectory(estimators)   # tiltbench_estimators: pure math
 add_subdirectory(drivers)      # tiltbench_drivers: sim, Modbus RTU/TCP, HID, operator prompt
 add_subdirectory(db)           # tiltbench_db: the SQLite store
@@ -48,12 +49,25 @@ add_subdirectory(web)          # tiltbench_web: the station web page, compiled i
 add_subdirectory(central)      # tiltbench_central: the lab database on PostgreSQL, the replicator
 add_subdirectory(daemon)       # tiltbench_daemon + the tiltbench CLI
 
+# The tests and benchmarks need GoogleTest and Google Benchmark (bash .ci/setup
+# test): without them the programs still build, so the demo's packages are
+# the build's alone and its build tree is the tests' (one configuration).
 if(TILTBENCH_TESTS)
-  enable_testing()
-  add_subdirectory(tests)
+  find_package(GTest QUIET)
+  if(GTest_FOUND)
+    enable_testing()
+    add_subdirectory(tests)
+  else()
+    message(STATUS "GoogleTest not found: the tests are not built (bash .ci/setup test)")
+  endif()
 endif()
 if(TILTBENCH_BENCH)
-  add_subdirectory(bench)
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_subdirectory(bench)
+  else()
+    message(STATUS "Google Benchmark not found: the benchmarks are not built (bash .ci/setup test)")
+  endif()
 endif()
 if(TILTBENCH_FUZZ)
   add_subdirectory(tests/fuzz)

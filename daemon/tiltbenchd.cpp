@@ -30,7 +30,7 @@
 #include "tiltbench/daemon/commands.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/log.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 
 using namespace tiltbench;
 

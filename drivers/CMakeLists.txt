@@ -17,7 +17,7 @@ add_library(tiltbench_drivers STATIC
 target_include_directories(tiltbench_drivers PUBLIC include)
 # nlohmann-json: every driver validates its own config block (see registry.hpp).
 target_link_libraries(tiltbench_drivers
-  PUBLIC nlohmann_json::nlohmann_json
+  PUBLIC nlohmann_json::nlohmann_json tiltbench_core
   PRIVATE tiltbench_estimators PkgConfig::MODBUS PkgConfig::HIDAPI)
 
 # The simulated bench served as real Modbus TCP / RTU devices.

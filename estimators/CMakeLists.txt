@@ -2,7 +2,6 @@ add_library(tiltbench_estimators STATIC
   src/analytical_fit.cpp
   src/crb.cpp
   src/differential.cpp
-  src/format.cpp
   src/harmonic_fit.cpp
   src/model.cpp
   src/nonlinearity.cpp
@@ -19,4 +18,4 @@ add_library(tiltbench_estimators STATIC
 )
 target_include_directories(tiltbench_estimators PUBLIC include)
 # Eigen stays private: estimator headers include only the standard library.
-target_link_libraries(tiltbench_estimators PRIVATE Eigen3::Eigen)
+target_link_libraries(tiltbench_estimators PUBLIC tiltbench_core PRIVATE Eigen3::Eigen)

@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 
 namespace tiltbench::config {
 

@@ -8,7 +8,7 @@
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/config/stackup.hpp"
 #include "tiltbench/db/text.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/drivers/registry.hpp"
 #include "tiltbench/estimators/result.hpp"
 

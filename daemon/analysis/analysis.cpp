@@ -8,7 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/daemon/csv.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 namespace tiltbench::daemon {
 namespace {

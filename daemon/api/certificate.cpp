@@ -7,7 +7,7 @@
 #include "figures.hpp"
 #include "tiltbench/daemon/build_info.hpp"
 #include "tiltbench/daemon/requests.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/result.hpp"
 #include "tiltbench/plots/plot.hpp"
 

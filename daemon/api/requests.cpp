@@ -5,7 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/db/text.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/estimators/result.hpp"
 
 namespace tiltbench::daemon::requests {

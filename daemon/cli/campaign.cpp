@@ -12,7 +12,7 @@
 
 #include "client.hpp"
 #include "tiltbench/daemon/analysis.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 namespace tiltbench::daemon::remote {
 

@@ -16,7 +16,7 @@
 #include "tiltbench/daemon/commands.hpp"
 #include "spawn.hpp"
 #include <cstdlib>
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/plan.hpp"
 #include "tiltbench/plots/plot.hpp"
 

@@ -11,7 +11,7 @@
 #include "client.hpp"
 #include "spawn.hpp"
 #include "tiltbench/daemon/analysis.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/result.hpp"
 
 namespace tiltbench::daemon {

@@ -11,7 +11,7 @@
 #include "tiltbench/daemon/determination.hpp"
 #include "gravity.hpp"
 #include "run.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/suite.hpp"
 
 namespace tiltbench::daemon {

@@ -7,7 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include "tiltbench/daemon/analysis.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 namespace tiltbench::daemon {
 

@@ -5,7 +5,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 namespace tiltbench::daemon::determination {
 

@@ -19,7 +19,7 @@
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/prompt.hpp"
 #include "tiltbench/drivers/settle.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 #include "tiltbench/estimators/suite.hpp"
 

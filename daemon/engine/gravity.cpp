@@ -3,7 +3,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/scale.hpp"
 
 namespace tiltbench::daemon::gravity {

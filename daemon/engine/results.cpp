@@ -5,7 +5,7 @@
 
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/daemon/determination.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/budget.hpp"
 #include "tiltbench/estimators/reversal.hpp"
 

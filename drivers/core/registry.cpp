@@ -1,7 +1,7 @@
 #include <nlohmann/json.hpp>
 
 #include "factories.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 
 namespace tiltbench::drv {
 

@@ -12,7 +12,7 @@
 #include "../core/factories.hpp"
 #include "tiltbench/drivers/error.hpp"
 #include "tiltbench/drivers/hid.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 
 namespace tiltbench::drv::hid {
 

@@ -6,7 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/drivers/error.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 
 namespace tiltbench::drv::modbus {
 

@@ -17,7 +17,7 @@
 #include "checks.hpp"
 #include "link.hpp"
 #include "tiltbench/drivers/error.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 
 namespace tiltbench::drv {
 

@@ -3,7 +3,7 @@
 #include <cstring>
 #include <nlohmann/json.hpp>
 
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/drivers/modbus.hpp"
 
 namespace tiltbench::drv::modbus {

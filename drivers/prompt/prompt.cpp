@@ -11,7 +11,7 @@
 
 #include "../core/factories.hpp"
 #include "tiltbench/drivers/error.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/drivers/settle.hpp"
 #include "tiltbench/drivers/sim.hpp"
 

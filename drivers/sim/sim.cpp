@@ -10,7 +10,7 @@
 
 #include "../core/factories.hpp"
 #include "tiltbench/drivers/error.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/estimators/model.hpp"
 
 namespace tiltbench::drv {

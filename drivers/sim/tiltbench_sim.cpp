@@ -48,7 +48,7 @@
 #include <string>
 #include <vector>
 
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/drivers/modbus.hpp"
 #include "tiltbench/drivers/sim.hpp"
 #include "tiltbench/estimators/model.hpp"

@@ -3,7 +3,7 @@
 // uncertainty.
 #pragma once
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>

@@ -1,6 +1,6 @@
 #include "tiltbench/estimators/differential.hpp"
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>

@@ -3,7 +3,7 @@
 // by sine_fit, harmonic_fit, analytical_fit (start) and the bootstrap.
 #pragma once
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>

@@ -14,7 +14,7 @@
 #include <optional>
 
 #include "internal.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/plan.hpp"
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 #include "tiltbench/estimators/suite.hpp"

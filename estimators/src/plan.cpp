@@ -3,7 +3,7 @@
 #include <cmath>
 
 #include "tiltbench/estimators/crb.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 namespace tiltbench::est {
 

@@ -1,6 +1,6 @@
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>

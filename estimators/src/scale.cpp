@@ -4,7 +4,7 @@
 #include <cmath>
 
 #include "linear_model.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 namespace tiltbench::est {
 namespace {

@@ -1,6 +1,6 @@
 #include "tiltbench/estimators/sine_fit.hpp"
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include <cmath>
 #include <cstdio>
 

@@ -4,7 +4,7 @@
 #include <optional>
 
 #include "internal.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/reciprocal_differential.hpp"
 #include "tiltbench/estimators/sine_fit.hpp"
 

@@ -1,6 +1,6 @@
 #include "tiltbench/estimators/sweep.hpp"
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include <algorithm>
 #include <cmath>
 #include <cstdio>

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/plots/plot.hpp"
 
 namespace tiltbench::plot {

@@ -6,7 +6,7 @@
 #include <cstdio>
 
 #include "tiltbench/estimators/differential.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/harmonic_fit.hpp"
 #include "tiltbench/estimators/model.hpp"
 #include "tiltbench/plots/plot.hpp"

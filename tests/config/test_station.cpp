@@ -12,7 +12,7 @@
 #include "errors.hpp"
 #include "files.hpp"
 #include "tiltbench/config/config.hpp"
-#include "tiltbench/drivers/json_reader.hpp"
+#include "tiltbench/core/json_reader.hpp"
 
 using namespace tiltbench::config;
 using tiltbench::testing_support::has_error;

@@ -18,7 +18,7 @@
 
 #include "daemon_process.hpp"
 #include "raw_db.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 using nlohmann::json;
 namespace fs = std::filesystem;

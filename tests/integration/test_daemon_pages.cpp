@@ -14,7 +14,7 @@
 
 #include "daemon_fixture.hpp"
 #include "files.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 using namespace tiltbench::testing_support;
 

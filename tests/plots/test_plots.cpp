@@ -13,7 +13,7 @@
 #include "synth.hpp"
 #include "temp_dir.hpp"
 #include "tiltbench/estimators/differential.hpp"
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/harmonic_fit.hpp"
 #include "tiltbench/plots/plot.hpp"
 

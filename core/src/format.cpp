@@ -1,4 +1,4 @@
-#include "tiltbench/estimators/format.hpp"
+#include "tiltbench/core/format.hpp"
 
 #include <cstdarg>
 #include <cstdio>

@@ -1,0 +1,5 @@
+# The base everything may include: text formatting (strformat) and the JSON
+# object reader (every error with its JSON path). json_reader.hpp is
+# header-only; who includes it links nlohmann-json.
+add_library(tiltbench_core STATIC src/format.cpp)
+target_include_directories(tiltbench_core PUBLIC include)
