@@ -15,6 +15,7 @@ add_library(tiltbench_daemon STATIC
   ${build_info}
   analysis/analysis.cpp
   api/api.cpp
+  api/http.cpp
   api/audit_log.cpp
   api/central_api.cpp
   api/figures.cpp

@@ -50,53 +50,6 @@ using http::Access;
 using http::error;
 using http::json_reply;
 
-namespace http {
-Response json_reply(int status, const json& body) {
-    Response r;
-    r.status = status;
-    r.body = json_text(body);
-    return r;
-}
-Response error(int status, const std::string& code, const std::string& detail) {
-    return json_reply(status, {{"error", code}, {"detail", detail}});
-}
-// A route's path ("/api/v1/sweeps/{id}/pause") against a request's as sent:
-// equal segment by segment, each {name} taking one non-empty segment as a
-// capture, percent-decoded only then (so an escaped "/" stays in it).
-bool bearer_matches(std::string_view h, const std::string& token) {
-    constexpr std::string_view kScheme = "bearer";
-    if (h.size() <= kScheme.size() || h[kScheme.size()] != ' ') return false;
-    for (std::size_t i = 0; i < kScheme.size(); ++i)
-        if (std::tolower(static_cast<unsigned char>(h[i])) != kScheme[i]) return false;
-    h.remove_prefix(kScheme.size());
-    while (!h.empty() && h.front() == ' ') h.remove_prefix(1);
-    if (h.size() != token.size()) return false;
-    unsigned char d = 0;
-    for (std::size_t i = 0; i < h.size(); ++i) d |= static_cast<unsigned char>(h[i] ^ token[i]);
-    return d == 0;
-}
-
-bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures) {
-    captures.clear();
-    while (!pattern.empty() || !path.empty()) {
-        if (pattern.empty() || path.empty() || pattern[0] != '/' || path[0] != '/') return false;
-        pattern.remove_prefix(1);
-        path.remove_prefix(1);
-        const auto pe = std::min(pattern.find('/'), pattern.size()), qe = std::min(path.find('/'), path.size());
-        const auto p = pattern.substr(0, pe), q = path.substr(0, qe);
-        if (!p.empty() && p.front() == '{') {
-            auto decoded = q.empty() ? std::nullopt : percent_decode(q, false);
-            if (!decoded) return false;
-            captures.push_back(std::move(*decoded));
-        } else if (p != q) {
-            return false;
-        }
-        pattern.remove_prefix(pe);
-        path.remove_prefix(qe);
-    }
-    return true;
-}
-}  // namespace http
 
 namespace {
 
@@ -267,7 +220,6 @@ struct Api::Impl final : drv::PromptListener {
     std::string db_path, token, version;
 
     const central::Replicator* replicator = nullptr;  // to the lab database, if any
-    std::mutex store_mu;  // one engine call that writes (start, resume, analyse) at a time
     Readers readers;
     // The audit log (its own connection): every state-changing request is
     // recorded after its answer is made, by the worker that made it.
@@ -312,7 +264,7 @@ struct Api::Impl final : drv::PromptListener {
           readers(db_path, kWorkers),
           audit_log(db::Store::open(db_path, checked_already())),
           campaign_store(db::Store::open(db_path, checked_already())),
-          campaigns(engine, campaign_store, store_mu, this),
+          campaigns(engine, campaign_store, this),
           server(server_limits(s.api), [this](http::Request& rq) { return admit(rq); }) {
     }
 
@@ -466,7 +418,6 @@ struct Api::Impl final : drv::PromptListener {
         if (const auto c = campaigns.active())
             return error(409, "busy", "campaign " + std::to_string(*c) + " is in progress and starts its own runs (POST /api/v1/campaigns/" +
                                           std::to_string(*c) + "/abort ends it)");
-        std::lock_guard<std::mutex> lock(store_mu);  // start() writes through the engine's store
         const auto id = engine.start(*parsed.value);
         auto res = json_reply(202, {{"id", id}, {"state", to_string(engine.progress().state)}});
         res.headers.emplace_back("Location", "/api/v1/sweeps/" + std::to_string(id));
@@ -589,7 +540,6 @@ struct Api::Impl final : drv::PromptListener {
             engine.resume();
         } else if (action == "resume" || action == "analyse") {
             if (live) return error(409, "conflict", "run " + std::to_string(id) + " is " + to_string(p.state));
-            std::lock_guard<std::mutex> lock(store_mu);
             if (action == "resume") engine.resume_interrupted(id);
             else engine.analyse_run(id);
         } else if (!live) {
@@ -746,7 +696,7 @@ struct Api::Impl final : drv::PromptListener {
     http::Response start_campaign(const http::Request& rq) {
         const auto parsed = requests::campaign_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
-        const auto id = campaigns.start(*parsed.value);  // takes store_mu around the engine's calls
+        const auto id = campaigns.start(*parsed.value);
         auto res = json_reply(202, campaign_json(campaigns.status(id)));
         res.headers.emplace_back("Location", "/api/v1/campaigns/" + std::to_string(id));
         return res;

@@ -44,8 +44,8 @@ std::string devices_text(const std::vector<std::string>& devices) {
 
 }  // namespace
 
-Campaigns::Campaigns(Engine& engine, db::Store& store, std::mutex& engine_calls, drv::PromptListener* listener)
-    : engine_(engine), store_(store), engine_calls_(engine_calls), listener_(listener) {}
+Campaigns::Campaigns(Engine& engine, db::Store& store, drv::PromptListener* listener)
+    : engine_(engine), store_(store), listener_(listener) {}
 
 Campaigns::~Campaigns() { stop(); }
 
@@ -77,7 +77,6 @@ std::int64_t Campaigns::start(const CampaignRequest& rq) {
     first.campaign = SweepRequest::CampaignStep{std::nullopt, rq.orientations_deg, 0, {}};
     std::int64_t id = 0;
     {
-        std::lock_guard<std::mutex> calls(engine_calls_);
         engine_.check_request(first);  // refused before anything is stored
         const auto run = engine_.start(first);
         try {
@@ -127,7 +126,6 @@ void Campaigns::resume(std::int64_t id) {
             state = stored_run_state(store_.sweeps_of_run(last));
         }
         if (state == "interrupted") {
-            std::lock_guard<std::mutex> calls(engine_calls_);
             engine_.resume_interrupted(last);
             running = last;
             next = steps - 1;
@@ -204,7 +202,6 @@ void Campaigns::run_steps(std::int64_t id, int step, std::optional<std::int64_t>
                                                         std::vector<std::int64_t>(c.run_ids.begin(),
                                                                   c.run_ids.begin() + std::min<std::ptrdiff_t>(step, static_cast<std::ptrdiff_t>(c.run_ids.size())))};
             try {
-                std::lock_guard<std::mutex> calls(engine_calls_);
                 run = engine_.start(sweep);
                 std::lock_guard<std::mutex> lock(store_mu_);
                 store_.add_campaign_run(id, step, run);

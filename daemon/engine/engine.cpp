@@ -384,6 +384,7 @@ const config::Profile* Engine::check_request(const SweepRequest& rq) const {
 }
 
 std::int64_t Engine::start(const SweepRequest& rq) {
+    std::lock_guard<std::mutex> calls(calls_mu_);
     {
         std::lock_guard<std::mutex> lock(mu_);
         if (active(progress_.state) || work_)
@@ -546,6 +547,7 @@ std::unique_ptr<Engine::Run> Engine::continuation(std::int64_t run_id, bool anal
 }
 
 std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
+    std::lock_guard<std::mutex> calls(calls_mu_);
     auto run = continuation(run_id, false);
     const log::Scope scope({run_id, "", ""});
     spdlog::info("run {} resumed at point {} of {}", run_id, run->next_seq, run->points_total);
@@ -553,6 +555,7 @@ std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
 }
 
 std::int64_t Engine::analyse_run(std::int64_t run_id) {
+    std::lock_guard<std::mutex> calls(calls_mu_);
     auto run = continuation(run_id, true);
     const log::Scope scope({run_id, "", ""});
     spdlog::info("run {}: analysing {} sweep(s) again", run_id, run->members.size());

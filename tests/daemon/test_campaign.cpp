@@ -69,11 +69,10 @@ struct Prompts final : drv::PromptListener {
 struct Station {
     OwnEngine own;
     db::Store campaign_store;
-    std::mutex engine_calls;
     Prompts prompts;
     Campaigns campaigns;
     Station(const config::Station& s, drv::Clock& clock, const std::string& db)
-        : own(s, clock, db), campaign_store(db::Store::open(db)), campaigns(*own.engine, campaign_store, engine_calls, &prompts) {
+        : own(s, clock, db), campaign_store(db::Store::open(db)), campaigns(*own.engine, campaign_store, &prompts) {
         if (!own.engine->preflight().empty()) throw std::runtime_error("preflight failed");
     }
 };

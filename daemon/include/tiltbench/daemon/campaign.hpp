@@ -48,9 +48,9 @@ std::string campaign_orientations_problem(const std::vector<int>& orientations_d
 
 class Campaigns {
 public:
-    // engine_calls: held around every engine call that writes (the API's
-    // lock); listener: where remount prompts are published (the API).
-    Campaigns(Engine& engine, db::Store& store, std::mutex& engine_calls, drv::PromptListener* listener);
+    // listener: where remount prompts are published (the API). The engine
+    // keeps its own calls one at a time.
+    Campaigns(Engine& engine, db::Store& store, drv::PromptListener* listener);
     ~Campaigns();
     Campaigns(const Campaigns&) = delete;
     Campaigns& operator=(const Campaigns&) = delete;
@@ -91,7 +91,6 @@ private:
 
     Engine& engine_;
     db::Store& store_;
-    std::mutex& engine_calls_;
     drv::PromptListener* listener_;
 
     mutable std::mutex store_mu_;  // store_ (the runner's thread and the API's)

@@ -238,6 +238,10 @@ private:
     drv::Clock& clock_;
     std::string version_;
 
+    // start, resume_interrupted, analyse_run: one at a time. They write
+    // through store_ from the caller's thread while no run is in progress
+    // (each refuses when one is), so the engine thread is not in it then.
+    std::mutex calls_mu_;
     mutable std::mutex mu_;
     std::condition_variable cv_;
     Progress progress_;

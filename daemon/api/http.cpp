@@ -1,0 +1,60 @@
+// The HTTP helpers every handler of both services uses (http.hpp): JSON
+// answers and errors, the route pattern match, the Bearer check.
+#include "http.hpp"
+
+#include <algorithm>
+#include <cctype>
+#include <nlohmann/json.hpp>
+
+#include "server.hpp"                     // percent_decode
+#include "tiltbench/daemon/analysis.hpp"  // json_text
+
+namespace tiltbench::daemon::http {
+
+Response json_reply(int status, const nlohmann::json& body) {
+    Response r;
+    r.status = status;
+    r.body = json_text(body);
+    return r;
+}
+Response error(int status, const std::string& code, const std::string& detail) {
+    return json_reply(status, {{"error", code}, {"detail", detail}});
+}
+bool bearer_matches(std::string_view h, const std::string& token) {
+    constexpr std::string_view kScheme = "bearer";
+    if (h.size() <= kScheme.size() || h[kScheme.size()] != ' ') return false;
+    for (std::size_t i = 0; i < kScheme.size(); ++i)
+        if (std::tolower(static_cast<unsigned char>(h[i])) != kScheme[i]) return false;
+    h.remove_prefix(kScheme.size());
+    while (!h.empty() && h.front() == ' ') h.remove_prefix(1);
+    if (h.size() != token.size()) return false;
+    unsigned char d = 0;
+    for (std::size_t i = 0; i < h.size(); ++i) d |= static_cast<unsigned char>(h[i] ^ token[i]);
+    return d == 0;
+}
+
+// A route's path ("/api/v1/sweeps/{id}/pause") against a request's as sent:
+// equal segment by segment, each {name} taking one non-empty segment as a
+// capture, percent-decoded only then (so an escaped "/" stays in it).
+bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures) {
+    captures.clear();
+    while (!pattern.empty() || !path.empty()) {
+        if (pattern.empty() || path.empty() || pattern[0] != '/' || path[0] != '/') return false;
+        pattern.remove_prefix(1);
+        path.remove_prefix(1);
+        const auto pe = std::min(pattern.find('/'), pattern.size()), qe = std::min(path.find('/'), path.size());
+        const auto p = pattern.substr(0, pe), q = path.substr(0, qe);
+        if (!p.empty() && p.front() == '{') {
+            auto decoded = q.empty() ? std::nullopt : percent_decode(q, false);
+            if (!decoded) return false;
+            captures.push_back(std::move(*decoded));
+        } else if (p != q) {
+            return false;
+        }
+        pattern.remove_prefix(pe);
+        path.remove_prefix(qe);
+    }
+    return true;
+}
+
+}  // namespace tiltbench::daemon::http
