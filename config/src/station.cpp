@@ -210,26 +210,12 @@ const SpecLimit* Station::limit(const std::string& part_number) const {
     return nullptr;
 }
 
-Loaded load_station(std::string_view text, const std::string& source) {
-    Loaded out;
-    std::vector<std::string> errors;
-    json j;
-    try {
-        j = json::parse(text);
-    } catch (const json::exception& e) {  // parse_error, and out_of_range for a number too large
-        out.errors.push_back(source + ": not valid JSON: " + e.what());
-        return out;
-    }
-    for (const auto& d : tiltbench::json::duplicate_keys(text)) errors.push_back(d);
-    Station s;
-    json expanded_presets = json::object();
-    ObjectReader r(j, "", errors);
-    s.name = r.string("station", false, s.name);
-    check_name(r, "station", s.name);
-    s.fixture_name = r.string("fixture_name", false, s.fixture_name);
-    check_name(r, "fixture_name", s.fixture_name);
-    s.database_path = r.string("database", false, s.database_path);
-    s.presets_dir = r.string("presets_dir", false, s.presets_dir);
+namespace {
+
+// ---- load_station's steps: each reads one block of the config into the
+// station, every error with its JSON path into `errors`.
+
+void read_replication(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
     if (const json* rep = r.object("replication", false)) {
         ObjectReader rr(*rep, "replication", errors);
         s.replication.postgresql = rr.string("postgresql", true);
@@ -239,7 +225,11 @@ Loaded load_station(std::string_view text, const std::string& source) {
         if (const auto why = rep->contains("postgresql") ? password_in(s.replication.postgresql) : ""; !why.empty())
             errors.push_back(rr.path("postgresql") + ": " + why);
     }
-    std::optional<double> fixture_bound;  // fixture_offset.bound_deg, when given
+}
+
+// fixture_offset; its bound_deg when given (the default depends on the instruments, read later).
+std::optional<double> read_fixture_offset(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
+    std::optional<double> fixture_bound;
     if (const json* fo = r.object("fixture_offset", false)) {
         ObjectReader fr(*fo, "fixture_offset", errors);
         s.fixture_offset.apply = fr.boolean("apply", s.fixture_offset.apply);
@@ -247,7 +237,10 @@ Loaded load_station(std::string_view text, const std::string& source) {
         if (fo->contains("bound_deg")) fixture_bound = fr.number_in("bound_deg", false, kDefaultFixtureOffsetBoundDeg, 0.0, 10.0);
         fr.reject_unknown();
     }
+    return fixture_bound;
+}
 
+void read_gravity_check(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
     if (const json* g = r.object("gravity_check", false)) {
         ObjectReader gr(*g, "gravity_check", errors);
         s.gravity_check.sensitivity_tolerance =
@@ -256,10 +249,22 @@ Loaded load_station(std::string_view text, const std::string& source) {
         s.gravity_check.flips = gr.boolean("flips", s.gravity_check.flips);
         gr.reject_unknown();
     }
+}
 
-    // Drivers: built (not opened) to check their blocks and learn the channels.
+// What building the drivers tells of the bench: the accelerometer's channels,
+// the inclinometer's axis; each expanded preset by its block's path.
+struct DriversRead {
     std::size_t channels = 0;
     std::optional<drv::AngleRange> tilt_range;
+    json expanded_presets = json::object();
+};
+
+DriversRead read_drivers(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
+    DriversRead out;
+    std::size_t& channels = out.channels;
+    std::optional<drv::AngleRange>& tilt_range = out.tilt_range;
+    json& expanded_presets = out.expanded_presets;
+    // Drivers: built (not opened) to check their blocks and learn the channels.
     if (const json* d = r.object("drivers", true)) {
         ObjectReader dr(*d, "drivers", errors);
         drv::VirtualClock clock;
@@ -292,7 +297,10 @@ Loaded load_station(std::string_view text, const std::string& source) {
     // an effective config; loading one again accepts it).
     if (const json* ep = r.object("expanded_presets", false))
         if (expanded_presets.empty()) expanded_presets = *ep;
+    return out;
+}
 
+void read_instruments(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
     if (const json* ins = r.object("instruments", false)) {
         ObjectReader ir(*ins, "instruments", errors);
         const std::pair<const char*, Identity*> which[] = {{"inclinometer", &s.inclinometer_identity},
@@ -315,7 +323,9 @@ Loaded load_station(std::string_view text, const std::string& source) {
         }
         ir.reject_unknown();
     }
+}
 
+void read_duts(ObjectReader& r, Station& s, std::size_t channels, std::vector<std::string>& errors) {
     if (const json* duts = r.array("duts", true)) {
         std::set<std::string> slots;
         std::set<std::size_t> used;
@@ -338,7 +348,9 @@ Loaded load_station(std::string_view text, const std::string& source) {
             s.duts.push_back(slot);
         }
     }
+}
 
+void read_profiles(ObjectReader& r, Station& s, const std::optional<drv::AngleRange>& tilt_range, std::vector<std::string>& errors) {
     if (const json* profiles = r.array("profiles", true)) {
         std::set<std::string> names;
         if (profiles->empty()) r.error("profiles", "must list at least one profile");
@@ -368,7 +380,9 @@ Loaded load_station(std::string_view text, const std::string& source) {
     s.default_profile = r.string("default_profile", false, s.profiles.empty() ? "" : s.profiles.front().name);
     if (!s.profiles.empty() && !s.profile(s.default_profile))
         r.error("default_profile", "no profile named '" + s.default_profile + "'");
+}
 
+void read_limits(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
     if (const json* limits = r.array("limits", false)) {
         std::set<std::string> parts;
         for (std::size_t i = 0; i < limits->size(); ++i) {
@@ -401,7 +415,9 @@ Loaded load_station(std::string_view text, const std::string& source) {
             s.limits.push_back(l);
         }
     }
+}
 
+void read_api(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
     if (const json* api = r.object("api", false)) {
         ObjectReader ar(*api, "api", errors);
         s.api.listen_address = ar.string("listen", false, s.api.listen_address);
@@ -429,20 +445,10 @@ Loaded load_station(std::string_view text, const std::string& source) {
         ar.reject_unknown();
         if (s.api.listen_address.empty()) ar.error("api.listen", "must not be empty");
     }
-    const auto& listen = s.api.listen_address;
-    const bool loopback = listen.rfind("127.", 0) == 0 || listen == "::1" || listen == "localhost";
-    if (!loopback && s.api.open_reads)
-        out.warnings.push_back(source + ": api: listening on " + listen +
-                               " with open_reads: anyone who reaches this machine can read every result without "
-                               "the token (set \"open_reads\": false, or listen on 127.0.0.1)");
-    r.reject_unknown();
+}
 
-    for (auto& e : errors) out.errors.push_back(source + ": " + e);
-    if (!out.errors.empty()) return out;
-    s.fixture_offset.bound_deg = fixture_bound.value_or(
-        s.inclinometer_identity.zero_tolerance_deg > 0 ? s.inclinometer_identity.zero_tolerance_deg : kDefaultFixtureOffsetBoundDeg);
-
-    // The effective config: everything as it will be used.
+// The effective config: everything as it will be used.
+json effective_config(const Station& s, const json& expanded_presets) {
     json duts = json::array();
     for (const auto& d : s.duts) duts.push_back({{"slot", d.slot}, {"channel", d.channel}, {"nominal_phase_deg", d.nominal_phase_deg}});
     json profiles = json::array();
@@ -458,7 +464,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
         if (!l.stackup.is_null()) lj["stackup"] = l.stackup;
         limits.push_back(std::move(lj));
     }
-    s.effective = {{"station", s.name},
+    return {{"station", s.name},
                    {"fixture_name", s.fixture_name},
                    {"fixture_offset",
                     {{"apply", s.fixture_offset.apply},
@@ -489,6 +495,51 @@ Loaded load_station(std::string_view text, const std::string& source) {
                      {"max_connections_per_address", s.api.max_connections_per_address},
                      {"max_event_clients", s.api.max_event_clients},
                      {"allowed_hosts", s.api.allowed_hosts}}}};
+}
+
+}  // namespace
+
+Loaded load_station(std::string_view text, const std::string& source) {
+    Loaded out;
+    std::vector<std::string> errors;
+    json j;
+    try {
+        j = json::parse(text);
+    } catch (const json::exception& e) {  // parse_error, and out_of_range for a number too large
+        out.errors.push_back(source + ": not valid JSON: " + e.what());
+        return out;
+    }
+    for (const auto& d : tiltbench::json::duplicate_keys(text)) errors.push_back(d);
+    Station s;
+    ObjectReader r(j, "", errors);
+    s.name = r.string("station", false, s.name);
+    check_name(r, "station", s.name);
+    s.fixture_name = r.string("fixture_name", false, s.fixture_name);
+    check_name(r, "fixture_name", s.fixture_name);
+    s.database_path = r.string("database", false, s.database_path);
+    s.presets_dir = r.string("presets_dir", false, s.presets_dir);
+    read_replication(r, s, errors);
+    const auto fixture_bound = read_fixture_offset(r, s, errors);
+    read_gravity_check(r, s, errors);
+    const auto bench = read_drivers(r, s, errors);  // built (not opened): their blocks checked, the channels learnt
+    read_instruments(r, s, errors);
+    read_duts(r, s, bench.channels, errors);
+    read_profiles(r, s, bench.tilt_range, errors);
+    read_limits(r, s, errors);
+    read_api(r, s, errors);
+    const auto& listen = s.api.listen_address;
+    const bool loopback = listen.rfind("127.", 0) == 0 || listen == "::1" || listen == "localhost";
+    if (!loopback && s.api.open_reads)
+        out.warnings.push_back(source + ": api: listening on " + listen +
+                               " with open_reads: anyone who reaches this machine can read every result without "
+                               "the token (set \"open_reads\": false, or listen on 127.0.0.1)");
+    r.reject_unknown();
+
+    for (auto& e : errors) out.errors.push_back(source + ": " + e);
+    if (!out.errors.empty()) return out;
+    s.fixture_offset.bound_deg = fixture_bound.value_or(
+        s.inclinometer_identity.zero_tolerance_deg > 0 ? s.inclinometer_identity.zero_tolerance_deg : kDefaultFixtureOffsetBoundDeg);
+    s.effective = effective_config(s, bench.expanded_presets);
     out.station = std::move(s);
     return out;
 }

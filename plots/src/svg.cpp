@@ -89,11 +89,33 @@ std::string xml_escape(std::string_view s) {
     return out;
 }
 
-std::string render_svg(const Figure& f) {
-    const double W = f.width_px, H = f.height_px;
-    const double left = 92, right = 24, top = f.subtitle.empty() ? 48 : 72, bottom = 64;
-    const double pw = W - left - right, ph = H - top - bottom;
+namespace {
+
+// The figure's frame: its size, the plot area in pixels, the data's ranges
+// (so where a value is drawn), and the SVG text being written.
+struct Canvas {
+    const Figure& f;
+    double W, H, left = 92, right = 24, top, bottom = 64, pw, ph;
     Range xr, yr;
+    std::string o;
+    explicit Canvas(const Figure& fig)
+        : f(fig), W(fig.width_px), H(fig.height_px), top(fig.subtitle.empty() ? 48 : 72), pw(W - left - right),
+          ph(H - top - bottom) {}
+    double X(double x) const { return left + (x - xr.lo) / (xr.hi - xr.lo) * pw; }
+    double Y(double y) const { return top + (yr.hi - y) / (yr.hi - yr.lo) * ph; }
+    template <class... Args>
+    void add(const char* fmt, Args... args) {
+        char b[256];
+        std::snprintf(b, sizeof b, fmt, args...);
+        o += b;
+    }
+};
+
+// The ranges every series, marker, line and category needs room in; y padded by 5 %.
+void fit_ranges(Canvas& c) {
+    const Figure& f = c.f;
+    Range& xr = c.xr;
+    Range& yr = c.yr;
     for (const auto& s : f.series)
         for (std::size_t i = 0; i < s.x.size(); ++i) {
             xr.add(s.x[i]);
@@ -122,19 +144,13 @@ std::string render_svg(const Figure& f) {
     const double ypad = 0.05 * (yr.hi - yr.lo);
     yr.lo -= ypad;
     yr.hi += ypad;
-    const auto X = [&](double x) { return left + (x - xr.lo) / (xr.hi - xr.lo) * pw; };
-    const auto Y = [&](double y) { return top + (yr.hi - y) / (yr.hi - yr.lo) * ph; };
-    std::string o;
-    o.reserve(4096 + 64 * [&] {
-        std::size_t n = 0;
-        for (const auto& s : f.series) n += s.x.size();
-        return n;
-    }());
-    char b[256];
-    const auto add = [&](const char* fmt, auto... args) {
-        std::snprintf(b, sizeof b, fmt, args...);
-        o += b;
-    };
+}
+
+void draw_title(Canvas& c) {
+    const Figure& f = c.f;
+    auto& o = c.o;
+    const auto add = [&](const char* fmt, auto... args) { c.add(fmt, args...); };
+    const double W = c.W;
     add("<svg xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 %d %d\" width=\"%d\" height=\"%d\" "
         "font-family=\"DejaVu Sans, Helvetica, Arial, sans-serif\" role=\"img\">\n",
         f.width_px, f.height_px, f.width_px, f.height_px);
@@ -150,6 +166,18 @@ std::string render_svg(const Figure& f) {
         add("<text x=\"%.1f\" y=\"54\" text-anchor=\"middle\" font-size=\"%.1f\">", W / 2, fitted_size(f.subtitle, 16));
         o += xml_escape(f.subtitle) + "</text>\n";
     }
+}
+
+void draw_axes(Canvas& c) {
+    const Figure& f = c.f;
+    auto& o = c.o;
+    const double left = c.left, top = c.top, pw = c.pw, ph = c.ph;
+    const auto X = [&](double x) { return c.X(x); };
+    const auto Y = [&](double y) { return c.Y(y); };
+    const auto add = [&](const char* fmt, auto... args) { c.add(fmt, args...); };
+    const double H = c.H;
+    const Range& xr = c.xr;
+    const Range& yr = c.yr;
     // Grid and ticks.
     const auto xt = nice_ticks(xr.lo, xr.hi, 8);
     auto yt = nice_ticks(yr.lo, yr.hi, 6);
@@ -192,6 +220,14 @@ std::string render_svg(const Figure& f) {
     o += xml_escape(f.x_label) + "</text>\n";
     add("<text transform=\"translate(22 %.1f) rotate(-90)\" text-anchor=\"middle\" font-size=\"16\">", top + ph / 2);
     o += xml_escape(f.y_label) + "</text>\n";
+}
+
+void draw_reference_lines(Canvas& c) {
+    const Figure& f = c.f;
+    auto& o = c.o;
+    const double left = c.left, top = c.top, pw = c.pw, ph = c.ph;
+    const auto Y = [&](double y) { return c.Y(y); };
+    const auto add = [&](const char* fmt, auto... args) { c.add(fmt, args...); };
     // The data, clipped to the plot area.
     add("<clipPath id=\"area\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/></clipPath>\n", left, top, pw, ph);
     o += "<g clip-path=\"url(#area)\">\n";
@@ -207,88 +243,102 @@ std::string render_svg(const Figure& f) {
             o += xml_escape(h.label) + "</text>\n";
         }
     }
-    for (const auto& s : f.series) {
-        if (s.bar_width > 0) {
-            o += "<g class=\"bars\" fill=\"" + s.color + "\" stroke=\"#ffffff\" stroke-width=\"1\">\n";
-            for (std::size_t i = 0; i < s.x.size(); ++i) {
-                if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || s.y[i] == 0) continue;
-                const double x0 = X(s.x[i] - s.bar_width / 2), x1 = X(s.x[i] + s.bar_width / 2);
-                const double y0 = Y(std::max(0.0, s.y[i])), y1 = Y(std::min(0.0, s.y[i]));
-                add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>\n", x0, y0, x1 - x0, y1 - y0);
-            }
-            o += "</g>\n";
-            continue;
+}
+
+// One series: bars, a line (broken at each NaN), or points with their error bars and labels.
+void draw_series(Canvas& c, const Series& s) {
+    auto& o = c.o;
+    const auto X = [&](double x) { return c.X(x); };
+    const auto Y = [&](double y) { return c.Y(y); };
+    const auto add = [&](const char* fmt, auto... args) { c.add(fmt, args...); };
+    if (s.bar_width > 0) {
+        o += "<g class=\"bars\" fill=\"" + s.color + "\" stroke=\"#ffffff\" stroke-width=\"1\">\n";
+        for (std::size_t i = 0; i < s.x.size(); ++i) {
+            if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || s.y[i] == 0) continue;
+            const double x0 = X(s.x[i] - s.bar_width / 2), x1 = X(s.x[i] + s.bar_width / 2);
+            const double y0 = Y(std::max(0.0, s.y[i])), y1 = Y(std::min(0.0, s.y[i]));
+            add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>\n", x0, y0, x1 - x0, y1 - y0);
         }
-        if (s.line) {  // a polyline per run of finite points: a NaN breaks the line (a pole)
-            bool open = false;
-            for (std::size_t i = 0; i < s.x.size(); ++i) {
-                const bool finite = std::isfinite(s.x[i]) && std::isfinite(s.y[i]);
-                if (!finite) {
-                    if (open) o += "\"/>\n";
-                    open = false;
-                    continue;
-                }
-                if (!open) o += "<polyline fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"2\" points=\"";
-                if (open) o += ' ';
-                put1(o, X(s.x[i]));
-                o += ',';
-                put1(o, Y(s.y[i]));
-                open = true;
-            }
-            if (open) o += "\"/>\n";
-            continue;
-        }
-        // The error bars as one path (M x,y0 V y1 each: a 2001-point sweep stays small), then the points.
-        std::string bars;
-        for (std::size_t i = 0; i < s.x.size() && i < s.y_err.size(); ++i) {
-            if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || !std::isfinite(s.y_err[i]) || !(s.y_err[i] > 0)) continue;
-            const double y0 = Y(s.y[i] - s.y_err[i]), y1 = Y(s.y[i] + s.y_err[i]);
-            if (y0 - y1 <= 2.0) continue;  // shorter than the mark: not drawn
-            bars += 'M';
-            put1(bars, X(s.x[i]));
-            bars += ',';
-            put1(bars, y0);
-            bars += 'V';
-            put1(bars, y1);
-        }
-        if (!bars.empty()) o += "<path class=\"bars\" fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"1\" d=\"" + bars + "\"/>\n";
-        if (s.x.size() > kDotPathPoints && s.point_labels.empty()) {
-            // Many points: one path of zero-length round-capped strokes (a dot each), a third of the bytes of circles.
-            o += "<path class=\"points\" fill=\"none\" stroke=\"" + s.color +
-                 "\" stroke-width=\"5.2\" stroke-linecap=\"round\" d=\"";
-            for (std::size_t i = 0; i < s.x.size(); ++i)
-                if (std::isfinite(s.x[i]) && std::isfinite(s.y[i])) {
-                    o += 'M';
-                    put1(o, X(s.x[i]));
-                    o += ' ';
-                    put1(o, Y(s.y[i]));
-                    o += "h0";
-                }
-            o += "\"/>\n";
-        } else {
-            o += "<g class=\"points\" fill=\"" + s.color + "\">\n";
-            for (std::size_t i = 0; i < s.x.size(); ++i) {
-                if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
-                o += "<circle cx=\"";
-                put1(o, X(s.x[i]));
-                o += "\" cy=\"";
-                put1(o, Y(s.y[i]));
-                o += s.point_labels.empty() ? "\" r=\"2.6\"/>\n" : "\" r=\"4.0\"/>\n";
-            }
-            o += "</g>\n";
-        }
-        if (!s.point_labels.empty()) {
-            o += "<g font-size=\"12\" fill=\"" + s.color + "\" text-anchor=\"middle\">\n";
-            for (std::size_t i = 0; i < s.x.size() && i < s.point_labels.size(); ++i) {
-                if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || s.point_labels[i].empty()) continue;
-                const double e = i < s.y_err.size() && std::isfinite(s.y_err[i]) ? s.y_err[i] : 0.0;
-                add("<text x=\"%.1f\" y=\"%.1f\">", X(s.x[i]), Y(s.y[i] + e) - 7);
-                o += xml_escape(s.point_labels[i]) + "</text>\n";
-            }
-            o += "</g>\n";
-        }
+        o += "</g>\n";
+        return;
     }
-    o += "</g>\n";
+    if (s.line) {  // a polyline per run of finite points: a NaN breaks the line (a pole)
+        bool open = false;
+        for (std::size_t i = 0; i < s.x.size(); ++i) {
+            const bool finite = std::isfinite(s.x[i]) && std::isfinite(s.y[i]);
+            if (!finite) {
+                if (open) o += "\"/>\n";
+                open = false;
+                continue;
+            }
+            if (!open) o += "<polyline fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"2\" points=\"";
+            if (open) o += ' ';
+            put1(o, X(s.x[i]));
+            o += ',';
+            put1(o, Y(s.y[i]));
+            open = true;
+        }
+        if (open) o += "\"/>\n";
+        return;
+    }
+    // The error bars as one path (M x,y0 V y1 each: a 2001-point sweep stays small), then the points.
+    std::string bars;
+    for (std::size_t i = 0; i < s.x.size() && i < s.y_err.size(); ++i) {
+        if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || !std::isfinite(s.y_err[i]) || !(s.y_err[i] > 0)) continue;
+        const double y0 = Y(s.y[i] - s.y_err[i]), y1 = Y(s.y[i] + s.y_err[i]);
+        if (y0 - y1 <= 2.0) continue;  // shorter than the mark: not drawn
+        bars += 'M';
+        put1(bars, X(s.x[i]));
+        bars += ',';
+        put1(bars, y0);
+        bars += 'V';
+        put1(bars, y1);
+    }
+    if (!bars.empty()) o += "<path class=\"bars\" fill=\"none\" stroke=\"" + s.color + "\" stroke-width=\"1\" d=\"" + bars + "\"/>\n";
+    if (s.x.size() > kDotPathPoints && s.point_labels.empty()) {
+        // Many points: one path of zero-length round-capped strokes (a dot each), a third of the bytes of circles.
+        o += "<path class=\"points\" fill=\"none\" stroke=\"" + s.color +
+             "\" stroke-width=\"5.2\" stroke-linecap=\"round\" d=\"";
+        for (std::size_t i = 0; i < s.x.size(); ++i)
+            if (std::isfinite(s.x[i]) && std::isfinite(s.y[i])) {
+                o += 'M';
+                put1(o, X(s.x[i]));
+                o += ' ';
+                put1(o, Y(s.y[i]));
+                o += "h0";
+            }
+        o += "\"/>\n";
+    } else {
+        o += "<g class=\"points\" fill=\"" + s.color + "\">\n";
+        for (std::size_t i = 0; i < s.x.size(); ++i) {
+            if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i])) continue;
+            o += "<circle cx=\"";
+            put1(o, X(s.x[i]));
+            o += "\" cy=\"";
+            put1(o, Y(s.y[i]));
+            o += s.point_labels.empty() ? "\" r=\"2.6\"/>\n" : "\" r=\"4.0\"/>\n";
+        }
+        o += "</g>\n";
+    }
+    if (!s.point_labels.empty()) {
+        o += "<g font-size=\"12\" fill=\"" + s.color + "\" text-anchor=\"middle\">\n";
+        for (std::size_t i = 0; i < s.x.size() && i < s.point_labels.size(); ++i) {
+            if (!std::isfinite(s.x[i]) || !std::isfinite(s.y[i]) || s.point_labels[i].empty()) continue;
+            const double e = i < s.y_err.size() && std::isfinite(s.y_err[i]) ? s.y_err[i] : 0.0;
+            add("<text x=\"%.1f\" y=\"%.1f\">", X(s.x[i]), Y(s.y[i] + e) - 7);
+            o += xml_escape(s.point_labels[i]) + "</text>\n";
+        }
+        o += "</g>\n";
+    }
+}
+
+// The vertical markers with their labels, each label moved down past one it would overlap; where they went.
+std::vector<std::pair<double, double>> draw_markers(Canvas& c) {
+    const Figure& f = c.f;
+    auto& o = c.o;
+    const double left = c.left, top = c.top, pw = c.pw, ph = c.ph;
+    const auto X = [&](double x) { return c.X(x); };
+    const auto add = [&](const char* fmt, auto... args) { c.add(fmt, args...); };
     std::vector<std::pair<double, double>> placed;  // labels drawn: (x, y); a label near one goes below it
     for (const auto& m : f.markers) {
         double label_y = top + 16;
@@ -307,9 +357,17 @@ std::string render_svg(const Figure& f) {
             label_y, m.color.c_str(), X(m.x) > left + pw / 2 ? "end" : "start");
         o += xml_escape(m.label) + "</text>\n";
     }
-    add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\" fill=\"none\" stroke=\"#222\" stroke-width=\"1\"/>\n", left, top,
-        pw, ph);
-    // Legend, top right inside the frame, on a white card.
+    return placed;
+}
+
+// Legend, inside the frame on a white card, in the corner where it hides the fewest points and no marker label.
+void draw_legend(Canvas& c, const std::vector<std::pair<double, double>>& placed) {
+    const Figure& f = c.f;
+    auto& o = c.o;
+    const double left = c.left, top = c.top, pw = c.pw, ph = c.ph;
+    const auto X = [&](double x) { return c.X(x); };
+    const auto Y = [&](double y) { return c.Y(y); };
+    const auto add = [&](const char* fmt, auto... args) { c.add(fmt, args...); };
     double ly = top + 36;
     int labelled = 0;
     std::size_t longest = 0;
@@ -356,8 +414,27 @@ std::string render_svg(const Figure& f) {
         o += xml_escape(s.label) + "</text>\n";
         ly += 22;
     }
-    o += "</svg>\n";
-    return o;
+}
+
+}  // namespace
+
+std::string render_svg(const Figure& f) {
+    Canvas c(f);
+    fit_ranges(c);
+    std::size_t points = 0;
+    for (const auto& s : f.series) points += s.x.size();
+    c.o.reserve(4096 + 64 * points);
+    draw_title(c);
+    draw_axes(c);
+    draw_reference_lines(c);
+    for (const auto& s : f.series) draw_series(c, s);
+    c.o += "</g>\n";
+    const auto placed = draw_markers(c);
+    c.add("<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\" fill=\"none\" stroke=\"#222\" stroke-width=\"1\"/>\n", c.left, c.top,
+        c.pw, c.ph);
+    draw_legend(c, placed);
+    c.o += "</svg>\n";
+    return c.o;
 }
 
 }  // namespace tiltbench::plot
