@@ -201,6 +201,75 @@ db::EstimateRow estimate_row(const est::Estimate& e, const est::ChannelAnalysis&
     return r;
 }
 
+namespace {
+
+// The reversal estimate of member i from its pair of sweeps, with the pair's
+// offset test and, when the pair disagrees, where the device stands in it.
+db::EstimateRow reversal_row(const Inputs& in, std::size_t i, const std::vector<DeviceReversal>& revs,
+                             const std::optional<est::PairOffset>& pair, const determination::PairStanding& standing,
+                             const std::vector<std::size_t>& offset_of, const std::vector<est::Reversal>& offsets) {
+    const Member& m = in.members[i];
+    const auto& r = revs[i];
+    db::EstimateRow row;
+    row.estimator = est::kReversal;
+    nlohmann::json j = {{"of", in.method},
+                        {"partner_sweep_id", m.partner->sweep_id},
+                        {"orientations_deg", {r.lo_deg, r.hi_deg}}};
+    if (r.reversal) {
+        row.ok = true;
+        row.misalignment_deg = r.reversal->device_misalignment_deg;
+        row.uncertainty_deg = r.reversal->device_uncertainty_deg;
+        row.informative = true;
+        j["ok"] = true;
+        j["misalignment_deg"] = r.reversal->device_misalignment_deg;
+        j["uncertainty_deg"] = r.reversal->device_uncertainty_deg;
+        j["device_fixture_offset_deg"] = r.reversal->fixture_offset_deg;
+        j["device_fixture_uncertainty_deg"] = r.reversal->fixture_uncertainty_deg;
+        j["device_fixture_shared_u_deg"] = r.reversal->fixture_shared_u_deg;
+        j["pair"] = {{"fixture_offset_deg", pair->fixture_offset_deg},
+                     {"fixture_uncertainty_deg", pair->fixture_uncertainty_deg},
+                     {"shared_u_deg", pair->shared_u_deg},
+                     {"devices", offsets.size()},
+                     {"chi2", pair->chi2},
+                     {"dof", pair->dof},
+                     {"p_value", pair->p_value},
+                     {"consistent", pair->consistent}};
+        std::vector<std::string> notes;
+        if (!pair->consistent) {
+            // Where this device stands in the pair (determination::pair_standing): its z, whether it is a suspect.
+            const std::size_t k = offset_of[i];
+            nlohmann::json suspects = nlohmann::json::array();
+            for (std::size_t o = 0; o < in.members.size(); ++o)
+                if (revs[o].reversal && standing.suspect[offset_of[o]]) suspects.push_back(in.members[o].serial);
+            j["pair_standing"] = {{"z", standing.z[k]},
+                                  {"suspect", static_cast<bool>(standing.suspect[k])},
+                                  {"rest_consistent", standing.rest_consistent},
+                                  {"suspects", suspects},
+                                  {"test", pair_text(*pair, offsets.size())}};
+            if (standing.rest)
+                j["pair_standing"]["without_suspects"] = {{"fixture_offset_deg", standing.rest->fixture_offset_deg},
+                                                          {"chi2", standing.rest->chi2},
+                                                          {"dof", standing.rest->dof},
+                                                          {"p_value", standing.rest->p_value}};
+            row.flags = "pair_inconsistent";
+            notes.push_back("the pair's devices disagree on the fixture offset (" + pair_text(*pair, offsets.size()) +
+                            "): a device was mis-mounted or moved between the runs; this result judges no "
+                            "verdict and the offset is not the fixture's");
+        } else {
+            notes.push_back("pair consistent (" + pair_text(*pair, offsets.size()) + ")");
+        }
+        j["notes"] = notes;
+    } else {
+        row.ok = false;
+        j["ok"] = false;
+        j["error"] = r.error;
+    }
+    row.result_json = json_text(j);
+    return row;
+}
+
+}  // namespace
+
 Outputs judge(const Inputs& in) {
     Outputs out;
     // Every device's reversal first: the pair's offset judges them all.
@@ -248,67 +317,7 @@ Outputs judge(const Inputs& in) {
                 c.estimates.back().result_json = json_text(j);
             }
         }
-        std::optional<db::EstimateRow> reversal_row;
-        if (m.partner) {
-            const auto& r = revs[i];
-            db::EstimateRow row;
-            row.estimator = est::kReversal;
-            nlohmann::json j = {{"of", in.method},
-                                {"partner_sweep_id", m.partner->sweep_id},
-                                {"orientations_deg", {r.lo_deg, r.hi_deg}}};
-            if (r.reversal) {
-                row.ok = true;
-                row.misalignment_deg = r.reversal->device_misalignment_deg;
-                row.uncertainty_deg = r.reversal->device_uncertainty_deg;
-                row.informative = true;
-                j["ok"] = true;
-                j["misalignment_deg"] = r.reversal->device_misalignment_deg;
-                j["uncertainty_deg"] = r.reversal->device_uncertainty_deg;
-                j["device_fixture_offset_deg"] = r.reversal->fixture_offset_deg;
-                j["device_fixture_uncertainty_deg"] = r.reversal->fixture_uncertainty_deg;
-                j["device_fixture_shared_u_deg"] = r.reversal->fixture_shared_u_deg;
-                j["pair"] = {{"fixture_offset_deg", pair->fixture_offset_deg},
-                             {"fixture_uncertainty_deg", pair->fixture_uncertainty_deg},
-                             {"shared_u_deg", pair->shared_u_deg},
-                             {"devices", offsets.size()},
-                             {"chi2", pair->chi2},
-                             {"dof", pair->dof},
-                             {"p_value", pair->p_value},
-                             {"consistent", pair->consistent}};
-                std::vector<std::string> notes;
-                if (!pair->consistent) {
-                    // Where this device stands in the pair (determination::pair_standing): its z, whether it is a suspect.
-                    const std::size_t k = offset_of[i];
-                    nlohmann::json suspects = nlohmann::json::array();
-                    for (std::size_t o = 0; o < in.members.size(); ++o)
-                        if (revs[o].reversal && standing.suspect[offset_of[o]]) suspects.push_back(in.members[o].serial);
-                    j["pair_standing"] = {{"z", standing.z[k]},
-                                          {"suspect", static_cast<bool>(standing.suspect[k])},
-                                          {"rest_consistent", standing.rest_consistent},
-                                          {"suspects", suspects},
-                                          {"test", pair_text(*pair, offsets.size())}};
-                    if (standing.rest)
-                        j["pair_standing"]["without_suspects"] = {{"fixture_offset_deg", standing.rest->fixture_offset_deg},
-                                                                  {"chi2", standing.rest->chi2},
-                                                                  {"dof", standing.rest->dof},
-                                                                  {"p_value", standing.rest->p_value}};
-                    row.flags = "pair_inconsistent";
-                    notes.push_back("the pair's devices disagree on the fixture offset (" + pair_text(*pair, offsets.size()) +
-                                    "): a device was mis-mounted or moved between the runs; this result judges no "
-                                    "verdict and the offset is not the fixture's");
-                } else {
-                    notes.push_back("pair consistent (" + pair_text(*pair, offsets.size()) + ")");
-                }
-                j["notes"] = notes;
-            } else {
-                row.ok = false;
-                j["ok"] = false;
-                j["error"] = r.error;
-            }
-            row.result_json = json_text(j);
-            reversal_row = row;
-            c.estimates.push_back(row);
-        }
+        if (m.partner) c.estimates.push_back(reversal_row(in, i, revs, pair, standing, offset_of, offsets));
         // The judged result: its budget goes with it, and a guard band uses its U.
         const auto judging = m.partner ? est::Judging{} : est::judging_estimate(m.analysis, in.method);
         const std::string judged_name = m.partner ? std::string(est::kReversal)
