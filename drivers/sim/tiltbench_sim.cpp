@@ -583,6 +583,84 @@ Endpoint open_rtu(const std::vector<std::pair<int, const char*>>& devices) {
 
 }  // namespace
 
+// A line on standard input: "clear", "fault SPEC", "angle".
+void run_command(const std::string& cmd, Bench& bench) {
+    if (cmd == "clear") {
+        bench.faults.clear();
+        bench.stuck_ = false;
+        std::printf("faults cleared\n");
+    } else if (cmd.rfind("fault ", 0) == 0) {
+        Fault f;
+        std::string error;
+        if (parse_fault(cmd.substr(6), f, error)) {
+            bench.faults.push_back(f);
+            std::printf("fault added: %s\n", cmd.substr(6).c_str());
+        } else {
+            std::printf("error: %s\n", error.c_str());
+        }
+    } else if (cmd == "angle") {
+        std::printf("angle %.4f\n", bench.world_.angle_deg());
+    }
+}
+
+// Until SIGTERM or SIGINT: accept TCP clients, answer every endpoint's
+// requests, and take commands from standard input. 1 on a poll failure.
+int serve_loop(Bench& bench, Maps& maps, const std::string& host, int port, int listen_fd, std::vector<Endpoint>& endpoints) {
+    bool stdin_open = true;
+    std::string line_buf;
+    while (!g_stop) {
+        std::vector<pollfd> fds;
+        if (listen_fd >= 0) fds.push_back({listen_fd, POLLIN, 0});
+        if (stdin_open) fds.push_back({STDIN_FILENO, POLLIN, 0});
+        const std::size_t first_ep = fds.size();
+        for (const auto& ep : endpoints) fds.push_back({ep.fd, POLLIN, 0});
+        const int n = ::poll(fds.data(), fds.size(), 200);
+        if (n < 0) {
+            if (errno == EINTR) continue;
+            std::perror("tiltbench-sim: poll");
+            return 1;
+        }
+        std::size_t k = 0;
+        if (listen_fd >= 0) {
+            if (fds[k].revents & POLLIN) {
+                const int s = ::accept(listen_fd, nullptr, nullptr);
+                if (s >= 0) {
+                    Endpoint ep;
+                    ep.fd = s;
+                    ep.ctx = modbus_new_tcp(host.c_str(), port);
+                    endpoints.push_back(ep);
+                }
+            }
+            ++k;
+        }
+        if (stdin_open) {
+            if (fds[k].revents & (POLLIN | POLLHUP)) {
+                char buf[512];
+                const ssize_t got = ::read(STDIN_FILENO, buf, sizeof buf);
+                if (got <= 0) stdin_open = false;
+                else line_buf.append(buf, static_cast<std::size_t>(got));
+                for (auto nl = line_buf.find('\n'); nl != std::string::npos; nl = line_buf.find('\n')) {
+                    const std::string cmd = line_buf.substr(0, nl);
+                    line_buf.erase(0, nl + 1);
+                    run_command(cmd, bench);
+                }
+            }
+            ++k;
+        }
+        for (std::size_t i = 0; i < endpoints.size() && first_ep + i < fds.size(); ++i) {
+            if (!(fds[first_ep + i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
+            Endpoint& ep = endpoints[i];
+            if (!serve(ep, bench, maps) && !ep.rtu) {
+                ::close(ep.fd);
+                modbus_free(ep.ctx);
+                ep.fd = -1;
+            }
+        }
+        std::erase_if(endpoints, [](const Endpoint& ep) { return ep.fd < 0; });
+    }
+    return 0;
+}
+
 int main(int argc, char** argv) {
     CLI::App app{"tiltbench-sim: the simulated bench as Modbus TCP and RTU devices"};
     app.set_version_flag("--version", std::string("tiltbench-sim ") + TILTBENCH_VERSION);  // project(VERSION)
@@ -677,78 +755,12 @@ int main(int argc, char** argv) {
     }
     std::printf("ready\n");
 
-    bool stdin_open = true;
-    std::string line_buf;
-    while (!g_stop) {
-        std::vector<pollfd> fds;
-        if (listen_fd >= 0) fds.push_back({listen_fd, POLLIN, 0});
-        if (stdin_open) fds.push_back({STDIN_FILENO, POLLIN, 0});
-        const std::size_t first_ep = fds.size();
-        for (const auto& ep : endpoints) fds.push_back({ep.fd, POLLIN, 0});
-        const int n = ::poll(fds.data(), fds.size(), 200);
-        if (n < 0) {
-            if (errno == EINTR) continue;
-            std::perror("tiltbench-sim: poll");
-            return 1;
-        }
-        std::size_t k = 0;
-        if (listen_fd >= 0) {
-            if (fds[k].revents & POLLIN) {
-                const int s = ::accept(listen_fd, nullptr, nullptr);
-                if (s >= 0) {
-                    Endpoint ep;
-                    ep.fd = s;
-                    ep.ctx = modbus_new_tcp(host.c_str(), port);
-                    endpoints.push_back(ep);
-                }
-            }
-            ++k;
-        }
-        if (stdin_open) {
-            if (fds[k].revents & (POLLIN | POLLHUP)) {
-                char buf[512];
-                const ssize_t got = ::read(STDIN_FILENO, buf, sizeof buf);
-                if (got <= 0) stdin_open = false;
-                else line_buf.append(buf, static_cast<std::size_t>(got));
-                for (auto nl = line_buf.find('\n'); nl != std::string::npos; nl = line_buf.find('\n')) {
-                    const std::string cmd = line_buf.substr(0, nl);
-                    line_buf.erase(0, nl + 1);
-                    if (cmd == "clear") {
-                        bench.faults.clear();
-                        bench.stuck_ = false;
-                        std::printf("faults cleared\n");
-                    } else if (cmd.rfind("fault ", 0) == 0) {
-                        Fault f;
-                        std::string error;
-                        if (parse_fault(cmd.substr(6), f, error)) {
-                            bench.faults.push_back(f);
-                            std::printf("fault added: %s\n", cmd.substr(6).c_str());
-                        } else {
-                            std::printf("error: %s\n", error.c_str());
-                        }
-                    } else if (cmd == "angle") {
-                        std::printf("angle %.4f\n", bench.world_.angle_deg());
-                    }
-                }
-            }
-            ++k;
-        }
-        for (std::size_t i = 0; i < endpoints.size() && first_ep + i < fds.size(); ++i) {
-            if (!(fds[first_ep + i].revents & (POLLIN | POLLHUP | POLLERR))) continue;
-            Endpoint& ep = endpoints[i];
-            if (!serve(ep, bench, maps) && !ep.rtu) {
-                ::close(ep.fd);
-                modbus_free(ep.ctx);
-                ep.fd = -1;
-            }
-        }
-        std::erase_if(endpoints, [](const Endpoint& ep) { return ep.fd < 0; });
-    }
+    const int rc = serve_loop(bench, maps, host, port, listen_fd, endpoints);
     for (auto& ep : endpoints) {
         ::close(ep.fd);
         modbus_free(ep.ctx);
     }
     if (listen_fd >= 0) ::close(listen_fd);
     if (listener_ctx) modbus_free(listener_ctx);
-    return 0;
+    return rc;
 }
