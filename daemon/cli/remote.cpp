@@ -329,7 +329,8 @@ struct Ctx {
 };
 
 int run_station(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    std::ostream& out = x.out;
     return x.emit(c.call("GET", "/api/v1/station"), [&](const json& j) {
         out << "station " << j.value("name", "") << " (fixture " << j.value("fixture", "") << "), engine "
             << j.value("state", "") << "\n";
@@ -349,7 +350,8 @@ int run_station(Ctx& x) {
 }
 
 int run_fixture(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    std::ostream& out = x.out;
     return x.emit(c.call("GET", "/api/v1/fixture"), [&](const json& j) {
         out << "fixture " << text_of(j, "name") << ": " << fixture_offset_line(j) << "\n";
         char buf[400];
@@ -372,7 +374,9 @@ int run_fixture(Ctx& x) {
 }
 
 int run_sweep_start(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     std::string why;
     const auto devices = remote::devices_field(a.devices, why);
     if (!devices) {
@@ -404,17 +408,24 @@ int run_sweep_start(Ctx& x) {
 }
 
 int run_sweep_follow(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     return remote::follow_run(c, a, a.id, out);
 }
 
 int run_campaign(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     return remote::campaign_command(c, a, out);
 }
 
 int run_prompt(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
+    const std::string& cmd = x.cmd;
     long long pid = a.id;
     if (pid <= 0 || cmd == "prompt show") {
         const auto cur = c.call("GET", "/api/v1/prompts/current");
@@ -445,7 +456,10 @@ int run_prompt(Ctx& x) {
 }
 
 int run_sweep_status(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
+    const std::string& cmd = x.cmd;
     if (a.id <= 0) {
         return x.emit(c.call("GET", "/api/v1/station"), [&](const json& j) {
             const auto& p = j["progress"];
@@ -462,19 +476,27 @@ int run_sweep_status(Ctx& x) {
 }
 
 int run_sweep_pause(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
+    const std::string& cmd = x.cmd;
     const std::string action = cmd.substr(6);
     return x.emit(c.call("POST", "/api/v1/sweeps/" + std::to_string(a.id) + "/" + action),
                 [&](const json& j) { out << "run " << a.id << ": " << j.value("state", "") << "\n"; });
 }
 
 int run_certificate(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
+    std::ostream& err = x.err;
     return certificate(c, a, out, err);
 }
 
 int run_sweep_points(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto r = c.call("GET", "/api/v1/sweeps/" + std::to_string(a.id) + "/points.csv");
     if (r.exit != kRemoteOk) return r.exit;
     out << r.text;
@@ -482,7 +504,9 @@ int run_sweep_points(Ctx& x) {
 }
 
 int run_sweep_list(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto path = "/api/v1/sweeps" + query({{"lot", a.lot}, {"device", a.device}, {"part", a.part_number},
                                                 {"station", a.station}, {"state", a.state}, {"since", a.since},
                                                 {"until", a.until}, {"limit", count(a.limit)}, {"before", count(a.before)}});
@@ -507,7 +531,9 @@ int run_sweep_list(Ctx& x) {
 }
 
 int run_device_list(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto path = "/api/v1/devices" + query({{"prefix", a.prefix}, {"after", a.after}, {"limit", count(a.limit)}});
     return x.emit(c.call("GET", path), [&](const json& j) {
         char buf[400];
@@ -526,7 +552,9 @@ int run_device_list(Ctx& x) {
 }
 
 int run_device_history(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto base = "/api/v1/devices/" + path_segment(a.serial) + "/history";
     if (a.csv) {
         const auto r = c.call("GET", base + ".csv");
@@ -561,7 +589,9 @@ int run_device_history(Ctx& x) {
 }
 
 int run_device_vector(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     return x.emit(c.call("GET", "/api/v1/devices/" + path_segment(a.serial) + "/vector"), [&](const json& j) {
         const auto axis = [&](const char* name, const char* pair) {
             const auto& x = j[name];
@@ -587,7 +617,9 @@ int run_device_vector(Ctx& x) {
 }
 
 int run_lot_list(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto path = "/api/v1/lots" + query({{"part", a.part_number}, {"since", a.since}, {"until", a.until},
                                               {"limit", count(a.limit)}, {"offset", count(a.offset)}});
     return x.emit(c.call("GET", path), [&](const json& j) {
@@ -610,7 +642,9 @@ int run_lot_list(Ctx& x) {
 }
 
 int run_lot_show(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto path = "/api/v1/lots/" + path_segment(a.lot) + query({{"since", a.since}, {"until", a.until}});
     return x.emit(c.call("GET", path), [&](const json& j) {
         out << "lot " << a.lot << ", part " << text_of(j, "part_number") << ": " << j.value("devices", 0)
@@ -667,7 +701,9 @@ int run_lot_show(Ctx& x) {
 }
 
 int run_lot_export(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto path = "/api/v1/lots/" + path_segment(a.lot) + (a.json ? "/devices.json" : "/devices.csv") +
                       query({{"estimator", a.estimator}});
     const auto r = c.call("GET", path);
@@ -677,7 +713,9 @@ int run_lot_export(Ctx& x) {
 }
 
 int run_part_trend(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto path = "/api/v1/parts/" + path_segment(a.part_number) + "/lots" + query({{"since", a.since}, {"until", a.until}});
     return x.emit(c.call("GET", path), [&](const json& j) {
         out << "part " << a.part_number << ", limit " << num(j["limit_deg"], "%.3f") << " deg; lots in time order\n";
@@ -698,7 +736,9 @@ int run_part_trend(Ctx& x) {
 }
 
 int run_determination_list(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     return x.emit(c.call("GET", "/api/v1/devices/" + path_segment(a.serial) + "/determinations"), [&](const json& j) {
         out << "device " << a.serial << ", newest first\n";
         for (const auto& d : j["determinations"]) {
@@ -713,7 +753,9 @@ int run_determination_list(Ctx& x) {
 }
 
 int run_determination_show(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     return x.emit(c.call("GET", "/api/v1/determinations/" + std::to_string(a.id)), [&](const json& d) {
         out << determination_line(d) << "\n  lot " << text_of(d, "lot") << ", part " << text_of(d, "part_number")
             << ", decided " << text_of(d, "decided_utc") << ", estimator " << text_of(d, "estimator") << "\n  sweeps";
@@ -727,7 +769,9 @@ int run_determination_show(Ctx& x) {
 }
 
 int run_determination_review(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     json body{{"decision", a.decision}};
     if (!a.note.empty()) body["note"] = a.note;
     return x.emit(c.call("POST", "/api/v1/determinations/" + std::to_string(a.id) + "/review", json_text(body)),
@@ -735,7 +779,9 @@ int run_determination_review(Ctx& x) {
 }
 
 int run_audit(Ctx& x) {
-    auto& [c, a, out, err, cmd] = x;
+    Client& c = x.c;
+    const RemoteArgs& a = x.a;
+    std::ostream& out = x.out;
     const auto path = "/api/v1/audit" + query({{"since", a.since}, {"until", a.until}, {"run", count(a.run)},
                                                {"limit", count(a.limit)}, {"before", count(a.before)}});
     return x.emit(c.call("GET", path), [&](const json& j) {
