@@ -16,6 +16,11 @@ option(TILTBENCH_FUZZ "Build the libFuzzer targets (clang; with ASan and UBSan o
 option(TILTBENCH_SANITIZE "Build everything with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 
 add_compile_options(-Wall -Wextra -Wpedantic)
+# Clang checks the locking of what is marked (core/mutex.hpp: TB_GUARDED_BY):
+# the sanitizer build, with -Werror, refuses a guarded member read unlocked.
+if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  add_compile_options(-Wthread-safety)
+endif()
 if(TILTBENCH_WERROR)
   add_compile_options(-Werror)
 endif()
@@ -47,7 +52,7 @@ add_subdirectory(config)       # tiltbench_config: JSON -> types, validation
 add_subdirectory(plots)        # tiltbench_plots: SVG figures of sweeps, lots, devices
 add_subdirectory(web)          # tiltbench_web: the station web page, compiled in
 add_subdirectory(central)      # tiltbench_central: the lab database on PostgreSQL, the replicator
-add_subdirectory(daemon)       # tiltbench_daemon + the tiltbench CLI
+add_subdirectory(daemon)       # analysis, engine, api, cli; tiltbenchd and the tiltbench CLI
 
 # The tests and benchmarks need GoogleTest and Google Benchmark (bash .ci/setup
 # test): without them the programs still build, so the demo's packages are

@@ -1,5 +1,6 @@
-# The base everything may include: text formatting (strformat) and the JSON
+# The base everything may include: text formatting (strformat), a whole
+# file as text with its reason (file_text), and the JSON
 # object reader (every error with its JSON path). json_reader.hpp is
 # header-only; who includes it links nlohmann-json.
-add_library(tiltbench_core STATIC src/format.cpp)
+add_library(tiltbench_core STATIC src/format.cpp src/file_text.cpp)
 target_include_directories(tiltbench_core PUBLIC include)

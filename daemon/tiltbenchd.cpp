@@ -27,7 +27,8 @@
 #include "tiltbench/daemon/api.hpp"
 #include "tiltbench/daemon/build_info.hpp"
 #include "tiltbench/daemon/central_api.hpp"
-#include "tiltbench/daemon/commands.hpp"
+#include "tiltbench/core/file_text.hpp"
+#include "tiltbench/daemon/db_commands.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/log.hpp"
 #include "tiltbench/core/json_reader.hpp"
@@ -130,7 +131,7 @@ config::Loaded load_config(const Options& o, std::string& source) {
     source = "(embedded default)";
     const std::string path = !o.config_path.empty() ? o.config_path : std::filesystem::exists(kDefaultConfig) ? kDefaultConfig : "";
     if (!path.empty()) {
-        const auto file = daemon::read_text_file(path);
+        const auto file = core::read_text_file(path);
         if (!file.ok) {
             config::Loaded l;
             l.errors.push_back(file.error);

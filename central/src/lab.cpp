@@ -3,7 +3,7 @@
 // each lot by name across the stations. The numbers of a lot come from the
 // same functions as a station's (db/lot_statistics.hpp).
 #include "tiltbench/central/lab.hpp"
-#include "tiltbench/db/determination_row.hpp"
+#include "tiltbench/db/row_readers.hpp"
 #include "tiltbench/db/run_state.hpp"
 
 #include <charconv>
@@ -44,72 +44,14 @@ constexpr const char* kSweepColumns =
     "r.git_commit, COALESCE(l.name, ''), r.part_number, r.judged, r.points_planned, "
     "(SELECT COUNT(*) FROM points pt WHERE pt.station = s.station AND pt.sweep_id = s.id), "
     "EXISTS (SELECT 1 FROM estimates e WHERE e.station = s.station AND e.sweep_id = s.id)";
-constexpr std::size_t kSweepColumnCount = 23;
+using db::kSweepColumnCount;
 constexpr const char* kSweepJoins =
     " FROM sweeps s JOIN devices d ON d.station = s.station AND d.id = s.device_id "
     "JOIN runs r ON r.station = s.station AND r.id = s.run_id "
     "LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id "
     "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id ";
 
-db::SweepRow sweep_row(const Row& c) {
-    db::SweepRow w;
-    w.id = c.i64(0);
-    w.run_id = c.i64(1);
-    w.device_id = c.i64(2);
-    w.serial = c.text(3);
-    w.channel = c.text(4);
-    w.status = db::sweep_status(c.text(5)).value_or(db::SweepStatus::failed);
-    w.reason = c.text(6);
-    w.started_utc = c.text(7);
-    w.finished_utc = c.text(8);
-    w.orientation_deg = c.i32(9);
-    w.partner_sweep_id = c.opt_i64(10);
-    w.station = c.text(11);
-    w.operator_name = c.text(12);
-    w.profile = c.text(13);
-    w.config_hash = c.text(14);
-    w.software_version = c.text(15);
-    w.git_commit = c.text(16);
-    w.lot = c.text(17);
-    w.part_number = c.text(18);
-    w.judged = c.flag(19);
-    w.points_planned = c.opt_i32(20);
-    w.points = c.i32(21);
-    w.analysed = c.flag(22);
-    return w;
-}
-
-db::Verdict short_verdict(const Row& c, std::size_t k) { return db::Verdict{c.flag(k), c.real(k + 1), c.text(k + 2), c.opt_real(k + 3)}; }
-
-db::Verdict full_verdict(const Row& c, std::size_t v) {
-    return db::Verdict{c.flag(v), c.real(v + 1), c.text(v + 2), c.opt_real(v + 3), c.text(v + 4), c.text(v + 5), c.opt_real(v + 6)};
-}
-
-enum class Plans { custom, generic };
-
-// Several statements as of one moment (a read-only repeatable-read
-// transaction). Plans::generic: each prepared statement is planned once for
-// any parameters, not again on every call; for the reads whose plan does
-// not depend on them (a serial's or a lot's index lookups): planning took
-// 2.6 ms of a 4.5 ms device history at 20 stations x 5,000 runs. The runs
-// list keeps custom plans: whether a filter is given changes its best plan.
-template <class F>
-void snapshot(Connection& pg, const std::string& what, F&& f, Plans plans = Plans::generic) {
-    pg.exec(what, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY");
-    if (plans == Plans::generic) pg.exec(what, "SET LOCAL plan_cache_mode = force_generic_plan");
-    try {
-        f();
-    } catch (...) {
-        if (pg.ok()) {
-            try {
-                pg.exec(what + " (rolling back)", "ROLLBACK");
-            } catch (const PgError&) {
-            }
-        }
-        throw;
-    }
-    pg.exec(what, "COMMIT");
-}
+db::SweepRow sweep_row(const Row& c) { return db::sweep_from(c); }
 
 // "{1,2,3}": an array parameter ($n::bigint[]).
 std::string array_of(const std::vector<std::int64_t>& ids) {
@@ -175,6 +117,37 @@ constexpr const char* kSweepDetermination =
 
 }  // namespace
 
+// Several statements as of one moment (a read-only repeatable-read
+// transaction); inside one already, they join it. Plans::generic: each
+// prepared statement is planned once for any parameters, not again on
+// every call; for the reads whose plan does not depend on them (a serial's
+// or a lot's index lookups): planning took 2.6 ms of a 4.5 ms device
+// history at 20 stations x 5,000 runs. The runs list keeps custom plans:
+// whether a filter is given changes its best plan.
+template <class F>
+void Lab::in_snapshot(const std::string& what, F&& f, Plans plans) {
+    if (snapshot_open_) return f();
+    pg_.exec(what, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY");
+    snapshot_open_ = true;
+    if (plans == Plans::generic) pg_.exec(what, "SET LOCAL plan_cache_mode = force_generic_plan");
+    try {
+        f();
+    } catch (...) {
+        snapshot_open_ = false;
+        if (pg_.ok()) {
+            try {
+                pg_.exec(what + " (rolling back)", "ROLLBACK");
+            } catch (const PgError&) {
+            }
+        }
+        throw;
+    }
+    snapshot_open_ = false;
+    pg_.exec(what, "COMMIT");
+}
+
+void Lab::snapshot(const std::string& what, const std::function<void()>& read) { in_snapshot(what, read); }
+
 // ---- runs ---------------------------------------------------------------------------------------
 
 std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
@@ -191,24 +164,12 @@ std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
         "AND ($6 = '' OR r.started_utc >= $6) AND ($7 = '' OR r.started_utc <= $7) AND ($8 = '' OR x.state = $8) "
         "ORDER BY r.lab_id DESC LIMIT $9::bigint";
     std::vector<db::RunSummary> out;
-    snapshot(pg_, "list the runs", [&] {
+    in_snapshot("list the runs", [&] {
         for (const auto& row : pg_.prepared("list the runs", q,
                                             {num(f.before_id), f.lot, f.part_number, f.station, f.device, f.range.from_utc,
                                              f.range.to_utc, f.state, num(std::max<std::int64_t>(0, f.limit))})
                                    .rows) {
-            const Row c{row};
-            db::RunSummary r;
-            r.id = c.i64(0);
-            r.started_utc = c.text(1);
-            r.station = c.text(2);
-            r.lot = c.text(3);
-            r.part_number = c.text(4);
-            r.profile = c.text(5);
-            r.operator_name = c.text(6);
-            r.judged = c.flag(7);
-            r.state = c.text(8);
-            r.orientation_deg = c.i32(9);
-            out.push_back(std::move(r));
+            out.push_back(db::run_summary_from(Row{row}));
         }
         std::vector<std::int64_t> ids;
         std::map<std::int64_t, std::size_t> at;
@@ -218,19 +179,15 @@ std::vector<db::RunSummary> Lab::runs(const db::RunFilter& f) {
         }
         if (ids.empty()) return;
         static const std::string members =
-            "SELECT r.lab_id, s.lab_id, d.serial, s.channel, s.status, v.pass, v.limit_deg, v.estimator, v.misalignment_deg, " +
+            "SELECT s.lab_id, d.serial, s.channel, s.status, v.pass, v.limit_deg, v.estimator, v.misalignment_deg, " +
             std::string(kSweepDetermination) +
-            " FROM runs r JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
+            ", r.lab_id FROM runs r JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
             "JOIN devices d ON d.station = s.station AND d.id = s.device_id "
             "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
             "WHERE r.lab_id = ANY($1::bigint[]) ORDER BY s.lab_id";
         for (const auto& row : pg_.prepared("list the runs' sweeps", members, {array_of(ids)}).rows) {
             const Row c{row};
-            db::RunSummary::Member m{c.i64(1), c.text(2), c.text(3),
-                                     db::sweep_status(c.text(4)).value_or(db::SweepStatus::failed), std::nullopt, std::nullopt};
-            if (!c.null(5)) m.verdict = short_verdict(c, 5);
-            m.determination = db::determination_ref(c.text(9));
-            out[at.at(c.i64(0))].sweeps.push_back(std::move(m));
+            out[at.at(c.i64(9))].sweeps.push_back(db::run_member_from(c));  // the member's columns, then its run
         }
     }, Plans::custom);
     return out;
@@ -254,9 +211,9 @@ db::RunRow Lab::run(std::int64_t id) {
                       db::Instrument{c.text(17), c.text(18), c.text(19)}, c.text(20)};
 }
 
-std::vector<Lab::SweepRecord> Lab::sweeps_of_run(std::int64_t id) {
-    std::vector<SweepRecord> out;
-    snapshot(pg_, "read run " + num(id), [&] {
+db::RunRecord Lab::run_record(std::int64_t id) {
+    db::RunRecord out;
+    in_snapshot("read run " + num(id), [&] {
         static const std::string q = std::string("SELECT ") + kSweepColumns +
                                      ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, v.reason, v.rule, "
                                      "v.expanded_uncertainty_deg" + kSweepJoins +
@@ -265,26 +222,34 @@ std::vector<Lab::SweepRecord> Lab::sweeps_of_run(std::int64_t id) {
         std::vector<std::int64_t> ids;
         for (const auto& row : pg_.prepared("read the sweeps of run " + num(id), q, {num(id)}).rows) {
             const Row c{row};
-            SweepRecord s;
+            db::SweepRecord s;
             s.sweep = sweep_row(c);
             constexpr auto v = kSweepColumnCount;
-            if (!c.null(v)) s.verdict = full_verdict(c, v);
+            if (!c.null(v)) s.verdict = db::verdict_from(c, v, true);
             ids.push_back(s.sweep.id);
-            out.push_back(std::move(s));
+            out.sweeps.push_back(std::move(s));
         }
-        if (out.empty()) throw db::NotFound("no run " + num(id) + " in the lab database");
+        out.run = run(id);  // NotFound: no such run
         auto est = estimates_of(pg_, ids, true);
-        for (auto& s : out) s.estimates = std::move(est[s.sweep.id]);
+        for (auto& s : out.sweeps) s.estimates = std::move(est[s.sweep.id]);
+        static const std::string d = std::string(kDeterminationColumns) + "WHERE r.lab_id = $1::bigint ORDER BY t.lab_id";
+        for (const auto& row : pg_.prepared("read the determinations of run " + num(id), d, {num(id)}).rows)
+            out.determinations.push_back(db::determination_from(Row{row}));
     });
     return out;
 }
 
-namespace {
+std::vector<db::SweepRow> Lab::sweeps_of_run(std::int64_t id) {
+    static const std::string q = std::string("SELECT ") + kSweepColumns + kSweepJoins + "WHERE r.lab_id = $1::bigint ORDER BY s.lab_id";
+    std::vector<db::SweepRow> out;
+    for (const auto& row : pg_.prepared("read the sweeps of run " + num(id), q, {num(id)}).rows) out.push_back(sweep_row(Row{row}));
+    return out;
+}
 
 // A sweep's points (by its lab id), in seq order; PointRow::sweep_id the lab id.
-std::vector<db::PointRow> points_of(Connection& pg, std::int64_t lab_sweep_id) {
+std::vector<db::PointRow> Lab::points(std::int64_t lab_sweep_id) {
     std::vector<db::PointRow> out;
-    for (const auto& row : pg.prepared("read the points of sweep " + num(lab_sweep_id),
+    for (const auto& row : pg_.prepared("read the points of sweep " + num(lab_sweep_id),
                                        "SELECT pt.seq, pt.target_deg, pt.angle_deg, pt.angle_std_deg, pt.output_v, pt.output_std_v, "
                                        "pt.samples, pt.time_utc FROM sweeps s JOIN points pt ON pt.station = s.station "
                                        "AND pt.sweep_id = s.id WHERE s.lab_id = $1::bigint ORDER BY pt.seq",
@@ -296,25 +261,20 @@ std::vector<db::PointRow> points_of(Connection& pg, std::int64_t lab_sweep_id) {
     return out;
 }
 
-}  // namespace
-
-Lab::RunPoints Lab::run_points(std::int64_t id) {
-    RunPoints out;
-    snapshot(pg_, "read the points of run " + num(id), [&] {
-        static const std::string q = std::string("SELECT ") + kSweepColumns + kSweepJoins + "WHERE r.lab_id = $1::bigint ORDER BY s.lab_id";
-        for (const auto& row : pg_.prepared("read the sweeps of run " + num(id), q, {num(id)}).rows)
-            out.sweeps.push_back(sweep_row(Row{row}));
-        if (out.sweeps.empty()) throw db::NotFound("no run " + num(id) + " in the lab database");
-        out.run = run(id);
-        for (const auto& s : out.sweeps) out.points.push_back(points_of(pg_, s.id));
+db::RunPoints Lab::run_points(std::int64_t id) {
+    db::RunPoints out;
+    in_snapshot("read the points of run " + num(id), [&] {
+        out.sweeps = sweeps_of_run(id);
+        out.run = run(id);  // NotFound: no such run
+        for (const auto& s : out.sweeps) out.points.push_back(points(s.id));
     });
     return out;
 }
 
-Lab::DeviceSweep Lab::device_sweep(const std::string& serial, std::int64_t lab_sweep_id) {
-    DeviceSweep out;
+db::DeviceSweep Lab::device_sweep(const std::string& serial, std::int64_t lab_sweep_id) {
+    db::DeviceSweep out;
     const std::string what = "read the certificate of '" + serial + "'";
-    snapshot(pg_, what, [&] {
+    in_snapshot(what, [&] {
         // The device's newest sweep that is the one asked for, or completed.
         static const std::string q = std::string("SELECT ") + kSweepColumns +
                                      ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, v.reason, v.rule, "
@@ -328,7 +288,7 @@ Lab::DeviceSweep Lab::device_sweep(const std::string& serial, std::int64_t lab_s
                                             : "device '" + serial + "' has no completed sweep to certify in the lab database");
         const Row c{rows.rows.front()};
         out.sweep = sweep_row(c);
-        if (!c.null(kSweepColumnCount)) out.verdict = full_verdict(c, kSweepColumnCount);
+        if (!c.null(kSweepColumnCount)) out.verdict = db::verdict_from(c, kSweepColumnCount, true);
         out.estimates = std::move(estimates_of(pg_, {out.sweep.id}, true)[out.sweep.id]);
         out.run = run(out.sweep.run_id);
         if (out.sweep.partner_sweep_id) {
@@ -336,7 +296,7 @@ Lab::DeviceSweep Lab::device_sweep(const std::string& serial, std::int64_t lab_s
             const auto partner = pg_.prepared(what, p, {num(*out.sweep.partner_sweep_id)});
             if (!partner.rows.empty()) out.partner = sweep_row(Row{partner.rows.front()});
         }
-        out.points = points_of(pg_, out.sweep.id);
+        out.points = points(out.sweep.id);
     });
     return out;
 }
@@ -346,7 +306,7 @@ Lab::DeviceSweep Lab::device_sweep(const std::string& serial, std::int64_t lab_s
 std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, const db::Page& page) {
     std::vector<db::HistoryEntry> out;
     const std::string what = "read the history of '" + serial + "'";
-    snapshot(pg_, what, [&] {
+    in_snapshot(what, [&] {
         if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
             throw db::NotFound("no device with serial '" + serial + "' in the lab database");
         static const std::string q = std::string("SELECT ") + kSweepColumns +
@@ -362,7 +322,7 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
             const Row c{row};
             db::HistoryEntry h;
             h.sweep = sweep_row(c);
-            if (!c.null(kSweepColumnCount)) h.verdict = short_verdict(c, kSweepColumnCount);
+            if (!c.null(kSweepColumnCount)) h.verdict = db::verdict_from(c, kSweepColumnCount);
             h.determination = db::determination_ref(c.text(kSweepColumnCount + 4));
             ids.push_back(h.sweep.id);
             out.push_back(std::move(h));
@@ -390,7 +350,7 @@ std::vector<db::DeviceSummary> Lab::devices(const std::string& prefix, const std
         "  LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id WHERE d.serial = ser.serial "
         "  ORDER BY s.started_utc DESC, s.lab_id DESC LIMIT 1) last ON true ORDER BY ser.serial COLLATE \"C\"";
     std::vector<db::DeviceSummary> out;
-    snapshot(pg_, "list the devices", [&] {
+    in_snapshot("list the devices", [&] {
         for (const auto& row : pg_.prepared("list the devices", q, {prefix, after, num(std::max<std::int64_t>(0, limit))}).rows) {
             const Row c{row};
             db::DeviceSummary d{c.text(0), c.text(1), c.text(2), c.i32(3), c.text(4), c.text(5), std::nullopt, std::nullopt};
@@ -401,10 +361,10 @@ std::vector<db::DeviceSummary> Lab::devices(const std::string& prefix, const std
     return out;
 }
 
-std::vector<db::Store::ReversalResult> Lab::device_reversals(const std::string& serial) {
-    std::vector<db::Store::ReversalResult> out;
+std::vector<db::ReversalResult> Lab::device_reversals(const std::string& serial) {
+    std::vector<db::ReversalResult> out;
     const std::string what = "read the reversal results of '" + serial + "'";
-    snapshot(pg_, what, [&] {
+    in_snapshot(what, [&] {
         if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
             throw db::NotFound("no device with serial '" + serial + "' in the lab database");
         for (const auto& row : pg_.prepared(what,
@@ -428,7 +388,7 @@ std::vector<db::Store::ReversalResult> Lab::device_reversals(const std::string& 
 std::vector<db::Determination> Lab::device_determinations(const std::string& serial, std::int64_t limit) {
     std::vector<db::Determination> out;
     const std::string what = "read the determinations of '" + serial + "'";
-    snapshot(pg_, what, [&] {
+    in_snapshot(what, [&] {
         if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
             throw db::NotFound("no device with serial '" + serial + "' in the lab database");
         static const std::string q = std::string(kDeterminationColumns) +
@@ -441,10 +401,10 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
     return out;
 }
 
-Lab::DeterminationRecord Lab::determination(std::int64_t lab_id) {
-    DeterminationRecord out;
+db::DeterminationRecord Lab::determination_record(std::int64_t lab_id) {
+    db::DeterminationRecord out;
     const std::string what = "read determination " + num(lab_id);
-    snapshot(pg_, what, [&] {
+    in_snapshot(what, [&] {
         static const std::string q = std::string(kDeterminationWithSuccessor) + "WHERE t.lab_id = $1::bigint";
         const auto rows = pg_.prepared(what, q, {num(lab_id)});
         if (rows.rows.empty()) throw db::NotFound("no determination " + num(lab_id) + " in the lab database");
@@ -522,19 +482,19 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
 db::LotStatistics Lab::lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
                                       const db::DateRange& range, double outlier_z) {
     Members data;
-    snapshot(pg_, "statistics of lot '" + lot + "'", [&] { lot_members(lot, range, data); });
+    in_snapshot("statistics of lot '" + lot + "'", [&] { lot_members(lot, range, data); });
     return db::lot_statistics_of(lot, data, estimators, outlier_z);
 }
 
 std::vector<db::LotDeviceRow> Lab::lot_devices(const std::string& lot, const std::string& estimator) {
     Members data;
-    snapshot(pg_, "export lot '" + lot + "'", [&] { lot_members(lot, {}, data); });
+    in_snapshot("export lot '" + lot + "'", [&] { lot_members(lot, {}, data); });
     return db::lot_devices_of(data, estimator);
 }
 
 std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
     std::vector<db::LotSummary> out;
-    snapshot(pg_, "list the lots", [&] {
+    in_snapshot("list the lots", [&] {
         static const std::string q =
             "SELECT l.name, MIN(l.part_number), MIN(l.created_utc), COALESCE(MIN(r.started_utc), ''), "
             "COALESCE(MAX(r.started_utc), '') FROM lots l LEFT JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
@@ -546,14 +506,7 @@ std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
                                              num(std::max<std::int64_t>(0, f.page.limit)),
                                              num(std::max<std::int64_t>(0, f.page.offset))})
                                    .rows) {
-            const Row c{row};
-            db::LotSummary l;
-            l.name = c.text(0);
-            l.part_number = c.text(1);
-            l.created_utc = c.text(2);
-            l.first_utc = c.text(3);
-            l.last_utc = c.text(4);
-            out.push_back(std::move(l));
+            out.push_back(db::lot_summary_from(Row{row}, 0));
         }
         // Judged: decided (pass or fail), as the station counts its lots.
         static const std::string counts = std::string(kMembers) +
@@ -579,7 +532,7 @@ std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
 
 std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const db::DateRange& range) {
     std::vector<db::LotTrend> out;
-    snapshot(pg_, "the trend of part '" + part_number + "'", [&] {
+    in_snapshot("the trend of part '" + part_number + "'", [&] {
         for (const auto& row : pg_.prepared("list the lots of part '" + part_number + "'",
                                             "SELECT l.name, MIN(s.started_utc), MAX(s.started_utc) FROM lots l "
                                             "JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
@@ -610,6 +563,27 @@ std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const 
             db::trend_of(t, members);
         }
     });
+    return out;
+}
+
+// ---- the audit log ---------------------------------------------------------------------------------
+
+std::vector<db::AuditEntry> Lab::audit(const db::AuditFilter& f) {
+    static const std::string q =
+        "SELECT a.lab_id, a.time_utc, a.client, a.action, r.lab_id, a.outcome, a.status, a.reason, a.detail_json, a.station "
+        "FROM audit a LEFT JOIN runs r ON r.station = a.station AND r.id = a.run_id "
+        "WHERE ($1::bigint = 0 OR a.lab_id < $1::bigint) AND ($2 = '' OR a.time_utc >= $2) AND ($3 = '' OR a.time_utc <= $3) "
+        "AND ($4::bigint IS NULL OR r.lab_id = $4::bigint) ORDER BY a.lab_id DESC LIMIT $5::bigint";
+    std::vector<db::AuditEntry> out;
+    for (const auto& row : pg_.prepared("read the audit log", q,
+                                        {num(f.before_id), f.range.from_utc, f.range.to_utc,
+                                         f.run_id ? std::optional<std::string>(num(*f.run_id)) : std::nullopt,
+                                         num(std::max<std::int64_t>(0, f.limit))})
+                               .rows) {
+        const Row c{row};
+        out.push_back({c.i64(0), c.text(1), c.text(2), c.text(3), c.opt_i64(4), c.text(5), c.i32(6), c.text(7), c.text(8),
+                       c.text(9)});
+    }
     return out;
 }
 

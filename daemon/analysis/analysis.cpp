@@ -19,6 +19,67 @@ bool ends_with(const std::string& s, std::string_view suffix) {
 
 }  // namespace
 
+namespace {
+
+// The output columns asked for (`all`: every name ending in _v), each in the
+// header; else the error.
+std::vector<std::string> output_columns(const CsvTable& t, const AnalyzeRequest& req, const std::string& at_header,
+                                        std::string& error) {
+    std::vector<std::string> columns = req.columns;
+    if (columns.empty()) columns.push_back(kDefaultOutputColumn);
+    if (columns.size() == 1 && columns[0] == kAllColumns) {
+        columns.clear();
+        for (const auto& h : t.header)
+            if (ends_with(h, "_v") && h != kAngleColumn) columns.push_back(h);
+        if (columns.empty()) error = at_header + "--column all: no output column (a name ending in _v) in the header";
+    }
+    for (const auto& c : columns)
+        if (error.empty() && t.column(c) < 0) error = at_header + "no column '" + c + "' in the header";
+    return columns;
+}
+
+// The numbers of column `name` if the table has it (else none), or false with the error.
+bool optional_column(const CsvTable& t, const std::string& name, const std::string& src, std::vector<double>& values,
+                     std::string& error) {
+    const long col = t.column(name);
+    if (col < 0) return true;
+    auto v = numeric_column(t, static_cast<std::size_t>(col), src);
+    if (!v.error.empty()) {
+        error = v.error;
+        return false;
+    }
+    values = std::move(v.values);
+    return true;
+}
+
+// One output column analysed (with its _std and _n columns when the table
+// has them), or false with the error at its line.
+bool analyse_column(const CsvTable& t, const std::string& c, const AnalyzeRequest& req, const est::Channel& angles,
+                    ChannelReport& cr, std::string& error) {
+    const std::string& src = req.source;
+    est::Channel ch = angles;
+    if (!optional_column(t, c, src, ch.output_v, error) || !optional_column(t, c + "_std", src, ch.output_std_v, error) ||
+        !optional_column(t, c + "_n", src, ch.sample_count, error))
+        return false;
+    const auto fail = [&](const est::InputError& e) {
+        std::string loc = src;
+        if (e.point && *e.point < t.row_lines.size()) loc += ":" + std::to_string(t.row_lines[*e.point]);
+        error = loc + ": column " + c + ": " + e.message;
+        return false;
+    };
+    auto prepared = est::prepare_sweep(ch);
+    if (!prepared.sweep) return fail(prepared.error);
+    cr.column = c;
+    cr.points = prepared.sweep->size();
+    cr.analysis = est::analyze_channel(*prepared.sweep, req.suite);
+    cr.sweep = std::move(*prepared.sweep);
+    cr.scale = est::inclinometer_scale(cr.sweep);
+    if (cr.analysis.input_error) return fail(*cr.analysis.input_error);
+    return true;
+}
+
+}  // namespace
+
 AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
     AnalyzeOutcome out;
     const std::string& src = req.source;
@@ -29,93 +90,25 @@ AnalyzeOutcome analyze_csv(std::string_view text, const AnalyzeRequest& req) {
     }
     const CsvTable& t = *parsed.table;
     const std::string at_header = src + ":" + std::to_string(t.header_line) + ": ";
-    const long angle_col = t.column(kAngleColumn);
-    if (angle_col < 0) {
+    if (t.column(kAngleColumn) < 0) {
         out.error = at_header + "no column '" + std::string(kAngleColumn) + "' in the header";
         return out;
     }
-    std::vector<std::string> columns = req.columns;
-    if (columns.empty()) columns.push_back(kDefaultOutputColumn);
-    if (columns.size() == 1 && columns[0] == kAllColumns) {
-        columns.clear();
-        for (const auto& h : t.header)
-            if (ends_with(h, "_v") && h != kAngleColumn) columns.push_back(h);
-        if (columns.empty()) {
-            out.error = at_header + "--column all: no output column (a name ending in _v) in the header";
-            return out;
-        }
-    }
-    for (const auto& c : columns)
-        if (t.column(c) < 0) {
-            out.error = at_header + "no column '" + c + "' in the header";
-            return out;
-        }
-    const auto angles = numeric_column(t, static_cast<std::size_t>(angle_col), src);
-    if (!angles.error.empty()) {
-        out.error = angles.error;
+    const auto columns = output_columns(t, req, at_header, out.error);
+    if (!out.error.empty()) return out;
+    // The angles, and their readings' deviation per point (points.csv has it): errors in variables.
+    est::Channel angles;
+    angles.stated_angle_noise_deg = req.stated_angle_noise_deg;
+    angles.nominal_phase_deg = req.nominal_phase_deg;
+    if (!optional_column(t, kAngleColumn, src, angles.angle_deg, out.error) ||
+        !optional_column(t, std::string(kAngleColumn) + "_std", src, angles.angle_std_deg, out.error))
         return out;
-    }
-    // The angle readings' deviation per point (points.csv has it): errors in variables.
-    std::vector<double> angle_std;
-    if (long ac = t.column(std::string(kAngleColumn) + "_std"); ac >= 0) {
-        const auto sd = numeric_column(t, static_cast<std::size_t>(ac), src);
-        if (!sd.error.empty()) {
-            out.error = sd.error;
-            return out;
-        }
-        angle_std = sd.values;
-    }
     FileReport rep;
     rep.file = src;
     rep.points = t.row_count();
     for (const auto& c : columns) {
-        est::Channel ch;
-        ch.angle_deg = angles.values;
-        ch.angle_std_deg = angle_std;
-        ch.stated_angle_noise_deg = req.stated_angle_noise_deg;
-        ch.nominal_phase_deg = req.nominal_phase_deg;
-        const auto v = numeric_column(t, static_cast<std::size_t>(t.column(c)), src);
-        if (!v.error.empty()) {
-            out.error = v.error;
-            return out;
-        }
-        ch.output_v = v.values;
-        if (long sc = t.column(c + "_std"); sc >= 0) {
-            const auto sd = numeric_column(t, static_cast<std::size_t>(sc), src);
-            if (!sd.error.empty()) {
-                out.error = sd.error;
-                return out;
-            }
-            ch.output_std_v = sd.values;
-        }
-        if (long nc = t.column(c + "_n"); nc >= 0) {
-            const auto n = numeric_column(t, static_cast<std::size_t>(nc), src);
-            if (!n.error.empty()) {
-                out.error = n.error;
-                return out;
-            }
-            ch.sample_count = n.values;
-        }
-        auto prepared = est::prepare_sweep(ch);
-        auto fail = [&](const est::InputError& e) {
-            std::string loc = src;
-            if (e.point && *e.point < t.row_lines.size()) loc += ":" + std::to_string(t.row_lines[*e.point]);
-            out.error = loc + ": column " + c + ": " + e.message;
-        };
-        if (!prepared.sweep) {
-            fail(prepared.error);
-            return out;
-        }
         ChannelReport cr;
-        cr.column = c;
-        cr.points = prepared.sweep->size();
-        cr.analysis = est::analyze_channel(*prepared.sweep, req.suite);
-        cr.sweep = std::move(*prepared.sweep);
-        cr.scale = est::inclinometer_scale(cr.sweep);
-        if (cr.analysis.input_error) {
-            fail(*cr.analysis.input_error);
-            return out;
-        }
+        if (!analyse_column(t, c, req, angles, cr, out.error)) return out;
         rep.channels.push_back(std::move(cr));
     }
     out.report = std::move(rep);

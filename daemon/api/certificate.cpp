@@ -131,22 +131,10 @@ std::string determination_section(const db::Determination& d, const std::string&
     return o;
 }
 
-}  // namespace
-
-std::string certificate_html(const CertificateInput& in) {
+// The verdict: the determination, else the sweep's verdict, else why there is none.
+std::string verdict_section(const CertificateInput& in) {
     const auto& r = in.run;
-    const auto& s = in.sweep;
     std::string o;
-    o.reserve(8192 + in.fit_svg.size());
-    o += "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>";
-    o += "Misalignment certificate " + xml_escape(s.serial) + ", sweep " + std::to_string(s.id) + "</title>\n<style>";
-    o += kStyle;
-    o += "</style>\n</head>\n<body>\n";
-    o += "<h1>Input-axis misalignment certificate</h1>\n";
-    o += "<p class=\"sub\">Device <strong>" + xml_escape(s.serial) + "</strong> &middot; sweep " + std::to_string(s.id) + " of run " +
-         std::to_string(r.id) + " &middot; " + xml_escape(s.finished_utc.empty() ? s.started_utc : s.finished_utc) + "</p>\n";
-
-    // The verdict first: what the reader came for.
     o += "<h2>Verdict</h2>\n";
     if (in.determination) {
         o += determination_section(*in.determination, r.part_number);
@@ -168,6 +156,14 @@ std::string certificate_html(const CertificateInput& in) {
              "</p>\n";
     }
 
+    return o;
+}
+
+// The device and its record: part, lot, station, instruments, operator, profile, status.
+std::string record_section(const CertificateInput& in) {
+    const auto& r = in.run;
+    const auto& s = in.sweep;
+    std::string o;
     o += "<h2>Device and record</h2>\n<table>\n";
     o += row("device", xml_escape(s.serial) + " (slot " + xml_escape(s.channel) + strformat(", mounted at %d&deg;)", s.orientation_deg));
     o += row("part", xml_escape(r.part_number.empty() ? "(none)" : r.part_number));
@@ -182,11 +178,15 @@ std::string certificate_html(const CertificateInput& in) {
     o += row("status", xml_escape(db::to_string(s.status)) + (s.reason.empty() ? "" : ": " + xml_escape(s.reason)));
     o += "</table>\n";
 
+    return o;
+}
+
+// Every estimate with u, k and U = k u (GUM), and what E means.
+std::string estimates_section(const CertificateInput& in) {
+    std::string o;
     o += "<h2>Estimates</h2>\n<table>\n<thead><tr><th>estimator</th><th class=\"num\">E</th><th class=\"num\">u(E)</th>"
          "<th class=\"num\">k</th><th class=\"num\">U = k u</th><th>basis of k; notes</th></tr></thead>\n<tbody>\n";
-    std::optional<double> offset_applied;
     for (const auto& e : in.estimates) {
-        if (e.fixture_offset_deg) offset_applied = e.fixture_offset_deg;
         const auto x = expanded_uncertainty(e);
         std::string notes = x ? x->basis : std::string("failed");
         if (e.informative && !*e.informative) notes += "; uninformative (never judges)";
@@ -202,6 +202,12 @@ std::string certificate_html(const CertificateInput& in) {
          "the fixture's offset taken out by the 180&deg; pair. u: 1&sigma; standard uncertainty; U = k u, about 95 % "
          "coverage (GUM).</p>\n";
 
+    return o;
+}
+
+// The reversal partner, the fixture offset a pair measured, the one subtracted, an unmeasured one's bound.
+std::string reversal_section(const CertificateInput& in) {
+    std::string o;
     o += "<h2>Reversal and fixture offset</h2>\n<table>\n";
     if (in.partner)
         o += row("reversal partner", strformat("sweep %lld (run %lld) at %d&deg;", static_cast<long long>(in.partner->id),
@@ -225,6 +231,9 @@ std::string certificate_html(const CertificateInput& in) {
                               pair->value("consistent", false) ? "consistent" : "inconsistent (sweep the pair again)");
         o += row("fixture offset measured", text);
     }
+    std::optional<double> offset_applied;
+    for (const auto& e : in.estimates)
+        if (e.fixture_offset_deg) offset_applied = e.fixture_offset_deg;
     o += row("fixture offset subtracted", offset_applied ? deg(offset_applied) : std::string("none"));
     for (const auto& e : in.estimates) {  // none subtracted from a single sweep: its bound is in the judged result's budget
         const auto result = json::parse(e.result_json, nullptr, false);
@@ -237,6 +246,29 @@ std::string certificate_html(const CertificateInput& in) {
     }
     o += "</table>\n";
 
+    return o;
+}
+
+}  // namespace
+
+std::string certificate_html(const CertificateInput& in) {
+    const auto& r = in.run;
+    const auto& s = in.sweep;
+    std::string o;
+    o.reserve(8192 + in.fit_svg.size());
+    o += "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>";
+    o += "Misalignment certificate " + xml_escape(s.serial) + ", sweep " + std::to_string(s.id) + "</title>\n<style>";
+    o += kStyle;
+    o += "</style>\n</head>\n<body>\n";
+    o += "<h1>Input-axis misalignment certificate</h1>\n";
+    o += "<p class=\"sub\">Device <strong>" + xml_escape(s.serial) + "</strong> &middot; sweep " + std::to_string(s.id) + " of run " +
+         std::to_string(r.id) + " &middot; " + xml_escape(s.finished_utc.empty() ? s.started_utc : s.finished_utc) + "</p>\n";
+
+    // The verdict first: what the reader came for.
+    o += verdict_section(in);
+    o += record_section(in);
+    o += estimates_section(in);
+    o += reversal_section(in);
     o += "<h2>Fit</h2>\n";
     o += in.fit_svg.empty() ? std::string("<p class=\"note\">The fit cannot be drawn for this sweep.</p>\n")
                             : "<div class=\"figure\">" + in.fit_svg + "</div>\n";

@@ -371,11 +371,13 @@ std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDev
 }
 
 json audit_entry(const db::AuditEntry& a) {
-    return {{"id", a.id},          {"time_utc", a.time_utc}, {"client", a.client},
-            {"action", a.action},  {"run_id", opt_id(a.run_id)}, {"outcome", a.outcome},
-            {"status", a.status},  {"reason", a.reason},
-            {"detail", json::parse(a.detail_json, nullptr, false).is_discarded() ? json(a.detail_json)
-                                                                                  : json::parse(a.detail_json, nullptr, false)}};
+    json out = {{"id", a.id},          {"time_utc", a.time_utc}, {"client", a.client},
+                {"action", a.action},  {"run_id", opt_id(a.run_id)}, {"outcome", a.outcome},
+                {"status", a.status},  {"reason", a.reason},
+                {"detail", json::parse(a.detail_json, nullptr, false).is_discarded() ? json(a.detail_json)
+                                                                                      : json::parse(a.detail_json, nullptr, false)}};
+    if (!a.station.empty()) out["station"] = a.station;  // the lab's: whose entry it is
+    return out;
 }
 
 json misalignment_vector(const std::optional<db::Store::ReversalResult>& x, const std::optional<db::Store::ReversalResult>& y) {

@@ -9,10 +9,30 @@
 #include <string>
 #include <utility>
 
+#include "tiltbench/core/mutex.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/drivers/io.hpp"
 
 namespace tiltbench::daemon {
+
+// The requests answered, by route pattern and status: counted by the
+// workers and the event loop, read by GET /metrics. Its lock is its own.
+class RequestCounts {
+public:
+    using Counts = std::map<std::pair<std::string, int>, std::uint64_t>;
+    void count(const std::string& route, int status) {
+        core::Lock lock(mu_);
+        ++counts_[{route, status}];
+    }
+    Counts snapshot() const {
+        core::Lock lock(mu_);
+        return counts_;
+    }
+
+private:
+    mutable core::Mutex mu_;
+    Counts counts_ TB_GUARDED_BY(mu_);
+};
 
 struct ServiceMetrics {
     std::string version, git_commit, station;

@@ -16,6 +16,7 @@
 #include "tiltbench/daemon/commands.hpp"
 #include "spawn.hpp"
 #include <cstdlib>
+#include "tiltbench/core/file_text.hpp"
 #include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/plan.hpp"
 #include "tiltbench/plots/plot.hpp"
@@ -23,48 +24,8 @@
 
 namespace tiltbench::daemon {
 
-namespace {
-constexpr std::uintmax_t kMaxInputBytes = 256u << 20;
-}
-
-FileText read_text_file(const std::string& path) {
-    FileText f;
-    if (path == "-") {  // standard input
-        std::ostringstream ss;
-        ss << std::cin.rdbuf();
-        f.text = ss.str();
-        f.ok = true;
-        return f;
-    }
-    std::error_code ec;
-    if (std::filesystem::is_directory(path, ec)) {
-        f.error = "cannot read " + path + ": it is a directory";
-        return f;
-    }
-    const auto size = std::filesystem::file_size(path, ec);
-    if (!ec && size > kMaxInputBytes) {
-        f.error = "cannot read " + path + ": " + std::to_string(size) + " bytes is more than the " +
-                  std::to_string(kMaxInputBytes >> 20) + " MiB limit";
-        return f;
-    }
-    std::ifstream in(path, std::ios::binary);
-    if (!in) {
-        f.error = "cannot read " + path + ": " + std::strerror(errno);
-        return f;
-    }
-    std::ostringstream ss;
-    ss << in.rdbuf();
-    if (in.bad()) {
-        f.error = "cannot read " + path + ": read error";
-        return f;
-    }
-    f.text = ss.str();
-    f.ok = true;
-    return f;
-}
-
 int cmd_analyze(AnalyzeArgs args, std::ostream& out, std::ostream& err) {
-    const auto file = read_text_file(args.file);
+    const auto file = core::read_text_file(args.file);
     if (!file.ok) {
         err << "tiltbench analyze: " << file.error << "\n";
         return kExitBadInput;
@@ -88,7 +49,7 @@ int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err) {
         err << "tiltbench plot: --kind " << args.kind << " is not one of fit, residuals, derivative, reciprocal\n";
         return kExitUsage;
     }
-    const auto file = read_text_file(args.file);
+    const auto file = core::read_text_file(args.file);
     if (!file.ok) {
         err << "tiltbench plot: " << file.error << "\n";
         return kExitBadInput;
@@ -133,7 +94,7 @@ int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err) {
 }
 
 int cmd_stackup(const StackupArgs& args, std::ostream& out, std::ostream& err) {
-    const auto file = read_text_file(args.file);
+    const auto file = core::read_text_file(args.file);
     if (!file.ok) {
         err << "tiltbench stackup: " << file.error << "\n";
         return kExitBadInput;

@@ -2,7 +2,7 @@
 #include <filesystem>
 #include <ostream>
 
-#include "tiltbench/daemon/commands.hpp"
+#include "tiltbench/daemon/db_commands.hpp"
 #include "tiltbench/db/store.hpp"
 
 namespace tiltbench::daemon {

@@ -274,35 +274,50 @@ std::string bar_text(const View& v, bool keys) {
 
 }  // namespace
 
-int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, long long events_after) {
-    const std::string run_path = "/api/v1/sweeps/" + std::to_string(id);
-    EventStream events(c.url(), events_after);  // from before the run started, or from now; then read the state
+namespace {
+
+// One follow of a run: its view, the event stream, the keys and the screen.
+struct Follower {
+    Client& c;
+    const RemoteArgs& a;
+    long long id;
+    std::ostream& out;
+    std::string run_path;
+    EventStream events;
     View v;
-    {
+    Keys keys;
+    Screen screen;
+
+    Follower(Client& client, const RemoteArgs& args, long long run_id, std::ostream& o, long long events_after)
+        : c(client),
+          a(args),
+          id(run_id),
+          out(o),
+          run_path("/api/v1/sweeps/" + std::to_string(run_id)),
+          events(client.url(), events_after),  // from before the run started, or from now; then read the state
+          keys(args.interactive && !args.json),
+          screen(o, args.tty && !args.json) {}
+
+    void say(const std::string& s) {
+        if (!a.json) screen.line(s);
+    }
+    int post(const std::string& path, const json& body) { return c.call("POST", path, json_text(body)).exit; }
+
+    // The run and the prompt waiting, as stored now.
+    int begin() {
         const auto r = c.call("GET", run_path);
         if (r.exit != kRemoteOk) return r.exit;
         v.take(r.body);
-    }
-    auto refresh_prompt = [&] {
         const auto p = c.call("GET", "/api/v1/prompts/current", "", true);
-        if (p.exit == kRemoteOk && p.body.is_object())
-            v.prompt = prompt_of(p.body);
-    };
-    refresh_prompt();
+        if (p.exit == kRemoteOk && p.body.is_object()) v.prompt = prompt_of(p.body);
+        if (v.prompt) say("prompt " + std::to_string(v.prompt->id) + ": " + v.prompt->text);
+        if (keys.active()) say("keys: Enter takes the point at a prompt, a aborts the run, r resumes a paused one, Ctrl-C asks");
+        return kRemoteOk;
+    }
 
-    Keys keys(a.interactive && !a.json);
-    Screen screen(out, a.tty && !a.json);
-    auto say = [&](const std::string& s) {
-        if (!a.json) screen.line(s);
-    };
-    auto post = [&](const std::string& path, const json& body) { return c.call("POST", path, json_text(body)).exit; };
-    if (v.prompt) say("prompt " + std::to_string(v.prompt->id) + ": " + v.prompt->text);
-    if (keys.active()) say("keys: Enter takes the point at a prompt, a aborts the run, r resumes a paused one, Ctrl-C asks");
-
-    auto last_sync = Steady::now();
     // Lines for what changed: a committed point (plain output; the bar shows it
     // on a terminal) and the states that matter (not moving/settling/sampling).
-    auto update = [&](const json& j) {
+    void update(const json& j) {
         const int before = v.point;
         const std::string was = v.state;
         v.take(j);
@@ -316,23 +331,15 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, 
         if (v.state == "paused") say("paused: " + v.reason + (keys.active() ? "  (r resumes, a aborts)" : ""));
         else if (v.state == "aborting") say("aborting (" + v.reason + ")");
         else if (was == "paused" || v.state == "analysing" || ended(v.state)) say(v.state);
-    };
-    // Replaying from before the start: a run may have ended before the first
-    // read of it (a quick run in virtual time), and its points are still to
-    // come from the stream. The end is taken from the stream then, or, should
-    // the stream not deliver it, from the stored state a few seconds on.
-    bool end_streamed = events_after < 0;
-    std::optional<Steady::time_point> ended_since;
-    for (;;) {
-        if (ended(v.state) && !ended_since) ended_since = Steady::now();
-        const bool done = ended(v.state) && (end_streamed || Steady::now() - *ended_since > std::chrono::seconds(3));
-        // A paused run ends a follow that cannot answer; a terminal can resume it.
-        if (done || (v.state == "paused" && !keys.active())) break;
+    }
 
+    // The events come in; whether the run's end was among them.
+    bool take_events() {
+        bool end = false;
         for (auto& e : events.take()) {
             if (e.type == "progress" && e.data.value("run_id", 0LL) == id) {
                 update(e.data);
-                end_streamed = end_streamed || ended(e.data.value("state", ""));
+                end = end || ended(e.data.value("state", ""));
             } else if (e.type == "prompt") {
                 // Already shown: the prompt waiting when following began, replayed by the stream.
                 const bool shown = v.prompt && v.prompt->id == e.data.value("id", 0LL);
@@ -348,59 +355,98 @@ int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, 
                 v.prompt.reset();
             }
         }
-        // Once a second, the run as stored: events may have been missed (or the stream dropped).
-        if (Steady::now() - last_sync > std::chrono::seconds(1)) {
-            const auto r = c.call("GET", run_path);
-            if (r.exit != kRemoteOk) {
-                screen.clear();
-                return r.exit;
-            }
-            update(r.body);
-            last_sync = Steady::now();
-        }
-        if (!a.json) screen.status(bar_text(v, keys.active()));
+        return end;
+    }
 
-        const int key = keys.next(0.1);
-        if (g_interrupted) {
+    // Ctrl-C asks what to do; kRemoteDetached when the answer is to detach.
+    std::optional<int> interrupted() {
+        g_interrupted = 0;
+        screen.clear();
+        out << "Ctrl-C: abort the run (a), detach and leave it running (d), or go on following (Enter)? " << std::flush;
+        int answer = 0;
+        while (!answer && !g_interrupted) answer = keys.next(0.2);
+        out << "\n";
+        if (g_interrupted || answer == 'd' || answer == 'D') {  // a second Ctrl-C: detach, the safe choice
             g_interrupted = 0;
-            screen.clear();
-            out << "Ctrl-C: abort the run (a), detach and leave it running (d), or go on following (Enter)? " << std::flush;
-            int answer = 0;
-            while (!answer && !g_interrupted) answer = keys.next(0.2);
-            out << "\n";
-            if (g_interrupted || answer == 'd' || answer == 'D') {  // a second Ctrl-C: detach, the safe choice
-                g_interrupted = 0;
-                out << "detached: run " << id << " goes on; `tiltbench sweep follow " << id << "` shows it again\n";
-                return kRemoteDetached;
-            }
-            if (answer == 'a' || answer == 'A') {
-                say("aborting run " + std::to_string(id));
-                post(run_path + "/abort", json::object());
-            }
-            continue;
+            out << "detached: run " << id << " goes on; `tiltbench sweep follow " << id << "` shows it again\n";
+            return kRemoteDetached;
         }
-        if ((key == '\n' || key == '\r') && v.prompt) {
-            post("/api/v1/prompts/" + std::to_string(v.prompt->id), {{"action", "done"}});
-        } else if (key == 'a' || key == 'A') {
+        if (answer == 'a' || answer == 'A') {
             say("aborting run " + std::to_string(id));
             post(run_path + "/abort", json::object());
-        } else if ((key == 'r' || key == 'R') && v.state == "paused") {
+        }
+        return std::nullopt;
+    }
+
+    void key(int k) {
+        if ((k == '\n' || k == '\r') && v.prompt) {
+            post("/api/v1/prompts/" + std::to_string(v.prompt->id), {{"action", "done"}});
+        } else if (k == 'a' || k == 'A') {
+            say("aborting run " + std::to_string(id));
+            post(run_path + "/abort", json::object());
+        } else if ((k == 'r' || k == 'R') && v.state == "paused") {
             say("resuming run " + std::to_string(id));
             post(run_path + "/resume", json::object());
         }
     }
-    screen.clear();
-    const auto r = c.call("GET", run_path);
-    if (r.exit != kRemoteOk) return r.exit;
-    if (a.json) {
-        out << json_text(r.body, 2) << "\n";
-    } else {
-        const auto& p = r.body.contains("progress") ? r.body["progress"] : json::object();
-        if (!p.value("reason", "").empty()) out << "reason: " << p.value("reason", "") << "\n";
-        print_run(r.body, out);
-        if (v.state == "paused") out << "resume it with `tiltbench sweep resume " << id << "`\n";
+
+    // Replaying from before the start: a run may have ended before the first
+    // read of it (a quick run in virtual time), and its points are still to
+    // come from the stream. The end is taken from the stream then, or, should
+    // the stream not deliver it, from the stored state a few seconds on.
+    int follow(bool end_streamed) {
+        auto last_sync = Steady::now();
+        std::optional<Steady::time_point> ended_since;
+        for (;;) {
+            if (ended(v.state) && !ended_since) ended_since = Steady::now();
+            const bool done = ended(v.state) && (end_streamed || Steady::now() - *ended_since > std::chrono::seconds(3));
+            // A paused run ends a follow that cannot answer; a terminal can resume it.
+            if (done || (v.state == "paused" && !keys.active())) return kRemoteOk;
+            end_streamed = take_events() || end_streamed;
+            // Once a second, the run as stored: events may have been missed (or the stream dropped).
+            if (Steady::now() - last_sync > std::chrono::seconds(1)) {
+                const auto r = c.call("GET", run_path);
+                if (r.exit != kRemoteOk) {
+                    screen.clear();
+                    return r.exit;
+                }
+                update(r.body);
+                last_sync = Steady::now();
+            }
+            if (!a.json) screen.status(bar_text(v, keys.active()));
+            const int k = keys.next(0.1);
+            if (g_interrupted) {
+                if (const auto exit = interrupted()) return *exit;
+                continue;
+            }
+            key(k);
+        }
     }
-    return r.body.value("state", "") == "completed" ? kRemoteOk : kRemoteRunEnded;
+
+    // The run as it ended (or paused): printed, and the exit it means.
+    int finish() {
+        screen.clear();
+        const auto r = c.call("GET", run_path);
+        if (r.exit != kRemoteOk) return r.exit;
+        if (a.json) {
+            out << json_text(r.body, 2) << "\n";
+        } else {
+            const auto& p = r.body.contains("progress") ? r.body["progress"] : json::object();
+            if (!p.value("reason", "").empty()) out << "reason: " << p.value("reason", "") << "\n";
+            print_run(r.body, out);
+            if (v.state == "paused") out << "resume it with `tiltbench sweep resume " << id << "`\n";
+        }
+        return r.body.value("state", "") == "completed" ? kRemoteOk : kRemoteRunEnded;
+    }
+};
+
+}  // namespace
+
+int follow_run(Client& c, const RemoteArgs& a, long long id, std::ostream& out, long long events_after) {
+    Follower f(c, a, id, out, events_after);
+    if (const int exit = f.begin(); exit != kRemoteOk) return exit;
+    if (const int exit = f.follow(events_after < 0); exit != kRemoteOk) return exit;
+    return f.finish();
 }
 
 }  // namespace tiltbench::daemon::remote

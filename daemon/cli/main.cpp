@@ -6,6 +6,7 @@
 
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/build_info.hpp"
+#include "tiltbench/core/file_text.hpp"
 #include "tiltbench/daemon/commands.hpp"
 #include "tiltbench/daemon/remote.hpp"
 
@@ -146,7 +147,7 @@ void add_stackup_simulate(Cli& k) {
 // Defaults from the station config: /etc/tiltbench/tiltbench.json, else the embedded one.
 void remote_defaults(Cli& k) {
     auto& rem = k.rem;
-        auto text = daemon::read_text_file("/etc/tiltbench/tiltbench.json");
+        auto text = core::read_text_file("/etc/tiltbench/tiltbench.json");
         const auto loaded = config::load_station(text.ok ? text.text : config::default_station_json(), "config");
         if (loaded.station) {
             rem.url = "http://" + loaded.station->api.listen_address + ":" + std::to_string(loaded.station->api.port);

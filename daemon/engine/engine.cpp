@@ -13,6 +13,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
+#include "calls.hpp"
 #include "results.hpp"
 #include "run.hpp"
 #include "tiltbench/daemon/analysis.hpp"
@@ -25,72 +26,7 @@
 
 namespace tiltbench::daemon {
 
-namespace {
-constexpr int kRetries = 3;                 // attempts of a point after the first
-constexpr double kFirstBackoffS = 0.5;      // doubled each retry
-constexpr int kStallRetries = 1;            // a stalled fixture is tried once more, then the run pauses
-// A move of d deg at v deg/s must be in position within its motion timeout
-// kMotionMargin·d/v + kMotionAllowanceS (the ramps, the drive's in-position
-// check, a status poll), however long point_timeout_s is.
-constexpr double kMotionMargin = 1.5;
-constexpr double kMotionAllowanceS = 5.0;
-constexpr double kOpenTimeoutS = 5.0;
-
-bool active(State s) {
-    return s == State::preflight || s == State::moving || s == State::settling || s == State::sampling ||
-           s == State::analysing || s == State::paused || s == State::aborting;
-}
-
-// What one failed attempt says, whatever was thrown.
-std::string fault_text(const std::exception_ptr& ep) {
-    try {
-        std::rethrow_exception(ep);
-    } catch (const drv::DriverError& e) {
-        return e.what();
-    } catch (const db::StoreError& e) {
-        return std::string("the database refused: ") + e.what();
-    } catch (const std::exception& e) {
-        return std::string("unexpected error: ") + e.what();
-    } catch (...) {
-        return "unexpected error of an unknown type";
-    }
-}
-
-// Who failed and how, for the fault counters: (device, kind).
-std::pair<std::string, std::string> fault_source(const std::exception_ptr& ep) {
-    try {
-        std::rethrow_exception(ep);
-    } catch (const drv::DriverError& e) {
-        return {e.device(), drv::to_string(e.kind())};
-    } catch (const db::StoreError&) {
-        return {"database", "storage"};
-    } catch (...) {
-        return {"engine", "unexpected"};
-    }
-}
-
-// What a driver said, without the "device: " its message begins with.
-std::string without_device(const drv::DriverError& e) {
-    const std::string what = e.what(), prefix = e.device() + ": ";
-    return what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what;
-}
-
-// A driver call: whatever it throws that is not a DriverError (a bug in the
-// driver, std::bad_alloc, ...) becomes one that names the device, so that it
-// is a fault like any other (device.hpp states the rule).
-template <class F>
-auto on(drv::Device& d, F&& f) -> decltype(f()) {
-    try {
-        return f();
-    } catch (const drv::DriverError&) {
-        throw;
-    } catch (const std::exception& e) {
-        throw drv::DriverError(drv::ErrorKind::unexpected, d.name(), std::string("unexpected error in the driver: ") + e.what());
-    } catch (...) {
-        throw drv::DriverError(drv::ErrorKind::unexpected, d.name(), "unexpected error of an unknown type in the driver");
-    }
-}
-}  // namespace
+using namespace calls;
 
 std::string stored_run_state(const std::vector<db::SweepRow>& sweeps) { return station_run_state(db::run_state_of(sweeps)); }
 
@@ -136,24 +72,24 @@ Engine::Engine(const config::Station& station, Bench& bench, db::Store& store, d
 Engine::~Engine() { shutdown(); }
 
 void Engine::on_progress(std::function<void(const Progress&)> f) {
-    std::lock_guard<std::mutex> lock(mu_);
+    core::Lock lock(mu_);
     listener_ = std::move(f);
 }
 
 EngineMetrics Engine::metrics() const {
-    std::lock_guard<std::mutex> lock(mu_);
+    core::Lock lock(mu_);
     return metrics_;
 }
 
 std::string Engine::busy_reason() const {
-    std::lock_guard<std::mutex> lock(mu_);
+    core::Lock lock(mu_);
     if (active(progress_.state)) return "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state);
     if (work_) return "a run is starting";
     return {};
 }
 
 Progress Engine::progress() const {
-    std::lock_guard<std::mutex> lock(mu_);
+    core::Lock lock(mu_);
     Progress p = progress_;
     p.now_s = clock_.now_s();
     return p;
@@ -168,7 +104,7 @@ void Engine::publish() {
     std::function<void(const Progress&)> f;
     Progress p;
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         f = listener_;
         p = progress_;
         p.now_s = clock_.now_s();
@@ -189,7 +125,7 @@ void Engine::publish() {
 void Engine::set_state(State s, const std::string& reason) {
     std::int64_t run = 0;
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (ended(s) && progress_.state != s)
             ++metrics_.runs_ended[to_string(s)];
         progress_.state = s;
@@ -229,7 +165,7 @@ std::vector<std::string> Engine::preflight() {
 std::int64_t Engine::hand_over(std::unique_ptr<Run> run) {
     const auto id = run->id;
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         progress_ = Progress{};
         progress_.state = State::preflight;
         progress_.run_id = id;
@@ -384,9 +320,9 @@ const config::Profile* Engine::check_request(const SweepRequest& rq) const {
 }
 
 std::int64_t Engine::start(const SweepRequest& rq) {
-    std::lock_guard<std::mutex> calls(calls_mu_);
+    core::Lock calls(calls_mu_);
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (active(progress_.state) || work_)
             throw EngineError(EngineError::Code::busy, "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state));
     }
@@ -457,7 +393,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
 // they all have.
 std::unique_ptr<Engine::Run> Engine::continuation(std::int64_t run_id, bool analyse_only) {
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (active(progress_.state) || work_) throw EngineError(EngineError::Code::busy, "another run is in progress");
     }
     const std::string run_name = "run " + std::to_string(run_id);
@@ -547,7 +483,7 @@ std::unique_ptr<Engine::Run> Engine::continuation(std::int64_t run_id, bool anal
 }
 
 std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
-    std::lock_guard<std::mutex> calls(calls_mu_);
+    core::Lock calls(calls_mu_);
     auto run = continuation(run_id, false);
     const log::Scope scope({run_id, "", ""});
     spdlog::info("run {} resumed at point {} of {}", run_id, run->next_seq, run->points_total);
@@ -555,7 +491,7 @@ std::int64_t Engine::resume_interrupted(std::int64_t run_id) {
 }
 
 std::int64_t Engine::analyse_run(std::int64_t run_id) {
-    std::lock_guard<std::mutex> calls(calls_mu_);
+    core::Lock calls(calls_mu_);
     auto run = continuation(run_id, true);
     const log::Scope scope({run_id, "", ""});
     spdlog::info("run {}: analysing {} sweep(s) again", run_id, run->members.size());
@@ -576,7 +512,7 @@ std::vector<std::int64_t> Engine::runs_awaiting_analysis() {
 }
 
 void Engine::pause() {
-    std::lock_guard<std::mutex> lock(mu_);
+    core::Lock lock(mu_);
     if (!active(progress_.state)) throw EngineError(EngineError::Code::not_paused, "no run in progress");
     if (progress_.state == State::aborting)
         throw EngineError(EngineError::Code::not_paused, "run " + std::to_string(progress_.run_id) + " is aborting");
@@ -585,7 +521,7 @@ void Engine::pause() {
 
 void Engine::resume() {
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (progress_.state != State::paused) throw EngineError(EngineError::Code::not_paused, "the run is not paused");
         pause_requested_ = false;
         work_ = true;
@@ -595,7 +531,7 @@ void Engine::resume() {
 
 void Engine::abort(const std::string& reason) {
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (!active(progress_.state) && !work_) throw EngineError(EngineError::Code::not_paused, "no run in progress");
         if (abort_pending_) return;  // aborting already: the abort is kept until it is written
         abort_requested_ = true;
@@ -608,7 +544,7 @@ void Engine::abort(const std::string& reason) {
 
 void Engine::shutdown() {
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (shutdown_ && !thread_.joinable()) return;
         shutdown_ = true;
         cancel_.cancel();
@@ -618,15 +554,15 @@ void Engine::shutdown() {
 }
 
 std::optional<State> Engine::wait_run_end(std::int64_t run_id, double timeout_s) {
-    std::unique_lock<std::mutex> lock(mu_);
-    const auto over = [&] { return !work_ && progress_.run_id == run_id && ended(progress_.state); };
-    if (!cv_.wait_for(lock, std::chrono::duration<double>(timeout_s), over)) return std::nullopt;
+    core::UniqueLock lock(mu_);
+    const auto over = [&]() TB_REQUIRES(mu_) { return !work_ && progress_.run_id == run_id && ended(progress_.state); };
+    if (!cv_.wait_for(mu_, std::chrono::duration<double>(timeout_s), over)) return std::nullopt;
     return progress_.state;
 }
 
 bool Engine::wait_idle(double timeout_s) {
-    std::unique_lock<std::mutex> lock(mu_);
-    return cv_.wait_for(lock, std::chrono::duration<double>(timeout_s), [&] {
+    core::UniqueLock lock(mu_);
+    return cv_.wait_for(mu_, std::chrono::duration<double>(timeout_s), [&]() TB_REQUIRES(mu_) {
         return !work_ && progress_.state != State::preflight && progress_.state != State::moving &&
                progress_.state != State::settling && progress_.state != State::sampling && progress_.state != State::analysing;
     });
@@ -636,10 +572,10 @@ void Engine::thread_main() {
     for (;;) {
         std::int64_t run_id = 0;
         {
-            std::unique_lock<std::mutex> lock(mu_);
+            core::UniqueLock lock(mu_);
             while (!work_ && !shutdown_) {
                 beat();
-                cv_.wait_for(lock, std::chrono::milliseconds(500));
+                cv_.wait_for(mu_, std::chrono::milliseconds(500));
                 if (abort_pending_ && !work_ && !shutdown_) {
                     lock.unlock();
                     write_abort();  // the database may take it now
@@ -657,7 +593,7 @@ void Engine::thread_main() {
             fail_run("internal error: " + fault_text(std::current_exception()));
         }
         {
-            std::lock_guard<std::mutex> lock(mu_);
+            core::Lock lock(mu_);
             work_ = false;
         }
         cv_.notify_all();
@@ -665,14 +601,14 @@ void Engine::thread_main() {
     // Stopping with a run in progress: it is interrupted, resumable later;
     // an abort still kept is tried once more.
     if (!write_abort()) {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         spdlog::error("run {}: the database never took its abort ({}): after the restart it shows as interrupted; "
                       "abort it again then",
                       progress_.run_id, progress_.reason);
     }
     std::vector<std::int64_t> sweeps;
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (run_ && active(progress_.state)) {
             for (const auto& m : run_->members)
                 if (!m.analysed && !m.failed && !m.aborted) sweeps.push_back(m.sweep);
@@ -711,7 +647,7 @@ void Engine::finish_aborted(const std::string& reason) {
         spdlog::warn("run {}: stopping the fixture on abort: {}", run_->id, e.what());
     }
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         abort_pending_ = reason;
         abort_utc_ = db::utc_now();  // when it was asked, whenever it is written
     }
@@ -724,7 +660,7 @@ void Engine::finish_aborted(const std::string& reason) {
 bool Engine::write_abort() {
     std::string reason, utc;
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         if (!abort_pending_) return true;
         reason = *abort_pending_;
         utc = abort_utc_;
@@ -738,7 +674,7 @@ bool Engine::write_abort() {
     } catch (const db::StoreError& e) {
         bool first = false;
         {
-            std::lock_guard<std::mutex> lock(mu_);
+            core::Lock lock(mu_);
             first = progress_.state != State::aborting;
         }
         if (first)
@@ -747,7 +683,7 @@ bool Engine::write_abort() {
         return false;
     }
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         abort_pending_.reset();
     }
     set_state(State::aborted, reason);
@@ -796,7 +732,7 @@ void Engine::sweep_run() {
         bool pause = false, abort = false, stop = false;
         std::string reason;
         {
-            std::lock_guard<std::mutex> lock(mu_);
+            core::Lock lock(mu_);
             pause = pause_requested_;
             abort = abort_requested_;
             stop = shutdown_;
@@ -826,7 +762,7 @@ void Engine::sweep_run() {
     bool abort = false, stop = false;
     std::string reason;
     {
-        std::lock_guard<std::mutex> lock(mu_);
+        core::Lock lock(mu_);
         stop = shutdown_;
         abort = abort_requested_;
         reason = abort_reason_;
@@ -834,248 +770,6 @@ void Engine::sweep_run() {
     if (stop) return;
     if (abort) return finish_aborted(reason);  // before its analysis: the points stay, unanalysed
     analyse();
-}
-
-// Runs `attempt` up to 1 + kRetries times (1 + kStallRetries once the
-// fixture stalled). Any exception is a fault of that attempt (a device, the
-// storage, a driver's bug): retried after a doubling backoff, then the run
-// pauses with the reason, and resume starts again here.
-Engine::Step Engine::with_retries(const std::string& what, const std::function<void()>& attempt) {
-    std::string last_error;
-    std::pair<std::string, std::string> source;  // device, kind of the last fault
-    double backoff = kFirstBackoffS;
-    int retries = kRetries;
-    int k = 0;
-    for (; k <= retries; ++k) {
-        try {
-            attempt();
-            return Step::done;
-        } catch (...) {
-            last_error = fault_text(std::current_exception());
-            source = fault_source(std::current_exception());
-            std::lock_guard<std::mutex> lock(mu_);
-            ++metrics_.faults[source];
-        }
-        if (source.second == drv::to_string(drv::ErrorKind::stalled)) retries = std::min(retries, kStallRetries);
-        {
-            std::lock_guard<std::mutex> lock(mu_);
-            if (abort_requested_ || shutdown_) return Step::stop_requested;  // the attempt in progress is dropped
-            if (k < retries) progress_.reason = last_error + strformat(" (retry %d of %d)", k + 1, retries);
-        }
-        if (k < retries) {
-            const log::Scope scope({run_->id, source.first, ""});  // journald: DEVICE of the fault
-            spdlog::warn("run {}: {}: {} (retry {} of {} in {:.1f} s)", run_->id, what, last_error, k + 1, retries, backoff);
-            clock_.sleep_until_s(clock_.now_s() + backoff, cancel_);
-            backoff *= 2;
-        }
-    }
-    set_state(State::paused, what + strformat(" failed %d times: ", k) + last_error);
-    return Step::halted;
-}
-
-Engine::Step Engine::take_point(int seq, double target) {
-    const Run& run = *run_;
-    const double timeout_s = station_.profile(run.profile_name)->point_timeout_s;
-    {
-        std::lock_guard<std::mutex> lock(mu_);
-        progress_.target_deg = target;
-    }
-    return with_retries(strformat("point %d at %+.2f deg", seq, target), [&] {
-        const drv::Io io{clock_, clock_.now_s() + timeout_s, cancel_};
-        set_state(State::moving);
-        move_to_target(target, io);
-        // Also after an operator's Enter at a prompt: the point is taken
-        // where the hand came to rest, not while it still moves.
-        set_state(State::settling);
-        const double settle_from_s = clock_.now_s();
-        settle(target, io);
-        {
-            const double took_s = clock_.now_s() - settle_from_s;
-            std::lock_guard<std::mutex> lock(mu_);
-            ++metrics_.settle_count;
-            metrics_.settle_sum_s += took_s;
-            for (std::size_t b = 0; b < std::size(EngineMetrics::kSettleBucketsS); ++b)
-                metrics_.settle_buckets[b] += took_s <= EngineMetrics::kSettleBucketsS[b];
-        }
-        set_state(State::sampling);
-        const auto rows = sample_point(seq, target, io);
-        store_.add_points(rows);  // the checkpoint
-        {
-            std::lock_guard<std::mutex> lock(mu_);
-            progress_.point = std::min(seq + 1, run.points_total);  // a point taken again is not one more of the plan
-            progress_.angle_deg = rows.front().angle_deg;
-            ++metrics_.points_taken;
-        }
-        publish();
-    });
-}
-
-// After the last point, before the analysis: a point that was knocked while
-// it was sampled (its angle readings scattered beyond the profile's
-// vibration_limit_deg) or is an outlier of its sweep (est::find_outliers on
-// the stored points, as the analysis sees them) is taken again, once, settled
-// afresh, for every device of the run. Both readings stay in the record; the
-// analysis uses the later one of a target and says why (channel_from_points,
-// analyse.cpp; results::retake_reason). Idempotent: what to take again comes
-// from the stored points, so a resume after a fault here takes only what is
-// still missing.
-Engine::Step Engine::retake_points(bool devices_ready) {
-    Run& run = *run_;
-    const double limit = vibration_limit_deg(run.profile_name);
-    std::vector<std::pair<double, results::RetakeReason>> targets;
-    auto add = [&](double target, results::RetakeReason why) {
-        for (const auto& t : targets)
-            if (t.first == target) return false;
-        targets.emplace_back(target, why);
-        return true;
-    };
-    int next_seq = run.points_total;
-    for (const auto& m : run.members) {
-        const auto pts = store_.points(m.sweep);
-        std::map<double, int> taken;  // times each target was taken
-        for (const auto& p : pts) {
-            next_seq = std::max(next_seq, p.seq + 1);
-            ++taken[p.target_deg];
-        }
-        for (const auto& p : pts)
-            if (taken[p.target_deg] == 1 && results::knocked(p, limit) && add(p.target_deg, results::RetakeReason::vibration))
-                spdlog::info("run {}: the point at {:+.2f} deg was knocked (angle readings scattered by {:.3f} deg, limit "
-                             "{:.3f}): taking it again",
-                             run.id, p.target_deg, p.angle_std_deg, limit);
-        const auto prepared = est::prepare_sweep(channel_from_points(pts, station_.duts[m.dut].nominal_phase_deg,
-                                                                 station_.inclinometer_identity.noise_deg));
-        if (!prepared.sweep) continue;  // the analysis says why
-        for (const auto& o : est::find_outliers(*prepared.sweep, est::SuiteOptions{}.outlier_threshold))
-            for (const auto& p : pts)
-                if (p.angle_deg == o.angle_deg && taken[p.target_deg] == 1 && add(p.target_deg, results::RetakeReason::outlier))
-                    spdlog::info("run {}: {}'s point at {:+.2f} deg is an outlier (studentised residual {:+.1f}): taking it again",
-                                 run.id, m.serial, p.target_deg, o.studentised);
-    }
-    if (targets.empty()) return Step::done;
-    if (!devices_ready && !run_preflight()) return Step::halted;
-    for (const auto& [target, why] : targets) {
-        const auto step = take_point(next_seq++, target);
-        if (step != Step::done) return step;
-        std::lock_guard<std::mutex> lock(mu_);
-        ++(why == results::RetakeReason::vibration ? metrics_.points_retaken_vibration : metrics_.points_retaken_outlier);
-    }
-    return Step::done;
-}
-
-// How long a move to the target may take: from where the fixture says it is
-// (else its last target, else the farthest of the profile's angles and 0),
-// at the profile's move speed or else the fixture's own. None: a fixture
-// moved by hand, or a speed nobody states.
-std::optional<Engine::MotionLimit> Engine::motion_limit(double target_deg) {
-    auto& f = *bench_.fixture;
-    const auto& profile = *station_.profile(run_->profile_name);
-    const auto own = f.speed_deg_per_s();
-    if (own && *own <= 0.0) return std::nullopt;
-    MotionLimit m;
-    m.speed_from = profile.move_speed_deg_per_s ? "the profile's move_speed_deg_per_s" : "the fixture's speed";
-    m.speed_deg_per_s = profile.move_speed_deg_per_s ? *profile.move_speed_deg_per_s : own.value_or(0.0);
-    if (!(m.speed_deg_per_s > 0.0)) return std::nullopt;
-    std::optional<double> from = last_target_deg_;
-    try {
-        if (const auto at = on(f, [&] { return f.status(drv::Io::within(clock_, kOpenTimeoutS, cancel_)); }).position_deg)
-            from = *at;
-    } catch (const drv::DriverError&) {
-        // The move itself says what is wrong with the fixture; the distance is bounded below.
-    }
-    if (from) {
-        m.distance_deg = std::fabs(target_deg - *from);
-    } else {
-        m.distance_deg = std::fabs(target_deg);
-        for (const double a : profile.angles_deg) m.distance_deg = std::max(m.distance_deg, std::fabs(target_deg - a));
-    }
-    m.timeout_s = kMotionMargin * m.distance_deg / m.speed_deg_per_s + kMotionAllowanceS;
-    return m;
-}
-
-// A move, in position within its motion timeout (motion_limit) or the
-// fixture stalled (ErrorKind::stalled): a stuck stage pauses the run within
-// two motion timeouts, not four point timeouts.
-void Engine::move_to_target(double target_deg, const drv::Io& io) {
-    auto& f = *bench_.fixture;
-    const auto limit = motion_limit(target_deg);
-    on(f, [&] { f.move_to(target_deg, io); });
-    last_target_deg_ = target_deg;
-    if (!limit) return on(f, [&] { f.wait_in_position(io); });
-    const drv::Io motion_io{clock_, std::min(io.deadline_s, clock_.now_s() + limit->timeout_s), io.cancel};
-    try {
-        on(f, [&] { f.wait_in_position(motion_io); });
-    } catch (const drv::DriverError& e) {
-        if (e.kind() != drv::ErrorKind::timeout || motion_io.deadline_s >= io.deadline_s || io.cancel.cancelled()) throw;
-        last_target_deg_.reset();  // where it stopped is not known
-        throw drv::DriverError(drv::ErrorKind::stalled, f.name(),
-                               strformat("stalled: not in position at %+.2f deg within its motion timeout of %.1f s "
-                                         "(%.1f deg at %.1f deg/s, %s: %.1f x %.1f s + %.0f s) [%s]",
-                                         target_deg, limit->timeout_s, limit->distance_deg, limit->speed_deg_per_s,
-                                         limit->speed_from, kMotionMargin, limit->distance_deg / limit->speed_deg_per_s,
-                                         kMotionAllowanceS, without_device(e).c_str()));
-    }
-}
-
-// Settled: a window of readings whose standard deviation is within the
-// profile's deviation and whose least-squares drift is within its rate
-// (drivers/settle.hpp).
-void Engine::settle(double target_deg, const drv::Io& io) {
-    const auto& st = station_.profile(run_->profile_name)->settle;
-    auto& incl = *bench_.inclinometer;
-    const drv::Io settle_io{clock_, std::min(io.deadline_s, clock_.now_s() + st.timeout_s), io.cancel};
-    drv::SettleWindow w(st.window_s);
-    double spread = 0, drift = 0;
-    for (;;) {
-        if (settle_io.expired())
-            throw drv::DriverError(drv::ErrorKind::timeout, incl.name(),
-                                   strformat("did not settle at %+.2f deg within %.1f s (deviation %.3f deg, drift %.3f deg/s)",
-                                             target_deg, st.timeout_s, spread, drift));
-        const auto t = on(incl, [&] { return incl.read(settle_io); });
-        beat();
-        {
-            std::lock_guard<std::mutex> lock(mu_);
-            progress_.angle_deg = t.angle_deg;
-        }
-        w.add(t.time_s, t.angle_deg);
-        if (!w.spans() || w.size() < 3) continue;
-        spread = w.deviation();
-        drift = w.drift_per_s();
-        if (spread <= st.max_deviation_deg && drift <= st.max_drift_deg_per_s) return;
-    }
-}
-
-// Every channel and the inclinometer, N times each: one row per DUT.
-std::vector<db::PointRow> Engine::sample_point(int seq, double target_deg, const drv::Io& io) {
-    auto& acc = *bench_.accelerometer;
-    auto& incl = *bench_.inclinometer;
-    const std::size_t nch = acc.channel_count();
-    std::vector<double> sum(nch, 0), sum_sq(nch, 0);
-    double a_sum = 0, a_sq = 0;
-    const int n = station_.profile(run_->profile_name)->samples_per_point;
-    for (int k = 0; k < n; ++k) {
-        beat();
-        const auto s = on(acc, [&] { return acc.read(io); });
-        if (s.volts.size() < nch)
-            throw drv::DriverError(drv::ErrorKind::protocol, acc.name(),
-                                   strformat("read %zu channel(s), %zu expected", s.volts.size(), nch));
-        for (std::size_t c = 0; c < nch; ++c) {
-            sum[c] += s.volts[c];
-            sum_sq[c] += s.volts[c] * s.volts[c];
-        }
-        const double a = on(incl, [&] { return incl.read(io).angle_deg; });
-        a_sum += a;
-        a_sq += a * a;
-    }
-    auto stddev = [n](double s1, double s2) { return n > 1 ? std::sqrt(std::max(0.0, (s2 - s1 * s1 / n) / (n - 1))) : 0.0; };
-    std::vector<db::PointRow> rows;
-    for (const auto& m : run_->members) {
-        const std::size_t c = station_.duts[m.dut].channel;
-        if (c >= nch)
-            throw drv::DriverError(drv::ErrorKind::configuration, acc.name(),
-                                   strformat("DUT slot %s reads channel %zu of %zu", station_.duts[m.dut].slot.c_str(), c, nch));
-        rows.push_back({m.sweep, seq, target_deg, a_sum / n, stddev(a_sum, a_sq), sum[c] / n, stddev(sum[c], sum_sq[c]), n, ""});
-    }
-    return rows;
 }
 
 }  // namespace tiltbench::daemon

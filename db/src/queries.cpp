@@ -68,18 +68,7 @@ std::vector<RunSummary> Store::runs(const RunFilter& f) {
     read_transaction("list the runs", [&] {
         each(q.c_str(), "list the runs",
              [&](const sql::Row& c) {
-                 RunSummary r;
-                 r.id = c.i64(0);
-                 r.started_utc = c.text(1);
-                 r.station = c.text(2);
-                 r.lot = c.text(3);
-                 r.part_number = c.text(4);
-                 r.profile = c.text(5);
-                 r.operator_name = c.text(6);
-                 r.judged = c.flag(7);
-                 r.state = c.text(8);
-                 r.orientation_deg = c.i32(9);
-                 out.push_back(std::move(r));
+                 out.push_back(run_summary_from(c));
              },
              f.before_id, f.lot, f.part_number, f.station, f.device, f.range.from_utc, f.range.to_utc, f.state,
              clamp_limit(f.limit));
@@ -92,11 +81,7 @@ std::vector<RunSummary> Store::runs(const RunFilter& f) {
             each(kRunMembers.c_str(),
                  "list the sweeps of run " + std::to_string(r.id),
                  [&](const sql::Row& c) {
-                     RunSummary::Member m{c.i64(0), c.text(1), c.text(2), sweep_status(c.text(3)).value_or(SweepStatus::failed),
-                                          std::nullopt, std::nullopt};
-                     if (!c.null(4)) m.verdict = Verdict{c.flag(4), c.real(5), c.text(6), c.opt_real(7)};
-                     m.determination = determination_ref(c.text(8));
-                     r.sweeps.push_back(std::move(m));
+                     r.sweeps.push_back(run_member_from(c));
                  },
                  r.id);
     });
@@ -188,8 +173,8 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
              [&](const sql::Row& c) {
                  HistoryEntry h;
                  h.sweep = sweep_row(c);
-                 constexpr int v = kSweepColumnCount;
-                 if (!c.null(v)) h.verdict = Verdict{c.flag(v), c.real(v + 1), c.text(v + 2), c.opt_real(v + 3)};
+                 constexpr auto v = kSweepColumnCount;
+                 if (!c.null(v)) h.verdict = verdict_from(c, v);
                  h.determination = determination_ref(c.text(v + 4));
                  out.push_back(std::move(h));
              },
@@ -218,13 +203,7 @@ std::vector<LotSummary> Store::lots(const LotFilter& f) {
              "list the lots",
              [&](const sql::Row& c) {
                  ids.push_back(c.i64(0));
-                 LotSummary l;
-                 l.name = c.text(1);
-                 l.part_number = c.text(2);
-                 l.created_utc = c.text(3);
-                 l.first_utc = c.text(4);
-                 l.last_utc = c.text(5);
-                 out.push_back(std::move(l));
+                 out.push_back(lot_summary_from(c, 1));
              },
              f.part_number, f.range.from_utc, f.range.to_utc, clamp_limit(f.page.limit), std::max<std::int64_t>(0, f.page.offset));
         for (std::size_t i = 0; i < out.size(); ++i) {
@@ -472,7 +451,7 @@ std::optional<Verdict> Store::verdict(std::int64_t sweep_id) {
           "WHERE sweep_id = ?1",
           "read the verdict of sweep " + std::to_string(sweep_id),
           [&](const sql::Row& c) {
-              out = Verdict{c.flag(0), c.real(1), c.text(2), c.opt_real(3), c.text(4), c.text(5), c.opt_real(6)};
+              out = verdict_from(c, 0, true);
           },
           sweep_id);
     return out;
@@ -525,7 +504,7 @@ std::vector<AuditEntry> Store::audit(const AuditFilter& f) {
          "AND (?4 IS NULL OR run_id = ?4) ORDER BY id DESC LIMIT ?5",
          "read the audit log",
          [&](const sql::Row& c) {
-             out.push_back({c.i64(0), c.text(1), c.text(2), c.text(3), c.opt_i64(4), c.text(5), c.i32(6), c.text(7), c.text(8)});
+             out.push_back({c.i64(0), c.text(1), c.text(2), c.text(3), c.opt_i64(4), c.text(5), c.i32(6), c.text(7), c.text(8), ""});
          },
          f.before_id, f.range.from_utc, f.range.to_utc, f.run_id, clamp_limit(f.limit));
     return out;

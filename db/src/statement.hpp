@@ -10,7 +10,7 @@
 #include <optional>
 #include <string>
 
-#include "tiltbench/db/determination_row.hpp"
+#include "tiltbench/db/row_readers.hpp"
 #include "tiltbench/db/store.hpp"
 
 namespace tiltbench::db::sql {
@@ -105,38 +105,11 @@ inline constexpr const char* kSweepColumns =
     "s.orientation_deg, s.partner_sweep_id, st.name, r.operator, r.profile, r.config_hash, r.software_version, "
     "r.git_commit, COALESCE(l.name, ''), r.part_number, r.judged, r.points_planned, "
     "(SELECT COUNT(*) FROM points p WHERE p.sweep_id = s.id), EXISTS (SELECT 1 FROM estimates e WHERE e.sweep_id = s.id)";
-inline constexpr int kSweepColumnCount = 23;
 inline constexpr const char* kSweepJoins =
     " FROM sweeps s JOIN devices d ON d.id = s.device_id JOIN runs r ON r.id = s.run_id "
     "JOIN stations st ON st.id = r.station_id LEFT JOIN lots l ON l.id = r.lot_id ";
 
-inline SweepRow sweep_row(const sql::Row& c) {
-    SweepRow w;
-    w.id = c.i64(0);
-    w.run_id = c.i64(1);
-    w.device_id = c.i64(2);
-    w.serial = c.text(3);
-    w.channel = c.text(4);
-    w.status = sweep_status(c.text(5)).value_or(SweepStatus::failed);  // the CHECK constraint allows no other word
-    w.reason = c.text(6);
-    w.started_utc = c.text(7);
-    w.finished_utc = c.text(8);
-    w.orientation_deg = c.i32(9);
-    w.partner_sweep_id = c.opt_i64(10);
-    w.station = c.text(11);
-    w.operator_name = c.text(12);
-    w.profile = c.text(13);
-    w.config_hash = c.text(14);
-    w.software_version = c.text(15);
-    w.git_commit = c.text(16);
-    w.lot = c.text(17);
-    w.part_number = c.text(18);
-    w.judged = c.flag(19);
-    w.points_planned = c.opt_i32(20);
-    w.points = c.i32(21);
-    w.analysed = c.flag(22);
-    return w;
-}
+inline SweepRow sweep_row(const sql::Row& c) { return sweep_from(c); }
 
 inline constexpr const char* kDeterminationColumns =
     "SELECT t.id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, "

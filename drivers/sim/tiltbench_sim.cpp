@@ -661,6 +661,24 @@ int serve_loop(Bench& bench, Maps& maps, const std::string& host, int port, int 
     return 0;
 }
 
+// Modbus TCP on host:port (0: any free one), the port it got printed: the
+// listening socket, or -1 with the reason on stderr.
+int listen_tcp(const std::string& host, int port, modbus_t*& ctx) {
+    ctx = modbus_new_tcp(host.c_str(), port);
+    const int fd = modbus_tcp_listen(ctx, 8);
+    if (fd == -1) {
+        std::fprintf(stderr, "tiltbench-sim: listen on %s:%d: %s\n", host.c_str(), port, modbus_strerror(errno));
+        return -1;
+    }
+    sockaddr_storage addr{};
+    socklen_t len = sizeof addr;
+    getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
+    const int actual = ntohs(reinterpret_cast<sockaddr_in*>(&addr)->sin_port);
+    std::printf("tcp %s:%d inclinometer=%d analog=%d stage=%d adam=%d\n", host.c_str(), actual, kInclinometerUnit, kAnalogUnit,
+                kStageUnit, kAdamUnit);
+    return fd;
+}
+
 int main(int argc, char** argv) {
     CLI::App app{"tiltbench-sim: the simulated bench as Modbus TCP and RTU devices"};
     app.set_version_flag("--version", std::string("tiltbench-sim ") + TILTBENCH_VERSION);  // project(VERSION)
@@ -728,21 +746,8 @@ int main(int argc, char** argv) {
     for (std::size_t i = 0; i < settings.analog_data_types.size() && i < bench.L.analog_types.size(); ++i)
         maps.analog->tab_registers[bench.L.analog_types[i]] = static_cast<std::uint16_t>(settings.analog_data_types[i]);
     modbus_t* listener_ctx = nullptr;
-    int listen_fd = -1;
-    if (port >= 0) {
-        listener_ctx = modbus_new_tcp(host.c_str(), port);
-        listen_fd = modbus_tcp_listen(listener_ctx, 8);
-        if (listen_fd == -1) {
-            std::fprintf(stderr, "tiltbench-sim: listen on %s:%d: %s\n", host.c_str(), port, modbus_strerror(errno));
-            return 1;
-        }
-        sockaddr_storage addr{};
-        socklen_t len = sizeof addr;
-        getsockname(listen_fd, reinterpret_cast<sockaddr*>(&addr), &len);
-        const int actual = ntohs(reinterpret_cast<sockaddr_in*>(&addr)->sin_port);
-        std::printf("tcp %s:%d inclinometer=%d analog=%d stage=%d adam=%d\n", host.c_str(), actual, kInclinometerUnit,
-                    kAnalogUnit, kStageUnit, kAdamUnit);
-    }
+    const int listen_fd = port >= 0 ? listen_tcp(host, port, listener_ctx) : -1;
+    if (port >= 0 && listen_fd == -1) return 1;
     std::vector<Endpoint> endpoints;
     if (rtu) {
         try {

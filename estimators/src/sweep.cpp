@@ -156,74 +156,73 @@ double wrap180_deg(double angle_deg) {
     return a;
 }
 
-PreparedSweep prepare_sweep(const Channel& c) {
-    PreparedSweep out;
-    std::string out_notes_small_n;
+namespace {
+
+// Why the channel's columns cannot be one sweep (lengths, the stated noise,
+// the phase, a bad point), if they cannot.
+std::optional<InputError> channel_error(const Channel& c) {
     const std::size_t n = c.angle_deg.size();
-    auto fail = [&](InputError e) {
-        out.error = std::move(e);
-        return out;
+    const auto count_error = [&](const char* what, std::size_t have) -> std::optional<InputError> {
+        return InputError{std::string(what) + " have " + std::to_string(have) + " values for " + std::to_string(n) + " points",
+                          std::nullopt};
     };
     if (c.output_v.size() != n)
-        return fail({"angle and output have different lengths (" + std::to_string(n) + " and " +
-                         std::to_string(c.output_v.size()) + ")",
-                     std::nullopt});
-    const bool has_std = !c.output_std_v.empty();
-    const bool has_count = !c.sample_count.empty();
-    if (has_std && c.output_std_v.size() != n)
-        return fail({"output deviations have " + std::to_string(c.output_std_v.size()) +
-                         " values for " + std::to_string(n) + " points",
-                     std::nullopt});
+        return InputError{"angle and output have different lengths (" + std::to_string(n) + " and " +
+                              std::to_string(c.output_v.size()) + ")",
+                          std::nullopt};
+    if (!c.output_std_v.empty() && c.output_std_v.size() != n) return count_error("output deviations", c.output_std_v.size());
     // The angles' deviations: measured per point, else the instrument's stated noise for every point.
     if (!(std::isfinite(c.stated_angle_noise_deg) && c.stated_angle_noise_deg >= 0.0 &&
           c.stated_angle_noise_deg <= kMaxAbsAngleDeg))
-        return fail({strformat("the stated angle noise %g deg is not a number from 0 to %g", c.stated_angle_noise_deg,
-                               kMaxAbsAngleDeg),
-                     std::nullopt});
-    // One rule: a point's own deviation when it has one (given and above 0), else the stated noise.
-    const bool own_angle_std = !c.angle_std_deg.empty();
+        return InputError{strformat("the stated angle noise %g deg is not a number from 0 to %g", c.stated_angle_noise_deg,
+                                    kMaxAbsAngleDeg),
+                          std::nullopt};
+    if (!c.angle_std_deg.empty() && c.angle_std_deg.size() != n) return count_error("angle deviations", c.angle_std_deg.size());
+    if (!c.sample_count.empty() && c.sample_count.size() != n) return count_error("sample counts", c.sample_count.size());
+    if (!std::isfinite(c.nominal_phase_deg)) return InputError{"nominal phase is not a finite number", std::nullopt};
+    return bad_point(c, !c.output_std_v.empty(), !c.angle_std_deg.empty(), !c.sample_count.empty());
+}
+
+// Whether the points' output deviations weight the fit (1/sigma^2), and the
+// note that says why or why not: not from too few samples a point, nor when
+// they agree with one noise level (Bartlett's test).
+bool weights_used(const Channel& c, std::string& note) {
+    const bool has_std = !c.output_std_v.empty(), has_count = !c.sample_count.empty();
+    if (!has_std || !has_count) return has_std;
+    const double fewest = *std::min_element(c.sample_count.begin(), c.sample_count.end());
+    if (fewest < kMinSamplesForWeights) {
+        note = strformat("per-point deviations not used as weights: a point averages only %g samples "
+                         "(%g needed for a deviation to be trusted); unweighted fit",
+                         fewest, kMinSamplesForWeights);
+        return false;
+    }
+    if (const double p = bartlett_p(c.output_std_v, c.sample_count); p >= kHomogeneityLevel) {
+        note = strformat("per-point deviations agree with one noise level (Bartlett p = %.2g): "
+                         "unweighted fit (weights estimated from %g samples would only add scatter)",
+                         p, fewest);
+        return false;
+    } else {
+        note = strformat("per-point deviations differ (Bartlett p = %.2g): weighted by 1/sigma^2", p);
+        return true;
+    }
+}
+
+// The channel's points sorted by angle, each run of exact duplicates
+// averaged: the mean's variance is the sum of the variances over m^2. A
+// point's angle deviation is its own when it has one (given and above 0),
+// else the stated noise; `stated_points` counts the latter.
+Sweep merged(const Channel& c, bool use_std, std::size_t& stated_points, std::size_t& duplicates, bool& sorted) {
+    const std::size_t n = c.angle_deg.size();
+    const bool has_count = !c.sample_count.empty(), own_angle_std = !c.angle_std_deg.empty();
     const bool has_angle_std = own_angle_std || c.stated_angle_noise_deg > 0.0;
-    std::size_t stated_points = 0;
-    auto angle_std = [&](std::size_t i) {
+    const auto angle_std = [&](std::size_t i) {
         return own_angle_std && c.angle_std_deg[i] > 0.0 ? c.angle_std_deg[i] : c.stated_angle_noise_deg;
     };
-    if (own_angle_std && c.angle_std_deg.size() != n)
-        return fail({"angle deviations have " + std::to_string(c.angle_std_deg.size()) + " values for " +
-                         std::to_string(n) + " points",
-                     std::nullopt});
-    if (has_count && c.sample_count.size() != n)
-        return fail({"sample counts have " + std::to_string(c.sample_count.size()) +
-                         " values for " + std::to_string(n) + " points",
-                     std::nullopt});
-    if (!std::isfinite(c.nominal_phase_deg))
-        return fail({"nominal phase is not a finite number", std::nullopt});
-    if (auto bad = bad_point(c, has_std, own_angle_std, has_count)) return fail(*bad);
-
-    bool use_std = has_std;
-    if (has_std && has_count) {
-        const double fewest = *std::min_element(c.sample_count.begin(), c.sample_count.end());
-        if (fewest < kMinSamplesForWeights) {
-            use_std = false;
-            out_notes_small_n = strformat("per-point deviations not used as weights: a point averages only %g samples "
-                                    "(%g needed for a deviation to be trusted); unweighted fit",
-                                    fewest, kMinSamplesForWeights);
-        } else if (const double p = bartlett_p(c.output_std_v, c.sample_count); p >= kHomogeneityLevel) {
-            use_std = false;
-            out_notes_small_n = strformat("per-point deviations agree with one noise level (Bartlett p = %.2g): "
-                                    "unweighted fit (weights estimated from %g samples would only add scatter)",
-                                    p, fewest);
-        } else {
-            out_notes_small_n = strformat("per-point deviations differ (Bartlett p = %.2g): weighted by 1/sigma^2", p);
-        }
-    }
-
     std::vector<std::size_t> order(n);
     std::iota(order.begin(), order.end(), std::size_t{0});
-    const bool sorted = std::is_sorted(c.angle_deg.begin(), c.angle_deg.end());
+    sorted = std::is_sorted(c.angle_deg.begin(), c.angle_deg.end());
     if (!sorted)
-        std::stable_sort(order.begin(), order.end(),
-                         [&](std::size_t a, std::size_t b) { return c.angle_deg[a] < c.angle_deg[b]; });
-
+        std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return c.angle_deg[a] < c.angle_deg[b]; });
     Sweep s;
     s.nominal_phase_deg = c.nominal_phase_deg;
     s.input_points = n;
@@ -231,25 +230,20 @@ PreparedSweep prepare_sweep(const Channel& c) {
     s.output_v.reserve(n);
     if (use_std) s.sigma_v.reserve(n);
     if (has_angle_std) s.sigma_angle_deg.reserve(n);
-    std::size_t duplicates = 0;
     for (std::size_t k = 0; k < n;) {
-        // A run of exact duplicates [k, end): average outputs; the mean's
-        // variance is the sum of variances over m².
-        std::size_t end = k + 1;
+        std::size_t end = k + 1;  // the run of duplicates [k, end)
         while (end < n && c.angle_deg[order[end]] == c.angle_deg[order[k]]) ++end;
         const double m = static_cast<double>(end - k);
         double sum_v = 0.0, sum_var = 0.0, sum_angle_var = 0.0;
         for (std::size_t j = k; j < end; ++j) {
             const std::size_t i = order[j];
+            const double count = has_count ? c.sample_count[i] : 1.0;
             sum_v += c.output_v[i];
             if (has_angle_std) {
-                sum_angle_var += angle_std(i) * angle_std(i) / (has_count ? c.sample_count[i] : 1.0);
+                sum_angle_var += angle_std(i) * angle_std(i) / count;
                 stated_points += !(own_angle_std && c.angle_std_deg[i] > 0.0);
             }
-            if (use_std) {
-                const double count = has_count ? c.sample_count[i] : 1.0;
-                sum_var += c.output_std_v[i] * c.output_std_v[i] / count;
-            }
+            if (use_std) sum_var += c.output_std_v[i] * c.output_std_v[i] / count;
         }
         s.angle_deg.push_back(c.angle_deg[order[k]]);
         s.output_v.push_back(sum_v / m);
@@ -258,25 +252,42 @@ PreparedSweep prepare_sweep(const Channel& c) {
         duplicates += end - k - 1;
         k = end;
     }
+    return s;
+}
+
+}  // namespace
+
+PreparedSweep prepare_sweep(const Channel& c) {
+    PreparedSweep out;
+    if (auto bad = channel_error(c)) {
+        out.error = std::move(*bad);
+        return out;
+    }
+    std::string weight_note;
+    const bool use_std = weights_used(c, weight_note);
+    std::size_t stated_points = 0, duplicates = 0;
+    bool sorted = true;
+    Sweep s = merged(c, use_std, stated_points, duplicates, sorted);
     if (!sorted) s.notes.push_back("input was not sorted by angle: sorted");
     if (stated_points > 0 && c.stated_angle_noise_deg > 0.0)
         s.notes.push_back(strformat("angle deviations: the inclinometer's stated noise, %.3g deg a reading, for %zu "
                                     "of %zu points (the data have none of their own there)",
-                                    c.stated_angle_noise_deg, stated_points, n));
-    if (!out_notes_small_n.empty()) s.notes.push_back(out_notes_small_n);
-    if (duplicates > 0)
-        s.notes.push_back(std::to_string(duplicates) + " point(s) at duplicate angles averaged");
+                                    c.stated_angle_noise_deg, stated_points, c.angle_deg.size()));
+    if (!weight_note.empty()) s.notes.push_back(weight_note);
+    if (duplicates > 0) s.notes.push_back(std::to_string(duplicates) + " point(s) at duplicate angles averaged");
 
-    if (s.size() < kMinPoints)
-        return fail({std::to_string(s.size()) + " distinct angle(s), at least " + std::to_string(kMinPoints) +
-                         " are needed",
-                     std::nullopt});
+    if (s.size() < kMinPoints) {
+        out.error = InputError{std::to_string(s.size()) + " distinct angle(s), at least " + std::to_string(kMinPoints) + " are needed",
+                               std::nullopt};
+        return out;
+    }
     const auto [lo, hi] = std::minmax_element(s.output_v.begin(), s.output_v.end());
     const double scale = std::max({1.0, std::fabs(*lo), std::fabs(*hi)});
     constexpr double kFlatRelative = 1e-12;
-    if (*hi - *lo <= kFlatRelative * scale)
-        return fail({strformat("the signal is flat (every output is %.6g V): no sensitivity to fit", *lo),
-                     std::nullopt});
+    if (*hi - *lo <= kFlatRelative * scale) {
+        out.error = InputError{strformat("the signal is flat (every output is %.6g V): no sensitivity to fit", *lo), std::nullopt};
+        return out;
+    }
     out.sweep = std::move(s);
     return out;
 }

@@ -78,111 +78,123 @@ std::optional<Kind> kind_from(std::string_view name) {
     return std::nullopt;
 }
 
+namespace {
+
+// Figure 1's kind: the points with their sigma and the sine fit through them.
+void fit_figure(Figure& f, const est::Sweep& s, const est::Estimate* sine, const std::string& device) {
+    f.title = device + ": output against tilt angle";
+    f.subtitle = e_text(sine, "sine_fit");
+    f.y_label = "output (V)";
+    std::string basis;
+    auto sigma = point_sigma_v(s, sine, basis);
+    Series pts{"points (" + basis + ")", s.angle_deg, s.output_v, std::move(sigma), false, "#1f5fa8", 0, {}};
+    f.series.push_back(std::move(pts));
+    if (sine) {
+        const auto m = fitted(s, *sine);
+        Series curve{"V = A + B sin(theta + E)", {}, {}, {}, true, "#e67e22", 0, {}};
+        const int n = 400;
+        for (int i = 0; i <= n; ++i) {
+            const double x = s.angle_deg.front() + (s.angle_deg.back() - s.angle_deg.front()) * i / n;
+            curve.x.push_back(x);
+            curve.y.push_back(est::model_output_v(m, x));
+        }
+        f.series.push_back(std::move(curve));
+    }
+}
+
+// The sine fit's residuals, and beside them the harmonic model's.
+void residual_figure(Figure& f, const est::Sweep& s, const est::ChannelAnalysis& a, const est::Estimate* sine,
+                     const std::string& device, const est::SuiteOptions& options) {
+    f.title = device + ": residuals of the sine fit";
+    f.y_label = "residual (mV)";
+    f.y_zero_line = 0.0;
+    if (!sine) {
+        f.subtitle = "sine_fit: no estimate, no residuals";
+        return;
+    }
+    const auto m = fitted(s, *sine);
+    std::string basis;
+    const auto sigma = point_sigma_v(s, sine, basis);
+    Series r{"V - fit (" + basis + ")", {}, {}, {}, false, "#1f5fa8", 0, {}};
+    double ss = 0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const double d = (s.output_v[i] - est::model_output_v(m, s.angle_deg[i])) * 1e3;
+        r.x.push_back(s.angle_deg[i]);
+        r.y.push_back(d);
+        if (i < sigma.size()) r.y_err.push_back(sigma[i] * 1e3);
+        ss += d * d;
+    }
+    f.subtitle = strformat("sine fit rms %.3f mV over %zu points", std::sqrt(ss / std::max<std::size_t>(1, s.size())), s.size());
+    f.series.push_back(std::move(r));
+    // Beside them, the harmonic model's residuals: where the sine's show a
+    // curve that the harmonics take away, the sensor is nonlinear (K2, K3).
+    const auto curve = est::harmonic_fit_curve_v(s, options.harmonic);
+    if (!curve.empty()) {
+        Series h{strformat("V - harmonic fit (up to %d)", options.harmonic.highest_harmonic), {}, {}, {}, false, "#e67e22", 0, {}};
+        double hs = 0;
+        for (std::size_t i = 0; i < s.size(); ++i) {
+            const double d = (s.output_v[i] - curve[i]) * 1e3;
+            h.x.push_back(s.angle_deg[i]);
+            h.y.push_back(d);
+            hs += d * d;
+        }
+        const auto* harm = ok_estimate(a, est::kHarmonicFit);
+        f.subtitle += strformat(", harmonic fit rms %.3f mV", std::sqrt(hs / static_cast<double>(s.size())));
+        if (harm && harm->harmonic)
+            f.subtitle += strformat(" (2nd harmonic p = %.2g)", harm->harmonic->second_harmonic_p);
+        f.series.push_back(std::move(h));
+    }
+}
+
+// dV/dtheta (the paper's Figures 3-5) or its reciprocal, with the zero crossings or asymptotes marked.
+void derivative_figure(Figure& f, Kind kind, const est::Sweep& s, const est::ChannelAnalysis& a, const std::string& device,
+                       const est::SuiteOptions& options) {
+    const auto& derivative = options.derivative;
+    const auto d = est::derivative_series(s, derivative);
+    const bool recip = kind == Kind::reciprocal;
+    const auto* method = ok_estimate(a, recip ? est::kReciprocalDifferential : est::kDifferential);
+    f.title = device + (recip ? ": reciprocal of the derivative, (dV/dtheta)^-1" : ": derivative dV/dtheta");
+    f.subtitle = e_text(method, recip ? est::kReciprocalDifferential : est::kDifferential) +
+                 strformat("; Savitzky-Golay window %.1f deg", derivative.window_deg);
+    f.y_label = recip ? "(dV/dtheta)^-1 (deg/mV)" : "dV/dtheta (mV/deg)";
+    f.y_zero_line = 0.0;
+    Series line{recip ? "(dV/dtheta)^-1" : "dV/dtheta", d.angle_deg, {}, {}, true, "#1f5fa8", 0, {}};
+    std::vector<double> mags;
+    line.x.clear();
+    for (std::size_t i = 0; i < d.angle_deg.size(); ++i) {
+        const double mv = d.dv_v_per_deg[i] * 1e3;
+        // The reciprocal's pole: dV/dtheta changes sign, the line breaks there.
+        if (recip && i > 0 && (mv > 0) != (d.dv_v_per_deg[i - 1] > 0)) {
+            line.x.push_back(NAN);
+            line.y.push_back(NAN);
+        }
+        line.x.push_back(d.angle_deg[i]);
+        line.y.push_back(recip ? 1.0 / mv : mv);
+        if (recip && std::isfinite(1.0 / mv)) mags.push_back(std::fabs(1.0 / mv));
+    }
+    if (recip && !mags.empty()) {
+        // The poles go to infinity: clip at 10x the median magnitude.
+        std::nth_element(mags.begin(), mags.begin() + mags.size() / 2, mags.end());
+        const double lim = 10.0 * mags[mags.size() / 2];
+        f.y_min = -lim;
+        f.y_max = lim;
+    }
+    f.series.push_back(std::move(line));
+    mark_positions(f, method, recip ? "asymptote" : "zero crossing");
+}
+
+}  // namespace
+
 Figure sweep_figure(Kind kind, const est::Sweep& s, const est::ChannelAnalysis& a, const std::string& device,
                     const est::SuiteOptions& options) {
-    const auto& derivative = options.derivative;
     Figure f;
     f.x_label = "tilt angle theta (deg)";
     const auto* sine = ok_estimate(a, est::kSineFit);
     switch (kind) {
-        case Kind::fit: {
-            f.title = device + ": output against tilt angle";
-            f.subtitle = e_text(sine, "sine_fit");
-            f.y_label = "output (V)";
-            std::string basis;
-            auto sigma = point_sigma_v(s, sine, basis);
-            Series pts{"points (" + basis + ")", s.angle_deg, s.output_v, std::move(sigma), false, "#1f5fa8", 0, {}};
-            f.series.push_back(std::move(pts));
-            if (sine) {
-                const auto m = fitted(s, *sine);
-                Series curve{"V = A + B sin(theta + E)", {}, {}, {}, true, "#e67e22", 0, {}};
-                const int n = 400;
-                for (int i = 0; i <= n; ++i) {
-                    const double x = s.angle_deg.front() + (s.angle_deg.back() - s.angle_deg.front()) * i / n;
-                    curve.x.push_back(x);
-                    curve.y.push_back(est::model_output_v(m, x));
-                }
-                f.series.push_back(std::move(curve));
-            }
-            break;
-        }
-        case Kind::residuals: {
-            f.title = device + ": residuals of the sine fit";
-            f.y_label = "residual (mV)";
-            f.y_zero_line = 0.0;
-            if (!sine) {
-                f.subtitle = "sine_fit: no estimate, no residuals";
-                break;
-            }
-            const auto m = fitted(s, *sine);
-            std::string basis;
-            const auto sigma = point_sigma_v(s, sine, basis);
-            Series r{"V - fit (" + basis + ")", {}, {}, {}, false, "#1f5fa8", 0, {}};
-            double ss = 0;
-            for (std::size_t i = 0; i < s.size(); ++i) {
-                const double d = (s.output_v[i] - est::model_output_v(m, s.angle_deg[i])) * 1e3;
-                r.x.push_back(s.angle_deg[i]);
-                r.y.push_back(d);
-                if (i < sigma.size()) r.y_err.push_back(sigma[i] * 1e3);
-                ss += d * d;
-            }
-            f.subtitle = strformat("sine fit rms %.3f mV over %zu points", std::sqrt(ss / std::max<std::size_t>(1, s.size())), s.size());
-            f.series.push_back(std::move(r));
-            // Beside them, the harmonic model's residuals: where the sine's show a
-            // curve that the harmonics take away, the sensor is nonlinear (K2, K3).
-            const auto curve = est::harmonic_fit_curve_v(s, options.harmonic);
-            if (!curve.empty()) {
-                Series h{strformat("V - harmonic fit (up to %d)", options.harmonic.highest_harmonic), {}, {}, {}, false, "#e67e22", 0, {}};
-                double hs = 0;
-                for (std::size_t i = 0; i < s.size(); ++i) {
-                    const double d = (s.output_v[i] - curve[i]) * 1e3;
-                    h.x.push_back(s.angle_deg[i]);
-                    h.y.push_back(d);
-                    hs += d * d;
-                }
-                const auto* harm = ok_estimate(a, est::kHarmonicFit);
-                f.subtitle += strformat(", harmonic fit rms %.3f mV", std::sqrt(hs / static_cast<double>(s.size())));
-                if (harm && harm->harmonic)
-                    f.subtitle += strformat(" (2nd harmonic p = %.2g)", harm->harmonic->second_harmonic_p);
-                f.series.push_back(std::move(h));
-            }
-            break;
-        }
+        case Kind::fit: fit_figure(f, s, sine, device); break;
+        case Kind::residuals: residual_figure(f, s, a, sine, device, options); break;
         case Kind::derivative:
-        case Kind::reciprocal: {
-            const auto d = est::derivative_series(s, derivative);
-            const bool recip = kind == Kind::reciprocal;
-            const auto* method = ok_estimate(a, recip ? est::kReciprocalDifferential : est::kDifferential);
-            f.title = device + (recip ? ": reciprocal of the derivative, (dV/dtheta)^-1" : ": derivative dV/dtheta");
-            f.subtitle = e_text(method, recip ? est::kReciprocalDifferential : est::kDifferential) +
-                         strformat("; Savitzky-Golay window %.1f deg", derivative.window_deg);
-            f.y_label = recip ? "(dV/dtheta)^-1 (deg/mV)" : "dV/dtheta (mV/deg)";
-            f.y_zero_line = 0.0;
-            Series line{recip ? "(dV/dtheta)^-1" : "dV/dtheta", d.angle_deg, {}, {}, true, "#1f5fa8", 0, {}};
-            std::vector<double> mags;
-            line.x.clear();
-            for (std::size_t i = 0; i < d.angle_deg.size(); ++i) {
-                const double mv = d.dv_v_per_deg[i] * 1e3;
-                // The reciprocal's pole: dV/dtheta changes sign, the line breaks there.
-                if (recip && i > 0 && (mv > 0) != (d.dv_v_per_deg[i - 1] > 0)) {
-                    line.x.push_back(NAN);
-                    line.y.push_back(NAN);
-                }
-                line.x.push_back(d.angle_deg[i]);
-                line.y.push_back(recip ? 1.0 / mv : mv);
-                if (recip && std::isfinite(1.0 / mv)) mags.push_back(std::fabs(1.0 / mv));
-            }
-            if (recip && !mags.empty()) {
-                // The poles go to infinity: clip at 10x the median magnitude.
-                std::nth_element(mags.begin(), mags.begin() + mags.size() / 2, mags.end());
-                const double lim = 10.0 * mags[mags.size() / 2];
-                f.y_min = -lim;
-                f.y_max = lim;
-            }
-            f.series.push_back(std::move(line));
-            mark_positions(f, method, recip ? "asymptote" : "zero crossing");
-            break;
-        }
+        case Kind::reciprocal: derivative_figure(f, kind, s, a, device, options); break;
     }
     return f;
 }

@@ -180,7 +180,9 @@ TEST(LabLots, EachSerialsLatestDeterminationAcrossTheStationsIsItsMember) {
     // A lab database migrated to schema 4 with determinations already in it: the index is built from them.
     pg.exec("back to schema 3", "DROP TABLE lab_lot_determination");
     pg.exec("back to schema 3", "DROP FUNCTION lab_lot_determination_note() CASCADE");
-    pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version = 4");
-    ASSERT_EQ(central::migrate(pg), 4);
+    pg.exec("back to schema 3", "ALTER TABLE audit DROP COLUMN lab_id");  // schema 5's
+    pg.exec("back to schema 3", "DROP INDEX audit_run");
+    pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version >= 4");
+    ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);  // 4 again, and those after it
     expect_lot(lab);
 }

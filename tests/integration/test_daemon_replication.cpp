@@ -12,6 +12,7 @@
 #include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <map>
 #include <set>
@@ -26,6 +27,8 @@
 #include "temp_dir.hpp"
 #include "mappers.hpp"
 #include "tiltbench/central/pg.hpp"
+#include "tiltbench/daemon/api.hpp"
+#include "tiltbench/daemon/central_api.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/db/determination_row.hpp"
 #include "tiltbench/db/lot_statistics.hpp"
@@ -512,6 +515,62 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     EXPECT_NE(prompt.body.find("station"), std::string::npos) << prompt.body;
     EXPECT_EQ(central_get(c.port, "/api/v1/nothing", c.token).status, 404);
     EXPECT_EQ(central_get(c.port, "/api/v1/lots/NO-SUCH-LOT", c.token).status, 404);
+
+    // One route table for both services: the lab's OpenAPI lists exactly the routes it serves, all of them
+    // the station's too; every station route it does not serve is refused as the station's (404) or as a
+    // write (405), never answered and never "no such route".
+    const auto lab_doc = central_get(c.port, "/api/v1/openapi.json", c.token).j();
+    std::set<std::string> lab_listed;
+    for (auto it = lab_doc["paths"].begin(); it != lab_doc["paths"].end(); ++it)
+        for (auto m = it.value().begin(); m != it.value().end(); ++m) lab_listed.insert((m.key() == "get" ? "GET " : m.key() + " ") + it.key());
+    const auto lab_routes = tiltbench::daemon::CentralApi::routes(), station_routes = tiltbench::daemon::Api::routes();
+    EXPECT_EQ(lab_listed, std::set<std::string>(lab_routes.begin(), lab_routes.end()));
+    const std::set<std::string> station_set(station_routes.begin(), station_routes.end());
+    for (const auto& r : lab_routes) EXPECT_TRUE(station_set.count(r)) << r << " is the lab's but not the station's";
+    std::size_t refused = 0;
+    for (const auto& r : station_routes) {
+        if (lab_listed.count(r)) continue;
+        const auto space = r.find(' ');
+        std::string path = r.substr(space + 1);
+        for (const char* p : {"{id}", "{serial}", "{lot}"})
+            if (auto at = path.find(p); at != std::string::npos) path.replace(at, std::string(p).size(), "1");
+        const auto res = central_get(c.port, path, c.token, r.substr(0, space));
+        EXPECT_TRUE(res.status == 404 || res.status == 405) << r << ": " << res.status << " " << res.body;
+        EXPECT_EQ(res.body.find("no such route"), std::string::npos) << r << ": " << res.body;
+        ++refused;
+    }
+    EXPECT_GE(refused, 16u);  // the bench's: sweeps started and controlled, campaigns, prompts, fixture, events, metrics
+
+    // The audit log lab-wide: every station's starts, newest first by lab id, each naming its station and its
+    // run by the run's lab id (whose record is that station's); the cursor pages it, ?run= filters by lab id.
+    const auto audit = central_get(c.port, "/api/v1/audit?limit=100", c.token).j();
+    ASSERT_TRUE(audit["entries"].is_array()) << audit.dump();
+    std::map<std::string, int> starts;
+    std::set<long long> started_runs;
+    long long previous = std::numeric_limits<long long>::max();
+    for (const auto& e : audit["entries"]) {
+        EXPECT_LT(e["id"].get<long long>(), previous) << audit.dump();
+        previous = e["id"].get<long long>();
+        if (e.value("action", "") != "POST /api/v1/sweeps") continue;
+        ++starts[e.value("station", "")];
+        ASSERT_TRUE(e["run_id"].is_number()) << e.dump();
+        started_runs.insert(e["run_id"].get<long long>());
+        const auto run = central_get(c.port, "/api/v1/sweeps/" + std::to_string(e["run_id"].get<long long>()), c.token).j();
+        EXPECT_EQ(run.value("station", "?"), e.value("station", "")) << e.dump();
+    }
+    EXPECT_EQ(starts["bench-a"], kRuns) << audit.dump();
+    EXPECT_EQ(starts["bench-b"], kRuns) << audit.dump();
+    EXPECT_EQ(started_runs.size(), 2u * kRuns);
+    const auto audit_page = central_get(c.port, "/api/v1/audit?limit=5", c.token).j();
+    ASSERT_EQ(audit_page["entries"].size(), 5u) << audit_page.dump();
+    const auto next = central_get(c.port, "/api/v1/audit?limit=5&before=" + std::to_string(audit_page["next_before"].get<long long>()),
+                                  c.token).j();
+    ASSERT_FALSE(next["entries"].empty()) << next.dump();
+    EXPECT_EQ(next["entries"][0], audit["entries"][5]);
+    const long long one_run = *started_runs.begin();
+    const auto of_run = central_get(c.port, "/api/v1/audit?run=" + std::to_string(one_run), c.token).j();
+    ASSERT_FALSE(of_run["entries"].empty()) << of_run.dump();
+    for (const auto& e : of_run["entries"]) EXPECT_EQ(e["run_id"].get<long long>(), one_run) << e.dump();
 
     // The lab database away: 503 naming it; back: answers again.
     server.stop("fast");

@@ -1,11 +1,12 @@
-// The lab database read across every station: the answers a station's Store
-// gives of its own records (the same db:: types, so the read API shows them
-// the same), for all the stations that replicate to it. Lab-wide, a device
-// is its serial and a lot its name; a lot's member is the device's latest
-// determination in a lot of that name on any station (decided_utc, then
-// arrival). Runs and sweeps are named by their lab ids (schema 2: lab_id),
-// one number per run and sweep across the lab. Throws PgError, and
-// db::NotFound for a serial, lot or id that is not there.
+// The lab database read across every station: the records (db::Records) a
+// station's Store gives of its own, for all the stations that replicate to
+// it, so the one set of read handlers shows them the same. Lab-wide, a
+// device is its serial and a lot its name; a lot's member is the device's
+// latest determination in a lot of that name on any station (decided_utc,
+// then arrival). Runs, sweeps and determinations are named by their lab ids
+// (schema 2: lab_id), one number each across the lab; each row says its
+// station. Throws PgError, and db::NotFound for a serial, lot or id that is
+// not there.
 #pragma once
 
 #include <cstdint>
@@ -13,65 +14,44 @@
 #include <vector>
 
 #include "tiltbench/central/pg.hpp"
-#include "tiltbench/db/store.hpp"
+#include "tiltbench/db/records.hpp"
 
 namespace tiltbench::central {
 
-class Lab {
+class Lab final : public db::Records {
 public:
     explicit Lab(Connection& pg) : pg_(pg) {}
     const std::string& server() const { return pg_.server(); }
 
-    std::vector<db::RunSummary> runs(const db::RunFilter& filter = {});  // newest first by lab id
-    db::RunRow run(std::int64_t lab_run_id);
-    // A run's sweeps (by lab id), each with its estimates and verdict.
-    struct SweepRecord {
-        db::SweepRow sweep;
-        std::vector<db::EstimateRow> estimates;
-        std::optional<db::Verdict> verdict;
-    };
-    std::vector<SweepRecord> sweeps_of_run(std::int64_t lab_run_id);
-    // A run's record, its sweeps (by lab id) and each sweep's points in seq
-    // order, as of one moment: what its points.csv and figures are made of.
-    struct RunPoints {
-        db::RunRow run;
-        std::vector<db::SweepRow> sweeps;
-        std::vector<std::vector<db::PointRow>> points;  // one per sweep, in the same order
-    };
-    RunPoints run_points(std::int64_t lab_run_id);
-    // One sweep of a device with all its certificate shows: the sweep
-    // `lab_sweep_id` (0: the device's latest completed one), its run, its
-    // estimates with their results, verdict, reversal partner and points.
-    // NotFound naming the device when there is none.
-    struct DeviceSweep {
-        db::RunRow run;
-        db::SweepRow sweep;
-        std::vector<db::EstimateRow> estimates;
-        std::optional<db::Verdict> verdict;
-        std::optional<db::SweepRow> partner;
-        std::vector<db::PointRow> points;
-    };
-    DeviceSweep device_sweep(const std::string& serial, std::int64_t lab_sweep_id = 0);
-    // Devices by serial lab-wide (a serial on several stations is one):
-    // `prefix`, after `after` (the cursor), in byte order as a station lists them.
-    std::vector<db::DeviceSummary> devices(const std::string& prefix, const std::string& after, std::int64_t limit);
+    // One REPEATABLE READ, READ ONLY transaction; the reads below join it.
+    void snapshot(const std::string& what, const std::function<void()>& read) override;
+
+    std::vector<db::RunSummary> runs(const db::RunFilter& filter = {}) override;  // newest first by lab id
+    db::RunRow run(std::int64_t lab_run_id) override;
+    db::RunRecord run_record(std::int64_t lab_run_id) override;
+    std::vector<db::SweepRow> sweeps_of_run(std::int64_t lab_run_id) override;
+    db::RunPoints run_points(std::int64_t lab_run_id) override;
+    std::vector<db::PointRow> points(std::int64_t lab_sweep_id) override;  // PointRow::sweep_id the lab id
+    db::DeviceSweep device_sweep(const std::string& serial, std::int64_t lab_sweep_id = 0) override;
+    // Devices by serial lab-wide (a serial on several stations is one).
+    std::vector<db::DeviceSummary> devices(const std::string& prefix = "", const std::string& after = "",
+                                           std::int64_t limit = 50) override;
     // The device's ok reversal results on every station, newest first.
-    std::vector<db::Store::ReversalResult> device_reversals(const std::string& serial);
+    std::vector<db::ReversalResult> device_reversals(const std::string& serial) override;
     // A device's determinations on every station, newest first (decided_utc, then lab id), under lab ids
     // (the determination's, its sweeps', run's and what it supersedes). NotFound: no such device.
-    std::vector<db::Determination> device_determinations(const std::string& serial, std::int64_t limit = 200);
-    // One determination by its lab id, and the lab id of the one that supersedes it (NotFound: none).
-    struct DeterminationRecord {
-        db::Determination determination;
-        std::optional<std::int64_t> superseded_by;
-    };
-    DeterminationRecord determination(std::int64_t lab_id);
-    std::vector<db::HistoryEntry> device_history(const std::string& serial, const db::Page& page = {});
-    std::vector<db::LotSummary> lots(const db::LotFilter& filter = {});
+    std::vector<db::Determination> device_determinations(const std::string& serial, std::int64_t limit = 200) override;
+    db::DeterminationRecord determination_record(std::int64_t lab_id) override;
+    db::DeterminationRecord determination(std::int64_t lab_id) { return determination_record(lab_id); }
+    std::vector<db::HistoryEntry> device_history(const std::string& serial, const db::Page& page = {}) override;
+    std::vector<db::LotSummary> lots(const db::LotFilter& filter = {}) override;
     db::LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
-                                     const db::DateRange& range = {}, double outlier_z = db::kOutlierZ);
-    std::vector<db::LotDeviceRow> lot_devices(const std::string& lot, const std::string& estimator = "");
-    std::vector<db::LotTrend> part_trend(const std::string& part_number, const db::DateRange& range = {});
+                                     const db::DateRange& range = {}, double outlier_z = db::kOutlierZ) override;
+    std::vector<db::LotDeviceRow> lot_devices(const std::string& lot, const std::string& estimator = "") override;
+    std::vector<db::LotTrend> part_trend(const std::string& part_number, const db::DateRange& range = {}) override;
+    // Every station's audit log, newest first by lab id (schema 5); an entry's run_id the run's lab id.
+    std::vector<db::AuditEntry> audit(const db::AuditFilter& filter = {}) override;
+
     // The stations that have sent, with their newest run's start ('' if none).
     struct StationSeen {
         std::string station, first_seen_utc, last_run_utc;
@@ -80,9 +60,13 @@ public:
     std::vector<StationSeen> stations();
 
 private:
+    enum class Plans { custom, generic };
+    template <class F>
+    void in_snapshot(const std::string& what, F&& f, Plans plans = Plans::generic);
     struct Members;
     void lot_members(const std::string& lot, const db::DateRange& range, Members& out);
     Connection& pg_;
+    bool snapshot_open_ = false;
 };
 
 }  // namespace tiltbench::central

@@ -11,7 +11,7 @@
 #include <string_view>
 #include <vector>
 
-#include "tiltbench/db/store.hpp"
+#include "tiltbench/db/rows.hpp"
 
 namespace tiltbench::db {
 

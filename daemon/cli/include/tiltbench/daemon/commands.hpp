@@ -8,13 +8,11 @@
 #include <cstdint>
 
 #include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/daemon/db_commands.hpp"
 #include "tiltbench/estimators/model.hpp"
 
 namespace tiltbench::daemon {
 
-inline constexpr int kExitOk = 0;
-inline constexpr int kExitBadInput = 1;
-inline constexpr int kExitUsage = 2;
 
 struct AnalyzeArgs {
     std::string file;
@@ -60,25 +58,5 @@ struct PlanArgs {
     bool json = false;
 };
 int cmd_plan(const PlanArgs& args, std::ostream& out, std::ostream& err);
-
-// The whole file as text ("-": standard input), or an error naming it
-// ("cannot read X: reason").
-// tiltbench db backup FILE / db check: on the station's SQLite file itself
-// (no daemon; it may be running: the backup is SQLite's online one).
-struct DbArgs {
-    std::string database = "/var/lib/tiltbench/tiltbench.db";
-    std::string output;  // backup: the copy
-    bool force = false;  // backup: replace an existing file
-};
-int cmd_db_backup(const DbArgs& args, std::ostream& out, std::ostream& err);
-// The full integrity check, read-only; what to do when it fails (tiltbenchd --check-db too).
-int cmd_db_check(const DbArgs& args, std::ostream& out, std::ostream& err);
-
-struct FileText {
-    bool ok = false;
-    std::string text;
-    std::string error;
-};
-FileText read_text_file(const std::string& path);
 
 }  // namespace tiltbench::daemon

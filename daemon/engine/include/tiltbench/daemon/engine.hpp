@@ -21,13 +21,11 @@
 #pragma once
 
 #include <atomic>
-#include <condition_variable>
 #include <cstdint>
 #include <functional>
 #include <iterator>
 #include <map>
 #include <memory>
-#include <mutex>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -36,6 +34,7 @@
 #include <vector>
 
 #include "tiltbench/config/config.hpp"
+#include "tiltbench/core/mutex.hpp"
 #include "tiltbench/db/run_state.hpp"
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/drivers/registry.hpp"
@@ -241,21 +240,26 @@ private:
     // start, resume_interrupted, analyse_run: one at a time. They write
     // through store_ from the caller's thread while no run is in progress
     // (each refuses when one is), so the engine thread is not in it then.
-    std::mutex calls_mu_;
-    mutable std::mutex mu_;
-    std::condition_variable cv_;
-    Progress progress_;
-    EngineMetrics metrics_;  // under mu_
+    core::Mutex calls_mu_;
+    // What the engine thread and the callers share (the rest is the engine
+    // thread's, or handed over under it: run_).
+    mutable core::Mutex mu_;
+    core::Condition cv_;
+    Progress progress_ TB_GUARDED_BY(mu_);
+    EngineMetrics metrics_ TB_GUARDED_BY(mu_);
     std::unique_ptr<Run> run_;
-    bool pause_requested_ = false, abort_requested_ = false, shutdown_ = false, work_ = false;
-    std::string abort_reason_;
+    bool pause_requested_ TB_GUARDED_BY(mu_) = false;
+    bool abort_requested_ TB_GUARDED_BY(mu_) = false;
+    bool shutdown_ TB_GUARDED_BY(mu_) = false;
+    bool work_ TB_GUARDED_BY(mu_) = false;
+    std::string abort_reason_ TB_GUARDED_BY(mu_);
     // An abort the database refused (a full disk): its reason and time, written
     // by write_abort() from the engine thread's idle loop until it takes it.
     std::optional<std::string> abort_pending_;
     std::string abort_utc_;
     std::optional<double> last_target_deg_;  // the fixture's last commanded target (engine thread)
     drv::CancelToken cancel_;
-    std::function<void(const Progress&)> listener_;
+    std::function<void(const Progress&)> listener_ TB_GUARDED_BY(mu_);
     std::atomic<double> heartbeat_s_{0.0};
     void beat();
     std::thread thread_;

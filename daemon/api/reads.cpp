@@ -1,0 +1,315 @@
+// The read routes of both services (reads.hpp): the station's handlers and
+// the lab's were twins; these are the one copy, reading db::Records.
+#include "reads.hpp"
+
+#include <algorithm>
+#include <iterator>
+
+#include "certificate.hpp"
+#include "figures.hpp"
+#include "mappers.hpp"
+#include "tiltbench/daemon/requests.hpp"
+#include "tiltbench/db/store.hpp"
+#include "tiltbench/estimators/result.hpp"
+
+namespace tiltbench::daemon::reads {
+
+using nlohmann::json;
+using http::error;
+using http::json_reply;
+
+std::optional<double> Service::part_limit(const std::string&, const std::vector<db::LotTrend>& trend) const {
+    std::optional<double> limit;
+    for (const auto& t : trend)
+        if (t.limit_deg) limit = t.limit_deg;  // the latest lot's
+    return limit;
+}
+
+std::string shown_state(const Service& service, std::int64_t run_id, db::RunState stored, const std::optional<LiveRun>& live) {
+    if (live && live->run_id == run_id) return live->state;
+    return service.stored_state_word(stored);
+}
+
+std::string AnswerCache::get(const std::string& key, const std::function<std::string()>& make) {
+    // The version first: an answer made after it is as new as it, or newer.
+    const auto v = store_->data_version();
+    if (v != version_) {
+        answers_.clear();
+        bytes_ = 0;
+        version_ = v;
+    }
+    if (const auto it = answers_.find(key); it != answers_.end()) return it->second;
+    std::string text = make();
+    if (bytes_ + text.size() > kMaxBytes) {
+        answers_.clear();
+        bytes_ = 0;
+    }
+    bytes_ += text.size();
+    answers_.emplace(key, text);
+    return text;
+}
+
+std::optional<http::Response> bad_id(const http::Request& rq, std::int64_t& id, const char* what) {
+    const auto v = requests::id_of(rq.captures.at(0));
+    if (!v) return error(400, "bad_request", std::string("a ") + what + " id is a whole number");
+    id = *v;
+    return std::nullopt;
+}
+
+namespace {
+
+http::Response text_reply(std::string body, const char* type = "application/json") {
+    http::Response res;
+    res.content_type = type;
+    res.body = std::move(body);
+    return res;
+}
+
+}  // namespace
+
+// ---- runs ---------------------------------------------------------------------------------------
+
+http::Response runs(Reads& r, const http::Request& rq) {
+    const auto f = requests::run_filter(rq.param);
+    if (!f.value) return error(400, f.code, f.error);
+    const auto rows = r.records.runs(*f.value);
+    const auto live = r.service.live_run();  // after the rows: a run started since is not theirs
+    json list = json::array();
+    for (const auto& row : rows) {
+        auto j = mappers::run_summary(row);
+        j["state"] = shown_state(r.service, row.id, db::run_state(row.state).value_or(db::RunState::failed), live);
+        list.push_back(std::move(j));
+    }
+    const bool more = static_cast<std::int64_t>(rows.size()) == f.value->limit && !rows.empty();
+    return json_reply(200, {{"runs", list}, {"limit", f.value->limit}, {"next_before", more ? json(rows.back().id) : json(nullptr)}});
+}
+
+http::Response run(Reads& r, const http::Request& rq) {
+    std::int64_t id = 0;
+    if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+    // The engine's word first, then the records: what it says is done (the
+    // estimates of a completed run) is then in them.
+    const auto live = r.service.live_run();
+    const auto rec = r.records.run_record(id);
+    json out = mappers::run_record(rec.run);
+    out["id"] = id;
+    std::vector<db::SweepRow> rows;
+    for (const auto& s : rec.sweeps) rows.push_back(s.sweep);
+    out["state"] = shown_state(r.service, id, db::run_state_of(rows), live);
+    if (live && live->run_id == id) out["progress"] = live->progress;
+    out["sweeps"] = json::array();
+    for (const auto& s : rec.sweeps) out["sweeps"].push_back(mappers::sweep(s.sweep, s.estimates, s.verdict));
+    out["determinations"] = json::array();
+    for (const auto& d : rec.determinations) out["determinations"].push_back(mappers::determination(d));
+    return json_reply(200, out);
+}
+
+http::Response run_config(Reads& r, const http::Request& rq) {
+    std::int64_t id = 0;
+    if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+    const auto record = r.records.run(id);
+    auto res = text_reply(record.config_json);  // as stored: its hash is config_hash
+    res.headers.emplace_back("X-Config-Hash", record.config_hash);
+    return res;
+}
+
+http::Response points_csv(Reads& r, const http::Request& rq) {
+    std::int64_t id = 0;
+    if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+    const auto p = r.records.run_points(id);  // every column's points as of one moment, even while the run goes on
+    return text_reply(mappers::points_csv(id, p.run, p.sweeps, p.points), "text/csv");
+}
+
+// One of the paper's figures of a run's sweep (?device=SERIAL, default the
+// first), drawn from its stored points by the same analysis the engine ran.
+http::Response sweep_plot(Reads& r, const http::Request& rq) {
+    std::int64_t id = 0;
+    if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+    const std::string& file = rq.captures.at(1);
+    if (auto bad = figures::unknown_sweep_figure(file)) return *bad;
+    const auto sweeps = r.records.sweeps_of_run(id);
+    if (sweeps.empty()) r.records.run(id);  // NotFound: no such run
+    http::Response missing;
+    const db::SweepRow* chosen = figures::sweep_of(rq, id, sweeps, missing);
+    if (!chosen) return missing;
+    // The analysis is most of the cost (~25 ms for 2001 points, the figure itself < 1 ms): a
+    // station keeps the answer until the next commit (a live run's next point).
+    const auto text = r.cached("plot " + file + " " + std::to_string(chosen->id), [&] {
+        std::vector<db::PointRow> pts;
+        std::string config_json;
+        r.records.snapshot("read the points of sweep " + std::to_string(chosen->id), [&] {
+            pts = r.records.points(chosen->id);
+            config_json = r.records.run(id).config_json;
+        });
+        return figures::sweep_svg_or_why(file, *chosen, pts, config_json);
+    });
+    return figures::sweep_figure_reply(chosen->id, text);
+}
+
+// ---- devices ------------------------------------------------------------------------------------
+
+// GET /devices/{serial}/certificate[?sweep=ID]: the device's judgement (its
+// latest determination, of the sweep asked for when one is) and the sweep it
+// judged, else the one asked for, else its latest completed one.
+http::Response certificate(Reads& r, const http::Request& rq) {
+    const std::string& serial = rq.captures.at(0);
+    std::int64_t asked = 0;
+    if (auto bad = asked_sweep(rq, asked)) return *bad;
+    CertificateInput in;
+    db::DeviceSweep d;
+    r.records.snapshot("read the certificate of " + serial, [&] {
+        for (auto& x : r.records.device_determinations(serial))  // NotFound: no device
+            if (!asked || std::find(x.sweep_ids.begin(), x.sweep_ids.end(), asked) != x.sweep_ids.end()) {
+                in.determination = std::move(x);
+                break;
+            }
+        d = r.records.device_sweep(serial, asked ? asked : in.determination ? in.determination->sweep_id : 0);
+    });
+    in.run = std::move(d.run);
+    in.sweep = std::move(d.sweep);
+    in.estimates = mappers::in_paper_order(std::move(d.estimates));
+    in.verdict = std::move(d.verdict);
+    in.partner = std::move(d.partner);
+    in.software_version = r.service.version();
+    in.issued_by = r.service.issued_by();
+    return certificate_reply(std::move(in), d.points);
+}
+
+http::Response devices(Reads& r, const http::Request& rq) {
+    const auto q = requests::device_query(rq.param);
+    if (!q.value) return error(400, q.code, q.error);
+    const auto rows = r.records.devices(q.value->prefix, q.value->after, q.value->limit);
+    json list = json::array();
+    for (const auto& d : rows) list.push_back(mappers::device_summary(d));
+    const bool more = static_cast<std::int64_t>(rows.size()) == q.value->limit && !rows.empty();
+    return json_reply(200, {{"devices", list}, {"prefix", q.value->prefix}, {"limit", q.value->limit},
+                            {"next_after", more ? json(rows.back().serial) : json(nullptr)}});
+}
+
+http::Response device_history(Reads& r, const http::Request& rq) {
+    const auto page = requests::page(rq.param);
+    if (!page.value) return error(400, page.code, page.error);
+    const std::string& serial = rq.captures.at(0);
+    const auto key = "history " + std::to_string(page.value->limit) + " " + std::to_string(page.value->offset) + " " + serial;
+    return text_reply(r.cached(key, [&] { return mappers::device_history(serial, *page.value, r.records.device_history(serial, *page.value)); }));
+}
+
+http::Response device_history_csv(Reads& r, const http::Request& rq) {
+    const std::string& serial = rq.captures.at(0);
+    return text_reply(mappers::device_history_csv(serial, r.records.device_history(serial, {requests::kMaxPageOffset, 0})), "text/csv");
+}
+
+http::Response device_history_plot(Reads& r, const http::Request& rq) {
+    const std::string& serial = rq.captures.at(0);
+    return figures::device_history(rq, serial, r.records.device_history(serial, {requests::kMaxPageOffset, 0}));
+}
+
+http::Response device_determinations(Reads& r, const http::Request& rq) {
+    const auto page = requests::page(rq.param);
+    if (!page.value) return error(400, page.code, page.error);
+    json list = json::array();
+    for (const auto& d : r.records.device_determinations(rq.captures.at(0), page.value->limit)) list.push_back(mappers::determination(d));
+    return json_reply(200, {{"serial", rq.captures.at(0)}, {"determinations", list}});
+}
+
+http::Response determination(Reads& r, const http::Request& rq) {
+    std::int64_t id = 0;
+    if (auto bad = bad_id(rq, id, "determination")) return *bad;
+    const auto d = r.records.determination_record(id);
+    auto out = mappers::determination(d.determination);
+    out["superseded_by"] = d.superseded_by ? json(*d.superseded_by) : json(nullptr);
+    return json_reply(200, out);
+}
+
+http::Response device_vector(Reads& r, const http::Request& rq) {
+    const std::string& serial = rq.captures.at(0);
+    return json_reply(200, mappers::device_vector(serial, r.records.device_reversals(serial)));
+}
+
+// ---- lots and parts -----------------------------------------------------------------------------
+
+http::Response lots(Reads& r, const http::Request& rq) {
+    const auto f = requests::lot_filter(rq.param);
+    if (!f.value) return error(400, f.code, f.error);
+    json list = json::array();
+    for (const auto& l : r.records.lots(*f.value)) list.push_back(mappers::lot_summary(l));
+    return json_reply(200, {{"lots", list}, {"limit", f.value->page.limit}, {"offset", f.value->page.offset}});
+}
+
+http::Response lot(Reads& r, const http::Request& rq) {
+    const auto q = requests::lot_query(rq.param);
+    if (!q.value) return error(400, q.code, q.error);
+    auto out = mappers::lot_statistics(r.records.lot_statistics(rq.captures.at(0), q.value->estimators, q.value->range, q.value->outlier_z));
+    out["since_utc"] = q.value->range.from_utc;
+    out["until_utc"] = q.value->range.to_utc;
+    return json_reply(200, out);
+}
+
+namespace {
+
+http::Response lot_export(Reads& r, const http::Request& rq, bool csv) {
+    const std::string& name = rq.captures.at(0);
+    std::string estimator;
+    if (const auto e = rq.param("estimator")) {
+        const auto q = requests::lot_query(rq.param);
+        if (!q.value) return error(400, q.code, q.error);
+        estimator = *e;
+    }
+    const auto rows = r.records.lot_devices(name, estimator);
+    if (csv) return text_reply(mappers::lot_devices_csv(name, rows), "text/csv");
+    json list = json::array();
+    for (const auto& row : rows) list.push_back(mappers::lot_device(row));
+    return json_reply(200, {{"lot", name}, {"devices", list}});
+}
+
+}  // namespace
+
+http::Response lot_devices_csv(Reads& r, const http::Request& rq) { return lot_export(r, rq, true); }
+http::Response lot_devices_json(Reads& r, const http::Request& rq) { return lot_export(r, rq, false); }
+
+http::Response lot_histogram(Reads& r, const http::Request& rq) {
+    const std::string& name = rq.captures.at(0);
+    std::string estimator;
+    if (auto bad = figures::estimator_of(rq, estimator, "")) return *bad;
+    db::LotStatistics stats;
+    std::vector<db::LotDeviceRow> rows;
+    r.records.snapshot("read lot " + name, [&] {
+        stats = r.records.lot_statistics(name, {std::begin(est::kResultNames), std::end(est::kResultNames)});
+        if (estimator.empty()) estimator = stats.judging_estimator.empty() ? est::kSineFit : stats.judging_estimator;
+        rows = r.records.lot_devices(name, estimator);
+    });
+    return figures::lot_histogram(name, estimator, stats, rows);
+}
+
+http::Response part_lots(Reads& r, const http::Request& rq) {
+    const auto f = requests::lot_filter(rq.param);  // since/until
+    if (!f.value) return error(400, f.code, f.error);
+    const std::string& part = rq.captures.at(0);
+    const auto trend = r.records.part_trend(part, f.value->range);
+    json list = json::array();
+    for (const auto& t : trend) list.push_back(mappers::lot_trend(t));
+    const auto limit = r.service.part_limit(part, trend);
+    return json_reply(200, {{"part_number", part}, {"limit_deg", limit ? json(*limit) : json(nullptr)}, {"lots", list}});
+}
+
+http::Response part_trend_plot(Reads& r, const http::Request& rq) {
+    const auto f = requests::lot_filter(rq.param);  // since/until
+    if (!f.value) return error(400, f.code, f.error);
+    const std::string& part = rq.captures.at(0);
+    const auto trend = r.records.part_trend(part, f.value->range);
+    return figures::part_trend(part, trend, r.service.part_limit(part, trend));
+}
+
+// ---- the audit log --------------------------------------------------------------------------------
+
+http::Response audit(Reads& r, const http::Request& rq) {
+    const auto f = requests::audit_filter(rq.param);
+    if (!f.value) return error(400, f.code, f.error);
+    const auto rows = r.records.audit(*f.value);
+    json list = json::array();
+    for (const auto& a : rows) list.push_back(mappers::audit_entry(a));
+    const bool more = static_cast<std::int64_t>(rows.size()) == f.value->limit && !rows.empty();
+    return json_reply(200, {{"entries", list}, {"limit", f.value->limit}, {"next_before", more ? json(rows.back().id) : json(nullptr)}});
+}
+
+}  // namespace tiltbench::daemon::reads

@@ -1,0 +1,115 @@
+// The read routes, once for both services: each handler answers from
+// db::Records (the station's store or the lab database) and asks the
+// service (reads::Service) only what is the service's own: its engine's
+// word on a live run, its parts' limits, who issues its certificates.
+// routes.cpp pairs them with their paths.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "http.hpp"
+#include "tiltbench/db/records.hpp"
+#include "tiltbench/db/run_state.hpp"
+
+namespace tiltbench::db {
+class Store;
+}
+
+namespace tiltbench::daemon::reads {
+
+// The run a station's engine holds, as the engine says it now.
+struct LiveRun {
+    std::int64_t run_id = 0;
+    std::string state;        // the engine's word: moving, paused, aborting, completed, ...
+    nlohmann::json progress;  // mappers::progress
+};
+
+// What a service adds to the records it answers from.
+class Service {
+public:
+    virtual ~Service() = default;
+    virtual const std::string& version() const = 0;
+    virtual std::string issued_by() const = 0;  // who issues its certificates
+    // The run its engine holds now (the lab: none).
+    virtual std::optional<LiveRun> live_run() const { return std::nullopt; }
+    // A stored state's word when no engine holds the run (a station: a
+    // 'running' run it is not running is interrupted).
+    virtual std::string stored_state_word(db::RunState s) const { return db::to_string(s); }
+    // A part's spec limit. The lab: the one its lots' verdicts used, as
+    // `trend` has it (each station's config is its own).
+    virtual std::optional<double> part_limit(const std::string& part, const std::vector<db::LotTrend>& trend) const;
+
+protected:
+    Service() = default;
+    Service(const Service&) = default;
+    Service& operator=(const Service&) = default;
+};
+
+// A run's state as both services show it, the one rule: the engine's word
+// while it holds the run, else its stored state (db::run_state_of) as the
+// service words it.
+std::string shown_state(const Service& service, std::int64_t run_id, db::RunState stored,
+                        const std::optional<LiveRun>& live);
+
+// The answers one read connection of a station wrote (text, by key), kept
+// until anything is committed to its file: PRAGMA data_version moves on
+// every commit of another connection, and a reader commits nothing. So a
+// kept answer is always the one a query would give now.
+class AnswerCache {
+public:
+    static constexpr std::size_t kMaxBytes = 4 << 20;  // at most, then it starts again
+    explicit AnswerCache(db::Store& store) : store_(&store) {}
+    std::string get(const std::string& key, const std::function<std::string()>& make);
+
+private:
+    db::Store* store_;
+    std::int64_t version_ = -1;
+    std::unordered_map<std::string, std::string> answers_;
+    std::size_t bytes_ = 0;
+};
+
+// One request's reading.
+struct Reads {
+    db::Records& records;
+    const Service& service;
+    AnswerCache* cache = nullptr;  // the lab's service keeps none
+    std::string cached(const std::string& key, const std::function<std::string()>& make) const {
+        return cache ? cache->get(key, make) : make();
+    }
+};
+
+using Handler = http::Response (*)(Reads&, const http::Request&);
+
+http::Response runs(Reads&, const http::Request&);
+http::Response run(Reads&, const http::Request&);
+http::Response run_config(Reads&, const http::Request&);
+http::Response points_csv(Reads&, const http::Request&);
+http::Response sweep_plot(Reads&, const http::Request&);
+http::Response certificate(Reads&, const http::Request&);
+http::Response devices(Reads&, const http::Request&);
+http::Response device_history(Reads&, const http::Request&);
+http::Response device_history_csv(Reads&, const http::Request&);
+http::Response device_history_plot(Reads&, const http::Request&);
+http::Response device_determinations(Reads&, const http::Request&);
+http::Response determination(Reads&, const http::Request&);
+http::Response device_vector(Reads&, const http::Request&);
+http::Response lots(Reads&, const http::Request&);
+http::Response lot(Reads&, const http::Request&);
+http::Response lot_devices_csv(Reads&, const http::Request&);
+http::Response lot_devices_json(Reads&, const http::Request&);
+http::Response lot_histogram(Reads&, const http::Request&);
+http::Response part_lots(Reads&, const http::Request&);
+http::Response part_trend_plot(Reads&, const http::Request&);
+http::Response audit(Reads&, const http::Request&);
+
+// A path id from the route's first capture, or the 400 that says what it must be.
+std::optional<http::Response> bad_id(const http::Request& rq, std::int64_t& id, const char* what);
+
+}  // namespace tiltbench::daemon::reads

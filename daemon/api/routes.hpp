@@ -1,0 +1,66 @@
+// Every REST route of both services, once: method, path, access, where it
+// runs, who answers it, and its OpenAPI text. The station's service (api.cpp)
+// and the lab's (central_api.cpp) dispatch, check access, answer 405 and
+// write /openapi.json from this one table; the station's /metrics counts by
+// its rows.
+#pragma once
+
+#include <cstddef>
+#include <span>
+
+#include "http.hpp"
+#include "reads.hpp"
+
+namespace tiltbench::daemon::routes {
+
+// Blocking (it may wait on the database or the engine): on the server's
+// worker pool; else it answers on the event loop at once.
+enum class Run { loop, pool };
+
+// Who answers a route.
+enum class Serves {
+    both,     // `read`, from the records, alike on the station's service and the lab's
+    each,     // each service its own way (`own`): its health, who it is, its OpenAPI, the web page
+    station,  // the station only (`own`): it needs the engine, the bench or the station's own log
+};
+
+// The routes a service answers with its own handler (Serves::each, station).
+enum class Own {
+    none,
+    health,
+    station_info,
+    openapi,
+    web_page,
+    web_asset,
+    metrics,
+    event_stream,
+    fixture,
+    start_sweep,
+    pause,
+    resume,
+    abort,
+    analyse,
+    campaign_list,
+    start_campaign,
+    campaign,
+    resume_campaign,
+    abort_campaign,
+    current_prompt,
+    answer_prompt,
+    review_determination,
+};
+
+struct Route {
+    const char* method;
+    const char* path;  // OpenAPI form; each {name} segment is a capture
+    http::Access access;
+    Run run;
+    reads::Handler read;  // Serves::both
+    Own own;              // the others
+    Serves serves;
+    const char* summary;
+};
+
+std::span<const Route> all();
+
+}  // namespace tiltbench::daemon::routes
