@@ -79,6 +79,11 @@ target_include_directories(test_central PRIVATE support)
 target_link_libraries(test_central PRIVATE tiltbench_central tiltbench_db SQLite::SQLite3 GTest::gtest_main)
 gtest_discover_tests(test_central DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
+# The house rules on the source tree (not tests/ nor bench/): no function over
+# 100 lines, no file over 800 (tools/house-rules, with universal-ctags).
+add_test(NAME house_rules.no_function_over_100_lines_no_file_over_800
+  COMMAND bash ${PROJECT_SOURCE_DIR}/tools/house-rules ${PROJECT_SOURCE_DIR})
+
 # The backup timer and its service pass systemd-analyze verify (with the built CLI).
 add_test(NAME systemd.backup_units_verify
   COMMAND bash -c "d='${CMAKE_CURRENT_BINARY_DIR}/backup-units' && mkdir -p \"$d\" && sed 's|/usr/bin/tiltbench|$<TARGET_FILE:tiltbench>|' '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.service' > \"$d/tiltbench-backup.service\" && cp '${PROJECT_SOURCE_DIR}/systemd/tiltbench-backup.timer' \"$d/\" && systemd-analyze verify \"$d/tiltbench-backup.timer\" \"$d/tiltbench-backup.service\"")

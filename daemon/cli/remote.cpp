@@ -554,7 +554,9 @@ int run_audit(Ctx& x) {
                                                {"limit", count(a.limit)}, {"before", count(a.before)}});
     return x.emit(c.call("GET", path), [&](const json& j) {
         for (const auto& e : j["entries"]) {
-            out << text_of(e, "time_utc") << "  " << text_of(e, "client") << "  " << text_of(e, "action") << "  "
+            out << text_of(e, "time_utc") << "  ";
+            if (!text_of(e, "station").empty()) out << text_of(e, "station") << "  ";  // the lab's: whose entry
+            out << text_of(e, "client") << "  " << text_of(e, "action") << "  "
                 << text_of(e, "outcome") << " " << e.value("status", 0);
             if (e["run_id"].is_number()) out << "  run " << e["run_id"].get<long long>();
             if (!text_of(e, "reason").empty()) out << "  — " << text_of(e, "reason");

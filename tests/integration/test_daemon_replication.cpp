@@ -571,6 +571,16 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     const auto of_run = central_get(c.port, "/api/v1/audit?run=" + std::to_string(one_run), c.token).j();
     ASSERT_FALSE(of_run["entries"].empty()) << of_run.dump();
     for (const auto& e : of_run["entries"]) EXPECT_EQ(e["run_id"].get<long long>(), one_run) << e.dump();
+    // tiltbench audit --url <lab>: each line names its station.
+    const std::string audit_file = dir.str() + "/audit.txt";
+    const std::string audit_cli = std::string(TILTBENCH_CLI) + " audit --limit 100 --url http://127.0.0.1:" +
+                                  std::to_string(c.port) + " --token-file " + dir.str() + "/token > " + audit_file + " 2>&1";
+    EXPECT_EQ(std::system(audit_cli.c_str()), 0) << audit_cli;
+    std::ifstream audit_in(audit_file);
+    const std::string audit_text((std::istreambuf_iterator<char>(audit_in)), std::istreambuf_iterator<char>());
+    EXPECT_NE(audit_text.find("  bench-a  "), std::string::npos) << audit_text;
+    EXPECT_NE(audit_text.find("  bench-b  "), std::string::npos) << audit_text;
+    EXPECT_NE(audit_text.find("POST /api/v1/sweeps  ok 202  run "), std::string::npos) << audit_text;
 
     // The lab database away: 503 naming it; back: answers again.
     server.stop("fast");
