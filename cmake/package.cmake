@@ -1,6 +1,6 @@
 # Install rules and the Debian package (CPack's DEB generator).
 #   cmake -S . -B build && cmake --build build && (cd build && cpack)   ->  build/tiltbench_<version>_amd64.deb
-# (the tested RelWithDebInfo build, stripped; GCC 12 at -O3 warns falsely in libstdc++).
+# (the tested build of .ci/configure, -O2, stripped; GCC 12 at -O3 warns falsely in libstdc++).
 # .ci/package builds it, checks it with lintian and installs it into a clean
 # Debian 12 root (tools/package-check), then boots that root under systemd
 # (tools/systemd-check).
