@@ -11,6 +11,7 @@ find_package(spdlog REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)  # the CLI's client
 find_package(Boost 1.74 REQUIRED)  # Beast and Asio, header-only: the REST server
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)  # Argon2id, SHA-256, random tokens
 
 # The version and the git commit, checked at every build (cmake/build_info.cmake).
 set(build_info ${CMAKE_CURRENT_BINARY_DIR}/build_info.cpp)
@@ -39,18 +40,18 @@ target_link_libraries(tiltbench_engine
 add_library(tiltbench_api STATIC
   api/api.cpp api/token.cpp api/events.cpp api/central_api.cpp api/reads.cpp api/routes.cpp api/http.cpp api/audit_log.cpp api/figures.cpp
   api/web_page.cpp api/requests.cpp api/mappers.cpp api/certificate.cpp api/metrics.cpp api/server.cpp
-  api/json_writer.cpp)
+  api/json_writer.cpp api/people.cpp)
 target_include_directories(tiltbench_api PUBLIC api/include)
 target_link_libraries(tiltbench_api
   PUBLIC tiltbench_engine tiltbench_central
-  PRIVATE tiltbench_plots tiltbench_web Boost::headers spdlog::spdlog)
+  PRIVATE tiltbench_plots tiltbench_web Boost::headers spdlog::spdlog PkgConfig::SODIUM)
 
 # tiltbench db backup / db check: tiltbenchd --check-db runs the same, without the CLI.
 add_library(tiltbench_db_commands STATIC cli/db.cpp)
 target_include_directories(tiltbench_db_commands PUBLIC cli/include)
 target_link_libraries(tiltbench_db_commands PRIVATE tiltbench_db)
 
-add_library(tiltbench_cli STATIC cli/commands.cpp cli/remote.cpp cli/print.cpp cli/follow.cpp cli/campaign.cpp cli/spawn.cpp)
+add_library(tiltbench_cli STATIC cli/commands.cpp cli/remote.cpp cli/print.cpp cli/follow.cpp cli/campaign.cpp cli/spawn.cpp cli/users.cpp)
 target_include_directories(tiltbench_cli PUBLIC cli/include)
 target_link_libraries(tiltbench_cli
   PUBLIC tiltbench_analysis tiltbench_db_commands

@@ -12,6 +12,6 @@ add_library(tiltbench_text STATIC src/text.cpp)
 target_include_directories(tiltbench_text PUBLIC include)
 target_link_libraries(tiltbench_text PRIVATE ICU::uc)
 
-add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp src/lot_statistics.cpp src/outbox.cpp src/determinations.cpp src/run_state.cpp src/records.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
+add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp src/lot_statistics.cpp src/outbox.cpp src/determinations.cpp src/run_state.cpp src/records.cpp src/users.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
 target_include_directories(tiltbench_db PUBLIC include)
 target_link_libraries(tiltbench_db PUBLIC tiltbench_text PRIVATE SQLite::SQLite3)

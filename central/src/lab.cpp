@@ -199,7 +199,7 @@ db::RunRow Lab::run(std::int64_t id) {
         "SELECT r.lab_id, r.station, COALESCE(f.name, ''), COALESCE(l.name, ''), r.part_number, r.operator, r.profile, "
         "r.config_json, r.config_hash, r.software_version, r.git_commit, r.started_utc, r.points_planned, r.judged, "
         "r.inclinometer_model, r.inclinometer_serial, r.inclinometer_calibration_due, r.fixture_model, r.fixture_serial, "
-        "r.fixture_calibration_due, r.calibration_override FROM runs r "
+        "r.fixture_calibration_due, r.calibration_override, r.started_by FROM runs r "
         "LEFT JOIN fixtures f ON f.station = r.station AND f.id = r.fixture_id "
         "LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id WHERE r.lab_id = $1::bigint",
         {num(id)});
@@ -208,7 +208,7 @@ db::RunRow Lab::run(std::int64_t id) {
     return db::RunRow{c.i64(0),  c.text(1),  c.text(2),  c.text(3),  c.text(4),  c.text(5),
                       c.text(6), c.text(7),  c.text(8),  c.text(9),  c.text(10), c.text(11),
                       c.opt_i32(12), c.flag(13), db::Instrument{c.text(14), c.text(15), c.text(16)},
-                      db::Instrument{c.text(17), c.text(18), c.text(19)}, c.text(20)};
+                      db::Instrument{c.text(17), c.text(18), c.text(19)}, c.text(20), c.text(21)};
 }
 
 db::RunRecord Lab::run_record(std::int64_t id) {
@@ -570,7 +570,7 @@ std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const 
 
 std::vector<db::AuditEntry> Lab::audit(const db::AuditFilter& f) {
     static const std::string q =
-        "SELECT a.lab_id, a.time_utc, a.client, a.action, r.lab_id, a.outcome, a.status, a.reason, a.detail_json, a.station "
+        "SELECT a.lab_id, a.time_utc, a.client, a.action, r.lab_id, a.outcome, a.status, a.reason, a.detail_json, a.station, a.user_name "
         "FROM audit a LEFT JOIN runs r ON r.station = a.station AND r.id = a.run_id "
         "WHERE ($1::bigint = 0 OR a.lab_id < $1::bigint) AND ($2 = '' OR a.time_utc >= $2) AND ($3 = '' OR a.time_utc <= $3) "
         "AND ($4::bigint IS NULL OR r.lab_id = $4::bigint) ORDER BY a.lab_id DESC LIMIT $5::bigint";
@@ -582,7 +582,7 @@ std::vector<db::AuditEntry> Lab::audit(const db::AuditFilter& f) {
                                .rows) {
         const Row c{row};
         out.push_back({c.i64(0), c.text(1), c.text(2), c.text(3), c.opt_i64(4), c.text(5), c.i32(6), c.text(7), c.text(8),
-                       c.text(9)});
+                       c.text(9), c.text(10)});
     }
     return out;
 }

@@ -19,6 +19,7 @@
 #include "http.hpp"
 #include "mappers.hpp"
 #include "metrics.hpp"
+#include "people.hpp"
 #include "pool.hpp"
 #include "reads.hpp"
 #include "routes.hpp"
@@ -33,13 +34,14 @@
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/db/store.hpp"
+#include "tiltbench/db/text.hpp"
 #include "tiltbench/drivers/prompt.hpp"
 #include "tiltbench/estimators/result.hpp"
 
 namespace tiltbench::daemon {
 
 using nlohmann::json;
-using http::Access;
+using http::Privilege;
 using http::error;
 using http::json_reply;
 
@@ -152,6 +154,8 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     // The audit log (its own connection): every state-changing request is
     // recorded after its answer is made, by the worker that made it.
     AuditLog audit_log;
+    // Users, their tokens and sessions (their own connection): who is asking.
+    People people;
     // Campaigns: their runner's own connection; remount prompts come here (this is its listener).
     db::Store campaign_store;
     Campaigns campaigns;
@@ -197,6 +201,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
           readers(open_readers(db_path, kWorkers)),
           events(s.api.max_event_clients),
           audit_log(db::Store::open(db_path, checked_already())),
+          people(db::Store::open(db_path, checked_already()), token),
           campaign_store(db::Store::open(db_path, checked_already())),
           campaigns(engine, campaign_store, this),
           server(server_limits(s.api), [this](http::Request& rq) { return admit(rq); }) {
@@ -224,14 +229,21 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         emit("prompt_closed", {{"id", id}, {"outcome", outcome}});
     }
 
-    // The 401 a request gets, or nothing when it may pass.
-    std::optional<http::Response> refused(const http::Request& rq, Access access) const {
-        if (access == Access::open || (access == Access::read && station.api.open_reads)) return std::nullopt;
-        const auto h = rq.header("Authorization").value_or("");
-        if (http::bearer_matches(h, token)) return std::nullopt;
-        return error(401, "unauthorized",
-                     h.empty() ? "this request needs Authorization: Bearer <token> (the token file of the service)"
-                               : "the token is wrong");
+    // Who asks (`who`), and the 401 or 403 the request gets, or nothing when
+    // it may pass. An open route does not look at credentials at all.
+    std::optional<http::Response> refused(const http::Request& rq, const Route& r, Principal& who) {
+        if (r.privilege == Privilege::open) return std::nullopt;
+        auto identified = people.identify(rq.header("Authorization").value_or(""));
+        if (auto* no = std::get_if<http::Response>(&identified)) return std::move(*no);
+        who = std::get<Principal>(identified);
+        if (who.via == Principal::Via::none) {
+            if (r.privilege == Privilege::read && station.api.open_reads) return std::nullopt;
+            return error(401, "unauthorized",
+                         "this request needs Authorization: Bearer <token>: a user's token, a session's (POST /api/v1/sessions), "
+                         "or the service's token file");
+        }
+        const bool names_user = r.privilege == Privilege::own && !rq.captures.empty();
+        return forbidden(who, r.privilege, std::string(r.method) + " " + r.path, names_user ? rq.captures.front() : "");
     }
 
     // ---- the handlers, one a route ----------------------------------------------------
@@ -324,9 +336,17 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     http::Response fixture(const http::Request&) { return json_reply(200, fixture_json(true)); }
 
-    http::Response start_sweep(const http::Request& rq) {
-        const auto parsed = requests::sweep_request(rq.body);
+    // The user a run records: who started it, and its operator unless the request names one.
+    static void started_by(SweepRequest& rq, const Principal& who) {
+        rq.started_by = who.name;
+        const bool person = who.via != Principal::Via::none && who.via != Principal::Via::token_file;
+        if (rq.operator_name.empty() && person) rq.operator_name = who.name;
+    }
+
+    http::Response start_sweep(const http::Request& rq, const Principal& who) {
+        auto parsed = requests::sweep_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
+        started_by(*parsed.value, who);
         if (const auto c = campaigns.active())
             return error(409, "busy", "campaign " + std::to_string(*c) + " is in progress and starts its own runs (POST /api/v1/campaigns/" +
                                           std::to_string(*c) + "/abort ends it)");
@@ -338,16 +358,16 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     // POST /determinations/{id}/review {"decision": "accept" | "reject", "note"}: an engineer's answer to a
     // determination in review, a new determination that supersedes it (audited as every write is).
-    http::Response review_determination(const http::Request& rq) {
+    http::Response review_determination(const http::Request& rq, const Principal& who) {
         std::int64_t id = 0;
         if (auto bad = reads::bad_id(rq, id, "determination")) return *bad;
         const auto parsed = requests::review_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         // The audit log's connection writes it (the engine's is the engine's own).
-        return audit_log.with_store([&](db::Store& store) { return review(store, id, *parsed.value, rq.client); });
+        return audit_log.with_store([&](db::Store& store) { return review(store, id, *parsed.value, who.name); });
     }
 
-    http::Response review(db::Store& store, std::int64_t id, const requests::Review& asked, const std::string& client) {
+    http::Response review(db::Store& store, std::int64_t id, const requests::Review& asked, const std::string& reviewer) {
         const auto d = store.determination(id);  // NotFound: 404
         if (d.state != db::DeterminationState::review)
             return error(409, "conflict", "determination " + std::to_string(id) + " is " + db::to_string(d.state) +
@@ -355,7 +375,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         if (const auto by = store.superseded_by(id))
             return error(409, "conflict", "determination " + std::to_string(id) + " is superseded by " + std::to_string(*by) +
                                               ": answer the latest");
-        const auto answer = determination::reviewed(d, asked.accept, asked.note, client);
+        const auto answer = determination::reviewed(d, asked.accept, asked.note, reviewer);
         const auto made = store.add_determination(answer);
         auto res = json_reply(201, mappers::determination(store.determination(made)));
         res.headers.emplace_back("Location", "/api/v1/determinations/" + std::to_string(made));
@@ -463,9 +483,10 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         return out;
     }
 
-    http::Response start_campaign(const http::Request& rq) {
-        const auto parsed = requests::campaign_request(rq.body);
+    http::Response start_campaign(const http::Request& rq, const Principal& who) {
+        auto parsed = requests::campaign_request(rq.body);
         if (!parsed.value) return error(400, parsed.code, parsed.error);
+        started_by(parsed.value->sweep, who);
         const auto id = campaigns.start(*parsed.value);
         auto res = json_reply(202, campaign_json(campaigns.status(id)));
         res.headers.emplace_back("Location", "/api/v1/campaigns/" + std::to_string(id));
@@ -510,14 +531,22 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     }
 
     // What a state-changing request asked and what came of it, in the audit log.
-    void record(const Route& route, const http::Request& rq, const http::Response& res) {
+    void record(const Route& route, const http::Request& rq, const http::Response& res, const Principal& who) {
         db::AuditEntry a;
         a.client = rq.client;
+        a.user = who.name;
         a.action = rq.method + " " + rq.path;
         a.status = res.status;
         a.outcome = res.status < 300 ? "ok" : res.status < 500 ? "refused" : "failed";
         const auto body = json::parse(res.body, nullptr, false);
-        const auto asked = json::parse(rq.body, nullptr, false);
+        auto asked = json::parse(rq.body, nullptr, false);
+        if (asked.is_object())  // a secret is never written down: that one was given, not what it was
+            for (const char* secret : {"password", "pin"})
+                if (asked.contains(secret)) asked[secret] = "(given)";
+        if (route.own == routes::Own::sign_in && asked.is_object() && asked.contains("name") && asked["name"].is_string()) {
+            const auto tried = db::normalised_text(asked["name"].get<std::string>());  // who tried to sign in
+            a.user = tried.size() <= db::kMaxTextBytes && !db::text_problem(tried, db::TextKind::name) ? tried : "(not a name)";
+        }
         if (res.status >= 300 && body.is_object()) a.reason = body.value("detail", "");
         if (!asked.is_discarded()) a.detail_json = json_text(asked);
         else if (!rq.body.empty()) a.detail_json = json_text(json{{"body_bytes", rq.body.size()}});
@@ -557,30 +586,31 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     http::Response openapi(const http::Request&);
 
-    http::Response dispatch(const Route& route, const http::Request& rq) {
+    // Every request that is not a GET is in the audit log, whatever its answer.
+    http::Response dispatch(const Route& route, const http::Request& rq, const Principal& who) {
         http::Response res;
         try {
             if (auto no = not_json(rq)) res = std::move(*no);  // one rule for every body
-            else res = answer(route, rq);
+            else res = answer(route, rq, who);
         } catch (...) {
             res = answer_for(std::current_exception());
         }
-        if (route.access == Access::write) record(route, rq, res);
+        if (rq.method != "GET") record(route, rq, res, who);
         count_request(std::string(route.method) + " " + route.path, res.status);
         return res;
     }
 
-    http::Response answer(const Route& route, const http::Request& rq) {
+    http::Response answer(const Route& route, const http::Request& rq, const Principal& who) {
         if (route.serves == routes::Serves::both) {
             auto lease = readers.lease();
             reads::Reads r{*lease->store, *this, lease->cache.get()};
             return route.read(r, rq);
         }
-        return own(route.own, rq);
+        return own(route.own, rq, who);
     }
 
     // The station's own handler of a route (routes::Own).
-    http::Response own(routes::Own o, const http::Request& rq) {
+    http::Response own(routes::Own o, const http::Request& rq, const Principal& who) {
         using routes::Own;
         switch (o) {
             case Own::health: return health(rq);
@@ -591,19 +621,28 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             case Own::metrics: return metrics(rq);
             case Own::event_stream: return event_stream(rq);
             case Own::fixture: return fixture(rq);
-            case Own::start_sweep: return start_sweep(rq);
+            case Own::start_sweep: return start_sweep(rq, who);
             case Own::pause: return control(rq, "pause");
             case Own::resume: return control(rq, "resume");
             case Own::abort: return control(rq, "abort");
             case Own::analyse: return control(rq, "analyse");
             case Own::campaign_list: return campaign_list(rq);
-            case Own::start_campaign: return start_campaign(rq);
+            case Own::start_campaign: return start_campaign(rq, who);
             case Own::campaign: return campaign(rq);
             case Own::resume_campaign: return resume_campaign(rq);
             case Own::abort_campaign: return abort_campaign(rq);
             case Own::current_prompt: return current_prompt(rq);
             case Own::answer_prompt: return answer_prompt(rq);
-            case Own::review_determination: return review_determination(rq);
+            case Own::review_determination: return review_determination(rq, who);
+            case Own::users: return people.list_users();
+            case Own::add_user: return people.add_user(rq);
+            case Own::set_password: return people.set_password(rq);
+            case Own::disable_user: return people.set_disabled(rq, true);
+            case Own::enable_user: return people.set_disabled(rq, false);
+            case Own::add_token: return people.add_token(rq);
+            case Own::sign_in: return people.sign_in(rq);
+            case Own::whoami: return people.whoami(who);
+            case Own::sign_out: return people.sign_out(who);
             case Own::none: break;
         }
         return error(500, "internal", std::string("no handler for ") + rq.method + " " + rq.path);
@@ -664,11 +703,13 @@ http::Admission Api::Impl::admit(http::Request& rq) {
         if (!http::path_matches(r.path, rq.path, rq.captures)) continue;
         path_known = true;
         if (rq.method != r.method) continue;
-        if (auto no = refused(rq, r.access)) {
+        Principal who;
+        if (auto no = refused(rq, r, who)) {
             count_request(std::string(r.method) + " " + r.path, no->status);
+            if (rq.method != "GET") record(r, rq, *no, who);  // who tried what, refused at the head
             return {std::move(*no), {}, false};
         }
-        return {std::nullopt, [this, &r](const http::Request& q) { return dispatch(r, q); }, r.run == routes::Run::pool};
+        return {std::nullopt, [this, &r, who](const http::Request& q) { return dispatch(r, q, who); }, r.run == routes::Run::pool};
     }
     if (path_known) {
         auto res = error(405, "method_not_allowed", rq.method + " is not a method of " + rq.path);
@@ -691,7 +732,8 @@ http::Response Api::Impl::openapi(const http::Request&) {
         std::transform(method.begin(), method.end(), method.begin(), ::tolower);
         json op = {{"summary", r.summary},
                    {"responses", {{"200", {{"description", "OK"}}}, {"4XX", {{"description", "{\"error\", \"detail\"}"}}}}}};
-        if (r.access == Access::write) op["security"] = json::array({{{"bearer", json::array()}}});
+        op["x-privilege"] = http::to_string(r.privilege);
+        if (r.privilege != Privilege::open) op["security"] = json::array({{{"bearer", json::array()}}});
         paths[r.path][method] = op;
     }
     return json_reply(200, {{"openapi", "3.0.3"},

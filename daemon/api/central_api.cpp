@@ -147,7 +147,7 @@ http::Admission CentralApi::Impl::admit(http::Request& rq) {
         if (!http::path_matches(r.path, rq.path, rq.captures)) continue;
         read_route = true;
         if (rq.method != r.method) continue;
-        if (r.access != http::Access::open)
+        if (r.privilege != http::Privilege::open)
             if (auto no = refused(rq)) return {std::move(*no), {}, false};
         return {std::nullopt, [this, &r](const http::Request& q) { return dispatch(r, q); }, r.run == routes::Run::pool};
     }

@@ -20,6 +20,30 @@ Response json_reply(int status, const nlohmann::json& body) {
 Response error(int status, const std::string& code, const std::string& detail) {
     return json_reply(status, {{"error", code}, {"detail", detail}});
 }
+const char* to_string(Privilege p) {
+    switch (p) {
+        case Privilege::open: return "open";
+        case Privilege::read: return "read";
+        case Privilege::operate: return "operate";
+        case Privilege::engineer: return "engineer";
+        case Privilege::admin: return "admin";
+        case Privilege::own: return "own";
+    }
+    return "admin";
+}
+
+std::optional<std::string> bearer_token(std::string_view h) {
+    constexpr std::string_view kScheme = "bearer";
+    if (h.size() <= kScheme.size() || h[kScheme.size()] != ' ') return std::nullopt;
+    for (std::size_t i = 0; i < kScheme.size(); ++i)
+        if (std::tolower(static_cast<unsigned char>(h[i])) != kScheme[i]) return std::nullopt;
+    h.remove_prefix(kScheme.size());
+    while (!h.empty() && h.front() == ' ') h.remove_prefix(1);
+    while (!h.empty() && h.back() == ' ') h.remove_suffix(1);
+    if (h.empty()) return std::nullopt;
+    return std::string(h);
+}
+
 bool bearer_matches(std::string_view h, const std::string& token) {
     constexpr std::string_view kScheme = "bearer";
     if (h.size() <= kScheme.size() || h[kScheme.size()] != ' ') return false;

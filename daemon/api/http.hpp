@@ -46,9 +46,17 @@ struct Response {
     std::string heartbeat;
 };
 
-// open: never asks for the token (health, OpenAPI); read: unless the config
-// opens reads; write: always.
-enum class Access { open, read, write };
+// What a route needs of the one asking. Each role has the privileges of the
+// roles before it (db::Role: operator, engineer, admin); the token file is
+// the admin's.
+//   open      nothing: health, OpenAPI, the web page, signing in
+//   read      any user (none when the config opens reads)
+//   operate   an operator: start, pause, resume, abort, answer prompts
+//   engineer  an engineer: review and sign determinations
+//   admin     an admin: users, the station
+//   own       the user the path names (/users/{name}/...), or an admin
+enum class Privilege { open, read, operate, engineer, admin, own };
+const char* to_string(Privilege p);
 
 Response json_reply(int status, const nlohmann::json& body);
 // {"error": code, "detail": text}
@@ -61,6 +69,8 @@ bool path_matches(std::string_view pattern, std::string_view path, std::vector<s
 // the scheme matched without regard to case (RFC 9110 11.1), the token in
 // constant time.
 bool bearer_matches(std::string_view authorization, const std::string& token);
+// The credential of a Bearer Authorization header, or nothing (another scheme, none).
+std::optional<std::string> bearer_token(std::string_view authorization);
 
 // What the server asks of the application once a request's head is in.
 struct Admission {

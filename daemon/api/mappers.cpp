@@ -118,6 +118,7 @@ json run_record(const db::RunRow& r) {
             {"lot", r.lot},
             {"part_number", r.part_number},
             {"operator", r.operator_name},
+            {"started_by", r.started_by},
             {"profile", r.profile},
             {"started_utc", r.started_utc},
             {"judged", r.judged},
@@ -371,7 +372,7 @@ std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDev
 }
 
 json audit_entry(const db::AuditEntry& a) {
-    json out = {{"id", a.id},          {"time_utc", a.time_utc}, {"client", a.client},
+    json out = {{"id", a.id},          {"time_utc", a.time_utc}, {"user", a.user}, {"client", a.client},
                 {"action", a.action},  {"run_id", opt_id(a.run_id)}, {"outcome", a.outcome},
                 {"status", a.status},  {"reason", a.reason},
                 {"detail", json::parse(a.detail_json, nullptr, false).is_discarded() ? json(a.detail_json)

@@ -191,6 +191,98 @@ Parsed<Review> review_request(std::string_view body) {
     return {rv, "", ""};
 }
 
+std::string password_problem(const std::string& p) {
+    if (p.size() < 8) return "a password needs at least 8 bytes (this one has " + std::to_string(p.size()) + ")";
+    if (p.size() > 1024) return "a password has at most 1024 bytes";
+    if (p.find('\0') != std::string::npos) return "a password cannot hold a NUL character";
+    return "";
+}
+
+std::string pin_problem(const std::string& pin) {
+    if (pin.size() < 4 || pin.size() > 8) return "a PIN is 4 to 8 digits (this one has " + std::to_string(pin.size()) + " characters)";
+    for (const char c : pin)
+        if (c < '0' || c > '9') return "a PIN is digits only";
+    return "";
+}
+
+Parsed<NewUser> new_user_request(std::string_view body) {
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<NewUser>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    NewUser u;
+    u.name = db::normalised_text(r.string("name", true));
+    u.role = db::role_from(r.choice("role", true, "operator", {"operator", "engineer", "admin"})).value_or(db::Role::operator_);
+    u.password = r.string("password", true);
+    u.pin = r.string("pin", false);
+    r.reject_unknown();
+    if (errors.empty()) {
+        if (const auto p = password_problem(u.password); !p.empty()) errors.push_back("password: " + p);
+        if (!u.pin.empty())
+            if (const auto p = pin_problem(u.pin); !p.empty()) errors.push_back("pin: " + p);
+        if (u.name == "token-file") errors.push_back("name: token-file is the token file's own name in the records");
+    }
+    if (!errors.empty()) return refuse<NewUser>(joined(errors));
+    return {u, "", ""};
+}
+
+Parsed<Secrets> secrets_request(std::string_view body) {
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<Secrets>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    Secrets s;
+    if (j->contains("password")) s.password = r.string("password", true);
+    if (j->contains("pin")) s.pin = r.string("pin", true);
+    r.reject_unknown();
+    if (errors.empty() && !s.password && !s.pin) errors.push_back("(top level): give \"password\", \"pin\" or both");
+    if (errors.empty() && s.password)
+        if (const auto p = password_problem(*s.password); !p.empty()) errors.push_back("password: " + p);
+    if (errors.empty() && s.pin && !s.pin->empty())
+        if (const auto p = pin_problem(*s.pin); !p.empty()) errors.push_back("pin: " + p);
+    if (!errors.empty()) return refuse<Secrets>(joined(errors));
+    return {s, "", ""};
+}
+
+Parsed<std::string> token_request(std::string_view body) {
+    if (body.empty()) return {std::string(), "", ""};
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<std::string>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    auto label = db::normalised_text(r.string("label", false));
+    r.reject_unknown();
+    if (label.size() > db::kMaxTextBytes) errors.push_back("label: at most " + std::to_string(db::kMaxTextBytes) + " bytes");
+    if (!errors.empty()) return refuse<std::string>(joined(errors));
+    return {label, "", ""};
+}
+
+Parsed<SignIn> sign_in_request(std::string_view body) {
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<SignIn>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    SignIn s;
+    s.name = db::normalised_text(r.string("name", true));
+    const bool has_pin = j->contains("pin"), has_password = j->contains("password");
+    if (has_pin == has_password) {
+        r.known("pin");
+        r.known("password");
+        errors.push_back("(top level): give \"password\" or \"pin\" (one of them)");
+    } else {
+        s.pin = has_pin;
+        s.secret = r.string(has_pin ? "pin" : "password", true);
+    }
+    r.reject_unknown();
+    if (s.secret.size() > 1024) errors.push_back(std::string(s.pin ? "pin" : "password") + ": at most 1024 bytes");
+    if (!errors.empty()) return refuse<SignIn>(joined(errors));
+    return {s, "", ""};
+}
+
 Parsed<db::Page> page(const Query& query) {
     db::Page p{kDefaultPageLimit, 0};
     if (const auto v = query("limit")) {

@@ -3,111 +3,131 @@
 
 namespace tiltbench::daemon::routes {
 
-using http::Access;
+using http::Privilege;
 
 namespace {
 
 const Route kRoutes[] = {
-    {"GET", "/api/v1/health", Access::open, Run::loop, nullptr, Own::health, Serves::each, "Liveness, version and the last event id"},
-    {"GET", "/api/v1/station", Access::read, Run::pool, nullptr, Own::station_info, Serves::each,
+    {"GET", "/api/v1/health", Privilege::open, Run::loop, nullptr, Own::health, Serves::each, "Liveness, version and the last event id"},
+    {"GET", "/api/v1/station", Privilege::read, Run::pool, nullptr, Own::station_info, Serves::each,
      "Drivers and their state with the checks of their last open (a preset's checks: name, ok, configured, detail), the engine state, DUT slots, profiles, parts with their spec limits (and a simulated "
      "bench's true DUT parameters)"},
-    {"GET", "/api/v1/fixture", Access::read, Run::pool, nullptr, Own::fixture, Serves::station,
+    {"GET", "/api/v1/fixture", Privilege::read, Run::pool, nullptr, Own::fixture, Serves::station,
      "The fixture's zero offset: the current one (latest consistent reversal pair), its age, whether sweeps apply it, "
      "and every one measured"},
-    {"GET", "/api/v1/sweeps", Access::read, Run::pool, reads::runs, Own::none, Serves::both,
+    {"GET", "/api/v1/sweeps", Privilege::read, Run::pool, reads::runs, Own::none, Serves::both,
      "Runs, newest first: ?lot, device, part, station, state, since, until (UTC), limit, before=RUN_ID (the cursor: "
      "next_before of the last page)"},
-    {"POST", "/api/v1/sweeps", Access::write, Run::pool, nullptr, Own::start_sweep, Serves::station,
+    {"POST", "/api/v1/sweeps", Privilege::operate, Run::pool, nullptr, Own::start_sweep, Serves::station,
      "Start a sweep of up to 8 devices (202; 409 while another runs); a part needs a spec limit unless \"verdict\": false, "
      "an overdue calibration a \"calibration_override\" reason"},
-    {"GET", "/api/v1/sweeps/{id}", Access::read, Run::pool, reads::run, Own::none, Serves::both,
+    {"GET", "/api/v1/sweeps/{id}", Privilege::read, Run::pool, reads::run, Own::none, Serves::both,
      "A run: its record (lot, part, operator, instruments, software, config hash), state, progress, estimates, verdicts"},
-    {"GET", "/api/v1/sweeps/{id}/config", Access::read, Run::pool, reads::run_config, Own::none, Serves::both,
+    {"GET", "/api/v1/sweeps/{id}/config", Privilege::read, Run::pool, reads::run_config, Own::none, Serves::both,
      "The effective config a run stored (presets expanded), whose hash is its config_hash"},
-    {"GET", "/api/v1/sweeps/{id}/points.csv", Access::read, Run::pool, reads::points_csv, Own::none, Serves::both,
+    {"GET", "/api/v1/sweeps/{id}/points.csv", Privilege::read, Run::pool, reads::points_csv, Own::none, Serves::both,
      "Every raw point of a run as CSV: # metadata lines, then columns <serial>_v, _v_std, _v_n per device"},
-    {"GET", "/api/v1/sweeps/{id}/plots/{plot}", Access::read, Run::pool, reads::sweep_plot, Own::none, Serves::both,
+    {"GET", "/api/v1/sweeps/{id}/plots/{plot}", Privilege::read, Run::pool, reads::sweep_plot, Own::none, Serves::both,
      "A figure of one device's sweep as SVG: fit.svg (points, +-1 sigma, the sine fit), residuals.svg, derivative.svg "
      "(dV/dtheta, its zero crossings), reciprocal.svg; ?device=SERIAL (default the first)"},
-    {"POST", "/api/v1/sweeps/{id}/pause", Access::write, Run::pool, nullptr, Own::pause, Serves::station, "Pause after the current point"},
-    {"POST", "/api/v1/sweeps/{id}/resume", Access::write, Run::pool, nullptr, Own::resume, Serves::station, "Resume a paused or interrupted run"},
-    {"POST", "/api/v1/sweeps/{id}/abort", Access::write, Run::pool, nullptr, Own::abort, Serves::station, "Abort: stop the fixture, keep every point"},
-    {"POST", "/api/v1/sweeps/{id}/analyse", Access::write, Run::pool, nullptr, Own::analyse, Serves::station,
+    {"POST", "/api/v1/sweeps/{id}/pause", Privilege::operate, Run::pool, nullptr, Own::pause, Serves::station, "Pause after the current point"},
+    {"POST", "/api/v1/sweeps/{id}/resume", Privilege::operate, Run::pool, nullptr, Own::resume, Serves::station, "Resume a paused or interrupted run"},
+    {"POST", "/api/v1/sweeps/{id}/abort", Privilege::operate, Run::pool, nullptr, Own::abort, Serves::station, "Abort: stop the fixture, keep every point"},
+    {"POST", "/api/v1/sweeps/{id}/analyse", Privilege::operate, Run::pool, nullptr, Own::analyse, Serves::station,
      "Analyse again the sweeps whose points are all in but whose estimates are not"},
-    {"GET", "/api/v1/campaigns", Access::read, Run::pool, nullptr, Own::campaign_list, Serves::station,
+    {"GET", "/api/v1/campaigns", Privilege::read, Run::pool, nullptr, Own::campaign_list, Serves::station,
      "Campaigns, newest first: the devices swept at several orientations, their runs and state; ?limit"},
-    {"POST", "/api/v1/campaigns", Access::write, Run::pool, nullptr, Own::start_campaign, Serves::station,
+    {"POST", "/api/v1/campaigns", Privilege::operate, Run::pool, nullptr, Own::start_campaign, Serves::station,
      "Start a campaign (202): a sweep's fields and \"orientations\": [0, 90, 180, 270] (the order; reversal pairs); "
      "between runs the operator is prompted to remount (kind \"remount\")"},
-    {"GET", "/api/v1/campaigns/{id}", Access::read, Run::pool, nullptr, Own::campaign, Serves::station,
+    {"GET", "/api/v1/campaigns/{id}", Privilege::read, Run::pool, nullptr, Own::campaign, Serves::station,
      "A campaign: state (running, remount, interrupted, completed, aborted, failed), its runs, the prompt waiting, and per "
      "device the reversals and the misalignment vector"},
-    {"POST", "/api/v1/campaigns/{id}/resume", Access::write, Run::pool, nullptr, Own::resume_campaign, Serves::station,
+    {"POST", "/api/v1/campaigns/{id}/resume", Privilege::operate, Run::pool, nullptr, Own::resume_campaign, Serves::station,
      "Continue a campaign a stop cut off: the run it was in, then the rest"},
-    {"POST", "/api/v1/campaigns/{id}/abort", Access::write, Run::pool, nullptr, Own::abort_campaign, Serves::station,
+    {"POST", "/api/v1/campaigns/{id}/abort", Privilege::operate, Run::pool, nullptr, Own::abort_campaign, Serves::station,
      "End a campaign: its run in progress aborted (every point kept)"},
-    {"GET", "/api/v1/prompts/current", Access::read, Run::loop, nullptr, Own::current_prompt, Serves::station, "The operator prompt waiting, if any"},
-    {"POST", "/api/v1/prompts/{id}", Access::write, Run::pool, nullptr, Own::answer_prompt, Serves::station,
+    {"GET", "/api/v1/prompts/current", Privilege::read, Run::loop, nullptr, Own::current_prompt, Serves::station, "The operator prompt waiting, if any"},
+    {"POST", "/api/v1/prompts/{id}", Privilege::operate, Run::pool, nullptr, Own::answer_prompt, Serves::station,
      "Answer a prompt: {\"action\": \"done\" (take the point) | \"abort\" (stop the run)}"},
-    {"GET", "/api/v1/devices", Access::read, Run::pool, reads::devices, Own::none, Serves::both,
+    {"GET", "/api/v1/devices", Privilege::read, Run::pool, reads::devices, Own::none, Serves::both,
      "Devices by serial: ?prefix, after=SERIAL (the cursor: next_after), limit"},
-    {"GET", "/api/v1/devices/{serial}/history", Access::read, Run::pool, reads::device_history, Own::none, Serves::both,
+    {"GET", "/api/v1/devices/{serial}/history", Privilege::read, Run::pool, reads::device_history, Own::none, Serves::both,
      "Every sweep of a device, newest first"},
-    {"GET", "/api/v1/devices/{serial}/determinations", Access::read, Run::pool, reads::device_determinations, Own::none, Serves::both,
+    {"GET", "/api/v1/devices/{serial}/determinations", Privilege::read, Run::pool, reads::device_determinations, Own::none, Serves::both,
      "A device's determinations, newest first: each plan's (single, reversal, two_axis) state, quantity with u, U and k, "
      "rule and sweeps; ?limit"},
-    {"GET", "/api/v1/determinations/{id}", Access::read, Run::pool, reads::determination, Own::none, Serves::both,
+    {"GET", "/api/v1/determinations/{id}", Privilege::read, Run::pool, reads::determination, Own::none, Serves::both,
      "A determination: kind, state (pass, fail, no_verdict, pending, review) with its reason, the quantity judged with "
      "u, U, k, the rule and false-accept probability, its sweeps, what it supersedes and what supersedes it"},
-    {"POST", "/api/v1/determinations/{id}/review", Access::write, Run::pool, nullptr, Own::review_determination, Serves::station,
+    {"POST", "/api/v1/determinations/{id}/review", Privilege::engineer, Run::pool, nullptr, Own::review_determination, Serves::station,
      "An engineer's answer to a determination in review: {\"decision\": \"accept\" | \"reject\", \"note\"}; a new "
      "determination supersedes it (201)"},
-    {"GET", "/api/v1/devices/{serial}/vector", Access::read, Run::pool, reads::device_vector, Own::none, Serves::both,
+    {"GET", "/api/v1/devices/{serial}/vector", Privilege::read, Run::pool, reads::device_vector, Own::none, Serves::both,
      "The misalignment vector (E_x, E_y), its magnitude and direction with their covariance, from the device's latest "
      "consistent reversal pairs at 0/180 and 90/270 deg"},
-    {"GET", "/api/v1/devices/{serial}/plots/history.svg", Access::read, Run::pool, reads::device_history_plot, Own::none, Serves::both,
+    {"GET", "/api/v1/devices/{serial}/plots/history.svg", Privilege::read, Run::pool, reads::device_history_plot, Own::none, Serves::both,
      "A device's E with +-1 u over its sweeps in time order, coloured by verdict, the spec limits; ?estimator (default "
      "the one its latest verdict judged by)"},
-    {"GET", "/api/v1/devices/{serial}/certificate", Access::read, Run::pool, reads::certificate, Own::none, Serves::both,
+    {"GET", "/api/v1/devices/{serial}/certificate", Privilege::read, Run::pool, reads::certificate, Own::none, Serves::both,
      "A device's certificate as HTML that prints on A4: record, instruments and their calibration, every estimate with "
      "U = k u (GUM), reversal and fixture offset, the verdict and its rule, the fit; ?sweep=ID (default its latest "
      "completed sweep)"},
-    {"GET", "/api/v1/devices/{serial}/history.csv", Access::read, Run::pool, reads::device_history_csv, Own::none, Serves::both,
+    {"GET", "/api/v1/devices/{serial}/history.csv", Privilege::read, Run::pool, reads::device_history_csv, Own::none, Serves::both,
      "A device's history as CSV: E, u(E), A, B, verdict per sweep"},
-    {"GET", "/api/v1/lots", Access::read, Run::pool, reads::lots, Own::none, Serves::both,
+    {"GET", "/api/v1/lots", Privilege::read, Run::pool, reads::lots, Own::none, Serves::both,
      "Lots, latest activity first, with their time span, devices, sweeps and yield: ?part, since, until, limit, offset"},
-    {"GET", "/api/v1/lots/{lot}", Access::read, Run::pool, reads::lot, Own::none, Serves::both,
+    {"GET", "/api/v1/lots/{lot}", Privilege::read, Run::pool, reads::lot, Own::none, Serves::both,
      "Lot statistics: per estimator (robust outliers by modified z-score), the spec (yield, Cpk, failures), retests; "
      "?estimator, z, since, until"},
-    {"GET", "/api/v1/lots/{lot}/devices.csv", Access::read, Run::pool, reads::lot_devices_csv, Own::none, Serves::both,
+    {"GET", "/api/v1/lots/{lot}/devices.csv", Privilege::read, Run::pool, reads::lot_devices_csv, Own::none, Serves::both,
      "A lot's export: one row per device (its latest determination): its state, value, u, U, rule, the judged sweep's E, u(E), A, B, time, operator, station"},
-    {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", Access::read, Run::pool, reads::lot_histogram, Own::none, Serves::both,
+    {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", Privilege::read, Run::pool, reads::lot_histogram, Own::none, Serves::both,
      "A histogram of the lot's judged values (each device's latest determination), the spec limits, the outliers named; "
      "?estimator (default the judging one)"},
-    {"GET", "/api/v1/lots/{lot}/devices.json", Access::read, Run::pool, reads::lot_devices_json, Own::none, Serves::both, "The same as JSON"},
-    {"GET", "/api/v1/parts/{part}/lots", Access::read, Run::pool, reads::part_lots, Own::none, Serves::both,
+    {"GET", "/api/v1/lots/{lot}/devices.json", Privilege::read, Run::pool, reads::lot_devices_json, Own::none, Serves::both, "The same as JSON"},
+    {"GET", "/api/v1/parts/{part}/lots", Privilege::read, Run::pool, reads::part_lots, Own::none, Serves::both,
      "A part's lots in time order with mean, sd, yield and Cpk of the judging estimator: a control chart"},
-    {"GET", "/api/v1/parts/{part}/plots/trend.svg", Access::read, Run::pool, reads::part_trend_plot, Own::none, Serves::both,
+    {"GET", "/api/v1/parts/{part}/plots/trend.svg", Privilege::read, Run::pool, reads::part_trend_plot, Own::none, Serves::both,
      "A control chart of a part: each lot's mean E +- sd in time order, its yield above, the centre line and spec limits; "
      "?since, until"},
-    {"GET", "/api/v1/audit", Access::read, Run::pool, reads::audit, Own::none, Serves::both,
+    {"GET", "/api/v1/audit", Privilege::read, Run::pool, reads::audit, Own::none, Serves::both,
      "The audit log, newest first: every state-changing request, its client, outcome and reason; ?since, until, run, "
      "before, limit"},
-    {"GET", "/api/v1/events", Access::read, Run::loop, nullptr, Own::event_stream, Serves::station,
+    {"GET", "/api/v1/users", Privilege::admin, Run::pool, nullptr, Own::users, Serves::station,
+     "The station's users by name: role, whether a PIN is set, disabled, locked until, created, last sign-in"},
+    {"POST", "/api/v1/users", Privilege::admin, Run::pool, nullptr, Own::add_user, Serves::station,
+     "Add a user (201): {\"name\", \"role\": \"operator\" | \"engineer\" | \"admin\", \"password\" (8 to 1024 bytes), \"pin\" "
+     "(optional, 4 to 8 digits: a bench sign-in with operator privileges)}"},
+    {"POST", "/api/v1/users/{name}/password", Privilege::own, Run::pool, nullptr, Own::set_password, Serves::station,
+     "Set a user's password and/or PIN: {\"password\", \"pin\"} (\"pin\": \"\" removes it); clears a lockout; the user or an admin"},
+    {"POST", "/api/v1/users/{name}/disable", Privilege::admin, Run::pool, nullptr, Own::disable_user, Serves::station,
+     "Disable a user: their sign-ins and tokens are refused from now on (a user is never deleted: the records name them)"},
+    {"POST", "/api/v1/users/{name}/enable", Privilege::admin, Run::pool, nullptr, Own::enable_user, Serves::station,
+     "Enable a user again, and lift a lockout"},
+    {"POST", "/api/v1/users/{name}/tokens", Privilege::own, Run::pool, nullptr, Own::add_token, Serves::station,
+     "A new API token of a user for scripts (201, {\"token\"}: shown once, stored as its SHA-256): {\"label\"}; the user or an admin"},
+    {"POST", "/api/v1/sessions", Privilege::open, Run::pool, nullptr, Own::sign_in, Serves::station,
+     "Sign in (the web page): {\"name\", \"password\"} or {\"name\", \"pin\"} (operator privileges only) gives a session "
+     "token for 12 h (201); 5 failures in a row lock the user for 15 minutes (423)"},
+    {"GET", "/api/v1/sessions/current", Privilege::read, Run::pool, nullptr, Own::whoami, Serves::station,
+     "Who is asking: name, role, the role acted in, how signed in (token_file, api_token, session, pin_session), or null"},
+    {"DELETE", "/api/v1/sessions/current", Privilege::read, Run::pool, nullptr, Own::sign_out, Serves::station,
+     "Sign out: the session token given is revoked"},
+    {"GET", "/api/v1/events", Privilege::read, Run::loop, nullptr, Own::event_stream, Serves::station,
      "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog "
      "after it (503 beyond api.max_event_clients)"},
-    {"GET", "/api/v1/openapi.json", Access::open, Run::loop, nullptr, Own::openapi, Serves::each, "This document"},
-    {"GET", "/metrics", Access::read, Run::loop, nullptr, Own::metrics, Serves::station,
+    {"GET", "/api/v1/openapi.json", Privilege::open, Run::loop, nullptr, Own::openapi, Serves::each, "This document"},
+    {"GET", "/metrics", Privilege::read, Run::loop, nullptr, Own::metrics, Serves::station,
      "Prometheus metrics (text format 0.0.4): engine state, runs ended by state, points taken, faults by device and kind, "
      "settle times, HTTP requests by route and status, event clients, database size"},
     // The station web page (not JSON): its data comes from the routes above, with the token when they need it.
-    {"GET", "/", Access::open, Run::loop, nullptr, Own::web_page, Serves::each, "The station web page: state, drivers, start a sweep, prompts, results"},
-    {"GET", "/runs/{id}", Access::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a run"},
-    {"GET", "/devices/{serial}", Access::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a device"},
-    {"GET", "/lots/{lot}", Access::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a lot"},
-    {"GET", "/parts/{part}", Access::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a part"},
-    {"GET", "/assets/{name}", Access::open, Run::loop, nullptr, Own::web_asset, Serves::each, "The web page's script and style"},
+    {"GET", "/", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The station web page: state, drivers, start a sweep, prompts, results"},
+    {"GET", "/runs/{id}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a run"},
+    {"GET", "/devices/{serial}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a device"},
+    {"GET", "/lots/{lot}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a lot"},
+    {"GET", "/parts/{part}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a part"},
+    {"GET", "/assets/{name}", Privilege::open, Run::loop, nullptr, Own::web_asset, Serves::each, "The web page's script and style"},
 };
 
 }  // namespace

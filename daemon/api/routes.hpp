@@ -1,4 +1,4 @@
-// Every REST route of both services, once: method, path, access, where it
+// Every REST route of both services, once: method, path, privilege, where it
 // runs, who answers it, and its OpenAPI text. The station's service (api.cpp)
 // and the lab's (central_api.cpp) dispatch, check access, answer 405 and
 // write /openapi.json from this one table; the station's /metrics counts by
@@ -48,12 +48,21 @@ enum class Own {
     current_prompt,
     answer_prompt,
     review_determination,
+    users,
+    add_user,
+    set_password,
+    disable_user,
+    enable_user,
+    add_token,
+    sign_in,
+    whoami,
+    sign_out,
 };
 
 struct Route {
     const char* method;
     const char* path;  // OpenAPI form; each {name} segment is a capture
-    http::Access access;
+    http::Privilege privilege;
     Run run;
     reads::Handler read;  // Serves::both
     Own own;              // the others

@@ -85,7 +85,8 @@ public:
             a.exit = r->status == 401 ? kRemoteAuth : busy ? kRemoteBusy : kRemoteRefused;
         } else if (r->status == 401) {
             err_ << "tiltbench: tiltbenchd refused the request: " << detail << "\n"
-                 << "  give the service's token with --token-file (" << (a_.token_file.empty() ? "none given" : a_.token_file) << ")\n";
+                 << "  give a token with --token-file: the service's token file, or a user's (tiltbench user token NAME) ("
+                 << (a_.token_file.empty() ? "none given" : a_.token_file) << ")\n";
             a.exit = kRemoteAuth;
         } else if (busy) {
             err_ << "tiltbench: " << detail << "\n";
@@ -154,6 +155,8 @@ inline std::optional<json> devices_field(const std::vector<std::string>& given, 
 
 // tiltbench campaign start|list|show|follow|resume|abort (daemon/cli/campaign.cpp).
 int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out);
+// tiltbench user ... (users.cpp)
+int user_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
 
 // The result table of a run: every estimator per device, points, verdict.
 void print_run(const json& run, std::ostream& out);

@@ -378,6 +378,35 @@ void add_determination_audit(Cli& k) {
     audit->add_option("--run", rem.run, "Only entries of this run");
     audit->add_option("--limit", rem.limit, "At most this many (1-1000, default 100)")->check(CLI::Range(1, 1000));
     audit->add_option("--before", rem.before, "Entries older than this id (the next page)");
+}
+
+void add_user(Cli& k) {
+    auto& rem = k.rem;
+    auto* user = k.app.add_subcommand("user", "People: users with a role (operator, engineer, admin), passwords, PINs, API tokens "
+                                              "(an admin's token, or the token file, for all but whoami and a user's own)");
+    user->require_subcommand(1);
+    k.named(user->add_subcommand("list", "The users: role, PIN, disabled, locked, last sign-in"), "user list");
+    k.named(user->add_subcommand("whoami", "Who the token given is"), "user whoami");
+    auto* add = user->add_subcommand("add", "Add a user; the password is asked on the terminal (twice), or read from stdin");
+    add->add_option("name", rem.user_name, "The user's name")->required();
+    add->add_option("--role", rem.role, "operator, engineer or admin")->required()->check(CLI::IsMember({"operator", "engineer", "admin"}));
+    auto* passwd = user->add_subcommand("passwd", "Set a user's password (or with --pin only the bench PIN); lifts a lockout");
+    passwd->add_option("name", rem.user_name, "The user's name")->required();
+    for (auto* sc : {add, passwd}) {
+        sc->add_flag("--password-stdin", rem.password_stdin, "Read the password from stdin's first line (and the PIN from the next)");
+        sc->add_flag("--pin", rem.with_pin, "Also set a bench PIN (4 to 8 digits: a sign-in at the bench with operator privileges)");
+        k.named(sc, sc == add ? "user add" : "user passwd");
+    }
+    for (const auto& [name, help] : {std::pair{"disable", "Disable a user: their sign-ins and tokens are refused (never deleted)"},
+                                     {"enable", "Enable a user again, and lift a lockout"}}) {
+        auto* sc = user->add_subcommand(name, help);
+        sc->add_option("name", rem.user_name, "The user's name")->required();
+        k.named(sc, std::string("user ") + name);
+    }
+    auto* token = user->add_subcommand("token", "A new API token of a user for scripts, printed once on stdout (kept as its SHA-256)");
+    token->add_option("name", rem.user_name, "The user's name")->required();
+    token->add_option("--label", rem.label, "What the token is for (a script's name)");
+    k.named(token, "user token");
 
 }
 
@@ -445,6 +474,7 @@ int main(int argc, char** argv) {
     add_lot_part(k);
     add_campaign(k);
     add_determination_audit(k);
+    add_user(k);
 
     try {
         app.parse(argc, argv);

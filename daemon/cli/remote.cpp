@@ -546,6 +546,8 @@ int run_determination_review(Ctx& x) {
                 [&](const json& d) { out << determination_line(d) << "\n"; });
 }
 
+int run_user(Ctx& x) { return remote::user_command(x.c, x.a, x.out, x.err); }
+
 int run_audit(Ctx& x) {
     Client& c = x.c;
     const RemoteArgs& a = x.a;
@@ -556,7 +558,7 @@ int run_audit(Ctx& x) {
         for (const auto& e : j["entries"]) {
             out << text_of(e, "time_utc") << "  ";
             if (!text_of(e, "station").empty()) out << text_of(e, "station") << "  ";  // the lab's: whose entry
-            out << text_of(e, "client") << "  " << text_of(e, "action") << "  "
+            out << (text_of(e, "user").empty() ? "-" : text_of(e, "user")) << "  " << text_of(e, "client") << "  " << text_of(e, "action") << "  "
                 << text_of(e, "outcome") << " " << e.value("status", 0);
             if (e["run_id"].is_number()) out << "  run " << e["run_id"].get<long long>();
             if (!text_of(e, "reason").empty()) out << "  — " << text_of(e, "reason");
@@ -600,6 +602,7 @@ constexpr RemoteCommand kRemoteCommands[] = {
     {"determination show", false, run_determination_show},
     {"determination review", false, run_determination_review},
     {"audit", false, run_audit},
+    {"user ", true, run_user},
 };
 
 }  // namespace

@@ -32,7 +32,7 @@ json request_json(const CampaignRequest& rq) {
     const auto& s = rq.sweep;
     return {{"devices", s.devices},      {"slots", s.slots},     {"lot", s.lot},  {"part_number", s.part_number},
             {"profile", s.profile},      {"operator", s.operator_name}, {"verdict", s.verdict},
-            {"calibration_override", s.calibration_override}};
+            {"calibration_override", s.calibration_override}, {"started_by", s.started_by}};
 }
 
 std::string devices_text(const std::vector<std::string>& devices) {
@@ -61,6 +61,7 @@ CampaignRequest Campaigns::request_of(const db::CampaignRow& c) const {
     rq.sweep.operator_name = j.value("operator", "");
     rq.sweep.verdict = j.value("verdict", true);
     rq.sweep.calibration_override = j.value("calibration_override", "");
+    rq.sweep.started_by = j.value("started_by", "");
     return rq;
 }
 

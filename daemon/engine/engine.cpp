@@ -354,6 +354,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
             info.lot_id = store_.ensure_lot(rq.lot, rq.part_number);
             info.part_number = rq.part_number;
             info.operator_name = rq.operator_name;
+            info.started_by = rq.started_by;
             info.profile = profile_name;
             info.config_json = json_text(station_.effective);
             info.software_version = version_;

@@ -418,6 +418,7 @@ std::optional<std::int64_t> Store::device_id(const std::string& serial) {
 
 std::int64_t Store::begin_run(const RunInfo& run) {
     check_text("operator", run.operator_name, true);
+    check_text("started by", run.started_by, true);
     check_text("profile", run.profile, true);
     check_text("part number", run.part_number, false, TextKind::name);
     check_text("git commit", run.git_commit, true);
@@ -431,12 +432,12 @@ std::int64_t Store::begin_run(const RunInfo& run) {
     const std::string what = "begin a run on station " + std::to_string(run.station_id);
     execute("INSERT INTO runs(station_id, fixture_id, operator, profile, config_json, config_hash, software_version, "
             "started_utc, points_planned, lot_id, part_number, judged, git_commit, inclinometer_model, inclinometer_serial, "
-            "inclinometer_calibration_due, fixture_model, fixture_serial, fixture_calibration_due, calibration_override) "
-            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20)",
+            "inclinometer_calibration_due, fixture_model, fixture_serial, fixture_calibration_due, calibration_override, started_by) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21)",
             what, run.station_id, run.fixture_id, run.operator_name, run.profile, run.config_json, text_hash(run.config_json),
             run.software_version, when(run.started_utc), run.points_planned, run.lot_id, run.part_number, run.judged,
             run.git_commit, run.inclinometer.model, run.inclinometer.serial, run.inclinometer.calibration_due,
-            run.fixture.model, run.fixture.serial, run.fixture.calibration_due, run.calibration_override);
+            run.fixture.model, run.fixture.serial, run.fixture.calibration_due, run.calibration_override, run.started_by);
     return sqlite3_last_insert_rowid(db_);
 }
 
@@ -654,10 +655,11 @@ std::int64_t Store::add_audit(const AuditEntry& a) {
     if (a.outcome != "ok" && a.outcome != "refused" && a.outcome != "failed")
         throw StoreError("audit outcome '" + a.outcome.substr(0, 40) + "' is not ok, refused or failed");
     constexpr std::size_t kMaxDetail = 64 * 1024;
-    execute("INSERT INTO audit(time_utc, client, action, run_id, outcome, status, reason, detail_json) "
-            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+    check_text("audit user", a.user, true);
+    execute("INSERT INTO audit(time_utc, client, action, run_id, outcome, status, reason, detail_json, user_name) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
             "record '" + a.action + "' in the audit log", when(a.time_utc), a.client, a.action, a.run_id, a.outcome,
-            a.status, a.reason.substr(0, 4 * kMaxTextBytes), a.detail_json.size() <= kMaxDetail ? a.detail_json : "{}");
+            a.status, a.reason.substr(0, 4 * kMaxTextBytes), a.detail_json.size() <= kMaxDetail ? a.detail_json : "{}", a.user);
     return sqlite3_last_insert_rowid(db_);
 }
 

@@ -182,6 +182,8 @@ TEST(LabLots, EachSerialsLatestDeterminationAcrossTheStationsIsItsMember) {
     pg.exec("back to schema 3", "DROP FUNCTION lab_lot_determination_note() CASCADE");
     pg.exec("back to schema 3", "ALTER TABLE audit DROP COLUMN lab_id");  // schema 5's
     pg.exec("back to schema 3", "DROP INDEX audit_run");
+    pg.exec("back to schema 3", "ALTER TABLE audit DROP COLUMN user_name");  // schema 6's
+    pg.exec("back to schema 3", "ALTER TABLE runs DROP COLUMN started_by");
     pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version >= 4");
     ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);  // 4 again, and those after it
     expect_lot(lab);

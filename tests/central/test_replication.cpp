@@ -54,7 +54,8 @@ TEST(Replication, TheCentralSchemaHasEveryStationColumnAndEveryTableQueuesItsRow
     RawDb raw(path);
     std::set<std::string> sent;
     for (const auto& t : db::replicated_tables()) sent.insert(t.name);
-    const std::set<std::string> not_sent = {"lot_latest", "outbox", "replication"};
+    // Not sent: the station's own bookkeeping, and its people's credentials (hashes stay on the station).
+    const std::set<std::string> not_sent = {"lot_latest", "outbox", "replication", "users", "user_tokens"};
     sqlite3_stmt* st = nullptr;
     ASSERT_EQ(sqlite3_prepare_v2(raw.db, "SELECT name FROM sqlite_schema WHERE type = 'table' AND name NOT LIKE 'sqlite_%'", -1, &st,
                                  nullptr),
@@ -103,12 +104,14 @@ TEST(Replication, EveryRowArrivesOnceIncludingTheHistoryBeforeAndABatchSentTwice
     TempDir dir;
     const auto path = (dir / "station.db").string();
     {
-        db::OpenOptions o;
-        o.schema_version = 6;
-        auto s = db::Store::open(path, o);
+        // The history of a station before it replicates (replication off: nothing queued). It was
+        // written at schema 6, before the outbox, until schema 9: this code writes schema 9's columns
+        // (runs.started_by, audit.user_name), so no older schema. A file of schema 4 with its records
+        // migrating through 7 and on is test_store's (tests/db/data/schema4-pair.sql).
+        auto s = db::Store::open(path);
         add_history(s, "bench-a", {4, 3, 7, 1});
     }
-    auto s = db::Store::open(path);  // migrates to 7 (the outbox) and on
+    auto s = db::Store::open(path);
     EXPECT_EQ(s.schema_version(), db::kLatestSchema);
     EXPECT_EQ(outbox_rows(path), 0);  // off until a config names a lab database
     add_history(s, "bench-a", {1, 3, 7, 2});

@@ -403,3 +403,60 @@ TEST_F(StoreTest, DataVersionMovesOnAnotherConnectionsCommitOnly) {
     ASSERT_TRUE(h[0].verdict);
     EXPECT_TRUE(h[0].verdict->pass);
 }
+
+// People (schema 9): a user once by name, never deleted; a token found by its
+// hash while it lives (not revoked, not expired); failed sign-ins counted to
+// a lockout that a new password or an enable lifts.
+TEST_F(StoreTest, UsersAndTokens) {
+    auto s = Store::open(path_);
+    UserRow u;
+    u.name = "olga";
+    u.role = Role::engineer;
+    u.password_hash = "$argon2id$v=19$m=65536,t=2,p=1$test";
+    const auto id = s.add_user(u);
+    EXPECT_THROW(s.add_user(u), StoreError);
+    u.name = "a/b";
+    EXPECT_THROW(s.add_user(u), StoreError);
+    const auto olga = s.user("olga");
+    ASSERT_TRUE(olga);
+    EXPECT_EQ(olga->role, Role::engineer);
+    EXPECT_TRUE(olga->pin_hash.empty());
+    EXPECT_FALSE(s.user("nobody"));
+    const std::string sha(64, 'a'), old_sha(64, 'b'), gone_sha(64, 'c');
+    TokenRow t;
+    t.user_id = id;
+    t.token_sha256 = sha;
+    const auto live = s.add_token(t);
+    t.token_sha256 = old_sha;
+    t.kind = TokenKind::session;
+    t.expires_utc = "2026-01-01T00:00:00.000Z";
+    s.add_token(t);
+    t.token_sha256 = gone_sha;
+    t.expires_utc = "";
+    s.revoke_token(s.add_token(t));
+    const auto found = s.token_user(sha, "2026-06-01T00:00:00.000Z");
+    ASSERT_TRUE(found);
+    EXPECT_EQ(found->first.name, "olga");
+    EXPECT_EQ(found->second.id, live);
+    EXPECT_FALSE(s.token_user(old_sha, "2026-06-01T00:00:00.000Z"));  // expired
+    EXPECT_TRUE(s.token_user(old_sha, "2025-12-31T00:00:00.000Z"));   // before it expired
+    EXPECT_FALSE(s.token_user(gone_sha, "2026-06-01T00:00:00.000Z"));  // revoked
+    EXPECT_EQ(s.tokens_of(id).size(), 3u);
+    // Five in a row lock; the count starts again after.
+    for (int i = 1; i < 5; ++i) EXPECT_EQ(s.user_login_failed(id, 5, "2099-01-01T00:00:00.000Z"), i);
+    EXPECT_TRUE(s.user("olga")->locked_until_utc.empty());
+    EXPECT_EQ(s.user_login_failed(id, 5, "2099-01-01T00:00:00.000Z"), 5);
+    EXPECT_EQ(s.user("olga")->locked_until_utc, "2099-01-01T00:00:00.000Z");
+    EXPECT_EQ(s.user("olga")->failed_logins, 0);
+    s.set_user_password(id, "$argon2id$new");
+    EXPECT_TRUE(s.user("olga")->locked_until_utc.empty());
+    s.set_user_disabled(id, true);
+    EXPECT_TRUE(s.user("olga")->disabled);
+    // Never deleted: the records name them.
+    sqlite3* raw = nullptr;
+    ASSERT_EQ(sqlite3_open(path_.c_str(), &raw), SQLITE_OK);
+    EXPECT_NE(sqlite3_exec(raw, "DELETE FROM users", nullptr, nullptr, nullptr), SQLITE_OK);
+    EXPECT_NE(std::string(sqlite3_errmsg(raw)).find("never deleted"), std::string::npos) << sqlite3_errmsg(raw);
+    sqlite3_close(raw);
+    EXPECT_TRUE(s.user("olga"));
+}

@@ -1,6 +1,7 @@
 // Fuzz target: the REST request parsing and validation. The first byte picks
-// what the rest is: a sweep body, a prompt body, a path id, or a query string
-// ("k=v&k=v", for paging, lot statistics and the lists' filters).
+// what the rest is: a sweep body, a prompt body, a path id, a query string
+// ("k=v&k=v", for paging, lot statistics and the lists' filters), or a
+// people's body (a new user, secrets, a token's label, a sign-in).
 #include <cstddef>
 #include <cstdint>
 #include <map>
@@ -36,7 +37,7 @@ void check(const rq::Parsed<T>& p) {
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     if (size == 0) return 0;
     const std::string rest(reinterpret_cast<const char*>(data) + 1, size - 1);
-    switch (data[0] % 9) {
+    switch (data[0] % 13) {
         case 0: check(rq::sweep_request(rest)); break;
         case 1: check(rq::prompt_action(rest)); break;
         case 2: {
@@ -66,6 +67,22 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         }
         case 6: check(rq::device_query(query_of(rest))); break;
         case 7: check(rq::lot_filter(query_of(rest))); break;
+        case 9: {  // a user accepted has a password and PIN that will do
+            const auto u = rq::new_user_request(rest);
+            check(u);
+            if (u.value && (!rq::password_problem(u.value->password).empty() || u.value->name.empty() ||
+                            (!u.value->pin.empty() && !rq::pin_problem(u.value->pin).empty())))
+                __builtin_trap();
+            break;
+        }
+        case 10: check(rq::secrets_request(rest)); break;
+        case 11: check(rq::token_request(rest)); break;
+        case 12: {
+            const auto s = rq::sign_in_request(rest);
+            check(s);
+            if (s.value && s.value->secret.size() > 1024) __builtin_trap();
+            break;
+        }
         default: check(rq::audit_filter(query_of(rest))); break;
     }
     return 0;

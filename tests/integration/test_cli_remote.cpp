@@ -183,7 +183,7 @@ TEST_F(Cli, ListsLotShowExportsAndTheAuditTrail) {
 TEST_F(Cli, ErrorPathsHaveTheirExitCodesAndSayWhatToDo) {
     auto r = run(kStart, false);
     EXPECT_EQ(r.code, 4);
-    EXPECT_NE(r.err.find("give the service's token with --token-file"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("give a token with --token-file: the service's token file, or a user's"), std::string::npos) << r.err;
     r = run("lot show nowhere");
     EXPECT_EQ(r.code, 1);
     EXPECT_NE(r.err.find("no lot 'nowhere'"), std::string::npos) << r.err;
@@ -483,4 +483,62 @@ TEST_F(Cli, AnOlderRecordsControlCharactersNeverReachTheTerminal) {
     EXPECT_EQ(audit.out.find('\x1b'), std::string::npos) << audit.out;
     EXPECT_EQ(audit.out.find('\x07'), std::string::npos) << audit.out;
     EXPECT_NE(audit.out.find("x\\u001B]0;owned\\u0007"), std::string::npos) << audit.out;
+}
+
+// tiltbench user: add with the password on stdin (and a PIN), list, a token
+// for a script printed alone on stdout, whoami with it, a 403 with its exit
+// code, disable and enable; the audit trail names who asked.
+TEST_F(Cli, UserCommandsManagePeopleThroughTheApi) {
+    const auto with_stdin = [&](const std::string& input, const std::string& args) {
+        std::ofstream(dir_ / "in") << input;
+        const std::string cmd = std::string(TILTBENCH_CLI) + " " + args + " --url " + url_ + " --token-file " +
+                                (dir_ / "token").string() + " >" + (dir_ / "o").string() + " 2>" + (dir_ / "e").string() +
+                                " <" + (dir_ / "in").string();
+        const int st = std::system(cmd.c_str());
+        return Out{WIFEXITED(st) ? WEXITSTATUS(st) : -1, slurp(dir_ / "o"), slurp(dir_ / "e")};
+    };
+    auto r = with_stdin("olga's password\n", "user add olga --role operator --password-stdin");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("olga  operator  last sign-in never"), std::string::npos) << r.out;
+    r = with_stdin("emil's password\n2468\n", "user add emil --role engineer --password-stdin --pin");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("emil  engineer  PIN"), std::string::npos) << r.out;
+    r = with_stdin("short\n", "user add x --role operator --password-stdin");
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("password: a password needs at least 8 bytes"), std::string::npos) << r.err;
+    r = run("user add y --role operator");  // stdin is /dev/null, not a terminal
+    EXPECT_EQ(r.code, 2);
+    EXPECT_NE(r.err.find("give --password-stdin"), std::string::npos) << r.err;
+    r = run("user list");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_LT(r.out.find("emil  engineer"), r.out.find("olga  operator")) << r.out;
+    r = run("user token olga --label nightly");
+    ASSERT_EQ(r.code, 0) << r.err;
+    ASSERT_EQ(r.out.size(), 4u + 64u + 1u) << r.out;  // "tbu_", 64 hex digits, a newline: nothing else on stdout
+    {
+        std::ofstream t(dir_ / "olga.token");
+        t << r.out;
+    }
+    fs::permissions(dir_ / "olga.token", fs::perms::owner_read | fs::perms::owner_write);
+    const std::string as_olga = " --url " + url_ + " --token-file " + (dir_ / "olga.token").string();
+    const auto olga = [&](const std::string& args) {
+        const int st = std::system((std::string(TILTBENCH_CLI) + " " + args + as_olga + " >" + (dir_ / "o").string() + " 2>" +
+                                    (dir_ / "e").string() + " </dev/null").c_str());
+        return Out{WIFEXITED(st) ? WEXITSTATUS(st) : -1, slurp(dir_ / "o"), slurp(dir_ / "e")};
+    };
+    r = olga("user whoami");
+    EXPECT_EQ(r.out, "olga, operator (acting as operator), by api_token\n") << r.err;
+    r = olga("user list");
+    EXPECT_EQ(r.code, 1);
+    EXPECT_NE(r.err.find("GET /api/v1/users needs the admin privilege (role admin); olga acts as operator"), std::string::npos) << r.err;
+    ASSERT_EQ(run("user disable olga").code, 0);
+    r = olga("user whoami");
+    EXPECT_EQ(r.code, 4);
+    EXPECT_NE(r.err.find("user olga is disabled"), std::string::npos) << r.err;
+    ASSERT_EQ(run("user enable olga").code, 0);
+    EXPECT_EQ(olga("user whoami").code, 0);
+    r = run("audit");
+    EXPECT_NE(r.out.find("token-file  127.0.0.1:"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("POST /api/v1/users/olga/disable  ok 200"), std::string::npos) << r.out;
+    EXPECT_EQ(r.out.find("olga's password"), std::string::npos) << r.out;
 }

@@ -371,7 +371,7 @@ TEST_F(Determinations, ARetestFarFromTheDevicesHistoryGoesToReviewAndAnEngineerD
     int reviews = 0;
     for (const auto& a : audit)
         if (a["action"] == "POST " + path) ++reviews;
-    EXPECT_EQ(reviews, 4);  // every answer with the token, refused or not (the 401 is the server's, before any), the CLI's too
+    EXPECT_EQ(reviews, 5);  // every answer, refused or not, the 401 at the door too (issue 31: who tried what), the CLI's too
 }
 
 // A DUT whose output is dead (stuck at 4.98 V, its rail) cannot be

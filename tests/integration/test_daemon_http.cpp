@@ -114,7 +114,7 @@ TEST_F(Daemon, MutatingRequestsNeedTheTokenAndChangeNothingWithout) {
     auto r = cli_->Post("/api/v1/sweeps", {{"Authorization", "Bearer not-the-token"}}, sweep_body(), "application/json");
     ASSERT_TRUE(r);
     EXPECT_EQ(r->status, 401);
-    EXPECT_EQ(json::parse(r->body)["detail"], "the token is wrong");
+    EXPECT_EQ(json::parse(r->body)["detail"], "the token is wrong, revoked or expired (sign in again, or ask for a new one)");
     EXPECT_TRUE(get("/api/v1/lots")["lots"].empty());
     EXPECT_EQ(post("/api/v1/sweeps/1/abort", "", false).first, 401);
     EXPECT_EQ(post("/api/v1/prompts/1", R"({"action":"done"})", false).first, 401);

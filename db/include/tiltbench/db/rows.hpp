@@ -45,7 +45,7 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 8;
+inline constexpr int kLatestSchema = 9;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
@@ -123,6 +123,7 @@ struct RunInfo {
     bool judged = true;                 // false: started with "verdict": false (no spec limit applied)
     Instrument inclinometer, fixture;
     std::string calibration_override;  // why it ran with an overdue calibration, '' if none was
+    std::string started_by;            // the user whose request started it
 };
 
 struct SweepInfo {
@@ -229,6 +230,7 @@ struct RunRow {
     bool judged = true;
     Instrument inclinometer, fixture_instrument;
     std::string calibration_override;
+    std::string started_by;  // the user whose request started it ('' before schema 9)
 };
 
 // The device's latest determination that uses a sweep (none: the sweep is
@@ -424,6 +426,7 @@ struct AuditEntry {
     std::string reason;          // the refusal or the override's reason
     std::string detail_json = "{}";
     std::string station;  // the lab's: the station that made it ('' on a station's own)
+    std::string user;     // who asked: a user's name, "token-file", or '' (no credentials; before schema 9)
 };
 
 struct AuditFilter {

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "tiltbench/db/records.hpp"
+#include "tiltbench/db/users.hpp"
 
 struct sqlite3;
 struct sqlite3_stmt;
@@ -161,6 +162,24 @@ public:
     OutboxBatch outbox_batch(std::int64_t max_entries);
     void outbox_sent(std::int64_t last_seq);  // deletes the entries up to it
     OutboxLag outbox_lag();
+
+    // ---- people (db/src/users.cpp; users.hpp) ----
+    // A new user; a name taken already is refused (StoreError, "exists").
+    std::int64_t add_user(const UserRow& user);
+    std::optional<UserRow> user(const std::string& name);
+    std::vector<UserRow> users();  // by name
+    void set_user_password(std::int64_t user_id, const std::string& password_hash);
+    void set_user_pin(std::int64_t user_id, const std::string& pin_hash);  // '' : none
+    void set_user_disabled(std::int64_t user_id, bool disabled);  // either way clears a lockout
+    // A failed sign-in: the count goes up; at `lock_after` in a row the user
+    // is locked until `lock_until_utc` (and the count starts again). The count after it.
+    int user_login_failed(std::int64_t user_id, int lock_after, const std::string& lock_until_utc);
+    void user_logged_in(std::int64_t user_id);  // clears the count, stamps last_login_utc
+    std::int64_t add_token(const TokenRow& token);
+    // The user whose live token (not revoked, not expired at now_utc) has this SHA-256.
+    std::optional<std::pair<UserRow, TokenRow>> token_user(const std::string& token_sha256, const std::string& now_utc);
+    void revoke_token(std::int64_t token_id);
+    std::vector<TokenRow> tokens_of(std::int64_t user_id);  // newest first, hashes included
 
     std::int64_t add_audit(const AuditEntry& entry);
     std::vector<AuditEntry> audit(const AuditFilter& filter = {}) override;

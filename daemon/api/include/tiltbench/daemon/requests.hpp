@@ -49,6 +49,32 @@ struct Review {
     std::string note;
 };
 Parsed<Review> review_request(std::string_view body);
+// People (daemon/api/people.hpp). A password is 8 to 1024 bytes of anything
+// but NUL, taken as given (no trimming); a PIN is 4 to 8 digits.
+// POST /api/v1/users: {"name", "role", "password", "pin"?}
+struct NewUser {
+    std::string name;
+    db::Role role = db::Role::operator_;
+    std::string password, pin;
+};
+Parsed<NewUser> new_user_request(std::string_view body);
+// POST /api/v1/users/{name}/password: {"password"?, "pin"?} (at least one; "pin": "" removes the PIN)
+struct Secrets {
+    std::optional<std::string> password, pin;
+};
+Parsed<Secrets> secrets_request(std::string_view body);
+// POST /api/v1/users/{name}/tokens: {"label"?} (the body may be empty)
+Parsed<std::string> token_request(std::string_view body);
+// POST /api/v1/sessions: {"name", "password"} or {"name", "pin"}
+struct SignIn {
+    std::string name, secret;
+    bool pin = false;
+};
+Parsed<SignIn> sign_in_request(std::string_view body);
+// What a password or PIN lacks, or "" when it will do.
+std::string password_problem(const std::string& password);
+std::string pin_problem(const std::string& pin);
+
 // ?limit=1..1000&offset=0..2^53
 Parsed<db::Page> page(const Query& query);
 

@@ -1,7 +1,7 @@
 // The `tiltbench` commands that talk to tiltbenchd: station, sweep
 // start|list|status|show|pause|resume|abort|points, campaign
 // start|list|show|follow|resume|abort, device list|history, lot
-// list|show|export, part trend, audit.
+// list|show|export, part trend, audit, user list|add|passwd|disable|enable|token|whoami.
 // Exit codes scripts can trust: 0 done, 1 refused (the daemon's reason is
 // printed), 2 usage, 3 daemon unreachable, 4 token refused, 5 busy (another
 // sweep runs / not in that state), 6 version mismatch, 7 the followed run
@@ -44,6 +44,11 @@ struct RemoteArgs {
     bool csv = false;  // device history, lot export: CSV instead of the table
     // determination review: "accept" or "reject", and the engineer's note
     std::string decision, note;
+    // user list|add|passwd|disable|enable|token|whoami: the user's name, role,
+    // the token's label; the password from stdin's first line (else asked on the
+    // terminal), and the PIN (--pin) from the next line
+    std::string user_name, role, label;
+    bool password_stdin = false, with_pin = false;
     // certificate
     std::string output;
     bool pdf = false;

@@ -91,6 +91,7 @@ struct SweepRequest {
     };
     std::optional<CampaignStep> campaign{};
     std::vector<std::string> slots{};  // see devices
+    std::string started_by{};          // the user whose request it is (the API's; recorded on the run)
 };
 
 class EngineError : public std::runtime_error {
