@@ -52,10 +52,10 @@ target_compile_definitions(test_drivers PRIVATE
   TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>")
 add_dependencies(test_drivers tiltbench-sim)
 
-add_executable(test_db db/test_store.cpp db/test_records.cpp db/test_crash.cpp)
+add_executable(test_db db/test_store.cpp db/test_records.cpp db/test_crash.cpp db/test_chain.cpp)
 target_include_directories(test_db PRIVATE support)
 target_compile_definitions(test_db PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(test_db PRIVATE tiltbench_db SQLite::SQLite3 GTest::gtest_main)
+target_link_libraries(test_db PRIVATE tiltbench_db tiltbench_central SQLite::SQLite3 GTest::gtest_main)  # central: station_history.hpp
 gtest_discover_tests(test_db DISCOVERY_TIMEOUT 60)
 
 find_package(PkgConfig REQUIRED)

@@ -401,6 +401,15 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
     return out;
 }
 
+static const char* kSignatureColumns =
+    "SELECT g.id, g.record_kind, g.record_key, g.user_name, g.printed_name, g.role, g.meaning, g.comment, g.signed_utc, "
+    "g.record_sha256, g.station FROM signatures g ";
+
+static db::SignatureRow signature_from(const Row& c) {
+    return {c.i64(0), c.text(1), c.text(2), c.text(3), c.text(4), c.text(5),
+            db::signature_meaning(c.text(6)).value_or(db::SignatureMeaning::reviewed), c.text(7), c.text(8), c.text(9), c.text(10)};
+}
+
 db::DeterminationRecord Lab::determination_record(std::int64_t lab_id) {
     db::DeterminationRecord out;
     const std::string what = "read determination " + num(lab_id);
@@ -411,7 +420,20 @@ db::DeterminationRecord Lab::determination_record(std::int64_t lab_id) {
         const Row c{rows.rows.front()};
         out.determination = db::determination_from(c);
         out.superseded_by = c.opt_i64(28);
+        // Its signatures, by the station's own id of it.
+        static const std::string sq = std::string(kSignatureColumns) +
+                                      "JOIN determinations t ON t.station = g.station AND g.record_key = t.id::text "
+                                      "WHERE g.record_kind = 'determination' AND t.lab_id = $1::bigint ORDER BY g.signed_utc, g.id";
+        for (const auto& row : pg_.prepared(what + ": its signatures", sq, {num(lab_id)}).rows) out.signatures.push_back(signature_from(Row{row}));
     });
+    return out;
+}
+
+std::vector<db::SignatureRow> Lab::lot_signatures(const std::string& lot) {
+    static const std::string q = std::string(kSignatureColumns) +
+                                 "WHERE g.record_kind = 'lot' AND g.record_key = $1 ORDER BY g.signed_utc, g.station, g.id";
+    std::vector<db::SignatureRow> out;
+    for (const auto& row : pg_.prepared("read the signatures of lot '" + lot + "'", q, {lot}).rows) out.push_back(signature_from(Row{row}));
     return out;
 }
 

@@ -409,6 +409,7 @@ void read_limits(ObjectReader& r, Station& s, std::vector<std::string>& errors) 
                     l.stackup = *st;
                 }
             }
+            l.approval_required = lr.choice("approval", false, "none", {"none", "required"}) == "required";
             lr.reject_unknown();
             if (lr.valid() && !parts.insert(l.part_number).second)
                 lr.error(lr.path("part_number"), "part number '" + l.part_number + "' has two limits");
@@ -462,6 +463,7 @@ json effective_config(const Station& s, const json& expanded_presets) {
                    {"quantity", to_string(l.quantity)},
                    {"plan", to_string(l.plan)}};
         if (!l.stackup.is_null()) lj["stackup"] = l.stackup;
+        if (l.approval_required) lj["approval"] = "required";  // only when set: older runs' config hashes stay
         limits.push_back(std::move(lj));
     }
     return {{"station", s.name},

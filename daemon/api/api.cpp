@@ -15,11 +15,13 @@
 #include <nlohmann/json.hpp>
 
 #include "audit_log.hpp"
+#include "chain_watch.hpp"
 #include "events.hpp"
 #include "http.hpp"
 #include "mappers.hpp"
 #include "metrics.hpp"
 #include "people.hpp"
+#include "signing.hpp"
 #include "pool.hpp"
 #include "reads.hpp"
 #include "routes.hpp"
@@ -156,6 +158,8 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     AuditLog audit_log;
     // Users, their tokens and sessions (their own connection): who is asking.
     People people;
+    // The records' hash chain, walked at start and daily (/health).
+    ChainWatch chain_watch;
     // Campaigns: their runner's own connection; remount prompts come here (this is its listener).
     db::Store campaign_store;
     Campaigns campaigns;
@@ -202,6 +206,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
           events(s.api.max_event_clients),
           audit_log(db::Store::open(db_path, checked_already())),
           people(db::Store::open(db_path, checked_already()), token),
+          chain_watch(db_path),
           campaign_store(db::Store::open(db_path, checked_already())),
           campaigns(engine, campaign_store, this),
           server(server_limits(s.api), [this](http::Request& rq) { return admit(rq); }) {
@@ -251,25 +256,11 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     http::Response health(const http::Request&) {
         const auto last_event = events.last_id();
         return json_reply(200, {{"status", "ok"}, {"version", version_}, {"state", to_string(engine.progress().state)},
-                                {"last_event_id", last_event}, {"replication", replication_json()}});
+                                {"last_event_id", last_event}, {"replication", replication_json()}, {"chain", chain_json()}});
     }
 
-    // Where the station's records stand in the lab database: null when the
-    // station replicates to none.
-    json replication_json() const {
-        if (!replicator) return nullptr;
-        const auto r = replicator->status();
-        json out = {{"server", r.server},
-                    {"connected", r.connected},
-                    {"backlog_rows", r.backlog_rows},
-                    {"oldest_age_s", r.oldest_age_s ? json(*r.oldest_age_s) : json(nullptr)},
-                    {"sent_rows", r.sent_rows},
-                    {"sent_batches", r.sent_batches},
-                    {"failures", r.failures},
-                    {"last_error", r.last_error}};
-        out["last_sent_utc"] = r.last_sent_unix_s ? json(db::utc_at(*r.last_sent_unix_s)) : json(nullptr);
-        return out;
-    }
+    json chain_json() const { return chain_status_json(chain_watch.status()); }
+    json replication_json() const { return replicator ? mappers::replication(replicator->status()) : json(nullptr); }
 
     http::Response station_info(const http::Request&) {
         json drivers = json::array();
@@ -365,6 +356,17 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         if (!parsed.value) return error(400, parsed.code, parsed.error);
         // The audit log's connection writes it (the engine's is the engine's own).
         return audit_log.with_store([&](db::Store& store) { return review(store, id, *parsed.value, who.name); });
+    }
+
+    // POST /determinations/{id}/signatures, /lots/{lot}/signatures: written on the audit log's connection.
+    http::Response sign(routes::Own o, const http::Request& rq, const Principal& who) {
+        const auto parsed = requests::signing_request(rq.body);
+        if (!parsed.value) return error(400, parsed.code, parsed.error);
+        if (o == routes::Own::sign_lot)
+            return audit_log.with_store([&](db::Store& s) { return signing::sign_lot(s, people, who, rq.captures.at(0), *parsed.value); });
+        std::int64_t id = 0;
+        if (auto bad = reads::bad_id(rq, id, "determination")) return *bad;
+        return audit_log.with_store([&](db::Store& s) { return signing::sign_determination(s, people, who, id, *parsed.value); });
     }
 
     http::Response review(db::Store& store, std::int64_t id, const requests::Review& asked, const std::string& reviewer) {
@@ -643,6 +645,8 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             case Own::sign_in: return people.sign_in(rq);
             case Own::whoami: return people.whoami(who);
             case Own::sign_out: return people.sign_out(who);
+            case Own::sign_determination:
+            case Own::sign_lot: return sign(o, rq, who);
             case Own::none: break;
         }
         return error(500, "internal", std::string("no handler for ") + rq.method + " " + rq.path);
@@ -661,6 +665,10 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     std::optional<double> part_limit(const std::string& part, const std::vector<db::LotTrend>&) const override {
         const auto* limit = station.limit(part);
         return limit ? std::optional<double>(limit->max_abs_misalignment_deg) : std::nullopt;
+    }
+    bool approval_required(const std::string& part) const override {
+        const auto* limit = station.limit(part);
+        return limit && limit->approval_required;
     }
 
     // ---- GET /metrics --------------------------------------------------------

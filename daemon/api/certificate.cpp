@@ -131,6 +131,22 @@ std::string determination_section(const db::Determination& d, const std::string&
     return o;
 }
 
+// The electronic signatures of the determination (21 CFR 11.50): printed
+// name, role, meaning, time, comment, and whether the record still matches.
+std::string signatures_section(const CertificateInput& in) {
+    if (!in.determination) return "";
+    std::string o = "<h2>Signatures</h2>\n";
+    if (in.signatures.empty()) return o + "<p class=\"note\">Not signed.</p>\n";
+    o += "<table>\n<thead><tr><th>signed by</th><th>meaning</th><th>time (UTC)</th><th>comment</th><th>record</th></tr></thead>\n<tbody>\n";
+    for (const auto& [g, valid] : in.signatures)
+        o += "<tr><td>" + xml_escape(g.printed_name) + " (" + xml_escape(g.user_name) + ", " + xml_escape(g.role) + ")</td><td>" +
+             xml_escape(db::to_string(g.meaning)) + "</td><td>" + xml_escape(g.signed_utc) + "</td><td>" + xml_escape(g.comment) +
+             "</td><td>" + (valid ? "matches (SHA-256 " + xml_escape(g.record_sha256.substr(0, 16)) + "&hellip;)"
+                                  : std::string("<strong>CHANGED since signing: the signature is void</strong>")) +
+             "</td></tr>\n";
+    return o + "</tbody>\n</table>\n";
+}
+
 // The verdict: the determination, else the sweep's verdict, else why there is none.
 std::string verdict_section(const CertificateInput& in) {
     const auto& r = in.run;
@@ -266,6 +282,7 @@ std::string certificate_html(const CertificateInput& in) {
 
     // The verdict first: what the reader came for.
     o += verdict_section(in);
+    o += signatures_section(in);
     o += record_section(in);
     o += estimates_section(in);
     o += reversal_section(in);

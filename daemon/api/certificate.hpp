@@ -18,6 +18,11 @@ struct CertificateInput {
     std::vector<db::EstimateRow> estimates;  // the sweep's, reversal included
     std::optional<db::Verdict> verdict;        // the sweep's own (evidence), shown when it has no determination
     std::optional<db::Determination> determination;  // the device's judgement this sweep is evidence of
+    struct Signed {
+        db::SignatureRow row;
+        bool valid = false;  // the determination still hashes as signed
+    };
+    std::vector<Signed> signatures;          // the determination's, oldest first
     std::optional<db::SweepRow> partner;     // the reversal partner, when the sweep has one
     std::string fit_svg;                     // the fit figure ('' when it cannot be drawn)
     std::string issued_utc;                  // when the certificate was made

@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "json_writer.hpp"
+#include "tiltbench/central/replicator.hpp"
 #include "tiltbench/daemon/csv.hpp"
 #include "tiltbench/estimators/result.hpp"
 #include "tiltbench/estimators/reversal.hpp"
@@ -368,6 +369,19 @@ std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDev
                          number(d ? d->u_deg : std::nullopt), number(d ? d->expanded_u_deg : std::nullopt), d ? d->rule : "",
                          d ? d->reason : ""});
     }
+    return out;
+}
+
+json replication(const central::ReplicationStatus& r) {
+    json out = {{"server", r.server},
+                {"connected", r.connected},
+                {"backlog_rows", r.backlog_rows},
+                {"oldest_age_s", r.oldest_age_s ? json(*r.oldest_age_s) : json(nullptr)},
+                {"sent_rows", r.sent_rows},
+                {"sent_batches", r.sent_batches},
+                {"failures", r.failures},
+                {"last_error", r.last_error}};
+    out["last_sent_utc"] = r.last_sent_unix_s ? json(db::utc_at(*r.last_sent_unix_s)) : json(nullptr);
     return out;
 }
 

@@ -12,12 +12,17 @@
 namespace tiltbench::daemon {
 class JsonWriter;
 }
+namespace tiltbench::central {
+struct ReplicationStatus;
+}
 
 namespace tiltbench::daemon::mappers {
 
 // Estimates in the paper's order (est::kEstimatorNames), then any other.
 std::vector<db::EstimateRow> in_paper_order(std::vector<db::EstimateRow> rows);
 nlohmann::json estimate(const db::EstimateRow& e);
+// Where the station's records stand in the lab database (/health, /station).
+nlohmann::json replication(const central::ReplicationStatus& r);
 nlohmann::json verdict(const std::optional<db::Verdict>& v);
 nlohmann::json fixture_offset(const db::FixtureOffset& o);
 nlohmann::json progress(const Progress& p);

@@ -64,13 +64,6 @@ std::string hex(const unsigned char* b, std::size_t n) {
     return out;
 }
 
-std::string sha256_hex(const std::string& s) {
-    sodium_ready();
-    unsigned char h[crypto_hash_sha256_BYTES];
-    crypto_hash_sha256(h, reinterpret_cast<const unsigned char*>(s.data()), s.size());
-    return hex(h, sizeof h);
-}
-
 // 256 random bits: "tbu_" and 64 hex digits.
 std::string new_token() {
     sodium_ready();
@@ -103,6 +96,7 @@ const char* roles_with(Privilege p) {
 json user_json(const db::UserRow& u) {
     const bool locked = !u.locked_until_utc.empty() && u.locked_until_utc > db::utc_now();
     return {{"name", u.name},
+            {"full_name", u.printed_name()},
             {"role", db::to_string(u.role)},
             {"pin", !u.pin_hash.empty()},
             {"disabled", u.disabled},
@@ -117,6 +111,13 @@ json principal_json(const Principal& p) {
 }
 
 }  // namespace
+
+std::string sha256_hex(const std::string& s) {
+    sodium_ready();
+    unsigned char h[crypto_hash_sha256_BYTES];
+    crypto_hash_sha256(h, reinterpret_cast<const unsigned char*>(s.data()), s.size());
+    return hex(h, sizeof h);
+}
 
 std::optional<http::Response> forbidden(const Principal& who, Privilege need, const std::string& route,
                                         const std::string& path_user) {
@@ -178,6 +179,7 @@ http::Response People::add_user(const http::Request& rq) {
     db::UserRow u;
     u.name = parsed.value->name;
     u.role = parsed.value->role;
+    u.full_name = parsed.value->full_name;
     u.password_hash = hash_secret(parsed.value->password);  // the slow part, outside the lock
     if (!parsed.value->pin.empty()) u.pin_hash = hash_secret(parsed.value->pin);
     core::Lock lock(mu_);
@@ -198,10 +200,8 @@ http::Response People::set_password(const http::Request& rq) {
     core::Lock lock(mu_);
     const auto u = store_.user(name);
     if (!u) return error(404, "not_found", "no user " + name);
-    store_.transaction("set the secrets of user " + name, [&] {
-        if (s.password) store_.set_user_password(u->id, password_hash);
-        if (s.pin) store_.set_user_pin(u->id, pin_hash);
-    });
+    store_.set_user_secrets(u->id, s.password ? std::optional<std::string>(password_hash) : std::nullopt,
+                            s.pin ? std::optional<std::string>(pin_hash) : std::nullopt);
     return json_reply(200, user_json(*store_.user(name)));
 }
 
@@ -293,12 +293,10 @@ http::Response People::sign_out(const Principal& who) {
     return json_reply(200, {{"signed_out", who.name}});
 }
 
-std::optional<http::Response> People::confirm_password(const Principal& who, const std::string& password) {
+std::variant<db::UserRow, http::Response> People::confirm_password(const Principal& who, const std::string& password) {
     if (who.via == Principal::Via::none || who.via == Principal::Via::token_file)
         return error(403, "forbidden", "a signature is a person's: sign in as a user (the token file is no one's)");
-    auto checked = check_secret(who.name, password, false);
-    if (auto* refusal = std::get_if<http::Response>(&checked)) return std::move(*refusal);
-    return std::nullopt;
+    return check_secret(who.name, password, false);
 }
 
 }  // namespace tiltbench::daemon

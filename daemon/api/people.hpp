@@ -33,6 +33,9 @@ struct Principal {
 };
 const char* to_string(Principal::Via v);
 
+// SHA-256 as 64 lowercase hex digits (libsodium).
+std::string sha256_hex(const std::string& bytes);
+
 // The 403 of a principal (known, not none) on a route that needs `need`,
 // or nothing when it may: `path_user` is the {name} of a /users/{name} route.
 std::optional<http::Response> forbidden(const Principal& who, http::Privilege need, const std::string& route,
@@ -63,8 +66,9 @@ public:
     http::Response sign_out(const Principal& who);
 
     // Whether `password` is the principal's own (a signature's second
-    // factor): a wrong one counts as a failed sign-in. The refusal (401, 423), or nothing.
-    std::optional<http::Response> confirm_password(const Principal& who, const std::string& password);
+    // factor): a wrong one counts as a failed sign-in. The user, or the
+    // refusal (403 for the token file, which is no one; 401, 423).
+    std::variant<db::UserRow, http::Response> confirm_password(const Principal& who, const std::string& password);
 
 private:
     // A user's sign-in with a password or PIN: the user, or the refusal.

@@ -8,6 +8,7 @@
 #include "certificate.hpp"
 #include "figures.hpp"
 #include "mappers.hpp"
+#include "signing.hpp"
 #include "tiltbench/daemon/requests.hpp"
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/estimators/result.hpp"
@@ -157,14 +158,26 @@ http::Response certificate(Reads& r, const http::Request& rq) {
     if (auto bad = asked_sweep(rq, asked)) return *bad;
     CertificateInput in;
     db::DeviceSweep d;
+    std::optional<db::DeterminationRecord> judged;
     r.records.snapshot("read the certificate of " + serial, [&] {
         for (auto& x : r.records.device_determinations(serial))  // NotFound: no device
             if (!asked || std::find(x.sweep_ids.begin(), x.sweep_ids.end(), asked) != x.sweep_ids.end()) {
                 in.determination = std::move(x);
                 break;
             }
+        if (in.determination) judged = r.records.determination_record(in.determination->id);
         d = r.records.device_sweep(serial, asked ? asked : in.determination ? in.determination->sweep_id : 0);
     });
+    if (judged) {
+        const auto now = signing::record_sha256(signing::canonical_determination(judged->determination));
+        for (const auto& g : judged->signatures) in.signatures.push_back({g, g.record_sha256 == now});
+    }
+    if (r.service.approval_required(d.run.part_number)) {  // issued once approved (issue 31)
+        const auto missing = judged ? signing::approval_missing(*judged)
+                                    : "device " + serial + " has no determination to approve";
+        if (!missing.empty())
+            return error(409, "not_approved", "part " + d.run.part_number + " needs an approval before its certificates are issued: " + missing);
+    }
     in.run = std::move(d.run);
     in.sweep = std::move(d.sweep);
     in.estimates = mappers::in_paper_order(std::move(d.estimates));
@@ -218,6 +231,8 @@ http::Response determination(Reads& r, const http::Request& rq) {
     const auto d = r.records.determination_record(id);
     auto out = mappers::determination(d.determination);
     out["superseded_by"] = d.superseded_by ? json(*d.superseded_by) : json(nullptr);
+    out["record_sha256"] = signing::record_sha256(signing::canonical_determination(d.determination));
+    out["signatures"] = signing::signatures_json(d.signatures, out["record_sha256"].get<std::string>());
     return json_reply(200, out);
 }
 
@@ -236,12 +251,29 @@ http::Response lots(Reads& r, const http::Request& rq) {
     return json_reply(200, {{"lots", list}, {"limit", f.value->page.limit}, {"offset", f.value->page.offset}});
 }
 
+namespace {
+
+// A lot's release: its signatures, each valid while the lot's members hash as they did when signed.
+json lot_release(Reads& r, const std::string& lot) {
+    std::vector<db::SignatureRow> sigs;
+    std::vector<db::LotDeviceRow> members;
+    r.records.snapshot("read the release of lot '" + lot + "'", [&] {
+        sigs = r.records.lot_signatures(lot);
+        if (!sigs.empty()) members = r.records.lot_devices(lot);
+    });
+    const auto now = sigs.empty() ? std::string() : signing::record_sha256(signing::canonical_lot(lot, std::move(members)));
+    return {{"record_sha256", sigs.empty() ? json(nullptr) : json(now)}, {"signatures", signing::signatures_json(sigs, now)}};
+}
+
+}  // namespace
+
 http::Response lot(Reads& r, const http::Request& rq) {
     const auto q = requests::lot_query(rq.param);
     if (!q.value) return error(400, q.code, q.error);
     auto out = mappers::lot_statistics(r.records.lot_statistics(rq.captures.at(0), q.value->estimators, q.value->range, q.value->outlier_z));
     out["since_utc"] = q.value->range.from_utc;
     out["until_utc"] = q.value->range.to_utc;
+    out["release"] = lot_release(r, rq.captures.at(0));
     return json_reply(200, out);
 }
 
@@ -259,7 +291,7 @@ http::Response lot_export(Reads& r, const http::Request& rq, bool csv) {
     if (csv) return text_reply(mappers::lot_devices_csv(name, rows), "text/csv");
     json list = json::array();
     for (const auto& row : rows) list.push_back(mappers::lot_device(row));
-    return json_reply(200, {{"lot", name}, {"devices", list}});
+    return json_reply(200, {{"lot", name}, {"devices", list}, {"release", lot_release(r, name)}});
 }
 
 }  // namespace

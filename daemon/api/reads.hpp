@@ -45,6 +45,8 @@ public:
     // A part's spec limit. The lab: the one its lots' verdicts used, as
     // `trend` has it (each station's config is its own).
     virtual std::optional<double> part_limit(const std::string& part, const std::vector<db::LotTrend>& trend) const;
+    // Whether a part's certificates wait for an approved signature ("approval": "required"; the lab: not its to say).
+    virtual bool approval_required(const std::string& /*part*/) const { return false; }
 
 protected:
     Service() = default;

@@ -216,6 +216,7 @@ Parsed<NewUser> new_user_request(std::string_view body) {
     u.role = db::role_from(r.choice("role", true, "operator", {"operator", "engineer", "admin"})).value_or(db::Role::operator_);
     u.password = r.string("password", true);
     u.pin = r.string("pin", false);
+    u.full_name = db::normalised_text(r.string("full_name", false));
     r.reject_unknown();
     if (errors.empty()) {
         if (const auto p = password_problem(u.password); !p.empty()) errors.push_back("password: " + p);
@@ -225,6 +226,25 @@ Parsed<NewUser> new_user_request(std::string_view body) {
     }
     if (!errors.empty()) return refuse<NewUser>(joined(errors));
     return {u, "", ""};
+}
+
+Parsed<Signing> signing_request(std::string_view body) {
+    std::string error, code = "bad_request";
+    const auto j = object_body(body, error, code);
+    if (!j) return refuse<Signing>(error, code);
+    std::vector<std::string> errors;
+    tiltbench::json::ObjectReader r(*j, "", errors);
+    Signing s;
+    s.meaning = db::signature_meaning(r.choice("meaning", true, "reviewed", {"reviewed", "approved", "rejected"}))
+                    .value_or(db::SignatureMeaning::reviewed);
+    s.password = r.string("password", true);
+    s.comment = db::normalised_text(r.string("comment", false));
+    r.reject_unknown();
+    if (s.comment.size() > 1024) errors.push_back("comment: at most 1024 bytes");
+    if (errors.empty() && s.meaning == db::SignatureMeaning::rejected && s.comment.empty())
+        errors.push_back("comment: say why it is rejected");
+    if (!errors.empty()) return refuse<Signing>(joined(errors));
+    return {s, "", ""};
 }
 
 Parsed<Secrets> secrets_request(std::string_view body) {

@@ -63,6 +63,9 @@ const Route kRoutes[] = {
     {"POST", "/api/v1/determinations/{id}/review", Privilege::engineer, Run::pool, nullptr, Own::review_determination, Serves::station,
      "An engineer's answer to a determination in review: {\"decision\": \"accept\" | \"reject\", \"note\"}; a new "
      "determination supersedes it (201)"},
+    {"POST", "/api/v1/determinations/{id}/signatures", Privilege::engineer, Run::pool, nullptr, Own::sign_determination, Serves::station,
+     "Sign a decided determination (201): {\"meaning\": \"reviewed\" | \"approved\" | \"rejected\", \"password\" (the signer's, "
+     "again), \"comment\"}; the signature keeps the printed name, time, meaning and the SHA-256 of the record's canonical JSON"},
     {"GET", "/api/v1/devices/{serial}/vector", Privilege::read, Run::pool, reads::device_vector, Own::none, Serves::both,
      "The misalignment vector (E_x, E_y), its magnitude and direction with their covariance, from the device's latest "
      "consistent reversal pairs at 0/180 and 90/270 deg"},
@@ -86,6 +89,8 @@ const Route kRoutes[] = {
      "A histogram of the lot's judged values (each device's latest determination), the spec limits, the outliers named; "
      "?estimator (default the judging one)"},
     {"GET", "/api/v1/lots/{lot}/devices.json", Privilege::read, Run::pool, reads::lot_devices_json, Own::none, Serves::both, "The same as JSON"},
+    {"POST", "/api/v1/lots/{lot}/signatures", Privilege::engineer, Run::pool, nullptr, Own::sign_lot, Serves::station,
+     "Sign a lot's release (201): as a determination's; the record is the lot's members (each device's latest determination)"},
     {"GET", "/api/v1/parts/{part}/lots", Privilege::read, Run::pool, reads::part_lots, Own::none, Serves::both,
      "A part's lots in time order with mean, sd, yield and Cpk of the judging estimator: a control chart"},
     {"GET", "/api/v1/parts/{part}/plots/trend.svg", Privilege::read, Run::pool, reads::part_trend_plot, Own::none, Serves::both,

@@ -57,6 +57,8 @@ enum class Own {
     sign_in,
     whoami,
     sign_out,
+    sign_determination,
+    sign_lot,
 };
 
 struct Route {

@@ -155,8 +155,10 @@ inline std::optional<json> devices_field(const std::vector<std::string>& given, 
 
 // tiltbench campaign start|list|show|follow|resume|abort (daemon/cli/campaign.cpp).
 int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out);
-// tiltbench user ... (users.cpp)
-int user_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
+// tiltbench user ..., determination sign, lot sign (users.cpp)
+int people_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
+// A record's signatures as lines ("  signed approved by Ada Lovelace (ada, engineer) 2026-...: comment").
+void print_signatures(const nlohmann::json& signatures, std::ostream& out);
 
 // The result table of a run: every estimator per device, points, verdict.
 void print_run(const json& run, std::ostream& out);

@@ -71,4 +71,30 @@ int cmd_db_check(const DbArgs& a, std::ostream& out, std::ostream& err) {
     return kExitBadInput;
 }
 
+int cmd_db_verify(const DbArgs& a, std::ostream& out, std::ostream& err) {
+    if (!std::filesystem::exists(a.database)) {
+        err << "database " << a.database << " does not exist\n";
+        return kExitBadInput;
+    }
+    try {
+        auto store = open_read_only(a.database);
+        if (store.schema_version() < 11) {
+            err << a.database << " has schema " << store.schema_version()
+                << ", from before the hash chain (11): tiltbenchd chains its records when it opens it\n";
+            return kExitBadInput;
+        }
+        const auto r = store.verify_chain();
+        if (r.intact()) {
+            out << a.database << ": intact, " << r.links << " links, " << r.rows << " rows as chained";
+            if (r.pending) out << " (" << r.pending << " written and not chained yet: tiltbenchd chains them at its next write)";
+            out << "\n";
+            return kExitOk;
+        }
+        err << a.database << ": the chain is broken at table " << r.table << ", row " << r.key << ": " << r.problem << "\n";
+    } catch (const db::StoreError& e) {
+        err << a.database << " cannot be verified: " << e.what() << "\n";
+    }
+    return kExitBadInput;
+}
+
 }  // namespace tiltbench::daemon

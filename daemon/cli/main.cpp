@@ -28,7 +28,8 @@ struct Cli {
     bool plan_from_station = false, no_follow = false, campaign_no_follow = false;
     bool csv_flag = false;  // sweep points --csv: points are CSV anyway
     CLI::App *analyze = nullptr, *plot_cmd = nullptr, *stackup = nullptr, *simulate = nullptr, *plan_cmd = nullptr;
-    CLI::App *db_backup = nullptr, *db_check = nullptr;
+    CLI::App *db_backup = nullptr, *db_check = nullptr, *db_verify = nullptr;
+    CLI::App* lot_cmd = nullptr;  // lot sign is added with the determinations' commands
     std::vector<std::pair<CLI::App*, std::string>> remote;
 
     void remote_options(CLI::App* sc) {
@@ -281,14 +282,19 @@ void add_db(Cli& k) {
     db_backup->add_flag("--force", dba.force, "Replace FILE if it exists");
     auto* db_check = db_cmd->add_subcommand("check", "SQLite's full integrity check, read-only; exit 1 if damaged, with what to do");
     db_check->add_option("--database", dba.database, "The database")->capture_default_str();
+    auto* db_verify = db_cmd->add_subcommand("verify", "Walk the records' hash chain, read-only: exit 0 intact, 1 the first link, "
+                                                       "changed row, gone row or row in no link, named by table and key");
+    db_verify->add_option("--database", dba.database, "The database")->capture_default_str();
     k.db_backup = db_backup;
     k.db_check = db_check;
+    k.db_verify = db_verify;
 }
 
 void add_lot_part(Cli& k) {
     auto& app = k.app;
     auto& rem = k.rem;
     auto* lot = app.add_subcommand("lot", "Lots");
+    k.lot_cmd = lot;
     lot->require_subcommand(1);
     auto* lot_list = lot->add_subcommand("list", "Lots, latest activity first: part, time span, devices, yield");
     k.named(lot_list, "lot list");
@@ -372,6 +378,17 @@ void add_determination_audit(Cli& k) {
                                                       "Reject the measurement (a mis-mount): no verdict, measure the device again");
     accept_flag->excludes(reject_flag);
     det_review->add_option("--note", rem.note, "What the engineer found (needed to reject)");
+    for (auto [parent, what] : {std::pair{determination, "determination"}, std::pair{k.lot_cmd, "lot"}}) {
+        auto* sign = parent->add_subcommand("sign", std::string("Sign a ") + (parent == determination ? "decided determination" : "lot's release") +
+                                                        " (an engineer): your password again, a meaning, a comment; the "
+                                                        "signature keeps the SHA-256 of the record as signed");
+        k.named(sign, std::string(what) + " sign");
+        if (parent == determination) sign->add_option("id", rem.id, "Determination id")->required()->check(CLI::PositiveNumber);
+        else sign->add_option("lot", rem.lot, "Lot")->required();
+        sign->add_option("--meaning", rem.meaning, "reviewed, approved or rejected")->required()->check(CLI::IsMember({"reviewed", "approved", "rejected"}));
+        sign->add_option("--comment", rem.note, "Why (needed to reject)");
+        sign->add_flag("--password-stdin", rem.password_stdin, "Read your password from stdin's first line");
+    }
     auto* audit = app.add_subcommand("audit", "The audit trail: every state-changing request, newest first");
     k.named(audit, "audit");
     k.since_until(audit);
@@ -390,6 +407,7 @@ void add_user(Cli& k) {
     auto* add = user->add_subcommand("add", "Add a user; the password is asked on the terminal (twice), or read from stdin");
     add->add_option("name", rem.user_name, "The user's name")->required();
     add->add_option("--role", rem.role, "operator, engineer or admin")->required()->check(CLI::IsMember({"operator", "engineer", "admin"}));
+    add->add_option("--full-name", rem.full_name, "The printed name of their signatures (default: the name)");
     auto* passwd = user->add_subcommand("passwd", "Set a user's password (or with --pin only the bench PIN); lifts a lockout");
     passwd->add_option("name", rem.user_name, "The user's name")->required();
     for (auto* sc : {add, passwd}) {
@@ -422,6 +440,7 @@ int dispatch(Cli& k) {
     if (*k.stackup) return daemon::cmd_stackup(k.st, std::cout, std::cerr);
     if (*k.db_backup) return daemon::cmd_db_backup(k.dba, std::cout, std::cerr);
     if (*k.db_check) return daemon::cmd_db_check(k.dba, std::cout, std::cerr);
+    if (*k.db_verify) return daemon::cmd_db_verify(k.dba, std::cout, std::cerr);
     if (*k.plot_cmd) {
         if (k.pl.png && (k.pl.output.empty() || k.pl.output == "-")) {
             std::cerr << "tiltbench plot: --png needs -o FILE.png\n";

@@ -465,6 +465,10 @@ int run_lot_show(Ctx& x) {
             for (const auto& id : r["earlier_sweep_ids"]) out << " " << id.get<long long>();
             out << "\n";
         }
+        if (j.contains("release")) {
+            out << "release:\n";
+            remote::print_signatures(j["release"]["signatures"], out);
+        }
     });
 }
 
@@ -533,6 +537,7 @@ int run_determination_show(Ctx& x) {
         if (d["superseded_by"].is_number()) out << "  superseded by " << d["superseded_by"].get<long long>() << "\n";
         if (text_of(d, "state") == "review")
             out << "  an engineer decides it: tiltbench determination review " << a.id << " --accept | --reject --note TEXT\n";
+        if (d.contains("signatures")) remote::print_signatures(d["signatures"], out);
     });
 }
 
@@ -546,7 +551,7 @@ int run_determination_review(Ctx& x) {
                 [&](const json& d) { out << determination_line(d) << "\n"; });
 }
 
-int run_user(Ctx& x) { return remote::user_command(x.c, x.a, x.out, x.err); }
+int run_people(Ctx& x) { return remote::people_command(x.c, x.a, x.out, x.err); }
 
 int run_audit(Ctx& x) {
     Client& c = x.c;
@@ -602,7 +607,9 @@ constexpr RemoteCommand kRemoteCommands[] = {
     {"determination show", false, run_determination_show},
     {"determination review", false, run_determination_review},
     {"audit", false, run_audit},
-    {"user ", true, run_user},
+    {"user ", true, run_people},
+    {"determination sign", false, run_people},
+    {"lot sign", false, run_people},
 };
 
 }  // namespace

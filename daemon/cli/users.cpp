@@ -66,7 +66,8 @@ bool secrets(const RemoteArgs& a, json& body, std::ostream& err) {
 }
 
 void print_user(const json& u, std::ostream& out) {
-    out << text_of(u, "name") << "  " << text_of(u, "role") << (u.value("pin", false) ? "  PIN" : "")
+    out << text_of(u, "name") << (text_of(u, "full_name") != text_of(u, "name") ? " (" + text_of(u, "full_name") + ")" : "") << "  "
+        << text_of(u, "role") << (u.value("pin", false) ? "  PIN" : "")
         << (u.value("disabled", false) ? "  DISABLED" : "");
     if (u["locked_until_utc"].is_string()) out << "  locked until " << text_of(u, "locked_until_utc");
     out << "  last sign-in " << (u["last_login_utc"].is_string() ? text_of(u, "last_login_utc") : "never") << "\n";
@@ -74,7 +75,20 @@ void print_user(const json& u, std::ostream& out) {
 
 }  // namespace
 
-int user_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err) {
+void print_signatures(const json& signatures, std::ostream& out) {
+    if (!signatures.is_array() || signatures.empty()) {
+        out << "  not signed\n";
+        return;
+    }
+    for (const auto& g : signatures) {
+        out << "  signed " << text_of(g, "meaning") << " by " << text_of(g, "printed_name") << " (" << text_of(g, "user") << ", "
+            << text_of(g, "role") << ") " << text_of(g, "signed_utc");
+        if (!text_of(g, "comment").empty()) out << ": " << text_of(g, "comment");
+        out << (g.value("valid", false) ? "" : "  [VOID: the record changed since]") << "\n";
+    }
+}
+
+int people_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err) {
     const auto emit = [&](const Answer& ans, auto&& human) {
         if (ans.exit != kRemoteOk) return ans.exit;
         if (a.json) out << json_text(ans.body, 2) << "\n";
@@ -96,6 +110,7 @@ int user_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream
     if (a.command == "user add" || a.command == "user passwd") {
         json body = json::object();
         if (a.command == "user add") body = {{"name", a.user_name}, {"role", a.role}};
+        if (a.command == "user add" && !a.full_name.empty()) body["full_name"] = a.full_name;
         if (!secrets(a, body, err)) return kRemoteUsage;
         return emit(c.call("POST", a.command == "user add" ? "/api/v1/users" : path + "/password", json_text(body)),
                     [&](const json& u) { print_user(u, out); });
@@ -103,6 +118,27 @@ int user_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream
     if (a.command == "user disable" || a.command == "user enable")
         return emit(c.call("POST", path + (a.command == "user disable" ? "/disable" : "/enable"), "{}"),
                     [&](const json& u) { print_user(u, out); });
+    if (a.command == "determination sign" || a.command == "lot sign") {
+        json body = {{"meaning", a.meaning}};
+        if (!a.note.empty()) body["comment"] = a.note;
+        const bool terminal = !a.password_stdin && isatty(STDIN_FILENO);
+        if (!a.password_stdin && !terminal) {
+            err << "tiltbench " << a.command << ": stdin is not a terminal: give --password-stdin and your password on stdin\n";
+            return kRemoteUsage;
+        }
+        const auto pw = read_secret("your password, to sign: ", terminal, err);
+        if (!pw) {
+            err << "tiltbench " << a.command << ": no password on stdin\n";
+            return kRemoteUsage;
+        }
+        body["password"] = *pw;
+        const auto path = a.command == "lot sign" ? "/api/v1/lots/" + a.lot + "/signatures" : "/api/v1/determinations/" + std::to_string(a.id) + "/signatures";
+        return emit(c.call("POST", path, json_text(body)), [&](const json& j) {
+            out << (a.command == "lot sign" ? "lot " + a.lot : "determination " + std::to_string(a.id)) << " (SHA-256 "
+                << text_of(j["record"], "sha256") << "):\n";
+            print_signatures(j["signatures"], out);
+        });
+    }
     if (a.command == "user token") {
         json body = json::object();
         if (!a.label.empty()) body["label"] = a.label;

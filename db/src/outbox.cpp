@@ -23,6 +23,8 @@ const std::vector<ReplicatedTable>& replicated_tables() {
         {"campaign_runs", {"campaign_id", "step"}, {}},
         {"campaign_ends", {"campaign_id"}, {}},
         {"determinations", {"id"}, {}},
+        {"signatures", {"id"}, {}},
+        {"chain", {"seq"}, {}},  // last: a batch sends the rows before their links
     };
     return tables;
 }

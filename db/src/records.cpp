@@ -55,6 +55,7 @@ DeterminationRecord Store::determination_record(std::int64_t id) {
     read_transaction("read determination " + std::to_string(id), [&] {
         out.determination = determination(id);  // NotFound
         out.superseded_by = superseded_by(id);
+        out.signatures = signatures("determination", std::to_string(id));
     });
     return out;
 }

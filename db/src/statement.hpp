@@ -54,6 +54,7 @@ public:
     std::optional<double> opt_real(int c) const { return null(c) ? std::nullopt : std::optional<double>(real(c)); }
     std::optional<std::int64_t> opt_i64(int c) const { return null(c) ? std::nullopt : std::optional<std::int64_t>(i64(c)); }
     std::optional<int> opt_i32(int c) const { return null(c) ? std::nullopt : std::optional<int>(i32(c)); }
+    sqlite3_stmt* stmt() const { return s_; }
 
 private:
     sqlite3_stmt* s_;
@@ -70,7 +71,13 @@ int Store::execute(const char* sql, const std::string& what, const A&... args) {
     int i = 1;
     (sql::bind(st, i++, args), ...);
     if (const int rc = sqlite3_step(st); rc != SQLITE_DONE) fail(what, rc);
-    return sqlite3_changes(db_);
+    const int changed = sqlite3_changes(db_);
+    if (chained_ && !sealing_ && changed > 0 && !in_transaction()) {  // a write outside a transaction: its rows chained now
+        const auto rowid = sqlite3_last_insert_rowid(db_);  // the caller's to read, not the chain's
+        seal_after_autocommit();
+        sqlite3_set_last_insert_rowid(db_, rowid);
+    }
+    return changed;
 }
 
 template <class F, class... A>

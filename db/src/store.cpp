@@ -169,6 +169,8 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
         return s;
     }
     s.migrate(std::min(o.schema_version, kLatestSchema));
+    s.chained_ = s.schema_version() >= 11;
+    s.seal_after_autocommit();  // what a migration queued, and rows another connection wrote
     if (!o.mark_interrupted) return s;
     // Sweeps the service was running when it stopped.
     auto* st = s.prepare(
@@ -179,10 +181,12 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
         if (rc2 != SQLITE_ROW) s.fail("mark running sweeps interrupted in " + path, rc2);
         s.interrupted_.push_back(sqlite3_column_int64(st, 0));
     }
+    s.seal_after_autocommit();
     return s;
 }
 
-Store::Store(Store&& o) noexcept : db_(o.db_), cache_(std::move(o.cache_)), interrupted_(std::move(o.interrupted_)) {
+Store::Store(Store&& o) noexcept
+    : db_(o.db_), cache_(std::move(o.cache_)), interrupted_(std::move(o.interrupted_)), chained_(o.chained_) {
     o.db_ = nullptr;
     o.cache_.clear();
 }
@@ -191,6 +195,7 @@ Store& Store::operator=(Store&& o) noexcept {
     std::swap(db_, o.db_);
     std::swap(cache_, o.cache_);
     std::swap(interrupted_, o.interrupted_);
+    std::swap(chained_, o.chained_);
     return *this;
 }
 
@@ -230,7 +235,18 @@ void Store::exec(const char* sql, const std::string& what) {
 void Store::begin(const std::string& what) { exec("BEGIN IMMEDIATE", what + " (begin)"); }
 void Store::begin_read(const std::string& what) { exec("BEGIN", what + " (begin)"); }
 bool Store::in_transaction() const { return sqlite3_get_autocommit(db_) == 0; }
-void Store::commit(const std::string& what) { exec("COMMIT", what + " (commit)"); }
+void Store::commit(const std::string& what) {
+    try {
+        seal_chain();  // the rows this transaction wrote, chained in it
+    } catch (const StoreError& e) {  // what the caller was doing, and then the chain's step
+        rollback();
+        throw StoreError(what + ": " + e.what(), e.sqlite_code(), e.disk_full());
+    } catch (...) {
+        rollback();
+        throw;
+    }
+    exec("COMMIT", what + " (commit)");
+}
 void Store::rollback() {
     if (!sqlite3_get_autocommit(db_)) sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
 }

@@ -19,6 +19,21 @@ std::optional<Role> role_from(std::string_view w) {
     return std::nullopt;
 }
 
+const char* to_string(SignatureMeaning m) {
+    switch (m) {
+        case SignatureMeaning::reviewed: return "reviewed";
+        case SignatureMeaning::approved: return "approved";
+        case SignatureMeaning::rejected: return "rejected";
+    }
+    return "reviewed";
+}
+
+std::optional<SignatureMeaning> signature_meaning(std::string_view w) {
+    for (const auto m : {SignatureMeaning::reviewed, SignatureMeaning::approved, SignatureMeaning::rejected})
+        if (w == to_string(m)) return m;
+    return std::nullopt;
+}
+
 const char* to_string(TokenKind k) {
     switch (k) {
         case TokenKind::api: return "api";
@@ -38,7 +53,7 @@ TokenKind token_kind(const std::string& w) {
 
 #define TB_USER_FIELDS                                                                                    \
     "u.id, u.name, u.role, u.password_hash, COALESCE(u.pin_hash, ''), u.disabled, u.failed_logins, " \
-    "u.locked_until_utc, u.created_utc, u.last_login_utc"
+    "u.locked_until_utc, u.created_utc, u.last_login_utc, u.full_name"
 
 UserRow user_from(const sql::Row& c, int at = 0) {
     UserRow u;
@@ -52,6 +67,7 @@ UserRow user_from(const sql::Row& c, int at = 0) {
     u.locked_until_utc = c.text(at + 7);
     u.created_utc = c.text(at + 8);
     u.last_login_utc = c.text(at + 9);
+    u.full_name = c.text(at + 10);
     return u;
 }
 
@@ -64,10 +80,13 @@ std::int64_t Store::add_user(const UserRow& u) {
     if (const auto problem = text_problem(u.name, TextKind::name)) throw StoreError("user name " + *problem);
     if (u.password_hash.empty()) throw StoreError("user " + u.name + " has no password hash");
     if (this->user(u.name)) throw StoreError("user " + u.name + " exists already");
-    execute("INSERT INTO users(name, role, password_hash, pin_hash, created_utc) VALUES (?1, ?2, ?3, ?4, ?5)",
+    if (const auto problem = u.full_name.empty() ? std::nullopt : text_problem(u.full_name, TextKind::text))
+        throw StoreError("full name " + *problem);
+    if (u.full_name.size() > kMaxTextBytes) throw StoreError("full name is longer than " + std::to_string(kMaxTextBytes) + " bytes");
+    execute("INSERT INTO users(name, role, password_hash, pin_hash, created_utc, full_name) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
             "add user " + u.name, u.name, to_string(u.role), u.password_hash,
             u.pin_hash.empty() ? std::optional<std::string>() : std::optional<std::string>(u.pin_hash),
-            u.created_utc.empty() ? utc_now() : u.created_utc);
+            u.created_utc.empty() ? utc_now() : u.created_utc, u.full_name);
     return sqlite3_last_insert_rowid(db_);
 }
 
@@ -92,6 +111,14 @@ void Store::set_user_password(std::int64_t id, const std::string& hash) {
 void Store::set_user_pin(std::int64_t id, const std::string& hash) {
     execute("UPDATE users SET pin_hash = ?2 WHERE id = ?1", "set the PIN of user " + std::to_string(id), id,
             hash.empty() ? std::optional<std::string>() : std::optional<std::string>(hash));
+}
+
+void Store::set_user_secrets(std::int64_t id, const std::optional<std::string>& password_hash,
+                             const std::optional<std::string>& pin_hash) {
+    transaction("set the secrets of user " + std::to_string(id), [&] {
+        if (password_hash) set_user_password(id, *password_hash);
+        if (pin_hash) set_user_pin(id, *pin_hash);
+    });
 }
 
 void Store::set_user_disabled(std::int64_t id, bool disabled) {
@@ -139,13 +166,13 @@ std::optional<std::pair<UserRow, TokenRow>> Store::token_user(const std::string&
           "look a token up",
           [&](const sql::Row& c) {
               TokenRow t;
-              t.id = c.i64(10);
+              t.id = c.i64(11);
               t.user_id = c.i64(0);
-              t.kind = token_kind(c.text(11));
+              t.kind = token_kind(c.text(12));
               t.token_sha256 = sha256;
-              t.label = c.text(12);
-              t.created_utc = c.text(13);
-              t.expires_utc = c.text(14);
+              t.label = c.text(13);
+              t.created_utc = c.text(14);
+              t.expires_utc = c.text(15);
               out.emplace(user_from(c), std::move(t));
           },
           sha256, now_utc);
@@ -165,6 +192,39 @@ std::vector<TokenRow> Store::tokens_of(std::int64_t user_id) {
              out.push_back({c.i64(0), c.i64(1), token_kind(c.text(2)), c.text(3), c.text(4), c.text(5), c.text(6), c.flag(7)});
          },
          user_id);
+    return out;
+}
+
+void Store::set_user_full_name(std::int64_t id, const std::string& full_name) {
+    if (const auto problem = full_name.empty() ? std::nullopt : text_problem(full_name, TextKind::text))
+        throw StoreError("full name " + *problem);
+    execute("UPDATE users SET full_name = ?2 WHERE id = ?1", "set the full name of user " + std::to_string(id), id, full_name);
+}
+
+std::int64_t Store::add_signature(const SignatureRow& g) {
+    if (g.record_kind != "determination" && g.record_kind != "lot")
+        throw StoreError("a signature's record kind '" + g.record_kind.substr(0, 40) + "' is not determination or lot");
+    if (g.record_sha256.size() != 64) throw StoreError("a signature's record SHA-256 is not 64 hex digits");
+    if (g.comment.size() > 4 * kMaxTextBytes) throw StoreError("a signature's comment is longer than " + std::to_string(4 * kMaxTextBytes) + " bytes");
+    if (const auto problem = g.comment.empty() ? std::nullopt : text_problem(g.comment, TextKind::text))
+        throw StoreError("the signature's comment " + *problem);
+    execute("INSERT INTO signatures(record_kind, record_key, user_name, printed_name, role, meaning, comment, signed_utc, record_sha256) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+            "sign " + g.record_kind + " " + g.record_key, g.record_kind, g.record_key, g.user_name, g.printed_name, g.role,
+            to_string(g.meaning), g.comment, g.signed_utc.empty() ? utc_now() : g.signed_utc, g.record_sha256);
+    return sqlite3_last_insert_rowid(db_);
+}
+
+std::vector<SignatureRow> Store::signatures(const std::string& kind, const std::string& key) {
+    std::vector<SignatureRow> out;
+    each("SELECT id, record_kind, record_key, user_name, printed_name, role, meaning, comment, signed_utc, record_sha256 "
+         "FROM signatures WHERE record_kind = ?1 AND record_key = ?2 ORDER BY id",
+         "read the signatures of " + kind + " " + key,
+         [&](const sql::Row& c) {
+             out.push_back({c.i64(0), c.text(1), c.text(2), c.text(3), c.text(4), c.text(5),
+                            signature_meaning(c.text(6)).value_or(SignatureMeaning::reviewed), c.text(7), c.text(8), c.text(9), ""});
+         },
+         kind, key);
     return out;
 }
 

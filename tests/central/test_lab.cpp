@@ -184,6 +184,8 @@ TEST(LabLots, EachSerialsLatestDeterminationAcrossTheStationsIsItsMember) {
     pg.exec("back to schema 3", "DROP INDEX audit_run");
     pg.exec("back to schema 3", "ALTER TABLE audit DROP COLUMN user_name");  // schema 6's
     pg.exec("back to schema 3", "ALTER TABLE runs DROP COLUMN started_by");
+    pg.exec("back to schema 3", "DROP TABLE signatures");  // schema 7's
+    pg.exec("back to schema 3", "DROP TABLE chain");       // schema 8's
     pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version >= 4");
     ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);  // 4 again, and those after it
     expect_lot(lab);

@@ -55,7 +55,7 @@ TEST(Replication, TheCentralSchemaHasEveryStationColumnAndEveryTableQueuesItsRow
     std::set<std::string> sent;
     for (const auto& t : db::replicated_tables()) sent.insert(t.name);
     // Not sent: the station's own bookkeeping, and its people's credentials (hashes stay on the station).
-    const std::set<std::string> not_sent = {"lot_latest", "outbox", "replication", "users", "user_tokens"};
+    const std::set<std::string> not_sent = {"lot_latest", "outbox", "replication", "users", "user_tokens", "chain_pending"};
     sqlite3_stmt* st = nullptr;
     ASSERT_EQ(sqlite3_prepare_v2(raw.db, "SELECT name FROM sqlite_schema WHERE type = 'table' AND name NOT LIKE 'sqlite_%'", -1, &st,
                                  nullptr),
@@ -76,7 +76,7 @@ TEST(Replication, TheCentralSchemaHasEveryStationColumnAndEveryTableQueuesItsRow
         while (sqlite3_step(c) == SQLITE_ROW) {
             const std::string type = reinterpret_cast<const char*>(sqlite3_column_text(c, 1));
             local += std::string(reinterpret_cast<const char*>(sqlite3_column_text(c, 0))) + ":" +
-                     (type == "INTEGER" ? "bigint" : type == "REAL" ? "double precision" : type == "TEXT" ? "text" : type) + " ";
+                     (type == "INTEGER" ? "bigint" : type == "REAL" ? "double precision" : type == "TEXT" ? "text" : type.empty() ? "text" : type) + " ";  // untyped (chain.k2: an integer or a text): text
         }
         sqlite3_finalize(c);
         std::string lab;

@@ -10,11 +10,13 @@
 #include <set>
 
 #include "daemon_fixture.hpp"
+#include "raw_db.hpp"
 #include "raw_http.hpp"
 #include "tiltbench/config/config.hpp"
 
 using nlohmann::json;
 using tiltbench::testing_support::Daemon;
+using tiltbench::testing_support::RawDb;
 using tiltbench::testing_support::RawHttp;
 
 namespace {
@@ -22,9 +24,10 @@ namespace {
 class People : public Daemon {
 protected:
     // The embedded default with reads closed: nothing answers without credentials but the open routes.
-    void start_closed() {
+    void start_closed(bool approval = false) {
         auto j = json::parse(tiltbench::config::default_station_json());
         j["api"]["open_reads"] = false;
+        if (approval) j["limits"][0]["approval"] = "required";
         const auto path = (dir_ / "closed.json").string();
         std::ofstream(path) << j.dump();
         start({"--virtual-time", "--config", path});
@@ -301,4 +304,80 @@ TEST_F(People, BadRequestsNameTheProblem) {
     const auto r = call("POST", "/api/v1/sessions", "", R"({"name": "olga", "password": "x", "pin": "1234"})");
     EXPECT_EQ(r->status, 400);
     EXPECT_NE(r->body.find("one of them"), std::string::npos) << r->body;
+}
+
+// An engineer signs a determination with their password again, a meaning and
+// a comment; a part that requires approval issues its certificate only then,
+// with the signature on it. An operator, the token file (no one) and a wrong
+// password do not sign; a lot's release is signed alike. A record changed in
+// the file afterwards (its append-only trigger dropped) voids the signature:
+// shown invalid, and the certificate is refused again.
+TEST_F(People, ASignatureApprovesADeterminationAndAChangedRecordVoidsIt) {
+    start_closed(true);
+    ok(call("POST", "/api/v1/users", d_->token,
+            json{{"name", "emil"}, {"role", "engineer"}, {"password", "emil-password"}, {"full_name", "Emil Example"}}.dump()),
+       201);
+    add_user("olga", "operator", "olga-password");
+    const auto emil = api_token("emil", d_->token), olga = api_token("olga", d_->token);
+    const auto run = ok(call("POST", "/api/v1/sweeps", d_->token, sweep_body()), 202).value("id", 0LL);
+    wait_ended(run, d_->token);
+    const auto dets = ok(call("GET", "/api/v1/devices/MA6/determinations", d_->token), 200)["determinations"];
+    ASSERT_FALSE(dets.empty());
+    const auto id = std::to_string(dets[0]["id"].get<long long>());
+    const auto path = "/api/v1/determinations/" + id + "/signatures";
+    auto cert = call("GET", "/api/v1/devices/MA6/certificate", d_->token);
+    EXPECT_EQ(cert->status, 409);
+    EXPECT_NE(cert->body.find("needs an approval before its certificates are issued"), std::string::npos) << cert->body;
+    const json approve = {{"meaning", "approved"}, {"password", "emil-password"}, {"comment", "checked against the drawing"}};
+    EXPECT_EQ(call("POST", path, olga, json{{"meaning", "approved"}, {"password", "olga-password"}}.dump())->status, 403);
+    auto r = call("POST", path, d_->token, approve.dump());
+    EXPECT_EQ(r->status, 403);
+    EXPECT_NE(r->body.find("a signature is a person's"), std::string::npos) << r->body;
+    EXPECT_EQ(call("POST", path, emil, json{{"meaning", "approved"}, {"password", "not emil's"}}.dump())->status, 401);
+    r = call("POST", path, emil, json{{"meaning", "rejected"}, {"password", "emil-password"}}.dump());
+    EXPECT_EQ(r->status, 400);
+    EXPECT_NE(r->body.find("comment: say why it is rejected"), std::string::npos) << r->body;
+    EXPECT_TRUE(ok(call("GET", "/api/v1/determinations/" + id, emil), 200)["signatures"].empty());  // none of those signed
+    const auto signed_ = ok(call("POST", path, emil, approve.dump()), 201);
+    EXPECT_EQ(signed_["signature"]["printed_name"], "Emil Example");
+    EXPECT_EQ(signed_["signature"]["meaning"], "approved");
+    EXPECT_EQ(signed_["signature"]["role"], "engineer");
+    EXPECT_EQ(signed_["signature"]["valid"], true);
+    EXPECT_EQ(signed_["signature"]["record_sha256"].get<std::string>().size(), 64u);
+    auto shown = ok(call("GET", "/api/v1/determinations/" + id, emil), 200);
+    ASSERT_EQ(shown["signatures"].size(), 1u);
+    EXPECT_EQ(shown["signatures"][0]["valid"], true);
+    EXPECT_EQ(shown["signatures"][0]["record_sha256"], shown["record_sha256"]);
+    cert = call("GET", "/api/v1/devices/MA6/certificate", emil);
+    ASSERT_EQ(cert->status, 200) << cert->body;
+    EXPECT_NE(cert->body.find("Emil Example (emil, engineer)"), std::string::npos);
+    EXPECT_NE(cert->body.find("checked against the drawing"), std::string::npos);
+    // MA7 is not approved: its certificate waits.
+    EXPECT_EQ(call("GET", "/api/v1/devices/MA7/certificate", emil)->status, 409);
+    // The lot's release.
+    const auto lot = ok(call("POST", "/api/v1/lots/L2015-06/signatures", emil,
+                             json{{"meaning", "approved"}, {"password", "emil-password"}}.dump()),
+                        201);
+    EXPECT_EQ(lot["signature"]["valid"], true);
+    EXPECT_EQ(ok(call("GET", "/api/v1/lots/L2015-06", emil), 200)["release"]["signatures"][0]["valid"], true);
+    EXPECT_EQ(call("POST", "/api/v1/lots/NO-SUCH-LOT/signatures", emil, approve.dump())->status, 404);
+    for (const auto& e : audit())
+        EXPECT_EQ(e.dump().find("emil-password"), std::string::npos) << "the audit log holds a password: " << e.dump();
+
+    // Changed in the file behind the service's back: the signature is void.
+    d_.reset();
+    {
+        RawDb raw((dir_ / "t.db").string());
+        ASSERT_EQ(raw.exec("DROP TRIGGER determinations_append_only_u"), SQLITE_OK) << raw.error();
+        ASSERT_EQ(raw.exec("UPDATE determinations SET value_deg = value_deg + 0.001 WHERE id = " + id), SQLITE_OK) << raw.error();
+    }
+    start_closed(true);
+    shown = ok(call("GET", "/api/v1/determinations/" + id, d_->token), 200);
+    ASSERT_EQ(shown["signatures"].size(), 1u);
+    EXPECT_EQ(shown["signatures"][0]["valid"], false);
+    EXPECT_NE(shown["signatures"][0]["record_sha256"], shown["record_sha256"]);
+    cert = call("GET", "/api/v1/devices/MA6/certificate", d_->token);
+    EXPECT_EQ(cert->status, 409);
+    EXPECT_NE(cert->body.find("no longer matches what was approved"), std::string::npos) << cert->body;
+    EXPECT_EQ(ok(call("GET", "/api/v1/lots/L2015-06", d_->token), 200)["release"]["signatures"][0]["valid"], false);
 }

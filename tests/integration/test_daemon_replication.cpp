@@ -393,6 +393,8 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     auto want = tiltbench::daemon::mappers::lot_statistics(tiltbench::db::lot_statistics_of("L-LAB", members, estimators));
     got.erase("since_utc");
     got.erase("until_utc");
+    EXPECT_EQ(got["release"]["signatures"], json::array());  // the route's own: the lot's release (none signed here)
+    got.erase("release");
     EXPECT_EQ(got.dump(1), want.dump(1));
     // The same, by hand where it is simple: 6 run prefixes x 2 devices on each station and 3 shared ones, each once.
     EXPECT_EQ(got.value("devices", 0), 27);

@@ -147,3 +147,35 @@ TEST_F(DbCommands, CheckListsStoredNamesThatBreakTheTextRule) {
     EXPECT_EQ(out.find('\x1b'), std::string::npos) << "the terminal never gets the ESC";
     EXPECT_EQ(get("/api/v1/sweeps/" + std::to_string(id))["id"], id) << "the record stays readable";
 }
+
+// tiltbench db verify on the records a real sweep wrote: intact (exit 0),
+// then a point's reading changed by one ulp behind the service's back is
+// named by table and row (exit 1); the service's own walk at start is in
+// /health.
+TEST_F(DbCommands, VerifyFindsAPointChangedBehindTheServicesBack) {
+    start();
+    json health;  // the walk at start runs beside the server: null until it ends
+    for (int i = 0; i < 500 && !(health = get("/api/v1/health"))["chain"].is_object(); ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_TRUE(health["chain"].is_object()) << health.dump();
+    EXPECT_EQ(health["chain"]["intact"], true) << health.dump();
+    EXPECT_EQ(health["chain"]["error"], nullptr) << health.dump();
+    auto [status, r] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status, 202);
+    const auto id = r["id"].get<std::int64_t>();
+    wait_state(id, "completed");
+    ASSERT_EQ(db("verify --database " + database()), 0) << read(dir_ / "e");
+    EXPECT_NE(read(dir_ / "o").find(": intact, "), std::string::npos) << read(dir_ / "o");
+    {
+        RawDb raw(database());
+        raw.bypass_triggers();
+        ASSERT_EQ(raw.exec("UPDATE points SET output_v = output_v * (1 + 2.3e-16) WHERE sweep_id = 2 AND seq = 40"), 0) << raw.error();
+        ASSERT_EQ(sqlite3_changes(raw.db), 1);
+    }
+    EXPECT_EQ(db("verify --database " + database()), 1);
+    EXPECT_NE(read(dir_ / "e").find("the chain is broken at table points, row (2, 40): its bytes no longer hash as chained"),
+              std::string::npos)
+        << read(dir_ / "e");
+    EXPECT_EQ(db("verify --database " + (dir_ / "none.db").string()), 1);
+    EXPECT_NE(read(dir_ / "e").find("does not exist"), std::string::npos);
+}

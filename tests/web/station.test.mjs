@@ -134,11 +134,13 @@ test('an operator starts a sweep from the form: the token is asked once, the run
     await page.selectOption('#start-profile', 'quick');
     await page.fill('#start-operator', 'ann');
     await page.getByRole('button', { name: 'Start sweep' }).click();
-    // 401 without a token: the page asks for it, keeps it in sessionStorage and sends the request again.
+    // 401 without a token: the page asks someone to sign in (here with the token file's token), keeps the
+    // token in sessionStorage and sends the request again.
     await page.locator('#token-dialog').waitFor({ state: 'visible' });
     await page.screenshot({ path: join(shots, 'token-dialog.png') });
+    await page.locator('#token-details summary').click();
     await page.fill('#token-input', d.token);
-    await page.getByRole('button', { name: 'Save' }).click();
+    await page.locator('#token-form button[type=submit]').click();
     await page.getByText(/Run 1 started/).waitFor();
     assert.equal(await page.evaluate(() => sessionStorage.getItem('tiltbench.token')), d.token);
     assert.deepEqual(await context.cookies(), [], 'the page sets no cookie');
@@ -158,6 +160,53 @@ test('an operator starts a sweep from the form: the token is asked once, the run
     await page.reload();
     await page.locator('.verdict .word').first().waitFor();
     assert.deepEqual(await page.locator('.verdict .word').allTextContents(), words);
+    assert.deepEqual(await axeViolations(page), []);
+    assert.deepEqual(problems, []);
+  } finally { await context.close(); d.stop(); }
+});
+
+test('an operator signs in with name and password: the header names them, their run records them, signing out ends the session', async () => {
+  const d = await startDaemon(['--virtual-time']);
+  const { context, page, problems } = await openPage(d.url);
+  try {
+    await api(d, 'POST', '/api/v1/users', { name: 'olga', role: 'operator', password: 'olga-password' });
+    await page.getByRole('heading', { name: 'Start a sweep' }).waitFor();
+    await page.locator('#token-button').click();
+    await page.locator('#token-dialog').waitFor({ state: 'visible' });
+    await page.fill('#signin-name', 'olga');
+    await page.fill('#signin-secret', 'not her password');
+    await page.locator('#token-form button[type=submit]').click();
+    await page.locator('#signin-error').waitFor({ state: 'visible' });
+    assert.match(await page.locator('#signin-error').textContent(), /the name or the password is wrong/);
+    assert.equal(await page.locator('#signin-secret').inputValue(), '', 'a refused password is not kept in the field');
+    await page.fill('#signin-secret', 'olga-password');
+    await page.screenshot({ path: join(shots, 'sign-in.png') });
+    await page.locator('#token-form button[type=submit]').click();
+    await page.locator('#token-dialog').waitFor({ state: 'hidden' });
+    assert.equal(await page.locator('#token-button').textContent(), 'olga · operator');
+    const token = await page.evaluate(() => sessionStorage.getItem('tiltbench.token'));
+    assert.match(token, /^tbu_[0-9a-f]{64}$/);
+    await page.fill('#dev-A', 'C001');
+    await page.fill('#start-lot', 'L-SIGNED');
+    await page.selectOption('#start-profile', 'quick');
+    await page.fill('#start-operator', '');
+    await page.getByRole('button', { name: 'Start sweep' }).click();
+    await page.getByText(/Run 1 started/).waitFor();
+    const run = await waitRunEnd(d, 1);
+    assert.equal(run.started_by, 'olga');
+    assert.equal(run.operator, 'olga');
+    await page.screenshot({ path: join(shots, 'signed-in.png') });
+    const audit = await api(d, 'GET', '/api/v1/audit');
+    assert.ok(audit.entries.some((e) => e.action === 'POST /api/v1/sweeps' && e.user === 'olga' && e.status === 202));
+    assert.ok(audit.entries.some((e) => e.action === 'POST /api/v1/sessions' && e.user === 'olga' && e.status === 401));
+    // Signing out revokes the session at the station, not only in the tab.
+    await page.locator('#token-button').click();
+    await page.locator('#token-forget').click();
+    await page.locator('#token-dialog').waitFor({ state: 'hidden' });  // closed once the station has revoked it
+    assert.equal(await page.locator('#token-button').textContent(), 'Sign in');
+    assert.equal(await page.evaluate(() => sessionStorage.getItem('tiltbench.token')), null);
+    const after = await fetch(d.url + '/api/v1/sessions/current', { headers: { Authorization: `Bearer ${token}` } });
+    assert.equal(after.status, 401);
     assert.deepEqual(await axeViolations(page), []);
     assert.deepEqual(problems, []);
   } finally { await context.close(); d.stop(); }

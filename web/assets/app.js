@@ -1,9 +1,10 @@
 // The station web page of tiltbenchd: vanilla JavaScript, no library. One
 // document for every page path; this script reads the path and draws the page
 // from the REST API (/api/v1). Text from the API only ever goes into the page
-// as text (textContent), never as HTML. Mutating requests carry the station
-// token, asked once and kept in sessionStorage, as the Authorization header:
-// no cookies, so no cross-site request can act with the operator's rights.
+// as text (textContent), never as HTML. Mutating requests carry a token (a
+// session's from signing in, or one pasted in), kept in sessionStorage, as
+// the Authorization header: no cookies, so no cross-site request can act
+// with the operator's rights.
 'use strict';
 
 const TOKEN_KEY = 'tiltbench.token';
@@ -76,7 +77,7 @@ async function request(method, path, body) {
   const opts = { method, headers: authHeaders() };
   if (body !== undefined) { opts.headers['Content-Type'] = 'application/json'; opts.body = JSON.stringify(body); }
   let res = await fetch(path, opts);
-  if (res.status === 401 && await askToken(method === 'GET' ? 'This station asks for its token to read.' : 'This needs the station token.')) {
+  if (res.status === 401 && await askToken(method === 'GET' ? 'This station asks who is reading: sign in.' : 'This needs someone signed in.')) {
     opts.headers = { ...opts.headers, ...authHeaders() };
     res = await fetch(path, opts);
   }
@@ -144,32 +145,102 @@ function download(path, name, label) {
   }, label);
 }
 
-// ---- the token ---------------------------------------------------------------
+// ---- signing in ---------------------------------------------------------------
+// A session token from POST /api/v1/sessions (name and password, or a bench
+// PIN: an operator's rights), or a token pasted in; who it is, from
+// GET /api/v1/sessions/current, labels the header's button.
+
+const WHO_KEY = 'tiltbench.who';
+
+function who() {
+  try { return JSON.parse(sessionStorage.getItem(WHO_KEY) || 'null'); } catch { return null; }
+}
+
+async function learnWho() {
+  const res = await fetch('/api/v1/sessions/current', { headers: authHeaders() });
+  const data = await res.json().catch(() => null);
+  if (!res.ok) throw new Error((data && data.detail) || `HTTP ${res.status}`);
+  sessionStorage.setItem(WHO_KEY, JSON.stringify(data));
+  updateTokenButton();
+}
+
+async function signIn(name, kind, secret) {
+  const res = await fetch('/api/v1/sessions', {
+    method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify({ name, [kind]: secret }),
+  });
+  const data = await res.json().catch(() => null);
+  if (res.status === 404) throw new Error('This service has no sign-in: give a token.');
+  if (!res.ok) throw new Error((data && data.detail) || `HTTP ${res.status}`);
+  sessionStorage.setItem(TOKEN_KEY, data.token);
+  sessionStorage.setItem(WHO_KEY, JSON.stringify({ name: data.name, role: data.role, acting_role: data.acting_role, via: data.via }));
+  updateTokenButton();
+}
+
+async function useToken(token) {
+  sessionStorage.setItem(TOKEN_KEY, token);
+  sessionStorage.removeItem(WHO_KEY);
+  try {
+    await learnWho();
+  } catch (e) {
+    if (/404/.test(e.message)) { updateTokenButton(); return; }  // a service without people: the token is all there is
+    sessionStorage.removeItem(TOKEN_KEY);
+    updateTokenButton();
+    throw e;
+  }
+}
+
+async function signOut() {
+  const w = who();
+  if (w && (w.via === 'session' || w.via === 'pin_session'))
+    await fetch('/api/v1/sessions/current', { method: 'DELETE', headers: authHeaders() }).catch(() => {});
+  sessionStorage.removeItem(TOKEN_KEY);
+  sessionStorage.removeItem(WHO_KEY);
+  updateTokenButton();
+}
 
 function askToken(why) {
   const dialog = document.getElementById('token-dialog');
-  document.getElementById('token-why').textContent = why || 'Starting, pausing and answering prompts need the token of this station (its token file).';
-  const input = document.getElementById('token-input');
-  input.value = '';
+  const form = document.getElementById('token-form');
+  const error = document.getElementById('signin-error');
+  document.getElementById('token-why').textContent = why || 'Starting, pausing and answering prompts need someone signed in.';
+  const name = document.getElementById('signin-name');
+  const secret = document.getElementById('signin-secret');
+  const token = document.getElementById('token-input');
+  const w = who();
+  name.value = w && w.name && w.name !== 'token-file' ? w.name : '';
+  secret.value = '';
+  token.value = '';
+  error.hidden = true;
   return new Promise((resolve) => {
-    const done = (ok) => { dialog.onclose = null; resolve(ok); };
-    dialog.onclose = () => {
-      if (dialog.returnValue === 'save' && input.value.trim()) {
-        sessionStorage.setItem(TOKEN_KEY, input.value.trim());
-        updateTokenButton();
-        done(true);
-      } else done(false);
+    form.onsubmit = async (ev) => {
+      ev.preventDefault();
+      const kind = form.querySelector('input[name="signin-kind"]:checked').value;
+      try {
+        if (token.value.trim() && !secret.value) await useToken(token.value.trim());
+        else await signIn(name.value.trim(), kind, secret.value);
+        dialog.onclose = null;
+        dialog.close('save');
+        resolve(true);
+      } catch (e) {
+        error.textContent = e.message;
+        error.hidden = false;
+        secret.value = '';
+      }
     };
+    dialog.onclose = () => { dialog.onclose = null; resolve(false); };
     dialog.returnValue = '';
     dialog.showModal();
-    input.focus();
+    (name.value ? secret : name).focus();
   });
 }
 
 function updateTokenButton() {
   const b = document.getElementById('token-button');
-  b.textContent = sessionStorage.getItem(TOKEN_KEY) ? 'Token ✓' : 'Token';
-  b.setAttribute('aria-label', sessionStorage.getItem(TOKEN_KEY) ? 'Token saved for this tab: change or forget it' : 'Enter the station token');
+  const w = who();
+  const signed = sessionStorage.getItem(TOKEN_KEY);
+  b.textContent = !signed ? 'Sign in' : w && w.name ? `${w.name} · ${w.acting_role}` : 'Token ✓';
+  b.setAttribute('aria-label', !signed ? 'Sign in' : w && w.name ? `Signed in as ${w.name}, acting as ${w.acting_role}: sign out or change`
+    : 'Token saved for this tab: change or forget it');
 }
 
 // ---- the event stream (fetch, so it carries the token; resumes after its last id) ----
@@ -836,11 +907,17 @@ function start() {
   updateTokenButton();
   document.getElementById('token-button').addEventListener('click', () => askToken());
   document.getElementById('token-cancel').addEventListener('click', () => document.getElementById('token-dialog').close('cancel'));
-  document.getElementById('token-forget').addEventListener('click', () => {
-    sessionStorage.removeItem(TOKEN_KEY);
-    updateTokenButton();
+  document.getElementById('token-forget').addEventListener('click', async () => {
+    await signOut();
     document.getElementById('token-dialog').close('cancel');
   });
+  for (const r of document.querySelectorAll('input[name="signin-kind"]'))
+    r.addEventListener('change', () => {
+      const pin = r.value === 'pin' && r.checked;
+      document.getElementById('signin-secret-label').textContent = pin ? 'PIN' : 'Password';
+      document.getElementById('signin-secret').setAttribute('inputmode', pin ? 'numeric' : 'text');
+    });
+  if (sessionStorage.getItem(TOKEN_KEY) && !who()) learnWho().catch(() => {});
   document.getElementById('find').addEventListener('submit', (ev) => {
     ev.preventDefault();
     const v = document.getElementById('find-value').value.trim();

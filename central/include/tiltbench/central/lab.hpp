@@ -48,6 +48,7 @@ public:
     db::LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
                                      const db::DateRange& range = {}, double outlier_z = db::kOutlierZ) override;
     std::vector<db::LotDeviceRow> lot_devices(const std::string& lot, const std::string& estimator = "") override;
+    std::vector<db::SignatureRow> lot_signatures(const std::string& lot) override;
     std::vector<db::LotTrend> part_trend(const std::string& part_number, const db::DateRange& range = {}) override;
     // Every station's audit log, newest first by lab id (schema 5); an entry's run_id the run's lab id.
     std::vector<db::AuditEntry> audit(const db::AuditFilter& filter = {}) override;

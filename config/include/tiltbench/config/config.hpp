@@ -75,6 +75,9 @@ struct SpecLimit {
     nlohmann::json stackup{};  // the layers as configured (null: none), for the effective config
     Quantity quantity{Quantity::E};
     Plan plan{Plan::single};  // default: single for E, two_axis for magnitude and max_component
+    // "approval": "required": a device's certificate is issued only once an
+    // engineer has signed its determination "approved" (issue 31).
+    bool approval_required{false};
 };
 
 struct Api {

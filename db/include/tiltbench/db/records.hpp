@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "tiltbench/db/rows.hpp"
+#include "tiltbench/db/users.hpp"
 
 namespace tiltbench::db {
 
@@ -55,6 +56,7 @@ struct DeviceSweep {
 struct DeterminationRecord {
     Determination determination;
     std::optional<std::int64_t> superseded_by;
+    std::vector<SignatureRow> signatures;  // oldest first
 };
 
 class Records {
@@ -89,6 +91,8 @@ public:
                                          const DateRange& range = {}, double outlier_z = kOutlierZ) = 0;
     // `estimator` empty: the one the lot's verdicts judged by (sine_fit if none).
     virtual std::vector<LotDeviceRow> lot_devices(const std::string& lot, const std::string& estimator = "") = 0;
+    // The signatures of a lot's release (any station's on the lab's), oldest first.
+    virtual std::vector<SignatureRow> lot_signatures(const std::string& lot) = 0;
     // The lots of a part in time order (their first sweep), each by its judging estimator.
     virtual std::vector<LotTrend> part_trend(const std::string& part_number, const DateRange& range = {}) = 0;
 

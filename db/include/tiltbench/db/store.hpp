@@ -26,6 +26,15 @@ struct sqlite3_stmt;
 
 namespace tiltbench::db {
 
+// What `tiltbench db verify` found (Store::verify_chain).
+struct ChainReport {
+    std::int64_t links = 0, rows = 0, pending = 0;  // walked; rows checked; rows written but not chained yet
+    std::string table, key;  // the first break: its table and row key ("7", "(3, 17)")
+    std::int64_t seq = 0;    // its link (0: none)
+    std::string problem;     // '' : intact
+    bool intact() const { return problem.empty(); }
+};
+
 class Store : public Records {
 public:
     static Store open(const std::string& path, const OpenOptions& options = {});
@@ -170,6 +179,9 @@ public:
     std::vector<UserRow> users();  // by name
     void set_user_password(std::int64_t user_id, const std::string& password_hash);
     void set_user_pin(std::int64_t user_id, const std::string& pin_hash);  // '' : none
+    // Either or both in one transaction (none given: nothing changes).
+    void set_user_secrets(std::int64_t user_id, const std::optional<std::string>& password_hash,
+                          const std::optional<std::string>& pin_hash);
     void set_user_disabled(std::int64_t user_id, bool disabled);  // either way clears a lockout
     // A failed sign-in: the count goes up; at `lock_after` in a row the user
     // is locked until `lock_until_utc` (and the count starts again). The count after it.
@@ -180,6 +192,17 @@ public:
     std::optional<std::pair<UserRow, TokenRow>> token_user(const std::string& token_sha256, const std::string& now_utc);
     void revoke_token(std::int64_t token_id);
     std::vector<TokenRow> tokens_of(std::int64_t user_id);  // newest first, hashes included
+    void set_user_full_name(std::int64_t user_id, const std::string& full_name);
+    // Signatures (schema 10): appended, never changed. Of a record, oldest first.
+    std::int64_t add_signature(const SignatureRow& signature);
+    std::vector<SignatureRow> signatures(const std::string& record_kind, const std::string& record_key);
+    std::vector<SignatureRow> lot_signatures(const std::string& lot) override { return signatures("lot", lot); }
+
+    // The tamper-evident trail (schema 11, db/src/chain.cpp): every record's
+    // row a link of one hash chain, sealed before its transaction commits.
+    // The first link that does not follow, row whose bytes changed, row gone
+    // or row in no link (ChainReport::problem), or intact.
+    ChainReport verify_chain();
 
     std::int64_t add_audit(const AuditEntry& entry);
     std::vector<AuditEntry> audit(const AuditFilter& filter = {}) override;
@@ -256,10 +279,18 @@ private:
     std::int64_t insert_fixture_offset(const FixtureOffset& offset, const std::string& now);
     void insert_completion(const SweepCompletion& c, const std::string& now);
     std::int64_t insert_determination(const Determination& d);
+    // The chain (chain.cpp): the pending rows sealed (inside a transaction);
+    // after a write outside one, in a transaction of their own.
+    void seal_chain();
+    void seal_after_autocommit();
+    std::string chain_genesis();
+    void verify_table(const std::string& table, const std::string& all_sql, ChainReport& out);
 
     sqlite3* db_ = nullptr;
     std::map<const char*, sqlite3_stmt*> cache_;
     std::vector<std::int64_t> interrupted_;
+    bool chained_ = false;  // schema 11 or later, and written to: the chain is sealed on every write
+    bool sealing_ = false;
 };
 
 // Current UTC time, ISO 8601 with milliseconds ("2026-12-14T23:21:47.123Z").

@@ -27,6 +27,8 @@ struct UserRow {
     int failed_logins = 0;
     std::string locked_until_utc;  // '' : not locked
     std::string created_utc, last_login_utc;
+    std::string full_name;  // the printed name of their signatures ('' : the name; schema 10)
+    const std::string& printed_name() const { return full_name.empty() ? name : full_name; }
 };
 
 enum class TokenKind { api, session, pin_session };
@@ -38,6 +40,22 @@ struct TokenRow {
     TokenKind kind = TokenKind::api;
     std::string token_sha256, label, created_utc, expires_utc;  // expires '' : never
     bool revoked = false;
+};
+
+// An electronic signature (schema 10): who signed which record, meaning
+// what, when, and the SHA-256 of the record's canonical JSON as signed.
+enum class SignatureMeaning { reviewed, approved, rejected };
+const char* to_string(SignatureMeaning m);
+std::optional<SignatureMeaning> signature_meaning(std::string_view word);
+
+struct SignatureRow {
+    std::int64_t id = 0;
+    std::string record_kind;  // "determination" or "lot"
+    std::string record_key;   // the determination's id, or the lot's name
+    std::string user_name, printed_name, role;
+    SignatureMeaning meaning = SignatureMeaning::reviewed;
+    std::string comment, signed_utc, record_sha256;
+    std::string station;  // the lab's: whose signature ('' on a station's own)
 };
 
 }  // namespace tiltbench::db

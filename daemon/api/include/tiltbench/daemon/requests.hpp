@@ -51,9 +51,9 @@ struct Review {
 Parsed<Review> review_request(std::string_view body);
 // People (daemon/api/people.hpp). A password is 8 to 1024 bytes of anything
 // but NUL, taken as given (no trimming); a PIN is 4 to 8 digits.
-// POST /api/v1/users: {"name", "role", "password", "pin"?}
+// POST /api/v1/users: {"name", "role", "password", "pin"?, "full_name"?}
 struct NewUser {
-    std::string name;
+    std::string name, full_name;  // full_name: the printed name of their signatures
     db::Role role = db::Role::operator_;
     std::string password, pin;
 };
@@ -71,6 +71,14 @@ struct SignIn {
     bool pin = false;
 };
 Parsed<SignIn> sign_in_request(std::string_view body);
+// POST /api/v1/determinations/{id}/signatures, /lots/{lot}/signatures:
+// {"meaning": "reviewed" | "approved" | "rejected", "password", "comment"?}
+// (a comment is required with rejected, at most 1024 bytes)
+struct Signing {
+    db::SignatureMeaning meaning = db::SignatureMeaning::reviewed;
+    std::string password, comment;
+};
+Parsed<Signing> signing_request(std::string_view body);
 // What a password or PIN lacks, or "" when it will do.
 std::string password_problem(const std::string& password);
 std::string pin_problem(const std::string& pin);

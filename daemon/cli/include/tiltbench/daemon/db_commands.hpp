@@ -1,4 +1,4 @@
-// tiltbench db backup / db check, and the exit codes every command returns:
+// tiltbench db backup / db check / db verify, and the exit codes every command returns:
 // on the station's SQLite file itself, no daemon. Its own small library
 // (tiltbench_db_commands), so tiltbenchd --check-db runs the same check
 // without the CLI linked in.
@@ -23,5 +23,8 @@ struct DbArgs {
 int cmd_db_backup(const DbArgs& args, std::ostream& out, std::ostream& err);
 // The full integrity check, read-only; what to do when it fails (tiltbenchd --check-db too).
 int cmd_db_check(const DbArgs& args, std::ostream& out, std::ostream& err);
+// The hash chain of the records (schema 11), read-only: exit 0 intact; 1 a
+// break, named on `err` by table, row key and link.
+int cmd_db_verify(const DbArgs& args, std::ostream& out, std::ostream& err);
 
 }  // namespace tiltbench::daemon

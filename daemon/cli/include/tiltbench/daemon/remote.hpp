@@ -47,7 +47,8 @@ struct RemoteArgs {
     // user list|add|passwd|disable|enable|token|whoami: the user's name, role,
     // the token's label; the password from stdin's first line (else asked on the
     // terminal), and the PIN (--pin) from the next line
-    std::string user_name, role, label;
+    std::string user_name, role, label, full_name;
+    std::string meaning;  // determination sign, lot sign: reviewed, approved, rejected (the comment: note)
     bool password_stdin = false, with_pin = false;
     // certificate
     std::string output;
