@@ -135,8 +135,38 @@ void insert_point_committed(benchmark::State& state) {
     state.SetItemsProcessed(state.iterations() * devices);
 }
 
+// The hash chain's cost on a point's commit (issue 31), beside its peer in
+// the same run: a fresh durable store at schema 10 (no chain) against one at
+// the latest (each point sealed into the chain in its transaction). Arg: 0
+// unchained, 1 chained; 8 devices a point, as a full bench commits them.
+void insert_point_chain_cost(benchmark::State& state) {
+    const bool chained = state.range(0) == 1;
+    const std::string path = std::string("/tmp/tiltbench-bench-chain-") + (chained ? "on" : "off") + ".db";
+    for (const char* ext : {"", "-wal", "-shm"}) std::filesystem::remove(path + ext);
+    OpenOptions o;
+    o.schema_version = chained ? kLatestSchema : 10;
+    auto s = Store::open(path, o);
+    const auto station = s.ensure_station("bench");
+    const auto run = s.begin_run(run_info(station, s.ensure_lot("LOT0", "ACC-100"), ""));
+    std::vector<std::int64_t> sweeps;
+    for (int k = 0; k < 8; ++k) {
+        const auto dev = s.ensure_device("SN" + std::to_string(k), "ACC-100");
+        sweeps.push_back(s.begin_sweep({run, dev, "ch" + std::to_string(k), 0, std::nullopt, ""}));
+    }
+    int seq = 0;
+    for (auto _ : state) {
+        std::vector<PointRow> pts;
+        for (auto sw : sweeps) pts.push_back({sw, seq, -110.0 + 0.1 * seq, -110.0 + 0.1 * seq, 0.001, 2.0 + 1e-4 * seq, 1e-4, 16, ""});
+        s.add_points(pts);
+        ++seq;
+    }
+    state.SetItemsProcessed(state.iterations() * 8);
+    state.SetLabel(chained ? "chained (schema 11)" : "unchained (schema 10)");
+}
+
 }  // namespace
 
+BENCHMARK(insert_point_chain_cost)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime()->Iterations(2000);
 BENCHMARK(device_history)->Unit(benchmark::kMicrosecond);
 BENCHMARK(lot_statistics)->Unit(benchmark::kMillisecond);
 BENCHMARK(run_list_page)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);

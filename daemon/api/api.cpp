@@ -645,6 +645,12 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             case Own::sign_in: return people.sign_in(rq);
             case Own::whoami: return people.whoami(who);
             case Own::sign_out: return people.sign_out(who);
+            case Own::verify_chain: {
+                auto report = readers.lease()->store->verify_chain();
+                auto j = mappers::chain_report(report);
+                j["station"] = station.name;
+                return json_reply(200, {{"stations", json::array({j})}});
+            }
             case Own::sign_determination:
             case Own::sign_lot: return sign(o, rq, who);
             case Own::none: break;

@@ -8,6 +8,7 @@
 #include <optional>
 
 #include "http.hpp"
+#include "mappers.hpp"
 #include "pool.hpp"
 #include "reads.hpp"
 #include "routes.hpp"
@@ -111,6 +112,16 @@ struct CentralApi::Impl {
             case routes::Own::health:
                 return json_reply(200, {{"status", "ok"}, {"version", settings.version}, {"role", "central"}, {"state", "central"}});
             case routes::Own::station_info: return with_lab([&](central::Lab& lab) { return station_info(lab); });
+            case routes::Own::verify_chain:
+                return with_lab([&](central::Lab& lab) {
+                    json list = json::array();
+                    for (const auto& c : lab.verify_chains()) {
+                        auto j = mappers::chain_report(c.report);
+                        j["station"] = c.station;
+                        list.push_back(std::move(j));
+                    }
+                    return json_reply(200, {{"stations", list}});
+                });
             case routes::Own::openapi: return openapi();
             // The station's web page, the same document: its script asks
             // /api/v1/station, sees role "central" and shows the lab's pages.

@@ -1,6 +1,8 @@
 // The chain's daily walk (chain_watch.hpp).
 #include "chain_watch.hpp"
 
+#include "mappers.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <nlohmann/json.hpp>
@@ -54,15 +56,8 @@ nlohmann::json chain_status_json(const ChainWatch::Status& s) {
     using nlohmann::json;
     if (s.checked_utc.empty()) return nullptr;
     json out = {{"checked_utc", s.checked_utc}, {"seconds", s.seconds}, {"error", s.error.empty() ? json(nullptr) : json(s.error)}};
-    out["intact"] = s.last ? json(s.last->intact()) : json(nullptr);
-    if (s.last) {
-        out["links"] = s.last->links;
-        out["rows"] = s.last->rows;
-        out["pending"] = s.last->pending;
-        out["break"] = s.last->intact() ? json(nullptr)
-                                        : json{{"table", s.last->table}, {"row", s.last->key}, {"link", s.last->seq},
-                                               {"problem", s.last->problem}};
-    }
+    out["intact"] = nullptr;
+    if (s.last) out.update(mappers::chain_report(*s.last));
     return out;
 }
 

@@ -385,6 +385,14 @@ json replication(const central::ReplicationStatus& r) {
     return out;
 }
 
+json chain_report(const db::ChainReport& r) {
+    return {{"intact", r.intact()},
+            {"links", r.links},
+            {"rows", r.rows},
+            {"pending", r.pending},
+            {"break", r.intact() ? json(nullptr) : json{{"table", r.table}, {"row", r.key}, {"link", r.seq}, {"problem", r.problem}}}};
+}
+
 json audit_entry(const db::AuditEntry& a) {
     json out = {{"id", a.id},          {"time_utc", a.time_utc}, {"user", a.user}, {"client", a.client},
                 {"action", a.action},  {"run_id", opt_id(a.run_id)}, {"outcome", a.outcome},

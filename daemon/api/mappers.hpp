@@ -23,6 +23,8 @@ std::vector<db::EstimateRow> in_paper_order(std::vector<db::EstimateRow> rows);
 nlohmann::json estimate(const db::EstimateRow& e);
 // Where the station's records stand in the lab database (/health, /station).
 nlohmann::json replication(const central::ReplicationStatus& r);
+// A walk of the hash chain: intact, links, rows, pending, break (null or table, row, link, problem).
+nlohmann::json chain_report(const db::ChainReport& r);
 nlohmann::json verdict(const std::optional<db::Verdict>& v);
 nlohmann::json fixture_offset(const db::FixtureOffset& o);
 nlohmann::json progress(const Progress& p);

@@ -296,7 +296,12 @@ http::Response People::sign_out(const Principal& who) {
 std::variant<db::UserRow, http::Response> People::confirm_password(const Principal& who, const std::string& password) {
     if (who.via == Principal::Via::none || who.via == Principal::Via::token_file)
         return error(403, "forbidden", "a signature is a person's: sign in as a user (the token file is no one's)");
-    return check_secret(who.name, password, false);
+    auto checked = check_secret(who.name, password, false);
+    // A wrong password here refuses the signature, not the request's credentials (a 401 would ask the
+    // page to sign in again): 403, and it counts towards the lockout as a sign-in's does.
+    if (auto* refusal = std::get_if<http::Response>(&checked); refusal && refusal->status == 401)
+        return error(403, "wrong_password", "that is not " + who.name + "'s password: nothing was signed");
+    return checked;
 }
 
 }  // namespace tiltbench::daemon

@@ -67,7 +67,7 @@ public:
 
     // Whether `password` is the principal's own (a signature's second
     // factor): a wrong one counts as a failed sign-in. The user, or the
-    // refusal (403 for the token file, which is no one; 401, 423).
+    // refusal (403: the token file, which is no one, or a wrong password; 423 locked).
     std::variant<db::UserRow, http::Response> confirm_password(const Principal& who, const std::string& password);
 
 private:

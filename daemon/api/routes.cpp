@@ -119,6 +119,9 @@ const Route kRoutes[] = {
      "Who is asking: name, role, the role acted in, how signed in (token_file, api_token, session, pin_session), or null"},
     {"DELETE", "/api/v1/sessions/current", Privilege::read, Run::pool, nullptr, Own::sign_out, Serves::station,
      "Sign out: the session token given is revoked"},
+    {"GET", "/api/v1/verify", Privilege::read, Run::pool, nullptr, Own::verify_chain, Serves::each,
+     "Walk the records' hash chain now: per station (the lab's: every one) intact, links, rows, or the first break "
+     "(table, row, link, problem)"},
     {"GET", "/api/v1/events", Privilege::read, Run::loop, nullptr, Own::event_stream, Serves::station,
      "Server-sent events: state, progress, prompts; each has an id, and Last-Event-ID or ?after=N replays the backlog "
      "after it (503 beyond api.max_event_clients)"},

@@ -59,6 +59,7 @@ enum class Own {
     sign_out,
     sign_determination,
     sign_lot,
+    verify_chain,
 };
 
 struct Route {

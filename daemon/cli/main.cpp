@@ -285,6 +285,8 @@ void add_db(Cli& k) {
     auto* db_verify = db_cmd->add_subcommand("verify", "Walk the records' hash chain, read-only: exit 0 intact, 1 the first link, "
                                                        "changed row, gone row or row in no link, named by table and key");
     db_verify->add_option("--database", dba.database, "The database")->capture_default_str();
+    db_verify->add_option("--url", k.rem.url, "Ask a service instead (GET /api/v1/verify): a station's, or the lab's for every station's copy");
+    db_verify->add_option("--token-file", k.rem.token_file, "The service's API token file (with --url)");
     k.db_backup = db_backup;
     k.db_check = db_check;
     k.db_verify = db_verify;
@@ -440,6 +442,10 @@ int dispatch(Cli& k) {
     if (*k.stackup) return daemon::cmd_stackup(k.st, std::cout, std::cerr);
     if (*k.db_backup) return daemon::cmd_db_backup(k.dba, std::cout, std::cerr);
     if (*k.db_check) return daemon::cmd_db_check(k.dba, std::cout, std::cerr);
+    if (*k.db_verify && k.db_verify->count("--url")) {
+        k.rem.command = "db verify";
+        return daemon::cmd_remote(k.rem, std::cout, std::cerr);
+    }
     if (*k.db_verify) return daemon::cmd_db_verify(k.dba, std::cout, std::cerr);
     if (*k.plot_cmd) {
         if (k.pl.png && (k.pl.output.empty() || k.pl.output == "-")) {

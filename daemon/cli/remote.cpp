@@ -610,6 +610,7 @@ constexpr RemoteCommand kRemoteCommands[] = {
     {"user ", true, run_people},
     {"determination sign", false, run_people},
     {"lot sign", false, run_people},
+    {"db verify", false, run_people},
 };
 
 }  // namespace

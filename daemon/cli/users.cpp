@@ -1,5 +1,6 @@
-// tiltbench user list|whoami|add|passwd|disable|enable|token: the station's
-// people through its REST API (POST /api/v1/users, ...; daemon/api/people.hpp).
+// tiltbench user list|whoami|add|passwd|disable|enable|token, determination
+// sign, lot sign, db verify --url: the station's people, their signatures and
+// the records' trail through the REST API (daemon/api/people.hpp, signing.hpp).
 #include <termios.h>
 #include <unistd.h>
 
@@ -138,6 +139,25 @@ int people_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostre
                 << text_of(j["record"], "sha256") << "):\n";
             print_signatures(j["signatures"], out);
         });
+    }
+    if (a.command == "db verify") {
+        const auto ans = c.call("GET", "/api/v1/verify");
+        if (ans.exit != kRemoteOk) return ans.exit;
+        if (a.json) out << json_text(ans.body, 2) << "\n";
+        bool intact = true;
+        for (const auto& s : ans.body["stations"]) {
+            if (s.value("intact", false)) {
+                if (!a.json)
+                    out << "station " << text_of(s, "station") << ": intact, " << s.value("links", 0LL) << " links, "
+                        << s.value("rows", 0LL) << " rows as chained\n";
+                continue;
+            }
+            intact = false;
+            const auto& b = s["break"];
+            err << "station " << text_of(s, "station") << ": the chain is broken at table " << text_of(b, "table") << ", row "
+                << text_of(b, "row") << ": " << text_of(b, "problem") << "\n";
+        }
+        return intact ? kRemoteOk : kRemoteRefused;
     }
     if (a.command == "user token") {
         json body = json::object();

@@ -1,24 +1,32 @@
-// The tamper-evident trail (schema 11, db/migrations/011_chain.sql): the
-// rows pending sealed into the hash chain, and its verification.
-//
-//   row_sha256  = SHA-256(canonical bytes of the row's first `columns` columns)
-//   link_sha256 = SHA-256(prev_link "\n" tbl "\n" k1 "\n" k2 "\n" row_sha256)
-//
-// Canonical bytes, column by column in schema order (the same from any
-// reader of the values: the lab's PostgreSQL copy hashes alike):
-//   NULL "n"; INTEGER "i" and its decimal; REAL "r" and its shortest exact
-//   decimal (std::to_chars); TEXT "t", its length in bytes, ":" and the
-//   bytes; BLOB "b", its length, ":" and the bytes; each followed by "\n".
+// The tamper-evident trail (schema 11, db/migrations/011_chain.sql; its
+// form in tiltbench/db/chain.hpp): the rows pending sealed into the hash
+// chain, and its verification.
 #include <sodium.h>
 
 #include <charconv>
 #include <stdexcept>
 
 #include "statement.hpp"
+#include "tiltbench/db/chain.hpp"
 
 namespace tiltbench::db {
 
-namespace {
+namespace chain {
+
+void append_null(std::string& out) { out += "n\n"; }
+void append_integer(std::string& out, std::int64_t v) { out += "i" + std::to_string(v) + "\n"; }
+void append_real(std::string& out, double v) {
+    char b[32];
+    const auto r = std::to_chars(b, b + sizeof b, v);
+    out += "r";
+    out.append(b, r.ptr);
+    out += "\n";
+}
+void append_text(std::string& out, std::string_view v, bool blob) {
+    out += (blob ? "b" : "t") + std::to_string(v.size()) + ":";
+    out.append(v);
+    out += "\n";
+}
 
 std::string sha256_hex(std::string_view s) {
     static const int ready = sodium_init();
@@ -30,27 +38,31 @@ std::string sha256_hex(std::string_view s) {
     return out;
 }
 
-// A value of the statement's column c in canonical form (see the top).
+std::string link(const std::string& prev, const std::string& tbl, std::int64_t k1, const std::string& k2, const std::string& row) {
+    return sha256_hex(prev + "\n" + tbl + "\n" + std::to_string(k1) + "\n" + k2 + "\n" + row);
+}
+
+std::string genesis(const std::string& database_id) { return sha256_hex("tiltbench chain " + database_id); }
+
+}  // namespace chain
+
+namespace {
+
+using chain::sha256_hex;
+
+// A value of the statement's column c in canonical form (chain.hpp).
 void canonical(std::string& out, sqlite3_stmt* st, int c) {
     switch (sqlite3_column_type(st, c)) {
-        case SQLITE_NULL: out += "n"; break;
-        case SQLITE_INTEGER: out += "i" + std::to_string(sqlite3_column_int64(st, c)); break;
-        case SQLITE_FLOAT: {
-            char b[32];
-            const auto r = std::to_chars(b, b + sizeof b, sqlite3_column_double(st, c));
-            out += "r";
-            out.append(b, r.ptr);
-            break;
-        }
+        case SQLITE_NULL: chain::append_null(out); break;
+        case SQLITE_INTEGER: chain::append_integer(out, sqlite3_column_int64(st, c)); break;
+        case SQLITE_FLOAT: chain::append_real(out, sqlite3_column_double(st, c)); break;
         default: {
             const bool blob = sqlite3_column_type(st, c) == SQLITE_BLOB;
             const auto* p = blob ? sqlite3_column_blob(st, c) : static_cast<const void*>(sqlite3_column_text(st, c));
-            const auto n = static_cast<std::size_t>(sqlite3_column_bytes(st, c));
-            out += (blob ? "b" : "t") + std::to_string(n) + ":";
-            out.append(static_cast<const char*>(p), n);
+            chain::append_text(out, std::string_view(static_cast<const char*>(p), static_cast<std::size_t>(sqlite3_column_bytes(st, c))),
+                               blob);
         }
     }
-    out += "\n";
 }
 
 std::string row_sha256(sqlite3_stmt* st, int columns) {
@@ -119,7 +131,7 @@ const ChainSql* chain_sql_of(const std::string& table) {
 }
 
 std::string link_of(const std::string& prev, const std::string& tbl, std::int64_t k1, const KeyPart& k2, const std::string& row) {
-    return sha256_hex(prev + "\n" + tbl + "\n" + std::to_string(k1) + "\n" + k2.text() + "\n" + row);
+    return chain::link(prev, tbl, k1, k2.text(), row);
 }
 
 std::string key_text(std::int64_t k1, const KeyPart& k2) {
@@ -128,7 +140,7 @@ std::string key_text(std::int64_t k1, const KeyPart& k2) {
 
 }  // namespace
 
-std::string Store::chain_genesis() { return sha256_hex("tiltbench chain " + database_id()); }
+std::string Store::chain_genesis() { return chain::genesis(database_id()); }
 
 void Store::seal_chain() {
     if (!chained_ || sealing_) return;

@@ -333,7 +333,9 @@ TEST_F(People, ASignatureApprovesADeterminationAndAChangedRecordVoidsIt) {
     auto r = call("POST", path, d_->token, approve.dump());
     EXPECT_EQ(r->status, 403);
     EXPECT_NE(r->body.find("a signature is a person's"), std::string::npos) << r->body;
-    EXPECT_EQ(call("POST", path, emil, json{{"meaning", "approved"}, {"password", "not emil's"}}.dump())->status, 401);
+    r = call("POST", path, emil, json{{"meaning", "approved"}, {"password", "not emil's"}}.dump());
+    EXPECT_EQ(r->status, 403);
+    EXPECT_NE(r->body.find("that is not emil's password: nothing was signed"), std::string::npos) << r->body;
     r = call("POST", path, emil, json{{"meaning", "rejected"}, {"password", "emil-password"}}.dump());
     EXPECT_EQ(r->status, 400);
     EXPECT_NE(r->body.find("comment: say why it is rejected"), std::string::npos) << r->body;

@@ -7,6 +7,7 @@
 // PostgreSQL was down (no sweep waits on replication); the lag shows in
 // /health, /api/v1/station, `tiltbench station` and /metrics.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 #include <httplib.h>
 
 #include <atomic>
@@ -583,6 +584,42 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     EXPECT_NE(audit_text.find("  bench-a  "), std::string::npos) << audit_text;
     EXPECT_NE(audit_text.find("  bench-b  "), std::string::npos) << audit_text;
     EXPECT_NE(audit_text.find("POST /api/v1/sweeps  ok 202  run "), std::string::npos) << audit_text;
+
+    // Each station's hash chain came with its rows: intact in the lab's copy; a
+    // point's reading changed there by one ulp is found and named (its station,
+    // table and row), by the route and by tiltbench db verify --url.
+    auto verified = central_get(c.port, "/api/v1/verify", c.token);
+    ASSERT_EQ(verified.status, 200) << verified.body;
+    ASSERT_EQ(verified.j()["stations"].size(), 2u) << verified.body;
+    for (const auto& st : verified.j()["stations"]) {
+        EXPECT_EQ(st["intact"], true) << st.dump();
+        EXPECT_GT(st["rows"].get<long long>(), 100) << st.dump();
+    }
+    const auto tampered_sweep = pg.query("a sweep of bench-b", "SELECT MIN(sweep_id) FROM points WHERE station = 'bench-b'").rows.at(0).at(0).value_or("0");
+    pg.exec("change a point in the lab's copy", "UPDATE points SET output_v = output_v * (1 + 2.3e-16) WHERE station = 'bench-b' AND sweep_id = " +
+                                                    tampered_sweep + " AND seq = 3");
+    verified = central_get(c.port, "/api/v1/verify", c.token);
+    ASSERT_EQ(verified.status, 200) << verified.body;
+    for (const auto& st : verified.j()["stations"]) {
+        if (st["station"] == "bench-a") {
+            EXPECT_EQ(st["intact"], true) << st.dump();
+            continue;
+        }
+        EXPECT_EQ(st["intact"], false) << st.dump();
+        EXPECT_EQ(st["break"]["table"], "points") << st.dump();
+        EXPECT_EQ(st["break"]["row"], "(" + tampered_sweep + ", 3)") << st.dump();
+    }
+    const std::string verify_file = dir.str() + "/verify.txt";
+    const std::string verify_cli = std::string(TILTBENCH_CLI) + " db verify --url http://127.0.0.1:" + std::to_string(c.port) +
+                                   " --token-file " + dir.str() + "/token > " + verify_file + " 2>&1";
+    const int verify_status = std::system(verify_cli.c_str());
+    EXPECT_TRUE(WIFEXITED(verify_status) && WEXITSTATUS(verify_status) == 1) << verify_cli;
+    std::ifstream verify_in(verify_file);
+    const std::string verify_text((std::istreambuf_iterator<char>(verify_in)), std::istreambuf_iterator<char>());
+    EXPECT_NE(verify_text.find("station bench-a: intact, "), std::string::npos) << verify_text;
+    EXPECT_NE(verify_text.find("station bench-b: the chain is broken at table points, row (" + tampered_sweep + ", 3): its bytes no longer hash"),
+              std::string::npos)
+        << verify_text;
 
     // The lab database away: 503 naming it; back: answers again.
     server.stop("fast");

@@ -390,6 +390,45 @@ test('a serial typed only in slot G is swept on slot G: its 2 deg reject shows F
   } finally { await context.close(); d.stop(); }
 });
 
+test('an engineer signs a determination on the device page with their password again: the signature is listed, a wrong password signs nothing', async () => {
+  const d = await startDaemon(['--virtual-time']);
+  const { context, page, problems } = await openPage(d.url);
+  try {
+    await api(d, 'POST', '/api/v1/users', { name: 'emil', role: 'engineer', password: 'emil-password', full_name: 'Emil Example' });
+    const r = await api(d, 'POST', '/api/v1/sweeps', { devices: ['S001'], lot: 'L-SIGN', part_number: 'MA-100', profile: 'quick', operator: 'bo' });
+    await waitRunEnd(d, r.id);
+    await page.locator('#token-button').click();
+    await page.fill('#signin-name', 'emil');
+    await page.fill('#signin-secret', 'emil-password');
+    await page.locator('#token-form button[type=submit]').click();
+    await page.locator('#token-dialog').waitFor({ state: 'hidden' });
+    await page.goto(d.url + '/devices/S001');
+    await page.getByRole('heading', { name: 'Signatures' }).waitFor();
+    await page.getByText('Not signed.').waitFor();
+    const id = (await api(d, 'GET', '/api/v1/devices/S001/determinations')).determinations[0].id;
+    await page.selectOption(`#sign-meaning-${id}`, 'approved');
+    await page.fill(`#sign-comment-${id}`, 'checked against drawing 4711');
+    await page.fill(`#sign-password-${id}`, 'not the password');
+    await page.getByRole('button', { name: 'Sign', exact: true }).click();
+    await page.getByText("that is not emil's password: nothing was signed").waitFor();
+    assert.equal(await page.locator('#token-dialog').isVisible(), false, 'a wrong signing password does not sign anyone out');
+    assert.deepEqual((await api(d, 'GET', `/api/v1/determinations/${id}`)).signatures, []);
+    await page.fill(`#sign-password-${id}`, 'emil-password');
+    await page.getByRole('button', { name: 'Sign', exact: true }).click();
+    await page.getByRole('cell', { name: 'Emil Example (emil, engineer)' }).waitFor();
+    assert.equal(await page.getByRole('cell', { name: 'matches' }).count(), 1);
+    await page.screenshot({ path: join(shots, 'signature.png'), fullPage: true });
+    const sigs = (await api(d, 'GET', `/api/v1/determinations/${id}`)).signatures;
+    assert.equal(sigs.length, 1);
+    assert.equal(sigs[0].meaning, 'approved');
+    assert.equal(sigs[0].comment, 'checked against drawing 4711');
+    assert.equal(sigs[0].valid, true);
+    assert.deepEqual(await axeViolations(page), []);
+    // The one refusal asked for: the wrong password's 403.
+    assert.deepEqual(problems, [`HTTP 403 POST /api/v1/determinations/${id}/signatures`]);
+  } finally { await context.close(); d.stop(); }
+});
+
 test('an engineer answers a retest in review on the device page: rejecting the measurement needs a note, the answer replaces the form', async () => {
   const d = await startDaemon(['--virtual-time'], eightSlotConfig());
   const { context, page, problems } = await openPage(d.url);

@@ -782,6 +782,7 @@ async function devicePage(serial, main) {
       download(`/api/v1/devices/${enc(serial)}/certificate`, `certificate-${serial}.html`, 'Certificate (HTML)')),
     detRows.length ? section('Determinations', table(['id', 'lot', 'decided', 'plan', 'quantity', { label: 'value', num: true }, { label: 'u °', num: true }, { label: 'U °', num: true }, 'result', 'sweeps', 'notes'], detRows)) : null,
     lab ? null : reviewCards((dets && dets.determinations) || [], () => devicePage(serial, main)),
+    await signCard((dets && dets.determinations) || [], () => devicePage(serial, main)),
     section('E over time', figure(`/api/v1/devices/${enc(serial)}/plots/history.svg`, `history of ${serial}`)),
     vector && vector.vector ? section('Misalignment vector', h('p', {}, `E_x ${fmt.deg(vector.x && vector.x.misalignment_deg)}, E_y ${fmt.deg(vector.y && vector.y.misalignment_deg)}, |E| ${fmt.num(vector.vector.magnitude_deg)}° at ${fmt.num(vector.vector.direction_deg, 1)}°`)) : null,
     section('Sweeps', table(['run', ...(lab ? ['station'] : []), 'started', 'lot', 'orientation', 'status', 'estimator', { label: 'E', num: true }, { label: 'u(E) °', num: true }, { label: 'A (V)', num: true }, { label: 'B (V/g)', num: true }, 'determination', 'operator'], rows)),
@@ -817,6 +818,51 @@ function reviewCards(dets, reload) {
       h('div', { class: 'buttons' }, h('button', { type: 'button', onclick: answer('accept') }, 'Accept the result'),
         h('button', { type: 'button', class: 'danger', onclick: answer('reject') }, 'Reject the measurement')), out);
   }));
+}
+
+// The device's latest decided determination that nothing supersedes: its signatures (each with whether
+// the record still matches what was signed) and, on a station, an engineer's electronic signature:
+// a meaning, a comment and their password again (21 CFR Part 11 11.200).
+async function signCard(dets, reload) {
+  const superseded = new Set(dets.map((d) => d.supersedes).filter((x) => x != null));
+  const latest = dets.find((d) => ['pass', 'fail', 'no_verdict'].includes(d.state) && !superseded.has(d.id));
+  if (!latest) return null;
+  const rec = await get(`/api/v1/determinations/${latest.id}`).catch(() => null);
+  const sigs = (rec && rec.signatures) || [];
+  const list = sigs.length
+    ? table(['signed by', 'meaning', 'time (UTC)', 'comment', 'record'], sigs.map((g) => ({
+      class: g.valid ? null : 'fail',
+      cells: [`${g.printed_name} (${g.user}, ${g.role})`, g.meaning, fmt.time(g.signed_utc), g.comment || '—', g.valid ? 'matches' : 'CHANGED since signing: void'],
+    })))
+    : h('p', { class: 'muted' }, 'Not signed.');
+  if (lab) return section('Signatures', list);
+  const id = latest.id;
+  const meaning = h('select', { id: `sign-meaning-${id}`, name: 'meaning' },
+    ['approved', 'reviewed', 'rejected'].map((m) => h('option', { value: m }, m)));
+  const comment = h('input', { id: `sign-comment-${id}`, name: 'comment', maxlength: '1024', autocomplete: 'off' });
+  const password = h('input', { id: `sign-password-${id}`, name: 'password', type: 'password', autocomplete: 'current-password', required: true });
+  const out = h('div', { class: 'form-out', 'aria-live': 'polite' });
+  const form = h('form', {
+    class: 'sign', onsubmit: async (ev) => {
+      ev.preventDefault();
+      const body = { meaning: meaning.value, password: password.value };
+      if (comment.value.trim()) body.comment = comment.value.trim();
+      password.value = '';
+      try {
+        const r = await api('POST', `/api/v1/determinations/${id}/signatures`, body);
+        put(out, message(`Signed ${r.signature.meaning} as ${r.signature.printed_name}.`, 'info'));
+        await reload();
+      } catch (e) {
+        put(out, message(e.message));
+      }
+    },
+  },
+  h('p', {}, `Determination ${id} (lot ${latest.lot}): ${determinationText(latest)}`),
+  h('div', { class: 'field' }, h('label', { for: meaning.id }, 'Meaning'), meaning),
+  h('div', { class: 'field' }, h('label', { for: comment.id }, 'Comment'), comment),
+  h('div', { class: 'field' }, h('label', { for: password.id }, 'Your password, to sign'), password),
+  h('div', { class: 'buttons' }, h('button', { type: 'submit' }, 'Sign')), out);
+  return section('Signatures', list, form);
 }
 
 // ---- a lot -------------------------------------------------------------------

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "tiltbench/central/pg.hpp"
+#include "tiltbench/db/chain.hpp"
 #include "tiltbench/db/records.hpp"
 
 namespace tiltbench::central {
@@ -53,6 +54,14 @@ public:
     // Every station's audit log, newest first by lab id (schema 5); an entry's run_id the run's lab id.
     std::vector<db::AuditEntry> audit(const db::AuditFilter& filter = {}) override;
 
+    // Each station's hash chain as the lab database holds it (lab_chain.cpp):
+    // its links in order, each row against its latest link (ChainReport).
+    struct StationChain {
+        std::string station;
+        db::ChainReport report;
+    };
+    std::vector<StationChain> verify_chains();
+
     // The stations that have sent, with their newest run's start ('' if none).
     struct StationSeen {
         std::string station, first_seen_utc, last_run_utc;
@@ -61,6 +70,9 @@ public:
     std::vector<StationSeen> stations();
 
 private:
+    db::ChainReport verify_chain(const std::string& station, const std::string& database_id);
+    void verify_table(const std::string& station, const std::string& table, const std::vector<std::string>& key,
+                      db::ChainReport& out);
     enum class Plans { custom, generic };
     template <class F>
     void in_snapshot(const std::string& what, F&& f, Plans plans = Plans::generic);

@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "tiltbench/db/chain.hpp"
 #include "tiltbench/db/records.hpp"
 #include "tiltbench/db/users.hpp"
 
@@ -25,15 +26,6 @@ struct sqlite3;
 struct sqlite3_stmt;
 
 namespace tiltbench::db {
-
-// What `tiltbench db verify` found (Store::verify_chain).
-struct ChainReport {
-    std::int64_t links = 0, rows = 0, pending = 0;  // walked; rows checked; rows written but not chained yet
-    std::string table, key;  // the first break: its table and row key ("7", "(3, 17)")
-    std::int64_t seq = 0;    // its link (0: none)
-    std::string problem;     // '' : intact
-    bool intact() const { return problem.empty(); }
-};
 
 class Store : public Records {
 public:
