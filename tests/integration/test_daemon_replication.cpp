@@ -591,7 +591,8 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     auto verified = central_get(c.port, "/api/v1/verify", c.token);
     ASSERT_EQ(verified.status, 200) << verified.body;
     ASSERT_EQ(verified.j()["stations"].size(), 2u) << verified.body;
-    for (const auto& st : verified.j()["stations"]) {
+    const auto first_walk = verified.j();  // kept: a loop over a part of a temporary would read freed memory
+    for (const auto& st : first_walk["stations"]) {
         EXPECT_EQ(st["intact"], true) << st.dump();
         EXPECT_GT(st["rows"].get<long long>(), 100) << st.dump();
     }
@@ -600,7 +601,8 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
                                                     tampered_sweep + " AND seq = 3");
     verified = central_get(c.port, "/api/v1/verify", c.token);
     ASSERT_EQ(verified.status, 200) << verified.body;
-    for (const auto& st : verified.j()["stations"]) {
+    const auto second_walk = verified.j();
+    for (const auto& st : second_walk["stations"]) {
         if (st["station"] == "bench-a") {
             EXPECT_EQ(st["intact"], true) << st.dump();
             continue;
