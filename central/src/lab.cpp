@@ -199,7 +199,7 @@ db::RunRow Lab::run(std::int64_t id) {
         "SELECT r.lab_id, r.station, COALESCE(f.name, ''), COALESCE(l.name, ''), r.part_number, r.operator, r.profile, "
         "r.config_json, r.config_hash, r.software_version, r.git_commit, r.started_utc, r.points_planned, r.judged, "
         "r.inclinometer_model, r.inclinometer_serial, r.inclinometer_calibration_due, r.fixture_model, r.fixture_serial, "
-        "r.fixture_calibration_due, r.calibration_override, r.started_by FROM runs r "
+        "r.fixture_calibration_due, r.calibration_override, r.started_by, r.customer, r.received_date, r.item_condition FROM runs r "
         "LEFT JOIN fixtures f ON f.station = r.station AND f.id = r.fixture_id "
         "LEFT JOIN lots l ON l.station = r.station AND l.id = r.lot_id WHERE r.lab_id = $1::bigint",
         {num(id)});
@@ -208,7 +208,8 @@ db::RunRow Lab::run(std::int64_t id) {
     return db::RunRow{c.i64(0),  c.text(1),  c.text(2),  c.text(3),  c.text(4),  c.text(5),
                       c.text(6), c.text(7),  c.text(8),  c.text(9),  c.text(10), c.text(11),
                       c.opt_i32(12), c.flag(13), db::Instrument{c.text(14), c.text(15), c.text(16)},
-                      db::Instrument{c.text(17), c.text(18), c.text(19)}, c.text(20), c.text(21)};
+                      db::Instrument{c.text(17), c.text(18), c.text(19)}, c.text(20), c.text(21),
+                      db::Receipt{c.text(22), c.text(23), c.text(24)}};
 }
 
 db::RunRecord Lab::run_record(std::int64_t id) {
@@ -410,6 +411,24 @@ static db::SignatureRow signature_from(const Row& c) {
             db::signature_meaning(c.text(6)).value_or(db::SignatureMeaning::reviewed), c.text(7), c.text(8), c.text(9), c.text(10)};
 }
 
+// A station's certificate with its determination's lab id and the one that replaces it.
+static const char* kCertificateColumns =
+    "SELECT c.id, c.number, t.lab_id, COALESCE(c.replaces, ''), "
+    "COALESCE((SELECT n.number FROM certificates n WHERE n.replaces = c.number ORDER BY n.issued_utc, n.id LIMIT 1), ''), "
+    "c.issued_utc, c.issued_by, c.station FROM certificates c "
+    "JOIN determinations t ON t.station = c.station AND t.id = c.determination_id ";
+
+static db::CertificateRow certificate_from(const Row& c) {
+    return {c.i64(0), c.text(1), c.i64(2), c.text(3), c.text(4), c.text(5), c.text(6), c.text(7)};
+}
+
+std::optional<db::CertificateRow> Lab::certificate(const std::string& number) {
+    static const std::string q = std::string(kCertificateColumns) + "WHERE c.number = $1";
+    const auto rows = pg_.prepared("read certificate " + number, q, {number});
+    if (rows.rows.empty()) return std::nullopt;
+    return certificate_from(Row{rows.rows.front()});
+}
+
 db::DeterminationRecord Lab::determination_record(std::int64_t lab_id) {
     db::DeterminationRecord out;
     const std::string what = "read determination " + num(lab_id);
@@ -425,6 +444,9 @@ db::DeterminationRecord Lab::determination_record(std::int64_t lab_id) {
                                       "JOIN determinations t ON t.station = g.station AND g.record_key = t.id::text "
                                       "WHERE g.record_kind = 'determination' AND t.lab_id = $1::bigint ORDER BY g.signed_utc, g.id";
         for (const auto& row : pg_.prepared(what + ": its signatures", sq, {num(lab_id)}).rows) out.signatures.push_back(signature_from(Row{row}));
+        static const std::string cq = std::string(kCertificateColumns) + "WHERE t.lab_id = $1::bigint";
+        const auto cert = pg_.prepared(what + ": its certificate", cq, {num(lab_id)});
+        if (!cert.rows.empty()) out.certificate = certificate_from(Row{cert.rows.front()});
     });
     return out;
 }

@@ -8,6 +8,7 @@
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/config/stackup.hpp"
 #include "tiltbench/db/text.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/drivers/registry.hpp"
 #include "tiltbench/estimators/result.hpp"
@@ -102,18 +103,6 @@ Profile parse_profile(const json& j, const std::string& path, std::vector<std::s
     return p;
 }
 
-// YYYY-MM-DD naming a day of the Gregorian calendar.
-bool calendar_date(const std::string& v) {
-    if (v.size() != 10 || v[4] != '-' || v[7] != '-') return false;
-    for (std::size_t i : {0u, 1u, 2u, 3u, 5u, 6u, 8u, 9u})
-        if (v[i] < '0' || v[i] > '9') return false;
-    const int y = std::stoi(v.substr(0, 4)), m = std::stoi(v.substr(5, 2)), d = std::stoi(v.substr(8, 2));
-    static constexpr int kDays[] = {31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
-    if (m < 1 || m > 12 || d < 1) return false;
-    const bool leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
-    return d <= kDays[m - 1] + (m == 2 && leap ? 1 : 0);
-}
-
 
 }  // namespace
 
@@ -138,10 +127,20 @@ const char* to_string(Plan p) {
 namespace {
 
 json identity_json(const Identity& id) {
-    return {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
-            {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
-            {"resolution_deg", id.resolution_deg}, {"zero_tolerance_deg", id.zero_tolerance_deg},
-            {"noise_deg", id.noise_deg}};
+    json j = {{"model", id.model},           {"serial", id.serial},           {"calibration_due", id.calibration_due},
+              {"calibration_u_deg", id.calibration_u_deg}, {"calibration_k", id.calibration_k},
+              {"resolution_deg", id.resolution_deg}, {"zero_tolerance_deg", id.zero_tolerance_deg},
+              {"noise_deg", id.noise_deg}};
+    // Only when given: an older run's config hash stays what it was.
+    if (!id.certificate.empty()) j["certificate"] = id.certificate;
+    if (!id.calibrated_by.empty()) j["calibrated_by"] = id.calibrated_by;
+    return j;
+}
+
+json laboratory_json(const Laboratory& l) {
+    json j = {{"name", l.name}, {"address", l.address}, {"procedure", {{"id", l.procedure_id}, {"version", l.procedure_version}}}};
+    if (!l.accreditation.empty()) j["accreditation"] = l.accreditation;
+    return j;
 }
 
 json profile_json(const Profile& p) {
@@ -319,10 +318,32 @@ void read_instruments(ObjectReader& r, Station& s, std::vector<std::string>& err
             id->resolution_deg = r2.number_in("resolution_deg", false, 0.0, 0.0, 10.0);
             id->zero_tolerance_deg = r2.number_in("zero_tolerance_deg", false, 0.0, 0.0, 10.0);
             id->noise_deg = r2.number_in("noise_deg", false, 0.0, 0.0, 10.0);
+            id->certificate = r2.string("certificate", false);
+            id->calibrated_by = r2.string("calibrated_by", false);
             r2.reject_unknown();
         }
         ir.reject_unknown();
     }
+}
+
+// "laboratory": {"name", "address", "accreditation", "procedure": {"id", "version"}}; a name is
+// required when the block is given, and a procedure's id with its version.
+void read_laboratory(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
+    const json* lab = r.object("laboratory", false);
+    if (!lab) return;
+    ObjectReader lr(*lab, "laboratory", errors);
+    auto& l = s.laboratory;
+    l.name = lr.string("name", true);
+    if (lab->contains("name") && l.name.empty()) lr.error(lr.path("name"), "must not be empty");
+    l.address = lr.string("address", false);
+    l.accreditation = lr.string("accreditation", false);
+    if (const json* p = lr.object("procedure", false)) {
+        ObjectReader pr(*p, lr.path("procedure"), errors);
+        l.procedure_id = pr.string("id", true);
+        l.procedure_version = pr.string("version", true);
+        pr.reject_unknown();
+    }
+    lr.reject_unknown();
 }
 
 void read_duts(ObjectReader& r, Station& s, std::size_t channels, std::vector<std::string>& errors) {
@@ -466,7 +487,7 @@ json effective_config(const Station& s, const json& expanded_presets) {
         if (l.approval_required) lj["approval"] = "required";  // only when set: older runs' config hashes stay
         limits.push_back(std::move(lj));
     }
-    return {{"station", s.name},
+    json out = {{"station", s.name},
                    {"fixture_name", s.fixture_name},
                    {"fixture_offset",
                     {{"apply", s.fixture_offset.apply},
@@ -497,6 +518,8 @@ json effective_config(const Station& s, const json& expanded_presets) {
                      {"max_connections_per_address", s.api.max_connections_per_address},
                      {"max_event_clients", s.api.max_event_clients},
                      {"allowed_hosts", s.api.allowed_hosts}}}};
+    if (s.laboratory.given()) out["laboratory"] = laboratory_json(s.laboratory);  // only when given: older hashes stay
+    return out;
 }
 
 }  // namespace
@@ -525,6 +548,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
     read_gravity_check(r, s, errors);
     const auto bench = read_drivers(r, s, errors);  // built (not opened): their blocks checked, the channels learnt
     read_instruments(r, s, errors);
+    read_laboratory(r, s, errors);
     read_duts(r, s, bench.channels, errors);
     read_profiles(r, s, bench.tilt_range, errors);
     read_limits(r, s, errors);

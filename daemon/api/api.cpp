@@ -155,7 +155,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     Events events;  // GET /events (before the campaigns: their prompts come here)
     // The audit log (its own connection): every state-changing request is
     // recorded after its answer is made, by the worker that made it.
-    AuditLog audit_log;
+    mutable AuditLog audit_log;  // thread-safe (its own lock); issuing a certificate on a read writes through it
     // Users, their tokens and sessions (their own connection): who is asking.
     People people;
     // The records' hash chain, walked at start and daily (/health).
@@ -605,7 +605,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     http::Response answer(const Route& route, const http::Request& rq, const Principal& who) {
         if (route.serves == routes::Serves::both) {
             auto lease = readers.lease();
-            reads::Reads r{*lease->store, *this, lease->cache.get()};
+            reads::Reads r{*lease->store, *this, lease->cache.get(), who.name};
             return route.read(r, rq);
         }
         return own(route.own, rq, who);
@@ -676,6 +676,25 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         const auto* limit = station.limit(part);
         return limit && limit->approval_required;
     }
+    // Numbered and stored on the audit log's connection; its issue audited once.
+    std::optional<db::CertificateRow> issue_certificate(std::int64_t determination_id, const http::Request& rq,
+                                                        const std::string& user) const override {
+        bool issued_now = false;
+        auto c = audit_log.with_store(
+            [&](db::Store& s) { return s.issue_certificate(determination_id, station.name, user, &issued_now); });
+        if (issued_now) {
+            db::AuditEntry a;
+            a.time_utc = c.issued_utc;
+            a.client = rq.client;
+            a.user = user;
+            a.action = "issue certificate " + c.number;
+            a.status = 200;
+            a.detail_json = json{{"certificate", c.number}, {"determination_id", determination_id},
+                                 {"replaces", c.replaces.empty() ? json(nullptr) : json(c.replaces)}}.dump();
+            audit_log.add(std::move(a));
+        }
+        return c;
+    }
 
     // ---- GET /metrics --------------------------------------------------------
 
@@ -739,22 +758,7 @@ http::Admission Api::Impl::admit(http::Request& rq) {
     return {error(404, "not_found", "no such route: " + rq.path), {}, false};
 }
 
-http::Response Api::Impl::openapi(const http::Request&) {
-    json paths = json::object();
-    for (const auto& r : routes::all()) {
-        std::string method = r.method;
-        std::transform(method.begin(), method.end(), method.begin(), ::tolower);
-        json op = {{"summary", r.summary},
-                   {"responses", {{"200", {{"description", "OK"}}}, {"4XX", {{"description", "{\"error\", \"detail\"}"}}}}}};
-        op["x-privilege"] = http::to_string(r.privilege);
-        if (r.privilege != Privilege::open) op["security"] = json::array({{{"bearer", json::array()}}});
-        paths[r.path][method] = op;
-    }
-    return json_reply(200, {{"openapi", "3.0.3"},
-                            {"info", {{"title", "tiltbench"}, {"version", "1"}}},
-                            {"components", {{"securitySchemes", {{"bearer", {{"type", "http"}, {"scheme", "bearer"}}}}}}},
-                            {"paths", paths}});
-}
+http::Response Api::Impl::openapi(const http::Request&) { return json_reply(200, routes::openapi()); }
 
 Api::Api(const config::Station& station, Engine& engine, Bench& bench, std::string database_path, std::string token,
          std::string version)

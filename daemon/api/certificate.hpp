@@ -1,6 +1,10 @@
-// A device's certificate: one sweep's record as an HTML document that prints
-// on A4, self-contained (its style and the fit figure inline, no script), so
-// that a saved file or its PDF shows the same as the browser.
+// A device's calibration certificate (ISO/IEC 17025 7.8.2-7.8.4, 7.8.6, 7.8.8):
+// its determination with the sweep that holds the judged estimate, as an HTML
+// document that prints on A4, self-contained (its style and the fit figure
+// inline, no script), so that a saved file or its PDF shows the same as the
+// browser. Issued, it carries its number in <meta name="certificate-number">
+// and on every printed page with "page x of y"; else it is a draft that says
+// why, numbered by nothing.
 #pragma once
 
 #include <optional>
@@ -24,8 +28,10 @@ struct CertificateInput {
     };
     std::vector<Signed> signatures;          // the determination's, oldest first
     std::optional<db::SweepRow> partner;     // the reversal partner, when the sweep has one
+    std::optional<db::CertificateRow> certificate;  // as issued; none: a draft
+    std::string draft_reason;                       // why it is a draft
     std::string fit_svg;                     // the fit figure ('' when it cannot be drawn)
-    std::string issued_utc;                  // when the certificate was made
+    std::string made_utc;                    // when this rendering was made (a draft's date)
     std::string software_version, git_commit;  // of the service that made it
     std::string issued_by;                     // which service: "station bench-a", "the lab's central service (...)"
 };

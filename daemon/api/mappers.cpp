@@ -129,6 +129,9 @@ json run_record(const db::RunRow& r) {
             {"inclinometer", instrument(r.inclinometer)},
             {"fixture_instrument", instrument(r.fixture_instrument)},
             {"calibration_override", r.calibration_override},
+            {"customer", r.receipt.customer},
+            {"received_date", r.receipt.received_date},
+            {"item_condition", r.receipt.condition},
             {"points_planned", r.points_planned ? json(*r.points_planned) : json(nullptr)}};
 }
 
@@ -507,6 +510,14 @@ json determination(const db::Determination& d) {
             {"supersedes", d.supersedes ? json(*d.supersedes) : json(nullptr)},
             {"decided_utc", d.decided_utc},
             {"detail", detail}};
+}
+
+json certificate(const db::CertificateRow& c) {
+    const auto or_null = [](const std::string& v) { return v.empty() ? json(nullptr) : json(v); };
+    json j = {{"number", c.number},         {"determination_id", c.determination_id}, {"replaces", or_null(c.replaces)},
+              {"replaced_by", or_null(c.replaced_by)}, {"issued_utc", c.issued_utc},  {"issued_by", c.issued_by}};
+    if (!c.station.empty()) j["station"] = c.station;
+    return j;
 }
 
 }  // namespace tiltbench::daemon::mappers

@@ -58,5 +58,7 @@ nlohmann::json audit_entry(const db::AuditEntry& a);
 // A device's determination (GET /determinations/{id}): its plan, state, quantity with u, U and k, the rule,
 // its sweeps and what it supersedes.
 nlohmann::json determination(const db::Determination& d);
+// An issued certificate: its number, determination, what it replaces and what replaced it, when and by whom.
+nlohmann::json certificate(const db::CertificateRow& c);
 
 }  // namespace tiltbench::daemon::mappers

@@ -149,6 +149,60 @@ http::Response sweep_plot(Reads& r, const http::Request& rq) {
 
 // ---- devices ------------------------------------------------------------------------------------
 
+namespace {
+
+// Why a determination's certificate is not issued when asked for ('' : it is): it must be decided
+// (pass, fail, or no verdict with its value and U) and the device's latest in its lot.
+std::string not_issuable(const db::DeterminationRecord& j) {
+    const auto& d = j.determination;
+    const std::string id = std::to_string(d.id);
+    if (d.state == db::DeterminationState::pending)
+        return "determination " + id + " is pending (its plan waits for the rest of its sweeps): no certificate is issued yet";
+    if (d.state == db::DeterminationState::review)
+        return "determination " + id + " is in review (an engineer answers it first): no certificate is issued yet";
+    if (j.superseded_by)
+        return "determination " + id + " was superseded by determination " + std::to_string(*j.superseded_by) +
+               " before a certificate was issued for it: the device's certificate is the later one's";
+    return "";
+}
+
+// The certificate of `judged` (a determination record) on the sweep `d`: its signatures checked,
+// its certificate as issued (issued now when it may be and the service issues), else why it is a draft.
+http::Response judged_certificate(Reads& r, const http::Request& rq, CertificateInput in, db::DeviceSweep d,
+                                  std::optional<db::DeterminationRecord> judged, const std::string& serial) {
+    if (judged) {
+        const auto now = signing::record_sha256(signing::canonical_determination(judged->determination));
+        for (const auto& g : judged->signatures) in.signatures.push_back({g, g.record_sha256 == now});
+    }
+    if (r.service.approval_required(d.run.part_number)) {  // issued once approved (issue 31)
+        const auto missing = judged ? signing::approval_missing(*judged)
+                                    : "device " + serial + " has no determination to approve";
+        if (!missing.empty())
+            return error(409, "not_approved", "part " + d.run.part_number + " needs an approval before its certificates are issued: " + missing);
+    }
+    if (!judged) {
+        in.draft_reason = "sweep " + std::to_string(d.sweep.id) +
+                          " is judged by no determination (its run has no lot, or its plan is not complete): this is a record of the "
+                          "measurement, not a certificate";
+    } else if ((in.certificate = judged->certificate)) {
+    } else if ((in.draft_reason = not_issuable(*judged)).empty()) {
+        in.certificate = r.service.issue_certificate(judged->determination.id, rq, r.user);
+        if (!in.certificate)
+            in.draft_reason = "its station has not issued it yet (a station issues a determination's certificate when first asked "
+                              "for it, and this copy of its records has none)";
+    }
+    in.run = std::move(d.run);
+    in.sweep = std::move(d.sweep);
+    in.estimates = mappers::in_paper_order(std::move(d.estimates));
+    in.verdict = std::move(d.verdict);
+    in.partner = std::move(d.partner);
+    in.software_version = r.service.version();
+    in.issued_by = r.service.issued_by();
+    return certificate_reply(std::move(in), d.points);
+}
+
+}  // namespace
+
 // GET /devices/{serial}/certificate[?sweep=ID]: the device's judgement (its
 // latest determination, of the sweep asked for when one is) and the sweep it
 // judged, else the one asked for, else its latest completed one.
@@ -168,24 +222,53 @@ http::Response certificate(Reads& r, const http::Request& rq) {
         if (in.determination) judged = r.records.determination_record(in.determination->id);
         d = r.records.device_sweep(serial, asked ? asked : in.determination ? in.determination->sweep_id : 0);
     });
-    if (judged) {
-        const auto now = signing::record_sha256(signing::canonical_determination(judged->determination));
-        for (const auto& g : judged->signatures) in.signatures.push_back({g, g.record_sha256 == now});
-    }
-    if (r.service.approval_required(d.run.part_number)) {  // issued once approved (issue 31)
-        const auto missing = judged ? signing::approval_missing(*judged)
-                                    : "device " + serial + " has no determination to approve";
-        if (!missing.empty())
-            return error(409, "not_approved", "part " + d.run.part_number + " needs an approval before its certificates are issued: " + missing);
-    }
-    in.run = std::move(d.run);
-    in.sweep = std::move(d.sweep);
-    in.estimates = mappers::in_paper_order(std::move(d.estimates));
-    in.verdict = std::move(d.verdict);
-    in.partner = std::move(d.partner);
-    in.software_version = r.service.version();
-    in.issued_by = r.service.issued_by();
-    return certificate_reply(std::move(in), d.points);
+    return judged_certificate(r, rq, std::move(in), std::move(d), std::move(judged), serial);
+}
+
+namespace {
+
+// The certificate numbered as the path says, or the 404 that says none is.
+std::optional<db::CertificateRow> numbered(Reads& r, const http::Request& rq, http::Response& missing) {
+    const std::string& number = rq.captures.at(0);
+    auto c = r.records.certificate(number);
+    if (!c) missing = error(404, "not_found", "no certificate " + number + " is issued");
+    return c;
+}
+
+}  // namespace
+
+// GET /certificates/{number}: the issued certificate as a record.
+http::Response certificate_record(Reads& r, const http::Request& rq) {
+    http::Response missing;
+    const auto c = numbered(r, rq, missing);
+    if (!c) return missing;
+    const auto judged = r.records.determination_record(c->determination_id);
+    const auto& d = judged.determination;
+    auto j = mappers::certificate(*c);
+    j["serial"] = d.serial;
+    j["lot"] = d.lot;
+    j["part_number"] = d.part_number;
+    j["state"] = db::to_string(d.state);
+    j["document"] = "/api/v1/certificates/" + c->number + "/document";
+    return json_reply(200, j);
+}
+
+// GET /certificates/{number}/document: the issued certificate as HTML, as its device's route shows it.
+http::Response certificate_document(Reads& r, const http::Request& rq) {
+    http::Response missing;
+    CertificateInput in;
+    db::DeviceSweep d;
+    std::optional<db::DeterminationRecord> judged;
+    r.records.snapshot("read certificate " + rq.captures.at(0), [&] {
+        const auto c = numbered(r, rq, missing);
+        if (!c) return;
+        judged = r.records.determination_record(c->determination_id);
+        in.determination = judged->determination;
+        d = r.records.device_sweep(judged->determination.serial, judged->determination.sweep_id);
+    });
+    if (!judged) return missing;
+    const std::string serial = judged->determination.serial;
+    return judged_certificate(r, rq, std::move(in), std::move(d), std::move(judged), serial);
 }
 
 http::Response devices(Reads& r, const http::Request& rq) {
@@ -233,6 +316,7 @@ http::Response determination(Reads& r, const http::Request& rq) {
     out["superseded_by"] = d.superseded_by ? json(*d.superseded_by) : json(nullptr);
     out["record_sha256"] = signing::record_sha256(signing::canonical_determination(d.determination));
     out["signatures"] = signing::signatures_json(d.signatures, out["record_sha256"].get<std::string>());
+    out["certificate"] = d.certificate ? mappers::certificate(*d.certificate) : json(nullptr);
     return json_reply(200, out);
 }
 

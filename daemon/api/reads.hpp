@@ -47,6 +47,12 @@ public:
     virtual std::optional<double> part_limit(const std::string& part, const std::vector<db::LotTrend>& trend) const;
     // Whether a part's certificates wait for an approved signature ("approval": "required"; the lab: not its to say).
     virtual bool approval_required(const std::string& /*part*/) const { return false; }
+    // Issues the determination's certificate now, for `user` asking by `rq`: a station numbers and
+    // stores it (and audits its issue); the lab issues none (a station's reaches it by replication).
+    virtual std::optional<db::CertificateRow> issue_certificate(std::int64_t /*determination_id*/, const http::Request& /*rq*/,
+                                                                const std::string& /*user*/) const {
+        return std::nullopt;
+    }
 
 protected:
     Service() = default;
@@ -82,6 +88,7 @@ struct Reads {
     db::Records& records;
     const Service& service;
     AnswerCache* cache = nullptr;  // the lab's service keeps none
+    std::string user{};            // who asks (a user's name, "token-file", '' none): who issues a certificate
     std::string cached(const std::string& key, const std::function<std::string()>& make) const {
         return cache ? cache->get(key, make) : make();
     }
@@ -95,6 +102,8 @@ http::Response run_config(Reads&, const http::Request&);
 http::Response points_csv(Reads&, const http::Request&);
 http::Response sweep_plot(Reads&, const http::Request&);
 http::Response certificate(Reads&, const http::Request&);
+http::Response certificate_record(Reads&, const http::Request&);
+http::Response certificate_document(Reads&, const http::Request&);
 http::Response devices(Reads&, const http::Request&);
 http::Response device_history(Reads&, const http::Request&);
 http::Response device_history_csv(Reads&, const http::Request&);

@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/db/text.hpp"
+#include "tiltbench/core/format.hpp"
 #include "tiltbench/core/json_reader.hpp"
 #include "tiltbench/estimators/result.hpp"
 
@@ -113,6 +114,12 @@ void read_sweep_fields(tiltbench::json::ObjectReader& r, SweepRequest& rq, std::
     rq.verdict = r.boolean("verdict", true);
     rq.calibration_override = db::normalised_text(r.string("calibration_override", false));
     if (rq.calibration_override.size() > 1024) errors.push_back("calibration_override: at most 1024 bytes");
+    rq.customer = db::normalised_text(r.string("customer", false));
+    rq.received_date = r.string("received_date", false);
+    rq.item_condition = db::normalised_text(r.string("item_condition", false));
+    if (rq.item_condition.size() > 1024) errors.push_back("item_condition: at most 1024 bytes");
+    if (!rq.received_date.empty() && !calendar_date(rq.received_date))
+        errors.push_back("received_date: '" + rq.received_date.substr(0, 40) + "' is not a date YYYY-MM-DD");
     const auto rule = [&](const std::string& path, const std::string& v, db::TextKind kind) {
         if (const auto problem = db::text_problem(v, kind)) errors.push_back(path + ": " + *problem);
     };
@@ -124,6 +131,8 @@ void read_sweep_fields(tiltbench::json::ObjectReader& r, SweepRequest& rq, std::
     rule("part_number", rq.part_number, db::TextKind::name);
     rule("operator", rq.operator_name, db::TextKind::text);
     rule("calibration_override", rq.calibration_override, db::TextKind::text);
+    rule("customer", rq.customer, db::TextKind::text);
+    rule("item_condition", rq.item_condition, db::TextKind::text);
 }
 }  // namespace
 

@@ -1,6 +1,8 @@
 // The one route table (routes.hpp).
 #include "routes.hpp"
 
+#include <algorithm>
+
 namespace tiltbench::daemon::routes {
 
 using http::Privilege;
@@ -73,9 +75,14 @@ const Route kRoutes[] = {
      "A device's E with +-1 u over its sweeps in time order, coloured by verdict, the spec limits; ?estimator (default "
      "the one its latest verdict judged by)"},
     {"GET", "/api/v1/devices/{serial}/certificate", Privilege::read, Run::pool, reads::certificate, Own::none, Serves::both,
-     "A device's certificate as HTML that prints on A4: record, instruments and their calibration, every estimate with "
-     "U = k u (GUM), reversal and fixture offset, the verdict and its rule, the fit; ?sweep=ID (default its latest "
-     "completed sweep)"},
+     "A device's calibration certificate (ISO/IEC 17025 7.8) as HTML that prints on A4, for its latest determination (of "
+     "?sweep=ID when given): issued and numbered the first time it is asked for, the same number ever after; a "
+     "determination pending, in review or superseded gets a draft, numbered by nothing"},
+    {"GET", "/api/v1/certificates/{number}", Privilege::read, Run::pool, reads::certificate_record, Own::none, Serves::both,
+     "An issued certificate as a record: number, determination, device, issued (UTC) and by whom, the certificate it "
+     "replaces (an amended one, 7.8.8) and the one that replaced it"},
+    {"GET", "/api/v1/certificates/{number}/document", Privilege::read, Run::pool, reads::certificate_document, Own::none,
+     Serves::both, "An issued certificate as HTML, its number on every printed page"},
     {"GET", "/api/v1/devices/{serial}/history.csv", Privilege::read, Run::pool, reads::device_history_csv, Own::none, Serves::both,
      "A device's history as CSV: E, u(E), A, B, verdict per sweep"},
     {"GET", "/api/v1/lots", Privilege::read, Run::pool, reads::lots, Own::none, Serves::both,
@@ -141,5 +148,23 @@ const Route kRoutes[] = {
 }  // namespace
 
 std::span<const Route> all() { return kRoutes; }
+
+nlohmann::json openapi() {
+    using nlohmann::json;
+    json paths = json::object();
+    for (const auto& r : all()) {
+        std::string method = r.method;
+        std::transform(method.begin(), method.end(), method.begin(), ::tolower);
+        json op = {{"summary", r.summary},
+                   {"responses", {{"200", {{"description", "OK"}}}, {"4XX", {{"description", "{\"error\", \"detail\"}"}}}}}};
+        op["x-privilege"] = http::to_string(r.privilege);
+        if (r.privilege != Privilege::open) op["security"] = json::array({{{"bearer", json::array()}}});
+        paths[r.path][method] = op;
+    }
+    return {{"openapi", "3.0.3"},
+            {"info", {{"title", "tiltbench"}, {"version", "1"}}},
+            {"components", {{"securitySchemes", {{"bearer", {{"type", "http"}, {"scheme", "bearer"}}}}}}},
+            {"paths", paths}};
+}
 
 }  // namespace tiltbench::daemon::routes

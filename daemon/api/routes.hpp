@@ -74,5 +74,7 @@ struct Route {
 };
 
 std::span<const Route> all();
+// The station's OpenAPI document: every row, its privilege as x-privilege.
+nlohmann::json openapi();
 
 }  // namespace tiltbench::daemon::routes

@@ -32,7 +32,8 @@ json request_json(const CampaignRequest& rq) {
     const auto& s = rq.sweep;
     return {{"devices", s.devices},      {"slots", s.slots},     {"lot", s.lot},  {"part_number", s.part_number},
             {"profile", s.profile},      {"operator", s.operator_name}, {"verdict", s.verdict},
-            {"calibration_override", s.calibration_override}, {"started_by", s.started_by}};
+            {"calibration_override", s.calibration_override}, {"started_by", s.started_by},
+            {"customer", s.customer}, {"received_date", s.received_date}, {"item_condition", s.item_condition}};
 }
 
 std::string devices_text(const std::vector<std::string>& devices) {
@@ -62,6 +63,9 @@ CampaignRequest Campaigns::request_of(const db::CampaignRow& c) const {
     rq.sweep.verdict = j.value("verdict", true);
     rq.sweep.calibration_override = j.value("calibration_override", "");
     rq.sweep.started_by = j.value("started_by", "");
+    rq.sweep.customer = j.value("customer", "");
+    rq.sweep.received_date = j.value("received_date", "");
+    rq.sweep.item_condition = j.value("item_condition", "");
     return rq;
 }
 

@@ -355,6 +355,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
             info.part_number = rq.part_number;
             info.operator_name = rq.operator_name;
             info.started_by = rq.started_by;
+            info.receipt = {rq.customer, rq.received_date, rq.item_condition};
             info.profile = profile_name;
             info.config_json = json_text(station_.effective);
             info.software_version = version_;

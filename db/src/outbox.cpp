@@ -24,6 +24,7 @@ const std::vector<ReplicatedTable>& replicated_tables() {
         {"campaign_ends", {"campaign_id"}, {}},
         {"determinations", {"id"}, {}},
         {"signatures", {"id"}, {}},
+        {"certificates", {"id"}, {}},
         {"chain", {"seq"}, {}},  // last: a batch sends the rows before their links
     };
     return tables;

@@ -38,14 +38,15 @@ RunRow Store::run(std::int64_t run_id) {
         "SELECT r.id, st.name, COALESCE(f.name, ''), COALESCE(l.name, ''), r.part_number, r.operator, r.profile, r.config_json, "
         "r.config_hash, r.software_version, r.git_commit, r.started_utc, r.points_planned, r.judged, r.inclinometer_model, "
         "r.inclinometer_serial, r.inclinometer_calibration_due, r.fixture_model, r.fixture_serial, r.fixture_calibration_due, "
-        "r.calibration_override, r.started_by FROM runs r JOIN stations st ON st.id = r.station_id LEFT JOIN fixtures f ON f.id = r.fixture_id "
+        "r.calibration_override, r.started_by, r.customer, r.received_date, r.item_condition "
+        "FROM runs r JOIN stations st ON st.id = r.station_id LEFT JOIN fixtures f ON f.id = r.fixture_id "
         "LEFT JOIN lots l ON l.id = r.lot_id WHERE r.id = ?1",
         "read run " + std::to_string(run_id),
         [&](const sql::Row& c) {
             out = RunRow{c.i64(0), c.text(1), c.text(2), c.text(3), c.text(4), c.text(5), c.text(6), c.text(7), c.text(8),
                          c.text(9), c.text(10), c.text(11), c.opt_i32(12), c.flag(13),
                          Instrument{c.text(14), c.text(15), c.text(16)}, Instrument{c.text(17), c.text(18), c.text(19)},
-                         c.text(20), c.text(21)};
+                         c.text(20), c.text(21), Receipt{c.text(22), c.text(23), c.text(24)}};
         },
         run_id);
     if (!found) throw NotFound("no run " + std::to_string(run_id));

@@ -56,6 +56,7 @@ DeterminationRecord Store::determination_record(std::int64_t id) {
         out.determination = determination(id);  // NotFound
         out.superseded_by = superseded_by(id);
         out.signatures = signatures("determination", std::to_string(id));
+        out.certificate = determination_certificate(id);
     });
     return out;
 }

@@ -445,15 +445,20 @@ std::int64_t Store::begin_run(const RunInfo& run) {
         check_date(std::string(what) + " calibration due date", ins->calibration_due);
     }
     check_text("the calibration override's reason", run.calibration_override, true, TextKind::text, 4 * kMaxTextBytes);
+    check_text("customer", run.receipt.customer, true);
+    check_date("the items' received date", run.receipt.received_date);
+    check_text("the items' condition", run.receipt.condition, true, TextKind::text, 4 * kMaxTextBytes);
     const std::string what = "begin a run on station " + std::to_string(run.station_id);
     execute("INSERT INTO runs(station_id, fixture_id, operator, profile, config_json, config_hash, software_version, "
             "started_utc, points_planned, lot_id, part_number, judged, git_commit, inclinometer_model, inclinometer_serial, "
-            "inclinometer_calibration_due, fixture_model, fixture_serial, fixture_calibration_due, calibration_override, started_by) "
-            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21)",
+            "inclinometer_calibration_due, fixture_model, fixture_serial, fixture_calibration_due, calibration_override, started_by, "
+            "customer, received_date, item_condition) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24)",
             what, run.station_id, run.fixture_id, run.operator_name, run.profile, run.config_json, text_hash(run.config_json),
             run.software_version, when(run.started_utc), run.points_planned, run.lot_id, run.part_number, run.judged,
             run.git_commit, run.inclinometer.model, run.inclinometer.serial, run.inclinometer.calibration_due,
-            run.fixture.model, run.fixture.serial, run.fixture.calibration_due, run.calibration_override, run.started_by);
+            run.fixture.model, run.fixture.serial, run.fixture.calibration_due, run.calibration_override, run.started_by,
+            run.receipt.customer, run.receipt.received_date, run.receipt.condition);
     return sqlite3_last_insert_rowid(db_);
 }
 

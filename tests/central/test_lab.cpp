@@ -186,6 +186,9 @@ TEST(LabLots, EachSerialsLatestDeterminationAcrossTheStationsIsItsMember) {
     pg.exec("back to schema 3", "ALTER TABLE runs DROP COLUMN started_by");
     pg.exec("back to schema 3", "DROP TABLE signatures");  // schema 7's
     pg.exec("back to schema 3", "DROP TABLE chain");       // schema 8's
+    for (const char* c : {"customer", "received_date", "item_condition"})  // schema 9's
+        pg.exec("back to schema 3", std::string("ALTER TABLE runs DROP COLUMN ") + c);
+    pg.exec("back to schema 3", "DROP TABLE certificates");
     pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version >= 4");
     ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);  // 4 again, and those after it
     expect_lot(lab);

@@ -25,7 +25,7 @@ namespace {
 
 // A station's history in every chained table (add_history: runs, sweeps,
 // points, estimates, verdicts, determinations, audit, a campaign, a
-// fixture offset) and a signature.
+// fixture offset), a signature and a certificate.
 std::string made_history(const TempDir& dir) {
     const auto path = (dir / "station.db").string();
     auto s = db::Store::open(path);
@@ -39,6 +39,7 @@ std::string made_history(const TempDir& dir) {
     g.meaning = db::SignatureMeaning::approved;
     g.record_sha256 = std::string(64, 'e');
     s.add_signature(g);
+    s.issue_certificate(1, "bench-a", "emil");
     return path;
 }
 
@@ -101,7 +102,7 @@ TEST(Chain, AByteChangedInAnyTableIsFoundAndNamed) {
         EXPECT_NE(r.problem.find("its bytes no longer hash as chained at link "), std::string::npos) << t.name << ": " << r.problem;
         EXPECT_GT(r.seq, 0);
     }
-    EXPECT_EQ(tables, 16);  // every table of the records, signatures and the audit log included
+    EXPECT_EQ(tables, 17);  // every table of the records, signatures, certificates and the audit log included
 }
 
 TEST(Chain, ARowGoneARowInNoLinkAndAChangedLinkAreFound) {

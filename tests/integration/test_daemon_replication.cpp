@@ -750,15 +750,12 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
                                        central_get(c.port, "/api/v1/station", c.token).j().value("database", "?") + ")";
     EXPECT_NE(cert_a.find("), station bench-a. The run"), std::string::npos) << cert_a.substr(cert_a.find("<footer>"));
     EXPECT_NE(cert.body.find("), " + central_issuer + ". The run"), std::string::npos);
-    const auto unissued = [](std::string html) {  // "Made <time> by": when the certificate was made
-        const auto at = html.find("<footer>Made ");
-        if (at != std::string::npos) html.erase(at + 13, html.find(" by ", at) - at - 13);
-        return html;
-    };
-    const auto want_cert = unissued(with_ids(cert_a, {{"sweep " + std::to_string(sid) + " of run " + std::to_string(r1),
+    // Issued once at the station: its number and date of issue are the same in the lab's copy.
+    EXPECT_NE(cert_a.find("<meta name=\"certificate-number\" content=\"bench-a-C"), std::string::npos) << cert_a.substr(0, 300);
+    const auto want_cert = with_ids(cert_a, {{"sweep " + std::to_string(sid) + " of run " + std::to_string(r1),
                                                        "sweep " + lab_sid + " of run " + lab_r1},
-                                                      {"certificate RV-2, sweep " + std::to_string(sid) + "<",
-                                                       "certificate RV-2, sweep " + lab_sid + "<"},
+                                                      {": RV-2, sweep " + std::to_string(sid) + "<",
+                                                       ": RV-2, sweep " + lab_sid + "<"},
                                                       {"sweep " + std::to_string(partner) + " (run " + std::to_string(r0) + ")",
                                                        "sweep " + lab_partner + " (run " + lab_r0 + ")"},
                                                       {"RV-2, run " + std::to_string(r1) + " at", "RV-2, run " + lab_r1 + " at"},
@@ -768,7 +765,7 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
                                                       {"<td>" + std::to_string(det_a["id"].get<long long>()) + ": reversal plan",
                                                        "<td>" + lab_id_of(pg, "determinations", "bench-a", det_a["id"]) + ": reversal plan"},
                                                       {"sweeps used</th><td>" + std::to_string(partner) + ", " + std::to_string(sid),
-                                                       "sweeps used</th><td>" + lab_partner + ", " + lab_sid}}));
+                                                       "sweeps used</th><td>" + lab_partner + ", " + lab_sid}});
     // The device's determinations under lab ids: the station's, with its sweeps and run renumbered.
     const auto det_lab = central_get(c.port, "/api/v1/devices/RV-2/determinations", c.token).j()["determinations"];
     ASSERT_FALSE(det_lab.empty());
@@ -777,7 +774,7 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
     EXPECT_EQ(std::to_string(det_lab[0]["run_id"].get<long long>()), lab_r1);
     for (const char* k : {"state", "kind", "quantity", "value_deg", "u_deg", "U_deg", "k", "rule", "reason", "false_accept_probability"})
         EXPECT_EQ(det_lab[0][k], det_a[k]) << k;
-    EXPECT_TRUE(unissued(cert.body) == want_cert) << first_difference(unissued(cert.body), want_cert);
+    EXPECT_TRUE(cert.body == want_cert) << first_difference(cert.body, want_cert);
     std::ofstream("screenshots/central-certificate.html") << cert.body;
     // tiltbench certificate --url <lab>: the same document, to a file.
     const std::string cert_file = dir.str() + "/RV-2.html";
@@ -786,7 +783,7 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
     EXPECT_EQ(std::system(cli.c_str()), 0) << cli;
     std::ifstream written(cert_file);
     const std::string from_cli((std::istreambuf_iterator<char>(written)), std::istreambuf_iterator<char>());
-    EXPECT_TRUE(unissued(from_cli) == want_cert) << first_difference(unissued(from_cli), want_cert);
+    EXPECT_TRUE(from_cli == want_cert) << first_difference(from_cli, want_cert);
     const auto by_id = central_get(c.port, "/api/v1/devices/RV-2/certificate?sweep=" + lab_partner, c.token);
     EXPECT_EQ(by_id.status, 200);
     EXPECT_NE(by_id.body.find("sweep " + lab_partner + " of run " + lab_r0), std::string::npos);

@@ -44,6 +44,7 @@ public:
     std::vector<db::Determination> device_determinations(const std::string& serial, std::int64_t limit = 200) override;
     db::DeterminationRecord determination_record(std::int64_t lab_id) override;
     db::DeterminationRecord determination(std::int64_t lab_id) { return determination_record(lab_id); }
+    std::optional<db::CertificateRow> certificate(const std::string& number) override;
     std::vector<db::HistoryEntry> device_history(const std::string& serial, const db::Page& page = {}) override;
     std::vector<db::LotSummary> lots(const db::LotFilter& filter = {}) override;
     db::LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,

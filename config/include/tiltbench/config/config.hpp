@@ -110,6 +110,20 @@ struct Identity {
     // The stated noise of one reading (1 sigma, deg; 0: not stated). At least
     // half the resolution, it dithers the rounding (docs/metrology.md, budget).
     double noise_deg = 0.0;
+    // Its traceability, as its own calibration certificate states it (a
+    // certificate's traceability section, ISO/IEC 17025 7.8.4.1 b): that
+    // certificate's number and the laboratory that issued it. '': not given.
+    std::string certificate, calibrated_by;
+};
+
+// "laboratory": who issues the certificates and by which procedure
+// (ISO/IEC 17025 7.8.2.1 b, c): printed on each certificate as the run
+// recorded it (its effective config).
+struct Laboratory {
+    std::string name, address;
+    std::string accreditation;  // e.g. "DAkkS D-K-12345-01-00"; '' when not accredited
+    std::string procedure_id, procedure_version;  // the lab's written procedure the station runs
+    bool given() const { return !name.empty(); }
 };
 
 // "fixture_offset": whether single-orientation sweeps subtract the fixture's
@@ -158,6 +172,7 @@ struct Station {
     // "instruments": {"inclinometer": {...}, "fixture": {...}}: recorded on every run;
     // a sweep with a calibration overdue is refused unless overridden.
     Identity inclinometer_identity, fixture_identity;
+    Laboratory laboratory;
     std::vector<DutSlot> duts;
     std::vector<Profile> profiles;
     std::string default_profile;

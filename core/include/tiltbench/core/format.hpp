@@ -9,4 +9,7 @@ namespace tiltbench {
 
 std::string strformat(const char* format, ...) __attribute__((format(printf, 1, 2)));
 
+// YYYY-MM-DD naming a day of the Gregorian calendar.
+bool calendar_date(const std::string& v);
+
 }  // namespace tiltbench

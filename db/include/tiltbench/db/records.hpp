@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "tiltbench/db/certificates.hpp"
 #include "tiltbench/db/rows.hpp"
 #include "tiltbench/db/users.hpp"
 
@@ -57,6 +58,7 @@ struct DeterminationRecord {
     Determination determination;
     std::optional<std::int64_t> superseded_by;
     std::vector<SignatureRow> signatures;  // oldest first
+    std::optional<CertificateRow> certificate;  // its certificate, once issued
 };
 
 class Records {
@@ -85,6 +87,8 @@ public:
     virtual std::vector<ReversalResult> device_reversals(const std::string& serial) = 0;                   // newest first
     virtual std::vector<Determination> device_determinations(const std::string& serial, std::int64_t limit = 200) = 0;
     virtual DeterminationRecord determination_record(std::int64_t id) = 0;
+    // An issued certificate by its number, none when no such one is issued.
+    virtual std::optional<CertificateRow> certificate(const std::string& number) = 0;
 
     virtual std::vector<LotSummary> lots(const LotFilter& filter = {}) = 0;
     virtual LotStatistics lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,

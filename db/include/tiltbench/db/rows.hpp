@@ -45,7 +45,7 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 11;
+inline constexpr int kLatestSchema = 12;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
@@ -110,6 +110,13 @@ struct Instrument {
     std::string calibration_due;  // YYYY-MM-DD, '' when not given
 };
 
+// Whom a run's items were measured for and how they came in (ISO/IEC 17025
+// 7.8.2.1 e, f; schema 12): the customer, the date the items were received
+// (YYYY-MM-DD) and their condition on receipt. '': not given.
+struct Receipt {
+    std::string customer, received_date, condition;
+};
+
 struct RunInfo {
     std::int64_t station_id = 0;
     std::optional<std::int64_t> fixture_id;
@@ -124,6 +131,7 @@ struct RunInfo {
     Instrument inclinometer, fixture;
     std::string calibration_override;  // why it ran with an overdue calibration, '' if none was
     std::string started_by;            // the user whose request started it
+    Receipt receipt;
 };
 
 struct SweepInfo {
@@ -231,6 +239,7 @@ struct RunRow {
     Instrument inclinometer, fixture_instrument;
     std::string calibration_override;
     std::string started_by;  // the user whose request started it ('' before schema 9)
+    Receipt receipt;         // '' before schema 12
 };
 
 // The device's latest determination that uses a sweep (none: the sweep is

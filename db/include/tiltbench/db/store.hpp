@@ -189,6 +189,14 @@ public:
     std::int64_t add_signature(const SignatureRow& signature);
     std::vector<SignatureRow> signatures(const std::string& record_kind, const std::string& record_key);
     std::vector<SignatureRow> lot_signatures(const std::string& lot) override { return signatures("lot", lot); }
+    // Certificates (schema 12, db/src/certificates.cpp): the determination's,
+    // issued now by `by` on `station` unless it has one already (then that
+    // one). An amended one names the device's latest earlier one in the lot.
+    // `issued_now`: set when this call issued it.
+    CertificateRow issue_certificate(std::int64_t determination_id, const std::string& station, const std::string& by,
+                                     bool* issued_now = nullptr);
+    std::optional<CertificateRow> certificate(const std::string& number) override;
+    std::optional<CertificateRow> determination_certificate(std::int64_t determination_id);
 
     // The tamper-evident trail (schema 11, db/src/chain.cpp): every record's
     // row a link of one hash chain, sealed before its transaction commits.

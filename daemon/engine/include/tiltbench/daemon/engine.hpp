@@ -92,6 +92,9 @@ struct SweepRequest {
     std::optional<CampaignStep> campaign{};
     std::vector<std::string> slots{};  // see devices
     std::string started_by{};          // the user whose request it is (the API's; recorded on the run)
+    // Whom the items are measured for and how they came in (their certificates say it): the
+    // customer, the date received (YYYY-MM-DD) and the items' condition on receipt. '': not given.
+    std::string customer{}, received_date{}, item_condition{};
 };
 
 class EngineError : public std::runtime_error {
