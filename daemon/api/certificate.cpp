@@ -42,7 +42,7 @@ const char* kStyle = R"css(
 body { font-family: "DejaVu Sans", Helvetica, Arial, sans-serif; font-size: 10pt; color: #111; max-width: 182mm; margin: 0 auto; }
 h1 { font-size: 17pt; margin: 0 0 2mm; }
 h2 { font-size: 12pt; margin: 5mm 0 2mm; border-bottom: 1px solid #999; }
-.sub { color: #444; margin: 0 0 3mm; }
+.sub { color: #444; margin: 3mm 0 3mm; }
 table { border-collapse: collapse; width: 100%; }
 th, td { text-align: left; padding: 1.2mm 2mm; border-bottom: 1px solid #ccc; vertical-align: top; }
 th[scope="row"] { width: 48mm; color: #333; font-weight: normal; }
@@ -335,7 +335,7 @@ std::string heading_section(const CertificateInput& in, const json& lab) {
         const auto& c = *in.certificate;
         o += row("certificate number", "<strong>" + xml_escape(c.number) + "</strong>");
         o += row("date of issue", xml_escape(c.issued_utc.substr(0, 10)) + " (" + xml_escape(c.issued_utc) + ")");
-        o += row("issued by", xml_escape(c.issued_by.empty() ? "(no user)" : c.issued_by) + " at station " + xml_escape(in.run.station));
+        o += row("issued by", xml_escape(c.issued_by.empty() ? "(a reader not signed in)" : c.issued_by) + " at station " + xml_escape(in.run.station));
     } else {
         o += row("certificate number", "none: a draft");
     }
