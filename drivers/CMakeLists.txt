@@ -21,7 +21,7 @@ target_link_libraries(tiltbench_drivers
   PRIVATE tiltbench_estimators PkgConfig::MODBUS PkgConfig::HIDAPI)
 
 # The simulated bench served as real Modbus TCP / RTU devices.
-add_executable(tiltbench-sim sim/tiltbench_sim.cpp)
+add_executable(tiltbench-sim sim/tiltbench_sim.cpp sim/sim_layout.cpp)
 target_compile_definitions(tiltbench-sim PRIVATE TILTBENCH_PRESETS_SOURCE_DIR="${PROJECT_SOURCE_DIR}/config/devices"
   TILTBENCH_VERSION="${PROJECT_VERSION}")
 target_link_libraries(tiltbench-sim PRIVATE tiltbench_drivers tiltbench_estimators PkgConfig::MODBUS CLI11::CLI11 util)

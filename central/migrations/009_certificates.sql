@@ -13,3 +13,5 @@ CREATE TABLE certificates (
 CREATE INDEX certificates_number ON certificates(number);
 CREATE INDEX certificates_determination ON certificates(station, determination_id);
 CREATE INDEX certificates_replaces ON certificates(replaces);
+ALTER TABLE points ADD COLUMN temperature_c DOUBLE PRECISION;
+ALTER TABLE points ADD COLUMN humidity_pct DOUBLE PRECISION;

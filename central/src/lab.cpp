@@ -252,12 +252,13 @@ std::vector<db::PointRow> Lab::points(std::int64_t lab_sweep_id) {
     std::vector<db::PointRow> out;
     for (const auto& row : pg_.prepared("read the points of sweep " + num(lab_sweep_id),
                                        "SELECT pt.seq, pt.target_deg, pt.angle_deg, pt.angle_std_deg, pt.output_v, pt.output_std_v, "
-                                       "pt.samples, pt.time_utc FROM sweeps s JOIN points pt ON pt.station = s.station "
+                                       "pt.samples, pt.time_utc, pt.temperature_c, pt.humidity_pct FROM sweeps s JOIN points pt ON pt.station = s.station "
                                        "AND pt.sweep_id = s.id WHERE s.lab_id = $1::bigint ORDER BY pt.seq",
                                        {num(lab_sweep_id)})
                               .rows) {
         const Row c{row};
-        out.push_back({lab_sweep_id, c.i32(0), c.real(1), c.real(2), c.real(3), c.real(4), c.real(5), c.i32(6), c.text(7)});
+        out.push_back({lab_sweep_id, c.i32(0), c.real(1), c.real(2), c.real(3), c.real(4), c.real(5), c.i32(6), c.text(7),
+                       c.opt_real(8), c.opt_real(9)});
     }
     return out;
 }

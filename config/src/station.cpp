@@ -268,10 +268,12 @@ DriversRead read_drivers(ObjectReader& r, Station& s, std::vector<std::string>& 
         ObjectReader dr(*d, "drivers", errors);
         drv::VirtualClock clock;
         drv::BuildContext ctx{clock, s.presets_dir, {}, {}, {}};
-        const std::pair<const char*, drv::Role> roles[] = {
-            {"fixture", drv::Role::fixture}, {"inclinometer", drv::Role::inclinometer}, {"accelerometer", drv::Role::accelerometer}};
+        const std::pair<const char*, drv::Role> roles[] = {{"fixture", drv::Role::fixture},
+                                                           {"inclinometer", drv::Role::inclinometer},
+                                                           {"accelerometer", drv::Role::accelerometer},
+                                                           {"environment", drv::Role::environment}};
         for (const auto& [key, role] : roles) {
-            const json* block = dr.object(key, true);
+            const json* block = dr.object(key, role != drv::Role::environment);  // the room sensor is optional
             if (!block) continue;
             auto dev = drv::build_device(role, *block, dr.path(key), ctx, errors);
             if (role == drv::Role::accelerometer && dev) channels = static_cast<drv::Accelerometer*>(dev.get())->channel_count();
@@ -281,16 +283,20 @@ DriversRead read_drivers(ObjectReader& r, Station& s, std::vector<std::string>& 
         s.fixture = d->value("fixture", json::object());
         s.inclinometer = d->value("inclinometer", json::object());
         s.accelerometer = d->value("accelerometer", json::object());
+        s.environment = d->value("environment", json());
+        const auto block_of = [&s](std::string_view key) -> json& {
+            return key == "fixture" ? s.fixture : key == "inclinometer" ? s.inclinometer : key == "accelerometer" ? s.accelerometer : s.environment;
+        };
         // A block that named a preset is kept as built: the preset's keys in it.
         for (const auto& [key, role] : roles) {
             const auto it = ctx.expanded.find(dr.path(key));
             if (it == ctx.expanded.end()) continue;
-            json& block = std::string_view(key) == "fixture" ? s.fixture : std::string_view(key) == "inclinometer" ? s.inclinometer : s.accelerometer;
-            block = json::parse(it->second.block_json);
+            block_of(key) = json::parse(it->second.block_json);
             expanded_presets[it->first] = it->second.preset;
         }
         // Comments are for people: a changed comment is not a changed config (config_hash).
-        for (json* block : {&s.fixture, &s.inclinometer, &s.accelerometer}) tiltbench::json::strip_comments(*block);
+        for (json* block : {&s.fixture, &s.inclinometer, &s.accelerometer, &s.environment})
+            if (block->is_object()) tiltbench::json::strip_comments(*block);
     }
     // Informational: which preset each expanded block came from (as stored in
     // an effective config; loading one again accepts it).
@@ -518,7 +524,9 @@ json effective_config(const Station& s, const json& expanded_presets) {
                      {"max_connections_per_address", s.api.max_connections_per_address},
                      {"max_event_clients", s.api.max_event_clients},
                      {"allowed_hosts", s.api.allowed_hosts}}}};
-    if (s.laboratory.given()) out["laboratory"] = laboratory_json(s.laboratory);  // only when given: older hashes stay
+    // Only when given: older runs' config hashes stay.
+    if (s.laboratory.given()) out["laboratory"] = laboratory_json(s.laboratory);
+    if (s.environment.is_object()) out["drivers"]["environment"] = s.environment;
     return out;
 }
 

@@ -264,9 +264,12 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     http::Response station_info(const http::Request&) {
         json drivers = json::array();
-        const std::pair<const char*, drv::Device*> devs[] = {
-            {"fixture", bench.fixture.get()}, {"inclinometer", bench.inclinometer.get()}, {"accelerometer", bench.accelerometer.get()}};
+        const std::pair<const char*, drv::Device*> devs[] = {{"fixture", bench.fixture.get()},
+                                                             {"inclinometer", bench.inclinometer.get()},
+                                                             {"accelerometer", bench.accelerometer.get()},
+                                                             {"environment", bench.environment.get()}};
         for (const auto& [role, d] : devs) {
+            if (!d) continue;  // no room sensor configured
             const auto info = d->describe();
             json checks = json::array();
             for (const auto& c : d->check_results())

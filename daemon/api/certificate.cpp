@@ -2,6 +2,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 
 #include "figures.hpp"
@@ -389,10 +390,25 @@ std::string method_section(const CertificateInput& in, const json& lab) {
            "</table>\n";
 }
 
-// Temperature and humidity during the run (7.8.4.1 a): recorded per point by an environment sensor.
-std::string environment_section(const CertificateInput&) {
-    return "<h2>Environmental conditions</h2>\n<p class=\"note\">Not recorded: the station has no environment sensor "
-           "(temperature and humidity are not stated for this measurement).</p>\n";
+// Temperature and humidity during the sweep (7.8.3.1 a): one reading per point by the station's
+// environment sensor (its make and model as the run's config has them).
+std::string environment_section(const CertificateInput& in, const json& config) {
+    const auto& m = in.room;
+    std::string o = "<h2>Environmental conditions</h2>\n";
+    if (m.read == 0)
+        return o + "<p class=\"note\">Not recorded: the station had no environment sensor during this sweep "
+                   "(temperature and humidity are not stated for this measurement).</p>\n";
+    const json drivers = config.is_object() ? config.value("drivers", json::object()) : json::object();
+    const json sensor = drivers.is_object() ? drivers.value("environment", json::object()) : json::object();
+    const std::string make = given(sensor, "make", ""), model = given(sensor, "model", "(model not given)");
+    const std::string by = sensor.is_object() && sensor.value("type", "") == "sim" ? std::string("the simulated room sensor")
+                                                                                   : make + (make.empty() ? "" : " ") + model;
+    o += "<table>\n" +
+         row("temperature", strformat("%.1f &deg;C (%.1f to %.1f &deg;C)", m.t_mean_c, m.t_min_c, m.t_max_c)) +
+         (m.humidity_read ? row("relative humidity", strformat("%.1f %%RH (%.1f to %.1f %%RH)", m.h_mean_pct, m.h_min_pct, m.h_max_pct))
+                          : row("relative humidity", "not measured by the sensor")) +
+         row("recorded", strformat("at %d of the sweep's %d points, by ", m.read, m.points) + by) + "</table>\n";
+    return o;
 }
 
 // The judged estimate's budget (GUM): each term, u_c, the effective degrees of freedom, k, U, coverage.
@@ -499,7 +515,7 @@ std::string certificate_html(const CertificateInput& in) {
     o += signatures_section(in);
     o += method_section(in, lab);
     o += record_section(in);
-    o += environment_section(in);
+    o += environment_section(in, config);
     o += estimates_section(in, false);
     o += budget_section(in);
     o += traceability_section(in, config);
@@ -529,7 +545,38 @@ std::optional<http::Response> asked_sweep(const http::Request& rq, std::int64_t&
     return std::nullopt;
 }
 
+namespace {
+
+// Mean, least and most of the readings the points have.
+CertificateInput::Room room_of(const std::vector<db::PointRow>& points) {
+    CertificateInput::Room m;
+    m.points = static_cast<int>(points.size());
+    double t_sum = 0, h_sum = 0;
+    for (const auto& p : points) {
+        if (p.temperature_c) {
+            const double t = *p.temperature_c;
+            m.t_min_c = m.read ? std::min(m.t_min_c, t) : t;
+            m.t_max_c = m.read ? std::max(m.t_max_c, t) : t;
+            t_sum += t;
+            ++m.read;
+        }
+        if (p.humidity_pct) {
+            const double h = *p.humidity_pct;
+            m.h_min_pct = m.humidity_read ? std::min(m.h_min_pct, h) : h;
+            m.h_max_pct = m.humidity_read ? std::max(m.h_max_pct, h) : h;
+            h_sum += h;
+            ++m.humidity_read;
+        }
+    }
+    if (m.read) m.t_mean_c = t_sum / m.read;
+    if (m.humidity_read) m.h_mean_pct = h_sum / m.humidity_read;
+    return m;
+}
+
+}  // namespace
+
 http::Response certificate_reply(CertificateInput in, const std::vector<db::PointRow>& points) {
+    in.room = room_of(points);
     const auto fit = figures::sweep_svg_or_why("fit.svg", in.sweep, points, in.run.config_json);
     in.fit_svg = fit.rfind("<svg", 0) == 0 ? fit : std::string();
     in.made_utc = db::utc_now();

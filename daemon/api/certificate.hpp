@@ -31,6 +31,14 @@ struct CertificateInput {
     std::optional<db::CertificateRow> certificate;  // as issued; none: a draft
     std::string draft_reason;                       // why it is a draft
     std::string fit_svg;                     // the fit figure ('' when it cannot be drawn)
+    // The room during the sweep, from its points' environment readings (certificate_reply fills it).
+    struct Room {
+        int points = 0, read = 0;  // the sweep's points, and those with a reading
+        double t_min_c = 0, t_max_c = 0, t_mean_c = 0;
+        int humidity_read = 0;
+        double h_min_pct = 0, h_max_pct = 0, h_mean_pct = 0;
+    };
+    Room room;
     std::string made_utc;                    // when this rendering was made (a draft's date)
     std::string software_version, git_commit;  // of the service that made it
     std::string issued_by;                     // which service: "station bench-a", "the lab's central service (...)"

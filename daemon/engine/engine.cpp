@@ -59,6 +59,8 @@ Bench Bench::build(const config::Station& s, drv::Clock& clock, std::vector<std:
     b.fixture = drv::build<drv::Fixture>(drv::Role::fixture, s.fixture, "drivers.fixture", *b.ctx, errors);
     b.inclinometer = drv::build<drv::Inclinometer>(drv::Role::inclinometer, s.inclinometer, "drivers.inclinometer", *b.ctx, errors);
     b.accelerometer = drv::build<drv::Accelerometer>(drv::Role::accelerometer, s.accelerometer, "drivers.accelerometer", *b.ctx, errors);
+    if (s.environment.is_object())
+        b.environment = drv::build<drv::EnvironmentSensor>(drv::Role::environment, s.environment, "drivers.environment", *b.ctx, errors);
     // A manual fixture settles on the inclinometer even before a listener (the REST API) is attached.
     if (auto* f = dynamic_cast<drv::PromptFixture*>(b.fixture.get()); f && b.inclinometer) f->attach(b.inclinometer.get(), nullptr);
     return b;
@@ -146,7 +148,8 @@ void Engine::set_state(State s, const std::string& reason) {
 
 std::vector<std::string> Engine::preflight() {
     std::vector<std::string> errors;
-    drv::Device* devices[] = {bench_.fixture.get(), bench_.inclinometer.get(), bench_.accelerometer.get()};
+    std::vector<drv::Device*> devices = {bench_.fixture.get(), bench_.inclinometer.get(), bench_.accelerometer.get()};
+    if (station_.environment.is_object()) devices.push_back(bench_.environment.get());  // configured: it must answer too
     for (drv::Device* d : devices) {
         if (!d) {
             errors.push_back("a device of the bench was not built");

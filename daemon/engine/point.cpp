@@ -251,13 +251,17 @@ std::vector<db::PointRow> Engine::sample_point(int seq, double target_deg, const
         a_sq += a * a;
     }
     auto stddev = [n](double s1, double s2) { return n > 1 ? std::sqrt(std::max(0.0, (s2 - s1 * s1 / n) / (n - 1))) : 0.0; };
+    // The room, once per point: a configured sensor is an instrument of the run (its faults are the run's).
+    std::optional<drv::EnvironmentSample> room;
+    if (auto* env = bench_.environment.get()) room = on(*env, [&] { return env->read(io); });
     std::vector<db::PointRow> rows;
     for (const auto& m : run_->members) {
         const std::size_t c = station_.duts[m.dut].channel;
         if (c >= nch)
             throw drv::DriverError(drv::ErrorKind::configuration, acc.name(),
                                    strformat("DUT slot %s reads channel %zu of %zu", station_.duts[m.dut].slot.c_str(), c, nch));
-        rows.push_back({m.sweep, seq, target_deg, a_sum / n, stddev(a_sum, a_sq), sum[c] / n, stddev(sum[c], sum_sq[c]), n, ""});
+        rows.push_back({m.sweep, seq, target_deg, a_sum / n, stddev(a_sum, a_sq), sum[c] / n, stddev(sum[c], sum_sq[c]), n, "",
+                        room ? std::optional<double>(room->temperature_c) : std::nullopt, room ? room->humidity_pct : std::nullopt});
     }
     return rows;
 }

@@ -32,3 +32,8 @@ CREATE TRIGGER certificates_outbox AFTER INSERT ON certificates WHEN (SELECT ena
   BEGIN INSERT INTO outbox(tbl, k1) VALUES ('certificates', NEW.id); END;
 CREATE TRIGGER certificates_chain AFTER INSERT ON certificates
   BEGIN INSERT INTO chain_pending(tbl, k1, k2) VALUES ('certificates', NEW.id, NULL); END;
+
+-- The room at each point (ISO/IEC 17025 7.8.3.1 a): the environment sensor's
+-- reading taken with it (drivers.environment), NULL on a station without one.
+ALTER TABLE points ADD COLUMN temperature_c REAL;
+ALTER TABLE points ADD COLUMN humidity_pct REAL;

@@ -480,6 +480,8 @@ void Store::add_points(const std::vector<PointRow>& points) {
         check_finite(what + ": output", p.output_v);
         check_finite(what + ": output deviation", p.output_std_v);
         if (p.samples < 1) throw StoreError(what + ": sample count " + std::to_string(p.samples) + " is below 1");
+        if (p.temperature_c) check_finite(what + ": temperature", *p.temperature_c);
+        if (p.humidity_pct) check_finite(what + ": humidity", *p.humidity_pct);
     }
     if (points.empty()) return;
     const std::string what = "insert point " + std::to_string(points.front().seq) + " of sweep " +
@@ -489,9 +491,9 @@ void Store::add_points(const std::vector<PointRow>& points) {
         const std::string now = utc_now();
         for (const auto& p : points)
             execute("INSERT INTO points(sweep_id, seq, target_deg, angle_deg, angle_std_deg, output_v, output_std_v, samples, "
-                    "time_utc) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                    "time_utc, temperature_c, humidity_pct) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
                     what, p.sweep_id, p.seq, p.target_deg, p.angle_deg, p.angle_std_deg, p.output_v, p.output_std_v,
-                    p.samples, p.time_utc.empty() ? now : p.time_utc);
+                    p.samples, p.time_utc.empty() ? now : p.time_utc, p.temperature_c, p.humidity_pct);
     });
 }
 
@@ -504,11 +506,12 @@ int Store::last_point_seq(std::int64_t sweep_id) {
 
 std::vector<PointRow> Store::points(std::int64_t sweep_id) {
     std::vector<PointRow> out;
-    each("SELECT seq, target_deg, angle_deg, angle_std_deg, output_v, output_std_v, samples, time_utc FROM points "
-         "WHERE sweep_id = ?1 ORDER BY seq",
+    each("SELECT seq, target_deg, angle_deg, angle_std_deg, output_v, output_std_v, samples, time_utc, temperature_c, humidity_pct "
+         "FROM points WHERE sweep_id = ?1 ORDER BY seq",
          "read the points of sweep " + std::to_string(sweep_id),
          [&](const sql::Row& r) {
-             out.push_back({sweep_id, r.i32(0), r.real(1), r.real(2), r.real(3), r.real(4), r.real(5), r.i32(6), r.text(7)});
+             out.push_back({sweep_id, r.i32(0), r.real(1), r.real(2), r.real(3), r.real(4), r.real(5), r.i32(6), r.text(7),
+                            r.opt_real(8), r.opt_real(9)});
          },
          sweep_id);
     return out;

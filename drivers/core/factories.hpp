@@ -12,6 +12,11 @@ std::unique_ptr<Device> make_sim_inclinometer(const nlohmann::json&, const std::
 std::unique_ptr<Device> make_sim_fixture(const nlohmann::json&, const std::string&, BuildContext&,
                                          std::vector<std::string>&);
 
+std::unique_ptr<Device> make_sim_environment(const nlohmann::json&, const std::string&, BuildContext&,
+                                             std::vector<std::string>&);
+std::unique_ptr<Device> make_modbus_environment(const nlohmann::json&, const std::string&, BuildContext&,
+                                                std::vector<std::string>&);
+
 std::unique_ptr<Device> make_modbus_accelerometer(const nlohmann::json&, const std::string&, BuildContext&,
                                                   std::vector<std::string>&);
 std::unique_ptr<Device> make_modbus_inclinometer(const nlohmann::json&, const std::string&, BuildContext&,

@@ -19,6 +19,9 @@ const DriverEntry kDrivers[] = {
     {Role::fixture, "modbus_rtu", make_modbus_fixture, "tilt drive (direct data operation), Modbus RTU"},
     {Role::accelerometer, "mcp2221", make_mcp2221_accelerometer, "ADS1115 or bridge ADC behind an MCP2221A USB-I2C bridge"},
     {Role::fixture, "prompt", make_prompt_fixture, "manual fixture: the operator tilts, the inclinometer confirms"},
+    {Role::environment, "sim", make_sim_environment, "simulated room: temperature and humidity"},
+    {Role::environment, "modbus_tcp", make_modbus_environment, "temperature/humidity sensor by register map, Modbus TCP"},
+    {Role::environment, "modbus_rtu", make_modbus_environment, "temperature/humidity sensor by register map, Modbus RTU"},
 };
 }  // namespace
 
@@ -27,6 +30,7 @@ const char* to_string(Role role) {
         case Role::accelerometer: return "accelerometer";
         case Role::inclinometer: return "inclinometer";
         case Role::fixture: return "fixture";
+        case Role::environment: return "environment";
     }
     return "device";
 }

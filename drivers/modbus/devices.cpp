@@ -337,6 +337,37 @@ private:
     double last_s_ = -1e300;
 };
 
+// ---- environment sensor ---------------------------------------------------------
+
+// Temperature, then humidity if the map has it (an XY-MD02: input registers 1 and 2, x0.1).
+class ModbusEnvironment final : public EnvironmentSensor, ModbusDevice {
+public:
+    ModbusEnvironment(Common c, std::vector<Point> points) : points_(std::move(points)), blocks_(plan_reads(points_)) {
+        c_ = std::move(c);
+    }
+    void open(const Io& io) override {
+        open_link(name(), io);
+        ensure_checked(name(), {}, io);
+    }
+    void close() override { close_link(); }
+    bool is_open() const override { return checked_ && c_.link->is_open(); }
+    DeviceInfo describe() const override { return info("environment sensor"); }
+    std::vector<CheckResult> check_results() const override { return results(); }
+    EnvironmentSample read(const Io& io) override {
+        ensure_checked(name(), {}, io);
+        const auto v = read_points(*c_.link, name(), c_.unit, points_, blocks_, io);
+        EnvironmentSample s;
+        s.temperature_c = v[0];
+        if (v.size() > 1) s.humidity_pct = v[1];
+        s.time_s = io.clock.now_s();
+        return s;
+    }
+
+private:
+    std::vector<Point> points_;
+    std::vector<ReadBlock> blocks_;
+};
+
 // ---- tilt drive ---------------------------------------------------------------
 
 struct MoveWord {
@@ -558,6 +589,25 @@ std::unique_ptr<Device> make_modbus_inclinometer(const json& raw, const std::str
     r.reject_unknown();
     if (points.empty()) return nullptr;
     return std::make_unique<ModbusInclinometer>(std::move(c), std::move(points), interval, range);
+}
+
+std::unique_ptr<Device> make_modbus_environment(const json& raw, const std::string& path, BuildContext& ctx,
+                                                std::vector<std::string>& errors) {
+    const json j = with_preset(raw, path, ctx, errors);
+    tiltbench::json::ObjectReader r(j, path, errors);
+    Common c = parse_common(r, ctx, errors);
+    std::vector<Point> points;
+    if (const json* t = r.object("temperature", true)) {
+        points.push_back(parse_point(*t, r.path("temperature"), errors));
+        if (points.back().unit != "C") r.error(r.path("temperature.unit"), "must be C (degrees Celsius)");
+    }
+    if (const json* h = r.object("humidity", false)) {
+        points.push_back(parse_point(*h, r.path("humidity"), errors));
+        if (points.back().unit != "%RH") r.error(r.path("humidity.unit"), "must be %RH");
+    }
+    r.reject_unknown();
+    if (points.empty()) return nullptr;
+    return std::make_unique<ModbusEnvironment>(std::move(c), std::move(points));
 }
 
 std::unique_ptr<Device> make_modbus_fixture(const json& raw, const std::string& path, BuildContext& ctx,

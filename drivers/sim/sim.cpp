@@ -198,6 +198,43 @@ private:
     bool open_ = false;
 };
 
+// ---- environment -----------------------------------------------------------
+
+// The room: a temperature that drifts linearly from temperature_c, a
+// humidity, each with its noise, rounded to the resolution a sensor reports.
+struct SimEnvironmentConfig {
+    double temperature_c = 22.0, drift_c_per_h = 0.0, noise_c = 0.02;
+    double humidity_pct = 45.0, humidity_noise_pct = 0.2;
+    double resolution = 0.1;  // both, like the XY-MD02's 0.1 degC and 0.1 %RH
+    unsigned long long seed = 3;
+};
+
+class SimEnvironment final : public EnvironmentSensor {
+public:
+    SimEnvironment(std::shared_ptr<SimWorld> w, SimEnvironmentConfig c) : w_(std::move(w)), c_(c), rng_(c.seed) {}
+    void open(const Io&) override { open_ = true; }
+    void close() override { open_ = false; }
+    bool is_open() const override { return open_; }
+    DeviceInfo describe() const override { return sim_info("sim environment"); }
+    EnvironmentSample read(const Io& io) override {
+        if (!open_) throw DriverError(ErrorKind::disconnected, name(), "not open");
+        std::normal_distribution<double> z(0.0, 1.0);
+        const double t_s = io.clock.now_s();
+        const auto rounded = [&](double v) { return c_.resolution > 0 ? std::round(v / c_.resolution) * c_.resolution : v; };
+        EnvironmentSample s;
+        s.temperature_c = rounded(c_.temperature_c + c_.drift_c_per_h * t_s / 3600.0 + c_.noise_c * z(rng_));
+        s.humidity_pct = rounded(std::clamp(c_.humidity_pct + c_.humidity_noise_pct * z(rng_), 0.0, 100.0));
+        s.time_s = t_s;
+        return s;
+    }
+
+private:
+    std::shared_ptr<SimWorld> w_;  // its clock's room
+    SimEnvironmentConfig c_;
+    std::mt19937_64 rng_;
+    bool open_ = false;
+};
+
 // ---- accelerometer ---------------------------------------------------------
 
 struct SimDut {
@@ -315,6 +352,22 @@ std::unique_ptr<Device> make_sim_inclinometer(const nlohmann::json& j, const std
     c.seed = static_cast<unsigned long long>(r.integer_in("seed", false, 1, 0, 1LL << 53));
     r.reject_unknown();
     return std::make_unique<SimInclinometer>(sim_world(ctx), c);
+}
+
+std::unique_ptr<Device> make_sim_environment(const nlohmann::json& j, const std::string& path, BuildContext& ctx,
+                                             std::vector<std::string>& errors) {
+    json::ObjectReader r(j, path, errors);
+    r.known("type");
+    SimEnvironmentConfig c;
+    c.temperature_c = r.number_in("temperature_c", false, c.temperature_c, -40.0, 85.0);
+    c.drift_c_per_h = r.number_in("drift_c_per_h", false, c.drift_c_per_h, -20.0, 20.0);
+    c.noise_c = r.number_in("noise_c", false, c.noise_c, 0.0, 5.0);
+    c.humidity_pct = r.number_in("humidity_pct", false, c.humidity_pct, 0.0, 100.0);
+    c.humidity_noise_pct = r.number_in("humidity_noise_pct", false, c.humidity_noise_pct, 0.0, 20.0);
+    c.resolution = r.number_in("resolution", false, c.resolution, 0.0, 1.0);
+    c.seed = static_cast<unsigned long long>(r.integer_in("seed", false, 3, 0, 1LL << 53));
+    r.reject_unknown();
+    return std::make_unique<SimEnvironment>(sim_world(ctx), c);
 }
 
 std::unique_ptr<Device> make_sim_accelerometer(const nlohmann::json& j, const std::string& path, BuildContext& ctx,

@@ -10,7 +10,9 @@
 //      2  Oriental Motor AZ drive: STOP a level input, IN-POS, an alarm that
 //         stays until ALM-RST
 //      3  Advantech ADAM-6017: range codes in holding 200-207 (±10 V)
-//   Modbus RTU (--rtu): the inclinometer and the analog input on one
+//      4  XY-MD02 temperature/humidity sensor (its address set to 4: the
+//         factory's 1 is the analog input's): the room, 0.1 degC and 0.1 %RH
+//   Modbus RTU (--rtu): the inclinometer, the analog input and the room sensor on one
 //   pseudo-terminal (one RS-485 bus), the drive on another, the ADAM (a TCP
 //   device) not at all; the path of each is printed.
 //
@@ -52,100 +54,16 @@
 #include "tiltbench/drivers/modbus.hpp"
 #include "tiltbench/drivers/sim.hpp"
 #include "tiltbench/estimators/model.hpp"
+#include "sim_layout.hpp"
 
 using namespace tiltbench;
 using namespace tiltbench::drv;
+using namespace tiltbench::sim;
 
 namespace {
 
 volatile sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
-
-constexpr int kInclinometerUnit = 80, kAnalogUnit = 1, kStageUnit = 2, kAdamUnit = 3;
-constexpr int kAnalogChannels = 8;
-constexpr double kShuntOhm = 249.0;  // Waveshare's current-sense resistor
-
-// Where each device keeps what, from the presets.
-struct Layout {
-    int roll = 0, pitch = 0, temperature = 0;
-    double angle_scale = 1.0, temperature_scale = 1.0;
-    std::vector<int> analog_inputs, analog_types;  // per channel
-    std::vector<int> adam_inputs, adam_ranges;
-    std::vector<modbus::RangeCode> adam_codes;
-    double adam_span = 65535.0;
-    int az_method = 0, az_position = 0, az_speed = 0, az_trigger = 0;  // the move block's slots
-    int az_status = 0, az_feedback = 0, az_input = 0;
-    std::uint16_t az_stop = 0, az_alarm_reset = 0;
-    std::uint32_t az_ready = 0, az_alarm = 0, az_busy = 0, az_move = 0, az_in_pos = 0;
-};
-
-nlohmann::json preset(const std::string& dir, const std::string& name) {
-    nlohmann::json j;
-    std::vector<std::string> errors;
-    if (!modbus::read_preset(dir, name, j, errors)) {
-        std::string all;
-        for (const auto& e : errors) all += (all.empty() ? "" : "; ") + e;
-        throw std::runtime_error(all);
-    }
-    return j;
-}
-
-int bit_of(const nlohmann::json& bits, const char* name, const std::string& preset_name) {
-    if (!bits.contains(name)) throw std::runtime_error(preset_name + ": status.bits has no " + name);
-    return bits[name].get<int>();
-}
-
-Layout load_layout(const std::string& dir, const std::string& stage_preset) {
-    Layout l;
-    const auto wit = preset(dir, "witmotion-wt901c-485");
-    l.roll = wit["angle"]["address"];
-    l.angle_scale = wit["angle"]["scale"];
-    l.temperature = wit["temperature"]["address"];
-    l.temperature_scale = wit["temperature"]["scale"];
-    l.pitch = preset(dir, "witmotion-wt901c-485-pitch")["angle"]["address"];
-    const auto ws = preset(dir, "waveshare-modbus-rtu-analog-input-8ch");
-    for (const auto& ch : ws["channels"]) {
-        l.analog_inputs.push_back(ch["address"]);
-        int type_reg = -1;
-        for (const auto& c : ws["checks"])
-            if (c.value("channel", "") == ch["name"]) type_reg = c["address"];
-        if (type_reg < 0) throw std::runtime_error("waveshare preset: no data type check for " + ch["name"].get<std::string>());
-        l.analog_types.push_back(type_reg);
-    }
-    const auto adam = preset(dir, "advantech-adam-6017");
-    std::vector<std::string> errors;
-    l.adam_codes = modbus::parse_range_codes(&adam["range_codes"], "range_codes", errors);
-    l.adam_span = adam["raw_span"];
-    for (const auto& ch : adam["channels"]) {
-        l.adam_inputs.push_back(ch["address"]);
-        l.adam_ranges.push_back(ch["range_register"]);
-    }
-    const auto az = preset(dir, stage_preset);
-    const int base = az["move"]["address"];
-    int offset = 0;
-    for (const auto& w : az["move"]["words"]) {
-        const std::string n = w.value("name", "");
-        if (n == "method") l.az_method = base + offset;
-        if (n == "position") l.az_position = base + offset;
-        if (n == "speed") l.az_speed = base + offset;
-        if (n == "trigger") l.az_trigger = base + offset;
-        offset += modbus::register_count(w.value("type", "i32") == "u16" || w.value("type", "i32") == "i16" ? modbus::Type::u16
-                                                                                                          : modbus::Type::i32);
-    }
-    l.az_status = az["status"]["address"];
-    l.az_feedback = az["position"]["address"];
-    l.az_input = az["on_stop"][0]["address"];
-    l.az_stop = az["on_stop"][0]["value"];
-    l.az_alarm_reset = az["alarm_reset"][0]["value"];
-    const auto& bits = az["status"]["bits"];
-    l.az_ready = 1u << bit_of(bits, "READY", stage_preset);
-    l.az_alarm = 1u << bit_of(bits, "ALM-A", stage_preset);
-    l.az_busy = 1u << bit_of(bits, "SYS-BSY", stage_preset);
-    l.az_move = 1u << bit_of(bits, "MOVE", stage_preset);
-    l.az_in_pos = 1u << bit_of(bits, "IN-POS", stage_preset);
-    if (!errors.empty()) throw std::runtime_error(errors.front());
-    return l;
-}
 
 enum class FaultKind { none, no_reply, slow, exception, bad_crc, drop_after, stuck };
 
@@ -226,6 +144,7 @@ public:
     std::vector<SimDut> duts;
     double steps_per_deg = 100.0;
     double incl_noise_deg = 0.01;
+    double room_c = 22.4, room_rh = 41.5;  // what the XY-MD02 reads, with its noise
     std::vector<Fault> faults;
     std::mt19937_64 rng{7};
     bool stuck_ = false;
@@ -277,6 +196,10 @@ public:
             m->tab_registers[L.roll] = as_u16(std::clamp(std::lround(a / L.angle_scale), -32768L, 32767L));
             m->tab_registers[L.pitch] = as_u16(std::clamp(std::lround(pitch / L.angle_scale), -32768L, 32767L));
             m->tab_registers[L.temperature] = as_u16(std::lround(25.0 / L.temperature_scale));
+        } else if (unit == kEnvironmentUnit) {
+            m->tab_input_registers[L.room_temperature] = as_u16(std::lround((room_c + 0.03 * z(rng)) / L.room_temperature_scale));
+            m->tab_input_registers[L.room_humidity] =
+                static_cast<std::uint16_t>(std::clamp(std::lround((room_rh + 0.2 * z(rng)) / L.room_humidity_scale), 0L, 1000L));
         } else if (unit == kAnalogUnit) {
             // What each data type makes of a voltage on the input (the current
             // types see it across the 249 ohm shunt).
@@ -384,18 +307,20 @@ struct Maps {
         analog = modbus_mapping_new(0, 0, top(l.analog_types, 0), top(l.analog_inputs, 0));
         adam = modbus_mapping_new(0, 0, top(l.adam_ranges, top(l.adam_inputs, 0)), 0);
         stage = modbus_mapping_new(0, 0, top({l.az_trigger, l.az_status, l.az_feedback, l.az_input}, 0), 0);
+        room = modbus_mapping_new(0, 0, 0, top({l.room_temperature, l.room_humidity}, 0));
     }
     ~Maps() {
-        for (auto* m : {incl, analog, adam, stage}) modbus_mapping_free(m);
+        for (auto* m : {incl, analog, adam, stage, room}) modbus_mapping_free(m);
     }
     Maps(const Maps&) = delete;
     Maps& operator=(const Maps&) = delete;
-    modbus_mapping_t *incl, *analog, *adam, *stage;
+    modbus_mapping_t *incl, *analog, *adam, *stage, *room;
     modbus_mapping_t* of(int unit) {
         return unit == kInclinometerUnit ? incl
                : unit == kAnalogUnit     ? analog
                : unit == kStageUnit      ? stage
                : unit == kAdamUnit       ? adam
+               : unit == kEnvironmentUnit ? room
                                          : nullptr;
     }
 };
@@ -514,6 +439,8 @@ void load_config(const std::string& path, Bench& bench, Settings& settings) {
     json::ObjectReader r(j, "", errors);
     bench.steps_per_deg = r.number_in("steps_per_deg", false, bench.steps_per_deg, 1e-3, 1e7);
     bench.incl_noise_deg = r.number_in("inclinometer_noise_deg", false, bench.incl_noise_deg, 0.0, 10.0);
+    bench.room_c = r.number_in("room_temperature_c", false, bench.room_c, -40.0, 60.0);
+    bench.room_rh = r.number_in("room_humidity_pct", false, bench.room_rh, 0.0, 100.0);
     if (const auto* duts = r.array("duts", false)) {
         bench.duts.clear();
         for (std::size_t i = 0; i < duts->size() && i < kAnalogChannels; ++i) {
@@ -674,8 +601,8 @@ int listen_tcp(const std::string& host, int port, modbus_t*& ctx) {
     socklen_t len = sizeof addr;
     getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
     const int actual = ntohs(reinterpret_cast<sockaddr_in*>(&addr)->sin_port);
-    std::printf("tcp %s:%d inclinometer=%d analog=%d stage=%d adam=%d\n", host.c_str(), actual, kInclinometerUnit, kAnalogUnit,
-                kStageUnit, kAdamUnit);
+    std::printf("tcp %s:%d inclinometer=%d analog=%d stage=%d adam=%d room=%d\n", host.c_str(), actual, kInclinometerUnit, kAnalogUnit,
+                kStageUnit, kAdamUnit, kEnvironmentUnit);
     return fd;
 }
 
@@ -695,9 +622,11 @@ int main(int argc, char** argv) {
     app.add_option("--tcp-host", host, "Address to listen on")->capture_default_str();
     app.add_option("--tcp-port", port, "Modbus TCP port (0: any free port; -1: no TCP)")->capture_default_str();
     app.add_flag("--rtu", rtu,
-                 "Also serve Modbus RTU on pseudo-terminals: the inclinometer and the analog input on one bus, the drive on another");
+                 "Also serve Modbus RTU on pseudo-terminals: the inclinometer, the analog input and the room sensor on one bus, "
+                 "the drive on another");
     app.add_option("--config", config,
-                   "JSON: duts [...], steps_per_deg, inclinometer_noise_deg, analog_data_types [8], adam_range_codes [8]");
+                   "JSON: duts [...], steps_per_deg, inclinometer_noise_deg, room_temperature_c, room_humidity_pct, "
+                   "analog_data_types [8], adam_range_codes [8]");
     app.add_option("--presets", presets, "The register maps: the presets directory")->capture_default_str();
     app.add_option("--stage-preset", stage_preset, "The drive's preset (its model variant)")->capture_default_str();
     app.add_option("--fault", fault_specs, "Inject a fault: UNIT:KIND[=ARG][*COUNT] (see the source header)");
@@ -751,7 +680,7 @@ int main(int argc, char** argv) {
     std::vector<Endpoint> endpoints;
     if (rtu) {
         try {
-            endpoints.push_back(open_rtu({{kInclinometerUnit, "inclinometer"}, {kAnalogUnit, "analog"}}));
+            endpoints.push_back(open_rtu({{kInclinometerUnit, "inclinometer"}, {kAnalogUnit, "analog"}, {kEnvironmentUnit, "room"}}));
             endpoints.push_back(open_rtu({{kStageUnit, "stage"}}));
         } catch (const std::exception& e) {
             std::fprintf(stderr, "tiltbench-sim: %s\n", e.what());

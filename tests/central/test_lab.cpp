@@ -189,6 +189,7 @@ TEST(LabLots, EachSerialsLatestDeterminationAcrossTheStationsIsItsMember) {
     for (const char* c : {"customer", "received_date", "item_condition"})  // schema 9's
         pg.exec("back to schema 3", std::string("ALTER TABLE runs DROP COLUMN ") + c);
     pg.exec("back to schema 3", "DROP TABLE certificates");
+    for (const char* c : {"temperature_c", "humidity_pct"}) pg.exec("back to schema 3", std::string("ALTER TABLE points DROP COLUMN ") + c);
     pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version >= 4");
     ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);  // 4 again, and those after it
     expect_lot(lab);

@@ -301,7 +301,7 @@ TEST(Records, HistoryIsAppendOnlyForEveryConnection) {
          "VALUES (1, 1, 5.0, 'sine_fit', 0.3, 'x')", "verdicts are append-only"},
         {"INSERT OR REPLACE INTO estimates(sweep_id, estimator, ok, result_json) VALUES (1, 'sine_fit', 0, '{}')",
          "estimates are append-only"},
-        {"REPLACE INTO points VALUES (1, 0, 0, 0, 0, 9.9, 0, 1, 'x')", "points are append-only"},
+        {"REPLACE INTO points VALUES (1, 0, 0, 0, 0, 9.9, 0, 1, 'x', 20.0, 40.0)", "points are append-only"},
         {"INSERT OR REPLACE INTO audit(id, time_utc, action, outcome) VALUES (1, 'x', 'y', 'ok')", "the audit log is append-only"},
         {"INSERT OR REPLACE INTO runs(id, station_id, config_json, config_hash, software_version, started_utc) "
          "VALUES (1, 1, '{}', 'h', 'v', 'x')",

@@ -164,7 +164,10 @@ TEST(ModbusConfig, PresetsAndBlocksAreValidated) {
         const std::string p = f.path().stem().string();
         json preset;
         ASSERT_TRUE(modbus::read_preset(kPresets, p, preset, errors)) << errors.front();
-        const Role role = preset.contains("move") ? Role::fixture : preset.contains("angle") ? Role::inclinometer : Role::accelerometer;
+        const Role role = preset.contains("move")          ? Role::fixture
+                          : preset.contains("angle")       ? Role::inclinometer
+                          : preset.contains("temperature") ? Role::environment
+                                                           : Role::accelerometer;
         json extra = role == Role::fixture ? json{{"steps_per_deg", 100}} : json::object();
         json rtu = {{"type", "modbus_rtu"}, {"preset", p}, {"device", "/dev/x" + p}, {"slave_id", 10 + n}};
         json tcp = {{"type", "modbus_tcp"}, {"preset", p}, {"host", "10.0.0.9"}, {"unit_id", 10 + n}};
@@ -176,7 +179,7 @@ TEST(ModbusConfig, PresetsAndBlocksAreValidated) {
         EXPECT_NE(build_device(role, tcp, p, ctx, errors), nullptr) << p;
         ++n;
     }
-    EXPECT_EQ(n, 7);
+    EXPECT_EQ(n, 8);
     EXPECT_TRUE(errors.empty()) << errors.front();
     // A preset that names itself under it is refused, not followed forever.
     testing_support::TempDir dir;
@@ -327,6 +330,38 @@ TEST_F(ModbusTcp, ConfigureSetsTheDataTypeReadsItBackAndTheVoltsAreRight) {
         EXPECT_FALSE(r.configured);
         EXPECT_EQ(r.detail, "0 (0-5 V, values in mV)");
     }
+}
+
+// The XY-MD02 room sensor by its vendor's map (FC04 input registers 1 and 2,
+// x0.1): a temperature below zero is a signed register (0xFF33 = -20.5 degC);
+// the humidity is read with it in one request. Unit 4 on the simulated bus.
+TEST(ModbusRoom, TheXyMd02ReadsTemperatureSignedAndHumidity) {
+    testing_support::TempDir dir;
+    const auto cfg = dir.path() / "sim.json";
+    std::ofstream(cfg) << R"({"room_temperature_c": -12.3, "room_humidity_pct": 38.2})";
+    SimProcess sim{TILTBENCH_SIM, {"--tcp-port", "0", "--config", cfg.string()}};
+    Built<EnvironmentSensor> room(Role::environment, tcp(sim, "xy-md02", {{"unit_id", 4}}));
+    EXPECT_EQ(room.dev->describe().model, "XY-MD02");
+    double t_sum = 0, h_sum = 0;
+    for (int i = 0; i < 20; ++i) {
+        const auto s = room.dev->read(room.io());
+        ASSERT_TRUE(s.humidity_pct);
+        EXPECT_NEAR(s.temperature_c, -12.3, 0.2);  // 5 sigma of the sim's 0.03 degC noise and the 0.05 rounding
+        EXPECT_NEAR(*s.humidity_pct, 38.2, 1.1);
+        t_sum += s.temperature_c;
+        h_sum += *s.humidity_pct;
+    }
+    EXPECT_NEAR(t_sum / 20, -12.3, 0.05);
+    EXPECT_NEAR(h_sum / 20, 38.2, 0.2);
+    // A map without the degC unit is refused by name.
+    std::vector<std::string> errors;
+    BuildContext ctx{room.clock, kPresets, {}, {}, {}};
+    EXPECT_EQ(build_device(Role::environment,
+                           tcp(sim, "xy-md02", {{"temperature", {{"table", "input"}, {"address", 1}, {"type", "i16"}, {"unit", "F"}}}}),
+                           "drivers.environment", ctx, errors),
+              nullptr);
+    EXPECT_TRUE(testing_support::has_error(errors, "drivers.environment.temperature.unit: must be C (degrees Celsius)"))
+        << (errors.empty() ? "" : errors.front());
 }
 
 // The ADAM-6017's range codes (holding 200-207) set each channel's scale;
@@ -494,11 +529,14 @@ protected:
 };
 
 TEST_F(ModbusRtu, ReadsAndMovesOverPseudoTerminals) {
-    ASSERT_EQ(sim.rtu.size(), 3u);
+    ASSERT_EQ(sim.rtu.size(), 4u);
+    EXPECT_EQ(sim.rtu.at("room"), sim.rtu.at("inclinometer")) << "the room sensor shares the inclinometer's bus";
     Built<Inclinometer> incl(Role::inclinometer, rtu("inclinometer", "witmotion-wt901c-485"));
     Built<Accelerometer> accel(Role::accelerometer, rtu("analog", "waveshare-modbus-rtu-analog-input-8ch", {{"configure", true}}));
+    Built<EnvironmentSensor> room(Role::environment, rtu("room", "xy-md02", {{"slave_id", 4}}));
     EXPECT_NEAR(incl.dev->read(incl.io()).angle_deg, 0.0, 0.1);
     EXPECT_NEAR(accel.dev->read(accel.io()).volts[1], 2.15, 0.01);
+    EXPECT_NEAR(room.dev->read(room.io()).temperature_c, 22.4, 0.2);  // the sim's room
     json words = json::array();
     for (double v : {0.0, 1.0}) words.push_back({{"type", "i32"}, {"value", v}});
     words.push_back({{"type", "i32"}, {"target", true}});

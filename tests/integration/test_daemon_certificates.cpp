@@ -38,6 +38,7 @@ protected:
                                               {"calibration_u_deg", 0.01}, {"calibration_k", 2}}},
                             {"fixture", {{"model", "SIM-PLATE"}, {"serial", "FX-7"}, {"calibration_due", "2098-06-30"},
                                          {"certificate", "FX-CAL-0099"}}}};
+        j["drivers"]["environment"] = {{"type", "sim"}, {"temperature_c", 21.7}, {"humidity_pct", 44.0}, {"noise_c", 0.02}};
         config_ = (dir_ / "lab.json").string();
         std::ofstream(config_) << j.dump();
         start({"--config", config_, "--virtual-time"});
@@ -113,8 +114,14 @@ TEST_F(Certificates, CarryEveryFieldOfClause78) {
     EXPECT_EQ(row_of(html, "date of issue"),
               record["issued_utc"].get<std::string>().substr(0, 10) + " (" + record["issued_utc"].get<std::string>() + ")");
     EXPECT_NE(row_of(html, "place").find("station sim-station, 12 Gauge Street"), std::string::npos);
-    // 7.8.3.1 a) environmental conditions: said, not left out (no sensor on this station).
+    // 7.8.3.1 a) environmental conditions: the room sensor's reading at every point, summarised.
     EXPECT_NE(html.find("<h2>Environmental conditions</h2>"), std::string::npos);
+    const auto temperature = row_of(html, "temperature");
+    ASSERT_FALSE(temperature.empty());
+    EXPECT_NEAR(std::stod(temperature), 21.7, 0.05) << temperature;  // the mean of 69 readings, noise 0.02 degC
+    EXPECT_NE(temperature.find(" &deg;C ("), std::string::npos) << temperature;
+    EXPECT_EQ(row_of(html, "relative humidity").substr(0, 10), "44.0 %RH (") << row_of(html, "relative humidity");
+    EXPECT_EQ(row_of(html, "recorded"), "at 69 of the sweep's 69 points, by the simulated room sensor");
     // j, 7.8.3.1 b) results with units, U, k and coverage probability; the budget table.
     const auto det = get("/api/v1/devices/CT-2/determinations")["determinations"][0];
     EXPECT_EQ(row_of(html, "value"), tiltbench::strformat("%+.4f&deg;", det["value_deg"].get<double>()));

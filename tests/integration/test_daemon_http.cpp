@@ -318,7 +318,7 @@ json modbus_demo(const SimProcess& sim) {
     std::stringstream ss;
     ss << in.rdbuf();
     auto j = json::parse(ss.str());
-    for (const char* role : {"fixture", "inclinometer", "accelerometer"}) {
+    for (const char* role : {"fixture", "inclinometer", "accelerometer", "environment"}) {
         j["drivers"][role]["port"] = sim.tcp_port;
         j["drivers"][role]["response_timeout_s"] = 0.3;
     }
@@ -368,6 +368,17 @@ TEST_F(Daemon, OverModbusTcpAFaultPausesTheRunAndResumeAfterClearingCompletesIt)
             }
         }
     }
+    // The XY-MD02 at unit 4 read the room at every point: the certificate states it (the sim's 22.4 degC, 41.5 %RH).
+    EXPECT_EQ(station["drivers"][3]["role"], "environment");
+    EXPECT_EQ(station["drivers"][3]["model"], "XY-MD02");
+    auto c = cli_->Get("/api/v1/devices/MA7/certificate");
+    ASSERT_TRUE(c);
+    const auto at = c->body.find("<th scope=\"row\">temperature</th><td>");
+    ASSERT_NE(at, std::string::npos) << c->body.substr(c->body.find("Environmental"), 400);
+    const double t_mean = std::stod(c->body.substr(at + 36, 8));
+    EXPECT_NEAR(t_mean, 22.4, 0.05);
+    EXPECT_NE(c->body.find("recorded</th><td>at 73 of the sweep's 73 points, by XY XY-MD02"), std::string::npos);
+    EXPECT_NE(c->body.find("relative humidity</th><td>41."), std::string::npos);
 }
 
 // Issue 29: the drive stops moving (tiltbench-sim's "stuck": busy forever,

@@ -157,6 +157,8 @@ TEST_F(Pages, TheCertificateCarriesTheRecordTheEstimatesWithUAndTheVerdict) {
         }
     }
     EXPECT_EQ(count(html, "<svg"), 1u);  // the fit, inline
+    // No environment sensor on this station: said, not left out.
+    EXPECT_NE(html.find("Not recorded: the station had no environment sensor during this sweep"), std::string::npos);
     // An older sweep by id; wrong ids named.
     const auto earlier = history["sweeps"][1]["sweep_id"].get<int>();
     auto old = fetch("/api/v1/devices/P2-7/certificate?sweep=" + std::to_string(earlier));

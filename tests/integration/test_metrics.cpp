@@ -65,7 +65,7 @@ TEST_F(Daemon, MetricsArePrometheusTextOfWhatHappened) {
 TEST_F(Daemon, MetricsHaveEachModbusBussRequestLatency) {
     SimProcess sim(TILTBENCH_SIM, {"--tcp-port", "0"});
     auto j = json::parse(read_file(std::string(TILTBENCH_SOURCE_DIR) + "/config/examples/station-modbus-demo.json"));
-    for (const char* role : {"fixture", "inclinometer", "accelerometer"}) j["drivers"][role]["port"] = sim.tcp_port;
+    for (const char* role : {"fixture", "inclinometer", "accelerometer", "environment"}) j["drivers"][role]["port"] = sim.tcp_port;
     std::ofstream(dir_ / "demo.json") << j.dump();
     start({"--config", (dir_ / "demo.json").string(), "--presets-dir", std::string(TILTBENCH_SOURCE_DIR) + "/config/devices"});
     get("/api/v1/station");  // reads every device's state: more transactions

@@ -168,6 +168,7 @@ struct Station {
     FixtureOffsetUse fixture_offset;
     GravityCheck gravity_check;
     nlohmann::json accelerometer, inclinometer, fixture;  // driver blocks (drivers/registry.hpp)
+    nlohmann::json environment;  // the room's temperature/humidity sensor's block; null: none (optional)
     std::string presets_dir = "/usr/share/tiltbench/devices";  // where the package puts them
     // "instruments": {"inclinometer": {...}, "fixture": {...}}: recorded on every run;
     // a sweep with a calibration overdue is refused unless overridden.

@@ -150,6 +150,8 @@ struct PointRow {
     double output_v = 0, output_std_v = 0;
     int samples = 0;
     std::string time_utc;  // empty: now
+    // The room at this point (schema 12): the environment sensor's one reading; none without one.
+    std::optional<double> temperature_c{}, humidity_pct{};
 };
 
 struct EstimateRow {

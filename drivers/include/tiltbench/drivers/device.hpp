@@ -1,4 +1,4 @@
-// The three small interfaces every driver implements. The sweep engine sees
+// The small interfaces every driver implements. The sweep engine sees
 // only these; it never knows whether a fixture is a motor, an operator or a
 // simulation.
 //
@@ -89,6 +89,19 @@ public:
     virtual TiltSample read(const Io& io) = 0;
     // None: not stated (the config's profiles are not checked against it).
     virtual std::optional<AngleRange> angle_range() const { return std::nullopt; }
+};
+
+// The air around the bench (ISO/IEC 17025 7.8.3.1 a: the conditions of a
+// calibration): what an environment sensor reads once per point.
+struct EnvironmentSample {
+    double temperature_c = 0.0;
+    std::optional<double> humidity_pct;  // relative humidity, %RH; none: the sensor has none
+    double time_s = 0.0;
+};
+
+class EnvironmentSensor : public Device {
+public:
+    virtual EnvironmentSample read(const Io& io) = 0;
 };
 
 struct FixtureStatus {

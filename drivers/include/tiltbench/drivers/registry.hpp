@@ -20,7 +20,7 @@
 
 namespace tiltbench::drv {
 
-enum class Role { accelerometer, inclinometer, fixture };
+enum class Role { accelerometer, inclinometer, fixture, environment };
 const char* to_string(Role role);
 
 // What factories share: the clock, the objects several devices of one

@@ -67,6 +67,7 @@ struct Bench {
     std::unique_ptr<drv::Fixture> fixture;
     std::unique_ptr<drv::Inclinometer> inclinometer;
     std::unique_ptr<drv::Accelerometer> accelerometer;
+    std::unique_ptr<drv::EnvironmentSensor> environment;  // none unless the config names one
     static Bench build(const config::Station& station, drv::Clock& clock, std::vector<std::string>& errors);
 };
 
