@@ -119,22 +119,6 @@ http::Response answer_for(const std::exception_ptr& ep) {
     }
 }
 
-// The 415 for a body that is not JSON by its Content-Type (none given: not
-// JSON either; a client says what it sends).
-std::optional<http::Response> not_json(const http::Request& rq) {
-    if (rq.body.empty()) return std::nullopt;
-    const auto type = rq.header("Content-Type");
-    if (!type)
-        return error(415, "unsupported_media_type",
-                     rq.method + " " + rq.path + " takes a JSON body: say so with Content-Type: application/json");
-    std::string t = type->substr(0, type->find(';'));
-    while (!t.empty() && t.back() == ' ') t.pop_back();
-    std::transform(t.begin(), t.end(), t.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-    if (t == "application/json") return std::nullopt;
-    return error(415, "unsupported_media_type",
-                 rq.method + " " + rq.path + " takes a JSON body (Content-Type: application/json), not " + t);
-}
-
 }  // namespace
 
 // A connection to the file the service has already checked.
@@ -595,7 +579,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     http::Response dispatch(const Route& route, const http::Request& rq, const Principal& who) {
         http::Response res;
         try {
-            if (auto no = not_json(rq)) res = std::move(*no);  // one rule for every body
+            if (auto no = http::not_json(rq)) res = std::move(*no);  // one rule for every body
             else res = answer(route, rq, who);
         } catch (...) {
             res = answer_for(std::current_exception());

@@ -393,9 +393,10 @@ std::string method_section(const CertificateInput& in, const json& lab) {
 // Temperature and humidity during the sweep (7.8.3.1 a): one reading per point by the station's
 // environment sensor (its make and model as the run's config has them).
 std::string environment_section(const CertificateInput& in, const json& config) {
-    const auto& m = in.room;
+    const auto& t = in.room.temperature_c;
+    const auto& h = in.room.humidity_pct;
     std::string o = "<h2>Environmental conditions</h2>\n";
-    if (m.read == 0)
+    if (t.n == 0)
         return o + "<p class=\"note\">Not recorded: the station had no environment sensor during this sweep "
                    "(temperature and humidity are not stated for this measurement).</p>\n";
     const json drivers = config.is_object() ? config.value("drivers", json::object()) : json::object();
@@ -403,11 +404,10 @@ std::string environment_section(const CertificateInput& in, const json& config) 
     const std::string make = given(sensor, "make", ""), model = given(sensor, "model", "(model not given)");
     const std::string by = sensor.is_object() && sensor.value("type", "") == "sim" ? std::string("the simulated room sensor")
                                                                                    : make + (make.empty() ? "" : " ") + model;
-    o += "<table>\n" +
-         row("temperature", strformat("%.1f &deg;C (%.1f to %.1f &deg;C)", m.t_mean_c, m.t_min_c, m.t_max_c)) +
-         (m.humidity_read ? row("relative humidity", strformat("%.1f %%RH (%.1f to %.1f %%RH)", m.h_mean_pct, m.h_min_pct, m.h_max_pct))
-                          : row("relative humidity", "not measured by the sensor")) +
-         row("recorded", strformat("at %d of the sweep's %d points, by ", m.read, m.points) + by) + "</table>\n";
+    o += "<table>\n" + row("temperature", strformat("%.1f &deg;C (%.1f to %.1f &deg;C)", t.mean(), t.min, t.max)) +
+         row("relative humidity", h.n ? strformat("%.1f %%RH (%.1f to %.1f %%RH)", h.mean(), h.min, h.max)
+                                      : std::string("not measured by the sensor")) +
+         row("recorded", strformat("at %d of the sweep's %d points, by ", t.n, in.room.points) + by) + "</table>\n";
     return o;
 }
 
@@ -551,25 +551,10 @@ namespace {
 CertificateInput::Room room_of(const std::vector<db::PointRow>& points) {
     CertificateInput::Room m;
     m.points = static_cast<int>(points.size());
-    double t_sum = 0, h_sum = 0;
     for (const auto& p : points) {
-        if (p.temperature_c) {
-            const double t = *p.temperature_c;
-            m.t_min_c = m.read ? std::min(m.t_min_c, t) : t;
-            m.t_max_c = m.read ? std::max(m.t_max_c, t) : t;
-            t_sum += t;
-            ++m.read;
-        }
-        if (p.humidity_pct) {
-            const double h = *p.humidity_pct;
-            m.h_min_pct = m.humidity_read ? std::min(m.h_min_pct, h) : h;
-            m.h_max_pct = m.humidity_read ? std::max(m.h_max_pct, h) : h;
-            h_sum += h;
-            ++m.humidity_read;
-        }
+        if (p.temperature_c) m.temperature_c.add(*p.temperature_c);
+        if (p.humidity_pct) m.humidity_pct.add(*p.humidity_pct);
     }
-    if (m.read) m.t_mean_c = t_sum / m.read;
-    if (m.humidity_read) m.h_mean_pct = h_sum / m.humidity_read;
     return m;
 }
 

@@ -7,6 +7,7 @@
 // why, numbered by nothing.
 #pragma once
 
+#include <algorithm>
 #include <optional>
 #include <string>
 #include <vector>
@@ -32,11 +33,20 @@ struct CertificateInput {
     std::string draft_reason;                       // why it is a draft
     std::string fit_svg;                     // the fit figure ('' when it cannot be drawn)
     // The room during the sweep, from its points' environment readings (certificate_reply fills it).
+    struct Readings {
+        int n = 0;  // the points with a reading
+        double min = 0, max = 0, sum = 0;
+        void add(double v) {
+            min = n ? std::min(min, v) : v;
+            max = n ? std::max(max, v) : v;
+            sum += v;
+            ++n;
+        }
+        double mean() const { return n ? sum / n : 0.0; }
+    };
     struct Room {
-        int points = 0, read = 0;  // the sweep's points, and those with a reading
-        double t_min_c = 0, t_max_c = 0, t_mean_c = 0;
-        int humidity_read = 0;
-        double h_min_pct = 0, h_max_pct = 0, h_mean_pct = 0;
+        int points = 0;                    // the sweep's
+        Readings temperature_c, humidity_pct;
     };
     Room room;
     std::string made_utc;                    // when this rendering was made (a draft's date)

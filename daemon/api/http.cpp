@@ -32,6 +32,22 @@ const char* to_string(Privilege p) {
     return "admin";
 }
 
+// The 415 for a body that is not JSON by its Content-Type (none given: not
+// JSON either; a client says what it sends).
+std::optional<Response> not_json(const http::Request& rq) {
+    if (rq.body.empty()) return std::nullopt;
+    const auto type = rq.header("Content-Type");
+    if (!type)
+        return error(415, "unsupported_media_type",
+                     rq.method + " " + rq.path + " takes a JSON body: say so with Content-Type: application/json");
+    std::string t = type->substr(0, type->find(';'));
+    while (!t.empty() && t.back() == ' ') t.pop_back();
+    std::transform(t.begin(), t.end(), t.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    if (t == "application/json") return std::nullopt;
+    return error(415, "unsupported_media_type",
+                 rq.method + " " + rq.path + " takes a JSON body (Content-Type: application/json), not " + t);
+}
+
 std::optional<std::string> bearer_token(std::string_view h) {
     constexpr std::string_view kScheme = "bearer";
     if (h.size() <= kScheme.size() || h[kScheme.size()] != ' ') return std::nullopt;

@@ -61,6 +61,8 @@ const char* to_string(Privilege p);
 Response json_reply(int status, const nlohmann::json& body);
 // {"error": code, "detail": text}
 Response error(int status, const std::string& code, const std::string& detail);
+// The 415 for a body that is not JSON by its Content-Type (none given: not JSON either); none when it is.
+std::optional<Response> not_json(const Request& rq);
 // A route's path ("/api/v1/sweeps/{id}/pause") against a request's: equal
 // segment by segment, each {name} taking one non-empty segment as a capture.
 bool path_matches(std::string_view pattern, std::string_view path, std::vector<std::string>& captures);

@@ -131,6 +131,9 @@ int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out) {
         json body = {{"devices", *devices}, {"lot", a.lot}, {"part_number", a.part_number}, {"orientations", a.orientations}};
         if (!a.profile.empty()) body["profile"] = a.profile;
         if (!a.operator_name.empty()) body["operator"] = a.operator_name;
+        if (!a.customer.empty()) body["customer"] = a.customer;
+        if (!a.received_date.empty()) body["received_date"] = a.received_date;
+        if (!a.item_condition.empty()) body["item_condition"] = a.item_condition;
         if (a.no_verdict) body["verdict"] = false;
         if (!a.calibration_override.empty()) body["calibration_override"] = a.calibration_override;
         const auto started = c.call("POST", "/api/v1/campaigns", json_text(body));

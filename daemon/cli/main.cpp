@@ -199,6 +199,9 @@ void add_station_sweep(Cli& k) {
     start->add_option("--orientation", rem.orientation, "Orientation on the fixture, deg")->check(CLI::IsMember({0, 90, 180, 270}));
     start->add_option("--partner", rem.partner, "The run of the same devices turned 180 deg (reversal pair)");
     start->add_option("--operator", rem.operator_name, "Operator name");
+    start->add_option("--customer", rem.customer, "The customer the devices are measured for (on their certificates)");
+    start->add_option("--received", rem.received_date, "The date the devices were received, YYYY-MM-DD");
+    start->add_option("--condition", rem.item_condition, "The devices' condition on receipt");
     start->add_flag("--no-verdict", rem.no_verdict,
                     "Sweep a part that has no spec limit, without a verdict (the run records it)");
     start->add_option("--calibration-override", rem.calibration_override,
@@ -339,6 +342,9 @@ void add_campaign(Cli& k) {
         ->required();
     campaign_start->add_option("--profile", rem.profile, "Sweep profile (default: the config's)");
     campaign_start->add_option("--operator", rem.operator_name, "Operator name");
+    campaign_start->add_option("--customer", rem.customer, "The customer the devices are measured for");
+    campaign_start->add_option("--received", rem.received_date, "The date the devices were received, YYYY-MM-DD");
+    campaign_start->add_option("--condition", rem.item_condition, "The devices' condition on receipt");
     campaign_start->add_flag("--no-verdict", rem.no_verdict, "A part with no spec limit, without verdicts");
     campaign_start->add_option("--calibration-override", rem.calibration_override,
                                "Go ahead although an instrument's calibration is overdue (recorded)");

@@ -154,6 +154,9 @@ int run_sweep_start(Ctx& x) {
     json body = {{"devices", *devices}, {"lot", a.lot}, {"part_number", a.part_number}, {"orientation", a.orientation}};
     if (!a.profile.empty()) body["profile"] = a.profile;
     if (!a.operator_name.empty()) body["operator"] = a.operator_name;
+    if (!a.customer.empty()) body["customer"] = a.customer;
+    if (!a.received_date.empty()) body["received_date"] = a.received_date;
+    if (!a.item_condition.empty()) body["item_condition"] = a.item_condition;
     if (a.partner > 0) body["partner"] = a.partner;
     if (a.no_verdict) body["verdict"] = false;
     if (!a.calibration_override.empty()) body["calibration_override"] = a.calibration_override;

@@ -244,3 +244,29 @@ TEST_F(Certificates, EveryPdfPageCarriesTheNumberAndPageXOfY) {
     }
     run_status("mkdir -p screenshots && pdftoppm -png -r 60 -f 1 -l 1 " + pdf + " screenshots/certificate-page1 >/dev/null 2>&1");
 }
+
+// tiltbench sweep start --customer --received --condition: the run records
+// them (its certificates state them); a date that is no date is refused,
+// naming the field, and starts nothing.
+TEST_F(Certificates, TheCliStartsARunForACustomerAndRefusesADateThatIsNone) {
+    start_lab();
+    const std::string tail = " --url http://127.0.0.1:" + std::to_string(d_->port) + " --token-file " + (dir_ / "token").string() +
+                             " >" + (dir_ / "o").string() + " 2>" + (dir_ / "e").string();
+    const std::string cmd = std::string(TILTBENCH_CLI) + " sweep start --device A=CT-9 --lot L-CLI --part MA-100 --profile quick " +
+                            "--no-follow --customer 'Acme Motion Ltd' --condition 'in its ESD bag'";
+    EXPECT_EQ(run_status(cmd + " --received 2026-13-01" + tail), 1) << read_file((dir_ / "e").string());
+    EXPECT_NE(read_file((dir_ / "e").string()).find("received_date: '2026-13-01' is not a date YYYY-MM-DD"), std::string::npos)
+        << read_file((dir_ / "e").string());
+    EXPECT_TRUE(get("/api/v1/sweeps")["runs"].empty()) << "a refused start left a run";
+    ASSERT_EQ(run_status(cmd + " --received 2026-12-02" + tail), 0) << read_file((dir_ / "e").string());
+    const auto runs = get("/api/v1/sweeps");
+    ASSERT_EQ(runs["runs"].size(), 1u);
+    const auto id = runs["runs"][0]["id"].get<std::int64_t>();
+    const auto run = wait_state(id, "completed");
+    EXPECT_EQ(run["customer"], "Acme Motion Ltd");
+    EXPECT_EQ(run["received_date"], "2026-12-02");
+    EXPECT_EQ(run["item_condition"], "in its ESD bag");
+    const auto html = fetch("/api/v1/devices/CT-9/certificate")->body;
+    EXPECT_EQ(row_of(html, "customer"), "Acme Motion Ltd");
+    EXPECT_EQ(row_of(html, "condition on receipt"), "in its ESD bag");
+}

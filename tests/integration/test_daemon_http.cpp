@@ -523,6 +523,9 @@ TEST_F(Daemon, TheRs485ExampleSweepsOverRtuWithTheSensorsOnOneBusAndTheDriveOnIt
     auto j = json::parse(ss.str());
     const std::string bus = j["drivers"]["inclinometer"]["device"];
     EXPECT_EQ(j["drivers"]["accelerometer"]["device"], bus);
+    EXPECT_EQ(j["drivers"]["environment"]["device"], bus);  // the room sensor too, at its own address
+    ASSERT_EQ(sim.rtu.at("room"), sim.rtu.at("inclinometer"));
+    j["drivers"]["environment"]["device"] = sim.rtu.at("room");
     j["drivers"]["inclinometer"]["device"] = sim.rtu.at("inclinometer");
     j["drivers"]["accelerometer"]["device"] = sim.rtu.at("analog");
     j["drivers"]["fixture"]["device"] = sim.rtu.at("stage");
@@ -538,6 +541,7 @@ TEST_F(Daemon, TheRs485ExampleSweepsOverRtuWithTheSensorsOnOneBusAndTheDriveOnIt
     EXPECT_EQ(station["drivers"][1]["address"], sim.rtu.at("inclinometer") + " 9600 8N1 unit 80") << station.dump();
     EXPECT_EQ(station["drivers"][2]["address"], sim.rtu.at("analog") + " 9600 8N1 unit 1");
     EXPECT_EQ(station["drivers"][0]["address"], sim.rtu.at("stage") + " 115200 8E1 unit 2");
+    EXPECT_EQ(station["drivers"][3]["address"], sim.rtu.at("room") + " 9600 8N1 unit 4");
     for (const auto& c : station["drivers"][2]["checks"]) {
         EXPECT_TRUE(c["ok"].get<bool>()) << c.dump();
         EXPECT_TRUE(c["configured"].get<bool>()) << c.dump();
@@ -560,6 +564,14 @@ TEST_F(Daemon, TheRs485ExampleSweepsOverRtuWithTheSensorsOnOneBusAndTheDriveOnIt
                 EXPECT_NEAR(e["misalignment_deg"].get<double>(), truth[i], 4 * e["uncertainty_deg"].get<double>() + 0.1);
                 EXPECT_NEAR(e["offset_v"].get<double>(), offsets_v[i], 0.01);
             }
+    // The XY-MD02 on the sensors' bus read the room at every point of the run.
+    auto c = cli_->Get("/api/v1/devices/MA6/certificate");
+    ASSERT_TRUE(c);
+    const int points = run["sweeps"][0]["points"];
+    EXPECT_NE(c->body.find("recorded</th><td>at " + std::to_string(points) + " of the sweep's " + std::to_string(points) +
+                           " points, by XY XY-MD02"),
+              std::string::npos)
+        << c->body.substr(c->body.find("Environmental"), 500);
 }
 
 // A run's figures over HTTP: SVG with one mark per stored point, drawn from

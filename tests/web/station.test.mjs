@@ -250,7 +250,8 @@ test('run, device, lot and part pages show their tables, figures and downloads',
     assert.match(svgs.get('/api/v1/parts/MA-100/plots/trend.svg'), />L-1<\/text>[\s\S]*>L-2<\/text>/);
     // The certificate opens in the browser as it prints: the fit inline with every point.
     await page.goto(d.url + '/api/v1/devices/B001/certificate');
-    await page.getByRole('heading', { level: 1, name: 'Input-axis misalignment certificate' }).waitFor();
+    await page.getByRole('heading', { level: 1, name: 'Calibration certificate' }).waitFor();
+    assert.match(await page.locator('meta[name="certificate-number"]').getAttribute('content'), /^[A-Za-z0-9._-]+-C\d{6}$/);
     assert.equal(await page.locator('.figure svg circle').count(), run1.sweeps[0].points + 1);
     assert.equal(await page.locator('.verdict').textContent(), run1.sweeps[0].verdict.pass ? 'PASS' : 'FAIL');
     await page.screenshot({ path: join(shots, 'certificate.png'), fullPage: true });

@@ -27,6 +27,7 @@ struct RemoteArgs {
     // sweep start
     std::vector<std::string> devices;
     std::string lot, part_number, profile, operator_name;
+    std::string customer, received_date, item_condition;  // whom for, the items' receipt (their certificates say it)
     int orientation = 0;
     long long partner = 0;
     std::vector<int> orientations;  // campaign start
