@@ -541,6 +541,15 @@ int run_determination_show(Ctx& x) {
         if (text_of(d, "state") == "review")
             out << "  an engineer decides it: tiltbench determination review " << a.id << " --accept | --reject --note TEXT\n";
         if (d.contains("signatures")) remote::print_signatures(d["signatures"], out);
+        if (d.contains("certificate") && d["certificate"].is_object()) {
+            const auto& cert = d["certificate"];
+            out << "  certificate " << text_of(cert, "number") << ", issued " << text_of(cert, "issued_utc");
+            if (cert["replaces"].is_string()) out << ", replaces " << cert["replaces"].get<std::string>();
+            if (cert["replaced_by"].is_string()) out << ", WITHDRAWN: replaced by " << cert["replaced_by"].get<std::string>();
+            out << "\n";
+        } else if (d.contains("certificate")) {
+            out << "  no certificate issued yet (tiltbench certificate " << text_of(d, "serial") << " issues it)\n";
+        }
     });
 }
 

@@ -206,6 +206,14 @@ TEST_F(Certificates, AnAmendedCertificateReplacesItsPredecessorAndADraftIsNoCert
     const auto withdrawn = fetch("/api/v1/certificates/" + old + "/document")->body;
     EXPECT_EQ(number_of(withdrawn), old);
     EXPECT_NE(withdrawn.find("WITHDRAWN: replaced by certificate " + amended), std::string::npos);
+    // tiltbench determination show says it too.
+    const auto old_det = get("/api/v1/certificates/" + old)["determination_id"].get<long long>();
+    ASSERT_EQ(run_status(std::string(TILTBENCH_CLI) + " determination show " + std::to_string(old_det) + " --url http://127.0.0.1:" +
+                         std::to_string(d_->port) + " > " + (dir_ / "show").string() + " 2>&1"),
+              0);
+    const auto shown = read_file((dir_ / "show").string());
+    EXPECT_NE(shown.find("  certificate " + old + ", issued "), std::string::npos) << shown;
+    EXPECT_NE(shown.find(", WITHDRAWN: replaced by " + amended + "\n"), std::string::npos) << shown;
 
     // CT-2's first determination was never certified; a retest supersedes it: its sweep's page is a draft.
     const auto first_sweep = get("/api/v1/devices/CT-2/history")["sweeps"][0]["sweep_id"].get<long long>();
