@@ -40,7 +40,7 @@ target_link_libraries(tiltbench_engine
 add_library(tiltbench_api STATIC
   api/api.cpp api/token.cpp api/events.cpp api/central_api.cpp api/reads.cpp api/routes.cpp api/http.cpp api/audit_log.cpp api/figures.cpp
   api/web_page.cpp api/requests.cpp api/mappers.cpp api/certificate.cpp api/metrics.cpp api/server.cpp
-  api/json_writer.cpp api/people.cpp api/signing.cpp api/chain_watch.cpp)
+  api/json_writer.cpp api/people.cpp api/signing.cpp api/chain_watch.cpp api/config_changes.cpp)
 target_include_directories(tiltbench_api PUBLIC api/include)
 target_link_libraries(tiltbench_api
   PUBLIC tiltbench_engine tiltbench_central
@@ -51,7 +51,7 @@ add_library(tiltbench_db_commands STATIC cli/db.cpp)
 target_include_directories(tiltbench_db_commands PUBLIC cli/include)
 target_link_libraries(tiltbench_db_commands PRIVATE tiltbench_db)
 
-add_library(tiltbench_cli STATIC cli/commands.cpp cli/remote.cpp cli/print.cpp cli/follow.cpp cli/campaign.cpp cli/spawn.cpp cli/users.cpp)
+add_library(tiltbench_cli STATIC cli/commands.cpp cli/remote.cpp cli/print.cpp cli/follow.cpp cli/campaign.cpp cli/spawn.cpp cli/users.cpp cli/config.cpp)
 target_include_directories(tiltbench_cli PUBLIC cli/include)
 target_link_libraries(tiltbench_cli
   PUBLIC tiltbench_analysis tiltbench_db_commands

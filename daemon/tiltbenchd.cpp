@@ -23,6 +23,7 @@
 
 #include "tiltbench/central/replicator.hpp"
 #include "tiltbench/daemon/analysis.hpp"
+#include "tiltbench/config/changes.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/api.hpp"
 #include "tiltbench/daemon/build_info.hpp"
@@ -126,7 +127,35 @@ struct Options {
 // /etc/tiltbench/tiltbench.json when it exists, else the embedded simulated
 // bench) with the command line's overrides, validated with the rest.
 // `source` names where it came from; a file that cannot be read is an error.
-config::Loaded load_config(const Options& o, std::string& source) {
+// The config text with the API's changes (config/changes.hpp) merged in:
+// `changes` when given (a change being checked), else the changes file
+// beside the database when there is one.
+std::string with_api_changes(std::string text, std::string& source, const nlohmann::json* changes, std::vector<std::string>& errors) {
+    auto j = nlohmann::json::parse(text, nullptr, false);
+    if (!j.is_object()) return text;  // load_station says what is wrong with it
+    const auto db = j.find("database");
+    const std::string file = config::changes_path(db != j.end() && db->is_string() ? db->get<std::string>() : config::Station{}.database_path);
+    nlohmann::json read;
+    if (!changes) {
+        if (!std::filesystem::exists(file)) return text;
+        const auto f = core::read_text_file(file);
+        read = f.ok ? nlohmann::json::parse(f.text, nullptr, false) : nlohmann::json();
+        if (!f.ok || read.is_discarded()) {
+            errors.push_back(f.ok ? file + ": not valid JSON" : f.error);
+            return text;
+        }
+        changes = &read;
+    }
+    if (const auto twice = tiltbench::json::duplicate_keys(text); !twice.empty()) {  // before writing it again hides them
+        for (const auto& d : twice) errors.push_back(source + ": " + d);
+        return text;
+    }
+    j = config::merged_with_changes(std::move(j), *changes, file, errors);
+    source += " with the API's changes in " + file;
+    return daemon::json_text(j);
+}
+
+config::Loaded load_config(const Options& o, std::string& source, const nlohmann::json* changes = nullptr) {
     std::string text = config::default_station_json();
     source = "(embedded default)";
     const std::string path = !o.config_path.empty() ? o.config_path : std::filesystem::exists(kDefaultConfig) ? kDefaultConfig : "";
@@ -157,6 +186,15 @@ config::Loaded load_config(const Options& o, std::string& source) {
         if (o.port >= 0) j["api"]["port"] = o.port == 0 ? 1 : o.port;  // 0 is bound in serve()
         if (!o.token_file.empty()) j["api"]["token_file"] = o.token_file;
         text = daemon::json_text(j);
+    }
+    if (!path.empty()) {  // the embedded default takes no changes
+        std::vector<std::string> errors;
+        text = with_api_changes(std::move(text), source, changes, errors);
+        if (!errors.empty()) {
+            config::Loaded l;
+            l.errors = std::move(errors);
+            return l;
+        }
     }
     return config::load_station(text, source);
 }
@@ -265,6 +303,11 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     }
     port = o.port == 0 ? bound : -1;  // a free port once found is kept across reloads
     api.replicating(replicator.get());
+    if (!o.config_path.empty() || std::filesystem::exists(kDefaultConfig))
+        api.config_changes({config::changes_path(station.database_path), [&o](const nlohmann::json& changes) {
+                                std::string source;
+                                return load_config(o, source, &changes).errors;
+                            }});
     std::thread server([&] { api.serve(); });
 
     sd_notifyf(0, "READY=1\nSTATUS=idle, %zu preflight problem(s)", problems.size());

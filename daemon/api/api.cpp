@@ -16,6 +16,7 @@
 
 #include "audit_log.hpp"
 #include "chain_watch.hpp"
+#include "config_changes.hpp"
 #include "events.hpp"
 #include "http.hpp"
 #include "mappers.hpp"
@@ -177,6 +178,11 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     using Route = routes::Route;
 
+    // What handlers use is above the server: one still running at a stop finds it until the server joins it.
+    std::optional<Api::ConfigChanges> changes;  // none: the embedded default, nothing to change
+    core::Mutex changes_mu;                     // one change at a time: each reads, adds to and writes the file
+    RequestCounts http_requests;
+    const std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
     http::Server server;  // last: stopped and gone before the rest
 
     Impl(const config::Station& s, Engine& e, Bench& b, std::string path, std::string tok, std::string ver)
@@ -573,7 +579,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         return events.stream(after ? std::optional<std::uint64_t>(static_cast<std::uint64_t>(*after)) : std::nullopt);
     }
 
-    http::Response openapi(const http::Request&);
+    http::Response openapi(const http::Request&) { return json_reply(200, routes::openapi()); }
 
     // Every request that is not a GET is in the audit log, whatever its answer.
     http::Response dispatch(const Route& route, const http::Request& rq, const Principal& who) {
@@ -640,9 +646,23 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             }
             case Own::sign_determination:
             case Own::sign_lot: return sign(o, rq, who);
+            case Own::config_show: return config_changes::show(changes ? &*changes : nullptr, station);
+            case Own::config_part: return change(config::ChangeKind::part, rq);
+            case Own::config_profile: return change(config::ChangeKind::profile, rq);
+            case Own::config_instrument: return change(config::ChangeKind::instrument, rq);
+            case Own::config_laboratory: return change(config::ChangeKind::laboratory, rq);
             case Own::none: break;
         }
         return error(500, "internal", std::string("no handler for ") + rq.method + " " + rq.path);
+    }
+
+    http::Response change(config::ChangeKind kind, const http::Request& rq) {
+        core::Lock lock(changes_mu);
+        return config_changes::put(changes ? &*changes : nullptr, kind, rq.captures.empty() ? "" : rq.captures.at(0), rq, busy());
+    }
+    std::string busy() const {  // why the station is not idle, '' when it is
+        if (const auto c = campaigns.active()) return "campaign " + std::to_string(*c) + " is running";
+        return engine.busy_reason();
     }
 
     // ---- what the station adds to its records (reads::Service) ----------------
@@ -685,8 +705,6 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     // ---- GET /metrics --------------------------------------------------------
 
-    RequestCounts http_requests;
-    const std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
 
     void count_request(const std::string& route, int status) { http_requests.count(route, status); }
 
@@ -745,8 +763,6 @@ http::Admission Api::Impl::admit(http::Request& rq) {
     return {error(404, "not_found", "no such route: " + rq.path), {}, false};
 }
 
-http::Response Api::Impl::openapi(const http::Request&) { return json_reply(200, routes::openapi()); }
-
 Api::Api(const config::Station& station, Engine& engine, Bench& bench, std::string database_path, std::string token,
          std::string version)
     : impl_(std::make_unique<Impl>(station, engine, bench, std::move(database_path), std::move(token), std::move(version))) {
@@ -769,13 +785,11 @@ double Api::heartbeat_s() const { return impl_->server.heartbeat_s(); }
 
 std::size_t Api::write_kept_audit() { return impl_->audit_log.write_kept(); }
 
-std::string Api::busy_reason() const {
-    if (const auto c = impl_->campaigns.active()) return "campaign " + std::to_string(*c) + " is running";
-    return impl_->engine.busy_reason();
-}
+std::string Api::busy_reason() const { return impl_->busy(); }
 
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }
 void Api::replicating(const central::Replicator* replicator) { impl_->replicator = replicator; }
+void Api::config_changes(ConfigChanges c) { impl_->changes = std::move(c); }
 
 std::vector<std::string> Api::routes() {
     std::vector<std::string> out;

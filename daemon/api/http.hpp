@@ -44,6 +44,10 @@ struct Response {
     // writes `heartbeat` whenever a second passes with nothing pushed.
     std::function<void(std::shared_ptr<Sink>)> open;
     std::string heartbeat;
+    // Called once the answer is written (or could not be), on the server's
+    // loop; its connection then closes. A config change reloads the service
+    // only after its client has the answer.
+    std::function<void()> written;
 };
 
 // What a route needs of the one asking. Each role has the privileges of the

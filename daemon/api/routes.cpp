@@ -136,6 +136,19 @@ const Route kRoutes[] = {
     {"GET", "/metrics", Privilege::read, Run::loop, nullptr, Own::metrics, Serves::station,
      "Prometheus metrics (text format 0.0.4): engine state, runs ended by state, points taken, faults by device and kind, "
      "settle times, HTTP requests by route and status, event clients, database size"},
+    // The config changed through the API (config/changes.hpp): checked whole, kept beside the database, applied by a reload.
+    {"GET", "/api/v1/config", Privilege::engineer, Run::pool, nullptr, Own::config_show, Serves::station,
+     "The running config (effective) and the changes made through the API, with the file they are kept in"},
+    {"PUT", "/api/v1/config/parts/{part}", Privilege::engineer, Run::pool, nullptr, Own::config_part, Serves::station,
+     "Set a part's spec limit (a limits entry: max_abs_misalignment_deg, estimator, verdict_rule, quantity, plan, stackup, "
+     "approval): checked with the whole config, kept, and applied by a reload between runs (409 while one runs)"},
+    {"PUT", "/api/v1/config/profiles/{name}", Privilege::engineer, Run::pool, nullptr, Own::config_profile, Serves::station,
+     "Set a sweep profile (ranges, dense, settle, samples_per_point, ...): checked, kept, applied by a reload between runs"},
+    {"PUT", "/api/v1/config/instruments/{role}", Privilege::admin, Run::pool, nullptr, Own::config_instrument, Serves::station,
+     "Set the inclinometer's or the fixture's identity and calibration (model, serial, calibration_due, certificate, "
+     "calibrated_by, calibration_u_deg, ...): checked, kept, applied by a reload between runs"},
+    {"PUT", "/api/v1/config/laboratory", Privilege::admin, Run::pool, nullptr, Own::config_laboratory, Serves::station,
+     "Set the laboratory its certificates name (name, address, accreditation, procedure {id, version})"},
     // The station web page (not JSON): its data comes from the routes above, with the token when they need it.
     {"GET", "/", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The station web page: state, drivers, start a sweep, prompts, results"},
     {"GET", "/runs/{id}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a run"},

@@ -60,6 +60,11 @@ enum class Own {
     sign_determination,
     sign_lot,
     verify_chain,
+    config_show,
+    config_part,
+    config_profile,
+    config_instrument,
+    config_laboratory,
 };
 
 struct Route {

@@ -497,10 +497,16 @@ private:
         safe_headers(res_, r, rq_.path);
         for (const auto& [k, v] : r.headers) res_.set(k, v);
         res_.body() = std::move(r.body);
+        if (r.written) keep = false;  // the service may go away right after: no next request on this one
         res_.keep_alive(keep);
         res_.prepare_payload();
         stream_.expires_after(seconds(srv_.limits.write_timeout_s));
-        bhttp::async_write(stream_, res_, [self = shared_from_this(), keep](beast::error_code ec, std::size_t) {
+        bhttp::async_write(stream_, res_, [self = shared_from_this(), keep, written = std::move(r.written)](beast::error_code ec, std::size_t) {
+            if (written) {
+                beast::error_code ignored;
+                self->stream_.socket().shutdown(tcp::socket::shutdown_send, ignored);  // the client has all of it
+                written();
+            }
             if (ec) return self->close();
             if (!keep) return self->linger();
             self->await_next();

@@ -67,7 +67,9 @@ public:
     Answer call(const std::string& method, const std::string& path, const std::string& body = "", bool quiet = false) {
         httplib::Headers h;
         if (!token_.empty() || load_token()) h.emplace("Authorization", "Bearer " + token_);
-        auto r = method == "GET" ? cli_.Get(path.c_str(), h) : cli_.Post(path.c_str(), h, body, "application/json");
+        auto r = method == "GET"   ? cli_.Get(path.c_str(), h)
+                 : method == "PUT" ? cli_.Put(path.c_str(), h, body, "application/json")
+                                   : cli_.Post(path.c_str(), h, body, "application/json");
         Answer a;
         if (!r) {
             a.exit = unreachable(r.error());
@@ -157,6 +159,8 @@ inline std::optional<json> devices_field(const std::vector<std::string>& given, 
 int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out);
 // tiltbench user ..., determination sign, lot sign (users.cpp)
 int people_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
+// tiltbench config show|set (daemon/cli/config.cpp).
+int config_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
 // A record's signatures as lines ("  signed approved by Ada Lovelace (ada, engineer) 2026-...: comment").
 void print_signatures(const nlohmann::json& signatures, std::ostream& out);
 

@@ -436,6 +436,22 @@ void add_user(Cli& k) {
 
 }
 
+void add_config(Cli& k) {
+    auto& rem = k.rem;
+    auto* config = k.app.add_subcommand("config", "The station's config as it runs, and changes to it through tiltbenchd "
+                                                  "(kept beside its database, applied by a reload between runs)");
+    config->require_subcommand(1);
+    k.named(config->add_subcommand("show", "The changes made through the API, and the file they are kept in (engineer)"), "config show");
+    auto* set = config->add_subcommand("set", "Change a part's limit or a profile (engineer), an instrument or the laboratory (admin): "
+                                              "the JSON block from --file, checked with the whole config first");
+    set->add_option("what", rem.config_kind, "part, profile, instrument or laboratory")
+        ->required()
+        ->check(CLI::IsMember({"part", "profile", "instrument", "laboratory"}));
+    set->add_option("key", rem.config_key, "The part number, profile name, or instrument (inclinometer, fixture)");
+    set->add_option("--file", rem.config_file, "The block as JSON (- : standard input)")->required();
+    k.named(set, "config set");
+}
+
 // The command asked for: an offline one here, else its row of the table to cmd_remote.
 int dispatch(Cli& k) {
     if (*k.analyze) {
@@ -506,6 +522,7 @@ int main(int argc, char** argv) {
     add_campaign(k);
     add_determination_audit(k);
     add_user(k);
+    add_config(k);
 
     try {
         app.parse(argc, argv);

@@ -564,6 +564,7 @@ int run_determination_review(Ctx& x) {
 }
 
 int run_people(Ctx& x) { return remote::people_command(x.c, x.a, x.out, x.err); }
+int run_config(Ctx& x) { return remote::config_command(x.c, x.a, x.out, x.err); }
 
 int run_audit(Ctx& x) {
     Client& c = x.c;
@@ -623,6 +624,7 @@ constexpr RemoteCommand kRemoteCommands[] = {
     {"determination sign", false, run_people},
     {"lot sign", false, run_people},
     {"db verify", false, run_people},
+    {"config ", true, run_config},
 };
 
 }  // namespace

@@ -37,6 +37,7 @@ protected:
         if (!token.empty()) h.emplace("Authorization", "Bearer " + token);
         if (method == "GET") return cli_->Get(path.c_str(), h);
         if (method == "DELETE") return cli_->Delete(path.c_str(), h);
+        if (method == "PUT") return cli_->Put(path.c_str(), h, body, "application/json");
         return cli_->Post(path.c_str(), h, body, "application/json");
     }
     json ok(httplib::Result r, int status) {
@@ -154,9 +155,10 @@ TEST_F(People, EveryRoleAgainstEveryRoute) {
                         EXPECT_EQ(status_of(raw), 200) << path << " as " << who.name;
                         continue;
                     }
-                    // Nothing here may change who the others are: no user disabled, no session ended.
+                    // Nothing here may change who the others are: no user disabled, no session ended;
+                    // nor reload the service under the test (a config change: ConfigChanges tests those).
                     const bool harmless = !(pattern == "/api/v1/users/{name}/disable" && named == who.name) &&
-                                          pattern != "/api/v1/sessions/current";
+                                          pattern != "/api/v1/sessions/current" && !(method == "PUT" && pattern.rfind("/api/v1/config/", 0) == 0);
                     if (!harmless && allowed) continue;
                     const auto r = call(method, path, who.token);
                     ASSERT_TRUE(r) << method << " " << path;

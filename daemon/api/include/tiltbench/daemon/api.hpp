@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <functional>
 #include <memory>
+#include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
 
@@ -48,6 +49,14 @@ public:
     // The station's replicator to the lab database (nullptr: none): its lag
     // in /health, /api/v1/station and /metrics. Set before serve().
     void replicating(const central::Replicator* replicator);
+    // Where the config's API changes go (config/changes.hpp) and how a set of
+    // them is checked: the station's whole config loaded with them. Not set
+    // (the embedded default): PUT /api/v1/config/... is refused. Before serve().
+    struct ConfigChanges {
+        std::string file;
+        std::function<std::vector<std::string>(const nlohmann::json& changes)> errors_with;  // none: valid
+    };
+    void config_changes(ConfigChanges c);
     // Runs `f` on the HTTP loop (tests of the watchdog block it so).
     void post_to_loop(std::function<void()> f);
     // The routes that exist, as "METHOD /path" (checked against openapi.json in tests).

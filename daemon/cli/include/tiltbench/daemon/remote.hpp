@@ -54,6 +54,8 @@ struct RemoteArgs {
     // certificate
     std::string output;
     bool pdf = false;
+    // config set part|profile|instrument|laboratory [KEY] --file FILE ("-": stdin)
+    std::string config_kind, config_key, config_file;
 };
 
 int cmd_remote(const RemoteArgs& args, std::ostream& out, std::ostream& err);
