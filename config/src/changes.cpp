@@ -41,6 +41,24 @@ json with_change(json changes, ChangeKind kind, const std::string& key, json val
             changes["instruments"][key] = std::move(value);
             break;
         case ChangeKind::laboratory: changes["laboratory"] = std::move(value); break;
+        case ChangeKind::station:
+            for (const auto& [k, v] : value.items()) {
+                for (const char* file_only : kFileOnlyKeys)
+                    if (k == file_only) {
+                        error = "\"" + k + "\" is the config file's to say (it names the station, its records or its API), "
+                                "not a change through the API";
+                        return changes;
+                    }
+                if (k == "limits" || k == "profiles" || k == "instruments" || k == "laboratory") {
+                    error = "\"" + k + "\" changes by its own route (PUT /api/v1/config/" +
+                            (k == "limits" ? std::string("parts/{part}") : k == "profiles" ? std::string("profiles/{name}")
+                                                                         : k == "instruments" ? std::string("instruments/{role}") : k) +
+                            ")";
+                    return changes;
+                }
+                changes["station"][k] = v;
+            }
+            break;
     }
     return changes;
 }
@@ -58,8 +76,8 @@ json merged_with_changes(json config, const json& changes, const std::string& so
         return nullptr;
     };
     for (const auto& [key, _] : changes.items())
-        if (key != "parts" && key != "profiles" && key != "instruments" && key != "laboratory")
-            errors.push_back(source + ": " + key + ": is not a change the API makes (parts, profiles, instruments, laboratory)");
+        if (key != "parts" && key != "profiles" && key != "instruments" && key != "laboratory" && key != "station")
+            errors.push_back(source + ": " + key + ": is not a change the API makes (parts, profiles, instruments, laboratory, station)");
     if (const json* parts = section("parts")) {
         if (!config["limits"].is_array()) config["limits"] = json::array();
         for (const auto& [part, limit] : parts->items()) {
@@ -79,6 +97,8 @@ json merged_with_changes(json config, const json& changes, const std::string& so
     if (const json* instruments = section("instruments"))
         for (const auto& [role, block] : instruments->items()) config["instruments"][role] = block;
     if (changes.contains("laboratory")) config["laboratory"] = changes["laboratory"];
+    if (const json* station = section("station"))
+        for (const auto& [key, value] : station->items()) config[key] = value;
     return config;
 }
 

@@ -651,6 +651,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             case Own::config_profile: return change(config::ChangeKind::profile, rq);
             case Own::config_instrument: return change(config::ChangeKind::instrument, rq);
             case Own::config_laboratory: return change(config::ChangeKind::laboratory, rq);
+            case Own::config_station: return change(config::ChangeKind::station, rq);
             case Own::none: break;
         }
         return error(500, "internal", std::string("no handler for ") + rq.method + " " + rq.path);
@@ -776,15 +777,10 @@ Api::~Api() {
 }
 
 int Api::bind(const std::string& address, int port, std::string& err) { return impl_->server.bind(address, port, err); }
-
 void Api::serve() { impl_->server.serve(); }
-
 void Api::stop() { impl_->server.stop(); }
-
 double Api::heartbeat_s() const { return impl_->server.heartbeat_s(); }
-
 std::size_t Api::write_kept_audit() { return impl_->audit_log.write_kept(); }
-
 std::string Api::busy_reason() const { return impl_->busy(); }
 
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }

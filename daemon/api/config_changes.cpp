@@ -75,6 +75,7 @@ const char* kind_word(config::ChangeKind k) {
         case config::ChangeKind::profile: return "profile";
         case config::ChangeKind::instrument: return "instrument";
         case config::ChangeKind::laboratory: return "laboratory";
+        case config::ChangeKind::station: return "station";
     }
     return "?";
 }

@@ -149,6 +149,9 @@ const Route kRoutes[] = {
      "calibrated_by, calibration_u_deg, ...): checked, kept, applied by a reload between runs"},
     {"PUT", "/api/v1/config/laboratory", Privilege::admin, Run::pool, nullptr, Own::config_laboratory, Serves::station,
      "Set the laboratory its certificates name (name, address, accreditation, procedure {id, version})"},
+    {"PUT", "/api/v1/config/station", Privilege::admin, Run::pool, nullptr, Own::config_station, Serves::station,
+     "Set top-level settings of the station config (default_profile, duts, drivers, fixture_offset, gravity_check, ...; "
+     "not station, database, presets_dir, api or replication: the config file's): checked, kept, applied by a reload"},
     // The station web page (not JSON): its data comes from the routes above, with the token when they need it.
     {"GET", "/", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The station web page: state, drivers, start a sweep, prompts, results"},
     {"GET", "/runs/{id}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a run"},

@@ -65,6 +65,7 @@ enum class Own {
     config_profile,
     config_instrument,
     config_laboratory,
+    config_station,
 };
 
 struct Route {

@@ -24,12 +24,12 @@ int config_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostre
             << "\n" << json_text(ans.body["changes"], 2) << "\n";
         return kRemoteOk;
     }
-    const bool keyed = a.config_kind != "laboratory";
+    const bool keyed = a.config_kind != "laboratory" && a.config_kind != "station";
     if (keyed == a.config_key.empty()) {
         err << "tiltbench config set " << a.config_kind << ": "
             << (keyed ? "name the " + std::string(a.config_kind == "instrument" ? "instrument (inclinometer, fixture)"
                                                                                  : a.config_kind == "part" ? "part number" : "profile")
-                      : std::string("the laboratory takes no key"))
+                      : "the " + a.config_kind + " takes no key")
             << "\n";
         return kRemoteUsage;
     }
@@ -44,7 +44,7 @@ int config_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostre
         return kRemoteUsage;
     }
     const std::string plural = a.config_kind == "part" ? "parts/" : a.config_kind == "profile" ? "profiles/" : "instruments/";
-    const std::string path = "/api/v1/config/" + (keyed ? plural + path_segment(a.config_key) : std::string("laboratory"));
+    const std::string path = "/api/v1/config/" + (keyed ? plural + path_segment(a.config_key) : a.config_kind);
     const auto ans = c.call("PUT", path, json_text(block));
     if (ans.exit != kRemoteOk) return ans.exit;
     if (a.json) out << json_text(ans.body, 2) << "\n";

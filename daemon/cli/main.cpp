@@ -442,11 +442,11 @@ void add_config(Cli& k) {
                                                   "(kept beside its database, applied by a reload between runs)");
     config->require_subcommand(1);
     k.named(config->add_subcommand("show", "The changes made through the API, and the file they are kept in (engineer)"), "config show");
-    auto* set = config->add_subcommand("set", "Change a part's limit or a profile (engineer), an instrument or the laboratory (admin): "
+    auto* set = config->add_subcommand("set", "Change a part's limit or a profile (engineer), an instrument, the laboratory or top-level settings (admin): "
                                               "the JSON block from --file, checked with the whole config first");
-    set->add_option("what", rem.config_kind, "part, profile, instrument or laboratory")
+    set->add_option("what", rem.config_kind, "part, profile, instrument, laboratory or station (top-level settings)")
         ->required()
-        ->check(CLI::IsMember({"part", "profile", "instrument", "laboratory"}));
+        ->check(CLI::IsMember({"part", "profile", "instrument", "laboratory", "station"}));
     set->add_option("key", rem.config_key, "The part number, profile name, or instrument (inclinometer, fixture)");
     set->add_option("--file", rem.config_file, "The block as JSON (- : standard input)")->required();
     k.named(set, "config set");

@@ -215,3 +215,26 @@ TEST_F(ConfigChanges, TheCliSetsAPartAndShowsTheChanges) {
     ASSERT_EQ(cli("show"), 0) << read_file((dir_ / "e").string());
     EXPECT_NE(read_file((dir_ / "o").string()).find("\"max_abs_misalignment_deg\": 0.8"), std::string::npos) << read_file((dir_ / "o").string());
 }
+
+// An admin's top-level settings: the default profile changes; what names the
+// station, its records or its API stays the file's (400), a part or profile
+// goes by its own route (400), and an engineer may not (403).
+TEST_F(ConfigChanges, AnAdminsStationSettingsChangeButNotTheStationsIdentityOrItsApi) {
+    start_with_file();
+    const auto emil = user_token("emil", "engineer");
+    auto r = put("/api/v1/config/station", {{"default_profile", "quick"}}, emil);
+    EXPECT_EQ(r->status, 403) << r->body;
+    r = put("/api/v1/config/station", {{"api", {{"port", 1}}}}, d_->token);
+    EXPECT_EQ(r->status, 400) << r->body;
+    EXPECT_NE(r->body.find("\\\"api\\\" is the config file's to say"), std::string::npos) << r->body;
+    r = put("/api/v1/config/station", {{"limits", json::array()}}, d_->token);
+    EXPECT_EQ(r->status, 400) << r->body;
+    EXPECT_NE(r->body.find("changes by its own route (PUT /api/v1/config/parts/{part})"), std::string::npos) << r->body;
+    r = put("/api/v1/config/station", {{"default_profile", "no-such-profile"}}, d_->token);
+    EXPECT_EQ(r->status, 400) << r->body;
+    EXPECT_NE(r->body.find("no-such-profile"), std::string::npos) << r->body;
+    EXPECT_FALSE(fs::exists(dir_ / "config-changes.json"));
+    r = put("/api/v1/config/station", {{"default_profile", "quick"}}, d_->token);
+    ASSERT_EQ(r->status, 200) << r->body;
+    wait_station([](const json& s) { return s.value("default_profile", "") == "quick"; });
+}

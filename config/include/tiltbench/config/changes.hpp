@@ -7,7 +7,8 @@
 //   {"parts":       {"MA-100": {limit without part_number}},   replaces that part's limit, or adds it
 //    "profiles":    {"quick":  {profile without name}},        replaces that profile, or adds it
 //    "instruments": {"inclinometer": {...}, "fixture": {...}}, replaces that instrument's block
-//    "laboratory":  {...}}                                     replaces the laboratory block
+//    "laboratory":  {...},                                     replaces the laboratory block
+//    "station":     {"default_profile": ..., "duts": [...], ...}}  an admin's: replaces those top-level keys
 //
 // A station whose config is the embedded default has no file to merge over
 // and takes no changes.
@@ -19,7 +20,12 @@
 
 namespace tiltbench::config {
 
-enum class ChangeKind { part, profile, instrument, laboratory };
+enum class ChangeKind { part, profile, instrument, laboratory, station };
+
+// The top-level keys a station change may not touch: who the station is,
+// where its records are, and how it is reached (changed from the network,
+// they could lock everyone out); those stay the config file's.
+inline constexpr const char* kFileOnlyKeys[] = {"station", "database", "presets_dir", "api", "replication"};
 
 // `changes` with one more: `value` for the part, profile or instrument `key`
 // (unused for the laboratory). A value that is no object, or an instrument
