@@ -356,13 +356,16 @@ json lot_device(const db::LotDeviceRow& r) {
             {"station", r.station}};
 }
 
-std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows) {
+std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows,
+                            const std::vector<std::pair<std::string, std::string>>& extra, const std::string& release) {
     std::string out = "# tiltbench lot " + lot + ": one row per device, its latest determination in the lot "
                       "(verdict: PASS, FAIL, NO_VERDICT, PENDING, REVIEW) and the estimates of the sweep it judged\n";
+    if (!release.empty()) out += "# released: " + release + "\n";
     out += csv_line({"serial", "sweep_id", "run_id", "estimator", "misalignment_deg", "uncertainty_deg", "offset_v",
                      "sensitivity_v_per_g", "verdict", "limit_deg", "finished_utc", "operator", "station", "determination_id",
-                     "plan", "quantity", "value_deg", "u_deg", "U_deg", "rule", "reason"});
-    for (const auto& r : rows) {
+                     "plan", "quantity", "value_deg", "u_deg", "U_deg", "rule", "reason", "signatures", "certificate"});
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+        const auto& r = rows[i];
         const auto* d = r.determination ? &*r.determination : nullptr;
         const auto limit = d ? d->limit_deg : r.verdict ? std::optional<double>(r.verdict->limit_deg) : std::nullopt;
         out += csv_line({r.serial, std::to_string(r.sweep_id), std::to_string(r.run_id), r.estimator, number(r.misalignment_deg),
@@ -370,7 +373,7 @@ std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDev
                          number(limit), r.finished_utc, r.operator_name, r.station, d ? std::to_string(d->id) : "",
                          d ? db::to_string(d->kind) : "", d ? db::to_string(d->quantity) : "", number(d ? d->value_deg : std::nullopt),
                          number(d ? d->u_deg : std::nullopt), number(d ? d->expanded_u_deg : std::nullopt), d ? d->rule : "",
-                         d ? d->reason : ""});
+                         d ? d->reason : "", i < extra.size() ? extra[i].first : "", i < extra.size() ? extra[i].second : ""});
     }
     return out;
 }

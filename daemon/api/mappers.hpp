@@ -48,7 +48,9 @@ nlohmann::json lot_summary(const db::LotSummary& l);
 nlohmann::json lot_statistics(const db::LotStatistics& s);
 nlohmann::json lot_trend(const db::LotTrend& t);
 nlohmann::json lot_device(const db::LotDeviceRow& r);
-std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows);
+// `extra`: per row, its determination's signatures and certificate number as CSV cells; `release`: the lot's release signatures ('' none).
+std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows,
+                            const std::vector<std::pair<std::string, std::string>>& extra, const std::string& release);
 // A run's points as CSV (GET /sweeps/{id}/points.csv): its record as `#`
 // lines, then seq, angles and one column triple per device named by its
 // serial. `points` one vector per sweep, in the order of `sweeps`.

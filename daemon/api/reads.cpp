@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <iterator>
+#include <map>
 
 #include "certificate.hpp"
 #include "figures.hpp"
@@ -363,6 +364,35 @@ http::Response lot(Reads& r, const http::Request& rq) {
 
 namespace {
 
+// What an export shows of each member's determination besides it: its
+// signatures (each as a JSON signature with "valid") and its certificate.
+struct MemberSigning {
+    json signatures = json::array();
+    json certificate = nullptr;
+};
+
+// One determination record a member (an export, not a hot path; issue 34 may make it one read).
+std::map<std::int64_t, MemberSigning> members_signing(Reads& r, const std::vector<db::LotDeviceRow>& rows) {
+    std::map<std::int64_t, MemberSigning> out;
+    for (const auto& row : rows) {
+        if (!row.determination) continue;
+        const auto rec = r.records.determination_record(row.determination->id);
+        auto& m = out[row.determination->id];
+        m.signatures = signing::signatures_json(rec.signatures, signing::record_sha256(signing::canonical_determination(rec.determination)));
+        if (rec.certificate) m.certificate = rec.certificate->number;
+    }
+    return out;
+}
+
+// A signature list as one CSV cell: "approved by Emil Example 2026-...Z; reviewed by ... (VOID: changed since)".
+std::string signatures_cell(const json& signatures) {
+    std::string out;
+    for (const auto& g : signatures)
+        out += (out.empty() ? "" : "; ") + g.value("meaning", "") + " by " + g.value("printed_name", "") + " " + g.value("signed_utc", "") +
+               (g.value("valid", false) ? "" : " (VOID: changed since)");
+    return out;
+}
+
 http::Response lot_export(Reads& r, const http::Request& rq, bool csv) {
     const std::string& name = rq.captures.at(0);
     std::string estimator;
@@ -371,11 +401,31 @@ http::Response lot_export(Reads& r, const http::Request& rq, bool csv) {
         if (!q.value) return error(400, q.code, q.error);
         estimator = *e;
     }
-    const auto rows = r.records.lot_devices(name, estimator);
-    if (csv) return text_reply(mappers::lot_devices_csv(name, rows), "text/csv");
+    std::vector<db::LotDeviceRow> rows;
+    std::map<std::int64_t, MemberSigning> signing;
+    r.records.snapshot("export lot '" + name + "'", [&] {
+        rows = r.records.lot_devices(name, estimator);
+        signing = members_signing(r, rows);
+    });
+    const auto release = lot_release(r, name);
+    if (csv) {
+        std::vector<std::pair<std::string, std::string>> extra;  // per row: signatures, certificate
+        for (const auto& row : rows) {
+            const auto it = row.determination ? signing.find(row.determination->id) : signing.end();
+            if (it == signing.end()) extra.emplace_back("", "");
+            else extra.emplace_back(signatures_cell(it->second.signatures), it->second.certificate.is_string() ? it->second.certificate.get<std::string>() : "");
+        }
+        return text_reply(mappers::lot_devices_csv(name, rows, extra, signatures_cell(release["signatures"])), "text/csv");
+    }
     json list = json::array();
-    for (const auto& row : rows) list.push_back(mappers::lot_device(row));
-    return json_reply(200, {{"lot", name}, {"devices", list}, {"release", lot_release(r, name)}});
+    for (const auto& row : rows) {
+        auto j = mappers::lot_device(row);
+        const auto it = row.determination ? signing.find(row.determination->id) : signing.end();
+        j["signatures"] = it == signing.end() ? json::array() : it->second.signatures;
+        j["certificate"] = it == signing.end() ? json(nullptr) : it->second.certificate;
+        list.push_back(std::move(j));
+    }
+    return json_reply(200, {{"lot", name}, {"devices", list}, {"release", release}});
 }
 
 }  // namespace

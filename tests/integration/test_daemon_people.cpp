@@ -368,6 +368,19 @@ TEST_F(People, ASignatureApprovesADeterminationAndAChangedRecordVoidsIt) {
     EXPECT_EQ(lot["signature"]["valid"], true);
     EXPECT_EQ(ok(call("GET", "/api/v1/lots/L2015-06", emil), 200)["release"]["signatures"][0]["valid"], true);
     EXPECT_EQ(call("POST", "/api/v1/lots/NO-SUCH-LOT/signatures", emil, approve.dump())->status, 404);
+    // The exports show them: the release above the CSV, each row its determination's signatures and certificate.
+    const auto csv = call("GET", "/api/v1/lots/L2015-06/devices.csv", emil)->body;
+    EXPECT_NE(csv.find("\n# released: approved by Emil Example 20"), std::string::npos) << csv.substr(0, 400);
+    EXPECT_NE(csv.find(",reason,signatures,certificate\n"), std::string::npos) << csv.substr(0, 600);
+    const auto ma6 = csv.substr(csv.find("\nMA6,"), csv.find('\n', csv.find("\nMA6,") + 1) - csv.find("\nMA6,"));
+    EXPECT_NE(ma6.find(",approved by Emil Example 20"), std::string::npos) << ma6;
+    EXPECT_NE(ma6.find(",sim-station-C000001"), std::string::npos) << ma6;
+    const auto exported = ok(call("GET", "/api/v1/lots/L2015-06/devices.json", emil), 200)["devices"];
+    for (const auto& dev : exported)
+        if (dev["serial"] == "MA6") {
+            EXPECT_EQ(dev["signatures"][0]["printed_name"], "Emil Example");
+            EXPECT_EQ(dev["certificate"], "sim-station-C000001");
+        }
     for (const auto& e : audit())
         EXPECT_EQ(e.dump().find("emil-password"), std::string::npos) << "the audit log holds a password: " << e.dump();
 
@@ -387,4 +400,6 @@ TEST_F(People, ASignatureApprovesADeterminationAndAChangedRecordVoidsIt) {
     EXPECT_EQ(cert->status, 409);
     EXPECT_NE(cert->body.find("no longer matches what was approved"), std::string::npos) << cert->body;
     EXPECT_EQ(ok(call("GET", "/api/v1/lots/L2015-06", d_->token), 200)["release"]["signatures"][0]["valid"], false);
+    const auto after = call("GET", "/api/v1/lots/L2015-06/devices.csv", d_->token)->body;
+    EXPECT_NE(after.find("(VOID: changed since)"), std::string::npos) << after.substr(0, 600);
 }
