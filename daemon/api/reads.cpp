@@ -152,8 +152,8 @@ http::Response sweep_plot(Reads& r, const http::Request& rq) {
 
 namespace {
 
-// Why a determination's certificate is not issued when asked for ('' : it is): it must be decided
-// (pass, fail, or no verdict with its value and U) and the device's latest in its lot.
+// Why a determination's certificate is not issued when asked for ('' : it is): it must be neither
+// pending nor in review (pass, fail and no verdict are issued) and be the device's latest in its lot.
 std::string not_issuable(const db::DeterminationRecord& j) {
     const auto& d = j.determination;
     const std::string id = std::to_string(d.id);
