@@ -6,6 +6,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <sys/stat.h>
+#include <unistd.h>
 #include <systemd/sd-daemon.h>
 
 #include <CLI/CLI.hpp>
@@ -17,6 +18,7 @@
 #include <iostream>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string_view>
 #include <thread>
@@ -121,7 +123,33 @@ struct Options {
     bool central = false;
     std::string postgresql;  // --central's lab database
     double timeout_s = 10;
+    std::optional<std::uint64_t> seed;  // --seed: the simulated instruments' noise (else the clock's)
 };
+
+// The simulated instruments' noise seeds: --seed, else drawn from the clock
+// at each start (so a repeatability study on the simulator sees new noise,
+// not run 1 again), put into each "sim" driver block that names none; the
+// run's stored config then says the seed that made its noise. The roles get
+// seed+1, +2, +3, below 2^53 (a JSON number).
+bool seed_simulators(nlohmann::json& j, const Options& o, std::uint64_t& seed) {
+    const auto drivers = j.find("drivers");
+    if (drivers == j.end() || !drivers->is_object()) return false;
+    seed = o.seed ? *o.seed
+                  : static_cast<std::uint64_t>(std::chrono::system_clock::now().time_since_epoch().count()) ^
+                        (static_cast<std::uint64_t>(getpid()) << 40);
+    bool changed = false;
+    std::uint64_t k = 0;
+    for (const char* role : {"inclinometer", "accelerometer", "environment"}) {
+        ++k;
+        const auto d = drivers->find(role);
+        if (d == drivers->end() || !d->is_object() || d->contains("seed")) continue;
+        const auto type = d->find("type");
+        if (type == d->end() || !type->is_string() || type->get<std::string>() != "sim") continue;
+        (*d)["seed"] = (seed + k) & ((std::uint64_t{1} << 53) - 1);
+        changed = true;
+    }
+    return changed;
+}
 
 // The station config tiltbenchd runs on: the file (--config, else
 // /etc/tiltbench/tiltbench.json when it exists, else the embedded simulated
@@ -169,17 +197,20 @@ config::Loaded load_config(const Options& o, std::string& source, const nlohmann
         text = file.text;
         source = path;
     }
-    // Command-line overrides, validated with the rest. Only then is the text
-    // parsed and written again: that would hide a key given twice.
-    const bool overrides = !o.database.empty() || !o.presets.empty() || !o.listen.empty() || o.port >= 0 || !o.token_file.empty();
+    // Command-line overrides and the simulators' seeds, validated with the
+    // rest. Only then is the text written again: that would hide a key given twice.
+    auto j = nlohmann::json::parse(text, nullptr, false);
+    std::uint64_t seed = 0;
+    const bool seeded = j.is_object() && seed_simulators(j, o, seed);
+    const bool overrides =
+        seeded || !o.database.empty() || !o.presets.empty() || !o.listen.empty() || o.port >= 0 || !o.token_file.empty();
     if (overrides)
         if (const auto twice = tiltbench::json::duplicate_keys(text); !twice.empty()) {
             config::Loaded l;
             for (const auto& d : twice) l.errors.push_back(source + ": " + d);
             return l;
         }
-    auto j = overrides ? nlohmann::json::parse(text, nullptr, false) : nlohmann::json();
-    if (j.is_object()) {
+    if (overrides && j.is_object()) {
         if (!o.database.empty()) j["database"] = o.database;
         if (!o.presets.empty()) j["presets_dir"] = o.presets;
         if (!o.listen.empty()) j["api"]["listen"] = o.listen;
@@ -248,19 +279,41 @@ std::unique_ptr<central::Replicator> start_replication(const config::Station& st
 // run or campaign is in progress, and only a valid one: "" with the new
 // config in `next`; otherwise why not (logged; the service goes on with the
 // config it has, and its status line says so until a reload succeeds).
-std::string try_reload(const daemon::Api& api, const Options& o, std::optional<config::Loaded>& next, std::string& next_source) {
+// Every reload is audited, refused or done: the config's hash before and after
+// (a run's config_hash), where it was read from, and its errors.
+std::string try_reload(daemon::Api& api, const config::Station& now, const Options& o, std::optional<config::Loaded>& next,
+                       std::string& next_source) {
+    db::AuditEntry a;
+    a.client = "SIGHUP";
+    a.user = "service";
+    a.action = "reload config";
+    a.status = 200;
+    nlohmann::json detail = {{"config_hash_before", db::text_hash(daemon::json_text(now.effective))}};
+    const auto refuse = [&](const std::string& why) {
+        a.outcome = "refused";
+        a.status = 409;
+        a.reason = why;
+        a.detail_json = detail.dump();
+        api.audit(a);
+        return "reload refused: " + why;
+    };
     if (const std::string busy = api.busy_reason(); !busy.empty()) {
         spdlog::warn("reload: not now, {}: the config is read again by a reload once it has ended", busy);
-        return "reload refused: " + busy;
+        return refuse(busy);
     }
     std::string source;
     auto loaded = load_config(o, source);
+    detail["source"] = source;
     if (!loaded.station) {
         for (const auto& e : loaded.errors) spdlog::error("reload: {}", e);
         spdlog::warn("reload refused: {} has {} error(s); still running on the config it started with", source,
                      loaded.errors.size());
-        return "reload refused: " + std::to_string(loaded.errors.size()) + " config error(s), see the journal";
+        detail["errors"] = loaded.errors;
+        return refuse(std::to_string(loaded.errors.size()) + " config error(s), see the journal");
     }
+    detail["config_hash_after"] = db::text_hash(daemon::json_text(loaded.station->effective));
+    a.detail_json = detail.dump();
+    api.audit(a);
     next = std::move(loaded);
     next_source = source;
     return {};
@@ -285,6 +338,10 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     auto bench = daemon::Bench::build(station, clock, errors);
     for (const auto& e : errors) spdlog::critical("{}", e);
     if (!errors.empty()) return Outcome::failed;
+    for (const auto* block : {&station.inclinometer, &station.accelerometer, &station.environment})
+        if (block->is_object() && block->value("type", "") == "sim" && block->contains("seed"))
+            spdlog::info("simulated {} seeded {} (as the runs' config records it)", block == &station.inclinometer ? "inclinometer"
+                         : block == &station.accelerometer ? "accelerometer" : "environment sensor", (*block)["seed"].dump());
     daemon::Engine engine(station, bench, store, clock, kVersion);
     const auto problems = engine.preflight();
     for (const auto& p : problems) spdlog::error("preflight: {}", p);
@@ -328,7 +385,7 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
             break;
         }
         if (sig == SIGHUP) {
-            reload_refused = try_reload(api, o, next, next_source);
+            reload_refused = try_reload(api, station, o, next, next_source);
             if (reload_refused.empty()) {
                 spdlog::info("reload: the config is valid; restarting the engine and the API on it");
                 sd_notify(0, "RELOADING=1\nSTATUS=reloading the config");
@@ -434,6 +491,8 @@ int main(int argc, char** argv) {
     app.add_option("--token-file", o.token_file, "Override the API token file");
     app.add_option("--presets-dir", o.presets, "Override the device presets folder");
     app.add_flag("--virtual-time", o.virtual_time, "Run the simulated bench in virtual time (tests, demos)");
+    app.add_option("--seed", o.seed, "The simulated instruments' noise seed, for \"sim\" drivers that name none (default: from "
+                                     "the clock at each start; the runs' stored config says it)");
     app.add_flag("--central", o.central,
                  "Serve the lab's read API (runs, device history, lots, statistics, exports) from the lab database "
                  "across every station, instead of a station; no bench, writes refused (default port 8090)");

@@ -26,6 +26,14 @@ namespace {
 std::vector<std::string> output_columns(const CsvTable& t, const AnalyzeRequest& req, const std::string& at_header,
                                         std::string& error) {
     std::vector<std::string> columns = req.columns;
+    // None asked for: output_v, else the first column whose name ends in _v (a
+    // station's points CSV names them by serial: MA6_v).
+    if (columns.empty() && t.column(kDefaultOutputColumn) < 0)
+        for (const auto& h : t.header)
+            if (ends_with(h, "_v") && h != kAngleColumn) {
+                columns.push_back(h);
+                break;
+            }
     if (columns.empty()) columns.push_back(kDefaultOutputColumn);
     if (columns.size() == 1 && columns[0] == kAllColumns) {
         columns.clear();

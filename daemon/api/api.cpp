@@ -782,6 +782,7 @@ void Api::stop() { impl_->server.stop(); }
 double Api::heartbeat_s() const { return impl_->server.heartbeat_s(); }
 std::size_t Api::write_kept_audit() { return impl_->audit_log.write_kept(); }
 std::string Api::busy_reason() const { return impl_->busy(); }
+void Api::audit(const db::AuditEntry& entry) { impl_->audit_log.add(entry); }
 
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }
 void Api::replicating(const central::Replicator* replicator) { impl_->replicator = replicator; }

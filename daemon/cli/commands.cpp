@@ -1,5 +1,6 @@
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -43,6 +44,16 @@ int cmd_analyze(AnalyzeArgs args, std::ostream& out, std::ostream& err) {
     return kExitOk;
 }
 
+std::string plot_output_problem(const PlotArgs& args) {
+    std::string ext = std::filesystem::path(args.output).extension().string();
+    for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (args.png && ext == ".svg")
+        return "--png writes a PNG, but -o " + args.output + " names an SVG file: give -o FILE.png, or leave out --png";
+    if (!args.png && ext == ".png")
+        return "-o " + args.output + " names a PNG file, but the figure is SVG without --png: add --png, or give -o FILE.svg";
+    return {};
+}
+
 int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err) {
     const auto kind = plot::kind_from(args.kind);
     if (!kind) {
@@ -55,7 +66,7 @@ int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err) {
         return kExitBadInput;
     }
     args.request.source = args.file;
-    args.request.columns = {args.column};
+    if (!args.column.empty()) args.request.columns = {args.column};
     const auto outcome = analyze_csv(file.text, args.request);
     if (!outcome.report) {
         err << "tiltbench plot: " << outcome.error << "\n";

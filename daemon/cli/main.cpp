@@ -1,5 +1,6 @@
 // tiltbench: the operator's command.
 #include <CLI/CLI.hpp>
+#include <cstdlib>
 #include <iostream>
 
 #include <unistd.h>
@@ -14,6 +15,8 @@ using namespace tiltbench;
 
 namespace {
 
+constexpr const char* kStationConfig = "/etc/tiltbench/tiltbench.json";  // tiltbenchd's default
+
 // The command line: every option's target, and the table of the commands
 // that talk to tiltbenchd (a subcommand and its RemoteArgs::command).
 struct Cli {
@@ -27,14 +30,21 @@ struct Cli {
     daemon::RemoteArgs rem;
     bool plan_from_station = false, no_follow = false, campaign_no_follow = false;
     bool csv_flag = false;  // sweep points --csv: points are CSV anyway
+    std::string config_path;  // --config: the station config whose api --url and --token-file default to
     CLI::App *analyze = nullptr, *plot_cmd = nullptr, *stackup = nullptr, *simulate = nullptr, *plan_cmd = nullptr;
     CLI::App *db_backup = nullptr, *db_check = nullptr, *db_verify = nullptr;
     CLI::App* lot_cmd = nullptr;  // lot sign is added with the determinations' commands
     std::vector<std::pair<CLI::App*, std::string>> remote;
 
+    // The command asked for talks to tiltbenchd (so --url and --token-file matter).
+    bool needs_service() const {
+        for (const auto& [sc, name] : remote)
+            if (*sc) return true;
+        return (plan_cmd && *plan_cmd && plan_from_station) || (db_verify && *db_verify && db_verify->count("--url"));
+    }
     void remote_options(CLI::App* sc) {
-        sc->add_option("--url", rem.url, "Where tiltbenchd listens")->capture_default_str();
-        sc->add_option("--token-file", rem.token_file, "The service's API token file")->capture_default_str();
+        sc->add_option("--url", rem.url, "Where tiltbenchd listens (default: the station config's api, see --config)");
+        sc->add_option("--token-file", rem.token_file, "The service's API token file (default: the station config's)");
         sc->add_flag("--json", rem.json, "Print the daemon's JSON");
         sc->footer("Exit: 0 done, 1 refused, 2 usage, 3 daemon unreachable, 4 token refused, 5 busy, 6 version mismatch,\n"
                    "7 the followed run ended other than completed, 8 detached from a followed run that goes on.");
@@ -63,8 +73,8 @@ void add_analyze(Cli& k) {
         "angle_deg_std (the angle readings' deviation, deg; else --angle-noise-deg where stated).\n"
         "Exit 0 when analysed (estimators that cannot run say why), 1 for unreadable or invalid input, 2 for usage.");
     analyze->add_option("file", an.file, "Sweep CSV file, or - for standard input")->required();
-    analyze->add_option("--column", rq.columns, "Output column to analyse (repeatable), or 'all' for every *_v column")
-        ->default_str("output_v");
+    analyze->add_option("--column", rq.columns, "Output column to analyse (repeatable), or 'all' for every *_v column (default: output_v, else the "
+                    "first *_v column)");
     analyze
         ->add_option_function<double>(
             "--sensitivity", [&](double v) { rq.suite.analytical.sensitivity_v_per_g = v; },
@@ -109,7 +119,7 @@ void add_plot(Cli& k) {
     plot_cmd->add_option("--kind", pl.kind, "fit, residuals, derivative or reciprocal")
         ->check(CLI::IsMember({"fit", "residuals", "derivative", "reciprocal"}))
         ->capture_default_str();
-    plot_cmd->add_option("--column", pl.column, "Output column")->capture_default_str();
+    plot_cmd->add_option("--column", pl.column, "Output column (default: output_v, else the file's first *_v column)");
     plot_cmd->add_option("-o,--output", pl.output, "Output file (default: standard output)");
     plot_cmd->add_flag("--png", pl.png, "Write PNG instead of SVG (needs -o)");
     plot_cmd->add_option("--nominal-phase-deg", pl.request.nominal_phase_deg, "The channel's nominal phase phi0, deg")
@@ -145,15 +155,47 @@ void add_stackup_simulate(Cli& k) {
     k.simulate = simulate;
 }
 
-// Defaults from the station config: /etc/tiltbench/tiltbench.json, else the embedded one.
-void remote_defaults(Cli& k) {
+// Where tiltbenchd listens as a client reaches it: a wildcard address is this
+// machine's loopback, an IPv6 literal goes in brackets.
+std::string api_url(const config::Api& api) {
+    std::string host = api.listen_address;
+    if (host == "0.0.0.0" || host.empty()) host = "127.0.0.1";
+    else if (host == "::") host = "[::1]";
+    else if (host.find(':') != std::string::npos) host = "[" + host + "]";
+    return "http://" + host + ":" + std::to_string(api.port);
+}
+
+// --url and --token-file not given take the station config's "api": the file
+// of --config, else $TILTBENCH_CONFIG, else /etc/tiltbench/tiltbench.json, else
+// the embedded default (as tiltbenchd chooses). A config named that cannot be
+// read or has errors is refused with them (exit 2), never silently replaced.
+bool remote_defaults(Cli& k, std::ostream& err) {
     auto& rem = k.rem;
-        auto text = core::read_text_file("/etc/tiltbench/tiltbench.json");
-        const auto loaded = config::load_station(text.ok ? text.text : config::default_station_json(), "config");
-        if (loaded.station) {
-            rem.url = "http://" + loaded.station->api.listen_address + ":" + std::to_string(loaded.station->api.port);
-            rem.token_file = loaded.station->api.token_file;
+    if (!rem.url.empty() && !rem.token_file.empty()) return true;
+    std::string path = k.config_path;
+    const char* env = std::getenv("TILTBENCH_CONFIG");
+    if (path.empty() && env && *env) path = env;
+    const bool named = !path.empty();
+    if (!named && ::access(kStationConfig, F_OK) == 0) path = kStationConfig;
+    std::string text = config::default_station_json();
+    if (!path.empty()) {
+        auto file = core::read_text_file(path);
+        if (!file.ok) {
+            err << "tiltbench: the station config (for --url and --token-file): " << file.error << "\n";
+            return false;
         }
+        text = std::move(file.text);
+    }
+    const auto loaded = config::load_station(text, path.empty() ? "the embedded config" : path);
+    if (!loaded.station) {
+        err << "tiltbench: the station config " << (path.empty() ? "(embedded)" : path)
+            << " has errors, so --url and --token-file have no default (give them, or --config FILE):\n";
+        for (const auto& e : loaded.errors) err << "  " << e << "\n";
+        return false;
+    }
+    if (rem.url.empty()) rem.url = api_url(loaded.station->api);
+    if (rem.token_file.empty()) rem.token_file = loaded.station->api.token_file;
+    return true;
 }
 
 void add_plan(Cli& k) {
@@ -176,7 +218,7 @@ void add_plan(Cli& k) {
     plan_cmd->add_flag("--json", plan.json, "Print the plan as JSON");
     plan_cmd->add_flag("--station", k.plan_from_station,
                        "Take the time a point from tiltbenchd's latest completed sweep (its median gap less its sampling)");
-    plan_cmd->add_option("--url", rem.url, "Where tiltbenchd listens (with --station)")->capture_default_str();
+    plan_cmd->add_option("--url", rem.url, "Where tiltbenchd listens (with --station; default: the station config's)");
     plan_cmd->add_option("--token-file", rem.token_file, "The service's API token file (with --station)");
     k.plan_cmd = plan_cmd;
 }
@@ -474,6 +516,10 @@ int dispatch(Cli& k) {
             std::cerr << "tiltbench plot: --png needs -o FILE.png\n";
             return daemon::kExitUsage;
         }
+        if (const auto problem = daemon::plot_output_problem(k.pl); !problem.empty()) {
+            std::cerr << "tiltbench plot: " << problem << "\n";
+            return daemon::kExitUsage;
+        }
         return daemon::cmd_plot(k.pl, std::cout, std::cerr);
     }
     if (*k.plan_cmd)
@@ -502,6 +548,10 @@ int main(int argc, char** argv) {
     auto& app = k.app;
     app.set_version_flag("--version", std::string("tiltbench ") + software_version() + " (" + git_commit() + ")");
     app.require_subcommand(1);
+    app.fallthrough();  // --config also after the command's name
+    app.add_option("--config", k.config_path,
+                   "The station config whose \"api\" --url and --token-file default to (default: $TILTBENCH_CONFIG, else "
+                   "/etc/tiltbench/tiltbench.json, else the embedded one, as tiltbenchd chooses)");
     app.footer("Examples:\n"
                "  tiltbench sweep start --device MA6 --device MA7 --lot L2015-06 --part MA-100   start and follow a sweep\n"
                "  tiltbench prompt done                       take the point now (manual fixture)\n"
@@ -513,7 +563,6 @@ int main(int argc, char** argv) {
     add_analyze(k);
     add_plot(k);
     add_stackup_simulate(k);
-    remote_defaults(k);
     add_plan(k);
     add_station_sweep(k);
     add_lists_and_devices(k);
@@ -533,6 +582,7 @@ int main(int argc, char** argv) {
     // Whatever a command throws ends it with exit 1 and one line, never an
     // abort (exit 134): out of memory on a file too large, or a bug.
     try {
+        if (k.needs_service() && !remote_defaults(k, std::cerr)) return daemon::kExitUsage;
         return dispatch(k);
     } catch (const std::bad_alloc&) {
         std::cerr << "tiltbench: out of memory (the input is too large for this machine's memory)\n";

@@ -252,8 +252,18 @@ int run_sweep_pause(Ctx& x) {
     std::ostream& out = x.out;
     const std::string& cmd = x.cmd;
     const std::string action = cmd.substr(6);
-    return x.emit(c.call("POST", "/api/v1/sweeps/" + std::to_string(a.id) + "/" + action),
-                [&](const json& j) { out << "run " << a.id << ": " << j.value("state", "") << "\n"; });
+    // What was asked, then the state the engine was in when it answered: an
+    // abort of a paused run is taken at once, but the run says "aborted" only
+    // once the fixture has stopped.
+    return x.emit(c.call("POST", "/api/v1/sweeps/" + std::to_string(a.id) + "/" + action), [&](const json& j) {
+        const std::string state = j.value("state", "");
+        out << "run " << a.id << ": ";
+        if (action == "abort") out << "abort requested: the fixture stops, every point taken is kept (it was " << state << ")\n";
+        else if (action == "pause" && state != "paused") out << "pause requested: it pauses after the point in progress (now " << state << ")\n";
+        else if (action == "pause") out << "paused\n";
+        else if (action == "resume") out << "resumed (now " << state << ")\n";
+        else out << "analysis requested (now " << state << ")\n";
+    });
 }
 
 int run_certificate(Ctx& x) {

@@ -37,6 +37,7 @@
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <csignal>
 #include <cmath>
 #include <cstdio>
@@ -45,6 +46,7 @@
 #include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -146,7 +148,7 @@ public:
     double incl_noise_deg = 0.01;
     double room_c = 22.4, room_rh = 41.5;  // what the XY-MD02 reads, with its noise
     std::vector<Fault> faults;
-    std::mt19937_64 rng{7};
+    std::mt19937_64 rng;  // --seed, else seeded from the clock (printed: "seed N")
     bool stuck_ = false;
     bool alarm_ = false;
     std::uint16_t last_input_ = 0;  // the AZ's driver input command, for ALM-RST's rising edge
@@ -630,6 +632,9 @@ int main(int argc, char** argv) {
     app.add_option("--presets", presets, "The register maps: the presets directory")->capture_default_str();
     app.add_option("--stage-preset", stage_preset, "The drive's preset (its model variant)")->capture_default_str();
     app.add_option("--fault", fault_specs, "Inject a fault: UNIT:KIND[=ARG][*COUNT] (see the source header)");
+    std::optional<std::uint64_t> seed;
+    app.add_option("--seed", seed, "The noise's seed (default: from the clock, so each start draws new noise; the seed is "
+                                   "printed, and --seed N repeats it)");
     CLI11_PARSE(app, argc, argv);
 
     Layout layout;
@@ -640,6 +645,9 @@ int main(int argc, char** argv) {
         return 1;
     }
     Bench bench(layout);
+    if (!seed) seed = static_cast<std::uint64_t>(std::chrono::system_clock::now().time_since_epoch().count()) ^
+                      (static_cast<std::uint64_t>(getpid()) << 40);
+    bench.rng.seed(*seed);
     Settings settings;
     bench.duts = {{{2.09, 0.1, 0.42, 0.0, 0.0, 0.0}, 0.002},
                   {{2.15, 0.1, 0.74, 0.0, 0.0, 0.0}, 0.002},
@@ -687,6 +695,7 @@ int main(int argc, char** argv) {
             return 1;
         }
     }
+    std::printf("seed %llu\n", static_cast<unsigned long long>(*seed));
     std::printf("ready\n");
 
     const int rc = serve_loop(bench, maps, host, port, listen_fd, endpoints);

@@ -329,6 +329,32 @@ TEST_F(Cli, PlotWritesEachFigureOfASweepFile) {
     EXPECT_EQ(run("plot " + csv + " --png").code, 2);
     expect_bad_input("plot " + write("bad.csv", "angle_deg,output_v\n1,2\n"), "bad.csv");
     expect_bad_input("plot " + csv + " --column volts", "no column 'volts'");
+    // The format and -o's name agree, or nothing is written.
+    r = run("plot " + csv + " --png -o " + (dir_ / "x.svg").string());
+    EXPECT_EQ(r.code, 2);
+    EXPECT_NE(r.err.find("--png writes a PNG, but -o " + (dir_ / "x.svg").string() + " names an SVG file"), std::string::npos) << r.err;
+    r = run("plot " + csv + " -o " + (dir_ / "y.PNG").string());
+    EXPECT_EQ(r.code, 2);
+    EXPECT_NE(r.err.find("names a PNG file, but the figure is SVG without --png"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir_ / "x.svg"));
+    EXPECT_FALSE(fs::exists(dir_ / "y.PNG"));
+    // A station's points CSV names its outputs by serial: with no --column, plot and analyze take the first *_v.
+    std::string station_csv = "seq,target_deg,angle_deg,angle_deg_std,MA6_v,MA6_v_std,MA7_v\n";
+    std::istringstream lines(sim.out);
+    std::string line;
+    for (int seq = 0; std::getline(lines, line);) {
+        if (line.empty() || line[0] == '#' || line.rfind("angle_deg", 0) == 0) continue;
+        const auto comma = line.find(',');
+        const std::string angle = line.substr(0, comma), volts = line.substr(comma + 1, line.find(',', comma + 1) - comma - 1);
+        station_csv += std::to_string(++seq) + "," + angle + "," + angle + ",0.01," + volts + ",0.001,2.5\n";
+    }
+    const auto points = write("points.csv", station_csv);
+    r = run("plot " + points);
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("points.csv MA6_v"), std::string::npos);
+    r = run("analyze " + points + " --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(nlohmann::json::parse(r.out)["channels"][0].value("column", ""), "MA6_v") << r.out;
 }
 
 // A 2nd-order nonlinearity, offline (issue 28): on the paper's arc sine_fit carries a nonlinearity term larger

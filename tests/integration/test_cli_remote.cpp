@@ -207,7 +207,9 @@ TEST_F(Cli, ErrorPathsHaveTheirExitCodesAndSayWhatToDo) {
     r = run("sweep start --device A1 --lot L --part MA-100 --no-follow");
     ASSERT_EQ(r.code, 0) << r.err;
     const std::string run_id = r.out.substr(4, r.out.find(' ', 4) - 4);  // "run N started"
-    EXPECT_EQ(run("sweep pause " + run_id).code, 0);
+    r = run("sweep pause " + run_id);
+    EXPECT_EQ(r.code, 0);
+    EXPECT_NE(r.out.find("run " + run_id + ": pause requested: it pauses after the point in progress"), std::string::npos) << r.out;
     r = run("sweep start --device B1 --lot L --part MA-100 --no-follow");
     EXPECT_EQ(r.code, 5);  // busy: run N is moving (at its prompt)
     EXPECT_NE(r.err.find("run " + run_id + " is "), std::string::npos) << r.err;
@@ -221,7 +223,15 @@ TEST_F(Cli, ErrorPathsHaveTheirExitCodesAndSayWhatToDo) {
     r = run("sweep analyse " + run_id);
     EXPECT_EQ(r.code, 1);
     EXPECT_NE(r.err.find("run " + run_id + " is paused"), std::string::npos) << r.err;
-    EXPECT_EQ(run("sweep abort " + run_id).code, 0);
+    // The answer says what was asked, not the paused state the engine was still in.
+    r = run("sweep abort " + run_id);
+    EXPECT_EQ(r.code, 0);
+    EXPECT_NE(r.out.find("run " + run_id + ": abort requested: the fixture stops, every point taken is kept (it was paused)"),
+              std::string::npos) << r.out;
+    std::string state;
+    for (int i = 0; i < 500 && (state = json::parse(run("sweep show " + run_id + " --json").out).value("state", "")) != "aborted"; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    EXPECT_EQ(state, "aborted");
     EXPECT_EQ(run("sweep").code, 2);  // usage
     EXPECT_EQ(run("sweep start --device A --lot L").code, 2);
     // Daemon gone.
@@ -541,4 +551,44 @@ TEST_F(Cli, UserCommandsManagePeopleThroughTheApi) {
     EXPECT_NE(r.out.find("token-file  127.0.0.1:"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("POST /api/v1/users/olga/disable  ok 200"), std::string::npos) << r.out;
     EXPECT_EQ(r.out.find("olga's password"), std::string::npos) << r.out;
+}
+
+// --url and --token-file left out: the station config's "api" (--config FILE,
+// else $TILTBENCH_CONFIG), as the README says; a config with errors is refused
+// by name, never replaced by the built-in 8470 silently.
+TEST_F(Cli, UrlAndTokenFileDefaultToTheStationConfigs) {
+    auto config = json::parse(slurp(fs::path(TILTBENCH_SOURCE_DIR) / "config/tiltbench.json"));
+    config["api"]["listen"] = "0.0.0.0";  // a wildcard listen: the CLI goes to loopback
+    config["api"]["port"] = d_->port;
+    config["api"]["token_file"] = (dir_ / "token").string();
+    std::ofstream(dir_ / "station.json") << config.dump();
+    const auto bare = [&](const std::string& args, const std::string& env = "") {
+        const std::string cmd = env + " " + std::string(TILTBENCH_CLI) + " " + args + " >" + (dir_ / "o").string() + " 2>" +
+                                (dir_ / "e").string() + " </dev/null";
+        const int st = std::system(cmd.c_str());
+        return Out{WIFEXITED(st) ? WEXITSTATUS(st) : -1, slurp(dir_ / "o"), slurp(dir_ / "e")};
+    };
+    // A mutating command: the token from the config's token file is accepted.
+    auto r = bare("sweep start --device MA6 --lot L-CFG --part MA-100 --profile quick --no-follow --config " + (dir_ / "station.json").string());
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_NE(r.out.find("run 1 started"), std::string::npos) << r.out;
+    r = bare("station", "TILTBENCH_CONFIG=" + (dir_ / "station.json").string());
+    EXPECT_EQ(r.code, 0) << r.err;
+    // --url given, the token file still the config's.
+    r = bare("sweep show 1 --json --url " + url_ + " --config " + (dir_ / "station.json").string());
+    EXPECT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(json::parse(r.out).value("lot", ""), "L-CFG");
+    // A config with errors: exit 2, its name and its error, nothing sent.
+    config["api"]["port"] = "eighty";
+    std::ofstream(dir_ / "bad.json") << config.dump();
+    r = bare("station --config " + (dir_ / "bad.json").string());
+    EXPECT_EQ(r.code, 2);
+    EXPECT_NE(r.err.find("the station config " + (dir_ / "bad.json").string() + " has errors"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("api.port"), std::string::npos) << r.err;
+    r = bare("station --config " + (dir_ / "missing.json").string());
+    EXPECT_EQ(r.code, 2);
+    EXPECT_NE(r.err.find("missing.json"), std::string::npos) << r.err;
+    // Offline commands read no config.
+    r = bare("analyze " + (fs::path(TILTBENCH_SOURCE_DIR) / "config/examples/ma6-sweep.csv").string() + " --config " + (dir_ / "bad.json").string());
+    EXPECT_EQ(r.code, 0) << r.err;
 }

@@ -126,5 +126,63 @@ TEST_F(Service, ReloadReadsTheConfigAgainOnlyWhenIdleAndOnlyAValidOne) {
     ASSERT_TRUE(notify.wait_for("READY=1", 10)) << notify.seen;
     EXPECT_EQ(station_name(), "bench-4");
     EXPECT_EQ(get("/api/v1/sweeps/" + std::to_string(id))["state"], "aborted");  // the store is the same file
+
+    // Every reload is in the audit trail, oldest first here: done, refused for errors, refused while paused,
+    // done; each done one with the config's hash before and after (the runs' config_hash).
+    std::vector<json> reloads;
+    const json audit = get("/api/v1/audit?limit=1000");  // kept: a range-for over part of a temporary reads freed memory
+    for (const auto& e : audit["entries"])
+        if (e["action"] == "reload config") reloads.insert(reloads.begin(), e);
+    ASSERT_EQ(reloads.size(), 4u) << json(reloads).dump(1);
+    const auto detail = [&](std::size_t k) { return json::parse(reloads[k]["detail"].is_string() ? reloads[k]["detail"].get<std::string>() : reloads[k]["detail"].dump()); };
+    EXPECT_EQ(reloads[0]["outcome"], "ok");
+    EXPECT_EQ(reloads[0]["user"], "service");
+    EXPECT_EQ(reloads[1]["outcome"], "refused");
+    EXPECT_EQ(reloads[1]["reason"], "2 config error(s), see the journal");
+    EXPECT_EQ(detail(1)["errors"].size(), 2u) << detail(1).dump();
+    EXPECT_EQ(reloads[2]["outcome"], "refused");
+    EXPECT_EQ(reloads[2]["reason"], why);
+    EXPECT_EQ(reloads[3]["outcome"], "ok");
+    EXPECT_NE(detail(0)["config_hash_before"], detail(0)["config_hash_after"]);  // bench-1 to bench-2
+    EXPECT_NE(detail(3)["config_hash_after"], get("/api/v1/sweeps/" + std::to_string(id))["config_hash"]);  // bench-4 is not bench-2's
+    EXPECT_EQ(detail(3)["config_hash_before"], get("/api/v1/sweeps/" + std::to_string(id))["config_hash"]);  // the run was on bench-2's
     EXPECT_EQ(d_->terminate(), 0);
+}
+
+// The simulated instruments' noise: seeded from the clock at each start (a
+// restart does not repeat run 1), --seed N repeats it; the run's stored config says the seed.
+TEST_F(Service, TheSimulatorIsSeededFromTheClockUnlessASeedIsGiven) {
+    const auto seeds_of_run = [&](std::int64_t id) {
+        const auto config = get("/api/v1/sweeps/" + std::to_string(id) + "/config");
+        return std::pair{config["drivers"]["inclinometer"].value("seed", -1LL), config["drivers"]["accelerometer"].value("seed", -1LL)};
+    };
+    const auto first_point = [&](std::int64_t id) {  // every device's E by sine_fit: the noise it saw
+        std::string e;
+        const json run = get("/api/v1/sweeps/" + std::to_string(id));
+        for (const auto& sw : run["sweeps"])
+            e += sw["estimates"][0].value("estimator", "") + " " + sw["estimates"][0]["misalignment_deg"].dump() + "; ";
+        return e;
+    };
+    std::vector<std::pair<long long, long long>> seeds;
+    std::vector<std::string> points;
+    for (const auto& extra : {std::vector<std::string>{}, std::vector<std::string>{}, std::vector<std::string>{"--seed", "41"},
+                              std::vector<std::string>{"--seed", "41"}}) {
+        std::vector<std::string> args = {"--virtual-time"};
+        args.insert(args.end(), extra.begin(), extra.end());
+        for (const char* f : {"t.db", "t.db-wal", "t.db-shm"}) std::filesystem::remove(dir_ / f);
+        start(args);
+        auto [st, j] = post("/api/v1/sweeps", sweep_body());
+        ASSERT_EQ(st, 202) << j.dump();
+        wait_state(1, "completed");
+        seeds.push_back(seeds_of_run(1));
+        points.push_back(first_point(1));
+        EXPECT_EQ(d_->terminate(), 0);
+    }
+    EXPECT_GT(seeds[0].first, 0);
+    EXPECT_EQ(seeds[0].second, seeds[0].first + 1);
+    EXPECT_NE(seeds[0], seeds[1]) << "two starts drew the same seed";
+    EXPECT_NE(points[0], points[1]) << "a restart repeated run 1's noise";
+    EXPECT_EQ(seeds[2], std::pair(42LL, 43LL));
+    EXPECT_EQ(seeds[3], seeds[2]);
+    EXPECT_EQ(points[2], points[3]) << "--seed 41 twice: the same noise";
 }

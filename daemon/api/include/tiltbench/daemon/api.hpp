@@ -21,6 +21,10 @@ namespace tiltbench::central {
 class Replicator;
 }
 
+namespace tiltbench::db {
+struct AuditEntry;
+}
+
 namespace tiltbench::daemon {
 
 class Engine;
@@ -44,6 +48,8 @@ public:
     // Writes the audit entries the database refused (a full disk), in order;
     // how many are still kept. The service loop calls it on every tick.
     std::size_t write_kept_audit();
+    // Records what the service itself did (a config reload) in the audit trail.
+    void audit(const db::AuditEntry& entry);
     // Why the station is not idle (a campaign, or the engine's run), or "" (systemctl reload waits for "").
     std::string busy_reason() const;
     // The station's replicator to the lab database (nullptr: none): its lag

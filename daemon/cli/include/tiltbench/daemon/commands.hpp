@@ -24,11 +24,13 @@ int cmd_analyze(AnalyzeArgs args, std::ostream& out, std::ostream& err);
 // tiltbench plot: one of the paper's figures of a sweep CSV file, as SVG (or
 // PNG through rsvg-convert, Debian's librsvg2-bin, when it is installed).
 struct PlotArgs {
-    std::string file, kind = "fit", column = "output_v", output;
+    std::string file, kind = "fit", column, output;  // column "": output_v, else the first *_v
     bool png = false;
     AnalyzeRequest request;  // nominal phase, derivative window
 };
 int cmd_plot(PlotArgs args, std::ostream& out, std::ostream& err);
+// Why -o's name contradicts the format (--png into x.svg, SVG into x.png), or "".
+std::string plot_output_problem(const PlotArgs& args);
 
 struct StackupArgs {
     std::string file;

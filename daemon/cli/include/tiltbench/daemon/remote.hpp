@@ -21,7 +21,7 @@ inline constexpr int kRemoteOk = 0, kRemoteRefused = 1, kRemoteUsage = 2, kRemot
 
 struct RemoteArgs {
     std::string command;  // "station", "sweep start", "sweep status", ..., "lot show"
-    std::string url = "http://127.0.0.1:8470";
+    std::string url;  // empty: the station config's (tiltbench main fills it)
     std::string token_file;
     bool json = false;
     // sweep start
