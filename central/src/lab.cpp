@@ -512,14 +512,18 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
     if (ids.empty()) return;
     // The judged sweeps' finish time and operator, and their estimates.
     for (const auto& row : pg_.prepared(what,
-                                        "SELECT s.lab_id, COALESCE(s.finished_utc, ''), r.operator FROM sweeps s "
-                                        "JOIN runs r ON r.station = s.station AND r.id = s.run_id WHERE s.lab_id = ANY($1::bigint[])",
+                                        "SELECT s.lab_id, COALESCE(s.finished_utc, ''), r.operator, s.orientation_deg, p.lab_id "
+                                        "FROM sweeps s JOIN runs r ON r.station = s.station AND r.id = s.run_id "
+                                        "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id "
+                                        "WHERE s.lab_id = ANY($1::bigint[])",
                                         {array_of(ids)})
                                .rows) {
         const Row c{row};
         auto& m = out.members[by_sweep.at(c.i64(0))];
         m.finished_utc = c.text(1);
         m.operator_name = c.text(2);
+        m.orientation_deg = static_cast<int>(c.i64(3));
+        m.partner_sweep_id = c.opt_i64(4);
     }
     for (auto& [id, rows] : estimates_of(pg_, ids, false)) out.members[by_sweep.at(id)].estimates = std::move(rows);
 }

@@ -141,8 +141,7 @@ static json determination_ref(const std::optional<db::DeterminationRef>& d) {
     return {{"id", d->id}, {"state", db::to_string(d->state)}};
 }
 
-// PASS, FAIL, NO_VERDICT, PENDING, REVIEW: a determination's state as a word of an export.
-static std::string upper_word(db::DeterminationState s) {
+std::string upper_word(db::DeterminationState s) {
     std::string w = db::to_string(s);
     for (auto& c : w) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
     return w;
@@ -227,48 +226,8 @@ std::string device_history(const std::string& serial, const db::Page& page, cons
 }
 
 namespace {
-std::string number(const std::optional<double>& v) {
-    if (!v) return "";
-    char buf[40];
-    std::snprintf(buf, sizeof buf, "%.9g", *v);
-    return buf;
-}
-std::string csv_line(const std::vector<std::string>& fields) {
-    std::string out;
-    for (std::size_t i = 0; i < fields.size(); ++i) out += (i ? "," : "") + csv_field(fields[i]);
-    return out + "\n";
-}
-const db::EstimateRow* find(const std::vector<db::EstimateRow>& rows, const std::string& name) {
-    for (const auto& r : rows)
-        if (r.estimator == name) return &r;
-    return nullptr;
-}
 std::string pass_word(const std::optional<db::Verdict>& v) { return v ? (v->pass ? "PASS" : "FAIL") : ""; }
 }  // namespace
-
-std::string device_history_csv(const std::string& serial, const std::vector<db::HistoryEntry>& entries) {
-    std::string out = "# tiltbench device history: " + serial + " (newest first; E, u(E), A, B of the judging estimator, "
-                      "sine_fit when the sweep was not judged; verdict: the state of the latest determination that used the "
-                      "sweep, PASS, FAIL, NO_VERDICT, PENDING or REVIEW)\n";
-    out += csv_line({"sweep_id", "run_id", "started_utc", "finished_utc", "status", "station", "lot", "part_number", "profile",
-                     "operator", "orientation_deg", "estimator", "misalignment_deg", "uncertainty_deg", "offset_v",
-                     "sensitivity_v_per_g", "verdict", "limit_deg", "determination_id"});
-    for (const auto& h : entries) {
-        const std::string name = h.verdict ? h.verdict->estimator : est::kSineFit;
-        const auto* e = find(h.estimates, name);
-        const auto* a = e && e->offset_v ? e : find(h.estimates, est::kSineFit);
-        const auto& s = h.sweep;
-        out += csv_line({std::to_string(s.id), std::to_string(s.run_id), s.started_utc, s.finished_utc, db::to_string(s.status),
-                         s.station, s.lot, s.part_number, s.profile, s.operator_name, std::to_string(s.orientation_deg), name,
-                         number(e && e->ok ? e->misalignment_deg : std::nullopt),
-                         number(e && e->ok ? e->uncertainty_deg : std::nullopt), number(a && a->ok ? a->offset_v : std::nullopt),
-                         number(a && a->ok ? a->sensitivity_v_per_g : std::nullopt),
-                         h.determination ? upper_word(h.determination->state) : std::string(),
-                         number(h.verdict ? std::optional<double>(h.verdict->limit_deg) : std::nullopt),
-                         h.determination ? std::to_string(h.determination->id) : std::string()});
-    }
-    return out;
-}
 
 json lot_summary(const db::LotSummary& l) {
     return {{"lot", l.name},           {"part_number", l.part_number}, {"devices", l.devices},
@@ -331,9 +290,7 @@ json lot_trend(const db::LotTrend& t) {
             {"yield", opt(t.yield)},  {"cpk", opt(t.cpk)},         {"limit_deg", opt(t.limit_deg)}};
 }
 
-// A lot member's word for its result: its determination's state (PASS, FAIL, NO_VERDICT, PENDING, REVIEW),
-// or before determinations its sweep's verdict.
-static std::string state_word(const db::LotDeviceRow& r) {
+std::string state_word(const db::LotDeviceRow& r) {
     return r.determination ? upper_word(r.determination->state) : pass_word(r.verdict);
 }
 
@@ -354,28 +311,6 @@ json lot_device(const db::LotDeviceRow& r) {
             {"finished_utc", r.finished_utc},
             {"operator", r.operator_name},
             {"station", r.station}};
-}
-
-std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows,
-                            const std::vector<std::pair<std::string, std::string>>& extra, const std::string& release) {
-    std::string out = "# tiltbench lot " + lot + ": one row per device, its latest determination in the lot "
-                      "(verdict: PASS, FAIL, NO_VERDICT, PENDING, REVIEW) and the estimates of the sweep it judged\n";
-    if (!release.empty()) out += "# released: " + release + "\n";
-    out += csv_line({"serial", "sweep_id", "run_id", "estimator", "misalignment_deg", "uncertainty_deg", "offset_v",
-                     "sensitivity_v_per_g", "verdict", "limit_deg", "finished_utc", "operator", "station", "determination_id",
-                     "plan", "quantity", "value_deg", "u_deg", "U_deg", "rule", "reason", "signatures", "certificate"});
-    for (std::size_t i = 0; i < rows.size(); ++i) {
-        const auto& r = rows[i];
-        const auto* d = r.determination ? &*r.determination : nullptr;
-        const auto limit = d ? d->limit_deg : r.verdict ? std::optional<double>(r.verdict->limit_deg) : std::nullopt;
-        out += csv_line({r.serial, std::to_string(r.sweep_id), std::to_string(r.run_id), r.estimator, number(r.misalignment_deg),
-                         number(r.uncertainty_deg), number(r.offset_v), number(r.sensitivity_v_per_g), state_word(r),
-                         number(limit), r.finished_utc, r.operator_name, r.station, d ? std::to_string(d->id) : "",
-                         d ? db::to_string(d->kind) : "", d ? db::to_string(d->quantity) : "", number(d ? d->value_deg : std::nullopt),
-                         number(d ? d->u_deg : std::nullopt), number(d ? d->expanded_u_deg : std::nullopt), d ? d->rule : "",
-                         d ? d->reason : "", i < extra.size() ? extra[i].first : "", i < extra.size() ? extra[i].second : ""});
-    }
-    return out;
 }
 
 json replication(const central::ReplicationStatus& r) {
@@ -439,52 +374,6 @@ json device_vector(const std::string& serial, const std::vector<db::Store::Rever
     json out = {{"serial", serial}};
     out.update(misalignment_vector(x, y));
     return out;
-}
-
-std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std::vector<db::SweepRow>& sweeps,
-                       const std::vector<std::vector<db::PointRow>>& points) {
-    // The metadata as `#` lines (a CSV reader skips them), then one
-    // column triple per device, named by its serial.
-    const auto line = [](std::string v) {
-        for (auto& c : v)
-            if (static_cast<unsigned char>(c) < 0x20) c = ' ';
-        return spreadsheet_safe_text(v);
-    };
-    std::ostringstream csv;
-    csv << "# tiltbench points of run " << run_id << "\n";
-    const std::pair<const char*, std::string> meta[] = {
-        {"station", record.station},
-        {"fixture", record.fixture},
-        {"lot", record.lot},
-        {"part_number", record.part_number},
-        {"operator", record.operator_name},
-        {"profile", record.profile},
-        {"orientation_deg", sweeps.empty() ? std::string() : std::to_string(sweeps.front().orientation_deg)},
-        {"started_utc", record.started_utc},
-        {"software_version", record.software_version},
-        {"git_commit", record.git_commit},
-        {"config_hash", record.config_hash},
-        {"inclinometer", record.inclinometer.model + (record.inclinometer.serial.empty() ? "" : ", serial " + record.inclinometer.serial)},
-    };
-    for (const auto& [k, v] : meta) csv << "# " << k << ": " << line(v) << "\n";
-    for (const auto& s : sweeps)
-        csv << "# column " << line(s.serial) << "_v: device " << line(s.serial) << ", slot " << line(s.channel) << ", sweep "
-            << s.id << ", " << db::to_string(s.status) << "\n";
-    csv << "seq,target_deg,angle_deg,angle_deg_std";
-    for (const auto& s : sweeps)
-        csv << "," << csv_field(s.serial + "_v") << "," << csv_field(s.serial + "_v_std") << "," << csv_field(s.serial + "_v_n");
-    csv << "\n";
-    csv.precision(9);
-    for (std::size_t k = 0; !points.empty() && k < points[0].size(); ++k) {
-        const auto& p0 = points[0][k];
-        csv << p0.seq << "," << p0.target_deg << "," << p0.angle_deg << "," << p0.angle_std_deg;
-        for (const auto& col : points) {
-            if (k < col.size()) csv << "," << col[k].output_v << "," << col[k].output_std_v << "," << col[k].samples;
-            else csv << ",,,";
-        }
-        csv << "\n";
-    }
-    return csv.str();
 }
 
 json determination(const db::Determination& d) {

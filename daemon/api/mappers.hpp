@@ -43,19 +43,14 @@ nlohmann::json misalignment_vector(const std::optional<db::Store::ReversalResult
 nlohmann::json device_vector(const std::string& serial, const std::vector<db::Store::ReversalResult>& reversals);
 // GET /devices/{serial}/history, written straight out (json_writer.hpp): it is asked for often.
 std::string device_history(const std::string& serial, const db::Page& page, const std::vector<db::HistoryEntry>& entries);
-std::string device_history_csv(const std::string& serial, const std::vector<db::HistoryEntry>& entries);
 nlohmann::json lot_summary(const db::LotSummary& l);
 nlohmann::json lot_statistics(const db::LotStatistics& s);
 nlohmann::json lot_trend(const db::LotTrend& t);
 nlohmann::json lot_device(const db::LotDeviceRow& r);
-// `extra`: per row, its determination's signatures and certificate number as CSV cells; `release`: the lot's release signatures ('' none).
-std::string lot_devices_csv(const std::string& lot, const std::vector<db::LotDeviceRow>& rows,
-                            const std::vector<std::pair<std::string, std::string>>& extra, const std::string& release);
-// A run's points as CSV (GET /sweeps/{id}/points.csv): its record as `#`
-// lines, then seq, angles and one column triple per device named by its
-// serial. `points` one vector per sweep, in the order of `sweeps`.
-std::string points_csv(std::int64_t run_id, const db::RunRow& record, const std::vector<db::SweepRow>& sweeps,
-                       const std::vector<std::vector<db::PointRow>>& points);
+// PASS, FAIL, NO_VERDICT, PENDING, REVIEW: a determination's state as a word of an export.
+std::string upper_word(db::DeterminationState s);
+// A lot member's word for its result: its determination's state, or before determinations its sweep's verdict.
+std::string state_word(const db::LotDeviceRow& r);
 nlohmann::json audit_entry(const db::AuditEntry& a);
 // A device's determination (GET /determinations/{id}): its plan, state, quantity with u, U and k, the rule,
 // its sweeps and what it supersedes.

@@ -7,6 +7,7 @@
 #include <map>
 
 #include "certificate.hpp"
+#include "exports.hpp"
 #include "figures.hpp"
 #include "mappers.hpp"
 #include "signing.hpp"
@@ -115,11 +116,34 @@ http::Response run_config(Reads& r, const http::Request& rq) {
     return res;
 }
 
+namespace {
+exports::Table points_table(Reads& r, std::int64_t id) {
+    const auto p = r.records.run_points(id);  // every column's points as of one moment, even while the run goes on
+    return exports::points(id, p.run, p.sweeps, p.points);
+}
+// The CSV as the request's form asks (?metadata=, ?bom=), or its 400.
+http::Response csv_reply(const http::Request& rq, const std::function<exports::Table()>& make) {
+    exports::Form form;
+    if (auto bad = exports::form_of(rq, form)) return *bad;
+    return text_reply(exports::csv(make(), form), "text/csv; charset=utf-8");
+}
+// The sidecar of the CSV at the request's path less "-metadata.json".
+http::Response csv_metadata_reply(const http::Request& rq, const exports::Table& t) {
+    const std::string csv_path = rq.path.substr(0, rq.path.size() - std::string("-metadata.json").size());
+    return json_reply(200, exports::metadata(t, csv_path));
+}
+}  // namespace
+
 http::Response points_csv(Reads& r, const http::Request& rq) {
     std::int64_t id = 0;
     if (auto bad = bad_id(rq, id, "sweep")) return *bad;
-    const auto p = r.records.run_points(id);  // every column's points as of one moment, even while the run goes on
-    return text_reply(mappers::points_csv(id, p.run, p.sweeps, p.points), "text/csv");
+    return csv_reply(rq, [&] { return points_table(r, id); });
+}
+
+http::Response points_csv_metadata(Reads& r, const http::Request& rq) {
+    std::int64_t id = 0;
+    if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+    return csv_metadata_reply(rq, points_table(r, id));
 }
 
 // One of the paper's figures of a run's sweep (?device=SERIAL, default the
@@ -291,9 +315,18 @@ http::Response device_history(Reads& r, const http::Request& rq) {
     return text_reply(r.cached(key, [&] { return mappers::device_history(serial, *page.value, r.records.device_history(serial, *page.value)); }));
 }
 
+namespace {
+exports::Table history_table(Reads& r, const std::string& serial) {
+    return exports::device_history(serial, r.records.device_history(serial, {requests::kMaxPageOffset, 0}));
+}
+}  // namespace
+
 http::Response device_history_csv(Reads& r, const http::Request& rq) {
-    const std::string& serial = rq.captures.at(0);
-    return text_reply(mappers::device_history_csv(serial, r.records.device_history(serial, {requests::kMaxPageOffset, 0})), "text/csv");
+    return csv_reply(rq, [&] { return history_table(r, rq.captures.at(0)); });
+}
+
+http::Response device_history_csv_metadata(Reads& r, const http::Request& rq) {
+    return csv_metadata_reply(rq, history_table(r, rq.captures.at(0)));
 }
 
 http::Response device_history_plot(Reads& r, const http::Request& rq) {
@@ -393,7 +426,22 @@ std::string signatures_cell(const json& signatures) {
     return out;
 }
 
-http::Response lot_export(Reads& r, const http::Request& rq, bool csv) {
+// A lot's CSV table: its rows, each row's signatures and certificate, the release and the outliers.
+exports::Table lot_table(const std::string& name, const std::vector<db::LotDeviceRow>& rows,
+                         const std::map<std::int64_t, MemberSigning>& signing, const json& release,
+                         const std::vector<std::string>& outliers) {
+    std::vector<std::pair<std::string, std::string>> extra;  // per row: signatures, certificate
+    for (const auto& row : rows) {
+        const auto it = row.determination ? signing.find(row.determination->id) : signing.end();
+        if (it == signing.end()) extra.emplace_back("", "");
+        else extra.emplace_back(signatures_cell(it->second.signatures), it->second.certificate.is_string() ? it->second.certificate.get<std::string>() : "");
+    }
+    return exports::lot_devices(name, rows, extra, signatures_cell(release["signatures"]), outliers);
+}
+
+enum class LotForm { json, csv, csv_metadata };
+
+http::Response lot_export(Reads& r, const http::Request& rq, LotForm as) {
     const std::string& name = rq.captures.at(0);
     std::string estimator;
     if (const auto e = rq.param("estimator")) {
@@ -401,22 +449,22 @@ http::Response lot_export(Reads& r, const http::Request& rq, bool csv) {
         if (!q.value) return error(400, q.code, q.error);
         estimator = *e;
     }
+    exports::Form form;
+    if (as == LotForm::csv)
+        if (auto bad = exports::form_of(rq, form)) return *bad;
     std::vector<db::LotDeviceRow> rows;
     std::map<std::int64_t, MemberSigning> signing;
+    std::vector<std::string> outliers;
     r.records.snapshot("export lot '" + name + "'", [&] {
         rows = r.records.lot_devices(name, estimator);
         signing = members_signing(r, rows);
+        if (as == LotForm::json || rows.empty()) return;
+        for (const auto& e : r.records.lot_statistics(name, {rows.front().estimator}, {}).estimators)
+            for (const auto& o : e.outliers) outliers.push_back(o.serial);
     });
     const auto release = lot_release(r, name);
-    if (csv) {
-        std::vector<std::pair<std::string, std::string>> extra;  // per row: signatures, certificate
-        for (const auto& row : rows) {
-            const auto it = row.determination ? signing.find(row.determination->id) : signing.end();
-            if (it == signing.end()) extra.emplace_back("", "");
-            else extra.emplace_back(signatures_cell(it->second.signatures), it->second.certificate.is_string() ? it->second.certificate.get<std::string>() : "");
-        }
-        return text_reply(mappers::lot_devices_csv(name, rows, extra, signatures_cell(release["signatures"])), "text/csv");
-    }
+    if (as == LotForm::csv) return text_reply(exports::csv(lot_table(name, rows, signing, release, outliers), form), "text/csv; charset=utf-8");
+    if (as == LotForm::csv_metadata) return csv_metadata_reply(rq, lot_table(name, rows, signing, release, outliers));
     json list = json::array();
     for (const auto& row : rows) {
         auto j = mappers::lot_device(row);
@@ -430,8 +478,9 @@ http::Response lot_export(Reads& r, const http::Request& rq, bool csv) {
 
 }  // namespace
 
-http::Response lot_devices_csv(Reads& r, const http::Request& rq) { return lot_export(r, rq, true); }
-http::Response lot_devices_json(Reads& r, const http::Request& rq) { return lot_export(r, rq, false); }
+http::Response lot_devices_csv(Reads& r, const http::Request& rq) { return lot_export(r, rq, LotForm::csv); }
+http::Response lot_devices_csv_metadata(Reads& r, const http::Request& rq) { return lot_export(r, rq, LotForm::csv_metadata); }
+http::Response lot_devices_json(Reads& r, const http::Request& rq) { return lot_export(r, rq, LotForm::json); }
 
 http::Response lot_histogram(Reads& r, const http::Request& rq) {
     const std::string& name = rq.captures.at(0);

@@ -28,7 +28,10 @@ const Route kRoutes[] = {
     {"GET", "/api/v1/sweeps/{id}/config", Privilege::read, Run::pool, reads::run_config, Own::none, Serves::both,
      "The effective config a run stored (presets expanded), whose hash is its config_hash"},
     {"GET", "/api/v1/sweeps/{id}/points.csv", Privilege::read, Run::pool, reads::points_csv, Own::none, Serves::both,
-     "Every raw point of a run as CSV: # metadata lines, then columns <serial>_v, _v_std, _v_n per device"},
+     "Every raw point of a run as CSV, the header first: seq, time_utc, target and angle, the room's temperature_c and "
+     "humidity_pct, then <serial>_v, _v_std, _v_n per device; ?metadata=comments (# lines first), ?bom=1 (UTF-8 BOM)"},
+    {"GET", "/api/v1/sweeps/{id}/points.csv-metadata.json", Privilege::read, Run::pool, reads::points_csv_metadata, Own::none,
+     Serves::both, "What describes points.csv (CSV on the Web metadata): the run's record and each column's meaning and unit"},
     {"GET", "/api/v1/sweeps/{id}/plots/{plot}", Privilege::read, Run::pool, reads::sweep_plot, Own::none, Serves::both,
      "A figure of one device's sweep as SVG: fit.svg (points, +-1 sigma, the sine fit), residuals.svg, derivative.svg "
      "(dV/dtheta, its zero crossings), reciprocal.svg; ?device=SERIAL (default the first)"},
@@ -84,14 +87,20 @@ const Route kRoutes[] = {
     {"GET", "/api/v1/certificates/{number}/document", Privilege::read, Run::pool, reads::certificate_document, Own::none,
      Serves::both, "An issued certificate as HTML, its number on every printed page"},
     {"GET", "/api/v1/devices/{serial}/history.csv", Privilege::read, Run::pool, reads::device_history_csv, Own::none, Serves::both,
-     "A device's history as CSV: E, u(E), A, B, verdict per sweep"},
+     "A device's history as CSV, the header first: E, u(E) (1 sigma), A, B, verdict per sweep; ?metadata=comments, ?bom=1"},
+    {"GET", "/api/v1/devices/{serial}/history.csv-metadata.json", Privilege::read, Run::pool, reads::device_history_csv_metadata,
+     Own::none, Serves::both, "What describes history.csv: each column's meaning and unit"},
     {"GET", "/api/v1/lots", Privilege::read, Run::pool, reads::lots, Own::none, Serves::both,
      "Lots, latest activity first, with their time span, devices, sweeps and yield: ?part, since, until, limit, offset"},
     {"GET", "/api/v1/lots/{lot}", Privilege::read, Run::pool, reads::lot, Own::none, Serves::both,
      "Lot statistics: per estimator (robust outliers by modified z-score), the spec (yield, Cpk, failures), retests; "
      "?estimator, z, since, until"},
     {"GET", "/api/v1/lots/{lot}/devices.csv", Privilege::read, Run::pool, reads::lot_devices_csv, Own::none, Serves::both,
-     "A lot's export: one row per device (its latest determination): its state, value, u, U, rule, the judged sweep's E, u(E), A, B, time, operator, station"},
+     "A lot's export, the header first: one row per device (its latest determination): state, plan, value, u (1 sigma), "
+     "k, U, limit, rule, orientations, the judged sweep and its partner, E, u(E), A, B, flags (outlier among them), time, "
+     "operator, station, signatures, certificate; ?estimator, ?metadata=comments, ?bom=1"},
+    {"GET", "/api/v1/lots/{lot}/devices.csv-metadata.json", Privilege::read, Run::pool, reads::lot_devices_csv_metadata, Own::none,
+     Serves::both, "What describes devices.csv: the lot, its release, each column's meaning and unit"},
     {"GET", "/api/v1/lots/{lot}/plots/histogram.svg", Privilege::read, Run::pool, reads::lot_histogram, Own::none, Serves::both,
      "A histogram of the lot's judged values (each device's latest determination), the spec limits, the outliers named; "
      "?estimator (default the judging one)"},

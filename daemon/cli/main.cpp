@@ -262,7 +262,12 @@ void add_station_sweep(Cli& k) {
                                                                 : "Run " + n);
         auto* opt = sc->add_option("id", rem.id, "Run id");
         if (std::string(name) != "status" && std::string(name) != "show") opt->required();
-        if (std::string(name) == "points") sc->add_flag("--csv", k.csv_flag, "CSV (the only format)");
+        if (std::string(name) == "points") {
+            sc->add_flag("--csv", k.csv_flag, "CSV (the only format)");
+            sc->add_flag("--with-metadata", rem.with_metadata,
+                         "The run's record and each column's meaning as # lines before the header (else: GET .../points.csv-metadata.json)");
+            sc->add_flag("--bom", rem.bom, "A UTF-8 byte order mark first (for Excel)");
+        }
         k.named(sc, std::string("sweep ") + name);
     }
 }
@@ -358,6 +363,9 @@ void add_lot_part(Cli& k) {
     k.named(lot_export, "lot export");
     lot_export->add_option("lot", rem.lot, "Lot")->required();
     lot_export->add_option("--estimator", rem.estimator, "Whose E (default: the one the verdicts judged by)");
+    lot_export->add_flag("--with-metadata", rem.with_metadata,
+                         "The lot, its release and each column's meaning as # lines before the header (else: GET .../devices.csv-metadata.json)");
+    lot_export->add_flag("--bom", rem.bom, "A UTF-8 byte order mark first (for Excel)");
     auto* part = app.add_subcommand("part", "Part numbers");
     part->require_subcommand(1);
     auto* part_trend = part->add_subcommand("trend", "A part's lots in time order: mean, sd, yield, Cpk (a control chart)");

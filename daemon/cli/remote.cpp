@@ -278,7 +278,8 @@ int run_sweep_points(Ctx& x) {
     Client& c = x.c;
     const RemoteArgs& a = x.a;
     std::ostream& out = x.out;
-    const auto r = c.call("GET", "/api/v1/sweeps/" + std::to_string(a.id) + "/points.csv");
+    const auto r = c.call("GET", "/api/v1/sweeps/" + std::to_string(a.id) + "/points.csv" +
+                                     query({{"metadata", a.with_metadata ? "comments" : ""}, {"bom", a.bom ? "1" : ""}}));
     if (r.exit != kRemoteOk) return r.exit;
     out << r.text;
     return kRemoteOk;
@@ -490,7 +491,9 @@ int run_lot_export(Ctx& x) {
     const RemoteArgs& a = x.a;
     std::ostream& out = x.out;
     const auto path = "/api/v1/lots/" + path_segment(a.lot) + (a.json ? "/devices.json" : "/devices.csv") +
-                      query({{"estimator", a.estimator}});
+                      query({{"estimator", a.estimator},
+                             {"metadata", !a.json && a.with_metadata ? "comments" : ""},
+                             {"bom", !a.json && a.bom ? "1" : ""}});
     const auto r = c.call("GET", path);
     if (r.exit != kRemoteOk) return r.exit;
     out << (a.json ? json_text(r.body, 2) + "\n" : r.text);

@@ -192,6 +192,9 @@ std::vector<LotDeviceRow> lot_devices_of(const LotMembers& data, const std::stri
         r.operator_name = m.operator_name;
         r.station = m.station;
         r.determination = m.determination;
+        r.orientation_deg = m.orientation_deg;
+        r.partner_sweep_id = m.partner_sweep_id;
+        if (const auto* e = m.estimate(name)) r.flags = e->flags;
         if (const auto* e = m.estimate(name); e && e->ok) {
             r.misalignment_deg = e->misalignment_deg;
             r.uncertainty_deg = e->uncertainty_deg;

@@ -250,11 +250,12 @@ void Store::lot_members(const std::string& lot, const DateRange& range, LotMembe
     static const std::string kMembers =
         kLatest + kDeterminationColumns + "JOIN latest m ON m.id = t.id ORDER BY d.serial";
     static const std::string kWhere =
-        kLatest + "SELECT t.id, s.run_id, COALESCE(s.finished_utc, ''), r.operator, st.name FROM latest m "
+        kLatest + "SELECT t.id, s.run_id, COALESCE(s.finished_utc, ''), r.operator, st.name, s.orientation_deg, s.partner_sweep_id "
+                  "FROM latest m "
                   "JOIN determinations t ON t.id = m.id JOIN sweeps s ON s.id = t.sweep_id JOIN runs r ON r.id = s.run_id "
                   "JOIN stations st ON st.id = r.station_id";
     static const std::string kEstimates =
-        kLatest + "SELECT t.id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, e.offset_v, e.sensitivity_v_per_g "
+        kLatest + "SELECT t.id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, e.offset_v, e.sensitivity_v_per_g, e.flags "
                   "FROM latest m JOIN determinations t ON t.id = m.id CROSS JOIN estimates e ON e.sweep_id = t.sweep_id";
     static const std::string kEarlier =
         kLatest + "SELECT d.serial, t.sweep_id FROM latest m JOIN devices d ON d.id = m.device_id "
@@ -283,14 +284,17 @@ void Store::lot_members(const std::string& lot, const DateRange& range, LotMembe
              m.finished_utc = c.text(2);
              m.operator_name = c.text(3);
              m.station = c.text(4);
+             m.orientation_deg = c.i32(5);
+             m.partner_sweep_id = c.opt_i64(6);
          },
          id, range.from_utc, range.to_utc);
     each(kEstimates.c_str(), what,
          [&](const sql::Row& c) {
              const auto it = by_id.find(c.i64(0));
              if (it == by_id.end()) return;
-             out.members[it->second].estimates.push_back(
-                 {c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), std::string(), c.opt_real(5), c.opt_real(6)});
+             db::EstimateRow e{c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), std::string(), c.opt_real(5), c.opt_real(6)};
+             e.flags = c.text(7);
+             out.members[it->second].estimates.push_back(std::move(e));
          },
          id, range.from_utc, range.to_utc);
     each(kEarlier.c_str(), what, [&](const sql::Row& c) { out.earlier[c.text(0)].push_back(c.i64(1)); }, id, range.from_utc,

@@ -368,10 +368,16 @@ TEST_F(People, ASignatureApprovesADeterminationAndAChangedRecordVoidsIt) {
     EXPECT_EQ(lot["signature"]["valid"], true);
     EXPECT_EQ(ok(call("GET", "/api/v1/lots/L2015-06", emil), 200)["release"]["signatures"][0]["valid"], true);
     EXPECT_EQ(call("POST", "/api/v1/lots/NO-SUCH-LOT/signatures", emil, approve.dump())->status, 404);
-    // The exports show them: the release above the CSV, each row its determination's signatures and certificate.
+    // The exports show them: the release in the CSV's metadata (its sidecar, or # lines when asked), each row its
+    // determination's signatures and certificate.
     const auto csv = call("GET", "/api/v1/lots/L2015-06/devices.csv", emil)->body;
-    EXPECT_NE(csv.find("\n# released: approved by Emil Example 20"), std::string::npos) << csv.substr(0, 400);
-    EXPECT_NE(csv.find(",reason,signatures,certificate\n"), std::string::npos) << csv.substr(0, 600);
+    EXPECT_EQ(csv.rfind("serial,state,", 0), 0u) << "the header is the first line: " << csv.substr(0, 400);
+    EXPECT_NE(csv.find(",signatures,certificate\n"), std::string::npos) << csv.substr(0, 600);
+    const auto meta = ok(call("GET", "/api/v1/lots/L2015-06/devices.csv-metadata.json", emil), 200);
+    EXPECT_EQ(meta["url"], "/api/v1/lots/L2015-06/devices.csv");
+    EXPECT_EQ(meta["tiltbench:about"]["released"].get<std::string>().rfind("approved by Emil Example 20", 0), 0u) << meta.dump();
+    const auto commented = call("GET", "/api/v1/lots/L2015-06/devices.csv?metadata=comments", emil)->body;
+    EXPECT_NE(commented.find("\n# released: approved by Emil Example 20"), std::string::npos) << commented.substr(0, 400);
     const auto ma6 = csv.substr(csv.find("\nMA6,"), csv.find('\n', csv.find("\nMA6,") + 1) - csv.find("\nMA6,"));
     EXPECT_NE(ma6.find(",approved by Emil Example 20"), std::string::npos) << ma6;
     EXPECT_NE(ma6.find(",sim-station-C000001"), std::string::npos) << ma6;

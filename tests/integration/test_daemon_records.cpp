@@ -196,7 +196,13 @@ TEST_F(Records, ListsFilterAndPageAndExportsReadBack) {
     const auto col = [&](const char* name) { return static_cast<std::size_t>(csv.table->column(name)); };
     EXPECT_EQ(csv.table->cell(1, col("serial")), "MA7");
     EXPECT_EQ(csv.table->cell(1, col("sweep_id")), std::to_string(runs[0]["sweeps"][1]["sweep_id"].get<std::int64_t>()));
-    EXPECT_EQ(csv.table->cell(1, col("verdict")), "PASS");
+    EXPECT_EQ(csv.table->cell(1, col("state")), "PASS");
+    EXPECT_EQ(csv.table->cell(1, col("plan")), "single");
+    EXPECT_EQ(csv.table->cell(1, col("orientations_deg")), "0");
+    EXPECT_EQ(csv.table->cell(1, col("rule")), "simple");
+    const double u = std::stod(std::string(csv.table->cell(1, col("u_1sigma_deg")))), k = std::stod(std::string(csv.table->cell(1, col("k"))));
+    EXPECT_NEAR(std::stod(std::string(csv.table->cell(1, col("U_deg")))), k * u, 1e-6);
+    EXPECT_EQ(csv.table->header_line, 1u) << "the header is the file's first line";
     EXPECT_NEAR(std::stod(std::string(csv.table->cell(1, col("offset_v")))), 2.15, 0.01);
     EXPECT_EQ(csv.table->cell(1, col("operator")), "alice");
     const auto js = get("/api/v1/lots/L-A/devices.json")["devices"];
@@ -224,10 +230,31 @@ TEST_F(Records, PointsCsvNamesItsColumnsBySerialAndAnalyzeReadsItBack) {
     const auto id = start_run(body({"SN,1", "SN\"2", "MA8"}, "L-Q"));
     const auto run = wait_state(id, "completed");
     const auto text_csv = text("/api/v1/sweeps/" + std::to_string(id) + "/points.csv");
-    EXPECT_NE(text_csv.find("\nseq,target_deg,angle_deg,angle_deg_std,\"SN,1_v\",\"SN,1_v_std\",\"SN,1_v_n\",\"SN\"\"2_v\","),
-              std::string::npos)
+    EXPECT_EQ(text_csv.rfind("seq,time_utc,target_deg,angle_deg,angle_deg_std,temperature_c,humidity_pct,\"SN,1_v\",\"SN,1_v_std\","
+                             "\"SN,1_v_n\",\"SN\"\"2_v\",", 0), 0u)
         << text_csv.substr(0, 900);
-    EXPECT_NE(text_csv.find("# column SN,1_v: device SN,1, slot A"), std::string::npos);
+    // What describes it: the sidecar, or # lines before the header when asked; a BOM when asked.
+    const auto meta = get("/api/v1/sweeps/" + std::to_string(id) + "/points.csv-metadata.json");
+    EXPECT_EQ(meta["url"], "/api/v1/sweeps/" + std::to_string(id) + "/points.csv");
+    EXPECT_EQ(meta["tiltbench:about"]["lot"], "L-Q");
+    EXPECT_EQ(meta["tableSchema"]["columns"][7]["name"], "SN,1_v");
+    EXPECT_EQ(meta["tableSchema"]["columns"][7]["dc:description"].get<std::string>().rfind("the output of device SN,1, slot A, sweep ", 0), 0u)
+        << meta["tableSchema"]["columns"][7].dump();
+    const auto commented = text("/api/v1/sweeps/" + std::to_string(id) + "/points.csv?metadata=comments");
+    EXPECT_EQ(commented.rfind("# tiltbench points of run " + std::to_string(id) + "\n", 0), 0u) << commented.substr(0, 300);
+    EXPECT_NE(commented.find("\n# column SN,1_v: the output of device SN,1, slot A"), std::string::npos) << commented.substr(0, 1500);
+    EXPECT_EQ(text("/api/v1/sweeps/" + std::to_string(id) + "/points.csv?bom=1").rfind("\xEF\xBB\xBFseq,time_utc,", 0), 0u);
+    auto bad = cli_->Get(("/api/v1/sweeps/" + std::to_string(id) + "/points.csv?metadata=yes").c_str());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 400);
+    EXPECT_NE(bad->body.find("metadata: 'yes' is not one of none"), std::string::npos) << bad->body;
+    // Each point's time and the room's columns (no environment sensor here: empty).
+    const auto table = tiltbench::daemon::parse_csv(text_csv, "points.csv");
+    ASSERT_TRUE(table.table) << table.error;
+    const auto tcol = static_cast<std::size_t>(table.table->column("time_utc"));
+    EXPECT_EQ(table.table->cell(0, tcol).size(), std::string("2026-12-24T12:18:29.019Z").size()) << table.table->cell(0, tcol);
+    EXPECT_EQ(table.table->cell(0, static_cast<std::size_t>(table.table->column("temperature_c"))), "");
+    EXPECT_TRUE(commented.find(",\"SN,1_v\",") != std::string::npos);
     tiltbench::daemon::AnalyzeRequest rq;
     rq.source = "points.csv";
     rq.columns = {"all"};
@@ -319,5 +346,8 @@ TEST_F(Records, EveryExportWritesAFormulaAsTextAndKeepsNumbers) {
     const auto points = text("/api/v1/sweeps/" + std::to_string(id) + "/points.csv");
     check(points, "points.csv", true);  // its angles from -110 deg
     EXPECT_NE(points.find("'=1+1_v"), std::string::npos) << points.substr(0, 600);
-    EXPECT_NE(points.find("# lot: '@L"), std::string::npos) << points.substr(0, 600);
+    const auto commented = text("/api/v1/sweeps/" + std::to_string(id) + "/points.csv?metadata=comments");
+    check(commented, "points.csv?metadata=comments", true);
+    EXPECT_NE(commented.find("# lot: '@L"), std::string::npos) << commented.substr(0, 600);
+    check(text("/api/v1/lots/@L/devices.csv?metadata=comments"), "devices.csv?metadata=comments", false);
 }

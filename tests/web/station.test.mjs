@@ -268,8 +268,7 @@ test('run, device, lot and part pages show their tables, figures and downloads',
     }
     const [dl] = await Promise.all([page.waitForEvent('download'), page.getByRole('button', { name: 'Points (CSV)' }).click()]);
     const csv = readFileSync(await dl.path(), 'utf8');
-    assert.match(csv, /^# tiltbench points of run 1\n/);
-    assert.match(csv, /\nseq,target_deg,angle_deg,angle_deg_std,B001_v,/);
+    assert.match(csv, /^seq,time_utc,target_deg,angle_deg,angle_deg_std,temperature_c,humidity_pct,B001_v,/, 'the header first');
     assert.equal(csv.trim().split('\n').filter((l) => /^\d/.test(l)).length, 69, 'every point of the quick profile');
     // The lot page names its numbers against the spec.
     await page.goto(d.url + '/lots/L-2');

@@ -24,6 +24,8 @@ struct LotMember {
     std::string serial;
     std::int64_t sweep_id = 0, run_id = 0;
     std::string finished_utc, operator_name, station;
+    int orientation_deg = 0;                         // of the judged sweep
+    std::optional<std::int64_t> partner_sweep_id;    // the judged sweep's reversal partner
     // Its determination's verdict: only a decided one (pass, fail) has one.
     std::optional<Verdict> verdict;
     std::optional<Determination> determination;

@@ -392,6 +392,9 @@ struct LotDeviceRow {
     std::optional<Verdict> verdict;
     std::string finished_utc, operator_name, station;
     std::optional<Determination> determination;  // the member's (none before schema 8)
+    int orientation_deg = 0;                       // of the sweep judged
+    std::optional<std::int64_t> partner_sweep_id;  // its reversal partner
+    std::string flags;                             // the estimate's, space-separated
 };
 
 // A campaign (schema 6): one set of devices swept at several orientations,

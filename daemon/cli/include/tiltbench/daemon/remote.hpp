@@ -43,6 +43,9 @@ struct RemoteArgs {
     std::string device, station, state, since, until, prefix, after, estimator;
     long long limit = 0, before = 0, offset = 0, run = 0;
     bool csv = false;  // device history, lot export: CSV instead of the table
+    // sweep points, lot export: the description as `#` lines before the header
+    // (else it is the route's NAME.csv-metadata.json), a UTF-8 BOM first (Excel)
+    bool with_metadata = false, bom = false;
     // determination review: "accept" or "reject", and the engineer's note
     std::string decision, note;
     // user list|add|passwd|disable|enable|token|whoami: the user's name, role,
