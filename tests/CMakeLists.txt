@@ -52,7 +52,7 @@ target_compile_definitions(test_drivers PRIVATE
   TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>")
 add_dependencies(test_drivers tiltbench-sim)
 
-add_executable(test_db db/test_store.cpp db/test_records.cpp db/test_crash.cpp db/test_chain.cpp)
+add_executable(test_db db/test_store.cpp db/test_records.cpp db/test_crash.cpp db/test_chain.cpp db/test_lot_outliers.cpp)
 target_include_directories(test_db PRIVATE support)
 target_compile_definitions(test_db PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(test_db PRIVATE tiltbench_db tiltbench_central SQLite::SQLite3 GTest::gtest_main)  # central: station_history.hpp

@@ -131,8 +131,10 @@ http::Response lot_histogram(const std::string& name, const std::string& estimat
         const auto& value = by_determination ? r.determination->value_deg : r.misalignment_deg;
         if (!value) continue;
         plot::LotValue v{r.serial, *value, false, false};
-        if (es)
-            for (const auto& o : es->outliers) v.outlier = v.outlier || o.serial == r.serial;
+        // The judged values' outliers (each with its own u) where the judged values are drawn, else the estimator's.
+        const auto& outliers = judging ? stats.judged_values.outliers : es ? es->outliers : stats.judged_values.outliers;
+        if (judging || es)
+            for (const auto& o : outliers) v.outlier = v.outlier || o.serial == r.serial;
         if (judging)
             for (const auto& f : stats.failures) v.fails = v.fails || f.serial == r.serial;
         values.push_back(std::move(v));

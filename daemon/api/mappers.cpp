@@ -236,18 +236,29 @@ json lot_summary(const db::LotSummary& l) {
             {"yield", opt(l.yield)}};
 }
 
+namespace {
+json estimator_statistics(const db::EstimatorStatistics& e) {
+    json outliers = json::array();
+    for (const auto& o : e.outliers)
+        outliers.push_back({{"serial", o.serial}, {"sweep_id", o.sweep_id}, {"misalignment_deg", o.misalignment_deg}, {"z", o.z},
+                            {"u_deg", o.u_deg}});
+    return {{"devices", e.devices},
+            {"mean_deg", opt(e.mean_deg)},
+            {"stddev_deg", opt(e.stddev_deg)},
+            {"mean_abs_deg", opt(e.mean_abs_deg)},
+            {"median_deg", opt(e.median_deg)},
+            {"mad_deg", opt(e.mad_deg)},
+            {"min_deg", opt(e.min_deg)},
+            {"max_deg", opt(e.max_deg)},
+            {"orientation_deg", e.orientation_deg ? json(*e.orientation_deg) : json(nullptr)},
+            {"left_out", e.left_out},
+            {"outliers", outliers}};
+}
+}  // namespace
+
 json lot_statistics(const db::LotStatistics& s) {
     json estimators = json::object();
-    for (const auto& e : s.estimators) {
-        json outliers = json::array();
-        for (const auto& o : e.outliers)
-            outliers.push_back({{"serial", o.serial}, {"sweep_id", o.sweep_id}, {"misalignment_deg", o.misalignment_deg}, {"z", o.z}});
-        estimators[e.estimator] = {{"devices", e.devices},         {"mean_deg", opt(e.mean_deg)},
-                                   {"stddev_deg", opt(e.stddev_deg)}, {"mean_abs_deg", opt(e.mean_abs_deg)},
-                                   {"median_deg", opt(e.median_deg)}, {"mad_deg", opt(e.mad_deg)},
-                                   {"min_deg", opt(e.min_deg)},       {"max_deg", opt(e.max_deg)},
-                                   {"outliers", outliers}};
-    }
+    for (const auto& e : s.estimators) estimators[e.estimator] = estimator_statistics(e);
     json failures = json::array();
     for (const auto& f : s.failures)
         failures.push_back({{"serial", f.serial}, {"sweep_id", f.sweep_id}, {"misalignment_deg", opt(f.misalignment_deg)}});
@@ -277,9 +288,12 @@ json lot_statistics(const db::LotStatistics& s) {
                    return u;
                }()}}},
             {"outlier_rule",
-             {{"method", "modified z-score, 0.6745 (E - median) / MAD"}, {"threshold", s.outlier_z},
+             {{"method", "standardised residual from the robust centre with each value's own u: "
+                         "z = (x - median) / sqrt((MAD / 0.6745)^2 + u^2)"},
+              {"threshold", s.outlier_z},
               {"min_devices", db::kMinOutlierDevices}}},
             {"retests", retests},
+            {"judged", estimator_statistics(s.judged_values)},
             {"estimators", estimators}};
 }
 

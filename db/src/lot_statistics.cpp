@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 
 namespace tiltbench::db {
 
@@ -85,26 +86,25 @@ std::vector<double> judged_values(const std::vector<LotMember>& members) {
     return e;
 }
 
-// Robust outliers by the modified z-score (Iglewicz and Hoaglin 1993):
-//   z_i = 0.6745 (x_i - median) / MAD,  MAD = median |x_i - median|,
-// flagged at |z| > threshold (3.5). 0.6745 is the 0.75 quantile of the
-// normal distribution, so z is in standard deviations for normal data; the
-// median and MAD are not moved by the outliers themselves, as the mean and
-// sd are. With MAD = 0 (more than half the values equal) the mean absolute
-// deviation stands in: z = (x - median) / (1.253314 MeanAD).
-EstimatorStatistics statistics_of(const std::string& estimator, const std::vector<LotMember>& members, double threshold) {
-    EstimatorStatistics s;
-    s.estimator = estimator;
-    std::vector<std::pair<const LotMember*, double>> rows;
-    for (const auto& m : members)
-        if (const auto* e = m.estimate(estimator); e && e->ok && e->misalignment_deg) rows.emplace_back(&m, *e->misalignment_deg);
+// One value to compare: whose, from which sweep, with its own u.
+struct Value {
+    const LotMember* member;
+    double x, u;
+};
+
+// The moments, the robust centre and spread, and the outliers of `rows`
+// (lot_statistics.hpp's rule): z_i = (x_i - median) / sqrt(s^2 + u_i^2) with
+// s = MAD / 0.6745; with MAD = 0 (more than half the values equal) the mean
+// absolute deviation stands in, s = 1.253314 MeanAD (both are sigma for
+// normal data). Flagged at |z| > threshold.
+void describe(EstimatorStatistics& s, const std::vector<Value>& rows, double threshold) {
     s.devices = static_cast<int>(rows.size());
-    if (rows.empty()) return s;
+    if (rows.empty()) return;
     std::vector<double> v, dev;
     double sum_abs = 0;
-    for (const auto& [m, e] : rows) {
-        v.push_back(e);
-        sum_abs += std::fabs(e);
+    for (const auto& r : rows) {
+        v.push_back(r.x);
+        sum_abs += std::fabs(r.x);
     }
     const auto mom = moments(v);
     s.mean_deg = mom.mean;
@@ -122,11 +122,56 @@ EstimatorStatistics statistics_of(const std::string& estimator, const std::vecto
     mean_ad /= static_cast<double>(v.size());
     const double mad = median_of(dev);
     s.mad_deg = mad;
-    const double scale = mad > 0 ? mad / 0.6745 : 1.253314 * mean_ad;
-    if (scale > 0 && static_cast<int>(v.size()) >= kMinOutlierDevices)
-        for (const auto& [m, e] : rows)
-            if (const double z = (e - med) / scale; std::fabs(z) > threshold)
-                s.outliers.push_back({m->serial, m->sweep_id, e, z});
+    const double spread = mad > 0 ? mad / 0.6745 : 1.253314 * mean_ad;
+    if (static_cast<int>(v.size()) < kMinOutlierDevices) return;
+    for (const auto& r : rows) {
+        const double scale = std::sqrt(spread * spread + r.u * r.u);
+        if (!(scale > 0)) continue;
+        if (const double z = (r.x - med) / scale; std::fabs(z) > threshold)
+            s.outliers.push_back({r.member->serial, r.member->sweep_id, r.x, z, r.u});
+    }
+}
+
+// Which values of an estimator compare: a reversal's by its axis (0/180:
+// E_x, 90/270: E_y), a single sweep's by its orientation.
+int kind_of(const std::string& estimator, int orientation_deg) {
+    return estimator == "reversal" ? orientation_deg % 180 : orientation_deg;
+}
+
+EstimatorStatistics statistics_of(const std::string& estimator, const std::vector<LotMember>& members, double threshold) {
+    EstimatorStatistics s;
+    s.estimator = estimator;
+    std::vector<Value> rows;
+    std::map<int, int> kinds;
+    for (const auto& m : members)
+        if (const auto* e = m.estimate(estimator); e && e->ok && e->misalignment_deg) {
+            rows.push_back({&m, *e->misalignment_deg, e->uncertainty_deg.value_or(0.0)});
+            ++kinds[kind_of(estimator, m.orientation_deg)];
+        }
+    if (kinds.size() > 1) {  // the most common kind (the lowest on a tie)
+        int best = kinds.begin()->first;
+        for (const auto& [k, n] : kinds)
+            if (n > kinds[best]) best = k;
+        const auto before = rows.size();
+        std::erase_if(rows, [&](const Value& r) { return kind_of(estimator, r.member->orientation_deg) != best; });
+        s.left_out = static_cast<int>(before - rows.size());
+        s.orientation_deg = best;
+    } else if (!kinds.empty()) {
+        s.orientation_deg = kinds.begin()->first;
+    }
+    describe(s, rows, threshold);
+    return s;
+}
+
+// The decided members' judged values with their determinations' u.
+EstimatorStatistics judged_statistics(const std::vector<LotMember>& members, double threshold) {
+    EstimatorStatistics s;
+    s.estimator = "judged";
+    std::vector<Value> rows;
+    for (const auto& m : members)
+        if (m.verdict && m.verdict->misalignment_deg)
+            rows.push_back({&m, *m.verdict->misalignment_deg, m.determination && m.determination->u_deg ? *m.determination->u_deg : 0.0});
+    describe(s, rows, threshold);
     return s;
 }
 
@@ -140,6 +185,7 @@ LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, 
     out.outlier_z = outlier_z;
     out.devices = static_cast<int>(data.members.size());
     for (const auto& name : estimators) out.estimators.push_back(statistics_of(name, data.members, outlier_z));
+    out.judged_values = judged_statistics(data.members, outlier_z);
     const auto j = judging_of(data.members);
     out.judging_estimator = j.estimator;
     out.limits_deg = j.limits_deg;

@@ -61,7 +61,7 @@ Figure lot_histogram(const std::string& lot, const LotHistogramOf& of, const std
     const bool signed_quantity = of.quantity.empty() || (of.quantity.front() != '|' && of.quantity.rfind("max", 0) != 0);
     const std::string judged = signed_quantity ? "|" + of.quantity + "|" : of.quantity;
     if (limit_deg) f.subtitle += strformat(", spec %s <= %.3g deg: %d outside", judged.c_str(), *limit_deg, fails);
-    f.subtitle += strformat(", outliers (modified z): %d", outliers);
+    f.subtitle += strformat(", outliers (z with each value's own u): %d", outliers);
     if (values.empty()) {
         f.subtitle = of.undecided > 0 ? strformat("no decided value yet: %d undecided", of.undecided)
                                      : std::string("no device has a determination in this lot");

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <string_view>
 
 #include "tiltbench/plots/plot.hpp"
 
@@ -30,6 +31,8 @@ std::string tick_text(double v, double step) {
     const int decimals = step >= 1 ? 0 : static_cast<int>(std::ceil(-std::log10(step) - 1e-9));
     char b[32];
     std::snprintf(b, sizeof b, "%.*f", std::min(decimals, 6), v);
+    // A value that rounds to zero is "0", never "-0" (or "-0.00").
+    if (b[0] == '-' && std::string_view(b + 1).find_first_not_of("0.") == std::string_view::npos) return b + 1;
     return b;
 }
 
@@ -384,10 +387,18 @@ void draw_legend(Canvas& c, const std::vector<std::pair<double, double>>& placed
         for (double cy : ys)
             for (double cx : xs) {
                 std::size_t hidden = 0;
+                const double x0 = cx - 8, x1 = cx - 8 + card_w, y0 = cy - 14, y1 = cy - 14 + card_h;
                 for (const auto& s : f.series)
                     for (std::size_t i = 0; i < s.x.size(); ++i) {
+                        if (s.bar_width > 0) {  // a bar: the pixels of it the card would cover (a point's worth per 50)
+                            const double bx0 = X(s.x[i] - s.bar_width / 2), bx1 = X(s.x[i] + s.bar_width / 2);
+                            const double by0 = Y(std::max(0.0, s.y[i])), by1 = Y(std::min(0.0, s.y[i]));
+                            const double w = std::min(x1, bx1) - std::max(x0, bx0), h = std::min(y1, by1) - std::max(y0, by0);
+                            if (w > 0 && h > 0) hidden += 1 + static_cast<std::size_t>(w * h / 50);
+                            continue;
+                        }
                         const double px = X(s.x[i]), py = Y(s.y[i]);
-                        hidden += px >= cx - 8 && px <= cx - 8 + card_w && py >= cy - 14 && py <= cy - 14 + card_h;
+                        hidden += px >= x0 && px <= x1 && py >= y0 && py <= y1;
                     }
                 for (const auto& [px, py] : placed)  // a marker's label must not go under the card at all
                     hidden += 100000 * (px >= cx - 8 - 120 && px <= cx - 8 + card_w + 120 && py >= cy - 14 && py <= cy - 14 + card_h);

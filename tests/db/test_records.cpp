@@ -347,10 +347,17 @@ TEST(Records, RobustOutliersSpecFailuresCpkAndRetests) {
     EXPECT_NEAR(*sf.mad_deg, 0.025, 1e-12);
     ASSERT_EQ(sf.outliers.size(), 1u);
     EXPECT_EQ(sf.outliers[0].serial, "A007");
-    EXPECT_NEAR(sf.outliers[0].z, 0.6745 * (1.80 - 0.32) / 0.025, 1e-9);
+    // z = (x - median) / sqrt(s^2 + u^2), s = MAD / 0.6745, u its own (sine_fit's 0.01 here).
+    const double s_sf = 0.025 / 0.6745;
+    EXPECT_NEAR(sf.outliers[0].z, (1.80 - 0.32) / std::sqrt(s_sf * s_sf + 0.01 * 0.01), 1e-9);
+    EXPECT_EQ(sf.outliers[0].u_deg, 0.01);
     // What the old rule saw: A007 within 3 sd of the mean (the sd includes it).
     EXPECT_LT(std::fabs(1.80 - *sf.mean_deg), 3 * *sf.stddev_deg);
-    EXPECT_EQ(stats_of(st, "differential").outliers.size(), 1u);
+    // differential's values are uncertain by 0.5 deg each: its 1.48 deg from the median is within 3.5 of its own
+    // u and the spread (z = 1.48 / sqrt(s^2 + 0.25) = 2.95), so it is not called an outlier of the process.
+    const auto& df = stats_of(st, "differential");
+    EXPECT_TRUE(df.outliers.empty());
+    EXPECT_NEAR(1.48 / std::sqrt(std::pow(*df.mad_deg / 0.6745, 2) + 0.25), 2.95, 0.01);
     EXPECT_EQ(stats_of(st, "harmonic_fit").devices, 0);  // never ran: nulls
     EXPECT_FALSE(stats_of(st, "harmonic_fit").median_deg);
     // Against the spec (|E| <= 1.0 by sine_fit): A007 fails, listed by serial.
@@ -393,7 +400,7 @@ TEST(Records, RobustOutliersWhenMostValuesAreEqualAndMixedLimits) {
     EXPECT_EQ(*sf.mad_deg, 0.0);
     ASSERT_EQ(sf.outliers.size(), 1u);
     EXPECT_EQ(sf.outliers[0].serial, "C006");
-    EXPECT_NEAR(sf.outliers[0].z, 0.4 / (1.253314 * 0.4 / 6), 1e-9);
+    EXPECT_NEAR(sf.outliers[0].z, 0.4 / std::sqrt(std::pow(1.253314 * 0.4 / 6, 2) + 0.01 * 0.01), 1e-9);
     // Three devices, one far off: too few to call anything an outlier.
     lab.run(serials("G", 3), "L-G", {0.39, 0.42, 1.26}, "2026-12-01T10:30:00.000Z", 2.0);
     const auto g = lab.s.lot_statistics("L-G", {"sine_fit"});

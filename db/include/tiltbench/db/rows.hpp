@@ -320,10 +320,15 @@ struct LotSummary {
     std::optional<double> yield;      // passed / judged
 };
 
-// Modified z-score of Iglewicz and Hoaglin: z = 0.6745 (x - median) / MAD,
+// Outliers judged with each value's own uncertainty: the standardised
+// residual from the lot's robust centre,
+//   z_i = (x_i - median) / sqrt(s^2 + u_i^2),  s = MAD / 0.6745,
 // flagged beyond kOutlierZ, and only in a lot of kMinOutlierDevices or more:
 // the median and MAD of fewer values say too little (of three, one far value
-// always stands out by chance as much as by fault).
+// always stands out by chance as much as by fault). s is the lot's spread as
+// a standard deviation (Iglewicz and Hoaglin's modified z-score when every
+// u is 0); u_i widens it for a value that is itself uncertain, so a noisy
+// sweep of a good device is not called an outlier of the process.
 inline constexpr double kOutlierZ = 3.5;
 inline constexpr int kMinOutlierDevices = 5;
 
@@ -331,10 +336,16 @@ struct EstimatorStatistics {
     std::string estimator;
     int devices = 0;  // with an ok estimate
     std::optional<double> mean_deg, stddev_deg, mean_abs_deg, median_deg, mad_deg, min_deg, max_deg;
+    // The values compared are of one kind: a single sweep's at one orientation
+    // (the lot's most common; at 180 deg a sweep reads another quantity), a
+    // reversal's of one axis. The members left out for another orientation.
+    std::optional<int> orientation_deg;
+    int left_out = 0;
     struct Outlier {
         std::string serial;
         std::int64_t sweep_id = 0;
         double misalignment_deg = 0, z = 0;
+        double u_deg = 0;  // the value's own standard uncertainty used in z
     };
     std::vector<Outlier> outliers;  // |z| > the threshold
 };
@@ -347,6 +358,8 @@ struct LotStatistics {
     double outlier_z = kOutlierZ;
     int devices = 0;
     std::vector<EstimatorStatistics> estimators;  // in the order asked
+    // The determinations' judged values (each decided member's quantity with its u): what the lot is judged on.
+    EstimatorStatistics judged_values;
     // Against the spec: the estimator the verdicts judged by and their limit.
     std::string judging_estimator;         // '' when no device was judged
     std::optional<double> limit_deg;       // when every verdict used one limit
