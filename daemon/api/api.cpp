@@ -396,7 +396,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         } else {
             engine.abort();
         }
-        return json_reply(200, {{"id", id}, {"state", to_string(engine.progress().state)}});
+        return json_reply(200, {{"id", id}, {"was", to_string(p.state)}, {"state", to_string(engine.progress().state)}});
     }
 
     http::Response current_prompt(const http::Request&) {

@@ -256,9 +256,9 @@ int run_sweep_pause(Ctx& x) {
     // abort of a paused run is taken at once, but the run says "aborted" only
     // once the fixture has stopped.
     return x.emit(c.call("POST", "/api/v1/sweeps/" + std::to_string(a.id) + "/" + action), [&](const json& j) {
-        const std::string state = j.value("state", "");
+        const std::string state = j.value("state", ""), was = j.value("was", state);
         out << "run " << a.id << ": ";
-        if (action == "abort") out << "abort requested: the fixture stops, every point taken is kept (it was " << state << ")\n";
+        if (action == "abort") out << "abort requested: the fixture stops, every point taken is kept (it was " << was << ")\n";
         else if (action == "pause" && state != "paused") out << "pause requested: it pauses after the point in progress (now " << state << ")\n";
         else if (action == "pause") out << "paused\n";
         else if (action == "resume") out << "resumed (now " << state << ")\n";

@@ -720,6 +720,18 @@ void Engine::sweep_run() {
     Run& run = *run_;
     // A run with only its analysis left moves nothing: it needs no device (unless a point is to be taken again).
     const bool preflighted = run.next_seq < run.points_total;
+    // An abort of a paused run ends it as it stands: no device is opened, no
+    // drive alarm reset (a device gone would otherwise pause it again).
+    {
+        std::string reason;
+        bool abort = false;
+        {
+            core::Lock lock(mu_);
+            abort = abort_requested_ && progress_.state == State::paused;
+            reason = abort_reason_;
+        }
+        if (abort) return finish_aborted(reason);
+    }
     if (preflighted && !run_preflight()) return;
     bench_.accelerometer->mounted_at(run.orientation_deg);  // a simulated board turns its DUTs; a real one ignores it
     // The run's time, its pauses not counted, against the profile's

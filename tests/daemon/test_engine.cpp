@@ -88,6 +88,30 @@ TEST_F(EngineTest, AbortStopsTheFixtureAndKeepsEveryPoint) {
     }
 }
 
+// An abort of a paused run ends it as it stands: nothing is opened first.
+// (It ran the resume's preflight before: with the fixture gone the abort
+// paused the run again instead, "connection refused", and it could never be
+// aborted while the fixture was away.)
+TEST_F(EngineTest, AbortOfAPausedRunEndsItWithoutOpeningAnything) {
+    std::atomic<bool> paused{false};
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 6 && !paused.exchange(true)) engine_->pause();
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    ASSERT_EQ(engine_->progress().state, State::paused);
+    flaky_->unreachable = true;  // the fixture unplugged while paused
+    engine_->abort("aborted while paused");
+    const auto end = engine_->wait_run_end(run, 60.0);
+    ASSERT_TRUE(end);
+    EXPECT_EQ(*end, State::aborted) << engine_->progress().reason;
+    EXPECT_EQ(engine_->progress().reason, "aborted while paused");
+    for (const auto& s : store_->sweeps_of_run(run)) {
+        EXPECT_EQ(s.status, tiltbench::db::SweepStatus::aborted);
+        EXPECT_EQ(store_->points(s.id).size(), 6u);
+    }
+}
+
 TEST_F(EngineTest, ShutdownInterruptsAndAResumedRunMatchesAnUninterruptedOne) {
     // Reference run.
     const auto ref = engine_->start(request());

@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "daemon_process.hpp"
+#include "tiltbench/daemon/csv.hpp"
 #include "files.hpp"
 #include "pty_process.hpp"
 
@@ -123,9 +124,12 @@ TEST_F(Prompt, EnterTakesThePointWhenTheReadingCannotSettle) {
     httplib::Client c("127.0.0.1", d_->port);
     const auto csv = c.Get("/api/v1/sweeps/1/points.csv");
     ASSERT_TRUE(csv);
-    const auto row = csv->body.find("\n0,-110,");
-    ASSERT_NE(row, std::string::npos) << csv->body.substr(0, 400);
-    EXPECT_NEAR(std::stod(csv->body.substr(row + 8)), -107.0, 0.05) << csv->body.substr(0, 400);
+    const auto table = tiltbench::daemon::parse_csv(csv->body, "points.csv");
+    ASSERT_TRUE(table.table) << table.error;
+    ASSERT_GT(table.table->row_count(), 0u);
+    EXPECT_EQ(table.table->cell(0, static_cast<std::size_t>(table.table->column("target_deg"))), "-110");
+    EXPECT_NEAR(std::stod(std::string(table.table->cell(0, static_cast<std::size_t>(table.table->column("angle_deg"))))), -107.0, 0.05)
+        << csv->body.substr(0, 400);
 }
 
 TEST_F(Prompt, AAbortsTheRunAndKeepsItsPoints) {

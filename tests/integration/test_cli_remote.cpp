@@ -95,7 +95,11 @@ TEST_F(Cli, StartFollowResultsHistoryAndLotStatistics) {
     EXPECT_NE(r.out.find("100.0% (3/3)"), std::string::npos) << r.out;
     r = run("sweep points 1 --csv");
     EXPECT_EQ(r.code, 0);
-    EXPECT_NE(r.out.find("seq,target_deg,angle_deg"), std::string::npos);
+    EXPECT_EQ(r.out.rfind("seq,time_utc,target_deg,angle_deg", 0), 0u) << r.out.substr(0, 300);
+    r = run("sweep points 1 --with-metadata --bom");
+    EXPECT_EQ(r.code, 0);
+    EXPECT_EQ(r.out.rfind("\xEF\xBB\xBF# tiltbench points of run 1\n", 0), 0u) << r.out.substr(0, 300);
+    EXPECT_NE(r.out.find("\n# lot: L2015-06\n"), std::string::npos);
     r = run("station --json");
     EXPECT_EQ(json::parse(r.out)["drivers"].size(), 3u);
 }
@@ -143,7 +147,7 @@ TEST_F(Cli, ListsLotShowExportsAndTheAuditTrail) {
     EXPECT_NE(r.out.find("L-A"), std::string::npos);  // the first run keeps its lot
     r = run("device history A001 --csv");
     EXPECT_NE(r.out.find("sweep_id,run_id,started_utc"), std::string::npos) << r.out;
-    EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 4) << r.out;  // comment, header, two sweeps
+    EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 3) << r.out;  // header, two sweeps
 
     r = run("lot list --part MA-100");
     EXPECT_NE(r.out.find("100.0% (3/3)"), std::string::npos) << r.out;
@@ -157,10 +161,16 @@ TEST_F(Cli, ListsLotShowExportsAndTheAuditTrail) {
     EXPECT_NE(r.out.find("spec: no device of the lot was judged"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("not judged: X1"), std::string::npos);
     r = run("lot export L-A");
-    EXPECT_NE(r.out.find("serial,sweep_id,run_id,estimator,misalignment_deg,uncertainty_deg,offset_v,sensitivity_v_per_g,verdict"),
-              std::string::npos)
+    EXPECT_EQ(r.out.rfind("serial,state,plan,quantity,value_deg,u_1sigma_deg,k,U_deg,limit_deg,rule,orientations_deg,reason,"
+                          "determination_id,sweep_id,partner_sweep_id,run_id,estimator,misalignment_deg,uncertainty_1sigma_deg,",
+                          0),
+              0u)
         << r.out;
-    EXPECT_NE(r.out.find("\nA003,3,1,sine_fit,"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("\nA003,PASS,single,E,"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find(",simple,0,,3,3,,1,sine_fit,"), std::string::npos) << r.out;  // rule, orientation, determination, sweep, run
+    r = run("lot export L-A --with-metadata");
+    EXPECT_EQ(r.out.rfind("# tiltbench lot L-A: ", 0), 0u) << r.out;
+    EXPECT_NE(r.out.find("\n# column u_1sigma_deg: its standard uncertainty u, deg (1 sigma)\n"), std::string::npos) << r.out;
     r = run("lot export L-A --json");
     EXPECT_EQ(json::parse(r.out)["devices"].size(), 3u);
     r = run("part trend MA-100");

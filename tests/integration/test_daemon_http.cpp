@@ -59,13 +59,17 @@ TEST_F(Daemon, FullSweepThroughRestStoresEstimatesHistoryAndLotStatistics) {
     EXPECT_EQ(get("/api/v1/lots")["lots"][0]["yield"], 1.0);
     auto csv = cli_->Get(("/api/v1/sweeps/" + std::to_string(id) + "/points.csv").c_str());
     ASSERT_TRUE(csv);
-    EXPECT_EQ(csv->get_header_value("Content-Type"), "text/csv");
-    // Columns by serial; the run's record in `#` lines above them.
-    EXPECT_NE(csv->body.find("\nseq,target_deg,angle_deg,angle_deg_std,MA6_v,MA6_v_std,MA6_v_n,MA7_v,"), std::string::npos) << csv->body.substr(0, 800);
+    EXPECT_EQ(csv->get_header_value("Content-Type"), "text/csv; charset=utf-8");
+    // Columns by serial, the header first; the run's record in `#` lines above it when asked for.
+    EXPECT_EQ(csv->body.rfind("seq,time_utc,target_deg,angle_deg,angle_deg_std,temperature_c,humidity_pct,MA6_v,MA6_v_std,MA6_v_n,MA7_v,", 0), 0u)
+        << csv->body.substr(0, 800);
+    const auto commented = cli_->Get(("/api/v1/sweeps/" + std::to_string(id) + "/points.csv?metadata=comments").c_str());
+    ASSERT_TRUE(commented);
     for (const char* meta : {"# lot: L2015-06\n", "# part_number: MA-100\n", "# station: sim-station\n", "# profile: quick\n",
                              "# orientation_deg: 0\n", "# software_version: ", "# git_commit: ", "# config_hash: fnv1a64:",
-                             "# started_utc: 20", "# column MA8_v: device MA8, slot C, sweep "})
-        EXPECT_NE(csv->body.find(meta), std::string::npos) << meta;
+                             "# started_utc: 20", "# column MA8_v: the output of device MA8, slot C, sweep "})
+        EXPECT_NE(commented->body.find(meta), std::string::npos) << meta;
+    EXPECT_EQ(commented->body.substr(commented->body.find("\nseq,") + 1), csv->body) << "the same table after the # lines";
     std::size_t rows = 0;
     for (std::size_t at = 0; at < csv->body.size();) {
         const auto nl = csv->body.find('\n', at);

@@ -731,7 +731,10 @@ TEST(CentralService, ASweepsPointsFiguresCertificateAndVectorAreTheStationsOwn) 
     const auto csv = central_get(c.port, lab_run + "/points.csv", c.token);
     ASSERT_EQ(csv.status, 200) << csv.body;
     EXPECT_TRUE(csv.body == with_ids(csv_a, csv_ids)) << first_difference(csv.body, with_ids(csv_a, csv_ids));
-    EXPECT_NE(csv.body.find("# station: bench-a\n"), std::string::npos) << csv.body.substr(0, 400);
+    const auto meta = central_get(c.port, lab_run + "/points.csv-metadata.json", c.token);
+    ASSERT_EQ(meta.status, 200) << meta.body;
+    EXPECT_EQ(json::parse(meta.body)["tiltbench:about"]["station"], "bench-a") << meta.body.substr(0, 400);
+    EXPECT_EQ(json::parse(meta.body)["url"], lab_run + "/points.csv");
 
     // The four figures: the station's, the run named by its lab id in the title.
     for (const auto& [kind, svg_a] : figures_a) {
