@@ -1,5 +1,7 @@
 #include "figures.hpp"
 
+#include "tiltbench/estimators/sine_fit.hpp"
+
 #include <map>
 
 #include <nlohmann/json.hpp>
@@ -67,16 +69,35 @@ double nominal_phase_deg(const std::string& config_json, const std::string& slot
 }
 
 std::string sweep_svg_or_why(const std::string& file, const db::SweepRow& sweep, const std::vector<db::PointRow>& points,
-                             const std::string& config_json) {
+                             const std::string& config_json, std::optional<std::pair<double, double>> x_range) {
     const auto kind = kind_of(file);
     if (!kind) return "no plot '" + file + "'";
     const auto prepared = est::prepare_sweep(channel_from_points(points, nominal_phase_deg(config_json, sweep.channel),
                                                                  stated_angle_noise_deg(config_json)));
     if (!prepared.sweep) return prepared.error.message;
     const auto analysis = est::analyze_channel(*prepared.sweep);
-    return plot::render_svg(plot::sweep_figure(*kind, *prepared.sweep, analysis,
-                                               sweep.serial + ", run " + std::to_string(sweep.run_id) + " at " +
-                                                   std::to_string(sweep.orientation_deg) + " deg"));
+    auto figure = plot::sweep_figure(*kind, *prepared.sweep, analysis,
+                                     sweep.serial + ", run " + std::to_string(sweep.run_id) + " at " +
+                                         std::to_string(sweep.orientation_deg) + " deg");
+    if (x_range) {
+        figure.x_from = figure.x_from ? std::min(*figure.x_from, x_range->first) : x_range->first;
+        figure.x_to = figure.x_to ? std::max(*figure.x_to, x_range->second) : x_range->second;
+    }
+    return plot::render_svg(figure);
+}
+
+std::string sweep_fit_or_why(const db::SweepRow& sweep, const std::vector<db::PointRow>& points, const std::string& config_json) {
+    const auto prepared = est::prepare_sweep(channel_from_points(points, nominal_phase_deg(config_json, sweep.channel),
+                                                                 stated_angle_noise_deg(config_json)));
+    if (!prepared.sweep) return prepared.error.message;
+    const auto e = est::sine_fit(*prepared.sweep);
+    if (!e.ok()) return e.error;
+    const auto opt = [](const std::optional<double>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); };
+    return nlohmann::json{{"device", sweep.serial},       {"sweep_id", sweep.id},
+                          {"points", points.size()},      {"estimator", "sine_fit"},
+                          {"misalignment_deg", e.misalignment_deg}, {"uncertainty_deg", e.uncertainty_deg},
+                          {"offset_v", opt(e.offset_v)},  {"sensitivity_v_per_g", opt(e.sensitivity_v_per_g)}}
+        .dump();
 }
 
 http::Response sweep_figure_reply(std::int64_t sweep_id, const std::string& svg_or_why) {

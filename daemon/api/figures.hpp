@@ -29,8 +29,13 @@ double nominal_phase_deg(const std::string& config_json, const std::string& slot
 // The figure `file` of a stored sweep, its points analysed again as the
 // engine analysed them (the run's config_json for the nominal phase): the
 // SVG text, or why it cannot be drawn yet (an SVG starts "<svg").
+// `x_range`: the angles the x axis spans at least (a live run's profile: the
+// figure does not zoom on its first points).
 std::string sweep_svg_or_why(const std::string& file, const db::SweepRow& sweep, const std::vector<db::PointRow>& points,
-                             const std::string& config_json);
+                             const std::string& config_json, std::optional<std::pair<double, double>> x_range = std::nullopt);
+// The sine fit of a sweep's points so far (a live run's): device, points, E,
+// u(E), A, B as JSON text, or why there is none yet (not starting "{").
+std::string sweep_fit_or_why(const db::SweepRow& sweep, const std::vector<db::PointRow>& points, const std::string& config_json);
 // The answer for sweep_svg_or_why's text: 200 with the SVG, else 409 with why.
 http::Response sweep_figure_reply(std::int64_t sweep_id, const std::string& svg_or_why);
 

@@ -3,6 +3,7 @@
 #include "reads.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <iterator>
 #include <map>
 
@@ -158,18 +159,50 @@ http::Response sweep_plot(Reads& r, const http::Request& rq) {
     http::Response missing;
     const db::SweepRow* chosen = figures::sweep_of(rq, id, sweeps, missing);
     if (!chosen) return missing;
+    // ?from_deg=&to_deg=: the x axis spans at least these (a live run's whole profile).
+    std::optional<std::pair<double, double>> range;
+    if (rq.param("from_deg") || rq.param("to_deg")) {
+        const auto from = requests::number_of(rq.param("from_deg").value_or("")), to = requests::number_of(rq.param("to_deg").value_or(""));
+        if (!from || !to || !(*from < *to) || std::fabs(*from) > 720 || std::fabs(*to) > 720)
+            return error(400, "bad_request", "from_deg and to_deg: two angles in deg, from below to, within +-720");
+        range = std::pair{*from, *to};
+    }
     // The analysis is most of the cost (~25 ms for 2001 points, the figure itself < 1 ms): a
     // station keeps the answer until the next commit (a live run's next point).
-    const auto text = r.cached("plot " + file + " " + std::to_string(chosen->id), [&] {
+    const std::string key = "plot " + file + " " + std::to_string(chosen->id) +
+                            (range ? " " + std::to_string(range->first) + " " + std::to_string(range->second) : "");
+    const auto text = r.cached(key, [&] {
         std::vector<db::PointRow> pts;
         std::string config_json;
         r.records.snapshot("read the points of sweep " + std::to_string(chosen->id), [&] {
             pts = r.records.points(chosen->id);
             config_json = r.records.run(id).config_json;
         });
-        return figures::sweep_svg_or_why(file, *chosen, pts, config_json);
+        return figures::sweep_svg_or_why(file, *chosen, pts, config_json, range);
     });
     return figures::sweep_figure_reply(chosen->id, text);
+}
+
+http::Response sweep_fit(Reads& r, const http::Request& rq) {
+    std::int64_t id = 0;
+    if (auto bad = bad_id(rq, id, "sweep")) return *bad;
+    const auto sweeps = r.records.sweeps_of_run(id);
+    if (sweeps.empty()) r.records.run(id);  // NotFound: no such run
+    http::Response missing;
+    const db::SweepRow* chosen = figures::sweep_of(rq, id, sweeps, missing);
+    if (!chosen) return missing;
+    const auto text = r.cached("fit " + std::to_string(chosen->id), [&] {
+        std::vector<db::PointRow> pts;
+        std::string config_json;
+        r.records.snapshot("read the points of sweep " + std::to_string(chosen->id), [&] {
+            pts = r.records.points(chosen->id);
+            config_json = r.records.run(id).config_json;
+        });
+        return figures::sweep_fit_or_why(*chosen, pts, config_json);
+    });
+    if (text.rfind('{', 0) != 0)
+        return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " has no fit yet: " + text);
+    return text_reply(text);
 }
 
 // ---- devices ------------------------------------------------------------------------------------

@@ -100,6 +100,7 @@ http::Response runs(Reads&, const http::Request&);
 http::Response run(Reads&, const http::Request&);
 http::Response run_config(Reads&, const http::Request&);
 http::Response points_csv(Reads&, const http::Request&);
+http::Response sweep_fit(Reads&, const http::Request&);
 http::Response points_csv_metadata(Reads&, const http::Request&);
 http::Response sweep_plot(Reads&, const http::Request&);
 http::Response certificate(Reads&, const http::Request&);

@@ -1,7 +1,9 @@
 #include "tiltbench/daemon/requests.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/db/text.hpp"
@@ -63,6 +65,16 @@ bool utc_like(const std::string& v) {
 }
 
 }  // namespace
+
+std::optional<double> number_of(std::string_view text) {
+    if (text.empty() || text.size() > 40) return std::nullopt;
+    const std::string t(text);
+    char* end = nullptr;
+    errno = 0;
+    const double v = std::strtod(t.c_str(), &end);
+    if (end != t.c_str() + t.size() || errno == ERANGE || !std::isfinite(v)) return std::nullopt;
+    return v;
+}
 
 std::optional<std::int64_t> id_of(std::string_view s) {
     if (s.empty() || s.size() > kMaxIdDigits || s.find_first_not_of("0123456789") != std::string_view::npos)

@@ -34,7 +34,10 @@ const Route kRoutes[] = {
      Serves::both, "What describes points.csv (CSV on the Web metadata): the run's record and each column's meaning and unit"},
     {"GET", "/api/v1/sweeps/{id}/plots/{plot}", Privilege::read, Run::pool, reads::sweep_plot, Own::none, Serves::both,
      "A figure of one device's sweep as SVG: fit.svg (points, +-1 sigma, the sine fit), residuals.svg, derivative.svg "
-     "(dV/dtheta, its zero crossings), reciprocal.svg; ?device=SERIAL (default the first)"},
+     "(dV/dtheta, its zero crossings), reciprocal.svg; ?device=SERIAL (default the first); ?from_deg=&to_deg= the x axis "
+     "spans at least these (a live run's profile)"},
+    {"GET", "/api/v1/sweeps/{id}/fit.json", Privilege::read, Run::pool, reads::sweep_fit, Own::none, Serves::both,
+     "The sine fit of one device's points so far (a live run's): points, E, u(E), A, B; ?device=SERIAL; 409 while too few"},
     {"POST", "/api/v1/sweeps/{id}/pause", Privilege::operate, Run::pool, nullptr, Own::pause, Serves::station, "Pause after the current point"},
     {"POST", "/api/v1/sweeps/{id}/resume", Privilege::operate, Run::pool, nullptr, Own::resume, Serves::station, "Resume a paused or interrupted run"},
     {"POST", "/api/v1/sweeps/{id}/abort", Privilege::operate, Run::pool, nullptr, Own::abort, Serves::station, "Abort: stop the fixture, keep every point"},

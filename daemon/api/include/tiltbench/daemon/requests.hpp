@@ -35,6 +35,8 @@ using Query = std::function<std::optional<std::string>(const std::string& key)>;
 
 // A path id: 1 to 18 decimal digits, nothing else.
 std::optional<std::int64_t> id_of(std::string_view text);
+// A finite decimal number, the whole text of it (a query parameter), or none.
+std::optional<double> number_of(std::string_view text);
 
 // POST /api/v1/sweeps: {"devices": [..], "lot", "part_number", "profile"?, "operator"?, "orientation"?, "partner"?}
 Parsed<SweepRequest> sweep_request(std::string_view body);
