@@ -1,6 +1,6 @@
 # The station web page's assets (web/assets), compiled into the binary: no
 # CDN, no files to install, the page works with the lab offline.
-set(web_assets index.html app.js style.css)
+set(web_assets index.html app.js bench.js desk.js style.css)
 set(web_sources)
 foreach(a ${web_assets})
   list(APPEND web_sources ${CMAKE_CURRENT_SOURCE_DIR}/assets/${a})

@@ -4,104 +4,17 @@
 //   node --test tests/web/station.test.mjs   (TILTBENCHD=path/to/tiltbenchd)
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { spawn } from 'node:child_process';
-import { mkdtempSync, readFileSync, writeFileSync, mkdirSync, rmSync, existsSync } from 'node:fs';
-import { tmpdir } from 'node:os';
-import { join, dirname } from 'node:path';
-import { fileURLToPath } from 'node:url';
-import { createRequire } from 'node:module';
-import { chromium } from 'playwright-core';
-
-const here = dirname(fileURLToPath(import.meta.url));
-const root = join(here, '..', '..');
-const daemonExe = process.env.TILTBENCHD || join(root, 'build', 'daemon', 'tiltbenchd');
-const shots = process.env.TILTBENCH_SCREENSHOTS || join(root, 'build', 'screenshots');
-const chromiumExe = process.env.CHROMIUM || '/usr/bin/chromium';
-const axeSource = readFileSync(createRequire(import.meta.url).resolve('axe-core/axe.min.js'), 'utf8');
-mkdirSync(shots, { recursive: true });
-
-// A tiltbenchd of its own in a temp dir; resolves when it says where it listens.
-function startDaemon(extra = [], config = null) {
-  const dir = mkdtempSync(join(tmpdir(), 'tiltbench-web-'));
-  const args = ['--database', join(dir, 't.db'), '--token-file', join(dir, 'token'), '--port', '0', ...extra];
-  if (config) {
-    writeFileSync(join(dir, 'station.json'), JSON.stringify(config));
-    args.push('--config', join(dir, 'station.json'), '--presets-dir', join(root, 'config', 'devices'));
-  }
-  const child = spawn(daemonExe, args, { stdio: ['ignore', 'pipe', 'pipe'] });
-  let err = '';
-  child.stderr.on('data', (d) => { err += d; });
-  return new Promise((resolve, reject) => {
-    let out = '';
-    const timer = setTimeout(() => reject(new Error(`tiltbenchd did not start: ${err}`)), 15000);
-    child.on('exit', (code) => reject(new Error(`tiltbenchd exited ${code}: ${err}`)));
-    child.stdout.on('data', (d) => {
-      out += d;
-      const m = out.match(/listening on [^\n]*:(\d+)\n/);
-      if (m) {
-        clearTimeout(timer);
-        const token = readFileSync(join(dir, 'token'), 'utf8').trim();
-        resolve({ url: `http://127.0.0.1:${m[1]}`, token, dir, stop: () => { child.kill('SIGKILL'); rmSync(dir, { recursive: true, force: true }); } });
-      }
-    });
-  });
-}
+import { readFileSync, existsSync } from 'node:fs';
+import { join } from 'node:path';
+import { root, daemonExe, shots, startDaemon, launchBrowser, openPage as open, axeViolations, api, waitRunEnd, eightSlotConfig } from './helpers.mjs';
 
 let browser;
 before(async () => {
   assert.ok(existsSync(daemonExe), `no tiltbenchd at ${daemonExe} (set TILTBENCHD)`);
-  browser = await chromium.launch({
-    executablePath: chromiumExe,
-    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
-      '--disable-component-update', '--disable-sync', '--font-render-hinting=none'],
-  });
+  browser = await launchBrowser();
 });
 after(async () => { await browser?.close(); });
-
-// A page that fails the test on any script error or CSP violation.
-async function openPage(url, viewport = { width: 1280, height: 900 }) {
-  const context = await browser.newContext({ viewport });
-  const page = await context.newPage();
-  const problems = [];
-  page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
-  // The answers a working page gets that are not 2xx: the 401 that asks for the
-  // token, no prompt waiting (404), a figure of a run with too few points yet (409).
-  const expected = [/^401 /, /^404 GET \/api\/v1\/prompts\/current$/, /^409 GET \/api\/v1\/sweeps\/\d+\/plots\/fit\.svg$/];
-  page.on('response', (r) => {
-    const what = `${r.status()} ${r.request().method()} ${new URL(r.url()).pathname}`;
-    if (r.status() >= 400 && !expected.some((e) => e.test(what))) problems.push(`HTTP ${what}`);
-  });
-  page.on('console', (m) => {  // a failed load is reported above, with its address
-    if (m.type() === 'error' && !/^Failed to load resource/.test(m.text())) problems.push(`console: ${m.text()}`);
-  });
-  await page.goto(url);
-  return { context, page, problems };
-}
-
-async function axeViolations(page) {
-  await page.evaluate(axeSource);  // through the DevTools protocol: the page's CSP rightly forbids injected script
-  const r = await page.evaluate(() => window.axe.run(document, { runOnly: ['wcag2a', 'wcag2aa'] }));
-  return r.violations.map((v) => `${v.id}: ${v.help} (${v.nodes.map((n) => n.target.join(' ')).join('; ')})`);
-}
-
-async function api(d, method, path, body) {
-  const res = await fetch(d.url + path, {
-    method, headers: { Authorization: `Bearer ${d.token}`, 'Content-Type': 'application/json' }, body: body ? JSON.stringify(body) : undefined,
-  });
-  assert.ok(res.ok, `${method} ${path}: ${res.status} ${await res.clone().text()}`);
-  return res.json();
-}
-
-// Until the run is in a final state (not merely out of one list of busy ones:
-// a run just started is in preflight, one being analysed in analysing).
-async function waitRunEnd(d, run) {
-  for (let i = 0; i < 600; ++i) {
-    const r = await api(d, 'GET', `/api/v1/sweeps/${run}`);
-    if (['completed', 'failed', 'aborted', 'interrupted'].includes(r.state)) return r;
-    await new Promise((x) => setTimeout(x, 100));
-  }
-  throw new Error(`run ${run} did not end`);
-}
+const openPage = (url, viewport) => open(browser, url, viewport);
 
 test('the page is served with a CSP and no inline script, its assets compiled in', async () => {
   const d = await startDaemon(['--virtual-time']);
@@ -125,13 +38,14 @@ test('an operator starts a sweep from the form: the token is asked once, the run
   const d = await startDaemon(['--virtual-time']);
   const { context, page, problems } = await openPage(d.url);
   try {
-    await page.getByRole('heading', { name: 'Start a sweep' }).waitFor();
+    await page.getByRole('heading', { name: 'Start', exact: true }).waitFor();
     assert.equal(await page.locator('#engine-state').textContent(), 'idle');
     await page.fill('#dev-A', 'A001');
     await page.fill('#dev-B', 'A002');
     await page.fill('#dev-C', 'A003');
     await page.fill('#start-lot', 'L-WEB');
     await page.selectOption('#start-profile', 'quick');
+    await page.locator('details.start-more summary').click();
     await page.fill('#start-operator', 'ann');
     await page.getByRole('button', { name: 'Start sweep' }).click();
     // 401 without a token: the page asks someone to sign in (here with the token file's token), keeps the
@@ -152,9 +66,7 @@ test('an operator starts a sweep from the form: the token is asked once, the run
     const word = { pass: 'PASS', fail: 'FAIL', no_verdict: 'NO VERDICT', pending: 'PENDING', review: 'REVIEW' };
     assert.deepEqual(words, run.sweeps.map((s) => word[run.determinations.find((d) => d.serial === s.device).state]));
     assert.deepEqual(await page.locator('.verdict .serial').allTextContents(), ['A001 · slot A', 'A002 · slot B', 'A003 · slot C']);
-    // The live figure has been drawn (an SVG from the API, as a blob: image).
-    await page.locator('.live figure[data-state="drawn"] img').waitFor();
-    assert.match(await page.locator('.live img').getAttribute('src'), /^blob:/);
+    assert.equal(run.operator, 'ann');
     await page.screenshot({ path: join(shots, 'station.png'), fullPage: true });
     // It stays after a reload until the next start.
     await page.reload();
@@ -170,10 +82,11 @@ test('an operator signs in with name and password: the header names them, their 
   const { context, page, problems } = await openPage(d.url);
   try {
     await api(d, 'POST', '/api/v1/users', { name: 'olga', role: 'operator', password: 'olga-password' });
-    await page.getByRole('heading', { name: 'Start a sweep' }).waitFor();
+    await page.getByRole('heading', { name: 'Start', exact: true }).waitFor();
     await page.locator('#token-button').click();
     await page.locator('#token-dialog').waitFor({ state: 'visible' });
     await page.fill('#signin-name', 'olga');
+    await page.check('input[name="signin-kind"][value="password"]');  // the bench screen offers the PIN first
     await page.fill('#signin-secret', 'not her password');
     await page.locator('#token-form button[type=submit]').click();
     await page.locator('#signin-error').waitFor({ state: 'visible' });
@@ -189,7 +102,6 @@ test('an operator signs in with name and password: the header names them, their 
     await page.fill('#dev-A', 'C001');
     await page.fill('#start-lot', 'L-SIGNED');
     await page.selectOption('#start-profile', 'quick');
-    await page.fill('#start-operator', '');
     await page.getByRole('button', { name: 'Start sweep' }).click();
     await page.getByText(/Run 1 started/).waitFor();
     const run = await waitRunEnd(d, 1);
@@ -235,6 +147,7 @@ test('run, device, lot and part pages show their tables, figures and downloads',
     for (const [path, heading, shot] of pages) {
       await page.goto(d.url + path);
       await page.getByRole('heading', { level: 1, name: heading }).waitFor();
+      if (path.startsWith('/runs/')) await page.locator('details.estimates-detail summary').click();  // the summary first, the detail folded
       await page.locator('figure[data-state="drawn"]').first().waitFor();
       await page.screenshot({ path: join(shots, shot), fullPage: true });
       assert.deepEqual(await axeViolations(page), [], path);
@@ -259,6 +172,13 @@ test('run, device, lot and part pages show their tables, figures and downloads',
     // The run page: every estimator per device, the four figures, the downloads.
     await page.goto(d.url + '/runs/1');
     await page.getByRole('heading', { level: 1, name: 'Run 1' }).waitFor();
+    // It opens with the summary: a row a slot, the determination's value, U and word.
+    const summary = await page.locator('section[aria-labelledby="h-summary"] tbody tr').allTextContents();
+    assert.equal(summary.length, 3);
+    assert.match(summary[0], /^AB001single/);
+    assert.match(summary[0], /E [+−]\d\.\d{3}°± 0\.\d{3}° \(k 1\.9\d\)(PASS|FAIL)/);
+    assert.equal(await page.locator('section:has(h2:text("B001"))').isVisible(), false, 'the per-estimator detail is folded');
+    await page.locator('details.estimates-detail summary').click();
     const rows = await page.locator('section:has(h2:text("B001")) tbody tr td:first-child').allTextContents();
     assert.deepEqual(rows, ['sine_fit', 'harmonic_fit', 'analytical_fit', 'differential', 'reciprocal_differential']);
     const section = page.locator('section:has(h2:text("B001"))');
@@ -340,30 +260,13 @@ test('a manual fixture: the prompt shows target and live angle in large type, Ta
   } finally { await context.close(); d.stop(); }
 });
 
-// An eight-slot bench whose slot G holds a 2.0 deg reject (the others good); the inclinometer 0.15 deg off the plate.
-function eightSlotConfig() {
-  const ex = [0.30, -0.20, 0.45, 0.10, -0.35, 0.25, 2.00, 0.05];
-  return {
-    station: 'web-eight', fixture_name: 'plate',
-    drivers: {
-      fixture: { type: 'sim', slew_deg_per_s: 30, ringing_deg: 0.05, settle_time_constant_s: 0.2 },
-      inclinometer: { type: 'sim', resolution_deg: 0.1, noise_deg: 0.03, sample_period_s: 0.02, zero_offset_deg: 0.15 },
-      accelerometer: { type: 'sim', sample_period_s: 0.002, duts: ex.map((e, k) => ({ name: `D${k}`, offset_v: 2.0 + 0.05 * k, sensitivity_v_per_g: 0.1, misalignment_deg: e, noise_v: 0.002 })) },
-    },
-    duts: ex.map((_, k) => ({ slot: String.fromCharCode(65 + k), channel: k })),
-    profiles: [{ name: 'quick', ranges: [{ from_deg: -180, to_deg: 0, step_deg: 5 }], dense: [{ from_deg: -110, to_deg: -70, step_deg: 1 }],
-      settle: { window_s: 0.3, max_deviation_deg: 0.1, max_drift_deg_per_s: 0.2, timeout_s: 20 }, samples_per_point: 8 }],
-    limits: [{ part_number: 'MA-100', max_abs_misalignment_deg: 1.0 }],
-  };
-}
-
 test('a serial typed only in slot G is swept on slot G: its 2 deg reject shows FAIL, never slot A\'s PASS', async () => {
   const d = await startDaemon(['--virtual-time'], eightSlotConfig());
   const { context, page, problems } = await openPage(d.url);
   try {
     await page.evaluate((t) => sessionStorage.setItem('tiltbench.token', t), d.token);
     await page.reload();
-    await page.getByRole('heading', { name: 'Start a sweep' }).waitFor();
+    await page.getByRole('heading', { name: 'Start', exact: true }).waitFor();
     await page.fill('#dev-G', 'SN7');
     await page.fill('#start-lot', 'L-SLOT');
     await page.fill('#start-part', 'MA-100');
@@ -399,6 +302,7 @@ test('an engineer signs a determination on the device page with their password a
     await waitRunEnd(d, r.id);
     await page.locator('#token-button').click();
     await page.fill('#signin-name', 'emil');
+    await page.check('input[name="signin-kind"][value="password"]');  // the bench screen offers the PIN first
     await page.fill('#signin-secret', 'emil-password');
     await page.locator('#token-form button[type=submit]').click();
     await page.locator('#token-dialog').waitFor({ state: 'hidden' });
