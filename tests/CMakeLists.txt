@@ -114,6 +114,11 @@ if(NODE)
   add_test(NAME web.station_page COMMAND ${NODE} --test --test-reporter=spec ${PROJECT_SOURCE_DIR}/tests/web/station.test.mjs)
   set_tests_properties(web.station_page PROPERTIES TIMEOUT 600
     ENVIRONMENT "TILTBENCHD=$<TARGET_FILE:tiltbenchd>;TILTBENCH_SCREENSHOTS=${PROJECT_BINARY_DIR}/screenshots")
+  # The bench screen at 1024x600 by touch: a reversal pair, a two-axis campaign, a live run.
+  add_test(NAME web.bench_screen COMMAND ${NODE} --test --test-reporter=spec ${PROJECT_SOURCE_DIR}/tests/web/bench.test.mjs)
+  set_tests_properties(web.bench_screen PROPERTIES TIMEOUT 600
+    ENVIRONMENT "TILTBENCHD=$<TARGET_FILE:tiltbenchd>;TILTBENCH_SCREENSHOTS=${PROJECT_BINARY_DIR}/screenshots")
 else()
   add_test(NAME web.station_page COMMAND sh -c "echo 'node is not installed (.ci/setup installs nodejs)'; exit 1")
+  add_test(NAME web.bench_screen COMMAND sh -c "echo 'node is not installed (.ci/setup installs nodejs)'; exit 1")
 endif()

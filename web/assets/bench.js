@@ -316,7 +316,7 @@ function liveRun(bench, box) {
 function resultTiles(run, bench) {
   const ended = !active(run.state);
   const orientation = run.sweeps.length ? run.sweeps[0].orientation_deg : 0;
-  const what = run.sweeps.some((s) => s.partner_sweep_id) ? `the ${orientation}° half of a reversal pair`
+  const what = run.sweeps.some((s) => s.partner_sweep_id) ? `at ${orientation}°, with its reversal partner`
     : partnerDue(run) ? `the ${orientation}° half of a reversal pair, its partner to come` : `at ${orientation}°`;
   return [
     h('h2', { id: 'h-result' }, link(`/runs/${run.id}`, `Run ${run.id}`), ` · lot ${run.lot || '—'}`),
