@@ -403,6 +403,25 @@ std::vector<db::Determination> Lab::device_determinations(const std::string& ser
     return out;
 }
 
+std::vector<db::Determination> Lab::open_determinations(const std::vector<db::DeterminationState>& states, bool unsigned_only,
+                                                         std::int64_t limit) {
+    std::string in;  // the states as SQL literals: from the enum, never from a request's text
+    for (const auto st : states) in += std::string(in.empty() ? "'" : ", '") + db::to_string(st) + "'";
+    std::vector<db::Determination> out;
+    if (in.empty()) return out;
+    const std::string q = std::string(kDeterminationColumns) + "WHERE t.state IN (" + in + ") " +
+                          "AND NOT EXISTS (SELECT 1 FROM determinations x WHERE x.station = t.station AND x.supersedes = t.id) " +
+                          (unsigned_only ? "AND NOT EXISTS (SELECT 1 FROM signatures g WHERE g.station = t.station AND "
+                                           "g.record_kind = 'determination' AND g.record_key = t.id::text) "
+                                         : "") +
+                          "ORDER BY t.decided_utc DESC, t.lab_id DESC LIMIT $1::bigint";
+    in_snapshot("read the open determinations", [&] {
+        for (const auto& row : pg_.prepared("read the open determinations", q, {num(limit)}).rows)
+            out.push_back(db::determination_from(Row{row}));
+    });
+    return out;
+}
+
 static const char* kSignatureColumns =
     "SELECT g.id, g.record_kind, g.record_key, g.user_name, g.printed_name, g.role, g.meaning, g.comment, g.signed_utc, "
     "g.record_sha256, g.station FROM signatures g ";

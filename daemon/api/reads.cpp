@@ -375,6 +375,29 @@ http::Response device_determinations(Reads& r, const http::Request& rq) {
     return json_reply(200, {{"serial", rq.captures.at(0)}, {"determinations", list}});
 }
 
+// GET /determinations: the engineer's queue. ?state=review,no_verdict,... (default review and no_verdict),
+// ?unsigned=1 only those nobody signed, ?limit (default 100).
+http::Response determinations(Reads& r, const http::Request& rq) {
+    const auto page = requests::page(rq.param);
+    if (!page.value) return error(400, page.code, page.error);
+    std::vector<db::DeterminationState> states;
+    const std::string asked = rq.param("state").value_or("review,no_verdict");
+    for (std::size_t at = 0; at <= asked.size();) {
+        const auto comma = std::min(asked.find(',', at), asked.size());
+        const auto word = asked.substr(at, comma - at);
+        const auto st = db::determination_state(word);
+        if (!st) return error(400, "bad_request", "state: '" + word + "' is not one of pass, fail, no_verdict, pending, review");
+        states.push_back(*st);
+        at = comma + 1;
+    }
+    const auto u = rq.param("unsigned").value_or("0");
+    if (u != "0" && u != "1") return error(400, "bad_request", "unsigned: '" + u + "' is not 0 or 1");
+    json list = json::array();
+    for (const auto& d : r.records.open_determinations(states, u == "1", rq.param("limit") ? page.value->limit : 100))
+        list.push_back(mappers::determination(d));
+    return json_reply(200, {{"determinations", list}});
+}
+
 http::Response determination(Reads& r, const http::Request& rq) {
     std::int64_t id = 0;
     if (auto bad = bad_id(rq, id, "determination")) return *bad;

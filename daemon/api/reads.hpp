@@ -112,6 +112,7 @@ http::Response device_history_csv(Reads&, const http::Request&);
 http::Response device_history_csv_metadata(Reads&, const http::Request&);
 http::Response device_history_plot(Reads&, const http::Request&);
 http::Response device_determinations(Reads&, const http::Request&);
+http::Response determinations(Reads&, const http::Request&);
 http::Response determination(Reads&, const http::Request&);
 http::Response device_vector(Reads&, const http::Request&);
 http::Response lots(Reads&, const http::Request&);

@@ -65,6 +65,9 @@ const Route kRoutes[] = {
     {"GET", "/api/v1/devices/{serial}/determinations", Privilege::read, Run::pool, reads::device_determinations, Own::none, Serves::both,
      "A device's determinations, newest first: each plan's (single, reversal, two_axis) state, quantity with u, U and k, "
      "rule and sweeps; ?limit"},
+    {"GET", "/api/v1/determinations", Privilege::read, Run::pool, reads::determinations, Own::none, Serves::both,
+     "The engineer's queue: determinations nothing supersedes, newest first; ?state=review,no_verdict (the default; any of "
+     "pass, fail, no_verdict, pending, review), ?unsigned=1 only those nobody has signed, ?limit (100)"},
     {"GET", "/api/v1/determinations/{id}", Privilege::read, Run::pool, reads::determination, Own::none, Serves::both,
      "A determination: kind, state (pass, fail, no_verdict, pending, review) with its reason, the quantity judged with "
      "u, U, k, the rule and false-accept probability, its sweeps, what it supersedes and what supersedes it"},

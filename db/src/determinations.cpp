@@ -107,6 +107,25 @@ std::vector<Determination> Store::device_determinations(const std::string& seria
     return out;
 }
 
+std::vector<Determination> Store::open_determinations(const std::vector<DeterminationState>& states, bool unsigned_only,
+                                                      std::int64_t limit) {
+    if (states.empty()) return {};
+    // One text for every call: prepare() caches statements by the text's address (it must outlive the
+    // Store), so the states are parameters, five at most (the rest repeat the first).
+    static const std::string q = std::string(kDeterminationColumns) +
+                                 "WHERE t.state IN (?2, ?3, ?4, ?5, ?6) "
+                                 "AND NOT EXISTS (SELECT 1 FROM determinations x WHERE x.supersedes = t.id) "
+                                 "AND (?7 = 0 OR NOT EXISTS (SELECT 1 FROM signatures g WHERE g.record_kind = 'determination' "
+                                 "  AND g.record_key = CAST(t.id AS TEXT))) "
+                                 "ORDER BY t.id DESC LIMIT ?1";
+    std::string st[5];
+    for (std::size_t i = 0; i < 5; ++i) st[i] = to_string(states[i < states.size() ? i : 0]);
+    std::vector<Determination> out;
+    each(q.c_str(), "read the open determinations", [&](const sql::Row& c) { out.push_back(determination_row(c)); }, limit, st[0],
+         st[1], st[2], st[3], st[4], unsigned_only ? 1 : 0);
+    return out;
+}
+
 std::vector<Determination> Store::run_determinations(std::int64_t run_id) {
     static const std::string q = std::string(kDeterminationColumns) + "WHERE t.run_id = ?1 ORDER BY t.id";
     std::vector<Determination> out;

@@ -328,6 +328,17 @@ TEST_F(Determinations, ARetestFarFromTheDevicesHistoryGoesToReviewAndAnEngineerD
     EXPECT_EQ(lot["spec"]["undecided"][0]["state"], "review");
     const std::string id = std::to_string(d["id"].get<long long>());
     const auto path = "/api/v1/determinations/" + id + "/review";
+    // The engineer's queue has it (review and no verdict by default); the pass it would supersede is not in review.
+    const auto ids_in = [&](const std::string& query) {
+        std::vector<long long> out;
+        const json q = get("/api/v1/determinations" + query);
+        for (const auto& x : q["determinations"]) out.push_back(x["id"].get<long long>());
+        return out;
+    };
+    EXPECT_EQ(ids_in(""), std::vector<long long>{d["id"].get<long long>()});
+    EXPECT_EQ(ids_in("?state=pass"), std::vector<long long>{}) << "superseded by the retest: not open";
+    EXPECT_EQ(get("/api/v1/determinations?state=maybe", 400)["detail"],
+              "state: 'maybe' is not one of pass, fail, no_verdict, pending, review");
     // The CLI shows it and says how to answer.
     auto shown = tiltbench("determination show " + id);
     EXPECT_EQ(shown.code, 0) << shown.err;
@@ -350,6 +361,9 @@ TEST_F(Determinations, ARetestFarFromTheDevicesHistoryGoesToReviewAndAnEngineerD
     EXPECT_EQ(j["supersedes"], d["id"]);
     EXPECT_EQ(j["detail"]["reviewed"]["decision"], "accept");
     EXPECT_EQ(j["detail"]["reviewed"]["note"], "remounted and measured by hand: it is tilted");
+    const auto answer = j["id"].get<long long>();
+    EXPECT_EQ(ids_in(""), std::vector<long long>{}) << "answered: out of the queue";
+    EXPECT_EQ(ids_in("?state=pass,fail&unsigned=1"), std::vector<long long>{answer}) << "decided, waiting for a signature";
     std::tie(status, j) = post(path, R"({"decision": "reject", "note": "again"})");
     EXPECT_EQ(status, 409) << j.dump();  // answered already: superseded
     shown = tiltbench("determination list R-A");

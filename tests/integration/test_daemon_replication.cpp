@@ -454,6 +454,15 @@ TEST(CentralService, ServesTheUnionOfTheStationsAndRefusesWrites) {
     EXPECT_EQ(one.j()["serial"], "SHARED-0");
     EXPECT_EQ(one.j()["sweeps"], newest["sweeps"]);
     EXPECT_TRUE(one.j()["superseded_by"].is_null());
+    // The engineer's queue on the lab: a determination is in it exactly when nothing supersedes it (each station's own).
+    const auto queue = central_get(c.port, "/api/v1/determinations?state=pass,fail,no_verdict,pending,review&limit=1000", c.token).j();
+    std::set<long long> open;
+    for (const auto& q : queue["determinations"]) open.insert(q["id"].get<long long>());
+    EXPECT_FALSE(open.empty());
+    for (const auto& x : dets["determinations"]) {
+        const auto rec = central_get(c.port, "/api/v1/determinations/" + std::to_string(x["id"].get<long long>()), c.token).j();
+        EXPECT_EQ(open.count(x["id"].get<long long>()) == 1, rec["superseded_by"].is_null()) << rec.dump();
+    }
     EXPECT_EQ(central_get(c.port, "/api/v1/determinations/99999999", c.token).status, 404);
     EXPECT_EQ(central_get(c.port, "/api/v1/determinations/x", c.token).status, 400);
 

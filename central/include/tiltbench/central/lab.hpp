@@ -42,6 +42,8 @@ public:
     // A device's determinations on every station, newest first (decided_utc, then lab id), under lab ids
     // (the determination's, its sweeps', run's and what it supersedes). NotFound: no such device.
     std::vector<db::Determination> device_determinations(const std::string& serial, std::int64_t limit = 200) override;
+    std::vector<db::Determination> open_determinations(const std::vector<db::DeterminationState>& states, bool unsigned_only,
+                                                       std::int64_t limit) override;
     db::DeterminationRecord determination_record(std::int64_t lab_id) override;
     db::DeterminationRecord determination(std::int64_t lab_id) { return determination_record(lab_id); }
     std::optional<db::CertificateRow> certificate(const std::string& number) override;

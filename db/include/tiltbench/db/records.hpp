@@ -86,6 +86,11 @@ public:
     virtual std::vector<HistoryEntry> device_history(const std::string& serial, const Page& page = {}) = 0;  // newest first
     virtual std::vector<ReversalResult> device_reversals(const std::string& serial) = 0;                   // newest first
     virtual std::vector<Determination> device_determinations(const std::string& serial, std::int64_t limit = 200) = 0;
+    // The engineer's queue: determinations nothing supersedes (each device's
+    // latest in its lot) in one of `states`, newest first; `unsigned_only`:
+    // only those nobody has signed yet.
+    virtual std::vector<Determination> open_determinations(const std::vector<DeterminationState>& states, bool unsigned_only,
+                                                           std::int64_t limit) = 0;
     virtual DeterminationRecord determination_record(std::int64_t id) = 0;
     // An issued certificate by its number, none when no such one is issued.
     virtual std::optional<CertificateRow> certificate(const std::string& number) = 0;

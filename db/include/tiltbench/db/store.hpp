@@ -77,6 +77,8 @@ public:
     Determination determination(std::int64_t id);  // NotFound
     // A device's determinations, newest first (NotFound: no device).
     std::vector<Determination> device_determinations(const std::string& serial, std::int64_t limit = 200) override;
+    std::vector<Determination> open_determinations(const std::vector<DeterminationState>& states, bool unsigned_only,
+                                                   std::int64_t limit) override;
     std::vector<Determination> run_determinations(std::int64_t run_id);  // made by that run's analysis, in id order
     // The device's latest in the lot, if any; the latest decided (pass or
     // fail) one anywhere, the retest check's reference.
