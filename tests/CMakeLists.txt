@@ -16,7 +16,7 @@ gtest_discover_tests(test_estimators DISCOVERY_TIMEOUT 60)
 
 add_executable(test_plots plots/test_plots.cpp)
 target_include_directories(test_plots PRIVATE support)
-target_link_libraries(test_plots PRIVATE tiltbench_plots GTest::gtest_main)
+target_link_libraries(test_plots PRIVATE tiltbench_plots tiltbench_db GTest::gtest_main)
 gtest_discover_tests(test_plots DISCOVERY_TIMEOUT 60)
 
 add_executable(test_config config/test_stackup_file.cpp config/test_station.cpp)

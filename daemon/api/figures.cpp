@@ -1,5 +1,7 @@
 #include "figures.hpp"
 
+#include <algorithm>
+
 #include "tiltbench/estimators/sine_fit.hpp"
 
 #include <map>
@@ -197,14 +199,61 @@ http::Response device_history(const http::Request& rq, const std::string& serial
     return svg_reply(plot::device_history_figure(serial, estimator, values, estimator == fallback ? limit : std::nullopt));
 }
 
-http::Response part_trend(const std::string& part, const std::vector<db::LotTrend>& trend, std::optional<double> limit_deg) {
-    std::vector<plot::TrendValue> values;
-    std::string estimator = est::kSineFit;
+std::vector<TrendChart> trend_charts(const std::vector<db::LotTrend>& trend) {
+    std::vector<TrendChart> out;
     for (const auto& t : trend) {
-        values.push_back({t.lot, t.first_utc, t.mean_deg, t.stddev_deg, t.yield, t.devices});
-        if (!t.estimator.empty()) estimator = t.estimator;
+        if (!t.mean_deg || t.estimator.empty()) continue;
+        auto it = std::find_if(out.begin(), out.end(), [&](const TrendChart& c) { return c.estimator == t.estimator && c.quantity == t.quantity; });
+        if (it == out.end()) it = out.insert(out.end(), TrendChart{t.estimator, t.quantity, {}, {}});
+        it->lots.push_back(&t);
     }
-    return svg_reply(plot::part_trend_figure(part, estimator, values, limit_deg));
+    for (auto& c : out) {
+        std::vector<double> means;
+        for (const auto* t : c.lots) means.push_back(*t->mean_deg);
+        c.chart = db::individuals_chart(means);
+    }
+    std::stable_sort(out.begin(), out.end(), [](const TrendChart& a, const TrendChart& b) { return a.lots.size() > b.lots.size(); });
+    return out;
+}
+
+nlohmann::json trend_charts_json(const std::vector<TrendChart>& charts) {
+    const auto opt = [](const std::optional<double>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); };
+    auto out = nlohmann::json::array();
+    for (const auto& c : charts) {
+        auto lots = nlohmann::json::array(), outside = nlohmann::json::array(), mr_outside = nlohmann::json::array();
+        for (const auto* t : c.lots) lots.push_back(t->lot);
+        for (const auto i : c.chart.outside) outside.push_back(c.lots[i]->lot);
+        for (const auto i : c.chart.mr_outside) mr_outside.push_back(c.lots[i]->lot);
+        out.push_back({{"estimator", c.estimator}, {"quantity", c.quantity}, {"lots", lots}, {"centre_deg", opt(c.chart.centre)},
+                       {"mr_bar_deg", opt(c.chart.mr_bar)}, {"ucl_deg", opt(c.chart.ucl)}, {"lcl_deg", opt(c.chart.lcl)},
+                       {"mr_ucl_deg", opt(c.chart.mr_ucl)}, {"outside", outside}, {"mr_outside", mr_outside},
+                       {"moving_ranges_deg", c.chart.moving_ranges}});
+    }
+    return out;
+}
+
+http::Response part_trend(const http::Request& rq, const std::string& part, const std::vector<db::LotTrend>& trend,
+                          std::optional<double> limit_deg) {
+    const auto charts = trend_charts(trend);
+    const std::string by = rq.param("judged_by").value_or(charts.empty() ? "" : charts.front().estimator);
+    const std::string quantity = rq.param("quantity").value_or(charts.empty() ? "E" : charts.front().quantity);
+    const std::string kind = rq.param("chart").value_or("individuals");
+    if (kind != "individuals" && kind != "moving_range")
+        return http::error(400, "bad_request", "chart: '" + kind + "' is not individuals or moving_range");
+    const TrendChart* chosen = nullptr;
+    for (const auto& c : charts)
+        if (c.estimator == by && c.quantity == quantity) chosen = &c;
+    if (!chosen && !charts.empty())
+        return http::error(404, "not_found", "part " + part + " has no lot judged by " + by + " on " + quantity);
+    std::vector<plot::TrendValue> values;
+    if (chosen)
+        for (const auto* t : chosen->lots) values.push_back({t->lot, t->first_utc, t->mean_deg, t->stddev_deg, t->yield, t->devices});
+    plot::ControlLimits limits;
+    if (chosen) limits = {chosen->chart.centre, chosen->chart.ucl, chosen->chart.lcl, chosen->chart.mr_bar, chosen->chart.mr_ucl,
+                          chosen->chart.moving_ranges};
+    const int left_out = static_cast<int>(trend.size()) - static_cast<int>(values.size());
+    return svg_reply(plot::part_control_chart(part, by.empty() ? est::kSineFit : by, quantity, kind == "moving_range", values, limits,
+                                              limit_deg, left_out));
 }
 
 }  // namespace tiltbench::daemon::figures

@@ -5,11 +5,13 @@
 // and the lab's central service draw the same figure of the same rows.
 #pragma once
 
+#include <nlohmann/json_fwd.hpp>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "http.hpp"
+#include "tiltbench/db/lot_statistics.hpp"
 #include "tiltbench/db/store.hpp"
 
 namespace tiltbench::daemon::figures {
@@ -51,6 +53,19 @@ http::Response lot_histogram(const std::string& lot, const std::string& estimato
 // A device's E with u(E) over time (rows newest first, as device_history
 // gives them); 404 without sweeps, 400 for a bad ?estimator.
 http::Response device_history(const http::Request& rq, const std::string& serial, const std::vector<db::HistoryEntry>& rows);
-http::Response part_trend(const std::string& part, const std::vector<db::LotTrend>& trend, std::optional<double> limit_deg);
+// A part's lots as control charts, one per judging estimator and quantity
+// (lots judged otherwise are drawn on their own chart): `chart` individuals
+// (the lot means with centre and 2.66 MR_bar limits) or moving_range.
+struct TrendChart {
+    std::string estimator, quantity;
+    std::vector<const db::LotTrend*> lots;  // oldest first, each with a mean
+    db::ControlChart chart;
+};
+// Every chart of a part's trend, the most lots first.
+std::vector<TrendChart> trend_charts(const std::vector<db::LotTrend>& trend);
+nlohmann::json trend_charts_json(const std::vector<TrendChart>& charts);
+// ?judged_by=ESTIMATOR&quantity=Q (default the first chart), ?chart=individuals|moving_range.
+http::Response part_trend(const http::Request& rq, const std::string& part, const std::vector<db::LotTrend>& trend,
+                          std::optional<double> limit_deg);
 
 }  // namespace tiltbench::daemon::figures

@@ -299,7 +299,7 @@ json lot_statistics(const db::LotStatistics& s) {
 
 json lot_trend(const db::LotTrend& t) {
     return {{"lot", t.lot},           {"first_utc", t.first_utc}, {"last_utc", t.last_utc},
-            {"estimator", t.estimator}, {"devices", t.devices},   {"judged", t.judged},
+            {"estimator", t.estimator}, {"quantity", t.quantity}, {"devices", t.devices},   {"judged", t.judged},
             {"passed", t.passed},     {"mean_deg", opt(t.mean_deg)}, {"stddev_deg", opt(t.stddev_deg)},
             {"yield", opt(t.yield)},  {"cpk", opt(t.cpk)},         {"limit_deg", opt(t.limit_deg)}};
 }

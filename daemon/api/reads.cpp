@@ -560,7 +560,8 @@ http::Response part_lots(Reads& r, const http::Request& rq) {
     json list = json::array();
     for (const auto& t : trend) list.push_back(mappers::lot_trend(t));
     const auto limit = r.service.part_limit(part, trend);
-    return json_reply(200, {{"part_number", part}, {"limit_deg", limit ? json(*limit) : json(nullptr)}, {"lots", list}});
+    return json_reply(200, {{"part_number", part}, {"limit_deg", limit ? json(*limit) : json(nullptr)}, {"lots", list},
+                            {"charts", figures::trend_charts_json(figures::trend_charts(trend))}});
 }
 
 http::Response part_trend_plot(Reads& r, const http::Request& rq) {
@@ -568,7 +569,7 @@ http::Response part_trend_plot(Reads& r, const http::Request& rq) {
     if (!f.value) return error(400, f.code, f.error);
     const std::string& part = rq.captures.at(0);
     const auto trend = r.records.part_trend(part, f.value->range);
-    return figures::part_trend(part, trend, r.service.part_limit(part, trend));
+    return figures::part_trend(rq, part, trend, r.service.part_limit(part, trend));
 }
 
 // ---- the audit log --------------------------------------------------------------------------------

@@ -173,6 +173,8 @@ const Route kRoutes[] = {
     {"GET", "/devices/{serial}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a device"},
     {"GET", "/lots/{lot}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a lot"},
     {"GET", "/parts/{part}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a part"},
+    {"GET", "/review", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each,
+     "The engineer's review queue: determinations in review, without a verdict, awaiting a signature"},
     {"GET", "/assets/{name}", Privilege::open, Run::loop, nullptr, Own::web_asset, Serves::each, "The web page's script and style"},
 };
 

@@ -220,6 +220,38 @@ void trend_of(LotTrend& t, const std::vector<LotMember>& members) {
         if (e.size() > 1) t.stddev_deg = m.stddev;
     }
     t.cpk = cpk_of(e, j.limit_deg);
+    std::map<Quantity, int> quantities;
+    for (const auto& m : members)
+        if (m.verdict && m.determination) ++quantities[m.determination->quantity];
+    int most = 0;
+    for (const auto& [q, n] : quantities)
+        if (n > most) {
+            most = n;
+            t.quantity = to_string(q);
+        }
+}
+
+ControlChart individuals_chart(const std::vector<double>& x) {
+    ControlChart c;
+    if (x.empty()) return c;
+    double sum = 0;
+    for (double v : x) sum += v;
+    c.centre = sum / static_cast<double>(x.size());
+    if (x.size() < 2) return c;
+    double mr_sum = 0;
+    for (std::size_t i = 1; i < x.size(); ++i) {
+        c.moving_ranges.push_back(std::fabs(x[i] - x[i - 1]));
+        mr_sum += c.moving_ranges.back();
+    }
+    c.mr_bar = mr_sum / static_cast<double>(c.moving_ranges.size());
+    c.ucl = *c.centre + 2.66 * *c.mr_bar;
+    c.lcl = *c.centre - 2.66 * *c.mr_bar;
+    c.mr_ucl = 3.267 * *c.mr_bar;
+    for (std::size_t i = 0; i < x.size(); ++i)
+        if (x[i] > *c.ucl || x[i] < *c.lcl) c.outside.push_back(i);
+    for (std::size_t i = 1; i < x.size(); ++i)
+        if (c.moving_ranges[i - 1] > *c.mr_ucl) c.mr_outside.push_back(i);
+    return c;
 }
 
 std::vector<LotDeviceRow> lot_devices_of(const LotMembers& data, const std::string& estimator) {

@@ -154,36 +154,54 @@ Figure device_history_figure(const std::string& serial, const std::string& estim
 
 // The centre line is the mean of the lot means; the bars are each lot's ±1 sd
 // of its devices (the spread a control chart's reader compares with the spec).
-Figure part_trend_figure(const std::string& part, const std::string& estimator, const std::vector<TrendValue>& lots,
-                         std::optional<double> limit_deg) {
+Figure part_control_chart(const std::string& part, const std::string& estimator, const std::string& quantity, bool moving_range,
+                          const std::vector<TrendValue>& lots, const ControlLimits& c, std::optional<double> limit_deg, int left_out) {
     Figure f;
-    f.title = "part " + part + ": lot means of E over time";
+    f.title = "part " + part + (moving_range ? ": moving range of the lot means of " : ": lot means of ") + quantity + " by " + estimator;
     f.x_label = "lot (oldest first)";
-    f.y_label = "mean E by " + estimator + " (deg), +-1 sd";
-    Series means{"lot mean +- sd (yield above)", {}, {}, {}, false, kBlue, 0, {}};
-    double sum = 0;
-    int with_mean = 0;
-    for (std::size_t i = 0; i < lots.size(); ++i) {
-        const auto& l = lots[i];
-        f.x_categories.emplace_back(static_cast<double>(i), l.lot);
-        if (!l.mean_deg) continue;
-        means.x.push_back(static_cast<double>(i));
-        means.y.push_back(*l.mean_deg);
-        means.y_err.push_back(l.stddev_deg.value_or(0.0));
-        means.point_labels.push_back(l.yield ? strformat("%.0f %%", *l.yield * 100.0) : std::string("n/a"));
-        sum += *l.mean_deg;
-        ++with_mean;
-    }
+    f.y_label = moving_range ? "moving range |mean_i - mean_(i-1)| (deg)" : "lot mean " + quantity + " (deg)";
     f.subtitle = strformat("%zu lots", lots.size());
-    if (limit_deg) f.subtitle += strformat(", spec |E| <= %.3g deg", *limit_deg);
-    if (with_mean) {
-        const double centre = sum / with_mean;
-        f.hlines.push_back({centre, strformat("centre %+.4f deg", centre), "#555555", false});
-        f.subtitle += strformat(", centre line %+.4f deg", centre);
+    if (left_out > 0) f.subtitle += strformat(" (%d judged otherwise: their own chart)", left_out);
+    for (std::size_t i = 0; i < lots.size(); ++i) f.x_categories.emplace_back(static_cast<double>(i), lots[i].lot);
+    Series in{moving_range ? "moving range" : "lot mean (yield above)", {}, {}, {}, true, kBlue, 0, {}};
+    Series dots{"", {}, {}, {}, false, kBlue, 0, {}};
+    Series out{"beyond a control limit", {}, {}, {}, false, kRed, 0, {}};
+    const auto beyond = [&](double y) {
+        if (moving_range) return c.mr_ucl && y > *c.mr_ucl;
+        return c.ucl && c.lcl && (y > *c.ucl || y < *c.lcl);
+    };
+    for (std::size_t i = moving_range ? 1 : 0; i < lots.size(); ++i) {
+        const double y = moving_range ? (i - 1 < c.moving_ranges.size() ? c.moving_ranges[i - 1] : 0.0) : lots[i].mean_deg.value_or(0.0);
+        in.x.push_back(static_cast<double>(i));
+        in.y.push_back(y);
+        auto& s = beyond(y) ? out : dots;
+        s.x.push_back(static_cast<double>(i));
+        s.y.push_back(y);
+        if (!moving_range && &s == &dots) s.point_labels.push_back(lots[i].yield ? strformat("%.0f %%", *lots[i].yield * 100.0) : std::string("n/a"));
+        if (&s == &out) s.point_labels.push_back(lots[i].lot);
     }
-    if (!means.x.empty()) f.series.push_back(std::move(means));
-    if (lots.empty()) f.subtitle = "no lot of this part has a completed sweep";
-    add_limits(f, limit_deg, false);
+    const auto line = [&](std::optional<double> y, const std::string& what, const char* color, bool dashed) {
+        if (y) f.hlines.push_back({*y, strformat("%s %+.4f deg", what.c_str(), *y), color, dashed});
+    };
+    if (moving_range) {
+        line(c.mr_bar, "MR_bar", "#555555", false);
+        line(c.mr_ucl, "UCL", "#b02a1f", true);
+        if (c.mr_bar) f.subtitle += strformat(", MR_bar %.4f deg, UCL 3.267 MR_bar", *c.mr_bar);
+        f.y_zero_line = 0.0;
+    } else {
+        line(c.centre, "centre", "#555555", false);
+        line(c.ucl, "UCL", "#b02a1f", true);
+        line(c.lcl, "LCL", "#b02a1f", true);
+        if (c.centre) f.subtitle += strformat(", centre %+.4f deg", *c.centre);
+        if (c.ucl) f.subtitle += ", limits centre +- 2.66 MR_bar";
+        else f.subtitle += ", limits from two lots on";
+        if (limit_deg && quantity == "E") add_limits(f, limit_deg, false);
+    }
+    f.subtitle += strformat(", %zu beyond", out.x.size());
+    if (!in.x.empty()) f.series.push_back(std::move(in));
+    if (!dots.x.empty()) f.series.push_back(std::move(dots));
+    if (!out.x.empty()) f.series.push_back(std::move(out));
+    if (lots.empty()) f.subtitle = "no lot of this part has a judged value yet";
     return f;
 }
 

@@ -15,6 +15,7 @@
 #include "tiltbench/estimators/differential.hpp"
 #include "tiltbench/core/format.hpp"
 #include "tiltbench/estimators/harmonic_fit.hpp"
+#include "tiltbench/db/lot_statistics.hpp"
 #include "tiltbench/plots/plot.hpp"
 
 using namespace tiltbench;
@@ -324,18 +325,39 @@ TEST(RecordFigures, HistoryAndTrendKeepTimeOrderVerdictsAndTheCentreLine) {
     EXPECT_EQ(f.hlines.size(), 2u);
     EXPECT_EQ(xml_problems(plot::render_svg(f)), "");
 
-    const std::vector<plot::TrendValue> t = {{"L-1", "2026-12-01T10:00:00Z", 0.5, 0.1, 1.0, 8},
-                                             {"L-2", "2026-12-02T10:00:00Z", 0.7, 0.2, 0.875, 8},
-                                             {"L-3", "2026-12-03T10:00:00Z", std::nullopt, std::nullopt, std::nullopt, 0}};
-    const auto g = plot::part_trend_figure("MA-100", "sine_fit", t, 1.0);
-    ASSERT_EQ(g.x_categories.size(), 3u);
+    // A part's control chart (I-MR): six lot means, the last one off. By hand: MR = .02 .04 .03 .02 .46,
+    // MR_bar = 0.114, centre = 0.575, limits 0.575 +- 2.66 * 0.114 = [0.27176, 0.87824], MR's UCL 3.267 * 0.114 = 0.372438.
+    const std::vector<double> means = {0.50, 0.52, 0.48, 0.51, 0.49, 0.95};
+    const auto c = tiltbench::db::individuals_chart(means);
+    EXPECT_NEAR(*c.centre, 0.575, 1e-12);
+    EXPECT_NEAR(*c.mr_bar, 0.114, 1e-12);
+    EXPECT_NEAR(*c.ucl, 0.87824, 1e-12);
+    EXPECT_NEAR(*c.lcl, 0.27176, 1e-12);
+    EXPECT_NEAR(*c.mr_ucl, 0.372438, 1e-12);
+    EXPECT_EQ(c.outside, std::vector<std::size_t>{5});
+    EXPECT_EQ(c.mr_outside, std::vector<std::size_t>{5});
+    EXPECT_FALSE(tiltbench::db::individuals_chart({0.5}).ucl) << "one lot: no limits";
+    std::vector<plot::TrendValue> t;
+    for (std::size_t i = 0; i < means.size(); ++i) t.push_back({"L-" + std::to_string(i + 1), "2026-12-0" + std::to_string(i + 1) + "T10:00:00Z", means[i], 0.1, 1.0, 8});
+    const plot::ControlLimits limits{c.centre, c.ucl, c.lcl, c.mr_bar, c.mr_ucl, c.moving_ranges};
+    const auto g = plot::part_control_chart("MA-100", "sine_fit", "E", false, t, limits, 1.0, 1);
+    ASSERT_EQ(g.x_categories.size(), 6u);
     EXPECT_EQ(g.x_categories[1].second, "L-2");
-    ASSERT_EQ(g.series.size(), 1u);
-    EXPECT_EQ(g.series[0].y, (std::vector<double>{0.5, 0.7}));
-    EXPECT_EQ(g.series[0].point_labels, (std::vector<std::string>{"100 %", "88 %"}));
-    ASSERT_EQ(g.hlines.size(), 3u);  // the centre line, then ±L
-    EXPECT_NEAR(g.hlines[0].y, 0.6, 1e-12);
+    ASSERT_EQ(g.series.size(), 3u);  // the line, the points within, the one beyond
+    EXPECT_EQ(g.series[2].x, std::vector<double>{5});
+    EXPECT_EQ(g.series[2].point_labels, std::vector<std::string>{"L-6"});
+    ASSERT_GE(g.hlines.size(), 3u);  // centre, UCL, LCL, then +-L
+    EXPECT_NEAR(g.hlines[0].y, 0.575, 1e-12);
+    EXPECT_NEAR(g.hlines[1].y, 0.87824, 1e-12);
+    EXPECT_NE(g.subtitle.find("(1 judged otherwise: their own chart)"), std::string::npos) << g.subtitle;
+    EXPECT_NE(g.subtitle.find("1 beyond"), std::string::npos) << g.subtitle;
     const auto svg = plot::render_svg(g);
     EXPECT_EQ(xml_problems(svg), "");
-    for (const char* lot : {">L-1</text>", ">L-2</text>", ">L-3</text>"}) EXPECT_NE(svg.find(lot), std::string::npos) << lot;
+    for (const char* lot : {">L-1</text>", ">L-2</text>", ">L-6</text>"}) EXPECT_NE(svg.find(lot), std::string::npos) << lot;
+    const auto mr = plot::part_control_chart("MA-100", "sine_fit", "E", true, t, limits, 1.0, 0);
+    ASSERT_EQ(mr.series.size(), 3u);
+    EXPECT_EQ(mr.series[0].y, c.moving_ranges);
+    EXPECT_EQ(mr.series[2].x, std::vector<double>{5});  // MR_6 = 0.46 beyond 0.372
+    EXPECT_NEAR(mr.hlines[1].y, 0.372438, 1e-12);
+    EXPECT_EQ(xml_problems(plot::render_svg(mr)), "");
 }

@@ -189,3 +189,70 @@ test('a run in real time: progress, time left and the live fit in large type, it
     assert.deepEqual(problems, []);
   } finally { await context.close(); d.stop(); }
 });
+
+test('an engineer at a desk (1920x1080) answers the review queue, signs a determination, releases a lot, reads the control chart', async () => {
+  const d = await startDaemon(['--virtual-time'], eightSlotConfig());
+  const { context, page, problems } = await openPage(browser, d.url, { width: 1920, height: 1080 });
+  try {
+    await api(d, 'POST', '/api/v1/users', { name: 'erin', role: 'engineer', password: 'erin-password-1', full_name: 'Erin Engineer' });
+    // RV1 in slot A (E 0.30, PASS), then retested in slot G (E 2.00): in review. Lots L-A..L-D for the part's chart.
+    for (const [slot, lot] of [['A', 'L-RV'], ['G', 'L-RV']]) {
+      const r = await api(d, 'POST', '/api/v1/sweeps', { devices: { [slot]: 'RV1', B: `OK-${lot}-${slot}` }, lot, part_number: 'MA-100', profile: 'quick' });
+      assert.equal((await waitRunEnd(d, r.id)).state, 'completed');
+    }
+    for (const lot of ['L-C1', 'L-C2', 'L-C3']) {
+      const r = await api(d, 'POST', '/api/v1/sweeps', { devices: { A: `${lot}-1`, B: `${lot}-2`, C: `${lot}-3` }, lot, part_number: 'MA-100', profile: 'quick' });
+      await waitRunEnd(d, r.id);
+    }
+    await page.locator('#token-button').click();
+    await page.fill('#signin-name', 'erin');
+    await page.check('input[name="signin-kind"][value="password"]');
+    await page.fill('#signin-secret', 'erin-password-1');
+    await page.locator('#token-form button[type=submit]').click();
+    await page.locator('#token-dialog').waitFor({ state: 'hidden' });
+    // The queue: RV1's retest waits for review; the decided ones wait for a signature.
+    await page.getByRole('link', { name: 'Review queue' }).click();
+    await page.getByRole('heading', { level: 1, name: 'Review queue' }).waitFor();
+    const reviewId = (await api(d, 'GET', '/api/v1/determinations?state=review')).determinations[0].id;
+    await page.locator(`#review-note-${reviewId}`).waitFor();
+    assert.deepEqual(await axeViolations(page), []);
+    await page.screenshot({ path: join(shots, 'desk-review.png'), fullPage: true });
+    await page.fill(`#review-note-${reviewId}`, 'slot G re-seated: the 2 deg is real');
+    await page.getByRole('button', { name: 'Accept the result' }).click();
+    await page.waitForFunction(() => !document.querySelector('form.review'));
+    assert.equal((await api(d, 'GET', '/api/v1/determinations?state=review')).determinations.length, 0);
+    // The accepted answer now waits for a signature: sign it from the queue.
+    const unsigned = (await api(d, 'GET', '/api/v1/determinations?state=pass,fail&unsigned=1')).determinations;
+    const answer = unsigned.find((x) => x.serial === 'RV1');
+    assert.equal(answer.state, 'fail');
+    await page.getByText(`Sign determination ${answer.id} (RV1, FAIL)`).click();
+    await page.selectOption(`#sign-meaning-${answer.id}`, 'approved');
+    await page.fill(`#sign-password-${answer.id}`, 'erin-password-1');
+    await page.locator(`form.sign:has(#sign-password-${answer.id}) button[type=submit]`).click();
+    await page.getByRole('heading', { level: 1, name: 'Review queue' }).waitFor();
+    await page.waitForFunction((id) => !document.querySelector(`#sign-password-${id}`), answer.id);
+    assert.equal((await api(d, 'GET', `/api/v1/determinations/${answer.id}`)).signatures[0].printed_name, 'Erin Engineer');
+    // The lot's release page: members, yield, Cpk, histogram, and the release signed.
+    await page.goto(d.url + '/lots/L-RV');
+    await page.getByRole('heading', { name: 'Release' }).waitFor();
+    assert.match(await page.locator('section[aria-labelledby="h-release"] .verdict-line').textContent(), /^Not released\./);
+    await page.selectOption('#sign-meaning-lot', 'approved');
+    await page.fill('#sign-comment-lot', 'released for shipment');
+    await page.fill('#sign-password-lot', 'erin-password-1');
+    await page.locator('form.sign:has(#sign-password-lot) button[type=submit]').click();
+    await page.locator('section[aria-labelledby="h-release"] .verdict-line').filter({ hasText: /^Released: approved and unchanged since\./ }).waitFor();
+    assert.equal((await api(d, 'GET', '/api/v1/lots/L-RV')).release.signatures[0].comment, 'released for shipment');
+    await page.locator('figure[data-state="drawn"]').first().waitFor();
+    assert.deepEqual(await axeViolations(page), []);
+    await page.screenshot({ path: join(shots, 'desk-lot-release.png'), fullPage: true });
+    // The part's control chart: individuals and moving range, their limits stated.
+    await page.goto(d.url + '/parts/MA-100');
+    await page.getByRole('heading', { name: 'E by sine_fit: 4 lots' }).waitFor();
+    await page.locator('figure[data-state="drawn"] img[alt^="moving range chart of MA-100"]').waitFor();
+    await page.locator('figure[data-state="drawn"] img[alt^="individuals chart of MA-100"]').waitFor();
+    assert.match(await page.locator('section[aria-labelledby^="h-e-by-sine-fit"] p').first().textContent(), /^Centre [+−]\d\.\d{4}°, limits /);
+    assert.deepEqual(await axeViolations(page), []);
+    await page.screenshot({ path: join(shots, 'desk-control-chart.png'), fullPage: true });
+    assert.deepEqual(problems, []);
+  } finally { await context.close(); d.stop(); }
+});

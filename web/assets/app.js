@@ -326,6 +326,7 @@ const routes = [
   [/^\/devices\/([^/]+)$/, (m, main) => devicePage(decodeURIComponent(m[1]), main)],
   [/^\/lots\/([^/]+)$/, (m, main) => lotPage(decodeURIComponent(m[1]), main)],
   [/^\/parts\/([^/]+)$/, (m, main) => partPage(decodeURIComponent(m[1]), main)],
+  [/^\/review$/, (m, main) => reviewPage(m, main)],
 ];
 
 let leavePage = null;

@@ -211,28 +211,38 @@ async function signCard(dets, reload) {
   const latest = dets.find((d) => ['pass', 'fail', 'no_verdict'].includes(d.state) && !superseded.has(d.id));
   if (!latest) return null;
   const rec = await get(`/api/v1/determinations/${latest.id}`).catch(() => null);
-  const sigs = (rec && rec.signatures) || [];
-  const list = sigs.length
+  const list = signatureList((rec && rec.signatures) || []);
+  if (lab) return section('Signatures', list);
+  return section('Signatures', list, signForm(`/api/v1/determinations/${latest.id}/signatures`, String(latest.id),
+    `Determination ${latest.id} (lot ${latest.lot}): ${determinationText(latest)}`, reload));
+}
+
+// Signatures as a table, each with whether the record still matches what was signed.
+function signatureList(sigs) {
+  return sigs.length
     ? table(['signed by', 'meaning', 'time (UTC)', 'comment', 'record'], sigs.map((g) => ({
       class: g.valid ? null : 'fail',
       cells: [`${g.printed_name} (${g.user}, ${g.role})`, g.meaning, fmt.time(g.signed_utc), g.comment || '—', g.valid ? 'matches' : 'CHANGED since signing: void'],
     })))
     : h('p', { class: 'muted' }, 'Not signed.');
-  if (lab) return section('Signatures', list);
-  const id = latest.id;
-  const meaning = h('select', { id: `sign-meaning-${id}`, name: 'meaning' },
+}
+
+// An engineer's electronic signature of a record (a determination, a lot's release): a meaning, a
+// comment and their password again (21 CFR Part 11 11.200), POSTed to `path`; `key` names its fields.
+function signForm(path, key, what, reload) {
+  const meaning = h('select', { id: `sign-meaning-${key}`, name: 'meaning' },
     ['approved', 'reviewed', 'rejected'].map((m) => h('option', { value: m }, m)));
-  const comment = h('input', { id: `sign-comment-${id}`, name: 'comment', maxlength: '1024', autocomplete: 'off' });
-  const password = h('input', { id: `sign-password-${id}`, name: 'password', type: 'password', autocomplete: 'current-password', required: true });
+  const comment = h('input', { id: `sign-comment-${key}`, name: 'comment', maxlength: '1024', autocomplete: 'off' });
+  const password = h('input', { id: `sign-password-${key}`, name: 'password', type: 'password', autocomplete: 'current-password', required: true });
   const out = h('div', { class: 'form-out', 'aria-live': 'polite' });
-  const form = h('form', {
+  return h('form', {
     class: 'sign', onsubmit: async (ev) => {
       ev.preventDefault();
       const body = { meaning: meaning.value, password: password.value };
       if (comment.value.trim()) body.comment = comment.value.trim();
       password.value = '';
       try {
-        const r = await api('POST', `/api/v1/determinations/${id}/signatures`, body);
+        const r = await api('POST', path, body);
         put(out, message(`Signed ${r.signature.meaning} as ${r.signature.printed_name}.`, 'info'));
         await reload();
       } catch (e) {
@@ -240,12 +250,39 @@ async function signCard(dets, reload) {
       }
     },
   },
-  h('p', {}, `Determination ${id} (lot ${latest.lot}): ${determinationText(latest)}`),
+  what ? h('p', {}, what) : null,
   h('div', { class: 'field' }, h('label', { for: meaning.id }, 'Meaning'), meaning),
   h('div', { class: 'field' }, h('label', { for: comment.id }, 'Comment'), comment),
   h('div', { class: 'field' }, h('label', { for: password.id }, 'Your password, to sign'), password),
   h('div', { class: 'buttons' }, h('button', { type: 'submit' }, 'Sign')), out);
-  return section('Signatures', list, form);
+}
+
+// ---- the review queue: what an engineer is waiting on ----------------------------------------------
+
+async function reviewPage(_m, main) {
+  document.title = 'review queue · tiltbench';
+  const [review, none, unsigned] = await Promise.all([get('/api/v1/determinations?state=review'), get('/api/v1/determinations?state=no_verdict'),
+    get('/api/v1/determinations?state=pass,fail&unsigned=1')]);
+  const reload = () => reviewPage(_m, main);
+  const row = (d) => ({
+    class: STATE_CLASS[d.state],
+    cells: [String(d.id), link(`/devices/${enc(d.serial)}`, d.serial), d.lot ? link(`/lots/${enc(d.lot)}`, d.lot) : '—', d.kind.replace('_', '-'),
+      d.value_deg === null ? 'no value' : `${d.quantity} ${fmt.deg(d.value_deg, 3)}`, d.U_deg === null ? '—' : `± ${fmt.num(d.U_deg, 3)}°`,
+      STATE_WORD[d.state], fmt.time(d.decided_utc), d.reason || '—'],
+  });
+  const heads = ['id', 'device', 'lot', 'plan', { label: 'value', num: true }, { label: 'U', num: true }, 'result', 'decided', 'why'];
+  put(main,
+    h('h1', {}, 'Review queue'),
+    h('p', { class: 'hint' }, 'Each device\'s latest determination in its lot that an engineer is waiting on, newest first.'),
+    review.determinations.length ? (lab ? section('Waiting for review', table(heads, review.determinations.map(row))) : reviewCards(review.determinations, reload))
+      : section('Waiting for review', h('p', { class: 'muted' }, 'Nothing waits for review.')),
+    section('No verdict', none.determinations.length ? table(heads, none.determinations.map(row)) : h('p', { class: 'muted' }, 'Every device has a verdict.'),
+      h('p', { class: 'hint' }, 'No verdict: measure the device again (its reason says why).')),
+    section('Awaiting signature', unsigned.determinations.length ? [table(heads, unsigned.determinations.map(row)),
+      lab ? null : unsigned.determinations.slice(0, 20).map((d) => h('details', { class: 'sign-one' },
+        h('summary', {}, `Sign determination ${d.id} (${d.serial}, ${STATE_WORD[d.state]})`),
+        signForm(`/api/v1/determinations/${d.id}/signatures`, String(d.id), `${d.serial}, lot ${d.lot}: ${determinationText(d)}`, reload)))]
+      : h('p', { class: 'muted' }, 'Every decided determination is signed.')));
 }
 
 // ---- a lot -------------------------------------------------------------------
@@ -301,8 +338,22 @@ async function lotPage(lot, main) {
           [outliers.has(d.serial) ? 'outlier' : '', failures.has(d.serial) ? 'out of spec' : '', det && !['pass', 'fail'].includes(det.state) ? det.reason : ''].filter(Boolean).join(', ')],
       };
     }))),
+    releaseCard(lot, stats, () => lotPage(lot, main)),
     stats.retests.length ? section('Retests', table(['device', 'sweep used', 'earlier sweeps'], stats.retests.map((r) => ({ cells: [r.serial, String(r.used_sweep_id), r.earlier_sweep_ids.join(', ')] })))) : null,
   );
+}
+
+// The lot's release: its signatures (void once a member's record changed) and, on a station, an engineer's.
+function releaseCard(lot, stats, reload) {
+  const sigs = (stats.release && stats.release.signatures) || [];
+  const released = sigs.some((g) => g.meaning === 'approved' && g.valid);
+  const undecided = (stats.spec.undecided || []).length;
+  return section('Release', h('p', { class: `verdict-line ${released ? 'pass' : 'none'}` },
+    released ? 'Released: approved and unchanged since.' : 'Not released.',
+    undecided ? ` ${undecided} member(s) undecided: release them once decided.` : ''),
+  signatureList(sigs),
+  lab ? null : signForm(`/api/v1/lots/${enc(lot)}/signatures`, 'lot', `Sign the release of lot ${lot}: ${stats.devices} devices, `
+    + `${stats.spec.passed} of ${stats.spec.judged} passed, yield ${fmt.pct(stats.spec.yield)}, Cpk ${fmt.num(stats.spec.cpk, 2)}.`, reload));
 }
 
 // The lot's judged values (each decided member's determination) and their outliers, with the rule stated.
@@ -320,17 +371,31 @@ function judgedCard(stats, judged) {
 
 // ---- a part ------------------------------------------------------------------
 
+// A part's lots as control charts (individuals and moving range), one pair per judging estimator and quantity.
 async function partPage(part, main) {
   document.title = `part ${part} · tiltbench`;
   const trend = await get(`/api/v1/parts/${enc(part)}/lots`);
-  put(main, 
+  const base = `/api/v1/parts/${enc(part)}/plots/trend.svg`;
+  const charts = trend.charts.map((c) => {
+    const q = `?judged_by=${enc(c.estimator)}&quantity=${enc(c.quantity)}`;
+    return section(`${c.quantity} by ${c.estimator}: ${c.lots.length} lots`,
+      h('p', {}, c.ucl_deg === null ? 'Control limits from two lots on.'
+        : `Centre ${fmt.deg(c.centre_deg)}, limits ${fmt.deg(c.lcl_deg)} … ${fmt.deg(c.ucl_deg)} (centre ± 2.66 MR̄, MR̄ ${fmt.num(c.mr_bar_deg)}°); `
+          + `moving range limit ${fmt.num(c.mr_ucl_deg)}°. Beyond: ${[...c.outside, ...c.mr_outside.map((l) => `${l} (moving range)`)].join(', ') || 'none'}.`),
+      h('div', { class: 'grid' }, figure(base + q, `individuals chart of ${part}, ${c.quantity} by ${c.estimator}`),
+        figure(`${base}${q}&chart=moving_range`, `moving range chart of ${part}, ${c.quantity} by ${c.estimator}`)));
+  });
+  const beyond = new Set(trend.charts.flatMap((c) => c.outside));
+  put(main,
     h('h1', {}, `Part ${part}`),
     h('p', {}, trend.limit_deg === null ? 'No spec limit for this part on this station.' : `Spec: |E| ≤ ${trend.limit_deg}°`),
     h('div', { class: 'buttons' }, download(`/api/v1/parts/${enc(part)}/lots`, `part-${part}-lots.json`, 'Lots (JSON)'),
-      download(`/api/v1/parts/${enc(part)}/plots/trend.svg`, `part-${part}-trend.svg`, 'Trend (SVG)')),
-    section('Lot means over time', figure(`/api/v1/parts/${enc(part)}/plots/trend.svg`, `trend of part ${part}`)),
-    section('Lots', table(['lot', 'first sweep', 'estimator', 'devices', { label: 'mean', num: true }, { label: 'sd', num: true }, { label: 'yield', num: true }, { label: 'Cpk', num: true }],
-      trend.lots.map((l) => ({ cells: [link(`/lots/${enc(l.lot)}`, l.lot), fmt.time(l.first_utc), l.estimator, String(l.devices), fmt.deg(l.mean_deg), fmt.num(l.stddev_deg), fmt.pct(l.yield), fmt.num(l.cpk, 2)] })))),
+      download(base, `part-${part}-trend.svg`, 'Control chart (SVG)')),
+    charts.length ? charts : section('Control chart', h('p', { class: 'muted' }, 'No lot of this part has a judged value yet.')),
+    section('Lots', table(['lot', 'first sweep', 'judged by', 'devices', { label: 'mean', num: true }, { label: 'sd', num: true }, { label: 'yield', num: true }, { label: 'Cpk', num: true }, 'control'],
+      trend.lots.map((l) => ({ class: beyond.has(l.lot) ? 'fail' : null,
+        cells: [link(`/lots/${enc(l.lot)}`, l.lot), fmt.time(l.first_utc), `${l.quantity} by ${l.estimator || '—'}`, String(l.devices), fmt.deg(l.mean_deg), fmt.num(l.stddev_deg), fmt.pct(l.yield), fmt.num(l.cpk, 2),
+          beyond.has(l.lot) ? 'beyond a limit' : ''] })))),
   );
 }
 

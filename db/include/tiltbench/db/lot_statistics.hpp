@@ -48,6 +48,19 @@ LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, 
 // A lot's line of a part's trend: fills t's estimator, counts, yield, mean,
 // sd, Cpk and limit from its members' verdicts (and judged estimates).
 void trend_of(LotTrend& t, const std::vector<LotMember>& members);
+
+// An individuals and moving-range (I-MR) control chart of values in time
+// order (a part's lot means):
+//   MR_i = |x_i - x_(i-1)|,  MR_bar = mean MR_i,
+//   individuals: centre = mean x, limits centre +- 2.66 MR_bar (3 sigma with sigma = MR_bar / d2, d2 = 1.128),
+//   moving range: centre MR_bar, upper limit 3.267 MR_bar (D4 for n = 2), lower 0.
+// Limits need two values or more; `outside` the indices beyond them.
+struct ControlChart {
+    std::optional<double> centre, mr_bar, ucl, lcl, mr_ucl;
+    std::vector<double> moving_ranges;  // moving_ranges[i - 1] = MR_i
+    std::vector<std::size_t> outside, mr_outside;  // mr_outside: i of MR_i
+};
+ControlChart individuals_chart(const std::vector<double>& values);
 // A lot's export rows, by `estimator` ('' : the judging one, else sine_fit).
 std::vector<LotDeviceRow> lot_devices_of(const LotMembers& data, const std::string& estimator);
 

@@ -392,6 +392,7 @@ struct LotStatistics {
 // One lot's line of a part's trend (a control chart), lots in time order.
 struct LotTrend {
     std::string lot, first_utc, last_utc, estimator;
+    std::string quantity = "E";  // what its determinations judged (most of them): E, E_y, magnitude, max_component
     int devices = 0, judged = 0, passed = 0;
     std::optional<double> mean_deg, stddev_deg, yield, cpk, limit_deg;
 };

@@ -112,7 +112,17 @@ struct TrendValue {
     std::optional<double> mean_deg, stddev_deg, yield;
     int devices = 0;
 };
-Figure part_trend_figure(const std::string& part, const std::string& estimator, const std::vector<TrendValue>& oldest_first,
-                         std::optional<double> limit_deg);
+// A part's control chart of its lot means, oldest first, all judged by one
+// estimator on one quantity: the individuals (the means, their centre line
+// and limits centre +- 2.66 MR_bar, points beyond them marked) or the moving
+// ranges (MR_bar and its upper limit 3.267 MR_bar); `left_out`: lots judged
+// otherwise (their own chart).
+struct ControlLimits {
+    std::optional<double> centre, ucl, lcl, mr_bar, mr_ucl;
+    std::vector<double> moving_ranges;  // [i - 1]: |mean_i - mean_(i-1)|
+};
+Figure part_control_chart(const std::string& part, const std::string& estimator, const std::string& quantity, bool moving_range,
+                          const std::vector<TrendValue>& oldest_first, const ControlLimits& limits, std::optional<double> limit_deg,
+                          int left_out);
 
 }  // namespace tiltbench::plot
