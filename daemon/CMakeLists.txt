@@ -30,7 +30,7 @@ target_link_libraries(tiltbench_analysis PUBLIC tiltbench_estimators tiltbench_c
                       PRIVATE tiltbench_db)
 
 add_library(tiltbench_engine STATIC
-  engine/engine.cpp engine/point.cpp engine/analyse.cpp engine/campaign.cpp engine/results.cpp engine/gravity.cpp
+  engine/engine.cpp engine/bench.cpp engine/point.cpp engine/analyse.cpp engine/campaign.cpp engine/results.cpp engine/gravity.cpp
   engine/determination.cpp engine/log.cpp)
 target_include_directories(tiltbench_engine PUBLIC engine/include)
 target_link_libraries(tiltbench_engine

@@ -28,44 +28,6 @@ namespace tiltbench::daemon {
 
 using namespace calls;
 
-std::string stored_run_state(const std::vector<db::SweepRow>& sweeps) { return station_run_state(db::run_state_of(sweeps)); }
-
-std::string station_run_state(db::RunState stored) {
-    // "running" with no engine on it: the service stopped (it becomes interrupted at the next open).
-    return db::to_string(stored == db::RunState::running ? db::RunState::interrupted : stored);
-}
-
-const char* to_string(State s) {
-    switch (s) {
-        case State::idle: return "idle";
-        case State::preflight: return "preflight";
-        case State::moving: return "moving";
-        case State::settling: return "settling";
-        case State::sampling: return "sampling";
-        case State::analysing: return "analysing";
-        case State::paused: return "paused";
-        case State::aborting: return "aborting";
-        case State::completed: return "completed";
-        case State::failed: return "failed";
-        case State::aborted: return "aborted";
-        case State::interrupted: return "interrupted";
-    }
-    return "?";
-}
-
-Bench Bench::build(const config::Station& s, drv::Clock& clock, std::vector<std::string>& errors) {
-    Bench b;
-    b.ctx = std::make_unique<drv::BuildContext>(drv::BuildContext{clock, s.presets_dir, {}, {}, {}});
-    b.fixture = drv::build<drv::Fixture>(drv::Role::fixture, s.fixture, "drivers.fixture", *b.ctx, errors);
-    b.inclinometer = drv::build<drv::Inclinometer>(drv::Role::inclinometer, s.inclinometer, "drivers.inclinometer", *b.ctx, errors);
-    b.accelerometer = drv::build<drv::Accelerometer>(drv::Role::accelerometer, s.accelerometer, "drivers.accelerometer", *b.ctx, errors);
-    if (s.environment.is_object())
-        b.environment = drv::build<drv::EnvironmentSensor>(drv::Role::environment, s.environment, "drivers.environment", *b.ctx, errors);
-    // A manual fixture settles on the inclinometer even before a listener (the REST API) is attached.
-    if (auto* f = dynamic_cast<drv::PromptFixture*>(b.fixture.get()); f && b.inclinometer) f->attach(b.inclinometer.get(), nullptr);
-    return b;
-}
-
 Engine::Engine(const config::Station& station, Bench& bench, db::Store& store, drv::Clock& clock, std::string version)
     : station_(station), bench_(bench), store_(store), clock_(clock), version_(std::move(version)) {
     thread_ = std::thread([this] { thread_main(); });
@@ -93,6 +55,11 @@ std::string Engine::busy_reason() const {
 Progress Engine::progress() const {
     core::Lock lock(mu_);
     Progress p = progress_;
+    if (starting_run_ && p.run_id != starting_run_) {
+        p = Progress{};
+        p.state = State::preflight;
+        p.run_id = starting_run_;
+    }
     p.now_s = clock_.now_s();
     return p;
 }
@@ -169,6 +136,7 @@ std::int64_t Engine::hand_over(std::unique_ptr<Run> run) {
     const auto id = run->id;
     {
         core::Lock lock(mu_);
+        starting_run_ = 0;
         progress_ = Progress{};
         progress_.state = State::preflight;
         progress_.run_id = id;
@@ -369,6 +337,10 @@ std::int64_t Engine::start(const SweepRequest& rq) {
             info.fixture = instrument(station_.fixture_identity, bench_.fixture.get());
             if (!overdue.empty()) info.calibration_override = rq.calibration_override;
             run->id = store_.begin_run(info);
+            {
+                core::Lock lock(mu_);
+                starting_run_ = run->id;  // before the commit: no read sees it stored without an engine on it
+            }
             for (std::size_t i = 0; i < device_ids.size(); ++i) {
                 std::optional<std::int64_t> partner;
                 const auto& d = devices[i];
@@ -378,12 +350,20 @@ std::int64_t Engine::start(const SweepRequest& rq) {
                      d.serial, d.dut});
             }
         });
-    } catch (const db::NotFound& e) {
-        throw EngineError(EngineError::Code::not_found, e.what());
-    } catch (const db::StoreError& e) {
-        if (e.is_storage_fault())
-            throw EngineError(EngineError::Code::unavailable, std::string("the database refused the new run: ") + e.what());
-        throw EngineError(EngineError::Code::bad_request, e.what());
+    } catch (...) {
+        {
+            core::Lock lock(mu_);
+            starting_run_ = 0;  // rolled back: no such run
+        }
+        try {
+            throw;
+        } catch (const db::NotFound& e) {
+            throw EngineError(EngineError::Code::not_found, e.what());
+        } catch (const db::StoreError& e) {
+            if (e.is_storage_fault())
+                throw EngineError(EngineError::Code::unavailable, std::string("the database refused the new run: ") + e.what());
+            throw EngineError(EngineError::Code::bad_request, e.what());
+        }
     }
     const log::Scope scope({run->id, "", ""});
     if (!rq.verdict) spdlog::warn("run {}: part {} swept without a verdict (\"verdict\": false)", run->id, rq.part_number);

@@ -251,6 +251,10 @@ private:
     mutable core::Mutex mu_;
     core::Condition cv_;
     Progress progress_ TB_GUARDED_BY(mu_);
+    // A run being started: stored, not yet handed to the engine thread. Its
+    // progress reads "preflight", never the stored rule's "interrupted" (a
+    // running run with no engine on it).
+    std::int64_t starting_run_ TB_GUARDED_BY(mu_) = 0;
     EngineMetrics metrics_ TB_GUARDED_BY(mu_);
     std::unique_ptr<Run> run_;
     bool pause_requested_ TB_GUARDED_BY(mu_) = false;
