@@ -1,8 +1,10 @@
-// The station page in Debian's Chromium (playwright-core from tests/web):
-//  - time to interactive: from navigation to the start form drawn with the
-//    station's data (its Start button enabled), over N loads, median and
-//    spread, beside the same document from a file:// URL (no API: the
-//    browser's own floor for this HTML, script and style);
+// The station's pages in Debian's Chromium (playwright-core from tests/web):
+//  - time to interactive: from navigation to the page drawn with its data
+//    (the bench screen at 1024x600: its Start button enabled and the last
+//    run's result; a run's summary; a lot's histogram; a part's control
+//    charts; the review queue), over N loads each, median and spread,
+//    beside the same document from a file:// URL (no API: the browser's own
+//    floor for this HTML, script and style). Target: under 1 s;
 //  - the live plot in virtual time: a quick sweep (73 points) started from
 //    the page; how many fit figures it drew, and how long after the run's end
 //    the last one (with every point) was on screen.
@@ -56,23 +58,37 @@ try {
       await new Promise((x) => setTimeout(x, 50));
     }
   }
-  const context = await browser.newContext({ viewport: { width: 1280, height: 900 } });
+  const context = await browser.newContext({ viewport: { width: 1024, height: 600 } });
   const page = await context.newPage();
-  const served = [], file = [];
+  const file = [];
   const html = await (await fetch(`${url}/`)).text();
-  writeFileSync(join(dir, 'index.html'), html.replace('/assets/style.css', `${url}/assets/style.css`).replace('/assets/app.js', 'nothing.js'));
+  writeFileSync(join(dir, 'index.html'), html.replace('/assets/style.css', `${url}/assets/style.css`).replace(/\/assets\/\w+\.js/g, 'nothing.js'));
+  // Each page, and what shows it is drawn with its data.
+  const pages = [
+    ['bench screen', '/', async () => {
+      await page.locator('button:has-text("Start sweep"):enabled').waitFor();
+      await page.locator('.bench-result .verdict').first().waitFor();
+    }],
+    ['run page', '/runs/10', () => page.locator('section[aria-labelledby="h-summary"] tbody tr').first().waitFor()],
+    ['lot page', '/lots/L-1', () => page.locator('figure[data-state="drawn"]').first().waitFor()],
+    ['part page', '/parts/MA-100', () => page.locator('figure[data-state="drawn"] img[alt^="moving range"]').waitFor()],
+    ['review queue', '/review', () => page.locator('section[aria-labelledby="h-awaiting-signature"] tbody tr').first().waitFor()],
+  ];
+  const times = Object.fromEntries(pages.map(([name]) => [name, []]));
   for (let i = 0; i < loads; ++i) {
-    const t0 = Date.now();
-    await page.goto(url);
-    await page.locator('button:has-text("Start sweep"):enabled').waitFor();
-    await page.locator('section:has(h2:text("Recent runs")) tbody tr').first().waitFor();
-    served.push(Date.now() - t0);
+    for (const [name, path, drawn] of pages) {
+      const t0 = Date.now();
+      await page.goto(url + path);
+      await drawn();
+      times[name].push(Date.now() - t0);
+    }
     const t1 = Date.now();
     await page.goto(`file://${join(dir, 'index.html')}`);
     await page.locator('header.top').waitFor();
     file.push(Date.now() - t1);
   }
-  console.log(`station page, navigation to the start form with its data: ${spread(served)}`);
+  for (const [name, v] of Object.entries(times))
+    console.log(`${name}, navigation to drawn with its data: ${spread(v)}; ${(median(v) / median(file)).toFixed(1)} x the file:// floor`);
   console.log(`the same document from file:// (no script, no API): ${spread(file)}`);
 
   // The live plot in virtual time.
@@ -89,7 +105,7 @@ try {
   await page.selectOption('#start-profile', 'quick');
   const started = Date.now();
   await page.getByRole('button', { name: 'Start sweep' }).click();
-  await page.locator('.verdict .word').first().waitFor({ timeout: 60000 });
+  await page.locator('.bench-result .verdict .word').filter({ hasText: /PASS|FAIL|NO VERDICT/ }).first().waitFor({ timeout: 60000 });
   const ended = Date.now();
   await page.waitForTimeout(2500);
   const last = figures[figures.length - 1];

@@ -242,7 +242,7 @@ TEST_F(Pages, TheCliWritesTheCertificateAsHtmlAndAsPdf) {
 // the binary, all under a policy without inline script; unknown assets 404.
 TEST_F(Pages, ThePageAndItsAssetsAreServedUnderAPolicyWithoutInlineScript) {
     start();
-    for (const char* path : {"/", "/runs/1", "/devices/A001", "/lots/L-1", "/parts/MA-100"}) {
+    for (const char* path : {"/", "/runs/1", "/devices/A001", "/lots/L-1", "/parts/MA-100", "/review"}) {
         auto r = fetch(path);
         ASSERT_EQ(r->status, 200) << path;
         EXPECT_EQ(r->get_header_value("Content-Type"), "text/html; charset=utf-8") << path;
@@ -251,8 +251,10 @@ TEST_F(Pages, ThePageAndItsAssetsAreServedUnderAPolicyWithoutInlineScript) {
         EXPECT_EQ(csp.find("unsafe"), std::string::npos) << csp;
         EXPECT_NE(csp.find("frame-ancestors 'none'"), std::string::npos) << csp;
         EXPECT_EQ(r->get_header_value("X-Content-Type-Options"), "nosniff");
-        EXPECT_NE(r->body.find("<script src=\"/assets/app.js\" defer></script>"), std::string::npos);
-        EXPECT_EQ(count(r->body, "<script"), 1u) << "only the one from /assets";
+        for (const char* js : {"app.js", "bench.js", "desk.js"})
+            EXPECT_NE(r->body.find(std::string("<script src=\"/assets/") + js + "\" defer></script>"), std::string::npos) << js;
+        EXPECT_EQ(count(r->body, "<script"), 3u) << "only the three from /assets";
+        EXPECT_EQ(count(r->body, "<script src=\"/assets/"), 3u) << "none inline";
     }
     auto js = fetch("/assets/app.js");
     ASSERT_EQ(js->status, 200);

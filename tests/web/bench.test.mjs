@@ -77,6 +77,7 @@ test('an operator runs a reversal pair by touch at 1024x600: the page prompts th
     assert.ok(await onScreen(start), 'Start on screen with the form filled');
     await page.screenshot({ path: join(shots, 'bench-start.png') });
     await start.tap();
+    await page.getByText('Run 1 started: the 0° half of the pair.').waitFor();
     assert.equal((await waitRunEnd(d, 1)).state, 'completed');
     // The first half's devices wait for their partner; the page says what to do, on screen.
     const partner = page.getByRole('button', { name: 'Remounted at 180°: start the partner' });
@@ -85,10 +86,24 @@ test('an operator runs a reversal pair by touch at 1024x600: the page prompts th
     assert.match(await page.locator('.partner-due .prompt-text').textContent(), /Run 1 measured RP-A, RP-C, RP-G at 0°\. Turn each device half a turn/);
     assert.deepEqual(await page.locator('.verdict .word').allTextContents(), ['PENDING', 'PENDING', 'PENDING']);
     await page.screenshot({ path: join(shots, 'bench-remount.png') });
-    // A reload shows the same: the station's state, not the tab's.
+    // A reload shows the same, and so does a config reload (SIGHUP: the engine and API start again on the
+    // config): the station's state and its last run, not the tab's and never "no run yet".
     await page.reload();
     await partner.waitFor();
+    process.kill(d.pid, 'SIGHUP');
+    for (let i = 0; i < 200; ++i) {
+      const audit = await api(d, 'GET', '/api/v1/audit').catch(() => null);
+      if (audit && audit.entries.some((e) => e.action === 'reload config' && e.outcome === 'ok')) break;
+      await new Promise((x) => setTimeout(x, 50));
+    }
+    for (let i = 0; i < 200 && !(await fetch(d.url + '/api/v1/health').then((r) => r.ok, () => false)); ++i)
+      await new Promise((x) => setTimeout(x, 50));
+    await page.reload();
+    await partner.waitFor();
+    assert.deepEqual(await page.locator('.verdict .word').allTextContents(), ['PENDING', 'PENDING', 'PENDING']);
+    assert.equal(await page.locator('#engine-state').textContent(), 'idle');
     await partner.tap();
+    await page.getByText('Run 2 started: the 180° half of the pair with run 1.').waitFor();
     assert.equal((await waitRunEnd(d, 2)).state, 'completed');
     await page.locator('.verdict .word').filter({ hasText: /PASS|FAIL/ }).first().waitFor({ timeout: 15000 });
     const run2 = await api(d, 'GET', '/api/v1/sweeps/2');
@@ -176,7 +191,8 @@ test('a run in real time: progress, time left and the live fit in large type, it
     assert.match(await page.locator('.bench-run .time-left').textContent(), /^about (\d+ min \d\d s|\d+ s) left$/);
     assert.match(await page.locator('.bench-run .figures').textContent(), /^point \d+ of 69 · target/);
     assert.equal(await page.locator('form.start').isVisible(), false, 'the form gives way to the run');
-    for (const name of ['Pause', 'Abort run']) assert.ok(await onScreen(page.getByRole('button', { name, exact: true })), `${name} on screen`);
+    // Pause (or Resume, when a slow settle paused it on a loaded machine) and Abort on screen.
+    for (const name of [/^(Pause|Resume)$/, /^Abort run$/]) assert.ok(await onScreen(page.getByRole('button', { name })), `${name} on screen`);
     await page.locator('.live figure[data-state="drawn"] img').waitFor({ timeout: 30000 });
     // The figure spans the profile (-180..0 deg of quick), not only the points so far.
     assert.ok(svgs.some((u) => u.searchParams.get('from_deg') === '-180' && u.searchParams.get('to_deg') === '0'), svgs.map(String).join(' '));
@@ -211,7 +227,7 @@ test('an engineer at a desk (1920x1080) answers the review queue, signs a determ
     await page.locator('#token-form button[type=submit]').click();
     await page.locator('#token-dialog').waitFor({ state: 'hidden' });
     // The queue: RV1's retest waits for review; the decided ones wait for a signature.
-    await page.getByRole('link', { name: 'Review queue' }).click();
+    await page.getByRole('link', { name: 'Review', exact: true }).click();
     await page.getByRole('heading', { level: 1, name: 'Review queue' }).waitFor();
     const reviewId = (await api(d, 'GET', '/api/v1/determinations?state=review')).determinations[0].id;
     await page.locator(`#review-note-${reviewId}`).waitFor();

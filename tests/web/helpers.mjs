@@ -39,7 +39,7 @@ export function startDaemon(extra = [], config = null) {
       if (m) {
         clearTimeout(timer);
         const token = readFileSync(join(dir, 'token'), 'utf8').trim();
-        resolve({ url: `http://127.0.0.1:${m[1]}`, token, dir, stop: () => { child.kill('SIGKILL'); rmSync(dir, { recursive: true, force: true }); } });
+        resolve({ url: `http://127.0.0.1:${m[1]}`, token, dir, pid: child.pid, stop: () => { child.kill('SIGKILL'); rmSync(dir, { recursive: true, force: true }); } });
       }
     });
   });

@@ -160,7 +160,8 @@ test('run, device, lot and part pages show their tables, figures and downloads',
     assert.equal(circles(svgs.get('/api/v1/devices/B002/plots/history.svg')), 1 + 1, 'one sweep, one legend mark');
     const bars = [...svgs.get('/api/v1/lots/L-1/plots/histogram.svg').matchAll(/<g class="bars"[^>]*>([\s\S]*?)<\/g>/g)][0][1];
     assert.ok((bars.match(/<rect/g) || []).length >= 1 && (bars.match(/<rect/g) || []).length <= 3);
-    assert.match(svgs.get('/api/v1/parts/MA-100/plots/trend.svg'), />L-1<\/text>[\s\S]*>L-2<\/text>/);
+    const trend = [...svgs.keys()].find((k) => k.startsWith('/api/v1/parts/MA-100/plots/trend.svg?judged_by=sine_fit&quantity=E'));
+    assert.match(svgs.get(trend), />L-1<\/text>[\s\S]*>L-2<\/text>/);
     // The certificate opens in the browser as it prints: the fit inline with every point.
     await page.goto(d.url + '/api/v1/devices/B001/certificate');
     await page.getByRole('heading', { level: 1, name: 'Calibration certificate' }).waitFor();

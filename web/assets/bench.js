@@ -281,8 +281,10 @@ function liveRun(bench, box) {
     fitBox = h('p', { class: 'fit-live', 'aria-live': 'polite' });
     figureBox = figure(figurePath(), `fit of ${device} so far, run ${p.run_id}`);
     figureBox.classList.add('live-figure');
-    put(box, h('h2', { id: 'h-run' }, link(`/runs/${p.run_id}`, `Run ${p.run_id}`), ` · ${(p.devices || []).length} device(s) · profile ${p.profile || '—'}`),
-      h('div', { class: 'run-status' }), tabs, fitBox, h('div', { class: 'buttons run-controls' }), h('div', { class: 'live' }, figureBox));
+    // Pause and Abort first, beside the title: on screen whatever the status below says.
+    put(box, h('div', { class: 'run-head' }, h('h2', { id: 'h-run' }, link(`/runs/${p.run_id}`, `Run ${p.run_id}`),
+      ` · ${(p.devices || []).length} device(s) · profile ${p.profile || '—'}`), h('div', { class: 'buttons run-controls' })),
+    h('div', { class: 'run-status' }), tabs, fitBox, h('div', { class: 'live' }, figureBox));
     update();
     drawFit();
   };
