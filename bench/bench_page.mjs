@@ -5,7 +5,7 @@
 //    charts; the review queue), over N loads each, median and spread,
 //    beside the same document from a file:// URL (no API: the browser's own
 //    floor for this HTML, script and style). Target: under 1 s;
-//  - the live plot in virtual time: a quick sweep (73 points) started from
+//  - the live plot in virtual time: a quick sweep (69 points) started from
 //    the page; how many fit figures it drew, and how long after the run's end
 //    the last one (with every point) was on screen.
 //   node bench/bench_page.mjs [build/daemon/tiltbenchd] [loads]
@@ -109,7 +109,7 @@ try {
   const ended = Date.now();
   await page.waitForTimeout(2500);
   const last = figures[figures.length - 1];
-  console.log(`live plot: run of 73 points took ${ended - started} ms from the click to its verdict on screen; ` +
+  console.log(`live plot: a quick run took ${ended - started} ms from the click to its verdict on screen; ` +
     `${figures.length} fit figures drawn (at most one a second); the last has ${last ? last.points : 0} points, ` +
     `${last ? last.at - ended : NaN} ms after the verdict appeared`);
 } finally {

@@ -49,6 +49,16 @@ async function scan(page, serials) {
   }
 }
 
+// A station with an operator "oda" (PIN 4711) signed in at its bench screen, by touch.
+async function operatorAtTheBench() {
+  const d = await startDaemon(['--virtual-time'], benchConfig());
+  const { context, page, problems } = await openPage(browser, d.url, SCREEN, touch);
+  await api(d, 'POST', '/api/v1/users', { name: 'oda', role: 'operator', password: 'oda-password-1', pin: '4711' });
+  await page.getByRole('heading', { name: 'Start', exact: true }).waitFor();
+  await signInWithPin(page, 'oda', '4711');
+  return { d, context, page, problems };
+}
+
 function benchConfig() {
   const config = eightSlotConfig();
   config.limits.push({ part_number: 'MA-REV', max_abs_misalignment_deg: 1.0, plan: 'reversal' });
@@ -57,12 +67,8 @@ function benchConfig() {
 }
 
 test('an operator runs a reversal pair by touch at 1024x600: the page prompts the remount, starts the partner, shows a word per slot on screen', async () => {
-  const d = await startDaemon(['--virtual-time'], benchConfig());
-  const { context, page, problems } = await openPage(browser, d.url, SCREEN, touch);
+  const { d, context, page, problems } = await operatorAtTheBench();
   try {
-    await api(d, 'POST', '/api/v1/users', { name: 'oda', role: 'operator', password: 'oda-password-1', pin: '4711' });
-    await page.getByRole('heading', { name: 'Start', exact: true }).waitFor();
-    await signInWithPin(page, 'oda', '4711');
     // Start is on screen before anything is typed, and stays there.
     assert.ok(await onScreen(page.getByRole('button', { name: 'Start sweep' })), 'Start on screen');
     await page.getByRole('button', { name: /^Reversal pair/ }).tap();
@@ -123,12 +129,8 @@ test('an operator runs a reversal pair by touch at 1024x600: the page prompts th
 });
 
 test('an operator runs a two-axis campaign by touch: each remount prompt on screen, the magnitude judged per slot', async () => {
-  const d = await startDaemon(['--virtual-time'], benchConfig());
-  const { context, page, problems } = await openPage(browser, d.url, SCREEN, touch);
+  const { d, context, page, problems } = await operatorAtTheBench();
   try {
-    await api(d, 'POST', '/api/v1/users', { name: 'oda', role: 'operator', password: 'oda-password-1', pin: '4711' });
-    await page.getByRole('heading', { name: 'Start', exact: true }).waitFor();
-    await signInWithPin(page, 'oda', '4711');
     await page.getByRole('button', { name: /^Two-axis campaign/ }).tap();
     await scan(page, { B: 'CA-B', G: 'CA-G' });
     await page.locator('#start-lot').tap();
