@@ -297,7 +297,8 @@ std::string try_reload(daemon::Api& api, const config::Station& now, const Optio
         api.audit(a);
         return "reload refused: " + why;
     };
-    if (const std::string busy = api.busy_reason(); !busy.empty()) {
+    // Claimed while idle: no run starts between this check and the restart (it would be interrupted).
+    if (const std::string busy = api.close_for_reload(); !busy.empty()) {
         spdlog::warn("reload: not now, {}: the config is read again by a reload once it has ended", busy);
         return refuse(busy);
     }
@@ -305,6 +306,7 @@ std::string try_reload(daemon::Api& api, const config::Station& now, const Optio
     auto loaded = load_config(o, source);
     detail["source"] = source;
     if (!loaded.station) {
+        api.reopen();
         for (const auto& e : loaded.errors) spdlog::error("reload: {}", e);
         spdlog::warn("reload refused: {} has {} error(s); still running on the config it started with", source,
                      loaded.errors.size());

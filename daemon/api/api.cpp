@@ -14,6 +14,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
+#include "answers.hpp"
 #include "audit_log.hpp"
 #include "chain_watch.hpp"
 #include "config_changes.hpp"
@@ -51,8 +52,6 @@ using http::json_reply;
 
 namespace {
 
-
-
 constexpr int kWorkers = 2;  // the server's pool, and as many read connections
 
 // Read-only connections to the database, one per worker: reads run side by
@@ -89,35 +88,6 @@ http::Limits server_limits(const config::Api& a) {
     l.max_per_address = a.max_connections_per_address;
     l.allowed_hosts = a.allowed_hosts;
     return l;
-}
-
-http::Response engine_error(const EngineError& e) {
-    switch (e.code()) {
-        case EngineError::Code::busy: return error(409, "busy", e.what());
-        case EngineError::Code::not_found: return error(404, "not_found", e.what());
-        case EngineError::Code::not_paused: return error(409, "conflict", e.what());
-        case EngineError::Code::bad_request: return error(400, "bad_request", e.what());
-        case EngineError::Code::unavailable: return error(503, "storage_unavailable", e.what());
-    }
-    return error(500, "internal", e.what());
-}
-
-// What any handler may throw, as the answer it means.
-http::Response answer_for(const std::exception_ptr& ep) {
-    try {
-        std::rethrow_exception(ep);
-    } catch (const EngineError& e) {
-        return engine_error(e);
-    } catch (const db::NotFound& e) {
-        return error(404, "not_found", e.what());
-    } catch (const db::StoreError& e) {
-        if (e.is_storage_fault()) return error(503, "storage_unavailable", e.what());
-        return error(400, "bad_request", e.what());
-    } catch (const std::exception& e) {
-        return error(500, "internal", e.what());
-    } catch (...) {
-        return error(500, "internal", "internal error");
-    }
 }
 
 }  // namespace
@@ -665,6 +635,15 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         if (const auto c = campaigns.active()) return "campaign " + std::to_string(*c) + " is running";
         return engine.busy_reason();
     }
+    std::string close_for_reload() {  // a campaign started meanwhile reopens it
+        if (const auto c = campaigns.active()) return "campaign " + std::to_string(*c) + " is running";
+        if (auto why = engine.close_for_reload(); !why.empty()) return why;
+        if (const auto c = campaigns.active()) {
+            engine.reopen();
+            return "campaign " + std::to_string(*c) + " is running";
+        }
+        return {};
+    }
 
     // ---- what the station adds to its records (reads::Service) ----------------
 
@@ -782,6 +761,8 @@ void Api::stop() { impl_->server.stop(); }
 double Api::heartbeat_s() const { return impl_->server.heartbeat_s(); }
 std::size_t Api::write_kept_audit() { return impl_->audit_log.write_kept(); }
 std::string Api::busy_reason() const { return impl_->busy(); }
+std::string Api::close_for_reload() { return impl_->close_for_reload(); }
+void Api::reopen() { impl_->engine.reopen(); }
 void Api::audit(const db::AuditEntry& entry) { impl_->audit_log.add(entry); }
 
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }

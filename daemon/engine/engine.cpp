@@ -35,6 +35,20 @@ Engine::Engine(const config::Station& station, Bench& bench, db::Store& store, d
 
 Engine::~Engine() { shutdown(); }
 
+std::string Engine::close_for_reload() {
+    core::Lock calls(calls_mu_);  // after any start in flight: its run is then the engine's
+    core::Lock lock(mu_);
+    if (active(progress_.state)) return "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state);
+    if (work_) return "a run is starting";
+    closed_ = true;
+    return {};
+}
+
+void Engine::reopen() {
+    core::Lock lock(mu_);
+    closed_ = false;
+}
+
 void Engine::on_progress(std::function<void(const Progress&)> f) {
     core::Lock lock(mu_);
     listener_ = std::move(f);
@@ -294,6 +308,7 @@ std::int64_t Engine::start(const SweepRequest& rq) {
     core::Lock calls(calls_mu_);
     {
         core::Lock lock(mu_);
+        if (closed_) throw EngineError(EngineError::Code::busy, "the station is reloading its config: start again in a moment");
         if (active(progress_.state) || work_)
             throw EngineError(EngineError::Code::busy, "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state));
     }

@@ -112,6 +112,31 @@ TEST_F(EngineTest, AbortOfAPausedRunEndsItWithoutOpeningAnything) {
     }
 }
 
+// A config reload claims the engine while it is idle: no run starts between its check and the restart (the
+// run would be interrupted at once); a run in progress refuses the claim; reopen() takes starts again.
+TEST_F(EngineTest, AReloadsClaimRefusesStartsUntilReopenedAndARunRefusesTheClaim) {
+    EXPECT_EQ(engine_->close_for_reload(), "");
+    try {
+        engine_->start(request());
+        FAIL() << "a start while the reload holds the engine";
+    } catch (const EngineError& e) {
+        EXPECT_EQ(e.code(), EngineError::Code::busy);
+        EXPECT_STREQ(e.what(), "the station is reloading its config: start again in a moment");
+    }
+    EXPECT_TRUE(store_->runs().empty()) << "nothing stored";
+    engine_->reopen();
+    std::atomic<bool> paused{false};
+    engine_->on_progress([&](const Progress& p) {
+        if (p.point == 3 && !paused.exchange(true)) engine_->pause();
+    });
+    const auto run = engine_->start(request());
+    ASSERT_TRUE(engine_->wait_idle(60.0));
+    EXPECT_EQ(engine_->close_for_reload(), "run " + std::to_string(run) + " is paused");
+    engine_->abort("done");
+    ASSERT_TRUE(engine_->wait_run_end(run, 60.0));
+    EXPECT_EQ(engine_->close_for_reload(), "");
+}
+
 TEST_F(EngineTest, ShutdownInterruptsAndAResumedRunMatchesAnUninterruptedOne) {
     // Reference run.
     const auto ref = engine_->start(request());

@@ -52,6 +52,10 @@ public:
     void audit(const db::AuditEntry& entry);
     // Why the station is not idle (a campaign, or the engine's run), or "" (systemctl reload waits for "").
     std::string busy_reason() const;
+    // A reload's claim on an idle station (no campaign, no run, no start in
+    // flight): "" and starts are refused until reopen(), else why not.
+    std::string close_for_reload();
+    void reopen();
     // The station's replicator to the lab database (nullptr: none): its lag
     // in /health, /api/v1/station and /metrics. Set before serve().
     void replicating(const central::Replicator* replicator);

@@ -180,6 +180,11 @@ public:
     Progress progress() const;
     // Why the station is not idle ("run 12 is sampling", a paused run too), or "" when no run is in progress.
     std::string busy_reason() const;
+    // A config reload's claim on an idle engine: "" and no start is taken
+    // until reopen() (the reload's end), else why not. Atomic with start():
+    // a start in flight finishes first, then counts as busy.
+    std::string close_for_reload();
+    void reopen();
     EngineMetrics metrics() const;
     // Block until the run is no longer moving/settling/sampling/analysing (or timeout); true if so.
     bool wait_idle(double timeout_s);
@@ -255,6 +260,7 @@ private:
     // progress reads "preflight", never the stored rule's "interrupted" (a
     // running run with no engine on it).
     std::int64_t starting_run_ TB_GUARDED_BY(mu_) = 0;
+    bool closed_ TB_GUARDED_BY(mu_) = false;  // close_for_reload(): starts are refused
     EngineMetrics metrics_ TB_GUARDED_BY(mu_);
     std::unique_ptr<Run> run_;
     bool pause_requested_ TB_GUARDED_BY(mu_) = false;
