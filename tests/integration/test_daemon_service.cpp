@@ -165,7 +165,8 @@ TEST_F(Service, TheSimulatorIsSeededFromTheClockUnlessASeedIsGiven) {
     };
     std::vector<std::pair<long long, long long>> seeds;
     std::vector<std::string> points;
-    for (const auto& extra : {std::vector<std::string>{}, std::vector<std::string>{}, std::vector<std::string>{"--seed", "41"},
+    for (const auto& extra : {std::vector<std::string>{"--seed-from-clock"}, std::vector<std::string>{"--seed-from-clock"},
+                              std::vector<std::string>{"--seed", "41"},
                               std::vector<std::string>{"--seed", "41"}}) {
         std::vector<std::string> args = {"--virtual-time"};
         args.insert(args.end(), extra.begin(), extra.end());

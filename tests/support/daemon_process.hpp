@@ -1,6 +1,7 @@
 // Test helper: a real tiltbenchd process on a free loopback port.
 #pragma once
 
+#include <algorithm>
 #include <fcntl.h>
 #include <signal.h>
 #include <spawn.h>
@@ -27,6 +28,11 @@ public:
         const std::string out = dir + "/daemon.out";
         std::vector<std::string> args = {exe, "--database", database.empty() ? dir + "/t.db" : database, "--token-file",
                                          dir + "/token", "--port", "0"};
+        // The simulators' noise pinned (--seed 0: the drivers' own seeds 1, 2, 3), so a test sees one known
+        // realization of it, unless it gives a seed or asks for the service's default, "--seed-from-clock".
+        const bool clock = std::find(extra.begin(), extra.end(), "--seed-from-clock") != extra.end();
+        std::erase(extra, std::string("--seed-from-clock"));
+        if (!clock && std::find(extra.begin(), extra.end(), "--seed") == extra.end()) extra.insert(extra.end(), {"--seed", "0"});
         args.insert(args.end(), extra.begin(), extra.end());
         std::vector<char*> argv;
         for (auto& a : args) argv.push_back(a.data());

@@ -193,8 +193,15 @@ test('a run in real time: progress, time left and the live fit in large type, it
     assert.match(await page.locator('.bench-run .time-left').textContent(), /^about (\d+ min \d\d s|\d+ s) left$/);
     assert.match(await page.locator('.bench-run .figures').textContent(), /^point \d+ of 69 · target/);
     assert.equal(await page.locator('form.start').isVisible(), false, 'the form gives way to the run');
-    // Pause (or Resume, when a slow settle paused it on a loaded machine) and Abort on screen.
-    for (const name of [/^(Pause|Resume)$/, /^Abort run$/]) assert.ok(await onScreen(page.getByRole('button', { name })), `${name} on screen`);
+    // Pause (or Resume, when a slow settle paused it on a loaded machine) and Abort on screen, seen at one moment
+    // (a progress event draws the buttons again) with the run's state.
+    const seen = await page.evaluate(() => {
+      const box = (b) => { const r = b && b.getBoundingClientRect(); return r ? { top: r.top, bottom: r.bottom, left: r.left, right: r.right } : null; };
+      const buttons = [...document.querySelectorAll('.bench-run .run-controls button')];
+      return { state: document.querySelector('.bench-run .big-state')?.textContent, buttons: buttons.map((b) => [b.textContent, box(b)]) };
+    });
+    assert.deepEqual(seen.buttons.map(([t]) => t).filter((t) => t !== 'Pause' && t !== 'Resume'), ['Abort run'], JSON.stringify(seen));
+    for (const [name, b] of seen.buttons) assert.ok(b.top >= 0 && b.bottom <= SCREEN.height && b.right <= SCREEN.width, `${name} on screen: ${JSON.stringify(seen)}`);
     await page.locator('.live figure[data-state="drawn"] img').waitFor({ timeout: 30000 });
     // The figure spans the profile (-180..0 deg of quick), not only the points so far.
     assert.ok(svgs.some((u) => u.searchParams.get('from_deg') === '-180' && u.searchParams.get('to_deg') === '0'), svgs.map(String).join(' '));

@@ -21,7 +21,9 @@ mkdirSync(shots, { recursive: true });
 // A tiltbenchd of its own in a temp dir; resolves when it says where it listens.
 export function startDaemon(extra = [], config = null) {
   const dir = mkdtempSync(join(tmpdir(), 'tiltbench-web-'));
-  const args = ['--database', join(dir, 't.db'), '--token-file', join(dir, 'token'), '--port', '0', ...extra];
+  // The simulators' noise pinned (--seed 0: the drivers' own seeds), one known realization, unless a seed is given.
+  const args = ['--database', join(dir, 't.db'), '--token-file', join(dir, 'token'), '--port', '0', ...extra,
+    ...(extra.includes('--seed') ? [] : ['--seed', '0'])];
   if (config) {
     writeFileSync(join(dir, 'station.json'), JSON.stringify(config));
     args.push('--config', join(dir, 'station.json'), '--presets-dir', join(root, 'config', 'devices'));
