@@ -149,15 +149,33 @@ http::Response points_csv_metadata(Reads& r, const http::Request& rq) {
 
 // One of the paper's figures of a run's sweep (?device=SERIAL, default the
 // first), drawn from its stored points by the same analysis the engine ran.
+namespace {
+// The sweep of run `id` a request names (?device=, else the first), or nullptr with the 404 in `missing`.
+const db::SweepRow* chosen_sweep(Reads& r, const http::Request& rq, std::int64_t id, std::vector<db::SweepRow>& sweeps,
+                                 http::Response& missing) {
+    sweeps = r.records.sweeps_of_run(id);
+    if (sweeps.empty()) r.records.run(id);  // NotFound: no such run
+    return figures::sweep_of(rq, id, sweeps, missing);
+}
+// A sweep's points and its run's stored config, as of one moment.
+std::pair<std::vector<db::PointRow>, std::string> sweep_points(Reads& r, std::int64_t run_id, std::int64_t sweep_id) {
+    std::pair<std::vector<db::PointRow>, std::string> out;
+    r.records.snapshot("read the points of sweep " + std::to_string(sweep_id), [&] {
+        out.first = r.records.points(sweep_id);
+        out.second = r.records.run(run_id).config_json;
+    });
+    return out;
+}
+}  // namespace
+
 http::Response sweep_plot(Reads& r, const http::Request& rq) {
     std::int64_t id = 0;
     if (auto bad = bad_id(rq, id, "sweep")) return *bad;
     const std::string& file = rq.captures.at(1);
     if (auto bad = figures::unknown_sweep_figure(file)) return *bad;
-    const auto sweeps = r.records.sweeps_of_run(id);
-    if (sweeps.empty()) r.records.run(id);  // NotFound: no such run
+    std::vector<db::SweepRow> sweeps;
     http::Response missing;
-    const db::SweepRow* chosen = figures::sweep_of(rq, id, sweeps, missing);
+    const db::SweepRow* chosen = chosen_sweep(r, rq, id, sweeps, missing);
     if (!chosen) return missing;
     // ?from_deg=&to_deg=: the x axis spans at least these (a live run's whole profile).
     std::optional<std::pair<double, double>> range;
@@ -172,12 +190,7 @@ http::Response sweep_plot(Reads& r, const http::Request& rq) {
     const std::string key = "plot " + file + " " + std::to_string(chosen->id) +
                             (range ? " " + std::to_string(range->first) + " " + std::to_string(range->second) : "");
     const auto text = r.cached(key, [&] {
-        std::vector<db::PointRow> pts;
-        std::string config_json;
-        r.records.snapshot("read the points of sweep " + std::to_string(chosen->id), [&] {
-            pts = r.records.points(chosen->id);
-            config_json = r.records.run(id).config_json;
-        });
+        const auto [pts, config_json] = sweep_points(r, id, chosen->id);
         return figures::sweep_svg_or_why(file, *chosen, pts, config_json, range);
     });
     return figures::sweep_figure_reply(chosen->id, text);
@@ -186,18 +199,12 @@ http::Response sweep_plot(Reads& r, const http::Request& rq) {
 http::Response sweep_fit(Reads& r, const http::Request& rq) {
     std::int64_t id = 0;
     if (auto bad = bad_id(rq, id, "sweep")) return *bad;
-    const auto sweeps = r.records.sweeps_of_run(id);
-    if (sweeps.empty()) r.records.run(id);  // NotFound: no such run
+    std::vector<db::SweepRow> sweeps;
     http::Response missing;
-    const db::SweepRow* chosen = figures::sweep_of(rq, id, sweeps, missing);
+    const db::SweepRow* chosen = chosen_sweep(r, rq, id, sweeps, missing);
     if (!chosen) return missing;
     const auto text = r.cached("fit " + std::to_string(chosen->id), [&] {
-        std::vector<db::PointRow> pts;
-        std::string config_json;
-        r.records.snapshot("read the points of sweep " + std::to_string(chosen->id), [&] {
-            pts = r.records.points(chosen->id);
-            config_json = r.records.run(id).config_json;
-        });
+        const auto [pts, config_json] = sweep_points(r, id, chosen->id);
         return figures::sweep_fit_or_why(*chosen, pts, config_json);
     });
     if (text.rfind('{', 0) != 0)
