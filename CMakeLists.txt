@@ -52,6 +52,7 @@ add_subdirectory(config)       # tiltbench_config: JSON -> types, validation
 add_subdirectory(plots)        # tiltbench_plots: SVG figures of sweeps, lots, devices
 add_subdirectory(web)          # tiltbench_web: the station web page, compiled in
 add_subdirectory(central)      # tiltbench_central: the lab database on PostgreSQL, the replicator
+add_subdirectory(publish)      # tiltbench_publish: the events to the factory (webhooks, MQTT)
 add_subdirectory(daemon)       # analysis, engine, api, cli; tiltbenchd and the tiltbench CLI
 
 # The tests and benchmarks need GoogleTest and Google Benchmark (bash .ci/setup

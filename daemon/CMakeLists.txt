@@ -40,10 +40,10 @@ target_link_libraries(tiltbench_engine
 add_library(tiltbench_api STATIC
   api/api.cpp api/token.cpp api/events.cpp api/central_api.cpp api/reads.cpp api/routes.cpp api/http.cpp api/audit_log.cpp api/figures.cpp
   api/web_page.cpp api/requests.cpp api/mappers.cpp api/answers.cpp api/exports.cpp api/certificate.cpp api/metrics.cpp api/server.cpp
-  api/json_writer.cpp api/people.cpp api/signing.cpp api/chain_watch.cpp api/config_changes.cpp)
+  api/json_writer.cpp api/people.cpp api/signing.cpp api/chain_watch.cpp api/config_changes.cpp api/publishing.cpp)
 target_include_directories(tiltbench_api PUBLIC api/include)
 target_link_libraries(tiltbench_api
-  PUBLIC tiltbench_engine tiltbench_central
+  PUBLIC tiltbench_engine tiltbench_central tiltbench_publish
   PRIVATE tiltbench_plots tiltbench_web Boost::headers spdlog::spdlog PkgConfig::SODIUM)
 
 # tiltbench db backup / db check: tiltbenchd --check-db runs the same, without the CLI.

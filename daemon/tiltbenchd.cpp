@@ -24,6 +24,7 @@
 #include <thread>
 
 #include "tiltbench/central/replicator.hpp"
+#include "tiltbench/daemon/publishing.hpp"
 #include "tiltbench/daemon/analysis.hpp"
 #include "tiltbench/config/changes.hpp"
 #include "tiltbench/config/config.hpp"
@@ -362,6 +363,16 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     }
     port = o.port == 0 ? bound : -1;  // a free port once found is kept across reloads
     api.replicating(replicator.get());
+    auto publishing = daemon::Publishing::start(station, bound, [](int level, const std::string& m) {
+        if (level <= 3) spdlog::error("{}", m);
+        else if (level == 4) spdlog::warn("{}", m);
+        else spdlog::info("{}", m);
+    });
+    if (publishing) {
+        for (const auto& p : publishing->statuses()) spdlog::info("publishing events to {} ({}, {})", p.name, p.kind, p.target);
+        publishing->progress(engine.progress());
+    }
+    api.publishing(publishing.get());
     if (!o.config_path.empty() || std::filesystem::exists(kDefaultConfig))
         api.config_changes({config::changes_path(station.database_path), [&o](const nlohmann::json& changes) {
                                 std::string source;
@@ -416,6 +427,7 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     engine.shutdown();  // the run in progress becomes interrupted (a reload waits for none)
     api.stop();
     server.join();
+    api.publishing(nullptr);  // the publishers go before the API (its engine listener is told of none)
     if (const auto kept = api.write_kept_audit())
         spdlog::error("the database never took {} audit entr{} (see above): they are lost with this stop", kept,
                       kept == 1 ? "y" : "ies");

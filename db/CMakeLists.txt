@@ -12,7 +12,7 @@ add_library(tiltbench_text STATIC src/text.cpp)
 target_include_directories(tiltbench_text PUBLIC include)
 target_link_libraries(tiltbench_text PRIVATE ICU::uc)
 
-add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp src/lot_statistics.cpp src/outbox.cpp src/determinations.cpp src/run_state.cpp src/records.cpp src/users.cpp src/chain.cpp src/certificates.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
+add_library(tiltbench_db STATIC src/store.cpp src/backup.cpp src/queries.cpp src/lot_statistics.cpp src/outbox.cpp src/determinations.cpp src/run_state.cpp src/records.cpp src/users.cpp src/chain.cpp src/certificates.cpp src/events.cpp ${CMAKE_CURRENT_BINARY_DIR}/migrations.cpp)
 target_include_directories(tiltbench_db PUBLIC include)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(DB_SODIUM REQUIRED IMPORTED_TARGET libsodium)  # SHA-256 of the chain (db/src/chain.cpp)

@@ -226,6 +226,119 @@ void read_replication(ObjectReader& r, Station& s, std::vector<std::string>& err
     }
 }
 
+std::vector<std::string> read_events(ObjectReader& r, std::vector<std::string>& errors) {
+    std::vector<std::string> out;
+    const json* list = r.array("events", false);
+    if (!list) return out;
+    for (std::size_t i = 0; i < list->size(); ++i) {
+        const auto& e = (*list)[i];
+        const std::string at = r.path("events") + "[" + std::to_string(i) + "]";
+        const bool known = e.is_string() && std::find(std::begin(kEventWords), std::end(kEventWords), e.get<std::string>()) != std::end(kEventWords);
+        if (!known) {
+            std::string words;
+            for (const char* w : kEventWords) words += (words.empty() ? "" : ", ") + std::string(w);
+            errors.push_back(at + ": must be one of " + words + ", not " + e.dump());
+        } else if (std::find(out.begin(), out.end(), e.get<std::string>()) != out.end()) {
+            errors.push_back(at + ": " + e.dump() + " is named twice");
+        } else {
+            out.push_back(e.get<std::string>());
+        }
+    }
+    if (list->empty()) errors.push_back(r.path("events") + ": is empty (leave it out for every kind)");
+    return out;
+}
+
+std::string url_problem(const std::string& url) {
+    if (url.rfind("http://", 0) != 0 && url.rfind("https://", 0) != 0) return "must begin with http:// or https://";
+    const auto host_at = url.find("://") + 3;
+    if (host_at >= url.size() || url[host_at] == '/') return "names no host";
+    for (const char c : url)
+        if (static_cast<unsigned char>(c) <= ' ' || c == 0x7f) return "has a space or control character";
+    if (url.find('@') != std::string::npos && url.find('@') < url.find('/', host_at)) return "must not carry a user or password";
+    return "";
+}
+
+Webhook read_webhook(const json& j, const std::string& at, std::vector<std::string>& errors) {
+    Webhook w;
+    ObjectReader r(j, at, errors);
+    if (!r.valid()) return w;
+    w.name = r.string("name", true);
+    w.url = r.string("url", true);
+    w.secret_file = r.string("secret_file", true);
+    w.ca_file = r.string("ca_file", false);
+    w.events = read_events(r, errors);
+    w.timeout_s = r.number_in("timeout_s", false, w.timeout_s, 0.1, 300.0);
+    r.reject_unknown();
+    if (j.contains("url") && !w.url.empty())
+        if (const auto why = url_problem(w.url); !why.empty()) errors.push_back(r.path("url") + ": " + why);
+    return w;
+}
+
+Mqtt read_mqtt(const json& j, const std::string& at, std::vector<std::string>& errors) {
+    Mqtt m;
+    ObjectReader r(j, at, errors);
+    if (!r.valid()) return m;
+    m.name = r.string("name", false, m.name);
+    m.host = r.string("host", true);
+    m.port = static_cast<int>(r.integer_in("port", false, m.port, 1, 65535));
+    m.topic_prefix = r.string("topic_prefix", false, m.topic_prefix);
+    m.client_id = r.string("client_id", false);
+    m.username = r.string("username", false);
+    m.password_file = r.string("password_file", false);
+    m.events = read_events(r, errors);
+    m.timeout_s = r.number_in("timeout_s", false, m.timeout_s, 0.1, 300.0);
+    m.keepalive_s = static_cast<int>(r.integer_in("keepalive_s", false, m.keepalive_s, 5, 3600));
+    if (const json* t = r.object("tls", false)) {
+        ObjectReader tr(*t, r.path("tls"), errors);
+        m.tls.enabled = true;
+        m.tls.ca_file = tr.string("ca_file", false);
+        m.tls.cert_file = tr.string("cert_file", false);
+        m.tls.key_file = tr.string("key_file", false);
+        tr.reject_unknown();
+        if (m.tls.cert_file.empty() != m.tls.key_file.empty())
+            errors.push_back(tr.path("cert_file") + ": a client certificate needs both cert_file and key_file");
+    }
+    r.reject_unknown();
+    if (m.topic_prefix.empty() || m.topic_prefix.find_first_of("+#") != std::string::npos || m.topic_prefix.back() == '/')
+        errors.push_back(r.path("topic_prefix") + ": must be a topic without + or # and not end in /, not '" + m.topic_prefix + "'");
+    if (!m.password_file.empty() && m.username.empty())
+        errors.push_back(r.path("password_file") + ": a password needs a username");
+    return m;
+}
+
+void read_publish(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
+    const json* p = r.object("publish", false);
+    if (!p) return;
+    ObjectReader pr(*p, "publish", errors);
+    auto& out = s.publish;
+    out.base_url = pr.string("base_url", false);
+    if (!out.base_url.empty()) {
+        if (const auto why = url_problem(out.base_url); !why.empty()) errors.push_back(pr.path("base_url") + ": " + why);
+        while (!out.base_url.empty() && out.base_url.back() == '/') out.base_url.pop_back();
+    }
+    out.retry_min_s = pr.number_in("retry_min_s", false, out.retry_min_s, 0.01, 3600.0);
+    out.retry_max_s = pr.number_in("retry_max_s", false, out.retry_max_s, 0.01, 86400.0);
+    if (out.retry_max_s < out.retry_min_s) errors.push_back(pr.path("retry_max_s") + ": must be at least retry_min_s");
+    out.dead_letter_after_s = pr.number_in("dead_letter_after_s", false, out.dead_letter_after_s, 0.0, 365.0 * 86400);
+    std::vector<std::string> names;
+    const auto named = [&](const std::string& name, const std::string& at) {
+        if (const auto why = db::text_problem(name, db::TextKind::name); why && !name.empty()) errors.push_back(at + ": " + *why);
+        if (std::find(names.begin(), names.end(), name) != names.end()) errors.push_back(at + ": '" + name + "' names another publisher too");
+        names.push_back(name);
+    };
+    if (const json* hooks = pr.array("webhooks", false))
+        for (std::size_t i = 0; i < hooks->size(); ++i) {
+            const std::string at = pr.path("webhooks") + "[" + std::to_string(i) + "]";
+            out.webhooks.push_back(read_webhook((*hooks)[i], at, errors));
+            named(out.webhooks.back().name, at + ".name");
+        }
+    if (const json* m = pr.object("mqtt", false)) {
+        out.mqtt = read_mqtt(*m, pr.path("mqtt"), errors);
+        named(out.mqtt->name, pr.path("mqtt") + ".name");
+    }
+    pr.reject_unknown();
+}
+
 // fixture_offset; its bound_deg when given (the default depends on the instruments, read later).
 std::optional<double> read_fixture_offset(ObjectReader& r, Station& s, std::vector<std::string>& errors) {
     std::optional<double> fixture_bound;
@@ -552,6 +665,7 @@ Loaded load_station(std::string_view text, const std::string& source) {
     s.database_path = r.string("database", false, s.database_path);
     s.presets_dir = r.string("presets_dir", false, s.presets_dir);
     read_replication(r, s, errors);
+    read_publish(r, s, errors);
     const auto fixture_bound = read_fixture_offset(r, s, errors);
     read_gravity_check(r, s, errors);
     const auto bench = read_drivers(r, s, errors);  // built (not opened): their blocks checked, the channels learnt

@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include "answers.hpp"
+#include "prompt_slot.hpp"
 #include "audit_log.hpp"
 #include "chain_watch.hpp"
 #include "config_changes.hpp"
@@ -30,6 +31,7 @@
 #include "server.hpp"
 #include "web_page.hpp"
 #include "tiltbench/central/replicator.hpp"
+#include "tiltbench/daemon/publishing.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/analysis.hpp"  // json_text
 #include "tiltbench/daemon/build_info.hpp"
@@ -106,6 +108,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     std::string db_path, token, version_;
 
     const central::Replicator* replicator = nullptr;  // to the lab database, if any
+    std::atomic<Publishing*> publishing{nullptr};       // to the factory, if any (told of progress from the engine's thread)
     Readers readers;
     Events events;  // GET /events (before the campaigns: their prompts come here)
     // The audit log (its own connection): every state-changing request is
@@ -119,32 +122,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     db::Store campaign_store;
     Campaigns campaigns;
 
-    // The operator prompt waiting and the inclinometer's latest reading at it.
-    class PromptSlot {
-    public:
-        void open(const drv::Prompt& p) {
-            core::Lock lock(mu_);
-            prompt_ = p;
-        }
-        void reading(double angle_deg) {
-            core::Lock lock(mu_);
-            angle_deg_ = angle_deg;
-        }
-        void close(std::uint64_t id) {
-            core::Lock lock(mu_);
-            if (prompt_ && prompt_->id == id) prompt_.reset();
-        }
-        std::optional<std::pair<drv::Prompt, double>> waiting() const {
-            core::Lock lock(mu_);
-            if (!prompt_) return std::nullopt;
-            return std::make_pair(*prompt_, angle_deg_);
-        }
-
-    private:
-        mutable core::Mutex mu_;
-        std::optional<drv::Prompt> prompt_ TB_GUARDED_BY(mu_);
-        double angle_deg_ TB_GUARDED_BY(mu_) = 0;
-    } prompt;
+    PromptSlot prompt;  // the operator prompt waiting and the inclinometer's latest reading at it
 
     using Route = routes::Route;
 
@@ -216,7 +194,8 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     http::Response health(const http::Request&) {
         const auto last_event = events.last_id();
         return json_reply(200, {{"status", "ok"}, {"version", version_}, {"state", to_string(engine.progress().state)},
-                                {"last_event_id", last_event}, {"replication", replication_json()}, {"chain", chain_json()}});
+                                {"last_event_id", last_event}, {"replication", replication_json()}, {"chain", chain_json()},
+                                {"publish", publishing ? publishing.load()->status_json() : json(nullptr)}});
     }
 
     json chain_json() const { return chain_status_json(chain_watch.status()); }
@@ -622,6 +601,9 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             case Own::config_instrument: return change(config::ChangeKind::instrument, rq);
             case Own::config_laboratory: return change(config::ChangeKind::laboratory, rq);
             case Own::config_station: return change(config::ChangeKind::station, rq);
+            case Own::publish_status: return json_reply(200, {{"publishers", publishing ? publishing.load()->status_json() : json::array()}});
+            case Own::publish_dead_letters: return publish_dead_letters(rq);
+            case Own::publish_retry: return publish_retry(rq);
             case Own::none: break;
         }
         return error(500, "internal", std::string("no handler for ") + rq.method + " " + rq.path);
@@ -688,6 +670,19 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     void count_request(const std::string& route, int status) { http_requests.count(route, status); }
 
+    Publishing& publisher_named(const std::string& name) {
+        if (!publishing || !publishing.load()->has(name)) throw db::NotFound("no publisher is named " + name + " (config \"publish\")");
+        return *publishing.load();
+    }
+    http::Response publish_dead_letters(const http::Request& rq) {
+        const auto& name = rq.captures.at(0);
+        return json_reply(200, {{"publisher", name}, {"dead_letters", publisher_named(name).dead_letters_json(name)}});
+    }
+    http::Response publish_retry(const http::Request& rq) {
+        const auto& name = rq.captures.at(0);
+        return json_reply(200, {{"publisher", name}, {"dead_letters_retried", publisher_named(name).retry(name)}});
+    }
+
     http::Response metrics(const http::Request&) {
         ServiceMetrics m;
         m.version = version_;
@@ -708,6 +703,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             const auto r = replicator->status();
             m.replication = ServiceMetrics::Replication{r.connected, r.backlog_rows, r.sent_rows, r.failures, r.oldest_age_s.value_or(0.0)};
         }
+        if (publishing) m.publishers = publishing.load()->statuses();
         http::Response res;
         res.content_type = "text/plain; version=0.0.4; charset=utf-8";
         res.body = prometheus_text(m);
@@ -747,7 +743,10 @@ Api::Api(const config::Station& station, Engine& engine, Bench& bench, std::stri
          std::string version)
     : impl_(std::make_unique<Impl>(station, engine, bench, std::move(database_path), std::move(token), std::move(version))) {
     if (auto* f = dynamic_cast<drv::PromptFixture*>(bench.fixture.get())) f->attach(bench.inclinometer.get(), impl_.get());
-    engine.on_progress([impl = impl_.get()](const Progress& p) { impl->emit("progress", mappers::progress(p)); });
+    engine.on_progress([impl = impl_.get()](const Progress& p) {
+        impl->emit("progress", mappers::progress(p));
+        if (Publishing* pub = impl->publishing.load()) pub->progress(p);
+    });
 }
 
 Api::~Api() {
@@ -767,6 +766,7 @@ void Api::audit(const db::AuditEntry& entry) { impl_->audit_log.add(entry); }
 
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }
 void Api::replicating(const central::Replicator* replicator) { impl_->replicator = replicator; }
+void Api::publishing(Publishing* p) { impl_->publishing = p; }
 void Api::config_changes(ConfigChanges c) { impl_->changes = std::move(c); }
 
 std::vector<std::string> Api::routes() {

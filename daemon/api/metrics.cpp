@@ -32,6 +32,34 @@ std::string number(double v) {
 
 }  // namespace
 
+namespace {
+
+// The publishers' families (config "publish"), one series per publisher.
+void publisher_families(std::string& o, const std::vector<publish::PublisherStatus>& list) {
+    if (list.empty()) return;
+    const auto each = [&](const char* name, const char* type, const char* help, const auto& value) {
+        family(o, name, type, help);
+        for (const auto& p : list) o += std::string(name) + "{publisher=\"" + label(p.name) + "\",kind=\"" + p.kind + "\"} " + value(p) + "\n";
+    };
+    using S = publish::PublisherStatus;
+    each("tiltbench_publish_connected", "gauge", "1 while the publisher's receiver answers (the broker is connected).",
+         [](const S& p) { return std::string(p.connected ? "1" : "0"); });
+    each("tiltbench_publish_backlog_events", "gauge", "Events committed here and not yet acknowledged by the receiver.",
+         [](const S& p) { return std::to_string(p.backlog); });
+    each("tiltbench_publish_oldest_age_seconds", "gauge", "Age of the oldest event waiting (0: none waits).",
+         [](const S& p) { return number(p.oldest_age_s.value_or(0.0)); });
+    each("tiltbench_publish_delivered_events_total", "counter", "Events the receiver acknowledged (kept in the database: all time).",
+         [](const S& p) { return std::to_string(p.delivered); });
+    each("tiltbench_publish_failures_total", "counter", "Attempts that failed (no answer, refused, cut), since the service started.",
+         [](const S& p) { return std::to_string(p.failures); });
+    each("tiltbench_publish_dead_letters", "gauge", "Events set aside after the receiver refused them past dead_letter_after_s.",
+         [](const S& p) { return std::to_string(p.dead_letters); });
+    each("tiltbench_publish_last_success_timestamp_seconds", "gauge", "Unix time of the last acknowledged event (0: none yet).",
+         [](const S& p) { return number(p.last_success_unix_s.value_or(0.0)); });
+}
+
+}  // namespace
+
 std::string prometheus_text(const ServiceMetrics& m) {
     std::string o;
     o.reserve(4096);
@@ -101,6 +129,7 @@ std::string prometheus_text(const ServiceMetrics& m) {
         family(o, "tiltbench_replication_failures_total", "counter", "Batches that failed (lab database down, network, refused).");
         o += "tiltbench_replication_failures_total " + std::to_string(r->failures) + "\n";
     }
+    publisher_families(o, m.publishers);
     return o;
 }
 

@@ -8,10 +8,12 @@
 #include <optional>
 #include <string>
 #include <utility>
+#include <vector>
 
 #include "tiltbench/core/mutex.hpp"
 #include "tiltbench/daemon/engine.hpp"
 #include "tiltbench/drivers/io.hpp"
+#include "tiltbench/publish/publisher.hpp"
 
 namespace tiltbench::daemon {
 
@@ -51,6 +53,7 @@ struct ServiceMetrics {
         double oldest_age_s = 0;  // 0 when nothing waits
     };
     std::optional<Replication> replication;
+    std::vector<publish::PublisherStatus> publishers;  // config "publish"
 };
 
 std::string prometheus_text(const ServiceMetrics& m);

@@ -166,7 +166,15 @@ const Route kRoutes[] = {
      "Set the laboratory its certificates name (name, address, accreditation, procedure {id, version})"},
     {"PUT", "/api/v1/config/station", Privilege::admin, Run::pool, nullptr, Own::config_station, Serves::station,
      "Set top-level settings of the station config (default_profile, duts, drivers, fixture_offset, gravity_check, ...; "
-     "not station, database, presets_dir, api or replication: the config file's): checked, kept, applied by a reload"},
+     "not station, database, presets_dir, api, replication or publish: the config file's): checked, kept, applied by a reload"},
+    // The events handed to the factory (config "publish"; publish/publisher.hpp).
+    {"GET", "/api/v1/publish", Privilege::read, Run::pool, nullptr, Own::publish_status, Serves::station,
+     "Each publisher (webhook, MQTT): its target, connected, backlog and the age of the oldest event waiting, delivered, "
+     "failures, dead letters, last error and last success"},
+    {"GET", "/api/v1/publish/{name}/dead-letters", Privilege::read, Run::pool, nullptr, Own::publish_dead_letters,
+     Serves::station, "The events a publisher's receiver refused for longer than dead_letter_after_s, set aside, never dropped"},
+    {"POST", "/api/v1/publish/{name}/retry", Privilege::engineer, Run::pool, nullptr, Own::publish_retry, Serves::station,
+     "Send a publisher's dead letters again, and end its wait to retry now"},
     // The station web page (not JSON): its data comes from the routes above, with the token when they need it.
     {"GET", "/", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The station web page: state, drivers, start a sweep, prompts, results"},
     {"GET", "/runs/{id}", Privilege::open, Run::loop, nullptr, Own::web_page, Serves::each, "The web page of a run"},

@@ -66,6 +66,9 @@ enum class Own {
     config_instrument,
     config_laboratory,
     config_station,
+    publish_status,
+    publish_dead_letters,
+    publish_retry,
 };
 
 struct Route {

@@ -753,7 +753,7 @@ void Engine::sweep_run() {
         if (stop) return;
         if (abort) return finish_aborted(reason);
         run.next_seq = seq;
-        if (pause) return set_state(State::paused, "paused by the operator");  // resume() sets work_ again
+        if (pause) return set_state(State::paused, kPausedByOperator);  // resume() sets work_ again
         if (const double t = ran_s(); t > limit_s) {
             count.reset = true;  // a resume gives it another sweep_timeout_s
             spdlog::warn("run {}: ran {:.0f} s, over sweep_timeout_s ({:.0f} s): paused", run.id, t, limit_s);

@@ -41,6 +41,13 @@ std::optional<CertificateRow> Store::determination_certificate(std::int64_t dete
     return out;
 }
 
+std::optional<CertificateRow> Store::certificate_by_id(std::int64_t id) {
+    static const std::string q = std::string(kCertificateColumns) + "WHERE c.id = ?1";
+    std::optional<CertificateRow> out;
+    first(q.c_str(), "read certificate " + std::to_string(id), [&](const sql::Row& c) { out = certificate_from(c); }, id);
+    return out;
+}
+
 CertificateRow Store::issue_certificate(std::int64_t determination_id, const std::string& station, const std::string& by,
                                        bool* issued_now) {
     if (issued_now) *issued_now = false;

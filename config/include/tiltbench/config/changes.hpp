@@ -25,7 +25,7 @@ enum class ChangeKind { part, profile, instrument, laboratory, station };
 // The top-level keys a station change may not touch: who the station is,
 // where its records are, and how it is reached (changed from the network,
 // they could lock everyone out); those stay the config file's.
-inline constexpr const char* kFileOnlyKeys[] = {"station", "database", "presets_dir", "api", "replication"};
+inline constexpr const char* kFileOnlyKeys[] = {"station", "database", "presets_dir", "api", "replication", "publish"};
 
 // `changes` with one more: `value` for the part, profile or instrument `key`
 // (unused for the laboratory). A value that is no object, or an instrument

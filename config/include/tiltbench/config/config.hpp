@@ -162,6 +162,47 @@ struct Replication {
     long long batch_rows = 5000;
 };
 
+// "publish": the events handed to the factory (publish/publisher.hpp):
+// determinations, signatures, lot releases, certificates, runs' ends and
+// faults, to webhooks and an MQTT broker. Like replication, not part of a
+// run's effective config.
+inline constexpr const char* kEventWords[] = {"determination", "signature", "lot_release", "certificate", "run_end", "fault"};
+
+struct Webhook {
+    std::string name;         // unique among the publishers: its place in the events is kept under it
+    std::string url;          // http:// or https://
+    std::string secret_file;  // the HMAC key, shared with the receiver
+    std::string ca_file;      // '' : the system's CA store
+    std::vector<std::string> events;  // of kEventWords; every kind when not given
+    double timeout_s = 10;
+};
+
+struct MqttTls {
+    bool enabled = false;
+    std::string ca_file, cert_file, key_file;  // ca_file '' : the system's CA store
+};
+
+struct Mqtt {
+    std::string name = "mqtt";  // its place's key
+    std::string host;
+    int port = 1883;
+    std::string topic_prefix = "tiltbench";
+    std::string client_id;  // '' : "tiltbench-<station>"
+    std::string username, password_file;
+    std::vector<std::string> events;
+    MqttTls tls;
+    double timeout_s = 10;
+    int keepalive_s = 30;
+};
+
+struct Publish {
+    std::string base_url;  // how receivers reach this station's REST API; '' : http://<host name>:<api port>
+    std::vector<Webhook> webhooks;
+    std::optional<Mqtt> mqtt;
+    double retry_min_s = 1, retry_max_s = 300;
+    double dead_letter_after_s = 86400;  // a refused event set aside after this long (0: never)
+};
+
 struct Station {
     std::string name = "station-1";
     std::string fixture_name = "fixture-1";
@@ -181,6 +222,7 @@ struct Station {
     Api api;
     std::string database_path = "/var/lib/tiltbench/tiltbench.db";
     Replication replication;
+    Publish publish;
     // The whole config, defaults filled in and presets expanded (the driver
     // blocks as built; "expanded_presets" names the preset of each): what a
     // run stores and hashes.

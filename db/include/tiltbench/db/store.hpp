@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "tiltbench/db/chain.hpp"
+#include "tiltbench/db/events.hpp"
 #include "tiltbench/db/records.hpp"
 #include "tiltbench/db/users.hpp"
 
@@ -166,6 +167,28 @@ public:
     void outbox_sent(std::int64_t last_seq);  // deletes the entries up to it
     OutboxLag outbox_lag();
 
+    // ---- events for the factory (schema 13, db/src/events.cpp; events.hpp) ----
+    // A fault of run `run_id` (0: of no run), its {"state", "reason"}. Its seq.
+    std::int64_t add_fault_event(std::int64_t run_id, const std::string& detail_json);
+    std::vector<EventRow> events_after(std::int64_t seq, std::int64_t limit);  // oldest first
+    std::int64_t latest_event_seq();  // 0: none
+    // A publisher's place: every event up to delivered_seq is acknowledged, not
+    // its kind, or a dead letter. Moved forward only (`delivered`: how many of
+    // those it adds to the count).
+    PublishCursor publish_cursor(const std::string& publisher);
+    void set_publish_cursor(const std::string& publisher, std::int64_t seq, std::int64_t delivered);
+    EventBacklog publish_backlog(const std::string& publisher);
+    // Event `e` set aside, and the publisher moved past it, in one transaction.
+    void park_dead_letter(const std::string& publisher, const EventRow& e, int attempts, const std::string& last_error);
+    std::vector<DeadLetter> dead_letters(const std::string& publisher, bool retry_only = false);
+    std::int64_t retry_dead_letters(const std::string& publisher);  // how many are asked for again
+    void dead_letter_delivered(const std::string& publisher, std::int64_t seq);
+    void dead_letter_failed(const std::string& publisher, std::int64_t seq, int attempts, const std::string& last_error);
+    // The event's message: as first composed (kept), else compose()'s, kept
+    // now (of two publishers composing it at once, the first kept is both's).
+    std::string event_message(std::int64_t seq, const std::function<std::string()>& compose);
+    std::optional<SignatureRow> signature(std::int64_t id);
+
     // ---- people (db/src/users.cpp; users.hpp) ----
     // A new user; a name taken already is refused (StoreError, "exists").
     std::int64_t add_user(const UserRow& user);
@@ -199,6 +222,7 @@ public:
                                      bool* issued_now = nullptr);
     std::optional<CertificateRow> certificate(const std::string& number) override;
     std::optional<CertificateRow> determination_certificate(std::int64_t determination_id);
+    std::optional<CertificateRow> certificate_by_id(std::int64_t id);
 
     // The tamper-evident trail (schema 11, db/src/chain.cpp): every record's
     // row a link of one hash chain, sealed before its transaction commits.

@@ -29,6 +29,7 @@ namespace tiltbench::daemon {
 
 class Engine;
 struct Bench;
+class Publishing;
 
 class Api {
 public:
@@ -59,6 +60,8 @@ public:
     // The station's replicator to the lab database (nullptr: none): its lag
     // in /health, /api/v1/station and /metrics. Set before serve().
     void replicating(const central::Replicator* replicator);
+    // The publishers (config "publish"), if any: told of the engine's state, shown in /health and /metrics.
+    void publishing(Publishing* publishing);
     // Where the config's API changes go (config/changes.hpp) and how a set of
     // them is checked: the station's whole config loaded with them. Not set
     // (the embedded default): PUT /api/v1/config/... is refused. Before serve().

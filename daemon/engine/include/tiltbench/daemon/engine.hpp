@@ -108,6 +108,9 @@ private:
     Code code_;
 };
 
+// The reason of a pause the operator asked for (any other pause is a fault's).
+inline constexpr const char* kPausedByOperator = "paused by the operator";
+
 struct Progress {
     State state = State::idle;
     std::int64_t run_id = 0;

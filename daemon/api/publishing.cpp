@@ -1,0 +1,210 @@
+// The station's publishers as the service runs them (publishing.hpp).
+#include "tiltbench/daemon/publishing.hpp"
+
+#include <tiltbench/publish/mqtt.hpp>
+#include <tiltbench/publish/webhook.hpp>
+
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include "tiltbench/core/mutex.hpp"
+#include "tiltbench/db/store.hpp"
+
+namespace tiltbench::daemon {
+
+bool is_fault(const Progress& p) {
+    return p.state == State::failed || (p.state == State::paused && p.reason != kPausedByOperator);
+}
+
+const char* station_state_word(const Progress& p) {
+    if (is_fault(p)) return "fault";
+    switch (p.state) {
+        case State::paused: return "paused";
+        case State::preflight:
+        case State::moving:
+        case State::settling:
+        case State::sampling:
+        case State::analysing:
+        case State::aborting: return "running";
+        default: return "idle";
+    }
+}
+
+// The fault events: written on the service's own connection when a fault
+// begins (a run failed, or paused by a fault, or its reason changed).
+struct Publishing::Faults {
+    core::Mutex mu;
+    db::Store store TB_GUARDED_BY(mu);
+    std::string said TB_GUARDED_BY(mu);  // run and reason of the fault last written ("" : none now)
+    std::function<void(int, const std::string&)> log;
+    explicit Faults(db::Store s) : store(std::move(s)) {}
+};
+
+namespace {
+
+std::vector<db::EventKind> kinds(const std::vector<std::string>& words) {
+    std::vector<db::EventKind> out;
+    for (const auto& w : words)
+        if (const auto k = db::event_kind(w)) out.push_back(*k);
+    return out;
+}
+
+std::string default_base_url(int port) {
+    char host[256] = {};
+    if (gethostname(host, sizeof host - 1) != 0 || !host[0]) std::snprintf(host, sizeof host, "localhost");
+    return "http://" + std::string(host) + ":" + std::to_string(port);
+}
+
+}  // namespace
+
+std::unique_ptr<Publishing> Publishing::start(const config::Station& station, int api_port,
+                                              std::function<void(int, const std::string&)> log) {
+    const auto& cfg = station.publish;
+    if (cfg.webhooks.empty() && !cfg.mqtt) return nullptr;
+    std::unique_ptr<Publishing> p(new Publishing());
+    p->database_path_ = station.database_path;
+    db::OpenOptions o;
+    o.check = false;
+    o.mark_interrupted = false;
+    p->faults_ = std::make_unique<Faults>(db::Store::open(station.database_path, o));
+    p->faults_->log = log;
+    const auto settings = [&](const std::string& name, const std::vector<std::string>& events) {
+        publish::PublisherSettings s;
+        s.name = name;
+        s.database_path = station.database_path;
+        s.site = {station.name, cfg.base_url.empty() ? default_base_url(api_port) : cfg.base_url};
+        s.events = kinds(events);
+        s.retry_min_s = cfg.retry_min_s;
+        s.retry_max_s = cfg.retry_max_s;
+        s.dead_letter_after_s = cfg.dead_letter_after_s;
+        s.log = log;
+        return s;
+    };
+    for (const auto& w : cfg.webhooks) {
+        publish::WebhookSettings ws{w.url, w.secret_file, w.ca_file, w.timeout_s, "tiltbench"};
+        p->publishers_.push_back(std::make_unique<publish::Publisher>(settings(w.name, w.events), publish::make_webhook(ws)));
+    }
+    if (const auto& m = cfg.mqtt) {
+        publish::MqttSettings ms;
+        ms.host = m->host;
+        ms.port = m->port;
+        ms.topic_prefix = m->topic_prefix;
+        ms.station = station.name;
+        ms.client_id = m->client_id;
+        ms.username = m->username;
+        ms.password_file = m->password_file;
+        ms.tls = m->tls.enabled;
+        ms.ca_file = m->tls.ca_file;
+        ms.cert_file = m->tls.cert_file;
+        ms.key_file = m->tls.key_file;
+        ms.timeout_s = m->timeout_s;
+        ms.keepalive_s = m->keepalive_s;
+        auto t = publish::make_mqtt(ms);
+        p->mqtt_ = t.get();
+        p->mqtt_->station_state("idle");
+        p->publishers_.push_back(std::make_unique<publish::Publisher>(settings(m->name, m->events), std::move(t)));
+    }
+    for (auto& pub : p->publishers_) pub->start();
+    return p;
+}
+
+Publishing::~Publishing() {
+    for (auto& p : publishers_) p->stop();
+}
+
+void Publishing::progress(const Progress& p) {
+    if (mqtt_) mqtt_->station_state(station_state_word(p));
+    bool wrote = false;
+    {
+        core::Lock lock(faults_->mu);
+        const std::string key = is_fault(p) ? std::to_string(p.run_id) + " " + p.reason : "";
+        if (key != faults_->said) {
+            faults_->said = key;
+            if (!key.empty()) {
+                try {
+                    faults_->store.add_fault_event(p.run_id, nlohmann::json{{"state", to_string(p.state)}, {"reason", p.reason}}.dump());
+                    wrote = true;
+                } catch (const db::StoreError& e) {  // a full disk: the fault is in the journal; its event is lost
+                    if (faults_->log) faults_->log(3, std::string("publish: the fault event of run ") + std::to_string(p.run_id) +
+                                                          " could not be written: " + e.what());
+                }
+            }
+        }
+    }
+    if (wrote || ended(p.state)) wake();
+}
+
+void Publishing::wake() {
+    for (auto& p : publishers_) p->wake();
+}
+
+std::vector<publish::PublisherStatus> Publishing::statuses() const {
+    std::vector<publish::PublisherStatus> out;
+    for (const auto& p : publishers_) out.push_back(p->status());
+    return out;
+}
+
+bool Publishing::has(const std::string& name) const {
+    for (const auto& p : publishers_)
+        if (p->name() == name) return true;
+    return false;
+}
+
+namespace {
+
+nlohmann::json utc_or_null(const std::optional<double>& unix_s) {
+    return unix_s ? nlohmann::json(db::utc_at(*unix_s)) : nlohmann::json(nullptr);
+}
+
+}  // namespace
+
+nlohmann::json Publishing::status_json() const {
+    auto list = nlohmann::json::array();
+    for (const auto& s : statuses())
+        list.push_back({{"name", s.name},
+                        {"kind", s.kind},
+                        {"target", s.target},
+                        {"running", s.running},
+                        {"connected", s.connected},
+                        {"backlog", s.backlog},
+                        {"oldest_age_s", s.oldest_age_s ? nlohmann::json(*s.oldest_age_s) : nlohmann::json(nullptr)},
+                        {"delivered", s.delivered},
+                        {"failures", s.failures},
+                        {"dead_letters", s.dead_letters},
+                        {"last_error", s.last_error},
+                        {"last_error_utc", utc_or_null(s.last_error_unix_s)},
+                        {"last_success_utc", utc_or_null(s.last_success_unix_s)}});
+    return list;
+}
+
+nlohmann::json Publishing::dead_letters_json(const std::string& name) {
+    if (!has(name)) throw db::NotFound("no publisher is named " + name + " (config \"publish\")");
+    auto list = nlohmann::json::array();
+    core::Lock lock(faults_->mu);
+    for (const auto& d : faults_->store.dead_letters(name))
+        list.push_back({{"seq", d.event.seq},
+                        {"delivery_id", d.event.delivery_id},
+                        {"event", db::to_string(d.event.kind)},
+                        {"subject_id", d.event.subject_id},
+                        {"occurred_utc", d.event.occurred_utc},
+                        {"attempts", d.attempts},
+                        {"last_error", d.last_error},
+                        {"parked_utc", d.parked_utc},
+                        {"retry", d.retry}});
+    return list;
+}
+
+std::int64_t Publishing::retry(const std::string& name) {
+    if (!has(name)) throw db::NotFound("no publisher is named " + name + " (config \"publish\")");
+    std::int64_t n = 0;
+    {
+        core::Lock lock(faults_->mu);
+        n = faults_->store.retry_dead_letters(name);
+    }
+    for (auto& p : publishers_)
+        if (p->name() == name) p->wake();
+    return n;
+}
+
+}  // namespace tiltbench::daemon
