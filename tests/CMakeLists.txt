@@ -65,9 +65,12 @@ add_executable(test_integration integration/test_daemon_http.cpp integration/tes
   integration/test_daemon_determinations.cpp
   integration/test_daemon_pages.cpp integration/test_db_backup.cpp integration/test_metrics.cpp
   integration/test_daemon_service.cpp integration/test_daemon_replication.cpp integration/test_daemon_people.cpp
-  integration/test_daemon_certificates.cpp integration/test_daemon_config_changes.cpp)
+  integration/test_daemon_certificates.cpp integration/test_daemon_config_changes.cpp integration/test_daemon_publish.cpp)
 target_include_directories(test_integration PRIVATE support ${PROJECT_SOURCE_DIR}/daemon/api)
-target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB SQLite::SQLite3 GTest::gtest_main)
+pkg_check_modules(TEST_MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
+find_package(OpenSSL REQUIRED)  # the webhook receiver's own HMAC (tests/support/webhook_receiver.hpp)
+target_link_libraries(test_integration PRIVATE tiltbench_daemon PkgConfig::TEST_HTTPLIB PkgConfig::TEST_MOSQUITTO OpenSSL::Crypto
+  SQLite::SQLite3 GTest::gtest_main)
 target_compile_definitions(test_integration PRIVATE TILTBENCHD="$<TARGET_FILE:tiltbenchd>"
   TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>" TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")

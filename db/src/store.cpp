@@ -543,16 +543,18 @@ void Store::complete_sweeps(const std::vector<SweepCompletion>& sweeps, const st
         const std::string now = when(finished_utc);
         std::optional<std::int64_t> offset_id;
         if (pair_offset) offset_id = insert_fixture_offset(*pair_offset, now);
-        for (const auto& c : sweeps) insert_completion(c, now);
+        for (const auto& c : sweeps) insert_completion(c, now, false);
         for (auto d : determinations) {
             if (d.decided_utc.empty()) d.decided_utc = now;
             insert_determination(d);
         }
+        // The sweeps completed last: the run's end (its event, db/migrations/013_events.sql) follows its determinations.
+        for (const auto& c : sweeps) mark_completed(c.sweep_id, now);
     });
 }
 
 // Inside a transaction: one sweep's estimates and verdict, and its status.
-void Store::insert_completion(const SweepCompletion& c, const std::string& now) {
+void Store::insert_completion(const SweepCompletion& c, const std::string& now, bool mark) {
     const std::string what = "store the estimates of sweep " + std::to_string(c.sweep_id);
     // Append-only: a sweep is analysed once (a failed attempt rolled back left nothing).
     if (first("SELECT 1 FROM estimates WHERE sweep_id = ?1 LIMIT 1", what, [](const sql::Row&) {}, c.sweep_id))
@@ -570,9 +572,13 @@ void Store::insert_completion(const SweepCompletion& c, const std::string& now) 
                 what + ": verdict", c.sweep_id, c.verdict->pass, c.verdict->limit_deg, c.verdict->estimator,
                 c.verdict->misalignment_deg, now, c.verdict->reason.substr(0, 4 * kMaxTextBytes), c.verdict->rule,
                 c.verdict->expanded_uncertainty_deg);
-    if (execute("UPDATE sweeps SET status = 'completed', reason = '', finished_utc = ?2 WHERE id = ?1", what, c.sweep_id,
-                now) != 1)
-        throw NotFound("no sweep " + std::to_string(c.sweep_id));
+    if (mark) mark_completed(c.sweep_id, now);
+}
+
+void Store::mark_completed(std::int64_t sweep_id, const std::string& now) {
+    if (execute("UPDATE sweeps SET status = 'completed', reason = '', finished_utc = ?2 WHERE id = ?1",
+                "mark sweep " + std::to_string(sweep_id) + " completed", sweep_id, now) != 1)
+        throw NotFound("no sweep " + std::to_string(sweep_id));
 }
 
 void Store::set_status(std::int64_t sweep_id, SweepStatus status, const std::string& reason, const std::string& when_utc) {

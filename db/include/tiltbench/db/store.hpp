@@ -303,7 +303,8 @@ private:
     bool first(const char* sql, const std::string& what, F&& row, const A&... args);  // false: no row
     void lot_members(const std::string& lot, const DateRange& range, LotMembers& out);
     std::int64_t insert_fixture_offset(const FixtureOffset& offset, const std::string& now);
-    void insert_completion(const SweepCompletion& c, const std::string& now);
+    void insert_completion(const SweepCompletion& c, const std::string& now, bool mark_completed = true);
+    void mark_completed(std::int64_t sweep_id, const std::string& now);
     std::int64_t insert_determination(const Determination& d);
     // The chain (chain.cpp): the pending rows sealed (inside a transaction);
     // after a write outside one, in a transaction of their own.
