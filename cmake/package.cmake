@@ -32,6 +32,7 @@ install(FILES ${tiltbench_presets} DESTINATION ${CMAKE_INSTALL_DATADIR}/tiltbenc
 set(tiltbench_docdir ${CMAKE_INSTALL_DATADIR}/doc/tiltbench)
 install(FILES README.md docs/instruments.md docs/metrology.md DESTINATION ${tiltbench_docdir})
 install(DIRECTORY docs/screenshots DESTINATION ${tiltbench_docdir})
+install(DIRECTORY docs/schema DESTINATION ${tiltbench_docdir})  # the event messages' JSON Schema and examples (issue 33)
 file(GLOB tiltbench_examples CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/config/examples/*)
 install(FILES ${tiltbench_examples} DESTINATION ${tiltbench_docdir}/examples)
 install(FILES packaging/debian/copyright DESTINATION ${tiltbench_docdir})

@@ -51,7 +51,7 @@ add_library(tiltbench_db_commands STATIC cli/db.cpp)
 target_include_directories(tiltbench_db_commands PUBLIC cli/include)
 target_link_libraries(tiltbench_db_commands PRIVATE tiltbench_db)
 
-add_library(tiltbench_cli STATIC cli/commands.cpp cli/remote.cpp cli/print.cpp cli/follow.cpp cli/campaign.cpp cli/spawn.cpp cli/users.cpp cli/config.cpp)
+add_library(tiltbench_cli STATIC cli/commands.cpp cli/remote.cpp cli/print.cpp cli/follow.cpp cli/campaign.cpp cli/spawn.cpp cli/users.cpp cli/config.cpp cli/publish.cpp)
 target_include_directories(tiltbench_cli PUBLIC cli/include)
 target_link_libraries(tiltbench_cli
   PUBLIC tiltbench_analysis tiltbench_db_commands

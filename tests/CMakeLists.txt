@@ -125,3 +125,10 @@ else()
   add_test(NAME web.station_page COMMAND sh -c "echo 'node is not installed (.ci/setup installs nodejs)'; exit 1")
   add_test(NAME web.bench_screen COMMAND sh -c "echo 'node is not installed (.ci/setup installs nodejs)'; exit 1")
 endif()
+
+# The event messages' JSON Schema (docs/schema, issue 33): every example
+# validates, and a message made wrong in each of three ways is refused.
+add_test(NAME schema.every_event_example_validates
+  COMMAND bash -c "python3 '${PROJECT_SOURCE_DIR}/tools/validate-events' '${PROJECT_SOURCE_DIR}'/docs/schema/examples/*.json")
+add_test(NAME schema.a_wrong_message_is_refused
+  COMMAND bash -c "d='${CMAKE_CURRENT_BINARY_DIR}/schema-wrong' && mkdir -p \"$d\" && e='${PROJECT_SOURCE_DIR}/docs/schema/examples' && python3 -c \"import json,sys; m=json.load(open('$e/determination.json')); m['data']['value_deg']='0.39'; print(json.dumps(m)); m=json.load(open('$e/determination.json')); m['data'].pop('serial'); print(json.dumps(m)); m=json.load(open('$e/run_end.json')); m['event']='sweep_end'; print(json.dumps(m))\" > \"$d/wrong.jsonl\" && python3 '${PROJECT_SOURCE_DIR}/tools/validate-events' \"$d/wrong.jsonl\" > \"$d/out.txt\"; rc=$?; cat \"$d/out.txt\"; [ $rc -eq 1 ] && grep -q '3 message(s), 3 invalid' \"$d/out.txt\"")

@@ -231,6 +231,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             out["simulated_duts"] = station.accelerometer.value("duts", json::array());
         out["fixture_offset"] = fixture_json(false);
         out["replication"] = replication_json();
+        out["publish"] = publishing ? publishing.load()->status_json() : json::array();
         // The measured pace (what `tiltbench plan --station` plans with).
         out["timing"] = nullptr;
         if (const auto t = readers.lease()->store->latest_timing())

@@ -6,6 +6,9 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+#include <chrono>
+
 #include <nlohmann/json.hpp>
 
 #include "tiltbench/core/mutex.hpp"
@@ -142,6 +145,20 @@ void Publishing::wake() {
 std::vector<publish::PublisherStatus> Publishing::statuses() const {
     std::vector<publish::PublisherStatus> out;
     for (const auto& p : publishers_) out.push_back(p->status());
+    // The backlog as of now, not of the publisher's last look (it may be waiting on a receiver that does not answer).
+    core::Lock lock(faults_->mu);
+    const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+    for (auto& s : out) {
+        try {
+            const auto b = faults_->store.publish_backlog(s.name);
+            s.backlog = b.events;
+            s.oldest_age_s = b.oldest_utc ? db::unix_of(*b.oldest_utc) : std::nullopt;
+            if (s.oldest_age_s) s.oldest_age_s = std::max(0.0, now - *s.oldest_age_s);
+            s.delivered = faults_->store.publish_cursor(s.name).delivered;
+            s.dead_letters = faults_->store.dead_letter_count(s.name);
+        } catch (const db::StoreError&) {  // the publisher's own look stands
+        }
+    }
     return out;
 }
 

@@ -161,6 +161,8 @@ int campaign_command(Client& c, const RemoteArgs& a, std::ostream& out);
 int people_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
 // tiltbench config show|set (daemon/cli/config.cpp).
 int config_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
+// tiltbench publish status|dead-letters|retry (daemon/cli/publish.cpp).
+int publish_command(Client& c, const RemoteArgs& a, std::ostream& out, std::ostream& err);
 // A record's signatures as lines ("  signed approved by Ada Lovelace (ada, engineer) 2026-...: comment").
 void print_signatures(const nlohmann::json& signatures, std::ostream& out);
 

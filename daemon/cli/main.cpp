@@ -502,6 +502,22 @@ void add_config(Cli& k) {
     k.named(set, "config set");
 }
 
+void add_publish(Cli& k) {
+    auto& rem = k.rem;
+    auto* pub = k.app.add_subcommand("publish", "The station's events handed to the factory (config \"publish\": webhooks, MQTT): "
+                                                "each publisher's backlog and errors, its dead letters, sending them again");
+    pub->require_subcommand(1);
+    k.named(pub->add_subcommand("status", "Each publisher: target, connected, events waiting and the oldest's age, delivered, "
+                                          "dead letters, last error and last success"),
+            "publish status");
+    auto* dead = pub->add_subcommand("dead-letters", "The events a publisher's receiver refused past dead_letter_after_s, set aside (never dropped)");
+    dead->add_option("name", rem.publisher, "The publisher's name (a webhook's, or the MQTT broker's: \"mqtt\")")->required();
+    k.named(dead, "publish dead-letters");
+    auto* retry = pub->add_subcommand("retry", "Send a publisher's dead letters again and end its wait to retry (engineer)");
+    retry->add_option("name", rem.publisher, "The publisher's name")->required();
+    k.named(retry, "publish retry");
+}
+
 // The command asked for: an offline one here, else its row of the table to cmd_remote.
 int dispatch(Cli& k) {
     if (*k.analyze) {
@@ -580,6 +596,7 @@ int main(int argc, char** argv) {
     add_determination_audit(k);
     add_user(k);
     add_config(k);
+    add_publish(k);
 
     try {
         app.parse(argc, argv);

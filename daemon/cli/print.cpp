@@ -140,6 +140,20 @@ std::string replication_line(const json& r) {
     return line;
 }
 
+// "publish mes: webhook to https://mes/hook, connected; 0 event(s) waiting, 1204 delivered, 0 dead letter(s)", the last error below.
+std::string publisher_line(const json& p) {
+    const auto backlog = p.value("backlog", 0LL);
+    std::string line = "publish " + p.value("name", "") + ": " + p.value("kind", "") + " to " + p.value("target", "") +
+                       (p.value("connected", false) ? ", connected; " : ", NOT connected; ") + std::to_string(backlog) + " event(s) waiting";
+    if (backlog > 0 && p["oldest_age_s"].is_number()) line += " (oldest " + num(p["oldest_age_s"], "%.0f") + " s)";
+    line += ", " + std::to_string(p.value("delivered", 0LL)) + " delivered";
+    if (const auto dead = p.value("dead_letters", 0LL); dead > 0)
+        line += ", " + std::to_string(dead) + " dead letter(s) (tiltbench publish dead-letters " + p.value("name", "") + ")";
+    if (p["last_success_utc"].is_string()) line += "; last delivered " + p.value("last_success_utc", "");
+    if (!p.value("last_error", "").empty()) line += "\n    last error: " + p.value("last_error", "");
+    return line;
+}
+
 // The fixture's current zero offset, its age and whether sweeps apply it.
 std::string fixture_offset_line(const json& f) {
     const auto& cur = f.value("current", json(nullptr));

@@ -19,6 +19,7 @@ std::string determination_line(const nlohmann::json& d);
 std::string determination_text(const nlohmann::json& ref);      // "12 PASS", "-" for none
 std::string verdict_text(const nlohmann::json& v);
 std::string replication_line(const nlohmann::json& r);
+std::string publisher_line(const nlohmann::json& p);  // a publisher of GET /api/v1/publish
 std::string fixture_offset_line(const nlohmann::json& f);
 // "?a=1&b=x": the parameters given (empty ones left out), each percent-encoded.
 std::string query(std::initializer_list<std::pair<const char*, std::string>> params);

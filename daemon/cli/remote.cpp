@@ -113,6 +113,7 @@ int run_station(Ctx& x) {
         }
         out << "  " << fixture_offset_line(j.value("fixture_offset", json::object())) << "\n";
         out << "  " << replication_line(j.value("replication", json())) << "\n";
+        for (const auto& p : j.value("publish", json::array())) out << "  " << publisher_line(p) << "\n";
         if (!j.value("last_error", "").empty()) out << "  last error: " << j.value("last_error", "") << "\n";
     });
 }
@@ -578,6 +579,7 @@ int run_determination_review(Ctx& x) {
 
 int run_people(Ctx& x) { return remote::people_command(x.c, x.a, x.out, x.err); }
 int run_config(Ctx& x) { return remote::config_command(x.c, x.a, x.out, x.err); }
+int run_publish(Ctx& x) { return remote::publish_command(x.c, x.a, x.out, x.err); }
 
 int run_audit(Ctx& x) {
     Client& c = x.c;
@@ -638,6 +640,7 @@ constexpr RemoteCommand kRemoteCommands[] = {
     {"lot sign", false, run_people},
     {"db verify", false, run_people},
     {"config ", true, run_config},
+    {"publish ", true, run_publish},
 };
 
 }  // namespace

@@ -126,6 +126,13 @@ std::vector<DeadLetter> Store::dead_letters(const std::string& publisher, bool r
     return out;
 }
 
+std::int64_t Store::dead_letter_count(const std::string& publisher) {
+    std::int64_t n = 0;
+    first("SELECT COUNT(*) FROM dead_letters WHERE publisher = ?1", "count the dead letters of " + publisher,
+          [&](const sql::Row& c) { n = c.i64(0); }, publisher);
+    return n;
+}
+
 std::int64_t Store::retry_dead_letters(const std::string& publisher) {
     return execute("UPDATE dead_letters SET retry = 1 WHERE publisher = ?1", "ask for the dead letters of " + publisher + " again",
                    publisher);

@@ -9,6 +9,7 @@
 #include "statement.hpp"
 
 #include <algorithm>
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <filesystem>
@@ -108,6 +109,25 @@ std::string utc_at(double unix_s) {
     std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
                   tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
     return buf;
+}
+
+std::optional<double> unix_of(const std::string& utc) {
+    int y = 0, mo = 0, d = 0, h = 0, mi = 0, sec = 0, used = 0;
+    if (std::sscanf(utc.c_str(), "%4d-%2d-%2dT%2d:%2d:%2d%n", &y, &mo, &d, &h, &mi, &sec, &used) != 6) return std::nullopt;
+    double frac = 0;
+    if (utc.size() > static_cast<std::size_t>(used) && utc[static_cast<std::size_t>(used)] == '.') {
+        double scale = 0.1;
+        for (std::size_t i = static_cast<std::size_t>(used) + 1; i < utc.size() && std::isdigit(static_cast<unsigned char>(utc[i])); ++i, scale /= 10)
+            frac += (utc[i] - '0') * scale;
+    }
+    std::tm tm{};
+    tm.tm_year = y - 1900;
+    tm.tm_mon = mo - 1;
+    tm.tm_mday = d;
+    tm.tm_hour = h;
+    tm.tm_min = mi;
+    tm.tm_sec = sec;
+    return static_cast<double>(timegm(&tm)) + frac;
 }
 
 std::string utc_now() {

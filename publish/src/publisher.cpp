@@ -19,22 +19,6 @@ namespace {
 
 double unix_now() { return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count(); }
 
-// "2026-12-24T10:00:00.123Z" as Unix seconds (none when it is not that).
-std::optional<double> unix_of(const std::string& utc) {
-    std::tm tm{};
-    double frac = 0;
-    int y, mo, d, h, mi, s;
-    if (std::sscanf(utc.c_str(), "%d-%d-%dT%d:%d:%d", &y, &mo, &d, &h, &mi, &s) != 6) return std::nullopt;
-    if (const auto dot = utc.find('.'); dot != std::string::npos) frac = std::atof(("0" + utc.substr(dot, utc.find('Z') - dot)).c_str());
-    tm.tm_year = y - 1900;
-    tm.tm_mon = mo - 1;
-    tm.tm_mday = d;
-    tm.tm_hour = h;
-    tm.tm_min = mi;
-    tm.tm_sec = s;
-    return static_cast<double>(timegm(&tm)) + frac;
-}
-
 }  // namespace
 
 struct Publisher::State {
@@ -67,8 +51,8 @@ struct Publisher::State {
     void note_backlog(db::Store& store) {
         const auto b = store.publish_backlog(settings.name);
         const auto cursor = store.publish_cursor(settings.name);
-        const auto dead = static_cast<std::int64_t>(store.dead_letters(settings.name).size());
-        const auto oldest = b.oldest_utc ? unix_of(*b.oldest_utc) : std::nullopt;
+        const auto dead = store.dead_letter_count(settings.name);
+        const auto oldest = b.oldest_utc ? db::unix_of(*b.oldest_utc) : std::nullopt;
         std::lock_guard<std::mutex> lock(mu);
         status.backlog = b.events;
         status.oldest_age_s = oldest ? std::optional<double>(std::max(0.0, unix_now() - *oldest)) : std::nullopt;

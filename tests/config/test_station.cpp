@@ -349,3 +349,55 @@ TEST(StationConfig, ReplicationNamesTheLabDatabaseWithoutAPassword) {
     j["replication"] = {{"timeout_s", 3}};
     EXPECT_TRUE(has_error(load_station(j.dump(), "c").errors, "c: replication.postgresql: is required"));
 }
+
+// Issue 33: the "publish" block, every mistake at once with its path; a good
+// one read into types (events by name, the base URL without its trailing /).
+TEST(StationConfig, ThePublishBlockIsCheckedWholeAndRead) {
+    auto j = nlohmann::json::parse(default_station_json());
+    j["publish"] = {{"retry_min_s", 5},
+                    {"retry_max_s", 1},
+                    {"base_url", "bench-a:8470"},
+                    {"webhooks", {{{"name", "mes"}, {"url", "ftp://mes/hook"}, {"secret_file", "/etc/tiltbench/mes.secret"},
+                                   {"events", {"determination", "verdict", "determination"}}},
+                                  {{"name", "mes"}, {"url", "https://user:pw@mes/hook"}},
+                                  {{"name", "lims"}, {"url", "https://lims/hook"}, {"secret_file", "s"}, {"events", nlohmann::json::array()}}}},
+                    {"mqtt", {{"host", "broker"}, {"port", 0}, {"topic_prefix", "plant/#"}, {"password_file", "/p"}, {"colour", 1},
+                              {"tls", {{"cert_file", "c.pem"}}}}},
+                    {"kafka", true}};
+    const auto l = load_station(j.dump(), "t.json");
+    EXPECT_FALSE(l.station);
+    for (const char* e : {"t.json: publish.retry_max_s: must be at least retry_min_s",
+                          "t.json: publish.base_url: must begin with http:// or https://",
+                          "t.json: publish.webhooks[0].url: must begin with http:// or https://",
+                          "t.json: publish.webhooks[0].events[1]: must be one of determination, signature, lot_release, certificate, run_end, fault, not \"verdict\"",
+                          "t.json: publish.webhooks[0].events[2]: \"determination\" is named twice",
+                          "t.json: publish.webhooks[1].secret_file: is required",
+                          "t.json: publish.webhooks[1].url: must not carry a user or password",
+                          "t.json: publish.webhooks[1].name: 'mes' names another publisher too",
+                          "t.json: publish.webhooks[2].events: is empty (leave it out for every kind)",
+                          "t.json: publish.mqtt.port: must be between 1 and 65535, not 0",
+                          "t.json: publish.mqtt.topic_prefix: must be a topic without + or # and not end in /",
+                          "t.json: publish.mqtt.password_file: a password needs a username",
+                          "t.json: publish.mqtt.colour: unknown key",
+                          "t.json: publish.mqtt.tls.cert_file: a client certificate needs both cert_file and key_file",
+                          "t.json: publish.kafka: unknown key"})
+        EXPECT_TRUE(has_error(l.errors, e)) << "missing: " << e;
+
+    j["publish"] = {{"base_url", "https://bench-a.lab:8470/"},
+                    {"webhooks", {{{"name", "mes"}, {"url", "https://mes.lab/hook"}, {"secret_file", "/etc/tiltbench/mes.secret"},
+                                   {"events", {"determination", "lot_release"}}, {"ca_file", "/etc/tiltbench/lab-ca.pem"}}}},
+                    {"mqtt", {{"host", "broker.lab"}, {"username", "bench-a"}, {"password_file", "/etc/tiltbench/mqtt.pw"}}}};
+    const auto ok = load_station(j.dump(), "t.json");
+    ASSERT_TRUE(ok.station) << (ok.errors.empty() ? "" : ok.errors[0]);
+    const auto& p = ok.station->publish;
+    EXPECT_EQ(p.base_url, "https://bench-a.lab:8470");
+    ASSERT_EQ(p.webhooks.size(), 1u);
+    EXPECT_EQ(p.webhooks[0].events, (std::vector<std::string>{"determination", "lot_release"}));
+    EXPECT_EQ(p.webhooks[0].ca_file, "/etc/tiltbench/lab-ca.pem");
+    ASSERT_TRUE(p.mqtt);
+    EXPECT_EQ(p.mqtt->port, 1883);
+    EXPECT_EQ(p.mqtt->topic_prefix, "tiltbench");
+    EXPECT_EQ(p.mqtt->name, "mqtt");
+    EXPECT_EQ(p.dead_letter_after_s, 86400);
+    EXPECT_FALSE(ok.station->effective.contains("publish")) << "where events go is not what a run measured";
+}

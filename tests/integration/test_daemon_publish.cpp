@@ -16,6 +16,8 @@
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <netinet/in.h>
+#include <fcntl.h>
+#include <pwd.h>
 
 #include <atomic>
 #include <condition_variable>
@@ -314,4 +316,285 @@ TEST(Publish, AWebhookGetsEveryEventOnceInOrderThroughOutagesACutAndAKill) {
     EXPECT_GT(repeats, 0u);
     std::cout << events.size() << " events (" << determinations << " determinations), " << all.size() << " requests, "
               << all.size() - accepted.size() << " of them refused or repeated\n";
+}
+
+namespace {
+
+int free_port() {
+    const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    socklen_t n = sizeof a;
+    ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+    ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &n);
+    ::close(fd);
+    return ntohs(a.sin_port);
+}
+
+// A real mosquitto broker of the test's own on a free loopback port, its
+// sessions kept on disk across a stop (persistence), stopped and started
+// again on the same port.
+class Broker {
+public:
+    explicit Broker(const std::filesystem::path& dir) : dir_(dir), port_(free_port()) {
+        // As root, mosquitto drops to user "mosquitto" unless told to stay: the folder is the test's.
+        const passwd* me = getpwuid(getuid());
+        std::ofstream(dir_ / "mosquitto.conf") << "user " << (me ? me->pw_name : "root") << "\nlistener " << port_ << " 127.0.0.1\nallow_anonymous true\npersistence true\n"
+                                               << "persistence_location " << dir_.string() << "/\nlog_dest file " << dir_.string()
+                                               << "/mosquitto.log\n";
+        start();
+    }
+    ~Broker() { stop(); }
+    int port() const { return port_; }
+    void start() {
+        const std::string conf = (dir_ / "mosquitto.conf").string();
+        std::vector<std::string> args = {"/usr/sbin/mosquitto", "-c", conf};
+        std::vector<char*> argv;
+        for (auto& a : args) argv.push_back(a.data());
+        argv.push_back(nullptr);
+        posix_spawn_file_actions_t fa;  // its warnings (run as root) to a file of its own
+        posix_spawn_file_actions_init(&fa);
+        const std::string err = (dir_ / "mosquitto.err").string();
+        posix_spawn_file_actions_addopen(&fa, 2, err.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+        const int rc = posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ);
+        posix_spawn_file_actions_destroy(&fa);
+        if (rc != 0) throw std::runtime_error("spawn mosquitto");
+        // Listening once a connection is taken.
+        for (int i = 0; i < 500; ++i) {
+            const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+            sockaddr_in a{};
+            a.sin_family = AF_INET;
+            a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+            a.sin_port = htons(static_cast<std::uint16_t>(port_));
+            const bool up = ::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+            ::close(fd);
+            if (up) return;
+            std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        }
+        throw std::runtime_error("mosquitto did not listen on " + std::to_string(port_));
+    }
+    void stop() {
+        if (pid_ <= 0) return;
+        ::kill(pid_, SIGTERM);
+        waitpid(pid_, nullptr, 0);
+        pid_ = -1;
+    }
+
+private:
+    std::filesystem::path dir_;
+    int port_;
+    pid_t pid_ = -1;
+};
+
+// An MES's MQTT client: subscribed at QoS 1 to the station's topics with a
+// session the broker keeps (clean_session false), recording every message.
+class Subscriber {
+public:
+    struct Message {
+        std::string topic, payload;
+        bool retained = false;
+    };
+    Subscriber(int port, const std::string& topic) : topic_(topic) {
+        mosquitto_lib_init();
+        m_ = mosquitto_new("mes-subscriber", false, this);
+        mosquitto_connect_callback_set(m_, [](mosquitto* m, void* self, int rc) {
+            if (rc == 0) mosquitto_subscribe(m, nullptr, static_cast<Subscriber*>(self)->topic_.c_str(), 1);
+        });
+        mosquitto_subscribe_callback_set(m_, [](mosquitto*, void* self, int, int, const int*) {
+            static_cast<Subscriber*>(self)->subscribed_ = true;
+        });
+        mosquitto_message_callback_set(m_, [](mosquitto*, void* self, const mosquitto_message* msg) {
+            auto* s = static_cast<Subscriber*>(self);
+            std::lock_guard<std::mutex> lock(s->mu_);
+            s->messages_.push_back({msg->topic, std::string(static_cast<const char*>(msg->payload), static_cast<std::size_t>(msg->payloadlen)),
+                                    msg->retain});
+        });
+        mosquitto_reconnect_delay_set(m_, 1, 1, false);
+        mosquitto_connect(m_, "127.0.0.1", port, 10);
+        mosquitto_loop_start(m_);
+        for (int i = 0; i < 500 && !subscribed_; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    ~Subscriber() {
+        mosquitto_disconnect(m_);
+        mosquitto_loop_stop(m_, false);
+        mosquitto_destroy(m_);
+    }
+    std::vector<Message> messages() const {
+        std::lock_guard<std::mutex> lock(mu_);
+        return messages_;
+    }
+    bool subscribed() const { return subscribed_; }
+
+private:
+    std::string topic_;
+    mosquitto* m_ = nullptr;
+    std::atomic<bool> subscribed_{false};
+    mutable std::mutex mu_;
+    std::vector<Message> messages_;
+};
+
+}  // namespace
+
+// The broker stopped while runs go on and started again: every event arrives
+// on <prefix>/<station>/<event> at QoS 1, each once by delivery id and in
+// order; the retained state topic says running while a run sweeps, idle
+// after, and the broker's last will says offline when the station is killed.
+TEST(Publish, MqttThroughABrokerStoppedAndStartedAgainWithTheStateRetainedAndALastWill) {
+    TempDir broker_dir("tiltbench-broker");
+    Broker broker(broker_dir.path());
+    Subscriber mes(broker.port(), "plant/pub-mqtt/#");
+    ASSERT_TRUE(mes.subscribed());
+    Station s(
+        [&](json& j, const std::string&) {
+            j["publish"] = {{"retry_min_s", 0.05},
+                            {"retry_max_s", 0.4},
+                            {"mqtt", {{"host", "127.0.0.1"}, {"port", broker.port()}, {"topic_prefix", "plant"}, {"timeout_s", 2},
+                                      {"keepalive_s", 5}, {"events", {"determination", "run_end", "fault"}}}}};
+        },
+        "pub-mqtt");
+    int k = 0;
+    for (; k < 4; ++k) s.run(k);
+    broker.stop();
+    for (; k < 10; ++k) s.run(k);
+    EXPECT_TRUE(wait_until([&] { return s.publisher("mqtt").value("connected", true) == false; }, 10));
+    EXPECT_GT(s.publisher("mqtt").value("backlog", 0), 20) << s.publisher("mqtt").dump();
+    broker.start();
+    for (; k < 14; ++k) s.run(k);
+    ASSERT_TRUE(wait_until([&] { return s.publisher("mqtt").value("backlog", -1) == 0; }, 60)) << s.publisher("mqtt").dump();
+
+    // The events it takes, in the station's order; each message once by its delivery id.
+    std::map<std::int64_t, std::pair<std::string, std::string>> events;
+    for (const auto& [seq, e] : s.events())
+        if (e.second != "signature" && e.second != "lot_release" && e.second != "certificate") events[seq] = e;
+    ASSERT_TRUE(wait_until([&] {
+        std::set<std::string> ids;
+        for (const auto& m : mes.messages())
+            if (m.topic != "plant/pub-mqtt/state") ids.insert(json::parse(m.payload).value("delivery_id", ""));
+        return ids.size() >= events.size();
+    }, 30));
+    std::vector<WebhookReceiver::Request> all, accepted;
+    std::set<std::string> seen;
+    std::vector<std::string> states;
+    for (const auto& m : mes.messages()) {
+        if (m.topic == "plant/pub-mqtt/state") {
+            states.push_back(m.payload);
+            continue;
+        }
+        const auto j = json::parse(m.payload);
+        WebhookReceiver::Request r;
+        r.event = j.value("event", "");
+        r.delivery_id = j.value("delivery_id", "");
+        r.body = m.payload;
+        r.signature_ok = true;  // MQTT's trust is the broker's (its TLS and accounts), not a signature
+        EXPECT_EQ(m.topic, "plant/pub-mqtt/" + r.event);
+        all.push_back(r);
+        if (seen.insert(r.delivery_id).second) accepted.push_back(r);
+    }
+    expect_each_event_once_in_order(events, all, accepted);
+    std::vector<std::string> bodies;
+    for (const auto& r : accepted) bodies.push_back(r.body);
+    EXPECT_EQ(schema_problems(bodies, s.dir().path()), "");
+    ASSERT_FALSE(states.empty());
+    EXPECT_NE(std::find(states.begin(), states.end(), "running"), states.end());
+    EXPECT_EQ(states.back(), "idle");
+
+    s.kill9();  // the broker says the last will
+    EXPECT_TRUE(wait_until([&] {
+        const auto m = mes.messages();
+        for (auto it = m.rbegin(); it != m.rend(); ++it)
+            if (it->topic == "plant/pub-mqtt/state") return it->payload == "offline";
+        return false;
+    }, 20));
+    std::cout << events.size() << " events, " << all.size() << " messages, states:";
+    for (const auto& w : states) std::cout << " " << w;
+    std::cout << "\n";
+}
+
+namespace {
+
+// `tiltbench ARGS --url ... --token-file ...` against the station: its exit code and output.
+std::pair<int, std::string> cli(Station& s, const std::string& args) {
+    const auto out = s.dir() / "cli.out";
+    const std::string cmd = std::string(TILTBENCH_CLI) + " " + args + " --url http://127.0.0.1:" + std::to_string(s.port()) +
+                            " --token-file " + (s.dir() / "token").string() + " > " + out.string() + " 2>&1";
+    const int rc = std::system(cmd.c_str());
+    std::ifstream in(out);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return {WIFEXITED(rc) ? WEXITSTATUS(rc) : -1, ss.str()};
+}
+
+}  // namespace
+
+// An event the receiver answers and refuses (422) for longer than
+// dead_letter_after_s is set aside, the ones after it go; it is listed as a
+// dead letter (REST, CLI, /metrics), never dropped, and `tiltbench publish
+// retry` sends it again once the receiver takes it.
+TEST(Publish, ARefusedEventBecomesADeadLetterThatRetrySendsAgain) {
+    WebhookReceiver receiver(kSecret);
+    Station s([&](json& j, const std::string& secret) {
+        j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.2}, {"dead_letter_after_s", 0.5},
+                        {"webhooks", {{{"name", "mes"}, {"url", "http://127.0.0.1:" + std::to_string(receiver.port()) + "/hook"},
+                                       {"secret_file", secret}, {"events", {"determination", "run_end"}}}}}};
+    });
+    receiver.refuse_seq(3);  // the run's third determination
+    s.run(0);
+    const auto events = s.events();
+    ASSERT_EQ(events.size(), 9u);  // eight determinations and the run's end
+    ASSERT_TRUE(wait_until([&] { return s.publisher("mes").value("backlog", -1) == 0; }, 20)) << s.publisher("mes").dump();
+    EXPECT_EQ(receiver.accepted_count(), 8u);
+    const auto p = s.publisher("mes");
+    EXPECT_EQ(p.value("dead_letters", 0), 1) << p.dump();
+    const auto dead = s.get("/api/v1/publish/mes/dead-letters")["dead_letters"];
+    ASSERT_EQ(dead.size(), 1u) << dead.dump();
+    EXPECT_EQ(dead[0]["seq"], 3);
+    EXPECT_EQ(dead[0]["delivery_id"], events.at(3).first);
+    EXPECT_EQ(dead[0]["last_error"], "HTTP 422 Unprocessable Entity");
+    EXPECT_GE(dead[0].value("attempts", 0), 2);
+    EXPECT_EQ(samples(s.text("/metrics")).at("tiltbench_publish_dead_letters{publisher=\"mes\",kind=\"webhook\"}"), 1);
+    auto [rc, text] = cli(s, "publish dead-letters mes");
+    EXPECT_EQ(rc, 0);
+    EXPECT_NE(text.find("event 3 determination"), std::string::npos) << text;
+    EXPECT_NE(text.find("HTTP 422"), std::string::npos) << text;
+    std::tie(rc, text) = cli(s, "station");
+    EXPECT_NE(text.find("publish mes: webhook to http://127.0.0.1:" + std::to_string(receiver.port()) + "/hook, connected; 0 event(s) waiting"),
+              std::string::npos) << text;
+    EXPECT_NE(text.find("1 dead letter(s)"), std::string::npos) << text;
+    std::tie(rc, text) = cli(s, "publish retry nobody");
+    EXPECT_EQ(rc, 1);
+    EXPECT_NE(text.find("no publisher is named nobody"), std::string::npos) << text;
+
+    receiver.refuse_seq(0);
+    std::tie(rc, text) = cli(s, "publish retry mes");
+    EXPECT_EQ(rc, 0) << text;
+    EXPECT_NE(text.find("1 dead letter(s) to be sent again"), std::string::npos) << text;
+    ASSERT_TRUE(wait_until([&] { return s.publisher("mes").value("dead_letters", -1) == 0; }, 20)) << s.publisher("mes").dump();
+    const auto accepted = receiver.accepted();
+    ASSERT_EQ(accepted.size(), 9u);
+    EXPECT_EQ(accepted.back().delivery_id, events.at(3).first) << "the dead letter, delivered last under its own id";
+    EXPECT_EQ(s.publisher("mes").value("delivered", 0), 9);
+    std::tie(rc, text) = cli(s, "publish status");
+    EXPECT_NE(text.find("9 delivered"), std::string::npos) << text;
+}
+
+// A secret file it cannot read holds the events back and says why; once the
+// file is there they go (it is read at each attempt).
+TEST(Publish, AMissingSecretFileHoldsTheEventsAndSaysWhy) {
+    WebhookReceiver receiver(kSecret);
+    std::string secret_path;
+    Station s([&](json& j, const std::string& secret) {
+        secret_path = secret + ".later";
+        j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.2},
+                        {"webhooks", {{{"name", "mes"}, {"url", "http://127.0.0.1:" + std::to_string(receiver.port()) + "/hook"},
+                                       {"secret_file", secret_path}}}}};
+    });
+    s.run(0);
+    EXPECT_TRUE(wait_until([&] { return s.publisher("mes").value("last_error", "").find("cannot read the secret file " + secret_path) != std::string::npos; }, 10))
+        << s.publisher("mes").dump();
+    EXPECT_EQ(s.publisher("mes").value("backlog", 0), 9);
+    EXPECT_TRUE(receiver.requests().empty());
+    std::ofstream(secret_path) << kSecret << "\n";
+    EXPECT_TRUE(wait_until([&] { return receiver.accepted_count() == 9; }, 20));
+    for (const auto& r : receiver.requests()) EXPECT_TRUE(r.signature_ok);
 }

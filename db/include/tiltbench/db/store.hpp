@@ -181,6 +181,7 @@ public:
     // Event `e` set aside, and the publisher moved past it, in one transaction.
     void park_dead_letter(const std::string& publisher, const EventRow& e, int attempts, const std::string& last_error);
     std::vector<DeadLetter> dead_letters(const std::string& publisher, bool retry_only = false);
+    std::int64_t dead_letter_count(const std::string& publisher);
     std::int64_t retry_dead_letters(const std::string& publisher);  // how many are asked for again
     void dead_letter_delivered(const std::string& publisher, std::int64_t seq);
     void dead_letter_failed(const std::string& publisher, std::int64_t seq, int attempts, const std::string& last_error);
@@ -323,6 +324,7 @@ private:
 // Current UTC time, ISO 8601 with milliseconds ("2026-12-14T23:21:47.123Z").
 std::string utc_now();
 std::string utc_at(double unix_s);  // the same form, of a Unix time
+std::optional<double> unix_of(const std::string& utc);  // that form read back (none: not that form)
 // 64-bit FNV-1a of a text, as "fnv1a64:<16 hex>": what config_hash stores.
 std::string text_hash(const std::string& text);
 

@@ -59,6 +59,7 @@ struct RemoteArgs {
     bool pdf = false;
     // config set part|profile|instrument|laboratory [KEY] --file FILE ("-": stdin)
     std::string config_kind, config_key, config_file;
+    std::string publisher;  // publish dead-letters|retry NAME
 };
 
 int cmd_remote(const RemoteArgs& args, std::ostream& out, std::ostream& err);
