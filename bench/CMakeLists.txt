@@ -39,3 +39,8 @@ target_link_libraries(bench_central PRIVATE tiltbench_central tiltbench_db PkgCo
 add_executable(bench_analyze bench_analyze.cpp)
 target_compile_definitions(bench_analyze PRIVATE TILTBENCH_CLI="$<TARGET_FILE:tiltbench>")
 add_dependencies(bench_analyze tiltbench)
+
+# Publishing to a webhook (issue 33): drain rate and point commits beside it, a bare client as the peer.
+add_executable(bench_publish bench_publish.cpp)
+target_include_directories(bench_publish PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)
+target_link_libraries(bench_publish PRIVATE tiltbench_publish tiltbench_db PkgConfig::BENCH_HTTPLIB Threads::Threads)

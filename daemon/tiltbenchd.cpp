@@ -276,6 +276,20 @@ std::unique_ptr<central::Replicator> start_replication(const config::Station& st
     return r;
 }
 
+// The config's publishers (webhooks, MQTT) started, told the engine's state; none when it has none.
+std::unique_ptr<daemon::Publishing> start_publishing(const config::Station& station, int api_port, daemon::Engine& engine) {
+    auto publishing = daemon::Publishing::start(station, api_port, [](int level, const std::string& m) {
+        if (level <= 3) spdlog::error("{}", m);
+        else if (level == 4) spdlog::warn("{}", m);
+        else spdlog::info("{}", m);
+    });
+    if (publishing) {
+        for (const auto& p : publishing->statuses()) spdlog::info("publishing events to {} ({}, {})", p.name, p.kind, p.target);
+        publishing->progress(engine.progress());
+    }
+    return publishing;
+}
+
 // SIGHUP (systemctl reload): the config read again and checked. Only when no
 // run or campaign is in progress, and only a valid one: "" with the new
 // config in `next`; otherwise why not (logged; the service goes on with the
@@ -363,15 +377,7 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
     }
     port = o.port == 0 ? bound : -1;  // a free port once found is kept across reloads
     api.replicating(replicator.get());
-    auto publishing = daemon::Publishing::start(station, bound, [](int level, const std::string& m) {
-        if (level <= 3) spdlog::error("{}", m);
-        else if (level == 4) spdlog::warn("{}", m);
-        else spdlog::info("{}", m);
-    });
-    if (publishing) {
-        for (const auto& p : publishing->statuses()) spdlog::info("publishing events to {} ({}, {})", p.name, p.kind, p.target);
-        publishing->progress(engine.progress());
-    }
+    auto publishing = start_publishing(station, bound, engine);
     api.publishing(publishing.get());
     if (!o.config_path.empty() || std::filesystem::exists(kDefaultConfig))
         api.config_changes({config::changes_path(station.database_path), [&o](const nlohmann::json& changes) {

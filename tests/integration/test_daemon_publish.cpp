@@ -598,3 +598,33 @@ TEST(Publish, AMissingSecretFileHoldsTheEventsAndSaysWhy) {
     EXPECT_TRUE(wait_until([&] { return receiver.accepted_count() == 9; }, 20));
     for (const auto& r : receiver.requests()) EXPECT_TRUE(r.signature_ok);
 }
+
+// https: a receiver whose certificate a CA file of the config vouches for
+// gets the events; the same receiver is refused where the system's CA store
+// is the judge (a certificate no public CA signed), and says why.
+TEST(Publish, HttpsIsVerifiedAgainstTheCaFileOrTheSystemStore) {
+    TempDir pki("tiltbench-pki");
+    const std::string d = pki.str();
+    const std::string make =
+        "cd " + d + " && openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -subj '/CN=tiltbench test CA' -days 2 "
+        "2>/dev/null && openssl req -newkey rsa:2048 -nodes -keyout srv.key -out srv.csr -subj '/CN=localhost' 2>/dev/null && "
+        "printf 'subjectAltName=DNS:localhost,IP:127.0.0.1\\nbasicConstraints=CA:FALSE\\n' > ext.cnf && "
+        "openssl x509 -req -in srv.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out srv.pem -days 2 -extfile ext.cnf 2>/dev/null";
+    ASSERT_EQ(std::system(make.c_str()), 0) << make;
+    WebhookReceiver receiver(kSecret, d + "/srv.pem", d + "/srv.key");
+    const std::string url = "https://localhost:" + std::to_string(receiver.port()) + "/hook";
+    Station s([&](json& j, const std::string& secret) {
+        j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.2},
+                        {"webhooks", {{{"name", "mes"}, {"url", url}, {"secret_file", secret}, {"ca_file", d + "/ca.pem"}},
+                                      {{"name", "stranger"}, {"url", url}, {"secret_file", secret}}}}};
+    });
+    s.run(0);
+    ASSERT_TRUE(wait_until([&] { return s.publisher("mes").value("delivered", 0) == 9; }, 20)) << s.publisher("mes").dump();
+    EXPECT_EQ(receiver.accepted_count(), 9u);
+    for (const auto& r : receiver.requests()) EXPECT_TRUE(r.signature_ok);
+    EXPECT_TRUE(wait_until([&] { return s.publisher("stranger").value("last_error", "").find("certificate") != std::string::npos; }, 10))
+        << s.publisher("stranger").dump();
+    EXPECT_EQ(s.publisher("stranger").value("delivered", -1), 0);
+    EXPECT_EQ(s.publisher("stranger").value("backlog", 0), 9);
+    EXPECT_EQ(receiver.requests().size(), 9u) << "nothing reached the receiver from the publisher that does not trust it";
+}

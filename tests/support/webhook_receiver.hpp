@@ -35,6 +35,11 @@ public:
         port_ = port;
         start();
     }
+    // Over https with this certificate and key (PEM files).
+    WebhookReceiver(std::string secret, std::string cert_file, std::string key_file)
+        : secret_(std::move(secret)), cert_(std::move(cert_file)), key_(std::move(key_file)) {
+        start();
+    }
     ~WebhookReceiver() { down(); }
     WebhookReceiver(const WebhookReceiver&) = delete;
     WebhookReceiver& operator=(const WebhookReceiver&) = delete;
@@ -85,7 +90,8 @@ public:
 
 private:
     void start() {
-        server_ = std::make_unique<httplib::Server>();
+        if (cert_.empty()) server_ = std::make_unique<httplib::Server>();
+        else server_ = std::make_unique<httplib::SSLServer>(cert_.c_str(), key_.c_str());
         server_->Post("/hook", [this](const httplib::Request& rq, httplib::Response& res) { handle(rq, res); });
         if (port_ == 0) {
             port_ = server_->bind_to_any_port("127.0.0.1");
@@ -121,7 +127,7 @@ private:
         res.set_content(status / 100 == 2 ? "{\"ok\":true}" : "{\"ok\":false}", "application/json");
     }
 
-    std::string secret_;
+    std::string secret_, cert_, key_;
     int port_ = 0;
     std::unique_ptr<httplib::Server> server_;
     std::thread thread_;
