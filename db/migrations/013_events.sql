@@ -7,9 +7,13 @@
 -- running sweep ended). A fault (a run paused by a fault, or failed) is
 -- written by the service when the engine says so (Store::add_fault_event).
 -- Append-only, like the records: the message of an event is a function of
--- the records as they were at its commit. `signatures_upto` and
--- `certificates_upto` are the newest signature and certificate then, so a
--- message composed later (a retry, after a restart) is the same message.
+-- the records as they were at its commit, so a message composed again (a
+-- retry, after a restart, for a second publisher) is the same bytes.
+-- `signatures_upto`, `certificates_upto` and `determinations_upto` are the
+-- newest signature, certificate and determination then (the records are
+-- append-only: what was there then is what has an id up to them); a run's
+-- end keeps its sweeps' statuses and points as they were in detail_json
+-- (a sweep resumed later changes).
 --
 -- `delivery_id` is the event's one name for its receivers (the
 -- X-Tiltbench-Delivery header, the MQTT message's "delivery_id"): random,
@@ -21,9 +25,10 @@ CREATE TABLE events (
   delivery_id       TEXT NOT NULL UNIQUE DEFAULT (lower(hex(randomblob(16)))),
   kind              TEXT NOT NULL CHECK (kind IN ('determination', 'signature', 'lot_release', 'certificate', 'run_end', 'fault')),
   subject_id        INTEGER NOT NULL,  -- the determination, signature (signature, lot_release), certificate, run (run_end, fault)
-  detail_json       TEXT NOT NULL DEFAULT '{}',  -- a fault's state and reason
+  detail_json       TEXT NOT NULL DEFAULT '{}',  -- a fault's state and reason; a run's end, its sweeps
   signatures_upto   INTEGER NOT NULL DEFAULT 0,
   certificates_upto INTEGER NOT NULL DEFAULT 0,
+  determinations_upto INTEGER NOT NULL DEFAULT 0,
   occurred_utc      TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
 );
 CREATE TRIGGER events_append_only_u BEFORE UPDATE ON events
@@ -37,8 +42,9 @@ CREATE TRIGGER determinations_event AFTER INSERT ON determinations
 CREATE TRIGGER signatures_event AFTER INSERT ON signatures
   BEGIN INSERT INTO events(kind, subject_id, signatures_upto, certificates_upto)
         VALUES ('signature', NEW.id, NEW.id, (SELECT COALESCE(MAX(id), 0) FROM certificates));
-        INSERT INTO events(kind, subject_id, signatures_upto, certificates_upto)
-        SELECT 'lot_release', NEW.id, NEW.id, (SELECT COALESCE(MAX(id), 0) FROM certificates)
+        INSERT INTO events(kind, subject_id, signatures_upto, certificates_upto, determinations_upto)
+        SELECT 'lot_release', NEW.id, NEW.id, (SELECT COALESCE(MAX(id), 0) FROM certificates),
+               (SELECT COALESCE(MAX(id), 0) FROM determinations)
         WHERE NEW.record_kind = 'lot' AND NEW.meaning = 'approved'; END;
 CREATE TRIGGER certificates_event AFTER INSERT ON certificates
   BEGIN INSERT INTO events(kind, subject_id, signatures_upto, certificates_upto)
@@ -46,8 +52,13 @@ CREATE TRIGGER certificates_event AFTER INSERT ON certificates
 CREATE TRIGGER sweeps_run_end_event AFTER UPDATE OF status ON sweeps
   WHEN OLD.status = 'running' AND NEW.status <> 'running'
        AND NOT EXISTS (SELECT 1 FROM sweeps WHERE run_id = NEW.run_id AND status = 'running')
-  BEGIN INSERT INTO events(kind, subject_id, signatures_upto, certificates_upto)
-        VALUES ('run_end', NEW.run_id, (SELECT COALESCE(MAX(id), 0) FROM signatures), (SELECT COALESCE(MAX(id), 0) FROM certificates)); END;
+  BEGIN INSERT INTO events(kind, subject_id, detail_json, signatures_upto, certificates_upto)
+        VALUES ('run_end', NEW.run_id,
+                (SELECT json_object('sweeps', json_group_array(json_object('id', s.id, 'status', s.status, 'reason', s.reason,
+                                                                           'finished_utc', s.finished_utc,
+                                                                           'points', (SELECT COUNT(*) FROM points p WHERE p.sweep_id = s.id))))
+                 FROM (SELECT * FROM sweeps WHERE run_id = NEW.run_id ORDER BY id) s),
+                (SELECT COALESCE(MAX(id), 0) FROM signatures), (SELECT COALESCE(MAX(id), 0) FROM certificates)); END;
 
 -- Each publisher's place in the events (config "publish": a webhook's or the
 -- MQTT broker's name): every event up to `delivered_seq` is acknowledged by
@@ -75,13 +86,3 @@ CREATE TABLE dead_letters (
   PRIMARY KEY (publisher, seq)
 );
 
--- The message of an event as first composed (publish/message.hpp), sent
--- byte for byte by every publisher and every retry. Append-only.
-CREATE TABLE event_messages (
-  seq  INTEGER PRIMARY KEY REFERENCES events(seq),
-  body TEXT NOT NULL
-);
-CREATE TRIGGER event_messages_append_only_u BEFORE UPDATE ON event_messages
-  BEGIN SELECT RAISE(ABORT, 'event messages are append-only: a message once composed is the one sent'); END;
-CREATE TRIGGER event_messages_append_only_d BEFORE DELETE ON event_messages
-  BEGIN SELECT RAISE(ABORT, 'event messages are append-only: a message is never deleted'); END;

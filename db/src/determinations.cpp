@@ -107,6 +107,15 @@ std::vector<Determination> Store::device_determinations(const std::string& seria
     return out;
 }
 
+std::vector<Determination> Store::lot_members_at(const std::string& lot, std::int64_t upto) {
+    static const std::string q = std::string(kDeterminationColumns) +
+                                 "WHERE t.id = (SELECT MAX(m.id) FROM determinations m WHERE m.lot_id = t.lot_id AND m.device_id = t.device_id "
+                                 "AND m.id <= ?2) AND t.lot_id = (SELECT id FROM lots WHERE name = ?1) ORDER BY 4";
+    std::vector<Determination> out;
+    each(q.c_str(), "read the members of lot '" + lot + "'", [&](const sql::Row& c) { out.push_back(determination_row(c)); }, lot, upto);
+    return out;
+}
+
 std::vector<Determination> Store::open_determinations(const std::vector<DeterminationState>& states, bool unsigned_only,
                                                       std::int64_t limit) {
     if (states.empty()) return {};

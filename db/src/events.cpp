@@ -26,7 +26,8 @@ std::optional<EventKind> event_kind(std::string_view w) {
 namespace {
 
 constexpr const char* kEventColumns =
-    "SELECT e.seq, e.delivery_id, e.kind, e.subject_id, e.detail_json, e.signatures_upto, e.certificates_upto, e.occurred_utc ";
+    "SELECT e.seq, e.delivery_id, e.kind, e.subject_id, e.detail_json, e.signatures_upto, e.certificates_upto, e.occurred_utc, "
+    "e.determinations_upto ";
 
 EventRow event_from(const sql::Row& c, int at = 0) {
     EventRow e;
@@ -38,6 +39,7 @@ EventRow event_from(const sql::Row& c, int at = 0) {
     e.signatures_upto = c.i64(at + 5);
     e.certificates_upto = c.i64(at + 6);
     e.occurred_utc = c.text(at + 7);
+    e.determinations_upto = c.i64(at + 8);
     return e;
 }
 
@@ -116,10 +118,10 @@ std::vector<DeadLetter> Store::dead_letters(const std::string& publisher, bool r
              DeadLetter d;
              d.publisher = publisher;
              d.event = event_from(c);
-             d.attempts = c.i32(8);
-             d.last_error = c.text(9);
-             d.parked_utc = c.text(10);
-             d.retry = c.flag(11);
+             d.attempts = c.i32(9);
+             d.last_error = c.text(10);
+             d.parked_utc = c.text(11);
+             d.retry = c.flag(12);
              out.push_back(std::move(d));
          },
          publisher, retry_only);
@@ -149,20 +151,6 @@ void Store::dead_letter_delivered(const std::string& publisher, std::int64_t seq
 void Store::dead_letter_failed(const std::string& publisher, std::int64_t seq, int attempts, const std::string& last_error) {
     execute("UPDATE dead_letters SET attempts = attempts + ?3, last_error = ?4, retry = 0 WHERE publisher = ?1 AND seq = ?2",
             "note the failed retry of dead letter " + std::to_string(seq), publisher, seq, attempts, last_error);
-}
-
-std::string Store::event_message(std::int64_t seq, const std::function<std::string()>& compose) {
-    const std::string what = "read the message of event " + std::to_string(seq);
-    std::string body;
-    const auto kept = [&] {
-        return first("SELECT body FROM event_messages WHERE seq = ?1", what, [&](const sql::Row& c) { body = c.text(0); }, seq);
-    };
-    if (kept()) return body;
-    const std::string composed = compose();
-    execute("INSERT INTO event_messages(seq, body) VALUES (?1, ?2) ON CONFLICT(seq) DO NOTHING", "keep the message of event " + std::to_string(seq),
-            seq, composed);
-    if (!kept()) throw StoreError(what + ": it is not there after its commit");
-    return body;
 }
 
 std::optional<SignatureRow> Store::signature(std::int64_t id) {

@@ -177,7 +177,8 @@ Store Store::open(const std::string& path, const OpenOptions& o) {
     if (!o.read_only) {
         s.exec("PRAGMA journal_mode = WAL", "switch " + path + " to WAL");
         // FULL: a commit is on disk when it returns (power loss included).
-        s.exec(o.durable ? "PRAGMA synchronous = FULL" : "PRAGMA synchronous = OFF", "set synchronous on " + path);
+        s.exec(!o.durable ? "PRAGMA synchronous = OFF" : o.fsync_each_commit ? "PRAGMA synchronous = FULL" : "PRAGMA synchronous = NORMAL",
+               "set synchronous on " + path);
     }
     const int version = s.schema_version();
     if (version > kLatestSchema)

@@ -97,16 +97,15 @@ json lot_release_event(db::Store& store, const db::EventRow& e, const Site& site
     json members = json::array();
     std::map<std::string, int> counts;
     std::string part;
-    for (const auto& m : store.lot_devices(g->record_key)) {
-        const auto& d = m.determination;
-        const std::string state = d ? db::to_string(d->state) : "none";
+    for (const auto& d : store.lot_members_at(g->record_key, e.determinations_upto)) {  // as they were when it was signed
+        const std::string state = db::to_string(d.state);
         ++counts[state];
-        if (d && part.empty()) part = d->part_number;
-        members.push_back({{"serial", m.serial},
-                           {"determination_id", d ? json(d->id) : json(nullptr)},
+        if (part.empty()) part = d.part_number;
+        members.push_back({{"serial", d.serial},
+                           {"determination_id", d.id},
                            {"state", state},
-                           {"value_deg", d ? opt(d->value_deg) : json(nullptr)},
-                           {"expanded_u_deg", d ? opt(d->expanded_u_deg) : json(nullptr)}});
+                           {"value_deg", opt(d.value_deg)},
+                           {"expanded_u_deg", opt(d.expanded_u_deg)}});
     }
     return {{"lot", g->record_key},
             {"part_number", part},
@@ -132,23 +131,35 @@ json certificate_event(db::Store& store, const db::EventRow& e, const Site& site
             {"url", site.base_url + "/api/v1/certificates/" + segment(c->number) + "/document"}};
 }
 
+// The run's sweeps as they were at its end (the event's detail: status, reason, finished, points), with who each was.
 json run_end_event(db::Store& store, const db::EventRow& e, const Site& site) {
     const auto run = store.run(e.subject_id);
     const auto sweeps = store.sweeps_of_run(e.subject_id);
+    const json detail = json::parse(e.detail_json, nullptr, false);
+    std::map<std::int64_t, json> then;
+    if (detail.is_object() && detail["sweeps"].is_array())
+        for (const auto& s : detail["sweeps"]) then[s.value("id", std::int64_t{0})] = s;
     json list = json::array();
     std::string finished;
+    std::vector<db::SweepStatus> statuses;
     for (const auto& s : sweeps) {
-        finished = std::max(finished, s.finished_utc);
+        const auto it = then.find(s.id);
+        if (it == then.end()) continue;  // begun after the run's end (none is)
+        const auto& t = it->second;
+        const auto status = db::sweep_status(t.value("status", "")).value_or(s.status);
+        statuses.push_back(status);
+        const std::string fin = t["finished_utc"].is_string() ? t["finished_utc"].get<std::string>() : "";
+        finished = std::max(finished, fin);
         list.push_back({{"id", s.id},
                         {"serial", s.serial},
                         {"channel", s.channel},
                         {"orientation_deg", s.orientation_deg},
-                        {"status", db::to_string(s.status)},
-                        {"reason", s.reason},
-                        {"points", s.points}});
+                        {"status", db::to_string(status)},
+                        {"reason", t.value("reason", "")},
+                        {"points", t.value("points", 0)}});
     }
     return {{"run_id", run.id},
-            {"state", db::to_string(db::run_state_of(sweeps))},
+            {"state", db::to_string(db::run_state_of(statuses))},
             {"lot", run.lot},
             {"part_number", run.part_number},
             {"profile", run.profile},

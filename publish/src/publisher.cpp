@@ -3,6 +3,10 @@
 
 #include <tiltbench/db/store.hpp>
 
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -81,29 +85,56 @@ struct Publisher::State {
         if (!said.empty()) say(6, "delivering again to " + transport->target());
         said.clear();
     }
-    Attempt attempt(db::Store& store, const db::EventRow& e) {
+    std::vector<std::string> messages(db::Store& store, const std::vector<db::EventRow>& events) {
+        std::vector<std::string> out;
+        store.snapshot("compose the messages of " + std::to_string(events.size()) + " event(s)", [&] {
+            for (const auto& e : events) out.push_back(compose(store, e, settings.site));
+        });
+        return out;
+    }
+    double next_send_s = 0;  // the pace (max_events_per_s): not before this
+    Attempt attempt(const db::EventRow& e, const std::string& body) {
+        if (settings.max_events_per_s > 0) {
+            const double now = unix_now();
+            if (next_send_s > now) rest(next_send_s - now);
+            next_send_s = std::max(now, next_send_s) + 1.0 / settings.max_events_per_s;
+        }
         Delivery d;
         d.seq = e.seq;
         d.kind = e.kind;
         d.delivery_id = e.delivery_id;
-        d.body = store.event_message(e.seq, [&] { return compose(store, e, settings.site); });
+        d.body = body;
         return transport->send(d);
     }
-    bool deliver(db::Store& store, const db::EventRow& e, double& retry_s);
+    // The place acknowledged and not yet written: written at most every
+    // place_every_s while a backlog drains (a commit per event would hold a
+    // sweep's point commits up), and always before a wait, a dead letter, the
+    // next batch and a stop. A station killed in between sends those again.
+    std::int64_t place_seq = 0, place_delivered = 0;
+    double place_written_s = 0;
+    void advance(db::Store& store, std::int64_t seq, std::int64_t delivered, bool now) {
+        place_seq = std::max(place_seq, seq);
+        place_delivered += delivered;
+        if (!place_seq || (!now && unix_now() - place_written_s < settings.place_every_s)) return;
+        store.set_publish_cursor(settings.name, place_seq, place_delivered);
+        place_seq = place_delivered = 0;
+        place_written_s = unix_now();
+    }
+    bool deliver(db::Store& store, const db::EventRow& e, const std::string& body, double& retry_s);
     void retry_dead_letters(db::Store& store);
     void run();
 };
 
 // Event `e` until the receiver takes it, it is set aside, or the publisher
 // stops (false). Its place moves past it in the database either way.
-bool Publisher::State::deliver(db::Store& store, const db::EventRow& e, double& retry_s) {
+bool Publisher::State::deliver(db::Store& store, const db::EventRow& e, const std::string& body, double& retry_s) {
     int attempts = 0;
     double refused_since = -1;  // since when the receiver has answered and refused it (-1: it has not)
     while (!stop.load()) {
-        const Attempt a = attempt(store, e);
+        const Attempt a = attempt(e, body);
         ++attempts;
         if (a.acknowledged) {
-            store.set_publish_cursor(settings.name, e.seq, 1);
+            advance(store, e.seq, 1, false);
             succeeded();
             retry_s = settings.retry_min_s;
             return true;
@@ -112,6 +143,7 @@ bool Publisher::State::deliver(db::Store& store, const db::EventRow& e, double& 
         if (a.answered) {
             if (refused_since < 0) refused_since = unix_now();
             if (settings.dead_letter_after_s > 0 && unix_now() - refused_since >= settings.dead_letter_after_s) {
+                advance(store, 0, 0, true);
                 store.park_dead_letter(settings.name, e, attempts, a.error);
                 say(4, "event " + std::to_string(e.seq) + " set aside as a dead letter after " + std::to_string(attempts) +
                            " refusals (tiltbench publish retry " + settings.name + " sends it again): " + a.error);
@@ -120,6 +152,7 @@ bool Publisher::State::deliver(db::Store& store, const db::EventRow& e, double& 
         } else {
             refused_since = -1;
         }
+        advance(store, 0, 0, true);
         if (!rest(jittered(retry_s))) return false;
         retry_s = std::min(settings.retry_max_s, retry_s * 2);
         note_backlog(store);
@@ -129,9 +162,14 @@ bool Publisher::State::deliver(db::Store& store, const db::EventRow& e, double& 
 
 // The dead letters asked for again: one attempt each, in order.
 void Publisher::State::retry_dead_letters(db::Store& store) {
-    for (const auto& dl : store.dead_letters(settings.name, true)) {
+    const auto dead = store.dead_letters(settings.name, true);
+    std::vector<db::EventRow> events;
+    for (const auto& dl : dead) events.push_back(dl.event);
+    const auto bodies = messages(store, events);
+    for (std::size_t i = 0; i < dead.size(); ++i) {
+        const auto& dl = dead[i];
         if (stop.load()) return;
-        const Attempt a = attempt(store, dl.event);
+        const Attempt a = attempt(dl.event, bodies[i]);
         if (a.acknowledged) {
             store.dead_letter_delivered(settings.name, dl.event.seq);
             succeeded();
@@ -144,6 +182,8 @@ void Publisher::State::retry_dead_letters(db::Store& store) {
 }
 
 void Publisher::State::run() {
+    // Below the sweep in the scheduler's eyes: a backlog drains with the CPU a sweep leaves (nice +10, this thread only).
+    setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);
     std::optional<db::Store> store;
     double retry_s = settings.retry_min_s;
     while (!stop.load()) {
@@ -152,6 +192,7 @@ void Publisher::State::run() {
                 db::OpenOptions o;
                 o.check = false;             // the service checked the file when it opened it
                 o.mark_interrupted = false;  // the service's running sweeps are its own
+                o.fsync_each_commit = false;  // its place and kept messages: a loss only sends events again
                 store.emplace(db::Store::open(settings.database_path, o));
             }
             note_backlog(*store);
@@ -162,19 +203,25 @@ void Publisher::State::run() {
                 rest(settings.idle_s);
                 continue;
             }
+            std::vector<db::EventRow> taken;
+            for (const auto& e : events)
+                if (takes(e.kind)) taken.push_back(e);
+            const auto bodies = messages(*store, taken);
             std::int64_t skipped_to = 0;  // events of kinds it does not take: passed over in one write
+            std::size_t next = 0;
             for (const auto& e : events) {
                 if (!takes(e.kind)) {
                     skipped_to = e.seq;
                     continue;
                 }
-                if (skipped_to) store->set_publish_cursor(settings.name, std::exchange(skipped_to, 0), 0);
-                if (!deliver(*store, e, retry_s)) break;
+                if (skipped_to) advance(*store, std::exchange(skipped_to, 0), 0, false);
+                if (!deliver(*store, e, bodies[next++], retry_s)) break;
             }
-            if (skipped_to) store->set_publish_cursor(settings.name, skipped_to, 0);
+            advance(*store, skipped_to, 0, true);
         } catch (const std::exception& e) {  // the station's database (StoreError), or a message it could not compose
             if (stop.load()) break;
             store.reset();
+            place_seq = place_delivered = 0;  // not written: those events go again
             failed(std::string("the station's database: ") + e.what());
             rest(jittered(retry_s));
             retry_s = std::min(settings.retry_max_s, retry_s * 2);

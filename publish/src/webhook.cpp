@@ -104,6 +104,7 @@ private:
             client_->set_read_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
             client_->set_write_timeout(std::chrono::duration_cast<std::chrono::microseconds>(t));
             client_->set_keep_alive(true);
+            client_->set_tcp_nodelay(true);  // headers and body go at once, not 40 ms apart (Nagle against delayed ACKs)
             client_->enable_server_certificate_verification(true);
             if (!s_.ca_file.empty()) client_->set_ca_cert_path(s_.ca_file.c_str());
         }

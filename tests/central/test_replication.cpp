@@ -57,7 +57,7 @@ TEST(Replication, TheCentralSchemaHasEveryStationColumnAndEveryTableQueuesItsRow
     // Not sent: the station's own bookkeeping, and its people's credentials (hashes stay on the station);
     // its events to the factory and its publishers' places (schema 13: each station hands its own over).
     const std::set<std::string> not_sent = {"lot_latest", "outbox", "replication", "users", "user_tokens", "chain_pending",
-                                            "events", "event_messages", "publish_cursors", "dead_letters"};
+                                            "events", "publish_cursors", "dead_letters"};
     sqlite3_stmt* st = nullptr;
     ASSERT_EQ(sqlite3_prepare_v2(raw.db, "SELECT name FROM sqlite_schema WHERE type = 'table' AND name NOT LIKE 'sqlite_%'", -1, &st,
                                  nullptr),

@@ -22,8 +22,8 @@ struct EventRow {
     std::string delivery_id;
     EventKind kind = EventKind::determination;
     std::int64_t subject_id = 0;  // determination, signature (signature, lot_release), certificate, run (run_end, fault)
-    std::string detail_json;      // a fault's {"state", "reason"}; else "{}"
-    std::int64_t signatures_upto = 0, certificates_upto = 0;  // the newest at its commit
+    std::string detail_json;      // a fault's {"state", "reason"}; a run's end {"sweeps": [{id, status, reason, finished_utc, points}]}
+    std::int64_t signatures_upto = 0, certificates_upto = 0, determinations_upto = 0;  // the newest at its commit
     std::string occurred_utc;
 };
 

@@ -59,6 +59,11 @@ struct OpenOptions {
     // true: synchronous=FULL, a commit survives power loss. false: OFF, for
     // bulk loads only (a crash of the machine may lose recent commits).
     bool durable = true;
+    // With durable: false takes synchronous=NORMAL, WAL's commit without its
+    // fsync (safe from corruption; a power cut may lose the last commits),
+    // for writes that a loss only repeats: a publisher's place and kept
+    // messages (lost, it sends those events again under their ids).
+    bool fsync_each_commit = true;
     // PRAGMA quick_check before anything is written: a damaged file is
     // refused (Damaged) and left as it was. O(size of the file).
     bool check = true;

@@ -185,9 +185,9 @@ public:
     std::int64_t retry_dead_letters(const std::string& publisher);  // how many are asked for again
     void dead_letter_delivered(const std::string& publisher, std::int64_t seq);
     void dead_letter_failed(const std::string& publisher, std::int64_t seq, int attempts, const std::string& last_error);
-    // The event's message: as first composed (kept), else compose()'s, kept
-    // now (of two publishers composing it at once, the first kept is both's).
-    std::string event_message(std::int64_t seq, const std::function<std::string()>& compose);
+    // A lot's members as of determination `upto`: each device's latest
+    // determination in the lot with an id up to it, by serial.
+    std::vector<Determination> lot_members_at(const std::string& lot, std::int64_t upto);
     std::optional<SignatureRow> signature(std::int64_t id);
 
     // ---- people (db/src/users.cpp; users.hpp) ----

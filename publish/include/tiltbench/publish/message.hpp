@@ -1,8 +1,8 @@
 // The message of an event (docs/schema/tiltbench-event.schema.json, version
-// kSchemaVersion): one JSON object, the same for every receiver, composed
-// once from the records and kept (db::Store::event_message), so a retry, a
-// restart or a second publisher sends the same bytes under the same
-// delivery id.
+// kSchemaVersion): one JSON object, the same for every receiver, a function
+// of the records as they were at the event's commit (db/events.hpp: its
+// watermarks and detail), so a retry, a restart or a second publisher sends
+// the same bytes under the same delivery id.
 //
 //   {"schema": "tiltbench-event", "schema_version": 1, "event": "determination",
 //    "delivery_id": "9f…", "seq": 42, "station": "bench-a",

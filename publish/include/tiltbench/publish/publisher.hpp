@@ -60,6 +60,10 @@ struct PublisherSettings {
     double idle_s = 0.25;               // how soon it looks for new events (wake() sooner)
     double retry_min_s = 1, retry_max_s = 300;
     double dead_letter_after_s = 86400;  // <= 0: never set aside
+    double place_every_s = 0.05;         // its place written at most this often while it drains a backlog
+    // A backlog drains at most this fast (0: as fast as the receiver takes
+    // it), so that it leaves a sweep running beside it its CPU and disk.
+    double max_events_per_s = 500;
     std::uint64_t jitter_seed = 0;       // 0: from the clock
     // Where it says what happened (a failure once, not every retry). level: 3 error, 4 warning, 6 info.
     std::function<void(int level, const std::string& message)> log;
