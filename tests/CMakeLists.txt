@@ -132,3 +132,10 @@ add_test(NAME schema.every_event_example_validates
   COMMAND bash -c "python3 '${PROJECT_SOURCE_DIR}/tools/validate-events' '${PROJECT_SOURCE_DIR}'/docs/schema/examples/*.json")
 add_test(NAME schema.a_wrong_message_is_refused
   COMMAND bash -c "d='${CMAKE_CURRENT_BINARY_DIR}/schema-wrong' && mkdir -p \"$d\" && e='${PROJECT_SOURCE_DIR}/docs/schema/examples' && python3 -c \"import json,sys; m=json.load(open('$e/determination.json')); m['data']['value_deg']='0.39'; print(json.dumps(m)); m=json.load(open('$e/determination.json')); m['data'].pop('serial'); print(json.dumps(m)); m=json.load(open('$e/run_end.json')); m['event']='sweep_end'; print(json.dumps(m))\" > \"$d/wrong.jsonl\" && python3 '${PROJECT_SOURCE_DIR}/tools/validate-events' \"$d/wrong.jsonl\" > \"$d/out.txt\"; rc=$?; cat \"$d/out.txt\"; [ $rc -eq 1 ] && grep -q '3 message(s), 3 invalid' \"$d/out.txt\"")
+
+# The events and their messages on a real SQLite file (issue 33).
+add_executable(test_publish publish/test_messages.cpp)
+target_include_directories(test_publish PRIVATE support)
+target_compile_definitions(test_publish PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(test_publish PRIVATE tiltbench_publish tiltbench_db nlohmann_json::nlohmann_json SQLite::SQLite3 GTest::gtest_main)
+gtest_discover_tests(test_publish DISCOVERY_TIMEOUT 60)
