@@ -95,7 +95,7 @@ public:
         }
         if (!wait_connected(s_.timeout_s)) {
             std::lock_guard<std::mutex> lock(mu_);
-            a.error = "not connected to the broker at " + target() + (last_error_.empty() ? "" : ": " + last_error_);
+            a.error = "not connected to the broker" + (last_error_.empty() ? "" : ": " + last_error_);
             return a;
         }
         const std::string topic = base_ + "/" + db::to_string(d.kind);
@@ -141,7 +141,9 @@ private:
     void on_disconnect(int rc) {
         std::lock_guard<std::mutex> lock(mu_);
         connected_ = false;
-        if (rc != 0) last_error_ = std::string("connection lost: ") + mosquitto_strerror(rc);
+        // A refused CONNACK ends in a disconnect too: the broker's reason (not authorised, ...) is the one to keep.
+        const bool refused = rc == MOSQ_ERR_CONN_REFUSED && last_error_.rfind("refused: ", 0) == 0;
+        if (rc != 0 && !refused) last_error_ = std::string("connection lost: ") + mosquitto_strerror(rc);
         cv_.notify_all();
     }
     // A QoS 1 message whose PUBACK wait_ack(mid) waits for. Published under

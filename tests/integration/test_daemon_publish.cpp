@@ -337,12 +337,14 @@ int free_port() {
 // again on the same port.
 class Broker {
 public:
-    explicit Broker(const std::filesystem::path& dir) : dir_(dir), port_(free_port()) {
+    // `secure`: the listener's lines for TLS and accounts (cafile, certfile, keyfile, password_file), else anonymous plain MQTT.
+    explicit Broker(const std::filesystem::path& dir, const std::string& secure = "") : dir_(dir), port_(free_port()) {
         // As root, mosquitto drops to user "mosquitto" unless told to stay: the folder is the test's.
         const passwd* me = getpwuid(getuid());
-        std::ofstream(dir_ / "mosquitto.conf") << "user " << (me ? me->pw_name : "root") << "\nlistener " << port_ << " 127.0.0.1\nallow_anonymous true\npersistence true\n"
-                                               << "persistence_location " << dir_.string() << "/\nlog_dest file " << dir_.string()
-                                               << "/mosquitto.log\n";
+        std::ofstream(dir_ / "mosquitto.conf") << "user " << (me ? me->pw_name : "root") << "\nlistener " << port_ << " 127.0.0.1\n"
+                                               << (secure.empty() ? "allow_anonymous true\n" : secure + "allow_anonymous false\n")
+                                               << "persistence true\npersistence_location " << dir_.string()
+                                               << "/\nlog_dest file " << dir_.string() << "/mosquitto.log\n";
         start();
     }
     ~Broker() { stop(); }
@@ -395,9 +397,14 @@ public:
         std::string topic, payload;
         bool retained = false;
     };
-    Subscriber(int port, const std::string& topic) : topic_(topic) {
+    // `ca_file`: over TLS, trusting it; `user`/`password`: the broker's account.
+    Subscriber(int port, const std::string& topic, const std::string& ca_file = "", const std::string& user = "",
+               const std::string& password = "", const std::string& host = "127.0.0.1")
+        : topic_(topic) {
         mosquitto_lib_init();
         m_ = mosquitto_new("mes-subscriber", false, this);
+        if (!ca_file.empty()) mosquitto_tls_set(m_, ca_file.c_str(), nullptr, nullptr, nullptr, nullptr);
+        if (!user.empty()) mosquitto_username_pw_set(m_, user.c_str(), password.c_str());
         mosquitto_connect_callback_set(m_, [](mosquitto* m, void* self, int rc) {
             if (rc == 0) mosquitto_subscribe(m, nullptr, static_cast<Subscriber*>(self)->topic_.c_str(), 1);
         });
@@ -411,7 +418,7 @@ public:
                                     msg->retain});
         });
         mosquitto_reconnect_delay_set(m_, 1, 1, false);
-        mosquitto_connect(m_, "127.0.0.1", port, 10);
+        mosquitto_connect(m_, host.c_str(), port, 10);
         mosquitto_loop_start(m_);
         for (int i = 0; i < 500 && !subscribed_; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
@@ -627,4 +634,50 @@ TEST(Publish, HttpsIsVerifiedAgainstTheCaFileOrTheSystemStore) {
     EXPECT_EQ(s.publisher("stranger").value("delivered", -1), 0);
     EXPECT_EQ(s.publisher("stranger").value("backlog", 0), 9);
     EXPECT_EQ(receiver.requests().size(), 9u) << "nothing reached the receiver from the publisher that does not trust it";
+}
+
+// MQTT over TLS with an account: the station trusts the broker through the
+// config's CA file and signs in with its password file; a wrong password is
+// refused by the broker and said so, and nothing is lost by it.
+TEST(Publish, MqttOverTlsWithAnAccount) {
+    TempDir d("tiltbench-mqtt-tls");
+    const std::string dir = d.str();
+    const std::string make =
+        "cd " + dir + " && openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -subj '/CN=tiltbench test CA' -days 2 "
+        "2>/dev/null && openssl req -newkey rsa:2048 -nodes -keyout srv.key -out srv.csr -subj '/CN=localhost' 2>/dev/null && "
+        "printf 'subjectAltName=DNS:localhost,IP:127.0.0.1\\nbasicConstraints=CA:FALSE\\n' > ext.cnf && "
+        "openssl x509 -req -in srv.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out srv.pem -days 2 -extfile ext.cnf 2>/dev/null && "
+        "touch passwd && mosquitto_passwd -b passwd bench-a right-password && mosquitto_passwd -b passwd mes mes-password && "
+        "printf 'wrong-password\\n' > wrong.pw && printf 'right-password\\n' > right.pw";
+    ASSERT_EQ(std::system(make.c_str()), 0) << make;
+    Broker broker(d.path(), "cafile " + dir + "/ca.pem\ncertfile " + dir + "/srv.pem\nkeyfile " + dir + "/srv.key\npassword_file " + dir +
+                                "/passwd\n");
+    Subscriber mes(broker.port(), "tiltbench/pub-tls/#", dir + "/ca.pem", "mes", "mes-password", "localhost");
+    ASSERT_TRUE(mes.subscribed());
+    const auto config = [&](const std::string& pw) {
+        return [&, pw](json& j, const std::string&) {
+            j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.4},
+                            {"mqtt", {{"host", "localhost"}, {"port", broker.port()}, {"timeout_s", 2}, {"username", "bench-a"},
+                                      {"password_file", dir + "/" + pw}, {"tls", {{"ca_file", dir + "/ca.pem"}}},
+                                      {"events", {"determination", "run_end"}}}}};
+        };
+    };
+    {
+        Station wrong(config("wrong.pw"), "pub-tls");
+        wrong.run(0);
+        EXPECT_TRUE(wait_until([&] { return wrong.publisher("mqtt").value("last_error", "").find("not authorised") != std::string::npos; }, 15))
+            << wrong.publisher("mqtt").dump();
+        EXPECT_EQ(wrong.publisher("mqtt").value("backlog", 0), 9);
+    }
+    Station s(config("right.pw"), "pub-tls");
+    s.run(0);
+    ASSERT_TRUE(wait_until([&] { return s.publisher("mqtt").value("delivered", 0) == 9; }, 20)) << s.publisher("mqtt").dump();
+    EXPECT_TRUE(s.publisher("mqtt").value("connected", false));
+    EXPECT_EQ(s.publisher("mqtt").value("target", ""), "mqtts://localhost:" + std::to_string(broker.port()));
+    std::set<std::string> ids;
+    EXPECT_TRUE(wait_until([&] {
+        for (const auto& m : mes.messages())
+            if (m.topic != "tiltbench/pub-tls/state") ids.insert(json::parse(m.payload).value("delivery_id", ""));
+        return ids.size() == 9;
+    }, 10)) << ids.size();
 }
