@@ -34,14 +34,18 @@ const char* station_state_word(const Progress& p) {
     }
 }
 
-// The fault events: written on the service's own connection when a fault
-// begins (a run failed, or paused by a fault, or its reason changed).
+// The fault events: written on a connection of their own when a fault
+// begins (a run failed, or paused by a fault, or its reason changed), from
+// the engine's thread. The status reads (backlogs, dead letters, retry) have
+// another, so the engine never waits on a request's read.
 struct Publishing::Faults {
     core::Mutex mu;
     db::Store store TB_GUARDED_BY(mu);
     std::string said TB_GUARDED_BY(mu);  // run and reason of the fault last written ("" : none now)
+    core::Mutex reads_mu;
+    db::Store reads TB_GUARDED_BY(reads_mu);
     std::function<void(int, const std::string&)> log;
-    explicit Faults(db::Store s) : store(std::move(s)) {}
+    Faults(db::Store s, db::Store r) : store(std::move(s)), reads(std::move(r)) {}
 };
 
 namespace {
@@ -70,7 +74,7 @@ std::unique_ptr<Publishing> Publishing::start(const config::Station& station, in
     db::OpenOptions o;
     o.check = false;
     o.mark_interrupted = false;
-    p->faults_ = std::make_unique<Faults>(db::Store::open(station.database_path, o));
+    p->faults_ = std::make_unique<Faults>(db::Store::open(station.database_path, o), db::Store::open(station.database_path, o));
     p->faults_->log = log;
     const auto settings = [&](const std::string& name, const std::vector<std::string>& events) {
         publish::PublisherSettings s;
@@ -146,16 +150,16 @@ std::vector<publish::PublisherStatus> Publishing::statuses() const {
     std::vector<publish::PublisherStatus> out;
     for (const auto& p : publishers_) out.push_back(p->status());
     // The backlog as of now, not of the publisher's last look (it may be waiting on a receiver that does not answer).
-    core::Lock lock(faults_->mu);
+    core::Lock lock(faults_->reads_mu);
     const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
     for (auto& s : out) {
         try {
-            const auto b = faults_->store.publish_backlog(s.name);
+            const auto b = faults_->reads.publish_backlog(s.name);
             s.backlog = b.events;
             s.oldest_age_s = b.oldest_utc ? db::unix_of(*b.oldest_utc) : std::nullopt;
             if (s.oldest_age_s) s.oldest_age_s = std::max(0.0, now - *s.oldest_age_s);
-            s.delivered = faults_->store.publish_cursor(s.name).delivered;
-            s.dead_letters = faults_->store.dead_letter_count(s.name);
+            s.delivered = faults_->reads.publish_cursor(s.name).delivered;
+            s.dead_letters = faults_->reads.dead_letter_count(s.name);
         } catch (const db::StoreError&) {  // the publisher's own look stands
         }
     }
@@ -198,8 +202,8 @@ nlohmann::json Publishing::status_json() const {
 nlohmann::json Publishing::dead_letters_json(const std::string& name) {
     if (!has(name)) throw db::NotFound("no publisher is named " + name + " (config \"publish\")");
     auto list = nlohmann::json::array();
-    core::Lock lock(faults_->mu);
-    for (const auto& d : faults_->store.dead_letters(name))
+    core::Lock lock(faults_->reads_mu);
+    for (const auto& d : faults_->reads.dead_letters(name))
         list.push_back({{"seq", d.event.seq},
                         {"delivery_id", d.event.delivery_id},
                         {"event", db::to_string(d.event.kind)},
@@ -216,8 +220,8 @@ std::int64_t Publishing::retry(const std::string& name) {
     if (!has(name)) throw db::NotFound("no publisher is named " + name + " (config \"publish\")");
     std::int64_t n = 0;
     {
-        core::Lock lock(faults_->mu);
-        n = faults_->store.retry_dead_letters(name);
+        core::Lock lock(faults_->reads_mu);
+        n = faults_->reads.retry_dead_letters(name);
     }
     for (auto& p : publishers_)
         if (p->name() == name) p->wake();
