@@ -153,8 +153,17 @@ namespace {
 // The sweep of run `id` a request names (?device=, else the first), or nullptr with the 404 in `missing`.
 const db::SweepRow* chosen_sweep(Reads& r, const http::Request& rq, std::int64_t id, std::vector<db::SweepRow>& sweeps,
                                  http::Response& missing) {
-    sweeps = r.records.sweeps_of_run(id);
-    if (sweeps.empty()) r.records.run(id);  // NotFound: no such run
+    try {
+        sweeps = r.records.sweeps_of_run(id);
+    } catch (const db::NotFound&) {  // none: the run's own lookup below says whether there is such a run
+        sweeps.clear();
+    }
+    if (sweeps.empty()) {
+        r.records.run(id);  // NotFound: no such run
+        // Begun, its sweeps not yet (preflight): as a sweep with too few points, its figures come with its points.
+        missing = error(409, "conflict", "run " + std::to_string(id) + " has begun no sweep yet: its figures come with its points");
+        return nullptr;
+    }
     return figures::sweep_of(rq, id, sweeps, missing);
 }
 // A sweep's points and its run's stored config, as of one moment.

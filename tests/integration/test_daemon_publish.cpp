@@ -35,6 +35,7 @@
 #include "tcp_proxy.hpp"
 #include "temp_dir.hpp"
 #include "webhook_receiver.hpp"
+#include "tiltbench/db/store.hpp"
 
 using namespace tiltbench::testing_support;
 using nlohmann::json;
@@ -680,4 +681,37 @@ TEST(Publish, MqttOverTlsWithAnAccount) {
             if (m.topic != "tiltbench/pub-tls/state") ids.insert(json::parse(m.payload).value("delivery_id", ""));
         return ids.size() == 9;
     }, 10)) << ids.size();
+}
+
+// A run stored and its sweeps not yet (the engine's preflight commits them
+// after it): its figures answer 409, as a sweep with too few points does
+// (the bench screen asks for its live figure then), not 404; a run that is
+// not there is 404. (Found by web.station_page under the sanitizers.)
+TEST(Figures, ARunBegunWithoutItsSweepsYetAnswers409ForItsFigures) {
+    TempDir dir("tiltbench-begun");
+    {
+        auto s = tiltbench::db::Store::open((dir / "t.db").string());
+        tiltbench::db::RunInfo info;
+        info.station_id = s.ensure_station("sim-station");
+        info.lot_id = s.ensure_lot("L1", "MA-100");
+        info.part_number = "MA-100";
+        info.operator_name = "alice";
+        info.profile = "quick";
+        info.software_version = "test";
+        s.begin_run(info);
+    }
+    ASSERT_EQ(tiltbench::testing_support::RawDb((dir / "t.db").string()).value("SELECT COUNT(*) FROM runs"), "1");
+    DaemonProcess d(TILTBENCHD, dir.str(), {"--virtual-time"});
+    httplib::Client c("127.0.0.1", d.port);
+    const httplib::Headers auth = {{"Authorization", "Bearer " + d.token}};
+    auto r = c.Get("/api/v1/sweeps/1/plots/fit.svg?device=MA6", auth);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 409) << r->body;
+    EXPECT_NE(r->body.find("run 1 has begun no sweep yet"), std::string::npos) << r->body;
+    r = c.Get("/api/v1/sweeps/1/fit.json?device=MA6", auth);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 409) << r->body;
+    r = c.Get("/api/v1/sweeps/99/plots/fit.svg", auth);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 404) << r->body;
 }
