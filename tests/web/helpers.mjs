@@ -67,7 +67,11 @@ export async function openPage(browser, url, viewport = { width: 1280, height: 9
     /^409 GET \/api\/v1\/sweeps\/\d+\/fit\.json$/];
   page.on('response', (r) => {
     const what = `${r.status()} ${r.request().method()} ${new URL(r.url()).pathname}`;
-    if (r.status() >= 400 && !expected.some((e) => e.test(what))) problems.push(`HTTP ${what}`);
+    if (r.status() >= 400 && !expected.some((e) => e.test(what))) {
+      problems.push(`HTTP ${what}`);
+      // Why, on the test's output (the full address and the answer): a failure explains itself.
+      r.text().then((t) => console.error(`unexpected HTTP ${r.status()} ${r.url()}: ${t.slice(0, 400)}`), () => {});
+    }
   });
   page.on('console', (m) => {  // a failed load is reported above, with its address
     if (m.type() === 'error' && !/^Failed to load resource/.test(m.text())) problems.push(`console: ${m.text()}`);

@@ -274,22 +274,24 @@ function liveRun(bench, box) {
   };
   const draw = () => {
     const p = bench.progress;
-    if (shown !== p.run_id) { shown = p.run_id; device = (p.devices || [])[0]; }
+    if (shown !== p.run_id || !device) { shown = p.run_id; device = (p.devices || [])[0]; }
     const tabs = h('div', { class: 'tabs', role: 'group', 'aria-label': 'Device shown' }, (p.devices || []).map((d) => h('button', {
       type: 'button', class: 'tab', 'aria-pressed': String(d === device), onclick: () => { device = d; draw(); },
     }, d)));
     fitBox = h('p', { class: 'fit-live', 'aria-live': 'polite' });
-    figureBox = figure(figurePath(), `fit of ${device} so far, run ${p.run_id}`);
-    figureBox.classList.add('live-figure');
+    // The first progress of a run may come before its devices: no figure of no device (it would be a 404).
+    figureBox = device ? figure(figurePath(), `fit of ${device} so far, run ${p.run_id}`) : null;
+    if (figureBox) figureBox.classList.add('live-figure');
     // Pause and Abort first, beside the title: on screen whatever the status below says.
     put(box, h('div', { class: 'run-head' }, h('h2', { id: 'h-run' }, link(`/runs/${p.run_id}`, `Run ${p.run_id}`),
       ` · ${(p.devices || []).length} device(s) · profile ${p.profile || '—'}`), h('div', { class: 'buttons run-controls' })),
-    h('div', { class: 'run-status' }), tabs, fitBox, h('div', { class: 'live' }, figureBox));
+    h('div', { class: 'run-status' }), tabs, fitBox, h('div', { class: 'live' }, figureBox || h('p', { class: 'muted' }, 'The figure comes with the run\'s devices.')));
     update();
     drawFit();
   };
   const update = () => {
     const p = bench.progress;
+    if (!device && (p.devices || []).length) return draw();  // its devices came after its first progress
     const total = p.points_total || 0, point = p.point || 0;
     const rate = pace();
     const left = rate && total ? (total - point) * rate : null;
