@@ -53,6 +53,21 @@ std::string read_secret(const std::string& path, std::string& why) {
     return s;
 }
 
+// What went wrong, in words (cpp-httplib's own names are one word each).
+std::string failure(httplib::Error e) {
+    switch (e) {
+        case httplib::Error::Connection: return "cannot connect (refused, or no route)";
+        case httplib::Error::ConnectionTimeout: return "the connection timed out";
+        case httplib::Error::Read: return "no answer (the connection was closed, or the answer did not come within timeout_s)";
+        case httplib::Error::Write: return "the request could not be sent (the connection was closed)";
+        case httplib::Error::SSLConnection: return "the TLS handshake failed";
+        case httplib::Error::SSLLoadingCerts: return "the CA certificates could not be loaded (ca_file, or the system's store)";
+        case httplib::Error::SSLServerVerification: return "the receiver's certificate is not trusted";
+        case httplib::Error::Canceled: return "cut off (the service is stopping)";
+        default: return httplib::to_string(e);
+    }
+}
+
 class Webhook : public Transport {
 public:
     explicit Webhook(WebhookSettings s) : s_(std::move(s)), url_(*parse(s_.url)) {}
@@ -82,9 +97,9 @@ public:
         auto res = c->Post(url_.path, h, d.body, "application/json");
         if (!res) {
             connected_ = false;
-            a.error = "no answer: " + httplib::to_string(res.error());
-            if (const long v = c->get_openssl_verify_result(); v != 0)
-                a.error += " (certificate: " + std::string(X509_verify_cert_error_string(v)) + ")";
+            a.error = failure(res.error());
+            if (res.error() == httplib::Error::SSLServerVerification)
+                a.error += " (certificate: " + std::string(X509_verify_cert_error_string(c->get_openssl_verify_result())) + ")";
             return a;
         }
         connected_ = true;
