@@ -610,9 +610,16 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         return error(500, "internal", std::string("no handler for ") + rq.method + " " + rq.path);
     }
 
+    // A change is kept only while the station is idle, and the engine stays
+    // closed from then until the reload it sends: a run started between the
+    // answer and the reload would run on the old config, and the reload,
+    // finding it busy, would leave the change kept but not applied.
     http::Response change(config::ChangeKind kind, const http::Request& rq) {
         core::Lock lock(changes_mu);
-        return config_changes::put(changes ? &*changes : nullptr, kind, rq.captures.empty() ? "" : rq.captures.at(0), rq, busy());
+        const std::string why_busy = changes ? close_for_reload() : std::string();
+        auto res = config_changes::put(changes ? &*changes : nullptr, kind, rq.captures.empty() ? "" : rq.captures.at(0), rq, why_busy);
+        if (changes && why_busy.empty() && res.status != 200) engine.reopen();
+        return res;
     }
     std::string busy() const {  // why the station is not idle, '' when it is
         if (const auto c = campaigns.active()) return "campaign " + std::to_string(*c) + " is running";

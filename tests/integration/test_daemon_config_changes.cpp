@@ -168,6 +168,34 @@ TEST_F(ConfigChanges, AnInvalidChangeIsRefusedWholeAndInstrumentsAreTheAdmins) {
     EXPECT_NE(html.find("procedure</th><td>TB-1, version 2"), std::string::npos);
 }
 
+// A run started the moment a change is answered runs on the change: the
+// engine stays closed from the change until its reload, so no run can start
+// between them on the old config (the reload would then find the station
+// busy and leave the change kept but not applied). Eight rounds, each
+// starting a run as fast as the client can after the answer.
+TEST_F(ConfigChanges, ARunStartedRightAfterAChangeRunsOnIt) {
+    start_with_file();
+    for (int round = 0; round < 8; ++round) {
+        const std::string lab = "Lab round " + std::to_string(round);
+        auto r = put("/api/v1/config/laboratory", {{"name", lab}}, d_->token);
+        for (int i = 0; i < 100 && (!r || r->status != 200); ++i) {  // the previous round's reload may be under way
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+            r = put("/api/v1/config/laboratory", {{"name", lab}}, d_->token);
+        }
+        ASSERT_TRUE(r && r->status == 200) << (r ? r->body : read_file((dir_ / "daemon.err").string()));
+        auto [st, run] = post("/api/v1/sweeps", sweep_body());
+        for (int i = 0; i < 400 && st != 202; ++i) {  // refused while the reload is under way, then started
+            std::this_thread::sleep_for(std::chrono::milliseconds(5));
+            std::tie(st, run) = post("/api/v1/sweeps", sweep_body());
+        }
+        ASSERT_EQ(st, 202) << run.dump();
+        const auto id = run["id"].get<std::int64_t>();
+        const auto config = get("/api/v1/sweeps/" + std::to_string(id) + "/config");
+        EXPECT_EQ(config["laboratory"].value("name", ""), lab) << "round " << round << ": run " << id;
+        wait_state(id, "completed");
+    }
+}
+
 // The config changes between runs: a change while one runs is refused (409,
 // naming it), and nothing is written.
 TEST_F(ConfigChanges, AChangeWhileARunIsInProgressIsRefused) {
