@@ -413,6 +413,7 @@ Outcome serve(const config::Station& station, const Options& o, const sigset_t& 
             }
         }
         api.write_kept_audit();  // what a full disk refused, once it takes it
+        if (publishing) publishing->write_kept();  // and the fault events
         const auto p = engine.progress();
         sd_notifyf(0, "STATUS=%s, run %lld, point %d of %d%s%s", daemon::to_string(p.state), static_cast<long long>(p.run_id),
                    p.point, p.points_total, reload_refused.empty() ? "" : "; ", reload_refused.c_str());

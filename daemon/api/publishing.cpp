@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <deque>
 
 #include <nlohmann/json.hpp>
 
@@ -38,14 +39,25 @@ const char* station_state_word(const Progress& p) {
 // begins (a run failed, or paused by a fault, or its reason changed), from
 // the engine's thread. The status reads (backlogs, dead letters, retry) have
 // another, so the engine never waits on a request's read.
+// A fault event the database refuses (a full disk: the fault may be the
+// full disk) is kept in memory and written, with the time it happened, by
+// the next progress or the service's tick once the database takes it.
 struct Publishing::Faults {
+    struct Kept {
+        std::int64_t run_id;
+        std::string detail_json, occurred_utc;
+    };
+    static constexpr std::size_t kMaxKept = 1000;
     core::Mutex mu;
     db::Store store TB_GUARDED_BY(mu);
-    std::string said TB_GUARDED_BY(mu);  // run and reason of the fault last written ("" : none now)
+    std::string said TB_GUARDED_BY(mu);  // run and reason of the fault last seen ("" : none now)
+    std::deque<Kept> kept TB_GUARDED_BY(mu);  // in order; the first refused holds the rest
+    bool refusing TB_GUARDED_BY(mu) = false;
     core::Mutex reads_mu;
     db::Store reads TB_GUARDED_BY(reads_mu);
     std::function<void(int, const std::string&)> log;
     Faults(db::Store s, db::Store r) : store(std::move(s)), reads(std::move(r)) {}
+    std::size_t write_kept() TB_REQUIRES(mu);  // how many were written
 };
 
 namespace {
@@ -118,28 +130,66 @@ std::unique_ptr<Publishing> Publishing::start(const config::Station& station, in
 
 Publishing::~Publishing() {
     for (auto& p : publishers_) p->stop();
+    if (const auto left = write_kept(); left && faults_->log)
+        faults_->log(3, "publish: the database never took " + std::to_string(left) + " fault event(s) (see above): they are lost with this stop");
 }
 
 void Publishing::progress(const Progress& p) {
     if (mqtt_) mqtt_->station_state(station_state_word(p));
-    bool wrote = false;
+    std::size_t wrote = 0;
     {
         core::Lock lock(faults_->mu);
         const std::string key = is_fault(p) ? std::to_string(p.run_id) + " " + p.reason : "";
         if (key != faults_->said) {
             faults_->said = key;
             if (!key.empty()) {
-                try {
-                    faults_->store.add_fault_event(p.run_id, nlohmann::json{{"state", to_string(p.state)}, {"reason", p.reason}}.dump());
-                    wrote = true;
-                } catch (const db::StoreError& e) {  // a full disk: the fault is in the journal; its event is lost
-                    if (faults_->log) faults_->log(3, std::string("publish: the fault event of run ") + std::to_string(p.run_id) +
-                                                          " could not be written: " + e.what());
-                }
+                if (faults_->kept.size() < Faults::kMaxKept)
+                    faults_->kept.push_back({p.run_id, nlohmann::json{{"state", to_string(p.state)}, {"reason", p.reason}}.dump(), db::utc_now()});
+                else if (faults_->log)
+                    faults_->log(3, "publish: " + std::to_string(Faults::kMaxKept) + " fault events wait for the database: the fault of run " +
+                                        std::to_string(p.run_id) + " (" + p.reason + ") is not recorded");
             }
         }
+        wrote = faults_->write_kept();
     }
     if (wrote || ended(p.state)) wake();
+}
+
+std::size_t Publishing::write_kept() {
+    std::size_t wrote = 0, left = 0;
+    {
+        core::Lock lock(faults_->mu);
+        wrote = faults_->write_kept();
+        left = faults_->kept.size();
+    }
+    if (wrote) wake();
+    return left;
+}
+
+// In order, each with the time it happened; the first refused holds the rest.
+// One the store refuses as data (no storage fault) is logged and dropped: it
+// would be refused forever.
+std::size_t Publishing::Faults::write_kept() {
+    std::size_t wrote = 0;
+    while (!kept.empty()) {
+        const auto& k = kept.front();
+        const std::string what = "publish: the fault event of run " + std::to_string(k.run_id);
+        try {
+            store.add_fault_event(k.run_id, k.detail_json, k.occurred_utc);
+            ++wrote;
+            if (refusing && log) log(6, what + " (" + k.occurred_utc + ") is written now");
+        } catch (const db::StoreError& e) {
+            if (e.is_storage_fault()) {
+                if (!refusing && log) log(3, what + " cannot be written yet (" + e.what() + "): kept, written once the database takes it");
+                refusing = true;
+                return wrote;
+            }
+            if (log) log(3, what + " is refused: " + e.what());
+        }
+        kept.pop_front();
+    }
+    refusing = false;
+    return wrote;
 }
 
 void Publishing::wake() {

@@ -45,10 +45,11 @@ EventRow event_from(const sql::Row& c, int at = 0) {
 
 }  // namespace
 
-std::int64_t Store::add_fault_event(std::int64_t run_id, const std::string& detail_json) {
-    execute("INSERT INTO events(kind, subject_id, detail_json, signatures_upto, certificates_upto) VALUES ('fault', ?1, ?2, "
-            "(SELECT COALESCE(MAX(id), 0) FROM signatures), (SELECT COALESCE(MAX(id), 0) FROM certificates))",
-            "record the fault of run " + std::to_string(run_id), run_id, detail_json);
+std::int64_t Store::add_fault_event(std::int64_t run_id, const std::string& detail_json, const std::string& occurred_utc) {
+    execute("INSERT INTO events(kind, subject_id, detail_json, signatures_upto, certificates_upto, occurred_utc) VALUES "
+            "('fault', ?1, ?2, (SELECT COALESCE(MAX(id), 0) FROM signatures), (SELECT COALESCE(MAX(id), 0) FROM certificates), "
+            "COALESCE(NULLIF(?3, ''), strftime('%Y-%m-%dT%H:%M:%fZ', 'now')))",
+            "record the fault of run " + std::to_string(run_id), run_id, detail_json, occurred_utc);
     return sqlite3_last_insert_rowid(db_);
 }
 

@@ -15,6 +15,7 @@
 #include "raw_db.hpp"
 #include "files.hpp"
 #include "small_disk.hpp"
+#include "webhook_receiver.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/db/store.hpp"
 
@@ -433,4 +434,67 @@ TEST(DaemonFullDisk, AnAbortAndItsAuditEntryWaitForRoomAndAStartOnAFullDiskSaysS
     EXPECT_NE(r.err.find("disk full: 0 bytes free on " + disk.path().string()), std::string::npos) << r.err;
     EXPECT_EQ(r.err.find("damaged"), std::string::npos) << r.err;
     EXPECT_EQ(r.out.find("listening"), std::string::npos) << r.out;
+}
+
+// Issue 33: the fault a full disk causes is itself refused by the full disk.
+// Its event is kept, not lost: once there is room it is written with the
+// time the fault happened and delivered to the webhook, once.
+TEST(DaemonFullDisk, AFaultEventTheFullDiskRefusedIsWrittenOnceThereIsRoomAndDelivered) {
+    tiltbench::testing_support::SmallDisk disk(8 << 20);
+    if (!disk) GTEST_SKIP() << disk.why_not();
+    const tiltbench::testing_support::TempDir home("tiltbench-full-fault");
+    const std::string secret = "fault-secret-1";
+    tiltbench::testing_support::WebhookReceiver receiver(secret);
+    std::ofstream(home / "mes.secret") << secret << "\n";
+    auto j = json::parse(tiltbench::config::default_station_json());
+    j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.2},
+                    {"webhooks", {{{"name", "mes"}, {"url", "http://127.0.0.1:" + std::to_string(receiver.port()) + "/hook"},
+                                   {"secret_file", (home / "mes.secret").string()}, {"events", {"fault"}}}}}};
+    std::ofstream(home / "station.json") << j.dump(2);
+    const std::string db = (disk / "t.db").string();
+    DaemonProcess d(TILTBENCHD, home.str(), {"--config", (home / "station.json").string()}, db);
+    httplib::Client c("127.0.0.1", d.port);
+    c.set_read_timeout(10, 0);
+    const httplib::Headers auth = {{"Authorization", "Bearer " + d.token}};
+    auto run_json = [&] {
+        const auto r = c.Get("/api/v1/sweeps/1");
+        return r ? json::parse(r->body, nullptr, false) : json();
+    };
+    const auto started = c.Post("/api/v1/sweeps", auth,
+                                json{{"devices", {"MA6", "MA7"}}, {"lot", "L-FULL"}, {"part_number", "MA-100"},
+                                     {"profile", "quick"}, {"operator", "alice"}}.dump(),
+                                "application/json");
+    ASSERT_TRUE(started);
+    ASSERT_EQ(started->status, 202) << started->body;
+    for (int i = 0; i < 400 && run_json()["sweeps"][0].value("points", 0) < 3; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const std::string filled_utc = tiltbench::db::utc_now();
+    disk.fill();
+    json run;
+    for (int i = 0; i < 600 && (run = run_json()).value("state", "") != "paused"; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    ASSERT_EQ(run.value("state", ""), "paused") << run.dump().substr(0, 600);
+    const std::string reason = run["progress"]["reason"];
+    EXPECT_NE(reason.find("full"), std::string::npos) << reason;
+    std::this_thread::sleep_for(std::chrono::seconds(1));  // the service's ticks try again: still refused
+    const std::string log = read_file((home / "daemon.err").string());
+    EXPECT_NE(log.find("the fault event of run 1 cannot be written yet"), std::string::npos) << log;
+    EXPECT_EQ(receiver.accepted_count(), 0u);
+    const std::string freed_utc = tiltbench::db::utc_now();
+    disk.free_up();
+    for (int i = 0; i < 400 && receiver.accepted_count() == 0; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const auto got = receiver.accepted();
+    ASSERT_EQ(got.size(), 1u) << read_file((home / "daemon.err").string());
+    const auto m = json::parse(got[0].body);
+    EXPECT_EQ(m["event"], "fault");
+    EXPECT_EQ(m["data"]["run_id"], 1);
+    EXPECT_EQ(m["data"]["state"], "paused");
+    EXPECT_EQ(m["data"]["reason"], reason);
+    const std::string at = m["occurred_utc"];
+    EXPECT_GE(at, filled_utc) << "the event keeps the time of the fault";
+    EXPECT_LT(at, freed_utc) << "the event keeps the time of the fault, not of its late write";
+    EXPECT_TRUE(got[0].signature_ok);
+    EXPECT_EQ(c.Post("/api/v1/sweeps/1/abort", auth, "", "application/json")->status, 200);
+    for (int i = 0; i < 400 && run_json().value("state", "") != "aborted"; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    EXPECT_EQ(d.terminate(), 0);
 }

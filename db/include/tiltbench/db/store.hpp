@@ -168,8 +168,9 @@ public:
     OutboxLag outbox_lag();
 
     // ---- events for the factory (schema 13, db/src/events.cpp; events.hpp) ----
-    // A fault of run `run_id` (0: of no run), its {"state", "reason"}. Its seq.
-    std::int64_t add_fault_event(std::int64_t run_id, const std::string& detail_json);
+    // A fault of run `run_id` (0: of no run), its {"state", "reason"}, as of
+    // `occurred_utc` (a write a full disk refused comes later; "": now). Its seq.
+    std::int64_t add_fault_event(std::int64_t run_id, const std::string& detail_json, const std::string& occurred_utc = "");
     std::vector<EventRow> events_after(std::int64_t seq, std::int64_t limit);  // oldest first
     std::int64_t latest_event_seq();  // 0: none
     // A publisher's place: every event up to delivered_seq is acknowledged, not

@@ -39,6 +39,9 @@ public:
     // From the engine's thread: the state topic, and a fault event when a fault begins.
     void progress(const Progress& p);
     void wake();  // events were committed, or dead letters asked for again
+    // The fault events a full disk refused, written now if the database takes
+    // them (the service's tick). How many still wait.
+    std::size_t write_kept();
     std::vector<publish::PublisherStatus> statuses() const;
     bool has(const std::string& name) const;
     // GET /api/v1/publish: each publisher's status; /health's "publish".
