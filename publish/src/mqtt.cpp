@@ -4,6 +4,7 @@
 #include <mosquitto.h>
 
 #include <chrono>
+#include <cstdio>
 #include <condition_variable>
 #include <fstream>
 #include <mutex>
@@ -17,6 +18,12 @@ namespace {
 struct Library {  // mosquitto_lib_init once for the process
     Library() { mosquitto_lib_init(); }
 };
+
+std::string seconds_text(double s) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%g s", s);
+    return buf;
+}
 
 std::string read_file_trimmed(const std::string& path, std::string& why) {
     std::ifstream in(path, std::ios::binary);
@@ -95,7 +102,11 @@ public:
         }
         if (!wait_connected(s_.timeout_s)) {
             std::lock_guard<std::mutex> lock(mu_);
-            a.error = "not connected to the broker" + (last_error_.empty() ? "" : ": " + last_error_);
+            // No CONNACK and no disconnect yet: libmosquitto retries a failed TCP connect without a word.
+            a.error = "not connected to the broker: " +
+                      (last_error_.empty() ? "no session within " + seconds_text(s_.timeout_s) + " (is it running and listening on " +
+                                                 s_.host + ":" + std::to_string(s_.port) + "?)"
+                                           : last_error_);
             return a;
         }
         const std::string topic = base_ + "/" + db::to_string(d.kind);
@@ -140,10 +151,15 @@ private:
     }
     void on_disconnect(int rc) {
         std::lock_guard<std::mutex> lock(mu_);
+        const bool was_accepted = connected_;
         connected_ = false;
         // A refused CONNACK ends in a disconnect too: the broker's reason (not authorised, ...) is the one to keep.
         const bool refused = rc == MOSQ_ERR_CONN_REFUSED && last_error_.rfind("refused: ", 0) == 0;
-        if (rc != 0 && !refused) last_error_ = std::string("connection lost: ") + mosquitto_strerror(rc);
+        if (rc != 0 && !refused && !was_accepted)  // before its CONNACK: over TLS most often the handshake's verdict on us
+            last_error_ = std::string("the broker closed the connection before accepting it (") + mosquitto_strerror(rc) + ")" +
+                          (s_.tls ? "; over TLS it may want a client certificate (tls.cert_file, tls.key_file) or refuse this one" : "");
+        else if (rc != 0 && !refused)
+            last_error_ = std::string("connection lost: ") + mosquitto_strerror(rc);
         cv_.notify_all();
     }
     // A QoS 1 message whose PUBACK wait_ack(mid) waits for. Published under

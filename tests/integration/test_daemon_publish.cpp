@@ -10,37 +10,27 @@
 // message; every message validates against docs/schema (python3-jsonschema).
 #include <gtest/gtest.h>
 #include <httplib.h>
-#include <mosquitto.h>
-#include <signal.h>
-#include <spawn.h>
-#include <sys/socket.h>
 #include <sys/wait.h>
-#include <netinet/in.h>
-#include <fcntl.h>
-#include <pwd.h>
 
-#include <atomic>
-#include <condition_variable>
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <mutex>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
 
 #include "daemon_process.hpp"
+#include "mosquitto_broker.hpp"
 #include "prometheus.hpp"
 #include "raw_db.hpp"
 #include "tcp_proxy.hpp"
 #include "temp_dir.hpp"
+#include "test_pki.hpp"
 #include "webhook_receiver.hpp"
 #include "tiltbench/db/store.hpp"
 
 using namespace tiltbench::testing_support;
 using nlohmann::json;
-
-extern char** environ;
 
 namespace {
 
@@ -319,130 +309,6 @@ TEST(Publish, AWebhookGetsEveryEventOnceInOrderThroughOutagesACutAndAKill) {
               << all.size() - accepted.size() << " of them refused or repeated\n";
 }
 
-namespace {
-
-int free_port() {
-    const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    socklen_t n = sizeof a;
-    ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
-    ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &n);
-    ::close(fd);
-    return ntohs(a.sin_port);
-}
-
-// A real mosquitto broker of the test's own on a free loopback port, its
-// sessions kept on disk across a stop (persistence), stopped and started
-// again on the same port.
-class Broker {
-public:
-    // `secure`: the listener's lines for TLS and accounts (cafile, certfile, keyfile, password_file), else anonymous plain MQTT.
-    explicit Broker(const std::filesystem::path& dir, const std::string& secure = "") : dir_(dir), port_(free_port()) {
-        // As root, mosquitto drops to user "mosquitto" unless told to stay: the folder is the test's.
-        const passwd* me = getpwuid(getuid());
-        std::ofstream(dir_ / "mosquitto.conf") << "user " << (me ? me->pw_name : "root") << "\nlistener " << port_ << " 127.0.0.1\n"
-                                               << (secure.empty() ? "allow_anonymous true\n" : secure + "allow_anonymous false\n")
-                                               << "persistence true\npersistence_location " << dir_.string()
-                                               << "/\nlog_dest file " << dir_.string() << "/mosquitto.log\n";
-        start();
-    }
-    ~Broker() { stop(); }
-    int port() const { return port_; }
-    void start() {
-        const std::string conf = (dir_ / "mosquitto.conf").string();
-        std::vector<std::string> args = {"/usr/sbin/mosquitto", "-c", conf};
-        std::vector<char*> argv;
-        for (auto& a : args) argv.push_back(a.data());
-        argv.push_back(nullptr);
-        posix_spawn_file_actions_t fa;  // its warnings (run as root) to a file of its own
-        posix_spawn_file_actions_init(&fa);
-        const std::string err = (dir_ / "mosquitto.err").string();
-        posix_spawn_file_actions_addopen(&fa, 2, err.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-        const int rc = posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ);
-        posix_spawn_file_actions_destroy(&fa);
-        if (rc != 0) throw std::runtime_error("spawn mosquitto");
-        // Listening once a connection is taken.
-        for (int i = 0; i < 500; ++i) {
-            const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-            sockaddr_in a{};
-            a.sin_family = AF_INET;
-            a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-            a.sin_port = htons(static_cast<std::uint16_t>(port_));
-            const bool up = ::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
-            ::close(fd);
-            if (up) return;
-            std::this_thread::sleep_for(std::chrono::milliseconds(10));
-        }
-        throw std::runtime_error("mosquitto did not listen on " + std::to_string(port_));
-    }
-    void stop() {
-        if (pid_ <= 0) return;
-        ::kill(pid_, SIGTERM);
-        waitpid(pid_, nullptr, 0);
-        pid_ = -1;
-    }
-
-private:
-    std::filesystem::path dir_;
-    int port_;
-    pid_t pid_ = -1;
-};
-
-// An MES's MQTT client: subscribed at QoS 1 to the station's topics with a
-// session the broker keeps (clean_session false), recording every message.
-class Subscriber {
-public:
-    struct Message {
-        std::string topic, payload;
-        bool retained = false;
-    };
-    // `ca_file`: over TLS, trusting it; `user`/`password`: the broker's account.
-    Subscriber(int port, const std::string& topic, const std::string& ca_file = "", const std::string& user = "",
-               const std::string& password = "", const std::string& host = "127.0.0.1")
-        : topic_(topic) {
-        mosquitto_lib_init();
-        m_ = mosquitto_new("mes-subscriber", false, this);
-        if (!ca_file.empty()) mosquitto_tls_set(m_, ca_file.c_str(), nullptr, nullptr, nullptr, nullptr);
-        if (!user.empty()) mosquitto_username_pw_set(m_, user.c_str(), password.c_str());
-        mosquitto_connect_callback_set(m_, [](mosquitto* m, void* self, int rc) {
-            if (rc == 0) mosquitto_subscribe(m, nullptr, static_cast<Subscriber*>(self)->topic_.c_str(), 1);
-        });
-        mosquitto_subscribe_callback_set(m_, [](mosquitto*, void* self, int, int, const int*) {
-            static_cast<Subscriber*>(self)->subscribed_ = true;
-        });
-        mosquitto_message_callback_set(m_, [](mosquitto*, void* self, const mosquitto_message* msg) {
-            auto* s = static_cast<Subscriber*>(self);
-            std::lock_guard<std::mutex> lock(s->mu_);
-            s->messages_.push_back({msg->topic, std::string(static_cast<const char*>(msg->payload), static_cast<std::size_t>(msg->payloadlen)),
-                                    msg->retain});
-        });
-        mosquitto_reconnect_delay_set(m_, 1, 1, false);
-        mosquitto_connect(m_, host.c_str(), port, 10);
-        mosquitto_loop_start(m_);
-        for (int i = 0; i < 500 && !subscribed_; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    ~Subscriber() {
-        mosquitto_disconnect(m_);
-        mosquitto_loop_stop(m_, false);
-        mosquitto_destroy(m_);
-    }
-    std::vector<Message> messages() const {
-        std::lock_guard<std::mutex> lock(mu_);
-        return messages_;
-    }
-    bool subscribed() const { return subscribed_; }
-
-private:
-    std::string topic_;
-    mosquitto* m_ = nullptr;
-    std::atomic<bool> subscribed_{false};
-    mutable std::mutex mu_;
-    std::vector<Message> messages_;
-};
-
-}  // namespace
 
 // The broker stopped while runs go on and started again: every event arrives
 // on <prefix>/<station>/<event> at QoS 1, each once by delivery id and in
@@ -611,19 +477,13 @@ TEST(Publish, AMissingSecretFileHoldsTheEventsAndSaysWhy) {
 // gets the events; the same receiver is refused where the system's CA store
 // is the judge (a certificate no public CA signed), and says why.
 TEST(Publish, HttpsIsVerifiedAgainstTheCaFileOrTheSystemStore) {
-    TempDir pki("tiltbench-pki");
-    const std::string d = pki.str();
-    const std::string make =
-        "cd " + d + " && openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -subj '/CN=tiltbench test CA' -days 2 "
-        "2>/dev/null && openssl req -newkey rsa:2048 -nodes -keyout srv.key -out srv.csr -subj '/CN=localhost' 2>/dev/null && "
-        "printf 'subjectAltName=DNS:localhost,IP:127.0.0.1\\nbasicConstraints=CA:FALSE\\n' > ext.cnf && "
-        "openssl x509 -req -in srv.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out srv.pem -days 2 -extfile ext.cnf 2>/dev/null";
-    ASSERT_EQ(std::system(make.c_str()), 0) << make;
-    WebhookReceiver receiver(kSecret, d + "/srv.pem", d + "/srv.key");
+    TempDir dir("tiltbench-pki");
+    const TestPki pki(dir.path());
+    WebhookReceiver receiver(kSecret, pki.server_cert(), pki.server_key());
     const std::string url = "https://localhost:" + std::to_string(receiver.port()) + "/hook";
     Station s([&](json& j, const std::string& secret) {
         j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.2},
-                        {"webhooks", {{{"name", "mes"}, {"url", url}, {"secret_file", secret}, {"ca_file", d + "/ca.pem"}},
+                        {"webhooks", {{{"name", "mes"}, {"url", url}, {"secret_file", secret}, {"ca_file", pki.ca()}},
                                       {{"name", "stranger"}, {"url", url}, {"secret_file", secret}}}}};
     });
     s.run(0);
@@ -643,23 +503,20 @@ TEST(Publish, HttpsIsVerifiedAgainstTheCaFileOrTheSystemStore) {
 TEST(Publish, MqttOverTlsWithAnAccount) {
     TempDir d("tiltbench-mqtt-tls");
     const std::string dir = d.str();
-    const std::string make =
-        "cd " + dir + " && openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -subj '/CN=tiltbench test CA' -days 2 "
-        "2>/dev/null && openssl req -newkey rsa:2048 -nodes -keyout srv.key -out srv.csr -subj '/CN=localhost' 2>/dev/null && "
-        "printf 'subjectAltName=DNS:localhost,IP:127.0.0.1\\nbasicConstraints=CA:FALSE\\n' > ext.cnf && "
-        "openssl x509 -req -in srv.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out srv.pem -days 2 -extfile ext.cnf 2>/dev/null && "
-        "touch passwd && mosquitto_passwd -b passwd bench-a right-password && mosquitto_passwd -b passwd mes mes-password && "
-        "printf 'wrong-password\\n' > wrong.pw && printf 'right-password\\n' > right.pw";
+    const TestPki pki(d.path());
+    const std::string make = "cd " + dir + " && touch passwd && mosquitto_passwd -b passwd bench-a right-password && "
+                             "mosquitto_passwd -b passwd mes mes-password && printf 'wrong-password\\n' > wrong.pw && "
+                             "printf 'right-password\\n' > right.pw";
     ASSERT_EQ(std::system(make.c_str()), 0) << make;
-    Broker broker(d.path(), "cafile " + dir + "/ca.pem\ncertfile " + dir + "/srv.pem\nkeyfile " + dir + "/srv.key\npassword_file " + dir +
-                                "/passwd\n");
-    Subscriber mes(broker.port(), "tiltbench/pub-tls/#", dir + "/ca.pem", "mes", "mes-password", "localhost");
+    Broker broker(d.path(), "cafile " + pki.ca() + "\ncertfile " + pki.server_cert() + "\nkeyfile " + pki.server_key() +
+                                "\npassword_file " + dir + "/passwd\n");
+    Subscriber mes(broker.port(), "tiltbench/pub-tls/#", pki.ca(), "mes", "mes-password", "localhost");
     ASSERT_TRUE(mes.subscribed());
     const auto config = [&](const std::string& pw) {
         return [&, pw](json& j, const std::string&) {
             j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.4},
                             {"mqtt", {{"host", "localhost"}, {"port", broker.port()}, {"timeout_s", 2}, {"username", "bench-a"},
-                                      {"password_file", dir + "/" + pw}, {"tls", {{"ca_file", dir + "/ca.pem"}}},
+                                      {"password_file", dir + "/" + pw}, {"tls", {{"ca_file", pki.ca()}}},
                                       {"events", {"determination", "run_end"}}}}};
         };
     };
@@ -679,6 +536,52 @@ TEST(Publish, MqttOverTlsWithAnAccount) {
     EXPECT_TRUE(wait_until([&] {
         for (const auto& m : mes.messages())
             if (m.topic != "tiltbench/pub-tls/state") ids.insert(json::parse(m.payload).value("delivery_id", ""));
+        return ids.size() == 9;
+    }, 10)) << ids.size();
+}
+
+// MQTT with a client certificate: a broker that requires one and takes its
+// CN as the user name (use_identity_as_username) lets the station in on the
+// certificate its CA signed; a station without one is refused, says so, and
+// keeps its events.
+TEST(Publish, MqttWithAClientCertificate) {
+    TempDir d("tiltbench-mqtt-cert");
+    TestPki pki(d.path());
+    pki.client("bench-b");
+    pki.client("mes");
+    Broker broker(d.path(), "cafile " + pki.ca() + "\ncertfile " + pki.server_cert() + "\nkeyfile " + pki.server_key() +
+                                "\nrequire_certificate true\nuse_identity_as_username true\n");
+    Subscriber mes(broker.port(), "tiltbench/pub-cert/#", pki.ca(), "", "", "localhost", pki.cert("mes"), pki.key("mes"));
+    ASSERT_TRUE(mes.subscribed());
+    const auto config = [&](bool with_cert) {
+        return [&, with_cert](json& j, const std::string&) {
+            json tls = {{"ca_file", pki.ca()}};
+            if (with_cert) tls.update({{"cert_file", pki.cert("bench-b")}, {"key_file", pki.key("bench-b")}});
+            j["publish"] = {{"retry_min_s", 0.05}, {"retry_max_s", 0.4},
+                            {"mqtt", {{"host", "localhost"}, {"port", broker.port()}, {"timeout_s", 2}, {"tls", tls},
+                                      {"events", {"determination", "run_end"}}}}};
+        };
+    };
+    {
+        Station without(config(false), "pub-cert");
+        without.run(0);
+        EXPECT_TRUE(wait_until([&] { return !without.publisher("mqtt").value("last_error", "").empty(); }, 15))
+            << without.publisher("mqtt").dump();
+        EXPECT_FALSE(without.publisher("mqtt").value("connected", true));
+        EXPECT_NE(without.publisher("mqtt").value("last_error", "").find("before accepting it"), std::string::npos)
+            << without.publisher("mqtt").dump();
+        EXPECT_NE(without.publisher("mqtt").value("last_error", "").find("may want a client certificate (tls.cert_file"), std::string::npos)
+            << without.publisher("mqtt").dump();
+        EXPECT_EQ(without.publisher("mqtt").value("backlog", 0), 9);
+    }
+    Station s(config(true), "pub-cert");
+    s.run(0);
+    ASSERT_TRUE(wait_until([&] { return s.publisher("mqtt").value("delivered", 0) == 9; }, 20)) << s.publisher("mqtt").dump();
+    EXPECT_TRUE(s.publisher("mqtt").value("connected", false));
+    std::set<std::string> ids;
+    EXPECT_TRUE(wait_until([&] {
+        for (const auto& m : mes.messages())
+            if (m.topic != "tiltbench/pub-cert/state") ids.insert(json::parse(m.payload).value("delivery_id", ""));
         return ids.size() == 9;
     }, 10)) << ids.size();
 }

@@ -17,6 +17,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "free_port.hpp"
 #include "temp_dir.hpp"
 
 namespace tiltbench::testing_support {
@@ -27,7 +28,7 @@ public:
     explicit PgServer(bool fsync = false) : dir_("tiltbench-pg"), fsync_(fsync) {
         bin_ = find_bin();
         data_ = (dir_.path() / "data").string();
-        port_ = free_port();
+        port_ = free_loopback_port("PgServer");
         if (::geteuid() == 0) {
             std::filesystem::permissions(dir_.path(), std::filesystem::perms::all);
             as_ = "runuser -u postgres -- ";
@@ -77,19 +78,6 @@ private:
             if (std::filesystem::exists(b + "/initdb")) return b;
         }
         throw std::runtime_error("PgServer: no /usr/lib/postgresql/*/bin/initdb (apt-get install postgresql)");
-    }
-    static int free_port() {
-        const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-        sockaddr_in a{};
-        a.sin_family = AF_INET;
-        a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-        socklen_t n = sizeof a;
-        if (fd < 0 || ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
-            ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &n) != 0)
-            throw std::runtime_error("PgServer: no free port");
-        const int port = ntohs(a.sin_port);
-        ::close(fd);
-        return port;
     }
     TempDir dir_;
     std::string bin_, data_, as_;
