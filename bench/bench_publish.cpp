@@ -1,20 +1,24 @@
 // Publishing at station scale, on this machine:
 //
-//  1. A station's SQLite with a backlog of 5,000 determinations (625 runs of
-//     eight devices) made while its MES was unreachable: 5,000 events.
+//  1. A station's SQLite with a backlog of determinations (eight devices a
+//     run) made while its MES was unreachable, each with its event.
 //  2. A sweep's point commit (eight devices' points in one transaction,
-//     synchronous=FULL as the service commits, one every 20 ms), timed with
-//     the backlog waiting and no publisher: the baseline.
-//  3. A webhook publisher drains the backlog to a receiver on loopback
-//     (cpp-httplib, checks nothing, answers 200; its threads at nice +10,
-//     as the publisher's: the MES is another machine and takes none of the
-//     station's CPU) while the same commits go on: the drain rate
-//     (events/s) and the commit times beside it (the figure: median no more
-//     than 10 % above the baseline).
-//  4. The peer: the same 5,000 messages POSTed by a bare cpp-httplib client
-//     in a loop, no database: the ceiling of the receiver on this machine.
+//     synchronous=FULL as the service commits, one every 20 ms), timed in
+//     interleaved rounds of three parts, 50 commits each, the order turning
+//     each round, until the backlog is gone:
+//       - alone: no publisher;
+//       - publishing: a webhook publisher drains the backlog at the service's
+//         settings while a run sweeps (in_run: max_events_per_s_in_run) to a
+//         receiver on loopback (cpp-httplib, checks nothing, answers 200; its
+//         threads at nice +10, as the publisher's: the MES is another machine);
+//       - the peer: a bare cpp-httplib client POSTing the same messages at the
+//         same pace, no database: what the traffic and the receiver alone cost
+//         the commits here.
+//     Printed: each round's medians and ratios, min / median / max of the
+//     ratios (the figure: the median publishing round at most 1.10), the
+//     drain rate; then a bare client unpaced (the receiver's ceiling).
 //
-//   build/bench/bench_publish [determinations=5000]
+//   build/bench/bench_publish [determinations=2000] [place_every_s=1] [max_events_per_s_in_run=100]
 #include <httplib.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
@@ -24,7 +28,9 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
+#include <functional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -97,7 +103,7 @@ std::vector<double> commit_times(db::Store& s, std::int64_t station, std::int64_
 }  // namespace
 
 int main(int argc, char** argv) {
-    const int determinations = argc > 1 ? std::stoi(argv[1]) : 5000;
+    const int determinations = argc > 1 ? std::stoi(argv[1]) : 2000;
     testing_support::TempDir dir("tiltbench-bench-publish");
     const auto path = (dir / "station.db").string();
     std::ofstream(dir / "secret") << "bench-secret\n";
@@ -153,57 +159,105 @@ int main(int argc, char** argv) {
         receiver.listen_after_bind();
     });
 
-    // 2. Baseline commits.
-    std::atomic<bool> never{false};
-    const auto base = commit_times(s, station, lot, never, 500);
-    std::printf("point commit, no publisher:    median %.3f ms, p90 %.3f ms (%zu commits)\n", 1e3 * quantile(base, 0.5),
-                1e3 * quantile(base, 0.9), base.size());
-
-    // 3. The drain beside the same commits.
+    // 2 and 3, interleaved: rounds of `kHalf` commits with no publisher and
+    // `kHalf` with one draining the backlog (a publisher made for the half
+    // and stopped after it, at the service's settings), in alternating order,
+    // so the disk's own drift and the file's growth fall on both sides alike.
     publish::PublisherSettings ps;
     ps.name = "mes";
     ps.database_path = path;
     ps.site = {"bench-a", "http://bench-a:8470"};
     ps.idle_s = 0.05;
+    if (argc > 2) ps.place_every_s = std::stod(argv[2]);
+    if (argc > 3) ps.max_events_per_s_in_run = std::stod(argv[3]);
+    std::printf("publisher: place written at most every %.3f s, paced at %.0f events/s while a run sweeps (as here: the commits "
+                "are a sweep's), %.0f/s idle\n",
+                ps.place_every_s, ps.max_events_per_s_in_run, ps.max_events_per_s);
     publish::WebhookSettings ws;
     ws.url = "http://127.0.0.1:" + std::to_string(port) + "/hook";
     ws.secret_file = (dir / "secret").string();
-    publish::Publisher pub(ps, publish::make_webhook(ws));
-    std::atomic<bool> drained{false};
-    std::vector<double> during;
-    const auto backlog_now = s.publish_backlog("mes").events;  // the baseline's runs made none
-    std::thread committer([&] { during = commit_times(s, station, lot, drained, std::size_t(1) << 30); });
-    t0 = clk::now();
-    pub.start();
+    constexpr std::size_t kPart = 50;  // about a second of commits, 20 ms apart
     db::Store reader = db::Store::open(path);
-    while (reader.publish_cursor("mes").delivered < backlog_now) std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    const double drain_s = since_s(t0);
-    drained = true;
-    committer.join();
-    pub.stop();
-    std::printf("drain: %lld events in %.2f s: %.0f events/s (receiver got %ld)\n", static_cast<long long>(backlog_now), drain_s,
-                static_cast<double>(backlog_now) / drain_s, received.load());
-    // The baseline again, the publisher stopped: how far the commit time drifts by itself (a bigger file, its WAL).
-    const auto after = commit_times(s, station, lot, never, 300);
-    const double base_median = quantile(base, 0.5) > 0 && quantile(after, 0.5) > 0 ? std::max(quantile(base, 0.5), quantile(after, 0.5)) : 0;
-    std::printf("point commit, publisher stopped: median %.3f ms, p90 %.3f ms (%zu commits)\n", 1e3 * quantile(after, 0.5),
-                1e3 * quantile(after, 0.9), after.size());
-    std::printf("point commit, while publishing: median %.3f ms, p90 %.3f ms (%zu commits); median ratio %.3f to the baseline "
-                "before, %.3f to the one after (the figure: the larger baseline's ratio, %.3f)\n",
-                1e3 * quantile(during, 0.5), 1e3 * quantile(during, 0.9), during.size(), quantile(during, 0.5) / quantile(base, 0.5),
-                quantile(during, 0.5) / quantile(after, 0.5), quantile(during, 0.5) / base_median);
+    std::vector<std::string> sample;  // the peer's messages, composed beforehand
+    for (const auto& e : reader.events_after(0, 1000)) sample.push_back(publish::compose(reader, e, ps.site));
+    std::vector<double> all_off, all_on, all_peer, ratios, peer_ratios;
+    double on_s = 0;
+    std::int64_t sent = 0;
+    bool ran_dry = false;
+    const std::atomic<bool> never{false};
+    for (int round = 0; !ran_dry; ++round) {
+        std::vector<double> off, on, peer;
+        const auto alone = [&] { off = commit_times(s, station, lot, never, kPart); };
+        const auto publishing = [&] {
+            const auto before = reader.publish_cursor("mes").delivered;
+            publish::Publisher pub(ps, publish::make_webhook(ws));
+            pub.in_run(true);  // the commits beside it are a sweep's: the service tells its publishers so
+            const auto t = clk::now();
+            pub.start();
+            on = commit_times(s, station, lot, never, kPart);
+            pub.stop();
+            on_s += since_s(t);
+            sent += reader.publish_cursor("mes").delivered - before;
+            ran_dry = reader.publish_backlog("mes").events == 0;  // this part may have drained without its full load
+        };
+        // The peer: a bare client at nice +10 POSTing the same messages at the same pace, no database:
+        // what the receiver and the loopback cost the commits here (on a line, the MES's share is its own).
+        const auto bare = [&] {
+            std::atomic<bool> done{false};
+            std::thread poster([&] {
+                setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);
+                httplib::Client c("127.0.0.1", port);
+                c.set_keep_alive(true);
+                c.set_tcp_nodelay(true);
+                auto next = clk::now();
+                for (std::size_t i = 0; !done; ++i) {
+                    c.Post("/hook", sample[i % sample.size()], "application/json");
+                    next += std::chrono::duration_cast<clk::duration>(std::chrono::duration<double>(1.0 / ps.max_events_per_s_in_run));
+                    std::this_thread::sleep_until(next);
+                }
+            });
+            peer = commit_times(s, station, lot, never, kPart);
+            done = true;
+            poster.join();
+        };
+        const std::function<void()> parts[] = {alone, publishing, bare};
+        for (int k = 0; k < 3; ++k) parts[(round + k) % 3]();  // the order turns each round
+        if (ran_dry) break;  // its publishing part ended idle: not counted
+        all_off.insert(all_off.end(), off.begin(), off.end());
+        all_on.insert(all_on.end(), on.begin(), on.end());
+        all_peer.insert(all_peer.end(), peer.begin(), peer.end());
+        ratios.push_back(quantile(on, 0.5) / quantile(off, 0.5));
+        peer_ratios.push_back(quantile(peer, 0.5) / quantile(off, 0.5));
+        std::printf("round %2d: point commit median %.3f ms alone, %.3f ms beside the drain (%.3f), %.3f ms beside the bare client (%.3f)\n",
+                    round + 1, 1e3 * quantile(off, 0.5), 1e3 * quantile(on, 0.5), ratios.back(), 1e3 * quantile(peer, 0.5),
+                    peer_ratios.back());
+    }
+    const auto drain_rate = static_cast<double>(sent) / on_s;
+    std::printf("drain: %lld events in %.2f s of publishing: %.0f events/s (receiver got %ld, the bare client's among them)\n",
+                static_cast<long long>(sent), on_s, drain_rate, received.load());
+    std::printf("point commit, no publisher:       median %.3f ms, p90 %.3f ms (%zu commits)\n", 1e3 * quantile(all_off, 0.5),
+                1e3 * quantile(all_off, 0.9), all_off.size());
+    std::printf("point commit, while publishing:   median %.3f ms, p90 %.3f ms (%zu commits)\n", 1e3 * quantile(all_on, 0.5),
+                1e3 * quantile(all_on, 0.9), all_on.size());
+    std::printf("point commit, beside bare client: median %.3f ms, p90 %.3f ms (%zu commits)\n", 1e3 * quantile(all_peer, 0.5),
+                1e3 * quantile(all_peer, 0.9), all_peer.size());
+    std::printf("ratio to alone, %zu interleaved rounds (min / median / max): publishing %.3f / %.3f / %.3f (the figure: the median "
+                "round, at most 1.10); the bare client at the same pace %.3f / %.3f / %.3f\n",
+                ratios.size(), quantile(ratios, 0), quantile(ratios, 0.5), quantile(ratios, 1), quantile(peer_ratios, 0),
+                quantile(peer_ratios, 0.5), quantile(peer_ratios, 1));
 
     // 4. The peer: the same messages, composed beforehand, POSTed in a bare loop.
     std::vector<std::string> bodies;
-    for (const auto& e : reader.events_after(0, backlog_now)) bodies.push_back(publish::compose(reader, e, ps.site));
+    for (const auto& e : reader.events_after(0, sent)) bodies.push_back(publish::compose(reader, e, ps.site));
     httplib::Client c("127.0.0.1", port);
     c.set_keep_alive(true);
     c.set_tcp_nodelay(true);  // as the publisher's client
     t0 = clk::now();
     for (const auto& b : bodies) c.Post("/hook", b, "application/json");
     const double peer_s = since_s(t0);
-    std::printf("peer, a bare client POSTing the same %zu messages: %.2f s, %.0f/s; the publisher reaches %.2f of it\n", bodies.size(),
-                peer_s, static_cast<double>(bodies.size()) / peer_s, peer_s / drain_s);
+    std::printf("peer, a bare client POSTing %zu of the same messages: %.2f s, %.0f/s; the publisher (paced at %.0f/s) reaches %.2f of it\n",
+                bodies.size(), peer_s, static_cast<double>(bodies.size()) / peer_s, ps.max_events_per_s_in_run,
+                drain_rate / (static_cast<double>(bodies.size()) / peer_s));
     receiver.stop();
     serving.join();
     return 0;

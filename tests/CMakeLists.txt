@@ -137,5 +137,6 @@ add_test(NAME schema.a_wrong_message_is_refused
 add_executable(test_publish publish/test_messages.cpp)
 target_include_directories(test_publish PRIVATE support)
 target_compile_definitions(test_publish PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(test_publish PRIVATE tiltbench_publish tiltbench_db nlohmann_json::nlohmann_json SQLite::SQLite3 GTest::gtest_main)
+target_link_libraries(test_publish PRIVATE tiltbench_publish tiltbench_db nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::TEST_HTTPLIB
+  GTest::gtest_main)
 gtest_discover_tests(test_publish DISCOVERY_TIMEOUT 60)

@@ -135,7 +135,9 @@ Publishing::~Publishing() {
 }
 
 void Publishing::progress(const Progress& p) {
-    if (mqtt_) mqtt_->station_state(station_state_word(p));
+    const std::string word = station_state_word(p);
+    if (mqtt_) mqtt_->station_state(word);
+    for (auto& pub : publishers_) pub->in_run(word == "running");
     std::size_t wrote = 0;
     {
         core::Lock lock(faults_->mu);

@@ -92,12 +92,14 @@ struct Publisher::State {
         });
         return out;
     }
-    double next_send_s = 0;  // the pace (max_events_per_s): not before this
+    double next_send_s = 0;  // the pace (max_events_per_s, or _in_run while a run sweeps): not before this
+    std::atomic<bool> sweeping{false};
     Attempt attempt(const db::EventRow& e, const std::string& body) {
-        if (settings.max_events_per_s > 0) {
+        const double pace = sweeping.load() ? settings.max_events_per_s_in_run : settings.max_events_per_s;
+        if (pace > 0) {
             const double now = unix_now();
             if (next_send_s > now) rest(next_send_s - now);
-            next_send_s = std::max(now, next_send_s) + 1.0 / settings.max_events_per_s;
+            next_send_s = std::max(now, next_send_s) + 1.0 / pace;
         }
         Delivery d;
         d.seq = e.seq;
@@ -269,6 +271,8 @@ void Publisher::wake() {
     }
     s_->cv.notify_all();
 }
+
+void Publisher::in_run(bool sweeping) { s_->sweeping = sweeping; }
 
 PublisherStatus Publisher::status() const {
     std::lock_guard<std::mutex> lock(s_->mu);

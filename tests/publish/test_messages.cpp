@@ -4,16 +4,20 @@
 // now or after later records (signatures, determinations, a resumed sweep),
 // and validates against docs/schema.
 #include <gtest/gtest.h>
+#include <httplib.h>
 
 #include <cstdlib>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <mutex>
 #include <set>
+#include <thread>
 
 #include "raw_db.hpp"
 #include "temp_dir.hpp"
 #include "tiltbench/db/store.hpp"
 #include "tiltbench/publish/message.hpp"
+#include "tiltbench/publish/publisher.hpp"
 #include "tiltbench/publish/webhook.hpp"
 
 using namespace tiltbench;
@@ -221,4 +225,61 @@ TEST(Events, TheWebhookSignatureIsHmacSha256OfTimestampDotBody) {
               "sha256=ce0b1bbb09b851a9320160382f81df192335348d5c90820a98c78c6d52556733");
     EXPECT_EQ(publish::webhook_url_problem("ftp://x/y"), "must be http:// or https://, not ftp://");
     EXPECT_EQ(publish::webhook_url_problem("https://mes.lab/hook"), "");
+}
+
+// While a run sweeps (in_run), a backlog drains at max_events_per_s_in_run,
+// not at the idle pace: 27 events at 20/s to a real webhook receiver span
+// at least 26/20 s (a lower bound only: a loaded machine only lengthens
+// it). Told the run is over, it goes on at the idle pace and delivers the rest.
+TEST(Publisher, WhileARunSweepsItKeepsToTheRunsPace) {
+    Bench b;
+    for (int k = 0; k < 3; ++k) b.complete(b.begin(8, k), std::vector<double>(8, 0.2));
+    ASSERT_EQ(b.s.latest_event_seq(), 27);
+    std::ofstream(b.dir / "secret") << "s\n";
+    httplib::Server receiver;
+    std::mutex mu;
+    std::vector<std::chrono::steady_clock::time_point> arrived;
+    receiver.Post("/hook", [&](const httplib::Request&, httplib::Response& res) {
+        std::lock_guard<std::mutex> lock(mu);
+        arrived.push_back(std::chrono::steady_clock::now());
+        res.set_content("{}", "application/json");
+    });
+    const int port = receiver.bind_to_any_port("127.0.0.1");
+    std::thread serving([&] { receiver.listen_after_bind(); });
+    publish::PublisherSettings ps;
+    ps.name = "mes";
+    ps.database_path = (b.dir / "t.db").string();
+    ps.site = b.site;
+    ps.idle_s = 0.02;
+    ps.max_events_per_s = 0;  // idle: as fast as the receiver takes them
+    ps.max_events_per_s_in_run = 20;
+    publish::WebhookSettings ws;
+    ws.url = "http://127.0.0.1:" + std::to_string(port) + "/hook";
+    ws.secret_file = (b.dir / "secret").string();
+    const auto count = [&] {
+        std::lock_guard<std::mutex> lock(mu);
+        return arrived.size();
+    };
+    const auto wait_for = [&](std::size_t n) {
+        for (int i = 0; i < 3000 && count() < n; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        return count();
+    };
+    {
+        publish::Publisher pub(ps, publish::make_webhook(ws));
+        pub.in_run(true);
+        pub.start();
+        ASSERT_EQ(wait_for(27), 27u);
+        {
+            std::lock_guard<std::mutex> lock(mu);
+            EXPECT_GE(std::chrono::duration<double>(arrived.back() - arrived.front()).count(), 26.0 / 20 - 0.01)
+                << "27 events at 20/s while a run sweeps";
+        }
+        pub.in_run(false);
+        b.complete(b.begin(8, 9), std::vector<double>(8, 0.3));
+        pub.wake();
+        EXPECT_EQ(wait_for(36), 36u);
+    }
+    EXPECT_EQ(b.s.publish_cursor("mes").delivered, 36) << "its place is written at a stop";
+    receiver.stop();
+    serving.join();
 }

@@ -60,10 +60,19 @@ struct PublisherSettings {
     double idle_s = 0.25;               // how soon it looks for new events (wake() sooner)
     double retry_min_s = 1, retry_max_s = 300;
     double dead_letter_after_s = 86400;  // <= 0: never set aside
-    double place_every_s = 0.05;         // its place written at most this often while it drains a backlog
+    // Its place written at most this often while it drains a backlog (each
+    // write rides on the next sweep commit's fsync; bench_publish: at 0.05 s
+    // the commits beside a drain at 100/s cost 5 %, at 1 s as much as the
+    // bare traffic). A station killed in between sends those events again.
+    double place_every_s = 1.0;
     // A backlog drains at most this fast (0: as fast as the receiver takes
-    // it), so that it leaves a sweep running beside it its CPU and disk.
+    // it) while the station is idle, and at most max_events_per_s_in_run
+    // while a run sweeps (in_run(true)): each send's traffic costs a sweep's
+    // point commits beside it in proportion to the pace (bench_publish: a
+    // bare client at 500/s on this machine costs them as much as the
+    // publisher does), and a sweep's events are a few a minute.
     double max_events_per_s = 500;
+    double max_events_per_s_in_run = 100;
     std::uint64_t jitter_seed = 0;       // 0: from the clock
     // Where it says what happened (a failure once, not every retry). level: 3 error, 4 warning, 6 info.
     std::function<void(int level, const std::string& message)> log;
@@ -92,6 +101,7 @@ public:
     void start();
     void stop();  // within about a transport timeout at most; a send under way is cut off
     void wake();  // events were committed, or dead letters asked for again: look now (a wait to retry ends)
+    void in_run(bool sweeping);  // a run sweeps now (its pace: max_events_per_s_in_run), or none does
     PublisherStatus status() const;
 
 private:
