@@ -10,4 +10,4 @@ tiltbench_embed_sql(${CMAKE_CURRENT_BINARY_DIR}/central_migrations.cpp tiltbench
 
 add_library(tiltbench_central STATIC src/pg.cpp src/central.cpp src/replicator.cpp src/lab.cpp src/lab_chain.cpp ${CMAKE_CURRENT_BINARY_DIR}/central_migrations.cpp)
 target_include_directories(tiltbench_central PUBLIC include)
-target_link_libraries(tiltbench_central PUBLIC tiltbench_db PRIVATE PkgConfig::PQ)
+target_link_libraries(tiltbench_central PUBLIC tiltbench_db PRIVATE tiltbench_core PkgConfig::PQ)

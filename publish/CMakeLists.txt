@@ -12,4 +12,4 @@ find_package(nlohmann_json REQUIRED)
 add_library(tiltbench_publish STATIC src/message.cpp src/publisher.cpp src/webhook.cpp src/mqtt.cpp)
 target_include_directories(tiltbench_publish PUBLIC include)
 target_link_libraries(tiltbench_publish PUBLIC tiltbench_db
-  PRIVATE nlohmann_json::nlohmann_json PkgConfig::PUBLISH_HTTPLIB PkgConfig::PUBLISH_SODIUM PkgConfig::PUBLISH_MOSQUITTO OpenSSL::SSL OpenSSL::Crypto)
+  PRIVATE tiltbench_core nlohmann_json::nlohmann_json PkgConfig::PUBLISH_HTTPLIB PkgConfig::PUBLISH_SODIUM PkgConfig::PUBLISH_MOSQUITTO OpenSSL::SSL OpenSSL::Crypto)

@@ -1,10 +1,10 @@
 #include "tiltbench/central/replicator.hpp"
 
+#include <tiltbench/core/worker.hpp>
 #include <tiltbench/db/store.hpp>
 
 #include <algorithm>
 #include <chrono>
-#include <condition_variable>
 #include <mutex>
 #include <thread>
 
@@ -31,11 +31,8 @@ void limit_session(Connection& pg, double timeout_s) {
 
 struct Replicator::State {
     ReplicatorSettings settings;
-    std::thread thread;
-    std::atomic<bool> stop{false};
-    mutable std::mutex mu;
-    std::condition_variable cv;
-    bool woken = false;
+    core::Worker worker;
+    mutable std::mutex mu;  // guards status
     ReplicationStatus status;
 
     void say(int level, const std::string& m) const {
@@ -48,7 +45,7 @@ struct Replicator::State {
         const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
         for (;;) {
             const double left = std::chrono::duration<double>(until - std::chrono::steady_clock::now()).count();
-            if (left <= 0 || !rest_once(std::min(left, store ? 1.0 : left))) return !stop.load();
+            if (left <= 0 || !worker.rest(std::min(left, store ? 1.0 : left))) return !worker.stopping();
             if (!store) return true;
             if (std::chrono::steady_clock::now() >= until) return true;
             try {
@@ -56,13 +53,6 @@ struct Replicator::State {
             } catch (const db::StoreError&) {
             }
         }
-    }
-    // One wait: false when woken or stopped.
-    bool rest_once(double seconds) {
-        std::unique_lock<std::mutex> lock(mu);
-        const bool ended = cv.wait_for(lock, std::chrono::duration<double>(seconds), [&] { return woken || stop.load(); });
-        woken = false;
-        return !ended;
     }
     void note_lag(db::Store& store) {
         const auto lag = store.outbox_lag();
@@ -93,7 +83,7 @@ void Replicator::State::run() {
         rest(retry_s, store ? &*store : nullptr);
         retry_s = std::min(settings.retry_max_s, retry_s * 2);
     };
-    while (!stop.load()) {
+    while (!worker.stopping()) {
         try {
             if (!store) {
                 db::OpenOptions o;
@@ -109,7 +99,7 @@ void Replicator::State::run() {
                 continue;
             }
             if (!pg) {
-                pg.emplace(Connection::open(settings.conninfo, settings.timeout_s, &stop));
+                pg.emplace(Connection::open(settings.conninfo, settings.timeout_s, &worker.stop_flag()));
                 limit_session(*pg, settings.timeout_s);  // before the migrations too: a cut one would hold their lock
                 migrate(*pg);
                 claim_station(*pg, settings.station, database_id);
@@ -136,10 +126,10 @@ void Replicator::State::run() {
             said.clear();
             retry_s = settings.retry_min_s;
         } catch (const PgError& e) {
-            if (stop.load()) break;
+            if (worker.stopping()) break;
             fail(e.what());
         } catch (const db::StoreError& e) {
-            if (stop.load()) break;
+            if (worker.stopping()) break;
             store.reset();
             fail(std::string("the station's database: ") + e.what());
         }
@@ -157,28 +147,16 @@ Replicator::Replicator(ReplicatorSettings settings) : s_(std::make_unique<State>
 Replicator::~Replicator() { stop(); }
 
 void Replicator::start() {
-    if (s_->thread.joinable()) return;
-    s_->stop = false;
     {
         std::lock_guard<std::mutex> lock(s_->mu);
         s_->status.running = true;
     }
-    s_->thread = std::thread([this] { s_->run(); });
+    s_->worker.start([this] { s_->run(); });
 }
 
-void Replicator::stop() {
-    s_->stop = true;
-    s_->cv.notify_all();
-    if (s_->thread.joinable()) s_->thread.join();
-}
+void Replicator::stop() { s_->worker.stop(); }
 
-void Replicator::wake() {
-    {
-        std::lock_guard<std::mutex> lock(s_->mu);
-        s_->woken = true;
-    }
-    s_->cv.notify_all();
-}
+void Replicator::wake() { s_->worker.wake(); }
 
 ReplicationStatus Replicator::status() const {
     std::lock_guard<std::mutex> lock(s_->mu);

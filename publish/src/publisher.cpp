@@ -1,6 +1,7 @@
 // The publisher's thread (publisher.hpp): the station's events, in order, to one receiver.
 #include "tiltbench/publish/publisher.hpp"
 
+#include <tiltbench/core/worker.hpp>
 #include <tiltbench/db/store.hpp>
 
 #include <sys/resource.h>
@@ -10,7 +11,6 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <condition_variable>
 #include <ctime>
 #include <mutex>
 #include <random>
@@ -28,11 +28,8 @@ double unix_now() { return std::chrono::duration<double>(std::chrono::system_clo
 struct Publisher::State {
     PublisherSettings settings;
     std::unique_ptr<Transport> transport;
-    std::thread thread;
-    std::atomic<bool> stop{false};
-    mutable std::mutex mu;
-    std::condition_variable cv;
-    bool woken = false;
+    core::Worker worker;
+    mutable std::mutex mu;  // guards status
     PublisherStatus status;
     std::mt19937_64 rng;
     std::string said;  // the last failure logged: a retry loop logs it once
@@ -45,10 +42,8 @@ struct Publisher::State {
     }
     // Waits up to `seconds` or until woken or stopped; false when stopped.
     bool rest(double seconds) {
-        std::unique_lock<std::mutex> lock(mu);
-        cv.wait_for(lock, std::chrono::duration<double>(seconds), [&] { return woken || stop.load(); });
-        woken = false;
-        return !stop.load();
+        worker.rest(seconds);
+        return !worker.stopping();
     }
     // The wait before the next attempt: uniform in the upper half of `retry_s`.
     double jittered(double retry_s) { return std::uniform_real_distribution<double>(retry_s / 2, retry_s)(rng); }
@@ -132,7 +127,7 @@ struct Publisher::State {
 bool Publisher::State::deliver(db::Store& store, const db::EventRow& e, const std::string& body, double& retry_s) {
     int attempts = 0;
     double refused_since = -1;  // since when the receiver has answered and refused it (-1: it has not)
-    while (!stop.load()) {
+    while (!worker.stopping()) {
         const Attempt a = attempt(e, body);
         ++attempts;
         if (a.acknowledged) {
@@ -170,7 +165,7 @@ void Publisher::State::retry_dead_letters(db::Store& store) {
     const auto bodies = messages(store, events);
     for (std::size_t i = 0; i < dead.size(); ++i) {
         const auto& dl = dead[i];
-        if (stop.load()) return;
+        if (worker.stopping()) return;
         const Attempt a = attempt(dl.event, bodies[i]);
         if (a.acknowledged) {
             store.dead_letter_delivered(settings.name, dl.event.seq);
@@ -188,7 +183,7 @@ void Publisher::State::run() {
     setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 10);
     std::optional<db::Store> store;
     double retry_s = settings.retry_min_s;
-    while (!stop.load()) {
+    while (!worker.stopping()) {
         try {
             if (!store) {
                 db::OpenOptions o;
@@ -221,7 +216,7 @@ void Publisher::State::run() {
             }
             advance(*store, skipped_to, 0, true);
         } catch (const std::exception& e) {  // the station's database (StoreError), or a message it could not compose
-            if (stop.load()) break;
+            if (worker.stopping()) break;
             store.reset();
             place_seq = place_delivered = 0;  // not written: those events go again
             failed(std::string("the station's database: ") + e.what());
@@ -248,29 +243,20 @@ Publisher::~Publisher() { stop(); }
 const std::string& Publisher::name() const { return s_->settings.name; }
 
 void Publisher::start() {
-    if (s_->thread.joinable()) return;
-    s_->stop = false;
     {
         std::lock_guard<std::mutex> lock(s_->mu);
         s_->status.running = true;
     }
-    s_->thread = std::thread([this] { s_->run(); });
+    s_->worker.start([this] { s_->run(); });
 }
 
 void Publisher::stop() {
-    s_->stop = true;
-    s_->cv.notify_all();
-    s_->transport->stop();
-    if (s_->thread.joinable()) s_->thread.join();
+    s_->worker.ask_stop();
+    s_->transport->stop();  // a send under way is cut off
+    s_->worker.join();
 }
 
-void Publisher::wake() {
-    {
-        std::lock_guard<std::mutex> lock(s_->mu);
-        s_->woken = true;
-    }
-    s_->cv.notify_all();
-}
+void Publisher::wake() { s_->worker.wake(); }
 
 void Publisher::in_run(bool sweeping) { s_->sweeping = sweeping; }
 

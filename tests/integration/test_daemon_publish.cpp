@@ -565,11 +565,10 @@ TEST(Publish, MqttWithAClientCertificate) {
     {
         Station without(config(false), "pub-cert");
         without.run(0);
-        EXPECT_TRUE(wait_until([&] { return !without.publisher("mqtt").value("last_error", "").empty(); }, 15))
+        // Its first attempt may end before the broker's verdict (no session yet); a later one says it.
+        EXPECT_TRUE(wait_until([&] { return without.publisher("mqtt").value("last_error", "").find("before accepting it") != std::string::npos; }, 20))
             << without.publisher("mqtt").dump();
         EXPECT_FALSE(without.publisher("mqtt").value("connected", true));
-        EXPECT_NE(without.publisher("mqtt").value("last_error", "").find("before accepting it"), std::string::npos)
-            << without.publisher("mqtt").dump();
         EXPECT_NE(without.publisher("mqtt").value("last_error", "").find("may want a client certificate (tls.cert_file"), std::string::npos)
             << without.publisher("mqtt").dump();
         EXPECT_EQ(without.publisher("mqtt").value("backlog", 0), 9);

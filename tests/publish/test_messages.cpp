@@ -228,9 +228,9 @@ TEST(Events, TheWebhookSignatureIsHmacSha256OfTimestampDotBody) {
 }
 
 // While a run sweeps (in_run), a backlog drains at max_events_per_s_in_run,
-// not at the idle pace: 27 events at 20/s to a real webhook receiver span
-// at least 26/20 s (a lower bound only: a loaded machine only lengthens
-// it). Told the run is over, it goes on at the idle pace and delivers the rest.
+// not at the idle pace: of 27 events at 20/s to a real webhook receiver the
+// last arrives at least 26/20 s after the start (a lower bound only: a
+// loaded machine only lengthens it). Told the run is over, it goes on at the idle pace and delivers the rest.
 TEST(Publisher, WhileARunSweepsItKeepsToTheRunsPace) {
     Bench b;
     for (int k = 0; k < 3; ++k) b.complete(b.begin(8, k), std::vector<double>(8, 0.2));
@@ -267,11 +267,12 @@ TEST(Publisher, WhileARunSweepsItKeepsToTheRunsPace) {
     {
         publish::Publisher pub(ps, publish::make_webhook(ws));
         pub.in_run(true);
+        const auto started = std::chrono::steady_clock::now();  // no send before it: the 27th at least 26/20 s after
         pub.start();
         ASSERT_EQ(wait_for(27), 27u);
         {
             std::lock_guard<std::mutex> lock(mu);
-            EXPECT_GE(std::chrono::duration<double>(arrived.back() - arrived.front()).count(), 26.0 / 20 - 0.01)
+            EXPECT_GE(std::chrono::duration<double>(arrived.back() - started).count(), 26.0 / 20)
                 << "27 events at 20/s while a run sweeps";
         }
         pub.in_run(false);
