@@ -11,7 +11,7 @@ add_executable(test_estimators
   estimators/test_hostile_input.cpp
 )
 target_include_directories(test_estimators PRIVATE support)
-target_link_libraries(test_estimators PRIVATE tiltbench_estimators GTest::gtest_main)
+target_link_libraries(test_estimators PRIVATE tiltbench_estimators Eigen3::Eigen GTest::gtest_main)  # Eigen: the tests' own reference fits
 gtest_discover_tests(test_estimators DISCOVERY_TIMEOUT 60)
 
 add_executable(test_plots plots/test_plots.cpp)

@@ -2,7 +2,9 @@
 // sensitivity sources, ambiguity, coverage of the sweep, the bootstrap.
 #include <gtest/gtest.h>
 
+#include <Eigen/Dense>
 #include <cmath>
+#include <random>
 
 #include "synth.hpp"
 #include "tiltbench/estimators/analytical_fit.hpp"
@@ -357,4 +359,78 @@ TEST(DenseData, BinnedForTheWindowTheDifferentialGivesTheRawAnswerAndItsU) {
     est::DerivativeOptions bad;
     bad.max_window_points = 3;
     EXPECT_NE(est::check_options(bad).find("the most samples a window holds"), std::string::npos);
+}
+
+namespace {
+
+// sine_fit written the long way: the N×3 design matrix D, W = diag(1/σᵢ²)
+// (identity when unweighted), c from a QR of W^½D, C = σ̂²(DᵀWD)⁻¹ with
+// σ̂² = rᵀWr/(N−3), α = atan2(Q, P), and the angle part Σ hᵢ² σθᵢ² with
+// hᵢ = wᵢ (∂α/∂c)ᵀ (DᵀWD)⁻¹ dᵢ · (P cos θᵢ − Q sin θᵢ).
+struct Reference {
+    double e_deg, u_deg, offset_v, offset_u_v, b_v, b_u_v, rms_v, angle_u_deg;
+};
+Reference reference_sine_fit(const est::Sweep& s) {
+    const auto n = static_cast<Eigen::Index>(s.size());
+    Eigen::MatrixXd d(n, 3);
+    Eigen::VectorXd v(n), w(n);
+    for (Eigen::Index i = 0; i < n; ++i) {
+        const double a = s.angle_deg[static_cast<std::size_t>(i)] * est::kRadPerDeg;
+        d.row(i) << 1.0, std::sin(a), std::cos(a);
+        v(i) = s.output_v[static_cast<std::size_t>(i)];
+        w(i) = s.weighted() ? 1.0 / std::pow(s.sigma_v[static_cast<std::size_t>(i)], 2) : 1.0;
+    }
+    const Eigen::VectorXd sw = w.cwiseSqrt();
+    const Eigen::VectorXd c = (sw.asDiagonal() * d).colPivHouseholderQr().solve(sw.asDiagonal() * v);
+    const Eigen::VectorXd r = v - d * c;
+    const double sigma2 = r.dot(w.asDiagonal() * r) / static_cast<double>(n - 3);
+    const Eigen::Matrix3d inv = (d.transpose() * w.asDiagonal() * d).inverse();
+    const Eigen::Matrix3d cov = sigma2 * inv;
+    const double p = c(1), q = c(2), b2 = p * p + q * q, b = std::sqrt(b2);
+    const Eigen::Vector3d g_alpha(0.0, -q / b2, p / b2), g_b(0.0, p / b, q / b);
+    double angle = 0.0;
+    for (Eigen::Index i = 0; i < n; ++i) {
+        const double h = w(i) * g_alpha.dot(inv * d.row(i).transpose()) * (p * d(i, 2) - q * d(i, 1));
+        angle += h * h * std::pow(s.sigma_angle_deg[static_cast<std::size_t>(i)], 2);
+    }
+    return {std::atan2(q, p) * est::kDegPerRad - s.nominal_phase_deg, std::sqrt(g_alpha.dot(cov * g_alpha)) * est::kDegPerRad,
+            c(0), std::sqrt(cov(0, 0)), b, std::sqrt(g_b.dot(cov * g_b)), std::sqrt(r.squaredNorm() / static_cast<double>(n)),
+            std::sqrt(angle)};
+}
+
+}  // namespace
+
+// The fast sine_fit (two passes, its sums written out) against the long way,
+// unweighted and weighted, with angle deviations, on 201 and on 2,001
+// points (the latter past the stack buffer): equal to 1e-9 of each value.
+TEST(SineFit, EqualsTheDirectLeastSquaresWeightedOrNot) {
+    for (const double step : {1.0, 0.1}) {
+        for (const bool weighted : {false, true}) {
+            auto c = synth_channel(paper_sensor(0.42, 30.0), -110, 90, step, 0.002, 7);
+            std::mt19937_64 rng(11);
+            std::uniform_real_distribution<double> u(0.5, 2.0);
+            for (std::size_t i = 0; i < c.angle_deg.size(); ++i) {
+                if (weighted) c.output_std_v.push_back(0.002 * u(rng));
+                c.angle_std_deg.push_back(0.01 * u(rng));
+            }
+            const auto s = prepared(c);
+            ASSERT_EQ(s.weighted(), weighted);
+            ASSERT_EQ(s.sigma_angle_deg.size(), s.size());
+            const auto e = est::sine_fit(s);
+            ASSERT_TRUE(e.ok()) << e.error;
+            const auto ref = reference_sine_fit(s);
+            const auto near = [](double got, double want) { return std::fabs(got - want) <= 1e-9 * std::fabs(want); };
+            SCOPED_TRACE(testing::Message() << "step " << step << (weighted ? ", weighted" : ", unweighted"));
+            EXPECT_TRUE(near(e.misalignment_deg, ref.e_deg)) << e.misalignment_deg << " vs " << ref.e_deg;
+            EXPECT_TRUE(near(e.uncertainty_deg, ref.u_deg)) << e.uncertainty_deg << " vs " << ref.u_deg;
+            EXPECT_TRUE(near(*e.offset_v, ref.offset_v));
+            EXPECT_TRUE(near(*e.fit->offset_uncertainty_v, ref.offset_u_v));
+            EXPECT_TRUE(near(*e.sensitivity_v_per_g, ref.b_v));
+            EXPECT_TRUE(near(*e.fit->sensitivity_uncertainty_v_per_g, ref.b_u_v));
+            EXPECT_TRUE(near(*e.residual_rms_v, ref.rms_v));
+            ASSERT_TRUE(e.fit->angle_uncertainty_deg);
+            EXPECT_TRUE(near(*e.fit->angle_uncertainty_deg, ref.angle_u_deg)) << *e.fit->angle_uncertainty_deg << " vs " << ref.angle_u_deg;
+            EXPECT_EQ(e.points_used, s.size());
+        }
+    }
 }
