@@ -122,11 +122,8 @@ Plan make_plan(const Sweep& s, const Feature& f, const DerivativeOptions& o) {
         }
         plan.from.push_back(lo);
         plan.len.push_back(len);
-        plan.at.push_back(plan.weights.size());
-        plan.weights.resize(plan.weights.size() + len);
-        double* w = &plan.weights[plan.at.back()];
         // Where the window's spacing repeats that of the row before (uniform
-        // steps), so do the weights.
+        // steps), so do the weights: the row shares them.
         if (j > plan.j0 && plan.len[j - plan.j0 - 1] == len) {
             const std::size_t plo = plan.from[j - plan.j0 - 1];
             const double tol = kSameSpacingRelative * (s.angle_deg[hi] - s.angle_deg[lo]);
@@ -134,12 +131,13 @@ Plan make_plan(const Sweep& s, const Feature& f, const DerivativeOptions& o) {
             for (std::size_t k = 0; same && k < len; ++k)
                 same = std::fabs((s.angle_deg[lo + k] - s.angle_deg[j]) - (s.angle_deg[plo + k] - s.angle_deg[j - 1])) <= tol;
             if (same) {
-                const double* prev = &plan.weights[plan.at[j - plan.j0 - 1]];
-                std::copy(prev, prev + len, w);
+                plan.at.push_back(plan.at.back());
                 continue;
             }
         }
-        sg_weights(s, j, lo, hi, o.polynomial_order, deriv, w);
+        plan.at.push_back(plan.weights.size());
+        plan.weights.resize(plan.weights.size() + len);
+        sg_weights(s, j, lo, hi, o.polynomial_order, deriv, &plan.weights[plan.at.back()]);
     }
     p.values = {{"zone_from_deg", plan.lo},
                 {"zone_to_deg", plan.hi},

@@ -30,11 +30,11 @@ const Position* headline(const Estimate& e) {
     return nullptr;
 }
 
-// `like`'s estimator on outputs v at the sweep's angles: its E, at the same feature for a derivative method.
-std::optional<double> rerun(const Estimate& like, const Sweep& s, const Trig& t, const SuiteOptions& o,
-                            std::vector<double> v) {
-    Sweep c = s;
-    c.output_v = std::move(v);
+// `like`'s estimator on outputs v at the sweep's angles: its E, at the same
+// feature for a derivative method. `c` is the sweep's copy the reruns share
+// (only its outputs change: no copy of its angles and deviations a rerun).
+std::optional<double> rerun(const Estimate& like, Sweep& c, const Trig& t, const SuiteOptions& o, const std::vector<double>& v) {
+    c.output_v.assign(v.begin(), v.end());
     const BootstrapOptions none{0, 1};
     Estimate e;
     if (like.estimator == kSineFit) e = sine_fit(c, t);
@@ -80,6 +80,7 @@ void add_nonlinearity(const Sweep& s, const Trig& t, std::vector<Estimate>& esti
         with_k2[i] = base[i] + k2 * b * a * a;
         stepped[i] = base[i] + delta * b * a * a;
     }
+    std::optional<Sweep> c;  // made once, if any estimate is rerun
     for (auto& e : estimates) {
         if (!e.ok() || e.estimator == kHarmonicFit) continue;
         if (!fits) {
@@ -87,7 +88,8 @@ void add_nonlinearity(const Sweep& s, const Trig& t, std::vector<Estimate>& esti
                               strformat("%.0f", kHarmonicMinArcDeg) + " deg is needed)");
             continue;
         }
-        const auto e0 = rerun(e, s, t, o, base), e_k2 = rerun(e, s, t, o, with_k2), e_step = rerun(e, s, t, o, stepped);
+        if (!c) c = s;
+        const auto e0 = rerun(e, *c, t, o, base), e_k2 = rerun(e, *c, t, o, with_k2), e_step = rerun(e, *c, t, o, stepped);
         if (!e0 || !e_k2 || !e_step) {
             e.notes.push_back("nonlinearity not bounded: " + e.estimator + " does not run on the harmonic fit's curve");
             continue;
