@@ -71,6 +71,26 @@ double reciprocal_condition(const M& a, const M& inv) {
     return (na > 0.0 && ni > 0.0 && std::isfinite(ni)) ? 1.0 / (na * ni) : 0.0;
 }
 
+// DᵀWD (its upper triangle summed, then mirrored) and DᵀWv in one pass.
+template <int K, bool Weighted>
+void normal_equations(const Sweep& sweep, const Trig& t, const double* v, Eigen::Matrix<double, K, K>& ata,
+                      Eigen::Matrix<double, K, 1>& atb) {
+    using Vec = Eigen::Matrix<double, K, 1>;
+    ata.setZero();
+    atb.setZero();
+    for (std::size_t i = 0; i < sweep.size(); ++i) {
+        const Vec row = basis_row<K>(t.s[i], t.c[i]);
+        double w = 1.0;
+        if constexpr (Weighted) w = 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]);
+        const Vec wr = w * row;
+        for (int a = 0; a < K; ++a)
+            for (int b = a; b < K; ++b) ata(a, b) += wr(a) * row(b);
+        atb.noalias() += v[i] * wr;
+    }
+    for (int a = 0; a < K; ++a)
+        for (int b = 0; b < a; ++b) ata(a, b) = ata(b, a);
+}
+
 template <int K>
 LinearFit<K> fit_harmonics(const Sweep& sweep, const Trig& t, const double* v) {
     using Vec = Eigen::Matrix<double, K, 1>;
@@ -79,14 +99,12 @@ LinearFit<K> fit_harmonics(const Sweep& sweep, const Trig& t, const double* v) {
     const std::size_t n = sweep.size();
     f.dof = static_cast<int>(n) - K;
     if (f.dof <= 0) return f;
-    Mat ata = Mat::Zero();
-    Vec atb = Vec::Zero();
-    for (std::size_t i = 0; i < n; ++i) {
-        const Vec row = basis_row<K>(t.s[i], t.c[i]);
-        const double w = sweep.weighted() ? 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]) : 1.0;
-        ata.noalias() += w * row * row.transpose();
-        atb.noalias() += w * v[i] * row;
-    }
+    Mat ata;
+    Vec atb;
+    if (sweep.weighted())
+        normal_equations<K, true>(sweep, t, v, ata, atb);
+    else
+        normal_equations<K, false>(sweep, t, v, ata, atb);
     const Eigen::LLT<Mat> llt(ata);
     if (llt.info() != Eigen::Success) return f;
     const Mat inv = llt.solve(Mat::Identity());
