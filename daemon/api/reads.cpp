@@ -38,19 +38,30 @@ std::string AnswerCache::get(const std::string& key, const std::function<std::st
     // The version first: an answer made after it is as new as it, or newer.
     const auto v = store_->data_version();
     if (v != version_) {
-        answers_.clear();
+        recent_.clear();
+        index_.clear();
         bytes_ = 0;
         version_ = v;
     }
-    if (const auto it = answers_.find(key); it != answers_.end()) return it->second;
-    std::string text = make();
-    if (bytes_ + text.size() > kMaxBytes) {
-        answers_.clear();
-        bytes_ = 0;
+    if (const auto it = index_.find(key); it != index_.end()) {
+        recent_.splice(recent_.begin(), recent_, it->second);  // now the most recent
+        return it->second->text;
     }
-    bytes_ += text.size();
-    answers_.emplace(key, text);
+    std::string text = make();
+    const std::size_t size = key.size() + text.size();
+    if (size > max_bytes_) return text;
+    while (bytes_ + size > max_bytes_ && !recent_.empty()) forget_oldest();
+    recent_.push_front({key, text});
+    index_.emplace(key, recent_.begin());
+    bytes_ += size;
     return text;
+}
+
+void AnswerCache::forget_oldest() {
+    const Answer& a = recent_.back();
+    bytes_ -= a.key.size() + a.text.size();
+    index_.erase(a.key);
+    recent_.pop_back();
 }
 
 std::optional<http::Response> bad_id(const http::Request& rq, std::int64_t& id, const char* what) {

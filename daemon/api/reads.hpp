@@ -8,6 +8,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <list>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -69,17 +70,27 @@ std::string shown_state(const Service& service, std::int64_t run_id, db::RunStat
 // The answers one read connection of a station wrote (text, by key), kept
 // until anything is committed to its file: PRAGMA data_version moves on
 // every commit of another connection, and a reader commits nothing. So a
-// kept answer is always the one a query would give now.
+// kept answer is always the one a query would give now. Within its byte
+// budget (keys and texts), the least recently used answer goes first; one
+// larger than the whole budget is not kept.
 class AnswerCache {
 public:
-    static constexpr std::size_t kMaxBytes = 4 << 20;  // at most, then it starts again
-    explicit AnswerCache(db::Store& store) : store_(&store) {}
+    static constexpr std::size_t kMaxBytes = 4 << 20;
+    explicit AnswerCache(db::Store& store, std::size_t max_bytes = kMaxBytes) : store_(&store), max_bytes_(max_bytes) {}
     std::string get(const std::string& key, const std::function<std::string()>& make);
+    std::size_t bytes() const { return bytes_; }
+    std::size_t answers() const { return index_.size(); }
 
 private:
+    struct Answer {
+        std::string key, text;
+    };
+    void forget_oldest();
     db::Store* store_;
+    std::size_t max_bytes_;
     std::int64_t version_ = -1;
-    std::unordered_map<std::string, std::string> answers_;
+    std::list<Answer> recent_;  // the most recently used first
+    std::unordered_map<std::string, std::list<Answer>::iterator> index_;
     std::size_t bytes_ = 0;
 };
 
