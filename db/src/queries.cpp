@@ -3,6 +3,7 @@
 // log. Every multi-statement read runs in one read transaction: one snapshot.
 #include <sstream>
 #include <algorithm>
+#include <unordered_map>
 #include <cmath>
 #include <map>
 
@@ -23,6 +24,18 @@ constexpr const char* kSweepDetermination =
 namespace {
 
 std::int64_t clamp_limit(std::int64_t limit) { return std::max<std::int64_t>(0, limit); }
+
+// An estimate from its columns from `i` on: estimator, ok, misalignment_deg,
+// uncertainty_deg, result_json, offset_v, sensitivity_v_per_g, informative,
+// flags, fixture_offset_id, fixture_offset_deg.
+EstimateRow estimate_from(const sql::Row& c, int i) {
+    EstimateRow e{c.text(i), c.flag(i + 1), c.opt_real(i + 2), c.opt_real(i + 3), c.text(i + 4), c.opt_real(i + 5), c.opt_real(i + 6)};
+    if (!c.null(i + 7)) e.informative = c.flag(i + 7);
+    e.flags = c.text(i + 8);
+    e.fixture_offset_id = c.opt_i64(i + 9);
+    e.fixture_offset_deg = c.opt_real(i + 10);
+    return e;
+}
 
 // The largest UTF-8 character: every serial that starts with `prefix` sorts
 // before prefix + this (BINARY collation), so a prefix is an index range.
@@ -180,7 +193,20 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
                  out.push_back(std::move(h));
              },
              serial, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));
-        for (auto& h : out) h.estimates = estimates_of(h.sweep.id, false);
+        // All their estimates in one more statement: the same page of sweeps, joined.
+        static const std::string eq = "SELECT e.sweep_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, '', e.offset_v, "
+                                      "e.sensitivity_v_per_g, e.informative, e.flags, e.fixture_offset_id, e.fixture_offset_deg "
+                                      "FROM (SELECT s.id FROM sweeps s JOIN devices d ON d.id = s.device_id WHERE d.serial = ?1 "
+                                      "ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3) page "
+                                      "JOIN estimates e ON e.sweep_id = page.id ORDER BY e.sweep_id, e.estimator";
+        std::unordered_map<std::int64_t, std::size_t> at;
+        for (std::size_t i = 0; i < out.size(); ++i) at.emplace(out[i].sweep.id, i);
+        each(eq.c_str(), what,
+             [&](const sql::Row& c) {
+                 const auto it = at.find(c.i64(0));
+                 if (it != at.end()) out[it->second].estimates.push_back(estimate_from(c, 1));
+             },
+             serial, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));
     });
     return out;
 }
@@ -464,14 +490,7 @@ std::optional<Verdict> Store::verdict(std::int64_t sweep_id) {
 
 std::vector<EstimateRow> Store::estimates_of(std::int64_t sweep_id, bool with_json) {
     std::vector<EstimateRow> out;
-    const auto row = [&](const sql::Row& c) {
-        EstimateRow e{c.text(0), c.flag(1), c.opt_real(2), c.opt_real(3), c.text(4), c.opt_real(5), c.opt_real(6)};
-        if (!c.null(7)) e.informative = c.flag(7);
-        e.flags = c.text(8);
-        e.fixture_offset_id = c.opt_i64(9);
-        e.fixture_offset_deg = c.opt_real(10);
-        out.push_back(std::move(e));
-    };
+    const auto row = [&](const sql::Row& c) { out.push_back(estimate_from(c, 0)); };
     const std::string what = "read the estimates of sweep " + std::to_string(sweep_id);
     if (with_json)
         each("SELECT estimator, ok, misalignment_deg, uncertainty_deg, result_json, offset_v, sensitivity_v_per_g, "

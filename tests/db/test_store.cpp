@@ -206,6 +206,13 @@ TEST_F(StoreTest, SweepLifecycleAndHistoryNewestFirst) {
     // Pagination.
     EXPECT_EQ(s.device_history("SN0", {1, 0}).front().sweep.id, again);
     EXPECT_EQ(s.device_history("SN0", {1, 1}).front().sweep.id, first.sweeps[0]);
+    // A page's sweeps each with their own estimates, and only theirs (one statement for the page's estimates).
+    const auto second = s.device_history("SN0", {1, 1});
+    ASSERT_EQ(second.front().estimates.size(), 3u);
+    EXPECT_DOUBLE_EQ(*second.front().estimates[2].misalignment_deg, 0.4);
+    const auto newest = s.device_history("SN0", {1, 0});
+    ASSERT_EQ(newest.front().estimates.size(), 3u);
+    EXPECT_DOUBLE_EQ(*newest.front().estimates[2].misalignment_deg, 1.7);
     EXPECT_TRUE(s.device_history("SN0", {10, 2}).empty());
     EXPECT_THROW(s.device_history("SN-none"), NotFound);
 }
