@@ -53,6 +53,11 @@ public:
         mosquitto_connect_callback_set(m_, [](mosquitto*, void* self, int rc) { static_cast<Mqtt*>(self)->on_connect(rc); });
         mosquitto_disconnect_callback_set(m_, [](mosquitto*, void* self, int rc) { static_cast<Mqtt*>(self)->on_disconnect(rc); });
         mosquitto_publish_callback_set(m_, [](mosquitto*, void* self, int mid) { static_cast<Mqtt*>(self)->on_publish(mid); });
+        // A connect that fails or stalls in libmosquitto's own loop (its TLS handshake, a CONNECT never
+        // answered) calls back nothing: its log says how far it got.
+        mosquitto_log_callback_set(m_, [](mosquitto*, void* self, int level, const char* text) {
+            if (text) static_cast<Mqtt*>(self)->on_log(level, text);
+        });
         const std::string state_topic = base_ + "/state";
         mosquitto_will_set(m_, state_topic.c_str(), 7, "offline", 1, true);
         if (!s_.username.empty()) {
@@ -103,10 +108,8 @@ public:
         if (!wait_connected(s_.timeout_s)) {
             std::lock_guard<std::mutex> lock(mu_);
             // No CONNACK and no disconnect yet: libmosquitto retries a failed TCP connect without a word.
-            a.error = "not connected to the broker: " +
-                      (last_error_.empty() ? "no session within " + seconds_text(s_.timeout_s) + " (is it running and listening on " +
-                                                 s_.host + ":" + std::to_string(s_.port) + "?)"
-                                           : last_error_);
+            const std::string none = "no session within " + seconds_text(s_.timeout_s) + no_session();
+            a.error = "not connected to the broker: " + (last_error_.empty() ? none : last_error_);
             return a;
         }
         const std::string topic = base_ + "/" + db::to_string(d.kind);
@@ -144,10 +147,34 @@ private:
             std::lock_guard<std::mutex> lock(mu_);
             connected_ = rc == 0;
             last_error_ = rc == 0 ? "" : std::string("refused: ") + mosquitto_connack_string(rc);
+            if (rc == 0) forget_log();
             state = state_;
             cv_.notify_all();
         }
         if (rc == 0 && !state.empty()) say_state(state);
+    }
+    // Its own lock: libmosquitto logs from calls made under mu_ (a publish).
+    void on_log(int level, const std::string& text) {
+        std::lock_guard<std::mutex> lock(log_mu_);
+        if (level & MOSQ_LOG_ERR) logged_error_ = text;
+        if (text.find("sending CONNECT") != std::string::npos) connect_sent_ = true;
+    }
+    void forget_log() {
+        std::lock_guard<std::mutex> lock(log_mu_);
+        logged_error_.clear();
+        connect_sent_ = false;
+    }
+    // Why there is no session, as far as the log tells.
+    std::string no_session() const {
+        std::lock_guard<std::mutex> lock(log_mu_);
+        const std::string tls_files = " (over TLS: tls.ca_file, tls.cert_file, tls.key_file)";
+        if (!logged_error_.empty()) return ": " + logged_error_ + (s_.tls ? tls_files : "");
+        if (connect_sent_)
+            return ": the broker took the connection and has not answered its CONNECT" +
+                   std::string(s_.tls ? " (over TLS a broker that wants a client certificate, tls.cert_file and tls.key_file, or "
+                                        "refuses this one may say nothing)"
+                                      : "");
+        return " (is it running and listening on " + s_.host + ":" + std::to_string(s_.port) + "?)";
     }
     void on_disconnect(int rc) {
         std::lock_guard<std::mutex> lock(mu_);
@@ -194,6 +221,9 @@ private:
     std::condition_variable cv_;
     bool connected_ = false, stopping_ = false;
     std::string last_error_, state_;
+    mutable std::mutex log_mu_;
+    std::string logged_error_;  // libmosquitto's last error in its log (a failed TLS handshake), under log_mu_
+    bool connect_sent_ = false;  // its log said it sent a CONNECT, under log_mu_
     std::set<int> waited_, acked_;
 };
 

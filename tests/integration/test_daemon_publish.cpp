@@ -14,6 +14,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
@@ -565,12 +566,14 @@ TEST(Publish, MqttWithAClientCertificate) {
     {
         Station without(config(false), "pub-cert");
         without.run(0);
-        // Its first attempt may end before the broker's verdict (no session yet); a later one says it.
-        EXPECT_TRUE(wait_until([&] { return without.publisher("mqtt").value("last_error", "").find("before accepting it") != std::string::npos; }, 20))
+        // The broker's verdict comes as the connection closed before its CONNACK, or as an error in the TLS
+        // handshake (libmosquitto's log), or as nothing at all after the CONNECT (TLS 1.3 checks the client's
+        // certificate after the handshake): each says which files to look at. Its first attempt may end
+        // before any of them (no session yet, no CONNECT sent); a later one says it.
+        EXPECT_TRUE(wait_until([&] { return without.publisher("mqtt").value("last_error", "").find("tls.cert_file") != std::string::npos; }, 20))
             << without.publisher("mqtt").dump();
         EXPECT_FALSE(without.publisher("mqtt").value("connected", true));
-        EXPECT_NE(without.publisher("mqtt").value("last_error", "").find("may want a client certificate (tls.cert_file"), std::string::npos)
-            << without.publisher("mqtt").dump();
+        std::cout << "without a client certificate: " << without.publisher("mqtt").value("last_error", "") << "\n";
         EXPECT_EQ(without.publisher("mqtt").value("backlog", 0), 9);
     }
     Station s(config(true), "pub-cert");
