@@ -60,9 +60,20 @@ public:
     }
     void kill9() { d_->kill9(); }
     int terminate() { return d_->terminate(); }
+    // The answer, or {} when there is none (a station restarting, a read
+    // timed out under load): never null, whose value() throws, which in
+    // the test's own threads would abort the whole test binary.
     json get(const std::string& path) {
         auto r = http_->Get(path.c_str());
-        return r && r->status == 200 ? json::parse(r->body, nullptr, false) : json();
+        auto j = r && r->status == 200 ? json::parse(r->body, nullptr, false) : json::object();
+        return j.is_object() ? j : json::object();
+    }
+    // The points its first sweep has so far (0: none, or no answer).
+    int points(std::int64_t run) {
+        const auto j = get("/api/v1/sweeps/" + std::to_string(run));
+        return j.contains("sweeps") && j["sweeps"].is_array() && !j["sweeps"].empty() && j["sweeps"][0].is_object()
+                   ? j["sweeps"][0].value("points", 0)
+                   : 0;
     }
     std::string text(const std::string& path) {
         auto r = http_->Get(path.c_str());
@@ -167,10 +178,7 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
             // (under load it did), and the kill is to come mid-run.
             const auto id = b.post("/api/v1/sweeps", {{"devices", {"K1", "K2"}}, {"lot", "L-LAB"}, {"part_number", "MA-100"},
                                                       {"profile", "quick"}, {"operator", "bob"}});
-            wait_until([&] {
-                return b.get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0].value("points", 0) >= 1 ||
-                       b.state(id) == "completed";
-            }, 60);
+            wait_until([&] { return b.points(id) >= 1 || b.state(id) == "completed"; }, 60);
             const bool pausing = b.post_status("/api/v1/sweeps/" + std::to_string(id) + "/pause") == 200;
             std::string st;
             wait_until([&] { return (st = b.state(id)) == "paused" || st == "completed"; }, 60);
@@ -179,7 +187,7 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
                 ++b.completed;
                 continue;
             }
-            EXPECT_GE(b.get("/api/v1/sweeps/" + std::to_string(id))["sweeps"][0].value("points", 0), 1);
+            EXPECT_GE(b.points(id), 1);
             b.kill9();
             killed = true;
             b.start();
