@@ -498,6 +498,24 @@ TEST(Publish, HttpsIsVerifiedAgainstTheCaFileOrTheSystemStore) {
     EXPECT_EQ(receiver.requests().size(), 9u) << "nothing reached the receiver from the publisher that does not trust it";
 }
 
+namespace {
+
+// One run of the station (9 events) acknowledged by the broker and each
+// received by the MES's subscriber, once by its delivery id.
+void expect_one_run_delivered(Station& s, const Subscriber& mes, const std::string& state_topic) {
+    s.run(0);
+    ASSERT_TRUE(wait_until([&] { return s.publisher("mqtt").value("delivered", 0) == 9; }, 20)) << s.publisher("mqtt").dump();
+    EXPECT_TRUE(s.publisher("mqtt").value("connected", false));
+    std::set<std::string> ids;
+    EXPECT_TRUE(wait_until([&] {
+        for (const auto& m : mes.messages())
+            if (m.topic != state_topic) ids.insert(json::parse(m.payload).value("delivery_id", ""));
+        return ids.size() == 9;
+    }, 10)) << ids.size();
+}
+
+}  // namespace
+
 // MQTT over TLS with an account: the station trusts the broker through the
 // config's CA file and signs in with its password file; a wrong password is
 // refused by the broker and said so, and nothing is lost by it.
@@ -529,16 +547,8 @@ TEST(Publish, MqttOverTlsWithAnAccount) {
         EXPECT_EQ(wrong.publisher("mqtt").value("backlog", 0), 9);
     }
     Station s(config("right.pw"), "pub-tls");
-    s.run(0);
-    ASSERT_TRUE(wait_until([&] { return s.publisher("mqtt").value("delivered", 0) == 9; }, 20)) << s.publisher("mqtt").dump();
-    EXPECT_TRUE(s.publisher("mqtt").value("connected", false));
+    expect_one_run_delivered(s, mes, "tiltbench/pub-tls/state");
     EXPECT_EQ(s.publisher("mqtt").value("target", ""), "mqtts://localhost:" + std::to_string(broker.port()));
-    std::set<std::string> ids;
-    EXPECT_TRUE(wait_until([&] {
-        for (const auto& m : mes.messages())
-            if (m.topic != "tiltbench/pub-tls/state") ids.insert(json::parse(m.payload).value("delivery_id", ""));
-        return ids.size() == 9;
-    }, 10)) << ids.size();
 }
 
 // MQTT with a client certificate: a broker that requires one and takes its
@@ -577,15 +587,7 @@ TEST(Publish, MqttWithAClientCertificate) {
         EXPECT_EQ(without.publisher("mqtt").value("backlog", 0), 9);
     }
     Station s(config(true), "pub-cert");
-    s.run(0);
-    ASSERT_TRUE(wait_until([&] { return s.publisher("mqtt").value("delivered", 0) == 9; }, 20)) << s.publisher("mqtt").dump();
-    EXPECT_TRUE(s.publisher("mqtt").value("connected", false));
-    std::set<std::string> ids;
-    EXPECT_TRUE(wait_until([&] {
-        for (const auto& m : mes.messages())
-            if (m.topic != "tiltbench/pub-cert/state") ids.insert(json::parse(m.payload).value("delivery_id", ""));
-        return ids.size() == 9;
-    }, 10)) << ids.size();
+    expect_one_run_delivered(s, mes, "tiltbench/pub-cert/state");
 }
 
 // A run stored and its sweeps not yet (the engine's preflight commits them
