@@ -52,7 +52,7 @@ target_compile_definitions(test_drivers PRIVATE
   TILTBENCH_SIM="$<TARGET_FILE:tiltbench-sim>")
 add_dependencies(test_drivers tiltbench-sim)
 
-add_executable(test_db db/test_store.cpp db/test_records.cpp db/test_crash.cpp db/test_chain.cpp db/test_lot_outliers.cpp)
+add_executable(test_db db/test_store.cpp db/test_records.cpp db/test_crash.cpp db/test_chain.cpp db/test_lot_outliers.cpp db/test_lot_summary.cpp)
 target_include_directories(test_db PRIVATE support)
 target_compile_definitions(test_db PRIVATE TILTBENCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(test_db PRIVATE tiltbench_db tiltbench_central SQLite::SQLite3 GTest::gtest_main)  # central: station_history.hpp
@@ -78,7 +78,7 @@ add_dependencies(test_integration tiltbenchd tiltbench-sim tiltbench)
 gtest_discover_tests(test_integration DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
 
 # The lab database on a real PostgreSQL server of each test's own (Debian postgresql-15).
-add_executable(test_central central/test_pg.cpp central/test_replication.cpp central/test_lab.cpp)
+add_executable(test_central central/test_pg.cpp central/test_replication.cpp central/test_lab.cpp central/test_lab_summary.cpp)
 target_include_directories(test_central PRIVATE support)
 target_link_libraries(test_central PRIVATE tiltbench_central tiltbench_db SQLite::SQLite3 GTest::gtest_main)
 gtest_discover_tests(test_central DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)

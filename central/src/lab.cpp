@@ -481,12 +481,6 @@ std::vector<db::SignatureRow> Lab::lot_signatures(const std::string& lot) {
 
 // ---- lots -------------------------------------------------------------------------------------------
 
-// A lot's members lab-wide, $1 the lot: each serial's latest
-// determination in a lot of that name on any station (lab_lot_determination,
-// kept by a trigger: central/migrations/004_lot_determinations.sql).
-static const char* kMembers =
-    "WITH members AS (SELECT m.station, m.determination_id AS id FROM lab_lot_determination m WHERE m.lot = $1) ";
-
 struct Lab::Members : db::LotMembers {};
 
 void Lab::lot_members(const std::string& lot, const db::DateRange& range, Members& out) {
@@ -560,39 +554,39 @@ std::vector<db::LotDeviceRow> Lab::lot_devices(const std::string& lot, const std
     return db::lot_devices_of(data, estimator);
 }
 
+// A lot's figures are the sums of its stations' rows in the lot summary
+// (central/migrations/010_lot_summary.sql); with a part asked for, its
+// times and part are those of the stations' lots of that part.
 std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
     std::vector<db::LotSummary> out;
     in_snapshot("list the lots", [&] {
         static const std::string q =
-            "SELECT l.name, MIN(l.part_number), MIN(l.created_utc), COALESCE(MIN(r.started_utc), ''), "
-            "COALESCE(MAX(r.started_utc), '') FROM lots l LEFT JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
-            "WHERE ($1 = '' OR l.part_number = $1) GROUP BY l.name "
-            "HAVING ($2 = '' OR COALESCE(MAX(r.started_utc), '') >= $2) AND ($3 = '' OR MIN(r.started_utc) <= $3) "
-            "ORDER BY COALESCE(MAX(r.started_utc), MIN(l.created_utc)) DESC, l.name LIMIT $4::bigint OFFSET $5::bigint";
+            "WITH m AS (SELECT s.lot, "
+            "  MIN(s.part_number) FILTER (WHERE $1 = '' OR s.part_number = $1) AS part_number, "
+            "  MIN(s.created_utc) FILTER (WHERE $1 = '' OR s.part_number = $1) AS created_utc, "
+            "  MIN(s.first_run_utc) FILTER (WHERE $1 = '' OR s.part_number = $1) AS first_utc, "
+            "  MAX(s.last_run_utc) FILTER (WHERE $1 = '' OR s.part_number = $1) AS last_utc, "
+            "  SUM(s.devices) AS devices, SUM(s.sweeps) AS sweeps FROM lab_lot_station s GROUP BY s.lot "
+            "  HAVING ($1 = '' OR bool_or(s.part_number = $1))) "
+            "SELECT m.lot, m.part_number, m.created_utc, COALESCE(m.first_utc, ''), COALESCE(m.last_utc, ''), m.devices, "
+            "COALESCE(j.judged, 0), COALESCE(j.passed, 0), m.sweeps FROM m "
+            "LEFT JOIN (SELECT lot, SUM(judged) AS judged, SUM(passed) AS passed FROM lab_lot_tally GROUP BY lot) j "
+            "  ON j.lot = m.lot "
+            "WHERE ($2 = '' OR m.last_utc >= $2) AND ($3 = '' OR m.first_utc <= $3) "
+            "ORDER BY COALESCE(m.last_utc, m.created_utc) DESC, m.lot LIMIT $4::bigint OFFSET $5::bigint";
         for (const auto& row : pg_.prepared("list the lots", q,
                                             {f.part_number, f.range.from_utc, f.range.to_utc,
                                              num(std::max<std::int64_t>(0, f.page.limit)),
                                              num(std::max<std::int64_t>(0, f.page.offset))})
                                    .rows) {
-            out.push_back(db::lot_summary_from(Row{row}, 0));
-        }
-        // Judged: decided (pass or fail), as the station counts its lots.
-        static const std::string counts = std::string(kMembers) +
-            "SELECT (SELECT COUNT(*) FROM members), "
-            "(SELECT COUNT(*) FILTER (WHERE t.state IN ('pass', 'fail')) FROM members m JOIN determinations t "
-            "  ON t.station = m.station AND t.id = m.id), "
-            "(SELECT COUNT(*) FILTER (WHERE t.state = 'pass') FROM members m JOIN determinations t "
-            "  ON t.station = m.station AND t.id = m.id), "
-            "(SELECT COUNT(*) FROM lots l JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
-            "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id WHERE l.name = $1)";
-        for (auto& l : out) {
-            const auto rows = pg_.prepared("count the lot '" + l.name + "'", counts, {l.name});
-            const Row c{rows.rows.at(0)};
-            l.devices = c.i32(0);
-            l.judged = c.i32(1);
-            l.passed = c.i32(2);
-            l.sweeps = c.i32(3);
+            const Row c{row};
+            auto l = db::lot_summary_from(c, 0);
+            l.devices = c.i32(5);
+            l.judged = c.i32(6);
+            l.passed = c.i32(7);
+            l.sweeps = c.i32(8);
             if (l.judged > 0) l.yield = static_cast<double>(l.passed) / l.judged;
+            out.push_back(std::move(l));
         }
     });
     return out;
@@ -600,14 +594,26 @@ std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
 
 std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const db::DateRange& range) {
     std::vector<db::LotTrend> out;
+    std::vector<db::LotTally> tallies;
     in_snapshot("the trend of part '" + part_number + "'", [&] {
-        for (const auto& row : pg_.prepared("list the lots of part '" + part_number + "'",
-                                            "SELECT l.name, MIN(s.started_utc), MAX(s.started_utc) FROM lots l "
-                                            "JOIN runs r ON r.station = l.station AND r.lot_id = l.id "
-                                            "JOIN sweeps s ON s.station = r.station AND s.run_id = r.id "
-                                            "WHERE l.part_number = $1 GROUP BY l.name "
-                                            "HAVING ($2 = '' OR MAX(s.started_utc) >= $2) AND ($3 = '' OR MIN(s.started_utc) <= $3) "
-                                            "ORDER BY MIN(s.started_utc), l.name",
+        // The lots of the part with sweeps, by their first, with their
+        // members and the moments of the judged values (exact in NUMERIC):
+        //   mean = S/n, sum (x - mean)^2 = Q - S^2/n.
+        static const std::string kLots =
+            "WITH t AS (SELECT lot, MIN(first_sweep_utc) AS first, MAX(last_sweep_utc) AS last FROM lab_lot_station "
+            "  WHERE part_number = $1 AND sweeps > 0 GROUP BY lot "
+            "  HAVING ($2 = '' OR MAX(last_sweep_utc) >= $2) AND ($3 = '' OR MIN(first_sweep_utc) <= $3)) ";
+        static const std::string lots = kLots +
+            ", v AS (SELECT s.lot, SUM(s.devices) AS devices, SUM(s.valued) AS n, SUM(s.sum_deg) AS sum, SUM(s.sumsq_deg) AS sumsq "
+            "  FROM lab_lot_station s JOIN t ON t.lot = s.lot GROUP BY s.lot) "
+            "SELECT t.lot, t.first, t.last, v.devices, v.n, CASE WHEN v.n > 0 THEN (v.sum / v.n)::float8 ELSE 0 END, "
+            "CASE WHEN v.n > 0 THEN (v.sumsq - v.sum * v.sum / v.n)::float8 ELSE 0 END FROM t JOIN v ON v.lot = t.lot "
+            "ORDER BY t.first, t.lot";
+        static const std::string judging = kLots +
+            "SELECT g.lot, g.estimator, g.quantity, g.limit_deg, SUM(g.judged), SUM(g.passed) FROM lab_lot_tally g "
+            "JOIN t ON t.lot = g.lot GROUP BY g.lot, g.estimator, g.quantity, g.limit_deg HAVING SUM(g.judged) > 0";
+        std::map<std::string, std::size_t> by_lot;
+        for (const auto& row : pg_.prepared("list the lots of part '" + part_number + "'", lots,
                                             {part_number, range.from_utc, range.to_utc})
                                    .rows) {
             const Row c{row};
@@ -615,22 +621,25 @@ std::vector<db::LotTrend> Lab::part_trend(const std::string& part_number, const 
             t.lot = c.text(0);
             t.first_utc = c.text(1);
             t.last_utc = c.text(2);
+            db::LotTally tally;
+            tally.devices = c.i32(3);
+            tally.valued = c.i32(4);
+            tally.mean_deg = c.real(5);
+            tally.ss_deg2 = c.real(6);
+            by_lot[t.lot] = out.size();
             out.push_back(std::move(t));
+            tallies.push_back(std::move(tally));
         }
-        // Only what the trend shows: each member's determination.
-        static const std::string q = std::string(kDeterminationColumns) +
-            "JOIN lab_lot_determination m ON m.station = t.station AND m.determination_id = t.id WHERE m.lot = $1";
-        for (auto& t : out) {
-            std::vector<db::LotMember> members;
-            for (const auto& row : pg_.prepared("the trend of lot '" + t.lot + "'", q, {t.lot}).rows) {
-                db::LotMember m;
-                m.determination = db::determination_from(Row{row});
-                m.verdict = db::verdict_of(*m.determination);
-                members.push_back(std::move(m));
-            }
-            db::trend_of(t, members);
+        if (out.empty()) return;
+        for (const auto& row : pg_.prepared("count the lots of part '" + part_number + "'",
+                                            judging, {part_number, range.from_utc, range.to_utc})
+                                   .rows) {
+            const Row c{row};
+            tallies[by_lot.at(c.text(0))].judging.push_back(
+                {c.text(1), db::quantity(c.text(2)).value_or(db::Quantity::E), c.real(3), c.i32(4), c.i32(5)});
         }
     });
+    for (std::size_t i = 0; i < out.size(); ++i) db::trend_of(out[i], tallies[i]);
     return out;
 }
 

@@ -25,7 +25,8 @@ namespace {
 struct Moments {
     double mean = 0, stddev = 0;
 };
-// Mean and sample standard deviation (n - 1); stddev 0 for one value.
+// Mean and sample standard deviation (n - 1); stddev 0 for one value, and
+// below kSpreadFloorDeg (the rounding of equal values' mean).
 Moments moments(const std::vector<double>& v) {
     Moments m;
     for (double x : v) m.mean += x;
@@ -33,6 +34,7 @@ Moments moments(const std::vector<double>& v) {
     double ss = 0;
     for (double x : v) ss += (x - m.mean) * (x - m.mean);
     m.stddev = v.size() > 1 ? std::sqrt(ss / static_cast<double>(v.size() - 1)) : 0.0;
+    if (m.stddev < kSpreadFloorDeg) m.stddev = 0;
     return m;
 }
 
@@ -205,30 +207,40 @@ LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, 
     return out;
 }
 
-void trend_of(LotTrend& t, const std::vector<LotMember>& members) {
-    const auto j = judging_of(members);
-    t.estimator = j.estimator;
-    t.devices = static_cast<int>(members.size());
-    t.judged = j.judged;
-    t.passed = j.passed;
-    t.limit_deg = j.limit_deg;
-    if (j.judged > 0) t.yield = static_cast<double>(j.passed) / j.judged;
-    const auto e = judged_values(members);
-    if (!e.empty()) {
-        const auto m = moments(e);
-        t.mean_deg = m.mean;
-        if (e.size() > 1) t.stddev_deg = m.stddev;
-    }
-    t.cpk = cpk_of(e, j.limit_deg);
+void trend_of(LotTrend& t, const LotTally& tally) {
+    std::map<std::string, int> votes;
     std::map<Quantity, int> quantities;
-    for (const auto& m : members)
-        if (m.verdict && m.determination) ++quantities[m.determination->quantity];
-    int most = 0;
+    std::vector<double> limits;
+    for (const auto& g : tally.judging) {
+        if (g.judged <= 0) continue;
+        t.judged += g.judged;
+        t.passed += g.passed;
+        votes[g.estimator] += g.judged;
+        quantities[g.quantity] += g.judged;
+        if (std::find(limits.begin(), limits.end(), g.limit_deg) == limits.end()) limits.push_back(g.limit_deg);
+    }
+    t.devices = tally.devices;
+    int best = 0;
+    for (const auto& [name, n] : votes)
+        if (n > best) {
+            best = n;
+            t.estimator = name;
+        }
+    best = 0;
     for (const auto& [q, n] : quantities)
-        if (n > most) {
-            most = n;
+        if (n > best) {
+            best = n;
             t.quantity = to_string(q);
         }
+    if (limits.size() == 1) t.limit_deg = limits.front();
+    if (t.judged > 0) t.yield = static_cast<double>(t.passed) / t.judged;
+    if (tally.valued <= 0) return;
+    t.mean_deg = tally.mean_deg;
+    if (tally.valued < 2) return;
+    double sd = std::sqrt(std::max(0.0, tally.ss_deg2) / static_cast<double>(tally.valued - 1));
+    if (sd < kSpreadFloorDeg) sd = 0;
+    t.stddev_deg = sd;
+    if (t.limit_deg && sd > 0) t.cpk = (*t.limit_deg - std::fabs(tally.mean_deg)) / (3 * sd);
 }
 
 ControlChart individuals_chart(const std::vector<double>& x) {

@@ -214,42 +214,28 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
 // ---- lots ----------------------------------------------------------------------------------------
 
 std::vector<LotSummary> Store::lots(const LotFilter& f) {
-    // The page by last activity (its runs' start times, index runs_lot_started),
-    // then each lot's counts: members, yield and sweeps as lot_statistics
-    // counts them (each device's latest determination in the lot).
+    // One row a lot: its summary (schema 14), kept by the records' triggers;
+    // the page by last activity (its runs' start times).
     std::vector<LotSummary> out;
-    std::vector<std::int64_t> ids;
     read_transaction("list the lots", [&] {
-        each("SELECT id, name, part_number, created_utc, first, last FROM ("
-             "  SELECT l.id, l.name, l.part_number, l.created_utc, "
-             "  COALESCE((SELECT MIN(r.started_utc) FROM runs r WHERE r.lot_id = l.id), '') AS first, "
-             "  COALESCE((SELECT MAX(r.started_utc) FROM runs r WHERE r.lot_id = l.id), '') AS last FROM lots l "
-             "  WHERE (?1 = '' OR l.part_number = ?1)) "
-             "WHERE (?2 = '' OR last >= ?2) AND (?3 = '' OR (first <> '' AND first <= ?3)) "
-             "ORDER BY CASE WHEN last = '' THEN created_utc ELSE last END DESC, name LIMIT ?4 OFFSET ?5",
+        each("SELECT l.name, l.part_number, l.created_utc, COALESCE(m.first_run_utc, ''), COALESCE(m.last_run_utc, ''), "
+             "m.devices, COALESCE(j.judged, 0), COALESCE(j.passed, 0), m.sweeps FROM lots l JOIN lot_summary m ON m.lot_id = l.id "
+             "LEFT JOIN (SELECT lot_id, SUM(judged) AS judged, SUM(passed) AS passed FROM lot_tally GROUP BY lot_id) j "
+             "  ON j.lot_id = l.id "
+             "WHERE (?1 = '' OR l.part_number = ?1) AND (?2 = '' OR m.last_run_utc >= ?2) "
+             "AND (?3 = '' OR m.first_run_utc <= ?3) "
+             "ORDER BY COALESCE(m.last_run_utc, l.created_utc) DESC, l.name LIMIT ?4 OFFSET ?5",
              "list the lots",
              [&](const sql::Row& c) {
-                 ids.push_back(c.i64(0));
-                 out.push_back(lot_summary_from(c, 1));
+                 auto l = lot_summary_from(c, 0);
+                 l.devices = c.i32(5);
+                 l.judged = c.i32(6);
+                 l.passed = c.i32(7);
+                 l.sweeps = c.i32(8);
+                 if (l.judged > 0) l.yield = static_cast<double>(l.passed) / l.judged;
+                 out.push_back(std::move(l));
              },
              f.part_number, f.range.from_utc, f.range.to_utc, clamp_limit(f.page.limit), std::max<std::int64_t>(0, f.page.offset));
-        for (std::size_t i = 0; i < out.size(); ++i) {
-            auto& l = out[i];
-            // Its members are its devices' latest determinations; judged: decided (pass or fail).
-            first("SELECT COUNT(*), COALESCE(SUM(t.state IN ('pass', 'fail')), 0), COALESCE(SUM(t.state = 'pass'), 0) "
-                  "FROM (SELECT MAX(id) AS id FROM determinations WHERE lot_id = ?1 GROUP BY device_id) m "
-                  "JOIN determinations t ON t.id = m.id",
-                  "count the lot '" + l.name + "'",
-                  [&](const sql::Row& c) {
-                      l.devices = c.i32(0);
-                      l.judged = c.i32(1);
-                      l.passed = c.i32(2);
-                  },
-                  ids[i]);
-            first("SELECT COUNT(*) FROM runs r CROSS JOIN sweeps s ON s.run_id = r.id WHERE r.lot_id = ?1",
-                  "count the sweeps of lot '" + l.name + "'", [&](const sql::Row& c) { l.sweeps = c.i32(0); }, ids[i]);
-            if (l.judged > 0) l.yield = static_cast<double>(l.passed) / l.judged;
-        }
     });
     return out;
 }
@@ -335,40 +321,44 @@ LotStatistics Store::lot_statistics(const std::string& lot, const std::vector<st
 }
 
 std::vector<LotTrend> Store::part_trend(const std::string& part_number, const DateRange& range) {
+    // The lots with sweeps by their first, each from its summary (schema 14).
     std::vector<LotTrend> out;
+    std::vector<LotTally> tallies;
+    std::map<std::int64_t, std::size_t> by_lot;
     read_transaction("the trend of part '" + part_number + "'", [&] {
-        std::vector<LotTrend> lots;
-        each("SELECT l.name, MIN(s.started_utc), MAX(s.started_utc) FROM lots l JOIN runs r ON r.lot_id = l.id "
-             "JOIN sweeps s ON s.run_id = r.id WHERE l.part_number = ?1 GROUP BY l.id "
-             "HAVING (?2 = '' OR MAX(s.started_utc) >= ?2) AND (?3 = '' OR MIN(s.started_utc) <= ?3) "
-             "ORDER BY MIN(s.started_utc), l.name",
+        each("SELECT l.id, l.name, m.first_sweep_utc, m.last_sweep_utc, m.devices, m.valued, "
+             "COALESCE(m.mean_deg, 0), m.ss_deg2 "
+             "FROM lots l JOIN lot_summary m ON m.lot_id = l.id WHERE l.part_number = ?1 AND m.sweeps > 0 "
+             "AND (?2 = '' OR m.last_sweep_utc >= ?2) AND (?3 = '' OR m.first_sweep_utc <= ?3) "
+             "ORDER BY m.first_sweep_utc, l.name",
              "list the lots of part '" + part_number + "'",
              [&](const sql::Row& c) {
                  LotTrend t;
-                 t.lot = c.text(0);
-                 t.first_utc = c.text(1);
-                 t.last_utc = c.text(2);
-                 lots.push_back(std::move(t));
+                 t.lot = c.text(1);
+                 t.first_utc = c.text(2);
+                 t.last_utc = c.text(3);
+                 LotTally tally;
+                 tally.devices = c.i32(4);
+                 tally.valued = c.i32(5);
+                 tally.mean_deg = c.real(6);
+                 tally.ss_deg2 = c.real(7);
+                 by_lot[c.i64(0)] = out.size();
+                 out.push_back(std::move(t));
+                 tallies.push_back(std::move(tally));
              },
              part_number, range.from_utc, range.to_utc);
-        for (auto& t : lots) {
-            // Only what the trend shows: each member's determination (its devices' latest in the lot).
-            static const std::string q = std::string(kDeterminationColumns) +
-                                         "JOIN (SELECT MAX(x.id) AS id FROM determinations x JOIN lots xl ON xl.id = x.lot_id "
-                                         "WHERE xl.name = ?1 GROUP BY x.device_id) m ON m.id = t.id";
-            std::vector<LotMember> members;
-            each(q.c_str(), "the trend of lot '" + t.lot + "'",
-                 [&](const sql::Row& c) {
-                     LotMember m;
-                     m.determination = determination_row(c);
-                     m.verdict = verdict_of(*m.determination);
-                     members.push_back(std::move(m));
-                 },
-                 t.lot);
-            trend_of(t, members);
-            out.push_back(std::move(t));
-        }
+        each("SELECT g.lot_id, g.estimator, g.quantity, g.limit_deg, g.judged, g.passed FROM lots l "
+             "JOIN lot_tally g ON g.lot_id = l.id WHERE l.part_number = ?1 AND g.judged > 0",
+             "count the lots of part '" + part_number + "'",
+             [&](const sql::Row& c) {
+                 const auto it = by_lot.find(c.i64(0));
+                 if (it == by_lot.end()) return;  // a lot outside the range
+                 tallies[it->second].judging.push_back(
+                     {c.text(1), quantity(c.text(2)).value_or(Quantity::E), c.real(3), c.i32(4), c.i32(5)});
+             },
+             part_number);
     });
+    for (std::size_t i = 0; i < out.size(); ++i) trend_of(out[i], tallies[i]);
     return out;
 }
 

@@ -190,6 +190,10 @@ TEST(LabLots, EachSerialsLatestDeterminationAcrossTheStationsIsItsMember) {
         pg.exec("back to schema 3", std::string("ALTER TABLE runs DROP COLUMN ") + c);
     pg.exec("back to schema 3", "DROP TABLE certificates");
     for (const char* c : {"temperature_c", "humidity_pct"}) pg.exec("back to schema 3", std::string("ALTER TABLE points DROP COLUMN ") + c);
+    pg.exec("back to schema 3", "DROP TABLE lab_lot_station, lab_lot_tally");  // schema 10's
+    for (const char* f : {"lab_lot_member_note()", "lab_lot_lots_note()", "lab_lot_runs_note()", "lab_lot_sweeps_note()",
+                          "lab_lot_count(text, bigint, text, determinations, int)"})
+        pg.exec("back to schema 3", std::string("DROP FUNCTION ") + f + " CASCADE");
     pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version >= 4");
     ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);  // 4 again, and those after it
     expect_lot(lab);

@@ -55,9 +55,11 @@ TEST(Replication, TheCentralSchemaHasEveryStationColumnAndEveryTableQueuesItsRow
     std::set<std::string> sent;
     for (const auto& t : db::replicated_tables()) sent.insert(t.name);
     // Not sent: the station's own bookkeeping, and its people's credentials (hashes stay on the station);
-    // its events to the factory and its publishers' places (schema 13: each station hands its own over).
+    // its events to the factory and its publishers' places (schema 13: each station hands its own over);
+    // its lots' summary (schema 14: the lab keeps its own, lab-wide, from the records).
     const std::set<std::string> not_sent = {"lot_latest", "outbox", "replication", "users", "user_tokens", "chain_pending",
-                                            "events", "publish_cursors", "dead_letters"};
+                                            "events", "publish_cursors", "dead_letters", "lot_summary", "lot_members",
+                                            "lot_tally"};
     sqlite3_stmt* st = nullptr;
     ASSERT_EQ(sqlite3_prepare_v2(raw.db, "SELECT name FROM sqlite_schema WHERE type = 'table' AND name NOT LIKE 'sqlite_%'", -1, &st,
                                  nullptr),

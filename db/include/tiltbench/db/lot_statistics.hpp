@@ -14,6 +14,10 @@
 
 namespace tiltbench::db {
 
+// A spread of values below this is the rounding of their sums (equal
+// values): read as none, from members or from a lot's summary alike.
+inline constexpr double kSpreadFloorDeg = 1e-9;
+
 // The median (of an even count, the mean of the middle two).
 double median_of(std::vector<double> v);
 
@@ -45,9 +49,28 @@ struct LotMembers {
 // judging one against its spec limit, failures, retests and unjudged members.
 LotStatistics lot_statistics_of(const std::string& lot, const LotMembers& data, const std::vector<std::string>& estimators,
                                 double outlier_z = kOutlierZ);
-// A lot's line of a part's trend: fills t's estimator, counts, yield, mean,
-// sd, Cpk and limit from its members' verdicts (and judged estimates).
-void trend_of(LotTrend& t, const std::vector<LotMember>& members);
+// A lot's summary as the records keep it (station schema 14, central
+// schema 10): what its lines in the lots list and a part's trend need,
+// without reading its members. The decided members (pass or fail) counted by
+// the estimator that judged them, their quantity and limit (none as 0), and
+// the moments of their values: the mean and sum (x_i - mean)^2.
+struct LotTally {
+    struct Judging {
+        std::string estimator;
+        Quantity quantity = Quantity::E;
+        double limit_deg = 0;
+        int judged = 0, passed = 0;
+    };
+    int devices = 0;
+    std::vector<Judging> judging;  // any order; counts of 0 are ignored
+    int valued = 0;                // decided members with a value
+    double mean_deg = 0, ss_deg2 = 0;
+};
+// A lot's line of a part's trend from its tally: the estimator most members
+// were judged by (the first by name on a tie), counts, yield, the mean and
+// sd of the judged values, Cpk against the one limit they used (none with
+// several), the most common quantity. A spread below kSpreadFloorDeg is 0.
+void trend_of(LotTrend& t, const LotTally& tally);
 
 // An individuals and moving-range (I-MR) control chart of values in time
 // order (a part's lot means):

@@ -45,7 +45,7 @@ public:
     using StoreError::StoreError;
 };
 
-inline constexpr int kLatestSchema = 13;
+inline constexpr int kLatestSchema = 14;
 inline constexpr std::size_t kMaxTextBytes = 256;  // serials, lot and station names
 
 enum class SweepStatus { running, completed, aborted, failed, interrupted };
