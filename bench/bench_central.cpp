@@ -2,7 +2,7 @@
 // its own (initdb + pg_ctl, fsync on):
 //
 //  1. 20 stations x 5,000 runs of 3 devices (300,000 sweeps, 10 points and
-//     6 estimates and a verdict each) loaded into the lab database with
+//     6 estimates, a verdict and a determination each) loaded into the lab database with
 //     the central schema (central::migrate), the lab ids given as the
 //     replicator's inserts would give them. 100,000 serials, each swept 3
 //     times on different stations; 100 lots of 1,000 devices, every lot
@@ -10,9 +10,11 @@
 //  2. central::Lab's device history (what GET /devices/{serial}/history
 //     asks) for random serials, and lot statistics (GET /lots/{lot}: the
 //     members lab-wide, their estimates and retests, the statistics) for
-//     random lots: medians and 90th percentiles. The figures: history
-//     < 5 ms, lot statistics < 100 ms.
-//     Also the lots list's first page and the part's trend (every lot).
+//     random lots: medians and 90th percentiles. The figures (issue 34):
+//     history < 2 ms, lot statistics < 30 ms.
+//     Also the lots list's first page and the part's trend (every lot),
+//     which read the lot summary (central schema 10): figures < 20 ms and
+//     < 50 ms.
 //  3. The peer: one prepared primary-key lookup by raw libpq, the floor of
 //     a round trip on this machine.
 //
@@ -81,6 +83,16 @@ void load(central::Connection& pg, int stations, int runs) {
                 "INSERT INTO verdicts SELECT " + st + ", w.id, CASE WHEN abs(0.3 + 0.2 * sin(w.id * 7 + 8)) <= 0.45 THEN 1 ELSE 0 END, "
                 "  0.45, 'sine_fit', 0.3 + 0.2 * sin(w.id * 7 + 8), w.finished_utc, '', 'simple', NULL FROM sweeps w "
                 "  WHERE w.station = " + st + ";"
+                // Each sweep's determination as the engine makes one (its verdict's value and limit): a
+                // serial's 3 sweeps on 3 stations make it a member of its lot 3 times, each replacing the last.
+                "INSERT INTO determinations (station, id, device_id, lot_id, part_number, kind, state, reason, quantity, "
+                "  value_deg, u_deg, expanded_u_deg, k, limit_deg, rule, false_accept_probability, estimator, sweep_ids, "
+                "  sweep_id, run_id, supersedes, detail_json, decided_utc) "
+                "SELECT " + st + ", w.id, w.device_id, r.lot_id, 'MA-100', 'single', "
+                "  CASE WHEN abs(x.v) <= 0.45 THEN 'pass' ELSE 'fail' END, '', 'E', x.v, 0.01, 0.02, 2, 0.45, 'simple', NULL, "
+                "  'sine_fit', w.id::text, w.id, w.run_id, NULL, '{}', w.finished_utc "
+                "  FROM sweeps w JOIN runs r ON r.station = w.station AND r.id = w.run_id, "
+                "  LATERAL (SELECT 0.3 + 0.2 * sin(w.id * 7 + 8) AS v) x WHERE w.station = " + st + " ORDER BY w.id;"
                 "COMMIT;");
     }
     pg.exec("analyze", "ANALYZE");
@@ -130,13 +142,18 @@ int main(int argc, char** argv) {
     }
     std::vector<double> lots_ms, trend_ms;
     std::size_t trend_lots = 0;
-    for (int i = 0; i < 5; ++i) {
+    int trend_devices = 0, page_devices = 0;
+    for (int i = 0; i < 21; ++i) {
         t0 = clk::now();
-        lab.lots({});
+        const auto page = lab.lots({});
         lots_ms.push_back(since_ms(t0));
         t0 = clk::now();
-        trend_lots = lab.part_trend("MA-100").size();
+        const auto trend = lab.part_trend("MA-100");
         trend_ms.push_back(since_ms(t0));
+        trend_lots = trend.size();
+        trend_devices = page_devices = 0;
+        for (const auto& t : trend) trend_devices += t.devices;
+        for (const auto& l : page) page_devices += l.devices;
     }
     // The peer: a prepared primary-key lookup by raw libpq.
     PGconn* raw = PQconnectdb(server.conninfo().c_str());
@@ -149,12 +166,14 @@ int main(int argc, char** argv) {
         peer_ms.push_back(since_ms(t0));
     }
     PQfinish(raw);
-    std::printf("device history:  median %.2f ms, p90 %.2f ms (%.1f sweeps each; figure < 5 ms)\n", quantile(hist_ms, 0.5),
+    std::printf("device history:  median %.2f ms, p90 %.2f ms (%.1f sweeps each; figure < 2 ms)\n", quantile(hist_ms, 0.5),
                 quantile(hist_ms, 0.9), static_cast<double>(history_rows) / 300.0);
-    std::printf("lot statistics:  median %.2f ms, p90 %.2f ms (%.0f members each, 6 estimators; figure < 100 ms)\n",
+    std::printf("lot statistics:  median %.2f ms, p90 %.2f ms (%.0f members each, 6 estimators; figure < 30 ms)\n",
                 quantile(lot_ms, 0.5), quantile(lot_ms, 0.9), static_cast<double>(members) / 30.0);
-    std::printf("lots list page (50 lots): median %.1f ms; part trend (%zu lots): median %.1f ms\n", quantile(lots_ms, 0.5),
-                trend_lots, quantile(trend_ms, 0.5));
+    std::printf("lots list page (50 lots, %d members): median %.2f ms, p90 %.2f ms (figure < 20 ms)\n", page_devices,
+                quantile(lots_ms, 0.5), quantile(lots_ms, 0.9));
+    std::printf("part trend (%zu lots, %d members): median %.2f ms, p90 %.2f ms (figure < 50 ms)\n", trend_lots, trend_devices,
+                quantile(trend_ms, 0.5), quantile(trend_ms, 0.9));
     std::printf("peer (raw libpq prepared primary-key lookup): median %.3f ms; history / peer %.1f, lot / peer %.0f\n",
                 quantile(peer_ms, 0.5), quantile(hist_ms, 0.5) / quantile(peer_ms, 0.5), quantile(lot_ms, 0.5) / quantile(peer_ms, 0.5));
     return 0;

@@ -7,15 +7,19 @@
 //  2. A sweep's point commit (3 devices' points in one transaction,
 //     synchronous=FULL as the service commits), timed with the backlog
 //     waiting and no replicator running: the baseline.
-//  3. The replicator drains the backlog while the same commits go on: the
-//     drain rate (points/s, the figure: >= 5,000) and the commit times
-//     during it (the figure: median no more than 10 % above the baseline).
+//  2b. Where a batch's time goes: read, sent and committed, deleted.
+//  3. The replicator (binary COPY, central.hpp: apply) drains the backlog:
+//     a. while the same commits go on, told a run sweeps (in_run: it keeps
+//        to share_in_run of the time): the commit times during it (the
+//        figure, issue 34: median less than 10 % above the baseline);
+//     b. then idle, batch after batch: the drain rate (the figure: at
+//        least 100,000 points/s).
 //  4. The peer: the same points sent by one raw libpq COPY into a scratch
-//     table, the ceiling of what the server takes on this machine.
+//     table without indexes, the ceiling of what the server takes here.
 //
 //  0. First, what the outbox's triggers cost a commit (replication off/on).
 //
-//   build/bench/bench_replication [points=1000000]
+//   build/bench/bench_replication [points=1000000] [batch entries=the replicator's default]
 #include <libpq-fe.h>
 
 #include <algorithm>
@@ -95,6 +99,7 @@ std::vector<double> commit_times(db::Store& s, std::int64_t station, std::int64_
 
 int main(int argc, char** argv) {
     const long points = argc > 1 ? std::stol(argv[1]) : 1000000;
+    const std::int64_t batch_entries = argc > 2 ? std::stoll(argv[2]) : central::ReplicatorSettings{}.batch_entries;
     const int per_sweep = 100, runs = static_cast<int>((points + 3 * per_sweep - 1) / (3 * per_sweep));
     testing_support::PgServer pg(/*fsync=*/true);
     testing_support::TempDir dir("tiltbench-bench-repl");
@@ -131,7 +136,7 @@ int main(int argc, char** argv) {
         }
     }
     auto s = db::Store::open(path);  // synchronous=FULL, as the service
-    const auto backlog = s.outbox_lag().rows;
+    auto backlog = s.outbox_lag().rows;
     std::printf("backlog: %lld outbox entries (%d runs, %ld points) made in %.1f s\n", static_cast<long long>(backlog), runs,
                 static_cast<long>(runs) * 3 * per_sweep, since_s(t0));
 
@@ -141,38 +146,82 @@ int main(int argc, char** argv) {
     std::printf("point commit, no replicator:   median %.3f ms, p90 %.3f ms (%zu commits)\n", 1e3 * quantile(base, 0.5),
                 1e3 * quantile(base, 0.9), base.size());
 
+    // 2b. Where a batch's time goes: 10 batches by hand (the replicator's
+    // size), each step timed: read the outbox, send and commit in
+    // the lab database, delete the sent entries at the station.
+    {
+        auto conn = central::Connection::open(pg.conninfo(), 60);
+        central::migrate(conn);
+        double read_s = 0, apply_s = 0, sent_s = 0;
+        std::int64_t entries = 0;
+        for (int i = 0; i < 10; ++i) {
+            auto t = clk::now();
+            const auto b = s.outbox_batch(batch_entries);
+            read_s += since_s(t);
+            t = clk::now();
+            central::apply(conn, "bench-a", b);
+            apply_s += since_s(t);
+            t = clk::now();
+            s.outbox_sent(b.last_seq);
+            sent_s += since_s(t);
+            entries += b.entries;
+        }
+        backlog -= entries;
+        std::printf("a batch of %lld entries: read %.1f ms, sent and committed %.1f ms, deleted %.1f ms (means of 10)\n",
+                    static_cast<long long>(entries / 10), 100 * read_s, 100 * apply_s, 100 * sent_s);
+    }
+
     // 3. The drain, with the same commits beside it.
     central::ReplicatorSettings rs;
     rs.conninfo = pg.conninfo();
     rs.station = "bench-a";
     rs.database_path = path;
     rs.idle_s = 0.05;
+    rs.batch_entries = batch_entries;
     central::Replicator rep(rs);
-    std::atomic<bool> caught_up{false};
+    // 3a. While a run sweeps (the service says so: in_run), the drain keeps
+    // to its share of the time, the commits beside it: until a quarter of
+    // the backlog is sent.
+    std::atomic<bool> stop_commits{false};
     std::vector<double> during;
-    std::thread committer([&] { during = commit_times(s, station, lot, caught_up, std::size_t(1) << 30); });
+    std::thread committer([&] { during = commit_times(s, station, lot, stop_commits, std::size_t(1) << 30); });
+    rep.in_run(true);
     t0 = clk::now();
     rep.start();
-    double drain_s = 0;
-    for (;;) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const auto sent_now = [&] {
         const auto st = rep.status();
         if (!st.last_error.empty()) std::printf("  replicator: %s\n", st.last_error.c_str());
-        // Caught up: what is left is the committer's last few points.
-        if (st.sent_rows >= backlog && st.backlog_rows < 50) {
+        return st.sent_rows;
+    };
+    while (sent_now() < backlog / 4) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const double in_run_s = since_s(t0);
+    const auto in_run_rows = rep.status().sent_rows;
+    stop_commits = true;
+    committer.join();
+    // 3b. Idle: the rest of the backlog, batch after batch.
+    rep.in_run(false);
+    t0 = clk::now();
+    double drain_s = 0;
+    for (;;) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        const auto st = rep.status();
+        if (st.sent_rows >= backlog && st.backlog_rows < 50) {  // caught up: what is left is the last commits' points
             drain_s = since_s(t0);
             break;
         }
     }
-    caught_up = true;
-    committer.join();
-    const auto sent = rep.status().sent_rows;
+    const auto idle_rows = rep.status().sent_rows - in_run_rows;
     rep.stop();
-    std::printf("drain: %lld rows (%ld points) in %.1f s: %.0f rows/s, %.0f points/s\n", static_cast<long long>(sent),
-                static_cast<long>(runs) * 3 * per_sweep, drain_s, static_cast<double>(sent) / drain_s,
-                static_cast<double>(runs) * 3 * per_sweep / drain_s);
-    std::printf("point commit, while draining:  median %.3f ms, p90 %.3f ms (%zu commits); median ratio %.3f\n",
+    const double points_per_row = static_cast<double>(runs) * 3 * per_sweep / static_cast<double>(backlog);
+    std::printf("drain while a run sweeps (share %.2f): %lld rows in %.1f s: %.0f rows/s, %.0f points/s\n", rs.share_in_run,
+                static_cast<long long>(in_run_rows), in_run_s, static_cast<double>(in_run_rows) / in_run_s,
+                points_per_row * static_cast<double>(in_run_rows) / in_run_s);
+    std::printf("point commit, while draining:  median %.3f ms, p90 %.3f ms (%zu commits); median ratio %.3f (figure < 1.10)\n",
                 1e3 * quantile(during, 0.5), 1e3 * quantile(during, 0.9), during.size(), quantile(during, 0.5) / quantile(base, 0.5));
+    std::printf("drain, idle: %lld rows in %.1f s: %.0f rows/s, %.0f points/s (figure >= 100,000 points/s)\n",
+                static_cast<long long>(idle_rows), drain_s, static_cast<double>(idle_rows) / drain_s,
+                points_per_row * static_cast<double>(idle_rows) / drain_s);
+    const double idle_points_per_s = points_per_row * static_cast<double>(idle_rows) / drain_s;
 
     // 4. The peer: the same number of points through one COPY.
     PGconn* c = PQconnectdb(pg.conninfo().c_str());
@@ -196,7 +245,7 @@ int main(int argc, char** argv) {
     PQclear(PQgetResult(c));
     const double copy_s = since_s(t0);
     PQfinish(c);
-    std::printf("peer, one raw COPY of %ld points: %.1f s, %.0f points/s; the replicator reaches %.2f of it\n", n, copy_s,
-                static_cast<double>(n) / copy_s, copy_s / drain_s);
+    std::printf("peer, one raw COPY of %ld points into a table without indexes: %.1f s, %.0f points/s; the idle drain reaches %.3f of it\n",
+                n, copy_s, static_cast<double>(n) / copy_s, idle_points_per_s / (static_cast<double>(n) / copy_s));
     return 0;
 }

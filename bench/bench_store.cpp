@@ -42,6 +42,24 @@ RunInfo run_info(std::int64_t station, std::int64_t lot, const std::string& when
     return r;
 }
 
+// A sweep's determination as the engine makes one: pass or fail at 1 deg.
+Determination determination(std::int64_t device, std::int64_t lot, std::int64_t run, std::int64_t sweep, double e) {
+    Determination d;
+    d.device_id = device;
+    d.lot_id = lot;
+    d.run_id = run;
+    d.part_number = "ACC-100";
+    d.state = std::fabs(e) <= 1.0 ? DeterminationState::pass : DeterminationState::fail;
+    d.value_deg = e;
+    d.u_deg = 0.02;
+    d.limit_deg = 1.0;
+    d.rule = "simple";
+    d.estimator = "sine_fit";
+    d.sweep_ids = {sweep};
+    d.sweep_id = sweep;
+    return d;
+}
+
 Store& filled() {
     static Store s = [] {
         for (const char* ext : {"", "-wal", "-shm"}) std::filesystem::remove(kPath + ext);
@@ -71,7 +89,9 @@ Store& filled() {
                 std::vector<EstimateRow> est;
                 const double v = e(rng);
                 for (const char* name : kEstimators) est.push_back({name, true, v, 0.2, R"({"ok":true})", 2.09, 0.1});
-                st.complete_sweep(sweep, est, Verdict{std::fabs(v) <= 1.0, 1.0, "sine_fit", v}, day(r % 300));
+                const Verdict verdict{std::fabs(v) <= 1.0, 1.0, "sine_fit", v};
+                st.complete_sweeps({{sweep, est, verdict}}, std::nullopt, day(r % 300),
+                                   {determination(dev, lot, run, sweep, v)});
             }
         }
         std::printf("filled %s in %.1f s\n", kPath.c_str(),
@@ -164,8 +184,56 @@ void insert_point_chain_cost(benchmark::State& state) {
     state.SetLabel(chained ? "chained (schema 11)" : "unchained (schema 10)");
 }
 
+// The lot summary's cost on a run's completion (schema 14, issue 34),
+// beside its peer in the same run: a run of 8 devices completed with their
+// determinations into a lot of 1,000 members, on a store at schema 13 (no
+// summary) and at the latest. Args: schema (13 or the latest); 0: the 8 are
+// new members (their values added to the lot's sums), 1: retests (each
+// replaces a member: the lot's moments made again from its 1,000 members).
+void run_completion_summary_cost(benchmark::State& state) {
+    const int schema = static_cast<int>(state.range(0));
+    const bool retests = state.range(1) == 1;
+    const std::string path = "/tmp/tiltbench-bench-summary-" + std::to_string(schema) + ".db";
+    for (const char* ext : {"", "-wal", "-shm"}) std::filesystem::remove(path + ext);
+    OpenOptions o;
+    o.schema_version = schema;
+    auto s = Store::open(path, o);
+    const auto station = s.ensure_station("bench");
+    const auto lot = s.ensure_lot("LOT0", "ACC-100");
+    std::mt19937 rng(5);
+    std::normal_distribution<double> e(0.4, 0.3);
+    int serial = 0;
+    auto run_of = [&](int devices, bool again) {
+        const auto run = s.begin_run(run_info(station, lot, ""));
+        std::vector<Store::SweepCompletion> done;
+        std::vector<Determination> judged;
+        for (int k = 0; k < devices; ++k) {
+            const int d = again ? static_cast<int>(rng() % 1000) : serial++;
+            const auto dev = s.ensure_device("SN" + std::to_string(d), "ACC-100");
+            const auto sweep = s.begin_sweep({run, dev, "ch" + std::to_string(k), 0, std::nullopt, ""});
+            const double v = e(rng);
+            done.push_back({sweep, {{"sine_fit", true, v, 0.2, "{}", 2.09, 0.1}}, Verdict{std::fabs(v) <= 1.0, 1.0, "sine_fit", v}});
+            judged.push_back(determination(dev, lot, run, sweep, v));
+        }
+        s.complete_sweeps(done, std::nullopt, "", judged);
+    };
+    for (int i = 0; i < 125; ++i) run_of(8, false);  // the lot's 1,000 members
+    for (auto _ : state) run_of(8, retests);
+    state.SetItemsProcessed(state.iterations() * 8);
+    state.SetLabel(std::string(schema < kLatestSchema ? "no summary (schema 13)" : "summary (schema 14)") +
+                   (retests ? ", retests" : ", new members"));
+}
+
 }  // namespace
 
+BENCHMARK(run_completion_summary_cost)
+    ->Args({13, 0})
+    ->Args({kLatestSchema, 0})
+    ->Args({13, 1})
+    ->Args({kLatestSchema, 1})
+    ->Unit(benchmark::kMicrosecond)
+    ->UseRealTime()
+    ->Iterations(300);
 BENCHMARK(insert_point_chain_cost)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond)->UseRealTime()->Iterations(2000);
 BENCHMARK(device_history)->Unit(benchmark::kMicrosecond);
 BENCHMARK(lot_statistics)->Unit(benchmark::kMillisecond);

@@ -3,6 +3,10 @@
 #include <tiltbench/db/store.hpp>
 
 #include <algorithm>
+#include <bit>
+#include <charconv>
+#include <cstdint>
+#include <string_view>
 
 namespace tiltbench::central {
 
@@ -82,41 +86,145 @@ void claim_station(Connection& pg, const std::string& station, const std::string
                       "");
 }
 
+namespace {
+
+// PostgreSQL's binary COPY format: the 19-byte header (signature, flags,
+// extension length), then each row as a 16-bit field count and each field
+// as a 32-bit length (-1: NULL) and the value as the type's send function
+// writes it (bigint and double precision: 8 bytes big-endian; text: its
+// bytes), then -1 as the trailer. All integers big-endian.
+class BinaryCopy {
+public:
+    BinaryCopy() { out_.append("PGCOPY\n\377\r\n\0\0\0\0\0\0\0\0\0", 19); }
+    void row(std::uint16_t fields) { be(fields); }
+    void null() { be(static_cast<std::uint32_t>(0xFFFFFFFFu)); }
+    void text(std::string_view v) {
+        be(static_cast<std::uint32_t>(v.size()));
+        out_.append(v);
+    }
+    void int8(std::int64_t v) {
+        be(std::uint32_t{8});
+        be(static_cast<std::uint64_t>(v));
+    }
+    void float8(double v) {
+        be(std::uint32_t{8});
+        be(std::bit_cast<std::uint64_t>(v));
+    }
+    std::string_view finish() {
+        be(static_cast<std::uint16_t>(0xFFFF));
+        return out_;
+    }
+
+private:
+    template <class U>
+    void be(U v) {
+        char b[sizeof(U)];
+        for (std::size_t i = 0; i < sizeof(U); ++i) b[i] = static_cast<char>(v >> (8 * (sizeof(U) - 1 - i)));
+        out_.append(b, sizeof(U));
+    }
+    std::string out_;
+};
+
+// One table's rows of a batch in binary COPY (the station's texts read
+// back into the declared types: integers and reals exactly as written).
+std::string_view copy_data(BinaryCopy& copy, const std::string& station, const db::OutboxBatch::Table& t) {
+    using Type = db::OutboxBatch::ColumnType;
+    for (const auto& row : t.rows) {
+        copy.row(static_cast<std::uint16_t>(1 + row.size()));
+        copy.text(station);
+        for (std::size_t c = 0; c < row.size(); ++c) {
+            if (!row[c]) {
+                copy.null();
+                continue;
+            }
+            const std::string& v = *row[c];
+            const auto bad = [&] {
+                return PgError("station " + station + ": " + t.spec->name + "." + t.columns[c] + " holds '" + v.substr(0, 40) +
+                                   "', not the " + (t.types[c] == Type::integer ? "integer" : "real") + " its schema declares",
+                               "22P02");
+            };
+            if (t.types[c] == Type::integer) {
+                std::int64_t x = 0;
+                const auto r = std::from_chars(v.data(), v.data() + v.size(), x);
+                if (r.ec != std::errc() || r.ptr != v.data() + v.size()) throw bad();
+                copy.int8(x);
+            } else if (t.types[c] == Type::real) {
+                double x = 0;
+                const auto r = std::from_chars(v.data(), v.data() + v.size(), x);
+                if (r.ec != std::errc() || r.ptr != v.data() + v.size()) throw bad();
+                copy.float8(x);
+            } else {
+                copy.text(v);
+            }
+        }
+    }
+    return copy.finish();
+}
+
+// A session's staging table for `table`'s columns: made on first use, its
+// rows gone at every commit or rollback.
+std::string stage_of(Connection& pg, const db::OutboxBatch::Table& t) {
+    const std::string stage = "tb_stage_" + t.spec->name + "_" + std::to_string(t.columns.size());
+    pg.exec("make the staging table of " + t.spec->name,
+            "CREATE TEMP TABLE IF NOT EXISTS " + quoted(stage) + " ON COMMIT DELETE ROWS AS SELECT station, " +
+                joined(t.columns, ", ") + " FROM " + quoted(t.spec->name) + " WITH NO DATA");
+    return stage;
+}
+
+// A table's rows, by binary COPY. A table whose rows never change: straight
+// into it, under a savepoint. A row there already (a batch sent again after
+// a kill between the lab's commit and the station's delete) refuses that
+// COPY whole (23505), and so does a lock it would wait for longer than the
+// session's lock_timeout (55P03: a row of a transaction still open, a batch
+// a cut left at the server): then, as a table whose rows change always is,
+// the rows go into the session's staging table (private: nothing there
+// makes a COPY wait) and are merged by INSERT ... ON CONFLICT, a plain
+// statement whose waits statement_timeout ends. (A COPY waiting on a lock
+// when its client is cut would, once it had the lock, wait for the
+// client's data with the batch's locks held: statement_timeout does not
+// end a COPY waiting for its data. lock_timeout ends the wait itself.)
+void apply_table(Connection& pg, const std::string& station, const db::OutboxBatch::Table& t) {
+    const auto& spec = *t.spec;
+    if (t.types.size() != t.columns.size()) throw PgError("a batch of " + spec.name + " without its column types", "");
+    const std::string cols = joined(t.columns, ", ");
+    const std::string what = "send " + std::to_string(t.rows.size()) + " " + spec.name + " rows of station " + station;
+    BinaryCopy copy;
+    const auto data = copy_data(copy, station, t);
+    if (spec.changing.empty()) {
+        pg.exec("set a savepoint", "SAVEPOINT tb_copy");
+        try {
+            pg.copy_in(what, "COPY " + quoted(spec.name) + " (station, " + cols + ") FROM STDIN (FORMAT binary)", data);
+            pg.exec("release the savepoint", "RELEASE SAVEPOINT tb_copy");
+            return;
+        } catch (const PgError& e) {
+            if ((e.sqlstate() != "23505" && e.sqlstate() != "55P03") || !pg.ok()) throw;
+            pg.exec("roll back to the savepoint", "ROLLBACK TO SAVEPOINT tb_copy");
+        }
+    }
+    const std::string stage = stage_of(pg, t);
+    pg.copy_in(what, "COPY " + quoted(stage) + " (station, " + cols + ") FROM STDIN (FORMAT binary)", data);
+    std::string tail = " ON CONFLICT (station, " + joined(spec.key, ", ") + ") ";
+    if (spec.changing.empty()) {
+        tail += "DO NOTHING";
+    } else {
+        tail += "DO UPDATE SET ";
+        for (std::size_t i = 0; i < spec.changing.size(); ++i)
+            tail += (i ? ", " : "") + quoted(spec.changing[i]) + " = EXCLUDED." + quoted(spec.changing[i]);
+    }
+    pg.exec("write " + std::to_string(t.rows.size()) + " " + spec.name + " rows of station " + station,
+            "INSERT INTO " + quoted(spec.name) + " (station, " + cols + ") SELECT station, " + cols + " FROM " + quoted(stage) + tail);
+}
+
+}  // namespace
+
+// Each table's rows sent by binary COPY (apply_table) in the batch's one
+// transaction; the triggers of the lab's indexes see its new rows a table
+// at a time.
 void apply(Connection& pg, const std::string& station, const db::OutboxBatch& batch) {
     if (batch.tables.empty()) return;
     pg.exec("begin a batch", "BEGIN");
     try {
-        for (const auto& t : batch.tables) {
-            const auto& spec = *t.spec;
-            const std::size_t cols = t.columns.size();
-            std::string head = "INSERT INTO " + quoted(spec.name) + " (station, " + joined(t.columns, ", ") + ") VALUES ";
-            std::string tail = " ON CONFLICT (station, " + joined(spec.key, ", ") + ") ";
-            if (spec.changing.empty()) {
-                tail += "DO NOTHING";
-            } else {
-                tail += "DO UPDATE SET ";
-                for (std::size_t i = 0; i < spec.changing.size(); ++i)
-                    tail += (i ? ", " : "") + quoted(spec.changing[i]) + " = EXCLUDED." + quoted(spec.changing[i]);
-            }
-            // As many rows per statement as fit PostgreSQL's 65,535 parameters ($1 is the station).
-            const std::size_t per = std::max<std::size_t>(1, 60000 / cols);
-            for (std::size_t from = 0; from < t.rows.size(); from += per) {
-                const std::size_t to = std::min(t.rows.size(), from + per);
-                std::string sql = head;
-                Params params;
-                params.reserve(1 + (to - from) * cols);
-                params.emplace_back(station);
-                for (std::size_t r = from; r < to; ++r) {
-                    sql += r == from ? "($1" : ", ($1";
-                    for (std::size_t c = 0; c < cols; ++c) {
-                        params.push_back(t.rows[r][c]);
-                        sql += ", $" + std::to_string(params.size());
-                    }
-                    sql += ")";
-                }
-                pg.exec("write " + std::to_string(to - from) + " " + spec.name + " rows of station " + station, sql + tail, params);
-            }
-        }
+        for (const auto& t : batch.tables) apply_table(pg, station, t);
         pg.exec("commit a batch", "COMMIT");
     } catch (const PgError&) {
         if (pg.ok()) {

@@ -118,23 +118,80 @@ Rows Connection::prepared(const std::string& what, const std::string& sql, const
     return results(what);
 }
 
+Connection::Deadline Connection::deadline() const {
+    return std::chrono::steady_clock::now() +
+           std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(timeout_s_));
+}
+
+// A poll of the socket in 50 ms slices up to the deadline.
+void Connection::wait(const std::string& what, short events, Deadline deadline) {
+    using clock = std::chrono::steady_clock;
+    PGconn* c = h_->conn;
+    for (;;) {
+        if (stop_ && stop_->load()) lost(what, "stopped while waiting for the server");
+        const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - clock::now()).count();
+        if (left <= 0) lost(what, "no answer within " + std::to_string(timeout_s_) + " s");
+        pollfd p{PQsocket(c), events, 0};
+        const int n = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 50)));
+        if (n > 0) return;
+        if (n < 0 && errno != EINTR) lost(what, std::string("poll: ") + std::strerror(errno));
+    }
+}
+
+void Connection::failed(const std::string& what, PGresult* r) {
+    const Result owned(r);
+    const char* state = PQresultErrorField(r, PG_DIAG_SQLSTATE);
+    std::string sqlstate = state ? state : "";
+    if (sqlstate.empty() && PQstatus(h_->conn) != CONNECTION_OK) sqlstate = "08006";  // the connection went
+    throw PgError("PostgreSQL at " + server_ + ": " + what + ": " + trimmed(PQresultErrorMessage(r)), sqlstate);
+}
+
+void Connection::copy_in(const std::string& what, const std::string& sql, std::string_view data) {
+    if (!ok()) throw PgError("PostgreSQL at " + server_ + ": " + what + ": the connection is closed", "08003");
+    PGconn* c = h_->conn;
+    const auto until = deadline();
+    if (!PQsendQuery(c, sql.c_str())) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+    for (int f; (f = PQflush(c)) != 0;) {
+        if (f < 0) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+        wait(what, POLLIN | POLLOUT, until);
+        if (!PQconsumeInput(c)) lost(what, trimmed(PQerrorMessage(c)));
+    }
+    while (PQisBusy(c)) {
+        wait(what, POLLIN, until);
+        if (!PQconsumeInput(c)) lost(what, trimmed(PQerrorMessage(c)));
+    }
+    PGresult* r = PQgetResult(c);
+    if (!r) lost(what, "no answer to the COPY");
+    if (PQresultStatus(r) != PGRES_COPY_IN) {
+        while (PGresult* rest = PQgetResult(c)) PQclear(rest);  // the statement's end
+        failed(what, r);
+    }
+    PQclear(r);
+    // The data in slices of 256 KiB; the non-blocking connection takes a
+    // slice (1) or says its buffer is full (0): then the socket, writable.
+    constexpr std::size_t kSlice = 256 * 1024;
+    for (std::size_t at = 0; at < data.size();) {
+        const auto n = std::min(kSlice, data.size() - at);
+        const int put = PQputCopyData(c, data.data() + at, static_cast<int>(n));
+        if (put < 0) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+        if (put == 0) {
+            wait(what, POLLOUT, until);
+            continue;
+        }
+        at += n;
+    }
+    for (int end; (end = PQputCopyEnd(c, nullptr)) != 1;) {
+        if (end < 0) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
+        wait(what, POLLOUT, until);
+    }
+    results(what);
+}
+
 Rows Connection::results(const std::string& what) {
     PGconn* c = h_->conn;
-    // Send, then read until the results are in: each wait a poll of the
-    // socket in 50 ms slices up to the deadline.
-    using clock = std::chrono::steady_clock;
-    const auto deadline = clock::now() + std::chrono::duration<double>(timeout_s_);
-    const auto wait = [&](short events) {
-        for (;;) {
-            if (stop_ && stop_->load()) lost(what, "stopped while waiting for the server");
-            const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - clock::now()).count();
-            if (left <= 0) lost(what, "no answer within " + std::to_string(timeout_s_) + " s");
-            pollfd p{PQsocket(c), events, 0};
-            const int n = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 50)));
-            if (n > 0) return;
-            if (n < 0 && errno != EINTR) lost(what, std::string("poll: ") + std::strerror(errno));
-        }
-    };
+    // Send, then read until the results are in, up to the deadline.
+    const auto until = deadline();
+    const auto wait = [&](short events) { this->wait(what, events, until); };
     for (int f; (f = PQflush(c)) != 0;) {
         if (f < 0) lost(what, "cannot send: " + trimmed(PQerrorMessage(c)));
         wait(POLLIN | POLLOUT);
@@ -160,10 +217,9 @@ Rows Connection::results(const std::string& what) {
         }
     }
     if (error) {
-        const char* state = PQresultErrorField(error->r, PG_DIAG_SQLSTATE);
-        std::string sqlstate = state ? state : "";
-        if (sqlstate.empty() && PQstatus(c) != CONNECTION_OK) sqlstate = "08006";  // the connection went
-        throw PgError("PostgreSQL at " + server_ + ": " + what + ": " + trimmed(PQresultErrorMessage(error->r)), sqlstate);
+        PGresult* r = error->r;
+        error->r = nullptr;
+        failed(what, r);
     }
     if (PQstatus(c) != CONNECTION_OK) lost(what, trimmed(PQerrorMessage(c)));
     Rows out;

@@ -107,7 +107,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     Bench& bench;
     std::string db_path, token, version_;
 
-    const central::Replicator* replicator = nullptr;  // to the lab database, if any
+    std::atomic<central::Replicator*> replicator{nullptr};  // to the lab database, if any (set before the engine runs)
     std::atomic<Publishing*> publishing{nullptr};       // to the factory, if any (told of progress from the engine's thread)
     Readers readers;
     Events events;  // GET /events (before the campaigns: their prompts come here)
@@ -199,7 +199,10 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     }
 
     json chain_json() const { return chain_status_json(chain_watch.status()); }
-    json replication_json() const { return replicator ? mappers::replication(replicator->status()) : json(nullptr); }
+    json replication_json() const {
+        const auto* r = replicator.load();
+        return r ? mappers::replication(r->status()) : json(nullptr);
+    }
 
     http::Response station_info(const http::Request&) {
         json drivers = json::array();
@@ -707,8 +710,8 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
             if (!ec) m.database_bytes += static_cast<std::int64_t>(n);
         }
         m.uptime_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-        if (replicator) {
-            const auto r = replicator->status();
+        if (const auto* rep = replicator.load()) {
+            const auto r = rep->status();
             m.replication = ServiceMetrics::Replication{r.connected, r.backlog_rows, r.sent_rows, r.failures, r.oldest_age_s.value_or(0.0)};
         }
         if (publishing) m.publishers = publishing.load()->statuses();
@@ -754,6 +757,7 @@ Api::Api(const config::Station& station, Engine& engine, Bench& bench, std::stri
     engine.on_progress([impl = impl_.get()](const Progress& p) {
         impl->emit("progress", mappers::progress(p));
         if (Publishing* pub = impl->publishing.load()) pub->progress(p);
+        if (auto* r = impl->replicator.load()) r->in_run(std::string_view(station_state_word(p)) == "running");
     });
 }
 
@@ -773,7 +777,7 @@ void Api::reopen() { impl_->engine.reopen(); }
 void Api::audit(const db::AuditEntry& entry) { impl_->audit_log.add(entry); }
 
 void Api::post_to_loop(std::function<void()> f) { impl_->server.post_to_loop(std::move(f)); }
-void Api::replicating(const central::Replicator* replicator) { impl_->replicator = replicator; }
+void Api::replicating(central::Replicator* replicator) { impl_->replicator = replicator; }
 void Api::publishing(Publishing* p) { impl_->publishing = p; }
 void Api::config_changes(ConfigChanges c) { impl_->changes = std::move(c); }
 

@@ -10,12 +10,15 @@
 -- the old one leaves the tallies, the new one joins them.
 --   lot_summary: one row a lot: its runs' and sweeps' first and last start,
 --     its sweeps, its members, and the moments of the decided members'
---     values, made again from the lot's members when one changes (two
---     passes, as from the members: mean = sum x_i / n, ss = sum (x_i - mean)^2).
---     Not running sums: in REAL, what a replaced member subtracts is not
---     exactly what it added, and the square root of that rounding is a
---     spread of 1e-9 deg where the values are equal (the lab's sums are
---     NUMERIC, exact, and kept running).
+--     values about a reference value ref:
+--       S = sum (x_i - ref),  Q = sum (x_i - ref)^2,
+--       mean = ref + S/n,     ss = sum (x_i - mean)^2 = Q - S^2/n.
+--     A new member adds its value (ref: the lot's first value, so equal
+--     values give S = Q = 0 exactly). A member replaced makes them again
+--     from the lot's members, in two passes (ref = the mean, S = 0, Q = ss):
+--     in REAL, subtracting what it added leaves rounding, whose square root
+--     reads as a spread of 1e-9 deg where the values are equal. (The lab's
+--     sums are NUMERIC: exact, and kept running through replacements.)
 --   lot_tally: the decided members (pass or fail) counted by the estimator
 --     that judged them, the quantity, and the limit (none as 0): the judging
 --     estimator, the one limit and the quantity are the most common ones.
@@ -28,8 +31,10 @@ CREATE TABLE lot_summary (
   sweeps          INTEGER NOT NULL DEFAULT 0,
   devices         INTEGER NOT NULL DEFAULT 0,
   valued          INTEGER NOT NULL DEFAULT 0,  -- decided members with a value
-  mean_deg        REAL,                        -- theirs; none without one
-  ss_deg2         REAL NOT NULL DEFAULT 0      -- sum (x_i - mean)^2
+  ref_deg         REAL,
+  sum_dev         REAL NOT NULL DEFAULT 0,     -- S
+  sumsq_dev       REAL NOT NULL DEFAULT 0,     -- Q
+  stale           INTEGER NOT NULL DEFAULT 0   -- inside the trigger: a valued member is being replaced
 );
 CREATE TABLE lot_members (
   lot_id           INTEGER NOT NULL REFERENCES lots(id),
@@ -58,15 +63,19 @@ INSERT INTO lot_summary(lot_id, first_run_utc, last_run_utc, first_sweep_utc, la
          (SELECT COUNT(*) FROM runs r JOIN sweeps s ON s.run_id = r.id WHERE r.lot_id = l.id),
          (SELECT COUNT(*) FROM lot_members m WHERE m.lot_id = l.id)
   FROM lots l;
-UPDATE lot_summary SET mean_deg = (
-  SELECT AVG(t.value_deg) FROM lot_members m JOIN determinations t ON t.id = m.determination_id
-  WHERE m.lot_id = lot_summary.lot_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL);
+UPDATE lot_summary SET ref_deg = (
+    SELECT AVG(t.value_deg) FROM lot_members m JOIN determinations t ON t.id = m.determination_id
+    WHERE m.lot_id = lot_summary.lot_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL)
+  WHERE true;
 UPDATE lot_summary SET
   valued = (SELECT COUNT(*) FROM lot_members m JOIN determinations t ON t.id = m.determination_id
             WHERE m.lot_id = lot_summary.lot_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL),
-  ss_deg2 = COALESCE((SELECT SUM((t.value_deg - lot_summary.mean_deg) * (t.value_deg - lot_summary.mean_deg))
+  sum_dev = 0,
+  sumsq_dev = COALESCE((SELECT SUM((t.value_deg - lot_summary.ref_deg) * (t.value_deg - lot_summary.ref_deg))
             FROM lot_members m JOIN determinations t ON t.id = m.determination_id WHERE m.lot_id = lot_summary.lot_id
-            AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL), 0);
+            AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL), 0),
+  stale = 0
+  WHERE true;
 INSERT INTO lot_tally(lot_id, estimator, quantity, limit_deg, judged, passed)
   SELECT m.lot_id, t.estimator, t.quantity, COALESCE(t.limit_deg, 0), COUNT(*), SUM(t.state = 'pass')
   FROM lot_members m JOIN determinations t ON t.id = m.determination_id WHERE t.state IN ('pass', 'fail')
@@ -92,7 +101,8 @@ BEGIN
   WHERE lot_id = (SELECT lot_id FROM runs WHERE id = NEW.run_id);
 END;
 -- A determination: the device's member before it (if decided) leaves the
--- tallies, it joins them, and the lot's moments are made again. A determination older than the member (none is:
+-- tallies and it joins them; its value is added to the lot's moments, or
+-- they are made again when it replaces a member that had a value. A determination older than the member (none is:
 -- ids grow) would change nothing.
 CREATE TRIGGER determinations_lot_summary AFTER INSERT ON determinations
   WHEN NOT EXISTS (SELECT 1 FROM lot_members WHERE lot_id = NEW.lot_id AND device_id = NEW.device_id
@@ -103,6 +113,9 @@ BEGIN
         WHERE m.lot_id = NEW.lot_id AND m.device_id = NEW.device_id AND t.state IN ('pass', 'fail')) AS o
   WHERE lot_tally.lot_id = NEW.lot_id AND lot_tally.estimator = o.estimator AND lot_tally.quantity = o.quantity
     AND lot_tally.limit_deg = COALESCE(o.limit_deg, 0);
+  UPDATE lot_summary SET stale = 1
+  WHERE lot_id = NEW.lot_id AND EXISTS (SELECT 1 FROM lot_members m JOIN determinations t ON t.id = m.determination_id
+        WHERE m.lot_id = NEW.lot_id AND m.device_id = NEW.device_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL);
   UPDATE lot_summary SET devices = devices + 1
   WHERE lot_id = NEW.lot_id AND NOT EXISTS (SELECT 1 FROM lot_members WHERE lot_id = NEW.lot_id AND device_id = NEW.device_id);
   INSERT INTO lot_members(lot_id, device_id, determination_id) VALUES (NEW.lot_id, NEW.device_id, NEW.id)
@@ -111,11 +124,22 @@ BEGIN
     SELECT NEW.lot_id, NEW.estimator, NEW.quantity, COALESCE(NEW.limit_deg, 0), 1, NEW.state = 'pass'
     WHERE NEW.state IN ('pass', 'fail')
     ON CONFLICT (lot_id, estimator, quantity, limit_deg) DO UPDATE SET judged = judged + 1, passed = passed + excluded.passed;
-  UPDATE lot_summary SET valued = x.n, mean_deg = x.mean, ss_deg2 = x.ss
-    FROM (SELECT COUNT(*) AS n, a.mean AS mean, COALESCE(SUM((t.value_deg - a.mean) * (t.value_deg - a.mean)), 0) AS ss
-          FROM (SELECT AVG(t.value_deg) AS mean FROM lot_members m JOIN determinations t ON t.id = m.determination_id
-                WHERE m.lot_id = NEW.lot_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL) AS a,
-               lot_members m JOIN determinations t ON t.id = m.determination_id
-          WHERE m.lot_id = NEW.lot_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL) AS x
-    WHERE lot_summary.lot_id = NEW.lot_id;
+  UPDATE lot_summary SET valued = valued + 1, ref_deg = COALESCE(ref_deg, NEW.value_deg),
+                         sum_dev = sum_dev + (NEW.value_deg - COALESCE(ref_deg, NEW.value_deg)),
+                         sumsq_dev = sumsq_dev + (NEW.value_deg - COALESCE(ref_deg, NEW.value_deg))
+                                               * (NEW.value_deg - COALESCE(ref_deg, NEW.value_deg))
+  WHERE lot_id = NEW.lot_id AND stale = 0 AND NEW.state IN ('pass', 'fail') AND NEW.value_deg IS NOT NULL;
+  UPDATE lot_summary SET ref_deg = (
+      SELECT AVG(t.value_deg) FROM lot_members m JOIN determinations t ON t.id = m.determination_id
+      WHERE m.lot_id = lot_summary.lot_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL)
+    WHERE lot_id = NEW.lot_id AND stale = 1;
+  UPDATE lot_summary SET
+    valued = (SELECT COUNT(*) FROM lot_members m JOIN determinations t ON t.id = m.determination_id
+              WHERE m.lot_id = lot_summary.lot_id AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL),
+    sum_dev = 0,
+    sumsq_dev = COALESCE((SELECT SUM((t.value_deg - lot_summary.ref_deg) * (t.value_deg - lot_summary.ref_deg))
+              FROM lot_members m JOIN determinations t ON t.id = m.determination_id WHERE m.lot_id = lot_summary.lot_id
+              AND t.state IN ('pass', 'fail') AND t.value_deg IS NOT NULL), 0),
+    stale = 0
+    WHERE lot_id = NEW.lot_id AND stale = 1;
 END;

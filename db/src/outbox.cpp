@@ -52,7 +52,7 @@ const std::vector<TableSql>& table_sql() {
             // One row per key however many entries name it, t.* in the schema's column order. The
             // outbox is read from its start (the oldest entries): scan it, look each row up by its key.
             q.rows = "SELECT t.* FROM (SELECT DISTINCT k1, k2 FROM outbox WHERE tbl = '" + t.name +
-                     "' AND seq <= ?1) o JOIN " + t.name + " t ON t." + t.key[0] + " = o.k1" +
+                     "' AND seq > ?2 AND seq <= ?1) o JOIN " + t.name + " t ON t." + t.key[0] + " = o.k1" +
                      (two ? " AND t." + t.key[1] + " = o.k2" : "");
             v.push_back(std::move(q));
         }
@@ -114,25 +114,42 @@ std::int64_t Store::set_replication(const std::string& target) {
     return queued;
 }
 
-OutboxBatch Store::outbox_batch(std::int64_t max_entries) {
+OutboxBatch Store::outbox_batch(std::int64_t max_entries, std::int64_t after_seq) {
     OutboxBatch b;
     read_transaction("read the outbox", [&] {
-        first("SELECT MAX(seq), COUNT(*) FROM (SELECT seq FROM outbox ORDER BY seq LIMIT ?1)", "read the outbox",
+        // The batch's end, its size and the tables it names, in one pass: only
+        // those tables are read (each read scans the batch's entries again).
+        std::string named;
+        first("SELECT MAX(seq), COUNT(*), ' ' || GROUP_CONCAT(DISTINCT tbl) || ',' FROM "
+              "(SELECT seq, tbl FROM outbox WHERE seq > ?2 ORDER BY seq LIMIT ?1)",
+              "read the outbox",
               [&](const sql::Row& r) {
                   b.last_seq = r.i64(0);
                   b.entries = r.i64(1);
+                  named = r.text(2);
               },
-              max_entries);
+              max_entries, after_seq);
         if (b.entries == 0) return;
+        for (auto& c : named)
+            if (c == ',') c = ' ';
         const auto& specs = replicated_tables();
         for (std::size_t i = 0; i < specs.size(); ++i) {
+            if (named.find(" " + specs[i].name + " ") == std::string::npos) continue;
             auto* st = prepare(table_sql()[i].rows.c_str());
             sql::Reset reset{st};
             sqlite3_bind_int64(st, 1, b.last_seq);
+            sqlite3_bind_int64(st, 2, after_seq);
             OutboxBatch::Table t;
             t.spec = &specs[i];
             const int n = sqlite3_column_count(st);
-            for (int c = 0; c < n; ++c) t.columns.emplace_back(sqlite3_column_name(st, c));
+            for (int c = 0; c < n; ++c) {
+                t.columns.emplace_back(sqlite3_column_name(st, c));
+                const char* decl = sqlite3_column_decltype(st, c);
+                const std::string type = decl ? decl : "";
+                t.types.push_back(type == "INTEGER" ? OutboxBatch::ColumnType::integer
+                                  : type == "REAL"  ? OutboxBatch::ColumnType::real
+                                                    : OutboxBatch::ColumnType::text);
+            }
             for (int rc; (rc = sqlite3_step(st)) != SQLITE_DONE;) {
                 if (rc != SQLITE_ROW) fail("read the " + specs[i].name + " rows the outbox names", rc);
                 auto& row = t.rows.emplace_back();
@@ -152,8 +169,12 @@ void Store::outbox_sent(std::int64_t last_seq) {
 OutboxLag Store::outbox_lag() {
     OutboxLag lag;
     // Entries are only ever deleted from the oldest on, so their seqs are
-    // contiguous and the count is the span: two index lookups, not a scan.
-    first("SELECT COALESCE(MAX(seq) - MIN(seq) + 1, 0), (SELECT queued_s FROM outbox ORDER BY seq LIMIT 1) FROM outbox",
+    // contiguous and the count is the span: two lookups at the ends of the
+    // table, not a scan (MIN and MAX in one SELECT scan it: SQLite's min/max
+    // optimisation takes a query of one of them alone; a backlog of 2 M
+    // entries read so twice a batch held the drain to a tenth).
+    first("SELECT COALESCE((SELECT MAX(seq) FROM outbox) - (SELECT MIN(seq) FROM outbox) + 1, 0), "
+          "(SELECT queued_s FROM outbox ORDER BY seq LIMIT 1)",
           "read the replication lag", [&](const sql::Row& r) {
               lag.rows = r.i64(0);
               lag.oldest_queued_s = r.opt_real(1);

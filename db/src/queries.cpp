@@ -327,7 +327,7 @@ std::vector<LotTrend> Store::part_trend(const std::string& part_number, const Da
     std::map<std::int64_t, std::size_t> by_lot;
     read_transaction("the trend of part '" + part_number + "'", [&] {
         each("SELECT l.id, l.name, m.first_sweep_utc, m.last_sweep_utc, m.devices, m.valued, "
-             "COALESCE(m.mean_deg, 0), m.ss_deg2 "
+             "COALESCE(m.ref_deg + m.sum_dev / m.valued, 0), m.sumsq_dev - m.sum_dev * m.sum_dev / MAX(m.valued, 1) "
              "FROM lots l JOIN lot_summary m ON m.lot_id = l.id WHERE l.part_number = ?1 AND m.sweeps > 0 "
              "AND (?2 = '' OR m.last_sweep_utc >= ?2) AND (?3 = '' OR m.first_sweep_utc <= ?3) "
              "ORDER BY m.first_sweep_utc, l.name",

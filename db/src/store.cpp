@@ -257,6 +257,14 @@ void Store::begin(const std::string& what) { exec("BEGIN IMMEDIATE", what + " (b
 void Store::begin_read(const std::string& what) { exec("BEGIN", what + " (begin)"); }
 bool Store::in_transaction() const { return sqlite3_get_autocommit(db_) == 0; }
 void Store::commit(const std::string& what) {
+    // A read transaction seals nothing: the rows another connection left to
+    // chain (committed by an autocommit statement, sealed by its next
+    // transaction) are that one's, and a write here would be refused
+    // (SQLITE_BUSY: a read snapshot cannot become a write).
+    if (sqlite3_txn_state(db_, "main") != SQLITE_TXN_WRITE) {
+        exec("COMMIT", what + " (commit)");
+        return;
+    }
     try {
         seal_chain();  // the rows this transaction wrote, chained in it
     } catch (const StoreError& e) {  // what the caller was doing, and then the chain's step

@@ -88,3 +88,35 @@ TEST(Pg, AServerThatStopsIsAConnectionLostAndANewConnectionWorksOnceItIsBack) {
     again.exec("insert after the restart", "INSERT INTO t VALUES (1)");
     EXPECT_EQ(again.query("count", "SELECT count(*) FROM t").rows[0][0], "1");
 }
+
+// COPY FROM STDIN: the data arrives whole, larger than the connection's
+// buffer (a non-blocking send that fills it waits for the socket); a COPY
+// the server refuses at its start or mid-data is an error naming what was
+// being done and the SQLSTATE, and the connection works after it.
+TEST(Pg, CopyInSendsEveryRowAndItsErrorsNameWhatFailed) {
+    PgServer pg;
+    auto c = Connection::open(pg.conninfo(), 10);
+    c.exec("make a table", "CREATE TABLE t (id bigint PRIMARY KEY, name text)");
+    std::string data;
+    for (int i = 0; i < 200000; ++i) data += std::to_string(i) + "\tname " + std::to_string(i) + " with\\ttab\n";
+    ASSERT_GT(data.size(), 4u * 1024 * 1024);
+    c.copy_in("copy the names", "COPY t FROM STDIN", data);
+    const auto r = c.query("count", "SELECT COUNT(*), MAX(id), (SELECT name FROM t WHERE id = 7) FROM t");
+    EXPECT_EQ(r.rows.at(0), (std::vector<std::optional<std::string>>{"200000", "199999", "name 7 with\ttab"}));
+    try {
+        c.copy_in("copy into no table", "COPY nope FROM STDIN", "1\tx\n");
+        ADD_FAILURE() << "no error";
+    } catch (const PgError& e) {
+        EXPECT_EQ(e.sqlstate(), "42P01");
+        EXPECT_NE(std::string(e.what()).find("copy into no table"), std::string::npos) << e.what();
+    }
+    try {
+        c.copy_in("copy a bad row", "COPY t FROM STDIN", "200001\tok\nnot-a-number\tx\n");
+        ADD_FAILURE() << "no error";
+    } catch (const PgError& e) {
+        EXPECT_EQ(e.sqlstate(), "22P02");
+        EXPECT_NE(std::string(e.what()).find("not-a-number"), std::string::npos) << e.what();
+    }
+    EXPECT_TRUE(c.ok());
+    EXPECT_EQ(c.query("count", "SELECT COUNT(*) FROM t").rows.at(0).at(0), "200000");  // the bad COPY kept nothing
+}

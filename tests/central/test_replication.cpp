@@ -334,3 +334,43 @@ TEST(Replication, ASecondStationUnderATakenNameIsRefusedAndNothingOfItMixesIn) {
     expect_replicated(b, pg, "station-2");
     expect_replicated(a, pg, "station-1");
 }
+
+// A batch whose value is not of its column's declared type (SQLite keeps
+// what it is given) is refused whole, naming the station, the table, the
+// column and the value; nothing of it is kept, and the good batch after it
+// arrives.
+TEST(Replication, AValueNotOfItsColumnsTypeIsRefusedNamingItAndNothingOfTheBatchIsKept) {
+    PgServer server;
+    TempDir dir;
+    const auto path = (dir / "station.db").string();
+    auto s = db::Store::open(path);
+    s.set_replication(server.conninfo());
+    add_history(s, "bench-a", {1, 2, 3, 4});
+    auto pg = Connection::open(server.conninfo(), 10);
+    central::migrate(pg);
+    auto batch = s.outbox_batch(1000000);
+    auto bad = batch;
+    bool changed = false;
+    for (auto& t : bad.tables)
+        if (t.spec->name == "points")
+            for (std::size_t c = 0; c < t.columns.size(); ++c)
+                if (t.columns[c] == "samples") {
+                    t.rows.back()[c] = "12 counts";
+                    changed = true;
+                    break;
+                }
+    ASSERT_TRUE(changed);
+    try {
+        central::apply(pg, "bench-a", bad);
+        ADD_FAILURE() << "no error";
+    } catch (const central::PgError& e) {
+        const std::string what = e.what();
+        EXPECT_NE(what.find("station bench-a: points."), std::string::npos) << what;
+        EXPECT_NE(what.find("holds '12 counts', not the integer its schema declares"), std::string::npos) << what;
+    }
+    EXPECT_EQ(count(pg, "runs"), 0);
+    EXPECT_EQ(count(pg, "points"), 0);
+    central::apply(pg, "bench-a", batch);
+    s.outbox_sent(batch.last_seq);
+    expect_replicated(path, pg, "bench-a");
+}

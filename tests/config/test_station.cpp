@@ -313,7 +313,7 @@ TEST(StationConfig, ReplicationNamesTheLabDatabaseWithoutAPassword) {
     ASSERT_TRUE(ok.station) << ok.errors.front();
     EXPECT_EQ(ok.station->replication.postgresql, "host=lab-db dbname=tiltbench user=bench-a");
     EXPECT_EQ(ok.station->replication.timeout_s, 5);
-    EXPECT_EQ(ok.station->replication.batch_rows, 5000);
+    EXPECT_EQ(ok.station->replication.batch_rows, 20000);
     EXPECT_EQ(ok.station->effective, plain.station->effective);
     for (const char* with_password : {"host=lab-db password=s3cret dbname=tiltbench", "password = x", "postgresql://bench:s3cret@lab-db/tiltbench",
                                       "postgres://lab-db/tiltbench?user=a&password=x", "postgresql://b:s@lab-db:5432",

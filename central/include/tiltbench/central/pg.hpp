@@ -5,11 +5,15 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
+
+struct pg_result;  // libpq-fe.h's PGresult
 
 namespace tiltbench::central {
 
@@ -59,11 +63,18 @@ public:
     // a prepared statement on its first use, planned once per connection.
     // One statement, no several.
     Rows prepared(const std::string& what, const std::string& sql, const Params& params = {});
+    // COPY ... FROM STDIN (`sql`) fed `data`, its whole input in the format
+    // `sql` names, within the same deadline as a statement.
+    void copy_in(const std::string& what, const std::string& sql, std::string_view data);
 
 private:
     struct Handle;
     explicit Connection(std::unique_ptr<Handle> h, std::string server);
     Rows results(const std::string& what);  // the sent statement's, up to the deadline
+    using Deadline = std::chrono::steady_clock::time_point;
+    Deadline deadline() const;
+    void wait(const std::string& what, short events, Deadline deadline);  // the socket ready, or lost()
+    [[noreturn]] void failed(const std::string& what, pg_result* r);
     [[noreturn]] void lost(const std::string& what, const std::string& why);
     std::unique_ptr<Handle> h_;
     std::string server_;

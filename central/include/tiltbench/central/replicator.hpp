@@ -24,9 +24,15 @@ struct ReplicatorSettings {
     std::string station;        // the station's name: its key in the lab database
     std::string database_path;  // the station's SQLite file
     double timeout_s = 10;      // to connect, and for each statement
-    std::int64_t batch_entries = 5000;
+    std::int64_t batch_entries = 20000;  // outbox entries a batch (bench_replication: 20,000 drain twice as fast as 5,000)
     double idle_s = 0.25;  // how soon an empty outbox is looked at again (wake() sooner)
     double retry_min_s = 0.5, retry_max_s = 30;
+    // While a run sweeps (in_run(true)), the share of the time it sends: after
+    // a batch that took t it rests t (1 - share) / share, so a backlog drains
+    // behind the sweep's own commits (each batch's reads, fsyncs and the lab
+    // server's work cost a point commit time on the same disk and cores);
+    // idle, it sends batch after batch.
+    double share_in_run = 0.25;
     // Where it says what happened: connected, lost, refused (not every retry). level: 3 error, 4 warning, 6 info.
     std::function<void(int level, const std::string& message)> log;
 };
@@ -53,6 +59,7 @@ public:
     void start();
     void stop();  // within about 50 ms, a statement under way cut off (PostgreSQL rolls it back)
     void wake();  // rows were committed: look now
+    void in_run(bool sweeping);  // a run sweeps (share_in_run) or not
     ReplicationStatus status() const;
 
 private:

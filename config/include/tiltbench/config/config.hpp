@@ -159,7 +159,7 @@ struct GravityCheck {
 struct Replication {
     std::string postgresql;  // libpq connection string, no password in it (the libpq environment, ~/.pgpass)
     double timeout_s = 10;   // to connect, and for each statement
-    long long batch_rows = 5000;
+    long long batch_rows = 20000;
 };
 
 // "publish": the events handed to the factory (publish/publisher.hpp):

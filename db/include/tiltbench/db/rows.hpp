@@ -92,9 +92,13 @@ const std::vector<ReplicatedTable>& replicated_tables();
 struct OutboxBatch {
     std::int64_t last_seq = 0;  // send, then outbox_sent(last_seq)
     std::int64_t entries = 0;   // outbox entries it covers (an entry of a row changed twice shares its row)
+    // A column's declared type on the station (and so on the lab: bigint,
+    // double precision, text); an untyped column is text.
+    enum class ColumnType { integer, real, text };
     struct Table {
         const ReplicatedTable* spec = nullptr;
         std::vector<std::string> columns;  // as the station's schema has them (PRAGMA table_info)
+        std::vector<ColumnType> types;     // one per column
         std::vector<std::vector<std::optional<std::string>>> rows;  // in columns order
     };
     std::vector<Table> tables;  // in replicated_tables() order, only those with rows

@@ -163,7 +163,9 @@ public:
     std::int64_t set_replication(const std::string& target);
     std::string replication_target();  // "" when off
     std::string database_id();         // this file's name in the lab database (made by migration 7)
-    OutboxBatch outbox_batch(std::int64_t max_entries);
+    // after_seq: the entries after it (the batch after one being sent: read
+    // ahead while that one is in flight).
+    OutboxBatch outbox_batch(std::int64_t max_entries, std::int64_t after_seq = 0);
     void outbox_sent(std::int64_t last_seq);  // deletes the entries up to it
     OutboxLag outbox_lag();
 

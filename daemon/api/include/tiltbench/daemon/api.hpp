@@ -59,7 +59,7 @@ public:
     void reopen();
     // The station's replicator to the lab database (nullptr: none): its lag
     // in /health, /api/v1/station and /metrics. Set before serve().
-    void replicating(const central::Replicator* replicator);
+    void replicating(central::Replicator* replicator);  // told when a run sweeps (in_run), its status read
     // The publishers (config "publish"), if any: told of the engine's state, shown in /health and /metrics.
     void publishing(Publishing* publishing);
     // Where the config's API changes go (config/changes.hpp) and how a set of
