@@ -579,14 +579,7 @@ std::vector<db::LotSummary> Lab::lots(const db::LotFilter& f) {
                                              num(std::max<std::int64_t>(0, f.page.limit)),
                                              num(std::max<std::int64_t>(0, f.page.offset))})
                                    .rows) {
-            const Row c{row};
-            auto l = db::lot_summary_from(c, 0);
-            l.devices = c.i32(5);
-            l.judged = c.i32(6);
-            l.passed = c.i32(7);
-            l.sweeps = c.i32(8);
-            if (l.judged > 0) l.yield = static_cast<double>(l.passed) / l.judged;
-            out.push_back(std::move(l));
+            out.push_back(db::lot_line_from(Row{row}));
         }
     });
     return out;

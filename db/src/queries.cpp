@@ -226,15 +226,7 @@ std::vector<LotSummary> Store::lots(const LotFilter& f) {
              "AND (?3 = '' OR m.first_run_utc <= ?3) "
              "ORDER BY COALESCE(m.last_run_utc, l.created_utc) DESC, l.name LIMIT ?4 OFFSET ?5",
              "list the lots",
-             [&](const sql::Row& c) {
-                 auto l = lot_summary_from(c, 0);
-                 l.devices = c.i32(5);
-                 l.judged = c.i32(6);
-                 l.passed = c.i32(7);
-                 l.sweeps = c.i32(8);
-                 if (l.judged > 0) l.yield = static_cast<double>(l.passed) / l.judged;
-                 out.push_back(std::move(l));
-             },
+             [&](const sql::Row& c) { out.push_back(lot_line_from(c)); },
              f.part_number, f.range.from_utc, f.range.to_utc, clamp_limit(f.page.limit), std::max<std::int64_t>(0, f.page.offset));
     });
     return out;

@@ -98,4 +98,18 @@ LotSummary lot_summary_from(const Row& c, std::size_t k) {
     return l;
 }
 
+// A lots list row from the lot summary (both services' lots() read these
+// columns): name, part_number, created_utc, first_utc, last_utc, devices,
+// judged, passed, sweeps.
+template <class Row>
+LotSummary lot_line_from(const Row& c) {
+    auto l = lot_summary_from(c, 0);
+    l.devices = c.i32(5);
+    l.judged = c.i32(6);
+    l.passed = c.i32(7);
+    l.sweeps = c.i32(8);
+    if (l.judged > 0) l.yield = static_cast<double>(l.passed) / l.judged;
+    return l;
+}
+
 }  // namespace tiltbench::db
