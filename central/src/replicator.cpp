@@ -184,6 +184,7 @@ void Replicator::State::run() {
             fail(e.what());
         } catch (const db::StoreError& e) {
             if (worker.stopping()) break;
+            drop_ahead();  // the read ahead finished before its connection goes
             store.reset();
             ahead_store.reset();
             fail(std::string("the station's database: ") + e.what());
