@@ -118,14 +118,14 @@ void BM_suite_bootstrap_200(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_prepare_sweep)->Arg(201)->Arg(2001);
-BENCHMARK(BM_bare_sine_fit)->Arg(201)->Arg(2001);
-BENCHMARK(BM_sine_fit)->Arg(201)->Arg(2001);
-BENCHMARK(BM_harmonic_fit)->Arg(201)->Arg(2001);
-BENCHMARK(BM_analytical_fit)->Arg(201)->Arg(2001);
-BENCHMARK(BM_differential)->Arg(201)->Arg(2001);
-BENCHMARK(BM_reciprocal_differential)->Arg(201)->Arg(2001);
-BENCHMARK(BM_cramer_rao)->Arg(201)->Arg(2001);
+BENCHMARK(BM_prepare_sweep)->Arg(201)->Arg(2001)->Arg(20001);
+BENCHMARK(BM_bare_sine_fit)->Arg(201)->Arg(2001)->Arg(20001);
+BENCHMARK(BM_sine_fit)->Arg(201)->Arg(2001)->Arg(20001);
+BENCHMARK(BM_harmonic_fit)->Arg(201)->Arg(2001)->Arg(20001);
+BENCHMARK(BM_analytical_fit)->Arg(201)->Arg(2001)->Arg(20001);
+BENCHMARK(BM_differential)->Arg(201)->Arg(2001)->Arg(20001);
+BENCHMARK(BM_reciprocal_differential)->Arg(201)->Arg(2001)->Arg(20001);
+BENCHMARK(BM_cramer_rao)->Arg(201)->Arg(2001)->Arg(20001);
 BENCHMARK(BM_suite_no_bootstrap)->Arg(201)->Arg(2001)->Arg(20001);
 BENCHMARK(BM_suite_bootstrap_200)->Arg(201)->Arg(2001)->Unit(benchmark::kMillisecond);
 BENCHMARK_MAIN();

@@ -200,8 +200,10 @@ struct NoiseBias {
     double u_rad = kNaN;  // the first-order u(E) on the curve
 };
 
+// `with_u`: false leaves u_rad NaN and makes no pass over the points.
 NoiseBias flip_noise_bias(const Sweep& s, const detail::LinearFit<3>& lin, const detail::Trig& t,
-                          const FlipSensitivity& flip, const Eigen::Vector3d& curve, double curve_phase_rad) {
+                          const FlipSensitivity& flip, const Eigen::Vector3d& curve, double curve_phase_rad,
+                          bool with_u = true) {
     const Weights weight{&s};
     const Eigen::Vector3d atb = lin.ata * curve;
     auto curve_v = [&](std::size_t i) { return detail::basis_row<3>(t.s[i], t.c[i]).dot(curve); };
@@ -218,6 +220,10 @@ NoiseBias flip_noise_bias(const Sweep& s, const detail::LinearFit<3>& lin, const
         if (!up.converged || !down.converged) return nb;
         const double curvature = (up.alpha_rad - 2.0 * alpha + down.alpha_rad) / (h * h);
         nb.bias_rad += 0.5 * lin.sigma2 / weight(i) * curvature;
+    }
+    if (!with_u) {
+        nb.ok = std::isfinite(nb.bias_rad);
+        return nb;
     }
     const Sums x(lin.ata, atb);
     const Eigen::Matrix2d inv = fixed_b_information(x, b, alpha).inverse();
@@ -261,6 +267,23 @@ void add_notes(Estimate& e, const AnalyticalOptions& opt, const FlipSensitivity&
 }
 
 }  // namespace
+
+// The phase by the scan and Newton, less the flip points' noise bias on the
+// sine fit's curve (none with B given), as analytical_fit finds them below.
+std::optional<double> detail::analytical_fit_e_deg(const Sweep& s, const detail::Trig& t, const detail::LinearFit<3>& lin,
+                                                   const AnalyticalOptions& opt, const FlipSensitivity& flip, double b) {
+    const auto sol = solve_phase(phase_problem(lin.ata, lin.atb), b, std::atan2(lin.coef(2), lin.coef(1)));
+    if (!sol.converged) return std::nullopt;
+    double noise_bias_rad = 0.0;
+    if (!opt.sensitivity_v_per_g) {
+        const double phi0 = s.nominal_phase_deg * kRadPerDeg, amplitude = std::hypot(lin.coef(1), lin.coef(2));
+        const Eigen::Vector3d nominal(lin.coef(0), amplitude * std::cos(phi0), amplitude * std::sin(phi0));
+        const auto here = flip_noise_bias(s, lin, t, flip, lin.coef, std::atan2(lin.coef(2), lin.coef(1)), false);
+        if (!here.ok || !flip_noise_bias(s, lin, t, flip, nominal, phi0, false).ok) return std::nullopt;
+        noise_bias_rad = here.bias_rad;
+    }
+    return wrap180_deg((sol.alpha_rad - noise_bias_rad) * kDegPerRad - s.nominal_phase_deg);
+}
 
 Estimate detail::analytical_fit(const Sweep& s, const detail::Trig& t, const AnalyticalOptions& opt) {
     if (s.arc_deg() < kAnalyticalMinArcDeg) {

@@ -71,24 +71,50 @@ double reciprocal_condition(const M& a, const M& inv) {
     return (na > 0.0 && ni > 0.0 && std::isfinite(ni)) ? 1.0 / (na * ni) : 0.0;
 }
 
-// DᵀWD (its upper triangle summed, then mirrored) and DᵀWv in one pass.
+// DᵀWD (its upper triangle summed, then mirrored) and DᵀWv in one pass. The
+// sums are locals (a register each, unrolled: K is at most 7); summed into
+// the matrices, every term would be a store the next point's loads wait on.
 template <int K, bool Weighted>
 void normal_equations(const Sweep& sweep, const Trig& t, const double* v, Eigen::Matrix<double, K, K>& ata,
                       Eigen::Matrix<double, K, 1>& atb) {
-    using Vec = Eigen::Matrix<double, K, 1>;
-    ata.setZero();
-    atb.setZero();
+    constexpr int kUpper = K * (K + 1) / 2;
+    double sum[kUpper] = {}, rhs[K] = {};
+    const double* sn = t.s.data();
+    const double* cs = t.c.data();
     for (std::size_t i = 0; i < sweep.size(); ++i) {
-        const Vec row = basis_row<K>(t.s[i], t.c[i]);
+        const Eigen::Matrix<double, K, 1> row = basis_row<K>(sn[i], cs[i]);
         double w = 1.0;
         if constexpr (Weighted) w = 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]);
-        const Vec wr = w * row;
-        for (int a = 0; a < K; ++a)
-            for (int b = a; b < K; ++b) ata(a, b) += wr(a) * row(b);
-        atb.noalias() += v[i] * wr;
+        int k = 0;
+#pragma GCC unroll 7
+        for (int a = 0; a < K; ++a) {
+            const double wa = w * row(a);
+            rhs[a] += wa * v[i];
+#pragma GCC unroll 7
+            for (int b = a; b < K; ++b) sum[k++] += wa * row(b);
+        }
     }
-    for (int a = 0; a < K; ++a)
-        for (int b = 0; b < a; ++b) ata(a, b) = ata(b, a);
+    int k = 0;
+    for (int a = 0; a < K; ++a) {
+        atb(a) = rhs[a];
+        for (int b = a; b < K; ++b) ata(a, b) = ata(b, a) = sum[k++];
+    }
+}
+
+// The residuals' rᵀWr and rᵀr of the fit `coef`, in one pass.
+template <int K, bool Weighted>
+void residual_sums(const Sweep& sweep, const Trig& t, const double* v, const Eigen::Matrix<double, K, 1>& coef,
+                   double& rss_weighted, double& rss_v2) {
+    double rw = 0.0, r2 = 0.0;
+    const double* sn = t.s.data();
+    const double* cs = t.c.data();
+    for (std::size_t i = 0; i < sweep.size(); ++i) {
+        const double r = v[i] - basis_row<K>(sn[i], cs[i]).dot(coef);
+        if constexpr (Weighted) rw += r * r / (sweep.sigma_v[i] * sweep.sigma_v[i]);
+        r2 += r * r;
+    }
+    rss_weighted = Weighted ? rw : r2;
+    rss_v2 = r2;
 }
 
 template <int K>
@@ -113,12 +139,10 @@ LinearFit<K> fit_harmonics(const Sweep& sweep, const Trig& t, const double* v) {
     f.coef = inv * atb;
     f.ata = ata;
     f.atb = atb;
-    for (std::size_t i = 0; i < n; ++i) {
-        const double r = v[i] - f.fitted(t, i);
-        const double w = sweep.weighted() ? 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]) : 1.0;
-        f.rss_weighted += w * r * r;
-        f.rss_v2 += r * r;
-    }
+    if (sweep.weighted())
+        residual_sums<K, true>(sweep, t, v, f.coef, f.rss_weighted, f.rss_v2);
+    else
+        residual_sums<K, false>(sweep, t, v, f.coef, f.rss_weighted, f.rss_v2);
     f.sigma2 = f.rss_weighted / f.dof;
     f.cov = f.sigma2 * inv;
     f.ok = true;

@@ -16,27 +16,53 @@ std::optional<Outlier> worst_point(const Sweep& s, const detail::Trig& t, const 
     using Mat = Eigen::Matrix<double, K, K>;
     const std::size_t n = keep.size();
     if (n < static_cast<std::size_t>(K) + 3) return std::nullopt;
-    Mat ata = Mat::Zero();
-    Vec atb = Vec::Zero();
-    const auto weight = [&](std::size_t i) { return s.weighted() ? 1.0 / (s.sigma_v[i] * s.sigma_v[i]) : 1.0; };
+    // DᵀWD's upper triangle and DᵀWv in locals (normal_equations in linear_model.hpp, over `keep`).
+    constexpr int kUpper = K * (K + 1) / 2;
+    double sum[kUpper] = {}, rhs[K] = {};
+    const bool weighted = s.weighted();
+    const auto weight = [&](std::size_t i) { return weighted ? 1.0 / (s.sigma_v[i] * s.sigma_v[i]) : 1.0; };
     for (std::size_t i : keep) {
         const Vec row = detail::basis_row<K>(t.s[i], t.c[i]);
-        ata.noalias() += weight(i) * row * row.transpose();
-        atb.noalias() += weight(i) * s.output_v[i] * row;
+        const double w = weight(i);
+        int k = 0;
+#pragma GCC unroll 7
+        for (int a = 0; a < K; ++a) {
+            const double wa = w * row(a);
+            rhs[a] += wa * s.output_v[i];
+#pragma GCC unroll 7
+            for (int b = a; b < K; ++b) sum[k++] += wa * row(b);
+        }
+    }
+    Mat ata;
+    Vec atb;
+    for (int a = 0, k = 0; a < K; ++a) {
+        atb(a) = rhs[a];
+        for (int b = a; b < K; ++b) ata(a, b) = ata(b, a) = sum[k++];
     }
     const Eigen::LLT<Mat> llt(ata);
     if (llt.info() != Eigen::Success) return std::nullopt;
     const Mat inv = llt.solve(Mat::Identity());
     if (!(detail::reciprocal_condition(ata, inv) > detail::kMinRcond)) return std::nullopt;
     const Vec coef = inv * atb;
+    // The leverage hᵢ = wᵢ dᵢᵀ(DᵀWD)⁻¹dᵢ by the symmetric form: the diagonal, twice the upper triangle.
+    double q[kUpper];
+    for (int a = 0, k = 0; a < K; ++a)
+        for (int b = a; b < K; ++b) q[k++] = (a == b ? 1.0 : 2.0) * inv(a, b);
     double rss = 0.0;
     std::vector<double> r(n), h(n);
-    for (std::size_t k = 0; k < n; ++k) {
-        const std::size_t i = keep[k];
+    for (std::size_t j = 0; j < n; ++j) {
+        const std::size_t i = keep[j];
         const Vec row = detail::basis_row<K>(t.s[i], t.c[i]);
-        r[k] = s.output_v[i] - row.dot(coef);
-        h[k] = weight(i) * row.dot(inv * row);
-        rss += weight(i) * r[k] * r[k];
+        double quad = 0.0;
+        int k = 0;
+#pragma GCC unroll 7
+        for (int a = 0; a < K; ++a)
+#pragma GCC unroll 7
+            for (int b = a; b < K; ++b) quad += q[k++] * row(a) * row(b);
+        const double w = weight(i);
+        r[j] = s.output_v[i] - row.dot(coef);
+        h[j] = w * quad;
+        rss += w * r[j] * r[j];
     }
     const double dof = static_cast<double>(n) - K - 1;
     std::optional<Outlier> worst;
@@ -54,10 +80,11 @@ std::optional<Outlier> worst_point(const Sweep& s, const detail::Trig& t, const 
 
 }  // namespace
 
-std::vector<Outlier> find_outliers(const Sweep& s, double threshold) {
+std::vector<Outlier> find_outliers(const Sweep& s, double threshold) { return detail::find_outliers(s, detail::Trig(s), threshold); }
+
+std::vector<Outlier> detail::find_outliers(const Sweep& s, const detail::Trig& t, double threshold) {
     std::vector<Outlier> out;
     if (!(threshold > 0.0) || s.size() < kMinPoints) return out;
-    const detail::Trig t(s);
     const bool harmonic = s.arc_deg() >= kHarmonicMinArcDeg;
     std::vector<std::size_t> keep(s.size());
     for (std::size_t i = 0; i < s.size(); ++i) keep[i] = i;

@@ -12,7 +12,7 @@ namespace tiltbench::est {
 
 namespace {
 
-ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o);
+ChannelAnalysis analyze_exact_angles(const Sweep& s, const detail::Trig& trig, const SuiteOptions& o);
 
 // The errors-in-variables sweep (suite.hpp), or none when the angle part is
 // negligible or there is no fit to take B and E from.
@@ -56,11 +56,12 @@ std::optional<Sweep> errors_in_variables(const Sweep& s, const ChannelAnalysis& 
 
 namespace {
 
-ChannelAnalysis analyze_clean(const Sweep& s, const SuiteOptions& o) {
-    auto first = analyze_exact_angles(s, o);
+// `trig`: the sweep's sines and cosines (the errors-in-variables sweep has its angles).
+ChannelAnalysis analyze_clean(const Sweep& s, const detail::Trig& trig, const SuiteOptions& o) {
+    auto first = analyze_exact_angles(s, trig, o);
     if (first.input_error) return first;
     std::string note;
-    if (const auto w = errors_in_variables(s, first, note)) return analyze_exact_angles(*w, o);
+    if (const auto w = errors_in_variables(s, first, note)) return analyze_exact_angles(*w, trig, o);
     return first;
 }
 
@@ -86,9 +87,11 @@ Sweep without(const Sweep& s, const std::vector<Outlier>& drop) {
 }  // namespace
 
 ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
-    const auto outliers = o.outlier_threshold > 0 ? find_outliers(s, o.outlier_threshold) : std::vector<Outlier>{};
-    if (outliers.empty()) return analyze_clean(s, o);
-    auto a = analyze_clean(without(s, outliers), o);
+    const detail::Trig trig(s);  // once for the outlier test and every fit and the bound
+    const auto outliers = o.outlier_threshold > 0 ? detail::find_outliers(s, trig, o.outlier_threshold) : std::vector<Outlier>{};
+    if (outliers.empty()) return analyze_clean(s, trig, o);
+    const Sweep kept = without(s, outliers);
+    auto a = analyze_clean(kept, detail::Trig(kept), o);
     std::string which;
     for (const auto& p : outliers)
         which += strformat("%s%+.2f deg (residual %+.4g V, t = %+.1f)", which.empty() ? "" : "; ", p.angle_deg, p.residual_v,
@@ -104,10 +107,9 @@ ChannelAnalysis analyze_channel(const Sweep& s, const SuiteOptions& o) {
 
 namespace {
 
-ChannelAnalysis analyze_exact_angles(const Sweep& s, const SuiteOptions& o) {
+ChannelAnalysis analyze_exact_angles(const Sweep& s, const detail::Trig& trig, const SuiteOptions& o) {
     ChannelAnalysis out;
     out.notes = s.notes;
-    const detail::Trig trig(s);  // once for every fit and the bound
     Estimate sine = detail::sine_fit(s, trig);
     if (!sine.ok() && sine.failure == Failure::invalid_input) {
         out.input_error = InputError{sine.error, std::nullopt};

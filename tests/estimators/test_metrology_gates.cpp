@@ -15,6 +15,7 @@
 #include <cstdio>
 #include <functional>
 #include <map>
+#include <optional>
 #include <random>
 #include <string>
 
@@ -149,6 +150,60 @@ TEST(Nonlinearity, SineFitsTermIsTheBiasOfTheFittedK2AndItsUIsHonest) {
     std::printf("K2 = 0: rms b = %.4f deg, rms u(b) = %.4f deg, ratio %.3f\n", std::sqrt(sum_sq / kReplicates),
                 std::sqrt(sum_u2 / kReplicates), ratio);
     EXPECT_NEAR(ratio, 1.0, 0.05);
+}
+
+// sine_fit's and analytical_fit's terms come from their normal equations in
+// closed form (nonlinearity.cpp, Curves): they must be what the estimators
+// themselves say when run on the harmonic fit's curves f(θ) + κ B sin²(θ + α)
+// at the sweep's own angles (κ = 0, K̂2, and the 10⁻³ /g step). On noisy
+// sweeps with and without K2, unweighted and weighted, with the sensitivity
+// from the flip points and given.
+TEST(Nonlinearity, TheFitsTermsAreTheirEstimatorsRunOnTheHarmonicFitsCurves) {
+    struct Case {
+        double k2;
+        bool weighted;
+        std::optional<double> given_sensitivity_v_per_g;
+    };
+    const Case cases[] = {{0.0, false, {}}, {0.004, false, {}}, {0.01, true, {}}, {0.004, false, 0.1}};
+    int seed = 0;
+    for (const auto& c : cases) {
+        auto sweep = prepared(synth_channel(sensor_with_k2(c.k2), kPaperFromDeg, kPaperToDeg, kPaperStepDeg, kNoiseV,
+                                            kSeedBase + 5000 + static_cast<std::uint64_t>(++seed)));
+        if (c.weighted)
+            for (std::size_t i = 0; i < sweep.size(); ++i) sweep.sigma_v.push_back(kNoiseV * (1.0 + 0.5 * (i % 3)));
+        auto o = quick_suite(7);
+        o.analytical.sensitivity_v_per_g = c.given_sensitivity_v_per_g;
+        const auto a = est::analyze_channel(sweep, o);
+        const auto* hf = a.find(est::kHarmonicFit);
+        ASSERT_TRUE(hf && hf->ok() && hf->harmonic);
+        const double b = *hf->sensitivity_v_per_g, alpha = (hf->misalignment_deg + sweep.nominal_phase_deg) * est::kRadPerDeg;
+        const double k2 = hf->harmonic->k2_per_g;
+        const auto curve = [&](double kappa) {
+            est::Sweep w = sweep;
+            for (std::size_t i = 0; i < w.size(); ++i) {
+                const double x = sweep.angle_deg[i] * est::kRadPerDeg + alpha;
+                w.output_v[i] = *hf->offset_v + b * std::sin(x) + kappa * b * std::sin(x) * std::sin(x);
+            }
+            return w;
+        };
+        const est::Sweep c0 = curve(0.0), ck2 = curve(k2), cstep = curve(1e-3);
+        for (const char* name : {est::kSineFit, est::kAnalyticalFit}) {
+            const auto run = [&](const est::Sweep& w) {
+                const auto e = name == std::string(est::kSineFit) ? est::sine_fit(w) : est::analytical_fit(w, o.analytical);
+                EXPECT_TRUE(e.ok()) << name << ": " << e.error;
+                return e.misalignment_deg;
+            };
+            const auto* e = a.find(name);
+            ASSERT_TRUE(e && e->ok() && e->nonlinearity) << name << " at K2 = " << c.k2;
+            const double e0 = run(c0);
+            EXPECT_NEAR(e->nonlinearity->k2_per_g, k2, 1e-12);
+            EXPECT_NEAR(e->nonlinearity->bias_deg, run(ck2) - e0, 1e-9) << name << " at K2 = " << c.k2;
+            const double sensitivity = (run(cstep) - e0) / 1e-3;
+            EXPECT_NEAR(e->nonlinearity->sensitivity_deg_per_k2, sensitivity, 1e-5 * std::fabs(sensitivity) + 1e-6)
+                << name << " at K2 = " << c.k2;
+            EXPECT_GT(std::fabs(sensitivity), 1.0) << name << ": on this arc a linear fit moves with K2";
+        }
+    }
 }
 
 // A full circle and an arc symmetric about −90° leave a linear fit unbiased by
