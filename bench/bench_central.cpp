@@ -19,6 +19,7 @@
 //     a round trip on this machine.
 //
 //   build/bench/bench_central [stations=20] [runs=5000]
+//   build/bench/bench_central 20 5000 explain 'SELECT ...' ...   (the statements' warm plans instead)
 #include <libpq-fe.h>
 
 #include <algorithm>
@@ -114,9 +115,16 @@ int main(int argc, char** argv) {
                 counts.rows[0][0]->c_str(), counts.rows[0][1]->c_str(), counts.rows[0][2]->c_str(), counts.rows[0][3]->c_str(),
                 since_ms(t0) / 1000);
 
-    if (argc > 3 && std::string(argv[3]) == "explain") {  // the plans of the two reads, to see where the time goes
-        for (const auto& q : {std::string("EXPLAIN (ANALYZE, BUFFERS) ") + argv[4]})
-            for (const auto& row : pg.query("explain", q).rows) std::printf("%s\n", row[0]->c_str());
+    if (argc > 3 && std::string(argv[3]) == "explain") {  // each statement's plan, warm (the third run), to see where the time goes
+        for (int i = 4; i < argc; ++i) {
+            if (std::string(argv[i]).rfind("SELECT", 0) != 0 && std::string(argv[i]).rfind("EXECUTE", 0) != 0) {  // SET, PREPARE, CREATE INDEX: done, not explained
+                pg.exec("prepare", argv[i]);
+                continue;
+            }
+            for (int k = 0; k < 2; ++k) pg.query("warm", argv[i]);
+            for (const auto& row : pg.query("explain", std::string("EXPLAIN (ANALYZE, BUFFERS) ") + argv[i]).rows)
+                std::printf("%s\n", row[0]->c_str());
+        }
         return 0;
     }
     central::Lab lab(pg);

@@ -60,6 +60,16 @@ std::string array_of(const std::vector<std::int64_t>& ids) {
     return s + "}";
 }
 
+// An estimate from columns 1-11 of the reads below.
+db::EstimateRow estimate_from(const Row& c) {
+    db::EstimateRow e{c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), c.text(5), c.opt_real(6), c.opt_real(7)};
+    if (!c.null(8)) e.informative = c.flag(8);
+    e.flags = c.text(9);
+    e.fixture_offset_id = c.opt_i64(10);
+    e.fixture_offset_deg = c.opt_real(11);
+    return e;
+}
+
 // Each sweep's estimates (by lab id), estimators in name order, without result_json.
 std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg, const std::vector<std::int64_t>& lab_ids,
                                                                   bool with_json) {
@@ -76,12 +86,7 @@ std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg
         "ORDER BY s.lab_id, e.estimator"};
     for (const auto& r : pg.prepared("read the estimates", q[with_json ? 1 : 0], {array_of(lab_ids)}).rows) {
         const Row c{r};
-        db::EstimateRow e{c.text(1), c.flag(2), c.opt_real(3), c.opt_real(4), c.text(5), c.opt_real(6), c.opt_real(7)};
-        if (!c.null(8)) e.informative = c.flag(8);
-        e.flags = c.text(9);
-        e.fixture_offset_id = c.opt_i64(10);
-        e.fixture_offset_deg = c.opt_real(11);
-        out[c.i64(0)].push_back(std::move(e));
+        out[c.i64(0)].push_back(estimate_from(c));
     }
     return out;
 }
@@ -103,6 +108,8 @@ std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg
     "JOIN runs r ON r.station = t.station AND r.id = t.run_id "                                                      \
     "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes "
 constexpr const char* kDeterminationColumns = TILTBENCH_DETERMINATION_SELECT TILTBENCH_DETERMINATION_FROM;
+constexpr const char* kDeterminationSelect = TILTBENCH_DETERMINATION_SELECT;
+constexpr const char* kDeterminationFrom = TILTBENCH_DETERMINATION_FROM;
 // The same, and the lab id of the determination that supersedes it (column 28).
 constexpr const char* kDeterminationWithSuccessor =
     TILTBENCH_DETERMINATION_SELECT ", nx.by " TILTBENCH_DETERMINATION_FROM
@@ -123,13 +130,19 @@ constexpr const char* kSweepDetermination =
 // every call; for the reads whose plan does not depend on them (a serial's
 // or a lot's index lookups): planning took 2.6 ms of a 4.5 ms device
 // history at 20 stations x 5,000 runs. The runs list keeps custom plans:
-// whether a filter is given changes its best plan.
+// whether a filter is given changes its best plan. No parallel workers:
+// every read here is index lookups, and a lot's 1,002 members read by a
+// Gather of two took 63 ms to start against 15 ms alone (bench_central).
+// One round trip for the three statements.
 template <class F>
 void Lab::in_snapshot(const std::string& what, F&& f, Plans plans) {
     if (snapshot_open_) return f();
-    pg_.exec(what, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY");
+    pg_.exec(what, plans == Plans::generic ? "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY; "
+                                             "SET LOCAL max_parallel_workers_per_gather = 0; "
+                                             "SET LOCAL plan_cache_mode = force_generic_plan"
+                                           : "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY; "
+                                             "SET LOCAL max_parallel_workers_per_gather = 0");
     snapshot_open_ = true;
-    if (plans == Plans::generic) pg_.exec(what, "SET LOCAL plan_cache_mode = force_generic_plan");
     try {
         f();
     } catch (...) {
@@ -483,47 +496,112 @@ std::vector<db::SignatureRow> Lab::lot_signatures(const std::string& lot) {
 
 struct Lab::Members : db::LotMembers {};
 
+namespace {
+
+// A lot member from its determination's row (kDeterminationColumns).
+db::LotMember member_from(const Row& c, db::Determination d) {
+    db::LotMember m;
+    m.serial = d.serial;
+    m.sweep_id = d.sweep_id;
+    m.run_id = d.run_id;
+    m.station = c.text(24);
+    m.verdict = db::verdict_of(d);
+    m.determination = std::move(d);
+    return m;
+}
+
+// Each serial's determinations in a lot, newest first (decided_utc, then
+// arrival): the first is its member; of the rest, a decided one is a retest
+// unless a later one of its station uses its sweep again (a pair's first
+// half, a review's answer): as the station's lot_members reads it. Fed the
+// rows in that order, by serial.
+struct Retests {
+    std::string serial;
+    std::set<std::pair<std::string, std::int64_t>> used;  // (station, sweep id) of the serial's later ones
+    // The serial's next row; true when it is its first (its member).
+    bool next(const std::string& row_serial, db::DeterminationState state, const std::string& station, std::int64_t station_sweep,
+              std::int64_t lab_sweep, const std::string& sweep_ids, db::LotMembers& out) {
+        const bool first = row_serial != serial;
+        if (first) {
+            serial = row_serial;
+            used.clear();
+        } else if (state != db::DeterminationState::pending && state != db::DeterminationState::review &&
+                   !used.count({station, station_sweep})) {
+            out.earlier[serial].push_back(lab_sweep);
+        }
+        for (const auto id : db::ids_of(sweep_ids)) used.insert({station, id});
+        return first;
+    }
+};
+
+}  // namespace
+
+// A whole lot's members are its rows in lab_lot_determination (schema 4:
+// each serial's latest determination, the same rule), read with their
+// sweeps' finish, operator, orientation and partner in one statement; the
+// retests from every determination's few columns. With a date range the
+// members are the latest among those in it: every determination read in full.
 void Lab::lot_members(const std::string& lot, const db::DateRange& range, Members& out) {
     const std::string what = "read the members of lot '" + lot + "'";
     const auto part = pg_.prepared(what, "SELECT part_number FROM lots WHERE name = $1 ORDER BY station LIMIT 1", {lot});
     if (part.rows.empty()) throw db::NotFound("no lot '" + lot + "' in the lab database");
     out.part_number = part.rows.front().front().value_or("");
-    // The lot's determinations (their judged sweeps started in the range)
-    // once, newest first by serial (decided_utc, then arrival): each
-    // serial's first is its member; of the rest, a decided one is a retest
-    // unless a later one of its station uses its sweep again (a pair's
-    // first half, a review's answer): as the station's lot_members reads it.
-    static const std::string q = std::string(kDeterminationColumns) +
-        "WHERE l.name = $1 AND ($2 = '' OR s.started_utc >= $2) AND ($3 = '' OR s.started_utc <= $3) "
-        "ORDER BY d.serial, t.decided_utc DESC, t.lab_id DESC";
-    std::map<std::int64_t, std::size_t> by_sweep;  // a sweep is one device's: one member at most
     std::vector<std::int64_t> ids;
-    std::set<std::pair<std::string, std::int64_t>> used;  // (station, sweep id) of the serial's later ones
-    for (const auto& row : pg_.prepared(what, q, {lot, range.from_utc, range.to_utc}).rows) {
-        const Row c{row};
-        auto d = db::determination_from(c);
-        const std::string station = c.text(24);
-        const std::int64_t station_sweep = c.i64(25);
-        if (out.members.empty() || out.members.back().serial != d.serial) {
-            used.clear();
-            db::LotMember m;
-            m.serial = d.serial;
-            m.sweep_id = d.sweep_id;
-            m.run_id = d.run_id;
-            m.station = station;
-            m.verdict = db::verdict_of(d);
-            m.determination = std::move(d);
-            by_sweep.emplace(m.sweep_id, out.members.size());
+    Retests retests;
+    if (range.from_utc.empty() && range.to_utc.empty()) {
+        static const std::string members = std::string(kDeterminationSelect) +
+            ", COALESCE(s.finished_utc, ''), r.operator, s.orientation_deg, p.lab_id " + kDeterminationFrom +
+            "JOIN lab_lot_determination m ON m.station = t.station AND m.determination_id = t.id "
+            "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id "
+            "WHERE m.lot = $1 ORDER BY m.serial";
+        for (const auto& row : pg_.prepared(what, members, {lot}).rows) {
+            const Row c{row};
+            auto m = member_from(c, db::determination_from(c));
+            m.finished_utc = c.text(28);
+            m.operator_name = c.text(29);
+            m.orientation_deg = static_cast<int>(c.i64(30));
+            m.partner_sweep_id = c.opt_i64(31);
             ids.push_back(m.sweep_id);
             out.members.push_back(std::move(m));
-        } else if (d.state != db::DeterminationState::pending && d.state != db::DeterminationState::review &&
-                   !used.count({station, station_sweep})) {
-            out.earlier[d.serial].push_back(d.sweep_id);
         }
-        for (const auto id : db::ids_of(c.text(27))) used.insert({station, id});
+        static const std::string all =
+            "SELECT d.serial, t.state, s.lab_id, t.station, t.sweep_id, t.sweep_ids FROM determinations t "
+            "JOIN lots l ON l.station = t.station AND l.id = t.lot_id JOIN devices d ON d.station = t.station AND d.id = t.device_id "
+            "JOIN sweeps s ON s.station = t.station AND s.id = t.sweep_id "
+            "WHERE l.name = $1 ORDER BY d.serial, t.decided_utc DESC, t.lab_id DESC";
+        for (const auto& row : pg_.prepared(what + ": its retests", all, {lot}).rows) {
+            const Row c{row};
+            const auto state = db::determination_state(c.text(1)).value_or(db::DeterminationState::no_verdict);  // as determination_from
+            retests.next(c.text(0), state, c.text(3), c.i64(4), c.i64(2), c.text(5), out);
+        }
+    } else {
+        static const std::string q = std::string(kDeterminationColumns) +
+            "WHERE l.name = $1 AND ($2 = '' OR s.started_utc >= $2) AND ($3 = '' OR s.started_utc <= $3) "
+            "ORDER BY d.serial, t.decided_utc DESC, t.lab_id DESC";
+        for (const auto& row : pg_.prepared(what, q, {lot, range.from_utc, range.to_utc}).rows) {
+            const Row c{row};
+            auto d = db::determination_from(c);
+            const auto state = d.state;
+            const std::string serial = d.serial;
+            const std::int64_t lab_sweep = d.sweep_id;
+            if (retests.next(serial, state, c.text(24), c.i64(25), lab_sweep, c.text(27), out)) {
+                ids.push_back(d.sweep_id);
+                out.members.push_back(member_from(c, std::move(d)));
+            }
+        }
+        read_member_sweeps(what, ids, out);
     }
     if (ids.empty()) return;
-    // The judged sweeps' finish time and operator, and their estimates.
+    std::map<std::int64_t, std::size_t> by_sweep;  // a sweep is one device's: one member at most
+    for (std::size_t i = 0; i < out.members.size(); ++i) by_sweep.emplace(out.members[i].sweep_id, i);
+    for (auto& [id, rows] : estimates_of(pg_, ids, false)) out.members[by_sweep.at(id)].estimates = std::move(rows);
+}
+
+// The members' judged sweeps' finish time, operator, orientation and partner.
+void Lab::read_member_sweeps(const std::string& what, const std::vector<std::int64_t>& ids, Members& out) {
+    if (ids.empty()) return;
+    std::map<std::int64_t, std::size_t> by_sweep;
+    for (std::size_t i = 0; i < out.members.size(); ++i) by_sweep.emplace(out.members[i].sweep_id, i);
     for (const auto& row : pg_.prepared(what,
                                         "SELECT s.lab_id, COALESCE(s.finished_utc, ''), r.operator, s.orientation_deg, p.lab_id "
                                         "FROM sweeps s JOIN runs r ON r.station = s.station AND r.id = s.run_id "
@@ -538,7 +616,6 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
         m.orientation_deg = static_cast<int>(c.i64(3));
         m.partner_sweep_id = c.opt_i64(4);
     }
-    for (auto& [id, rows] : estimates_of(pg_, ids, false)) out.members[by_sweep.at(id)].estimates = std::move(rows);
 }
 
 db::LotStatistics Lab::lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,
