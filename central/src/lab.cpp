@@ -95,12 +95,15 @@ std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg
 // its sweeps', its run's and the one it supersedes) the lab's; then its
 // station, its judged sweep's station id and start, and its sweeps'
 // station ids (columns 24-27).
-#define TILTBENCH_DETERMINATION_SELECT                                                                               \
-    "SELECT t.lab_id, t.device_id, t.lot_id, d.serial, l.name, t.part_number, t.kind, t.state, t.reason, t.quantity, " \
-    "t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, t.estimator, "      \
+#define TILTBENCH_DETERMINATION_SELECT_OF(SERIAL, LOT, SWEEPS)                                                    \
+    "SELECT t.lab_id, t.device_id, t.lot_id, " SERIAL ", " LOT ", t.part_number, t.kind, t.state, t.reason, "         \
+    "t.quantity, t.value_deg, t.u_deg, t.expanded_u_deg, t.k, t.limit_deg, t.rule, t.false_accept_probability, "      \
+    "t.estimator, " SWEEPS ", s.lab_id, r.lab_id, sup.lab_id, t.detail_json, t.decided_utc, t.station, s.id, "       \
+    "s.started_utc, t.sweep_ids "
+#define TILTBENCH_SWEEP_LAB_IDS                                                                                      \
     "COALESCE((SELECT string_agg(s2.lab_id::text, ' ' ORDER BY s2.id) FROM sweeps s2 WHERE s2.station = t.station "    \
-    "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), ''), "                                           \
-    "s.lab_id, r.lab_id, sup.lab_id, t.detail_json, t.decided_utc, t.station, s.id, s.started_utc, t.sweep_ids "
+    "  AND s2.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[])), '')"
+#define TILTBENCH_DETERMINATION_SELECT TILTBENCH_DETERMINATION_SELECT_OF("d.serial", "l.name", TILTBENCH_SWEEP_LAB_IDS)
 #define TILTBENCH_DETERMINATION_FROM                                                                                 \
     "FROM determinations t JOIN devices d ON d.station = t.station AND d.id = t.device_id "                          \
     "JOIN lots l ON l.station = t.station AND l.id = t.lot_id "                                                      \
@@ -108,8 +111,20 @@ std::map<std::int64_t, std::vector<db::EstimateRow>> estimates_of(Connection& pg
     "JOIN runs r ON r.station = t.station AND r.id = t.run_id "                                                      \
     "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes "
 constexpr const char* kDeterminationColumns = TILTBENCH_DETERMINATION_SELECT TILTBENCH_DETERMINATION_FROM;
-constexpr const char* kDeterminationSelect = TILTBENCH_DETERMINATION_SELECT;
-constexpr const char* kDeterminationFrom = TILTBENCH_DETERMINATION_FROM;
+// A lot's members (lab_lot_determination m, the lot's name the parameter
+// $1) as kDeterminationColumns reads them, and their sweeps' finish,
+// operator, orientation and partner (columns 28-31): the serial and lot
+// from m, a single sweep's lab id its own (no devices, lots or second
+// sweeps lookup a member).
+constexpr const char* kLotMemberColumns =
+    TILTBENCH_DETERMINATION_SELECT_OF("m.serial", "m.lot",
+                                      "CASE WHEN t.sweep_ids = t.sweep_id::text THEN s.lab_id::text ELSE " TILTBENCH_SWEEP_LAB_IDS " END")
+    ", COALESCE(s.finished_utc, ''), r.operator, s.orientation_deg, p.lab_id "
+    "FROM lab_lot_determination m JOIN determinations t ON t.station = m.station AND t.id = m.determination_id "
+    "JOIN sweeps s ON s.station = t.station AND s.id = t.sweep_id "
+    "JOIN runs r ON r.station = t.station AND r.id = t.run_id "
+    "LEFT JOIN determinations sup ON sup.station = t.station AND sup.id = t.supersedes "
+    "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id ";
 // The same, and the lab id of the determination that supersedes it (column 28).
 constexpr const char* kDeterminationWithSuccessor =
     TILTBENCH_DETERMINATION_SELECT ", nx.by " TILTBENCH_DETERMINATION_FROM
@@ -120,6 +135,8 @@ constexpr const char* kSweepDetermination =
     "(SELECT t.lab_id || ' ' || t.state FROM determinations t WHERE t.station = s.station AND t.device_id = s.device_id "
     "  AND s.id = ANY (string_to_array(t.sweep_ids, ' ')::bigint[]) ORDER BY t.lab_id DESC LIMIT 1)";
 #undef TILTBENCH_DETERMINATION_SELECT
+#undef TILTBENCH_DETERMINATION_SELECT_OF
+#undef TILTBENCH_SWEEP_LAB_IDS
 #undef TILTBENCH_DETERMINATION_FROM
 
 }  // namespace
@@ -549,11 +566,7 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
     std::vector<std::int64_t> ids;
     Retests retests;
     if (range.from_utc.empty() && range.to_utc.empty()) {
-        static const std::string members = std::string(kDeterminationSelect) +
-            ", COALESCE(s.finished_utc, ''), r.operator, s.orientation_deg, p.lab_id " + kDeterminationFrom +
-            "JOIN lab_lot_determination m ON m.station = t.station AND m.determination_id = t.id "
-            "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id "
-            "WHERE m.lot = $1 ORDER BY m.serial";
+        static const std::string members = std::string(kLotMemberColumns) + "WHERE m.lot = $1 ORDER BY m.serial";
         for (const auto& row : pg_.prepared(what, members, {lot}).rows) {
             const Row c{row};
             auto m = member_from(c, db::determination_from(c));
