@@ -551,6 +551,25 @@ struct Retests {
     }
 };
 
+// The members' judged sweeps' finish time, operator, orientation and partner.
+void read_member_sweeps(Connection& pg, const std::string& what, const std::vector<std::int64_t>& ids,
+                        const std::map<std::int64_t, std::size_t>& by_sweep, db::LotMembers& out) {
+    for (const auto& row : pg.prepared(what,
+                                        "SELECT s.lab_id, COALESCE(s.finished_utc, ''), r.operator, s.orientation_deg, p.lab_id "
+                                        "FROM sweeps s JOIN runs r ON r.station = s.station AND r.id = s.run_id "
+                                        "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id "
+                                        "WHERE s.lab_id = ANY($1::bigint[])",
+                                        {array_of(ids)})
+                               .rows) {
+        const Row c{row};
+        auto& m = out.members[by_sweep.at(c.i64(0))];
+        m.finished_utc = c.text(1);
+        m.operator_name = c.text(2);
+        m.orientation_deg = static_cast<int>(c.i64(3));
+        m.partner_sweep_id = c.opt_i64(4);
+    }
+}
+
 }  // namespace
 
 // A whole lot's members are its rows in lab_lot_determination (schema 4:
@@ -563,9 +582,9 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
     const auto part = pg_.prepared(what, "SELECT part_number FROM lots WHERE name = $1 ORDER BY station LIMIT 1", {lot});
     if (part.rows.empty()) throw db::NotFound("no lot '" + lot + "' in the lab database");
     out.part_number = part.rows.front().front().value_or("");
-    std::vector<std::int64_t> ids;
     Retests retests;
-    if (range.from_utc.empty() && range.to_utc.empty()) {
+    const bool whole = range.from_utc.empty() && range.to_utc.empty();
+    if (whole) {
         static const std::string members = std::string(kLotMemberColumns) + "WHERE m.lot = $1 ORDER BY m.serial";
         for (const auto& row : pg_.prepared(what, members, {lot}).rows) {
             const Row c{row};
@@ -574,7 +593,6 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
             m.operator_name = c.text(29);
             m.orientation_deg = static_cast<int>(c.i64(30));
             m.partner_sweep_id = c.opt_i64(31);
-            ids.push_back(m.sweep_id);
             out.members.push_back(std::move(m));
         }
         static const std::string all =
@@ -594,41 +612,19 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
         for (const auto& row : pg_.prepared(what, q, {lot, range.from_utc, range.to_utc}).rows) {
             const Row c{row};
             auto d = db::determination_from(c);
-            const auto state = d.state;
-            const std::string serial = d.serial;
-            const std::int64_t lab_sweep = d.sweep_id;
-            if (retests.next(serial, state, c.text(24), c.i64(25), lab_sweep, c.text(27), out)) {
-                ids.push_back(d.sweep_id);
+            if (retests.next(d.serial, d.state, c.text(24), c.i64(25), d.sweep_id, c.text(27), out))
                 out.members.push_back(member_from(c, std::move(d)));
-            }
         }
-        read_member_sweeps(what, ids, out);
     }
-    if (ids.empty()) return;
+    if (out.members.empty()) return;
+    std::vector<std::int64_t> ids;
     std::map<std::int64_t, std::size_t> by_sweep;  // a sweep is one device's: one member at most
-    for (std::size_t i = 0; i < out.members.size(); ++i) by_sweep.emplace(out.members[i].sweep_id, i);
-    for (auto& [id, rows] : estimates_of(pg_, ids, false)) out.members[by_sweep.at(id)].estimates = std::move(rows);
-}
-
-// The members' judged sweeps' finish time, operator, orientation and partner.
-void Lab::read_member_sweeps(const std::string& what, const std::vector<std::int64_t>& ids, Members& out) {
-    if (ids.empty()) return;
-    std::map<std::int64_t, std::size_t> by_sweep;
-    for (std::size_t i = 0; i < out.members.size(); ++i) by_sweep.emplace(out.members[i].sweep_id, i);
-    for (const auto& row : pg_.prepared(what,
-                                        "SELECT s.lab_id, COALESCE(s.finished_utc, ''), r.operator, s.orientation_deg, p.lab_id "
-                                        "FROM sweeps s JOIN runs r ON r.station = s.station AND r.id = s.run_id "
-                                        "LEFT JOIN sweeps p ON p.station = s.station AND p.id = s.partner_sweep_id "
-                                        "WHERE s.lab_id = ANY($1::bigint[])",
-                                        {array_of(ids)})
-                               .rows) {
-        const Row c{row};
-        auto& m = out.members[by_sweep.at(c.i64(0))];
-        m.finished_utc = c.text(1);
-        m.operator_name = c.text(2);
-        m.orientation_deg = static_cast<int>(c.i64(3));
-        m.partner_sweep_id = c.opt_i64(4);
+    for (std::size_t i = 0; i < out.members.size(); ++i) {
+        ids.push_back(out.members[i].sweep_id);
+        by_sweep.emplace(out.members[i].sweep_id, i);
     }
+    if (!whole) read_member_sweeps(pg_, what, ids, by_sweep, out);
+    for (auto& [id, rows] : estimates_of(pg_, ids, false)) out.members[by_sweep.at(id)].estimates = std::move(rows);
 }
 
 db::LotStatistics Lab::lot_statistics(const std::string& lot, const std::vector<std::string>& estimators,

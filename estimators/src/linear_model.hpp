@@ -71,17 +71,20 @@ double reciprocal_condition(const M& a, const M& inv) {
     return (na > 0.0 && ni > 0.0 && std::isfinite(ni)) ? 1.0 / (na * ni) : 0.0;
 }
 
-// DᵀWD (its upper triangle summed, then mirrored) and DᵀWv in one pass. The
+// DᵀWD (its upper triangle summed, then mirrored) and DᵀWv in one pass,
+// over every point or the points `keep` (indices, the outlier test's). The
 // sums are locals (a register each, unrolled: K is at most 7); summed into
 // the matrices, every term would be a store the next point's loads wait on.
 template <int K, bool Weighted>
 void normal_equations(const Sweep& sweep, const Trig& t, const double* v, Eigen::Matrix<double, K, K>& ata,
-                      Eigen::Matrix<double, K, 1>& atb) {
+                      Eigen::Matrix<double, K, 1>& atb, const std::vector<std::size_t>* keep = nullptr) {
     constexpr int kUpper = K * (K + 1) / 2;
     double sum[kUpper] = {}, rhs[K] = {};
     const double* sn = t.s.data();
     const double* cs = t.c.data();
-    for (std::size_t i = 0; i < sweep.size(); ++i) {
+    const std::size_t n = keep ? keep->size() : sweep.size();
+    for (std::size_t j = 0; j < n; ++j) {
+        const std::size_t i = keep ? (*keep)[j] : j;
         const Eigen::Matrix<double, K, 1> row = basis_row<K>(sn[i], cs[i]);
         double w = 1.0;
         if constexpr (Weighted) w = 1.0 / (sweep.sigma_v[i] * sweep.sigma_v[i]);

@@ -16,36 +16,21 @@ std::optional<Outlier> worst_point(const Sweep& s, const detail::Trig& t, const 
     using Mat = Eigen::Matrix<double, K, K>;
     const std::size_t n = keep.size();
     if (n < static_cast<std::size_t>(K) + 3) return std::nullopt;
-    // DᵀWD's upper triangle and DᵀWv in locals (normal_equations in linear_model.hpp, over `keep`).
-    constexpr int kUpper = K * (K + 1) / 2;
-    double sum[kUpper] = {}, rhs[K] = {};
     const bool weighted = s.weighted();
     const auto weight = [&](std::size_t i) { return weighted ? 1.0 / (s.sigma_v[i] * s.sigma_v[i]) : 1.0; };
-    for (std::size_t i : keep) {
-        const Vec row = detail::basis_row<K>(t.s[i], t.c[i]);
-        const double w = weight(i);
-        int k = 0;
-#pragma GCC unroll 7
-        for (int a = 0; a < K; ++a) {
-            const double wa = w * row(a);
-            rhs[a] += wa * s.output_v[i];
-#pragma GCC unroll 7
-            for (int b = a; b < K; ++b) sum[k++] += wa * row(b);
-        }
-    }
     Mat ata;
     Vec atb;
-    for (int a = 0, k = 0; a < K; ++a) {
-        atb(a) = rhs[a];
-        for (int b = a; b < K; ++b) ata(a, b) = ata(b, a) = sum[k++];
-    }
+    if (weighted)
+        detail::normal_equations<K, true>(s, t, s.output_v.data(), ata, atb, &keep);
+    else
+        detail::normal_equations<K, false>(s, t, s.output_v.data(), ata, atb, &keep);
     const Eigen::LLT<Mat> llt(ata);
     if (llt.info() != Eigen::Success) return std::nullopt;
     const Mat inv = llt.solve(Mat::Identity());
     if (!(detail::reciprocal_condition(ata, inv) > detail::kMinRcond)) return std::nullopt;
     const Vec coef = inv * atb;
     // The leverage hᵢ = wᵢ dᵢᵀ(DᵀWD)⁻¹dᵢ by the symmetric form: the diagonal, twice the upper triangle.
-    double q[kUpper];
+    double q[K * (K + 1) / 2];
     for (int a = 0, k = 0; a < K; ++a)
         for (int b = a; b < K; ++b) q[k++] = (a == b ? 1.0 : 2.0) * inv(a, b);
     double rss = 0.0;

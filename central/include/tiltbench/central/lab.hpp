@@ -81,7 +81,6 @@ private:
     void in_snapshot(const std::string& what, F&& f, Plans plans = Plans::generic);
     struct Members;
     void lot_members(const std::string& lot, const db::DateRange& range, Members& out);
-    void read_member_sweeps(const std::string& what, const std::vector<std::int64_t>& ids, Members& out);
     Connection& pg_;
     bool snapshot_open_ = false;
 };
