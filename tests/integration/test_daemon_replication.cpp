@@ -113,7 +113,13 @@ public:
         ++completed;
         return id;
     }
-    json replication() { return get("/api/v1/health")["replication"]; }
+    // Its /health's replication part, {} when there is no answer (never null:
+    // value() on null throws, and a throw in the test body while its run
+    // threads live ends the binary without a word).
+    json replication() {
+        const auto r = get("/api/v1/health").value("replication", json::object());
+        return r.is_object() ? r : json::object();
+    }
     // Until the station's outbox is empty (read in its SQLite: /health's
     // backlog is as of the replicator's last look, up to its idle interval
     // old) and the last batch went without an error (true), or 60 s.
@@ -154,15 +160,18 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
     constexpr int kRuns = 50;
     std::atomic<int> completed_while_down{0};
     std::atomic<bool> down{false};
-    std::thread ta([&] {
-        for (int k = 0; k < kRuns; ++k) {
+    // std::jthread: a throw in the body below stops and joins them (a
+    // joinable std::thread would end the binary with "terminate called
+    // without an active exception", and the throw's text lost).
+    std::jthread ta([&](std::stop_token stop) {
+        for (int k = 0; k < kRuns && !stop.stop_requested(); ++k) {
             a.run(k);
             if (down) ++completed_while_down;
         }
     });
-    std::thread tb([&] {
+    std::jthread tb([&](std::stop_token stop) {
         bool killed = false;
-        for (int k = 0; k < kRuns; ++k) {
+        for (int k = 0; k < kRuns && !stop.stop_requested(); ++k) {
             if (k < 25 || killed) {
                 b.run(k);
                 if (down) ++completed_while_down;
@@ -212,7 +221,7 @@ TEST(StationReplication, TwoStationsFiftyRunsEachThroughACrashACutAndAKillArrive
     const auto lag = b.replication();
     EXPECT_FALSE(lag.value("connected", true)) << lag.dump();
     EXPECT_GT(lag.value("backlog_rows", 0), 0) << lag.dump();
-    EXPECT_TRUE(lag["oldest_age_s"].is_number()) << lag.dump();
+    EXPECT_TRUE(lag.contains("oldest_age_s") && lag["oldest_age_s"].is_number()) << lag.dump();
     EXPECT_NE(lag.value("last_error", "").find("PostgreSQL at"), std::string::npos) << lag.dump();
     const auto metrics = b.text("/metrics");
     EXPECT_EQ(promtool_check(metrics, b.dir().path()), "");
