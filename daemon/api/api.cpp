@@ -57,26 +57,25 @@ namespace {
 constexpr int kWorkers = 2;  // the server's pool, and as many read connections
 
 // Read-only connections to the database, one per worker: reads run side by
-// side (WAL), never behind one another nor behind the engine's writes. Each
-// keeps the answers it wrote until anything is committed (reads::AnswerCache).
+// side (WAL), never behind one another nor behind the engine's writes. The
+// answers they write are kept in one cache until anything is committed
+// (reads::AnswerCache, on a read-only connection of its own).
 struct Reader {
     std::unique_ptr<db::Store> store;
-    std::unique_ptr<reads::AnswerCache> cache;
 };
 using Readers = Pool<Reader>;
 
-std::vector<Reader> open_readers(const std::string& path, int n) {
+db::OpenOptions read_only_checked() {
     db::OpenOptions o;
     o.read_only = true;
     o.check = false;      // the service checked the file when it opened it
-    o.one_thread = true;  // a lease is one thread's at a time
+    o.one_thread = true;  // a lease is one thread's at a time; the cache's own under its lock
+    return o;
+}
+
+std::vector<Reader> open_readers(const std::string& path, int n) {
     std::vector<Reader> out;
-    for (int i = 0; i < n; ++i) {
-        Reader r;
-        r.store = std::make_unique<db::Store>(db::Store::open(path, o));
-        r.cache = std::make_unique<reads::AnswerCache>(*r.store);
-        out.push_back(std::move(r));
-    }
+    for (int i = 0; i < n; ++i) out.push_back({std::make_unique<db::Store>(db::Store::open(path, read_only_checked()))});
     return out;
 }
 
@@ -110,6 +109,8 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     std::atomic<central::Replicator*> replicator{nullptr};  // to the lab database, if any (set before the engine runs)
     std::atomic<Publishing*> publishing{nullptr};       // to the factory, if any (told of progress from the engine's thread)
     Readers readers;
+    db::Store cache_probe;      // the answer cache's own connection (its data_version)
+    reads::AnswerCache answers;  // every reader's, and the event loop's (kept answers given without a worker)
     Events events;  // GET /events (before the campaigns: their prompts come here)
     // The audit log (its own connection): every state-changing request is
     // recorded after its answer is made, by the worker that made it.
@@ -141,6 +142,8 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
           token(std::move(tok)),
           version_(std::move(ver)),
           readers(open_readers(db_path, kWorkers)),
+          cache_probe(db::Store::open(db_path, read_only_checked())),
+          answers(cache_probe),
           events(s.api.max_event_clients),
           audit_log(db::Store::open(db_path, checked_already())),
           people(db::Store::open(db_path, checked_already()), token),
@@ -158,6 +161,18 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     // The route for a request's head, or the answer that refuses it before its body is read.
     http::Admission admit(http::Request& rq);
+
+    // A read's answer the cache keeps (its route's key), given on the event
+    // loop and counted as its handler's would be; none: a worker makes it.
+    std::optional<http::Response> kept_answer(const Route& r, const http::Request& rq) {
+        if (!r.key) return std::nullopt;
+        const auto key = r.key(rq);
+        const auto text = key ? answers.find(*key) : nullptr;
+        if (!text) return std::nullopt;
+        auto res = reads::kept_reply(*text);
+        count_request(std::string(r.method) + " " + r.path, res.status);
+        return res;
+    }
 
     void prompt_opened(const drv::Prompt& p) override {
         prompt.open(p);
@@ -388,47 +403,13 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         return json_reply(200, {{"id", id}, {"action", action}, {"kind", "tilt"}});
     }
 
-    // A campaign: its record, state, runs, the remount prompt waiting, and per
-    // device what its pairs gave (the reversal at 0/180 and 90/270, the vector).
+    // A campaign as mappers::campaign shows it, its runs' states as this service words them.
     json campaign_json(const CampaignStatus& st) {
-        const auto& c = st.record;
-        const auto asked = json::parse(c.request_json, nullptr, false);
-        json out = {{"id", c.id}, {"state", st.state}, {"step", st.step}, {"steps", c.orientations_deg.size()},
-                    {"orientations_deg", c.orientations_deg}, {"station", c.station}, {"created_utc", c.created_utc},
-                    {"ended_utc", c.end_state ? json(c.ended_utc) : json(nullptr)}, {"reason", c.end_reason},
-                    {"prompt", st.prompt ? mappers::prompt(*st.prompt, std::nullopt) : json(nullptr)}};
-        for (const char* k : {"devices", "lot", "part_number", "profile", "operator"})
-            if (asked.is_object() && asked.contains(k)) out[k] = asked[k];
         const auto live = live_run();
         auto lease = readers.lease();
-        auto& store = *lease->store;
-        json runs = json::array();
-        std::map<std::string, std::pair<std::optional<db::Store::ReversalResult>, std::optional<db::Store::ReversalResult>>> axes;
-        for (std::size_t i = 0; i < c.run_ids.size(); ++i) {
-            const auto sweeps = store.sweeps_of_run(c.run_ids[i]);
-            const auto state = reads::shown_state(*this, c.run_ids[i], db::run_state_of(sweeps), live);
-            runs.push_back({{"step", i}, {"orientation_deg", c.orientations_deg[i]}, {"run_id", c.run_ids[i]}, {"state", state}});
-            for (const auto& sw : sweeps)
-                for (const auto& e : store.estimates(sw.id)) {
-                    if (e.estimator != est::kReversal || !e.ok || !e.misalignment_deg || !e.uncertainty_deg ||
-                        e.has_flag("pair_inconsistent"))
-                        continue;
-                    auto& axis = sw.orientation_deg % 180 == 0 ? axes[sw.serial].first : axes[sw.serial].second;
-                    axis = db::Store::ReversalResult{sw.id, c.run_ids[i], sw.orientation_deg, *e.misalignment_deg,
-                                                     *e.uncertainty_deg, e.flags, sw.started_utc};
-                }
-        }
-        out["runs"] = runs;
-        json results = json::array();
-        if (out.contains("devices"))
-            for (const auto& d : out["devices"]) {
-                const auto serial = d.get<std::string>();
-                json r = {{"serial", serial}};
-                r.update(mappers::misalignment_vector(axes[serial].first, axes[serial].second));
-                results.push_back(std::move(r));
-            }
-        out["results"] = results;
-        return out;
+        return mappers::campaign(st, *lease->store, [&](std::int64_t run, db::RunState stored) {
+            return reads::shown_state(*this, run, stored, live);
+        });
     }
 
     http::Response start_campaign(const http::Request& rq, const Principal& who) {
@@ -551,7 +532,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     http::Response answer(const Route& route, const http::Request& rq, const Principal& who) {
         if (route.serves == routes::Serves::both) {
             auto lease = readers.lease();
-            reads::Reads r{*lease->store, *this, lease->cache.get(), who.name};
+            reads::Reads r{*lease->store, *this, &answers, who.name};
             return route.read(r, rq);
         }
         return own(route.own, rq, who);
@@ -704,6 +685,12 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         m.http_requests = http_requests.snapshot();
         for (const auto& [bus, h] : bench.ctx->request_latency) m.modbus_latency[bus] = h->snapshot();
         m.event_clients = events.clients();
+        const auto kept = answers.counts();
+        m.answers_found = kept.found;
+        m.answers_got = kept.got;
+        m.answers_made = kept.made;
+        m.answers_kept = kept.answers;
+        m.answers_kept_bytes = kept.bytes;
         std::error_code ec;
         for (const auto& f : {db_path, db_path + "-wal"}) {
             const auto n = std::filesystem::file_size(f, ec);
@@ -734,6 +721,7 @@ http::Admission Api::Impl::admit(http::Request& rq) {
             if (rq.method != "GET") record(r, rq, *no, who);  // who tried what, refused at the head
             return {std::move(*no), {}, false};
         }
+        if (auto kept = kept_answer(r, rq)) return {std::move(*kept), {}, false};
         return {std::nullopt, [this, &r, who](const http::Request& q) { return dispatch(r, q, who); }, r.run == routes::Run::pool};
     }
     if (path_known) {

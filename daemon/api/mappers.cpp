@@ -1,10 +1,12 @@
 #include "mappers.hpp"
 
 #include <algorithm>
+#include <map>
 #include <sstream>
 
 #include "json_writer.hpp"
 #include "tiltbench/central/replicator.hpp"
+#include "tiltbench/daemon/campaign.hpp"
 #include "tiltbench/daemon/csv.hpp"
 #include "tiltbench/estimators/result.hpp"
 #include "tiltbench/estimators/reversal.hpp"
@@ -424,6 +426,45 @@ json certificate(const db::CertificateRow& c) {
               {"replaced_by", or_null(c.replaced_by)}, {"issued_utc", c.issued_utc},  {"issued_by", c.issued_by}};
     if (!c.station.empty()) j["station"] = c.station;
     return j;
+}
+
+nlohmann::json campaign(const CampaignStatus& st, db::Store& store,
+                        const std::function<std::string(std::int64_t, db::RunState)>& shown_state) {
+    const auto& c = st.record;
+    const auto asked = json::parse(c.request_json, nullptr, false);
+    json out = {{"id", c.id}, {"state", st.state}, {"step", st.step}, {"steps", c.orientations_deg.size()},
+                {"orientations_deg", c.orientations_deg}, {"station", c.station}, {"created_utc", c.created_utc},
+                {"ended_utc", c.end_state ? json(c.ended_utc) : json(nullptr)}, {"reason", c.end_reason},
+                {"prompt", st.prompt ? prompt(*st.prompt, std::nullopt) : json(nullptr)}};
+    for (const char* k : {"devices", "lot", "part_number", "profile", "operator"})
+        if (asked.is_object() && asked.contains(k)) out[k] = asked[k];
+    json runs = json::array();
+    std::map<std::string, std::pair<std::optional<db::Store::ReversalResult>, std::optional<db::Store::ReversalResult>>> axes;
+    for (std::size_t i = 0; i < c.run_ids.size(); ++i) {
+        const auto sweeps = store.sweeps_of_run(c.run_ids[i]);
+        const auto state = shown_state(c.run_ids[i], db::run_state_of(sweeps));
+        runs.push_back({{"step", i}, {"orientation_deg", c.orientations_deg[i]}, {"run_id", c.run_ids[i]}, {"state", state}});
+        for (const auto& sw : sweeps)
+            for (const auto& e : store.estimates(sw.id)) {
+                if (e.estimator != est::kReversal || !e.ok || !e.misalignment_deg || !e.uncertainty_deg ||
+                    e.has_flag("pair_inconsistent"))
+                    continue;
+                auto& axis = sw.orientation_deg % 180 == 0 ? axes[sw.serial].first : axes[sw.serial].second;
+                axis = db::Store::ReversalResult{sw.id, c.run_ids[i], sw.orientation_deg, *e.misalignment_deg,
+                                                 *e.uncertainty_deg, e.flags, sw.started_utc};
+            }
+    }
+    out["runs"] = runs;
+    json results = json::array();
+    if (out.contains("devices"))
+        for (const auto& d : out["devices"]) {
+            const auto serial = d.get<std::string>();
+            json r = {{"serial", serial}};
+            r.update(misalignment_vector(axes[serial].first, axes[serial].second));
+            results.push_back(std::move(r));
+        }
+    out["results"] = results;
+    return out;
 }
 
 }  // namespace tiltbench::daemon::mappers

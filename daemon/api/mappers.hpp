@@ -2,6 +2,7 @@
 // so that every route that shows an estimate or a verdict shows the same.
 #pragma once
 
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
 
@@ -11,6 +12,7 @@
 
 namespace tiltbench::daemon {
 class JsonWriter;
+struct CampaignStatus;
 }
 namespace tiltbench::central {
 struct ReplicationStatus;
@@ -38,6 +40,11 @@ nlohmann::json device_summary(const db::DeviceSummary& d);
 // both: 0/180 deg gives E_x, 90/270 deg gives E_y (docs/metrology.md).
 nlohmann::json misalignment_vector(const std::optional<db::Store::ReversalResult>& x,
                                    const std::optional<db::Store::ReversalResult>& y);
+// A campaign: its record, state, runs (each's state as `shown_state` words
+// its stored one), the remount prompt waiting, and per device what its
+// pairs gave (the reversal at 0/180 and 90/270, the vector).
+nlohmann::json campaign(const CampaignStatus& st, db::Store& store,
+                        const std::function<std::string(std::int64_t, db::RunState)>& shown_state);
 // GET /devices/{serial}/vector: from the latest consistent reversal of each
 // axis among `reversals` (newest first, as device_reversals gives them).
 nlohmann::json device_vector(const std::string& serial, const std::vector<db::Store::ReversalResult>& reversals);

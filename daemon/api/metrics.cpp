@@ -117,6 +117,16 @@ std::string prometheus_text(const ServiceMetrics& m) {
     o += "tiltbench_event_clients " + std::to_string(m.event_clients) + "\n";
     family(o, "tiltbench_database_bytes", "gauge", "Size of the SQLite database file and its write-ahead log.");
     o += "tiltbench_database_bytes " + std::to_string(m.database_bytes) + "\n";
+    family(o, "tiltbench_answer_cache_hits_total", "counter",
+           "Read answers given from the answer cache: on the event loop (loop) or by a worker (worker).");
+    o += "tiltbench_answer_cache_hits_total{on=\"loop\"} " + std::to_string(m.answers_found) + "\n";
+    o += "tiltbench_answer_cache_hits_total{on=\"worker\"} " + std::to_string(m.answers_got) + "\n";
+    family(o, "tiltbench_answer_cache_made_total", "counter", "Read answers made from the database for the answer cache.");
+    o += "tiltbench_answer_cache_made_total " + std::to_string(m.answers_made) + "\n";
+    family(o, "tiltbench_answer_cache_answers", "gauge", "Answers the cache keeps now (until the next commit).");
+    o += "tiltbench_answer_cache_answers " + std::to_string(m.answers_kept) + "\n";
+    family(o, "tiltbench_answer_cache_bytes", "gauge", "Bytes of the answers the cache keeps now (keys and texts).");
+    o += "tiltbench_answer_cache_bytes " + std::to_string(m.answers_kept_bytes) + "\n";
     if (const auto& r = m.replication) {
         family(o, "tiltbench_replication_connected", "gauge", "1 while the replicator has a connection to the lab database.");
         o += "tiltbench_replication_connected " + std::string(r->connected ? "1" : "0") + "\n";

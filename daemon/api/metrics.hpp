@@ -54,6 +54,9 @@ struct ServiceMetrics {
     };
     std::optional<Replication> replication;
     std::vector<publish::PublisherStatus> publishers;  // config "publish"
+    // The read routes' answer cache (reads::AnswerCache).
+    std::uint64_t answers_found = 0, answers_got = 0, answers_made = 0;
+    std::size_t answers_kept = 0, answers_kept_bytes = 0;
 };
 
 std::string prometheus_text(const ServiceMetrics& m);

@@ -34,34 +34,84 @@ std::string shown_state(const Service& service, std::int64_t run_id, db::RunStat
     return service.stored_state_word(stored);
 }
 
-std::string AnswerCache::get(const std::string& key, const std::function<std::string()>& make) {
-    // The version first: an answer made after it is as new as it, or newer.
-    const auto v = store_->data_version();
+std::int64_t AnswerCache::version_now() {
+    std::int64_t v = -1;
+    try {
+        v = probe_->data_version();
+    } catch (const std::exception&) {
+        v = -1;  // unknown: nothing is found, nothing kept
+    }
     if (v != version_) {
         recent_.clear();
         index_.clear();
         bytes_ = 0;
         version_ = v;
     }
-    if (const auto it = index_.find(key); it != index_.end()) {
-        recent_.splice(recent_.begin(), recent_, it->second);  // now the most recent
-        return it->second->text;
+    return v;
+}
+
+std::shared_ptr<const std::string> AnswerCache::find(const std::string& key) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (version_now() < 0) return nullptr;
+    const auto it = index_.find(key);
+    if (it == index_.end()) return nullptr;
+    recent_.splice(recent_.begin(), recent_, it->second);  // now the most recent
+    ++counts_.found;
+    return it->second->text;
+}
+
+std::string AnswerCache::get(const std::string& key, const std::function<std::string()>& make) {
+    // The version first: an answer made after it is as new as it, or newer.
+    std::int64_t before = -1;
+    {
+        std::lock_guard<std::mutex> lock(mu_);
+        before = version_now();
+        if (const auto it = before < 0 ? index_.end() : index_.find(key); it != index_.end()) {
+            recent_.splice(recent_.begin(), recent_, it->second);
+            ++counts_.got;
+            return *it->second->text;
+        }
     }
-    std::string text = make();
-    const std::size_t size = key.size() + text.size();
-    if (size > max_bytes_) return text;
+    auto text = std::make_shared<const std::string>(make());
+    std::lock_guard<std::mutex> lock(mu_);
+    ++counts_.made;
+    // Kept only if nothing was committed while it was made: then it is the answer as of `before`, which is now.
+    if (before >= 0 && version_now() == before) keep(key, text);
+    return *text;
+}
+
+void AnswerCache::keep(const std::string& key, std::shared_ptr<const std::string> text) {
+    const std::size_t size = key.size() + text->size();
+    if (size > max_bytes_ || index_.count(key)) return;  // too large; or another thread kept it meanwhile
     while (bytes_ + size > max_bytes_ && !recent_.empty()) forget_oldest();
-    recent_.push_front({key, text});
+    recent_.push_front({key, std::move(text)});
     index_.emplace(key, recent_.begin());
     bytes_ += size;
-    return text;
 }
 
 void AnswerCache::forget_oldest() {
     const Answer& a = recent_.back();
-    bytes_ -= a.key.size() + a.text.size();
+    bytes_ -= a.key.size() + a.text->size();
     index_.erase(a.key);
     recent_.pop_back();
+}
+
+std::size_t AnswerCache::bytes() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return bytes_;
+}
+
+std::size_t AnswerCache::answers() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    return index_.size();
+}
+
+AnswerCache::Counts AnswerCache::counts() const {
+    std::lock_guard<std::mutex> lock(mu_);
+    Counts c = counts_;
+    c.answers = index_.size();
+    c.bytes = bytes_;
+    return c;
 }
 
 std::optional<http::Response> bad_id(const http::Request& rq, std::int64_t& id, const char* what) {
@@ -367,12 +417,20 @@ http::Response devices(Reads& r, const http::Request& rq) {
                             {"next_after", more ? json(rows.back().serial) : json(nullptr)}});
 }
 
+std::optional<std::string> device_history_key(const http::Request& rq) {
+    const auto page = requests::page(rq.param);
+    if (!page.value) return std::nullopt;
+    return "history " + std::to_string(page.value->limit) + " " + std::to_string(page.value->offset) + " " + rq.captures.at(0);
+}
+
+http::Response kept_reply(const std::string& text) { return text_reply(text); }
+
 http::Response device_history(Reads& r, const http::Request& rq) {
     const auto page = requests::page(rq.param);
     if (!page.value) return error(400, page.code, page.error);
     const std::string& serial = rq.captures.at(0);
-    const auto key = "history " + std::to_string(page.value->limit) + " " + std::to_string(page.value->offset) + " " + serial;
-    return text_reply(r.cached(key, [&] { return mappers::device_history(serial, *page.value, r.records.device_history(serial, *page.value)); }));
+    return text_reply(r.cached(*device_history_key(rq),
+                               [&] { return mappers::device_history(serial, *page.value, r.records.device_history(serial, *page.value)); }));
 }
 
 namespace {

@@ -9,6 +9,8 @@
 #include <cstdint>
 #include <functional>
 #include <list>
+#include <memory>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -67,38 +69,59 @@ protected:
 std::string shown_state(const Service& service, std::int64_t run_id, db::RunState stored,
                         const std::optional<LiveRun>& live);
 
-// The answers one read connection of a station wrote (text, by key), kept
-// until anything is committed to its file: PRAGMA data_version moves on
-// every commit of another connection, and a reader commits nothing. So a
-// kept answer is always the one a query would give now. Within its byte
-// budget (keys and texts), the least recently used answer goes first; one
-// larger than the whole budget is not kept.
+// The answers a station's read routes wrote (text, by key), one cache for
+// every reader and the event loop, kept until anything is committed to the
+// file: PRAGMA data_version on its own connection (`probe`, used only under
+// its lock) moves on every commit of another connection. An answer is kept
+// only when no commit came between the version read before it was made and
+// the one after, so a kept answer is always the one a query would give now.
+// Within its byte budget (keys and texts), the least recently used answer
+// goes first; one larger than the whole budget is not kept. `find` is what
+// the event loop asks before it hands a request to a worker.
 class AnswerCache {
 public:
-    static constexpr std::size_t kMaxBytes = 4 << 20;
-    explicit AnswerCache(db::Store& store, std::size_t max_bytes = kMaxBytes) : store_(&store), max_bytes_(max_bytes) {}
+    static constexpr std::size_t kMaxBytes = std::size_t{64} << 20;
+    explicit AnswerCache(db::Store& probe, std::size_t max_bytes = kMaxBytes) : probe_(&probe), max_bytes_(max_bytes) {}
+    AnswerCache(const AnswerCache&) = delete;
+    AnswerCache& operator=(const AnswerCache&) = delete;
+    // The kept answer, or none (none either when the version cannot be read).
+    std::shared_ptr<const std::string> find(const std::string& key);
+    // The kept answer, else make()'s, kept.
     std::string get(const std::string& key, const std::function<std::string()>& make);
-    std::size_t bytes() const { return bytes_; }
-    std::size_t answers() const { return index_.size(); }
+    std::size_t bytes() const;
+    std::size_t answers() const;
+    // Since it was made: answers given from it by find (the event loop) and
+    // by get (a worker), and answers get made.
+    struct Counts {
+        std::uint64_t found = 0, got = 0, made = 0;
+        std::size_t answers = 0, bytes = 0;
+    };
+    Counts counts() const;
 
 private:
     struct Answer {
-        std::string key, text;
+        std::string key;
+        std::shared_ptr<const std::string> text;
     };
+    // Under mu_: the version now, everything forgotten when it moved; -1 when it cannot be read.
+    std::int64_t version_now();
+    void keep(const std::string& key, std::shared_ptr<const std::string> text);
     void forget_oldest();
-    db::Store* store_;
+    mutable std::mutex mu_;
+    db::Store* probe_;
     std::size_t max_bytes_;
     std::int64_t version_ = -1;
     std::list<Answer> recent_;  // the most recently used first
     std::unordered_map<std::string, std::list<Answer>::iterator> index_;
     std::size_t bytes_ = 0;
+    Counts counts_;
 };
 
 // One request's reading.
 struct Reads {
     db::Records& records;
     const Service& service;
-    AnswerCache* cache = nullptr;  // the lab's service keeps none
+    AnswerCache* cache = nullptr;  // the station's one; the lab's service keeps none
     std::string user{};            // who asks (a user's name, "token-file", '' none): who issues a certificate
     std::string cached(const std::string& key, const std::function<std::string()>& make) const {
         return cache ? cache->get(key, make) : make();
@@ -106,6 +129,14 @@ struct Reads {
 };
 
 using Handler = http::Response (*)(Reads&, const http::Request&);
+// The key a request's answer is kept under, known from the request alone
+// (none: it keeps none, or the request is bad and its handler says why), so
+// the event loop gives a kept answer itself (AnswerCache::find, kept_reply)
+// without handing the request to a worker.
+using Key = std::optional<std::string> (*)(const http::Request&);
+std::optional<std::string> device_history_key(const http::Request&);
+// A kept answer as its route's handler replies with it.
+http::Response kept_reply(const std::string& text);
 
 http::Response runs(Reads&, const http::Request&);
 http::Response run(Reads&, const http::Request&);

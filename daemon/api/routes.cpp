@@ -61,7 +61,7 @@ const Route kRoutes[] = {
     {"GET", "/api/v1/devices", Privilege::read, Run::pool, reads::devices, Own::none, Serves::both,
      "Devices by serial: ?prefix, after=SERIAL (the cursor: next_after), limit"},
     {"GET", "/api/v1/devices/{serial}/history", Privilege::read, Run::pool, reads::device_history, Own::none, Serves::both,
-     "Every sweep of a device, newest first"},
+     "Every sweep of a device, newest first", reads::device_history_key},
     {"GET", "/api/v1/devices/{serial}/determinations", Privilege::read, Run::pool, reads::device_determinations, Own::none, Serves::both,
      "A device's determinations, newest first: each plan's (single, reversal, two_axis) state, quantity with u, U and k, "
      "rule and sweeps; ?limit"},

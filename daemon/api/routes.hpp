@@ -80,6 +80,7 @@ struct Route {
     Own own;              // the others
     Serves serves;
     const char* summary;
+    reads::Key key = nullptr;  // a station's kept answers, found on the event loop (reads::Key)
 };
 
 std::span<const Route> all();

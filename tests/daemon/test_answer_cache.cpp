@@ -67,3 +67,44 @@ TEST(AnswerCache, TheLeastRecentlyUsedGoesFirstWithinTheBudget) {
     EXPECT_EQ(c.made["z"], 2);
     EXPECT_LE(cache.bytes(), 100u);
 }
+
+TEST(AnswerCache, FindGivesAKeptAnswerOnlyUntilAnotherConnectionCommits) {
+    tiltbench::testing_support::TempDir dir("tiltbench-cache");
+    auto reader = db::Store::open((dir / "t.db").string());
+    auto writer = db::Store::open((dir / "t.db").string());
+    AnswerCache cache(reader);
+    Counted c;
+    EXPECT_EQ(cache.find("a"), nullptr) << "nothing kept yet";
+    cache.get("a", c.text("a", 10));
+    const auto kept = cache.find("a");
+    ASSERT_NE(kept, nullptr);
+    EXPECT_EQ(*kept, std::string(10, 'a'));
+    writer.ensure_station("bench-b");
+    EXPECT_EQ(cache.find("a"), nullptr) << "forgotten at the commit";
+    EXPECT_EQ(cache.answers(), 0u);
+    EXPECT_EQ(*kept, std::string(10, 'a')) << "an answer already given stays whole";
+    const auto n = cache.counts();
+    EXPECT_EQ(n.found, 1u);
+    EXPECT_EQ(n.made, 1u);
+}
+
+// An answer made while another connection commits may be the one before
+// the commit or after it: it is given, and not kept.
+TEST(AnswerCache, AnAnswerMadeAcrossACommitIsGivenNotKept) {
+    tiltbench::testing_support::TempDir dir("tiltbench-cache");
+    auto reader = db::Store::open((dir / "t.db").string());
+    auto writer = db::Store::open((dir / "t.db").string());
+    AnswerCache cache(reader);
+    int made = 0;
+    const auto across = [&] {
+        ++made;
+        writer.ensure_station("bench-" + std::to_string(made));  // committed while the answer is made
+        return std::string("old");
+    };
+    EXPECT_EQ(cache.get("a", across), "old");
+    EXPECT_EQ(cache.find("a"), nullptr);
+    EXPECT_EQ(cache.answers(), 0u);
+    EXPECT_EQ(cache.get("a", [] { return std::string("new"); }), "new") << "made again, from the records as they are now";
+    EXPECT_EQ(*cache.find("a"), "new");
+    EXPECT_EQ(made, 1);
+}

@@ -11,6 +11,7 @@
 #include "daemon_fixture.hpp"
 #include "daemon_process.hpp"
 #include "files.hpp"
+#include "prometheus.hpp"
 #include "sim_process.hpp"
 #include "tiltbench/config/config.hpp"
 #include "tiltbench/daemon/api.hpp"
@@ -20,8 +21,52 @@ using nlohmann::json;
 using tiltbench::testing_support::Daemon;
 using tiltbench::testing_support::DaemonProcess;
 using tiltbench::testing_support::SimProcess;
+using tiltbench::testing_support::samples;
 namespace fs = std::filesystem;
 
+
+// A device's history is made once and kept until the next commit: asked
+// again, the event loop gives the kept answer itself (counted on="loop" in
+// /metrics, no worker made it again); after a commit (the device's next
+// sweep) the answer has it.
+TEST_F(Daemon, AKeptHistoryIsGivenOnTheLoopUntilTheNextCommit) {
+    start();
+    const auto hits = [&](const char* on) {
+        auto r = cli_->Get("/metrics");
+        return r ? samples(r->body)[std::string("tiltbench_answer_cache_hits_total{on=\"") + on + "\"}"] : -1.0;
+    };
+    const auto made = [&] {
+        auto r = cli_->Get("/metrics");
+        return r ? samples(r->body)["tiltbench_answer_cache_made_total"] : -1.0;
+    };
+    auto [status, body] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status, 202) << body.dump();
+    wait_state(body["id"].get<std::int64_t>(), "completed");
+    const std::string path = "/api/v1/devices/MA7/history";
+    const auto first = get(path);
+    ASSERT_EQ(first["sweeps"].size(), 1u);
+    const double loop_before = hits("loop"), made_before = made();
+    for (int i = 0; i < 5; ++i) EXPECT_EQ(get(path), first);
+    EXPECT_EQ(hits("loop") - loop_before, 5) << "the kept answer given on the event loop";
+    EXPECT_EQ(made() - made_before, 0) << "and not made again";
+    EXPECT_EQ(get(path + "?limit=5")["sweeps"].size(), 1u) << "another page is another answer";
+    EXPECT_EQ(get(path + "?limit=0x", 400)["error"], "bad_request") << "a bad page is its handler's 400, not a kept answer";
+
+    auto [status2, body2] = post("/api/v1/sweeps", sweep_body());
+    ASSERT_EQ(status2, 202) << body2.dump();
+    const auto second_id = body2["id"].get<std::int64_t>();
+    wait_state(second_id, "completed");
+    json now;
+    for (int i = 0; i < 500; ++i) {
+        now = get(path);
+        if (now["sweeps"].size() == 2u && now["sweeps"][0].value("status", "") == "completed") break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    ASSERT_EQ(now["sweeps"].size(), 2u) << "the commit's sweep is in the next answer: " << now.dump();
+    EXPECT_EQ(now["sweeps"][0]["run_id"], second_id);
+    EXPECT_EQ(now["sweeps"][0]["status"], "completed");
+    EXPECT_EQ(now["sweeps"][1], first["sweeps"][0]);
+}
 
 TEST_F(Daemon, FullSweepThroughRestStoresEstimatesHistoryAndLotStatistics) {
     start();
