@@ -575,7 +575,8 @@ void read_member_sweeps(Connection& pg, const std::string& what, const std::vect
 // A whole lot's members are its rows in lab_lot_determination (schema 4:
 // each serial's latest determination, the same rule), read with their
 // sweeps' finish, operator, orientation and partner in one statement; the
-// retests from every determination's few columns. With a date range the
+// retests from every determination's few columns (lab_lot_every_determination,
+// schema 11). With a date range the
 // members are the latest among those in it: every determination read in full.
 void Lab::lot_members(const std::string& lot, const db::DateRange& range, Members& out) {
     const std::string what = "read the members of lot '" + lot + "'";
@@ -596,10 +597,8 @@ void Lab::lot_members(const std::string& lot, const db::DateRange& range, Member
             out.members.push_back(std::move(m));
         }
         static const std::string all =
-            "SELECT d.serial, t.state, s.lab_id, t.station, t.sweep_id, t.sweep_ids FROM determinations t "
-            "JOIN lots l ON l.station = t.station AND l.id = t.lot_id JOIN devices d ON d.station = t.station AND d.id = t.device_id "
-            "JOIN sweeps s ON s.station = t.station AND s.id = t.sweep_id "
-            "WHERE l.name = $1 ORDER BY d.serial, t.decided_utc DESC, t.lab_id DESC";
+            "SELECT serial, state, sweep_lab_id, station, sweep_id, sweep_ids FROM lab_lot_every_determination "
+            "WHERE lot = $1 ORDER BY serial, decided_utc DESC, lab_id DESC";
         for (const auto& row : pg_.prepared(what + ": its retests", all, {lot}).rows) {
             const Row c{row};
             const auto state = db::determination_state(c.text(1)).value_or(db::DeterminationState::no_verdict);  // as determination_from

@@ -194,6 +194,8 @@ TEST(LabLots, EachSerialsLatestDeterminationAcrossTheStationsIsItsMember) {
     for (const char* f : {"lab_lot_member_note()", "lab_lot_lots_note()", "lab_lot_runs_note()", "lab_lot_sweeps_note()",
                           "lab_lot_count(text, bigint, text, determinations, int)"})
         pg.exec("back to schema 3", std::string("DROP FUNCTION ") + f + " CASCADE");
+    pg.exec("back to schema 3", "DROP TABLE lab_lot_every_determination");  // schema 11's
+    pg.exec("back to schema 3", "DROP FUNCTION lab_lot_every_determination_note() CASCADE");
     pg.exec("back to schema 3", "DELETE FROM tiltbench_schema WHERE version >= 4");
     ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);  // 4 again, and those after it
     expect_lot(lab);

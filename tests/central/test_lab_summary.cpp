@@ -95,6 +95,8 @@ TEST(LabLotSummary, EqualsTheMembersRecomputedAfterRetestsReplaysAndLateArrivals
     for (const char* f : {"lab_lot_member_note()", "lab_lot_lots_note()", "lab_lot_runs_note()", "lab_lot_sweeps_note()",
                           "lab_lot_count(text, bigint, text, determinations, int)"})
         pg.exec("back to schema 9", std::string("DROP FUNCTION ") + f + " CASCADE");
+    pg.exec("back to schema 9", "DROP TABLE lab_lot_every_determination");  // schema 11's
+    pg.exec("back to schema 9", "DROP FUNCTION lab_lot_every_determination_note() CASCADE");
     pg.exec("back to schema 9", "DELETE FROM tiltbench_schema WHERE version >= 10");
     ASSERT_EQ(central::migrate(pg), central::kLatestCentralSchema);
     expect_summaries_match(lab, made, "rebuilt");

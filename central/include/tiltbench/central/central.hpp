@@ -14,7 +14,7 @@ struct OutboxBatch;
 
 namespace tiltbench::central {
 
-inline constexpr int kLatestCentralSchema = 10;
+inline constexpr int kLatestCentralSchema = 11;
 
 // Brings the lab database's schema up to kLatestCentralSchema (each
 // migration in its own transaction, under an advisory lock: stations that
