@@ -6,8 +6,10 @@
 //  1. Speed: wrk (2 threads, 16 connections) on /health, on one 20-sweep
 //     device history asked again and again (the readers' answer cache holds
 //     it until the next commit: one a point, with the sweep running), and on
-//     the history of one of 1,000 20-sweep devices at random (mostly
-//     uncached: the SQL and the JSON writer); then nginx serving the same
+//     the history of one of 1,000 20-sweep devices at random (the answer
+//     cache holds all 1,000 between two point commits: each round prints
+//     how many answers were kept and how many made, the SQL and the JSON
+//     writer, with /metrics' counters); then nginx serving the same
 //     bytes as static files, alternating, `rounds` times; medians and ratios.
 //  2. Load and abuse, all at once: 200 event-stream clients (4 addresses),
 //     64 idle sockets, 20 slowloris clients (a header byte a second,
@@ -144,6 +146,23 @@ std::string get_body(int port, const std::string& path) {
     return r ? r->body : std::string();
 }
 
+// The answer cache's counters in the station's /metrics.
+struct CacheCounts {
+    double loop = 0, worker = 0, made = 0;
+};
+CacheCounts cache_counts(int port) {
+    CacheCounts c;
+    const auto text = get_body(port, "/metrics");
+    const auto value = [&](const std::string& name) {
+        const auto at = text.find("\n" + name + " ");
+        return at == std::string::npos ? 0.0 : std::atof(text.c_str() + at + name.size() + 2);
+    };
+    c.loop = value("tiltbench_answer_cache_hits_total{on=\"loop\"}");
+    c.worker = value("tiltbench_answer_cache_hits_total{on=\"worker\"}");
+    c.made = value("tiltbench_answer_cache_made_total");
+    return c;
+}
+
 void speed(const testing_support::DaemonProcess& d, const std::string& dir, double seconds, int rounds) {
     std::printf("\n== speed, with the sweep running: tiltbenchd vs nginx serving the same bytes (wrk -t2 -c16) ==\n");
     if (!have("wrk") || !have("nginx")) {
@@ -190,11 +209,19 @@ void speed(const testing_support::DaemonProcess& d, const std::string& dir, doub
     for (const auto& c : cases) {
         std::vector<double> a, b, ratio;
         for (int r = 0; r < rounds; ++r) {
+            const auto before = cache_counts(d.port);
             a.push_back(wrk(c.a, seconds));
+            const auto after = cache_counts(d.port);
             b.push_back(wrk(c.b, seconds));
             ratio.push_back(a.back() / b.back());
             std::printf("%s, round %d: tiltbenchd %.0f req/s, nginx %.0f req/s, ratio %.2f\n", c.name, r + 1, a.back(), b.back(),
                         ratio.back());
+            // What the station's answers were: kept (on the loop, by a worker) or made (the SQL and the JSON writer).
+            const double loop = after.loop - before.loop, worker = after.worker - before.worker, made = after.made - before.made;
+            if (loop + worker + made > 0)
+                std::printf("  its answer cache: %.0f%% given on the loop, %.0f%% by a worker, %.0f%% made (%.0f made/s)\n",
+                            100 * loop / (loop + worker + made), 100 * worker / (loop + worker + made),
+                            100 * made / (loop + worker + made), made / seconds);
         }
         std::printf("%s: median tiltbenchd %.0f req/s, nginx %.0f req/s; ratio of medians %.2f (rounds %.2f..%.2f)\n", c.name,
                     median(a), median(b), median(a) / median(b), *std::min_element(ratio.begin(), ratio.end()),
