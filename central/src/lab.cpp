@@ -37,13 +37,17 @@ struct Row {
 
 std::string num(std::int64_t x) { return std::to_string(x); }
 
-// A sweep as the station's sweep_row reads it, its ids the lab's.
-constexpr const char* kSweepColumns =
-    "s.lab_id, r.lab_id, s.device_id, d.serial, s.channel, s.status, s.reason, s.started_utc, COALESCE(s.finished_utc, ''), "
-    "s.orientation_deg, p.lab_id, s.station, r.operator, r.profile, r.config_hash, r.software_version, "
-    "r.git_commit, COALESCE(l.name, ''), r.part_number, r.judged, r.points_planned, "
-    "(SELECT COUNT(*) FROM points pt WHERE pt.station = s.station AND pt.sweep_id = s.id), "
+// A sweep as the station's sweep_row reads it, its ids the lab's; its
+// line alone (sweep_line_from: no count of points, no look for estimates).
+#define TILTBENCH_SWEEP_LINE_COLUMNS                                                                                        \
+    "s.lab_id, r.lab_id, s.device_id, d.serial, s.channel, s.status, s.reason, s.started_utc, COALESCE(s.finished_utc, ''), " \
+    "s.orientation_deg, p.lab_id, s.station, r.operator, r.profile, r.config_hash, r.software_version, "                      \
+    "r.git_commit, COALESCE(l.name, ''), r.part_number, r.judged, r.points_planned"
+constexpr const char* kSweepLineColumns = TILTBENCH_SWEEP_LINE_COLUMNS;
+constexpr const char* kSweepColumns = TILTBENCH_SWEEP_LINE_COLUMNS
+    ", (SELECT COUNT(*) FROM points pt WHERE pt.station = s.station AND pt.sweep_id = s.id), "
     "EXISTS (SELECT 1 FROM estimates e WHERE e.station = s.station AND e.sweep_id = s.id)";
+#undef TILTBENCH_SWEEP_LINE_COLUMNS
 using db::kSweepColumnCount;
 constexpr const char* kSweepJoins =
     " FROM sweeps s JOIN devices d ON d.station = s.station AND d.id = s.device_id "
@@ -341,7 +345,7 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
     in_snapshot(what, [&] {
         if (pg_.prepared(what, "SELECT 1 FROM devices WHERE serial = $1 LIMIT 1", {serial}).rows.empty())
             throw db::NotFound("no device with serial '" + serial + "' in the lab database");
-        static const std::string q = std::string("SELECT ") + kSweepColumns +
+        static const std::string q = std::string("SELECT ") + kSweepLineColumns +
                                      ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, " + kSweepDetermination +
                                      kSweepJoins + "LEFT JOIN verdicts v ON v.station = s.station AND v.sweep_id = s.id "
                                      "WHERE d.serial = $1 ORDER BY s.started_utc DESC, s.lab_id DESC "
@@ -353,9 +357,10 @@ std::vector<db::HistoryEntry> Lab::device_history(const std::string& serial, con
                                    .rows) {
             const Row c{row};
             db::HistoryEntry h;
-            h.sweep = sweep_row(c);
-            if (!c.null(kSweepColumnCount)) h.verdict = db::verdict_from(c, kSweepColumnCount);
-            h.determination = db::determination_ref(c.text(kSweepColumnCount + 4));
+            h.sweep = db::sweep_line_from(c);
+            constexpr auto v = db::kSweepLineColumnCount;
+            if (!c.null(v)) h.verdict = db::verdict_from(c, v);
+            h.determination = db::determination_ref(c.text(v + 4));
             ids.push_back(h.sweep.id);
             out.push_back(std::move(h));
         }

@@ -172,31 +172,51 @@ std::optional<Store::Timing> Store::latest_timing() {
     return out;
 }
 
+namespace {
+
+// Each history entry's determination: the device's latest (highest id)
+// that uses its sweep, from the device's determinations newest first (a
+// state word no reader knows gives none, as determination_ref).
+void note_determinations(std::vector<HistoryEntry>& out,
+                         const std::vector<std::pair<std::optional<DeterminationRef>, std::string>>& newest_first) {
+    std::unordered_map<std::int64_t, std::size_t> open;  // sweep id -> entry, until its latest is found
+    for (std::size_t i = 0; i < out.size(); ++i) open.emplace(out[i].sweep.id, i);
+    for (const auto& [ref, sweep_ids] : newest_first)
+        for (const auto id : ids_of(sweep_ids))
+            if (const auto it = open.find(id); it != open.end()) {
+                out[it->second].determination = ref;
+                open.erase(it);
+            }
+}
+
+}  // namespace
+
 std::vector<HistoryEntry> Store::device_history(const std::string& serial, const Page& page) {
     std::vector<HistoryEntry> out;
     const std::string what = "read the history of '" + serial + "'";
     read_transaction(what, [&] {
-        if (!device_id(serial)) throw NotFound("no device with serial '" + serial + "'");
-        // The sweeps with their verdicts in one statement, then each one's
-        // estimates (one prepared statement, a primary-key range each).
-        static const std::string q = std::string("SELECT ") + kSweepColumns +
-                                     ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg, " + kSweepDetermination +
+        const auto device = device_id(serial);
+        if (!device) throw NotFound("no device with serial '" + serial + "'");
+        // Three statements, none with a subquery a row: the page of sweeps'
+        // records with their verdicts, all their estimates (the same page,
+        // joined), and the device's determinations, newest first, whose
+        // sweep ids name the determination each sweep shows.
+        static const std::string q = std::string("SELECT ") + kSweepLineColumns + ", v.pass, v.limit_deg, v.estimator, v.misalignment_deg" +
                                      kSweepJoins + "LEFT JOIN verdicts v ON v.sweep_id = s.id "
-                                     "WHERE d.serial = ?1 ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3";
+                                     "WHERE s.device_id = ?1 ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3";
         each(q.c_str(), what,
              [&](const sql::Row& c) {
                  HistoryEntry h;
-                 h.sweep = sweep_row(c);
-                 constexpr auto v = kSweepColumnCount;
+                 h.sweep = sweep_line_from(c);
+                 constexpr auto v = kSweepLineColumnCount;
                  if (!c.null(v)) h.verdict = verdict_from(c, v);
-                 h.determination = determination_ref(c.text(v + 4));
                  out.push_back(std::move(h));
              },
-             serial, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));
-        // All their estimates in one more statement: the same page of sweeps, joined.
+             *device, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));
+        if (out.empty()) return;
         static const std::string eq = "SELECT e.sweep_id, e.estimator, e.ok, e.misalignment_deg, e.uncertainty_deg, '', e.offset_v, "
                                       "e.sensitivity_v_per_g, e.informative, e.flags, e.fixture_offset_id, e.fixture_offset_deg "
-                                      "FROM (SELECT s.id FROM sweeps s JOIN devices d ON d.id = s.device_id WHERE d.serial = ?1 "
+                                      "FROM (SELECT s.id FROM sweeps s WHERE s.device_id = ?1 "
                                       "ORDER BY s.started_utc DESC, s.id DESC LIMIT ?2 OFFSET ?3) page "
                                       "JOIN estimates e ON e.sweep_id = page.id ORDER BY e.sweep_id, e.estimator";
         std::unordered_map<std::int64_t, std::size_t> at;
@@ -206,7 +226,11 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
                  const auto it = at.find(c.i64(0));
                  if (it != at.end()) out[it->second].estimates.push_back(estimate_from(c, 1));
              },
-             serial, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));
+             *device, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));
+        std::vector<std::pair<std::optional<DeterminationRef>, std::string>> determinations;
+        each("SELECT id || ' ' || state, sweep_ids FROM determinations WHERE device_id = ?1 ORDER BY id DESC", what,
+             [&](const sql::Row& c) { determinations.push_back({determination_ref(c.text(0)), c.text(1)}); }, *device);
+        note_determinations(out, determinations);
     });
     return out;
 }

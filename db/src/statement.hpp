@@ -106,12 +106,18 @@ bool Store::first(const char* sql, const std::string& what, F&& row, const A&...
     return true;
 }
 
-// The columns every sweep query reads (sweep_row), and the joins they come from.
+// The columns every sweep query reads (sweep_row), and the joins they come
+// from; a sweep's record alone (sweep_line_from), without its per-row
+// count of points and look for estimates.
+#define TILTBENCH_SWEEP_LINE_COLUMNS                                                                                     \
+    "s.id, s.run_id, s.device_id, d.serial, s.channel, s.status, s.reason, s.started_utc, COALESCE(s.finished_utc, ''), " \
+    "s.orientation_deg, s.partner_sweep_id, st.name, r.operator, r.profile, r.config_hash, r.software_version, "           \
+    "r.git_commit, COALESCE(l.name, ''), r.part_number, r.judged, r.points_planned"
+inline constexpr const char* kSweepLineColumns = TILTBENCH_SWEEP_LINE_COLUMNS;
 inline constexpr const char* kSweepColumns =
-    "s.id, s.run_id, s.device_id, d.serial, s.channel, s.status, s.reason, s.started_utc, COALESCE(s.finished_utc, ''), "
-    "s.orientation_deg, s.partner_sweep_id, st.name, r.operator, r.profile, r.config_hash, r.software_version, "
-    "r.git_commit, COALESCE(l.name, ''), r.part_number, r.judged, r.points_planned, "
-    "(SELECT COUNT(*) FROM points p WHERE p.sweep_id = s.id), EXISTS (SELECT 1 FROM estimates e WHERE e.sweep_id = s.id)";
+    TILTBENCH_SWEEP_LINE_COLUMNS
+    ", (SELECT COUNT(*) FROM points p WHERE p.sweep_id = s.id), EXISTS (SELECT 1 FROM estimates e WHERE e.sweep_id = s.id)";
+#undef TILTBENCH_SWEEP_LINE_COLUMNS
 inline constexpr const char* kSweepJoins =
     " FROM sweeps s JOIN devices d ON d.id = s.device_id JOIN runs r ON r.id = s.run_id "
     "JOIN stations st ON st.id = r.station_id LEFT JOIN lots l ON l.id = r.lot_id ";

@@ -5,15 +5,18 @@
 #include <cmath>
 #include <filesystem>
 #include <limits>
+#include <random>
 
 #include <sqlite3.h>
 
+#include "raw_db.hpp"
 #include "small_disk.hpp"
 #include "store_rows.hpp"
 #include "tiltbench/db/store.hpp"
 
 using namespace tiltbench::db;
 using tiltbench::testing_support::offset_of;
+using tiltbench::testing_support::RawDb;
 namespace fs = std::filesystem;
 
 namespace {
@@ -466,4 +469,71 @@ TEST_F(StoreTest, UsersAndTokens) {
     EXPECT_NE(std::string(sqlite3_errmsg(raw)).find("never deleted"), std::string::npos) << sqlite3_errmsg(raw);
     sqlite3_close(raw);
     EXPECT_TRUE(s.user("olga"));
+}
+
+// A history's sweep shows the device's latest determination (highest id)
+// whose sweeps include it, as one statement a sweep found it before
+// (kSweepDetermination's LIKE): held to that statement on a device with
+// singles, pairs naming older sweeps, reviews and retests, page by page.
+TEST_F(StoreTest, AHistorysDeterminationIsTheDevicesLatestThatUsesEachSweep) {
+    auto s = Store::open(path_);
+    std::mt19937 rng(5);
+    std::vector<std::int64_t> swept;  // SN0's sweeps
+    std::int64_t other_device = 0, other_sweep = 0;
+    const DeterminationState states[] = {DeterminationState::pass, DeterminationState::fail, DeterminationState::pending,
+                                         DeterminationState::review, DeterminationState::no_verdict};
+    for (int k = 0; k < 40; ++k) {
+        char when[40];
+        std::snprintf(when, sizeof when, "2026-12-%02dT10:%02d:00.000Z", 1 + k / 20, k % 60);
+        const auto b = run_of(s, 2, when);  // SN0 and SN1
+        swept.push_back(b.sweeps[0]);
+        other_device = b.devices[1];
+        other_sweep = b.sweeps[1];
+        s.complete_sweeps({{b.sweeps[0], estimates(0.3), std::nullopt}, {b.sweeps[1], estimates(0.4), std::nullopt}}, std::nullopt);
+        for (int n = 0; n < static_cast<int>(rng() % 3); ++n) {  // 0, 1 or 2 determinations of SN0 this run
+            Determination d;
+            d.device_id = b.devices[0];
+            d.lot_id = b.lot;
+            d.run_id = b.run;
+            d.part_number = "ACC-100";
+            d.state = states[rng() % 5];
+            d.estimator = "sine_fit";
+            d.sweep_id = b.sweeps[0];
+            const auto older = swept[rng() % swept.size()];
+            d.sweep_ids = rng() % 2 && older != b.sweeps[0] ? std::vector<std::int64_t>{older, b.sweeps[0]} : std::vector<std::int64_t>{b.sweeps[0]};
+            s.add_determination(d);
+        }
+        Determination o;  // SN1's, on its own sweep: never SN0's
+        o.device_id = other_device;
+        o.lot_id = b.lot;
+        o.run_id = b.run;
+        o.part_number = "ACC-100";
+        o.state = DeterminationState::pass;
+        o.estimator = "sine_fit";
+        o.sweep_id = o.sweep_ids.emplace_back(other_sweep);
+        s.add_determination(o);
+    }
+    RawDb raw(path_);
+    int with = 0, without = 0;
+    for (const Page page : {Page{7, 0}, Page{7, 7}, Page{7, 14}, Page{7, 21}, Page{7, 28}, Page{7, 35}, Page{100, 0}}) {
+        const auto h = s.device_history("SN0", page);
+        ASSERT_FALSE(h.empty());
+        for (const auto& e : h) {
+            const auto id = std::to_string(e.sweep.id);
+            const auto want = raw.value("SELECT t.id || ' ' || t.state FROM determinations t WHERE t.device_id = " +
+                                        std::to_string(e.sweep.device_id) + " AND (' ' || t.sweep_ids || ' ') LIKE ('% ' || " + id +
+                                        " || ' %') ORDER BY t.id DESC LIMIT 1");
+            SCOPED_TRACE("sweep " + id);
+            if (want.empty()) {
+                EXPECT_FALSE(e.determination);
+                ++without;
+            } else {
+                ASSERT_TRUE(e.determination);
+                EXPECT_EQ(std::to_string(e.determination->id) + " " + to_string(e.determination->state), want);
+                ++with;
+            }
+        }
+    }
+    EXPECT_GT(with, 20);
+    EXPECT_GT(without, 5);  // the case has sweeps no determination uses
 }

@@ -17,10 +17,11 @@ namespace tiltbench::db {
 // profile, config_hash, software_version, git_commit, lot, part_number,
 // judged, points_planned, points, analysed.
 inline constexpr std::size_t kSweepColumnCount = 23;
+inline constexpr std::size_t kSweepLineColumnCount = 21;  // the same without points and analysed
 
 template <class Row>
-SweepRow sweep_from(const Row& c) {
-    SweepRow w;
+SweepLine sweep_line_from(const Row& c) {
+    SweepLine w;
     w.id = c.i64(0);
     w.run_id = c.i64(1);
     w.device_id = c.i64(2);
@@ -42,6 +43,13 @@ SweepRow sweep_from(const Row& c) {
     w.part_number = c.text(18);
     w.judged = c.flag(19);
     w.points_planned = c.opt_i32(20);
+    return w;
+}
+
+template <class Row>
+SweepRow sweep_from(const Row& c) {
+    SweepRow w;
+    static_cast<SweepLine&>(w) = sweep_line_from(c);
     w.points = c.i32(21);
     w.analysed = c.flag(22);
     return w;

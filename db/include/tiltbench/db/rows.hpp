@@ -224,8 +224,8 @@ struct Determination {
     std::string decided_utc;  // empty: now
 };
 
-// A sweep with what its run says of it.
-struct SweepRow {
+// A sweep with what its run says of it (what a device's history lists).
+struct SweepLine {
     std::int64_t id = 0, run_id = 0, device_id = 0;
     std::string serial, channel;
     SweepStatus status = SweepStatus::running;
@@ -236,8 +236,12 @@ struct SweepRow {
     std::string lot, part_number;       // the run's ('' for a run of schema 3 whose device had no lot)
     bool judged = true;                 // the run's
     std::optional<int> points_planned;  // the run's (NULL before schema 3)
-    int points = 0;                     // committed points
-    bool analysed = false;              // has estimates
+};
+
+// A sweep, its committed points counted and whether it has estimates.
+struct SweepRow : SweepLine {
+    int points = 0;         // committed points
+    bool analysed = false;  // has estimates
 };
 
 // A run's record: who, what, with which instruments and software.
@@ -260,8 +264,9 @@ struct DeterminationRef {
     DeterminationState state = DeterminationState::no_verdict;
 };
 
+// A device's history lists each sweep's record, not its points.
 struct HistoryEntry {
-    SweepRow sweep;
+    SweepLine sweep;
     std::vector<EstimateRow> estimates;
     std::optional<Verdict> verdict;
     std::optional<DeterminationRef> determination;
