@@ -73,6 +73,14 @@ db::OpenOptions read_only_checked() {
     return o;
 }
 
+// The answer cache's connection: the event loop reads its data_version, so
+// it never waits on a lock (busy: the answer is not found, a worker makes it).
+db::OpenOptions cache_probe_options() {
+    auto o = read_only_checked();
+    o.busy_timeout_ms = 0;
+    return o;
+}
+
 std::vector<Reader> open_readers(const std::string& path, int n) {
     std::vector<Reader> out;
     for (int i = 0; i < n; ++i) out.push_back({std::make_unique<db::Store>(db::Store::open(path, read_only_checked()))});
@@ -142,7 +150,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
           token(std::move(tok)),
           version_(std::move(ver)),
           readers(open_readers(db_path, kWorkers)),
-          cache_probe(db::Store::open(db_path, read_only_checked())),
+          cache_probe(db::Store::open(db_path, cache_probe_options())),
           answers(cache_probe),
           events(s.api.max_event_clients),
           audit_log(db::Store::open(db_path, checked_already())),
