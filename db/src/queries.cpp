@@ -172,25 +172,6 @@ std::optional<Store::Timing> Store::latest_timing() {
     return out;
 }
 
-namespace {
-
-// Each history entry's determination: the device's latest (highest id)
-// that uses its sweep, from the device's determinations newest first (a
-// state word no reader knows gives none, as determination_ref).
-void note_determinations(std::vector<HistoryEntry>& out,
-                         const std::vector<std::pair<std::optional<DeterminationRef>, std::string>>& newest_first) {
-    std::unordered_map<std::int64_t, std::size_t> open;  // sweep id -> entry, until its latest is found
-    for (std::size_t i = 0; i < out.size(); ++i) open.emplace(out[i].sweep.id, i);
-    for (const auto& [ref, sweep_ids] : newest_first)
-        for (const auto id : ids_of(sweep_ids))
-            if (const auto it = open.find(id); it != open.end()) {
-                out[it->second].determination = ref;
-                open.erase(it);
-            }
-}
-
-}  // namespace
-
 std::vector<HistoryEntry> Store::device_history(const std::string& serial, const Page& page) {
     std::vector<HistoryEntry> out;
     const std::string what = "read the history of '" + serial + "'";
@@ -227,10 +208,19 @@ std::vector<HistoryEntry> Store::device_history(const std::string& serial, const
                  if (it != at.end()) out[it->second].estimates.push_back(estimate_from(c, 1));
              },
              *device, clamp_limit(page.limit), std::max<std::int64_t>(0, page.offset));
-        std::vector<std::pair<std::optional<DeterminationRef>, std::string>> determinations;
+        // Each sweep's determination: the device's latest (highest id) whose
+        // sweeps include it (a state word no reader knows gives none, as determination_ref).
+        std::vector<bool> shown(out.size(), false);
         each("SELECT id || ' ' || state, sweep_ids FROM determinations WHERE device_id = ?1 ORDER BY id DESC", what,
-             [&](const sql::Row& c) { determinations.push_back({determination_ref(c.text(0)), c.text(1)}); }, *device);
-        note_determinations(out, determinations);
+             [&](const sql::Row& c) {
+                 const auto ref = determination_ref(c.text(0));
+                 for (const auto id : ids_of(c.text(1)))
+                     if (const auto it = at.find(id); it != at.end() && !shown[it->second]) {
+                         out[it->second].determination = ref;
+                         shown[it->second] = true;
+                     }
+             },
+             *device);
     });
     return out;
 }
