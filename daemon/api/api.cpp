@@ -33,6 +33,7 @@
 #include "tiltbench/central/replicator.hpp"
 #include "tiltbench/daemon/publishing.hpp"
 #include "tiltbench/config/config.hpp"
+#include "json_writer.hpp"
 #include "tiltbench/daemon/analysis.hpp"  // json_text
 #include "tiltbench/daemon/build_info.hpp"
 #include "tiltbench/daemon/campaign.hpp"
@@ -214,14 +215,20 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
 
     // ---- the handlers, one a route ----------------------------------------------------
 
+    // Asked every few seconds by every monitor and page: written straight
+    // (keys in nlohmann's sorted order, as before), the chain's part the
+    // text its watch keeps from its last walk.
     http::Response health(const http::Request&) {
-        const auto last_event = events.last_id();
-        return json_reply(200, {{"status", "ok"}, {"version", version_}, {"state", to_string(engine.progress().state)},
-                                {"last_event_id", last_event}, {"replication", replication_json()}, {"chain", chain_json()},
-                                {"publish", publishing ? publishing.load()->status_json() : json(nullptr)}});
+        JsonWriter w(512);
+        w.begin_object().key("chain").raw(chain_watch.status_text());
+        w.field("last_event_id", static_cast<std::int64_t>(events.last_id()));
+        w.key("publish").raw(publishing ? json_text(publishing.load()->status_json()) : "null");
+        w.key("replication").raw(replicator.load() ? json_text(replication_json()) : "null");
+        w.field("state", to_string(engine.state())).field("status", "ok").field("version", version_).end_object();
+        http::Response r;
+        r.body = w.take();
+        return r;
     }
-
-    json chain_json() const { return chain_status_json(chain_watch.status()); }
     json replication_json() const {
         const auto* r = replicator.load();
         return r ? mappers::replication(r->status()) : json(nullptr);

@@ -2,6 +2,7 @@
 #include "chain_watch.hpp"
 
 #include "mappers.hpp"
+#include "tiltbench/daemon/analysis.hpp"  // json_text
 
 #include <spdlog/spdlog.h>
 
@@ -26,6 +27,11 @@ ChainWatch::Status ChainWatch::status() const {
     return status_;
 }
 
+std::string ChainWatch::status_text() const {
+    core::Lock lock(mu_);
+    return status_text_;
+}
+
 void ChainWatch::run() {
     for (;;) {
         Status s;
@@ -46,8 +52,10 @@ void ChainWatch::run() {
             spdlog::error("the records' hash chain is broken at table {}, row {}: {}", s.last->table, s.last->key, s.last->problem);
         else if (!s.error.empty())
             spdlog::warn("the records' hash chain could not be verified: {}", s.error);
+        auto text = json_text(chain_status_json(s));
         core::Lock lock(mu_);
         status_ = std::move(s);
+        status_text_ = std::move(text);
         if (wake_.wait_for(mu_, every_, [this]() TB_REQUIRES(mu_) { return stop_; })) return;
     }
 }

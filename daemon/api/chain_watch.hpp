@@ -27,6 +27,8 @@ public:
     ChainWatch(const ChainWatch&) = delete;
     ChainWatch& operator=(const ChainWatch&) = delete;
     Status status() const;
+    // chain_status_json(status()) as text, written once a walk (what /health shows).
+    std::string status_text() const;
 
 private:
     void run();
@@ -36,6 +38,7 @@ private:
     core::Condition wake_;
     bool stop_ TB_GUARDED_BY(mu_) = false;
     Status status_ TB_GUARDED_BY(mu_);
+    std::string status_text_ TB_GUARDED_BY(mu_) = "null";
     std::thread thread_;  // last: started once the rest is made
 };
 

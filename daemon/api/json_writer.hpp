@@ -33,6 +33,12 @@ public:
     JsonWriter& value(const std::optional<bool>& v) { return v ? value(*v) : null(); }
     JsonWriter& value(const std::optional<std::int64_t>& v) { return v ? value(*v) : null(); }
     JsonWriter& null();
+    // A value already written as JSON text (by this writer or nlohmann's dump), as it is.
+    JsonWriter& raw(std::string_view json_text) {
+        separate();
+        out_ += json_text;
+        return *this;
+    }
     // key(k).value(v)
     template <class T>
     JsonWriter& field(std::string_view k, const T& v) {

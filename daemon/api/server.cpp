@@ -1,6 +1,6 @@
 // The event-driven HTTP/1.1 server (server.hpp): Boost.Beast parses and
-// writes, Boost.Asio runs one loop on one thread, so a connection's handlers
-// run in order without a strand. Nothing here knows a route: the application's Admit decides.
+// writes, Boost.Asio runs loop_threads loops, each on its own thread, and a
+// connection's handlers all run on its loop, in order, without a strand. Nothing here knows a route: the application's Admit decides.
 #include "server.hpp"
 
 #include <arpa/inet.h>
@@ -149,12 +149,22 @@ struct Server::Impl {
     std::mutex mu;
     std::map<std::string, int> per_address;
     int total = 0;
-    std::atomic<double> loop_tick{steady_s()}, pool_tick{steady_s()};
+    std::atomic<double> pool_tick{steady_s()};
 
-    net::io_context ioc;
+    // One event loop a thread, each its own io_context: a connection lives on
+    // one loop, so its handlers run in order without a strand, and no loop
+    // waits on another's lock. The first accepts and hands each connection
+    // to the next loop in turn.
+    struct Loop {
+        net::io_context ioc{1};  // one thread runs it
+        net::steady_timer tick_timer{ioc};
+        std::atomic<double> tick{steady_s()};
+    };
+    std::vector<std::unique_ptr<Loop>> loops;
+    std::size_t next_loop = 0;  // the acceptor's loop only
     net::thread_pool pool;
     tcp::acceptor acceptor;
-    net::steady_timer tick_timer, accept_retry;
+    net::steady_timer accept_retry;
 
     // The Host names a request may give (lower case): Limits::allowed_hosts,
     // loopback's, and what bind() adds. Written before serve(), read after.
@@ -182,11 +192,10 @@ struct Server::Impl {
     Impl(Limits l, Admit a)
         : limits(l),
           admit(std::move(a)),
-          ioc(1),  // one thread runs it
+          loops(make_loops(l.loop_threads)),
           pool(static_cast<std::size_t>(std::max(1, l.worker_threads))),
-          acceptor(ioc),
-          tick_timer(ioc),
-          accept_retry(ioc) {
+          acceptor(loops.front()->ioc),
+          accept_retry(loops.front()->ioc) {
         for (const char* h : {"localhost", "127.0.0.1", "::1"}) allow_host(h);
         for (const auto& h : limits.allowed_hosts) allow_host(h);
     }
@@ -209,13 +218,20 @@ struct Server::Impl {
         if (--per_address[address] <= 0) per_address.erase(address);
     }
 
+    static std::vector<std::unique_ptr<Loop>> make_loops(int n) {
+        std::vector<std::unique_ptr<Loop>> out;
+        for (int i = 0; i < std::max(1, n); ++i) out.push_back(std::make_unique<Loop>());
+        return out;
+    }
+
     void accept();
-    void tick() {
-        loop_tick = steady_s();
-        net::post(pool, [this] { pool_tick = steady_s(); });
-        tick_timer.expires_after(std::chrono::seconds(1));
-        tick_timer.async_wait([this](beast::error_code ec) {
-            if (!ec) tick();
+    // Once a second on every loop; the first also sends the pool its tick.
+    void tick(Loop& loop) {
+        loop.tick = steady_s();
+        if (&loop == loops.front().get()) net::post(pool, [this] { pool_tick = steady_s(); });
+        loop.tick_timer.expires_after(std::chrono::seconds(1));
+        loop.tick_timer.async_wait([this, &loop](beast::error_code ec) {
+            if (!ec) tick(loop);
         });
     }
 };
@@ -259,6 +275,8 @@ public:
         stream_.expires_after(seconds(srv_.limits.header_timeout_s));
         read_head();
     }
+
+    net::any_io_executor executor() { return stream_.get_executor(); }
 
     bool open() {
         std::lock_guard<std::mutex> lock(qmu_);
@@ -650,10 +668,12 @@ void Server::Impl::accept() {
         std::string client = ec ? address
                                 : (peer.address().is_v6() ? "[" + address + "]" : address) + ":" + std::to_string(peer.port());
         const bool counted = enter(address);
-        std::make_shared<Session>(*this, std::move(socket), std::move(address), std::move(client), counted)->start();
+        auto session = std::make_shared<Session>(*this, std::move(socket), std::move(address), std::move(client), counted);
+        net::post(session->executor(), [session] { session->start(); });  // on its own loop from the first
         accept();
     };
-    acceptor.async_accept(ioc, on_accept);
+    auto& loop = *loops[next_loop++ % loops.size()];
+    acceptor.async_accept(loop.ioc, on_accept);
 }
 
 Server::Server(Limits limits, Admit admit) : impl_(std::make_unique<Impl>(limits, std::move(admit))) {}
@@ -703,15 +723,23 @@ int Server::bind(const std::string& address, int port, std::string& error) {
 void Server::serve() {
     auto& s = *impl_;
     s.accept();
-    s.tick();
-    s.ioc.run();
+    for (auto& loop : s.loops) s.tick(*loop);
+    std::vector<std::jthread> more;
+    for (std::size_t i = 1; i < s.loops.size(); ++i) more.emplace_back([&loop = *s.loops[i]] { loop.ioc.run(); });
+    s.loops.front()->ioc.run();
 }
 
-void Server::stop() { impl_->ioc.stop(); }
+void Server::stop() {
+    for (auto& loop : impl_->loops) loop->ioc.stop();
+}
 
-double Server::heartbeat_s() const { return std::min(impl_->loop_tick.load(), impl_->pool_tick.load()); }
+double Server::heartbeat_s() const {
+    double oldest = impl_->pool_tick.load();
+    for (const auto& loop : impl_->loops) oldest = std::min(oldest, loop->tick.load());
+    return oldest;
+}
 
-void Server::post_to_loop(std::function<void()> f) { net::post(impl_->ioc, std::move(f)); }
+void Server::post_to_loop(std::function<void()> f) { net::post(impl_->loops.front()->ioc, std::move(f)); }
 
 std::size_t Server::connections() const {
     std::lock_guard<std::mutex> lock(impl_->mu);

@@ -59,6 +59,11 @@ EngineMetrics Engine::metrics() const {
     return metrics_;
 }
 
+State Engine::state() const {
+    core::Lock lock(mu_);
+    return starting() ? State::preflight : progress_.state;
+}
+
 std::string Engine::busy_reason() const {
     core::Lock lock(mu_);
     if (active(progress_.state)) return "run " + std::to_string(progress_.run_id) + " is " + to_string(progress_.state);
@@ -69,7 +74,7 @@ std::string Engine::busy_reason() const {
 Progress Engine::progress() const {
     core::Lock lock(mu_);
     Progress p = progress_;
-    if (starting_run_ && p.run_id != starting_run_) {
+    if (starting()) {
         p = Progress{};
         p.state = State::preflight;
         p.run_id = starting_run_;

@@ -8,6 +8,7 @@
 #include <future>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <thread>
 
 #include "raw_http.hpp"
@@ -48,6 +49,11 @@ protected:
             return r;
         };
         if (rq.path == "/ok") return {std::nullopt, [=](const http::Request&) { return reply("{}"); }, false};
+        if (rq.path == "/loop") {  // which thread admits it: the connection's loop
+            std::lock_guard<std::mutex> lock(mu_);
+            loops_.insert(std::this_thread::get_id());
+            return {std::nullopt, [=](const http::Request&) { return reply("{}"); }, false};
+        }
         if (rq.path == "/echo")
             return {std::nullopt,
                     [this, reply](const http::Request& q) {
@@ -115,6 +121,7 @@ protected:
     std::shared_future<void> released_ = release_.get_future().share();
     std::mutex mu_;
     std::vector<std::shared_ptr<http::Sink>> sinks_;
+    std::set<std::thread::id> loops_;
 };
 
 const std::string kGet = "GET /ok HTTP/1.1\r\nHost: t\r\n\r\n";
@@ -133,6 +140,33 @@ TEST_F(ServerTest, AThousandRequestsOnOneKeepAliveConnection) {
     }
     EXPECT_EQ(server_->connections(), 1u);
     EXPECT_FALSE(c.closed());
+}
+
+// Connections go to the loops in turn; each connection's answers still come
+// in its order, those a worker made (posted back to its loop) among them.
+TEST_F(ServerTest, ConnectionsAreSharedAmongTheLoopsAndEachIsAnsweredInOrder) {
+    http::Limits l;
+    l.loop_threads = 3;
+    start(l);
+    constexpr int kClients = 12, kRequests = 100;
+    std::vector<std::future<std::string>> clients;
+    for (int k = 0; k < kClients; ++k)
+        clients.push_back(std::async(std::launch::async, [this, k]() -> std::string {
+            RawHttp c(port_);
+            for (int i = 0; i < kRequests; ++i) {
+                const std::string q = std::to_string(k) + "-" + std::to_string(i);
+                // Two at once: the worker's answer must not overtake the loop's, nor the next.
+                if (!c.send("GET /loop HTTP/1.1\r\nHost: t\r\n\r\nPOST /echo?q=" + q + " HTTP/1.1\r\nHost: t\r\nContent-Length: 1\r\n\r\nx"))
+                    return "send " + q;
+                const auto a = c.response(), b = c.response();
+                if (!a || a->status != 200 || a->body != "{}") return "the /loop answer before " + q;
+                if (!b || b->body != "x|" + q) return "echo " + q + ": " + (b ? b->body : "none");
+            }
+            return "";
+        }));
+    for (auto& f : clients) EXPECT_EQ(f.get(), "");
+    std::lock_guard<std::mutex> lock(mu_);
+    EXPECT_EQ(loops_.size(), 3u);  // 12 connections, 3 loops in turn: each has some
 }
 
 TEST_F(ServerTest, PipelinedRequestsAreAnsweredInOrder) {

@@ -181,6 +181,7 @@ public:
     // SIGTERM: drop the point in progress, mark the run interrupted, stop.
     void shutdown();
     Progress progress() const;
+    State state() const;  // progress().state, without copying the rest
     // Why the station is not idle ("run 12 is sampling", a paused run too), or "" when no run is in progress.
     std::string busy_reason() const;
     // A config reload's claim on an idle engine: "" and no start is taken
@@ -263,6 +264,7 @@ private:
     // progress reads "preflight", never the stored rule's "interrupted" (a
     // running run with no engine on it).
     std::int64_t starting_run_ TB_GUARDED_BY(mu_) = 0;
+    bool starting() const TB_REQUIRES(mu_) { return starting_run_ && progress_.run_id != starting_run_; }
     bool closed_ TB_GUARDED_BY(mu_) = false;  // close_for_reload(): starts are refused
     EngineMetrics metrics_ TB_GUARDED_BY(mu_);
     std::unique_ptr<Run> run_;
