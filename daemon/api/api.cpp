@@ -178,7 +178,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
         const auto key = r.key(rq);
         const auto text = key ? answers.find(*key) : nullptr;
         if (!text) return std::nullopt;
-        auto res = reads::kept_reply(*text);
+        auto res = reads::kept_reply(text);
         count_request(std::string(r.method) + " " + r.path, res.status);
         return res;
     }

@@ -38,6 +38,9 @@ struct Response {
     int status = 200;
     std::string content_type = "application/json";
     std::string body;
+    // The body when the answer cache shares it (a kept answer): sent as it
+    // is, not copied; `body` is then empty.
+    std::shared_ptr<const std::string> shared_body;
     std::vector<std::pair<std::string, std::string>> headers;
     // A stream (server-sent events): after the head is written the server
     // calls `open` once with the client's sink and keeps the connection; it

@@ -60,7 +60,7 @@ std::shared_ptr<const std::string> AnswerCache::find(const std::string& key) {
     return it->second->text;
 }
 
-std::string AnswerCache::get(const std::string& key, const std::function<std::string()>& make) {
+std::shared_ptr<const std::string> AnswerCache::get(const std::string& key, const std::function<std::string()>& make) {
     // The version first: an answer made after it is as new as it, or newer.
     std::int64_t before = -1;
     {
@@ -69,7 +69,7 @@ std::string AnswerCache::get(const std::string& key, const std::function<std::st
         if (const auto it = before < 0 ? index_.end() : index_.find(key); it != index_.end()) {
             recent_.splice(recent_.begin(), recent_, it->second);
             ++counts_.got;
-            return *it->second->text;
+            return it->second->text;
         }
     }
     auto text = std::make_shared<const std::string>(make());
@@ -77,7 +77,7 @@ std::string AnswerCache::get(const std::string& key, const std::function<std::st
     ++counts_.made;
     // Kept only if nothing was committed while it was made: then it is the answer as of `before`, which is now.
     if (before >= 0 && version_now() == before) keep(key, text);
-    return *text;
+    return text;
 }
 
 void AnswerCache::keep(const std::string& key, std::shared_ptr<const std::string> text) {
@@ -263,7 +263,7 @@ http::Response sweep_plot(Reads& r, const http::Request& rq) {
         const auto [pts, config_json] = sweep_points(r, id, chosen->id);
         return figures::sweep_svg_or_why(file, *chosen, pts, config_json, range);
     });
-    return figures::sweep_figure_reply(chosen->id, text);
+    return figures::sweep_figure_reply(chosen->id, *text);
 }
 
 http::Response sweep_fit(Reads& r, const http::Request& rq) {
@@ -277,9 +277,9 @@ http::Response sweep_fit(Reads& r, const http::Request& rq) {
         const auto [pts, config_json] = sweep_points(r, id, chosen->id);
         return figures::sweep_fit_or_why(*chosen, pts, config_json);
     });
-    if (text.rfind('{', 0) != 0)
-        return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " has no fit yet: " + text);
-    return text_reply(text);
+    if (text->rfind('{', 0) != 0)
+        return error(409, "conflict", "sweep " + std::to_string(chosen->id) + " has no fit yet: " + *text);
+    return kept_reply(text);
 }
 
 // ---- devices ------------------------------------------------------------------------------------
@@ -423,13 +423,17 @@ std::optional<std::string> device_history_key(const http::Request& rq) {
     return "history " + std::to_string(page.value->limit) + " " + std::to_string(page.value->offset) + " " + rq.captures.at(0);
 }
 
-http::Response kept_reply(const std::string& text) { return text_reply(text); }
+http::Response kept_reply(std::shared_ptr<const std::string> text) {
+    http::Response res;
+    res.shared_body = std::move(text);
+    return res;
+}
 
 http::Response device_history(Reads& r, const http::Request& rq) {
     const auto page = requests::page(rq.param);
     if (!page.value) return error(400, page.code, page.error);
     const std::string& serial = rq.captures.at(0);
-    return text_reply(r.cached(*device_history_key(rq),
+    return kept_reply(r.cached(*device_history_key(rq),
                                [&] { return mappers::device_history(serial, *page.value, r.records.device_history(serial, *page.value)); }));
 }
 

@@ -87,7 +87,7 @@ public:
     // The kept answer, or none (none either when the version cannot be read).
     std::shared_ptr<const std::string> find(const std::string& key);
     // The kept answer, else make()'s, kept.
-    std::string get(const std::string& key, const std::function<std::string()>& make);
+    std::shared_ptr<const std::string> get(const std::string& key, const std::function<std::string()>& make);
     std::size_t bytes() const;
     std::size_t answers() const;
     // Since it was made: answers given from it by find (the event loop) and
@@ -123,8 +123,8 @@ struct Reads {
     const Service& service;
     AnswerCache* cache = nullptr;  // the station's one; the lab's service keeps none
     std::string user{};            // who asks (a user's name, "token-file", '' none): who issues a certificate
-    std::string cached(const std::string& key, const std::function<std::string()>& make) const {
-        return cache ? cache->get(key, make) : make();
+    std::shared_ptr<const std::string> cached(const std::string& key, const std::function<std::string()>& make) const {
+        return cache ? cache->get(key, make) : std::make_shared<const std::string>(make());
     }
 };
 
@@ -136,7 +136,7 @@ using Handler = http::Response (*)(Reads&, const http::Request&);
 using Key = std::optional<std::string> (*)(const http::Request&);
 std::optional<std::string> device_history_key(const http::Request&);
 // A kept answer as its route's handler replies with it.
-http::Response kept_reply(const std::string& text);
+http::Response kept_reply(std::shared_ptr<const std::string> text);
 
 http::Response runs(Reads&, const http::Request&);
 http::Response run(Reads&, const http::Request&);

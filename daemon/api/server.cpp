@@ -309,7 +309,9 @@ private:
     std::string peer_;  // address:port, what a request's client is
     bool counted_;
     std::optional<bhttp::request_parser<bhttp::string_body>> parser_;
-    bhttp::response<bhttp::string_body> res_;
+    bhttp::response<bhttp::span_body<const char>> res_;  // its body is body_'s or shared_body_'s
+    std::string body_;
+    std::shared_ptr<const std::string> shared_body_;
     Request rq_;
     Admission admission_;
     bool keep_alive_ = false;
@@ -514,12 +516,16 @@ private:
         res_.set(bhttp::field::content_type, r.content_type);
         safe_headers(res_, r, rq_.path);
         for (const auto& [k, v] : r.headers) res_.set(k, v);
-        res_.body() = std::move(r.body);
+        body_ = std::move(r.body);
+        shared_body_ = std::move(r.shared_body);
+        const std::string& body = shared_body_ ? *shared_body_ : body_;
+        res_.body() = {body.data(), body.size()};
         if (r.written) keep = false;  // the service may go away right after: no next request on this one
         res_.keep_alive(keep);
         res_.prepare_payload();
         stream_.expires_after(seconds(srv_.limits.write_timeout_s));
         bhttp::async_write(stream_, res_, [self = shared_from_this(), keep, written = std::move(r.written)](beast::error_code ec, std::size_t) {
+            self->shared_body_.reset();  // the cache's to forget
             if (written) {
                 beast::error_code ignored;
                 self->stream_.socket().shutdown(tcp::socket::shutdown_send, ignored);  // the client has all of it

@@ -34,11 +34,11 @@ TEST(AnswerCache, KeepsAnAnswerUntilAnotherConnectionCommits) {
     auto writer = db::Store::open((dir / "t.db").string());
     AnswerCache cache(reader);
     Counted c;
-    EXPECT_EQ(cache.get("a", c.text("a", 10)), std::string(10, 'a'));
-    EXPECT_EQ(cache.get("a", c.text("a", 10)), std::string(10, 'a'));
+    EXPECT_EQ(*cache.get("a", c.text("a", 10)), std::string(10, 'a'));
+    EXPECT_EQ(*cache.get("a", c.text("a", 10)), std::string(10, 'a'));
     EXPECT_EQ(c.made["a"], 1);
     writer.ensure_station("bench-b");  // a commit of another connection
-    EXPECT_EQ(cache.get("a", c.text("a", 10)), std::string(10, 'a'));
+    EXPECT_EQ(*cache.get("a", c.text("a", 10)), std::string(10, 'a'));
     EXPECT_EQ(c.made["a"], 2) << "made again after the commit";
     EXPECT_EQ(cache.answers(), 1u);
 }
@@ -61,7 +61,7 @@ TEST(AnswerCache, TheLeastRecentlyUsedGoesFirstWithinTheBudget) {
     cache.get("b", c.text("b", 39));
     EXPECT_EQ(c.made["b"], 2) << "b was forgotten";
     // Larger than the whole budget: given, not kept, and nothing else forgotten for it.
-    EXPECT_EQ(cache.get("z", c.text("z", 200)), std::string(200, 'z'));
+    EXPECT_EQ(*cache.get("z", c.text("z", 200)), std::string(200, 'z'));
     EXPECT_EQ(cache.answers(), 2u);
     cache.get("z", c.text("z", 200));
     EXPECT_EQ(c.made["z"], 2);
@@ -101,10 +101,10 @@ TEST(AnswerCache, AnAnswerMadeAcrossACommitIsGivenNotKept) {
         writer.ensure_station("bench-" + std::to_string(made));  // committed while the answer is made
         return std::string("old");
     };
-    EXPECT_EQ(cache.get("a", across), "old");
+    EXPECT_EQ(*cache.get("a", across), "old");
     EXPECT_EQ(cache.find("a"), nullptr);
     EXPECT_EQ(cache.answers(), 0u);
-    EXPECT_EQ(cache.get("a", [] { return std::string("new"); }), "new") << "made again, from the records as they are now";
+    EXPECT_EQ(*cache.get("a", [] { return std::string("new"); }), "new") << "made again, from the records as they are now";
     EXPECT_EQ(*cache.find("a"), "new");
     EXPECT_EQ(made, 1);
 }
