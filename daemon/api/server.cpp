@@ -32,6 +32,11 @@ namespace net = boost::asio;
 namespace beast = boost::beast;
 namespace bhttp = beast::http;
 using tcp = net::ip::tcp;
+// A connection's socket and stream, typed on its loop's executor (not the
+// type-erased any_io_executor: no executor copied through a wrapper a call).
+using LoopExecutor = net::io_context::executor_type;
+using Socket = net::basic_stream_socket<tcp, LoopExecutor>;
+using Stream = beast::basic_stream<tcp, LoopExecutor, beast::unlimited_rate_policy>;
 
 namespace {
 
@@ -254,7 +259,7 @@ private:
 
 class Session final : public std::enable_shared_from_this<Session> {
 public:
-    Session(Server::Impl& srv, tcp::socket socket, std::string address, std::string peer, bool counted)
+    Session(Server::Impl& srv, Socket socket, std::string address, std::string peer, bool counted)
         : srv_(srv),
           stream_(std::move(socket)),
           buffer_(srv.limits.max_header_bytes),
@@ -276,7 +281,7 @@ public:
         read_head();
     }
 
-    net::any_io_executor executor() { return stream_.get_executor(); }
+    LoopExecutor executor() { return stream_.get_executor(); }
 
     bool open() {
         std::lock_guard<std::mutex> lock(qmu_);
@@ -303,7 +308,7 @@ public:
 
 private:
     Server::Impl& srv_;
-    beast::tcp_stream stream_;
+    Stream stream_;
     beast::flat_buffer buffer_;
     std::string address_;
     std::string peer_;  // address:port, what a request's client is
@@ -317,7 +322,7 @@ private:
     bool keep_alive_ = false;
 
     // Streaming state (the Sink side may be touched from other threads: qmu_).
-    net::steady_timer timer_;
+    net::basic_waitable_timer<std::chrono::steady_clock, net::wait_traits<std::chrono::steady_clock>, LoopExecutor> timer_;
     std::mutex qmu_;
     std::deque<std::string> queue_;
     std::size_t queued_ = 0;
@@ -659,7 +664,7 @@ bool SessionSink::alive() const {
 }  // namespace
 
 void Server::Impl::accept() {
-    const auto on_accept = [this](beast::error_code ec, tcp::socket socket) {
+    const auto on_accept = [this](beast::error_code ec, Socket socket) {
         if (ec == net::error::operation_aborted || !acceptor.is_open()) return;
         if (ec) {  // out of descriptors, most likely: wait a moment rather than spin
             accept_retry.expires_after(std::chrono::milliseconds(100));
