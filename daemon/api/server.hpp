@@ -33,8 +33,8 @@ struct Limits {
     int worker_threads = 4;
     // Event loops, each its own thread and io_context; connections are handed
     // to them in turn. bench_http, 2 cores shared with wrk: two against one
-    // give a kept 32 kB history 0.98x nginx (0.79x), /metrics 0.70x (0.56x),
-    // /health alike (1.03x, 1.06x); one loop left a core partly idle.
+    // gave a kept 32 kB history 0.98x nginx (0.79x), /metrics 0.70x (0.56x),
+    // /health alike; one loop left a core partly idle (README, Performance).
     int loop_threads = 2;
     // The Host a request may name (its port aside): localhost, 127.0.0.1,
     // ::1, the address bound (every local interface's when it is 0.0.0.0 or
