@@ -30,7 +30,8 @@ add_executable(test_daemon daemon/test_csv.cpp daemon/test_analyze_cli.cpp daemo
   daemon/test_reversal.cpp daemon/test_campaign.cpp daemon/test_determinations.cpp
   daemon/test_tumble.cpp
   daemon/test_plan.cpp
-  daemon/test_requests.cpp daemon/test_http_server.cpp daemon/test_json_writer.cpp daemon/test_log.cpp daemon/test_answer_cache.cpp)
+  daemon/test_requests.cpp daemon/test_http_server.cpp daemon/test_json_writer.cpp daemon/test_log.cpp daemon/test_answer_cache.cpp
+  daemon/test_events.cpp)
 target_include_directories(test_daemon PRIVATE support ${PROJECT_SOURCE_DIR}/daemon/api)
 find_package(spdlog REQUIRED)
 target_link_libraries(test_daemon PRIVATE tiltbench_daemon nlohmann_json::nlohmann_json SQLite::SQLite3 spdlog::spdlog

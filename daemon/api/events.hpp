@@ -32,15 +32,20 @@ public:
     std::uint64_t last_id() const;  // 0: none yet
     std::size_t clients() const;    // alive ones
     // The stream for a client that saw `after` last (none: from the next
-    // event); 503 at max_clients.
+    // event); 503 at max_clients. Its place is taken here, where it is
+    // counted, and kept until its sink comes (or the answer is dropped
+    // unopened): the server may open it on another loop than the next
+    // client's count.
     http::Response stream(std::optional<std::uint64_t> after);
 
 private:
+    struct Place;
     const int max_clients_;
     mutable core::Mutex mu_;
     std::deque<std::pair<std::uint64_t, std::string>> backlog_ TB_GUARDED_BY(mu_);
     std::uint64_t next_ TB_GUARDED_BY(mu_) = 1;
     std::vector<std::shared_ptr<http::Sink>> sinks_ TB_GUARDED_BY(mu_);
+    std::size_t opening_ TB_GUARDED_BY(mu_) = 0;  // places taken by stream(), their sinks not yet come
 };
 
 }  // namespace tiltbench::daemon
