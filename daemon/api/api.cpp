@@ -74,7 +74,7 @@ db::OpenOptions read_only_checked() {
     return o;
 }
 
-// The answer cache's connection: the event loop reads its data_version, so
+// The answer cache's connection: the event loops read its data_version, so
 // it never waits on a lock (busy: the answer is not found, a worker makes it).
 db::OpenOptions cache_probe_options() {
     auto o = read_only_checked();
@@ -119,7 +119,7 @@ struct Api::Impl final : drv::PromptListener, reads::Service {
     std::atomic<Publishing*> publishing{nullptr};       // to the factory, if any (told of progress from the engine's thread)
     Readers readers;
     db::Store cache_probe;      // the answer cache's own connection (its data_version)
-    reads::AnswerCache answers;  // every reader's, and the event loop's (kept answers given without a worker)
+    reads::AnswerCache answers;  // every reader's, and the event loops' (kept answers given without a worker)
     Events events;  // GET /events (before the campaigns: their prompts come here)
     // The audit log (its own connection): every state-changing request is
     // recorded after its answer is made, by the worker that made it.

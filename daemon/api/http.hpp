@@ -88,7 +88,7 @@ struct Admission {
     // Else called with the body read (up to the limit).
     std::function<Response(const Request&)> run;
     // Runs on the worker pool (it may wait on the database or the engine),
-    // not on the event loop.
+    // not on an event loop.
     bool may_block = true;
 };
 

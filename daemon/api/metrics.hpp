@@ -18,7 +18,7 @@
 namespace tiltbench::daemon {
 
 // The requests answered, by route pattern and status: counted by the
-// workers and the event loop, read by GET /metrics. Its lock is its own.
+// workers and the event loops, read by GET /metrics. Its lock is its own.
 class RequestCounts {
 public:
     using Counts = std::map<std::pair<std::string, int>, std::uint64_t>;

@@ -70,14 +70,14 @@ std::string shown_state(const Service& service, std::int64_t run_id, db::RunStat
                         const std::optional<LiveRun>& live);
 
 // The answers a station's read routes wrote (text, by key), one cache for
-// every reader and the event loop, kept until anything is committed to the
+// every reader and the event loops, kept until anything is committed to the
 // file: PRAGMA data_version on its own connection (`probe`, used only under
 // its lock) moves on every commit of another connection. An answer is kept
 // only when no commit came between the version read before it was made and
 // the one after, so a kept answer is always the one a query would give now.
 // Within its byte budget (keys and texts), the least recently used answer
 // goes first; one larger than the whole budget is not kept. `find` is what
-// the event loop asks before it hands a request to a worker.
+// an event loop asks before it hands a request to a worker.
 class AnswerCache {
 public:
     static constexpr std::size_t kMaxBytes = std::size_t{64} << 20;
@@ -90,7 +90,7 @@ public:
     std::shared_ptr<const std::string> get(const std::string& key, const std::function<std::string()>& make);
     std::size_t bytes() const;
     std::size_t answers() const;
-    // Since it was made: answers given from it by find (the event loop) and
+    // Since it was made: answers given from it by find (an event loop) and
     // by get (a worker), and answers get made.
     struct Counts {
         std::uint64_t found = 0, got = 0, made = 0;
@@ -131,7 +131,7 @@ struct Reads {
 using Handler = http::Response (*)(Reads&, const http::Request&);
 // The key a request's answer is kept under, known from the request alone
 // (none: it keeps none, or the request is bad and its handler says why), so
-// the event loop gives a kept answer itself (AnswerCache::find, kept_reply)
+// the connection's event loop gives a kept answer itself (AnswerCache::find, kept_reply)
 // without handing the request to a worker.
 using Key = std::optional<std::string> (*)(const http::Request&);
 std::optional<std::string> device_history_key(const http::Request&);

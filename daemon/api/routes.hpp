@@ -14,7 +14,7 @@
 namespace tiltbench::daemon::routes {
 
 // Blocking (it may wait on the database or the engine): on the server's
-// worker pool; else it answers on the event loop at once.
+// worker pool; else it answers on its connection's event loop at once.
 enum class Run { loop, pool };
 
 // Who answers a route.
@@ -80,7 +80,7 @@ struct Route {
     Own own;              // the others
     Serves serves;
     const char* summary;
-    reads::Key key = nullptr;  // a station's kept answers, found on the event loop (reads::Key)
+    reads::Key key = nullptr;  // a station's kept answers, found on the event loops (reads::Key)
 };
 
 std::span<const Route> all();
