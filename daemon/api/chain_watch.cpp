@@ -22,11 +22,6 @@ ChainWatch::~ChainWatch() {
     thread_.join();
 }
 
-ChainWatch::Status ChainWatch::status() const {
-    core::Lock lock(mu_);
-    return status_;
-}
-
 std::string ChainWatch::status_text() const {
     core::Lock lock(mu_);
     return status_text_;
@@ -54,7 +49,6 @@ void ChainWatch::run() {
             spdlog::warn("the records' hash chain could not be verified: {}", s.error);
         auto text = json_text(chain_status_json(s));
         core::Lock lock(mu_);
-        status_ = std::move(s);
         status_text_ = std::move(text);
         if (wake_.wait_for(mu_, every_, [this]() TB_REQUIRES(mu_) { return stop_; })) return;
     }

@@ -26,8 +26,7 @@ public:
     ~ChainWatch();
     ChainWatch(const ChainWatch&) = delete;
     ChainWatch& operator=(const ChainWatch&) = delete;
-    Status status() const;
-    // chain_status_json(status()) as text, written once a walk (what /health shows).
+    // The last walk's Status as chain_status_json writes it, as text (what /health shows).
     std::string status_text() const;
 
 private:
@@ -37,7 +36,6 @@ private:
     mutable core::Mutex mu_;
     core::Condition wake_;
     bool stop_ TB_GUARDED_BY(mu_) = false;
-    Status status_ TB_GUARDED_BY(mu_);
     std::string status_text_ TB_GUARDED_BY(mu_) = "null";
     std::thread thread_;  // last: started once the rest is made
 };

@@ -31,7 +31,7 @@ std::size_t Events::clients() const {
 // the answer goes unopened.
 struct Events::Place {
     Events& events;
-    bool taken = true;  // under events.mu_; false while it holds one of opening_
+    bool taken = false;  // under events.mu_: true once the sink has the place (it holds one of opening_ till then)
     explicit Place(Events& e) : events(e) {}
     Place(const Place&) = delete;
     Place& operator=(const Place&) = delete;
@@ -43,7 +43,7 @@ struct Events::Place {
 
 http::Response Events::stream(std::optional<std::uint64_t> after) {
     std::uint64_t from;
-    auto place = std::make_shared<Place>(*this);
+    std::shared_ptr<Place> place;
     {
         core::Lock lock(mu_);
         sinks_.erase(std::remove_if(sinks_.begin(), sinks_.end(), [](const auto& s) { return !s->alive(); }), sinks_.end());
@@ -52,8 +52,8 @@ http::Response Events::stream(std::optional<std::uint64_t> after) {
                                "the event stream has " + std::to_string(sinks_.size() + opening_) +
                                    " clients, the most it takes (api.max_event_clients); close one and retry");
         from = after ? std::min<std::uint64_t>(*after + 1, next_) : next_;
+        place = std::make_shared<Place>(*this);  // given back, if need be, outside this lock (as the answer goes)
         ++opening_;
-        place->taken = false;
     }
     http::Response res;
     res.content_type = "text/event-stream";

@@ -1,6 +1,7 @@
 // The event-driven HTTP/1.1 server (server.hpp): Boost.Beast parses and
 // writes, Boost.Asio runs loop_threads loops, each on its own thread, and a
-// connection's handlers all run on its loop, in order, without a strand. Nothing here knows a route: the application's Admit decides.
+// connection's handlers all run on its loop, in order, without a strand.
+// Nothing here knows a route: the application's Admit decides.
 #include "server.hpp"
 
 #include <arpa/inet.h>
